@@ -1,0 +1,71 @@
+"""One exception family whose messages are written for the person at the keyboard.
+
+Every error carries the exit code the command line returns for it, so the CLI,
+the report writer and the Excel functions can all turn it into a one-line
+message without a traceback.
+
+Examples
+--------
+>>> from engine.errors import InputError
+>>> err = InputError("'abc' is not a number", source="measured.csv", row=5, column="x")
+>>> str(err)
+"measured.csv, row 5, column x: 'abc' is not a number"
+>>> err.exit_code
+2
+"""
+from __future__ import annotations
+
+
+class CoordfitError(Exception):
+    """Base class of every error coordfit raises on purpose."""
+
+    exit_code = 1
+
+
+class InputError(CoordfitError, ValueError):
+    """The input cannot be read as intended (exit code 2).
+
+    Parameters
+    ----------
+    message : str
+        What is wrong and what to do, without the location prefix.
+    source : str, optional
+        File, sheet or table the value came from.
+    row : int, optional
+        Row (line) number as the user sees it (1-based, header included).
+    column : str, optional
+        Column name or letter as the user sees it.
+    """
+
+    exit_code = 2
+
+    def __init__(self, message: str, *, source: str | None = None,
+                 row: int | None = None, column: str | None = None):
+        self.reason = message
+        self.source = source
+        self.row = row
+        self.column = column
+        where = []
+        if source:
+            where.append(str(source))
+        if row is not None:
+            where.append(f"row {row}")
+        if column is not None:
+            where.append(f"column {column}")
+        super().__init__(", ".join(where) + ": " + message if where else message)
+
+
+class GeometryError(CoordfitError):
+    """The points cannot determine the requested model (exit code 3).
+
+    Too few points, collinear or coplanar points, mirror-image sets, or an
+    underdetermined system.
+    """
+
+    exit_code = 3
+
+
+class MatchError(CoordfitError):
+    """Common-point matching found no (unique) solution (exit code 4)."""
+
+    exit_code = 4

@@ -1,0 +1,168 @@
+"""``fit``: pair the points, check the geometry, estimate, and compute the statistics.
+
+Data flows one way: point sets -> pairing -> solver -> statistics -> FitResult.
+
+Examples
+--------
+>>> from engine.points import PointSet
+>>> import numpy as np
+>>> src = PointSet.from_array([[0, 0, 0], [10, 0, 0], [0, 10, 0], [0, 0, 10]], names="abcd")
+>>> dst = PointSet.from_array(src.coords + [100.0, 200.0, 300.0], names="abcd")
+>>> r = fit(src, dst, model="rigid")
+>>> np.round(r.transform.translation, 9).tolist(), round(r.rms, 12)
+([100.0, 200.0, 300.0], 0.0)
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import GeometryError, InputError
+from .geometry import centre, check_geometry
+from .matching import Pairing, match_by_name
+from .models import ModelSpec
+from .points import PointSet
+from .result import ANGULAR, FitResult, parameter_values
+from .rotations import CONVENTIONS
+from .solvers import (METHODS, solve_affine, solve_closed_form, solve_iterative, solve_lsq,
+                      solve_rodrigues)
+from .solvers.affine import AffineParametrization
+from .solvers.closed_form import handedness
+from .solvers.gauss_newton import SimilarityParametrization
+from .stats import DEFAULT_OUTLIER_THRESHOLD, adjust, propagate, rms_of
+
+
+def fit(source: PointSet, target: PointSet, model: str = "similarity", method: str = "svd", *,
+        pairing: Pairing | None = None, fixed_scale: float | None = None, locked=(),
+        use_weights: bool = True, convention: str = "position_vector",
+        outlier_threshold: float = DEFAULT_OUTLIER_THRESHOLD) -> FitResult:
+    """Estimate the transformation from ``source`` (measured) to ``target`` (reference).
+
+    Parameters
+    ----------
+    source, target : PointSet
+        Measured and reference points.
+    model : {"rigid", "similarity", "affine", "translation", "helmert2d"}
+    method : {"svd", "rodrigues", "iterative", "lsq"}
+        Estimator. Whatever it is, the statistics come from the rigorous
+        model linearised at its estimate.
+    pairing : Pairing, optional
+        Common points; by default points with equal names.
+    fixed_scale : float, optional
+        Hold the similarity scale at this value.
+    locked : iterable of str
+        Parameters held at zero (``tx, ty, tz, rx, ry, rz``), e.g.
+        ``("rx", "ry")`` for a rotation about Z only.
+    use_weights : bool
+        Use the points' weights (sigmas) when present.
+    convention : {"position_vector", "coordinate_frame"}
+        Sign convention of the reported Helmert angles.
+    outlier_threshold : float
+        Standardized residual above which a point is flagged.
+
+    Returns
+    -------
+    FitResult
+
+    Raises
+    ------
+    InputError, GeometryError, MatchError
+    """
+    spec = ModelSpec.build(model, fixed_scale=fixed_scale, locked=locked)
+    if method not in METHODS:
+        raise InputError(f"unknown method {method!r}: choose one of {', '.join(METHODS)}")
+    if convention not in CONVENTIONS:
+        raise InputError(f"unknown convention {convention!r}: choose one of {', '.join(CONVENTIONS)}")
+    if pairing is None:
+        pairing = match_by_name(source, target)
+    P = source.coords[pairing.source_index]
+    Q = target.coords[pairing.target_index]
+    w = _pair_weights(source, target, pairing) if use_weights else None
+
+    warnings = check_geometry(P, w, spec)
+    _check_handedness(P, Q, w, spec)
+    transform, iterations, history = _estimate(P, Q, w, spec, method)
+
+    if spec.name == "affine":
+        param = AffineParametrization(P, Q, w, transform)
+        if np.linalg.det(transform.matrix) < 0:
+            warnings.append("the affine matrix has a negative determinant: the two sets have "
+                            "opposite handedness (one is mirrored)")
+    else:
+        param = SimilarityParametrization(P, Q, w, spec, transform)
+    adjustment = adjust(param, w)
+    axes = spec.free_rotation_axes if spec.name in ("rigid", "similarity") else ()
+
+    def values_of(T):
+        return parameter_values(T, spec.name, convention, axes)
+
+    std = propagate(values_of, param, adjustment.cov, ANGULAR)
+
+    residuals = Q - transform.apply(P)
+    if spec.name == "helmert2d":
+        residuals[:, 2] = np.nan
+    ds = np.sqrt(np.nansum(residuals ** 2, axis=1))
+    with np.errstate(invalid="ignore"):
+        z = np.nanmax(np.abs(adjustment.standardized), axis=1) if len(P) else np.zeros(0)
+    z = np.where(np.all(np.isnan(adjustment.standardized), axis=1), np.nan, z) if len(P) else z
+    outliers = np.nan_to_num(z, nan=0.0) > outlier_threshold
+    if adjustment.dof == 0:
+        warnings.append("no redundancy (as many equations as parameters): the fit is exact "
+                        "and sigma0, standard deviations and outlier tests are undefined")
+
+    return FitResult(
+        model=spec.name, method=method, match=pairing.mode, spec=spec, transform=transform,
+        source_names=[source.names[i] for i in pairing.source_index],
+        target_names=[target.names[j] for j in pairing.target_index],
+        how=pairing.how, residuals=residuals, ds=ds, rms=rms_of(residuals),
+        sum_sq=float(np.sum(ds ** 2)), sigma0=adjustment.sigma0, dof=adjustment.dof,
+        values=values_of(transform), std=std, standardized=z, outliers=outliers,
+        outlier_threshold=outlier_threshold, unmatched_source=pairing.unmatched_source,
+        unmatched_target=pairing.unmatched_target, convention=convention,
+        iterations=iterations, history=history, warnings=warnings, weighted=w is not None)
+
+
+def _estimate(P, Q, w, spec: ModelSpec, method: str):
+    """Run the chosen solver; returns (transform, iterations, history)."""
+    if spec.name == "affine":
+        if method in ("rodrigues", "iterative"):
+            raise InputError(f"the {method} solver applies to the rigid and similarity models; "
+                             "the affine model is solved by linear least squares (svd or lsq)")
+        return solve_affine(P, Q, w), None, []
+    if method == "svd":
+        return solve_closed_form(P, Q, w, spec), None, []
+    if method == "rodrigues":
+        return solve_rodrigues(P, Q, w, spec), 1, []
+    if method == "iterative":
+        return solve_iterative(P, Q, w, spec)
+    transform, iterations = solve_lsq(P, Q, w, spec)
+    return transform, iterations, []
+
+
+def _check_handedness(P, Q, w, spec: ModelSpec) -> None:
+    if spec.name == "helmert2d":
+        dims = 2
+    elif spec.name in ("rigid", "similarity") and len(spec.free_rotation_axes) == 3:
+        dims = 3
+    else:
+        return
+    wv = np.ones(len(P)) if w is None else w
+    _, pc = centre(P[:, :dims], w)
+    _, qc = centre(Q[:, :dims], w)
+    if handedness(pc, qc, wv)["mirror"]:
+        raise GeometryError(
+            "the two point sets have opposite handedness (one is a mirror image of the "
+            "other), so no rotation can fit them: swap two axes (e.g. X and Y) of one set, "
+            "or negate one axis, and run again")
+
+
+def _pair_weights(source: PointSet, target: PointSet, pairing: Pairing):
+    """Combine point weights: variances add, ``w = 1 / (1/w_s + 1/w_t)``."""
+    ws = None if source.weights is None else source.weights[pairing.source_index]
+    wt = None if target.weights is None else target.weights[pairing.target_index]
+    if ws is None and wt is None:
+        return None
+    if ws is None:
+        return wt
+    if wt is None:
+        return ws
+    return 1.0 / (1.0 / ws + 1.0 / wt)

@@ -1,0 +1,86 @@
+"""Weighted centring and the checks that refuse geometry a model cannot use.
+
+Examples
+--------
+>>> import numpy as np
+>>> mu, c = centre(np.array([[0.0, 0, 0], [2, 0, 0]]))
+>>> mu
+array([1., 0., 0.])
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import GeometryError
+from .models import ModelSpec
+
+# Relative size of the smallest spread below which points count as collinear
+# (or coplanar): far below any real survey's noise-to-extent ratio, far above
+# the rounding of centred coordinates of UTM/ECEF size.
+RANK_RTOL = 1e-7
+
+
+def centre(coords: np.ndarray, weights: np.ndarray | None = None):
+    """Weighted centroid and the centred coordinates."""
+    mu = np.average(coords, axis=0, weights=weights)
+    return mu, coords - mu
+
+
+def spread_singular_values(centred: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
+    """Singular values of the (weighted) centred coordinates, largest first."""
+    rows = centred if weights is None else centred * np.sqrt(weights)[:, None]
+    return np.linalg.svd(rows, compute_uv=False)
+
+
+def check_geometry(source: np.ndarray, weights: np.ndarray | None, spec: ModelSpec) -> list[str]:
+    """Refuse point sets that cannot determine ``spec``; return warnings.
+
+    Raises
+    ------
+    GeometryError
+        Too few points, or collinear points for a free rotation, or coplanar
+        points (or fewer than 4) for the affine model.
+    """
+    n = len(source)
+    if n < spec.min_points:
+        need = spec.min_points
+        raise GeometryError(
+            f"the {spec.name} model needs at least {need} common point{'s' if need > 1 else ''}, "
+            f"found {n}: add common points or choose a model with fewer parameters")
+    warnings: list[str] = []
+    _, centred = centre(source, weights)
+    if spec.name == "affine":
+        rank = int(np.linalg.matrix_rank(
+            np.column_stack([centred, np.ones(n)]) * (1.0 if weights is None else
+                                                       np.sqrt(weights)[:, None]),
+            tol=None))
+        sv = spread_singular_values(centred, weights)
+        rank = min(rank, 1 + int(np.sum(sv > RANK_RTOL * sv[0])) if sv[0] > 0 else 1)
+        if rank < 4:
+            why = (f"{n} points give {3 * n} equations" if n < 4
+                   else "the points are coplanar" if rank == 3 else "the points are collinear")
+            raise GeometryError(
+                f"the 12-parameter affine transform is underdetermined: {why}, rank {3 * rank} "
+                "of 12, so infinitely many solutions fit; use at least 4 points that are not "
+                "coplanar, or the similarity model")
+        return warnings
+    axes = spec.free_rotation_axes
+    if not axes:
+        return warnings
+    if len(axes) == 1:
+        plane = [i for i in range(3) if i != axes[0]]
+        sv = spread_singular_values(centred[:, plane], weights)
+        if sv[0] <= RANK_RTOL * max(1.0, np.abs(source).max()):
+            raise GeometryError(
+                "all points lie on one line along the rotation axis, so the rotation about it "
+                "is undetermined: add a point off that line")
+        return warnings
+    sv = spread_singular_values(centred, weights)
+    if sv[0] == 0 or sv[1] <= RANK_RTOL * sv[0]:
+        raise GeometryError(
+            "the common points are collinear, so the rotation about their line is "
+            "undetermined: add a common point off the line")
+    if sv[1] < 1e-3 * sv[0]:
+        warnings.append(f"weak geometry: the points are nearly collinear (spread ratio "
+                        f"{sv[1] / sv[0]:.1e}); the rotation about their line is poorly determined")
+    return warnings

@@ -1,0 +1,44 @@
+"""The result of common-point matching.
+
+Examples
+--------
+>>> p = Pairing(source_index=[0, 2], target_index=[1, 0], how=["name", "name"],
+...             unmatched_source=["B"], unmatched_target=[])
+>>> len(p)
+2
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class Pairing:
+    """Index pairs into a source and a target :class:`~engine.points.PointSet`.
+
+    Attributes
+    ----------
+    source_index, target_index : ndarray of int
+        ``source[source_index[k]]`` corresponds to ``target[target_index[k]]``.
+    how : list of str
+        For each pair how it was found: ``name``, ``known``, ``distance`` or ``free``.
+    unmatched_source, unmatched_target : list of str
+        Names of the points that found no partner.
+    """
+
+    source_index: np.ndarray
+    target_index: np.ndarray
+    how: list
+    unmatched_source: list = field(default_factory=list)
+    unmatched_target: list = field(default_factory=list)
+    mode: str = "name"
+
+    def __post_init__(self):
+        self.source_index = np.asarray(self.source_index, dtype=int)
+        self.target_index = np.asarray(self.target_index, dtype=int)
+        self.how = list(self.how)
+
+    def __len__(self) -> int:
+        return len(self.source_index)

@@ -1,0 +1,117 @@
+"""The transformation models and the options that restrict them.
+
+Examples
+--------
+>>> spec = ModelSpec.build("similarity", locked=("rx", "ry"))
+>>> spec.free_parameters
+('tx', 'ty', 'tz', 'rz', 'scale')
+>>> spec.n_free, spec.min_points
+(5, 2)
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .errors import InputError
+
+MODELS = ("rigid", "similarity", "affine", "translation", "helmert2d")
+LOCKABLE = ("tx", "ty", "tz", "rx", "ry", "rz")
+
+_BASE_PARAMETERS = {
+    "translation": ("tx", "ty", "tz"),
+    "rigid": ("tx", "ty", "tz", "rx", "ry", "rz"),
+    "similarity": ("tx", "ty", "tz", "rx", "ry", "rz", "scale"),
+    "helmert2d": ("tx", "ty", "rz", "scale"),
+    "affine": tuple(f"a{i}{j}" for i in range(1, 4) for j in range(1, 4)) + ("tx", "ty", "tz"),
+}
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    """A model with its free parameters after locks and a fixed scale.
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`MODELS`.
+    fixed_scale : float or None
+        Scale held at this value (a similarity with a known scale).
+    locked : tuple of str
+        Parameters held at zero: translations ``tx, ty, tz`` and rotations
+        ``rx, ry, rz``. Rotations may be locked two at a time (leaving a
+        rotation about the third axis only, as for a levelled instrument) or
+        all three.
+    """
+
+    name: str
+    fixed_scale: float | None = None
+    locked: tuple = ()
+
+    @classmethod
+    def build(cls, name: str, fixed_scale: float | None = None, locked=()) -> "ModelSpec":
+        """Validate the combination and return the spec."""
+        if name not in MODELS:
+            raise InputError(f"unknown model {name!r}: choose one of {', '.join(MODELS)}")
+        locked = tuple(dict.fromkeys(p.strip().lower() for p in locked if p.strip()))
+        for p in locked:
+            if p not in LOCKABLE:
+                raise InputError(f"cannot lock {p!r}: lockable parameters are {', '.join(LOCKABLE)}")
+        if name in ("affine", "translation") and any(p.startswith("r") for p in locked):
+            raise InputError(f"the {name} model has no rotation angles to lock")
+        if name == "affine" and locked:
+            raise InputError("the affine model does not take locked parameters")
+        if name == "helmert2d" and any(p in ("tz", "rx", "ry") for p in locked):
+            raise InputError("helmert2d has only tx, ty and the plane rotation rz to lock")
+        n_rot_locked = sum(p in locked for p in ("rx", "ry", "rz"))
+        if name in ("rigid", "similarity") and n_rot_locked == 1:
+            raise InputError("lock two rotation axes (leaving a rotation about the third only) "
+                             "or all three, not one")
+        if fixed_scale is not None:
+            if name in ("rigid", "translation"):
+                raise InputError(f"the {name} model has scale 1; use 'similarity' with a fixed scale")
+            if name == "affine":
+                raise InputError("the affine model has no single scale to fix")
+            if not fixed_scale > 0:
+                raise InputError(f"the fixed scale must be positive, got {fixed_scale}")
+        return cls(name=name, fixed_scale=None if fixed_scale is None else float(fixed_scale),
+                   locked=locked)
+
+    @property
+    def free_parameters(self) -> tuple:
+        """Names of the estimated parameters."""
+        return tuple(p for p in _BASE_PARAMETERS[self.name]
+                     if p not in self.locked and not (p == "scale" and self.fixed_scale is not None))
+
+    @property
+    def n_free(self) -> int:
+        """Number of estimated parameters, ``u`` in ``3n - u``."""
+        return len(self.free_parameters)
+
+    @property
+    def dims(self) -> int:
+        """Observed coordinates per point: 2 for helmert2d, else 3."""
+        return 2 if self.name == "helmert2d" else 3
+
+    @property
+    def estimates_scale(self) -> bool:
+        return "scale" in self.free_parameters
+
+    @property
+    def free_rotation_axes(self) -> tuple:
+        """Indices (0=X, 1=Y, 2=Z) of the rotation axes that are estimated."""
+        if self.name == "helmert2d":
+            return (2,) if "rz" not in self.locked else ()
+        if self.name in ("translation", "affine"):
+            return ()
+        return tuple(i for i, p in enumerate(("rx", "ry", "rz")) if p not in self.locked)
+
+    @property
+    def min_points(self) -> int:
+        """Fewest points that can determine the free parameters."""
+        if self.name == "affine":
+            return 4
+        if self.name == "helmert2d":
+            return 1 if self.n_free <= 2 else 2
+        if len(self.free_rotation_axes) == 3:
+            return 3
+        return 1 if self.n_free <= 3 else 2

@@ -1,0 +1,137 @@
+"""Views of a proper rotation matrix, each with its convention spelled out.
+
+All functions take or return the matrix ``R`` of the canonical model
+``target = s * R @ source + t`` (``R`` acts on column vectors of the source).
+
+* Rodrigues (Cayley) parameters ``a, b, c`` of the first paper:
+  ``S = [[0, -c, b], [c, 0, -a], [-b, a, 0]]``, ``R = (I - S)^-1 (I + S)``;
+  ``(a, b, c) = tan(angle / 2) * axis``, infinite at 180 degrees.
+* Omega-phi-kappa of the second paper: ``R = M.T`` with
+  ``M = M_kappa M_phi M_omega``, which is ``R = Rx(omega) Ry(phi) Rz(kappa)``
+  with the active axis rotations ``Rx, Ry, Rz``.
+* Helmert angles (exact, as PROJ's ``+exact``): position vector
+  ``R = Rx(rx) Ry(ry) Rz(rz)``; coordinate frame ``R = Rz(-rz) Ry(-ry) Rx(-rx)``.
+* Unit quaternion ``(w, x, y, z)`` with ``w >= 0``, and axis-angle.
+
+Examples
+--------
+>>> R = rodrigues_to_matrix([0.0, 0.0, 1.0])   # tan(45 deg): 90 degrees about Z
+>>> np.round(R @ [1.0, 0.0, 0.0], 12)
+array([0., 1., 0.])
+>>> np.round(matrix_to_opk_deg(R), 9)
+array([ 0.,  0., 90.])
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+ARCSEC_PER_RAD = 180.0 / np.pi * 3600.0
+CONVENTIONS = ("position_vector", "coordinate_frame")
+
+
+def skew(v) -> np.ndarray:
+    """Cross-product matrix: ``skew(v) @ u == np.cross(v, u)``."""
+    a, b, c = v
+    return np.array([[0.0, -c, b], [c, 0.0, -a], [-b, a, 0.0]])
+
+
+def rodrigues_to_matrix(abc) -> np.ndarray:
+    """Rotation matrix from Rodrigues parameters (first paper, eq. 3-4)."""
+    S = skew(np.asarray(abc, dtype=float))
+    eye = np.eye(3)
+    return np.linalg.solve(eye - S, eye + S)
+
+
+def matrix_to_rodrigues(R) -> np.ndarray:
+    """Rodrigues parameters ``tan(angle/2) * axis``; ``inf`` entries at 180 degrees."""
+    w, x, y, z = matrix_to_quaternion(R)
+    if w < 1e-15:
+        return np.full(3, np.inf)
+    return np.array([x, y, z]) / w
+
+
+def matrix_to_quaternion(R) -> np.ndarray:
+    """Unit quaternion ``(w, x, y, z)`` with ``w >= 0``."""
+    x, y, z, w = Rotation.from_matrix(R).as_quat()
+    q = np.array([w, x, y, z])
+    return -q if w < 0 else q
+
+
+def quaternion_to_matrix(q) -> np.ndarray:
+    """Rotation matrix from a quaternion ``(w, x, y, z)`` (normalised here)."""
+    w, x, y, z = q
+    return Rotation.from_quat([x, y, z, w]).as_matrix()
+
+
+def matrix_to_axis_angle(R) -> tuple[np.ndarray, float]:
+    """Unit axis and angle in degrees (0..180); the axis is +Z for no rotation."""
+    rv = Rotation.from_matrix(R).as_rotvec()
+    angle = float(np.linalg.norm(rv))
+    axis = rv / angle if angle > 0 else np.array([0.0, 0.0, 1.0])
+    return axis, float(np.degrees(angle))
+
+
+def axis_angle_to_matrix(axis, angle_deg: float) -> np.ndarray:
+    """Rotation of ``angle_deg`` about ``axis`` (right-hand rule)."""
+    axis = np.asarray(axis, dtype=float)
+    return Rotation.from_rotvec(axis / np.linalg.norm(axis) * np.radians(angle_deg)).as_matrix()
+
+
+def rotvec_to_matrix(rv) -> np.ndarray:
+    """Rotation matrix of a rotation vector (axis times angle in radians)."""
+    return Rotation.from_rotvec(rv).as_matrix()
+
+
+def opk_deg_to_matrix(omega: float, phi: float, kappa: float) -> np.ndarray:
+    """``R = M.T = Rx(omega) Ry(phi) Rz(kappa)`` (second paper), angles in degrees."""
+    return Rotation.from_euler("XYZ", [omega, phi, kappa], degrees=True).as_matrix()
+
+
+def matrix_to_opk_deg(R) -> np.ndarray:
+    """Omega, phi, kappa in degrees (phi in [-90, 90], the others in (-180, 180])."""
+    return _euler_xyz(R, degrees=True)
+
+
+def helmert_to_matrix(rx: float, ry: float, rz: float,
+                      convention: str = "position_vector") -> np.ndarray:
+    """Exact rotation matrix of Helmert angles given in arc-seconds."""
+    _check_convention(convention)
+    angles = np.array([rx, ry, rz], dtype=float) / ARCSEC_PER_RAD
+    R = Rotation.from_euler("XYZ", angles).as_matrix()
+    return R if convention == "position_vector" else R.T
+
+
+def matrix_to_helmert(R, convention: str = "position_vector") -> np.ndarray:
+    """Helmert angles ``rx, ry, rz`` in arc-seconds, by the exact formula.
+
+    Examples
+    --------
+    >>> R = helmert_to_matrix(0.1, -0.2, 0.3, "coordinate_frame")
+    >>> np.round(matrix_to_helmert(R, "coordinate_frame"), 12)
+    array([ 0.1, -0.2,  0.3])
+    """
+    _check_convention(convention)
+    R = np.asarray(R, dtype=float)
+    M = R if convention == "position_vector" else R.T
+    return _euler_xyz(M, degrees=False) * ARCSEC_PER_RAD
+
+
+def _euler_xyz(R, degrees: bool) -> np.ndarray:
+    import warnings
+
+    with warnings.catch_warnings():
+        # At phi = +-90 degrees scipy warns of gimbal lock and sets the third
+        # angle to zero, which is still a valid decomposition.
+        warnings.simplefilter("ignore", UserWarning)
+        return Rotation.from_matrix(R).as_euler("XYZ", degrees=degrees)
+
+
+def rotation_angle_deg(R) -> float:
+    """Angle of the rotation in degrees (0..180)."""
+    return matrix_to_axis_angle(R)[1]
+
+
+def _check_convention(convention: str) -> None:
+    if convention not in CONVENTIONS:
+        raise ValueError(f"convention must be one of {CONVENTIONS}, got {convention!r}")

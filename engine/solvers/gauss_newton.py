@@ -1,0 +1,173 @@
+"""Rigorous Gauss-Newton adjustment of the rigid / similarity family.
+
+The model is linearised about a current estimate ``(s0, R0, t0)`` in centred
+coordinates, ``q_c = s exp([d]x) R0 p_c + t_c``, with the internal parameters
+``theta = [dt_c (3), d (3 rotation-vector increments), ds]``. Locked
+translations and rotation axes simply drop their columns: a rotation about one
+axis only stays about that axis because its increments do. The same
+linearisation at any solver's estimate gives every result its covariance.
+
+Examples
+--------
+>>> import numpy as np
+>>> from engine.models import ModelSpec
+>>> from engine.transform import SimilarityTransform
+>>> p = np.random.default_rng(1).uniform(-50, 50, (8, 3))
+>>> truth = SimilarityTransform.from_helmert(10, -5, 3, 2.0, -1.0, 30.0, 12.0)
+>>> T, rounds = solve_lsq(p, truth(p), None, ModelSpec.build("similarity"))
+>>> bool(np.allclose(T.matrix, truth.matrix, atol=1e-12)), rounds <= 3
+(True, True)
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..geometry import centre
+from ..models import ModelSpec
+from ..rotations import rotvec_to_matrix
+from ..transform import Helmert2DTransform, SimilarityTransform
+from .closed_form import solve_closed_form
+
+# Order of the internal parameters before locked ones are dropped.
+_INTERNAL = ("tx", "ty", "tz", "rx", "ry", "rz", "scale")
+
+
+class SimilarityParametrization:
+    """Residuals and Jacobian of ``spec`` linearised about ``base``.
+
+    Parameters
+    ----------
+    source, target : ndarray, shape (n, 3)
+    weights : ndarray, shape (n,), optional
+    spec : ModelSpec
+        rigid, similarity, translation or helmert2d.
+    base : SimilarityTransform
+        Linearisation point; ``theta = 0`` reproduces it.
+    """
+
+    def __init__(self, source, target, weights, spec: ModelSpec, base: SimilarityTransform):
+        self.spec = spec
+        self.base = base
+        self.mu_p, self.pc = centre(source, weights)
+        self.mu_q, self.qc = centre(target, weights)
+        self.dims = spec.dims
+        free = set(spec.free_parameters)
+        self.extent = float(np.abs(self.pc).max()) if len(self.pc) else 1.0
+        self.free = [i for i, p in enumerate(_INTERNAL) if p in free]
+        # translation of the centred frame: q_c = s R p_c + t_c
+        self.tc0 = base.scale * base.rotation @ self.mu_p + base.translation - self.mu_q
+
+    @property
+    def n_params(self) -> int:
+        return len(self.free)
+
+    @property
+    def internal_names(self) -> list:
+        """Names of the free internal parameters, in order."""
+        return [_INTERNAL[i] for i in self.free]
+
+    def _full(self, theta):
+        full = np.zeros(7)
+        full[self.free] = theta
+        return full
+
+    def transform(self, theta) -> SimilarityTransform:
+        """The transform at ``theta`` (internal, free parameters only)."""
+        full = self._full(theta)
+        R = rotvec_to_matrix(full[3:6]) @ self.base.rotation
+        s = self.base.scale + full[6]
+        tc = self.tc0 + full[:3]
+        t = self.mu_q + tc - s * R @ self.mu_p
+        if self.spec.name == "helmert2d":
+            angle = float(np.degrees(np.arctan2(R[1, 0], R[0, 0])))
+            return Helmert2DTransform(s, angle, t[0], t[1])
+        return SimilarityTransform(s, R, t, kind=self.spec.name)
+
+    def _rotated(self, theta):
+        full = self._full(theta)
+        R = rotvec_to_matrix(full[3:6]) @ self.base.rotation
+        return full, R, self.pc @ R.T
+
+    def residuals(self, theta) -> np.ndarray:
+        """``v = q_c - (s R p_c + t_c)``, shape (n, dims)."""
+        full, R, y = self._rotated(theta)
+        v = self.qc - (self.base.scale + full[6]) * y - (self.tc0 + full[:3])
+        return v[:, : self.dims]
+
+    def jacobian(self, theta) -> np.ndarray:
+        """``d v / d theta``, shape (n, dims, n_params)."""
+        full, _, y = self._rotated(theta)
+        s = self.base.scale + full[6]
+        n = len(y)
+        J = np.zeros((n, 3, 7))
+        J[:, :, :3] = -np.eye(3)
+        # d(exp([d]x) y)/dd = -[y]x, so dv/dd = s [y]x
+        J[:, 0, 4], J[:, 0, 5] = s * y[:, 2], -s * y[:, 1]
+        J[:, 1, 3], J[:, 1, 5] = -s * y[:, 2], s * y[:, 0]
+        J[:, 2, 3], J[:, 2, 4] = s * y[:, 1], -s * y[:, 0]
+        J[:, :, 6] = -y
+        return J[:, : self.dims][:, :, self.free]
+
+
+def _effect(param, step) -> float:
+    """Largest coordinate change a parameter step causes (user units)."""
+    full = param._full(step)
+    return float(max(np.abs(full[:3]).max(), np.abs(full[3:]).max() * param.extent))
+
+
+def gauss_newton(param, weights, *, max_iter: int = 50, tol: float = 1e-14):
+    """Minimise ``sum w |v|^2`` from ``theta = 0`` by Gauss-Newton with step halving.
+
+    Returns the final ``theta`` and the number of iterations.
+    """
+    w = np.ones(len(param.pc)) if weights is None else weights
+    theta = np.zeros(param.n_params)
+    if param.n_params == 0:
+        return theta, 0
+
+    def cost(th):
+        v = param.residuals(th)
+        return float(np.sum(w[:, None] * v * v))
+
+    current = cost(theta)
+    it = 0
+    for it in range(1, max_iter + 1):
+        v = param.residuals(theta)
+        J = param.jacobian(theta)
+        Jw = J * w[:, None, None]
+        N = np.einsum("ndi,ndj->ij", Jw, J)
+        g = np.einsum("ndi,nd->i", Jw, v)
+        step = -np.linalg.lstsq(N, g, rcond=None)[0]
+        lam = 1.0
+        while lam > 1e-6:
+            trial = theta + lam * step
+            c = cost(trial)
+            if c <= current * (1 + 1e-15) + 1e-300:
+                break
+            lam *= 0.5
+        else:
+            break
+        theta, gain, current = trial, current - c, c
+        if gain <= tol * current or _effect(param, lam * step) < 1e-12 * param.extent:
+            break
+    return theta, it
+
+
+def solve_lsq(source, target, weights, spec: ModelSpec, start: SimilarityTransform | None = None):
+    """Rigorous least squares for the rigid / similarity family.
+
+    Starts from the closed-form optimum of the same model without locked
+    translations (``start`` overrides) and iterates Gauss-Newton.
+
+    Returns
+    -------
+    transform : SimilarityTransform
+    iterations : int
+    """
+    if start is None:
+        start_spec = ModelSpec(spec.name, spec.fixed_scale,
+                               tuple(p for p in spec.locked if not p.startswith("t")))
+        start = solve_closed_form(source, target, weights, start_spec)
+    param = SimilarityParametrization(source, target, weights, spec, start)
+    theta, iterations = gauss_newton(param, weights)
+    return param.transform(theta), iterations

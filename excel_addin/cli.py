@@ -1,0 +1,224 @@
+"""The ``coordfit`` command line.
+
+Exit codes: 0 done; 2 bad input; 3 the geometry cannot give the asked model;
+4 matching found no solution. Messages go to stderr without a traceback
+(set ``COORDFIT_DEBUG=1`` to see one).
+
+Examples
+--------
+::
+
+    coordfit fit examples/seed1_measured.csv examples/seed1_reference.csv --model rigid
+    coordfit fit measured.csv design.csv --json > fit.json
+    coordfit apply more_points.csv --params fit.json --out transformed.csv
+"""
+from __future__ import annotations
+
+import json
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+import click
+import numpy as np
+
+import engine
+from engine.errors import CoordfitError, InputError
+
+from .textreport import format_number, summary_lines
+
+MODEL_CHOICES = click.Choice(list(engine.MODELS))
+METHOD_CHOICES = click.Choice(list(engine.METHODS))
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(engine.__version__, prog_name="coordfit")
+def main():
+    """coordfit: rigorous 3D coordinate transformations between two point tables."""
+
+
+@main.command("fit")
+@click.argument("source", type=click.Path(dir_okay=False))
+@click.argument("target", type=click.Path(dir_okay=False))
+@click.option("--model", type=MODEL_CHOICES, default="similarity", show_default=True,
+              help="rigid (6), similarity (7, Helmert), affine (12), translation (3), "
+                   "helmert2d (4, plane; heights pass through).")
+@click.option("--method", type=METHOD_CHOICES, default="svd", show_default=True,
+              help="Estimator; statistics always come from the rigorous model.")
+@click.option("--match", "match_mode", type=click.Choice(["name"]), default="name",
+              show_default=True, help="How common points are found.")
+@click.option("--convention", type=click.Choice(["position_vector", "coordinate_frame"]),
+              default="position_vector", show_default=True, help="Helmert angle signs.")
+@click.option("--fixed-scale", type=float, default=None,
+              help="Hold the similarity scale at this value.")
+@click.option("--lock", "locked", default="",
+              help="Comma-separated parameters held at zero, e.g. rx,ry for rotation about Z only.")
+@click.option("--no-weights", is_flag=True, help="Ignore sigma/weight columns.")
+@click.option("--outlier-threshold", type=float, default=3.0, show_default=True,
+              help="Flag points whose standardized residual exceeds this.")
+@click.option("--decimals", type=click.IntRange(0, 12), default=4, show_default=True,
+              help="Decimals of coordinates and residuals in the table.")
+@click.option("--units", default="", help="Label of the coordinate unit in the table, e.g. mm or m.")
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of the table.")
+@click.option("--apply", "apply_path", type=click.Path(dir_okay=False), default=None,
+              help="Also transform the points of this file with the fitted parameters.")
+@click.option("--out", "out_path", type=click.Path(dir_okay=False), default=None,
+              help="With --apply: write the transformed points to this CSV file.")
+@click.option("--force", is_flag=True, help="Overwrite an existing --out file.")
+def fit_command(source, target, model, method, match_mode, convention, fixed_scale, locked,
+                no_weights, outlier_threshold, decimals, units, as_json, apply_path, out_path, force):
+    """Fit the transformation from SOURCE (measured) to TARGET (reference) points.
+
+    Files: CSV or TXT, one point per line as name, x, y, z [, sigma]; header
+    optional; comma, semicolon (decimal comma allowed), tab or space separated.
+    """
+    def run():
+        src = engine.read_points(source)
+        dst = engine.read_points(target)
+        result = engine.fit(src, dst, model=model, method=method, fixed_scale=fixed_scale,
+                            locked=[p for p in locked.split(",") if p.strip()],
+                            use_weights=not no_weights, convention=convention,
+                            outlier_threshold=outlier_threshold)
+        applied = engine.read_points(apply_path) if apply_path else None
+        moved = result.transform.apply(applied.coords) if applied is not None else None
+        if out_path and applied is None:
+            raise InputError("--out goes with --apply POINTS.csv")
+        if out_path:
+            write_points_csv(out_path, applied.names, moved, force=force, decimals=decimals + 2)
+        if as_json:
+            data = result.to_dict()
+            if applied is not None:
+                data["applied"] = [{"name": n, "x": x, "y": y, "z": z}
+                                   for n, (x, y, z) in zip(applied.names, moved.tolist())]
+            click.echo(json.dumps(data, indent=1))
+            return
+        for line in summary_lines(result, source_label=src.label, target_label=dst.label,
+                                  decimals=decimals, units=units):
+            click.echo(line)
+        if applied is not None and not out_path:
+            click.echo("")
+            click.echo(f"transformed points of {applied.label}:")
+            click.echo(points_csv_text(applied.names, moved, decimals + 2), nl=False)
+        elif out_path:
+            click.echo(f"\nwrote {len(applied)} transformed points to {out_path}")
+
+    _guarded(run)
+
+
+@main.command("apply")
+@click.argument("points", type=click.Path(dir_okay=False))
+@click.option("--params", "params_path", required=True, type=click.Path(dir_okay=False),
+              help="JSON written by 'coordfit fit --json'.")
+@click.option("--inverse", is_flag=True, help="Transform from the reference back to the measured system.")
+@click.option("--out", "out_path", type=click.Path(dir_okay=False), default=None,
+              help="Write the CSV here instead of standard output.")
+@click.option("--force", is_flag=True, help="Overwrite an existing --out file.")
+@click.option("--decimals", type=click.IntRange(0, 12), default=6, show_default=True)
+def apply_command(points, params_path, inverse, out_path, force, decimals):
+    """Transform POINTS with stored parameters."""
+    def run():
+        pts = engine.read_points(points)
+        transform = engine.transform_from_dict(_read_params(params_path))
+        if inverse:
+            transform = transform.inverse()
+        moved = transform.apply(pts.coords)
+        if out_path:
+            write_points_csv(out_path, pts.names, moved, force=force, decimals=decimals)
+        else:
+            click.echo(points_csv_text(pts.names, moved, decimals), nl=False)
+
+    _guarded(run)
+
+
+@main.command("demo")
+def demo_command():
+    """Fit the first paper's Table 1 (bundled example) and print the result."""
+    def run():
+        from importlib.resources import files
+
+        data = files("coordfit_examples")
+        with _as_path(data / "seed1_measured.csv") as m, _as_path(data / "seed1_reference.csv") as r:
+            src, dst = engine.read_points(m), engine.read_points(r)
+        click.echo("Example: Li et al. (2015), Table 1, 8 points in mm, rigid model.")
+        for method in ("rodrigues", "iterative"):
+            res = engine.fit(src, dst, model="rigid", method=method)
+            extra = f" after {res.iterations} rounds" if method == "iterative" else ""
+            click.echo(f"  {method:<9} RMS {format_number(res.rms, 4)}{extra}")
+        click.echo("")
+        result = engine.fit(src, dst, model="rigid", method="svd")
+        for line in summary_lines(result, source_label=src.label, target_label=dst.label,
+                                  units="mm"):
+            click.echo(line)
+
+    _guarded(run)
+
+
+# ---------------------------------------------------------------------- helpers
+def _as_path(resource):
+    from importlib.resources import as_file
+
+    return as_file(resource)
+
+
+def _read_params(path) -> dict:
+    try:
+        with open(path, encoding="utf-8") as fh:
+            return json.load(fh)
+    except FileNotFoundError:
+        raise InputError("parameter file not found: check the path", source=path) from None
+    except json.JSONDecodeError as exc:
+        raise InputError(f"not valid JSON (line {exc.lineno}): use the output of "
+                         "'coordfit fit --json'", source=path) from None
+
+
+def points_csv_text(names, coords: np.ndarray, decimals: int) -> str:
+    """``name,x,y,z`` lines with a header."""
+    rows = ["name,x,y,z"]
+    rows += [f"{n},{x:.{decimals}f},{y:.{decimals}f},{z:.{decimals}f}"
+             for n, (x, y, z) in zip(names, coords)]
+    return "\n".join(rows) + "\n"
+
+
+def write_points_csv(path, names, coords, *, force: bool, decimals: int) -> None:
+    """Write atomically: a temporary file beside the target, then rename."""
+    path = Path(path)
+    if path.exists() and not force:
+        raise InputError("the output file exists already: choose another name or add --force",
+                         source=str(path))
+    text = points_csv_text(names, coords, decimals)
+    tmp = None
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent or ".")
+        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+        tmp = None
+    except PermissionError:
+        raise InputError("cannot write the file: close it in any program that has it open "
+                         "(e.g. Excel) or check the folder's permissions, then run again",
+                         source=str(path)) from None
+    except OSError as exc:
+        raise InputError(f"cannot write the file ({exc.strerror})", source=str(path)) from None
+    finally:
+        if tmp is not None and os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def _guarded(run) -> None:
+    """Run a command body; turn coordfit errors into a message and exit code."""
+    try:
+        run()
+    except CoordfitError as exc:
+        click.echo(f"coordfit: error: {exc}", err=True)
+        sys.exit(exc.exit_code)
+    except Exception as exc:  # pragma: no cover - last line of defence
+        if os.environ.get("COORDFIT_DEBUG"):
+            raise
+        click.echo(f"coordfit: internal error: {type(exc).__name__}: {exc} "
+                   "(set COORDFIT_DEBUG=1 for details and please report it)", err=True)
+        sys.exit(1)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

@@ -1,0 +1,92 @@
+"""Plain-text summary of a fit, as ``coordfit fit`` prints it.
+
+Examples
+--------
+>>> format_number(1234.56789, 2)
+'1234.57'
+>>> format_number(float("nan"), 3)
+'-'
+"""
+from __future__ import annotations
+
+import math
+
+from engine.result import UNITS, FitResult
+
+_LABELS = {
+    "tx": "tx", "ty": "ty", "tz": "tz", "xc": "X_C", "yc": "Y_C", "zc": "Z_C",
+    "rx_arcsec": "rx", "ry_arcsec": "ry", "rz_arcsec": "rz",
+    "omega_deg": "omega", "phi_deg": "phi", "kappa_deg": "kappa", "angle_deg": "angle",
+    "scale": "scale", "ds_ppm": "ds",
+}
+
+
+def format_number(value, decimals: int) -> str:
+    """Fixed-point text, ``-`` for a missing value."""
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "-"
+    return f"{value:.{decimals}f}"
+
+
+def _decimals_for(name: str, decimals: int) -> int:
+    if name in ("scale",) or name.startswith("a"):
+        return 10
+    if name.endswith("_deg"):
+        return 8
+    if name.endswith("_arcsec") or name == "ds_ppm":
+        return 4
+    return decimals + 2
+
+
+def summary_lines(result: FitResult, *, source_label: str = "", target_label: str = "",
+                  decimals: int = 4, units: str = "") -> list[str]:
+    """Lines of the human-readable report of ``result``; ``units`` labels coordinates."""
+    lines = _summary_lines(result, source_label, target_label, decimals, units)
+    return [line.rstrip() for line in lines]
+
+
+def _summary_lines(result, source_label, target_label, decimals, units) -> list[str]:
+    lines = []
+    stats_note = ("statistics from the rigorous least-squares model at this estimate"
+                  if result.method != "lsq" else "rigorous least squares")
+    lines.append(f"coordfit: {result.model} model, {result.method} solver ({stats_note})")
+    if source_label or target_label:
+        lines.append(f"source (measured): {source_label}   target (reference): {target_label}")
+    lines.append(f"{result.n_common} common points matched by {result.match}"
+                 + (", weighted" if result.weighted else ""))
+    if result.model in ("rigid", "similarity"):
+        lines.append(f"Helmert angles: {result.convention.replace('_', '-')} convention, exact "
+                     "rotation; omega-phi-kappa: R = Rx(omega) Ry(phi) Rz(kappa)")
+    lines.append("")
+    lines.append(f"{'parameter':<10} {'value':>22} {'std dev':>16}  unit")
+    for name, value in result.values.items():
+        d = _decimals_for(name, decimals)
+        unit = UNITS.get(name, "")
+        unit = units if unit == "unit" else unit
+        lines.append(f"{_LABELS.get(name, name):<10} {format_number(value, d):>22} "
+                     f"{format_number(result.std.get(name), d):>16}  {unit}")
+    lines.append("")
+    max_ds, max_name = result.max_ds
+    lines.append(f"RMS {format_number(result.rms, decimals)}   sum dS^2 "
+                 f"{result.sum_sq:.6g}   sigma0 {format_number(result.sigma0, decimals)} "
+                 f"(dof {result.dof})   max dS {format_number(max_ds, decimals)} at {max_name}")
+    lines.append("")
+    lines.append("residuals = reference - transformed measured")
+    width = max([6] + [len(n) for n in result.source_names + result.target_names])
+    lines.append(f"{'source':<{width}} {'target':<{width}} {'dX':>10} {'dY':>10} {'dZ':>10} "
+                 f"{'dS':>10} {'std.res':>8}  flag")
+    for k in range(result.n_common):
+        dx, dy, dz = result.residuals[k]
+        flag = "OUTLIER?" if result.outliers[k] else ""
+        lines.append(
+            f"{result.source_names[k]:<{width}} {result.target_names[k]:<{width}} "
+            f"{format_number(dx, decimals):>10} {format_number(dy, decimals):>10} "
+            f"{format_number(dz, decimals):>10} {format_number(result.ds[k], decimals):>10} "
+            f"{format_number(float(result.standardized[k]), 2):>8}  {flag}")
+    if result.unmatched_source:
+        lines.append(f"unmatched measured points: {', '.join(result.unmatched_source)}")
+    if result.unmatched_target:
+        lines.append(f"unmatched reference points: {', '.join(result.unmatched_target)}")
+    for w in result.warnings:
+        lines.append(f"warning: {w}")
+    return lines
