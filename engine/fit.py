@@ -96,14 +96,14 @@ def fit(source: PointSet, target: PointSet, model: str = "similarity", method: s
         return parameter_values(T, spec.name, convention, axes)
 
     std = propagate(values_of, param, adjustment.cov, ANGULAR)
+    if spec.fixed_scale is not None:  # shown as a value, but not estimated
+        std = {k: v for k, v in std.items() if k not in ("scale", "ds_ppm")}
 
     residuals = Q - transform.apply(P)
     if spec.name == "helmert2d":
         residuals[:, 2] = np.nan
     ds = np.sqrt(np.nansum(residuals ** 2, axis=1))
-    with np.errstate(invalid="ignore"):
-        z = np.nanmax(np.abs(adjustment.standardized), axis=1) if len(P) else np.zeros(0)
-    z = np.where(np.all(np.isnan(adjustment.standardized), axis=1), np.nan, z) if len(P) else z
+    z = _largest_standardized(adjustment.standardized)
     outliers = np.nan_to_num(z, nan=0.0) > outlier_threshold
     if adjustment.dof == 0:
         warnings.append("no redundancy (as many equations as parameters): the fit is exact "
@@ -119,6 +119,15 @@ def fit(source: PointSet, target: PointSet, model: str = "similarity", method: s
         outlier_threshold=outlier_threshold, unmatched_source=pairing.unmatched_source,
         unmatched_target=pairing.unmatched_target, convention=convention,
         iterations=iterations, history=history, warnings=warnings, weighted=w is not None)
+
+
+def _largest_standardized(standardized: np.ndarray) -> np.ndarray:
+    """Largest absolute standardized component per point; NaN where none is testable."""
+    a = np.abs(standardized)
+    testable = ~np.all(np.isnan(a), axis=1)
+    z = np.full(len(a), np.nan)
+    z[testable] = np.nanmax(a[testable], axis=1)
+    return z
 
 
 def _estimate(P, Q, w, spec: ModelSpec, method: str):

@@ -42,20 +42,12 @@ def check_geometry(source: np.ndarray, weights: np.ndarray | None, spec: ModelSp
         points (or fewer than 4) for the affine model.
     """
     n = len(source)
-    if n < spec.min_points:
-        need = spec.min_points
-        raise GeometryError(
-            f"the {spec.name} model needs at least {need} common point{'s' if need > 1 else ''}, "
-            f"found {n}: add common points or choose a model with fewer parameters")
     warnings: list[str] = []
     _, centred = centre(source, weights)
     if spec.name == "affine":
-        rank = int(np.linalg.matrix_rank(
-            np.column_stack([centred, np.ones(n)]) * (1.0 if weights is None else
-                                                       np.sqrt(weights)[:, None]),
-            tol=None))
+        # rank of [X 1] = 1 + rank of the centred coordinates
         sv = spread_singular_values(centred, weights)
-        rank = min(rank, 1 + int(np.sum(sv > RANK_RTOL * sv[0])) if sv[0] > 0 else 1)
+        rank = 1 + (int(np.sum(sv > RANK_RTOL * sv[0])) if sv[0] > 0 else 0)
         if rank < 4:
             why = (f"{n} points give {3 * n} equations" if n < 4
                    else "the points are coplanar" if rank == 3 else "the points are collinear")
@@ -64,6 +56,11 @@ def check_geometry(source: np.ndarray, weights: np.ndarray | None, spec: ModelSp
                 "of 12, so infinitely many solutions fit; use at least 4 points that are not "
                 "coplanar, or the similarity model")
         return warnings
+    if n < spec.min_points:
+        need = spec.min_points
+        raise GeometryError(
+            f"the {spec.name} model needs at least {need} common point{'s' if need > 1 else ''}, "
+            f"found {n}: add common points or choose a model with fewer parameters")
     axes = spec.free_rotation_axes
     if not axes:
         return warnings

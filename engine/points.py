@@ -140,7 +140,7 @@ class PointSet:
     @classmethod
     def from_rows(cls, rows: Sequence[Sequence[Any]], *, label: str = "",
                   first_row: int = 1, blank_rows: str = "error",
-                  decimal: str = ".") -> "PointSet":
+                  decimal: str = ".", max_fields: int | None = None) -> "PointSet":
         """Build from rows of cells: ``name, x, y, z[, sigma | weight]``.
 
         Parameters
@@ -161,6 +161,10 @@ class PointSet:
             skipped with ``"skip"`` (blank lines in a text file).
         decimal : {".", ","}
             Decimal separator of numbers given as text.
+        max_fields : int, optional
+            Without a header row, refuse rows with more fields than this
+            (used for comma-separated files, where extra fields usually mean
+            decimal commas).
 
         Returns
         -------
@@ -195,6 +199,8 @@ class PointSet:
                 raise InputError(
                     "the row is blank but more points follow: delete the blank row "
                     "or move the points below it up", source=label or None, row=line)
+            if start == 0 and max_fields is not None:
+                _check_width(row, max_fields, label, line)
             names.append(_read_name(row, columns["name"], label, line))
             coords.append([_read_number(row, columns[a], a.upper(), label, line, decimal)
                            for a in AXES])
@@ -257,7 +263,8 @@ def read_points(path: str | Path) -> PointSet:
         else:
             rows.append(next(csv.reader(io.StringIO(ln), delimiter=delimiter)))
     return PointSet.from_rows(rows, label=label, blank_rows="skip",
-                              decimal="," if delimiter == ";" else ".")
+                              decimal="," if delimiter == ";" else ".",
+                              max_fields=4 if delimiter == "," else None)
 
 
 # ---------------------------------------------------------------------- helpers
@@ -292,7 +299,8 @@ def _column_layout(first: list) -> tuple[dict, int]:
     texts = [str(c).strip().lower() if c is not None else "" for c in first]
     looks_like_header = len(first) >= 4 and not any(_is_number_text(c) for c in first[1:4])
     if not looks_like_header:
-        return {"name": 0, "x": 1, "y": 2, "z": 3, "sigma": 4}, 0
+        # A sigma or weight column must be named in a header.
+        return {"name": 0, "x": 1, "y": 2, "z": 3}, 0
     columns = {}
     for key, aliases in _HEADER_ALIASES.items():
         for pos, text in enumerate(texts):
@@ -302,9 +310,18 @@ def _column_layout(first: list) -> tuple[dict, int]:
     if not all(k in columns for k in ("name", "x", "y", "z")):
         # Unrecognised titles: take the columns by position.
         columns = {"name": 0, "x": 1, "y": 2, "z": 3}
-        if len(first) > 4:
-            columns["sigma"] = 4
     return columns, 1
+
+
+def _check_width(row, max_fields, label, line) -> None:
+    used = len(row)
+    while used and (row[used - 1] is None or not str(row[used - 1]).strip()):
+        used -= 1
+    if used > max_fields:
+        raise InputError(
+            f"the line has {used} comma-separated fields, expected {max_fields} (name, x, y, z): "
+            "if the numbers use decimal commas, separate the fields with semicolons; "
+            "name extra columns in a header line", source=label or None, row=line)
 
 
 def _cell(row, pos):

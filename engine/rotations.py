@@ -18,7 +18,7 @@ Examples
 >>> R = rodrigues_to_matrix([0.0, 0.0, 1.0])   # tan(45 deg): 90 degrees about Z
 >>> np.round(R @ [1.0, 0.0, 0.0], 12)
 array([0., 1., 0.])
->>> np.round(matrix_to_opk_deg(R), 9)
+>>> np.round(matrix_to_opk_deg(R), 9) + 0.0  # + 0.0 folds -0 into 0
 array([ 0.,  0., 90.])
 """
 from __future__ import annotations

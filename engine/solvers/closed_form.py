@@ -114,8 +114,9 @@ def handedness(pc: np.ndarray, qc: np.ndarray, w: np.ndarray) -> dict:
     if sp == 0:
         return {"mirror": False, "sse_rotation": sq, "sse_reflection": sq}
     best = sv.sum()
-    proper = best if det > 0 else sv[0] + sv[1] - sv[2]
-    improper = best if det < 0 else sv[0] + sv[1] - sv[2]
+    flipped = best - 2 * sv[-1]  # the best fit of the other handedness
+    proper = best if det > 0 else flipped
+    improper = best if det < 0 else flipped
     sse_rot = max(sq - proper ** 2 / sp, 0.0)
     sse_ref = max(sq - improper ** 2 / sp, 0.0)
     mirror = bool(det < 0 and sse_rot > 4.0 * sse_ref + 1e-12 * sq)

@@ -1,7 +1,8 @@
 """Rigorous Gauss-Newton adjustment of the rigid / similarity family.
 
 The model is linearised about a current estimate ``(s0, R0, t0)`` in centred
-coordinates, ``q_c = s exp([d]x) R0 p_c + t_c``, with the internal parameters
+coordinates (uncentred when a translation is locked, since the lock holds in
+the user's frame), ``q_c = s exp([d]x) R0 p_c + t_c``, with the internal parameters
 ``theta = [dt_c (3), d (3 rotation-vector increments), ds]``. Locked
 translations and rotation axes simply drop their columns: a rotation about one
 axis only stays about that axis because its increments do. The same
@@ -48,8 +49,13 @@ class SimilarityParametrization:
     def __init__(self, source, target, weights, spec: ModelSpec, base: SimilarityTransform):
         self.spec = spec
         self.base = base
-        self.mu_p, self.pc = centre(source, weights)
-        self.mu_q, self.qc = centre(target, weights)
+        if any(p in spec.locked for p in ("tx", "ty", "tz")):
+            # A locked translation is zero in the user's frame, so work there.
+            self.mu_p, self.pc = np.zeros(3), np.asarray(source, dtype=float)
+            self.mu_q, self.qc = np.zeros(3), np.asarray(target, dtype=float)
+        else:
+            self.mu_p, self.pc = centre(source, weights)
+            self.mu_q, self.qc = centre(target, weights)
         self.dims = spec.dims
         free = set(spec.free_parameters)
         self.extent = float(np.abs(self.pc).max()) if len(self.pc) else 1.0
@@ -168,6 +174,11 @@ def solve_lsq(source, target, weights, spec: ModelSpec, start: SimilarityTransfo
         start_spec = ModelSpec(spec.name, spec.fixed_scale,
                                tuple(p for p in spec.locked if not p.startswith("t")))
         start = solve_closed_form(source, target, weights, start_spec)
+        locked_t = [i for i, p in enumerate(("tx", "ty", "tz")) if p in spec.locked]
+        if locked_t:
+            t = start.translation.copy()
+            t[locked_t] = 0.0
+            start = SimilarityTransform(start.scale, start.rotation, t, kind=start.kind)
     param = SimilarityParametrization(source, target, weights, spec, start)
     theta, iterations = gauss_newton(param, weights)
     return param.transform(theta), iterations

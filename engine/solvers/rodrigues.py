@@ -7,10 +7,13 @@ The iterative "precise solution" (eq. 13-17) transforms the measured points
 with the current estimate and solves again, accumulating ``R = prod R_i``.
 
 The Rodrigues parameters are ``tan(angle/2) * axis`` and grow without bound
-towards 180 degrees. The direct solve still finds the axis there, so when
-``|(a, b, c)|`` exceeds :data:`PREROTATE_ABOVE` the source is first turned by
-180 degrees about that axis and the remaining small rotation solved and
-composed: any rotation is recovered.
+towards 180 degrees. When the direct solve finds more than 90 degrees, the
+solve is repeated after turning the source by 180 degrees (about the
+estimated axis, and about X, Y and Z) and the remaining rotation composed. The
+paper's direct answer is kept unless ``|(a, b, c)|`` exceeds
+:data:`PREROTATE_ABOVE` or a turned solve fits more than four times better
+in the sum of squares (as at exactly 180 degrees, where the direct system has
+no finite solution): any rotation is recovered.
 
 For the similarity model the scale is taken first from the ratio of the
 point spreads (and, when iterating, refined by least squares each round).
@@ -64,25 +67,45 @@ def rodrigues_step(source: np.ndarray, target: np.ndarray, weights: np.ndarray |
 
 def _solve_centred(pc, qc, weights) -> np.ndarray:
     abc = _linear_solve(pc, qc, weights)
-    if np.linalg.norm(abc) <= PREROTATE_ABOVE:
-        return rodrigues_to_matrix(abc)
-    flip = axis_angle_to_matrix(abc, 180.0)
-    return rodrigues_to_matrix(_linear_solve(pc @ flip.T, qc, weights)) @ flip
+    direct = rodrigues_to_matrix(abc)
+    size = np.linalg.norm(abc)
+    # Also solve after turning the source by 180 degrees about the estimated
+    # axis and about X, Y and Z; one of these leaves at most 120 degrees to
+    # solve. Exactly at 180 degrees the direct system has no finite solution
+    # and returns a wrong (even small) rotation, which these candidates expose.
+    axes = ([abc] if size > 1e-9 else []) + list(np.eye(3))
+    flips = [axis_angle_to_matrix(axis, 180.0) for axis in axes]
+    candidates = [rodrigues_to_matrix(_linear_solve(pc @ F.T, qc, weights)) @ F for F in flips]
+    best = min(candidates, key=lambda R: _sum_sq(R, pc, qc, weights))
+    if size <= PREROTATE_ABOVE and \
+            _sum_sq(direct, pc, qc, weights) <= 4.0 * _sum_sq(best, pc, qc, weights):
+        return direct
+    return best
+
+
+def _sum_sq(R, pc, qc, weights) -> float:
+    v = qc - pc @ R.T
+    w = 1.0 if weights is None else weights[:, None]
+    return float(np.sum(w * v * v))
 
 
 def _linear_solve(pc, qc, weights) -> np.ndarray:
-    """Least-squares ``a, b, c`` of eq. (9)-(11) on centred coordinates."""
-    n = len(pc)
-    M = np.zeros((n, 3, 6))
-    # eq. (8): the 3x3 block is skew(q + p), since -S (q + p) = skew(q + p) [a b c].
-    M[:, :, :3] = _skew_stack(qc + pc)
-    M[:, :, 3:] = np.eye(3)
+    """Least-squares ``a, b, c`` of eq. (9)-(11) on centred coordinates.
+
+    The rows of eq. (8) are ``[skew(q + p) | I] D = p - q`` (since
+    ``-S (q + p) = skew(q + p) [a b c]``); the normal equations
+    ``M^T M D = M^T L`` (eq. 11) are summed point by point.
+    """
+    K = _skew_stack(qc + pc)                     # (n, 3, 3) blocks of M
     L = pc - qc
-    if weights is not None:
-        sw = np.sqrt(weights)[:, None]
-        M = M * sw[:, :, None]
-        L = L * sw
-    D, *_ = np.linalg.lstsq(M.reshape(-1, 6), L.reshape(-1), rcond=None)
+    w = np.ones(len(pc)) if weights is None else weights
+    N = np.zeros((6, 6))
+    N[:3, :3] = np.einsum("n,nki,nkj->ij", w, K, K)
+    N[:3, 3:] = np.einsum("n,nki->ik", w, K)
+    N[3:, :3] = N[:3, 3:].T
+    N[3:, 3:] = np.eye(3) * w.sum()
+    rhs = np.concatenate([np.einsum("n,nki,nk->i", w, K, L), (w[:, None] * L).sum(axis=0)])
+    D = np.linalg.lstsq(N, rhs, rcond=None)[0]
     return D[:3]
 
 
