@@ -1,0 +1,152 @@
+"""The coordfit command line: exit codes, messages on stderr, JSON, apply."""
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from excel_addin.cli import main
+from conftest import EXAMPLES
+
+M = str(EXAMPLES / "seed1_measured.csv")
+R = str(EXAMPLES / "seed1_reference.csv")
+
+
+def run(*args):
+    result = CliRunner().invoke(main, list(args))
+    return result.exit_code, result.stdout, result.stderr
+
+
+def test_fit_table_output():
+    code, out, err = run("fit", M, R, "--model", "rigid", "--units", "mm")
+    assert code == 0 and err == ""
+    assert "8 common points matched by name" in out
+    assert "RMS 0.0880" in out
+    assert "sigma0 0.0587 (dof 18)" in out
+    assert "max dS 0.1471 at m3" in out
+    line = next(ln for ln in out.splitlines() if ln.startswith("tx "))
+    assert line.split()[1:] == ["3034.797117", "0.059601", "mm"]
+
+
+def test_fit_json_contract():
+    code, out, _ = run("fit", M, R, "--model", "rigid", "--method", "iterative", "--json")
+    assert code == 0
+    d = json.loads(out)
+    assert d["model"] == "rigid" and d["method"] == "iterative" and d["match"] == "name"
+    assert d["n_common"] == 8
+    assert d["rms"] == pytest.approx(0.0880467, abs=1e-6)
+    assert d["scale"] == 1.0
+    assert np.allclose(np.array(d["rotation_matrix"]) @ np.array(d["rotation_matrix"]).T, np.eye(3))
+    assert d["helmert"]["convention"] == "position_vector"
+    assert [r["target"] for r in d["residuals"]] == [f"m{i}" for i in range(1, 9)]
+    assert d["unmatched_source"] == [] and d["unmatched_target"] == []
+    assert set(d["std"]) >= {"tx", "ty", "tz", "rx_arcsec", "ry_arcsec", "rz_arcsec"}
+
+
+def test_coordinate_frame_flips_rotation_signs():
+    _, out_pv, _ = run("fit", M, R, "--json")
+    _, out_cf, _ = run("fit", M, R, "--json", "--convention", "coordinate_frame")
+    pv, cf = json.loads(out_pv)["helmert"], json.loads(out_cf)["helmert"]
+    assert cf["convention"] == "coordinate_frame"
+    assert pv["tx"] == cf["tx"]
+    # large rotation: the exact CF angles are those of the transposed matrix
+    assert cf["rz_arcsec"] != pytest.approx(pv["rz_arcsec"])
+
+
+def test_apply_round_trip(tmp_path):
+    code, out, _ = run("fit", M, R, "--model", "rigid", "--json")
+    params = tmp_path / "fit.json"
+    params.write_text(out)
+    moved = tmp_path / "moved.csv"
+    code, out, err = run("apply", M, "--params", str(params), "--out", str(moved))
+    assert code == 0 and err == ""
+    lines = moved.read_text().splitlines()
+    assert lines[0] == "name,x,y,z" and len(lines) == 9
+    x = [float(v) for v in lines[3].split(",")[1:]]
+    ref = np.loadtxt(R, delimiter=",", skiprows=1, usecols=(1, 2, 3))[2]
+    assert np.linalg.norm(np.array(x) - ref) == pytest.approx(0.1471, abs=1e-4)  # m3's dS
+    back = tmp_path / "back.csv"
+    code, _, _ = run("apply", str(moved), "--params", str(params), "--inverse", "--out", str(back))
+    assert code == 0
+    orig = np.loadtxt(M, delimiter=",", skiprows=1, usecols=(1, 2, 3))
+    np.testing.assert_allclose(np.loadtxt(back, delimiter=",", skiprows=1, usecols=(1, 2, 3)),
+                               orig, atol=2e-6)
+    code, _, err = run("apply", M, "--params", str(params), "--out", str(moved))
+    assert code == 2
+    assert err == f"coordfit: error: {moved}: the output file exists already: choose another " \
+                  "name or add --force\n"
+
+
+def test_fit_with_apply_option(tmp_path):
+    extra = tmp_path / "new.csv"
+    extra.write_text("n1,1000,-2000,-1150\n")
+    code, out, _ = run("fit", M, R, "--model", "rigid", "--apply", str(extra), "--json")
+    d = json.loads(out)
+    assert code == 0 and d["applied"][0]["name"] == "n1"
+    code, out, _ = run("fit", M, R, "--model", "rigid", "--apply", str(extra))
+    assert "transformed points of new.csv:" in out and "\nn1," in out
+
+
+@pytest.mark.parametrize("files, args, code, message", [
+    ({"a.csv": "p1,1,2,x\n"}, [], 2, "a.csv, row 1, column Z: 'x' is not a number"),
+    ({"a.csv": "p1,1,2,3\np1,4,5,6\n"}, [], 2,
+     "a.csv, row 2, column Name: point name 'p1' appears twice (rows 1 and 2): rename one of them"),
+    ({"a.csv": "p1,0,0,0\np2,1,1,1\np3,2,2,2\n", "b.csv": "p1,0,0,0\np2,1,1,1\np3,2,2,2\n"},
+     ["--model", "rigid"], 3,
+     "the common points are collinear, so the rotation about their line is undetermined: add a "
+     "common point off the line"),
+    ({"a.csv": "q1,0,0,0\nq2,1,0,0\nq3,0,1,0\n"}, [], 4,
+     "no point name appears in both a.csv and seed1_reference.csv: give common points the same "
+     "names"),
+])
+def test_errors_exit_codes_and_messages(tmp_path, files, args, code, message):
+    for name, text in files.items():
+        (tmp_path / name).write_text(text)
+    target = str(tmp_path / "b.csv") if "b.csv" in files else R
+    exit_code, out, err = run("fit", str(tmp_path / "a.csv"), target, *args)
+    assert exit_code == code
+    assert err == f"coordfit: error: {message}\n"
+    assert out == ""
+
+
+def test_affine_refusal_on_fu_example():
+    code, _, err = run("fit", str(EXAMPLES / "seed2_before.csv"), str(EXAMPLES / "seed2_after.csv"),
+                       "--model", "affine")
+    assert code == 3
+    assert "underdetermined: 3 points give 9 equations, rank 9 of 12" in err
+
+
+def test_mirror_refusal_message(tmp_path):
+    pts = np.loadtxt(M, delimiter=",", skiprows=1, usecols=(1, 2, 3)) * [1, -1, 1]
+    (tmp_path / "mirror.csv").write_text(
+        "".join(f"m{i + 1},{x},{y},{z}\n" for i, (x, y, z) in enumerate(pts)))
+    code, _, err = run("fit", str(tmp_path / "mirror.csv"), R)
+    assert code == 3
+    assert err.startswith("coordfit: error: the two point sets have opposite handedness")
+
+
+def test_missing_file_and_no_traceback(tmp_path):
+    code, _, err = run("fit", str(tmp_path / "none.csv"), R)
+    assert code == 2
+    assert err == f"coordfit: error: {tmp_path / 'none.csv'}: file not found: check the path\n"
+    assert "Traceback" not in err
+
+
+def test_bad_params_file(tmp_path):
+    p = tmp_path / "p.json"
+    p.write_text("{not json")
+    code, _, err = run("apply", M, "--params", str(p))
+    assert code == 2
+    assert err == f"coordfit: error: {p}: not valid JSON (line 1): use the output of " \
+                  "'coordfit fit --json'\n"
+
+
+def test_demo_and_module_entry_point():
+    code, out, _ = run("demo")
+    assert code == 0
+    assert "rodrigues RMS 0.1343" in out and "iterative RMS 0.0880" in out
+    proc = subprocess.run([sys.executable, "-m", "excel_addin", "fit", M, R, "--model", "rigid",
+                           "--json"], capture_output=True, text=True, check=False)
+    assert proc.returncode == 0 and json.loads(proc.stdout)["n_common"] == 8
