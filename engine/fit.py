@@ -154,10 +154,9 @@ def _check_handedness(P, Q, w, spec: ModelSpec) -> None:
         dims = 3
     else:
         return
-    wv = np.ones(len(P)) if w is None else w
     _, pc = centre(P[:, :dims], w)
     _, qc = centre(Q[:, :dims], w)
-    if handedness(pc, qc, wv)["mirror"]:
+    if handedness(pc, qc, w)["mirror"]:
         raise GeometryError(
             "the two point sets have opposite handedness (one is a mirror image of the "
             "other), so no rotation can fit them: swap two axes (e.g. X and Y) of one set, "

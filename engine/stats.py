@@ -20,6 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .solvers.normal import point_blocks
+
 DEFAULT_OUTLIER_THRESHOLD = 3.0
 
 
@@ -55,21 +57,24 @@ def adjust(param, weights: np.ndarray | None) -> Adjustment:
     """Statistics of ``param`` at ``theta = 0`` (its base estimate)."""
     theta = np.zeros(param.n_params)
     v = param.residuals(theta)
-    J = param.jacobian(theta)
     n, dims = v.shape
+    u = param.n_params
     w = np.ones(n) if weights is None else weights
-    dof = n * dims - param.n_params
+    dof = n * dims - u
     vtpv = float(np.sum(w[:, None] * v * v))
     sigma0 = float(np.sqrt(vtpv / dof)) if dof > 0 else float("nan")
-    if param.n_params == 0:
+    if u == 0:
         Qxx = np.zeros((0, 0))
     else:
-        Jw = J * w[:, None, None]
-        N = np.einsum("ndi,ndj->ij", Jw, J)
+        N, _, _ = param.normal_equations(theta, weights)
         Qxx = np.linalg.pinv(N, rcond=1e-15, hermitian=True)
     cov = Qxx * (sigma0 ** 2 if dof > 0 else np.nan)
-    # diag(J Qxx J^T) per observation without forming the m x m matrix
-    hat = np.einsum("ndi,ij,ndj->nd", J, Qxx, J) if param.n_params else np.zeros_like(v)
+    # diag(J Qxx J^T) per observation, block by block, without the m x m matrix
+    hat = np.zeros((n, dims))
+    if u:
+        for rows in point_blocks(n):
+            J = param.jacobian(theta, rows).reshape(-1, u)
+            hat[rows] = np.sum((J @ Qxx) * J, axis=1).reshape(-1, dims)
     qvv = 1.0 / w[:, None] - hat
     with np.errstate(invalid="ignore", divide="ignore"):
         testable = qvv > 1e-10 / w[:, None]

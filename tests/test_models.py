@@ -216,3 +216,57 @@ def test_json_contract_keys(table1):
                                  "convention"}
     assert set(d["residuals"][0]) >= {"source", "target", "dx", "dy", "dz", "ds", "outlier"}
     assert d["residuals"][2]["ds"] == pytest.approx(0.1471, abs=1e-4)
+
+
+@pytest.mark.parametrize("locked", [(), ("rx", "ry"), ("tz",)])
+def test_closed_form_normal_equations_equal_dense_ones(cloud, rng, locked):
+    from engine.models import ModelSpec
+    from engine.solvers.gauss_newton import SimilarityParametrization
+    from engine.solvers.normal import dense_normal_equations
+
+    spec = ModelSpec.build("similarity", locked=locked)
+    base = SimilarityTransform(1.1, axis_angle_to_matrix([1, 2, 3], 40.0), [1, 2, 3])
+    dst = base(cloud) + rng.normal(0, 0.5, cloud.shape)
+    w = rng.uniform(0.5, 2, len(cloud))
+    param = SimilarityParametrization(cloud, dst, w, spec, base)
+    theta = rng.normal(0, 1e-3, param.n_params)
+    N, g, cost = param.normal_equations(theta, w)
+    N_dense, g_dense, cost_dense = dense_normal_equations(param, theta, w)
+    np.testing.assert_allclose(N, N_dense, rtol=1e-10, atol=1e-8)
+    np.testing.assert_allclose(g, g_dense, rtol=1e-10, atol=1e-8)
+    assert cost == pytest.approx(cost_dense, rel=1e-12)
+    v = param.residuals(theta)
+    assert cost == pytest.approx(float(np.sum(w[:, None] * v * v)), rel=1e-12)
+
+
+@pytest.mark.parametrize("model, locked", [("similarity", ()), ("rigid", ("rx", "ry")),
+                                           ("rigid", ("tz",)), ("helmert2d", ())])
+def test_gauss_newton_converges_from_a_distant_start(cloud, rng, model, locked):
+    from engine.models import ModelSpec
+    from engine.solvers import solve_closed_form, solve_lsq
+    from engine.transform import Helmert2DTransform
+
+    axis = [0, 0, 1] if locked == ("rx", "ry") or model == "helmert2d" else [1, -2, 0.5]
+    truth = SimilarityTransform(1.0, axis_angle_to_matrix(axis, 60.0), [3, -2, 0.0], "rigid")
+    dst = truth(cloud) + rng.normal(0, 0.01, cloud.shape)
+    spec = ModelSpec.build(model, locked=locked)
+    if model == "helmert2d":
+        start = Helmert2DTransform(0.95, 45.0, 0.0, 0.0)
+    else:
+        start = SimilarityTransform(1.0, axis_angle_to_matrix(axis, 40.0), [0, 0, 0], model)
+    T, iterations = solve_lsq(cloud, dst, None, spec, start=start)
+    assert iterations > 2
+    if "tz" in locked:  # no closed form: compare with scipy
+        from scipy.optimize import least_squares
+
+        def residual(x):
+            R = rotvec_to_matrix(x[3:6])
+            return (dst - (cloud @ R.T + [x[0], x[1], 0.0])).ravel()
+
+        x = least_squares(residual, np.zeros(6), xtol=1e-14, ftol=1e-14, method="lm").x
+        np.testing.assert_allclose(T.rotation, rotvec_to_matrix(x[3:6]), atol=1e-9)
+        np.testing.assert_allclose(T.translation, [x[0], x[1], 0.0], atol=1e-8)
+    else:
+        optimum = solve_closed_form(cloud, dst, None, spec)
+        np.testing.assert_allclose(T.matrix, optimum.matrix, atol=1e-10)
+        np.testing.assert_allclose(T.translation, optimum.translation, atol=1e-8)

@@ -24,9 +24,10 @@ def match_by_name(source: PointSet, target: PointSet) -> Pairing:
     MatchError
         When no name appears in both sets.
     """
+    positions = target._positions
     src_idx, tgt_idx = [], []
     for i, name in enumerate(source.names):
-        j = target._positions.get(name)
+        j = positions.get(name)
         if j is not None:
             src_idx.append(i)
             tgt_idx.append(j)

@@ -23,6 +23,7 @@ import numpy as np
 
 from ..geometry import centre
 from ..transform import Transform
+from .normal import dense_normal_equations
 
 AFFINE_NAMES = tuple(f"a{i}{j}" for i in range(1, 4) for j in range(1, 4)) + ("tx", "ty", "tz")
 
@@ -59,14 +60,17 @@ class AffineParametrization:
         tc = self.tc0 + np.asarray(theta[9:])
         return Transform(A, self.mu_q + tc - A @ self.mu_p)
 
-    def residuals(self, theta) -> np.ndarray:
+    def residuals(self, theta, rows=slice(None)) -> np.ndarray:
         A = self.base.matrix + np.asarray(theta[:9]).reshape(3, 3)
-        return self.qc - self.pc @ A.T - (self.tc0 + np.asarray(theta[9:]))
+        return self.qc[rows] - self.pc[rows] @ A.T - (self.tc0 + np.asarray(theta[9:]))
 
-    def jacobian(self, theta) -> np.ndarray:
-        n = len(self.pc)
-        J = np.zeros((n, 3, 12))
+    def jacobian(self, theta, rows=slice(None)) -> np.ndarray:
+        pc = self.pc[rows]
+        J = np.zeros((len(pc), 3, 12))
         for i in range(3):
-            J[:, i, 3 * i: 3 * i + 3] = -self.pc
+            J[:, i, 3 * i: 3 * i + 3] = -pc
             J[:, i, 9 + i] = -1.0
         return J
+
+    def normal_equations(self, theta, weights):
+        return dense_normal_equations(self, theta, weights)

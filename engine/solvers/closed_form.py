@@ -55,7 +55,7 @@ def solve_closed_form(source: np.ndarray, target: np.ndarray, weights: np.ndarra
                          "use --method lsq")
     mu_p, pc = centre(source, weights)
     mu_q, qc = centre(target, weights)
-    w = np.ones(len(source)) if weights is None else weights
+    w = weights
     if spec.name == "helmert2d":
         R2, s = _optimal_rotation_2d(pc[:, :2], qc[:, :2], w, spec)
         angle = float(np.degrees(np.arctan2(R2[1, 0], R2[0, 0])))
@@ -64,14 +64,16 @@ def solve_closed_form(source: np.ndarray, target: np.ndarray, weights: np.ndarra
         return Helmert2DTransform(s, angle, txy[0], txy[1])
 
     axes = spec.free_rotation_axes
+    H = cross_covariance(pc, qc, w)
     if len(axes) == 3:
-        R = optimal_rotation(pc, qc, w)
+        R = optimal_rotation(H)
     elif len(axes) == 1:
-        R = _rotation_about_axis(pc, qc, w, axes[0])
+        R = _rotation_about_axis(H, axes[0])
     else:
         R = np.eye(3)
     if spec.estimates_scale:
-        s = float(np.sum(w * np.einsum("ij,ij->i", qc, pc @ R.T)) / np.sum(w * np.einsum("ij,ij->i", pc, pc)))
+        # sum w q_c . (R p_c) = trace(R^T H); divided by sum w |p_c|^2
+        s = float(np.sum(R * H) / _weighted_sum_sq(pc, w))
         if s <= 0:
             raise GeometryError("the best-fitting scale is not positive: the point sets do not "
                                 "correspond (check the pairing)")
@@ -81,14 +83,19 @@ def solve_closed_form(source: np.ndarray, target: np.ndarray, weights: np.ndarra
     return SimilarityTransform(s, R, t, kind=spec.name)
 
 
-def cross_covariance(pc: np.ndarray, qc: np.ndarray, w: np.ndarray) -> np.ndarray:
+def cross_covariance(pc: np.ndarray, qc: np.ndarray, w: np.ndarray | None) -> np.ndarray:
     """``H = sum w q_c p_c^T`` (target rows, source columns)."""
-    return (qc * w[:, None]).T @ pc
+    return (qc if w is None else qc * w[:, None]).T @ pc
 
 
-def optimal_rotation(pc: np.ndarray, qc: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """Proper rotation maximising ``sum w q_c . R p_c`` (Umeyama, det forced to +1)."""
-    U, _, Vt = np.linalg.svd(cross_covariance(pc, qc, w))
+def _weighted_sum_sq(pc: np.ndarray, w: np.ndarray | None) -> float:
+    sq = np.einsum("ij,ij->i", pc, pc)
+    return float(sq.sum() if w is None else w @ sq)
+
+
+def optimal_rotation(H: np.ndarray) -> np.ndarray:
+    """Proper rotation maximising ``trace(R^T H)`` (Umeyama, det forced to +1)."""
+    U, _, Vt = np.linalg.svd(H)
     d = np.sign(np.linalg.det(U @ Vt)) or 1.0
     return U @ np.diag([1.0, 1.0, d]) @ Vt
 
@@ -109,8 +116,7 @@ def handedness(pc: np.ndarray, qc: np.ndarray, w: np.ndarray) -> dict:
     """
     U, sv, Vt = np.linalg.svd(cross_covariance(pc, qc, w))
     det = np.linalg.det(U @ Vt)
-    sq = float(np.sum(w * np.einsum("ij,ij->i", qc, qc)))
-    sp = float(np.sum(w * np.einsum("ij,ij->i", pc, pc)))
+    sq, sp = _weighted_sum_sq(qc, w), _weighted_sum_sq(pc, w)
     if sp == 0:
         return {"mirror": False, "sse_rotation": sq, "sse_reflection": sq}
     best = sv.sum()
@@ -123,31 +129,29 @@ def handedness(pc: np.ndarray, qc: np.ndarray, w: np.ndarray) -> dict:
     return {"mirror": mirror, "sse_rotation": sse_rot, "sse_reflection": sse_ref}
 
 
-def _rotation_about_axis(pc, qc, w, axis: int) -> np.ndarray:
+def _rotation_about_axis(H: np.ndarray, axis: int) -> np.ndarray:
     """Best rotation about coordinate axis ``axis`` only."""
     # Right-handed order of the plane axes: (Y, Z) for X, (Z, X) for Y, (X, Y) for Z.
     plane = {0: [1, 2], 1: [2, 0], 2: [0, 1]}[axis]
-    R2, _ = _optimal_rotation_2d(pc[:, plane], qc[:, plane], w, None)
     R = np.eye(3)
-    R[np.ix_(plane, plane)] = R2
+    R[np.ix_(plane, plane)] = _plane_rotation(H[np.ix_(plane, plane)])
     return R
 
 
-def _optimal_rotation_2d(pc2, qc2, w, spec):
-    """Plane rotation and (for helmert2d) scale in closed form."""
-    if spec is not None and "rz" in spec.locked:
-        R2 = np.eye(2)
+def _plane_rotation(H2: np.ndarray) -> np.ndarray:
+    """2x2 rotation maximising ``trace(R^T H2)``."""
+    # maximise cos(a) (H00 + H11) + sin(a) (H10 - H01)
+    a = np.arctan2(H2[1, 0] - H2[0, 1], H2[0, 0] + H2[1, 1])
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, -s], [s, c]])
+
+
+def _optimal_rotation_2d(pc2, qc2, w, spec: ModelSpec):
+    """Plane rotation and scale of the helmert2d model in closed form."""
+    H2 = cross_covariance(pc2, qc2, w)
+    R2 = np.eye(2) if "rz" in spec.locked else _plane_rotation(H2)
+    if spec.estimates_scale:
+        scale = float(np.sum(R2 * H2) / _weighted_sum_sq(pc2, w))
     else:
-        H = (qc2 * w[:, None]).T @ pc2
-        # maximise cos(a) (H00 + H11) + sin(a) (H10 - H01)
-        a = np.arctan2(H[1, 0] - H[0, 1], H[0, 0] + H[1, 1])
-        c, s = np.cos(a), np.sin(a)
-        R2 = np.array([[c, -s], [s, c]])
-    scale = 1.0
-    if spec is not None:
-        if spec.estimates_scale:
-            num = np.sum(w * np.einsum("ij,ij->i", qc2, pc2 @ R2.T))
-            scale = float(num / np.sum(w * np.einsum("ij,ij->i", pc2, pc2)))
-        elif spec.fixed_scale is not None:
-            scale = spec.fixed_scale
+        scale = 1.0 if spec.fixed_scale is None else spec.fixed_scale
     return R2, scale

@@ -28,6 +28,7 @@ from ..models import ModelSpec
 from ..rotations import rotvec_to_matrix
 from ..transform import Helmert2DTransform, SimilarityTransform
 from .closed_form import solve_closed_form
+from .normal import dense_normal_equations
 
 # Order of the internal parameters before locked ones are dropped.
 _INTERNAL = ("tx", "ty", "tz", "rx", "ry", "rz", "scale")
@@ -89,30 +90,65 @@ class SimilarityParametrization:
             return Helmert2DTransform(s, angle, t[0], t[1])
         return SimilarityTransform(s, R, t, kind=self.spec.name)
 
-    def _rotated(self, theta):
+    def _rotated(self, theta, rows=slice(None)):
         full = self._full(theta)
         R = rotvec_to_matrix(full[3:6]) @ self.base.rotation
-        return full, R, self.pc @ R.T
+        return full, R, self.pc[rows] @ R.T
 
-    def residuals(self, theta) -> np.ndarray:
-        """``v = q_c - (s R p_c + t_c)``, shape (n, dims)."""
-        full, R, y = self._rotated(theta)
-        v = self.qc - (self.base.scale + full[6]) * y - (self.tc0 + full[:3])
+    def residuals(self, theta, rows=slice(None)) -> np.ndarray:
+        """``v = q_c - (s R p_c + t_c)``, shape (n, dims), for the points ``rows``."""
+        full, R, y = self._rotated(theta, rows)
+        v = self.qc[rows] - (self.base.scale + full[6]) * y - (self.tc0 + full[:3])
         return v[:, : self.dims]
 
-    def jacobian(self, theta) -> np.ndarray:
-        """``d v / d theta``, shape (n, dims, n_params)."""
+    def normal_equations(self, theta, weights):
+        """``N = J^T P J``, ``g = J^T P v`` and the cost ``v^T P v``.
+
+        In 3D they are summed in closed form from ``y = R p_c`` and ``v``
+        without forming J (the Jacobian blocks are ``-I``, ``s [y]x``, ``-y``).
+        """
+        if self.dims != 3:
+            return dense_normal_equations(self, theta, weights)
         full, _, y = self._rotated(theta)
+        s = self.base.scale + full[6]
+        v = self.qc - s * y - (self.tc0 + full[:3])
+        if weights is None:
+            wy, wv, sum_w = y, v, float(len(y))
+        else:
+            wy, wv, sum_w = weights[:, None] * y, weights[:, None] * v, weights.sum()
+        sum_wy = wy.sum(axis=0)
+        yy = wy.T @ y                                   # sum w y y^T
+        yv = y.T @ wv                                   # sum w y v^T
+        N = np.zeros((7, 7))
+        N[:3, :3] = np.eye(3) * sum_w
+        N[:3, 3:6] = -s * _skew(sum_wy)
+        N[:3, 6] = sum_wy
+        N[3:6, 3:6] = s * s * (np.trace(yy) * np.eye(3) - yy)
+        N[6, 6] = np.trace(yy)                          # the rotation-scale block is zero
+        N = np.triu(N) + np.triu(N, 1).T
+        y_cross_v = np.array([yv[1, 2] - yv[2, 1], yv[2, 0] - yv[0, 2], yv[0, 1] - yv[1, 0]])
+        g = np.concatenate([-wv.sum(axis=0), -s * y_cross_v, [-np.trace(yv)]])
+        cost = float(np.einsum("ij,ij->", v, wv))
+        f = self.free
+        return N[np.ix_(f, f)], g[f], cost
+
+    def jacobian(self, theta, rows=slice(None)) -> np.ndarray:
+        """``d v / d theta``, shape (n, dims, n_params), for the points ``rows``."""
+        full, _, y = self._rotated(theta, rows)
         s = self.base.scale + full[6]
         n = len(y)
         J = np.zeros((n, 3, 7))
         J[:, :, :3] = -np.eye(3)
         # d(exp([d]x) y)/dd = -[y]x, so dv/dd = s [y]x
-        J[:, 0, 4], J[:, 0, 5] = s * y[:, 2], -s * y[:, 1]
-        J[:, 1, 3], J[:, 1, 5] = -s * y[:, 2], s * y[:, 0]
-        J[:, 2, 3], J[:, 2, 4] = s * y[:, 1], -s * y[:, 0]
+        J[:, 0, 4], J[:, 0, 5] = -s * y[:, 2], s * y[:, 1]
+        J[:, 1, 3], J[:, 1, 5] = s * y[:, 2], -s * y[:, 0]
+        J[:, 2, 3], J[:, 2, 4] = -s * y[:, 1], s * y[:, 0]
         J[:, :, 6] = -y
         return J[:, : self.dims][:, :, self.free]
+
+
+def _skew(v) -> np.ndarray:
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
 def _effect(param, step) -> float:
@@ -126,36 +162,27 @@ def gauss_newton(param, weights, *, max_iter: int = 50, tol: float = 1e-14):
 
     Returns the final ``theta`` and the number of iterations.
     """
-    w = np.ones(len(param.pc)) if weights is None else weights
     theta = np.zeros(param.n_params)
     if param.n_params == 0:
         return theta, 0
-
-    def cost(th):
-        v = param.residuals(th)
-        return float(np.sum(w[:, None] * v * v))
-
-    current = cost(theta)
     it = 0
+    N, g, current = param.normal_equations(theta, weights)
     for it in range(1, max_iter + 1):
-        v = param.residuals(theta)
-        J = param.jacobian(theta)
-        Jw = J * w[:, None, None]
-        N = np.einsum("ndi,ndj->ij", Jw, J)
-        g = np.einsum("ndi,nd->i", Jw, v)
         step = -np.linalg.lstsq(N, g, rcond=None)[0]
+        # Gauss-Newton predicts the cost to fall by -g.step: when that is
+        # negligible the estimate is converged (as it is from the closed form).
+        if -g @ step <= tol * current or _effect(param, step) < 1e-12 * param.extent:
+            break
         lam = 1.0
         while lam > 1e-6:
             trial = theta + lam * step
-            c = cost(trial)
+            N, g, c = param.normal_equations(trial, weights)
             if c <= current * (1 + 1e-15) + 1e-300:
                 break
             lam *= 0.5
         else:
             break
-        theta, gain, current = trial, current - c, c
-        if gain <= tol * current or _effect(param, lam * step) < 1e-12 * param.extent:
-            break
+        theta, current = trial, c
     return theta, it
 
 

@@ -1,0 +1,97 @@
+"""Solver benchmark: time and peak memory per solver against a plain numpy Umeyama.
+
+For N = 1e3, 1e5 and 1e6 point pairs (random similarity transform, 1 mm noise,
+coordinates of UTM size) it times each coordfit solver -- the estimate alone
+(``engine.solvers``) and the whole ``engine.fit`` with statistics -- and a
+plain numpy Umeyama baseline run in the same process, and prints the ratios.
+Peak memory is traced with tracemalloc and given as a multiple of the input
+arrays' size.
+
+Targets: svd <= 1.3x the baseline at 1e6; lsq <= 5x; peak memory < 10x input.
+
+Run: ``python bench/bench_solvers.py [--sizes 1000 100000 1000000] [--repeat 3]``
+"""
+from __future__ import annotations
+
+import argparse
+import time
+import tracemalloc
+
+import numpy as np
+
+import engine
+from engine.models import ModelSpec
+from engine.rotations import axis_angle_to_matrix
+from engine.solvers import solve_closed_form, solve_iterative, solve_lsq, solve_rodrigues
+
+
+def umeyama_baseline(p, q):
+    """Textbook Umeyama in plain numpy: the yardstick."""
+    mp, mq = p.mean(0), q.mean(0)
+    pc, qc = p - mp, q - mq
+    U, S, Vt = np.linalg.svd(qc.T @ pc / len(p))
+    d = np.sign(np.linalg.det(U @ Vt))
+    D = np.diag([1.0, 1.0, d])
+    R = U @ D @ Vt
+    s = np.trace(np.diag(S) @ D) / (pc ** 2).sum(1).mean()
+    return s, R, mq - s * R @ mp
+
+
+def make_problem(n, seed=0):
+    rng = np.random.default_rng(seed)
+    p = rng.uniform(-500, 500, (n, 3)) + [5e5, 4.5e6, 100.0]
+    R = axis_angle_to_matrix([0.3, -0.5, 1.0], 143.0)
+    q = 1.00002 * p @ R.T + [120.0, -80.0, 15.0] + rng.normal(0, 0.001, (n, 3))
+    return p, q
+
+
+def timed(fn, repeat):
+    best = np.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def peak_bytes(fn):
+    tracemalloc.start()
+    fn()
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    return peak
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", type=int, nargs="+", default=[1000, 100_000, 1_000_000])
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args()
+    spec = ModelSpec.build("similarity")
+    print(f"{'N':>9} {'what':<22} {'time s':>9} {'x baseline':>11} {'peak MB':>9} {'x input':>8}")
+    for n in args.sizes:
+        p, q = make_problem(n)
+        input_bytes = p.nbytes + q.nbytes
+        names = [str(i) for i in range(n)]
+        src, dst = engine.PointSet.from_array(p, names), engine.PointSet.from_array(q, names)
+        cases = {
+            "baseline umeyama": lambda: umeyama_baseline(p, q),
+            "svd estimate": lambda: solve_closed_form(p, q, None, spec),
+            "lsq estimate": lambda: solve_lsq(p, q, None, spec),
+            "rodrigues estimate": lambda: solve_rodrigues(p, q, None, spec),
+            "iterative estimate": lambda: solve_iterative(p, q, None, spec),
+            "fit svd + statistics": lambda: engine.fit(src, dst, method="svd"),
+            "fit lsq + statistics": lambda: engine.fit(src, dst, method="lsq"),
+        }
+        base = timed(cases["baseline umeyama"], args.repeat)
+        for what, fn in cases.items():
+            t = base if what == "baseline umeyama" else timed(fn, args.repeat)
+            peak = peak_bytes(fn)
+            print(f"{n:>9} {what:<22} {t:>9.4f} {t / base:>11.2f} {peak / 1e6:>9.1f} "
+                  f"{peak / input_bytes:>8.2f}")
+        check = engine.fit(src, dst, method="lsq")
+        print(f"{n:>9} check: rms {check.rms * 1e3:.3f} mm (noise 1 mm per axis -> ~1.73 mm)")
+
+
+if __name__ == "__main__":
+    main()
