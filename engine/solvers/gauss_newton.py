@@ -25,7 +25,7 @@ import numpy as np
 
 from ..geometry import centre
 from ..models import ModelSpec
-from ..rotations import rotvec_to_matrix
+from ..rotations import rotvec_to_matrix, skew
 from ..transform import Helmert2DTransform, SimilarityTransform
 from .closed_form import solve_closed_form
 from .normal import dense_normal_equations
@@ -121,7 +121,7 @@ class SimilarityParametrization:
         yv = y.T @ wv                                   # sum w y v^T
         N = np.zeros((7, 7))
         N[:3, :3] = np.eye(3) * sum_w
-        N[:3, 3:6] = -s * _skew(sum_wy)
+        N[:3, 3:6] = -s * skew(sum_wy)
         N[:3, 6] = sum_wy
         N[3:6, 3:6] = s * s * (np.trace(yy) * np.eye(3) - yy)
         N[6, 6] = np.trace(yy)                          # the rotation-scale block is zero
@@ -145,10 +145,6 @@ class SimilarityParametrization:
         J[:, 2, 3], J[:, 2, 4] = -s * y[:, 1], s * y[:, 0]
         J[:, :, 6] = -y
         return J[:, : self.dims][:, :, self.free]
-
-
-def _skew(v) -> np.ndarray:
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
 def _effect(param, step) -> float:

@@ -36,7 +36,7 @@ import numpy as np
 from ..errors import InputError
 from ..geometry import centre
 from ..models import ModelSpec
-from ..rotations import axis_angle_to_matrix, rodrigues_to_matrix, rotation_angle_deg
+from ..rotations import axis_angle_to_matrix, rodrigues_to_matrix, rotation_angle_deg, skew
 from ..transform import SimilarityTransform
 
 # tan(angle / 2) above which the source is pre-rotated by 180 degrees
@@ -92,30 +92,28 @@ def _sum_sq(R, pc, qc, weights) -> float:
 def _linear_solve(pc, qc, weights) -> np.ndarray:
     """Least-squares ``a, b, c`` of eq. (9)-(11) on centred coordinates.
 
-    The rows of eq. (8) are ``[skew(q + p) | I] D = p - q`` (since
-    ``-S (q + p) = skew(q + p) [a b c]``); the normal equations
-    ``M^T M D = M^T L`` (eq. 11) are summed point by point.
+    The rows of eq. (8) are ``[K | I] D = L`` with ``K = skew(q + p)`` (since
+    ``-S (q + p) = skew(q + p) [a b c]``) and ``L = p - q``. The normal
+    equations ``M^T M D = M^T L`` (eq. 11) are summed in closed form:
+    ``K^T K = |s|^2 I - s s^T`` and ``K^T L = -(s x L)`` with ``s = q + p``.
     """
-    K = _skew_stack(qc + pc)                     # (n, 3, 3) blocks of M
+    s = qc + pc
     L = pc - qc
-    w = np.ones(len(pc)) if weights is None else weights
+    ws = s if weights is None else weights[:, None] * s
+    wL = L if weights is None else weights[:, None] * L
+    sum_w = float(len(s)) if weights is None else float(weights.sum())
+    ss = ws.T @ s                                    # sum w s s^T
+    sL = s.T @ wL                                    # sum w s L^T
+    sum_ws = ws.sum(axis=0)
     N = np.zeros((6, 6))
-    N[:3, :3] = np.einsum("n,nki,nkj->ij", w, K, K)
-    N[:3, 3:] = np.einsum("n,nki->ik", w, K)
+    N[:3, :3] = np.trace(ss) * np.eye(3) - ss
+    N[:3, 3:] = -skew(sum_ws)
     N[3:, :3] = N[:3, 3:].T
-    N[3:, 3:] = np.eye(3) * w.sum()
-    rhs = np.concatenate([np.einsum("n,nki,nk->i", w, K, L), (w[:, None] * L).sum(axis=0)])
+    N[3:, 3:] = np.eye(3) * sum_w
+    s_cross_L = np.array([sL[1, 2] - sL[2, 1], sL[2, 0] - sL[0, 2], sL[0, 1] - sL[1, 0]])
+    rhs = np.concatenate([-s_cross_L, wL.sum(axis=0)])
     D = np.linalg.lstsq(N, rhs, rcond=None)[0]
     return D[:3]
-
-
-def _skew_stack(v: np.ndarray) -> np.ndarray:
-    """``skew(v_i)`` for every row of ``v``, shape (n, 3, 3)."""
-    out = np.zeros((len(v), 3, 3))
-    out[:, 0, 1], out[:, 0, 2] = -v[:, 2], v[:, 1]
-    out[:, 1, 0], out[:, 1, 2] = v[:, 2], -v[:, 0]
-    out[:, 2, 0], out[:, 2, 1] = -v[:, 1], v[:, 0]
-    return out
 
 
 def _prepare(spec: ModelSpec, method: str):
