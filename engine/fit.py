@@ -28,6 +28,7 @@ from .solvers import (METHODS, solve_affine, solve_closed_form, solve_iterative,
 from .solvers.affine import AffineParametrization
 from .solvers.closed_form import handedness
 from .solvers.gauss_newton import SimilarityParametrization
+from .solvers.rodrigues import check_supported
 from .stats import DEFAULT_OUTLIER_THRESHOLD, adjust, propagate, rms_of
 
 
@@ -70,6 +71,8 @@ def fit(source: PointSet, target: PointSet, model: str = "similarity", method: s
     spec = ModelSpec.build(model, fixed_scale=fixed_scale, locked=locked)
     if method not in METHODS:
         raise InputError(f"unknown method {method!r}: choose one of {', '.join(METHODS)}")
+    if method in ("rodrigues", "iterative"):
+        check_supported(spec, method)
     if convention not in CONVENTIONS:
         raise InputError(f"unknown convention {convention!r}: choose one of {', '.join(CONVENTIONS)}")
     if pairing is None:
@@ -80,6 +83,7 @@ def fit(source: PointSet, target: PointSet, model: str = "similarity", method: s
 
     warnings = check_geometry(P, w, spec)
     _check_handedness(P, Q, w, spec)
+    warnings += _unit_warnings(P, Q, w, spec)
     transform, iterations, history = _estimate(P, Q, w, spec, method)
 
     if spec.name == "affine":
@@ -133,9 +137,6 @@ def _largest_standardized(standardized: np.ndarray) -> np.ndarray:
 def _estimate(P, Q, w, spec: ModelSpec, method: str):
     """Run the chosen solver; returns (transform, iterations, history)."""
     if spec.name == "affine":
-        if method in ("rodrigues", "iterative"):
-            raise InputError(f"the {method} solver applies to the rigid and similarity models; "
-                             "the affine model is solved by linear least squares (svd or lsq)")
         return solve_affine(P, Q, w), None, []
     if method == "svd":
         return solve_closed_form(P, Q, w, spec), None, []
@@ -161,6 +162,20 @@ def _check_handedness(P, Q, w, spec: ModelSpec) -> None:
             "the two point sets have opposite handedness (one is a mirror image of the "
             "other), so no rotation can fit them: swap two axes (e.g. X and Y) of one set, "
             "or negate one axis, and run again")
+
+
+def _unit_warnings(P, Q, w, spec: ModelSpec) -> list[str]:
+    """Warn when a model without scale meets sets whose sizes differ (mm against m)."""
+    if spec.estimates_scale or spec.name == "affine" or len(P) < 2:
+        return []
+    _, pc = centre(P, w)
+    _, qc = centre(Q, w)
+    spread_p, spread_q = np.sqrt(np.sum(pc ** 2)), np.sqrt(np.sum(qc ** 2))
+    if spread_p == 0 or abs(spread_q / spread_p - 1.0) <= 0.05:
+        return []
+    return [f"the reference set is {spread_q / spread_p:.4g} times the size of the measured set, "
+            f"but the {spec.name} model keeps scale {spec.fixed_scale or 1:g}: are the units "
+            "different (e.g. mm and m)? Convert one set or use the similarity model"]
 
 
 def _pair_weights(source: PointSet, target: PointSet, pairing: Pairing):

@@ -97,6 +97,19 @@ def test_fit_with_apply_option(tmp_path):
      ["--model", "rigid"], 3,
      "the common points are collinear, so the rotation about their line is undetermined: add a "
      "common point off the line"),
+    ({"a.csv": "p1,0,0,0\np2,1,0,0\n", "b.csv": "p1,0,0,0\np2,1,0,0\n"}, ["--model", "rigid"], 3,
+     "the rigid model needs at least 3 common points, found 2: add common points or choose a "
+     "model with fewer parameters"),
+    ({"a.csv": "p1,0,0,0\np2,1,0,0\np3,0,1,0\np4,1,1,0\n",
+      "b.csv": "p1,0,0,0\np2,1,0,0\np3,0,1,0\np4,1,1,0\n"}, ["--model", "affine"], 3,
+     "the 12-parameter affine transform is underdetermined: the points are coplanar, rank 9 of "
+     "12, so infinitely many solutions fit; use at least 4 points that are not coplanar, or the "
+     "similarity model"),
+    ({"a.csv": "p1,0,0,0\n"}, ["--lock", "rz"], 2,
+     "lock two rotation axes (leaving a rotation about the third only) or all three, not one"),
+    ({"a.csv": "p1,0,0,0\n"}, ["--method", "rodrigues", "--model", "affine"], 2,
+     "the rodrigues solver applies to the rigid and similarity models; use svd or lsq for "
+     "affine"),
     ({"a.csv": "q1,0,0,0\nq2,1,0,0\nq3,0,1,0\n"}, [], 4,
      "no point name appears in both a.csv and seed1_reference.csv: give common points the same "
      "names"),

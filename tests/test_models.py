@@ -270,3 +270,15 @@ def test_gauss_newton_converges_from_a_distant_start(cloud, rng, model, locked):
         optimum = solve_closed_form(cloud, dst, None, spec)
         np.testing.assert_allclose(T.matrix, optimum.matrix, atol=1e-10)
         np.testing.assert_allclose(T.translation, optimum.translation, atol=1e-8)
+
+
+def test_unit_mismatch_warning(table1):
+    src, dst = table1
+    in_metres = engine.PointSet.from_array(dst.coords / 1000.0, dst.names)
+    result = engine.fit(src, in_metres, model="rigid")
+    assert result.warnings == [
+        "the reference set is 0.001 times the size of the measured set, but the rigid model "
+        "keeps scale 1: are the units different (e.g. mm and m)? Convert one set or use the "
+        "similarity model"]
+    assert engine.fit(src, dst, model="rigid").warnings == []
+    assert engine.fit(src, in_metres, model="similarity").warnings == []

@@ -116,7 +116,8 @@ def _linear_solve(pc, qc, weights) -> np.ndarray:
     return D[:3]
 
 
-def _prepare(spec: ModelSpec, method: str):
+def check_supported(spec: ModelSpec, method: str) -> None:
+    """Refuse models and options the Rodrigues solvers do not handle."""
     if spec.name not in ("rigid", "similarity"):
         raise InputError(f"the {method} solver applies to the rigid and similarity models; "
                          f"use svd or lsq for {spec.name}")
@@ -150,7 +151,7 @@ def solve_rodrigues(source, target, weights, spec: ModelSpec) -> SimilarityTrans
     spec : ModelSpec
         ``rigid`` or ``similarity`` (scale from the spread ratio first).
     """
-    _prepare(spec, "rodrigues")
+    check_supported(spec, "rodrigues")
     s = _initial_scale(source, target, weights, spec)
     R, T = rodrigues_step(s * source, target, weights)
     return SimilarityTransform(s, R, T, kind=spec.name)
@@ -172,7 +173,7 @@ def solve_iterative(source, target, weights, spec: ModelSpec, *, tol: float = 1e
     history : list of float
         RMS of the residuals after each round.
     """
-    _prepare(spec, "iterative")
+    check_supported(spec, "iterative")
     s = _initial_scale(source, target, weights, spec)
     mu_p = np.average(source, axis=0, weights=weights)
     mu_q = np.average(target, axis=0, weights=weights)
