@@ -38,6 +38,16 @@ def _decimals_for(name: str, decimals: int) -> int:
     return decimals + 2
 
 
+def _hidden_angles(result: FitResult) -> set:
+    """Angle rows left out of the table: arc-seconds for large rotations, degrees for small."""
+    arcsec = {k for k in result.values if k.endswith("_arcsec")}
+    degrees = {"omega_deg", "phi_deg", "kappa_deg"} & set(result.values)
+    if not arcsec:
+        return set()
+    small = max(abs(result.values[k]) for k in arcsec) < 3600.0
+    return degrees if small else arcsec
+
+
 def summary_lines(result: FitResult, *, source_label: str = "", target_label: str = "",
                   decimals: int = 4, units: str = "") -> list[str]:
     """Lines of the human-readable report of ``result``; ``units`` labels coordinates."""
@@ -54,12 +64,18 @@ def _summary_lines(result, source_label, target_label, decimals, units) -> list[
         lines.append(f"source (measured): {source_label}   target (reference): {target_label}")
     lines.append(f"{result.n_common} common points matched by {result.match}"
                  + (", weighted" if result.weighted else ""))
+    hidden = _hidden_angles(result)
     if result.model in ("rigid", "similarity"):
-        lines.append(f"Helmert angles: {result.convention.replace('_', '-')} convention, exact "
-                     "rotation; omega-phi-kappa: R = Rx(omega) Ry(phi) Rz(kappa)")
+        if "omega_deg" in hidden or "kappa_deg" in hidden:
+            lines.append(f"rotation below 1 degree: Helmert angles, {result.convention.replace('_', '-')} "
+                         "convention, exact rotation matrix")
+        else:
+            lines.append("omega-phi-kappa: R = Rx(omega) Ry(phi) Rz(kappa) (Helmert angles in --json)")
     lines.append("")
     lines.append(f"{'parameter':<10} {'value':>22} {'std dev':>16}  unit")
     for name, value in result.values.items():
+        if name in hidden:
+            continue
         d = _decimals_for(name, decimals)
         unit = UNITS.get(name, "")
         unit = units if unit == "unit" else unit

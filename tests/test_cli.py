@@ -163,3 +163,19 @@ def test_demo_and_module_entry_point():
     proc = subprocess.run([sys.executable, "-m", "excel_addin", "fit", M, R, "--model", "rigid",
                            "--json"], capture_output=True, text=True, check=False)
     assert proc.returncode == 0 and json.loads(proc.stdout)["n_common"] == 8
+
+
+def test_table_shows_angles_in_the_readable_unit(tmp_path):
+    _, out, _ = run("fit", M, R, "--model", "rigid")
+    rows = {ln.split()[0] for ln in out.splitlines() if ln.strip()}
+    assert {"omega", "phi", "kappa"} <= rows and not {"rx", "ry", "rz"} & rows  # 174.7 degrees
+    from conftest import published
+
+    ds = published("stuttgart_7pt_local_to_wgs84")
+    for side in ("src", "dst"):
+        (tmp_path / f"{side}.csv").write_text(
+            "".join(f"{p['name']},{','.join(map(str, p[side]))}\n" for p in ds["points"]))
+    _, out, _ = run("fit", str(tmp_path / "src.csv"), str(tmp_path / "dst.csv"))
+    lines = {ln.split()[0]: ln.split()[1:] for ln in out.splitlines() if ln.strip()}
+    assert lines["rx"] == ["0.9985", "0.3135", "arcsec"] and "omega" not in lines
+    assert lines["ds"] == ["5.5825", "1.1102", "ppm"]
