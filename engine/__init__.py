@@ -19,7 +19,7 @@ Examples
 """
 from .errors import CoordfitError, GeometryError, InputError, MatchError
 from .fit import fit
-from .matching import Pairing, match_by_name
+from .matching import MATCH_MODES, Pairing, find_pairs, match_by_name
 from .models import MODELS, ModelSpec
 from .points import PointSet, read_points
 from .result import FitResult
@@ -30,7 +30,7 @@ from .transform import (Helmert2DTransform, SimilarityTransform, Transform,
 __version__ = "0.1.0"
 
 __all__ = [
-    "CoordfitError", "FitResult", "GeometryError", "Helmert2DTransform", "InputError",
+    "CoordfitError", "FitResult", "MATCH_MODES", "find_pairs", "GeometryError", "Helmert2DTransform", "InputError",
     "METHODS", "MODELS", "MatchError", "ModelSpec", "Pairing", "PointSet", "SimilarityTransform",
     "Transform", "fit", "match_by_name", "read_points", "transform_from_dict",
 ]

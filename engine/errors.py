@@ -66,6 +66,17 @@ class GeometryError(CoordfitError):
 
 
 class MatchError(CoordfitError):
-    """Common-point matching found no (unique) solution (exit code 4)."""
+    """Common-point matching found no (unique) solution (exit code 4).
+
+    Attributes
+    ----------
+    candidates : list
+        For an ambiguous layout, the transforms that explain the points
+        equally well (empty otherwise).
+    """
 
     exit_code = 4
+
+    def __init__(self, message: str, candidates=()):
+        super().__init__(message)
+        self.candidates = list(candidates)

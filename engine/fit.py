@@ -18,7 +18,7 @@ import numpy as np
 
 from .errors import GeometryError, InputError
 from .geometry import centre, check_geometry
-from .matching import Pairing, match_by_name
+from .matching import Pairing, find_pairs
 from .models import ModelSpec
 from .points import PointSet
 from .result import ANGULAR, FitResult, parameter_values
@@ -33,7 +33,9 @@ from .stats import DEFAULT_OUTLIER_THRESHOLD, adjust, propagate, rms_of
 
 
 def fit(source: PointSet, target: PointSet, model: str = "similarity", method: str = "svd", *,
-        pairing: Pairing | None = None, fixed_scale: float | None = None, locked=(),
+        match: str = "name", known=(), tolerance: float | None = None, seed: int = 0,
+        ignore_case: bool = False, pairing: Pairing | None = None,
+        fixed_scale: float | None = None, locked=(),
         use_weights: bool = True, convention: str = "position_vector",
         outlier_threshold: float = DEFAULT_OUTLIER_THRESHOLD) -> FitResult:
     """Estimate the transformation from ``source`` (measured) to ``target`` (reference).
@@ -46,8 +48,18 @@ def fit(source: PointSet, target: PointSet, model: str = "similarity", method: s
     method : {"svd", "rodrigues", "iterative", "lsq"}
         Estimator. Whatever it is, the statistics come from the rigorous
         model linearised at its estimate.
+    match : {"name", "distance", "free"}
+        How common points are found (see :func:`engine.matching.find_pairs`).
+    known : iterable of (str, str)
+        Extra known pairs (measured name, reference name) for distance matching.
+    tolerance : float, optional
+        Matching tolerance in coordinate units.
+    seed : int
+        Seed of free matching.
+    ignore_case : bool
+        Compare names trimmed and case-insensitively.
     pairing : Pairing, optional
-        Common points; by default points with equal names.
+        Common points found beforehand; overrides ``match``.
     fixed_scale : float, optional
         Hold the similarity scale at this value.
     locked : iterable of str
@@ -76,7 +88,8 @@ def fit(source: PointSet, target: PointSet, model: str = "similarity", method: s
     if convention not in CONVENTIONS:
         raise InputError(f"unknown convention {convention!r}: choose one of {', '.join(CONVENTIONS)}")
     if pairing is None:
-        pairing = match_by_name(source, target)
+        pairing = find_pairs(source, target, match, spec=spec, known=known, tolerance=tolerance,
+                             seed=seed, ignore_case=ignore_case)
     P = source.coords[pairing.source_index]
     Q = target.coords[pairing.target_index]
     w = _pair_weights(source, target, pairing) if use_weights else None
@@ -122,7 +135,8 @@ def fit(source: PointSet, target: PointSet, model: str = "similarity", method: s
         values=values_of(transform), std=std, standardized=z, outliers=outliers,
         outlier_threshold=outlier_threshold, unmatched_source=pairing.unmatched_source,
         unmatched_target=pairing.unmatched_target, convention=convention,
-        iterations=iterations, history=history, warnings=warnings, weighted=w is not None)
+        iterations=iterations, history=history, warnings=warnings, weighted=w is not None,
+        notes=list(pairing.notes))
 
 
 def _largest_standardized(standardized: np.ndarray) -> np.ndarray:

@@ -112,6 +112,7 @@ class FitResult:
     history: list = field(default_factory=list)
     warnings: list = field(default_factory=list)
     weighted: bool = False
+    notes: list = field(default_factory=list)
 
     @property
     def n_common(self) -> int:
@@ -170,6 +171,7 @@ class FitResult:
             "unmatched_target": list(self.unmatched_target),
             "iterations": self.iterations,
             "warnings": list(self.warnings),
+            "notes": list(self.notes),
         })
         return _clean(out)
 

@@ -46,8 +46,17 @@ def main():
                    "helmert2d (4, plane; heights pass through).")
 @click.option("--method", type=METHOD_CHOICES, default="svd", show_default=True,
               help="Estimator; statistics always come from the rigorous model.")
-@click.option("--match", "match_mode", type=click.Choice(["name"]), default="name",
-              show_default=True, help="How common points are found.")
+@click.option("--match", "match_mode", type=click.Choice(list(engine.MATCH_MODES)),
+              default="name", show_default=True,
+              help="How common points are found: equal names; distance matching from known "
+                   "pairs (equal names plus --known); free matching without names.")
+@click.option("--known", multiple=True, metavar="MEASURED=REFERENCE",
+              help="A known pair for --match distance (repeatable).")
+@click.option("--tolerance", type=float, default=None,
+              help="Matching tolerance in coordinate units (default: automatic).")
+@click.option("--seed", type=int, default=0, show_default=True,
+              help="Seed of free matching's random sampling.")
+@click.option("--ignore-case", is_flag=True, help="Match names trimmed and case-insensitively.")
 @click.option("--convention", type=click.Choice(["position_vector", "coordinate_frame"]),
               default="position_vector", show_default=True, help="Helmert angle signs.")
 @click.option("--fixed-scale", type=float, default=None,
@@ -66,7 +75,8 @@ def main():
 @click.option("--out", "out_path", type=click.Path(dir_okay=False), default=None,
               help="With --apply: write the transformed points to this CSV file.")
 @click.option("--force", is_flag=True, help="Overwrite an existing --out file.")
-def fit_command(source, target, model, method, match_mode, convention, fixed_scale, locked,
+def fit_command(source, target, model, method, match_mode, known, tolerance, seed, ignore_case,
+                convention, fixed_scale, locked,
                 no_weights, outlier_threshold, decimals, units, as_json, apply_path, out_path, force):
     """Fit the transformation from SOURCE (measured) to TARGET (reference) points.
 
@@ -76,7 +86,9 @@ def fit_command(source, target, model, method, match_mode, convention, fixed_sca
     def run():
         src = engine.read_points(source)
         dst = engine.read_points(target)
-        result = engine.fit(src, dst, model=model, method=method, fixed_scale=fixed_scale,
+        result = engine.fit(src, dst, model=model, method=method, match=match_mode,
+                            known=_known_pairs(known), tolerance=tolerance, seed=seed,
+                            ignore_case=ignore_case, fixed_scale=fixed_scale,
                             locked=[p for p in locked.split(",") if p.strip()],
                             use_weights=not no_weights, convention=convention,
                             outlier_threshold=outlier_threshold)
@@ -159,6 +171,16 @@ def _as_path(resource):
     from importlib.resources import as_file
 
     return as_file(resource)
+
+
+def _known_pairs(items) -> list[tuple[str, str]]:
+    pairs = []
+    for item in items:
+        a, sep, b = item.partition("=")
+        if not sep or not a.strip() or not b.strip():
+            raise InputError(f"--known {item}: write a known pair as MEASURED=REFERENCE")
+        pairs.append((a.strip(), b.strip()))
+    return pairs
 
 
 def _read_params(path) -> dict:

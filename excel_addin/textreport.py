@@ -62,8 +62,11 @@ def _summary_lines(result, source_label, target_label, decimals, units) -> list[
     lines.append(f"coordfit: {result.model} model, {result.method} solver ({stats_note})")
     if source_label or target_label:
         lines.append(f"source (measured): {source_label}   target (reference): {target_label}")
-    lines.append(f"{result.n_common} common points matched by {result.match}"
+    how = {"name": "name", "distance": "distance from known pairs",
+           "free": "free matching (no names needed)"}.get(result.match, result.match)
+    lines.append(f"{result.n_common} common points matched by {how}"
                  + (", weighted" if result.weighted else ""))
+    lines.extend(result.notes)
     hidden = _hidden_angles(result)
     if result.model in ("rigid", "similarity"):
         if "omega_deg" in hidden or "kappa_deg" in hidden:
@@ -90,7 +93,7 @@ def _summary_lines(result, source_label, target_label, decimals, units) -> list[
     lines.append("residuals = reference - transformed measured")
     width = max([6] + [len(n) for n in result.source_names + result.target_names])
     lines.append(f"{'source':<{width}} {'target':<{width}} {'dX':>10} {'dY':>10} {'dZ':>10} "
-                 f"{'dS':>10} {'std.res':>8}  flag")
+                 f"{'dS':>10} {'std.res':>8}  {'found by':<8}  flag")
     for k in range(result.n_common):
         dx, dy, dz = result.residuals[k]
         flag = "OUTLIER?" if result.outliers[k] else ""
@@ -98,7 +101,7 @@ def _summary_lines(result, source_label, target_label, decimals, units) -> list[
             f"{result.source_names[k]:<{width}} {result.target_names[k]:<{width}} "
             f"{format_number(dx, decimals):>10} {format_number(dy, decimals):>10} "
             f"{format_number(dz, decimals):>10} {format_number(result.ds[k], decimals):>10} "
-            f"{format_number(float(result.standardized[k]), 2):>8}  {flag}")
+            f"{format_number(float(result.standardized[k]), 2):>8}  {result.how[k]:<8}  {flag}")
     if result.unmatched_source:
         lines.append(f"unmatched measured points: {', '.join(result.unmatched_source)}")
     if result.unmatched_target:

@@ -185,7 +185,7 @@ def test_no_common_names():
     with pytest.raises(MatchError) as err:
         engine.fit(a, b)
     assert str(err.value) == ("no point name appears in both m.csv and r.csv: give common "
-                              "points the same names")
+                              "points the same names, or use --match free")
     assert err.value.exit_code == 4
 
 

@@ -1,9 +1,85 @@
 """Common-point matching: which source point corresponds to which target point.
 
-Every matcher returns a :class:`Pairing`, which records for each pair how it
-was found and lists the points left unmatched on both sides.
+Modes: ``name`` (equal names), ``distance`` (from at least 3 known pairs,
+first paper sec. 3.1.1) and ``free`` (no names: RANSAC on inter-point
+distances, sec. 3.1.2). Every matcher returns a :class:`Pairing`, which
+records for each pair how it was found and lists the points left unmatched.
+
+Examples
+--------
+>>> from engine.points import PointSet
+>>> a = PointSet.from_array([[0, 0, 0], [1, 0, 0]], names=["A", "B"])
+>>> find_pairs(a, a, "name").how
+['name', 'name']
 """
-from .by_name import match_by_name
+from __future__ import annotations
+
+from ..errors import InputError, MatchError
+from ..models import ModelSpec
+from ..points import PointSet
+from .by_name import match_by_name, normalised_names
+from .distance import match_by_distance
+from .free import match_free
 from .pairing import Pairing
 
-__all__ = ["Pairing", "match_by_name"]
+MATCH_MODES = ("name", "distance", "free")
+
+__all__ = ["MATCH_MODES", "Pairing", "find_pairs", "match_by_distance", "match_by_name",
+           "match_free"]
+
+
+def find_pairs(source: PointSet, target: PointSet, mode: str = "name", *,
+               spec: ModelSpec | None = None, known=(), tolerance: float | None = None,
+               seed: int = 0, ignore_case: bool = False) -> Pairing:
+    """Pair the points of ``source`` and ``target`` by ``mode``.
+
+    Parameters
+    ----------
+    mode : {"name", "distance", "free"}
+    spec : ModelSpec
+        The model the pairs are for (distance and free matching fit it).
+    known : iterable of (str, str)
+        Extra known pairs ``(measured name, reference name)`` for distance matching.
+    tolerance : float, optional
+        Matching tolerance in coordinate units (see the modes).
+    seed : int
+        Seed of free matching's sampling.
+    ignore_case : bool
+        Compare names trimmed and case-insensitively.
+    """
+    spec = spec or ModelSpec.build("similarity")
+    if tolerance is not None and not tolerance > 0:
+        raise InputError(f"the tolerance must be a positive number, got {tolerance}")
+    if mode == "name":
+        if known:
+            raise InputError("--known pairs go with --match distance")
+        return match_by_name(source, target, ignore_case=ignore_case)
+    if mode == "distance":
+        return match_by_distance(source, target, spec,
+                                 _known_pairs(source, target, known, ignore_case),
+                                 tolerance=tolerance)
+    if mode == "free":
+        return match_free(source, target, spec, tolerance=tolerance, seed=seed)
+    raise InputError(f"unknown matching mode {mode!r}: choose one of {', '.join(MATCH_MODES)}")
+
+
+def _known_pairs(source, target, known, ignore_case) -> Pairing:
+    """Pairs with equal names plus the explicit ``known`` pairs."""
+    by_name = match_by_name(source, target, ignore_case=ignore_case, require=False)
+    src_keys = normalised_names(source, ignore_case)
+    tgt_keys = normalised_names(target, ignore_case)
+    fold = (lambda s: s.strip().casefold()) if ignore_case else (lambda s: s)
+    s_idx, t_idx, how = list(by_name.source_index), list(by_name.target_index), list(by_name.how)
+    for a, b in known:
+        i, j = src_keys.get(fold(a)), tgt_keys.get(fold(b))
+        if i is None:
+            raise InputError(f"--known {a}={b}: no measured point is named {a!r}")
+        if j is None:
+            raise InputError(f"--known {a}={b}: no reference point is named {b!r}")
+        if i in s_idx or j in t_idx:
+            raise MatchError(f"--known {a}={b}: {a!r} or {b!r} is already paired (by name or an "
+                             "earlier --known)")
+        s_idx.append(i)
+        t_idx.append(j)
+        how.append("known")
+    return Pairing(s_idx, t_idx, how, mode="distance")

@@ -8,36 +8,73 @@ Examples
 >>> p = match_by_name(a, b)
 >>> p.source_index.tolist(), p.target_index.tolist(), p.unmatched_source
 ([0, 1], [1, 0], ['x'])
+>>> match_by_name(PointSet.from_array([[0, 0, 0]], ["P1 "]),
+...               PointSet.from_array([[0, 0, 0]], ["p1"]), ignore_case=True).how
+['name']
 """
 from __future__ import annotations
 
-from ..errors import MatchError
+from ..errors import InputError, MatchError
 from ..points import PointSet
 from .pairing import Pairing
 
 
-def match_by_name(source: PointSet, target: PointSet) -> Pairing:
-    """Pairs of points with identical names, in source order.
+def normalised_names(points: PointSet, ignore_case: bool) -> dict:
+    """Name key -> index; with ``ignore_case`` keys are trimmed and case-folded.
+
+    Raises
+    ------
+    InputError
+        When two names become equal once trimmed and case-folded.
+    """
+    if not ignore_case:
+        return points._positions
+    keys: dict[str, int] = {}
+    for i, name in enumerate(points.names):
+        key = name.strip().casefold()
+        if key in keys:
+            j = keys[key]
+            raise InputError(
+                f"point names {points.names[j]!r} (row {points.rows[j]}) and {name!r} "
+                f"(row {points.rows[i]}) are the same when case and spaces are ignored: "
+                "rename one, or match names exactly", source=points.label or None,
+                row=points.rows[i], column="Name")
+        keys[key] = i
+    return keys
+
+
+def match_by_name(source: PointSet, target: PointSet, *, ignore_case: bool = False,
+                  require: bool = True) -> Pairing:
+    """Pairs of points with the same name, in source order.
+
+    Parameters
+    ----------
+    source, target : PointSet
+    ignore_case : bool
+        Compare names trimmed and case-insensitively.
+    require : bool
+        Raise when no name is common (otherwise return an empty pairing).
 
     Raises
     ------
     MatchError
-        When no name appears in both sets.
+        When no name appears in both sets and ``require`` is set.
     """
-    positions = target._positions
+    src_keys = normalised_names(source, ignore_case)
+    positions = normalised_names(target, ignore_case)
     src_idx, tgt_idx = [], []
-    for i, name in enumerate(source.names):
-        j = positions.get(name)
+    for key, i in src_keys.items():
+        j = positions.get(key)
         if j is not None:
             src_idx.append(i)
             tgt_idx.append(j)
-    if not src_idx:
+    if not src_idx and require:
         raise MatchError(
             f"no point name appears in both {source.label or 'the source'} and "
-            f"{target.label or 'the target'}: give common points the same names")
-    paired_s, paired_t = set(src_idx), set(tgt_idx)
-    return Pairing(
-        source_index=src_idx, target_index=tgt_idx, how=["name"] * len(src_idx),
-        unmatched_source=[n for i, n in enumerate(source.names) if i not in paired_s],
-        unmatched_target=[n for j, n in enumerate(target.names) if j not in paired_t],
-        mode="name")
+            f"{target.label or 'the target'}: give common points the same names, or use "
+            "--match free")
+    order = sorted(range(len(src_idx)), key=src_idx.__getitem__)
+    src_idx = [src_idx[k] for k in order]
+    tgt_idx = [tgt_idx[k] for k in order]
+    return Pairing.with_unmatched(source, target, src_idx, tgt_idx, ["name"] * len(src_idx),
+                                  mode="name")

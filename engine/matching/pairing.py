@@ -26,6 +26,10 @@ class Pairing:
         For each pair how it was found: ``name``, ``known``, ``distance`` or ``free``.
     unmatched_source, unmatched_target : list of str
         Names of the points that found no partner.
+    mode : str
+        The matching mode that produced the pairing.
+    notes : list of str
+        What the matcher decided on its own (tolerances used, rounds).
     """
 
     source_index: np.ndarray
@@ -34,6 +38,7 @@ class Pairing:
     unmatched_source: list = field(default_factory=list)
     unmatched_target: list = field(default_factory=list)
     mode: str = "name"
+    notes: list = field(default_factory=list)
 
     def __post_init__(self):
         self.source_index = np.asarray(self.source_index, dtype=int)
@@ -42,3 +47,13 @@ class Pairing:
 
     def __len__(self) -> int:
         return len(self.source_index)
+
+    @classmethod
+    def with_unmatched(cls, source, target, source_index, target_index, how, mode,
+                       notes=()) -> "Pairing":
+        """Build a pairing and list the points of both sets left without a partner."""
+        paired_s, paired_t = set(int(i) for i in source_index), set(int(j) for j in target_index)
+        return cls(source_index=source_index, target_index=target_index, how=how,
+                   unmatched_source=[n for i, n in enumerate(source.names) if i not in paired_s],
+                   unmatched_target=[n for j, n in enumerate(target.names) if j not in paired_t],
+                   mode=mode, notes=list(notes))

@@ -1,0 +1,165 @@
+"""Distance matching from known pairs (first paper, sec. 3.1.1).
+
+From at least 3 known pairs (not collinear) fit ``R0, T0``; the matching
+threshold is the largest residual of the known pairs (eq. 12), but never
+below a floor: ``--tolerance`` when given, else five times the noise level
+the fit shows. All measured points are transformed, and each reference point
+is paired with its nearest transformed measured point within the threshold,
+one to one (a conflict goes to the nearer pair). The transform is refitted on
+all pairs and the pairing repeated until it no longer changes.
+
+Examples
+--------
+>>> import numpy as np
+>>> from engine.points import PointSet
+>>> from engine.models import ModelSpec
+>>> rng = np.random.default_rng(3)
+>>> ref = PointSet.from_array(rng.uniform(0, 100, (12, 3)), [f"r{i}" for i in range(12)])
+>>> names = ["r0", "r1", "r2"] + [f"m{i}" for i in range(3, 12)]
+>>> meas = PointSet.from_array(ref.coords + [10.0, 0, 0], names)
+>>> known = match_by_name(meas, ref)
+>>> p = match_by_distance(meas, ref, ModelSpec.build("rigid"), known)
+>>> len(p), p.how.count("distance")
+(12, 9)
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..errors import MatchError
+from ..geometry import check_geometry
+from ..models import ModelSpec
+from ..points import PointSet
+from ..solvers import solve_affine, solve_closed_form
+from .by_name import match_by_name
+from .pairing import Pairing
+
+# Median of the length of a 3D vector of N(0, sigma^2) components, in sigmas.
+_MEDIAN_CHI3 = 1.5382
+
+__all__ = ["match_by_distance", "match_by_name", "nearest_pairs", "noise_floor", "quick_fit"]
+
+
+def quick_fit(P: np.ndarray, Q: np.ndarray, spec: ModelSpec):
+    """Closed-form estimate of ``spec`` on paired coordinates (no statistics)."""
+    check_geometry(P, None, spec)
+    if spec.name == "affine":
+        return solve_affine(P, Q, None)
+    free_translation = ModelSpec(spec.name, spec.fixed_scale,
+                                 tuple(p for p in spec.locked if not p.startswith("t")))
+    return solve_closed_form(P, Q, None, free_translation)
+
+
+def noise_floor(ds: np.ndarray, n_params: int, dims: int = 3) -> float:
+    """Five times the per-coordinate noise level shown by residual lengths ``ds``.
+
+    The noise is taken from the median residual (robust against a few wrong
+    pairs), corrected for the parameters the fit absorbed.
+    """
+    n = len(ds)
+    dof = n * dims - n_params
+    if n == 0 or dof <= 0:
+        return 0.0
+    sigma = float(np.median(ds)) / _MEDIAN_CHI3 * np.sqrt(n * dims / dof)
+    return 5.0 * sigma
+
+
+def nearest_pairs(moved: np.ndarray, target: np.ndarray, threshold: float,
+                  free_source=None, free_target=None):
+    """One-to-one pairs of target points with their nearest moved source point.
+
+    Each target point takes its nearest moved source point closer than
+    ``threshold``; a source point claimed by several target points goes to
+    the nearest of them. ``free_source`` / ``free_target`` (boolean masks)
+    exclude points that are already paired.
+
+    Returns
+    -------
+    source_index, target_index, distance : ndarray
+    """
+    n, m = len(moved), len(target)
+    free_source = np.ones(n, bool) if free_source is None else free_source
+    free_target = np.ones(m, bool) if free_target is None else free_target
+    src_ids = np.flatnonzero(free_source)
+    tgt_ids = np.flatnonzero(free_target)
+    if len(src_ids) == 0 or len(tgt_ids) == 0 or threshold <= 0:
+        empty = np.zeros(0, int)
+        return empty, empty, np.zeros(0)
+    tree = cKDTree(moved[src_ids])
+    dist, k = tree.query(target[tgt_ids], distance_upper_bound=threshold)
+    ok = np.isfinite(dist)
+    s, t, d = src_ids[k[ok]], tgt_ids[ok], dist[ok]
+    order = np.argsort(d, kind="stable")
+    s, t, d = s[order], t[order], d[order]
+    _, first = np.unique(s, return_index=True)  # the nearest claim on each source point
+    keep = np.sort(first)
+    return s[keep], t[keep], d[keep]
+
+
+def match_by_distance(source: PointSet, target: PointSet, spec: ModelSpec, known: Pairing, *,
+                      tolerance: float | None = None, max_rounds: int = 20,
+                      mode: str = "distance", found_label: str = "distance") -> Pairing:
+    """Pair all points from ``known`` pairs by the paper's distance matching.
+
+    Parameters
+    ----------
+    source, target : PointSet
+        Measured and reference points.
+    spec : ModelSpec
+        Model fitted to the pairs in each round.
+    known : Pairing
+        At least 3 pairs known to correspond (kept as they are).
+    tolerance : float, optional
+        Floor of the matching threshold, in coordinate units.
+    max_rounds : int
+        Refit-and-pair rounds at most.
+
+    Returns
+    -------
+    Pairing
+        The known pairs plus those found, labelled ``found_label``.
+
+    Raises
+    ------
+    MatchError
+        Fewer than 3 known pairs.
+    GeometryError
+        The known pairs cannot determine the model (e.g. collinear).
+    """
+    if len(known) < 3:
+        raise MatchError(
+            f"distance matching needs at least 3 known pairs (points with the same name in both "
+            f"sets, or --known MEASURED=REFERENCE), found {len(known)}")
+    S, T = source.coords, target.coords
+    ks, kt = known.source_index, known.target_index
+    plane = slice(0, spec.dims)  # helmert2d pairs on x, y: its heights pass through
+    transform = quick_fit(S[ks], T[kt], spec)
+    known_ds = np.linalg.norm((T[kt] - transform(S[ks]))[:, plane], axis=1)
+    hold = float(known_ds.max())                      # eq. (12)
+    floor = tolerance if tolerance is not None else noise_floor(known_ds, spec.n_free, spec.dims)
+    free_s = np.ones(len(S), bool)
+    free_t = np.ones(len(T), bool)
+    free_s[ks] = False
+    free_t[kt] = False
+    previous = None
+    rounds = 0
+    for rounds in range(1, max_rounds + 1):
+        threshold = max(hold, floor)
+        s, t, _ = nearest_pairs(transform(S)[:, plane], T[:, plane], threshold, free_s, free_t)
+        key = (tuple(s), tuple(t))
+        if key == previous:
+            break
+        previous = key
+        all_s = np.concatenate([ks, s])
+        all_t = np.concatenate([kt, t])
+        transform = quick_fit(S[all_s], T[all_t], spec)
+        if tolerance is None:
+            ds = np.linalg.norm((T[all_t] - transform(S[all_s]))[:, plane], axis=1)
+            floor = noise_floor(ds, spec.n_free, spec.dims)
+    how = np.array(list(known.how) + [found_label] * len(s), dtype=object)
+    all_s, all_t = np.concatenate([ks, s]), np.concatenate([kt, t])
+    order = np.argsort(all_t, kind="stable")  # in the reference table's order
+    notes = [f"{mode} matching: threshold {threshold:.6g} after {rounds} round(s)"]
+    return Pairing.with_unmatched(source, target, all_s[order], all_t[order],
+                                  list(how[order]), mode=mode, notes=notes)

@@ -1,0 +1,391 @@
+"""Free matching: common points found from the geometry alone (first paper, sec. 3.1.2).
+
+A rigid motion keeps distances (a similarity keeps their ratios). RANSAC draws
+4 spread-out reference points close together and looks up measured pairs
+whose distance agrees with the first reference distance in a sorted index of
+measured pair distances (a range query, not a scan); the other five distances
+then select the third and fourth points among the first point's neighbours.
+Each consistent measured quadruple gives a transform, scored by the measured
+points it brings within the tolerance of a reference point (a cKDTree query).
+Sampling stops adaptively at the requested confidence. The best hypothesis
+then seeds distance matching (:mod:`engine.matching.distance`).
+
+Distances are only indexed within a neighbourhood (about ten neighbours per
+point), so the index grows like ``n`` rather than ``n^2``.
+
+When a second, different transform explains almost as many points (a
+symmetric or regular layout), no answer is picked: :class:`MatchError` is
+raised with the candidate transforms attached.
+
+Examples
+--------
+>>> import numpy as np
+>>> from engine.points import PointSet
+>>> from engine.models import ModelSpec
+>>> from engine.rotations import axis_angle_to_matrix
+>>> rng = np.random.default_rng(7)
+>>> ref = rng.uniform(0, 100, (40, 3))
+>>> order = rng.permutation(40)[:30]
+>>> meas = ref[order] @ axis_angle_to_matrix([1, 2, 3], 180).T + 5.0
+>>> p = match_free(PointSet.from_array(meas), PointSet.from_array(ref),
+...                ModelSpec.build("rigid"), seed=1)
+>>> bool(np.all(p.target_index == order[p.source_index])), len(p)
+(True, 30)
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..errors import MatchError
+from ..models import ModelSpec
+from ..points import PointSet
+from ..transform import SimilarityTransform
+from .distance import match_by_distance, nearest_pairs, noise_floor, quick_fit
+from .pairing import Pairing
+
+NEIGHBOURS = 10          # reference neighbours a sample is drawn from
+FULL_INDEX_BELOW = 100   # sets this small index all their pairwise distances
+SCALE_SPREAD = 1.6       # similarity: scale searched within s0 / 1.6 .. s0 * 1.6
+PROBE_POINTS = 256       # measured points a hypothesis is checked on first
+AMBIGUOUS_SHARE = 0.9    # a rival explaining this share of the best's points is ambiguous
+
+
+class _PairIndex:
+    """Pairs of points closer than ``radius``: sorted distances and neighbour lists."""
+
+    def __init__(self, pts: np.ndarray, radius: float):
+        n = len(pts)
+        if math.isinf(radius):
+            i, j = np.triu_indices(n, 1)
+            pairs = np.column_stack([i, j])
+        else:
+            pairs = cKDTree(pts).query_pairs(radius, output_type="ndarray")
+        d = np.linalg.norm(pts[pairs[:, 0]] - pts[pairs[:, 1]], axis=1)
+        order = np.argsort(d, kind="stable")
+        self.pairs, self.dist = pairs[order], d[order]
+        a = np.concatenate([pairs[:, 0], pairs[:, 1]])
+        b = np.concatenate([pairs[:, 1], pairs[:, 0]])
+        dd = np.concatenate([d, d])
+        order = np.argsort(a, kind="stable")
+        self.nbr, self.nbr_dist = b[order], dd[order]
+        self.indptr = np.searchsorted(a[order], np.arange(n + 1))
+
+    def pairs_between(self, lo: float, hi: float):
+        a = np.searchsorted(self.dist, lo, side="left")
+        b = np.searchsorted(self.dist, hi, side="right")
+        return self.pairs[a:b], self.dist[a:b]
+
+    def neighbours(self, i: int):
+        sl = slice(self.indptr[i], self.indptr[i + 1])
+        return self.nbr[sl], self.nbr_dist[sl]
+
+    def expand(self, anchors: np.ndarray):
+        """All (row, neighbour, distance) for the neighbours of ``anchors[row]``."""
+        starts = self.indptr[anchors]
+        counts = self.indptr[anchors + 1] - starts
+        total = int(counts.sum())
+        rows = np.repeat(np.arange(len(anchors)), counts)
+        offsets = np.arange(total) - np.repeat(np.cumsum(counts) - counts, counts)
+        pos = np.repeat(starts, counts) + offsets
+        return rows, self.nbr[pos], self.nbr_dist[pos]
+
+
+def spacing(points: np.ndarray) -> float:
+    """Median nearest-neighbour distance."""
+    if len(points) < 2:
+        return 0.0
+    d, _ = cKDTree(points).query(points, k=2)
+    return float(np.median(d[:, 1]))
+
+
+def default_tolerance(target: np.ndarray) -> float:
+    """5 % of the reference points' median spacing."""
+    return 0.05 * spacing(target)
+
+
+def match_free(source: PointSet, target: PointSet, spec: ModelSpec, *,
+               tolerance: float | None = None, seed: int = 0, confidence: float = 0.999,
+               max_samples: int = 20000) -> Pairing:
+    """Find the common points of two sets without names.
+
+    Parameters
+    ----------
+    source, target : PointSet
+        Measured and reference points.
+    spec : ModelSpec
+        ``rigid`` and ``translation`` match distances; ``similarity`` and
+        ``helmert2d`` (on x, y) match distance ratios. Not ``affine``.
+    tolerance : float, optional
+        How far a distance or a transformed point may be off, in coordinate
+        units (default: 5 % of the reference spacing).
+    seed : int
+        Seed of the random sampling; the result is the same for the same seed.
+    confidence : float
+        Probability of having drawn at least one all-common sample at stop.
+    max_samples : int
+        Samples drawn at most.
+
+    Returns
+    -------
+    Pairing
+        Pairs labelled ``free`` (the consensus) and ``distance`` (added by
+        the final distance matching).
+
+    Raises
+    ------
+    MatchError
+        No consistent hypothesis, or an ambiguous layout (``.candidates``).
+    """
+    if spec.name == "affine":
+        raise MatchError("free matching relies on distances, which an affine transform does not "
+                         "keep: give known pairs and use --match distance")
+    plane = spec.dims
+    S, T = source.coords[:, :plane], target.coords[:, :plane]
+    if plane == 2:  # helmert2d matches in the plane
+        S = np.column_stack([S, np.zeros(len(S))])
+        T = np.column_stack([T, np.zeros(len(T))])
+    n, m = len(S), len(T)
+    if n < 4 or m < 4:
+        raise MatchError(f"free matching needs at least 4 points in each set "
+                         f"(measured {n}, reference {m}): give known pairs instead")
+    ref_spacing = spacing(T)
+    if ref_spacing == 0:
+        raise MatchError("the reference set has points at identical coordinates: remove the "
+                         "duplicates before free matching")
+    tol = default_tolerance(T) if tolerance is None else float(tolerance)
+    s_lo, s_hi = _scale_range(S, T, spec)
+
+    ref_radius = _neighbourhood_radius(T)
+    ref_index = _PairIndex(T, ref_radius)
+    meas_radius = ref_radius * s_hi + 2 * tol * s_hi
+    meas_index = _PairIndex(S, math.inf if n <= FULL_INDEX_BELOW else meas_radius)
+    ref_tree = cKDTree(T)
+    rng = np.random.default_rng(seed)
+    probe = rng.choice(n, size=min(n, PROBE_POINTS), replace=False)
+
+    hypotheses: list[tuple[int, SimilarityTransform]] = []
+    best = 0
+    best_probe = 0
+    samples = attempts = 0
+    needed = max_samples
+    while samples < min(max(needed, 10), max_samples) and attempts < 20 * max_samples:
+        attempts += 1
+        quad = _draw_sample(rng, T, ref_index)
+        if quad is None:
+            continue
+        samples += 1
+        for transform in _hypotheses(quad, S, T, meas_index, tol, s_lo, s_hi, spec):
+            moved = transform(S[probe])
+            probe_score = _count_within(ref_tree, moved, tol)
+            if probe_score < 0.5 * best_probe or probe_score < min(3, len(probe)):
+                continue
+            score = probe_score if len(probe) == n else _count_within(ref_tree, transform(S), tol)
+            hypotheses.append((score, transform))
+            if score > best:
+                best, best_probe = score, probe_score
+                needed = _samples_needed(best / m, confidence)
+    if best < 4:
+        raise MatchError(
+            f"free matching found no 4 measured points whose distances agree with 4 reference "
+            f"points within {tol:.4g}: check that the sets overlap and use the same units, or "
+            "raise --tolerance")
+    solutions = _distinct_solutions(hypotheses, S, T, tol, spec, best)
+    if len(solutions) > 1:
+        counts = [c for c, _ in solutions]
+        explained = str(max(counts)) if min(counts) == max(counts) else \
+            f"{min(counts)} to {max(counts)}"
+        err = MatchError(
+            f"the layout is ambiguous: {len(solutions)} different transformations each explain "
+            f"{explained} of the {n} measured points (a symmetric or regular layout): give at "
+            "least 3 known pairs (same names, or --known MEASURED=REFERENCE) and use "
+            "--match distance", candidates=[t for _, t in solutions])
+        raise err
+    consensus = _consensus(solutions[0][1], S, T, tol, spec)
+    notes = [f"free matching: tolerance {tol:.6g}, {samples} samples, "
+             f"{len(consensus)} consensus pairs"]
+    result = match_by_distance(source, target, spec, consensus, tolerance=None, mode="free")
+    result.notes = notes + result.notes
+    return result
+
+
+# ---------------------------------------------------------------------- sampling
+def _neighbourhood_radius(T: np.ndarray) -> float:
+    m = len(T)
+    if m <= FULL_INDEX_BELOW:
+        return math.inf
+    k = min(NEIGHBOURS, m - 1)
+    d, _ = cKDTree(T).query(T, k=k + 1)
+    return float(np.median(d[:, k]))
+
+
+def _scale_range(S, T, spec: ModelSpec) -> tuple[float, float]:
+    if not spec.estimates_scale:
+        s = 1.0 if spec.fixed_scale is None else spec.fixed_scale
+        return s, s
+    s0 = spacing(S) / spacing(T)
+    return s0 / SCALE_SPREAD, s0 * SCALE_SPREAD
+
+
+def _draw_sample(rng, T, ref_index: _PairIndex):
+    """Four reference points close together but spread out: (indices, 6 distances)."""
+    a = int(rng.integers(len(T)))
+    nb, nd = ref_index.neighbours(a)
+    if len(nb) < 3:
+        return None
+    far = nb[nd >= np.median(nd)]
+    b = int(far[rng.integers(len(far))])
+    rest = nb[nb != b]
+    ab = T[b] - T[a]
+    off_line = np.linalg.norm(np.cross(T[rest] - T[a], ab), axis=1) / np.linalg.norm(ab)
+    wide = rest[off_line >= np.median(off_line)]
+    c = int(wide[rng.integers(len(wide))])
+    if off_line.max() <= 1e-9 * np.linalg.norm(ab):
+        return None  # all neighbours on one line
+    rest = rest[rest != c]
+    if len(rest) == 0:
+        return None
+    normal = np.cross(ab, T[c] - T[a])
+    off_plane = np.abs((T[rest] - T[a]) @ normal) / np.linalg.norm(normal)
+    high = rest[off_plane >= np.median(off_plane)]
+    d = int(high[rng.integers(len(high))])
+    idx = np.array([a, b, c, d])
+    P = T[idx]
+    dist = {(i, j): float(np.linalg.norm(P[i] - P[j])) for i in range(4) for j in range(i + 1, 4)}
+    return idx, dist
+
+
+def _hypotheses(quad, S, T, index: _PairIndex, tol, s_lo, s_hi, spec: ModelSpec):
+    """Transforms from measured quadruples whose 6 distances fit the sample's."""
+    idx, d = quad
+    d_ab = d[(0, 1)]
+    pairs, dij = index.pairs_between(s_lo * (d_ab - tol), s_hi * (d_ab + tol))
+    if len(pairs) == 0:
+        return []
+    A = np.concatenate([pairs[:, 0], pairs[:, 1]])
+    B = np.concatenate([pairs[:, 1], pairs[:, 0]])
+    if s_lo == s_hi:
+        scale = np.full(len(A), s_lo)
+    else:
+        scale = np.clip(np.concatenate([dij, dij]) / d_ab, s_lo, s_hi)
+
+    def close(measured, ref_distance, rows):
+        return np.abs(measured - scale[rows] * ref_distance) <= tol * scale[rows]
+
+    # third point: a neighbour of A at the right distance from A and from B
+    rows, C, dAC = index.expand(A)
+    keep = close(dAC, d[(0, 2)], rows) & (C != B[rows])
+    rows, C = rows[keep], C[keep]
+    keep = close(np.linalg.norm(S[B[rows]] - S[C], axis=1), d[(1, 2)], rows)
+    rows, C = rows[keep], C[keep]
+    if len(rows) == 0:
+        return []
+    # fourth point: a neighbour of A fitting the distances to A, B and C
+    sub, D, dAD = index.expand(A[rows])
+    r4 = rows[sub]
+    keep = close(dAD, d[(0, 3)], r4) & (D != B[r4]) & (D != C[sub])
+    sub, D, r4 = sub[keep], D[keep], r4[keep]
+    keep = close(np.linalg.norm(S[B[r4]] - S[D], axis=1), d[(1, 3)], r4) & \
+        close(np.linalg.norm(S[C[sub]] - S[D], axis=1), d[(2, 3)], r4)
+    sub, D, r4 = sub[keep], D[keep], r4[keep]
+    if len(D) == 0:
+        return []
+    quads = np.column_stack([A[r4], B[r4], C[sub], D])
+    return _fit_quadruples(quads, S, T[idx], tol, spec)
+
+
+def _fit_quadruples(quads: np.ndarray, S, Tq, tol, spec: ModelSpec):
+    """Batch closed-form fits of measured quadruples onto the sample; mirrors fail."""
+    P = S[quads]                                         # (h, 4, 3)
+    pc = P - P.mean(axis=1, keepdims=True)
+    qc = Tq - Tq.mean(axis=0)
+    H = np.einsum("kj,hki->hji", qc, pc)                 # sum q_c p_c^T per hypothesis
+    U, _, Vt = np.linalg.svd(H)
+    det = np.sign(np.linalg.det(U @ Vt))
+    D = np.ones((len(H), 3))
+    D[:, 2] = det
+    R = (U * D[:, None, :]) @ Vt
+    y = np.einsum("hij,hkj->hki", R, pc)
+    if spec.estimates_scale:
+        s = np.einsum("kj,hkj->h", qc, y) / np.einsum("hkj,hkj->h", pc, pc)
+    else:
+        s = np.full(len(H), 1.0 if spec.fixed_scale is None else spec.fixed_scale)
+    t = Tq.mean(axis=0) - s[:, None] * np.einsum("hij,hj->hi", R, P.mean(axis=1))
+    resid = np.linalg.norm(Tq[None] - (s[:, None, None] * np.einsum("hij,hkj->hki", R, P)
+                                       + t[:, None, :]), axis=2).max(axis=1)
+    ok = resid <= 2 * tol
+    return [SimilarityTransform(s[k], R[k], t[k]) for k in np.flatnonzero(ok)]
+
+
+def _count_within(tree: cKDTree, moved: np.ndarray, tol: float) -> int:
+    d, _ = tree.query(moved, distance_upper_bound=tol)
+    return int(np.isfinite(d).sum())
+
+
+def _samples_needed(inlier_share: float, confidence: float) -> int:
+    w4 = min(max(inlier_share, 1e-9), 1.0) ** 4
+    if w4 >= 1.0:
+        return 1
+    return int(math.ceil(math.log(1 - confidence) / math.log(1 - w4)))
+
+
+# ---------------------------------------------------------------------- solutions
+def _consensus(transform, S, T, tol, spec: ModelSpec, rounds: int = 3) -> Pairing:
+    """Pairs a hypothesis explains, refitted and pruned to the noise level."""
+    s_idx = t_idx = np.zeros(0, int)
+    for _ in range(rounds):
+        s_idx, t_idx, d = nearest_pairs(transform(S), T, tol)
+        if len(s_idx) < 4:
+            break
+        transform = quick_fit(S[s_idx], T[t_idx], spec)
+        d = np.linalg.norm(T[t_idx] - transform(S[s_idx]), axis=1)
+        keep = d <= max(noise_floor(d, spec.n_free), 1e-12 * max(1.0, np.abs(T).max()))
+        if keep.sum() >= 4:
+            s_idx, t_idx = s_idx[keep], t_idx[keep]
+            transform = quick_fit(S[s_idx], T[t_idx], spec)
+    return Pairing(s_idx, t_idx, ["free"] * len(s_idx), mode="free")
+
+
+def _distinct_solutions(hypotheses, S, T, tol, spec: ModelSpec, best: int):
+    """Refined hypotheses that explain nearly as many points as the best, one per solution.
+
+    Each distinct hypothesis is refitted on its consensus; the rivals are then
+    counted at the noise level of the best-fitting one, so a near-symmetric
+    layout measured precisely is told apart, while a truly symmetric one is not.
+    """
+    strong = sorted((h for h in hypotheses if h[0] >= 0.7 * best), key=lambda h: -h[0])
+    probes = S[_spread_indices(S)]
+    clusters = []  # (consensus size, rms, transform, probe positions)
+    for _, transform in strong:
+        if _seen(transform(probes), clusters, tol):
+            continue
+        pairing = _consensus(transform, S, T, tol, spec, rounds=2)
+        if len(pairing) < 4:
+            continue
+        P, Q = S[pairing.source_index], T[pairing.target_index]
+        refined = quick_fit(P, Q, spec)
+        spot = refined(probes)
+        if _seen(spot, clusters, tol):
+            continue
+        ds = np.linalg.norm(Q - refined(P), axis=1)
+        clusters.append((len(pairing), float(np.sqrt(np.mean(ds ** 2))), refined, spot, ds))
+    if not clusters:
+        return [(best, strong[0][1])]
+    leader = max(clusters, key=lambda c: (c[0], -c[1]))
+    level = max(noise_floor(leader[4], spec.n_free), 1e-12 * max(1.0, np.abs(T).max()))
+    counted = [(len(nearest_pairs(c[2](S), T, level)[0]), c[2]) for c in clusters]
+    top = max(count for count, _ in counted)
+    chosen = [(count, t) for count, t in counted if count >= AMBIGUOUS_SHARE * top]
+    return sorted(chosen, key=lambda ct: -ct[0])
+
+
+def _seen(spot, clusters, tol) -> bool:
+    return any(np.abs(spot - c[3]).max() <= tol for c in clusters)
+
+
+def _spread_indices(S: np.ndarray) -> np.ndarray:
+    """A few points far apart (extremes along the axes), to compare transforms."""
+    idx = {int(np.argmin(S[:, k])) for k in range(3)} | {int(np.argmax(S[:, k])) for k in range(3)}
+    return np.array(sorted(idx))
