@@ -192,6 +192,12 @@ def match_free(source: PointSet, target: PointSet, spec: ModelSpec, *,
             f"free matching found no 4 measured points whose distances agree with 4 reference "
             f"points within {tol:.4g}: check that the sets overlap and use the same units, or "
             "raise --tolerance")
+    if best < min(5, n, m):
+        # a sample's own 4 points agree by construction; a real solution explains more
+        raise MatchError(
+            f"free matching found only chance agreements (no transformation brings more than "
+            f"{best} measured points within {tol:.4g} of reference points): check that the sets "
+            "overlap and use the same units, or raise --tolerance")
     solutions = _distinct_solutions(hypotheses, S, T, tol, spec, best)
     if len(solutions) > 1:
         counts = [c for c, _ in solutions]

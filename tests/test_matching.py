@@ -1,0 +1,204 @@
+"""Common-point matching: by name, by distance from known pairs, and free."""
+import json
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+import engine
+from engine.errors import InputError, MatchError
+from engine.models import ModelSpec
+from engine.synthetic import make_matching_case, score_pairs
+from excel_addin.cli import main
+
+RIGID = ModelSpec.build("rigid")
+GRID = np.array([[x, y, z] for x in range(5) for y in range(5) for z in range(2)], float) * 10.0
+
+
+def found(case, pairing):
+    return ([case.measured.names[i] for i in pairing.source_index],
+            [case.reference.names[j] for j in pairing.target_index])
+
+
+def check_case(case, seed=0, spec=RIGID, min_recall=0.99, **kw):
+    pairing = engine.find_pairs(case.measured, case.reference, "free", spec=spec, seed=seed, **kw)
+    precision, recall = score_pairs(case, *found(case, pairing))
+    assert precision == 1.0, f"wrong pairs (seed {seed})"
+    assert recall >= min_recall, f"recall {recall} (seed {seed})"
+    return pairing
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_table1_renamed_and_shuffled(table1, seed):
+    measured, reference = table1
+    perm = np.random.default_rng(seed).permutation(8)
+    renamed = engine.PointSet.from_array(measured.coords[perm], [f"x{k}" for k in range(8)])
+    result = engine.fit(renamed, reference, model="rigid", match="free", seed=seed)
+    by_name = engine.fit(measured, reference, model="rigid")
+    assert len(result.source_names) == 8
+    for s, t in zip(result.source_names, result.target_names):
+        assert measured.names[perm[int(s[1:])]] == t
+    assert result.rms == pytest.approx(by_name.rms, rel=1e-12)
+    assert set(result.how) == {"free"}
+    assert result.match == "free"
+
+
+@pytest.mark.parametrize("n_reference, seeds", [(30, range(20)), (300, range(10)),
+                                                (2000, range(3))])
+def test_synthetic_sets_every_seed(n_reference, seeds):
+    for seed in seeds:
+        angle = 180.0 if seed % 3 == 0 else None  # exactly 180 degrees in a third of the seeds
+        check_case(make_matching_case(n_reference, seed=seed, angle_deg=angle), seed=seed)
+
+
+@pytest.mark.parametrize("kind, kwargs", [
+    ("30% overlap", {"overlap": 0.3}),
+    ("50% outliers", {"outlier_share": 0.5}),
+    ("1 cm noise", {"noise": 0.01}),
+])
+def test_harder_cases(kind, kwargs):
+    for seed in range(3):
+        check_case(make_matching_case(300, seed=seed, **kwargs), seed=seed)
+
+
+def test_similarity_uses_distance_ratios():
+    for seed in range(3):
+        case = make_matching_case(300, scale=1.7, seed=seed)
+        check_case(case, seed=seed, spec=ModelSpec.build("similarity"))
+    # seed 0 holds a chance 4-point agreement at scale 1: refused, not returned
+    case = make_matching_case(300, scale=1.7, seed=0)
+    with pytest.raises(MatchError, match=r"free matching found only chance agreements \(no "
+                                         r"transformation brings more than 4 measured points"):
+        engine.find_pairs(case.measured, case.reference, "free", spec=RIGID, seed=0)
+
+
+def test_regular_grid_is_ambiguous():
+    case = make_matching_case(0, points=GRID, overlap=1.0, outlier_share=0.0, seed=1)
+    with pytest.raises(MatchError) as err:
+        engine.find_pairs(case.measured, case.reference, "free", spec=RIGID)
+    assert str(err.value) == (
+        "the layout is ambiguous: 8 different transformations each explain 50 of the 50 measured "
+        "points (a symmetric or regular layout): give at least 3 known pairs (same names, or "
+        "--known MEASURED=REFERENCE) and use --match distance")
+    assert err.value.exit_code == 4
+    assert len(err.value.candidates) == 8
+    # the candidates are the grid's symmetries: each maps the measured points onto the grid
+    for T in err.value.candidates:
+        moved = T(case.measured.coords)
+        assert np.abs(moved - np.round(moved / 10) * 10).max() < 0.01
+
+
+def test_grid_with_known_pairs_is_not_ambiguous():
+    case = make_matching_case(0, points=GRID, overlap=1.0, outlier_share=0.0, seed=1)
+    corner = [m for m, r in case.truth.items() if r in ("R0", "R9", "R40")]
+    known = [(m, case.truth[m]) for m in corner]
+    pairing = engine.find_pairs(case.measured, case.reference, "distance", spec=RIGID,
+                                known=known)
+    precision, recall = score_pairs(case, *found(case, pairing))
+    assert precision == 1.0 and recall == 1.0
+    assert pairing.how.count("known") == 3 and pairing.how.count("distance") == 47
+
+
+def test_planar_set_and_four_points():
+    rng = np.random.default_rng(3)
+    flat = np.column_stack([rng.uniform(0, 100, (60, 2)), np.zeros(60)])
+    check_case(make_matching_case(0, points=flat, seed=2), min_recall=1.0)
+    four = rng.uniform(0, 100, (4, 3))
+    pairing = check_case(make_matching_case(0, points=four, overlap=1.0, outlier_share=0.0,
+                                            seed=2), min_recall=1.0)
+    assert len(pairing) == 4
+
+
+def test_distance_matching_from_three_named_pairs():
+    case = make_matching_case(200, seed=4, outlier_share=0.1)
+    three = list(case.truth.items())[:3]
+    names = list(case.measured.names)
+    for m, r in three:
+        names[case.measured.index(m)] = r  # these three carry the reference names
+    measured = engine.PointSet.from_array(case.measured.coords, names)
+    pairing = engine.find_pairs(measured, case.reference, "distance", spec=RIGID)
+    pairs = {measured.names[i]: case.reference.names[j]
+             for i, j in zip(pairing.source_index, pairing.target_index)}
+    expected = dict(case.truth)
+    for m, r in three:
+        expected[r] = expected.pop(m)
+    assert pairs == expected
+    assert pairing.how.count("name") == 3
+    assert len(pairing.unmatched_source) == len(measured) - len(expected)
+
+
+def test_distance_matching_needs_three_known_pairs(table1):
+    measured, reference = table1
+    renamed = engine.PointSet.from_array(measured.coords, ["m1", "m2"] + [f"q{i}" for i in range(6)])
+    with pytest.raises(MatchError) as err:
+        engine.fit(renamed, reference, match="distance")
+    assert str(err.value) == (
+        "distance matching needs at least 3 known pairs (points with the same name in both sets, "
+        "or --known MEASURED=REFERENCE), found 2")
+    result = engine.fit(renamed, reference, model="rigid", match="distance", known=[("q3", "m6")])
+    assert result.n_common == 8
+    assert dict(zip(result.target_names, result.how))["m6"] == "known"
+    assert result.rms == pytest.approx(0.0880467, abs=1e-6)
+
+
+def test_free_is_deterministic_for_a_seed():
+    case = make_matching_case(300, seed=9)
+    a = engine.find_pairs(case.measured, case.reference, "free", spec=RIGID, seed=5)
+    b = engine.find_pairs(case.measured, case.reference, "free", spec=RIGID, seed=5)
+    assert a.source_index.tolist() == b.source_index.tolist()
+    assert a.notes == b.notes
+
+
+def test_free_matching_refusals():
+    case = make_matching_case(30, seed=1)
+    with pytest.raises(MatchError, match="free matching relies on distances, which an affine "
+                                         "transform does not keep"):
+        engine.find_pairs(case.measured, case.reference, "free", spec=ModelSpec.build("affine"))
+    far = engine.PointSet.from_array(case.measured.coords * 1000.0, case.measured.names)
+    with pytest.raises(MatchError, match="free matching found no 4 measured points whose "
+                                         "distances agree"):
+        engine.find_pairs(far, case.reference, "free", spec=RIGID)
+    tiny = engine.PointSet.from_array(np.eye(3), "abc")
+    with pytest.raises(MatchError, match=r"free matching needs at least 4 points in each set "
+                                         r"\(measured 3, reference 30\)"):
+        engine.find_pairs(tiny, case.reference, "free", spec=RIGID)
+
+
+def test_names_trimmed_and_case_insensitive():
+    a = engine.PointSet.from_array(np.eye(3), [" P1", "p2 ", "P3"])
+    b = engine.PointSet.from_array(np.eye(3), ["p1", "P2", "p3"])
+    with pytest.raises(MatchError):
+        engine.match_by_name(a, b)
+    assert len(engine.match_by_name(a, b, ignore_case=True)) == 3
+    dup = engine.PointSet.from_array(np.eye(3), ["A", "a ", "b"], label="meas.csv")
+    with pytest.raises(InputError) as err:
+        engine.match_by_name(dup, b, ignore_case=True)
+    assert str(err.value) == ("meas.csv, row 2, column Name: point names 'A' (row 1) and 'a ' "
+                              "(row 2) are the same when case and spaces are ignored: rename one, "
+                              "or match names exactly")
+
+
+def test_cli_free_and_ambiguous(tmp_path):
+    case = make_matching_case(40, seed=2)
+    for ps, name in ((case.measured, "m.csv"), (case.reference, "r.csv")):
+        (tmp_path / name).write_text(
+            "".join(f"{n},{x:.9f},{y:.9f},{z:.9f}\n" for n, (x, y, z) in zip(ps.names, ps.coords)))
+    res = CliRunner().invoke(main, ["fit", str(tmp_path / "m.csv"), str(tmp_path / "r.csv"),
+                                    "--model", "rigid", "--match", "free", "--json"])
+    assert res.exit_code == 0
+    d = json.loads(res.stdout)
+    assert d["match"] == "free" and d["n_common"] == len(case.truth)
+    assert all(case.truth[r["source"]] == r["target"] for r in d["residuals"])
+    assert len(d["unmatched_source"]) == len(case.measured) - len(case.truth)
+    grid = make_matching_case(0, points=GRID, overlap=1.0, outlier_share=0.0, seed=1)
+    for ps, name in ((grid.measured, "gm.csv"), (grid.reference, "gr.csv")):
+        (tmp_path / name).write_text(
+            "".join(f"{n},{x:.9f},{y:.9f},{z:.9f}\n" for n, (x, y, z) in zip(ps.names, ps.coords)))
+    res = CliRunner().invoke(main, ["fit", str(tmp_path / "gm.csv"), str(tmp_path / "gr.csv"),
+                                    "--match", "free"])
+    assert res.exit_code == 4
+    assert res.stderr.startswith("coordfit: error: the layout is ambiguous: 8 different")
+    res = CliRunner().invoke(main, ["fit", str(tmp_path / "gm.csv"), str(tmp_path / "gr.csv"),
+                                    "--match", "distance", "--known", "M1"])
+    assert res.exit_code == 2
+    assert res.stderr == "coordfit: error: --known M1: write a known pair as MEASURED=REFERENCE\n"
