@@ -19,7 +19,9 @@ test: $(BIN)/coordfit
 	$(BIN)/python -m pytest -q
 
 bench: $(BIN)/coordfit
+	$(BIN)/python -m pip install --quiet -e '.[test,bench]' || echo "open3d not installed: the matching benchmark runs without its peer"
 	$(BIN)/python bench/bench_solvers.py
+	$(BIN)/python bench/bench_matching.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info

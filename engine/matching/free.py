@@ -338,20 +338,27 @@ def _samples_needed(inlier_share: float, confidence: float) -> int:
 
 
 # ---------------------------------------------------------------------- solutions
-def _consensus(transform, S, T, tol, spec: ModelSpec, rounds: int = 3) -> Pairing:
-    """Pairs a hypothesis explains, refitted and pruned to the noise level."""
-    s_idx = t_idx = np.zeros(0, int)
+def _consensus(transform, S, T, tol, spec: ModelSpec, rounds: int = 10) -> Pairing:
+    """Pairs a hypothesis explains, refitted and pruned to the noise level.
+
+    A hypothesis from 4 close points may be imprecise far away, so the pairs
+    within the tolerance are refitted until their number stops growing.
+    """
+    pairs = (np.zeros(0, int), np.zeros(0, int))
+    previous = -1
     for _ in range(rounds):
-        s_idx, t_idx, d = nearest_pairs(transform(S), T, tol)
-        if len(s_idx) < 4:
+        s_idx, t_idx, _ = nearest_pairs(transform(S), T, tol)
+        if len(s_idx) < 4 or len(s_idx) <= previous:
             break
+        previous = len(s_idx)
         transform = quick_fit(S[s_idx], T[t_idx], spec)
         d = np.linalg.norm(T[t_idx] - transform(S[s_idx]), axis=1)
         keep = d <= max(noise_floor(d, spec.n_free), 1e-12 * max(1.0, np.abs(T).max()))
         if keep.sum() >= 4:
             s_idx, t_idx = s_idx[keep], t_idx[keep]
             transform = quick_fit(S[s_idx], T[t_idx], spec)
-    return Pairing(s_idx, t_idx, ["free"] * len(s_idx), mode="free")
+        pairs = (s_idx, t_idx)
+    return Pairing(pairs[0], pairs[1], ["free"] * len(pairs[0]), mode="free")
 
 
 def _distinct_solutions(hypotheses, S, T, tol, spec: ModelSpec, best: int):

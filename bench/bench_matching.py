@@ -1,0 +1,135 @@
+"""Free-matching benchmark: time, success rate and memory, with Open3D as a peer.
+
+Synthetic sets as in the tests: M reference points in a 100 m cube; measured =
+a 70 % subset under a random rotation and translation with 1 mm noise, plus
+20 % outliers, shuffled and renamed. Success = no wrong pair and >= 99 % of
+the common points found. For each M the median time over the seeds is
+printed, and as a ratio to a yardstick measured in the same run (building a
+cKDTree of the reference points and querying the measured points once).
+
+If ``open3d`` (or ``open3d-cpu``) is installed, its FPFH-feature RANSAC global
+registration runs on the same sets and its time and success rate are printed
+beside ours (an optional bench dependency; coordfit never imports it).
+
+Targets: M = 2000 in <= 50 ms; M = 20,000 in <= 2 s; M = 100,000 in <= 15 s and
+under 4 GiB peak memory.
+
+Run: ``python bench/bench_matching.py [--sizes 200 2000 20000 100000] [--seeds 10]``
+"""
+from __future__ import annotations
+
+import argparse
+import resource
+import time
+import tracemalloc
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+import engine
+from engine.matching.distance import nearest_pairs
+from engine.matching.free import default_tolerance, spacing
+from engine.models import ModelSpec
+from engine.synthetic import make_matching_case, score_pairs
+
+RIGID = ModelSpec.build("rigid")
+
+
+def yardstick(case) -> float:
+    t0 = time.perf_counter()
+    cKDTree(case.reference.coords).query(case.measured.coords)
+    return time.perf_counter() - t0
+
+
+def run_coordfit(case, seed):
+    t0 = time.perf_counter()
+    try:
+        p = engine.find_pairs(case.measured, case.reference, "free", spec=RIGID, seed=seed)
+    except engine.CoordfitError:
+        return time.perf_counter() - t0, False
+    elapsed = time.perf_counter() - t0
+    src = [case.measured.names[i] for i in p.source_index]
+    tgt = [case.reference.names[j] for j in p.target_index]
+    precision, recall = score_pairs(case, src, tgt)
+    return elapsed, precision == 1.0 and recall >= 0.99
+
+
+def run_open3d(case, seed):
+    import open3d as o3d
+
+    reg = o3d.pipelines.registration
+    o3d.utility.random.seed(seed)
+    S, T = case.measured.coords, case.reference.coords
+    step = spacing(T)
+    tol = default_tolerance(T)
+    t0 = time.perf_counter()
+    clouds, features = [], []
+    for pts in (S, T):
+        pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
+        pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=3 * step, max_nn=30))
+        fpfh = reg.compute_fpfh_feature(pc, o3d.geometry.KDTreeSearchParamHybrid(
+            radius=6 * step, max_nn=100))
+        clouds.append(pc)
+        features.append(fpfh)
+    result = reg.registration_ransac_based_on_feature_matching(
+        clouds[0], clouds[1], features[0], features[1], True, tol,
+        reg.TransformationEstimationPointToPoint(False), 4,
+        [reg.CorrespondenceCheckerBasedOnEdgeLength(0.9),
+         reg.CorrespondenceCheckerBasedOnDistance(tol)],
+        reg.RANSACConvergenceCriteria(100000, 0.999))
+    elapsed = time.perf_counter() - t0
+    M = np.asarray(result.transformation)
+    moved = S @ M[:3, :3].T + M[:3, 3]
+    s, t, _ = nearest_pairs(moved, T, tol)
+    precision, recall = score_pairs(case, [case.measured.names[i] for i in s],
+                                    [case.reference.names[j] for j in t])
+    return elapsed, precision == 1.0 and recall >= 0.99
+
+
+def peak_memory(case) -> float:
+    tracemalloc.start()
+    engine.find_pairs(case.measured, case.reference, "free", spec=RIGID, seed=0)
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    return peak
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", type=int, nargs="+", default=[200, 2000, 20000, 100000])
+    ap.add_argument("--seeds", type=int, default=10)
+    ap.add_argument("--open3d-seeds", type=int, default=None,
+                    help="seeds for the Open3D peer (default: same as --seeds)")
+    ap.add_argument("--no-peer", action="store_true", help="skip the Open3D peer")
+    args = ap.parse_args()
+    have_open3d = False
+    if not args.no_peer:
+        try:
+            import open3d  # noqa: F401
+            have_open3d = True
+        except ImportError:
+            print("open3d not installed: peer comparison skipped (pip install open3d-cpu)")
+    print(f"{'M':>7} {'coordfit ms':>12} {'x yardstick':>12} {'success':>8} "
+          f"{'peak MB':>8} {'open3d ms':>10} {'success':>8} {'open3d/ours':>11}")
+    for M in args.sizes:
+        cases = [make_matching_case(M, seed=seed) for seed in range(args.seeds)]
+        ours = [run_coordfit(c, seed) for seed, c in enumerate(cases)]
+        ruler = np.median([yardstick(c) for c in cases])
+        t_ours = np.median([t for t, _ in ours])
+        ok_ours = np.mean([ok for _, ok in ours])
+        peak = peak_memory(cases[0]) / 1e6
+        line = (f"{M:>7} {t_ours * 1e3:>12.1f} {t_ours / ruler:>12.1f} {ok_ours:>8.0%} "
+                f"{peak:>8.1f}")
+        if have_open3d:
+            n3 = args.open3d_seeds or args.seeds
+            peer = [run_open3d(c, seed) for seed, c in enumerate(cases[:n3])]
+            t_peer = np.median([t for t, _ in peer])
+            ok_peer = np.mean([ok for _, ok in peer])
+            line += f" {t_peer * 1e3:>10.1f} {ok_peer:>8.0%} {t_peer / t_ours:>11.1f}"
+        print(line, flush=True)
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(f"process peak resident memory: {rss:.0f} MB")
+
+
+if __name__ == "__main__":
+    main()
