@@ -136,7 +136,7 @@ def fit(source: PointSet, target: PointSet, model: str = "similarity", method: s
         outlier_threshold=outlier_threshold, unmatched_source=pairing.unmatched_source,
         unmatched_target=pairing.unmatched_target, convention=convention,
         iterations=iterations, history=history, warnings=warnings, weighted=w is not None,
-        notes=list(pairing.notes))
+        notes=list(pairing.notes), source_coords=P, target_coords=Q)
 
 
 def _largest_standardized(standardized: np.ndarray) -> np.ndarray:

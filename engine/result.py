@@ -113,6 +113,8 @@ class FitResult:
     warnings: list = field(default_factory=list)
     weighted: bool = False
     notes: list = field(default_factory=list)
+    source_coords: np.ndarray | None = None
+    target_coords: np.ndarray | None = None
 
     @property
     def n_common(self) -> int:

@@ -143,36 +143,107 @@ def apply_command(points, params_path, inverse, out_path, force, decimals):
     _guarded(run)
 
 
-@main.command("demo")
-def demo_command():
-    """Fit the first paper's Table 1 (bundled example) and print the result."""
+@main.command("template")
+@click.argument("path", type=click.Path(dir_okay=False))
+@click.option("--example", is_flag=True, help="Fill in the first paper's Table 1.")
+@click.option("--force", is_flag=True, help="Overwrite an existing file.")
+def template_command(path, example, force):
+    """Write a fresh coordfit workbook template to PATH."""
     def run():
-        from importlib.resources import files
+        from .template import build_template
+        from .workbook_io import save_workbook
 
-        data = files("coordfit_examples")
-        with _as_path(data / "seed1_measured.csv") as m, _as_path(data / "seed1_reference.csv") as r:
-            src, dst = engine.read_points(m), engine.read_points(r)
+        save_workbook(build_template(example=example), path, force=force)
+        click.echo(f"wrote {path}")
+
+    _guarded(run)
+
+
+@main.command("report")
+@click.argument("workbook", type=click.Path(dir_okay=False))
+@click.option("-o", "--output", type=click.Path(dir_okay=False), default=None,
+              help="Report file (default: WORKBOOK_report.xlsx beside the input).")
+@click.option("--force", is_flag=True, help="Overwrite an existing report.")
+def report_command(workbook, output, force):
+    """Fit the points of a template WORKBOOK and write a report workbook.
+
+    The input workbook is only read, never changed.
+    """
+    def run():
+        from .report import make_report
+
+        out, result = make_report(workbook, output, force=force)
+        for line in summary_lines(result, source_label="Measured", target_label="Reference"):
+            click.echo(line)
+        click.echo(f"\nwrote {out}")
+
+    _guarded(run)
+
+
+@main.command("batch")
+@click.argument("inputs", nargs=-1, required=True)
+@click.option("-o", "--outdir", required=True, type=click.Path(file_okay=False),
+              help="Folder for the reports and summary.xlsx / summary.csv.")
+@click.option("--model", type=MODEL_CHOICES, default=None,
+              help="For CSV pairs: the model (workbooks use their Settings sheet).")
+@click.option("--method", type=METHOD_CHOICES, default=None, help="For CSV pairs: the solver.")
+@click.option("--match", "match_mode", type=click.Choice(list(engine.MATCH_MODES)), default=None,
+              help="For CSV pairs: the matching mode.")
+@click.option("--force", is_flag=True, help="Overwrite existing reports.")
+def batch_command(inputs, outdir, model, method, match_mode, force):
+    """Write one report per input and a summary of them all.
+
+    INPUTS are template workbooks, or pairs of point files written as
+    MEASURED.csv,REFERENCE.csv. A bad input is reported in the summary and
+    does not stop the others.
+    """
+    def run():
+        from .batch import default_settings, run_batch, write_summary
+
+        settings = default_settings(model=model, solver=method, matching=match_mode)
+        rows = run_batch(inputs, outdir, settings=settings, force=force)
+        xlsx, csv_path = write_summary(rows, outdir)
+        failed = [r for r in rows if r["status"] != "ok"]
+        click.echo(f"{len(rows) - len(failed)} of {len(rows)} inputs done; summary: {xlsx}, "
+                   f"{csv_path}")
+        for r in failed:
+            click.echo(f"  {r['input']}: {r['message']}", err=True)
+        if failed and len(failed) == len(rows):
+            sys.exit(max(int(r["status"].split()[-1]) for r in failed))
+
+    _guarded(run)
+
+
+@main.command("demo")
+@click.option("--outdir", type=click.Path(file_okay=False), default="out", show_default=True)
+def demo_command(outdir):
+    """Build the example workbook (first paper's Table 1) and its report, print the summary."""
+    def run():
+        from .report import make_report
+        from .template import build_template
+        from .workbook_io import read_input, save_workbook
+
+        out = Path(outdir)
+        out.mkdir(parents=True, exist_ok=True)
+        book = out / "example.xlsx"
+        save_workbook(build_template(example=True), book, force=True)
+        report, result = make_report(book, out / "example_report.xlsx", force=True)
+        data = read_input(book)
         click.echo("Example: Li et al. (2015), Table 1, 8 points in mm, rigid model.")
         for method in ("rodrigues", "iterative"):
-            res = engine.fit(src, dst, model="rigid", method=method)
+            res = engine.fit(data.measured, data.reference, model="rigid", method=method)
             extra = f" after {res.iterations} rounds" if method == "iterative" else ""
             click.echo(f"  {method:<9} RMS {format_number(res.rms, 4)}{extra}")
         click.echo("")
-        result = engine.fit(src, dst, model="rigid", method="svd")
-        for line in summary_lines(result, source_label=src.label, target_label=dst.label,
+        for line in summary_lines(result, source_label="Measured", target_label="Reference",
                                   units="mm"):
             click.echo(line)
+        click.echo(f"\nwrote {book} and {report}")
 
     _guarded(run)
 
 
 # ---------------------------------------------------------------------- helpers
-def _as_path(resource):
-    from importlib.resources import as_file
-
-    return as_file(resource)
-
-
 def _known_pairs(items) -> list[tuple[str, str]]:
     pairs = []
     for item in items:

@@ -1,0 +1,285 @@
+"""The report's sheets as plain data: cell values, formats, highlights and charts.
+
+Both writers use it: the openpyxl report workbook (:mod:`excel_addin.report`)
+and, in Excel, the live run script. Nothing here imports a spreadsheet
+library.
+
+Examples
+--------
+>>> import engine
+>>> from excel_addin.layout import report_layout
+>>> a = engine.PointSet.from_array([[0, 0, 0], [10, 0, 0], [0, 10, 0], [0, 0, 10]], "abcd")
+>>> r = engine.fit(a, a, model="rigid")
+>>> [s.title for s in report_layout(r, a, settings={"units": "m"})]
+['Summary', 'Residuals', 'Transformed', 'Matching']
+"""
+from __future__ import annotations
+
+import datetime
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from engine.result import UNITS, FitResult
+
+LABELS = {
+    "tx": "Translation X", "ty": "Translation Y", "tz": "Translation Z",
+    "rx_arcsec": "Rotation rx", "ry_arcsec": "Rotation ry", "rz_arcsec": "Rotation rz",
+    "omega_deg": "Omega", "phi_deg": "Phi", "kappa_deg": "Kappa", "angle_deg": "Plane rotation",
+    "scale": "Scale", "ds_ppm": "Scale ds", "xc": "X_C", "yc": "Y_C", "zc": "Z_C",
+}
+COORD = "0.0000"
+RESID = "0.0000"
+
+
+@dataclass
+class ChartSpec:
+    """A chart over ranges of its sheet (1-based rows and columns).
+
+    ``kind`` is ``bar`` (categories + bar series, optional constant line) or
+    ``vectors`` (scatter of points plus a segment series whose blank rows
+    separate the arrows).
+    """
+
+    kind: str
+    title: str
+    x_title: str
+    y_title: str
+    anchor: str
+    categories: tuple | None = None          # (col, first_row, last_row)
+    series: list = field(default_factory=list)  # (col or (x_col, y_col), first_row, last_row, name)
+    line: tuple | None = None                # (col, first_row, last_row, name)
+    x_range: tuple | None = None             # fixed axis limits (min, max)
+    y_range: tuple | None = None
+
+
+@dataclass
+class SheetLayout:
+    """One sheet: rows of values from A1 and how to present them."""
+
+    title: str
+    rows: list
+    header_rows: tuple = ()
+    formats: dict = field(default_factory=dict)     # column -> number format (all rows)
+    widths: dict = field(default_factory=dict)      # column -> width
+    freeze: str | None = None
+    color_scale: str | None = None                  # range with a colour scale
+    highlight: tuple | None = None                  # (range, formula) filled red where true
+    charts: list = field(default_factory=list)
+
+
+def report_layout(result: FitResult, measured_all, *, settings: dict, input_name: str = "",
+                  raw_tables: dict | None = None, now: datetime.datetime | None = None) -> list:
+    """The report sheets for ``result``.
+
+    Parameters
+    ----------
+    result : FitResult
+    measured_all : PointSet
+        Every measured point, common or not: all go to the Transformed sheet.
+    settings : dict
+        The workbook settings (units, tolerance, angles, ...).
+    input_name : str
+        Shown on the Summary sheet.
+    raw_tables : dict, optional
+        Table name -> rows, copied to ``NAME (input)`` sheets.
+    """
+    units = settings.get("units") or ""
+    sheets = [_summary(result, settings, input_name, units, now),
+              _residuals(result, settings, units),
+              _transformed(result, measured_all),
+              _matching(result)]
+    for name, rows in (raw_tables or {}).items():
+        sheets.append(SheetLayout(f"{name} (input)", [list(r) for r in rows], header_rows=(1,),
+                                  widths={1: 14, 2: 16, 3: 16, 4: 16}, freeze="A2"))
+    return sheets
+
+
+def clean(value):
+    """A value a cell can hold: NaN and inf become empty, numpy scalars plain."""
+    if isinstance(value, (np.floating, float)):
+        value = float(value)
+        return value if math.isfinite(value) else None
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.bool_):
+        return bool(value)
+    return value
+
+
+def shown_parameters(result: FitResult, angles: str) -> list:
+    """Parameter names for the Summary, with the rotation in the chosen unit."""
+    names = list(result.values)
+    helmert = [k for k in names if k.endswith("_arcsec")]
+    opk = [k for k in names if k in ("omega_deg", "phi_deg", "kappa_deg")]
+    hide = opk if angles == "arcsec" else helmert
+    return [k for k in names if k not in hide]
+
+
+def tolerance_verdict(result: FitResult, tolerance) -> str:
+    """PASS / FAIL of the largest dS against the tolerance."""
+    if tolerance is None:
+        return "no tolerance set"
+    max_ds, name = result.max_ds
+    if max_ds <= tolerance:
+        return f"PASS: max dS {max_ds:.4f} <= tolerance {tolerance:g}"
+    over = int(np.sum(result.ds > tolerance))
+    return f"FAIL: {over} point(s) above tolerance {tolerance:g}, worst {name} ({max_ds:.4f})"
+
+
+def _summary(result, settings, input_name, units, now) -> SheetLayout:
+    now = now or datetime.datetime.now().replace(microsecond=0)
+    tol = settings.get("tolerance")
+    rows = [["coordfit report"], [],
+            ["Input", input_name], ["Date", now.isoformat(sep=" ")],
+            ["Model", result.model], ["Solver", result.method + (
+                "" if result.method == "lsq" else " (statistics: rigorous least squares)")],
+            ["Matching", result.match], ["Helmert convention", result.convention],
+            ["Units", units], ["Common points", result.n_common], [],
+            ["Parameter", "Value", "Std dev", "Unit"]]
+    header = [len(rows)]
+    for key in shown_parameters(result, settings.get("angles") or "degrees"):
+        unit = UNITS.get(key, "")
+        rows.append([LABELS.get(key, key), clean(result.values[key]), clean(result.std.get(key)),
+                     units if unit == "unit" else unit])
+    max_ds, max_name = result.max_ds
+    rows += [[],
+             ["RMS", clean(result.rms), None, units],
+             ["Sum dS^2", clean(result.sum_sq), None, f"{units}^2" if units else ""],
+             ["sigma0", clean(result.sigma0), None, units],
+             ["Degrees of freedom", result.dof],
+             ["Max dS", clean(max_ds), max_name, units],
+             ["Tolerance", clean(tol), None, units],
+             ["Result", tolerance_verdict(result, tol)],
+             ["Outliers flagged", int(result.outliers.sum()),
+              f"standardized residual > {result.outlier_threshold:g}"]]
+    T = result.transform
+    if result.model != "affine":
+        rows += [[], ["Rotation matrix R"]] + [[None] + [clean(v) for v in row]
+                                              for row in T.rotation]
+    else:
+        rows += [[], ["Matrix A"]] + [[None] + [clean(v) for v in row] for row in T.matrix]
+    rows += [["Translation t", *[clean(v) for v in T.translation]]]
+    for note in result.notes + result.warnings:
+        rows.append(["Note", note])
+    return SheetLayout("Summary", rows, header_rows=(1,) + tuple(header),
+                       formats={2: "0.000000", 3: "0.000000", 4: "0.000000"},
+                       widths={1: 22, 2: 20, 3: 18, 4: 12, 5: 18}, freeze=None)
+
+
+def _residuals(result, settings, units) -> SheetLayout:
+    """Residual table (A:J), plan-vector chart data (L:O) and three charts."""
+    n = result.n_common
+    tol = settings.get("tolerance")
+    k_exag = exaggeration(result)
+    vec = 12  # column L
+    height = max(n, 3 * n) + 1
+    rows = [[None] * (vec + 3) for _ in range(height)]
+    rows[0][:10] = ["Measured", "Reference", "Found by", "dX", "dY", "dZ", "dS",
+                    "Std. residual", "Outlier", "Tolerance"]
+    rows[0][vec - 1:] = ["Plan X", "Plan Y", "Vector X", "Vector Y"]
+    for k in range(n):
+        dx, dy, dz = result.residuals[k]
+        rows[k + 1][:10] = [result.source_names[k], result.target_names[k], result.how[k],
+                            clean(dx), clean(dy), clean(dz), clean(result.ds[k]),
+                            clean(result.standardized[k]), "yes" if result.outliers[k] else "no",
+                            clean(tol)]
+        x, y = result.target_coords[k, :2]
+        rows[k + 1][vec - 1:vec + 1] = [clean(x), clean(y)]
+        # one arrow: start, tip, then a blank row that the chart shows as a gap
+        rows[3 * k + 1][vec + 1:vec + 3] = [clean(x), clean(y)]
+        rows[3 * k + 2][vec + 1:vec + 3] = [clean(x + k_exag * dx), clean(y + k_exag * dy)]
+    last = n + 1
+    u = f" ({units})" if units else ""
+    charts = [
+        ChartSpec("bar", "Residual length dS per point", "Point", f"dS{u}", f"A{height + 3}",
+                  categories=(2, 2, last), series=[(7, 1, last, "dS")],
+                  line=(10, 1, last, "Tolerance") if tol is not None else None),
+        ChartSpec("vectors", f"Plan-view residuals (vectors x {k_exag:g})", f"X{u}", f"Y{u}",
+                  f"K{height + 3}",
+                  series=[((vec, vec + 1), 2, last, "Points"),
+                          ((vec + 2, vec + 3), 2, 3 * n + 1, f"dX, dY x {k_exag:g}")],
+                  **plan_ranges(result.target_coords[:, :2])),
+        ChartSpec("bar", "Height residual dZ per point", "Point", f"dZ{u}", f"A{height + 23}",
+                  categories=(2, 2, last), series=[(6, 1, last, "dZ")]),
+    ]
+    return SheetLayout("Residuals", rows, header_rows=(1,),
+                       formats={4: RESID, 5: RESID, 6: RESID, 7: RESID, 8: "0.00", 10: RESID,
+                                vec: COORD, vec + 1: COORD, vec + 2: COORD, vec + 3: COORD},
+                       widths={1: 12, 2: 12, 3: 10, 8: 13, vec: 13, vec + 1: 13, vec + 2: 13,
+                               vec + 3: 13}, freeze="A2",
+                       color_scale=f"G2:G{last}" if n else None,
+                       highlight=(f"A2:I{last}", '$I2="yes"') if n else None,
+                       charts=charts if n else [])
+
+
+def plan_ranges(xy: np.ndarray, aspect: float = 1.6) -> dict:
+    """Axis limits on round steps that keep the plan roughly to scale in a chart
+    ``aspect`` times wider than high, with a margin for the arrows."""
+    if len(xy) == 0:
+        return {}
+    lo, hi = xy.min(axis=0), xy.max(axis=0)
+    centre = (lo + hi) / 2
+    half = np.maximum((hi - lo) / 2 * 1.15, 1e-9)
+    half_x = max(half[0], half[1] * aspect)
+    step = _round_step(half_x / 2)
+    x = (math.floor((centre[0] - half_x) / step) * step, math.ceil((centre[0] + half_x) / step) * step)
+    half_y = (x[1] - x[0]) / aspect / 2
+    y = (math.floor((centre[1] - half_y) / step) * step, math.ceil((centre[1] + half_y) / step) * step)
+    return {"x_range": (float(x[0]), float(x[1])), "y_range": (float(y[0]), float(y[1]))}
+
+
+def _round_step(value: float) -> float:
+    """The smallest of 1, 2, 5 times a power of ten not below ``value``."""
+    power = 10.0 ** math.floor(math.log10(value))
+    return next(step * power for step in (1, 2, 5, 10) if step * power >= value)
+
+
+def exaggeration(result: FitResult) -> float:
+    """Round factor (1, 2 or 5 times a power of ten) drawing the largest plan residual at
+    up to 15 % of the plan extent."""
+    xy = result.target_coords[:, :2]
+    extent = float(np.ptp(xy, axis=0).max()) if len(xy) > 1 else 1.0
+    plan = np.sqrt(np.nansum(result.residuals[:, :2] ** 2, axis=1))
+    biggest = float(plan.max()) if len(plan) else 0.0
+    if biggest <= 0 or extent <= 0:
+        return 1.0
+    raw = 0.15 * extent / biggest
+    power = 10.0 ** math.floor(math.log10(raw))
+    return next(step * power for step in (5, 2, 1) if step * power <= raw)
+
+
+def _transformed(result, measured_all) -> SheetLayout:
+    moved = result.transform.apply(measured_all.coords)
+    paired = dict(zip(result.source_names, range(result.n_common)))
+    rows = [["Name", "X", "Y", "Z", "Common point", "Reference", "dX", "dY", "dZ", "dS"]]
+    for name, xyz in zip(measured_all.names, moved):
+        k = paired.get(name)
+        if k is None:
+            rows.append([name, *[clean(v) for v in xyz], "no", None, None, None, None, None])
+        else:
+            rows.append([name, *[clean(v) for v in xyz], "yes", result.target_names[k],
+                         *[clean(v) for v in result.residuals[k]], clean(result.ds[k])])
+    return SheetLayout("Transformed", rows, header_rows=(1,),
+                       formats={2: COORD, 3: COORD, 4: COORD, 7: RESID, 8: RESID, 9: RESID,
+                                10: RESID},
+                       widths={1: 12, 2: 16, 3: 16, 4: 16, 5: 13, 6: 12}, freeze="A2")
+
+
+def _matching(result) -> SheetLayout:
+    rows = [["Measured", "Reference", "Found by", "dS", None, "Unmatched measured",
+             "Unmatched reference"]]
+    n = max(result.n_common, len(result.unmatched_source), len(result.unmatched_target))
+    for k in range(n):
+        row = [None] * 7
+        if k < result.n_common:
+            row[:4] = [result.source_names[k], result.target_names[k], result.how[k],
+                       clean(result.ds[k])]
+        if k < len(result.unmatched_source):
+            row[5] = result.unmatched_source[k]
+        if k < len(result.unmatched_target):
+            row[6] = result.unmatched_target[k]
+        rows.append(row)
+    return SheetLayout("Matching", rows, header_rows=(1,), formats={4: RESID},
+                       widths={1: 12, 2: 12, 3: 10, 6: 20, 7: 20}, freeze="A2")

@@ -1,0 +1,177 @@
+"""Report workbooks: read a template workbook, match, fit, and write a new workbook.
+
+The report is built from scratch from :mod:`excel_addin.layout`, with native
+Excel charts (openpyxl.chart); the input workbook is only read.
+
+Examples
+--------
+>>> import tempfile, os
+>>> from excel_addin.template import build_template
+>>> from excel_addin.workbook_io import save_workbook
+>>> d = tempfile.mkdtemp(); src = os.path.join(d, "job.xlsx")
+>>> save_workbook(build_template(example=True), src)
+>>> out, result = make_report(src)
+>>> os.path.basename(out), round(result.rms, 4)
+('job_report.xlsx', 0.088)
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from openpyxl import Workbook
+from openpyxl.chart import BarChart, LineChart, Reference, ScatterChart, Series
+from openpyxl.drawing.line import LineEndProperties
+from openpyxl.formatting.rule import ColorScaleRule, FormulaRule
+from openpyxl.styles import Font, PatternFill
+from openpyxl.utils import get_column_letter
+
+import engine
+
+from .layout import ChartSpec, SheetLayout, report_layout
+from .workbook_io import read_input, save_workbook
+
+HEADER_FILL = PatternFill("solid", fgColor="DDEBF7")
+OUTLIER_FILL = PatternFill("solid", fgColor="FFC7CE")
+
+
+def fit_book(book, timings: dict | None = None):
+    """Match and fit the points of an :class:`~excel_addin.workbook_io.InputBook`."""
+    s = book.settings
+    t0 = time.perf_counter()
+    spec = engine.ModelSpec.build(s["model"])
+    pairing = engine.find_pairs(book.measured, book.reference, s["matching"], spec=spec,
+                                tolerance=s["tolerance"] if s["matching"] != "name" else None,
+                                seed=int(s["seed"] or 0))
+    t1 = time.perf_counter()
+    result = engine.fit(book.measured, book.reference, model=s["model"], method=s["solver"],
+                        pairing=pairing, convention=s["convention"])
+    if timings is not None:
+        timings["match"] = t1 - t0
+        timings["fit"] = time.perf_counter() - t1
+    return result
+
+
+def default_output(input_path) -> Path:
+    """``NAME_report.xlsx`` beside the input."""
+    p = Path(input_path)
+    return p.with_name(f"{p.stem}_report.xlsx")
+
+
+def make_report(input_path, output_path=None, *, force: bool = False,
+                timings: dict | None = None):
+    """Read, match, fit and write the report; returns (report path, FitResult)."""
+    t0 = time.perf_counter()
+    book = read_input(input_path)
+    if timings is not None:
+        timings["read"] = time.perf_counter() - t0
+    output = Path(output_path) if output_path else default_output(input_path)
+    if output.resolve() == Path(input_path).resolve():
+        raise engine.InputError("the report would overwrite the input workbook: choose another "
+                                "output name", source=str(output))
+    if output.exists() and not force:
+        raise engine.InputError("the output file exists already: choose another name or add "
+                                "--force", source=str(output))
+    result = fit_book(book, timings)
+    t2 = time.perf_counter()
+    sheets = report_layout(result, book.measured_all, settings=book.settings,
+                           input_name=Path(input_path).name, raw_tables=book.raw)
+    save_workbook(render(sheets), output, force=force)
+    if timings is not None:
+        timings["write"] = time.perf_counter() - t2
+    return output, result
+
+
+def render(sheets: list) -> Workbook:
+    """An openpyxl workbook of the laid-out sheets."""
+    wb = Workbook()
+    wb.remove(wb.active)
+    for layout in sheets:
+        _render_sheet(wb.create_sheet(layout.title[:31]), layout)
+    return wb
+
+
+def _render_sheet(ws, layout: SheetLayout) -> None:
+    for row in layout.rows:
+        ws.append(row)
+    for r in layout.header_rows:
+        for cell in ws[r]:
+            if cell.value is not None:
+                cell.font = Font(bold=True)
+                cell.fill = HEADER_FILL
+    for col, fmt in layout.formats.items():
+        for (cell,) in ws.iter_rows(min_row=1, max_row=ws.max_row, min_col=col, max_col=col):
+            if isinstance(cell.value, float):
+                cell.number_format = fmt
+    for col, width in layout.widths.items():
+        ws.column_dimensions[get_column_letter(col)].width = width
+    if layout.freeze:
+        ws.freeze_panes = layout.freeze
+    if layout.color_scale:
+        ws.conditional_formatting.add(layout.color_scale, ColorScaleRule(
+            start_type="min", start_color="63BE7B", mid_type="percentile", mid_value=50,
+            mid_color="FFEB84", end_type="max", end_color="F8696B"))
+    if layout.highlight:
+        rng, formula = layout.highlight
+        ws.conditional_formatting.add(rng, FormulaRule(formula=[formula], fill=OUTLIER_FILL))
+    for spec in layout.charts:
+        ws.add_chart(_chart(ws, spec), spec.anchor)
+    # one printed page per sheet
+    ws.sheet_properties.pageSetUpPr.fitToPage = True
+    ws.page_setup.fitToWidth = 1
+    ws.page_setup.fitToHeight = 1
+    ws.page_setup.orientation = "landscape"
+
+
+def _chart(ws, spec: ChartSpec):
+    if spec.kind == "bar":
+        chart = BarChart()
+        for col, first, last, _ in spec.series:
+            chart.add_data(Reference(ws, min_col=col, min_row=first, max_row=last),
+                           titles_from_data=True)
+        chart.set_categories(Reference(ws, min_col=spec.categories[0],
+                                       min_row=spec.categories[1], max_row=spec.categories[2]))
+        if spec.line:
+            col, first, last, _ = spec.line
+            line = LineChart()
+            line.add_data(Reference(ws, min_col=col, min_row=first, max_row=last),
+                          titles_from_data=True)
+            line.series[0].graphicalProperties.line.solidFill = "C00000"
+            line.series[0].graphicalProperties.line.dashStyle = "dash"
+            chart += line
+    else:
+        chart = ScatterChart()
+        chart.style = 13
+        for (xcol, ycol), first, last, name in spec.series:
+            xs = Reference(ws, min_col=xcol, min_row=first, max_row=last)
+            ys = Reference(ws, min_col=ycol, min_row=first, max_row=last)
+            series = Series(ys, xs, title=name)
+            if name == "Points":
+                series.marker.symbol = "circle"
+                series.marker.size = 6
+                series.marker.graphicalProperties.solidFill = "1F4E79"
+                series.marker.graphicalProperties.line.solidFill = "1F4E79"
+                series.graphicalProperties.line.noFill = True
+            else:
+                series.marker.symbol = "none"
+                series.graphicalProperties.line.solidFill = "C00000"
+                series.graphicalProperties.line.width = 28575  # 2.25 pt
+                series.graphicalProperties.line.tailEnd = LineEndProperties(type="triangle")
+            chart.series.append(series)
+        chart.display_blanks = "gap"
+        if spec.x_range:
+            chart.x_axis.scaling.min, chart.x_axis.scaling.max = spec.x_range
+        if spec.y_range:
+            chart.y_axis.scaling.min, chart.y_axis.scaling.max = spec.y_range
+    chart.title = spec.title
+    chart.x_axis.title = spec.x_title
+    chart.y_axis.title = spec.y_title
+    # openpyxl >= 3.1 hides axes unless told otherwise
+    chart.x_axis.delete = False
+    chart.y_axis.delete = False
+    chart.x_axis.number_format = "General"
+    chart.y_axis.number_format = "General"
+    chart.x_axis.tickLblPos = "low"
+    chart.y_axis.tickLblPos = "low"
+    chart.width, chart.height = 16, 8.5
+    return chart

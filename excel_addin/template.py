@@ -1,0 +1,161 @@
+"""The coordfit workbook template: point tables, settings and instructions.
+
+``build_template()`` makes the workbook with openpyxl, the same way every
+time; ``templates/build_template.py`` saves it as the committed
+``templates/coordfit_template.xlsx`` and ``coordfit template PATH`` writes a
+fresh copy.
+
+Examples
+--------
+>>> wb = build_template(example=True)
+>>> wb.sheetnames
+['Instructions', 'Measured', 'Reference', 'Settings']
+>>> wb["Measured"]["A2"].value, wb.defined_names["cf_model"].attr_text
+('m1', 'Settings!$B$2')
+"""
+from __future__ import annotations
+
+import datetime
+from importlib.resources import as_file, files
+
+from openpyxl import Workbook
+from openpyxl.styles import Alignment, Font, PatternFill
+from openpyxl.workbook.defined_name import DefinedName
+from openpyxl.worksheet.datavalidation import DataValidation
+from openpyxl.worksheet.table import Table, TableStyleInfo
+
+import engine
+
+POINT_COLUMNS = ("Name", "X", "Y", "Z", "Use", "Sigma")
+COORD_FORMAT = "0.0000"
+FORMATTED_ROWS = 500          # rows given number formats and validation in the template
+VALIDATED_ROWS = 100000       # rows the Use / Sigma validations cover
+FIXED_TIME = datetime.datetime(2026, 1, 1)  # document properties, so builds are identical
+
+# name, default, choices (None: free entry), meaning
+SETTINGS = (
+    ("model", "similarity", engine.MODELS,
+     "rigid (6 parameters), similarity (7, 3D Helmert), affine (12), translation (3), "
+     "helmert2d (4, plane; heights pass through)"),
+    ("solver", "svd", engine.METHODS,
+     "svd: closed-form optimum; rodrigues / iterative: Li et al. 2015; lsq: Gauss-Newton. "
+     "Statistics always come from the rigorous least-squares model."),
+    ("matching", "name", engine.MATCH_MODES,
+     "name: equal names; distance: from 3 or more pairs with equal names; free: no names needed"),
+    ("tolerance", None, None,
+     "Matching tolerance and pass/fail limit for dS, in coordinate units (blank: automatic "
+     "matching, no pass/fail)"),
+    ("angles", "degrees", ("degrees", "arcsec"),
+     "Rotation output: omega-phi-kappa in degrees, or Helmert angles in arc-seconds"),
+    ("convention", "position_vector", ("position_vector", "coordinate_frame"),
+     "Sign convention of Helmert angles (position vector: EPSG 9606; coordinate frame: 9607)"),
+    ("units", "m", None, "Label of the coordinate unit shown in the report (e.g. m, mm)"),
+    ("seed", 0, None, "Seed of free matching (same seed, same result)"),
+)
+
+INSTRUCTIONS = (
+    "coordfit workbook",
+    "",
+    "1. Paste the measured points into the table on sheet Measured and the reference (design) "
+    "points into the table on sheet Reference: one point per row, Name, X, Y, Z.",
+    "2. Use: Y (or blank) to use a point in the fit, N to leave it out (it is still transformed).",
+    "3. Sigma (optional): the point's standard deviation in coordinate units; points are "
+    "weighted by 1 / sigma^2.",
+    "4. Choose the model, solver and matching on sheet Settings (drop-down lists).",
+    "5. Run: coordfit report THIS_FILE.xlsx  -> writes THIS_FILE_report.xlsx beside it "
+    "(this workbook is only read, never changed).",
+    "   Many workbooks at once: coordfit batch *.xlsx -o reports/",
+    "",
+    "Keep the table names Measured and Reference and the sheet Settings; do not merge cells "
+    "or leave blank rows inside the tables.",
+    "Conventions: target = s R source + t; residual dX, dY, dZ = reference - transformed "
+    "measured; dS = its length.",
+    "Omega-phi-kappa: R = Rx(omega) Ry(phi) Rz(kappa). Helmert angles from the exact rotation "
+    "matrix (PROJ +exact); scale = 1 + ds(ppm) * 1e-6.",
+)
+
+
+def build_template(example: bool = False) -> Workbook:
+    """The template workbook; with ``example`` the first paper's Table 1 filled in."""
+    wb = Workbook()
+    wb.properties.creator = "coordfit"
+    wb.properties.created = FIXED_TIME
+    wb.properties.modified = FIXED_TIME
+    _instructions(wb.active)
+    measured, reference = (_example_points() if example else ([], []))
+    _point_sheet(wb, "Measured", measured)
+    _point_sheet(wb, "Reference", reference)
+    _settings_sheet(wb, example)
+    wb.active = 1
+    return wb
+
+
+def _instructions(ws) -> None:
+    ws.title = "Instructions"
+    for i, line in enumerate(INSTRUCTIONS, start=1):
+        ws.cell(row=i, column=1, value=line or None)
+    ws["A1"].font = Font(bold=True, size=14)
+    ws.column_dimensions["A"].width = 120
+    for row in ws.iter_rows(min_row=2):
+        row[0].alignment = Alignment(wrap_text=True, vertical="top")
+
+
+def _point_sheet(wb, name: str, points) -> None:
+    ws = wb.create_sheet(name)
+    ws.append(list(POINT_COLUMNS))
+    for p in points:
+        ws.append(list(p) + ["Y", None])
+    last = max(2, len(points) + 1)
+    table = Table(displayName=name, ref=f"A1:F{last}")
+    table.tableStyleInfo = TableStyleInfo(name="TableStyleMedium2", showRowStripes=True)
+    ws.add_table(table)
+    for row in ws.iter_rows(min_row=2, max_row=max(last, FORMATTED_ROWS), min_col=2, max_col=4):
+        for cell in row:
+            cell.number_format = COORD_FORMAT
+    use = DataValidation(type="list", formula1='"Y,N"', allow_blank=True,
+                         error="Use Y or N (blank counts as Y)", errorTitle="Use")
+    use.add(f"E2:E{VALIDATED_ROWS}")
+    sigma = DataValidation(type="decimal", operator="greaterThan", formula1="0", allow_blank=True,
+                           error="Sigma must be a positive number", errorTitle="Sigma")
+    sigma.add(f"F2:F{VALIDATED_ROWS}")
+    ws.add_data_validation(use)
+    ws.add_data_validation(sigma)
+    ws.freeze_panes = "A2"
+    for col, width in zip("ABCDEF", (14, 16, 16, 16, 6, 10)):
+        ws.column_dimensions[col].width = width
+
+
+def _settings_sheet(wb, example: bool) -> None:
+    ws = wb.create_sheet("Settings")
+    ws.append(["Setting", "Value", "Choices", "Meaning"])
+    for cell in ws[1]:
+        cell.font = Font(bold=True)
+        cell.fill = PatternFill("solid", fgColor="DDEBF7")
+    for i, (key, default, choices, meaning) in enumerate(SETTINGS, start=2):
+        value = default
+        if example and key == "model":
+            value = "rigid"
+        if example and key == "units":
+            value = "mm"
+        ws.append([key, value, ", ".join(choices) if choices else "", meaning])
+        wb.defined_names[f"cf_{key}"] = DefinedName(f"cf_{key}", attr_text=f"Settings!$B${i}")
+        if choices:
+            dv = DataValidation(type="list", formula1='"' + ",".join(choices) + '"',
+                                allow_blank=False, error=f"Choose one of: {', '.join(choices)}",
+                                errorTitle=key)
+            dv.add(f"B{i}")
+            ws.add_data_validation(dv)
+    ws.freeze_panes = "A2"
+    for col, width in zip("ABCD", (12, 18, 36, 90)):
+        ws.column_dimensions[col].width = width
+
+
+def _example_points():
+    """The first paper's Table 1 (measured, reference), from the bundled CSV files."""
+    data = files("coordfit_examples")
+    out = []
+    for name in ("seed1_measured.csv", "seed1_reference.csv"):
+        with as_file(data / name) as path:
+            ps = engine.read_points(path)
+        out.append([(n, *map(float, xyz)) for n, xyz in zip(ps.names, ps.coords)])
+    return out[0], out[1]

@@ -1,0 +1,262 @@
+"""Template, report workbooks, batch: numbers read back, bad input, rendering."""
+import hashlib
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from openpyxl import load_workbook
+
+import engine
+from excel_addin.cli import main
+from excel_addin.template import build_template
+from excel_addin.workbook_io import read_input, save_workbook
+
+ROOT = Path(__file__).resolve().parents[1]
+TEMPLATE = ROOT / "templates" / "coordfit_template.xlsx"
+
+
+def cli(*args):
+    r = CliRunner().invoke(main, [str(a) for a in args])
+    return r.exit_code, r.stdout, r.stderr
+
+
+@pytest.fixture
+def example(tmp_path):
+    path = tmp_path / "job.xlsx"
+    save_workbook(build_template(example=True), path)
+    return path
+
+
+def workbook_content(wb):
+    """Everything a user sees in a workbook, for comparing two builds."""
+    out = {"sheets": wb.sheetnames,
+           "names": sorted((n, d.attr_text) for n, d in wb.defined_names.items())}
+    for ws in wb.worksheets:
+        out[ws.title] = {
+            "cells": [[c.value for c in row] for row in ws.iter_rows()],
+            "formats": [c.number_format for row in ws.iter_rows(max_row=600) for c in row],
+            "tables": sorted((t.displayName, t.ref) for t in ws.tables.values()),
+            "validations": sorted((str(v.sqref), v.formula1, v.type)
+                                  for v in ws.data_validations.dataValidation),
+            "freeze": ws.freeze_panes,
+        }
+    return out
+
+
+def test_build_script_reproduces_committed_template(tmp_path):
+    out = tmp_path / "t.xlsx"
+    subprocess.run([sys.executable, str(ROOT / "templates" / "build_template.py"), str(out)],
+                   check=True, capture_output=True)
+    assert workbook_content(load_workbook(out)) == workbook_content(load_workbook(TEMPLATE))
+
+
+def test_template_layout():
+    wb = load_workbook(TEMPLATE)
+    assert wb.sheetnames == ["Instructions", "Measured", "Reference", "Settings"]
+    for name in ("Measured", "Reference"):
+        ws = wb[name]
+        assert name in ws.tables
+        assert [c.value for c in ws[1]] == ["Name", "X", "Y", "Z", "Use", "Sigma"]
+        assert ws.freeze_panes == "A2" and ws["B2"].number_format == "0.0000"
+    for key in ("model", "solver", "matching", "tolerance", "angles", "convention", "units"):
+        assert f"cf_{key}" in wb.defined_names
+    lists = {str(v.sqref): v.formula1 for v in wb["Settings"].data_validations.dataValidation}
+    assert lists["B2"] == '"rigid,similarity,affine,translation,helmert2d"'
+
+
+def test_template_command(tmp_path):
+    code, out, _ = cli("template", tmp_path / "a.xlsx")
+    assert code == 0 and (tmp_path / "a.xlsx").exists()
+    code, _, _ = cli("template", "--example", tmp_path / "b.xlsx")
+    book = read_input(tmp_path / "b.xlsx")
+    assert book.measured.names == tuple(f"m{i}" for i in range(1, 9))
+    code, _, err = cli("template", tmp_path / "a.xlsx")
+    assert code == 2 and "the output file exists already" in err
+
+
+def test_report_numbers_equal_engine_result(example):
+    digest = hashlib.sha256(example.read_bytes()).hexdigest()
+    code, out, err = cli("report", example)
+    assert code == 0, err
+    assert hashlib.sha256(example.read_bytes()).hexdigest() == digest  # input untouched
+    report = example.with_name("job_report.xlsx")
+    wb = load_workbook(report)
+    assert wb.sheetnames == ["Summary", "Residuals", "Transformed", "Matching",
+                             "Measured (input)", "Reference (input)"]
+    book = read_input(example)
+    result = engine.fit(book.measured, book.reference, model="rigid")
+    summary = {row[0]: row[1:] for row in wb["Summary"].iter_rows(values_only=True) if row[0]}
+    assert summary["Translation X"][0] == pytest.approx(result.transform.translation[0], abs=1e-9)
+    assert summary["Translation X"][1] == pytest.approx(result.std["tx"], rel=1e-9)
+    assert summary["Kappa"][0] == pytest.approx(result.values["kappa_deg"], abs=1e-9)
+    assert summary["RMS"][0] == pytest.approx(result.rms, rel=1e-12)
+    assert summary["sigma0"][0] == pytest.approx(result.sigma0, rel=1e-12)
+    assert summary["Max dS"][:2] == (pytest.approx(result.max_ds[0], rel=1e-12), "m3")
+    assert summary["Common points"][0] == 8
+    rows = list(wb["Residuals"].iter_rows(min_row=2, max_row=9, max_col=9, values_only=True))
+    for k, row in enumerate(rows):
+        assert row[:3] == (result.source_names[k], result.target_names[k], "name")
+        np.testing.assert_allclose(row[3:7], [*result.residuals[k], result.ds[k]], rtol=1e-12)
+        assert row[7] == pytest.approx(result.standardized[k], rel=1e-12)
+        assert row[8] == "no"
+    moved = result.transform(book.measured_all.coords)
+    trows = list(wb["Transformed"].iter_rows(min_row=2, values_only=True))
+    np.testing.assert_allclose([r[1:4] for r in trows], moved, rtol=1e-12)
+    ws = wb["Residuals"]
+    assert len(ws._charts) == 3
+    assert {c.title.tx.rich.p[0].r[0].t for c in ws._charts} >= {
+        "Residual length dS per point", "Height residual dZ per point"}
+    code, _, err = cli("report", example)
+    assert code == 2 and err.endswith("job_report.xlsx: the output file exists already: choose "
+                                      "another name or add --force\n")
+    assert cli("report", example, "--force")[0] == 0
+
+
+def test_points_marked_n_are_transformed_but_not_fitted(example):
+    wb = load_workbook(example)
+    wb["Measured"]["E4"] = "N"  # m3
+    wb.save(example)
+    book = read_input(example)
+    assert "m3" not in book.measured.names and "m3" in book.measured_all.names
+    out = example.with_name("r.xlsx")
+    assert cli("report", example, "-o", out)[0] == 0
+    trows = {r[0]: r for r in load_workbook(out)["Transformed"].iter_rows(min_row=2,
+                                                                          values_only=True)}
+    assert trows["m3"][4] == "no" and trows["m1"][4] == "yes"
+
+
+def test_tolerance_pass_fail(example):
+    wb = load_workbook(example)
+    wb["Settings"]["B5"] = 0.1  # tolerance; m2 and m3 exceed it
+    wb.save(example)
+    out = example.with_name("r.xlsx")
+    assert cli("report", example, "-o", out)[0] == 0
+    summary = {r[0]: r[1:] for r in load_workbook(out)["Summary"].iter_rows(values_only=True)
+               if r[0]}
+    assert summary["Result"][0] == "FAIL: 2 point(s) above tolerance 0.1, worst m3 (0.1471)"
+
+
+def _edit(path, fn):
+    wb = load_workbook(path)
+    fn(wb)
+    wb.save(path)
+
+
+@pytest.mark.parametrize("edit, message", [
+    (lambda wb: wb["Measured"].__setitem__("C3", "abc"),
+     "job.xlsx, sheet Measured, row 3, column Y: 'abc' is not a number"),
+    (lambda wb: [wb["Measured"].__setitem__(f"{c}4", None) for c in "ABCDE"],
+     "job.xlsx, sheet Measured, row 4: the row is blank but more points follow: delete the "
+     "blank row or move the points below it up"),
+    (lambda wb: wb["Reference"].__setitem__("A5", "m1"),
+     "job.xlsx, sheet Reference, row 5, column Name: point name 'm1' appears twice (rows 2 and "
+     "5): rename one of them"),
+    (lambda wb: wb["Measured"].merge_cells("B3:C3"),
+     "job.xlsx, sheet Measured, row 3: cells B3:C3 are merged: unmerge them (Home > Merge & "
+     "Center) so each point has its own row"),
+    (lambda wb: setattr(wb["Reference"].tables["Reference"], "displayName", "Table1"),
+     "job.xlsx: sheet Reference has no table named Reference (tables present: Measured, "
+     "Table1): rename the table back to Reference (Table Design > Table Name), or start from "
+     "'coordfit template'"),
+    (lambda wb: wb["Settings"].__setitem__("B2", "conformal"),
+     "job.xlsx, sheet Settings, row 2, column Value: setting model is 'conformal': choose one "
+     "of rigid, similarity, affine, translation, helmert2d"),
+    (lambda wb: wb["Measured"].__setitem__("E2", "maybe"),
+     "job.xlsx, sheet Measured, row 2, column Use: Use must be Y or N, got 'maybe'"),
+])
+def test_bad_workbooks(example, edit, message):
+    if "Table1" in message:
+        def edit(wb):  # renaming a table means renaming its key too
+            ws = wb["Reference"]
+            t = ws.tables["Reference"]
+            del ws.tables["Reference"]
+            t.displayName = t.name = "Table1"
+            ws.add_table(t)
+    _edit(example, edit)
+    code, out, err = cli("report", example)
+    assert code == 2
+    assert err == f"coordfit: error: {message}\n"
+    assert not example.with_name("job_report.xlsx").exists()
+
+
+def test_missing_sheet_xls_and_corrupt(tmp_path, example):
+    _edit(example, lambda wb: wb.remove(wb["Reference"]))
+    code, _, err = cli("report", example)
+    assert code == 2
+    assert err == ("coordfit: error: job.xlsx: no table named Reference (tables present: "
+                   "Measured; sheets: Instructions, Measured, Settings): use a workbook made by "
+                   "'coordfit template'\n")
+    xls = tmp_path / "old.xls"
+    xls.write_bytes(b"\xd0\xcf\x11\xe0")
+    assert cli("report", xls)[2] == ("coordfit: error: old.xls: this is an old-format .xls "
+                                     "workbook: open it in Excel and save it as .xlsx\n")
+    bad = tmp_path / "bad.xlsx"
+    bad.write_bytes(b"not a zip")
+    assert cli("report", bad)[2] == ("coordfit: error: bad.xlsx: cannot open the workbook: it "
+                                     "is not a valid .xlsx file (damaged, or another format "
+                                     "renamed)\n")
+
+
+def test_locked_output_gives_a_clear_message(example, monkeypatch):
+    import excel_addin.workbook_io as wio
+
+    def locked(src, dst):
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(wio.os, "replace", locked)
+    code, _, err = cli("report", example)
+    assert code == 2
+    assert "close job_report.xlsx in Excel (or any program that has it open) and run again" in err
+    leftovers = [p.name for p in example.parent.iterdir() if p.name != "job.xlsx"]
+    assert leftovers == []  # no half-written or temporary file left behind
+
+
+def test_batch(tmp_path, example):
+    second = tmp_path / "second.xlsx"
+    shutil.copy(example, second)
+    broken = tmp_path / "broken.xlsx"
+    broken.write_bytes(b"junk")
+    m = ROOT / "examples" / "seed1_measured.csv"
+    r = ROOT / "examples" / "seed1_reference.csv"
+    code, out, err = cli("batch", example, broken, second, f"{m},{r}", "-o", tmp_path / "out",
+                         "--model", "rigid")
+    assert code == 0
+    assert "3 of 4 inputs done" in out
+    rows = list(load_workbook(tmp_path / "out" / "summary.xlsx").active.iter_rows(values_only=True))
+    assert rows[0][:3] == ("input", "status", "n_common")
+    status = {Path(row[0].split(",")[0]).name: row for row in rows[1:]}
+    assert status["job.xlsx"][1] == "ok" and status["job.xlsx"][3] == pytest.approx(0.0880467,
+                                                                                   abs=1e-6)
+    assert status["broken.xlsx"][1] == "error 2" and "not a valid .xlsx" in status["broken.xlsx"][7]
+    assert status["seed1_measured.csv"][2] == 8
+    assert (tmp_path / "out" / "summary.csv").read_text().startswith("input,status,n_common")
+    assert (tmp_path / "out" / "seed1_measured_report.xlsx").exists()
+
+
+def test_demo_writes_example_and_report(tmp_path):
+    code, out, _ = cli("demo", "--outdir", tmp_path)
+    assert code == 0
+    assert "rodrigues RMS 0.1343" in out and "RMS 0.0880" in out
+    assert (tmp_path / "example.xlsx").exists() and (tmp_path / "example_report.xlsx").exists()
+
+
+@pytest.mark.skipif(shutil.which("soffice") is None or shutil.which("pdftoppm") is None,
+                    reason="LibreOffice (soffice) and poppler-utils are not installed")
+def test_report_renders_in_libreoffice(tmp_path):
+    assert cli("demo", "--outdir", tmp_path)[0] == 0
+    report = tmp_path / "example_report.xlsx"
+    profile = (tmp_path / "lo_profile").as_uri()
+    subprocess.run(["soffice", f"-env:UserInstallation={profile}", "--headless", "--convert-to",
+                    "pdf", "--outdir", str(tmp_path), str(report)], check=True,
+                   capture_output=True, timeout=240)
+    pdf = tmp_path / "example_report.pdf"
+    info = subprocess.run(["pdfinfo", str(pdf)], capture_output=True, text=True, check=True)
+    pages = int(next(ln.split()[-1] for ln in info.stdout.splitlines() if ln.startswith("Pages")))
+    assert pages == len(load_workbook(report).sheetnames)  # one page per sheet
+    subprocess.run(["pdftoppm", "-png", "-r", "50", str(pdf), str(tmp_path / "page")], check=True)
+    pngs = sorted(tmp_path.glob("page-*.png"))
+    assert len(pngs) == pages and all(p.stat().st_size > 5000 for p in pngs)
