@@ -22,6 +22,7 @@ bench: $(BIN)/coordfit
 	$(BIN)/python -m pip install --quiet -e '.[test,bench]' || echo "open3d not installed: the matching benchmark runs without its peer"
 	$(BIN)/python bench/bench_solvers.py
 	$(BIN)/python bench/bench_matching.py
+	$(BIN)/python bench/bench_report.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -264,7 +264,7 @@ def _transformed(result, measured_all) -> SheetLayout:
     return SheetLayout("Transformed", rows, header_rows=(1,),
                        formats={2: COORD, 3: COORD, 4: COORD, 7: RESID, 8: RESID, 9: RESID,
                                 10: RESID},
-                       widths={1: 12, 2: 16, 3: 16, 4: 16, 5: 13, 6: 12}, freeze="A2")
+                       widths={1: 12, 2: 16, 3: 16, 4: 16, 5: 15, 6: 12}, freeze="A2")
 
 
 def _matching(result) -> SheetLayout:

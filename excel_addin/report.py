@@ -23,7 +23,7 @@ from openpyxl import Workbook
 from openpyxl.chart import BarChart, LineChart, Reference, ScatterChart, Series
 from openpyxl.drawing.line import LineEndProperties
 from openpyxl.formatting.rule import ColorScaleRule, FormulaRule
-from openpyxl.styles import Font, PatternFill
+from openpyxl.styles import Alignment, Font, PatternFill
 from openpyxl.utils import get_column_letter
 
 import engine
@@ -99,6 +99,7 @@ def _render_sheet(ws, layout: SheetLayout) -> None:
             if cell.value is not None:
                 cell.font = Font(bold=True)
                 cell.fill = HEADER_FILL
+                cell.alignment = Alignment(horizontal="center")
     for col, fmt in layout.formats.items():
         for (cell,) in ws.iter_rows(min_row=1, max_row=ws.max_row, min_col=col, max_col=col):
             if isinstance(cell.value, float):

@@ -138,6 +138,8 @@ def test_tolerance_pass_fail(example):
     summary = {r[0]: r[1:] for r in load_workbook(out)["Summary"].iter_rows(values_only=True)
                if r[0]}
     assert summary["Result"][0] == "FAIL: 2 point(s) above tolerance 0.1, worst m3 (0.1471)"
+    ds_chart = load_workbook(out)["Residuals"]._charts[0]
+    assert len(ds_chart._charts) == 2  # the dS bars and the tolerance line
 
 
 def _edit(path, fn):
