@@ -214,6 +214,33 @@ def batch_command(inputs, outdir, model, method, match_mode, force):
     _guarded(run)
 
 
+@main.command("lite")
+@click.option("--outdir", type=click.Path(file_okay=False), default=None,
+              help="Write main.py and requirements.txt here instead of printing them.")
+@click.option("--force", is_flag=True, help="Overwrite existing files.")
+def lite_command(outdir, force):
+    """Print (or write) the main.py and requirements.txt to paste into xlwings Lite."""
+    def run():
+        from .lite import lite_files
+
+        files = lite_files()
+        if outdir is None:
+            for name, text in files.items():
+                click.echo(f"# ---- {name} ----")
+                click.echo(text, nl=False)
+            return
+        out = Path(outdir)
+        out.mkdir(parents=True, exist_ok=True)
+        for name, text in files.items():
+            target = out / name
+            if target.exists() and not force:
+                raise InputError("the file exists already: add --force", source=str(target))
+            target.write_text(text, encoding="utf-8")
+            click.echo(f"wrote {target}")
+
+    _guarded(run)
+
+
 @main.command("demo")
 @click.option("--outdir", type=click.Path(file_okay=False), default="out", show_default=True)
 def demo_command(outdir):

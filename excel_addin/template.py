@@ -9,7 +9,7 @@ Examples
 --------
 >>> wb = build_template(example=True)
 >>> wb.sheetnames
-['Instructions', 'Measured', 'Reference', 'Settings']
+['Instructions', 'Measured', 'Reference', 'Settings', 'Results']
 >>> wb["Measured"]["A2"].value, wb.defined_names["cf_model"].attr_text
 ('m1', 'Settings!$B$2')
 """
@@ -66,6 +66,9 @@ INSTRUCTIONS = (
     "(this workbook is only read, never changed).",
     "   Many workbooks at once: coordfit batch *.xlsx -o reports/",
     "",
+    "   In Excel with the xlwings add-in: the functions on sheet Results, and the Run script "
+    "(see the README).",
+    "",
     "Keep the table names Measured and Reference and the sheet Settings; do not merge cells "
     "or leave blank rows inside the tables.",
     "Conventions: target = s R source + t; residual dX, dY, dZ = reference - transformed "
@@ -86,6 +89,7 @@ def build_template(example: bool = False) -> Workbook:
     _point_sheet(wb, "Measured", measured)
     _point_sheet(wb, "Reference", reference)
     _settings_sheet(wb, example)
+    _results_sheet(wb)
     wb.active = 1
     return wb
 
@@ -147,6 +151,40 @@ def _settings_sheet(wb, example: bool) -> None:
             ws.add_data_validation(dv)
     ws.freeze_panes = "A2"
     for col, width in zip("ABCD", (12, 18, 36, 90)):
+        ws.column_dimensions[col].width = width
+
+
+# function, example formula, what it returns
+FORMULAS = (
+    ("CF_FIT", "=CF_FIT(Measured[[Name]:[Z]], Reference[[Name]:[Z]], cf_model, cf_solver)",
+     "parameter table: parameter, value, std dev, unit; then rms, sigma0, n_common, model"),
+    ("CF_RESIDUALS", "=CF_RESIDUALS(Measured[[Name]:[Z]], Reference[[Name]:[Z]], cf_model)",
+     "measured, reference, dX, dY, dZ, dS, outlier per common point"),
+    ("CF_RMS", "=CF_RMS(Measured[[Name]:[Z]], Reference[[Name]:[Z]], cf_model)",
+     "one number: the RMS of the residual lengths"),
+    ("CF_MATCH", "=CF_MATCH(Measured[[Name]:[Z]], Reference[[Name]:[Z]], \"free\")",
+     "measured, reference, how found, dS: the common points without relying on names"),
+    ("CF_TRANSFORM", "=CF_TRANSFORM(Measured[[Name]:[Z]], Measured[[Name]:[Z]], "
+     "Reference[[Name]:[Z]], cf_model)", "the points of the first range in the reference system"),
+    ("CF_TRANSFORM_PARAMS", "=CF_TRANSFORM_PARAMS(Measured[[Name]:[Z]], A20#, FALSE)",
+     "points transformed with a stored CF_FIT table (here one spilled from A20)"),
+)
+
+
+def _results_sheet(wb) -> None:
+    ws = wb.create_sheet("Results")
+    ws.append(["Function", "Example formula (type it into a cell; the result spills)",
+               "Returns"])
+    for cell in ws[1]:
+        cell.font = Font(bold=True)
+        cell.fill = PatternFill("solid", fgColor="DDEBF7")
+    for name, formula, returns in FORMULAS:
+        ws.append([name, None, returns])
+        cell = ws.cell(row=ws.max_row, column=2, value=formula)
+        cell.data_type = "s"  # shown as text: an example, not a live formula
+    ws.cell(row=ws.max_row + 2, column=1,
+            value="With xlwings Lite the functions carry the add-in's namespace prefix.")
+    for col, width in zip("ABC", (22, 90, 80)):
         ws.column_dimensions[col].width = width
 
 

@@ -74,7 +74,7 @@ def read_input(path) -> InputBook:
         ws, ref = _find_table(wb, table_name, label)
         rows, first_row = _table_rows(ws, ref, f"{label}, sheet {ws.title}")
         raw[table_name] = rows
-        sets[table_name] = _point_sets(rows, first_row, f"{label}, sheet {ws.title}")
+        sets[table_name] = point_sets(rows, first_row, f"{label}, sheet {ws.title}")
     settings = _read_settings(wb, label)
     return InputBook(measured=sets["Measured"][0], reference=sets["Reference"][0],
                      measured_all=sets["Measured"][1], reference_all=sets["Reference"][1],
@@ -137,12 +137,11 @@ def _table_rows(ws, ref: str, source: str):
     return rows, min_row
 
 
-def _point_sets(rows, first_row: int, source: str):
+def point_sets(rows, first_row: int, source: str):
     """The points marked for use, and all points."""
     header = [h.lower() for h in rows[0]]
     use_col = header.index("use") if "use" in header else None
-    keep = [rows[0]]
-    data = [r for r in rows[1:]]
+    data = rows[1:]
     all_points = engine.PointSet.from_rows([rows[0]] + data, label=source, first_row=first_row,
                                            blank_rows="error")
     used = []
@@ -156,30 +155,39 @@ def _point_sets(rows, first_row: int, source: str):
     rows_by_line = dict(zip(all_points.rows, range(len(all_points))))
     picked = [rows_by_line[first_row + k + 1] for k, u in enumerate(used)
               if u and (first_row + k + 1) in rows_by_line]
-    del keep
     return all_points.subset(picked), all_points
 
 
 def _read_settings(wb, label: str) -> dict:
+    def lookup(name):
+        if name not in wb.defined_names:
+            return None
+        dests = list(wb.defined_names[name].destinations)
+        if not dests:
+            return None
+        sheet, coord = dests[0]
+        if sheet not in wb.sheetnames:
+            raise InputError(f"setting {name[3:]} points to a missing sheet {sheet}", source=label)
+        coord = coord.replace("$", "")
+        return wb[sheet][coord].value, sheet, int("".join(ch for ch in coord if ch.isdigit()))
+
+    return settings_from(lookup, label)
+
+
+def settings_from(lookup, label: str) -> dict:
+    """Validated settings; ``lookup(defined_name)`` gives (value, sheet, row) or None."""
     settings = {}
     for key, default, choices, _ in SETTINGS:
-        name = f"cf_{key}"
         value = default
-        if name in wb.defined_names:
-            dests = list(wb.defined_names[name].destinations)
-            if dests:
-                sheet, coord = dests[0]
-                if sheet not in wb.sheetnames:
-                    raise InputError(f"setting {key} points to a missing sheet {sheet}",
-                                     source=label)
-                value = wb[sheet][coord.replace("$", "")].value
-                if isinstance(value, str):
-                    value = value.strip() or None
-                if choices and value not in choices:
-                    raise InputError(f"setting {key} is {value!r}: choose one of "
-                                     f"{', '.join(choices)}", source=f"{label}, sheet {sheet}",
-                                     row=int(''.join(ch for ch in coord if ch.isdigit())),
-                                     column="Value")
+        found = lookup(f"cf_{key}")
+        if found is not None:
+            value, sheet, row = found
+            if isinstance(value, str):
+                value = value.strip() or None
+            if choices and value not in choices:
+                raise InputError(f"setting {key} is {value!r}: choose one of "
+                                 f"{', '.join(choices)}", source=f"{label}, sheet {sheet}",
+                                 row=row, column="Value")
         settings[key] = value
     for key in ("tolerance", "seed"):
         value = settings[key]

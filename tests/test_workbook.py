@@ -56,7 +56,10 @@ def test_build_script_reproduces_committed_template(tmp_path):
 
 def test_template_layout():
     wb = load_workbook(TEMPLATE)
-    assert wb.sheetnames == ["Instructions", "Measured", "Reference", "Settings"]
+    assert wb.sheetnames == ["Instructions", "Measured", "Reference", "Settings", "Results"]
+    formulas = [r[1] for r in wb["Results"].iter_rows(min_row=2, max_row=7, values_only=True)]
+    assert formulas[0] == "=CF_FIT(Measured[[Name]:[Z]], Reference[[Name]:[Z]], cf_model, cf_solver)"
+    assert all(f.startswith("=CF_") for f in formulas)
     for name in ("Measured", "Reference"):
         ws = wb[name]
         assert name in ws.tables
@@ -190,7 +193,8 @@ def test_missing_sheet_xls_and_corrupt(tmp_path, example):
     code, _, err = cli("report", example)
     assert code == 2
     assert err == ("coordfit: error: job.xlsx: no table named Reference (tables present: "
-                   "Measured; sheets: Instructions, Measured, Settings): use a workbook made by "
+                   "Measured; sheets: Instructions, Measured, Settings, Results): use a workbook "
+                   "made by "
                    "'coordfit template'\n")
     xls = tmp_path / "old.xls"
     xls.write_bytes(b"\xd0\xcf\x11\xe0")

@@ -1,0 +1,119 @@
+"""The Excel functions through xlwings' own Office.js custom-functions path."""
+import asyncio
+import os
+
+os.environ.setdefault("XLWINGS_ON_SERVER", "true")
+os.environ.setdefault("XLWINGS_LICENSE_KEY", "noncommercial")
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+import xlwings  # noqa: E402
+import xlwings.server  # noqa: E402
+
+import engine  # noqa: E402
+from excel_addin import udfs  # noqa: E402
+from conftest import EXAMPLES  # noqa: E402
+
+
+def table(path, blank_rows=2):
+    ps = engine.read_points(path)
+    rows = [["Name", "X", "Y", "Z"]] + [[n, *map(float, c)] for n, c in zip(ps.names, ps.coords)]
+    return rows + [[None, None, None, None]] * blank_rows  # a table sized larger than its data
+
+
+MEASURED = table(EXAMPLES / "seed1_measured.csv")
+REFERENCE = table(EXAMPLES / "seed1_reference.csv")
+
+
+def call(func_name, *args):
+    data = {"func_name": func_name, "args": [a if isinstance(a, list) else [[a]] for a in args],
+            "version": xlwings.__version__, "runtime": "1.4", "client": "Office.js",
+            "caller_address": "Sheet1!A1", "culture_info_name": "en-US",
+            "date_format": "M/d/yyyy"}
+    return asyncio.run(xlwings.server.custom_functions_call(data, udfs))
+
+
+def test_meta_lists_every_function_with_help():
+    meta = xlwings.server.custom_functions_meta(udfs)
+    funcs = {f["name"]: f for f in meta["functions"]}
+    assert set(funcs) == {"CF_FIT", "CF_TRANSFORM", "CF_TRANSFORM_PARAMS", "CF_RESIDUALS",
+                          "CF_MATCH", "CF_RMS"}
+    fit = funcs["CF_FIT"]
+    assert fit["description"].startswith("Fit the transformation from measured to reference")
+    assert [p["name"] for p in fit["parameters"]] == ["measured", "reference", "model", "solver"]
+    assert [p.get("optional", False) for p in fit["parameters"]] == [False, False, True, True]
+    assert fit["parameters"][0]["description"] == "Measured points: Name, X, Y, Z"
+
+
+def test_cf_fit_and_rms_on_table1():
+    out = call("cf_fit", MEASURED, REFERENCE, "rigid", "")
+    result = engine.fit(engine.read_points(EXAMPLES / "seed1_measured.csv"),
+                        engine.read_points(EXAMPLES / "seed1_reference.csv"), model="rigid")
+    assert out[0] == ["parameter", "value", "std dev", "unit"]
+    rows = {r[0]: r for r in out[1:]}
+    assert rows["tx"][1] == pytest.approx(result.transform.translation[0], abs=1e-9)
+    assert rows["tx"][2] == pytest.approx(result.std["tx"], rel=1e-9)
+    assert rows["kappa_deg"][1:] == [pytest.approx(174.712986, abs=1e-6),
+                                     pytest.approx(result.std["kappa_deg"]), "deg"]
+    assert rows["rms"][1] == pytest.approx(0.0880467, abs=1e-6)
+    assert call("cf_rms", MEASURED, REFERENCE, "rigid") == [[pytest.approx(0.0880467, abs=1e-6)]]
+    rod = call("cf_fit", MEASURED, REFERENCE, "rigid", "rodrigues")
+    assert {r[0]: r[1] for r in rod}["rms"] == pytest.approx(0.1343, abs=5e-4)
+
+
+def test_cf_transform_and_params_round_trip():
+    pts = [["Name", "X", "Y", "Z"], ["n1", 1000.0, -2000.0, -1150.0]]
+    moved = call("cf_transform", pts, MEASURED, REFERENCE, "rigid")
+    assert moved[0] == ["X", "Y", "Z"]
+    params = call("cf_fit", MEASURED, REFERENCE, "rigid", "")
+    again = call("cf_transform_params", pts, params, False)
+    np.testing.assert_allclose(again[1], moved[1], atol=1e-6)
+    back = call("cf_transform_params", [["n1", *moved[1]]], params, True)
+    np.testing.assert_allclose(back[1], [1000.0, -2000.0, -1150.0], atol=1e-6)
+
+
+def test_cf_residuals_and_match():
+    res = call("cf_residuals", MEASURED, REFERENCE, "rigid")
+    assert res[0] == ["measured", "reference", "dX", "dY", "dZ", "dS", "outlier"]
+    assert res[3][:2] == ["m3", "m3"] and res[3][5] == pytest.approx(0.1471, abs=1e-4)
+    renamed = [MEASURED[0]] + [[f"q{k}", *row[1:]] for k, row in enumerate(MEASURED[1:9])]
+    pairs = call("cf_match", renamed, REFERENCE, "free", "")
+    assert pairs[0] == ["measured", "reference", "how", "dS"]
+    assert [(p[0], p[1]) for p in pairs[1:]] == [(f"q{k}", f"m{k + 1}") for k in range(8)]
+
+
+def test_bad_cell_comes_back_as_readable_error():
+    bad = [row[:] for row in MEASURED]
+    bad[3][2] = "abc"
+    assert call("cf_rms", bad, REFERENCE, "rigid") == [[
+        "coordfit error: measured range, row 4, column Y: 'abc' is not a number"]]
+    assert call("cf_fit", MEASURED[:3], REFERENCE, "rigid", "") == [[
+        "coordfit error: the rigid model needs at least 3 common points, found 2: add common "
+        "points or choose a model with fewer parameters"]]
+
+
+def test_no_nan_reaches_excel():
+    four = MEASURED[:5]
+    out = call("cf_fit", four, REFERENCE, "affine", "")
+    # 4 points give an exact affine: no sigma0, no std devs, all shown as empty cells
+    for row in out:
+        for v in row:
+            assert not (isinstance(v, float) and not np.isfinite(v))
+    assert {r[0]: r[1] for r in out}["sigma0"] in ("", None)
+
+
+def test_lite_main_py_exposes_the_same_functions(tmp_path):
+    import types
+
+    from click.testing import CliRunner
+
+    from excel_addin.cli import main
+
+    r = CliRunner().invoke(main, ["lite", "--outdir", str(tmp_path)])
+    assert r.exit_code == 0
+    assert (tmp_path / "requirements.txt").read_text() == f"coordfit=={engine.__version__}\n"
+    module = types.ModuleType("main")
+    exec((tmp_path / "main.py").read_text(), module.__dict__)
+    assert xlwings.server.custom_functions_meta(module) == xlwings.server.custom_functions_meta(udfs)
+    assert [m["function_name"] for m in xlwings.server.custom_scripts_meta(module)] == [
+        "coordfit_run"]
