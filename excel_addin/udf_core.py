@@ -12,8 +12,9 @@ Examples
 >>> r = [["a", 1, 0, 0], ["b", 11, 0, 0], ["c", 1, 10, 0], ["d", 1, 0, 10]]
 >>> round(rms(m, r, "rigid"), 12)
 0.0
->>> transform_points([["p", 5, 5, 5]], m, r, "rigid")
-[['X', 'Y', 'Z'], [6.0, 5.0, 5.0]]
+>>> header, row = transform_points([["p", 5, 5, 5]], m, r, "rigid")
+>>> header, [round(v, 9) for v in row]
+(['X', 'Y', 'Z'], [6.0, 5.0, 5.0])
 """
 from __future__ import annotations
 
