@@ -48,7 +48,9 @@ def to_rows(values) -> list:
         values = values.tolist()
     if values and not isinstance(values[0], (list, tuple)):
         values = [values]
-    return [["" if v is None else v for v in row] for row in values]
+    # xlwings' numpy converter delivers empty cells as NaN; a cell cannot hold NaN otherwise
+    return [["" if v is None or (isinstance(v, float) and v != v) else v for v in row]
+            for row in values]
 
 
 def points(values, label: str) -> engine.PointSet:

@@ -22,7 +22,7 @@ def table(path, blank_rows=2):
 
 
 MEASURED = table(EXAMPLES / "seed1_measured.csv")
-REFERENCE = table(EXAMPLES / "seed1_reference.csv")
+REFERENCE = table(EXAMPLES / "seed1_reference.csv")[:-2] + [["", "", "", ""]] * 3  # "" blanks
 
 
 def call(func_name, *args):
@@ -87,6 +87,11 @@ def test_bad_cell_comes_back_as_readable_error():
     bad[3][2] = "abc"
     assert call("cf_rms", bad, REFERENCE, "rigid") == [[
         "coordfit error: measured range, row 4, column Y: 'abc' is not a number"]]
+    hole = [row[:] for row in MEASURED]
+    hole[2][3] = ""  # a blank cell inside the table is not a blank row
+    assert call("cf_rms", hole, REFERENCE, "rigid") == [[
+        "coordfit error: measured range, row 3, column Z: the coordinate is missing: enter a "
+        "number"]]
     assert call("cf_fit", MEASURED[:3], REFERENCE, "rigid", "") == [[
         "coordfit error: the rigid model needs at least 3 common points, found 2: add common "
         "points or choose a model with fewer parameters"]]
