@@ -175,15 +175,22 @@ class FitResult:
             "warnings": list(self.warnings),
             "notes": list(self.notes),
         })
-        return _clean(out)
+        return finite_or_none(out)
 
 
-def _clean(obj):
-    """Replace NaN/inf by None recursively so the output is strict JSON."""
+def finite_or_none(obj):
+    """Replace NaN/inf by None (recursively) and numpy scalars by plain Python values,
+    for strict JSON and for spreadsheet cells.
+
+    Examples
+    --------
+    >>> finite_or_none([1.5, float("nan"), {"a": np.float64(2.0)}])
+    [1.5, None, {'a': 2.0}]
+    """
     if isinstance(obj, dict):
-        return {k: _clean(v) for k, v in obj.items()}
+        return {k: finite_or_none(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
+        return [finite_or_none(v) for v in obj]
     if isinstance(obj, (float, np.floating)):
         f = float(obj)
         return f if math.isfinite(f) else None

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from engine.result import UNITS, FitResult
+from engine.result import finite_or_none as clean
 
 LABELS = {
     "tx": "Translation X", "ty": "Translation Y", "tz": "Translation Z",
@@ -94,18 +95,6 @@ def report_layout(result: FitResult, measured_all, *, settings: dict, input_name
         sheets.append(SheetLayout(f"{name} (input)", [list(r) for r in rows], header_rows=(1,),
                                   widths={1: 14, 2: 16, 3: 16, 4: 16}, freeze="A2"))
     return sheets
-
-
-def clean(value):
-    """A value a cell can hold: NaN and inf become empty, numpy scalars plain."""
-    if isinstance(value, (np.floating, float)):
-        value = float(value)
-        return value if math.isfinite(value) else None
-    if isinstance(value, np.integer):
-        return int(value)
-    if isinstance(value, np.bool_):
-        return bool(value)
-    return value
 
 
 def shown_parameters(result: FitResult, angles: str) -> list:

@@ -26,7 +26,7 @@ import engine
 from engine.errors import CoordfitError
 from engine.result import UNITS
 
-from .layout import clean
+from engine.result import finite_or_none as clean
 
 
 def readable_errors(fn):
