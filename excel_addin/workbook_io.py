@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from openpyxl import load_workbook
-from openpyxl.utils import get_column_letter, range_boundaries
+from openpyxl.utils import range_boundaries
 
 import engine
 from engine.errors import InputError
@@ -220,7 +220,3 @@ def save_workbook(wb, path, *, force: bool = False) -> None:
         if tmp is not None and os.path.exists(tmp):
             os.unlink(tmp)
 
-
-def column_letter(index: int) -> str:
-    """Excel column letter of a 1-based column index."""
-    return get_column_letter(index)

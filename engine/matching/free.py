@@ -51,6 +51,7 @@ FULL_INDEX_BELOW = 100   # sets this small index all their pairwise distances
 SCALE_SPREAD = 1.6       # similarity: scale searched within s0 / 1.6 .. s0 * 1.6
 PROBE_POINTS = 256       # measured points a hypothesis is checked on first
 AMBIGUOUS_SHARE = 0.9    # a rival explaining this share of the best's points is ambiguous
+TOLERANCE_SHARE = 0.05   # default tolerance: this share of the reference spacing
 
 
 class _PairIndex:
@@ -103,7 +104,7 @@ def spacing(points: np.ndarray) -> float:
 
 def default_tolerance(target: np.ndarray) -> float:
     """5 % of the reference points' median spacing."""
-    return 0.05 * spacing(target)
+    return TOLERANCE_SHARE * spacing(target)
 
 
 def match_free(source: PointSet, target: PointSet, spec: ModelSpec, *,
@@ -155,7 +156,7 @@ def match_free(source: PointSet, target: PointSet, spec: ModelSpec, *,
     if ref_spacing == 0:
         raise MatchError("the reference set has points at identical coordinates: remove the "
                          "duplicates before free matching")
-    tol = default_tolerance(T) if tolerance is None else float(tolerance)
+    tol = TOLERANCE_SHARE * ref_spacing if tolerance is None else float(tolerance)
     s_lo, s_hi = _scale_range(S, T, spec)
 
     ref_radius = _neighbourhood_radius(T)
