@@ -24,10 +24,9 @@ from tqdm import tqdm
 
 import engine
 
-from .layout import report_layout
-from .report import make_report, render
+from .report import fit_book, make_report, write_report
 from .template import SETTINGS
-from .workbook_io import save_workbook
+from .workbook_io import InputBook, save_workbook
 
 SUMMARY_COLUMNS = ("input", "status", "n_common", "rms", "max_ds", "max_ds_point", "report",
                    "message")
@@ -48,26 +47,25 @@ def default_settings(**overrides) -> dict:
     return settings
 
 
-def report_from_csv(measured, reference, output: Path, settings: dict, force: bool):
-    """Fit a pair of point files and write their report workbook."""
+def book_from_csv(measured, reference, settings: dict) -> InputBook:
+    """A pair of point files as an input book with the given settings."""
     src, dst = engine.read_points(measured), engine.read_points(reference)
-    if output.exists() and not force:
-        raise engine.InputError("the output file exists already: add --force",
-                                source=str(output))
-    spec = engine.ModelSpec.build(settings["model"])
-    pairing = engine.find_pairs(src, dst, settings["matching"], spec=spec,
-                                tolerance=settings["tolerance"]
-                                if settings["matching"] != "name" else None,
-                                seed=int(settings["seed"] or 0))
-    result = engine.fit(src, dst, model=settings["model"], method=settings["solver"],
-                        pairing=pairing, convention=settings["convention"])
     raw = {name: [["Name", "X", "Y", "Z"]] + [[n, *map(float, c)] for n, c in
                                               zip(ps.names, ps.coords)]
            for name, ps in (("Measured", src), ("Reference", dst))}
-    sheets = report_layout(result, src, settings=settings,
-                           input_name=f"{Path(measured).name}, {Path(reference).name}",
-                           raw_tables=raw)
-    save_workbook(render(sheets), output, force=force)
+    return InputBook(measured=src, reference=dst, measured_all=src, reference_all=dst,
+                     settings=settings, path=Path(measured), raw=raw)
+
+
+def report_from_csv(measured, reference, output: Path, settings: dict, force: bool):
+    """Fit a pair of point files and write their report workbook."""
+    book = book_from_csv(measured, reference, settings)
+    if output.exists() and not force:
+        raise engine.InputError("the output file exists already: add --force",
+                                source=str(output))
+    result = fit_book(book)
+    write_report(book, result, output, force=force,
+                 input_name=f"{Path(measured).name}, {Path(reference).name}")
     return result
 
 

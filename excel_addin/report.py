@@ -74,12 +74,17 @@ def make_report(input_path, output_path=None, *, force: bool = False,
                                 "--force", source=str(output))
     result = fit_book(book, timings)
     t2 = time.perf_counter()
-    sheets = report_layout(result, book.measured_all, settings=book.settings,
-                           input_name=Path(input_path).name, raw_tables=book.raw)
-    save_workbook(render(sheets), output, force=force)
+    write_report(book, result, output, force=force, input_name=Path(input_path).name)
     if timings is not None:
         timings["write"] = time.perf_counter() - t2
     return output, result
+
+
+def write_report(book, result, output, *, force: bool, input_name: str) -> None:
+    """Lay out, render and save the report of ``result`` (atomically)."""
+    sheets = report_layout(result, book.measured_all, settings=book.settings,
+                           input_name=input_name, raw_tables=book.raw)
+    save_workbook(render(sheets), output, force=force)
 
 
 def render(sheets: list) -> Workbook:
