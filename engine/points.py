@@ -236,8 +236,9 @@ def read_points(path: str | Path) -> PointSet:
     path = Path(path)
     label = path.name
     if path.suffix.lower() in {".xlsx", ".xlsm", ".xls"}:
-        raise InputError("workbook input is not supported by this reader: save the sheet as "
-                         "CSV (name, x, y, z) and run again", source=label)
+        raise InputError("this is a workbook, which this text reader does not read: give it "
+                         "to 'coordfit fit' or 'coordfit report' (template format), or save the "
+                         "points as CSV (name, x, y, z)", source=label)
     try:
         raw = path.read_bytes()
     except FileNotFoundError:

@@ -82,17 +82,19 @@ def fit_command(source, target, model, method, match_mode, known, tolerance, see
 
     Files: CSV or TXT, one point per line as name, x, y, z [, sigma]; header
     optional; comma, semicolon (decimal comma allowed), tab or space separated.
+    Or a coordfit workbook: its Measured table as SOURCE, its Reference table as
+    TARGET (the same workbook may be given for both).
     """
     def run():
-        src = engine.read_points(source)
-        dst = engine.read_points(target)
+        src = load_points(source, "Measured")
+        dst = load_points(target, "Reference")
         result = engine.fit(src, dst, model=model, method=method, match=match_mode,
                             known=_known_pairs(known), tolerance=tolerance, seed=seed,
                             ignore_case=ignore_case, fixed_scale=fixed_scale,
                             locked=[p for p in locked.split(",") if p.strip()],
                             use_weights=not no_weights, convention=convention,
                             outlier_threshold=outlier_threshold)
-        applied = engine.read_points(apply_path) if apply_path else None
+        applied = load_points(apply_path, "Measured") if apply_path else None
         moved = result.transform.apply(applied.coords) if applied is not None else None
         if out_path and applied is None:
             raise InputError("--out goes with --apply POINTS.csv")
@@ -130,7 +132,7 @@ def fit_command(source, target, model, method, match_mode, known, tolerance, see
 def apply_command(points, params_path, inverse, out_path, force, decimals):
     """Transform POINTS with stored parameters."""
     def run():
-        pts = engine.read_points(points)
+        pts = load_points(points, "Measured")
         transform = engine.transform_from_dict(_read_params(params_path))
         if inverse:
             transform = transform.inverse()
@@ -271,6 +273,17 @@ def demo_command(outdir):
 
 
 # ---------------------------------------------------------------------- helpers
+def load_points(path, table: str) -> engine.PointSet:
+    """Points of a CSV/TXT file, or of a template workbook's ``table`` (all its rows
+    marked for use)."""
+    if Path(path).suffix.lower() in (".xlsx", ".xlsm", ".xls"):
+        from .workbook_io import read_input
+
+        book = read_input(path)
+        return book.measured if table == "Measured" else book.reference
+    return engine.read_points(path)
+
+
 def _known_pairs(items) -> list[tuple[str, str]]:
     pairs = []
     for item in items:

@@ -99,7 +99,9 @@ def test_file_errors(tmp_path):
     p.write_bytes(b"PK\x03\x04\x00\x00binary")
     with pytest.raises(InputError, match="x.csv: this is not a text file"):
         engine.read_points(p)
-    with pytest.raises(InputError, match="book.xlsx: workbook input is not supported"):
+    with pytest.raises(InputError, match="book.xlsx: this is a workbook, which this text reader "
+                                         "does not read: give it to 'coordfit fit' or 'coordfit "
+                                         "report'"):
         engine.read_points(tmp_path / "book.xlsx")
 
 

@@ -266,3 +266,15 @@ def test_report_renders_in_libreoffice(tmp_path):
     subprocess.run(["pdftoppm", "-png", "-r", "50", str(pdf), str(tmp_path / "page")], check=True)
     pngs = sorted(tmp_path.glob("page-*.png"))
     assert len(pngs) == pages and all(p.stat().st_size > 5000 for p in pngs)
+
+
+def test_fit_reads_template_workbooks(example):
+    import json
+
+    code, out, err = cli("fit", example, example, "--model", "rigid", "--json")
+    assert code == 0, err
+    d = json.loads(out)
+    assert d["n_common"] == 8 and d["rms"] == pytest.approx(0.0880467, abs=1e-6)
+    m = ROOT / "examples" / "seed1_measured.csv"
+    code, out, _ = cli("fit", m, example, "--model", "rigid", "--json")
+    assert code == 0 and json.loads(out)["rms"] == pytest.approx(0.0880467, abs=1e-6)
