@@ -28,7 +28,8 @@ from scipy.spatial import cKDTree
 
 import engine
 from engine.matching.distance import nearest_pairs
-from engine.matching.free import default_tolerance, spacing
+from engine.geometry import spacing
+from engine.matching.distance import default_tolerance
 from engine.models import ModelSpec
 from engine.synthetic import make_matching_case, score_pairs
 

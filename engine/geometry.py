@@ -26,6 +26,22 @@ def centre(coords: np.ndarray, weights: np.ndarray | None = None):
     return mu, coords - mu
 
 
+def spacing(points: np.ndarray) -> float:
+    """Median nearest-neighbour distance of a point set.
+
+    Examples
+    --------
+    >>> spacing(np.array([[0.0, 0, 0], [1, 0, 0], [3, 0, 0]]))
+    1.0
+    """
+    from scipy.spatial import cKDTree
+
+    if len(points) < 2:
+        return 0.0
+    d, _ = cKDTree(points).query(points, k=2)
+    return float(np.median(d[:, 1]))
+
+
 def spread_singular_values(centred: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
     """Singular values of the (weighted) centred coordinates, largest first."""
     rows = centred if weights is None else centred * np.sqrt(weights)[:, None]

@@ -202,3 +202,21 @@ def test_cli_free_and_ambiguous(tmp_path):
                                     "--match", "distance", "--known", "M1"])
     assert res.exit_code == 2
     assert res.stderr == "coordfit: error: --known M1: write a known pair as MEASURED=REFERENCE\n"
+
+
+def test_common_point_with_a_gross_error_is_named_not_paired():
+    case = make_matching_case(40, seed=3, noise=0.002)
+    coords = case.measured.coords.copy()
+    blunder = next(iter(case.truth))
+    coords[case.measured.index(blunder)] += [0.05, 0.0, 0.0]
+    measured = engine.PointSet.from_array(coords, case.measured.names)
+    result = engine.fit(measured, case.reference, model="rigid", match="free")
+    assert blunder not in result.source_names          # no wrong or doubtful pair
+    assert blunder in result.unmatched_source
+    note = next(n for n in result.notes if n.startswith(f"measured {blunder} lies"))
+    import re
+
+    found = re.fullmatch(rf"measured {blunder} lies ([0-9.]+) from unmatched reference "
+                         rf"{case.truth[blunder]}: a common point with a gross error\? Pair it by "
+                         r"name or --known to see its residual", note)
+    assert found and float(found.group(1)) == pytest.approx(0.05, abs=0.004)  # 2 mm noise

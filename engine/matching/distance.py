@@ -28,7 +28,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..errors import MatchError
-from ..geometry import check_geometry
+from ..geometry import check_geometry, spacing
 from ..models import ModelSpec
 from ..points import PointSet
 from ..solvers import solve_affine, solve_closed_form
@@ -37,8 +37,16 @@ from .pairing import Pairing
 
 # Median of the length of a 3D vector of N(0, sigma^2) components, in sigmas.
 _MEDIAN_CHI3 = 1.5382
+TOLERANCE_SHARE = 0.05   # default matching tolerance: this share of the reference spacing
+NEAR_MISSES_LISTED = 10
 
-__all__ = ["match_by_distance", "match_by_name", "nearest_pairs", "noise_floor", "quick_fit"]
+__all__ = ["default_tolerance", "match_by_distance", "match_by_name", "nearest_pairs",
+           "noise_floor", "quick_fit"]
+
+
+def default_tolerance(target: np.ndarray) -> float:
+    """5 % of the reference points' median spacing."""
+    return TOLERANCE_SHARE * spacing(target)
 
 
 def quick_fit(P: np.ndarray, Q: np.ndarray, spec: ModelSpec):
@@ -97,9 +105,24 @@ def nearest_pairs(moved: np.ndarray, target: np.ndarray, threshold: float,
     return s[keep], t[keep], d[keep]
 
 
+def _near_misses(source, target, moved, T, free_s, free_t, threshold, radius) -> list:
+    """Notes on unmatched measured points close to an unmatched reference point."""
+    if radius <= threshold:
+        return []
+    s, t, d = nearest_pairs(moved, T, radius, free_s, free_t)
+    notes = [f"measured {source.names[i]} lies {dist:.4g} from unmatched reference "
+             f"{target.names[j]}: a common point with a gross error? Pair it by name or "
+             f"--known to see its residual"
+             for i, j, dist in sorted(zip(s, t, d), key=lambda x: x[2])[:NEAR_MISSES_LISTED]]
+    if len(s) > NEAR_MISSES_LISTED:
+        notes.append(f"... and {len(s) - NEAR_MISSES_LISTED} more such points")
+    return notes
+
+
 def match_by_distance(source: PointSet, target: PointSet, spec: ModelSpec, known: Pairing, *,
                       tolerance: float | None = None, max_rounds: int = 20,
-                      mode: str = "distance", found_label: str = "distance") -> Pairing:
+                      mode: str = "distance", found_label: str = "distance",
+                      near_miss_radius: float | None = None) -> Pairing:
     """Pair all points from ``known`` pairs by the paper's distance matching.
 
     Parameters
@@ -114,6 +137,10 @@ def match_by_distance(source: PointSet, target: PointSet, spec: ModelSpec, known
         Floor of the matching threshold, in coordinate units.
     max_rounds : int
         Refit-and-pair rounds at most.
+    near_miss_radius : float, optional
+        Unmatched measured points that land this close to an unmatched reference
+        point are named in the notes (a common point with a gross error looks
+        like that); default: the tolerance, or 5 % of the reference spacing.
 
     Returns
     -------
@@ -161,5 +188,10 @@ def match_by_distance(source: PointSet, target: PointSet, spec: ModelSpec, known
     all_s, all_t = np.concatenate([ks, s]), np.concatenate([kt, t])
     order = np.argsort(all_t, kind="stable")  # in the reference table's order
     notes = [f"{mode} matching: threshold {threshold:.6g} after {rounds} round(s)"]
+    free_s[s] = False
+    free_t[t] = False
+    radius = near_miss_radius or tolerance or default_tolerance(T[:, plane])
+    notes += _near_misses(source, target, transform(S)[:, plane], T[:, plane], free_s, free_t,
+                          threshold, radius)
     return Pairing.with_unmatched(source, target, all_s[order], all_t[order],
                                   list(how[order]), mode=mode, notes=notes)

@@ -43,7 +43,8 @@ from ..errors import MatchError
 from ..models import ModelSpec
 from ..points import PointSet
 from ..transform import SimilarityTransform
-from .distance import match_by_distance, nearest_pairs, noise_floor, quick_fit
+from ..geometry import spacing
+from .distance import TOLERANCE_SHARE, match_by_distance, nearest_pairs, noise_floor, quick_fit
 from .pairing import Pairing
 
 NEIGHBOURS = 10          # reference neighbours a sample is drawn from
@@ -51,7 +52,6 @@ FULL_INDEX_BELOW = 100   # sets this small index all their pairwise distances
 SCALE_SPREAD = 1.6       # similarity: scale searched within s0 / 1.6 .. s0 * 1.6
 PROBE_POINTS = 256       # measured points a hypothesis is checked on first
 AMBIGUOUS_SHARE = 0.9    # a rival explaining this share of the best's points is ambiguous
-TOLERANCE_SHARE = 0.05   # default tolerance: this share of the reference spacing
 
 
 class _PairIndex:
@@ -92,19 +92,6 @@ class _PairIndex:
         offsets = np.arange(total) - np.repeat(np.cumsum(counts) - counts, counts)
         pos = np.repeat(starts, counts) + offsets
         return rows, self.nbr[pos], self.nbr_dist[pos]
-
-
-def spacing(points: np.ndarray) -> float:
-    """Median nearest-neighbour distance."""
-    if len(points) < 2:
-        return 0.0
-    d, _ = cKDTree(points).query(points, k=2)
-    return float(np.median(d[:, 1]))
-
-
-def default_tolerance(target: np.ndarray) -> float:
-    """5 % of the reference points' median spacing."""
-    return TOLERANCE_SHARE * spacing(target)
 
 
 def match_free(source: PointSet, target: PointSet, spec: ModelSpec, *,
@@ -213,7 +200,8 @@ def match_free(source: PointSet, target: PointSet, spec: ModelSpec, *,
     consensus = _consensus(solutions[0][1], S, T, tol, spec)
     notes = [f"free matching: tolerance {tol:.6g}, {samples} samples, "
              f"{len(consensus)} consensus pairs"]
-    result = match_by_distance(source, target, spec, consensus, tolerance=None, mode="free")
+    result = match_by_distance(source, target, spec, consensus, tolerance=None, mode="free",
+                               near_miss_radius=tol)
     result.notes = notes + result.notes
     return result
 
