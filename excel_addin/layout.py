@@ -68,6 +68,7 @@ class SheetLayout:
     color_scale: str | None = None                  # range with a colour scale
     highlight: tuple | None = None                  # (range, formula) filled red where true
     charts: list = field(default_factory=list)
+    print_area: str | None = None                   # printed range (chart data left out)
 
 
 def report_layout(result: FitResult, measured_all, *, settings: dict, input_name: str = "",
@@ -158,11 +159,12 @@ def _summary(result, settings, input_name, units, now) -> SheetLayout:
 
 
 def _residuals(result, settings, units) -> SheetLayout:
-    """Residual table (A:J), plan-vector chart data (L:O) and three charts."""
+    """Residual table (A:J), the charts beside it (L:X) and, outside the printed
+    area, the plan-vector chart data (Z:AC)."""
     n = result.n_common
     tol = settings.get("tolerance")
     k_exag = exaggeration(result)
-    vec = 12  # column L
+    vec = 26  # column Z
     height = max(n, 3 * n) + 1
     rows = [[None] * (vec + 3) for _ in range(height)]
     rows[0][:10] = ["Measured", "Reference", "Found by", "dX", "dY", "dZ", "dS",
@@ -182,15 +184,15 @@ def _residuals(result, settings, units) -> SheetLayout:
     last = n + 1
     u = f" ({units})" if units else ""
     charts = [
-        ChartSpec("bar", "Residual length dS per point", "Point", f"dS{u}", f"A{height + 3}",
+        ChartSpec("bar", "Residual length dS per point", "Point", f"dS{u}", "L2",
                   categories=(2, 2, last), series=[(7, 1, last, "dS")],
                   line=(10, 1, last, "Tolerance") if tol is not None else None),
         ChartSpec("vectors", f"Plan-view residuals (vectors x {k_exag:g})", f"X{u}", f"Y{u}",
-                  f"K{height + 3}",
+                  "L20",
                   series=[((vec, vec + 1), 2, last, "Points"),
                           ((vec + 2, vec + 3), 2, 3 * n + 1, f"dX, dY x {k_exag:g}")],
                   **plan_ranges(result.target_coords[:, :2])),
-        ChartSpec("bar", "Height residual dZ per point", "Point", f"dZ{u}", f"A{height + 23}",
+        ChartSpec("bar", "Height residual dZ per point", "Point", f"dZ{u}", "L38",
                   categories=(2, 2, last), series=[(6, 1, last, "dZ")]),
     ]
     return SheetLayout("Residuals", rows, header_rows=(1,),
@@ -200,7 +202,7 @@ def _residuals(result, settings, units) -> SheetLayout:
                                vec + 3: 13}, freeze="A2",
                        color_scale=f"G2:G{last}" if n else None,
                        highlight=(f"A2:I{last}", '$I2="yes"') if n else None,
-                       charts=charts if n else [])
+                       charts=charts if n else [], print_area=f"A1:X{max(last, 55)}")
 
 
 def plan_ranges(xy: np.ndarray, aspect: float = 1.6) -> dict:

@@ -33,6 +33,7 @@ from .workbook_io import read_input, save_workbook
 
 HEADER_FILL = PatternFill("solid", fgColor="DDEBF7")
 OUTLIER_FILL = PatternFill("solid", fgColor="FFC7CE")
+PAGE_ROWS = 80  # sheets longer than this print on as many pages as they need
 
 
 def fit_book(book, timings: dict | None = None):
@@ -122,10 +123,12 @@ def _render_sheet(ws, layout: SheetLayout) -> None:
         ws.conditional_formatting.add(rng, FormulaRule(formula=[formula], fill=OUTLIER_FILL))
     for spec in layout.charts:
         ws.add_chart(_chart(ws, spec), spec.anchor)
-    # one printed page per sheet
+    # printed one page wide; short sheets (as most are) on one page
+    if layout.print_area:
+        ws.print_area = layout.print_area
     ws.sheet_properties.pageSetUpPr.fitToPage = True
     ws.page_setup.fitToWidth = 1
-    ws.page_setup.fitToHeight = 1
+    ws.page_setup.fitToHeight = 1 if len(layout.rows) <= PAGE_ROWS else 0
     ws.page_setup.orientation = "landscape"
 
 
