@@ -50,8 +50,10 @@ def plain_write(sheets, path: Path) -> float:
     wb.remove(wb.active)
     for layout in sheets:
         ws = wb.create_sheet(layout.title[:31])
-        for row in layout.rows:
-            ws.append(row)
+        for r, row in enumerate(layout.rows, start=1):
+            for c, value in enumerate(row, start=1):
+                if value is not None:  # the same non-empty cells the report writes
+                    ws.cell(row=r, column=c, value=value)
     wb.save(path)
     return time.perf_counter() - t0
 

@@ -98,18 +98,20 @@ def render(sheets: list) -> Workbook:
 
 
 def _render_sheet(ws, layout: SheetLayout) -> None:
-    for row in layout.rows:
-        ws.append(row)
+    formats = layout.formats
+    for r, row in enumerate(layout.rows, start=1):
+        for c, value in enumerate(row, start=1):
+            if value is None:  # an empty cell: no cell object at all
+                continue
+            cell = ws.cell(row=r, column=c, value=value)
+            if isinstance(value, float) and c in formats:
+                cell.number_format = formats[c]
     for r in layout.header_rows:
         for cell in ws[r]:
             if cell.value is not None:
                 cell.font = Font(bold=True)
                 cell.fill = HEADER_FILL
                 cell.alignment = Alignment(horizontal="center")
-    for col, fmt in layout.formats.items():
-        for (cell,) in ws.iter_rows(min_row=1, max_row=ws.max_row, min_col=col, max_col=col):
-            if isinstance(cell.value, float):
-                cell.number_format = fmt
     for col, width in layout.widths.items():
         ws.column_dimensions[get_column_letter(col)].width = width
     if layout.freeze:
