@@ -36,6 +36,18 @@ def skew(v) -> np.ndarray:
     return np.array([[0.0, -c, b], [c, 0.0, -a], [-b, a, 0.0]])
 
 
+def cross_sum(M) -> np.ndarray:
+    """``sum_i a_i x b_i`` from ``M = sum_i a_i b_i^T`` (a 3x3 matrix of sums).
+
+    Examples
+    --------
+    >>> a, b = np.array([[1.0, 0, 0]]), np.array([[0.0, 1, 0]])
+    >>> cross_sum(a.T @ b)
+    array([0., 0., 1.])
+    """
+    return np.array([M[1, 2] - M[2, 1], M[2, 0] - M[0, 2], M[0, 1] - M[1, 0]])
+
+
 def rodrigues_to_matrix(abc) -> np.ndarray:
     """Rotation matrix from Rodrigues parameters (first paper, eq. 3-4)."""
     S = skew(np.asarray(abc, dtype=float))

@@ -73,7 +73,7 @@ def solve_closed_form(source: np.ndarray, target: np.ndarray, weights: np.ndarra
         R = np.eye(3)
     if spec.estimates_scale:
         # sum w q_c . (R p_c) = trace(R^T H); divided by sum w |p_c|^2
-        s = float(np.sum(R * H) / _weighted_sum_sq(pc, w))
+        s = float(np.sum(R * H) / weighted_sum_sq(pc, w))
         if s <= 0:
             raise GeometryError("the best-fitting scale is not positive: the point sets do not "
                                 "correspond (check the pairing)")
@@ -88,7 +88,8 @@ def cross_covariance(pc: np.ndarray, qc: np.ndarray, w: np.ndarray | None) -> np
     return (qc if w is None else qc * w[:, None]).T @ pc
 
 
-def _weighted_sum_sq(pc: np.ndarray, w: np.ndarray | None) -> float:
+def weighted_sum_sq(pc: np.ndarray, w: np.ndarray | None) -> float:
+    """``sum w |p_c|^2``."""
     sq = np.einsum("ij,ij->i", pc, pc)
     return float(sq.sum() if w is None else w @ sq)
 
@@ -116,7 +117,7 @@ def handedness(pc: np.ndarray, qc: np.ndarray, w: np.ndarray) -> dict:
     """
     U, sv, Vt = np.linalg.svd(cross_covariance(pc, qc, w))
     det = np.linalg.det(U @ Vt)
-    sq, sp = _weighted_sum_sq(qc, w), _weighted_sum_sq(pc, w)
+    sq, sp = weighted_sum_sq(qc, w), weighted_sum_sq(pc, w)
     if sp == 0:
         return {"mirror": False, "sse_rotation": sq, "sse_reflection": sq}
     best = sv.sum()
@@ -151,7 +152,7 @@ def _optimal_rotation_2d(pc2, qc2, w, spec: ModelSpec):
     H2 = cross_covariance(pc2, qc2, w)
     R2 = np.eye(2) if "rz" in spec.locked else _plane_rotation(H2)
     if spec.estimates_scale:
-        scale = float(np.sum(R2 * H2) / _weighted_sum_sq(pc2, w))
+        scale = float(np.sum(R2 * H2) / weighted_sum_sq(pc2, w))
     else:
         scale = 1.0 if spec.fixed_scale is None else spec.fixed_scale
     return R2, scale

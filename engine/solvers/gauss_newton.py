@@ -25,7 +25,7 @@ import numpy as np
 
 from ..geometry import centre
 from ..models import ModelSpec
-from ..rotations import rotvec_to_matrix, skew
+from ..rotations import cross_sum, rotvec_to_matrix, skew
 from ..transform import Helmert2DTransform, SimilarityTransform
 from .closed_form import solve_closed_form
 from .normal import dense_normal_equations
@@ -126,8 +126,7 @@ class SimilarityParametrization:
         N[3:6, 3:6] = s * s * (np.trace(yy) * np.eye(3) - yy)
         N[6, 6] = np.trace(yy)                          # the rotation-scale block is zero
         N = np.triu(N) + np.triu(N, 1).T
-        y_cross_v = np.array([yv[1, 2] - yv[2, 1], yv[2, 0] - yv[0, 2], yv[0, 1] - yv[1, 0]])
-        g = np.concatenate([-wv.sum(axis=0), -s * y_cross_v, [-np.trace(yv)]])
+        g = np.concatenate([-wv.sum(axis=0), -s * cross_sum(yv), [-np.trace(yv)]])
         cost = float(np.einsum("ij,ij->", v, wv))
         f = self.free
         return N[np.ix_(f, f)], g[f], cost

@@ -36,8 +36,10 @@ import numpy as np
 from ..errors import InputError
 from ..geometry import centre
 from ..models import ModelSpec
-from ..rotations import axis_angle_to_matrix, rodrigues_to_matrix, rotation_angle_deg, skew
+from ..rotations import (axis_angle_to_matrix, cross_sum, rodrigues_to_matrix,
+                         rotation_angle_deg, skew)
 from ..transform import SimilarityTransform
+from .closed_form import cross_covariance, weighted_sum_sq
 
 # tan(angle / 2) above which the source is pre-rotated by 180 degrees
 # (about 178.9 degrees); below it the paper's direct solve is kept as is.
@@ -110,8 +112,7 @@ def _linear_solve(pc, qc, weights) -> np.ndarray:
     N[:3, 3:] = -skew(sum_ws)
     N[3:, :3] = N[:3, 3:].T
     N[3:, 3:] = np.eye(3) * sum_w
-    s_cross_L = np.array([sL[1, 2] - sL[2, 1], sL[2, 0] - sL[0, 2], sL[0, 1] - sL[1, 0]])
-    rhs = np.concatenate([-s_cross_L, wL.sum(axis=0)])
+    rhs = np.concatenate([-cross_sum(sL), wL.sum(axis=0)])
     D = np.linalg.lstsq(N, rhs, rcond=None)[0]
     return D[:3]
 
@@ -126,19 +127,12 @@ def check_supported(spec: ModelSpec, method: str) -> None:
 
 
 def _initial_scale(source, target, weights, spec: ModelSpec) -> float:
+    """The spread ratio ``sqrt(sum w |q_c|^2 / sum w |p_c|^2)`` (fixed or 1 without scale)."""
     if not spec.estimates_scale:
         return 1.0 if spec.fixed_scale is None else spec.fixed_scale
     _, pc = centre(source, weights)
     _, qc = centre(target, weights)
-    w = np.ones(len(pc)) if weights is None else weights
-    return float(np.sqrt(np.sum(w * (qc ** 2).sum(1)) / np.sum(w * (pc ** 2).sum(1))))
-
-
-def _ls_scale(R, source, target, weights) -> float:
-    _, pc = centre(source, weights)
-    _, qc = centre(target, weights)
-    w = np.ones(len(pc)) if weights is None else weights
-    return float(np.sum(w * np.einsum("ij,ij->i", qc, pc @ R.T)) / np.sum(w * (pc ** 2).sum(1)))
+    return float(np.sqrt(weighted_sum_sq(qc, weights) / weighted_sum_sq(pc, weights)))
 
 
 def solve_rodrigues(source, target, weights, spec: ModelSpec) -> SimilarityTransform:
@@ -175,8 +169,10 @@ def solve_iterative(source, target, weights, spec: ModelSpec, *, tol: float = 1e
     """
     check_supported(spec, "iterative")
     s = _initial_scale(source, target, weights, spec)
-    mu_p = np.average(source, axis=0, weights=weights)
-    mu_q = np.average(target, axis=0, weights=weights)
+    mu_p, pc = centre(source, weights)
+    mu_q, qc = centre(target, weights)
+    # least-squares scale for a rotation R: trace(R^T H) / sum w |p_c|^2
+    H, spread = cross_covariance(pc, qc, weights), weighted_sum_sq(pc, weights)
     R_acc = np.eye(3)
     current = s * source
     history = []
@@ -186,7 +182,7 @@ def solve_iterative(source, target, weights, spec: ModelSpec, *, tol: float = 1e
         R_acc = R_k @ R_acc
         previous_scale = s
         if spec.estimates_scale:
-            s = _ls_scale(R_acc, source, target, weights)
+            s = float(np.sum(R_acc * H) / spread)
         # eq. (17): T = Coord1^(k+1) - R Coord1. Each solve closes the weighted
         # centroids, so the accumulated translation is mu_q - s R mu_p.
         T = mu_q - s * R_acc @ mu_p
