@@ -26,8 +26,8 @@ def centre(coords: np.ndarray, weights: np.ndarray | None = None):
     return mu, coords - mu
 
 
-def spacing(points: np.ndarray) -> float:
-    """Median nearest-neighbour distance of a point set.
+def spacing(points: np.ndarray, tree=None) -> float:
+    """Median nearest-neighbour distance of a point set (``tree``: its cKDTree, if built).
 
     Examples
     --------
@@ -38,7 +38,7 @@ def spacing(points: np.ndarray) -> float:
 
     if len(points) < 2:
         return 0.0
-    d, _ = cKDTree(points).query(points, k=2)
+    d, _ = (tree or cKDTree(points)).query(points, k=2)
     return float(np.median(d[:, 1]))
 
 

@@ -139,18 +139,18 @@ def match_free(source: PointSet, target: PointSet, spec: ModelSpec, *,
     if n < 4 or m < 4:
         raise MatchError(f"free matching needs at least 4 points in each set "
                          f"(measured {n}, reference {m}): give known pairs instead")
-    ref_spacing = spacing(T)
+    ref_tree = cKDTree(T)
+    ref_spacing = spacing(T, ref_tree)
     if ref_spacing == 0:
         raise MatchError("the reference set has points at identical coordinates: remove the "
                          "duplicates before free matching")
     tol = TOLERANCE_SHARE * ref_spacing if tolerance is None else float(tolerance)
-    s_lo, s_hi = _scale_range(S, T, spec)
+    s_lo, s_hi = _scale_range(S, ref_spacing, spec)
 
-    ref_radius = _neighbourhood_radius(T)
+    ref_radius = _neighbourhood_radius(T, ref_tree)
     ref_index = _PairIndex(T, ref_radius)
     meas_radius = ref_radius * s_hi + 2 * tol * s_hi
     meas_index = _PairIndex(S, math.inf if n <= FULL_INDEX_BELOW else meas_radius)
-    ref_tree = cKDTree(T)
     rng = np.random.default_rng(seed)
     probe = rng.choice(n, size=min(n, PROBE_POINTS), replace=False)
 
@@ -191,12 +191,11 @@ def match_free(source: PointSet, target: PointSet, spec: ModelSpec, *,
         counts = [c for c, _ in solutions]
         explained = str(max(counts)) if min(counts) == max(counts) else \
             f"{min(counts)} to {max(counts)}"
-        err = MatchError(
+        raise MatchError(
             f"the layout is ambiguous: {len(solutions)} different transformations each explain "
             f"{explained} of the {n} measured points (a symmetric or regular layout): give at "
             "least 3 known pairs (same names, or --known MEASURED=REFERENCE) and use "
             "--match distance", candidates=[t for _, t in solutions])
-        raise err
     consensus = _consensus(solutions[0][1], S, T, tol, spec)
     notes = [f"free matching: tolerance {tol:.6g}, {samples} samples, "
              f"{len(consensus)} consensus pairs"]
@@ -207,20 +206,22 @@ def match_free(source: PointSet, target: PointSet, spec: ModelSpec, *,
 
 
 # ---------------------------------------------------------------------- sampling
-def _neighbourhood_radius(T: np.ndarray) -> float:
+def _neighbourhood_radius(T: np.ndarray, tree: cKDTree) -> float:
+    """Median distance to the NEIGHBOURS-th neighbour (all pairs for small sets)."""
     m = len(T)
     if m <= FULL_INDEX_BELOW:
         return math.inf
     k = min(NEIGHBOURS, m - 1)
-    d, _ = cKDTree(T).query(T, k=k + 1)
+    d, _ = tree.query(T, k=k + 1)
     return float(np.median(d[:, k]))
 
 
-def _scale_range(S, T, spec: ModelSpec) -> tuple[float, float]:
+def _scale_range(S, ref_spacing: float, spec: ModelSpec) -> tuple[float, float]:
+    """Scales searched: the fixed one, or around the ratio of the sets' spacings."""
     if not spec.estimates_scale:
         s = 1.0 if spec.fixed_scale is None else spec.fixed_scale
         return s, s
-    s0 = spacing(S) / spacing(T)
+    s0 = spacing(S) / ref_spacing
     return s0 / SCALE_SPREAD, s0 * SCALE_SPREAD
 
 
