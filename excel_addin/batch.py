@@ -15,8 +15,6 @@ from __future__ import annotations
 
 import csv
 import io
-import os
-import tempfile
 from pathlib import Path
 
 from openpyxl import Workbook
@@ -25,6 +23,7 @@ from tqdm import tqdm
 import engine
 
 from .report import fit_book, make_report, write_report
+from .safe_write import write_text_atomically
 from .template import SETTINGS
 from .workbook_io import InputBook, save_workbook
 
@@ -110,8 +109,5 @@ def write_summary(rows, outdir, *, force: bool = True) -> tuple[Path, Path]:
     writer.writeheader()
     writer.writerows(rows)
     csv_path = outdir / "summary.csv"
-    fd, tmp = tempfile.mkstemp(prefix=".summary.", dir=outdir)
-    with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-        fh.write(buf.getvalue())
-    os.replace(tmp, csv_path)
+    write_text_atomically(csv_path, buf.getvalue(), force=force)
     return xlsx, csv_path

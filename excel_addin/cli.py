@@ -17,7 +17,6 @@ from __future__ import annotations
 import json
 import os
 import sys
-import tempfile
 from pathlib import Path
 
 import click
@@ -26,6 +25,7 @@ import numpy as np
 import engine
 from engine.errors import CoordfitError, InputError
 
+from .safe_write import write_text_atomically
 from .textreport import format_number, summary_lines
 
 MODEL_CHOICES = click.Choice(list(engine.MODELS))
@@ -314,28 +314,8 @@ def points_csv_text(names, coords: np.ndarray, decimals: int) -> str:
 
 
 def write_points_csv(path, names, coords, *, force: bool, decimals: int) -> None:
-    """Write atomically: a temporary file beside the target, then rename."""
-    path = Path(path)
-    if path.exists() and not force:
-        raise InputError("the output file exists already: choose another name or add --force",
-                         source=str(path))
-    text = points_csv_text(names, coords, decimals)
-    tmp = None
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent or ".")
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-        tmp = None
-    except PermissionError:
-        raise InputError("cannot write the file: close it in any program that has it open "
-                         "(e.g. Excel) or check the folder's permissions, then run again",
-                         source=str(path)) from None
-    except OSError as exc:
-        raise InputError(f"cannot write the file ({exc.strerror})", source=str(path)) from None
-    finally:
-        if tmp is not None and os.path.exists(tmp):
-            os.unlink(tmp)
+    """Write ``name,x,y,z`` atomically; refuse to replace a file unless ``force``."""
+    write_text_atomically(path, points_csv_text(names, coords, decimals), force=force)
 
 
 def _guarded(run) -> None:

@@ -17,8 +17,6 @@ Examples
 """
 from __future__ import annotations
 
-import os
-import tempfile
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,6 +27,7 @@ from openpyxl.utils import range_boundaries
 import engine
 from engine.errors import InputError
 
+from .safe_write import write_atomically
 from .template import SETTINGS
 
 REQUIRED_COLUMNS = ("Name", "X", "Y", "Z")
@@ -199,24 +198,4 @@ def settings_from(lookup, label: str) -> dict:
 
 def save_workbook(wb, path, *, force: bool = False) -> None:
     """Save ``wb`` to ``path`` atomically; refuse to replace a file unless ``force``."""
-    path = Path(path)
-    if path.exists() and not force:
-        raise InputError("the output file exists already: choose another name or add --force",
-                         source=str(path))
-    tmp = None
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".xlsx",
-                                   dir=path.parent if str(path.parent) else ".")
-        os.close(fd)
-        wb.save(tmp)
-        os.replace(tmp, path)
-        tmp = None
-    except PermissionError:
-        raise InputError(f"cannot write the file: close {path.name} in Excel (or any program "
-                         "that has it open) and run again", source=str(path)) from None
-    except OSError as exc:
-        raise InputError(f"cannot write the file ({exc.strerror})", source=str(path)) from None
-    finally:
-        if tmp is not None and os.path.exists(tmp):
-            os.unlink(tmp)
-
+    write_atomically(path, wb.save, force=force)

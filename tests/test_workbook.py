@@ -208,12 +208,12 @@ def test_missing_sheet_xls_and_corrupt(tmp_path, example):
 
 
 def test_locked_output_gives_a_clear_message(example, monkeypatch):
-    import excel_addin.workbook_io as wio
+    import excel_addin.safe_write as safe_write
 
     def locked(src, dst):
         raise PermissionError(13, "Permission denied")
 
-    monkeypatch.setattr(wio.os, "replace", locked)
+    monkeypatch.setattr(safe_write.os, "replace", locked)
     code, _, err = cli("report", example)
     assert code == 2
     assert "close job_report.xlsx in Excel (or any program that has it open) and run again" in err
