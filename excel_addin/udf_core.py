@@ -40,6 +40,11 @@ def readable_errors(fn):
     return wrapper
 
 
+def _cells(rows) -> list:
+    """Result rows as cell values: NaN and inf (and None) become empty cells."""
+    return [["" if v is None else v for v in map(clean, row)] for row in rows]
+
+
 def to_rows(values) -> list:
     """A range value (2-D list, numpy array, or a single row) as a list of row lists."""
     if values is None:
@@ -77,11 +82,10 @@ def fit_table(measured, reference, model=None, solver=None) -> list:
     rows = [["parameter", "value", "std dev", "unit"]]
     for key, value in result.values.items():
         unit = UNITS.get(key, "")
-        rows.append([key, clean(value), clean(result.std.get(key)),
-                     "" if unit == "unit" else unit])
-    rows += [["rms", clean(result.rms), "", ""], ["sigma0", clean(result.sigma0), "", ""],
+        rows.append([key, value, result.std.get(key), "" if unit == "unit" else unit])
+    rows += [["rms", result.rms, "", ""], ["sigma0", result.sigma0, "", ""],
              ["n_common", result.n_common, "", ""], ["model", result.model, "", ""]]
-    return [[("" if v is None else v) for v in row] for row in rows]
+    return _cells(rows)
 
 
 @readable_errors
@@ -89,7 +93,7 @@ def transform_points(pts, measured, reference, model=None) -> list:
     """The points of ``pts`` (Name, X, Y, Z) in the reference system."""
     result = _fit(measured, reference, model)
     moved = result.transform.apply(points(pts, "points").coords)
-    return [["X", "Y", "Z"]] + [[clean(v) for v in row] for row in moved]
+    return _cells([["X", "Y", "Z"], *moved.tolist()])
 
 
 @readable_errors
@@ -99,7 +103,7 @@ def transform_with_params(pts, params_table, inverse=False) -> list:
     if inverse:
         transform = transform.inverse()
     moved = transform.apply(points(pts, "points").coords)
-    return [["X", "Y", "Z"]] + [[clean(v) for v in row] for row in moved]
+    return _cells([["X", "Y", "Z"], *moved.tolist()])
 
 
 def transform_from_table(params_table):
@@ -133,10 +137,9 @@ def residual_table(measured, reference, model=None) -> list:
     result = _fit(measured, reference, model)
     rows = [["measured", "reference", "dX", "dY", "dZ", "dS", "outlier"]]
     for k in range(result.n_common):
-        rows.append([result.source_names[k], result.target_names[k],
-                     *[clean(v) for v in result.residuals[k]], clean(result.ds[k]),
-                     "yes" if result.outliers[k] else "no"])
-    return [[("" if v is None else v) for v in row] for row in rows]
+        rows.append([result.source_names[k], result.target_names[k], *result.residuals[k],
+                     result.ds[k], "yes" if result.outliers[k] else "no"])
+    return _cells(rows)
 
 
 @readable_errors
@@ -144,9 +147,9 @@ def match_table(measured, reference, mode=None, tolerance=None) -> list:
     """The pairs found (measured, reference, how, dS) by name, distance or free matching."""
     result = _fit(measured, reference, "similarity", mode=mode, tolerance=tolerance)
     rows = [["measured", "reference", "how", "dS"]]
-    rows += [[s, t, h, clean(d)] for s, t, h, d in
+    rows += [[s, t, h, d] for s, t, h, d in
              zip(result.source_names, result.target_names, result.how, result.ds)]
-    return rows
+    return _cells(rows)
 
 
 @readable_errors
