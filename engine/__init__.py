@@ -21,7 +21,8 @@ from .errors import CoordfitError, GeometryError, InputError, MatchError
 from .fit import fit
 from .matching import MATCH_MODES, Pairing, find_pairs, match_by_name
 from .models import MODELS, ModelSpec
-from .points import PointSet, read_points
+from .pointfile import read_points
+from .points import PointSet
 from .result import FitResult
 from .solvers import METHODS
 from .transform import (Helmert2DTransform, SimilarityTransform, Transform,

@@ -15,12 +15,9 @@ array([4.5, 5. , 6. ])
 """
 from __future__ import annotations
 
-import csv
-import io
 import math
 import numbers
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Iterable, Sequence
 
 import numpy as np
@@ -30,6 +27,20 @@ from .errors import InputError
 AXES = ("x", "y", "z")
 
 # Header spellings accepted for each column (compared case-insensitively).
+# Largest coordinate magnitude accepted: far beyond any real coordinate (ECEF in
+# micrometres is 6.4e12), and small enough that sums of weighted squares cannot overflow.
+MAX_COORDINATE = 1e20
+# Accepted range of a sigma (and 1 / sqrt of a weight), for the same reason.
+SIGMA_RANGE = (1e-20, 1e20)
+
+# The texts Excel shows for error cells (a formula that failed, a lookup that found nothing).
+EXCEL_ERRORS = frozenset({"#N/A", "#VALUE!", "#REF!", "#DIV/0!", "#NUM!", "#NAME?", "#NULL!",
+                          "#SPILL!", "#CALC!", "#GETTING_DATA", "#FIELD!", "#BLOCKED!",
+                          "#CONNECT!", "#BUSY!", "#UNKNOWN!", "#N/A!"})
+
+# Columns of a table without a header row, by position.
+POSITIONAL = ("name", "x", "y", "z", "sigma")
+
 _HEADER_ALIASES = {
     "name": {"name", "point", "pt", "id", "pointname", "point name", "station", "label"},
     "x": {"x", "e", "east", "easting"},
@@ -139,8 +150,9 @@ class PointSet:
 
     @classmethod
     def from_rows(cls, rows: Sequence[Sequence[Any]], *, label: str = "",
-                  first_row: int = 1, blank_rows: str = "error",
-                  decimal: str = ".", max_fields: int | None = None) -> "PointSet":
+                  first_row: int = 1, blank_rows: str = "error", decimal: str = ".",
+                  columns: dict | None = None, header: bool | None = None,
+                  max_fields: int | None = None, separator: str = "") -> "PointSet":
         """Build from rows of cells: ``name, x, y, z[, sigma | weight]``.
 
         Parameters
@@ -160,11 +172,19 @@ class PointSet:
             ``"error"`` (a spreadsheet table should be contiguous) and is
             skipped with ``"skip"`` (blank lines in a text file).
         decimal : {".", ","}
-            Decimal separator of numbers given as text.
+            ``","`` accepts a decimal comma (as well as a point) in numbers
+            given as text.
+        columns : dict, optional
+            Column positions (``name``, ``x``, ``y``, ``z``, optional
+            ``sigma`` / ``weight``) decided by the caller; ``header`` then
+            says whether ``rows[0]`` is a header row.
         max_fields : int, optional
-            Without a header row, refuse rows with more fields than this
-            (used for comma-separated files, where extra fields usually mean
-            decimal commas).
+            Without a header row, refuse rows with more fields than this;
+            with one, rows with more fields than the header (a text file
+            whose fields do not line up).
+        separator : str
+            How the fields of a text file are separated, for messages
+            (``"comma"`` adds the decimal-comma hint).
 
         Returns
         -------
@@ -173,8 +193,9 @@ class PointSet:
         Raises
         ------
         InputError
-            On a non-numeric, missing or non-finite coordinate, a missing or
-            duplicate name, a negative weight, or an empty table.
+            On a non-numeric, missing or non-finite coordinate, an Excel
+            error cell, a missing or duplicate name, a bad sigma, a row with
+            too many fields, an unrecognised header, or an empty table.
 
         Examples
         --------
@@ -187,10 +208,13 @@ class PointSet:
         if not rows:
             raise InputError("the table holds no points: enter name, x, y, z in each row",
                              source=label or None)
-
-        columns, start = _column_layout(rows[0])
+        if columns is None:
+            columns, start = column_layout(rows[0], label=label, row=first_row)
+        else:
+            start = 1 if header else 0
+        width_limit = max_fields if start == 0 else (_used_width(rows[0]) if max_fields else None)
         names, coords, weights, line_numbers = [], [], [], []
-        has_weight_column = "sigma" in columns or "weight" in columns
+        weight_key = "weight" if "weight" in columns else "sigma" if "sigma" in columns else None
         for offset, row in enumerate(rows[start:], start=start):
             line = first_row + offset
             if _is_blank_row(row):
@@ -199,86 +223,32 @@ class PointSet:
                 raise InputError(
                     "the row is blank but more points follow: delete the blank row "
                     "or move the points below it up", source=label or None, row=line)
-            if start == 0 and max_fields is not None:
-                _check_width(row, max_fields, label, line)
+            if width_limit is not None:
+                _check_width(row, width_limit, start == 1, separator, label, line)
             names.append(_read_name(row, columns["name"], label, line))
             coords.append([_read_number(row, columns[a], a.upper(), label, line, decimal)
                            for a in AXES])
-            if has_weight_column:
-                weights.append(_read_weight(row, columns, label, line, decimal))
+            if weight_key is not None:
+                weights.append(_read_weight(row, columns[weight_key], weight_key, label, line,
+                                            decimal))
             line_numbers.append(line)
         if not names:
             raise InputError("the table has a header but no points below it", source=label or None)
         w = None
-        if has_weight_column:
+        if weight_key is not None and any(v is not None for v in weights):
             w = np.array([1.0 if v is None else v for v in weights])
-            if all(v is None for v in weights):
-                w = None
         return cls(names=tuple(names), coords=np.array(coords, dtype=float), weights=w,
                    label=label, rows=tuple(line_numbers))
 
 
-def read_points(path: str | Path) -> PointSet:
-    """Read a CSV or TXT point file: ``name, x, y, z[, sigma]`` per line.
-
-    The separator is detected: semicolon (then a decimal comma is allowed),
-    tab, comma or white space. A header line is optional; lines starting with
-    ``#`` are comments; blank lines are skipped.
-
-    Examples
-    --------
-    >>> import tempfile, os
-    >>> d = tempfile.mkdtemp(); p = os.path.join(d, "pts.txt")
-    >>> _ = open(p, "w").write("A;1,5;2;3\\nB;4;5;6\\n")
-    >>> read_points(p).coords[0]
-    array([1.5, 2. , 3. ])
-    """
-    path = Path(path)
-    label = path.name
-    if path.suffix.lower() in {".xlsx", ".xlsm", ".xls"}:
-        raise InputError("this is a workbook, which this text reader does not read: give it "
-                         "to 'coordfit fit' or 'coordfit report' (template format), or save the "
-                         "points as CSV (name, x, y, z)", source=label)
-    try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        raise InputError("file not found: check the path", source=str(path)) from None
-    except OSError as exc:
-        raise InputError(f"cannot read the file ({exc.strerror})", source=str(path)) from None
-    if b"\x00" in raw[:4096]:
-        raise InputError("this is not a text file: save the points as CSV (name, x, y, z)",
-                         source=label)
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError:
-        text = raw.decode("latin-1")
-    lines = text.splitlines()
-    data_lines = [ln for ln in lines if ln.strip() and not ln.lstrip().startswith("#")]
-    delimiter = _detect_delimiter(data_lines)
-    rows = []
-    for ln in lines:
-        if not ln.strip() or ln.lstrip().startswith("#"):
-            rows.append([])
-        elif delimiter is None:
-            rows.append(ln.split())
-        else:
-            rows.append(next(csv.reader(io.StringIO(ln), delimiter=delimiter)))
-    return PointSet.from_rows(rows, label=label, blank_rows="skip",
-                              decimal="," if delimiter == ";" else ".",
-                              max_fields=4 if delimiter == "," else None)
-
-
 # ---------------------------------------------------------------------- helpers
-def _detect_delimiter(lines: list[str]) -> str | None:
-    sample = lines[:50]
-    for delim in (";", "\t", ","):
-        if sample and all(delim in ln for ln in sample):
-            return delim
-    return None
-
-
 def _is_blank_row(row) -> bool:
     return all(c is None or (isinstance(c, str) and not c.strip()) for c in row)
+
+
+def is_excel_error(cell) -> bool:
+    """True for the text of an Excel error cell (``#N/A``, ``#VALUE!``, ...)."""
+    return isinstance(cell, str) and cell.strip().upper() in EXCEL_ERRORS
 
 
 def _is_number_text(cell) -> bool:
@@ -295,38 +265,83 @@ def _is_number_text(cell) -> bool:
     return False
 
 
-def _column_layout(first: list) -> tuple[dict, int]:
-    """Column positions, and 1 if ``first`` is a header row else 0."""
-    texts = [str(c).strip().lower() if c is not None else "" for c in first]
-    looks_like_header = len(first) >= 4 and not any(_is_number_text(c) for c in first[1:4])
-    if not looks_like_header:
-        # A sigma or weight column must be named in a header.
-        return {"name": 0, "x": 1, "y": 2, "z": 3}, 0
-    columns = {}
-    for key, aliases in _HEADER_ALIASES.items():
-        for pos, text in enumerate(texts):
-            if text in aliases and pos not in columns.values():
-                columns[key] = pos
-                break
-    if not all(k in columns for k in ("name", "x", "y", "z")):
-        # Unrecognised titles: take the columns by position.
-        columns = {"name": 0, "x": 1, "y": 2, "z": 3}
+def header_key(title) -> str | None:
+    """The column a header title names (``name``, ``x``, ``sigma``, ...), or None."""
+    text = str(title).strip().lower() if title is not None else ""
+    return next((key for key, aliases in _HEADER_ALIASES.items() if text in aliases), None)
+
+
+def column_layout(first: list, *, label: str = "", row: int = 1,
+                  positional=POSITIONAL) -> tuple[dict, int]:
+    """Column positions, and 1 if ``first`` is a header row else 0.
+
+    A row is a header when its X, Y and Z cells hold no numbers and no Excel
+    errors; its titles must then name the columns (Name, X, Y, Z, ...), or
+    the row is refused rather than guessed at.
+
+    Examples
+    --------
+    >>> column_layout(["Point", "East", "North", "Height", "sd"])
+    ({'name': 0, 'x': 1, 'y': 2, 'z': 3, 'sigma': 4}, 1)
+    >>> column_layout(["A", 1, 2, 3])
+    ({'name': 0, 'x': 1, 'y': 2, 'z': 3, 'sigma': 4}, 0)
+    """
+    middle = first[1:4]
+    if (len(first) < 4 or any(_is_number_text(c) or is_excel_error(c) for c in middle)
+            or any(c is None or not str(c).strip() for c in middle)):
+        return {key: pos for pos, key in enumerate(positional)}, 0
+    columns: dict = {}
+    for pos, title in enumerate(first):
+        key = header_key(title)
+        if key is not None and key not in columns:
+            columns[key] = pos
+    if "name" not in columns and all(k in columns for k in AXES):
+        # an unfamiliar title for the name column (e.g. "Pt-ID"): the first other column
+        columns["name"] = next(p for p in range(len(first)) if p not in columns.values())
+    missing = [k for k in ("name", *AXES) if k not in columns]
+    if missing:
+        titles = ", ".join(repr(str(c).strip()) for c in first if c is not None)
+        raise InputError(
+            f"the first row looks like a header ({titles}), but it names no "
+            f"{', '.join(m.upper() if m != 'name' else 'Name' for m in missing)} column: "
+            "title the columns Name, X, Y, Z (Easting, Northing, Height also work), "
+            "or start with a row of points", source=label or None, row=row)
     return columns, 1
 
 
-def _check_width(row, max_fields, label, line) -> None:
+def _used_width(row) -> int:
     used = len(row)
     while used and (row[used - 1] is None or not str(row[used - 1]).strip()):
         used -= 1
-    if used > max_fields:
-        raise InputError(
-            f"the line has {used} comma-separated fields, expected {max_fields} (name, x, y, z): "
-            "if the numbers use decimal commas, separate the fields with semicolons; "
-            "name extra columns in a header line", source=label or None, row=line)
+    return used
+
+
+def _check_width(row, limit, has_header, separator, label, line) -> None:
+    used = _used_width(row)
+    if used <= limit:
+        return
+    sep = f"{separator}-separated " if separator else ""
+    if has_header:
+        expected = f"{limit} (one per column of the header line)"
+    elif limit == 4:
+        expected = "4 (name, x, y, z)"
+    else:
+        expected = f"{limit} (name, x, y, z, sigma)"
+    hint = ("if the numbers use decimal commas, separate the fields with semicolons; "
+            "name extra columns in a header line" if separator == "comma"
+            else "name extra columns in a header line")
+    raise InputError(f"the line has {used} {sep}fields, expected {expected}: {hint}",
+                     source=label or None, row=line)
 
 
 def _cell(row, pos):
     return row[pos] if pos < len(row) else None
+
+
+def _error_cell(cell, label, line, column) -> None:
+    if is_excel_error(cell):
+        raise InputError(f"the cell holds the Excel error {cell.strip()}: correct the formula "
+                         "or enter the value", source=label or None, row=line, column=column)
 
 
 def _read_name(row, pos, label, line) -> str:
@@ -334,6 +349,7 @@ def _read_name(row, pos, label, line) -> str:
     if cell is None or (isinstance(cell, str) and not cell.strip()):
         raise InputError("the point has no name: enter a name in the first column",
                          source=label or None, row=line, column="Name")
+    _error_cell(cell, label, line, "Name")
     if isinstance(cell, float) and cell.is_integer():
         return str(int(cell))  # Excel delivers point number 12 as 12.0
     return str(cell).strip()
@@ -344,6 +360,7 @@ def _read_number(row, pos, column, label, line, decimal) -> float:
     if cell is None or (isinstance(cell, str) and not cell.strip()):
         raise InputError("the coordinate is missing: enter a number",
                          source=label or None, row=line, column=column)
+    _error_cell(cell, label, line, column)
     if isinstance(cell, bool) or not isinstance(cell, (numbers.Real, str)):
         raise InputError(f"{cell!r} is not a number", source=label or None, row=line,
                          column=column)
@@ -365,16 +382,23 @@ def _read_number(row, pos, column, label, line, decimal) -> float:
     return value
 
 
-def _read_weight(row, columns, label, line, decimal) -> float | None:
-    key = "weight" if "weight" in columns else "sigma"
-    cell = _cell(row, columns[key])
+def _read_weight(row, pos, key, label, line, decimal) -> float | None:
+    """The weight of a row from its sigma (``1 / sigma**2``) or weight column."""
+    cell = _cell(row, pos)
     if cell is None or (isinstance(cell, str) and not cell.strip()):
         return None
-    value = _read_number(row, columns[key], key.capitalize(), label, line, decimal)
+    column = key.capitalize()
+    value = _read_number(row, pos, column, label, line, decimal)
     if value <= 0:
         raise InputError(f"the {key} must be positive, got {value:g}", source=label or None,
-                         row=line, column=key.capitalize())
-    return value if key == "weight" else 1.0 / value ** 2
+                         row=line, column=column)
+    low, high = SIGMA_RANGE
+    if key == "weight":
+        low, high = 1.0 / high ** 2, 1.0 / low ** 2
+    if not low <= value <= high:
+        raise InputError(f"the {key} {value:g} is outside the range {low:g} to {high:g}: "
+                         "check its unit", source=label or None, row=line, column=column)
+    return value if key == "weight" else 1.0 / (value * value)
 
 
 def _check_finite(ps: PointSet) -> None:
@@ -383,12 +407,20 @@ def _check_finite(ps: PointSet) -> None:
         i, j = np.argwhere(bad)[0]
         raise InputError(f"{ps.coords[i, j]} is not a finite number", source=ps.label or None,
                          row=ps.rows[i], column=AXES[j].upper())
+    big = np.abs(ps.coords) > MAX_COORDINATE
+    if big.any():
+        i, j = np.argwhere(big)[0]
+        raise InputError(f"{ps.coords[i, j]:g} is too large for a coordinate (the limit is "
+                         f"{MAX_COORDINATE:g}): check the column and the unit",
+                         source=ps.label or None, row=ps.rows[i], column=AXES[j].upper())
     if ps.weights is not None:
-        badw = ~np.isfinite(ps.weights) | (ps.weights <= 0)
+        low, high = 1.0 / SIGMA_RANGE[1] ** 2, 1.0 / SIGMA_RANGE[0] ** 2
+        badw = ~np.isfinite(ps.weights) | (ps.weights < low) | (ps.weights > high)
         if badw.any():
             i = int(np.argmax(badw))
-            raise InputError(f"weight {ps.weights[i]} must be a positive number",
-                             source=ps.label or None, row=ps.rows[i], column="Weight")
+            raise InputError(f"weight {ps.weights[i]:g} must be a positive number from "
+                             f"{low:g} to {high:g}", source=ps.label or None,
+                             row=ps.rows[i], column="Weight")
 
 
 def _check_unique_names(ps: PointSet) -> None:

@@ -86,9 +86,12 @@ def test_decimal_comma_with_commas_is_explained(tmp_path):
     p = write(tmp_path, "h.csv", "name,x,y,z,code,sigma\nA,1,5,2,kerb,0.5\n")
     ps = engine.read_points(p)
     assert ps.coords.tolist() == [[1.0, 5.0, 2.0]] and ps.weights.tolist() == [4.0]
+    # with tabs (or semicolons, or spaces) between fields a comma is a decimal comma
     p = write(tmp_path, "n.txt", "A\t1,5\t2\t3\n")
-    with pytest.raises(InputError, match=r"n.txt, row 1, column X: '1,5' is not a number "
-                                         r"\(use a decimal point, or semicolons between fields\)"):
+    assert engine.read_points(p).coords.tolist() == [[1.5, 2.0, 3.0]]
+    # with commas between fields it is not
+    p = write(tmp_path, "c.csv", "A,1.5,2,3\nB,1.5,2,x,5\n")
+    with pytest.raises(InputError, match=r"c.csv, row 2: the line has 5 comma-separated fields"):
         engine.read_points(p)
 
 
