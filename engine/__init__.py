@@ -25,13 +25,14 @@ from .pointfile import read_points
 from .points import PointSet
 from .result import FitResult
 from .solvers import METHODS
-from .transform import (Helmert2DTransform, SimilarityTransform, Transform,
-                        transform_from_dict)
+from .params import checked_inverse, transform_from_dict, transformed
+from .transform import Helmert2DTransform, SimilarityTransform, Transform
 
 __version__ = "0.1.0"
 
 __all__ = [
     "CoordfitError", "FitResult", "MATCH_MODES", "find_pairs", "GeometryError", "Helmert2DTransform", "InputError",
     "METHODS", "MODELS", "MatchError", "ModelSpec", "Pairing", "PointSet", "SimilarityTransform",
-    "Transform", "fit", "match_by_name", "read_points", "transform_from_dict",
+    "Transform", "checked_inverse", "fit", "match_by_name", "read_points",
+    "transform_from_dict", "transformed",
 ]

@@ -17,9 +17,23 @@ from __future__ import annotations
 
 
 class CoordfitError(Exception):
-    """Base class of every error coordfit raises on purpose."""
+    """Base class of every error coordfit raises on purpose.
+
+    Parameters
+    ----------
+    message : str
+        What is wrong and what to do, in words that name no front end.
+    hint : tuple of (str, str or None)
+        The settings that would help, as (setting name, value) pairs, e.g.
+        ``(("matching", "free"),)``. Each front end phrases them in its own
+        terms: a command-line flag, a workbook setting, a function argument.
+    """
 
     exit_code = 1
+
+    def __init__(self, message: str = "", *, hint=()):
+        super().__init__(message)
+        self.hint = tuple(hint)
 
 
 class InputError(CoordfitError, ValueError):
@@ -40,7 +54,7 @@ class InputError(CoordfitError, ValueError):
     exit_code = 2
 
     def __init__(self, message: str, *, source: str | None = None,
-                 row: int | None = None, column: str | None = None):
+                 row: int | None = None, column: str | None = None, hint=()):
         self.reason = message
         self.source = source
         self.row = row
@@ -52,7 +66,7 @@ class InputError(CoordfitError, ValueError):
             where.append(f"row {row}")
         if column is not None:
             where.append(f"column {column}")
-        super().__init__(", ".join(where) + ": " + message if where else message)
+        super().__init__(", ".join(where) + ": " + message if where else message, hint=hint)
 
 
 class GeometryError(CoordfitError):
@@ -77,6 +91,6 @@ class MatchError(CoordfitError):
 
     exit_code = 4
 
-    def __init__(self, message: str, candidates=()):
-        super().__init__(message)
+    def __init__(self, message: str, candidates=(), *, hint=()):
+        super().__init__(message, hint=hint)
         self.candidates = list(candidates)

@@ -80,13 +80,7 @@ def fit(source: PointSet, target: PointSet, model: str = "similarity", method: s
     ------
     InputError, GeometryError, MatchError
     """
-    spec = ModelSpec.build(model, fixed_scale=fixed_scale, locked=locked)
-    if method not in METHODS:
-        raise InputError(f"unknown method {method!r}: choose one of {', '.join(METHODS)}")
-    if method in ("rodrigues", "iterative"):
-        check_supported(spec, method)
-    if convention not in CONVENTIONS:
-        raise InputError(f"unknown convention {convention!r}: choose one of {', '.join(CONVENTIONS)}")
+    spec = checked_request(model, method, convention, fixed_scale=fixed_scale, locked=locked)
     if pairing is None:
         pairing = find_pairs(source, target, match, spec=spec, known=known, tolerance=tolerance,
                              seed=seed, ignore_case=ignore_case)
@@ -137,6 +131,25 @@ def fit(source: PointSet, target: PointSet, model: str = "similarity", method: s
         unmatched_target=pairing.unmatched_target, convention=convention,
         iterations=iterations, history=history, warnings=warnings, weighted=w is not None,
         notes=list(pairing.notes), source_coords=P, target_coords=Q)
+
+
+def checked_request(model: str, method: str, convention: str = "position_vector", *,
+                    fixed_scale: float | None = None, locked=()) -> ModelSpec:
+    """The model spec of a fit request, after checking that model, method and convention
+    go together (before any matching work is done).
+
+    Raises
+    ------
+    InputError
+    """
+    spec = ModelSpec.build(model, fixed_scale=fixed_scale, locked=locked)
+    if method not in METHODS:
+        raise InputError(f"unknown method {method!r}: choose one of {', '.join(METHODS)}")
+    if method in ("rodrigues", "iterative"):
+        check_supported(spec, method)
+    if convention not in CONVENTIONS:
+        raise InputError(f"unknown convention {convention!r}: choose one of {', '.join(CONVENTIONS)}")
+    return spec
 
 
 def _largest_standardized(standardized: np.ndarray) -> np.ndarray:

@@ -205,28 +205,3 @@ class Helmert2DTransform(SimilarityTransform):
     def __repr__(self) -> str:
         return (f"Helmert2DTransform(scale={self.scale!r}, angle_deg={self.angle_deg!r}, "
                 f"tx={self.translation[0]!r}, ty={self.translation[1]!r})")
-
-
-def transform_from_dict(data: dict) -> Transform:
-    """Rebuild a transform from the ``--json`` output of ``coordfit fit``.
-
-    Examples
-    --------
-    >>> transform_from_dict({"model": "rigid", "scale": 1.0,
-    ...     "rotation_matrix": np.eye(3).tolist(), "translation": [1, 2, 3]})([0, 0, 0])
-    array([1., 2., 3.])
-    """
-    model = data.get("model")
-    try:
-        if model == "affine":
-            return Transform(data["matrix"], data["translation"])
-        if model == "helmert2d":
-            h = data["helmert2d"]
-            return Helmert2DTransform(data["scale"], h["angle_deg"], h["tx"], h["ty"])
-        return SimilarityTransform(data["scale"], data["rotation_matrix"], data["translation"],
-                                   kind=model or "similarity")
-    except (KeyError, TypeError, ValueError) as exc:
-        from .errors import InputError
-
-        raise InputError(f"the parameter file lacks a valid {exc} entry: use the JSON "
-                         "written by 'coordfit fit --json'") from None

@@ -1,8 +1,13 @@
 """Batch processing: one report per input, and a summary of them all.
 
 An input is a template workbook (``job.xlsx``) or a pair of point files
-written as ``MEASURED.csv,REFERENCE.csv``. One bad input is reported in its
-summary row and does not stop the others.
+written as ``MEASURED.csv,REFERENCE.csv``. The whole batch is planned before
+anything is written: every report gets its own name (inputs of the same name
+from different folders, and inputs that already carry a report's name, get
+numbered names), no output is ever one of the inputs, coordfit's own reports
+and summaries given as inputs are skipped, and an existing summary is only
+replaced with ``force``. One bad input is reported in its summary row and
+does not stop the others.
 
 Examples
 --------
@@ -15,6 +20,8 @@ from __future__ import annotations
 
 import csv
 import io
+import zipfile
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from openpyxl import Workbook
@@ -22,13 +29,39 @@ from tqdm import tqdm
 
 import engine
 
-from .report import fit_book, make_report, write_report
-from .safe_write import write_text_atomically
-from .template import SETTINGS
+from .escaping import csv_text
+from .layout import tolerance_verdict
+from .report import REPORT_TITLE, fit_book, make_report, put, write_report
+from .safe_write import check_output, same_file, write_text_atomically
+from .settings import defaults
 from .workbook_io import InputBook, save_workbook
 
-SUMMARY_COLUMNS = ("input", "status", "n_common", "rms", "max_ds", "max_ds_point", "report",
-                   "message")
+SUMMARY_TITLE = "coordfit batch summary"
+SUMMARY_COLUMNS = ("input", "status", "exit_code", "verdict", "n_common", "rms", "max_ds",
+                   "max_ds_point", "report", "message")
+OWN_TITLES = (REPORT_TITLE, SUMMARY_TITLE)
+
+
+@dataclass
+class Job:
+    """One input of a batch and the report it is to write."""
+
+    item: str
+    first: str
+    second: str | None
+    output: Path | None          # None: skipped
+    skip_reason: str = ""
+
+
+@dataclass
+class BatchPlan:
+    """Every input with its report path, and the summary files."""
+
+    outdir: Path
+    jobs: list = field(default_factory=list)
+    summary_xlsx: Path | None = None
+    summary_csv: Path | None = None
+    inputs: list = field(default_factory=list)
 
 
 def split_input(item: str):
@@ -40,10 +73,64 @@ def split_input(item: str):
 
 
 def default_settings(**overrides) -> dict:
-    """The template's default settings, with ``overrides``."""
-    settings = {key: default for key, default, _, _ in SETTINGS}
+    """The default settings, with ``overrides`` (None values ignored)."""
+    settings = defaults()
     settings.update({k: v for k, v in overrides.items() if v is not None})
     return settings
+
+
+def own_output_title(path) -> str | None:
+    """The document title when ``path`` is a workbook coordfit wrote (a report, a summary)."""
+    try:
+        with zipfile.ZipFile(path) as zf:
+            core = zf.read("docProps/core.xml").decode("utf-8", "replace")
+    except (OSError, KeyError, zipfile.BadZipFile, ValueError):
+        return None
+    return next((t for t in OWN_TITLES if f"<dc:title>{t}</dc:title>" in core), None)
+
+
+def plan_batch(inputs, outdir, *, force: bool = False) -> BatchPlan:
+    """Name every output before anything is written.
+
+    Raises
+    ------
+    InputError
+        A summary file that is one of the inputs, or that exists without ``force``.
+    """
+    outdir = Path(outdir)
+    plan = BatchPlan(outdir=outdir, summary_xlsx=outdir / "summary.xlsx",
+                     summary_csv=outdir / "summary.csv")
+    pending = []
+    for item in inputs:
+        first, second = split_input(item)
+        title = own_output_title(first) if second is None else None
+        if title is not None:  # coordfit's own output of an earlier run: not an input
+            pending.append(Job(item, first, second, None,
+                               f"skipped: a {title} written by coordfit, not an input"))
+            continue
+        pending.append(Job(item, first, second, None))
+        plan.inputs += [p for p in (first, second) if p]
+    for summary in (plan.summary_xlsx, plan.summary_csv):
+        check_output(summary, inputs=plan.inputs, force=force)
+    taken: list[Path] = []
+    for job in pending:
+        if not job.skip_reason:
+            job.output = _free_name(outdir, Path(job.first).stem, taken, plan.inputs)
+            taken.append(job.output)
+        plan.jobs.append(job)
+    return plan
+
+
+def _free_name(outdir: Path, stem: str, taken: list, inputs: list) -> Path:
+    """``STEM_report.xlsx``, numbered when another job or an input has that name."""
+    k = 1
+    while True:
+        name = f"{stem}_report.xlsx" if k == 1 else f"{stem}_report_{k}.xlsx"
+        candidate = outdir / name
+        if not any(same_file(candidate, t) for t in taken) and not any(
+                same_file(candidate, p) for p in inputs):
+            return candidate
+        k += 1
 
 
 def book_from_csv(measured, reference, settings: dict) -> InputBook:
@@ -58,56 +145,69 @@ def book_from_csv(measured, reference, settings: dict) -> InputBook:
 
 def report_from_csv(measured, reference, output: Path, settings: dict, force: bool):
     """Fit a pair of point files and write their report workbook."""
+    inputs = [measured, reference]
+    check_output(output, inputs=inputs, force=force)
     book = book_from_csv(measured, reference, settings)
-    if output.exists() and not force:
-        raise engine.InputError("the output file exists already: add --force",
-                                source=str(output))
     result = fit_book(book)
-    write_report(book, result, output, force=force,
+    write_report(book, result, output, force=force, inputs=inputs,
                  input_name=f"{Path(measured).name}, {Path(reference).name}")
-    return result
+    return result, book
 
 
-def run_batch(inputs, outdir, *, settings: dict, force: bool = False, progress: bool = True):
-    """Process every input; returns the summary rows (dicts)."""
-    outdir = Path(outdir)
-    outdir.mkdir(parents=True, exist_ok=True)
+def run_batch(plan: BatchPlan, *, settings: dict, force: bool = False, progress: bool = True):
+    """Process every job of ``plan``; returns the summary rows (dicts)."""
+    plan.outdir.mkdir(parents=True, exist_ok=True)
     rows = []
-    for item in tqdm(list(inputs), desc="coordfit batch", unit="input", disable=not progress):
-        first, second = split_input(item)
-        stem = Path(first).stem
-        output = outdir / f"{stem}_report.xlsx"
-        row = {"input": item, "status": "ok", "n_common": None, "rms": None, "max_ds": None,
-               "max_ds_point": None, "report": str(output), "message": ""}
+    for job in tqdm(plan.jobs, desc="coordfit batch", unit="input", disable=not progress):
+        row = dict.fromkeys(SUMMARY_COLUMNS, None)
+        row.update(input=job.item, status="ok", exit_code=0, verdict="", message="",
+                   report=str(job.output) if job.output else "")
+        if job.output is None:
+            row.update(status="skipped", exit_code=None, message=job.skip_reason)
+            rows.append(row)
+            continue
         try:
-            if second is None:
-                _, result = make_report(first, output, force=force)
+            if job.second is None:
+                _, result, book = make_report(job.first, job.output, force=force)
             else:
-                result = report_from_csv(first, second, output, settings, force)
+                result, book = report_from_csv(job.first, job.second, job.output, settings,
+                                               force)
             max_ds, name = result.max_ds
+            verdict = tolerance_verdict(result, book.settings["tolerance"])
             row.update(n_common=result.n_common, rms=result.rms, max_ds=max_ds,
-                       max_ds_point=name, message="; ".join(result.warnings))
+                       max_ds_point=name, verdict=verdict.split(":")[0]
+                       if verdict.startswith(("PASS", "FAIL")) else "",
+                       message="; ".join(book.notes + result.warnings))
         except engine.CoordfitError as exc:
-            row.update(status=f"error {exc.exit_code}", report="", message=str(exc))
+            from .jobs import describe
+
+            front_end = "workbook" if job.second is None else "cli"
+            row.update(status="error", exit_code=exc.exit_code, report="",
+                       message=describe(exc, front_end))
+        except Exception as exc:  # one unforeseen failure must not stop the batch
+            row.update(status="error", exit_code=1, report="",
+                       message=f"internal error: {type(exc).__name__}: {exc}")
         rows.append(row)
     return rows
 
 
-def write_summary(rows, outdir, *, force: bool = True) -> tuple[Path, Path]:
-    """``summary.csv`` and ``summary.xlsx`` in ``outdir``."""
-    outdir = Path(outdir)
+def write_summary(rows, plan: BatchPlan) -> tuple[Path, Path]:
+    """``summary.xlsx`` and ``summary.csv`` of the batch (planned, so allowed to be written)."""
     wb = Workbook()
+    wb.properties.title = SUMMARY_TITLE
+    wb.properties.creator = "coordfit"
     ws = wb.active
     ws.title = "Summary"
-    ws.append(list(SUMMARY_COLUMNS))
-    for r in rows:
-        ws.append([r[c] for c in SUMMARY_COLUMNS])
-    xlsx = outdir / "summary.xlsx"
-    save_workbook(wb, xlsx, force=force)
+    for c, name in enumerate(SUMMARY_COLUMNS, start=1):
+        put(ws, 1, c, name)
+    for r, row in enumerate(rows, start=2):
+        for c, name in enumerate(SUMMARY_COLUMNS, start=1):
+            put(ws, r, c, row[name])
+    save_workbook(wb, plan.summary_xlsx, force=True, inputs=plan.inputs)
     buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=SUMMARY_COLUMNS)
+    writer = csv.DictWriter(buf, fieldnames=SUMMARY_COLUMNS, lineterminator="\n")
     writer.writeheader()
-    writer.writerows(rows)
-    csv_path = outdir / "summary.csv"
-    write_text_atomically(csv_path, buf.getvalue(), force=force)
-    return xlsx, csv_path
+    writer.writerows({k: csv_text(v) if isinstance(v, str) else v for k, v in r.items()}
+                     for r in rows)
+    write_text_atomically(plan.summary_csv, buf.getvalue(), force=True, inputs=plan.inputs)
+    return plan.summary_xlsx, plan.summary_csv

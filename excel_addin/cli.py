@@ -14,22 +14,72 @@ Examples
 """
 from __future__ import annotations
 
+import errno
 import json
 import os
 import sys
 from pathlib import Path
 
 import click
-import numpy as np
 
 import engine
 from engine.errors import CoordfitError, InputError
 
+from . import settings as schema
+from .jobs import describe, run_job
+from .pointio import (is_workbook, load_points, points_csv_text, read_params,
+                      workbook_settings, write_points_csv)
 from .safe_write import write_text_atomically
 from .textreport import format_number, summary_lines
 
-MODEL_CHOICES = click.Choice(list(engine.MODELS))
-METHOD_CHOICES = click.Choice(list(engine.METHODS))
+BATCH_FAILED_BASE = 100  # batch exit status: 100 + the number of inputs that failed
+
+
+def setting_options(exclude=()):
+    """Click options for every setting of the schema (none given: the input's own)."""
+    def decorate(fn):
+        for setting in reversed(schema.SETTINGS):
+            if setting.name in exclude:
+                continue
+            default = setting.default
+            shown = (", ".join(default) if isinstance(default, tuple) else
+                     {True: "TRUE", False: "FALSE"}.get(default, default))
+            help_text = setting.help + (f" [default: {shown}]" if shown not in (None, "") else "")
+            name = setting.name
+            if setting.kind == "bool":
+                flag = f"{setting.flag}/--no-{setting.flag[2:]}"
+                fn = click.option(flag, name, default=None, help=help_text)(fn)
+            elif setting.kind == "pairs":
+                fn = click.option(setting.flag, name, multiple=True, metavar="MEASURED=REFERENCE",
+                                  help=help_text + " (repeatable)")(fn)
+            else:
+                kind = (click.Choice(setting.choices, case_sensitive=False)
+                        if setting.kind == "choice" else None)
+                fn = click.option(setting.flag, name, type=kind, default=None,
+                                  help=help_text)(fn)
+        return fn
+    return decorate
+
+
+def cli_settings(options: dict, base: dict | None = None) -> dict:
+    """Validated settings: the options given on the command line over ``base``.
+
+    Raises
+    ------
+    InputError
+        Naming the option and its value, e.g. ``--tolerance -1: ...``.
+    """
+    settings = dict(schema.defaults() if base is None else base)
+    for name, value in options.items():
+        setting = schema.BY_NAME.get(name)
+        if setting is None or value is None or value == ():
+            continue
+        try:
+            settings[name] = setting.parse(list(value) if isinstance(value, tuple) else value)
+        except InputError as exc:
+            shown = " ".join(value) if isinstance(value, tuple) else value
+            raise InputError(f"{setting.flag} {shown}: {exc.why}") from None
+    return settings
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -41,65 +91,40 @@ def main():
 @main.command("fit")
 @click.argument("source", type=click.Path(dir_okay=False))
 @click.argument("target", type=click.Path(dir_okay=False))
-@click.option("--model", type=MODEL_CHOICES, default="similarity", show_default=True,
-              help="rigid (6), similarity (7, Helmert), affine (12), translation (3), "
-                   "helmert2d (4, plane; heights pass through).")
-@click.option("--method", type=METHOD_CHOICES, default="svd", show_default=True,
-              help="Estimator; statistics always come from the rigorous model.")
-@click.option("--match", "match_mode", type=click.Choice(list(engine.MATCH_MODES)),
-              default="name", show_default=True,
-              help="How common points are found: equal names; distance matching from known "
-                   "pairs (equal names plus --known); free matching without names.")
-@click.option("--known", multiple=True, metavar="MEASURED=REFERENCE",
-              help="A known pair for --match distance (repeatable).")
-@click.option("--tolerance", type=float, default=None,
-              help="Matching tolerance in coordinate units (default: automatic).")
-@click.option("--seed", type=int, default=0, show_default=True,
-              help="Seed of free matching's random sampling.")
-@click.option("--ignore-case", is_flag=True, help="Match names trimmed and case-insensitively.")
-@click.option("--convention", type=click.Choice(["position_vector", "coordinate_frame"]),
-              default="position_vector", show_default=True, help="Helmert angle signs.")
-@click.option("--fixed-scale", type=float, default=None,
-              help="Hold the similarity scale at this value.")
-@click.option("--lock", "locked", default="",
-              help="Comma-separated parameters held at zero, e.g. rx,ry for rotation about Z only.")
-@click.option("--no-weights", is_flag=True, help="Ignore sigma/weight columns.")
-@click.option("--outlier-threshold", type=float, default=3.0, show_default=True,
-              help="Flag points whose standardized residual exceeds this.")
-@click.option("--decimals", type=click.IntRange(0, 12), default=4, show_default=True,
-              help="Decimals of coordinates and residuals in the table.")
-@click.option("--units", default="", help="Label of the coordinate unit in the table, e.g. mm or m.")
+@setting_options()
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of the table.")
 @click.option("--apply", "apply_path", type=click.Path(dir_okay=False), default=None,
               help="Also transform the points of this file with the fitted parameters.")
 @click.option("--out", "out_path", type=click.Path(dir_okay=False), default=None,
               help="With --apply: write the transformed points to this CSV file.")
 @click.option("--force", is_flag=True, help="Overwrite an existing --out file.")
-def fit_command(source, target, model, method, match_mode, known, tolerance, seed, ignore_case,
-                convention, fixed_scale, locked,
-                no_weights, outlier_threshold, decimals, units, as_json, apply_path, out_path, force):
+def fit_command(source, target, as_json, apply_path, out_path, force, **options):
     """Fit the transformation from SOURCE (measured) to TARGET (reference) points.
 
     Files: CSV or TXT, one point per line as name, x, y, z [, sigma]; header
-    optional; comma, semicolon (decimal comma allowed), tab or space separated.
-    Or a coordfit workbook: its Measured table as SOURCE, its Reference table as
-    TARGET (the same workbook may be given for both).
+    optional; comma, semicolon, tab or space separated (decimal commas with
+    semicolons, tabs or spaces). Or a coordfit workbook: its Measured table as
+    SOURCE, its Reference table as TARGET (the same workbook may be given for
+    both); its Settings apply, and options given here override them.
     """
     def run():
-        src = load_points(source, "Measured")
-        dst = load_points(target, "Reference")
-        result = engine.fit(src, dst, model=model, method=method, match=match_mode,
-                            known=_known_pairs(known), tolerance=tolerance, seed=seed,
-                            ignore_case=ignore_case, fixed_scale=fixed_scale,
-                            locked=[p for p in locked.split(",") if p.strip()],
-                            use_weights=not no_weights, convention=convention,
-                            outlier_threshold=outlier_threshold)
-        applied = load_points(apply_path, "Measured") if apply_path else None
-        moved = result.transform.apply(applied.coords) if applied is not None else None
-        if out_path and applied is None:
+        base = workbook_settings(source) or workbook_settings(target)
+        settings = cli_settings(options, base)
+        notes: list = []
+        src = load_points(source, "Measured", notes)
+        dst = load_points(target, "Reference", notes)
+        if out_path and not apply_path:
             raise InputError("--out goes with --apply POINTS.csv")
+        result = run_job(src, dst, settings)
+        applied = load_points(apply_path, "Measured", notes) if apply_path else None
+        moved = (engine.transformed(result.transform, applied.coords, label=applied.label)
+                 if applied is not None else None)
+        decimals = settings["decimals"]
         if out_path:
-            write_points_csv(out_path, applied.names, moved, force=force, decimals=decimals + 2)
+            write_points_csv(out_path, applied.names, moved, force=force, decimals=decimals + 2,
+                             inputs=(source, target, apply_path))
+        for note in notes:
+            click.echo(f"coordfit: note: {note}", err=True)
         if as_json:
             data = result.to_dict()
             if applied is not None:
@@ -108,7 +133,7 @@ def fit_command(source, target, model, method, match_mode, known, tolerance, see
             click.echo(json.dumps(data, indent=1))
             return
         for line in summary_lines(result, source_label=src.label, target_label=dst.label,
-                                  decimals=decimals, units=units):
+                                  decimals=decimals, units=settings["units"]):
             click.echo(line)
         if applied is not None and not out_path:
             click.echo("")
@@ -132,13 +157,14 @@ def fit_command(source, target, model, method, match_mode, known, tolerance, see
 def apply_command(points, params_path, inverse, out_path, force, decimals):
     """Transform POINTS with stored parameters."""
     def run():
-        pts = load_points(points, "Measured")
-        transform = engine.transform_from_dict(_read_params(params_path))
+        transform = engine.transform_from_dict(read_params(params_path))
         if inverse:
-            transform = transform.inverse()
-        moved = transform.apply(pts.coords)
+            transform = engine.checked_inverse(transform)
+        pts = load_points(points, "Measured")
+        moved = engine.transformed(transform, pts.coords, label=pts.label)
         if out_path:
-            write_points_csv(out_path, pts.names, moved, force=force, decimals=decimals)
+            write_points_csv(out_path, pts.names, moved, force=force, decimals=decimals,
+                             inputs=(points, params_path))
         else:
             click.echo(points_csv_text(pts.names, moved, decimals), nl=False)
 
@@ -174,44 +200,50 @@ def report_command(workbook, output, force):
     def run():
         from .report import make_report
 
-        out, result = make_report(workbook, output, force=force)
-        for line in summary_lines(result, source_label="Measured", target_label="Reference"):
+        out, result, book = make_report(workbook, output, force=force)
+        for note in book.notes:
+            click.echo(f"coordfit: note: {note}", err=True)
+        for line in summary_lines(result, source_label="Measured", target_label="Reference",
+                                  units=book.settings["units"]):
             click.echo(line)
         click.echo(f"\nwrote {out}")
 
-    _guarded(run)
+    _guarded(run, "workbook")
 
 
 @main.command("batch")
 @click.argument("inputs", nargs=-1, required=True)
 @click.option("-o", "--outdir", required=True, type=click.Path(file_okay=False),
               help="Folder for the reports and summary.xlsx / summary.csv.")
-@click.option("--model", type=MODEL_CHOICES, default=None,
-              help="For CSV pairs: the model (workbooks use their Settings sheet).")
-@click.option("--method", type=METHOD_CHOICES, default=None, help="For CSV pairs: the solver.")
-@click.option("--match", "match_mode", type=click.Choice(list(engine.MATCH_MODES)), default=None,
-              help="For CSV pairs: the matching mode.")
-@click.option("--force", is_flag=True, help="Overwrite existing reports.")
-def batch_command(inputs, outdir, model, method, match_mode, force):
+@setting_options()
+@click.option("--force", is_flag=True, help="Overwrite existing reports and summaries.")
+def batch_command(inputs, outdir, force, **options):
     """Write one report per input and a summary of them all.
 
     INPUTS are template workbooks, or pairs of point files written as
-    MEASURED.csv,REFERENCE.csv. A bad input is reported in the summary and
-    does not stop the others.
+    MEASURED.csv,REFERENCE.csv. Workbooks use their own Settings; the options
+    here are for the point-file pairs. A bad input is reported in the summary
+    and does not stop the others. Exit status: 0 when every input was
+    processed, else 100 plus the number of inputs that failed.
     """
     def run():
-        from .batch import default_settings, run_batch, write_summary
+        from .batch import plan_batch, run_batch, write_summary
 
-        settings = default_settings(model=model, solver=method, matching=match_mode)
-        rows = run_batch(inputs, outdir, settings=settings, force=force)
-        xlsx, csv_path = write_summary(rows, outdir)
-        failed = [r for r in rows if r["status"] != "ok"]
+        settings = cli_settings(options)
+        plan = plan_batch(inputs, outdir, force=force)
+        rows = run_batch(plan, settings=settings, force=force)
+        xlsx, csv_path = write_summary(rows, plan)
+        failed = [r for r in rows if r["status"] == "error"]
         click.echo(f"{len(rows) - len(failed)} of {len(rows)} inputs done; summary: {xlsx}, "
                    f"{csv_path}")
+        for r in rows:
+            if r["verdict"]:
+                click.echo(f"  {r['input']}: {r['verdict']}")
         for r in failed:
             click.echo(f"  {r['input']}: {r['message']}", err=True)
-        if failed and len(failed) == len(rows):
-            sys.exit(max(int(r["status"].split()[-1]) for r in failed))
+        if failed:
+            click.echo(f"coordfit: {len(failed)} of {len(rows)} inputs failed", err=True)
+            sys.exit(BATCH_FAILED_BASE + min(len(failed), 155))
 
     _guarded(run)
 
@@ -234,11 +266,8 @@ def lite_command(outdir, force):
         out = Path(outdir)
         out.mkdir(parents=True, exist_ok=True)
         for name, text in files.items():
-            target = out / name
-            if target.exists() and not force:
-                raise InputError("the file exists already: add --force", source=str(target))
-            target.write_text(text, encoding="utf-8")
-            click.echo(f"wrote {target}")
+            write_text_atomically(out / name, text, force=force)
+            click.echo(f"wrote {out / name}")
 
     _guarded(run)
 
@@ -256,7 +285,7 @@ def demo_command(outdir):
         out.mkdir(parents=True, exist_ok=True)
         book = out / "example.xlsx"
         save_workbook(build_template(example=True), book, force=True)
-        report, result = make_report(book, out / "example_report.xlsx", force=True)
+        report, result, _ = make_report(book, out / "example_report.xlsx", force=True)
         data = read_input(book)
         click.echo("Example: Li et al. (2015), Table 1, 8 points in mm, rigid model.")
         for method in ("rodrigues", "iterative"):
@@ -273,64 +302,36 @@ def demo_command(outdir):
 
 
 # ---------------------------------------------------------------------- helpers
-def load_points(path, table: str) -> engine.PointSet:
-    """Points of a CSV/TXT file, or of a template workbook's ``table`` (all its rows
-    marked for use)."""
-    if Path(path).suffix.lower() in (".xlsx", ".xlsm", ".xls"):
-        from .workbook_io import read_input
-
-        book = read_input(path)
-        return book.measured if table == "Measured" else book.reference
-    return engine.read_points(path)
-
-
-def _known_pairs(items) -> list[tuple[str, str]]:
-    pairs = []
-    for item in items:
-        a, sep, b = item.partition("=")
-        if not sep or not a.strip() or not b.strip():
-            raise InputError(f"--known {item}: write a known pair as MEASURED=REFERENCE")
-        pairs.append((a.strip(), b.strip()))
-    return pairs
-
-
-def _read_params(path) -> dict:
-    try:
-        with open(path, encoding="utf-8") as fh:
-            return json.load(fh)
-    except FileNotFoundError:
-        raise InputError("parameter file not found: check the path", source=path) from None
-    except json.JSONDecodeError as exc:
-        raise InputError(f"not valid JSON (line {exc.lineno}): use the output of "
-                         "'coordfit fit --json'", source=path) from None
-
-
-def points_csv_text(names, coords: np.ndarray, decimals: int) -> str:
-    """``name,x,y,z`` lines with a header."""
-    rows = ["name,x,y,z"]
-    rows += [f"{n},{x:.{decimals}f},{y:.{decimals}f},{z:.{decimals}f}"
-             for n, (x, y, z) in zip(names, coords)]
-    return "\n".join(rows) + "\n"
-
-
-def write_points_csv(path, names, coords, *, force: bool, decimals: int) -> None:
-    """Write ``name,x,y,z`` atomically; refuse to replace a file unless ``force``."""
-    write_text_atomically(path, points_csv_text(names, coords, decimals), force=force)
-
-
-def _guarded(run) -> None:
+def _guarded(run, front_end: str = "cli") -> None:
     """Run a command body; turn coordfit errors into a message and exit code."""
     try:
         run()
+        sys.stdout.flush()
     except CoordfitError as exc:
-        click.echo(f"coordfit: error: {exc}", err=True)
+        click.echo(f"coordfit: error: {describe(exc, front_end)}", err=True)
         sys.exit(exc.exit_code)
+    except BrokenPipeError:
+        _quiet_broken_pipe()
+    except OSError as exc:
+        if exc.errno == errno.EPIPE:
+            _quiet_broken_pipe()
+        raise
     except Exception as exc:  # pragma: no cover - last line of defence
         if os.environ.get("COORDFIT_DEBUG"):
             raise
         click.echo(f"coordfit: internal error: {type(exc).__name__}: {exc} "
                    "(set COORDFIT_DEBUG=1 for details and please report it)", err=True)
         sys.exit(1)
+
+
+def _quiet_broken_pipe() -> None:
+    """The reader of our output went away (``| head``): stop quietly, as Unix tools do."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
+    sys.exit(141)  # 128 + SIGPIPE, what a shell reports for a tool killed by a broken pipe
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -72,7 +72,8 @@ class SheetLayout:
 
 
 def report_layout(result: FitResult, measured_all, *, settings: dict, input_name: str = "",
-                  raw_tables: dict | None = None, now: datetime.datetime | None = None) -> list:
+                  raw_tables: dict | None = None, now: datetime.datetime | None = None,
+                  notes=()) -> list:
     """The report sheets for ``result``.
 
     Parameters
@@ -86,9 +87,11 @@ def report_layout(result: FitResult, measured_all, *, settings: dict, input_name
         Shown on the Summary sheet.
     raw_tables : dict, optional
         Table name -> rows, copied to ``NAME (input)`` sheets.
+    notes : sequence of str
+        What the reader skipped (a Total row, rows below a table), shown on the Summary.
     """
     units = settings.get("units") or ""
-    sheets = [_summary(result, settings, input_name, units, now),
+    sheets = [_summary(result, settings, input_name, units, now, notes),
               _residuals(result, settings, units),
               _transformed(result, measured_all),
               _matching(result)]
@@ -118,7 +121,7 @@ def tolerance_verdict(result: FitResult, tolerance) -> str:
     return f"FAIL: {over} point(s) above tolerance {tolerance:g}, worst {name} ({max_ds:.4f})"
 
 
-def _summary(result, settings, input_name, units, now) -> SheetLayout:
+def _summary(result, settings, input_name, units, now, read_notes=()) -> SheetLayout:
     now = now or datetime.datetime.now().replace(microsecond=0)
     tol = settings.get("tolerance")
     rows = [["coordfit report"], [],
@@ -151,7 +154,7 @@ def _summary(result, settings, input_name, units, now) -> SheetLayout:
     else:
         rows += [[], ["Matrix A"]] + [[None] + [clean(v) for v in row] for row in T.matrix]
     rows += [["Translation t", *[clean(v) for v in T.translation]]]
-    for note in result.notes + result.warnings:
+    for note in list(read_notes) + result.notes + result.warnings:
         rows.append(["Note", note])
     return SheetLayout("Summary", rows, header_rows=(1,) + tuple(header),
                        formats={2: "0.000000", 3: "0.000000", 4: "0.000000"},

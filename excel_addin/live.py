@@ -2,7 +2,9 @@
 
 ``run(book)`` reads the template's Measured and Reference tables and Settings
 from an open xlwings ``Book``, runs matching and the fit, and writes the
-Summary, Residuals and Transformed sheets with the report's charts. The
+Summary, Residuals and Transformed sheets with the report's charts into
+sheets of its own, ``cf_Summary``, ``cf_Residuals`` and ``cf_Transformed``:
+a sheet of the user's is never cleared. The
 sheets come from the same :func:`excel_addin.layout.report_layout` as the
 report workbook, so both always agree. The point tables themselves are only
 read.
@@ -16,25 +18,33 @@ import xlwings as xw
 
 from engine.errors import CoordfitError, InputError
 
+from .escaping import excel_text
+from .jobs import describe, run_job
 from .layout import report_layout
-from .report import fit_book
-from .workbook_io import InputBook, point_sets, settings_from
+from .tables import read_table
+from .workbook_io import TABLE_NAMES, InputBook, settings_from
 
 OUTPUT_SHEETS = ("Summary", "Residuals", "Transformed")
+OWNED_PREFIX = "cf_"  # sheets named cf_... are coordfit's: it writes only there
 CHART_TYPES = {"bar": "column_clustered", "vectors": "xy_scatter_lines"}
+
+
+def owned_name(title: str) -> str:
+    """The sheet the live script writes a report sheet to (``Summary`` -> ``cf_Summary``)."""
+    return f"{OWNED_PREFIX}{title}"
 
 
 def read_book(book) -> InputBook:
     """The template's tables and settings from an open workbook."""
     label = book.name
     sets, raw = {}, {}
-    for name in ("Measured", "Reference"):
+    for name in TABLE_NAMES:
         rng = _table_range(book, name)
         rows = rng.value
-        first_row = rng.row
+        source = f"{label}, sheet {rng.sheet.name}"
         rows[0] = [str(v).strip() if v is not None else "" for v in rows[0]]
         raw[name] = rows
-        sets[name] = point_sets(rows, first_row, f"{label}, sheet {rng.sheet.name}")
+        sets[name] = read_table(rows, first_row=rng.row, source=source)
 
     def lookup(defined):
         try:
@@ -49,9 +59,9 @@ def read_book(book) -> InputBook:
 
 
 def run(book) -> None:
-    """Fit the points of ``book`` and write the result sheets and charts."""
+    """Fit the points of ``book`` and write the result sheets and charts (``cf_`` sheets)."""
     data = read_book(book)
-    result = fit_book(data)
+    result = run_job(data.measured, data.reference, data.settings)
     sheets = report_layout(result, data.measured_all, settings=data.settings,
                            input_name=book.name)
     for layout in sheets:
@@ -62,15 +72,16 @@ def run(book) -> None:
 def write_sheet(book, layout) -> None:
     """Write one laid-out sheet through the xlwings object model."""
     names = [s.name for s in book.sheets]
-    if layout.title in names:
-        sheet = book.sheets[layout.title]
+    title = owned_name(layout.title)
+    if title in names:  # coordfit's own sheet from an earlier run
+        sheet = book.sheets[title]
         sheet.clear()
         for chart in list(sheet.charts):
             chart.delete()
     else:
-        sheet = book.sheets.add(layout.title, after=book.sheets[len(names) - 1])
+        sheet = book.sheets.add(title, after=book.sheets[len(names) - 1])
     width = max((len(r) for r in layout.rows), default=0)
-    grid = [list(r) + [None] * (width - len(r)) for r in layout.rows]
+    grid = [[excel_text(v) for v in r] + [None] * (width - len(r)) for r in layout.rows]
     if grid:
         sheet.range("A1").value = grid
     n = len(grid)
@@ -110,7 +121,7 @@ def _run_with_alert(book) -> None:
     try:
         run(book)
     except CoordfitError as exc:
-        book.app.alert(str(exc), title="coordfit")
+        book.app.alert(describe(exc, "workbook"), title="coordfit")
 
 
 def run_coordfit():

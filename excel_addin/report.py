@@ -10,7 +10,7 @@ Examples
 >>> from excel_addin.workbook_io import save_workbook
 >>> d = tempfile.mkdtemp(); src = os.path.join(d, "job.xlsx")
 >>> save_workbook(build_template(example=True), src)
->>> out, result = make_report(src)
+>>> out, result, book = make_report(src)
 >>> os.path.basename(out), round(result.rms, 4)
 ('job_report.xlsx', 0.088)
 """
@@ -28,8 +28,12 @@ from openpyxl.utils import get_column_letter
 
 import engine
 
+from .jobs import run_job
 from .layout import ChartSpec, SheetLayout, report_layout
+from .safe_write import check_output
 from .workbook_io import read_input, save_workbook
+
+REPORT_TITLE = "coordfit report"  # document title: marks a workbook as a coordfit report
 
 HEADER_FILL = PatternFill("solid", fgColor="DDEBF7")
 OUTLIER_FILL = PatternFill("solid", fgColor="FFC7CE")
@@ -38,19 +42,7 @@ PAGE_ROWS = 80  # sheets longer than this print on as many pages as they need
 
 def fit_book(book, timings: dict | None = None):
     """Match and fit the points of an :class:`~excel_addin.workbook_io.InputBook`."""
-    s = book.settings
-    t0 = time.perf_counter()
-    spec = engine.ModelSpec.build(s["model"])
-    pairing = engine.find_pairs(book.measured, book.reference, s["matching"], spec=spec,
-                                tolerance=s["tolerance"] if s["matching"] != "name" else None,
-                                seed=int(s["seed"] or 0))
-    t1 = time.perf_counter()
-    result = engine.fit(book.measured, book.reference, model=s["model"], method=s["solver"],
-                        pairing=pairing, convention=s["convention"])
-    if timings is not None:
-        timings["match"] = t1 - t0
-        timings["fit"] = time.perf_counter() - t1
-    return result
+    return run_job(book.measured, book.reference, book.settings, timings)
 
 
 def default_output(input_path) -> Path:
@@ -61,36 +53,42 @@ def default_output(input_path) -> Path:
 
 def make_report(input_path, output_path=None, *, force: bool = False,
                 timings: dict | None = None):
-    """Read, match, fit and write the report; returns (report path, FitResult)."""
+    """Read, match, fit and write the report; returns (report path, FitResult, InputBook)."""
+    output = Path(output_path) if output_path else default_output(input_path)
+    check_output(output, inputs=[input_path], force=force)
     t0 = time.perf_counter()
     book = read_input(input_path)
     if timings is not None:
         timings["read"] = time.perf_counter() - t0
-    output = Path(output_path) if output_path else default_output(input_path)
-    if output.resolve() == Path(input_path).resolve():
-        raise engine.InputError("the report would overwrite the input workbook: choose another "
-                                "output name", source=str(output))
-    if output.exists() and not force:
-        raise engine.InputError("the output file exists already: choose another name or add "
-                                "--force", source=str(output))
     result = fit_book(book, timings)
     t2 = time.perf_counter()
-    write_report(book, result, output, force=force, input_name=Path(input_path).name)
+    write_report(book, result, output, force=force, input_name=Path(input_path).name,
+                 inputs=[input_path])
     if timings is not None:
         timings["write"] = time.perf_counter() - t2
-    return output, result
+    return output, result, book
 
 
-def write_report(book, result, output, *, force: bool, input_name: str) -> None:
+def write_report(book, result, output, *, force: bool, input_name: str, inputs=()) -> None:
     """Lay out, render and save the report of ``result`` (atomically)."""
     sheets = report_layout(result, book.measured_all, settings=book.settings,
-                           input_name=input_name, raw_tables=book.raw)
-    save_workbook(render(sheets), output, force=force)
+                           input_name=input_name, raw_tables=book.raw, notes=book.notes)
+    save_workbook(render(sheets), output, force=force, inputs=inputs)
+
+
+def put(ws, row: int, column: int, value):
+    """Write one cell; text is always text, never a live formula (a point name ``=1+2``)."""
+    cell = ws.cell(row=row, column=column, value=value)
+    if cell.data_type == "f":
+        cell.data_type = "s"
+    return cell
 
 
 def render(sheets: list) -> Workbook:
     """An openpyxl workbook of the laid-out sheets."""
     wb = Workbook()
+    wb.properties.title = REPORT_TITLE
+    wb.properties.creator = "coordfit"
     wb.remove(wb.active)
     for layout in sheets:
         _render_sheet(wb.create_sheet(layout.title[:31]), layout)
@@ -103,7 +101,7 @@ def _render_sheet(ws, layout: SheetLayout) -> None:
         for c, value in enumerate(row, start=1):
             if value is None:  # an empty cell: no cell object at all
                 continue
-            cell = ws.cell(row=r, column=c, value=value)
+            cell = put(ws, r, c, value)
             if isinstance(value, float) and c in formats:
                 cell.number_format = formats[c]
     for r in layout.header_rows:

@@ -26,32 +26,14 @@ from openpyxl.worksheet.table import Table, TableStyleInfo
 
 import engine
 
+from .settings import SETTINGS, shown_choices
+
 POINT_COLUMNS = ("Name", "X", "Y", "Z", "Use", "Sigma")
 COORD_FORMAT = "0.0000"
 FORMATTED_ROWS = 500          # rows given number formats and validation in the template
 VALIDATED_ROWS = 100000       # rows the Use / Sigma validations cover
 FIXED_TIME = datetime.datetime(2026, 1, 1)  # document properties, so builds are identical
-
-# name, default, choices (None: free entry), meaning
-SETTINGS = (
-    ("model", "similarity", engine.MODELS,
-     "rigid (6 parameters), similarity (7, 3D Helmert), affine (12), translation (3), "
-     "helmert2d (4, plane; heights pass through)"),
-    ("solver", "svd", engine.METHODS,
-     "svd: closed-form optimum; rodrigues / iterative: Li et al. 2015; lsq: Gauss-Newton. "
-     "Statistics always come from the rigorous least-squares model."),
-    ("matching", "name", engine.MATCH_MODES,
-     "name: equal names; distance: from 3 or more pairs with equal names; free: no names needed"),
-    ("tolerance", None, None,
-     "Matching tolerance and pass/fail limit for dS, in coordinate units (blank: automatic "
-     "matching, no pass/fail)"),
-    ("angles", "degrees", ("degrees", "arcsec"),
-     "Rotation output: omega-phi-kappa in degrees, or Helmert angles in arc-seconds"),
-    ("convention", "position_vector", ("position_vector", "coordinate_frame"),
-     "Sign convention of Helmert angles (position vector: EPSG 9606; coordinate frame: 9607)"),
-    ("units", "m", None, "Label of the coordinate unit shown in the report (e.g. m, mm)"),
-    ("seed", 0, None, "Seed of free matching (same seed, same result)"),
-)
+EXAMPLE_SETTINGS = {"model": "rigid", "units": "mm"}
 
 INSTRUCTIONS = (
     "coordfit workbook",
@@ -116,10 +98,12 @@ def _point_sheet(wb, name: str, points) -> None:
     for row in ws.iter_rows(min_row=2, max_row=max(last, FORMATTED_ROWS), min_col=2, max_col=4):
         for cell in row:
             cell.number_format = COORD_FORMAT
-    use = DataValidation(type="list", formula1='"Y,N"', allow_blank=True,
-                         error="Use Y or N (blank counts as Y)", errorTitle="Use")
+    use = DataValidation(type="list", formula1='"Y,N"', allow_blank=True, showErrorMessage=True,
+                         errorStyle="stop", error="Use Y or N (blank counts as Y)",
+                         errorTitle="Use")
     use.add(f"E2:E{VALIDATED_ROWS}")
     sigma = DataValidation(type="decimal", operator="greaterThan", formula1="0", allow_blank=True,
+                           showErrorMessage=True, errorStyle="stop",
                            error="Sigma must be a positive number", errorTitle="Sigma")
     sigma.add(f"F2:F{VALIDATED_ROWS}")
     ws.add_data_validation(use)
@@ -135,23 +119,48 @@ def _settings_sheet(wb, example: bool) -> None:
     for cell in ws[1]:
         cell.font = Font(bold=True)
         cell.fill = PatternFill("solid", fgColor="DDEBF7")
-    for i, (key, default, choices, meaning) in enumerate(SETTINGS, start=2):
-        value = default
-        if example and key == "model":
-            value = "rigid"
-        if example and key == "units":
-            value = "mm"
-        ws.append([key, value, ", ".join(choices) if choices else "", meaning])
-        wb.defined_names[f"cf_{key}"] = DefinedName(f"cf_{key}", attr_text=f"Settings!$B${i}")
-        if choices:
-            dv = DataValidation(type="list", formula1='"' + ",".join(choices) + '"',
-                                allow_blank=False, error=f"Choose one of: {', '.join(choices)}",
-                                errorTitle=key)
+    overrides = EXAMPLE_SETTINGS if example else {}
+    for i, setting in enumerate(SETTINGS, start=2):
+        value = overrides.get(setting.name, setting.default)
+        if isinstance(value, tuple):
+            value = ", ".join("=".join(v) if isinstance(v, tuple) else v for v in value) or None
+        ws.append([setting.name, value if value != "" else None, shown_choices(setting),
+                   setting.help])
+        ws.cell(row=i, column=4).alignment = Alignment(wrap_text=True, vertical="top")
+        wb.defined_names[f"cf_{setting.name}"] = DefinedName(
+            f"cf_{setting.name}", attr_text=f"Settings!$B${i}")
+        dv = _validation(setting)
+        if dv is not None:
             dv.add(f"B{i}")
             ws.add_data_validation(dv)
     ws.freeze_panes = "A2"
-    for col, width in zip("ABCD", (12, 18, 36, 90)):
+    for col, width in zip("ABCD", (18, 18, 30, 90)):
         ws.column_dimensions[col].width = width
+
+
+def _validation(setting):
+    """Excel's check of a setting cell: a stop message naming what is allowed."""
+    if setting.kind == "choice":
+        allowed = list(setting.choices)
+    elif setting.kind == "bool":
+        allowed = ["TRUE", "FALSE"]
+    elif setting.kind == "integer":
+        low, high = setting.bounds
+        return DataValidation(type="whole", operator="between", formula1=str(low),
+                              formula2=str(high), allow_blank=True, showErrorMessage=True,
+                              errorStyle="stop", errorTitle=setting.name,
+                              error=f"{setting.name}: a whole number from {low} to {high}")
+    elif setting.kind == "number":
+        return DataValidation(type="decimal", operator="greaterThan", formula1="0",
+                              allow_blank=True, showErrorMessage=True, errorStyle="stop",
+                              errorTitle=setting.name,
+                              error=f"{setting.name}: a positive number, or blank")
+    else:
+        return None
+    return DataValidation(type="list", formula1='"' + ",".join(allowed) + '"',
+                          allow_blank=setting.kind != "choice", showErrorMessage=True,
+                          errorStyle="stop", errorTitle=setting.name,
+                          error=f"{setting.name}: choose one of {', '.join(allowed)}")
 
 
 # function, example formula, what it returns

@@ -22,15 +22,18 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from openpyxl import load_workbook
-from openpyxl.utils import range_boundaries
+from openpyxl.utils import get_column_letter, range_boundaries
 
 import engine
 from engine.errors import InputError
 
-from .safe_write import write_atomically
-from .template import SETTINGS
+from . import safe_write
+from .settings import BY_NAME as SETTING_BY_NAME
+from .settings import defaults as default_settings
+from .tables import read_table
 
 REQUIRED_COLUMNS = ("Name", "X", "Y", "Z")
+TABLE_NAMES = ("Measured", "Reference")
 
 
 @dataclass
@@ -44,8 +47,12 @@ class InputBook:
     measured_all, reference_all : PointSet
         Every point of each table (those marked N included).
     settings : dict
-        Setting name -> value (``None`` where blank).
+        Setting name -> validated value (see :mod:`excel_addin.settings`).
     path : Path
+    raw : dict
+        Table name -> its rows of cells, for the report's copies of the inputs.
+    notes : list of str
+        Rows that were not read (a Total row, rows below a table) and why.
     """
 
     measured: engine.PointSet
@@ -55,6 +62,7 @@ class InputBook:
     settings: dict
     path: Path
     raw: dict = field(default_factory=dict)
+    notes: list = field(default_factory=list)
 
 
 def read_input(path) -> InputBook:
@@ -68,19 +76,21 @@ def read_input(path) -> InputBook:
     path = Path(path)
     label = path.name
     wb = _open(path)
-    sets, raw = {}, {}
-    for table_name in ("Measured", "Reference"):
-        ws, ref = _find_table(wb, table_name, label)
-        rows, first_row = _table_rows(ws, ref, f"{label}, sheet {ws.title}")
+    sets, raw, notes = {}, {}, []
+    formulas = _FormulaView(path)
+    for table_name in TABLE_NAMES:
+        ws, table = _find_table(wb, table_name, label)
+        source = f"{label}, sheet {ws.title}"
+        rows, first_row = _table_rows(ws, table, source, notes, formulas)
         raw[table_name] = rows
-        sets[table_name] = point_sets(rows, first_row, f"{label}, sheet {ws.title}")
+        sets[table_name] = read_table(rows, first_row=first_row, source=source)
     settings = _read_settings(wb, label)
     return InputBook(measured=sets["Measured"][0], reference=sets["Reference"][0],
                      measured_all=sets["Measured"][1], reference_all=sets["Reference"][1],
-                     settings=settings, path=path, raw=raw)
+                     settings=settings, path=path, raw=raw, notes=notes)
 
 
-def _open(path: Path):
+def _open(path: Path, *, data_only: bool = True):
     label = path.name
     suffix = path.suffix.lower()
     if suffix == ".xls":
@@ -88,11 +98,15 @@ def _open(path: Path):
                          ".xlsx", source=label)
     if not path.exists():
         raise InputError("file not found: check the path", source=str(path))
-    if not zipfile.is_zipfile(path):
-        raise InputError("cannot open the workbook: it is not a valid .xlsx file (damaged, or "
-                         "another format renamed)", source=label)
+    if path.is_dir():
+        raise InputError("this is a folder, not a workbook", source=str(path))
     try:
-        return load_workbook(path, data_only=True)
+        if not zipfile.is_zipfile(path):
+            raise InputError("cannot open the workbook: it is not a valid .xlsx file (damaged, "
+                             "or another format renamed)", source=label)
+        return load_workbook(path, data_only=data_only)
+    except InputError:
+        raise
     except PermissionError:
         raise InputError("cannot read the workbook: check the file's permissions",
                          source=label) from None
@@ -101,10 +115,24 @@ def _open(path: Path):
                          ".xlsx from Excel", source=label) from None
 
 
+class _FormulaView:
+    """The workbook's formulas, loaded only when a blank cached value needs explaining."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self._wb = None
+
+    def formula(self, sheet: str, row: int, col: int):
+        if self._wb is None:
+            self._wb = _open(self.path, data_only=False)
+        value = self._wb[sheet].cell(row=row, column=col).value
+        return value if isinstance(value, str) and value.startswith("=") else None
+
+
 def _find_table(wb, name: str, label: str):
     for ws in wb.worksheets:
         if name in ws.tables:
-            return ws, ws.tables[name].ref
+            return ws, ws.tables[name]
     found = [t for ws in wb.worksheets for t in ws.tables]
     where = f"tables present: {', '.join(found)}" if found else "the workbook has no tables"
     if name in wb.sheetnames:
@@ -115,8 +143,27 @@ def _find_table(wb, name: str, label: str):
                      "workbook made by 'coordfit template'", source=label)
 
 
-def _table_rows(ws, ref: str, source: str):
-    min_col, min_row, max_col, max_row = range_boundaries(ref)
+def _table_rows(ws, table, source: str, notes: list, formulas: _FormulaView):
+    """The cells of a table (header row first) and the sheet row of its header.
+
+    The table's range is clipped to the sheet's used area (a table defined
+    over the whole sheet is read to its last filled row), a Total row is left
+    out, and rows typed below a table that did not grow are counted in
+    ``notes``. A formula without a saved value is an error, not a blank.
+    """
+    min_col, min_row, max_col, max_row = range_boundaries(table.ref)
+    used_row, used_col = ws.max_row, ws.max_column
+    if max_row > used_row or max_col > used_col:
+        if max_row > used_row + 1:
+            notes.append(f"{source}: table {table.displayName} reaches row {max_row}; read to "
+                         f"the last filled row {max(used_row, min_row)}")
+        max_row, max_col = max(min(max_row, used_row), min_row), max(min(max_col, used_col),
+                                                                     min_col)
+    totals = int(table.totalsRowCount or 0)
+    if totals and max_row - totals > min_row:
+        notes.append(f"{source}: row {max_row - totals + 1} is the table's Total row: not read "
+                     "as a point")
+        max_row -= totals
     for merged in ws.merged_cells.ranges:
         if not (merged.max_row < min_row or merged.min_row > max_row or
                 merged.max_col < min_col or merged.min_col > max_col):
@@ -133,69 +180,83 @@ def _table_rows(ws, ref: str, source: str):
                          f"{', '.join(REQUIRED_COLUMNS)} (then Use, Sigma)", source=source,
                          row=min_row)
     rows[0] = header
+    _check_uncached_formulas(ws, rows, min_row, min_col, source, formulas)
+    _count_rows_below(ws, max_row + totals, min_col, max_col, table.displayName, source, notes)
     return rows, min_row
 
 
-def point_sets(rows, first_row: int, source: str):
-    """The points marked for use, and all points."""
+def _check_uncached_formulas(ws, rows, min_row, min_col, source, formulas) -> None:
+    """Refuse blank cached values that are formulas (files written by scripts).
+
+    The formulas are loaded only when a Name, X, Y or Z cell is blank, or a Use
+    or Sigma cell is blank in a column that holds values elsewhere.
+    """
     header = [h.lower() for h in rows[0]]
-    use_col = header.index("use") if "use" in header else None
     data = rows[1:]
-    all_points = engine.PointSet.from_rows([rows[0]] + data, label=source, first_row=first_row,
-                                           blank_rows="error")
-    used = []
-    for offset, row in enumerate(data, start=1):
-        flag = row[use_col] if use_col is not None else None
-        text = "" if flag is None else str(flag).strip().upper()
-        if text not in ("", "Y", "YES", "N", "NO"):
-            raise InputError(f"Use must be Y or N, got {flag!r}", source=source,
-                             row=first_row + offset, column="Use")
-        used.append(text not in ("N", "NO"))
-    rows_by_line = dict(zip(all_points.rows, range(len(all_points))))
-    picked = [rows_by_line[first_row + k + 1] for k, u in enumerate(used)
-              if u and (first_row + k + 1) in rows_by_line]
-    return all_points.subset(picked), all_points
+    watched = [k for k, h in enumerate(header) if h in ("name", "x", "y", "z")]
+    watched += [k for k, h in enumerate(header) if h in ("use", "sigma", "weight")
+                and any(r[k] is not None for r in data)]
+    for r, cells in enumerate(data, start=min_row + 1):
+        for k in watched:
+            if cells[k] is None and formulas.formula(ws.title, r, min_col + k) is not None:
+                raise InputError(
+                    "the cell holds a formula whose value was never saved (the workbook was "
+                    "written by a program that does not calculate): open it in Excel or "
+                    "LibreOffice and save it, or paste the values", source=source, row=r,
+                    column=get_column_letter(min_col + k))
+
+
+def _count_rows_below(ws, last_row, min_col, max_col, table_name, source, notes) -> None:
+    """Note the filled rows typed below a table that did not grow to include them."""
+    if ws.max_row <= last_row:
+        return
+    filled = [r for r, cells in enumerate(
+        ws.iter_rows(min_row=last_row + 1, max_row=ws.max_row, min_col=min_col,
+                     max_col=max_col, values_only=True), start=last_row + 1)
+        if any(v is not None and str(v).strip() for v in cells)]
+    if filled:
+        notes.append(f"{source}: {len(filled)} filled row(s) below the table {table_name} "
+                     f"(rows {filled[0]}-{filled[-1]}) are not part of it and were not read: "
+                     "resize the table (Table Design > Resize Table) to include them")
 
 
 def _read_settings(wb, label: str) -> dict:
     def lookup(name):
         if name not in wb.defined_names:
             return None
-        dests = list(wb.defined_names[name].destinations)
-        if not dests:
-            return None
+        defined = wb.defined_names[name]
+        try:
+            dests = list(defined.destinations)
+        except Exception:  # a constant or a formula rather than a cell reference
+            dests = []
+        if len(dests) != 1 or ":" in dests[0][1]:
+            raise InputError(f"the name {name} refers to {defined.attr_text!r}: it must refer "
+                             "to one cell (Formulas > Name Manager)", source=label)
         sheet, coord = dests[0]
         if sheet not in wb.sheetnames:
             raise InputError(f"setting {name[3:]} points to a missing sheet {sheet}", source=label)
-        coord = coord.replace("$", "")
-        return wb[sheet][coord].value, sheet, int("".join(ch for ch in coord if ch.isdigit()))
+        cell = wb[sheet][coord.replace("$", "")]
+        return cell.value, sheet, cell.row
 
     return settings_from(lookup, label)
 
 
 def settings_from(lookup, label: str) -> dict:
     """Validated settings; ``lookup(defined_name)`` gives (value, sheet, row) or None."""
-    settings = {}
-    for key, default, choices, _ in SETTINGS:
-        value = default
-        found = lookup(f"cf_{key}")
-        if found is not None:
-            value, sheet, row = found
-            if isinstance(value, str):
-                value = value.strip() or None
-            if choices and value not in choices:
-                raise InputError(f"setting {key} is {value!r}: choose one of "
-                                 f"{', '.join(choices)}", source=f"{label}, sheet {sheet}",
-                                 row=row, column="Value")
-        settings[key] = value
-    for key in ("tolerance", "seed"):
-        value = settings[key]
-        if value is not None and not isinstance(value, (int, float)):
-            raise InputError(f"setting {key} must be a number, got {value!r}",
-                             source=f"{label}, sheet Settings", column="Value")
+    settings = default_settings()
+    for name, setting in SETTING_BY_NAME.items():
+        found = lookup(f"cf_{name}")
+        if found is None:
+            continue
+        value, sheet, row = found
+        try:
+            settings[name] = setting.parse(value)
+        except InputError as exc:
+            raise InputError(exc.reason, source=f"{label}, sheet {sheet}", row=row,
+                             column="Value") from None
     return settings
 
 
-def save_workbook(wb, path, *, force: bool = False) -> None:
+def save_workbook(wb, path, *, force: bool = False, inputs=()) -> None:
     """Save ``wb`` to ``path`` atomically; refuse to replace a file unless ``force``."""
-    write_atomically(path, wb.save, force=force)
+    safe_write.save_workbook(wb, path, force=force, inputs=inputs)

@@ -112,7 +112,7 @@ def test_fit_with_apply_option(tmp_path):
      "affine"),
     ({"a.csv": "q1,0,0,0\nq2,1,0,0\nq3,0,1,0\n"}, [], 4,
      "no point name appears in both a.csv and seed1_reference.csv: give common points the same "
-     "names, or use --match free"),
+     "names, or use free matching (--match free)"),
 ])
 def test_errors_exit_codes_and_messages(tmp_path, files, args, code, message):
     for name, text in files.items():

@@ -126,8 +126,8 @@ def book():
 def test_live_run_writes_the_report_sheets(book):
     live.run(book)
     names = [s.name for s in book.sheets]
-    assert names[-3:] == ["Summary", "Residuals", "Transformed"]
-    residuals = book.sheets["Residuals"]
+    assert names[-3:] == ["cf_Summary", "cf_Residuals", "cf_Transformed"]
+    residuals = book.sheets["cf_Residuals"]
     assert residuals.cells[(1, 7)] == "dS" and residuals.cells[(4, 2)] == "m3"
     assert residuals.cells[(4, 7)] == pytest.approx(0.1471, abs=1e-4)
     assert [c.chart_type for c in residuals.charts] == ["column_clustered", "xy_scatter_lines",
@@ -146,7 +146,8 @@ def test_live_sheets_equal_report_workbook_sheets(book):
         ws = wb[title]
         expected = {(c.row, c.column): c.value for row in ws.iter_rows() for c in row
                     if c.value is not None}
-        written = {k: v for k, v in book.sheets[title].cells.items() if v is not None}
+        written = {k: v for k, v in book.sheets[live.owned_name(title)].cells.items()
+                   if v is not None}
         if title == "Summary":  # the run date differs between the two runs
             expected = {k: v for k, v in expected.items() if k[0] != 4}
             written = {k: v for k, v in written.items() if k[0] != 4}
@@ -157,7 +158,7 @@ def test_live_run_reports_errors_as_an_alert(book):
     book.sheets["Measured"].cells[(3, 2)] = "abc"
     live._run_with_alert(book)  # what both entry points run
     assert book.app.alerts == ["live.xlsx, sheet Measured, row 3, column X: 'abc' is not a number"]
-    assert "Summary" not in [s.name for s in book.sheets]
+    assert "cf_Summary" not in [s.name for s in book.sheets]
 
 
 def test_lite_script_is_registered():

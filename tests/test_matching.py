@@ -79,7 +79,8 @@ def test_regular_grid_is_ambiguous():
     assert str(err.value) == (
         "the layout is ambiguous: 8 different transformations each explain 50 of the 50 measured "
         "points (a symmetric or regular layout): give at least 3 known pairs (same names, or "
-        "--known MEASURED=REFERENCE) and use --match distance")
+        "known pairs MEASURED=REFERENCE) and use distance matching")
+    assert err.value.hint == (("known", None), ("matching", "distance"))
     assert err.value.exit_code == 4
     assert len(err.value.candidates) == 8
     # the candidates are the grid's symmetries: each maps the measured points onto the grid
@@ -134,7 +135,7 @@ def test_distance_matching_needs_three_known_pairs(table1):
         engine.fit(renamed, reference, match="distance")
     assert str(err.value) == (
         "distance matching needs at least 3 known pairs (points with the same name in both sets, "
-        "or --known MEASURED=REFERENCE), found 2")
+        "or known pairs MEASURED=REFERENCE), found 2")
     result = engine.fit(renamed, reference, model="rigid", match="distance", known=[("q3", "m6")])
     assert result.n_common == 8
     assert dict(zip(result.target_names, result.how))["m6"] == "known"
@@ -218,5 +219,5 @@ def test_common_point_with_a_gross_error_is_named_not_paired():
 
     found = re.fullmatch(rf"measured {blunder} lies ([0-9.]+) from unmatched reference "
                          rf"{case.truth[blunder]}: a common point with a gross error\? Pair it by "
-                         r"name or --known to see its residual", note)
+                         r"name or as a known pair to see its residual", note)
     assert found and float(found.group(1)) == pytest.approx(0.05, abs=0.004)  # 2 mm noise

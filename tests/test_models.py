@@ -39,7 +39,7 @@ def test_locked_translation_needs_lsq(cloud):
     assert result.transform.translation[2] == 0.0
     np.testing.assert_allclose(result.transform.translation[:2], [0.5, -0.3], atol=1e-9)
     with pytest.raises(InputError, match="the closed-form svd solver cannot hold translations "
-                                         "fixed: use --method lsq"):
+                                         "fixed: use the lsq solver"):
         engine.fit(*pair(cloud, truth(cloud)), model="rigid", method="svd", locked=("tz",))
 
 
@@ -185,7 +185,8 @@ def test_no_common_names():
     with pytest.raises(MatchError) as err:
         engine.fit(a, b)
     assert str(err.value) == ("no point name appears in both m.csv and r.csv: give common "
-                              "points the same names, or use --match free")
+                              "points the same names, or use free matching")
+    assert err.value.hint == (("matching", "free"),)
     assert err.value.exit_code == 4
 
 

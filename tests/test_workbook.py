@@ -230,16 +230,18 @@ def test_batch(tmp_path, example):
     r = ROOT / "examples" / "seed1_reference.csv"
     code, out, err = cli("batch", example, broken, second, f"{m},{r}", "-o", tmp_path / "out",
                          "--model", "rigid")
-    assert code == 0
+    assert code == 101  # 100 + one input failed
     assert "3 of 4 inputs done" in out
+    assert "coordfit: 1 of 4 inputs failed" in err
     rows = list(load_workbook(tmp_path / "out" / "summary.xlsx").active.iter_rows(values_only=True))
-    assert rows[0][:3] == ("input", "status", "n_common")
+    assert rows[0][:5] == ("input", "status", "exit_code", "verdict", "n_common")
     status = {Path(row[0].split(",")[0]).name: row for row in rows[1:]}
-    assert status["job.xlsx"][1] == "ok" and status["job.xlsx"][3] == pytest.approx(0.0880467,
+    assert status["job.xlsx"][1] == "ok" and status["job.xlsx"][5] == pytest.approx(0.0880467,
                                                                                    abs=1e-6)
-    assert status["broken.xlsx"][1] == "error 2" and "not a valid .xlsx" in status["broken.xlsx"][7]
-    assert status["seed1_measured.csv"][2] == 8
-    assert (tmp_path / "out" / "summary.csv").read_text().startswith("input,status,n_common")
+    assert status["broken.xlsx"][1:3] == ("error", 2)
+    assert "not a valid .xlsx" in status["broken.xlsx"][9]
+    assert status["seed1_measured.csv"][4] == 8
+    assert (tmp_path / "out" / "summary.csv").read_text().startswith("input,status,exit_code")
     assert (tmp_path / "out" / "seed1_measured_report.xlsx").exists()
 
 

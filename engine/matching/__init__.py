@@ -52,7 +52,8 @@ def find_pairs(source: PointSet, target: PointSet, mode: str = "name", *,
         raise InputError(f"the tolerance must be a positive number, got {tolerance}")
     if mode == "name":
         if known:
-            raise InputError("--known pairs go with --match distance")
+            raise InputError("known pairs go with distance matching",
+                             hint=(("matching", "distance"),))
         return match_by_name(source, target, ignore_case=ignore_case)
     if mode == "distance":
         return match_by_distance(source, target, spec,
@@ -73,12 +74,14 @@ def _known_pairs(source, target, known, ignore_case) -> Pairing:
     for a, b in known:
         i, j = src_keys.get(fold(a)), tgt_keys.get(fold(b))
         if i is None:
-            raise InputError(f"--known {a}={b}: no measured point is named {a!r}")
+            raise InputError(f"known pair {a}={b}: no measured point is named {a!r}",
+                             hint=(("known", None),))
         if j is None:
-            raise InputError(f"--known {a}={b}: no reference point is named {b!r}")
+            raise InputError(f"known pair {a}={b}: no reference point is named {b!r}",
+                             hint=(("known", None),))
         if i in s_idx or j in t_idx:
-            raise MatchError(f"--known {a}={b}: {a!r} or {b!r} is already paired (by name or an "
-                             "earlier --known)")
+            raise MatchError(f"known pair {a}={b}: {a!r} or {b!r} is already paired (by name or "
+                             "an earlier known pair)", hint=(("known", None),))
         s_idx.append(i)
         t_idx.append(j)
         how.append("known")

@@ -72,7 +72,7 @@ def match_by_name(source: PointSet, target: PointSet, *, ignore_case: bool = Fal
         raise MatchError(
             f"no point name appears in both {source.label or 'the source'} and "
             f"{target.label or 'the target'}: give common points the same names, or use "
-            "--match free")
+            "free matching", hint=(("matching", "free"),))
     order = sorted(range(len(src_idx)), key=src_idx.__getitem__)
     src_idx = [src_idx[k] for k in order]
     tgt_idx = [tgt_idx[k] for k in order]

@@ -2,7 +2,7 @@
 
 From at least 3 known pairs (not collinear) fit ``R0, T0``; the matching
 threshold is the largest residual of the known pairs (eq. 12), but never
-below a floor: ``--tolerance`` when given, else five times the noise level
+below a floor: the matching tolerance when given, else five times the noise level
 the fit shows. All measured points are transformed, and each reference point
 is paired with its nearest transformed measured point within the threshold,
 one to one (a conflict goes to the nearer pair). The transform is refitted on
@@ -112,7 +112,7 @@ def _near_misses(source, target, moved, T, free_s, free_t, threshold, radius) ->
     s, t, d = nearest_pairs(moved, T, radius, free_s, free_t)
     notes = [f"measured {source.names[i]} lies {dist:.4g} from unmatched reference "
              f"{target.names[j]}: a common point with a gross error? Pair it by name or "
-             f"--known to see its residual"
+             f"as a known pair to see its residual"
              for i, j, dist in sorted(zip(s, t, d), key=lambda x: x[2])[:NEAR_MISSES_LISTED]]
     if len(s) > NEAR_MISSES_LISTED:
         notes.append(f"... and {len(s) - NEAR_MISSES_LISTED} more such points")
@@ -157,7 +157,8 @@ def match_by_distance(source: PointSet, target: PointSet, spec: ModelSpec, known
     if len(known) < 3:
         raise MatchError(
             f"distance matching needs at least 3 known pairs (points with the same name in both "
-            f"sets, or --known MEASURED=REFERENCE), found {len(known)}")
+            f"sets, or known pairs MEASURED=REFERENCE), found {len(known)}",
+            hint=(("known", None),))
     S, T = source.coords, target.coords
     ks, kt = known.source_index, known.target_index
     plane = slice(0, spec.dims)  # helmert2d pairs on x, y: its heights pass through

@@ -129,7 +129,8 @@ def match_free(source: PointSet, target: PointSet, spec: ModelSpec, *,
     """
     if spec.name == "affine":
         raise MatchError("free matching relies on distances, which an affine transform does not "
-                         "keep: give known pairs and use --match distance")
+                         "keep: give known pairs and use distance matching",
+                         hint=(("known", None), ("matching", "distance")))
     plane = spec.dims
     S, T = source.coords[:, :plane], target.coords[:, :plane]
     if plane == 2:  # helmert2d matches in the plane
@@ -179,13 +180,14 @@ def match_free(source: PointSet, target: PointSet, spec: ModelSpec, *,
         raise MatchError(
             f"free matching found no 4 measured points whose distances agree with 4 reference "
             f"points within {tol:.4g}: check that the sets overlap and use the same units, or "
-            "raise --tolerance")
+            "raise the matching tolerance", hint=(("tolerance", None),))
     if best < min(5, n, m):
         # a sample's own 4 points agree by construction; a real solution explains more
         raise MatchError(
             f"free matching found only chance agreements (no transformation brings more than "
             f"{best} measured points within {tol:.4g} of reference points): check that the sets "
-            "overlap and use the same units, or raise --tolerance")
+            "overlap and use the same units, or raise the matching tolerance",
+            hint=(("tolerance", None),))
     solutions = _distinct_solutions(hypotheses, S, T, tol, spec, best)
     if len(solutions) > 1:
         counts = [c for c, _ in solutions]
@@ -194,8 +196,9 @@ def match_free(source: PointSet, target: PointSet, spec: ModelSpec, *,
         raise MatchError(
             f"the layout is ambiguous: {len(solutions)} different transformations each explain "
             f"{explained} of the {n} measured points (a symmetric or regular layout): give at "
-            "least 3 known pairs (same names, or --known MEASURED=REFERENCE) and use "
-            "--match distance", candidates=[t for _, t in solutions])
+            "least 3 known pairs (same names, or known pairs MEASURED=REFERENCE) and use "
+            "distance matching", candidates=[t for _, t in solutions],
+            hint=(("known", None), ("matching", "distance")))
     consensus = _consensus(solutions[0][1], S, T, tol, spec)
     notes = [f"free matching: tolerance {tol:.6g}, {samples} samples, "
              f"{len(consensus)} consensus pairs"]

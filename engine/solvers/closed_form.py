@@ -52,7 +52,7 @@ def solve_closed_form(source: np.ndarray, target: np.ndarray, weights: np.ndarra
         raise InputError("the affine model is solved by its own linear least squares")
     if any(p in spec.locked for p in ("tx", "ty", "tz")):
         raise InputError("the closed-form svd solver cannot hold translations fixed: "
-                         "use --method lsq")
+                         "use the lsq solver", hint=(("solver", "lsq"),))
     mu_p, pc = centre(source, weights)
     mu_q, qc = centre(target, weights)
     w = weights

@@ -123,7 +123,8 @@ def check_supported(spec: ModelSpec, method: str) -> None:
         raise InputError(f"the {method} solver applies to the rigid and similarity models; "
                          f"use svd or lsq for {spec.name}")
     if spec.locked:
-        raise InputError(f"the {method} solver does not take locked parameters: use --method lsq")
+        raise InputError(f"the {method} solver does not take locked parameters: use the lsq "
+                         "solver", hint=(("solver", "lsq"),))
 
 
 def _initial_scale(source, target, weights, spec: ModelSpec) -> float:

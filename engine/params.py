@@ -1,0 +1,204 @@
+"""Stored parameters: rebuild a transform from a fit's JSON object, checked, and apply it safely.
+
+The parameters that count are ``rotation_matrix``, ``scale`` and
+``translation`` (``matrix`` and ``translation`` for affine, the ``helmert2d``
+block for helmert2d). Every other view the object carries (``helmert``,
+``parameters``, ``euler_opk_deg``, ``quaternion``, ``rodrigues``) must agree
+with them: a file edited in one place only is refused, never half-used.
+
+Examples
+--------
+>>> import numpy as np
+>>> T = transform_from_dict({"model": "rigid", "scale": 1.0,
+...     "rotation_matrix": np.eye(3).tolist(), "translation": [1, 2, 3]})
+>>> T([0, 0, 0])
+array([1., 2., 3.])
+>>> transform_from_dict({"model": "rigid", "scale": 1.0, "translation": [1, 2, 3],
+...     "rotation_matrix": [[1, 0, 0], [0, 1, 0], [0, 0, 2]]})
+Traceback (most recent call last):
+...
+engine.errors.InputError: the parameter file's rotation_matrix is not a rotation (its rows are not orthonormal, error 3): use the parameters a coordfit fit wrote, unedited
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .errors import GeometryError, InputError
+from .models import MODELS
+from .rotations import CONVENTIONS
+from .transform import Helmert2DTransform, SimilarityTransform, Transform
+
+ORTHONORMAL_TOL = 1e-9       # |R^T R - I|: a stored matrix keeps 15 digits
+AGREE_TOL = 1e-8             # relative agreement of the other views with the counting block
+MAX_CONDITION = 1e12         # an affine matrix worse than this has no usable inverse
+_FIX = "use the parameters a coordfit fit wrote, unedited"
+
+
+def transform_from_dict(data) -> Transform:
+    """Rebuild and check the transform of a ``coordfit fit`` JSON object.
+
+    Raises
+    ------
+    InputError
+        Not an object, an unknown model, a missing or non-finite entry, a
+        rotation that is not orthonormal or is a reflection, a scale that is
+        not positive, or views that disagree with the counting block.
+    """
+    if not isinstance(data, dict):
+        raise InputError(f"the parameter file holds a JSON {_json_kind(data)}, not the object "
+                         f"of fitted parameters: {_FIX}")
+    model = data.get("model")
+    if model not in MODELS:
+        raise InputError(f"the parameter file's model is {model!r}: it must be one of "
+                         f"{', '.join(MODELS)}; {_FIX}")
+    if model == "affine":
+        A = _array(data, "matrix", (3, 3))
+        transform = Transform(A, _array(data, "translation", (3,)))
+    elif model == "helmert2d":
+        block = data.get("helmert2d")
+        if not isinstance(block, dict):
+            raise InputError(f"the parameter file lacks a valid 'helmert2d' entry: {_FIX}")
+        scale = _positive_scale(block.get("scale"), "helmert2d scale")
+        transform = Helmert2DTransform(scale, _number(block, "angle_deg"), _number(block, "tx"),
+                                       _number(block, "ty"))
+    else:
+        R = _array(data, "rotation_matrix", (3, 3))
+        error = float(np.abs(R.T @ R - np.eye(3)).max())
+        if error > ORTHONORMAL_TOL:
+            raise InputError(f"the parameter file's rotation_matrix is not a rotation (its rows "
+                             f"are not orthonormal, error {error:.3g}): {_FIX}")
+        if np.linalg.det(R) < 0:
+            raise InputError(f"the parameter file's rotation_matrix is a reflection "
+                             f"(determinant -1), not a rotation: {_FIX}")
+        scale = _positive_scale(data.get("scale"), "scale")
+        if model in ("rigid", "translation") and abs(scale - 1.0) > 1e-12:
+            raise InputError(f"the parameter file's scale is {scale!r}, but the {model} model "
+                             f"has scale 1: {_FIX}")
+        transform = SimilarityTransform(scale, R, _array(data, "translation", (3,)), kind=model)
+    _check_views(data, transform, model)
+    return transform
+
+
+def checked_inverse(transform: Transform) -> Transform:
+    """The inverse of ``transform``, refused when it does not exist.
+
+    Raises
+    ------
+    GeometryError
+        A singular (or nearly singular) matrix, or a scale of zero.
+    """
+    A = transform.matrix
+    if not np.isfinite(A).all():
+        raise GeometryError("the transformation holds non-finite values and has no inverse")
+    cond = np.linalg.cond(A)
+    if not math.isfinite(cond) or cond > MAX_CONDITION:
+        raise GeometryError(f"the transformation matrix is singular (condition {cond:.3g}), so "
+                            "the transformation has no inverse")
+    return transform.inverse()
+
+
+def transformed(transform: Transform, coords, *, label: str = "") -> np.ndarray:
+    """``transform`` applied to ``coords``, refusing results that are not finite numbers.
+
+    Raises
+    ------
+    InputError
+        A transformed coordinate overflows (a huge scale or coordinate).
+    """
+    moved = transform.apply(coords)
+    bad = ~np.isfinite(moved)
+    if bad.any():
+        i = int(np.argwhere(bad)[0][0])
+        raise InputError(f"point {i + 1} transforms to a coordinate that is not a finite number: "
+                         "check the parameters (scale, matrix) and the coordinates",
+                         source=label or None)
+    return moved
+
+
+# ---------------------------------------------------------------------- helpers
+def _json_kind(value) -> str:
+    return {list: "list", str: "string", type(None): "null", bool: "true/false",
+            int: "number", float: "number"}.get(type(value), type(value).__name__)
+
+
+def _array(data: dict, key: str, shape) -> np.ndarray:
+    try:
+        values = np.array(data[key], dtype=float)
+    except (KeyError, TypeError, ValueError):
+        raise InputError(f"the parameter file lacks a valid {key!r} entry: {_FIX}") from None
+    if values.shape != shape or not np.isfinite(values).all():
+        raise InputError(f"the parameter file lacks a valid {key!r} entry: {_FIX}")
+    return values
+
+
+def _number(block: dict, key: str) -> float:
+    value = block.get(key)
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise InputError(f"the parameter file lacks a valid {key!r} entry: {_FIX}")
+    return float(value)
+
+
+def _positive_scale(value, name: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise InputError(f"the parameter file lacks a valid {name!r} entry: {_FIX}")
+    if not math.isfinite(value) or value <= 0:
+        raise InputError(f"the parameter file's {name} is {value!r}: a scale must be a positive "
+                         f"number; {_FIX}")
+    return float(value)
+
+
+def _check_views(data: dict, transform: Transform, model: str) -> None:
+    """Refuse views (helmert, parameters, angles, quaternion) that disagree with the matrix."""
+    from .result import parameter_values  # result imports this module's neighbours
+
+    counting = ("matrix and translation" if model == "affine" else "helmert2d block"
+                if model == "helmert2d" else "rotation_matrix, scale and translation")
+    expected = {}
+    helmert = data.get("helmert")
+    convention = "position_vector"
+    if isinstance(helmert, dict) and helmert.get("convention") in CONVENTIONS:
+        convention = helmert["convention"]
+    if isinstance(transform, SimilarityTransform) and model != "helmert2d":
+        if isinstance(helmert, dict):
+            ref = transform.helmert(convention)
+            expected["helmert"] = {k: (helmert.get(k), ref[k]) for k in ref if k != "convention"
+                                   and k in helmert}
+        for key, view in (("euler_opk_deg", transform.opk_deg),
+                          ("rodrigues", transform.rodrigues)):
+            if data.get(key) is not None:
+                expected[key] = dict(enumerate(zip(_listed(data[key]), view().tolist())))
+        q = data.get("quaternion")
+        if q is not None:
+            ref = transform.quaternion()
+            got = np.array(_listed(q), dtype=float) if len(_listed(q)) == 4 else None
+            if got is not None and np.dot(got, ref) < 0:
+                ref = -ref
+            expected["quaternion"] = dict(enumerate(zip(_listed(q), ref.tolist())))
+    params = data.get("parameters")
+    if isinstance(params, dict):
+        ref = parameter_values(transform, model, convention)
+        expected["parameters"] = {k: (params[k], ref[k]) for k in ref if k in params}
+    for block, pairs in expected.items():
+        for key, (got, want) in pairs.items():
+            if not _agrees(got, want):
+                raise InputError(
+                    f"the parameter file's {block} block disagrees with its {counting} "
+                    f"({key}: {got!r} against {want:.12g}): the file was edited in one place; "
+                    f"coordfit uses the {counting}, so edit those (and delete the other views) "
+                    "or use the file as a fit wrote it")
+
+
+def _listed(value) -> list:
+    return list(value) if isinstance(value, (list, tuple)) else [value]
+
+
+def _agrees(got, want) -> bool:
+    if want is None or (isinstance(want, float) and not math.isfinite(want)):
+        return True  # a view that is undefined here (Rodrigues at 180 degrees)
+    if isinstance(got, bool) or not isinstance(got, (int, float)):
+        return False
+    if not math.isfinite(got):
+        return False
+    return abs(got - want) <= AGREE_TOL * max(1.0, abs(want))

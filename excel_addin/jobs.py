@@ -1,0 +1,94 @@
+"""The application layer: one way from point sets and settings to a result, for every front end.
+
+:func:`run_job` is what the command line, the report and batch writers, the
+Excel functions and the live script call. :func:`describe` phrases an engine
+error for a front end, turning its hints (the settings that would help) into
+that front end's words: a flag on the command line, a setting in a
+workbook, an argument of a function.
+
+Examples
+--------
+>>> import engine
+>>> from excel_addin.settings import validated
+>>> a = engine.PointSet.from_array([[0, 0, 0], [10, 0, 0], [0, 10, 0], [0, 0, 10]], names="abcd")
+>>> b = engine.PointSet.from_array(a.coords + 5.0, names="abcd")
+>>> round(run_job(a, b, validated({"model": "rigid"})).rms, 12)
+0.0
+>>> err = engine.MatchError("use free matching", hint=(("matching", "free"),))
+>>> describe(err, "cli"), describe(err, "workbook")
+('use free matching (--match free)', 'use free matching (Settings: matching = free)')
+"""
+from __future__ import annotations
+
+import time
+
+import engine
+from engine.errors import CoordfitError
+from engine.fit import checked_request
+
+from .settings import BY_NAME, fit_arguments
+
+
+def run_job(measured: engine.PointSet, reference: engine.PointSet, settings: dict,
+            timings: dict | None = None) -> engine.FitResult:
+    """Match and fit ``measured`` onto ``reference`` with validated ``settings``.
+
+    ``timings``, when given, receives the seconds spent matching and fitting.
+    """
+    args = fit_arguments(settings)
+    t0 = time.perf_counter()
+    spec = checked_request(args["model"], args["method"], args["convention"],
+                           fixed_scale=args["fixed_scale"], locked=args["locked"])
+    pairing = engine.find_pairs(measured, reference, args["match"], spec=spec,
+                                known=args["known"], tolerance=args["tolerance"],
+                                seed=args["seed"], ignore_case=args["ignore_case"])
+    t1 = time.perf_counter()
+    result = engine.fit(measured, reference, pairing=pairing,
+                        **{k: v for k, v in args.items()
+                           if k not in ("match", "known", "tolerance", "seed", "ignore_case")})
+    if timings is not None:
+        timings["match"] = t1 - t0
+        timings["fit"] = time.perf_counter() - t1
+    return result
+
+
+def _cli_phrase(name: str, value) -> str:
+    setting = BY_NAME[name]
+    if setting.kind == "pairs":
+        return f"{setting.flag} MEASURED=REFERENCE"
+    if setting.kind == "bool":
+        return setting.flag if value in (None, True) else f"--no-{setting.flag[2:]}"
+    return f"{setting.flag} {value if value is not None else name.upper()}"
+
+
+def _workbook_phrase(name: str, value) -> str:
+    return f"Settings: {name}" + (f" = {value}" if value is not None else "")
+
+
+def _function_phrase(name: str, value, arguments: dict) -> str:
+    argument = arguments.get(name)
+    if argument:
+        return f"argument {argument}" + (f' = "{value}"' if value is not None else "")
+    return f"settings range: {name}" + (f" = {value}" if value is not None else "")
+
+
+def describe(exc: CoordfitError, front_end: str = "cli", *, arguments: dict | None = None) -> str:
+    """The message of ``exc`` with its hints in the words of ``front_end``.
+
+    Parameters
+    ----------
+    front_end : {"cli", "workbook", "function"}
+    arguments : dict, optional
+        For ``function``: setting name -> the function's own argument name.
+    """
+    text = str(exc)
+    hints = getattr(exc, "hint", ())
+    if not hints:
+        return text
+    if front_end == "cli":
+        phrases = [_cli_phrase(n, v) for n, v in hints]
+    elif front_end == "workbook":
+        phrases = [_workbook_phrase(n, v) for n, v in hints]
+    else:
+        phrases = [_function_phrase(n, v, arguments or {}) for n, v in hints]
+    return f"{text} ({', '.join(phrases)})"

@@ -1,0 +1,99 @@
+"""Point files in and out for the command line: reader dispatch, CSV writing, parameter files.
+
+Examples
+--------
+>>> import numpy as np
+>>> print(points_csv_text(["a", "c,1"], np.array([[1.0, 2, 3], [4, 5, 6]]), 2), end="")
+name,x,y,z
+a,1.00,2.00,3.00
+"c,1",4.00,5.00,6.00
+"""
+from __future__ import annotations
+
+import csv
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+
+import engine
+from engine.errors import InputError
+from engine.pointfile import WORKBOOK_SUFFIXES, read_limited
+
+from .escaping import csv_text
+from .safe_write import write_text_atomically
+
+PARAMS_MAX_BYTES = 64 * 2 ** 20
+
+
+def is_workbook(path) -> bool:
+    return Path(path).suffix.lower() in WORKBOOK_SUFFIXES
+
+
+def _read_book(path):
+    """A workbook read once per command, however many of its tables and settings are used."""
+    from .workbook_io import read_input
+
+    key = (str(Path(path).resolve()), Path(path).stat().st_mtime_ns if Path(path).exists()
+           else None)
+    if _BOOKS.get("key") != key:
+        _BOOKS.clear()
+        _BOOKS.update(key=key, book=read_input(path))
+    return _BOOKS["book"]
+
+
+_BOOKS: dict = {}
+
+
+def load_points(path, table: str, notes: list | None = None) -> engine.PointSet:
+    """Points of a CSV/TXT file, or of a template workbook's ``table`` (the rows marked
+    for use); rows the workbook reader skipped are added to ``notes``."""
+    if is_workbook(path):
+        book = _read_book(path)
+        if notes is not None:
+            notes.extend(n for n in book.notes if n not in notes)
+        return book.measured if table == "Measured" else book.reference
+    return engine.read_points(path)
+
+
+def workbook_settings(path) -> dict | None:
+    """The validated Settings of a template workbook, or None for a point file."""
+    if not is_workbook(path):
+        return None
+    return _read_book(path).settings
+
+
+def read_params(path) -> dict:
+    """The JSON object of a parameter file (checked further by the engine)."""
+    raw = read_limited(Path(path), PARAMS_MAX_BYTES)
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        raise InputError("the parameter file is not UTF-8 text: use the JSON written by "
+                         "'coordfit fit --json'", source=str(path)) from None
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InputError(f"not valid JSON (line {exc.lineno}): use the output of "
+                         "'coordfit fit --json'", source=str(path)) from None
+    except RecursionError:
+        raise InputError("the JSON is nested too deeply: use the output of "
+                         "'coordfit fit --json'", source=str(path)) from None
+
+
+def points_csv_text(names, coords: np.ndarray, decimals: int) -> str:
+    """``name,x,y,z`` lines with a header; names quoted where needed and never formulas."""
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(["name", "x", "y", "z"])
+    for n, (x, y, z) in zip(names, coords):
+        writer.writerow([csv_text(n), f"{x:.{decimals}f}", f"{y:.{decimals}f}",
+                         f"{z:.{decimals}f}"])
+    return buffer.getvalue()
+
+
+def write_points_csv(path, names, coords, *, force: bool, decimals: int, inputs=()) -> None:
+    """Write ``name,x,y,z`` atomically under the output policy."""
+    write_text_atomically(path, points_csv_text(names, coords, decimals), force=force,
+                          inputs=inputs)

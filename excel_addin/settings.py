@@ -1,0 +1,286 @@
+"""The settings schema: every option of a coordfit job, declared once.
+
+Each :class:`Setting` has a name, a kind, a default, its choices or range and
+a help line. The one list :data:`SETTINGS` makes the template's Settings sheet,
+validates what the workbook reader finds there, makes the command line's
+options (:mod:`excel_addin.cli`), reads the Excel functions' optional
+arguments and turns a settings dict into the arguments of :func:`engine.fit`
+(:func:`fit_arguments`). A new setting added here appears in all of them.
+
+Examples
+--------
+>>> s = validated({"model": "Rigid", "tolerance": "0.5", "lock": "rx, ry"})
+>>> s["model"], s["tolerance"], s["lock"]
+('rigid', 0.5, ('rx', 'ry'))
+>>> validated({"tolerance": -1})
+Traceback (most recent call last):
+...
+engine.errors.InputError: setting tolerance is -1: it must be a positive number (or blank)
+"""
+from __future__ import annotations
+
+import math
+import numbers
+from dataclasses import dataclass
+from typing import Any
+
+import engine
+from engine.errors import InputError
+from engine.models import LOCKABLE
+from engine.rotations import CONVENTIONS
+
+TRUE_WORDS = {"true", "yes", "y", "1", "on", "wahr"}
+FALSE_WORDS = {"false", "no", "n", "0", "off", "falsch"}
+SEED_MAX = 2 ** 32 - 1
+
+
+@dataclass(frozen=True)
+class Setting:
+    """One option of a job.
+
+    Attributes
+    ----------
+    name : str
+        Key in the settings dict, the workbook Settings sheet (defined name
+        ``cf_NAME``) and the Excel functions' ``settings`` range.
+    kind : str
+        ``choice``, ``number`` (positive, finite), ``integer``, ``bool``,
+        ``text``, ``pairs`` (``A=B`` known pairs) or ``params`` (lockable
+        parameter names).
+    default : object
+        Value when the setting is blank or absent.
+    help : str
+        One line, shown in the template and as the CLI help.
+    choices : tuple
+        For ``choice`` settings.
+    bounds : tuple
+        For ``integer`` settings, the smallest and largest value.
+    flag : str
+        Command-line option (``--model``); the CLI derives its options from it.
+    fit_arg : str or None
+        Keyword of :func:`engine.fit` that takes the value.
+    """
+
+    name: str
+    kind: str
+    default: Any
+    help: str
+    choices: tuple = ()
+    bounds: tuple = ()
+    flag: str = ""
+    fit_arg: str | None = None
+
+    def parse(self, value):
+        """The validated value of ``value`` as a cell, argument or option gives it.
+
+        Raises
+        ------
+        InputError
+            With the setting's name, the value, and what it must be.
+        """
+        if value is None or (isinstance(value, str) and not value.strip()) or (
+                isinstance(value, float) and math.isnan(value)):
+            return self.default
+        try:
+            return _PARSERS[self.kind](self, value)
+        except _Invalid as why:
+            error = InputError(f"setting {self.name} is {value!r}: {why}")
+            error.why = str(why)
+            raise error from None
+
+
+class _Invalid(Exception):
+    pass
+
+
+def _choice(setting, value):
+    text = str(value).strip().lower()
+    for choice in setting.choices:
+        if text == choice.lower():
+            return choice
+    raise _Invalid(f"choose one of {', '.join(setting.choices)}")
+
+
+def _number(setting, value):
+    if isinstance(value, bool):
+        raise _Invalid("it must be a positive number (or blank)")
+    if isinstance(value, str):
+        try:
+            value = float(value.strip().replace(",", "."))
+        except ValueError:
+            raise _Invalid("it must be a positive number (or blank)") from None
+    if not isinstance(value, numbers.Real) or not math.isfinite(value) or value <= 0:
+        raise _Invalid("it must be a positive number (or blank)")
+    return float(value)
+
+
+def _integer(setting, value):
+    low, high = setting.bounds
+    text = f"it must be a whole number from {low} to {high}"
+    if isinstance(value, bool):
+        raise _Invalid(text)
+    if isinstance(value, str):
+        try:
+            value = float(value.strip())
+        except ValueError:
+            raise _Invalid(text) from None
+    if not isinstance(value, numbers.Real) or not math.isfinite(value) or value != int(value):
+        raise _Invalid(text)
+    if not low <= int(value) <= high:
+        raise _Invalid(text)
+    return int(value)
+
+
+def parse_bool(value) -> bool:
+    """TRUE/FALSE, 1/0 or the words (yes/no, y/n, on/off), in any case.
+
+    Examples
+    --------
+    >>> parse_bool("FALSE"), parse_bool(1), parse_bool(" yes ")
+    (False, True, True)
+    """
+    if isinstance(value, bool):
+        return value
+    if isinstance(value, numbers.Real) and value in (0, 1):
+        return bool(value)
+    if isinstance(value, str):
+        text = value.strip().lower()
+        if text in TRUE_WORDS:
+            return True
+        if text in FALSE_WORDS:
+            return False
+    raise _Invalid("it must be TRUE or FALSE (also 1/0, yes/no)")
+
+
+def _bool(setting, value):
+    return parse_bool(value)
+
+
+def _text(setting, value):
+    if isinstance(value, float) and value.is_integer():
+        value = int(value)
+    return str(value).strip()
+
+
+def _pairs(setting, value):
+    items = value if isinstance(value, (list, tuple)) else str(value).replace(";", ",").split(",")
+    pairs = []
+    for item in items:
+        if isinstance(item, (list, tuple)) and len(item) == 2:
+            a, b = map(str, item)
+        else:
+            a, sep, b = str(item).partition("=")
+            if not sep:
+                raise _Invalid("write a known pair as MEASURED=REFERENCE")
+        if not a.strip() or not b.strip():
+            raise _Invalid("write a known pair as MEASURED=REFERENCE")
+        pairs.append((a.strip(), b.strip()))
+    return tuple(pairs)
+
+
+def _params(setting, value):
+    items = value if isinstance(value, (list, tuple)) else str(value).split(",")
+    names = tuple(dict.fromkeys(str(p).strip().lower() for p in items if str(p).strip()))
+    bad = [p for p in names if p not in LOCKABLE]
+    if bad:
+        raise _Invalid(f"{', '.join(bad)} cannot be locked: choose from {', '.join(LOCKABLE)}")
+    return names
+
+
+_PARSERS = {"choice": _choice, "number": _number, "integer": _integer, "bool": _bool,
+            "text": _text, "pairs": _pairs, "params": _params}
+
+SETTINGS = (
+    Setting("model", "choice", "similarity",
+            "rigid (6 parameters), similarity (7, 3D Helmert), affine (12), translation (3), "
+            "helmert2d (4, plane; heights pass through)",
+            choices=engine.MODELS, flag="--model", fit_arg="model"),
+    Setting("solver", "choice", "svd",
+            "svd: closed-form optimum; rodrigues / iterative: Li et al. 2015; lsq: Gauss-Newton. "
+            "Statistics always come from the rigorous least-squares model.",
+            choices=engine.METHODS, flag="--method", fit_arg="method"),
+    Setting("matching", "choice", "name",
+            "name: equal names; distance: from 3 or more known pairs (equal names plus the "
+            "known pairs); free: no names needed",
+            choices=engine.MATCH_MODES, flag="--match", fit_arg="match"),
+    Setting("tolerance", "number", None,
+            "Matching tolerance and pass/fail limit for dS, in coordinate units (blank: "
+            "automatic matching, no pass/fail)", flag="--tolerance", fit_arg="tolerance"),
+    Setting("angles", "choice", "degrees",
+            "Rotation output: omega-phi-kappa in degrees, or Helmert angles in arc-seconds",
+            choices=("degrees", "arcsec"), flag="--angles"),
+    Setting("convention", "choice", "position_vector",
+            "Sign convention of Helmert angles (position vector: EPSG 9606; coordinate frame: "
+            "9607)", choices=CONVENTIONS, flag="--convention", fit_arg="convention"),
+    Setting("units", "text", "",
+            "Label of the coordinate unit shown with results (e.g. m, mm)", flag="--units"),
+    Setting("seed", "integer", 0, "Seed of free matching (same seed, same result)",
+            bounds=(0, SEED_MAX), flag="--seed", fit_arg="seed"),
+    Setting("known", "pairs", (),
+            "Known pairs for distance matching, MEASURED=REFERENCE, separated by commas "
+            "(e.g. 101=P7, 102=P9)", flag="--known", fit_arg="known"),
+    Setting("ignore_case", "bool", False,
+            "TRUE: compare point names trimmed and case-insensitively",
+            flag="--ignore-case", fit_arg="ignore_case"),
+    Setting("fixed_scale", "number", None,
+            "Hold the similarity scale at this value (blank: estimate it)",
+            flag="--fixed-scale", fit_arg="fixed_scale"),
+    Setting("lock", "params", (),
+            "Parameters held at zero, separated by commas, e.g. rx, ry for a rotation about Z "
+            "only (a levelled instrument)", flag="--lock", fit_arg="locked"),
+    Setting("weights", "bool", True,
+            "TRUE: weight points by 1 / sigma^2 from their Sigma column; FALSE: ignore sigmas",
+            flag="--weights", fit_arg="use_weights"),
+    Setting("outlier_threshold", "number", 3.0,
+            "Flag points whose standardized residual exceeds this",
+            flag="--outlier-threshold", fit_arg="outlier_threshold"),
+    Setting("decimals", "integer", 4, "Decimals of coordinates and residuals shown",
+            bounds=(0, 12), flag="--decimals"),
+)
+
+BY_NAME = {s.name: s for s in SETTINGS}
+
+
+def defaults() -> dict:
+    """Every setting at its default."""
+    return {s.name: s.default for s in SETTINGS}
+
+
+def validated(values: dict, *, base: dict | None = None) -> dict:
+    """Settings from ``values`` (unknown names refused) over ``base`` (default: defaults).
+
+    Raises
+    ------
+    InputError
+    """
+    settings = dict(defaults() if base is None else base)
+    for name, value in values.items():
+        if name not in BY_NAME:
+            raise InputError(f"unknown setting {name!r}: the settings are "
+                             f"{', '.join(BY_NAME)}")
+        settings[name] = BY_NAME[name].parse(value)
+    return settings
+
+
+def fit_arguments(settings: dict) -> dict:
+    """Keyword arguments of :func:`engine.fit` for ``settings``.
+
+    Examples
+    --------
+    >>> fit_arguments(defaults())["method"]
+    'svd'
+    """
+    return {s.fit_arg: settings.get(s.name, s.default) for s in SETTINGS if s.fit_arg}
+
+
+def shown_choices(setting: Setting) -> str:
+    """What the template's Choices column says."""
+    if setting.kind == "choice":
+        return ", ".join(setting.choices)
+    if setting.kind == "bool":
+        return "TRUE, FALSE"
+    if setting.kind == "integer":
+        return f"whole number {setting.bounds[0]} to {setting.bounds[1]}"
+    if setting.kind == "number":
+        return "positive number, or blank"
+    return ""

@@ -1,0 +1,103 @@
+"""One reader for point tables given as cells: workbooks, Excel functions, the live script.
+
+A table is Name, X, Y, Z, then optionally Use and Sigma (also Weight), found
+by their header titles when the first row is a header, else by position in
+that order (as the template's tables are). Use is Y or N (blank, yes/no,
+TRUE/FALSE and 1/0 also work): N keeps a point out of the fit. Excel error
+cells (``#N/A``) are bad cells and are named; only blank rows at the end are
+ignored.
+
+Examples
+--------
+>>> used, every = read_table([["Name", "X", "Y", "Z", "Use"], ["a", 0, 0, 0, "Y"],
+...                           ["b", 1, 0, 0, "N"]], source="measured range")
+>>> used.names, every.names
+(('a',), ('a', 'b'))
+"""
+from __future__ import annotations
+
+import math
+
+from engine.errors import InputError
+from engine.points import AXES, PointSet, column_layout, header_key, is_excel_error
+
+TABLE_COLUMNS = ("Name", "X", "Y", "Z", "Use", "Sigma")
+POSITIONAL = ("name", "x", "y", "z", "use", "sigma")
+USE_WORDS = {"": True, "y": True, "yes": True, "true": True, "1": True,
+             "n": False, "no": False, "false": False, "0": False}
+
+
+def clean_cells(values) -> list:
+    """A range value (2-D list, numpy array or one row) as rows of cells, NaN as blank.
+
+    xlwings' numpy converter delivers empty cells as NaN; no cell holds NaN otherwise.
+    """
+    if values is None:
+        return []
+    if hasattr(values, "tolist"):
+        values = values.tolist()
+    if not isinstance(values, (list, tuple)):
+        values = [[values]]
+    if values and not isinstance(values[0], (list, tuple)):
+        values = [values]
+    return [[None if v is None or (isinstance(v, float) and math.isnan(v)) else v for v in row]
+            for row in values]
+
+
+def layout(first_row_cells, *, source: str, row: int) -> tuple[dict, bool]:
+    """Column positions of a table and whether its first row is a header."""
+    columns, start = column_layout(first_row_cells, label=source, row=row,
+                                   positional=POSITIONAL)
+    if start:
+        titles = [str(t).strip().lower() if t is not None else "" for t in first_row_cells]
+        if "use" in titles:
+            columns["use"] = titles.index("use")
+    return columns, bool(start)
+
+
+def read_table(rows, *, first_row: int = 1, source: str = "") -> tuple[PointSet, PointSet]:
+    """The points marked for use, and every point, of a table of cells.
+
+    Raises
+    ------
+    InputError
+        Naming the source, row and column of a bad cell.
+    """
+    rows = clean_cells(rows)
+    if not any(any(c is not None and str(c).strip() for c in r) for r in rows):
+        raise InputError("the table holds no points: enter name, x, y, z in each row",
+                         source=source or None)
+    columns, header = layout(rows[0], source=source, row=first_row)
+    every = PointSet.from_rows(rows, label=source, first_row=first_row, blank_rows="error",
+                               columns={k: v for k, v in columns.items() if k != "use"},
+                               header=header)
+    use_col = columns.get("use")
+    if use_col is None:
+        return every, every
+    position = {line: k for k, line in enumerate(every.rows)}
+    picked = []
+    for line in every.rows:
+        cells = rows[line - first_row]
+        flag = cells[use_col] if use_col < len(cells) else None
+        if use_flag(flag, source=source, row=line):
+            picked.append(position[line])
+    return every.subset(picked), every
+
+
+def use_flag(cell, *, source: str = "", row: int | None = None) -> bool:
+    """True unless the Use cell says N (no, FALSE, 0)."""
+    if is_excel_error(cell):
+        raise InputError(f"the cell holds the Excel error {cell.strip()}: enter Y or N",
+                         source=source or None, row=row, column="Use")
+    if isinstance(cell, bool):
+        return cell
+    if isinstance(cell, float) and cell.is_integer():
+        cell = int(cell)
+    text = "" if cell is None else str(cell).strip().lower()
+    if text not in USE_WORDS:
+        raise InputError(f"Use must be Y or N, got {cell!r}", source=source or None, row=row,
+                         column="Use")
+    return USE_WORDS[text]
+
+
+__all__ = ["AXES", "TABLE_COLUMNS", "clean_cells", "layout", "read_table", "use_flag"]
