@@ -95,7 +95,10 @@ def fit(source: PointSet, target: PointSet, model: str = "similarity", method: s
 
     if spec.name == "affine":
         param = AffineParametrization(P, Q, w, transform)
-        if np.linalg.det(transform.matrix) < 0:
+        if not transform.has_paper_form:
+            from .result import PAPER_FORM_MISSING
+            warnings.append(PAPER_FORM_MISSING)
+        elif np.linalg.det(transform.matrix) < 0:
             warnings.append("the affine matrix has a negative determinant: the two sets have "
                             "opposite handedness (one is mirrored)")
     else:

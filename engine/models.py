@@ -12,6 +12,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from .errors import InputError
 
 MODELS = ("rigid", "similarity", "affine", "translation", "helmert2d")
@@ -71,8 +73,8 @@ class ModelSpec:
                 raise InputError(f"the {name} model has scale 1; use 'similarity' with a fixed scale")
             if name == "affine":
                 raise InputError("the affine model has no single scale to fix")
-            if not fixed_scale > 0:
-                raise InputError(f"the fixed scale must be positive, got {fixed_scale}")
+            if not (np.isfinite(fixed_scale) and fixed_scale > 0):
+                raise InputError(f"the fixed scale must be a positive number, got {fixed_scale}")
         return cls(name=name, fixed_scale=None if fixed_scale is None else float(fixed_scale),
                    locked=locked)
 

@@ -36,6 +36,11 @@ UNITS = {"tx": "unit", "ty": "unit", "tz": "unit", "xc": "unit", "yc": "unit", "
          "scale": "", "ds_ppm": "ppm"}
 
 
+PAPER_FORM_MISSING = ("the form X_A = C (X_B - X_C) does not exist: the matrix A is singular "
+                      "(the target points are planar), so X_C is undefined; "
+                      "target = A source + t holds")
+
+
 def parameter_values(transform: Transform, model: str, convention: str = "position_vector",
                      rotation_axes=(0, 1, 2)) -> dict:
     """The reported parameters of ``transform`` as a flat dict of floats.
@@ -155,7 +160,8 @@ class FitResult:
             out.update({"scale": None, "matrix": T.matrix.tolist(),
                         "translation": T.translation.tolist(),
                         "paper_form": {"C": C.reshape(-1).tolist(), "xc": xc.tolist(),
-                                       "note": "X_A = C (X_B - X_C), C1..C9 row by row"},
+                                       "note": "X_A = C (X_B - X_C), C1..C9 row by row"
+                                       if T.has_paper_form else PAPER_FORM_MISSING},
                         "rotation_matrix": None, "rodrigues": None, "euler_opk_deg": None,
                         "quaternion": None, "helmert": None})
         out.update({

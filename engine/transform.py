@@ -22,6 +22,9 @@ import numpy as np
 from . import rotations as rot
 
 
+PAPER_FORM_MAX_CONDITION = 1e12  # beyond this, X_C = -C^-1 t is meaningless
+
+
 class Transform:
     """General affine transform ``target = matrix @ source + translation``.
 
@@ -68,9 +71,19 @@ class Transform:
     def paper_form(self) -> tuple[np.ndarray, np.ndarray]:
         """The second paper's 12 parameters: ``X_A = C (X_B - X_C)``.
 
-        Returns ``C`` (3x3, C1..C9 row by row) and ``X_C = -C^-1 t``.
+        Returns ``C`` (3x3, C1..C9 row by row) and ``X_C = -C^-1 t``. When ``C``
+        is singular (a planar target, say design heights all 0) the form does
+        not exist and ``X_C`` is NaN; ``target = A source + t`` still holds.
         """
-        return self.matrix.copy(), -np.linalg.solve(self.matrix, self.translation)
+        A = self.matrix
+        if not np.isfinite(A).all() or np.linalg.cond(A) > PAPER_FORM_MAX_CONDITION:
+            return A.copy(), np.full(3, np.nan)
+        return A.copy(), -np.linalg.solve(A, self.translation)
+
+    @property
+    def has_paper_form(self) -> bool:
+        """False when ``X_C`` does not exist (singular matrix)."""
+        return bool(np.isfinite(self.paper_form()[1]).all())
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(matrix={self.matrix.tolist()}, translation={self.translation.tolist()})"

@@ -1,9 +1,13 @@
 """What the Excel functions compute, on plain 2-D lists (no xlwings here).
 
-Ranges arrive as 2-D lists with ``None`` or ``""`` for blank cells, optionally
-with a header row; results are 2-D lists with a header row and no NaN or inf
-(those become empty cells). A coordfit error becomes a one-cell result
-holding its message, so the cell shows what to fix instead of ``#VALUE!``.
+Ranges arrive as 2-D lists with ``None`` or ``""`` for blank cells; they are
+read by the one table reader (:mod:`excel_addin.tables`): Name, X, Y, Z, then
+optional Use and Sigma columns, by header when there is one. Options come from
+the function's own arguments and an optional ``settings`` range of
+setting/value rows (the template's Settings table), validated by the settings
+schema. Results are 2-D lists with a header row and no NaN or inf (those
+become empty cells). A failure raises :class:`ExcelFunctionError`, so Excel
+shows ``#VALUE!`` with the message (which names the range, row and column).
 
 Examples
 --------
@@ -15,28 +19,42 @@ Examples
 >>> header, row = transform_points([["p", 5, 5, 5]], m, r, "rigid")
 >>> header, [round(v, 9) for v in row]
 (['X', 'Y', 'Z'], [6.0, 5.0, 5.0])
+>>> rms(m, r, "conformal")
+Traceback (most recent call last):
+...
+excel_addin.udf_core.ExcelFunctionError: coordfit error: setting model is 'conformal': choose one of rigid, similarity, affine, translation, helmert2d
 """
 from __future__ import annotations
 
 import functools
 
-import numpy as np
-
 import engine
-from engine.errors import CoordfitError
+from engine.errors import CoordfitError, GeometryError
 from engine.result import UNITS
-
 from engine.result import finite_or_none as clean
 
+from .jobs import describe, run_job
+from .settings import BY_NAME, parse_bool, validated
+from .tables import clean_cells, read_table
 
-def readable_errors(fn):
-    """Return a coordfit error as a one-cell table with its message."""
+
+class ExcelFunctionError(Exception):
+    """A function's failure; xlwings turns it into ``#VALUE!`` with this message."""
+
+
+# the functions' own argument names for settings, used when phrasing hints
+ARGUMENTS = {"model": "model", "solver": "solver", "matching": "mode", "tolerance": "tolerance"}
+
+
+def excel_errors(fn):
+    """Raise a coordfit error as an :class:`ExcelFunctionError` with its message."""
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
         try:
             return fn(*args, **kwargs)
         except CoordfitError as exc:
-            return [[f"coordfit error: {exc}"]]
+            raise ExcelFunctionError(
+                f"coordfit error: {describe(exc, 'function', arguments=ARGUMENTS)}") from None
     return wrapper
 
 
@@ -45,42 +63,53 @@ def _cells(rows) -> list:
     return [["" if v is None else v for v in map(clean, row)] for row in rows]
 
 
-def to_rows(values) -> list:
-    """A range value (2-D list, numpy array, or a single row) as a list of row lists."""
-    if values is None:
-        return []
-    if isinstance(values, np.ndarray):
-        values = values.tolist()
-    if values and not isinstance(values[0], (list, tuple)):
-        values = [values]
-    # xlwings' numpy converter delivers empty cells as NaN; a cell cannot hold NaN otherwise
-    return [["" if v is None or (isinstance(v, float) and v != v) else v for v in row]
-            for row in values]
+def points(values, label: str, *, used_only: bool = True) -> engine.PointSet:
+    """A PointSet from a Name, X, Y, Z[, Use][, Sigma] range: the rows marked for use
+    (``used_only``) or all of them."""
+    used, every = read_table(values, source=f"{label} range")
+    return used if used_only else every
 
 
-def points(values, label: str) -> engine.PointSet:
-    """A PointSet from a Name, X, Y, Z range (header optional, trailing blanks ignored)."""
-    return engine.PointSet.from_rows(to_rows(values), label=f"{label} range", blank_rows="error")
+def settings_table(values) -> dict:
+    """Setting -> value from a range of two columns (a header row is optional)."""
+    found = {}
+    for row in clean_cells(values):
+        if not row or row[0] is None or not str(row[0]).strip():
+            continue
+        name = str(row[0]).strip()
+        if name.lower() in ("setting", "name") and len(found) == 0:
+            continue  # the header row
+        if name not in BY_NAME:
+            raise engine.InputError(f"unknown setting {name!r}: the settings are "
+                                    f"{', '.join(BY_NAME)}", source="settings range")
+        found[name] = row[1] if len(row) > 1 else None
+    return found
 
 
-def _option(value, default):
-    return default if value in (None, "") else value
+def job_settings(settings=None, **arguments) -> dict:
+    """Validated settings: the ``settings`` range, then the function's own arguments."""
+    values = settings_table(settings) if settings is not None else {}
+    values.update({k: v for k, v in arguments.items() if v not in (None, "")})
+    return validated(values)
 
 
-def _fit(measured, reference, model, solver="svd", mode="name", tolerance=None):
-    src, dst = points(measured, "measured"), points(reference, "reference")
-    tol = _option(tolerance, None)
-    return engine.fit(src, dst, model=_option(model, "similarity"),
-                      method=_option(solver, "svd"), match=_option(mode, "name"),
-                      tolerance=None if tol is None else float(tol))
+def _fit(measured, reference, settings) -> engine.FitResult:
+    return run_job(points(measured, "measured"), points(reference, "reference"), settings)
 
 
-@readable_errors
-def fit_table(measured, reference, model=None, solver=None) -> list:
-    """Parameter table: name, value, std dev, unit; then RMS, sigma0 and n."""
-    result = _fit(measured, reference, model, solver)
+@excel_errors
+def fit_table(measured, reference, model=None, solver=None, settings=None) -> list:
+    """Parameter table: name, value, std dev, unit; then RMS, sigma0, n_common and model."""
+    s = job_settings(settings, model=model, solver=solver)
+    result = _fit(measured, reference, s)
+    values = dict(result.values)
+    if result.model in ("rigid", "similarity"):
+        # a locked axis is still part of the stored transform (its angle is exactly 0)
+        for key, angle in zip(("omega_deg", "phi_deg", "kappa_deg"),
+                              result.transform.opk_deg()):
+            values.setdefault(key, float(angle))
     rows = [["parameter", "value", "std dev", "unit"]]
-    for key, value in result.values.items():
+    for key, value in values.items():
         unit = UNITS.get(key, "")
         rows.append([key, value, result.std.get(key), "" if unit == "unit" else unit])
     rows += [["rms", result.rms, "", ""], ["sigma0", result.sigma0, "", ""],
@@ -88,53 +117,92 @@ def fit_table(measured, reference, model=None, solver=None) -> list:
     return _cells(rows)
 
 
-@readable_errors
-def transform_points(pts, measured, reference, model=None) -> list:
+@excel_errors
+def transform_points(pts, measured, reference, model=None, settings=None) -> list:
     """The points of ``pts`` (Name, X, Y, Z) in the reference system."""
-    result = _fit(measured, reference, model)
-    moved = result.transform.apply(points(pts, "points").coords)
+    result = _fit(measured, reference, job_settings(settings, model=model))
+    moved = engine.transformed(result.transform, points(pts, "points", used_only=False).coords,
+                               label="points range")
     return _cells([["X", "Y", "Z"], *moved.tolist()])
 
 
-@readable_errors
+@excel_errors
 def transform_with_params(pts, params_table, inverse=False) -> list:
     """The points transformed with a parameter table as ``fit_table`` returns it."""
     transform = transform_from_table(params_table)
-    if inverse:
-        transform = transform.inverse()
-    moved = transform.apply(points(pts, "points").coords)
+    try:
+        invert = False if inverse in (None, "") else parse_bool(inverse)
+    except Exception:
+        raise engine.InputError(f"inverse is {inverse!r}: it must be TRUE or FALSE") from None
+    if invert:
+        transform = engine.checked_inverse(transform)
+    moved = engine.transformed(transform, points(pts, "points", used_only=False).coords,
+                               label="points range")
     return _cells([["X", "Y", "Z"], *moved.tolist()])
 
 
+REQUIRED_PARAMETERS = {
+    "affine": tuple(f"a{i}{j}" for i in (1, 2, 3) for j in (1, 2, 3)) + ("tx", "ty", "tz"),
+    "helmert2d": ("scale", "angle_deg", "tx", "ty"),
+    "translation": ("tx", "ty", "tz"),
+    "rigid": ("omega_deg", "phi_deg", "kappa_deg", "tx", "ty", "tz"),
+    "similarity": ("scale", "omega_deg", "phi_deg", "kappa_deg", "tx", "ty", "tz"),
+}
+
+
 def transform_from_table(params_table):
-    """Rebuild a transform from a ``fit_table`` parameter table."""
+    """Rebuild a transform from a complete ``fit_table`` parameter table.
+
+    Raises
+    ------
+    InputError
+        The table lacks its model row or any parameter of that model (a
+        range that covers part of the spilled table), or holds a value that
+        is not a number.
+    """
     from engine.rotations import opk_deg_to_matrix
     from engine.transform import Helmert2DTransform, SimilarityTransform, Transform
 
     values = {}
-    for row in to_rows(params_table):
+    for row in clean_cells(params_table):
         if row and isinstance(row[0], str) and len(row) > 1:
             values[row[0].strip()] = row[1]
-    model = values.get("model", "similarity")
-    try:
-        get = lambda k, d=0.0: float(values.get(k, d) or d)  # noqa: E731
-        if model == "affine":
-            A = [[get(f"a{i}{j}") for j in (1, 2, 3)] for i in (1, 2, 3)]
-            return Transform(A, [get("tx"), get("ty"), get("tz")])
-        if model == "helmert2d":
-            return Helmert2DTransform(get("scale", 1.0), get("angle_deg"), get("tx"), get("ty"))
-        R = opk_deg_to_matrix(get("omega_deg"), get("phi_deg"), get("kappa_deg"))
-        return SimilarityTransform(get("scale", 1.0), R, [get("tx"), get("ty"), get("tz")],
-                                   kind=model)
-    except (TypeError, ValueError) as exc:
-        raise engine.InputError(f"the parameter table has a value that is not a number "
-                                f"({exc}): use the table CF_FIT returns") from None
+    fix = "select the whole table CF_FIT returns (its spill range, e.g. A20#)"
+    model = values.get("model")
+    if model not in REQUIRED_PARAMETERS:
+        raise engine.InputError(f"the parameter table has no valid model row: {fix}",
+                                source="params_table range")
+    missing = [k for k in REQUIRED_PARAMETERS[model] if values.get(k) in (None, "")]
+    if missing:
+        raise engine.InputError(f"the parameter table lacks {', '.join(missing)} of the {model} "
+                                f"model: {fix}", source="params_table range")
+    get = {}
+    for key in REQUIRED_PARAMETERS[model]:
+        value = values[key]
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise engine.InputError(f"the parameter {key} is {value!r}, not a number: {fix}",
+                                    source="params_table range")
+        get[key] = float(value)
+    if model in ("similarity", "helmert2d") and not get["scale"] > 0:
+        raise engine.InputError(f"the scale is {get['scale']:g}: it must be positive",
+                                source="params_table range")
+    if model == "affine":
+        A = [[get[f"a{i}{j}"] for j in (1, 2, 3)] for i in (1, 2, 3)]
+        return Transform(A, [get["tx"], get["ty"], get["tz"]])
+    if model == "helmert2d":
+        return Helmert2DTransform(get["scale"], get["angle_deg"], get["tx"], get["ty"])
+    if model == "translation":
+        return SimilarityTransform(1.0, opk_deg_to_matrix(0, 0, 0),
+                                   [get["tx"], get["ty"], get["tz"]], kind=model)
+    R = opk_deg_to_matrix(get["omega_deg"], get["phi_deg"], get["kappa_deg"])
+    return SimilarityTransform(get.get("scale", 1.0), R, [get["tx"], get["ty"], get["tz"]],
+                               kind=model)
 
 
-@readable_errors
-def residual_table(measured, reference, model=None) -> list:
+@excel_errors
+def residual_table(measured, reference, model=None, settings=None) -> list:
     """Name pairs, dX, dY, dZ, dS and the outlier flag."""
-    result = _fit(measured, reference, model)
+    result = _fit(measured, reference, job_settings(settings, model=model))
     rows = [["measured", "reference", "dX", "dY", "dZ", "dS", "outlier"]]
     for k in range(result.n_common):
         rows.append([result.source_names[k], result.target_names[k], *result.residuals[k],
@@ -142,17 +210,31 @@ def residual_table(measured, reference, model=None) -> list:
     return _cells(rows)
 
 
-@readable_errors
-def match_table(measured, reference, mode=None, tolerance=None) -> list:
-    """The pairs found (measured, reference, how, dS) by name, distance or free matching."""
-    result = _fit(measured, reference, "similarity", mode=mode, tolerance=tolerance)
+@excel_errors
+def match_table(measured, reference, mode=None, tolerance=None, settings=None) -> list:
+    """The pairs found (measured, reference, how, dS) by name, distance or free matching.
+
+    Only matching runs; dS is that of the fit of the pairs when they determine
+    the model, else empty.
+    """
+    s = job_settings(settings, matching=mode, tolerance=tolerance)
+    src, dst = points(measured, "measured"), points(reference, "reference")
+    spec = engine.ModelSpec.build(s["model"], fixed_scale=s["fixed_scale"], locked=s["lock"])
+    pairing = engine.find_pairs(src, dst, s["matching"], spec=spec, known=s["known"],
+                                tolerance=s["tolerance"], seed=s["seed"],
+                                ignore_case=s["ignore_case"])
+    try:
+        ds = list(engine.fit(src, dst, model=s["model"], pairing=pairing,
+                             fixed_scale=s["fixed_scale"], locked=s["lock"]).ds)
+    except GeometryError:
+        ds = [None] * len(pairing.how)
     rows = [["measured", "reference", "how", "dS"]]
-    rows += [[s, t, h, d] for s, t, h, d in
-             zip(result.source_names, result.target_names, result.how, result.ds)]
+    rows += [[src.names[i], dst.names[j], h, d] for i, j, h, d in
+             zip(pairing.source_index, pairing.target_index, pairing.how, ds)]
     return _cells(rows)
 
 
-@readable_errors
-def rms(measured, reference, model=None):
+@excel_errors
+def rms(measured, reference, model=None, settings=None):
     """RMS of the residual lengths."""
-    return clean(_fit(measured, reference, model).rms)
+    return clean(_fit(measured, reference, job_settings(settings, model=model)).rms)

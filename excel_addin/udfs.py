@@ -3,15 +3,20 @@
 Import them in Excel with the xlwings add-in (UDF Modules: ``excel_addin.udfs``)
 or paste the output of ``coordfit lite`` into xlwings Lite. Each function is a
 few lines over :mod:`excel_addin.udf_core`; its docstring is its help text in
-Excel. Ranges are Name, X, Y, Z (a header row and blank rows at the end are
-fine); results spill as dynamic arrays with a header row.
+Excel. Ranges are Name, X, Y, Z, then optionally Use and Sigma (a header row
+and blank rows at the end are fine); results spill as dynamic arrays with a
+header row. Every function takes an optional ``settings`` range of
+setting/value rows (the template's Settings table) for the options it has no
+argument for. A failure shows as ``#VALUE!`` with the message.
 """
 import numpy as np
 import xlwings as xw
 
 from . import udf_core
 
-OBJ = {"ndim": 2, "dtype": object}
+# Error cells arrive as their text (#N/A), so the message can name them.
+OBJ = {"ndim": 2, "dtype": object, "err_to_str": True}
+SETTINGS_DOC = "Optional: a Setting / Value range (the Settings table) for the other options"
 
 
 @xw.func
@@ -19,9 +24,10 @@ OBJ = {"ndim": 2, "dtype": object}
 @xw.arg("reference", np.array, doc="Reference (design) points: Name, X, Y, Z", **OBJ)
 @xw.arg("model", doc="rigid, similarity (default), affine, translation or helmert2d")
 @xw.arg("solver", doc="svd (default), rodrigues, iterative or lsq")
-def cf_fit(measured, reference, model=None, solver=None):
+@xw.arg("settings", np.array, doc=SETTINGS_DOC, **OBJ)
+def cf_fit(measured, reference, model=None, solver=None, settings=None):
     """Fit the transformation from measured to reference points: parameter, value, std dev, unit."""
-    return udf_core.fit_table(measured, reference, model, solver)
+    return udf_core.fit_table(measured, reference, model, solver, settings)
 
 
 @xw.func
@@ -29,9 +35,10 @@ def cf_fit(measured, reference, model=None, solver=None):
 @xw.arg("measured", np.array, doc="Measured common points: Name, X, Y, Z", **OBJ)
 @xw.arg("reference", np.array, doc="Reference common points: Name, X, Y, Z", **OBJ)
 @xw.arg("model", doc="rigid, similarity (default), affine, translation or helmert2d")
-def cf_transform(points, measured, reference, model=None):
+@xw.arg("settings", np.array, doc=SETTINGS_DOC, **OBJ)
+def cf_transform(points, measured, reference, model=None, settings=None):
     """Transform points into the reference system with the fit of the common points: X, Y, Z."""
-    return udf_core.transform_points(points, measured, reference, model)
+    return udf_core.transform_points(points, measured, reference, model, settings)
 
 
 @xw.func
@@ -40,16 +47,17 @@ def cf_transform(points, measured, reference, model=None):
 @xw.arg("inverse", doc="TRUE to transform from the reference back to the measured system")
 def cf_transform_params(points, params_table, inverse=False):
     """Transform points with stored parameters (a CF_FIT table): X, Y, Z."""
-    return udf_core.transform_with_params(points, params_table, bool(inverse))
+    return udf_core.transform_with_params(points, params_table, inverse)
 
 
 @xw.func
 @xw.arg("measured", np.array, doc="Measured points: Name, X, Y, Z", **OBJ)
 @xw.arg("reference", np.array, doc="Reference points: Name, X, Y, Z", **OBJ)
 @xw.arg("model", doc="rigid, similarity (default), affine, translation or helmert2d")
-def cf_residuals(measured, reference, model=None):
+@xw.arg("settings", np.array, doc=SETTINGS_DOC, **OBJ)
+def cf_residuals(measured, reference, model=None, settings=None):
     """Residuals per common point: measured, reference, dX, dY, dZ, dS, outlier."""
-    return udf_core.residual_table(measured, reference, model)
+    return udf_core.residual_table(measured, reference, model, settings)
 
 
 @xw.func
@@ -57,15 +65,17 @@ def cf_residuals(measured, reference, model=None):
 @xw.arg("reference", np.array, doc="Reference points: Name, X, Y, Z", **OBJ)
 @xw.arg("mode", doc="name (default), distance or free")
 @xw.arg("tolerance", doc="Matching tolerance in coordinate units (blank: automatic)")
-def cf_match(measured, reference, mode=None, tolerance=None):
+@xw.arg("settings", np.array, doc=SETTINGS_DOC, **OBJ)
+def cf_match(measured, reference, mode=None, tolerance=None, settings=None):
     """Common points found by name, distance or free matching: measured, reference, how, dS."""
-    return udf_core.match_table(measured, reference, mode, tolerance)
+    return udf_core.match_table(measured, reference, mode, tolerance, settings)
 
 
 @xw.func
 @xw.arg("measured", np.array, doc="Measured points: Name, X, Y, Z", **OBJ)
 @xw.arg("reference", np.array, doc="Reference points: Name, X, Y, Z", **OBJ)
 @xw.arg("model", doc="rigid, similarity (default), affine, translation or helmert2d")
-def cf_rms(measured, reference, model=None):
+@xw.arg("settings", np.array, doc=SETTINGS_DOC, **OBJ)
+def cf_rms(measured, reference, model=None, settings=None):
     """RMS of the residual lengths of the fit (first paper, eq. 18)."""
-    return udf_core.rms(measured, reference, model)
+    return udf_core.rms(measured, reference, model, settings)

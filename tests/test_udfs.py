@@ -11,7 +11,7 @@ import xlwings  # noqa: E402
 import xlwings.server  # noqa: E402
 
 import engine  # noqa: E402
-from excel_addin import udfs  # noqa: E402
+from excel_addin import udf_core, udfs  # noqa: E402
 from conftest import EXAMPLES  # noqa: E402
 
 
@@ -40,8 +40,10 @@ def test_meta_lists_every_function_with_help():
                           "CF_MATCH", "CF_RMS"}
     fit = funcs["CF_FIT"]
     assert fit["description"].startswith("Fit the transformation from measured to reference")
-    assert [p["name"] for p in fit["parameters"]] == ["measured", "reference", "model", "solver"]
-    assert [p.get("optional", False) for p in fit["parameters"]] == [False, False, True, True]
+    assert [p["name"] for p in fit["parameters"]] == ["measured", "reference", "model", "solver",
+                                                      "settings"]
+    assert [p.get("optional", False) for p in fit["parameters"]] == [False, False, True, True,
+                                                                     True]
     assert fit["parameters"][0]["description"] == "Measured points: Name, X, Y, Z"
 
 
@@ -82,19 +84,26 @@ def test_cf_residuals_and_match():
     assert [(p[0], p[1]) for p in pairs[1:]] == [(f"q{k}", f"m{k + 1}") for k in range(8)]
 
 
-def test_bad_cell_comes_back_as_readable_error():
+def raised(func_name, *args):
+    """The message a function raises (Excel shows it as #VALUE! with this text)."""
+    with pytest.raises(udf_core.ExcelFunctionError) as err:
+        call(func_name, *args)
+    return str(err.value)
+
+
+def test_bad_cell_raises_an_excel_error_with_its_message():
     bad = [row[:] for row in MEASURED]
     bad[3][2] = "abc"
-    assert call("cf_rms", bad, REFERENCE, "rigid") == [[
-        "coordfit error: measured range, row 4, column Y: 'abc' is not a number"]]
+    assert raised("cf_rms", bad, REFERENCE, "rigid") == (
+        "coordfit error: measured range, row 4, column Y: 'abc' is not a number")
     hole = [row[:] for row in MEASURED]
     hole[2][3] = ""  # a blank cell inside the table is not a blank row
-    assert call("cf_rms", hole, REFERENCE, "rigid") == [[
+    assert raised("cf_rms", hole, REFERENCE, "rigid") == (
         "coordfit error: measured range, row 3, column Z: the coordinate is missing: enter a "
-        "number"]]
-    assert call("cf_fit", MEASURED[:3], REFERENCE, "rigid", "") == [[
+        "number")
+    assert raised("cf_fit", MEASURED[:3], REFERENCE, "rigid", "") == (
         "coordfit error: the rigid model needs at least 3 common points, found 2: add common "
-        "points or choose a model with fewer parameters"]]
+        "points or choose a model with fewer parameters")
 
 
 def test_no_nan_reaches_excel():

@@ -14,6 +14,9 @@ Examples
 """
 from __future__ import annotations
 
+import math
+import numbers
+
 from ..errors import InputError, MatchError
 from ..models import ModelSpec
 from ..points import PointSet
@@ -48,8 +51,12 @@ def find_pairs(source: PointSet, target: PointSet, mode: str = "name", *,
         Compare names trimmed and case-insensitively.
     """
     spec = spec or ModelSpec.build("similarity")
-    if tolerance is not None and not tolerance > 0:
-        raise InputError(f"the tolerance must be a positive number, got {tolerance}")
+    if tolerance is not None and not (math.isfinite(tolerance) and tolerance > 0):
+        raise InputError(f"the tolerance must be a positive number, got {tolerance}",
+                         hint=(("tolerance", None),))
+    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or not 0 <= seed < 2 ** 32:
+        raise InputError(f"the seed must be a whole number from 0 to {2 ** 32 - 1}, got {seed!r}",
+                         hint=(("seed", None),))
     if mode == "name":
         if known:
             raise InputError("known pairs go with distance matching",
