@@ -76,9 +76,10 @@ def read_points(path: str | Path) -> PointSet:
 _DELIMITERS = {"semicolon": ";", "tab": "\t", "comma": ","}
 
 
-def read_limited(path: Path, limit: int = MAX_FILE_BYTES) -> bytes:
+def read_limited(path: Path, limit: int | None = None) -> bytes:
     """The bytes of ``path``, refusing binary files and anything over ``limit`` bytes
     (an endless stream such as ``/dev/zero`` included)."""
+    limit = MAX_FILE_BYTES if limit is None else limit
     if path.is_dir():
         raise InputError("this is a folder, not a point file", source=str(path))
     try:

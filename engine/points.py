@@ -208,11 +208,17 @@ class PointSet:
         if not rows:
             raise InputError("the table holds no points: enter name, x, y, z in each row",
                              source=label or None)
+        # text files: comment and blank lines before the header or the first point
+        lead = next(i for i, r in enumerate(rows) if not _is_blank_row(r)) \
+            if blank_rows == "skip" else 0
         if columns is None:
-            columns, start = column_layout(rows[0], label=label, row=first_row)
+            columns, start = column_layout(rows[lead], label=label, row=first_row + lead)
         else:
             start = 1 if header else 0
-        width_limit = max_fields if start == 0 else (_used_width(rows[0]) if max_fields else None)
+        start += lead
+        has_header = start > lead
+        width_limit = (max_fields if not has_header else
+                       (_used_width(rows[lead]) if max_fields else None))
         names, coords, weights, line_numbers = [], [], [], []
         weight_key = "weight" if "weight" in columns else "sigma" if "sigma" in columns else None
         for offset, row in enumerate(rows[start:], start=start):
@@ -224,7 +230,7 @@ class PointSet:
                     "the row is blank but more points follow: delete the blank row "
                     "or move the points below it up", source=label or None, row=line)
             if width_limit is not None:
-                _check_width(row, width_limit, start == 1, separator, label, line)
+                _check_width(row, width_limit, has_header, separator, label, line)
             names.append(_read_name(row, columns["name"], label, line))
             coords.append([_read_number(row, columns[a], a.upper(), label, line, decimal)
                            for a in AXES])

@@ -186,7 +186,8 @@ def run_batch(plan: BatchPlan, *, settings: dict, force: bool = False, progress:
                        message=describe(exc, front_end))
         except Exception as exc:  # one unforeseen failure must not stop the batch
             row.update(status="error", exit_code=1, report="",
-                       message=f"internal error: {type(exc).__name__}: {exc}")
+                       message=f"failed unexpectedly ({type(exc).__name__}: {exc}); please "
+                               "report it with this input")
         rows.append(row)
     return rows
 
