@@ -107,7 +107,8 @@ def transformed(transform: Transform, coords, *, label: str = "") -> np.ndarray:
     InputError
         A transformed coordinate overflows (a huge scale or coordinate).
     """
-    moved = transform.apply(coords)
+    with np.errstate(over="ignore", invalid="ignore"):
+        moved = transform.apply(coords)
     bad = ~np.isfinite(moved)
     if bad.any():
         i = int(np.argwhere(bad)[0][0])
@@ -172,10 +173,10 @@ def _check_views(data: dict, transform: Transform, model: str) -> None:
         q = data.get("quaternion")
         if q is not None:
             ref = transform.quaternion()
-            got = np.array(_listed(q), dtype=float) if len(_listed(q)) == 4 else None
-            if got is not None and np.dot(got, ref) < 0:
-                ref = -ref
-            expected["quaternion"] = dict(enumerate(zip(_listed(q), ref.tolist())))
+            got = _listed(q)
+            if len(got) == 4 and all(_agrees(g, -r) for g, r in zip(got, ref)):
+                ref = -ref  # q and -q are the same rotation
+            expected["quaternion"] = dict(enumerate(zip(got, ref.tolist())))
     params = data.get("parameters")
     if isinstance(params, dict):
         ref = parameter_values(transform, model, convention)

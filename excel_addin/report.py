@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 
 from openpyxl import Workbook
+from openpyxl.cell.cell import ILLEGAL_CHARACTERS_RE
 from openpyxl.chart import BarChart, LineChart, Reference, ScatterChart, Series
 from openpyxl.drawing.line import LineEndProperties
 from openpyxl.formatting.rule import ColorScaleRule, FormulaRule
@@ -78,6 +79,8 @@ def write_report(book, result, output, *, force: bool, input_name: str, inputs=(
 
 def put(ws, row: int, column: int, value):
     """Write one cell; text is always text, never a live formula (a point name ``=1+2``)."""
+    if isinstance(value, str) and ILLEGAL_CHARACTERS_RE.search(value):
+        value = ILLEGAL_CHARACTERS_RE.sub("\ufffd", value)  # control characters a cell cannot hold
     cell = ws.cell(row=row, column=column, value=value)
     if cell.data_type == "f":
         cell.data_type = "s"

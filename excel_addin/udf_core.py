@@ -42,20 +42,27 @@ class ExcelFunctionError(Exception):
     """A function's failure; xlwings turns it into ``#VALUE!`` with this message."""
 
 
-# the functions' own argument names for settings, used when phrasing hints
-ARGUMENTS = {"model": "model", "solver": "solver", "matching": "mode", "tolerance": "tolerance"}
+def excel_errors(*own_arguments):
+    """Raise a coordfit error as an :class:`ExcelFunctionError` with its message; hints
+    name the function's own arguments (``own_arguments``, setting names) where it has them,
+    else the settings range."""
+    arguments = {name: FUNCTION_ARGUMENTS[name] for name in own_arguments}
+
+    def decorate(fn):
+        @functools.wraps(fn)
+        def wrapper(*args, **kwargs):
+            try:
+                return fn(*args, **kwargs)
+            except CoordfitError as exc:
+                raise ExcelFunctionError(
+                    f"coordfit error: {describe(exc, 'function', arguments=arguments)}") from None
+        return wrapper
+    return decorate
 
 
-def excel_errors(fn):
-    """Raise a coordfit error as an :class:`ExcelFunctionError` with its message."""
-    @functools.wraps(fn)
-    def wrapper(*args, **kwargs):
-        try:
-            return fn(*args, **kwargs)
-        except CoordfitError as exc:
-            raise ExcelFunctionError(
-                f"coordfit error: {describe(exc, 'function', arguments=ARGUMENTS)}") from None
-    return wrapper
+# setting name -> the argument name the functions use for it
+FUNCTION_ARGUMENTS = {"model": "model", "solver": "solver", "matching": "mode",
+                      "tolerance": "tolerance"}
 
 
 def _cells(rows) -> list:
@@ -97,7 +104,7 @@ def _fit(measured, reference, settings) -> engine.FitResult:
     return run_job(points(measured, "measured"), points(reference, "reference"), settings)
 
 
-@excel_errors
+@excel_errors("model", "solver")
 def fit_table(measured, reference, model=None, solver=None, settings=None) -> list:
     """Parameter table: name, value, std dev, unit; then RMS, sigma0, n_common and model."""
     s = job_settings(settings, model=model, solver=solver)
@@ -117,7 +124,7 @@ def fit_table(measured, reference, model=None, solver=None, settings=None) -> li
     return _cells(rows)
 
 
-@excel_errors
+@excel_errors("model")
 def transform_points(pts, measured, reference, model=None, settings=None) -> list:
     """The points of ``pts`` (Name, X, Y, Z) in the reference system."""
     result = _fit(measured, reference, job_settings(settings, model=model))
@@ -126,7 +133,7 @@ def transform_points(pts, measured, reference, model=None, settings=None) -> lis
     return _cells([["X", "Y", "Z"], *moved.tolist()])
 
 
-@excel_errors
+@excel_errors()
 def transform_with_params(pts, params_table, inverse=False) -> list:
     """The points transformed with a parameter table as ``fit_table`` returns it."""
     transform = transform_from_table(params_table)
@@ -199,7 +206,7 @@ def transform_from_table(params_table):
                                kind=model)
 
 
-@excel_errors
+@excel_errors("model")
 def residual_table(measured, reference, model=None, settings=None) -> list:
     """Name pairs, dX, dY, dZ, dS and the outlier flag."""
     result = _fit(measured, reference, job_settings(settings, model=model))
@@ -210,7 +217,7 @@ def residual_table(measured, reference, model=None, settings=None) -> list:
     return _cells(rows)
 
 
-@excel_errors
+@excel_errors("matching", "tolerance")
 def match_table(measured, reference, mode=None, tolerance=None, settings=None) -> list:
     """The pairs found (measured, reference, how, dS) by name, distance or free matching.
 
@@ -234,7 +241,7 @@ def match_table(measured, reference, mode=None, tolerance=None, settings=None) -
     return _cells(rows)
 
 
-@excel_errors
+@excel_errors("model")
 def rms(measured, reference, model=None, settings=None):
     """RMS of the residual lengths."""
     return clean(_fit(measured, reference, job_settings(settings, model=model)).rms)

@@ -131,3 +131,66 @@ def test_lite_main_py_exposes_the_same_functions(tmp_path):
     assert xlwings.server.custom_functions_meta(module) == xlwings.server.custom_functions_meta(udfs)
     assert [m["function_name"] for m in xlwings.server.custom_scripts_meta(module)] == [
         "coordfit_run"]
+
+
+def test_use_column_gives_the_reports_numbers(tmp_path):
+    from excel_addin.report import make_report
+    from excel_addin.template import build_template
+    from excel_addin.workbook_io import save_workbook
+
+    wb = build_template(example=True)
+    for name in ("Measured", "Reference"):
+        wb[name]["E4"] = "N"  # m3 out of the fit in both tables
+    save_workbook(wb, tmp_path / "job.xlsx")
+    _, result, _ = make_report(tmp_path / "job.xlsx")
+    tables = {name: [[c.value for c in row] for row in wb[name].iter_rows(min_row=1, max_row=9)]
+              for name in ("Measured", "Reference")}
+    rms = call("cf_rms", tables["Measured"], tables["Reference"], "rigid")[0][0]
+    assert result.n_common == 7
+    assert rms == pytest.approx(result.rms, rel=1e-12)
+    assert rms != pytest.approx(0.0880467, abs=1e-6)  # not the 8-point fit
+
+
+def test_error_cells_and_argument_values_raise():
+    errors = [row[:] for row in MEASURED]
+    errors[5] = ["#N/A", "#N/A", "#N/A", "#N/A"]  # a lookup that found nothing
+    assert raised("cf_rms", errors, REFERENCE, "rigid") == (
+        "coordfit error: measured range, row 6, column Name: the cell holds the Excel error "
+        "#N/A: correct the formula or enter the value")
+    assert raised("cf_match", MEASURED, REFERENCE, "free", "abc") == (
+        "coordfit error: setting tolerance is 'abc': it must be a positive number (or blank)")
+    renamed = [MEASURED[0]] + [[f"q{k}", *row[1:]] for k, row in enumerate(MEASURED[1:9])]
+    assert raised("cf_rms", renamed, REFERENCE, "rigid").endswith(
+        "give common points the same names, or use free matching "
+        "(settings range: matching = free)")
+    renamed_ref = [REFERENCE[0]] + [[f"x{k}", *row[1:]] for k, row in enumerate(REFERENCE[1:9])]
+    assert raised("cf_match", renamed, renamed_ref, "name").endswith(
+        "or use free matching (argument mode = \"free\")")
+
+
+def test_parameter_tables_must_be_complete_and_booleans_are_read():
+    pts = [["Name", "X", "Y", "Z"], ["n1", 1000.0, -2000.0, -1150.0]]
+    params = call("cf_fit", MEASURED, REFERENCE, "rigid", "")
+    forward = call("cf_transform_params", pts, params, "FALSE")
+    assert forward == call("cf_transform_params", pts, params, False)
+    assert call("cf_transform_params", pts, params, "true") != forward
+    assert raised("cf_transform_params", pts, params[:5], False) == (
+        "coordfit error: params_table range: the parameter table has no valid model row: select "
+        "the whole table CF_FIT returns (its spill range, e.g. A20#)")
+    partial = [r for r in params if r[0] != "kappa_deg"]
+    assert raised("cf_transform_params", pts, partial, False) == (
+        "coordfit error: params_table range: the parameter table lacks kappa_deg of the rigid "
+        "model: select the whole table CF_FIT returns (its spill range, e.g. A20#)")
+    assert raised("cf_transform_params", pts, params, "maybe") == (
+        "coordfit error: inverse is 'maybe': it must be TRUE or FALSE")
+
+
+def test_settings_range_reaches_every_option():
+    settings = [["Setting", "Value"], ["model", "rigid"], ["lock", "rx, ry"],
+                ["solver", "lsq"]]
+    out = call("cf_fit", MEASURED, REFERENCE, "", "", settings)
+    rows = {r[0]: r for r in out[1:]}
+    assert rows["omega_deg"][1] == 0.0 and rows["phi_deg"][1] == 0.0
+    assert rows["omega_deg"][2] == ""  # locked: no standard deviation
+    assert raised("cf_fit", MEASURED, REFERENCE, "", "", [["tolerance", -1]]) == (
+        "coordfit error: setting tolerance is -1: it must be a positive number (or blank)")
