@@ -232,6 +232,12 @@ CASES = [
              "1e+20: check its unit"),
     ("sigma-huge", {"m.csv": "m1;0;0;0;1e200\nm2;1;0;0;1\nm3;0;1;0;1\n", "r.csv": R_TEXT},
      FIT, 2, "row 1, column Sigma: the sigma 1e+200 is outside the range"),
+    ("workbook-sigma-tiny", {"job.xlsx": template(edit=lambda wb: wb["Measured"].__setitem__(
+        "F3", 1e-200))}, ["report", "{d}/job.xlsx"], 2,
+     "job.xlsx, sheet Measured, row 3, column Sigma: the sigma 1e-200 is outside the range"),
+    ("apply-sigma-huge", {"m.csv": "m1;0;0;0;1e200\n", "p.json": json.dumps(fit_params())},
+     ["apply", "{d}/m.csv", "--params", "{d}/p.json"], 2,
+     "m.csv, row 1, column Sigma: the sigma 1e+200 is outside the range"),
     ("coordinate-1e303", {"m.csv": "m1,1e303,0,0\nm2,1,0,0\nm3,0,1,0\n", "r.csv": R_TEXT},
      FIT, 2, "m.csv, row 1, column X: 1e+303 is too large for a coordinate"),
     ("coordinate-1e149", {"m.csv": "m1,1e149,0,0\nm2,1e149,1,0\nm3,0,1e149,0\n",
