@@ -32,6 +32,8 @@ from .pointio import (is_workbook, load_points, points_csv_text, read_params,
 from .safe_write import write_text_atomically
 from .textreport import format_number, summary_lines
 
+METAVARS = {"number": "NUMBER", "integer": "N", "text": "TEXT", "params": "NAMES"}
+CLI_NOTES = {"angles": " (the text table picks by the rotation's size unless this is given)"}
 BATCH_FAILED_BASE = 100  # batch exit status: 100 + the number of inputs that failed
 
 
@@ -42,9 +44,14 @@ def setting_options(exclude=()):
             if setting.name in exclude:
                 continue
             default = setting.default
-            shown = (", ".join(default) if isinstance(default, tuple) else
-                     {True: "TRUE", False: "FALSE"}.get(default, default))
-            help_text = setting.help + (f" [default: {shown}]" if shown not in (None, "") else "")
+            if isinstance(default, bool):
+                shown = "TRUE" if default else "FALSE"
+            elif isinstance(default, tuple):
+                shown = ", ".join(default)
+            else:
+                shown = default
+            help_text = setting.help + CLI_NOTES.get(setting.name, "") + (
+                f" [default: {shown}]" if shown not in (None, "") else "")
             name = setting.name
             if setting.kind == "bool":
                 flag = f"{setting.flag}/--no-{setting.flag[2:]}"
@@ -56,6 +63,7 @@ def setting_options(exclude=()):
                 kind = (click.Choice(setting.choices, case_sensitive=False)
                         if setting.kind == "choice" else None)
                 fn = click.option(setting.flag, name, type=kind, default=None,
+                                  metavar=None if kind else METAVARS[setting.kind],
                                   help=help_text)(fn)
         return fn
     return decorate
@@ -132,8 +140,9 @@ def fit_command(source, target, as_json, apply_path, out_path, force, **options)
                                    for n, (x, y, z) in zip(applied.names, moved.tolist())]
             click.echo(json.dumps(data, indent=1))
             return
+        angles = settings["angles"] if options.get("angles") or base else None
         for line in summary_lines(result, source_label=src.label, target_label=dst.label,
-                                  decimals=decimals, units=settings["units"]):
+                                  decimals=decimals, units=settings["units"], angles=angles):
             click.echo(line)
         if applied is not None and not out_path:
             click.echo("")

@@ -30,8 +30,13 @@ LABELS = {
     "omega_deg": "Omega", "phi_deg": "Phi", "kappa_deg": "Kappa", "angle_deg": "Plane rotation",
     "scale": "Scale", "ds_ppm": "Scale ds", "xc": "X_C", "yc": "Y_C", "zc": "Z_C",
 }
-COORD = "0.0000"
-RESID = "0.0000"
+DEFAULT_DECIMALS = 4
+
+
+def number_format(decimals) -> str:
+    """Excel number format with ``decimals`` places (the ``decimals`` setting)."""
+    decimals = DEFAULT_DECIMALS if decimals is None else int(decimals)
+    return "0" if decimals == 0 else "0." + "0" * decimals
 
 
 @dataclass
@@ -91,9 +96,10 @@ def report_layout(result: FitResult, measured_all, *, settings: dict, input_name
         What the reader skipped (a Total row, rows below a table), shown on the Summary.
     """
     units = settings.get("units") or ""
+    fmt = number_format(settings.get("decimals"))
     sheets = [_summary(result, settings, input_name, units, now, notes),
-              _residuals(result, settings, units),
-              _transformed(result, measured_all),
+              _residuals(result, settings, units, fmt),
+              _transformed(result, measured_all, fmt),
               _matching(result)]
     for name, rows in (raw_tables or {}).items():
         sheets.append(SheetLayout(f"{name} (input)", [list(r) for r in rows], header_rows=(1,),
@@ -161,7 +167,7 @@ def _summary(result, settings, input_name, units, now, read_notes=()) -> SheetLa
                        widths={1: 22, 2: 20, 3: 18, 4: 12, 5: 18}, freeze=None)
 
 
-def _residuals(result, settings, units) -> SheetLayout:
+def _residuals(result, settings, units, fmt) -> SheetLayout:
     """Residual table (A:J), the charts beside it (L:X) and, outside the printed
     area, the plan-vector chart data (Z:AC)."""
     n = result.n_common
@@ -199,8 +205,8 @@ def _residuals(result, settings, units) -> SheetLayout:
                   categories=(2, 2, last), series=[(6, 1, last, "dZ")]),
     ]
     return SheetLayout("Residuals", rows, header_rows=(1,),
-                       formats={4: RESID, 5: RESID, 6: RESID, 7: RESID, 8: "0.00", 10: RESID,
-                                vec: COORD, vec + 1: COORD, vec + 2: COORD, vec + 3: COORD},
+                       formats={4: fmt, 5: fmt, 6: fmt, 7: fmt, 8: "0.00", 10: fmt,
+                                vec: fmt, vec + 1: fmt, vec + 2: fmt, vec + 3: fmt},
                        widths={1: 12, 2: 12, 3: 10, 8: 13, vec: 13, vec + 1: 13, vec + 2: 13,
                                vec + 3: 13}, freeze="A2",
                        color_scale=f"G2:G{last}" if n else None,
@@ -244,7 +250,7 @@ def exaggeration(result: FitResult) -> float:
     return next(step * power for step in (5, 2, 1) if step * power <= raw)
 
 
-def _transformed(result, measured_all) -> SheetLayout:
+def _transformed(result, measured_all, fmt) -> SheetLayout:
     moved = result.transform.apply(measured_all.coords)
     paired = dict(zip(result.source_names, range(result.n_common)))
     rows = [["Name", "X", "Y", "Z", "Common point", "Reference", "dX", "dY", "dZ", "dS"]]
@@ -256,8 +262,7 @@ def _transformed(result, measured_all) -> SheetLayout:
             rows.append([name, *[clean(v) for v in xyz], "yes", result.target_names[k],
                          *[clean(v) for v in result.residuals[k]], clean(result.ds[k])])
     return SheetLayout("Transformed", rows, header_rows=(1,),
-                       formats={2: COORD, 3: COORD, 4: COORD, 7: RESID, 8: RESID, 9: RESID,
-                                10: RESID},
+                       formats={2: fmt, 3: fmt, 4: fmt, 7: fmt, 8: fmt, 9: fmt, 10: fmt},
                        widths={1: 12, 2: 16, 3: 16, 4: 16, 5: 15, 6: 12}, freeze="A2")
 
 
@@ -275,5 +280,5 @@ def _matching(result) -> SheetLayout:
         if k < len(result.unmatched_target):
             row[6] = result.unmatched_target[k]
         rows.append(row)
-    return SheetLayout("Matching", rows, header_rows=(1,), formats={4: RESID},
+    return SheetLayout("Matching", rows, header_rows=(1,), formats={4: number_format(None)},
                        widths={1: 12, 2: 12, 3: 10, 6: 20, 7: 20}, freeze="A2")

@@ -38,24 +38,28 @@ def _decimals_for(name: str, decimals: int) -> int:
     return decimals + 2
 
 
-def _hidden_angles(result: FitResult) -> set:
-    """Angle rows left out of the table: arc-seconds for large rotations, degrees for small."""
+def _hidden_angles(result: FitResult, angles: str | None = None) -> set:
+    """Angle rows left out of the table: as ``angles`` asks (``degrees`` or ``arcsec``),
+    else arc-seconds for large rotations and degrees for small ones."""
     arcsec = {k for k in result.values if k.endswith("_arcsec")}
     degrees = {"omega_deg", "phi_deg", "kappa_deg"} & set(result.values)
     if not arcsec:
         return set()
+    if angles in ("degrees", "arcsec"):
+        return arcsec if angles == "degrees" else degrees
     small = max(abs(result.values[k]) for k in arcsec) < 3600.0
     return degrees if small else arcsec
 
 
 def summary_lines(result: FitResult, *, source_label: str = "", target_label: str = "",
-                  decimals: int = 4, units: str = "") -> list[str]:
-    """Lines of the human-readable report of ``result``; ``units`` labels coordinates."""
-    lines = _summary_lines(result, source_label, target_label, decimals, units)
+                  decimals: int = 4, units: str = "", angles: str | None = None) -> list[str]:
+    """Lines of the human-readable report of ``result``; ``units`` labels coordinates;
+    ``angles`` (``degrees``, ``arcsec``, or None: by size) chooses the rotation angles."""
+    lines = _summary_lines(result, source_label, target_label, decimals, units, angles)
     return [line.rstrip() for line in lines]
 
 
-def _summary_lines(result, source_label, target_label, decimals, units) -> list[str]:
+def _summary_lines(result, source_label, target_label, decimals, units, angles) -> list[str]:
     lines = []
     stats_note = ("statistics from the rigorous least-squares model at this estimate"
                   if result.method != "lsq" else "rigorous least squares")
@@ -67,7 +71,7 @@ def _summary_lines(result, source_label, target_label, decimals, units) -> list[
     lines.append(f"{result.n_common} common points matched by {how}"
                  + (", weighted" if result.weighted else ""))
     lines.extend(result.notes)
-    hidden = _hidden_angles(result)
+    hidden = _hidden_angles(result, angles)
     if result.model in ("rigid", "similarity"):
         if "omega_deg" in hidden or "kappa_deg" in hidden:
             lines.append(f"rotation below 1 degree: Helmert angles, {result.convention.replace('_', '-')} "
