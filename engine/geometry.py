@@ -21,9 +21,15 @@ RANK_RTOL = 1e-7
 
 
 def centre(coords: np.ndarray, weights: np.ndarray | None = None):
-    """Weighted centroid and the centred coordinates."""
+    """Weighted centroid and the centred coordinates.
+
+    The mean is refined by a second pass over the centred values, so large
+    coordinates (ECEF, 1e6 points) keep a centroid exact to the last digit.
+    """
     mu = np.average(coords, axis=0, weights=weights)
-    return mu, coords - mu
+    centred = coords - mu
+    correction = np.average(centred, axis=0, weights=weights)
+    return mu + correction, centred - correction
 
 
 def spacing(points: np.ndarray, tree=None) -> float:

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .solvers.gauss_newton import equilibrated_inverse
 from .solvers.normal import point_blocks
 
 DEFAULT_OUTLIER_THRESHOLD = 3.0
@@ -67,7 +68,7 @@ def adjust(param, weights: np.ndarray | None) -> Adjustment:
         Qxx = np.zeros((0, 0))
     else:
         N, _, _ = param.normal_equations(theta, weights)
-        Qxx = np.linalg.pinv(N, rcond=1e-15, hermitian=True)
+        Qxx = equilibrated_inverse(N)
     cov = Qxx * (sigma0 ** 2 if dof > 0 else np.nan)
     # diag(J Qxx J^T) per observation, block by block, without the m x m matrix
     hat = np.zeros((n, dims))
@@ -120,6 +121,12 @@ def propagate(values_of, param, cov: np.ndarray, angular: dict) -> dict:
             if turn:
                 diff = (diff + turn / 2) % turn - turn / 2
             D[i, j] = diff / (2 * steps[j])
+    exact = getattr(param, "translation_jacobian", None)
+    if exact is not None:
+        rows = exact()
+        for axis, k in enumerate(("tx", "ty", "tz")):
+            if k in names:
+                D[names.index(k)] = rows[axis]
     var = np.einsum("ij,jk,ik->i", D, cov, D)
     return {k: float(np.sqrt(max(v, 0.0))) if np.isfinite(v) else float("nan")
             for k, v in zip(names, var)}

@@ -55,6 +55,14 @@ class AffineParametrization:
         self.extent = float(np.abs(self.pc).max()) if len(self.pc) else 1.0
         self.tc0 = base.matrix @ self.mu_p + base.translation - self.mu_q
 
+    def translation_jacobian(self) -> np.ndarray:
+        """``d t / d theta`` (3, 12), analytic: ``t = mu_q + t_c - A mu_p``."""
+        D = np.zeros((3, 12))
+        for i in range(3):
+            D[i, 3 * i: 3 * i + 3] = -self.mu_p
+        D[:, 9:] = np.eye(3)
+        return D
+
     def transform(self, theta) -> Transform:
         A = self.base.matrix + np.asarray(theta[:9]).reshape(3, 3)
         tc = self.tc0 + np.asarray(theta[9:])

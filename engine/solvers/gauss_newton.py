@@ -1,10 +1,12 @@
 """Rigorous Gauss-Newton adjustment of the rigid / similarity family.
 
 The model is linearised about a current estimate ``(s0, R0, t0)`` in centred
-coordinates (uncentred when a translation is locked, since the lock holds in
-the user's frame), ``q_c = s exp([d]x) R0 p_c + t_c``, with the internal parameters
-``theta = [dt_c (3), d (3 rotation-vector increments), ds]``. Locked
-translations and rotation axes simply drop their columns: a rotation about one
+coordinates, ``q_c = s exp([d]x) R0 p_c + t_c``, with the internal parameters
+``theta = [dt_c (3), d (3 rotation-vector increments), ds]``, whatever is
+locked: centring keeps UTM and ECEF coordinates exact. A locked translation
+holds in the user's frame (``t_k = 0``), so its centred component follows the
+rotation and scale, ``t_c,k = s (R mu_p)_k - mu_q,k``, and carries their lever
+arm. Locked rotation axes simply drop their columns: a rotation about one
 axis only stays about that axis because its increments do. The same
 linearisation at any solver's estimate gives every result its covariance.
 
@@ -50,13 +52,9 @@ class SimilarityParametrization:
     def __init__(self, source, target, weights, spec: ModelSpec, base: SimilarityTransform):
         self.spec = spec
         self.base = base
-        if any(p in spec.locked for p in ("tx", "ty", "tz")):
-            # A locked translation is zero in the user's frame, so work there.
-            self.mu_p, self.pc = np.zeros(3), np.asarray(source, dtype=float)
-            self.mu_q, self.qc = np.zeros(3), np.asarray(target, dtype=float)
-        else:
-            self.mu_p, self.pc = centre(source, weights)
-            self.mu_q, self.qc = centre(target, weights)
+        self.mu_p, self.pc = centre(source, weights)
+        self.mu_q, self.qc = centre(target, weights)
+        self.locked_t = [i for i, p in enumerate(("tx", "ty", "tz")) if p in spec.locked]
         self.dims = spec.dims
         free = set(spec.free_parameters)
         self.extent = float(np.abs(self.pc).max()) if len(self.pc) else 1.0
@@ -78,17 +76,37 @@ class SimilarityParametrization:
         full[self.free] = theta
         return full
 
+    def _tc(self, full, R, s) -> np.ndarray:
+        """The translation of the centred frame; locked components follow R and s."""
+        tc = self.tc0 + full[:3]
+        if self.locked_t:
+            m = s * R @ self.mu_p
+            tc[self.locked_t] = m[self.locked_t] - self.mu_q[self.locked_t]
+        return tc
+
     def transform(self, theta) -> SimilarityTransform:
         """The transform at ``theta`` (internal, free parameters only)."""
         full = self._full(theta)
         R = rotvec_to_matrix(full[3:6]) @ self.base.rotation
         s = self.base.scale + full[6]
-        tc = self.tc0 + full[:3]
-        t = self.mu_q + tc - s * R @ self.mu_p
+        t = self.mu_q + self._tc(full, R, s) - s * R @ self.mu_p
+        t[self.locked_t] = 0.0
         if self.spec.name == "helmert2d":
             angle = float(np.degrees(np.arctan2(R[1, 0], R[0, 0])))
             return Helmert2DTransform(s, angle, t[0], t[1])
         return SimilarityTransform(s, R, t, kind=self.spec.name)
+
+    def translation_jacobian(self) -> np.ndarray:
+        """``d t / d theta`` at the base (3, n_params), analytic: with
+        ``t = mu_q + t_c - s R mu_p`` the rotation and scale carry the lever arm
+        ``m = R mu_p`` exactly, which finite differences far from the origin do not."""
+        s, m = self.base.scale, self.base.rotation @ self.mu_p
+        D = np.zeros((3, 7))
+        D[:, :3] = np.eye(3)
+        D[:, 3:6] = s * np.array([[0.0, -m[2], m[1]], [m[2], 0.0, -m[0]], [-m[1], m[0], 0.0]])
+        D[:, 6] = -m
+        D[self.locked_t] = 0.0
+        return D[:, self.free]
 
     def _rotated(self, theta, rows=slice(None)):
         full = self._full(theta)
@@ -98,7 +116,8 @@ class SimilarityParametrization:
     def residuals(self, theta, rows=slice(None)) -> np.ndarray:
         """``v = q_c - (s R p_c + t_c)``, shape (n, dims), for the points ``rows``."""
         full, R, y = self._rotated(theta, rows)
-        v = self.qc[rows] - (self.base.scale + full[6]) * y - (self.tc0 + full[:3])
+        s = self.base.scale + full[6]
+        v = self.qc[rows] - s * y - self._tc(full, R, s)
         return v[:, : self.dims]
 
     def normal_equations(self, theta, weights):
@@ -107,7 +126,7 @@ class SimilarityParametrization:
         In 3D they are summed in closed form from ``y = R p_c`` and ``v``
         without forming J (the Jacobian blocks are ``-I``, ``s [y]x``, ``-y``).
         """
-        if self.dims != 3:
+        if self.dims != 3 or self.locked_t:
             return dense_normal_equations(self, theta, weights)
         full, _, y = self._rotated(theta)
         s = self.base.scale + full[6]
@@ -143,7 +162,44 @@ class SimilarityParametrization:
         J[:, 1, 3], J[:, 1, 5] = s * y[:, 2], -s * y[:, 0]
         J[:, 2, 3], J[:, 2, 4] = -s * y[:, 1], s * y[:, 0]
         J[:, :, 6] = -y
+        if self.locked_t:
+            # a locked component's t_c,k = s (R mu_p)_k moves with rotation and scale
+            R = rotvec_to_matrix(full[3:6]) @ self.base.rotation
+            m = R @ self.mu_p
+            lever = np.array([[0.0, -m[2], m[1]], [m[2], 0.0, -m[0]], [-m[1], m[0], 0.0]])
+            for k in self.locked_t:
+                J[:, k, 3:6] += s * lever[k]
+                J[:, k, 6] -= m[k]
         return J[:, : self.dims][:, :, self.free]
+
+
+def equilibrated_inverse(N: np.ndarray) -> np.ndarray:
+    """``N^-1`` of a symmetric normal matrix, computed on ``D N D`` with
+    ``D = diag(N)^-1/2`` so that parameters of very different size (metres of
+    translation, radians of rotation, far from the origin) lose nothing. A
+    rank-deficient matrix gives its pseudo-inverse (only exact degeneracy is cut).
+
+    Examples
+    --------
+    >>> N = np.diag([1e20, 1e-4])
+    >>> np.allclose(equilibrated_inverse(N), np.diag([1e-20, 1e4]))
+    True
+    """
+    d = np.sqrt(np.abs(np.diag(N)))
+    d[d == 0] = 1.0
+    Ns = N / np.outer(d, d)
+    try:
+        inv = np.linalg.inv(Ns)
+        if not np.isfinite(inv).all() or np.linalg.cond(Ns) > 1e14:
+            raise np.linalg.LinAlgError
+    except np.linalg.LinAlgError:
+        inv = np.linalg.pinv(Ns, rcond=1e-14, hermitian=True)
+    return inv / np.outer(d, d)
+
+
+def equilibrated_solve(N: np.ndarray, g: np.ndarray) -> np.ndarray:
+    """``N^-1 g`` through :func:`equilibrated_inverse`."""
+    return equilibrated_inverse(N) @ g
 
 
 def _effect(param, step) -> float:
@@ -163,7 +219,7 @@ def gauss_newton(param, weights, *, max_iter: int = 50, tol: float = 1e-14):
     it = 0
     N, g, current = param.normal_equations(theta, weights)
     for it in range(1, max_iter + 1):
-        step = -np.linalg.lstsq(N, g, rcond=None)[0]
+        step = -equilibrated_solve(N, g)
         # Gauss-Newton predicts the cost to fall by -g.step: when that is
         # negligible the estimate is converged (as it is from the closed form).
         if -g @ step <= tol * current or _effect(param, step) < 1e-12 * param.extent:
