@@ -92,13 +92,24 @@ def fit(source: PointSet, target: PointSet, model: str = "similarity", method: s
     _check_handedness(P, Q, w, spec)
     warnings += _unit_warnings(P, Q, w, spec)
     transform, iterations, history = _estimate(P, Q, w, spec, method)
+    if use_weights and source.weights is not None:
+        # the misclosure variance is sigma_t^2 + s^2 sigma_s^2: reweight at the fitted scale
+        for _ in range(MAX_REWEIGHT):
+            scale = _overall_scale(transform)
+            w_new = _pair_weights(source, target, pairing, scale=scale)
+            changed = not np.allclose(w_new, w, rtol=1e-12, atol=0.0)
+            w = w_new
+            if not changed:
+                break
+            transform, iterations, history = _estimate(P, Q, w, spec, method)
 
     if spec.name == "affine":
         param = AffineParametrization(P, Q, w, transform)
         if not transform.has_paper_form:
             from .result import PAPER_FORM_MISSING
             warnings.append(PAPER_FORM_MISSING)
-        elif np.linalg.det(transform.matrix) < 0:
+        elif np.linalg.det(transform.matrix) < 0 and not any(
+                w.startswith("weak geometry") for w in warnings):
             warnings.append("the affine matrix has a negative determinant: the two sets have "
                             "opposite handedness (one is mirrored)")
     else:
@@ -208,14 +219,27 @@ def _unit_warnings(P, Q, w, spec: ModelSpec) -> list[str]:
             "different (e.g. mm and m)? Convert one set or use the similarity model"]
 
 
-def _pair_weights(source: PointSet, target: PointSet, pairing: Pairing):
-    """Combine point weights: variances add, ``w = 1 / (1/w_s + 1/w_t)``."""
+MAX_REWEIGHT = 5
+
+
+def _overall_scale(transform) -> float:
+    """The transform's scale (an affine's mean linear scale, ``|det A|^(1/3)``)."""
+    scale = getattr(transform, "scale", None)
+    if scale is None:
+        scale = abs(float(np.linalg.det(transform.matrix))) ** (1.0 / 3.0)
+    return float(scale)
+
+
+def _pair_weights(source: PointSet, target: PointSet, pairing: Pairing, scale: float = 1.0):
+    """Weights of the pairs: the misclosure ``target - s R source`` has the variance
+    ``sigma_t^2 + s^2 sigma_s^2``, so ``w = 1 / (1/w_t + s^2 / w_s)``."""
     ws = None if source.weights is None else source.weights[pairing.source_index]
     wt = None if target.weights is None else target.weights[pairing.target_index]
     if ws is None and wt is None:
         return None
-    if ws is None:
-        return wt
-    if wt is None:
-        return ws
-    return 1.0 / (1.0 / ws + 1.0 / wt)
+    var = np.zeros(len(pairing.source_index))
+    if ws is not None:
+        var = var + scale * scale / ws
+    if wt is not None:
+        var = var + 1.0 / wt
+    return 1.0 / var

@@ -48,6 +48,9 @@ def spacing(points: np.ndarray, tree=None) -> float:
     return float(np.median(d[:, 1]))
 
 
+WEAK_RATIO = 1e-3  # a thinner point cloud leaves the affine out-of-plane terms weak
+
+
 def spread_singular_values(centred: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
     """Singular values of the (weighted) centred coordinates, largest first."""
     rows = centred if weights is None else centred * np.sqrt(weights)[:, None]
@@ -77,6 +80,11 @@ def check_geometry(source: np.ndarray, weights: np.ndarray | None, spec: ModelSp
                 f"the 12-parameter affine transform is underdetermined: {why}, rank {3 * rank} "
                 "of 12, so infinitely many solutions fit; use at least 4 points that are not "
                 "coplanar, or the similarity model")
+        if sv[2] < WEAK_RATIO * sv[0]:
+            warnings.append(
+                f"weak geometry: the points are nearly coplanar (thickness {sv[2] / sv[0]:.2g} of "
+                "their extent), so the affine parameters out of that plane are poorly "
+                "determined; add points off the plane, or use the similarity model")
         return warnings
     if n < spec.min_points:
         need = spec.min_points

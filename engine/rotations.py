@@ -130,13 +130,30 @@ def matrix_to_helmert(R, convention: str = "position_vector") -> np.ndarray:
 
 
 def _euler_xyz(R, degrees: bool) -> np.ndarray:
-    import warnings
+    """Angles ``a, b, c`` with ``R = Rx(a) Ry(b) Rz(c)``, rebuilding ``R`` to rounding.
 
-    with warnings.catch_warnings():
-        # At phi = +-90 degrees scipy warns of gimbal lock and sets the third
-        # angle to zero, which is still a valid decomposition.
-        warnings.simplefilter("ignore", UserWarning)
-        return Rotation.from_matrix(R).as_euler("XYZ", degrees=degrees)
+    ``a`` comes from the third column; ``b`` and ``c`` from ``Rx(-a) R = Ry(b) Rz(c)``,
+    so even at gimbal lock (``b`` at +-90 degrees, where ``a`` and ``c`` are not
+    separable) the three angles rebuild the matrix to ~1e-16. Angles are in
+    (-180, 180] degrees, ``b`` in [-90, 90].
+
+    Examples
+    --------
+    >>> R = opk_deg_to_matrix(10.0, 90.0 - 1e-9, -30.0)
+    >>> bool(np.abs(opk_deg_to_matrix(*_euler_xyz(R, True)) - R).max() < 1e-15)
+    True
+    """
+    R = np.asarray(R, dtype=float)
+    a = np.arctan2(-R[1, 2], R[2, 2])
+    ca, sa = np.cos(a), np.sin(a)
+    # rows 1 and 2 of Rx(-a) R; row 0 is R's own
+    m1 = ca * R[1] + sa * R[2]
+    m2 = -sa * R[1] + ca * R[2]
+    b = np.arctan2(R[0, 2], m2[2])
+    c = np.arctan2(m1[0], m1[1])
+    angles = np.array([a, b, c])
+    angles[angles <= -np.pi] = np.pi  # the range is (-180, 180]
+    return np.degrees(angles) if degrees else angles
 
 
 def rotation_angle_deg(R) -> float:

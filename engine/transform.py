@@ -200,6 +200,15 @@ class Helmert2DTransform(SimilarityTransform):
         A[2, 2] = 1.0  # heights pass through unscaled
         return A
 
+    def helmert(self, convention: str = "position_vector") -> dict:
+        """The 2D Helmert parameters as PROJ's 2D ``helmert`` takes them (``+x +y +s
+        +theta``, where ``+s`` is the scale factor itself): no ``tz``, ``rx``, ``ry``;
+        heights pass through. ``convention`` does not apply to a plane rotation."""
+        return {"tx": float(self.translation[0]), "ty": float(self.translation[1]),
+                "theta_arcsec": -self.angle_deg * 3600.0, "scale": self.scale,
+                "ds_ppm": self.ds_ppm,
+                "convention": "helmert2d (PROJ theta = -angle, clockwise positive)"}
+
     def inverse(self) -> "Helmert2DTransform":
         a = np.radians(-self.angle_deg)
         c, s = np.cos(a), np.sin(a)

@@ -60,3 +60,83 @@ def test_huge_spread_keeps_the_translation_precision():
         assert result.transform.translation[i] == pytest.approx(values[k], abs=1e-3)
         assert result.std[k] == pytest.approx(std[k], rel=1e-6)
     assert result.std["ds_ppm"] == pytest.approx(std["s"] * 1e6, rel=1e-6)
+
+
+@pytest.mark.parametrize("phi_deg", [90.0, 90.0 - 1e-9, -90.0 + 3e-8, 89.99999, 45.0])
+def test_angles_rebuild_the_matrix_at_gimbal_lock(phi_deg):
+    from engine.rotations import (helmert_to_matrix, matrix_to_helmert, matrix_to_opk_deg,
+                                  opk_deg_to_matrix)
+    R = opk_deg_to_matrix(12.5, phi_deg, -33.0)
+    assert np.abs(opk_deg_to_matrix(*matrix_to_opk_deg(R)) - R).max() < 2e-16 * 8
+    for convention in ("position_vector", "coordinate_frame"):
+        back = helmert_to_matrix(*matrix_to_helmert(R, convention), convention)
+        assert np.abs(back - R).max() < 2e-16 * 8
+
+
+def test_helmert_angles_near_gimbal_lock_reproduce_points_in_proj():
+    pyproj = pytest.importorskip("pyproj")
+    from engine.rotations import opk_deg_to_matrix
+    R = opk_deg_to_matrix(0.0, 90.0 - 1e-8, 0.0)
+    T = engine.SimilarityTransform(1.0 + 2e-6, R, [100.0, -50.0, 25.0])
+    h = {k: float(v) for k, v in T.helmert("position_vector").items() if k != "convention"}
+    pipe = (f"+proj=helmert +exact +convention=position_vector +x={h['tx']!r} +y={h['ty']!r} "
+            f"+z={h['tz']!r} +rx={h['rx_arcsec']!r} +ry={h['ry_arcsec']!r} "
+            f"+rz={h['rz_arcsec']!r} +s={h['ds_ppm']!r}")
+    tr = pyproj.Transformer.from_pipeline(pipe)
+    p = np.array([4_027_894.0, 307_045.0, 4_919_474.0])
+    x, y, z = tr.transform(*p)
+    assert np.abs(np.array([x, y, z]) - T(p)).max() < 1e-6  # metres at ECEF
+
+
+def test_opk_range_excludes_minus_180():
+    from engine.rotations import matrix_to_opk_deg
+    R = np.diag([1.0, -1.0, -1.0])  # 180 degrees about X
+    assert matrix_to_opk_deg(R)[0] == 180.0
+
+
+def test_sigmas_of_both_sets_combine_with_the_scale():
+    # measured in mm (sigma 1 mm), reference in m (sigma 1 mm = 0.001 m): s = 0.001
+    rng = np.random.default_rng(8)
+    P = rng.uniform(0, 50_000, (12, 3))                  # mm
+    truth = engine.SimilarityTransform(0.001, np.eye(3), [100.0, 200.0, 50.0])
+    Q = truth(P + rng.normal(0, 1.0, P.shape)) + rng.normal(0, 0.001, P.shape)
+    src = engine.PointSet.from_array(P, weights=np.full(12, 1.0))          # sigma 1 mm
+    dst = engine.PointSet.from_array(Q, names=src.names, weights=np.full(12, 1e6))  # 1 mm
+    result = engine.fit(src, dst, model="similarity")
+    s = result.transform.scale
+    var = 0.001 ** 2 + s ** 2 * 1.0 ** 2
+    expected = np.sqrt(np.sum(result.residuals ** 2) / var / result.dof)
+    assert result.sigma0 == pytest.approx(expected, rel=1e-9)
+    assert 0.5 < result.sigma0 < 1.6  # the noise matches the stated sigmas
+
+
+def test_helmert2d_gives_only_2d_helmert_parameters_that_proj_reproduces():
+    pyproj = pytest.importorskip("pyproj")
+    rng = np.random.default_rng(4)
+    P = np.column_stack([rng.uniform(5e5, 5.1e5, 6), rng.uniform(4e6, 4.01e6, 6),
+                         rng.uniform(100, 400, 6)])
+    truth = engine.Helmert2DTransform(1.0 + 35e-6, 0.01, 1000.0, -2000.0)
+    Q = truth(P) + rng.normal(0, 0.002, P.shape) * [1, 1, 0]
+    d = engine.fit(engine.PointSet.from_array(P), engine.PointSet.from_array(Q),
+                   model="helmert2d").to_dict()
+    h = d["helmert"]
+    assert set(h) == {"tx", "ty", "theta_arcsec", "scale", "ds_ppm", "convention"}
+    tr = pyproj.Transformer.from_pipeline(
+        f"+proj=helmert +x={h['tx']!r} +y={h['ty']!r} +theta={h['theta_arcsec']!r} "
+        f"+s={h['scale']!r}")
+    T = engine.transform_from_dict(d)
+    for p in P:
+        x, y, z = tr.transform(*p)
+        np.testing.assert_allclose([x, y, z], T(p), rtol=1e-12, atol=1e-6)
+        assert z == p[2]  # heights pass through
+
+
+def test_near_coplanar_affine_warns_of_weak_geometry_not_a_mirror():
+    rng = np.random.default_rng(5)
+    P = np.column_stack([rng.uniform(0, 100, 8), rng.uniform(0, 100, 8), rng.normal(0, 1e-3, 8)])
+    Q = P + [10, 20, 30] + rng.normal(0, 0.01, P.shape)
+    result = engine.fit(engine.PointSet.from_array(P), engine.PointSet.from_array(Q),
+                        model="affine")
+    assert any(w.startswith("weak geometry: the points are nearly coplanar")
+               for w in result.warnings)
+    assert not any("mirrored" in w for w in result.warnings)
