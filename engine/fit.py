@@ -29,7 +29,9 @@ from .solvers.affine import AffineParametrization
 from .solvers.closed_form import handedness
 from .solvers.gauss_newton import SimilarityParametrization
 from .solvers.rodrigues import check_supported
-from .stats import DEFAULT_OUTLIER_THRESHOLD, adjust, propagate, rms_of
+from .stats import adjust, propagate, rms_of
+from .testing import (DEFAULT_ALPHA, DEFAULT_ALPHA0, DEFAULT_BETA0, global_test, noncentrality,
+                      point_critical, tau_critical, w_critical)
 
 
 def fit(source: PointSet, target: PointSet, model: str = "similarity", method: str = "svd", *,
@@ -37,7 +39,9 @@ def fit(source: PointSet, target: PointSet, model: str = "similarity", method: s
         ignore_case: bool = False, pairing: Pairing | None = None,
         fixed_scale: float | None = None, locked=(),
         use_weights: bool = True, convention: str = "position_vector",
-        outlier_threshold: float = DEFAULT_OUTLIER_THRESHOLD) -> FitResult:
+        outlier_threshold: float | None = None, sigma0_apriori: float | None = None,
+        alpha: float = DEFAULT_ALPHA, alpha0: float = DEFAULT_ALPHA0,
+        beta0: float = DEFAULT_BETA0) -> FitResult:
     """Estimate the transformation from ``source`` (measured) to ``target`` (reference).
 
     Parameters
@@ -69,8 +73,16 @@ def fit(source: PointSet, target: PointSet, model: str = "similarity", method: s
         Use the points' weights (sigmas) when present.
     convention : {"position_vector", "coordinate_frame"}
         Sign convention of the reported Helmert angles.
-    outlier_threshold : float
-        Standardized residual above which a point is flagged.
+    outlier_threshold : float, optional
+        Flag points whose standardized residual exceeds this instead of by the
+        point test (None: the test decides).
+    sigma0_apriori : float, optional
+        A-priori standard deviation of unit weight; default 1 when the points
+        carry sigmas (weights), else unknown (Pope's tau-test, no global test).
+    alpha : float
+        Level of the global model test.
+    alpha0, beta0 : float
+        Level and power of data snooping (Baarda's B-method).
 
     Returns
     -------
@@ -114,22 +126,34 @@ def fit(source: PointSet, target: PointSet, model: str = "similarity", method: s
                             "opposite handedness (one is mirrored)")
     else:
         param = SimilarityParametrization(P, Q, w, spec, transform)
-    adjustment = adjust(param, w)
+    if sigma0_apriori is None and w is not None and all(
+            ps.from_sigmas for ps in (source, target) if ps.weights is not None):
+        sigma0_apriori = 1.0  # weights from stated sigmas: sigma0 is unitless, 1 a priori
+    adjustment = adjust(param, w, sigma0_apriori=sigma0_apriori,
+                        lambda0=noncentrality(alpha0, beta0))
     axes = spec.free_rotation_axes if spec.name in ("rigid", "similarity") else ()
 
     def values_of(T):
         return parameter_values(T, spec.name, convention, axes)
 
-    std = propagate(values_of, param, adjustment.cov, ANGULAR)
+    std, value_names, value_cov = propagate(values_of, param, adjustment.cov, ANGULAR,
+                                            full=True)
     if spec.fixed_scale is not None:  # shown as a value, but not estimated
         std = {k: v for k, v in std.items() if k not in ("scale", "ds_ppm")}
+    tests = snooping(adjustment, spec.dims, alpha0, beta0)
 
     residuals = Q - transform.apply(P)
     if spec.name == "helmert2d":
         residuals[:, 2] = np.nan
     ds = np.sqrt(np.nansum(residuals ** 2, axis=1))
     z = _largest_standardized(adjustment.standardized)
-    outliers = np.nan_to_num(z, nan=0.0) > outlier_threshold
+    if outlier_threshold is None:
+        outliers, note = _iterative_snooping(P, Q, w, spec, method, adjustment, tests,
+                                             sigma0_apriori, alpha0, beta0)
+        if note:
+            warnings.append(note)
+    else:
+        outliers = np.nan_to_num(z, nan=0.0) > outlier_threshold
     if adjustment.dof == 0:
         warnings.append("no redundancy (as many equations as parameters): the fit is exact "
                         "and sigma0, standard deviations and outlier tests are undefined")
@@ -144,7 +168,16 @@ def fit(source: PointSet, target: PointSet, model: str = "similarity", method: s
         outlier_threshold=outlier_threshold, unmatched_source=pairing.unmatched_source,
         unmatched_target=pairing.unmatched_target, convention=convention,
         iterations=iterations, history=history, warnings=warnings, weighted=w is not None,
-        notes=list(pairing.notes), source_coords=P, target_coords=Q)
+        notes=list(pairing.notes), source_coords=P, target_coords=Q,
+        sigma0_apriori=sigma0_apriori, alpha=alpha, alpha0=alpha0, beta0=beta0,
+        global_test=(global_test(adjustment.vtpv, adjustment.dof, sigma0_apriori, alpha)
+                     if sigma0_apriori is not None else None),
+        redundancy=adjustment.redundancy, w=adjustment.w, w_kind=tests["w_kind"],
+        w_critical=tests["w_critical"], point_statistic=adjustment.point_statistic,
+        point_critical=tests["point_critical"], mdb=adjustment.mdb,
+        covariance=(value_names, value_cov),
+        centroid=centroid_parameters(param, adjustment.cov, spec),
+        _standardized_components=adjustment.standardized)
 
 
 def checked_request(model: str, method: str, convention: str = "position_vector", *,
@@ -164,6 +197,76 @@ def checked_request(model: str, method: str, convention: str = "position_vector"
     if convention not in CONVENTIONS:
         raise InputError(f"unknown convention {convention!r}: choose one of {', '.join(CONVENTIONS)}")
     return spec
+
+
+MAX_SNOOPING_ROUNDS = 20
+
+
+def _iterative_snooping(P, Q, w, spec, method, adjustment, tests, sigma0_apriori, alpha0,
+                        beta0):
+    """Baarda's data snooping, one point at a time: the point with the largest rejected
+    test is flagged, the test is repeated without it, until no test rejects. The result
+    keeps every point (flagged, never removed); returns (flags, note or "")."""
+    n = len(P)
+    flags = np.zeros(n, dtype=bool)
+    stat, crit = adjustment.point_statistic, tests["point_critical"]
+    lam = noncentrality(alpha0, beta0)
+    for _ in range(MAX_SNOOPING_ROUNDS):
+        with np.errstate(invalid="ignore"):
+            rejected = ~flags & (np.nan_to_num(stat, nan=0.0) > crit)
+        if not rejected.any():
+            return flags, ""
+        flags[int(np.argmax(np.where(rejected, stat, -np.inf)))] = True
+        keep = ~flags
+        wk = None if w is None else w[keep]
+        try:
+            check_geometry(P[keep], wk, spec)
+            T, _, _ = _estimate(P[keep], Q[keep], wk, spec, method)
+        except GeometryError:
+            return flags, ""
+        param = (AffineParametrization(P[keep], Q[keep], wk, T) if spec.name == "affine" else
+                 SimilarityParametrization(P[keep], Q[keep], wk, spec, T))
+        sub = adjust(param, wk, sigma0_apriori=sigma0_apriori, lambda0=lam)
+        if sub.dof <= spec.dims:
+            return flags, ""
+        stat = np.full(n, np.nan)
+        stat[keep] = sub.point_statistic
+        crit = snooping(sub, spec.dims, alpha0, beta0)["point_critical"]
+    with np.errstate(invalid="ignore"):
+        rest = ~flags & (np.nan_to_num(stat, nan=0.0) > crit)
+    flags |= rest
+    return flags, (f"data snooping stopped after {MAX_SNOOPING_ROUNDS} rounds; the "
+                   f"{int(rest.sum())} points still rejected then are flagged as well")
+
+
+def snooping(adjustment, dims: int, alpha0: float, beta0: float) -> dict:
+    """Critical values and verdicts of data snooping for an adjustment."""
+    apriori = adjustment.sigma0_apriori is not None
+    dof = adjustment.dof
+    w_crit = w_critical(alpha0) if apriori else tau_critical(alpha0, dof)
+    p_crit = point_critical(dims, dof, alpha0, beta0, apriori) if dof > 0 else float("nan")
+    with np.errstate(invalid="ignore"):
+        outlier = np.nan_to_num(adjustment.point_statistic, nan=0.0) > p_crit
+    return {"w_kind": "w" if apriori else "tau", "w_critical": w_crit,
+            "point_critical": p_crit, "outlier": outlier}
+
+
+def centroid_parameters(param, cov: np.ndarray, spec: ModelSpec) -> dict:
+    """Translation about the centroid of the measured points (Molodensky-Badekas):
+    ``target = c + t_c + s R (source - c)``, with its standard deviations."""
+    c = param.mu_p
+    T = param.transform(np.zeros(param.n_params))
+    t_c = T.apply(c) - c
+    D = param.translation_jacobian() if spec.name != "affine" else param.translation_jacobian()
+    # t_c = t + A c - c: the rotation/scale (matrix) part of its derivative cancels the lever arm
+    D = D + param.centroid_lever_jacobian()
+    var = np.einsum("iu,uv,iv->i", D, cov, D) if param.n_params else np.zeros(3)
+    std = np.sqrt(np.clip(var, 0.0, None)) if np.isfinite(var).all() else var
+    names = ("tx", "ty", "tz")
+    return {"centroid": c.tolist(), "values": dict(zip(names, t_c.tolist())),
+            "std": dict(zip(names, std.tolist())),
+            "note": "target = centroid + t + s R (source - centroid); the rotation and scale "
+                    "are those of the transformation"}
 
 
 def _largest_standardized(standardized: np.ndarray) -> np.ndarray:

@@ -68,6 +68,9 @@ class PointSet:
         Where the points came from (file, sheet), used in messages.
     rows : tuple of int
         The row (line) number of each point in its source, for messages.
+    from_sigmas : bool
+        The weights are ``1 / sigma**2`` of stated sigmas (absolute: the a-priori
+        sigma0 is then 1), not relative weights.
 
     Examples
     --------
@@ -81,6 +84,7 @@ class PointSet:
     weights: np.ndarray | None = None
     label: str = ""
     rows: tuple = field(default=())
+    from_sigmas: bool = False
 
     def __post_init__(self):
         coords = np.asarray(self.coords, dtype=float)
@@ -130,13 +134,15 @@ class PointSet:
             weights=None if self.weights is None else self.weights[idx],
             label=self.label,
             rows=tuple(self.rows[i] for i in idx),
+            from_sigmas=self.from_sigmas,
         )
 
     # ------------------------------------------------------------------ builders
     @classmethod
     def from_array(cls, coords, names: Iterable | None = None, weights=None,
-                   label: str = "") -> "PointSet":
-        """Build from an (n, 3) array; names default to ``P1 .. Pn``.
+                   label: str = "", sigmas=None) -> "PointSet":
+        """Build from an (n, 3) array; names default to ``P1 .. Pn``; ``sigmas`` (one per
+        point) give absolute weights ``1 / sigma**2``, ``weights`` relative ones.
 
         Examples
         --------
@@ -146,7 +152,10 @@ class PointSet:
         coords = np.asarray(coords, dtype=float)
         if names is None:
             names = [f"P{i + 1}" for i in range(len(coords))]
-        return cls(names=tuple(names), coords=coords, weights=weights, label=label)
+        if sigmas is not None:
+            weights = 1.0 / np.asarray(sigmas, dtype=float) ** 2
+        return cls(names=tuple(names), coords=coords, weights=weights, label=label,
+                   from_sigmas=sigmas is not None)
 
     @classmethod
     def from_rows(cls, rows: Sequence[Sequence[Any]], *, label: str = "",
@@ -244,7 +253,8 @@ class PointSet:
         if weight_key is not None and any(v is not None for v in weights):
             w = np.array([1.0 if v is None else v for v in weights])
         return cls(names=tuple(names), coords=np.array(coords, dtype=float), weights=w,
-                   label=label, rows=tuple(line_numbers))
+                   label=label, rows=tuple(line_numbers),
+                   from_sigmas=w is not None and weight_key == "sigma")
 
 
 # ---------------------------------------------------------------------- helpers

@@ -120,16 +120,89 @@ class FitResult:
     notes: list = field(default_factory=list)
     source_coords: np.ndarray | None = None
     target_coords: np.ndarray | None = None
+    sigma0_apriori: float | None = None
+    alpha: float = 0.05
+    alpha0: float = 0.001
+    beta0: float = 0.80
+    global_test: dict | None = None
+    redundancy: np.ndarray | None = None        # (n, dims) redundancy numbers
+    w: np.ndarray | None = None                 # (n, dims) Baarda w or Pope tau
+    w_kind: str = "tau"
+    w_critical: float = float("nan")
+    point_statistic: np.ndarray | None = None   # (n,) point test
+    point_critical: float = float("nan")
+    mdb: np.ndarray | None = None               # (n, dims) minimal detectable bias
+    covariance: tuple = ((), None)              # (names, matrix) of the reported values
+    centroid: dict | None = None                # Molodensky-Badekas translation
+    _standardized_components: np.ndarray | None = None
 
     @property
     def n_common(self) -> int:
         return len(self.source_names)
 
     @property
+    def standardized_components(self) -> np.ndarray | None:
+        """Per-coordinate standardized residuals (with the estimated sigma0)."""
+        return self._standardized_components
+
+    @property
+    def dh(self) -> np.ndarray:
+        """Horizontal residual lengths ``sqrt(dX² + dY²)``."""
+        return np.hypot(self.residuals[:, 0], self.residuals[:, 1])
+
+    @property
+    def rms_axes(self) -> dict:
+        """RMS of dX, dY, dZ and dH (dZ NaN for helmert2d)."""
+        out = {}
+        for k, col in zip(("x", "y", "z"), self.residuals.T):
+            out[k] = float(np.sqrt(np.mean(col ** 2))) if len(col) else float("nan")
+        out["h"] = float(np.sqrt(np.mean(self.dh ** 2))) if self.n_common else float("nan")
+        return out
+
+    @property
+    def suspect(self) -> str | None:
+        """The point data snooping would remove first: the largest rejected point test."""
+        if self.point_statistic is None or not np.any(self.outliers):
+            return None
+        stat = np.where(self.outliers, np.nan_to_num(self.point_statistic, nan=-np.inf), -np.inf)
+        return self.target_names[int(np.argmax(stat))]
+
+    def correlation(self) -> np.ndarray | None:
+        """Correlation matrix of the reported values (NaN where a value is fixed)."""
+        names, cov = self.covariance
+        if cov is None:
+            return None
+        sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return cov / np.outer(sd, sd)
+
+    @property
     def max_ds(self) -> tuple[float, str]:
         """Largest residual length and the (target) name of its point."""
         k = int(np.argmax(self.ds))
         return float(self.ds[k]), self.target_names[k]
+
+    def _matrix_block(self, matrix) -> dict | None:
+        names = list(self.covariance[0])
+        return None if matrix is None else {"names": names, "matrix": _nan_list(matrix)}
+
+    def _residual_row(self, k: int) -> dict:
+        v = self.residuals[k]
+        row = {"source": self.source_names[k], "target": self.target_names[k],
+               "how": self.how[k], "dx": v[0], "dy": v[1], "dz": v[2], "ds": self.ds[k],
+               "dH": float(self.dh[k]), "standardized": self.standardized[k],
+               "outlier": bool(self.outliers[k])}
+        if self.redundancy is not None:
+            pad = [None] * (3 - self.redundancy.shape[1])
+            row.update(
+                redundancy=_nan_list(self.redundancy[k]) + pad,
+                w=_nan_list(self.w[k]) + pad,
+                point_test={"statistic": float(self.point_statistic[k]),
+                            "critical": self.point_critical,
+                            "outlier": bool(np.nan_to_num(self.point_statistic[k], nan=0.0)
+                                            > self.point_critical)},
+                mdb=_nan_list(self.mdb[k]) + pad)
+        return row
 
     def to_dict(self) -> dict:
         """The JSON object of ``coordfit fit --json`` (NaN and inf become null)."""
@@ -169,12 +242,21 @@ class FitResult:
             "rms": self.rms, "sum_sq": self.sum_sq, "sigma0": self.sigma0, "dof": self.dof,
             "std": self.std, "weighted": self.weighted,
             "outlier_threshold": self.outlier_threshold,
-            "residuals": [
-                {"source": s, "target": t, "how": h, "dx": v[0], "dy": v[1], "dz": v[2],
-                 "ds": d, "standardized": z, "outlier": bool(o)}
-                for s, t, h, v, d, z, o in zip(self.source_names, self.target_names, self.how,
-                                               self.residuals.tolist(), self.ds.tolist(),
-                                               self.standardized.tolist(), self.outliers)],
+            "sigma0_apriori": self.sigma0_apriori,
+            "global_test": self.global_test,
+            "data_snooping": {
+                "alpha0": self.alpha0, "beta0": self.beta0,
+                "w_test": "baarda_w" if self.w_kind == "w" else "pope_tau",
+                "w_critical": self.w_critical, "point_critical": self.point_critical,
+                "point_test": ("F(d, inf) of v_k' Qvv_k^-1 v_k / (d sigma0_apriori^2)"
+                               if self.w_kind == "w" else
+                               "F(d, dof - d) of (Omega_k / d) / ((Omega - Omega_k) / (dof - d))"),
+                "suspect": self.suspect},
+            "covariance": self._matrix_block(self.covariance[1]),
+            "correlation": self._matrix_block(self.correlation()),
+            "centroid_parameters": self.centroid,
+            "rms_axes": self.rms_axes,
+            "residuals": [self._residual_row(k) for k in range(self.n_common)],
             "unmatched_source": list(self.unmatched_source),
             "unmatched_target": list(self.unmatched_target),
             "iterations": self.iterations,
@@ -182,6 +264,10 @@ class FitResult:
             "notes": list(self.notes),
         })
         return finite_or_none(out)
+
+
+def _nan_list(a) -> list | None:
+    return None if a is None else np.asarray(a, dtype=float).tolist()
 
 
 def finite_or_none(obj):

@@ -43,19 +43,41 @@ class Adjustment:
     sigma0 : float
         A posteriori standard deviation of unit weight (NaN when ``dof == 0``).
     cov : ndarray, shape (u, u)
-        Covariance of the internal parameters, ``sigma0^2 Q_xx``.
+        Covariance of the internal parameters, ``sigma0_hat^2 Q_xx``.
     standardized : ndarray, shape (n, dims)
-        Standardized residuals (NaN where not testable).
+        Standardized residuals ``v / (sigma0_hat sqrt(Q_vv,ii))`` (NaN where not testable).
+    vtpv : float
+        ``vᵀPv``.
+    redundancy : ndarray, shape (n, dims)
+        Redundancy numbers ``r_i = p_i Q_vv,ii``; they sum to ``dof``.
+    w : ndarray, shape (n, dims)
+        Baarda's w (a-priori sigma0) or Pope's tau (estimated sigma0) per coordinate.
+    point_statistic : ndarray, shape (n,)
+        ``v_kᵀ Q_vv,k⁻¹ v_k / (d sigma0²)`` per point (NaN where its block is singular).
+    mdb : ndarray, shape (n, dims)
+        Minimal detectable bias per coordinate, ``sigma_i sqrt(lambda0 / r_i)``.
     """
 
     dof: int
     sigma0: float
     cov: np.ndarray
     standardized: np.ndarray
+    vtpv: float = float("nan")
+    qxx: np.ndarray | None = None
+    redundancy: np.ndarray | None = None
+    w: np.ndarray | None = None
+    point_statistic: np.ndarray | None = None
+    mdb: np.ndarray | None = None
+    sigma0_apriori: float | None = None
 
 
-def adjust(param, weights: np.ndarray | None) -> Adjustment:
-    """Statistics of ``param`` at ``theta = 0`` (its base estimate)."""
+def adjust(param, weights: np.ndarray | None, *, sigma0_apriori: float | None = None,
+           lambda0: float = 17.07) -> Adjustment:
+    """Statistics of ``param`` at ``theta = 0`` (its base estimate).
+
+    Everything per point is computed from the point's own ``d x u`` Jacobian
+    block, in chunks of points: no ``m x m`` matrix is ever formed.
+    """
     theta = np.zeros(param.n_params)
     v = param.residuals(theta)
     n, dims = v.shape
@@ -69,22 +91,66 @@ def adjust(param, weights: np.ndarray | None) -> Adjustment:
     else:
         N, _, _ = param.normal_equations(theta, weights)
         Qxx = equilibrated_inverse(N)
+    scale0 = sigma0_apriori if sigma0_apriori is not None else sigma0
+    # parameters are reported with the a-posteriori sigma0 (their real scatter); the tests
+    # and the minimal detectable biases use the a-priori one when it is known
     cov = Qxx * (sigma0 ** 2 if dof > 0 else np.nan)
-    # diag(J Qxx J^T) per observation, block by block, without the m x m matrix
-    hat = np.zeros((n, dims))
+    # (J Qxx J^T) per point as d x d blocks
+    H = np.zeros((n, dims, dims))
     if u:
         for rows in point_blocks(n):
-            J = param.jacobian(theta, rows).reshape(-1, u)
-            hat[rows] = np.sum((J @ Qxx) * J, axis=1).reshape(-1, dims)
-    qvv = 1.0 / w[:, None] - hat
+            J = param.jacobian(theta, rows)
+            H[rows] = np.einsum("kiu,uv,kjv->kij", J, Qxx, J, optimize=True)
+    hat = np.einsum("kii->ki", H)
+    q_obs = 1.0 / w[:, None]
+    qvv = q_obs - hat
     with np.errstate(invalid="ignore", divide="ignore"):
-        testable = qvv > 1e-10 / w[:, None]
-        standardized = np.where(testable, v / (sigma0 * np.sqrt(np.where(testable, qvv, 1.0))),
-                                np.nan)
-    return Adjustment(dof=dof, sigma0=sigma0, cov=cov, standardized=standardized)
+        testable = qvv > 1e-10 * q_obs
+        root = np.sqrt(np.where(testable, qvv, 1.0))
+        standardized = np.where(testable, v / (sigma0 * root), np.nan)
+        redundancy = np.clip(w[:, None] * qvv, 0.0, 1.0)
+        w_test = np.where(testable, v / (scale0 * root), np.nan)
+        mdb = np.where(testable, scale0 * np.sqrt(lambda0 / (w[:, None] * np.where(
+            testable, redundancy, 1.0))), np.nan)
+        Qvv = -H
+        idx = np.arange(dims)
+        Qvv[:, idx, idx] += q_obs
+        quad = _quadratic_inverse(Qvv, v)
+        if sigma0_apriori is not None:
+            point = quad / (dims * sigma0_apriori ** 2)           # ~ F(d, inf)
+        elif dof > dims:
+            point = (quad / dims) / ((vtpv - quad) / (dof - dims))  # ~ F(d, dof - d)
+        else:
+            point = np.full(n, np.nan)
+    return Adjustment(dof=dof, sigma0=sigma0, cov=cov, standardized=standardized, vtpv=vtpv,
+                      qxx=Qxx, redundancy=redundancy, w=w_test, point_statistic=point,
+                      mdb=mdb, sigma0_apriori=sigma0_apriori)
 
 
-def propagate(values_of, param, cov: np.ndarray, angular: dict) -> dict:
+def _quadratic_inverse(Q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``v_kᵀ Q_k⁻¹ v_k`` for stacks of symmetric 2x2 or 3x3 blocks, by the adjugate
+    (vectorised); NaN where a block is (nearly) singular, i.e. the point is uncontrolled."""
+    if Q.shape[1] == 2:
+        a, b, d = Q[:, 0, 0], Q[:, 0, 1], Q[:, 1, 1]
+        det = a * d - b * b
+        num = d * v[:, 0] ** 2 - 2 * b * v[:, 0] * v[:, 1] + a * v[:, 1] ** 2
+        scale = a * d
+    else:
+        a, b, c = Q[:, 0, 0], Q[:, 0, 1], Q[:, 0, 2]
+        d, e, f = Q[:, 1, 1], Q[:, 1, 2], Q[:, 2, 2]
+        A, B, C = d * f - e * e, c * e - b * f, b * e - c * d
+        D, E, F = a * f - c * c, b * c - a * e, a * d - b * b
+        det = a * A + b * B + c * C
+        x, y, z = v[:, 0], v[:, 1], v[:, 2]
+        num = (A * x * x + D * y * y + F * z * z
+               + 2 * (B * x * y + C * x * z + E * y * z))
+        scale = a * d * f
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ok = det > 1e-9 * np.abs(scale)
+        return np.where(ok, num / np.where(ok, det, 1.0), np.nan)
+
+
+def propagate(values_of, param, cov: np.ndarray, angular: dict, *, full: bool = False):
     """Standard deviations of derived values by linear propagation.
 
     Parameters
@@ -92,22 +158,39 @@ def propagate(values_of, param, cov: np.ndarray, angular: dict) -> dict:
     values_of : callable
         Maps a transform to a dict of named values.
     param : parametrization
-        Supplies ``transform(theta)`` and ``n_params``.
+        Supplies ``transform(theta)`` and ``n_params`` (and, when it has one,
+        ``translation_jacobian()`` for exact translation derivatives).
     cov : ndarray
         Covariance of the internal parameters.
     angular : dict
         Value name -> full turn (360 for degrees, 1296000 for arc-seconds), so
         differences across the +-180 degree cut are wrapped.
+    full : bool
+        Also return the names and the full covariance matrix of the values.
 
     Returns
     -------
     dict
-        Value name -> standard deviation (NaN where the covariance is unknown).
+        Value name -> standard deviation (NaN where the covariance is unknown);
+        with ``full``, ``(std, names, covariance)``.
     """
     u = param.n_params
     names = list(values_of(param.transform(np.zeros(u))).keys())
     if u == 0:
-        return {k: 0.0 for k in names}
+        std = {k: 0.0 for k in names}
+        return (std, names, np.zeros((len(names), len(names)))) if full else std
+    D = value_jacobian(values_of, param, names, angular)
+    C = D @ cov @ D.T
+    var = np.diag(C)
+    std = {k: float(np.sqrt(max(v, 0.0))) if np.isfinite(v) else float("nan")
+           for k, v in zip(names, var)}
+    return (std, names, C) if full else std
+
+
+def value_jacobian(values_of, param, names, angular) -> np.ndarray:
+    """``d value / d theta`` for the named values: central differences, and the exact
+    translation rows where the parametrization gives them."""
+    u = param.n_params
     steps = _steps(param)
     D = np.zeros((len(names), u))
     for j in range(u):
@@ -127,9 +210,7 @@ def propagate(values_of, param, cov: np.ndarray, angular: dict) -> dict:
         for axis, k in enumerate(("tx", "ty", "tz")):
             if k in names:
                 D[names.index(k)] = rows[axis]
-    var = np.einsum("ij,jk,ik->i", D, cov, D)
-    return {k: float(np.sqrt(max(v, 0.0))) if np.isfinite(v) else float("nan")
-            for k, v in zip(names, var)}
+    return D
 
 
 def _steps(param) -> np.ndarray:

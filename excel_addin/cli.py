@@ -32,7 +32,8 @@ from .pointio import (is_workbook, load_points, points_csv_text, read_params,
 from .safe_write import write_text_atomically
 from .textreport import format_number, summary_lines
 
-METAVARS = {"number": "NUMBER", "integer": "N", "text": "TEXT", "params": "NAMES"}
+METAVARS = {"number": "NUMBER", "integer": "N", "text": "TEXT", "params": "NAMES",
+            "probability": "P"}
 CLI_NOTES = {"angles": " (the text table picks by the rotation's size unless this is given)"}
 BATCH_FAILED_BASE = 100  # batch exit status: 100 + the number of inputs that failed
 

@@ -127,6 +127,42 @@ def tolerance_verdict(result: FitResult, tolerance) -> str:
     return f"FAIL: {over} point(s) above tolerance {tolerance:g}, worst {name} ({max_ds:.4f})"
 
 
+def snooping_text(result: FitResult) -> str:
+    """How the outlier flags were decided."""
+    if result.outlier_threshold is not None:
+        return f"standardized residual > {result.outlier_threshold:g}"
+    test = "Baarda w-test" if result.w_kind == "w" else "Pope tau-test"
+    return (f"data snooping ({test}, point test), alpha0 {result.alpha0:g}, "
+            f"beta0 {result.beta0:g}")
+
+
+def global_test_text(result: FitResult) -> str:
+    """The global model test in one line."""
+    g = result.global_test
+    if g is None:
+        return "not made: no a-priori sigma0 (give sigmas or sigma0)"
+    verdict = "passed" if g["passed"] else "FAILED"
+    return (f"{verdict}: vTPv / sigma0^2 = {g['statistic']:.3f}, dof {g['dof']}, bounds "
+            f"{g['lower']:.3f} .. {g['upper']:.3f} (alpha {g['alpha']:g})")
+
+
+def hv_verdict(result: FitResult, h_tol, v_tol) -> str:
+    """PASS / FAIL of dH and |dZ| against their tolerances (TBC site calibration style)."""
+    if h_tol is None and v_tol is None:
+        return "no horizontal or vertical tolerance set"
+    parts, failed = [], False
+    if h_tol is not None:
+        over = int(np.sum(result.dh > h_tol))
+        failed |= over > 0
+        parts.append(f"{over} point(s) with dH > {h_tol:g}")
+    if v_tol is not None:
+        dz = np.abs(np.nan_to_num(result.residuals[:, 2], nan=0.0))
+        over = int(np.sum(dz > v_tol))
+        failed |= over > 0
+        parts.append(f"{over} point(s) with |dZ| > {v_tol:g}")
+    return ("FAIL: " if failed else "PASS: ") + ", ".join(parts)
+
+
 def _summary(result, settings, input_name, units, now, read_notes=()) -> SheetLayout:
     now = now or datetime.datetime.now().replace(microsecond=0)
     tol = settings.get("tolerance")
@@ -151,8 +187,17 @@ def _summary(result, settings, input_name, units, now, read_notes=()) -> SheetLa
              ["Max dS", clean(max_ds), max_name, units],
              ["Tolerance", clean(tol), None, units],
              ["Result", tolerance_verdict(result, tol)],
-             ["Outliers flagged", int(result.outliers.sum()),
-              f"standardized residual > {result.outlier_threshold:g}"]]
+             ["Outliers flagged", int(result.outliers.sum()), snooping_text(result)],
+             ["Most suspicious point", result.suspect or "none"],
+             ["sigma0 a priori", clean(result.sigma0_apriori) if result.sigma0_apriori
+              else "unknown (no sigmas given)"],
+             ["Global test", global_test_text(result)],
+             ["RMS dX, dY, dZ", *[clean(result.rms_axes[a]) for a in "xyz"]],
+             ["RMS dH", clean(result.rms_axes["h"]), None, units],
+             ["H / V tolerance", clean(settings.get("h_tolerance")),
+              clean(settings.get("v_tolerance")), units],
+             ["H / V result", hv_verdict(result, settings.get("h_tolerance"),
+                                         settings.get("v_tolerance"))]]
     T = result.transform
     if result.model != "affine":
         rows += [[], ["Rotation matrix R"]] + [[None] + [clean(v) for v in row]
@@ -168,16 +213,17 @@ def _summary(result, settings, input_name, units, now, read_notes=()) -> SheetLa
 
 
 def _residuals(result, settings, units, fmt) -> SheetLayout:
-    """Residual table (A:J), the charts beside it (L:X) and, outside the printed
-    area, the plan-vector chart data (Z:AC)."""
+    """Residual table (A:O), the charts beside it (Q:AB) and, outside the printed
+    area, the plan-vector chart data (AD:AG)."""
     n = result.n_common
     tol = settings.get("tolerance")
     k_exag = exaggeration(result)
-    vec = 26  # column Z
+    vec = 30  # column AD
     height = max(n, 3 * n) + 1
     rows = [[None] * (vec + 3) for _ in range(height)]
-    rows[0][:10] = ["Measured", "Reference", "Found by", "dX", "dY", "dZ", "dS",
-                    "Std. residual", "Outlier", "Tolerance"]
+    rows[0][:15] = ["Measured", "Reference", "Found by", "dX", "dY", "dZ", "dS",
+                    "Std. residual", "Outlier", "Tolerance", "dH", "Redundancy",
+                    "Point test", "Critical", "Verdict"]
     rows[0][vec - 1:] = ["Plan X", "Plan Y", "Vector X", "Vector Y"]
     for k in range(n):
         dx, dy, dz = result.residuals[k]
@@ -185,6 +231,7 @@ def _residuals(result, settings, units, fmt) -> SheetLayout:
                             clean(dx), clean(dy), clean(dz), clean(result.ds[k]),
                             clean(result.standardized[k]), "yes" if result.outliers[k] else "no",
                             clean(tol)]
+        rows[k + 1][10:15] = [clean(result.dh[k]), *reliability_cells(result, k)]
         x, y = result.target_coords[k, :2]
         rows[k + 1][vec - 1:vec + 1] = [clean(x), clean(y)]
         # one arrow: start, tip, then a blank row that the chart shows as a gap
@@ -193,25 +240,45 @@ def _residuals(result, settings, units, fmt) -> SheetLayout:
     last = n + 1
     u = f" ({units})" if units else ""
     charts = [
-        ChartSpec("bar", "Residual length dS per point", "Point", f"dS{u}", "L2",
+        ChartSpec("bar", "Residual length dS per point", "Point", f"dS{u}", "Q2",
                   categories=(2, 2, last), series=[(7, 1, last, "dS")],
                   line=(10, 1, last, "Tolerance") if tol is not None else None),
         ChartSpec("vectors", f"Plan-view residuals (vectors x {k_exag:g})", f"X{u}", f"Y{u}",
-                  "L20",
+                  "Q20",
                   series=[((vec, vec + 1), 2, last, "Points"),
                           ((vec + 2, vec + 3), 2, 3 * n + 1, f"dX, dY x {k_exag:g}")],
                   **plan_ranges(result.target_coords[:, :2])),
-        ChartSpec("bar", "Height residual dZ per point", "Point", f"dZ{u}", "L38",
+        ChartSpec("bar", "Height residual dZ per point", "Point", f"dZ{u}", "Q38",
                   categories=(2, 2, last), series=[(6, 1, last, "dZ")]),
     ]
     return SheetLayout("Residuals", rows, header_rows=(1,),
-                       formats={4: fmt, 5: fmt, 6: fmt, 7: fmt, 8: "0.00", 10: fmt,
+                       formats={4: fmt, 5: fmt, 6: fmt, 7: fmt, 8: "0.00", 10: fmt, 11: fmt,
+                                12: "0.00", 13: "0.00", 14: "0.00",
                                 vec: fmt, vec + 1: fmt, vec + 2: fmt, vec + 3: fmt},
-                       widths={1: 12, 2: 12, 3: 10, 8: 13, vec: 13, vec + 1: 13, vec + 2: 13,
-                               vec + 3: 13}, freeze="A2",
+                       widths={1: 12, 2: 12, 3: 10, 8: 13, 12: 11, 13: 11, 15: 13, vec: 13,
+                               vec + 1: 13, vec + 2: 13, vec + 3: 13}, freeze="A2",
                        color_scale=f"G2:G{last}" if n else None,
                        highlight=(f"A2:I{last}", '$I2="yes"') if n else None,
-                       charts=charts if n else [], print_area=f"A1:X{max(last, 55)}")
+                       charts=charts if n else [], print_area=f"A1:AB{max(last, 55)}")
+
+
+def reliability_cells(result: FitResult, k: int) -> list:
+    """Redundancy of point ``k`` (sum over its coordinates), its point test, the critical
+    value and the verdict (outlier, uncontrolled, ok)."""
+    if result.redundancy is None:
+        return [None, None, None, ""]
+    r = float(np.nansum(result.redundancy[k]))
+    stat = result.point_statistic[k]
+    if result.outliers[k]:
+        verdict = "outlier"
+    elif not np.isfinite(stat) or r < UNCONTROLLED:
+        verdict = "uncontrolled"
+    else:
+        verdict = "ok"
+    return [clean(r), clean(stat), clean(result.point_critical), verdict]
+
+
+UNCONTROLLED = 0.1  # a point with less redundancy than this checks (almost) nothing
 
 
 def plan_ranges(xy: np.ndarray, aspect: float = 1.6) -> dict:

@@ -114,6 +114,16 @@ def _number(setting, value):
     return float(value)
 
 
+def _probability(setting, value):
+    try:
+        number = None if isinstance(value, bool) else _number(setting, value)
+    except _Invalid:
+        number = None
+    if number is None or not 0 < number < 1:
+        raise _Invalid("it must be a probability between 0 and 1, e.g. 0.05")
+    return number
+
+
 def _integer(setting, value):
     low, high = setting.bounds
     text = f"it must be a whole number from {low} to {high}"
@@ -187,7 +197,7 @@ def _params(setting, value):
     return names
 
 
-_PARSERS = {"choice": _choice, "number": _number, "integer": _integer, "bool": _bool,
+_PARSERS = {"choice": _choice, "number": _number, "probability": _probability, "integer": _integer, "bool": _bool,
             "text": _text, "pairs": _pairs, "params": _params}
 
 SETTINGS = (
@@ -231,9 +241,28 @@ SETTINGS = (
     Setting("weights", "bool", True,
             "TRUE: weight points by 1 / sigma^2 from their Sigma column; FALSE: ignore sigmas",
             flag="--weights", fit_arg="use_weights"),
-    Setting("outlier_threshold", "number", 3.0,
-            "Flag points whose standardized residual exceeds this",
+    Setting("outlier_threshold", "number", None,
+            "Flag points whose standardized residual exceeds this, instead of by data "
+            "snooping (blank: the point test decides)",
             flag="--outlier-threshold", fit_arg="outlier_threshold"),
+    Setting("sigma0", "number", None,
+            "A-priori standard deviation of unit weight (blank: 1 when the points carry "
+            "sigmas, else unknown: Pope's tau-test and no global test)",
+            flag="--sigma0", fit_arg="sigma0_apriori"),
+    Setting("alpha", "probability", 0.05, "Level of the global model test (chi-square)",
+            flag="--alpha", fit_arg="alpha"),
+    Setting("alpha0", "probability", 0.001,
+            "Level of data snooping per coordinate (Baarda's w-test or Pope's tau-test)",
+            flag="--alpha0", fit_arg="alpha0"),
+    Setting("beta0", "probability", 0.80,
+            "Power of data snooping: the bias a test finds with this probability is the "
+            "minimal detectable bias", flag="--beta0", fit_arg="beta0"),
+    Setting("h_tolerance", "number", None,
+            "Pass/fail limit of the horizontal residual dH (blank: none)",
+            flag="--h-tolerance"),
+    Setting("v_tolerance", "number", None,
+            "Pass/fail limit of the vertical residual |dZ| (blank: none)",
+            flag="--v-tolerance"),
     Setting("decimals", "integer", 4, "Decimals of coordinates and residuals shown",
             bounds=(0, 12), flag="--decimals"),
 )
@@ -283,4 +312,6 @@ def shown_choices(setting: Setting) -> str:
         return f"whole number {setting.bounds[0]} to {setting.bounds[1]}"
     if setting.kind == "number":
         return "positive number, or blank"
+    if setting.kind == "probability":
+        return "between 0 and 1"
     return ""

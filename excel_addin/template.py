@@ -150,6 +150,11 @@ def _validation(setting):
                               formula2=str(high), allow_blank=True, showErrorMessage=True,
                               errorStyle="stop", errorTitle=setting.name,
                               error=f"{setting.name}: a whole number from {low} to {high}")
+    elif setting.kind == "probability":
+        return DataValidation(type="decimal", operator="between", formula1="0.000000001",
+                              formula2="0.999999999", allow_blank=True, showErrorMessage=True,
+                              errorStyle="stop", errorTitle=setting.name,
+                              error=f"{setting.name}: a probability between 0 and 1")
     elif setting.kind == "number":
         return DataValidation(type="decimal", operator="greaterThan", formula1="0",
                               allow_blank=True, showErrorMessage=True, errorStyle="stop",

@@ -63,6 +63,13 @@ class AffineParametrization:
         D[:, 9:] = np.eye(3)
         return D
 
+    def centroid_lever_jacobian(self) -> np.ndarray:
+        """``d (A c) / d theta`` for the centroid ``c = mu_p`` (3, 12)."""
+        D = np.zeros((3, 12))
+        for i in range(3):
+            D[i, 3 * i: 3 * i + 3] = self.mu_p
+        return D
+
     def transform(self, theta) -> Transform:
         A = self.base.matrix + np.asarray(theta[:9]).reshape(3, 3)
         tc = self.tc0 + np.asarray(theta[9:])

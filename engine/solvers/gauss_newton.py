@@ -108,6 +108,14 @@ class SimilarityParametrization:
         D[self.locked_t] = 0.0
         return D[:, self.free]
 
+    def centroid_lever_jacobian(self) -> np.ndarray:
+        """``d (s R c) / d theta`` at the base for the centroid ``c = mu_p`` (3, n_params)."""
+        s, m = self.base.scale, self.base.rotation @ self.mu_p
+        D = np.zeros((3, 7))
+        D[:, 3:6] = -s * np.array([[0.0, -m[2], m[1]], [m[2], 0.0, -m[0]], [-m[1], m[0], 0.0]])
+        D[:, 6] = m
+        return D[:, self.free]
+
     def _rotated(self, theta, rows=slice(None)):
         full = self._full(theta)
         R = rotvec_to_matrix(full[3:6]) @ self.base.rotation

@@ -1,0 +1,133 @@
+"""The tests a geodesist expects: redundancy, global test, data snooping, reliability,
+checked against a textbook computation written out here with dense matrices."""
+import numpy as np
+import pytest
+from scipy import stats as sps
+
+import engine
+from engine.rotations import helmert_to_matrix
+from engine.testing import noncentrality, point_level, tau_critical, w_critical
+
+from helpers import DATA  # noqa: F401  (keeps the helpers import style of the suite)
+
+
+def small_case(seed=11, n=6, sigma=0.002):
+    rng = np.random.default_rng(seed)
+    P = rng.uniform(-40, 40, (n, 3)) + [1000.0, 2000.0, 300.0]
+    truth = engine.SimilarityTransform.from_helmert(12.0, -7.0, 3.0, 40.0, -25.0, 90.0, 15.0)
+    sig = rng.uniform(0.5, 2.0, n) * sigma
+    Q = truth(P) + rng.normal(0, 1, (n, 3)) * sig[:, None]
+    return P, Q, sig
+
+
+def textbook(P, Q, w, x0, sigma0_apriori):
+    """Gauss-Markov statistics at ``x0`` = (tx, ty, tz, rx, ry, rz [arcsec], ds [ppm])."""
+    def model(x):
+        R = helmert_to_matrix(*x[3:6])
+        return ((1 + x[6] * 1e-6) * P @ R.T + x[:3]).ravel()
+    v = Q.ravel() - model(x0)
+    steps = np.array([1e-3, 1e-3, 1e-3, 1.0, 1.0, 1.0, 1.0])
+    J = np.column_stack([(model(x0 + e) - model(x0 - e)) / (2 * e.sum())
+                         for e in np.diag(steps)])
+    Pm = np.diag(np.repeat(w, 3))
+    Qxx = np.linalg.inv(J.T @ Pm @ J)
+    Qvv = np.linalg.inv(Pm) - J @ Qxx @ J.T
+    dof = v.size - 7
+    vtpv = v @ Pm @ v
+    r = np.diag(Qvv @ Pm)
+    wtest = v / (sigma0_apriori * np.sqrt(np.diag(Qvv)))
+    point = np.array([v[3 * k:3 * k + 3] @ np.linalg.inv(Qvv[3 * k:3 * k + 3, 3 * k:3 * k + 3])
+                      @ v[3 * k:3 * k + 3] for k in range(len(P))]) / (3 * sigma0_apriori ** 2)
+    return {"dof": dof, "vtpv": vtpv, "r": r, "w": wtest, "point": point}
+
+
+def test_w_tests_global_test_and_redundancy_match_the_textbook():
+    P, Q, sig = small_case()
+    src = engine.PointSet.from_array(P)
+    dst = engine.PointSet.from_array(Q, names=src.names, sigmas=sig)
+    result = engine.fit(src, dst, model="similarity")
+    h = result.transform.helmert("position_vector")
+    x0 = np.array([h["tx"], h["ty"], h["tz"], h["rx_arcsec"], h["ry_arcsec"], h["rz_arcsec"],
+                   h["ds_ppm"]])
+    ref = textbook(P, Q, 1 / sig ** 2, x0, 1.0)
+    assert result.sigma0_apriori == 1.0
+    assert result.dof == ref["dof"] == 11
+    np.testing.assert_allclose(result.redundancy.ravel(), ref["r"], atol=1e-6)
+    np.testing.assert_allclose(result.w.ravel(), ref["w"], rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(result.point_statistic, ref["point"], rtol=1e-5)
+    g = result.global_test
+    assert g["statistic"] == pytest.approx(ref["vtpv"], rel=1e-9)
+    assert g["lower"] == pytest.approx(sps.chi2.ppf(0.025, 11))
+    assert g["upper"] == pytest.approx(sps.chi2.ppf(0.975, 11))
+    assert g["passed"] == bool(g["lower"] <= ref["vtpv"] <= g["upper"])
+    assert result.w_kind == "w" and result.w_critical == pytest.approx(3.2905, abs=1e-4)
+
+
+@pytest.mark.parametrize("model, locked", [("rigid", ()), ("similarity", ()), ("affine", ()),
+                                           ("translation", ()), ("helmert2d", ()),
+                                           ("similarity", ("rx", "ry")), ("rigid", ("tz",))])
+def test_redundancy_numbers_sum_to_the_degrees_of_freedom(model, locked):
+    P, Q, sig = small_case(n=7)
+    method = "lsq" if "tz" in locked else "svd"
+    result = engine.fit(engine.PointSet.from_array(P, sigmas=sig),
+                        engine.PointSet.from_array(Q, sigmas=sig), model=model,
+                        locked=locked, method=method)
+    assert np.nansum(result.redundancy) == pytest.approx(result.dof, abs=1e-8)
+    assert ((result.redundancy >= 0) & (result.redundancy <= 1)).all()
+
+
+def test_one_metre_blunder_among_five_points_is_flagged():
+    rng = np.random.default_rng(2)
+    P = rng.uniform(0, 200, (5, 3))
+    truth = engine.SimilarityTransform.from_helmert(100.0, 50.0, 10.0, 5.0, -3.0, 200.0, 8.0)
+    Q = truth(P) + rng.normal(0, 0.001, (5, 3))
+    Q[3] += [1.0, 0.0, 0.0]
+    names = ["a", "b", "c", "d", "e"]
+    result = engine.fit(engine.PointSet.from_array(P, names, sigmas=np.full(5, 0.001)),
+                        engine.PointSet.from_array(Q, names, sigmas=np.full(5, 0.001)))
+    assert result.outliers.tolist() == [False, False, False, True, False]
+    assert result.suspect == "d"
+    assert not result.global_test["passed"]
+
+
+def test_without_sigmas_pope_tau_test():
+    P, Q, _ = small_case(n=8)
+    Q[2] += [0.0, 0.05, 0.0]
+    result = engine.fit(engine.PointSet.from_array(P), engine.PointSet.from_array(Q))
+    assert result.sigma0_apriori is None and result.global_test is None
+    assert result.w_kind == "tau"
+    np.testing.assert_allclose(result.w, result.standardized_components, rtol=1e-12)
+    assert result.w_critical == pytest.approx(tau_critical(0.001, result.dof))
+    assert result.suspect == "P3"
+
+
+def test_critical_values_are_those_of_their_distributions():
+    c = tau_critical(0.001, 9)
+    t = c * np.sqrt(8) / np.sqrt(9 - c * c)  # tau -> Student t with dof - 1
+    assert 2 * sps.t.sf(t, 8) == pytest.approx(0.001, rel=1e-9)
+    assert w_critical(0.001) == pytest.approx(sps.norm.isf(0.0005))
+    lam = noncentrality(0.001, 0.80)
+    crit = sps.chi2.isf(point_level(3, 0.001, 0.80), 3)
+    assert sps.ncx2.sf(crit, 3, lam) == pytest.approx(0.80, abs=1e-9)  # same power as 1-D
+
+
+def test_stuttgart_centroid_parameters():
+    from helpers import DATA
+    import json
+    ds = next(d for d in json.load(open(DATA / "published_datasets.json"))["datasets"]
+              if d["id"] == "stuttgart_7pt_local_to_wgs84")
+    names = [p["name"] for p in ds["points"]]
+    src = engine.PointSet.from_array([p["src"] for p in ds["points"]], names=names)
+    dst = engine.PointSet.from_array([p["dst"] for p in ds["points"]], names=names)
+    result = engine.fit(src, dst, method="lsq")
+    mb = result.centroid
+    for k in ("tx", "ty", "tz"):
+        assert mb["std"][k] == pytest.approx(0.029, abs=0.0005)  # about the centroid
+        assert result.std[k] > 9.0                                # about the geocentre
+    moved = result.transform.apply(np.asarray(mb["centroid"]))
+    np.testing.assert_allclose(moved, np.asarray(mb["centroid"]) + [mb["values"][k] for k in
+                                                                    ("tx", "ty", "tz")])
+    names, cov = result.covariance
+    corr = result.correlation()
+    assert np.allclose(np.diag(corr), 1.0)
+    assert np.sqrt(cov[names.index("tx"), names.index("tx")]) == pytest.approx(result.std["tx"])
