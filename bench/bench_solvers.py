@@ -91,6 +91,19 @@ def main():
                   f"{peak / input_bytes:>8.2f}")
         check = engine.fit(src, dst, method="lsq")
         print(f"{n:>9} check: rms {check.rms * 1e3:.3f} mm (noise 1 mm per axis -> ~1.73 mm)")
+        # goal: every statistic (tests, redundancy, MDB, covariance) at most 3x the bare SVD
+        # estimate and 10x the input arrays in memory; the pairs are given, so this measures
+        # the statistics and not name matching
+        pairing = engine.Pairing.with_unmatched(src, dst, list(range(n)), list(range(n)),
+                                                ["name"] * n, mode="name")
+        full = timed(lambda: engine.fit(src, dst, pairing=pairing), args.repeat)
+        svd = timed(cases["svd estimate"], args.repeat)
+        peak = peak_bytes(lambda: engine.fit(src, dst, pairing=pairing))
+        for goal, ratio, limit in (("time vs svd estimate", full / svd, 3.0),
+                                   ("peak memory vs input", peak / input_bytes, 10.0)):
+            verdict = "PASS" if ratio <= limit else "FAIL"
+            print(f"{n:>9} goal full statistics {goal}: {ratio:.2f}x (limit {limit:g}x) "
+                  f"{verdict}")
 
 
 if __name__ == "__main__":

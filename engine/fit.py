@@ -200,6 +200,7 @@ def checked_request(model: str, method: str, convention: str = "position_vector"
 
 
 MAX_SNOOPING_ROUNDS = 20
+ONE_AT_A_TIME_MAX_POINTS = 2000  # above this, data snooping flags in one pass
 
 
 def _iterative_snooping(P, Q, w, spec, method, adjustment, tests, sigma0_apriori, alpha0,
@@ -210,6 +211,10 @@ def _iterative_snooping(P, Q, w, spec, method, adjustment, tests, sigma0_apriori
     n = len(P)
     flags = np.zeros(n, dtype=bool)
     stat, crit = adjustment.point_statistic, tests["point_critical"]
+    if n > ONE_AT_A_TIME_MAX_POINTS:
+        # one blunder hardly moves a fit of this many points: one pass flags them all
+        with np.errstate(invalid="ignore"):
+            return np.nan_to_num(stat, nan=0.0) > crit, ""
     lam = noncentrality(alpha0, beta0)
     for _ in range(MAX_SNOOPING_ROUNDS):
         with np.errstate(invalid="ignore"):

@@ -95,36 +95,48 @@ def adjust(param, weights: np.ndarray | None, *, sigma0_apriori: float | None = 
     # parameters are reported with the a-posteriori sigma0 (their real scatter); the tests
     # and the minimal detectable biases use the a-priori one when it is known
     cov = Qxx * (sigma0 ** 2 if dof > 0 else np.nan)
-    # (J Qxx J^T) per point as d x d blocks
-    H = np.zeros((n, dims, dims))
+    out = {k: np.empty((n, dims)) for k in ("standardized", "redundancy", "w", "mdb")}
+    quad = np.empty(n)
+    for rows in point_blocks(n):
+        _point_statistics(param, theta, rows, Qxx, v[rows], w[rows], sigma0, scale0, lambda0,
+                          out, quad)
+    if sigma0_apriori is not None:
+        point = quad / (dims * sigma0_apriori ** 2)               # ~ F(d, inf)
+    elif dof > dims:
+        with np.errstate(invalid="ignore", divide="ignore"):
+            point = (quad / dims) / ((vtpv - quad) / (dof - dims))  # ~ F(d, dof - d)
+    else:
+        point = np.full(n, np.nan)
+    return Adjustment(dof=dof, sigma0=sigma0, cov=cov, standardized=out["standardized"],
+                      vtpv=vtpv, qxx=Qxx, redundancy=out["redundancy"], w=out["w"],
+                      point_statistic=point, mdb=out["mdb"], sigma0_apriori=sigma0_apriori)
+
+
+def _point_statistics(param, theta, rows, Qxx, v, w, sigma0, scale0, lambda0, out, quad):
+    """The per-point statistics of the points ``rows`` from their own Jacobian block:
+    ``H_k = J_k Qxx J_kᵀ``, ``Q_vv,k = P_k⁻¹ - H_k``, then the tests and reliability."""
+    k, dims = v.shape
+    u = len(Qxx)
     if u:
-        for rows in point_blocks(n):
-            J = param.jacobian(theta, rows)
-            H[rows] = np.einsum("kiu,uv,kjv->kij", J, Qxx, J, optimize=True)
-    hat = np.einsum("kii->ki", H)
+        J = param.jacobian(theta, rows)
+        JQ = (J.reshape(-1, u) @ Qxx).reshape(k, dims, u)
+        Qvv = -np.einsum("kiu,kju->kij", JQ, J)
+    else:
+        Qvv = np.zeros((k, dims, dims))
     q_obs = 1.0 / w[:, None]
-    qvv = q_obs - hat
+    idx = np.arange(dims)
+    Qvv[:, idx, idx] += q_obs
+    qvv = Qvv[:, idx, idx]
     with np.errstate(invalid="ignore", divide="ignore"):
         testable = qvv > 1e-10 * q_obs
         root = np.sqrt(np.where(testable, qvv, 1.0))
-        standardized = np.where(testable, v / (sigma0 * root), np.nan)
-        redundancy = np.clip(w[:, None] * qvv, 0.0, 1.0)
-        w_test = np.where(testable, v / (scale0 * root), np.nan)
-        mdb = np.where(testable, scale0 * np.sqrt(lambda0 / (w[:, None] * np.where(
-            testable, redundancy, 1.0))), np.nan)
-        Qvv = -H
-        idx = np.arange(dims)
-        Qvv[:, idx, idx] += q_obs
-        quad = _quadratic_inverse(Qvv, v)
-        if sigma0_apriori is not None:
-            point = quad / (dims * sigma0_apriori ** 2)           # ~ F(d, inf)
-        elif dof > dims:
-            point = (quad / dims) / ((vtpv - quad) / (dof - dims))  # ~ F(d, dof - d)
-        else:
-            point = np.full(n, np.nan)
-    return Adjustment(dof=dof, sigma0=sigma0, cov=cov, standardized=standardized, vtpv=vtpv,
-                      qxx=Qxx, redundancy=redundancy, w=w_test, point_statistic=point,
-                      mdb=mdb, sigma0_apriori=sigma0_apriori)
+        out["standardized"][rows] = np.where(testable, v / (sigma0 * root), np.nan)
+        r = np.clip(w[:, None] * qvv, 0.0, 1.0)
+        out["redundancy"][rows] = r
+        out["w"][rows] = np.where(testable, v / (scale0 * root), np.nan)
+        out["mdb"][rows] = np.where(testable, scale0 * np.sqrt(
+            lambda0 / (w[:, None] * np.where(testable, r, 1.0))), np.nan)
+    quad[rows] = _quadratic_inverse(Qvv, v)
 
 
 def _quadratic_inverse(Q: np.ndarray, v: np.ndarray) -> np.ndarray:

@@ -13,6 +13,8 @@ import math
 
 from engine.result import UNITS, FitResult
 
+from .layout import global_test_text, reliability_cells, snooping_text
+
 _LABELS = {
     "tx": "tx", "ty": "ty", "tz": "tz", "xc": "X_C", "yc": "Y_C", "zc": "Z_C",
     "rx_arcsec": "rx", "ry_arcsec": "ry", "rz_arcsec": "rz",
@@ -93,19 +95,30 @@ def _summary_lines(result, source_label, target_label, decimals, units, angles) 
     lines.append(f"RMS {format_number(result.rms, decimals)}   sum dS^2 "
                  f"{result.sum_sq:.6g}   sigma0 {format_number(result.sigma0, decimals)} "
                  f"(dof {result.dof})   max dS {format_number(max_ds, decimals)} at {max_name}")
+    axes = result.rms_axes
+    lines.append(f"RMS dX {format_number(axes['x'], decimals)}   dY "
+                 f"{format_number(axes['y'], decimals)}   dZ {format_number(axes['z'], decimals)}"
+                 f"   dH {format_number(axes['h'], decimals)}")
+    lines.append(f"global test: {global_test_text(result)}")
+    lines.append(f"outliers: {int(result.outliers.sum())} flagged by {snooping_text(result)}"
+                 + (f"; the test would remove {result.suspect} first" if result.suspect else ""))
     lines.append("")
-    lines.append("residuals = reference - transformed measured")
+    lines.append("residuals = reference - transformed measured; r = redundancy of the point, "
+                 "test = point test (critical "
+                 f"{format_number(result.point_critical, 2)})")
     width = max([6] + [len(n) for n in result.source_names + result.target_names])
     lines.append(f"{'source':<{width}} {'target':<{width}} {'dX':>10} {'dY':>10} {'dZ':>10} "
-                 f"{'dS':>10} {'std.res':>8}  {'found by':<8}  flag")
+                 f"{'dS':>10} {'std.res':>8}  {'found by':<8} {'r':>5} {'test':>7}  flag")
     for k in range(result.n_common):
         dx, dy, dz = result.residuals[k]
-        flag = "OUTLIER?" if result.outliers[k] else ""
+        redundancy, statistic, _, verdict = reliability_cells(result, k)
+        flag = {"outlier": "OUTLIER?", "uncontrolled": "uncontrolled"}.get(verdict, "")
         lines.append(
             f"{result.source_names[k]:<{width}} {result.target_names[k]:<{width}} "
             f"{format_number(dx, decimals):>10} {format_number(dy, decimals):>10} "
             f"{format_number(dz, decimals):>10} {format_number(result.ds[k], decimals):>10} "
-            f"{format_number(float(result.standardized[k]), 2):>8}  {result.how[k]:<8}  {flag}")
+            f"{format_number(float(result.standardized[k]), 2):>8}  {result.how[k]:<8} "
+            f"{format_number(redundancy, 2):>5} {format_number(statistic, 2):>7}  {flag}")
     if result.unmatched_source:
         lines.append(f"unmatched measured points: {', '.join(result.unmatched_source)}")
     if result.unmatched_target:

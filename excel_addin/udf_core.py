@@ -34,6 +34,7 @@ from engine.result import UNITS
 from engine.result import finite_or_none as clean
 
 from .jobs import describe, run_job
+from .layout import reliability_cells
 from .settings import BY_NAME, parse_bool, validated
 from .tables import clean_cells, read_table
 
@@ -121,6 +122,11 @@ def fit_table(measured, reference, model=None, solver=None, settings=None) -> li
         rows.append([key, value, result.std.get(key), "" if unit == "unit" else unit])
     rows += [["rms", result.rms, "", ""], ["sigma0", result.sigma0, "", ""],
              ["n_common", result.n_common, "", ""], ["model", result.model, "", ""]]
+    g = result.global_test
+    rows += [["dof", result.dof, "", ""],
+             ["global_test", "" if g is None else ("passed" if g["passed"] else "failed"),
+              "" if g is None else g["statistic"], "vTPv/sigma0^2"],
+             ["suspect", result.suspect or "", "", ""]]
     return _cells(rows)
 
 
@@ -208,12 +214,15 @@ def transform_from_table(params_table):
 
 @excel_errors("model")
 def residual_table(measured, reference, model=None, settings=None) -> list:
-    """Name pairs, dX, dY, dZ, dS and the outlier flag."""
+    """Name pairs, dX, dY, dZ, dS, the outlier flag, dH, redundancy, point test, its
+    critical value and the verdict."""
     result = _fit(measured, reference, job_settings(settings, model=model))
-    rows = [["measured", "reference", "dX", "dY", "dZ", "dS", "outlier"]]
+    rows = [["measured", "reference", "dX", "dY", "dZ", "dS", "outlier", "dH", "redundancy",
+             "point test", "critical", "verdict"]]
     for k in range(result.n_common):
         rows.append([result.source_names[k], result.target_names[k], *result.residuals[k],
-                     result.ds[k], "yes" if result.outliers[k] else "no"])
+                     result.ds[k], "yes" if result.outliers[k] else "no", result.dh[k],
+                     *reliability_cells(result, k)])
     return _cells(rows)
 
 

@@ -56,7 +56,7 @@ def cf_transform_params(points, params_table, inverse=False):
 @xw.arg("model", doc="rigid, similarity (default), affine, translation or helmert2d")
 @xw.arg("settings", np.array, doc=SETTINGS_DOC, **OBJ)
 def cf_residuals(measured, reference, model=None, settings=None):
-    """Residuals per common point: measured, reference, dX, dY, dZ, dS, outlier."""
+    """Residuals per common point: measured, reference, dX, dY, dZ, dS, outlier, dH, redundancy, point test, critical, verdict."""
     return udf_core.residual_table(measured, reference, model, settings)
 
 

@@ -76,7 +76,10 @@ def test_cf_transform_and_params_round_trip():
 
 def test_cf_residuals_and_match():
     res = call("cf_residuals", MEASURED, REFERENCE, "rigid")
-    assert res[0] == ["measured", "reference", "dX", "dY", "dZ", "dS", "outlier"]
+    assert res[0] == ["measured", "reference", "dX", "dY", "dZ", "dS", "outlier", "dH",
+                      "redundancy", "point test", "critical", "verdict"]
+    assert res[3][7] == pytest.approx(np.hypot(*res[3][2:4]))
+    assert res[3][11] == "ok" and res[3][8] == pytest.approx(2.36, abs=0.01)
     assert res[3][:2] == ["m3", "m3"] and res[3][5] == pytest.approx(0.1471, abs=1e-4)
     renamed = [MEASURED[0]] + [[f"q{k}", *row[1:]] for k, row in enumerate(MEASURED[1:9])]
     pairs = call("cf_match", renamed, REFERENCE, "free", "")
