@@ -177,7 +177,8 @@ def fit(source: PointSet, target: PointSet, model: str = "similarity", method: s
         point_critical=tests["point_critical"], mdb=adjustment.mdb,
         covariance=(value_names, value_cov),
         centroid=centroid_parameters(param, adjustment.cov, spec),
-        _standardized_components=adjustment.standardized)
+        _standardized_components=adjustment.standardized, _parametrization=param,
+        _parameter_cov=adjustment.cov)
 
 
 def checked_request(model: str, method: str, convention: str = "position_vector", *,

@@ -81,6 +81,68 @@ def transform_from_dict(data) -> Transform:
     return transform
 
 
+PRECISION_PARAMETERS = {
+    "similarity": ("tx", "ty", "tz", "rx_arcsec", "ry_arcsec", "rz_arcsec", "ds_ppm"),
+    "rigid": ("tx", "ty", "tz", "rx_arcsec", "ry_arcsec", "rz_arcsec"),
+    "translation": ("tx", "ty", "tz"),
+    "helmert2d": ("tx", "ty", "angle_deg", "scale"),
+    "affine": tuple(f"a{i}{j}" for i in (1, 2, 3) for j in (1, 2, 3)) + ("tx", "ty", "tz"),
+}
+
+
+def stored_precision(data: dict, coords, variances=None) -> list[dict] | None:
+    """``sx, sy, sz`` and error ellipses of points transformed with a fit's JSON object,
+    from its ``covariance`` block (None when the file has none)."""
+    from .precision import precision_rows
+
+    block = data.get("covariance") if isinstance(data, dict) else None
+    if not isinstance(block, dict):
+        return None
+    names, matrix = block.get("names"), block.get("matrix")
+    try:
+        cov = np.array(matrix, dtype=float)
+    except (TypeError, ValueError):
+        return None
+    if not isinstance(names, list) or cov.shape != (len(names), len(names)):
+        return None
+    model = data["model"]
+    values = dict(data.get("parameters") or {})
+    used = [k for k in PRECISION_PARAMETERS[model] if k in names and k in values]
+    if not used or not np.isfinite(cov).all():
+        return None
+    idx = [names.index(k) for k in used]
+    cov = cov[np.ix_(idx, idx)]
+    convention = (data.get("helmert") or {}).get("convention", "position_vector")
+
+    def build(vals):
+        v = {**values, **vals}
+        if model == "affine":
+            A = [[v[f"a{i}{j}"] for j in (1, 2, 3)] for i in (1, 2, 3)]
+            return Transform(A, [v["tx"], v["ty"], v["tz"]])
+        if model == "helmert2d":
+            return Helmert2DTransform(v["scale"], v["angle_deg"], v["tx"], v["ty"])
+        if convention not in CONVENTIONS:
+            return None
+        return SimilarityTransform.from_helmert(
+            v["tx"], v["ty"], v["tz"], v.get("rx_arcsec", 0.0), v.get("ry_arcsec", 0.0),
+            v.get("rz_arcsec", 0.0), v.get("ds_ppm", 0.0), convention)
+
+    base = {k: float(values[k]) for k in used}
+    X = np.asarray(coords, dtype=float)
+    D = np.zeros((len(X), 3, len(used)))
+    for j, k in enumerate(used):
+        h = 1e-3 if k.endswith(("_arcsec", "_ppm")) else 1e-6
+        hi, lo = build({**base, k: base[k] + h}), build({**base, k: base[k] - h})
+        if hi is None:
+            return None
+        D[:, :, j] = (hi.apply(X) - lo.apply(X)) / (2 * h)
+    C = np.einsum("kiu,uv,kjv->kij", D, cov, D)
+    if variances is not None:
+        A = build(base).matrix
+        C = C + np.asarray(variances, dtype=float)[:, None, None] * (A @ A.T)[None]
+    return precision_rows(C)
+
+
 def checked_inverse(transform: Transform) -> Transform:
     """The inverse of ``transform``, refused when it does not exist.
 

@@ -107,6 +107,11 @@ class PointSet:
         _check_finite(self)
         _check_unique_names(self)
 
+    @property
+    def variances(self) -> np.ndarray | None:
+        """Per-point variances (sigma²) when the weights come from stated sigmas, else None."""
+        return 1.0 / self.weights if self.from_sigmas and self.weights is not None else None
+
     def __len__(self) -> int:
         return len(self.names)
 

@@ -135,6 +135,19 @@ class FitResult:
     covariance: tuple = ((), None)              # (names, matrix) of the reported values
     centroid: dict | None = None                # Molodensky-Badekas translation
     _standardized_components: np.ndarray | None = None
+    _parametrization: object = None             # for the precision of transformed points
+    _parameter_cov: np.ndarray | None = None
+
+    def transformed_precision(self, coords, variances=None) -> list[dict]:
+        """``sx, sy, sz`` and the horizontal error ellipse of ``transform(coords)``, from the
+        parameters' covariance and the points' own variances (sigma², optional)."""
+        from .precision import precision_rows, transformed_covariance
+
+        if self._parametrization is None or self._parameter_cov is None:
+            return [{} for _ in range(len(coords))]
+        C = transformed_covariance(self._parametrization, self._parameter_cov, self.transform,
+                                   coords, variances)
+        return precision_rows(C)
 
     @property
     def n_common(self) -> int:

@@ -137,8 +137,10 @@ def fit_command(source, target, as_json, apply_path, out_path, force, **options)
         if as_json:
             data = result.to_dict()
             if applied is not None:
-                data["applied"] = [{"name": n, "x": x, "y": y, "z": z}
-                                   for n, (x, y, z) in zip(applied.names, moved.tolist())]
+                precision = result.transformed_precision(applied.coords, applied.variances)
+                data["applied"] = [{"name": n, "x": x, "y": y, "z": z, **p}
+                                   for n, (x, y, z), p in zip(applied.names, moved.tolist(),
+                                                              precision)]
             click.echo(json.dumps(data, indent=1))
             return
         angles = settings["angles"] if options.get("angles") or base else None
@@ -164,14 +166,28 @@ def fit_command(source, target, as_json, apply_path, out_path, force, **options)
               help="Write the CSV here instead of standard output.")
 @click.option("--force", is_flag=True, help="Overwrite an existing --out file.")
 @click.option("--decimals", type=click.IntRange(0, 12), default=6, show_default=True)
-def apply_command(points, params_path, inverse, out_path, force, decimals):
+@click.option("--json", "as_json", is_flag=True,
+              help="Print the points with their precision (sx, sy, sz, error ellipse, from the "
+                   "file's covariance) as JSON.")
+def apply_command(points, params_path, inverse, out_path, force, decimals, as_json):
     """Transform POINTS with stored parameters."""
     def run():
-        transform = engine.transform_from_dict(read_params(params_path))
+        data = read_params(params_path)
+        transform = engine.transform_from_dict(data)
         if inverse:
             transform = engine.checked_inverse(transform)
         pts = load_points(points, "Measured")
         moved = engine.transformed(transform, pts.coords, label=pts.label)
+        if as_json:
+            from engine.params import stored_precision
+            from engine.result import finite_or_none
+
+            precision = (None if inverse else stored_precision(data, pts.coords, pts.variances))
+            rows = [{"name": n, "x": x, "y": y, "z": z, **(precision[k] if precision else {})}
+                    for k, (n, (x, y, z)) in enumerate(zip(pts.names, moved.tolist()))]
+            click.echo(json.dumps(finite_or_none({"applied": rows, "inverse": inverse}),
+                                  indent=1))
+            return
         if out_path:
             write_points_csv(out_path, pts.names, moved, force=force, decimals=decimals,
                              inputs=(points, params_path))

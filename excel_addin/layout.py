@@ -320,17 +320,27 @@ def exaggeration(result: FitResult) -> float:
 def _transformed(result, measured_all, fmt) -> SheetLayout:
     moved = result.transform.apply(measured_all.coords)
     paired = dict(zip(result.source_names, range(result.n_common)))
-    rows = [["Name", "X", "Y", "Z", "Common point", "Reference", "dX", "dY", "dZ", "dS"]]
-    for name, xyz in zip(measured_all.names, moved):
+    precision = result.transformed_precision(measured_all.coords, measured_all.variances)
+    rows = [["Name", "X", "Y", "Z", "Common point", "Reference", "dX", "dY", "dZ", "dS",
+             *PRECISION_TITLES]]
+    for name, xyz, p in zip(measured_all.names, moved, precision):
         k = paired.get(name)
+        shown = [clean(p.get(key)) for key in PRECISION_KEYS]
         if k is None:
-            rows.append([name, *[clean(v) for v in xyz], "no", None, None, None, None, None])
+            rows.append([name, *[clean(v) for v in xyz], "no", None, None, None, None, None,
+                         *shown])
         else:
             rows.append([name, *[clean(v) for v in xyz], "yes", result.target_names[k],
-                         *[clean(v) for v in result.residuals[k]], clean(result.ds[k])])
+                         *[clean(v) for v in result.residuals[k]], clean(result.ds[k]), *shown])
     return SheetLayout("Transformed", rows, header_rows=(1,),
-                       formats={2: fmt, 3: fmt, 4: fmt, 7: fmt, 8: fmt, 9: fmt, 10: fmt},
-                       widths={1: 12, 2: 16, 3: 16, 4: 16, 5: 15, 6: 12}, freeze="A2")
+                       formats={2: fmt, 3: fmt, 4: fmt, 7: fmt, 8: fmt, 9: fmt, 10: fmt,
+                                11: fmt, 12: fmt, 13: fmt, 14: fmt, 15: fmt, 16: "0.0"},
+                       widths={1: 12, 2: 16, 3: 16, 4: 16, 5: 15, 6: 12, 14: 11, 15: 11,
+                               16: 11}, freeze="A2")
+
+
+PRECISION_KEYS = ("sx", "sy", "sz", "ellipse_a", "ellipse_b", "ellipse_azimuth_deg")
+PRECISION_TITLES = ("sX", "sY", "sZ", "Ellipse a", "Ellipse b", "Azimuth a (deg)")
 
 
 def _matching(result) -> SheetLayout:

@@ -131,23 +131,38 @@ def fit_table(measured, reference, model=None, solver=None, settings=None) -> li
 
 
 @excel_errors("model")
-def transform_points(pts, measured, reference, model=None, settings=None) -> list:
-    """The points of ``pts`` (Name, X, Y, Z) in the reference system."""
+def transform_points(pts, measured, reference, model=None, settings=None,
+                     precision=None) -> list:
+    """The points of ``pts`` (Name, X, Y, Z[, Sigma]) in the reference system; with
+    ``precision`` TRUE also sX, sY, sZ and the horizontal error ellipse."""
     result = _fit(measured, reference, job_settings(settings, model=model))
-    moved = engine.transformed(result.transform, points(pts, "points", used_only=False).coords,
-                               label="points range")
-    return _cells([["X", "Y", "Z"], *moved.tolist()])
+    given = points(pts, "points", used_only=False)
+    moved = engine.transformed(result.transform, given.coords, label="points range")
+    if not _flag(precision, "precision"):
+        return _cells([["X", "Y", "Z"], *moved.tolist()])
+    from .layout import PRECISION_KEYS, PRECISION_TITLES
+
+    rows = result.transformed_precision(given.coords, given.variances)
+    return _cells([["X", "Y", "Z", *PRECISION_TITLES],
+                   *[[*xyz, *[p.get(k) for k in PRECISION_KEYS]]
+                     for xyz, p in zip(moved.tolist(), rows)]])
+
+
+def _flag(value, name: str) -> bool:
+    """A TRUE/FALSE argument (blank: FALSE)."""
+    if value in (None, ""):
+        return False
+    try:
+        return parse_bool(value)
+    except Exception:
+        raise engine.InputError(f"{name} is {value!r}: it must be TRUE or FALSE") from None
 
 
 @excel_errors()
 def transform_with_params(pts, params_table, inverse=False) -> list:
     """The points transformed with a parameter table as ``fit_table`` returns it."""
     transform = transform_from_table(params_table)
-    try:
-        invert = False if inverse in (None, "") else parse_bool(inverse)
-    except Exception:
-        raise engine.InputError(f"inverse is {inverse!r}: it must be TRUE or FALSE") from None
-    if invert:
+    if _flag(inverse, "inverse"):
         transform = engine.checked_inverse(transform)
     moved = engine.transformed(transform, points(pts, "points", used_only=False).coords,
                                label="points range")

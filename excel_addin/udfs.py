@@ -36,9 +36,10 @@ def cf_fit(measured, reference, model=None, solver=None, settings=None):
 @xw.arg("reference", np.array, doc="Reference common points: Name, X, Y, Z", **OBJ)
 @xw.arg("model", doc="rigid, similarity (default), affine, translation or helmert2d")
 @xw.arg("settings", np.array, doc=SETTINGS_DOC, **OBJ)
-def cf_transform(points, measured, reference, model=None, settings=None):
-    """Transform points into the reference system with the fit of the common points: X, Y, Z."""
-    return udf_core.transform_points(points, measured, reference, model, settings)
+@xw.arg("precision", doc="TRUE to add sX, sY, sZ and the horizontal error ellipse")
+def cf_transform(points, measured, reference, model=None, settings=None, precision=None):
+    """Transform points into the reference system with the fit of the common points: X, Y, Z (and their precision)."""
+    return udf_core.transform_points(points, measured, reference, model, settings, precision)
 
 
 @xw.func

@@ -131,3 +131,55 @@ def test_stuttgart_centroid_parameters():
     corr = result.correlation()
     assert np.allclose(np.diag(corr), 1.0)
     assert np.sqrt(cov[names.index("tx"), names.index("tx")]) == pytest.approx(result.std["tx"])
+
+
+def test_precision_of_transformed_points_matches_a_monte_carlo():
+    rng = np.random.default_rng(21)
+    P = rng.uniform(0, 100, (6, 3))
+    truth = engine.SimilarityTransform.from_helmert(5.0, -3.0, 2.0, 30.0, -20.0, 60.0, 10.0)
+    sigma = 0.005
+    new = np.array([[150.0, 120.0, 10.0], [50.0, 50.0, 50.0]])
+    runs = []
+    for _ in range(1500):
+        Q = truth(P) + rng.normal(0, sigma, P.shape)
+        r = engine.fit(engine.PointSet.from_array(P), engine.PointSet.from_array(Q))
+        runs.append(r.transform(new))
+    spread = np.std(np.array(runs), axis=0)
+    Q = truth(P) + rng.normal(0, sigma, P.shape)
+    result = engine.fit(engine.PointSet.from_array(P), engine.PointSet.from_array(Q),
+                        sigma0_apriori=None)
+    rows = result.transformed_precision(new)
+    # the a-posteriori sigma0 of one fit scatters; compare the shape at the true sigma
+    factor = sigma / result.sigma0
+    for k in range(2):
+        got = np.array([rows[k]["sx"], rows[k]["sy"], rows[k]["sz"]]) * factor
+        np.testing.assert_allclose(got, spread[k], rtol=0.08)
+        assert rows[k]["ellipse_a"] >= rows[k]["ellipse_b"] > 0
+    # the far point is less precise than the one inside the network
+    assert rows[0]["sx"] > rows[1]["sx"]
+
+
+def test_applied_points_carry_their_precision_in_fit_and_apply(tmp_path):
+    import json
+    from click.testing import CliRunner
+    from excel_addin.cli import main
+    from helpers import EXAMPLES
+
+    m, r = str(EXAMPLES / "seed1_measured.csv"), str(EXAMPLES / "seed1_reference.csv")
+    new = tmp_path / "new.csv"
+    new.write_text("n1,1000,-2000,-1150\nn2,5000,-5000,-1000\n")
+    out = CliRunner().invoke(main, ["fit", m, r, "--model", "rigid", "--json", "--apply",
+                                    str(new)]).stdout
+    data = json.loads(out)
+    fitted = data["applied"]
+    assert set(fitted[0]) >= {"sx", "sy", "sz", "ellipse_a", "ellipse_b", "ellipse_azimuth_deg"}
+    assert fitted[1]["sx"] > fitted[0]["sx"]  # n2 lies far outside the network
+    params = tmp_path / "fit.json"
+    params.write_text(out)
+    stored = json.loads(CliRunner().invoke(main, ["apply", str(new), "--params", str(params),
+                                                  "--json"]).stdout)["applied"]
+    for a, b in zip(fitted, stored):
+        for k in ("x", "y", "z"):
+            assert a[k] == pytest.approx(b[k], abs=1e-9)
+        for k in ("sx", "sy", "sz", "ellipse_a", "ellipse_b"):
+            assert b[k] == pytest.approx(a[k], rel=1e-4)

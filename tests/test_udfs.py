@@ -197,3 +197,16 @@ def test_settings_range_reaches_every_option():
     assert rows["omega_deg"][2] == ""  # locked: no standard deviation
     assert raised("cf_fit", MEASURED, REFERENCE, "", "", [["tolerance", -1]]) == (
         "coordfit error: setting tolerance is -1: it must be a positive number (or blank)")
+
+
+def test_cf_transform_precision_columns():
+    pts = [["Name", "X", "Y", "Z"], ["n1", 1000.0, -2000.0, -1150.0]]
+    out = call("cf_transform", pts, MEASURED, REFERENCE, "rigid", None, True)
+    assert out[0] == ["X", "Y", "Z", "sX", "sY", "sZ", "Ellipse a", "Ellipse b",
+                      "Azimuth a (deg)"]
+    result = engine.fit(engine.read_points(EXAMPLES / "seed1_measured.csv"),
+                        engine.read_points(EXAMPLES / "seed1_reference.csv"), model="rigid")
+    expected = result.transformed_precision(np.array([[1000.0, -2000.0, -1150.0]]))[0]
+    assert out[1][3:] == [pytest.approx(expected[k]) for k in (
+        "sx", "sy", "sz", "ellipse_a", "ellipse_b", "ellipse_azimuth_deg")]
+    assert call("cf_transform", pts, MEASURED, REFERENCE, "rigid")[0] == ["X", "Y", "Z"]

@@ -63,6 +63,14 @@ class AffineParametrization:
         D[:, 9:] = np.eye(3)
         return D
 
+    def point_jacobian(self, X: np.ndarray) -> np.ndarray:
+        """``d T(x) / d theta`` for points ``X`` (n, 3, 12): ``T(x) = A x + t``."""
+        X = np.asarray(X, dtype=float)
+        D = np.repeat(self.translation_jacobian()[None], len(X), axis=0)
+        for i in range(3):
+            D[:, i, 3 * i: 3 * i + 3] += X
+        return D
+
     def centroid_lever_jacobian(self) -> np.ndarray:
         """``d (A c) / d theta`` for the centroid ``c = mu_p`` (3, 12)."""
         D = np.zeros((3, 12))

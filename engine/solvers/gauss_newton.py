@@ -100,13 +100,35 @@ class SimilarityParametrization:
         """``d t / d theta`` at the base (3, n_params), analytic: with
         ``t = mu_q + t_c - s R mu_p`` the rotation and scale carry the lever arm
         ``m = R mu_p`` exactly, which finite differences far from the origin do not."""
+        return self.translation_jacobian_full()[:, self.free]
+
+    def point_jacobian(self, X: np.ndarray) -> np.ndarray:
+        """``d T(x) / d theta`` at the base for points ``X`` (n, 3, n_params): with
+        ``T(x) = t + s R x``, ``d/dd = -s [R x]x`` and ``d/ds = R x`` on top of ``d t``."""
+        s = self.base.scale
+        y = np.asarray(X, dtype=float) @ self.base.rotation.T
+        D = np.zeros((len(y), 3, 7))
+        D[:, :, :] = self.translation_jacobian_full()
+        D[:, 0, 4] += s * y[:, 2]
+        D[:, 0, 5] -= s * y[:, 1]
+        D[:, 1, 3] -= s * y[:, 2]
+        D[:, 1, 5] += s * y[:, 0]
+        D[:, 2, 3] += s * y[:, 1]
+        D[:, 2, 4] -= s * y[:, 0]
+        D[:, :, 6] += y
+        if self.spec.name == "helmert2d":
+            D[:, 2, :] = 0.0  # heights pass through
+        return D[:, :, self.free]
+
+    def translation_jacobian_full(self) -> np.ndarray:
+        """:meth:`translation_jacobian` over all seven internal parameters."""
         s, m = self.base.scale, self.base.rotation @ self.mu_p
         D = np.zeros((3, 7))
         D[:, :3] = np.eye(3)
         D[:, 3:6] = s * np.array([[0.0, -m[2], m[1]], [m[2], 0.0, -m[0]], [-m[1], m[0], 0.0]])
         D[:, 6] = -m
         D[self.locked_t] = 0.0
-        return D[:, self.free]
+        return D
 
     def centroid_lever_jacobian(self) -> np.ndarray:
         """``d (s R c) / d theta`` at the base for the centroid ``c = mu_p`` (3, n_params)."""

@@ -1,0 +1,54 @@
+"""Precision of transformed points: the parameters' covariance plus the points' own sigmas.
+
+For a point ``x`` with covariance ``Σ_x`` (from its sigma), the transformed
+point ``x' = T(x)`` has ``Σ_x' = D Σ_θ Dᵀ + A Σ_x Aᵀ`` with ``D = ∂T(x)/∂θ`` and
+``A`` the transformation matrix. The horizontal error ellipse is the 1-sigma
+ellipse of the X, Y block: semi-axes ``a >= b`` and the azimuth of ``a``,
+clockwise from the Y (north) axis, in [0, 180) degrees.
+
+Examples
+--------
+>>> import numpy as np
+>>> ellipse(np.array([[[4.0, 0, 0], [0, 1.0, 0], [0, 0, 9.0]]]))
+(array([2.]), array([1.]), array([90.]))
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+def transformed_covariance(param, cov: np.ndarray, transform, X, variances=None) -> np.ndarray:
+    """Covariance (n, 3, 3) of ``transform(X)``; ``variances`` (n,) of the points' own
+    isotropic errors (sigma², per axis), or None for error-free points."""
+    X = np.asarray(X, dtype=float)
+    if param.n_params:
+        D = param.point_jacobian(X)
+        C = np.einsum("kiu,uv,kjv->kij", D, cov, D)
+    else:
+        C = np.zeros((len(X), 3, 3))
+    if variances is not None:
+        A = transform.matrix
+        C = C + np.asarray(variances, dtype=float)[:, None, None] * (A @ A.T)[None]
+    return C
+
+
+def ellipse(C: np.ndarray):
+    """Semi-axes and azimuth (degrees from +Y, clockwise) of the horizontal 1-sigma ellipse."""
+    sxx, syy, sxy = C[:, 0, 0], C[:, 1, 1], C[:, 0, 1]
+    mean, diff = (sxx + syy) / 2, (sxx - syy) / 2
+    root = np.sqrt(diff * diff + sxy * sxy)
+    a = np.sqrt(np.clip(mean + root, 0.0, None))
+    b = np.sqrt(np.clip(mean - root, 0.0, None))
+    # direction of the major axis (ex, ey); azimuth from north (Y) towards east (X)
+    theta = 0.5 * np.arctan2(2 * sxy, sxx - syy)      # angle from +X, counter-clockwise
+    azimuth = np.mod(90.0 - np.degrees(theta), 180.0)
+    return a, b, azimuth
+
+
+def precision_rows(C: np.ndarray) -> list[dict]:
+    """``sx, sy, sz`` and the ellipse per point, as the JSON and the sheets show them."""
+    sd = np.sqrt(np.clip(np.einsum("kii->ki", C), 0.0, None))
+    a, b, az = ellipse(C)
+    return [{"sx": float(s[0]), "sy": float(s[1]), "sz": float(s[2]), "ellipse_a": float(ea),
+             "ellipse_b": float(eb), "ellipse_azimuth_deg": float(ez)}
+            for s, ea, eb, ez in zip(sd, a, b, az)]
