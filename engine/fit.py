@@ -29,6 +29,7 @@ from .solvers.affine import AffineParametrization
 from .solvers.closed_form import handedness
 from .solvers.gauss_newton import SimilarityParametrization
 from .solvers.rodrigues import check_supported
+from .robust import reweighted
 from .stats import adjust, propagate, rms_of
 from .testing import (DEFAULT_ALPHA, DEFAULT_ALPHA0, DEFAULT_BETA0, global_test, noncentrality,
                       point_critical, tau_critical, w_critical)
@@ -41,7 +42,7 @@ def fit(source: PointSet, target: PointSet, model: str = "similarity", method: s
         use_weights: bool = True, convention: str = "position_vector",
         outlier_threshold: float | None = None, sigma0_apriori: float | None = None,
         alpha: float = DEFAULT_ALPHA, alpha0: float = DEFAULT_ALPHA0,
-        beta0: float = DEFAULT_BETA0) -> FitResult:
+        beta0: float = DEFAULT_BETA0, robust: str | None = None) -> FitResult:
     """Estimate the transformation from ``source`` (measured) to ``target`` (reference).
 
     Parameters
@@ -83,6 +84,9 @@ def fit(source: PointSet, target: PointSet, model: str = "similarity", method: s
         Level of the global model test.
     alpha0, beta0 : float
         Level and power of data snooping (Baarda's B-method).
+    robust : {None, "none", "huber", "danish"}
+        Iteratively reweighted estimation (see :mod:`engine.robust`); the tests
+        then run on the final, reweighted solution.
 
     Returns
     -------
@@ -115,6 +119,11 @@ def fit(source: PointSet, target: PointSet, model: str = "similarity", method: s
                 break
             transform, iterations, history = _estimate(P, Q, w, spec, method)
 
+    robust_info = None
+    if robust not in (None, "none"):
+        transform, robust_info = reweighted(P, Q, w, spec, method, robust, transform,
+                                            sigma0_apriori)
+        iterations = robust_info["iterations"]
     if spec.name == "affine":
         param = AffineParametrization(P, Q, w, transform)
         if not transform.has_paper_form:
@@ -177,6 +186,7 @@ def fit(source: PointSet, target: PointSet, model: str = "similarity", method: s
         point_critical=tests["point_critical"], mdb=adjustment.mdb,
         covariance=(value_names, value_cov),
         centroid=centroid_parameters(param, adjustment.cov, spec),
+        robust=robust_info,
         _standardized_components=adjustment.standardized, _parametrization=param,
         _parameter_cov=adjustment.cov)
 

@@ -134,6 +134,7 @@ class FitResult:
     mdb: np.ndarray | None = None               # (n, dims) minimal detectable bias
     covariance: tuple = ((), None)              # (names, matrix) of the reported values
     centroid: dict | None = None                # Molodensky-Badekas translation
+    robust: dict | None = None                  # method, constant, iterations, weights
     _standardized_components: np.ndarray | None = None
     _parametrization: object = None             # for the precision of transformed points
     _parameter_cov: np.ndarray | None = None
@@ -205,6 +206,8 @@ class FitResult:
                "how": self.how[k], "dx": v[0], "dy": v[1], "dz": v[2], "ds": self.ds[k],
                "dH": float(self.dh[k]), "standardized": self.standardized[k],
                "outlier": bool(self.outliers[k])}
+        if self.robust is not None:
+            row["robust_weight"] = float(self.robust["weights"][k])
         if self.redundancy is not None:
             pad = [None] * (3 - self.redundancy.shape[1])
             row.update(
@@ -268,6 +271,8 @@ class FitResult:
             "covariance": self._matrix_block(self.covariance[1]),
             "correlation": self._matrix_block(self.correlation()),
             "centroid_parameters": self.centroid,
+            "robust": None if self.robust is None else {
+                k: v for k, v in self.robust.items() if k != "weights"},
             "rms_axes": self.rms_axes,
             "residuals": [self._residual_row(k) for k in range(self.n_common)],
             "unmatched_source": list(self.unmatched_source),

@@ -257,6 +257,10 @@ SETTINGS = (
     Setting("beta0", "probability", 0.80,
             "Power of data snooping: the bias a test finds with this probability is the "
             "minimal detectable bias", flag="--beta0", fit_arg="beta0"),
+    Setting("robust", "choice", "none",
+            "Robust estimation against gross errors: none (least squares), huber or danish "
+            "(iteratively reweighted; final weights reported per point)",
+            choices=("none", "huber", "danish"), flag="--robust", fit_arg="robust"),
     Setting("h_tolerance", "number", None,
             "Pass/fail limit of the horizontal residual dH (blank: none)",
             flag="--h-tolerance"),

@@ -183,3 +183,26 @@ def test_applied_points_carry_their_precision_in_fit_and_apply(tmp_path):
             assert a[k] == pytest.approx(b[k], abs=1e-9)
         for k in ("sx", "sy", "sz", "ellipse_a", "ellipse_b"):
             assert b[k] == pytest.approx(a[k], rel=1e-4)
+
+
+@pytest.mark.parametrize("kind", ["huber", "danish"])
+def test_robust_estimation_resists_gross_errors(kind):
+    rng = np.random.default_rng(6)
+    P = rng.uniform(0, 100, (12, 3))
+    truth = engine.SimilarityTransform.from_helmert(10.0, 20.0, 5.0, 50.0, -30.0, 80.0, 20.0)
+    Q = truth(P) + rng.normal(0, 0.002, P.shape)
+    Q[3] += [0.5, 0.0, 0.0]
+    Q[8] += [0.0, -0.4, 0.3]
+    src, dst = engine.PointSet.from_array(P), engine.PointSet.from_array(Q)
+    plain = engine.fit(src, dst)
+    robust = engine.fit(src, dst, robust=kind)
+    inside = np.array([[50.0, 50.0, 50.0]])
+    err_plain = np.abs(plain.transform(inside) - truth(inside)).max()
+    err_robust = np.abs(robust.transform(inside) - truth(inside)).max()
+    assert err_robust < 0.01 < err_plain if kind == "danish" else err_robust < err_plain / 2
+    weights = robust.robust["weights"]
+    assert weights[3] < 0.2 and weights[8] < 0.2
+    assert np.delete(weights, [3, 8]).min() > 0.5
+    assert robust.outliers[3] and robust.outliers[8]  # the tests run on the final solution
+    row = robust.to_dict()["residuals"][3]
+    assert row["robust_weight"] == pytest.approx(weights[3])
