@@ -27,6 +27,8 @@ from .solvers import (METHODS, solve_affine, solve_closed_form, solve_iterative,
                       solve_rodrigues)
 from .solvers.affine import AffineParametrization
 from .solvers.closed_form import handedness
+from .solvers.gauss_helmert import SUPPORTED as WTLS_MODELS
+from .solvers.gauss_helmert import solve_wtls
 from .solvers.gauss_newton import SimilarityParametrization
 from .solvers.rodrigues import check_supported
 from .robust import reweighted
@@ -108,7 +110,18 @@ def fit(source: PointSet, target: PointSet, model: str = "similarity", method: s
     _check_handedness(P, Q, w, spec)
     warnings += _unit_warnings(P, Q, w, spec)
     transform, iterations, history = _estimate(P, Q, w, spec, method)
-    if use_weights and source.weights is not None:
+    notes = list(pairing.notes)
+    errors_in_both = (use_weights and source.weights is not None and target.weights is not None
+                      and spec.name in WTLS_MODELS)
+    if errors_in_both:
+        # Gauss-Helmert: minimise sum |f|^2 / (sigma_t^2 + s^2 sigma_s^2), s included
+        var_s = 1.0 / source.weights[pairing.source_index]
+        var_t = 1.0 / target.weights[pairing.target_index]
+        transform = solve_wtls(P, Q, var_s, var_t, spec, transform)
+        w = _pair_weights(source, target, pairing, scale=_overall_scale(transform))
+        notes.append("both sets carry sigmas: Gauss-Helmert estimate (errors in both sets), "
+                     "weights 1 / (sigma_t^2 + s^2 sigma_s^2)")
+    elif use_weights and source.weights is not None:
         # the misclosure variance is sigma_t^2 + s^2 sigma_s^2: reweight at the fitted scale
         for _ in range(MAX_REWEIGHT):
             scale = _overall_scale(transform)
@@ -177,7 +190,7 @@ def fit(source: PointSet, target: PointSet, model: str = "similarity", method: s
         outlier_threshold=outlier_threshold, unmatched_source=pairing.unmatched_source,
         unmatched_target=pairing.unmatched_target, convention=convention,
         iterations=iterations, history=history, warnings=warnings, weighted=w is not None,
-        notes=list(pairing.notes), source_coords=P, target_coords=Q,
+        notes=notes, source_coords=P, target_coords=Q,
         sigma0_apriori=sigma0_apriori, alpha=alpha, alpha0=alpha0, beta0=beta0,
         global_test=(global_test(adjustment.vtpv, adjustment.dof, sigma0_apriori, alpha)
                      if sigma0_apriori is not None else None),

@@ -140,3 +140,62 @@ def test_near_coplanar_affine_warns_of_weak_geometry_not_a_mirror():
     assert any(w.startswith("weak geometry: the points are nearly coplanar")
                for w in result.warnings)
     assert not any("mirrored" in w for w in result.warnings)
+
+
+def test_gauss_helmert_agrees_with_scipy_odr():
+    import warnings
+
+    from engine.rotations import rotvec_to_matrix
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)  # scipy >= 1.17 deprecates odr
+        odr = pytest.importorskip("scipy.odr")
+
+    rng = np.random.default_rng(17)
+    n = 9
+    P0 = rng.uniform(-50, 50, (n, 3))
+    truth = engine.SimilarityTransform.from_helmert(4.0, -2.0, 1.0, 300.0, -200.0, 500.0, 900.0)
+    sig_s = rng.uniform(0.002, 0.006, n)
+    sig_t = rng.uniform(0.002, 0.006, n)
+    P = P0 + rng.normal(0, 1, P0.shape) * sig_s[:, None]
+    Q = truth(P0) + rng.normal(0, 1, P0.shape) * sig_t[:, None]
+    result = engine.fit(engine.PointSet.from_array(P, sigmas=sig_s),
+                        engine.PointSet.from_array(Q, sigmas=sig_t), model="similarity")
+
+    def f(beta, x):
+        R = rotvec_to_matrix(beta[3:6])
+        return beta[6] * R @ x + beta[:3, None]
+
+    data = odr.RealData(P.T, Q.T, sx=np.repeat(sig_s[None], 3, 0), sy=np.repeat(sig_t[None], 3, 0))
+    rv = engine.rotations.matrix_to_axis_angle(truth.rotation)
+    beta0 = np.r_[truth.translation, rv[0] * np.radians(rv[1]), truth.scale]
+    solver = odr.ODR(data, odr.Model(f), beta0=beta0, maxit=2000, sstol=1e-15, partol=1e-15)
+    solver.set_job(deriv=1)  # central differences
+    out = solver.run()
+    R_odr = rotvec_to_matrix(out.beta[3:6])
+    np.testing.assert_allclose(result.transform.rotation, R_odr, atol=1e-8)
+    assert result.transform.scale == pytest.approx(out.beta[6], rel=1e-9)
+    np.testing.assert_allclose(result.transform.translation, out.beta[:3], atol=1e-6)
+
+    def criterion(T):  # what both minimise, the corrections of both sets eliminated
+        f_ = Q - T(P)
+        return np.sum(np.sum(f_ ** 2, axis=1) / (sig_t ** 2 + T.scale ** 2 * sig_s ** 2))
+
+    T_odr = engine.SimilarityTransform(out.beta[6], R_odr, out.beta[:3])
+    assert criterion(T_odr) == pytest.approx(out.sum_square, rel=1e-9)
+    assert criterion(result.transform) <= criterion(T_odr) * (1 + 1e-12)
+    # the plain weighted fit with combined weights is measurably different: not a tautology
+    plain = engine.fit(engine.PointSet.from_array(P),
+                       engine.PointSet.from_array(Q, weights=1 / (sig_t ** 2 + sig_s ** 2)),
+                       model="similarity")
+    assert abs(plain.transform.scale - out.beta[6]) > 1e-9
+
+
+def test_gauss_helmert_reduces_to_the_weighted_fit_without_source_errors():
+    P, Q, _ = ecef_case(n=8, spread=1000.0)
+    sig = np.full(8, 0.01)
+    both = engine.fit(engine.PointSet.from_array(P, sigmas=sig * 1e-9),
+                      engine.PointSet.from_array(Q, sigmas=sig))
+    target_only = engine.fit(engine.PointSet.from_array(P), engine.PointSet.from_array(Q, sigmas=sig))
+    np.testing.assert_allclose(both.transform.matrix, target_only.transform.matrix, atol=1e-12)
+    np.testing.assert_allclose(both.transform.translation, target_only.transform.translation,
+                               atol=1e-6)
