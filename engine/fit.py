@@ -201,6 +201,7 @@ def fit(source: PointSet, target: PointSet, model: str = "similarity", method: s
         centroid=centroid_parameters(param, adjustment.cov, spec),
         robust=robust_info,
         _standardized_components=adjustment.standardized, _parametrization=param,
+        _qxx=adjustment.qxx, _weights=w,
         _parameter_cov=adjustment.cov)
 
 

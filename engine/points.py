@@ -38,6 +38,10 @@ EXCEL_ERRORS = frozenset({"#N/A", "#VALUE!", "#REF!", "#DIV/0!", "#NUM!", "#NAME
                           "#SPILL!", "#CALC!", "#GETTING_DATA", "#FIELD!", "#BLOCKED!",
                           "#CONNECT!", "#BUSY!", "#UNKNOWN!", "#N/A!"})
 
+# Per-axis sigma columns: refused until they are supported, rather than ignored.
+PER_AXIS_SIGMA_TITLES = {"sigma_x", "sigma_y", "sigma_z", "sx", "sy", "sz", "sigmax", "sigmay",
+                         "sigmaz", "sd_x", "sd_y", "sd_z"}
+
 # Columns of a table without a header row, by position.
 POSITIONAL = ("name", "x", "y", "z", "sigma")
 
@@ -311,6 +315,13 @@ def column_layout(first: list, *, label: str = "", row: int = 1,
     if (len(first) < 4 or any(_is_number_text(c) or is_excel_error(c) for c in middle)
             or any(c is None or not str(c).strip() for c in middle)):
         return {key: pos for pos, key in enumerate(positional)}, 0
+    per_axis = [str(c).strip() for c in first
+                if c is not None and str(c).strip().lower() in PER_AXIS_SIGMA_TITLES]
+    if per_axis:
+        raise InputError(
+            f"the columns {', '.join(per_axis)} give a sigma per axis, which this version does "
+            "not take yet (it would weight the points wrongly): give one Sigma per point, the "
+            "largest of the three if unsure", source=label or None, row=row)
     columns: dict = {}
     for pos, title in enumerate(first):
         key = header_key(title)

@@ -137,7 +137,33 @@ class FitResult:
     robust: dict | None = None                  # method, constant, iterations, weights
     _standardized_components: np.ndarray | None = None
     _parametrization: object = None             # for the precision of transformed points
+    _qxx: np.ndarray | None = None
+    _weights: np.ndarray | None = None
     _parameter_cov: np.ndarray | None = None
+
+    def mdb_effect(self) -> tuple[list, np.ndarray | None]:
+        """Effect on the reported values of a bias of the size of each point's largest
+        minimal detectable bias (in that coordinate): (names, array (n, values))."""
+        param = self._parametrization
+        cache = getattr(param, "value_jacobian_cache", None)
+        if param is None or cache is None or self.mdb is None or not param.n_params:
+            return [], None
+        names, D = cache
+        Qxx = self._qxx
+        w = np.ones(self.n_common) if self._weights is None else self._weights
+        mdb = np.nan_to_num(self.mdb, nan=0.0)
+        axis = np.argmax(mdb, axis=1)
+        effect = np.zeros((self.n_common, len(names)))
+        theta = np.zeros(param.n_params)
+        from .solvers.normal import point_blocks
+
+        for rows in point_blocks(self.n_common):
+            J = param.jacobian(theta, rows)
+            k = np.arange(rows.start, rows.stop)
+            Jk = J[np.arange(len(k)), axis[k]]                      # (k, u)
+            dtheta = (Jk @ Qxx) * (w[k] * mdb[k, axis[k]])[:, None]  # (k, u)
+            effect[k] = np.abs(dtheta @ D.T)
+        return list(names), effect
 
     def transformed_precision(self, coords, variances=None) -> list[dict]:
         """``sx, sy, sz`` and the horizontal error ellipse of ``transform(coords)``, from the
@@ -199,6 +225,16 @@ class FitResult:
     def _matrix_block(self, matrix) -> dict | None:
         names = list(self.covariance[0])
         return None if matrix is None else {"names": names, "matrix": _nan_list(matrix)}
+
+    def _residual_rows(self) -> list:
+        names, effect = self.mdb_effect()
+        rows = []
+        for k in range(self.n_common):
+            row = self._residual_row(k)
+            if effect is not None:
+                row["mdb_effect"] = dict(zip(names, effect[k].tolist()))
+            rows.append(row)
+        return rows
 
     def _residual_row(self, k: int) -> dict:
         v = self.residuals[k]
@@ -274,7 +310,7 @@ class FitResult:
             "robust": None if self.robust is None else {
                 k: v for k, v in self.robust.items() if k != "weights"},
             "rms_axes": self.rms_axes,
-            "residuals": [self._residual_row(k) for k in range(self.n_common)],
+            "residuals": self._residual_rows(),
             "unmatched_source": list(self.unmatched_source),
             "unmatched_target": list(self.unmatched_target),
             "iterations": self.iterations,

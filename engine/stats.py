@@ -192,6 +192,7 @@ def propagate(values_of, param, cov: np.ndarray, angular: dict, *, full: bool = 
         std = {k: 0.0 for k in names}
         return (std, names, np.zeros((len(names), len(names)))) if full else std
     D = value_jacobian(values_of, param, names, angular)
+    param.value_jacobian_cache = (names, D)
     C = D @ cov @ D.T
     var = np.diag(C)
     std = {k: float(np.sqrt(max(v, 0.0))) if np.isfinite(v) else float("nan")

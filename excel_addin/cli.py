@@ -70,6 +70,19 @@ def setting_options(exclude=()):
     return decorate
 
 
+def tolerance_lines(result, settings: dict) -> dict:
+    """The dS and horizontal/vertical tolerance verdicts, when tolerances are set."""
+    from .layout import hv_verdict, tolerance_verdict
+
+    out = {}
+    if settings.get("tolerance") is not None:
+        out["tolerance"] = tolerance_verdict(result, settings["tolerance"])
+    if settings.get("h_tolerance") is not None or settings.get("v_tolerance") is not None:
+        out["h_v_tolerance"] = hv_verdict(result, settings.get("h_tolerance"),
+                                          settings.get("v_tolerance"))
+    return out
+
+
 def cli_settings(options: dict, base: dict | None = None) -> dict:
     """Validated settings: the options given on the command line over ``base``.
 
@@ -134,8 +147,10 @@ def fit_command(source, target, as_json, apply_path, out_path, force, **options)
                              inputs=(source, target, apply_path))
         for note in notes:
             click.echo(f"coordfit: note: {note}", err=True)
+        verdicts = tolerance_lines(result, settings)
         if as_json:
             data = result.to_dict()
+            data["tolerances"] = verdicts
             if applied is not None:
                 precision = result.transformed_precision(applied.coords, applied.variances)
                 data["applied"] = [{"name": n, "x": x, "y": y, "z": z, **p}
@@ -147,6 +162,8 @@ def fit_command(source, target, as_json, apply_path, out_path, force, **options)
         for line in summary_lines(result, source_label=src.label, target_label=dst.label,
                                   decimals=decimals, units=settings["units"], angles=angles):
             click.echo(line)
+        for key, text in verdicts.items():
+            click.echo(f"{key}: {text}")
         if applied is not None and not out_path:
             click.echo("")
             click.echo(f"transformed points of {applied.label}:")

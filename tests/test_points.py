@@ -119,3 +119,13 @@ def test_array_validation():
         engine.PointSet.from_array(np.zeros((3, 2)))
     with pytest.raises(InputError, match="row 2, column X: nan is not a finite number"):
         engine.PointSet.from_array([[0, 0, 0], [np.nan, 0, 0]])
+
+
+def test_per_axis_sigmas_are_refused_not_ignored():
+    with pytest.raises(InputError) as err:
+        engine.PointSet.from_rows([["Name", "X", "Y", "Z", "sigma_x", "sigma_y", "sigma_z"],
+                                   ["a", 0, 0, 0, 0.001, 0.001, 0.002]], label="m.csv")
+    assert str(err.value) == (
+        "m.csv, row 1: the columns sigma_x, sigma_y, sigma_z give a sigma per axis, which this "
+        "version does not take yet (it would weight the points wrongly): give one Sigma per "
+        "point, the largest of the three if unsure")

@@ -206,3 +206,41 @@ def test_robust_estimation_resists_gross_errors(kind):
     assert robust.outliers[3] and robust.outliers[8]  # the tests run on the final solution
     row = robust.to_dict()["residuals"][3]
     assert row["robust_weight"] == pytest.approx(weights[3])
+
+
+def test_mdb_effect_on_the_parameters_is_what_the_bias_does_to_the_fit():
+    P, Q, sig = small_case(n=7)
+    src = engine.PointSet.from_array(P)
+    dst = engine.PointSet.from_array(Q, names=src.names, sigmas=sig)
+    result = engine.fit(src, dst)
+    names, effect = result.mdb_effect()
+    k = 2
+    axis = int(np.argmax(result.mdb[k]))
+    biased = Q.copy()
+    biased[k, axis] += result.mdb[k, axis]
+    moved = engine.fit(src, engine.PointSet.from_array(biased, names=src.names, sigmas=sig))
+    for name in ("tx", "ty", "tz", "ds_ppm", "rz_arcsec"):
+        shift = abs(moved.values[name] - result.values[name])
+        assert effect[k, names.index(name)] == pytest.approx(shift, rel=1e-3, abs=1e-9)
+    row = result.to_dict()["residuals"][k]
+    assert set(row["mdb_effect"]) == set(names)
+
+
+def test_cli_statistics_options_and_verdicts():
+    import json
+    from click.testing import CliRunner
+    from excel_addin.cli import main
+    from helpers import EXAMPLES
+
+    m, r = str(EXAMPLES / "seed1_measured.csv"), str(EXAMPLES / "seed1_reference.csv")
+    res = CliRunner().invoke(main, ["fit", m, r, "--model", "rigid", "--sigma0", "0.05",
+                                    "--h-tolerance", "0.1", "--v-tolerance", "0.05", "--json"])
+    d = json.loads(res.stdout)
+    assert d["sigma0_apriori"] == 0.05
+    assert d["global_test"]["statistic"] == pytest.approx(d["sum_sq"] / 0.05 ** 2)
+    assert d["tolerances"]["h_v_tolerance"] == (
+        "FAIL: 2 point(s) with dH > 0.1, 0 point(s) with |dZ| > 0.05")
+    res = CliRunner().invoke(main, ["fit", m, r, "--alpha0", "2"])
+    assert res.exit_code == 2
+    assert res.stderr == ("coordfit: error: --alpha0 2: it must be a probability between 0 and "
+                          "1, e.g. 0.05\n")
