@@ -120,7 +120,7 @@ def _point_statistics(param, theta, rows, Qxx, v, w, sigma0, scale0, lambda0, ou
     if u:
         J = param.jacobian(theta, rows)
         JQ = (J.reshape(-1, u) @ Qxx).reshape(k, dims, u)
-        Qvv = -np.einsum("kiu,kju->kij", JQ, J)
+        Qvv = -np.matmul(JQ, J.transpose(0, 2, 1))
     else:
         Qvv = np.zeros((k, dims, dims))
     q_obs = 1.0 / w[:, None]
