@@ -27,7 +27,7 @@ from engine.errors import CoordfitError, InputError
 
 from . import settings as schema
 from .jobs import describe, run_job
-from .pointio import (is_workbook, load_points, points_csv_text, read_params,
+from .pointio import (load_points, points_csv_text, read_params,
                       workbook_settings, write_points_csv)
 from .safe_write import write_text_atomically
 from .textreport import format_number, summary_lines

@@ -27,7 +27,6 @@ from openpyxl.formatting.rule import ColorScaleRule, FormulaRule
 from openpyxl.styles import Alignment, Font, PatternFill
 from openpyxl.utils import get_column_letter
 
-import engine
 
 from .jobs import run_job
 from .layout import ChartSpec, SheetLayout, report_layout

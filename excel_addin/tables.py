@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 
 from engine.errors import InputError
-from engine.points import AXES, PointSet, column_layout, header_key, is_excel_error
+from engine.points import AXES, PointSet, column_layout, is_excel_error
 
 TABLE_COLUMNS = ("Name", "X", "Y", "Z", "Use", "Sigma")
 POSITIONAL = ("name", "x", "y", "z", "use", "sigma")

@@ -8,7 +8,7 @@ import engine
 from engine.rotations import helmert_to_matrix
 from engine.testing import noncentrality, point_level, tau_critical, w_critical
 
-from helpers import DATA  # noqa: F401  (keeps the helpers import style of the suite)
+from helpers import DATA
 
 
 def small_case(seed=11, n=6, sigma=0.002):
@@ -112,7 +112,6 @@ def test_critical_values_are_those_of_their_distributions():
 
 
 def test_stuttgart_centroid_parameters():
-    from helpers import DATA
     import json
     ds = next(d for d in json.load(open(DATA / "published_datasets.json"))["datasets"]
               if d["id"] == "stuttgart_7pt_local_to_wgs84")

@@ -41,7 +41,6 @@ def solve_wtls(P, Q, var_source, var_target, spec: ModelSpec, start):
     var_t = np.asarray(var_target, dtype=float)
     param = SimilarityParametrization(P, Q, None, spec, start)
     scale_at = param.internal_names.index("scale") if "scale" in param.internal_names else None
-    dims = param.dims
 
     def scale_of(theta):
         return start.scale + (theta[scale_at] if scale_at is not None else 0.0)
@@ -63,5 +62,4 @@ def solve_wtls(P, Q, var_source, var_target, spec: ModelSpec, start):
         return start
     fit = least_squares(fun, np.zeros(param.n_params), jac=jac, method="lm", xtol=1e-15,
                         ftol=1e-15, gtol=1e-15, x_scale="jac", max_nfev=200)
-    del dims
     return param.transform(fit.x)
