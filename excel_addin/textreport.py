@@ -94,7 +94,7 @@ def _summary_lines(result, source_label, target_label, decimals, units, angles) 
     max_ds, max_name = result.max_ds
     lines.append(f"RMS {format_number(result.rms, decimals)}   sum dS^2 "
                  f"{result.sum_sq:.6g}   sigma0 {format_number(result.sigma0, decimals)} "
-                 f"(dof {result.dof})   max dS {format_number(max_ds, decimals)} at {max_name}")
+                 f"({'unitless, ' if result.weighted else ''}dof {result.dof})   max dS {format_number(max_ds, decimals)} at {max_name}")
     axes = result.rms_axes
     lines.append(f"RMS dX {format_number(axes['x'], decimals)}   dY "
                  f"{format_number(axes['y'], decimals)}   dZ {format_number(axes['z'], decimals)}"

@@ -120,7 +120,8 @@ def fit_table(measured, reference, model=None, solver=None, settings=None) -> li
     for key, value in values.items():
         unit = UNITS.get(key, "")
         rows.append([key, value, result.std.get(key), "" if unit == "unit" else unit])
-    rows += [["rms", result.rms, "", ""], ["sigma0", result.sigma0, "", ""],
+    rows += [["rms", result.rms, "", ""],
+             ["sigma0", result.sigma0, "", "unitless" if result.weighted else ""],
              ["n_common", result.n_common, "", ""], ["model", result.model, "", ""]]
     g = result.global_test
     rows += [["dof", result.dof, "", ""],

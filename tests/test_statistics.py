@@ -243,3 +243,21 @@ def test_cli_statistics_options_and_verdicts():
     assert res.exit_code == 2
     assert res.stderr == ("coordfit: error: --alpha0 2: it must be a probability between 0 and "
                           "1, e.g. 0.05\n")
+
+
+def test_weighted_sigma0_is_labelled_unitless():
+    from excel_addin import udf_core
+    from excel_addin.layout import report_layout
+
+    P, Q, sig = small_case()
+    src = engine.PointSet.from_array(P)
+    dst = engine.PointSet.from_array(Q, names=src.names, sigmas=sig)
+    result = engine.fit(src, dst)
+    summary = report_layout(result, src, settings={"units": "m"})[0]
+    row = next(r for r in summary.rows if r and r[0] == "sigma0")
+    assert row[3] == "unitless (weighted)"
+    table = [["Name", "X", "Y", "Z", "Use", "Sigma"]] + [
+        [n, *c, "Y", s] for n, c, s in zip(src.names, Q.tolist(), sig)]
+    measured = [["Name", "X", "Y", "Z"]] + [[n, *c] for n, c in zip(src.names, P.tolist())]
+    rows = {r[0]: r for r in udf_core.fit_table(measured, table)}
+    assert rows["sigma0"][1] == pytest.approx(result.sigma0) and rows["sigma0"][3] == "unitless"
