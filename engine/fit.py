@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import GeometryError, InputError
-from .geometry import centre, check_geometry
+from .geometry import centre, centring_reused, check_geometry
 from .matching import Pairing, find_pairs
 from .models import ModelSpec
 from .points import PointSet
@@ -98,6 +98,16 @@ def fit(source: PointSet, target: PointSet, model: str = "similarity", method: s
     ------
     InputError, GeometryError, MatchError
     """
+    with centring_reused():  # the point sets are centred once, wherever they are needed
+        return _fit(source, target, model, method, match, known, tolerance, seed, ignore_case,
+                    pairing, fixed_scale, locked, use_weights, convention, outlier_threshold,
+                    sigma0_apriori, alpha, alpha0, beta0, robust)
+
+
+def _fit(source, target, model, method, match, known, tolerance, seed, ignore_case, pairing,
+         fixed_scale, locked, use_weights, convention, outlier_threshold, sigma0_apriori,
+         alpha, alpha0, beta0, robust) -> FitResult:
+    """The body of :func:`fit`."""
     spec = checked_request(model, method, convention, fixed_scale=fixed_scale, locked=locked)
     if pairing is None:
         pairing = find_pairs(source, target, match, spec=spec, known=known, tolerance=tolerance,
@@ -182,8 +192,8 @@ def fit(source: PointSet, target: PointSet, model: str = "similarity", method: s
 
     return FitResult(
         model=spec.name, method=method, match=pairing.mode, spec=spec, transform=transform,
-        source_names=[source.names[i] for i in pairing.source_index],
-        target_names=[target.names[j] for j in pairing.target_index],
+        source_names=list(map(source.names.__getitem__, pairing.source_index)),
+        target_names=list(map(target.names.__getitem__, pairing.target_index)),
         how=pairing.how, residuals=residuals, ds=ds, rms=rms_of(residuals),
         sum_sq=float(np.sum(ds ** 2)), sigma0=adjustment.sigma0, dof=adjustment.dof,
         values=values_of(transform), std=std, standardized=z, outliers=outliers,

@@ -9,6 +9,8 @@ array([1., 0., 0.])
 """
 from __future__ import annotations
 
+from contextlib import contextmanager
+
 import numpy as np
 
 from .errors import GeometryError
@@ -20,12 +22,42 @@ from .models import ModelSpec
 RANK_RTOL = 1e-7
 
 
+_CENTRED: dict | None = None  # inside centring_reused(): (id, id) -> (arrays, result)
+
+
+@contextmanager
+def centring_reused():
+    """Within the block, :func:`centre` of the same arrays is computed once (a fit
+    centres its point sets in several places). The cache holds references to the
+    arrays, so an id cannot be reused while it is alive, and is dropped at the end."""
+    global _CENTRED
+    outer = _CENTRED
+    _CENTRED = {} if outer is None else outer
+    try:
+        yield
+    finally:
+        _CENTRED = outer
+
+
 def centre(coords: np.ndarray, weights: np.ndarray | None = None):
     """Weighted centroid and the centred coordinates.
 
     The mean is refined by a second pass over the centred values, so large
     coordinates (ECEF, 1e6 points) keep a centroid exact to the last digit.
+    The centred array must not be modified by the caller.
     """
+    if _CENTRED is not None:
+        key = (id(coords), id(weights))
+        hit = _CENTRED.get(key)
+        if hit is not None:
+            return hit[2]
+        result = _centre(coords, weights)
+        _CENTRED[key] = (coords, weights, result)
+        return result
+    return _centre(coords, weights)
+
+
+def _centre(coords, weights):
     mu = np.average(coords, axis=0, weights=weights)
     centred = coords - mu
     correction = np.average(centred, axis=0, weights=weights)
