@@ -29,7 +29,7 @@ from .solvers.affine import AffineParametrization
 from .solvers.closed_form import handedness
 from .solvers.gauss_helmert import SUPPORTED as WTLS_MODELS
 from .solvers.gauss_helmert import solve_wtls
-from .solvers.gauss_newton import SimilarityParametrization
+from .solvers.gauss_newton import SimilarityParametrization, gauss_newton
 from .solvers.rodrigues import check_supported
 from .robust import reweighted
 from .stats import adjust, propagate, rms_of
@@ -115,14 +115,19 @@ def _fit(source, target, model, method, match, known, tolerance, seed, ignore_ca
     P = source.coords[pairing.source_index]
     Q = target.coords[pairing.target_index]
     w = _pair_weights(source, target, pairing) if use_weights else None
+    wp = point_weights(w)  # one weight per point, for the geometry checks
 
-    warnings = check_geometry(P, w, spec)
-    _check_handedness(P, Q, w, spec)
-    warnings += _unit_warnings(P, Q, w, spec)
+    warnings = check_geometry(P, wp, spec)
+    _check_handedness(P, Q, wp, spec)
+    warnings += _unit_warnings(P, Q, wp, spec)
     transform, iterations, history = _estimate(P, Q, w, spec, method)
     notes = list(pairing.notes)
+    if w is not None and w.ndim == 2:
+        notes.append("per-axis sigmas: the estimate is refined by weighted least squares with a "
+                     "weight per coordinate")
     errors_in_both = (use_weights and source.weights is not None and target.weights is not None
-                      and spec.name in WTLS_MODELS)
+                      and spec.name in WTLS_MODELS and source.weights.ndim == 1
+                      and target.weights.ndim == 1)
     if errors_in_both:
         # Gauss-Helmert: minimise sum |f|^2 / (sigma_t^2 + s^2 sigma_s^2), s included
         var_s = 1.0 / source.weights[pairing.source_index]
@@ -135,7 +140,8 @@ def _fit(source, target, model, method, match, known, tolerance, seed, ignore_ca
         # the misclosure variance is sigma_t^2 + s^2 sigma_s^2: reweight at the fitted scale
         for _ in range(MAX_REWEIGHT):
             scale = _overall_scale(transform)
-            w_new = _pair_weights(source, target, pairing, scale=scale)
+            w_new = _pair_weights(source, target, pairing, scale=scale,
+                                  rotation=transform.matrix / scale)
             changed = not np.allclose(w_new, w, rtol=1e-12, atol=0.0)
             w = w_new
             if not changed:
@@ -260,7 +266,7 @@ def _iterative_snooping(P, Q, w, spec, method, adjustment, tests, sigma0_apriori
         keep = ~flags
         wk = None if w is None else w[keep]
         try:
-            check_geometry(P[keep], wk, spec)
+            check_geometry(P[keep], point_weights(wk), spec)
             T, _, _ = _estimate(P[keep], Q[keep], wk, spec, method)
         except GeometryError:
             return flags, ""
@@ -318,8 +324,27 @@ def _largest_standardized(standardized: np.ndarray) -> np.ndarray:
     return z
 
 
+def point_weights(w):
+    """One weight per point: per-axis weights become ``1 / mean variance``."""
+    if w is None or np.ndim(w) == 1:
+        return w
+    return 3.0 / np.sum(1.0 / np.asarray(w), axis=1)
+
+
 def _estimate(P, Q, w, spec: ModelSpec, method: str):
-    """Run the chosen solver; returns (transform, iterations, history)."""
+    """Run the chosen solver; returns (transform, iterations, history).
+
+    With a weight per coordinate (per-axis sigmas) the solver's estimate with one
+    weight per point is refined to the weighted least-squares optimum: the affine
+    rows are solved one by one, the Helmert family by Gauss-Newton.
+    """
+    if w is not None and np.ndim(w) == 2:
+        if spec.name == "affine":
+            return solve_affine(P, Q, w), None, []
+        start, iterations, history = _estimate(P, Q, point_weights(w), spec, method)
+        param = SimilarityParametrization(P, Q, w, spec, start)
+        theta, rounds = gauss_newton(param, w)
+        return param.transform(theta), rounds, history
     if spec.name == "affine":
         return solve_affine(P, Q, w), None, []
     if method == "svd":
@@ -373,16 +398,24 @@ def _overall_scale(transform) -> float:
     return float(scale)
 
 
-def _pair_weights(source: PointSet, target: PointSet, pairing: Pairing, scale: float = 1.0):
+def _pair_weights(source: PointSet, target: PointSet, pairing: Pairing, scale: float = 1.0,
+                  rotation: np.ndarray | None = None):
     """Weights of the pairs: the misclosure ``target - s R source`` has the variance
-    ``sigma_t^2 + s^2 sigma_s^2``, so ``w = 1 / (1/w_t + s^2 / w_s)``."""
+    ``sigma_t^2 + s^2 sigma_s^2``, so ``w = 1 / (1/w_t + s^2 / w_s)``; per-axis source
+    variances are carried through the rotation (the diagonal of ``R diag(σ²) Rᵀ``)."""
     ws = None if source.weights is None else source.weights[pairing.source_index]
     wt = None if target.weights is None else target.weights[pairing.target_index]
     if ws is None and wt is None:
         return None
-    var = np.zeros(len(pairing.source_index))
+    per_axis = (ws is not None and ws.ndim == 2) or (wt is not None and wt.ndim == 2)
+    shape = (len(pairing.source_index), 3) if per_axis else (len(pairing.source_index),)
+    var = np.zeros(shape)
     if ws is not None:
-        var = var + scale * scale / ws
+        vs = 1.0 / ws
+        if vs.ndim == 2 and rotation is not None:
+            vs = vs @ (rotation ** 2).T
+        var = var + scale * scale * (vs[:, None] if per_axis and vs.ndim == 1 else vs)
     if wt is not None:
-        var = var + 1.0 / wt
+        vt = 1.0 / wt
+        var = var + (vt[:, None] if per_axis and vt.ndim == 1 else vt)
     return 1.0 / var

@@ -93,7 +93,7 @@ PRECISION_PARAMETERS = {
 def stored_precision(data: dict, coords, variances=None) -> list[dict] | None:
     """``sx, sy, sz`` and error ellipses of points transformed with a fit's JSON object,
     from its ``covariance`` block (None when the file has none)."""
-    from .precision import precision_rows
+    from .precision import own_covariance, precision_rows
 
     block = data.get("covariance") if isinstance(data, dict) else None
     if not isinstance(block, dict):
@@ -138,8 +138,7 @@ def stored_precision(data: dict, coords, variances=None) -> list[dict] | None:
         D[:, :, j] = (hi.apply(X) - lo.apply(X)) / (2 * h)
     C = np.einsum("kiu,uv,kjv->kij", D, cov, D)
     if variances is not None:
-        A = build(base).matrix
-        C = C + np.asarray(variances, dtype=float)[:, None, None] * (A @ A.T)[None]
+        C = C + own_covariance(build(base).matrix, variances)
     return precision_rows(C)
 
 

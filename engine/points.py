@@ -38,10 +38,6 @@ EXCEL_ERRORS = frozenset({"#N/A", "#VALUE!", "#REF!", "#DIV/0!", "#NUM!", "#NAME
                           "#SPILL!", "#CALC!", "#GETTING_DATA", "#FIELD!", "#BLOCKED!",
                           "#CONNECT!", "#BUSY!", "#UNKNOWN!", "#N/A!"})
 
-# Per-axis sigma columns: refused until they are supported, rather than ignored.
-PER_AXIS_SIGMA_TITLES = {"sigma_x", "sigma_y", "sigma_z", "sx", "sy", "sz", "sigmax", "sigmay",
-                         "sigmaz", "sd_x", "sd_y", "sd_z"}
-
 # Columns of a table without a header row, by position.
 POSITIONAL = ("name", "x", "y", "z", "sigma")
 
@@ -52,7 +48,11 @@ _HEADER_ALIASES = {
     "z": {"z", "h", "height", "elevation", "elev", "up"},
     "sigma": {"sigma", "sd", "std", "stddev", "std dev", "s"},
     "weight": {"weight", "w", "wt"},
+    "sigma_x": {"sigma_x", "sx", "sigmax", "sd_x"},
+    "sigma_y": {"sigma_y", "sy", "sigmay", "sd_y"},
+    "sigma_z": {"sigma_z", "sz", "sigmaz", "sd_z"},
 }
+PER_AXIS = ("sigma_x", "sigma_y", "sigma_z")
 
 
 @dataclass(frozen=True)
@@ -65,8 +65,9 @@ class PointSet:
         Unique point names.
     coords : ndarray, shape (n, 3)
         Coordinates in the user's unit.
-    weights : ndarray, shape (n,), optional
-        Relative weights (``1 / sigma**2`` when built from sigmas). ``None``
+    weights : ndarray, shape (n,) or (n, 3), optional
+        Relative weights (``1 / sigma**2`` when built from sigmas), one per
+        point or one per coordinate (sigma_x, sigma_y, sigma_z). ``None``
         means equal weights.
     label : str
         Where the points came from (file, sheet), used in messages.
@@ -104,7 +105,7 @@ class PointSet:
             object.__setattr__(self, "rows", tuple(range(1, len(coords) + 1)))
         if self.weights is not None:
             w = np.asarray(self.weights, dtype=float)
-            if w.shape != (len(coords),):
+            if w.shape not in ((len(coords),), (len(coords), 3)):
                 raise InputError(f"expected {len(coords)} weights, got shape {w.shape}",
                                  source=self.label or None)
             object.__setattr__(self, "weights", w)
@@ -161,7 +162,7 @@ class PointSet:
         coords = np.asarray(coords, dtype=float)
         if names is None:
             names = [f"P{i + 1}" for i in range(len(coords))]
-        if sigmas is not None:
+        if sigmas is not None:  # one per point, or (n, 3) per axis
             weights = 1.0 / np.asarray(sigmas, dtype=float) ** 2
         return cls(names=tuple(names), coords=coords, weights=weights, label=label,
                    from_sigmas=sigmas is not None)
@@ -239,6 +240,12 @@ class PointSet:
                        (_used_width(rows[lead]) if max_fields else None))
         names, coords, weights, line_numbers = [], [], [], []
         weight_key = "weight" if "weight" in columns else "sigma" if "sigma" in columns else None
+        per_axis = [k for k in PER_AXIS if k in columns]
+        if per_axis and (weight_key or len(per_axis) < 3):
+            raise InputError(
+                "give either one Sigma per point or all three of sigma_x, sigma_y, sigma_z "
+                f"(the header has {', '.join(([weight_key] if weight_key else []) + per_axis)})",
+                source=label or None, row=first_row + lead)
         for offset, row in enumerate(rows[start:], start=start):
             line = first_row + offset
             if _is_blank_row(row):
@@ -255,15 +262,24 @@ class PointSet:
             if weight_key is not None:
                 weights.append(_read_weight(row, columns[weight_key], weight_key, label, line,
                                             decimal))
+            elif per_axis:
+                axis_w = [_read_weight(row, columns[k], k, label, line, decimal)
+                          for k in PER_AXIS]
+                if any(v is None for v in axis_w) and not all(v is None for v in axis_w):
+                    raise InputError("give all three of sigma_x, sigma_y, sigma_z, or none",
+                                     source=label or None, row=line, column="sigma_x")
+                weights.append(None if axis_w[0] is None else axis_w)
             line_numbers.append(line)
         if not names:
             raise InputError("the table has a header but no points below it", source=label or None)
         w = None
         if weight_key is not None and any(v is not None for v in weights):
             w = np.array([1.0 if v is None else v for v in weights])
+        elif per_axis and any(v is not None for v in weights):
+            w = np.array([[1.0] * 3 if v is None else v for v in weights])
         return cls(names=tuple(names), coords=np.array(coords, dtype=float), weights=w,
                    label=label, rows=tuple(line_numbers),
-                   from_sigmas=w is not None and weight_key == "sigma")
+                   from_sigmas=w is not None and weight_key != "weight")
 
 
 # ---------------------------------------------------------------------- helpers
@@ -315,13 +331,6 @@ def column_layout(first: list, *, label: str = "", row: int = 1,
     if (len(first) < 4 or any(_is_number_text(c) or is_excel_error(c) for c in middle)
             or any(c is None or not str(c).strip() for c in middle)):
         return {key: pos for pos, key in enumerate(positional)}, 0
-    per_axis = [str(c).strip() for c in first
-                if c is not None and str(c).strip().lower() in PER_AXIS_SIGMA_TITLES]
-    if per_axis:
-        raise InputError(
-            f"the columns {', '.join(per_axis)} give a sigma per axis, which this version does "
-            "not take yet (it would weight the points wrongly): give one Sigma per point, the "
-            "largest of the three if unsure", source=label or None, row=row)
     columns: dict = {}
     for pos, title in enumerate(first):
         key = header_key(title)
@@ -419,7 +428,7 @@ def _read_weight(row, pos, key, label, line, decimal) -> float | None:
     cell = _cell(row, pos)
     if cell is None or (isinstance(cell, str) and not cell.strip()):
         return None
-    column = key.capitalize()
+    column = key if key.startswith("sigma_") else key.capitalize()
     value = _read_number(row, pos, column, label, line, decimal)
     if value <= 0:
         raise InputError(f"the {key} must be positive, got {value:g}", source=label or None,
@@ -430,7 +439,7 @@ def _read_weight(row, pos, key, label, line, decimal) -> float | None:
     if not low <= value <= high:
         raise InputError(f"the {key} {value:g} is outside the range {low:g} to {high:g}: "
                          "check its unit", source=label or None, row=line, column=column)
-    return value if key == "weight" else 1.0 / (value * value)
+    return value if key == "weight" else 1.0 / (value * value)  # sigma, sigma_x, ...
 
 
 def _check_finite(ps: PointSet) -> None:
@@ -449,8 +458,8 @@ def _check_finite(ps: PointSet) -> None:
         low, high = 1.0 / SIGMA_RANGE[1] ** 2, 1.0 / SIGMA_RANGE[0] ** 2
         badw = ~np.isfinite(ps.weights) | (ps.weights < low) | (ps.weights > high)
         if badw.any():
-            i = int(np.argmax(badw))
-            raise InputError(f"weight {ps.weights[i]:g} must be a positive number from "
+            i = int(np.argmax(badw.reshape(len(badw), -1).any(axis=1)))
+            raise InputError(f"weight {np.ravel(ps.weights[i])[0]:g} must be a positive number from "
                              f"{low:g} to {high:g}", source=ps.label or None,
                              row=ps.rows[i], column="Weight")
 

@@ -18,8 +18,8 @@ import numpy as np
 
 
 def transformed_covariance(param, cov: np.ndarray, transform, X, variances=None) -> np.ndarray:
-    """Covariance (n, 3, 3) of ``transform(X)``; ``variances`` (n,) of the points' own
-    isotropic errors (sigma², per axis), or None for error-free points."""
+    """Covariance (n, 3, 3) of ``transform(X)``; ``variances`` of the points' own errors
+    (sigma², (n,) isotropic or (n, 3) per axis), or None for error-free points."""
     X = np.asarray(X, dtype=float)
     if param.n_params:
         D = param.point_jacobian(X)
@@ -27,9 +27,16 @@ def transformed_covariance(param, cov: np.ndarray, transform, X, variances=None)
     else:
         C = np.zeros((len(X), 3, 3))
     if variances is not None:
-        A = transform.matrix
-        C = C + np.asarray(variances, dtype=float)[:, None, None] * (A @ A.T)[None]
+        C = C + own_covariance(transform.matrix, variances)
     return C
+
+
+def own_covariance(A: np.ndarray, variances) -> np.ndarray:
+    """``A Σ_x Aᵀ`` (n, 3, 3) for the points' own variances, isotropic (n,) or per axis (n, 3)."""
+    var = np.asarray(variances, dtype=float)
+    if var.ndim == 1:
+        return var[:, None, None] * (A @ A.T)[None]
+    return np.einsum("ij,kj,lj->kil", A, var, A)
 
 
 def ellipse(C: np.ndarray):

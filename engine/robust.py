@@ -49,22 +49,26 @@ def reweighted(P, Q, w, spec, method: str, kind: str, start, sigma0_apriori=None
         from .errors import InputError
 
         raise InputError(f"unknown robust method {kind!r}: choose one of {', '.join(METHODS)}")
-    base = np.ones(len(P)) if w is None else np.asarray(w, dtype=float)
+    from .stats import observation_weights
+
     dims = spec.dims
+    base = np.ones(len(P)) if w is None else np.asarray(w, dtype=float)
+    root = np.sqrt(observation_weights(w, len(P), dims))
     factor = np.ones(len(P))
     transform = start
     rounds = 0
     weigh = huber_weights if kind == "huber" else danish_weights
     for rounds in range(1, MAX_ROUNDS + 1):
         v = (Q - transform.apply(P))[:, :dims]
-        e = np.abs(v).max(axis=1) * np.sqrt(base)
+        e = (np.abs(v) * root).max(axis=1)
         scale = sigma0_apriori or 1.4826 * float(np.median(e))
         if not scale > 0:
             break
         new = np.maximum(weigh(e / scale), 1e-12)
         done = np.max(np.abs(new - factor)) < 1e-6
         factor = new
-        transform, _, _ = _estimate(P, Q, base * factor, spec, method)
+        scaled = base * (factor[:, None] if base.ndim == 2 else factor)
+        transform, _, _ = _estimate(P, Q, scaled, spec, method)
         if done:
             break
     info = {"method": kind, "constant": HUBER_K if kind == "huber" else DANISH_C,

@@ -82,9 +82,9 @@ def adjust(param, weights: np.ndarray | None, *, sigma0_apriori: float | None = 
     v = param.residuals(theta)
     n, dims = v.shape
     u = param.n_params
-    w = np.ones(n) if weights is None else weights
+    w = observation_weights(weights, n, dims)
     dof = n * dims - u
-    vtpv = float(np.sum(w[:, None] * v * v))
+    vtpv = float(np.sum(w * v * v))
     sigma0 = float(np.sqrt(vtpv / dof)) if dof > 0 else float("nan")
     if u == 0:
         Qxx = np.zeros((0, 0))
@@ -112,6 +112,14 @@ def adjust(param, weights: np.ndarray | None, *, sigma0_apriori: float | None = 
                       point_statistic=point, mdb=out["mdb"], sigma0_apriori=sigma0_apriori)
 
 
+def observation_weights(weights, n: int, dims: int) -> np.ndarray:
+    """Weights per observation, shape (n, dims), from none, one per point or one per axis."""
+    if weights is None:
+        return np.ones((n, dims))
+    w = np.asarray(weights, dtype=float)
+    return np.repeat(w[:, None], dims, axis=1) if w.ndim == 1 else w[:, :dims]
+
+
 def _point_statistics(param, theta, rows, Qxx, v, w, sigma0, scale0, lambda0, out, quad):
     """The per-point statistics of the points ``rows`` from their own Jacobian block:
     ``H_k = J_k Qxx J_kᵀ``, ``Q_vv,k = P_k⁻¹ - H_k``, then the tests and reliability."""
@@ -123,7 +131,7 @@ def _point_statistics(param, theta, rows, Qxx, v, w, sigma0, scale0, lambda0, ou
         Qvv = -np.matmul(JQ, J.transpose(0, 2, 1))
     else:
         Qvv = np.zeros((k, dims, dims))
-    q_obs = 1.0 / w[:, None]
+    q_obs = 1.0 / w
     idx = np.arange(dims)
     Qvv[:, idx, idx] += q_obs
     qvv = Qvv[:, idx, idx]
@@ -131,11 +139,11 @@ def _point_statistics(param, theta, rows, Qxx, v, w, sigma0, scale0, lambda0, ou
         testable = qvv > 1e-10 * q_obs
         root = np.sqrt(np.where(testable, qvv, 1.0))
         out["standardized"][rows] = np.where(testable, v / (sigma0 * root), np.nan)
-        r = np.clip(w[:, None] * qvv, 0.0, 1.0)
+        r = np.clip(w * qvv, 0.0, 1.0)
         out["redundancy"][rows] = r
         out["w"][rows] = np.where(testable, v / (scale0 * root), np.nan)
         out["mdb"][rows] = np.where(testable, scale0 * np.sqrt(
-            lambda0 / (w[:, None] * np.where(testable, r, 1.0))), np.nan)
+            lambda0 / (w * np.where(testable, r, 1.0))), np.nan)
     quad[rows] = _quadratic_inverse(Qvv, v)
 
 

@@ -121,11 +121,18 @@ def test_array_validation():
         engine.PointSet.from_array([[0, 0, 0], [np.nan, 0, 0]])
 
 
-def test_per_axis_sigmas_are_refused_not_ignored():
+def test_per_axis_sigma_columns():
+    ps = engine.PointSet.from_rows([["Name", "X", "Y", "Z", "sigma_x", "sigma_y", "sigma_z"],
+                                    ["a", 0, 0, 0, 0.001, 0.002, 0.004]], label="m.csv")
+    np.testing.assert_allclose(ps.weights, [[1e6, 2.5e5, 6.25e4]])
+    assert ps.from_sigmas
     with pytest.raises(InputError) as err:
-        engine.PointSet.from_rows([["Name", "X", "Y", "Z", "sigma_x", "sigma_y", "sigma_z"],
-                                   ["a", 0, 0, 0, 0.001, 0.001, 0.002]], label="m.csv")
-    assert str(err.value) == (
-        "m.csv, row 1: the columns sigma_x, sigma_y, sigma_z give a sigma per axis, which this "
-        "version does not take yet (it would weight the points wrongly): give one Sigma per "
-        "point, the largest of the three if unsure")
+        engine.PointSet.from_rows([["Name", "X", "Y", "Z", "sx", "sy", "sz"],
+                                   ["a", 0, 0, 0, 0.001, None, 0.002]], label="m.csv")
+    assert str(err.value) == ("m.csv, row 2, column sigma_x: give all three of sigma_x, "
+                              "sigma_y, sigma_z, or none")
+    with pytest.raises(InputError) as err:
+        engine.PointSet.from_rows([["Name", "X", "Y", "Z", "Sigma", "sigma_z"],
+                                   ["a", 0, 0, 0, 0.001, 0.002]], label="m.csv")
+    assert str(err.value) == ("m.csv, row 1: give either one Sigma per point or all three of "
+                              "sigma_x, sigma_y, sigma_z (the header has sigma, sigma_z)")

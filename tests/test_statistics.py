@@ -261,3 +261,40 @@ def test_weighted_sigma0_is_labelled_unitless():
     measured = [["Name", "X", "Y", "Z"]] + [[n, *c] for n, c in zip(src.names, P.tolist())]
     rows = {r[0]: r for r in udf_core.fit_table(measured, table)}
     assert rows["sigma0"][1] == pytest.approx(result.sigma0) and rows["sigma0"][3] == "unitless"
+
+
+@pytest.mark.parametrize("model", ["similarity", "rigid", "affine"])
+def test_per_axis_sigmas_give_the_weighted_least_squares_optimum(model):
+    from scipy.optimize import least_squares
+    from engine.rotations import rotvec_to_matrix
+
+    rng = np.random.default_rng(31)
+    n = 8
+    P = rng.uniform(-30, 30, (n, 3))
+    truth = engine.SimilarityTransform.from_helmert(1.0, 2.0, 3.0, 100.0, -50.0, 200.0,
+                                                    30.0 if model != "rigid" else 0.0)
+    sig = rng.uniform(0.001, 0.01, (n, 3))
+    Q = truth(P) + rng.normal(0, 1, (n, 3)) * sig
+    result = engine.fit(engine.PointSet.from_array(P),
+                        engine.PointSet.from_array(Q, sigmas=sig), model=model)
+    if model == "affine":
+        def residual(x):
+            return ((Q - (P @ x[:9].reshape(3, 3).T + x[9:])) / sig).ravel()
+        x0 = np.r_[np.eye(3).ravel(), 0, 0, 0]
+    else:
+        def residual(x):
+            s = x[6] if model == "similarity" else 1.0
+            return ((Q - (s * P @ rotvec_to_matrix(x[3:6]).T + x[:3])) / sig).ravel()
+        x0 = np.r_[0, 0, 0, 0, 0, 0, 1.0]
+    ref = least_squares(residual, x0, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    if model == "affine":
+        np.testing.assert_allclose(result.transform.matrix, ref.x[:9].reshape(3, 3), atol=1e-10)
+    else:
+        np.testing.assert_allclose(result.transform.rotation, rotvec_to_matrix(ref.x[3:6]),
+                                   atol=1e-10)
+    vtpv = float(ref.fun @ ref.fun)
+    assert result.global_test["statistic"] == pytest.approx(vtpv, rel=1e-8)
+    assert np.nansum(result.redundancy) == pytest.approx(result.dof, abs=1e-8)
+    # per-axis precision of a transformed point includes its own per-axis sigmas
+    rows = result.transformed_precision(np.zeros((1, 3)), np.array([[1e-4, 0.0, 0.0]]))
+    assert rows[0]["sx"] > rows[0]["sy"] or model == "affine"

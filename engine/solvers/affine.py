@@ -30,6 +30,8 @@ AFFINE_NAMES = tuple(f"a{i}{j}" for i in range(1, 4) for j in range(1, 4)) + ("t
 
 def solve_affine(source, target, weights) -> Transform:
     """Weighted least-squares affine transform ``target = A source + t``."""
+    if weights is not None and np.ndim(weights) == 2:
+        return _solve_affine_per_axis(source, target, weights)
     mu_p, pc = centre(source, weights)
     mu_q, qc = centre(target, weights)
     sw = np.ones(len(pc)) if weights is None else np.sqrt(weights)
@@ -37,6 +39,19 @@ def solve_affine(source, target, weights) -> Transform:
     A_t, *_ = np.linalg.lstsq(pc * sw[:, None], qc * sw[:, None], rcond=None)
     A = A_t.T
     return Transform(A, mu_q - A @ mu_p)
+
+
+def _solve_affine_per_axis(source, target, weights) -> Transform:
+    """Per-axis weights: each target coordinate is its own weighted linear problem."""
+    A, t = np.zeros((3, 3)), np.zeros(3)
+    for i in range(3):
+        w = weights[:, i]
+        mu_p, pc = centre(source, w)
+        mu_q = np.average(target[:, i], weights=w)
+        sw = np.sqrt(w)
+        A[i], *_ = np.linalg.lstsq(pc * sw[:, None], (target[:, i] - mu_q) * sw, rcond=None)
+        t[i] = mu_q - A[i] @ mu_p
+    return Transform(A, t)
 
 
 class AffineParametrization:

@@ -156,7 +156,7 @@ class SimilarityParametrization:
         In 3D they are summed in closed form from ``y = R p_c`` and ``v``
         without forming J (the Jacobian blocks are ``-I``, ``s [y]x``, ``-y``).
         """
-        if self.dims != 3 or self.locked_t:
+        if self.dims != 3 or self.locked_t or (weights is not None and weights.ndim == 2):
             return dense_normal_equations(self, theta, weights)
         full, _, y = self._rotated(theta)
         s = self.base.scale + full[6]

@@ -32,7 +32,7 @@ def dense_normal_equations(param, theta, weights):
         J = param.jacobian(theta, rows)
         d = J.shape[1]
         J = J.reshape(-1, u)
-        wr = np.repeat(w[rows], d)
+        wr = np.repeat(w[rows], d) if w.ndim == 1 else w[rows][:, :d].reshape(-1)
         v = param.residuals(theta, rows).reshape(-1)
         Jw = J * wr[:, None]
         N += Jw.T @ J
