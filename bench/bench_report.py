@@ -17,7 +17,6 @@ import time
 import tracemalloc
 from pathlib import Path
 
-import numpy as np
 from openpyxl import Workbook, load_workbook
 
 from excel_addin.batch import default_settings, run_batch

@@ -214,7 +214,7 @@ def _fit(source, target, model, method, match, known, tolerance, seed, ignore_ca
         w_critical=tests["w_critical"], point_statistic=adjustment.point_statistic,
         point_critical=tests["point_critical"], mdb=adjustment.mdb,
         covariance=(value_names, value_cov),
-        centroid=centroid_parameters(param, adjustment.cov, spec),
+        centroid=centroid_parameters(param, adjustment.cov),
         robust=robust_info,
         _standardized_components=adjustment.standardized, _parametrization=param,
         _qxx=adjustment.qxx, _weights=w,
@@ -297,15 +297,14 @@ def snooping(adjustment, dims: int, alpha0: float, beta0: float) -> dict:
             "point_critical": p_crit, "outlier": outlier}
 
 
-def centroid_parameters(param, cov: np.ndarray, spec: ModelSpec) -> dict:
+def centroid_parameters(param, cov: np.ndarray) -> dict:
     """Translation about the centroid of the measured points (Molodensky-Badekas):
     ``target = c + t_c + s R (source - c)``, with its standard deviations."""
     c = param.mu_p
     T = param.transform(np.zeros(param.n_params))
     t_c = T.apply(c) - c
-    D = param.translation_jacobian() if spec.name != "affine" else param.translation_jacobian()
-    # t_c = t + A c - c: the rotation/scale (matrix) part of its derivative cancels the lever arm
-    D = D + param.centroid_lever_jacobian()
+    # t_c = t + A c - c: the matrix part of its derivative cancels the lever arm of t
+    D = param.translation_jacobian() + param.centroid_lever_jacobian()
     var = np.einsum("iu,uv,iv->i", D, cov, D) if param.n_params else np.zeros(3)
     std = np.sqrt(np.clip(var, 0.0, None)) if np.isfinite(var).all() else var
     names = ("tx", "ty", "tz")
