@@ -19,7 +19,7 @@ from pathlib import Path
 
 from openpyxl import Workbook, load_workbook
 
-from excel_addin.batch import default_settings, run_batch
+from excel_addin.batch import default_settings, plan_batch, run_batch
 from excel_addin.layout import report_layout
 from excel_addin.report import fit_book, make_report
 from excel_addin.template import build_template
@@ -94,7 +94,8 @@ def main():
             make_workbook(p, 30, seed=i)
             small.append(str(p))
         t0 = time.perf_counter()
-        rows = run_batch(small, tmp / "reports", settings=default_settings(), progress=False)
+        plan = plan_batch([str(p) for p in small], tmp / "reports")
+        rows = run_batch(plan, settings=default_settings(), progress=False)
         elapsed = time.perf_counter() - t0
         ok = sum(r["status"] == "ok" for r in rows)
         print(f"batch of {args.batch} workbooks (30 points each): {elapsed:.2f} s, "

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -185,12 +186,12 @@ class FitResult:
         """Per-coordinate standardized residuals (with the estimated sigma0)."""
         return self._standardized_components
 
-    @property
+    @cached_property
     def dh(self) -> np.ndarray:
         """Horizontal residual lengths ``sqrt(dX² + dY²)``."""
         return np.hypot(self.residuals[:, 0], self.residuals[:, 1])
 
-    @property
+    @cached_property
     def rms_axes(self) -> dict:
         """RMS of dX, dY, dZ and dH (dZ NaN for helmert2d)."""
         out = {}
@@ -199,7 +200,7 @@ class FitResult:
         out["h"] = float(np.sqrt(np.mean(self.dh ** 2))) if self.n_common else float("nan")
         return out
 
-    @property
+    @cached_property
     def suspect(self) -> str | None:
         """The point data snooping would remove first: the largest rejected point test."""
         if self.point_statistic is None or not np.any(self.outliers):
