@@ -316,11 +316,7 @@ def centroid_parameters(param, cov: np.ndarray) -> dict:
 
 def _largest_standardized(standardized: np.ndarray) -> np.ndarray:
     """Largest absolute standardized component per point; NaN where none is testable."""
-    a = np.abs(standardized)
-    testable = ~np.all(np.isnan(a), axis=1)
-    z = np.full(len(a), np.nan)
-    z[testable] = np.nanmax(a[testable], axis=1)
-    return z
+    return np.fmax.reduce(np.abs(standardized), axis=1)  # fmax skips NaN; all NaN -> NaN
 
 
 def point_weights(w):
