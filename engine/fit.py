@@ -192,6 +192,7 @@ def _fit(source, target, model, method, match, known, tolerance, seed, ignore_ca
             warnings.append(note)
     else:
         outliers = np.nan_to_num(z, nan=0.0) > outlier_threshold
+    warnings += _uncontrolled(adjustment.redundancy, pairing, target, spec)
     if adjustment.dof == 0:
         warnings.append("no redundancy (as many equations as parameters): the fit is exact "
                         "and sigma0, standard deviations and outlier tests are undefined")
@@ -317,6 +318,25 @@ def centroid_parameters(param, cov: np.ndarray) -> dict:
 def _largest_standardized(standardized: np.ndarray) -> np.ndarray:
     """Largest absolute standardized component per point; NaN where none is testable."""
     return np.fmax.reduce(np.abs(standardized), axis=1)  # fmax skips NaN; all NaN -> NaN
+
+
+UNCONTROLLED_REDUNDANCY = 0.1  # a point's redundancy below this checks almost nothing
+UNCONTROLLED_LISTED = 5
+
+
+def _uncontrolled(redundancy, pairing, target, spec) -> list[str]:
+    """Name the points whose redundancy is near 0: an error there goes into the parameters."""
+    if redundancy is None or not len(redundancy):
+        return []
+    r = np.nansum(redundancy, axis=1)
+    weak = np.flatnonzero(r < UNCONTROLLED_REDUNDANCY)
+    if len(weak) == 0 or len(weak) == len(r) and len(r) * spec.dims <= spec.n_free:
+        return []  # no redundancy at all is said elsewhere
+    names = [target.names[pairing.target_index[k]] for k in weak[:UNCONTROLLED_LISTED]]
+    more = f" and {len(weak) - UNCONTROLLED_LISTED} more" if len(weak) > UNCONTROLLED_LISTED else ""
+    return [f"uncontrolled point{'s' if len(weak) > 1 else ''} {', '.join(names)}{more}: "
+            f"redundancy below {UNCONTROLLED_REDUNDANCY:g}, so an error there goes into the "
+            "parameters without showing in the residuals; add common points around them"]
 
 
 def point_weights(w):

@@ -127,6 +127,15 @@ def tolerance_verdict(result: FitResult, tolerance) -> str:
     return f"FAIL: {over} point(s) above tolerance {tolerance:g}, worst {name} ({max_ds:.4f})"
 
 
+def centroid_rows(result: FitResult, units: str) -> list:
+    """The translation about the measured centroid (Molodensky-Badekas) with its std devs."""
+    mb = result.centroid
+    if not mb:
+        return []
+    return [[f"Translation {axis.upper()} about centroid", clean(mb["values"][f"t{axis}"]),
+             clean(mb["std"][f"t{axis}"]), units] for axis in "xyz"]
+
+
 def snooping_text(result: FitResult) -> str:
     """How the outlier flags were decided."""
     if result.outlier_threshold is not None:
@@ -190,6 +199,7 @@ def _summary(result, settings, input_name, units, now, read_notes=()) -> SheetLa
              ["Result", tolerance_verdict(result, tol)],
              ["Outliers flagged", int(result.outliers.sum()), snooping_text(result)],
              ["Most suspicious point", result.suspect or "none"],
+             *centroid_rows(result, units),
              ["sigma0 a priori", clean(result.sigma0_apriori) if result.sigma0_apriori
               else "unknown (no sigmas given)"],
              ["Global test", global_test_text(result)],

@@ -298,3 +298,21 @@ def test_per_axis_sigmas_give_the_weighted_least_squares_optimum(model):
     # per-axis precision of a transformed point includes its own per-axis sigmas
     rows = result.transformed_precision(np.zeros((1, 3)), np.array([[1e-4, 0.0, 0.0]]))
     assert rows[0]["sx"] > rows[0]["sy"] or model == "affine"
+
+
+def test_uncontrolled_point_is_named_and_centroid_rows_are_on_the_summary():
+    from excel_addin.layout import report_layout
+
+    rng = np.random.default_rng(9)
+    P = np.vstack([rng.uniform(0, 10, (5, 3)), [[500.0, 500.0, 500.0]]])  # one far point
+    Q = P + [1.0, 2.0, 3.0] + rng.normal(0, 0.001, P.shape)
+    src, dst = engine.PointSet.from_array(P), engine.PointSet.from_array(Q)
+    result = engine.fit(src, dst, model="affine")
+    r = np.nansum(result.redundancy, axis=1)
+    assert r[5] < 0.1 and r[:5].min() > 0.1
+    assert any(w.startswith("uncontrolled point P6: redundancy below 0.1") for w in result.warnings)
+    summary = report_layout(result, src, settings={"units": "m"})[0]
+    rows = {row[0]: row for row in summary.rows if row}
+    mb = result.centroid
+    assert rows["Translation X about centroid"][1:3] == [pytest.approx(mb["values"]["tx"]),
+                                                         pytest.approx(mb["std"]["tx"])]
