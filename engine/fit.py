@@ -32,7 +32,7 @@ from .solvers.gauss_helmert import solve_wtls
 from .solvers.gauss_newton import SimilarityParametrization, gauss_newton
 from .solvers.rodrigues import check_supported
 from .robust import reweighted
-from .stats import adjust, propagate, rms_of
+from .stats import adjust, propagate
 from .testing import (DEFAULT_ALPHA, DEFAULT_ALPHA0, DEFAULT_BETA0, global_test, noncentrality,
                       point_critical, tau_critical, w_critical)
 
@@ -112,8 +112,8 @@ def _fit(source, target, model, method, match, known, tolerance, seed, ignore_ca
     if pairing is None:
         pairing = find_pairs(source, target, match, spec=spec, known=known, tolerance=tolerance,
                              seed=seed, ignore_case=ignore_case)
-    P = source.coords[pairing.source_index]
-    Q = target.coords[pairing.target_index]
+    P = _taken(source.coords, pairing.source_index)
+    Q = _taken(target.coords, pairing.target_index)
     w = _pair_weights(source, target, pairing) if use_weights else None
     wp = point_weights(w)  # one weight per point, for the geometry checks
 
@@ -183,7 +183,7 @@ def _fit(source, target, model, method, match, known, tolerance, seed, ignore_ca
     residuals = Q - transform.apply(P)
     if spec.name == "helmert2d":
         residuals[:, 2] = np.nan
-    ds = np.sqrt(np.nansum(residuals ** 2, axis=1))
+    ds = np.sqrt(np.einsum("ij,ij->i", residuals[:, :spec.dims], residuals[:, :spec.dims]))
     z = _largest_standardized(adjustment.standardized)
     if outlier_threshold is None:
         outliers, note = _iterative_snooping(P, Q, w, spec, method, adjustment, tests,
@@ -199,10 +199,11 @@ def _fit(source, target, model, method, match, known, tolerance, seed, ignore_ca
 
     return FitResult(
         model=spec.name, method=method, match=pairing.mode, spec=spec, transform=transform,
-        source_names=list(map(source.names.__getitem__, pairing.source_index)),
-        target_names=list(map(target.names.__getitem__, pairing.target_index)),
-        how=pairing.how, residuals=residuals, ds=ds, rms=rms_of(residuals),
-        sum_sq=float(np.sum(ds ** 2)), sigma0=adjustment.sigma0, dof=adjustment.dof,
+        source_names=_taken(source.names, pairing.source_index),
+        target_names=_taken(target.names, pairing.target_index),
+        how=pairing.how, residuals=residuals, ds=ds,
+        rms=float(np.sqrt(np.mean(ds * ds))) if len(ds) else float("nan"),
+        sum_sq=float(ds @ ds), sigma0=adjustment.sigma0, dof=adjustment.dof,
         values=values_of(transform), std=std, standardized=z, outliers=outliers,
         outlier_threshold=outlier_threshold, unmatched_source=pairing.unmatched_source,
         unmatched_target=pairing.unmatched_target, convention=convention,
@@ -337,6 +338,21 @@ def _uncontrolled(redundancy, pairing, target, spec) -> list[str]:
     return [f"uncontrolled point{'s' if len(weak) > 1 else ''} {', '.join(names)}{more}: "
             f"redundancy below {UNCONTROLLED_REDUNDANCY:g}, so an error there goes into the "
             "parameters without showing in the residuals; add common points around them"]
+
+
+def _taken(values, index: np.ndarray):
+    """``values[index]`` (array or list of names), without copying work when ``index`` is
+    simply every position in order (the usual case of name matching)."""
+    identity = len(index) == len(values) and (
+        len(index) == 0 or (index[0] == 0 and index[-1] == len(index) - 1
+                            and bool(np.all(np.diff(index) == 1))))
+    if isinstance(values, np.ndarray):
+        if not identity:
+            return values[index]
+        view = values.view()
+        view.flags.writeable = False  # the caller's own array: never written through
+        return view
+    return list(values) if identity else list(map(values.__getitem__, index))
 
 
 def point_weights(w):
