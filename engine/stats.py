@@ -97,8 +97,9 @@ def adjust(param, weights: np.ndarray | None, *, sigma0_apriori: float | None = 
     cov = Qxx * (sigma0 ** 2 if dof > 0 else np.nan)
     out = {k: np.empty((n, dims)) for k in ("standardized", "redundancy", "w", "mdb")}
     quad = np.empty(n)
+    hat_blocks = _hat_blocks(param, theta, Qxx, dims)
     for rows in point_blocks(n):
-        _point_statistics(param, theta, rows, Qxx, v[rows], w[rows], sigma0, scale0, lambda0,
+        _point_statistics(hat_blocks(rows), rows, v[rows], w[rows], sigma0, scale0, lambda0,
                           out, quad)
     if sigma0_apriori is not None:
         point = quad / (dims * sigma0_apriori ** 2)               # ~ F(d, inf)
@@ -120,17 +121,38 @@ def observation_weights(weights, n: int, dims: int) -> np.ndarray:
     return np.repeat(w[:, None], dims, axis=1) if w.ndim == 1 else w[:, :dims]
 
 
-def _point_statistics(param, theta, rows, Qxx, v, w, sigma0, scale0, lambda0, out, quad):
-    """The per-point statistics of the points ``rows`` from their own Jacobian block:
-    ``H_k = J_k Qxx J_kᵀ``, ``Q_vv,k = P_k⁻¹ - H_k``, then the tests and reliability."""
-    k, dims = v.shape
+def _hat_blocks(param, theta, Qxx, dims):
+    """A function giving ``H_k = J_k Qxx J_kᵀ`` (k, dims, dims) for a slice of points.
+
+    The Jacobian of every model here is affine in the point's centred source
+    coordinates, ``J_k = G_0 + Σ_j p_kj G_j``, so ``H_k`` is a quadratic form in
+    ``(1, p_k)`` whose ten coefficient blocks ``G_f Qxx G_gᵀ`` are computed once;
+    each point then costs one row of a matrix product.
+    """
     u = len(Qxx)
-    if u:
-        J = param.jacobian(theta, rows)
-        JQ = (J.reshape(-1, u) @ Qxx).reshape(k, dims, u)
-        Qvv = -np.matmul(JQ, J.transpose(0, 2, 1))
-    else:
-        Qvv = np.zeros((k, dims, dims))
+    if not u:
+        return lambda rows: np.zeros((len(param.pc[rows]), dims, dims))
+    unit = np.vstack([np.zeros(3), np.eye(3)])
+    J = param.jacobian_at(theta, unit)                      # (4, dims, u)
+    G = np.concatenate([J[:1], J[1:] - J[:1]])              # constant, then per coordinate
+    K = np.einsum("fiu,uv,gjv->fgij", G, Qxx, G)
+    pairs = [(f, g) for f in range(4) for g in range(f, 4)]
+    C = np.stack([K[f, g] + K[g, f] if f != g else K[f, f] for f, g in pairs])
+    C = C.reshape(len(pairs), dims * dims)
+
+    def blocks(rows):
+        pc = param.pc[rows]
+        phi = np.column_stack([np.ones(len(pc)), pc])
+        M = np.column_stack([phi[:, f] * phi[:, g] for f, g in pairs])
+        return (M @ C).reshape(len(pc), dims, dims)
+    return blocks
+
+
+def _point_statistics(H, rows, v, w, sigma0, scale0, lambda0, out, quad):
+    """The per-point statistics of the points ``rows`` from their blocks ``H_k``:
+    ``Q_vv,k = P_k⁻¹ - H_k``, then the tests and reliability."""
+    dims = v.shape[1]
+    Qvv = -H
     q_obs = 1.0 / w
     idx = np.arange(dims)
     Qvv[:, idx, idx] += q_obs

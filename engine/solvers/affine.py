@@ -103,7 +103,10 @@ class AffineParametrization:
         return self.qc[rows] - self.pc[rows] @ A.T - (self.tc0 + np.asarray(theta[9:]))
 
     def jacobian(self, theta, rows=slice(None)) -> np.ndarray:
-        pc = self.pc[rows]
+        return self.jacobian_at(theta, self.pc[rows])
+
+    def jacobian_at(self, theta, pc: np.ndarray) -> np.ndarray:
+        """The Jacobian for centred source points ``pc`` (linear in them)."""
         J = np.zeros((len(pc), 3, 12))
         for i in range(3):
             J[:, i, 3 * i: 3 * i + 3] = -pc

@@ -182,7 +182,12 @@ class SimilarityParametrization:
 
     def jacobian(self, theta, rows=slice(None)) -> np.ndarray:
         """``d v / d theta``, shape (n, dims, n_params), for the points ``rows``."""
-        full, _, y = self._rotated(theta, rows)
+        return self.jacobian_at(theta, self.pc[rows])
+
+    def jacobian_at(self, theta, pc: np.ndarray) -> np.ndarray:
+        """The Jacobian for centred source points ``pc`` (affine in them)."""
+        full = self._full(theta)
+        y = pc @ (rotvec_to_matrix(full[3:6]) @ self.base.rotation).T
         s = self.base.scale + full[6]
         n = len(y)
         J = np.zeros((n, 3, 7))
