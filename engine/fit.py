@@ -318,7 +318,11 @@ def centroid_parameters(param, cov: np.ndarray) -> dict:
 
 def _largest_standardized(standardized: np.ndarray) -> np.ndarray:
     """Largest absolute standardized component per point; NaN where none is testable."""
-    return np.fmax.reduce(np.abs(standardized), axis=1)  # fmax skips NaN; all NaN -> NaN
+    a = np.abs(standardized)
+    z = a[:, 0]
+    for k in range(1, a.shape[1]):
+        z = np.fmax(z, a[:, k])  # fmax skips NaN; all NaN gives NaN
+    return z
 
 
 UNCONTROLLED_REDUNDANCY = 0.1  # a point's redundancy below this checks almost nothing
@@ -329,7 +333,9 @@ def _uncontrolled(redundancy, pairing, target, spec) -> list[str]:
     """Name the points whose redundancy is near 0: an error there goes into the parameters."""
     if redundancy is None or not len(redundancy):
         return []
-    r = np.nansum(redundancy, axis=1)
+    r = redundancy[:, 0].copy()
+    for k in range(1, redundancy.shape[1]):
+        r += np.nan_to_num(redundancy[:, k])
     weak = np.flatnonzero(r < UNCONTROLLED_REDUNDANCY)
     if len(weak) == 0 or len(weak) == len(r) and len(r) * spec.dims <= spec.n_free:
         return []  # no redundancy at all is said elsewhere

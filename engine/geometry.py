@@ -58,10 +58,14 @@ def centre(coords: np.ndarray, weights: np.ndarray | None = None):
 
 
 def _centre(coords, weights):
-    mu = np.average(coords, axis=0, weights=weights)
+    coords = np.asarray(coords, dtype=float)
+    mean = (lambda a: a.mean(axis=0)) if weights is None else (
+        lambda a: np.average(a, axis=0, weights=weights))
+    mu = mean(coords)
     centred = coords - mu
-    correction = np.average(centred, axis=0, weights=weights)
-    return mu + correction, centred - correction
+    correction = mean(centred)
+    centred -= correction  # our own array: corrected in place
+    return mu + correction, centred
 
 
 def spacing(points: np.ndarray, tree=None) -> float:
