@@ -401,8 +401,9 @@ def _check_handedness(P, Q, w, spec: ModelSpec) -> None:
         dims = 3
     else:
         return
-    _, pc = centre(P[:, :dims], w)
-    _, qc = centre(Q[:, :dims], w)
+    # the arrays themselves in 3D, so the fit's centring is reused
+    _, pc = centre(P if dims == P.shape[1] else P[:, :dims], w)
+    _, qc = centre(Q if dims == Q.shape[1] else Q[:, :dims], w)
     if handedness(pc, qc, w)["mirror"]:
         raise GeometryError(
             "the two point sets have opposite handedness (one is a mirror image of the "

@@ -99,7 +99,8 @@ def adjust(param, weights: np.ndarray | None, *, sigma0_apriori: float | None = 
     quad = np.empty(n)
     hat_blocks = _hat_blocks(param, theta, Qxx, dims)
     for rows in point_blocks(n):
-        _point_statistics(hat_blocks(rows), rows, v[rows], w[rows], sigma0, scale0, lambda0,
+        _point_statistics(hat_blocks(rows), rows, v[rows], w if len(w) == 1 else w[rows],
+                          sigma0, scale0, lambda0,
                           out, quad)
     if sigma0_apriori is not None:
         point = quad / (dims * sigma0_apriori ** 2)               # ~ F(d, inf)
@@ -114,9 +115,10 @@ def adjust(param, weights: np.ndarray | None, *, sigma0_apriori: float | None = 
 
 
 def observation_weights(weights, n: int, dims: int) -> np.ndarray:
-    """Weights per observation, shape (n, dims), from none, one per point or one per axis."""
+    """Weights per observation, shape (n, dims), from one per point or one per axis; without
+    weights a single row of ones (1, dims) that broadcasts."""
     if weights is None:
-        return np.ones((n, dims))
+        return np.ones((1, dims))
     w = np.asarray(weights, dtype=float)
     return np.repeat(w[:, None], dims, axis=1) if w.ndim == 1 else w[:, :dims]
 
