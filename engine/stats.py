@@ -161,13 +161,19 @@ def _point_statistics(H, rows, v, w, sigma0, scale0, lambda0, out, quad):
     qvv = Qvv[:, idx, idx]
     with np.errstate(invalid="ignore", divide="ignore"):
         testable = qvv > 1e-10 * q_obs
-        root = np.sqrt(np.where(testable, qvv, 1.0))
-        out["standardized"][rows] = np.where(testable, v / (sigma0 * root), np.nan)
         r = np.clip(w * qvv, 0.0, 1.0)
         out["redundancy"][rows] = r
-        out["w"][rows] = np.where(testable, v / (scale0 * root), np.nan)
-        out["mdb"][rows] = np.where(testable, scale0 * np.sqrt(
-            lambda0 / (w * np.where(testable, r, 1.0))), np.nan)
+        if testable.all():  # the usual case: no masking needed
+            u = v / np.sqrt(qvv)
+            np.divide(u, sigma0, out=out["standardized"][rows])
+            np.divide(u, scale0, out=out["w"][rows])
+            out["mdb"][rows] = scale0 * np.sqrt(lambda0 / (w * r))
+        else:
+            root = np.sqrt(np.where(testable, qvv, 1.0))
+            out["standardized"][rows] = np.where(testable, v / (sigma0 * root), np.nan)
+            out["w"][rows] = np.where(testable, v / (scale0 * root), np.nan)
+            out["mdb"][rows] = np.where(testable, scale0 * np.sqrt(
+                lambda0 / (w * np.where(testable, r, 1.0))), np.nan)
     quad[rows] = _quadratic_inverse(Qvv, v)
 
 
