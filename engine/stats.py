@@ -84,7 +84,7 @@ def adjust(param, weights: np.ndarray | None, *, sigma0_apriori: float | None = 
     u = param.n_params
     w = observation_weights(weights, n, dims)
     dof = n * dims - u
-    vtpv = float(np.sum(w * v * v))
+    vtpv = float(np.einsum("ij,ij->", v, v) if weights is None else np.sum(w * v * v))
     sigma0 = float(np.sqrt(vtpv / dof)) if dof > 0 else float("nan")
     if u == 0:
         Qxx = np.zeros((0, 0))
