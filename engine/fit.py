@@ -305,8 +305,7 @@ def centroid_parameters(param, cov: np.ndarray) -> dict:
     c = param.mu_p
     T = param.transform(np.zeros(param.n_params))
     t_c = T.apply(c) - c
-    # t_c = t + A c - c: the matrix part of its derivative cancels the lever arm of t
-    D = param.translation_jacobian() + param.centroid_lever_jacobian()
+    D = param.point_jacobian(c[None])[0]  # t_c = T(c) - c
     var = np.einsum("iu,uv,iv->i", D, cov, D) if param.n_params else np.zeros(3)
     std = np.sqrt(np.clip(var, 0.0, None)) if np.isfinite(var).all() else var
     names = ("tx", "ty", "tz")

@@ -23,7 +23,7 @@ import numpy as np
 
 from ..geometry import centre
 from ..transform import Transform
-from .normal import dense_normal_equations
+from .normal import PointDerivatives, dense_normal_equations
 
 AFFINE_NAMES = tuple(f"a{i}{j}" for i in range(1, 4) for j in range(1, 4)) + ("tx", "ty", "tz")
 
@@ -54,7 +54,7 @@ def _solve_affine_per_axis(source, target, weights) -> Transform:
     return Transform(A, t)
 
 
-class AffineParametrization:
+class AffineParametrization(PointDerivatives):
     """Linear residuals of the affine model about ``base`` (for the statistics).
 
     ``theta = [dA (9, row by row), dt_c (3)]`` in centred coordinates.
@@ -69,29 +69,6 @@ class AffineParametrization:
         self.internal_names = list(AFFINE_NAMES)
         self.extent = float(np.abs(self.pc).max()) if len(self.pc) else 1.0
         self.tc0 = base.matrix @ self.mu_p + base.translation - self.mu_q
-
-    def translation_jacobian(self) -> np.ndarray:
-        """``d t / d theta`` (3, 12), analytic: ``t = mu_q + t_c - A mu_p``."""
-        D = np.zeros((3, 12))
-        for i in range(3):
-            D[i, 3 * i: 3 * i + 3] = -self.mu_p
-        D[:, 9:] = np.eye(3)
-        return D
-
-    def point_jacobian(self, X: np.ndarray) -> np.ndarray:
-        """``d T(x) / d theta`` for points ``X`` (n, 3, 12): ``T(x) = A x + t``."""
-        X = np.asarray(X, dtype=float)
-        D = np.repeat(self.translation_jacobian()[None], len(X), axis=0)
-        for i in range(3):
-            D[:, i, 3 * i: 3 * i + 3] += X
-        return D
-
-    def centroid_lever_jacobian(self) -> np.ndarray:
-        """``d (A c) / d theta`` for the centroid ``c = mu_p`` (3, 12)."""
-        D = np.zeros((3, 12))
-        for i in range(3):
-            D[i, 3 * i: 3 * i + 3] = self.mu_p
-        return D
 
     def transform(self, theta) -> Transform:
         A = self.base.matrix + np.asarray(theta[:9]).reshape(3, 3)

@@ -30,13 +30,13 @@ from ..models import ModelSpec
 from ..rotations import cross_sum, rotvec_to_matrix, skew
 from ..transform import Helmert2DTransform, SimilarityTransform
 from .closed_form import solve_closed_form
-from .normal import dense_normal_equations
+from .normal import PointDerivatives, dense_normal_equations
 
 # Order of the internal parameters before locked ones are dropped.
 _INTERNAL = ("tx", "ty", "tz", "rx", "ry", "rz", "scale")
 
 
-class SimilarityParametrization:
+class SimilarityParametrization(PointDerivatives):
     """Residuals and Jacobian of ``spec`` linearised about ``base``.
 
     Parameters
@@ -96,48 +96,6 @@ class SimilarityParametrization:
             return Helmert2DTransform(s, angle, t[0], t[1])
         return SimilarityTransform(s, R, t, kind=self.spec.name)
 
-    def translation_jacobian(self) -> np.ndarray:
-        """``d t / d theta`` at the base (3, n_params), analytic: with
-        ``t = mu_q + t_c - s R mu_p`` the rotation and scale carry the lever arm
-        ``m = R mu_p`` exactly, which finite differences far from the origin do not."""
-        return self.translation_jacobian_full()[:, self.free]
-
-    def point_jacobian(self, X: np.ndarray) -> np.ndarray:
-        """``d T(x) / d theta`` at the base for points ``X`` (n, 3, n_params): with
-        ``T(x) = t + s R x``, ``d/dd = -s [R x]x`` and ``d/ds = R x`` on top of ``d t``."""
-        s = self.base.scale
-        y = np.asarray(X, dtype=float) @ self.base.rotation.T
-        D = np.zeros((len(y), 3, 7))
-        D[:, :, :] = self.translation_jacobian_full()
-        D[:, 0, 4] += s * y[:, 2]
-        D[:, 0, 5] -= s * y[:, 1]
-        D[:, 1, 3] -= s * y[:, 2]
-        D[:, 1, 5] += s * y[:, 0]
-        D[:, 2, 3] += s * y[:, 1]
-        D[:, 2, 4] -= s * y[:, 0]
-        D[:, :, 6] += y
-        if self.spec.name == "helmert2d":
-            D[:, 2, :] = 0.0  # heights pass through
-        return D[:, :, self.free]
-
-    def translation_jacobian_full(self) -> np.ndarray:
-        """:meth:`translation_jacobian` over all seven internal parameters."""
-        s, m = self.base.scale, self.base.rotation @ self.mu_p
-        D = np.zeros((3, 7))
-        D[:, :3] = np.eye(3)
-        D[:, 3:6] = s * np.array([[0.0, -m[2], m[1]], [m[2], 0.0, -m[0]], [-m[1], m[0], 0.0]])
-        D[:, 6] = -m
-        D[self.locked_t] = 0.0
-        return D
-
-    def centroid_lever_jacobian(self) -> np.ndarray:
-        """``d (s R c) / d theta`` at the base for the centroid ``c = mu_p`` (3, n_params)."""
-        s, m = self.base.scale, self.base.rotation @ self.mu_p
-        D = np.zeros((3, 7))
-        D[:, 3:6] = -s * np.array([[0.0, -m[2], m[1]], [m[2], 0.0, -m[0]], [-m[1], m[0], 0.0]])
-        D[:, 6] = m
-        return D[:, self.free]
-
     def _rotated(self, theta, rows=slice(None)):
         full = self._full(theta)
         R = rotvec_to_matrix(full[3:6]) @ self.base.rotation
@@ -187,7 +145,8 @@ class SimilarityParametrization:
     def jacobian_at(self, theta, pc: np.ndarray) -> np.ndarray:
         """The Jacobian for centred source points ``pc`` (affine in them)."""
         full = self._full(theta)
-        y = pc @ (rotvec_to_matrix(full[3:6]) @ self.base.rotation).T
+        R = rotvec_to_matrix(full[3:6]) @ self.base.rotation
+        y = pc @ R.T
         s = self.base.scale + full[6]
         n = len(y)
         J = np.zeros((n, 3, 7))
@@ -199,9 +158,8 @@ class SimilarityParametrization:
         J[:, :, 6] = -y
         if self.locked_t:
             # a locked component's t_c,k = s (R mu_p)_k moves with rotation and scale
-            R = rotvec_to_matrix(full[3:6]) @ self.base.rotation
             m = R @ self.mu_p
-            lever = np.array([[0.0, -m[2], m[1]], [m[2], 0.0, -m[0]], [-m[1], m[0], 0.0]])
+            lever = skew(m)
             for k in self.locked_t:
                 J[:, k, 3:6] += s * lever[k]
                 J[:, k, 6] -= m[k]
