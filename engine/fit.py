@@ -174,8 +174,8 @@ def _fit(source, target, model, method, match, known, tolerance, seed, ignore_ca
     def values_of(T):
         return parameter_values(T, spec.name, convention, axes)
 
-    std, value_names, value_cov = propagate(values_of, param, adjustment.cov, ANGULAR,
-                                            full=True)
+    std, value_names, value_cov, value_jacobian = propagate(values_of, param, adjustment.cov,
+                                                            ANGULAR, full=True)
     if spec.fixed_scale is not None:  # shown as a value, but not estimated
         std = {k: v for k, v in std.items() if k not in ("scale", "ds_ppm")}
     tests = snooping(adjustment, spec.dims, alpha0, beta0)
@@ -219,7 +219,7 @@ def _fit(source, target, model, method, match, known, tolerance, seed, ignore_ca
         centroid=centroid_parameters(param, adjustment.cov),
         robust=robust_info,
         _standardized_components=adjustment.standardized, _parametrization=param,
-        _qxx=adjustment.qxx, _weights=w,
+        _qxx=adjustment.qxx, _weights=w, _value_jacobian=value_jacobian,
         _parameter_cov=adjustment.cov)
 
 

@@ -140,31 +140,33 @@ class FitResult:
     _parametrization: object = None             # for the precision of transformed points
     _qxx: np.ndarray | None = None
     _weights: np.ndarray | None = None
+    _value_jacobian: np.ndarray | None = None  # d value / d theta, rows as covariance names
     _parameter_cov: np.ndarray | None = None
 
     def mdb_effect(self) -> tuple[list, np.ndarray | None]:
         """Effect on the reported values of a bias of the size of each point's largest
         minimal detectable bias (in that coordinate): (names, array (n, values))."""
-        param = self._parametrization
-        cache = getattr(param, "value_jacobian_cache", None)
-        if param is None or cache is None or self.mdb is None or not param.n_params:
+        from .solvers.normal import point_blocks
+        from .stats import observation_weights
+
+        param, D = self._parametrization, self._value_jacobian
+        if param is None or D is None or self.mdb is None or not param.n_params:
             return [], None
-        names, D = cache
+        names = list(self.covariance[0])
         Qxx = self._qxx
-        w = np.ones(self.n_common) if self._weights is None else self._weights
         mdb = np.nan_to_num(self.mdb, nan=0.0)
         axis = np.argmax(mdb, axis=1)
+        w = observation_weights(self._weights, self.n_common, mdb.shape[1])
+        w = np.broadcast_to(w, mdb.shape)[np.arange(self.n_common), axis]  # weight at that axis
         effect = np.zeros((self.n_common, len(names)))
         theta = np.zeros(param.n_params)
-        from .solvers.normal import point_blocks
-
         for rows in point_blocks(self.n_common):
             J = param.jacobian(theta, rows)
             k = np.arange(rows.start, rows.stop)
             Jk = J[np.arange(len(k)), axis[k]]                      # (k, u)
             dtheta = (Jk @ Qxx) * (w[k] * mdb[k, axis[k]])[:, None]  # (k, u)
             effect[k] = np.abs(dtheta @ D.T)
-        return list(names), effect
+        return names, effect
 
     def transformed_precision(self, coords, variances=None) -> list[dict]:
         """``sx, sy, sz`` and the horizontal error ellipse of ``transform(coords)``, from the

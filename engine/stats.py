@@ -216,26 +216,27 @@ def propagate(values_of, param, cov: np.ndarray, angular: dict, *, full: bool = 
         Value name -> full turn (360 for degrees, 1296000 for arc-seconds), so
         differences across the +-180 degree cut are wrapped.
     full : bool
-        Also return the names and the full covariance matrix of the values.
+        Also return the names, the full covariance matrix of the values and their
+        Jacobian ``d value / d theta``.
 
     Returns
     -------
     dict
         Value name -> standard deviation (NaN where the covariance is unknown);
-        with ``full``, ``(std, names, covariance)``.
+        with ``full``, ``(std, names, covariance, jacobian)``.
     """
     u = param.n_params
     names = list(values_of(param.transform(np.zeros(u))).keys())
     if u == 0:
         std = {k: 0.0 for k in names}
-        return (std, names, np.zeros((len(names), len(names)))) if full else std
+        return (std, names, np.zeros((len(names), len(names))), np.zeros((len(names), 0))
+                ) if full else std
     D = value_jacobian(values_of, param, names, angular)
-    param.value_jacobian_cache = (names, D)
     C = D @ cov @ D.T
     var = np.diag(C)
     std = {k: float(np.sqrt(max(v, 0.0))) if np.isfinite(v) else float("nan")
            for k, v in zip(names, var)}
-    return (std, names, C) if full else std
+    return (std, names, C, D) if full else std
 
 
 def value_jacobian(values_of, param, names, angular) -> np.ndarray:

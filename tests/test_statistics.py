@@ -316,3 +316,20 @@ def test_uncontrolled_point_is_named_and_centroid_rows_are_on_the_summary():
     mb = result.centroid
     assert rows["Translation X about centroid"][1:3] == [pytest.approx(mb["values"]["tx"]),
                                                          pytest.approx(mb["std"]["tx"])]
+
+
+def test_mdb_effect_with_per_axis_sigmas_is_what_the_bias_does():
+    P, Q, _ = small_case(n=7)
+    sig = np.random.default_rng(3).uniform(0.001, 0.004, (7, 3))
+    src = engine.PointSet.from_array(P)
+    dst = engine.PointSet.from_array(Q, names=src.names, sigmas=sig)
+    result = engine.fit(src, dst)
+    names, effect = result.mdb_effect()
+    k = 4
+    axis = int(np.argmax(result.mdb[k]))
+    biased = Q.copy()
+    biased[k, axis] += result.mdb[k, axis]
+    moved = engine.fit(src, engine.PointSet.from_array(biased, names=src.names, sigmas=sig))
+    shift = abs(moved.values["tx"] - result.values["tx"])
+    assert effect[k, names.index("tx")] == pytest.approx(shift, rel=1e-3, abs=1e-9)
+    assert "mdb_effect" in result.to_dict()["residuals"][k]
