@@ -21,7 +21,7 @@ from .geometry import centre, centring_reused, check_geometry
 from .matching import Pairing, find_pairs
 from .models import ModelSpec
 from .points import PointSet
-from .result import ANGULAR, FitResult, parameter_values
+from .result import ANGULAR, PAPER_FORM_MISSING, FitResult, parameter_values
 from .rotations import CONVENTIONS
 from .solvers import (METHODS, solve_affine, solve_closed_form, solve_iterative, solve_lsq,
                       solve_rodrigues)
@@ -153,17 +153,14 @@ def _fit(source, target, model, method, match, known, tolerance, seed, ignore_ca
         transform, robust_info = reweighted(P, Q, w, spec, method, robust, transform,
                                             sigma0_apriori)
         iterations = robust_info["iterations"]
+    param = _parametrization(P, Q, w, spec, transform)
     if spec.name == "affine":
-        param = AffineParametrization(P, Q, w, transform)
         if not transform.has_paper_form:
-            from .result import PAPER_FORM_MISSING
             warnings.append(PAPER_FORM_MISSING)
         elif np.linalg.det(transform.matrix) < 0 and not any(
                 w.startswith("weak geometry") for w in warnings):
             warnings.append("the affine matrix has a negative determinant: the two sets have "
                             "opposite handedness (one is mirrored)")
-    else:
-        param = SimilarityParametrization(P, Q, w, spec, transform)
     if sigma0_apriori is None and w is not None and all(
             ps.from_sigmas for ps in (source, target) if ps.weights is not None):
         sigma0_apriori = 1.0  # weights from stated sigmas: sigma0 is unitless, 1 a priori
@@ -256,8 +253,7 @@ def _iterative_snooping(P, Q, w, spec, method, adjustment, tests, sigma0_apriori
     stat, crit = adjustment.point_statistic, tests["point_critical"]
     if n > ONE_AT_A_TIME_MAX_POINTS:
         # one blunder hardly moves a fit of this many points: one pass flags them all
-        with np.errstate(invalid="ignore"):
-            return np.nan_to_num(stat, nan=0.0) > crit, ""
+        return tests["outlier"], ""
     lam = noncentrality(alpha0, beta0)
     for _ in range(MAX_SNOOPING_ROUNDS):
         with np.errstate(invalid="ignore"):
@@ -272,9 +268,8 @@ def _iterative_snooping(P, Q, w, spec, method, adjustment, tests, sigma0_apriori
             T, _, _ = _estimate(P[keep], Q[keep], wk, spec, method)
         except GeometryError:
             return flags, ""
-        param = (AffineParametrization(P[keep], Q[keep], wk, T) if spec.name == "affine" else
-                 SimilarityParametrization(P[keep], Q[keep], wk, spec, T))
-        sub = adjust(param, wk, sigma0_apriori=sigma0_apriori, lambda0=lam)
+        sub = adjust(_parametrization(P[keep], Q[keep], wk, spec, T), wk,
+                     sigma0_apriori=sigma0_apriori, lambda0=lam)
         if sub.dof <= spec.dims:
             return flags, ""
         stat = np.full(n, np.nan)
@@ -343,6 +338,13 @@ def _uncontrolled(redundancy, pairing, target, spec) -> list[str]:
     return [f"uncontrolled point{'s' if len(weak) > 1 else ''} {', '.join(names)}{more}: "
             f"redundancy below {UNCONTROLLED_REDUNDANCY:g}, so an error there goes into the "
             "parameters without showing in the residuals; add common points around them"]
+
+
+def _parametrization(P, Q, w, spec: ModelSpec, transform):
+    """The rigorous linearisation of ``spec`` at ``transform`` (for the statistics)."""
+    if spec.name == "affine":
+        return AffineParametrization(P, Q, w, transform)
+    return SimilarityParametrization(P, Q, w, spec, transform)
 
 
 def _taken(values, index: np.ndarray):

@@ -230,14 +230,14 @@ def _check_views(data: dict, transform: Transform, model: str) -> None:
         for key, view in (("euler_opk_deg", transform.opk_deg),
                           ("rodrigues", transform.rodrigues)):
             if data.get(key) is not None:
-                expected[key] = dict(enumerate(zip(_listed(data[key]), view().tolist())))
+                expected[key] = _elementwise(data[key], view().tolist())
         q = data.get("quaternion")
         if q is not None:
             ref = transform.quaternion()
             got = _listed(q)
             if len(got) == 4 and all(_agrees(g, -r) for g, r in zip(got, ref)):
                 ref = -ref  # q and -q are the same rotation
-            expected["quaternion"] = dict(enumerate(zip(got, ref.tolist())))
+            expected["quaternion"] = _elementwise(q, ref.tolist())
     params = data.get("parameters")
     if isinstance(params, dict):
         ref = parameter_values(transform, model, convention)
@@ -250,6 +250,14 @@ def _check_views(data: dict, transform: Transform, model: str) -> None:
                     f"({key}: {got!r} against {want:.12g}): the file was edited in one place; "
                     f"coordfit uses the {counting}, so edit those (and delete the other views) "
                     "or use the file as a fit wrote it")
+
+
+def _elementwise(got, want: list) -> dict:
+    """Index -> (stored, expected); a stored list of the wrong length disagrees as a whole."""
+    got = _listed(got)
+    if len(got) != len(want):
+        return {"length": (len(got), float(len(want)))}
+    return dict(enumerate(zip(got, want)))
 
 
 def _listed(value) -> list:

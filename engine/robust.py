@@ -25,6 +25,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from .errors import InputError
+from .stats import observation_weights
+
 HUBER_K = 1.5
 DANISH_C = 2.0
 MAX_ROUNDS = 50
@@ -43,14 +46,10 @@ def danish_weights(e: np.ndarray, c: float = DANISH_C) -> np.ndarray:
 
 def reweighted(P, Q, w, spec, method: str, kind: str, start, sigma0_apriori=None):
     """Robust estimate: returns (transform, info dict with the final weight factors)."""
-    from .fit import _estimate
+    from .fit import _estimate  # fit imports this module
 
     if kind not in METHODS:
-        from .errors import InputError
-
         raise InputError(f"unknown robust method {kind!r}: choose one of {', '.join(METHODS)}")
-    from .stats import observation_weights
-
     dims = spec.dims
     base = np.ones(len(P)) if w is None else np.asarray(w, dtype=float)
     root = np.sqrt(observation_weights(w, len(P), dims))

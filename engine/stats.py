@@ -75,8 +75,9 @@ def adjust(param, weights: np.ndarray | None, *, sigma0_apriori: float | None = 
            lambda0: float = 17.07) -> Adjustment:
     """Statistics of ``param`` at ``theta = 0`` (its base estimate).
 
-    Everything per point is computed from the point's own ``d x u`` Jacobian
-    block, in chunks of points: no ``m x m`` matrix is ever formed.
+    Everything per point comes from the point's own ``d x d`` block of
+    ``J Qxx Jᵀ`` (see :func:`_hat_blocks`), in chunks of points: no ``m x m``
+    matrix is ever formed.
     """
     theta = np.zeros(param.n_params)
     v = param.residuals(theta)

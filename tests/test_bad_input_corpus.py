@@ -208,6 +208,11 @@ CASES = [
                                                                     parameters__kappa_deg=0.0)},
      ["apply", "{d}/m.csv", "--params", "{d}/p.json"], 2,
      "the parameter file's parameters block disagrees"),
+    ("params-euler-truncated", {"m.csv": M_TEXT, "p.json": edited(
+        fit_params(), euler_opk_deg=[0.0, 0.0])},
+     ["apply", "{d}/m.csv", "--params", "{d}/p.json"], 2,
+     "the parameter file's euler_opk_deg block disagrees with its rotation_matrix, scale and "
+     "translation (length: 2 against 3)"),
     ("params-list", {"m.csv": M_TEXT, "p.json": "[1, 2]"},
      ["apply", "{d}/m.csv", "--params", "{d}/p.json"], 2, "holds a JSON list, not the object"),
     ("params-null", {"m.csv": M_TEXT, "p.json": "null"},
