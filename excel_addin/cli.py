@@ -38,12 +38,10 @@ CLI_NOTES = {"angles": " (the text table picks by the rotation's size unless thi
 BATCH_FAILED_BASE = 100  # batch exit status: 100 + the number of inputs that failed
 
 
-def setting_options(exclude=()):
+def setting_options():
     """Click options for every setting of the schema (none given: the input's own)."""
     def decorate(fn):
         for setting in reversed(schema.SETTINGS):
-            if setting.name in exclude:
-                continue
             default = setting.default
             if isinstance(default, bool):
                 shown = "TRUE" if default else "FALSE"
@@ -91,17 +89,11 @@ def cli_settings(options: dict, base: dict | None = None) -> dict:
     InputError
         Naming the option and its value, e.g. ``--tolerance -1: ...``.
     """
-    settings = dict(schema.defaults() if base is None else base)
-    for name, value in options.items():
-        setting = schema.BY_NAME.get(name)
-        if setting is None or value is None or value == ():
-            continue
-        try:
-            settings[name] = setting.parse(list(value) if isinstance(value, tuple) else value)
-        except InputError as exc:
-            shown = " ".join(value) if isinstance(value, tuple) else value
-            raise InputError(f"{setting.flag} {shown}: {exc.why}") from None
-    return settings
+    given = {name: list(value) if isinstance(value, tuple) else value
+             for name, value in options.items()
+             if name in schema.BY_NAME and value is not None and value != ()}
+    return schema.validated(given, base=base, named=lambda setting, value: (
+        f"{setting.flag} {' '.join(value) if isinstance(value, list) else value}"))
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -184,8 +176,8 @@ def fit_command(source, target, as_json, apply_path, out_path, force, **options)
 @click.option("--force", is_flag=True, help="Overwrite an existing --out file.")
 @click.option("--decimals", type=click.IntRange(0, 12), default=6, show_default=True)
 @click.option("--json", "as_json", is_flag=True,
-              help="Print the points with their precision (sx, sy, sz, error ellipse, from the "
-                   "file's covariance) as JSON.")
+              help="Print the points as JSON, with their precision (sx, sy, sz, error ellipse, "
+                   "from the file's covariance; not with --inverse).")
 def apply_command(points, params_path, inverse, out_path, force, decimals, as_json):
     """Transform POINTS with stored parameters."""
     def run():

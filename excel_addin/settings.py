@@ -279,8 +279,11 @@ def defaults() -> dict:
     return {s.name: s.default for s in SETTINGS}
 
 
-def validated(values: dict, *, base: dict | None = None) -> dict:
+def validated(values: dict, *, base: dict | None = None, named=None) -> dict:
     """Settings from ``values`` (unknown names refused) over ``base`` (default: defaults).
+
+    ``named(setting, value)``, when given, is how a front end names a bad value in
+    the message (a command-line flag, say) instead of ``setting NAME is VALUE``.
 
     Raises
     ------
@@ -291,7 +294,12 @@ def validated(values: dict, *, base: dict | None = None) -> dict:
         if name not in BY_NAME:
             raise InputError(f"unknown setting {name!r}: the settings are "
                              f"{', '.join(BY_NAME)}")
-        settings[name] = BY_NAME[name].parse(value)
+        try:
+            settings[name] = BY_NAME[name].parse(value)
+        except InputError as exc:
+            if named is None:
+                raise
+            raise InputError(f"{named(BY_NAME[name], value)}: {exc.why}") from None
     return settings
 
 
