@@ -35,21 +35,36 @@ def run_job(measured: engine.PointSet, reference: engine.PointSet, settings: dic
 
     ``timings``, when given, receives the seconds spent matching and fitting.
     """
-    args = fit_arguments(settings)
     t0 = time.perf_counter()
-    spec = checked_request(args["model"], args["method"], args["convention"],
-                           fixed_scale=args["fixed_scale"], locked=args["locked"])
-    pairing = engine.find_pairs(measured, reference, args["match"], spec=spec,
-                                known=args["known"], tolerance=args["tolerance"],
-                                seed=args["seed"], ignore_case=args["ignore_case"])
+    pairing = job_pairs(measured, reference, settings)
     t1 = time.perf_counter()
-    result = engine.fit(measured, reference, pairing=pairing,
-                        **{k: v for k, v in args.items()
-                           if k not in ("match", "known", "tolerance", "seed", "ignore_case")})
+    result = fit_pairs(measured, reference, pairing, settings)
     if timings is not None:
         timings["match"] = t1 - t0
         timings["fit"] = time.perf_counter() - t1
     return result
+
+
+MATCHING_ARGUMENTS = ("match", "known", "tolerance", "seed", "ignore_case")
+
+
+def job_pairs(measured: engine.PointSet, reference: engine.PointSet,
+              settings: dict) -> engine.Pairing:
+    """The common points of a job (the request is checked first, before any matching)."""
+    args = fit_arguments(settings)
+    spec = checked_request(args["model"], args["method"], args["convention"],
+                           fixed_scale=args["fixed_scale"], locked=args["locked"])
+    return engine.find_pairs(measured, reference, args["match"], spec=spec,
+                             known=args["known"], tolerance=args["tolerance"],
+                             seed=args["seed"], ignore_case=args["ignore_case"])
+
+
+def fit_pairs(measured: engine.PointSet, reference: engine.PointSet, pairing: engine.Pairing,
+              settings: dict) -> engine.FitResult:
+    """The fit of a job's common points with every other setting."""
+    args = fit_arguments(settings)
+    return engine.fit(measured, reference, pairing=pairing,
+                      **{k: v for k, v in args.items() if k not in MATCHING_ARGUMENTS})
 
 
 def _cli_phrase(name: str, value) -> str:

@@ -33,7 +33,7 @@ from engine.errors import CoordfitError, GeometryError
 from engine.result import UNITS
 from engine.result import finite_or_none as clean
 
-from .jobs import describe, run_job
+from .jobs import describe, fit_pairs, job_pairs, run_job
 from .layout import reliability_cells
 from .settings import BY_NAME, parse_bool, validated
 from .tables import clean_cells, read_table
@@ -251,13 +251,9 @@ def match_table(measured, reference, mode=None, tolerance=None, settings=None) -
     """
     s = job_settings(settings, matching=mode, tolerance=tolerance)
     src, dst = points(measured, "measured"), points(reference, "reference")
-    spec = engine.ModelSpec.build(s["model"], fixed_scale=s["fixed_scale"], locked=s["lock"])
-    pairing = engine.find_pairs(src, dst, s["matching"], spec=spec, known=s["known"],
-                                tolerance=s["tolerance"], seed=s["seed"],
-                                ignore_case=s["ignore_case"])
+    pairing = job_pairs(src, dst, s)
     try:
-        ds = list(engine.fit(src, dst, model=s["model"], pairing=pairing,
-                             fixed_scale=s["fixed_scale"], locked=s["lock"]).ds)
+        ds = list(fit_pairs(src, dst, pairing, s).ds)
     except GeometryError:
         ds = [None] * len(pairing.how)
     rows = [["measured", "reference", "how", "dS"]]
