@@ -32,7 +32,7 @@ import engine
 from .escaping import csv_text
 from .layout import tolerance_verdict
 from .report import REPORT_TITLE, fit_book, make_report, put, write_report
-from .safe_write import check_output, same_file, write_text_atomically
+from .safe_write import check_output, write_text_atomically
 from .settings import defaults
 from .workbook_io import InputBook, save_workbook
 
@@ -100,35 +100,33 @@ def plan_batch(inputs, outdir, *, force: bool = False) -> BatchPlan:
     outdir = Path(outdir)
     plan = BatchPlan(outdir=outdir, summary_xlsx=outdir / "summary.xlsx",
                      summary_csv=outdir / "summary.csv")
-    pending = []
     for item in inputs:
         first, second = split_input(item)
         title = own_output_title(first) if second is None else None
         if title is not None:  # coordfit's own output of an earlier run: not an input
-            pending.append(Job(item, first, second, None,
-                               f"skipped: a {title} written by coordfit, not an input"))
+            plan.jobs.append(Job(item, first, second, None,
+                                 f"skipped: a {title} written by coordfit, not an input"))
             continue
-        pending.append(Job(item, first, second, None))
+        plan.jobs.append(Job(item, first, second, None))
         plan.inputs += [p for p in (first, second) if p]
     for summary in (plan.summary_xlsx, plan.summary_csv):
         check_output(summary, inputs=plan.inputs, force=force)
-    taken: list[Path] = []
-    for job in pending:
+    # names in use: the inputs and the reports already planned (resolved once, so a large
+    # batch is planned in linear time; writing still checks each output against its inputs)
+    reserved = {Path(p).resolve() for p in plan.inputs}
+    for job in plan.jobs:
         if not job.skip_reason:
-            job.output = _free_name(outdir, Path(job.first).stem, taken, plan.inputs)
-            taken.append(job.output)
-        plan.jobs.append(job)
+            job.output = _free_name(outdir, Path(job.first).stem, reserved)
+            reserved.add(job.output.resolve())
     return plan
 
 
-def _free_name(outdir: Path, stem: str, taken: list, inputs: list) -> Path:
+def _free_name(outdir: Path, stem: str, reserved: set) -> Path:
     """``STEM_report.xlsx``, numbered when another job or an input has that name."""
     k = 1
     while True:
-        name = f"{stem}_report.xlsx" if k == 1 else f"{stem}_report_{k}.xlsx"
-        candidate = outdir / name
-        if not any(same_file(candidate, t) for t in taken) and not any(
-                same_file(candidate, p) for p in inputs):
+        candidate = outdir / (f"{stem}_report.xlsx" if k == 1 else f"{stem}_report_{k}.xlsx")
+        if candidate.resolve() not in reserved:
             return candidate
         k += 1
 
