@@ -32,7 +32,7 @@ from .solvers.gauss_helmert import solve_wtls
 from .solvers.gauss_newton import SimilarityParametrization, gauss_newton
 from .solvers.rodrigues import check_supported
 from .robust import reweighted
-from .stats import adjust, propagate
+from .stats import UNCONTROLLED_REDUNDANCY, adjust, point_redundancy, propagate
 from .testing import (DEFAULT_ALPHA, DEFAULT_ALPHA0, DEFAULT_BETA0, global_test, noncentrality,
                       point_critical, tau_critical, w_critical)
 
@@ -319,7 +319,6 @@ def _largest_standardized(standardized: np.ndarray) -> np.ndarray:
     return z
 
 
-UNCONTROLLED_REDUNDANCY = 0.1  # a point's redundancy below this checks almost nothing
 UNCONTROLLED_LISTED = 5
 
 
@@ -327,9 +326,7 @@ def _uncontrolled(redundancy, pairing, target, spec) -> list[str]:
     """Name the points whose redundancy is near 0: an error there goes into the parameters."""
     if redundancy is None or not len(redundancy):
         return []
-    r = redundancy[:, 0].copy()
-    for k in range(1, redundancy.shape[1]):
-        r += np.nan_to_num(redundancy[:, k])
+    r = point_redundancy(redundancy)
     weak = np.flatnonzero(r < UNCONTROLLED_REDUNDANCY)
     if len(weak) == 0 or len(weak) == len(r) and len(r) * spec.dims <= spec.n_free:
         return []  # no redundancy at all is said elsewhere

@@ -189,6 +189,13 @@ class FitResult:
         return self._standardized_components
 
     @cached_property
+    def point_redundancy(self) -> np.ndarray | None:
+        """Redundancy of each point (the sum over its coordinates)."""
+        from .stats import point_redundancy
+
+        return None if self.redundancy is None else point_redundancy(self.redundancy)
+
+    @cached_property
     def dh(self) -> np.ndarray:
         """Horizontal residual lengths ``sqrt(dX² + dY²)``."""
         return np.hypot(self.residuals[:, 0], self.residuals[:, 1])

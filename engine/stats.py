@@ -115,6 +115,17 @@ def adjust(param, weights: np.ndarray | None, *, sigma0_apriori: float | None = 
                       point_statistic=point, mdb=out["mdb"], sigma0_apriori=sigma0_apriori)
 
 
+UNCONTROLLED_REDUNDANCY = 0.1  # a point's redundancy below this checks almost nothing
+
+
+def point_redundancy(redundancy: np.ndarray) -> np.ndarray:
+    """Redundancy of each point: the sum over its coordinates (n,)."""
+    r = np.nan_to_num(redundancy[:, 0])
+    for k in range(1, redundancy.shape[1]):
+        r = r + np.nan_to_num(redundancy[:, k])
+    return r
+
+
 def observation_weights(weights, n: int, dims: int) -> np.ndarray:
     """Weights per observation, shape (n, dims), from one per point or one per axis; without
     weights a single row of ones (1, dims) that broadcasts."""

@@ -23,6 +23,7 @@ import numpy as np
 
 from engine.result import UNITS, FitResult
 from engine.result import finite_or_none as clean
+from engine.stats import UNCONTROLLED_REDUNDANCY
 
 LABELS = {
     "tx": "Translation X", "ty": "Translation Y", "tz": "Translation Z",
@@ -278,18 +279,16 @@ def reliability_cells(result: FitResult, k: int) -> list:
     value and the verdict (outlier, uncontrolled, ok)."""
     if result.redundancy is None:
         return [None, None, None, ""]
-    r = float(np.nansum(result.redundancy[k]))
+    r = float(result.point_redundancy[k])
     stat = result.point_statistic[k]
     if result.outliers[k]:
         verdict = "outlier"
-    elif not np.isfinite(stat) or r < UNCONTROLLED:
+    elif not np.isfinite(stat) or r < UNCONTROLLED_REDUNDANCY:
         verdict = "uncontrolled"
     else:
         verdict = "ok"
     return [clean(r), clean(stat), clean(result.point_critical), verdict]
 
-
-UNCONTROLLED = 0.1  # a point with less redundancy than this checks (almost) nothing
 
 
 def plan_ranges(xy: np.ndarray, aspect: float = 1.6) -> dict:
