@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 
 from engine.errors import InputError
-from engine.points import AXES, PointSet, column_layout, is_excel_error
+from engine.points import PointSet, column_layout, is_excel_error
 
 TABLE_COLUMNS = ("Name", "X", "Y", "Z", "Use", "Sigma")
 POSITIONAL = ("name", "x", "y", "z", "use", "sigma")
@@ -100,4 +100,4 @@ def use_flag(cell, *, source: str = "", row: int | None = None) -> bool:
     return USE_WORDS[text]
 
 
-__all__ = ["AXES", "TABLE_COLUMNS", "clean_cells", "layout", "read_table", "use_flag"]
+__all__ = ["TABLE_COLUMNS", "clean_cells", "layout", "read_table", "use_flag"]
