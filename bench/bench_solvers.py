@@ -7,7 +7,8 @@ plain numpy Umeyama baseline run in the same process, and prints the ratios.
 Peak memory is traced with tracemalloc and given as a multiple of the input
 arrays' size.
 
-Targets: svd <= 1.3x the baseline at 1e6; lsq <= 5x; peak memory < 10x input.
+Targets: svd <= 1.3x the baseline at 1e6; lsq <= 5x; a full fit with every statistic
+<= 3x the baseline and <= 5x the input arrays in peak memory.
 
 Run: ``python bench/bench_solvers.py [--sizes 1000 100000 1000000] [--repeat 3]``
 """
@@ -92,19 +93,22 @@ def main():
         check = engine.fit(src, dst, method="lsq")
         print(f"{n:>9} check: rms {check.rms * 1e3:.3f} mm (noise 1 mm per axis -> ~1.73 mm)")
         # goal: every statistic (tests, redundancy, MDB, covariance) at most 3x the bare SVD
-        # estimate and 10x the input arrays in memory; the pairs are given, so this measures
-        # the statistics and not name matching
+        # fit -- the textbook numpy Umeyama above, as in the figures the goal was set
+        # against -- and at most 5x the input arrays in memory; the pairs are given, so
+        # this measures the statistics and not name matching
         pairing = engine.Pairing.with_unmatched(src, dst, list(range(n)), list(range(n)),
                                                 ["name"] * n, mode="name")
-        full = timed(lambda: engine.fit(src, dst, pairing=pairing), args.repeat)
-        svd = timed(cases["svd estimate"], args.repeat)
+        full, svd, umeyama = (timed(fn, args.repeat) for fn in (
+            lambda: engine.fit(src, dst, pairing=pairing), cases["svd estimate"],
+            cases["baseline umeyama"]))
         peak = peak_bytes(lambda: engine.fit(src, dst, pairing=pairing))
-        for goal, ratio, limit in (("time vs svd estimate", full / svd, 3.0),
-                                   ("peak memory vs input", peak / input_bytes, 10.0)):
+        print(f"{n:>9} full statistics vs coordfit's own svd estimate: {full / svd:.2f}x "
+              "(for information)")
+        for goal, ratio, limit in (("time vs bare SVD fit (numpy Umeyama)", full / umeyama, 3.0),
+                                   ("peak memory vs input", peak / input_bytes, 5.0)):
             verdict = "PASS" if ratio <= limit else "FAIL"
             print(f"{n:>9} goal full statistics {goal}: {ratio:.2f}x (limit {limit:g}x) "
                   f"{verdict}")
-
 
 if __name__ == "__main__":
     main()

@@ -177,9 +177,7 @@ def _fit(source, target, model, method, match, known, tolerance, seed, ignore_ca
         std = {k: v for k, v in std.items() if k not in ("scale", "ds_ppm")}
     tests = snooping(adjustment, spec.dims, alpha0, beta0)
 
-    residuals = Q - transform.apply(P)
-    if spec.name == "helmert2d":
-        residuals[:, 2] = np.nan
+    residuals = _full_residuals(adjustment.residuals)
     ds = np.sqrt(np.einsum("ij,ij->i", residuals[:, :spec.dims], residuals[:, :spec.dims]))
     z = _largest_standardized(adjustment.standardized)
     if outlier_threshold is None:
@@ -345,18 +343,28 @@ def _parametrization(P, Q, w, spec: ModelSpec, transform):
 
 
 def _taken(values, index: np.ndarray):
-    """``values[index]`` (array or list of names), without copying work when ``index`` is
-    simply every position in order (the usual case of name matching)."""
+    """``values[index]`` (an array, or names as a tuple), without copying work when
+    ``index`` is simply every position in order (the usual case of name matching)."""
     identity = len(index) == len(values) and (
         len(index) == 0 or (index[0] == 0 and index[-1] == len(index) - 1
-                            and bool(np.all(np.diff(index) == 1))))
+                            and bool((index[1:] > index[:-1]).all())))  # n distinct, in order
     if isinstance(values, np.ndarray):
         if not identity:
             return values[index]
         view = values.view()
         view.flags.writeable = False  # the caller's own array: never written through
         return view
-    return list(values) if identity else list(map(values.__getitem__, index))
+    if identity:
+        return tuple(values)  # a tuple is returned as it is
+    return tuple(map(values.__getitem__, index))
+
+
+def _full_residuals(v: np.ndarray) -> np.ndarray:
+    """Residuals (n, 3) from the adjustment's (computed in the centred frame, so exact
+    far from the origin); a plane model's heights, which it does not fit, are NaN."""
+    if v.shape[1] == 3:
+        return v
+    return np.column_stack([v, np.full(len(v), np.nan)])
 
 
 def point_weights(w):

@@ -59,13 +59,32 @@ def centre(coords: np.ndarray, weights: np.ndarray | None = None):
 
 def _centre(coords, weights):
     coords = np.asarray(coords, dtype=float)
-    mean = (lambda a: a.mean(axis=0)) if weights is None else (
-        lambda a: np.average(a, axis=0, weights=weights))
-    mu = mean(coords)
+    mu = column_mean(coords, weights)
     centred = coords - mu
-    correction = mean(centred)
+    correction = column_mean(centred, weights)
     centred -= correction  # our own array: corrected in place
     return mu + correction, centred
+
+
+def column_mean(a: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
+    """(Weighted) mean of the rows of ``a`` (n, d); ``weights`` (n,) or per column (n, d).
+
+    Summed by a matrix-vector product: numpy's reduction along axis 0 of a C-ordered
+    (n, 3) array is an order of magnitude slower, and no more accurate (the second
+    pass of :func:`centre` removes what either loses).
+
+    Examples
+    --------
+    >>> column_mean(np.array([[0.0, 1], [2, 3]]), np.array([1.0, 3]))
+    array([1.5, 2.5])
+    """
+    if weights is None:
+        return np.ones(len(a)) @ a / len(a)
+    w = np.asarray(weights, dtype=float)
+    if w.ndim == 1:
+        return w @ a / w.sum()
+    ones = np.ones(len(a))
+    return ones @ (w * a) / (ones @ w)
 
 
 def spacing(points: np.ndarray, tree=None) -> float:
@@ -87,9 +106,24 @@ def spacing(points: np.ndarray, tree=None) -> float:
 WEAK_RATIO = 1e-3  # a thinner point cloud leaves the affine out-of-plane terms weak
 
 
+# Spread ratios above this are taken from the 3x3 scatter matrix; below it (near the
+# collinearity and weak-geometry limits) from the SVD of the coordinates themselves,
+# as the scatter's eigenvalues resolve ratios only down to about 1e-8.
+SCATTER_RATIO = 1e-2
+
+
 def spread_singular_values(centred: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
-    """Singular values of the (weighted) centred coordinates, largest first."""
+    """Singular values of the (weighted) centred coordinates, largest first.
+
+    Examples
+    --------
+    >>> spread_singular_values(np.array([[-1.0, 0], [1, 0], [0, -2], [0, 2]]))
+    array([2.82842712, 1.41421356])
+    """
     rows = centred if weights is None else centred * np.sqrt(weights)[:, None]
+    eig = np.linalg.eigvalsh(rows.T @ rows)[::-1]
+    if eig[0] > 0 and eig[-1] > (SCATTER_RATIO ** 2) * eig[0]:
+        return np.sqrt(eig)
     return np.linalg.svd(rows, compute_uv=False)
 
 

@@ -97,8 +97,8 @@ class FitResult:
     match: str
     spec: ModelSpec
     transform: Transform
-    source_names: list
-    target_names: list
+    source_names: tuple
+    target_names: tuple
     how: list
     residuals: np.ndarray
     ds: np.ndarray

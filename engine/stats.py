@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .solvers.gauss_newton import equilibrated_inverse
-from .solvers.normal import point_blocks
+from .solvers.normal import affine_blocks, moment_normal_matrix, point_blocks
 
 DEFAULT_OUTLIER_THRESHOLD = 3.0
 
@@ -56,6 +56,8 @@ class Adjustment:
         ``v_kᵀ Q_vv,k⁻¹ v_k / (d sigma0²)`` per point (NaN where its block is singular).
     mdb : ndarray, shape (n, dims)
         Minimal detectable bias per coordinate, ``sigma_i sqrt(lambda0 / r_i)``.
+    residuals : ndarray, shape (n, dims)
+        ``v`` in the centred frame of the linearisation (exact for far-off coordinates).
     """
 
     dof: int
@@ -69,6 +71,7 @@ class Adjustment:
     point_statistic: np.ndarray | None = None
     mdb: np.ndarray | None = None
     sigma0_apriori: float | None = None
+    residuals: np.ndarray | None = None
 
 
 def adjust(param, weights: np.ndarray | None, *, sigma0_apriori: float | None = None,
@@ -77,7 +80,8 @@ def adjust(param, weights: np.ndarray | None, *, sigma0_apriori: float | None = 
 
     Everything per point comes from the point's own ``d x d`` block of
     ``J Qxx Jᵀ`` (see :func:`_hat_blocks`), in chunks of points: no ``m x m``
-    matrix is ever formed.
+    matrix is ever formed. The per-coordinate arrays are stored axis by axis
+    (Fortran order), so each axis is one contiguous pass.
     """
     theta = np.zeros(param.n_params)
     v = param.residuals(theta)
@@ -87,22 +91,20 @@ def adjust(param, weights: np.ndarray | None, *, sigma0_apriori: float | None = 
     dof = n * dims - u
     vtpv = float(np.einsum("ij,ij->", v, v) if weights is None else np.sum(w * v * v))
     sigma0 = float(np.sqrt(vtpv / dof)) if dof > 0 else float("nan")
-    if u == 0:
-        Qxx = np.zeros((0, 0))
-    else:
-        N, _, _ = param.normal_equations(theta, weights)
-        Qxx = equilibrated_inverse(N)
+    Qxx = equilibrated_inverse(moment_normal_matrix(param, theta, weights)) if u else np.zeros((0, 0))
     scale0 = sigma0_apriori if sigma0_apriori is not None else sigma0
     # parameters are reported with the a-posteriori sigma0 (their real scatter); the tests
     # and the minimal detectable biases use the a-priori one when it is known
     cov = Qxx * (sigma0 ** 2 if dof > 0 else np.nan)
-    out = {k: np.empty((n, dims)) for k in ("standardized", "redundancy", "w", "mdb")}
+    out = {k: np.empty((dims, n)) for k in ("standardized", "redundancy", "mdb")}
+    # without an a-priori sigma0 Pope's tau is the standardized residual itself
+    out["w"] = out["standardized"] if scale0 == sigma0 else np.empty((dims, n))
     quad = np.empty(n)
     hat_blocks = _hat_blocks(param, theta, Qxx, dims)
     for rows in point_blocks(n):
-        _point_statistics(hat_blocks(rows), rows, v[rows], w if len(w) == 1 else w[rows],
-                          sigma0, scale0, lambda0,
-                          out, quad)
+        _point_statistics(hat_blocks(rows), rows, np.ascontiguousarray(v[rows].T),
+                          w.T if len(w) == 1 else np.ascontiguousarray(w[rows].T),
+                          sigma0, scale0, lambda0, out, quad)
     if sigma0_apriori is not None:
         point = quad / (dims * sigma0_apriori ** 2)               # ~ F(d, inf)
     elif dof > dims:
@@ -110,9 +112,10 @@ def adjust(param, weights: np.ndarray | None, *, sigma0_apriori: float | None = 
             point = (quad / dims) / ((vtpv - quad) / (dof - dims))  # ~ F(d, dof - d)
     else:
         point = np.full(n, np.nan)
-    return Adjustment(dof=dof, sigma0=sigma0, cov=cov, standardized=out["standardized"],
-                      vtpv=vtpv, qxx=Qxx, redundancy=out["redundancy"], w=out["w"],
-                      point_statistic=point, mdb=out["mdb"], sigma0_apriori=sigma0_apriori)
+    return Adjustment(dof=dof, sigma0=sigma0, cov=cov, standardized=out["standardized"].T,
+                      vtpv=vtpv, qxx=Qxx, redundancy=out["redundancy"].T, w=out["w"].T,
+                      point_statistic=point, mdb=out["mdb"].T, sigma0_apriori=sigma0_apriori,
+                      residuals=v)
 
 
 UNCONTROLLED_REDUNDANCY = 0.1  # a point's redundancy below this checks almost nothing
@@ -135,75 +138,90 @@ def observation_weights(weights, n: int, dims: int) -> np.ndarray:
     return np.repeat(w[:, None], dims, axis=1) if w.ndim == 1 else w[:, :dims]
 
 
+# the upper triangle of a symmetric d x d block, row by row
+_UPPER = {2: ((0, 0), (0, 1), (1, 1)), 3: ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))}
+# products phi_f phi_g of phi = (1, p): the constant, the linear, then the quadratic terms
+_PAIRS = tuple((f, g) for f in range(4) for g in range(f, 4))
+
+
 def _hat_blocks(param, theta, Qxx, dims):
-    """A function giving ``H_k = J_k Qxx J_kᵀ`` (k, dims, dims) for a slice of points.
+    """A function giving the upper triangles of ``H_k = J_k Qxx J_kᵀ`` for a slice of
+    points, shape (d(d+1)/2, k): entry ``e`` of every point is one contiguous row.
 
     The Jacobian of every model here is affine in the point's centred source
     coordinates, ``J_k = G_0 + Σ_j p_kj G_j``, so ``H_k`` is a quadratic form in
     ``(1, p_k)`` whose ten coefficient blocks ``G_f Qxx G_gᵀ`` are computed once;
-    each point then costs one row of a matrix product.
+    each point then costs two small matrix products.
     """
-    u = len(Qxx)
-    if not u:
-        return lambda rows: np.zeros((len(param.pc[rows]), dims, dims))
-    unit = np.vstack([np.zeros(3), np.eye(3)])
-    J = param.jacobian_at(theta, unit)                      # (4, dims, u)
-    G = np.concatenate([J[:1], J[1:] - J[:1]])              # constant, then per coordinate
+    upper = _UPPER[dims]
+    if not len(Qxx):
+        return lambda rows: np.zeros((len(upper), len(param.pc[rows])))
+    G = affine_blocks(param, theta)
     K = np.einsum("fiu,uv,gjv->fgij", G, Qxx, G)
-    pairs = [(f, g) for f in range(4) for g in range(f, 4)]
-    C = np.stack([K[f, g] + K[g, f] if f != g else K[f, f] for f, g in pairs])
-    C = C.reshape(len(pairs), dims * dims)
+    C = np.stack([K[f, g] + K[g, f] if f != g else K[f, f] for f, g in _PAIRS])
+    C = np.stack([C[:, i, j] for i, j in upper])            # (entries, pairs)
+    constant, linear, quadratic = C[:, :1], C[:, 1:4], C[:, 4:]
 
     def blocks(rows):
-        pc = param.pc[rows]
-        phi = np.column_stack([np.ones(len(pc)), pc])
-        M = np.column_stack([phi[:, f] * phi[:, g] for f, g in pairs])
-        return (M @ C).reshape(len(pc), dims, dims)
+        p = np.ascontiguousarray(param.pc[rows].T)          # (3, k)
+        products = np.empty((6, p.shape[1]))
+        for row, (f, g) in enumerate(_PAIRS[4:]):
+            np.multiply(p[f - 1], p[g - 1], out=products[row])
+        H = quadratic @ products
+        H += linear @ p
+        H += constant
+        return H
     return blocks
 
 
 def _point_statistics(H, rows, v, w, sigma0, scale0, lambda0, out, quad):
-    """The per-point statistics of the points ``rows`` from their blocks ``H_k``:
-    ``Q_vv,k = P_k⁻¹ - H_k``, then the tests and reliability."""
-    dims = v.shape[1]
-    Qvv = -H
+    """The per-point statistics of the points ``rows`` from the upper triangles ``H``
+    of their blocks ``H_k``: ``Q_vv,k = P_k⁻¹ - H_k``, then the tests and reliability.
+    ``v`` and ``w`` are axis by axis, (dims, k) (``w`` may be (dims, 1))."""
+    dims = len(v)
+    upper = _UPPER[dims]
     q_obs = 1.0 / w
-    idx = np.arange(dims)
-    Qvv[:, idx, idx] += q_obs
-    qvv = Qvv[:, idx, idx]
+    qvv = q_obs - H[[upper.index((i, i)) for i in range(dims)]]
     with np.errstate(invalid="ignore", divide="ignore"):
         testable = qvv > 1e-10 * q_obs
-        r = np.clip(w * qvv, 0.0, 1.0)
-        out["redundancy"][rows] = r
+        r = np.clip(w * qvv, 0.0, 1.0, out=out["redundancy"][:, rows])
         if testable.all():  # the usual case: no masking needed
             u = v / np.sqrt(qvv)
-            np.divide(u, sigma0, out=out["standardized"][rows])
-            np.divide(u, scale0, out=out["w"][rows])
-            out["mdb"][rows] = scale0 * np.sqrt(lambda0 / (w * r))
+            np.divide(u, sigma0, out=out["standardized"][:, rows])
+            if out["w"] is not out["standardized"]:
+                np.divide(u, scale0, out=out["w"][:, rows])
+            mdb = out["mdb"][:, rows]
+            np.multiply(w, r, out=mdb)
+            np.divide(lambda0, mdb, out=mdb)
+            np.sqrt(mdb, out=mdb)
+            mdb *= scale0
         else:
             root = np.sqrt(np.where(testable, qvv, 1.0))
-            out["standardized"][rows] = np.where(testable, v / (sigma0 * root), np.nan)
-            out["w"][rows] = np.where(testable, v / (scale0 * root), np.nan)
-            out["mdb"][rows] = np.where(testable, scale0 * np.sqrt(
+            out["standardized"][:, rows] = np.where(testable, v / (sigma0 * root), np.nan)
+            out["w"][:, rows] = np.where(testable, v / (scale0 * root), np.nan)
+            out["mdb"][:, rows] = np.where(testable, scale0 * np.sqrt(
                 lambda0 / (w * np.where(testable, r, 1.0))), np.nan)
-    quad[rows] = _quadratic_inverse(Qvv, v)
+    Q = {(i, j): (qvv[i] if i == j else -H[e]) for e, (i, j) in enumerate(upper)}
+    quad[rows] = _quadratic_inverse(Q, v)
 
 
-def _quadratic_inverse(Q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """``v_kᵀ Q_k⁻¹ v_k`` for stacks of symmetric 2x2 or 3x3 blocks, by the adjugate
-    (vectorised); NaN where a block is (nearly) singular, i.e. the point is uncontrolled."""
-    if Q.shape[1] == 2:
-        a, b, d = Q[:, 0, 0], Q[:, 0, 1], Q[:, 1, 1]
+def _quadratic_inverse(Q: dict, v: np.ndarray) -> np.ndarray:
+    """``v_kᵀ Q_k⁻¹ v_k`` for stacks of symmetric 2x2 or 3x3 blocks given by their upper
+    entries ``Q[(i, j)]`` (k,) and ``v`` (dims, k), by the adjugate (vectorised); NaN
+    where a block is (nearly) singular, i.e. the point is uncontrolled."""
+    if len(v) == 2:
+        a, b, d = Q[0, 0], Q[0, 1], Q[1, 1]
+        x, y = v
         det = a * d - b * b
-        num = d * v[:, 0] ** 2 - 2 * b * v[:, 0] * v[:, 1] + a * v[:, 1] ** 2
+        num = d * x * x - 2 * b * x * y + a * y * y
         scale = a * d
     else:
-        a, b, c = Q[:, 0, 0], Q[:, 0, 1], Q[:, 0, 2]
-        d, e, f = Q[:, 1, 1], Q[:, 1, 2], Q[:, 2, 2]
+        a, b, c = Q[0, 0], Q[0, 1], Q[0, 2]
+        d, e, f = Q[1, 1], Q[1, 2], Q[2, 2]
         A, B, C = d * f - e * e, c * e - b * f, b * e - c * d
         D, E, F = a * f - c * c, b * c - a * e, a * d - b * b
         det = a * A + b * B + c * C
-        x, y, z = v[:, 0], v[:, 1], v[:, 2]
+        x, y, z = v
         num = (A * x * x + D * y * y + F * z * z
                + 2 * (B * x * y + C * x * z + E * y * z))
         scale = a * d * f

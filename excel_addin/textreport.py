@@ -106,7 +106,7 @@ def _summary_lines(result, source_label, target_label, decimals, units, angles) 
     lines.append("residuals = reference - transformed measured; r = redundancy of the point, "
                  "test = point test (critical "
                  f"{format_number(result.point_critical, 2)})")
-    width = max([6] + [len(n) for n in result.source_names + result.target_names])
+    width = max([6] + [len(n) for n in (*result.source_names, *result.target_names)])
     lines.append(f"{'source':<{width}} {'target':<{width}} {'dX':>10} {'dY':>10} {'dZ':>10} "
                  f"{'dS':>10} {'std.res':>8}  {'found by':<8} {'r':>5} {'test':>7}  flag")
     for k in range(result.n_common):

@@ -90,8 +90,9 @@ def cross_covariance(pc: np.ndarray, qc: np.ndarray, w: np.ndarray | None) -> np
 
 def weighted_sum_sq(pc: np.ndarray, w: np.ndarray | None) -> float:
     """``sum w |p_c|^2``."""
-    sq = np.einsum("ij,ij->i", pc, pc)
-    return float(sq.sum() if w is None else w @ sq)
+    if w is None:
+        return float(np.vdot(pc, pc))
+    return float(w @ np.einsum("ij,ij->i", pc, pc))
 
 
 def optimal_rotation(H: np.ndarray) -> np.ndarray:

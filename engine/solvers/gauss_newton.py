@@ -103,9 +103,11 @@ class SimilarityParametrization(PointDerivatives):
 
     def residuals(self, theta, rows=slice(None)) -> np.ndarray:
         """``v = q_c - (s R p_c + t_c)``, shape (n, dims), for the points ``rows``."""
-        full, R, y = self._rotated(theta, rows)
+        full, R, v = self._rotated(theta, rows)
         s = self.base.scale + full[6]
-        v = self.qc[rows] - s * y - self._tc(full, R, s)
+        v *= -s  # in place: v = q_c - s y - t_c with one array
+        v += self.qc[rows]
+        v -= self._tc(full, R, s)
         return v[:, : self.dims]
 
     def normal_equations(self, theta, weights):

@@ -43,6 +43,52 @@ class PointDerivatives:
         return self.point_jacobian(np.zeros((1, 3)))[0]
 
 
+def affine_blocks(param, theta) -> np.ndarray:
+    """The Jacobian's coefficient blocks: ``J_k = G_0 + sum_j p_kj G_j`` for the centred
+    source point ``p_k`` (every model here is affine in it), shape (4, dims, u)."""
+    unit = np.vstack([np.zeros(3), np.eye(3)])
+    J = param.jacobian_at(theta, unit)
+    return np.concatenate([J[:1], J[1:] - J[:1]])
+
+
+def moment_normal_matrix(param, theta, weights) -> np.ndarray:
+    """``N = J^T P J`` from the weighted moments of the centred source points.
+
+    With ``J_k = sum_f phi_kf G_f`` (``phi_k = (1, p_k)``, see :func:`affine_blocks`),
+    ``N = sum_i sum_fg M^i_fg G_f[i]^T G_g[i]`` where ``M^i = sum_k w_ki phi_k phi_k^T``
+    is a 4x4 moment matrix per axis: one pass over the points, no Jacobian formed.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from engine.solvers.affine import AffineParametrization, solve_affine
+    >>> rng = np.random.default_rng(1)
+    >>> P = rng.normal(size=(20, 3)); Q = P + rng.normal(scale=0.01, size=(20, 3))
+    >>> param = AffineParametrization(P, Q, None, solve_affine(P, Q, None))
+    >>> N_dense, _, _ = dense_normal_equations(param, np.zeros(12), None)
+    >>> bool(np.allclose(moment_normal_matrix(param, np.zeros(12), None), N_dense))
+    True
+    """
+    G = affine_blocks(param, theta)
+    dims = G.shape[1]
+    pc = param.pc
+    def moments(w):
+        # sum_k w_k phi_k phi_k^T, with phi_k = (1, p_k)
+        wp = pc if w is None else pc * w[:, None]
+        M = np.empty((4, 4))
+        ones = np.ones(len(pc))
+        M[0, 0] = len(pc) if w is None else ones @ w
+        M[0, 1:] = M[1:, 0] = ones @ wp
+        M[1:, 1:] = wp.T @ pc
+        return M
+
+    if weights is None or np.ndim(weights) == 1:
+        M = moments(weights)
+        return np.einsum("fg,fiu,giv->uv", M, G, G)
+    Ms = np.stack([moments(weights[:, i]) for i in range(dims)])
+    return np.einsum("ifg,fiu,giv->uv", Ms, G, G)
+
+
 def dense_normal_equations(param, theta, weights):
     """``N = J^T P J``, ``g = J^T P v`` and ``v^T P v`` from the Jacobian, block by block."""
     n, u = len(param.pc), param.n_params
