@@ -199,3 +199,17 @@ def test_gauss_helmert_reduces_to_the_weighted_fit_without_source_errors():
     np.testing.assert_allclose(both.transform.matrix, target_only.transform.matrix, atol=1e-12)
     np.testing.assert_allclose(both.transform.translation, target_only.transform.translation,
                                atol=1e-6)
+
+
+@pytest.mark.parametrize("thickness", [1.0, 0.05, 1e-3, 1e-6, 1e-9, 0.0])
+def test_spread_singular_values_match_the_svd_from_thick_to_flat(thickness):
+    """The geometry checks take the spread from the 3x3 scatter matrix when it is well
+    conditioned and from the SVD of the coordinates near the limits: either way the
+    values are those of the SVD, at ECEF size."""
+    from engine.geometry import centre, spread_singular_values
+    rng = np.random.default_rng(2)
+    local = rng.uniform(-1, 1, (500, 3)) * [800.0, 300.0, 300.0 * thickness]
+    _, centred = centre(local + [4.2e6, 1.1e6, 4.7e6])
+    expected = np.linalg.svd(centred, compute_uv=False)
+    got = spread_singular_values(centred)
+    assert np.allclose(got, expected, rtol=1e-9, atol=1e-9 * expected[0])

@@ -333,3 +333,29 @@ def test_mdb_effect_with_per_axis_sigmas_is_what_the_bias_does():
     shift = abs(moved.values["tx"] - result.values["tx"])
     assert effect[k, names.index("tx")] == pytest.approx(shift, rel=1e-3, abs=1e-9)
     assert "mdb_effect" in result.to_dict()["residuals"][k]
+
+
+@pytest.mark.parametrize("model, locked, weights", [
+    ("similarity", (), None), ("similarity", ("tz",), "point"), ("rigid", ("tx", "ty"), "axis"),
+    ("helmert2d", (), "point"), ("affine", (), "axis")])
+def test_moment_normal_matrix_is_the_dense_sum_at_utm_size(model, locked, weights):
+    """N from the 4x4 moments of the centred points equals sum J_k^T P_k J_k formed point
+    by point, for locked translations (their lever arm is in J's constant part) and for
+    weights per point or per axis, with coordinates of UTM size."""
+    from engine.fit import _estimate, _parametrization
+    from engine.models import ModelSpec
+    from engine.solvers.normal import dense_normal_equations, moment_normal_matrix
+    rng = np.random.default_rng(5)
+    P = rng.uniform(-300, 300, (40, 3)) + [4.5e5, 5.4e6, 250.0]
+    Q = P @ helmert_to_matrix(3.0, -2.0, 40.0).T * 1.00001 + [60.0, -30.0, 5.0]
+    Q = Q + rng.normal(0, 0.003, Q.shape)
+    w = {None: None, "point": rng.uniform(0.5, 2.0, 40),
+         "axis": rng.uniform(0.5, 2.0, (40, 3))}[weights]
+    spec = ModelSpec.build(model, locked=locked)
+    transform, _, _ = _estimate(P, Q, w, spec, "lsq" if model != "affine" else "svd")
+    param = _parametrization(P, Q, w, spec, transform)
+    theta = np.zeros(param.n_params)
+    dense, _, _ = dense_normal_equations(param, theta, w)
+    moments = moment_normal_matrix(param, theta, w)
+    scale = np.sqrt(np.outer(np.diag(dense), np.diag(dense)))
+    assert np.max(np.abs(moments - dense) / scale) < 1e-12
