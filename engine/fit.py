@@ -35,6 +35,7 @@ from .robust import reweighted
 from .stats import UNCONTROLLED_REDUNDANCY, adjust, point_redundancy, propagate
 from .testing import (DEFAULT_ALPHA, DEFAULT_ALPHA0, DEFAULT_BETA0, global_test, noncentrality,
                       point_critical, tau_critical, w_critical)
+from .units import likely_mix_up
 
 
 def fit(source: PointSet, target: PointSet, model: str = "similarity", method: str = "svd", *,
@@ -148,6 +149,7 @@ def _fit(source, target, model, method, match, known, tolerance, seed, ignore_ca
                 break
             transform, iterations, history = _estimate(P, Q, w, spec, method)
 
+    warnings += _scale_unit_warning(transform, spec)
     robust_info = None
     if robust not in (None, "none"):
         transform, robust_info = reweighted(P, Q, w, spec, method, robust, transform,
@@ -426,9 +428,29 @@ def _unit_warnings(P, Q, w, spec: ModelSpec) -> list[str]:
     spread_p, spread_q = np.sqrt(np.sum(pc ** 2)), np.sqrt(np.sum(qc ** 2))
     if spread_p == 0 or abs(spread_q / spread_p - 1.0) <= 0.05:
         return []
+    ratio = spread_q / spread_p / (spec.fixed_scale or 1.0)
+    mix = likely_mix_up(ratio)
+    guess = (f"they look like the measured set in {mix[0]} and the reference in {mix[1]}: give "
+             "each table its unit" if mix else "are the units different (e.g. mm and m)? "
+             "Give each table its unit")
     return [f"the reference set is {spread_q / spread_p:.4g} times the size of the measured set, "
-            f"but the {spec.name} model keeps scale {spec.fixed_scale or 1:g}: are the units "
-            "different (e.g. mm and m)? Convert one set or use the similarity model"]
+            f"but the {spec.name} model keeps scale {spec.fixed_scale or 1:g}: {guess}, or use "
+            "the similarity model"]
+
+
+def _scale_unit_warning(transform, spec: ModelSpec) -> list[str]:
+    """Warn when an estimated scale is a ratio of units (0.001: measured in mm, reference in
+    m): the scale then stands for a unit mix-up, not for the instrument or the datum."""
+    if not spec.estimates_scale and spec.name != "affine":
+        return []
+    scale = _overall_scale(transform)
+    mix = likely_mix_up(scale)
+    if mix is None:
+        return []
+    return [f"the fitted scale {scale:.6g} is close to the ratio of {mix[0]} to {mix[1]}: if the "
+            f"measured coordinates are in {mix[0]} and the reference in {mix[1]}, give each "
+            "table its unit, so that a rigid fit is possible and the scale shows only what "
+            "the instrument or datum adds"]
 
 
 MAX_REWEIGHT = 5

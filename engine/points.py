@@ -147,6 +147,21 @@ class PointSet:
             from_sigmas=self.from_sigmas,
         )
 
+    def scaled(self, factor: float) -> "PointSet":
+        """The same points in another unit: coordinates times ``factor``, and weights
+        (1 / sigma^2) divided by its square.
+
+        Examples
+        --------
+        >>> PointSet.from_array([[1000.0, 0, 0]], sigmas=[2.0]).scaled(1e-3).coords
+        array([[1., 0., 0.]])
+        """
+        if factor == 1.0:
+            return self
+        return PointSet(names=self.names, coords=self.coords * factor,
+                        weights=None if self.weights is None else self.weights / factor ** 2,
+                        label=self.label, rows=self.rows, from_sigmas=self.from_sigmas)
+
     # ------------------------------------------------------------------ builders
     @classmethod
     def from_array(cls, coords, names: Iterable | None = None, weights=None,

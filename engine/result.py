@@ -136,6 +136,8 @@ class FitResult:
     covariance: tuple = ((), None)              # (names, matrix) of the reported values
     centroid: dict | None = None                # Molodensky-Badekas translation
     robust: dict | None = None                  # method, constant, iterations, weights
+    units: dict | None = None                   # measured, reference, results (unit names)
+    check: object = None                        # CheckPoints: left out, residuals against it
     _standardized_components: np.ndarray | None = None
     _parametrization: object = None             # for the precision of transformed points
     _qxx: np.ndarray | None = None
@@ -168,6 +170,55 @@ class FitResult:
             effect[k] = np.abs(dtheta @ D.T)
         return names, effect
 
+    @property
+    def measured_unit_factor(self) -> float:
+        """What the measured coordinates, as given, were multiplied by before the fit."""
+        from .units import factor
+
+        units = self.units or {}
+        return factor(units.get("measured"), units.get("reference"))
+
+    def moved(self, coords, *, label: str = "") -> np.ndarray:
+        """Measured coordinates, as given (in the measured unit), in the reference system."""
+        from .params import transformed
+
+        return transformed(self.transform, np.asarray(coords, dtype=float)
+                           * self.measured_unit_factor, label=label)
+
+    def proj_string(self) -> str:
+        """The PROJ pipeline of the transformation (see :mod:`engine.exports`)."""
+        from .exports import proj_string
+
+        units = self.units or {}
+        return proj_string(self.transform, self.convention, units.get("measured"),
+                           units.get("reference"))
+
+    def matrix_4x4(self) -> list:
+        """The homogeneous 4x4 matrix, acting on the measured coordinates as given."""
+        from .exports import matrix_4x4
+
+        return matrix_4x4(self.transform, self.measured_unit_factor)
+
+    def inverse_parameters(self) -> dict | None:
+        """Parameters of the transformation from the reference back to the measured
+        system (in the reference unit), and its 4x4 matrix; None when it is singular."""
+        from .errors import GeometryError
+        from .exports import matrix_4x4
+        from .params import checked_inverse
+
+        try:
+            inverse = checked_inverse(self.transform)
+        except GeometryError:
+            return None
+        axes = self.spec.free_rotation_axes if self.model in ("rigid", "similarity") else ()
+        values = parameter_values(inverse, self.model, self.convention, axes)
+        # back to the measured unit: the 4x4 matrix includes the conversion
+        M = np.array(matrix_4x4(inverse))
+        M[:3] /= self.measured_unit_factor
+        return {"parameters": values, "matrix_4x4": M.tolist(),
+                "note": "reference -> measured; parameters in the reference unit, the matrix "
+                        "gives measured coordinates in their own unit"}
+
     def transformed_precision(self, coords, variances=None) -> list[dict]:
         """``sx, sy, sz`` and the horizontal error ellipse of ``transform(coords)``, from the
         parameters' covariance and the points' own variances (sigma², optional)."""
@@ -175,6 +226,9 @@ class FitResult:
 
         if self._parametrization is None or self._parameter_cov is None:
             return [{} for _ in range(len(coords))]
+        f = self.measured_unit_factor  # the coordinates are in the measured unit
+        coords = np.asarray(coords, dtype=float) * f
+        variances = None if variances is None else np.asarray(variances) * f * f
         C = transformed_covariance(self._parametrization, self._parameter_cov, self.transform,
                                    coords, variances)
         return precision_rows(C)
@@ -321,6 +375,12 @@ class FitResult:
                 k: v for k, v in self.robust.items() if k != "weights"},
             "rms_axes": self.rms_axes,
             "residuals": self._residual_rows(),
+            "units": self.units or {"measured": None, "reference": None, "results": None},
+            "proj_string": self.proj_string(),
+            "matrix_4x4": self.matrix_4x4(),
+            "inverse": self.inverse_parameters(),
+            "check_points": self.check.rows() if self.check is not None else [],
+            "check_rms": self.check.rms if self.check is not None and len(self.check) else None,
             "unmatched_source": list(self.unmatched_source),
             "unmatched_target": list(self.unmatched_target),
             "iterations": self.iterations,

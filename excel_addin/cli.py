@@ -131,7 +131,7 @@ def fit_command(source, target, as_json, apply_path, out_path, force, **options)
             raise InputError("--out goes with --apply POINTS.csv")
         result = run_job(src, dst, settings)
         applied = load_points(apply_path, "Measured", notes) if apply_path else None
-        moved = (engine.transformed(result.transform, applied.coords, label=applied.label)
+        moved = (result.moved(applied.coords, label=applied.label)
                  if applied is not None else None)
         decimals = settings["decimals"]
         if out_path:

@@ -24,21 +24,39 @@ import time
 
 import engine
 from engine.errors import CoordfitError
+from engine.checkpoints import check_points
 from engine.fit import checked_request
 
-from .settings import BY_NAME, fit_arguments
+from .settings import BY_NAME, fit_arguments, unit_factor
 
 
 def run_job(measured: engine.PointSet, reference: engine.PointSet, settings: dict,
-            timings: dict | None = None) -> engine.FitResult:
+            timings: dict | None = None, *, measured_all: engine.PointSet | None = None,
+            reference_all: engine.PointSet | None = None) -> engine.FitResult:
     """Match and fit ``measured`` onto ``reference`` with validated ``settings``.
 
-    ``timings``, when given, receives the seconds spent matching and fitting.
+    The measured points are converted to the reference unit first (settings
+    ``measured_units`` and ``reference_units``). Given every point of both tables
+    (``measured_all``, ``reference_all``: those marked Use = N included), the
+    result carries the check points. ``timings``, when given, receives the
+    seconds spent matching and fitting.
     """
     t0 = time.perf_counter()
+    f = unit_factor(settings)
+    measured = measured.scaled(f)
     pairing = job_pairs(measured, reference, settings)
     t1 = time.perf_counter()
     result = fit_pairs(measured, reference, pairing, settings)
+    result.units = {"measured": settings.get("measured_units") or None,
+                    "reference": settings.get("reference_units") or None,
+                    "results": settings.get("units") or None}
+    if f != 1.0:
+        result.notes.append(f"measured coordinates converted from {settings['measured_units']} "
+                            f"to {settings['reference_units']} (x {f:g}) before the fit")
+    if measured_all is not None and reference_all is not None:
+        result.check = check_points(result.transform, measured_all.scaled(f), reference_all,
+                                    measured, reference, ignore_case=settings["ignore_case"],
+                                    dims=result.spec.dims)
     if timings is not None:
         timings["match"] = t1 - t0
         timings["fit"] = time.perf_counter() - t1

@@ -328,7 +328,7 @@ def exaggeration(result: FitResult) -> float:
 
 
 def _transformed(result, measured_all, fmt) -> SheetLayout:
-    moved = result.transform.apply(measured_all.coords)
+    moved = result.moved(measured_all.coords)
     paired = dict(zip(result.source_names, range(result.n_common)))
     precision = result.transformed_precision(measured_all.coords, measured_all.variances)
     rows = [["Name", "X", "Y", "Z", "Common point", "Reference", "dX", "dY", "dZ", "dS",

@@ -61,7 +61,8 @@ def read_book(book) -> InputBook:
 def run(book) -> None:
     """Fit the points of ``book`` and write the result sheets and charts (``cf_`` sheets)."""
     data = read_book(book)
-    result = run_job(data.measured, data.reference, data.settings)
+    result = run_job(data.measured, data.reference, data.settings,
+                     measured_all=data.measured_all, reference_all=data.reference_all)
     sheets = report_layout(result, data.measured_all, settings=data.settings,
                            input_name=book.name)
     for layout in sheets:

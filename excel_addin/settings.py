@@ -28,6 +28,7 @@ import engine
 from engine.errors import InputError
 from engine.models import LOCKABLE
 from engine.rotations import CONVENTIONS
+from engine.units import UNIT_NAMES, factor
 
 TRUE_WORDS = {"true", "yes", "y", "1", "on", "wahr"}
 FALSE_WORDS = {"false", "no", "n", "0", "off", "falsch"}
@@ -223,7 +224,17 @@ SETTINGS = (
             "Sign convention of Helmert angles (position vector: EPSG 9606; coordinate frame: "
             "9607)", choices=CONVENTIONS, flag="--convention", fit_arg="convention"),
     Setting("units", "text", "",
-            "Label of the coordinate unit shown with results (e.g. m, mm)", flag="--units"),
+            "Label of the coordinate unit shown with results (e.g. m, mm); the reference "
+            "unit when the tables' units are given", flag="--units"),
+    Setting("measured_units", "choice", "",
+            "Unit of the measured table (blank: as the reference). Converted to the "
+            "reference unit before the fit", choices=UNIT_NAMES, flag="--measured-units"),
+    Setting("reference_units", "choice", "",
+            "Unit of the reference table (blank: as the measured); every result is in it",
+            choices=UNIT_NAMES, flag="--reference-units"),
+    Setting("check_in_verdict", "bool", False,
+            "TRUE: check points (Use = N in a table, present in both) count in the pass/fail "
+            "verdict; FALSE: they are only reported", flag="--check-in-verdict"),
     Setting("seed", "integer", 0, "Seed of free matching (same seed, same result)",
             bounds=(0, SEED_MAX), flag="--seed", fit_arg="seed"),
     Setting("known", "pairs", (),
@@ -300,7 +311,15 @@ def validated(values: dict, *, base: dict | None = None, named=None) -> dict:
             if named is None:
                 raise
             raise InputError(f"{named(BY_NAME[name], value)}: {exc.why}") from None
+    unit = settings.get("reference_units") or settings.get("measured_units")
+    if unit:
+        settings["units"] = unit  # results are in the reference unit, and say so
     return settings
+
+
+def unit_factor(settings: dict) -> float:
+    """What measured coordinates are multiplied by to be in the reference unit."""
+    return factor(settings.get("measured_units"), settings.get("reference_units"))
 
 
 def fit_arguments(settings: dict) -> dict:

@@ -163,7 +163,8 @@ def _validation(setting):
     else:
         return None
     return DataValidation(type="list", formula1='"' + ",".join(allowed) + '"',
-                          allow_blank=setting.kind != "choice", showErrorMessage=True,
+                          allow_blank=setting.kind != "choice" or not setting.default,
+                          showErrorMessage=True,
                           errorStyle="stop", errorTitle=setting.name,
                           error=f"{setting.name}: choose one of {', '.join(allowed)}")
 

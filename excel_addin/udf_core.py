@@ -138,7 +138,7 @@ def transform_points(pts, measured, reference, model=None, settings=None,
     ``precision`` TRUE also sX, sY, sZ and the horizontal error ellipse."""
     result = _fit(measured, reference, job_settings(settings, model=model))
     given = points(pts, "points", used_only=False)
-    moved = engine.transformed(result.transform, given.coords, label="points range")
+    moved = result.moved(given.coords, label="points range")
     if not _flag(precision, "precision"):
         return _cells([["X", "Y", "Z"], *moved.tolist()])
     from .layout import PRECISION_KEYS, PRECISION_TITLES

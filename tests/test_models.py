@@ -279,7 +279,14 @@ def test_unit_mismatch_warning(table1):
     result = engine.fit(src, in_metres, model="rigid")
     assert result.warnings == [
         "the reference set is 0.001 times the size of the measured set, but the rigid model "
-        "keeps scale 1: are the units different (e.g. mm and m)? Convert one set or use the "
-        "similarity model"]
+        "keeps scale 1: they look like the measured set in mm and the reference in m: give "
+        "each table its unit, or use the similarity model"]
     assert engine.fit(src, dst, model="rigid").warnings == []
-    assert engine.fit(src, in_metres, model="similarity").warnings == []
+    assert engine.fit(src, dst, model="similarity").warnings == []
+    similarity = engine.fit(src, in_metres, model="similarity")
+    assert similarity.warnings == [
+        "the fitted scale 0.00100004 is close to the ratio of mm to m: if the measured "
+        "coordinates are in mm and the reference in m, give each table its unit, so that a "
+        "rigid fit is possible and the scale shows only what the instrument or datum adds"]
+    in_feet = engine.PointSet.from_array(dst.coords / 304.8, dst.names)
+    assert "ratio of mm to ft" in engine.fit(src, in_feet, model="similarity").warnings[0]
