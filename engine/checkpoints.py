@@ -28,13 +28,15 @@ from .transform import Transform
 
 @dataclass
 class CheckPoints:
-    """Residuals ``reference - transform(measured)`` of the check points (k, 3)."""
+    """Residuals ``reference - transform(measured)`` of the check points (k, 3), and their
+    reference coordinates (k, 3)."""
 
     source_names: tuple
     target_names: tuple
     residuals: np.ndarray
     ds: np.ndarray
     dh: np.ndarray
+    target_coords: np.ndarray
 
     def __len__(self) -> int:
         return len(self.source_names)
@@ -76,4 +78,5 @@ def check_points(transform: Transform, source_all: PointSet, target_all: PointSe
     dh = np.hypot(v[:, 0], v[:, 1])
     ds = np.sqrt(np.sum(v[:, :dims] ** 2, axis=1))
     return CheckPoints(tuple(source_all.names[i] for i in si),
-                       tuple(target_all.names[i] for i in ti), v, ds, dh)
+                       tuple(target_all.names[i] for i in ti), v, ds, dh,
+                       target_all.coords[ti])

@@ -29,6 +29,7 @@ from .errors import GeometryError, InputError
 from .models import MODELS
 from .rotations import CONVENTIONS
 from .transform import Helmert2DTransform, SimilarityTransform, Transform
+from .units import factor
 
 ORTHONORMAL_TOL = 1e-9       # |R^T R - I|: a stored matrix keeps 15 digits
 AGREE_TOL = 1e-8             # relative agreement of the other views with the counting block
@@ -140,6 +141,31 @@ def stored_precision(data: dict, coords, variances=None) -> list[dict] | None:
     if variances is not None:
         C = C + own_covariance(build(base).matrix, variances)
     return precision_rows(C)
+
+
+def unit_factor(data: dict) -> float:
+    """What measured coordinates are multiplied by before a stored transformation acts on
+    them: the ratio of the ``units`` the fit was made with (1 without units).
+
+    Examples
+    --------
+    >>> unit_factor({"units": {"measured": "mm", "reference": "m"}})
+    0.001
+    >>> unit_factor({})
+    1.0
+
+    Raises
+    ------
+    InputError
+        Units that are not a pair of known unit names.
+    """
+    units = data.get("units") if isinstance(data, dict) else None
+    if units is None:
+        return 1.0
+    if not isinstance(units, dict):
+        raise InputError("the parameter file's units must be an object with measured and "
+                         "reference units")
+    return factor(units.get("measured"), units.get("reference"))
 
 
 def checked_inverse(transform: Transform) -> Transform:

@@ -31,10 +31,10 @@ import engine
 
 from .escaping import csv_text
 from .layout import tolerance_verdict
-from .report import REPORT_TITLE, fit_book, make_report, put, write_report
+from .report import REPORT_TITLE, make_report, put
 from .safe_write import check_output, write_text_atomically
 from .settings import defaults
-from .workbook_io import InputBook, save_workbook
+from .workbook_io import save_workbook
 
 SUMMARY_TITLE = "coordfit batch summary"
 SUMMARY_COLUMNS = ("input", "status", "exit_code", "verdict", "n_common", "rms", "max_ds",
@@ -131,27 +131,6 @@ def _free_name(outdir: Path, stem: str, reserved: set) -> Path:
         k += 1
 
 
-def book_from_csv(measured, reference, settings: dict) -> InputBook:
-    """A pair of point files as an input book with the given settings."""
-    src, dst = engine.read_points(measured), engine.read_points(reference)
-    raw = {name: [["Name", "X", "Y", "Z"]] + [[n, *map(float, c)] for n, c in
-                                              zip(ps.names, ps.coords)]
-           for name, ps in (("Measured", src), ("Reference", dst))}
-    return InputBook(measured=src, reference=dst, measured_all=src, reference_all=dst,
-                     settings=settings, path=Path(measured), raw=raw)
-
-
-def report_from_csv(measured, reference, output: Path, settings: dict, force: bool):
-    """Fit a pair of point files and write their report workbook."""
-    inputs = [measured, reference]
-    check_output(output, inputs=inputs, force=force)
-    book = book_from_csv(measured, reference, settings)
-    result = fit_book(book)
-    write_report(book, result, output, force=force, inputs=inputs,
-                 input_name=f"{Path(measured).name}, {Path(reference).name}")
-    return result, book
-
-
 def run_batch(plan: BatchPlan, *, settings: dict, force: bool = False, progress: bool = True):
     """Process every job of ``plan``; returns the summary rows (dicts)."""
     plan.outdir.mkdir(parents=True, exist_ok=True)
@@ -168,10 +147,12 @@ def run_batch(plan: BatchPlan, *, settings: dict, force: bool = False, progress:
             if job.second is None:
                 _, result, book = make_report(job.first, job.output, force=force)
             else:
-                result, book = report_from_csv(job.first, job.second, job.output, settings,
-                                               force)
+                _, result, book = make_report(job.first, job.output, force=force,
+                                              reference_path=job.second,
+                                              settings=lambda _base: settings)
             max_ds, name = result.max_ds
-            verdict = tolerance_verdict(result, book.settings["tolerance"])
+            verdict = tolerance_verdict(result, book.settings["tolerance"],
+                                        check=bool(book.settings.get("check_in_verdict")))
             row.update(n_common=result.n_common, rms=result.rms, max_ds=max_ds,
                        max_ds_point=name, verdict=verdict.split(":")[0]
                        if verdict.startswith(("PASS", "FAIL")) else "",

@@ -24,12 +24,14 @@ import click
 
 import engine
 from engine.errors import CoordfitError, InputError
+from engine.params import unit_factor
 
 from . import settings as schema
 from .jobs import describe, run_job
-from .pointio import (load_points, points_csv_text, read_params,
+from .pointio import (SEPARATORS, load_points, points_csv_text, read_params,
                       workbook_settings, write_points_csv)
 from .safe_write import write_text_atomically
+from .tables import table_rows
 from .textreport import format_number, summary_lines
 
 METAVARS = {"number": "NUMBER", "integer": "N", "text": "TEXT", "params": "NAMES",
@@ -68,13 +70,23 @@ def setting_options():
     return decorate
 
 
+def export_options(fn):
+    """How transformed points are written: separator and decimal mark."""
+    fn = click.option("--decimal-comma", is_flag=True,
+                      help="Write decimal commas (1,5) in the --out file (not with the comma "
+                           "separator).")(fn)
+    return click.option("--separator", type=click.Choice(list(SEPARATORS)), default="comma",
+                        show_default=True, help="Field separator of the --out file.")(fn)
+
+
 def tolerance_lines(result, settings: dict) -> dict:
     """The dS and horizontal/vertical tolerance verdicts, when tolerances are set."""
     from .layout import hv_verdict, tolerance_verdict
 
     out = {}
     if settings.get("tolerance") is not None:
-        out["tolerance"] = tolerance_verdict(result, settings["tolerance"])
+        out["tolerance"] = tolerance_verdict(result, settings["tolerance"],
+                                             check=bool(settings.get("check_in_verdict")))
     if settings.get("h_tolerance") is not None or settings.get("v_tolerance") is not None:
         out["h_v_tolerance"] = hv_verdict(result, settings.get("h_tolerance"),
                                           settings.get("v_tolerance"))
@@ -107,12 +119,17 @@ def main():
 @click.argument("target", type=click.Path(dir_okay=False))
 @setting_options()
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of the table.")
+@click.option("--format", "output_format", type=click.Choice(["text", "json", "proj", "matrix"]),
+              default=None, help="Print only this: the table (text), the JSON object, the PROJ "
+                                 "string, or the 4x4 matrix (rows of four numbers).")
 @click.option("--apply", "apply_path", type=click.Path(dir_okay=False), default=None,
               help="Also transform the points of this file with the fitted parameters.")
 @click.option("--out", "out_path", type=click.Path(dir_okay=False), default=None,
-              help="With --apply: write the transformed points to this CSV file.")
+              help="With --apply: write the transformed points to this CSV or TXT file.")
+@export_options
 @click.option("--force", is_flag=True, help="Overwrite an existing --out file.")
-def fit_command(source, target, as_json, apply_path, out_path, force, **options):
+def fit_command(source, target, as_json, output_format, apply_path, out_path, separator,
+                decimal_comma, force, **options):
     """Fit the transformation from SOURCE (measured) to TARGET (reference) points.
 
     Files: CSV or TXT, one point per line as name, x, y, z [, sigma]; header
@@ -136,11 +153,20 @@ def fit_command(source, target, as_json, apply_path, out_path, force, **options)
         decimals = settings["decimals"]
         if out_path:
             write_points_csv(out_path, applied.names, moved, force=force, decimals=decimals + 2,
-                             inputs=(source, target, apply_path))
+                             inputs=(source, target, apply_path), separator=separator,
+                             decimal_comma=decimal_comma)
         for note in notes:
             click.echo(f"coordfit: note: {note}", err=True)
         verdicts = tolerance_lines(result, settings)
-        if as_json:
+        shape = output_format or ("json" if as_json else "text")
+        if shape == "proj":
+            click.echo(result.proj_string())
+            return
+        if shape == "matrix":
+            for row in result.matrix_4x4():
+                click.echo(" ".join(repr(float(v) + 0.0) for v in row))
+            return
+        if shape == "json":
             data = result.to_dict()
             data["tolerances"] = verdicts
             if applied is not None:
@@ -159,7 +185,8 @@ def fit_command(source, target, as_json, apply_path, out_path, force, **options)
         if applied is not None and not out_path:
             click.echo("")
             click.echo(f"transformed points of {applied.label}:")
-            click.echo(points_csv_text(applied.names, moved, decimals + 2), nl=False)
+            click.echo(points_csv_text(applied.names, moved, decimals + 2, separator=separator,
+                                       decimal_comma=decimal_comma), nl=False)
         elif out_path:
             click.echo(f"\nwrote {len(applied)} transformed points to {out_path}")
 
@@ -175,23 +202,33 @@ def fit_command(source, target, as_json, apply_path, out_path, force, **options)
               help="Write the CSV here instead of standard output.")
 @click.option("--force", is_flag=True, help="Overwrite an existing --out file.")
 @click.option("--decimals", type=click.IntRange(0, 12), default=6, show_default=True)
+@export_options
 @click.option("--json", "as_json", is_flag=True,
               help="Print the points as JSON, with their precision (sx, sy, sz, error ellipse, "
                    "from the file's covariance; not with --inverse).")
-def apply_command(points, params_path, inverse, out_path, force, decimals, as_json):
-    """Transform POINTS with stored parameters."""
+def apply_command(points, params_path, inverse, out_path, force, decimals, separator,
+                  decimal_comma, as_json):
+    """Transform POINTS with stored parameters.
+
+    POINTS are in the measured unit of the fit (or, with --inverse, in the
+    reference unit); the file's units say how they are converted.
+    """
     def run():
         data = read_params(params_path)
         transform = engine.transform_from_dict(data)
+        f = unit_factor(data)
+        pts = load_points(points, "Measured")
         if inverse:
             transform = engine.checked_inverse(transform)
-        pts = load_points(points, "Measured")
-        moved = engine.transformed(transform, pts.coords, label=pts.label)
+            moved = engine.transformed(transform, pts.coords, label=pts.label) / f
+        else:
+            moved = engine.transformed(transform, pts.coords * f, label=pts.label)
         if as_json:
             from engine.params import stored_precision
             from engine.result import finite_or_none
 
-            precision = (None if inverse else stored_precision(data, pts.coords, pts.variances))
+            precision = (None if inverse else stored_precision(
+                data, pts.coords * f, None if pts.variances is None else pts.variances * f * f))
             rows = [{"name": n, "x": x, "y": y, "z": z, **(precision[k] if precision else {})}
                     for k, (n, (x, y, z)) in enumerate(zip(pts.names, moved.tolist()))]
             click.echo(json.dumps(finite_or_none({"applied": rows, "inverse": inverse}),
@@ -199,9 +236,11 @@ def apply_command(points, params_path, inverse, out_path, force, decimals, as_js
             return
         if out_path:
             write_points_csv(out_path, pts.names, moved, force=force, decimals=decimals,
-                             inputs=(points, params_path))
+                             inputs=(points, params_path), separator=separator,
+                             decimal_comma=decimal_comma)
         else:
-            click.echo(points_csv_text(pts.names, moved, decimals), nl=False)
+            click.echo(points_csv_text(pts.names, moved, decimals, separator=separator,
+                                       decimal_comma=decimal_comma), nl=False)
 
     _guarded(run)
 
@@ -209,41 +248,97 @@ def apply_command(points, params_path, inverse, out_path, force, decimals, as_js
 @main.command("template")
 @click.argument("path", type=click.Path(dir_okay=False))
 @click.option("--example", is_flag=True, help="Fill in the first paper's Table 1.")
+@click.option("--measured", "measured_path", type=click.Path(dir_okay=False), default=None,
+              help="Fill the Measured table with the points of this CSV/TXT file.")
+@click.option("--reference", "reference_path", type=click.Path(dir_okay=False), default=None,
+              help="Fill the Reference table with the points of this CSV/TXT file.")
+@setting_options()
 @click.option("--force", is_flag=True, help="Overwrite an existing file.")
-def template_command(path, example, force):
-    """Write a fresh coordfit workbook template to PATH."""
+def template_command(path, example, measured_path, reference_path, force, **options):
+    """Write a coordfit workbook template to PATH, empty or filled with the points of
+    point files and the settings given here (written to its Settings sheet)."""
     def run():
         from .template import build_template
         from .workbook_io import save_workbook
 
-        save_workbook(build_template(example=example), path, force=force)
+        settings = cli_settings(options)
+        if example and (measured_path or reference_path):
+            raise InputError("--example fills in its own points: leave out --measured and "
+                             "--reference, or --example")
+        tables = {name: table_rows(engine.read_points(p)) if p else None
+                  for name, p in (("measured", measured_path), ("reference", reference_path))}
+        given = {k: v for k, v in options.items() if v not in (None, ())}
+        save_workbook(build_template(example=example, settings=settings if given else None,
+                                     **tables), path, force=force,
+                      inputs=[p for p in (measured_path, reference_path) if p])
         click.echo(f"wrote {path}")
 
     _guarded(run)
 
 
-@main.command("report")
+@main.command("import")
 @click.argument("workbook", type=click.Path(dir_okay=False))
+@click.option("--measured", "measured_path", type=click.Path(dir_okay=False), default=None,
+              help="Replace the Measured table with the points of this CSV/TXT file.")
+@click.option("--reference", "reference_path", type=click.Path(dir_okay=False), default=None,
+              help="Replace the Reference table with the points of this CSV/TXT file.")
 @click.option("-o", "--output", type=click.Path(dir_okay=False), default=None,
-              help="Report file (default: WORKBOOK_report.xlsx beside the input).")
-@click.option("--force", is_flag=True, help="Overwrite an existing report.")
-def report_command(workbook, output, force):
-    """Fit the points of a template WORKBOOK and write a report workbook.
+              help="The new workbook (default: WORKBOOK_imported.xlsx beside it).")
+@click.option("--in-place", is_flag=True, help="Replace WORKBOOK itself (atomically).")
+@click.option("--force", is_flag=True, help="Overwrite an existing output file.")
+def import_command(workbook, measured_path, reference_path, output, in_place, force):
+    """Replace the point tables of a coordfit WORKBOOK with the points of point files.
 
-    The input workbook is only read, never changed.
+    Everything else in the workbook (settings, other sheets, formulas) stays.
+    """
+    def run():
+        from .importing import import_tables
+
+        given = {name: p for name, p in (("Measured", measured_path),
+                                         ("Reference", reference_path)) if p}
+        if not given:
+            raise InputError("give --measured POINTS.csv, --reference POINTS.csv, or both")
+        tables = {name: engine.read_points(p) for name, p in given.items()}
+        out = import_tables(workbook, tables, output, in_place=in_place, force=force,
+                            sources=list(given.values()))
+        counts = ", ".join(f"{len(ps)} {name.lower()} points" for name, ps in tables.items())
+        click.echo(f"wrote {out} ({counts})")
+
+    _guarded(run)
+
+
+@main.command("report")
+@click.argument("inputs", nargs=-1, required=True, type=click.Path(dir_okay=False))
+@click.option("-o", "--output", type=click.Path(dir_okay=False), default=None,
+              help="Report file (default: NAME_report.xlsx beside the (measured) input).")
+@setting_options()
+@click.option("--force", is_flag=True, help="Overwrite an existing report.")
+def report_command(inputs, output, force, **options):
+    """Fit and write a report workbook, from a template WORKBOOK or from two point
+    files MEASURED REFERENCE (CSV/TXT).
+
+    A workbook's Settings apply, and options given here override them. The
+    inputs are only read, never changed.
     """
     def run():
         from .report import make_report
 
-        out, result, book = make_report(workbook, output, force=force)
+        if len(inputs) > 2:
+            raise InputError(f"{len(inputs)} inputs: give one workbook, or two point files "
+                             "(measured and reference); for many jobs use 'coordfit batch'")
+        reference = inputs[1] if len(inputs) == 2 else None
+        out, result, book = make_report(inputs[0], output, force=force, reference_path=reference,
+                                        settings=lambda base: cli_settings(options, base))
         for note in book.notes:
             click.echo(f"coordfit: note: {note}", err=True)
         for line in summary_lines(result, source_label="Measured", target_label="Reference",
                                   units=book.settings["units"]):
             click.echo(line)
+        for key, text in tolerance_lines(result, book.settings).items():
+            click.echo(f"{key}: {text}")
         click.echo(f"\nwrote {out}")
 
-    _guarded(run, "workbook")
+    _guarded(run, "workbook" if len(inputs) == 1 else "cli")
 
 
 @main.command("batch")

@@ -117,15 +117,32 @@ def shown_parameters(result: FitResult, angles: str) -> list:
     return [k for k in names if k not in hide]
 
 
-def tolerance_verdict(result: FitResult, tolerance) -> str:
-    """PASS / FAIL of the largest dS against the tolerance."""
+def tolerance_verdict(result: FitResult, tolerance, *, check: bool = False) -> str:
+    """PASS / FAIL of the largest dS against the tolerance (with ``check``, the check
+    points' dS count too)."""
     if tolerance is None:
         return "no tolerance set"
-    max_ds, name = result.max_ds
+    ds, names = _verdict_points(result, check)
+    if not len(ds):
+        return "no points to judge"
+    worst = int(np.nanargmax(ds)) if np.isfinite(ds).any() else 0
+    max_ds, name = float(ds[worst]), names[worst]
+    scope = " (check points included)" if check and result.check is not None and len(
+        result.check) else ""
     if max_ds <= tolerance:
-        return f"PASS: max dS {max_ds:.4f} <= tolerance {tolerance:g}"
-    over = int(np.sum(result.ds > tolerance))
-    return f"FAIL: {over} point(s) above tolerance {tolerance:g}, worst {name} ({max_ds:.4f})"
+        return f"PASS: max dS {max_ds:.4f} <= tolerance {tolerance:g}{scope}"
+    over = int(np.sum(ds > tolerance))
+    return (f"FAIL: {over} point(s) above tolerance {tolerance:g}, worst {name} "
+            f"({max_ds:.4f}){scope}")
+
+
+def _verdict_points(result: FitResult, check: bool):
+    """dS and names of the points a verdict judges."""
+    ds, names = result.ds, list(result.target_names)
+    if check and result.check is not None and len(result.check):
+        ds = np.concatenate([ds, result.check.ds])
+        names += list(result.check.target_names)
+    return ds, names
 
 
 def centroid_rows(result: FitResult, units: str) -> list:
@@ -181,7 +198,8 @@ def _summary(result, settings, input_name, units, now, read_notes=()) -> SheetLa
             ["Model", result.model], ["Solver", result.method + (
                 "" if result.method == "lsq" else " (statistics: rigorous least squares)")],
             ["Matching", result.match], ["Helmert convention", result.convention],
-            ["Units", units], ["Common points", result.n_common], [],
+            ["Units", units], *unit_rows(result), ["Common points", result.n_common],
+            *check_summary_rows(result, units), [],
             ["Parameter", "Value", "Std dev", "Unit"]]
     header = [len(rows)]
     for key in shown_parameters(result, settings.get("angles") or "degrees"):
@@ -197,7 +215,8 @@ def _summary(result, settings, input_name, units, now, read_notes=()) -> SheetLa
              ["Degrees of freedom", result.dof],
              ["Max dS", clean(max_ds), max_name, units],
              ["Tolerance", clean(tol), None, units],
-             ["Result", tolerance_verdict(result, tol)],
+             ["Result", tolerance_verdict(result, tol,
+                                          check=bool(settings.get("check_in_verdict")))],
              ["Outliers flagged", int(result.outliers.sum()), snooping_text(result)],
              ["Most suspicious point", result.suspect or "none"],
              *centroid_rows(result, units),
@@ -217,11 +236,46 @@ def _summary(result, settings, input_name, units, now, read_notes=()) -> SheetLa
     else:
         rows += [[], ["Matrix A"]] + [[None] + [clean(v) for v in row] for row in T.matrix]
     rows += [["Translation t", *[clean(v) for v in T.translation]]]
+    rows += export_rows(result)
     for note in list(read_notes) + result.notes + result.warnings:
         rows.append(["Note", note])
     return SheetLayout("Summary", rows, header_rows=(1,) + tuple(header),
                        formats={2: "0.000000", 3: "0.000000", 4: "0.000000"},
                        widths={1: 22, 2: 20, 3: 18, 4: 12, 5: 18}, freeze=None)
+
+
+def unit_rows(result: FitResult) -> list:
+    """The tables' units, when they were given."""
+    units = result.units or {}
+    if not units.get("measured") and not units.get("reference"):
+        return []
+    f = result.measured_unit_factor
+    how = f"converted x {f:g} to the reference unit" if f != 1.0 else "no conversion"
+    return [["Table units", f"measured {units.get('measured') or units.get('reference')}, "
+                            f"reference {units.get('reference') or units.get('measured')}",
+             how]]
+
+
+def check_summary_rows(result: FitResult, units: str) -> list:
+    """Count and RMS of the check points (left out of the fit, in both tables)."""
+    if result.check is None or not len(result.check):
+        return []
+    return [["Check points", len(result.check), "RMS dS", clean(result.check.rms), units]]
+
+
+def export_rows(result: FitResult) -> list:
+    """The transformation for other software: PROJ string, 4x4 matrix, inverse."""
+    rows = [[], ["PROJ string", result.proj_string()],
+            ["4x4 matrix", "acts on measured coordinates as given: [x' 1] = M [x 1]"]]
+    rows += [[None, *[clean(v) for v in row]] for row in result.matrix_4x4()]
+    inverse = result.inverse_parameters()
+    if inverse is not None:
+        rows += [["Inverse 4x4", "reference -> measured"]]
+        rows += [[None, *[clean(v) for v in row]] for row in inverse["matrix_4x4"]]
+        rows += [["Inverse parameter", "Value"]]
+        rows += [[f"{LABELS.get(k, k)} (inverse)", clean(v)]
+                 for k, v in inverse["parameters"].items()]
+    return rows
 
 
 def _residuals(result, settings, units, fmt) -> SheetLayout:
@@ -231,8 +285,11 @@ def _residuals(result, settings, units, fmt) -> SheetLayout:
     tol = settings.get("tolerance")
     k_exag = exaggeration(result)
     vec = 30  # column AD
-    height = max(n, 3 * n) + 1
-    rows = [[None] * (vec + 3) for _ in range(height)]
+    check = result.check if result.check is not None else None
+    m = len(check) if check is not None else 0
+    check_top = n + 3  # the check-point section starts two rows below the table
+    height = max(3 * n + 1, 3 * m + 1, check_top + m + 3 if m else 0)
+    rows = [[None] * (vec + 7) for _ in range(height)]
     rows[0][:15] = ["Measured", "Reference", "Found by", "dX", "dY", "dZ", "dS",
                     "Std. residual", "Outlier", "Tolerance", "dH", "Redundancy",
                     "Point test", "Critical", "Verdict"]
@@ -249,6 +306,23 @@ def _residuals(result, settings, units, fmt) -> SheetLayout:
         # one arrow: start, tip, then a blank row that the chart shows as a gap
         rows[3 * k + 1][vec + 1:vec + 3] = [clean(x), clean(y)]
         rows[3 * k + 2][vec + 1:vec + 3] = [clean(x + k_exag * dx), clean(y + k_exag * dy)]
+    if m:
+        rows[check_top - 1][:2] = ["Check points (not in the fit)", f"RMS dS {check.rms:.6g}"]
+        rows[check_top][:11] = ["Measured", "Reference", "Found by", "dX", "dY", "dZ", "dS",
+                                None, None, "Tolerance", "dH"]
+        rows[0][vec + 3:vec + 7] = ["Check X", "Check Y", "Check vector X", "Check vector Y"]
+        for j in range(m):
+            dx, dy, dz = check.residuals[j]
+            rows[check_top + 1 + j][:11] = [check.source_names[j], check.target_names[j],
+                                            "check", clean(dx), clean(dy), clean(dz),
+                                            clean(check.ds[j]), None, None, clean(tol),
+                                            clean(check.dh[j])]
+        for j in range(m):
+            x, y = check.target_coords[j, :2]
+            rows[j + 1][vec + 3:vec + 5] = [clean(x), clean(y)]
+            rows[3 * j + 1][vec + 5:vec + 7] = [clean(x), clean(y)]
+            dx, dy = check.residuals[j, :2]
+            rows[3 * j + 2][vec + 5:vec + 7] = [clean(x + k_exag * dx), clean(y + k_exag * dy)]
     last = n + 1
     u = f" ({units})" if units else ""
     charts = [
@@ -258,7 +332,10 @@ def _residuals(result, settings, units, fmt) -> SheetLayout:
         ChartSpec("vectors", f"Plan-view residuals (vectors x {k_exag:g})", f"X{u}", f"Y{u}",
                   "Q20",
                   series=[((vec, vec + 1), 2, last, "Points"),
-                          ((vec + 2, vec + 3), 2, 3 * n + 1, f"dX, dY x {k_exag:g}")],
+                          ((vec + 2, vec + 3), 2, 3 * n + 1, f"dX, dY x {k_exag:g}")]
+                  + ([((vec + 4, vec + 5), 2, m + 1, "Check points"),
+                      ((vec + 6, vec + 7), 2, 3 * m + 1, f"Check dX, dY x {k_exag:g}")]
+                     if m else []),
                   **plan_ranges(result.target_coords[:, :2])),
         ChartSpec("bar", "Height residual dZ per point", "Point", f"dZ{u}", "Q38",
                   categories=(2, 2, last), series=[(6, 1, last, "dZ")]),
@@ -271,7 +348,8 @@ def _residuals(result, settings, units, fmt) -> SheetLayout:
                                vec + 1: 13, vec + 2: 13, vec + 3: 13}, freeze="A2",
                        color_scale=f"G2:G{last}" if n else None,
                        highlight=(f"A2:I{last}", '$I2="yes"') if n else None,
-                       charts=charts if n else [], print_area=f"A1:AB{max(last, 55)}")
+                       charts=charts if n else [],
+                       print_area=f"A1:AB{max(last, 55, check_top + m + 1 if m else 0)}")
 
 
 def reliability_cells(result: FitResult, k: int) -> list:
@@ -356,16 +434,24 @@ PRECISION_TITLES = ("sX", "sY", "sZ", "Ellipse a", "Ellipse b", "Azimuth a (deg)
 def _matching(result) -> SheetLayout:
     rows = [["Measured", "Reference", "Found by", "dS", None, "Unmatched measured",
              "Unmatched reference"]]
-    n = max(result.n_common, len(result.unmatched_source), len(result.unmatched_target))
+    checked = set()
+    if result.check is not None:
+        checked = {*result.check.source_names, *result.check.target_names}
+    # a check point left out of one table is not unmatched: it has its own section
+    alone_s = [p for p in result.unmatched_source if p not in checked]
+    alone_t = [p for p in result.unmatched_target if p not in checked]
+    n = max(result.n_common, len(alone_s), len(alone_t))
     for k in range(n):
         row = [None] * 7
         if k < result.n_common:
             row[:4] = [result.source_names[k], result.target_names[k], result.how[k],
                        clean(result.ds[k])]
-        if k < len(result.unmatched_source):
-            row[5] = result.unmatched_source[k]
-        if k < len(result.unmatched_target):
-            row[6] = result.unmatched_target[k]
+        if k < len(alone_s):
+            row[5] = alone_s[k]
+        if k < len(alone_t):
+            row[6] = alone_t[k]
         rows.append(row)
+    if checked:
+        rows += [[], [f"{len(result.check)} check point(s) (Use = N): see the Residuals sheet"]]
     return SheetLayout("Matching", rows, header_rows=(1,), formats={4: number_format(None)},
                        widths={1: 12, 2: 12, 3: 10, 6: 20, 7: 20}, freeze="A2")

@@ -23,6 +23,7 @@ from engine.pointfile import WORKBOOK_SUFFIXES, read_limited
 
 from .escaping import csv_text
 from .safe_write import write_text_atomically
+from .tables import table_rows
 
 PARAMS_MAX_BYTES = 64 * 2 ** 20
 
@@ -57,6 +58,22 @@ def load_points(path, table: str, notes: list | None = None) -> engine.PointSet:
     return engine.read_points(path)
 
 
+def point_file_book(measured_path, reference_path):
+    """An :class:`~excel_addin.workbook_io.InputBook` of two point files (default settings;
+    every point used), with the tables as a template would hold them."""
+    from .settings import defaults
+    from .workbook_io import InputBook
+
+    for path in (measured_path, reference_path):
+        if is_workbook(path):
+            raise InputError("give one workbook, or two point files (measured and "
+                             "reference), not a workbook in a pair", source=Path(path).name)
+    measured, reference = engine.read_points(measured_path), engine.read_points(reference_path)
+    return InputBook(measured=measured, reference=reference, measured_all=measured,
+                     reference_all=reference, settings=defaults(), path=Path(measured_path),
+                     raw={"Measured": table_rows(measured), "Reference": table_rows(reference)})
+
+
 def workbook_settings(path) -> dict | None:
     """The validated Settings of a template workbook, or None for a point file."""
     if not is_workbook(path):
@@ -82,18 +99,40 @@ def read_params(path) -> dict:
                          "'coordfit fit --json'", source=str(path)) from None
 
 
-def points_csv_text(names, coords: np.ndarray, decimals: int) -> str:
-    """``name,x,y,z`` lines with a header; names quoted where needed and never formulas."""
+SEPARATORS = {"comma": ",", "semicolon": ";", "tab": "\t", "space": " "}
+
+
+def points_csv_text(names, coords: np.ndarray, decimals: int, *, separator: str = "comma",
+                    decimal_comma: bool = False) -> str:
+    """``name,x,y,z`` lines with a header; names quoted where needed and never formulas.
+
+    ``separator`` is one of :data:`SEPARATORS`; ``decimal_comma`` writes ``1,5`` for
+    1.5 (not with the comma separator).
+
+    Examples
+    --------
+    >>> print(points_csv_text(["a"], np.array([[1.0, 2, 3]]), 1, separator="semicolon",
+    ...                       decimal_comma=True), end="")
+    name;x;y;z
+    a;1,0;2,0;3,0
+    """
+    if decimal_comma and separator == "comma":
+        raise InputError("decimal commas need another separator than the comma: use "
+                         "semicolon, tab or space")
     buffer = io.StringIO()
-    writer = csv.writer(buffer, lineterminator="\n")
+    writer = csv.writer(buffer, delimiter=SEPARATORS[separator], lineterminator="\n")
     writer.writerow(["name", "x", "y", "z"])
-    for n, (x, y, z) in zip(names, coords):
-        writer.writerow([csv_text(n), f"{x:.{decimals}f}", f"{y:.{decimals}f}",
-                         f"{z:.{decimals}f}"])
+    for n, xyz in zip(names, coords):
+        numbers = [f"{v:.{decimals}f}" for v in xyz]
+        if decimal_comma:
+            numbers = [v.replace(".", ",") for v in numbers]
+        writer.writerow([csv_text(n), *numbers])
     return buffer.getvalue()
 
 
-def write_points_csv(path, names, coords, *, force: bool, decimals: int, inputs=()) -> None:
-    """Write ``name,x,y,z`` atomically under the output policy."""
-    write_text_atomically(path, points_csv_text(names, coords, decimals), force=force,
-                          inputs=inputs)
+def write_points_csv(path, names, coords, *, force: bool, decimals: int, inputs=(),
+                     separator: str = "comma", decimal_comma: bool = False) -> None:
+    """Write ``name,x,y,z`` atomically under the output policy (see :func:`points_csv_text`)."""
+    write_text_atomically(path, points_csv_text(names, coords, decimals, separator=separator,
+                                                decimal_comma=decimal_comma),
+                          force=force, inputs=inputs)

@@ -31,12 +31,14 @@ from openpyxl.utils import get_column_letter
 from .jobs import run_job
 from .layout import ChartSpec, SheetLayout, report_layout
 from .safe_write import check_output
+from .pointio import point_file_book
 from .workbook_io import read_input, save_workbook
 
 REPORT_TITLE = "coordfit report"  # document title: marks a workbook as a coordfit report
 
 HEADER_FILL = PatternFill("solid", fgColor="DDEBF7")
 OUTLIER_FILL = PatternFill("solid", fgColor="FFC7CE")
+CHECK_COLOUR = "ED7D31"  # check points and their vectors in the plan view
 PAGE_ROWS = 80  # sheets longer than this print on as many pages as they need
 
 
@@ -47,24 +49,36 @@ def fit_book(book, timings: dict | None = None):
 
 
 def default_output(input_path) -> Path:
-    """``NAME_report.xlsx`` beside the input."""
+    """``NAME_report.xlsx`` beside the input (the measured file of a pair)."""
     p = Path(input_path)
     return p.with_name(f"{p.stem}_report.xlsx")
 
 
 def make_report(input_path, output_path=None, *, force: bool = False,
-                timings: dict | None = None):
-    """Read, match, fit and write the report; returns (report path, FitResult, InputBook)."""
+                timings: dict | None = None, reference_path=None, settings=None):
+    """Read, match, fit and write the report; returns (report path, FitResult, InputBook).
+
+    ``input_path`` is a template workbook, or with ``reference_path`` the measured
+    point file of a pair. ``settings(base)``, when given, makes the job's settings
+    from the workbook's (or the defaults for a pair): a front end's overrides.
+    """
     output = Path(output_path) if output_path else default_output(input_path)
-    check_output(output, inputs=[input_path], force=force)
+    inputs = [input_path] + ([reference_path] if reference_path is not None else [])
+    check_output(output, inputs=inputs, force=force)
     t0 = time.perf_counter()
-    book = read_input(input_path)
+    if reference_path is None:
+        book = read_input(input_path)
+        input_name = Path(input_path).name
+    else:
+        book = point_file_book(input_path, reference_path)
+        input_name = f"{Path(input_path).name}, {Path(reference_path).name}"
+    if settings is not None:
+        book.settings = settings(book.settings)
     if timings is not None:
         timings["read"] = time.perf_counter() - t0
     result = fit_book(book, timings)
     t2 = time.perf_counter()
-    write_report(book, result, output, force=force, input_name=Path(input_path).name,
-                 inputs=[input_path])
+    write_report(book, result, output, force=force, input_name=input_name, inputs=inputs)
     if timings is not None:
         timings["write"] = time.perf_counter() - t2
     return output, result, book
@@ -158,15 +172,17 @@ def _chart(ws, spec: ChartSpec):
             xs = Reference(ws, min_col=xcol, min_row=first, max_row=last)
             ys = Reference(ws, min_col=ycol, min_row=first, max_row=last)
             series = Series(ys, xs, title=name)
-            if name == "Points":
-                series.marker.symbol = "circle"
+            check = name.startswith("Check")
+            if name in ("Points", "Check points"):
+                colour = CHECK_COLOUR if check else "1F4E79"
+                series.marker.symbol = "diamond" if check else "circle"
                 series.marker.size = 6
-                series.marker.graphicalProperties.solidFill = "1F4E79"
-                series.marker.graphicalProperties.line.solidFill = "1F4E79"
+                series.marker.graphicalProperties.solidFill = colour
+                series.marker.graphicalProperties.line.solidFill = colour
                 series.graphicalProperties.line.noFill = True
             else:
                 series.marker.symbol = "none"
-                series.graphicalProperties.line.solidFill = "C00000"
+                series.graphicalProperties.line.solidFill = CHECK_COLOUR if check else "C00000"
                 series.graphicalProperties.line.width = 28575  # 2.25 pt
                 series.graphicalProperties.line.tailEnd = LineEndProperties(type="triangle")
             chart.series.append(series)

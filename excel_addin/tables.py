@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from engine.errors import InputError
 from engine.points import PointSet, column_layout, is_excel_error
 
@@ -100,4 +102,33 @@ def use_flag(cell, *, source: str = "", row: int | None = None) -> bool:
     return USE_WORDS[text]
 
 
-__all__ = ["TABLE_COLUMNS", "clean_cells", "layout", "read_table", "use_flag"]
+def table_rows(points: PointSet, used: PointSet | None = None) -> list[list]:
+    """The cells of a point table for ``points`` (header first): Name, X, Y, Z, Use, then
+    Sigma (or Sigma_X, Sigma_Y, Sigma_Z, or Weight) as the points carry them. Use is N for
+    points not in ``used`` (default: all used). The template's tables and the report's
+    copies of point files are made from these rows, so both read back the same.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> ps = PointSet.from_array(np.zeros((2, 3)), names=["a", "b"], sigmas=[0.5, 2.0])
+    >>> table_rows(ps, ps.subset([0]))
+    [['Name', 'X', 'Y', 'Z', 'Use', 'Sigma'], ['a', 0.0, 0.0, 0.0, 'Y', 0.5], ['b', 0.0, 0.0, 0.0, 'N', 2.0]]
+    """
+    w = points.weights
+    if w is None:
+        titles, extra = ["Sigma"], [[None]] * len(points)
+    elif not points.from_sigmas:
+        titles, extra = ["Weight"], [[float(v)] for v in w]
+    elif w.ndim == 2:
+        titles, extra = ["Sigma_X", "Sigma_Y", "Sigma_Z"], (1.0 / np.sqrt(w)).tolist()
+    else:
+        titles, extra = ["Sigma"], [[float(v)] for v in 1.0 / np.sqrt(w)]
+    taken = set(points.names if used is None else used.names)
+    rows = [[*TABLE_COLUMNS[:5], *titles]]
+    for name, xyz, more in zip(points.names, points.coords.tolist(), extra):
+        rows.append([name, *xyz, "Y" if name in taken else "N", *more])
+    return rows
+
+
+__all__ = ["TABLE_COLUMNS", "clean_cells", "layout", "read_table", "table_rows", "use_flag"]

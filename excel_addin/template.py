@@ -20,6 +20,7 @@ from importlib.resources import as_file, files
 
 from openpyxl import Workbook
 from openpyxl.styles import Alignment, Font, PatternFill
+from openpyxl.utils import get_column_letter
 from openpyxl.workbook.defined_name import DefinedName
 from openpyxl.worksheet.datavalidation import DataValidation
 from openpyxl.worksheet.table import Table, TableStyleInfo
@@ -27,6 +28,7 @@ from openpyxl.worksheet.table import Table, TableStyleInfo
 import engine
 
 from .settings import SETTINGS, shown_choices
+from .tables import table_rows
 
 POINT_COLUMNS = ("Name", "X", "Y", "Z", "Use", "Sigma")
 COORD_FORMAT = "0.0000"
@@ -60,17 +62,30 @@ INSTRUCTIONS = (
 )
 
 
-def build_template(example: bool = False) -> Workbook:
-    """The template workbook; with ``example`` the first paper's Table 1 filled in."""
+def build_template(example: bool = False, *, measured: list | None = None,
+                   reference: list | None = None, settings: dict | None = None) -> Workbook:
+    """The template workbook.
+
+    Parameters
+    ----------
+    example : bool
+        Fill in the first paper's Table 1 (and its settings).
+    measured, reference : list of rows, optional
+        Point tables as :func:`excel_addin.tables.table_rows` gives them (header
+        first); each table is sized to its rows.
+    settings : dict, optional
+        Values for the Settings sheet (the rest keep their defaults).
+    """
     wb = Workbook()
     wb.properties.creator = "coordfit"
     wb.properties.created = FIXED_TIME
     wb.properties.modified = FIXED_TIME
     _instructions(wb.active)
-    measured, reference = (_example_points() if example else ([], []))
-    _point_sheet(wb, "Measured", measured)
-    _point_sheet(wb, "Reference", reference)
-    _settings_sheet(wb, example)
+    if example:
+        measured, reference = _example_points()
+    _point_sheet(wb, "Measured", measured or [list(POINT_COLUMNS)])
+    _point_sheet(wb, "Reference", reference or [list(POINT_COLUMNS)])
+    _settings_sheet(wb, EXAMPLE_SETTINGS if example else (settings or {}))
     _results_sheet(wb)
     wb.active = 1
     return wb
@@ -86,13 +101,14 @@ def _instructions(ws) -> None:
         row[0].alignment = Alignment(wrap_text=True, vertical="top")
 
 
-def _point_sheet(wb, name: str, points) -> None:
+def _point_sheet(wb, name: str, rows: list) -> None:
     ws = wb.create_sheet(name)
-    ws.append(list(POINT_COLUMNS))
-    for p in points:
-        ws.append(list(p) + ["Y", None])
-    last = max(2, len(points) + 1)
-    table = Table(displayName=name, ref=f"A1:F{last}")
+    for row in rows:
+        ws.append(list(row))
+    width = len(rows[0])
+    last = max(2, len(rows))
+    end = get_column_letter(width)
+    table = Table(displayName=name, ref=f"A1:{end}{last}")
     table.tableStyleInfo = TableStyleInfo(name="TableStyleMedium2", showRowStripes=True)
     ws.add_table(table)
     for row in ws.iter_rows(min_row=2, max_row=max(last, FORMATTED_ROWS), min_col=2, max_col=4):
@@ -102,28 +118,29 @@ def _point_sheet(wb, name: str, points) -> None:
                          errorStyle="stop", error="Use Y or N (blank counts as Y)",
                          errorTitle="Use")
     use.add(f"E2:E{VALIDATED_ROWS}")
+    title = rows[0][5] if width > 5 else "Sigma"
     sigma = DataValidation(type="decimal", operator="greaterThan", formula1="0", allow_blank=True,
                            showErrorMessage=True, errorStyle="stop",
-                           error="Sigma must be a positive number", errorTitle="Sigma")
-    sigma.add(f"F2:F{VALIDATED_ROWS}")
+                           error=f"{title} must be a positive number", errorTitle=title)
+    sigma.add(f"F2:{get_column_letter(max(width, 6))}{VALIDATED_ROWS}")
     ws.add_data_validation(use)
     ws.add_data_validation(sigma)
     ws.freeze_panes = "A2"
-    for col, width in zip("ABCDEF", (14, 16, 16, 16, 6, 10)):
+    for col, width in zip("ABCDEFGH", (14, 16, 16, 16, 6, 10, 10, 10)):
         ws.column_dimensions[col].width = width
 
 
-def _settings_sheet(wb, example: bool) -> None:
+def _settings_sheet(wb, overrides: dict) -> None:
     ws = wb.create_sheet("Settings")
     ws.append(["Setting", "Value", "Choices", "Meaning"])
     for cell in ws[1]:
         cell.font = Font(bold=True)
         cell.fill = PatternFill("solid", fgColor="DDEBF7")
-    overrides = EXAMPLE_SETTINGS if example else {}
     for i, setting in enumerate(SETTINGS, start=2):
         value = overrides.get(setting.name, setting.default)
-        if isinstance(value, tuple):
-            value = ", ".join("=".join(v) if isinstance(v, tuple) else v for v in value) or None
+        if isinstance(value, (tuple, list)):
+            value = ", ".join("=".join(v) if isinstance(v, (tuple, list)) else v
+                              for v in value) or None
         ws.append([setting.name, value if value != "" else None, shown_choices(setting),
                    setting.help])
         ws.cell(row=i, column=4).alignment = Alignment(wrap_text=True, vertical="top")
@@ -210,5 +227,5 @@ def _example_points():
     for name in ("seed1_measured.csv", "seed1_reference.csv"):
         with as_file(data / name) as path:
             ps = engine.read_points(path)
-        out.append([(n, *map(float, xyz)) for n, xyz in zip(ps.names, ps.coords)])
+        out.append(table_rows(ps))
     return out[0], out[1]

@@ -31,6 +31,8 @@ class FakeRange:
     def value(self, grid):
         for i, row in enumerate(grid):
             for j, v in enumerate(row):
+                if isinstance(v, str) and v.startswith("'"):
+                    v = v[1:]  # as Excel does: the apostrophe only marks text, it is not shown
                 self.sheet.cells[(self.row + i, self.column + j)] = v
 
     @property
