@@ -28,7 +28,7 @@ from engine.params import unit_factor
 
 from . import settings as schema
 from .jobs import describe, run_job
-from .pointio import (SEPARATORS, load_points, points_csv_text, read_params,
+from .pointio import (SEPARATORS, load_points, load_table, points_csv_text, read_params,
                       workbook_settings, write_points_csv)
 from .safe_write import write_text_atomically
 from .tables import table_rows
@@ -142,11 +142,11 @@ def fit_command(source, target, as_json, output_format, apply_path, out_path, se
         base = workbook_settings(source) or workbook_settings(target)
         settings = cli_settings(options, base)
         notes: list = []
-        src = load_points(source, "Measured", notes)
-        dst = load_points(target, "Reference", notes)
+        src, src_all = load_table(source, "Measured", notes)
+        dst, dst_all = load_table(target, "Reference", notes)
         if out_path and not apply_path:
             raise InputError("--out goes with --apply POINTS.csv")
-        result = run_job(src, dst, settings)
+        result = run_job(src, dst, settings, measured_all=src_all, reference_all=dst_all)
         applied = load_points(apply_path, "Measured", notes) if apply_path else None
         moved = (result.moved(applied.coords, label=applied.label)
                  if applied is not None else None)

@@ -50,12 +50,21 @@ _BOOKS: dict = {}
 def load_points(path, table: str, notes: list | None = None) -> engine.PointSet:
     """Points of a CSV/TXT file, or of a template workbook's ``table`` (the rows marked
     for use); rows the workbook reader skipped are added to ``notes``."""
+    return load_table(path, table, notes)[0]
+
+
+def load_table(path, table: str, notes: list | None = None):
+    """(points marked for use, every point) of a point file (the same set twice) or of a
+    template workbook's ``table``."""
     if is_workbook(path):
         book = _read_book(path)
         if notes is not None:
             notes.extend(n for n in book.notes if n not in notes)
-        return book.measured if table == "Measured" else book.reference
-    return engine.read_points(path)
+        if table == "Measured":
+            return book.measured, book.measured_all
+        return book.reference, book.reference_all
+    points = engine.read_points(path)
+    return points, points
 
 
 def point_file_book(measured_path, reference_path):

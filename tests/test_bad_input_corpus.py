@@ -255,6 +255,44 @@ CASES = [
      "known pairs go with distance matching (--match distance)"),
     ("no-common-names", {"m.csv": "q1,0,0,0\nq2,1,0,0\nq3,0,1,0\n", "r.csv": R_TEXT}, FIT, 4,
      "give common points the same names, or use free matching (--match free)"),
+    # --- point files in and out
+    ("report-three-inputs", {**PAIR, "x.csv": R_TEXT},
+     ["report", "{d}/m.csv", "{d}/r.csv", "{d}/x.csv"], 2,
+     "3 inputs: give one workbook, or two point files (measured and reference)"),
+    ("report-pair-with-workbook", {"m.csv": M_TEXT, "job.xlsx": template()},
+     ["report", "{d}/m.csv", "{d}/job.xlsx"], 2,
+     "job.xlsx: give one workbook, or two point files (measured and reference), not a "
+     "workbook in a pair"),
+    ("report-pair-output-is-input", PAIR, ["report", "{d}/m.csv", "{d}/r.csv", "-o",
+                                           "{d}/r.csv", "--force"], 2,
+     "would overwrite the input file r.csv"),
+    ("template-output-is-points", PAIR, ["template", "{d}/m.csv", "--measured", "{d}/m.csv",
+                                         "--force"], 2, "would overwrite the input file m.csv"),
+    ("template-bad-points", {"m.csv": "m1,abc,0,0\n"},
+     ["template", "{d}/t.xlsx", "--measured", "{d}/m.csv"], 2,
+     "m.csv, row 1, column X: 'abc' is not a number"),
+    ("import-nothing", {"job.xlsx": template()}, ["import", "{d}/job.xlsx"], 2,
+     "give --measured POINTS.csv, --reference POINTS.csv, or both"),
+    ("import-output-is-points", {**PAIR, "job.xlsx": template()},
+     ["import", "{d}/job.xlsx", "--measured", "{d}/m.csv", "-o", "{d}/m.csv", "--force"], 2,
+     "would overwrite the input file m.csv"),
+    ("import-in-place-and-output", {**PAIR, "job.xlsx": template()},
+     ["import", "{d}/job.xlsx", "--measured", "{d}/m.csv", "--in-place", "-o", "{d}/x.xlsx"],
+     2, "write either to a new file or in place, not both"),
+    ("import-no-table", {**PAIR, "job.xlsx": template(edit=lambda wb: wb["Measured"].tables.pop(
+        "Measured"))}, ["import", "{d}/job.xlsx", "--measured", "{d}/m.csv"], 2,
+     "sheet Measured has no table named Measured"),
+    ("decimal-comma-with-comma", PAIR, FIT + ["--apply", "{d}/m.csv", "--decimal-comma"], 2,
+     "decimal commas need another separator than the comma: use semicolon, tab or space"),
+    ("unknown-unit-in-settings", {"job.xlsx": template(edit=lambda wb: wb["Settings"].__setitem__(
+        f"B{wb.defined_names['cf_measured_units'].attr_text.split('$')[-1]}", "inch"))},
+     ["report", "{d}/job.xlsx"], 2,
+     "sheet Settings, row 9, column Value: setting measured_units is 'inch': choose one of "
+     "m, mm, um, ft, usft"),
+    ("params-bad-units", {**PAIR, "p.json": json.dumps({**fit_params(),
+                                                        "units": {"measured": "yd"}})},
+     ["apply", "{d}/m.csv", "--params", "{d}/p.json"], 2,
+     "unknown unit 'yd': choose one of m, mm, um, ft, usft"),
 ]
 
 
