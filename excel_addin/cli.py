@@ -379,15 +379,18 @@ def batch_command(inputs, outdir, force, **options):
 
 
 @main.command("lite")
+@click.option("--wheel", default=None, metavar="URL",
+              help="URL of the coordfit wheel that xlwings Lite installs (required: "
+                   "coordfit is not on a package index).")
 @click.option("--outdir", type=click.Path(file_okay=False), default=None,
               help="Write main.py and requirements.txt here instead of printing them.")
 @click.option("--force", is_flag=True, help="Overwrite existing files.")
-def lite_command(outdir, force):
+def lite_command(wheel, outdir, force):
     """Print (or write) the main.py and requirements.txt to paste into xlwings Lite."""
     def run():
         from .lite import lite_files
 
-        files = lite_files()
+        files = lite_files(wheel)
         if outdir is None:
             for name, text in files.items():
                 click.echo(f"# ---- {name} ----")

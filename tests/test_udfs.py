@@ -126,9 +126,16 @@ def test_lite_main_py_exposes_the_same_functions(tmp_path):
 
     from excel_addin.cli import main
 
-    r = CliRunner().invoke(main, ["lite", "--outdir", str(tmp_path)])
+    wheel = f"https://example.org/dist/coordfit-{engine.__version__}-py3-none-any.whl"
+    r = CliRunner().invoke(main, ["lite", "--outdir", str(tmp_path), "--wheel", wheel])
     assert r.exit_code == 0
-    assert (tmp_path / "requirements.txt").read_text() == f"coordfit=={engine.__version__}\n"
+    # coordfit is on no package index: the requirement is the wheel the user gives
+    assert (tmp_path / "requirements.txt").read_text() == wheel + "\n"
+    r = CliRunner().invoke(main, ["lite", "--outdir", str(tmp_path / "none")])
+    assert r.exit_code == 2 and not (tmp_path / "none").exists()
+    assert "coordfit is not on a package index" in r.stderr and "--wheel URL" in r.stderr
+    r = CliRunner().invoke(main, ["lite", "--wheel", "coordfit==0.1.0"])
+    assert r.exit_code == 2 and "is not a wheel" in r.stderr
     module = types.ModuleType("main")
     exec((tmp_path / "main.py").read_text(), module.__dict__)
     assert xlwings.server.custom_functions_meta(module) == xlwings.server.custom_functions_meta(udfs)
