@@ -75,6 +75,7 @@ class SheetLayout:
     highlight: tuple | None = None                  # (range, formula) filled red where true
     charts: list = field(default_factory=list)
     print_area: str | None = None                   # printed range (chart data left out)
+    wrapped: list = field(default_factory=list)     # (row, first col, last col): long text
 
 
 def report_layout(result: FitResult, measured_all, *, settings: dict, input_name: str = "",
@@ -102,10 +103,23 @@ def report_layout(result: FitResult, measured_all, *, settings: dict, input_name
               _residuals(result, settings, units, fmt),
               _transformed(result, measured_all, fmt),
               _matching(result)]
+    if units:  # every sheet states the unit of its coordinates and residuals
+        for sheet in sheets[1:]:
+            _state_unit(sheet, units)
     for name, rows in (raw_tables or {}).items():
         sheets.append(SheetLayout(f"{name} (input)", [list(r) for r in rows], header_rows=(1,),
                                   widths={1: 14, 2: 16, 3: 16, 4: 16}, freeze="A2"))
     return sheets
+
+
+def _state_unit(sheet: SheetLayout, units: str) -> None:
+    """``Unit: mm`` one column right of the sheet's header row (its table)."""
+    header = sheet.rows[0]
+    used = max((i for i, v in enumerate(header[:16]) if v is not None), default=-1)
+    col = used + 2
+    if col >= len(header):
+        header.extend([None] * (col + 1 - len(header)))
+    header[col] = f"Unit: {units}"
 
 
 def shown_parameters(result: FitResult, angles: str) -> list:
@@ -239,9 +253,12 @@ def _summary(result, settings, input_name, units, now, read_notes=()) -> SheetLa
     rows += export_rows(result)
     for note in list(read_notes) + result.notes + result.warnings:
         rows.append(["Note", note])
+    # the PROJ string is long: wrapped over the columns B:F, so the sheet prints legibly
+    wrapped = [(r, 2, 6) for r, row in enumerate(rows, start=1) if row[:1] == ["PROJ string"]]
     return SheetLayout("Summary", rows, header_rows=(1,) + tuple(header),
                        formats={2: "0.000000", 3: "0.000000", 4: "0.000000"},
-                       widths={1: 22, 2: 20, 3: 18, 4: 12, 5: 18}, freeze=None)
+                       widths={1: 22, 2: 20, 3: 18, 4: 12, 5: 18, 6: 12}, freeze=None,
+                       wrapped=wrapped)
 
 
 def unit_rows(result: FitResult) -> list:

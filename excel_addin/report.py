@@ -16,6 +16,7 @@ Examples
 """
 from __future__ import annotations
 
+import math
 import time
 from pathlib import Path
 
@@ -129,6 +130,12 @@ def _render_sheet(ws, layout: SheetLayout) -> None:
                 cell.alignment = Alignment(horizontal="center")
     for col, width in layout.widths.items():
         ws.column_dimensions[get_column_letter(col)].width = width
+    for row, first, last in layout.wrapped:
+        ws.merge_cells(start_row=row, start_column=first, end_row=row, end_column=last)
+        cell = ws.cell(row=row, column=first)
+        cell.alignment = Alignment(wrap_text=True, vertical="top")
+        chars = sum(layout.widths.get(c, 9) for c in range(first, last + 1))
+        ws.row_dimensions[row].height = 15 * math.ceil(len(str(cell.value or "")) / chars)
     if layout.freeze:
         ws.freeze_panes = layout.freeze
     if layout.color_scale:
