@@ -1,7 +1,8 @@
 """The ``coordfit`` command line.
 
 Exit codes: 0 done; 2 bad input; 3 the geometry cannot give the asked model;
-4 matching found no solution. Messages go to stderr without a traceback
+4 matching found no solution; 5 a program an output needs is missing (LibreOffice
+for ``report --pdf``). Messages go to stderr without a traceback
 (set ``COORDFIT_DEBUG=1`` to see one).
 
 Examples
@@ -312,8 +313,10 @@ def import_command(workbook, measured_path, reference_path, output, in_place, fo
 @click.option("-o", "--output", type=click.Path(dir_okay=False), default=None,
               help="Report file (default: NAME_report.xlsx beside the (measured) input).")
 @setting_options()
+@click.option("--pdf", is_flag=True,
+              help="Also write the printed sheets to NAME_report.pdf (needs LibreOffice).")
 @click.option("--force", is_flag=True, help="Overwrite an existing report.")
-def report_command(inputs, output, force, **options):
+def report_command(inputs, output, pdf, force, **options):
     """Fit and write a report workbook, from a template WORKBOOK or from two point
     files MEASURED REFERENCE (CSV/TXT).
 
@@ -328,7 +331,8 @@ def report_command(inputs, output, force, **options):
                              "(measured and reference); for many jobs use 'coordfit batch'")
         reference = inputs[1] if len(inputs) == 2 else None
         out, result, book = make_report(inputs[0], output, force=force, reference_path=reference,
-                                        settings=lambda base: cli_settings(options, base))
+                                        settings=lambda base: cli_settings(options, base),
+                                        pdf=pdf)
         for note in book.notes:
             click.echo(f"coordfit: note: {note}", err=True)
         for line in summary_lines(result, source_label="Measured", target_label="Reference",
@@ -336,7 +340,7 @@ def report_command(inputs, output, force, **options):
             click.echo(line)
         for key, text in tolerance_lines(result, book.settings).items():
             click.echo(f"{key}: {text}")
-        click.echo(f"\nwrote {out}")
+        click.echo(f"\nwrote {out}" + (f" and {out.with_suffix('.pdf')}" if pdf else ""))
 
     _guarded(run, "workbook" if len(inputs) == 1 else "cli")
 

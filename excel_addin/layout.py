@@ -11,12 +11,11 @@ Examples
 >>> a = engine.PointSet.from_array([[0, 0, 0], [10, 0, 0], [0, 10, 0], [0, 0, 10]], "abcd")
 >>> r = engine.fit(a, a, model="rigid")
 >>> [s.title for s in report_layout(r, a, settings={"units": "m"})]
-['Summary', 'Residuals', 'Transformed', 'Matching']
+['Summary', 'Residuals', 'Charts', 'Transformed', 'Matching']
 """
 from __future__ import annotations
 
 import datetime
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -24,6 +23,8 @@ import numpy as np
 from engine.result import UNITS, FitResult
 from engine.result import finite_or_none as clean
 from engine.stats import UNCONTROLLED_REDUNDANCY
+
+from .chart_layout import charts_sheet
 
 LABELS = {
     "tx": "Translation X", "ty": "Translation Y", "tz": "Translation Z",
@@ -41,27 +42,6 @@ def number_format(decimals) -> str:
 
 
 @dataclass
-class ChartSpec:
-    """A chart over ranges of its sheet (1-based rows and columns).
-
-    ``kind`` is ``bar`` (categories + bar series, optional constant line) or
-    ``vectors`` (scatter of points plus a segment series whose blank rows
-    separate the arrows).
-    """
-
-    kind: str
-    title: str
-    x_title: str
-    y_title: str
-    anchor: str
-    categories: tuple | None = None          # (col, first_row, last_row)
-    series: list = field(default_factory=list)  # (col or (x_col, y_col), first_row, last_row, name)
-    line: tuple | None = None                # (col, first_row, last_row, name)
-    x_range: tuple | None = None             # fixed axis limits (min, max)
-    y_range: tuple | None = None
-
-
-@dataclass
 class SheetLayout:
     """One sheet: rows of values from A1 and how to present them."""
 
@@ -76,6 +56,8 @@ class SheetLayout:
     charts: list = field(default_factory=list)
     print_area: str | None = None                   # printed range (chart data left out)
     wrapped: list = field(default_factory=list)     # (row, first col, last col): long text
+    page_header: tuple = ("", "", "")               # left, centre, right of every page
+    printed: bool = True                            # part of the printed report (PDF)
 
 
 def report_layout(result: FitResult, measured_all, *, settings: dict, input_name: str = "",
@@ -101,15 +83,55 @@ def report_layout(result: FitResult, measured_all, *, settings: dict, input_name
     fmt = number_format(settings.get("decimals"))
     sheets = [_summary(result, settings, input_name, units, now, notes),
               _residuals(result, settings, units, fmt),
+              charts_sheet(result, settings),
               _transformed(result, measured_all, fmt),
               _matching(result)]
     if units:  # every sheet states the unit of its coordinates and residuals
         for sheet in sheets[1:]:
-            _state_unit(sheet, units)
+            if sheet.title != "Charts":  # its axis titles carry the unit
+                _state_unit(sheet, units)
+    # the client's copy on paper: the job, its results and charts; the data sheets
+    # (every transformed point, the input tables) stay in the workbook
+    sheets[3].printed = False
+    sheets[4].printed = _matching_worth_printing(result)
+    header = page_header(settings, input_name, now)
     for name, rows in (raw_tables or {}).items():
         sheets.append(SheetLayout(f"{name} (input)", [list(r) for r in rows], header_rows=(1,),
-                                  widths={1: 14, 2: 16, 3: 16, 4: 16}, freeze="A2"))
+                                  widths={1: 14, 2: 16, 3: 16, 4: 16}, freeze="A2",
+                                  printed=False))
+    for sheet in sheets:
+        sheet.page_header = header
     return sheets
+
+
+JOB_FIELDS = (("project", "Project"), ("operator", "Operator"), ("instrument", "Instrument"),
+              ("survey_date", "Survey date"))
+
+
+def page_header(settings: dict, input_name: str, now=None) -> tuple:
+    """What every printed page carries at the top: the job (project, operator,
+    instrument, survey date), the input file, and the date of the report."""
+    now = now or datetime.datetime.now().replace(microsecond=0)
+    job = " / ".join(str(settings[k]) for k in ("project", "operator", "instrument",
+                                                 "survey_date") if settings.get(k))
+    return (job or "coordfit report", input_name, f"report {now.date().isoformat()}")
+
+
+def _matching_worth_printing(result: FitResult) -> bool:
+    """The Matching sheet says more than the Residuals sheet when pairs were found other
+    than by name, or points were left without a partner (check points have their own
+    section)."""
+    alone_s, alone_t = _unmatched(result)
+    return bool(alone_s or alone_t or any(h != "name" for h in result.how))
+
+
+def _unmatched(result: FitResult) -> tuple[list, list]:
+    """The points left without a partner, check points not counted."""
+    checked = set()
+    if result.check is not None:
+        checked = {*result.check.source_names, *result.check.target_names}
+    return ([p for p in result.unmatched_source if p not in checked],
+            [p for p in result.unmatched_target if p not in checked])
 
 
 def _state_unit(sheet: SheetLayout, units: str) -> None:
@@ -209,6 +231,7 @@ def _summary(result, settings, input_name, units, now, read_notes=()) -> SheetLa
     tol = settings.get("tolerance")
     rows = [["coordfit report"], [],
             ["Input", input_name], ["Date", now.isoformat(sep=" ")],
+            *[[title, settings[key]] for key, title in JOB_FIELDS if settings.get(key)],
             ["Model", result.model], ["Solver", result.method + (
                 "" if result.method == "lsq" else " (statistics: rigorous least squares)")],
             ["Matching", result.match], ["Helmert convention", result.convention],
@@ -227,7 +250,8 @@ def _summary(result, settings, input_name, units, now, read_notes=()) -> SheetLa
              ["sigma0", clean(result.sigma0), None,
               "unitless (weighted)" if result.weighted else units],
              ["Degrees of freedom", result.dof],
-             ["Max dS", clean(max_ds), max_name, units],
+             ["Max dS", clean(max_ds), None, units],
+             ["Max dS at point", max_name],
              ["Tolerance", clean(tol), None, units],
              ["Result", tolerance_verdict(result, tol,
                                           check=bool(settings.get("check_in_verdict")))],
@@ -296,21 +320,18 @@ def export_rows(result: FitResult) -> list:
 
 
 def _residuals(result, settings, units, fmt) -> SheetLayout:
-    """Residual table (A:O), the charts beside it (Q:AB) and, outside the printed
-    area, the plan-vector chart data (AD:AG)."""
+    """Residual table (A:O) and, below it, the check points (the charts have their own
+    sheet, :mod:`excel_addin.chart_layout`)."""
     n = result.n_common
     tol = settings.get("tolerance")
-    k_exag = exaggeration(result)
-    vec = 30  # column AD
     check = result.check if result.check is not None else None
     m = len(check) if check is not None else 0
     check_top = n + 3  # the check-point section starts two rows below the table
-    height = max(3 * n + 1, 3 * m + 1, check_top + m + 3 if m else 0)
-    rows = [[None] * (vec + 7) for _ in range(height)]
+    height = max(n + 1, check_top + m + 1 if m else 0)
+    rows = [[None] * 15 for _ in range(height)]
     rows[0][:15] = ["Measured", "Reference", "Found by", "dX", "dY", "dZ", "dS",
                     "Std. residual", "Outlier", "Tolerance", "dH", "Redundancy",
                     "Point test", "Critical", "Verdict"]
-    rows[0][vec - 1:] = ["Plan X", "Plan Y", "Vector X", "Vector Y"]
     for k in range(n):
         dx, dy, dz = result.residuals[k]
         rows[k + 1][:10] = [result.source_names[k], result.target_names[k], result.how[k],
@@ -318,55 +339,22 @@ def _residuals(result, settings, units, fmt) -> SheetLayout:
                             clean(result.standardized[k]), "yes" if result.outliers[k] else "no",
                             clean(tol)]
         rows[k + 1][10:15] = [clean(result.dh[k]), *reliability_cells(result, k)]
-        x, y = result.target_coords[k, :2]
-        rows[k + 1][vec - 1:vec + 1] = [clean(x), clean(y)]
-        # one arrow: start, tip, then a blank row that the chart shows as a gap
-        rows[3 * k + 1][vec + 1:vec + 3] = [clean(x), clean(y)]
-        rows[3 * k + 2][vec + 1:vec + 3] = [clean(x + k_exag * dx), clean(y + k_exag * dy)]
     if m:
         rows[check_top - 1][:2] = ["Check points (not in the fit)", f"RMS dS {check.rms:.6g}"]
         rows[check_top][:11] = ["Measured", "Reference", "Found by", "dX", "dY", "dZ", "dS",
                                 None, None, "Tolerance", "dH"]
-        rows[0][vec + 3:vec + 7] = ["Check X", "Check Y", "Check vector X", "Check vector Y"]
         for j in range(m):
             dx, dy, dz = check.residuals[j]
             rows[check_top + 1 + j][:11] = [check.source_names[j], check.target_names[j],
                                             "check", clean(dx), clean(dy), clean(dz),
                                             clean(check.ds[j]), None, None, clean(tol),
                                             clean(check.dh[j])]
-        for j in range(m):
-            x, y = check.target_coords[j, :2]
-            rows[j + 1][vec + 3:vec + 5] = [clean(x), clean(y)]
-            rows[3 * j + 1][vec + 5:vec + 7] = [clean(x), clean(y)]
-            dx, dy = check.residuals[j, :2]
-            rows[3 * j + 2][vec + 5:vec + 7] = [clean(x + k_exag * dx), clean(y + k_exag * dy)]
     last = n + 1
-    u = f" ({units})" if units else ""
-    charts = [
-        ChartSpec("bar", "Residual length dS per point", "Point", f"dS{u}", "Q2",
-                  categories=(2, 2, last), series=[(7, 1, last, "dS")],
-                  line=(10, 1, last, "Tolerance") if tol is not None else None),
-        ChartSpec("vectors", f"Plan-view residuals (vectors x {k_exag:g})", f"X{u}", f"Y{u}",
-                  "Q20",
-                  series=[((vec, vec + 1), 2, last, "Points"),
-                          ((vec + 2, vec + 3), 2, 3 * n + 1, f"dX, dY x {k_exag:g}")]
-                  + ([((vec + 4, vec + 5), 2, m + 1, "Check points"),
-                      ((vec + 6, vec + 7), 2, 3 * m + 1, f"Check dX, dY x {k_exag:g}")]
-                     if m else []),
-                  **plan_ranges(result.target_coords[:, :2])),
-        ChartSpec("bar", "Height residual dZ per point", "Point", f"dZ{u}", "Q38",
-                  categories=(2, 2, last), series=[(6, 1, last, "dZ")]),
-    ]
-    return SheetLayout("Residuals", rows, header_rows=(1,),
+    return SheetLayout("Residuals", rows, header_rows=(1,) + ((check_top + 1,) if m else ()),
                        formats={4: fmt, 5: fmt, 6: fmt, 7: fmt, 8: "0.00", 10: fmt, 11: fmt,
-                                12: "0.00", 13: "0.00", 14: "0.00",
-                                vec: fmt, vec + 1: fmt, vec + 2: fmt, vec + 3: fmt},
-                       widths={1: 12, 2: 12, 3: 10, 8: 13, 12: 11, 13: 11, 15: 13, vec: 13,
-                               vec + 1: 13, vec + 2: 13, vec + 3: 13}, freeze="A2",
-                       color_scale=f"G2:G{last}" if n else None,
-                       highlight=(f"A2:I{last}", '$I2="yes"') if n else None,
-                       charts=charts if n else [],
-                       print_area=f"A1:AB{max(last, 55, check_top + m + 1 if m else 0)}")
+                                12: "0.00", 13: "0.00", 14: "0.00"},
+                       freeze="A2", color_scale=f"G2:G{last}" if n else None,
+                       highlight=(f"A2:I{last}", '$I2="yes"') if n else None)
 
 
 def reliability_cells(result: FitResult, k: int) -> list:
@@ -384,42 +372,6 @@ def reliability_cells(result: FitResult, k: int) -> list:
         verdict = "ok"
     return [clean(r), clean(stat), clean(result.point_critical), verdict]
 
-
-
-def plan_ranges(xy: np.ndarray, aspect: float = 1.6) -> dict:
-    """Axis limits on round steps that keep the plan roughly to scale in a chart
-    ``aspect`` times wider than high, with a margin for the arrows."""
-    if len(xy) == 0:
-        return {}
-    lo, hi = xy.min(axis=0), xy.max(axis=0)
-    centre = (lo + hi) / 2
-    half = np.maximum((hi - lo) / 2 * 1.15, 1e-9)
-    half_x = max(half[0], half[1] * aspect)
-    step = _round_step(half_x / 2)
-    x = (math.floor((centre[0] - half_x) / step) * step, math.ceil((centre[0] + half_x) / step) * step)
-    half_y = (x[1] - x[0]) / aspect / 2
-    y = (math.floor((centre[1] - half_y) / step) * step, math.ceil((centre[1] + half_y) / step) * step)
-    return {"x_range": (float(x[0]), float(x[1])), "y_range": (float(y[0]), float(y[1]))}
-
-
-def _round_step(value: float) -> float:
-    """The smallest of 1, 2, 5 times a power of ten not below ``value``."""
-    power = 10.0 ** math.floor(math.log10(value))
-    return next(step * power for step in (1, 2, 5, 10) if step * power >= value)
-
-
-def exaggeration(result: FitResult) -> float:
-    """Round factor (1, 2 or 5 times a power of ten) drawing the largest plan residual at
-    up to 15 % of the plan extent."""
-    xy = result.target_coords[:, :2]
-    extent = float(np.ptp(xy, axis=0).max()) if len(xy) > 1 else 1.0
-    plan = np.sqrt(np.nansum(result.residuals[:, :2] ** 2, axis=1))
-    biggest = float(plan.max()) if len(plan) else 0.0
-    if biggest <= 0 or extent <= 0:
-        return 1.0
-    raw = 0.15 * extent / biggest
-    power = 10.0 ** math.floor(math.log10(raw))
-    return next(step * power for step in (5, 2, 1) if step * power <= raw)
 
 
 def _transformed(result, measured_all, fmt) -> SheetLayout:
@@ -451,12 +403,8 @@ PRECISION_TITLES = ("sX", "sY", "sZ", "Ellipse a", "Ellipse b", "Azimuth a (deg)
 def _matching(result) -> SheetLayout:
     rows = [["Measured", "Reference", "Found by", "dS", None, "Unmatched measured",
              "Unmatched reference"]]
-    checked = set()
-    if result.check is not None:
-        checked = {*result.check.source_names, *result.check.target_names}
     # a check point left out of one table is not unmatched: it has its own section
-    alone_s = [p for p in result.unmatched_source if p not in checked]
-    alone_t = [p for p in result.unmatched_target if p not in checked]
+    alone_s, alone_t = _unmatched(result)
     n = max(result.n_common, len(alone_s), len(alone_t))
     for k in range(n):
         row = [None] * 7
@@ -468,7 +416,7 @@ def _matching(result) -> SheetLayout:
         if k < len(alone_t):
             row[6] = alone_t[k]
         rows.append(row)
-    if checked:
+    if result.check is not None and len(result.check):
         rows += [[], [f"{len(result.check)} check point(s) (Use = N): see the Residuals sheet"]]
     return SheetLayout("Matching", rows, header_rows=(1,), formats={4: number_format(None)},
                        widths={1: 12, 2: 12, 3: 10, 6: 20, 7: 20}, freeze="A2")

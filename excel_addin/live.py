@@ -2,8 +2,8 @@
 
 ``run(book)`` reads the template's Measured and Reference tables and Settings
 from an open xlwings ``Book``, runs matching and the fit, and writes the
-Summary, Residuals and Transformed sheets with the report's charts into
-sheets of its own, ``cf_Summary``, ``cf_Residuals`` and ``cf_Transformed``:
+Summary, Residuals, Charts and Transformed sheets into sheets of its own,
+``cf_Summary``, ``cf_Residuals``, ``cf_Charts`` and ``cf_Transformed``:
 a sheet of the user's is never cleared. The
 sheets come from the same :func:`excel_addin.layout.report_layout` as the
 report workbook, so both always agree. The point tables themselves are only
@@ -18,15 +18,22 @@ import xlwings as xw
 
 from engine.errors import CoordfitError, InputError
 
+from .chart_layout import MARKED_ROLES, MARKER_SIZES, ROLE_COLOURS
 from .escaping import excel_text
 from .jobs import describe, run_job
 from .layout import report_layout
 from .tables import read_table
 from .workbook_io import TABLE_NAMES, InputBook, settings_from
 
-OUTPUT_SHEETS = ("Summary", "Residuals", "Transformed")
+OUTPUT_SHEETS = ("Summary", "Residuals", "Charts", "Transformed")
 OWNED_PREFIX = "cf_"  # sheets named cf_... are coordfit's: it writes only there
-CHART_TYPES = {"bar": "column_clustered", "vectors": "xy_scatter_lines"}
+CHART_TYPES = {("bar", False): "column_clustered", ("bar", True): "column_stacked",
+               ("scatter", False): "xy_scatter_lines_no_markers"}
+POINTS_PER_CM = 72 / 2.54
+# Excel object-model constants (the chart is drawn through it where xlwings exposes it)
+XL_LINE, XL_CATEGORY, XL_VALUE = 4, 1, 2
+XL_MARKER_NONE, XL_MARKER_CIRCLE, XL_MARKER_DIAMOND = -4142, 8, 2
+MSO_ARROWHEAD_TRIANGLE, MSO_LINE_DASH = 2, 4
 
 
 def owned_name(title: str) -> str:
@@ -92,19 +99,101 @@ def write_sheet(book, layout) -> None:
     for r in layout.header_rows:
         sheet.range((r, 1), (r, max(width, 1))).font.bold = True
     for spec in layout.charts:
-        anchor = sheet.range(spec.anchor)
-        chart = sheet.charts.add(left=anchor.left, top=anchor.top, width=460, height=240)
-        chart.chart_type = CHART_TYPES[spec.kind]
-        chart.set_source_data(_chart_source(sheet, spec))
+        draw_chart(sheet, spec)
 
 
-def _chart_source(sheet, spec):
-    """The values of a bar chart (with their header), or the arrow columns of the plan view."""
-    if spec.kind == "bar":
-        col, first, last, _ = spec.series[0]
-        return sheet.range((first, col), (last, col))
-    (xcol, ycol), first, last, _ = spec.series[-1]
-    return sheet.range((first - 1, xcol), (last, ycol))
+def draw_chart(sheet, spec):
+    """Draw one chart of the report's specs (title, series, categories, tolerance line,
+    colours, names of flagged points) in an xlwings sheet.
+
+    Where xlwings gives the Excel object model (``chart.api``, desktop Excel on
+    Windows) every part of the spec is drawn; elsewhere (xlwings Lite, macOS) the
+    chart gets its type and first series only.
+    """
+    anchor = sheet.range(spec.anchor)
+    width, height = (v * POINTS_PER_CM for v in spec.size)
+    chart = sheet.charts.add(left=anchor.left, top=anchor.top, width=width, height=height)
+    chart.chart_type = CHART_TYPES[(spec.kind, spec.stacked)]
+    model = _object_model(chart)
+    if model is None:
+        first = spec.series[0]
+        chart.set_source_data(_cells(sheet, first.values))
+        return chart
+    collection = model.SeriesCollection()
+    while collection.Count:
+        collection.Item(1).Delete()
+    for s in spec.series:
+        series = model.SeriesCollection().NewSeries()
+        series.Name = s.name
+        series.Values = _cells(sheet, s.values).api
+        xs = s.x if s.x is not None else spec.categories
+        if xs is not None:
+            series.XValues = _cells(sheet, xs).api
+        _style(series, s, spec.kind)
+    model.HasTitle = True
+    model.ChartTitle.Text = spec.title
+    for which, title, bounds in ((XL_CATEGORY, spec.x_title, spec.x_range),
+                                 (XL_VALUE, spec.y_title, spec.y_range)):
+        axis = model.Axes(which)
+        axis.HasTitle = True
+        axis.AxisTitle.Text = title
+        if bounds:
+            axis.MinimumScale, axis.MaximumScale = bounds
+        if spec.major:
+            axis.MajorUnit = spec.major
+    if spec.plot_box:
+        x, y, w, h = spec.plot_box
+        area = model.PlotArea
+        area.InsideLeft, area.InsideTop = x * width, y * height
+        area.InsideWidth, area.InsideHeight = w * width, h * height
+    return chart
+
+
+def _object_model(chart):
+    """Excel's Chart object behind an xlwings chart, or None where there is none."""
+    try:
+        api = chart.api
+    except Exception:  # xlwings Lite has no object model behind its charts
+        return None
+    return api[1] if isinstance(api, tuple) and len(api) == 2 else None
+
+
+def _rgb(hex_colour: str) -> int:
+    """Excel's RGB number (red + 256 green + 65536 blue) of ``RRGGBB``."""
+    r, g, b = (int(hex_colour[i:i + 2], 16) for i in (0, 2, 4))
+    return r + 256 * g + 65536 * b
+
+
+def _style(series, s, kind: str) -> None:
+    colour = _rgb(ROLE_COLOURS[s.role])
+    if s.role == "tolerance":
+        series.ChartType = XL_LINE
+        series.MarkerStyle = XL_MARKER_NONE
+        series.Format.Line.ForeColor.RGB = colour
+        series.Format.Line.DashStyle = MSO_LINE_DASH
+    elif kind == "bar":
+        series.Format.Fill.ForeColor.RGB = colour
+    elif s.role in MARKED_ROLES:
+        series.MarkerStyle = XL_MARKER_CIRCLE if s.role == "points" else XL_MARKER_DIAMOND
+        series.MarkerSize = MARKER_SIZES[s.role]
+        series.MarkerBackgroundColor = colour
+        series.MarkerForegroundColor = colour
+        series.Format.Line.Visible = False
+    else:  # vectors and the scale arrow
+        series.MarkerStyle = XL_MARKER_NONE
+        series.Format.Line.ForeColor.RGB = colour
+        series.Format.Line.EndArrowheadStyle = MSO_ARROWHEAD_TRIANGLE
+    if s.labels:
+        series.HasDataLabels = True
+        labels = series.DataLabels()
+        labels.ShowValue = False
+        labels.ShowCategoryName = s.labels == "category"
+        labels.ShowSeriesName = s.labels == "series"
+
+
+def _cells(sheet, cells):
+    col, first, last = cells
+    return sheet.range((first, col), (last, col))
 
 
 def _table_range(book, name):

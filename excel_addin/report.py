@@ -23,14 +23,18 @@ from pathlib import Path
 from openpyxl import Workbook
 from openpyxl.cell.cell import ILLEGAL_CHARACTERS_RE
 from openpyxl.chart import BarChart, LineChart, Reference, ScatterChart, Series
+from openpyxl.chart.label import DataLabelList
+from openpyxl.chart.layout import Layout, ManualLayout
+from openpyxl.chart.series import SeriesLabel
 from openpyxl.drawing.line import LineEndProperties
 from openpyxl.formatting.rule import ColorScaleRule, FormulaRule
 from openpyxl.styles import Alignment, Font, PatternFill
-from openpyxl.utils import get_column_letter
+from openpyxl.utils import column_index_from_string, get_column_letter
 
 
 from .jobs import run_job
-from .layout import ChartSpec, SheetLayout, report_layout
+from .chart_layout import MARKED_ROLES, MARKER_SIZES, ROLE_COLOURS, ChartSpec
+from .layout import SheetLayout, report_layout
 from .safe_write import check_output
 from .pointio import point_file_book
 from .workbook_io import read_input, save_workbook
@@ -39,7 +43,6 @@ REPORT_TITLE = "coordfit report"  # document title: marks a workbook as a coordf
 
 HEADER_FILL = PatternFill("solid", fgColor="DDEBF7")
 OUTLIER_FILL = PatternFill("solid", fgColor="FFC7CE")
-CHECK_COLOUR = "ED7D31"  # check points and their vectors in the plan view
 PAGE_ROWS = 80  # sheets longer than this print on as many pages as they need
 
 
@@ -56,16 +59,20 @@ def default_output(input_path) -> Path:
 
 
 def make_report(input_path, output_path=None, *, force: bool = False,
-                timings: dict | None = None, reference_path=None, settings=None):
+                timings: dict | None = None, reference_path=None, settings=None,
+                pdf: bool = False):
     """Read, match, fit and write the report; returns (report path, FitResult, InputBook).
 
     ``input_path`` is a template workbook, or with ``reference_path`` the measured
     point file of a pair. ``settings(base)``, when given, makes the job's settings
-    from the workbook's (or the defaults for a pair): a front end's overrides.
+    from the workbook's (or the defaults for a pair): a front end's overrides. With
+    ``pdf`` the printed sheets also go to ``NAME_report.pdf`` (needs LibreOffice).
     """
     output = Path(output_path) if output_path else default_output(input_path)
     inputs = [input_path] + ([reference_path] if reference_path is not None else [])
     check_output(output, inputs=inputs, force=force)
+    if pdf:
+        check_output(output.with_suffix(".pdf"), inputs=inputs, force=force)
     t0 = time.perf_counter()
     if reference_path is None:
         book = read_input(input_path)
@@ -79,17 +86,25 @@ def make_report(input_path, output_path=None, *, force: bool = False,
         timings["read"] = time.perf_counter() - t0
     result = fit_book(book, timings)
     t2 = time.perf_counter()
-    write_report(book, result, output, force=force, input_name=input_name, inputs=inputs)
+    sheets = write_report(book, result, output, force=force, input_name=input_name,
+                          inputs=inputs)
     if timings is not None:
         timings["write"] = time.perf_counter() - t2
+    if pdf:
+        from .pdf import write_pdf
+
+        write_pdf(render(sheets, only_printed=True), output.with_suffix(".pdf"), force=force,
+                  inputs=inputs)
     return output, result, book
 
 
-def write_report(book, result, output, *, force: bool, input_name: str, inputs=()) -> None:
-    """Lay out, render and save the report of ``result`` (atomically)."""
+def write_report(book, result, output, *, force: bool, input_name: str, inputs=()) -> list:
+    """Lay out, render and save the report of ``result`` (atomically); returns the
+    laid-out sheets."""
     sheets = report_layout(result, book.measured_all, settings=book.settings,
                            input_name=input_name, raw_tables=book.raw, notes=book.notes)
     save_workbook(render(sheets), output, force=force, inputs=inputs)
+    return sheets
 
 
 def put(ws, row: int, column: int, value):
@@ -102,14 +117,18 @@ def put(ws, row: int, column: int, value):
     return cell
 
 
-def render(sheets: list) -> Workbook:
-    """An openpyxl workbook of the laid-out sheets."""
+def render(sheets: list, *, only_printed: bool = False) -> Workbook:
+    """An openpyxl workbook of the laid-out sheets; with ``only_printed`` the sheets that
+    are not part of the printed report are hidden (for the PDF)."""
     wb = Workbook()
     wb.properties.title = REPORT_TITLE
     wb.properties.creator = "coordfit"
     wb.remove(wb.active)
     for layout in sheets:
-        _render_sheet(wb.create_sheet(layout.title[:31]), layout)
+        ws = wb.create_sheet(layout.title[:31])
+        _render_sheet(ws, layout)
+        if only_printed and not layout.printed:
+            ws.sheet_state = "hidden"
     return wb
 
 
@@ -128,7 +147,7 @@ def _render_sheet(ws, layout: SheetLayout) -> None:
                 cell.font = Font(bold=True)
                 cell.fill = HEADER_FILL
                 cell.alignment = Alignment(horizontal="center")
-    for col, width in layout.widths.items():
+    for col, width in column_widths(layout).items():
         ws.column_dimensions[get_column_letter(col)].width = width
     for row, first, last in layout.wrapped:
         ws.merge_cells(start_row=row, start_column=first, end_row=row, end_column=last)
@@ -147,57 +166,153 @@ def _render_sheet(ws, layout: SheetLayout) -> None:
         ws.conditional_formatting.add(rng, FormulaRule(formula=[formula], fill=OUTLIER_FILL))
     for spec in layout.charts:
         ws.add_chart(_chart(ws, spec), spec.anchor)
-    # printed one page wide; short sheets (as most are) on one page
+    _page_setup(ws, layout)
+
+
+def _page_setup(ws, layout: SheetLayout) -> None:
+    """Printed one page wide, the header row on every page, landscape where wide, and
+    the job, input, date and page number in the margins."""
     if layout.print_area:
         ws.print_area = layout.print_area
+    if layout.freeze == "A2" and len(layout.rows) > 1:  # a table under a header row
+        ws.print_title_rows = "1:1"
     ws.sheet_properties.pageSetUpPr.fitToPage = True
     ws.page_setup.fitToWidth = 1
-    ws.page_setup.fitToHeight = 1 if len(layout.rows) <= PAGE_ROWS else 0
-    ws.page_setup.orientation = "landscape"
+    ws.page_setup.fitToHeight = 1 if layout.charts or len(layout.rows) <= PAGE_ROWS else 0
+    widths = column_widths(layout)
+    printed_cols = _print_columns(layout)
+    wide = sum(widths.get(c, 9) for c in range(1, printed_cols + 1)) > PORTRAIT_CHARS
+    ws.page_setup.orientation = "landscape" if wide or layout.charts else "portrait"
+    ws.page_setup.paperSize = ws.PAPERSIZE_A4
+    left, centre, right = layout.page_header
+    ws.oddHeader.left.text = _header_text(left)
+    ws.oddHeader.center.text = _header_text(centre)
+    ws.oddHeader.right.text = _header_text(right)
+    ws.oddFooter.left.text = "&A"  # the sheet's name
+    ws.oddFooter.right.text = "page &P of &N"
+    ws.oddFooter.center.text = REPORT_TITLE
+
+
+def _header_text(text: str) -> str:
+    """Header text as Excel reads it: ``&`` starts a code, so a literal one is doubled."""
+    return str(text).replace("&", "&&")[:250]
+
+
+PORTRAIT_CHARS = 110   # columns wider than this (in characters) print landscape
+MAX_WIDTH = 48         # a column never gets wider than this from its content
+
+
+def _print_columns(layout: SheetLayout) -> int:
+    if layout.print_area:
+        last = layout.print_area.split(":")[1].rstrip("0123456789")
+        return column_index_from_string(last)
+    return max((len(r) for r in layout.rows), default=0)
+
+
+def column_widths(layout: SheetLayout, sample: int = 400) -> dict:
+    """Column widths that fit the header and the values (the first ``sample`` rows and
+    the longest value seen), at least the layout's own; long wrapped text is left out."""
+    wrapped = {(r, c) for r, c, _ in layout.wrapped}
+    widths = dict(layout.widths)
+    rows = layout.rows[:sample]
+    for r, row in enumerate(rows, start=1):
+        for c, value in enumerate(row, start=1):
+            if value is None or (r, c) in wrapped:
+                continue
+            if isinstance(value, float):
+                fmt = layout.formats.get(c, "0.000000")
+                places = len(fmt.split(".")[1]) if "." in fmt else 0
+                text = f"{value:.{places}f}" if abs(value) < 1e15 else f"{value:.6g}"
+            else:
+                text = str(value)
+            if len(text) > MAX_WIDTH and isinstance(value, str) and c == 1:
+                continue  # a note or title in column A overflows into the empty cells beside
+            need = min(len(text) * 1.1 + 2, MAX_WIDTH)
+            if need > widths.get(c, 8.43):
+                widths[c] = round(need, 1)
+    return widths
+
+
+def _reference(ws, cells):
+    col, first, last = cells
+    return Reference(ws, min_col=col, min_row=first, max_row=last)
+
+
+def _labels(kind: str) -> DataLabelList:
+    """Data labels that show the point's name: the category (bars) or the series name."""
+    labels = DataLabelList()
+    labels.showVal = False
+    labels.showLegendKey = False
+    labels.showPercent = False
+    labels.showCatName = kind == "category"
+    labels.showSerName = kind == "series"
+    labels.position = "outEnd" if kind == "category" else "r"
+    return labels
+
+
+def _bar_chart(ws, spec: ChartSpec) -> BarChart:
+    chart = BarChart()
+    chart.grouping = "stacked" if spec.stacked else "clustered"
+    chart.overlap = 100  # the flagged bars stand in the same slot as the others
+    chart.gapWidth = 40
+    line = None
+    for s in spec.series:
+        if s.role == "tolerance":
+            line = LineChart()
+            line.add_data(_reference(ws, s.values), titles_from_data=False)
+            line.series[0].tx = SeriesLabel(v=s.name)
+            line.series[0].graphicalProperties.line.solidFill = ROLE_COLOURS["tolerance"]
+            line.series[0].graphicalProperties.line.dashStyle = "dash"
+            line.series[0].marker.symbol = "none"
+            continue
+        series = Series(_reference(ws, s.values), title=s.name)
+        series.graphicalProperties.solidFill = ROLE_COLOURS[s.role]
+        series.graphicalProperties.line.solidFill = ROLE_COLOURS[s.role]
+        if s.labels:
+            series.dLbls = _labels(s.labels)
+        chart.series.append(series)
+    chart.set_categories(_reference(ws, spec.categories))
+    if line is not None:
+        line.set_categories(_reference(ws, spec.categories))
+        chart += line
+    return chart
+
+
+def _scatter_chart(ws, spec: ChartSpec) -> ScatterChart:
+    chart = ScatterChart()
+    chart.style = 13
+    for s in spec.series:
+        series = Series(_reference(ws, s.values), _reference(ws, s.x), title=s.name)
+        colour = ROLE_COLOURS[s.role]
+        if s.role in MARKED_ROLES:
+            series.marker.symbol = "circle" if s.role == "points" else "diamond"
+            series.marker.size = MARKER_SIZES[s.role]
+            series.marker.graphicalProperties.solidFill = colour
+            series.marker.graphicalProperties.line.solidFill = colour
+            series.graphicalProperties.line.noFill = True
+        else:  # vectors and the scale arrow: segments with an arrow head at the tip
+            series.marker.symbol = "none"
+            series.graphicalProperties.line.solidFill = colour
+            series.graphicalProperties.line.width = 19050 if s.role != "scale" else 28575
+            series.graphicalProperties.line.tailEnd = LineEndProperties(type="triangle")
+        if s.labels:
+            series.dLbls = _labels(s.labels)
+        chart.series.append(series)
+    chart.display_blanks = "gap"
+    for axis, bounds in ((chart.x_axis, spec.x_range), (chart.y_axis, spec.y_range)):
+        if bounds:
+            axis.scaling.min, axis.scaling.max = bounds
+        if spec.major:
+            axis.majorUnit = spec.major
+    if spec.plot_box:
+        x, y, w, h = spec.plot_box
+        chart.layout = Layout(manualLayout=ManualLayout(  # openpyxl writes it as the plot area's
+            layoutTarget="inner", xMode="edge", yMode="edge", x=x, y=y, w=w, h=h))
+    return chart
 
 
 def _chart(ws, spec: ChartSpec):
-    if spec.kind == "bar":
-        chart = BarChart()
-        for col, first, last, _ in spec.series:
-            chart.add_data(Reference(ws, min_col=col, min_row=first, max_row=last),
-                           titles_from_data=True)
-        chart.set_categories(Reference(ws, min_col=spec.categories[0],
-                                       min_row=spec.categories[1], max_row=spec.categories[2]))
-        if spec.line:
-            col, first, last, _ = spec.line
-            line = LineChart()
-            line.add_data(Reference(ws, min_col=col, min_row=first, max_row=last),
-                          titles_from_data=True)
-            line.series[0].graphicalProperties.line.solidFill = "C00000"
-            line.series[0].graphicalProperties.line.dashStyle = "dash"
-            chart += line
-    else:
-        chart = ScatterChart()
-        chart.style = 13
-        for (xcol, ycol), first, last, name in spec.series:
-            xs = Reference(ws, min_col=xcol, min_row=first, max_row=last)
-            ys = Reference(ws, min_col=ycol, min_row=first, max_row=last)
-            series = Series(ys, xs, title=name)
-            check = name.startswith("Check")
-            if name in ("Points", "Check points"):
-                colour = CHECK_COLOUR if check else "1F4E79"
-                series.marker.symbol = "diamond" if check else "circle"
-                series.marker.size = 6
-                series.marker.graphicalProperties.solidFill = colour
-                series.marker.graphicalProperties.line.solidFill = colour
-                series.graphicalProperties.line.noFill = True
-            else:
-                series.marker.symbol = "none"
-                series.graphicalProperties.line.solidFill = CHECK_COLOUR if check else "C00000"
-                series.graphicalProperties.line.width = 28575  # 2.25 pt
-                series.graphicalProperties.line.tailEnd = LineEndProperties(type="triangle")
-            chart.series.append(series)
-        chart.display_blanks = "gap"
-        if spec.x_range:
-            chart.x_axis.scaling.min, chart.x_axis.scaling.max = spec.x_range
-        if spec.y_range:
-            chart.y_axis.scaling.min, chart.y_axis.scaling.max = spec.y_range
+    chart = _bar_chart(ws, spec) if spec.kind == "bar" else _scatter_chart(ws, spec)
     chart.title = spec.title
     chart.x_axis.title = spec.x_title
     chart.y_axis.title = spec.y_title
@@ -208,5 +323,6 @@ def _chart(ws, spec: ChartSpec):
     chart.y_axis.number_format = "General"
     chart.x_axis.tickLblPos = "low"
     chart.y_axis.tickLblPos = "low"
-    chart.width, chart.height = 16, 8.5
+    chart.width, chart.height = spec.size
+    chart.legend.position = "r"
     return chart

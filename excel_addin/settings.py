@@ -280,7 +280,15 @@ SETTINGS = (
             flag="--v-tolerance"),
     Setting("decimals", "integer", 4, "Decimals of coordinates and residuals shown",
             bounds=(0, 12), flag="--decimals"),
+    Setting("project", "text", "", "Job header: project or site name (on every report page)",
+            flag="--project"),
+    Setting("operator", "text", "", "Job header: who measured or computed", flag="--operator"),
+    Setting("instrument", "text", "", "Job header: instrument (laser tracker, total station, "
+            "camera) and its serial number", flag="--instrument"),
+    Setting("survey_date", "text", "", "Job header: date of the measurement",
+            flag="--survey-date"),
 )
+JOB_HEADER = ("project", "operator", "instrument", "survey_date")
 
 BY_NAME = {s.name: s for s in SETTINGS}
 

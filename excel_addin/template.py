@@ -87,8 +87,23 @@ def build_template(example: bool = False, *, measured: list | None = None,
     _point_sheet(wb, "Reference", reference or [list(POINT_COLUMNS)])
     _settings_sheet(wb, EXAMPLE_SETTINGS if example else (settings or {}))
     _results_sheet(wb)
+    for ws in wb.worksheets:
+        _print_setup(ws)
     wb.active = 1
     return wb
+
+
+def _print_setup(ws) -> None:
+    """Every sheet prints one page wide, its header row on each page, long lines wrapped."""
+    ws.sheet_properties.pageSetUpPr.fitToPage = True
+    ws.page_setup.fitToWidth = 1
+    ws.page_setup.fitToHeight = 0
+    ws.page_setup.paperSize = ws.PAPERSIZE_A4
+    ws.page_setup.orientation = "portrait" if ws.title == "Instructions" else "landscape"
+    if ws.title != "Instructions":
+        ws.print_title_rows = "1:1"
+    ws.oddFooter.left.text = "&F, &A"
+    ws.oddFooter.right.text = "page &P of &N"
 
 
 def _instructions(ws) -> None:
@@ -96,9 +111,11 @@ def _instructions(ws) -> None:
     for i, line in enumerate(INSTRUCTIONS, start=1):
         ws.cell(row=i, column=1, value=line or None)
     ws["A1"].font = Font(bold=True, size=14)
-    ws.column_dimensions["A"].width = 120
+    ws.column_dimensions["A"].width = 100
     for row in ws.iter_rows(min_row=2):
         row[0].alignment = Alignment(wrap_text=True, vertical="top")
+        text = str(row[0].value or "")
+        ws.row_dimensions[row[0].row].height = 15 * max(1, -(-len(text) // 95))
 
 
 def _point_sheet(wb, name: str, rows: list) -> None:
@@ -144,6 +161,12 @@ def _settings_sheet(wb, overrides: dict) -> None:
         ws.append([setting.name, value if value != "" else None, shown_choices(setting),
                    setting.help])
         ws.cell(row=i, column=4).alignment = Alignment(wrap_text=True, vertical="top")
+        for col in (1, 2, 3):
+            ws.cell(row=i, column=col).alignment = Alignment(vertical="top", wrap_text=col == 3)
+        ws.row_dimensions[i].height = 15 * max(1, -(-len(setting.help) // 85))
+        if isinstance(value, bool):  # shown as TRUE / FALSE by every spreadsheet program
+            ws.cell(row=i, column=2).number_format = '"TRUE";"TRUE";"FALSE"'
+
         wb.defined_names[f"cf_{setting.name}"] = DefinedName(
             f"cf_{setting.name}", attr_text=f"Settings!$B${i}")
         dv = _validation(setting)

@@ -36,6 +36,11 @@ class FakeRange:
                 self.sheet.cells[(self.row + i, self.column + j)] = v
 
     @property
+    def api(self):
+        """What a COM Range stands for here: its cells, (first row, col, last row, col)."""
+        return ("range", self.row, self.column, self.r2, self.c2)
+
+    @property
     def number_format(self):
         return None
 
@@ -44,9 +49,54 @@ class FakeRange:
         self.sheet.formats[(self.column, self.row, self.r2)] = fmt
 
 
+class Recorder:
+    """A stand-in for an Excel COM object: remembers what is set on it; an attribute or a
+    call it does not have gives another Recorder (the same one each time)."""
+
+    def __init__(self):
+        object.__setattr__(self, "set", {})
+        object.__setattr__(self, "_children", {})
+
+    def __getattr__(self, name):
+        if name.startswith("__"):
+            raise AttributeError(name)
+        return self._children.setdefault(name, Recorder())
+
+    def __setattr__(self, name, value):
+        self.set[name] = value
+
+    def __call__(self, *args):
+        return self._children.setdefault(args, Recorder())
+
+
+class FakeSeriesCollection:
+    def __init__(self):
+        self.items = []
+
+    @property
+    def Count(self):  # noqa: N802 - Excel's name
+        return len(self.items)
+
+    def NewSeries(self):  # noqa: N802
+        self.items.append(Recorder())
+        return self.items[-1]
+
+
+class FakeComChart(Recorder):
+    """Excel's Chart object as the desktop (Windows) xlwings gives it in ``chart.api[1]``."""
+
+    def __init__(self):
+        super().__init__()
+        object.__setattr__(self, "series", FakeSeriesCollection())
+
+    def SeriesCollection(self):  # noqa: N802
+        return self.series
+
+
 class FakeChart:
     def __init__(self, **kw):
         self.kw, self.chart_type, self.source = kw, None, None
+        self.api = (Recorder(), FakeComChart())
 
     def set_source_data(self, rng):
         self.source = rng
@@ -128,12 +178,13 @@ def book():
 def test_live_run_writes_the_report_sheets(book):
     live.run(book)
     names = [s.name for s in book.sheets]
-    assert names[-3:] == ["cf_Summary", "cf_Residuals", "cf_Transformed"]
+    assert names[-4:] == ["cf_Summary", "cf_Residuals", "cf_Charts", "cf_Transformed"]
     residuals = book.sheets["cf_Residuals"]
     assert residuals.cells[(1, 7)] == "dS" and residuals.cells[(4, 2)] == "m3"
     assert residuals.cells[(4, 7)] == pytest.approx(0.1471, abs=1e-4)
-    assert [c.chart_type for c in residuals.charts] == ["column_clustered", "xy_scatter_lines",
-                                                        "column_clustered"]
+    charts = book.sheets["cf_Charts"].charts
+    assert [c.chart_type for c in charts] == ["xy_scatter_lines_no_markers", "column_stacked",
+                                              "column_clustered", "column_clustered"]
     # the measured and reference tables were only read
     assert book.sheets["Measured"].cells[(2, 1)] == "m1"
 
@@ -168,3 +219,51 @@ def test_lite_script_is_registered():
 
     meta = xlwings.server.custom_scripts_meta(live)
     assert [m["function_name"] for m in meta] == ["coordfit_run"]
+
+
+def _cells_of(ref: str):
+    """``'Charts'!$AB$2:$AB$9`` -> (first row, col, last row, col)."""
+    c1, r1, c2, r2 = range_boundaries(ref.split("!")[1].replace("$", ""))
+    return r1, c1, r2, c2
+
+
+def test_live_charts_are_the_report_charts(book):
+    """The live script asks Excel for the charts the report workbook has: the same titles,
+    series (names and cells), categories, tolerance line and labelled flagged points."""
+    data = live.read_book(book)
+    data.settings["tolerance"] = 0.1  # m2 and m3 above it: a tolerance line to draw
+    result = fit_book(data)
+    result.outliers[2] = True  # m3 flagged, so a labelled series exists
+    layout = report_layout(result, data.measured_all, settings=data.settings,
+                           input_name="live.xlsx")
+    charts_layout = next(s for s in layout if s.title == "Charts")
+    live.write_sheet(book, charts_layout)
+    written = book.sheets["cf_Charts"].charts
+    report = render(layout)["Charts"]._charts
+    assert len(written) == len(report) == len(charts_layout.charts) == 4
+    for spec, fake, chart in zip(charts_layout.charts, written, report):
+        com = fake.api[1]
+        assert com.set["HasTitle"] is True and com.ChartTitle.set["Text"] == spec.title
+        assert chart.title.tx.rich.p[0].r[0].t == spec.title
+        asked = [(s.set["Name"], s.set["Values"][1:], s.set.get("XValues", (None,))[1:])
+                 for s in com.series.items]
+        drawn = []
+        for part in (chart, *getattr(chart, "_charts", [])[1:]):
+            for series in part.series:
+                name = series.tx.v if series.tx.v is not None else series.tx.strRef.f
+                values = _cells_of((series.yVal or series.val).numRef.f)
+                cats = series.xVal or series.cat
+                xs = _cells_of((cats.numRef or cats.strRef).f) if cats is not None else None
+                drawn.append((name, values, xs))
+        assert sorted(asked, key=str) == sorted(drawn, key=str), spec.title
+        roles = {s.name: s.role for s in spec.series}
+        for s in com.series.items:
+            if roles[s.set["Name"]] == "tolerance":
+                assert s.set["ChartType"] == live.XL_LINE
+            if roles[s.set["Name"]] in ("flagged", "outlier"):
+                assert s.set["HasDataLabels"] is True
+    bars = written[2].api[1].series.items
+    assert [s.set["Name"] for s in bars] == ["dS", "dS, flagged", "Tolerance"]
+    assert bars[1].DataLabels().set["ShowCategoryName"] is True
+    plan = written[0].api[1].series.items
+    assert "m3" in [s.set["Name"] for s in plan]  # the flagged point, named by its series

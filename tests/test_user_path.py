@@ -216,9 +216,9 @@ def test_check_point_marked_n_in_both_tables(tmp_path):
     summary = {r[0]: r[1:] for r in report["Summary"].iter_rows(values_only=True) if r[0]}
     assert summary["Common points"][0] == 7 and summary["Check points"][0] == 1
     # the plan view draws check points in their own colour
-    chart = report["Residuals"]._charts[1]
+    chart = report["Charts"]._charts[0]
     names = [s.tx.strRef.f if s.tx.strRef else s.tx.v for s in chart.series]
-    assert len(chart.series) == 4 and names[2] == "Check points"
+    assert names[2] == "Check points" and names[3].startswith("Check dX, dY")
     # JSON: the same residuals under check_points
     code, out, err = run("fit", job, job, "--json")
     d = json.loads(out)

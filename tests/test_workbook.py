@@ -88,7 +88,7 @@ def test_report_numbers_equal_engine_result(example):
     assert hashlib.sha256(example.read_bytes()).hexdigest() == digest  # input untouched
     report = example.with_name("job_report.xlsx")
     wb = load_workbook(report)
-    assert wb.sheetnames == ["Summary", "Residuals", "Transformed", "Matching",
+    assert wb.sheetnames == ["Summary", "Residuals", "Charts", "Transformed", "Matching",
                              "Measured (input)", "Reference (input)"]
     book = read_input(example)
     result = engine.fit(book.measured, book.reference, model="rigid")
@@ -98,7 +98,8 @@ def test_report_numbers_equal_engine_result(example):
     assert summary["Kappa"][0] == pytest.approx(result.values["kappa_deg"], abs=1e-9)
     assert summary["RMS"][0] == pytest.approx(result.rms, rel=1e-12)
     assert summary["sigma0"][0] == pytest.approx(result.sigma0, rel=1e-12)
-    assert summary["Max dS"][:2] == (pytest.approx(result.max_ds[0], rel=1e-12), "m3")
+    assert summary["Max dS"][0] == pytest.approx(result.max_ds[0], rel=1e-12)
+    assert summary["Max dS at point"][0] == "m3"  # its own row, not under Std dev
     assert summary["Common points"][0] == 8
     rows = list(wb["Residuals"].iter_rows(min_row=2, max_row=9, max_col=9, values_only=True))
     for k, row in enumerate(rows):
@@ -109,10 +110,11 @@ def test_report_numbers_equal_engine_result(example):
     moved = result.transform(book.measured_all.coords)
     trows = list(wb["Transformed"].iter_rows(min_row=2, values_only=True))
     np.testing.assert_allclose([r[1:4] for r in trows], moved, rtol=1e-12)
-    ws = wb["Residuals"]
-    assert len(ws._charts) == 3
+    ws = wb["Charts"]
+    assert len(ws._charts) == 4
     assert {c.title.tx.rich.p[0].r[0].t for c in ws._charts} >= {
-        "Residual length dS per point", "Height residual dZ per point"}
+        "Residual length dS per point (flagged points named)",
+        "Height residual dZ per point (flagged points named)", "Histogram of dS"}
     code, _, err = cli("report", example)
     assert code == 2 and err.endswith("job_report.xlsx: the output file exists already: choose "
                                       "another name or add --force\n")
@@ -141,7 +143,7 @@ def test_tolerance_pass_fail(example):
     summary = {r[0]: r[1:] for r in load_workbook(out)["Summary"].iter_rows(values_only=True)
                if r[0]}
     assert summary["Result"][0] == "FAIL: 2 point(s) above tolerance 0.1, worst m3 (0.1471)"
-    ds_chart = load_workbook(out)["Residuals"]._charts[0]
+    ds_chart = load_workbook(out)["Charts"]._charts[2]
     assert len(ds_chart._charts) == 2  # the dS bars and the tolerance line
 
 
