@@ -5,7 +5,8 @@ Prints the report time split into read / match / fit / write, peak memory
 cells without charts or formatting, measured in the same run. Then the
 throughput of ``batch`` over 100 small workbooks.
 
-Targets: whole report under 10 s; write <= 3x the plain openpyxl write.
+Targets: whole report under 10 s; write (charts, formats, print set-up included) at most
+1.5x the plain openpyxl write of the same cells.
 
 Run: ``python bench/bench_report.py [--points 10000] [--batch 100]``
 """
@@ -25,6 +26,9 @@ from excel_addin.report import fit_book, make_report
 from excel_addin.template import build_template
 from excel_addin.workbook_io import read_input, save_workbook
 from engine.synthetic import make_matching_case
+
+
+WRITE_LIMIT = 1.5
 
 
 def make_workbook(path: Path, n: int, seed: int = 0) -> None:
@@ -82,8 +86,11 @@ def main():
         print(f"report of {args.points} + {args.points} points: {total:.2f} s "
               f"(read {timings['read']:.2f}, match {timings['match']:.3f}, "
               f"fit {timings['fit']:.3f}, write {timings['write']:.2f})")
+        ratio = timings["write"] / plain
         print(f"write / plain openpyxl write of the same cells: {timings['write']:.2f} / "
-              f"{plain:.2f} s = {timings['write'] / plain:.2f}x")
+              f"{plain:.2f} s = {ratio:.2f}x")
+        print(f"goal report write with charts and formats vs openpyxl plain cells: "
+              f"{ratio:.2f}x (limit {WRITE_LIMIT:g}x) {'PASS' if ratio <= WRITE_LIMIT else 'FAIL'}")
         print(f"peak memory (tracemalloc): {peak / 1e6:.0f} MB")
         assert load_workbook(tmp / "big_report.xlsx", read_only=True)["Residuals"].max_row \
             >= args.points

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from engine.geometry import spacing
 from engine.result import FitResult
 from engine.result import finite_or_none as clean
 
@@ -37,7 +38,9 @@ HIST_BINS = 12
 # how each series role is drawn, for both writers (RGB hex)
 ROLE_COLOURS = {"data": "4472C4", "flagged": "C00000", "above": "C00000", "tolerance": "C00000",
                 "points": "1F4E79", "vector": "C00000", "outlier": "C00000",
-                "check": "ED7D31", "check_vector": "ED7D31", "scale": "000000"}
+                "check": "ED7D31", "check_vector": "ED7D31", "scale": "000000",
+                "label": "C00000"}
+UNLISTED_ROLES = ("label",)   # series without a legend entry (they only carry a label)
 MARKED_ROLES = ("points", "check", "outlier")            # markers, no line
 MARKER_SIZES = {"points": 3, "check": 6, "outlier": 7}
 
@@ -51,7 +54,7 @@ class SeriesSpec:
     values: tuple
     x: tuple | None = None
     role: str = "data"       # data, flagged, tolerance, points, vector, check, check_vector,
-    #                          outlier, scale, above
+    #                          outlier, label, scale, above
     labels: str | None = None  # "category" (the point's name) or "series" (the series name)
 
 
@@ -90,15 +93,17 @@ def _round_down(value: float) -> float:
     return next(step * power for step in (5, 2, 1) if step * power <= value * (1 + 1e-12))
 
 
-def plan_scale(dh: np.ndarray, extent: float) -> tuple[float, float]:
+def plan_scale(dh: np.ndarray, extent: float, spacing: float) -> tuple[float, float]:
     """(exaggeration, scale-arrow length): the 90th percentile of dH is drawn at about
-    10 % of the plan's extent, so ordinary residuals show and outliers do not set the
-    scale; the arrow is a round residual length near that percentile."""
+    10 % of the plan's extent, and never longer than the typical point spacing (so the
+    arrows of a dense set do not cross), so ordinary residuals show and outliers do not
+    set the scale; the arrow is a round residual length near that percentile."""
     finite = dh[np.isfinite(dh)]
     typical = float(np.percentile(finite, 90)) if len(finite) else 0.0
     if typical <= 0 or extent <= 0:
         return 1.0, 0.0
-    return _round_down(0.10 * extent / typical), _round_step(typical)
+    room = min(0.10 * extent, 0.8 * spacing) if spacing > 0 else 0.10 * extent
+    return _round_down(room / typical), _round_step(typical)
 
 
 def equal_scale_ranges(xy: np.ndarray, size=PLAN_SIZE, box=PLOT_BOX):
@@ -156,7 +161,8 @@ def charts_sheet(result: FitResult, settings: dict):
     m = len(check) if check is not None else 0
     xy = result.target_coords[:, :2] if n else np.zeros((0, 2))
     extent = float(np.ptp(xy, axis=0).max()) if n > 1 else 1.0
-    k, arrow = plan_scale(np.asarray(result.dh, dtype=float), extent)
+    k, arrow = plan_scale(np.asarray(result.dh, dtype=float), extent,
+                          spacing(xy) if n > 1 else 0.0)
     labelled = np.flatnonzero(flagged)[:MAX_LABELLED]
     edges, counts = histogram(np.asarray(result.ds, dtype=float), tol)
 
@@ -218,9 +224,12 @@ def charts_sheet(result: FitResult, settings: dict):
         series = [SeriesSpec("Points", (cols["y"], 2, last), (cols["x"], 2, last), "points"),
                   SeriesSpec(f"dX, dY x {k:g}", (cols["vy"], 2, 3 * n + 1),
                              (cols["vx"], 2, 3 * n + 1), "vector")]
-        for j, i in enumerate(labelled):
+        if len(labelled):
+            series.append(SeriesSpec("Flagged points", (cols["fy"], 2, len(labelled) + 1),
+                                     (cols["fx"], 2, len(labelled) + 1), "outlier"))
+        for j, i in enumerate(labelled):  # a series per point only to carry its name
             series.append(SeriesSpec(result.target_names[i], (cols["fy"], j + 2, j + 2),
-                                     (cols["fx"], j + 2, j + 2), "outlier", labels="series"))
+                                     (cols["fx"], j + 2, j + 2), "label", labels="series"))
         if m:
             series += [SeriesSpec("Check points", (cols["cy"], 2, m + 1),
                                   (cols["cx"], 2, m + 1), "check"),

@@ -18,7 +18,7 @@ import xlwings as xw
 
 from engine.errors import CoordfitError, InputError
 
-from .chart_layout import MARKED_ROLES, MARKER_SIZES, ROLE_COLOURS
+from .chart_layout import MARKED_ROLES, MARKER_SIZES, ROLE_COLOURS, UNLISTED_ROLES
 from .escaping import excel_text
 from .jobs import describe, run_job
 from .layout import report_layout
@@ -132,6 +132,9 @@ def draw_chart(sheet, spec):
         _style(series, s, spec.kind)
     model.HasTitle = True
     model.ChartTitle.Text = spec.title
+    hidden = [i for i, s in enumerate(spec.series) if s.role in UNLISTED_ROLES]
+    for i in reversed(hidden):  # from the end, so the earlier positions stay
+        model.Legend.LegendEntries(i + 1).Delete()
     for which, title, bounds in ((XL_CATEGORY, spec.x_title, spec.x_range),
                                  (XL_VALUE, spec.y_title, spec.y_range)):
         axis = model.Axes(which)
@@ -178,6 +181,9 @@ def _style(series, s, kind: str) -> None:
         series.MarkerSize = MARKER_SIZES[s.role]
         series.MarkerBackgroundColor = colour
         series.MarkerForegroundColor = colour
+        series.Format.Line.Visible = False
+    elif s.role in UNLISTED_ROLES:  # only its data label (the point's name) shows
+        series.MarkerStyle = XL_MARKER_NONE
         series.Format.Line.Visible = False
     else:  # vectors and the scale arrow
         series.MarkerStyle = XL_MARKER_NONE

@@ -25,6 +25,7 @@ from openpyxl.cell.cell import ILLEGAL_CHARACTERS_RE
 from openpyxl.chart import BarChart, LineChart, Reference, ScatterChart, Series
 from openpyxl.chart.label import DataLabelList
 from openpyxl.chart.layout import Layout, ManualLayout
+from openpyxl.chart.legend import LegendEntry
 from openpyxl.chart.series import SeriesLabel
 from openpyxl.drawing.line import LineEndProperties
 from openpyxl.formatting.rule import ColorScaleRule, FormulaRule
@@ -33,7 +34,7 @@ from openpyxl.utils import column_index_from_string, get_column_letter
 
 
 from .jobs import run_job
-from .chart_layout import MARKED_ROLES, MARKER_SIZES, ROLE_COLOURS, ChartSpec
+from .chart_layout import MARKED_ROLES, MARKER_SIZES, ROLE_COLOURS, UNLISTED_ROLES, ChartSpec
 from .layout import SheetLayout, report_layout
 from .safe_write import check_output
 from .pointio import point_file_book
@@ -290,6 +291,9 @@ def _scatter_chart(ws, spec: ChartSpec) -> ScatterChart:
             series.marker.graphicalProperties.solidFill = colour
             series.marker.graphicalProperties.line.solidFill = colour
             series.graphicalProperties.line.noFill = True
+        elif s.role in UNLISTED_ROLES:  # only its data label (the point's name) shows
+            series.marker.symbol = "none"
+            series.graphicalProperties.line.noFill = True
         else:  # vectors and the scale arrow: segments with an arrow head at the tip
             series.marker.symbol = "none"
             series.graphicalProperties.line.solidFill = colour
@@ -299,6 +303,9 @@ def _scatter_chart(ws, spec: ChartSpec) -> ScatterChart:
             series.dLbls = _labels(s.labels)
         chart.series.append(series)
     chart.display_blanks = "gap"
+    hidden = [i for i, s in enumerate(spec.series) if s.role in UNLISTED_ROLES]
+    if hidden:
+        chart.legend.legendEntry = [LegendEntry(idx=i, delete=True) for i in hidden]
     for axis, bounds in ((chart.x_axis, spec.x_range), (chart.y_axis, spec.y_range)):
         if bounds:
             axis.scaling.min, axis.scaling.max = bounds

@@ -55,6 +55,7 @@ class Recorder:
 
     def __init__(self):
         object.__setattr__(self, "set", {})
+        object.__setattr__(self, "calls", [])
         object.__setattr__(self, "_children", {})
 
     def __getattr__(self, name):
@@ -66,6 +67,7 @@ class Recorder:
         self.set[name] = value
 
     def __call__(self, *args):
+        self.calls.append(args)
         return self._children.setdefault(args, Recorder())
 
 
@@ -260,10 +262,14 @@ def test_live_charts_are_the_report_charts(book):
         for s in com.series.items:
             if roles[s.set["Name"]] == "tolerance":
                 assert s.set["ChartType"] == live.XL_LINE
-            if roles[s.set["Name"]] in ("flagged", "outlier"):
+            if roles[s.set["Name"]] in ("flagged", "label"):  # the series naming points
                 assert s.set["HasDataLabels"] is True
     bars = written[2].api[1].series.items
     assert [s.set["Name"] for s in bars] == ["dS", "dS, flagged", "Tolerance"]
     assert bars[1].DataLabels().set["ShowCategoryName"] is True
     plan = written[0].api[1].series.items
     assert "m3" in [s.set["Name"] for s in plan]  # the flagged point, named by its series
+    # the series that only carries the name has no legend entry
+    position = next(i for i, s in enumerate(plan) if s.set["Name"] == "m3") + 1
+    entries = written[0].api[1].Legend.LegendEntries
+    assert entries.calls == [(position,)] and entries(position).Delete.calls == [()]
