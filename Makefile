@@ -4,7 +4,14 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: demo test bench clean
+.PHONY: help demo test lint bench clean
+
+help:
+	@echo "make demo   set up .venv, write out/example.xlsx and its report, print the summary"
+	@echo "make test   set up .venv with the test extras and run the test suite"
+	@echo "make lint   ruff over the tree (rules in pyproject.toml)"
+	@echo "make bench  the benchmarks, each goal with its ratio and PASS/FAIL"
+	@echo "make clean  remove .venv and build files"
 
 $(BIN)/coordfit: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -17,6 +24,10 @@ demo: $(BIN)/coordfit
 
 test: $(BIN)/coordfit
 	$(BIN)/python -m pytest -q
+
+lint: $(BIN)/coordfit
+	$(BIN)/python -m pip install --quiet -e '.[lint]'
+	$(BIN)/ruff check .
 
 bench: $(BIN)/coordfit
 	$(BIN)/python -m pip install --quiet -e '.[test,bench]' || echo "open3d not installed: the matching benchmark runs without its peer"

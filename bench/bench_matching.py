@@ -27,9 +27,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 import engine
-from engine.matching.distance import nearest_pairs
 from engine.geometry import spacing
-from engine.matching.distance import default_tolerance
+from engine.matching.distance import default_tolerance, nearest_pairs
 from engine.models import ModelSpec
 from engine.synthetic import make_matching_case, score_pairs
 

@@ -20,13 +20,12 @@ from pathlib import Path
 
 from openpyxl import Workbook, load_workbook
 
+from engine.synthetic import make_matching_case
 from excel_addin.batch import default_settings, plan_batch, run_batch
 from excel_addin.layout import report_layout
 from excel_addin.report import fit_book, make_report
 from excel_addin.template import build_template
 from excel_addin.workbook_io import read_input, save_workbook
-from engine.synthetic import make_matching_case
-
 
 WRITE_LIMIT = 1.5
 

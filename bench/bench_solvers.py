@@ -25,7 +25,6 @@ from engine.models import ModelSpec
 from engine.rotations import axis_angle_to_matrix
 from engine.solvers import solve_closed_form, solve_iterative, solve_lsq, solve_rodrigues
 
-
 GOAL_SIZE = 1_000_000  # the statistics goals are stated for this many pairs
 
 

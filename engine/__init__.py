@@ -21,17 +21,18 @@ from .errors import CoordfitError, GeometryError, InputError, MatchError
 from .fit import fit
 from .matching import MATCH_MODES, Pairing, find_pairs, match_by_name
 from .models import MODELS, ModelSpec
+from .params import checked_inverse, transform_from_dict, transformed
 from .pointfile import read_points
 from .points import PointSet
 from .result import FitResult
 from .solvers import METHODS
-from .params import checked_inverse, transform_from_dict, transformed
 from .transform import Helmert2DTransform, SimilarityTransform, Transform
 
 __version__ = "0.1.0"
 
 __all__ = [
-    "CoordfitError", "FitResult", "MATCH_MODES", "find_pairs", "GeometryError", "Helmert2DTransform", "InputError",
+    "CoordfitError", "FitResult", "MATCH_MODES", "find_pairs", "GeometryError",
+    "Helmert2DTransform", "InputError",
     "METHODS", "MODELS", "MatchError", "ModelSpec", "Pairing", "PointSet", "SimilarityTransform",
     "Transform", "checked_inverse", "fit", "match_by_name", "read_points",
     "transform_from_dict", "transformed",

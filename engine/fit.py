@@ -22,19 +22,33 @@ from .matching import Pairing, find_pairs
 from .models import ModelSpec
 from .points import PointSet
 from .result import ANGULAR, PAPER_FORM_MISSING, FitResult, parameter_values
+from .robust import reweighted
 from .rotations import CONVENTIONS
-from .solvers import (METHODS, solve_affine, solve_closed_form, solve_iterative, solve_lsq,
-                      solve_rodrigues)
+from .solvers import (
+    METHODS,
+    solve_affine,
+    solve_closed_form,
+    solve_iterative,
+    solve_lsq,
+    solve_rodrigues,
+)
 from .solvers.affine import AffineParametrization
 from .solvers.closed_form import handedness
 from .solvers.gauss_helmert import SUPPORTED as WTLS_MODELS
 from .solvers.gauss_helmert import solve_wtls
 from .solvers.gauss_newton import SimilarityParametrization, gauss_newton
 from .solvers.rodrigues import check_supported
-from .robust import reweighted
 from .stats import UNCONTROLLED_REDUNDANCY, adjust, point_redundancy, propagate
-from .testing import (DEFAULT_ALPHA, DEFAULT_ALPHA0, DEFAULT_BETA0, global_test, noncentrality,
-                      point_critical, tau_critical, w_critical)
+from .testing import (
+    DEFAULT_ALPHA,
+    DEFAULT_ALPHA0,
+    DEFAULT_BETA0,
+    global_test,
+    noncentrality,
+    point_critical,
+    tau_critical,
+    w_critical,
+)
 from .units import likely_mix_up
 
 
@@ -235,7 +249,8 @@ def checked_request(model: str, method: str, convention: str = "position_vector"
     if method in ("rodrigues", "iterative"):
         check_supported(spec, method)
     if convention not in CONVENTIONS:
-        raise InputError(f"unknown convention {convention!r}: choose one of {', '.join(CONVENTIONS)}")
+        raise InputError(f"unknown convention {convention!r}: choose one of "
+                         f"{', '.join(CONVENTIONS)}")
     return spec
 
 

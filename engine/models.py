@@ -50,14 +50,15 @@ class ModelSpec:
     locked: tuple = ()
 
     @classmethod
-    def build(cls, name: str, fixed_scale: float | None = None, locked=()) -> "ModelSpec":
+    def build(cls, name: str, fixed_scale: float | None = None, locked=()) -> ModelSpec:
         """Validate the combination and return the spec."""
         if name not in MODELS:
             raise InputError(f"unknown model {name!r}: choose one of {', '.join(MODELS)}")
         locked = tuple(dict.fromkeys(p.strip().lower() for p in locked if p.strip()))
         for p in locked:
             if p not in LOCKABLE:
-                raise InputError(f"cannot lock {p!r}: lockable parameters are {', '.join(LOCKABLE)}")
+                raise InputError(f"cannot lock {p!r}: lockable parameters are "
+                                 f"{', '.join(LOCKABLE)}")
         if name in ("affine", "translation") and any(p.startswith("r") for p in locked):
             raise InputError(f"the {name} model has no rotation angles to lock")
         if name == "affine" and locked:
@@ -70,7 +71,8 @@ class ModelSpec:
                              "or all three, not one")
         if fixed_scale is not None:
             if name in ("rigid", "translation"):
-                raise InputError(f"the {name} model has scale 1; use 'similarity' with a fixed scale")
+                raise InputError(f"the {name} model has scale 1; use 'similarity' with a "
+                                 "fixed scale")
             if name == "affine":
                 raise InputError("the affine model has no single scale to fix")
             if not (np.isfinite(fixed_scale) and fixed_scale > 0):
@@ -81,8 +83,8 @@ class ModelSpec:
     @property
     def free_parameters(self) -> tuple:
         """Names of the estimated parameters."""
-        return tuple(p for p in _BASE_PARAMETERS[self.name]
-                     if p not in self.locked and not (p == "scale" and self.fixed_scale is not None))
+        held = set(self.locked) | ({"scale"} if self.fixed_scale is not None else set())
+        return tuple(p for p in _BASE_PARAMETERS[self.name] if p not in held)
 
     @property
     def n_free(self) -> int:

@@ -17,7 +17,7 @@ array([1., 2., 3.])
 ...     "rotation_matrix": [[1, 0, 0], [0, 1, 0], [0, 0, 2]]})
 Traceback (most recent call last):
 ...
-engine.errors.InputError: the parameter file's rotation_matrix is not a rotation (its rows are not orthonormal, error 3): use the parameters a coordfit fit wrote, unedited
+engine.errors.InputError: the parameter file's rotation_matrix is not a rotation (its rows...
 """
 from __future__ import annotations
 

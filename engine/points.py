@@ -17,8 +17,9 @@ from __future__ import annotations
 
 import math
 import numbers
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Iterable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -135,7 +136,7 @@ class PointSet:
             object.__setattr__(self, "_pos", cached)
         return cached
 
-    def subset(self, indices: Sequence[int]) -> "PointSet":
+    def subset(self, indices: Sequence[int]) -> PointSet:
         """The points at ``indices``, in that order."""
         idx = np.asarray(indices, dtype=int)
         return PointSet(
@@ -147,7 +148,7 @@ class PointSet:
             from_sigmas=self.from_sigmas,
         )
 
-    def scaled(self, factor: float) -> "PointSet":
+    def scaled(self, factor: float) -> PointSet:
         """The same points in another unit: coordinates times ``factor``, and weights
         (1 / sigma^2) divided by its square.
 
@@ -165,7 +166,7 @@ class PointSet:
     # ------------------------------------------------------------------ builders
     @classmethod
     def from_array(cls, coords, names: Iterable | None = None, weights=None,
-                   label: str = "", sigmas=None) -> "PointSet":
+                   label: str = "", sigmas=None) -> PointSet:
         """Build from an (n, 3) array; names default to ``P1 .. Pn``; ``sigmas`` (one per
         point) give absolute weights ``1 / sigma**2``, ``weights`` relative ones.
 
@@ -186,7 +187,7 @@ class PointSet:
     def from_rows(cls, rows: Sequence[Sequence[Any]], *, label: str = "",
                   first_row: int = 1, blank_rows: str = "error", decimal: str = ".",
                   columns: dict | None = None, header: bool | None = None,
-                  max_fields: int | None = None, separator: str = "") -> "PointSet":
+                  max_fields: int | None = None, separator: str = "") -> PointSet:
         """Build from rows of cells: ``name, x, y, z[, sigma | weight]``.
 
         Parameters
@@ -474,8 +475,8 @@ def _check_finite(ps: PointSet) -> None:
         badw = ~np.isfinite(ps.weights) | (ps.weights < low) | (ps.weights > high)
         if badw.any():
             i = int(np.argmax(badw.reshape(len(badw), -1).any(axis=1)))
-            raise InputError(f"weight {np.ravel(ps.weights[i])[0]:g} must be a positive number from "
-                             f"{low:g} to {high:g}", source=ps.label or None,
+            raise InputError(f"weight {np.ravel(ps.weights[i])[0]:g} must be a positive "
+                             f"number from {low:g} to {high:g}", source=ps.label or None,
                              row=ps.rows[i], column="Weight")
 
 

@@ -57,7 +57,7 @@ def reweighted(P, Q, w, spec, method: str, kind: str, start, sigma0_apriori=None
     transform = start
     rounds = 0
     weigh = huber_weights if kind == "huber" else danish_weights
-    for rounds in range(1, MAX_ROUNDS + 1):
+    for rounds in range(1, MAX_ROUNDS + 1):  # noqa: B007 - the count is returned
         v = (Q - transform.apply(P))[:, :dims]
         e = (np.abs(v) * root).max(axis=1)
         scale = sigma0_apriori or 1.4826 * float(np.median(e))

@@ -91,7 +91,8 @@ def adjust(param, weights: np.ndarray | None, *, sigma0_apriori: float | None = 
     dof = n * dims - u
     vtpv = float(np.einsum("ij,ij->", v, v) if weights is None else np.sum(w * v * v))
     sigma0 = float(np.sqrt(vtpv / dof)) if dof > 0 else float("nan")
-    Qxx = equilibrated_inverse(moment_normal_matrix(param, theta, weights)) if u else np.zeros((0, 0))
+    Qxx = (equilibrated_inverse(moment_normal_matrix(param, theta, weights)) if u
+           else np.zeros((0, 0)))
     scale0 = sigma0_apriori if sigma0_apriori is not None else sigma0
     # parameters are reported with the a-posteriori sigma0 (their real scatter); the tests
     # and the minimal detectable biases use the a-priori one when it is known

@@ -70,7 +70,8 @@ def make_matching_case(n_reference: int, *, overlap: float = 0.7, outlier_share:
         R = Rotation.from_rotvec(axis / np.linalg.norm(axis) * np.radians(angle_deg)).as_matrix()
     motion = SimilarityTransform(scale, R, rng.uniform(-1000, 1000, 3))
     common = rng.choice(m, size=int(round(overlap * m)), replace=False)
-    n_out = int(round(outlier_share / (1 - outlier_share) * len(common))) if outlier_share < 1 else 0
+    n_out = (int(round(outlier_share / (1 - outlier_share) * len(common)))
+             if outlier_share < 1 else 0)
     lo, hi = ref.min(axis=0), ref.max(axis=0)
     outliers = rng.uniform(lo, hi, (n_out, 3))
     moved = motion(np.vstack([ref[common], outliers]))

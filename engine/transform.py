@@ -21,7 +21,6 @@ import numpy as np
 
 from . import rotations as rot
 
-
 PAPER_FORM_MAX_CONDITION = 1e12  # beyond this, X_C = -C^-1 t is meaningless
 
 
@@ -58,12 +57,12 @@ class Transform:
 
     __call__ = apply
 
-    def inverse(self) -> "Transform":
+    def inverse(self) -> Transform:
         """The transform from target back to source."""
         Ainv = np.linalg.inv(self.matrix)
         return Transform(Ainv, -Ainv @ self.translation)
 
-    def compose(self, first: "Transform") -> "Transform":
+    def compose(self, first: Transform) -> Transform:
         """``self ∘ first``: apply ``first``, then ``self``."""
         return Transform(self.matrix @ first.matrix,
                          self.matrix @ first.translation + self.translation)
@@ -86,7 +85,8 @@ class Transform:
         return bool(np.isfinite(self.paper_form()[1]).all())
 
     def __repr__(self) -> str:
-        return f"{type(self).__name__}(matrix={self.matrix.tolist()}, translation={self.translation.tolist()})"
+        return (f"{type(self).__name__}(matrix={self.matrix.tolist()}, "
+                f"translation={self.translation.tolist()})")
 
 
 class SimilarityTransform(Transform):
@@ -113,7 +113,7 @@ class SimilarityTransform(Transform):
     def matrix(self) -> np.ndarray:
         return self.scale * self.rotation
 
-    def inverse(self) -> "SimilarityTransform":
+    def inverse(self) -> SimilarityTransform:
         Rt = self.rotation.T
         return SimilarityTransform(1.0 / self.scale, Rt, -(Rt @ self.translation) / self.scale,
                                    self.kind)
@@ -157,7 +157,7 @@ class SimilarityTransform(Transform):
 
     @classmethod
     def from_helmert(cls, tx, ty, tz, rx_arcsec, ry_arcsec, rz_arcsec, ds_ppm,
-                     convention: str = "position_vector") -> "SimilarityTransform":
+                     convention: str = "position_vector") -> SimilarityTransform:
         """Build from Helmert parameters with the exact rotation matrix.
 
         Examples
@@ -209,7 +209,7 @@ class Helmert2DTransform(SimilarityTransform):
                 "ds_ppm": self.ds_ppm,
                 "convention": "helmert2d (PROJ theta = -angle, clockwise positive)"}
 
-    def inverse(self) -> "Helmert2DTransform":
+    def inverse(self) -> Helmert2DTransform:
         a = np.radians(-self.angle_deg)
         c, s = np.cos(a), np.sin(a)
         tx, ty = self.translation[:2]

@@ -29,8 +29,15 @@ from engine.params import unit_factor
 
 from . import settings as schema
 from .jobs import describe, run_job
-from .pointio import (SEPARATORS, load_points, load_table, points_csv_text, read_params,
-                      workbook_settings, write_points_csv)
+from .pointio import (
+    SEPARATORS,
+    load_points,
+    load_table,
+    points_csv_text,
+    read_params,
+    workbook_settings,
+    write_points_csv,
+)
 from .safe_write import write_text_atomically
 from .tables import table_rows
 from .textreport import format_number, summary_lines
@@ -198,7 +205,8 @@ def fit_command(source, target, as_json, output_format, apply_path, out_path, se
 @click.argument("points", type=click.Path(dir_okay=False))
 @click.option("--params", "params_path", required=True, type=click.Path(dir_okay=False),
               help="JSON written by 'coordfit fit --json'.")
-@click.option("--inverse", is_flag=True, help="Transform from the reference back to the measured system.")
+@click.option("--inverse", is_flag=True,
+              help="Transform from the reference back to the measured system.")
 @click.option("--out", "out_path", type=click.Path(dir_okay=False), default=None,
               help="Write the CSV here instead of standard output.")
 @click.option("--force", is_flag=True, help="Overwrite an existing --out file.")

@@ -23,8 +23,8 @@ from __future__ import annotations
 import time
 
 import engine
-from engine.errors import CoordfitError
 from engine.checkpoints import check_points
+from engine.errors import CoordfitError
 from engine.fit import checked_request
 
 from .settings import BY_NAME, fit_arguments, unit_factor

@@ -32,12 +32,11 @@ from openpyxl.formatting.rule import ColorScaleRule, FormulaRule
 from openpyxl.styles import Alignment, Font, PatternFill
 from openpyxl.utils import column_index_from_string, get_column_letter
 
-
-from .jobs import run_job
 from .chart_layout import MARKED_ROLES, MARKER_SIZES, ROLE_COLOURS, UNLISTED_ROLES, ChartSpec
+from .jobs import run_job
 from .layout import SheetLayout, report_layout
-from .safe_write import check_output
 from .pointio import point_file_book
+from .safe_write import check_output
 from .workbook_io import read_input, save_workbook
 
 REPORT_TITLE = "coordfit report"  # document title: marks a workbook as a coordfit report

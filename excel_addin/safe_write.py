@@ -21,7 +21,7 @@ Examples
 >>> write_text_atomically(path, "y", inputs=[path])
 Traceback (most recent call last):
 ...
-engine.errors.InputError: ...a.txt: the output would overwrite the input file a.txt: choose another output name
+engine.errors.InputError: ...a.txt: the output would overwrite the input file a.txt: ...
 """
 from __future__ import annotations
 

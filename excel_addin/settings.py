@@ -198,7 +198,8 @@ def _params(setting, value):
     return names
 
 
-_PARSERS = {"choice": _choice, "number": _number, "probability": _probability, "integer": _integer, "bool": _bool,
+_PARSERS = {"choice": _choice, "number": _number, "probability": _probability,
+            "integer": _integer, "bool": _bool,
             "text": _text, "pairs": _pairs, "params": _params}
 
 SETTINGS = (

@@ -112,8 +112,11 @@ def table_rows(points: PointSet, used: PointSet | None = None) -> list[list]:
     --------
     >>> import numpy as np
     >>> ps = PointSet.from_array(np.zeros((2, 3)), names=["a", "b"], sigmas=[0.5, 2.0])
-    >>> table_rows(ps, ps.subset([0]))
-    [['Name', 'X', 'Y', 'Z', 'Use', 'Sigma'], ['a', 0.0, 0.0, 0.0, 'Y', 0.5], ['b', 0.0, 0.0, 0.0, 'N', 2.0]]
+    >>> for row in table_rows(ps, ps.subset([0])):
+    ...     print(row)
+    ['Name', 'X', 'Y', 'Z', 'Use', 'Sigma']
+    ['a', 0.0, 0.0, 0.0, 'Y', 0.5]
+    ['b', 0.0, 0.0, 0.0, 'N', 2.0]
     """
     w = points.weights
     if w is None:

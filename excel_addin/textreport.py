@@ -76,10 +76,12 @@ def _summary_lines(result, source_label, target_label, decimals, units, angles) 
     hidden = _hidden_angles(result, angles)
     if result.model in ("rigid", "similarity"):
         if "omega_deg" in hidden or "kappa_deg" in hidden:
-            lines.append(f"rotation below 1 degree: Helmert angles, {result.convention.replace('_', '-')} "
+            convention = result.convention.replace("_", "-")
+            lines.append(f"rotation below 1 degree: Helmert angles, {convention} "
                          "convention, exact rotation matrix")
         else:
-            lines.append("omega-phi-kappa: R = Rx(omega) Ry(phi) Rz(kappa) (Helmert angles in --json)")
+            lines.append("omega-phi-kappa: R = Rx(omega) Ry(phi) Rz(kappa) "
+                         "(Helmert angles in --json)")
     lines.append("")
     lines.append(f"{'parameter':<10} {'value':>22} {'std dev':>16}  unit")
     for name, value in result.values.items():
@@ -94,7 +96,8 @@ def _summary_lines(result, source_label, target_label, decimals, units, angles) 
     max_ds, max_name = result.max_ds
     lines.append(f"RMS {format_number(result.rms, decimals)}   sum dS^2 "
                  f"{result.sum_sq:.6g}   sigma0 {format_number(result.sigma0, decimals)} "
-                 f"({'unitless, ' if result.weighted else ''}dof {result.dof})   max dS {format_number(max_ds, decimals)} at {max_name}")
+                 f"({'unitless, ' if result.weighted else ''}dof {result.dof})   "
+                 f"max dS {format_number(max_ds, decimals)} at {max_name}")
     axes = result.rms_axes
     lines.append(f"RMS dX {format_number(axes['x'], decimals)}   dY "
                  f"{format_number(axes['y'], decimals)}   dZ {format_number(axes['z'], decimals)}"

@@ -22,7 +22,7 @@ Examples
 >>> rms(m, r, "conformal")
 Traceback (most recent call last):
 ...
-excel_addin.udf_core.ExcelFunctionError: coordfit error: setting model is 'conformal': choose one of rigid, similarity, affine, translation, helmert2d
+excel_addin.udf_core.ExcelFunctionError: coordfit error: setting model is 'conformal': cho...
 """
 from __future__ import annotations
 

@@ -38,7 +38,8 @@ def cf_fit(measured, reference, model=None, solver=None, settings=None):
 @xw.arg("settings", np.array, doc=SETTINGS_DOC, **OBJ)
 @xw.arg("precision", doc="TRUE to add sX, sY, sZ and the horizontal error ellipse")
 def cf_transform(points, measured, reference, model=None, settings=None, precision=None):
-    """Transform points into the reference system with the fit of the common points: X, Y, Z (and their precision)."""
+    """Transform points into the reference system with the fit of the common points:
+    X, Y, Z (and their precision)."""
     return udf_core.transform_points(points, measured, reference, model, settings, precision)
 
 
@@ -57,7 +58,8 @@ def cf_transform_params(points, params_table, inverse=False):
 @xw.arg("model", doc="rigid, similarity (default), affine, translation or helmert2d")
 @xw.arg("settings", np.array, doc=SETTINGS_DOC, **OBJ)
 def cf_residuals(measured, reference, model=None, settings=None):
-    """Residuals per common point: measured, reference, dX, dY, dZ, dS, outlier, dH, redundancy, point test, critical, verdict."""
+    """Residuals per common point: measured, reference, dX, dY, dZ, dS, outlier, dH,
+    redundancy, point test, critical, verdict."""
     return udf_core.residual_table(measured, reference, model, settings)
 
 

@@ -7,13 +7,14 @@ import numpy as np
 import pytest
 from hypothesis import settings
 
+import engine
+
 # CI runs the property tests on a fixed sequence of examples, so a run is reproducible;
 # local runs keep exploring new ones.
 settings.register_profile("ci", derandomize=True)
 if os.environ.get("CI"):
     settings.load_profile("ci")
 
-import engine
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples"

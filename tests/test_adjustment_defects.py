@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 import engine
+
 from reference_lsq import helmert_reference
 
 ARCSEC = np.pi / 180 / 3600
@@ -64,8 +65,12 @@ def test_huge_spread_keeps_the_translation_precision():
 
 @pytest.mark.parametrize("phi_deg", [90.0, 90.0 - 1e-9, -90.0 + 3e-8, 89.99999, 45.0])
 def test_angles_rebuild_the_matrix_at_gimbal_lock(phi_deg):
-    from engine.rotations import (helmert_to_matrix, matrix_to_helmert, matrix_to_opk_deg,
-                                  opk_deg_to_matrix)
+    from engine.rotations import (
+        helmert_to_matrix,
+        matrix_to_helmert,
+        matrix_to_opk_deg,
+        opk_deg_to_matrix,
+    )
     R = opk_deg_to_matrix(12.5, phi_deg, -33.0)
     assert np.abs(opk_deg_to_matrix(*matrix_to_opk_deg(R)) - R).max() < 2e-16 * 8
     for convention in ("position_vector", "coordinate_frame"):
@@ -195,7 +200,8 @@ def test_gauss_helmert_reduces_to_the_weighted_fit_without_source_errors():
     sig = np.full(8, 0.01)
     both = engine.fit(engine.PointSet.from_array(P, sigmas=sig * 1e-9),
                       engine.PointSet.from_array(Q, sigmas=sig))
-    target_only = engine.fit(engine.PointSet.from_array(P), engine.PointSet.from_array(Q, sigmas=sig))
+    target_only = engine.fit(engine.PointSet.from_array(P),
+                             engine.PointSet.from_array(Q, sigmas=sig))
     np.testing.assert_allclose(both.transform.matrix, target_only.transform.matrix, atol=1e-12)
     np.testing.assert_allclose(both.transform.translation, target_only.transform.translation,
                                atol=1e-6)

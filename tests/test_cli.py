@@ -8,6 +8,7 @@ import pytest
 from click.testing import CliRunner
 
 from excel_addin.cli import main
+
 from conftest import EXAMPLES
 
 M = str(EXAMPLES / "seed1_measured.csv")

@@ -9,6 +9,7 @@ import time
 import zipfile
 
 from excel_addin.template import build_template
+
 from helpers import ROOT
 
 WRITER = textwrap.dedent("""

@@ -130,7 +130,8 @@ def test_distance_matching_from_three_named_pairs():
 
 def test_distance_matching_needs_three_known_pairs(table1):
     measured, reference = table1
-    renamed = engine.PointSet.from_array(measured.coords, ["m1", "m2"] + [f"q{i}" for i in range(6)])
+    renamed = engine.PointSet.from_array(measured.coords,
+                                         ["m1", "m2"] + [f"q{i}" for i in range(6)])
     with pytest.raises(MatchError) as err:
         engine.fit(renamed, reference, match="distance")
     assert str(err.value) == (

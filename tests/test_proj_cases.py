@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import engine
+
 from conftest import load_json
 
 CASES = load_json("proj_helmert_cases.json")
@@ -54,7 +55,8 @@ def test_lacanoa_pivot_form_equals_origin_form():
 @pytest.mark.parametrize("method", ["svd", "lsq"])
 @pytest.mark.parametrize("case", CASES_2D, ids=[c["id"] for c in CASES_2D])
 def test_helmert2d_recovered(case, method):
-    pad = lambda a: np.column_stack([np.asarray(a), np.zeros(len(a))])
+    def pad(a):
+        return np.column_stack([np.asarray(a), np.zeros(len(a))])
     result = engine.fit(engine.PointSet.from_array(pad(case["points_src"])),
                         engine.PointSet.from_array(pad(case["points_dst"])),
                         model="helmert2d", method=method)

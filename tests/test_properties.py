@@ -2,7 +2,8 @@
 inverse after apply is the identity, and large coordinates lose no precision."""
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import engine
 from engine.rotations import axis_angle_to_matrix

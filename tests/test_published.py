@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 
 import engine
+
 from conftest import point_sets, published
 
 
@@ -83,8 +84,10 @@ def test_zeng_large_rotation_noise_free_recovers_truth():
 def test_zeng_noisy_fit():
     ds = published("zeng2018_simulated_large_rotation_9pt")
     names = [p["name"] for p in ds["points"]]
-    src = engine.PointSet.from_array([np.add(p["src"], p["noise_src"]) for p in ds["points"]], names)
-    dst = engine.PointSet.from_array([np.add(p["dst"], p["noise_dst"]) for p in ds["points"]], names)
+    src = engine.PointSet.from_array(
+        [np.add(p["src"], p["noise_src"]) for p in ds["points"]], names)
+    dst = engine.PointSet.from_array(
+        [np.add(p["dst"], p["noise_dst"]) for p in ds["points"]], names)
     ref = ds["computed_here"]["noisy_fit"]
     result = engine.fit(src, dst, model="similarity", method="lsq")
     assert result.transform.scale == pytest.approx(ref["scale"], abs=1e-9)
@@ -107,7 +110,8 @@ def test_geofindkey_local_grid_2d_and_3d():
     assert T.scale * np.cos(np.radians(T.angle_deg)) == pytest.approx(published_2d["a"], abs=1e-12)
     assert T.scale * np.sin(np.radians(T.angle_deg)) == pytest.approx(published_2d["b"], abs=1e-11)
     # computed_here residuals are predicted - observed: ours are observed - predicted
-    np.testing.assert_allclose(result.residuals[:, :2], -np.array(two_d["residuals_pred_minus_obs_xy"]),
+    predicted_minus_observed = np.array(two_d["residuals_pred_minus_obs_xy"])
+    np.testing.assert_allclose(result.residuals[:, :2], -predicted_minus_observed,
                                atol=6e-5)
     assert np.isnan(result.residuals[:, 2]).all()
     three_d = ds["computed_here"]["three_d_similarity"]

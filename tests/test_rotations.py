@@ -4,6 +4,7 @@ import pytest
 
 from engine import rotations as rot
 from engine.transform import SimilarityTransform
+
 from conftest import published
 
 
@@ -46,9 +47,14 @@ def test_opk_matches_second_paper_closed_form():
 def test_helmert_conventions_are_exact_and_distinct():
     R_pv = rot.helmert_to_matrix(0.48488, 0.02436, 0.41321, "position_vector")
     x = np.radians(np.array([0.48488, 0.02436, 0.41321]) / 3600)
-    Rx = lambda a: np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
-    Ry = lambda a: np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
-    Rz = lambda a: np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+    def Rx(a):
+        return np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
+
+    def Ry(a):
+        return np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+
+    def Rz(a):
+        return np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
     np.testing.assert_allclose(R_pv, Rx(x[0]) @ Ry(x[1]) @ Rz(x[2]), atol=1e-16)
     R_cf = rot.helmert_to_matrix(*-np.array([0.48488, 0.02436, 0.41321]) * 1.0, "coordinate_frame")
     np.testing.assert_allclose(R_cf, Rz(x[2]) @ Ry(x[1]) @ Rx(x[0]), atol=1e-16)

@@ -160,8 +160,11 @@ def test_precision_of_transformed_points_matches_a_monte_carlo():
 
 def test_applied_points_carry_their_precision_in_fit_and_apply(tmp_path):
     import json
+
     from click.testing import CliRunner
+
     from excel_addin.cli import main
+
     from helpers import EXAMPLES
 
     m, r = str(EXAMPLES / "seed1_measured.csv"), str(EXAMPLES / "seed1_reference.csv")
@@ -227,8 +230,11 @@ def test_mdb_effect_on_the_parameters_is_what_the_bias_does_to_the_fit():
 
 def test_cli_statistics_options_and_verdicts():
     import json
+
     from click.testing import CliRunner
+
     from excel_addin.cli import main
+
     from helpers import EXAMPLES
 
     m, r = str(EXAMPLES / "seed1_measured.csv"), str(EXAMPLES / "seed1_reference.csv")
@@ -266,6 +272,7 @@ def test_weighted_sigma0_is_labelled_unitless():
 @pytest.mark.parametrize("model", ["similarity", "rigid", "affine"])
 def test_per_axis_sigmas_give_the_weighted_least_squares_optimum(model):
     from scipy.optimize import least_squares
+
     from engine.rotations import rotvec_to_matrix
 
     rng = np.random.default_rng(31)

@@ -43,5 +43,6 @@ def test_transform_from_fit_json_round_trip(table1):
     result = engine.fit(*table1, model="rigid")
     T = engine.transform_from_dict(result.to_dict())
     np.testing.assert_allclose(T(table1[0].coords), result.transform(table1[0].coords), atol=1e-9)
-    with pytest.raises(InputError, match="the parameter file lacks a valid 'rotation_matrix' entry"):
+    with pytest.raises(InputError,
+                       match="the parameter file lacks a valid 'rotation_matrix' entry"):
         engine.transform_from_dict({"model": "rigid", "scale": 1.0, "translation": [0, 0, 0]})

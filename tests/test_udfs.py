@@ -12,6 +12,7 @@ import xlwings.server  # noqa: E402
 
 import engine  # noqa: E402
 from excel_addin import udf_core, udfs  # noqa: E402
+
 from conftest import EXAMPLES  # noqa: E402
 
 
@@ -138,7 +139,8 @@ def test_lite_main_py_exposes_the_same_functions(tmp_path):
     assert r.exit_code == 2 and "is not a wheel" in r.stderr
     module = types.ModuleType("main")
     exec((tmp_path / "main.py").read_text(), module.__dict__)
-    assert xlwings.server.custom_functions_meta(module) == xlwings.server.custom_functions_meta(udfs)
+    meta = xlwings.server.custom_functions_meta
+    assert meta(module) == meta(udfs)
     assert [m["function_name"] for m in xlwings.server.custom_scripts_meta(module)] == [
         "coordfit_run"]
 

@@ -15,6 +15,7 @@ from openpyxl import load_workbook
 import engine
 from excel_addin.cli import main
 from excel_addin.workbook_io import read_input
+
 from helpers import EXAMPLES, ROOT
 
 M = EXAMPLES / "seed1_measured.csv"

@@ -58,7 +58,8 @@ def test_template_layout():
     wb = load_workbook(TEMPLATE)
     assert wb.sheetnames == ["Instructions", "Measured", "Reference", "Settings", "Results"]
     formulas = [r[1] for r in wb["Results"].iter_rows(min_row=2, max_row=7, values_only=True)]
-    assert formulas[0] == "=CF_FIT(Measured[[Name]:[Z]], Reference[[Name]:[Z]], cf_model, cf_solver)"
+    assert formulas[0] == ("=CF_FIT(Measured[[Name]:[Z]], Reference[[Name]:[Z]], cf_model, "
+                           "cf_solver)")
     assert all(f.startswith("=CF_") for f in formulas)
     for name in ("Measured", "Reference"):
         ws = wb[name]

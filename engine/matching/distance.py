@@ -172,7 +172,7 @@ def match_by_distance(source: PointSet, target: PointSet, spec: ModelSpec, known
     free_t[kt] = False
     previous = None
     rounds = 0
-    for rounds in range(1, max_rounds + 1):
+    for rounds in range(1, max_rounds + 1):  # noqa: B007 - the count is returned
         threshold = max(hold, floor)
         s, t, _ = nearest_pairs(transform(S)[:, plane], T[:, plane], threshold, free_s, free_t)
         key = (tuple(s), tuple(t))

@@ -40,10 +40,10 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..errors import MatchError
+from ..geometry import spacing
 from ..models import ModelSpec
 from ..points import PointSet
 from ..transform import SimilarityTransform
-from ..geometry import spacing
 from .distance import TOLERANCE_SHARE, match_by_distance, nearest_pairs, noise_floor, quick_fit
 from .pairing import Pairing
 

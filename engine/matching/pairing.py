@@ -50,7 +50,7 @@ class Pairing:
 
     @classmethod
     def with_unmatched(cls, source, target, source_index, target_index, how, mode,
-                       notes=()) -> "Pairing":
+                       notes=()) -> Pairing:
         """Build a pairing and list the points of both sets left without a partner."""
         paired_s, paired_t = set(int(i) for i in source_index), set(int(j) for j in target_index)
         return cls(source_index=source_index, target_index=target_index, how=how,

@@ -19,7 +19,8 @@ Examples
 >>> p = np.random.default_rng(2).uniform(0, 10, (6, 3))
 >>> q = p * 1.5 + 2.0
 >>> spec = ModelSpec.build("similarity")
->>> T = solve_wtls(p, q, np.full(6, 1e-4), np.full(6, 1e-4), spec, solve_closed_form(p, q, None, spec))
+>>> start = solve_closed_form(p, q, None, spec)
+>>> T = solve_wtls(p, q, np.full(6, 1e-4), np.full(6, 1e-4), spec, start)
 >>> round(T.scale, 9)
 1.5
 """

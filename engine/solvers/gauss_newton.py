@@ -213,7 +213,7 @@ def gauss_newton(param, weights, *, max_iter: int = 50, tol: float = 1e-14):
         return theta, 0
     it = 0
     N, g, current = param.normal_equations(theta, weights)
-    for it in range(1, max_iter + 1):
+    for it in range(1, max_iter + 1):  # noqa: B007 - the count is returned
         step = -equilibrated_solve(N, g)
         # Gauss-Newton predicts the cost to fall by -g.step: when that is
         # negligible the estimate is converged (as it is from the closed form).

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import numpy as np
 
-
 # Points per block when a Jacobian is formed, so memory stays bounded.
 CHUNK = 1 << 15
 

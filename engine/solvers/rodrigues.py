@@ -36,8 +36,13 @@ import numpy as np
 from ..errors import InputError
 from ..geometry import centre
 from ..models import ModelSpec
-from ..rotations import (axis_angle_to_matrix, cross_sum, rodrigues_to_matrix,
-                         rotation_angle_deg, skew)
+from ..rotations import (
+    axis_angle_to_matrix,
+    cross_sum,
+    rodrigues_to_matrix,
+    rotation_angle_deg,
+    skew,
+)
 from ..transform import SimilarityTransform
 from .closed_form import cross_covariance, weighted_sum_sq
 
@@ -178,7 +183,7 @@ def solve_iterative(source, target, weights, spec: ModelSpec, *, tol: float = 1e
     current = s * source
     history = []
     rounds = 0
-    for rounds in range(1, max_rounds + 1):
+    for rounds in range(1, max_rounds + 1):  # noqa: B007 - the count is returned
         R_k, _ = rodrigues_step(current, target, weights)
         R_acc = R_k @ R_acc
         previous_scale = s
