@@ -28,8 +28,9 @@ from openpyxl.utils import get_column_letter, range_boundaries
 
 from engine.errors import InputError
 
+from .books import TABLE_NAMES
 from .tables import table_rows
-from .workbook_io import TABLE_NAMES, _find_table, _open, save_workbook
+from .workbook_io import _find_table, _open, save_workbook
 
 
 def default_import_output(workbook) -> Path:

@@ -275,6 +275,7 @@ def _summary(result, settings, input_name, units, now, read_notes=()) -> SheetLa
         rows += [[], ["Matrix A"]] + [[None] + [clean(v) for v in row] for row in T.matrix]
     rows += [["Translation t", *[clean(v) for v in T.translation]]]
     rows += export_rows(result)
+    rows += settings_rows(settings)
     for note in list(read_notes) + result.notes + result.warnings:
         rows.append(["Note", note])
     # the PROJ string is long: wrapped over the columns B:F, so the sheet prints legibly
@@ -283,6 +284,18 @@ def _summary(result, settings, input_name, units, now, read_notes=()) -> SheetLa
                        formats={2: "0.000000", 3: "0.000000", 4: "0.000000"},
                        widths={1: 22, 2: 20, 3: 18, 4: 12, 5: 18, 6: 12}, freeze=None,
                        wrapped=wrapped)
+
+
+def settings_rows(settings: dict) -> list:
+    """The job's settings that differ from their defaults (what was asked, for the record)."""
+    from . import settings as schema
+
+    changed = [(s.name, settings[s.name]) for s in schema.SETTINGS
+               if s.name in settings and settings[s.name] != s.default]
+    if not changed:
+        return []
+    return [[], ["Setting (not default)", "Value"]] + [
+        [name, schema.shown_value(value)] for name, value in changed]
 
 
 def unit_rows(result: FitResult) -> list:

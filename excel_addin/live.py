@@ -18,12 +18,12 @@ import xlwings as xw
 
 from engine.errors import CoordfitError, InputError
 
+from .books import TABLE_NAMES, InputBook, settings_from
 from .chart_layout import MARKED_ROLES, MARKER_SIZES, ROLE_COLOURS, UNLISTED_ROLES
 from .escaping import excel_text
 from .jobs import describe, run_job
 from .layout import report_layout
 from .tables import read_table
-from .workbook_io import TABLE_NAMES, InputBook, settings_from
 
 OUTPUT_SHEETS = ("Summary", "Residuals", "Charts", "Transformed")
 OWNED_PREFIX = "cf_"  # sheets named cf_... are coordfit's: it writes only there

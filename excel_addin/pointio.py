@@ -68,10 +68,10 @@ def load_table(path, table: str, notes: list | None = None):
 
 
 def point_file_book(measured_path, reference_path):
-    """An :class:`~excel_addin.workbook_io.InputBook` of two point files (default settings;
+    """An :class:`~excel_addin.books.InputBook` of two point files (default settings;
     every point used), with the tables as a template would hold them."""
+    from .books import InputBook
     from .settings import defaults
-    from .workbook_io import InputBook
 
     for path in (measured_path, reference_path):
         if is_workbook(path):

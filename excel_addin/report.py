@@ -47,7 +47,7 @@ PAGE_ROWS = 80  # sheets longer than this print on as many pages as they need
 
 
 def fit_book(book, timings: dict | None = None):
-    """Match and fit the points of an :class:`~excel_addin.workbook_io.InputBook`."""
+    """Match and fit the points of an :class:`~excel_addin.books.InputBook`."""
     return run_job(book.measured, book.reference, book.settings, timings,
                    measured_all=book.measured_all, reference_all=book.reference_all)
 

@@ -342,6 +342,23 @@ def fit_arguments(settings: dict) -> dict:
     return {s.fit_arg: settings.get(s.name, s.default) for s in SETTINGS if s.fit_arg}
 
 
+def shown_value(value):
+    """A setting's value as a cell shows it: pairs as ``A=B, C=D``, lists joined by commas,
+    booleans as TRUE / FALSE.
+
+    Examples
+    --------
+    >>> shown_value((("101", "P7"), ("102", "P9"))), shown_value(("rx", "ry")), shown_value(True)
+    ('101=P7, 102=P9', 'rx, ry', 'TRUE')
+    """
+    if isinstance(value, bool):
+        return "TRUE" if value else "FALSE"
+    if isinstance(value, (tuple, list)):
+        return ", ".join("=".join(v) if isinstance(v, (tuple, list)) else str(v)
+                         for v in value) or None
+    return value
+
+
 def shown_choices(setting: Setting) -> str:
     """What the template's Choices column says."""
     if setting.kind == "choice":

@@ -27,7 +27,7 @@ from openpyxl.worksheet.table import Table, TableStyleInfo
 
 import engine
 
-from .settings import SETTINGS, shown_choices
+from .settings import SETTINGS, shown_choices, shown_value
 from .tables import table_rows
 
 POINT_COLUMNS = ("Name", "X", "Y", "Z", "Use", "Sigma")
@@ -156,8 +156,7 @@ def _settings_sheet(wb, overrides: dict) -> None:
     for i, setting in enumerate(SETTINGS, start=2):
         value = overrides.get(setting.name, setting.default)
         if isinstance(value, (tuple, list)):
-            value = ", ".join("=".join(v) if isinstance(v, (tuple, list)) else v
-                              for v in value) or None
+            value = shown_value(value)
         ws.append([setting.name, value if value != "" else None, shown_choices(setting),
                    setting.help])
         ws.cell(row=i, column=4).alignment = Alignment(wrap_text=True, vertical="top")

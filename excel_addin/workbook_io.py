@@ -18,51 +18,20 @@ Examples
 from __future__ import annotations
 
 import zipfile
-from dataclasses import dataclass, field
 from pathlib import Path
 
 from openpyxl import load_workbook
 from openpyxl.utils import get_column_letter, range_boundaries
 
-import engine
 from engine.errors import InputError
 
 from . import safe_write
-from .settings import BY_NAME as SETTING_BY_NAME
-from .settings import defaults as default_settings
+from .books import TABLE_NAMES, InputBook, settings_from
 from .tables import read_table
 
+__all__ = ["InputBook", "TABLE_NAMES", "read_input", "save_workbook", "settings_from"]
+
 REQUIRED_COLUMNS = ("Name", "X", "Y", "Z")
-TABLE_NAMES = ("Measured", "Reference")
-
-
-@dataclass
-class InputBook:
-    """What a template workbook holds.
-
-    Attributes
-    ----------
-    measured, reference : PointSet
-        The points marked for use (Use = Y or blank).
-    measured_all, reference_all : PointSet
-        Every point of each table (those marked N included).
-    settings : dict
-        Setting name -> validated value (see :mod:`excel_addin.settings`).
-    path : Path
-    raw : dict
-        Table name -> its rows of cells, for the report's copies of the inputs.
-    notes : list of str
-        Rows that were not read (a Total row, rows below a table) and why.
-    """
-
-    measured: engine.PointSet
-    reference: engine.PointSet
-    measured_all: engine.PointSet
-    reference_all: engine.PointSet
-    settings: dict
-    path: Path
-    raw: dict = field(default_factory=dict)
-    notes: list = field(default_factory=list)
 
 
 def read_input(path) -> InputBook:
@@ -239,22 +208,6 @@ def _read_settings(wb, label: str) -> dict:
         return cell.value, sheet, cell.row
 
     return settings_from(lookup, label)
-
-
-def settings_from(lookup, label: str) -> dict:
-    """Validated settings; ``lookup(defined_name)`` gives (value, sheet, row) or None."""
-    settings = default_settings()
-    for name, setting in SETTING_BY_NAME.items():
-        found = lookup(f"cf_{name}")
-        if found is None:
-            continue
-        value, sheet, row = found
-        try:
-            settings[name] = setting.parse(value)
-        except InputError as exc:
-            raise InputError(exc.reason, source=f"{label}, sheet {sheet}", row=row,
-                             column="Value") from None
-    return settings
 
 
 def save_workbook(wb, path, *, force: bool = False, inputs=()) -> None:

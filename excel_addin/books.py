@@ -1,0 +1,68 @@
+"""What a job's input holds, whatever it was read from: a workbook, an open book in Excel,
+or a pair of point files. No spreadsheet library is needed here.
+
+Examples
+--------
+>>> settings_from(lambda name: ("rigid", "Settings", 2) if name == "cf_model" else None,
+...               "job.xlsx")["model"]
+'rigid'
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import engine
+from engine.errors import InputError
+
+from .settings import BY_NAME as SETTING_BY_NAME
+from .settings import defaults as default_settings
+
+TABLE_NAMES = ("Measured", "Reference")
+
+
+@dataclass
+class InputBook:
+    """What a template workbook holds.
+
+    Attributes
+    ----------
+    measured, reference : PointSet
+        The points marked for use (Use = Y or blank).
+    measured_all, reference_all : PointSet
+        Every point of each table (those marked N included).
+    settings : dict
+        Setting name -> validated value (see :mod:`excel_addin.settings`).
+    path : Path
+    raw : dict
+        Table name -> its rows of cells, for the report's copies of the inputs.
+    notes : list of str
+        Rows that were not read (a Total row, rows below a table) and why.
+    """
+
+    measured: engine.PointSet
+    reference: engine.PointSet
+    measured_all: engine.PointSet
+    reference_all: engine.PointSet
+    settings: dict
+    path: Path
+    raw: dict = field(default_factory=dict)
+    notes: list = field(default_factory=list)
+
+
+def settings_from(lookup, label: str) -> dict:
+    """Validated settings; ``lookup(defined_name)`` gives (value, sheet, row) or None."""
+    settings = default_settings()
+    for name, setting in SETTING_BY_NAME.items():
+        found = lookup(f"cf_{name}")
+        if found is None:
+            continue
+        value, sheet, row = found
+        try:
+            settings[name] = setting.parse(value)
+        except InputError as exc:
+            raise InputError(exc.reason, source=f"{label}, sheet {sheet}", row=row,
+                             column="Value") from None
+    return settings
+
+

@@ -1,0 +1,142 @@
+"""The layers of ARCHITECTURE.md, enforced: what each module may import, that the engine
+runs without the spreadsheet side, and that a setting declared once reaches every front end."""
+import ast
+import json
+import re
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+from helpers import ROOT
+
+SPREADSHEET_SIDE = ("openpyxl", "xlwings", "click", "tqdm", "excel_addin")
+# the front ends, each a group of modules: the command line, the Excel functions, the live script
+FRONT_ENDS = {"cli": "cli", "lite": "cli", "__main__": "cli", "udfs": "functions",
+              "udf_core": "functions", "live": "live"}
+# a front end may reach another only to package it: lite lists the functions and the
+# script it writes into xlwings Lite's main.py
+PACKAGES = {("lite", "udfs"), ("lite", "live")}
+# the Excel side must load fast and work without the openpyxl writer
+NO_OPENPYXL = {"udfs", "udf_core", "live"}
+
+
+def imports_of(path):
+    """Every module name imported by a file, relative imports resolved to excel_addin.X."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    found = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            found |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:  # from .x import y / from . import x
+                package = path.parent.name
+                base = node.module or ""
+                found |= ({f"{package}.{base}"} if base else
+                          {f"{package}.{a.name}" for a in node.names})
+            else:
+                found.add(node.module)
+    return found
+
+
+def module_files(package):
+    return sorted((ROOT / package).rglob("*.py"))
+
+
+@pytest.mark.parametrize("path", module_files("engine"), ids=lambda p: p.name)
+def test_engine_imports_no_spreadsheet_or_cli_library(path):
+    bad = {m for m in imports_of(path) if m.split(".")[0] in SPREADSHEET_SIDE}
+    assert not bad, f"{path.relative_to(ROOT)} imports {sorted(bad)}"
+
+
+@pytest.mark.parametrize("path", module_files("excel_addin"), ids=lambda p: p.name)
+def test_front_ends_do_not_import_each_other(path):
+    me = path.stem
+    reached = {m.split(".")[1] for m in imports_of(path)
+               if m.startswith("excel_addin.") and m.count(".") >= 1}
+    ends = reached & FRONT_ENDS.keys()
+    if me in FRONT_ENDS:
+        crossing = {m for m in ends
+                    if FRONT_ENDS[m] != FRONT_ENDS[me] and (me, m) not in PACKAGES}
+        assert not crossing, f"front end {me} imports front end(s) {sorted(crossing)}"
+    else:  # the application layer serves the front ends and imports none of them
+        assert not ends, f"{me} imports front end(s) {sorted(ends)}"
+    if me in NO_OPENPYXL:
+        heavy = {m for m in imports_of(path) if m.split(".")[0] == "openpyxl"
+                 or m in ("excel_addin.report", "excel_addin.batch", "excel_addin.workbook_io")}
+        assert not heavy, f"{me} imports the openpyxl side: {sorted(heavy)}"
+
+
+def test_engine_fits_without_the_spreadsheet_libraries():
+    code = textwrap.dedent("""
+        import sys
+        for name in ("openpyxl", "xlwings", "click", "tqdm"):
+            sys.modules[name] = None  # importing it now fails
+        import numpy as np, engine
+        p = np.random.default_rng(0).uniform(0, 10, (6, 3))
+        r = engine.fit(engine.PointSet.from_array(p), engine.PointSet.from_array(p + 1.0))
+        print(round(r.transform.translation[0], 9), r.proj_string()[:13])
+    """)
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          cwd=ROOT)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["1.0", "+proj=helmert"]
+
+
+def test_engine_messages_name_no_command_line_flag():
+    """No string of the engine but its docstrings (documentation, not messages) names a
+    flag: the front ends phrase the engine's hints in their own words."""
+    flag = "--"
+    for path in module_files("engine"):
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        docstrings = {id(n.body[0].value) for n in ast.walk(tree)
+                      if isinstance(n, (ast.Module, ast.ClassDef, ast.FunctionDef))
+                      and n.body and isinstance(n.body[0], ast.Expr)
+                      and isinstance(n.body[0].value, ast.Constant)}
+        for node in ast.walk(tree):
+            if id(node) in docstrings:
+                continue
+            if isinstance(node, ast.Constant) and isinstance(node.value, str):
+                words = [w for w in node.value.split() if re.match(flag + r"[a-z][a-z-]+", w)]
+                assert not words, f"{path.name}: {node.value!r}"
+
+
+def test_a_setting_declared_once_reaches_every_front_end(tmp_path):
+    """The walkthrough of ARCHITECTURE.md: one Setting added to the schema appears in the
+    template's Settings sheet, as a command-line option, in the functions' settings range
+    and on the report's Summary."""
+    code = textwrap.dedent(f"""
+        import json, sys
+        import excel_addin.settings as schema
+        dummy = schema.Setting("site_code", "text", "", "Code of the site (a test setting)",
+                               flag="--site-code")
+        schema.SETTINGS = schema.SETTINGS + (dummy,)
+        schema.BY_NAME["site_code"] = dummy
+        from click.testing import CliRunner
+        from openpyxl import load_workbook
+        from excel_addin.cli import main
+        from excel_addin.udf_core import job_settings
+        folder = {str(tmp_path)!r}
+        out = {{}}
+        runner = CliRunner()
+        out["help"] = "--site-code" in runner.invoke(main, ["report", "--help"]).stdout
+        r = runner.invoke(main, ["template", folder + "/job.xlsx", "--example",
+                                 "--force"])
+        sheet = load_workbook(folder + "/job.xlsx")["Settings"]
+        out["template"] = [row[0] for row in sheet.iter_rows(values_only=True)][-1]
+        r = runner.invoke(main, ["report", folder + "/job.xlsx", "--site-code", "HALL-3",
+                                 "-o", folder + "/r.xlsx"])
+        out["report_exit"] = r.exit_code
+        summary = {{row[0]: row[1] for row in load_workbook(folder + "/r.xlsx")["Summary"]
+                   .iter_rows(values_only=True) if row[0]}}
+        out["report"] = summary.get("site_code")
+        out["function"] = job_settings([["Setting", "Value"], ["site_code", "B7"]])["site_code"]
+        print(json.dumps(out))
+    """)
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          cwd=ROOT)
+    assert done.returncode == 0, done.stderr
+    out = json.loads(done.stdout.strip().splitlines()[-1])
+    assert out == {"help": True, "template": "site_code", "report_exit": 0,
+                   "report": "HALL-3", "function": "B7"}
