@@ -18,10 +18,10 @@ WRITER = textwrap.dedent("""
     import engine
     from excel_addin.report import write_report
     from excel_addin.settings import defaults
-    from excel_addin.workbook_io import InputBook
+    from excel_addin.books import InputBook
 
     rng = np.random.default_rng(1)
-    n = 20000
+    n = 1500
     src = engine.PointSet.from_array(rng.uniform(0, 1000, (n, 3)))
     dst = engine.PointSet.from_array(src.coords + rng.normal(0, 0.001, (n, 3)) + 5,
                                      names=src.names)
@@ -34,32 +34,45 @@ WRITER = textwrap.dedent("""
 """)
 
 
+def _own_temporary(folder, pid):
+    """The writer's temporary file (named with its process id), once it exists."""
+    return [p for p in folder.iterdir() if p.name.endswith(".coordfit-tmp")
+            and f".{pid}." in p.name]
+
+
+def _outcome(target):
+    data = target.read_bytes()
+    if data == b"the old report":
+        return "old"
+    with zipfile.ZipFile(target) as zf:
+        assert zf.testzip() is None  # complete: every member reads back
+    target.write_bytes(b"the old report")
+    return "new"
+
+
 def test_kill_during_report_write_keeps_old_or_complete_new(tmp_path):
+    """Killed the moment its temporary file appears (the report is being written), the
+    writer leaves the old report, or, had the rename already happened, the complete new
+    one; a writer left alone leaves the complete new report and clears the temporaries
+    of the killed ones."""
     target = tmp_path / "big_report.xlsx"
     target.write_bytes(b"the old report")
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    outcomes = set()
-    for delay in (0.2, 0.8, 1.5, 2.5, 4.0):
+    outcomes = []
+    for kill in (True, True, False):
         proc = subprocess.Popen([sys.executable, "-c", WRITER, str(target)], cwd=ROOT, env=env,
                                 stdout=subprocess.PIPE, text=True)
         assert proc.stdout.readline().strip() == "ready"
-        time.sleep(delay)
-        proc.send_signal(signal.SIGKILL)
-        proc.wait()
-        data = target.read_bytes()
-        if data == b"the old report":
-            outcomes.add("old")
-        else:
-            with zipfile.ZipFile(target) as zf:
-                assert zf.testzip() is None  # complete: every member reads back
-            outcomes.add("new")
-            target.write_bytes(b"the old report")
-    assert "old" in outcomes  # at least one kill landed during the write
-    leftovers = [p.name for p in tmp_path.iterdir() if p.name != target.name]
-    # the temporaries of the killed writers are removed by the next write
-    from excel_addin.safe_write import remove_stale_temporaries
-    removed = remove_stale_temporaries(target)
-    assert sorted(p.name for p in removed) == sorted(leftovers)
+        deadline = time.monotonic() + 60
+        while kill and proc.poll() is None and time.monotonic() < deadline:
+            if _own_temporary(tmp_path, proc.pid):
+                proc.send_signal(signal.SIGKILL)
+                break
+            time.sleep(0.0005)
+        proc.wait(timeout=120)
+        outcomes.append((proc.returncode, _outcome(target)))
+    assert outcomes[-1] == (0, "new")
+    assert (-signal.SIGKILL, "old") in outcomes[:2]  # a kill landed during the write
     assert [p.name for p in tmp_path.iterdir()] == [target.name]
 
 

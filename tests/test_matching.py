@@ -1,5 +1,6 @@
 """Common-point matching: by name, by distance from known pairs, and free."""
 import json
+import re
 
 import numpy as np
 import pytest
@@ -65,10 +66,11 @@ def test_similarity_uses_distance_ratios():
     for seed in range(3):
         case = make_matching_case(300, scale=1.7, seed=seed)
         check_case(case, seed=seed, spec=ModelSpec.build("similarity"))
-    # seed 0 holds a chance 4-point agreement at scale 1: refused, not returned
+    # scaled points under the rigid model: refused (at most a chance agreement), not returned
     case = make_matching_case(300, scale=1.7, seed=0)
-    with pytest.raises(MatchError, match=r"free matching found only chance agreements \(no "
-                                         r"transformation brings more than 4 measured points"):
+    with pytest.raises(MatchError, match=r"free matching found (only chance agreements \(no "
+                                         r"transformation brings more than 4 measured points"
+                                         r"|no 4 measured points whose distances agree)"):
         engine.find_pairs(case.measured, case.reference, "free", spec=RIGID, seed=0)
 
 
@@ -222,3 +224,28 @@ def test_common_point_with_a_gross_error_is_named_not_paired():
                          rf"{case.truth[blunder]}: a common point with a gross error\? Pair it by "
                          r"name or as a known pair to see its residual", note)
     assert found and float(found.group(1)) == pytest.approx(0.05, abs=0.004)  # 2 mm noise
+
+
+def test_mirrored_plane_under_helmert2d_is_refused_as_a_mirror():
+    rng = np.random.default_rng(3)
+    P = rng.uniform(0, 100, (300, 3))
+    mirrored = engine.PointSet.from_array(P * [1, -1, 1], names=[f"q{i}" for i in range(300)])
+    with pytest.raises(MatchError) as err:
+        engine.find_pairs(engine.PointSet.from_array(P), mirrored, "free",
+                          spec=ModelSpec.build("helmert2d"))
+    assert str(err.value) == (
+        "free matching found measured points whose distances agree with reference points, but "
+        "no helmert2d transformation holds them together (0 pairs): the sets may be mirror "
+        "images of each other (swap two axes of one set), or they do not overlap; give known "
+        "pairs instead")
+    assert err.value.hint == (("known", None), ("matching", "distance"))
+
+
+def test_refusal_stops_before_the_whole_sample_budget():
+    """Scaled points under the rigid model have no consensus: free matching gives up after
+    the samples that would find a quarter overlap, not after its whole budget."""
+    case = make_matching_case(2000, scale=1.7, seed=0)
+    with pytest.raises(MatchError) as err:
+        engine.find_pairs(case.measured, case.reference, "free", spec=RIGID)
+    samples = int(re.search(r"after (\d+) samples", str(err.value)).group(1))
+    assert samples == engine.matching.free._samples_needed(0.25, 0.999) < 20000

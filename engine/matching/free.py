@@ -52,6 +52,7 @@ FULL_INDEX_BELOW = 100   # sets this small index all their pairwise distances
 SCALE_SPREAD = 1.6       # similarity: scale searched within s0 / 1.6 .. s0 * 1.6
 PROBE_POINTS = 256       # measured points a hypothesis is checked on first
 AMBIGUOUS_SHARE = 0.9    # a rival explaining this share of the best's points is ambiguous
+MIN_OVERLAP = 0.25       # share of common points free matching is sure to find before it gives up
 
 
 class _PairIndex:
@@ -160,7 +161,12 @@ def match_free(source: PointSet, target: PointSet, spec: ModelSpec, *,
     best_probe = 0
     samples = attempts = 0
     needed = max_samples
+    # with no consensus by then, the sets share less than MIN_OVERLAP of their points (or
+    # none at all): drawing the rest of the budget would not change the answer
+    give_up = _samples_needed(MIN_OVERLAP, confidence)
     while samples < min(max(needed, 10), max_samples) and attempts < 20 * max_samples:
+        if samples >= give_up and best < min(5, n, m):
+            break
         attempts += 1
         quad = _draw_sample(rng, T, ref_index)
         if quad is None:
@@ -179,14 +185,17 @@ def match_free(source: PointSet, target: PointSet, spec: ModelSpec, *,
     if best < 4:
         raise MatchError(
             f"free matching found no 4 measured points whose distances agree with 4 reference "
-            f"points within {tol:.4g}: check that the sets overlap and use the same units, or "
-            "raise the matching tolerance", hint=(("tolerance", None),))
+            f"points within {tol:.4g} (after {samples} samples): check that the sets overlap "
+            "and use the same units, or raise the matching tolerance",
+            hint=(("tolerance", None),))
     if best < min(5, n, m):
         # a sample's own 4 points agree by construction; a real solution explains more
         raise MatchError(
             f"free matching found only chance agreements (no transformation brings more than "
-            f"{best} measured points within {tol:.4g} of reference points): check that the sets "
-            "overlap and use the same units, or raise the matching tolerance",
+            f"{best} measured points within {tol:.4g} of reference points, after {samples} "
+            f"samples, enough to find sets sharing {MIN_OVERLAP:.0%} of their points): check "
+            "that the sets overlap, are not mirror images, and use the same units, or raise "
+            "the matching tolerance; with less overlap give known pairs",
             hint=(("tolerance", None),))
     solutions = _distinct_solutions(hypotheses, S, T, tol, spec, best)
     if len(solutions) > 1:
@@ -200,6 +209,15 @@ def match_free(source: PointSet, target: PointSet, spec: ModelSpec, *,
             "distance matching", candidates=[t for _, t in solutions],
             hint=(("known", None), ("matching", "distance")))
     consensus = _consensus(solutions[0][1], S, T, tol, spec)
+    if len(consensus) < max(3, spec.min_points):
+        # distances agreed (a mirror image keeps them) but no transformation of the model
+        # holds the points together
+        raise MatchError(
+            f"free matching found measured points whose distances agree with reference "
+            f"points, but no {spec.name} transformation holds them together ({len(consensus)} "
+            "pairs): the sets may be mirror images of each other (swap two axes of one set), "
+            "or they do not overlap; give known pairs instead",
+            hint=(("known", None), ("matching", "distance")))
     notes = [f"free matching: tolerance {tol:.6g}, {samples} samples, "
              f"{len(consensus)} consensus pairs"]
     result = match_by_distance(source, target, spec, consensus, tolerance=None, mode="free",
