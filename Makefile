@@ -23,7 +23,7 @@ demo: $(BIN)/coordfit
 	$(BIN)/coordfit demo
 
 test: $(BIN)/coordfit
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n auto
 
 lint: $(BIN)/coordfit
 	$(BIN)/python -m pip install --quiet -e '.[lint]'
