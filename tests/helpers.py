@@ -1,6 +1,31 @@
 """Paths and small helpers shared by the tests (import this, not conftest)."""
+import json
 from pathlib import Path
+
+import engine
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples"
 DATA = Path(__file__).resolve().parent / "data"
+
+
+def load_json(name):
+    """A JSON file of tests/data."""
+    with open(DATA / name, encoding="utf-8") as fh:
+        return json.load(fh)
+
+
+def published(dataset_id):
+    """One published worked example of tests/data/published_datasets.json."""
+    for ds in load_json("published_datasets.json")["datasets"]:
+        if ds["id"] == dataset_id:
+            return ds
+    raise KeyError(dataset_id)
+
+
+def point_sets(ds):
+    """Source and target PointSets of a published dataset."""
+    names = [p["name"] for p in ds["points"]]
+    src = engine.PointSet.from_array([p["src"] for p in ds["points"]], names=names)
+    dst = engine.PointSet.from_array([p["dst"] for p in ds["points"]], names=names)
+    return src, dst

@@ -7,12 +7,15 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
+from engine.synthetic import make_matching_case
 from excel_addin.cli import main
 
-from conftest import EXAMPLES
+from helpers import EXAMPLES
 
 M = str(EXAMPLES / "seed1_measured.csv")
 R = str(EXAMPLES / "seed1_reference.csv")
+GRID = np.array([[x, y, z] for x in range(5) for y in range(5) for z in range(2)],
+                float) * 10.0  # a regular grid: eight symmetries explain it equally
 
 
 def run(*args):
@@ -157,10 +160,11 @@ def test_bad_params_file(tmp_path):
                   "'coordfit fit --json'\n"
 
 
-def test_demo_and_module_entry_point():
-    code, out, _ = run("demo")
+def test_demo_and_module_entry_point(tmp_path):
+    code, out, _ = run("demo", "--outdir", str(tmp_path))
     assert code == 0
     assert "rodrigues RMS 0.1343" in out and "iterative RMS 0.0880" in out
+    assert (tmp_path / "example.xlsx").exists() and (tmp_path / "example_report.xlsx").exists()
     proc = subprocess.run([sys.executable, "-m", "excel_addin", "fit", M, R, "--model", "rigid",
                            "--json"], capture_output=True, text=True, check=False)
     assert proc.returncode == 0 and json.loads(proc.stdout)["n_common"] == 8
@@ -170,7 +174,7 @@ def test_table_shows_angles_in_the_readable_unit(tmp_path):
     _, out, _ = run("fit", M, R, "--model", "rigid")
     rows = {ln.split()[0] for ln in out.splitlines() if ln.strip()}
     assert {"omega", "phi", "kappa"} <= rows and not {"rx", "ry", "rz"} & rows  # 174.7 degrees
-    from conftest import published
+    from helpers import published
 
     ds = published("stuttgart_7pt_local_to_wgs84")
     for side in ("src", "dst"):
@@ -180,3 +184,29 @@ def test_table_shows_angles_in_the_readable_unit(tmp_path):
     lines = {ln.split()[0]: ln.split()[1:] for ln in out.splitlines() if ln.strip()}
     assert lines["rx"] == ["0.9985", "0.3135", "arcsec"] and "omega" not in lines
     assert lines["ds"] == ["5.5825", "1.1102", "ppm"]
+
+
+def test_cli_free_and_ambiguous(tmp_path):
+    case = make_matching_case(40, seed=2)
+    for ps, name in ((case.measured, "m.csv"), (case.reference, "r.csv")):
+        (tmp_path / name).write_text(
+            "".join(f"{n},{x:.9f},{y:.9f},{z:.9f}\n" for n, (x, y, z) in zip(ps.names, ps.coords)))
+    res = CliRunner().invoke(main, ["fit", str(tmp_path / "m.csv"), str(tmp_path / "r.csv"),
+                                    "--model", "rigid", "--match", "free", "--json"])
+    assert res.exit_code == 0
+    d = json.loads(res.stdout)
+    assert d["match"] == "free" and d["n_common"] == len(case.truth)
+    assert all(case.truth[r["source"]] == r["target"] for r in d["residuals"])
+    assert len(d["unmatched_source"]) == len(case.measured) - len(case.truth)
+    grid = make_matching_case(0, points=GRID, overlap=1.0, outlier_share=0.0, seed=1)
+    for ps, name in ((grid.measured, "gm.csv"), (grid.reference, "gr.csv")):
+        (tmp_path / name).write_text(
+            "".join(f"{n},{x:.9f},{y:.9f},{z:.9f}\n" for n, (x, y, z) in zip(ps.names, ps.coords)))
+    res = CliRunner().invoke(main, ["fit", str(tmp_path / "gm.csv"), str(tmp_path / "gr.csv"),
+                                    "--match", "free"])
+    assert res.exit_code == 4
+    assert res.stderr.startswith("coordfit: error: the layout is ambiguous: 8 different")
+    res = CliRunner().invoke(main, ["fit", str(tmp_path / "gm.csv"), str(tmp_path / "gr.csv"),
+                                    "--match", "distance", "--known", "M1"])
+    assert res.exit_code == 2
+    assert res.stderr == "coordfit: error: --known M1: write a known pair as MEASURED=REFERENCE\n"

@@ -1,16 +1,13 @@
 """Common-point matching: by name, by distance from known pairs, and free."""
-import json
 import re
 
 import numpy as np
 import pytest
-from click.testing import CliRunner
 
 import engine
 from engine.errors import InputError, MatchError
 from engine.models import ModelSpec
 from engine.synthetic import make_matching_case, score_pairs
-from excel_addin.cli import main
 
 RIGID = ModelSpec.build("rigid")
 GRID = np.array([[x, y, z] for x in range(5) for y in range(5) for z in range(2)], float) * 10.0
@@ -180,32 +177,6 @@ def test_names_trimmed_and_case_insensitive():
     assert str(err.value) == ("meas.csv, row 2, column Name: point names 'A' (row 1) and 'a ' "
                               "(row 2) are the same when case and spaces are ignored: rename one, "
                               "or match names exactly")
-
-
-def test_cli_free_and_ambiguous(tmp_path):
-    case = make_matching_case(40, seed=2)
-    for ps, name in ((case.measured, "m.csv"), (case.reference, "r.csv")):
-        (tmp_path / name).write_text(
-            "".join(f"{n},{x:.9f},{y:.9f},{z:.9f}\n" for n, (x, y, z) in zip(ps.names, ps.coords)))
-    res = CliRunner().invoke(main, ["fit", str(tmp_path / "m.csv"), str(tmp_path / "r.csv"),
-                                    "--model", "rigid", "--match", "free", "--json"])
-    assert res.exit_code == 0
-    d = json.loads(res.stdout)
-    assert d["match"] == "free" and d["n_common"] == len(case.truth)
-    assert all(case.truth[r["source"]] == r["target"] for r in d["residuals"])
-    assert len(d["unmatched_source"]) == len(case.measured) - len(case.truth)
-    grid = make_matching_case(0, points=GRID, overlap=1.0, outlier_share=0.0, seed=1)
-    for ps, name in ((grid.measured, "gm.csv"), (grid.reference, "gr.csv")):
-        (tmp_path / name).write_text(
-            "".join(f"{n},{x:.9f},{y:.9f},{z:.9f}\n" for n, (x, y, z) in zip(ps.names, ps.coords)))
-    res = CliRunner().invoke(main, ["fit", str(tmp_path / "gm.csv"), str(tmp_path / "gr.csv"),
-                                    "--match", "free"])
-    assert res.exit_code == 4
-    assert res.stderr.startswith("coordfit: error: the layout is ambiguous: 8 different")
-    res = CliRunner().invoke(main, ["fit", str(tmp_path / "gm.csv"), str(tmp_path / "gr.csv"),
-                                    "--match", "distance", "--known", "M1"])
-    assert res.exit_code == 2
-    assert res.stderr == "coordfit: error: --known M1: write a known pair as MEASURED=REFERENCE\n"
 
 
 def test_common_point_with_a_gross_error_is_named_not_paired():

@@ -11,7 +11,7 @@ import pytest
 
 import engine
 
-from conftest import load_json
+from helpers import load_json
 
 CASES = load_json("proj_helmert_cases.json")
 CASES_3D = [c for c in CASES if c["dimension"] == 3]

@@ -4,7 +4,7 @@ import pytest
 
 import engine
 
-from conftest import point_sets, published
+from helpers import point_sets, published
 
 
 def residual_table(result):

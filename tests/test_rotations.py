@@ -5,7 +5,7 @@ import pytest
 from engine import rotations as rot
 from engine.transform import SimilarityTransform
 
-from conftest import published
+from helpers import published
 
 
 def test_rodrigues_matches_paper_eq4():

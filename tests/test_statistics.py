@@ -210,17 +210,23 @@ def test_robust_estimation_resists_gross_errors(kind):
     assert row["robust_weight"] == pytest.approx(weights[3])
 
 
-def test_mdb_effect_on_the_parameters_is_what_the_bias_does_to_the_fit():
-    P, Q, sig = small_case(n=7)
+def fit_and_refit_with_mdb(P, Q, sig, k):
+    """The fit, and the fit with point ``k`` biased by its largest minimal detectable bias
+    (in that coordinate): (result, names, predicted effect, biased result)."""
     src = engine.PointSet.from_array(P)
-    dst = engine.PointSet.from_array(Q, names=src.names, sigmas=sig)
-    result = engine.fit(src, dst)
+    result = engine.fit(src, engine.PointSet.from_array(Q, names=src.names, sigmas=sig))
     names, effect = result.mdb_effect()
-    k = 2
     axis = int(np.argmax(result.mdb[k]))
     biased = Q.copy()
     biased[k, axis] += result.mdb[k, axis]
     moved = engine.fit(src, engine.PointSet.from_array(biased, names=src.names, sigmas=sig))
+    return result, names, effect, moved
+
+
+def test_mdb_effect_on_the_parameters_is_what_the_bias_does_to_the_fit():
+    P, Q, sig = small_case(n=7)
+    k = 2
+    result, names, effect, moved = fit_and_refit_with_mdb(P, Q, sig, k)
     for name in ("tx", "ty", "tz", "ds_ppm", "rz_arcsec"):
         shift = abs(moved.values[name] - result.values[name])
         assert effect[k, names.index(name)] == pytest.approx(shift, rel=1e-3, abs=1e-9)
@@ -328,15 +334,8 @@ def test_uncontrolled_point_is_named_and_centroid_rows_are_on_the_summary():
 def test_mdb_effect_with_per_axis_sigmas_is_what_the_bias_does():
     P, Q, _ = small_case(n=7)
     sig = np.random.default_rng(3).uniform(0.001, 0.004, (7, 3))
-    src = engine.PointSet.from_array(P)
-    dst = engine.PointSet.from_array(Q, names=src.names, sigmas=sig)
-    result = engine.fit(src, dst)
-    names, effect = result.mdb_effect()
     k = 4
-    axis = int(np.argmax(result.mdb[k]))
-    biased = Q.copy()
-    biased[k, axis] += result.mdb[k, axis]
-    moved = engine.fit(src, engine.PointSet.from_array(biased, names=src.names, sigmas=sig))
+    result, names, effect, moved = fit_and_refit_with_mdb(P, Q, sig, k)
     shift = abs(moved.values["tx"] - result.values["tx"])
     assert effect[k, names.index("tx")] == pytest.approx(shift, rel=1e-3, abs=1e-9)
     assert "mdb_effect" in result.to_dict()["residuals"][k]

@@ -13,7 +13,7 @@ import xlwings.server  # noqa: E402
 import engine  # noqa: E402
 from excel_addin import udf_core, udfs  # noqa: E402
 
-from conftest import EXAMPLES  # noqa: E402
+from helpers import EXAMPLES  # noqa: E402
 
 
 def table(path, blank_rows=2):

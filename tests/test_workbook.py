@@ -154,6 +154,14 @@ def _edit(path, fn):
     wb.save(path)
 
 
+def _rename_table(ws, old, new):
+    """Rename a table as Excel does: its name and its key in the sheet."""
+    table = ws.tables[old]
+    del ws.tables[old]
+    table.displayName = table.name = new
+    ws.add_table(table)
+
+
 @pytest.mark.parametrize("edit, message", [
     (lambda wb: wb["Measured"].__setitem__("C3", "abc"),
      "job.xlsx, sheet Measured, row 3, column Y: 'abc' is not a number"),
@@ -166,7 +174,7 @@ def _edit(path, fn):
     (lambda wb: wb["Measured"].merge_cells("B3:C3"),
      "job.xlsx, sheet Measured, row 3: cells B3:C3 are merged: unmerge them (Home > Merge & "
      "Center) so each point has its own row"),
-    (lambda wb: setattr(wb["Reference"].tables["Reference"], "displayName", "Table1"),
+    (lambda wb: _rename_table(wb["Reference"], "Reference", "Table1"),
      "job.xlsx: sheet Reference has no table named Reference (tables present: Measured, "
      "Table1): rename the table back to Reference (Table Design > Table Name), or start from "
      "'coordfit template'"),
@@ -177,13 +185,6 @@ def _edit(path, fn):
      "job.xlsx, sheet Measured, row 2, column Use: Use must be Y or N, got 'maybe'"),
 ])
 def test_bad_workbooks(example, edit, message):
-    if "Table1" in message:
-        def edit(wb):  # renaming a table means renaming its key too
-            ws = wb["Reference"]
-            t = ws.tables["Reference"]
-            del ws.tables["Reference"]
-            t.displayName = t.name = "Table1"
-            ws.add_table(t)
     _edit(example, edit)
     code, out, err = cli("report", example)
     assert code == 2
@@ -246,13 +247,6 @@ def test_batch(tmp_path, example):
     assert status["seed1_measured.csv"][4] == 8
     assert (tmp_path / "out" / "summary.csv").read_text().startswith("input,status,exit_code")
     assert (tmp_path / "out" / "seed1_measured_report.xlsx").exists()
-
-
-def test_demo_writes_example_and_report(tmp_path):
-    code, out, _ = cli("demo", "--outdir", tmp_path)
-    assert code == 0
-    assert "rodrigues RMS 0.1343" in out and "RMS 0.0880" in out
-    assert (tmp_path / "example.xlsx").exists() and (tmp_path / "example_report.xlsx").exists()
 
 
 @pytest.mark.skipif(shutil.which("soffice") is None or shutil.which("pdftoppm") is None,
