@@ -44,7 +44,6 @@ from .textreport import format_number, summary_lines
 
 METAVARS = {"number": "NUMBER", "integer": "N", "text": "TEXT", "params": "NAMES",
             "probability": "P"}
-CLI_NOTES = {"angles": " (the text table picks by the rotation's size unless this is given)"}
 BATCH_FAILED_BASE = 100  # batch exit status: 100 + the number of inputs that failed
 
 
@@ -59,7 +58,7 @@ def setting_options():
                 shown = ", ".join(default)
             else:
                 shown = default
-            help_text = setting.help + CLI_NOTES.get(setting.name, "") + (
+            help_text = setting.help + (
                 f" [default: {shown}]" if shown not in (None, "") else "")
             name = setting.name
             if setting.kind == "bool":
@@ -184,9 +183,9 @@ def fit_command(source, target, as_json, output_format, apply_path, out_path, se
                                                               precision)]
             click.echo(json.dumps(data, indent=1))
             return
-        angles = settings["angles"] if options.get("angles") or base else None
         for line in summary_lines(result, source_label=src.label, target_label=dst.label,
-                                  decimals=decimals, units=settings["units"], angles=angles):
+                                  decimals=decimals, units=settings["units"],
+                                  angles=settings["angles"]):
             click.echo(line)
         for key, text in verdicts.items():
             click.echo(f"{key}: {text}")

@@ -20,18 +20,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from engine.result import UNITS, FitResult
+from engine.result import FitResult
 from engine.result import finite_or_none as clean
 from engine.stats import UNCONTROLLED_REDUNDANCY
 
 from .chart_layout import charts_sheet
+from .vocabulary import label, shown_parameters, unit_of
 
-LABELS = {
-    "tx": "Translation X", "ty": "Translation Y", "tz": "Translation Z",
-    "rx_arcsec": "Rotation rx", "ry_arcsec": "Rotation ry", "rz_arcsec": "Rotation rz",
-    "omega_deg": "Omega", "phi_deg": "Phi", "kappa_deg": "Kappa", "angle_deg": "Plane rotation",
-    "scale": "Scale", "ds_ppm": "Scale ds", "xc": "X_C", "yc": "Y_C", "zc": "Z_C",
-}
 DEFAULT_DECIMALS = 4
 
 
@@ -144,15 +139,6 @@ def _state_unit(sheet: SheetLayout, units: str) -> None:
     header[col] = f"Unit: {units}"
 
 
-def shown_parameters(result: FitResult, angles: str) -> list:
-    """Parameter names for the Summary, with the rotation in the chosen unit."""
-    names = list(result.values)
-    helmert = [k for k in names if k.endswith("_arcsec")]
-    opk = [k for k in names if k in ("omega_deg", "phi_deg", "kappa_deg")]
-    hide = opk if angles == "arcsec" else helmert
-    return [k for k in names if k not in hide]
-
-
 def tolerance_verdict(result: FitResult, tolerance, *, check: bool = False) -> str:
     """PASS / FAIL of the largest dS against the tolerance (with ``check``, the check
     points' dS count too)."""
@@ -239,10 +225,9 @@ def _summary(result, settings, input_name, units, now, read_notes=()) -> SheetLa
             *check_summary_rows(result, units), [],
             ["Parameter", "Value", "Std dev", "Unit"]]
     header = [len(rows)]
-    for key in shown_parameters(result, settings.get("angles") or "degrees"):
-        unit = UNITS.get(key, "")
-        rows.append([LABELS.get(key, key), clean(result.values[key]), clean(result.std.get(key)),
-                     units if unit == "unit" else unit])
+    for key in shown_parameters(result, settings.get("angles")):
+        rows.append([label(key), clean(result.values[key]), clean(result.std.get(key)),
+                     unit_of(key, units)])
     max_ds, max_name = result.max_ds
     rows += [[],
              ["RMS", clean(result.rms), None, units],
@@ -327,7 +312,7 @@ def export_rows(result: FitResult) -> list:
         rows += [["Inverse 4x4", "reference -> measured"]]
         rows += [[None, *[clean(v) for v in row]] for row in inverse["matrix_4x4"]]
         rows += [["Inverse parameter", "Value"]]
-        rows += [[f"{LABELS.get(k, k)} (inverse)", clean(v)]
+        rows += [[f"{label(k)} (inverse)", clean(v)]
                  for k, v in inverse["parameters"].items()]
     return rows
 

@@ -218,9 +218,10 @@ SETTINGS = (
     Setting("tolerance", "number", None,
             "Matching tolerance and pass/fail limit for dS, in coordinate units (blank: "
             "automatic matching, no pass/fail)", flag="--tolerance", fit_arg="tolerance"),
-    Setting("angles", "choice", "degrees",
-            "Rotation output: omega-phi-kappa in degrees, or Helmert angles in arc-seconds",
-            choices=("degrees", "arcsec"), flag="--angles"),
+    Setting("angles", "choice", "auto",
+            "Rotation output: omega-phi-kappa in degrees, Helmert angles in arc-seconds, or "
+            "auto (arc-seconds below 1 degree of rotation, else degrees)",
+            choices=("auto", "degrees", "arcsec"), flag="--angles"),
     Setting("convention", "choice", "position_vector",
             "Sign convention of Helmert angles (position vector: EPSG 9606; coordinate frame: "
             "9607)", choices=CONVENTIONS, flag="--convention", fit_arg="convention"),

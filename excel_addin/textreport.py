@@ -11,16 +11,10 @@ from __future__ import annotations
 
 import math
 
-from engine.result import UNITS, FitResult
+from engine.result import FitResult
 
 from .layout import global_test_text, reliability_cells, snooping_text
-
-_LABELS = {
-    "tx": "tx", "ty": "ty", "tz": "tz", "xc": "X_C", "yc": "Y_C", "zc": "Z_C",
-    "rx_arcsec": "rx", "ry_arcsec": "ry", "rz_arcsec": "rz",
-    "omega_deg": "omega", "phi_deg": "phi", "kappa_deg": "kappa", "angle_deg": "angle",
-    "scale": "scale", "ds_ppm": "ds",
-}
+from .vocabulary import label, shown_parameters, unit_of
 
 
 def format_number(value, decimals: int) -> str:
@@ -40,23 +34,10 @@ def _decimals_for(name: str, decimals: int) -> int:
     return decimals + 2
 
 
-def _hidden_angles(result: FitResult, angles: str | None = None) -> set:
-    """Angle rows left out of the table: as ``angles`` asks (``degrees`` or ``arcsec``),
-    else arc-seconds for large rotations and degrees for small ones."""
-    arcsec = {k for k in result.values if k.endswith("_arcsec")}
-    degrees = {"omega_deg", "phi_deg", "kappa_deg"} & set(result.values)
-    if not arcsec:
-        return set()
-    if angles in ("degrees", "arcsec"):
-        return arcsec if angles == "degrees" else degrees
-    small = max(abs(result.values[k]) for k in arcsec) < 3600.0
-    return degrees if small else arcsec
-
-
 def summary_lines(result: FitResult, *, source_label: str = "", target_label: str = "",
                   decimals: int = 4, units: str = "", angles: str | None = None) -> list[str]:
     """Lines of the human-readable report of ``result``; ``units`` labels coordinates;
-    ``angles`` (``degrees``, ``arcsec``, or None: by size) chooses the rotation angles."""
+    ``angles`` (``degrees``, ``arcsec``, ``auto`` or None: by size) chooses the angles."""
     lines = _summary_lines(result, source_label, target_label, decimals, units, angles)
     return [line.rstrip() for line in lines]
 
@@ -73,9 +54,9 @@ def _summary_lines(result, source_label, target_label, decimals, units, angles) 
     lines.append(f"{result.n_common} common points matched by {how}"
                  + (", weighted" if result.weighted else ""))
     lines.extend(result.notes)
-    hidden = _hidden_angles(result, angles)
+    shown = shown_parameters(result, angles)
     if result.model in ("rigid", "similarity"):
-        if "omega_deg" in hidden or "kappa_deg" in hidden:
+        if any(k.endswith("_arcsec") for k in shown):
             convention = result.convention.replace("_", "-")
             lines.append(f"rotation below 1 degree: Helmert angles, {convention} "
                          "convention, exact rotation matrix")
@@ -84,14 +65,10 @@ def _summary_lines(result, source_label, target_label, decimals, units, angles) 
                          "(Helmert angles in --json)")
     lines.append("")
     lines.append(f"{'parameter':<10} {'value':>22} {'std dev':>16}  unit")
-    for name, value in result.values.items():
-        if name in hidden:
-            continue
+    for name in shown:
         d = _decimals_for(name, decimals)
-        unit = UNITS.get(name, "")
-        unit = units if unit == "unit" else unit
-        lines.append(f"{_LABELS.get(name, name):<10} {format_number(value, d):>22} "
-                     f"{format_number(result.std.get(name), d):>16}  {unit}")
+        lines.append(f"{label(name, short=True):<10} {format_number(result.values[name], d):>22} "
+                     f"{format_number(result.std.get(name), d):>16}  {unit_of(name, units)}")
     lines.append("")
     max_ds, max_name = result.max_ds
     lines.append(f"RMS {format_number(result.rms, decimals)}   sum dS^2 "

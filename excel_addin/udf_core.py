@@ -30,13 +30,13 @@ import functools
 
 import engine
 from engine.errors import CoordfitError, GeometryError
-from engine.result import UNITS
 from engine.result import finite_or_none as clean
 
 from .jobs import describe, fit_pairs, job_pairs, run_job
 from .layout import reliability_cells
 from .settings import BY_NAME, parse_bool, validated
 from .tables import clean_cells, read_table
+from .vocabulary import unit_of
 
 
 class ExcelFunctionError(Exception):
@@ -118,8 +118,7 @@ def fit_table(measured, reference, model=None, solver=None, settings=None) -> li
             values.setdefault(key, float(angle))
     rows = [["parameter", "value", "std dev", "unit"]]
     for key, value in values.items():
-        unit = UNITS.get(key, "")
-        rows.append([key, value, result.std.get(key), "" if unit == "unit" else unit])
+        rows.append([key, value, result.std.get(key), unit_of(key, "")])
     rows += [["rms", result.rms, "", ""],
              ["sigma0", result.sigma0, "", "unitless" if result.weighted else ""],
              ["n_common", result.n_common, "", ""], ["model", result.model, "", ""]]
