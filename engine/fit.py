@@ -443,13 +443,13 @@ def _unit_warnings(P, Q, w, spec: ModelSpec) -> list[str]:
     spread_p, spread_q = np.sqrt(np.sum(pc ** 2)), np.sqrt(np.sum(qc ** 2))
     if spread_p == 0 or abs(spread_q / spread_p - 1.0) <= 0.05:
         return []
-    ratio = spread_q / spread_p / (spec.fixed_scale or 1.0)
+    ratio = spread_q / spread_p / spec.held_scale
     mix = likely_mix_up(ratio)
     guess = (f"they look like the measured set in {mix[0]} and the reference in {mix[1]}: give "
              "each table its unit" if mix else "are the units different (e.g. mm and m)? "
              "Give each table its unit")
     return [f"the reference set is {spread_q / spread_p:.4g} times the size of the measured set, "
-            f"but the {spec.name} model keeps scale {spec.fixed_scale or 1:g}: {guess}, or use "
+            f"but the {spec.name} model keeps scale {spec.held_scale:g}: {guess}, or use "
             "the similarity model"]
 
 

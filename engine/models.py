@@ -101,6 +101,16 @@ class ModelSpec:
         return "scale" in self.free_parameters
 
     @property
+    def held_scale(self) -> float:
+        """The scale a model keeps when it does not estimate one: the fixed scale, else 1."""
+        return 1.0 if self.fixed_scale is None else self.fixed_scale
+
+    @property
+    def locked_translation_axes(self) -> tuple:
+        """Indices (0=X, 1=Y, 2=Z) of the translations held at zero."""
+        return tuple(i for i, p in enumerate(("tx", "ty", "tz")) if p in self.locked)
+
+    @property
     def free_rotation_axes(self) -> tuple:
         """Indices (0=X, 1=Y, 2=Z) of the rotation axes that are estimated."""
         if self.name == "helmert2d":

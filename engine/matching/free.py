@@ -43,6 +43,7 @@ from ..errors import MatchError
 from ..geometry import spacing
 from ..models import ModelSpec
 from ..points import PointSet
+from ..solvers.closed_form import optimal_rotations
 from ..transform import SimilarityTransform
 from .distance import TOLERANCE_SHARE, match_by_distance, nearest_pairs, noise_floor, quick_fit
 from .pairing import Pairing
@@ -240,7 +241,7 @@ def _neighbourhood_radius(T: np.ndarray, tree: cKDTree) -> float:
 def _scale_range(S, ref_spacing: float, spec: ModelSpec) -> tuple[float, float]:
     """Scales searched: the fixed one, or around the ratio of the sets' spacings."""
     if not spec.estimates_scale:
-        s = 1.0 if spec.fixed_scale is None else spec.fixed_scale
+        s = spec.held_scale
         return s, s
     s0 = spacing(S) / ref_spacing
     return s0 / SCALE_SPREAD, s0 * SCALE_SPREAD
@@ -319,16 +320,12 @@ def _fit_quadruples(quads: np.ndarray, S, Tq, tol, spec: ModelSpec):
     pc = P - P.mean(axis=1, keepdims=True)
     qc = Tq - Tq.mean(axis=0)
     H = np.einsum("kj,hki->hji", qc, pc)                 # sum q_c p_c^T per hypothesis
-    U, _, Vt = np.linalg.svd(H)
-    det = np.sign(np.linalg.det(U @ Vt))
-    D = np.ones((len(H), 3))
-    D[:, 2] = det
-    R = (U * D[:, None, :]) @ Vt
+    R, _, _ = optimal_rotations(H)
     y = np.einsum("hij,hkj->hki", R, pc)
     if spec.estimates_scale:
         s = np.einsum("kj,hkj->h", qc, y) / np.einsum("hkj,hkj->h", pc, pc)
     else:
-        s = np.full(len(H), 1.0 if spec.fixed_scale is None else spec.fixed_scale)
+        s = np.full(len(H), spec.held_scale)
     t = Tq.mean(axis=0) - s[:, None] * np.einsum("hij,hj->hi", R, P.mean(axis=1))
     resid = np.linalg.norm(Tq[None] - (s[:, None, None] * np.einsum("hij,hkj->hki", R, P)
                                        + t[:, None, :]), axis=2).max(axis=1)

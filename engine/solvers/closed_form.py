@@ -78,7 +78,7 @@ def solve_closed_form(source: np.ndarray, target: np.ndarray, weights: np.ndarra
             raise GeometryError("the best-fitting scale is not positive: the point sets do not "
                                 "correspond (check the pairing)")
     else:
-        s = 1.0 if spec.fixed_scale is None else spec.fixed_scale
+        s = spec.held_scale
     t = mu_q - s * R @ mu_p
     return SimilarityTransform(s, R, t, kind=spec.name)
 
@@ -95,19 +95,36 @@ def weighted_sum_sq(pc: np.ndarray, w: np.ndarray | None) -> float:
     return float(w @ np.einsum("ij,ij->i", pc, pc))
 
 
+def optimal_rotations(H: np.ndarray):
+    """Umeyama for a stack of cross-covariances ``H`` (k, d, d): the proper rotations
+    maximising ``trace(R^T H)`` (det forced to +1), the singular values of ``H`` and the
+    sign of ``det(U V^T)`` (-1 where the best orthogonal matrix is a reflection).
+
+    Examples
+    --------
+    >>> R, sv, sign = optimal_rotations(np.stack([np.eye(3), np.diag([1.0, 1, -1])]))
+    >>> np.allclose(R, np.eye(3)), sign.tolist()
+    (True, [1.0, -1.0])
+    """
+    U, sv, Vt = np.linalg.svd(H)
+    sign = np.sign(np.linalg.det(U @ Vt))
+    sign[sign == 0] = 1.0
+    D = np.ones(sv.shape)
+    D[:, -1] = sign
+    return (U * D[:, None, :]) @ Vt, sv, sign
+
+
 def optimal_rotation(H: np.ndarray) -> np.ndarray:
     """Proper rotation maximising ``trace(R^T H)`` (Umeyama, det forced to +1)."""
-    U, _, Vt = np.linalg.svd(H)
-    d = np.sign(np.linalg.det(U @ Vt)) or 1.0
-    return U @ np.diag([1.0, 1.0, d]) @ Vt
+    return optimal_rotations(H[None])[0][0]
 
 
 def handedness(pc: np.ndarray, qc: np.ndarray, w: np.ndarray) -> dict:
     """Compare the best proper rotation with the best reflection.
 
-    Returns the least-squares sums (optimal scale) of both and whether the
-    reflection fits decisively better, which means the two sets have opposite
-    handedness.
+    Returns ``{"mirror": bool}``: True when the best reflection fits decisively
+    better (least-squares sums at the optimal scale), which means the two sets have
+    opposite handedness.
 
     Examples
     --------
@@ -116,19 +133,18 @@ def handedness(pc: np.ndarray, qc: np.ndarray, w: np.ndarray) -> dict:
     >>> handedness(p, p * [1, 1, -1], np.ones(6))["mirror"]
     True
     """
-    U, sv, Vt = np.linalg.svd(cross_covariance(pc, qc, w))
-    det = np.linalg.det(U @ Vt)
+    _, sv, sign = optimal_rotations(cross_covariance(pc, qc, w)[None])
+    sv, det = sv[0], sign[0]
     sq, sp = weighted_sum_sq(qc, w), weighted_sum_sq(pc, w)
     if sp == 0:
-        return {"mirror": False, "sse_rotation": sq, "sse_reflection": sq}
+        return {"mirror": False}
     best = sv.sum()
     flipped = best - 2 * sv[-1]  # the best fit of the other handedness
     proper = best if det > 0 else flipped
     improper = best if det < 0 else flipped
     sse_rot = max(sq - proper ** 2 / sp, 0.0)
     sse_ref = max(sq - improper ** 2 / sp, 0.0)
-    mirror = bool(det < 0 and sse_rot > 4.0 * sse_ref + 1e-12 * sq)
-    return {"mirror": mirror, "sse_rotation": sse_rot, "sse_reflection": sse_ref}
+    return {"mirror": bool(det < 0 and sse_rot > 4.0 * sse_ref + 1e-12 * sq)}
 
 
 def _rotation_about_axis(H: np.ndarray, axis: int) -> np.ndarray:
@@ -155,5 +171,5 @@ def _optimal_rotation_2d(pc2, qc2, w, spec: ModelSpec):
     if spec.estimates_scale:
         scale = float(np.sum(R2 * H2) / weighted_sum_sq(pc2, w))
     else:
-        scale = 1.0 if spec.fixed_scale is None else spec.fixed_scale
+        scale = spec.held_scale
     return R2, scale

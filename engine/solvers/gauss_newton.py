@@ -54,7 +54,7 @@ class SimilarityParametrization(PointDerivatives):
         self.base = base
         self.mu_p, self.pc = centre(source, weights)
         self.mu_q, self.qc = centre(target, weights)
-        self.locked_t = [i for i, p in enumerate(("tx", "ty", "tz")) if p in spec.locked]
+        self.locked_t = list(spec.locked_translation_axes)
         self.dims = spec.dims
         free = set(spec.free_parameters)
         self.extent = float(np.abs(self.pc).max()) if len(self.pc) else 1.0
@@ -247,7 +247,7 @@ def solve_lsq(source, target, weights, spec: ModelSpec, start: SimilarityTransfo
         start_spec = ModelSpec(spec.name, spec.fixed_scale,
                                tuple(p for p in spec.locked if not p.startswith("t")))
         start = solve_closed_form(source, target, weights, start_spec)
-        locked_t = [i for i, p in enumerate(("tx", "ty", "tz")) if p in spec.locked]
+        locked_t = list(spec.locked_translation_axes)
         if locked_t:
             t = start.translation.copy()
             t[locked_t] = 0.0

@@ -135,7 +135,7 @@ def check_supported(spec: ModelSpec, method: str) -> None:
 def _initial_scale(source, target, weights, spec: ModelSpec) -> float:
     """The spread ratio ``sqrt(sum w |q_c|^2 / sum w |p_c|^2)`` (fixed or 1 without scale)."""
     if not spec.estimates_scale:
-        return 1.0 if spec.fixed_scale is None else spec.fixed_scale
+        return spec.held_scale
     _, pc = centre(source, weights)
     _, qc = centre(target, weights)
     return float(np.sqrt(weighted_sum_sq(qc, weights) / weighted_sum_sq(pc, weights)))
