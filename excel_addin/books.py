@@ -18,7 +18,7 @@ from engine.errors import InputError
 from .settings import BY_NAME as SETTING_BY_NAME
 from .settings import defaults as default_settings
 
-TABLE_NAMES = ("Measured", "Reference")
+MEASURED, REFERENCE = TABLE_NAMES = ("Measured", "Reference")
 
 
 @dataclass
@@ -48,6 +48,14 @@ class InputBook:
     path: Path
     raw: dict = field(default_factory=dict)
     notes: list = field(default_factory=list)
+
+
+def book_of_tables(tables: dict, settings: dict, *, path=None, raw=None, notes=None
+                   ) -> InputBook:
+    """An InputBook from ``tables``: table name -> (points marked for use, every point)."""
+    return InputBook(measured=tables[MEASURED][0], reference=tables[REFERENCE][0],
+                     measured_all=tables[MEASURED][1], reference_all=tables[REFERENCE][1],
+                     settings=settings, path=path, raw=raw or {}, notes=notes or [])
 
 
 def settings_from(lookup, label: str) -> dict:

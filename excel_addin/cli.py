@@ -28,6 +28,7 @@ from engine.errors import CoordfitError, InputError
 from engine.params import unit_factor
 
 from . import settings as schema
+from .books import MEASURED, REFERENCE
 from .jobs import describe, run_job
 from .pointio import (
     SEPARATORS,
@@ -149,12 +150,12 @@ def fit_command(source, target, as_json, output_format, apply_path, out_path, se
         base = workbook_settings(source) or workbook_settings(target)
         settings = cli_settings(options, base)
         notes: list = []
-        src, src_all = load_table(source, "Measured", notes)
-        dst, dst_all = load_table(target, "Reference", notes)
+        src, src_all = load_table(source, MEASURED, notes)
+        dst, dst_all = load_table(target, REFERENCE, notes)
         if out_path and not apply_path:
             raise InputError("--out goes with --apply POINTS.csv")
         result = run_job(src, dst, settings, measured_all=src_all, reference_all=dst_all)
-        applied = load_points(apply_path, "Measured", notes) if apply_path else None
+        applied = load_points(apply_path, MEASURED, notes) if apply_path else None
         moved = (result.moved(applied.coords, label=applied.label)
                  if applied is not None else None)
         decimals = settings["decimals"]
@@ -225,7 +226,7 @@ def apply_command(points, params_path, inverse, out_path, force, decimals, separ
         data = read_params(params_path)
         transform = engine.transform_from_dict(data)
         f = unit_factor(data)
-        pts = load_points(points, "Measured")
+        pts = load_points(points, MEASURED)
         if inverse:
             transform = engine.checked_inverse(transform)
             moved = engine.transformed(transform, pts.coords, label=pts.label) / f
@@ -302,8 +303,8 @@ def import_command(workbook, measured_path, reference_path, output, in_place, fo
     def run():
         from .importing import import_tables
 
-        given = {name: p for name, p in (("Measured", measured_path),
-                                         ("Reference", reference_path)) if p}
+        given = {name: p for name, p in ((MEASURED, measured_path),
+                                         (REFERENCE, reference_path)) if p}
         if not given:
             raise InputError("give --measured POINTS.csv, --reference POINTS.csv, or both")
         tables = {name: engine.read_points(p) for name, p in given.items()}
@@ -342,7 +343,7 @@ def report_command(inputs, output, pdf, force, **options):
                                         pdf=pdf)
         for note in book.notes:
             click.echo(f"coordfit: note: {note}", err=True)
-        for line in summary_lines(result, source_label="Measured", target_label="Reference",
+        for line in summary_lines(result, source_label=MEASURED, target_label=REFERENCE,
                                   units=book.settings["units"]):
             click.echo(line)
         for key, text in tolerance_lines(result, book.settings).items():
@@ -437,7 +438,7 @@ def demo_command(outdir):
             extra = f" after {res.iterations} rounds" if method == "iterative" else ""
             click.echo(f"  {method:<9} RMS {format_number(res.rms, 4)}{extra}")
         click.echo("")
-        for line in summary_lines(result, source_label="Measured", target_label="Reference",
+        for line in summary_lines(result, source_label=MEASURED, target_label=REFERENCE,
                                   units="mm"):
             click.echo(line)
         click.echo(f"\nwrote {book} and {report}")

@@ -18,7 +18,7 @@ import xlwings as xw
 
 from engine.errors import CoordfitError, InputError
 
-from .books import TABLE_NAMES, InputBook, settings_from
+from .books import TABLE_NAMES, InputBook, book_of_tables, settings_from
 from .chart_layout import MARKED_ROLES, MARKER_SIZES, ROLE_COLOURS, UNLISTED_ROLES
 from .escaping import excel_text
 from .jobs import describe, run_job
@@ -60,9 +60,7 @@ def read_book(book) -> InputBook:
             return None
         return cell.value, cell.sheet.name, cell.row
 
-    return InputBook(measured=sets["Measured"][0], reference=sets["Reference"][0],
-                     measured_all=sets["Measured"][1], reference_all=sets["Reference"][1],
-                     settings=settings_from(lookup, label), path=None, raw=raw)
+    return book_of_tables(sets, settings_from(lookup, label), raw=raw)
 
 
 def run(book) -> None:

@@ -21,6 +21,7 @@ import engine
 from engine.errors import InputError
 from engine.pointfile import WORKBOOK_SUFFIXES, read_limited
 
+from .books import MEASURED, REFERENCE, book_of_tables
 from .escaping import csv_text
 from .safe_write import write_text_atomically
 from .tables import table_rows
@@ -60,7 +61,7 @@ def load_table(path, table: str, notes: list | None = None):
         book = _read_book(path)
         if notes is not None:
             notes.extend(n for n in book.notes if n not in notes)
-        if table == "Measured":
+        if table == MEASURED:
             return book.measured, book.measured_all
         return book.reference, book.reference_all
     points = engine.read_points(path)
@@ -70,7 +71,6 @@ def load_table(path, table: str, notes: list | None = None):
 def point_file_book(measured_path, reference_path):
     """An :class:`~excel_addin.books.InputBook` of two point files (default settings;
     every point used), with the tables as a template would hold them."""
-    from .books import InputBook
     from .settings import defaults
 
     for path in (measured_path, reference_path):
@@ -78,9 +78,9 @@ def point_file_book(measured_path, reference_path):
             raise InputError("give one workbook, or two point files (measured and "
                              "reference), not a workbook in a pair", source=Path(path).name)
     measured, reference = engine.read_points(measured_path), engine.read_points(reference_path)
-    return InputBook(measured=measured, reference=reference, measured_all=measured,
-                     reference_all=reference, settings=defaults(), path=Path(measured_path),
-                     raw={"Measured": table_rows(measured), "Reference": table_rows(reference)})
+    return book_of_tables({MEASURED: (measured, measured), REFERENCE: (reference, reference)},
+                          defaults(), path=Path(measured_path),
+                          raw={MEASURED: table_rows(measured), REFERENCE: table_rows(reference)})
 
 
 def workbook_settings(path) -> dict | None:

@@ -27,6 +27,7 @@ from openpyxl.worksheet.table import Table, TableStyleInfo
 
 import engine
 
+from .books import MEASURED, REFERENCE
 from .settings import SETTINGS, shown_choices, shown_value
 from .tables import table_rows
 
@@ -83,8 +84,8 @@ def build_template(example: bool = False, *, measured: list | None = None,
     _instructions(wb.active)
     if example:
         measured, reference = _example_points()
-    _point_sheet(wb, "Measured", measured or [list(POINT_COLUMNS)])
-    _point_sheet(wb, "Reference", reference or [list(POINT_COLUMNS)])
+    _point_sheet(wb, MEASURED, measured or [list(POINT_COLUMNS)])
+    _point_sheet(wb, REFERENCE, reference or [list(POINT_COLUMNS)])
     _settings_sheet(wb, EXAMPLE_SETTINGS if example else (settings or {}))
     _results_sheet(wb)
     for ws in wb.worksheets:

@@ -26,7 +26,7 @@ from openpyxl.utils import get_column_letter, range_boundaries
 from engine.errors import InputError
 
 from . import safe_write
-from .books import TABLE_NAMES, InputBook, settings_from
+from .books import TABLE_NAMES, InputBook, book_of_tables, settings_from
 from .tables import read_table
 
 __all__ = ["InputBook", "TABLE_NAMES", "read_input", "save_workbook", "settings_from"]
@@ -54,9 +54,7 @@ def read_input(path) -> InputBook:
         raw[table_name] = rows
         sets[table_name] = read_table(rows, first_row=first_row, source=source)
     settings = _read_settings(wb, label)
-    return InputBook(measured=sets["Measured"][0], reference=sets["Reference"][0],
-                     measured_all=sets["Measured"][1], reference_all=sets["Reference"][1],
-                     settings=settings, path=path, raw=raw, notes=notes)
+    return book_of_tables(sets, settings, path=path, raw=raw, notes=notes)
 
 
 def _open(path: Path, *, data_only: bool = True):
