@@ -13,6 +13,7 @@ Run: ``python bench/bench_report.py [--points 10000] [--batch 100]``
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
 import time
 import tracemalloc
@@ -99,13 +100,18 @@ def main():
             p = tmp / f"job{i:03d}.xlsx"
             make_workbook(p, 30, seed=i)
             small.append(str(p))
-        t0 = time.perf_counter()
-        plan = plan_batch([str(p) for p in small], tmp / "reports")
-        rows = run_batch(plan, settings=default_settings(), progress=False)
-        elapsed = time.perf_counter() - t0
-        ok = sum(r["status"] == "ok" for r in rows)
-        print(f"batch of {args.batch} workbooks (30 points each): {elapsed:.2f} s, "
-              f"{args.batch / elapsed:.1f} workbooks/s, {ok} ok")
+        cores = os.cpu_count() or 1
+        elapsed = {}
+        for jobs in (1, cores):
+            t0 = time.perf_counter()
+            plan = plan_batch([str(p) for p in small], tmp / f"reports{jobs}")
+            rows = run_batch(plan, settings=default_settings(), progress=False, jobs=jobs)
+            elapsed[jobs] = time.perf_counter() - t0
+            ok = sum(r["status"] == "ok" for r in rows)
+            print(f"batch of {args.batch} workbooks (30 points each), --jobs {jobs}: "
+                  f"{elapsed[jobs]:.2f} s, {args.batch / elapsed[jobs]:.1f} workbooks/s, {ok} ok")
+        print(f"batch speed-up with --jobs {cores} over --jobs 1: "
+              f"{elapsed[1] / elapsed[cores]:.2f}x on {cores} cores")
 
 
 if __name__ == "__main__":

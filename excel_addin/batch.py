@@ -19,8 +19,10 @@ Examples
 from __future__ import annotations
 
 import csv
+import functools
 import io
 import zipfile
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -30,6 +32,7 @@ from tqdm import tqdm
 import engine
 
 from .escaping import csv_text
+from .jobs import describe
 from .layout import tolerance_verdict
 from .report import REPORT_TITLE, make_report, put
 from .safe_write import check_output, write_text_atomically
@@ -131,44 +134,64 @@ def _free_name(outdir: Path, stem: str, reserved: set) -> Path:
         k += 1
 
 
-def run_batch(plan: BatchPlan, *, settings: dict, force: bool = False, progress: bool = True):
-    """Process every job of ``plan``; returns the summary rows (dicts)."""
-    plan.outdir.mkdir(parents=True, exist_ok=True)
-    rows = []
-    for job in tqdm(plan.jobs, desc="coordfit batch", unit="input", disable=not progress):
-        row = dict.fromkeys(SUMMARY_COLUMNS, None)
-        row.update(input=job.item, status="ok", exit_code=0, verdict="", message="",
-                   report=str(job.output) if job.output else "")
-        if job.output is None:
-            row.update(status="skipped", exit_code=None, message=job.skip_reason)
-            rows.append(row)
-            continue
-        try:
-            if job.second is None:
-                _, result, book = make_report(job.first, job.output, force=force)
-            else:
-                _, result, book = make_report(job.first, job.output, force=force,
-                                              reference_path=job.second,
-                                              settings=lambda _base: settings)
-            max_ds, name = result.max_ds
-            verdict = tolerance_verdict(result, book.settings["tolerance"],
-                                        check=bool(book.settings.get("check_in_verdict")))
-            row.update(n_common=result.n_common, rms=result.rms, max_ds=max_ds,
-                       max_ds_point=name, verdict=verdict.split(":")[0]
-                       if verdict.startswith(("PASS", "FAIL")) else "",
-                       message="; ".join(book.notes + result.warnings))
-        except engine.CoordfitError as exc:
-            from .jobs import describe
+def run_batch(plan: BatchPlan, *, settings: dict, force: bool = False, progress: bool = True,
+              jobs: int = 1):
+    """Process every job of ``plan``; returns the summary rows (dicts), in plan order.
 
-            front_end = "workbook" if job.second is None else "cli"
-            row.update(status="error", exit_code=exc.exit_code, report="",
-                       message=describe(exc, front_end))
-        except Exception as exc:  # one unforeseen failure must not stop the batch
-            row.update(status="error", exit_code=1, report="",
-                       message=f"failed unexpectedly ({type(exc).__name__}: {exc}); please "
-                               "report it with this input")
-        rows.append(row)
-    return rows
+    With ``jobs`` > 1 the inputs are processed by that many worker processes; the
+    rows, the reports and their order are those of a serial run.
+    """
+    plan.outdir.mkdir(parents=True, exist_ok=True)
+    work = functools.partial(run_job_row, settings=settings, force=force)
+    bar = functools.partial(tqdm, total=len(plan.jobs), desc="coordfit batch", unit="input",
+                            disable=not progress)
+    if jobs <= 1 or len(plan.jobs) <= 1:
+        return list(bar(map(work, plan.jobs)))
+    with ProcessPoolExecutor(max_workers=min(jobs, len(plan.jobs))) as pool:
+        return list(bar(pool.map(work, plan.jobs, chunksize=_chunk(len(plan.jobs), jobs))))
+
+
+def _chunk(n: int, jobs: int) -> int:
+    """Inputs handed to a worker at a time: few enough to balance, enough to amortise."""
+    return max(1, min(16, n // (4 * jobs)))
+
+
+def run_job_row(job: Job, *, settings: dict, force: bool) -> dict:
+    """Report one input of a batch; its summary row (a failure is a row, never raised)."""
+    row = dict.fromkeys(SUMMARY_COLUMNS, None)
+    row.update(input=job.item, status="ok", exit_code=0, verdict="", message="",
+               report=str(job.output) if job.output else "")
+    if job.output is None:
+        row.update(status="skipped", exit_code=None, message=job.skip_reason)
+        return row
+    try:
+        if job.second is None:
+            _, result, book = make_report(job.first, job.output, force=force)
+        else:
+            _, result, book = make_report(job.first, job.output, force=force,
+                                          reference_path=job.second,
+                                          settings=functools.partial(_given, settings))
+        max_ds, name = result.max_ds
+        verdict = tolerance_verdict(result, book.settings["tolerance"],
+                                    check=bool(book.settings.get("check_in_verdict")))
+        row.update(n_common=result.n_common, rms=result.rms, max_ds=max_ds,
+                   max_ds_point=name, verdict=verdict.split(":")[0]
+                   if verdict.startswith(("PASS", "FAIL")) else "",
+                   message="; ".join(book.notes + result.warnings))
+    except engine.CoordfitError as exc:
+        front_end = "workbook" if job.second is None else "cli"
+        row.update(status="error", exit_code=exc.exit_code, report="",
+                   message=describe(exc, front_end))
+    except Exception as exc:  # one unforeseen failure must not stop the batch
+        row.update(status="error", exit_code=1, report="",
+                   message=f"failed unexpectedly ({type(exc).__name__}: {exc}); please "
+                           "report it with this input")
+    return row
+
+
+def _given(settings: dict, _base: dict) -> dict:
+    """A pair's settings are the batch's own (the defaults are its base already)."""
+    return settings
 
 
 def write_summary(rows, plan: BatchPlan) -> tuple[Path, Path]:

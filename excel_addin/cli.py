@@ -358,8 +358,11 @@ def report_command(inputs, output, pdf, force, **options):
 @click.option("-o", "--outdir", required=True, type=click.Path(file_okay=False),
               help="Folder for the reports and summary.xlsx / summary.csv.")
 @setting_options()
+@click.option("--jobs", "workers", type=click.IntRange(1, 512), default=None,
+              help="Inputs processed at once, each in its own process [default: the number "
+                   "of cores].")
 @click.option("--force", is_flag=True, help="Overwrite existing reports and summaries.")
-def batch_command(inputs, outdir, force, **options):
+def batch_command(inputs, outdir, workers, force, **options):
     """Write one report per input and a summary of them all.
 
     INPUTS are template workbooks, or pairs of point files written as
@@ -373,7 +376,8 @@ def batch_command(inputs, outdir, force, **options):
 
         settings = cli_settings(options)
         plan = plan_batch(inputs, outdir, force=force)
-        rows = run_batch(plan, settings=settings, force=force)
+        rows = run_batch(plan, settings=settings, force=force,
+                         jobs=workers or os.cpu_count() or 1)
         xlsx, csv_path = write_summary(rows, plan)
         failed = [r for r in rows if r["status"] == "error"]
         click.echo(f"{len(rows) - len(failed)} of {len(rows)} inputs done; summary: {xlsx}, "

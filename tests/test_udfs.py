@@ -219,3 +219,34 @@ def test_cf_transform_precision_columns():
     assert out[1][3:] == [pytest.approx(expected[k]) for k in (
         "sx", "sy", "sz", "ellipse_a", "ellipse_b", "ellipse_azimuth_deg")]
     assert call("cf_transform", pts, MEASURED, REFERENCE, "rigid")[0] == ["X", "Y", "Z"]
+
+
+def test_functions_on_the_same_ranges_share_one_fit(monkeypatch):
+    """CF_FIT, CF_RESIDUALS, CF_RMS and CF_TRANSFORM recalculated on the same ranges and
+    options fit once; a changed cell or option fits again; a failure is not kept."""
+    calls = []
+    real = udf_core.run_job
+
+    def counting(*args, **kwargs):
+        calls.append(1)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(udf_core, "run_job", counting)
+    monkeypatch.setattr(udf_core, "_FITS", type(udf_core._FITS)())
+    rows = [["Name", "X", "Y", "Z"], ["p", 1.0, 2.0, 3.0]]
+    first = udf_core.fit_table(MEASURED, REFERENCE, "rigid")
+    udf_core.residual_table(MEASURED, REFERENCE, "rigid")
+    rms = udf_core.rms(MEASURED, REFERENCE, "rigid")
+    udf_core.transform_points(rows, MEASURED, REFERENCE, "rigid")
+    assert len(calls) == 1 and rms == pytest.approx(0.0880, abs=1e-4)
+    assert udf_core.fit_table(MEASURED, REFERENCE, "rigid") == first
+    udf_core.rms(MEASURED, REFERENCE, "similarity")  # another option: another fit
+    edited = [list(r) for r in MEASURED]
+    edited[3][1] += 1.0  # one cell changed
+    udf_core.rms(edited, REFERENCE, "rigid")
+    assert len(calls) == 3
+    too_few = MEASURED[:3]  # two points: the rigid model cannot be fitted
+    for _ in range(2):
+        with pytest.raises(udf_core.ExcelFunctionError):
+            udf_core.rms(too_few, REFERENCE, "rigid")
+    assert len(calls) == 5

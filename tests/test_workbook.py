@@ -1,5 +1,7 @@
 """Template, report workbooks, batch: numbers read back, bad input, rendering."""
+import csv
 import hashlib
+import io
 import shutil
 import subprocess
 import sys
@@ -247,6 +249,31 @@ def test_batch(tmp_path, example):
     assert status["seed1_measured.csv"][4] == 8
     assert (tmp_path / "out" / "summary.csv").read_text().startswith("input,status,exit_code")
     assert (tmp_path / "out" / "seed1_measured_report.xlsx").exists()
+
+
+def test_batch_in_parallel_gives_the_serial_summary(tmp_path, example):
+    """--jobs 3 and --jobs 1 write the same summary rows in the same order, and reports with
+    the same sheets and numbers."""
+    inputs = []
+    for k in range(7):
+        copy = tmp_path / f"job{k}.xlsx"
+        shutil.copy(example, copy)
+        inputs.append(copy)
+    inputs.insert(3, tmp_path / "missing.xlsx")
+    summaries = {}
+    for workers in ("1", "3"):
+        out = tmp_path / f"out{workers}"
+        code, stdout, err = cli("batch", *inputs, "-o", out, "--jobs", workers)
+        assert code == 101, err  # the missing input fails, alone
+        rows = list(csv.reader(io.StringIO((out / "summary.csv").read_text())))
+        summaries[workers] = [[c.replace(str(out), "OUT") for c in row] for row in rows]
+    assert summaries["1"] == summaries["3"]
+    assert [Path(r[0]).name for r in summaries["1"][1:]] == [p.name for p in inputs]
+    for k in range(7):
+        a = load_workbook(tmp_path / "out1" / f"job{k}_report.xlsx")["Residuals"]
+        b = load_workbook(tmp_path / "out3" / f"job{k}_report.xlsx")["Residuals"]
+        assert [list(r) for r in a.iter_rows(values_only=True)] == \
+            [list(r) for r in b.iter_rows(values_only=True)]
 
 
 @pytest.mark.skipif(shutil.which("soffice") is None or shutil.which("pdftoppm") is None,
