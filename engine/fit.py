@@ -26,17 +26,13 @@ from .robust import reweighted
 from .rotations import CONVENTIONS
 from .solvers import (
     METHODS,
-    solve_affine,
-    solve_closed_form,
-    solve_iterative,
-    solve_lsq,
-    solve_rodrigues,
 )
 from .solvers.affine import AffineParametrization
 from .solvers.closed_form import handedness
+from .solvers.estimate import estimate, point_weights
 from .solvers.gauss_helmert import SUPPORTED as WTLS_MODELS
 from .solvers.gauss_helmert import solve_wtls
-from .solvers.gauss_newton import SimilarityParametrization, gauss_newton
+from .solvers.gauss_newton import SimilarityParametrization
 from .solvers.rodrigues import check_supported
 from .stats import UNCONTROLLED_REDUNDANCY, adjust, point_redundancy, propagate
 from .testing import (
@@ -135,7 +131,7 @@ def _fit(source, target, model, method, match, known, tolerance, seed, ignore_ca
     warnings = check_geometry(P, wp, spec)
     _check_handedness(P, Q, wp, spec)
     warnings += _unit_warnings(P, Q, wp, spec)
-    transform, iterations, history = _estimate(P, Q, w, spec, method)
+    transform, iterations, history = _estimated(P, Q, w, spec, method)
     notes = list(pairing.notes)
     if w is not None and w.ndim == 2:
         notes.append("per-axis sigmas: the estimate is refined by weighted least squares with a "
@@ -161,7 +157,7 @@ def _fit(source, target, model, method, match, known, tolerance, seed, ignore_ca
             w = w_new
             if not changed:
                 break
-            transform, iterations, history = _estimate(P, Q, w, spec, method)
+            transform, iterations, history = _estimated(P, Q, w, spec, method)
 
     warnings += _scale_unit_warning(transform, spec)
     robust_info = None
@@ -280,7 +276,7 @@ def _iterative_snooping(P, Q, w, spec, method, adjustment, tests, sigma0_apriori
         wk = None if w is None else w[keep]
         try:
             check_geometry(P[keep], point_weights(wk), spec)
-            T, _, _ = _estimate(P[keep], Q[keep], wk, spec, method)
+            T = estimate(P[keep], Q[keep], wk, spec, method).transform
         except GeometryError:
             return flags, ""
         sub = adjust(_parametrization(P[keep], Q[keep], wk, spec, T), wk,
@@ -384,37 +380,10 @@ def _full_residuals(v: np.ndarray) -> np.ndarray:
     return np.column_stack([v, np.full(len(v), np.nan)])
 
 
-def point_weights(w):
-    """One weight per point: per-axis weights become ``1 / mean variance``."""
-    if w is None or np.ndim(w) == 1:
-        return w
-    return 3.0 / np.sum(1.0 / np.asarray(w), axis=1)
-
-
-def _estimate(P, Q, w, spec: ModelSpec, method: str):
-    """Run the chosen solver; returns (transform, iterations, history).
-
-    With a weight per coordinate (per-axis sigmas) the solver's estimate with one
-    weight per point is refined to the weighted least-squares optimum: the affine
-    rows are solved one by one, the Helmert family by Gauss-Newton.
-    """
-    if w is not None and np.ndim(w) == 2:
-        if spec.name == "affine":
-            return solve_affine(P, Q, w), None, []
-        start, iterations, history = _estimate(P, Q, point_weights(w), spec, method)
-        param = SimilarityParametrization(P, Q, w, spec, start)
-        theta, rounds = gauss_newton(param, w)
-        return param.transform(theta), rounds, history
-    if spec.name == "affine":
-        return solve_affine(P, Q, w), None, []
-    if method == "svd":
-        return solve_closed_form(P, Q, w, spec), None, []
-    if method == "rodrigues":
-        return solve_rodrigues(P, Q, w, spec), 1, []
-    if method == "iterative":
-        return solve_iterative(P, Q, w, spec)
-    transform, iterations = solve_lsq(P, Q, w, spec)
-    return transform, iterations, []
+def _estimated(P, Q, w, spec: ModelSpec, method: str):
+    """(transform, iterations, history) of :func:`engine.solvers.estimate.estimate`."""
+    e = estimate(P, Q, w, spec, method)
+    return e.transform, e.iterations, e.history
 
 
 def _check_handedness(P, Q, w, spec: ModelSpec) -> None:

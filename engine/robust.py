@@ -26,6 +26,7 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import InputError
+from .solvers.estimate import estimate
 from .stats import observation_weights
 
 HUBER_K = 1.5
@@ -46,7 +47,6 @@ def danish_weights(e: np.ndarray, c: float = DANISH_C) -> np.ndarray:
 
 def reweighted(P, Q, w, spec, method: str, kind: str, start, sigma0_apriori=None):
     """Robust estimate: returns (transform, info dict with the final weight factors)."""
-    from .fit import _estimate  # fit imports this module
 
     if kind not in METHODS:
         raise InputError(f"unknown robust method {kind!r}: choose one of {', '.join(METHODS)}")
@@ -67,7 +67,7 @@ def reweighted(P, Q, w, spec, method: str, kind: str, start, sigma0_apriori=None
         done = np.max(np.abs(new - factor)) < 1e-6
         factor = new
         scaled = base * (factor[:, None] if base.ndim == 2 else factor)
-        transform, _, _ = _estimate(P, Q, scaled, spec, method)
+        transform = estimate(P, Q, scaled, spec, method).transform
         if done:
             break
     info = {"method": kind, "constant": HUBER_K if kind == "huber" else DANISH_C,

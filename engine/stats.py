@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .solvers.gauss_newton import equilibrated_inverse
-from .solvers.normal import affine_blocks, moment_normal_matrix, point_blocks
+from .solvers.normal import Linearisation, affine_blocks, moment_normal_matrix, point_blocks
 
 DEFAULT_OUTLIER_THRESHOLD = 3.0
 
@@ -74,7 +74,7 @@ class Adjustment:
     residuals: np.ndarray | None = None
 
 
-def adjust(param, weights: np.ndarray | None, *, sigma0_apriori: float | None = None,
+def adjust(param: Linearisation, weights: np.ndarray | None, *, sigma0_apriori: float | None = None,
            lambda0: float = 17.07) -> Adjustment:
     """Statistics of ``param`` at ``theta = 0`` (its base estimate).
 

@@ -348,8 +348,9 @@ def test_moment_normal_matrix_is_the_dense_sum_at_utm_size(model, locked, weight
     """N from the 4x4 moments of the centred points equals sum J_k^T P_k J_k formed point
     by point, for locked translations (their lever arm is in J's constant part) and for
     weights per point or per axis, with coordinates of UTM size."""
-    from engine.fit import _estimate, _parametrization
+    from engine.fit import _parametrization
     from engine.models import ModelSpec
+    from engine.solvers.estimate import estimate
     from engine.solvers.normal import dense_normal_equations, moment_normal_matrix
     rng = np.random.default_rng(5)
     P = rng.uniform(-300, 300, (40, 3)) + [4.5e5, 5.4e6, 250.0]
@@ -358,7 +359,7 @@ def test_moment_normal_matrix_is_the_dense_sum_at_utm_size(model, locked, weight
     w = {None: None, "point": rng.uniform(0.5, 2.0, 40),
          "axis": rng.uniform(0.5, 2.0, (40, 3))}[weights]
     spec = ModelSpec.build(model, locked=locked)
-    transform, _, _ = _estimate(P, Q, w, spec, "lsq" if model != "affine" else "svd")
+    transform = estimate(P, Q, w, spec, "lsq" if model != "affine" else "svd").transform
     param = _parametrization(P, Q, w, spec, transform)
     theta = np.zeros(param.n_params)
     dense, _, _ = dense_normal_equations(param, theta, w)

@@ -11,10 +11,29 @@ Examples
 """
 from __future__ import annotations
 
+from typing import Protocol
+
 import numpy as np
 
 # Points per block when a Jacobian is formed, so memory stays bounded.
 CHUNK = 1 << 15
+
+
+class Linearisation(Protocol):
+    """What the statistics use of a model's linearisation at its estimate, and nothing
+    more: both parametrizations (:class:`~engine.solvers.gauss_newton.
+    SimilarityParametrization`, :class:`~engine.solvers.affine.AffineParametrization`)
+    provide it, so :mod:`engine.stats` needs no solver's internals."""
+
+    n_params: int
+    pc: np.ndarray          # centred source coordinates (n, 3)
+    mu_p: np.ndarray        # their centroid
+
+    def residuals(self, theta, rows=slice(None)) -> np.ndarray: ...
+    def jacobian(self, theta, rows=slice(None)) -> np.ndarray: ...
+    def jacobian_at(self, theta, pc: np.ndarray) -> np.ndarray: ...
+    def transform(self, theta): ...
+    def point_jacobian(self, X: np.ndarray) -> np.ndarray: ...
 
 
 def point_blocks(n: int):
