@@ -23,6 +23,8 @@ array([ 0.,  0., 90.])
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -91,8 +93,28 @@ def axis_angle_to_matrix(axis, angle_deg: float) -> np.ndarray:
 
 
 def rotvec_to_matrix(rv) -> np.ndarray:
-    """Rotation matrix of a rotation vector (axis times angle in radians)."""
-    return Rotation.from_rotvec(rv).as_matrix()
+    """Rotation matrix of a rotation vector (axis times angle in radians), by Rodrigues'
+    formula ``I + sin(a)/a K + (1 - cos(a))/a^2 K^2`` with ``K = [rv]x``; near zero the
+    series of both factors keeps it exact to rounding.
+
+    Examples
+    --------
+    >>> np.round(rotvec_to_matrix([0, 0, np.pi / 2]), 12)
+    array([[ 0., -1.,  0.],
+           [ 1.,  0.,  0.],
+           [ 0.,  0.,  1.]])
+    """
+    x, y, z = (float(v) for v in rv)
+    a2 = x * x + y * y + z * z
+    if a2 < 1e-8:  # sin(a)/a and (1 - cos(a))/a^2 by their series (error below 1e-17)
+        s = 1.0 - a2 / 6.0 + a2 * a2 / 120.0
+        c = 0.5 - a2 / 24.0 + a2 * a2 / 720.0
+    else:
+        a = math.sqrt(a2)
+        s = math.sin(a) / a
+        c = (1.0 - math.cos(a)) / a2
+    K = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    return np.eye(3) + s * K + c * (K @ K)
 
 
 def opk_deg_to_matrix(omega: float, phi: float, kappa: float) -> np.ndarray:

@@ -94,3 +94,16 @@ def test_quaternion_has_nonnegative_w():
 def test_unknown_convention():
     with pytest.raises(ValueError, match="convention must be one of"):
         rot.matrix_to_helmert(np.eye(3), "pv")
+
+
+def test_rotvec_to_matrix_is_scipys_rotation_from_tiny_to_large_angles():
+    from scipy.spatial.transform import Rotation
+
+    from engine.rotations import rotvec_to_matrix
+    rng = np.random.default_rng(11)
+    for scale in (0.0, 1e-12, 1e-9, 1e-5, 1e-4, 0.1, 1.0, 3.1):
+        for _ in range(50):
+            v = rng.normal(size=3) * scale
+            R = rotvec_to_matrix(v)
+            assert np.abs(R - Rotation.from_rotvec(v).as_matrix()).max() < 2e-15
+            assert np.abs(R @ R.T - np.eye(3)).max() < 2e-15
