@@ -34,6 +34,7 @@ bench: $(BIN)/coordfit
 	$(BIN)/python bench/bench_solvers.py
 	$(BIN)/python bench/bench_matching.py
 	$(BIN)/python bench/bench_report.py
+	$(BIN)/python bench/bench_udfs.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -1,0 +1,120 @@
+"""Excel-function benchmark: CF_* calls on 8 points through xlwings' own Office.js path.
+
+Measured in one run, best of ``--repeat``:
+
+* a no-op function with the same two range arguments, through the same path
+  (xlwings' own overhead: argument conversion, dispatch, result conversion);
+* the bare engine call (read the two tables, fit);
+* CF_RMS on fresh ranges (a fit);
+* a recalculation of CF_FIT, CF_RESIDUALS, CF_RMS and CF_TRANSFORM on the same
+  ranges and options (one fit, shared through the functions' cache).
+
+Goal: a CF_* call costs at most 2x the bare engine call plus xlwings' overhead.
+
+Run: ``python bench/bench_udfs.py [--repeat 30]``
+"""
+from __future__ import annotations
+
+import argparse
+import asyncio
+import os
+import time
+import types
+
+os.environ.setdefault("XLWINGS_ON_SERVER", "true")
+os.environ.setdefault("XLWINGS_LICENSE_KEY", "noncommercial")
+
+import numpy as np  # noqa: E402
+import xlwings as xw  # noqa: E402
+import xlwings.server  # noqa: E402
+
+import engine  # noqa: E402
+from excel_addin import udf_core, udfs  # noqa: E402
+from excel_addin.tables import read_table  # noqa: E402
+
+GOAL = 2.0
+M = [["Name", "X", "Y", "Z"]] + [[f"m{k}", float(k), float(k * k % 7), float(k % 3)]
+                                 for k in range(1, 9)]
+
+
+def shifted(rows, dx):
+    return [rows[0]] + [[r[0].replace("m", "r"), r[1] + dx, r[2] - 0.5 * dx, r[3] + 0.1]
+                        for r in rows[1:]]
+
+
+def noop_module():
+    module = types.ModuleType("noop_udfs")
+
+    @xw.func
+    @xw.arg("measured", np.array, ndim=2, dtype=object)
+    @xw.arg("reference", np.array, ndim=2, dtype=object)
+    def cf_noop(measured, reference):
+        return 0.0
+
+    module.cf_noop = cf_noop
+    return module
+
+
+def call(module, name, *args):
+    data = {"func_name": name, "args": [a if isinstance(a, list) else [[a]] for a in args],
+            "version": xlwings.__version__, "runtime": "1.4", "client": "Office.js",
+            "caller_address": "Sheet1!A1", "culture_info_name": "en-US",
+            "date_format": "M/d/yyyy"}
+    return asyncio.run(xlwings.server.custom_functions_call(data, module))
+
+
+def best(fn, repeat):
+    times = []
+    for k in range(repeat):
+        t0 = time.perf_counter()
+        fn(k)
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=30)
+    args = ap.parse_args()
+    names = [f"m{k}" for k in range(1, 9)]
+    noop = noop_module()
+    ref = [[n] + r[1:] for n, r in zip(["Name", *names], shifted(M, 100.0))]
+
+    def fresh(k):  # ranges no earlier call has seen: the cache cannot help
+        return M, [[n] + r[1:] for n, r in zip(["Name", *names], shifted(M, 100.0 + k))]
+
+    def engine_call(k):
+        m, r = fresh(k)
+        engine.fit(read_table(m)[0], read_table(r)[0])
+
+    def cf_rms(k):
+        m, r = fresh(k + 10_000)
+        call(udfs, "cf_rms", m, r)
+
+    def recalculation(k):
+        m, r = fresh(k + 20_000)
+        for name in ("cf_fit", "cf_residuals", "cf_rms"):
+            call(udfs, name, m, r)
+        call(udfs, "cf_transform", m[:3], m, r)
+
+    call(udfs, "cf_rms", M, ref)  # warm up imports and caches of xlwings
+    overhead = best(lambda k: call(noop, "cf_noop", M, ref), args.repeat)
+    bare = best(engine_call, args.repeat)
+    one = best(cf_rms, args.repeat)
+    four = best(recalculation, args.repeat)
+    print(f"xlwings overhead (no-op function, 2 ranges): {overhead * 1e3:.2f} ms")
+    print(f"bare engine call (read 2 tables, fit 8 points): {bare * 1e3:.2f} ms")
+    print(f"CF_RMS, fresh ranges: {one * 1e3:.2f} ms")
+    print(f"CF_FIT + CF_RESIDUALS + CF_RMS + CF_TRANSFORM on the same ranges: "
+          f"{four * 1e3:.2f} ms ({four / one:.2f}x one call)")
+    ratio = (one - overhead) / bare
+    print(f"goal CF_RMS minus xlwings' overhead vs the bare engine call: {ratio:.2f}x "
+          f"(limit {GOAL:g}x) {'PASS' if ratio <= GOAL else 'FAIL'}")
+    shared = (four - 4 * overhead) / bare
+    print(f"four functions on the same ranges minus 4x xlwings' overhead: {shared:.2f}x one "
+          "bare engine call (one fit, shared; the rest is each function's own table)")
+    assert udf_core.FIT_CACHE_SIZE >= 4
+
+
+if __name__ == "__main__":
+    main()
