@@ -40,6 +40,30 @@ def umeyama_baseline(p, q):
     return s, R, mq - s * R @ mp
 
 
+def umeyama_with_statistics(p, q):
+    """The textbook fit plus its own statistics in plain numpy: residuals, sigma0, the
+    7x7 covariance from the dense Jacobian and the parameters' standard deviations
+    (the yardstick of a small fit)."""
+    s, R, t = umeyama_baseline(p, q)
+    y = (p - p.mean(0)) @ R.T
+    v = q - (s * p @ R.T + t)
+    n = len(p)
+    J = np.zeros((n, 3, 7))
+    J[:, :, :3] = np.eye(3)
+    J[:, 0, 4], J[:, 0, 5] = s * y[:, 2], -s * y[:, 1]
+    J[:, 1, 3], J[:, 1, 5] = -s * y[:, 2], s * y[:, 0]
+    J[:, 2, 3], J[:, 2, 4] = s * y[:, 1], -s * y[:, 0]
+    J[:, :, 6] = y
+    J = J.reshape(-1, 7)
+    dof = 3 * n - 7
+    sigma0 = np.sqrt(np.sum(v * v) / dof)
+    cov = sigma0 ** 2 * np.linalg.inv(J.T @ J)
+    return s, R, t, sigma0, np.sqrt(np.diag(cov))
+
+
+SMALL_GOAL_SIZE, SMALL_LIMIT = 10, 3.0
+
+
 def make_problem(n, seed=0):
     rng = np.random.default_rng(seed)
     p = rng.uniform(-500, 500, (n, 3)) + [5e5, 4.5e6, 100.0]
@@ -67,7 +91,7 @@ def peak_bytes(fn):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sizes", type=int, nargs="+", default=[1000, 100_000, 1_000_000])
+    ap.add_argument("--sizes", type=int, nargs="+", default=[10, 1000, 100_000, 1_000_000])
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args()
     spec = ModelSpec.build("similarity")
@@ -92,6 +116,14 @@ def main():
             peak = peak_bytes(fn)
             print(f"{n:>9} {what:<22} {t:>9.4f} {t / base:>11.2f} {peak / 1e6:>9.1f} "
                   f"{peak / input_bytes:>8.2f}")
+        if n <= SMALL_GOAL_SIZE:
+            small = timed(lambda: umeyama_with_statistics(p, q), max(args.repeat, 50))
+            full_small = timed(lambda: engine.fit(src, dst), max(args.repeat, 50))
+            ratio = full_small / small
+            print(f"{n:>9} goal full fit with statistics vs numpy Umeyama + its statistics: "
+                  f"{ratio:.2f}x (limit {SMALL_LIMIT:g}x) "
+                  f"{'PASS' if ratio <= SMALL_LIMIT else 'FAIL'} "
+                  f"({full_small * 1e6:.0f} us vs {small * 1e6:.0f} us)")
         check = engine.fit(src, dst, method="lsq")
         print(f"{n:>9} check: rms {check.rms * 1e3:.3f} mm (noise 1 mm per axis -> ~1.73 mm)")
         # goal: every statistic (tests, redundancy, MDB, covariance) at most 3x the bare SVD

@@ -165,14 +165,12 @@ def _euler_xyz(R, degrees: bool) -> np.ndarray:
     >>> bool(np.abs(opk_deg_to_matrix(*_euler_xyz(R, True)) - R).max() < 1e-15)
     True
     """
-    R = np.asarray(R, dtype=float)
-    a = np.arctan2(-R[1, 2], R[2, 2])
-    ca, sa = np.cos(a), np.sin(a)
-    # rows 1 and 2 of Rx(-a) R; row 0 is R's own
-    m1 = ca * R[1] + sa * R[2]
-    m2 = -sa * R[1] + ca * R[2]
-    b = np.arctan2(R[0, 2], m2[2])
-    c = np.arctan2(m1[0], m1[1])
+    (_, _, r02), (r10, r11, r12), (r20, r21, r22) = np.asarray(R, dtype=float).tolist()
+    a = math.atan2(-r12, r22)
+    ca, sa = math.cos(a), math.sin(a)
+    # rows 1 and 2 of Rx(-a) R (as much of them as is used); row 0 is R's own
+    b = math.atan2(r02, -sa * r12 + ca * r22)
+    c = math.atan2(ca * r10 + sa * r20, ca * r11 + sa * r21)
     angles = np.array([a, b, c])
     angles[angles <= -np.pi] = np.pi  # the range is (-180, 180]
     return np.degrees(angles) if degrees else angles

@@ -276,7 +276,16 @@ def value_jacobian(values_of, param, names, angular) -> np.ndarray:
     u = param.n_params
     steps = _steps(param)
     D = np.zeros((len(names), u))
+    # columns the parametrization knows exactly: those that move only the translation
+    # (zero for every other value; the translation rows are set below) and the scale's
+    only_translation = set(getattr(param, "translation_columns", ()))
+    scale_column = getattr(param, "scale_column", None)
     for j in range(u):
+        if j in only_translation:
+            continue
+        if j == scale_column:
+            D[:, j] = [SCALE_DERIVATIVES.get(k, 0.0) for k in names]
+            continue
         e = np.zeros(u)
         e[j] = steps[j]
         hi = values_of(param.transform(e))
@@ -294,6 +303,10 @@ def value_jacobian(values_of, param, names, angular) -> np.ndarray:
             if k in names:
                 D[names.index(k)] = rows[axis]
     return D
+
+
+# d value / d scale of the values a scale moves (the angles do not depend on it)
+SCALE_DERIVATIVES = {"scale": 1.0, "ds_ppm": 1e6}
 
 
 def _steps(param) -> np.ndarray:

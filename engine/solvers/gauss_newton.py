@@ -67,6 +67,17 @@ class SimilarityParametrization(PointDerivatives):
         return len(self.free)
 
     @property
+    def translation_columns(self) -> tuple:
+        """Columns of theta that move only the translation (not rotation or scale)."""
+        return tuple(k for k, name in enumerate(self.internal_names) if name.startswith("t"))
+
+    @property
+    def scale_column(self) -> int | None:
+        """The column of theta that is the scale increment (None when it is held)."""
+        names = self.internal_names
+        return names.index("scale") if "scale" in names else None
+
+    @property
     def internal_names(self) -> list:
         """Names of the free internal parameters, in order."""
         return [_INTERNAL[i] for i in self.free]
