@@ -41,10 +41,10 @@ def yardstick(case) -> float:
     return time.perf_counter() - t0
 
 
-def run_coordfit(case, seed):
+def run_coordfit(case, seed, spec=RIGID):
     t0 = time.perf_counter()
     try:
-        p = engine.find_pairs(case.measured, case.reference, "free", spec=RIGID, seed=seed)
+        p = engine.find_pairs(case.measured, case.reference, "free", spec=spec, seed=seed)
     except engine.CoordfitError:
         return time.perf_counter() - t0, False
     elapsed = time.perf_counter() - t0
@@ -127,8 +127,34 @@ def main():
             ok_peer = np.mean([ok for _, ok in peer])
             line += f" {t_peer * 1e3:>10.1f} {ok_peer:>8.0%} {t_peer / t_ours:>11.1f}"
         print(line, flush=True)
+    hard_cases(args.seeds)
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"process peak resident memory: {rss:.0f} MB")
+
+
+HARD_SIZE, HARD_LIMIT = 2000, 3.0
+
+
+def hard_cases(seeds: int) -> None:
+    """The hard cases at M = 2,000 against the standard case of the same run: time at most
+    3x the standard's, and every seed a success."""
+    spec_similarity = ModelSpec.build("similarity")
+    step = spacing(make_matching_case(HARD_SIZE, seed=0).reference.coords)
+    runs = {"standard": ({}, RIGID), "30 % overlap": ({"overlap": 0.3}, RIGID),
+            "similarity, scale 0.5": ({"scale": 0.5}, spec_similarity),
+            "noise 2 % of the spacing": ({"noise": 0.02 * step}, RIGID)}
+    results = {}
+    for label, (kwargs, spec) in runs.items():
+        out = [run_coordfit(make_matching_case(HARD_SIZE, seed=seed, **kwargs), seed, spec)
+               for seed in range(seeds)]
+        results[label] = (float(np.median([t for t, _ in out])),
+                          float(np.mean([ok for _, ok in out])))
+    base = results["standard"][0]
+    for label, (t, ok) in results.items():
+        ratio = t / base
+        verdict = "PASS" if (label == "standard" or ratio <= HARD_LIMIT) and ok == 1.0 else "FAIL"
+        print(f"goal M = {HARD_SIZE} {label}: {t * 1e3:.0f} ms = {ratio:.2f}x the standard case "
+              f"(limit {HARD_LIMIT:g}x), success {ok:.0%} (goal 100 %) {verdict}")
 
 
 if __name__ == "__main__":

@@ -54,6 +54,8 @@ SCALE_SPREAD = 1.6       # similarity: scale searched within s0 / 1.6 .. s0 * 1.
 PROBE_POINTS = 256       # measured points a hypothesis is checked on first
 AMBIGUOUS_SHARE = 0.9    # a rival explaining this share of the best's points is ambiguous
 MIN_OVERLAP = 0.25       # share of common points free matching is sure to find before it gives up
+SURE_SHARE = 0.2         # a hypothesis explaining this share of the points is no chance
+SCALE_NARROW = 1.03      # then the scales searched are within 3 % of its scale
 
 
 class _PairIndex:
@@ -183,6 +185,12 @@ def match_free(source: PointSet, target: PointSet, spec: ModelSpec, *,
             if score > best:
                 best, best_probe = score, probe_score
                 needed = _samples_needed(best / m, confidence)
+                if s_lo < s_hi and score >= SURE_SHARE * min(n, m):
+                    # no chance agreement explains this many points: the scale is known
+                    # to a few per cent, and the rest of the samples need not search wider
+                    s_fit = float(transform.scale)
+                    s_lo = max(s_lo, s_fit / SCALE_NARROW)
+                    s_hi = min(s_hi, s_fit * SCALE_NARROW)
     if best < 4:
         raise MatchError(
             f"free matching found no 4 measured points whose distances agree with 4 reference "
