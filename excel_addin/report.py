@@ -200,6 +200,7 @@ def _header_text(text: str) -> str:
 
 PORTRAIT_CHARS = 110   # columns wider than this (in characters) print landscape
 MAX_WIDTH = 48         # a column never gets wider than this from its content
+OVERFLOW_CHARS = 20    # text longer than this with an empty cell to its right overflows
 
 
 def _print_columns(layout: SheetLayout) -> int:
@@ -225,8 +226,10 @@ def column_widths(layout: SheetLayout, sample: int = 400) -> dict:
                 text = f"{value:.{places}f}" if abs(value) < 1e15 else f"{value:.6g}"
             else:
                 text = str(value)
-            if len(text) > MAX_WIDTH and isinstance(value, str) and c == 1:
-                continue  # a note or title in column A overflows into the empty cells beside
+            if (isinstance(value, str) and len(text) > OVERFLOW_CHARS
+                    and r not in layout.header_rows
+                    and (c >= len(row) or row[c] is None)):
+                continue  # long text overflows into the empty cell beside it
             need = min(len(text) * 1.1 + 2, MAX_WIDTH)
             if need > widths.get(c, 8.43):
                 widths[c] = round(need, 1)
