@@ -81,6 +81,40 @@ def timed(fn, repeat):
     return best
 
 
+def read_once(p, q):
+    """One pass reading both arrays: the memory-read limit no solver can beat."""
+    return float(p.sum()) + float(q.sum())
+
+
+def peers(p, q):
+    """Other libraries' similarity estimates, set up as their users would (their own
+    input types built beforehand), when installed."""
+    found = {}
+    try:
+        from skimage.transform import SimilarityTransform as SkSimilarity
+    except ImportError:
+        print("scikit-image not installed: its peer is skipped (pip install scikit-image)")
+    else:
+        estimate = getattr(SkSimilarity, "from_estimate", None)
+        found["scikit-image similarity"] = (
+            (lambda: estimate(p, q)) if estimate is not None
+            else (lambda: SkSimilarity(dimensionality=3).estimate(p, q)))
+    try:
+        import open3d as o3d
+    except ImportError:
+        print("open3d not installed: its point-to-point peer is skipped")
+    else:
+        reg = o3d.pipelines.registration
+        source = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(p))
+        target = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(q))
+        index = np.arange(len(p), dtype=np.int32)
+        pairs = o3d.utility.Vector2iVector(np.column_stack([index, index]))
+        point_to_point = reg.TransformationEstimationPointToPoint(with_scaling=True)
+        found["open3d point-to-point"] = (
+            lambda: point_to_point.compute_transformation(source, target, pairs))
+    return found
+
+
 def peak_bytes(fn):
     tracemalloc.start()
     fn()
@@ -103,6 +137,8 @@ def main():
         src, dst = engine.PointSet.from_array(p, names), engine.PointSet.from_array(q, names)
         cases = {
             "baseline umeyama": lambda: umeyama_baseline(p, q),
+            "memory-read limit": lambda: read_once(p, q),
+            **peers(p, q),
             "svd estimate": lambda: solve_closed_form(p, q, None, spec),
             "lsq estimate": lambda: solve_lsq(p, q, None, spec),
             "rodrigues estimate": lambda: solve_rodrigues(p, q, None, spec),
