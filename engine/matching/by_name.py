@@ -14,6 +14,10 @@ Examples
 """
 from __future__ import annotations
 
+from itertools import repeat
+
+import numpy as np
+
 from ..errors import InputError, MatchError
 from ..points import PointSet
 from .pairing import Pairing
@@ -62,19 +66,16 @@ def match_by_name(source: PointSet, target: PointSet, *, ignore_case: bool = Fal
     """
     src_keys = normalised_names(source, ignore_case)
     positions = normalised_names(target, ignore_case)
-    src_idx, tgt_idx = [], []
-    for key, i in src_keys.items():
-        j = positions.get(key)
-        if j is not None:
-            src_idx.append(i)
-            tgt_idx.append(j)
-    if not src_idx and require:
+    # the keys are in source order (index i ascending); look all of them up at C speed
+    tgt = np.fromiter(map(positions.get, src_keys, repeat(-1)), dtype=np.intp,
+                      count=len(src_keys))
+    found = tgt >= 0
+    src_idx = np.fromiter(src_keys.values(), dtype=np.intp, count=len(src_keys))[found]
+    tgt_idx = tgt[found]
+    if not len(src_idx) and require:
         raise MatchError(
             f"no point name appears in both {source.label or 'the source'} and "
             f"{target.label or 'the target'}: give common points the same names, or use "
             "free matching", hint=(("matching", "free"),))
-    order = sorted(range(len(src_idx)), key=src_idx.__getitem__)
-    src_idx = [src_idx[k] for k in order]
-    tgt_idx = [tgt_idx[k] for k in order]
     return Pairing.with_unmatched(source, target, src_idx, tgt_idx, ["name"] * len(src_idx),
                                   mode="name")

@@ -52,8 +52,12 @@ class Pairing:
     def with_unmatched(cls, source, target, source_index, target_index, how, mode,
                        notes=()) -> Pairing:
         """Build a pairing and list the points of both sets left without a partner."""
-        paired_s, paired_t = set(int(i) for i in source_index), set(int(j) for j in target_index)
+        def left_over(points, index):
+            alone = np.ones(len(points), dtype=bool)
+            alone[np.asarray(index, dtype=np.intp)] = False
+            return [points.names[i] for i in np.flatnonzero(alone)]
+
         return cls(source_index=source_index, target_index=target_index, how=how,
-                   unmatched_source=[n for i, n in enumerate(source.names) if i not in paired_s],
-                   unmatched_target=[n for j, n in enumerate(target.names) if j not in paired_t],
+                   unmatched_source=left_over(source, source_index),
+                   unmatched_target=left_over(target, target_index),
                    mode=mode, notes=list(notes))
