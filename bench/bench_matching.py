@@ -8,8 +8,13 @@ printed, and as a ratio to a yardstick measured in the same run (building a
 cKDTree of the reference points and querying the measured points once).
 
 If ``open3d`` (or ``open3d-cpu``) is installed, its FPFH-feature RANSAC global
-registration runs on the same sets and its time and success rate are printed
-beside ours (an optional bench dependency; coordfit never imports it).
+registration runs on the same sets, tuned as its users tune it: a grid over its
+documented knobs (normal radius 3 or 5 spacings, feature radius 5 or 10, 3 or 4
+points per sample, no mutual filter, 1e6 iterations at confidence 0.999) is
+printed, and the best configuration's time and success rate go beside ours (an
+optional bench dependency; coordfit never imports it). Then the hard cases at
+M = 2,000 (30 % overlap, similarity at scale 0.5, noise at 2 % of the spacing)
+against the standard case, each with PASS/FAIL.
 
 Targets: M = 2000 in <= 50 ms; M = 20,000 in <= 2 s; M = 100,000 in <= 15 s and
 under 4 GiB peak memory.
@@ -33,6 +38,7 @@ from engine.models import ModelSpec
 from engine.synthetic import make_matching_case, score_pairs
 
 RIGID = ModelSpec.build("rigid")
+OPEN3D_MAX_SIZE = 20000  # above this the peer's 1e6 RANSAC iterations take minutes a case
 
 
 def yardstick(case) -> float:
@@ -54,7 +60,14 @@ def run_coordfit(case, seed, spec=RIGID):
     return elapsed, precision == 1.0 and recall >= 0.99
 
 
-def run_open3d(case, seed):
+# Open3D's documented knobs for FPFH + RANSAC global registration, as its users tune them:
+# normal and feature radii in multiples of the point spacing, points per RANSAC sample,
+# the mutual filter; 1e6 iterations at confidence 0.999
+OPEN3D_GRID = [dict(normal=n, feature=f, ransac_n=k, mutual=False)
+               for n in (3, 5) for f in (5, 10) for k in (3, 4)]
+
+
+def run_open3d(case, seed, normal=5, feature=10, ransac_n=3, mutual=False):
     import open3d as o3d
 
     reg = o3d.pipelines.registration
@@ -66,17 +79,18 @@ def run_open3d(case, seed):
     clouds, features = [], []
     for pts in (S, T):
         pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
-        pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=3 * step, max_nn=30))
+        pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=normal * step,
+                                                                 max_nn=30))
         fpfh = reg.compute_fpfh_feature(pc, o3d.geometry.KDTreeSearchParamHybrid(
-            radius=6 * step, max_nn=100))
+            radius=feature * step, max_nn=100))
         clouds.append(pc)
         features.append(fpfh)
     result = reg.registration_ransac_based_on_feature_matching(
-        clouds[0], clouds[1], features[0], features[1], True, tol,
-        reg.TransformationEstimationPointToPoint(False), 4,
+        clouds[0], clouds[1], features[0], features[1], mutual, tol,
+        reg.TransformationEstimationPointToPoint(False), ransac_n,
         [reg.CorrespondenceCheckerBasedOnEdgeLength(0.9),
          reg.CorrespondenceCheckerBasedOnDistance(tol)],
-        reg.RANSACConvergenceCriteria(100000, 0.999))
+        reg.RANSACConvergenceCriteria(1_000_000, 0.999))
     elapsed = time.perf_counter() - t0
     M = np.asarray(result.transformation)
     moved = S @ M[:3, :3].T + M[:3, 3]
@@ -84,6 +98,22 @@ def run_open3d(case, seed):
     precision, recall = score_pairs(case, [case.measured.names[i] for i in s],
                                     [case.reference.names[j] for j in t])
     return elapsed, precision == 1.0 and recall >= 0.99
+
+
+def best_open3d(cases, grid_seeds: int):
+    """Every configuration of the grid on the first ``grid_seeds`` cases (printed), then
+    the best (most successes, then fastest) on all of them: (time, success, config)."""
+    scored = []
+    for config in OPEN3D_GRID:
+        runs = [run_open3d(c, seed, **config) for seed, c in enumerate(cases[:grid_seeds])]
+        ok = float(np.mean([good for _, good in runs]))
+        t = float(np.median([el for el, _ in runs]))
+        print(f"        open3d grid {config}: {t * 1e3:.0f} ms, success {ok:.0%}")
+        scored.append((-ok, t, config))
+    _, _, config = min(scored, key=lambda x: (x[0], x[1]))
+    runs = [run_open3d(c, seed, **config) for seed, c in enumerate(cases)]
+    return (float(np.median([el for el, _ in runs])),
+            float(np.mean([good for _, good in runs])), config)
 
 
 def peak_memory(case) -> float:
@@ -120,12 +150,11 @@ def main():
         peak = peak_memory(cases[0]) / 1e6
         line = (f"{M:>7} {t_ours * 1e3:>12.1f} {t_ours / ruler:>12.1f} {ok_ours:>8.0%} "
                 f"{peak:>8.1f}")
-        if have_open3d:
+        if have_open3d and M <= OPEN3D_MAX_SIZE:
             n3 = args.open3d_seeds or args.seeds
-            peer = [run_open3d(c, seed) for seed, c in enumerate(cases[:n3])]
-            t_peer = np.median([t for t, _ in peer])
-            ok_peer = np.mean([ok for _, ok in peer])
-            line += f" {t_peer * 1e3:>10.1f} {ok_peer:>8.0%} {t_peer / t_ours:>11.1f}"
+            t_peer, ok_peer, config = best_open3d(cases[:n3], min(n3, 3))
+            line += (f" {t_peer * 1e3:>10.1f} {ok_peer:>8.0%} {t_peer / t_ours:>11.1f}"
+                     f"  (best of the grid: {config})")
         print(line, flush=True)
     hard_cases(args.seeds)
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
