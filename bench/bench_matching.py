@@ -24,6 +24,7 @@ Run: ``python bench/bench_matching.py [--sizes 200 2000 20000 100000] [--seeds 1
 from __future__ import annotations
 
 import argparse
+import math
 import resource
 import time
 import tracemalloc
@@ -141,11 +142,14 @@ def main():
             print("open3d not installed: peer comparison skipped (pip install open3d-cpu)")
     print(f"{'M':>7} {'coordfit ms':>12} {'x yardstick':>12} {'success':>8} "
           f"{'peak MB':>8} {'open3d ms':>10} {'success':>8} {'open3d/ours':>11}")
+    medians = {}
     for M in args.sizes:
-        cases = [make_matching_case(M, seed=seed) for seed in range(args.seeds)]
+        seeds = args.seeds if M < 500_000 else 1  # a million points: one case
+        cases = [make_matching_case(M, seed=seed) for seed in range(seeds)]
         ours = [run_coordfit(c, seed) for seed, c in enumerate(cases)]
         ruler = np.median([yardstick(c) for c in cases])
         t_ours = np.median([t for t, _ in ours])
+        medians[M] = float(t_ours)
         ok_ours = np.mean([ok for _, ok in ours])
         peak = peak_memory(cases[0]) / 1e6
         line = (f"{M:>7} {t_ours * 1e3:>12.1f} {t_ours / ruler:>12.1f} {ok_ours:>8.0%} "
@@ -156,6 +160,17 @@ def main():
             line += (f" {t_peer * 1e3:>10.1f} {ok_peer:>8.0%} {t_peer / t_ours:>11.1f}"
                      f"  (best of the grid: {config})")
         print(line, flush=True)
+    if len(medians) > 1:
+        lo, hi = min(medians), max(medians)
+        slope = math.log(medians[hi] / medians[lo]) / math.log(hi / lo)
+        mlogm = math.log(hi * math.log(hi) / (lo * math.log(lo))) / math.log(hi / lo)
+        print(f"growth from M = {lo} to {hi}: time ~ M^{slope:.2f} (M log M would be "
+              f"M^{mlogm:.2f} over this range)")
+        if hi >= 1_000_000:
+            rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+            ok = medians[hi] <= 60 and rss <= 2048
+            print(f"goal M = {hi}: {medians[hi]:.1f} s (limit 60 s), process peak {rss:.0f} MB "
+                  f"(limit 2048 MB) {'PASS' if ok else 'FAIL'}")
     hard_cases(args.seeds)
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"process peak resident memory: {rss:.0f} MB")
