@@ -19,7 +19,7 @@ against the standard case, each with PASS/FAIL.
 Targets: M = 2000 in <= 50 ms; M = 20,000 in <= 2 s; M = 100,000 in <= 15 s and
 under 4 GiB peak memory.
 
-Run: ``python bench/bench_matching.py [--sizes 1000 2000 20000 100000 1000000] [--seeds 10]``
+Run: ``python bench/bench_matching.py [--sizes 200 1000 2000 20000 100000 1000000] [--seeds 10]``
 """
 from __future__ import annotations
 
@@ -127,7 +127,7 @@ def peak_memory(case) -> float:
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sizes", type=int, nargs="+", default=[1000, 2000, 20000, 100000, 1000000])
+    ap.add_argument("--sizes", type=int, nargs="+", default=[200, 1000, 2000, 20000, 100000, 1000000])
     ap.add_argument("--seeds", type=int, default=10)
     ap.add_argument("--open3d-seeds", type=int, default=None,
                     help="seeds for the Open3D peer (default: same as --seeds)")
