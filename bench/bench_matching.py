@@ -127,7 +127,8 @@ def peak_memory(case) -> float:
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sizes", type=int, nargs="+", default=[200, 1000, 2000, 20000, 100000, 1000000])
+    ap.add_argument("--sizes", type=int, nargs="+",
+                    default=[200, 1000, 2000, 20000, 100000, 1000000])
     ap.add_argument("--seeds", type=int, default=10)
     ap.add_argument("--open3d-seeds", type=int, default=None,
                     help="seeds for the Open3D peer (default: same as --seeds)")
