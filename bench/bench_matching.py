@@ -162,7 +162,7 @@ def main():
                      f"  (best of the grid: {config})")
         print(line, flush=True)
     if len(medians) > 1:
-        lo, hi = min(medians), max(medians)
+        lo, hi = (1000 if 1000 in medians else min(medians)), max(medians)
         slope = math.log(medians[hi] / medians[lo]) / math.log(hi / lo)
         mlogm = math.log(hi * math.log(hi) / (lo * math.log(lo))) / math.log(hi / lo)
         print(f"growth from M = {lo} to {hi}: time ~ M^{slope:.2f} (M log M would be "
