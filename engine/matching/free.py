@@ -145,14 +145,13 @@ def match_free(source: PointSet, target: PointSet, spec: ModelSpec, *,
         raise MatchError(f"free matching needs at least 4 points in each set "
                          f"(measured {n}, reference {m}): give known pairs instead")
     ref_tree = cKDTree(T)
-    ref_spacing = spacing(T, ref_tree)
+    ref_spacing, ref_radius = _spacing_and_radius(T, ref_tree)
     if ref_spacing == 0:
         raise MatchError("the reference set has points at identical coordinates: remove the "
                          "duplicates before free matching")
     tol = TOLERANCE_SHARE * ref_spacing if tolerance is None else float(tolerance)
     s_lo, s_hi = _scale_range(S, ref_spacing, spec)
 
-    ref_radius = _neighbourhood_radius(T, ref_tree)
     ref_index = _PairIndex(T, ref_radius)
     meas_radius = ref_radius * s_hi + 2 * tol * s_hi
     meas_index = _PairIndex(S, math.inf if n <= FULL_INDEX_BELOW else meas_radius)
@@ -236,14 +235,16 @@ def match_free(source: PointSet, target: PointSet, spec: ModelSpec, *,
 
 
 # ---------------------------------------------------------------------- sampling
-def _neighbourhood_radius(T: np.ndarray, tree: cKDTree) -> float:
-    """Median distance to the NEIGHBOURS-th neighbour (all pairs for small sets)."""
+def _spacing_and_radius(T: np.ndarray, tree: cKDTree) -> tuple[float, float]:
+    """The reference spacing (median nearest-neighbour distance, as
+    :func:`engine.geometry.spacing`) and the sampling radius (median distance to the
+    NEIGHBOURS-th neighbour; all pairs for small sets), from one query of the tree."""
     m = len(T)
     if m <= FULL_INDEX_BELOW:
-        return math.inf
+        return spacing(T, tree), math.inf
     k = min(NEIGHBOURS, m - 1)
     d, _ = tree.query(T, k=k + 1)
-    return float(np.median(d[:, k]))
+    return float(np.median(d[:, 1])), float(np.median(d[:, k]))
 
 
 def _scale_range(S, ref_spacing: float, spec: ModelSpec) -> tuple[float, float]:
