@@ -131,7 +131,8 @@ def _fit(source, target, model, method, match, known, tolerance, seed, ignore_ca
     warnings = check_geometry(P, wp, spec)
     _check_handedness(P, Q, wp, spec)
     warnings += _unit_warnings(P, Q, wp, spec)
-    transform, iterations, history = _estimated(P, Q, w, spec, method)
+    first = estimate(P, Q, w, spec, method)
+    transform, iterations, history = first.transform, first.iterations, first.history
     notes = list(pairing.notes)
     if w is not None and w.ndim == 2:
         notes.append("per-axis sigmas: the estimate is refined by weighted least squares with a "
@@ -157,7 +158,8 @@ def _fit(source, target, model, method, match, known, tolerance, seed, ignore_ca
             w = w_new
             if not changed:
                 break
-            transform, iterations, history = _estimated(P, Q, w, spec, method)
+            again = estimate(P, Q, w, spec, method)
+            transform, iterations, history = again.transform, again.iterations, again.history
 
     warnings += _scale_unit_warning(transform, spec)
     robust_info = None
@@ -378,12 +380,6 @@ def _full_residuals(v: np.ndarray) -> np.ndarray:
     if v.shape[1] == 3:
         return v
     return np.column_stack([v, np.full(len(v), np.nan)])
-
-
-def _estimated(P, Q, w, spec: ModelSpec, method: str):
-    """(transform, iterations, history) of :func:`engine.solvers.estimate.estimate`."""
-    e = estimate(P, Q, w, spec, method)
-    return e.transform, e.iterations, e.history
 
 
 def _check_handedness(P, Q, w, spec: ModelSpec) -> None:
