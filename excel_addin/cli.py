@@ -428,14 +428,13 @@ def demo_command(outdir):
     def run():
         from .report import make_report
         from .template import build_template
-        from .workbook_io import read_input, save_workbook
+        from .workbook_io import save_workbook
 
         out = Path(outdir)
         out.mkdir(parents=True, exist_ok=True)
         book = out / "example.xlsx"
         save_workbook(build_template(example=True), book, force=True)
-        report, result, _ = make_report(book, out / "example_report.xlsx", force=True)
-        data = read_input(book)
+        report, result, data = make_report(book, out / "example_report.xlsx", force=True)
         click.echo("Example: Li et al. (2015), Table 1, 8 points in mm, rigid model.")
         for method in ("rodrigues", "iterative"):
             res = engine.fit(data.measured, data.reference, model="rigid", method=method)
