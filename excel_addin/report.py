@@ -86,25 +86,29 @@ def make_report(input_path, output_path=None, *, force: bool = False,
         timings["read"] = time.perf_counter() - t0
     result = fit_book(book, timings)
     t2 = time.perf_counter()
-    sheets = write_report(book, result, output, force=force, input_name=input_name,
-                          inputs=inputs)
+    wb, sheets = write_report(book, result, output, force=force, input_name=input_name,
+                              inputs=inputs)
     if timings is not None:
         timings["write"] = time.perf_counter() - t2
     if pdf:
         from .pdf import write_pdf
 
-        write_pdf(render(sheets, only_printed=True), output.with_suffix(".pdf"), force=force,
-                  inputs=inputs)
+        # the workbook just saved, with the sheets not meant for paper hidden
+        for ws, layout in zip(wb.worksheets, sheets):
+            if not layout.printed:
+                ws.sheet_state = "hidden"
+        write_pdf(wb, output.with_suffix(".pdf"), force=force, inputs=inputs)
     return output, result, book
 
 
-def write_report(book, result, output, *, force: bool, input_name: str, inputs=()) -> list:
+def write_report(book, result, output, *, force: bool, input_name: str, inputs=()):
     """Lay out, render and save the report of ``result`` (atomically); returns the
-    laid-out sheets."""
+    rendered workbook and the laid-out sheets."""
     sheets = report_layout(result, book.measured_all, settings=book.settings,
                            input_name=input_name, raw_tables=book.raw, notes=book.notes)
-    save_workbook(render(sheets), output, force=force, inputs=inputs)
-    return sheets
+    wb = render(sheets)
+    save_workbook(wb, output, force=force, inputs=inputs)
+    return wb, sheets
 
 
 def put(ws, row: int, column: int, value):
@@ -117,18 +121,14 @@ def put(ws, row: int, column: int, value):
     return cell
 
 
-def render(sheets: list, *, only_printed: bool = False) -> Workbook:
-    """An openpyxl workbook of the laid-out sheets; with ``only_printed`` the sheets that
-    are not part of the printed report are hidden (for the PDF)."""
+def render(sheets: list) -> Workbook:
+    """An openpyxl workbook of the laid-out sheets."""
     wb = Workbook()
     wb.properties.title = REPORT_TITLE
     wb.properties.creator = "coordfit"
     wb.remove(wb.active)
     for layout in sheets:
-        ws = wb.create_sheet(layout.title[:31])
-        _render_sheet(ws, layout)
-        if only_printed and not layout.printed:
-            ws.sheet_state = "hidden"
+        _render_sheet(wb.create_sheet(layout.title[:31]), layout)
     return wb
 
 
@@ -147,7 +147,8 @@ def _render_sheet(ws, layout: SheetLayout) -> None:
                 cell.font = Font(bold=True)
                 cell.fill = HEADER_FILL
                 cell.alignment = Alignment(horizontal="center")
-    for col, width in column_widths(layout).items():
+    widths = column_widths(layout)
+    for col, width in widths.items():
         ws.column_dimensions[get_column_letter(col)].width = width
     for row, first, last in layout.wrapped:
         ws.merge_cells(start_row=row, start_column=first, end_row=row, end_column=last)
@@ -166,10 +167,10 @@ def _render_sheet(ws, layout: SheetLayout) -> None:
         ws.conditional_formatting.add(rng, FormulaRule(formula=[formula], fill=OUTLIER_FILL))
     for spec in layout.charts:
         ws.add_chart(_chart(ws, spec), spec.anchor)
-    _page_setup(ws, layout)
+    _page_setup(ws, layout, widths)
 
 
-def _page_setup(ws, layout: SheetLayout) -> None:
+def _page_setup(ws, layout: SheetLayout, widths: dict) -> None:
     """Printed one page wide, the header row on every page, landscape where wide, and
     the job, input, date and page number in the margins."""
     if layout.print_area:
@@ -179,7 +180,6 @@ def _page_setup(ws, layout: SheetLayout) -> None:
     ws.sheet_properties.pageSetUpPr.fitToPage = True
     ws.page_setup.fitToWidth = 1
     ws.page_setup.fitToHeight = 1 if layout.charts or len(layout.rows) <= PAGE_ROWS else 0
-    widths = column_widths(layout)
     printed_cols = _print_columns(layout)
     wide = sum(widths.get(c, 9) for c in range(1, printed_cols + 1)) > PORTRAIT_CHARS
     ws.page_setup.orientation = "landscape" if wide or layout.charts else "portrait"
