@@ -91,7 +91,8 @@ def adjust(param: Linearisation, weights: np.ndarray | None, *, sigma0_apriori: 
     dof = n * dims - u
     vtpv = float(np.einsum("ij,ij->", v, v) if weights is None else np.sum(w * v * v))
     sigma0 = float(np.sqrt(vtpv / dof)) if dof > 0 else float("nan")
-    Qxx = (equilibrated_inverse(moment_normal_matrix(param, theta, weights)) if u
+    G = affine_blocks(param, theta) if u else None  # the Jacobian's blocks, used twice
+    Qxx = (equilibrated_inverse(moment_normal_matrix(param, theta, weights, G)) if u
            else np.zeros((0, 0)))
     scale0 = sigma0_apriori if sigma0_apriori is not None else sigma0
     # parameters are reported with the a-posteriori sigma0 (their real scatter); the tests
@@ -101,7 +102,7 @@ def adjust(param: Linearisation, weights: np.ndarray | None, *, sigma0_apriori: 
     # without an a-priori sigma0 Pope's tau is the standardized residual itself
     out["w"] = out["standardized"] if scale0 == sigma0 else np.empty((dims, n))
     quad = np.empty(n)
-    hat_blocks = _hat_blocks(param, theta, Qxx, dims)
+    hat_blocks = _hat_blocks(param, G, Qxx, dims)
     for rows in point_blocks(n):
         _point_statistics(hat_blocks(rows), rows, np.ascontiguousarray(v[rows].T),
                           w.T if len(w) == 1 else np.ascontiguousarray(w[rows].T),
@@ -145,19 +146,19 @@ _UPPER = {2: ((0, 0), (0, 1), (1, 1)), 3: ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2
 _PAIRS = tuple((f, g) for f in range(4) for g in range(f, 4))
 
 
-def _hat_blocks(param, theta, Qxx, dims):
+def _hat_blocks(param, G, Qxx, dims):
     """A function giving the upper triangles of ``H_k = J_k Qxx J_kᵀ`` for a slice of
     points, shape (d(d+1)/2, k): entry ``e`` of every point is one contiguous row.
 
     The Jacobian of every model here is affine in the point's centred source
-    coordinates, ``J_k = G_0 + Σ_j p_kj G_j``, so ``H_k`` is a quadratic form in
+    coordinates, ``J_k = G_0 + Σ_j p_kj G_j`` (``G``, see
+    :func:`~engine.solvers.normal.affine_blocks`), so ``H_k`` is a quadratic form in
     ``(1, p_k)`` whose ten coefficient blocks ``G_f Qxx G_gᵀ`` are computed once;
     each point then costs two small matrix products.
     """
     upper = _UPPER[dims]
     if not len(Qxx):
         return lambda rows: np.zeros((len(upper), len(param.pc[rows])))
-    G = affine_blocks(param, theta)
     K = np.einsum("fiu,uv,gjv->fgij", G, Qxx, G)
     C = np.stack([K[f, g] + K[g, f] if f != g else K[f, f] for f, g in _PAIRS])
     C = np.stack([C[:, i, j] for i, j in upper])            # (entries, pairs)

@@ -69,12 +69,14 @@ def affine_blocks(param, theta) -> np.ndarray:
     return np.concatenate([J[:1], J[1:] - J[:1]])
 
 
-def moment_normal_matrix(param, theta, weights) -> np.ndarray:
+def moment_normal_matrix(param, theta, weights, blocks: np.ndarray | None = None
+                         ) -> np.ndarray:
     """``N = J^T P J`` from the weighted moments of the centred source points.
 
     With ``J_k = sum_f phi_kf G_f`` (``phi_k = (1, p_k)``, see :func:`affine_blocks`),
     ``N = sum_i sum_fg M^i_fg G_f[i]^T G_g[i]`` where ``M^i = sum_k w_ki phi_k phi_k^T``
     is a 4x4 moment matrix per axis: one pass over the points, no Jacobian formed.
+    ``blocks`` are the ``G_f`` when the caller has them already.
 
     Examples
     --------
@@ -87,7 +89,7 @@ def moment_normal_matrix(param, theta, weights) -> np.ndarray:
     >>> bool(np.allclose(moment_normal_matrix(param, np.zeros(12), None), N_dense))
     True
     """
-    G = affine_blocks(param, theta)
+    G = affine_blocks(param, theta) if blocks is None else blocks
     dims = G.shape[1]
     pc = param.pc
     def moments(w):
