@@ -59,6 +59,18 @@ def proj_string(transform: Transform, convention: str = "position_vector",
             f"+z_out={b} +step {step}")
 
 
+def matrix_text(rows) -> str:
+    """A matrix as lines of numbers separated by spaces, each exact (as in the PROJ string).
+
+    Examples
+    --------
+    >>> print(matrix_text([[1.0, -0.0], [0.5, 2.0]]))
+    1.0 0.0
+    0.5 2.0
+    """
+    return "\n".join(" ".join(_num(v) for v in row) for row in rows)
+
+
 def matrix_4x4(transform: Transform, unit_factor: float = 1.0) -> list:
     """The homogeneous 4x4 matrix of ``transform``, acting on coordinates multiplied by
     ``unit_factor`` first (the measured unit's conversion), as nested lists."""

@@ -25,6 +25,7 @@ import click
 
 import engine
 from engine.errors import CoordfitError, InputError
+from engine.exports import matrix_text
 from engine.params import unit_factor
 
 from . import settings as schema
@@ -171,8 +172,7 @@ def fit_command(source, target, as_json, output_format, apply_path, out_path, se
             click.echo(result.proj_string())
             return
         if shape == "matrix":
-            for row in result.matrix_4x4():
-                click.echo(" ".join(repr(float(v) + 0.0) for v in row))
+            click.echo(matrix_text(result.matrix_4x4()))
             return
         if shape == "json":
             data = result.to_dict()
