@@ -36,6 +36,7 @@ from .chart_layout import MARKED_ROLES, MARKER_SIZES, ROLE_COLOURS, UNLISTED_ROL
 from .jobs import run_job
 from .layout import SheetLayout, report_layout
 from .pointio import point_file_book
+from .printing import print_one_page_wide
 from .safe_write import check_output
 from .workbook_io import read_input, save_workbook
 
@@ -175,22 +176,17 @@ def _page_setup(ws, layout: SheetLayout, widths: dict) -> None:
     the job, input, date and page number in the margins."""
     if layout.print_area:
         ws.print_area = layout.print_area
-    if layout.freeze == "A2" and len(layout.rows) > 1:  # a table under a header row
-        ws.print_title_rows = "1:1"
-    ws.sheet_properties.pageSetUpPr.fitToPage = True
-    ws.page_setup.fitToWidth = 1
-    ws.page_setup.fitToHeight = 1 if layout.charts or len(layout.rows) <= PAGE_ROWS else 0
     printed_cols = _print_columns(layout)
     wide = sum(widths.get(c, 9) for c in range(1, printed_cols + 1)) > PORTRAIT_CHARS
-    ws.page_setup.orientation = "landscape" if wide or layout.charts else "portrait"
-    ws.page_setup.paperSize = ws.PAPERSIZE_A4
+    print_one_page_wide(
+        ws, landscape=wide or bool(layout.charts),
+        title_row=layout.freeze == "A2" and len(layout.rows) > 1,  # a table under a header
+        one_page=bool(layout.charts) or len(layout.rows) <= PAGE_ROWS,
+        footer_left="&A", footer_centre=REPORT_TITLE)  # the sheet's name, the document
     left, centre, right = layout.page_header
     ws.oddHeader.left.text = _header_text(left)
     ws.oddHeader.center.text = _header_text(centre)
     ws.oddHeader.right.text = _header_text(right)
-    ws.oddFooter.left.text = "&A"  # the sheet's name
-    ws.oddFooter.right.text = "page &P of &N"
-    ws.oddFooter.center.text = REPORT_TITLE
 
 
 def _header_text(text: str) -> str:

@@ -28,6 +28,7 @@ from openpyxl.worksheet.table import Table, TableStyleInfo
 import engine
 
 from .books import MEASURED, REFERENCE
+from .printing import print_one_page_wide
 from .settings import SETTINGS, shown_choices, shown_value
 from .tables import table_rows
 
@@ -96,15 +97,8 @@ def build_template(example: bool = False, *, measured: list | None = None,
 
 def _print_setup(ws) -> None:
     """Every sheet prints one page wide, its header row on each page, long lines wrapped."""
-    ws.sheet_properties.pageSetUpPr.fitToPage = True
-    ws.page_setup.fitToWidth = 1
-    ws.page_setup.fitToHeight = 0
-    ws.page_setup.paperSize = ws.PAPERSIZE_A4
-    ws.page_setup.orientation = "portrait" if ws.title == "Instructions" else "landscape"
-    if ws.title != "Instructions":
-        ws.print_title_rows = "1:1"
-    ws.oddFooter.left.text = "&F, &A"
-    ws.oddFooter.right.text = "page &P of &N"
+    table = ws.title != "Instructions"
+    print_one_page_wide(ws, landscape=table, title_row=table, footer_left="&F, &A")
 
 
 def _instructions(ws) -> None:
