@@ -38,6 +38,12 @@ class CheckPoints:
     dh: np.ndarray
     target_coords: np.ndarray
 
+    @classmethod
+    def none(cls) -> CheckPoints:
+        """No check points (a fit whose tables had none, or were not given whole)."""
+        empty = np.zeros((0, 3))
+        return cls((), (), empty, np.zeros(0), np.zeros(0), empty)
+
     def __len__(self) -> int:
         return len(self.source_names)
 

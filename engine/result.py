@@ -16,6 +16,7 @@ from functools import cached_property
 
 import numpy as np
 
+from .checkpoints import CheckPoints
 from .models import ModelSpec
 from .transform import Helmert2DTransform, SimilarityTransform, Transform
 
@@ -137,7 +138,7 @@ class FitResult:
     centroid: dict | None = None                # Molodensky-Badekas translation
     robust: dict | None = None                  # method, constant, iterations, weights
     units: dict | None = None                   # measured, reference, results (unit names)
-    check: object = None                        # CheckPoints: left out, residuals against it
+    check: CheckPoints = field(default_factory=CheckPoints.none)  # left out of the fit
     _standardized_components: np.ndarray | None = None
     _parametrization: object = None             # for the precision of transformed points
     _qxx: np.ndarray | None = None
@@ -379,8 +380,8 @@ class FitResult:
             "proj_string": self.proj_string(),
             "matrix_4x4": self.matrix_4x4(),
             "inverse": self.inverse_parameters(),
-            "check_points": self.check.rows() if self.check is not None else [],
-            "check_rms": self.check.rms if self.check is not None and len(self.check) else None,
+            "check_points": self.check.rows(),
+            "check_rms": self.check.rms if len(self.check) else None,
             "unmatched_source": list(self.unmatched_source),
             "unmatched_target": list(self.unmatched_target),
             "iterations": self.iterations,

@@ -157,8 +157,8 @@ def charts_sheet(result: FitResult, settings: dict):
     tol = settings.get("tolerance")
     n = result.n_common
     flagged = np.asarray(result.outliers, dtype=bool)
-    check = result.check if result.check is not None and len(result.check) else None
-    m = len(check) if check is not None else 0
+    check = result.check
+    m = len(check)
     xy = result.target_coords[:, :2] if n else np.zeros((0, 2))
     extent = float(np.ptp(xy, axis=0).max()) if n > 1 else 1.0
     k, arrow = plan_scale(np.asarray(result.dh, dtype=float), extent,

@@ -122,9 +122,7 @@ def _matching_worth_printing(result: FitResult) -> bool:
 
 def _unmatched(result: FitResult) -> tuple[list, list]:
     """The points left without a partner, check points not counted."""
-    checked = set()
-    if result.check is not None:
-        checked = {*result.check.source_names, *result.check.target_names}
+    checked = {*result.check.source_names, *result.check.target_names}
     return ([p for p in result.unmatched_source if p not in checked],
             [p for p in result.unmatched_target if p not in checked])
 
@@ -149,8 +147,7 @@ def tolerance_verdict(result: FitResult, tolerance, *, check: bool = False) -> s
         return "no points to judge"
     worst = int(np.nanargmax(ds)) if np.isfinite(ds).any() else 0
     max_ds, name = float(ds[worst]), names[worst]
-    scope = " (check points included)" if check and result.check is not None and len(
-        result.check) else ""
+    scope = " (check points included)" if check and len(result.check) else ""
     if max_ds <= tolerance:
         return f"PASS: max dS {max_ds:.4f} <= tolerance {tolerance:g}{scope}"
     over = int(np.sum(ds > tolerance))
@@ -161,7 +158,7 @@ def tolerance_verdict(result: FitResult, tolerance, *, check: bool = False) -> s
 def _verdict_points(result: FitResult, check: bool):
     """dS and names of the points a verdict judges."""
     ds, names = result.ds, list(result.target_names)
-    if check and result.check is not None and len(result.check):
+    if check and len(result.check):
         ds = np.concatenate([ds, result.check.ds])
         names += list(result.check.target_names)
     return ds, names
@@ -297,7 +294,7 @@ def unit_rows(result: FitResult) -> list:
 
 def check_summary_rows(result: FitResult, units: str) -> list:
     """Count and RMS of the check points (left out of the fit, in both tables)."""
-    if result.check is None or not len(result.check):
+    if not len(result.check):
         return []
     return [["Check points", len(result.check), "RMS dS", clean(result.check.rms), units]]
 
@@ -322,8 +319,8 @@ def _residuals(result, settings, units, fmt) -> SheetLayout:
     sheet, :mod:`excel_addin.chart_layout`)."""
     n = result.n_common
     tol = settings.get("tolerance")
-    check = result.check if result.check is not None else None
-    m = len(check) if check is not None else 0
+    check = result.check
+    m = len(check)
     check_top = n + 3  # the check-point section starts two rows below the table
     height = max(n + 1, check_top + m + 1 if m else 0)
     rows = [[None] * 15 for _ in range(height)]
@@ -414,7 +411,7 @@ def _matching(result) -> SheetLayout:
         if k < len(alone_t):
             row[6] = alone_t[k]
         rows.append(row)
-    if result.check is not None and len(result.check):
+    if len(result.check):
         rows += [[], [f"{len(result.check)} check point(s) (Use = N): see the Residuals sheet"]]
     return SheetLayout("Matching", rows, header_rows=(1,), formats={4: number_format(None)},
                        widths={1: 12, 2: 12, 3: 10, 6: 20, 7: 20}, freeze="A2")
