@@ -38,8 +38,8 @@ M = [["Name", "X", "Y", "Z"]] + [[f"m{k}", float(k), float(k * k % 7), float(k %
 
 
 def shifted(rows, dx):
-    return [rows[0]] + [[r[0].replace("m", "r"), r[1] + dx, r[2] - 0.5 * dx, r[3] + 0.1]
-                        for r in rows[1:]]
+    """The reference table: the same names, the points moved (a rigid shift)."""
+    return [rows[0]] + [[r[0], r[1] + dx, r[2] - 0.5 * dx, r[3] + 0.1] for r in rows[1:]]
 
 
 def noop_module():
@@ -76,12 +76,11 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=30)
     args = ap.parse_args()
-    names = [f"m{k}" for k in range(1, 9)]
     noop = noop_module()
-    ref = [[n] + r[1:] for n, r in zip(["Name", *names], shifted(M, 100.0))]
+    ref = shifted(M, 100.0)
 
     def fresh(k):  # ranges no earlier call has seen: the cache cannot help
-        return M, [[n] + r[1:] for n, r in zip(["Name", *names], shifted(M, 100.0 + k))]
+        return M, shifted(M, 100.0 + k)
 
     def engine_call(k):
         m, r = fresh(k)
