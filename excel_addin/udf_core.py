@@ -27,8 +27,6 @@ excel_addin.udf_core.ExcelFunctionError: coordfit error: setting model is 'confo
 from __future__ import annotations
 
 import functools
-import threading
-from collections import OrderedDict
 
 import engine
 from engine.errors import CoordfitError, GeometryError
@@ -104,8 +102,6 @@ def job_settings(settings=None, **arguments) -> dict:
 
 
 FIT_CACHE_SIZE = 32  # fits kept: the functions of a sheet recalculate on the same ranges
-_FITS: OrderedDict = OrderedDict()
-_FITS_LOCK = threading.Lock()
 
 
 def _cells_key(values) -> tuple:
@@ -117,18 +113,14 @@ def _fit(measured, reference, settings) -> engine.FitResult:
     """The job's fit, shared by the functions Excel recalculates together (CF_FIT,
     CF_RESIDUALS, CF_RMS, CF_TRANSFORM on the same ranges and options): a small cache
     keyed by the ranges' content and the settings. A failure is not kept."""
-    key = (_cells_key(measured), _cells_key(reference), repr(sorted(settings.items())))
-    with _FITS_LOCK:
-        hit = _FITS.get(key)
-        if hit is not None:
-            _FITS.move_to_end(key)
-            return hit
-    result = run_job(points(measured, "measured"), points(reference, "reference"), settings)
-    with _FITS_LOCK:
-        _FITS[key] = result
-        while len(_FITS) > FIT_CACHE_SIZE:
-            _FITS.popitem(last=False)
-    return result
+    return _cached_fit(_cells_key(measured), _cells_key(reference),
+                       tuple(sorted(settings.items())))
+
+
+@functools.lru_cache(maxsize=FIT_CACHE_SIZE)
+def _cached_fit(measured: tuple, reference: tuple, settings: tuple) -> engine.FitResult:
+    return run_job(points(measured, "measured"), points(reference, "reference"),
+                   dict(settings))
 
 
 @excel_errors("model", "solver")

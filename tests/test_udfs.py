@@ -232,7 +232,7 @@ def test_functions_on_the_same_ranges_share_one_fit(monkeypatch):
         return real(*args, **kwargs)
 
     monkeypatch.setattr(udf_core, "run_job", counting)
-    monkeypatch.setattr(udf_core, "_FITS", type(udf_core._FITS)())
+    udf_core._cached_fit.cache_clear()
     rows = [["Name", "X", "Y", "Z"], ["p", 1.0, 2.0, 3.0]]
     first = udf_core.fit_table(MEASURED, REFERENCE, "rigid")
     udf_core.residual_table(MEASURED, REFERENCE, "rigid")
