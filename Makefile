@@ -30,7 +30,8 @@ lint: $(BIN)/coordfit
 	$(BIN)/ruff check .
 
 bench: $(BIN)/coordfit
-	$(BIN)/python -m pip install --quiet -e '.[test,bench]' || echo "open3d not installed: the matching benchmark runs without its peer"
+	$(BIN)/python -m pip install --quiet -e '.[test,bench]'
+	$(BIN)/python -m pip install --quiet -e '.[bench-open3d]' || echo "open3d not installed: the matching benchmark runs without its peer"
 	$(BIN)/python bench/bench_solvers.py
 	$(BIN)/python bench/bench_matching.py
 	$(BIN)/python bench/bench_report.py

@@ -1,12 +1,15 @@
 """Report benchmark: a 10,000 + 10,000 point workbook, and a batch of small ones.
 
-Prints the report time split into read / match / fit / write, peak memory
-(tracemalloc), and the write time as a ratio to openpyxl writing the same
-cells without charts or formatting, measured in the same run. Then the
-throughput of ``batch`` over 100 small workbooks.
+Prints the report time split into read / match / fit / write and peak memory
+(tracemalloc), then two goals against baselines measured in the same run:
 
-Targets: whole report under 10 s; write (charts, formats, print set-up included) at most
-1.5x the plain openpyxl write of the same cells.
+- reading the input workbook (tables, settings, every check of the cells) at
+  most 1.2x openpyxl read-only, values only, over the same sheets;
+- writing the report (laying it out, charts, formats, print set-up) at most
+  1.3x XlsxWriter writing the same cells with the same number formats and
+  header style, in whichever of its modes is faster (constant_memory or not).
+
+Then the throughput of ``batch`` over 100 small workbooks, serial and in parallel.
 
 Run: ``python bench/bench_report.py [--points 10000] [--batch 100]``
 """
@@ -21,14 +24,19 @@ from pathlib import Path
 
 from openpyxl import Workbook, load_workbook
 
+try:
+    import xlsxwriter
+except ImportError:  # the peer is optional: pip install xlsxwriter (the bench extra)
+    xlsxwriter = None
+
 from engine.synthetic import make_matching_case
 from excel_addin.batch import default_settings, plan_batch, run_batch
 from excel_addin.layout import report_layout
-from excel_addin.report import fit_book, make_report
+from excel_addin.report import fit_book, make_report, write_report
 from excel_addin.template import build_template
 from excel_addin.workbook_io import read_input, save_workbook
 
-WRITE_LIMIT = 1.5
+READ_LIMIT, WRITE_LIMIT = 1.2, 1.3
 
 
 def make_workbook(path: Path, n: int, seed: int = 0) -> None:
@@ -61,15 +69,72 @@ def plain_write(sheets, path: Path) -> float:
     return time.perf_counter() - t0
 
 
+def xlsxwriter_write(sheets, path: Path, *, constant_memory: bool) -> float:
+    """XlsxWriter writing the report's cells, each column's number format and the header
+    rows' style: the same cells as the report, without charts or print set-up."""
+    t0 = time.perf_counter()
+    wb = xlsxwriter.Workbook(str(path), {"constant_memory": constant_memory})
+    header = wb.add_format({"bold": True, "bg_color": "#DDEBF7", "align": "center"})
+    for layout in sheets:
+        ws = wb.add_worksheet(layout.title[:31])
+        formats = {c - 1: wb.add_format({"num_format": f}) for c, f in layout.formats.items()}
+        headers = {r - 1 for r in layout.header_rows}
+        for r, row in enumerate(layout.rows):
+            for c, value in enumerate(row):
+                if value is None:
+                    continue
+                if r in headers:
+                    ws.write(r, c, value, header)
+                elif isinstance(value, str):
+                    ws.write_string(r, c, value)
+                elif isinstance(value, float):
+                    ws.write_number(r, c, value, formats.get(c))
+                else:
+                    ws.write(r, c, value)
+    wb.close()
+    return time.perf_counter() - t0
+
+
+def openpyxl_read(path: Path) -> float:
+    """openpyxl read-only, values only, over the sheets the report reads."""
+    t0 = time.perf_counter()
+    wb = load_workbook(path, read_only=True, data_only=True)
+    for title in ("Measured", "Reference", "Settings"):
+        for _ in wb[title].iter_rows(values_only=True):
+            pass
+    wb.close()
+    return time.perf_counter() - t0
+
+
+def best(fn, repeat: int) -> float:
+    return min(fn() for _ in range(repeat))
+
+
+def verdict(ratio: float, limit: float) -> str:
+    return f"{ratio:.2f}x (limit {limit:g}x) {'PASS' if ratio <= limit else 'FAIL'}"
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--points", type=int, default=10000)
     ap.add_argument("--batch", type=int, default=100)
+    ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         book_path = tmp / "big.xlsx"
         make_workbook(book_path, args.points)
+
+        # reading first, while nothing else is held in memory (a job reads at its start)
+        def ours_read():
+            t0 = time.perf_counter()
+            read_input(book_path)
+            return time.perf_counter() - t0
+
+        read, peer_read = best(ours_read, args.repeat), best(
+            lambda: openpyxl_read(book_path), args.repeat)
+        print(f"read: coordfit {read:.2f} s, openpyxl read-only values only {peer_read:.2f} s")
+        print(f"goal read vs openpyxl read-only: {verdict(read / peer_read, READ_LIMIT)}")
         timings = {}
         t0 = time.perf_counter()
         make_report(book_path, tmp / "big_report.xlsx", force=True, timings=timings)
@@ -78,7 +143,6 @@ def main():
         result = fit_book(book)
         sheets = report_layout(result, book.measured_all, settings=book.settings,
                                input_name="big.xlsx", raw_tables=book.raw)
-        plain = plain_write(sheets, tmp / "plain.xlsx")
         tracemalloc.start()
         make_report(book_path, tmp / "big_report2.xlsx", force=True)
         _, peak = tracemalloc.get_traced_memory()
@@ -86,14 +150,31 @@ def main():
         print(f"report of {args.points} + {args.points} points: {total:.2f} s "
               f"(read {timings['read']:.2f}, match {timings['match']:.3f}, "
               f"fit {timings['fit']:.3f}, write {timings['write']:.2f})")
-        ratio = timings["write"] / plain
-        print(f"write / plain openpyxl write of the same cells: {timings['write']:.2f} / "
-              f"{plain:.2f} s = {ratio:.2f}x")
-        print(f"goal report write with charts and formats vs openpyxl plain cells: "
-              f"{ratio:.2f}x (limit {WRITE_LIMIT:g}x) {'PASS' if ratio <= WRITE_LIMIT else 'FAIL'}")
         print(f"peak memory (tracemalloc): {peak / 1e6:.0f} MB")
-        assert load_workbook(tmp / "big_report.xlsx", read_only=True)["Residuals"].max_row \
-            >= args.points
+
+        def ours_write():
+            t0 = time.perf_counter()
+            write_report(book, result, tmp / "big_report3.xlsx", force=True,
+                         input_name="big.xlsx")
+            return time.perf_counter() - t0
+
+        write = best(ours_write, args.repeat)
+        plain = plain_write(sheets, tmp / "plain.xlsx")
+        print(f"write: coordfit {write:.2f} s (plain openpyxl cells, no formats: {plain:.2f} s)")
+        if xlsxwriter is None:
+            print("xlsxwriter not installed: the write goal is not measured "
+                  "(pip install xlsxwriter)")
+        else:
+            modes = {mode: best(lambda: xlsxwriter_write(sheets, tmp / "xw.xlsx",
+                                                         constant_memory=mode), args.repeat)
+                     for mode in (False, True)}
+            for mode, t in modes.items():
+                print(f"  XlsxWriter constant_memory={mode}: {t:.2f} s")
+            print(f"goal write vs XlsxWriter (its faster mode): "
+                  f"{verdict(write / min(modes.values()), WRITE_LIMIT)}")
+        written = load_workbook(tmp / "big_report.xlsx", read_only=True)
+        assert sum(1 for _ in written["Residuals"].iter_rows(values_only=True)) > args.points
+        written.close()
 
         small = []
         for i in range(args.batch):

@@ -237,8 +237,9 @@ class PointSet:
         >>> PointSet.from_rows([["p1", "1,5", "2", "3"]], decimal=",").coords
         array([[1.5, 2. , 3. ]])
         """
-        rows = [list(r) if r is not None else [] for r in rows]
-        last = max((i for i, r in enumerate(rows) if not _is_blank_row(r)), default=-1)
+        rows = [r if r is not None else () for r in rows]  # read, never changed
+        last = next((i for i in range(len(rows) - 1, -1, -1) if not _is_blank_row(rows[i])),
+                    -1)
         rows = rows[: last + 1]
         if not rows:
             raise InputError("the table holds no points: enter name, x, y, z in each row",
@@ -262,6 +263,9 @@ class PointSet:
                 "give either one Sigma per point or all three of sigma_x, sigma_y, sigma_z "
                 f"(the header has {', '.join(([weight_key] if weight_key else []) + per_axis)})",
                 source=label or None, row=first_row + lead)
+        # the usual table holds plain numbers only: read its coordinates in one go; any
+        # other cell sends the coordinates through the cell-by-cell reader and its messages
+        plain = _plain_numbers(rows[start:], [columns[a] for a in AXES])
         for offset, row in enumerate(rows[start:], start=start):
             line = first_row + offset
             if _is_blank_row(row):
@@ -273,8 +277,9 @@ class PointSet:
             if width_limit is not None:
                 _check_width(row, width_limit, has_header, separator, label, line)
             names.append(_read_name(row, columns["name"], label, line))
-            coords.append([_read_number(row, columns[a], a.upper(), label, line, decimal)
-                           for a in AXES])
+            if plain is None:
+                coords.append([_read_number(row, columns[a], a.upper(), label, line, decimal)
+                               for a in AXES])
             if weight_key is not None:
                 weights.append(_read_weight(row, columns[weight_key], weight_key, label, line,
                                             decimal))
@@ -293,12 +298,26 @@ class PointSet:
             w = np.array([1.0 if v is None else v for v in weights])
         elif per_axis and any(v is not None for v in weights):
             w = np.array([[1.0] * 3 if v is None else v for v in weights])
-        return cls(names=tuple(names), coords=np.array(coords, dtype=float), weights=w,
+        return cls(names=tuple(names), coords=plain if plain is not None else
+                   np.array(coords, dtype=float), weights=w,
                    label=label, rows=tuple(line_numbers),
                    from_sigmas=w is not None and weight_key != "weight")
 
 
 # ---------------------------------------------------------------------- helpers
+def _plain_numbers(rows, positions) -> np.ndarray | None:
+    """The cells at ``positions`` of every row as a float array when each is a finite
+    int or float (not a bool, text or blank); None otherwise."""
+    try:
+        cells = [[row[p] for p in positions] for row in rows]
+    except IndexError:  # a short row: a missing coordinate
+        return None
+    if not all(type(v) is float or type(v) is int for r in cells for v in r):
+        return None
+    values = np.array(cells, dtype=float).reshape(len(cells), len(positions))
+    return values if np.isfinite(values).all() else None
+
+
 def _is_blank_row(row) -> bool:
     return all(c is None or (isinstance(c, str) and not c.strip()) for c in row)
 

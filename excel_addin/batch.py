@@ -27,6 +27,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from openpyxl import Workbook
+from openpyxl.packaging.core import DocumentProperties
+from openpyxl.xml.functions import fromstring
 from tqdm import tqdm
 
 import engine
@@ -86,10 +88,10 @@ def own_output_title(path) -> str | None:
     """The document title when ``path`` is a workbook coordfit wrote (a report, a summary)."""
     try:
         with zipfile.ZipFile(path) as zf:
-            core = zf.read("docProps/core.xml").decode("utf-8", "replace")
-    except (OSError, KeyError, zipfile.BadZipFile, ValueError):
+            core = DocumentProperties.from_tree(fromstring(zf.read("docProps/core.xml")))
+    except Exception:  # no properties part, or one that does not parse: not ours
         return None
-    return next((t for t in OWN_TITLES if f"<dc:title>{t}</dc:title>" in core), None)
+    return core.title if core.title in OWN_TITLES else None
 
 
 def plan_batch(inputs, outdir, *, force: bool = False) -> BatchPlan:

@@ -34,7 +34,7 @@ def soffice_path() -> str | None:
 
 
 def write_pdf(workbook, output, *, force: bool = False, inputs=()) -> Path:
-    """Convert ``workbook`` (an openpyxl Workbook whose unprinted sheets are hidden) to the
+    """Convert ``workbook`` (an unsaved openpyxl Workbook of the sheets to print) to the
     PDF ``output``, written under the output policy.
 
     Raises

@@ -10,6 +10,8 @@ Examples
 """
 from __future__ import annotations
 
+from openpyxl.worksheet.worksheet import Worksheet
+
 PAGE_NUMBER = "page &P of &N"
 
 
@@ -20,7 +22,7 @@ def print_one_page_wide(ws, *, landscape: bool, title_row: bool, one_page: bool 
     ws.sheet_properties.pageSetUpPr.fitToPage = True
     ws.page_setup.fitToWidth = 1
     ws.page_setup.fitToHeight = 1 if one_page else 0
-    ws.page_setup.paperSize = ws.PAPERSIZE_A4
+    ws.page_setup.paperSize = Worksheet.PAPERSIZE_A4
     ws.page_setup.orientation = "landscape" if landscape else "portrait"
     if title_row:
         ws.print_title_rows = "1:1"

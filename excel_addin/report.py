@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 
 from openpyxl import Workbook
-from openpyxl.cell.cell import ILLEGAL_CHARACTERS_RE
+from openpyxl.cell.cell import ILLEGAL_CHARACTERS_RE, Cell, WriteOnlyCell
 from openpyxl.chart import BarChart, LineChart, Reference, ScatterChart, Series
 from openpyxl.chart.label import DataLabelList
 from openpyxl.chart.layout import Layout, ManualLayout
@@ -31,6 +31,7 @@ from openpyxl.drawing.line import LineEndProperties
 from openpyxl.formatting.rule import ColorScaleRule, FormulaRule
 from openpyxl.styles import Alignment, Font, PatternFill
 from openpyxl.utils import column_index_from_string, get_column_letter
+from openpyxl.worksheet.cell_range import CellRange
 
 from .chart_layout import MARKED_ROLES, MARKER_SIZES, ROLE_COLOURS, UNLISTED_ROLES, ChartSpec
 from .jobs import run_job
@@ -43,6 +44,9 @@ from .workbook_io import read_input, save_workbook
 REPORT_TITLE = "coordfit report"  # document title: marks a workbook as a coordfit report
 
 HEADER_FILL = PatternFill("solid", fgColor="DDEBF7")
+HEADER_FONT = Font(bold=True)
+HEADER_ALIGNMENT = Alignment(horizontal="center")
+WRAPPED_ALIGNMENT = Alignment(wrap_text=True, vertical="top")
 OUTLIER_FILL = PatternFill("solid", fgColor="FFC7CE")
 PAGE_ROWS = 80  # sheets longer than this print on as many pages as they need
 
@@ -87,78 +91,92 @@ def make_report(input_path, output_path=None, *, force: bool = False,
         timings["read"] = time.perf_counter() - t0
     result = fit_book(book, timings)
     t2 = time.perf_counter()
-    wb, sheets = write_report(book, result, output, force=force, input_name=input_name,
+    sheets = write_report(book, result, output, force=force, input_name=input_name,
                               inputs=inputs)
     if timings is not None:
         timings["write"] = time.perf_counter() - t2
     if pdf:
         from .pdf import write_pdf
 
-        # the workbook just saved, with the sheets not meant for paper hidden
-        for ws, layout in zip(wb.worksheets, sheets):
-            if not layout.printed:
-                ws.sheet_state = "hidden"
-        write_pdf(wb, output.with_suffix(".pdf"), force=force, inputs=inputs)
+        # the sheets meant for paper (a saved streamed workbook cannot be saved again)
+        save_rendered([s for s in sheets if s.printed], lambda wb: write_pdf(
+            wb, output.with_suffix(".pdf"), force=force, inputs=inputs))
     return output, result, book
 
 
 def write_report(book, result, output, *, force: bool, input_name: str, inputs=()):
     """Lay out, render and save the report of ``result`` (atomically); returns the
-    rendered workbook and the laid-out sheets."""
+    laid-out sheets."""
     sheets = report_layout(result, book.measured_all, settings=book.settings,
                            input_name=input_name, raw_tables=book.raw, notes=book.notes)
+    save_rendered(sheets, lambda wb: save_workbook(wb, output, force=force, inputs=inputs))
+    return sheets
+
+
+def save_rendered(sheets: list, save) -> None:
+    """Render ``sheets`` and pass the workbook to ``save(workbook)``. Should ``save``
+    fail, the streamed sheets are closed and their temporary files removed."""
     wb = render(sheets)
-    save_workbook(wb, output, force=force, inputs=inputs)
-    return wb, sheets
+    try:
+        save(wb)
+    finally:
+        for ws in wb.worksheets:
+            if not ws.closed:
+                ws.close()
+                ws._writer.cleanup()  # the sheet's stream file (no public call for it)
 
 
 def put(ws, row: int, column: int, value):
     """Write one cell; text is always text, never a live formula (a point name ``=1+2``)."""
-    if isinstance(value, str) and ILLEGAL_CHARACTERS_RE.search(value):
-        value = ILLEGAL_CHARACTERS_RE.sub("\ufffd", value)  # control characters a cell cannot hold
-    cell = ws.cell(row=row, column=column, value=value)
+    cell = ws.cell(row=row, column=column, value=_cell_text(value))
     if cell.data_type == "f":
         cell.data_type = "s"
     return cell
 
 
+def _cell_text(value):
+    """``value``, with the control characters a cell cannot hold replaced in text."""
+    if isinstance(value, str) and ILLEGAL_CHARACTERS_RE.search(value):
+        return ILLEGAL_CHARACTERS_RE.sub("\ufffd", value)
+    return value
+
+
 def render(sheets: list) -> Workbook:
-    """An openpyxl workbook of the laid-out sheets."""
-    wb = Workbook()
+    """An openpyxl workbook of the laid-out sheets, streamed (write-only: save it once)."""
+    wb = Workbook(write_only=True)
     wb.properties.title = REPORT_TITLE
     wb.properties.creator = "coordfit"
-    wb.remove(wb.active)
     for layout in sheets:
         _render_sheet(wb.create_sheet(layout.title[:31]), layout)
     return wb
 
 
 def _render_sheet(ws, layout: SheetLayout) -> None:
-    formats = layout.formats
-    for r, row in enumerate(layout.rows, start=1):
-        for c, value in enumerate(row, start=1):
-            if value is None:  # an empty cell: no cell object at all
-                continue
-            cell = put(ws, r, c, value)
-            if isinstance(value, float) and c in formats:
-                cell.number_format = formats[c]
-    for r in layout.header_rows:
-        for cell in ws[r]:
-            if cell.value is not None:
-                cell.font = Font(bold=True)
-                cell.fill = HEADER_FILL
-                cell.alignment = Alignment(horizontal="center")
+    # a streamed sheet takes its columns' and rows' set-up before the first row is sent
     widths = column_widths(layout)
     for col, width in widths.items():
         ws.column_dimensions[get_column_letter(col)].width = width
+    wrapped = {}
     for row, first, last in layout.wrapped:
-        ws.merge_cells(start_row=row, start_column=first, end_row=row, end_column=last)
-        cell = ws.cell(row=row, column=first)
-        cell.alignment = Alignment(wrap_text=True, vertical="top")
+        ws.merged_cells.add(CellRange(min_row=row, min_col=first, max_row=row, max_col=last))
+        text = layout.rows[row - 1][first - 1]
         chars = sum(layout.widths.get(c, 9) for c in range(first, last + 1))
-        ws.row_dimensions[row].height = 15 * math.ceil(len(str(cell.value or "")) / chars)
+        ws.row_dimensions[row].height = 15 * math.ceil(len(str(text or "")) / chars)
+        wrapped[row] = first
     if layout.freeze:
         ws.freeze_panes = layout.freeze
+    _page_setup(ws, layout, widths)
+    cells = _CellMaker(ws, layout.formats)
+    headers = set(layout.header_rows)
+    for r, row in enumerate(layout.rows, start=1):
+        if r in headers:
+            ws.append([cells.header(v) for v in row])
+        elif r in wrapped:
+            ws.append([cells.wrapped(v) if c == wrapped[r] else cells.value(c, v)
+                       for c, v in enumerate(row, start=1)])
+        else:
+            ws.append([None if v is None else cells.value(c, v)
+                       for c, v in enumerate(row, start=1)])
     if layout.color_scale:
         ws.conditional_formatting.add(layout.color_scale, ColorScaleRule(
             start_type="min", start_color="63BE7B", mid_type="percentile", mid_value=50,
@@ -168,7 +186,52 @@ def _render_sheet(ws, layout: SheetLayout) -> None:
         ws.conditional_formatting.add(rng, FormulaRule(formula=[formula], fill=OUTLIER_FILL))
     for spec in layout.charts:
         ws.add_chart(_chart(ws, spec), spec.anchor)
-    _page_setup(ws, layout, widths)
+
+
+class _CellMaker:
+    """The cells of one streamed sheet: plain values as they are, a styled cell where a
+    number has its column's format, a header or wrapped text, and text never a formula."""
+
+    def __init__(self, ws, formats: dict):
+        self.ws = ws
+        # one style per column format, copied into each number's cell (setting the
+        # format cell by cell costs more than writing the cell)
+        self.styles = {}
+        for column, fmt in formats.items():
+            prototype = WriteOnlyCell(ws)
+            prototype.number_format = fmt
+            self.styles[column] = prototype._style
+
+    def _cell(self, value) -> Cell:
+        cell = WriteOnlyCell(self.ws, _cell_text(value))
+        if cell.data_type == "f":
+            cell.data_type = "s"
+        return cell
+
+    def value(self, column: int, value):
+        if isinstance(value, float):
+            style = self.styles.get(column)
+            if style is None:
+                return value
+            return Cell(self.ws, row=1, column=1, value=value, style_array=style)
+        if isinstance(value, str):
+            value = _cell_text(value)
+            return self._cell(value) if value.startswith("=") else value
+        return value
+
+    def header(self, value):
+        if value is None:
+            return None
+        cell = self._cell(value)
+        cell.font = HEADER_FONT
+        cell.fill = HEADER_FILL
+        cell.alignment = HEADER_ALIGNMENT
+        return cell
+
+    def wrapped(self, value):
+        cell = self._cell(value)
+        cell.alignment = WRAPPED_ALIGNMENT
+        return cell
 
 
 def _page_setup(ws, layout: SheetLayout, widths: dict) -> None:

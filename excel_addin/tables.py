@@ -16,8 +16,6 @@ Examples
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from engine.errors import InputError
@@ -42,8 +40,10 @@ def clean_cells(values) -> list:
         values = [[values]]
     if values and not isinstance(values[0], (list, tuple)):
         values = [values]
-    return [[None if v is None or (isinstance(v, float) and math.isnan(v)) else v for v in row]
-            for row in values]
+    # v != v only for NaN; rows without one are kept as they are (tuples stay tuples,
+    # which the garbage collector need not follow)
+    return [row if all(v is None or v == v for v in row) else
+            [None if v is not None and v != v else v for v in row] for row in values]
 
 
 def layout(first_row_cells, *, source: str, row: int) -> tuple[dict, bool]:

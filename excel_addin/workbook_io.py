@@ -17,16 +17,24 @@ Examples
 """
 from __future__ import annotations
 
+import contextlib
+import gc
 import zipfile
 from pathlib import Path
 
 from openpyxl import load_workbook
-from openpyxl.utils import get_column_letter, range_boundaries
+from openpyxl.utils.cell import (
+    column_index_from_string,
+    coordinate_from_string,
+    get_column_letter,
+    range_boundaries,
+)
 
 from engine.errors import InputError
 
 from . import safe_write
 from .books import TABLE_NAMES, InputBook, book_of_tables, settings_from
+from .sheet_parts import SheetParts
 from .tables import read_table
 
 __all__ = ["InputBook", "TABLE_NAMES", "read_input", "save_workbook", "settings_from"]
@@ -37,6 +45,9 @@ REQUIRED_COLUMNS = ("Name", "X", "Y", "Z")
 def read_input(path) -> InputBook:
     """Read the Measured and Reference tables and the settings of a workbook.
 
+    The workbook is streamed read-only (values only, one pass over each table's
+    sheet); its tables and merged ranges come from the package parts.
+
     Raises
     ------
     InputError
@@ -44,20 +55,40 @@ def read_input(path) -> InputBook:
     """
     path = Path(path)
     label = path.name
-    wb = _open(path)
-    sets, raw, notes = {}, {}, []
-    formulas = _FormulaView(path)
-    for table_name in TABLE_NAMES:
-        ws, table = _find_table(wb, table_name, label)
-        source = f"{label}, sheet {ws.title}"
-        rows, first_row = _table_rows(ws, table, source, notes, formulas)
-        raw[table_name] = rows
-        sets[table_name] = read_table(rows, first_row=first_row, source=source)
-    settings = _read_settings(wb, label)
+    wb = _open(path, read_only=True)
+    try:
+        with SheetParts(path) as parts, _collector_paused():
+            tables = [(ws, parts.tables(ws)) for ws in wb.worksheets]
+            sets, raw, notes = {}, {}, []
+            formulas = _FormulaView(path)
+            for table_name in TABLE_NAMES:
+                ws, table = _find_table(wb, table_name, label, tables)
+                source = f"{label}, sheet {ws.title}"
+                rows, first_row = _table_rows(ws, table, source, notes, formulas,
+                                              parts.merged_ranges(ws))
+                raw[table_name] = rows
+                sets[table_name] = read_table(rows, first_row=first_row, source=source)
+        settings = _read_settings(wb, label)
+    finally:
+        wb.close()
     return book_of_tables(sets, settings, path=path, raw=raw, notes=notes)
 
 
-def _open(path: Path, *, data_only: bool = True):
+@contextlib.contextmanager
+def _collector_paused():
+    """Pause the cyclic garbage collector for a bulk read: the read allocates several
+    containers a cell, none of them garbage, and the collector's passes over the growing
+    heap cost a fifth of the read. What the read leaves in cycles is collected after."""
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()
+
+
+def _open(path: Path, *, data_only: bool = True, read_only: bool = False):
     label = path.name
     suffix = path.suffix.lower()
     if suffix == ".xls":
@@ -71,7 +102,7 @@ def _open(path: Path, *, data_only: bool = True):
         if not zipfile.is_zipfile(path):
             raise InputError("cannot open the workbook: it is not a valid .xlsx file (damaged, "
                              "or another format renamed)", source=label)
-        return load_workbook(path, data_only=data_only)
+        return load_workbook(path, data_only=data_only, read_only=read_only)
     except InputError:
         raise
     except PermissionError:
@@ -96,11 +127,15 @@ class _FormulaView:
         return value if isinstance(value, str) and value.startswith("=") else None
 
 
-def _find_table(wb, name: str, label: str):
-    for ws in wb.worksheets:
-        if name in ws.tables:
-            return ws, ws.tables[name]
-    found = [t for ws in wb.worksheets for t in ws.tables]
+def _find_table(wb, name: str, label: str, tables=None):
+    """The sheet holding the table ``name`` and the table; ``tables`` lists (sheet,
+    {table name: table}) for a read-only workbook (the sheets' own ``tables`` otherwise)."""
+    if tables is None:
+        tables = [(ws, ws.tables) for ws in wb.worksheets]
+    for ws, held in tables:
+        if name in held:
+            return ws, held[name]
+    found = [t for _, held in tables for t in held]
     where = f"tables present: {', '.join(found)}" if found else "the workbook has no tables"
     if name in wb.sheetnames:
         raise InputError(
@@ -110,7 +145,14 @@ def _find_table(wb, name: str, label: str):
                      "workbook made by 'coordfit template'", source=label)
 
 
-def _table_rows(ws, table, source: str, notes: list, formulas: _FormulaView):
+def _sheet_values(ws, min_row: int) -> list:
+    """Every row of a read-only sheet from ``min_row`` down, as tuples of values, in one
+    pass; the sheet's own dimension record is not trusted (other programs write it wrong)."""
+    ws.reset_dimensions()
+    return list(ws.iter_rows(min_row=min_row, values_only=True))
+
+
+def _table_rows(ws, table, source: str, notes: list, formulas: _FormulaView, merged_ranges):
     """The cells of a table (header row first) and the sheet row of its header.
 
     The table's range is clipped to the sheet's used area (a table defined
@@ -119,7 +161,9 @@ def _table_rows(ws, table, source: str, notes: list, formulas: _FormulaView):
     ``notes``. A formula without a saved value is an error, not a blank.
     """
     min_col, min_row, max_col, max_row = range_boundaries(table.ref)
-    used_row, used_col = ws.max_row, ws.max_column
+    below_header = _sheet_values(ws, min_row)
+    used_row = min_row + len(below_header) - 1
+    used_col = max((len(r) for r in below_header), default=0)
     if max_row > used_row or max_col > used_col:
         if max_row > used_row + 1:
             notes.append(f"{source}: table {table.displayName} reaches row {max_row}; read to "
@@ -131,14 +175,19 @@ def _table_rows(ws, table, source: str, notes: list, formulas: _FormulaView):
         notes.append(f"{source}: row {max_row - totals + 1} is the table's Total row: not read "
                      "as a point")
         max_row -= totals
-    for merged in ws.merged_cells.ranges:
+    for merged in merged_ranges:
         if not (merged.max_row < min_row or merged.min_row > max_row or
                 merged.max_col < min_col or merged.min_col > max_col):
             raise InputError(f"cells {merged.coord} are merged: unmerge them (Home > Merge & "
                              "Center) so each point has its own row", source=source,
                              row=merged.min_row)
-    rows = [[c.value for c in row] for row in
-            ws.iter_rows(min_row=min_row, max_row=max_row, min_col=min_col, max_col=max_col)]
+    width = max_col - min_col + 1
+
+    def cells(values) -> tuple:
+        row = values[min_col - 1:max_col]
+        return row + (None,) * (width - len(row))
+
+    rows = [cells(v) for v in below_header[:max_row - min_row + 1]] or [(None,) * width]
     header = [str(v).strip() if v is not None else "" for v in rows[0]]
     missing = [c for c in REQUIRED_COLUMNS if c.lower() not in {h.lower() for h in header}]
     if missing:
@@ -148,7 +197,8 @@ def _table_rows(ws, table, source: str, notes: list, formulas: _FormulaView):
                          row=min_row)
     rows[0] = header
     _check_uncached_formulas(ws, rows, min_row, min_col, source, formulas)
-    _count_rows_below(ws, max_row + totals, min_col, max_col, table.displayName, source, notes)
+    below = [cells(v) for v in below_header[max_row + totals - min_row + 1:]]
+    _count_rows_below(below, max_row + totals, table.displayName, source, notes)
     return rows, min_row
 
 
@@ -173,14 +223,11 @@ def _check_uncached_formulas(ws, rows, min_row, min_col, source, formulas) -> No
                     column=get_column_letter(min_col + k))
 
 
-def _count_rows_below(ws, last_row, min_col, max_col, table_name, source, notes) -> None:
-    """Note the filled rows typed below a table that did not grow to include them."""
-    if ws.max_row <= last_row:
-        return
-    filled = [r for r, cells in enumerate(
-        ws.iter_rows(min_row=last_row + 1, max_row=ws.max_row, min_col=min_col,
-                     max_col=max_col, values_only=True), start=last_row + 1)
-        if any(v is not None and str(v).strip() for v in cells)]
+def _count_rows_below(below: list, last_row: int, table_name, source, notes) -> None:
+    """Note the filled rows typed below a table (``below``: the table's columns of the
+    rows after ``last_row``) that did not grow to include them."""
+    filled = [r for r, cells in enumerate(below, start=last_row + 1)
+              if any(v is not None and str(v).strip() for v in cells)]
     if filled:
         notes.append(f"{source}: {len(filled)} filled row(s) below the table {table_name} "
                      f"(rows {filled[0]}-{filled[-1]}) are not part of it and were not read: "
@@ -188,6 +235,15 @@ def _count_rows_below(ws, last_row, min_col, max_col, table_name, source, notes)
 
 
 def _read_settings(wb, label: str) -> dict:
+    sheets = {}  # sheet -> {(row, col): value}, each read in one pass when first named
+
+    def value_at(sheet: str, coord: str):
+        if sheet not in sheets:
+            sheets[sheet] = {(r, c): v for r, row in enumerate(_sheet_values(wb[sheet], 1), 1)
+                             for c, v in enumerate(row, 1) if v is not None}
+        col, row = coordinate_from_string(coord)
+        return sheets[sheet].get((row, column_index_from_string(col))), row
+
     def lookup(name):
         if name not in wb.defined_names:
             return None
@@ -202,8 +258,8 @@ def _read_settings(wb, label: str) -> dict:
         sheet, coord = dests[0]
         if sheet not in wb.sheetnames:
             raise InputError(f"setting {name[3:]} points to a missing sheet {sheet}", source=label)
-        cell = wb[sheet][coord.replace("$", "")]
-        return cell.value, sheet, cell.row
+        value, row = value_at(sheet, coord.replace("$", ""))
+        return value, sheet, row
 
     return settings_from(lookup, label)
 

@@ -6,6 +6,7 @@ os.environ.setdefault("XLWINGS_ON_SERVER", "true")
 os.environ.setdefault("XLWINGS_LICENSE_KEY", "noncommercial")
 
 import pytest  # noqa: E402
+from openpyxl import load_workbook  # noqa: E402
 from openpyxl.utils import range_boundaries  # noqa: E402
 
 from excel_addin import live  # noqa: E402
@@ -191,12 +192,13 @@ def test_live_run_writes_the_report_sheets(book):
     assert book.sheets["Measured"].cells[(2, 1)] == "m1"
 
 
-def test_live_sheets_equal_report_workbook_sheets(book):
+def test_live_sheets_equal_report_workbook_sheets(book, tmp_path):
     live.run(book)
     data = live.read_book(book)
     layout = report_layout(fit_book(data), data.measured_all, settings=data.settings,
                            input_name="live.xlsx")
-    wb = render(layout)
+    render(layout).save(tmp_path / "report.xlsx")  # a streamed workbook: read it back
+    wb = load_workbook(tmp_path / "report.xlsx")
     for title in live.OUTPUT_SHEETS:
         ws = wb[title]
         expected = {(c.row, c.column): c.value for row in ws.iter_rows() for c in row
@@ -206,7 +208,9 @@ def test_live_sheets_equal_report_workbook_sheets(book):
         if title == "Summary":  # the run date differs between the two runs
             expected = {k: v for k, v in expected.items() if k[0] != 4}
             written = {k: v for k, v in written.items() if k[0] != 4}
-        assert written == expected, title
+        # the file holds 16 significant digits (openpyxl writes numbers as %.16g)
+        assert written == {k: pytest.approx(v, rel=1e-15) if isinstance(v, float) else v
+                           for k, v in expected.items()}, title
 
 
 def test_live_run_reports_errors_as_an_alert(book):
@@ -229,7 +233,7 @@ def _cells_of(ref: str):
     return r1, c1, r2, c2
 
 
-def test_live_charts_are_the_report_charts(book):
+def test_live_charts_are_the_report_charts(book, tmp_path):
     """The live script asks Excel for the charts the report workbook has: the same titles,
     series (names and cells), categories, tolerance line and labelled flagged points."""
     data = live.read_book(book)
@@ -241,7 +245,9 @@ def test_live_charts_are_the_report_charts(book):
     charts_layout = next(s for s in layout if s.title == "Charts")
     live.write_sheet(book, charts_layout)
     written = book.sheets["cf_Charts"].charts
-    report = render(layout)["Charts"]._charts
+    rendered = render(layout)
+    report = rendered["Charts"]._charts
+    rendered.save(tmp_path / "report.xlsx")  # a streamed workbook is saved, not dropped
     assert len(written) == len(report) == len(charts_layout.charts) == 4
     for spec, fake, chart in zip(charts_layout.charts, written, report):
         com = fake.api[1]

@@ -304,3 +304,61 @@ def test_fit_reads_template_workbooks(example):
     m = ROOT / "examples" / "seed1_measured.csv"
     code, out, _ = cli("fit", m, example, "--model", "rigid", "--json")
     assert code == 0 and json.loads(out)["rms"] == pytest.approx(0.0880467, abs=1e-6)
+
+
+def _rezip(path: Path, edit) -> None:
+    """Rewrite the package at ``path`` with ``edit(part name, bytes) -> bytes``."""
+    import zipfile
+
+    with zipfile.ZipFile(path) as zf:
+        parts = [(i, zf.read(i.filename)) for i in zf.infolist()]
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as zf:
+        for info, data in parts:
+            zf.writestr(info, edit(info.filename, data))
+
+
+def test_a_wrong_dimension_record_does_not_hide_points(example):
+    # some writers record the used range as A1 only; the reader must not trust it
+    import re
+
+    def shrink(name, data):
+        return re.sub(rb'<dimension ref="[^"]*"', b'<dimension ref="A1"', data)
+
+    _rezip(example, shrink)
+    book = read_input(example)
+    assert len(book.measured) == 8 and len(book.reference) == 8
+    assert book.reference.names[-1] == "m8" and book.settings["model"] == "rigid"
+
+
+def test_merged_cells_written_with_a_namespace_prefix_are_found(example):
+    _edit(example, lambda wb: wb["Measured"].merge_cells("B3:C3"))
+
+    def prefixed(name, data):
+        if b"<mergeCell " not in data:
+            return data
+        return data.replace(b"<mergeCells", b"<x:mergeCells").replace(
+            b"</mergeCells>", b"</x:mergeCells>").replace(b"<mergeCell ", b"<x:mergeCell ").replace(
+            b"<worksheet ", b'<worksheet xmlns:x="http://schemas.openxmlformats.org/'
+                            b'spreadsheetml/2006/main" ', 1)
+
+    _rezip(example, prefixed)
+    code, _, err = cli("report", example)
+    assert code == 2
+    assert "row 3: cells B3:C3 are merged" in err
+
+
+@pytest.mark.parametrize("core", [
+    # the namespace on the root element (Excel) or on each element (openpyxl with lxml)
+    b'<cp:coreProperties xmlns:cp="http://schemas.openxmlformats.org/package/2006/metadata/'
+    b'core-properties" xmlns:dc="http://purl.org/dc/elements/1.1/"><dc:title>coordfit report'
+    b'</dc:title></cp:coreProperties>',
+    b'<cp:coreProperties xmlns:cp="http://schemas.openxmlformats.org/package/2006/metadata/'
+    b'core-properties"><dc:title xmlns:dc="http://purl.org/dc/elements/1.1/">coordfit report'
+    b'</dc:title></cp:coreProperties>',
+])
+def test_a_report_is_known_by_its_title_however_the_xml_spells_it(example, core):
+    from excel_addin.batch import own_output_title
+
+    assert own_output_title(example) is None
+    _rezip(example, lambda name, data: core if name == "docProps/core.xml" else data)
+    assert own_output_title(example) == "coordfit report"
