@@ -185,8 +185,10 @@ def _fit(source, target, model, method, match, known, tolerance, seed, ignore_ca
     def values_of(T):
         return parameter_values(T, spec.name, convention, axes)
 
-    std, value_names, value_cov, value_jacobian = propagate(values_of, param, adjustment.cov,
-                                                            ANGULAR, full=True)
+    angle_rows = getattr(param, "angle_rows", None)
+    std, value_names, value_cov, value_jacobian = propagate(
+        values_of, param, adjustment.cov, ANGULAR, full=True,
+        exact=angle_rows(convention) if angle_rows is not None else None)
     if spec.fixed_scale is not None:  # shown as a value, but not estimated
         std = {k: v for k, v in std.items() if k not in ("scale", "ds_ppm")}
     tests = snooping(adjustment, spec.dims, alpha0, beta0)
@@ -200,7 +202,7 @@ def _fit(source, target, model, method, match, known, tolerance, seed, ignore_ca
         if note:
             warnings.append(note)
     else:
-        outliers = np.nan_to_num(z, nan=0.0) > outlier_threshold
+        outliers = _nan_as_zero(z) > outlier_threshold
     warnings += _uncontrolled(adjustment.redundancy, pairing, target, spec)
     if adjustment.dof == 0:
         warnings.append("no redundancy (as many equations as parameters): the fit is exact "
@@ -270,7 +272,7 @@ def _iterative_snooping(P, Q, w, spec, method, adjustment, tests, sigma0_apriori
     lam = noncentrality(alpha0, beta0)
     for _ in range(MAX_SNOOPING_ROUNDS):
         with np.errstate(invalid="ignore"):
-            rejected = ~flags & (np.nan_to_num(stat, nan=0.0) > crit)
+            rejected = ~flags & (_nan_as_zero(stat) > crit)
         if not rejected.any():
             return flags, ""
         flags[int(np.argmax(np.where(rejected, stat, -np.inf)))] = True
@@ -289,7 +291,7 @@ def _iterative_snooping(P, Q, w, spec, method, adjustment, tests, sigma0_apriori
         stat[keep] = sub.point_statistic
         crit = snooping(sub, spec.dims, alpha0, beta0)["point_critical"]
     with np.errstate(invalid="ignore"):
-        rest = ~flags & (np.nan_to_num(stat, nan=0.0) > crit)
+        rest = ~flags & (_nan_as_zero(stat) > crit)
     flags |= rest
     return flags, (f"data snooping stopped after {MAX_SNOOPING_ROUNDS} rounds; the "
                    f"{int(rest.sum())} points still rejected then are flagged as well")
@@ -302,7 +304,7 @@ def snooping(adjustment, dims: int, alpha0: float, beta0: float) -> dict:
     w_crit = w_critical(alpha0) if apriori else tau_critical(alpha0, dof)
     p_crit = point_critical(dims, dof, alpha0, beta0, apriori) if dof > 0 else float("nan")
     with np.errstate(invalid="ignore"):
-        outlier = np.nan_to_num(adjustment.point_statistic, nan=0.0) > p_crit
+        outlier = _nan_as_zero(adjustment.point_statistic) > p_crit
     return {"w_kind": "w" if apriori else "tau", "w_critical": w_crit,
             "point_critical": p_crit, "outlier": outlier}
 
@@ -321,6 +323,12 @@ def centroid_parameters(param, cov: np.ndarray) -> dict:
             "std": dict(zip(names, std.tolist())),
             "note": "target = centroid + t + s R (source - centroid); the rotation and scale "
                     "are those of the transformation"}
+
+
+def _nan_as_zero(a: np.ndarray) -> np.ndarray:
+    """``a`` with NaN (an untestable point) as 0; infinities stay (unlike nan_to_num,
+    which costs several times more on the small arrays of a fit)."""
+    return np.where(np.isnan(a), 0.0, a)
 
 
 def _largest_standardized(standardized: np.ndarray) -> np.ndarray:

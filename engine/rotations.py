@@ -176,6 +176,36 @@ def _euler_xyz(R, degrees: bool) -> np.ndarray:
     return np.degrees(angles) if degrees else angles
 
 
+GIMBAL_COS = 1e-6  # |cos b| below this: the outer angles are not separable
+
+
+def euler_xyz_rates(R) -> np.ndarray | None:
+    """``d(a, b, c) / d omega`` of the angles of :func:`_euler_xyz` (radians) for a
+    small rotation ``exp([omega]x) R`` (``omega`` in the fixed frame); None at gimbal
+    lock, where the derivatives do not exist.
+
+    ``R = Rx(a) Ry(b) Rz(c)`` turns by ``omega = e_x da + Rx(a) e_y db + Rx(a) Ry(b) e_z dc``
+    when its angles change, so the rates are the inverse of that 3x3 map.
+
+    Examples
+    --------
+    >>> R = opk_deg_to_matrix(10.0, 20.0, 30.0)
+    >>> h = 1e-7
+    >>> numeric = (_euler_xyz(rotvec_to_matrix([0, 0, h]) @ R, False)
+    ...            - _euler_xyz(rotvec_to_matrix([0, 0, -h]) @ R, False)) / (2 * h)
+    >>> bool(np.allclose(euler_xyz_rates(R)[:, 2], numeric, atol=1e-8))
+    True
+    """
+    a, b, _ = _euler_xyz(R, degrees=False)
+    ca, sa, cb, sb = math.cos(a), math.sin(a), math.cos(b), math.sin(b)
+    if abs(cb) < GIMBAL_COS:
+        return None
+    # the inverse of [[1, 0, sb], [0, ca, -sa cb], [0, sa, ca cb]] (its determinant is cb)
+    return np.array([[1.0, sa * sb / cb, -ca * sb / cb],
+                     [0.0, ca, sa],
+                     [0.0, -sa / cb, ca / cb]])
+
+
 def rotation_angle_deg(R) -> float:
     """Angle of the rotation in degrees (0..180)."""
     return matrix_to_axis_angle(R)[1]

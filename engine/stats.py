@@ -124,11 +124,8 @@ UNCONTROLLED_REDUNDANCY = 0.1  # a point's redundancy below this checks almost n
 
 
 def point_redundancy(redundancy: np.ndarray) -> np.ndarray:
-    """Redundancy of each point: the sum over its coordinates (n,)."""
-    r = np.nan_to_num(redundancy[:, 0])
-    for k in range(1, redundancy.shape[1]):
-        r = r + np.nan_to_num(redundancy[:, k])
-    return r
+    """Redundancy of each point: the sum over its coordinates (n,), NaN counted as 0."""
+    return np.nansum(redundancy, axis=1)
 
 
 def observation_weights(weights, n: int, dims: int) -> np.ndarray:
@@ -232,7 +229,8 @@ def _quadratic_inverse(Q: dict, v: np.ndarray) -> np.ndarray:
         return np.where(ok, num / np.where(ok, det, 1.0), np.nan)
 
 
-def propagate(values_of, param, cov: np.ndarray, angular: dict, *, full: bool = False):
+def propagate(values_of, param, cov: np.ndarray, angular: dict, *, full: bool = False,
+              exact: dict | None = None):
     """Standard deviations of derived values by linear propagation.
 
     Parameters
@@ -250,6 +248,9 @@ def propagate(values_of, param, cov: np.ndarray, angular: dict, *, full: bool = 
     full : bool
         Also return the names, the full covariance matrix of the values and their
         Jacobian ``d value / d theta``.
+    exact : dict, optional
+        Value name -> its exact row ``d value / d theta``; only the other values are
+        differentiated numerically.
 
     Returns
     -------
@@ -263,7 +264,7 @@ def propagate(values_of, param, cov: np.ndarray, angular: dict, *, full: bool = 
         std = {k: 0.0 for k in names}
         return (std, names, np.zeros((len(names), len(names))), np.zeros((len(names), 0))
                 ) if full else std
-    D = value_jacobian(values_of, param, names, angular)
+    D = value_jacobian(values_of, param, names, angular, exact)
     C = D @ cov @ D.T
     var = np.diag(C)
     std = {k: float(np.sqrt(max(v, 0.0))) if np.isfinite(v) else float("nan")
@@ -271,38 +272,46 @@ def propagate(values_of, param, cov: np.ndarray, angular: dict, *, full: bool = 
     return (std, names, C, D) if full else std
 
 
-def value_jacobian(values_of, param, names, angular) -> np.ndarray:
-    """``d value / d theta`` for the named values: central differences, and the exact
-    translation rows where the parametrization gives them."""
+def value_jacobian(values_of, param, names, angular, exact: dict | None = None) -> np.ndarray:
+    """``d value / d theta`` for the named values: the rows known exactly (``exact``,
+    the translation's and the scale's), central differences for the rest."""
     u = param.n_params
-    steps = _steps(param)
     D = np.zeros((len(names), u))
-    # columns the parametrization knows exactly: those that move only the translation
-    # (zero for every other value; the translation rows are set below) and the scale's
-    only_translation = set(getattr(param, "translation_columns", ()))
+    known = dict(exact or {})
+    rows = getattr(param, "translation_jacobian", None)
+    if rows is not None:
+        known.update(zip(("tx", "ty", "tz"), rows()))
     scale_column = getattr(param, "scale_column", None)
+    # the scale moves only the scale's values; no other value depends on it
+    only_translation = set(getattr(param, "translation_columns", ()))
+    if hasattr(param, "scale_column"):  # a scale (or none) that only its column moves
+        for k, per_scale in SCALE_DERIVATIVES.items():
+            known[k] = np.zeros(u)
+            if scale_column is not None:
+                known[k][scale_column] = per_scale
+    unknown = [i for i, k in enumerate(names) if k not in known]
+    if scale_column is not None:
+        D[:, scale_column] = [SCALE_DERIVATIVES.get(k, 0.0) for k in names]
+    for i, k in enumerate(names):
+        if k in known:
+            D[i] = known[k]
+    if not unknown:
+        return D
+    steps = _steps(param)
     for j in range(u):
-        if j in only_translation:
-            continue
-        if j == scale_column:
-            D[:, j] = [SCALE_DERIVATIVES.get(k, 0.0) for k in names]
+        if j in only_translation or j == scale_column:
             continue
         e = np.zeros(u)
         e[j] = steps[j]
         hi = values_of(param.transform(e))
         lo = values_of(param.transform(-e))
-        for i, k in enumerate(names):
+        for i in unknown:
+            k = names[i]
             diff = hi[k] - lo[k]
             turn = angular.get(k)
             if turn:
                 diff = (diff + turn / 2) % turn - turn / 2
             D[i, j] = diff / (2 * steps[j])
-    exact = getattr(param, "translation_jacobian", None)
-    if exact is not None:
-        rows = exact()
-        for axis, k in enumerate(("tx", "ty", "tz")):
-            if k in names:
-                D[names.index(k)] = rows[axis]
     return D
 
 

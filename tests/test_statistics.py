@@ -366,3 +366,43 @@ def test_moment_normal_matrix_is_the_dense_sum_at_utm_size(model, locked, weight
     moments = moment_normal_matrix(param, theta, w)
     scale = np.sqrt(np.outer(np.diag(dense), np.diag(dense)))
     assert np.max(np.abs(moments - dense) / scale) < 1e-12
+
+
+@pytest.mark.parametrize("model, locked, convention, angles", [
+    ("similarity", (), "position_vector", (20.0, -35.0, 140.0)),
+    ("similarity", (), "coordinate_frame", (20.0, -35.0, 140.0)),
+    ("rigid", ("rx", "ry"), "coordinate_frame", (0.0, 0.0, -100.0)),
+    ("rigid", ("tz",), "position_vector", (3.0, 88.0, 10.0)),   # near gimbal lock
+    ("helmert2d", (), "position_vector", (0.0, 0.0, 33.0)),
+])
+def test_exact_angle_derivatives_equal_central_differences(model, locked, convention, angles):
+    # the exact rows that replace numerical differentiation agree with it, at UTM size
+    from engine.fit import _parametrization
+    from engine.result import ANGULAR, parameter_values
+    from engine.rotations import opk_deg_to_matrix
+    from engine.stats import value_jacobian
+
+    rng = np.random.default_rng(4)
+    P = rng.uniform(-300, 300, (6, 3)) + [4.5e5, 5.2e6, 200.0]
+    R = opk_deg_to_matrix(*angles)
+    Q = 1.00003 * P @ R.T + [-40.0, 75.0, 3.0] + rng.normal(0, 0.002, (6, 3))
+    src, dst = engine.PointSet.from_array(P), engine.PointSet.from_array(Q)
+    r = engine.fit(src, dst, model=model, method="lsq", locked=locked, convention=convention)
+    param = _parametrization(P, Q, None, r.spec, r.transform)
+    axes = r.spec.free_rotation_axes if model != "helmert2d" else ()
+
+    def values_of(T):
+        return parameter_values(T, model, convention, axes)
+
+    names = list(values_of(r.transform))
+    exact = value_jacobian(values_of, param, names, ANGULAR, param.angle_rows(convention))
+    numeric = value_jacobian(values_of, param, names, ANGULAR)
+    assert exact.shape == (len(names), param.n_params)
+    scale = np.abs(numeric).max(axis=1, keepdims=True) + 1e-12
+    assert np.abs(exact - numeric).max() / scale.max() < 1e-6
+    assert (np.abs(exact - numeric) / scale).max() < 1e-5
+    # and the fit reports the standard deviations of the exact rows
+    cov = r._parameter_cov
+    for i, k in enumerate(names):
+        if k in r.std:
+            assert r.std[k] == pytest.approx(np.sqrt(exact[i] @ cov @ exact[i]), rel=1e-12)

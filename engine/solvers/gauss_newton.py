@@ -27,7 +27,7 @@ import numpy as np
 
 from ..geometry import centre
 from ..models import ModelSpec
-from ..rotations import cross_sum, rotvec_to_matrix, skew
+from ..rotations import ARCSEC_PER_RAD, cross_sum, euler_xyz_rates, rotvec_to_matrix, skew
 from ..transform import Helmert2DTransform, SimilarityTransform
 from .closed_form import solve_closed_form
 from .normal import PointDerivatives, dense_normal_equations
@@ -81,6 +81,35 @@ class SimilarityParametrization(PointDerivatives):
     def internal_names(self) -> list:
         """Names of the free internal parameters, in order."""
         return [_INTERNAL[i] for i in self.free]
+
+    def angle_rows(self, convention: str) -> dict | None:
+        """Exact ``d value / d theta`` of the reported angles at ``theta = 0``: the
+        Helmert angles (arc-seconds, in ``convention``), omega, phi, kappa (degrees) and
+        a plane rotation's angle; None at gimbal lock (no derivative exists there).
+
+        The rotation increments turn ``R = exp([d]x) R0``; the coordinate-frame angles
+        are those of ``R^T``, which turns by ``-R0^T d``.
+        """
+        R0 = self.base.rotation
+        to_opk = euler_xyz_rates(R0)
+        to_helmert = to_opk if convention == "position_vector" else euler_xyz_rates(R0.T)
+        if to_opk is None or to_helmert is None:
+            return None
+        if convention != "position_vector":
+            to_helmert = -to_helmert @ R0.T
+        rows = {}
+        for k, key in enumerate(("rx_arcsec", "ry_arcsec", "rz_arcsec")):
+            rows[key] = self._rotation_row(to_helmert[k] * ARCSEC_PER_RAD)
+        for k, key in enumerate(("omega_deg", "phi_deg", "kappa_deg")):
+            rows[key] = self._rotation_row(np.degrees(to_opk[k]))
+        rows["angle_deg"] = self._rotation_row(np.degrees([0.0, 0.0, 1.0]))
+        return rows
+
+    def _rotation_row(self, per_increment) -> np.ndarray:
+        """A row over the free parameters from derivatives by the 3 rotation increments."""
+        full = np.zeros(7)
+        full[3:6] = per_increment
+        return full[self.free]
 
     def _full(self, theta):
         full = np.zeros(7)
