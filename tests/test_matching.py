@@ -220,3 +220,42 @@ def test_refusal_stops_before_the_whole_sample_budget():
         engine.find_pairs(case.measured, case.reference, "free", spec=RIGID)
     samples = int(re.search(r"after (\d+) samples", str(err.value)).group(1))
     assert samples == engine.matching.free._samples_needed(0.25, 0.999) < 20000
+
+
+def _samples_of(pairing) -> int:
+    return int(re.search(r"(\d+) samples", " ".join(pairing.notes)).group(1))
+
+
+def test_low_overlap_is_sampled_from_the_smaller_set():
+    """30 % of the reference points measured (plus 20 % outliers): sampled from the measured
+    set, where 80 % are common, a handful of samples finds them; sampled from the reference
+    set (30 % common) it would take some 850."""
+    for seed in range(3):
+        case = make_matching_case(2000, overlap=0.3, seed=seed)
+        pairing = check_case(case, seed=seed)
+        assert _samples_of(pairing) <= 60
+
+
+def test_a_measured_set_larger_than_the_reference_is_matched():
+    # the reference is the smaller set here: its points are sampled
+    for seed in range(3):
+        case = make_matching_case(400, overlap=0.8, outlier_share=0.6, seed=seed)
+        assert len(case.measured) > len(case.reference)
+        check_case(case, seed=seed)
+
+
+def test_the_scale_search_narrows_around_the_scale_found():
+    """Once a hypothesis explains a fifth of the points, the distance ratios searched close in
+    on its scale: the band holds the true ratio of measured to reference distances."""
+    from engine.matching.free import _scale_range, _Search
+
+    case = make_matching_case(600, scale=0.5, seed=2)
+    spec = ModelSpec.build("similarity")
+    T, S = case.reference.coords, case.measured.coords
+    tol = 0.05 * engine.geometry.spacing(T)
+    lo, hi = _scale_range(S, engine.geometry.spacing(T), spec)
+    search = _Search(T, S, tol, lo, hi, spec, np.random.default_rng(0))
+    search.run(0.999, 20000)
+    assert lo < 0.5 < hi and search.r_lo < 0.5 < search.r_hi
+    assert search.r_hi / search.r_lo == pytest.approx(1.03 ** 2)
+    assert len(check_case(case, seed=2, spec=spec)) > 400

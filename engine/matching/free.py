@@ -1,14 +1,21 @@
 """Free matching: common points found from the geometry alone (first paper, sec. 3.1.2).
 
 A rigid motion keeps distances (a similarity keeps their ratios). RANSAC draws
-4 spread-out reference points close together and looks up measured pairs
-whose distance agrees with the first reference distance in a sorted index of
-measured pair distances (a range query, not a scan); the other five distances
-then select the third and fourth points among the first point's neighbours.
-Each consistent measured quadruple gives a transform, scored by the measured
-points it brings within the tolerance of a reference point (a cKDTree query).
-Sampling stops adaptively at the requested confidence. The best hypothesis
-then seeds distance matching (:mod:`engine.matching.distance`).
+4 spread-out points close together from one set and looks up pairs of the
+other set whose distance agrees with the first distance in a sorted index of
+pair distances (a range query, not a scan); the other five distances then
+select the third and fourth points among the first point's neighbours. Each
+consistent quadruple gives a transform, scored by the points it brings within
+the tolerance of a point of the sampled set (a cKDTree query). Sampling stops
+adaptively at the requested confidence. The best hypothesis then seeds
+distance matching (:mod:`engine.matching.distance`).
+
+The samples come from the smaller set: the common points are the larger share
+of it, so a sample of 4 common points is likelier (a measured set holding 30 %
+of the reference points needs a few dozen samples, not some 850). An unknown
+scale is searched near the ratio of the sets' spacings first, then over the
+whole range, and closes in on the scale of the first hypothesis that explains a
+fifth of the points.
 
 Distances are only indexed within a neighbourhood (about ten neighbours per
 point), so the index grows like ``n`` rather than ``n^2``.
@@ -56,6 +63,8 @@ AMBIGUOUS_SHARE = 0.9    # a rival explaining this share of the best's points is
 MIN_OVERLAP = 0.25       # share of common points free matching is sure to find before it gives up
 SURE_SHARE = 0.2         # a hypothesis explaining this share of the points is no chance
 SCALE_NARROW = 1.03      # then the scales searched are within 3 % of its scale
+FIRST_SPREAD = 1.15      # an unknown scale is first searched within 15 % of the spacing ratio,
+FIRST_SHARE = 0.5        # for as many samples as find sets sharing half their points
 
 
 class _PairIndex:
@@ -150,46 +159,20 @@ def match_free(source: PointSet, target: PointSet, spec: ModelSpec, *,
         raise MatchError("the reference set has points at identical coordinates: remove the "
                          "duplicates before free matching")
     tol = TOLERANCE_SHARE * ref_spacing if tolerance is None else float(tolerance)
-    s_lo, s_hi = _scale_range(S, ref_spacing, spec)
-
-    ref_index = _PairIndex(T, ref_radius)
-    meas_radius = ref_radius * s_hi + 2 * tol * s_hi
-    meas_index = _PairIndex(S, math.inf if n <= FULL_INDEX_BELOW else meas_radius)
+    s_lo, s_hi = _scale_range(S, ref_spacing, spec)  # measured / reference distances
     rng = np.random.default_rng(seed)
-    probe = rng.choice(n, size=min(n, PROBE_POINTS), replace=False)
-
-    hypotheses: list[tuple[int, SimilarityTransform]] = []
-    best = 0
-    best_probe = 0
-    samples = attempts = 0
-    needed = max_samples
-    # with no consensus by then, the sets share less than MIN_OVERLAP of their points (or
-    # none at all): drawing the rest of the budget would not change the answer
-    give_up = _samples_needed(MIN_OVERLAP, confidence)
-    while samples < min(max(needed, 10), max_samples) and attempts < 20 * max_samples:
-        if samples >= give_up and best < min(5, n, m):
-            break
-        attempts += 1
-        quad = _draw_sample(rng, T, ref_index)
-        if quad is None:
-            continue
-        samples += 1
-        for transform in _hypotheses(quad, S, T, meas_index, tol, s_lo, s_hi, spec):
-            moved = transform(S[probe])
-            probe_score = _count_within(ref_tree, moved, tol)
-            if probe_score < 0.5 * best_probe or probe_score < min(3, len(probe)):
-                continue
-            score = probe_score if len(probe) == n else _count_within(ref_tree, transform(S), tol)
-            hypotheses.append((score, transform))
-            if score > best:
-                best, best_probe = score, probe_score
-                needed = _samples_needed(best / m, confidence)
-                if s_lo < s_hi and score >= SURE_SHARE * min(n, m):
-                    # no chance agreement explains this many points: the scale is known
-                    # to a few per cent, and the rest of the samples need not search wider
-                    s_fit = float(transform.scale)
-                    s_lo = max(s_lo, s_fit / SCALE_NARROW)
-                    s_hi = min(s_hi, s_fit * SCALE_NARROW)
+    if n < m:
+        # the common points are the larger share of the smaller set: sample the measured
+        # points (4 common points in a sample are then likelier) and look for reference
+        # quadruples; the transforms found map reference to measured
+        ratio = math.sqrt(s_lo * s_hi)
+        search = _Search(S, T, tol * ratio, 1.0 / s_hi, 1.0 / s_lo, spec, rng)
+    else:
+        search = _Search(T, S, tol, s_lo, s_hi, spec, rng, tree=ref_tree,
+                         spacing_radius=(ref_spacing, ref_radius))
+    search.run(confidence, max_samples)
+    best, samples = search.best, search.samples
+    hypotheses = [(score, t.inverse() if n < m else t) for score, t in search.hypotheses]
     if best < 4:
         raise MatchError(
             f"free matching found no 4 measured points whose distances agree with 4 reference "
@@ -235,6 +218,74 @@ def match_free(source: PointSet, target: PointSet, spec: ModelSpec, *,
 
 
 # ---------------------------------------------------------------------- sampling
+class _Search:
+    """RANSAC over samples of 4 points of ``A`` and the quadruples of ``B`` whose
+    distances fit them, at the distance ratio ``B / A`` within ``r_lo .. r_hi``.
+
+    ``tol`` is in the units of ``A``; the hypotheses are transforms from ``B`` to
+    ``A``, each with the number of ``B`` points it brings within ``tol`` of a point
+    of ``A``.
+    """
+
+    def __init__(self, A, B, tol, r_lo, r_hi, spec: ModelSpec, rng, *, tree=None,
+                 spacing_radius=None):
+        self.A, self.B, self.tol, self.spec, self.rng = A, B, tol, spec, rng
+        self.r_lo, self.r_hi = r_lo, r_hi
+        self.tree = cKDTree(A) if tree is None else tree
+        _, radius = spacing_radius or _spacing_and_radius(A, self.tree)
+        self.index_a = _PairIndex(A, radius)
+        radius_b = radius * r_hi + 2 * tol * r_hi
+        self.index_b = _PairIndex(B, math.inf if len(B) <= FULL_INDEX_BELOW else radius_b)
+        self.probe = rng.choice(len(B), size=min(len(B), PROBE_POINTS), replace=False)
+        self.hypotheses: list[tuple[int, SimilarityTransform]] = []
+        self.best = self.best_probe = self.samples = 0
+
+    def run(self, confidence: float, max_samples: int) -> None:
+        A, B, tol, rng = self.A, self.B, self.tol, self.rng
+        needed, attempts = max_samples, 0
+        common_max = min(len(A), len(B))
+        # an unknown scale is searched near the sets' spacing ratio first (where it lies
+        # unless one set is much sparser), then over the whole range
+        full, sure, widen_at = (self.r_lo, self.r_hi), False, 0
+        if self.r_lo < self.r_hi:
+            centre = math.sqrt(self.r_lo * self.r_hi)
+            self.r_lo, self.r_hi = centre / FIRST_SPREAD, centre * FIRST_SPREAD
+            widen_at = _samples_needed(FIRST_SHARE, confidence)
+        # with no consensus by then, the sets share less than MIN_OVERLAP of their points (or
+        # none at all): drawing the rest of the budget would not change the answer
+        give_up = _samples_needed(MIN_OVERLAP, confidence)
+        while (self.samples < min(max(needed, 10), max_samples)
+               and attempts < 20 * max_samples):
+            if self.samples >= give_up and self.best < min(5, common_max):
+                break
+            attempts += 1
+            if self.samples == widen_at and not sure:
+                self.r_lo, self.r_hi = full
+            quad = _draw_sample(rng, A, self.index_a)
+            if quad is None:
+                continue
+            self.samples += 1
+            for transform in _hypotheses(quad, B, A, self.index_b, tol, self.r_lo, self.r_hi,
+                                         self.spec):
+                probe_score = _count_within(self.tree, transform(B[self.probe]), tol)
+                if probe_score < 0.5 * self.best_probe or probe_score < min(3, len(self.probe)):
+                    continue
+                score = (probe_score if len(self.probe) == len(B)
+                         else _count_within(self.tree, transform(B), tol))
+                self.hypotheses.append((score, transform))
+                if score > self.best:
+                    self.best, self.best_probe = score, probe_score
+                    needed = _samples_needed(score / len(A), confidence)
+                    if not sure and score >= SURE_SHARE * common_max and full[0] < full[1]:
+                        sure = True
+                        # no chance agreement explains this many points: the scale is known
+                        # to a few per cent, and the rest of the samples need not search
+                        # wider (the transform maps B to A: the ratio B / A is its inverse)
+                        ratio = 1.0 / float(transform.scale)
+                        self.r_lo = max(full[0], ratio / SCALE_NARROW)
+                        self.r_hi = min(full[1], ratio * SCALE_NARROW)
+
+
 def _spacing_and_radius(T: np.ndarray, tree: cKDTree) -> tuple[float, float]:
     """The reference spacing (median nearest-neighbour distance, as
     :func:`engine.geometry.spacing`) and the sampling radius (median distance to the
