@@ -133,7 +133,10 @@ def handedness(pc: np.ndarray, qc: np.ndarray, w: np.ndarray) -> dict:
     >>> handedness(p, p * [1, 1, -1], np.ones(6))["mirror"]
     True
     """
-    _, sv, sign = optimal_rotations(cross_covariance(pc, qc, w)[None])
+    H = cross_covariance(pc, qc, w)
+    if np.linalg.det(H) >= 0:  # det(U V^T) has the sign of det(H): the best fit is proper
+        return {"mirror": False}
+    _, sv, sign = optimal_rotations(H[None])
     sv, det = sv[0], sign[0]
     sq, sp = weighted_sum_sq(qc, w), weighted_sum_sq(pc, w)
     if sp == 0:
