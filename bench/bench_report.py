@@ -182,17 +182,22 @@ def main():
             make_workbook(p, 30, seed=i)
             small.append(str(p))
         cores = os.cpu_count() or 1
-        elapsed = {}
+        elapsed, summaries = {}, {}
         for jobs in (1, cores):
             t0 = time.perf_counter()
             plan = plan_batch([str(p) for p in small], tmp / f"reports{jobs}")
             rows = run_batch(plan, settings=default_settings(), progress=False, jobs=jobs)
             elapsed[jobs] = time.perf_counter() - t0
+            # the summary without the output folder, which differs between the two runs
+            summaries[jobs] = [(r["input"], r["status"], r["rms"], r["max_ds_point"],
+                                Path(r["report"]).name if r["report"] else "") for r in rows]
             ok = sum(r["status"] == "ok" for r in rows)
             print(f"batch of {args.batch} workbooks (30 points each), --jobs {jobs}: "
                   f"{elapsed[jobs]:.2f} s, {args.batch / elapsed[jobs]:.1f} workbooks/s, {ok} ok")
-        print(f"batch speed-up with --jobs {cores} over --jobs 1: "
-              f"{elapsed[1] / elapsed[cores]:.2f}x on {cores} cores")
+        same = summaries[1] == summaries[cores]
+        print(f"goal batch --jobs {cores}: the serial run's results in its order: "
+              f"{'PASS' if same else 'FAIL'}, {elapsed[1] / elapsed[cores]:.2f}x faster on "
+              f"{cores} cores")
 
 
 if __name__ == "__main__":
