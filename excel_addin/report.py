@@ -170,7 +170,7 @@ def _render_sheet(ws, layout: SheetLayout) -> None:
     headers = set(layout.header_rows)
     for r, row in enumerate(layout.rows, start=1):
         if r in headers:
-            ws.append([cells.header(v) for v in row])
+            ws.append([cells.header(c, v) for c, v in enumerate(row, start=1)])
         elif r in wrapped:
             ws.append([cells.wrapped(v) if c == wrapped[r] else cells.value(c, v)
                        for c, v in enumerate(row, start=1)])
@@ -219,10 +219,12 @@ class _CellMaker:
             return self._cell(value) if value.startswith("=") else value
         return value
 
-    def header(self, value):
+    def header(self, column: int, value):
         if value is None:
             return None
-        cell = self._cell(value)
+        cell = self.value(column, value)
+        if not isinstance(cell, Cell):
+            cell = WriteOnlyCell(self.ws, cell)
         cell.font = HEADER_FONT
         cell.fill = HEADER_FILL
         cell.alignment = HEADER_ALIGNMENT

@@ -157,6 +157,34 @@ def test_print_setup_of_every_sheet(tmp_path):
                 assert width >= len(str(cell.value)), (ws.title, cell.value)
 
 
+def test_cells_keep_their_formats_styles_and_merges(tmp_path):
+    """What the streamed writer gives each cell: the column's number format on numbers,
+    the header style, the PROJ string merged and wrapped over B:F, frozen header rows,
+    the dS colour scale and the outlier highlight."""
+    job = job_200(tmp_path)
+    assert run("report", job)[0] == 0
+    wb = load_workbook(tmp_path / "job_report.xlsx")
+    res = wb["Residuals"]
+    header = res["A1"]
+    assert header.value == "Measured" and header.font.b
+    assert header.fill.fgColor.rgb.endswith("DDEBF7") and header.alignment.horizontal == "center"
+    assert res["D2"].number_format == "0.0000" and res["H2"].number_format == "0.00"
+    assert isinstance(res["D2"].value, float) and res["A2"].number_format == "General"
+    assert not res["A2"].font.b and res.freeze_panes == "A2"
+    rules = {str(rng.sqref): [r.type for r in rules]
+             for rng, rules in res.conditional_formatting._cf_rules.items()}
+    assert rules == {"G2:G197": ["colorScale"], "A2:I197": ["expression"]}  # 196 common
+    summary = wb["Summary"]
+    row = next(c.row for c in summary["A"] if c.value == "PROJ string")
+    assert [str(r) for r in summary.merged_cells.ranges] == [f"B{row}:F{row}"]
+    assert summary.cell(row, 2).alignment.wrap_text
+    assert summary.cell(row, 2).value.startswith("+proj=")
+    assert summary.row_dimensions[row].height >= 30
+    transformed = wb["Transformed"]
+    assert transformed["B2"].number_format == "0.0000"
+    assert isinstance(transformed["P2"].value, float) and transformed["P2"].number_format == "0.0"
+
+
 @pytest.mark.skipif(not HAVE_OFFICE, reason="LibreOffice (soffice) and poppler-utils needed")
 def test_200_point_report_prints_in_at_most_8_pages(tmp_path):
     job = job_200(tmp_path)
