@@ -185,9 +185,10 @@ def _fit(source, target, model, method, match, known, tolerance, seed, ignore_ca
     def values_of(T):
         return parameter_values(T, spec.name, convention, axes)
 
+    values = values_of(transform)
     angle_rows = getattr(param, "angle_rows", None)
     std, value_names, value_cov, value_jacobian = propagate(
-        values_of, param, adjustment.cov, ANGULAR, full=True,
+        values_of, param, adjustment.cov, ANGULAR, full=True, names=list(values),
         exact=angle_rows(convention) if angle_rows is not None else None)
     if spec.fixed_scale is not None:  # shown as a value, but not estimated
         std = {k: v for k, v in std.items() if k not in ("scale", "ds_ppm")}
@@ -215,7 +216,7 @@ def _fit(source, target, model, method, match, known, tolerance, seed, ignore_ca
         how=pairing.how, residuals=residuals, ds=ds,
         rms=float(np.sqrt(np.mean(ds * ds))) if len(ds) else float("nan"),
         sum_sq=float(ds @ ds), sigma0=adjustment.sigma0, dof=adjustment.dof,
-        values=values_of(transform), std=std, standardized=z, outliers=outliers,
+        values=values, std=std, standardized=z, outliers=outliers,
         outlier_threshold=outlier_threshold, unmatched_source=pairing.unmatched_source,
         unmatched_target=pairing.unmatched_target, convention=convention,
         iterations=iterations, history=history, warnings=warnings, weighted=w is not None,
@@ -227,7 +228,7 @@ def _fit(source, target, model, method, match, known, tolerance, seed, ignore_ca
         w_critical=tests["w_critical"], point_statistic=adjustment.point_statistic,
         point_critical=tests["point_critical"], mdb=adjustment.mdb,
         covariance=(value_names, value_cov),
-        centroid=centroid_parameters(param, adjustment.cov),
+        centroid=centroid_parameters(param, adjustment.cov, transform),
         robust=robust_info,
         _standardized_components=adjustment.standardized, _parametrization=param,
         _qxx=adjustment.qxx, _weights=w, _value_jacobian=value_jacobian,
@@ -309,12 +310,12 @@ def snooping(adjustment, dims: int, alpha0: float, beta0: float) -> dict:
             "point_critical": p_crit, "outlier": outlier}
 
 
-def centroid_parameters(param, cov: np.ndarray) -> dict:
+def centroid_parameters(param, cov: np.ndarray, transform) -> dict:
     """Translation about the centroid of the measured points (Molodensky-Badekas):
-    ``target = c + t_c + s R (source - c)``, with its standard deviations."""
+    ``target = c + t_c + s R (source - c)``, with its standard deviations; ``param`` is
+    linearised at ``transform``."""
     c = param.mu_p
-    T = param.transform(np.zeros(param.n_params))
-    t_c = T.apply(c) - c
+    t_c = transform.apply(c) - c
     D = param.point_jacobian(c[None])[0]  # t_c = T(c) - c
     var = np.einsum("iu,uv,iv->i", D, cov, D) if param.n_params else np.zeros(3)
     std = np.sqrt(np.clip(var, 0.0, None)) if np.isfinite(var).all() else var

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .solvers.gauss_newton import equilibrated_inverse
-from .solvers.normal import Linearisation, affine_blocks, moment_normal_matrix, point_blocks
+from .solvers.normal import Linearisation, moment_normal_matrix, point_blocks
 
 DEFAULT_OUTLIER_THRESHOLD = 3.0
 
@@ -91,7 +91,7 @@ def adjust(param: Linearisation, weights: np.ndarray | None, *, sigma0_apriori: 
     dof = n * dims - u
     vtpv = float(np.einsum("ij,ij->", v, v) if weights is None else np.sum(w * v * v))
     sigma0 = float(np.sqrt(vtpv / dof)) if dof > 0 else float("nan")
-    G = affine_blocks(param, theta) if u else None  # the Jacobian's blocks, used twice
+    G = param.base_blocks() if u else None  # the Jacobian's blocks, used twice
     Qxx = (equilibrated_inverse(moment_normal_matrix(param, theta, weights, G)) if u
            else np.zeros((0, 0)))
     scale0 = sigma0_apriori if sigma0_apriori is not None else sigma0
@@ -141,6 +141,7 @@ def observation_weights(weights, n: int, dims: int) -> np.ndarray:
 _UPPER = {2: ((0, 0), (0, 1), (1, 1)), 3: ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))}
 # products phi_f phi_g of phi = (1, p): the constant, the linear, then the quadratic terms
 _PAIRS = tuple((f, g) for f in range(4) for g in range(f, 4))
+_PAIR_INDEX = np.array(_PAIRS).T
 
 
 def _hat_blocks(param, G, Qxx, dims):
@@ -156,9 +157,12 @@ def _hat_blocks(param, G, Qxx, dims):
     upper = _UPPER[dims]
     if not len(Qxx):
         return lambda rows: np.zeros((len(upper), len(param.pc[rows])))
-    K = np.einsum("fiu,uv,gjv->fgij", G, Qxx, G)
-    C = np.stack([K[f, g] + K[g, f] if f != g else K[f, f] for f, g in _PAIRS])
-    C = np.stack([C[:, i, j] for i, j in upper])            # (entries, pairs)
+    rows = G.reshape(4 * dims, -1)                          # the blocks' rows, stacked
+    K = (rows @ Qxx @ rows.T).reshape(4, dims, 4, dims).transpose(0, 2, 1, 3)  # G_f Q G_gᵀ
+    f, g = _PAIR_INDEX
+    C = K[f, g] + np.where((f != g)[:, None, None], K[g, f], 0.0)  # (pairs, dims, dims)
+    i, j = np.array(upper).T
+    C = np.ascontiguousarray(C[:, i, j].T)                  # (entries, pairs)
     constant, linear, quadratic = C[:, :1], C[:, 1:4], C[:, 4:]
 
     def blocks(rows):
@@ -230,7 +234,7 @@ def _quadratic_inverse(Q: dict, v: np.ndarray) -> np.ndarray:
 
 
 def propagate(values_of, param, cov: np.ndarray, angular: dict, *, full: bool = False,
-              exact: dict | None = None):
+              exact: dict | None = None, names=None):
     """Standard deviations of derived values by linear propagation.
 
     Parameters
@@ -251,6 +255,8 @@ def propagate(values_of, param, cov: np.ndarray, angular: dict, *, full: bool = 
     exact : dict, optional
         Value name -> its exact row ``d value / d theta``; only the other values are
         differentiated numerically.
+    names : list of str, optional
+        The names ``values_of`` gives (when the caller has them already).
 
     Returns
     -------
@@ -259,7 +265,8 @@ def propagate(values_of, param, cov: np.ndarray, angular: dict, *, full: bool = 
         with ``full``, ``(std, names, covariance, jacobian)``.
     """
     u = param.n_params
-    names = list(values_of(param.transform(np.zeros(u))).keys())
+    if names is None:
+        names = list(values_of(param.transform(np.zeros(u))).keys())
     if u == 0:
         std = {k: 0.0 for k in names}
         return (std, names, np.zeros((len(names), len(names))), np.zeros((len(names), 0))

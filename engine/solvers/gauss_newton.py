@@ -225,7 +225,8 @@ def equilibrated_inverse(N: np.ndarray) -> np.ndarray:
     Ns = N / np.outer(d, d)
     try:
         inv = np.linalg.inv(Ns)
-        if not np.isfinite(inv).all() or np.linalg.cond(Ns) > 1e14:
+        eig = np.abs(np.linalg.eigvalsh(Ns))  # its condition number (Ns is symmetric)
+        if not np.isfinite(inv).all() or eig.max() > 1e14 * eig.min():
             raise np.linalg.LinAlgError
     except np.linalg.LinAlgError:
         inv = np.linalg.pinv(Ns, rcond=1e-14, hermitian=True)

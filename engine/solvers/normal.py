@@ -34,6 +34,7 @@ class Linearisation(Protocol):
     def jacobian_at(self, theta, pc: np.ndarray) -> np.ndarray: ...
     def transform(self, theta): ...
     def point_jacobian(self, X: np.ndarray) -> np.ndarray: ...
+    def base_blocks(self) -> np.ndarray: ...
 
 
 def point_blocks(n: int):
@@ -46,11 +47,22 @@ class PointDerivatives:
     ``v = q_c - T_c(p_c)`` in centred coordinates: ``T(x) = mu_q + T_c(x - mu_p)``, so
     ``d T(x) / d theta = -J(x - mu_p)`` with :meth:`jacobian_at` (``J`` at the base)."""
 
+    _base_blocks = None
+
+    def base_blocks(self) -> np.ndarray:
+        """The Jacobian's coefficient blocks at the base (:func:`affine_blocks` at
+        ``theta = 0``), formed once: every statistic is taken there."""
+        if self._base_blocks is None:
+            self._base_blocks = affine_blocks(self, np.zeros(self.n_params))
+        return self._base_blocks
+
     def point_jacobian(self, X: np.ndarray) -> np.ndarray:
         """``d T(x) / d theta`` at the base for points ``X``, shape (n, 3, n_params);
         coordinates a plane model passes through (helmert2d heights) have zero rows."""
         X = np.asarray(X, dtype=float)
-        J = -self.jacobian_at(np.zeros(self.n_params), X - self.mu_p)
+        G = self.base_blocks()  # J(x) = G_0 + sum_j x_j G_j (affine in the centred point)
+        _, dims, u = G.shape
+        J = -(G[0] + ((X - self.mu_p) @ G[1:].reshape(3, dims * u)).reshape(len(X), dims, u))
         if J.shape[1] < 3:
             J = np.concatenate([J, np.zeros((len(X), 3 - J.shape[1], J.shape[2]))], axis=1)
         return J
