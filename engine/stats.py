@@ -274,8 +274,9 @@ def propagate(values_of, param, cov: np.ndarray, angular: dict, *, full: bool = 
     D = value_jacobian(values_of, param, names, angular, exact)
     C = D @ cov @ D.T
     var = np.diag(C)
-    std = {k: float(np.sqrt(max(v, 0.0))) if np.isfinite(v) else float("nan")
-           for k, v in zip(names, var)}
+    with np.errstate(invalid="ignore"):
+        sd = np.where(np.isfinite(var), np.sqrt(np.clip(var, 0.0, None)), np.nan)
+    std = dict(zip(names, sd.tolist()))
     return (std, names, C, D) if full else std
 
 

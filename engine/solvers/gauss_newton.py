@@ -34,6 +34,9 @@ from .normal import PointDerivatives, dense_normal_equations
 
 # Order of the internal parameters before locked ones are dropped.
 _INTERNAL = ("tx", "ty", "tz", "rx", "ry", "rz", "scale")
+# the reported angles whose derivatives angle_rows gives
+ANGLE_VALUES = ("rx_arcsec", "ry_arcsec", "rz_arcsec", "omega_deg", "phi_deg", "kappa_deg",
+                "angle_deg")
 
 
 class SimilarityParametrization(PointDerivatives):
@@ -97,19 +100,11 @@ class SimilarityParametrization(PointDerivatives):
             return None
         if convention != "position_vector":
             to_helmert = -to_helmert @ R0.T
-        rows = {}
-        for k, key in enumerate(("rx_arcsec", "ry_arcsec", "rz_arcsec")):
-            rows[key] = self._rotation_row(to_helmert[k] * ARCSEC_PER_RAD)
-        for k, key in enumerate(("omega_deg", "phi_deg", "kappa_deg")):
-            rows[key] = self._rotation_row(np.degrees(to_opk[k]))
-        rows["angle_deg"] = self._rotation_row(np.degrees([0.0, 0.0, 1.0]))
-        return rows
-
-    def _rotation_row(self, per_increment) -> np.ndarray:
-        """A row over the free parameters from derivatives by the 3 rotation increments."""
-        full = np.zeros(7)
-        full[3:6] = per_increment
-        return full[self.free]
+        full = np.zeros((7, 7))  # the values' derivatives by all 7 internal parameters
+        full[:3, 3:6] = to_helmert * ARCSEC_PER_RAD
+        full[3:6, 3:6] = np.degrees(to_opk)
+        full[6, 5] = np.degrees(1.0)  # a plane rotation turns with the increment about Z
+        return dict(zip(ANGLE_VALUES, full[:, self.free]))
 
     def _full(self, theta):
         full = np.zeros(7)
