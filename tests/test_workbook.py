@@ -362,3 +362,33 @@ def test_a_report_is_known_by_its_title_however_the_xml_spells_it(example, core)
     assert own_output_title(example) is None
     _rezip(example, lambda name, data: core if name == "docProps/core.xml" else data)
     assert own_output_title(example) == "coordfit report"
+
+
+def test_tables_named_relative_to_their_sheet_are_found(example):
+    # Excel names a sheet's tables relative to it (../tables/table1.xml); openpyxl absolutely
+    def relative(name, data):
+        if name.startswith("xl/worksheets/_rels/"):
+            return data.replace(b'Target="/xl/tables/', b'Target="../tables/')
+        return data
+
+    _rezip(example, relative)
+    import zipfile
+
+    with zipfile.ZipFile(example) as zf:
+        assert b"../tables/" in zf.read("xl/worksheets/_rels/sheet2.xml.rels")
+    book = read_input(example)
+    assert len(book.measured) == 8 and book.reference.names[0] == "m1"
+
+
+@pytest.mark.skipif(shutil.which("soffice") is None, reason="LibreOffice (soffice) needed")
+def test_a_workbook_saved_again_by_libreoffice_reads_the_same(example, tmp_path):
+    # another writer's package: relative part names, shared strings, its own dimensions
+    out = tmp_path / "lo"
+    done = subprocess.run(["soffice", f"-env:UserInstallation={(tmp_path / 'p').as_uri()}",
+                           "--headless", "--convert-to", "xlsx:Calc MS Excel 2007 XML",
+                           "--outdir", str(out), str(example)], capture_output=True, timeout=180)
+    assert done.returncode == 0, done.stderr
+    ours, theirs = read_input(example), read_input(out / "job.xlsx")
+    for a, b in ((ours.measured_all, theirs.measured_all), (ours.reference, theirs.reference)):
+        assert a.names == b.names and np.array_equal(a.coords, b.coords)
+    assert theirs.settings == ours.settings
