@@ -259,3 +259,34 @@ def test_the_scale_search_narrows_around_the_scale_found():
     assert lo < 0.5 < hi and search.r_lo < 0.5 < search.r_hi
     assert search.r_hi / search.r_lo == pytest.approx(1.03 ** 2)
     assert len(check_case(case, seed=2, spec=spec)) > 400
+
+
+@pytest.mark.parametrize("offset, ambiguous", [(0.002, True), (0.05, False)])
+def test_a_point_with_two_partners_about_as_near_is_not_paired(offset, ambiguous):
+    """Reference P5 has a twin ``offset`` away; the measured point of P5 (1 mm noise) is then
+    about as near to both (2 mm) and is left out with a note, or clearly P5's (5 cm)."""
+    rng = np.random.default_rng(11)
+    ref = rng.uniform(0, 100, (30, 3))
+    names = [f"P{k}" for k in range(30)]
+    reference = engine.PointSet.from_array(np.vstack([ref, ref[5] + [offset, 0.0, 0.0]]),
+                                           names + ["TWIN"])
+    measured_names = names.copy()
+    measured_names[5] = "X5"  # found by distance, not by name
+    measured = engine.PointSet.from_array(ref + rng.normal(0, 0.001, ref.shape), measured_names)
+    pairing = engine.find_pairs(measured, reference, "distance", spec=RIGID)
+    paired = dict(zip([measured.names[i] for i in pairing.source_index],
+                      [reference.names[j] for j in pairing.target_index]))
+    assert len(paired) == 29 + (not ambiguous)
+    if ambiguous:
+        assert "X5" in pairing.unmatched_source
+        # the nearer of the two was found first, the other is its rival (no rotation here)
+        x5 = measured.coords[5]
+        nearer, rival = sorted(("P5", "TWIN"), key=lambda n: np.linalg.norm(
+            reference.coords[reference.index(n)] - x5))
+        assert (f"measured X5 and reference {nearer} are not paired: reference {rival} is "
+                "about as near, so the pair is ambiguous; give the right one as a known pair "
+                "(MEASURED=REFERENCE) to pair it") in pairing.notes
+        assert not any(n.startswith("measured X5 lies") for n in pairing.notes)
+    else:
+        assert paired["X5"] == "P5"
+        assert not any("ambiguous" in n for n in pairing.notes)

@@ -6,7 +6,10 @@ below a floor: the matching tolerance when given, else five times the noise leve
 the fit shows. All measured points are transformed, and each reference point
 is paired with its nearest transformed measured point within the threshold,
 one to one (a conflict goes to the nearer pair). The transform is refitted on
-all pairs and the pairing repeated until it no longer changes.
+all pairs and the pairing repeated until it no longer changes. A pair with a
+rival (a point left free in either set that is nearly as likely a partner,
+e.g. two reference points a few millimetres apart) is not made: a note names
+both, and a known pair settles it.
 
 Examples
 --------
@@ -105,6 +108,49 @@ def nearest_pairs(moved: np.ndarray, target: np.ndarray, threshold: float,
     return s[keep], t[keep], d[keep]
 
 
+# A rival this much less likely than the pair found (Gaussian noise) is no rival:
+# d_rival^2 - d^2 > 2 ln(100) sigma^2
+RIVAL_ODDS = 100.0
+
+
+def _rivals(moved, T, s, t, free_s, free_t, threshold: float, sigma: float) -> dict:
+    """The found pairs ``(s, t)`` with a rival: a point the pairing left free in either
+    set, within the threshold and nearly as likely a partner (its distance ``d_r`` with
+    ``d_r^2 < d^2 + 2 ln(RIVAL_ODDS) sigma^2``). Returns pair position -> (rival reference
+    index or -1, rival measured index or -1)."""
+    left_s, left_t = free_s.copy(), free_t.copy()
+    left_s[s], left_t[t] = False, False
+    if not len(s) or sigma <= 0 or not (left_s.any() or left_t.any()):
+        return {}
+    d = np.linalg.norm(T[t] - moved[s], axis=1)
+    reach = np.minimum(np.sqrt(d * d + 2 * np.log(RIVAL_ODDS) * sigma * sigma), threshold)
+    found = {}
+    for left, points, near, other in ((left_t, T, moved[s], 0), (left_s, moved, T[t], 1)):
+        ids = np.flatnonzero(left)
+        if not len(ids):
+            continue
+        dist, k = cKDTree(points[ids]).query(near, distance_upper_bound=threshold)
+        for pos in np.flatnonzero(dist <= reach):
+            pair = list(found.get(int(pos), (-1, -1)))
+            pair[other] = int(ids[k[pos]])
+            found[int(pos)] = tuple(pair)
+    return found
+
+
+def _ambiguity_notes(doubtful) -> list:
+    """Notes on the pairs left out because a second point was about as near."""
+    notes = []
+    for measured, reference, other_reference, other_measured in doubtful[:NEAR_MISSES_LISTED]:
+        rival = (f"reference {other_reference}" if other_reference is not None
+                 else f"measured {other_measured}")
+        notes.append(f"measured {measured} and reference {reference} are not paired: {rival} "
+                     "is about as near, so the pair is ambiguous; give the right one as a "
+                     "known pair (MEASURED=REFERENCE) to pair it")
+    if len(doubtful) > NEAR_MISSES_LISTED:
+        notes.append(f"... and {len(doubtful) - NEAR_MISSES_LISTED} more ambiguous pairs")
+    return notes
+
+
 def _near_misses(source, target, moved, T, free_s, free_t, threshold, radius) -> list:
     """Notes on unmatched measured points close to an unmatched reference point."""
     if radius <= threshold:
@@ -185,10 +231,19 @@ def match_by_distance(source: PointSet, target: PointSet, spec: ModelSpec, known
         if tolerance is None:
             ds = np.linalg.norm((T[all_t] - transform(S[all_s]))[:, plane], axis=1)
             floor = noise_floor(ds, spec.n_free, spec.dims)
+    moved = transform(S)[:, plane]
+    rival = _rivals(moved, T[:, plane], s, t, free_s, free_t, threshold, floor / 5.0)
+    doubtful = [(source.names[s[k]], target.names[t[k]], target.names[j] if j >= 0 else None,
+                 source.names[i] if i >= 0 else None) for k, (j, i) in rival.items()]
+    keep = np.ones(len(s), bool)
+    keep[list(rival)] = False
+    free_s[s[~keep]] = free_t[t[~keep]] = False  # named as ambiguous, not as near misses
+    s, t = s[keep], t[keep]
     how = np.array(list(known.how) + [found_label] * len(s), dtype=object)
     all_s, all_t = np.concatenate([ks, s]), np.concatenate([kt, t])
     order = np.argsort(all_t, kind="stable")  # in the reference table's order
     notes = [f"{mode} matching: threshold {threshold:.6g} after {rounds} round(s)"]
+    notes += _ambiguity_notes(doubtful)
     free_s[s] = False
     free_t[t] = False
     radius = near_miss_radius or tolerance or default_tolerance(T[:, plane])
