@@ -126,6 +126,10 @@ def edited(data, **changes):
 
 
 FIT = ["fit", "{d}/m.csv", "{d}/r.csv"]
+# the measured table in micrometres (the reference is in millimetres)
+IN_UM = M_TEXT.splitlines()[0] + "\n" + "".join(
+    f"{n},{float(x) * 1000:.1f},{float(y) * 1000:.1f},{float(z) * 1000:.1f}\n"
+    for n, x, y, z in (line.split(",") for line in M_TEXT.splitlines()[1:]))
 PAIR = {"m.csv": M_TEXT, "r.csv": R_TEXT}
 
 # (id, files, arguments, exit code, text the message must contain)
@@ -163,6 +167,11 @@ CASES = [
      "header line): if the numbers use decimal commas, separate the fields with semicolons"),
     ("comma-fifth-field", {"m.csv": "a,1,5,2,3\n", "r.csv": R_TEXT}, FIT, 2,
      "m.csv, row 1: the line has 5 comma-separated fields, expected 4 (name, x, y, z)"),
+    ("free-measured-in-um-reference-in-mm", {"m.csv": IN_UM, "r.csv": R_TEXT},
+     FIT + ["--match", "free", "--model", "rigid"], 4,
+     "times as far apart as the reference points, but the rigid model holds the scale at 1, "
+     "which makes that 1: give each table its unit, or let the similarity model estimate the "
+     "scale (--model similarity)"),
     ("tolerance-inf-free", PAIR, FIT + ["--match", "free", "--tolerance", "inf"], 2,
      "--tolerance inf: it must be a positive number (or blank)"),
     ("tolerance-negative", PAIR, FIT + ["--tolerance", "-1"], 2,

@@ -155,10 +155,19 @@ def test_free_matching_refusals():
     with pytest.raises(MatchError, match="free matching relies on distances, which an affine "
                                          "transform does not keep"):
         engine.find_pairs(case.measured, case.reference, "free", spec=ModelSpec.build("affine"))
+    # measured in mm against a reference in m: the spacings say so before any sampling
     far = engine.PointSet.from_array(case.measured.coords * 1000.0, case.measured.names)
+    with pytest.raises(MatchError) as err:
+        engine.find_pairs(far, case.reference, "free", spec=RIGID)
+    assert re.fullmatch(r"the measured points are spaced [0-9.]+ times as far apart as the "
+                        r"reference points, but the rigid model holds the scale at 1, which "
+                        r"makes that 1: give each table its unit, or let the similarity model "
+                        r"estimate the scale", str(err.value))
+    assert err.value.hint == (("model", "similarity"),)
+    other = engine.PointSet.from_array(np.random.default_rng(5).uniform(0, 100, (30, 3)))
     with pytest.raises(MatchError, match="free matching found no 4 measured points whose "
                                          "distances agree"):
-        engine.find_pairs(far, case.reference, "free", spec=RIGID)
+        engine.find_pairs(other, case.reference, "free", spec=RIGID, tolerance=1e-6)
     tiny = engine.PointSet.from_array(np.eye(3), "abc")
     with pytest.raises(MatchError, match=r"free matching needs at least 4 points in each set "
                                          r"\(measured 3, reference 30\)"):
@@ -253,7 +262,7 @@ def test_the_scale_search_narrows_around_the_scale_found():
     spec = ModelSpec.build("similarity")
     T, S = case.reference.coords, case.measured.coords
     tol = 0.05 * engine.geometry.spacing(T)
-    lo, hi = _scale_range(S, engine.geometry.spacing(T), spec)
+    lo, hi = _scale_range(engine.geometry.spacing(S) / engine.geometry.spacing(T), spec)
     search = _Search(T, S, tol, lo, hi, spec, np.random.default_rng(0))
     search.run(0.999, 20000)
     assert lo < 0.5 < hi and search.r_lo < 0.5 < search.r_hi
@@ -290,3 +299,22 @@ def test_a_point_with_two_partners_about_as_near_is_not_paired(offset, ambiguous
     else:
         assert paired["X5"] == "P5"
         assert not any("ambiguous" in n for n in pairing.notes)
+
+
+@pytest.mark.parametrize("outliers", [0.2, 0.6])  # the measured set smaller / larger
+def test_free_matching_at_a_held_scale(outliers):
+    """A held scale maps measured to reference (target = s R source): the distances searched
+    are the reference's divided by it, whichever set is sampled."""
+    case = make_matching_case(300, scale=1.7, outlier_share=outliers, seed=1)
+    held = ModelSpec.build("similarity", fixed_scale=1 / 1.7)
+    assert (len(case.measured) < len(case.reference)) == (outliers == 0.2)
+    pairing = check_case(case, seed=1, spec=held)
+    assert len(pairing) == len(case.truth)
+    result = engine.fit(case.measured, case.reference, model="similarity", fixed_scale=1 / 1.7,
+                        pairing=pairing)
+    assert result.transform.scale == pytest.approx(1 / 1.7, rel=1e-15)
+    if outliers == 0.2:  # the wrong held scale finds no consistent quadruples
+        small = make_matching_case(60, scale=1.7, seed=1)
+        with pytest.raises(MatchError):
+            engine.find_pairs(small.measured, small.reference, "free",
+                              spec=ModelSpec.build("similarity", fixed_scale=1.7), seed=1)

@@ -63,6 +63,7 @@ AMBIGUOUS_SHARE = 0.9    # a rival explaining this share of the best's points is
 MIN_OVERLAP = 0.25       # share of common points free matching is sure to find before it gives up
 SURE_SHARE = 0.2         # a hypothesis explaining this share of the points is no chance
 SCALE_NARROW = 1.03      # then the scales searched are within 3 % of its scale
+HELD_SCALE_MISFIT = 2.5  # spacings this far from a held scale's ratio: no overlap of 6 % or more
 FIRST_SPREAD = 1.15      # an unknown scale is first searched within 15 % of the spacing ratio,
 FIRST_SHARE = 0.5        # for as many samples as find sets sharing half their points
 
@@ -159,14 +160,18 @@ def match_free(source: PointSet, target: PointSet, spec: ModelSpec, *,
         raise MatchError("the reference set has points at identical coordinates: remove the "
                          "duplicates before free matching")
     tol = TOLERANCE_SHARE * ref_spacing if tolerance is None else float(tolerance)
-    s_lo, s_hi = _scale_range(S, ref_spacing, spec)  # measured / reference distances
+    meas_tree = cKDTree(S)
+    meas_spacing = spacing(S, meas_tree)
+    s_lo, s_hi = _scale_range(meas_spacing / ref_spacing, spec)  # measured / reference
     rng = np.random.default_rng(seed)
+    if not spec.estimates_scale:
+        _check_held_scale(meas_spacing / ref_spacing, s_lo, spec)
     if n < m:
         # the common points are the larger share of the smaller set: sample the measured
         # points (4 common points in a sample are then likelier) and look for reference
         # quadruples; the transforms found map reference to measured
         ratio = math.sqrt(s_lo * s_hi)
-        search = _Search(S, T, tol * ratio, 1.0 / s_hi, 1.0 / s_lo, spec, rng)
+        search = _Search(S, T, tol * ratio, 1.0 / s_hi, 1.0 / s_lo, spec, rng, tree=meas_tree)
     else:
         search = _Search(T, S, tol, s_lo, s_hi, spec, rng, tree=ref_tree,
                          spacing_radius=(ref_spacing, ref_radius))
@@ -298,13 +303,30 @@ def _spacing_and_radius(T: np.ndarray, tree: cKDTree) -> tuple[float, float]:
     return float(np.median(d[:, 1])), float(np.median(d[:, k]))
 
 
-def _scale_range(S, ref_spacing: float, spec: ModelSpec) -> tuple[float, float]:
-    """Scales searched: the fixed one, or around the ratio of the sets' spacings."""
+def _scale_range(spacing_ratio: float, spec: ModelSpec) -> tuple[float, float]:
+    """Ratios of measured to reference distances searched: that of a held scale (which
+    maps measured to reference, so the ratio is its inverse), or around the ratio of the
+    sets' spacings (measured over reference)."""
     if not spec.estimates_scale:
-        s = spec.held_scale
-        return s, s
-    s0 = spacing(S) / ref_spacing
-    return s0 / SCALE_SPREAD, s0 * SCALE_SPREAD
+        ratio = 1.0 / spec.held_scale
+        return ratio, ratio
+    return spacing_ratio / SCALE_SPREAD, spacing_ratio * SCALE_SPREAD
+
+
+def _check_held_scale(spacing_ratio: float, ratio: float, spec: ModelSpec) -> None:
+    """Refuse a held scale the spacings contradict beyond what partial overlap explains
+    (a searched ratio this far off makes every sample match thousands of chance pairs)."""
+    off = spacing_ratio / ratio
+    if 1.0 / HELD_SCALE_MISFIT <= off <= HELD_SCALE_MISFIT:
+        return
+    fixed = spec.fixed_scale is not None
+    raise MatchError(
+        f"the measured points are spaced {spacing_ratio:.4g} times as far apart as the "
+        f"reference points, but the {spec.name} model holds the scale at "
+        f"{spec.held_scale:g}, which makes that {ratio:.4g}: give each table its unit, "
+        + ("or check the fixed scale" if fixed else "or let the similarity model estimate "
+           "the scale"),
+        hint=(("fixed_scale", None),) if fixed else (("model", "similarity"),))
 
 
 def _draw_sample(rng, T, ref_index: _PairIndex):
@@ -371,21 +393,24 @@ def _hypotheses(quad, S, T, index: _PairIndex, tol, s_lo, s_hi, spec: ModelSpec)
     if len(D) == 0:
         return []
     quads = np.column_stack([A[r4], B[r4], C[sub], D])
-    return _fit_quadruples(quads, S, T[idx], tol, spec)
+    # a held scale maps the probed set to the sampled one: the inverse of their ratio
+    return _fit_quadruples(quads, S, T[idx], tol, spec,
+                           None if spec.estimates_scale else 1.0 / s_lo)
 
 
-def _fit_quadruples(quads: np.ndarray, S, Tq, tol, spec: ModelSpec):
-    """Batch closed-form fits of measured quadruples onto the sample; mirrors fail."""
+def _fit_quadruples(quads: np.ndarray, S, Tq, tol, spec: ModelSpec, held=None):
+    """Batch closed-form fits of quadruples of ``S`` onto the sample ``Tq`` (at the scale
+    ``held`` when the model holds it); mirrors fail."""
     P = S[quads]                                         # (h, 4, 3)
     pc = P - P.mean(axis=1, keepdims=True)
     qc = Tq - Tq.mean(axis=0)
     H = np.einsum("kj,hki->hji", qc, pc)                 # sum q_c p_c^T per hypothesis
     R, _, _ = optimal_rotations(H)
     y = np.einsum("hij,hkj->hki", R, pc)
-    if spec.estimates_scale:
+    if held is None:
         s = np.einsum("kj,hkj->h", qc, y) / np.einsum("hkj,hkj->h", pc, pc)
     else:
-        s = np.full(len(H), spec.held_scale)
+        s = np.full(len(H), held)
     t = Tq.mean(axis=0) - s[:, None] * np.einsum("hij,hj->hi", R, P.mean(axis=1))
     resid = np.linalg.norm(Tq[None] - (s[:, None, None] * np.einsum("hij,hkj->hki", R, P)
                                        + t[:, None, :]), axis=2).max(axis=1)
