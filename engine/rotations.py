@@ -26,10 +26,17 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 ARCSEC_PER_RAD = 180.0 / np.pi * 3600.0
 CONVENTIONS = ("position_vector", "coordinate_frame")
+
+
+def _rotation():
+    """scipy's Rotation, imported when first used: importing scipy.spatial is most of
+    importing the engine, and a fit does not need it."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation
 
 
 def skew(v) -> np.ndarray:
@@ -67,7 +74,7 @@ def matrix_to_rodrigues(R) -> np.ndarray:
 
 def matrix_to_quaternion(R) -> np.ndarray:
     """Unit quaternion ``(w, x, y, z)`` with ``w >= 0``."""
-    x, y, z, w = Rotation.from_matrix(R).as_quat()
+    x, y, z, w = _rotation().from_matrix(R).as_quat()
     q = np.array([w, x, y, z])
     return -q if w < 0 else q
 
@@ -75,12 +82,12 @@ def matrix_to_quaternion(R) -> np.ndarray:
 def quaternion_to_matrix(q) -> np.ndarray:
     """Rotation matrix from a quaternion ``(w, x, y, z)`` (normalised here)."""
     w, x, y, z = q
-    return Rotation.from_quat([x, y, z, w]).as_matrix()
+    return _rotation().from_quat([x, y, z, w]).as_matrix()
 
 
 def matrix_to_axis_angle(R) -> tuple[np.ndarray, float]:
     """Unit axis and angle in degrees (0..180); the axis is +Z for no rotation."""
-    rv = Rotation.from_matrix(R).as_rotvec()
+    rv = _rotation().from_matrix(R).as_rotvec()
     angle = float(np.linalg.norm(rv))
     axis = rv / angle if angle > 0 else np.array([0.0, 0.0, 1.0])
     return axis, float(np.degrees(angle))
@@ -89,7 +96,7 @@ def matrix_to_axis_angle(R) -> tuple[np.ndarray, float]:
 def axis_angle_to_matrix(axis, angle_deg: float) -> np.ndarray:
     """Rotation of ``angle_deg`` about ``axis`` (right-hand rule)."""
     axis = np.asarray(axis, dtype=float)
-    return Rotation.from_rotvec(axis / np.linalg.norm(axis) * np.radians(angle_deg)).as_matrix()
+    return _rotation().from_rotvec(axis / np.linalg.norm(axis) * np.radians(angle_deg)).as_matrix()
 
 
 def rotvec_to_matrix(rv) -> np.ndarray:
@@ -119,7 +126,7 @@ def rotvec_to_matrix(rv) -> np.ndarray:
 
 def opk_deg_to_matrix(omega: float, phi: float, kappa: float) -> np.ndarray:
     """``R = M.T = Rx(omega) Ry(phi) Rz(kappa)`` (second paper), angles in degrees."""
-    return Rotation.from_euler("XYZ", [omega, phi, kappa], degrees=True).as_matrix()
+    return _rotation().from_euler("XYZ", [omega, phi, kappa], degrees=True).as_matrix()
 
 
 def matrix_to_opk_deg(R) -> np.ndarray:
@@ -132,7 +139,7 @@ def helmert_to_matrix(rx: float, ry: float, rz: float,
     """Exact rotation matrix of Helmert angles given in arc-seconds."""
     _check_convention(convention)
     angles = np.array([rx, ry, rz], dtype=float) / ARCSEC_PER_RAD
-    R = Rotation.from_euler("XYZ", angles).as_matrix()
+    R = _rotation().from_euler("XYZ", angles).as_matrix()
     return R if convention == "position_vector" else R.T
 
 

@@ -24,6 +24,8 @@ Examples
 """
 from __future__ import annotations
 
+# The quantiles come from scipy.special (scipy.stats computes them with the same
+# functions, but importing it takes three times as long).
 import math
 from functools import lru_cache
 
@@ -35,17 +37,17 @@ DEFAULT_BETA0 = 0.80
 @lru_cache(maxsize=256)
 def noncentrality(alpha0: float, beta0: float) -> float:
     """``λ0 = (z_{1-α0/2} + z_{β0})²``: the bias a 1-D test detects with power β0."""
-    from scipy.stats import norm
+    from scipy.special import ndtri
 
-    return float((norm.isf(alpha0 / 2) + norm.ppf(beta0)) ** 2)
+    return float((-ndtri(alpha0 / 2) + ndtri(beta0)) ** 2)
 
 
 @lru_cache(maxsize=256)
 def w_critical(alpha0: float) -> float:
     """Critical value of Baarda's w-test (two-sided, standard normal)."""
-    from scipy.stats import norm
+    from scipy.special import ndtri
 
-    return float(norm.isf(alpha0 / 2))
+    return float(-ndtri(alpha0 / 2))
 
 
 @lru_cache(maxsize=256)
@@ -57,9 +59,9 @@ def tau_critical(alpha0: float, dof: int) -> float:
     """
     if dof < 2:
         return float("nan")
-    from scipy.stats import t as student
+    from scipy.special import stdtrit
 
-    t = float(student.isf(alpha0 / 2, dof - 1))
+    t = float(-stdtrit(dof - 1, alpha0 / 2))
     return math.sqrt(dof) * t / math.sqrt(dof - 1 + t * t)
 
 
@@ -68,11 +70,11 @@ def point_level(d: int, alpha0: float, beta0: float) -> float:
     """``alpha_d`` of the d-dimensional point test with the 1-D test's λ0 and β0."""
     if d == 1:
         return alpha0
-    from scipy.stats import chi2, ncx2
+    from scipy.special import chdtrc, chndtrix
 
     lam = noncentrality(alpha0, beta0)
-    crit = float(ncx2.ppf(1 - beta0, d, lam))
-    return float(chi2.sf(crit, d))
+    crit = float(chndtrix(1 - beta0, d, lam))
+    return float(chdtrc(d, crit))
 
 
 @lru_cache(maxsize=1024)
@@ -80,22 +82,22 @@ def point_critical(d: int, dof: int, alpha0: float, beta0: float, apriori: bool)
     """Critical value of the point test: F(d, ∞) a priori, F(d, dof − d) a posteriori."""
     level = point_level(d, alpha0, beta0)
     if apriori:
-        from scipy.stats import chi2
+        from scipy.special import chdtri
 
-        return float(chi2.isf(level, d)) / d
+        return float(chdtri(d, level)) / d
     if dof - d < 1:
         return float("nan")
-    from scipy.stats import f
+    from scipy.special import fdtri
 
-    return float(f.isf(level, d, dof - d))
+    return float(fdtri(d, dof - d, 1.0 - level))
 
 
 @lru_cache(maxsize=256)
 def global_bounds(dof: int, alpha: float) -> tuple[float, float]:
     """Two-sided χ² bounds of ``vᵀPv / σ0²``."""
-    from scipy.stats import chi2
+    from scipy.special import chdtri, gammaincinv
 
-    return float(chi2.ppf(alpha / 2, dof)), float(chi2.isf(alpha / 2, dof))
+    return float(2 * gammaincinv(dof / 2, alpha / 2)), float(chdtri(dof, alpha / 2))
 
 
 def global_test(vtpv: float, dof: int, sigma0_apriori: float, alpha: float) -> dict | None:

@@ -84,6 +84,34 @@ def test_engine_fits_without_the_spreadsheet_libraries():
     assert done.stdout.split() == ["1.0", "+proj=helmert"]
 
 
+def test_a_fit_by_name_loads_neither_scipy_stats_nor_scipy_spatial():
+    """The cold start (an Excel function's first call, a command): importing scipy.stats or
+    scipy.spatial costs more than the rest of the engine. The quantiles come from
+    scipy.special; matching by distances and rotation conversions load them when used."""
+    code = textwrap.dedent("""
+        import sys
+        import numpy as np, engine
+        loaded = [m for m in ("scipy.stats", "scipy.spatial") if m in sys.modules]
+        p = np.random.default_rng(0).uniform(0, 10, (6, 3))
+        names = [str(k) for k in range(6)]
+        r = engine.fit(engine.PointSet.from_array(p, names),
+                       engine.PointSet.from_array(p + 1.0, names), model="similarity")
+        loaded += [m for m in ("scipy.stats", "scipy.spatial") if m in sys.modules]
+        print(r.n_common, r.dof, repr(r.point_critical), *loaded)
+    """)
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          cwd=ROOT)
+    assert done.returncode == 0, done.stderr
+    n, dof, critical, *loaded = done.stdout.split()
+    assert (n, dof, loaded) == ("6", "11", [])
+    # the same critical value as scipy.stats gives (F of the B-method's point test)
+    from scipy import stats
+
+    lam = (stats.norm.isf(0.0005) + stats.norm.ppf(0.8)) ** 2
+    level = stats.chi2.sf(stats.ncx2.ppf(0.2, 3, lam), 3)
+    assert float(critical) == pytest.approx(stats.f.isf(level, 3, 8), rel=1e-12)
+
+
 def test_engine_messages_name_no_command_line_flag():
     """No string of the engine but its docstrings (documentation, not messages) names a
     flag: the front ends phrase the engine's hints in their own words."""

@@ -22,10 +22,19 @@ from ..models import ModelSpec
 from ..points import PointSet
 from .by_name import match_by_name, normalised_names
 from .distance import match_by_distance
-from .free import match_free
 from .pairing import Pairing
 
 MATCH_MODES = ("name", "distance", "free")
+
+
+def __getattr__(name):
+    # free matching needs scipy.spatial, whose import is most of importing the engine:
+    # it is loaded when first used
+    if name == "match_free":
+        from .free import match_free
+
+        return match_free
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 __all__ = ["MATCH_MODES", "Pairing", "find_pairs", "match_by_distance", "match_by_name",
            "match_free"]
@@ -67,6 +76,8 @@ def find_pairs(source: PointSet, target: PointSet, mode: str = "name", *,
                                  _known_pairs(source, target, known, ignore_case),
                                  tolerance=tolerance)
     if mode == "free":
+        from .free import match_free  # with scipy.spatial, loaded when first needed
+
         return match_free(source, target, spec, tolerance=tolerance, seed=seed)
     raise InputError(f"unknown matching mode {mode!r}: choose one of {', '.join(MATCH_MODES)}")
 

@@ -28,7 +28,6 @@ Examples
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from ..errors import MatchError
 from ..geometry import check_geometry, spacing
@@ -97,6 +96,8 @@ def nearest_pairs(moved: np.ndarray, target: np.ndarray, threshold: float,
     if len(src_ids) == 0 or len(tgt_ids) == 0 or threshold <= 0:
         empty = np.zeros(0, int)
         return empty, empty, np.zeros(0)
+    from scipy.spatial import cKDTree  # loaded when matching first runs
+
     tree = cKDTree(moved[src_ids])
     dist, k = tree.query(target[tgt_ids], distance_upper_bound=threshold)
     ok = np.isfinite(dist)
@@ -122,6 +123,8 @@ def _rivals(moved, T, s, t, free_s, free_t, threshold: float, sigma: float) -> d
     left_s[s], left_t[t] = False, False
     if not len(s) or sigma <= 0 or not (left_s.any() or left_t.any()):
         return {}
+    from scipy.spatial import cKDTree
+
     d = np.linalg.norm(T[t] - moved[s], axis=1)
     reach = np.minimum(np.sqrt(d * d + 2 * np.log(RIVAL_ODDS) * sigma * sigma), threshold)
     found = {}
