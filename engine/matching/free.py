@@ -78,14 +78,23 @@ class _PairIndex:
             pairs = np.column_stack([i, j])
         else:
             pairs = cKDTree(pts).query_pairs(radius, output_type="ndarray")
-        d = np.linalg.norm(pts[pairs[:, 0]] - pts[pairs[:, 1]], axis=1)
+        # a million points index some ten million pairs: 32-bit indices and no more
+        # temporaries than needed keep that within memory
+        pairs = pairs.astype(np.int32 if n < 2 ** 31 else np.int64, copy=False)
+        diff = pts[pairs[:, 0]]
+        diff -= pts[pairs[:, 1]]
+        d = np.sqrt(np.einsum("ij,ij->i", diff, diff))
+        del diff
         order = np.argsort(d, kind="stable")
         self.pairs, self.dist = pairs[order], d[order]
+        del order
         a = np.concatenate([pairs[:, 0], pairs[:, 1]])
         b = np.concatenate([pairs[:, 1], pairs[:, 0]])
-        dd = np.concatenate([d, d])
+        del pairs
         order = np.argsort(a, kind="stable")
-        self.nbr, self.nbr_dist = b[order], dd[order]
+        self.nbr = b[order]
+        del b
+        self.nbr_dist = np.concatenate([d, d])[order]
         self.indptr = np.searchsorted(a[order], np.arange(n + 1))
 
     def pairs_between(self, lo: float, hi: float):
