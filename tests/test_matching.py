@@ -318,3 +318,16 @@ def test_free_matching_at_a_held_scale(outliers):
         with pytest.raises(MatchError):
             engine.find_pairs(small.measured, small.reference, "free",
                               spec=ModelSpec.build("similarity", fixed_scale=1.7), seed=1)
+
+
+def test_a_measured_set_of_doubled_points_is_still_matched_freely():
+    # every measured point twice (a repeated export): the measured spacing is 0, which
+    # says nothing about the scale, so it is not taken for a unit mix-up
+    case = make_matching_case(60, seed=3)
+    c = case.measured.coords
+    doubled = engine.PointSet.from_array(
+        np.vstack([c, c]), list(case.measured.names) + [f"{n}b" for n in case.measured.names])
+    pairing = engine.find_pairs(doubled, case.reference, "free", spec=RIGID, seed=3)
+    paired = {doubled.names[i].rstrip("b"): case.reference.names[j]
+              for i, j in zip(pairing.source_index, pairing.target_index)}
+    assert paired == case.truth

@@ -173,7 +173,7 @@ def match_free(source: PointSet, target: PointSet, spec: ModelSpec, *,
     meas_spacing = spacing(S, meas_tree)
     s_lo, s_hi = _scale_range(meas_spacing / ref_spacing, spec)  # measured / reference
     rng = np.random.default_rng(seed)
-    if not spec.estimates_scale:
+    if not spec.estimates_scale and meas_spacing > 0:
         _check_held_scale(meas_spacing / ref_spacing, s_lo, spec)
     if n < m:
         # the common points are the larger share of the smaller set: sample the measured
