@@ -331,3 +331,24 @@ def test_a_measured_set_of_doubled_points_is_still_matched_freely():
     paired = {doubled.names[i].rstrip("b"): case.reference.names[j]
               for i, j in zip(pairing.source_index, pairing.target_index)}
     assert paired == case.truth
+
+
+def test_matching_says_when_unpaired_points_would_pair_by_chance():
+    """Noise at 2 % of the spacing with 30 % of the reference and 20 % of the measured points
+    unpaired: about 350 x 600 / 1e6 m^3 x 4/3 pi (5 sigma)^3 = 0.075 chance pairs are
+    expected at the threshold, and the notes say so; at 1 mm noise they do not."""
+    step = engine.geometry.spacing(make_matching_case(2000, seed=0).reference.coords)
+    noisy = make_matching_case(2000, seed=2, noise=0.02 * step)
+    pairing = engine.find_pairs(noisy.measured, noisy.reference, "free", spec=RIGID, seed=2)
+    note = next(n for n in pairing.notes if "by chance" in n)
+    found = re.fullmatch(r"free matching: at the threshold ([0-9.]+) the points left without "
+                         r"a partner would pair by chance about ([0-9.]+) times, so as many of "
+                         r"the pairs found may be chance pairs: the ones with the largest "
+                         r"residuals are the first to doubt \(names or known pairs settle it\)",
+                         note)
+    threshold, expected = map(float, found.groups())
+    assert threshold == pytest.approx(5 * 0.02 * step, rel=0.1)
+    assert 0.03 < expected < 0.2
+    quiet = make_matching_case(2000, seed=2)
+    pairing = engine.find_pairs(quiet.measured, quiet.reference, "free", spec=RIGID, seed=2)
+    assert not any("by chance" in n for n in pairing.notes)

@@ -154,6 +154,48 @@ def _ambiguity_notes(doubtful) -> list:
     return notes
 
 
+CHANCE_NOTED = 0.01   # chance pairs expected at the threshold worth a note
+CHANCE_REACH = 4.0    # the unpaired points' density is counted within this many thresholds
+
+
+def expected_chance_pairs(moved, T, free_s, free_t, threshold: float) -> float:
+    """How many pairs the points left unpaired would form by chance within ``threshold``.
+
+    A point with no partner (an outlier, a point the other set lacks) pairs with any
+    point of the other set within the threshold ``r``. With the unpaired points'
+    local density counted within ``R = CHANCE_REACH * r`` (``N`` pairs of unpaired
+    points closer than ``R``), ``N (r / R)^d`` such pairs are expected; as many as that
+    may hide among the pairs found.
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> a, b = rng.uniform(0, 10, (500, 3)), rng.uniform(0, 10, (500, 3))
+    >>> free = np.ones(500, bool)
+    >>> e = expected_chance_pairs(a, b, free, free, 0.1)  # 500 * 500 / 1000 * 4/3 pi 0.001
+    >>> 0.5 < e < 1.6
+    True
+    """
+    if threshold <= 0 or not free_s.any() or not free_t.any():
+        return 0.0
+    from scipy.spatial import cKDTree
+
+    reach = CHANCE_REACH * threshold
+    count = cKDTree(moved[free_s]).count_neighbors(cKDTree(T[free_t]), reach)
+    return float(count) * (threshold / reach) ** moved.shape[1]
+
+
+def _chance_note(moved, T, free_s, free_t, threshold: float, mode: str) -> list:
+    """A note when the unpaired points are dense enough to pair by chance."""
+    expected = expected_chance_pairs(moved, T, free_s, free_t, threshold)
+    if expected < CHANCE_NOTED:
+        return []
+    return [f"{mode} matching: at the threshold {threshold:.4g} the points left without a "
+            f"partner would pair by chance about {expected:.2g} times, so as many of the "
+            "pairs found may be chance pairs: the ones with the largest residuals are the "
+            "first to doubt (names or known pairs settle it)"]
+
+
 def _near_misses(source, target, moved, T, free_s, free_t, threshold, radius) -> list:
     """Notes on unmatched measured points close to an unmatched reference point."""
     if radius <= threshold:
@@ -249,6 +291,7 @@ def match_by_distance(source: PointSet, target: PointSet, spec: ModelSpec, known
     notes += _ambiguity_notes(doubtful)
     free_s[s] = False
     free_t[t] = False
+    notes += _chance_note(moved, T[:, plane], free_s, free_t, threshold, mode)
     radius = near_miss_radius or tolerance or default_tolerance(T[:, plane])
     notes += _near_misses(source, target, transform(S)[:, plane], T[:, plane], free_s, free_t,
                           threshold, radius)
