@@ -106,6 +106,14 @@ class SimilarityParametrization(PointDerivatives):
         full[6, 5] = np.degrees(1.0)  # a plane rotation turns with the increment about Z
         return dict(zip(ANGLE_VALUES, full[:, self.free]))
 
+    def _rotation(self, full) -> np.ndarray:
+        """``exp([d]x) R0`` for the rotation increments ``d`` of ``full`` (R0 itself at
+        ``d = 0``, where every statistic is taken)."""
+        d = full[3:6]
+        if not d.any():
+            return self.base.rotation
+        return rotvec_to_matrix(d) @ self.base.rotation
+
     def _full(self, theta):
         full = np.zeros(7)
         full[self.free] = theta
@@ -122,7 +130,7 @@ class SimilarityParametrization(PointDerivatives):
     def transform(self, theta) -> SimilarityTransform:
         """The transform at ``theta`` (internal, free parameters only)."""
         full = self._full(theta)
-        R = rotvec_to_matrix(full[3:6]) @ self.base.rotation
+        R = self._rotation(full)
         s = self.base.scale + full[6]
         t = self.mu_q + self._tc(full, R, s) - s * R @ self.mu_p
         t[self.locked_t] = 0.0
@@ -133,7 +141,7 @@ class SimilarityParametrization(PointDerivatives):
 
     def _rotated(self, theta, rows=slice(None)):
         full = self._full(theta)
-        R = rotvec_to_matrix(full[3:6]) @ self.base.rotation
+        R = self._rotation(full)
         return full, R, self.pc[rows] @ R.T
 
     def residuals(self, theta, rows=slice(None)) -> np.ndarray:
@@ -182,7 +190,7 @@ class SimilarityParametrization(PointDerivatives):
     def jacobian_at(self, theta, pc: np.ndarray) -> np.ndarray:
         """The Jacobian for centred source points ``pc`` (affine in them)."""
         full = self._full(theta)
-        R = rotvec_to_matrix(full[3:6]) @ self.base.rotation
+        R = self._rotation(full)
         y = pc @ R.T
         s = self.base.scale + full[6]
         n = len(y)
@@ -200,6 +208,8 @@ class SimilarityParametrization(PointDerivatives):
             for k in self.locked_t:
                 J[:, k, 3:6] += s * lever[k]
                 J[:, k, 6] -= m[k]
+        if self.dims == 3 and len(self.free) == 7:
+            return J
         return J[:, : self.dims][:, :, self.free]
 
 

@@ -116,7 +116,9 @@ def moment_normal_matrix(param, theta, weights, blocks: np.ndarray | None = None
 
     if weights is None or np.ndim(weights) == 1:
         M = moments(weights)
-        return np.einsum("fg,fiu,giv->uv", M, G, G)
+        u = G.shape[2]
+        MG = np.tensordot(M, G, axes=(1, 0))  # sum_g M_fg G_g
+        return G.reshape(-1, u).T @ MG.reshape(-1, u)
     Ms = np.stack([moments(weights[:, i]) for i in range(dims)])
     return np.einsum("ifg,fiu,giv->uv", Ms, G, G)
 
