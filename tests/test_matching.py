@@ -256,14 +256,18 @@ def test_a_measured_set_larger_than_the_reference_is_matched():
 def test_the_scale_search_narrows_around_the_scale_found():
     """Once a hypothesis explains a fifth of the points, the distance ratios searched close in
     on its scale: the band holds the true ratio of measured to reference distances."""
-    from engine.matching.free import _scale_range, _Search
+    from scipy.spatial import cKDTree
+
+    from engine.matching.free import _scale_range, _Search, _spacing_and_radius
 
     case = make_matching_case(600, scale=0.5, seed=2)
     spec = ModelSpec.build("similarity")
     T, S = case.reference.coords, case.measured.coords
     tol = 0.05 * engine.geometry.spacing(T)
     lo, hi = _scale_range(engine.geometry.spacing(S) / engine.geometry.spacing(T), spec)
-    search = _Search(T, S, tol, lo, hi, spec, np.random.default_rng(0))
+    tree = cKDTree(T)
+    search = _Search(T, S, tol, lo, hi, spec, np.random.default_rng(0), tree,
+                     _spacing_and_radius(T, tree)[1])
     search.run(0.999, 20000)
     assert lo < 0.5 < hi and search.r_lo < 0.5 < search.r_hi
     assert search.r_hi / search.r_lo == pytest.approx(1.03 ** 2)

@@ -293,7 +293,6 @@ def match_by_distance(source: PointSet, target: PointSet, spec: ModelSpec, known
     free_t[t] = False
     notes += _chance_note(moved, T[:, plane], free_s, free_t, threshold, mode)
     radius = near_miss_radius or tolerance or default_tolerance(T[:, plane])
-    notes += _near_misses(source, target, transform(S)[:, plane], T[:, plane], free_s, free_t,
-                          threshold, radius)
+    notes += _near_misses(source, target, moved, T[:, plane], free_s, free_t, threshold, radius)
     return Pairing.with_unmatched(source, target, all_s[order], all_t[order],
                                   list(how[order]), mode=mode, notes=notes)

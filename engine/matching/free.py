@@ -170,7 +170,9 @@ def match_free(source: PointSet, target: PointSet, spec: ModelSpec, *,
                          "duplicates before free matching")
     tol = TOLERANCE_SHARE * ref_spacing if tolerance is None else float(tolerance)
     meas_tree = cKDTree(S)
-    meas_spacing = spacing(S, meas_tree)
+    # the measured set's sampling radius is needed only when its points are sampled
+    meas_spacing, meas_radius = (_spacing_and_radius(S, meas_tree) if n < m
+                                 else (spacing(S, meas_tree), None))
     s_lo, s_hi = _scale_range(meas_spacing / ref_spacing, spec)  # measured / reference
     rng = np.random.default_rng(seed)
     if not spec.estimates_scale and meas_spacing > 0:
@@ -180,10 +182,10 @@ def match_free(source: PointSet, target: PointSet, spec: ModelSpec, *,
         # points (4 common points in a sample are then likelier) and look for reference
         # quadruples; the transforms found map reference to measured
         ratio = math.sqrt(s_lo * s_hi)
-        search = _Search(S, T, tol * ratio, 1.0 / s_hi, 1.0 / s_lo, spec, rng, tree=meas_tree)
+        search = _Search(S, T, tol * ratio, 1.0 / s_hi, 1.0 / s_lo, spec, rng, meas_tree,
+                         meas_radius)
     else:
-        search = _Search(T, S, tol, s_lo, s_hi, spec, rng, tree=ref_tree,
-                         spacing_radius=(ref_spacing, ref_radius))
+        search = _Search(T, S, tol, s_lo, s_hi, spec, rng, ref_tree, ref_radius)
     search.run(confidence, max_samples)
     best, samples = search.best, search.samples
     hypotheses = [(score, t.inverse() if n < m else t) for score, t in search.hypotheses]
@@ -238,15 +240,15 @@ class _Search:
 
     ``tol`` is in the units of ``A``; the hypotheses are transforms from ``B`` to
     ``A``, each with the number of ``B`` points it brings within ``tol`` of a point
-    of ``A``.
+    of ``A``. ``tree`` is the cKDTree of ``A`` and ``radius`` its sampling radius
+    (:func:`_spacing_and_radius`).
     """
 
-    def __init__(self, A, B, tol, r_lo, r_hi, spec: ModelSpec, rng, *, tree=None,
-                 spacing_radius=None):
+    def __init__(self, A, B, tol, r_lo, r_hi, spec: ModelSpec, rng, tree: cKDTree,
+                 radius: float):
         self.A, self.B, self.tol, self.spec, self.rng = A, B, tol, spec, rng
         self.r_lo, self.r_hi = r_lo, r_hi
-        self.tree = cKDTree(A) if tree is None else tree
-        _, radius = spacing_radius or _spacing_and_radius(A, self.tree)
+        self.tree = tree
         self.index_a = _PairIndex(A, radius)
         radius_b = radius * r_hi + 2 * tol * r_hi
         self.index_b = _PairIndex(B, math.inf if len(B) <= FULL_INDEX_BELOW else radius_b)
