@@ -290,16 +290,15 @@ def value_jacobian(values_of, param, names, angular, exact: dict | None = None) 
     if rows is not None:
         known.update(zip(("tx", "ty", "tz"), rows()))
     scale_column = getattr(param, "scale_column", None)
-    # the scale moves only the scale's values; no other value depends on it
     only_translation = set(getattr(param, "translation_columns", ()))
-    if hasattr(param, "scale_column"):  # a scale (or none) that only its column moves
+    if hasattr(param, "scale_column"):
+        # the scale (or none, when held) moves only the scale's values, and only they
+        # depend on it
         for k, per_scale in SCALE_DERIVATIVES.items():
             known[k] = np.zeros(u)
             if scale_column is not None:
                 known[k][scale_column] = per_scale
     unknown = [i for i, k in enumerate(names) if k not in known]
-    if scale_column is not None:
-        D[:, scale_column] = [SCALE_DERIVATIVES.get(k, 0.0) for k in names]
     for i, k in enumerate(names):
         if k in known:
             D[i] = known[k]

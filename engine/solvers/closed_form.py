@@ -134,20 +134,19 @@ def handedness(pc: np.ndarray, qc: np.ndarray, w: np.ndarray) -> dict:
     True
     """
     H = cross_covariance(pc, qc, w)
-    if np.linalg.det(H) >= 0:  # det(U V^T) has the sign of det(H): the best fit is proper
+    # det(U V^T) has the sign of det(H): only with det(H) < 0 is the best orthogonal
+    # fit a reflection
+    if np.linalg.det(H) >= 0:
         return {"mirror": False}
-    _, sv, sign = optimal_rotations(H[None])
-    sv, det = sv[0], sign[0]
     sq, sp = weighted_sum_sq(qc, w), weighted_sum_sq(pc, w)
     if sp == 0:
         return {"mirror": False}
-    best = sv.sum()
-    flipped = best - 2 * sv[-1]  # the best fit of the other handedness
-    proper = best if det > 0 else flipped
-    improper = best if det < 0 else flipped
-    sse_rot = max(sq - proper ** 2 / sp, 0.0)
-    sse_ref = max(sq - improper ** 2 / sp, 0.0)
-    return {"mirror": bool(det < 0 and sse_rot > 4.0 * sse_ref + 1e-12 * sq)}
+    sv = np.linalg.svd(H, compute_uv=False)
+    reflection = sv.sum()
+    rotation = reflection - 2 * sv[-1]  # the best proper rotation gives up the last one
+    sse_rot = max(sq - rotation ** 2 / sp, 0.0)
+    sse_ref = max(sq - reflection ** 2 / sp, 0.0)
+    return {"mirror": bool(sse_rot > 4.0 * sse_ref + 1e-12 * sq)}
 
 
 def _rotation_about_axis(H: np.ndarray, axis: int) -> np.ndarray:
