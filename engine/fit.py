@@ -24,9 +24,7 @@ from .points import PointSet
 from .result import ANGULAR, PAPER_FORM_MISSING, FitResult, parameter_values
 from .robust import reweighted
 from .rotations import CONVENTIONS
-from .solvers import (
-    METHODS,
-)
+from .solvers import METHODS
 from .solvers.affine import AffineParametrization
 from .solvers.closed_form import handedness
 from .solvers.estimate import estimate, point_weights

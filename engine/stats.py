@@ -157,8 +157,8 @@ def _hat_blocks(param, G, Qxx, dims):
     upper = _UPPER[dims]
     if not len(Qxx):
         return lambda rows: np.zeros((len(upper), len(param.pc[rows])))
-    rows = G.reshape(4 * dims, -1)                          # the blocks' rows, stacked
-    K = (rows @ Qxx @ rows.T).reshape(4, dims, 4, dims).transpose(0, 2, 1, 3)  # G_f Q G_gᵀ
+    stacked = G.reshape(4 * dims, -1)                       # the blocks' rows, stacked
+    K = (stacked @ Qxx @ stacked.T).reshape(4, dims, 4, dims).transpose(0, 2, 1, 3)  # G_f Q G_gᵀ
     f, g = _PAIR_INDEX
     C = K[f, g] + np.where((f != g)[:, None, None], K[g, f], 0.0)  # (pairs, dims, dims)
     i, j = np.array(upper).T

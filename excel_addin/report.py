@@ -92,7 +92,7 @@ def make_report(input_path, output_path=None, *, force: bool = False,
     result = fit_book(book, timings)
     t2 = time.perf_counter()
     sheets = write_report(book, result, output, force=force, input_name=input_name,
-                              inputs=inputs)
+                          inputs=inputs)
     if timings is not None:
         timings["write"] = time.perf_counter() - t2
     if pdf:
