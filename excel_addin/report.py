@@ -128,10 +128,7 @@ def save_rendered(sheets: list, save) -> None:
 
 def put(ws, row: int, column: int, value):
     """Write one cell; text is always text, never a live formula (a point name ``=1+2``)."""
-    cell = ws.cell(row=row, column=column, value=_cell_text(value))
-    if cell.data_type == "f":
-        cell.data_type = "s"
-    return cell
+    return _as_text(ws.cell(row=row, column=column, value=_cell_text(value)))
 
 
 def _cell_text(value):
@@ -139,6 +136,13 @@ def _cell_text(value):
     if isinstance(value, str) and ILLEGAL_CHARACTERS_RE.search(value):
         return ILLEGAL_CHARACTERS_RE.sub("\ufffd", value)
     return value
+
+
+def _as_text(cell):
+    """``cell`` with text that looks like a formula kept as text."""
+    if cell.data_type == "f":
+        cell.data_type = "s"
+    return cell
 
 
 def render(sheets: list) -> Workbook:
@@ -203,10 +207,7 @@ class _CellMaker:
             self.styles[column] = prototype._style
 
     def _cell(self, value) -> Cell:
-        cell = WriteOnlyCell(self.ws, _cell_text(value))
-        if cell.data_type == "f":
-            cell.data_type = "s"
-        return cell
+        return _as_text(WriteOnlyCell(self.ws, _cell_text(value)))
 
     def value(self, column: int, value):
         if isinstance(value, float):
