@@ -1,15 +1,22 @@
-"""Excel-function benchmark: CF_* calls on 8 points through xlwings' own Office.js path.
+"""Excel-function benchmark: CF_* calls through xlwings' own Office.js path.
 
-Measured in one run, best of ``--repeat``:
+Measured in one run, best of ``--repeat``, on 8 points:
 
-* a no-op function with the same two range arguments, through the same path
-  (xlwings' own overhead: argument conversion, dispatch, result conversion);
+* a no-op function with the same two range arguments (the functions' own
+  converter options), through the same path (xlwings' own overhead: argument
+  conversion, dispatch, result conversion);
 * the bare engine call (read the two tables, fit);
 * CF_RMS on fresh ranges (a fit);
 * a recalculation of CF_FIT, CF_RESIDUALS, CF_RMS and CF_TRANSFORM on the same
   ranges and options (one fit, shared through the functions' cache).
 
 Goal: a CF_* call costs at most 2x the bare engine call plus xlwings' overhead.
+
+Then on large ranges (``--sizes``, default 5,000 and 50,000 points): CF_RMS
+against the no-op plus the bare engine call, and what xlwings' value converter
+(``np.array``, ``ndim=2, dtype=object``) would cost per cell beside the ``raw``
+converter the functions use. Goal at every size: CF_RMS <= 2x (no-op + bare
+engine call).
 
 Run: ``python bench/bench_udfs.py [--repeat 30]``
 """
@@ -42,17 +49,41 @@ def shifted(rows, dx):
     return [rows[0]] + [[r[0], r[1] + dx, r[2] - 0.5 * dx, r[3] + 0.1] for r in rows[1:]]
 
 
+def range_options(name="measured"):
+    """The converter options of the functions' range arguments (``doc`` left out)."""
+    options = dict(udfs.cf_rms.__xlfunc__["argmap"][name]["options"])
+    convert = options.pop("convert", None)
+    return convert, options
+
+
 def noop_module():
+    """No-op functions on two ranges: with the functions' own converter, and with
+    xlwings' value converter (numpy, object cells), for the per-cell cost."""
     module = types.ModuleType("noop_udfs")
+    convert, options = range_options()
+
+    @xw.func
+    @xw.arg("measured", convert, **options)
+    @xw.arg("reference", convert, **options)
+    def cf_noop(measured, reference):
+        return 0.0
 
     @xw.func
     @xw.arg("measured", np.array, ndim=2, dtype=object)
     @xw.arg("reference", np.array, ndim=2, dtype=object)
-    def cf_noop(measured, reference):
+    def cf_noop_converted(measured, reference):
         return 0.0
 
     module.cf_noop = cf_noop
+    module.cf_noop_converted = cf_noop_converted
     return module
+
+
+def table(n, dx=0.0):
+    """A Name, X, Y, Z range of ``n`` points (a header row first), moved by ``dx``."""
+    rng = np.random.default_rng(n)
+    xyz = rng.uniform(0, 500, (n, 3)) + [dx, -0.5 * dx, 0.1]
+    return [["Name", "X", "Y", "Z"]] + [[f"p{k}", *map(float, c)] for k, c in enumerate(xyz)]
 
 
 def call(module, name, *args):
@@ -75,6 +106,7 @@ def best(fn, repeat):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=30)
+    ap.add_argument("--sizes", type=int, nargs="*", default=[5_000, 50_000])
     args = ap.parse_args()
     noop = noop_module()
     ref = shifted(M, 100.0)
@@ -113,6 +145,29 @@ def main():
     print(f"four functions on the same ranges minus 4x xlwings' overhead: {shared:.2f}x one "
           "bare engine call (one fit, shared; the rest is each function's own table)")
     assert udf_core.FIT_CACHE_SIZE >= 4
+    for n in args.sizes:
+        large(noop, n, max(1, args.repeat // 10))
+
+
+def large(noop, n, repeat):
+    """CF_RMS on ``n`` points against the no-op with the same arguments plus the bare
+    engine call, and xlwings' value converter per cell."""
+    m = table(n)
+
+    def fresh(k):
+        return table(n, 100.0 + k)
+
+    overhead = best(lambda k: call(noop, "cf_noop", m, fresh(k)), repeat)
+    converted = best(lambda k: call(noop, "cf_noop_converted", m, fresh(k)), 1)
+    bare = best(lambda k: engine.fit(read_table(m)[0], read_table(fresh(k))[0]), repeat)
+    one = best(lambda k: call(udfs, "cf_rms", m, fresh(k + 1000)), repeat)
+    cells = 2 * 4 * (n + 1)
+    ratio = one / (overhead + bare)
+    print(f"N = {n}: no-op {overhead * 1e3:.1f} ms, bare engine {bare * 1e3:.1f} ms, "
+          f"CF_RMS {one * 1e3:.1f} ms; xlwings' value converter would take "
+          f"{converted * 1e3:.0f} ms ({converted / cells * 1e6:.1f} us a cell)")
+    print(f"goal N = {n}: CF_RMS vs no-op + bare engine call: {ratio:.2f}x (limit {GOAL:g}x) "
+          f"{'PASS' if ratio <= GOAL else 'FAIL'}")
 
 
 if __name__ == "__main__":
