@@ -138,7 +138,8 @@ def observation_weights(weights, n: int, dims: int) -> np.ndarray:
 
 
 # the upper triangle of a symmetric d x d block, row by row
-_UPPER = {2: ((0, 0), (0, 1), (1, 1)), 3: ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))}
+_UPPER = {1: ((0, 0),), 2: ((0, 0), (0, 1), (1, 1)),
+          3: ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))}
 # products phi_f phi_g of phi = (1, p): the constant, the linear, then the quadratic terms
 _PAIRS = tuple((f, g) for f in range(4) for g in range(f, 4))
 _PAIR_INDEX = np.array(_PAIRS).T
@@ -209,10 +210,14 @@ def _point_statistics(H, rows, v, w, sigma0, scale0, lambda0, out, quad):
 
 
 def _quadratic_inverse(Q: dict, v: np.ndarray) -> np.ndarray:
-    """``v_kᵀ Q_k⁻¹ v_k`` for stacks of symmetric 2x2 or 3x3 blocks given by their upper
+    """``v_kᵀ Q_k⁻¹ v_k`` for stacks of symmetric 1x1, 2x2 or 3x3 blocks given by their upper
     entries ``Q[(i, j)]`` (k,) and ``v`` (dims, k), by the adjugate (vectorised); NaN
     where a block is (nearly) singular, i.e. the point is uncontrolled."""
-    if len(v) == 2:
+    if len(v) == 1:  # one observation per point (a vertical adjustment)
+        det = Q[0, 0]
+        num = v[0] * v[0]
+        scale = np.abs(det)
+    elif len(v) == 2:
         a, b, d = Q[0, 0], Q[0, 1], Q[1, 1]
         x, y = v
         det = a * d - b * b

@@ -168,3 +168,33 @@ def test_a_setting_declared_once_reaches_every_front_end(tmp_path):
     out = json.loads(done.stdout.strip().splitlines()[-1])
     assert out == {"help": True, "template": "site_code", "report_exit": 0,
                    "report": "HALL-3", "function": "B7"}
+
+
+# the engine's libraries besides the standard library; pyproj for every CRS and projection,
+# in the site calibration only
+ENGINE_LIBRARIES = {"numpy", "scipy", "pyproj", "engine"}
+PYPROJ_PACKAGE = "engine/site"
+
+
+@pytest.mark.parametrize("path", module_files("engine"), ids=lambda p: p.name)
+def test_engine_imports_only_numpy_scipy_and_pyproj(path):
+    roots = {m.split(".")[0] for m in imports_of(path)} - {"site", "solvers", "matching"}
+    third_party = {m for m in roots if m not in sys.stdlib_module_names}
+    assert third_party <= ENGINE_LIBRARIES, f"{path.relative_to(ROOT)} imports {third_party}"
+    if "pyproj" in roots:
+        assert PYPROJ_PACKAGE in path.relative_to(ROOT).as_posix(), \
+            f"{path.relative_to(ROOT)} imports pyproj outside {PYPROJ_PACKAGE}"
+
+
+def test_a_plain_fit_does_not_load_pyproj():
+    """pyproj (and its database) loads only for a site calibration."""
+    code = textwrap.dedent("""
+        import sys
+        import numpy as np, engine
+        a = engine.PointSet.from_array(np.eye(3) * 10, names="abc")
+        engine.fit(a, a, model="rigid")
+        print("pyproj" in sys.modules)
+    """)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         cwd=ROOT, check=True).stdout.strip()
+    assert out == "False"

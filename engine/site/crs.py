@@ -1,0 +1,239 @@
+"""The coordinate reference systems of a site calibration, all through pyproj.
+
+:func:`measured_crs` reads the ``measured_crs`` setting (a geographic CRS),
+:func:`projection_of` the ``projection`` setting (an EPSG projected CRS, or
+``local``: a transverse Mercator on the measured CRS's ellipsoid centred on the
+common points, scale 1), and :func:`geoid_grid` the ``geoid`` setting (a grid
+file PROJ reads). Every message names the setting.
+
+Examples
+--------
+>>> crs = measured_crs("EPSG:4937")
+>>> crs.name, lat_first(crs)
+('ETRS89', True)
+>>> p = projection_of("local", crs, centre=(50.0, 8.0))
+>>> p.steps[-1]
+'+proj=tmerc +lat_0=50.0 +lon_0=8.0 +k=1 +x_0=0 +y_0=0 +a=6378137.0 +rf=298.257222101'
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import InputError
+
+
+def _pyproj():
+    import pyproj
+
+    return pyproj
+
+
+def measured_crs(text: str):
+    """The geographic CRS of the ``measured_crs`` setting, 3D (ellipsoidal heights).
+
+    Raises
+    ------
+    InputError
+        Naming the setting, when pyproj does not know the CRS or it is not geographic.
+    """
+    pyproj = _pyproj()
+    try:
+        crs = pyproj.CRS.from_user_input(text)
+    except pyproj.exceptions.CRSError:
+        raise InputError(f"setting measured_crs is {text!r}: PROJ does not know this CRS; give "
+                         "a geographic CRS such as EPSG:4937 (ETRS89) or EPSG:4979 (WGS 84)",
+                         hint=(("measured_crs", "EPSG:4937"),)) from None
+    if not crs.is_geographic:
+        raise InputError(f"setting measured_crs is {text!r} ({crs.name}): it is not a "
+                         "geographic CRS (latitude, longitude, height); give one such as "
+                         "EPSG:4937 (ETRS89) or EPSG:4979 (WGS 84)",
+                         hint=(("measured_crs", "EPSG:4937"),))
+    return crs if len(crs.axis_info) == 3 else crs.to_3d()
+
+
+def lat_first(crs) -> bool:
+    """Whether the CRS's first axis is the latitude (EPSG's geographic CRSs are)."""
+    return crs.axis_info[0].direction.lower() == "north"
+
+
+def datum_name(crs) -> str:
+    """The name of a CRS's datum (or datum ensemble)."""
+    datum = crs.datum
+    return datum.name if datum is not None else crs.name
+
+
+@dataclass(frozen=True)
+class Projection:
+    """A map projection of the site: what the PROJ string says, and its steps.
+
+    Attributes
+    ----------
+    setting : str
+        As given: ``local`` or a CRS code.
+    steps : tuple of str
+        PROJ steps from longitude, latitude in radians to easting, northing.
+    geodetic : pyproj.CRS
+        The geographic CRS (3D) the projection is based on.
+    name : str
+        What the report calls it.
+    """
+
+    setting: str
+    steps: tuple
+    geodetic: object
+    name: str
+
+    @property
+    def proj_string(self) -> str:
+        """The projection alone, from longitude, latitude in degrees (the JSON's
+        ``projection``)."""
+        return " ".join(["+proj=pipeline", "+step +proj=unitconvert +xy_in=deg +xy_out=rad",
+                         *[f"+step {s}" for s in self.steps]])
+
+
+def _num(x) -> str:
+    return repr(float(x) + 0.0)
+
+
+def projection_of(text: str, measured, *, centre: tuple) -> Projection:
+    """The projection of the ``projection`` setting.
+
+    Parameters
+    ----------
+    text : str
+        ``local`` or a projected CRS pyproj accepts (``EPSG:25832``).
+    measured : pyproj.CRS
+        The measured CRS (its ellipsoid carries ``local``).
+    centre : (float, float)
+        Latitude and longitude (degrees) of the common points' centre, for ``local``.
+
+    Raises
+    ------
+    InputError
+        Naming the setting.
+    """
+    pyproj = _pyproj()
+    if text.strip().lower() == "local":
+        e = measured.ellipsoid
+        step = (f"+proj=tmerc +lat_0={_num(centre[0])} +lon_0={_num(centre[1])} +k=1 "
+                f"+x_0=0 +y_0=0 +a={_num(e.semi_major_metre)} +rf={_num(e.inverse_flattening)}")
+        return Projection("local", (step,), measured,
+                          f"local transverse Mercator at {centre[0]:.6f}, {centre[1]:.6f}")
+    try:
+        crs = pyproj.CRS.from_user_input(text)
+    except pyproj.exceptions.CRSError:
+        raise InputError(f"setting projection is {text!r}: PROJ does not know this CRS; give "
+                         "a projected CRS such as EPSG:25832, or local",
+                         hint=(("projection", "local"),)) from None
+    if not crs.is_projected:
+        raise InputError(f"setting projection is {text!r} ({crs.name}): it is not a projected "
+                         "CRS; give one such as EPSG:25832 (ETRS89 / UTM zone 32N), or local",
+                         hint=(("projection", "local"),))
+    geodetic = crs.geodetic_crs
+    to_grid = pyproj.Transformer.from_crs(geodetic, crs, always_xy=True)
+    steps = _steps(to_grid.definition)
+    if steps[:1] != ["+proj=unitconvert +xy_in=deg +xy_out=rad"]:
+        raise InputError(f"setting projection is {text!r}: PROJ gives no plain conversion from "
+                         f"its geographic CRS ({to_grid.definition}); give another projected "
+                         "CRS, or local", hint=(("projection", "local"),))
+    return Projection(text.strip(), tuple(steps[1:]), geodetic.to_3d(), crs.name)
+
+
+def _steps(definition: str) -> list:
+    """The steps of a PROJ definition (``proj=pipeline step proj=a x=1 step ...``) as
+    ``+proj=...`` strings; a single operation is one step."""
+    tokens = definition.split()
+    if not tokens:
+        return []
+    plus = ["+" + t.lstrip("+") for t in tokens]
+    if plus[0] != "+proj=pipeline":
+        return [" ".join(plus)]
+    steps, current = [], []
+    for t in plus[1:]:
+        if t == "+step":
+            if current:
+                steps.append(" ".join(current))
+            current = []
+        else:
+            current.append(t)
+    if current:
+        steps.append(" ".join(current))
+    return steps
+
+
+@dataclass(frozen=True)
+class DatumChange:
+    """How the measured coordinates reach the projection's datum.
+
+    Attributes
+    ----------
+    steps : tuple of str
+        PROJ steps from longitude, latitude (degrees), height in the measured CRS to the
+        same in the projection's geographic CRS (empty: the same datum, or a null
+        transformation).
+    warning : str or None
+        Says that the datums differ and which transformation PROJ used.
+    """
+
+    steps: tuple
+    warning: str | None
+
+
+def datum_change(measured, projection: Projection) -> DatumChange:
+    """The datum transformation PROJ picks from the measured CRS to the projection's."""
+    pyproj = _pyproj()
+    target = projection.geodetic
+    a, b = datum_name(measured), datum_name(target)
+    if a == b or measured.equals(target, ignore_axis_order=True):
+        return DatumChange((), None)
+    tr = pyproj.Transformer.from_crs(measured, target, always_xy=True)
+    steps = tuple(s for s in _steps(tr.definition) if not s.startswith("+proj=noop"))
+    return DatumChange(steps, (
+        f"the measured CRS's datum ({a}) differs from the projection's ({b}): PROJ's "
+        f"transformation '{tr.description}' is used, and the calibration absorbs what is left "
+        "of the shift"))
+
+
+def geoid_grid(path: str) -> str:
+    """The absolute path of the ``geoid`` grid, after checking that PROJ reads it.
+
+    Raises
+    ------
+    InputError
+        Naming the setting.
+    """
+    pyproj = _pyproj()
+    full = os.path.abspath(os.path.expanduser(path))
+    if not os.path.isfile(full):
+        raise InputError(f"setting geoid is {path!r}: no such file; give a geoid grid PROJ "
+                         "reads (GTX or GeoTIFF)", hint=(("geoid", None),))
+    if any(c.isspace() for c in full):
+        raise InputError(f"setting geoid is {path!r}: PROJ strings cannot hold a path with "
+                         "spaces; move the grid to a folder without spaces",
+                         hint=(("geoid", None),))
+    try:
+        pyproj.Transformer.from_pipeline(f"+proj=vgridshift +grids={full} +multiplier=-1")
+    except pyproj.exceptions.ProjError as exc:
+        raise InputError(f"setting geoid is {path!r}: PROJ cannot read it as a geoid grid "
+                         f"(GTX or GeoTIFF): {exc}", hint=(("geoid", None),)) from None
+    return full
+
+
+def geoid_step(path: str) -> str:
+    """The vgridshift step from ellipsoidal heights to ``h - N``."""
+    return f"+proj=vgridshift +grids={path} +multiplier=-1"
+
+
+def run_steps(steps, coords: np.ndarray, *, label: str = "") -> np.ndarray:
+    """Run PROJ steps (a pipeline, forward) on an (n, 3) array; no steps: a copy."""
+    pyproj = _pyproj()
+    coords = np.array(coords, dtype=float)
+    if not steps:
+        return coords
+    text = " ".join(["+proj=pipeline", *[f"+step {s}" for s in steps]])
+    tr = pyproj.Transformer.from_pipeline(text)
+    x, y, z = tr.transform(coords[:, 0], coords[:, 1], coords[:, 2], errcheck=False)
+    return np.column_stack([x, y, z])

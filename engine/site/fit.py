@@ -1,0 +1,290 @@
+"""``fit_site``: GNSS site calibration (localization) from geographic points to a grid.
+
+The measured points (latitude, longitude, ellipsoidal height in the measured CRS)
+are carried to the projection's datum by PROJ when it differs, their heights
+reduced by a geoid when one is given (``h - N``), and projected. Two adjustments
+follow, each with the full statistics of :func:`engine.fit`:
+
+* horizontal: the plane Helmert (``helmert2d``, 4 parameters, dof 2n - 4) from the
+  projected points to the grid's easting and northing;
+* vertical: EPSG method 1046, offset and slopes (``plane``, dof n - 3) or the
+  offset alone (``shift``, dof n - 1), from the heights to the grid's elevation
+  (:mod:`engine.site.vertical`).
+
+Examples
+--------
+>>> import numpy as np, pyproj
+>>> from engine.points import PointSet
+>>> lat = 50 + np.array([0, 0.01, 0, 0.01, 0.005]); lon = 8 + np.array([0, 0, 0.02, 0.02, 0.01])
+>>> utm = pyproj.Transformer.from_crs("EPSG:4937", "EPSG:25832")
+>>> e, n, _ = utm.transform(lat, lon, np.zeros(5))
+>>> gnss = PointSet.from_array(np.column_stack([lat, lon, np.full(5, 150.0)]), names="abcde")
+>>> grid = PointSet.from_array(np.column_stack([e - 400000, n - 5500000, np.full(5, 102.0)]),
+...                            names="abcde")
+>>> r = fit_site(gnss, grid, crs="EPSG:4937", projection="EPSG:25832", vertical="shift")
+>>> round(r.vertical_fit.values["dh"], 6), round(r.plane.values["ds_ppm"], 6)
+(-48.0, 0.0)
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import GeometryError, InputError
+from ..fit import fit, snooping
+from ..matching import find_pairs
+from ..models import ModelSpec
+from ..points import PointSet
+from ..result import FitResult
+from ..stats import adjust
+from ..testing import global_test, noncentrality
+from ..transform import Helmert2DTransform
+from . import vertical as vert
+from .crs import datum_change, geoid_grid, lat_first, measured_crs, projection_of
+from .pipeline import SiteTransform
+from .result import SiteResult, VerticalFit
+
+FIT_OPTIONS = ("method", "use_weights", "convention", "outlier_threshold", "sigma0_apriori",
+               "alpha", "alpha0", "beta0", "robust", "fixed_scale", "locked")
+
+
+def check_geographic(ps: PointSet, crs, *, setting: str = "measured_crs") -> None:
+    """Refuse coordinates that cannot be latitude and longitude in ``crs``'s axis order.
+
+    Raises
+    ------
+    InputError
+        Naming the row, the column and the setting.
+    """
+    lat_col, lon_col = (0, 1) if lat_first(crs) else (1, 0)
+    order = "latitude, longitude" if lat_first(crs) else "longitude, latitude"
+    for k in range(len(ps)):
+        lat, lon = ps.coords[k, lat_col], ps.coords[k, lon_col]
+        if abs(lat) > 90.0 or abs(lon) > 180.0:
+            column = "xyz"[lat_col] if abs(lat) > 90.0 else "xyz"[lon_col]
+            what = (f"latitude {lat:g} is outside -90..90" if abs(lat) > 90.0
+                    else f"longitude {lon:g} is outside -180..180")
+            swapped = abs(lat) > 90.0 and abs(lon) <= 90.0 and abs(lat) <= 180.0
+            fix = ("latitude and longitude look swapped: give them in this order, or title "
+                   "the columns lat, lon, h" if swapped else
+                   "these are not geographic coordinates in degrees; give latitude, "
+                   "longitude and ellipsoidal height, or leave measured_crs blank for plain "
+                   "coordinates")
+            raise InputError(f"{what}, but setting measured_crs = {crs.name} holds {order}, "
+                             f"height (degrees, metres): {fix}", source=ps.label or None,
+                             row=ps.rows[k], column=column, hint=((setting, None),))
+
+
+def fit_site(measured: PointSet, reference: PointSet, *, crs: str, projection: str = "local",
+             vertical: str = "plane", geoid: str | None = None, match: str = "name",
+             known=(), tolerance: float | None = None, seed: int = 0,
+             ignore_case: bool = False, max_scale_ppm: float | None = None,
+             max_slope_ppm: float | None = None, **options) -> SiteResult:
+    """Calibrate a site: geographic ``measured`` points onto the grid ``reference``.
+
+    Parameters
+    ----------
+    measured : PointSet
+        Latitude, longitude (degrees) and ellipsoidal height (metres) in ``crs``'s axis
+        order.
+    reference : PointSet
+        The grid: x = easting, y = northing, z = elevation.
+    crs : str
+        The measured CRS (``measured_crs``), any geographic CRS pyproj accepts.
+    projection : str
+        A projected CRS (``EPSG:25832``) or ``local``.
+    vertical : {"plane", "shift", "none"}
+    geoid : str, optional
+        A geoid grid PROJ reads; the vertical adjustment then works on ``h - N``.
+    match, known, tolerance, seed, ignore_case
+        How the common points are found (on the projected points), as for
+        :func:`engine.fit`.
+    max_scale_ppm, max_slope_ppm : float, optional
+        Limits of the horizontal scale deviation and of the vertical plane's
+        inclination, with a verdict each (``result.limits``).
+    **options
+        Passed to :func:`engine.fit` for the horizontal adjustment (method, weights,
+        locks, fixed scale, data snooping levels, ...); the levels and the a-priori
+        sigma0 serve the vertical adjustment too.
+
+    Raises
+    ------
+    InputError, GeometryError, MatchError
+    """
+    if vertical not in vert.MODES:
+        raise InputError(f"setting vertical is {vertical!r}: choose one of "
+                         f"{', '.join(vert.MODES)}", hint=(("vertical", "plane"),))
+    options = {k: v for k, v in options.items() if k in FIT_OPTIONS}
+    geographic_crs = measured_crs(crs)
+    check_geographic(measured, geographic_crs)
+    grid = geoid_grid(geoid) if geoid else None
+    spec = ModelSpec.build("helmert2d", fixed_scale=options.get("fixed_scale"),
+                           locked=options.get("locked", ()))
+    first = _projected(measured, geographic_crs, projection, grid, _centre(measured.coords,
+                                                                            geographic_crs))
+    pairing = find_pairs(first[0], reference, match, spec=spec, known=known,
+                         tolerance=tolerance, seed=seed, ignore_case=ignore_case)
+    common = measured.coords[pairing.source_index]
+    projected, parts, warnings = _projected(
+        measured, geographic_crs, projection, grid, _centre(common, geographic_crs))
+    if vertical == "plane" and len(pairing.source_index) < 4:
+        raise InputError(f"setting vertical is plane, but there are {len(pairing.source_index)} "
+                         "common points: an inclined plane needs at least 4 (3 to determine "
+                         "it, 1 to check it); add points or use vertical = shift",
+                         hint=(("vertical", "shift"),))
+    try:
+        plane = fit(projected, reference, model="helmert2d", pairing=pairing, **options)
+    except GeometryError as exc:
+        if "handedness" in str(exc):
+            order = "latitude, longitude" if lat_first(geographic_crs) else \
+                "longitude, latitude"
+            raise InputError(
+                f"the projected measured points are a mirror image of the grid: latitude and "
+                f"longitude look swapped; setting measured_crs = {geographic_crs.name} holds "
+                f"{order}, height, in this column order or by the headers lat, lon, h "
+                "(or the grid's x and y are swapped: x = easting, y = northing)",
+                source=measured.label or None, hint=(("measured_crs", None),)) from None
+        raise
+    vfit = None
+    if vertical != "none":
+        vfit = _vertical_fit(parts.lonlat[pairing.source_index],
+                             projected.coords[pairing.source_index, 2],
+                             reference.coords[pairing.target_index, 2],
+                             _vertical_weights(measured, reference, pairing, options),
+                             vertical, parts.slopes, plane, options)
+    T = SiteTransform(geographic_crs, parts.projection, parts.datum_steps, grid,
+                      plane.transform, vertical, () if vfit is None else vfit.theta,
+                      parts.slopes if vfit is None else vfit.origin)
+    return SiteResult.combine(plane, vfit, T, warnings, max_scale_ppm=max_scale_ppm,
+                              max_slope_ppm=max_slope_ppm)
+
+
+@dataclass
+class _Parts:
+    """What projecting the measured points made: their longitude, latitude (degrees,
+    the projection's datum), the slopes' geometry, the projection and datum steps."""
+
+    lonlat: np.ndarray
+    slopes: vert.SlopeGeometry
+    projection: object
+    datum_steps: tuple
+
+
+def _centre(coords: np.ndarray, crs) -> tuple:
+    """Latitude, longitude of the centre of the points (degrees)."""
+    lat, lon = (coords[:, 0], coords[:, 1]) if lat_first(crs) else (coords[:, 1], coords[:, 0])
+    return float(np.mean(lat)), float(np.mean(lon))
+
+
+def _projected(measured: PointSet, crs, projection: str, grid, centre):
+    """The measured points projected (easting, northing, height for the vertical
+    adjustment), what made them, and the warnings."""
+    proj = projection_of(projection, crs, centre=centre)
+    change = datum_change(crs, proj)
+    e = proj.geodetic.ellipsoid
+    slopes = vert.SlopeGeometry(*centre, e.semi_major_metre, e.inverse_flattening)
+    probe = SiteTransform(crs, proj, change.steps, grid,
+                          Helmert2DTransform(1.0, 0.0, 0.0, 0.0), "none", (), slopes)
+    lonlat = probe.geographic(measured.coords)
+    bad = ~np.isfinite(lonlat).all(axis=1)
+    if bad.any():
+        k = int(np.flatnonzero(bad)[0])
+        what = (f"the geoid grid {grid} does not cover it" if grid else
+                "PROJ cannot carry it to the projection's datum")
+        raise InputError(f"point {measured.names[k]} at latitude {measured.coords[k, 0]:g}, "
+                         f"longitude {measured.coords[k, 1]:g}: {what}"
+                         + ("; give a grid that covers the site (setting geoid)" if grid else ""),
+                         source=measured.label or None, row=measured.rows[k],
+                         hint=(("geoid", None),) if grid else ())
+    en = probe.projected(lonlat)
+    if not np.isfinite(en).all():
+        k = int(np.flatnonzero(~np.isfinite(en).all(axis=1))[0])
+        raise InputError(f"point {measured.names[k]}: the projection {proj.name} cannot map "
+                         "it (setting projection)", source=measured.label or None,
+                         row=measured.rows[k], hint=(("projection", "local"),))
+    weights = measured.weights
+    if weights is not None and weights.ndim == 2 and lat_first(crs):
+        weights = weights[:, [1, 0, 2]]  # the sigmas of latitude, longitude: north, east
+    ps = PointSet(names=measured.names, coords=np.column_stack([en, lonlat[:, 2]]),
+                  weights=weights, label=measured.label, rows=measured.rows,
+                  from_sigmas=measured.from_sigmas)
+    warnings = [change.warning] if change.warning else []
+    parts = _Parts(lonlat, slopes, proj, change.steps)
+    return ps, parts, warnings
+
+
+def _vertical_weights(measured, reference, pairing, options):
+    """One weight per common point for the vertical adjustment: the vertical sigmas
+    (``sigma_z``, or the point's sigma) of both sets, ``1 / (s_m^2 + s_r^2)``."""
+    if not options.get("use_weights", True):
+        return None
+    var = np.zeros(len(pairing.source_index))
+    found = False
+    for ps, index in ((measured, pairing.source_index), (reference, pairing.target_index)):
+        if ps.weights is None:
+            continue
+        w = ps.weights[index]
+        var = var + 1.0 / (w[:, 2] if w.ndim == 2 else w)
+        found = True
+    return 1.0 / var if found else None
+
+
+MAX_SNOOPING_ROUNDS = 20
+
+
+def _vertical_fit(lonlat, heights, z_grid, weights, mode, geometry, plane: FitResult,
+                  options) -> VerticalFit:
+    """The vertical adjustment with its statistics and data snooping."""
+    origin = vert.SlopeGeometry.about(lonlat[:, 1], lonlat[:, 0], geometry.a, geometry.rf,
+                                      weights)
+    arms = origin.arms(lonlat[:, 1], lonlat[:, 0])
+    misclosure = z_grid - heights
+    alpha0 = options.get("alpha0", 0.001)
+    beta0 = options.get("beta0", 0.80)
+    alpha = options.get("alpha", 0.05)
+    s0 = plane.sigma0_apriori
+    lam = noncentrality(alpha0, beta0)
+
+    def adjusted(keep):
+        w = None if weights is None else weights[keep]
+        sub_arms = (arms[0][keep], arms[1][keep])
+        theta = vert.solve(sub_arms, misclosure[keep], w, mode)
+        param = vert.VerticalParametrization(sub_arms, misclosure[keep], mode, theta)
+        return theta, param, adjust(param, w, sigma0_apriori=s0, lambda0=lam)
+
+    n = len(misclosure)
+    everything = np.ones(n, dtype=bool)
+    theta, param, a = adjusted(everything)
+    tests = snooping(a, 1, alpha0, beta0)
+    threshold = options.get("outlier_threshold")
+    standardized = np.abs(a.standardized[:, 0])
+    if threshold is not None:
+        flags = np.nan_to_num(standardized, nan=0.0) > threshold
+    else:
+        flags = np.zeros(n, dtype=bool)
+        stat, crit = a.point_statistic, tests["point_critical"]
+        for _ in range(MAX_SNOOPING_ROUNDS):
+            with np.errstate(invalid="ignore"):
+                rejected = ~flags & (np.nan_to_num(stat, nan=0.0) > crit)
+            if not rejected.any():
+                break
+            flags[int(np.argmax(np.where(rejected, stat, -np.inf)))] = True
+            keep = ~flags
+            if keep.sum() <= len(theta) + 1:
+                break
+            _, _, sub = adjusted(keep)
+            stat = np.full(n, np.nan)
+            stat[keep] = sub.point_statistic
+            crit = snooping(sub, 1, alpha0, beta0)["point_critical"]
+    cov = a.cov if a.dof > 0 else None
+    values, std, C = vert.reported(theta, cov, mode)
+    values.update(origin_lat=origin.lat0, origin_lon=origin.lon0)
+    return VerticalFit(
+        mode=mode, values=values, std=std, covariance=C, sigma0=a.sigma0, dof=a.dof,
+        residuals=a.residuals[:, 0], standardized=standardized, redundancy=a.redundancy[:, 0],
+        w=a.w[:, 0], point_statistic=a.point_statistic, point_critical=tests["point_critical"],
+        w_critical=tests["w_critical"], mdb=a.mdb[:, 0], outliers=flags,
+        global_test=(global_test(a.vtpv, a.dof, s0, alpha) if s0 is not None and a.dof > 0
+                     else None),
+        origin=origin, theta=theta, parameter_cov=cov)

@@ -1,0 +1,163 @@
+"""The site calibration as one transformation: measured latitude, longitude, height (as
+given) to the grid's easting, northing, elevation, and back.
+
+:class:`SiteTransform` applies it step by step (PROJ for the datum change, the geoid
+and the projection; the fitted plane Helmert and vertical offset and slope in numpy),
+and :meth:`SiteTransform.proj_string` writes the same as one PROJ pipeline
+(``axisswap``, the datum change, ``unitconvert``, ``vgridshift``, ``vertoffset``, the
+projection, the 2D ``helmert``), which ``pyproj.Transformer.from_pipeline``, ``cct``
+and QGIS run; the inverse runs that pipeline backwards.
+
+Examples
+--------
+>>> from engine.transform import Helmert2DTransform
+>>> from engine.site.crs import measured_crs, projection_of
+>>> from engine.site.vertical import SlopeGeometry
+>>> crs = measured_crs("EPSG:4937")
+>>> T = SiteTransform(crs, projection_of("local", crs, centre=(50.0, 8.0)), (), None,
+...                   Helmert2DTransform(1.0, 0.0, 1000.0, 2000.0), "shift", (0.5,),
+...                   SlopeGeometry(50.0, 8.0, 6378137.0, 298.257222101))
+>>> np.round(T.apply([[50.0, 8.0, 100.0]])[0], 6).tolist()
+[1000.0, 2000.0, 100.5]
+>>> np.round(T.inverse_apply([[1000.0, 2000.0, 100.5]])[0], 9).tolist()
+[50.0, 8.0, 100.0]
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..rotations import ARCSEC_PER_RAD
+from ..transform import Helmert2DTransform
+from .crs import Projection, geoid_step, lat_first, run_steps
+from .vertical import SlopeGeometry
+
+TO_RADIANS = "+proj=unitconvert +xy_in=deg +xy_out=rad"
+TO_DEGREES = "+proj=unitconvert +xy_in=rad +xy_out=deg"
+SWAP = "+proj=axisswap +order=2,1"
+
+
+def _num(x) -> str:
+    return repr(float(x) + 0.0)
+
+
+class SiteTransform:
+    """Measured geographic coordinates (the CRS's axis order, degrees, metres) to the grid.
+
+    Parameters
+    ----------
+    crs : pyproj.CRS
+        The measured CRS (3D geographic).
+    projection : Projection
+    datum_steps : tuple of str
+        PROJ steps from the measured datum to the projection's (longitude, latitude
+        in degrees), empty when they are the same.
+    geoid : str or None
+        Absolute path of the geoid grid (heights become ``h - N``).
+    horizontal : Helmert2DTransform
+        Projected easting, northing to the grid.
+    vertical : {"plane", "shift", "none"}
+    vertical_values : sequence of float
+        ``dh`` and, for ``plane``, the slopes north and east (radians).
+    slopes : SlopeGeometry
+        The origin and ellipsoid of the slopes.
+    """
+
+    kind = "site"
+
+    def __init__(self, crs, projection: Projection, datum_steps, geoid, horizontal:
+                 Helmert2DTransform, vertical: str, vertical_values, slopes: SlopeGeometry):
+        self.crs = crs
+        self.projection = projection
+        self.datum_steps = tuple(datum_steps)
+        self.geoid = geoid
+        self.horizontal = horizontal
+        self.vertical = vertical
+        full = np.zeros(3)
+        full[: len(vertical_values)] = vertical_values
+        self.dh, self.slope_n, self.slope_e = (float(v) for v in full)
+        self.slopes = slopes
+
+    # the parts a report shows as for the plane models
+    @property
+    def rotation(self) -> np.ndarray:
+        return self.horizontal.rotation
+
+    @property
+    def translation(self) -> np.ndarray:
+        t = np.array(self.horizontal.translation, dtype=float)
+        t[2] = self.dh
+        return t
+
+    @property
+    def matrix(self) -> np.ndarray:
+        return self.horizontal.matrix
+
+    def _lon_lat_first(self, coords) -> np.ndarray:
+        c = np.array(coords, dtype=float).reshape(-1, 3)
+        return c[:, [1, 0, 2]] if lat_first(self.crs) else c
+
+    def geographic(self, coords) -> np.ndarray:
+        """Longitude, latitude (degrees) in the projection's datum and the height the
+        vertical adjustment works on (``h``, or ``h - N`` with a geoid)."""
+        lonlat = run_steps(self.datum_steps, self._lon_lat_first(coords))
+        if self.geoid:
+            lonlat = run_steps((TO_RADIANS, geoid_step(self.geoid), TO_DEGREES), lonlat)
+        return lonlat
+
+    def projected(self, lonlat: np.ndarray) -> np.ndarray:
+        """Easting, northing of longitude, latitude (degrees) by the projection."""
+        return run_steps((TO_RADIANS, *self.projection.steps), lonlat)[:, :2]
+
+    def vertical_offset(self, lonlat: np.ndarray) -> np.ndarray:
+        """The offset plus slopes (metres) at longitude, latitude (degrees)."""
+        u, v = self.slopes.arms(lonlat[:, 1], lonlat[:, 0])
+        return self.dh + self.slope_n * u + self.slope_e * v
+
+    def apply(self, points) -> np.ndarray:
+        """Grid easting, northing, elevation of measured points (n, 3)."""
+        lonlat = self.geographic(points)
+        en = self.projected(lonlat)
+        xy = self.horizontal.apply(np.column_stack([en, np.zeros(len(en))]))[:, :2]
+        z = lonlat[:, 2] + (self.vertical_offset(lonlat) if self.vertical != "none" else 0.0)
+        return np.column_stack([xy, z])
+
+    __call__ = apply
+
+    def inverse_apply(self, points) -> np.ndarray:
+        """Measured latitude, longitude, height (the CRS's axis order) of grid points,
+        by the pipeline run backwards."""
+        import pyproj
+
+        pts = np.array(points, dtype=float).reshape(-1, 3)
+        tr = pyproj.Transformer.from_pipeline(self.proj_string())
+        x, y, z = tr.transform(pts[:, 0], pts[:, 1], pts[:, 2],
+                               direction=pyproj.enums.TransformDirection.INVERSE,
+                               errcheck=False)
+        return np.column_stack([x, y, z])
+
+    def vertoffset_step(self) -> str:
+        """The ``vertoffset`` step (EPSG 1046): slopes in arc-seconds."""
+        g = self.slopes
+        return (f"+proj=vertoffset +lat_0={_num(g.lat0)} +lon_0={_num(g.lon0)} "
+                f"+dh={_num(self.dh)} +slope_lat={_num(self.slope_n * ARCSEC_PER_RAD)} "
+                f"+slope_lon={_num(self.slope_e * ARCSEC_PER_RAD)} +a={_num(g.a)} "
+                f"+rf={_num(g.rf)}")
+
+    def steps(self) -> list:
+        """The pipeline's steps, in order."""
+        steps = [SWAP] if lat_first(self.crs) else []
+        steps += list(self.datum_steps)
+        steps.append(TO_RADIANS)
+        if self.geoid:
+            steps.append(geoid_step(self.geoid))
+        if self.vertical != "none":
+            steps.append(self.vertoffset_step())
+        steps += list(self.projection.steps)
+        h = self.horizontal.helmert()
+        steps.append(f"+proj=helmert +x={_num(h['tx'])} +y={_num(h['ty'])} "
+                     f"+s={_num(h['scale'])} +theta={_num(h['theta_arcsec'])}")
+        return steps
+
+    def proj_string(self) -> str:
+        """One PROJ pipeline from the measured coordinates as given to the grid."""
+        return " ".join(["+proj=pipeline", *[f"+step {s}" for s in self.steps()]])

@@ -1,0 +1,240 @@
+"""The result of a site calibration: a :class:`~engine.result.FitResult` whose residuals
+are the grid's ``dE, dN`` (horizontal adjustment) and ``dV`` (vertical adjustment),
+with both adjustments kept whole (``plane``, ``vertical_fit``) and the JSON's
+``horizontal``, ``vertical``, ``projection``, ``geoid`` and ``proj_string``.
+
+Examples
+--------
+>>> sorted(LIMIT_NOTES)
+['scale', 'slope']
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+
+from ..result import FitResult, finite_or_none
+
+LIMIT_NOTES = {
+    "scale": "|ds_ppm| of the horizontal adjustment against max_scale_ppm",
+    "slope": "inclination sqrt(slope_n_ppm^2 + slope_e_ppm^2) against max_slope_ppm",
+}
+VERTICAL_VALUES = ("dh", "slope_n_ppm", "slope_e_ppm", "slope_lat_arcsec", "slope_lon_arcsec")
+
+
+@dataclass
+class VerticalFit:
+    """The vertical adjustment: values, standard deviations and the statistics per point
+    (one observation per point: the elevation)."""
+
+    mode: str
+    values: dict
+    std: dict
+    covariance: np.ndarray          # of (dh, slope_n_ppm, slope_e_ppm)
+    sigma0: float
+    dof: int
+    residuals: np.ndarray           # (n,) dV
+    standardized: np.ndarray
+    redundancy: np.ndarray | None
+    w: np.ndarray | None
+    point_statistic: np.ndarray | None
+    point_critical: float
+    w_critical: float
+    mdb: np.ndarray | None
+    outliers: np.ndarray
+    global_test: dict | None
+    origin: object                  # SlopeGeometry
+    theta: np.ndarray               # dh and slopes (radians)
+    parameter_cov: np.ndarray | None
+
+    @property
+    def slope_ppm(self) -> float:
+        """The plane's inclination, ``sqrt(slope_n² + slope_e²)`` in ppm."""
+        return float(np.hypot(self.values["slope_n_ppm"], self.values["slope_e_ppm"]))
+
+
+def _limit(value: float, limit: float | None) -> dict | None:
+    if limit is None:
+        return None
+    return {"value": float(value), "limit": float(limit), "passed": bool(abs(value) <= limit)}
+
+
+@dataclass
+class SiteResult(FitResult):
+    """A site calibration (model ``site``).
+
+    Attributes
+    ----------
+    plane : FitResult
+        The horizontal adjustment (``helmert2d`` from the projected points to the grid).
+    vertical_fit : VerticalFit or None
+        The vertical adjustment (None with ``vertical = none``).
+    limits : dict
+        ``scale`` and ``slope`` verdicts (None where no limit is set).
+    """
+
+    plane: FitResult | None = None
+    vertical_fit: VerticalFit | None = None
+    limits: dict = field(default_factory=dict)
+
+    @classmethod
+    def combine(cls, plane: FitResult, vfit: VerticalFit | None, transform, warnings=(), *,
+                max_scale_ppm: float | None = None,
+                max_slope_ppm: float | None = None) -> SiteResult:
+        """The site result of the two adjustments."""
+        base = {f.name: getattr(plane, f.name) for f in fields(FitResult)}
+        residuals = np.array(plane.residuals, dtype=float)
+        values, std = dict(plane.values), dict(plane.std)
+        if vfit is not None:
+            residuals[:, 2] = vfit.residuals
+            dims = 3
+            base.update(
+                standardized=np.fmax(plane.standardized, vfit.standardized),
+                outliers=plane.outliers | vfit.outliers,
+                redundancy=_stacked(plane.redundancy, vfit.redundancy),
+                w=_stacked(plane.w, vfit.w), mdb=_stacked(plane.mdb, vfit.mdb))
+            values.update({k: vfit.values[k] for k in VERTICAL_VALUES})
+            std.update({k: v for k, v in vfit.std.items() if k in VERTICAL_VALUES})
+        else:
+            dims = 2
+        ds = np.sqrt(np.nansum(residuals[:, :dims] ** 2, axis=1))
+        notes = list(plane.notes) + [
+            "site calibration: dX, dY are easting and northing (dE, dN) of the horizontal "
+            "adjustment, dZ the elevation (dV) of the vertical one; sigma0, dof and the "
+            "global test at the top are the horizontal adjustment's, the vertical's are in "
+            "its own block"]
+        base.update(model="site", transform=transform, residuals=residuals, ds=ds,
+                    rms=float(np.sqrt(np.mean(ds * ds))) if len(ds) else float("nan"),
+                    sum_sq=float(ds @ ds), values=values, std=std,
+                    warnings=list(plane.warnings) + list(warnings), notes=notes)
+        limits = {"scale": _limit(plane.values["ds_ppm"], max_scale_ppm),
+                  "slope": _limit(vfit.slope_ppm, max_slope_ppm)
+                  if vfit is not None and vfit.mode == "plane" else None}
+        return cls(**base, plane=plane, vertical_fit=vfit, limits=limits)
+
+    # --- what the transform does to coordinates ---------------------------------------
+    @property
+    def measured_unit_factor(self) -> float:
+        return 1.0  # degrees and metres: no unit conversion
+
+    def moved(self, coords, *, label: str = "") -> np.ndarray:
+        """Measured latitude, longitude, height (as given) on the grid."""
+        from ..points import PointSet
+        from .fit import check_geographic
+
+        coords = np.asarray(coords, dtype=float).reshape(-1, 3)
+        check_geographic(PointSet.from_array(coords, label=label), self.transform.crs)
+        return self.transform.apply(coords)
+
+    def proj_string(self) -> str:
+        """The one PROJ pipeline from the measured coordinates as given to the grid."""
+        return self.transform.proj_string()
+
+    def matrix_4x4(self) -> list:
+        """The horizontal adjustment's matrix (it acts on projected coordinates)."""
+        return self.plane.matrix_4x4()
+
+    def inverse_parameters(self) -> dict | None:
+        return self.plane.inverse_parameters()
+
+    def mdb_effect(self):
+        return self.plane.mdb_effect()
+
+    def transformed_precision(self, coords, variances=None) -> list[dict]:
+        """``sx, sy`` and the ellipse from the horizontal adjustment, ``sz`` from the
+        vertical one, at measured points as given (and their own variances)."""
+        T = self.transform
+        lonlat = T.geographic(coords)
+        projected = np.column_stack([T.projected(lonlat), lonlat[:, 2]])
+        if variances is not None and np.ndim(variances) == 2 and T.crs.axis_info[0].direction \
+                .lower() == "north":
+            variances = np.asarray(variances)[:, [1, 0, 2]]
+        rows = self.plane.transformed_precision(projected, variances)
+        v = self.vertical_fit
+        if v is None:
+            return rows
+        u, e = v.origin.arms(lonlat[:, 1], lonlat[:, 0])
+        A = np.column_stack([np.ones(len(u)), u, e])[:, : len(v.theta)]
+        cov = v.parameter_cov
+        var = (np.einsum("ki,ij,kj->k", A, cov, A) if cov is not None
+               else np.full(len(u), np.nan))
+        if variances is not None:
+            own = np.asarray(variances, dtype=float)
+            var = var + (own[:, 2] if own.ndim == 2 else own)
+        for row, sz in zip(rows, np.sqrt(np.clip(var, 0.0, None))):
+            row["sz"] = float(sz)
+        return rows
+
+    # --- the JSON ------------------------------------------------------------------------
+    def _residual_row(self, k: int) -> dict:
+        row = super()._residual_row(k)
+        v = self.vertical_fit
+        if v is not None and v.point_statistic is not None:
+            stat = float(v.point_statistic[k])
+            row["vertical_point_test"] = {
+                "statistic": stat, "critical": v.point_critical,
+                "outlier": bool(v.outliers[k])}
+            row["point_test"] = dict(row["point_test"], outlier=bool(self.plane.outliers[k]))
+        return row
+
+    def horizontal_block(self) -> dict:
+        """The JSON's ``horizontal``."""
+        p = self.plane
+        return {"tx": p.values["tx"], "ty": p.values["ty"], "rotation_deg": p.values["angle_deg"],
+                "scale": p.values["scale"], "ds_ppm": p.values["ds_ppm"],
+                "std": {("rotation_deg" if k == "angle_deg" else k): v
+                        for k, v in p.std.items()},
+                "sigma0": p.sigma0, "dof": p.dof, "global_test": p.global_test,
+                "rms_dH": p.rms_axes["h"], "max_scale_ppm": self.limits.get("scale"),
+                "note": "grid = s R(rotation) (E, N) + (tx, ty): E, N the projected measured "
+                        "points; rotation counter-clockwise"}
+
+    def vertical_block(self) -> dict:
+        """The JSON's ``vertical``."""
+        v = self.vertical_fit
+        if v is None:
+            return {"mode": "none", "note": "heights pass through unadjusted"}
+        out = {"mode": v.mode, **{k: v.values[k] for k in (
+            "dh", "slope_lat_arcsec", "slope_lon_arcsec", "slope_n_ppm", "slope_e_ppm",
+            "origin_lat", "origin_lon")}}
+        out.update(std=v.std, sigma0=v.sigma0, dof=v.dof, global_test=v.global_test,
+                   w_critical=v.w_critical, point_critical=v.point_critical,
+                   rms_dV=float(np.sqrt(np.mean(v.residuals ** 2))) if len(v.residuals)
+                   else None,
+                   max_slope_ppm=self.limits.get("slope"),
+                   note="EPSG method 1046 (PROJ vertoffset): elevation = H + dh + "
+                        "slope_n rho0 (lat - origin_lat) + slope_e nu0 (lon - origin_lon) "
+                        "cos(lat), H = h (or h - N with a geoid)")
+        return out
+
+    def to_dict(self) -> dict:
+        """The JSON of the plane model's keys, with the site's residuals and blocks."""
+        out = self.plane.to_dict()
+        T = self.transform
+        out["helmert2d"]["note"] = ("angle counter-clockwise; acts on the projected measured "
+                                    "points (see projection)")
+        out.update({
+            "model": "site", "parameters": self.values, "std": self.std, "rms": self.rms,
+            "sum_sq": self.sum_sq, "rms_axes": self.rms_axes,
+            "residuals": self._residual_rows(),
+            "measured_crs": T.crs.name,
+            "horizontal": self.horizontal_block(), "vertical": self.vertical_block(),
+            "projection": T.projection.proj_string, "projection_name": T.projection.name,
+            "geoid": T.geoid, "proj_string": self.proj_string(),
+            "matrix_4x4_note": "matrix_4x4 and inverse act on the projected points (E, N); "
+                               "proj_string goes from the measured points as given",
+            "check_points": self.check.rows(),
+            "check_rms": self.check.rms if len(self.check) else None,
+            "warnings": list(self.warnings), "notes": list(self.notes),
+        })
+        data = out["data_snooping"]
+        data["suspect"] = self.suspect
+        return finite_or_none(out)
+
+
+def _stacked(plane_part, vertical_part):
+    """Per-coordinate arrays (n, 2) and (n,) side by side as (n, 3)."""
+    if plane_part is None or vertical_part is None:
+        return plane_part
+    return np.column_stack([plane_part, vertical_part])

@@ -1,0 +1,149 @@
+"""The vertical adjustment of a site calibration: EPSG method 1046, "Vertical Offset and
+Slope", which PROJ runs as ``+proj=vertoffset``.
+
+``H_grid = H + dh + I_phi * rho0 * (phi - phi0) + I_lam * nu0 * (lam - lam0) * cos(phi)``
+
+with ``rho0``, ``nu0`` the meridian and prime-vertical radii of curvature at the
+origin ``phi0`` and the slopes ``I_phi``, ``I_lam`` in radians (metres per metre:
+``slope_n_ppm = 1e6 I_phi``; PROJ takes them in arc-seconds). ``plane`` estimates
+``dh`` and both slopes (dof n - 3), ``shift`` only ``dh`` (dof n - 1). The model is
+linear, so the adjustment's statistics (:func:`engine.stats.adjust`) are exact.
+
+Examples
+--------
+>>> import numpy as np
+>>> lat = np.array([50.0, 50.01, 50.0, 50.01]); lon = np.array([8.0, 8.0, 8.02, 8.02])
+>>> g = SlopeGeometry.about(lat, lon, 6378137.0, 298.257222101)
+>>> u, v = g.arms(lat, lon)
+>>> np.round(u, 1).tolist()[:2]
+[-556.1, 556.1]
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..rotations import ARCSEC_PER_RAD
+from ..solvers.normal import PointDerivatives
+
+MODES = ("plane", "shift", "none")
+PARAMETERS = {"plane": ("dh", "slope_n", "slope_e"), "shift": ("dh",), "none": ()}
+
+
+@dataclass(frozen=True)
+class SlopeGeometry:
+    """The origin of the slopes and the radii of curvature there."""
+
+    lat0: float
+    lon0: float
+    a: float
+    rf: float
+
+    @classmethod
+    def about(cls, lat, lon, a: float, rf: float, weights=None) -> SlopeGeometry:
+        """The geometry with its origin at the (weighted) centre of the points."""
+        w = None if weights is None else np.asarray(weights, dtype=float)
+        return cls(float(np.average(lat, weights=w)), float(np.average(lon, weights=w)),
+                   float(a), float(rf))
+
+    @property
+    def radii(self) -> tuple[float, float]:
+        """``rho0`` (meridian) and ``nu0`` (prime vertical) at the origin, metres."""
+        f = 1.0 / self.rf if self.rf else 0.0
+        e2 = f * (2.0 - f)
+        s = np.sin(np.radians(self.lat0))
+        w = 1.0 - e2 * s * s
+        return self.a * (1.0 - e2) / w ** 1.5, self.a / np.sqrt(w)
+
+    def arms(self, lat, lon) -> tuple[np.ndarray, np.ndarray]:
+        """The slopes' lever arms north ``rho0 (phi - phi0)`` and east
+        ``nu0 (lam - lam0) cos(phi)``, metres."""
+        rho, nu = self.radii
+        lat = np.asarray(lat, dtype=float)
+        dlon = (np.asarray(lon, dtype=float) - self.lon0 + 180.0) % 360.0 - 180.0
+        return (rho * np.radians(lat - self.lat0),
+                nu * np.radians(dlon) * np.cos(np.radians(lat)))
+
+
+class VerticalParametrization(PointDerivatives):
+    """The linear model ``z = H + A x`` for :func:`engine.stats.adjust`: one observation
+    per point (dims 1), the design affine in the lever arms ``pc = (u, v, 0)``.
+
+    Parameters
+    ----------
+    arms : (ndarray, ndarray)
+        North and east lever arms of each point (:meth:`SlopeGeometry.arms`).
+    misclosure : ndarray
+        ``z_grid - H`` per point.
+    mode : {"plane", "shift"}
+    theta0 : ndarray
+        The estimate the residuals are taken at (``theta = 0`` reproduces it).
+    """
+
+    dims = 1
+
+    def __init__(self, arms, misclosure, mode: str, theta0):
+        u, v = arms
+        self.pc = np.column_stack([u, v, np.zeros(len(u))])
+        self.mu_p = np.zeros(3)
+        self.misclosure = np.asarray(misclosure, dtype=float)
+        self.mode = mode
+        self.internal_names = list(PARAMETERS[mode])
+        self.theta0 = np.asarray(theta0, dtype=float)
+        self.extent = 1.0
+
+    @property
+    def n_params(self) -> int:
+        return len(self.internal_names)
+
+    def design(self, pc: np.ndarray) -> np.ndarray:
+        """Rows ``[1, u, v]`` (plane) or ``[1]`` (shift) of the points ``pc``."""
+        ones = np.ones((len(pc), 1))
+        return np.hstack([ones, pc[:, :2]]) if self.mode == "plane" else ones
+
+    def residuals(self, theta, rows=slice(None)) -> np.ndarray:
+        A = self.design(self.pc[rows])
+        return (self.misclosure[rows] - A @ (self.theta0 + theta))[:, None]
+
+    def jacobian(self, theta, rows=slice(None)) -> np.ndarray:
+        return self.jacobian_at(theta, self.pc[rows])
+
+    def jacobian_at(self, theta, pc: np.ndarray) -> np.ndarray:
+        return -self.design(np.asarray(pc, dtype=float))[:, None, :]
+
+    def transform(self, theta):
+        return self.theta0 + theta
+
+
+def solve(arms, misclosure, weights, mode: str) -> np.ndarray:
+    """The weighted least-squares offset (and slopes) of ``misclosure``."""
+    param = VerticalParametrization(arms, misclosure, mode, np.zeros(len(PARAMETERS[mode])))
+    A = param.design(param.pc)
+    w = np.ones(len(A)) if weights is None else np.asarray(weights, dtype=float)
+    sw = np.sqrt(w)
+    theta, *_ = np.linalg.lstsq(A * sw[:, None], param.misclosure * sw, rcond=None)
+    return theta
+
+
+def reported(theta, cov, mode: str) -> tuple[dict, dict, np.ndarray]:
+    """The reported values (``dh``, slopes in arc-seconds and ppm), their standard
+    deviations, and the covariance of ``(dh, slope_n_ppm, slope_e_ppm)``."""
+    full = np.zeros(3)
+    full[: len(theta)] = theta
+    C = np.full((3, 3), np.nan) if cov is None else np.zeros((3, 3))
+    if cov is not None:
+        C[: len(theta), : len(theta)] = cov
+    values = {"dh": float(full[0]),
+              "slope_lat_arcsec": float(full[1] * ARCSEC_PER_RAD),
+              "slope_lon_arcsec": float(full[2] * ARCSEC_PER_RAD),
+              "slope_n_ppm": float(full[1] * 1e6), "slope_e_ppm": float(full[2] * 1e6)}
+    sd = np.sqrt(np.clip(np.diag(C), 0.0, None)) if np.isfinite(C).all() else np.diag(C)
+    estimated = len(theta)
+    std = {"dh": float(sd[0])} if estimated else {}
+    if estimated == 3:
+        std.update(slope_lat_arcsec=float(sd[1] * ARCSEC_PER_RAD),
+                   slope_lon_arcsec=float(sd[2] * ARCSEC_PER_RAD),
+                   slope_n_ppm=float(sd[1] * 1e6), slope_e_ppm=float(sd[2] * 1e6))
+    scale = np.diag([1.0, 1e6, 1e6])
+    return values, std, scale @ C @ scale

@@ -1,0 +1,274 @@
+"""GNSS site calibration (model ``site``): synthetic jobs made with PROJ itself are
+recovered, and the JSON's PROJ pipeline reproduces coordfit's own transformed points in
+pyproj and ``cct``, forward and back."""
+from __future__ import annotations
+
+import shutil
+import struct
+import subprocess
+
+import numpy as np
+import pytest
+
+pyproj = pytest.importorskip("pyproj")
+
+from engine.errors import InputError  # noqa: E402
+from engine.points import PointSet  # noqa: E402
+from engine.site import fit_site  # noqa: E402
+
+ARCSEC = np.pi / 180 / 3600
+
+# the truth of the synthetic site
+SCALE_PPM = 23.0
+ANGLE_DEG = 0.35
+TX, TY = -412345.678, -5498765.432
+DH = -47.321
+SLOPE_LAT, SLOPE_LON = 2.5, -1.75      # arc-seconds, as PROJ's vertoffset takes them
+SIGMA_H, SIGMA_V = 0.004, 0.006        # noise of the grid, metres
+
+
+def _gnss(n=9, seed=3):
+    """Latitude, longitude, ellipsoidal height of ``n`` points over a 2 km site."""
+    rng = np.random.default_rng(seed)
+    lat = 50.11 + rng.uniform(-0.009, 0.009, n)
+    lon = 8.68 + rng.uniform(-0.014, 0.014, n)
+    h = 150.0 + rng.uniform(-25.0, 25.0, n)
+    return lat, lon, h
+
+
+def _truth_pipeline(projection_steps, *, slopes=(SLOPE_LAT, SLOPE_LON), origin=(50.11, 8.68),
+                    geoid=None):
+    """PROJ's own pipeline of the truth: measured lat, lon, h to the grid."""
+    theta = -ANGLE_DEG * 3600.0  # PROJ's 2D theta turns clockwise
+    steps = ["+proj=axisswap +order=2,1", "+proj=unitconvert +xy_in=deg +xy_out=rad"]
+    if geoid:
+        steps.append(f"+proj=vgridshift +grids={geoid} +multiplier=-1")
+    steps.append(f"+proj=vertoffset +lat_0={origin[0]} +lon_0={origin[1]} +dh={DH} "
+                 f"+slope_lat={slopes[0]} +slope_lon={slopes[1]} +ellps=GRS80")
+    steps.append(projection_steps)
+    steps.append(f"+proj=helmert +x={TX} +y={TY} +s={1 + SCALE_PPM * 1e-6} +theta={theta}")
+    return pyproj.Transformer.from_pipeline(" ".join(["+proj=pipeline",
+                                                      *[f"+step {s}" for s in steps]]))
+
+
+UTM32 = "+proj=utm +zone=32 +ellps=GRS80"
+
+
+def _local(lat, lon):
+    lat0, lon0 = float(np.mean(lat)), float(np.mean(lon))
+    return f"+proj=tmerc +lat_0={lat0!r} +lon_0={lon0!r} +k=1 +ellps=GRS80"
+
+
+def _job(projection_steps, *, slopes=(SLOPE_LAT, SLOPE_LON), geoid=None, seed=3, n=9):
+    lat, lon, h = _gnss(n, seed)
+    truth = _truth_pipeline(projection_steps, slopes=slopes, geoid=geoid)
+    x, y, z = truth.transform(lat, lon, h)
+    rng = np.random.default_rng(seed + 100)
+    x = x + rng.normal(0, SIGMA_H, n)
+    y = y + rng.normal(0, SIGMA_H, n)
+    z = z + rng.normal(0, SIGMA_V, n)
+    names = [f"P{k}" for k in range(n)]
+    gnss = PointSet.from_array(np.column_stack([lat, lon, h]), names=names, label="gnss")
+    grid = PointSet.from_array(np.column_stack([x, y, z]), names=names, label="grid")
+    return gnss, grid, truth
+
+
+def _within(value, truth, std, k=4.0):
+    assert std > 0
+    assert abs(value - truth) <= k * std, (value, truth, std)
+
+
+def _truth_dh_at(truth_origin_slopes, origin_lat, origin_lon):
+    """The truth's offset at coordfit's origin (the same plane, moved to its origin)."""
+    t = pyproj.Transformer.from_pipeline(
+        "+proj=pipeline +step +proj=axisswap +order=2,1 +step +proj=unitconvert +xy_in=deg "
+        f"+xy_out=rad +step +proj=vertoffset +lat_0=50.11 +lon_0=8.68 +dh={DH} "
+        f"+slope_lat={truth_origin_slopes[0]} +slope_lon={truth_origin_slopes[1]} +ellps=GRS80 "
+        "+step +proj=unitconvert +xy_in=rad +xy_out=deg +step +proj=axisswap +order=2,1")
+    return t.transform(origin_lat, origin_lon, 0.0)[2]
+
+
+def _check_recovered(r, slopes, mode):
+    h = r.plane
+    _within(h.values["ds_ppm"], SCALE_PPM, h.std["ds_ppm"])
+    _within(h.values["angle_deg"], ANGLE_DEG, h.std["angle_deg"])
+    v = r.vertical_fit
+    dh = _truth_dh_at(slopes, v.values["origin_lat"], v.values["origin_lon"])
+    _within(v.values["dh"], dh, v.std["dh"])
+    if mode == "plane":
+        _within(v.values["slope_lat_arcsec"], slopes[0], v.std["slope_lat_arcsec"])
+        _within(v.values["slope_lon_arcsec"], slopes[1], v.std["slope_lon_arcsec"])
+
+
+@pytest.mark.parametrize("projection", ["EPSG:25832", "local"])
+@pytest.mark.parametrize("mode", ["plane", "shift"])
+def test_a_synthetic_site_made_with_proj_is_recovered(projection, mode):
+    slopes = (SLOPE_LAT, SLOPE_LON) if mode == "plane" else (0.0, 0.0)
+    lat, lon, _ = _gnss()
+    steps = UTM32 if projection != "local" else _local(lat, lon)
+    gnss, grid, _ = _job(steps, slopes=slopes)
+    r = fit_site(gnss, grid, crs="EPSG:4937", projection=projection, vertical=mode)
+    n = len(gnss)
+    assert r.model == "site"
+    assert r.plane.dof == 2 * n - 4
+    assert r.vertical_fit.dof == n - (3 if mode == "plane" else 1)
+    _check_recovered(r, slopes, mode)
+    # the translation is recovered too (the projections are the truth's own)
+    _within(r.plane.values["tx"], TX, r.plane.std["tx"])
+    _within(r.plane.values["ty"], TY, r.plane.std["ty"])
+    # sigma0 estimates the noise (loosely: few points)
+    assert 0.3 * SIGMA_H < r.plane.sigma0 < 2.5 * SIGMA_H
+    assert 0.3 * SIGMA_V < r.vertical_fit.sigma0 < 2.5 * SIGMA_V
+    # the statistics of both adjustments: redundancy numbers sum to the dof
+    assert np.isclose(np.nansum(r.plane.redundancy), 2 * n - 4)
+    assert np.isclose(np.nansum(r.vertical_fit.redundancy), r.vertical_fit.dof)
+    assert r.redundancy.shape == (n, 3) and r.mdb.shape == (n, 3)
+
+
+def _pipeline_points(text, coords, direction="FORWARD"):
+    t = pyproj.Transformer.from_pipeline(text)
+    x, y, z = t.transform(coords[:, 0], coords[:, 1], coords[:, 2], direction=direction)
+    return np.column_stack([x, y, z])
+
+
+def _check_pipeline(r, gnss, grid):
+    text = r.to_dict()["proj_string"]
+    via_proj = _pipeline_points(text, gnss.coords)
+    # coordfit's own transformed points: the grid minus the adjustments' residuals
+    own = grid.coords - r.residuals
+    assert np.abs(via_proj - own).max() < 1e-4
+    assert np.abs(via_proj - r.moved(gnss.coords)).max() < 1e-4
+    back = _pipeline_points(text, via_proj, "INVERSE")
+    assert np.abs(back[:, :2] - gnss.coords[:, :2]).max() < 1e-9
+    assert np.abs(back[:, 2] - gnss.coords[:, 2]).max() < 1e-4
+    back_own = r.transform.inverse_apply(grid.coords)
+    again = _pipeline_points(text, back_own)
+    assert np.abs(again - grid.coords).max() < 1e-4
+    return text, own
+
+
+@pytest.mark.parametrize("projection", ["EPSG:25832", "local"])
+def test_the_proj_string_gives_coordfits_points_and_back(projection):
+    lat, lon, _ = _gnss()
+    gnss, grid, _ = _job(UTM32 if projection != "local" else _local(lat, lon))
+    r = fit_site(gnss, grid, crs="EPSG:4937", projection=projection, vertical="plane")
+    text, _ = _check_pipeline(r, gnss, grid)
+    assert "+proj=vertoffset" in text and "+proj=helmert" in text
+    assert "vgridshift" not in text
+
+
+def write_gtx(path, lat0=50.0, lon0=8.5, dlat=0.05, dlon=0.05, rows=6, cols=8):
+    """A small GTX geoid grid: a 40-byte big-endian header (lat0, lon0, dlat, dlon as
+    float64, rows, cols as int32), then float32 rows from the south; N grows by 0.8 m
+    per degree north and 0.3 m per degree east from 47.5 m, so bilinear interpolation
+    is exact."""
+    lat = lat0 + dlat * np.arange(rows)[:, None]
+    lon = lon0 + dlon * np.arange(cols)[None, :]
+    N = 47.5 + 0.8 * (lat - lat0) + 0.3 * (lon - lon0)
+    with open(path, "wb") as f:
+        f.write(struct.pack(">4d2i", lat0, lon0, dlat, dlon, rows, cols))
+        f.write(N.astype(">f4").tobytes())
+    return str(path)
+
+
+def test_with_a_geoid_grid_the_pipeline_holds_and_the_site_is_recovered(tmp_path):
+    grid_file = write_gtx(tmp_path / "geoid.gtx")
+    gnss, grid, _ = _job(UTM32, geoid=grid_file)
+    r = fit_site(gnss, grid, crs="EPSG:4937", projection="EPSG:25832", vertical="plane",
+                 geoid=grid_file)
+    _check_recovered(r, (SLOPE_LAT, SLOPE_LON), "plane")
+    text, _ = _check_pipeline(r, gnss, grid)
+    assert f"+proj=vgridshift +grids={grid_file} +multiplier=-1" in text
+    d = r.to_dict()
+    assert d["geoid"] == grid_file
+    # the geoid is really used: without it, the offset takes up N at the origin
+    lat0, lon0 = d["vertical"]["origin_lat"], d["vertical"]["origin_lon"]
+    n_origin = 47.5 + 0.8 * (lat0 - 50.0) + 0.3 * (lon0 - 8.5)
+    plain = fit_site(gnss, grid, crs="EPSG:4937", projection="EPSG:25832", vertical="plane")
+    assert abs(plain.vertical_fit.values["dh"] - (d["vertical"]["dh"] - n_origin)) < 0.001
+
+
+@pytest.mark.skipif(shutil.which("cct") is None, reason="PROJ's cct is not installed")
+def test_cct_gives_the_same_points(tmp_path):
+    grid_file = write_gtx(tmp_path / "geoid.gtx")
+    gnss, grid, _ = _job(UTM32, geoid=grid_file)
+    r = fit_site(gnss, grid, crs="EPSG:4937", projection="EPSG:25832", geoid=grid_file)
+    text = r.to_dict()["proj_string"]
+    lines = "\n".join(" ".join(repr(float(v)) for v in row) for row in gnss.coords)
+    out = subprocess.run(["cct", "-d", "6", *text.split()], input=lines + "\n",
+                         capture_output=True, text=True, check=True).stdout
+    got = np.array([[float(v) for v in line.split()[:3]] for line in out.strip().splitlines()])
+    assert np.abs(got - r.moved(gnss.coords)).max() < 1e-4
+
+
+def test_the_json_carries_both_adjustments():
+    gnss, grid, _ = _job(UTM32)
+    r = fit_site(gnss, grid, crs="EPSG:4937", projection="EPSG:25832", vertical="plane",
+                 max_scale_ppm=10.0, max_slope_ppm=100.0)
+    d = r.to_dict()
+    h, v = d["horizontal"], d["vertical"]
+    for key in ("tx", "ty", "rotation_deg", "scale", "ds_ppm", "std", "sigma0", "dof"):
+        assert key in h
+    for key in ("mode", "dh", "slope_lat_arcsec", "slope_lon_arcsec", "slope_n_ppm",
+                "slope_e_ppm", "origin_lat", "origin_lon", "std", "sigma0", "dof"):
+        assert key in v
+    assert h["dof"] == 2 * len(gnss) - 4 and v["dof"] == len(gnss) - 3
+    assert np.isclose(h["ds_ppm"], (h["scale"] - 1) * 1e6)
+    assert np.isclose(v["slope_n_ppm"], v["slope_lat_arcsec"] * ARCSEC * 1e6)
+    assert d["projection"].endswith("+step +proj=utm +zone=32 +ellps=GRS80")
+    assert d["geoid"] is None
+    row = d["residuals"][0]
+    for key in ("dx", "dy", "dz", "dH", "redundancy", "point_test", "vertical_point_test"):
+        assert key in row
+    assert np.isclose(row["dH"], np.hypot(row["dx"], row["dy"]))
+    # the scale is 23 ppm: over a 10 ppm limit, and the slope (about 15 ppm) under 100
+    assert h["max_scale_ppm"] == {"value": pytest.approx(h["ds_ppm"]), "limit": 10.0,
+                                  "passed": False}
+    assert v["max_slope_ppm"]["passed"] is True
+    # the plane model's keys stay
+    for key in ("helmert2d", "matrix_4x4", "inverse", "data_snooping", "covariance"):
+        assert key in d
+
+
+def test_a_blunder_in_height_is_found_by_the_vertical_snooping():
+    gnss, grid, _ = _job(UTM32, n=12)
+    coords = grid.coords.copy()
+    coords[4, 2] += 0.08
+    grid = PointSet.from_array(coords, names=grid.names)
+    r = fit_site(gnss, grid, crs="EPSG:4937", projection="EPSG:25832", vertical="plane")
+    assert r.vertical_fit.outliers.tolist() == [k == 4 for k in range(12)]
+    assert not r.plane.outliers.any()
+    assert r.outliers[4]
+
+
+def test_wgs84_against_an_etrs89_grid_is_warned_with_both_datums():
+    gnss, grid, _ = _job(UTM32)
+    r = fit_site(gnss, grid, crs="EPSG:4979", projection="EPSG:25832", vertical="plane")
+    warning = next(w for w in r.warnings if "datum" in w)
+    assert "World Geodetic System 1984" in warning
+    assert "European Terrestrial Reference System 1989" in warning
+    assert "ETRS89 to WGS 84" in warning
+
+
+def test_swapped_latitude_and_longitude_are_refused():
+    gnss, grid, _ = _job(UTM32)
+    swapped = PointSet.from_array(gnss.coords[:, [1, 0, 2]], names=gnss.names, label="gnss")
+    with pytest.raises(InputError, match="latitude and longitude look swapped") as info:
+        fit_site(swapped, grid, crs="EPSG:4937", projection="EPSG:25832")
+    assert "measured_crs" in str(info.value)
+
+
+def test_grid_coordinates_given_as_geographic_are_refused():
+    gnss, grid, _ = _job(UTM32)
+    with pytest.raises(InputError, match=r"grid, row 1, column x: latitude -?\d+.* is outside "
+                                         r"-90\.\.90, but setting measured_crs = ETRS89"):
+        fit_site(grid, grid, crs="EPSG:4937", projection="EPSG:25832")
+
+
+def test_a_plane_needs_four_points():
+    gnss, grid, _ = _job(UTM32, n=3)
+    with pytest.raises(InputError, match="setting vertical is plane, but there are 3 common "
+                                         "points"):
+        fit_site(gnss, grid, crs="EPSG:4937", projection="EPSG:25832", vertical="plane")
+    r = fit_site(gnss, grid, crs="EPSG:4937", projection="EPSG:25832", vertical="shift")
+    assert r.vertical_fit.dof == 2
