@@ -16,7 +16,10 @@ import numpy as np
 
 from .errors import InputError
 
-MODELS = ("rigid", "similarity", "affine", "translation", "helmert2d")
+MODELS = ("rigid", "similarity", "affine", "translation", "helmert2d", "site")
+# the site calibration (geographic points onto a grid) is fitted by engine.site.fit_site:
+# its horizontal adjustment is a helmert2d, its vertical one has a spec of its own
+SITE = "site"
 LOCKABLE = ("tx", "ty", "tz", "rx", "ry", "rz")
 
 _BASE_PARAMETERS = {
@@ -54,6 +57,10 @@ class ModelSpec:
         """Validate the combination and return the spec."""
         if name not in MODELS:
             raise InputError(f"unknown model {name!r}: choose one of {', '.join(MODELS)}")
+        if name == SITE:
+            raise InputError("the site model calibrates geographic points onto a grid: give "
+                             "the measured points' CRS (setting measured_crs)",
+                             hint=(("measured_crs", "EPSG:4937"),))
         locked = tuple(dict.fromkeys(p.strip().lower() for p in locked if p.strip()))
         for p in locked:
             if p not in LOCKABLE:

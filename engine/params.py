@@ -54,6 +54,10 @@ def transform_from_dict(data) -> Transform:
     if model not in MODELS:
         raise InputError(f"the parameter file's model is {model!r}: it must be one of "
                          f"{', '.join(MODELS)}; {_FIX}")
+    if model == "site":
+        from .site.pipeline import StoredPipeline
+
+        return StoredPipeline.from_dict(data)
     if model == "affine":
         A = _array(data, "matrix", (3, 3))
         transform = Transform(A, _array(data, "translation", (3,)))
@@ -107,6 +111,8 @@ def stored_precision(data: dict, coords, variances=None) -> list[dict] | None:
     if not isinstance(names, list) or cov.shape != (len(names), len(names)):
         return None
     model = data["model"]
+    if model not in PRECISION_PARAMETERS:  # the site calibration's precision is its fit's
+        return None
     values = dict(data.get("parameters") or {})
     used = [k for k in PRECISION_PARAMETERS[model] if k in names and k in values]
     if not used or not np.isfinite(cov).all():
@@ -176,6 +182,8 @@ def checked_inverse(transform: Transform) -> Transform:
     GeometryError
         A singular (or nearly singular) matrix, or a scale of zero.
     """
+    if transform.kind == "site":  # a PROJ pipeline: PROJ runs it backwards
+        return transform.inverse()
     A = transform.matrix
     if not np.isfinite(A).all():
         raise GeometryError("the transformation holds non-finite values and has no inverse")

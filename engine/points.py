@@ -44,8 +44,9 @@ POSITIONAL = ("name", "x", "y", "z", "sigma")
 
 _HEADER_ALIASES = {
     "name": {"name", "point", "pt", "id", "pointname", "point name", "station", "label"},
-    "x": {"x", "e", "east", "easting"},
-    "y": {"y", "n", "north", "northing"},
+    # latitude first, as in EPSG's geographic CRSs (the site calibration's measured table)
+    "x": {"x", "e", "east", "easting", "lat", "latitude"},
+    "y": {"y", "n", "north", "northing", "lon", "long", "longitude"},
     "z": {"z", "h", "height", "elevation", "elev", "up"},
     "sigma": {"sigma", "sd", "std", "stddev", "std dev", "s"},
     "weight": {"weight", "w", "wt"},

@@ -35,7 +35,9 @@ ANGULAR = {"omega_deg": 360.0, "phi_deg": 360.0, "kappa_deg": 360.0, "angle_deg"
 UNITS = {"tx": "unit", "ty": "unit", "tz": "unit", "xc": "unit", "yc": "unit", "zc": "unit",
          "rx_arcsec": "arcsec", "ry_arcsec": "arcsec", "rz_arcsec": "arcsec",
          "omega_deg": "deg", "phi_deg": "deg", "kappa_deg": "deg", "angle_deg": "deg",
-         "scale": "", "ds_ppm": "ppm"}
+         "scale": "", "ds_ppm": "ppm",
+         "dh": "unit", "slope_n_ppm": "ppm", "slope_e_ppm": "ppm", "slope_lat_arcsec": "arcsec",
+         "slope_lon_arcsec": "arcsec"}
 
 
 PAPER_FORM_MISSING = ("the form X_A = C (X_B - X_C) does not exist: the matrix A is singular "

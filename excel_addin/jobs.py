@@ -28,6 +28,7 @@ from engine.errors import CoordfitError
 from engine.fit import checked_request
 
 from .settings import BY_NAME, fit_arguments, unit_factor
+from .site_job import fit_site_pairs, is_site, run_site_job, site_pairs
 
 
 def run_job(measured: engine.PointSet, reference: engine.PointSet, settings: dict,
@@ -41,6 +42,9 @@ def run_job(measured: engine.PointSet, reference: engine.PointSet, settings: dic
     result carries the check points. ``timings``, when given, receives the
     seconds spent matching and fitting.
     """
+    if is_site(settings):
+        return run_site_job(measured, reference, settings, timings, measured_all=measured_all,
+                            reference_all=reference_all)
     t0 = time.perf_counter()
     f = unit_factor(settings)
     measured = measured.scaled(f)
@@ -69,6 +73,8 @@ MATCHING_ARGUMENTS = ("match", "known", "tolerance", "seed", "ignore_case")
 def job_pairs(measured: engine.PointSet, reference: engine.PointSet,
               settings: dict) -> engine.Pairing:
     """The common points of a job (the request is checked first, before any matching)."""
+    if is_site(settings):
+        return site_pairs(measured, reference, settings)
     args = fit_arguments(settings)
     spec = checked_request(args["model"], args["method"], args["convention"],
                            fixed_scale=args["fixed_scale"], locked=args["locked"])
@@ -80,6 +86,8 @@ def job_pairs(measured: engine.PointSet, reference: engine.PointSet,
 def fit_pairs(measured: engine.PointSet, reference: engine.PointSet, pairing: engine.Pairing,
               settings: dict) -> engine.FitResult:
     """The fit of a job's common points with every other setting."""
+    if is_site(settings):
+        return fit_site_pairs(measured, reference, pairing, settings)
     args = fit_arguments(settings)
     return engine.fit(measured, reference, pairing=pairing,
                       **{k: v for k, v in args.items() if k not in MATCHING_ARGUMENTS})

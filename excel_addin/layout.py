@@ -24,6 +24,7 @@ from engine.result import FitResult
 from engine.result import finite_or_none as clean
 from engine.stats import UNCONTROLLED_REDUNDANCY
 
+from . import site_layout
 from .chart_layout import charts_sheet
 from .vocabulary import label, shown_parameters, unit_of
 
@@ -85,6 +86,7 @@ def report_layout(result: FitResult, measured_all, *, settings: dict, input_name
         for sheet in sheets[1:]:
             if sheet.title != "Charts":  # its axis titles carry the unit
                 _state_unit(sheet, units)
+    site_layout.adapt(sheets, result, settings)
     # the client's copy on paper: the job, its results and charts; the data sheets
     # (every transformed point, the input tables) stay in the workbook
     sheets[3].printed = False
@@ -249,6 +251,7 @@ def _summary(result, settings, input_name, units, now, read_notes=()) -> SheetLa
               clean(settings.get("v_tolerance")), units],
              ["H / V result", hv_verdict(result, settings.get("h_tolerance"),
                                          settings.get("v_tolerance"))]]
+    rows += site_layout.summary_rows(result, units)
     T = result.transform
     if result.model != "affine":
         rows += [[], ["Rotation matrix R"]] + [[None] + [clean(v) for v in row]
@@ -301,6 +304,8 @@ def check_summary_rows(result: FitResult, units: str) -> list:
 
 def export_rows(result: FitResult) -> list:
     """The transformation for other software: PROJ string, 4x4 matrix, inverse."""
+    if site_layout.is_site(result):
+        return site_layout.export_rows(result)
     rows = [[], ["PROJ string", result.proj_string()],
             ["4x4 matrix", "acts on measured coordinates as given: [x' 1] = M [x 1]"]]
     rows += [[None, *[clean(v) for v in row]] for row in result.matrix_4x4()]

@@ -322,13 +322,14 @@ def _bar_chart(ws, spec: ChartSpec) -> BarChart:
     chart.gapWidth = 40
     line = None
     for s in spec.series:
-        if s.role == "tolerance":
-            line = LineChart()
+        if s.role == "tolerance":  # one line chart holds every tolerance line (e.g. +-tol)
+            line = line or LineChart()
             line.add_data(_reference(ws, s.values), titles_from_data=False)
-            line.series[0].tx = SeriesLabel(v=s.name)
-            line.series[0].graphicalProperties.line.solidFill = ROLE_COLOURS["tolerance"]
-            line.series[0].graphicalProperties.line.dashStyle = "dash"
-            line.series[0].marker.symbol = "none"
+            drawn = line.series[-1]
+            drawn.tx = SeriesLabel(v=s.name)
+            drawn.graphicalProperties.line.solidFill = ROLE_COLOURS["tolerance"]
+            drawn.graphicalProperties.line.dashStyle = "dash"
+            drawn.marker.symbol = "none"
             continue
         series = Series(_reference(ws, s.values), title=s.name)
         series.graphicalProperties.solidFill = ROLE_COLOURS[s.role]

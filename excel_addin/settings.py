@@ -205,7 +205,8 @@ _PARSERS = {"choice": _choice, "number": _number, "probability": _probability,
 SETTINGS = (
     Setting("model", "choice", "similarity",
             "rigid (6 parameters), similarity (7, 3D Helmert), affine (12), translation (3), "
-            "helmert2d (4, plane; heights pass through)",
+            "helmert2d (4, plane; heights pass through), site (GNSS site calibration: "
+            "plane Helmert plus vertical offset and slopes; set measured_crs)",
             choices=engine.MODELS, flag="--model", fit_arg="model"),
     Setting("solver", "choice", "svd",
             "svd: closed-form optimum; rodrigues / iterative: Li et al. 2015; lsq: Gauss-Newton. "
@@ -289,6 +290,28 @@ SETTINGS = (
             "camera) and its serial number", flag="--instrument"),
     Setting("survey_date", "text", "", "Job header: date of the measurement",
             flag="--survey-date"),
+    # site calibration (model site): geographic GNSS points onto a local grid
+    Setting("measured_crs", "text", "",
+            "Site calibration: CRS of the measured table, e.g. EPSG:4937 (ETRS89) or EPSG:4979 "
+            "(WGS 84): latitude, longitude (degrees), ellipsoidal height (blank: plain "
+            "coordinates)", flag="--measured-crs"),
+    Setting("projection", "text", "local",
+            "Site calibration: map projection, an EPSG projected CRS (e.g. EPSG:25832) or "
+            "local (transverse Mercator centred on the common points, scale 1)",
+            flag="--projection"),
+    Setting("vertical", "choice", "plane",
+            "Site calibration: vertical adjustment, plane (offset and slopes, EPSG 1046), "
+            "shift (offset only) or none (heights pass through)",
+            choices=("plane", "shift", "none"), flag="--vertical"),
+    Setting("geoid", "text", "",
+            "Site calibration: geoid grid file PROJ reads (GTX or GeoTIFF); the vertical "
+            "adjustment then works on h - N (blank: none)", flag="--geoid"),
+    Setting("max_scale_ppm", "number", None,
+            "Site calibration: pass/fail limit of the horizontal scale deviation |ds|, ppm "
+            "(blank: none)", flag="--max-scale-ppm"),
+    Setting("max_slope_ppm", "number", None,
+            "Site calibration: pass/fail limit of the vertical plane's inclination "
+            "sqrt(slope_n^2 + slope_e^2), ppm (blank: none)", flag="--max-slope-ppm"),
 )
 JOB_HEADER = ("project", "operator", "instrument", "survey_date")
 

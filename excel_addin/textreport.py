@@ -13,6 +13,7 @@ import math
 
 from engine.result import FitResult
 
+from . import site_layout
 from .layout import global_test_text, reliability_cells, snooping_text
 from .vocabulary import label, shown_parameters, unit_of
 
@@ -82,6 +83,7 @@ def _summary_lines(result, source_label, target_label, decimals, units, angles) 
     lines.append(f"global test: {global_test_text(result)}")
     lines.append(f"outliers: {int(result.outliers.sum())} flagged by {snooping_text(result)}"
                  + (f"; the test would remove {result.suspect} first" if result.suspect else ""))
+    lines.extend(site_layout.text_lines(result, decimals, units))
     lines.append("")
     lines.append("residuals = reference - transformed measured; r = redundancy of the point, "
                  "test = point test (critical "

@@ -32,6 +32,7 @@ import engine
 from engine.errors import CoordfitError, GeometryError
 from engine.result import finite_or_none as clean
 
+from . import site_layout
 from .jobs import describe, fit_pairs, job_pairs, run_job
 from .layout import reliability_cells
 from .settings import BY_NAME, parse_bool, validated
@@ -145,6 +146,7 @@ def fit_table(measured, reference, model=None, solver=None, settings=None) -> li
              ["global_test", "" if g is None else ("passed" if g["passed"] else "failed"),
               "" if g is None else g["statistic"], "vTPv/sigma0^2"],
              ["suspect", result.suspect or "", "", ""]]
+    rows += site_layout.function_rows(result)
     return _cells(rows)
 
 
@@ -215,6 +217,10 @@ def transform_from_table(params_table):
             values[row[0].strip()] = row[1]
     fix = "select the whole table CF_FIT returns (its spill range, e.g. A20#)"
     model = values.get("model")
+    if model == "site":  # the calibration is its PROJ pipeline
+        from engine.site.pipeline import StoredPipeline
+
+        return StoredPipeline(values.get("proj_string"))
     if model not in REQUIRED_PARAMETERS:
         raise engine.InputError(f"the parameter table has no valid model row: {fix}",
                                 source="params_table range")

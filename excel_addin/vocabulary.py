@@ -20,6 +20,9 @@ _LABELS = {
     "angle_deg": ("Plane rotation", "angle"),
     "scale": ("Scale", "scale"), "ds_ppm": ("Scale ds", "ds"),
     "xc": ("X_C", "X_C"), "yc": ("Y_C", "Y_C"), "zc": ("Z_C", "Z_C"),
+    "dh": ("Vertical offset dh", "dh"), "slope_n_ppm": ("Slope north", "slope_n"),
+    "slope_e_ppm": ("Slope east", "slope_e"), "slope_lat_arcsec": ("Slope (lat)", "slope_lat"),
+    "slope_lon_arcsec": ("Slope (lon)", "slope_lon"),
 }
 OPK = ("omega_deg", "phi_deg", "kappa_deg")
 SMALL_ROTATION_ARCSEC = 3600.0  # "auto": rotations below 1 degree in arc-seconds

@@ -98,4 +98,5 @@ def test_template_drop_downs_stop_wrong_entries():
             assert dv.showErrorMessage and dv.errorStyle == "stop" and dv.error
     model = next(dv for dv in wb["Settings"].data_validations.dataValidation
                  if str(dv.sqref) == "B2")
-    assert model.error == "model: choose one of rigid, similarity, affine, translation, helmert2d"
+    assert model.error == ("model: choose one of rigid, similarity, affine, translation, "
+                           "helmert2d, site")

@@ -3,18 +3,22 @@ recovered, and the JSON's PROJ pipeline reproduces coordfit's own transformed po
 pyproj and ``cct``, forward and back."""
 from __future__ import annotations
 
+import json
 import shutil
 import struct
 import subprocess
 
 import numpy as np
+import pyproj
 import pytest
+from click.testing import CliRunner
 
-pyproj = pytest.importorskip("pyproj")
+from engine.errors import InputError
+from engine.points import PointSet
+from engine.site import fit_site
+from excel_addin.cli import main
 
-from engine.errors import InputError  # noqa: E402
-from engine.points import PointSet  # noqa: E402
-from engine.site import fit_site  # noqa: E402
+from helpers import EXAMPLES
 
 ARCSEC = np.pi / 180 / 3600
 
@@ -272,3 +276,124 @@ def test_a_plane_needs_four_points():
         fit_site(gnss, grid, crs="EPSG:4937", projection="EPSG:25832", vertical="plane")
     r = fit_site(gnss, grid, crs="EPSG:4937", projection="EPSG:25832", vertical="shift")
     assert r.vertical_fit.dof == 2
+
+
+# --- the command line, the settings, apply and inverse ---------------------------------
+GNSS, GRID = EXAMPLES / "site_gnss.csv", EXAMPLES / "site_grid.csv"
+SITE = ["--model", "site", "--measured-crs", "EPSG:4937", "--projection", "EPSG:25832"]
+
+
+def cli(*args):
+    r = CliRunner().invoke(main, [str(a) for a in args])
+    assert "Traceback" not in r.stderr
+    return r.exit_code, r.stdout, r.stderr
+
+
+def _example():
+    from engine.pointfile import read_points
+
+    return read_points(GNSS), read_points(GRID)
+
+
+def test_the_example_job_was_made_with_proj_and_is_recovered():
+    """examples/site_gnss.csv, site_grid.csv (examples/make_site_example.py): 35 ppm,
+    0.05 degrees, -47.9 m and slopes 3 and -2 arc-seconds about 50.11, 8.68."""
+    gnss, grid = _example()
+    assert gnss.names == grid.names and len(gnss) == 8
+    r = fit_site(gnss, grid, crs="EPSG:4937", projection="EPSG:25832", vertical="plane")
+    _within(r.plane.values["ds_ppm"], 35.0, r.plane.std["ds_ppm"])
+    _within(r.plane.values["angle_deg"], 0.05, r.plane.std["angle_deg"])
+    v = r.vertical_fit
+    _within(v.values["slope_lat_arcsec"], 3.0, v.std["slope_lat_arcsec"])
+    _within(v.values["slope_lon_arcsec"], -2.0, v.std["slope_lon_arcsec"])
+
+
+def test_cli_json_is_the_engines_and_its_pipeline_runs(tmp_path):
+    code, out, err = cli("fit", GNSS, GRID, *SITE, "--json")
+    assert code == 0, err
+    data = json.loads(out)
+    gnss, grid = _example()
+    r = fit_site(gnss, grid, crs="EPSG:4937", projection="EPSG:25832")
+    assert data["model"] == "site"
+    assert data["horizontal"]["tx"] == r.plane.values["tx"]
+    assert data["vertical"]["dh"] == r.vertical_fit.values["dh"]
+    assert data["proj_string"] == r.proj_string()
+    assert data["projection"] == ("+proj=pipeline +step +proj=unitconvert +xy_in=deg "
+                                  "+xy_out=rad +step +proj=utm +zone=32 +ellps=GRS80")
+    moved = _pipeline_points(data["proj_string"], gnss.coords)
+    own = grid.coords - np.array([[row["dx"], row["dy"], row["dz"]] for row in data["residuals"]])
+    assert np.abs(moved - own).max() < 1e-4
+
+
+def _csv_points(text):
+    lines = text.strip().splitlines()[1:]
+    return np.array([[float(v) for v in line.split(",")[1:4]] for line in lines])
+
+
+def test_apply_and_inverse_go_through_the_pipeline(tmp_path):
+    params = tmp_path / "site.json"
+    code, out, err = cli("fit", GNSS, GRID, *SITE, "--json")
+    params.write_text(out)
+    data = json.loads(out)
+    gnss, grid = _example()
+    code, out, err = cli("apply", GNSS, "--params", params, "--decimals", "9")
+    assert code == 0, err
+    on_grid = _csv_points(out)
+    assert np.abs(on_grid - _pipeline_points(data["proj_string"], gnss.coords)).max() < 1e-8
+    # the grid back to latitude, longitude, height
+    grid_file = tmp_path / "grid.csv"
+    grid_file.write_text("Name,E,N,H\n" + "".join(
+        f"{n},{x!r},{y!r},{z!r}\n" for n, (x, y, z) in zip(gnss.names, on_grid.tolist())))
+    code, out, err = cli("apply", grid_file, "--params", params, "--inverse", "--decimals", "12")
+    assert code == 0, err
+    back = _csv_points(out)
+    assert np.abs(back[:, :2] - gnss.coords[:, :2]).max() < 1e-9
+    assert np.abs(back[:, 2] - gnss.coords[:, 2]).max() < 1e-4
+    # fit --apply gives the same points
+    code, out, err = cli("fit", GNSS, GRID, *SITE, "--apply", GNSS, "--json")
+    applied = np.array([[p["x"], p["y"], p["z"]] for p in json.loads(out)["applied"]])
+    assert np.abs(applied - on_grid).max() < 1e-8
+    assert all(p["sx"] > 0 and p["sz"] > 0 for p in json.loads(out)["applied"])
+
+
+def test_a_parameter_file_edited_in_one_place_is_refused(tmp_path):
+    code, out, err = cli("fit", GNSS, GRID, *SITE, "--json")
+    data = json.loads(out)
+    data["vertical"]["dh"] += 0.5
+    params = tmp_path / "site.json"
+    params.write_text(json.dumps(data))
+    code, out, err = cli("apply", GNSS, "--params", params)
+    assert code == 2
+    assert "proj_string disagrees with its horizontal / vertical blocks" in err
+
+
+def test_settings_reach_the_cli_and_go_together():
+    code, _, err = cli("fit", GNSS, GRID, "--model", "site")
+    assert code == 2
+    assert err == ("coordfit: error: the site model calibrates geographic GNSS points onto a "
+                   "grid: give the measured table's CRS (setting measured_crs), e.g. EPSG:4937 "
+                   "(--measured-crs EPSG:4937)\n")
+    code, _, err = cli("fit", GNSS, GRID, "--measured-crs", "EPSG:4937")
+    assert code == 2 and "geographic points need the site model" in err and "--model site" in err
+    code, out, err = cli("fit", GNSS, GRID, *SITE, "--vertical", "shift", "--json",
+                         "--max-scale-ppm", "30", "--max-slope-ppm", "5")
+    data = json.loads(out)
+    assert data["vertical"]["mode"] == "shift" and data["vertical"]["dof"] == 7
+    assert data["horizontal"]["max_scale_ppm"]["passed"] is False  # 35 ppm > 30
+    assert data["vertical"]["max_slope_ppm"] is None  # a shift has no slope
+    code, out, err = cli("fit", GNSS, GRID, *SITE, "--vertical", "none", "--json")
+    data = json.loads(out)
+    assert data["vertical"] == {"mode": "none", "note": "heights pass through unadjusted"}
+    assert all(row["dz"] is None for row in data["residuals"])
+
+
+def test_the_template_has_the_site_settings_with_drop_downs():
+    from excel_addin.template import build_template
+
+    wb = build_template()
+    for name in ("measured_crs", "projection", "vertical", "geoid", "max_scale_ppm",
+                 "max_slope_ppm"):
+        assert f"cf_{name}" in wb.defined_names
+    sheet, coord = next(iter(wb.defined_names["cf_vertical"].destinations))
+    lists = {str(v.sqref): v.formula1 for v in wb[sheet].data_validations.dataValidation}
+    assert lists[coord.replace("$", "")] == '"plane,shift,none"'

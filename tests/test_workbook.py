@@ -71,7 +71,7 @@ def test_template_layout():
     for key in ("model", "solver", "matching", "tolerance", "angles", "convention", "units"):
         assert f"cf_{key}" in wb.defined_names
     lists = {str(v.sqref): v.formula1 for v in wb["Settings"].data_validations.dataValidation}
-    assert lists["B2"] == '"rigid,similarity,affine,translation,helmert2d"'
+    assert lists["B2"] == '"rigid,similarity,affine,translation,helmert2d,site"'
 
 
 def test_template_command(tmp_path):
@@ -182,7 +182,7 @@ def _rename_table(ws, old, new):
      "'coordfit template'"),
     (lambda wb: wb["Settings"].__setitem__("B2", "conformal"),
      "job.xlsx, sheet Settings, row 2, column Value: setting model is 'conformal': choose one "
-     "of rigid, similarity, affine, translation, helmert2d"),
+     "of rigid, similarity, affine, translation, helmert2d, site"),
     (lambda wb: wb["Measured"].__setitem__("E2", "maybe"),
      "job.xlsx, sheet Measured, row 2, column Use: Use must be Y or N, got 'maybe'"),
 ])

@@ -33,7 +33,7 @@ import numpy as np
 
 from ..errors import GeometryError, InputError
 from ..fit import fit, snooping
-from ..matching import find_pairs
+from ..matching import Pairing, find_pairs
 from ..models import ModelSpec
 from ..points import PointSet
 from ..result import FitResult
@@ -79,8 +79,9 @@ def check_geographic(ps: PointSet, crs, *, setting: str = "measured_crs") -> Non
 def fit_site(measured: PointSet, reference: PointSet, *, crs: str, projection: str = "local",
              vertical: str = "plane", geoid: str | None = None, match: str = "name",
              known=(), tolerance: float | None = None, seed: int = 0,
-             ignore_case: bool = False, max_scale_ppm: float | None = None,
-             max_slope_ppm: float | None = None, **options) -> SiteResult:
+             ignore_case: bool = False, pairing: Pairing | None = None,
+             max_scale_ppm: float | None = None, max_slope_ppm: float | None = None,
+             **options) -> SiteResult:
     """Calibrate a site: geographic ``measured`` points onto the grid ``reference``.
 
     Parameters
@@ -100,6 +101,8 @@ def fit_site(measured: PointSet, reference: PointSet, *, crs: str, projection: s
     match, known, tolerance, seed, ignore_case
         How the common points are found (on the projected points), as for
         :func:`engine.fit`.
+    pairing : Pairing, optional
+        Common points found beforehand (:func:`site_pairs`); overrides ``match``.
     max_scale_ppm, max_slope_ppm : float, optional
         Limits of the horizontal scale deviation and of the vertical plane's
         inclination, with a verdict each (``result.limits``).
@@ -119,12 +122,11 @@ def fit_site(measured: PointSet, reference: PointSet, *, crs: str, projection: s
     geographic_crs = measured_crs(crs)
     check_geographic(measured, geographic_crs)
     grid = geoid_grid(geoid) if geoid else None
-    spec = ModelSpec.build("helmert2d", fixed_scale=options.get("fixed_scale"),
-                           locked=options.get("locked", ()))
-    first = _projected(measured, geographic_crs, projection, grid, _centre(measured.coords,
-                                                                            geographic_crs))
-    pairing = find_pairs(first[0], reference, match, spec=spec, known=known,
-                         tolerance=tolerance, seed=seed, ignore_case=ignore_case)
+    if pairing is None:
+        pairing = site_pairs(measured, reference, crs=crs, projection=projection, match=match,
+                             known=known, tolerance=tolerance, seed=seed,
+                             ignore_case=ignore_case, fixed_scale=options.get("fixed_scale"),
+                             locked=options.get("locked", ()))
     common = measured.coords[pairing.source_index]
     projected, parts, warnings = _projected(
         measured, geographic_crs, projection, grid, _centre(common, geographic_crs))
@@ -158,6 +160,20 @@ def fit_site(measured: PointSet, reference: PointSet, *, crs: str, projection: s
                       parts.slopes if vfit is None else vfit.origin)
     return SiteResult.combine(plane, vfit, T, warnings, max_scale_ppm=max_scale_ppm,
                               max_slope_ppm=max_slope_ppm)
+
+
+def site_pairs(measured: PointSet, reference: PointSet, *, crs: str, projection: str = "local",
+               match: str = "name", known=(), tolerance: float | None = None, seed: int = 0,
+               ignore_case: bool = False, fixed_scale: float | None = None,
+               locked=()) -> Pairing:
+    """The common points of a site calibration, found on the projected measured points."""
+    geographic_crs = measured_crs(crs)
+    check_geographic(measured, geographic_crs)
+    spec = ModelSpec.build("helmert2d", fixed_scale=fixed_scale, locked=locked)
+    projected = _projected(measured, geographic_crs, projection, None,
+                           _centre(measured.coords, geographic_crs))[0]
+    return find_pairs(projected, reference, match, spec=spec, known=known, tolerance=tolerance,
+                      seed=seed, ignore_case=ignore_case)
 
 
 @dataclass

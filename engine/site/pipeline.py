@@ -135,6 +135,10 @@ class SiteTransform:
                                errcheck=False)
         return np.column_stack([x, y, z])
 
+    def inverse(self) -> StoredPipeline:
+        """The grid back to the measured coordinates (the pipeline run backwards)."""
+        return StoredPipeline(self.proj_string(), inverse=True)
+
     def vertoffset_step(self) -> str:
         """The ``vertoffset`` step (EPSG 1046): slopes in arc-seconds."""
         g = self.slopes
@@ -161,3 +165,80 @@ class SiteTransform:
     def proj_string(self) -> str:
         """One PROJ pipeline from the measured coordinates as given to the grid."""
         return " ".join(["+proj=pipeline", *[f"+step {s}" for s in self.steps()]])
+
+
+class StoredPipeline:
+    """A site calibration read back from its JSON: the ``proj_string`` run by PROJ,
+    forward (measured to grid) or inverse (grid to measured).
+
+    Examples
+    --------
+    >>> T = StoredPipeline("+proj=pipeline +step +proj=helmert +x=1 +y=2 +s=1 +theta=0")
+    >>> T.apply([[0.0, 0.0, 5.0]]).tolist(), T.inverse().apply([[1.0, 2.0, 5.0]]).tolist()
+    ([[1.0, 2.0, 5.0]], [[0.0, 0.0, 5.0]])
+    """
+
+    kind = "site"
+
+    def __init__(self, text: str, *, inverse: bool = False):
+        import pyproj
+
+        from ..errors import InputError
+
+        if not isinstance(text, str) or not text.startswith("+proj=pipeline"):
+            raise InputError("the parameter file's proj_string is not a PROJ pipeline: use the "
+                             "parameters a coordfit fit wrote, unedited")
+        try:
+            self._transformer = pyproj.Transformer.from_pipeline(text)
+        except pyproj.exceptions.ProjError as exc:
+            raise InputError(f"PROJ cannot run the parameter file's proj_string ({exc}): is "
+                             "the geoid grid it names still there?") from None
+        self.text = text
+        self.inverted = inverse
+
+    @classmethod
+    def from_dict(cls, data: dict) -> StoredPipeline:
+        """The pipeline of a site JSON, after checking that its ``horizontal`` and
+        ``vertical`` blocks agree with it (a file edited in one place is refused)."""
+        from ..errors import InputError
+
+        text = data.get("proj_string")
+        stored = cls(text)
+        steps = {s.split()[0]: dict(t.lstrip("+").split("=", 1) for t in s.split()[1:]
+                                    if "=" in t)
+                 for s in text.split("+step ")[1:]}
+        h, v = data.get("horizontal") or {}, data.get("vertical") or {}
+        helmert, offset = steps.get("+proj=helmert", {}), steps.get("+proj=vertoffset")
+        want = [(helmert.get("x"), h.get("tx")), (helmert.get("y"), h.get("ty")),
+                (helmert.get("s"), h.get("scale")),
+                (helmert.get("theta"), None if h.get("rotation_deg") is None
+                 else -3600.0 * h["rotation_deg"])]
+        if offset is not None:
+            want += [(offset.get("dh"), v.get("dh")),
+                     (offset.get("slope_lat"), v.get("slope_lat_arcsec")),
+                     (offset.get("slope_lon"), v.get("slope_lon_arcsec"))]
+        for got, expected in want:
+            try:
+                ok = np.isclose(float(got), float(expected), rtol=1e-9, atol=1e-9)
+            except (TypeError, ValueError):
+                ok = False
+            if not ok:
+                raise InputError("the parameter file's proj_string disagrees with its "
+                                 "horizontal / vertical blocks: use the parameters a coordfit "
+                                 "fit wrote, unedited")
+        return stored
+
+    def apply(self, points) -> np.ndarray:
+        import pyproj
+
+        pts = np.array(points, dtype=float).reshape(-1, 3)
+        direction = (pyproj.enums.TransformDirection.INVERSE if self.inverted
+                     else pyproj.enums.TransformDirection.FORWARD)
+        x, y, z = self._transformer.transform(pts[:, 0], pts[:, 1], pts[:, 2],
+                                              direction=direction, errcheck=False)
+        return np.column_stack([x, y, z])
+
+    __call__ = apply
+
+    def inverse(self) -> StoredPipeline:
+        return StoredPipeline(self.text, inverse=not self.inverted)

@@ -100,11 +100,9 @@ class SiteResult(FitResult):
             dims = 2
         ds = np.sqrt(np.nansum(residuals[:, :dims] ** 2, axis=1))
         notes = list(plane.notes) + [
-            "site calibration: dX, dY are easting and northing (dE, dN) of the horizontal "
-            "adjustment, dZ the elevation (dV) of the vertical one; sigma0, dof and the "
-            "global test at the top are the horizontal adjustment's, the vertical's are in "
-            "its own block"]
-        base.update(model="site", transform=transform, residuals=residuals, ds=ds,
+            "site calibration: dX, dY, dZ are dE, dN (horizontal adjustment) and dV "
+            "(vertical); the overall sigma0 and dof are the horizontal adjustment's"]
+        base.update(model="site", transform=transform, residuals=residuals, ds=ds, centroid=None,
                     rms=float(np.sqrt(np.mean(ds * ds))) if len(ds) else float("nan"),
                     sum_sq=float(ds @ ds), values=values, std=std,
                     warnings=list(plane.warnings) + list(warnings), notes=notes)

@@ -1,0 +1,109 @@
+"""The site calibration's job: settings to :func:`engine.site.fit_site`, check points, units.
+
+:mod:`excel_addin.jobs` sends every job with ``model = site`` (or a ``measured_crs``)
+here, so the command line, the report, the functions and the live script get the one
+answer.
+
+Examples
+--------
+>>> from excel_addin.settings import validated
+>>> is_site(validated({"model": "site"})), is_site(validated({"model": "rigid"}))
+(True, False)
+>>> checked(validated({"model": "site"}))
+Traceback (most recent call last):
+...
+engine.errors.InputError: the site model calibrates geographic GNSS points onto a grid: ...
+"""
+from __future__ import annotations
+
+import time
+
+import engine
+from engine.checkpoints import check_points
+from engine.errors import InputError
+
+from .settings import fit_arguments
+
+MATCHING = ("match", "known", "tolerance", "seed", "ignore_case")
+HORIZONTAL = ("method", "use_weights", "convention", "outlier_threshold", "sigma0_apriori",
+              "alpha", "alpha0", "beta0", "robust", "fixed_scale", "locked")
+
+
+def is_site(settings: dict) -> bool:
+    """Whether the job is a site calibration (or asks for one by its measured CRS)."""
+    return settings.get("model") == "site" or bool(settings.get("measured_crs"))
+
+
+def checked(settings: dict) -> dict:
+    """The site settings after checking that they go together.
+
+    Raises
+    ------
+    InputError
+        Naming the settings.
+    """
+    if settings.get("model") != "site":
+        raise InputError(f"setting measured_crs is {settings['measured_crs']!r}: geographic "
+                         f"points need the site model, not {settings.get('model')}; set "
+                         "model = site, or leave measured_crs blank for plain coordinates",
+                         hint=(("model", "site"),))
+    if not settings.get("measured_crs"):
+        raise InputError("the site model calibrates geographic GNSS points onto a grid: give "
+                         "the measured table's CRS (setting measured_crs), e.g. EPSG:4937",
+                         hint=(("measured_crs", "EPSG:4937"),))
+    if settings.get("measured_units"):
+        raise InputError(f"setting measured_units is {settings['measured_units']!r}: the site "
+                         "model's measured table is in degrees and metres; leave it blank",
+                         hint=(("measured_units", None),))
+    return settings
+
+
+def _site_arguments(settings: dict) -> dict:
+    return {"crs": settings["measured_crs"], "projection": settings.get("projection") or "local"}
+
+
+def site_pairs(measured: engine.PointSet, reference: engine.PointSet,
+               settings: dict) -> engine.Pairing:
+    """The common points of a site job."""
+    from engine.site.fit import site_pairs as pairs
+
+    args = fit_arguments(checked(settings))
+    return pairs(measured, reference, **_site_arguments(settings),
+                 fixed_scale=args["fixed_scale"], locked=args["locked"],
+                 **{k: args[k] for k in MATCHING})
+
+
+def fit_site_pairs(measured: engine.PointSet, reference: engine.PointSet,
+                   pairing: engine.Pairing | None, settings: dict):
+    """The site fit of a job's common points (found here when ``pairing`` is None)."""
+    from engine.site import fit_site
+
+    args = fit_arguments(checked(settings))
+    result = fit_site(measured, reference, **_site_arguments(settings),
+                      vertical=settings.get("vertical") or "plane",
+                      geoid=settings.get("geoid") or None, pairing=pairing,
+                      max_scale_ppm=settings.get("max_scale_ppm"),
+                      max_slope_ppm=settings.get("max_slope_ppm"),
+                      **{k: args[k] for k in MATCHING + HORIZONTAL})
+    result.units = {"measured": None, "reference": settings.get("reference_units") or None,
+                    "results": settings.get("units") or None}
+    return result
+
+
+def run_site_job(measured: engine.PointSet, reference: engine.PointSet, settings: dict,
+                 timings: dict | None = None, *, measured_all: engine.PointSet | None = None,
+                 reference_all: engine.PointSet | None = None):
+    """:func:`excel_addin.jobs.run_job` for a site calibration."""
+    from engine.site.fit import check_geographic
+
+    t0 = time.perf_counter()
+    result = fit_site_pairs(measured, reference, None, settings)
+    if measured_all is not None and reference_all is not None:
+        check_geographic(measured_all, result.transform.crs)
+        result.check = check_points(result.transform, measured_all, reference_all, measured,
+                                    reference, ignore_case=settings["ignore_case"],
+                                    dims=2 if result.vertical_fit is None else 3)
+    if timings is not None:
+        timings["match"] = 0.0
+        timings["fit"] = time.perf_counter() - t0
+    return result
