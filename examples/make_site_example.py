@@ -34,12 +34,12 @@ def main() -> None:
     x, y, z = (v + rng.normal(0, s, n) for v, s in ((x, 0.008), (y, 0.008), (z, 0.006)))
     names = [f"GCP{k + 1}" for k in range(n)]
     with open(HERE / "site_gnss.csv", "w", newline="") as f:
-        w = csv.writer(f)
+        w = csv.writer(f, lineterminator="\n")
         w.writerow(["Name", "Lat", "Lon", "h"])
         w.writerows([nm, f"{a:.9f}", f"{b:.9f}", f"{c:.4f}"] for nm, a, b, c in
                     zip(names, lat, lon, h))
     with open(HERE / "site_grid.csv", "w", newline="") as f:
-        w = csv.writer(f)
+        w = csv.writer(f, lineterminator="\n")
         w.writerow(["Name", "Easting", "Northing", "Elevation"])
         w.writerows([nm, f"{a:.4f}", f"{b:.4f}", f"{c:.4f}"] for nm, a, b, c in
                     zip(names, x, y, z))

@@ -397,3 +397,101 @@ def test_the_template_has_the_site_settings_with_drop_downs():
     sheet, coord = next(iter(wb.defined_names["cf_vertical"].destinations))
     lists = {str(v.sqref): v.formula1 for v in wb[sheet].data_validations.dataValidation}
     assert lists[coord.replace("$", "")] == '"plane,shift,none"'
+
+
+# --- the Excel functions and the report -------------------------------------------------
+SETTINGS_RANGE = [["Setting", "Value"], ["model", "site"], ["measured_crs", "EPSG:4937"],
+                  ["projection", "EPSG:25832"], ["vertical", "plane"]]
+
+
+def _ranges():
+    gnss, grid = _example()
+    measured = [["Name", "Lat", "Lon", "h"]] + [[n, *map(float, c)] for n, c in
+                                                 zip(gnss.names, gnss.coords)]
+    reference = [["Name", "E", "N", "H"]] + [[n, *map(float, c)] for n, c in
+                                              zip(grid.names, grid.coords)]
+    return measured, reference
+
+
+def test_cf_fit_and_cf_rms_with_the_site_settings_equal_the_cli():
+    from excel_addin import udf_core
+
+    code, out, _ = cli("fit", GNSS, GRID, *SITE, "--vertical", "plane", "--json")
+    data = json.loads(out)
+    measured, reference = _ranges()
+    table = udf_core.fit_table(measured, reference, settings=SETTINGS_RANGE)
+    rows = {r[0]: r for r in table[1:]}
+    for key, value in data["parameters"].items():
+        assert rows[key][1] == value, key
+        assert rows[key][2] == (data["std"].get(key) if data["std"].get(key) is not None
+                                else ""), key
+    assert rows["model"][1] == "site"
+    assert rows["rms"][1] == data["rms"]
+    assert rows["vertical_sigma0"][1] == data["vertical"]["sigma0"]
+    assert rows["vertical_dof"][1] == data["vertical"]["dof"] == 5
+    assert rows["proj_string"][1] == data["proj_string"]
+    assert udf_core.rms(measured, reference, settings=SETTINGS_RANGE) == data["rms"]
+    # CF_TRANSFORM and CF_TRANSFORM_PARAMS: the same pipeline, forward and back
+    moved = udf_core.transform_points(measured[1:], measured, reference,
+                                      settings=SETTINGS_RANGE)
+    gnss, _ = _example()
+    want = _pipeline_points(data["proj_string"], gnss.coords)
+    assert np.abs(np.array(moved[1:], dtype=float) - want).max() < 1e-9
+    again = udf_core.transform_with_params(measured[1:], table)
+    assert np.abs(np.array(again[1:], dtype=float) - want).max() < 1e-9
+    back = udf_core.transform_with_params([[n, *xyz] for n, xyz in zip(gnss.names,
+                                                                        want.tolist())],
+                                          table, True)
+    assert np.abs(np.array(back[1:], dtype=float)[:, :2] - gnss.coords[:, :2]).max() < 1e-9
+
+
+def test_the_report_has_both_blocks_the_site_columns_and_the_dv_chart():
+    from excel_addin.jobs import run_job
+    from excel_addin.layout import report_layout
+    from excel_addin.settings import validated
+
+    gnss, grid = _example()
+    settings = validated({"model": "site", "measured_crs": "EPSG:4937",
+                          "projection": "EPSG:25832", "v_tolerance": 0.01, "units": "m"})
+    result = run_job(gnss, grid, settings)
+    sheets = {s.title: s for s in report_layout(result, gnss, settings=settings)}
+    summary = [row[0] for row in sheets["Summary"].rows if row]
+    for title in ("Horizontal adjustment", "Vertical adjustment", "sigma0 (horizontal)",
+                  "sigma0 (vertical)", "Max scale deviation", "Max slope", "PROJ string"):
+        assert title in summary
+    header = sheets["Residuals"].rows[0]
+    assert header[3:7] == ["dE", "dN", "dV", "dS"] and header[10] == "dH"
+    assert header[-5:] == ["V std. residual", "V redundancy", "V point test", "V critical",
+                           "V verdict"]
+    first = sheets["Residuals"].rows[1]
+    assert first[-4] == pytest.approx(result.vertical_fit.redundancy[0])
+    charts = {c.title.split(" (")[0]: c for c in sheets["Charts"].charts}
+    plan = charts["Plan-view residuals"]
+    assert (plan.x_title, plan.y_title) == ("E (m)", "N (m)")
+    dv = next(c for c in sheets["Charts"].charts if c.title.startswith("Vertical residual dV"))
+    lines = [s for s in dv.series if s.role == "tolerance"]
+    assert [s.name for s in lines] == ["V tolerance", "-V tolerance"]
+    col = lines[0].values[0]
+    assert sheets["Charts"].rows[1][col - 1] == 0.01 and sheets["Charts"].rows[1][col] == -0.01
+
+
+HAVE_OFFICE = all(shutil.which(t) for t in ("soffice", "pdftotext", "pdftoppm"))
+
+
+@pytest.mark.skipif(not HAVE_OFFICE, reason="LibreOffice (soffice) and poppler-utils needed")
+def test_a_site_report_renders(tmp_path):
+    out = tmp_path / "site.xlsx"
+    code, _, err = cli("report", GNSS, GRID, *SITE, "--v-tolerance", "0.01", "--h-tolerance",
+                       "0.015", "--max-scale-ppm", "50", "--max-slope-ppm", "20", "--units", "m",
+                       "-o", out, "--pdf")
+    assert code == 0, err
+    pdf = tmp_path / "site.pdf"
+    text = subprocess.run(["pdftotext", "-layout", str(pdf), "-"], capture_output=True,
+                          text=True, check=True).stdout
+    for words in ("Horizontal adjustment", "Vertical adjustment", "offset and slopes (EPSG 1046",
+                  "PASS: 35.61 <= 50", "Plan-view residuals", "Vertical residual dV per point",
+                  "V point test", "dE", "dN", "dV", "projection ETRS89 / UTM zone 32N"):
+        assert words in text, words
+    subprocess.run(["pdftoppm", "-png", "-r", "40", str(pdf), str(tmp_path / "page")],
+                   check=True)
+    assert len(list(tmp_path.glob("page-*.png"))) == text.count("\f")
