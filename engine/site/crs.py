@@ -216,9 +216,9 @@ def geoid_grid(path: str) -> str:
                          hint=(("geoid", None),))
     try:
         pyproj.Transformer.from_pipeline(f"+proj=vgridshift +grids={full} +multiplier=-1")
-    except pyproj.exceptions.ProjError as exc:
-        raise InputError(f"setting geoid is {path!r}: PROJ cannot read it as a geoid grid "
-                         f"(GTX or GeoTIFF): {exc}", hint=(("geoid", None),)) from None
+    except pyproj.exceptions.ProjError:
+        raise InputError(f"setting geoid is {path!r}: PROJ cannot read it as a geoid grid; "
+                         "give a GTX or GeoTIFF grid file", hint=(("geoid", None),)) from None
     return full
 
 

@@ -49,8 +49,10 @@ FIT_OPTIONS = ("method", "use_weights", "convention", "outlier_threshold", "sigm
                "alpha", "alpha0", "beta0", "robust", "fixed_scale", "locked")
 
 
-def check_geographic(ps: PointSet, crs, *, setting: str = "measured_crs") -> None:
-    """Refuse coordinates that cannot be latitude and longitude in ``crs``'s axis order.
+def check_geographic(ps: PointSet, crs, *, setting: str = "measured_crs",
+                     numbered: bool = False) -> None:
+    """Refuse coordinates that cannot be latitude and longitude in ``crs``'s axis order
+    (``numbered``: name a point by its position, for coordinates given without rows).
 
     Raises
     ------
@@ -71,9 +73,12 @@ def check_geographic(ps: PointSet, crs, *, setting: str = "measured_crs") -> Non
                    "these are not geographic coordinates in degrees; give latitude, "
                    "longitude and ellipsoidal height, or leave measured_crs blank for plain "
                    "coordinates")
+            where = (", ".join(filter(None, [ps.label, f"point {k + 1}"])) if numbered
+                     else ps.label or None)
             raise InputError(f"{what}, but setting measured_crs = {crs.name} holds {order}, "
-                             f"height (degrees, metres): {fix}", source=ps.label or None,
-                             row=ps.rows[k], column=column, hint=((setting, None),))
+                             f"height (degrees, metres): {fix}", source=where,
+                             row=None if numbered else ps.rows[k], column=column,
+                             hint=((setting, None),))
 
 
 def fit_site(measured: PointSet, reference: PointSet, *, crs: str, projection: str = "local",
@@ -204,6 +209,12 @@ def _projected(measured: PointSet, crs, projection: str, grid, centre):
                           Helmert2DTransform(1.0, 0.0, 0.0, 0.0), "none", (), slopes)
     lonlat = probe.geographic(measured.coords)
     bad = ~np.isfinite(lonlat).all(axis=1)
+    if grid and bad.all():
+        raise InputError(f"setting geoid: the grid {grid} gives no geoid height at any of the "
+                         f"{len(bad)} points (latitude {measured.coords[0, 0]:g}, longitude "
+                         f"{measured.coords[0, 1]:g} for {measured.names[0]}): it does not cover "
+                         "the site, or the file is damaged; give a grid that covers the site",
+                         source=measured.label or None, hint=(("geoid", None),))
     if bad.any():
         k = int(np.flatnonzero(bad)[0])
         what = (f"the geoid grid {grid} does not cover it" if grid else

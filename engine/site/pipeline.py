@@ -190,9 +190,12 @@ class StoredPipeline:
                              "parameters a coordfit fit wrote, unedited")
         try:
             self._transformer = pyproj.Transformer.from_pipeline(text)
-        except pyproj.exceptions.ProjError as exc:
-            raise InputError(f"PROJ cannot run the parameter file's proj_string ({exc}): is "
-                             "the geoid grid it names still there?") from None
+        except pyproj.exceptions.ProjError:
+            grids = [t.split("=", 1)[1] for t in text.split() if t.startswith("+grids=")]
+            why = (f"is the geoid grid it names ({', '.join(grids)}) still there?" if grids
+                   else "use the parameters a coordfit fit wrote, unedited")
+            raise InputError(f"PROJ cannot run the parameter file's proj_string: {why}") \
+                from None
         self.text = text
         self.inverted = inverse
 

@@ -122,7 +122,8 @@ class SiteResult(FitResult):
         from .fit import check_geographic
 
         coords = np.asarray(coords, dtype=float).reshape(-1, 3)
-        check_geographic(PointSet.from_array(coords, label=label), self.transform.crs)
+        check_geographic(PointSet.from_array(coords, label=label), self.transform.crs,
+                         numbered=True)
         return self.transform.apply(coords)
 
     def proj_string(self) -> str:
