@@ -8,7 +8,7 @@ import struct
 
 import numpy as np
 import pytest
-from test_bad_input_corpus import run_case
+from test_bad_input_corpus import edited, run_case
 
 from helpers import EXAMPLES
 
@@ -57,17 +57,6 @@ def _site_json():
     r = fit_site(read_points(EXAMPLES / "site_gnss.csv"), read_points(EXAMPLES / "site_grid.csv"),
                  crs="EPSG:4937", projection="EPSG:25832")
     return r.to_dict()
-
-
-def _edited_json(**changes):
-    data = _site_json()
-    for key, value in changes.items():
-        block, _, field = key.partition("__")
-        if field:
-            data[block][field] = value
-        else:
-            data[block] = value
-    return json.dumps(data)
 
 
 def _with_missing_geoid():
@@ -138,11 +127,12 @@ CASES = [
      "metres; leave it blank"),
     ("vertical-unknown", PAIR, SITE + ["--vertical", "tilted"], 2,
      "Invalid value for '--vertical': 'tilted' is not one of 'plane', 'shift', 'none'"),
-    ("apply-edited-site-params", {"p.csv": GNSS, "site.json": _edited_json(vertical__dh=1.0)},
+    ("apply-edited-site-params",
+     {"p.csv": GNSS, "site.json": edited(_site_json(), vertical__dh=1.0)},
      ["apply", "{d}/p.csv", "--params", "{d}/site.json"], 2,
      "the parameter file's proj_string disagrees with its horizontal / vertical blocks"),
     ("apply-site-params-not-a-pipeline",
-     {"p.csv": GNSS, "site.json": _edited_json(proj_string="+proj=utm +zone=32")},
+     {"p.csv": GNSS, "site.json": edited(_site_json(), proj_string="+proj=utm +zone=32")},
      ["apply", "{d}/p.csv", "--params", "{d}/site.json"], 2,
      "the parameter file's proj_string is not a PROJ pipeline"),
     ("apply-site-params-geoid-gone", {"p.csv": GNSS, "site.json": _with_missing_geoid()},

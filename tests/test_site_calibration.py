@@ -495,3 +495,67 @@ def test_a_site_report_renders(tmp_path):
     subprocess.run(["pdftoppm", "-png", "-r", "40", str(pdf), str(tmp_path / "page")],
                    check=True)
     assert len(list(tmp_path.glob("page-*.png"))) == text.count("\f")
+
+
+# --- weights and check points -----------------------------------------------------------
+def _with_sigmas(ps, sigmas):
+    return PointSet.from_array(ps.coords, names=ps.names, label=ps.label, sigmas=sigmas)
+
+
+def test_horizontal_sigmas_weight_the_horizontal_adjustment_and_vertical_ones_the_vertical():
+    gnss, grid, _ = _job(UTM32, n=10)
+    rng = np.random.default_rng(5)
+    sig = np.column_stack([rng.uniform(0.003, 0.006, 10), rng.uniform(0.003, 0.006, 10),
+                           rng.uniform(0.004, 0.012, 10)])  # sigma of lat, lon (m), height
+    base = fit_site(_with_sigmas(gnss, sig), grid, crs="EPSG:4937", projection="EPSG:25832")
+    other_v = sig.copy()
+    other_v[:, 2] = rng.uniform(0.004, 0.012, 10)
+    r_v = fit_site(_with_sigmas(gnss, other_v), grid, crs="EPSG:4937", projection="EPSG:25832")
+    other_h = sig.copy()
+    other_h[:, :2] = rng.uniform(0.003, 0.006, (10, 2))
+    r_h = fit_site(_with_sigmas(gnss, other_h), grid, crs="EPSG:4937", projection="EPSG:25832")
+    assert r_v.plane.values == base.plane.values            # vertical sigmas: horizontal kept
+    assert r_v.vertical_fit.values["dh"] != base.vertical_fit.values["dh"]
+    assert r_h.vertical_fit.values == base.vertical_fit.values  # and the other way round
+    assert r_h.plane.values["tx"] != base.plane.values["tx"]
+    # stated sigmas: sigma0 is 1 a priori and both adjustments get their global test
+    assert base.plane.global_test is not None and base.vertical_fit.global_test is not None
+    # the vertical estimate is the weighted least squares of PROJ's own vertoffset
+    from scipy.optimize import least_squares
+
+    v = base.vertical_fit.values
+    lat, lon, h = gnss.coords.T
+
+    def misfit(p):
+        t = pyproj.Transformer.from_pipeline(
+            "+proj=pipeline +step +proj=axisswap +order=2,1 +step +proj=unitconvert +xy_in=deg "
+            f"+xy_out=rad +step +proj=vertoffset +lat_0={v['origin_lat']} "
+            f"+lon_0={v['origin_lon']} +dh={p[0]} +slope_lat={p[1]} +slope_lon={p[2]} "
+            "+ellps=GRS80")
+        return (grid.coords[:, 2] - t.transform(lat, lon, h)[2]) / sig[:, 2]
+
+    # the model is linear: a large difference step is exact, and beats the rounding of z
+    ref = least_squares(misfit, [0.0, 0.0, 0.0], diff_step=1e-3, xtol=1e-14,
+                        ftol=1e-14, gtol=1e-14).x
+    assert abs(v["dh"] - ref[0]) < 1e-6
+    assert abs(v["slope_lat_arcsec"] - ref[1]) < 1e-6
+    assert abs(v["slope_lon_arcsec"] - ref[2]) < 1e-6
+
+
+def test_check_points_get_residuals_through_the_pipeline():
+    from excel_addin.jobs import run_job
+    from excel_addin.settings import validated
+    from excel_addin.tables import read_table
+
+    gnss, grid, _ = _job(UTM32, n=9)
+    rows = [["Name", "Lat", "Lon", "h", "Use"]] + [
+        [n, *map(float, c), "N" if n == "P4" else "Y"] for n, c in zip(gnss.names, gnss.coords)]
+    used, every = read_table(rows, source="gnss")
+    assert len(used) == 8 and len(every) == 9
+    settings = validated({"model": "site", "measured_crs": "EPSG:4937",
+                          "projection": "EPSG:25832"})
+    r = run_job(used, grid, settings, measured_all=every, reference_all=grid)
+    assert r.check.source_names == ("P4",) and r.n_common == 8
+    via_proj = _pipeline_points(r.proj_string(), gnss.coords[[4]])
+    assert np.allclose(r.check.residuals[0], grid.coords[4] - via_proj[0], atol=1e-9)
+    assert r.to_dict()["check_points"][0]["dz"] == pytest.approx(r.check.residuals[0, 2])

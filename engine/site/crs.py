@@ -39,19 +39,24 @@ def measured_crs(text: str):
     InputError
         Naming the setting, when pyproj does not know the CRS or it is not geographic.
     """
-    pyproj = _pyproj()
-    try:
-        crs = pyproj.CRS.from_user_input(text)
-    except pyproj.exceptions.CRSError:
-        raise InputError(f"setting measured_crs is {text!r}: PROJ does not know this CRS; give "
-                         "a geographic CRS such as EPSG:4937 (ETRS89) or EPSG:4979 (WGS 84)",
-                         hint=(("measured_crs", "EPSG:4937"),)) from None
+    crs = _known_crs(text, "measured_crs", "a geographic CRS such as EPSG:4937 (ETRS89) or "
+                     "EPSG:4979 (WGS 84)", "EPSG:4937")
     if not crs.is_geographic:
         raise InputError(f"setting measured_crs is {text!r} ({crs.name}): it is not a "
                          "geographic CRS (latitude, longitude, height); give one such as "
                          "EPSG:4937 (ETRS89) or EPSG:4979 (WGS 84)",
                          hint=(("measured_crs", "EPSG:4937"),))
     return crs if len(crs.axis_info) == 3 else crs.to_3d()
+
+
+def _known_crs(text: str, setting: str, what: str, suggestion: str):
+    """The CRS pyproj makes of ``text``, or an error naming ``setting``."""
+    pyproj = _pyproj()
+    try:
+        return pyproj.CRS.from_user_input(text)
+    except pyproj.exceptions.CRSError:
+        raise InputError(f"setting {setting} is {text!r}: PROJ does not know this CRS; give "
+                         f"{what}", hint=((setting, suggestion),)) from None
 
 
 def lat_first(crs) -> bool:
@@ -122,12 +127,7 @@ def projection_of(text: str, measured, *, centre: tuple) -> Projection:
                 f"+x_0=0 +y_0=0 +a={_num(e.semi_major_metre)} +rf={_num(e.inverse_flattening)}")
         return Projection("local", (step,), measured,
                           f"local transverse Mercator at {centre[0]:.6f}, {centre[1]:.6f}")
-    try:
-        crs = pyproj.CRS.from_user_input(text)
-    except pyproj.exceptions.CRSError:
-        raise InputError(f"setting projection is {text!r}: PROJ does not know this CRS; give "
-                         "a projected CRS such as EPSG:25832, or local",
-                         hint=(("projection", "local"),)) from None
+    crs = _known_crs(text, "projection", "a projected CRS such as EPSG:25832, or local", "local")
     if not crs.is_projected:
         raise InputError(f"setting projection is {text!r} ({crs.name}): it is not a projected "
                          "CRS; give one such as EPSG:25832 (ETRS89 / UTM zone 32N), or local",

@@ -160,6 +160,9 @@ def fit_site(measured: PointSet, reference: PointSet, *, crs: str, projection: s
                              reference.coords[pairing.target_index, 2],
                              _vertical_weights(measured, reference, pairing, options),
                              vertical, parts.slopes, plane, options)
+    if options.get("robust") not in (None, "none"):
+        plane.notes.append(f"robust estimation ({options['robust']}) is the horizontal "
+                           "adjustment's; the vertical one is least squares with data snooping")
     T = SiteTransform(geographic_crs, parts.projection, parts.datum_steps, grid,
                       plane.transform, vertical, () if vfit is None else vfit.theta,
                       parts.slopes if vfit is None else vfit.origin)
@@ -231,8 +234,13 @@ def _projected(measured: PointSet, crs, projection: str, grid, centre):
                          "it (setting projection)", source=measured.label or None,
                          row=measured.rows[k], hint=(("projection", "local"),))
     weights = measured.weights
-    if weights is not None and weights.ndim == 2 and lat_first(crs):
-        weights = weights[:, [1, 0, 2]]  # the sigmas of latitude, longitude: north, east
+    if weights is not None and weights.ndim == 2:
+        if lat_first(crs):
+            weights = weights[:, [1, 0, 2]]  # the sigmas of latitude, longitude: north, east
+        # the plane fit's start weighs a point by its mean variance: only the horizontal
+        # ones may count (the heights belong to the vertical adjustment)
+        weights = weights.copy()
+        weights[:, 2] = 2.0 / (1.0 / weights[:, 0] + 1.0 / weights[:, 1])
     ps = PointSet(names=measured.names, coords=np.column_stack([en, lonlat[:, 2]]),
                   weights=weights, label=measured.label, rows=measured.rows,
                   from_sigmas=measured.from_sigmas)
