@@ -559,3 +559,21 @@ def test_check_points_get_residuals_through_the_pipeline():
     via_proj = _pipeline_points(r.proj_string(), gnss.coords[[4]])
     assert np.allclose(r.check.residuals[0], grid.coords[4] - via_proj[0], atol=1e-9)
     assert r.to_dict()["check_points"][0]["dz"] == pytest.approx(r.check.residuals[0, 2])
+
+
+def test_a_datum_change_is_part_of_the_pipeline():
+    """ETRS89 GNSS points on a DHDN Gauss-Krueger grid (EPSG:31467): PROJ's transformation
+    (a 7-parameter Helmert through cartesian coordinates) is a step of the pipeline; the
+    vertical adjustment works on the heights it gives, on the Bessel ellipsoid."""
+    gnss, grid, _ = _job(UTM32)
+    r = fit_site(gnss, grid, crs="EPSG:4937", projection="EPSG:31467", vertical="plane")
+    assert "Inverse of DHDN to ETRS89" in r.warnings[-1]
+    text = r.proj_string()
+    assert "+inv +proj=helmert +x=597.1" in text and "+a=6377397.155 +rf=299.1528128" in text
+    forward = _pipeline_points(text, gnss.coords)
+    assert np.abs(forward - (grid.coords - r.residuals)).max() < 1e-4
+    assert np.abs(forward - r.moved(gnss.coords)).max() < 1e-4
+    # PROJ inverts the datum's (non-exact) Helmert approximately: below a millimetre
+    back = _pipeline_points(text, forward, "INVERSE")
+    assert np.abs(back[:, :2] - gnss.coords[:, :2]).max() < 1e-8
+    assert np.abs(back[:, 2] - gnss.coords[:, 2]).max() < 1e-3

@@ -182,19 +182,40 @@ class DatumChange:
     warning: str | None
 
 
-def datum_change(measured, projection: Projection) -> DatumChange:
-    """The datum transformation PROJ picks from the measured CRS to the projection's."""
-    pyproj = _pyproj()
+def datum_change(measured, projection: Projection, bounds=None) -> DatumChange:
+    """The datum transformation PROJ picks from the measured CRS to the projection's: the
+    most accurate one available over ``bounds`` (west, south, east, north in degrees).
+
+    Raises
+    ------
+    InputError
+        PROJ knows none (naming the setting projection).
+    """
+    import warnings
+
+    from pyproj.transformer import AreaOfInterest, TransformerGroup
+
     target = projection.geodetic
     a, b = datum_name(measured), datum_name(target)
     if a == b or measured.equals(target, ignore_axis_order=True):
         return DatumChange((), None)
-    tr = pyproj.Transformer.from_crs(measured, target, always_xy=True)
+    area = AreaOfInterest(*bounds) if bounds is not None else None
+    with warnings.catch_warnings():  # a better operation whose grid is missing: said below
+        warnings.simplefilter("ignore")
+        group = TransformerGroup(measured, target, always_xy=True, area_of_interest=area)
+    if not group.transformers:
+        raise InputError(f"setting projection is {projection.setting!r}: PROJ knows no "
+                         f"transformation from the measured CRS's datum ({a}) to the "
+                         f"projection's ({b})", hint=(("projection", "local"),))
+    tr = group.transformers[0]
     steps = tuple(s for s in _steps(tr.definition) if not s.startswith("+proj=noop"))
+    missing = ("" if group.best_available else
+               f" (a more accurate one, '{group.unavailable_operations[0].name}', needs a grid "
+               "PROJ does not have)")
     return DatumChange(steps, (
         f"the measured CRS's datum ({a}) differs from the projection's ({b}): PROJ's "
-        f"transformation '{tr.description}' is used, and the calibration absorbs what is left "
-        "of the shift"))
+        f"transformation '{tr.description}' is used{missing}, and the calibration absorbs "
+        "what is left of the shift"))
 
 
 def geoid_grid(path: str) -> str:

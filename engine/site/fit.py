@@ -205,7 +205,9 @@ def _projected(measured: PointSet, crs, projection: str, grid, centre):
     """The measured points projected (easting, northing, height for the vertical
     adjustment), what made them, and the warnings."""
     proj = projection_of(projection, crs, centre=centre)
-    change = datum_change(crs, proj)
+    lonlat_given = SiteTransform.lon_lat_first(crs, measured.coords)
+    change = datum_change(crs, proj, (*lonlat_given[:, :2].min(axis=0),
+                                      *lonlat_given[:, :2].max(axis=0)))
     e = proj.geodetic.ellipsoid
     slopes = vert.SlopeGeometry(*centre, e.semi_major_metre, e.inverse_flattening)
     probe = SiteTransform(crs, proj, change.steps, grid,

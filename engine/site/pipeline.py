@@ -92,14 +92,16 @@ class SiteTransform:
     def matrix(self) -> np.ndarray:
         return self.horizontal.matrix
 
-    def _lon_lat_first(self, coords) -> np.ndarray:
+    @staticmethod
+    def lon_lat_first(crs, coords) -> np.ndarray:
+        """Coordinates in ``crs``'s axis order as longitude, latitude, height."""
         c = np.array(coords, dtype=float).reshape(-1, 3)
-        return c[:, [1, 0, 2]] if lat_first(self.crs) else c
+        return c[:, [1, 0, 2]] if lat_first(crs) else c
 
     def geographic(self, coords) -> np.ndarray:
         """Longitude, latitude (degrees) in the projection's datum and the height the
         vertical adjustment works on (``h``, or ``h - N`` with a geoid)."""
-        lonlat = run_steps(self.datum_steps, self._lon_lat_first(coords))
+        lonlat = run_steps(self.datum_steps, self.lon_lat_first(self.crs, coords))
         if self.geoid:
             lonlat = run_steps((TO_RADIANS, geoid_step(self.geoid), TO_DEGREES), lonlat)
         return lonlat
