@@ -577,3 +577,45 @@ def test_a_datum_change_is_part_of_the_pipeline():
     back = _pipeline_points(text, forward, "INVERSE")
     assert np.abs(back[:, :2] - gnss.coords[:, :2]).max() < 1e-8
     assert np.abs(back[:, 2] - gnss.coords[:, 2]).max() < 1e-3
+
+
+def test_lat_lon_headers_in_either_order_and_no_matrix(tmp_path):
+    gnss, grid = _example()
+    swapped = tmp_path / "gnss.csv"
+    swapped.write_text("Point,Longitude,Latitude,Height\n" + "".join(
+        f"{n},{lon!r},{lat!r},{h!r}\n" for n, (lat, lon, h) in zip(gnss.names,
+                                                                   gnss.coords.tolist())))
+    code, out, err = cli("fit", swapped, GRID, *SITE, "--json")
+    code0, out0, _ = cli("fit", GNSS, GRID, *SITE, "--json")
+    assert code == 0 and json.loads(out)["proj_string"] == json.loads(out0)["proj_string"]
+    code, out, err = cli("fit", GNSS, GRID, *SITE, "--format", "matrix")
+    assert code == 2 and "a site calibration is no 4x4 matrix" in err
+    code, out, err = cli("fit", GNSS, GRID, *SITE, "--format", "proj")
+    assert code == 0 and out == json.loads(out0)["proj_string"] + "\n"
+
+
+def test_the_live_script_gives_the_site_report_of_the_cli(tmp_path):
+    from openpyxl import load_workbook
+    from test_live import FakeBook
+
+    from excel_addin import live
+
+    job = tmp_path / "job.xlsx"
+    code, _, err = cli("template", job, "--measured", GNSS, "--reference", GRID, *SITE,
+                       "--v-tolerance", "0.01")
+    assert code == 0, err
+    book = FakeBook(load_workbook(job))
+    live.run(book)
+    assert not book.app.alerts
+    summary = book.sheets["cf_Summary"]
+    titles = {summary.cells.get((r, 1)) for r in range(1, 200)}
+    assert {"Horizontal adjustment", "Vertical adjustment", "PROJ string"} <= titles
+    residuals = book.sheets["cf_Residuals"]
+    header = {residuals.cells.get((1, c)): c for c in range(1, 30)}
+    code, out, _ = cli("fit", job, job, "--json")
+    data = json.loads(out)
+    assert data["model"] == "site" and data["vertical"]["mode"] == "plane"
+    for k, row in enumerate(data["residuals"]):
+        assert residuals.cells[(k + 2, header["dV"])] == pytest.approx(row["dz"], rel=1e-15)
+        assert residuals.cells[(k + 2, header["V point test"])] == pytest.approx(
+            row["vertical_point_test"]["statistic"], rel=1e-15)

@@ -131,8 +131,18 @@ class SiteResult(FitResult):
         return self.transform.proj_string()
 
     def matrix_4x4(self) -> list:
-        """The horizontal adjustment's matrix (it acts on projected coordinates)."""
-        return self.plane.matrix_4x4()
+        """No 4x4 matrix maps latitude, longitude, height to the grid (the projection is
+        not linear); the JSON's ``matrix_4x4`` is the horizontal adjustment's, acting on
+        the projected points.
+
+        Raises
+        ------
+        InputError
+        """
+        from ..errors import InputError
+
+        raise InputError("a site calibration is no 4x4 matrix (the map projection is not "
+                         "linear): use its PROJ pipeline (proj_string)")
 
     def inverse_parameters(self) -> dict | None:
         return self.plane.inverse_parameters()
