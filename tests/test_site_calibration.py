@@ -175,10 +175,12 @@ def write_gtx(path, lat0=50.0, lon0=8.5, dlat=0.05, dlon=0.05, rows=6, cols=8):
     return str(path)
 
 
-def test_with_a_geoid_grid_the_pipeline_holds_and_the_site_is_recovered(tmp_path):
+@pytest.mark.parametrize("projection", ["EPSG:25832", "local"])
+def test_with_a_geoid_grid_the_pipeline_holds_and_the_site_is_recovered(tmp_path, projection):
     grid_file = write_gtx(tmp_path / "geoid.gtx")
-    gnss, grid, _ = _job(UTM32, geoid=grid_file)
-    r = fit_site(gnss, grid, crs="EPSG:4937", projection="EPSG:25832", vertical="plane",
+    lat, lon, _ = _gnss()
+    gnss, grid, _ = _job(UTM32 if projection != "local" else _local(lat, lon), geoid=grid_file)
+    r = fit_site(gnss, grid, crs="EPSG:4937", projection=projection, vertical="plane",
                  geoid=grid_file)
     _check_recovered(r, (SLOPE_LAT, SLOPE_LON), "plane")
     text, _ = _check_pipeline(r, gnss, grid)
@@ -188,7 +190,7 @@ def test_with_a_geoid_grid_the_pipeline_holds_and_the_site_is_recovered(tmp_path
     # the geoid is really used: without it, the offset takes up N at the origin
     lat0, lon0 = d["vertical"]["origin_lat"], d["vertical"]["origin_lon"]
     n_origin = 47.5 + 0.8 * (lat0 - 50.0) + 0.3 * (lon0 - 8.5)
-    plain = fit_site(gnss, grid, crs="EPSG:4937", projection="EPSG:25832", vertical="plane")
+    plain = fit_site(gnss, grid, crs="EPSG:4937", projection=projection, vertical="plane")
     assert abs(plain.vertical_fit.values["dh"] - (d["vertical"]["dh"] - n_origin)) < 0.001
 
 
@@ -217,6 +219,8 @@ def test_the_json_carries_both_adjustments():
                 "slope_e_ppm", "origin_lat", "origin_lon", "std", "sigma0", "dof"):
         assert key in v
     assert h["dof"] == 2 * len(gnss) - 4 and v["dof"] == len(gnss) - 3
+    assert v["covariance"]["names"] == ["dh", "slope_n_ppm", "slope_e_ppm"]
+    assert np.sqrt(v["covariance"]["matrix"][1][1]) == pytest.approx(v["std"]["slope_n_ppm"])
     assert np.isclose(h["ds_ppm"], (h["scale"] - 1) * 1e6)
     assert np.isclose(v["slope_n_ppm"], v["slope_lat_arcsec"] * ARCSEC * 1e6)
     assert d["projection"].endswith("+step +proj=utm +zone=32 +ellps=GRS80")

@@ -207,7 +207,10 @@ class SiteResult(FitResult):
         out = {"mode": v.mode, **{k: v.values[k] for k in (
             "dh", "slope_lat_arcsec", "slope_lon_arcsec", "slope_n_ppm", "slope_e_ppm",
             "origin_lat", "origin_lon")}}
+        names = ["dh", "slope_n_ppm", "slope_e_ppm"][: len(v.theta)]
         out.update(std=v.std, sigma0=v.sigma0, dof=v.dof, global_test=v.global_test,
+                   covariance={"names": names,
+                               "matrix": v.covariance[: len(names), : len(names)].tolist()},
                    w_critical=v.w_critical, point_critical=v.point_critical,
                    rms_dV=float(np.sqrt(np.mean(v.residuals ** 2))) if len(v.residuals)
                    else None,
