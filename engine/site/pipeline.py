@@ -1,0 +1,249 @@
+"""The site calibration as one transformation: measured latitude, longitude, height (as
+given) to the grid's easting, northing, elevation, and back.
+
+:class:`SiteTransform` applies it step by step (PROJ for the datum change, the geoid
+and the projection; the fitted plane Helmert and vertical offset and slope in numpy),
+and :meth:`SiteTransform.proj_string` writes the same as one PROJ pipeline
+(``axisswap``, the datum change, ``unitconvert``, ``vgridshift``, ``vertoffset``, the
+projection, the 2D ``helmert``), which ``pyproj.Transformer.from_pipeline``, ``cct``
+and QGIS run; the inverse runs that pipeline backwards.
+
+Examples
+--------
+>>> from engine.transform import Helmert2DTransform
+>>> from engine.site.crs import measured_crs, projection_of
+>>> from engine.site.vertical import SlopeGeometry
+>>> crs = measured_crs("EPSG:4937")
+>>> T = SiteTransform(crs, projection_of("local", crs, centre=(50.0, 8.0)), (), None,
+...                   Helmert2DTransform(1.0, 0.0, 1000.0, 2000.0), "shift", (0.5,),
+...                   SlopeGeometry(50.0, 8.0, 6378137.0, 298.257222101))
+>>> np.round(T.apply([[50.0, 8.0, 100.0]])[0], 6).tolist()
+[1000.0, 2000.0, 100.5]
+>>> np.round(T.inverse_apply([[1000.0, 2000.0, 100.5]])[0], 9).tolist()
+[50.0, 8.0, 100.0]
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..rotations import ARCSEC_PER_RAD
+from ..transform import Helmert2DTransform
+from .crs import Projection, geoid_step, lat_first, run_steps
+from .vertical import SlopeGeometry
+
+TO_RADIANS = "+proj=unitconvert +xy_in=deg +xy_out=rad"
+TO_DEGREES = "+proj=unitconvert +xy_in=rad +xy_out=deg"
+SWAP = "+proj=axisswap +order=2,1"
+
+
+def _num(x) -> str:
+    return repr(float(x) + 0.0)
+
+
+class SiteTransform:
+    """Measured geographic coordinates (the CRS's axis order, degrees, metres) to the grid.
+
+    Parameters
+    ----------
+    crs : pyproj.CRS
+        The measured CRS (3D geographic).
+    projection : Projection
+    datum_steps : tuple of str
+        PROJ steps from the measured datum to the projection's (longitude, latitude
+        in degrees), empty when they are the same.
+    geoid : str or None
+        Absolute path of the geoid grid (heights become ``h - N``).
+    horizontal : Helmert2DTransform
+        Projected easting, northing to the grid.
+    vertical : {"plane", "shift", "none"}
+    vertical_values : sequence of float
+        ``dh`` and, for ``plane``, the slopes north and east (radians).
+    slopes : SlopeGeometry
+        The origin and ellipsoid of the slopes.
+    """
+
+    kind = "site"
+
+    def __init__(self, crs, projection: Projection, datum_steps, geoid, horizontal:
+                 Helmert2DTransform, vertical: str, vertical_values, slopes: SlopeGeometry):
+        self.crs = crs
+        self.projection = projection
+        self.datum_steps = tuple(datum_steps)
+        self.geoid = geoid
+        self.horizontal = horizontal
+        self.vertical = vertical
+        full = np.zeros(3)
+        full[: len(vertical_values)] = vertical_values
+        self.dh, self.slope_n, self.slope_e = (float(v) for v in full)
+        self.slopes = slopes
+
+    # the parts a report shows as for the plane models
+    @property
+    def rotation(self) -> np.ndarray:
+        return self.horizontal.rotation
+
+    @property
+    def translation(self) -> np.ndarray:
+        t = np.array(self.horizontal.translation, dtype=float)
+        t[2] = self.dh
+        return t
+
+    @property
+    def matrix(self) -> np.ndarray:
+        return self.horizontal.matrix
+
+    @staticmethod
+    def lon_lat_first(crs, coords) -> np.ndarray:
+        """Coordinates in ``crs``'s axis order as longitude, latitude, height."""
+        c = np.array(coords, dtype=float).reshape(-1, 3)
+        return c[:, [1, 0, 2]] if lat_first(crs) else c
+
+    def geographic(self, coords) -> np.ndarray:
+        """Longitude, latitude (degrees) in the projection's datum and the height the
+        vertical adjustment works on (``h``, or ``h - N`` with a geoid)."""
+        lonlat = run_steps(self.datum_steps, self.lon_lat_first(self.crs, coords))
+        if self.geoid:
+            lonlat = run_steps((TO_RADIANS, geoid_step(self.geoid), TO_DEGREES), lonlat)
+        return lonlat
+
+    def projected(self, lonlat: np.ndarray) -> np.ndarray:
+        """Easting, northing of longitude, latitude (degrees) by the projection."""
+        return run_steps((TO_RADIANS, *self.projection.steps), lonlat)[:, :2]
+
+    def vertical_offset(self, lonlat: np.ndarray) -> np.ndarray:
+        """The offset plus slopes (metres) at longitude, latitude (degrees)."""
+        u, v = self.slopes.arms(lonlat[:, 1], lonlat[:, 0])
+        return self.dh + self.slope_n * u + self.slope_e * v
+
+    def apply(self, points) -> np.ndarray:
+        """Grid easting, northing, elevation of measured points (n, 3)."""
+        lonlat = self.geographic(points)
+        en = self.projected(lonlat)
+        xy = self.horizontal.apply(np.column_stack([en, np.zeros(len(en))]))[:, :2]
+        z = lonlat[:, 2] + (self.vertical_offset(lonlat) if self.vertical != "none" else 0.0)
+        return np.column_stack([xy, z])
+
+    __call__ = apply
+
+    def inverse_apply(self, points) -> np.ndarray:
+        """Measured latitude, longitude, height (the CRS's axis order) of grid points,
+        by the pipeline run backwards."""
+        import pyproj
+
+        pts = np.array(points, dtype=float).reshape(-1, 3)
+        tr = pyproj.Transformer.from_pipeline(self.proj_string())
+        x, y, z = tr.transform(pts[:, 0], pts[:, 1], pts[:, 2],
+                               direction=pyproj.enums.TransformDirection.INVERSE,
+                               errcheck=False)
+        return np.column_stack([x, y, z])
+
+    def inverse(self) -> StoredPipeline:
+        """The grid back to the measured coordinates (the pipeline run backwards)."""
+        return StoredPipeline(self.proj_string(), inverse=True)
+
+    def vertoffset_step(self) -> str:
+        """The ``vertoffset`` step (EPSG 1046): slopes in arc-seconds."""
+        g = self.slopes
+        return (f"+proj=vertoffset +lat_0={_num(g.lat0)} +lon_0={_num(g.lon0)} "
+                f"+dh={_num(self.dh)} +slope_lat={_num(self.slope_n * ARCSEC_PER_RAD)} "
+                f"+slope_lon={_num(self.slope_e * ARCSEC_PER_RAD)} +a={_num(g.a)} "
+                f"+rf={_num(g.rf)}")
+
+    def steps(self) -> list:
+        """The pipeline's steps, in order."""
+        steps = [SWAP] if lat_first(self.crs) else []
+        steps += list(self.datum_steps)
+        steps.append(TO_RADIANS)
+        if self.geoid:
+            steps.append(geoid_step(self.geoid))
+        if self.vertical != "none":
+            steps.append(self.vertoffset_step())
+        steps += list(self.projection.steps)
+        h = self.horizontal.helmert()
+        steps.append(f"+proj=helmert +x={_num(h['tx'])} +y={_num(h['ty'])} "
+                     f"+s={_num(h['scale'])} +theta={_num(h['theta_arcsec'])}")
+        return steps
+
+    def proj_string(self) -> str:
+        """One PROJ pipeline from the measured coordinates as given to the grid."""
+        return " ".join(["+proj=pipeline", *[f"+step {s}" for s in self.steps()]])
+
+
+class StoredPipeline:
+    """A site calibration read back from its JSON: the ``proj_string`` run by PROJ,
+    forward (measured to grid) or inverse (grid to measured).
+
+    Examples
+    --------
+    >>> T = StoredPipeline("+proj=pipeline +step +proj=helmert +x=1 +y=2 +s=1 +theta=0")
+    >>> T.apply([[0.0, 0.0, 5.0]]).tolist(), T.inverse().apply([[1.0, 2.0, 5.0]]).tolist()
+    ([[1.0, 2.0, 5.0]], [[0.0, 0.0, 5.0]])
+    """
+
+    kind = "site"
+
+    def __init__(self, text: str, *, inverse: bool = False):
+        import pyproj
+
+        from ..errors import InputError
+
+        if not isinstance(text, str) or not text.startswith("+proj=pipeline"):
+            raise InputError("the parameter file's proj_string is not a PROJ pipeline: use the "
+                             "parameters a coordfit fit wrote, unedited")
+        try:
+            self._transformer = pyproj.Transformer.from_pipeline(text)
+        except pyproj.exceptions.ProjError:
+            grids = [t.split("=", 1)[1] for t in text.split() if t.startswith("+grids=")]
+            why = (f"is the geoid grid it names ({', '.join(grids)}) still there?" if grids
+                   else "use the parameters a coordfit fit wrote, unedited")
+            raise InputError(f"PROJ cannot run the parameter file's proj_string: {why}") \
+                from None
+        self.text = text
+        self.inverted = inverse
+
+    @classmethod
+    def from_dict(cls, data: dict) -> StoredPipeline:
+        """The pipeline of a site JSON, after checking that its ``horizontal`` and
+        ``vertical`` blocks agree with it (a file edited in one place is refused)."""
+        from ..errors import InputError
+
+        text = data.get("proj_string")
+        stored = cls(text)
+        steps = {s.split()[0]: dict(t.lstrip("+").split("=", 1) for t in s.split()[1:]
+                                    if "=" in t)
+                 for s in text.split("+step ")[1:]}
+        h, v = data.get("horizontal") or {}, data.get("vertical") or {}
+        helmert, offset = steps.get("+proj=helmert", {}), steps.get("+proj=vertoffset")
+        want = [(helmert.get("x"), h.get("tx")), (helmert.get("y"), h.get("ty")),
+                (helmert.get("s"), h.get("scale")),
+                (helmert.get("theta"), None if h.get("rotation_deg") is None
+                 else -3600.0 * h["rotation_deg"])]
+        if offset is not None:
+            want += [(offset.get("dh"), v.get("dh")),
+                     (offset.get("slope_lat"), v.get("slope_lat_arcsec")),
+                     (offset.get("slope_lon"), v.get("slope_lon_arcsec"))]
+        for got, expected in want:
+            try:
+                ok = np.isclose(float(got), float(expected), rtol=1e-9, atol=1e-9)
+            except (TypeError, ValueError):
+                ok = False
+            if not ok:
+                raise InputError("the parameter file's proj_string disagrees with its "
+                                 "horizontal / vertical blocks: use the parameters a coordfit "
+                                 "fit wrote, unedited")
+        return stored
+
+    def apply(self, points) -> np.ndarray:
+        import pyproj
+
+        pts = np.array(points, dtype=float).reshape(-1, 3)
+        direction = (pyproj.enums.TransformDirection.INVERSE if self.inverted
+                     else pyproj.enums.TransformDirection.FORWARD)
+        x, y, z = self._transformer.transform(pts[:, 0], pts[:, 1], pts[:, 2],
+                                              direction=direction, errcheck=False)
+        return np.column_stack([x, y, z])
+
+    __call__ = apply
+
+    def inverse(self) -> StoredPipeline:
+        return StoredPipeline(self.text, inverse=not self.inverted)
