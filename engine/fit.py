@@ -14,6 +14,8 @@ Examples
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from .errors import GeometryError, InputError
@@ -28,8 +30,7 @@ from .solvers import METHODS
 from .solvers.affine import AffineParametrization
 from .solvers.closed_form import handedness
 from .solvers.estimate import estimate, point_weights
-from .solvers.gauss_helmert import SUPPORTED as WTLS_MODELS
-from .solvers.gauss_helmert import solve_wtls
+from .solvers.gauss_helmert import ErrorModel, solve_gauss_helmert
 from .solvers.gauss_newton import SimilarityParametrization
 from .solvers.rodrigues import check_supported
 from .stats import UNCONTROLLED_REDUNDANCY, adjust, point_redundancy, propagate
@@ -124,6 +125,7 @@ def _fit(source, target, model, method, match, known, tolerance, seed, ignore_ca
     P = _taken(source.coords, pairing.source_index)
     Q = _taken(target.coords, pairing.target_index)
     w = _pair_weights(source, target, pairing) if use_weights else None
+    errors = _error_model(source, target, pairing) if use_weights else None
     wp = point_weights(w)  # one weight per point, for the geometry checks
 
     warnings = check_geometry(P, wp, spec)
@@ -132,22 +134,12 @@ def _fit(source, target, model, method, match, known, tolerance, seed, ignore_ca
     first = estimate(P, Q, w, spec, method)
     transform, iterations, history = first.transform, first.iterations, first.history
     notes = list(pairing.notes)
-    if w is not None and w.ndim == 2:
+    if w is not None and w.ndim == 2 and errors is None:
         notes.append("per-axis sigmas: the estimate is refined by weighted least squares with a "
                      "weight per coordinate")
-    errors_in_both = (use_weights and source.weights is not None and target.weights is not None
-                      and spec.name in WTLS_MODELS and source.weights.ndim == 1
-                      and target.weights.ndim == 1)
-    if errors_in_both:
-        # Gauss-Helmert: minimise sum |f|^2 / (sigma_t^2 + s^2 sigma_s^2), s included
-        var_s = 1.0 / source.weights[pairing.source_index]
-        var_t = 1.0 / target.weights[pairing.target_index]
-        transform = solve_wtls(P, Q, var_s, var_t, spec, transform)
-        w = _pair_weights(source, target, pairing, scale=_overall_scale(transform))
-        notes.append("both sets carry sigmas: Gauss-Helmert estimate (errors in both sets), "
-                     "weights 1 / (sigma_t^2 + s^2 sigma_s^2)")
-    elif use_weights and source.weights is not None:
-        # the misclosure variance is sigma_t^2 + s^2 sigma_s^2: reweight at the fitted scale
+    if errors is None and w is not None and source.weights is not None:
+        # relative weights of the measured points: the pair's variance 1/w_s scales with s^2,
+        # which moves no estimate; reweighted at the fitted scale and rotation
         for _ in range(MAX_REWEIGHT):
             scale = _overall_scale(transform)
             w_new = _pair_weights(source, target, pairing, scale=scale,
@@ -158,14 +150,28 @@ def _fit(source, target, model, method, match, known, tolerance, seed, ignore_ca
                 break
             again = estimate(P, Q, w, spec, method)
             transform, iterations, history = again.transform, again.iterations, again.history
+    estimator = PairEstimator(P, Q, w, errors, spec, method)
+    if errors is None:
+        solution = Solution(transform, _parametrization(P, Q, w, spec, transform), w)
+    else:
+        solution = estimator.solve(start=transform)
+        transform, w = solution.transform, solution.weights
+        notes.append(GAUSS_HELMERT_NOTE)
 
     warnings += _scale_unit_warning(transform, spec)
-    robust_info = None
+    if sigma0_apriori is None and w is not None and all(
+            ps.from_sigmas for ps in (source, target) if ps.weights is not None):
+        sigma0_apriori = 1.0  # weights from stated sigmas: sigma0 is unitless, 1 a priori
+    lam = noncentrality(alpha0, beta0)
+    robust_info, factor, test_sigma0 = None, None, sigma0_apriori
     if robust not in (None, "none"):
-        transform, robust_info = reweighted(P, Q, w, spec, method, robust, transform,
-                                            sigma0_apriori)
+        solution, robust_info = reweighted(estimator.solve, solution, robust, sigma0_apriori,
+                                           lam)
+        transform = solution.transform
         iterations = robust_info["iterations"]
-    param = _parametrization(P, Q, w, spec, transform)
+        factor = robust_info["weights"]
+        test_sigma0 = robust_info["scale"]  # the tests take the robust scale as sigma0
+    param = solution.param
     if spec.name == "affine":
         if not transform.has_paper_form:
             warnings.append(PAPER_FORM_MISSING)
@@ -173,11 +179,7 @@ def _fit(source, target, model, method, match, known, tolerance, seed, ignore_ca
                 w.startswith("weak geometry") for w in warnings):
             warnings.append("the affine matrix has a negative determinant: the two sets have "
                             "opposite handedness (one is mirrored)")
-    if sigma0_apriori is None and w is not None and all(
-            ps.from_sigmas for ps in (source, target) if ps.weights is not None):
-        sigma0_apriori = 1.0  # weights from stated sigmas: sigma0 is unitless, 1 a priori
-    adjustment = adjust(param, w, sigma0_apriori=sigma0_apriori,
-                        lambda0=noncentrality(alpha0, beta0))
+    adjustment = adjust(param, w, sigma0_apriori=test_sigma0, lambda0=lam, factor=factor)
     axes = spec.free_rotation_axes if spec.name in ("rigid", "similarity") else ()
 
     def values_of(T):
@@ -195,11 +197,14 @@ def _fit(source, target, model, method, match, known, tolerance, seed, ignore_ca
     residuals = _full_residuals(adjustment.residuals)
     ds = np.sqrt(np.einsum("ij,ij->i", residuals[:, :spec.dims], residuals[:, :spec.dims]))
     z = _largest_standardized(adjustment.standardized)
+    rounds = Snooping.single(adjustment, tests)
     if outlier_threshold is None:
-        outliers, note = _iterative_snooping(P, Q, w, spec, method, adjustment, tests,
-                                             sigma0_apriori, alpha0, beta0)
-        if note:
-            warnings.append(note)
+        if robust_info is None:
+            rounds = _iterative_snooping(estimator, spec, adjustment, tests, sigma0_apriori,
+                                         alpha0, beta0)
+            if rounds.note:
+                warnings.append(rounds.note)
+        outliers = rounds.flags
     else:
         outliers = _nan_as_zero(z) > outlier_threshold
     warnings += _uncontrolled(adjustment.redundancy, pairing, target, spec)
@@ -223,8 +228,10 @@ def _fit(source, target, model, method, match, known, tolerance, seed, ignore_ca
         global_test=(global_test(adjustment.vtpv, adjustment.dof, sigma0_apriori, alpha)
                      if sigma0_apriori is not None else None),
         redundancy=adjustment.redundancy, w=adjustment.w, w_kind=tests["w_kind"],
-        w_critical=tests["w_critical"], point_statistic=adjustment.point_statistic,
+        w_critical=tests["w_critical"], point_statistic=rounds.statistic,
         point_critical=tests["point_critical"], mdb=adjustment.mdb,
+        point_test_critical=rounds.critical, snooping_round=rounds.round,
+        snooping=rounds.summary(sigma0_apriori, alpha),
         covariance=(value_names, value_cov),
         centroid=centroid_parameters(param, adjustment.cov, transform),
         robust=robust_info,
@@ -256,44 +263,160 @@ def checked_request(model: str, method: str, convention: str = "position_vector"
 MAX_SNOOPING_ROUNDS = 20
 ONE_AT_A_TIME_MAX_POINTS = 2000  # above this, data snooping flags in one pass
 
+GAUSS_HELMERT_NOTE = ("the measured points carry sigmas (or the points covariances): "
+                      "Gauss-Helmert estimate with errors in both sets, block weights "
+                      "(S_t + s^2 R S_s R^T)^-1 per point")
 
-def _iterative_snooping(P, Q, w, spec, method, adjustment, tests, sigma0_apriori, alpha0,
-                        beta0):
+
+@dataclass
+class Solution:
+    """An estimate on the pairs: the transform, its linearisation for the statistics and
+    the points' own weights (None, (n,), (n, 3), or blocks (n, d, d))."""
+
+    transform: object
+    param: object
+    weights: np.ndarray | None
+
+
+class PairEstimator:
+    """The one way the pairs (or a subset of them) are estimated: by ``method`` with the
+    weights ``w``, or, with an error model (sigmas of the measured points, covariances),
+    by the Gauss-Helmert model with full 3x3 covariances. ``factor`` (robust weight
+    factors per point) divides the points' covariances."""
+
+    def __init__(self, P, Q, w, errors: ErrorModel | None, spec: ModelSpec, method: str):
+        self.P, self.Q, self.w, self.errors, self.spec, self.method = P, Q, w, errors, spec, method
+
+    def solve(self, keep=None, factor=None, start=None) -> Solution:
+        P, Q, w, spec = self.P, self.Q, self.w, self.spec
+        if keep is not None:
+            P, Q, w = P[keep], Q[keep], None if w is None else w[keep]
+        scaled = _scaled(w, factor)
+        if self.errors is None:
+            T = estimate(P, Q, scaled, spec, self.method).transform
+            return Solution(T, _parametrization(P, Q, w, spec, T), w)
+        errors = self.errors if keep is None else self.errors.subset(keep)
+        if factor is not None:
+            errors = errors.scaled(1.0 / factor)
+        centring = point_weights(scaled)
+        if start is None:
+            start = estimate(P, Q, scaled, spec, self.method).transform
+        gh = solve_gauss_helmert(lambda T: _parametrization(P, Q, centring, spec, T), errors,
+                                 start, spec.dims)
+        own = gh.weights if factor is None else gh.weights / factor[:, None, None]
+        return Solution(gh.transform, gh.param, own)
+
+
+def _scaled(w, factor):
+    """Weights ``w`` (any layout, or None: equal) times a factor per point."""
+    if factor is None:
+        return w
+    if w is None:
+        return np.asarray(factor, dtype=float)
+    return w * factor.reshape((-1,) + (1,) * (np.ndim(w) - 1))
+
+
+def _error_model(source: PointSet, target: PointSet, pairing: Pairing) -> ErrorModel | None:
+    """The points' covariances when the Gauss-Helmert model is needed: the measured points
+    carry sigmas, or a set has covariances (correlated coordinates); else None."""
+    cs, ct = source.point_covariance, target.point_covariance
+    if cs is not None and not source.from_sigmas and ct is None:
+        return None  # relative weights of the measured points alone weigh the pairs
+    if cs is None and (ct is None or target.covariance is None):
+        return None
+    return ErrorModel(None if cs is None else cs[pairing.source_index],
+                      None if ct is None else ct[pairing.target_index])
+
+
+@dataclass
+class Snooping:
+    """The verdicts of data snooping and the statistics they rest on, per point: the point
+    test's statistic and critical value of the round that rejected the point (for the
+    others the final round's), and that round's number (1 = the full adjustment).
+    ``first`` and ``final`` hold each of those rounds' ``(sigma0, vTPv, dof)``."""
+
+    flags: np.ndarray
+    statistic: np.ndarray
+    critical: np.ndarray
+    round: np.ndarray
+    first: tuple
+    final: tuple
+    rounds: int = 1
+    note: str = ""
+
+    @classmethod
+    def single(cls, adjustment, tests) -> Snooping:
+        """One round: the full adjustment's tests."""
+        n = len(adjustment.residuals)
+        stats = (adjustment.sigma0, adjustment.vtpv, adjustment.dof)
+        return cls(np.asarray(tests["outlier"], dtype=bool).copy(),
+                   np.asarray(adjustment.point_statistic, dtype=float).copy(),
+                   np.full(n, tests["point_critical"]), np.ones(n, dtype=int), stats, stats)
+
+    def summary(self, sigma0_apriori, alpha) -> dict:
+        """The first and the final round's sigma0 and global test (for the JSON)."""
+        def one(number, stats):
+            sigma0, vtpv, dof = stats
+            return {"round": number, "sigma0": sigma0, "dof": dof,
+                    "global_test": (global_test(vtpv, dof, sigma0_apriori, alpha)
+                                    if sigma0_apriori is not None else None)}
+        return {"rounds": self.rounds, "first_round": one(1, self.first),
+                "final_round": one(self.rounds, self.final)}
+
+
+def _iterative_snooping(estimator: PairEstimator, spec, adjustment, tests, sigma0_apriori,
+                        alpha0, beta0) -> Snooping:
     """Baarda's data snooping, one point at a time: the point with the largest rejected
     test is flagged, the test is repeated without it, until no test rejects. The result
-    keeps every point (flagged, never removed); returns (flags, note or "")."""
-    n = len(P)
-    flags = np.zeros(n, dtype=bool)
-    stat, crit = adjustment.point_statistic, tests["point_critical"]
+    keeps every point (flagged, never removed); each point keeps the statistics of the
+    round that decided it."""
+    out = Snooping.single(adjustment, tests)
+    n = len(out.flags)
     if n > ONE_AT_A_TIME_MAX_POINTS:
         # one blunder hardly moves a fit of this many points: one pass flags them all
-        return tests["outlier"], ""
+        return out
+    flags = np.zeros(n, dtype=bool)
+    stat, crit = out.statistic.copy(), float(tests["point_critical"])
     lam = noncentrality(alpha0, beta0)
-    for _ in range(MAX_SNOOPING_ROUNDS):
+
+    def settle(number):  # the points not flagged keep this round's values
+        out.flags = flags
+        open_ = ~flags
+        out.statistic[open_], out.critical[open_], out.round[open_] = stat[open_], crit, number
+        out.rounds = number
+        return out
+
+    for number in range(1, MAX_SNOOPING_ROUNDS + 1):
         with np.errstate(invalid="ignore"):
             rejected = ~flags & (_nan_as_zero(stat) > crit)
         if not rejected.any():
-            return flags, ""
-        flags[int(np.argmax(np.where(rejected, stat, -np.inf)))] = True
+            return settle(number)
+        k = int(np.argmax(np.where(rejected, stat, -np.inf)))
+        flags[k] = True
+        out.statistic[k], out.critical[k], out.round[k] = stat[k], crit, number
         keep = ~flags
-        wk = None if w is None else w[keep]
         try:
-            check_geometry(P[keep], point_weights(wk), spec)
-            T = estimate(P[keep], Q[keep], wk, spec, method).transform
+            check_geometry(estimator.P[keep], point_weights(
+                None if estimator.w is None else estimator.w[keep]), spec)
+            sol = estimator.solve(keep=keep)
         except GeometryError:
-            return flags, ""
-        sub = adjust(_parametrization(P[keep], Q[keep], wk, spec, T), wk,
-                     sigma0_apriori=sigma0_apriori, lambda0=lam)
+            return settle(number)
+        sub = adjust(sol.param, sol.weights, sigma0_apriori=sigma0_apriori, lambda0=lam)
         if sub.dof <= spec.dims:
-            return flags, ""
+            return settle(number)
         stat = np.full(n, np.nan)
         stat[keep] = sub.point_statistic
         crit = snooping(sub, spec.dims, alpha0, beta0)["point_critical"]
+        out.final = (sub.sigma0, sub.vtpv, sub.dof)
+    number = MAX_SNOOPING_ROUNDS + 1
     with np.errstate(invalid="ignore"):
         rest = ~flags & (_nan_as_zero(stat) > crit)
+    out.statistic[rest], out.critical[rest], out.round[rest] = stat[rest], crit, number
     flags |= rest
-    return flags, (f"data snooping stopped after {MAX_SNOOPING_ROUNDS} rounds; the "
-                   f"{int(rest.sum())} points still rejected then are flagged as well")
+    settle(number)
+    out.note = (f"data snooping stopped after {MAX_SNOOPING_ROUNDS} rounds; the "
+                f"{int(rest.sum())} points still rejected then are flagged as well")
+    return out
 
 
 def snooping(adjustment, dims: int, alpha0: float, beta0: float) -> dict:

@@ -77,6 +77,9 @@ class PointSet:
     from_sigmas : bool
         The weights are ``1 / sigma**2`` of stated sigmas (absolute: the a-priori
         sigma0 is then 1), not relative weights.
+    covariance : ndarray, shape (n, 3, 3), optional
+        Full covariance of each point when it has covariances as well as sigmas
+        (``sigma_xy, sigma_xz, sigma_yz``); the weights are then ``1 / sigma_x**2``, ...
 
     Examples
     --------
@@ -91,6 +94,7 @@ class PointSet:
     label: str = ""
     rows: tuple = field(default=())
     from_sigmas: bool = False
+    covariance: np.ndarray | None = None
 
     def __post_init__(self):
         coords = np.asarray(self.coords, dtype=float)
@@ -110,13 +114,33 @@ class PointSet:
                 raise InputError(f"expected {len(coords)} weights, got shape {w.shape}",
                                  source=self.label or None)
             object.__setattr__(self, "weights", w)
+        if self.covariance is not None:
+            object.__setattr__(self, "covariance", _checked_covariance(self))
         _check_finite(self)
         _check_unique_names(self)
 
     @property
     def variances(self) -> np.ndarray | None:
-        """Per-point variances (sigma²) when the weights come from stated sigmas, else None."""
-        return 1.0 / self.weights if self.from_sigmas and self.weights is not None else None
+        """Per-point variances (sigma²) when the weights come from stated sigmas, else None:
+        (n,), per axis (n, 3), or the full covariances (n, 3, 3) when the points have them."""
+        if not self.from_sigmas or self.weights is None:
+            return None
+        return self.covariance if self.covariance is not None else 1.0 / self.weights
+
+    @property
+    def point_covariance(self) -> np.ndarray | None:
+        """The 3x3 covariance of each point (n, 3, 3) from its sigmas or covariances (relative
+        ones from weights), or None without weights."""
+        if self.covariance is not None:
+            return self.covariance
+        if self.weights is None:
+            return None
+        v = 1.0 / self.weights
+        if v.ndim == 1:
+            v = np.repeat(v[:, None], 3, axis=1)
+        out = np.zeros((len(v), 3, 3))
+        out[:, [0, 1, 2], [0, 1, 2]] = v
+        return out
 
     def __len__(self) -> int:
         return len(self.names)
@@ -146,6 +170,7 @@ class PointSet:
             label=self.label,
             rows=tuple(self.rows[i] for i in idx),
             from_sigmas=self.from_sigmas,
+            covariance=None if self.covariance is None else self.covariance[idx],
         )
 
     def scaled(self, factor: float) -> PointSet:
@@ -161,7 +186,9 @@ class PointSet:
             return self
         return PointSet(names=self.names, coords=self.coords * factor,
                         weights=None if self.weights is None else self.weights / factor ** 2,
-                        label=self.label, rows=self.rows, from_sigmas=self.from_sigmas)
+                        label=self.label, rows=self.rows, from_sigmas=self.from_sigmas,
+                        covariance=None if self.covariance is None
+                        else self.covariance * factor ** 2)
 
     # ------------------------------------------------------------------ builders
     @classmethod
@@ -507,3 +534,24 @@ def _check_unique_names(ps: PointSet) -> None:
                 f"point name {name!r} appears twice (rows {seen[name]} and {row}): "
                 "rename one of them", source=ps.label or None, row=row, column="Name")
         seen[name] = row
+
+
+def _checked_covariance(ps: PointSet) -> np.ndarray:
+    """The points' covariances (n, 3, 3), refused unless each is symmetric positive definite."""
+    C = np.asarray(ps.covariance, dtype=float)
+    if C.shape != (len(ps.coords), 3, 3):
+        raise InputError(f"expected {len(ps.coords)} 3x3 covariances, got shape {C.shape}",
+                         source=ps.label or None)
+    bad = ~np.isfinite(C).all(axis=(1, 2))
+    if not bad.any():
+        with np.errstate(invalid="ignore"):
+            eig = np.linalg.eigvalsh(0.5 * (C + C.transpose(0, 2, 1)))
+        bad = ~(eig[:, 0] > 1e-12 * np.abs(eig[:, 2]))
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise InputError("the sigmas and covariances of the point do not form a positive "
+                         "definite covariance matrix (each |sigma_xy| must be below "
+                         "sigma_x sigma_y, and the three together consistent): check "
+                         "sigma_xy, sigma_xz, sigma_yz", source=ps.label or None,
+                         row=ps.rows[i], column="sigma_xy")
+    return C

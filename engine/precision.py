@@ -19,7 +19,8 @@ import numpy as np
 
 def transformed_covariance(param, cov: np.ndarray, transform, X, variances=None) -> np.ndarray:
     """Covariance (n, 3, 3) of ``transform(X)``; ``variances`` of the points' own errors
-    (sigma², (n,) isotropic or (n, 3) per axis), or None for error-free points."""
+    (sigma², (n,) isotropic, (n, 3) per axis or (n, 3, 3) full), or None for error-free
+    points."""
     X = np.asarray(X, dtype=float)
     if param.n_params:
         D = param.point_jacobian(X)
@@ -32,8 +33,11 @@ def transformed_covariance(param, cov: np.ndarray, transform, X, variances=None)
 
 
 def own_covariance(A: np.ndarray, variances) -> np.ndarray:
-    """``A Σ_x Aᵀ`` (n, 3, 3) for the points' own variances, isotropic (n,) or per axis (n, 3)."""
+    """``A Σ_x Aᵀ`` (n, 3, 3) for the points' own variances, isotropic (n,), per axis (n, 3)
+    or full covariances (n, 3, 3)."""
     var = np.asarray(variances, dtype=float)
+    if var.ndim == 3:
+        return np.einsum("ia,kab,jb->kij", A, var, A)
     if var.ndim == 1:
         return var[:, None, None] * (A @ A.T)[None]
     return np.einsum("ij,kj,lj->kil", A, var, A)

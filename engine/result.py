@@ -134,6 +134,9 @@ class FitResult:
     point_statistic: np.ndarray | None = None   # (n,) point test
     point_critical: float = float("nan")
     mdb: np.ndarray | None = None               # (n, dims) minimal detectable bias
+    point_test_critical: np.ndarray | None = None  # (n,) critical value of each verdict's round
+    snooping_round: np.ndarray | None = None    # (n,) the round that decided each point
+    snooping: dict | None = None                # rounds, first and final round's sigma0, test
     covariance: tuple = ((), None)              # (names, matrix) of the reported values
     centroid: dict | None = None                # Molodensky-Badekas translation
     robust: dict | None = None                  # method, constant, iterations, weights
@@ -146,11 +149,19 @@ class FitResult:
     _value_jacobian: np.ndarray | None = None  # d value / d theta, rows as covariance names
     _parameter_cov: np.ndarray | None = None
 
+    MDB_TIE_RTOL = 1e-9  # MDBs of a point this close count as equal
+
     def mdb_effect(self) -> tuple[list, np.ndarray | None]:
         """Effect on the reported values of a bias of the size of each point's largest
-        minimal detectable bias (in that coordinate): (names, array (n, values))."""
+        minimal detectable bias (in that coordinate): (names, array (n, values)).
+
+        Where several coordinates of a point share the largest MDB (within
+        :attr:`MDB_TIE_RTOL`, as in translation, affine or unweighted plane models),
+        each value's effect is the largest over those coordinates, so the answer does not
+        depend on rounding.
+        """
         from .solvers.normal import point_blocks
-        from .stats import observation_weights
+        from .stats import weight_blocks
 
         param, D = self._parametrization, self._value_jacobian
         if param is None or D is None or self.mdb is None or not param.n_params:
@@ -158,17 +169,18 @@ class FitResult:
         names = list(self.covariance[0])
         Qxx = self._qxx
         mdb = np.nan_to_num(self.mdb, nan=0.0)
-        axis = np.argmax(mdb, axis=1)
-        w = observation_weights(self._weights, self.n_common, mdb.shape[1])
-        w = np.broadcast_to(w, mdb.shape)[np.arange(self.n_common), axis]  # weight at that axis
-        effect = np.zeros((self.n_common, len(names)))
+        n, dims = mdb.shape
+        largest = mdb.max(axis=1)
+        W = weight_blocks(self._weights, n, dims)
+        effect = np.zeros((n, len(names)))
         theta = np.zeros(param.n_params)
-        for rows in point_blocks(self.n_common):
-            J = param.jacobian(theta, rows)
-            k = np.arange(rows.start, rows.stop)
-            Jk = J[np.arange(len(k)), axis[k]]                      # (k, u)
-            dtheta = (Jk @ Qxx) * (w[k] * mdb[k, axis[k]])[:, None]  # (k, u)
-            effect[k] = np.abs(dtheta @ D.T)
+        for rows in point_blocks(n):
+            J = param.jacobian(theta, rows)                           # (k, d, u)
+            JW = np.einsum("kiu,kij->kju", J, W[rows])                # row j: J_kᵀ W_k e_j
+            for axis in range(dims):
+                tied = mdb[rows, axis] >= largest[rows] * (1 - self.MDB_TIE_RTOL)
+                dtheta = (JW[:, axis] @ Qxx) * (mdb[rows, axis] * tied)[:, None]
+                np.maximum(effect[rows], np.abs(dtheta @ D.T), out=effect[rows])
         return names, effect
 
     @property
@@ -311,14 +323,18 @@ class FitResult:
             row["robust_weight"] = float(self.robust["weights"][k])
         if self.redundancy is not None:
             pad = [None] * (3 - self.redundancy.shape[1])
+            critical = (self.point_critical if self.point_test_critical is None
+                        else float(self.point_test_critical[k]))
             row.update(
                 redundancy=_nan_list(self.redundancy[k]) + pad,
                 w=_nan_list(self.w[k]) + pad,
                 point_test={"statistic": float(self.point_statistic[k]),
-                            "critical": self.point_critical,
+                            "critical": critical,
                             "outlier": bool(np.nan_to_num(self.point_statistic[k], nan=0.0)
-                                            > self.point_critical)},
+                                            > critical)},
                 mdb=_nan_list(self.mdb[k]) + pad)
+            if self.snooping_round is not None:
+                row["snooping_round"] = int(self.snooping_round[k])
         return row
 
     def to_dict(self) -> dict:
@@ -368,7 +384,8 @@ class FitResult:
                 "point_test": ("F(d, inf) of v_k' Qvv_k^-1 v_k / (d sigma0_apriori^2)"
                                if self.w_kind == "w" else
                                "F(d, dof - d) of (Omega_k / d) / ((Omega - Omega_k) / (dof - d))"),
-                "suspect": self.suspect},
+                "suspect": self.suspect,
+                **(self.snooping or {})},
             "covariance": self._matrix_block(self.covariance[1]),
             "correlation": self._matrix_block(self.correlation()),
             "centroid_parameters": self.centroid,

@@ -1,17 +1,31 @@
 """Robust estimation by iteratively reweighted least squares (Huber, Danish method).
 
-Each round takes every point's largest residual component (times the square
-root of its own weight), divides it by the scale ``σ`` (the a-priori σ0, else
-a robust estimate, 1.4826 × the median of those values), and sets the point's
-weight factor to
+Each round tests every point at its own weight, the others at their current
+robust weights (:func:`engine.stats.adjust` with ``factor``): its standardized
+residual components ``u`` (unit variance for a good point) and its point
+quantity ``Ω_k = v_kᵀ Q_vv,k⁻¹ v_k`` (χ² with d degrees of freedom times σ²).
+The weight function takes the quantity per dimension,
 
-* Huber: ``1`` for ``|e| <= k``, ``k / |e|`` beyond (``k = 1.5``);
-* Danish (Krarup): ``1`` for ``|e| <= c``, ``exp(1 - (e / c)²)`` beyond (``c = 2``),
-  continuous at ``c`` and falling fast, so gross errors lose their weight.
+    ``e_k = sqrt(Ω_k / d) / σ``,
 
-It stops when no factor changes by more than 1e-6 (at most 50 rounds). The final
-factors are reported per point; nothing is removed, and the statistics and tests
-of the result use the points' own weights at the robust estimate.
+so one constant means the same in 1, 2 and 3 dimensions (``E e_k² = 1`` for a
+good point), and sets the point's weight factor to
+
+* Huber: ``1`` for ``e <= k``, ``k / e`` beyond (``k = 1.5``; Huber 1981, ch. 7);
+* Danish (Krarup, Kubik and Juhl 1980): ``1`` for ``e <= c``, ``exp(1 - (e / c)²)``
+  beyond (``c = 2``), continuous at ``c`` and falling fast, so gross errors lose
+  their weight.
+
+The scale ``σ`` is the a-priori σ0 where it is known (stated sigmas: σ0 = 1).
+Otherwise it is the consistent robust scale of the standardized residual
+components, ``σ = MAD / Φ⁻¹(3/4) = 1.4826 median |u|`` (Huber 1981, sec. 5.1;
+Koch 1999, sec. 3.8), which estimates σ without bias for normal errors and
+stays put when up to half of the components are gross errors.
+
+It stops when no factor changes by more than 1e-6 (at most 50 rounds). Nothing is
+removed: the final estimate is the least-squares one with the weights times the
+factors, and its tests (the same quantities, with σ as σ0) report a gross error
+however little weight it kept, the factors shown as information.
 
 Examples
 --------
@@ -26,13 +40,14 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import InputError
-from .solvers.estimate import estimate
-from .stats import observation_weights
+from .stats import adjust
 
 HUBER_K = 1.5
 DANISH_C = 2.0
 MAX_ROUNDS = 50
 METHODS = ("huber", "danish")
+# 1 / Phi^-1(3/4): the MAD of a normal sample times this estimates its sigma
+MAD_CONSISTENCY = 1.482602218505602
 
 
 def huber_weights(e: np.ndarray, k: float = HUBER_K) -> np.ndarray:
@@ -45,33 +60,67 @@ def danish_weights(e: np.ndarray, c: float = DANISH_C) -> np.ndarray:
     return np.where(a <= c, 1.0, np.exp(1.0 - (a / c) ** 2))
 
 
-def reweighted(P, Q, w, spec, method: str, kind: str, start, sigma0_apriori=None):
-    """Robust estimate: returns (transform, info dict with the final weight factors)."""
+def robust_scale(u: np.ndarray) -> float:
+    """``1.4826 median |u|`` over the finite standardized components ``u``.
 
+    Examples
+    --------
+    >>> robust_scale(np.array([-1.0, 0.5, 2.0, 100.0]))
+    2.223903327758403
+    """
+    a = np.abs(np.asarray(u, dtype=float))
+    a = a[np.isfinite(a)]
+    return MAD_CONSISTENCY * float(np.median(a)) if len(a) else float("nan")
+
+
+def reweighted(solve, first, kind: str, sigma0_apriori: float | None = None,
+               lambda0: float = 17.07):
+    """Robust estimate.
+
+    Parameters
+    ----------
+    solve : callable
+        ``solve(factor=..., start=...) -> Solution`` (transform, param, own weights):
+        the least-squares estimate with the weights times the factors.
+    first : Solution
+        The least-squares estimate (all factors 1).
+    kind : {"huber", "danish"}
+    sigma0_apriori : float, optional
+        The scale when known; else the robust scale of each round.
+
+    Returns
+    -------
+    (Solution, info dict: method, constant, iterations, weights, scale, notes)
+    """
     if kind not in METHODS:
         raise InputError(f"unknown robust method {kind!r}: choose one of {', '.join(METHODS)}")
-    dims = spec.dims
-    base = np.ones(len(P)) if w is None else np.asarray(w, dtype=float)
-    root = np.sqrt(observation_weights(w, len(P), dims))
-    factor = np.ones(len(P))
-    transform = start
-    rounds = 0
     weigh = huber_weights if kind == "huber" else danish_weights
+    solution = first
+    n = len(first.param.pc)
+    factor = np.ones(n)
+    scale = sigma0_apriori
+    rounds = 0
     for rounds in range(1, MAX_ROUNDS + 1):  # noqa: B007 - the count is returned
-        v = (Q - transform.apply(P))[:, :dims]
-        e = (np.abs(v) * root).max(axis=1)
-        scale = sigma0_apriori or 1.4826 * float(np.median(e))
+        tests = adjust(solution.param, solution.weights, sigma0_apriori=1.0, lambda0=lambda0,
+                       factor=factor)
+        if sigma0_apriori is None:
+            scale = robust_scale(tests.w)
         if not scale > 0:
             break
-        new = np.maximum(weigh(e / scale), 1e-12)
+        e = np.sqrt(np.nan_to_num(tests.point_statistic, nan=0.0)) / scale  # per dimension
+        new = np.maximum(weigh(e), 1e-12)
         done = np.max(np.abs(new - factor)) < 1e-6
         factor = new
-        scaled = base * (factor[:, None] if base.ndim == 2 else factor)
-        transform = estimate(P, Q, scaled, spec, method).transform
+        solution = solve(factor=factor, start=solution.transform)
         if done:
             break
+    if scale is None or not scale > 0:
+        scale = sigma0_apriori
     info = {"method": kind, "constant": HUBER_K if kind == "huber" else DANISH_C,
-            "iterations": rounds, "weights": factor,
-            "note": "the estimate uses these weight factors; its statistics and tests use the "
-                    "points' own weights, so the downweighted points are tested too"}
-    return transform, info
+            "iterations": rounds, "weights": factor, "scale": scale,
+            "scale_source": "sigma0_apriori" if sigma0_apriori is not None else "MAD",
+            "test_quantity": "e = sqrt(v_k' Qvv_k^-1 v_k / d) / scale",
+            "note": "the estimate uses these weight factors; each point is tested at its own "
+                    "weight, the others at theirs, with the scale as sigma0, so a "
+                    "downweighted point is still reported"}
+    return solution, info

@@ -75,21 +75,35 @@ class Adjustment:
 
 
 def adjust(param: Linearisation, weights: np.ndarray | None, *, sigma0_apriori: float | None = None,
-           lambda0: float = 17.07) -> Adjustment:
+           lambda0: float = 17.07, factor: np.ndarray | None = None) -> Adjustment:
     """Statistics of ``param`` at ``theta = 0`` (its base estimate).
 
     Everything per point comes from the point's own ``d x d`` block of
     ``J Qxx Jᵀ`` (see :func:`_hat_blocks`), in chunks of points: no ``m x m``
     matrix is ever formed. The per-coordinate arrays are stored axis by axis
     (Fortran order), so each axis is one contiguous pass.
+
+    ``weights`` are one per point (n,), per coordinate (n, d) or a d x d matrix per
+    point (n, d, d). With robust weight factors ``factor`` (n,) the estimate, sigma0 and
+    the covariance are those of the weights times the factors, and each point is
+    tested at its own weight with the others at theirs (see :func:`_block_statistics`).
     """
     theta = np.zeros(param.n_params)
     v = param.residuals(theta)
     n, dims = v.shape
     u = param.n_params
+    if factor is not None:
+        weights = weight_blocks(weights, n, dims)
+    blocks = weights is not None and np.ndim(weights) == 3  # a d x d weight matrix per point
+    own = weights
+    if factor is not None:
+        weights = weights * np.asarray(factor, dtype=float)[:, None, None]
     w = observation_weights(weights, n, dims)
     dof = n * dims - u
-    vtpv = float(np.einsum("ij,ij->", v, v) if weights is None else np.sum(w * v * v))
+    if blocks:
+        vtpv = float(np.einsum("ki,kij,kj->", v, weights, v))
+    else:
+        vtpv = float(np.einsum("ij,ij->", v, v) if weights is None else np.sum(w * v * v))
     sigma0 = float(np.sqrt(vtpv / dof)) if dof > 0 else float("nan")
     G = param.base_blocks() if u else None  # the Jacobian's blocks, used twice
     Qxx = (equilibrated_inverse(moment_normal_matrix(param, theta, weights, G)) if u
@@ -104,6 +118,10 @@ def adjust(param: Linearisation, weights: np.ndarray | None, *, sigma0_apriori: 
     quad = np.empty(n)
     hat_blocks = _hat_blocks(param, G, Qxx, dims)
     for rows in point_blocks(n):
+        if blocks:
+            _block_statistics(hat_blocks(rows), rows, v[rows], own[rows], sigma0, scale0,
+                              lambda0, out, quad, None if factor is None else factor[rows])
+            continue
         _point_statistics(hat_blocks(rows), rows, np.ascontiguousarray(v[rows].T),
                           w.T if len(w) == 1 else np.ascontiguousarray(w[rows].T),
                           sigma0, scale0, lambda0, out, quad)
@@ -129,12 +147,31 @@ def point_redundancy(redundancy: np.ndarray) -> np.ndarray:
 
 
 def observation_weights(weights, n: int, dims: int) -> np.ndarray:
-    """Weights per observation, shape (n, dims), from one per point or one per axis; without
-    weights a single row of ones (1, dims) that broadcasts."""
+    """Weights per observation, shape (n, dims), from one per point or one per axis (the
+    diagonal of block weights); without weights a single row of ones (1, dims) that
+    broadcasts."""
     if weights is None:
         return np.ones((1, dims))
     w = np.asarray(weights, dtype=float)
+    if w.ndim == 3:
+        return np.einsum("kii->ki", w)[:, :dims]
     return np.repeat(w[:, None], dims, axis=1) if w.ndim == 1 else w[:, :dims]
+
+
+def weight_blocks(weights, n: int, dims: int) -> np.ndarray:
+    """Weights as a d x d matrix per point (n, d, d), from any layout (None: identity).
+
+    Examples
+    --------
+    >>> weight_blocks(np.array([[1.0, 2.0, 4.0]]), 1, 2)[0].tolist()
+    [[1.0, 0.0], [0.0, 2.0]]
+    """
+    if weights is not None and np.ndim(weights) == 3:
+        return np.asarray(weights, dtype=float)[:, :dims, :dims]
+    w = np.broadcast_to(observation_weights(weights, n, dims), (n, dims))
+    out = np.zeros((n, dims, dims))
+    out[:, np.arange(dims), np.arange(dims)] = w
+    return out
 
 
 # the upper triangle of a symmetric d x d block, row by row
@@ -156,7 +193,7 @@ def _hat_blocks(param, G, Qxx, dims):
     """
     upper = _UPPER[dims]
     if not len(Qxx):
-        return lambda rows: np.zeros((len(upper), len(param.pc[rows])))
+        return lambda rows: np.zeros((len(upper), len(param.jacobian_pc[rows])))
     stacked = G.reshape(4 * dims, -1)                       # the blocks' rows, stacked
     K = (stacked @ Qxx @ stacked.T).reshape(4, dims, 4, dims).transpose(0, 2, 1, 3)  # G_f Q G_gᵀ
     f, g = _PAIR_INDEX
@@ -166,7 +203,7 @@ def _hat_blocks(param, G, Qxx, dims):
     constant, linear, quadratic = C[:, :1], C[:, 1:4], C[:, 4:]
 
     def blocks(rows):
-        p = np.ascontiguousarray(param.pc[rows].T)          # (3, k)
+        p = np.ascontiguousarray(param.jacobian_pc[rows].T)  # (3, k)
         products = np.empty((6, p.shape[1]))
         for row, (f, g) in enumerate(_PAIRS[4:]):
             np.multiply(p[f - 1], p[g - 1], out=products[row])
@@ -206,6 +243,50 @@ def _point_statistics(H, rows, v, w, sigma0, scale0, lambda0, out, quad):
                 lambda0 / (w * np.where(testable, r, 1.0))), np.nan)
     Q = {(i, j): (qvv[i] if i == j else -H[e]) for e, (i, j) in enumerate(upper)}
     quad[rows] = _quadratic_inverse(Q, v)
+
+
+def _block_statistics(H, rows, v, W, sigma0, scale0, lambda0, out, quad, factor=None):
+    """The per-point statistics with a full weight matrix ``W_k`` (k, d, d) per point
+    (correlated coordinates; ``v`` is (k, d)): ``Q_vv,k = W_k⁻¹ - H_k``, redundancy
+    ``diag(Q_vv,k W_k)``, Baarda's ``w_i = (W v)_i / (σ0 sqrt((W Q_vv W)_ii))`` and the
+    minimal detectable bias ``σ0 sqrt(λ0 / (W Q_vv W)_ii)``, which are the per-coordinate
+    formulas of :func:`_point_statistics` for a diagonal ``W``.
+
+    With robust factors ``f_k`` the estimate used the weights ``f_k W_k`` (``H_k`` is
+    its), and each point is tested at its own weight ``W_k`` with the others at theirs:
+    with ``C = W_k⁻¹`` and ``G = C - f_k H_k`` the point's prediction residual is
+    ``d = C G⁻¹ v`` with covariance ``C + C G⁻¹ H_k`` (no point's own weight enters its
+    prediction), which gives the ``v`` and ``Q_vv`` the tests above take. For ``f_k = 1``
+    it is the same adjustment; a test statistic is never negative."""
+    dims = v.shape[1]
+    upper = _UPPER[dims]
+    Hf = np.empty((len(v), dims, dims))
+    for e, (i, j) in enumerate(upper):
+        Hf[:, i, j] = Hf[:, j, i] = H[e]
+    C = np.linalg.inv(W)
+    if factor is None:
+        qvv = C - Hf
+    else:
+        G = C - factor[:, None, None] * Hf
+        CG = C @ np.linalg.inv(G)
+        d = np.einsum("kij,kj->ki", CG, v)
+        cov = C + CG @ Hf
+        qvv = C @ np.linalg.solve(cov, C)
+        qvv = 0.5 * (qvv + qvv.transpose(0, 2, 1))
+        v = np.einsum("kij,kjl,kl->ki", qvv, W, d)
+    wq = W @ qvv
+    pqp = np.einsum("kii->ki", wq @ W)
+    wv = np.einsum("kij,kj->ki", W, v)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        testable = pqp > 1e-10 * np.einsum("kii->ki", W)
+        root = np.sqrt(np.where(testable, pqp, 1.0))
+        out["redundancy"][:, rows] = np.einsum("kii->ki", wq).T
+        out["standardized"][:, rows] = np.where(testable, wv / (sigma0 * root), np.nan).T
+        if out["w"] is not out["standardized"]:
+            out["w"][:, rows] = np.where(testable, wv / (scale0 * root), np.nan).T
+        out["mdb"][:, rows] = np.where(testable, scale0 * np.sqrt(lambda0) / root, np.nan).T
+    quad[rows] = _quadratic_inverse({(i, j): qvv[:, i, j] for i, j in upper},
+                                    np.ascontiguousarray(v.T))
 
 
 def _quadratic_inverse(Q: dict, v: np.ndarray) -> np.ndarray:

@@ -80,7 +80,7 @@ class AffineParametrization(PointDerivatives):
         return self.qc[rows] - self.pc[rows] @ A.T - (self.tc0 + np.asarray(theta[9:]))
 
     def jacobian(self, theta, rows=slice(None)) -> np.ndarray:
-        return self.jacobian_at(theta, self.pc[rows])
+        return self.jacobian_at(theta, self.jacobian_pc[rows])
 
     def jacobian_at(self, theta, pc: np.ndarray) -> np.ndarray:
         """The Jacobian for centred source points ``pc`` (linear in them)."""

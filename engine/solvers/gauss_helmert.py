@@ -1,66 +1,190 @@
-"""Errors in both sets: the Gauss-Helmert model (weighted total least squares).
+"""Errors in both sets: the Gauss-Helmert model with a full 3x3 covariance per point.
 
-With isotropic sigmas per point in both tables the misclosure
-``f_i = q_i - (s R p_i + t)`` of the condition ``q_i - e_t = s R (p_i - e_s) + t``
-has the covariance ``(σ_t,i² + s² σ_s,i²) I``, so the Gauss-Helmert estimate
-minimises ``Σ |f_i|² / (σ_t,i² + s² σ_s,i²)`` over the parameters, the scale in
-the denominator included (that derivative is what an iterated weighted fit
-misses). It is solved here by ``scipy.optimize.least_squares`` on the reduced
-misclosures ``f_i / d_i``, ``d_i = sqrt(σ_t,i² + s² σ_s,i²)``, in the centred
-parametrization of :mod:`engine.solvers.gauss_newton` (locks included). With an
-error-free source it is the ordinary weighted fit. The corrections of both sets
-follow as ``e_t = σ_t² f / d²`` and ``e_s = -s σ_s² Rᵀ f / d²``.
+The condition of a pair is ``q - e_t = T(p - e_s)``, with ``e_s`` and ``e_t`` the
+corrections of the source and target point and ``Σ_s``, ``Σ_t`` their 3x3
+covariances (isotropic, per axis or full). For given parameters the condition is
+linear in the corrections, ``f = q - T(p) = e_t - B e_s`` with ``B`` the
+transformation's matrix (``s R`` or ``A``), so the misclosure ``f`` has the
+covariance ``M = Σ_t + B Σ_s Bᵀ`` and the Gauss-Helmert estimate minimises
+``Σ fᵀ M⁻¹ f`` over the parameters, ``M`` (through the rotation and the scale)
+included: that derivative is what a reweighted fit at a fixed ``B`` misses.
+
+Each iteration linearises the condition at the corrected source points
+``p̂ = p - e_s`` (Neitzel 2010; Koch 1999, ch. 3.6): the step solves
+``min Σ (f + Â dθ)ᵀ M⁻¹ (f + Â dθ)`` with ``Â`` the parametrization's Jacobian at
+``p̂``, and ``Σ Âᵀ M⁻¹ f`` is half the gradient of the objective, so a zero step
+is its optimum. The corrections are ``e_t = Σ_t M⁻¹ f`` and
+``e_s = -Σ_s Bᵀ M⁻¹ f``. The statistics take the same linearisation: block
+weights ``M⁻¹`` and the Jacobian at ``p̂`` (ODRPACK's covariance is the same).
+Plane models (helmert2d) use the X, Y rows of the condition.
 
 Examples
 --------
 >>> import numpy as np
 >>> from engine.models import ModelSpec
 >>> from engine.solvers.closed_form import solve_closed_form
+>>> from engine.solvers.gauss_newton import SimilarityParametrization
 >>> p = np.random.default_rng(2).uniform(0, 10, (6, 3))
 >>> q = p * 1.5 + 2.0
 >>> spec = ModelSpec.build("similarity")
->>> start = solve_closed_form(p, q, None, spec)
->>> T = solve_wtls(p, q, np.full(6, 1e-4), np.full(6, 1e-4), spec, start)
->>> round(T.scale, 9)
+>>> errors = ErrorModel.from_variances(np.full(6, 1e-4), np.full(6, 1e-4))
+>>> fit = solve_gauss_helmert(lambda T: SimilarityParametrization(p, q, None, spec, T),
+...                           errors, solve_closed_form(p, q, None, spec), spec.dims)
+>>> round(fit.transform.scale, 9)
 1.5
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
-from ..models import ModelSpec
-from .gauss_newton import SimilarityParametrization
-
-SUPPORTED = ("rigid", "similarity", "helmert2d")
+from .gauss_newton import equilibrated_solve
+from .normal import point_blocks
 
 
-def solve_wtls(P, Q, var_source, var_target, spec: ModelSpec, start):
-    """The Gauss-Helmert (WTLS) estimate from ``start``; variances per point (sigma²)."""
-    from scipy.optimize import least_squares
+def covariance_blocks(variances) -> np.ndarray | None:
+    """3x3 covariances (n, 3, 3) from variances per point (n,), per axis (n, 3) or full
+    covariances (n, 3, 3); None stays None.
 
-    var_s = np.asarray(var_source, dtype=float)
-    var_t = np.asarray(var_target, dtype=float)
-    param = SimilarityParametrization(P, Q, None, spec, start)
-    scale_at = param.internal_names.index("scale") if "scale" in param.internal_names else None
+    Examples
+    --------
+    >>> covariance_blocks(np.array([[1.0, 4.0, 9.0]]))[0].diagonal().tolist()
+    [1.0, 4.0, 9.0]
+    """
+    if variances is None:
+        return None
+    v = np.asarray(variances, dtype=float)
+    if v.ndim == 3:
+        return v
+    if v.ndim == 1:
+        v = np.repeat(v[:, None], 3, axis=1)
+    out = np.zeros((len(v), 3, 3))
+    out[:, [0, 1, 2], [0, 1, 2]] = v
+    return out
 
-    def scale_of(theta):
-        return start.scale + (theta[scale_at] if scale_at is not None else 0.0)
 
-    def fun(theta):
-        d = np.sqrt(var_t + scale_of(theta) ** 2 * var_s)
-        return (param.residuals(theta) / d[:, None]).ravel()
+@dataclass(frozen=True)
+class ErrorModel:
+    """Covariances (n, 3, 3) of the paired source and target points; either may be None
+    (error-free)."""
 
-    def jac(theta):
-        s = scale_of(theta)
-        d = np.sqrt(var_t + s * s * var_s)
-        J = param.jacobian(theta) / d[:, None, None]
-        if scale_at is not None:
-            v = param.residuals(theta)
-            J[:, :, scale_at] -= v * (s * var_s / d ** 3)[:, None]
-        return J.reshape(-1, param.n_params)
+    source: np.ndarray | None
+    target: np.ndarray | None
 
-    if param.n_params == 0:
-        return start
-    fit = least_squares(fun, np.zeros(param.n_params), jac=jac, method="lm", xtol=1e-15,
-                        ftol=1e-15, gtol=1e-15, x_scale="jac", max_nfev=200)
-    return param.transform(fit.x)
+    @classmethod
+    def from_variances(cls, source=None, target=None) -> ErrorModel:
+        """From variances per point, per axis or full covariances of either set."""
+        return cls(covariance_blocks(source), covariance_blocks(target))
+
+    def subset(self, keep) -> ErrorModel:
+        return ErrorModel(None if self.source is None else self.source[keep],
+                          None if self.target is None else self.target[keep])
+
+    def scaled(self, factor: np.ndarray) -> ErrorModel:
+        """Both sets' covariances times a factor per point."""
+        f = np.asarray(factor, dtype=float)[:, None, None]
+        return ErrorModel(None if self.source is None else self.source * f,
+                          None if self.target is None else self.target * f)
+
+    def misclosure_covariance(self, matrix: np.ndarray, dims: int) -> np.ndarray:
+        """``M = Σ_t + B Σ_s Bᵀ`` (n, dims, dims) for the transformation matrix ``B``."""
+        B = np.asarray(matrix, dtype=float)[:dims]
+        n = len(self.source if self.source is not None else self.target)
+        M = np.zeros((n, dims, dims))
+        if self.source is not None:
+            M += np.einsum("ia,kab,jb->kij", B, self.source, B)
+        if self.target is not None:
+            M += self.target[:, :dims, :dims]
+        return M
+
+    def weights(self, matrix: np.ndarray, dims: int) -> np.ndarray:
+        """The block weights ``M⁻¹`` (n, dims, dims)."""
+        return np.linalg.inv(self.misclosure_covariance(matrix, dims))
+
+    def source_corrections(self, matrix: np.ndarray, lam: np.ndarray) -> np.ndarray:
+        """``e_s = -Σ_s Bᵀ λ`` (n, 3) for ``λ = M⁻¹ f`` (zero without source errors)."""
+        if self.source is None:
+            return np.zeros((len(lam), 3))
+        B = np.asarray(matrix, dtype=float)[: lam.shape[1]]
+        return -np.einsum("kab,ja,kj->kb", self.source, B, lam)
+
+
+@dataclass
+class GaussHelmertFit:
+    """The estimate, the linearisation the statistics use (its Jacobian taken at the
+    corrected source points), the block weights ``M⁻¹`` and the source corrections."""
+
+    transform: object
+    param: object
+    weights: np.ndarray
+    source_corrections: np.ndarray
+    iterations: int
+
+
+def solve_gauss_helmert(linearise, errors: ErrorModel, start, dims: int, *,
+                        max_iter: int = 50, tol: float = 1e-15) -> GaussHelmertFit:
+    """The Gauss-Helmert estimate from ``start``.
+
+    Parameters
+    ----------
+    linearise : callable
+        ``transform -> parametrization`` linearised there (``residuals``,
+        ``jacobian_at``, ``transform``, ``pc``).
+    errors : ErrorModel
+        The points' covariances.
+    start : Transform
+        Starting estimate (e.g. the weighted closed form).
+    dims : int
+        Rows of the condition per point (2 for a plane model).
+    """
+    transform, param = start, linearise(start)
+    u = param.n_params
+    current, lam = _cost(param, np.zeros(u), errors, dims)
+    it = 0
+    for it in range(1, max_iter + 1):  # noqa: B007 - the count is returned
+        if u == 0:
+            break
+        e_s = errors.source_corrections(transform.matrix, lam)
+        N, g = _normal_equations(param, errors, transform.matrix, dims, param.pc - e_s)
+        step = -equilibrated_solve(N, g)
+        if not -g @ step > tol * current:
+            break
+        factor = 1.0
+        while factor > 1e-6:
+            trial = factor * step
+            cost, lam_trial = _cost(param, trial, errors, dims)
+            if cost <= current * (1 + 1e-15) + 1e-300:
+                break
+            factor *= 0.5
+        else:
+            break
+        transform = param.transform(trial)
+        param = linearise(transform)
+        current, lam = _cost(param, np.zeros(u), errors, dims)
+    e_s = errors.source_corrections(transform.matrix, lam)
+    param.take_jacobian_at(param.pc - e_s)
+    return GaussHelmertFit(transform, param, errors.weights(transform.matrix, dims), e_s, it)
+
+
+def _cost(param, theta, errors: ErrorModel, dims: int):
+    """``Σ fᵀ M⁻¹ f`` at ``theta`` and ``λ = M⁻¹ f`` (n, dims)."""
+    f = param.residuals(theta)
+    M = errors.misclosure_covariance(param.transform(theta).matrix, dims)
+    lam = np.linalg.solve(M, f[..., None])[..., 0]
+    return float(np.einsum("ki,ki->", f, lam)), lam
+
+
+def _normal_equations(param, errors: ErrorModel, matrix, dims: int, pc_hat):
+    """``N = Σ Âᵀ M⁻¹ Â`` and ``g = Σ Âᵀ M⁻¹ f`` at the base, with ``Â`` at ``pc_hat``."""
+    u = param.n_params
+    theta = np.zeros(u)
+    W = errors.weights(matrix, dims)
+    f = param.residuals(theta)
+    N, g = np.zeros((u, u)), np.zeros(u)
+    for rows in point_blocks(len(f)):
+        J = param.jacobian_at(theta, pc_hat[rows])
+        WJ = np.einsum("kij,kju->kiu", W[rows], J)
+        N += np.einsum("kiu,kiv->uv", J, WJ)
+        g += np.einsum("kiu,ki->u", WJ, f[rows])
+    return N, g

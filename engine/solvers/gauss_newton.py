@@ -185,7 +185,7 @@ class SimilarityParametrization(PointDerivatives):
 
     def jacobian(self, theta, rows=slice(None)) -> np.ndarray:
         """``d v / d theta``, shape (n, dims, n_params), for the points ``rows``."""
-        return self.jacobian_at(theta, self.pc[rows])
+        return self.jacobian_at(theta, self.jacobian_pc[rows])
 
     def jacobian_at(self, theta, pc: np.ndarray) -> np.ndarray:
         """The Jacobian for centred source points ``pc`` (affine in them)."""

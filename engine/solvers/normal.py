@@ -27,6 +27,7 @@ class Linearisation(Protocol):
 
     n_params: int
     pc: np.ndarray          # centred source coordinates (n, 3)
+    jacobian_pc: np.ndarray  # where the Jacobian is taken (pc, or corrected source points)
     mu_p: np.ndarray        # their centroid
 
     def residuals(self, theta, rows=slice(None)) -> np.ndarray: ...
@@ -48,6 +49,17 @@ class PointDerivatives:
     ``d T(x) / d theta = -J(x - mu_p)`` with :meth:`jacobian_at` (``J`` at the base)."""
 
     _base_blocks = None
+    _jacobian_pc = None
+
+    @property
+    def jacobian_pc(self) -> np.ndarray:
+        """The centred source points at which the Jacobian is taken: the points themselves,
+        or the corrected ones of a Gauss-Helmert estimate (:meth:`take_jacobian_at`)."""
+        return self.pc if self._jacobian_pc is None else self._jacobian_pc
+
+    def take_jacobian_at(self, pc: np.ndarray) -> None:
+        """Take the Jacobian (``jacobian``, the statistics) at the centred points ``pc``."""
+        self._jacobian_pc = np.asarray(pc, dtype=float)
 
     def base_blocks(self) -> np.ndarray:
         """The Jacobian's coefficient blocks at the base (:func:`affine_blocks` at
@@ -103,7 +115,7 @@ def moment_normal_matrix(param, theta, weights, blocks: np.ndarray | None = None
     """
     G = affine_blocks(param, theta) if blocks is None else blocks
     dims = G.shape[1]
-    pc = param.pc
+    pc = param.jacobian_pc
     def moments(w):
         # sum_k w_k phi_k phi_k^T, with phi_k = (1, p_k)
         wp = pc if w is None else pc * w[:, None]
@@ -114,6 +126,11 @@ def moment_normal_matrix(param, theta, weights, blocks: np.ndarray | None = None
         M[1:, 1:] = wp.T @ pc
         return M
 
+    if weights is not None and np.ndim(weights) == 3:
+        # block weights W_k (k, d, d): moments sum_k phi_kf phi_kg W_k
+        phi = np.column_stack([np.ones(len(pc)), pc])
+        Mb = np.einsum("kf,kg,kij->fgij", phi, phi, weights)
+        return np.einsum("fiu,fgij,gjv->uv", G, Mb, G)
     if weights is None or np.ndim(weights) == 1:
         M = moments(weights)
         u = G.shape[2]
