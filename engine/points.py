@@ -193,9 +193,10 @@ class PointSet:
     # ------------------------------------------------------------------ builders
     @classmethod
     def from_array(cls, coords, names: Iterable | None = None, weights=None,
-                   label: str = "", sigmas=None) -> PointSet:
+                   label: str = "", sigmas=None, covariances=None) -> PointSet:
         """Build from an (n, 3) array; names default to ``P1 .. Pn``; ``sigmas`` (one per
-        point) give absolute weights ``1 / sigma**2``, ``weights`` relative ones.
+        point) give absolute weights ``1 / sigma**2``, ``weights`` relative ones;
+        ``covariances`` (n, 3, 3) give each point's full covariance (absolute).
 
         Examples
         --------
@@ -205,10 +206,13 @@ class PointSet:
         coords = np.asarray(coords, dtype=float)
         if names is None:
             names = [f"P{i + 1}" for i in range(len(coords))]
+        if covariances is not None:
+            covariances = np.asarray(covariances, dtype=float)
+            sigmas = np.sqrt(np.abs(np.einsum("kii->ki", covariances)))
         if sigmas is not None:  # one per point, or (n, 3) per axis
             weights = 1.0 / np.asarray(sigmas, dtype=float) ** 2
         return cls(names=tuple(names), coords=coords, weights=weights, label=label,
-                   from_sigmas=sigmas is not None)
+                   from_sigmas=sigmas is not None, covariance=covariances)
 
     @classmethod
     def from_rows(cls, rows: Sequence[Sequence[Any]], *, label: str = "",

@@ -244,9 +244,29 @@ def equilibrated_solve(N: np.ndarray, g: np.ndarray) -> np.ndarray:
 
 
 def _effect(param, step) -> float:
-    """Largest coordinate change a parameter step causes (user units)."""
+    """Largest coordinate change a parameter step causes (user units): a translation moves
+    the points by itself, a rotation or scale step by its size times the lever arm, the
+    points' extent about their centroid plus, when a translation is locked, the distance
+    ``|mu|`` of the centroid from the origin (the locked component follows ``s R mu``).
+
+    Examples
+    --------
+    >>> from types import SimpleNamespace
+    >>> param = SimpleNamespace(extent=10.0, mu_p=np.array([3e6, 4e6, 0.0]), locked_t=[2],
+    ...                         _full=lambda step: np.asarray(step, dtype=float))
+    >>> _effect(param, [0, 0, 0, 1e-12, 0, 0, 0])
+    5.00001e-06
+    """
     full = param._full(step)
-    return float(max(np.abs(full[:3]).max(), np.abs(full[3:]).max() * param.extent))
+    lever = param.extent + (float(np.linalg.norm(param.mu_p)) if param.locked_t else 0.0)
+    return float(max(np.abs(full[:3]).max(), np.abs(full[3:]).max() * lever))
+
+
+def _negligible(param) -> float:
+    """A step's effect below which the estimate is converged: 1e-12 of the extent, plus,
+    with a locked translation, the rounding of coordinates of the centroid's size."""
+    lever = float(np.linalg.norm(param.mu_p)) if param.locked_t else 0.0
+    return 1e-12 * param.extent + 1e-15 * lever
 
 
 def gauss_newton(param, weights, *, max_iter: int = 50, tol: float = 1e-14):
@@ -263,7 +283,7 @@ def gauss_newton(param, weights, *, max_iter: int = 50, tol: float = 1e-14):
         step = -equilibrated_solve(N, g)
         # Gauss-Newton predicts the cost to fall by -g.step: when that is
         # negligible the estimate is converged (as it is from the closed form).
-        if -g @ step <= tol * current or _effect(param, step) < 1e-12 * param.extent:
+        if -g @ step <= tol * current or _effect(param, step) < _negligible(param):
             break
         lam = 1.0
         while lam > 1e-6:
