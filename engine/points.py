@@ -52,8 +52,13 @@ _HEADER_ALIASES = {
     "sigma_x": {"sigma_x", "sx", "sigmax", "sd_x"},
     "sigma_y": {"sigma_y", "sy", "sigmay", "sd_y"},
     "sigma_z": {"sigma_z", "sz", "sigmaz", "sd_z"},
+    # covariances of the coordinates (units squared), with sigma_x, sigma_y, sigma_z
+    "sigma_xy": {"sigma_xy", "sxy", "sigmaxy", "cov_xy"},
+    "sigma_xz": {"sigma_xz", "sxz", "sigmaxz", "cov_xz"},
+    "sigma_yz": {"sigma_yz", "syz", "sigmayz", "cov_yz"},
 }
 PER_AXIS = ("sigma_x", "sigma_y", "sigma_z")
+COVARIANCES = {"sigma_xy": (0, 1), "sigma_xz": (0, 2), "sigma_yz": (1, 2)}
 
 
 @dataclass(frozen=True)
@@ -294,6 +299,14 @@ class PointSet:
                 "give either one Sigma per point or all three of sigma_x, sigma_y, sigma_z "
                 f"(the header has {', '.join(([weight_key] if weight_key else []) + per_axis)})",
                 source=label or None, row=first_row + lead)
+        covariance_keys = [k for k in COVARIANCES if k in columns]
+        if covariance_keys and len(per_axis) < 3:
+            raise InputError(
+                f"the covariance column{'s' if len(covariance_keys) > 1 else ''} "
+                f"{', '.join(covariance_keys)} need{'' if len(covariance_keys) > 1 else 's'} "
+                "sigma_x, sigma_y and sigma_z as well: "
+                "add those columns", source=label or None, row=first_row + lead)
+        covariances = []
         # the usual table holds plain numbers only: read its coordinates in one go; any
         # other cell sends the coordinates through the cell-by-cell reader and its messages
         plain = _plain_numbers(rows[start:], [columns[a] for a in AXES])
@@ -321,6 +334,9 @@ class PointSet:
                     raise InputError("give all three of sigma_x, sigma_y, sigma_z, or none",
                                      source=label or None, row=line, column="sigma_x")
                 weights.append(None if axis_w[0] is None else axis_w)
+                if covariance_keys:
+                    covariances.append(_read_covariances(row, columns, covariance_keys,
+                                                         axis_w, label, line, decimal))
             line_numbers.append(line)
         if not names:
             raise InputError("the table has a header but no points below it", source=label or None)
@@ -329,10 +345,17 @@ class PointSet:
             w = np.array([1.0 if v is None else v for v in weights])
         elif per_axis and any(v is not None for v in weights):
             w = np.array([[1.0] * 3 if v is None else v for v in weights])
+        covariance = None
+        if w is not None and w.ndim == 2 and any(c for c in covariances):
+            covariance = np.zeros((len(w), 3, 3))
+            covariance[:, [0, 1, 2], [0, 1, 2]] = 1.0 / w
+            for k, pairs in enumerate(covariances):
+                for (i, j), value in pairs:
+                    covariance[k, i, j] = covariance[k, j, i] = value
         return cls(names=tuple(names), coords=plain if plain is not None else
                    np.array(coords, dtype=float), weights=w,
                    label=label, rows=tuple(line_numbers),
-                   from_sigmas=w is not None and weight_key != "weight")
+                   from_sigmas=w is not None and weight_key != "weight", covariance=covariance)
 
 
 # ---------------------------------------------------------------------- helpers
@@ -506,6 +529,22 @@ def _read_weight(row, pos, key, label, line, decimal) -> float | None:
         raise InputError(f"the {key} {value:g} is outside the range {low:g} to {high:g}: "
                          "check its unit", source=label or None, row=line, column=column)
     return value if key == "weight" else 1.0 / (value * value)  # sigma, sigma_x, ...
+
+
+def _read_covariances(row, columns, keys, axis_weights, label, line, decimal) -> list:
+    """The ``((i, j), covariance)`` cells of a row (blank: 0), refused without sigmas."""
+    out = []
+    for key in keys:
+        cell = _cell(row, columns[key])
+        if cell is None or (isinstance(cell, str) and not cell.strip()):
+            continue
+        if axis_weights[0] is None:
+            raise InputError(f"the point has a covariance {key} but no sigma_x, sigma_y, "
+                             "sigma_z: give its sigmas, or clear the covariance",
+                             source=label or None, row=line, column=key)
+        out.append((COVARIANCES[key], _read_number(row, columns[key], key, label, line,
+                                                   decimal)))
+    return out
 
 
 def _check_finite(ps: PointSet) -> None:

@@ -104,7 +104,8 @@ def use_flag(cell, *, source: str = "", row: int | None = None) -> bool:
 
 def table_rows(points: PointSet, used: PointSet | None = None) -> list[list]:
     """The cells of a point table for ``points`` (header first): Name, X, Y, Z, Use, then
-    Sigma (or Sigma_X, Sigma_Y, Sigma_Z, or Weight) as the points carry them. Use is N for
+    Sigma (or Sigma_X, Sigma_Y, Sigma_Z with Sigma_XY, Sigma_XZ, Sigma_YZ when they have
+    covariances, or Weight) as the points carry them. Use is N for
     points not in ``used`` (default: all used). The template's tables and the report's
     copies of point files are made from these rows, so both read back the same.
 
@@ -123,6 +124,11 @@ def table_rows(points: PointSet, used: PointSet | None = None) -> list[list]:
         titles, extra = ["Sigma"], [[None]] * len(points)
     elif not points.from_sigmas:
         titles, extra = ["Weight"], [[float(v)] for v in w]
+    elif w.ndim == 2 and points.covariance is not None:  # with covariances (units squared)
+        C = points.covariance
+        titles = ["Sigma_X", "Sigma_Y", "Sigma_Z", "Sigma_XY", "Sigma_XZ", "Sigma_YZ"]
+        extra = np.column_stack([np.sqrt(np.einsum("kii->ki", C)), C[:, 0, 1], C[:, 0, 2],
+                                 C[:, 1, 2]]).tolist()
     elif w.ndim == 2:
         titles, extra = ["Sigma_X", "Sigma_Y", "Sigma_Z"], (1.0 / np.sqrt(w)).tolist()
     else:

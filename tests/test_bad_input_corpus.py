@@ -252,6 +252,21 @@ CASES = [
     ("apply-sigma-huge", {"m.csv": "m1;0;0;0;1e200\n", "p.json": json.dumps(fit_params())},
      ["apply", "{d}/m.csv", "--params", "{d}/p.json"], 2,
      "m.csv, row 1, column Sigma: the sigma 1e+200 is outside the range"),
+    ("covariance-not-positive-definite",
+     {"m.csv": "Name,X,Y,Z,sigma_x,sigma_y,sigma_z,sigma_xy\nm1,0,0,0,0.01,0.02,0.03,0.0003\n"
+               "m2,1,0,0,0.01,0.02,0.03,\nm3,0,1,0,0.01,0.02,0.03,\n", "r.csv": R_TEXT},
+     FIT, 2, "m.csv, row 2, column sigma_xy: the sigmas and covariances of the point do not "
+             "form a positive definite covariance matrix"),
+    ("covariance-without-axis-sigmas",
+     {"m.csv": "Name,X,Y,Z,Sigma,sigma_xy\nm1,0,0,0,0.01,0.0001\nm2,1,0,0,0.01,\n"
+               "m3,0,1,0,0.01,\n", "r.csv": R_TEXT},
+     FIT, 2, "m.csv, row 1: the covariance column sigma_xy needs sigma_x, sigma_y and sigma_z "
+             "as well: add those columns"),
+    ("covariance-without-point-sigmas",
+     {"m.csv": "Name,X,Y,Z,sigma_x,sigma_y,sigma_z,sigma_yz\nm1,0,0,0,,,,0.0001\n"
+               "m2,1,0,0,0.01,0.02,0.03,\nm3,0,1,0,0.01,0.02,0.03,\n", "r.csv": R_TEXT},
+     FIT, 2, "m.csv, row 2, column sigma_yz: the point has a covariance sigma_yz but no "
+             "sigma_x, sigma_y, sigma_z: give its sigmas, or clear the covariance"),
     ("coordinate-1e303", {"m.csv": "m1,1e303,0,0\nm2,1,0,0\nm3,0,1,0\n", "r.csv": R_TEXT},
      FIT, 2, "m.csv, row 1, column X: 1e+303 is too large for a coordinate"),
     ("coordinate-1e149", {"m.csv": "m1,1e149,0,0\nm2,1e149,1,0\nm3,0,1e149,0\n",

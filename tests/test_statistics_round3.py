@@ -370,3 +370,62 @@ def test_mdb_effect_of_tied_axes_is_the_largest(model):
             single = np.abs((J[:, axis] @ Qxx) * mdb[:, axis:axis + 1] @ D.T)
             assert np.all(effect >= single * (1 - 1e-12))
         assert weight_blocks(None, n, 3).shape == (n, 3, 3)
+
+
+# ---------------------------------------------------------------- covariance columns
+COVARIANCE_HEADER = ["Name", "X", "Y", "Z", "sigma_x", "sigma_y", "sigma_z", "sigma_xy",
+                     "sigma_xz", "sigma_yz"]
+
+
+def covariance_rows(names, coords, cov):
+    rows = [list(COVARIANCE_HEADER)]
+    for name, xyz, C in zip(names, coords, cov):
+        rows.append([name, *map(float, xyz), *np.sqrt(np.diag(C)).tolist(),
+                     float(C[0, 1]), float(C[0, 2]), float(C[1, 2])])
+    return rows
+
+
+def test_covariance_columns_reach_files_ranges_functions_and_the_command_line(tmp_path):
+    from click.testing import CliRunner
+
+    from excel_addin import tables, udf_core
+    from excel_addin.cli import main
+
+    rng = np.random.default_rng(31)
+    cov_s, cov_t = CASES["full covariance"](rng, 8)
+    P, Q = both_sets_case(11, cov_s, cov_t)
+    names = [f"p{k}" for k in range(8)]
+    direct = fit_with(P, Q, cov_s, cov_t)
+    measured, reference = covariance_rows(names, P, cov_s), covariance_rows(names, Q, cov_t)
+    for path, rows in ((tmp_path / "m.csv", measured), (tmp_path / "r.csv", reference)):
+        path.write_text("\n".join(",".join(repr(c) if isinstance(c, float) else c
+                                           for c in row) for row in rows) + "\n")
+    from_file = engine.read_points(tmp_path / "m.csv")
+    np.testing.assert_allclose(from_file.covariance, cov_s, rtol=1e-12, atol=0)
+    assert from_file.from_sigmas
+    from_files = engine.fit(from_file, engine.read_points(tmp_path / "r.csv"),
+                            model="similarity")
+    np.testing.assert_allclose(from_files.transform(P), direct.transform(P), rtol=0, atol=1e-9)
+    assert from_files.sigma0 == pytest.approx(direct.sigma0, rel=1e-9)
+    # the command line
+    out = CliRunner().invoke(main, ["fit", str(tmp_path / "m.csv"), str(tmp_path / "r.csv"),
+                                    "--model", "similarity", "--json"])
+    assert out.exit_code == 0, out.output
+    assert json_sigma0(out.stdout) == pytest.approx(direct.sigma0, rel=1e-9)
+    # workbook tables and function ranges: the same cells through tables.read_table
+    used, every = tables.read_table(measured, source="Measured")
+    np.testing.assert_allclose(used.covariance, cov_s, rtol=1e-12, atol=0)
+    again, _ = tables.read_table(tables.table_rows(used), source="copy")
+    np.testing.assert_allclose(again.covariance, cov_s, rtol=1e-12, atol=0)
+    table = {r[0]: r for r in udf_core.fit_table(measured, reference, "similarity")}
+    assert table["sigma0"][1] == pytest.approx(direct.sigma0, rel=1e-9)
+    # transformed points' precision carries the full covariance of the point
+    rows = direct.transformed_precision(P[:1], cov_s[:1])
+    A = direct.transform.matrix
+    own = A @ cov_s[0] @ A.T
+    assert rows[0]["sx"] ** 2 > own[0, 0] and rows[0]["sz"] ** 2 > own[2, 2]
+
+
+def json_sigma0(text):
+    import json
+    return json.loads(text)["sigma0"]
