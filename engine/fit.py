@@ -156,7 +156,7 @@ def _fit(source, target, model, method, match, known, tolerance, seed, ignore_ca
     else:
         solution = estimator.solve(start=transform)
         transform, w = solution.transform, solution.weights
-        notes.append(GAUSS_HELMERT_NOTE)
+        notes.append(GAUSS_HELMERT_NOTE if errors.source is not None else COVARIANCE_NOTE)
 
     warnings += _scale_unit_warning(transform, spec)
     if sigma0_apriori is None and w is not None and all(
@@ -263,9 +263,10 @@ def checked_request(model: str, method: str, convention: str = "position_vector"
 MAX_SNOOPING_ROUNDS = 20
 ONE_AT_A_TIME_MAX_POINTS = 2000  # above this, data snooping flags in one pass
 
-GAUSS_HELMERT_NOTE = ("the measured points carry sigmas (or the points covariances): "
-                      "Gauss-Helmert estimate with errors in both sets, block weights "
-                      "(S_t + s^2 R S_s R^T)^-1 per point")
+GAUSS_HELMERT_NOTE = ("the measured points carry sigmas: Gauss-Helmert estimate with errors "
+                      "in both sets, a 3x3 weight matrix (S_t + s^2 R S_s R^T)^-1 per point")
+COVARIANCE_NOTE = ("the reference points carry covariances: weighted least squares with a "
+                   "3x3 weight matrix S_t^-1 per point")
 
 
 @dataclass

@@ -278,10 +278,15 @@ class FitResult:
 
     @cached_property
     def suspect(self) -> str | None:
-        """The point data snooping would remove first: the largest rejected point test."""
+        """The point data snooping would remove first: the largest rejected point test of
+        the first round."""
         if self.point_statistic is None or not np.any(self.outliers):
             return None
-        stat = np.where(self.outliers, np.nan_to_num(self.point_statistic, nan=-np.inf), -np.inf)
+        first = self.outliers if self.snooping_round is None else (
+            self.outliers & (self.snooping_round == 1))
+        if not first.any():
+            first = self.outliers
+        stat = np.where(first, np.nan_to_num(self.point_statistic, nan=-np.inf), -np.inf)
         return self.target_names[int(np.argmax(stat))]
 
     def correlation(self) -> np.ndarray | None:

@@ -18,8 +18,8 @@ good point), and sets the point's weight factor to
 
 The scale ``σ`` is the a-priori σ0 where it is known (stated sigmas: σ0 = 1).
 Otherwise it is the consistent robust scale of the standardized residual
-components, ``σ = MAD / Φ⁻¹(3/4) = 1.4826 median |u|`` (Huber 1981, sec. 5.1;
-Koch 1999, sec. 3.8), which estimates σ without bias for normal errors and
+components, ``σ = MAD / Φ⁻¹(3/4) = 1.4826 median |u|`` (Huber 1981, ch. 5;
+Koch 1999), a consistent estimate of σ for normal errors that
 stays put when up to half of the components are gross errors.
 
 It stops when no factor changes by more than 1e-6 (at most 50 rounds). Nothing is

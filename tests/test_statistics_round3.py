@@ -247,13 +247,19 @@ def test_every_rows_point_test_agrees_with_its_flag():
     assert {1, 2} <= rounds_seen  # points were rejected in later rounds too
 
 
-def test_later_rounds_are_the_refits_without_the_flagged_points():
+def two_blunders(n=12):
+    """12 points, 2 mm noise; 60 mm off at point 3 (P4), 30 mm at point 8 (P9)."""
     rng = np.random.default_rng(44)
-    n = 12
     P = rng.uniform(-50, 50, (n, 3))
     Q = TRUTH(P) + rng.normal(0, 0.002, P.shape)
     Q[3] += [0.06, 0.0, 0.0]
     Q[8] += [0.0, 0.0, 0.03]
+    return P, Q
+
+
+def test_later_rounds_are_the_refits_without_the_flagged_points():
+    n = 12
+    P, Q = two_blunders(n)
     src, dst = engine.PointSet.from_array(P), engine.PointSet.from_array(Q)
     result = engine.fit(src, dst, model="similarity")
     assert result.outliers.tolist() == [k in (3, 8) for k in range(n)]
@@ -429,3 +435,12 @@ def test_covariance_columns_reach_files_ranges_functions_and_the_command_line(tm
 def json_sigma0(text):
     import json
     return json.loads(text)["sigma0"]
+
+
+def test_the_suspect_is_the_first_rounds_rejection():
+    # the second blunder's later-round statistic is larger than the first's round-1 one
+    P, Q = two_blunders()
+    result = engine.fit(engine.PointSet.from_array(P), engine.PointSet.from_array(Q),
+                        model="similarity")
+    assert result.point_statistic[8] > result.point_statistic[3]
+    assert result.suspect == "P4"

@@ -10,7 +10,7 @@ covariance ``M = Σ_t + B Σ_s Bᵀ`` and the Gauss-Helmert estimate minimises
 included: that derivative is what a reweighted fit at a fixed ``B`` misses.
 
 Each iteration linearises the condition at the corrected source points
-``p̂ = p - e_s`` (Neitzel 2010; Koch 1999, ch. 3.6): the step solves
+``p̂ = p - e_s`` (Neitzel 2010): the step solves
 ``min Σ (f + Â dθ)ᵀ M⁻¹ (f + Â dθ)`` with ``Â`` the parametrization's Jacobian at
 ``p̂``, and ``Σ Âᵀ M⁻¹ f`` is half the gradient of the objective, so a zero step
 is its optimum. The corrections are ``e_t = Σ_t M⁻¹ f`` and
