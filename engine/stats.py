@@ -268,12 +268,15 @@ def _block_statistics(H, rows, v, W, sigma0, scale0, lambda0, out, quad, factor=
         qvv = C - Hf
     else:
         G = C - factor[:, None, None] * Hf
+        regular = _regular(G)  # G singular: the point is fully determined, untestable
+        G[~regular] = C[~regular]
         CG = C @ np.linalg.inv(G)
         d = np.einsum("kij,kj->ki", CG, v)
         cov = C + CG @ Hf
         qvv = C @ np.linalg.solve(cov, C)
         qvv = 0.5 * (qvv + qvv.transpose(0, 2, 1))
         v = np.einsum("kij,kjl,kl->ki", qvv, W, d)
+        qvv[~regular] = 0.0
     wq = W @ qvv
     pqp = np.einsum("kii->ki", wq @ W)
     wv = np.einsum("kij,kj->ki", W, v)
@@ -285,8 +288,15 @@ def _block_statistics(H, rows, v, W, sigma0, scale0, lambda0, out, quad, factor=
         if out["w"] is not out["standardized"]:
             out["w"][:, rows] = np.where(testable, wv / (scale0 * root), np.nan).T
         out["mdb"][:, rows] = np.where(testable, scale0 * np.sqrt(lambda0) / root, np.nan).T
-    quad[rows] = _quadratic_inverse({(i, j): qvv[:, i, j] for i, j in upper},
-                                    np.ascontiguousarray(v.T))
+    q = _quadratic_inverse({(i, j): qvv[:, i, j] for i, j in upper}, np.ascontiguousarray(v.T))
+    quad[rows] = np.where(q >= 0, q, np.nan)  # below 0 only by rounding of a singular block
+
+
+def _regular(G: np.ndarray) -> np.ndarray:
+    """Which symmetric blocks (k, d, d) are well conditioned enough to invert."""
+    with np.errstate(invalid="ignore"):
+        eig = np.linalg.eigvalsh(G)
+        return np.isfinite(eig).all(axis=1) & (eig[:, 0] > 1e-10 * np.abs(eig[:, -1]))
 
 
 def _quadratic_inverse(Q: dict, v: np.ndarray) -> np.ndarray:

@@ -146,6 +146,46 @@ def test_source_only_sigmas_give_the_gauss_helmert_scale():
         assert result.std["scale"] == pytest.approx(float(std["s"]), rel=1e-4)
 
 
+@pytest.mark.parametrize("model", ["helmert2d", "affine"])
+def test_gauss_helmert_of_plane_and_affine_models_is_the_optimum(model):
+    """The misclosure covariance is S_t + A S_s A^T with the model's matrix A (its X, Y
+    block for helmert2d): the fit minimises sum f' M^-1 f, as scipy's least squares on the
+    whitened misclosures L^-1 f (L L' = M, M differentiated too) does."""
+    from scipy.optimize import least_squares
+    rng = np.random.default_rng(5)
+    n = 9
+    P0 = rng.uniform(-30, 30, (n, 3))
+    cs, ct = random_covariances(rng, n, SOURCE_SIGMA), random_covariances(rng, n, TARGET_SIGMA)
+    if model == "helmert2d":
+        truth, d = engine.Helmert2DTransform(1.0001, 30.0, 5.0, -3.0), 2
+        x0 = np.r_[1.0, np.radians(30.0), 5.0, -3.0]
+    else:
+        truth, d = engine.Transform(np.array([[1.01, 0.02, 0.0], [0.01, 0.99, 0.03],
+                                              [0.0, 0.01, 1.0]]), np.array([1.0, 2, 3])), 3
+        x0 = np.r_[truth.matrix.ravel(), truth.translation]
+    P = P0 + np.einsum("kij,kj->ki", np.linalg.cholesky(cs), rng.normal(size=(n, 3)))
+    Q = truth(P0) + np.einsum("kij,kj->ki", np.linalg.cholesky(ct), rng.normal(size=(n, 3)))
+    result = fit_with(P, Q, cs, ct, model=model)
+
+    def build(x):
+        if model == "affine":
+            return x[:9].reshape(3, 3), x[9:]
+        c, s = x[0] * np.cos(x[1]), x[0] * np.sin(x[1])
+        return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]]), np.array([x[2], x[3], 0])
+
+    def whitened(x):
+        A, t = build(x)
+        f = (Q - P @ A.T - t)[:, :d]
+        M = ct[:, :d, :d] + np.einsum("ia,kab,jb->kij", A[:d], cs, A[:d])
+        return np.linalg.solve(np.linalg.cholesky(M), f[..., None])[..., 0].ravel()
+
+    ref = least_squares(whitened, x0, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    A, t = build(ref.x)
+    np.testing.assert_allclose(result.transform(P)[:, :d], (P @ A.T + t)[:, :d], rtol=0,
+                               atol=1e-6)
+    assert result.sigma0 == pytest.approx(np.sqrt(ref.fun @ ref.fun / result.dof), rel=1e-9)
+
+
 # ---------------------------------------------------------------- Monte Carlo
 def _rodrigues(w):
     """exp([w]x) for a stack of rotation vectors (k, 3)."""
