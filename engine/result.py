@@ -90,7 +90,14 @@ class FitResult:
     standardized : ndarray, shape (n,)
         Largest absolute standardized residual component of each point.
     outliers : ndarray of bool, shape (n,)
-        ``standardized > outlier_threshold``; flagged, never removed.
+        Flagged by data snooping (or ``standardized > outlier_threshold``); never removed.
+    point_statistic, point_test_critical : ndarray, shape (n,)
+        The point test on which each verdict rests: for a flagged point that of the
+        snooping round that rejected it, for the others the final round's.
+    snooping_round : ndarray of int, shape (n,)
+        That round's number (1 = the adjustment of all points).
+    snooping : dict
+        ``rounds``, and the ``first_round`` and ``final_round`` sigma0, dof, global test.
     """
 
     model: str

@@ -377,6 +377,24 @@ def test_robust_scale_of_clean_points_is_their_sigma(kind):
     assert result.robust["scale_source"] == "MAD"
 
 
+def test_robust_weights_of_clean_points_with_sigmas_follow_the_chi_square_per_dimension():
+    """With sigmas the scale is sigma0 = 1 and e^2 = Omega_k / d ~ chi2(3) / 3 for clean
+    points: Huber's k = 1.5 downweights P(chi2(3) > 6.75) = 8 % of them (the largest
+    component against 1.5 would downweight 35 %)."""
+    from scipy.stats import chi2
+    rng = np.random.default_rng(12)
+    n = 2000
+    sig = rng.uniform(0.002, 0.006, n)
+    P = rng.uniform(-100, 100, (n, 3))
+    Q = TRUTH(P) + rng.normal(size=(n, 3)) * sig[:, None]
+    result = engine.fit(engine.PointSet.from_array(P), engine.PointSet.from_array(Q, sigmas=sig),
+                        model="similarity", robust="huber")
+    expected = chi2.sf(3 * 1.5 ** 2, 3)
+    share = np.mean(result.robust["weights"] < 1.0)
+    assert share == pytest.approx(expected, abs=0.02)
+    assert result.robust["scale"] == 1.0 and result.robust["scale_source"] == "sigma0_apriori"
+
+
 # ---------------------------------------------------------------- locked translations
 @pytest.mark.parametrize("seed", [0, 1, 4])
 def test_locked_tz_at_ecef_is_the_50_digit_optimum(seed):
