@@ -410,6 +410,26 @@ def test_locked_tz_at_ecef_is_the_50_digit_optimum(seed):
     np.testing.assert_allclose(result.transform(P), reference_points(x, P), rtol=0, atol=1e-8)
 
 
+def test_gauss_helmert_at_ecef_with_a_locked_tz_is_the_50_digit_optimum():
+    rng = np.random.default_rng(1)
+    n = 8
+    P0 = np.array([4_027_894.0, 307_045.0, 4_919_474.0]) + rng.uniform(-500, 500, (n, 3))
+    truth = engine.SimilarityTransform.from_helmert(-84.0, -96.0, 0.0, 1.2, -0.4, 2.5, 7.0)
+    cs = random_covariances(rng, n, [0.002, 0.004, 0.006])
+    ct = random_covariances(rng, n, [0.003, 0.001, 0.002])
+    P = P0 + np.einsum("kij,kj->ki", np.linalg.cholesky(cs), rng.normal(size=(n, 3)))
+    Q = truth(P0) + np.einsum("kij,kj->ki", np.linalg.cholesky(ct), rng.normal(size=(n, 3)))
+    result = fit_with(P, Q, cs, ct, method="lsq", locked=("tz",))
+    start = start_of(truth)
+    start["tz"] = 0.0
+    x, std, sigma0 = gauss_helmert_reference(P, Q, cs, ct, start,
+                                             ["tx", "ty", "rx", "ry", "rz", "s"])
+    np.testing.assert_allclose(result.transform(P), reference_points(x, P), rtol=0, atol=1e-8)
+    assert result.std["tx"] == pytest.approx(float(std["tx"]), rel=1e-6)
+    assert result.std["rz_arcsec"] == pytest.approx(float(std["rz"]) * ARCSEC_PER_RAD, rel=1e-6)
+    assert result.sigma0 == pytest.approx(float(sigma0), rel=1e-8)
+
+
 # ---------------------------------------------------------------- MDB ties
 @pytest.mark.parametrize("model", ["translation", "affine"])
 def test_mdb_effect_of_tied_axes_is_the_largest(model):
