@@ -53,8 +53,13 @@ _HEADER_ALIASES = {
     "sigma_x": {"sigma_x", "sx", "sigmax", "sd_x"},
     "sigma_y": {"sigma_y", "sy", "sigmay", "sd_y"},
     "sigma_z": {"sigma_z", "sz", "sigmaz", "sd_z"},
+    # covariances of the coordinates (units squared), with sigma_x, sigma_y, sigma_z
+    "sigma_xy": {"sigma_xy", "sxy", "sigmaxy", "cov_xy"},
+    "sigma_xz": {"sigma_xz", "sxz", "sigmaxz", "cov_xz"},
+    "sigma_yz": {"sigma_yz", "syz", "sigmayz", "cov_yz"},
 }
 PER_AXIS = ("sigma_x", "sigma_y", "sigma_z")
+COVARIANCES = {"sigma_xy": (0, 1), "sigma_xz": (0, 2), "sigma_yz": (1, 2)}
 
 
 @dataclass(frozen=True)
@@ -78,6 +83,9 @@ class PointSet:
     from_sigmas : bool
         The weights are ``1 / sigma**2`` of stated sigmas (absolute: the a-priori
         sigma0 is then 1), not relative weights.
+    covariance : ndarray, shape (n, 3, 3), optional
+        Full covariance of each point when it has covariances as well as sigmas
+        (``sigma_xy, sigma_xz, sigma_yz``); the weights are then ``1 / sigma_x**2``, ...
 
     Examples
     --------
@@ -92,6 +100,7 @@ class PointSet:
     label: str = ""
     rows: tuple = field(default=())
     from_sigmas: bool = False
+    covariance: np.ndarray | None = None
 
     def __post_init__(self):
         coords = np.asarray(self.coords, dtype=float)
@@ -111,13 +120,33 @@ class PointSet:
                 raise InputError(f"expected {len(coords)} weights, got shape {w.shape}",
                                  source=self.label or None)
             object.__setattr__(self, "weights", w)
+        if self.covariance is not None:
+            object.__setattr__(self, "covariance", _checked_covariance(self))
         _check_finite(self)
         _check_unique_names(self)
 
     @property
     def variances(self) -> np.ndarray | None:
-        """Per-point variances (sigma²) when the weights come from stated sigmas, else None."""
-        return 1.0 / self.weights if self.from_sigmas and self.weights is not None else None
+        """Per-point variances (sigma²) when the weights come from stated sigmas, else None:
+        (n,), per axis (n, 3), or the full covariances (n, 3, 3) when the points have them."""
+        if not self.from_sigmas or self.weights is None:
+            return None
+        return self.covariance if self.covariance is not None else 1.0 / self.weights
+
+    @property
+    def point_covariance(self) -> np.ndarray | None:
+        """The 3x3 covariance of each point (n, 3, 3) from its sigmas or covariances (relative
+        ones from weights), or None without weights."""
+        if self.covariance is not None:
+            return self.covariance
+        if self.weights is None:
+            return None
+        v = 1.0 / self.weights
+        if v.ndim == 1:
+            v = np.repeat(v[:, None], 3, axis=1)
+        out = np.zeros((len(v), 3, 3))
+        out[:, [0, 1, 2], [0, 1, 2]] = v
+        return out
 
     def __len__(self) -> int:
         return len(self.names)
@@ -147,6 +176,7 @@ class PointSet:
             label=self.label,
             rows=tuple(self.rows[i] for i in idx),
             from_sigmas=self.from_sigmas,
+            covariance=None if self.covariance is None else self.covariance[idx],
         )
 
     def scaled(self, factor: float) -> PointSet:
@@ -162,14 +192,17 @@ class PointSet:
             return self
         return PointSet(names=self.names, coords=self.coords * factor,
                         weights=None if self.weights is None else self.weights / factor ** 2,
-                        label=self.label, rows=self.rows, from_sigmas=self.from_sigmas)
+                        label=self.label, rows=self.rows, from_sigmas=self.from_sigmas,
+                        covariance=None if self.covariance is None
+                        else self.covariance * factor ** 2)
 
     # ------------------------------------------------------------------ builders
     @classmethod
     def from_array(cls, coords, names: Iterable | None = None, weights=None,
-                   label: str = "", sigmas=None) -> PointSet:
+                   label: str = "", sigmas=None, covariances=None) -> PointSet:
         """Build from an (n, 3) array; names default to ``P1 .. Pn``; ``sigmas`` (one per
-        point) give absolute weights ``1 / sigma**2``, ``weights`` relative ones.
+        point) give absolute weights ``1 / sigma**2``, ``weights`` relative ones;
+        ``covariances`` (n, 3, 3) give each point's full covariance (absolute).
 
         Examples
         --------
@@ -179,10 +212,13 @@ class PointSet:
         coords = np.asarray(coords, dtype=float)
         if names is None:
             names = [f"P{i + 1}" for i in range(len(coords))]
+        if covariances is not None:
+            covariances = np.asarray(covariances, dtype=float)
+            sigmas = np.sqrt(np.abs(np.einsum("kii->ki", covariances)))
         if sigmas is not None:  # one per point, or (n, 3) per axis
             weights = 1.0 / np.asarray(sigmas, dtype=float) ** 2
         return cls(names=tuple(names), coords=coords, weights=weights, label=label,
-                   from_sigmas=sigmas is not None)
+                   from_sigmas=sigmas is not None, covariance=covariances)
 
     @classmethod
     def from_rows(cls, rows: Sequence[Sequence[Any]], *, label: str = "",
@@ -264,6 +300,14 @@ class PointSet:
                 "give either one Sigma per point or all three of sigma_x, sigma_y, sigma_z "
                 f"(the header has {', '.join(([weight_key] if weight_key else []) + per_axis)})",
                 source=label or None, row=first_row + lead)
+        covariance_keys = [k for k in COVARIANCES if k in columns]
+        if covariance_keys and len(per_axis) < 3:
+            raise InputError(
+                f"the covariance column{'s' if len(covariance_keys) > 1 else ''} "
+                f"{', '.join(covariance_keys)} need{'' if len(covariance_keys) > 1 else 's'} "
+                "sigma_x, sigma_y and sigma_z as well: "
+                "add those columns", source=label or None, row=first_row + lead)
+        covariances = []
         # the usual table holds plain numbers only: read its coordinates in one go; any
         # other cell sends the coordinates through the cell-by-cell reader and its messages
         plain = _plain_numbers(rows[start:], [columns[a] for a in AXES])
@@ -291,6 +335,9 @@ class PointSet:
                     raise InputError("give all three of sigma_x, sigma_y, sigma_z, or none",
                                      source=label or None, row=line, column="sigma_x")
                 weights.append(None if axis_w[0] is None else axis_w)
+                if covariance_keys:
+                    covariances.append(_read_covariances(row, columns, covariance_keys,
+                                                         axis_w, label, line, decimal))
             line_numbers.append(line)
         if not names:
             raise InputError("the table has a header but no points below it", source=label or None)
@@ -299,10 +346,17 @@ class PointSet:
             w = np.array([1.0 if v is None else v for v in weights])
         elif per_axis and any(v is not None for v in weights):
             w = np.array([[1.0] * 3 if v is None else v for v in weights])
+        covariance = None
+        if w is not None and w.ndim == 2 and any(c for c in covariances):
+            covariance = np.zeros((len(w), 3, 3))
+            covariance[:, [0, 1, 2], [0, 1, 2]] = 1.0 / w
+            for k, pairs in enumerate(covariances):
+                for (i, j), value in pairs:
+                    covariance[k, i, j] = covariance[k, j, i] = value
         return cls(names=tuple(names), coords=plain if plain is not None else
                    np.array(coords, dtype=float), weights=w,
                    label=label, rows=tuple(line_numbers),
-                   from_sigmas=w is not None and weight_key != "weight")
+                   from_sigmas=w is not None and weight_key != "weight", covariance=covariance)
 
 
 # ---------------------------------------------------------------------- helpers
@@ -478,6 +532,22 @@ def _read_weight(row, pos, key, label, line, decimal) -> float | None:
     return value if key == "weight" else 1.0 / (value * value)  # sigma, sigma_x, ...
 
 
+def _read_covariances(row, columns, keys, axis_weights, label, line, decimal) -> list:
+    """The ``((i, j), covariance)`` cells of a row (blank: 0), refused without sigmas."""
+    out = []
+    for key in keys:
+        cell = _cell(row, columns[key])
+        if cell is None or (isinstance(cell, str) and not cell.strip()):
+            continue
+        if axis_weights[0] is None:
+            raise InputError(f"the point has a covariance {key} but no sigma_x, sigma_y, "
+                             "sigma_z: give its sigmas, or clear the covariance",
+                             source=label or None, row=line, column=key)
+        out.append((COVARIANCES[key], _read_number(row, columns[key], key, label, line,
+                                                   decimal)))
+    return out
+
+
 def _check_finite(ps: PointSet) -> None:
     bad = ~np.isfinite(ps.coords)
     if bad.any():
@@ -508,3 +578,24 @@ def _check_unique_names(ps: PointSet) -> None:
                 f"point name {name!r} appears twice (rows {seen[name]} and {row}): "
                 "rename one of them", source=ps.label or None, row=row, column="Name")
         seen[name] = row
+
+
+def _checked_covariance(ps: PointSet) -> np.ndarray:
+    """The points' covariances (n, 3, 3), refused unless each is symmetric positive definite."""
+    C = np.asarray(ps.covariance, dtype=float)
+    if C.shape != (len(ps.coords), 3, 3):
+        raise InputError(f"expected {len(ps.coords)} 3x3 covariances, got shape {C.shape}",
+                         source=ps.label or None)
+    bad = ~np.isfinite(C).all(axis=(1, 2))
+    if not bad.any():
+        with np.errstate(invalid="ignore"):
+            eig = np.linalg.eigvalsh(0.5 * (C + C.transpose(0, 2, 1)))
+        bad = ~(eig[:, 0] > 1e-12 * np.abs(eig[:, 2]))
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise InputError("the sigmas and covariances of the point do not form a positive "
+                         "definite covariance matrix (each |sigma_xy| must be below "
+                         "sigma_x sigma_y, and the three together consistent): check "
+                         "sigma_xy, sigma_xz, sigma_yz", source=ps.label or None,
+                         row=ps.rows[i], column="sigma_xy")
+    return C
