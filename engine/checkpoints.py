@@ -52,13 +52,6 @@ class CheckPoints:
         """RMS of the check points' dS (NaN without check points)."""
         return float(np.sqrt(np.mean(self.ds ** 2))) if len(self.ds) else float("nan")
 
-    def rows(self) -> list[dict]:
-        """One dict per check point, shaped like the fit's residual rows."""
-        return [{"source": s, "target": t, "dx": v[0], "dy": v[1], "dz": v[2], "ds": d, "dH": h}
-                for s, t, v, d, h in zip(self.source_names, self.target_names,
-                                          self.residuals.tolist(), self.ds.tolist(),
-                                          self.dh.tolist())]
-
 
 def check_points(transform: Transform, source_all: PointSet, target_all: PointSet,
                  source_used: PointSet, target_used: PointSet, *,

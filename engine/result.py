@@ -16,6 +16,7 @@ from functools import cached_property
 
 import numpy as np
 
+from . import residual_columns
 from .checkpoints import CheckPoints
 from .models import ModelSpec
 from .transform import Helmert2DTransform, SimilarityTransform, Transform
@@ -149,6 +150,10 @@ class FitResult:
     def mdb_effect(self) -> tuple[list, np.ndarray | None]:
         """Effect on the reported values of a bias of the size of each point's largest
         minimal detectable bias (in that coordinate): (names, array (n, values))."""
+        return self._mdb_effect
+
+    @cached_property
+    def _mdb_effect(self) -> tuple[list, np.ndarray | None]:
         from .solvers.normal import point_blocks
         from .stats import observation_weights
 
@@ -291,35 +296,13 @@ class FitResult:
         names = list(self.covariance[0])
         return None if matrix is None else {"names": names, "matrix": _nan_list(matrix)}
 
-    def _residual_rows(self) -> list:
-        names, effect = self.mdb_effect()
-        rows = []
-        for k in range(self.n_common):
-            row = self._residual_row(k)
-            if effect is not None:
-                row["mdb_effect"] = dict(zip(names, effect[k].tolist()))
-            rows.append(row)
-        return rows
-
-    def _residual_row(self, k: int) -> dict:
-        v = self.residuals[k]
-        row = {"source": self.source_names[k], "target": self.target_names[k],
-               "how": self.how[k], "dx": v[0], "dy": v[1], "dz": v[2], "ds": self.ds[k],
-               "dH": float(self.dh[k]), "standardized": self.standardized[k],
-               "outlier": bool(self.outliers[k])}
-        if self.robust is not None:
-            row["robust_weight"] = float(self.robust["weights"][k])
-        if self.redundancy is not None:
-            pad = [None] * (3 - self.redundancy.shape[1])
-            row.update(
-                redundancy=_nan_list(self.redundancy[k]) + pad,
-                w=_nan_list(self.w[k]) + pad,
-                point_test={"statistic": float(self.point_statistic[k]),
-                            "critical": self.point_critical,
-                            "outlier": bool(np.nan_to_num(self.point_statistic[k], nan=0.0)
-                                            > self.point_critical)},
-                mdb=_nan_list(self.mdb[k]) + pad)
-        return row
+    @property
+    def alone(self) -> tuple[list, list]:
+        """Names of the measured and reference points left without a partner, check points
+        not counted (they have their own section)."""
+        checked = {*self.check.source_names, *self.check.target_names}
+        return ([p for p in self.unmatched_source if p not in checked],
+                [p for p in self.unmatched_target if p not in checked])
 
     def to_dict(self) -> dict:
         """The JSON object of ``coordfit fit --json`` (NaN and inf become null)."""
@@ -375,15 +358,15 @@ class FitResult:
             "robust": None if self.robust is None else {
                 k: v for k, v in self.robust.items() if k != "weights"},
             "rms_axes": self.rms_axes,
-            "residuals": self._residual_rows(),
+            "residuals": residual_columns.json_rows(self),
             "units": self.units or {"measured": None, "reference": None, "results": None},
             "proj_string": self.proj_string(),
             "matrix_4x4": self.matrix_4x4(),
             "inverse": self.inverse_parameters(),
-            "check_points": self.check.rows(),
+            "check_points": residual_columns.json_rows(self, check=True),
             "check_rms": self.check.rms if len(self.check) else None,
-            "unmatched_source": list(self.unmatched_source),
-            "unmatched_target": list(self.unmatched_target),
+            "unmatched_source": self.alone[0],
+            "unmatched_target": self.alone[1],
             "iterations": self.iterations,
             "warnings": list(self.warnings),
             "notes": list(self.notes),

@@ -20,9 +20,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from engine import residual_columns
 from engine.result import FitResult
 from engine.result import finite_or_none as clean
-from engine.stats import UNCONTROLLED_REDUNDANCY
 
 from .chart_layout import charts_sheet
 from .vocabulary import label, shown_parameters, unit_of
@@ -116,15 +116,8 @@ def _matching_worth_printing(result: FitResult) -> bool:
     """The Matching sheet says more than the Residuals sheet when pairs were found other
     than by name, or points were left without a partner (check points have their own
     section)."""
-    alone_s, alone_t = _unmatched(result)
+    alone_s, alone_t = result.alone
     return bool(alone_s or alone_t or any(h != "name" for h in result.how))
-
-
-def _unmatched(result: FitResult) -> tuple[list, list]:
-    """The points left without a partner, check points not counted."""
-    checked = {*result.check.source_names, *result.check.target_names}
-    return ([p for p in result.unmatched_source if p not in checked],
-            [p for p in result.unmatched_target if p not in checked])
 
 
 def _state_unit(sheet: SheetLayout, units: str) -> None:
@@ -314,59 +307,47 @@ def export_rows(result: FitResult) -> list:
     return rows
 
 
+def column_letter(col: int) -> str:
+    """The spreadsheet letters of a 1-based column number (1 -> A, 27 -> AA)."""
+    letters = ""
+    while col:
+        col, rest = divmod(col - 1, 26)
+        letters = chr(65 + rest) + letters
+    return letters
+
+
+def cell_value(value):
+    """A residual-table value as a cell: yes / no for a flag, NaN and inf as blank."""
+    if isinstance(value, (bool, np.bool_)):
+        return "yes" if value else "no"
+    return clean(value)
+
+
 def _residuals(result, settings, units, fmt) -> SheetLayout:
-    """Residual table (A:O) and, below it, the check points (the charts have their own
-    sheet, :mod:`excel_addin.chart_layout`)."""
-    n = result.n_common
-    tol = settings.get("tolerance")
-    check = result.check
-    m = len(check)
+    """Residual table (the columns of :data:`engine.residual_columns.COLUMNS` the sheet
+    shows) and, below it, the check points (the charts have their own sheet,
+    :mod:`excel_addin.chart_layout`)."""
+    columns, common = residual_columns.table(result, "sheet", settings)
+    _, checked = residual_columns.table(result, "sheet", settings, check=True)
+    width = len(columns)
+    titles = [c.title for c in columns]
+    rows = [titles] + [[cell_value(v) for v in row] for row in common]
+    n, m = len(common), len(checked)
     check_top = n + 3  # the check-point section starts two rows below the table
-    height = max(n + 1, check_top + m + 1 if m else 0)
-    rows = [[None] * 15 for _ in range(height)]
-    rows[0][:15] = ["Measured", "Reference", "Found by", "dX", "dY", "dZ", "dS",
-                    "Std. residual", "Outlier", "Tolerance", "dH", "Redundancy",
-                    "Point test", "Critical", "Verdict"]
-    for k in range(n):
-        dx, dy, dz = result.residuals[k]
-        rows[k + 1][:10] = [result.source_names[k], result.target_names[k], result.how[k],
-                            clean(dx), clean(dy), clean(dz), clean(result.ds[k]),
-                            clean(result.standardized[k]), "yes" if result.outliers[k] else "no",
-                            clean(tol)]
-        rows[k + 1][10:15] = [clean(result.dh[k]), *reliability_cells(result, k)]
     if m:
-        rows[check_top - 1][:2] = ["Check points (not in the fit)", f"RMS dS {check.rms:.6g}"]
-        rows[check_top][:11] = ["Measured", "Reference", "Found by", "dX", "dY", "dZ", "dS",
-                                None, None, "Tolerance", "dH"]
-        for j in range(m):
-            dx, dy, dz = check.residuals[j]
-            rows[check_top + 1 + j][:11] = [check.source_names[j], check.target_names[j],
-                                            "check", clean(dx), clean(dy), clean(dz),
-                                            clean(check.ds[j]), None, None, clean(tol),
-                                            clean(check.dh[j])]
+        rows += [[None] * width, ["Check points (not in the fit)",
+                                  f"RMS dS {result.check.rms:.6g}"] + [None] * (width - 2)]
+        rows += [[title if c.check is not None else None for c, title in zip(columns, titles)]]
+        rows += [[cell_value(v) for v in row] for row in checked]
+    position = {c.key: i for i, c in enumerate(columns, start=1)}
+    formats = {i: fmt if c.number_format is None else c.number_format
+               for i, c in enumerate(columns, start=1) if c.number_format != "@"}
     last = n + 1
+    flag, ds = column_letter(position["outlier"]), column_letter(position["ds"])
     return SheetLayout("Residuals", rows, header_rows=(1,) + ((check_top + 1,) if m else ()),
-                       formats={4: fmt, 5: fmt, 6: fmt, 7: fmt, 8: "0.00", 10: fmt, 11: fmt,
-                                12: "0.00", 13: "0.00", 14: "0.00"},
-                       freeze="A2", color_scale=f"G2:G{last}" if n else None,
-                       highlight=(f"A2:I{last}", '$I2="yes"') if n else None)
-
-
-def reliability_cells(result: FitResult, k: int) -> list:
-    """Redundancy of point ``k`` (sum over its coordinates), its point test, the critical
-    value and the verdict (outlier, uncontrolled, ok)."""
-    if result.redundancy is None:
-        return [None, None, None, ""]
-    r = float(result.point_redundancy[k])
-    stat = result.point_statistic[k]
-    if result.outliers[k]:
-        verdict = "outlier"
-    elif not np.isfinite(stat) or r < UNCONTROLLED_REDUNDANCY:
-        verdict = "uncontrolled"
-    else:
-        verdict = "ok"
-    return [clean(r), clean(stat), clean(result.point_critical), verdict]
-
+                       formats=formats, freeze="A2",
+                       color_scale=f"{ds}2:{ds}{last}" if n else None,
+                       highlight=(f"A2:{flag}{last}", f'${flag}2="yes"') if n else None)
 
 
 def _transformed(result, measured_all, fmt) -> SheetLayout:
@@ -399,7 +380,7 @@ def _matching(result) -> SheetLayout:
     rows = [["Measured", "Reference", "Found by", "dS", None, "Unmatched measured",
              "Unmatched reference"]]
     # a check point left out of one table is not unmatched: it has its own section
-    alone_s, alone_t = _unmatched(result)
+    alone_s, alone_t = result.alone
     n = max(result.n_common, len(alone_s), len(alone_t))
     for k in range(n):
         row = [None] * 7

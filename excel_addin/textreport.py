@@ -11,9 +11,10 @@ from __future__ import annotations
 
 import math
 
+from engine import residual_columns
 from engine.result import FitResult
 
-from .layout import global_test_text, reliability_cells, snooping_text
+from .layout import cell_value, global_test_text, snooping_text
 from .vocabulary import label, shown_parameters, unit_of
 
 
@@ -40,6 +41,32 @@ def summary_lines(result: FitResult, *, source_label: str = "", target_label: st
     ``angles`` (``degrees``, ``arcsec``, ``auto`` or None: by size) chooses the angles."""
     lines = _summary_lines(result, source_label, target_label, decimals, units, angles)
     return [line.rstrip() for line in lines]
+
+
+def residual_text(result: FitResult, decimals: int = 4, *, check: bool = False) -> list[str]:
+    """The residual table as text lines (the columns the text shows; with ``check``, the
+    check points' rows): numbers right-aligned, names left-aligned, widths that fit."""
+    columns, rows = residual_columns.table(result, "text", check=check)
+    if check:  # a check point has no statistics: their columns are left out
+        keep = [i for i, c in enumerate(columns) if c.check is not None]
+        columns, rows = [columns[i] for i in keep], [[r[i] for i in keep] for r in rows]
+    cells = [[_text_cell(v, c, decimals) for v, c in zip(row, columns)] for row in rows]
+    widths = [max([len(c.short)] + [len(row[i]) for row in cells])
+              for i, c in enumerate(columns)]
+    numeric = [c.number_format != "@" for c in columns]
+
+    def line(values):
+        return " ".join(v.rjust(w) if right else v.ljust(w)
+                        for v, w, right in zip(values, widths, numeric))
+    return [line([c.short for c in columns])] + [line(row) for row in cells]
+
+
+def _text_cell(value, column, decimals: int) -> str:
+    if column.number_format == "@":
+        value = cell_value(value)
+        return "" if value is None else str(value)
+    places = column.decimals if column.decimals is not None else decimals
+    return format_number(cell_value(value), places)
 
 
 def _summary_lines(result, source_label, target_label, decimals, units, angles) -> list[str]:
@@ -83,26 +110,20 @@ def _summary_lines(result, source_label, target_label, decimals, units, angles) 
     lines.append(f"outliers: {int(result.outliers.sum())} flagged by {snooping_text(result)}"
                  + (f"; the test would remove {result.suspect} first" if result.suspect else ""))
     lines.append("")
-    lines.append("residuals = reference - transformed measured; r = redundancy of the point, "
-                 "test = point test (critical "
-                 f"{format_number(result.point_critical, 2)})")
-    width = max([6] + [len(n) for n in (*result.source_names, *result.target_names)])
-    lines.append(f"{'source':<{width}} {'target':<{width}} {'dX':>10} {'dY':>10} {'dZ':>10} "
-                 f"{'dS':>10} {'std.res':>8}  {'found by':<8} {'r':>5} {'test':>7}  flag")
-    for k in range(result.n_common):
-        dx, dy, dz = result.residuals[k]
-        redundancy, statistic, _, verdict = reliability_cells(result, k)
-        flag = {"outlier": "OUTLIER?", "uncontrolled": "uncontrolled"}.get(verdict, "")
-        lines.append(
-            f"{result.source_names[k]:<{width}} {result.target_names[k]:<{width}} "
-            f"{format_number(dx, decimals):>10} {format_number(dy, decimals):>10} "
-            f"{format_number(dz, decimals):>10} {format_number(result.ds[k], decimals):>10} "
-            f"{format_number(float(result.standardized[k]), 2):>8}  {result.how[k]:<8} "
-            f"{format_number(redundancy, 2):>5} {format_number(statistic, 2):>7}  {flag}")
-    if result.unmatched_source:
-        lines.append(f"unmatched measured points: {', '.join(result.unmatched_source)}")
-    if result.unmatched_target:
-        lines.append(f"unmatched reference points: {', '.join(result.unmatched_target)}")
+    lines.append("residuals = reference - transformed measured; redundancy of the point, "
+                 "point test against its critical value "
+                 f"{format_number(result.point_critical, 2)}")
+    lines += residual_text(result, decimals)
+    alone_s, alone_t = result.alone
+    if alone_s:
+        lines.append(f"unmatched measured points: {', '.join(alone_s)}")
+    if alone_t:
+        lines.append(f"unmatched reference points: {', '.join(alone_t)}")
+    if len(result.check):
+        lines.append("")
+        lines.append(f"check points (not in the fit): {len(result.check)}, RMS dS "
+                     f"{format_number(result.check.rms, decimals)}")
+        lines += residual_text(result, decimals, check=True)
     for w in result.warnings:
         lines.append(f"warning: {w}")
     return lines

@@ -29,11 +29,12 @@ from __future__ import annotations
 import functools
 
 import engine
+from engine import residual_columns
 from engine.errors import CoordfitError, GeometryError
 from engine.result import finite_or_none as clean
 
 from .jobs import describe, fit_pairs, job_pairs, run_job
-from .layout import reliability_cells
+from .layout import cell_value
 from .settings import BY_NAME, parse_bool, validated
 from .tables import clean_cells, read_table
 from .vocabulary import unit_of
@@ -247,16 +248,15 @@ def transform_from_table(params_table):
 
 @excel_errors("model")
 def residual_table(measured, reference, model=None, settings=None) -> list:
-    """Name pairs, dX, dY, dZ, dS, the outlier flag, dH, redundancy, point test, its
-    critical value and the verdict."""
-    result = _fit(measured, reference, job_settings(settings, model=model))
-    rows = [["measured", "reference", "dX", "dY", "dZ", "dS", "outlier", "dH", "redundancy",
-             "point test", "critical", "verdict"]]
-    for k in range(result.n_common):
-        rows.append([result.source_names[k], result.target_names[k], *result.residuals[k],
-                     result.ds[k], "yes" if result.outliers[k] else "no", result.dh[k],
-                     *reliability_cells(result, k)])
-    return _cells(rows)
+    """The residual table of the fit (the columns of
+    :data:`engine.residual_columns.COLUMNS` the functions show): a row per common point,
+    then a row per check point (verdict ``check``)."""
+    s = job_settings(settings, model=model)
+    result = _fit(measured, reference, s)
+    columns, common = residual_columns.table(result, "function", s)
+    _, checked = residual_columns.table(result, "function", s, check=True)
+    return _cells([[c.short for c in columns],
+                   *[[cell_value(v) for v in row] for row in common + checked]])
 
 
 @excel_errors("matching", "tolerance")

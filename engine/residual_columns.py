@@ -1,0 +1,216 @@
+"""The residual table, declared once: every column of the per-point results.
+
+Each :class:`ResidualColumn` names its key (in the JSON rows), its title (the
+report's Residuals sheet), its short title (the text table and
+``CF_RESIDUALS``), its unit, its number format, the front ends that show it,
+and how its values come from a :class:`~engine.result.FitResult` (and, for
+the columns a check point has, from its :class:`~engine.checkpoints.CheckPoints`).
+The JSON rows, the text table, the Residuals sheet and ``CF_RESIDUALS`` are all
+rendered from :data:`COLUMNS`; a new column is one entry here plus its values
+in the result.
+
+Examples
+--------
+>>> [c.key for c in shown_in("function")][:6]
+['source', 'target', 'dx', 'dy', 'dz', 'ds']
+>>> BY_KEY["standardized"].title, BY_KEY["standardized"].short, BY_KEY["standardized"].decimals
+('Std. residual', 'std. res.', 2)
+"""
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from .stats import UNCONTROLLED_REDUNDANCY
+
+FRONT_ENDS = ("json", "text", "sheet", "function")
+EVERYWHERE = FRONT_ENDS
+CELLS = ("text", "sheet", "function")   # the tables a person reads
+COORDINATE = None                      # number format: the job's ``decimals`` setting
+CHECK = "check"                        # how a check point is marked (found by, verdict)
+
+
+@dataclass(frozen=True)
+class ResidualColumn:
+    """One column of the residual table.
+
+    Attributes
+    ----------
+    key : str
+        Key of the value in a JSON residual row.
+    title, short : str
+        Heading on the Residuals sheet; heading in the text table and ``CF_RESIDUALS``.
+    unit : str
+        ``length`` (the job's unit), ``""`` (no unit) or a unit name.
+    number_format : str or None
+        Excel number format; None (:data:`COORDINATE`) for the job's ``decimals``.
+    shown : tuple of str
+        The front ends (of :data:`FRONT_ENDS`) that show the column.
+    values : callable
+        ``values(result, settings)`` -> one value per common point.
+    check : callable, optional
+        ``check(check_points, settings)`` -> one value per check point (None: the
+        column is empty for check points).
+    present : callable, optional
+        ``present(result)``: whether the result has the column at all (JSON rows
+        leave out a column it has not; the tables show it empty).
+    """
+
+    key: str
+    title: str
+    short: str
+    unit: str
+    number_format: str | None
+    shown: tuple
+    values: Callable
+    check: Callable | None = None
+    present: Callable | None = None
+
+    @property
+    def decimals(self) -> int | None:
+        """Decimals of a fixed number format (``0.00`` -> 2); None for :data:`COORDINATE`."""
+        if self.number_format is None:
+            return None
+        return len(self.number_format.partition(".")[2])
+
+    def column(self, result, settings: dict | None = None) -> list:
+        """The column's values for the common points of ``result`` (None where absent)."""
+        if self.present is not None and not self.present(result):
+            return [None] * result.n_common
+        return list(self.values(result, settings or {}))
+
+    def check_column(self, check, settings: dict | None = None) -> list:
+        """The column's values for the check points (None where a check point has none)."""
+        if self.check is None:
+            return [None] * len(check)
+        return list(self.check(check, settings or {}))
+
+
+def verdicts(result) -> list:
+    """Per common point: ``outlier`` (flagged by the test), ``uncontrolled`` (redundancy
+    too small, or untestable), else ``ok``; blank without reliability numbers."""
+    if result.redundancy is None:
+        return [""] * result.n_common
+    r = result.point_redundancy
+    stat = result.point_statistic
+    return ["outlier" if result.outliers[k] else
+            "uncontrolled" if not np.isfinite(stat[k]) or r[k] < UNCONTROLLED_REDUNDANCY
+            else "ok" for k in range(result.n_common)]
+
+
+def _axis(i: int) -> Callable:
+    return lambda r, s: r.residuals[:, i].tolist()
+
+
+def _check_axis(i: int) -> Callable:
+    return lambda c, s: c.residuals[:, i].tolist()
+
+
+def _padded(name: str) -> Callable:
+    """A per-coordinate array as a list of three per point (None for a missing axis)."""
+    def values(r, s):
+        a = getattr(r, name)
+        pad = [None] * (3 - a.shape[1])
+        return [np.asarray(row, dtype=float).tolist() + pad for row in a]
+    return values
+
+
+def _tolerance(n: Callable) -> Callable:
+    return lambda x, s: [s.get("tolerance")] * n(x)
+
+
+def _has_reliability(r) -> bool:
+    return r.redundancy is not None
+
+
+def _point_tests(r, s) -> list:
+    stat = np.nan_to_num(r.point_statistic, nan=0.0)
+    return [{"statistic": float(r.point_statistic[k]), "critical": r.point_critical,
+             "outlier": bool(stat[k] > r.point_critical)} for k in range(r.n_common)]
+
+
+def _mdb_effect(r, s) -> list:
+    names, effect = r.mdb_effect()
+    return [dict(zip(names, row.tolist())) for row in effect]
+
+
+COLUMNS: tuple[ResidualColumn, ...] = (
+    ResidualColumn("source", "Measured", "measured", "", "@", EVERYWHERE,
+                   lambda r, s: list(r.source_names), lambda c, s: list(c.source_names)),
+    ResidualColumn("target", "Reference", "reference", "", "@", EVERYWHERE,
+                   lambda r, s: list(r.target_names), lambda c, s: list(c.target_names)),
+    ResidualColumn("how", "Found by", "found by", "", "@", ("json", "text", "sheet"),
+                   lambda r, s: list(r.how), lambda c, s: [CHECK] * len(c)),
+    ResidualColumn("dx", "dX", "dX", "length", COORDINATE, EVERYWHERE, _axis(0), _check_axis(0)),
+    ResidualColumn("dy", "dY", "dY", "length", COORDINATE, EVERYWHERE, _axis(1), _check_axis(1)),
+    ResidualColumn("dz", "dZ", "dZ", "length", COORDINATE, EVERYWHERE, _axis(2), _check_axis(2)),
+    ResidualColumn("ds", "dS", "dS", "length", COORDINATE, EVERYWHERE,
+                   lambda r, s: r.ds.tolist(), lambda c, s: c.ds.tolist()),
+    ResidualColumn("standardized", "Std. residual", "std. res.", "", "0.00",
+                   ("json", "text", "sheet"), lambda r, s: r.standardized.tolist()),
+    ResidualColumn("outlier", "Outlier", "outlier", "", "@", ("json", "sheet", "function"),
+                   lambda r, s: [bool(v) for v in r.outliers]),
+    ResidualColumn("tolerance", "Tolerance", "tolerance", "length", COORDINATE, ("sheet",),
+                   _tolerance(lambda r: r.n_common), _tolerance(len)),
+    ResidualColumn("dH", "dH", "dH", "length", COORDINATE, EVERYWHERE,
+                   lambda r, s: r.dh.tolist(), lambda c, s: c.dh.tolist()),
+    ResidualColumn("point_redundancy", "Redundancy", "redundancy", "", "0.00", EVERYWHERE,
+                   lambda r, s: r.point_redundancy.tolist(), present=_has_reliability),
+    ResidualColumn("point_statistic", "Point test", "point test", "", "0.00", CELLS,
+                   lambda r, s: r.point_statistic.tolist(), present=_has_reliability),
+    ResidualColumn("point_critical", "Critical", "critical", "", "0.00", CELLS,
+                   lambda r, s: [r.point_critical] * r.n_common, present=_has_reliability),
+    ResidualColumn("verdict", "Verdict", "verdict", "", "@", EVERYWHERE,
+                   lambda r, s: verdicts(r), lambda c, s: [CHECK] * len(c)),
+    # the JSON rows' detail: per-coordinate arrays and the point test as an object
+    ResidualColumn("robust_weight", "Robust weight", "weight", "", "0.000", ("json",),
+                   lambda r, s: [float(v) for v in r.robust["weights"]],
+                   present=lambda r: r.robust is not None),
+    ResidualColumn("redundancy", "Redundancy (X, Y, Z)", "r", "", "0.00", ("json",),
+                   _padded("redundancy"), present=_has_reliability),
+    ResidualColumn("w", "w (X, Y, Z)", "w", "", "0.00", ("json",), _padded("w"),
+                   present=_has_reliability),
+    ResidualColumn("point_test", "Point test", "point test", "", "0.00", ("json",),
+                   _point_tests, present=_has_reliability),
+    ResidualColumn("mdb", "MDB (X, Y, Z)", "MDB", "length", COORDINATE, ("json",),
+                   _padded("mdb"), present=_has_reliability),
+    ResidualColumn("mdb_effect", "Effect of the MDB", "MDB effect", "", "0.000000", ("json",),
+                   _mdb_effect, present=lambda r: r.mdb_effect()[1] is not None),
+    # per-point arrays of data snooping's rounds go here (one line each)
+)
+
+BY_KEY = {c.key: c for c in COLUMNS}
+
+
+def shown_in(front_end: str, columns: Sequence[ResidualColumn] | None = None) -> list:
+    """The columns ``front_end`` shows, in table order."""
+    return [c for c in (COLUMNS if columns is None else columns) if front_end in c.shown]
+
+
+def table(result, front_end: str, settings: dict | None = None, *, check: bool = False
+          ) -> tuple[list, list]:
+    """(columns, rows) of ``front_end``'s residual table: a row per common point (with
+    ``check``, a row per check point instead)."""
+    columns = shown_in(front_end)
+    if check:
+        data = [c.check_column(result.check, settings) for c in columns]
+        n = len(result.check)
+    else:
+        data = [c.column(result, settings) for c in columns]
+        n = result.n_common
+    return columns, [[col[k] for col in data] for k in range(n)]
+
+
+def json_rows(result, *, check: bool = False) -> list[dict]:
+    """The JSON residual rows (check points: the columns a check point has)."""
+    columns = [c for c in shown_in("json")
+               if (c.check is not None if check else c.present is None or c.present(result))]
+    if check:
+        data = [c.check_column(result.check) for c in columns]
+        n = len(result.check)
+    else:
+        data = [c.column(result) for c in columns]
+        n = result.n_common
+    return [{c.key: col[k] for c, col in zip(columns, data)} for k in range(n)]
