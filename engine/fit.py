@@ -14,8 +14,11 @@ Examples
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
+from .checkpoints import CheckPoints, check_points
 from .errors import GeometryError, InputError
 from .geometry import centre, centring_reused, check_geometry
 from .matching import Pairing, find_pairs
@@ -43,6 +46,7 @@ from .testing import (
     tau_critical,
     w_critical,
 )
+from .units import factor as unit_factor
 from .units import likely_mix_up
 
 
@@ -53,7 +57,9 @@ def fit(source: PointSet, target: PointSet, model: str = "similarity", method: s
         use_weights: bool = True, convention: str = "position_vector",
         outlier_threshold: float | None = None, sigma0_apriori: float | None = None,
         alpha: float = DEFAULT_ALPHA, alpha0: float = DEFAULT_ALPHA0,
-        beta0: float = DEFAULT_BETA0, robust: str | None = None) -> FitResult:
+        beta0: float = DEFAULT_BETA0, robust: str | None = None,
+        units: dict | None = None, every: tuple[PointSet, PointSet] | None = None,
+        notes: Sequence[str] = ()) -> FitResult:
     """Estimate the transformation from ``source`` (measured) to ``target`` (reference).
 
     Parameters
@@ -98,6 +104,16 @@ def fit(source: PointSet, target: PointSet, model: str = "similarity", method: s
     robust : {None, "none", "huber", "danish"}
         Iteratively reweighted estimation (see :mod:`engine.robust`); the tests
         then run on the final, reweighted solution.
+    units : dict, optional
+        The tables' units, ``{"measured": "ft", "reference": "m", "results": "m"}``:
+        the measured coordinates (and sigmas) are converted to the reference unit
+        before matching and the fit, and the result keeps the units.
+    every : (PointSet, PointSet), optional
+        Every point of both tables, those left out of the fit included: the
+        points in both and left out of ``source`` or ``target`` are the check
+        points of the result.
+    notes : sequence of str
+        What the caller decided on the way (rows not read), kept with the result.
 
     Returns
     -------
@@ -107,15 +123,30 @@ def fit(source: PointSet, target: PointSet, model: str = "similarity", method: s
     ------
     InputError, GeometryError, MatchError
     """
+    source, every, notes = converted(source, units, every, notes)
     with centring_reused():  # the point sets are centred once, wherever they are needed
         return _fit(source, target, model, method, match, known, tolerance, seed, ignore_case,
                     pairing, fixed_scale, locked, use_weights, convention, outlier_threshold,
-                    sigma0_apriori, alpha, alpha0, beta0, robust)
+                    sigma0_apriori, alpha, alpha0, beta0, robust,
+                    job=(units or None, every, list(notes)))
+
+
+def converted(source: PointSet, units: dict | None, every=None, notes: Sequence[str] = ()
+              ) -> tuple[PointSet, tuple | None, list]:
+    """``source`` (and the measured table of ``every``) in the reference unit of ``units``,
+    and ``notes`` with the conversion noted first."""
+    f = unit_factor(units.get("measured"), units.get("reference")) if units else 1.0
+    if f == 1.0:
+        return source, every, list(notes)
+    note = (f"measured coordinates converted from {units['measured']} to "
+            f"{units['reference']} (x {f:g}) before the fit")
+    every = None if every is None else (every[0].scaled(f), every[1])
+    return source.scaled(f), every, [note, *notes]
 
 
 def _fit(source, target, model, method, match, known, tolerance, seed, ignore_case, pairing,
          fixed_scale, locked, use_weights, convention, outlier_threshold, sigma0_apriori,
-         alpha, alpha0, beta0, robust) -> FitResult:
+         alpha, alpha0, beta0, robust, job=(None, None, ())) -> FitResult:
     """The body of :func:`fit`."""
     spec = checked_request(model, method, convention, fixed_scale=fixed_scale, locked=locked)
     if pairing is None:
@@ -218,7 +249,7 @@ def _fit(source, target, model, method, match, known, tolerance, seed, ignore_ca
         outlier_threshold=outlier_threshold, unmatched_source=pairing.unmatched_source,
         unmatched_target=pairing.unmatched_target, convention=convention,
         iterations=iterations, history=history, warnings=warnings, weighted=w is not None,
-        notes=notes, source_coords=P, target_coords=Q,
+        notes=[*job[2], *notes], source_coords=P, target_coords=Q,
         sigma0_apriori=sigma0_apriori, alpha=alpha, alpha0=alpha0, beta0=beta0,
         global_test=(global_test(adjustment.vtpv, adjustment.dof, sigma0_apriori, alpha)
                      if sigma0_apriori is not None else None),
@@ -227,7 +258,9 @@ def _fit(source, target, model, method, match, known, tolerance, seed, ignore_ca
         point_critical=tests["point_critical"], mdb=adjustment.mdb,
         covariance=(value_names, value_cov),
         centroid=centroid_parameters(param, adjustment.cov, transform),
-        robust=robust_info,
+        robust=robust_info, units=job[0],
+        check=(CheckPoints.none() if job[1] is None else check_points(
+            transform, *job[1], source, target, ignore_case=ignore_case, dims=spec.dims)),
         _standardized_components=adjustment.standardized, _parametrization=param,
         _qxx=adjustment.qxx, _weights=w, _value_jacobian=value_jacobian,
         _parameter_cov=adjustment.cov)

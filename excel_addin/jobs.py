@@ -23,7 +23,6 @@ from __future__ import annotations
 import time
 
 import engine
-from engine.checkpoints import check_points
 from engine.errors import CoordfitError
 from engine.fit import checked_request
 
@@ -42,46 +41,46 @@ def run_job(measured: engine.PointSet, reference: engine.PointSet, settings: dic
     seconds spent matching and fitting.
     """
     t0 = time.perf_counter()
-    f = unit_factor(settings)
-    measured = measured.scaled(f)
     pairing = job_pairs(measured, reference, settings)
     t1 = time.perf_counter()
-    result = fit_pairs(measured, reference, pairing, settings)
-    result.units = {"measured": settings.get("measured_units") or None,
-                    "reference": settings.get("reference_units") or None,
-                    "results": settings.get("units") or None}
-    if f != 1.0:
-        result.notes.append(f"measured coordinates converted from {settings['measured_units']} "
-                            f"to {settings['reference_units']} (x {f:g}) before the fit")
-    if measured_all is not None and reference_all is not None:
-        result.check = check_points(result.transform, measured_all.scaled(f), reference_all,
-                                    measured, reference, ignore_case=settings["ignore_case"],
-                                    dims=result.spec.dims)
+    every = None if measured_all is None or reference_all is None else (measured_all,
+                                                                        reference_all)
+    result = fit_pairs(measured, reference, pairing, settings, every=every)
     if timings is not None:
         timings["match"] = t1 - t0
         timings["fit"] = time.perf_counter() - t1
     return result
 
 
-MATCHING_ARGUMENTS = ("match", "known", "tolerance", "seed", "ignore_case")
+MATCHING_ARGUMENTS = ("match", "known", "tolerance", "seed")
+
+
+def job_units(settings: dict) -> dict:
+    """The tables' units of a job (unit names or None), as :func:`engine.fit` takes them."""
+    return {"measured": settings.get("measured_units") or None,
+            "reference": settings.get("reference_units") or None,
+            "results": settings.get("units") or None}
 
 
 def job_pairs(measured: engine.PointSet, reference: engine.PointSet,
               settings: dict) -> engine.Pairing:
-    """The common points of a job (the request is checked first, before any matching)."""
+    """The common points of a job (the request is checked first, before any matching),
+    found with the measured points in the reference unit."""
     args = fit_arguments(settings)
     spec = checked_request(args["model"], args["method"], args["convention"],
                            fixed_scale=args["fixed_scale"], locked=args["locked"])
-    return engine.find_pairs(measured, reference, args["match"], spec=spec,
-                             known=args["known"], tolerance=args["tolerance"],
+    return engine.find_pairs(measured.scaled(unit_factor(settings)), reference, args["match"],
+                             spec=spec, known=args["known"], tolerance=args["tolerance"],
                              seed=args["seed"], ignore_case=args["ignore_case"])
 
 
 def fit_pairs(measured: engine.PointSet, reference: engine.PointSet, pairing: engine.Pairing,
-              settings: dict) -> engine.FitResult:
-    """The fit of a job's common points with every other setting."""
+              settings: dict, *, every: tuple | None = None) -> engine.FitResult:
+    """The fit of a job's common points with every other setting; ``every`` (every point of
+    both tables) gives the result its check points."""
     args = fit_arguments(settings)
-    return engine.fit(measured, reference, pairing=pairing,
+    return engine.fit(measured, reference, pairing=pairing, units=job_units(settings),
+                      every=every,
                       **{k: v for k, v in args.items() if k not in MATCHING_ARGUMENTS})
 
 
