@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .matching.by_name import name_key
 from .points import PointSet
 from .transform import Transform
 
@@ -52,6 +53,13 @@ class CheckPoints:
         """RMS of the check points' dS (NaN without check points)."""
         return float(np.sqrt(np.mean(self.ds ** 2))) if len(self.ds) else float("nan")
 
+    def notes(self) -> list[str]:
+        """What the result says of its check points (nothing without any)."""
+        if not len(self):
+            return []
+        return [f"{len(self)} check point(s) left out of the fit (Use = N), in both tables: "
+                f"{', '.join(self.target_names)}; RMS dS {self.rms:.6g}"]
+
 
 def check_points(transform: Transform, source_all: PointSet, target_all: PointSet,
                  source_used: PointSet, target_used: PointSet, *,
@@ -61,7 +69,7 @@ def check_points(transform: Transform, source_all: PointSet, target_all: PointSe
     ``dims`` is 2 for a plane model, whose heights are not fitted (dZ is NaN).
     """
     def key(name):
-        return name.strip().casefold() if ignore_case else name
+        return name_key(name, ignore_case)
 
     used_s = {key(n) for n in source_used.names}
     used_t = {key(n) for n in target_used.names}

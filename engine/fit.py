@@ -238,6 +238,8 @@ def _fit(source, target, model, method, match, known, tolerance, seed, ignore_ca
         warnings.append("no redundancy (as many equations as parameters): the fit is exact "
                         "and sigma0, standard deviations and outlier tests are undefined")
 
+    check = CheckPoints.none() if job[1] is None else check_points(
+        transform, *job[1], source, target, ignore_case=ignore_case, dims=spec.dims)
     return FitResult(
         model=spec.name, method=method, match=pairing.mode, spec=spec, transform=transform,
         source_names=_taken(source.names, pairing.source_index),
@@ -248,8 +250,9 @@ def _fit(source, target, model, method, match, known, tolerance, seed, ignore_ca
         values=values, std=std, standardized=z, outliers=outliers,
         outlier_threshold=outlier_threshold, unmatched_source=pairing.unmatched_source,
         unmatched_target=pairing.unmatched_target, convention=convention,
-        iterations=iterations, history=history, warnings=warnings, weighted=w is not None,
-        notes=[*job[2], *notes], source_coords=P, target_coords=Q,
+        iterations=iterations, history=history, warnings=[*pairing.warnings, *warnings],
+        weighted=w is not None,
+        notes=[*job[2], *notes, *check.notes()], source_coords=P, target_coords=Q,
         sigma0_apriori=sigma0_apriori, alpha=alpha, alpha0=alpha0, beta0=beta0,
         global_test=(global_test(adjustment.vtpv, adjustment.dof, sigma0_apriori, alpha)
                      if sigma0_apriori is not None else None),
@@ -259,8 +262,7 @@ def _fit(source, target, model, method, match, known, tolerance, seed, ignore_ca
         covariance=(value_names, value_cov),
         centroid=centroid_parameters(param, adjustment.cov, transform),
         robust=robust_info, units=job[0],
-        check=(CheckPoints.none() if job[1] is None else check_points(
-            transform, *job[1], source, target, ignore_case=ignore_case, dims=spec.dims)),
+        check=check,
         _standardized_components=adjustment.standardized, _parametrization=param,
         _qxx=adjustment.qxx, _weights=w, _value_jacobian=value_jacobian,
         _parameter_cov=adjustment.cov)

@@ -145,23 +145,30 @@ def stored_precision(data: dict, coords, variances=None) -> list[dict] | None:
 
 def unit_factor(data: dict) -> float:
     """What measured coordinates are multiplied by before a stored transformation acts on
-    them: the ratio of the ``units`` the fit was made with (1 without units).
+    them: the ratio of the ``units`` the fit was made with.
 
     Examples
     --------
     >>> unit_factor({"units": {"measured": "mm", "reference": "m"}})
     0.001
-    >>> unit_factor({})
+    >>> unit_factor({"units": {"measured": None, "reference": None}})
     1.0
+    >>> unit_factor({})
+    Traceback (most recent call last):
+    ...
+    engine.errors.InputError: the parameter file does not state its units (an entry units ...
 
     Raises
     ------
     InputError
-        Units that are not a pair of known unit names.
+        No ``units`` entry (what the parameters act on cannot be known), or units
+        that are not a pair of known unit names.
     """
     units = data.get("units") if isinstance(data, dict) else None
     if units is None:
-        return 1.0
+        raise InputError("the parameter file does not state its units (an entry units with "
+                         "measured and reference), so the unit of the points it transforms "
+                         f"cannot be known: {_FIX}")
     if not isinstance(units, dict):
         raise InputError("the parameter file's units must be an object with measured and "
                          "reference units")

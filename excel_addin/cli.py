@@ -164,8 +164,7 @@ def fit_command(source, target, as_json, output_format, apply_path, out_path, se
             write_points_csv(out_path, applied.names, moved, force=force, decimals=decimals + 2,
                              inputs=(source, target, apply_path), separator=separator,
                              decimal_comma=decimal_comma)
-        for note in notes:
-            click.echo(f"coordfit: note: {note}", err=True)
+        _tell(notes, result)
         verdicts = tolerance_lines(result, settings)
         shape = output_format or ("json" if as_json else "text")
         if shape == "proj":
@@ -341,8 +340,7 @@ def report_command(inputs, output, pdf, force, **options):
         out, result, book = make_report(inputs[0], output, force=force, reference_path=reference,
                                         settings=lambda base: cli_settings(options, base),
                                         pdf=pdf)
-        for note in book.notes:
-            click.echo(f"coordfit: note: {note}", err=True)
+        _tell(book.notes, result)
         for line in summary_lines(result, source_label=MEASURED, target_label=REFERENCE,
                                   units=book.settings["units"]):
             click.echo(line)
@@ -450,6 +448,14 @@ def demo_command(outdir):
 
 
 # ---------------------------------------------------------------------- helpers
+def _tell(read_notes, result) -> None:
+    """The reader's notes (rows not read) and the fit's warnings and notes, on stderr."""
+    for note in [*read_notes, *result.notes]:
+        click.echo(f"coordfit: note: {note}", err=True)
+    for warning in result.warnings:
+        click.echo(f"coordfit: warning: {warning}", err=True)
+
+
 def _guarded(run, front_end: str = "cli") -> None:
     """Run a command body; turn coordfit errors into a message and exit code."""
     try:

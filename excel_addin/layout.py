@@ -251,8 +251,8 @@ def _summary(result, settings, input_name, units, now, read_notes=()) -> SheetLa
     rows += [["Translation t", *[clean(v) for v in T.translation]]]
     rows += export_rows(result)
     rows += settings_rows(settings)
-    for note in list(read_notes) + result.notes + result.warnings:
-        rows.append(["Note", note])
+    rows += [["Note", note] for note in [*read_notes, *result.notes]]
+    rows += [["Warning", warning] for warning in result.warnings]
     # the PROJ string is long: wrapped over the columns B:F, so the sheet prints legibly
     wrapped = [(r, 2, 6) for r, row in enumerate(rows, start=1) if row[:1] == ["PROJ string"]]
     return SheetLayout("Summary", rows, header_rows=(1,) + tuple(header),

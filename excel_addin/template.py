@@ -203,20 +203,30 @@ def _validation(setting):
                           error=f"{setting.name}: choose one of {', '.join(allowed)}")
 
 
+# the whole tables (Use and Sigma included) and the whole Settings table: the functions
+# then give the fit ``coordfit report`` gives on the workbook
+TABLES = "Measured[#All], Reference[#All]"
+SETTINGS_NAME = "cf_settings"   # defined name of the Settings table (Setting, Value)
+FIT_CELL = "E2"                 # where the CF_TRANSFORM_PARAMS example finds CF_FIT's table
 # function, example formula, what it returns
 FORMULAS = (
-    ("CF_FIT", "=CF_FIT(Measured[[Name]:[Z]], Reference[[Name]:[Z]], cf_model, cf_solver)",
-     "parameter table: parameter, value, std dev, unit; then rms, sigma0, n_common, model"),
-    ("CF_RESIDUALS", "=CF_RESIDUALS(Measured[[Name]:[Z]], Reference[[Name]:[Z]], cf_model)",
-     "measured, reference, dX, dY, dZ, dS, outlier per common point"),
-    ("CF_RMS", "=CF_RMS(Measured[[Name]:[Z]], Reference[[Name]:[Z]], cf_model)",
-     "one number: the RMS of the residual lengths"),
-    ("CF_MATCH", "=CF_MATCH(Measured[[Name]:[Z]], Reference[[Name]:[Z]], \"free\")",
-     "measured, reference, how found, dS: the common points without relying on names"),
-    ("CF_TRANSFORM", "=CF_TRANSFORM(Measured[[Name]:[Z]], Measured[[Name]:[Z]], "
-     "Reference[[Name]:[Z]], cf_model)", "the points of the first range in the reference system"),
-    ("CF_TRANSFORM_PARAMS", "=CF_TRANSFORM_PARAMS(Measured[[Name]:[Z]], A20#, FALSE)",
-     "points transformed with a stored CF_FIT table (here one spilled from A20)"),
+    ("CF_FIT", f"=CF_FIT({TABLES}, , , {SETTINGS_NAME})",
+     "parameter, value, std dev, unit per parameter; then rms, sigma0, n_common, model, dof, "
+     "global_test, suspect, (n_check, check_rms), measured_units, reference_units, and a "
+     "warning / note row each"),
+    ("CF_RESIDUALS", f"=CF_RESIDUALS({TABLES}, , {SETTINGS_NAME})",
+     "measured, reference, dX, dY, dZ, dS, outlier, dH, redundancy, point test, critical, "
+     "verdict per common point, then the check points (verdict check)"),
+    ("CF_RMS", f"=CF_RMS({TABLES}, , {SETTINGS_NAME})",
+     "one number: the RMS of the residual lengths dS"),
+    ("CF_MATCH", f"=CF_MATCH({TABLES}, , , {SETTINGS_NAME})",
+     "measured, reference, how found, dS per common point"),
+    ("CF_TRANSFORM", f"=CF_TRANSFORM(Measured[#All], {TABLES}, , {SETTINGS_NAME}, TRUE)",
+     "Name, X, Y, Z (and sX, sY, sZ, error ellipse) of the first range's points in the "
+     "reference system"),
+    ("CF_TRANSFORM_PARAMS", f"=CF_TRANSFORM_PARAMS(Measured[#All], {FIT_CELL}#, FALSE)",
+     f"Name, X, Y, Z transformed with a stored CF_FIT table (here the CF_FIT example typed "
+     f"into {FIT_CELL}); TRUE: from the reference back to the measured system"),
 )
 
 
@@ -235,6 +245,9 @@ def _results_sheet(wb) -> None:
             value="With xlwings Lite the functions carry the add-in's namespace prefix.")
     for col, width in zip("ABC", (22, 90, 80)):
         ws.column_dimensions[col].width = width
+    settings = wb["Settings"]
+    wb.defined_names[SETTINGS_NAME] = DefinedName(
+        SETTINGS_NAME, attr_text=f"Settings!$A$1:$B${settings.max_row}")
 
 
 def _example_points():

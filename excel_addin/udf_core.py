@@ -16,9 +16,9 @@ Examples
 >>> r = [["a", 1, 0, 0], ["b", 11, 0, 0], ["c", 1, 10, 0], ["d", 1, 0, 10]]
 >>> round(rms(m, r, "rigid"), 12)
 0.0
->>> header, row = transform_points([["p", 5, 5, 5]], m, r, "rigid")
->>> header, [round(v, 9) for v in row]
-(['X', 'Y', 'Z'], [6.0, 5.0, 5.0])
+>>> header, (name, *xyz) = transform_points([["p", 5, 5, 5]], m, r, "rigid")
+>>> header, name, [round(v, 9) for v in xyz]
+(['Name', 'X', 'Y', 'Z'], 'p', [6.0, 5.0, 5.0])
 >>> rms(m, r, "conformal")
 Traceback (most recent call last):
 ...
@@ -32,6 +32,7 @@ import engine
 from engine import residual_columns
 from engine.errors import CoordfitError, GeometryError
 from engine.result import finite_or_none as clean
+from engine.units import factor as unit_factor
 
 from .jobs import describe, fit_pairs, job_pairs, run_job
 from .layout import cell_value
@@ -120,8 +121,17 @@ def _fit(measured, reference, settings) -> engine.FitResult:
 
 @functools.lru_cache(maxsize=FIT_CACHE_SIZE)
 def _cached_fit(measured: tuple, reference: tuple, settings: tuple) -> engine.FitResult:
-    return run_job(points(measured, "measured"), points(reference, "reference"),
-                   dict(settings))
+    (m_used, m_every), (r_used, r_every) = (read_table(measured, source="measured range"),
+                                            read_table(reference, source="reference range"))
+    return run_job(m_used, r_used, dict(settings), measured_all=m_every,
+                   reference_all=r_every)
+
+
+def result_unit(result: engine.FitResult) -> str:
+    """The unit of the results' lengths: the ``units`` label, else the reference table's
+    unit (the measured points are converted to it), else blank."""
+    units = result.units or {}
+    return units.get("results") or units.get("reference") or units.get("measured") or ""
 
 
 @excel_errors("model", "solver")
@@ -135,17 +145,27 @@ def fit_table(measured, reference, model=None, solver=None, settings=None) -> li
         for key, angle in zip(("omega_deg", "phi_deg", "kappa_deg"),
                               result.transform.opk_deg()):
             values.setdefault(key, float(angle))
+    unit = result_unit(result)
+    units = result.units or {}
     rows = [["parameter", "value", "std dev", "unit"]]
     for key, value in values.items():
-        rows.append([key, value, result.std.get(key), unit_of(key, "")])
-    rows += [["rms", result.rms, "", ""],
-             ["sigma0", result.sigma0, "", "unitless" if result.weighted else ""],
+        rows.append([key, value, result.std.get(key), unit_of(key, unit)])
+    rows += [["rms", result.rms, "", unit],
+             ["sigma0", result.sigma0, "", "unitless" if result.weighted else unit],
              ["n_common", result.n_common, "", ""], ["model", result.model, "", ""]]
     g = result.global_test
     rows += [["dof", result.dof, "", ""],
              ["global_test", "" if g is None else ("passed" if g["passed"] else "failed"),
               "" if g is None else g["statistic"], "vTPv/sigma0^2"],
              ["suspect", result.suspect or "", "", ""]]
+    if len(result.check):
+        rows += [["n_check", len(result.check), "", ""],
+                 ["check_rms", result.check.rms, "", unit]]
+    # the units the parameters act in: CF_TRANSFORM_PARAMS converts with them
+    rows += [["measured_units", units.get("measured") or "", "", ""],
+             ["reference_units", units.get("reference") or "", "", ""]]
+    rows += [["warning", w, "", ""] for w in result.warnings]
+    rows += [["note", n, "", ""] for n in result.notes]
     return _cells(rows)
 
 
@@ -158,13 +178,14 @@ def transform_points(pts, measured, reference, model=None, settings=None,
     given = points(pts, "points", used_only=False)
     moved = result.moved(given.coords, label="points range")
     if not _flag(precision, "precision"):
-        return _cells([["X", "Y", "Z"], *moved.tolist()])
+        return _cells([["Name", "X", "Y", "Z"],
+                       *[[name, *xyz] for name, xyz in zip(given.names, moved.tolist())]])
     from .layout import PRECISION_KEYS, PRECISION_TITLES
 
     rows = result.transformed_precision(given.coords, given.variances)
-    return _cells([["X", "Y", "Z", *PRECISION_TITLES],
-                   *[[*xyz, *[p.get(k) for k in PRECISION_KEYS]]
-                     for xyz, p in zip(moved.tolist(), rows)]])
+    return _cells([["Name", "X", "Y", "Z", *PRECISION_TITLES],
+                   *[[name, *xyz, *[p.get(k) for k in PRECISION_KEYS]]
+                     for name, xyz, p in zip(given.names, moved.tolist(), rows)]])
 
 
 def _flag(value, name: str) -> bool:
@@ -179,13 +200,52 @@ def _flag(value, name: str) -> bool:
 
 @excel_errors()
 def transform_with_params(pts, params_table, inverse=False) -> list:
-    """The points transformed with a parameter table as ``fit_table`` returns it."""
+    """The points (Name, X, Y, Z: a point range, or the spill of CF_TRANSFORM) transformed
+    with a parameter table as ``fit_table`` returns it: from the measured unit to the
+    reference system, or with ``inverse`` from the reference unit back to the measured
+    system (the table's units convert)."""
     transform = transform_from_table(params_table)
+    f = table_unit_factor(params_table)
+    given = points(_without_precision(pts), "points", used_only=False)
     if _flag(inverse, "inverse"):
-        transform = engine.checked_inverse(transform)
-    moved = engine.transformed(transform, points(pts, "points", used_only=False).coords,
-                               label="points range")
-    return _cells([["X", "Y", "Z"], *moved.tolist()])
+        moved = engine.transformed(engine.checked_inverse(transform), given.coords,
+                                   label="points range") / f
+    else:
+        moved = engine.transformed(transform, given.coords * f, label="points range")
+    return _cells([["Name", "X", "Y", "Z"],
+                   *[[name, *xyz] for name, xyz in zip(given.names, moved.tolist())]])
+
+
+def _without_precision(values) -> list:
+    """A point range without the precision columns of a CF_TRANSFORM spill (sX, sY, sZ and
+    the ellipse: what the points' own sigmas are not)."""
+    from .layout import PRECISION_TITLES
+
+    rows = clean_cells(values)
+    if not rows or not any(title in PRECISION_TITLES for title in rows[0]):
+        return rows
+    keep = [i for i, title in enumerate(rows[0]) if title not in PRECISION_TITLES]
+    return [[row[i] for i in keep if i < len(row)] for row in rows]
+
+
+def table_unit_factor(params_table) -> float:
+    """What points in the measured unit of a CF_FIT table are multiplied by before its
+    transformation acts on them (its measured_units and reference_units rows).
+
+    Raises
+    ------
+    InputError
+        The table has no units rows: what its numbers act on cannot be known.
+    """
+    rows = {row[0].strip(): row[1] for row in clean_cells(params_table)
+            if row and isinstance(row[0], str) and len(row) > 1}
+    if "measured_units" not in rows or "reference_units" not in rows:
+        raise engine.InputError(
+            "the parameter table does not state its units (rows measured_units and "
+            "reference_units), so the unit of the points it transforms cannot be known: "
+            "select the whole table CF_FIT returns (its spill range, e.g. A20#)",
+            source="params_table range")
+    return unit_factor(rows["measured_units"] or None, rows["reference_units"] or None)
 
 
 REQUIRED_PARAMETERS = {

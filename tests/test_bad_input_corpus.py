@@ -222,6 +222,10 @@ CASES = [
      ["apply", "{d}/m.csv", "--params", "{d}/p.json"], 2,
      "the parameter file's euler_opk_deg block disagrees with its rotation_matrix, scale and "
      "translation (length: 2 against 3)"),
+    ("params-without-units", {"m.csv": M_TEXT, "p.json": edited(fit_params(), units=None)},
+     ["apply", "{d}/m.csv", "--params", "{d}/p.json"], 2,
+     "the parameter file does not state its units (an entry units with measured and "
+     "reference), so the unit of the points it transforms cannot be known"),
     ("params-list", {"m.csv": M_TEXT, "p.json": "[1, 2]"},
      ["apply", "{d}/m.csv", "--params", "{d}/p.json"], 2, "holds a JSON list, not the object"),
     ("params-null", {"m.csv": M_TEXT, "p.json": "null"},
@@ -237,7 +241,7 @@ CASES = [
      "transforms to a coordinate that is not a finite number"),
     ("params-singular-affine-inverse", {"m.csv": M_TEXT, "p.json": json.dumps(
         {"model": "affine", "matrix": [[1, 0, 0], [0, 1, 0], [0, 0, 0]],
-         "translation": [0, 0, 0]})},
+         "translation": [0, 0, 0], "units": {"measured": None, "reference": None}})},
      ["apply", "{d}/m.csv", "--params", "{d}/p.json", "--inverse"], 3,
      "the transformation matrix is singular"),
     # --- tracebacks and hangs

@@ -67,12 +67,14 @@ def test_cf_fit_and_rms_on_table1():
 def test_cf_transform_and_params_round_trip():
     pts = [["Name", "X", "Y", "Z"], ["n1", 1000.0, -2000.0, -1150.0]]
     moved = call("cf_transform", pts, MEASURED, REFERENCE, "rigid")
-    assert moved[0] == ["X", "Y", "Z"]
+    assert moved[0] == ["Name", "X", "Y", "Z"] and moved[1][0] == "n1"
     params = call("cf_fit", MEASURED, REFERENCE, "rigid", "")
     again = call("cf_transform_params", pts, params, False)
-    np.testing.assert_allclose(again[1], moved[1], atol=1e-6)
-    back = call("cf_transform_params", [["n1", *moved[1]]], params, True)
-    np.testing.assert_allclose(back[1], [1000.0, -2000.0, -1150.0], atol=1e-6)
+    assert again[0] == ["Name", "X", "Y", "Z"] and again[1][0] == "n1"
+    np.testing.assert_allclose(again[1][1:], moved[1][1:], atol=1e-6)
+    back = call("cf_transform_params", moved, params, True)  # CF_TRANSFORM's spill as input
+    assert back[1][0] == "n1"
+    np.testing.assert_allclose(back[1][1:], [1000.0, -2000.0, -1150.0], atol=1e-6)
 
 
 def test_cf_residuals_and_match():
@@ -211,14 +213,14 @@ def test_settings_range_reaches_every_option():
 def test_cf_transform_precision_columns():
     pts = [["Name", "X", "Y", "Z"], ["n1", 1000.0, -2000.0, -1150.0]]
     out = call("cf_transform", pts, MEASURED, REFERENCE, "rigid", None, True)
-    assert out[0] == ["X", "Y", "Z", "sX", "sY", "sZ", "Ellipse a", "Ellipse b",
+    assert out[0] == ["Name", "X", "Y", "Z", "sX", "sY", "sZ", "Ellipse a", "Ellipse b",
                       "Azimuth a (deg)"]
     result = engine.fit(engine.read_points(EXAMPLES / "seed1_measured.csv"),
                         engine.read_points(EXAMPLES / "seed1_reference.csv"), model="rigid")
     expected = result.transformed_precision(np.array([[1000.0, -2000.0, -1150.0]]))[0]
-    assert out[1][3:] == [pytest.approx(expected[k]) for k in (
+    assert out[1][4:] == [pytest.approx(expected[k]) for k in (
         "sx", "sy", "sz", "ellipse_a", "ellipse_b", "ellipse_azimuth_deg")]
-    assert call("cf_transform", pts, MEASURED, REFERENCE, "rigid")[0] == ["X", "Y", "Z"]
+    assert call("cf_transform", pts, MEASURED, REFERENCE, "rigid")[0] == ["Name", "X", "Y", "Z"]
 
 
 def test_functions_on_the_same_ranges_share_one_fit(monkeypatch):

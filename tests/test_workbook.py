@@ -60,8 +60,11 @@ def test_template_layout():
     wb = load_workbook(TEMPLATE)
     assert wb.sheetnames == ["Instructions", "Measured", "Reference", "Settings", "Results"]
     formulas = [r[1] for r in wb["Results"].iter_rows(min_row=2, max_row=7, values_only=True)]
-    assert formulas[0] == ("=CF_FIT(Measured[[Name]:[Z]], Reference[[Name]:[Z]], cf_model, "
-                           "cf_solver)")
+    # the whole tables (Use, Sigma) and the whole Settings table, as the report reads them
+    assert formulas[0] == "=CF_FIT(Measured[#All], Reference[#All], , , cf_settings)"
+    from excel_addin.settings import SETTINGS
+
+    assert wb.defined_names["cf_settings"].attr_text == f"Settings!$A$1:$B${len(SETTINGS) + 1}"
     assert all(f.startswith("=CF_") for f in formulas)
     for name in ("Measured", "Reference"):
         ws = wb[name]

@@ -20,7 +20,7 @@ import numbers
 from ..errors import InputError, MatchError
 from ..models import ModelSpec
 from ..points import PointSet
-from .by_name import match_by_name, normalised_names
+from .by_name import match_by_name, name_key, normalised_names
 from .distance import match_by_distance
 from .pairing import Pairing
 
@@ -87,10 +87,9 @@ def _known_pairs(source, target, known, ignore_case) -> Pairing:
     by_name = match_by_name(source, target, ignore_case=ignore_case, require=False)
     src_keys = normalised_names(source, ignore_case)
     tgt_keys = normalised_names(target, ignore_case)
-    fold = (lambda s: s.strip().casefold()) if ignore_case else (lambda s: s)
     s_idx, t_idx, how = list(by_name.source_index), list(by_name.target_index), list(by_name.how)
     for a, b in known:
-        i, j = src_keys.get(fold(a)), tgt_keys.get(fold(b))
+        i, j = src_keys.get(name_key(a, ignore_case)), tgt_keys.get(name_key(b, ignore_case))
         if i is None:
             raise InputError(f"known pair {a}={b}: no measured point is named {a!r}",
                              hint=(("known", None),))

@@ -11,9 +11,13 @@ Examples
 >>> match_by_name(PointSet.from_array([[0, 0, 0]], ["P1 "]),
 ...               PointSet.from_array([[0, 0, 0]], ["p1"]), ignore_case=True).how
 ['name']
+>>> near_misses(["cp07", "P7", "q"], ["CP07", "P07", "r"])
+[('cp07', 'CP07', 'case'), ('P7', 'P07', 'zeros')]
 """
 from __future__ import annotations
 
+import re
+import unicodedata
 from itertools import repeat
 
 import numpy as np
@@ -22,9 +26,68 @@ from ..errors import InputError, MatchError
 from ..points import PointSet
 from .pairing import Pairing
 
+# zero-width space, non-joiner, joiner, word joiner, byte-order mark, soft hyphen
+INVISIBLE = dict.fromkeys(map(ord, "\u200b\u200c\u200d\u2060\ufeff\u00ad"))
+LEADING_ZEROS = re.compile(r"(?<![0-9])0+(?=[0-9])")
+NAMED_PAIRS = 10  # near-miss pairs named in a message, the rest counted
+
+
+def name_key(name: str, ignore_case: bool) -> str:
+    """The key names are compared by: the name as typed, or with ``ignore_case`` trimmed,
+    case-folded, in Unicode NFC and without invisible (zero-width) characters.
+
+    Examples
+    --------
+    >>> name_key(" P\u200b1 ", True), name_key(" P1", False)
+    ('p1', ' P1')
+    """
+    if not ignore_case:
+        return name
+    text = unicodedata.normalize("NFC", name).translate(INVISIBLE).strip().casefold()
+    return unicodedata.normalize("NFC", text)
+
+
+def near_misses(source_names, target_names) -> list[tuple[str, str, str]]:
+    """Pairs (measured, reference, kind) of names that are not equal but nearly: equal
+    once trimmed, case-folded, in NFC and without invisible characters (kind ``case``),
+    or once leading zeros of numbers are dropped too (``zeros``: P7 and P07)."""
+    by_key: dict = {}
+    for name in target_names:
+        by_key.setdefault(name_key(name, True), []).append(name)
+        by_key.setdefault(("zeros", LEADING_ZEROS.sub("", name_key(name, True))), []).append(name)
+    found = []
+    for name in source_names:
+        key = name_key(name, True)
+        hits = [(t, "case") for t in by_key.get(key, ()) if t != name]
+        if not hits:
+            hits = [(t, "zeros") for t in by_key.get(("zeros", LEADING_ZEROS.sub("", key)), ())
+                    if t != name]
+        found += [(name, t, kind) for t, kind in hits]
+    return found
+
+
+def near_miss_text(pairs, ignore_case: bool) -> str:
+    """What to say of near-miss name pairs (see :func:`near_misses`)."""
+    def listed(kind):
+        shown = [f"{s!r} / {t!r}" for s, t, k in pairs if k == kind]
+        more = len(shown) - NAMED_PAIRS
+        return ", ".join(shown[:NAMED_PAIRS]) + (f" and {more} more" if more > 0 else "")
+
+    parts = []
+    if any(k == "case" for *_, k in pairs):
+        parts.append(f"measured / reference names that differ only in case, spaces, Unicode "
+                     f"form or invisible characters are not paired: {listed('case')}; set "
+                     "ignore_case to TRUE to pair them, or correct the names")
+    if any(k == "zeros" for *_, k in pairs):
+        parts.append(f"measured / reference names that differ only by leading zeros are not "
+                     f"paired: {listed('zeros')}; correct the names (ignore_case "
+                     f"{'is TRUE and ' if ignore_case else ''}does not pair them)")
+    return "; ".join(parts)
+
 
 def normalised_names(points: PointSet, ignore_case: bool) -> dict:
-    """Name key -> index; with ``ignore_case`` keys are trimmed and case-folded.
+    """Name key -> index; with ``ignore_case`` keys are trimmed, case-folded, in NFC and
+    without invisible characters (:func:`name_key`).
 
     Raises
     ------
@@ -35,7 +98,7 @@ def normalised_names(points: PointSet, ignore_case: bool) -> dict:
         return points._positions
     keys: dict[str, int] = {}
     for i, name in enumerate(points.names):
-        key = name.strip().casefold()
+        key = name_key(name, True)
         if key in keys:
             j = keys[key]
             raise InputError(
@@ -72,10 +135,21 @@ def match_by_name(source: PointSet, target: PointSet, *, ignore_case: bool = Fal
     found = tgt >= 0
     src_idx = np.fromiter(src_keys.values(), dtype=np.intp, count=len(src_keys))[found]
     tgt_idx = tgt[found]
+    pairing = Pairing.with_unmatched(source, target, src_idx, tgt_idx,
+                                     ["name"] * len(src_idx), mode="name")
+    near = (near_misses(pairing.unmatched_source, pairing.unmatched_target)
+            if pairing.unmatched_source and pairing.unmatched_target else [])
     if not len(src_idx) and require:
-        raise MatchError(
-            f"no point name appears in both {source.label or 'the source'} and "
-            f"{target.label or 'the target'}: give common points the same names, or use "
-            "free matching", hint=(("matching", "free"),))
-    return Pairing.with_unmatched(source, target, src_idx, tgt_idx, ["name"] * len(src_idx),
-                                  mode="name")
+        where = (f"no point name appears in both {source.label or 'the source'} and "
+                 f"{target.label or 'the target'}")
+        if any(k == "case" for *_, k in near) and not ignore_case:
+            raise MatchError(f"{where}; {near_miss_text(near, ignore_case)}",
+                             hint=(("ignore_case", "TRUE"),))
+        if near:
+            raise MatchError(f"{where}; {near_miss_text(near, ignore_case)}, or use free "
+                             "matching", hint=(("matching", "free"),))
+        raise MatchError(f"{where}: give common points the same names, or use free matching",
+                         hint=(("matching", "free"),))
+    if near:
+        pairing.warnings.append(near_miss_text(near, ignore_case))
+    return pairing

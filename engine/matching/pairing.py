@@ -30,6 +30,8 @@ class Pairing:
         The matching mode that produced the pairing.
     notes : list of str
         What the matcher decided on its own (tolerances used, rounds).
+    warnings : list of str
+        What the user should look at (names that nearly agree but were not paired).
     """
 
     source_index: np.ndarray
@@ -39,6 +41,7 @@ class Pairing:
     unmatched_target: list = field(default_factory=list)
     mode: str = "name"
     notes: list = field(default_factory=list)
+    warnings: list = field(default_factory=list)
 
     def __post_init__(self):
         self.source_index = np.asarray(self.source_index, dtype=int)
