@@ -26,7 +26,7 @@ import engine
 from engine.errors import CoordfitError
 from engine.fit import checked_request
 
-from .settings import BY_NAME, fit_arguments, unit_factor
+from .settings import BY_NAME, fit_arguments, shown_value, unit_factor
 
 
 def run_job(measured: engine.PointSet, reference: engine.PointSet, settings: dict,
@@ -94,14 +94,15 @@ def _cli_phrase(name: str, value) -> str:
 
 
 def _workbook_phrase(name: str, value) -> str:
-    return f"Settings: {name}" + (f" = {value}" if value is not None else "")
+    return f"Settings: {name}" + (f" = {shown_value(value)}" if value is not None else "")
 
 
 def _function_phrase(name: str, value, arguments: dict) -> str:
     argument = arguments.get(name)
     if argument:
         return f"argument {argument}" + (f' = "{value}"' if value is not None else "")
-    return f"settings range: {name}" + (f" = {value}" if value is not None else "")
+    return f"settings range: {name}" + (f" = {shown_value(value)}" if value is not None
+                                        else "")
 
 
 def describe(exc: CoordfitError, front_end: str = "cli", *, arguments: dict | None = None) -> str:

@@ -16,6 +16,9 @@ True
 """
 from __future__ import annotations
 
+import re
+from urllib.parse import unquote, urlsplit
+
 import engine
 from engine.errors import InputError
 
@@ -24,22 +27,73 @@ NO_WHEEL = ("coordfit is not on a package index, so xlwings Lite cannot install 
             "fetch it (a web server, a GitHub release), and give its URL with --wheel URL")
 
 
-def lite_files(wheel: str | None) -> dict:
-    """``main.py`` and ``requirements.txt`` for an xlwings Lite workbook, installing
-    coordfit from ``wheel`` (the URL of a built wheel).
+# a wheel's file name: distribution-version(-build)?-python-abi-platform.whl (PEP 427)
+WHEEL_NAME = re.compile(r"(?P<name>[^-]+)-(?P<version>[^-]+)(-\d[^-]*)?-(?P<python>[^-]+)-"
+                        r"(?P<abi>[^-]+)-(?P<platform>[^-]+)\.whl")
+
+
+def checked_wheel(wheel: str | None) -> str:
+    """``wheel`` when it is the URL of this version's coordfit wheel, as xlwings Lite can
+    install it (a pure-Python wheel fetched over http or https).
+
+    Examples
+    --------
+    >>> url = f"https://example.org/dist/coordfit-{engine.__version__}-py3-none-any.whl"
+    >>> checked_wheel(url) == url
+    True
+    >>> checked_wheel("https://example.org/numpy-2.0.0-py3-none-any.whl")
+    Traceback (most recent call last):
+    ...
+    engine.errors.InputError: 'https://example.org/numpy-2.0.0-py3-none-any.whl' is the wheel ...
 
     Raises
     ------
     InputError
-        No wheel, or one that is not a ``.whl`` file.
+        No wheel; not a URL (xlwings Lite fetches wheels over the web, not from this
+        computer's files); not a ``.whl`` file; another package's wheel; another
+        version's; or one built for a platform (Lite runs pure-Python wheels only).
     """
-    from . import live, udfs
-
     if not wheel or not str(wheel).strip():
         raise InputError(NO_WHEEL)
     wheel = str(wheel).strip()
-    if not wheel.split("?")[0].endswith(".whl") or any(c.isspace() for c in wheel):
+    url = urlsplit(wheel)
+    filename = unquote(url.path.rsplit("/", 1)[-1])
+    if not filename.endswith(".whl") or any(c.isspace() for c in wheel):
         raise InputError(f"{wheel!r} is not a wheel: give the URL of a coordfit-*.whl file")
+    if url.scheme not in ("http", "https") or not url.netloc:
+        raise InputError(f"{wheel!r} is not a URL: xlwings Lite installs wheels from the web "
+                         "(micropip), not from this computer's files; put the wheel on a web "
+                         "server or a GitHub release and give its https:// URL")
+    parts = WHEEL_NAME.fullmatch(filename)
+    want = f"coordfit-{engine.__version__}-py3-none-any.whl"
+    if parts is None:
+        raise InputError(f"{filename!r} is not a wheel's file name (name-version-python-abi-"
+                         f"platform.whl): give the URL of {want}")
+    if parts["name"].lower().replace("_", "-") != "coordfit":
+        raise InputError(f"{wheel!r} is the wheel of {parts['name']!r}, not of coordfit: give "
+                         f"the URL of {want} (pip wheel . --no-deps -w dist)")
+    if parts["version"] != engine.__version__:
+        raise InputError(f"{filename!r} is coordfit {parts['version']}, but this is coordfit "
+                         f"{engine.__version__}, whose functions main.py imports: give the URL "
+                         f"of {want}")
+    if parts["platform"] != "any" or parts["abi"] != "none":
+        raise InputError(f"{filename!r} is built for {parts['abi']}-{parts['platform']}: "
+                         f"xlwings Lite runs pure-Python wheels only; give the URL of {want}")
+    return wheel
+
+
+def lite_files(wheel: str | None) -> dict:
+    """``main.py`` and ``requirements.txt`` for an xlwings Lite workbook, installing
+    coordfit from ``wheel`` (the URL of this version's built wheel).
+
+    Raises
+    ------
+    InputError
+        No wheel, or not this version's coordfit wheel (see :func:`checked_wheel`).
+    """
+    from . import live, udfs
+
+    wheel = checked_wheel(wheel)
     funcs = [n for n in vars(udfs) if n.startswith("cf_")]
     scripts = [n for n in ("coordfit_run",) if hasattr(live, n)]
     main = (

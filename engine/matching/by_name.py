@@ -144,7 +144,7 @@ def match_by_name(source: PointSet, target: PointSet, *, ignore_case: bool = Fal
                  f"{target.label or 'the target'}")
         if any(k == "case" for *_, k in near) and not ignore_case:
             raise MatchError(f"{where}; {near_miss_text(near, ignore_case)}",
-                             hint=(("ignore_case", "TRUE"),))
+                             hint=(("ignore_case", True),))
         if near:
             raise MatchError(f"{where}; {near_miss_text(near, ignore_case)}, or use free "
                              "matching", hint=(("matching", "free"),))
