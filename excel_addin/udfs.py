@@ -26,7 +26,8 @@ SETTINGS_DOC = "Optional: a Setting / Value range (the Settings table) for the o
 @xw.arg("solver", doc="svd (default), rodrigues, iterative or lsq")
 @xw.arg("settings", np.array, doc=SETTINGS_DOC, **OBJ)
 def cf_fit(measured, reference, model=None, solver=None, settings=None):
-    """Fit the transformation from measured to reference points: parameter, value, std dev, unit."""
+    """Fit the transformation from measured to reference points: parameter, value, std dev, unit;
+    then the statistics, the units and a warning / note row each."""
     return udf_core.fit_table(measured, reference, model, solver, settings)
 
 
@@ -39,16 +40,19 @@ def cf_fit(measured, reference, model=None, solver=None, settings=None):
 @xw.arg("precision", doc="TRUE to add sX, sY, sZ and the horizontal error ellipse")
 def cf_transform(points, measured, reference, model=None, settings=None, precision=None):
     """Transform points into the reference system with the fit of the common points:
-    X, Y, Z (and their precision)."""
+    Name, X, Y, Z (and their precision)."""
     return udf_core.transform_points(points, measured, reference, model, settings, precision)
 
 
 @xw.func
-@xw.arg("points", np.array, doc="Points to transform: Name, X, Y, Z", **OBJ)
-@xw.arg("params_table", np.array, doc="A parameter table as CF_FIT returns it", **OBJ)
+@xw.arg("points", np.array, doc="Points to transform: Name, X, Y, Z (or CF_TRANSFORM's spill)",
+        **OBJ)
+@xw.arg("params_table", np.array, doc="The whole parameter table CF_FIT returns (its spill)",
+        **OBJ)
 @xw.arg("inverse", doc="TRUE to transform from the reference back to the measured system")
 def cf_transform_params(points, params_table, inverse=False):
-    """Transform points with stored parameters (a CF_FIT table): X, Y, Z."""
+    """Transform points with stored parameters (a CF_FIT table, its units converting):
+    Name, X, Y, Z."""
     return udf_core.transform_with_params(points, params_table, inverse)
 
 
@@ -58,8 +62,8 @@ def cf_transform_params(points, params_table, inverse=False):
 @xw.arg("model", doc="rigid, similarity (default), affine, translation or helmert2d")
 @xw.arg("settings", np.array, doc=SETTINGS_DOC, **OBJ)
 def cf_residuals(measured, reference, model=None, settings=None):
-    """Residuals per common point: measured, reference, dX, dY, dZ, dS, outlier, dH,
-    redundancy, point test, critical, verdict."""
+    """Residuals per common point, then per check point: measured, reference, dX, dY, dZ,
+    dS, outlier, dH, redundancy, point test, critical, verdict."""
     return udf_core.residual_table(measured, reference, model, settings)
 
 

@@ -189,3 +189,45 @@ def test_lite_refuses_a_wheel_that_is_not_this_versions_coordfit(wheel, message,
     assert not (tmp_path / "out").exists()
     ok = f"https://example.org/dist/coordfit-{engine.__version__}-py3-none-any.whl"
     assert CliRunner().invoke(main, ["lite", "--wheel", ok]).exit_code == 0
+
+
+def test_readme_worked_example_is_the_reports(tmp_path):
+    """README's Excel example: each value it states, from the functions typed as shown,
+    equals the report's (and is printed to the decimals shown)."""
+    import re
+
+    from excel_addin.report import make_report
+    from excel_addin.template import build_template
+    from excel_addin.workbook_io import save_workbook
+
+    from helpers import ROOT
+
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    block = readme.split("give exactly the report's numbers")[1].split("```text\n")[1]
+    stated = [line.split() for line in block.split("```")[0].splitlines()]
+    save_workbook(build_template(example=True), tmp_path / "example.xlsx")
+    _, result, _ = make_report(tmp_path / "example.xlsx", tmp_path / "report.xlsx")
+    r = workbook_ranges(tmp_path / "example.xlsx")
+    m, ref, s = r["Measured[#All]"], r["Reference[#All]"], r["cf_settings"]
+    fit = {row[0]: row for row in call("cf_fit", m, ref, "", "", s)}
+    residuals = {row[1]: row for row in call("cf_residuals", m, ref, "", s)}
+    moved = call("cf_transform", [["Name", "X", "Y", "Z"], ["n1", 1000, -2000, -1150]], m, ref,
+                 "", s)
+    got = {("CF_FIT", k): (fit[k][1], result.values.get(k, getattr(result, k, None)))
+           for k in ("tx", "kappa_deg", "rms", "n_common", "dof")}
+    got[("CF_RESIDUALS", "m3", "dS")] = (residuals["m3"][5], result.ds[2])
+    got[("CF_RESIDUALS", "m3", "verdict")] = (residuals["m3"][11], "ok")
+    got[("CF_RMS",)] = (call("cf_rms", m, ref, "", s)[0][0], result.rms)
+    got[("CF_TRANSFORM", "n1", "X")] = (moved[1][1], result.moved([[1000, -2000, -1150]])[0, 0])
+    assert len(stated) == len(got) == 9
+    for words in stated:
+        key = next(k for k in got if list(k) == words[:len(k)])
+        value, report = got[key]
+        text = words[len(key)]
+        if isinstance(report, str):
+            assert value == report == text
+        else:
+            assert value == pytest.approx(report, rel=1e-12)
+            decimals = len(text.partition(".")[2])
+            assert f"{value:.{decimals}f}" == text, (key, value, text)
+    assert re.search(r"=CF_FIT\(Measured\[#All\], Reference\[#All\], , , cf_settings\)", readme)
