@@ -63,20 +63,25 @@ def read_book(book) -> InputBook:
     return book_of_tables(sets, settings_from(lookup, label), raw=raw)
 
 
-def run(book) -> None:
-    """Fit the points of ``book`` and write the result sheets and charts (``cf_`` sheets)."""
+def run(book) -> list:
+    """Fit the points of ``book`` and write the result sheets and charts (``cf_`` sheets);
+    returns the (chart, spec) pairs drawn without Excel's object model, whose series
+    :func:`style_series` formats where xlwings can (xlwings Lite)."""
     data = read_book(book)
     result = run_job(data.measured, data.reference, data.settings,
                      measured_all=data.measured_all, reference_all=data.reference_all)
     sheets = report_layout(result, data.measured_all, settings=data.settings,
                            input_name=book.name)
+    plain = []
     for layout in sheets:
         if layout.title in OUTPUT_SHEETS:
-            write_sheet(book, layout)
+            plain += write_sheet(book, layout)
+    return plain
 
 
-def write_sheet(book, layout) -> None:
-    """Write one laid-out sheet through the xlwings object model."""
+def write_sheet(book, layout) -> list:
+    """Write one laid-out sheet through the xlwings object model; returns the charts drawn
+    without Excel's object model, with their specs."""
     names = [s.name for s in book.sheets]
     title = owned_name(layout.title)
     if title in names:  # coordfit's own sheet from an earlier run
@@ -96,17 +101,29 @@ def write_sheet(book, layout) -> None:
             sheet.range((1, col), (n, col)).number_format = fmt
     for r in layout.header_rows:
         sheet.range((r, 1), (r, max(width, 1))).font.bold = True
+    plain = []
+    column = width + BLOCK_GAP  # the charts' own blocks, right of the sheet's cells
     for spec in layout.charts:
-        draw_chart(sheet, spec)
+        chart = draw_chart(sheet, spec, layout.rows, column)
+        if _object_model(chart) is None:
+            plain.append((chart, spec))
+            column += len(spec.series) + (spec.kind == "scatter") + 1
+    return plain
 
 
-def draw_chart(sheet, spec):
+BLOCK_GAP = 2  # empty columns between a sheet's cells and a chart's block
+
+
+def draw_chart(sheet, spec, rows=None, column: int | None = None):
     """Draw one chart of the report's specs (title, series, categories, tolerance line,
     colours, names of flagged points) in an xlwings sheet.
 
     Where xlwings gives the Excel object model (``chart.api``, desktop Excel on
-    Windows) every part of the spec is drawn; elsewhere (xlwings Lite, macOS) the
-    chart gets its type and first series only.
+    Windows) every part of the spec is drawn. Elsewhere (xlwings Lite, macOS) a
+    chart takes its series from one range: the series' cells of ``rows`` (the
+    laid-out sheet) are copied side by side from ``column`` (a scatter's with one
+    x column), the chart gets them all and its title, and :func:`style_series`
+    formats each series where xlwings can.
     """
     anchor = sheet.range(spec.anchor)
     width, height = (v * POINTS_PER_CM for v in spec.size)
@@ -114,8 +131,22 @@ def draw_chart(sheet, spec):
     chart.chart_type = CHART_TYPES[(spec.kind, spec.stacked)]
     model = _object_model(chart)
     if model is None:
-        first = spec.series[0]
-        chart.set_source_data(_cells(sheet, first.values))
+        if rows is None or column is None:
+            chart.set_source_data(_cells(sheet, spec.series[0].values))
+            return chart
+        block, x = series_block(spec, rows)
+        sheet.range((1, column)).value = [[excel_text(v) for v in r] for r in block]
+        first = column + (x is not None)
+        chart.set_source_data(sheet.range((1, first), (len(block), column + len(block[0]) - 1)),
+                              plot_by="columns")
+        xs = (sheet.range((2, column), (len(block), column)) if x is not None
+              else _cells(sheet, spec.categories) if spec.categories else None)
+        if xs is not None and hasattr(chart, "set_x_axis_values"):
+            chart.set_x_axis_values(xs)
+        try:
+            chart.title = spec.title
+        except (AttributeError, NotImplementedError):  # an xlwings without chart titles
+            pass
         return chart
     collection = model.SeriesCollection()
     while collection.Count:
@@ -148,6 +179,61 @@ def draw_chart(sheet, spec):
         area.InsideLeft, area.InsideTop = x * width, y * height
         area.InsideWidth, area.InsideHeight = w * width, h * height
     return chart
+
+
+def series_block(spec, rows) -> tuple[list, object]:
+    """A chart's series as one block of cells: a header row of series names, then the
+    series' values in a column each; for a scatter, a first column of x values shared by
+    all (each series on rows of its own, the others blank there). Returns (block, x)
+    with ``x`` None for a chart with categories."""
+    def cells(col, first, last):
+        return [rows[r - 1][col - 1] if r - 1 < len(rows) and col - 1 < len(rows[r - 1])
+                else None for r in range(first, last + 1)]
+
+    names = [s.name for s in spec.series]
+    if spec.kind != "scatter":
+        columns = [cells(*s.values) for s in spec.series]
+        height = max(len(c) for c in columns)
+        return [names] + [[c[k] if k < len(c) else None for c in columns]
+                          for k in range(height)], None
+    block = [["x", *names]]
+    for i, s in enumerate(spec.series):
+        for x, y in zip(cells(*s.x), cells(*s.values)):
+            row = [x] + [None] * len(names)
+            row[1 + i] = y
+            block.append(row)
+    return block, True
+
+
+# how each role is drawn through xlwings' own series formats (no object model)
+LITE_MARKERS = {"points": "circle", "check": "diamond", "outlier": "diamond"}
+
+
+def series_format(s, kind: str) -> dict:
+    """The arguments of xlwings' ``ChartSeries.set`` that draw series ``s`` as the report
+    draws it: its name, colour, markers for points, a line for the tolerance."""
+    colour = "#" + ROLE_COLOURS[s.role]
+    if s.role == "tolerance":
+        return {"name": s.name, "chart_type": "line", "line_color": colour}
+    if kind == "bar":
+        return {"name": s.name, "fill_color": colour}
+    if s.role in MARKED_ROLES:
+        return {"name": s.name, "chart_type": "xy_scatter", "marker_style": LITE_MARKERS[s.role],
+                "marker_size": MARKER_SIZES[s.role], "marker_foreground_color": colour,
+                "marker_background_color": colour}
+    if s.role in UNLISTED_ROLES:  # the flagged point's name, in the legend
+        return {"name": s.name, "chart_type": "xy_scatter", "marker_style": "none"}
+    return {"name": s.name, "marker_style": "none", "line_color": colour}
+
+
+async def style_series(plain) -> None:
+    """Format the series of charts drawn without Excel's object model (xlwings Lite)."""
+    for chart, spec in plain:
+        get_series = getattr(chart, "get_series", None)
+        if get_series is None:  # an xlwings without series formats
+            continue
+        for series, s in zip(await get_series(), spec.series):
+            series.set(**series_format(s, spec.kind))
 
 
 def _object_model(chart):
@@ -211,11 +297,12 @@ def _table_range(book, name):
 
 
 # ---------------------------------------------------------------------- entry points
-def _run_with_alert(book) -> None:
+def _run_with_alert(book) -> list:
     try:
-        run(book)
+        return run(book)
     except CoordfitError as exc:
         book.app.alert(describe(exc, "workbook"), title="coordfit")
+        return []
 
 
 def run_coordfit():
@@ -228,6 +315,7 @@ if hasattr(xw, "sub"):
 
 
 @xw.script
-def coordfit_run(book: xw.Book):
-    """xlwings Lite: fit the workbook's points and write Summary, Residuals, Transformed."""
-    _run_with_alert(book)
+async def coordfit_run(book: xw.Book):
+    """xlwings Lite: fit the workbook's points and write Summary, Residuals, Charts and
+    Transformed, every chart with all its series."""
+    await style_series(_run_with_alert(book))

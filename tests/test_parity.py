@@ -300,33 +300,58 @@ def test_template_example_formulas_give_the_reports_fit(job, tmp_path):
 
 
 # ---------------------------------------------------------------------- the live scripts
+class LiteSeries:
+    def __init__(self):
+        self.format = {}
+
+    def set(self, **kw):
+        self.format.update(kw)
+
+
 class LiteChart:
-    """A chart as xlwings Lite gives it: no Excel object model behind it; it records
-    the source data, the x values and each series' name and format."""
+    """A chart as xlwings Lite gives it: no Excel object model behind it; it records its
+    source data, x values, title and each series' format."""
 
     def __init__(self, **kw):
         self.kw, self.chart_type, self.source, self.x_values = kw, None, None, None
-        self.series_set = []
+        self.title, self.series = None, []
 
     @property
     def api(self):
         raise NotImplementedError("xlwings Lite has no object model behind its charts")
 
     def set_source_data(self, rng, plot_by=None):
-        self.source, self.plot_by = rng, plot_by
+        assert plot_by == "columns"
+        self.source = rng
+        self.series = [LiteSeries() for _ in range(rng.column, rng.c2 + 1)]
 
     def set_x_axis_values(self, rng):
         self.x_values = rng
+
+    async def get_series(self):
+        return self.series
 
     def delete(self):
         pass
 
 
+class LiteCharts(list):
+    def add(self, **kw):
+        self.append(LiteChart(**kw))
+        return self[-1]
+
+
 def lite_book(path):
+    """A recorded book whose new sheets' charts are xlwings Lite's."""
     book = FakeBook(load_workbook(path))
-    for sheet in book.sheets:
-        sheet.charts.add = lambda _charts=sheet.charts, **kw: (_charts.append(LiteChart(**kw))
-                                                               or _charts[-1])
+    plain_add = book.sheets.add
+
+    def add(name, after=None):
+        sheet = plain_add(name, after)
+        sheet.charts = LiteCharts()
+        return sheet
+
+    book.sheets.add = add
     return book
 
 
@@ -346,6 +371,9 @@ def test_live_run_script_on_a_recorded_book(job):
 
 
 def test_lite_run_script_through_xlwings(job):
+    """coordfit_run through xlwings' own script path, its charts as xlwings Lite draws them:
+    the same sheets, and every chart with every series the classic Run script draws, each
+    series' values being the report's cells."""
     path, _, expected = job
     book = lite_book(path)
     asyncio.run(xlwings.server.custom_scripts_call(live, "coordfit_run",
@@ -354,4 +382,48 @@ def test_lite_run_script_through_xlwings(job):
     data = live.read_book(book)
     layout = report_layout(expected, data.measured_all, settings=data.settings,
                            input_name=book.name)
-    assert_sheets(owned_cells(book), layout, live.OUTPUT_SHEETS, "lite")
+    cells = owned_cells(book)
+    charts_layout = next(s for s in layout if s.title == "Charts")
+    width = max(len(r) for r in charts_layout.rows)
+    drawn = {k: v for k, v in cells["Charts"].items() if k[1] > width}
+    cells["Charts"] = {k: v for k, v in cells["Charts"].items() if k[1] <= width}
+    assert_sheets(cells, layout, live.OUTPUT_SHEETS, "lite")
+    sheet = book.sheets[live.owned_name("Charts")]
+    charts = sheet.charts
+    assert len(charts) == len(charts_layout.charts) and all(
+        isinstance(c, LiteChart) for c in charts)
+    grid = charts_layout.rows
+
+    def values_of(col, first, last):
+        return [finite_or_none(grid[r - 1][col - 1]) if col - 1 < len(grid[r - 1]) else None
+                for r in range(first, last + 1)]
+
+    for chart, spec in zip(charts, charts_layout.charts):
+        assert chart.title == spec.title
+        assert [s.format["name"] for s in chart.series] == [s.name for s in spec.series]
+        src = chart.source
+        header = [sheet.cells.get((1, c)) for c in range(src.column, src.c2 + 1)]
+        assert header == [s.name for s in spec.series]
+        top = 2  # a scatter's series follow each other down the shared x column
+        for j, s in enumerate(spec.series):
+            want = values_of(*s.values)
+            rows = range(top, top + len(want)) if spec.kind == "scatter" else range(
+                2, 2 + len(want))
+            assert [drawn.get((r, src.column + j)) for r in rows] == want, (spec.title, s.name)
+            if spec.kind == "scatter":
+                assert [drawn.get((r, src.column - 1)) for r in rows] == values_of(*s.x)
+                others = [drawn.get((r, c)) for r in rows for c in range(src.column, src.c2 + 1)
+                          if c != src.column + j]
+                assert others == [None] * len(others)
+                top += len(want)
+        if spec.kind == "scatter":
+            assert (chart.x_values.column, chart.x_values.row) == (src.column - 1, 2)
+        else:
+            assert (chart.x_values.column, chart.x_values.row) == (spec.categories[0],
+                                                                   spec.categories[1])
+        roles = {s.name: s.role for s in spec.series}
+        for s in chart.series:
+            if roles[s.format["name"]] == "tolerance":
+                assert s.format["chart_type"] == "line"
+            if roles[s.format["name"]] in ("points", "check", "outlier"):
+                assert s.format["marker_style"] in ("circle", "diamond")
