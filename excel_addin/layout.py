@@ -344,8 +344,13 @@ def _residuals(result, settings, units, fmt) -> SheetLayout:
                for i, c in enumerate(columns, start=1) if c.number_format != "@"}
     last = n + 1
     flag, ds = column_letter(position["outlier"]), column_letter(position["ds"])
+    # names as wide as they are (within reason), numbers and words as their titles
+    name_width = min(30, max([10] + [len(str(v)) + 2 for row in common + checked
+                                     for v in row[:2]]))
+    widths = {i: name_width if c.key in ("source", "target") else max(9, len(c.title) + 3)
+              for i, c in enumerate(columns, start=1)}
     return SheetLayout("Residuals", rows, header_rows=(1,) + ((check_top + 1,) if m else ()),
-                       formats=formats, freeze="A2",
+                       formats=formats, freeze="A2", widths=widths,
                        color_scale=f"{ds}2:{ds}{last}" if n else None,
                        highlight=(f"A2:{flag}{last}", f'${flag}2="yes"') if n else None)
 

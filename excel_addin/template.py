@@ -241,6 +241,10 @@ def _results_sheet(wb) -> None:
         ws.append([name, None, returns])
         cell = ws.cell(row=ws.max_row, column=2, value=formula)
         cell.data_type = "s"  # shown as text: an example, not a live formula
+        for col in (1, 2, 3):  # the long descriptions wrap within the column
+            ws.cell(row=ws.max_row, column=col).alignment = Alignment(
+                wrap_text=col == 3, vertical="top")
+        ws.row_dimensions[ws.max_row].height = 15 * max(1, -(-len(returns) // 75))
     ws.cell(row=ws.max_row + 2, column=1,
             value="With xlwings Lite the functions carry the add-in's namespace prefix.")
     for col, width in zip("ABC", (22, 90, 80)):
