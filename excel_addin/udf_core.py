@@ -35,7 +35,7 @@ from engine.result import finite_or_none as clean
 from engine.units import factor as unit_factor
 
 from .jobs import describe, fit_pairs, job_pairs, run_job
-from .layout import cell_value
+from .layout import PRECISION_KEYS, PRECISION_TITLES, cell_value
 from .settings import BY_NAME, parse_bool, validated
 from .tables import clean_cells, read_table
 from .vocabulary import unit_of
@@ -180,8 +180,6 @@ def transform_points(pts, measured, reference, model=None, settings=None,
     if not _flag(precision, "precision"):
         return _cells([["Name", "X", "Y", "Z"],
                        *[[name, *xyz] for name, xyz in zip(given.names, moved.tolist())]])
-    from .layout import PRECISION_KEYS, PRECISION_TITLES
-
     rows = result.transformed_precision(given.coords, given.variances)
     return _cells([["Name", "X", "Y", "Z", *PRECISION_TITLES],
                    *[[name, *xyz, *[p.get(k) for k in PRECISION_KEYS]]
@@ -219,8 +217,6 @@ def transform_with_params(pts, params_table, inverse=False) -> list:
 def _without_precision(values) -> list:
     """A point range without the precision columns of a CF_TRANSFORM spill (sX, sY, sZ and
     the ellipse: what the points' own sigmas are not)."""
-    from .layout import PRECISION_TITLES
-
     rows = clean_cells(values)
     if not rows or not any(title in PRECISION_TITLES for title in rows[0]):
         return rows
