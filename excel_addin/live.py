@@ -122,8 +122,8 @@ def draw_chart(sheet, spec, rows=None, column: int | None = None):
     Windows) every part of the spec is drawn. Elsewhere (xlwings Lite, macOS) a
     chart takes its series from one range: the series' cells of ``rows`` (the
     laid-out sheet) are copied side by side from ``column`` (a scatter's with one
-    x column), the chart gets them all and its title, and :func:`style_series`
-    formats each series where xlwings can.
+    x column), the chart gets them all, its title and its axes' titles and ranges, and
+    :func:`style_series` formats each series where xlwings can.
     """
     anchor = sheet.range(spec.anchor)
     width, height = (v * POINTS_PER_CM for v in spec.size)
@@ -145,7 +145,14 @@ def draw_chart(sheet, spec, rows=None, column: int | None = None):
             chart.set_x_axis_values(xs)
         try:
             chart.title = spec.title
-        except (AttributeError, NotImplementedError):  # an xlwings without chart titles
+            for axis, title, bounds in ((chart.category_axis, spec.x_title, spec.x_range),
+                                        (chart.value_axis, spec.y_title, spec.y_range)):
+                axis.title = title
+                if bounds:
+                    axis.minimum_scale, axis.maximum_scale = bounds
+                if spec.major:
+                    axis.major_unit = spec.major
+        except (AttributeError, NotImplementedError):  # an xlwings without chart formats
             pass
         return chart
     collection = model.SeriesCollection()

@@ -308,6 +308,10 @@ class LiteSeries:
         self.format.update(kw)
 
 
+class LiteAxis:
+    title = minimum_scale = maximum_scale = major_unit = None
+
+
 class LiteChart:
     """A chart as xlwings Lite gives it: no Excel object model behind it; it records its
     source data, x values, title and each series' format."""
@@ -315,6 +319,7 @@ class LiteChart:
     def __init__(self, **kw):
         self.kw, self.chart_type, self.source, self.x_values = kw, None, None, None
         self.title, self.series = None, []
+        self.category_axis, self.value_axis = LiteAxis(), LiteAxis()
 
     @property
     def api(self):
@@ -400,6 +405,11 @@ def test_lite_run_script_through_xlwings(job):
 
     for chart, spec in zip(charts, charts_layout.charts):
         assert chart.title == spec.title
+        for axis, title, bounds in ((chart.category_axis, spec.x_title, spec.x_range),
+                                    (chart.value_axis, spec.y_title, spec.y_range)):
+            assert axis.title == title and axis.major_unit == spec.major
+            assert (axis.minimum_scale, axis.maximum_scale) == (tuple(bounds) if bounds
+                                                                else (None, None))
         assert [s.format["name"] for s in chart.series] == [s.name for s in spec.series]
         src = chart.source
         header = [sheet.cells.get((1, c)) for c in range(src.column, src.c2 + 1)]
