@@ -132,7 +132,8 @@ def corpus() -> list[Job]:
     for k in (3, 5, 6, 8):
         m_names[k] = f"S{k}"  # found by distance, not by name
     jobs.append(Job("rigid-distance-known", rows_of(m_names, local), rows_of(names(10), ref),
-                    {"model": "rigid", "matching": "distance", "units": "m"}))
+                    {"model": "rigid", "matching": "distance", "known": "S3=P4",
+                     "units": "m"}))
 
     ref, rng = site(9, 81, spread=40.0)
     T = SimilarityTransform.from_helmert(1.0, 2.0, 0.5, 0, 0, 40000.0, 0.0)
