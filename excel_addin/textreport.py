@@ -56,7 +56,7 @@ def residual_text(result: FitResult, decimals: int = 4, *, check: bool = False) 
     numeric = [c.number_format != "@" for c in columns]
 
     def line(values):
-        return " ".join(v.rjust(w) if right else v.ljust(w)
+        return "  ".join(v.rjust(w) if right else v.ljust(w)
                         for v, w, right in zip(values, widths, numeric))
     return [line([c.short for c in columns])] + [line(row) for row in cells]
 
