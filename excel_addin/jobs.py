@@ -23,11 +23,10 @@ from __future__ import annotations
 import time
 
 import engine
-from engine.checkpoints import check_points
 from engine.errors import CoordfitError
 from engine.fit import checked_request
 
-from .settings import BY_NAME, fit_arguments, unit_factor
+from .settings import BY_NAME, fit_arguments, shown_value, unit_factor
 from .site_job import fit_site_pairs, is_site, run_site_job, site_pairs
 
 
@@ -46,50 +45,50 @@ def run_job(measured: engine.PointSet, reference: engine.PointSet, settings: dic
         return run_site_job(measured, reference, settings, timings, measured_all=measured_all,
                             reference_all=reference_all)
     t0 = time.perf_counter()
-    f = unit_factor(settings)
-    measured = measured.scaled(f)
     pairing = job_pairs(measured, reference, settings)
     t1 = time.perf_counter()
-    result = fit_pairs(measured, reference, pairing, settings)
-    result.units = {"measured": settings.get("measured_units") or None,
-                    "reference": settings.get("reference_units") or None,
-                    "results": settings.get("units") or None}
-    if f != 1.0:
-        result.notes.append(f"measured coordinates converted from {settings['measured_units']} "
-                            f"to {settings['reference_units']} (x {f:g}) before the fit")
-    if measured_all is not None and reference_all is not None:
-        result.check = check_points(result.transform, measured_all.scaled(f), reference_all,
-                                    measured, reference, ignore_case=settings["ignore_case"],
-                                    dims=result.spec.dims)
+    every = None if measured_all is None or reference_all is None else (measured_all,
+                                                                        reference_all)
+    result = fit_pairs(measured, reference, pairing, settings, every=every)
     if timings is not None:
         timings["match"] = t1 - t0
         timings["fit"] = time.perf_counter() - t1
     return result
 
 
-MATCHING_ARGUMENTS = ("match", "known", "tolerance", "seed", "ignore_case")
+MATCHING_ARGUMENTS = ("match", "known", "tolerance", "seed")
+
+
+def job_units(settings: dict) -> dict:
+    """The tables' units of a job (unit names or None), as :func:`engine.fit` takes them."""
+    return {"measured": settings.get("measured_units") or None,
+            "reference": settings.get("reference_units") or None,
+            "results": settings.get("units") or None}
 
 
 def job_pairs(measured: engine.PointSet, reference: engine.PointSet,
               settings: dict) -> engine.Pairing:
-    """The common points of a job (the request is checked first, before any matching)."""
+    """The common points of a job (the request is checked first, before any matching),
+    found with the measured points in the reference unit."""
     if is_site(settings):
         return site_pairs(measured, reference, settings)
     args = fit_arguments(settings)
     spec = checked_request(args["model"], args["method"], args["convention"],
                            fixed_scale=args["fixed_scale"], locked=args["locked"])
-    return engine.find_pairs(measured, reference, args["match"], spec=spec,
-                             known=args["known"], tolerance=args["tolerance"],
+    return engine.find_pairs(measured.scaled(unit_factor(settings)), reference, args["match"],
+                             spec=spec, known=args["known"], tolerance=args["tolerance"],
                              seed=args["seed"], ignore_case=args["ignore_case"])
 
 
 def fit_pairs(measured: engine.PointSet, reference: engine.PointSet, pairing: engine.Pairing,
-              settings: dict) -> engine.FitResult:
-    """The fit of a job's common points with every other setting."""
+              settings: dict, *, every: tuple | None = None) -> engine.FitResult:
+    """The fit of a job's common points with every other setting; ``every`` (every point of
+    both tables) gives the result its check points."""
     if is_site(settings):
-        return fit_site_pairs(measured, reference, pairing, settings)
+        return fit_site_pairs(measured, reference, pairing, settings, every=every)
     args = fit_arguments(settings)
-    return engine.fit(measured, reference, pairing=pairing,
+    return engine.fit(measured, reference, pairing=pairing, units=job_units(settings),
+                      every=every,
                       **{k: v for k, v in args.items() if k not in MATCHING_ARGUMENTS})
 
 
@@ -103,14 +102,15 @@ def _cli_phrase(name: str, value) -> str:
 
 
 def _workbook_phrase(name: str, value) -> str:
-    return f"Settings: {name}" + (f" = {value}" if value is not None else "")
+    return f"Settings: {name}" + (f" = {shown_value(value)}" if value is not None else "")
 
 
 def _function_phrase(name: str, value, arguments: dict) -> str:
     argument = arguments.get(name)
     if argument:
         return f"argument {argument}" + (f' = "{value}"' if value is not None else "")
-    return f"settings range: {name}" + (f" = {value}" if value is not None else "")
+    return f"settings range: {name}" + (f" = {shown_value(value)}" if value is not None
+                                        else "")
 
 
 def describe(exc: CoordfitError, front_end: str = "cli", *, arguments: dict | None = None) -> str:

@@ -19,7 +19,6 @@ from __future__ import annotations
 import time
 
 import engine
-from engine.checkpoints import check_points
 from engine.errors import InputError
 
 from .settings import fit_arguments
@@ -74,35 +73,32 @@ def site_pairs(measured: engine.PointSet, reference: engine.PointSet,
 
 
 def fit_site_pairs(measured: engine.PointSet, reference: engine.PointSet,
-                   pairing: engine.Pairing | None, settings: dict):
-    """The site fit of a job's common points (found here when ``pairing`` is None)."""
+                   pairing: engine.Pairing | None, settings: dict, *,
+                   every: tuple | None = None):
+    """The site fit of a job's common points (found here when ``pairing`` is None);
+    ``every`` (every point of both tables) gives the result its check points."""
     from engine.site import fit_site
 
     args = fit_arguments(checked(settings))
-    result = fit_site(measured, reference, **_site_arguments(settings),
-                      vertical=settings.get("vertical") or "plane",
-                      geoid=settings.get("geoid") or None, pairing=pairing,
-                      max_scale_ppm=settings.get("max_scale_ppm"),
-                      max_slope_ppm=settings.get("max_slope_ppm"),
-                      **{k: args[k] for k in MATCHING + HORIZONTAL})
-    result.units = {"measured": None, "reference": settings.get("reference_units") or None,
-                    "results": settings.get("units") or None}
-    return result
+    return fit_site(measured, reference, **_site_arguments(settings),
+                    vertical=settings.get("vertical") or "plane",
+                    geoid=settings.get("geoid") or None, pairing=pairing,
+                    max_scale_ppm=settings.get("max_scale_ppm"),
+                    max_slope_ppm=settings.get("max_slope_ppm"),
+                    units={"measured": None,
+                           "reference": settings.get("reference_units") or None,
+                           "results": settings.get("units") or None}, every=every,
+                    **{k: args[k] for k in MATCHING + HORIZONTAL})
 
 
 def run_site_job(measured: engine.PointSet, reference: engine.PointSet, settings: dict,
                  timings: dict | None = None, *, measured_all: engine.PointSet | None = None,
                  reference_all: engine.PointSet | None = None):
     """:func:`excel_addin.jobs.run_job` for a site calibration."""
-    from engine.site.fit import check_geographic
-
     t0 = time.perf_counter()
-    result = fit_site_pairs(measured, reference, None, settings)
-    if measured_all is not None and reference_all is not None:
-        check_geographic(measured_all, result.transform.crs)
-        result.check = check_points(result.transform, measured_all, reference_all, measured,
-                                    reference, ignore_case=settings["ignore_case"],
-                                    dims=2 if result.vertical_fit is None else 3)
+    every = None if measured_all is None or reference_all is None else (measured_all,
+                                                                        reference_all)
+    result = fit_site_pairs(measured, reference, None, settings, every=every)
     if timings is not None:
         timings["match"] = 0.0
         timings["fit"] = time.perf_counter() - t0

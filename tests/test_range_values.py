@@ -15,9 +15,9 @@ def test_office_js_blanks_errors_and_data_types():
 
 
 def test_windows_error_integers_become_their_text_and_numbers_stay():
-    raw = ((u"p1", 10.0, -2146826246, 1.0), (u"p2", 2.0, 3.0, True))
+    raw = (("p1", 10.0, -2146826246, 1.0), ("p2", 2.0, 3.0, True))
     assert excel_cells(raw) == [["p1", 10.0, "#N/A", 1.0], ["p2", 2.0, 3.0, True]]
-    assert excel_cells(((u"p3", 1.0, 2.0, 3.0),)) == [(u"p3", 1.0, 2.0, 3.0)]  # kept as it came
+    assert excel_cells((("p3", 1.0, 2.0, 3.0),)) == [("p3", 1.0, 2.0, 3.0)]  # kept as it came
     # an integer that is no error code, and a float equal to one, are numbers
     assert excel_cells([[-2146826245, float(-2146826246)]]) == [[-2146826245, -2146826246.0]]
     assert set(COM_ERRORS.values()) == {"#DIV/0!", "#N/A", "#NAME?", "#NULL!", "#NUM!",

@@ -440,13 +440,16 @@ def test_cf_fit_and_cf_rms_with_the_site_settings_equal_the_cli():
                                       settings=SETTINGS_RANGE)
     gnss, _ = _example()
     want = _pipeline_points(data["proj_string"], gnss.coords)
-    assert np.abs(np.array(moved[1:], dtype=float) - want).max() < 1e-9
+    assert moved[0][:4] == ["Name", "X", "Y", "Z"]
+    assert [r[0] for r in moved[1:]] == list(gnss.names)
+    assert np.abs(np.array([r[1:4] for r in moved[1:]], dtype=float) - want).max() < 1e-9
     again = udf_core.transform_with_params(measured[1:], table)
-    assert np.abs(np.array(again[1:], dtype=float) - want).max() < 1e-9
+    assert np.abs(np.array([r[1:4] for r in again[1:]], dtype=float) - want).max() < 1e-9
     back = udf_core.transform_with_params([[n, *xyz] for n, xyz in zip(gnss.names,
                                                                         want.tolist())],
                                           table, True)
-    assert np.abs(np.array(back[1:], dtype=float)[:, :2] - gnss.coords[:, :2]).max() < 1e-9
+    assert np.abs(np.array([r[1:3] for r in back[1:]], dtype=float)
+                  - gnss.coords[:, :2]).max() < 1e-9
 
 
 def test_the_report_has_both_blocks_the_site_columns_and_the_dv_chart():

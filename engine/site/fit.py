@@ -31,6 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..checkpoints import check_points
 from ..errors import GeometryError, InputError
 from ..fit import fit, snooping
 from ..matching import Pairing, find_pairs
@@ -86,6 +87,7 @@ def fit_site(measured: PointSet, reference: PointSet, *, crs: str, projection: s
              known=(), tolerance: float | None = None, seed: int = 0,
              ignore_case: bool = False, pairing: Pairing | None = None,
              max_scale_ppm: float | None = None, max_slope_ppm: float | None = None,
+             units: dict | None = None, every: tuple[PointSet, PointSet] | None = None,
              **options) -> SiteResult:
     """Calibrate a site: geographic ``measured`` points onto the grid ``reference``.
 
@@ -111,6 +113,12 @@ def fit_site(measured: PointSet, reference: PointSet, *, crs: str, projection: s
     max_scale_ppm, max_slope_ppm : float, optional
         Limits of the horizontal scale deviation and of the vertical plane's
         inclination, with a verdict each (``result.limits``).
+    units : dict, optional
+        The tables' units (``measured``, ``reference``, ``results``), as :func:`engine.fit`
+        takes them; the measured table is in degrees and metres.
+    every : (PointSet, PointSet), optional
+        Every point of both tables (those kept out of the fit included): the points
+        paired by name but not fitted are the result's check points.
     **options
         Passed to :func:`engine.fit` for the horizontal adjustment (method, weights,
         locks, fixed scale, data snooping levels, ...); the levels and the a-priori
@@ -166,8 +174,13 @@ def fit_site(measured: PointSet, reference: PointSet, *, crs: str, projection: s
     T = SiteTransform(geographic_crs, parts.projection, parts.datum_steps, grid,
                       plane.transform, vertical, () if vfit is None else vfit.theta,
                       parts.slopes if vfit is None else vfit.origin)
+    check = None
+    if every is not None:
+        check_geographic(every[0], geographic_crs)
+        check = check_points(T, every[0], every[1], measured, reference,
+                             ignore_case=ignore_case, dims=2 if vfit is None else 3)
     return SiteResult.combine(plane, vfit, T, warnings, max_scale_ppm=max_scale_ppm,
-                              max_slope_ppm=max_slope_ppm)
+                              max_slope_ppm=max_slope_ppm, units=units, check=check)
 
 
 def site_pairs(measured: PointSet, reference: PointSet, *, crs: str, projection: str = "local",

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
+from .. import residual_columns
 from ..result import FitResult, finite_or_none
 
 LIMIT_NOTES = {
@@ -81,9 +82,12 @@ class SiteResult(FitResult):
     @classmethod
     def combine(cls, plane: FitResult, vfit: VerticalFit | None, transform, warnings=(), *,
                 max_scale_ppm: float | None = None,
-                max_slope_ppm: float | None = None) -> SiteResult:
-        """The site result of the two adjustments."""
+                max_slope_ppm: float | None = None, units: dict | None = None,
+                check=None) -> SiteResult:
+        """The site result of the two adjustments, with the job's ``units`` and ``check``
+        points (:class:`~engine.checkpoints.CheckPoints`)."""
         base = {f.name: getattr(plane, f.name) for f in fields(FitResult)}
+        base.update(units=units, check=plane.check if check is None else check)
         residuals = np.array(plane.residuals, dtype=float)
         values, std = dict(plane.values), dict(plane.std)
         if vfit is not None:
@@ -102,6 +106,8 @@ class SiteResult(FitResult):
         notes = list(plane.notes) + [
             "site calibration: dX, dY, dZ are dE, dN (horizontal adjustment) and dV "
             "(vertical); the overall sigma0 and dof are the horizontal adjustment's"]
+        if check is not None:
+            notes += check.notes()
         base.update(model="site", transform=transform, residuals=residuals, ds=ds, centroid=None,
                     rms=float(np.sqrt(np.mean(ds * ds))) if len(ds) else float("nan"),
                     sum_sq=float(ds @ ds), values=values, std=std,
@@ -176,17 +182,6 @@ class SiteResult(FitResult):
         return rows
 
     # --- the JSON ------------------------------------------------------------------------
-    def _residual_row(self, k: int) -> dict:
-        row = super()._residual_row(k)
-        v = self.vertical_fit
-        if v is not None and v.point_statistic is not None:
-            stat = float(v.point_statistic[k])
-            row["vertical_point_test"] = {
-                "statistic": stat, "critical": v.point_critical,
-                "outlier": bool(v.outliers[k])}
-            row["point_test"] = dict(row["point_test"], outlier=bool(self.plane.outliers[k]))
-        return row
-
     def horizontal_block(self) -> dict:
         """The JSON's ``horizontal``."""
         p = self.plane
@@ -229,14 +224,14 @@ class SiteResult(FitResult):
         out.update({
             "model": "site", "parameters": self.values, "std": self.std, "rms": self.rms,
             "sum_sq": self.sum_sq, "rms_axes": self.rms_axes,
-            "residuals": self._residual_rows(),
+            "residuals": residual_columns.json_rows(self),
             "measured_crs": T.crs.name,
             "horizontal": self.horizontal_block(), "vertical": self.vertical_block(),
             "projection": T.projection.proj_string, "projection_name": T.projection.name,
             "geoid": T.geoid, "proj_string": self.proj_string(),
             "matrix_4x4_note": "matrix_4x4 and inverse act on the projected points (E, N); "
                                "proj_string goes from the measured points as given",
-            "check_points": self.check.rows(),
+            "check_points": residual_columns.json_rows(self, check=True),
             "check_rms": self.check.rms if len(self.check) else None,
             "warnings": list(self.warnings), "notes": list(self.notes),
         })
