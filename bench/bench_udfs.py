@@ -16,7 +16,8 @@ Then on large ranges (``--sizes``, default 5,000 and 50,000 points): CF_RMS
 against the no-op plus the bare engine call, and what xlwings' value converter
 (``np.array``, ``ndim=2, dtype=object``) would cost per cell beside the ``raw``
 converter the functions use. Goal at every size: CF_RMS <= 2x (no-op + bare
-engine call).
+engine call), and CF_RMS less the no-op <= 2x the bare engine call (what coordfit
+adds: reading the ranges, the cache key, the fit).
 
 Run: ``python bench/bench_udfs.py [--repeat 30]``
 """
@@ -168,6 +169,9 @@ def large(noop, n, repeat):
           f"{converted * 1e3:.0f} ms ({converted / cells * 1e6:.1f} us a cell)")
     print(f"goal N = {n}: CF_RMS vs no-op + bare engine call: {ratio:.2f}x (limit {GOAL:g}x) "
           f"{'PASS' if ratio <= GOAL else 'FAIL'}")
+    added = (one - overhead) / bare
+    print(f"goal N = {n}: what coordfit adds to xlwings' call (CF_RMS - no-op) vs the bare "
+          f"engine call: {added:.2f}x (limit {GOAL:g}x) {'PASS' if added <= GOAL else 'FAIL'}")
 
 
 if __name__ == "__main__":

@@ -8,81 +8,92 @@ and blank rows at the end are fine); results spill as dynamic arrays with a
 header row. Every function takes an optional ``settings`` range of
 setting/value rows (the template's Settings table) for the options it has no
 argument for. A failure shows as ``#VALUE!`` with the message.
+
+Ranges are taken with xlwings' ``raw`` converter and read once by
+:func:`excel_addin.range_values.excel_cells` (blank cells, error cells as
+their text, e.g. ``#N/A``, so a message can name them): xlwings' value
+converter would inspect every cell in Python first, about 75 us a cell
+(1.5 s for a 5,000-point range).
 """
-import numpy as np
 import xlwings as xw
 
 from . import udf_core
+from .range_values import excel_cells
 
-# Error cells arrive as their text (#N/A), so the message can name them.
-OBJ = {"ndim": 2, "dtype": object, "err_to_str": True}
+RAW = "raw"
+
+
+def _cells(value):
+    """A range argument as rows of plain cells (None: the argument was left out)."""
+    return None if value is None else excel_cells(value)
+
 SETTINGS_DOC = "Optional: a Setting / Value range (the Settings table) for the other options"
 
 
 @xw.func
-@xw.arg("measured", np.array, doc="Measured points: Name, X, Y, Z", **OBJ)
-@xw.arg("reference", np.array, doc="Reference (design) points: Name, X, Y, Z", **OBJ)
+@xw.arg("measured", RAW, doc="Measured points: Name, X, Y, Z")
+@xw.arg("reference", RAW, doc="Reference (design) points: Name, X, Y, Z")
 @xw.arg("model", doc="rigid, similarity (default), affine, translation or helmert2d")
 @xw.arg("solver", doc="svd (default), rodrigues, iterative or lsq")
-@xw.arg("settings", np.array, doc=SETTINGS_DOC, **OBJ)
+@xw.arg("settings", RAW, doc=SETTINGS_DOC)
 def cf_fit(measured, reference, model=None, solver=None, settings=None):
     """Fit the transformation from measured to reference points: parameter, value, std dev, unit;
     then the statistics, the units and a warning / note row each."""
-    return udf_core.fit_table(measured, reference, model, solver, settings)
+    return udf_core.fit_table(_cells(measured), _cells(reference), model, solver, _cells(settings))
 
 
 @xw.func
-@xw.arg("points", np.array, doc="Points to transform: Name, X, Y, Z", **OBJ)
-@xw.arg("measured", np.array, doc="Measured common points: Name, X, Y, Z", **OBJ)
-@xw.arg("reference", np.array, doc="Reference common points: Name, X, Y, Z", **OBJ)
+@xw.arg("points", RAW, doc="Points to transform: Name, X, Y, Z")
+@xw.arg("measured", RAW, doc="Measured common points: Name, X, Y, Z")
+@xw.arg("reference", RAW, doc="Reference common points: Name, X, Y, Z")
 @xw.arg("model", doc="rigid, similarity (default), affine, translation or helmert2d")
-@xw.arg("settings", np.array, doc=SETTINGS_DOC, **OBJ)
+@xw.arg("settings", RAW, doc=SETTINGS_DOC)
 @xw.arg("precision", doc="TRUE to add sX, sY, sZ and the horizontal error ellipse")
 def cf_transform(points, measured, reference, model=None, settings=None, precision=None):
     """Transform points into the reference system with the fit of the common points:
     Name, X, Y, Z (and their precision)."""
-    return udf_core.transform_points(points, measured, reference, model, settings, precision)
+    return udf_core.transform_points(_cells(points), _cells(measured), _cells(reference), model,
+                                     _cells(settings), precision)
 
 
 @xw.func
-@xw.arg("points", np.array, doc="Points to transform: Name, X, Y, Z (or CF_TRANSFORM's spill)",
-        **OBJ)
-@xw.arg("params_table", np.array, doc="The whole parameter table CF_FIT returns (its spill)",
-        **OBJ)
+@xw.arg("points", RAW, doc="Points to transform: Name, X, Y, Z (or CF_TRANSFORM's spill)")
+@xw.arg("params_table", RAW, doc="The whole parameter table CF_FIT returns (its spill)")
 @xw.arg("inverse", doc="TRUE to transform from the reference back to the measured system")
 def cf_transform_params(points, params_table, inverse=False):
     """Transform points with stored parameters (a CF_FIT table, its units converting):
     Name, X, Y, Z."""
-    return udf_core.transform_with_params(points, params_table, inverse)
+    return udf_core.transform_with_params(_cells(points), _cells(params_table), inverse)
 
 
 @xw.func
-@xw.arg("measured", np.array, doc="Measured points: Name, X, Y, Z", **OBJ)
-@xw.arg("reference", np.array, doc="Reference points: Name, X, Y, Z", **OBJ)
+@xw.arg("measured", RAW, doc="Measured points: Name, X, Y, Z")
+@xw.arg("reference", RAW, doc="Reference points: Name, X, Y, Z")
 @xw.arg("model", doc="rigid, similarity (default), affine, translation or helmert2d")
-@xw.arg("settings", np.array, doc=SETTINGS_DOC, **OBJ)
+@xw.arg("settings", RAW, doc=SETTINGS_DOC)
 def cf_residuals(measured, reference, model=None, settings=None):
     """Residuals per common point, then per check point: measured, reference, dX, dY, dZ,
     dS, outlier, dH, redundancy, point test, critical, round, verdict."""
-    return udf_core.residual_table(measured, reference, model, settings)
+    return udf_core.residual_table(_cells(measured), _cells(reference), model, _cells(settings))
 
 
 @xw.func
-@xw.arg("measured", np.array, doc="Measured points: Name, X, Y, Z", **OBJ)
-@xw.arg("reference", np.array, doc="Reference points: Name, X, Y, Z", **OBJ)
+@xw.arg("measured", RAW, doc="Measured points: Name, X, Y, Z")
+@xw.arg("reference", RAW, doc="Reference points: Name, X, Y, Z")
 @xw.arg("mode", doc="name (default), distance or free")
 @xw.arg("tolerance", doc="Matching tolerance in coordinate units (blank: automatic)")
-@xw.arg("settings", np.array, doc=SETTINGS_DOC, **OBJ)
+@xw.arg("settings", RAW, doc=SETTINGS_DOC)
 def cf_match(measured, reference, mode=None, tolerance=None, settings=None):
     """Common points found by name, distance or free matching: measured, reference, how, dS."""
-    return udf_core.match_table(measured, reference, mode, tolerance, settings)
+    return udf_core.match_table(_cells(measured), _cells(reference), mode, tolerance,
+                                _cells(settings))
 
 
 @xw.func
-@xw.arg("measured", np.array, doc="Measured points: Name, X, Y, Z", **OBJ)
-@xw.arg("reference", np.array, doc="Reference points: Name, X, Y, Z", **OBJ)
+@xw.arg("measured", RAW, doc="Measured points: Name, X, Y, Z")
+@xw.arg("reference", RAW, doc="Reference points: Name, X, Y, Z")
 @xw.arg("model", doc="rigid, similarity (default), affine, translation or helmert2d")
-@xw.arg("settings", np.array, doc=SETTINGS_DOC, **OBJ)
+@xw.arg("settings", RAW, doc=SETTINGS_DOC)
 def cf_rms(measured, reference, model=None, settings=None):
     """RMS of the residual lengths of the fit (first paper, eq. 18)."""
-    return udf_core.rms(measured, reference, model, settings)
+    return udf_core.rms(_cells(measured), _cells(reference), model, _cells(settings))

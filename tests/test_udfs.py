@@ -252,3 +252,24 @@ def test_functions_on_the_same_ranges_share_one_fit(monkeypatch):
         with pytest.raises(udf_core.ExcelFunctionError):
             udf_core.rms(too_few, REFERENCE, "rigid")
     assert len(calls) == 5
+
+
+def test_ranges_are_read_raw_and_office_js_cells_are_understood():
+    """The functions take their ranges with the raw converter (no per-cell conversion by
+    xlwings); Office.js's error and data-type cells and blank cells read as before."""
+    for name in ("cf_fit", "cf_transform", "cf_transform_params", "cf_residuals", "cf_match",
+                 "cf_rms"):
+        argmap = getattr(udfs, name).__xlfunc__["argmap"]
+        ranges = [a for a in argmap if a not in ("model", "solver", "mode", "tolerance",
+                                                 "precision", "inverse")]
+        assert ranges and all(argmap[a]["options"].get("convert") == "raw" for a in ranges), name
+    bad = [row[:] for row in MEASURED]
+    bad[3][2] = {"type": "Error", "basicValue": "#N/A", "errorType": "NotAvailable"}
+    assert raised("cf_rms", bad, REFERENCE, "rigid") == raised(
+        "cf_rms", [r if i != 3 else [*r[:2], "#N/A", *r[3:]] for i, r in enumerate(bad)],
+        REFERENCE, "rigid")
+    assert "#N/A" in raised("cf_rms", bad, REFERENCE, "rigid")
+    typed = [row[:] for row in MEASURED]
+    typed[2][1] = {"type": "FormattedNumber", "basicValue": typed[2][1], "numberFormat": "0.0"}
+    assert call("cf_rms", typed, REFERENCE, "rigid") == call("cf_rms", MEASURED, REFERENCE,
+                                                             "rigid")
