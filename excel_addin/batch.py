@@ -37,7 +37,7 @@ from .escaping import csv_text
 from .jobs import describe
 from .layout import tolerance_verdict
 from .report import REPORT_TITLE, make_report, put
-from .safe_write import check_output, write_text_atomically
+from .safe_write import check_output, make_folder, write_text_atomically
 from .settings import defaults
 from .workbook_io import save_workbook
 
@@ -84,14 +84,15 @@ def default_settings(**overrides) -> dict:
     return settings
 
 
-def own_output_title(path) -> str | None:
-    """The document title when ``path`` is a workbook coordfit wrote (a report, a summary)."""
+def own_output_title(path, titles=OWN_TITLES) -> str | None:
+    """The document title when ``path`` is a workbook coordfit wrote with one of
+    ``titles`` (by default a report or a summary); None otherwise."""
     try:
         with zipfile.ZipFile(path) as zf:
             core = DocumentProperties.from_tree(fromstring(zf.read("docProps/core.xml")))
     except Exception:  # no properties part, or one that does not parse: not ours
         return None
-    return core.title if core.title in OWN_TITLES else None
+    return core.title if core.title in titles else None
 
 
 def plan_batch(inputs, outdir, *, force: bool = False) -> BatchPlan:
@@ -143,7 +144,7 @@ def run_batch(plan: BatchPlan, *, settings: dict, force: bool = False, progress:
     With ``jobs`` > 1 the inputs are processed by that many worker processes; the
     rows, the reports and their order are those of a serial run.
     """
-    plan.outdir.mkdir(parents=True, exist_ok=True)
+    make_folder(plan.outdir)
     work = functools.partial(run_job_row, settings=settings, force=force)
     bar = functools.partial(tqdm, total=len(plan.jobs), desc="coordfit batch", unit="input",
                             disable=not progress)

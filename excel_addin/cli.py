@@ -19,6 +19,7 @@ import errno
 import json
 import os
 import sys
+import warnings
 from pathlib import Path
 
 import click
@@ -40,13 +41,14 @@ from .pointio import (
     workbook_settings,
     write_points_csv,
 )
-from .safe_write import write_text_atomically
+from .safe_write import make_folder, write_text_atomically
 from .tables import table_rows
 from .textreport import format_number, summary_lines
 
 METAVARS = {"number": "NUMBER", "integer": "N", "text": "TEXT", "params": "NAMES",
             "probability": "P"}
 BATCH_FAILED_BASE = 100  # batch exit status: 100 + the number of inputs that failed
+DEMO_TITLE = "coordfit example"  # document title of the example workbook demo writes
 
 
 def setting_options():
@@ -412,8 +414,7 @@ def lite_command(wheel, outdir, force):
                 click.echo(f"# ---- {name} ----")
                 click.echo(text, nl=False)
             return
-        out = Path(outdir)
-        out.mkdir(parents=True, exist_ok=True)
+        out = make_folder(outdir)
         for name, text in files.items():
             write_text_atomically(out / name, text, force=force)
             click.echo(f"wrote {out / name}")
@@ -423,18 +424,28 @@ def lite_command(wheel, outdir, force):
 
 @main.command("demo")
 @click.option("--outdir", type=click.Path(file_okay=False), default="out", show_default=True)
-def demo_command(outdir):
+@click.option("--force", is_flag=True,
+              help="Overwrite example.xlsx and example_report.xlsx even when they are not "
+                   "this command's own earlier outputs.")
+def demo_command(outdir, force):
     """Build the example workbook (first paper's Table 1) and its report, print the summary."""
     def run():
-        from .report import make_report
+        from .batch import own_output_title
+        from .report import REPORT_TITLE, make_report
         from .template import build_template
         from .workbook_io import save_workbook
 
-        out = Path(outdir)
-        out.mkdir(parents=True, exist_ok=True)
-        book = out / "example.xlsx"
-        save_workbook(build_template(example=True), book, force=True)
-        report, result, data = make_report(book, out / "example_report.xlsx", force=True)
+        out = make_folder(outdir)
+        book, report = out / "example.xlsx", out / "example_report.xlsx"
+        for path, title in ((book, DEMO_TITLE), (report, REPORT_TITLE)):
+            if not force and path.exists() and own_output_title(path, (title,)) is None:
+                raise InputError("the file exists and was not written by 'coordfit demo': "
+                                 "move it away, choose another --outdir, or add --force",
+                                 source=str(path))
+        example = build_template(example=True)
+        example.properties.title = DEMO_TITLE
+        save_workbook(example, book, force=True)
+        report, result, data = make_report(book, report, force=True)
         click.echo("Example: Li et al. (2015), Table 1, 8 points in mm, rigid model.")
         for method in ("rodrigues", "iterative"):
             res = engine.fit(data.measured, data.reference, model="rigid", method=method)
@@ -451,10 +462,19 @@ def demo_command(outdir):
 
 # ---------------------------------------------------------------------- helpers
 def _guarded(run, front_end: str = "cli") -> None:
-    """Run a command body; turn coordfit errors into a message and exit code."""
+    """Run a command body; turn coordfit errors, and the operating system's errors on
+    an output, into one message and an exit code. Library warnings (openpyxl, numpy)
+    are not shown unless ``COORDFIT_DEBUG`` is set."""
+    debug = bool(os.environ.get("COORDFIT_DEBUG"))
     try:
-        run()
-        sys.stdout.flush()
+        if sys.stdout is None:  # started with the standard output closed (>&-)
+            raise InputError("the standard output is closed: give the command somewhere to "
+                             "write, e.g. > out.txt or > /dev/null")
+        with warnings.catch_warnings():
+            if not debug:
+                warnings.simplefilter("ignore")
+            run()
+            sys.stdout.flush()
     except CoordfitError as exc:
         click.echo(f"coordfit: error: {describe(exc, front_end)}", err=True)
         sys.exit(exc.exit_code)
@@ -463,22 +483,43 @@ def _guarded(run, front_end: str = "cli") -> None:
     except OSError as exc:
         if exc.errno == errno.EPIPE:
             _quiet_broken_pipe()
-        raise
+        if debug:
+            raise
+        click.echo(f"coordfit: error: {_os_error_text(exc)}", err=True)
+        _drop_stdout()
+        sys.exit(InputError.exit_code)
     except Exception as exc:  # pragma: no cover - last line of defence
-        if os.environ.get("COORDFIT_DEBUG"):
+        if debug:
             raise
         click.echo(f"coordfit: internal error: {type(exc).__name__}: {exc} "
                    "(set COORDFIT_DEBUG=1 for details and please report it)", err=True)
         sys.exit(1)
 
 
-def _quiet_broken_pipe() -> None:
-    """The reader of our output went away (``| head``): stop quietly, as Unix tools do."""
+def _os_error_text(exc: OSError) -> str:
+    """An operating-system error that no writer turned into a message: a file's is
+    named by its path, one without a path was the standard output's."""
+    from .safe_write import output_error
+
+    if exc.filename is None:
+        return (f"standard output: cannot write ({exc.strerror or exc}); what was printed "
+                "is incomplete")
+    return str(output_error(exc, Path(exc.filename)))
+
+
+def _drop_stdout() -> None:
+    """Point the standard output at the null device, so that the interpreter's last
+    flush of what is left in its buffer cannot fail again."""
     try:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
-    except (OSError, ValueError):
+    except (OSError, ValueError, AttributeError):
         pass
+
+
+def _quiet_broken_pipe() -> None:
+    """The reader of our output went away (``| head``): stop quietly, as Unix tools do."""
+    _drop_stdout()
     sys.exit(141)  # 128 + SIGPIPE, what a shell reports for a tool killed by a broken pipe
 
 

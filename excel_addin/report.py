@@ -38,7 +38,7 @@ from .jobs import run_job
 from .layout import SheetLayout, report_layout
 from .pointio import point_file_book
 from .printing import print_one_page_wide
-from .safe_write import check_output
+from .safe_write import check_output, writing_to
 from .workbook_io import read_input, save_workbook
 
 REPORT_TITLE = "coordfit report"  # document title: marks a workbook as a coordfit report
@@ -99,8 +99,9 @@ def make_report(input_path, output_path=None, *, force: bool = False,
         from .pdf import write_pdf
 
         # the sheets meant for paper (a saved streamed workbook cannot be saved again)
-        save_rendered([s for s in sheets if s.printed], lambda wb: write_pdf(
-            wb, output.with_suffix(".pdf"), force=force, inputs=inputs))
+        with writing_to(output.with_suffix(".pdf")):
+            save_rendered([s for s in sheets if s.printed], lambda wb: write_pdf(
+                wb, output.with_suffix(".pdf"), force=force, inputs=inputs))
     return output, result, book
 
 
@@ -109,7 +110,9 @@ def write_report(book, result, output, *, force: bool, input_name: str, inputs=(
     laid-out sheets."""
     sheets = report_layout(result, book.measured_all, settings=book.settings,
                            input_name=input_name, raw_tables=book.raw, notes=book.notes)
-    save_rendered(sheets, lambda wb: save_workbook(wb, output, force=force, inputs=inputs))
+    with writing_to(output):  # the streamed sheets go through temporary files
+        save_rendered(sheets, lambda wb: save_workbook(wb, output, force=force,
+                                                       inputs=inputs))
     return sheets
 
 

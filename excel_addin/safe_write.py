@@ -10,6 +10,14 @@
   those of a private temporary file.
 * Temporary files of earlier runs that were killed are removed on the next
   write to the same target.
+* An output is a regular file or absent: a device, a FIFO or a socket is never
+  replaced. A symbolic link is written through: its target gets the new
+  content by the same atomic rule, and the link stays.
+* Files that belong together (a summary's workbook and CSV) are written all
+  or none: every temporary is complete before the first is renamed.
+* Every failure of the operating system on an output (a full disk, a name too
+  long, a folder that is a file, a read-only place, a file size limit) becomes
+  one :class:`InputError` naming the path.
 
 Examples
 --------
@@ -26,10 +34,16 @@ engine.errors.InputError: ...a.txt: the output would overwrite the input file a.
 from __future__ import annotations
 
 import errno
+import gc
 import io
 import os
+import re
 import secrets
+import stat
+import sys
 import time
+import traceback
+from contextlib import contextmanager
 from pathlib import Path
 
 from engine.errors import InputError
@@ -50,7 +64,8 @@ def same_file(a, b) -> bool:
 
 
 def check_output(path, *, inputs=(), force: bool = False) -> Path:
-    """Refuse ``path`` as an output if it is an input, a folder, or exists without ``force``.
+    """Refuse ``path`` as an output if it is an input, a folder, a device or FIFO, or
+    exists without ``force``.
 
     Raises
     ------
@@ -61,12 +76,74 @@ def check_output(path, *, inputs=(), force: bool = False) -> Path:
         if item is not None and same_file(path, item):
             raise InputError(f"the output would overwrite the input file {Path(item).name}: "
                              "choose another output name", source=str(path))
-    if path.is_dir():
+    try:
+        info = path.stat()  # through a link: its target is what would be written
+    except FileNotFoundError:
+        return path
+    except OSError as exc:
+        raise output_error(exc, path) from None
+    if stat.S_ISDIR(info.st_mode):
         raise InputError("this is a folder: give a file name for the output", source=str(path))
-    if path.exists() and not force:
+    if not stat.S_ISREG(info.st_mode):
+        raise InputError("this is not a regular file (a device, a FIFO or a socket): coordfit "
+                         "writes only regular files; choose another output name",
+                         source=str(path))
+    if not force:
         raise InputError("the output file exists already: choose another name or add --force",
                          source=str(path))
     return path
+
+
+def make_folder(path) -> Path:
+    """Create the output folder ``path`` (and its parents) if needed.
+
+    Raises
+    ------
+    InputError
+        Naming the folder and why it cannot be made (a part of it is a file, the
+        place is read-only, a name is too long).
+
+    Examples
+    --------
+    >>> import tempfile, os
+    >>> make_folder(os.path.join(tempfile.mkdtemp(), "a", "b")).is_dir()
+    True
+    """
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise output_error(exc, path, folder=True) from None
+    return path
+
+
+@contextmanager
+def writing_to(path):
+    """Turn the operating system's errors while an output is built (openpyxl streams
+    sheets through temporary files) into an :class:`InputError` naming ``path``."""
+    try:
+        yield
+    except OSError as exc:
+        _release_quietly(exc)
+        raise output_error(exc, Path(path)) from None
+    except Exception as exc:
+        code = _serialisation_errno(exc)
+        if code is None:
+            raise
+        _release_quietly(exc)
+        raise output_error(OSError(code, os.strerror(code)), Path(path)) from None
+
+
+def _release_quietly(exc: BaseException) -> None:
+    """Free the half-written streams a failed save left in its frames now, without the
+    "Exception ignored" lines their own failing close would print at exit."""
+    hook = sys.unraisablehook
+    sys.unraisablehook = lambda unraisable: None
+    try:
+        traceback.clear_frames(exc.__traceback__)
+        gc.collect()
+    finally:
+        sys.unraisablehook = hook
 
 
 def write_atomically(path, data: bytes, *, force: bool = False, inputs=()) -> None:
@@ -79,21 +156,67 @@ def write_atomically(path, data: bytes, *, force: bool = False, inputs=()) -> No
         (the message says why: folder not writable, disk full, file open in
         another program).
     """
-    path = check_output(path, inputs=inputs, force=force)
-    folder = path.parent if str(path.parent) else Path(".")
+    write_all_atomically({path: data}, force=force, inputs=inputs)
+
+
+def write_all_atomically(files: dict, *, force: bool = False, inputs=()) -> None:
+    """Write every ``path -> data`` of ``files`` under the output policy, all or none:
+    should one temporary fail (a full disk), no file is replaced.
+
+    Raises
+    ------
+    InputError
+    """
+    planned = [(_real_target(check_output(path, inputs=inputs, force=force)), data)
+               for path, data in files.items()]
+    written = []
+    try:
+        for target, data in planned:
+            written.append((_write_temporary(target, data), target))
+        for tmp, target in written:
+            try:
+                os.replace(tmp, target)
+            except PermissionError:
+                raise InputError(f"cannot replace the file: close {target.name} in Excel (or "
+                                 "any program that has it open) and run again",
+                                 source=str(target)) from None
+            except OSError as exc:
+                raise output_error(exc, target) from None
+            _fsync_folder(_folder(target))
+    finally:
+        for tmp, _ in written:
+            if tmp.exists():
+                tmp.unlink()
+
+
+def _real_target(path: Path) -> Path:
+    """The file a link points to (the link stays a link); ``path`` itself otherwise."""
+    return Path(os.path.realpath(path)) if path.is_symlink() else path
+
+
+def _folder(path: Path) -> Path:
+    return path.parent if str(path.parent) else Path(".")
+
+
+def _write_temporary(path: Path, data: bytes) -> Path:
+    """``data`` in a complete, flushed temporary beside ``path``; returns its path."""
+    folder = _folder(path)
     remove_stale_temporaries(path)
     tmp = folder / f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}{TEMP_SUFFIX}"
     try:
         fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0),
                      0o666)
     except FileNotFoundError:
+        if folder.is_dir():  # /proc and the like
+            raise InputError(f"the folder {folder} does not take new files: choose another "
+                             "folder", source=str(path)) from None
         raise InputError(f"the folder {folder} does not exist: create it or choose another "
                          "output name", source=str(path)) from None
     except PermissionError:
         raise InputError(f"cannot write in the folder {folder}: permission denied; choose a "
                          "folder you can write to", source=str(path)) from None
     except OSError as exc:
-        raise _write_error(exc, path) from None
+        raise output_error(exc, path) from None
     try:
         try:
             view = memoryview(data)
@@ -102,17 +225,10 @@ def write_atomically(path, data: bytes, *, force: bool = False, inputs=()) -> No
             os.fsync(fd)
         finally:
             os.close(fd)
-        try:
-            os.replace(tmp, path)
-        except PermissionError:
-            raise InputError(f"cannot replace the file: close {path.name} in Excel (or any "
-                             "program that has it open) and run again", source=str(path)) from None
-        _fsync_folder(folder)
     except OSError as exc:
-        raise _write_error(exc, path) from None
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+        tmp.unlink()
+        raise output_error(exc, path) from None
+    return tmp
 
 
 def write_text_atomically(path, text: str, *, force: bool = False, inputs=()) -> None:
@@ -120,11 +236,18 @@ def write_text_atomically(path, text: str, *, force: bool = False, inputs=()) ->
     write_atomically(path, text.encode("utf-8"), force=force, inputs=inputs)
 
 
+def workbook_bytes(wb, path) -> bytes:
+    """The saved bytes of an openpyxl workbook meant for ``path`` (errors name it)."""
+    buffer = io.BytesIO()
+    with writing_to(path):
+        wb.save(buffer)
+    return buffer.getvalue()
+
+
 def save_workbook(wb, path, *, force: bool = False, inputs=()) -> None:
     """Save an openpyxl workbook to ``path`` atomically (built in memory first)."""
-    buffer = io.BytesIO()
-    wb.save(buffer)
-    write_atomically(path, buffer.getvalue(), force=force, inputs=inputs)
+    check_output(path, inputs=inputs, force=force)
+    write_atomically(path, workbook_bytes(wb, path), force=force, inputs=inputs)
 
 
 def remove_stale_temporaries(path) -> list[Path]:
@@ -183,11 +306,49 @@ def _fsync_folder(folder: Path) -> None:
         os.close(fd)
 
 
-def _write_error(exc: OSError, path: Path) -> InputError:
-    if exc.errno in (errno.ENOSPC, getattr(errno, "EDQUOT", -1)):
+def output_error(exc: OSError, path: Path, *, folder: bool = False) -> InputError:
+    """One message for an operating-system error on the output ``path``.
+
+    Examples
+    --------
+    >>> err = output_error(OSError(errno.ENAMETOOLONG, "File name too long"), Path("a/b"))
+    >>> err.source, err.reason.split(":")[0]
+    ('a/b', 'a name in this path is longer than the file system allows (255 characters)')
+    """
+    code = exc.errno
+    what = "folder" if folder else "file"
+    if code in (errno.ENOSPC, getattr(errno, "EDQUOT", -1)):
         return InputError("the disk is full: free some space (or choose another folder) and "
                           "run again; nothing was written", source=str(path))
+    if code == errno.ENAMETOOLONG:
+        return InputError("a name in this path is longer than the file system allows (255 "
+                          "characters): choose a shorter name", source=str(path))
+    if code == errno.EFBIG:
+        return InputError(f"the {what} would pass the file size limit of this system or "
+                          "process (ulimit -f): raise the limit or choose another place; "
+                          "nothing was written", source=str(path))
+    if code == errno.EROFS:
+        return InputError(f"this place is read-only: cannot write the {what} here; choose a "
+                          "folder you can write to", source=str(path))
+    if code in (errno.ENOTDIR, errno.EEXIST) and folder:
+        return InputError("a part of this path is a file, not a folder: choose another "
+                          "output folder", source=str(path))
+    if code == errno.ENOTDIR:
+        return InputError("a part of this path is a file, not a folder: choose another "
+                          "output name", source=str(path))
     if isinstance(exc, PermissionError):
-        return InputError(f"cannot write in the folder {path.parent}: permission denied; "
+        where = path if folder else path.parent
+        return InputError(f"cannot write in the folder {where}: permission denied; "
                           "choose a folder you can write to", source=str(path))
-    return InputError(f"cannot write the file ({exc.strerror or exc})", source=str(path))
+    if code == errno.ENOENT and folder:
+        return InputError("this folder cannot be made here (the place does not take new "
+                          "folders): choose another output folder", source=str(path))
+    return InputError(f"cannot write the {what} ({exc.strerror or exc})", source=str(path))
+
+
+def _serialisation_errno(exc: Exception) -> int | None:
+    """The errno of lxml's ``SerialisationError('IO_EFBIG')`` and the like, else None."""
+    if type(exc).__name__ != "SerialisationError":
+        return None
+    match = re.search(r"IO_(E[A-Z0-9]+)", str(exc))
+    return getattr(errno, match.group(1), None) if match else None
