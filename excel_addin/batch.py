@@ -18,11 +18,17 @@ Examples
 """
 from __future__ import annotations
 
+import collections
+import contextlib
 import csv
 import functools
 import io
+import multiprocessing
+import multiprocessing.connection
+import signal
+import threading
 import zipfile
-from concurrent.futures import ProcessPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -37,9 +43,14 @@ from .escaping import csv_text
 from .jobs import describe
 from .layout import tolerance_verdict
 from .report import REPORT_TITLE, make_report, put
-from .safe_write import check_output, make_folder, write_text_atomically
+from .safe_write import (
+    check_output,
+    make_folder,
+    remove_stale_temporaries,
+    workbook_bytes,
+    write_all_atomically,
+)
 from .settings import defaults
-from .workbook_io import save_workbook
 
 SUMMARY_TITLE = "coordfit batch summary"
 SUMMARY_COLUMNS = ("input", "status", "exit_code", "verdict", "n_common", "rms", "max_ds",
@@ -137,33 +148,236 @@ def _free_name(outdir: Path, stem: str, reserved: set) -> Path:
         k += 1
 
 
+class BatchStopped(BaseException):
+    """The batch was stopped by a signal (SIGTERM, SIGINT); ``rows`` are the summary rows,
+    those of the inputs not done marked ``stopped``.
+
+    A BaseException, like KeyboardInterrupt: no input's own error handling stops it.
+    """
+
+    def __init__(self, signum: int, rows: list):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+        self.rows = rows
+
+
 def run_batch(plan: BatchPlan, *, settings: dict, force: bool = False, progress: bool = True,
               jobs: int = 1):
     """Process every job of ``plan``; returns the summary rows (dicts), in plan order.
 
     With ``jobs`` > 1 the inputs are processed by that many worker processes; the
-    rows, the reports and their order are those of a serial run.
+    rows, the reports and their order are those of a serial run. A worker that dies
+    (killed, out of memory) fails the input it was working on, and only that one: a
+    new worker takes the remaining inputs. The progress bar shows on a terminal only.
+
+    Raises
+    ------
+    BatchStopped
+        On SIGTERM or SIGINT: the workers are stopped first, and the exception
+        carries the rows of what was done.
     """
     make_folder(plan.outdir)
     work = functools.partial(run_job_row, settings=settings, force=force)
-    bar = functools.partial(tqdm, total=len(plan.jobs), desc="coordfit batch", unit="input",
-                            disable=not progress)
-    if jobs <= 1 or len(plan.jobs) <= 1:
-        return list(bar(map(work, plan.jobs)))
-    with ProcessPoolExecutor(max_workers=min(jobs, len(plan.jobs))) as pool:
-        return list(bar(pool.map(work, plan.jobs, chunksize=_chunk(len(plan.jobs), jobs))))
+    rows: list = [None] * len(plan.jobs)
+    earlier = [_identity(job.output) for job in plan.jobs]
+    bar = tqdm(total=len(plan.jobs), desc="coordfit batch", unit="input",
+               disable=None if progress else True)  # None: shown on a terminal only
+    try:
+        with bar, _stopped_by_signals():
+            if jobs <= 1 or len(plan.jobs) <= 1:
+                for index, job in enumerate(plan.jobs):
+                    rows[index] = work(job)
+                    bar.update()
+            else:
+                _run_in_processes(plan.jobs, work, rows, jobs, bar.update)
+    except _Stop as stop:
+        for job, row in zip(plan.jobs, rows):
+            if row is None and job.output is not None:
+                remove_stale_temporaries(job.output)
+        # a report renamed into place just before the stop, its row not yet sent back
+        rows = [row or stopped_row(job, stop.signum, written=_identity(job.output) != before)
+                for job, row, before in zip(plan.jobs, rows, earlier)]
+        raise BatchStopped(stop.signum, rows) from None
+    return rows
 
 
-def _chunk(n: int, jobs: int) -> int:
-    """Inputs handed to a worker at a time: few enough to balance, enough to amortise."""
-    return max(1, min(16, n // (4 * jobs)))
+def _identity(path):
+    """What tells a file from its replacement: (inode, modification time), or None."""
+    try:
+        info = path.stat()
+    except (OSError, AttributeError):
+        return None
+    return info.st_ino, info.st_mtime_ns
+
+
+@contextmanager
+def deferred_signals():
+    """SIGTERM and SIGINT wait while the summary is written; yields the list of the
+    signals that came meanwhile."""
+    came: list = []
+    if threading.current_thread() is not threading.main_thread():
+        yield came
+        return
+    old = {sig: signal.signal(sig, lambda signum, frame: came.append(signum))
+           for sig in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        yield came
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+
+
+class _Stop(BaseException):
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+@contextmanager
+def _stopped_by_signals():
+    """SIGTERM and SIGINT raise :class:`_Stop` in the batch's main thread while it runs."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def stop(signum, frame):
+        raise _Stop(signum)
+
+    old = {sig: signal.signal(sig, stop) for sig in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        yield
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+
+
+def _worker(conn, work) -> None:
+    """A batch worker: reports the inputs it is sent, one at a time, until told to stop
+    (None) or its parent is gone. Ctrl-C is the parent's to handle."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    while True:
+        try:
+            task = conn.recv()
+        except (EOFError, OSError):
+            return
+        if task is None:
+            return
+        index, job = task
+        conn.send((index, work(job)))
+
+
+def _run_in_processes(jobs: list, work, rows: list, workers: int, done) -> None:
+    """Fill ``rows`` from worker processes, each handed one input at a time, so the
+    parent always knows which input a worker that dies was working on."""
+    ctx = multiprocessing.get_context()
+    queue = collections.deque(enumerate(jobs))
+    busy: dict = {}  # the parent's end of a worker's pipe -> (process, index of its input)
+
+    def start_worker():
+        mine, theirs = ctx.Pipe()
+        process = ctx.Process(target=_worker, args=(theirs, work), daemon=True)
+        process.start()
+        theirs.close()
+        hand_out(mine, process)
+
+    def hand_out(conn, process):
+        if not queue:
+            with contextlib.suppress(OSError):
+                conn.send(None)
+            conn.close()
+            process.join(STOP_SECONDS)
+            return
+        index, job = queue.popleft()
+        try:
+            conn.send((index, job))
+        except OSError:  # it died between two inputs: the input goes to another worker
+            queue.appendleft((index, job))
+            conn.close()
+            process.join(STOP_SECONDS)
+            start_worker()
+            return
+        busy[conn] = (process, index)
+
+    try:
+        for _ in range(min(workers, len(jobs))):
+            start_worker()
+        while busy:
+            sentinels = {process.sentinel: conn for conn, (process, _) in busy.items()}
+            handled = set()
+            for ready in multiprocessing.connection.wait([*busy, *sentinels]):
+                conn = sentinels.get(ready, ready)
+                if conn in handled or conn not in busy:
+                    continue  # both its pipe and its sentinel were ready
+                handled.add(conn)
+                process, index = busy.pop(conn)
+                try:
+                    result = conn.recv() if (conn is ready or conn.poll()) else None
+                except (EOFError, OSError):
+                    result = None
+                if result is None:
+                    conn.close()
+                    process.join(STOP_SECONDS)
+                    rows[index] = died_row(jobs[index], process.exitcode)
+                    done()
+                    if queue:
+                        start_worker()
+                    continue
+                rows[result[0]] = result[1]
+                done()
+                hand_out(conn, process)
+    finally:
+        _stop_workers([process for process, _ in busy.values()])
+
+
+STOP_SECONDS = 5  # a worker asked to stop gets this long before it is killed
+
+
+def _stop_workers(processes: list) -> None:
+    for process in processes:
+        if process.is_alive():
+            process.terminate()
+    for process in processes:
+        process.join(STOP_SECONDS)
+        if process.is_alive():
+            process.kill()
+            process.join(STOP_SECONDS)
+
+
+def _blank_row(job: Job) -> dict:
+    row = dict.fromkeys(SUMMARY_COLUMNS, None)
+    row.update(input=job.item, status="ok", exit_code=0, verdict="", message="",
+               report=str(job.output) if job.output else "")
+    return row
+
+
+def died_row(job: Job, exitcode: int | None) -> dict:
+    """The row of an input whose worker process ended while working on it."""
+    how = (f"killed by {signal.Signals(-exitcode).name}" if exitcode and exitcode < 0
+           else f"exit status {exitcode}")
+    row = _blank_row(job)
+    row.update(status="error", exit_code=1, report="",
+               message=f"the process working on this input ended unexpectedly ({how}); no "
+                       "report is listed for it: run it again, and report it with this input "
+                       "if it happens again")
+    return row
+
+
+def stopped_row(job: Job, signum: int, *, written: bool = False) -> dict:
+    """The row of an input the batch did not get to (or did not finish) when stopped;
+    ``written``: its report was complete when the stop came, its figures not yet sent."""
+    row = _blank_row(job)
+    name = signal.Signals(signum).name
+    row.update(status="stopped", exit_code=None, report=str(job.output) if written else "",
+               message=(f"stopped by {name} just after its report was written: the report is "
+                        "complete, its figures are not in this summary") if written
+               else f"not done: the batch was stopped by {name}")
+    return row
 
 
 def run_job_row(job: Job, *, settings: dict, force: bool) -> dict:
     """Report one input of a batch; its summary row (a failure is a row, never raised)."""
-    row = dict.fromkeys(SUMMARY_COLUMNS, None)
-    row.update(input=job.item, status="ok", exit_code=0, verdict="", message="",
-               report=str(job.output) if job.output else "")
+    row = _blank_row(job)
     if job.output is None:
         row.update(status="skipped", exit_code=None, message=job.skip_reason)
         return row
@@ -209,11 +423,13 @@ def write_summary(rows, plan: BatchPlan) -> tuple[Path, Path]:
     for r, row in enumerate(rows, start=2):
         for c, name in enumerate(SUMMARY_COLUMNS, start=1):
             put(ws, r, c, row[name])
-    save_workbook(wb, plan.summary_xlsx, force=True, inputs=plan.inputs)
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=SUMMARY_COLUMNS, lineterminator="\n")
     writer.writeheader()
     writer.writerows({k: csv_text(v) if isinstance(v, str) else v for k, v in r.items()}
                      for r in rows)
-    write_text_atomically(plan.summary_csv, buf.getvalue(), force=True, inputs=plan.inputs)
+    # both or neither: a full disk never leaves a workbook without its CSV
+    write_all_atomically({plan.summary_xlsx: workbook_bytes(wb, plan.summary_xlsx),
+                          plan.summary_csv: buf.getvalue().encode("utf-8")},
+                         force=True, inputs=plan.inputs)
     return plan.summary_xlsx, plan.summary_csv

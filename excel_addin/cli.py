@@ -18,6 +18,7 @@ from __future__ import annotations
 import errno
 import json
 import os
+import signal
 import sys
 import warnings
 from pathlib import Path
@@ -370,25 +371,45 @@ def batch_command(inputs, outdir, workers, force, **options):
     INPUTS are template workbooks, or pairs of point files written as
     MEASURED.csv,REFERENCE.csv. Workbooks use their own Settings; the options
     here are for the point-file pairs. A bad input is reported in the summary
-    and does not stop the others. Exit status: 0 when every input was
-    processed, else 100 plus the number of inputs that failed.
+    and does not stop the others, nor does the death of the process working on
+    it. Exit status: 0 when every input was processed, else 100 plus the number
+    of inputs that failed; stopped by SIGTERM or SIGINT, the batch stops its
+    workers, writes the summary of what was done and exits with 128 plus the
+    signal's number.
     """
     def run():
-        from .batch import plan_batch, run_batch, write_summary
+        from .batch import BatchStopped, deferred_signals, plan_batch, run_batch, write_summary
 
         settings = cli_settings(options)
         plan = plan_batch(inputs, outdir, force=force)
-        rows = run_batch(plan, settings=settings, force=force,
-                         jobs=workers or os.cpu_count() or 1)
-        xlsx, csv_path = write_summary(rows, plan)
+        stopped = None
+        try:
+            rows = run_batch(plan, settings=settings, force=force,
+                             jobs=workers or os.cpu_count() or 1)
+        except BatchStopped as stop:  # SIGTERM or SIGINT: the workers are stopped already
+            rows, stopped = stop.rows, stop
         failed = [r for r in rows if r["status"] == "error"]
+        for r in failed:  # before the summary is written, which can fail too
+            click.echo(f"  {r['input']}: {r['message']}", err=True)
+        done = sum(r["status"] == "ok" for r in rows)
+        with deferred_signals() as came:
+            try:
+                xlsx, csv_path = write_summary(rows, plan)
+            except InputError as exc:
+                raise InputError(exc.reason.replace("nothing was written", (
+                    f"{plan.summary_xlsx.name} and {plan.summary_csv.name} were not written, "
+                    f"the reports of {done} of {len(rows)} inputs were")),
+                    source=exc.source) from None
+        if stopped is not None or came:
+            signum = stopped.signum if stopped is not None else came[0]
+            click.echo(f"coordfit: stopped by {signal.Signals(signum).name}: {done} of "
+                       f"{len(rows)} inputs done; summary: {xlsx}, {csv_path}", err=True)
+            sys.exit(128 + signum)
         click.echo(f"{len(rows) - len(failed)} of {len(rows)} inputs done; summary: {xlsx}, "
                    f"{csv_path}")
         for r in rows:
             if r["verdict"]:
                 click.echo(f"  {r['input']}: {r['verdict']}")
-        for r in failed:
-            click.echo(f"  {r['input']}: {r['message']}", err=True)
         if failed:
             click.echo(f"coordfit: {len(failed)} of {len(rows)} inputs failed", err=True)
             sys.exit(BATCH_FAILED_BASE + min(len(failed), 155))

@@ -4,7 +4,10 @@
 sheets, replaces the rows of the named tables (Measured, Reference) with the
 points of a file, resizes the tables to them, and writes the result under the
 output policy: to a new file, or atomically over the workbook itself when the
-user asks for that (never half-written either way).
+user asks for that (never half-written either way). In place through a symbolic
+link, the workbook the link points to is replaced and the link stays. A
+macro-enabled workbook (``.xlsm``) keeps its macros (its VBA project is copied
+as it is), and is written only to a macro-enabled name.
 
 Examples
 --------
@@ -22,6 +25,7 @@ Examples
 """
 from __future__ import annotations
 
+import zipfile
 from pathlib import Path
 
 from openpyxl.utils import get_column_letter, range_boundaries
@@ -61,13 +65,30 @@ def import_tables(workbook, tables: dict, output=None, *, in_place: bool = False
     for name in tables:
         if name not in TABLE_NAMES:
             raise InputError(f"unknown table {name!r}: the tables are {', '.join(TABLE_NAMES)}")
-    wb = _open(path, data_only=False)
+    target = path if in_place else Path(output) if output else default_import_output(path)
+    macros = has_macros(path)
+    if macros and target.suffix.lower() not in MACRO_SUFFIXES:
+        raise InputError(f"{path.name} holds macros, which a {target.suffix or 'suffix-less'} "
+                         f"file cannot keep: give the output the suffix {path.suffix or '.xlsm'}",
+                         source=str(target))
+    wb = _open(path, data_only=False, keep_vba=macros)
     for name, points in tables.items():
         _replace_table(wb, name, table_rows(points), path.name)
-    target = path if in_place else Path(output) if output else default_import_output(path)
     inputs = list(sources) + ([] if in_place else [path])
     save_workbook(wb, target, force=force or in_place, inputs=inputs)
     return target
+
+
+MACRO_SUFFIXES = (".xlsm", ".xltm")
+
+
+def has_macros(path) -> bool:
+    """True when the workbook package at ``path`` holds a VBA project (its macros)."""
+    try:
+        with zipfile.ZipFile(path) as zf:
+            return any(n.lower().endswith("vbaproject.bin") for n in zf.namelist())
+    except (OSError, zipfile.BadZipFile):
+        return False  # not readable as a package: opening it says why
 
 
 def _replace_table(wb, name: str, rows: list, label: str) -> None:

@@ -88,7 +88,8 @@ def _collector_paused():
             gc.enable()
 
 
-def _open(path: Path, *, data_only: bool = True, read_only: bool = False):
+def _open(path: Path, *, data_only: bool = True, read_only: bool = False,
+          keep_vba: bool = False):
     label = path.name
     suffix = path.suffix.lower()
     if suffix == ".xls":
@@ -102,7 +103,7 @@ def _open(path: Path, *, data_only: bool = True, read_only: bool = False):
         if not zipfile.is_zipfile(path):
             raise InputError("cannot open the workbook: it is not a valid .xlsx file (damaged, "
                              "or another format renamed)", source=label)
-        return load_workbook(path, data_only=data_only, read_only=read_only)
+        return load_workbook(path, data_only=data_only, read_only=read_only, keep_vba=keep_vba)
     except InputError:
         raise
     except PermissionError:

@@ -5,13 +5,26 @@ Like the bad-input corpus (whose helpers this reuses), every case hashes its inp
 before and after, runs under a time limit, and checks the exact message, that no
 traceback or "internal error" is printed, and which files exist afterwards.
 """
+import csv
+import errno
+import io
 import os
 import resource
+import signal
+import stat
 import subprocess
 import sys
+import time
+import zipfile
+from pathlib import Path
 
+import numpy as np
 import pytest
-from test_bad_input_corpus import PAIR, TIME_LIMIT, digest, run_case
+from openpyxl import load_workbook
+from test_bad_input_corpus import PAIR, TIME_LIMIT, digest, run_case, template
+
+from excel_addin import safe_write
+from excel_addin.workbook_io import save_workbook
 
 from helpers import EXAMPLES, ROOT
 
@@ -155,3 +168,301 @@ def test_file_size_limit(tmp_path, args, output):
                               "of this system or process (ulimit -f): raise the limit or "
                               "choose another place; nothing was written")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["m.csv", "r.csv"]
+
+
+# ---------------------------------------------------------------------- what --force replaces
+def test_force_never_replaces_a_device_or_a_fifo(tmp_path):
+    os.mkfifo(tmp_path / "pipe.xlsx")
+    for target in (tmp_path / "pipe.xlsx", Path("/dev/null")):
+        code, _, err = run_case(tmp_path, PAIR, ["report", "{d}/m.csv", "{d}/r.csv", "-o",
+                                                 str(target), "--force"])
+        assert code == 2, err
+        assert one_error(err) == (f"{target}: this is not a regular file (a device, a FIFO "
+                                  "or a socket): coordfit writes only regular files; choose "
+                                  "another output name")
+    assert stat.S_ISFIFO((tmp_path / "pipe.xlsx").lstat().st_mode)
+    assert stat.S_ISCHR(os.lstat("/dev/null").st_mode)
+
+
+def test_force_writes_through_a_link_and_keeps_it(tmp_path):
+    real = tmp_path / "real" / "job.xlsx"
+    real.parent.mkdir()
+    real.write_bytes(b"an old workbook")
+    (tmp_path / "link.xlsx").symlink_to(real)
+    code, _, err = run_case(tmp_path, PAIR, ["template", "{d}/link.xlsx", "--measured",
+                                             "{d}/m.csv", "--force"])
+    assert code == 0, err
+    assert (tmp_path / "link.xlsx").is_symlink()
+    assert os.readlink(tmp_path / "link.xlsx") == str(real)
+    assert load_workbook(real)["Measured"]["A2"].value == "m1"
+    assert sorted(p.name for p in real.parent.iterdir()) == ["job.xlsx"]  # no temporaries
+
+
+def test_a_link_to_an_input_is_refused(tmp_path):
+    (tmp_path / "link.csv").symlink_to(tmp_path / "m.csv")
+    code, _, err = run_case(tmp_path, PAIR, ["fit", "{d}/m.csv", "{d}/r.csv", "--apply",
+                                             "{d}/r.csv", "--out", "{d}/link.csv", "--force"])
+    assert code == 2
+    assert one_error(err) == (f"{tmp_path / 'link.csv'}: the output would overwrite the input "
+                              "file m.csv: choose another output name")
+    assert (tmp_path / "link.csv").is_symlink()
+
+
+# ---------------------------------------------------------------------- import --in-place
+def test_import_in_place_through_a_link_replaces_the_workbook(tmp_path):
+    save_workbook(template(), tmp_path / "real.xlsx")
+    (tmp_path / "job.xlsx").symlink_to(tmp_path / "real.xlsx")
+    code, out, err = run_case(tmp_path, {"new.csv": "a,1,2,3\nb,4,5,6\nc,7,8,10\n"},
+                              ["import", "{d}/job.xlsx", "--reference", "{d}/new.csv",
+                               "--in-place"])
+    assert code == 0, err
+    assert (tmp_path / "job.xlsx").is_symlink()
+    ws = load_workbook(tmp_path / "real.xlsx")["Reference"]
+    assert [ws[f"A{r}"].value for r in (2, 3, 4)] == ["a", "b", "c"]
+
+
+def macro_workbook() -> bytes:
+    """The template as a macro-enabled workbook, with the VBA project of xlwings' own
+    quickstart workbook (real macros) in its package."""
+    import xlwings
+
+    with zipfile.ZipFile(Path(xlwings.__file__).parent / "quickstart.xlsm") as zf:
+        vba = zf.read("xl/vbaProject.bin")
+    buffer = io.BytesIO()
+    template().save(buffer)
+    out = io.BytesIO()
+    with zipfile.ZipFile(buffer) as src, zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as dst:
+        for item in src.infolist():
+            data = src.read(item.filename)
+            if item.filename == "[Content_Types].xml":
+                data = data.replace(
+                    b"application/vnd.openxmlformats-officedocument.spreadsheetml.sheet.main+xml",
+                    MACRO_BOOK.encode()).replace(b"<Default ", (
+                        f'<Default Extension="bin" ContentType="{VBA_PART}"/><Default ').encode(),
+                                                 1)
+            if item.filename == "xl/_rels/workbook.xml.rels":
+                data = data.replace(b"</Relationships>", (
+                    f'<Relationship Id="rIdVBA" Type="{VBA_RELATION}" Target="vbaProject.bin"/>'
+                    "</Relationships>").encode())
+            dst.writestr(item, data)
+        dst.writestr("xl/vbaProject.bin", vba)
+    return out.getvalue()
+
+
+MACRO_BOOK = "application/vnd.ms-excel.sheet.macroEnabled.main+xml"
+VBA_PART = "application/vnd.ms-office.vbaProject"
+VBA_RELATION = "http://schemas.microsoft.com/office/2006/relationships/vbaProject"
+
+
+def test_import_in_place_keeps_the_macros(tmp_path):
+    book = macro_workbook()
+    (tmp_path / "job.xlsm").write_bytes(book)
+    with zipfile.ZipFile(io.BytesIO(book)) as zf:
+        vba = zf.read("xl/vbaProject.bin")
+    code, _, err = run_case(tmp_path, {"new.csv": "a,1,2,3\nb,4,5,6\nc,7,8,10\n"},
+                            ["import", "{d}/job.xlsm", "--reference", "{d}/new.csv",
+                             "--in-place"])
+    assert code == 0, err
+    with zipfile.ZipFile(tmp_path / "job.xlsm") as zf:
+        assert zf.read("xl/vbaProject.bin") == vba
+        assert MACRO_BOOK in zf.read("[Content_Types].xml").decode()
+        assert "vbaProject.bin" in zf.read("xl/_rels/workbook.xml.rels").decode()
+    ws = load_workbook(tmp_path / "job.xlsm", keep_vba=True)["Reference"]
+    assert [ws[f"A{r}"].value for r in (2, 3, 4)] == ["a", "b", "c"]
+
+
+def test_import_of_a_macro_workbook_to_xlsx_is_refused(tmp_path):
+    (tmp_path / "job.xlsm").write_bytes(macro_workbook())
+    code, _, err = run_case(tmp_path, {"new.csv": "a,1,2,3\nb,4,5,6\nc,7,8,10\n"},
+                            ["import", "{d}/job.xlsm", "--reference", "{d}/new.csv", "-o",
+                             "{d}/out.xlsx"], inputs=["job.xlsm", "new.csv"])
+    assert code == 2
+    assert one_error(err) == (f"{tmp_path / 'out.xlsx'}: job.xlsm holds macros, which a .xlsx "
+                              "file cannot keep: give the output the suffix .xlsm")
+    assert not (tmp_path / "out.xlsx").exists()
+
+
+# ---------------------------------------------------------------------- demo
+def test_demo_replaces_only_its_own_outputs(tmp_path):
+    out = tmp_path / "out"
+    code, _, err = run_case(tmp_path, {}, ["demo", "--outdir", "{d}/out"])
+    assert code == 0, err
+    first = [(out / n).stat().st_ino for n in ("example.xlsx", "example_report.xlsx")]
+    code, _, err = run_case(tmp_path, {}, ["demo", "--outdir", "{d}/out"])
+    assert code == 0, err  # its own earlier outputs: replaced (a new file each, renamed)
+    assert [(out / n).stat().st_ino for n in ("example.xlsx", "example_report.xlsx")] != first
+    save_workbook(template(), out / "example.xlsx", force=True)  # now the user's own
+    code, _, err = run_case(tmp_path, {}, ["demo", "--outdir", "{d}/out"],
+                            inputs=["out/example.xlsx"])
+    assert code == 2
+    assert one_error(err) == (f"{out / 'example.xlsx'}: the file exists and was not written "
+                              "by 'coordfit demo': move it away, choose another --outdir, or "
+                              "add --force")
+    code, _, err = run_case(tmp_path, {}, ["demo", "--outdir", "{d}/out", "--force"])
+    assert code == 0, err
+
+
+def test_demo_keeps_a_users_file_with_a_reports_name(tmp_path):
+    (tmp_path / "out").mkdir()
+    code, _, err = run_case(tmp_path, {"out/example_report.xlsx": "my notes"},
+                            ["demo", "--outdir", "{d}/out"])
+    assert code == 2
+    assert "example_report.xlsx: the file exists and was not written by 'coordfit demo'" in err
+    assert not (tmp_path / "out" / "example.xlsx").exists()
+
+
+# ---------------------------------------------------------------------- batch faults
+def test_batch_full_disk_at_the_summary_writes_neither_and_lists_the_failures(tmp_path,
+                                                                             monkeypatch):
+    real_open, real_write = os.open, os.write
+    summary_fds = set()
+
+    def tracking_open(path, flags, mode=0o777, **kw):
+        fd = real_open(path, flags, mode, **kw)
+        if ".summary.csv." in str(path):
+            summary_fds.add(fd)
+        return fd
+
+    def full(fd, data):
+        if fd in summary_fds:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real_write(fd, data)
+
+    monkeypatch.setattr(safe_write.os, "open", tracking_open)
+    monkeypatch.setattr(safe_write.os, "write", full)
+    files = {**PAIR, "bad.csv": "a,1,2\n"}
+    code, _, err = run_case(tmp_path, files, ["batch", "{d}/m.csv,{d}/r.csv",
+                                              "{d}/bad.csv,{d}/r.csv", "-o", "{d}/out",
+                                              "--jobs", "1"])
+    assert code == 2
+    lines = err.splitlines()
+    assert lines[0].startswith(f"  {tmp_path / 'bad.csv'},{tmp_path / 'r.csv'}: ")
+    assert lines[1:] == [
+        f"coordfit: error: {tmp_path / 'out' / 'summary.csv'}: the disk is full: free some "
+        "space (or choose another folder) and run again; summary.xlsx and summary.csv were not "
+        "written, the reports of 1 of 2 inputs were"]
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["m_report.xlsx"]
+
+
+def test_batch_worker_that_dies_fails_its_input_alone(tmp_path, monkeypatch):
+    import excel_addin.batch as batch
+
+    real = batch.make_report
+
+    def dies(path, *args, **kwargs):
+        if Path(path).name == "two.xlsx":
+            os.kill(os.getpid(), signal.SIGKILL)  # the worker process, as kill -9 does
+        return real(path, *args, **kwargs)
+
+    monkeypatch.setattr(batch, "make_report", dies)
+    code, _, err = run_case(tmp_path, {n: template() for n in ("one.xlsx", "two.xlsx",
+                                                                "three.xlsx", "four.xlsx")},
+                            ["batch", "{d}/one.xlsx", "{d}/two.xlsx", "{d}/three.xlsx",
+                             "{d}/four.xlsx", "-o", "{d}/out", "--jobs", "2"])
+    assert code == 101, err
+    rows = [r for r in load_workbook(tmp_path / "out" / "summary.xlsx").active.iter_rows(
+        min_row=2, values_only=True)]
+    assert [(Path(r[0]).name, r[1]) for r in rows] == [
+        ("one.xlsx", "ok"), ("two.xlsx", "error"), ("three.xlsx", "ok"), ("four.xlsx", "ok")]
+    assert rows[1][9] == ("the process working on this input ended unexpectedly (killed by "
+                          "SIGKILL); no report is listed for it: run it again, and report it "
+                          "with this input if it happens again")
+    assert sorted(p.name for p in (tmp_path / "out").glob("*_report.xlsx")) == [
+        "four_report.xlsx", "one_report.xlsx", "three_report.xlsx"]
+    assert f"  {tmp_path / 'two.xlsx'}: the process working on this input ended" in err
+
+
+def big_pair(tmp_path, k: int, n: int = 1500) -> str:
+    """A pair of point files large enough that its report takes a noticeable time."""
+    rng = np.random.default_rng(k)
+    xyz = rng.uniform(0, 1000, (n, 3))
+    moved = xyz + 5 + rng.normal(0, 0.001, (n, 3))
+    for name, coords in ((f"m{k}.csv", xyz), (f"r{k}.csv", moved)):
+        (tmp_path / name).write_text("".join(f"p{i},{x:.4f},{y:.4f},{z:.4f}\n"
+                                             for i, (x, y, z) in enumerate(coords)))
+    return f"{tmp_path / f'm{k}.csv'},{tmp_path / f'r{k}.csv'}"
+
+
+def children(pid: int) -> list:
+    try:
+        return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+    except OSError:
+        return []
+
+
+def gone(pid: int) -> bool:
+    """The process has ended (a zombie no one reaps counts as ended)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] in "ZX"
+    except OSError:
+        return True
+
+
+def start_batch(tmp_path, pairs: int):
+    items = [big_pair(tmp_path, k) for k in range(pairs)]
+    inputs = sorted(tmp_path.glob("*.csv"))
+    before = {p: digest(p) for p in inputs}
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen([sys.executable, "-m", "excel_addin.cli", "batch", *items, "-o",
+                             str(tmp_path / "out"), "--jobs", "2"], cwd=tmp_path, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return proc, inputs, before
+
+
+def wait_until(condition, seconds: float = TIME_LIMIT) -> None:
+    deadline = time.monotonic() + seconds
+    while not condition():
+        assert time.monotonic() < deadline, "timed out"
+        time.sleep(0.02)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_batch_stopped_by_a_signal_stops_its_workers_and_writes_the_summary(tmp_path, sig):
+    proc, inputs, before = start_batch(tmp_path, 8)
+    try:
+        wait_until(lambda: len(children(proc.pid)) == 2)
+        workers = children(proc.pid)
+        wait_until(lambda: any((tmp_path / "out").glob("*_report.xlsx")))
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=TIME_LIMIT)
+    finally:
+        proc.kill()
+    assert proc.returncode == 128 + sig
+    assert "Traceback" not in err and "internal error" not in err, err
+    wait_until(lambda: all(gone(w) for w in workers), 5)
+    rows = list(csv.DictReader((tmp_path / "out" / "summary.csv").read_text().splitlines()))
+    status = [r["status"] for r in rows]
+    assert len(rows) == 8 and "stopped" in status
+    assert any(r["report"] for r in rows)  # the stop came after the first report
+    assert set(status) <= {"ok", "stopped"}
+    assert {r["message"] for r in rows if r["status"] == "stopped"} <= {
+        f"not done: the batch was stopped by {sig.name}",
+        f"stopped by {sig.name} just after its report was written: the report is complete, "
+        "its figures are not in this summary"}
+    done = status.count("ok")
+    assert err.strip().splitlines()[-1] == (
+        f"coordfit: stopped by {sig.name}: {done} of 8 inputs done; summary: "
+        f"{tmp_path / 'out' / 'summary.xlsx'}, {tmp_path / 'out' / 'summary.csv'}")
+    reports = sorted(p.name for p in (tmp_path / "out").iterdir() if p.name.endswith(".xlsx")
+                     and p.name != "summary.xlsx")
+    assert reports == sorted(Path(r["report"]).name for r in rows if r["report"])
+    assert all(r["report"] for r in rows if r["status"] == "ok")
+    assert not [p for p in (tmp_path / "out").iterdir() if p.name.startswith(".")]
+    assert {p: digest(p) for p in inputs} == before
+
+
+def test_batch_worker_killed_from_outside_fails_one_input(tmp_path):
+    proc, inputs, before = start_batch(tmp_path, 6)
+    try:
+        wait_until(lambda: len(children(proc.pid)) == 2)
+        os.kill(children(proc.pid)[0], signal.SIGKILL)
+        _, err = proc.communicate(timeout=3 * TIME_LIMIT)
+    finally:
+        proc.kill()
+    assert proc.returncode == 101, err
+    assert "Traceback" not in err and "internal error" not in err, err
+    rows = list(csv.DictReader((tmp_path / "out" / "summary.csv").read_text().splitlines()))
+    assert sorted(r["status"] for r in rows) == ["error"] + ["ok"] * 5
+    (dead,) = [r for r in rows if r["status"] == "error"]
+    assert "ended unexpectedly (killed by SIGKILL)" in dead["message"]
+    assert {p: digest(p) for p in inputs} == before
