@@ -32,7 +32,6 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from openpyxl import Workbook
 from openpyxl.packaging.core import DocumentProperties
 from openpyxl.xml.functions import fromstring
 from tqdm import tqdm
@@ -42,19 +41,19 @@ import engine
 from .escaping import csv_text
 from .jobs import describe
 from .layout import tolerance_verdict
-from .report import REPORT_TITLE, make_report, put
+from .report import REPORT_TITLE, make_report, save_rendered
 from .safe_write import (
     check_output,
     make_folder,
     remove_stale_temporaries,
     workbook_bytes,
     write_all_atomically,
+    writing_to,
 )
 from .settings import defaults
+from .summary_layout import SUMMARY_COLUMNS, fit_columns, summary_layout
 
 SUMMARY_TITLE = "coordfit batch summary"
-SUMMARY_COLUMNS = ("input", "status", "exit_code", "verdict", "n_common", "rms", "max_ds",
-                   "max_ds_point", "report", "message")
 OWN_TITLES = (REPORT_TITLE, SUMMARY_TITLE)
 
 
@@ -394,7 +393,7 @@ def run_job_row(job: Job, *, settings: dict, force: bool) -> dict:
         row.update(n_common=result.n_common, rms=result.rms, max_ds=max_ds,
                    max_ds_point=name, verdict=verdict.split(":")[0]
                    if verdict.startswith(("PASS", "FAIL")) else "",
-                   message="; ".join(book.notes + result.warnings))
+                   message="; ".join(book.notes), **fit_columns(result))
     except engine.CoordfitError as exc:
         front_end = "workbook" if job.second is None else "cli"
         row.update(status="error", exit_code=exc.exit_code, report="",
@@ -411,25 +410,21 @@ def _given(settings: dict, _base: dict) -> dict:
     return settings
 
 
-def write_summary(rows, plan: BatchPlan) -> tuple[Path, Path]:
-    """``summary.xlsx`` and ``summary.csv`` of the batch (planned, so allowed to be written)."""
-    wb = Workbook()
-    wb.properties.title = SUMMARY_TITLE
-    wb.properties.creator = "coordfit"
-    ws = wb.active
-    ws.title = "Summary"
-    for c, name in enumerate(SUMMARY_COLUMNS, start=1):
-        put(ws, 1, c, name)
-    for r, row in enumerate(rows, start=2):
-        for c, name in enumerate(SUMMARY_COLUMNS, start=1):
-            put(ws, r, c, row[name])
+def write_summary(rows, plan: BatchPlan, settings: dict | None = None) -> tuple[Path, Path]:
+    """``summary.xlsx`` and ``summary.csv`` of the batch (planned, so allowed to be
+    written), both or neither. The workbook is a report sheet of its own (see
+    :mod:`excel_addin.summary_layout`), headed by the job of ``settings``."""
+    sheet = summary_layout(rows, settings or {}, n_inputs=len(rows))
+    files = {}
+    with writing_to(plan.summary_xlsx):
+        save_rendered([sheet], lambda wb: files.update(
+            {plan.summary_xlsx: workbook_bytes(wb, plan.summary_xlsx)}), title=SUMMARY_TITLE)
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=SUMMARY_COLUMNS, lineterminator="\n")
     writer.writeheader()
     writer.writerows({k: csv_text(v) if isinstance(v, str) else v for k, v in r.items()}
                      for r in rows)
+    files[plan.summary_csv] = buf.getvalue().encode("utf-8")
     # both or neither: a full disk never leaves a workbook without its CSV
-    write_all_atomically({plan.summary_xlsx: workbook_bytes(wb, plan.summary_xlsx),
-                          plan.summary_csv: buf.getvalue().encode("utf-8")},
-                         force=True, inputs=plan.inputs)
+    write_all_atomically(files, force=True, inputs=plan.inputs)
     return plan.summary_xlsx, plan.summary_csv

@@ -52,6 +52,34 @@ BATCH_FAILED_BASE = 100  # batch exit status: 100 + the number of inputs that fa
 DEMO_TITLE = "coordfit example"  # document title of the example workbook demo writes
 
 
+class _Refused(click.ClickException):
+    """A path refused while the command line is read, said in coordfit's words."""
+
+    exit_code = InputError.exit_code
+
+    def show(self, file=None) -> None:
+        click.echo(f"coordfit: error: {self.message}", err=True)
+
+
+class InputFile(click.ParamType):
+    """A file to read: a folder, or a file that cannot be read, is refused with one line
+    (a missing file is the reader's to name, with what to do)."""
+
+    name = "file"
+
+    def convert(self, value, param, ctx):
+        path = os.fspath(value)
+        if os.path.isdir(path):
+            raise _Refused(f"{path}: this is a folder, not a file: give the path of a file")
+        if os.path.exists(path) and not os.access(path, os.R_OK):
+            raise _Refused(f"{path}: the file cannot be read (permission denied): check its "
+                           "permissions")
+        return path
+
+
+INPUT_FILE = InputFile()
+
+
 def setting_options():
     """Click options for every setting of the schema (none given: the input's own)."""
     def decorate(fn):
@@ -127,16 +155,16 @@ def main():
 
 
 @main.command("fit")
-@click.argument("source", type=click.Path(dir_okay=False))
-@click.argument("target", type=click.Path(dir_okay=False))
+@click.argument("source", type=INPUT_FILE)
+@click.argument("target", type=INPUT_FILE)
 @setting_options()
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of the table.")
 @click.option("--format", "output_format", type=click.Choice(["text", "json", "proj", "matrix"]),
               default=None, help="Print only this: the table (text), the JSON object, the PROJ "
                                  "string, or the 4x4 matrix (rows of four numbers).")
-@click.option("--apply", "apply_path", type=click.Path(dir_okay=False), default=None,
+@click.option("--apply", "apply_path", type=INPUT_FILE, default=None,
               help="Also transform the points of this file with the fitted parameters.")
-@click.option("--out", "out_path", type=click.Path(dir_okay=False), default=None,
+@click.option("--out", "out_path", type=click.Path(), default=None,
               help="With --apply: write the transformed points to this CSV or TXT file.")
 @export_options
 @click.option("--force", is_flag=True, help="Overwrite an existing --out file.")
@@ -205,12 +233,12 @@ def fit_command(source, target, as_json, output_format, apply_path, out_path, se
 
 
 @main.command("apply")
-@click.argument("points", type=click.Path(dir_okay=False))
-@click.option("--params", "params_path", required=True, type=click.Path(dir_okay=False),
+@click.argument("points", type=INPUT_FILE)
+@click.option("--params", "params_path", required=True, type=INPUT_FILE,
               help="JSON written by 'coordfit fit --json'.")
 @click.option("--inverse", is_flag=True,
               help="Transform from the reference back to the measured system.")
-@click.option("--out", "out_path", type=click.Path(dir_okay=False), default=None,
+@click.option("--out", "out_path", type=click.Path(), default=None,
               help="Write the CSV here instead of standard output.")
 @click.option("--force", is_flag=True, help="Overwrite an existing --out file.")
 @click.option("--decimals", type=click.IntRange(0, 12), default=6, show_default=True)
@@ -258,11 +286,11 @@ def apply_command(points, params_path, inverse, out_path, force, decimals, separ
 
 
 @main.command("template")
-@click.argument("path", type=click.Path(dir_okay=False))
+@click.argument("path", type=click.Path())
 @click.option("--example", is_flag=True, help="Fill in the first paper's Table 1.")
-@click.option("--measured", "measured_path", type=click.Path(dir_okay=False), default=None,
+@click.option("--measured", "measured_path", type=INPUT_FILE, default=None,
               help="Fill the Measured table with the points of this CSV/TXT file.")
-@click.option("--reference", "reference_path", type=click.Path(dir_okay=False), default=None,
+@click.option("--reference", "reference_path", type=INPUT_FILE, default=None,
               help="Fill the Reference table with the points of this CSV/TXT file.")
 @setting_options()
 @click.option("--force", is_flag=True, help="Overwrite an existing file.")
@@ -289,12 +317,12 @@ def template_command(path, example, measured_path, reference_path, force, **opti
 
 
 @main.command("import")
-@click.argument("workbook", type=click.Path(dir_okay=False))
-@click.option("--measured", "measured_path", type=click.Path(dir_okay=False), default=None,
+@click.argument("workbook", type=INPUT_FILE)
+@click.option("--measured", "measured_path", type=INPUT_FILE, default=None,
               help="Replace the Measured table with the points of this CSV/TXT file.")
-@click.option("--reference", "reference_path", type=click.Path(dir_okay=False), default=None,
+@click.option("--reference", "reference_path", type=INPUT_FILE, default=None,
               help="Replace the Reference table with the points of this CSV/TXT file.")
-@click.option("-o", "--output", type=click.Path(dir_okay=False), default=None,
+@click.option("-o", "--output", type=click.Path(), default=None,
               help="The new workbook (default: WORKBOOK_imported.xlsx beside it).")
 @click.option("--in-place", is_flag=True, help="Replace WORKBOOK itself (atomically).")
 @click.option("--force", is_flag=True, help="Overwrite an existing output file.")
@@ -320,8 +348,8 @@ def import_command(workbook, measured_path, reference_path, output, in_place, fo
 
 
 @main.command("report")
-@click.argument("inputs", nargs=-1, required=True, type=click.Path(dir_okay=False))
-@click.option("-o", "--output", type=click.Path(dir_okay=False), default=None,
+@click.argument("inputs", nargs=-1, required=True, type=INPUT_FILE)
+@click.option("-o", "--output", type=click.Path(), default=None,
               help="Report file (default: NAME_report.xlsx beside the (measured) input).")
 @setting_options()
 @click.option("--pdf", is_flag=True,
@@ -358,7 +386,7 @@ def report_command(inputs, output, pdf, force, **options):
 
 @main.command("batch")
 @click.argument("inputs", nargs=-1, required=True)
-@click.option("-o", "--outdir", required=True, type=click.Path(file_okay=False),
+@click.option("-o", "--outdir", required=True, type=click.Path(),
               help="Folder for the reports and summary.xlsx / summary.csv.")
 @setting_options()
 @click.option("--jobs", "workers", type=click.IntRange(1, 512), default=None,
@@ -394,7 +422,7 @@ def batch_command(inputs, outdir, workers, force, **options):
         done = sum(r["status"] == "ok" for r in rows)
         with deferred_signals() as came:
             try:
-                xlsx, csv_path = write_summary(rows, plan)
+                xlsx, csv_path = write_summary(rows, plan, settings)
             except InputError as exc:
                 raise InputError(exc.reason.replace("nothing was written", (
                     f"{plan.summary_xlsx.name} and {plan.summary_csv.name} were not written, "
@@ -421,7 +449,7 @@ def batch_command(inputs, outdir, workers, force, **options):
 @click.option("--wheel", default=None, metavar="URL",
               help="URL of the coordfit wheel that xlwings Lite installs (required: "
                    "coordfit is not on a package index).")
-@click.option("--outdir", type=click.Path(file_okay=False), default=None,
+@click.option("--outdir", type=click.Path(), default=None,
               help="Write main.py and requirements.txt here instead of printing them.")
 @click.option("--force", is_flag=True, help="Overwrite existing files.")
 def lite_command(wheel, outdir, force):
@@ -444,7 +472,7 @@ def lite_command(wheel, outdir, force):
 
 
 @main.command("demo")
-@click.option("--outdir", type=click.Path(file_okay=False), default="out", show_default=True)
+@click.option("--outdir", type=click.Path(), default="out", show_default=True)
 @click.option("--force", is_flag=True,
               help="Overwrite example.xlsx and example_report.xlsx even when they are not "
                    "this command's own earlier outputs.")

@@ -116,10 +116,10 @@ def write_report(book, result, output, *, force: bool, input_name: str, inputs=(
     return sheets
 
 
-def save_rendered(sheets: list, save) -> None:
+def save_rendered(sheets: list, save, *, title: str = REPORT_TITLE) -> None:
     """Render ``sheets`` and pass the workbook to ``save(workbook)``. Should ``save``
     fail, the streamed sheets are closed and their temporary files removed."""
-    wb = render(sheets)
+    wb = render(sheets, title=title)
     try:
         save(wb)
     finally:
@@ -148,17 +148,19 @@ def _as_text(cell):
     return cell
 
 
-def render(sheets: list) -> Workbook:
-    """An openpyxl workbook of the laid-out sheets, streamed (write-only: save it once)."""
+def render(sheets: list, *, title: str = REPORT_TITLE) -> Workbook:
+    """An openpyxl workbook of the laid-out sheets, streamed (write-only: save it once).
+    ``title`` is the document's title (what marks coordfit's own outputs) and the
+    centre of every page's footer."""
     wb = Workbook(write_only=True)
-    wb.properties.title = REPORT_TITLE
+    wb.properties.title = title
     wb.properties.creator = "coordfit"
     for layout in sheets:
-        _render_sheet(wb.create_sheet(layout.title[:31]), layout)
+        _render_sheet(wb.create_sheet(layout.title[:31]), layout, title)
     return wb
 
 
-def _render_sheet(ws, layout: SheetLayout) -> None:
+def _render_sheet(ws, layout: SheetLayout, title: str = REPORT_TITLE) -> None:
     # a streamed sheet takes its columns' and rows' set-up before the first row is sent
     widths = column_widths(layout)
     for col, width in widths.items():
@@ -172,7 +174,7 @@ def _render_sheet(ws, layout: SheetLayout) -> None:
         wrapped[row] = first
     if layout.freeze:
         ws.freeze_panes = layout.freeze
-    _page_setup(ws, layout, widths)
+    _page_setup(ws, layout, widths, title)
     cells = _CellMaker(ws, layout.formats)
     headers = set(layout.header_rows)
     for r, row in enumerate(layout.rows, start=1):
@@ -240,7 +242,7 @@ class _CellMaker:
         return cell
 
 
-def _page_setup(ws, layout: SheetLayout, widths: dict) -> None:
+def _page_setup(ws, layout: SheetLayout, widths: dict, title: str = REPORT_TITLE) -> None:
     """Printed one page wide, the header row on every page, landscape where wide, and
     the job, input, date and page number in the margins."""
     if layout.print_area:
@@ -251,16 +253,45 @@ def _page_setup(ws, layout: SheetLayout, widths: dict) -> None:
         ws, landscape=wide or bool(layout.charts),
         title_row=layout.freeze == "A2" and len(layout.rows) > 1,  # a table under a header
         one_page=bool(layout.charts) or len(layout.rows) <= PAGE_ROWS,
-        footer_left="&A", footer_centre=REPORT_TITLE)  # the sheet's name, the document
-    left, centre, right = layout.page_header
-    ws.oddHeader.left.text = _header_text(left)
-    ws.oddHeader.center.text = _header_text(centre)
-    ws.oddHeader.right.text = _header_text(right)
+        footer_left="&A", footer_centre=title)  # the sheet's name, the document
+    left, centre, right = header_texts(layout.page_header)
+    ws.oddHeader.left.text = left
+    ws.oddHeader.center.text = centre
+    ws.oddHeader.right.text = right
 
 
-def _header_text(text: str) -> str:
-    """Header text as Excel reads it: ``&`` starts a code, so a literal one is doubled."""
-    return str(text).replace("&", "&&")[:250]
+HEADER_LIMIT = 255  # Excel's longest page header, its &L, &C and &R codes included
+
+
+def header_texts(parts, limit: int = HEADER_LIMIT) -> tuple:
+    """The left, centre and right page header as Excel reads them, within its limit.
+
+    ``&`` starts a code, so a literal one is doubled. When the three together (each
+    with its two-character section code) pass ``limit``, the longest part is cut,
+    ending in ``…``, until they fit; a doubled ``&`` is never split.
+
+    Examples
+    --------
+    >>> header_texts(("A & B", "", "report"))
+    ('A && B', '', 'report')
+    >>> [len(p) for p in header_texts(("x" * 300, "job.xlsx", "report 2026-01-01"))]
+    [224, 8, 17]
+    """
+    texts = [str(t or "").replace("&", "&&") for t in parts]
+
+    def total():
+        return sum(len(t) + 2 for t in texts if t)
+
+    while total() > limit:
+        k = max(range(len(texts)), key=lambda i: len(texts[i]))
+        others = max(len(t) for i, t in enumerate(texts) if i != k)
+        # down to the next longest at most: then that one is cut in turn
+        keep = max(len(texts[k]) - (total() - limit) - 1, min(others, len(texts[k]) - 2), 0)
+        cut = texts[k][:keep]
+        if (len(cut) - len(cut.rstrip("&"))) % 2:  # half of a doubled &
+            cut = cut[:-1]
+        texts[k] = cut + "\u2026"
+    return tuple(texts)
 
 
 PORTRAIT_CHARS = 110   # columns wider than this (in characters) print landscape

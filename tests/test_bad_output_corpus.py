@@ -466,3 +466,125 @@ def test_batch_worker_killed_from_outside_fails_one_input(tmp_path):
     (dead,) = [r for r in rows if r["status"] == "error"]
     assert "ended unexpectedly (killed by SIGKILL)" in dead["message"]
     assert {p: digest(p) for p in inputs} == before
+
+
+# ---------------------------------------------------------------------- messages
+def test_batch_shows_no_progress_bar_unless_on_a_terminal(tmp_path):
+    import fcntl
+    import pty
+    import struct
+    import termios
+
+    args = ["batch", "{d}/m.csv,{d}/r.csv", "-o", "{d}/out"]
+    code, out, err = run_process(tmp_path, PAIR, args)
+    assert code == 0, err
+    assert err == ""
+    assert out.splitlines()[0] == (f"1 of 1 inputs done; summary: {tmp_path / 'out'}/summary"
+                                   f".xlsx, {tmp_path / 'out'}/summary.csv")
+    main_end, terminal = pty.openpty()
+    fcntl.ioctl(terminal, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 100, 0, 0))
+    try:
+        code, _, _ = run_process(tmp_path, {}, args + ["--force"], inputs=["m.csv", "r.csv"],
+                                 stdin=subprocess.DEVNULL, pass_fds=(terminal,),
+                                 preexec_fn=lambda: os.dup2(terminal, 2))
+        shown = os.read(main_end, 65536).decode()
+    finally:
+        os.close(main_end)
+        os.close(terminal)
+    assert code == 0
+    assert "coordfit batch: 100%" in shown  # a terminal does get the bar
+
+
+def library_warnings_then_an_error(tmp_path) -> str:
+    """coordfit fit, whose job first makes numpy and openpyxl warn, then fails."""
+    return ("import sys, warnings\n"
+            "import numpy as np\n"
+            "from engine.errors import InputError\n"
+            "from excel_addin import cli\n"
+            "def job(*args, **kwargs):\n"
+            "    np.float64(1.0) / np.float64(0.0)\n"
+            "    warnings.warn('Unknown extension is not supported and will be removed')\n"
+            "    raise InputError('the job failed', source='m.csv')\n"
+            "cli.run_job = job\n"
+            f"sys.argv = ['coordfit', 'fit', {str(tmp_path / 'm.csv')!r}, "
+            f"{str(tmp_path / 'r.csv')!r}]\n"
+            "cli.main()\n")
+
+
+@pytest.mark.parametrize("debug", [False, True])
+def test_library_warnings_only_with_coordfit_debug(tmp_path, debug):
+    for name, text in PAIR.items():
+        (tmp_path / name).write_text(text)
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    env.pop("COORDFIT_DEBUG", None)
+    if debug:
+        env["COORDFIT_DEBUG"] = "1"
+    done = subprocess.run([sys.executable, "-c", library_warnings_then_an_error(tmp_path)],
+                          env=env, capture_output=True, text=True, timeout=TIME_LIMIT)
+    assert done.returncode == 2
+    if debug:
+        assert "RuntimeWarning: divide by zero" in done.stderr
+        assert "UserWarning: Unknown extension" in done.stderr
+    else:
+        assert done.stderr == "coordfit: error: m.csv: the job failed\n"
+
+
+@pytest.mark.parametrize("args, path", [
+    (["fit", "{d}/folder", "{d}/r.csv"], "{d}/folder"),
+    (["fit", "{d}/m.csv", "{d}/folder"], "{d}/folder"),
+    (["fit", "{d}/m.csv", "{d}/r.csv", "--apply", "{d}/folder"], "{d}/folder"),
+    (["apply", "{d}/m.csv", "--params", "{d}/folder"], "{d}/folder"),
+    (["report", "{d}/folder"], "{d}/folder"),
+    (["template", "{d}/t.xlsx", "--measured", "{d}/folder"], "{d}/folder"),
+    (["import", "{d}/folder", "--measured", "{d}/m.csv"], "{d}/folder"),
+])
+def test_a_folder_as_input_gets_one_line(tmp_path, args, path):
+    (tmp_path / "folder").mkdir()
+    code, out, err = run_case(tmp_path, PAIR, args)
+    assert code == 2
+    assert err == (f"coordfit: error: {path.format(d=tmp_path)}: this is a folder, not a file: "
+                   "give the path of a file\n")
+    assert "Usage:" not in err + out
+
+
+def test_an_unreadable_input_gets_one_line(tmp_path, monkeypatch):
+    real_access = os.access
+    monkeypatch.setattr(os, "access", lambda p, mode, **kw: False if str(p).endswith("m.csv")
+                        else real_access(p, mode, **kw))
+    code, out, err = run_case(tmp_path, PAIR, ["fit", "{d}/m.csv", "{d}/r.csv"])
+    assert code == 2
+    assert err == (f"coordfit: error: {tmp_path / 'm.csv'}: the file cannot be read (permission "
+                   "denied): check its permissions\n")
+
+
+def test_an_output_folder_that_is_a_file_gets_one_line(tmp_path):
+    code, _, err = run_case(tmp_path, PAIR, ["demo", "--outdir", "{d}/m.csv"])
+    assert code == 2
+    assert err == (f"coordfit: error: {tmp_path / 'm.csv'}: a part of this path is a file, not "
+                   "a folder: choose another output folder\n")
+
+
+def test_a_long_job_header_is_cut_to_excels_limit(tmp_path):
+    project = "Bridge & tunnel survey " + "x" * 300
+    code, _, err = run_case(tmp_path, PAIR, ["report", "{d}/m.csv", "{d}/r.csv", "-o",
+                                             "{d}/r.xlsx", "--project", project])
+    assert code == 0, err
+    with zipfile.ZipFile(tmp_path / "r.xlsx") as zf:
+        sheets = [n for n in zf.namelist() if n.startswith("xl/worksheets/sheet")]
+        headers = [_odd_header(zf.read(n)) for n in sheets]
+    assert headers and all(h is not None for h in headers)
+    for header in headers:
+        assert len(header) == 255
+        assert header.startswith("&LBridge && tunnel survey xxx")
+        left = header[2:header.index("&C")]
+        assert left.endswith("x\u2026")
+        assert header.endswith(f"&Cm.csv, r.csv&Rreport {time.strftime('%Y-%m-%d')}")
+
+
+def _odd_header(xml: bytes):
+    from openpyxl.xml.functions import fromstring
+
+    node = fromstring(xml).find(
+        "{http://schemas.openxmlformats.org/spreadsheetml/2006/main}headerFooter/"
+        "{http://schemas.openxmlformats.org/spreadsheetml/2006/main}oddHeader")
+    return None if node is None else node.text

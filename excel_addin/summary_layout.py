@@ -1,0 +1,63 @@
+"""What a batch's summary looks like: one row per input, laid out as a report sheet.
+
+The summary workbook is drawn by the report's own writer
+(:func:`excel_addin.report.render`) from the :class:`~excel_addin.layout.SheetLayout`
+built here, so it gets the report's bold header row, fitted widths, print titles,
+and the job header and footer on every printed page. ``summary.csv`` has the
+same columns.
+
+Examples
+--------
+>>> sheet = summary_layout([{"input": "job.xlsx", "status": "ok", "rms": 0.0123}], {},
+...                        n_inputs=1)
+>>> sheet.rows[0][:4], sheet.rows[1][5], sheet.header_rows, sheet.freeze
+(['input', 'status', 'exit_code', 'verdict'], 0.0123, (1,), 'A2')
+"""
+from __future__ import annotations
+
+import datetime
+
+from .layout import SheetLayout, page_header
+
+# the first ten columns keep the places they have always had (scripts read them by
+# position); the columns added later follow
+SUMMARY_COLUMNS = ("input", "status", "exit_code", "verdict", "n_common", "rms", "max_ds",
+                   "max_ds_point", "report", "message", "model", "n_check", "outliers",
+                   "warnings")
+LENGTH_FORMAT = "0.0000"  # rms and max dS, in the units of each input
+TEXT_WIDTHS = {"input": 30, "report": 30, "message": 48, "warnings": 48, "outliers": 20}
+
+
+def summary_layout(rows: list, settings: dict, *, n_inputs: int,
+                   now: datetime.datetime | None = None) -> SheetLayout:
+    """The Summary sheet of a batch: a header row, then one row per input in order.
+
+    Parameters
+    ----------
+    rows : list of dict
+        The batch's summary rows (keys :data:`SUMMARY_COLUMNS`).
+    settings : dict
+        The batch's settings: their job fields (project, operator, ...) head every
+        printed page, as in a report.
+    n_inputs : int
+        Shown in the page header beside the job.
+    """
+    column = {name: k for k, name in enumerate(SUMMARY_COLUMNS, start=1)}
+    return SheetLayout(
+        title="Summary",
+        rows=[list(SUMMARY_COLUMNS)] + [[row.get(name) for name in SUMMARY_COLUMNS]
+                                        for row in rows],
+        header_rows=(1,),
+        formats={column["rms"]: LENGTH_FORMAT, column["max_ds"]: LENGTH_FORMAT},
+        widths={column[name]: width for name, width in TEXT_WIDTHS.items()},
+        freeze="A2",
+        page_header=page_header(settings, f"batch of {n_inputs} inputs", now),
+    )
+
+
+def fit_columns(result) -> dict:
+    """The summary's columns that come from one input's fit: model, check points,
+    outliers (their names) and warnings."""
+    flagged = [name for name, out in zip(result.target_names, result.outliers) if out]
+    return {"model": result.model, "n_check": len(result.check),
+            "outliers": ", ".join(flagged), "warnings": "; ".join(result.warnings)}
