@@ -66,6 +66,7 @@ class Job:
     second: str | None
     output: Path | None          # None: skipped
     skip_reason: str = ""
+    fresh: bool = False          # the output did not exist when the batch was planned
 
 
 @dataclass
@@ -133,6 +134,7 @@ def plan_batch(inputs, outdir, *, force: bool = False) -> BatchPlan:
     for job in plan.jobs:
         if not job.skip_reason:
             job.output = _free_name(outdir, Path(job.first).stem, reserved)
+            job.fresh = not job.output.exists()
             reserved.add(job.output.resolve())
     return plan
 
@@ -160,14 +162,22 @@ class BatchStopped(BaseException):
         self.rows = rows
 
 
+EXECUTORS = ("local", "dask")
+
+
 def run_batch(plan: BatchPlan, *, settings: dict, force: bool = False, progress: bool = True,
-              jobs: int = 1):
+              jobs: int = 1, executor: str = "local", scheduler: str | None = None):
     """Process every job of ``plan``; returns the summary rows (dicts), in plan order.
 
     With ``jobs`` > 1 the inputs are processed by that many worker processes; the
     rows, the reports and their order are those of a serial run. A worker that dies
     (killed, out of memory) fails the input it was working on, and only that one: a
     new worker takes the remaining inputs. The progress bar shows on a terminal only.
+
+    With ``executor="dask"`` each input is a task on dask.distributed: on the
+    cluster whose scheduler is at ``scheduler``, or on a LocalCluster of ``jobs``
+    worker processes on this machine (see :func:`excel_addin.dask_batch.run_on_dask`);
+    the rows are those of the local run.
 
     Raises
     ------
@@ -183,7 +193,12 @@ def run_batch(plan: BatchPlan, *, settings: dict, force: bool = False, progress:
                disable=None if progress else True)  # None: shown on a terminal only
     try:
         with bar, _stopped_by_signals():
-            if jobs <= 1 or len(plan.jobs) <= 1:
+            if executor == "dask":
+                from .dask_batch import run_on_dask
+
+                run_on_dask(plan.jobs, work, rows, bar.update, scheduler=scheduler,
+                            workers=jobs)
+            elif jobs <= 1 or len(plan.jobs) <= 1:
                 for index, job in enumerate(plan.jobs):
                     rows[index] = work(job)
                     bar.update()
@@ -350,10 +365,11 @@ def _blank_row(job: Job) -> dict:
     return row
 
 
-def died_row(job: Job, exitcode: int | None) -> dict:
-    """The row of an input whose worker process ended while working on it."""
-    how = (f"killed by {signal.Signals(-exitcode).name}" if exitcode and exitcode < 0
-           else f"exit status {exitcode}")
+def died_row(job: Job, exitcode: int | None = None, how: str | None = None) -> dict:
+    """The row of an input whose worker process ended while working on it (its exit
+    code, or ``how`` it was lost, in words)."""
+    how = how or (f"killed by {signal.Signals(-exitcode).name}" if exitcode and exitcode < 0
+                  else f"exit status {exitcode}")
     row = _blank_row(job)
     row.update(status="error", exit_code=1, report="",
                message=f"the process working on this input ended unexpectedly ({how}); no "
@@ -375,7 +391,12 @@ def stopped_row(job: Job, signum: int, *, written: bool = False) -> dict:
 
 
 def run_job_row(job: Job, *, settings: dict, force: bool) -> dict:
-    """Report one input of a batch; its summary row (a failure is a row, never raised)."""
+    """Report one input of a batch; its summary row (a failure is a row, never raised).
+
+    A report that did not exist when the batch was planned is this batch's own, and
+    may be replaced: an input run again (its first worker lost) gets the same row.
+    """
+    force = force or job.fresh
     row = _blank_row(job)
     if job.output is None:
         row.update(status="skipped", exit_code=None, message=job.skip_reason)

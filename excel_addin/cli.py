@@ -392,8 +392,16 @@ def report_command(inputs, output, pdf, force, **options):
 @click.option("--jobs", "workers", type=click.IntRange(1, 512), default=None,
               help="Inputs processed at once, each in its own process [default: the number "
                    "of cores].")
+@click.option("--executor", type=click.Choice(["local", "dask"]), default="local",
+              show_default=True,
+              help="Where the inputs run: processes of this machine, or tasks on "
+                   "dask.distributed (pip install 'coordfit[dask]').")
+@click.option("--scheduler", default=None, metavar="ADDRESS",
+              help="With --executor dask: the scheduler of a running cluster "
+                   "(tcp://host:8786) [default: a LocalCluster of --jobs processes on this "
+                   "machine].")
 @click.option("--force", is_flag=True, help="Overwrite existing reports and summaries.")
-def batch_command(inputs, outdir, workers, force, **options):
+def batch_command(inputs, outdir, workers, executor, scheduler, force, **options):
     """Write one report per input and a summary of them all.
 
     INPUTS are template workbooks, or pairs of point files written as
@@ -409,11 +417,14 @@ def batch_command(inputs, outdir, workers, force, **options):
         from .batch import BatchStopped, deferred_signals, plan_batch, run_batch, write_summary
 
         settings = cli_settings(options)
+        if scheduler and executor != "dask":
+            raise InputError("--scheduler goes with --executor dask")
         plan = plan_batch(inputs, outdir, force=force)
         stopped = None
         try:
             rows = run_batch(plan, settings=settings, force=force,
-                             jobs=workers or os.cpu_count() or 1)
+                             jobs=workers or os.cpu_count() or 1, executor=executor,
+                             scheduler=scheduler)
         except BatchStopped as stop:  # SIGTERM or SIGINT: the workers are stopped already
             rows, stopped = stop.rows, stop
         failed = [r for r in rows if r["status"] == "error"]

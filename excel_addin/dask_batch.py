@@ -1,0 +1,107 @@
+"""A batch on dask.distributed: each input one task, on a cluster or a LocalCluster.
+
+This is the ``--executor dask`` of ``coordfit batch`` (install with
+``pip install coordfit[dask]``). The tasks run :func:`excel_addin.batch.run_job_row`,
+the function of a local run, so the rows, their order, the exit codes and the
+per-input failure rules are the same: an input's error is its row, and a task
+whose worker died (dask retries it on another worker up to its
+``distributed.scheduler.allowed-failures`` times) fails that input alone.
+
+On a cluster of several machines the workers write the reports themselves: the
+inputs and the output folder must be at the same paths on every worker (a shared
+file system).
+
+Examples
+--------
+>>> local_cluster_options(2)["host"], local_cluster_options(2)["n_workers"]
+('127.0.0.1', 2)
+"""
+from __future__ import annotations
+
+import logging
+import os
+import warnings
+
+from engine.errors import InputError
+
+CONNECT_SECONDS = 30  # a scheduler that does not answer in this time is reported
+
+
+def local_cluster_options(workers: int) -> dict:
+    """A LocalCluster of ``workers`` single-threaded processes, reachable from this
+    machine only, without a dashboard, its logs kept for errors."""
+    return {"n_workers": max(1, workers), "threads_per_worker": 1, "processes": True,
+            "host": "127.0.0.1", "dashboard_address": None,
+            "silence_logs": logging.ERROR}
+
+
+def run_on_dask(jobs: list, work, rows: list, done, *, scheduler: str | None = None,
+                workers: int = 1) -> None:
+    """Fill ``rows`` (in the order of ``jobs``) with ``work(job)`` run as dask tasks.
+
+    Parameters
+    ----------
+    scheduler : str, optional
+        Address of a running scheduler (``tcp://host:8786``); without one a
+        LocalCluster of ``workers`` processes is started, and stopped at the end.
+    done : callable
+        Called once per finished input (the progress bar).
+
+    Raises
+    ------
+    InputError
+        dask.distributed is not installed, or the scheduler cannot be reached.
+    """
+    try:
+        from dask.distributed import Client, LocalCluster, as_completed
+    except ImportError:
+        raise InputError("the dask executor needs dask.distributed, which is not installed: "
+                         "pip install 'coordfit[dask]'") from None
+    cluster = None
+    try:
+        if scheduler is None:
+            cluster = LocalCluster(**local_cluster_options(workers))
+            client = Client(cluster)
+        else:
+            client = Client(scheduler, timeout=CONNECT_SECONDS)
+    except OSError as exc:  # the address does not answer (distributed raises OSError)
+        if cluster is not None:
+            cluster.close()
+        raise InputError(f"cannot reach the dask scheduler ({exc}): check the address and "
+                         "that the scheduler runs", source=scheduler or "LocalCluster") \
+            from None
+    futures = {}
+    try:
+        task = _Quiet(work)
+        for index, job in enumerate(jobs):
+            futures[client.submit(task, job, pure=False)] = index
+        for future in as_completed(futures):
+            index = futures[future]
+            try:
+                rows[index] = future.result()
+            except Exception as exc:  # the task's worker died (KilledWorker) or was lost
+                from .batch import died_row
+
+                rows[index] = died_row(jobs[index], how=f"dask: {type(exc).__name__}")
+            future.release()  # its row is here: never computed again for a lost worker
+            done()
+    finally:
+        if futures:
+            client.cancel(list(futures))
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+class _Quiet:
+    """``work`` as a task: library warnings stay hidden unless COORDFIT_DEBUG is set,
+    as on the command line (a dask worker does not inherit the parent's filters)."""
+
+    def __init__(self, work):
+        self.work = work
+
+    def __call__(self, job):
+        with warnings.catch_warnings():
+            if not os.environ.get("COORDFIT_DEBUG"):
+                warnings.simplefilter("ignore")
+            return self.work(job)

@@ -1,0 +1,131 @@
+"""``coordfit batch --executor dask``: the same summary, order, exit code and failure rows
+as the local run, on a LocalCluster started by coordfit or on a running scheduler."""
+import csv
+import os
+import signal
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+from test_bad_input_corpus import M_TEXT, R_TEXT, digest, setting, template, time_limit
+
+from excel_addin.cli import main
+from excel_addin.workbook_io import save_workbook
+
+distributed = pytest.importorskip("distributed")
+
+DASK_SECONDS = 120  # a LocalCluster's start and stop included, on a busy machine
+
+
+@pytest.fixture
+def inputs(tmp_path):
+    """Workbooks with and without a tolerance, a point-file pair, and a bad input."""
+    save_workbook(template(edit=setting("tolerance", 1.0)), tmp_path / "pass.xlsx")
+    save_workbook(template(edit=setting("tolerance", 0.1)), tmp_path / "fail.xlsx")
+    save_workbook(template(), tmp_path / "plain.xlsx")
+    (tmp_path / "m.csv").write_text(M_TEXT)
+    (tmp_path / "r.csv").write_text(R_TEXT)
+    (tmp_path / "bad.csv").write_text("a,1,2\n")
+    pairs = [f"{tmp_path / m},{tmp_path / 'r.csv'}" for m in ("m.csv", "bad.csv")]
+    items = [str(tmp_path / n) for n in ("pass.xlsx", "fail.xlsx", "plain.xlsx")] + pairs
+    return tmp_path, items
+
+
+def run_batch_cli(items, outdir, *extra, seconds=DASK_SECONDS):
+    with time_limit(seconds):
+        result = CliRunner().invoke(main, ["batch", *items, "-o", str(outdir), "--tolerance",
+                                           "0.5", *extra])
+    assert "Traceback" not in result.stderr and "internal error" not in result.stderr
+    return result
+
+
+def summary(outdir: Path) -> list:
+    """The summary rows, with the report's folder left out (each run has its own)."""
+    with open(outdir / "summary.csv", newline="", encoding="utf-8") as fh:
+        rows = list(csv.DictReader(fh))
+    for row in rows:
+        row["report"] = Path(row["report"]).name if row["report"] else ""
+    return rows
+
+
+def test_dask_batch_on_a_local_cluster_equals_the_serial_run(inputs):
+    folder, items = inputs
+    before = {p: digest(p) for p in folder.iterdir()}
+    serial = run_batch_cli(items, folder / "serial", "--jobs", "1")
+    dask = run_batch_cli(items, folder / "dask", "--executor", "dask", "--jobs", "2")
+    assert serial.exit_code == dask.exit_code == 101
+    assert dask.stdout.replace("/dask/", "/serial/") == serial.stdout
+    assert dask.stderr == serial.stderr
+    rows = summary(folder / "dask")
+    assert rows == summary(folder / "serial")
+    assert [r["status"] for r in rows] == ["ok", "ok", "ok", "ok", "error"]
+    assert [r["verdict"] for r in rows] == ["PASS", "FAIL", "", "PASS", ""]
+    assert sorted(p.name for p in (folder / "dask").glob("*_report.xlsx")) == [
+        "fail_report.xlsx", "m_report.xlsx", "pass_report.xlsx", "plain_report.xlsx"]
+    assert {p: digest(p) for p in before} == before
+
+
+@pytest.fixture
+def cluster():
+    """A running cluster of two single-threaded workers, as a user's would be."""
+    from dask.distributed import LocalCluster
+
+    from excel_addin.dask_batch import local_cluster_options
+
+    with time_limit(DASK_SECONDS):
+        local = LocalCluster(**local_cluster_options(2))
+    try:
+        yield local
+    finally:
+        local.close()
+
+
+def _dies_on_fail(job):
+    """A task whose worker process dies on the input fail.xlsx (as a kill -9 would)."""
+    from excel_addin.batch import run_job_row
+    from excel_addin.settings import defaults
+
+    if Path(job.first).name == "fail.xlsx":
+        os.kill(os.getpid(), signal.SIGKILL)
+    return run_job_row(job, settings=defaults(), force=False)
+
+
+def test_dask_batch_on_a_running_scheduler(inputs, cluster):
+    folder, items = inputs
+    serial = run_batch_cli(items, folder / "serial", "--jobs", "1")
+    dask = run_batch_cli(items, folder / "dask", "--executor", "dask", "--scheduler",
+                         cluster.scheduler_address)
+    assert dask.exit_code == serial.exit_code == 101
+    assert summary(folder / "dask") == summary(folder / "serial")
+    assert len(cluster.workers) == 2  # the user's cluster stays up
+
+
+def test_dask_task_whose_worker_dies_fails_that_input_alone(inputs, cluster):
+    from excel_addin.batch import plan_batch
+    from excel_addin.dask_batch import run_on_dask
+
+    folder, items = inputs
+    plan = plan_batch(items, folder / "out")
+    (folder / "out").mkdir()
+    rows = [None] * len(plan.jobs)
+    # dask retries a task whose worker died (allowed-failures, 3 by default), so the
+    # inputs queued on the same worker are not lost with it; the one that kills every
+    # worker it meets fails alone
+    assert cluster.scheduler.allowed_failures == 3
+    with time_limit(DASK_SECONDS):
+        run_on_dask(plan.jobs, _dies_on_fail, rows, lambda: None,
+                    scheduler=cluster.scheduler_address)
+    assert [r["status"] for r in rows] == ["ok", "error", "ok", "ok", "error"], [
+        r["message"] for r in rows]
+    assert rows[1]["message"] == (
+        "the process working on this input ended unexpectedly (dask: KilledWorker); no report "
+        "is listed for it: run it again, and report it with this input if it happens again")
+
+
+def test_scheduler_needs_the_dask_executor(inputs):
+    folder, items = inputs
+    result = run_batch_cli(items, folder / "out", "--scheduler", "tcp://127.0.0.1:1",
+                           seconds=20)
+    assert result.exit_code == 2
+    assert result.stderr == "coordfit: error: --scheduler goes with --executor dask\n"
+    assert not (folder / "out").exists()
