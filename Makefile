@@ -35,6 +35,7 @@ bench: $(BIN)/coordfit
 	$(BIN)/python bench/bench_solvers.py
 	$(BIN)/python bench/bench_matching.py
 	$(BIN)/python bench/bench_report.py
+	$(BIN)/python bench/bench_batch.py
 	$(BIN)/python bench/bench_udfs.py
 
 clean:
