@@ -384,10 +384,14 @@ def big_pair(tmp_path, k: int, n: int = 1500) -> str:
 
 
 def children(pid: int) -> list:
-    try:
-        return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
-    except OSError:
-        return []
+    """The child processes of ``pid``, started by any of its threads."""
+    found = []
+    for task in Path(f"/proc/{pid}/task").glob("*"):
+        try:
+            found += [int(c) for c in (task / "children").read_text().split()]
+        except OSError:
+            pass
+    return found
 
 
 def gone(pid: int) -> bool:
@@ -398,14 +402,21 @@ def gone(pid: int) -> bool:
         return True
 
 
-def start_batch(tmp_path, pairs: int):
+def descendants(pid: int) -> list:
+    found = children(pid)
+    for child in list(found):
+        found += descendants(child)
+    return found
+
+
+def start_batch(tmp_path, pairs: int, *extra):
     items = [big_pair(tmp_path, k) for k in range(pairs)]
     inputs = sorted(tmp_path.glob("*.csv"))
     before = {p: digest(p) for p in inputs}
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     proc = subprocess.Popen([sys.executable, "-m", "excel_addin.cli", "batch", *items, "-o",
-                             str(tmp_path / "out"), "--jobs", "2"], cwd=tmp_path, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                             str(tmp_path / "out"), "--jobs", "2", *extra], cwd=tmp_path,
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     return proc, inputs, before
 
 
@@ -416,13 +427,27 @@ def wait_until(condition, seconds: float = TIME_LIMIT) -> None:
         time.sleep(0.02)
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
-def test_batch_stopped_by_a_signal_stops_its_workers_and_writes_the_summary(tmp_path, sig):
-    proc, inputs, before = start_batch(tmp_path, 8)
+def _has_dask():
     try:
-        wait_until(lambda: len(children(proc.pid)) == 2)
-        workers = children(proc.pid)
-        wait_until(lambda: any((tmp_path / "out").glob("*_report.xlsx")))
+        import distributed  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+@pytest.mark.parametrize("executor, sig", [
+    ("local", signal.SIGTERM), ("local", signal.SIGINT),
+    pytest.param("dask", signal.SIGTERM, marks=pytest.mark.skipif(
+        not _has_dask(), reason="dask.distributed is not installed"))])
+def test_batch_stopped_by_a_signal_stops_its_workers_and_writes_the_summary(tmp_path,
+                                                                          executor, sig):
+    proc, inputs, before = start_batch(tmp_path, 8, "--executor", executor)
+    try:
+        # a LocalCluster takes a few seconds to start on a busy machine
+        wait_until(lambda: any((tmp_path / "out").glob("*_report.xlsx")),
+                   TIME_LIMIT * (3 if executor == "dask" else 1))
+        workers = descendants(proc.pid)
+        assert len(workers) >= 2
         proc.send_signal(sig)
         _, err = proc.communicate(timeout=TIME_LIMIT)
     finally:
