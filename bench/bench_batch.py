@@ -52,14 +52,12 @@ def main():
             print(f"batch of {args.batch} workbooks ({args.points} points each), {name}: "
                   f"{elapsed[name]:.2f} s, {args.batch / elapsed[name]:.1f} workbooks/s")
         try:
-            from dask.distributed import LocalCluster
-
-            from excel_addin.dask_batch import local_cluster_options
+            from excel_addin.dask_batch import start_local_cluster
         except ImportError:
             print("dask.distributed is not installed: pip install 'coordfit[dask]'")
             return
         t0 = time.perf_counter()
-        LocalCluster(**local_cluster_options(cores)).close()
+        start_local_cluster(cores).close()
         print(f"  of which a LocalCluster's start and stop: {time.perf_counter() - t0:.2f} s")
         serial, dask = rows["serial"], rows[list(runs)[-1]]
         print(f"goal batch --executor dask: the serial run's results in its order: "

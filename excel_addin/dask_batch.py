@@ -11,6 +11,10 @@ On a cluster of several machines the workers write the reports themselves: the
 inputs and the output folder must be at the same paths on every worker (a shared
 file system).
 
+A worker runs one input at a time and holds no other in waiting (the scheduler's
+``worker-saturation`` is 1.0 on the LocalCluster; set it so on a cluster of your
+own), so a worker's death implicates only the input it was running.
+
 Examples
 --------
 >>> local_cluster_options(2)["host"], local_cluster_options(2)["n_workers"]
@@ -35,6 +39,19 @@ def local_cluster_options(workers: int) -> dict:
             "silence_logs": logging.ERROR}
 
 
+SCHEDULER_CONFIG = {"distributed.scheduler.worker-saturation": 1.0}
+
+
+def start_local_cluster(workers: int):
+    """A LocalCluster (:func:`local_cluster_options`) whose scheduler hands each worker
+    one input at a time."""
+    import dask
+    from dask.distributed import LocalCluster
+
+    with dask.config.set(SCHEDULER_CONFIG):
+        return LocalCluster(**local_cluster_options(workers))
+
+
 def run_on_dask(jobs: list, work, rows: list, done, *, scheduler: str | None = None,
                 workers: int = 1) -> None:
     """Fill ``rows`` (in the order of ``jobs``) with ``work(job)`` run as dask tasks.
@@ -53,14 +70,14 @@ def run_on_dask(jobs: list, work, rows: list, done, *, scheduler: str | None = N
         dask.distributed is not installed, or the scheduler cannot be reached.
     """
     try:
-        from dask.distributed import Client, LocalCluster, as_completed
+        from dask.distributed import Client, as_completed
     except ImportError:
         raise InputError("the dask executor needs dask.distributed, which is not installed: "
                          "pip install 'coordfit[dask]'") from None
     cluster = None
     try:
         if scheduler is None:
-            cluster = LocalCluster(**local_cluster_options(workers))
+            cluster = start_local_cluster(workers)
             client = Client(cluster)
         else:
             client = Client(scheduler, timeout=CONNECT_SECONDS)

@@ -68,12 +68,10 @@ def test_dask_batch_on_a_local_cluster_equals_the_serial_run(inputs):
 @pytest.fixture
 def cluster():
     """A running cluster of two single-threaded workers, as a user's would be."""
-    from dask.distributed import LocalCluster
-
-    from excel_addin.dask_batch import local_cluster_options
+    from excel_addin.dask_batch import start_local_cluster
 
     with time_limit(DASK_SECONDS):
-        local = LocalCluster(**local_cluster_options(2))
+        local = start_local_cluster(2)
     try:
         yield local
     finally:
@@ -108,10 +106,12 @@ def test_dask_task_whose_worker_dies_fails_that_input_alone(inputs, cluster):
     plan = plan_batch(items, folder / "out")
     (folder / "out").mkdir()
     rows = [None] * len(plan.jobs)
-    # dask retries a task whose worker died (allowed-failures, 3 by default), so the
-    # inputs queued on the same worker are not lost with it; the one that kills every
-    # worker it meets fails alone
+    # dask retries a task whose worker died (allowed-failures, 3 by default); the input
+    # that kills every worker it meets fails alone, and as a worker holds one input at a
+    # time, no other input is lost with it. One retry here, to keep the test short.
     assert cluster.scheduler.allowed_failures == 3
+    assert cluster.scheduler.WORKER_SATURATION == 1.0
+    cluster.scheduler.allowed_failures = 1
     with time_limit(DASK_SECONDS):
         run_on_dask(plan.jobs, _dies_on_fail, rows, lambda: None,
                     scheduler=cluster.scheduler_address)
