@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import logging
 import os
+import tempfile
 import warnings
 
 from engine.errors import InputError
@@ -42,14 +43,14 @@ def local_cluster_options(workers: int) -> dict:
 SCHEDULER_CONFIG = {"distributed.scheduler.worker-saturation": 1.0}
 
 
-def start_local_cluster(workers: int):
+def start_local_cluster(workers: int, scratch: str | None = None):
     """A LocalCluster (:func:`local_cluster_options`) whose scheduler hands each worker
-    one input at a time."""
+    one input at a time; its workers' scratch files go to the folder ``scratch``."""
     import dask
     from dask.distributed import LocalCluster
 
     with dask.config.set(SCHEDULER_CONFIG):
-        return LocalCluster(**local_cluster_options(workers))
+        return LocalCluster(**local_cluster_options(workers), local_directory=scratch)
 
 
 def run_on_dask(jobs: list, work, rows: list, done, *, scheduler: str | None = None,
@@ -70,23 +71,32 @@ def run_on_dask(jobs: list, work, rows: list, done, *, scheduler: str | None = N
         dask.distributed is not installed, or the scheduler cannot be reached.
     """
     try:
-        from dask.distributed import Client, as_completed
+        from dask.distributed import Client
     except ImportError:
         raise InputError("the dask executor needs dask.distributed, which is not installed: "
                          "pip install 'coordfit[dask]'") from None
-    cluster = None
-    try:
-        if scheduler is None:
-            cluster = start_local_cluster(workers)
-            client = Client(cluster)
-        else:
-            client = Client(scheduler, timeout=CONNECT_SECONDS)
-    except OSError as exc:  # the address does not answer (distributed raises OSError)
-        if cluster is not None:
-            cluster.close()
-        raise InputError(f"cannot reach the dask scheduler ({exc}): check the address and "
-                         "that the scheduler runs", source=scheduler or "LocalCluster") \
-            from None
+    with tempfile.TemporaryDirectory(prefix="coordfit-dask-") as scratch:
+        cluster = None
+        try:
+            if scheduler is None:
+                cluster = start_local_cluster(workers, scratch)
+                client = Client(cluster)
+            else:
+                client = Client(scheduler, timeout=CONNECT_SECONDS)
+        except OSError as exc:  # the address does not answer (distributed raises OSError)
+            if cluster is not None:
+                cluster.close()
+            raise InputError(f"cannot reach the dask scheduler ({exc}): check the address "
+                             "and that the scheduler runs",
+                             source=scheduler or "LocalCluster") from None
+        _run_tasks(client, cluster, jobs, work, rows, done)
+
+
+def _run_tasks(client, cluster, jobs, work, rows, done) -> None:
+    """Submit every input as a task and fill its row as it finishes; the client, and
+    the cluster when it is this batch's own, are closed at the end (on a stop too)."""
+    from dask.distributed import as_completed
+
     futures = {}
     try:
         task = _Quiet(work)

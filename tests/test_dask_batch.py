@@ -66,12 +66,12 @@ def test_dask_batch_on_a_local_cluster_equals_the_serial_run(inputs):
 
 
 @pytest.fixture
-def cluster():
+def cluster(tmp_path):
     """A running cluster of two single-threaded workers, as a user's would be."""
     from excel_addin.dask_batch import start_local_cluster
 
     with time_limit(DASK_SECONDS):
-        local = start_local_cluster(2)
+        local = start_local_cluster(2, str(tmp_path / "scratch"))
     try:
         yield local
     finally:
@@ -96,6 +96,9 @@ def test_dask_batch_on_a_running_scheduler(inputs, cluster):
     assert dask.exit_code == serial.exit_code == 101
     assert summary(folder / "dask") == summary(folder / "serial")
     assert len(cluster.workers) == 2  # the user's cluster stays up
+    # a LocalCluster listens on this machine only
+    assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
+    assert all(w.startswith("tcp://127.0.0.1:") for w in cluster.scheduler.workers)
 
 
 def test_dask_task_whose_worker_dies_fails_that_input_alone(inputs, cluster):
@@ -129,3 +132,18 @@ def test_scheduler_needs_the_dask_executor(inputs):
     assert result.exit_code == 2
     assert result.stderr == "coordfit: error: --scheduler goes with --executor dask\n"
     assert not (folder / "out").exists()
+
+
+def test_unreachable_scheduler_is_one_message(inputs, monkeypatch):
+    from excel_addin import dask_batch
+
+    monkeypatch.setattr(dask_batch, "CONNECT_SECONDS", 1)
+    folder, items = inputs
+    result = run_batch_cli(items, folder / "out", "--executor", "dask", "--scheduler",
+                           "tcp://127.0.0.1:1", seconds=30)
+    assert result.exit_code == 2
+    assert result.stderr == (
+        "coordfit: error: tcp://127.0.0.1:1: cannot reach the dask scheduler (Timed out "
+        "trying to connect to tcp://127.0.0.1:1 after 1 s): check the address and that the "
+        "scheduler runs\n")
+    assert not list((folder / "out").iterdir())  # no report, no summary
