@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import datetime
 
+from openpyxl.utils import get_column_letter
+
 from .layout import SheetLayout, page_header
 
 # the first ten columns keep the places they have always had (scripts read them by
@@ -43,6 +45,7 @@ def summary_layout(rows: list, settings: dict, *, n_inputs: int,
         Shown in the page header beside the job.
     """
     column = {name: k for k, name in enumerate(SUMMARY_COLUMNS, start=1)}
+    last = get_column_letter(len(SUMMARY_COLUMNS))
     return SheetLayout(
         title="Summary",
         rows=[list(SUMMARY_COLUMNS)] + [[row.get(name) for name in SUMMARY_COLUMNS]
@@ -51,6 +54,9 @@ def summary_layout(rows: list, settings: dict, *, n_inputs: int,
         formats={column["rms"]: LENGTH_FORMAT, column["max_ds"]: LENGTH_FORMAT},
         widths={column[name]: width for name, width in TEXT_WIDTHS.items()},
         freeze="A2",
+        # the table alone: a long warning running on past the last column would
+        # otherwise shrink the whole page to fit it in
+        print_area=f"A1:{last}{len(rows) + 1}",
         page_header=page_header(settings, f"batch of {n_inputs} inputs", now),
     )
 
