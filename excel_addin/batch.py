@@ -162,9 +162,6 @@ class BatchStopped(BaseException):
         self.rows = rows
 
 
-EXECUTORS = ("local", "dask")
-
-
 def run_batch(plan: BatchPlan, *, settings: dict, force: bool = False, progress: bool = True,
               jobs: int = 1, executor: str = "local", scheduler: str | None = None):
     """Process every job of ``plan``; returns the summary rows (dicts), in plan order.
