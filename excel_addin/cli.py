@@ -18,7 +18,9 @@ from __future__ import annotations
 import errno
 import json
 import os
+import signal
 import sys
+import warnings
 from pathlib import Path
 
 import click
@@ -40,13 +42,42 @@ from .pointio import (
     workbook_settings,
     write_points_csv,
 )
-from .safe_write import write_text_atomically
+from .safe_write import make_folder, write_text_atomically
 from .tables import table_rows
 from .textreport import format_number, summary_lines
 
 METAVARS = {"number": "NUMBER", "integer": "N", "text": "TEXT", "params": "NAMES",
             "probability": "P"}
 BATCH_FAILED_BASE = 100  # batch exit status: 100 + the number of inputs that failed
+DEMO_TITLE = "coordfit example"  # document title of the example workbook demo writes
+
+
+class _Refused(click.ClickException):
+    """A path refused while the command line is read, said in coordfit's words."""
+
+    exit_code = InputError.exit_code
+
+    def show(self, file=None) -> None:
+        click.echo(f"coordfit: error: {self.message}", err=True)
+
+
+class InputFile(click.ParamType):
+    """A file to read: a folder, or a file that cannot be read, is refused with one line
+    (a missing file is the reader's to name, with what to do)."""
+
+    name = "file"
+
+    def convert(self, value, param, ctx):
+        path = os.fspath(value)
+        if os.path.isdir(path):
+            raise _Refused(f"{path}: this is a folder, not a file: give the path of a file")
+        if os.path.exists(path) and not os.access(path, os.R_OK):
+            raise _Refused(f"{path}: the file cannot be read (permission denied): check its "
+                           "permissions")
+        return path
+
+
+INPUT_FILE = InputFile()
 
 
 def setting_options():
@@ -124,16 +155,16 @@ def main():
 
 
 @main.command("fit")
-@click.argument("source", type=click.Path(dir_okay=False))
-@click.argument("target", type=click.Path(dir_okay=False))
+@click.argument("source", type=INPUT_FILE)
+@click.argument("target", type=INPUT_FILE)
 @setting_options()
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of the table.")
 @click.option("--format", "output_format", type=click.Choice(["text", "json", "proj", "matrix"]),
               default=None, help="Print only this: the table (text), the JSON object, the PROJ "
                                  "string, or the 4x4 matrix (rows of four numbers).")
-@click.option("--apply", "apply_path", type=click.Path(dir_okay=False), default=None,
+@click.option("--apply", "apply_path", type=INPUT_FILE, default=None,
               help="Also transform the points of this file with the fitted parameters.")
-@click.option("--out", "out_path", type=click.Path(dir_okay=False), default=None,
+@click.option("--out", "out_path", type=click.Path(), default=None,
               help="With --apply: write the transformed points to this CSV or TXT file.")
 @export_options
 @click.option("--force", is_flag=True, help="Overwrite an existing --out file.")
@@ -201,12 +232,12 @@ def fit_command(source, target, as_json, output_format, apply_path, out_path, se
 
 
 @main.command("apply")
-@click.argument("points", type=click.Path(dir_okay=False))
-@click.option("--params", "params_path", required=True, type=click.Path(dir_okay=False),
+@click.argument("points", type=INPUT_FILE)
+@click.option("--params", "params_path", required=True, type=INPUT_FILE,
               help="JSON written by 'coordfit fit --json'.")
 @click.option("--inverse", is_flag=True,
               help="Transform from the reference back to the measured system.")
-@click.option("--out", "out_path", type=click.Path(dir_okay=False), default=None,
+@click.option("--out", "out_path", type=click.Path(), default=None,
               help="Write the CSV here instead of standard output.")
 @click.option("--force", is_flag=True, help="Overwrite an existing --out file.")
 @click.option("--decimals", type=click.IntRange(0, 12), default=6, show_default=True)
@@ -254,11 +285,11 @@ def apply_command(points, params_path, inverse, out_path, force, decimals, separ
 
 
 @main.command("template")
-@click.argument("path", type=click.Path(dir_okay=False))
+@click.argument("path", type=click.Path())
 @click.option("--example", is_flag=True, help="Fill in the first paper's Table 1.")
-@click.option("--measured", "measured_path", type=click.Path(dir_okay=False), default=None,
+@click.option("--measured", "measured_path", type=INPUT_FILE, default=None,
               help="Fill the Measured table with the points of this CSV/TXT file.")
-@click.option("--reference", "reference_path", type=click.Path(dir_okay=False), default=None,
+@click.option("--reference", "reference_path", type=INPUT_FILE, default=None,
               help="Fill the Reference table with the points of this CSV/TXT file.")
 @setting_options()
 @click.option("--force", is_flag=True, help="Overwrite an existing file.")
@@ -285,12 +316,12 @@ def template_command(path, example, measured_path, reference_path, force, **opti
 
 
 @main.command("import")
-@click.argument("workbook", type=click.Path(dir_okay=False))
-@click.option("--measured", "measured_path", type=click.Path(dir_okay=False), default=None,
+@click.argument("workbook", type=INPUT_FILE)
+@click.option("--measured", "measured_path", type=INPUT_FILE, default=None,
               help="Replace the Measured table with the points of this CSV/TXT file.")
-@click.option("--reference", "reference_path", type=click.Path(dir_okay=False), default=None,
+@click.option("--reference", "reference_path", type=INPUT_FILE, default=None,
               help="Replace the Reference table with the points of this CSV/TXT file.")
-@click.option("-o", "--output", type=click.Path(dir_okay=False), default=None,
+@click.option("-o", "--output", type=click.Path(), default=None,
               help="The new workbook (default: WORKBOOK_imported.xlsx beside it).")
 @click.option("--in-place", is_flag=True, help="Replace WORKBOOK itself (atomically).")
 @click.option("--force", is_flag=True, help="Overwrite an existing output file.")
@@ -316,8 +347,8 @@ def import_command(workbook, measured_path, reference_path, output, in_place, fo
 
 
 @main.command("report")
-@click.argument("inputs", nargs=-1, required=True, type=click.Path(dir_okay=False))
-@click.option("-o", "--output", type=click.Path(dir_okay=False), default=None,
+@click.argument("inputs", nargs=-1, required=True, type=INPUT_FILE)
+@click.option("-o", "--output", type=click.Path(), default=None,
               help="Report file (default: NAME_report.xlsx beside the (measured) input).")
 @setting_options()
 @click.option("--pdf", is_flag=True,
@@ -353,38 +384,69 @@ def report_command(inputs, output, pdf, force, **options):
 
 @main.command("batch")
 @click.argument("inputs", nargs=-1, required=True)
-@click.option("-o", "--outdir", required=True, type=click.Path(file_okay=False),
+@click.option("-o", "--outdir", required=True, type=click.Path(),
               help="Folder for the reports and summary.xlsx / summary.csv.")
 @setting_options()
 @click.option("--jobs", "workers", type=click.IntRange(1, 512), default=None,
               help="Inputs processed at once, each in its own process [default: the number "
                    "of cores].")
+@click.option("--executor", type=click.Choice(["local", "dask"]), default="local",
+              show_default=True,
+              help="Where the inputs run: processes of this machine, or tasks on "
+                   "dask.distributed (pip install 'coordfit[dask]').")
+@click.option("--scheduler", default=None, metavar="ADDRESS",
+              help="With --executor dask: the scheduler of a running cluster "
+                   "(tcp://host:8786) [default: a LocalCluster of --jobs processes on this "
+                   "machine].")
 @click.option("--force", is_flag=True, help="Overwrite existing reports and summaries.")
-def batch_command(inputs, outdir, workers, force, **options):
+def batch_command(inputs, outdir, workers, executor, scheduler, force, **options):
     """Write one report per input and a summary of them all.
 
     INPUTS are template workbooks, or pairs of point files written as
     MEASURED.csv,REFERENCE.csv. Workbooks use their own Settings; the options
     here are for the point-file pairs. A bad input is reported in the summary
-    and does not stop the others. Exit status: 0 when every input was
-    processed, else 100 plus the number of inputs that failed.
+    and does not stop the others, nor does the death of the process working on
+    it. Exit status: 0 when every input was processed, else 100 plus the number
+    of inputs that failed; stopped by SIGTERM or SIGINT, the batch stops its
+    workers, writes the summary of what was done and exits with 128 plus the
+    signal's number.
     """
     def run():
-        from .batch import plan_batch, run_batch, write_summary
+        from .batch import BatchStopped, deferred_signals, plan_batch, run_batch, write_summary
 
         settings = cli_settings(options)
+        if scheduler and executor != "dask":
+            raise InputError("--scheduler goes with --executor dask")
         plan = plan_batch(inputs, outdir, force=force)
-        rows = run_batch(plan, settings=settings, force=force,
-                         jobs=workers or os.cpu_count() or 1)
-        xlsx, csv_path = write_summary(rows, plan)
+        stopped = None
+        try:
+            rows = run_batch(plan, settings=settings, force=force,
+                             jobs=workers or os.cpu_count() or 1, executor=executor,
+                             scheduler=scheduler)
+        except BatchStopped as stop:  # SIGTERM or SIGINT: the workers are stopped already
+            rows, stopped = stop.rows, stop
         failed = [r for r in rows if r["status"] == "error"]
+        for r in failed:  # before the summary is written, which can fail too
+            click.echo(f"  {r['input']}: {r['message']}", err=True)
+        done = sum(r["status"] == "ok" for r in rows)
+        with deferred_signals() as came:
+            try:
+                xlsx, csv_path = write_summary(rows, plan, settings)
+            except InputError as exc:
+                raise InputError(exc.reason.replace("nothing was written", (
+                    f"{plan.summary_xlsx.name} and {plan.summary_csv.name} were not written, "
+                    f"the reports of {done} of {len(rows)} inputs were")),
+                    source=exc.source) from None
+        if stopped is not None or came:
+            signum = stopped.signum if stopped is not None else came[0]
+            click.echo(f"coordfit: stopped by {signal.Signals(signum).name}: {done} of "
+                       f"{len(rows)} inputs done; summary: {xlsx}, {csv_path}", err=True)
+            sys.exit(128 + signum)
         click.echo(f"{len(rows) - len(failed)} of {len(rows)} inputs done; summary: {xlsx}, "
                    f"{csv_path}")
         for r in rows:
             if r["verdict"]:
                 click.echo(f"  {r['input']}: {r['verdict']}")
-        for r in failed:
-            click.echo(f"  {r['input']}: {r['message']}", err=True)
         if failed:
             click.echo(f"coordfit: {len(failed)} of {len(rows)} inputs failed", err=True)
             sys.exit(BATCH_FAILED_BASE + min(len(failed), 155))
@@ -396,7 +458,7 @@ def batch_command(inputs, outdir, workers, force, **options):
 @click.option("--wheel", default=None, metavar="URL",
               help="URL of the coordfit wheel that xlwings Lite installs (required: "
                    "coordfit is not on a package index).")
-@click.option("--outdir", type=click.Path(file_okay=False), default=None,
+@click.option("--outdir", type=click.Path(), default=None,
               help="Write main.py and requirements.txt here instead of printing them.")
 @click.option("--force", is_flag=True, help="Overwrite existing files.")
 def lite_command(wheel, outdir, force):
@@ -410,8 +472,7 @@ def lite_command(wheel, outdir, force):
                 click.echo(f"# ---- {name} ----")
                 click.echo(text, nl=False)
             return
-        out = Path(outdir)
-        out.mkdir(parents=True, exist_ok=True)
+        out = make_folder(outdir)
         for name, text in files.items():
             write_text_atomically(out / name, text, force=force)
             click.echo(f"wrote {out / name}")
@@ -420,19 +481,29 @@ def lite_command(wheel, outdir, force):
 
 
 @main.command("demo")
-@click.option("--outdir", type=click.Path(file_okay=False), default="out", show_default=True)
-def demo_command(outdir):
+@click.option("--outdir", type=click.Path(), default="out", show_default=True)
+@click.option("--force", is_flag=True,
+              help="Overwrite example.xlsx and example_report.xlsx even when they are not "
+                   "this command's own earlier outputs.")
+def demo_command(outdir, force):
     """Build the example workbook (first paper's Table 1) and its report, print the summary."""
     def run():
-        from .report import make_report
+        from .batch import own_output_title
+        from .report import REPORT_TITLE, make_report
         from .template import build_template
         from .workbook_io import save_workbook
 
-        out = Path(outdir)
-        out.mkdir(parents=True, exist_ok=True)
-        book = out / "example.xlsx"
-        save_workbook(build_template(example=True), book, force=True)
-        report, result, data = make_report(book, out / "example_report.xlsx", force=True)
+        out = make_folder(outdir)
+        book, report = out / "example.xlsx", out / "example_report.xlsx"
+        for path, title in ((book, DEMO_TITLE), (report, REPORT_TITLE)):
+            if not force and path.exists() and own_output_title(path, (title,)) is None:
+                raise InputError("the file exists and was not written by 'coordfit demo': "
+                                 "move it away, choose another --outdir, or add --force",
+                                 source=str(path))
+        example = build_template(example=True)
+        example.properties.title = DEMO_TITLE
+        save_workbook(example, book, force=True)
+        report, result, data = make_report(book, report, force=True)
         click.echo("Example: Li et al. (2015), Table 1, 8 points in mm, rigid model.")
         for method in ("rodrigues", "iterative"):
             res = engine.fit(data.measured, data.reference, model="rigid", method=method)
@@ -457,10 +528,19 @@ def _tell(read_notes, result) -> None:
 
 
 def _guarded(run, front_end: str = "cli") -> None:
-    """Run a command body; turn coordfit errors into a message and exit code."""
+    """Run a command body; turn coordfit errors, and the operating system's errors on
+    an output, into one message and an exit code. Library warnings (openpyxl, numpy)
+    are not shown unless ``COORDFIT_DEBUG`` is set."""
+    debug = bool(os.environ.get("COORDFIT_DEBUG"))
     try:
-        run()
-        sys.stdout.flush()
+        if sys.stdout is None:  # started with the standard output closed (>&-)
+            raise InputError("the standard output is closed: give the command somewhere to "
+                             "write, e.g. > out.txt or > /dev/null")
+        with warnings.catch_warnings():
+            if not debug:
+                warnings.simplefilter("ignore")
+            run()
+            sys.stdout.flush()
     except CoordfitError as exc:
         click.echo(f"coordfit: error: {describe(exc, front_end)}", err=True)
         sys.exit(exc.exit_code)
@@ -469,22 +549,43 @@ def _guarded(run, front_end: str = "cli") -> None:
     except OSError as exc:
         if exc.errno == errno.EPIPE:
             _quiet_broken_pipe()
-        raise
+        if debug:
+            raise
+        click.echo(f"coordfit: error: {_os_error_text(exc)}", err=True)
+        _drop_stdout()
+        sys.exit(InputError.exit_code)
     except Exception as exc:  # pragma: no cover - last line of defence
-        if os.environ.get("COORDFIT_DEBUG"):
+        if debug:
             raise
         click.echo(f"coordfit: internal error: {type(exc).__name__}: {exc} "
                    "(set COORDFIT_DEBUG=1 for details and please report it)", err=True)
         sys.exit(1)
 
 
-def _quiet_broken_pipe() -> None:
-    """The reader of our output went away (``| head``): stop quietly, as Unix tools do."""
+def _os_error_text(exc: OSError) -> str:
+    """An operating-system error that no writer turned into a message: a file's is
+    named by its path, one without a path was the standard output's."""
+    from .safe_write import output_error
+
+    if exc.filename is None:
+        return (f"standard output: cannot write ({exc.strerror or exc}); what was printed "
+                "is incomplete")
+    return str(output_error(exc, Path(exc.filename)))
+
+
+def _drop_stdout() -> None:
+    """Point the standard output at the null device, so that the interpreter's last
+    flush of what is left in its buffer cannot fail again."""
     try:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
-    except (OSError, ValueError):
+    except (OSError, ValueError, AttributeError):
         pass
+
+
+def _quiet_broken_pipe() -> None:
+    """The reader of our output went away (``| head``): stop quietly, as Unix tools do."""
+    _drop_stdout()
     sys.exit(141)  # 128 + SIGPIPE, what a shell reports for a tool killed by a broken pipe
 
 
