@@ -15,8 +15,10 @@ array([4.5, 5. , 6. ])
 """
 from __future__ import annotations
 
+import datetime
 import math
 import numbers
+import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -24,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from .errors import InputError
+from .units import factor, unit_name
 
 AXES = ("x", "y", "z")
 
@@ -52,8 +55,19 @@ _HEADER_ALIASES = {
     "sigma_x": {"sigma_x", "sx", "sigmax", "sd_x"},
     "sigma_y": {"sigma_y", "sy", "sigmay", "sd_y"},
     "sigma_z": {"sigma_z", "sz", "sigmaz", "sd_z"},
+    "use": {"use", "used", "use y/n", "in fit"},
 }
 PER_AXIS = ("sigma_x", "sigma_y", "sigma_z")
+# columns whose title may carry a length unit in brackets (``Sigma [mm]``, ``X (m)``)
+UNIT_COLUMNS = frozenset(AXES) | {"sigma", *PER_AXIS}
+# a title, then an optional unit or remark in brackets, then an optional ? or :
+_TITLE = re.compile(r"^(?P<title>.*?)\s*(?:[\[(](?P<unit>[^\])]*)[\])])?\s*[?:]?$")
+# a number as a cell or a text file writes it: ASCII digits, no underscores, no words
+_NUMBER = re.compile(r"^[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?$")
+_NON_FINITE = frozenset({"inf", "infinity", "nan"})
+# the texts a Use cell may hold: Y (or blank) uses the point, N keeps it out of the fit
+USE_WORDS = {"": True, "y": True, "yes": True, "true": True, "1": True,
+             "n": False, "no": False, "false": False, "0": False}
 
 
 @dataclass(frozen=True)
@@ -187,7 +201,8 @@ class PointSet:
     def from_rows(cls, rows: Sequence[Sequence[Any]], *, label: str = "",
                   first_row: int = 1, blank_rows: str = "error", decimal: str = ".",
                   columns: dict | None = None, header: bool | None = None,
-                  max_fields: int | None = None, separator: str = "") -> PointSet:
+                  max_fields: int | None = None, separator: str = "",
+                  unit: str | None = None, notes: list | None = None) -> PointSet:
         """Build from rows of cells: ``name, x, y, z[, sigma | weight]``.
 
         Parameters
@@ -220,6 +235,12 @@ class PointSet:
         separator : str
             How the fields of a text file are separated, for messages
             (``"comma"`` adds the decimal-comma hint).
+        unit : str, optional
+            The table's length unit when known elsewhere (a setting). A unit in a
+            column title (``X [m]``, ``Sigma [mm]``) is checked against it; sigmas
+            titled with another unit than the coordinates' are converted to theirs.
+        notes : list, optional
+            Receives a line for each titled column that is not read.
 
         Returns
         -------
@@ -229,8 +250,10 @@ class PointSet:
         ------
         InputError
             On a non-numeric, missing or non-finite coordinate, an Excel
-            error cell, a missing or duplicate name, a bad sigma, a row with
-            too many fields, an unrecognised header, or an empty table.
+            error cell, a date where a number belongs, a missing or duplicate
+            name, a bad sigma, a Sigma column filled on some rows only, both a
+            Sigma and a Weight column, a unit in a title that disagrees, a row
+            with too many fields, an unrecognised header, or an empty table.
 
         Examples
         --------
@@ -256,6 +279,12 @@ class PointSet:
         width_limit = (max_fields if not has_header else
                        (_used_width(rows[lead]) if max_fields else None))
         names, coords, weights, line_numbers = [], [], [], []
+        if "weight" in columns and "sigma" in columns:
+            raise InputError("the table has both a Sigma and a Weight column: keep one of them "
+                             "(a weight is 1 / sigma^2)", source=label or None,
+                             row=first_row + lead)
+        sigma_factor = (_title_units(rows[lead], columns, unit, label, first_row + lead, notes)
+                        if has_header else 1.0)
         weight_key = "weight" if "weight" in columns else "sigma" if "sigma" in columns else None
         per_axis = [k for k in PER_AXIS if k in columns]
         if per_axis and (weight_key or len(per_axis) < 3):
@@ -293,11 +322,13 @@ class PointSet:
             line_numbers.append(line)
         if not names:
             raise InputError("the table has a header but no points below it", source=label or None)
+        if weight_key != "weight":  # a blank relative weight is 1, as documented
+            _check_filled(weights, line_numbers, weight_key or "sigma_x", label)
         w = None
         if weight_key is not None and any(v is not None for v in weights):
-            w = np.array([1.0 if v is None else v for v in weights])
+            w = np.array([1.0 if v is None else v for v in weights]) / sigma_factor ** 2
         elif per_axis and any(v is not None for v in weights):
-            w = np.array([[1.0] * 3 if v is None else v for v in weights])
+            w = np.array(weights) / sigma_factor ** 2
         return cls(names=tuple(names), coords=plain if plain is not None else
                    np.array(coords, dtype=float), weights=w,
                    label=label, rows=tuple(line_numbers),
@@ -314,7 +345,10 @@ def _plain_numbers(rows, positions) -> np.ndarray | None:
         return None
     if not all(type(v) is float or type(v) is int for r in cells for v in r):
         return None
-    values = np.array(cells, dtype=float).reshape(len(cells), len(positions))
+    try:
+        values = np.array(cells, dtype=float).reshape(len(cells), len(positions))
+    except OverflowError:  # an integer too large for a float: named cell by cell
+        return None
     return values if np.isfinite(values).all() else None
 
 
@@ -333,18 +367,114 @@ def _is_number_text(cell) -> bool:
     if isinstance(cell, numbers.Real):
         return True
     if isinstance(cell, str):
-        try:
-            float(cell.strip().replace(",", "."))
-            return True
-        except ValueError:
-            return False
+        return number_text(cell, ",") is not None
     return False
 
 
-def header_key(title) -> str | None:
-    """The column a header title names (``name``, ``x``, ``sigma``, ...), or None."""
+def number_text(text: str, decimal: str = ".") -> float | None:
+    """The number a text holds, or None: ASCII digits with an optional sign, decimal
+    point (also a comma with ``decimal=","``) and exponent, or inf / infinity / nan.
+    Python's own ``float`` also takes ``12_34.5`` and other scripts' digits; a
+    coordinate must not.
+
+    Examples
+    --------
+    >>> number_text("1,5", ","), number_text("12_34.5"), number_text("-Infinity")
+    (1.5, None, -inf)
+    """
+    text = text.strip()
+    if decimal == ",":
+        text = text.replace(",", ".")
+    if _NUMBER.match(text) or text.lower().lstrip("+-") in _NON_FINITE:
+        return float(text)
+    return None
+
+
+def _title_parts(title) -> tuple[str, str | None]:
+    """A header title split into its lower-case words and what brackets after it hold:
+    ``"Sigma [mm]"`` -> ``("sigma", "mm")``, ``"Use?"`` -> ``("use", None)``."""
     text = str(title).strip().lower() if title is not None else ""
-    return next((key for key, aliases in _HEADER_ALIASES.items() if text in aliases), None)
+    found = _TITLE.match(text)
+    return found["title"].strip(), found["unit"].strip() if found["unit"] is not None else None
+
+
+def header_key(title) -> str | None:
+    """The column a header title names (``name``, ``x``, ``sigma``, ...), or None.
+
+    A title may end in ``?`` or ``:``, and carry a unit in brackets (``Sigma [mm]``, on
+    coordinates and sigmas) or ``(Y/N)`` (on Use); anything else in brackets makes the
+    title one this reader does not know.
+
+    Examples
+    --------
+    >>> header_key("Sigma [mm]"), header_key("Use (Y/N)"), header_key("Use?"), header_key("X [deg]")
+    ('sigma', 'use', 'use', None)
+    """
+    text, inside = _title_parts(title)
+    key = next((key for key, aliases in _HEADER_ALIASES.items() if text in aliases), None)
+    if inside is None or key is None:
+        return key
+    if key == "use":
+        return key if inside.replace(" ", "") in ("y/n", "yes/no") else None
+    if key in UNIT_COLUMNS:
+        try:
+            return key if unit_name(inside) else None
+        except InputError:
+            return None
+    return None
+
+
+def _title_units(titles, columns: dict, unit, label, row, notes) -> float:
+    """Check the units in a header's titles; what the sigmas are multiplied by to be in
+    the coordinates' unit. Titles of columns not read are added to ``notes``."""
+    def stated(key):
+        return unit_name(_title_parts(titles[columns[key]])[1]) if key in columns else None
+
+    coordinate_units = {u for u in map(stated, AXES) if u}
+    if len(coordinate_units) > 1:
+        raise InputError(f"the coordinate columns are titled in different units "
+                         f"({', '.join(sorted(coordinate_units))}): give X, Y and Z in one unit",
+                         source=label or None, row=row)
+    table_unit = unit_name(unit)
+    coordinate_unit = next(iter(coordinate_units), None)
+    if coordinate_unit and table_unit and coordinate_unit != table_unit:
+        raise InputError(f"the coordinate columns are titled in {coordinate_unit}, but the "
+                         f"table's unit is set to {table_unit}: correct the titles or the "
+                         "unit setting", source=label or None, row=row)
+    table_unit = table_unit or coordinate_unit
+    sigma_units = {(k, u) for k in ("sigma", *PER_AXIS) if (u := stated(k))}
+    if len({u for _, u in sigma_units}) > 1:
+        raise InputError("the sigma columns are titled in different units: give them in one",
+                         source=label or None, row=row)
+    if notes is not None:
+        read = set(columns.values())
+        for pos, title in enumerate(titles):
+            if pos not in read and title is not None and str(title).strip():
+                notes.append(f"{label + ': ' if label else ''}column {str(title).strip()!r} "
+                             f"(column {pos + 1}) is not one coordfit reads: not read")
+    if not sigma_units:
+        return 1.0
+    key, sigma_unit = next(iter(sorted(sigma_units)))
+    if table_unit is None:
+        raise InputError(f"the column {str(titles[columns[key]]).strip()!r} gives the sigmas' "
+                         f"unit, but not the coordinates': title them in it too (X [{sigma_unit}]"
+                         ", ...), set the table's unit, or title the column without a unit",
+                         source=label or None, row=row)
+    return factor(sigma_unit, table_unit)
+
+
+def _check_filled(values: list, lines: list, key: str, label) -> None:
+    """Refuse a sigma column filled on some rows and blank on others: a blank would
+    silently mean a sigma of one unit."""
+    blank = [line for v, line in zip(values, lines) if v is None]
+    if not values or not blank or len(blank) == len(values):
+        return
+    given = next(line for v, line in zip(values, lines) if v is not None)
+    column = key if key.startswith("sigma_") else key.capitalize()
+    rows = ", ".join(map(str, blank[:5])) + (", ..." if len(blank) > 5 else "")
+    raise InputError(f"the {key} is blank here ({len(blank)} row(s): {rows}) but given on "
+                     f"other rows (e.g. row {given}): give every point its {key}, or none",
+                     source=label or None, row=blank[0], column=column)
 
 
 def column_layout(first: list, *, label: str = "", row: int = 1,
@@ -369,11 +499,17 @@ def column_layout(first: list, *, label: str = "", row: int = 1,
     columns: dict = {}
     for pos, title in enumerate(first):
         key = header_key(title)
-        if key is not None and key not in columns:
+        if key is not None and key in columns:
+            raise InputError(f"columns {columns[key] + 1} and {pos + 1} ({first[columns[key]]!r} "
+                             f"and {title!r}) are both titled as {key}: keep one of them, or "
+                             "retitle the other", source=label or None, row=row)
+        if key is not None:
             columns[key] = pos
     if "name" not in columns and all(k in columns for k in AXES):
         # an unfamiliar title for the name column (e.g. "Pt-ID"): the first other column
-        columns["name"] = next(p for p in range(len(first)) if p not in columns.values())
+        other = next((p for p in range(len(first)) if p not in columns.values()), None)
+        if other is not None:
+            columns["name"] = other
     missing = [k for k in ("name", *AXES) if k not in columns]
     if missing:
         titles = ", ".join(repr(str(c).strip()) for c in first if c is not None)
@@ -437,21 +573,26 @@ def _read_number(row, pos, column, label, line, decimal) -> float:
         raise InputError("the coordinate is missing: enter a number",
                          source=label or None, row=line, column=column)
     _error_cell(cell, label, line, column)
+    if isinstance(cell, (datetime.date, datetime.time, datetime.timedelta)):
+        raise InputError(f"the cell holds a date or time ({cell}), not a number: format the "
+                         "column as Number and enter the value", source=label or None,
+                         row=line, column=column)
     if isinstance(cell, bool) or not isinstance(cell, (numbers.Real, str)):
         raise InputError(f"{cell!r} is not a number", source=label or None, row=line,
                          column=column)
     if isinstance(cell, str):
-        text = cell.strip()
-        if decimal == ",":
-            text = text.replace(",", ".")
-        try:
-            value = float(text)
-        except ValueError:
-            hint = " (use a decimal point, or semicolons between fields)" if "," in text else ""
-            raise InputError(f"{cell.strip()!r} is not a number{hint}", source=label or None,
-                             row=line, column=column) from None
+        value = number_text(cell, decimal)
+        if value is None:
+            text = cell.strip()
+            hint = (" (use a decimal point, or semicolons between fields)" if "," in text else
+                    " (a number holds no underscore)" if "_" in text else "")
+            raise InputError(f"{text!r} is not a number{hint}", source=label or None,
+                             row=line, column=column)
     else:
-        value = float(cell)
+        try:
+            value = float(cell)
+        except OverflowError:
+            value = math.inf
     if not math.isfinite(value):
         raise InputError(f"{value} is not a finite number: enter the measured value",
                          source=label or None, row=line, column=column)
@@ -475,6 +616,49 @@ def _read_weight(row, pos, key, label, line, decimal) -> float | None:
         raise InputError(f"the {key} {value:g} is outside the range {low:g} to {high:g}: "
                          "check its unit", source=label or None, row=line, column=column)
     return value if key == "weight" else 1.0 / (value * value)  # sigma, sigma_x, ...
+
+
+def use_flag(cell, *, source: str = "", row: int | None = None) -> bool:
+    """True unless the Use cell says N (no, FALSE, 0).
+
+    Examples
+    --------
+    >>> use_flag("n"), use_flag(None), use_flag(True)
+    (False, True, True)
+    """
+    if is_excel_error(cell):
+        raise InputError(f"the cell holds the Excel error {cell.strip()}: enter Y or N",
+                         source=source or None, row=row, column="Use")
+    if isinstance(cell, bool):
+        return cell
+    if isinstance(cell, float) and cell.is_integer():
+        cell = int(cell)
+    text = "" if cell is None else str(cell).strip().lower()
+    if text not in USE_WORDS:
+        raise InputError(f"Use must be Y or N, got {cell!r}", source=source or None, row=row,
+                         column="Use")
+    return USE_WORDS[text]
+
+
+def used_points(every: PointSet, rows: Sequence, use_column: int | None, *,
+                first_row: int = 1, label: str = "") -> PointSet:
+    """The points of ``every`` whose Use cell (column ``use_column`` of ``rows``, the
+    cells ``every`` was read from) is not N; ``every`` itself without a Use column.
+
+    Examples
+    --------
+    >>> rows = [["Name", "X", "Y", "Z", "Use"], ["a", 0, 0, 0, "Y"], ["b", 1, 0, 0, "N"]]
+    >>> used_points(PointSet.from_rows(rows), rows, 4).names
+    ('a',)
+    """
+    if use_column is None:
+        return every
+    picked = []
+    for k, line in enumerate(every.rows):
+        cells = rows[line - first_row]
+        if use_flag(_cell(cells, use_column), source=label, row=line):
+            picked.append(k)
+    return every if len(picked) == len(every) else every.subset(picked)
 
 
 def _check_finite(ps: PointSet) -> None:

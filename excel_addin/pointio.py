@@ -19,7 +19,7 @@ import numpy as np
 
 import engine
 from engine.errors import InputError
-from engine.pointfile import WORKBOOK_SUFFIXES, read_limited
+from engine.pointfile import WORKBOOK_SUFFIXES, read_limited, read_point_table
 
 from .books import MEASURED, REFERENCE, book_of_tables
 from .escaping import csv_text
@@ -55,8 +55,8 @@ def load_points(path, table: str, notes: list | None = None) -> engine.PointSet:
 
 
 def load_table(path, table: str, notes: list | None = None):
-    """(points marked for use, every point) of a point file (the same set twice) or of a
-    template workbook's ``table``."""
+    """(points marked for use, every point) of a point file (its ``use`` column) or of a
+    template workbook's ``table``; notes of the reader go to ``notes``."""
     if is_workbook(path):
         book = _read_book(path)
         if notes is not None:
@@ -64,23 +64,24 @@ def load_table(path, table: str, notes: list | None = None):
         if table == MEASURED:
             return book.measured, book.measured_all
         return book.reference, book.reference_all
-    points = engine.read_points(path)
-    return points, points
+    return read_point_table(path, notes)
 
 
 def point_file_book(measured_path, reference_path):
     """An :class:`~excel_addin.books.InputBook` of two point files (default settings;
-    every point used), with the tables as a template would hold them."""
+    the points their ``use`` columns mark), with the tables as a template would hold them."""
     from .settings import defaults
 
     for path in (measured_path, reference_path):
         if is_workbook(path):
             raise InputError("give one workbook, or two point files (measured and "
                              "reference), not a workbook in a pair", source=Path(path).name)
-    measured, reference = engine.read_points(measured_path), engine.read_points(reference_path)
-    return book_of_tables({MEASURED: (measured, measured), REFERENCE: (reference, reference)},
-                          defaults(), path=Path(measured_path),
-                          raw={MEASURED: table_rows(measured), REFERENCE: table_rows(reference)})
+    notes: list = []
+    tables = {MEASURED: read_point_table(measured_path, notes),
+              REFERENCE: read_point_table(reference_path, notes)}
+    return book_of_tables(tables, defaults(), path=Path(measured_path),
+                          raw={name: table_rows(every, used)
+                               for name, (used, every) in tables.items()}, notes=notes)
 
 
 def workbook_settings(path) -> dict | None:

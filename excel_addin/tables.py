@@ -19,12 +19,10 @@ from __future__ import annotations
 import numpy as np
 
 from engine.errors import InputError
-from engine.points import PointSet, column_layout, is_excel_error
+from engine.points import PointSet, column_layout, use_flag, used_points
 
 TABLE_COLUMNS = ("Name", "X", "Y", "Z", "Use", "Sigma")
 POSITIONAL = ("name", "x", "y", "z", "use", "sigma")
-USE_WORDS = {"": True, "y": True, "yes": True, "true": True, "1": True,
-             "n": False, "no": False, "false": False, "0": False}
 
 
 def clean_cells(values) -> list:
@@ -50,15 +48,15 @@ def layout(first_row_cells, *, source: str, row: int) -> tuple[dict, bool]:
     """Column positions of a table and whether its first row is a header."""
     columns, start = column_layout(first_row_cells, label=source, row=row,
                                    positional=POSITIONAL)
-    if start:
-        titles = [str(t).strip().lower() if t is not None else "" for t in first_row_cells]
-        if "use" in titles:
-            columns["use"] = titles.index("use")
     return columns, bool(start)
 
 
-def read_table(rows, *, first_row: int = 1, source: str = "") -> tuple[PointSet, PointSet]:
+def read_table(rows, *, first_row: int = 1, source: str = "", unit: str | None = None,
+               notes: list | None = None) -> tuple[PointSet, PointSet]:
     """The points marked for use, and every point, of a table of cells.
+
+    ``unit`` is the table's unit when a setting gives it (checked against units in the
+    titles); columns the header names but this reader does not read go to ``notes``.
 
     Raises
     ------
@@ -71,35 +69,9 @@ def read_table(rows, *, first_row: int = 1, source: str = "") -> tuple[PointSet,
                          source=source or None)
     columns, header = layout(rows[0], source=source, row=first_row)
     every = PointSet.from_rows(rows, label=source, first_row=first_row, blank_rows="error",
-                               columns={k: v for k, v in columns.items() if k != "use"},
-                               header=header)
-    use_col = columns.get("use")
-    if use_col is None:
-        return every, every
-    position = {line: k for k, line in enumerate(every.rows)}
-    picked = []
-    for line in every.rows:
-        cells = rows[line - first_row]
-        flag = cells[use_col] if use_col < len(cells) else None
-        if use_flag(flag, source=source, row=line):
-            picked.append(position[line])
-    return every.subset(picked), every
-
-
-def use_flag(cell, *, source: str = "", row: int | None = None) -> bool:
-    """True unless the Use cell says N (no, FALSE, 0)."""
-    if is_excel_error(cell):
-        raise InputError(f"the cell holds the Excel error {cell.strip()}: enter Y or N",
-                         source=source or None, row=row, column="Use")
-    if isinstance(cell, bool):
-        return cell
-    if isinstance(cell, float) and cell.is_integer():
-        cell = int(cell)
-    text = "" if cell is None else str(cell).strip().lower()
-    if text not in USE_WORDS:
-        raise InputError(f"Use must be Y or N, got {cell!r}", source=source or None, row=row,
-                         column="Use")
-    return USE_WORDS[text]
+                               columns=columns, header=header, unit=unit, notes=notes)
+    return used_points(every, rows, columns.get("use"), first_row=first_row,
+                       label=source), every
 
 
 def table_rows(points: PointSet, used: PointSet | None = None) -> list[list]:

@@ -1,0 +1,172 @@
+"""The bad-input corpus of the readers: point files, workbook tables and settings.
+
+The cases run as those of ``test_bad_input_corpus.py`` (same helpers): the
+inputs are written and hashed, the command line runs in process under the
+time limit, and the exit code, the message and the unchanged inputs are
+checked; nothing on stderr may be a traceback or an "internal error".
+"""
+import json
+
+import pytest
+from test_bad_input_corpus import FIT, M_TEXT, R_TEXT, run_case
+
+M_ROWS = [line.split(",") for line in M_TEXT.splitlines()[1:]]
+R_ROWS = [line.split(",") for line in R_TEXT.splitlines()[1:]]
+
+
+def lines(rows, sep=","):
+    return "".join(sep.join(r) + "\n" for r in rows)
+
+
+def with_column(title, values, rows=M_ROWS):
+    """The measured points with one more column ``title`` holding ``values`` (one a row)."""
+    return f"name,x,y,z,{title}\n" + lines([[*r, v] for r, v in zip(rows, values)])
+
+
+SPACED = {"m.txt": lines([[f"BM {k + 1}", *r[1:]] for k, r in enumerate(M_ROWS)], " "),
+          "r.txt": lines([[f"BM {k + 1}", *r[1:]] for k, r in enumerate(R_ROWS)], " ")}
+SHORT_ROW = with_column("sigma", ["0.01"] * 8).replace(
+    ",".join(M_ROWS[2]) + ",0.01", ",".join(M_ROWS[2][:3]) + ",0.01")
+USE_N = ["N"] + ["Y"] * 7
+
+# (id, files, arguments, exit code, text the message must contain)
+CASES = [
+    # --- silent wrong answers become messages
+    ("names-with-spaces-headerless", SPACED, ["fit", "{d}/m.txt", "{d}/r.txt"], 2,
+     "m.txt, row 1: the line 'BM 1 354.25 -2187.94 -1115.67' has 5 fields: is 'BM 1' a name "
+     "with a space, or is '-1115.67' a sigma? Write the name in double quotes (\"BM 1\"), or "
+     "add a header line (name x y z sigma)"),
+    ("one-name-with-a-space", {"m.txt": lines([["BM 1", *M_ROWS[0][1:]], *M_ROWS[1:]], " "),
+                               "r.txt": lines(R_ROWS, " ")}, ["fit", "{d}/m.txt", "{d}/r.txt"], 2,
+     "m.txt, row 2: the line has 4 fields where row 1 has 5 (name, x, y, z, sigma): give every "
+     "point a sigma or none, and write a name with a space in double quotes (\"BM 1\"), or add "
+     "a header line"),
+    ("row-one-field-short-with-sigma", {"m.csv": SHORT_ROW, "r.csv": R_TEXT}, FIT, 2,
+     "m.csv, row 4: the line has 4 fields, but the header names 5 columns: a missing field "
+     "would shift the ones after it (leave a blank field empty between its separators)"),
+    ("headerless-sigma-on-some-lines", {"m.csv": lines(
+        [[*r, "0,01"] if k != 2 else r for k, r in enumerate(M_ROWS)], ";"), "r.csv": R_TEXT},
+     FIT, 2, "m.csv, row 3: the line has 4 fields where row 1 has 5 (name, x, y, z, sigma)"),
+    ("underscore-in-coordinate", {"m.csv": M_TEXT.replace("354.25", "3_54.25"),
+                                  "r.csv": R_TEXT}, FIT, 2,
+     "m.csv, row 2, column X: '3_54.25' is not a number (a number holds no underscore)"),
+    ("minus-infinity-text", {"m.csv": M_TEXT.replace("354.25", "-Infinity"), "r.csv": R_TEXT},
+     FIT, 2, "m.csv, row 2, column X: -inf is not a finite number: enter the measured value"),
+    ("plus-nan-text", {"m.csv": M_TEXT.replace("-2187.94", "+nan"), "r.csv": R_TEXT}, FIT, 2,
+     "m.csv, row 2, column Y: nan is not a finite number: enter the measured value"),
+    ("other-script-digits", {"m.csv": M_TEXT.replace("354.25", "\u0663\u0665\u0664"),
+                             "r.csv": R_TEXT}, FIT, 2,
+     "m.csv, row 2, column X: '\u0663\u0665\u0664' is not a number"),
+    ("sigma-and-weight", {"m.csv": "name,x,y,z,sigma,weight\n" + lines(
+        [[*r, "0.01", "2"] for r in M_ROWS]), "r.csv": R_TEXT}, FIT, 2,
+     "m.csv, row 1: the table has both a Sigma and a Weight column: keep one of them "
+     "(a weight is 1 / sigma^2)"),
+    ("sigma-with-unit-but-coordinates-without", {"m.csv": with_column("Sigma [mm]", ["1"] * 8),
+                                                  "r.csv": R_TEXT}, FIT, 2,
+     "m.csv, row 1: the column 'Sigma [mm]' gives the sigmas' unit, but not the coordinates': "
+     "title them in it too (X [mm], ...), set the table's unit, or title the column without a "
+     "unit"),
+    ("coordinates-in-two-units", {"m.csv": "Name,E [m],N [m],H [ft]\n" + lines(M_ROWS),
+                                  "r.csv": R_TEXT}, FIT, 2,
+     "m.csv, row 1: the coordinate columns are titled in different units (ft, m): give X, Y "
+     "and Z in one unit"),
+    ("two-x-columns", {"m.csv": with_column("X", ["9"] * 8), "r.csv": R_TEXT}, FIT, 2,
+     "m.csv, row 1: columns 2 and 5 ('x' and 'X') are both titled as x: keep one of them, or "
+     "retitle the other"),
+    ("sigma-partly-filled", {"m.csv": with_column("sigma", ["", "0.01"] * 4), "r.csv": R_TEXT},
+     FIT, 2, "m.csv, row 2, column Sigma: the sigma is blank here (4 row(s): 2, 4, 6, 8) but "
+             "given on other rows (e.g. row 3): give every point its sigma, or none"),
+    ("use-not-y-or-n", {"m.csv": with_column("use", ["maybe"] * 8), "r.csv": R_TEXT}, FIT, 2,
+     "m.csv, row 2, column Use: Use must be Y or N, got 'maybe'"),
+    # --- tracebacks become messages
+    ("xyz-sigma-header-without-name", {"m.csv": "X,Y,Z,Sigma\n1,2,3,4\n", "r.csv": R_TEXT},
+     FIT, 2, "m.csv, row 1: the first row looks like a header ('X', 'Y', 'Z', 'Sigma'), but "
+             "it names no Name column"),
+    ("field-over-the-csv-limit", {"m.csv": M_TEXT + "a" * 200000 + ",1,2,3\n", "r.csv": R_TEXT},
+     FIT, 2, "m.csv, row 10: a field of the line is longer than 10000 characters, which no "
+             "point name or number is: check that this is a point file"),
+    # --- messages name the line and the separator
+    ("remark-line-after-the-points", {"m.csv": lines(M_ROWS, ";") + "# remark\n",
+                                      "r.csv": R_TEXT}, FIT, 2,
+     "m.csv, row 9: the line '# remark' is one field: it has no semicolon (;), the separator "
+     "of the other lines: delete the line (or start it with # above the points), or separate "
+     "name, x, y, z as on the other lines"),
+    ("end-trailer", {"m.csv": lines(M_ROWS, ";") + "END\n", "r.csv": R_TEXT}, FIT, 2,
+     "m.csv, row 9: the line 'END' is one field: it has no semicolon (;)"),
+    ("pipe-separated", {"m.csv": lines(M_ROWS, "|"), "r.csv": R_TEXT}, FIT, 2,
+     "m.csv, row 1: the line 'm1|354.25|-2187.94|-1115.67' is one field: it has no semicolon, "
+     "tab, comma or white space between fields"),
+]
+
+
+@pytest.mark.parametrize("case_id, files, args, code, message", CASES,
+                         ids=[c[0] for c in CASES])
+def test_reader_corpus(tmp_path, case_id, files, args, code, message):
+    exit_code, _, err = run_case(tmp_path, files, args)
+    assert exit_code == code, err
+    assert message in err
+    assert len(err.strip().splitlines()) <= 2
+    assert err.startswith("coordfit: error: ")
+
+
+def fit_json(tmp_path, files, args=FIT):
+    code, out, err = run_case(tmp_path, files, args + ["--json"])
+    assert code == 0, err
+    return json.loads(out), err
+
+
+def test_names_in_double_quotes_keep_their_space(tmp_path):
+    quoted = {name: "".join(f'"{ln[:ln.index(" ", 3)]}"{ln[ln.index(" ", 3):]}\n'
+                            for ln in text.splitlines()) for name, text in SPACED.items()}
+    plain, _ = fit_json(tmp_path, {"m.csv": M_TEXT, "r.csv": R_TEXT})
+    spaced, _ = fit_json(tmp_path, quoted, ["fit", "{d}/m.txt", "{d}/r.txt"])
+    assert [r["source"] for r in spaced["residuals"]] == [f"BM {k}" for k in range(1, 9)]
+    assert spaced["rms"] == pytest.approx(plain["rms"], rel=1e-12)
+
+
+def test_excel_sep_line_names_the_separator(tmp_path):
+    plain, _ = fit_json(tmp_path, {"m.csv": M_TEXT, "r.csv": R_TEXT})
+    hinted, _ = fit_json(tmp_path, {"m.csv": "sep=;\n" + lines(M_ROWS, ";"), "r.csv": R_TEXT})
+    assert hinted["n_common"] == 8 and hinted["rms"] == pytest.approx(plain["rms"], rel=1e-12)
+
+
+def test_a_point_commented_out_on_the_first_line_is_named(tmp_path):
+    files = {"m.csv": "#" + lines(M_ROWS), "r.csv": "#" + lines(R_ROWS)}
+    result, err = fit_json(tmp_path, files)
+    assert result["n_common"] == 7
+    assert ("coordfit: note: m.csv, row 1: '#m1,354.25,-2187.94,-1115.67' starts with #, so it "
+            "was read as a comment, not as a point: delete the # to use it") in err
+    assert "coordfit: note: r.csv, row 1: '#m1,3232.54,0.15,880.93' starts with #" in err
+
+
+def test_a_remark_above_the_points_is_no_note(tmp_path):
+    _, err = fit_json(tmp_path, {"m.csv": "# exported 2026-01-01, site 7\n" + M_TEXT,
+                                 "r.csv": R_TEXT})
+    assert "note" not in err
+
+
+@pytest.mark.parametrize("title", ["use", "Use?", "Use (Y/N)", "USE:"])
+def test_use_column_of_a_point_file_makes_check_points(tmp_path, title):
+    result, _ = fit_json(tmp_path, {"m.csv": with_column(title, USE_N), "r.csv": R_TEXT})
+    assert result["n_common"] == 7
+    assert [r["source"] for r in result["check_points"]] == ["m1"]
+    assert "m1" not in result["unmatched_source"]
+    alone, _ = fit_json(tmp_path, {"m.csv": lines(M_ROWS[1:]), "r.csv": R_TEXT})
+    assert result["rms"] == pytest.approx(alone["rms"], rel=1e-12)
+
+
+def test_sigma_titled_with_a_unit_is_converted_to_the_coordinates_unit(tmp_path):
+    in_m = "name,X [mm],Y [mm],Z [mm],Sigma [m]\n" + lines(
+        [[*r, "0.002" if k == 3 else "0.001"] for k, r in enumerate(M_ROWS)])
+    in_mm = with_column("sigma", ["2" if k == 3 else "1" for k in range(8)])
+    a, _ = fit_json(tmp_path, {"m.csv": in_m, "r.csv": R_TEXT})
+    b, _ = fit_json(tmp_path, {"m.csv": in_mm, "r.csv": R_TEXT})
+    assert a["sigma0"] == pytest.approx(b["sigma0"], rel=1e-12)
+    assert a["std"] == pytest.approx(b["std"], rel=1e-12)
+
+
+def test_an_unread_titled_column_is_named_in_a_note(tmp_path):
+    result, err = fit_json(tmp_path, {"m.csv": with_column("weight [mm]", ["2"] * 8),
+                                      "r.csv": R_TEXT})
+    assert ("coordfit: note: m.csv: column 'weight [mm]' (column 5) is not one coordfit reads: "
+            "not read") in err
