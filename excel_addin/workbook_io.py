@@ -1,7 +1,9 @@
 """Reading template workbooks and writing workbooks safely (openpyxl, no Excel needed).
 
 The input workbook is opened with ``data_only=True`` (cached formula values)
-and never written. Output goes to a temporary file beside the target and is
+and never written; before it is opened, :func:`~excel_addin.sheet_parts.check_package`
+refuses what is not a workbook and a package that unpacks to more than
+``MAX_UNPACKED_BYTES`` (512 MiB). Output goes to a temporary file beside the target and is
 renamed into place, so a crash leaves no half-written file, and an existing
 file is only replaced with ``force``.
 
@@ -19,7 +21,6 @@ from __future__ import annotations
 
 import contextlib
 import gc
-import zipfile
 from pathlib import Path
 
 from openpyxl import load_workbook
@@ -31,10 +32,12 @@ from openpyxl.utils.cell import (
 )
 
 from engine.errors import InputError
+from engine.points import header_key
+from engine.units import unit_name
 
 from . import safe_write
-from .books import TABLE_NAMES, InputBook, book_of_tables, settings_from
-from .sheet_parts import SheetParts
+from .books import MEASURED, TABLE_NAMES, InputBook, book_of_tables, settings_from
+from .sheet_parts import SheetParts, check_package, check_table_ref
 from .tables import read_table
 
 __all__ = ["InputBook", "TABLE_NAMES", "read_input", "save_workbook", "settings_from"]
@@ -58,20 +61,36 @@ def read_input(path) -> InputBook:
     wb = _open(path, read_only=True)
     try:
         with SheetParts(path) as parts, _collector_paused():
+            settings = _read_settings(wb, label, parts)
             tables = [(ws, parts.tables(ws)) for ws in wb.worksheets]
             sets, raw, notes = {}, {}, []
-            formulas = _FormulaView(path)
             for table_name in TABLE_NAMES:
                 ws, table = _find_table(wb, table_name, label, tables)
                 source = f"{label}, sheet {ws.title}"
-                rows, first_row = _table_rows(ws, table, source, notes, formulas,
+                rows, first_row = _table_rows(ws, table, source, notes,
+                                              parts.uncached_formulas(ws),
                                               parts.merged_ranges(ws))
                 raw[table_name] = rows
-                sets[table_name] = read_table(rows, first_row=first_row, source=source)
-        settings = _read_settings(wb, label)
+                sets[table_name] = read_table(rows, first_row=first_row, source=source,
+                                              unit=table_unit(settings, table_name),
+                                              notes=notes)
     finally:
         wb.close()
     return book_of_tables(sets, settings, path=path, raw=raw, notes=notes)
+
+
+def table_unit(settings: dict, table_name: str) -> str | None:
+    """The unit of a table as the settings give it (a table without its own unit is in
+    the other's; the results label counts when it names a unit), or None."""
+    own, other = (("measured_units", "reference_units") if table_name == MEASURED else
+                  ("reference_units", "measured_units"))
+    unit = settings.get(own) or settings.get(other)
+    if unit:
+        return unit
+    try:
+        return unit_name(settings.get("units"))
+    except InputError:  # a label that is no unit coordfit knows ("m a.s.l.")
+        return None
 
 
 @contextlib.contextmanager
@@ -99,9 +118,7 @@ def _open(path: Path, *, data_only: bool = True, read_only: bool = False):
     if path.is_dir():
         raise InputError("this is a folder, not a workbook", source=str(path))
     try:
-        if not zipfile.is_zipfile(path):
-            raise InputError("cannot open the workbook: it is not a valid .xlsx file (damaged, "
-                             "or another format renamed)", source=label)
+        check_package(path)
         return load_workbook(path, data_only=data_only, read_only=read_only)
     except InputError:
         raise
@@ -113,20 +130,6 @@ def _open(path: Path, *, data_only: bool = True, read_only: bool = False):
                          ".xlsx from Excel", source=label) from None
 
 
-class _FormulaView:
-    """The workbook's formulas, loaded only when a blank cached value needs explaining."""
-
-    def __init__(self, path: Path):
-        self.path = path
-        self._wb = None
-
-    def formula(self, sheet: str, row: int, col: int):
-        if self._wb is None:
-            self._wb = _open(self.path, data_only=False)
-        value = self._wb[sheet].cell(row=row, column=col).value
-        return value if isinstance(value, str) and value.startswith("=") else None
-
-
 def _find_table(wb, name: str, label: str, tables=None):
     """The sheet holding the table ``name`` and the table; ``tables`` lists (sheet,
     {table name: table}) for a read-only workbook (the sheets' own ``tables`` otherwise)."""
@@ -134,6 +137,7 @@ def _find_table(wb, name: str, label: str, tables=None):
         tables = [(ws, ws.tables) for ws in wb.worksheets]
     for ws, held in tables:
         if name in held:
+            check_table_ref(held[name], f"{label}, sheet {ws.title}")
             return ws, held[name]
     found = [t for _, held in tables for t in held]
     where = f"tables present: {', '.join(found)}" if found else "the workbook has no tables"
@@ -149,10 +153,12 @@ def _sheet_values(ws, min_row: int) -> list:
     """Every row of a read-only sheet from ``min_row`` down, as tuples of values, in one
     pass; the sheet's own dimension record is not trusted (other programs write it wrong)."""
     ws.reset_dimensions()
-    return list(ws.iter_rows(min_row=min_row, values_only=True))
+    blank = ()  # one object for every empty row (a sheet may hold a million of them)
+    return [row if any(v is not None for v in row) else blank
+            for row in ws.iter_rows(min_row=min_row, values_only=True)]
 
 
-def _table_rows(ws, table, source: str, notes: list, formulas: _FormulaView, merged_ranges):
+def _table_rows(ws, table, source: str, notes: list, uncached: set, merged_ranges):
     """The cells of a table (header row first) and the sheet row of its header.
 
     The table's range is clipped to the sheet's used area (a table defined
@@ -184,43 +190,42 @@ def _table_rows(ws, table, source: str, notes: list, formulas: _FormulaView, mer
     width = max_col - min_col + 1
 
     def cells(values) -> tuple:
-        row = values[min_col - 1:max_col]
+        row = tuple(values[min_col - 1:max_col])  # a row without cells may come as a list
         return row + (None,) * (width - len(row))
 
     rows = [cells(v) for v in below_header[:max_row - min_row + 1]] or [(None,) * width]
     header = [str(v).strip() if v is not None else "" for v in rows[0]]
-    missing = [c for c in REQUIRED_COLUMNS if c.lower() not in {h.lower() for h in header}]
+    keys = {header_key(h) for h in header}
+    missing = [c for c in REQUIRED_COLUMNS if c.lower() not in keys]
     if missing:
         raise InputError(f"the table lacks the column{'s' if len(missing) > 1 else ''} "
                          f"{', '.join(missing)}: its columns must be "
                          f"{', '.join(REQUIRED_COLUMNS)} (then Use, Sigma)", source=source,
                          row=min_row)
     rows[0] = header
-    _check_uncached_formulas(ws, rows, min_row, min_col, source, formulas)
+    _check_uncached_formulas(rows, min_row, min_col, source, uncached)
     below = [cells(v) for v in below_header[max_row + totals - min_row + 1:]]
     _count_rows_below(below, max_row + totals, table.displayName, source, notes)
     return rows, min_row
 
 
-def _check_uncached_formulas(ws, rows, min_row, min_col, source, formulas) -> None:
-    """Refuse blank cached values that are formulas (files written by scripts).
-
-    The formulas are loaded only when a Name, X, Y or Z cell is blank, or a Use
-    or Sigma cell is blank in a column that holds values elsewhere.
-    """
-    header = [h.lower() for h in rows[0]]
-    data = rows[1:]
-    watched = [k for k, h in enumerate(header) if h in ("name", "x", "y", "z")]
-    watched += [k for k, h in enumerate(header) if h in ("use", "sigma", "weight")
-                and any(r[k] is not None for r in data)]
-    for r, cells in enumerate(data, start=min_row + 1):
-        for k in watched:
-            if cells[k] is None and formulas.formula(ws.title, r, min_col + k) is not None:
-                raise InputError(
-                    "the cell holds a formula whose value was never saved (the workbook was "
+UNCACHED_FORMULA = ("the cell holds a formula whose value was never saved (the workbook was "
                     "written by a program that does not calculate): open it in Excel or "
-                    "LibreOffice and save it, or paste the values", source=source, row=r,
-                    column=get_column_letter(min_col + k))
+                    "LibreOffice and save it, or paste the values")
+
+
+def _check_uncached_formulas(rows, min_row, min_col, source, uncached: set) -> None:
+    """Refuse the blank cells of the columns read (Name, X, Y, Z, Use, Sigma, ...) that
+    hold a formula without a saved value (files written by scripts): ``uncached`` holds
+    the sheet's (row, column) of such formulas."""
+    if not uncached:
+        return
+    watched = [k for k, h in enumerate(rows[0]) if header_key(h) is not None]
+    for r, cells in enumerate(rows[1:], start=min_row + 1):
+        for k in watched:
+            if cells[k] is None and (r, min_col + k) in uncached:
+                raise InputError(UNCACHED_FORMULA, source=source, row=r,
+                                 column=get_column_letter(min_col + k))
 
 
 def _count_rows_below(below: list, last_row: int, table_name, source, notes) -> None:
@@ -234,15 +239,21 @@ def _count_rows_below(below: list, last_row: int, table_name, source, notes) -> 
                      "resize the table (Table Design > Resize Table) to include them")
 
 
-def _read_settings(wb, label: str) -> dict:
+def _read_settings(wb, label: str, parts: SheetParts) -> dict:
     sheets = {}  # sheet -> {(row, col): value}, each read in one pass when first named
+    uncached = {}  # sheet -> the (row, col) of its formulas without a saved value
 
     def value_at(sheet: str, coord: str):
         if sheet not in sheets:
             sheets[sheet] = {(r, c): v for r, row in enumerate(_sheet_values(wb[sheet], 1), 1)
                              for c, v in enumerate(row, 1) if v is not None}
+            uncached[sheet] = parts.uncached_formulas(wb[sheet])
         col, row = coordinate_from_string(coord)
-        return sheets[sheet].get((row, column_index_from_string(col))), row
+        at = (row, column_index_from_string(col))
+        if at not in sheets[sheet] and at in uncached[sheet]:
+            raise InputError(UNCACHED_FORMULA, source=f"{label}, sheet {sheet}", row=row,
+                             column=col)
+        return sheets[sheet].get(at), row
 
     def lookup(name):
         if name not in wb.defined_names:

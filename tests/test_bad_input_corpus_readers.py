@@ -5,10 +5,12 @@ inputs are written and hashed, the command line runs in process under the
 time limit, and the exit code, the message and the unchanged inputs are
 checked; nothing on stderr may be a traceback or an "internal error".
 """
+import datetime
 import json
+import re
 
 import pytest
-from test_bad_input_corpus import FIT, M_TEXT, R_TEXT, run_case
+from test_bad_input_corpus import FIT, M_TEXT, R_TEXT, run_case, setting, template
 
 M_ROWS = [line.split(",") for line in M_TEXT.splitlines()[1:]]
 R_ROWS = [line.split(",") for line in R_TEXT.splitlines()[1:]]
@@ -170,3 +172,166 @@ def test_an_unread_titled_column_is_named_in_a_note(tmp_path):
                                       "r.csv": R_TEXT})
     assert ("coordfit: note: m.csv: column 'weight [mm]' (column 5) is not one coordfit reads: "
             "not read") in err
+
+
+# ---------------------------------------------------------------------- workbooks
+def package(wb, edit) -> bytes:
+    """The saved workbook ``wb`` with its parts passed through ``edit(name, data)``, which
+    returns the new bytes (or None to leave the part out)."""
+    import io
+    import zipfile
+
+    buffer = io.BytesIO()
+    wb.save(buffer)
+    out = io.BytesIO()
+    with zipfile.ZipFile(buffer) as src, zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as dst:
+        for item in src.infolist():
+            data = edit(item.filename, src.read(item.filename))
+            if data is not None:
+                dst.writestr(item, data)
+    return out.getvalue()
+
+
+def measured_table_part(change):
+    def edit(name, data):
+        if name.startswith("xl/tables/") and b'name="Measured"' in data:
+            return change(data)
+        return data
+    return package(template(), edit)
+
+
+def cell(coord, value):
+    def edit(wb):
+        sheet, _, at = coord.partition("!")
+        wb[sheet][at] = value
+    return edit
+
+
+def edits(*changes):
+    def edit(wb):
+        for change in changes:
+            change(wb)
+    return edit
+
+
+def ods_renamed() -> bytes:
+    import io
+    import zipfile
+
+    out = io.BytesIO()
+    with zipfile.ZipFile(out, "w") as zf:
+        zf.writestr("mimetype", "application/vnd.oasis.opendocument.spreadsheet")
+        zf.writestr("content.xml", "<office:document-content/>")
+        zf.writestr("META-INF/manifest.xml", "<manifest/>")
+    return out.getvalue()
+
+
+def encrypted_office_file() -> bytes:
+    """The start of a password-protected .xlsx: a Compound File whose directory names
+    the streams EncryptionInfo and EncryptedPackage (written as Office writes them)."""
+    header = b"\xd0\xcf\x11\xe0\xa1\xb1\x1a\xe1" + bytes(504)
+    names = b"".join(n.encode("utf-16-le").ljust(64, b"\0") + bytes(64)
+                     for n in ("Root Entry", "EncryptionInfo", "EncryptedPackage"))
+    return header + names + bytes(1024)
+
+
+XXE = (b'<?xml version="1.0"?><!DOCTYPE t [<!ENTITY x SYSTEM "file:///etc/passwd">]>')
+REPORT = ["report", "{d}/job.xlsx"]
+WORKBOOK_CASES = [
+    ("table-xml-damaged", measured_table_part(lambda d: d[: len(d) // 2]), 2,
+     "job.xlsx, sheet Measured: the table part xl/tables/table1.xml is damaged: save the "
+     "workbook again in Excel"),
+    ("table-xml-entity", measured_table_part(
+        lambda d: XXE + re.sub(rb"^<\?xml[^>]*\?>", b"", d)), 2,
+     "job.xlsx: the part xl/tables/table1.xml declares a document type (XML entities), which "
+     "no workbook saved by Excel has"),
+    ("table-ref-without-row", measured_table_part(
+        lambda d: d.replace(b'ref="A1:F9"', b'ref="A1:F"')), 2,
+     "job.xlsx, sheet Measured: the table Measured's range 'A1:F' is damaged (it must be like "
+     "A1:F9)"),
+    ("ods-renamed", ods_renamed(), 2,
+     "job.xlsx: this is an OpenDocument spreadsheet (.ods) renamed: save it as Excel 2007-365 "
+     "(.xlsx) in LibreOffice"),
+    ("password-protected", encrypted_office_file(), 2,
+     "job.xlsx: the workbook is protected by a password (encrypted): open it in Excel, remove "
+     "the password"),
+    ("zip-of-something-else", package(template(), lambda n, d: None if n.startswith("xl/")
+                                      else d), 2,
+     "job.xlsx: this zip file is not an Excel workbook (it has no xl/workbook part)"),
+    ("date-formatted-coordinate", template(edit=cell("Measured!C4", datetime.datetime(
+        1900, 12, 19, 6, 0))), 2,
+     "job.xlsx, sheet Measured, row 4, column Y: the cell holds a date or time "
+     "(1900-12-19 06:00:00), not a number: format the column as Number and enter the value"),
+    ("uncached-formula-in-use", template(edit=cell("Measured!E3", "=IF(1,\"N\",\"Y\")")), 2,
+     "job.xlsx, sheet Measured, row 3, column E: the cell holds a formula whose value was "
+     "never saved"),
+    ("uncached-formula-in-sigma", template(edit=cell("Measured!F5", "=0.001*2")), 2,
+     "job.xlsx, sheet Measured, row 5, column F: the cell holds a formula whose value was "
+     "never saved"),
+    ("uncached-formula-in-settings", template(edit=cell("Settings!B5", "=0.5*2")), 2,
+     "job.xlsx, sheet Settings, row 5, column B: the cell holds a formula whose value was "
+     "never saved"),
+]
+
+
+@pytest.mark.parametrize("case_id, book, code, message", WORKBOOK_CASES,
+                         ids=[c[0] for c in WORKBOOK_CASES])
+def test_workbook_reader_corpus(tmp_path, case_id, book, code, message):
+    exit_code, _, err = run_case(tmp_path, {"job.xlsx": book}, REPORT)
+    assert exit_code == code, err
+    assert message in err
+    assert len(err.strip().splitlines()) <= 2 and err.startswith("coordfit: error: ")
+
+
+def test_a_workbook_that_unpacks_too_large_is_refused_before_parsing(tmp_path, monkeypatch):
+    import excel_addin.sheet_parts as sheet_parts
+    import excel_addin.workbook_io as workbook_io
+
+    monkeypatch.setattr(sheet_parts, "MAX_UNPACKED_BYTES", 4 * 2 ** 20)
+    opened = []
+    monkeypatch.setattr(workbook_io, "load_workbook", lambda *a, **k: opened.append(a))
+    blanks = b"<row><c/></row>" * 500000  # rows without numbers, as some programs write
+
+    def bomb(name, data):
+        if name == "xl/worksheets/sheet2.xml":
+            return data.replace(b"</sheetData>", blanks + b"</sheetData>")
+        return data
+
+    code, _, err = run_case(tmp_path, {"job.xlsx": package(template(), bomb)}, REPORT)
+    assert code == 2 and not opened
+    assert err.startswith("coordfit: error: job.xlsx: the workbook unpacks to 7 MiB, more than "
+                          "the 4 MiB a point workbook needs: delete the unused rows and columns")
+    monkeypatch.setattr(sheet_parts, "SUSPICIOUS_UNPACKED_BYTES", 2 ** 20)
+    code, _, err = run_case(tmp_path, {}, REPORT, inputs=["job.xlsx"])
+    assert code == 2 and not opened
+    assert err.startswith("coordfit: error: job.xlsx: the workbook unpacks to 7 MiB from "
+                          "0.0 MiB, which only blank cells do: delete the unused rows")
+
+
+def test_a_note_typed_below_row_501_of_the_template_is_counted_not_a_crash(tmp_path):
+    book = template(edit=cell("Measured!A600", "checked by J. Doe"))
+    code, out, err = run_case(tmp_path, {"job.xlsx": book}, REPORT)
+    assert code == 0, err
+    assert ("job.xlsx, sheet Measured: 1 filled row(s) below the table Measured (rows 600-600) "
+            "are not part of it and were not read") in err
+
+
+def test_workbook_titles_with_units_and_use_spellings(tmp_path):
+    """Use (Y/N) and Sigma [mm] are read in a workbook whose measured unit is m: the sigmas
+    are converted, and the N marks make check points."""
+    marks = [cell(f"Measured!E{r}", "N" if r == 2 else "Y") for r in range(2, 10)]
+    in_mm = edits(cell("Measured!E1", "Use (Y/N)"), cell("Measured!F1", "Sigma [mm]"),
+                  setting("measured_units", "m"), setting("reference_units", "m"), *marks,
+                  *[cell(f"Measured!F{r}", 2.0) for r in range(2, 10)])
+    in_m = edits(setting("measured_units", "m"), setting("reference_units", "m"), *marks,
+                 *[cell(f"Measured!F{r}", 0.002) for r in range(2, 10)])
+    results = []
+    for edit in (in_mm, in_m):
+        code, out, err = run_case(tmp_path, {"job.xlsx": template(edit=edit)},
+                                  ["fit", "{d}/job.xlsx", "{d}/job.xlsx", "--json"])
+        assert code == 0, err
+        results.append(json.loads(out))
+    a, b = results
+    assert a["n_common"] == 7 and [r["source"] for r in a["check_points"]] == ["m1"]
+    assert a["sigma0"] == pytest.approx(b["sigma0"], rel=1e-12)
+    assert a["std"] == pytest.approx(b["std"], rel=1e-12)
