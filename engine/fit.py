@@ -18,6 +18,7 @@ import numpy as np
 
 from .errors import GeometryError, InputError
 from .geometry import centre, centring_reused, check_geometry
+from .limits import check_fit_ranges
 from .matching import Pairing, find_pairs
 from .models import ModelSpec
 from .points import PointSet
@@ -118,6 +119,9 @@ def _fit(source, target, model, method, match, known, tolerance, seed, ignore_ca
          alpha, alpha0, beta0, robust) -> FitResult:
     """The body of :func:`fit`."""
     spec = checked_request(model, method, convention, fixed_scale=fixed_scale, locked=locked)
+    check_fit_ranges(tolerance=tolerance, fixed_scale=fixed_scale,
+                     outlier_threshold=outlier_threshold, sigma0_apriori=sigma0_apriori,
+                     alpha=alpha, alpha0=alpha0, beta0=beta0)
     if pairing is None:
         pairing = find_pairs(source, target, match, spec=spec, known=known, tolerance=tolerance,
                              seed=seed, ignore_case=ignore_case)

@@ -3,16 +3,27 @@
 A cell or CSV field whose text starts with ``=`` (also ``+``, ``-``, ``@``, a
 tab or a carriage return, OWASP's CSV-injection rule) would become a live
 formula in Excel. coordfit never writes a formula the user did not type:
-workbook cells get the text type, CSV fields a leading apostrophe.
+workbook cells get the text type, CSV fields a leading apostrophe. Every cell
+coordfit writes with openpyxl (template, import, report, batch summary) goes
+through :func:`put` or, streamed, :func:`cell_text` and :func:`kept_as_text`.
 
 Examples
 --------
 >>> csv_text("=HYPERLINK(\\"http://x\\")"), csv_text("-12.5"), csv_text("P1")
 ('\\'=HYPERLINK("http://x")', '-12.5', 'P1')
+>>> from openpyxl import Workbook
+>>> ws = Workbook().active
+>>> c = put(ws, 1, 1, "=cmd|' /C calc'!A0")
+>>> c.value, c.data_type
+("=cmd|' /C calc'!A0", 's')
 """
 from __future__ import annotations
 
+import re
+
 FORMULA_STARTS = ("=", "+", "-", "@", "\t", "\r")
+# the control characters a worksheet cell cannot hold (as openpyxl refuses them)
+ILLEGAL_CHARACTERS = re.compile(r"[\000-\010]|[\013-\014]|[\016-\037]")
 
 
 def looks_like_formula(text) -> bool:
@@ -35,3 +46,23 @@ def excel_text(text: str) -> str:
     """``text`` for a cell written through Excel itself (xlwings): a leading apostrophe makes
     Excel keep it as text."""
     return "'" + text if isinstance(text, str) and text.startswith(FORMULA_STARTS) else text
+
+
+def cell_text(value):
+    """``value``, with the control characters a cell cannot hold replaced in text."""
+    if isinstance(value, str) and ILLEGAL_CHARACTERS.search(value):
+        return ILLEGAL_CHARACTERS.sub("\ufffd", value)
+    return value
+
+
+def kept_as_text(cell):
+    """``cell`` (openpyxl) with text that looks like a formula kept as text."""
+    if cell.data_type == "f":
+        cell.data_type = "s"
+    return cell
+
+
+def put(ws, row: int, column: int, value):
+    """Write one cell of an openpyxl sheet; text is always text, never a live formula (a
+    point name ``=1+2``, a project ``=cmd|...``)."""
+    return kept_as_text(ws.cell(row=row, column=column, value=cell_text(value)))

@@ -29,6 +29,7 @@ from openpyxl.utils import get_column_letter, range_boundaries
 from engine.errors import InputError
 
 from .books import TABLE_NAMES
+from .escaping import put
 from .tables import table_rows
 from .workbook_io import _find_table, _open, save_workbook
 
@@ -89,7 +90,7 @@ def _replace_table(wb, name: str, rows: list, label: str) -> None:
             cell.value = None
     for r, cells in enumerate(rows):
         for c, value in enumerate(cells):
-            ws.cell(row=min_row + r, column=min_col + c, value=value)
+            put(ws, min_row + r, min_col + c, value)
     table.ref = (f"{get_column_letter(min_col)}{min_row}:"
                  f"{get_column_letter(last_col)}{last_row}")
     table.autoFilter = None

@@ -100,13 +100,29 @@ def read_params(path) -> dict:
         raise InputError("the parameter file is not UTF-8 text: use the JSON written by "
                          "'coordfit fit --json'", source=str(path)) from None
     try:
-        return json.loads(text)
+        return json.loads(text, parse_int=_json_integer)
+    except _HugeNumber as exc:
+        raise InputError(f"the parameter file holds a number of {exc} digits, which no "
+                         "parameter has: use the output of 'coordfit fit --json'",
+                         source=str(path)) from None
     except json.JSONDecodeError as exc:
         raise InputError(f"not valid JSON (line {exc.lineno}): use the output of "
                          "'coordfit fit --json'", source=str(path)) from None
     except RecursionError:
         raise InputError("the JSON is nested too deeply: use the output of "
                          "'coordfit fit --json'", source=str(path)) from None
+
+
+class _HugeNumber(ValueError):
+    pass
+
+
+def _json_integer(text: str) -> int:
+    """An integer of a parameter file; one too large for a float is refused (the JSON
+    reader would otherwise take thousands of digits)."""
+    if len(text.lstrip("-")) > 300:
+        raise _HugeNumber(len(text.lstrip("-")))
+    return int(text)
 
 
 SEPARATORS = {"comma": ",", "semicolon": ";", "tab": "\t", "space": " "}

@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 
 from openpyxl import Workbook
-from openpyxl.cell.cell import ILLEGAL_CHARACTERS_RE, Cell, WriteOnlyCell
+from openpyxl.cell.cell import Cell, WriteOnlyCell
 from openpyxl.chart import BarChart, LineChart, Reference, ScatterChart, Series
 from openpyxl.chart.label import DataLabelList
 from openpyxl.chart.layout import Layout, ManualLayout
@@ -34,6 +34,9 @@ from openpyxl.utils import column_index_from_string, get_column_letter
 from openpyxl.worksheet.cell_range import CellRange
 
 from .chart_layout import MARKED_ROLES, MARKER_SIZES, ROLE_COLOURS, UNLISTED_ROLES, ChartSpec
+from .escaping import cell_text as _cell_text
+from .escaping import kept_as_text as _as_text
+from .escaping import put  # noqa: F401 (the batch summary writes its cells with it)
 from .jobs import run_job
 from .layout import SheetLayout, report_layout
 from .pointio import point_file_book
@@ -124,25 +127,6 @@ def save_rendered(sheets: list, save) -> None:
             if not ws.closed:
                 ws.close()
                 ws._writer.cleanup()  # the sheet's stream file (no public call for it)
-
-
-def put(ws, row: int, column: int, value):
-    """Write one cell; text is always text, never a live formula (a point name ``=1+2``)."""
-    return _as_text(ws.cell(row=row, column=column, value=_cell_text(value)))
-
-
-def _cell_text(value):
-    """``value``, with the control characters a cell cannot hold replaced in text."""
-    if isinstance(value, str) and ILLEGAL_CHARACTERS_RE.search(value):
-        return ILLEGAL_CHARACTERS_RE.sub("\ufffd", value)
-    return value
-
-
-def _as_text(cell):
-    """``cell`` with text that looks like a formula kept as text."""
-    if cell.data_type == "f":
-        cell.data_type = "s"
-    return cell
 
 
 def render(sheets: list) -> Workbook:

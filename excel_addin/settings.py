@@ -26,7 +26,9 @@ from typing import Any
 
 import engine
 from engine.errors import InputError
+from engine.limits import FIT_RANGES, NUMBER_RANGE, PROBABILITY_RANGE
 from engine.models import LOCKABLE
+from engine.points import number_text
 from engine.rotations import CONVENTIONS
 from engine.units import UNIT_NAMES, factor
 
@@ -45,9 +47,9 @@ class Setting:
         Key in the settings dict, the workbook Settings sheet (defined name
         ``cf_NAME``) and the Excel functions' ``settings`` range.
     kind : str
-        ``choice``, ``number`` (positive, finite), ``integer``, ``bool``,
-        ``text``, ``pairs`` (``A=B`` known pairs) or ``params`` (lockable
-        parameter names).
+        ``choice``, ``number`` (positive, finite, in its range), ``probability``,
+        ``integer``, ``bool``, ``text``, ``pairs`` (``A=B`` known pairs) or
+        ``params`` (lockable parameter names).
     default : object
         Value when the setting is blank or absent.
     help : str
@@ -55,7 +57,10 @@ class Setting:
     choices : tuple
         For ``choice`` settings.
     bounds : tuple
-        For ``integer`` settings, the smallest and largest value.
+        The smallest and largest value of an ``integer``, ``number`` or
+        ``probability`` setting; numbers and probabilities left without take
+        the engine's ranges (:mod:`engine.limits`: 1e-12 to 1e12, and 1e-9 to
+        1 - 1e-9), the one the engine checks when the setting is a fit argument.
     flag : str
         Command-line option (``--model``); the CLI derives its options from it.
     fit_arg : str or None
@@ -70,6 +75,11 @@ class Setting:
     bounds: tuple = ()
     flag: str = ""
     fit_arg: str | None = None
+
+    def __post_init__(self):
+        if not self.bounds and self.kind in ("number", "probability"):
+            default = NUMBER_RANGE if self.kind == "number" else PROBABILITY_RANGE
+            object.__setattr__(self, "bounds", FIT_RANGES.get(self.fit_arg, (None, default))[1])
 
     def parse(self, value):
         """The validated value of ``value`` as a cell, argument or option gives it.
@@ -102,26 +112,34 @@ def _choice(setting, value):
     raise _Invalid(f"choose one of {', '.join(setting.choices)}")
 
 
-def _number(setting, value):
+def _positive(value) -> float:
     if isinstance(value, bool):
         raise _Invalid("it must be a positive number (or blank)")
     if isinstance(value, str):
-        try:
-            value = float(value.strip().replace(",", "."))
-        except ValueError:
-            raise _Invalid("it must be a positive number (or blank)") from None
+        value = number_text(value, ",")
     if not isinstance(value, numbers.Real) or not math.isfinite(value) or value <= 0:
         raise _Invalid("it must be a positive number (or blank)")
     return float(value)
 
 
+def _number(setting, value):
+    number = _positive(value)
+    low, high = setting.bounds
+    if not low <= number <= high:
+        raise _Invalid(f"it must be a number from {low:g} to {high:g} (or blank)")
+    return number
+
+
 def _probability(setting, value):
+    low, high = setting.bounds
     try:
-        number = None if isinstance(value, bool) else _number(setting, value)
+        number = None if isinstance(value, bool) else _positive(value)
     except _Invalid:
         number = None
     if number is None or not 0 < number < 1:
         raise _Invalid("it must be a probability between 0 and 1, e.g. 0.05")
+    if not low <= number <= high:
+        raise _Invalid(f"it must be a probability from {low:g} to {high:.9g}, e.g. 0.05")
     return number
 
 
@@ -131,10 +149,9 @@ def _integer(setting, value):
     if isinstance(value, bool):
         raise _Invalid(text)
     if isinstance(value, str):
-        try:
-            value = float(value.strip())
-        except ValueError:
-            raise _Invalid(text) from None
+        value = number_text(value)
+        if value is None:
+            raise _Invalid(text)
     if not isinstance(value, numbers.Real) or not math.isfinite(value) or value != int(value):
         raise _Invalid(text)
     if not low <= int(value) <= high:
@@ -144,6 +161,11 @@ def _integer(setting, value):
 
 def parse_bool(value) -> bool:
     """TRUE/FALSE, 1/0 or the words (yes/no, y/n, on/off), in any case.
+
+    Raises
+    ------
+    InputError
+        Any other value.
 
     Examples
     --------
@@ -160,11 +182,17 @@ def parse_bool(value) -> bool:
             return True
         if text in FALSE_WORDS:
             return False
-    raise _Invalid("it must be TRUE or FALSE (also 1/0, yes/no)")
+    raise InputError(f"{value!r} is not TRUE or FALSE: {BOOL_WORDS}")
+
+
+BOOL_WORDS = "it must be TRUE or FALSE (also 1/0, yes/no)"
 
 
 def _bool(setting, value):
-    return parse_bool(value)
+    try:
+        return parse_bool(value)
+    except InputError:
+        raise _Invalid(BOOL_WORDS) from None
 
 
 def _text(setting, value):
@@ -369,7 +397,7 @@ def shown_choices(setting: Setting) -> str:
     if setting.kind == "integer":
         return f"whole number {setting.bounds[0]} to {setting.bounds[1]}"
     if setting.kind == "number":
-        return "positive number, or blank"
+        return f"number from {setting.bounds[0]:g} to {setting.bounds[1]:g}, or blank"
     if setting.kind == "probability":
-        return "between 0 and 1"
+        return f"between 0 and 1 ({setting.bounds[0]:g} to {setting.bounds[1]:.9g})"
     return ""

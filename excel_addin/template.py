@@ -28,6 +28,7 @@ from openpyxl.worksheet.table import Table, TableStyleInfo
 import engine
 
 from .books import MEASURED, REFERENCE
+from .escaping import put
 from .printing import print_one_page_wide
 from .settings import SETTINGS, shown_choices, shown_value
 from .tables import table_rows
@@ -104,7 +105,7 @@ def _print_setup(ws) -> None:
 def _instructions(ws) -> None:
     ws.title = "Instructions"
     for i, line in enumerate(INSTRUCTIONS, start=1):
-        ws.cell(row=i, column=1, value=line or None)
+        put(ws, i, 1, line or None)
     ws["A1"].font = Font(bold=True, size=14)
     ws.column_dimensions["A"].width = 100
     for row in ws.iter_rows(min_row=2):
@@ -115,8 +116,9 @@ def _instructions(ws) -> None:
 
 def _point_sheet(wb, name: str, rows: list) -> None:
     ws = wb.create_sheet(name)
-    for row in rows:
-        ws.append(list(row))
+    for r, row in enumerate(rows, start=1):
+        for c, value in enumerate(row, start=1):
+            put(ws, r, c, value)  # a name "=cmd|..." stays text
     width = len(rows[0])
     last = max(2, len(rows))
     end = get_column_letter(width)
@@ -144,7 +146,8 @@ def _point_sheet(wb, name: str, rows: list) -> None:
 
 def _settings_sheet(wb, overrides: dict) -> None:
     ws = wb.create_sheet("Settings")
-    ws.append(["Setting", "Value", "Choices", "Meaning"])
+    for c, title in enumerate(["Setting", "Value", "Choices", "Meaning"], start=1):
+        put(ws, 1, c, title)
     for cell in ws[1]:
         cell.font = Font(bold=True)
         cell.fill = PatternFill("solid", fgColor="DDEBF7")
@@ -152,8 +155,9 @@ def _settings_sheet(wb, overrides: dict) -> None:
         value = overrides.get(setting.name, setting.default)
         if isinstance(value, (tuple, list)):
             value = shown_value(value)
-        ws.append([setting.name, value if value != "" else None, shown_choices(setting),
-                   setting.help])
+        for c, cell in enumerate([setting.name, value if value != "" else None,
+                                  shown_choices(setting), setting.help], start=1):
+            put(ws, i, c, cell)  # a project "=cmd|..." stays text
         ws.cell(row=i, column=4).alignment = Alignment(wrap_text=True, vertical="top")
         for col in (1, 2, 3):
             ws.cell(row=i, column=col).alignment = Alignment(vertical="top", wrap_text=col == 3)
@@ -184,16 +188,14 @@ def _validation(setting):
                               formula2=str(high), allow_blank=True, showErrorMessage=True,
                               errorStyle="stop", errorTitle=setting.name,
                               error=f"{setting.name}: a whole number from {low} to {high}")
-    elif setting.kind == "probability":
-        return DataValidation(type="decimal", operator="between", formula1="0.000000001",
-                              formula2="0.999999999", allow_blank=True, showErrorMessage=True,
+    elif setting.kind in ("probability", "number"):
+        low, high = setting.bounds
+        what = "a probability" if setting.kind == "probability" else "a number"
+        return DataValidation(type="decimal", operator="between", formula1=f"{low:.9g}",
+                              formula2=f"{high:.9g}", allow_blank=True, showErrorMessage=True,
                               errorStyle="stop", errorTitle=setting.name,
-                              error=f"{setting.name}: a probability between 0 and 1")
-    elif setting.kind == "number":
-        return DataValidation(type="decimal", operator="greaterThan", formula1="0",
-                              allow_blank=True, showErrorMessage=True, errorStyle="stop",
-                              errorTitle=setting.name,
-                              error=f"{setting.name}: a positive number, or blank")
+                              error=f"{setting.name}: {what} from {low:g} to {high:.9g}, "
+                                    "or blank")
     else:
         return None
     return DataValidation(type="list", formula1='"' + ",".join(allowed) + '"',

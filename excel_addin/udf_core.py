@@ -172,7 +172,7 @@ def _flag(value, name: str) -> bool:
         return False
     try:
         return parse_bool(value)
-    except Exception:
+    except engine.InputError:
         raise engine.InputError(f"{name} is {value!r}: it must be TRUE or FALSE") from None
 
 

@@ -335,3 +335,130 @@ def test_workbook_titles_with_units_and_use_spellings(tmp_path):
     assert a["n_common"] == 7 and [r["source"] for r in a["check_points"]] == ["m1"]
     assert a["sigma0"] == pytest.approx(b["sigma0"], rel=1e-12)
     assert a["std"] == pytest.approx(b["std"], rel=1e-12)
+
+
+# ---------------------------------------------------------------------- injection
+INJECTED = ["=cmd|' /C calc'!A0", '=HYPERLINK("http://example.com","x")', "=1+1", "@SUM(1)"]
+
+
+def injected(rows):
+    return "name;x;y;z\n" + lines([[INJECTED[k] if k < len(INJECTED) else r[0], *r[1:]]
+                                    for k, r in enumerate(rows)], ";")
+
+
+def formula_cells(path):
+    from openpyxl import load_workbook
+
+    wb = load_workbook(path)
+    return [(ws.title, c.coordinate, c.value) for ws in wb.worksheets for row in ws.iter_rows()
+            for c in row if c.data_type == "f"]
+
+
+def test_template_writes_names_and_settings_as_text_never_formulas(tmp_path):
+    from excel_addin.workbook_io import read_input
+
+    code, _, err = run_case(tmp_path, {"m.csv": injected(M_ROWS), "r.csv": injected(R_ROWS)},
+                            ["template", "{d}/t.xlsx", "--measured", "{d}/m.csv", "--reference",
+                             "{d}/r.csv", "--project", INJECTED[0], "--units", "=1+1",
+                             "--operator", "+1-2"])
+    assert code == 0, err
+    assert formula_cells(tmp_path / "t.xlsx") == []
+    book = read_input(tmp_path / "t.xlsx")
+    assert book.measured.names[:4] == tuple(INJECTED)
+    assert (book.settings["project"], book.settings["units"], book.settings["operator"]) == (
+        INJECTED[0], "=1+1", "+1-2")
+
+
+def test_import_writes_names_as_text_never_formulas(tmp_path):
+    from excel_addin.workbook_io import read_input
+
+    code, _, err = run_case(tmp_path, {"m.csv": injected(M_ROWS), "job.xlsx": template()},
+                            ["import", "{d}/job.xlsx", "--measured", "{d}/m.csv"])
+    assert code == 0, err
+    assert formula_cells(tmp_path / "job_imported.xlsx") == []
+    assert read_input(tmp_path / "job_imported.xlsx").measured.names[:4] == tuple(INJECTED)
+
+
+# ---------------------------------------------------------------------- numeric settings
+def params_with_huge_integer():
+    from test_bad_input_corpus import fit_params
+
+    return json.dumps(fit_params()).replace('"scale": 1.0', '"scale": 1' + "0" * 400, 1)
+
+
+NUMERIC_CASES = [
+    ("fixed-scale-1e300", FIT + ["--fixed-scale", "1e300"],
+     "--fixed-scale 1e300: it must be a number from 1e-12 to 1e+12 (or blank)"),
+    ("sigma0-1e-320", FIT + ["--sigma0", "1e-320"],
+     "--sigma0 1e-320: it must be a number from 1e-12 to 1e+12 (or blank)"),
+    ("sigma0-1e308", FIT + ["--sigma0", "1e308"],
+     "--sigma0 1e308: it must be a number from 1e-12 to 1e+12 (or blank)"),
+    ("tolerance-1e300", FIT + ["--tolerance", "1e300"],
+     "--tolerance 1e300: it must be a number from 1e-12 to 1e+12 (or blank)"),
+    ("alpha-1e-300", FIT + ["--alpha", "1e-300"],
+     "--alpha 1e-300: it must be a probability from 1e-09 to 0.999999999, e.g. 0.05"),
+    ("tolerance-with-underscore", FIT + ["--tolerance", "1_0"],
+     "--tolerance 1_0: it must be a positive number (or blank)"),
+]
+
+
+@pytest.mark.parametrize("case_id, args, message", NUMERIC_CASES,
+                         ids=[c[0] for c in NUMERIC_CASES])
+def test_numeric_settings_have_ranges(tmp_path, case_id, args, message):
+    code, _, err = run_case(tmp_path, {"m.csv": M_TEXT, "r.csv": R_TEXT}, args)
+    assert code == 2 and err == f"coordfit: error: {message}\n"
+
+
+def test_workbook_sigma0_out_of_range(tmp_path):
+    code, _, err = run_case(tmp_path, {"job.xlsx": template(edit=setting("sigma0", 1e-320))},
+                            REPORT)
+    assert code == 2
+    assert ("job.xlsx, sheet Settings, row 19, column Value: setting sigma0 is 1e-320: it must "
+            "be a number from 1e-12 to 1e+12 (or blank)") in err
+
+
+def test_params_file_with_a_400_digit_integer(tmp_path):
+    code, _, err = run_case(tmp_path, {"m.csv": M_TEXT, "p.json": params_with_huge_integer()},
+                            ["apply", "{d}/m.csv", "--params", "{d}/p.json"])
+    assert code == 2
+    assert err.endswith("p.json: the parameter file holds a number of 401 digits, which no "
+                        "parameter has: use the output of 'coordfit fit --json'\n")
+
+
+@pytest.mark.parametrize("argument, value, message", [
+    ("fixed_scale", 1e300, "fixed_scale is 1e+300: it must be a number from 1e-12 to 1e+12"),
+    ("sigma0_apriori", 1e-320, "sigma0 is 1e-320: it must be a number from 1e-12 to 1e+12"),
+    ("sigma0_apriori", 10 ** 400, "sigma0 is a number of 401 digits: it must be a number "
+                                  "from 1e-12 to 1e+12"),
+    ("alpha0", 0.0, "alpha0 is 0.0: it must be a number from 1e-09 to 0.999999999"),
+    ("tolerance", float("nan"), "tolerance is nan: it must be a number from 1e-12 to 1e+12"),
+])
+def test_the_engine_refuses_out_of_range_arguments_itself(argument, value, message):
+    import engine
+
+    m = engine.PointSet.from_rows([r[:4] for r in M_ROWS])
+    r = engine.PointSet.from_rows([x[:4] for x in R_ROWS])
+    with pytest.raises(engine.InputError) as caught:
+        engine.fit(m, r, model="similarity", **{argument: value})
+    assert str(caught.value) == message
+
+
+def test_every_numeric_setting_has_a_range_the_engine_shares():
+    from engine.limits import FIT_RANGES
+    from excel_addin.settings import SETTINGS
+
+    for s in SETTINGS:
+        if s.kind in ("number", "probability", "integer"):
+            low, high = s.bounds
+            assert 0 < high < 1e13 and low <= high, s.name
+        if s.fit_arg in FIT_RANGES:
+            assert s.bounds == FIT_RANGES[s.fit_arg][1] and s.name == FIT_RANGES[s.fit_arg][0]
+
+
+def test_parse_bool_raises_the_public_input_error():
+    from engine.errors import InputError
+    from excel_addin.settings import parse_bool
+
+    with pytest.raises(InputError, match=r"^'maybe' is not TRUE or FALSE: it must be TRUE or "
+                                         r"FALSE \(also 1/0, yes/no\)$"):
+        parse_bool("maybe")

@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 import engine
 from engine.errors import InputError
 from excel_addin import udf_core
-from excel_addin.report import put
+from excel_addin.escaping import put
 from excel_addin.tables import read_table
 from excel_addin.template import build_template
 from excel_addin.workbook_io import read_input, save_workbook
