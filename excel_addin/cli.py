@@ -35,13 +35,14 @@ from .pointio import (
     SEPARATORS,
     load_points,
     load_table,
+    point_file_rows,
     points_csv_text,
     read_params,
+    read_point_table,
     workbook_settings,
     write_points_csv,
 )
 from .safe_write import write_text_atomically
-from .tables import table_rows
 from .textreport import format_number, summary_lines
 
 METAVARS = {"number": "NUMBER", "integer": "N", "text": "TEXT", "params": "NAMES",
@@ -274,7 +275,7 @@ def template_command(path, example, measured_path, reference_path, force, **opti
         if example and (measured_path or reference_path):
             raise InputError("--example fills in its own points: leave out --measured and "
                              "--reference, or --example")
-        tables = {name: table_rows(engine.read_points(p)) if p else None
+        tables = {name: point_file_rows(p) if p else None
                   for name, p in (("measured", measured_path), ("reference", reference_path))}
         given = {k: v for k, v in options.items() if v not in (None, ())}
         save_workbook(build_template(example=example, settings=settings if given else None,
@@ -307,11 +308,15 @@ def import_command(workbook, measured_path, reference_path, output, in_place, fo
                                          (REFERENCE, reference_path)) if p}
         if not given:
             raise InputError("give --measured POINTS.csv, --reference POINTS.csv, or both")
-        tables = {name: engine.read_points(p) for name, p in given.items()}
+        tables = {name: read_point_table(p) for name, p in given.items()}
+        notes: list = []
         out = import_tables(workbook, tables, output, in_place=in_place, force=force,
-                            sources=list(given.values()))
-        counts = ", ".join(f"{len(ps)} {name.lower()} points" for name, ps in tables.items())
+                            sources=list(given.values()), notes=notes)
+        counts = ", ".join(f"{len(every)} {name.lower()} points"
+                           for name, (_, every) in tables.items())
         click.echo(f"wrote {out} ({counts})")
+        for note in notes:
+            click.echo(f"coordfit: note: {note}", err=True)
 
     _guarded(run)
 

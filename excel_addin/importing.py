@@ -6,6 +6,12 @@ points of a file, resizes the tables to them, and writes the result under the
 output policy: to a new file, or atomically over the workbook itself when the
 user asks for that (never half-written either way).
 
+The marks a user made in the table are kept for the points the file shares
+with it: a Use = N stays N (unless the file has a ``use`` column of its own),
+and the Sigma (Sigma_X..Z, Weight) column is kept when the file has none and
+the table gives every imported point one; what was kept or reset is said in
+the notes.
+
 Examples
 --------
 >>> import tempfile, os
@@ -27,11 +33,14 @@ from pathlib import Path
 from openpyxl.utils import get_column_letter, range_boundaries
 
 from engine.errors import InputError
+from engine.points import header_key, use_flag
 
 from .books import TABLE_NAMES
 from .escaping import put
 from .tables import table_rows
 from .workbook_io import _find_table, _open, save_workbook
+
+SIGMA_KEYS = ("sigma", "sigma_x", "sigma_y", "sigma_z", "weight")
 
 
 def default_import_output(workbook) -> Path:
@@ -41,16 +50,21 @@ def default_import_output(workbook) -> Path:
 
 
 def import_tables(workbook, tables: dict, output=None, *, in_place: bool = False,
-                  force: bool = False, sources=()) -> Path:
-    """Replace the point tables ``tables`` (table name -> PointSet) of ``workbook``.
+                  force: bool = False, sources=(), notes: list | None = None) -> Path:
+    """Replace the point tables ``tables`` of ``workbook``.
 
     Parameters
     ----------
+    tables : dict
+        Table name -> the points: a PointSet, or (points marked for use, every
+        point) as a point file with a ``use`` column gives them.
     output : path, optional
         Where the new workbook goes (default ``NAME_imported.xlsx``); not with
         ``in_place``, which replaces ``workbook`` itself.
     sources : sequence of paths
         The point files read, which the output must never be.
+    notes : list, optional
+        Receives a line for each table whose Use marks or sigmas were kept or reset.
 
     Raises
     ------
@@ -64,11 +78,85 @@ def import_tables(workbook, tables: dict, output=None, *, in_place: bool = False
             raise InputError(f"unknown table {name!r}: the tables are {', '.join(TABLE_NAMES)}")
     wb = _open(path, data_only=False)
     for name, points in tables.items():
-        _replace_table(wb, name, table_rows(points), path.name)
+        used, every = points if isinstance(points, tuple) else (points, points)
+        ws, table = _find_table(wb, name, path.name)
+        rows, said = _kept_marks(table_rows(every, used), _old_marks(ws, table),
+                                 own_use=used is not every)
+        if notes is not None:
+            notes.extend(f"{path.name}, table {name}: {line}" for line in said)
+        _replace_table(wb, name, rows, path.name)
     target = path if in_place else Path(output) if output else default_import_output(path)
     inputs = list(sources) + ([] if in_place else [path])
     save_workbook(wb, target, force=force or in_place, inputs=inputs)
     return target
+
+
+def _old_marks(ws, table) -> dict:
+    """What the table holds now: ``use`` (name -> the Use cell), ``sigma`` (name -> its
+    Sigma-like cells) and ``titles`` (of those cells)."""
+    min_col, min_row, max_col, max_row = range_boundaries(table.ref)
+    rows = [[c.value for c in r] for r in ws.iter_rows(min_row=min_row, max_row=max_row,
+                                                        min_col=min_col, max_col=max_col)]
+    keys = [header_key(t) for t in rows[0]] if rows else []
+    name_col = keys.index("name") if "name" in keys else 0
+    use_col = keys.index("use") if "use" in keys else None
+    sigma_cols = [k for k, key in enumerate(keys) if key in SIGMA_KEYS]
+    marks = {"use": {}, "sigma": {}, "titles": [rows[0][k] for k in sigma_cols] if rows else []}
+    for cells in rows[1:]:
+        name = cells[name_col]
+        if name is None or not str(name).strip():
+            continue
+        name = str(int(name)) if isinstance(name, float) and name.is_integer() else \
+            str(name).strip()
+        if use_col is not None:
+            marks["use"][name] = cells[use_col]
+        values = [cells[k] for k in sigma_cols]
+        if any(v is not None for v in values):
+            marks["sigma"][name] = values
+    return marks
+
+
+def _kept_marks(rows: list, old: dict, *, own_use: bool) -> tuple[list, list]:
+    """``rows`` (a new table, header first) with the Use marks and sigmas of ``old`` kept
+    for the points in both, and what was kept or reset, in words."""
+    said = []
+    names = [r[0] for r in rows[1:]]
+    if not own_use:
+        kept = []
+        for row in rows[1:]:
+            cell = old["use"].get(row[0])
+            try:
+                if cell is not None and not use_flag(cell):
+                    row[4] = "N"
+                    kept.append(row[0])
+            except InputError:
+                said.append(f"the Use cell {cell!r} of {row[0]} is not Y or N: reset to Y")
+        if kept:
+            said.append(f"kept Use = N of {len(kept)} point(s) from the workbook: "
+                        f"{_listed(kept)}")
+    has_sigma = any(v is not None for r in rows[1:] for v in r[5:])
+    if has_sigma or not old["sigma"]:
+        return rows, said
+    shared = [n for n in names if n in old["sigma"]]
+    missing = [n for n in names if n not in old["sigma"]]
+    formulas = [n for n in shared if any(isinstance(v, str) and v.startswith("=")
+                                         for v in old["sigma"][n])]
+    if missing or formulas:
+        why = (f"the workbook has none for {_listed(missing)}" if missing else
+               f"{_listed(formulas)} hold formulas")
+        said.append(f"Sigma reset to blank for {len(shared)} point(s) the workbook gave one "
+                    f"({_listed(shared)}): the file gives no sigmas, and {why}")
+        return rows, said
+    header = [*rows[0][:5], *old["titles"]]
+    body = [[*r[:5], *old["sigma"][r[0]]] for r in rows[1:]]
+    said.append(f"kept the {', '.join(map(str, old['titles']))} of the {len(body)} point(s) "
+                "from the workbook (the file gives none)")
+    return [header, *body], said
+
+
+def _listed(names: list, most: int = 8) -> str:
+    return ", ".join(map(str, names[:most])) + (f" and {len(names) - most} more"
+                                                 if len(names) > most else "")
 
 
 def _replace_table(wb, name: str, rows: list, label: str) -> None:

@@ -84,6 +84,13 @@ def point_file_book(measured_path, reference_path):
                                for name, (used, every) in tables.items()}, notes=notes)
 
 
+def point_file_rows(path) -> list[list]:
+    """The cells of a template table holding the points of a point file (its ``use``
+    column's N marks included)."""
+    used, every = read_point_table(path)
+    return table_rows(every, used)
+
+
 def workbook_settings(path) -> dict | None:
     """The validated Settings of a template workbook, or None for a point file."""
     if not is_workbook(path):

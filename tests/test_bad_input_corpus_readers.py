@@ -462,3 +462,75 @@ def test_parse_bool_raises_the_public_input_error():
     with pytest.raises(InputError, match=r"^'maybe' is not TRUE or FALSE: it must be TRUE or "
                                          r"FALSE \(also 1/0, yes/no\)$"):
         parse_bool("maybe")
+
+
+# ---------------------------------------------------------------------- import keeps marks
+def marked_job():
+    """The example workbook with m2 and m5 marked N and every measured point a sigma."""
+    return template(edit=edits(cell("Measured!E3", "N"), cell("Measured!E6", "n"),
+                               *[cell(f"Measured!F{r}", 0.01 * r) for r in range(2, 10)]))
+
+
+def measured_table(path):
+    from excel_addin.workbook_io import read_input
+
+    book = read_input(path)
+    return book, [row[:6] for row in book.raw["Measured"]]
+
+
+def moved_rows(extra=()):
+    return [[r[0], *(f"{float(v) + 1:.2f}" for v in r[1:4])] for r in M_ROWS] + list(extra)
+
+
+def test_import_keeps_the_use_marks_and_sigmas_of_the_points_it_keeps(tmp_path):
+    code, out, err = run_case(tmp_path, {"job.xlsx": marked_job(),
+                                         "m.csv": "name,x,y,z\n" + lines(moved_rows())},
+                              ["import", "{d}/job.xlsx", "--measured", "{d}/m.csv"])
+    assert code == 0, err
+    assert err.splitlines() == [
+        "coordfit: note: job.xlsx, table Measured: kept Use = N of 2 point(s) from the "
+        "workbook: m2, m5",
+        "coordfit: note: job.xlsx, table Measured: kept the Sigma of the 8 point(s) from the "
+        "workbook (the file gives none)"]
+    book, rows = measured_table(tmp_path / "job_imported.xlsx")
+    assert [(r[0], r[4], r[5]) for r in rows[1:]] == [
+        (f"m{k}", "N" if k in (2, 5) else "Y", pytest.approx(0.01 * (k + 1))) for k in
+        range(1, 9)]
+    assert rows[1][1] == pytest.approx(float(M_ROWS[0][1]) + 1)
+    assert book.measured.names == ("m1", "m3", "m4", "m6", "m7", "m8")
+
+
+def test_import_says_which_sigmas_it_reset(tmp_path):
+    code, _, err = run_case(tmp_path, {"job.xlsx": marked_job(), "m.csv": "name,x,y,z\n" + lines(
+        moved_rows([["m9", "1", "2", "3"]]))}, ["import", "{d}/job.xlsx", "--measured",
+                                                "{d}/m.csv"])
+    assert code == 0, err
+    assert ("coordfit: note: job.xlsx, table Measured: Sigma reset to blank for 8 point(s) the "
+            "workbook gave one (m1, m2, m3, m4, m5, m6, m7, m8): the file gives no sigmas, and "
+            "the workbook has none for m9") in err
+    book, rows = measured_table(tmp_path / "job_imported.xlsx")
+    assert [r[5] for r in rows[1:]] == [None] * 9 and book.measured.weights is None
+    assert [r[0] for r in rows[1:] if r[4] == "N"] == ["m2", "m5"]
+
+
+def test_import_takes_the_files_own_use_and_sigma_columns(tmp_path):
+    text = "name,x,y,z,use,sigma\n" + lines(
+        [[*r, "N" if r[0] == "m7" else "Y", "0.5"] for r in moved_rows()])
+    code, _, err = run_case(tmp_path, {"job.xlsx": marked_job(), "m.csv": text},
+                            ["import", "{d}/job.xlsx", "--measured", "{d}/m.csv"])
+    assert code == 0, err
+    assert "note" not in err
+    _, rows = measured_table(tmp_path / "job_imported.xlsx")
+    assert [(r[0], r[4], r[5]) for r in rows[1:] if r[4] == "N"] == [("m7", "N", 0.5)]
+    assert {r[5] for r in rows[1:]} == {0.5}
+
+
+def test_template_takes_the_use_column_of_a_point_file(tmp_path):
+    code, _, err = run_case(tmp_path, {"m.csv": with_column("Use (Y/N)", USE_N),
+                                       "r.csv": R_TEXT},
+                            ["template", "{d}/t.xlsx", "--measured", "{d}/m.csv", "--reference",
+                             "{d}/r.csv"])
+    assert code == 0, err
+    book, rows = measured_table(tmp_path / "t.xlsx")
+    assert [r[4] for r in rows[1:]] == USE_N
+    assert book.measured.names == tuple(f"m{k}" for k in range(2, 9))
