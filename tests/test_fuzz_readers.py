@@ -142,3 +142,128 @@ def test_workbook_reader(tmp_path, cells, settings_cells):
     except InputError as exc:
         assert str(exc).startswith("job.xlsx")
     assert hashlib.sha256(path.read_bytes()).hexdigest() == before
+
+
+# ---------------------------------------------------------------------- misread classes
+# Each strategy writes a table whose intended points are known, then damages it the way
+# users' files are damaged. The reader must read exactly the intended points or refuse
+# with a message: never a shifted or silently changed reading.
+ORACLE = settings(max_examples=300, deadline=None,
+                  suppress_health_check=[HealthCheck.too_slow,
+                                         HealthCheck.function_scoped_fixture])
+plain_names = st.text(string.ascii_letters + string.digits + "-_.", min_size=1, max_size=6)\
+    .filter(lambda n: not n.startswith(("-", ".", "_")))
+coordinate = st.floats(-1e6, 1e6, allow_nan=False).map(lambda v: f"{v:.3f}")
+sigma_value = st.floats(0.001, 10).map(lambda v: f"{v:.4f}")
+file_separators = st.sampled_from([",", ";", "\t", " "])
+
+
+@st.composite
+def oracle_tables(draw, names=plain_names, sigma=None):
+    """(names, rows of coordinate texts, sigma texts or None) of 1 to 6 points."""
+    n = draw(st.integers(1, 6))
+    point_names = draw(st.lists(names, min_size=n, max_size=n, unique=True))
+    rows = draw(st.lists(st.lists(coordinate, min_size=3, max_size=3), min_size=n, max_size=n))
+    with_sigma = draw(st.booleans()) if sigma is None else sigma
+    sigmas = draw(st.lists(sigma_value, min_size=n, max_size=n)) if with_sigma else None
+    return point_names, rows, sigmas
+
+
+def file_text(names, rows, sigmas, sep, header, quote=False):
+    title = ["name", "x", "y", "z"] + (["sigma"] if sigmas else [])
+    lines = [sep.join(title)] if header else []
+    for k, (name, xyz) in enumerate(zip(names, rows)):
+        fields = [f'"{name}"' if quote else name, *xyz] + ([sigmas[k]] if sigmas else [])
+        lines.append(sep.join(fields))
+    return "\n".join(lines) + "\n"
+
+
+def read_or_refuse(tmp_path, text):
+    path = tmp_path / "p.txt"
+    path.write_text(text)
+    try:
+        return engine.read_points(path)
+    except InputError as exc:
+        assert str(exc).startswith("p.txt")
+        return None
+
+
+def assert_intended(ps, names, rows, sigmas):
+    assert ps.names == tuple(names)
+    np.testing.assert_array_equal(ps.coords, np.array(rows, dtype=float))
+    if sigmas:
+        np.testing.assert_allclose(ps.weights, 1 / np.array(sigmas, dtype=float) ** 2,
+                                   rtol=1e-15)
+    else:
+        assert ps.weights is None
+
+
+@ORACLE
+@given(table=oracle_tables(), sep=file_separators, header=st.booleans())
+def test_well_formed_tables_read_exactly(tmp_path, table, sep, header):
+    names, rows, sigmas = table
+    if sep == "," and sigmas and not header:
+        sigmas = None  # a fifth comma field is refused: it may be a decimal comma
+    ps = read_or_refuse(tmp_path, file_text(names, rows, sigmas, sep, header))
+    assert ps is not None
+    assert_intended(ps, names, rows, sigmas)
+
+
+names_with_spaces = st.builds(lambda word, number: f"{word} {number}",
+                              st.text(string.ascii_uppercase, min_size=1, max_size=3),
+                              st.one_of(st.integers(1, 999).map(str),
+                                        st.text(string.ascii_uppercase, min_size=1,
+                                                max_size=2)))
+
+
+@ORACLE
+@given(table=oracle_tables(names=st.one_of(names_with_spaces, plain_names)),
+       header=st.booleans(), quote=st.booleans())
+def test_names_with_spaces_are_read_whole_or_refused(tmp_path, table, header, quote):
+    names, rows, sigmas = table
+    ps = read_or_refuse(tmp_path, file_text(names, rows, sigmas, " ", header, quote=quote))
+    if quote:
+        assert ps is not None
+    if ps is not None:
+        assert_intended(ps, names, rows, sigmas)
+
+
+@ORACLE
+@given(table=oracle_tables(sigma=True), sep=st.sampled_from([";", "\t", " "]),
+       header=st.booleans(), data=st.data())
+def test_a_row_one_field_short_is_refused(tmp_path, table, sep, header, data):
+    names, rows, sigmas = table
+    if len(names) < 2 and not header:
+        return  # one headerless line of four fields is a point without a sigma
+    k = data.draw(st.integers(0, len(names) - 1))
+    lines = file_text(names, rows, sigmas, sep, header).splitlines()
+    fields = lines[k + header].split(sep)
+    del fields[data.draw(st.integers(1, len(fields) - 1))]
+    lines[k + header] = sep.join(fields)
+    assert read_or_refuse(tmp_path, "\n".join(lines) + "\n") is None
+
+
+@ORACLE
+@given(table=oracle_tables(), sep=file_separators, header=st.booleans(), data=st.data())
+def test_an_underscore_in_a_number_is_refused(tmp_path, table, sep, header, data):
+    names, rows, sigmas = table
+    if sep == "," and not header:
+        sigmas = None
+    k, axis = data.draw(st.integers(0, len(names) - 1)), data.draw(st.integers(0, 2))
+    digits = [i for i, ch in enumerate(rows[k][axis]) if ch.isdigit()]
+    at = data.draw(st.sampled_from(digits[1:] or digits))
+    rows[k][axis] = rows[k][axis][:at] + "_" + rows[k][axis][at:]
+    assert read_or_refuse(tmp_path, file_text(names, rows, sigmas, sep, header)) is None
+
+
+@ORACLE
+@given(table=oracle_tables(sigma=True), sep=st.sampled_from([",", ";", "\t"]),
+       header=st.booleans(), data=st.data())
+def test_a_partly_filled_sigma_column_is_refused(tmp_path, table, sep, header, data):
+    names, rows, sigmas = table
+    if len(names) < 2 or (sep == "," and not header):
+        return
+    blank = data.draw(st.sets(st.integers(0, len(names) - 1), min_size=1,
+                              max_size=len(names) - 1))
+    sigmas = ["" if k in blank else s for k, s in enumerate(sigmas)]
+    assert read_or_refuse(tmp_path, file_text(names, rows, sigmas, sep, header)) is None
