@@ -14,6 +14,7 @@ from pathlib import Path
 
 import engine
 from engine.errors import InputError
+from engine.units import unit_name
 
 from .settings import BY_NAME as SETTING_BY_NAME
 from .settings import defaults as default_settings
@@ -56,6 +57,20 @@ def book_of_tables(tables: dict, settings: dict, *, path=None, raw=None, notes=N
     return InputBook(measured=tables[MEASURED][0], reference=tables[REFERENCE][0],
                      measured_all=tables[MEASURED][1], reference_all=tables[REFERENCE][1],
                      settings=settings, path=path, raw=raw or {}, notes=notes or [])
+
+
+def table_unit(settings: dict, table_name: str) -> str | None:
+    """The unit of a table as the settings give it (a table without its own unit is in
+    the other's; the results label counts when it names a unit), or None."""
+    own, other = (("measured_units", "reference_units") if table_name == MEASURED else
+                  ("reference_units", "measured_units"))
+    unit = settings.get(own) or settings.get(other)
+    if unit:
+        return unit
+    try:
+        return unit_name(settings.get("units"))
+    except InputError:  # a label that is no unit coordfit knows ("m a.s.l.")
+        return None
 
 
 def settings_from(lookup, label: str) -> dict:

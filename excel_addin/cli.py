@@ -152,8 +152,8 @@ def fit_command(source, target, as_json, output_format, apply_path, out_path, se
         base = workbook_settings(source) or workbook_settings(target)
         settings = cli_settings(options, base)
         notes: list = []
-        src, src_all = load_table(source, MEASURED, notes)
-        dst, dst_all = load_table(target, REFERENCE, notes)
+        src, src_all = load_table(source, MEASURED, notes, settings)
+        dst, dst_all = load_table(target, REFERENCE, notes, settings)
         if out_path and not apply_path:
             raise InputError("--out goes with --apply POINTS.csv")
         result = run_job(src, dst, settings, measured_all=src_all, reference_all=dst_all)

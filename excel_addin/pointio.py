@@ -21,7 +21,7 @@ import engine
 from engine.errors import InputError
 from engine.pointfile import WORKBOOK_SUFFIXES, read_limited, read_point_table
 
-from .books import MEASURED, REFERENCE, book_of_tables
+from .books import MEASURED, REFERENCE, book_of_tables, table_unit
 from .escaping import csv_text
 from .safe_write import write_text_atomically
 from .tables import table_rows
@@ -48,15 +48,17 @@ def _read_book(path):
 _BOOKS: dict = {}
 
 
-def load_points(path, table: str, notes: list | None = None) -> engine.PointSet:
+def load_points(path, table: str, notes: list | None = None, settings: dict | None = None
+                ) -> engine.PointSet:
     """Points of a CSV/TXT file, or of a template workbook's ``table`` (the rows marked
     for use); rows the workbook reader skipped are added to ``notes``."""
-    return load_table(path, table, notes)[0]
+    return load_table(path, table, notes, settings)[0]
 
 
-def load_table(path, table: str, notes: list | None = None):
+def load_table(path, table: str, notes: list | None = None, settings: dict | None = None):
     """(points marked for use, every point) of a point file (its ``use`` column) or of a
-    template workbook's ``table``; notes of the reader go to ``notes``."""
+    template workbook's ``table``; notes of the reader go to ``notes``. A point file's
+    unit, from the job's ``settings``, is checked against units in its titles."""
     if is_workbook(path):
         book = _read_book(path)
         if notes is not None:
@@ -64,12 +66,16 @@ def load_table(path, table: str, notes: list | None = None):
         if table == MEASURED:
             return book.measured, book.measured_all
         return book.reference, book.reference_all
-    return read_point_table(path, notes)
+    return read_point_table(path, notes, unit=table_unit(settings or {}, table))
 
 
-def point_file_book(measured_path, reference_path):
+def point_file_book(measured_path, reference_path, settings=None):
     """An :class:`~excel_addin.books.InputBook` of two point files (default settings;
-    the points their ``use`` columns mark), with the tables as a template would hold them."""
+    the points their ``use`` columns mark), with the tables as a template would hold them.
+
+    ``settings(base)``, when given, makes the job's settings (as ``make_report`` takes
+    them): the units in the files' titles are checked against its table units.
+    """
     from .settings import defaults
 
     for path in (measured_path, reference_path):
@@ -77,8 +83,9 @@ def point_file_book(measured_path, reference_path):
             raise InputError("give one workbook, or two point files (measured and "
                              "reference), not a workbook in a pair", source=Path(path).name)
     notes: list = []
-    tables = {MEASURED: read_point_table(measured_path, notes),
-              REFERENCE: read_point_table(reference_path, notes)}
+    job = settings(defaults()) if settings is not None else {}
+    tables = {name: read_point_table(path, notes, unit=table_unit(job, name))
+              for name, path in ((MEASURED, measured_path), (REFERENCE, reference_path))}
     return book_of_tables(tables, defaults(), path=Path(measured_path),
                           raw={name: table_rows(every, used)
                                for name, (used, every) in tables.items()}, notes=notes)

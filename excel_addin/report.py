@@ -86,7 +86,7 @@ def make_report(input_path, output_path=None, *, force: bool = False,
         book = read_input(input_path)
         input_name = Path(input_path).name
     else:
-        book = point_file_book(input_path, reference_path)
+        book = point_file_book(input_path, reference_path, settings)
         input_name = f"{Path(input_path).name}, {Path(reference_path).name}"
     if settings is not None:
         book.settings = settings(book.settings)

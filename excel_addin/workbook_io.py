@@ -33,10 +33,9 @@ from openpyxl.utils.cell import (
 
 from engine.errors import InputError
 from engine.points import header_key
-from engine.units import unit_name
 
 from . import safe_write
-from .books import MEASURED, TABLE_NAMES, InputBook, book_of_tables, settings_from
+from .books import TABLE_NAMES, InputBook, book_of_tables, settings_from, table_unit
 from .sheet_parts import SheetParts, check_package, check_table_ref
 from .tables import read_table
 
@@ -77,20 +76,6 @@ def read_input(path) -> InputBook:
     finally:
         wb.close()
     return book_of_tables(sets, settings, path=path, raw=raw, notes=notes)
-
-
-def table_unit(settings: dict, table_name: str) -> str | None:
-    """The unit of a table as the settings give it (a table without its own unit is in
-    the other's; the results label counts when it names a unit), or None."""
-    own, other = (("measured_units", "reference_units") if table_name == MEASURED else
-                  ("reference_units", "measured_units"))
-    unit = settings.get(own) or settings.get(other)
-    if unit:
-        return unit
-    try:
-        return unit_name(settings.get("units"))
-    except InputError:  # a label that is no unit coordfit knows ("m a.s.l.")
-        return None
 
 
 @contextlib.contextmanager

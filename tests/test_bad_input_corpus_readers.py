@@ -72,6 +72,14 @@ CASES = [
                                   "r.csv": R_TEXT}, FIT, 2,
      "m.csv, row 1: the coordinate columns are titled in different units (ft, m): give X, Y "
      "and Z in one unit"),
+    ("titled-unit-against-the-unit-setting", {"m.csv": "name,X [mm],Y [mm],Z [mm]\n" + lines(
+        M_ROWS), "r.csv": R_TEXT}, FIT + ["--measured-units", "m", "--reference-units", "mm"],
+     2, "m.csv, row 1: the coordinate columns are titled in mm, but the table's unit is set to "
+        "m: correct the titles or the unit setting"),
+    ("titled-unit-against-the-unit-setting-report", {"m.csv": "name,X [mm],Y [mm],Z [mm]\n" +
+                                                     lines(M_ROWS), "r.csv": R_TEXT},
+     ["report", "{d}/m.csv", "{d}/r.csv", "--measured-units", "m"], 2,
+     "m.csv, row 1: the coordinate columns are titled in mm, but the table's unit is set to m"),
     ("two-x-columns", {"m.csv": with_column("X", ["9"] * 8), "r.csv": R_TEXT}, FIT, 2,
      "m.csv, row 1: columns 2 and 5 ('x' and 'X') are both titled as x: keep one of them, or "
      "retitle the other"),
