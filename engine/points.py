@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from .errors import InputError
-from .units import factor, unit_name
+from .units import UNIT_NAMES, factor, unit_name
 
 AXES = ("x", "y", "z")
 
@@ -61,9 +61,9 @@ PER_AXIS = ("sigma_x", "sigma_y", "sigma_z")
 # columns whose title may carry a length unit in brackets (``Sigma [mm]``, ``X (m)``)
 UNIT_COLUMNS = frozenset(AXES) | {"sigma", *PER_AXIS}
 # a title, then an optional unit or remark in brackets, then an optional ? or :
-_TITLE = re.compile(r"^(?P<title>.*?)\s*(?:[\[(](?P<unit>[^\])]*)[\])])?\s*[?:]?$")
+_TITLE = re.compile(r"^(?P<title>.*?)\s*(?:[\[(](?P<unit>[^\])]*)[\])])?\s*[?:]?\Z", re.S)
 # a number as a cell or a text file writes it: ASCII digits, no underscores, no words
-_NUMBER = re.compile(r"^[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?$")
+_NUMBER = re.compile(r"^[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?\Z")
 _NON_FINITE = frozenset({"inf", "infinity", "nan"})
 # the texts a Use cell may hold: Y (or blank) uses the point, N keeps it out of the fit
 USE_WORDS = {"": True, "y": True, "yes": True, "true": True, "1": True,
@@ -416,12 +416,14 @@ def header_key(title) -> str | None:
         return key
     if key == "use":
         return key if inside.replace(" ", "") in ("y/n", "yes/no") else None
-    if key in UNIT_COLUMNS:
-        try:
-            return key if unit_name(inside) else None
-        except InputError:
-            return None
-    return None
+    return key if key in UNIT_COLUMNS and _is_unit(inside) else None
+
+
+def _is_unit(text: str) -> bool:
+    try:
+        return unit_name(text) is not None
+    except InputError:
+        return False
 
 
 def _title_units(titles, columns: dict, unit, label, row, notes) -> float:
@@ -513,10 +515,14 @@ def column_layout(first: list, *, label: str = "", row: int = 1,
     missing = [k for k in ("name", *AXES) if k not in columns]
     if missing:
         titles = ", ".join(repr(str(c).strip()) for c in first if c is not None)
+        units = sorted({inside for text, inside in map(_title_parts, first) if inside and any(
+            text in _HEADER_ALIASES[k] for k in UNIT_COLUMNS) and not _is_unit(inside)})
+        known = (f" (a unit in brackets is one of {', '.join(UNIT_NAMES)}, not "
+                 f"{', '.join(units)})" if units else "")
         raise InputError(
             f"the first row looks like a header ({titles}), but it names no "
-            f"{', '.join(m.upper() if m != 'name' else 'Name' for m in missing)} column: "
-            "title the columns Name, X, Y, Z (Easting, Northing, Height also work), "
+            f"{', '.join(m.upper() if m != 'name' else 'Name' for m in missing)} column"
+            f"{known}: title the columns Name, X, Y, Z (Easting, Northing, Height also work), "
             "or start with a row of points", source=label or None, row=row)
     return columns, 1
 
@@ -562,6 +568,10 @@ def _read_name(row, pos, label, line) -> str:
         raise InputError("the point has no name: enter a name in the first column",
                          source=label or None, row=line, column="Name")
     _error_cell(cell, label, line, "Name")
+    if isinstance(cell, (datetime.date, datetime.time)):
+        raise InputError(f"the name is a date or time ({cell}): the spreadsheet turned the "
+                         "name into a date; format the column as Text and type the name again",
+                         source=label or None, row=line, column="Name")
     if isinstance(cell, float) and cell.is_integer():
         return str(int(cell))  # Excel delivers point number 12 as 12.0
     return str(cell).strip()

@@ -19,6 +19,7 @@ engine.errors.InputError: setting tolerance is -1: it must be a positive number 
 """
 from __future__ import annotations
 
+import datetime
 import math
 import numbers
 from dataclasses import dataclass
@@ -92,10 +93,15 @@ class Setting:
         if value is None or (isinstance(value, str) and not value.strip()) or (
                 isinstance(value, float) and math.isnan(value)):
             return self.default
+        dated = isinstance(value, (datetime.date, datetime.time))
         try:
+            if dated and self.kind != "text":
+                raise _Invalid("the cell holds a date or time: format it as Number or Text "
+                               "and enter the value")
             return _PARSERS[self.kind](self, value)
         except _Invalid as why:
-            error = InputError(f"setting {self.name} is {value!r}: {why}")
+            error = InputError(f"setting {self.name} is {str(value) if dated else repr(value)}: "
+                               f"{why}")
             error.why = str(why)
             raise error from None
 

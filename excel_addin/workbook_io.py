@@ -134,13 +134,26 @@ def _find_table(wb, name: str, label: str, tables=None):
                      "workbook made by 'coordfit template'", source=label)
 
 
-def _sheet_values(ws, min_row: int) -> list:
+def _sheet_values(ws, min_row: int, label: str) -> list:
     """Every row of a read-only sheet from ``min_row`` down, as tuples of values, in one
-    pass; the sheet's own dimension record is not trusted (other programs write it wrong)."""
+    pass; the sheet's own dimension record is not trusted (other programs write it wrong).
+
+    Raises
+    ------
+    InputError
+        The sheet's part is not XML that can be read (a damaged or cut-off file).
+    """
     ws.reset_dimensions()
     blank = ()  # one object for every empty row (a sheet may hold a million of them)
-    return [row if any(v is not None for v in row) else blank
-            for row in ws.iter_rows(min_row=min_row, values_only=True)]
+    try:
+        return [row if any(v is not None for v in row) else blank
+                for row in ws.iter_rows(min_row=min_row, values_only=True)]
+    except InputError:
+        raise
+    except Exception as exc:  # ElementTree's ParseError, lxml's, openpyxl's on bad cells
+        raise InputError(f"sheet {ws.title} is damaged ({type(exc).__name__}: its cells "
+                         "cannot be read): open the workbook in Excel or LibreOffice and save "
+                         "it again", source=label) from None
 
 
 def _table_rows(ws, table, source: str, notes: list, uncached: set, merged_ranges):
@@ -152,7 +165,7 @@ def _table_rows(ws, table, source: str, notes: list, uncached: set, merged_range
     ``notes``. A formula without a saved value is an error, not a blank.
     """
     min_col, min_row, max_col, max_row = range_boundaries(table.ref)
-    below_header = _sheet_values(ws, min_row)
+    below_header = _sheet_values(ws, min_row, source.partition(", sheet ")[0])
     used_row = min_row + len(below_header) - 1
     used_col = max((len(r) for r in below_header), default=0)
     if max_row > used_row or max_col > used_col:
@@ -230,7 +243,8 @@ def _read_settings(wb, label: str, parts: SheetParts) -> dict:
 
     def value_at(sheet: str, coord: str):
         if sheet not in sheets:
-            sheets[sheet] = {(r, c): v for r, row in enumerate(_sheet_values(wb[sheet], 1), 1)
+            values = _sheet_values(wb[sheet], 1, label)
+            sheets[sheet] = {(r, c): v for r, row in enumerate(values, 1)
                              for c, v in enumerate(row, 1) if v is not None}
             uncached[sheet] = parts.uncached_formulas(wb[sheet])
         col, row = coordinate_from_string(coord)

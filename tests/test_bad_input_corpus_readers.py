@@ -80,6 +80,11 @@ CASES = [
                                                      lines(M_ROWS), "r.csv": R_TEXT},
      ["report", "{d}/m.csv", "{d}/r.csv", "--measured-units", "m"], 2,
      "m.csv, row 1: the coordinate columns are titled in mm, but the table's unit is set to m"),
+    ("unknown-unit-in-titles", {"m.csv": "Name,X [km],Y [km],Z [km]\n" + lines(M_ROWS),
+                                "r.csv": R_TEXT}, FIT, 2,
+     "m.csv, row 1: the first row looks like a header ('Name', 'X [km]', 'Y [km]', 'Z [km]'), "
+     "but it names no X, Y, Z column (a unit in brackets is one of m, mm, um, ft, usft, not "
+     "km)"),
     ("two-x-columns", {"m.csv": with_column("X", ["9"] * 8), "r.csv": R_TEXT}, FIT, 2,
      "m.csv, row 1: columns 2 and 5 ('x' and 'X') are both titled as x: keep one of them, or "
      "retitle the other"),
@@ -270,6 +275,19 @@ WORKBOOK_CASES = [
         1900, 12, 19, 6, 0))), 2,
      "job.xlsx, sheet Measured, row 4, column Y: the cell holds a date or time "
      "(1900-12-19 06:00:00), not a number: format the column as Number and enter the value"),
+    ("date-formatted-setting", template(edit=setting("tolerance", datetime.datetime(
+        2026, 1, 2))), 2,
+     "job.xlsx, sheet Settings, row 5, column Value: setting tolerance is 2026-01-02 00:00:00: "
+     "the cell holds a date or time: format it as Number or Text and enter the value"),
+    ("name-turned-into-a-date", template(edit=cell("Measured!A3", datetime.datetime(
+        2026, 1, 2))), 2,
+     "job.xlsx, sheet Measured, row 3, column Name: the name is a date or time (2026-01-02 "
+     "00:00:00): the spreadsheet turned the name into a date; format the column as Text and "
+     "type the name again"),
+    ("sheet-xml-cut-off", package(template(), lambda n, d: d[:len(d) // 2]
+                                  if n == "xl/worksheets/sheet2.xml" else d), 2,
+     "job.xlsx: sheet Measured is damaged (ParseError: its cells cannot be read): open the "
+     "workbook in Excel or LibreOffice and save it again"),
     ("uncached-formula-in-use", template(edit=cell("Measured!E3", "=IF(1,\"N\",\"Y\")")), 2,
      "job.xlsx, sheet Measured, row 3, column E: the cell holds a formula whose value was "
      "never saved"),
