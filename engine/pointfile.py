@@ -120,7 +120,8 @@ def split_line(line: str, separator: str, label: str, number: int) -> list[str]:
     ['BM 1', '100.5', '200', '300']
     """
     if separator == "space":
-        fields = [m[1] if m[2] is None else m[2] for m in _QUOTED_OR_WORD.finditer(line)]
+        fields = ([m[1] if m[2] is None else m[2] for m in _QUOTED_OR_WORD.finditer(line)]
+                  if '"' in line else line.split())
     else:
         reader = csv.reader(io.StringIO(line), delimiter=_DELIMITERS[separator])
         try:

@@ -62,9 +62,6 @@ PER_AXIS = ("sigma_x", "sigma_y", "sigma_z")
 UNIT_COLUMNS = frozenset(AXES) | {"sigma", *PER_AXIS}
 # a title, then an optional unit or remark in brackets, then an optional ? or :
 _TITLE = re.compile(r"^(?P<title>.*?)\s*(?:[\[(](?P<unit>[^\])]*)[\])])?\s*[?:]?\Z", re.S)
-# a number as a cell or a text file writes it: ASCII digits, no underscores, no words
-_NUMBER = re.compile(r"^[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?\Z")
-_NON_FINITE = frozenset({"inf", "infinity", "nan"})
 # the texts a Use cell may hold: Y (or blank) uses the point, N keeps it out of the fit
 USE_WORDS = {"": True, "y": True, "yes": True, "true": True, "1": True,
              "n": False, "no": False, "false": False, "0": False}
@@ -382,12 +379,14 @@ def number_text(text: str, decimal: str = ".") -> float | None:
     >>> number_text("1,5", ","), number_text("12_34.5"), number_text("-Infinity")
     (1.5, None, -inf)
     """
-    text = text.strip()
     if decimal == ",":
         text = text.replace(",", ".")
-    if _NUMBER.match(text) or text.lower().lstrip("+-") in _NON_FINITE:
-        return float(text)
-    return None
+    try:
+        value = float(text)
+    except ValueError:
+        return None
+    # what float takes besides ASCII digits, sign, point, exponent and inf / nan
+    return None if "_" in text or not text.isascii() else value
 
 
 def _title_parts(title) -> tuple[str, str | None]:
@@ -579,6 +578,10 @@ def _read_name(row, pos, label, line) -> str:
 
 def _read_number(row, pos, column, label, line, decimal) -> float:
     cell = _cell(row, pos)
+    if type(cell) is str:  # the usual text of a number, read at once
+        value = number_text(cell, decimal)
+        if value is not None and math.isfinite(value):
+            return value
     if cell is None or (isinstance(cell, str) and not cell.strip()):
         raise InputError("the coordinate is missing: enter a number",
                          source=label or None, row=line, column=column)
