@@ -146,6 +146,7 @@ class SheetParts:
         self._zip = zipfile.ZipFile(path)
         self._names = set(self._zip.namelist())
         self._label = Path(path).name
+        self._sheets = {}  # part name -> its bytes, read once for merged cells and formulas
 
     def __enter__(self):
         return self
@@ -189,15 +190,21 @@ class SheetParts:
             found[table.displayName] = table
         return found
 
+    def _sheet(self, ws) -> bytes:
+        name = self._path(ws)
+        if name not in self._sheets:
+            self._sheets[name] = self._zip.read(name)
+        return self._sheets[name]
+
     def merged_ranges(self, ws) -> list:
         """The merged cell ranges of ``ws`` as CellRange objects."""
-        data = self._zip.read(self._path(ws))
+        data = self._sheet(ws)
         return [CellRange(ref.decode()) for ref in MERGE_CELL.findall(data)]
 
     def uncached_formulas(self, ws) -> set:
         """The (row, column) of the cells of ``ws`` that hold a formula without a saved
         value (read-only mode shows them as blanks)."""
-        data = self._zip.read(self._path(ws))
+        data = self._sheet(ws)
         if not _FORMULA.search(data):
             return set()
         found = set()
