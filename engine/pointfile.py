@@ -182,11 +182,14 @@ def _check_field_counts(rows: list, first: int, header_columns: dict | None, sep
                              "(leave a blank field empty between its separators)",
                              source=label, row=short[0])
         return
-    counts = {min(len(r), 5) for _, r in data}
+    def filled(r):  # fields up to the last that holds something ("a;1;2;3;" has 4)
+        return len(r) - next((k for k, f in enumerate(reversed(r)) if f.strip()), len(r))
+
+    counts = {min(filled(r), 5) for _, r in data}
     if 5 in counts and (counts - {5}) and separator != "comma":
-        n, r = next((n, r) for n, r in data if len(r) < 5)
-        m = next(n for n, r in data if len(r) >= 5)
-        raise InputError(f"the line has {len(r)} fields where row {m} has 5 (name, x, y, z, "
+        n, r = next((n, r) for n, r in data if filled(r) < 5)
+        m = next(n for n, r in data if filled(r) >= 5)
+        raise InputError(f"the line has {filled(r)} fields where row {m} has 5 (name, x, y, z, "
                          "sigma): give every point a sigma or none, and write a name with a "
                          'space in double quotes ("BM 1"), or add a header line',
                          source=label, row=n)

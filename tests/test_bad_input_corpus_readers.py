@@ -560,3 +560,11 @@ def test_template_takes_the_use_column_of_a_point_file(tmp_path):
     book, rows = measured_table(tmp_path / "t.xlsx")
     assert [r[4] for r in rows[1:]] == USE_N
     assert book.measured.names == tuple(f"m{k}" for k in range(2, 9))
+
+
+def test_trailing_separators_on_some_lines_are_no_fifth_field(tmp_path):
+    text = "".join(";".join(r) + (";\n" if k % 2 else "\n") for k, r in enumerate(M_ROWS))
+    plain, _ = fit_json(tmp_path, {"m.csv": M_TEXT, "r.csv": R_TEXT})
+    trailed, _ = fit_json(tmp_path, {"m.csv": text, "r.csv": R_TEXT})
+    assert trailed["rms"] == pytest.approx(plain["rms"], rel=1e-12)
+    assert trailed["sigma0_apriori"] is None
