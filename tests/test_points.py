@@ -136,3 +136,33 @@ def test_per_axis_sigma_columns():
                                    ["a", 0, 0, 0, 0.001, 0.002]], label="m.csv")
     assert str(err.value) == ("m.csv, row 1: give either one Sigma per point or all three of "
                               "sigma_x, sigma_y, sigma_z (the header has sigma, sigma_z)")
+
+
+@pytest.mark.parametrize("text, decimal, value", [
+    ("1.5", ".", 1.5), (" -2e3 ", ".", -2000.0), ("1,5", ",", 1.5), ("+.5", ".", 0.5),
+    ("12_34.5", ".", None), ("1_0", ",", None), ("\u0661\u0662", ".", None),
+    ("\uff11", ".", None), ("0x10", ".", None), ("1,5", ".", None), ("", ".", None),
+])
+def test_number_text_takes_ascii_numbers_only(text, decimal, value):
+    from engine.points import number_text
+
+    assert number_text(text, decimal) == value
+
+
+def test_number_text_keeps_non_finite_words_for_their_own_message():
+    from engine.points import number_text
+
+    assert [number_text(t) for t in ("-inf", "+Infinity")] == [-np.inf, np.inf]
+    assert np.isnan(number_text("+nan"))
+
+
+@pytest.mark.parametrize("title, key", [
+    ("Use?", "use"), ("Use (Y/N)", "use"), ("use (yes/no)", "use"), ("Use [mm]", None),
+    ("Sigma [mm]", "sigma"), ("Sigma (m)", "sigma"), ("sd [usft]", "sigma"),
+    ("Sigma [1 sigma]", None), ("X [m]", "x"), ("Easting (ft)", "x"), ("Name:", "name"),
+    ("Weight [mm]", None), ("Sigma_X [um]", "sigma_x"), ("Height [km]", None),
+])
+def test_header_spellings(title, key):
+    from engine.points import header_key
+
+    assert header_key(title) == key
