@@ -568,3 +568,16 @@ def test_trailing_separators_on_some_lines_are_no_fifth_field(tmp_path):
     trailed, _ = fit_json(tmp_path, {"m.csv": text, "r.csv": R_TEXT})
     assert trailed["rms"] == pytest.approx(plain["rms"], rel=1e-12)
     assert trailed["sigma0_apriori"] is None
+
+
+def test_formulas_with_saved_values_are_read(tmp_path):
+    """A template whose X cells, a Sigma and the tolerance are formulas, saved by
+    LibreOffice (which stores each formula's value): read as the values, no cell refused."""
+    from helpers import ROOT
+
+    saved = (ROOT / "tests" / "data" / "libreoffice_saved_formulas.xlsx").read_bytes()
+    code, out, err = run_case(tmp_path, {"job.xlsx": saved},
+                              ["fit", "{d}/job.xlsx", "{d}/job.xlsx", "--json"])
+    assert code == 0, err
+    result = json.loads(out)
+    assert result["n_common"] == 8 and result["sigma0_apriori"] == 1.0
