@@ -37,13 +37,14 @@ from .pointio import (
     SEPARATORS,
     load_points,
     load_table,
+    point_file_rows,
     points_csv_text,
     read_params,
+    read_point_table,
     workbook_settings,
     write_points_csv,
 )
 from .safe_write import make_folder, write_text_atomically
-from .tables import table_rows
 from .textreport import format_number, summary_lines
 
 METAVARS = {"number": "NUMBER", "integer": "N", "text": "TEXT", "params": "NAMES",
@@ -182,8 +183,8 @@ def fit_command(source, target, as_json, output_format, apply_path, out_path, se
         base = workbook_settings(source) or workbook_settings(target)
         settings = cli_settings(options, base)
         notes: list = []
-        src, src_all = load_table(source, MEASURED, notes)
-        dst, dst_all = load_table(target, REFERENCE, notes)
+        src, src_all = load_table(source, MEASURED, notes, settings)
+        dst, dst_all = load_table(target, REFERENCE, notes, settings)
         if out_path and not apply_path:
             raise InputError("--out goes with --apply POINTS.csv")
         result = run_job(src, dst, settings, measured_all=src_all, reference_all=dst_all)
@@ -304,7 +305,7 @@ def template_command(path, example, measured_path, reference_path, force, **opti
         if example and (measured_path or reference_path):
             raise InputError("--example fills in its own points: leave out --measured and "
                              "--reference, or --example")
-        tables = {name: table_rows(engine.read_points(p)) if p else None
+        tables = {name: point_file_rows(p) if p else None
                   for name, p in (("measured", measured_path), ("reference", reference_path))}
         given = {k: v for k, v in options.items() if v not in (None, ())}
         save_workbook(build_template(example=example, settings=settings if given else None,
@@ -337,11 +338,15 @@ def import_command(workbook, measured_path, reference_path, output, in_place, fo
                                          (REFERENCE, reference_path)) if p}
         if not given:
             raise InputError("give --measured POINTS.csv, --reference POINTS.csv, or both")
-        tables = {name: engine.read_points(p) for name, p in given.items()}
+        tables = {name: read_point_table(p) for name, p in given.items()}
+        notes: list = []
         out = import_tables(workbook, tables, output, in_place=in_place, force=force,
-                            sources=list(given.values()))
-        counts = ", ".join(f"{len(ps)} {name.lower()} points" for name, ps in tables.items())
+                            sources=list(given.values()), notes=notes)
+        counts = ", ".join(f"{len(every)} {name.lower()} points"
+                           for name, (_, every) in tables.items())
         click.echo(f"wrote {out} ({counts})")
+        for note in notes:
+            click.echo(f"coordfit: note: {note}", err=True)
 
     _guarded(run)
 

@@ -19,9 +19,9 @@ import numpy as np
 
 import engine
 from engine.errors import InputError
-from engine.pointfile import WORKBOOK_SUFFIXES, read_limited
+from engine.pointfile import WORKBOOK_SUFFIXES, read_limited, read_point_table
 
-from .books import MEASURED, REFERENCE, book_of_tables
+from .books import MEASURED, REFERENCE, book_of_tables, table_unit
 from .escaping import csv_text
 from .safe_write import write_text_atomically
 from .tables import table_rows
@@ -48,15 +48,17 @@ def _read_book(path):
 _BOOKS: dict = {}
 
 
-def load_points(path, table: str, notes: list | None = None) -> engine.PointSet:
+def load_points(path, table: str, notes: list | None = None, settings: dict | None = None
+                ) -> engine.PointSet:
     """Points of a CSV/TXT file, or of a template workbook's ``table`` (the rows marked
     for use); rows the workbook reader skipped are added to ``notes``."""
-    return load_table(path, table, notes)[0]
+    return load_table(path, table, notes, settings)[0]
 
 
-def load_table(path, table: str, notes: list | None = None):
-    """(points marked for use, every point) of a point file (the same set twice) or of a
-    template workbook's ``table``."""
+def load_table(path, table: str, notes: list | None = None, settings: dict | None = None):
+    """(points marked for use, every point) of a point file (its ``use`` column) or of a
+    template workbook's ``table``; notes of the reader go to ``notes``. A point file's
+    unit, from the job's ``settings``, is checked against units in its titles."""
     if is_workbook(path):
         book = _read_book(path)
         if notes is not None:
@@ -64,23 +66,36 @@ def load_table(path, table: str, notes: list | None = None):
         if table == MEASURED:
             return book.measured, book.measured_all
         return book.reference, book.reference_all
-    points = engine.read_points(path)
-    return points, points
+    return read_point_table(path, notes, unit=table_unit(settings or {}, table))
 
 
-def point_file_book(measured_path, reference_path):
+def point_file_book(measured_path, reference_path, settings=None):
     """An :class:`~excel_addin.books.InputBook` of two point files (default settings;
-    every point used), with the tables as a template would hold them."""
+    the points their ``use`` columns mark), with the tables as a template would hold them.
+
+    ``settings(base)``, when given, makes the job's settings (as ``make_report`` takes
+    them): the units in the files' titles are checked against its table units.
+    """
     from .settings import defaults
 
     for path in (measured_path, reference_path):
         if is_workbook(path):
             raise InputError("give one workbook, or two point files (measured and "
                              "reference), not a workbook in a pair", source=Path(path).name)
-    measured, reference = engine.read_points(measured_path), engine.read_points(reference_path)
-    return book_of_tables({MEASURED: (measured, measured), REFERENCE: (reference, reference)},
-                          defaults(), path=Path(measured_path),
-                          raw={MEASURED: table_rows(measured), REFERENCE: table_rows(reference)})
+    notes: list = []
+    job = settings(defaults()) if settings is not None else {}
+    tables = {name: read_point_table(path, notes, unit=table_unit(job, name))
+              for name, path in ((MEASURED, measured_path), (REFERENCE, reference_path))}
+    return book_of_tables(tables, defaults(), path=Path(measured_path),
+                          raw={name: table_rows(every, used)
+                               for name, (used, every) in tables.items()}, notes=notes)
+
+
+def point_file_rows(path) -> list[list]:
+    """The cells of a template table holding the points of a point file (its ``use``
+    column's N marks included)."""
+    used, every = read_point_table(path)
+    return table_rows(every, used)
 
 
 def workbook_settings(path) -> dict | None:
@@ -99,13 +114,29 @@ def read_params(path) -> dict:
         raise InputError("the parameter file is not UTF-8 text: use the JSON written by "
                          "'coordfit fit --json'", source=str(path)) from None
     try:
-        return json.loads(text)
+        return json.loads(text, parse_int=_json_integer)
+    except _HugeNumber as exc:
+        raise InputError(f"the parameter file holds a number of {exc} digits, which no "
+                         "parameter has: use the output of 'coordfit fit --json'",
+                         source=str(path)) from None
     except json.JSONDecodeError as exc:
         raise InputError(f"not valid JSON (line {exc.lineno}): use the output of "
                          "'coordfit fit --json'", source=str(path)) from None
     except RecursionError:
         raise InputError("the JSON is nested too deeply: use the output of "
                          "'coordfit fit --json'", source=str(path)) from None
+
+
+class _HugeNumber(ValueError):
+    pass
+
+
+def _json_integer(text: str) -> int:
+    """An integer of a parameter file; one too large for a float is refused (the JSON
+    reader would otherwise take thousands of digits)."""
+    if len(text.lstrip("-")) > 300:
+        raise _HugeNumber(len(text.lstrip("-")))
+    return int(text)
 
 
 SEPARATORS = {"comma": ",", "semicolon": ";", "tab": "\t", "space": " "}

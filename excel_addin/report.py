@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 
 from openpyxl import Workbook
-from openpyxl.cell.cell import ILLEGAL_CHARACTERS_RE, Cell, WriteOnlyCell
+from openpyxl.cell.cell import Cell, WriteOnlyCell
 from openpyxl.chart import BarChart, LineChart, Reference, ScatterChart, Series
 from openpyxl.chart.label import DataLabelList
 from openpyxl.chart.layout import Layout, ManualLayout
@@ -34,6 +34,8 @@ from openpyxl.utils import column_index_from_string, get_column_letter
 from openpyxl.worksheet.cell_range import CellRange
 
 from .chart_layout import MARKED_ROLES, MARKER_SIZES, ROLE_COLOURS, UNLISTED_ROLES, ChartSpec
+from .escaping import cell_text as _cell_text
+from .escaping import kept_as_text as _as_text
 from .jobs import run_job
 from .layout import SheetLayout, report_layout
 from .pointio import point_file_book
@@ -83,7 +85,7 @@ def make_report(input_path, output_path=None, *, force: bool = False,
         book = read_input(input_path)
         input_name = Path(input_path).name
     else:
-        book = point_file_book(input_path, reference_path)
+        book = point_file_book(input_path, reference_path, settings)
         input_name = f"{Path(input_path).name}, {Path(reference_path).name}"
     if settings is not None:
         book.settings = settings(book.settings)
@@ -127,25 +129,6 @@ def save_rendered(sheets: list, save, *, title: str = REPORT_TITLE) -> None:
             if not ws.closed:
                 ws.close()
                 ws._writer.cleanup()  # the sheet's stream file (no public call for it)
-
-
-def put(ws, row: int, column: int, value):
-    """Write one cell; text is always text, never a live formula (a point name ``=1+2``)."""
-    return _as_text(ws.cell(row=row, column=column, value=_cell_text(value)))
-
-
-def _cell_text(value):
-    """``value``, with the control characters a cell cannot hold replaced in text."""
-    if isinstance(value, str) and ILLEGAL_CHARACTERS_RE.search(value):
-        return ILLEGAL_CHARACTERS_RE.sub("\ufffd", value)
-    return value
-
-
-def _as_text(cell):
-    """``cell`` with text that looks like a formula kept as text."""
-    if cell.data_type == "f":
-        cell.data_type = "s"
-    return cell
 
 
 def render(sheets: list, *, title: str = REPORT_TITLE) -> Workbook:

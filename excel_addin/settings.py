@@ -19,6 +19,7 @@ engine.errors.InputError: setting tolerance is -1: it must be a positive number 
 """
 from __future__ import annotations
 
+import datetime
 import math
 import numbers
 from dataclasses import dataclass
@@ -26,7 +27,9 @@ from typing import Any
 
 import engine
 from engine.errors import InputError
+from engine.limits import FIT_RANGES, NUMBER_RANGE, PROBABILITY_RANGE
 from engine.models import LOCKABLE
+from engine.points import number_text
 from engine.rotations import CONVENTIONS
 from engine.units import UNIT_NAMES, factor
 
@@ -45,9 +48,9 @@ class Setting:
         Key in the settings dict, the workbook Settings sheet (defined name
         ``cf_NAME``) and the Excel functions' ``settings`` range.
     kind : str
-        ``choice``, ``number`` (positive, finite), ``integer``, ``bool``,
-        ``text``, ``pairs`` (``A=B`` known pairs) or ``params`` (lockable
-        parameter names).
+        ``choice``, ``number`` (positive, finite, in its range), ``probability``,
+        ``integer``, ``bool``, ``text``, ``pairs`` (``A=B`` known pairs) or
+        ``params`` (lockable parameter names).
     default : object
         Value when the setting is blank or absent.
     help : str
@@ -55,7 +58,10 @@ class Setting:
     choices : tuple
         For ``choice`` settings.
     bounds : tuple
-        For ``integer`` settings, the smallest and largest value.
+        The smallest and largest value of an ``integer``, ``number`` or
+        ``probability`` setting; numbers and probabilities left without take
+        the engine's ranges (:mod:`engine.limits`: 1e-12 to 1e12, and 1e-9 to
+        1 - 1e-9), the one the engine checks when the setting is a fit argument.
     flag : str
         Command-line option (``--model``); the CLI derives its options from it.
     fit_arg : str or None
@@ -71,6 +77,11 @@ class Setting:
     flag: str = ""
     fit_arg: str | None = None
 
+    def __post_init__(self):
+        if not self.bounds and self.kind in ("number", "probability"):
+            default = NUMBER_RANGE if self.kind == "number" else PROBABILITY_RANGE
+            object.__setattr__(self, "bounds", FIT_RANGES.get(self.fit_arg, (None, default))[1])
+
     def parse(self, value):
         """The validated value of ``value`` as a cell, argument or option gives it.
 
@@ -82,10 +93,15 @@ class Setting:
         if value is None or (isinstance(value, str) and not value.strip()) or (
                 isinstance(value, float) and math.isnan(value)):
             return self.default
+        dated = isinstance(value, (datetime.date, datetime.time))
         try:
+            if dated and self.kind != "text":
+                raise _Invalid("the cell holds a date or time: format it as Number or Text "
+                               "and enter the value")
             return _PARSERS[self.kind](self, value)
         except _Invalid as why:
-            error = InputError(f"setting {self.name} is {value!r}: {why}")
+            error = InputError(f"setting {self.name} is {str(value) if dated else repr(value)}: "
+                               f"{why}")
             error.why = str(why)
             raise error from None
 
@@ -102,26 +118,34 @@ def _choice(setting, value):
     raise _Invalid(f"choose one of {', '.join(setting.choices)}")
 
 
-def _number(setting, value):
+def _positive(value) -> float:
     if isinstance(value, bool):
         raise _Invalid("it must be a positive number (or blank)")
     if isinstance(value, str):
-        try:
-            value = float(value.strip().replace(",", "."))
-        except ValueError:
-            raise _Invalid("it must be a positive number (or blank)") from None
+        value = number_text(value, ",")
     if not isinstance(value, numbers.Real) or not math.isfinite(value) or value <= 0:
         raise _Invalid("it must be a positive number (or blank)")
     return float(value)
 
 
+def _number(setting, value):
+    number = _positive(value)
+    low, high = setting.bounds
+    if not low <= number <= high:
+        raise _Invalid(f"it must be a number from {low:g} to {high:g} (or blank)")
+    return number
+
+
 def _probability(setting, value):
+    low, high = setting.bounds
     try:
-        number = None if isinstance(value, bool) else _number(setting, value)
+        number = None if isinstance(value, bool) else _positive(value)
     except _Invalid:
         number = None
     if number is None or not 0 < number < 1:
         raise _Invalid("it must be a probability between 0 and 1, e.g. 0.05")
+    if not low <= number <= high:
+        raise _Invalid(f"it must be a probability from {low:g} to {high:.9g}, e.g. 0.05")
     return number
 
 
@@ -131,10 +155,9 @@ def _integer(setting, value):
     if isinstance(value, bool):
         raise _Invalid(text)
     if isinstance(value, str):
-        try:
-            value = float(value.strip())
-        except ValueError:
-            raise _Invalid(text) from None
+        value = number_text(value)
+        if value is None:
+            raise _Invalid(text)
     if not isinstance(value, numbers.Real) or not math.isfinite(value) or value != int(value):
         raise _Invalid(text)
     if not low <= int(value) <= high:
@@ -144,6 +167,11 @@ def _integer(setting, value):
 
 def parse_bool(value) -> bool:
     """TRUE/FALSE, 1/0 or the words (yes/no, y/n, on/off), in any case.
+
+    Raises
+    ------
+    InputError
+        Any other value.
 
     Examples
     --------
@@ -160,11 +188,17 @@ def parse_bool(value) -> bool:
             return True
         if text in FALSE_WORDS:
             return False
-    raise _Invalid("it must be TRUE or FALSE (also 1/0, yes/no)")
+    raise InputError(f"{value!r} is not TRUE or FALSE: {BOOL_WORDS}")
+
+
+BOOL_WORDS = "it must be TRUE or FALSE (also 1/0, yes/no)"
 
 
 def _bool(setting, value):
-    return parse_bool(value)
+    try:
+        return parse_bool(value)
+    except InputError:
+        raise _Invalid(BOOL_WORDS) from None
 
 
 def _text(setting, value):
@@ -392,7 +426,7 @@ def shown_choices(setting: Setting) -> str:
     if setting.kind == "integer":
         return f"whole number {setting.bounds[0]} to {setting.bounds[1]}"
     if setting.kind == "number":
-        return "positive number, or blank"
+        return f"number from {setting.bounds[0]:g} to {setting.bounds[1]:g}, or blank"
     if setting.kind == "probability":
-        return "between 0 and 1"
+        return f"between 0 and 1 ({setting.bounds[0]:g} to {setting.bounds[1]:.9g})"
     return ""
