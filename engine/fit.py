@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import downdate
 from .errors import GeometryError, InputError
 from .geometry import centre, centring_reused, check_geometry
 from .matching import Pairing, find_pairs
@@ -200,8 +201,8 @@ def _fit(source, target, model, method, match, known, tolerance, seed, ignore_ca
     rounds = Snooping.single(adjustment, tests)
     if outlier_threshold is None:
         if robust_info is None:
-            rounds = _iterative_snooping(estimator, spec, adjustment, tests, sigma0_apriori,
-                                         alpha0, beta0)
+            rounds = _iterative_snooping(estimator, spec, solution, adjustment, tests,
+                                         sigma0_apriori, alpha0, beta0)
             if rounds.note:
                 warnings.append(rounds.note)
         outliers = rounds.flags
@@ -344,6 +345,8 @@ class Snooping:
     final: tuple
     rounds: int = 1
     note: str = ""
+    downdates: int = 0  # rounds eliminated in closed form
+    refits: int = 0     # rounds re-estimated (re-linearised)
 
     @classmethod
     def single(cls, adjustment, tests) -> Snooping:
@@ -365,12 +368,12 @@ class Snooping:
                 "final_round": one(self.rounds, self.final)}
 
 
-def _iterative_snooping(estimator: PairEstimator, spec, adjustment, tests, sigma0_apriori,
-                        alpha0, beta0) -> Snooping:
+def _iterative_snooping(estimator: PairEstimator, spec, solution: Solution, adjustment, tests,
+                        sigma0_apriori, alpha0, beta0) -> Snooping:
     """Baarda's data snooping, one point at a time: the point with the largest rejected
     test is flagged, the test is repeated without it, until no test rejects. The result
     keeps every point (flagged, never removed); each point keeps the statistics of the
-    round that decided it."""
+    round that decided it. Each round's adjustment comes from :class:`SnoopingRounds`."""
     out = Snooping.single(adjustment, tests)
     n = len(out.flags)
     if n > ONE_AT_A_TIME_MAX_POINTS:
@@ -379,12 +382,14 @@ def _iterative_snooping(estimator: PairEstimator, spec, adjustment, tests, sigma
     flags = np.zeros(n, dtype=bool)
     stat, crit = out.statistic.copy(), float(tests["point_critical"])
     lam = noncentrality(alpha0, beta0)
+    adjustments = SnoopingRounds(estimator, spec, solution, adjustment, sigma0_apriori, lam)
 
     def settle(number):  # the points not flagged keep this round's values
         out.flags = flags
         open_ = ~flags
         out.statistic[open_], out.critical[open_], out.round[open_] = stat[open_], crit, number
         out.rounds = number
+        out.downdates, out.refits = adjustments.downdates, adjustments.refits
         return out
 
     for number in range(1, MAX_SNOOPING_ROUNDS + 1):
@@ -399,10 +404,9 @@ def _iterative_snooping(estimator: PairEstimator, spec, adjustment, tests, sigma
         try:
             check_geometry(estimator.P[keep], point_weights(
                 None if estimator.w is None else estimator.w[keep]), spec)
-            sol = estimator.solve(keep=keep)
+            sub = adjustments.without(k, keep)
         except GeometryError:
             return settle(number)
-        sub = adjust(sol.param, sol.weights, sigma0_apriori=sigma0_apriori, lambda0=lam)
         if sub.dof <= spec.dims:
             return settle(number)
         stat = np.full(n, np.nan)
@@ -418,6 +422,70 @@ def _iterative_snooping(estimator: PairEstimator, spec, adjustment, tests, sigma
     out.note = (f"data snooping stopped after {MAX_SNOOPING_ROUNDS} rounds; the "
                 f"{int(rest.sum())} points still rejected then are flagged as well")
     return out
+
+
+# How each snooping round's adjustment is found: "downdate" eliminates the flagged point
+# from the current adjustment in closed form and refits only when the linearisation no
+# longer holds (engine.downdate); "refit" re-estimates and re-adjusts every round (the
+# textbook way, kept as the reference the downdate is tested against).
+SNOOPING_STEP = "downdate"
+
+
+class SnoopingRounds:
+    """The adjustments of the snooping rounds, each without the points flagged so far.
+
+    The fast step eliminates the newly flagged point from the current adjustment
+    (:func:`engine.downdate.eliminate`); when the eliminations have moved the estimate
+    beyond its linearisation (:func:`engine.downdate.nonlinearity` above
+    :data:`~engine.downdate.RELINEARISE_TOLERANCE`), or the point cannot be eliminated,
+    the round is a refit on the points kept, which becomes the new linearisation."""
+
+    def __init__(self, estimator: PairEstimator, spec: ModelSpec, solution: Solution,
+                 adjustment, sigma0_apriori, lambda0: float, step: str | None = None):
+        self.estimator, self.spec = estimator, spec
+        self.sigma0_apriori, self.lambda0 = sigma0_apriori, lambda0
+        self.step = SNOOPING_STEP if step is None else step
+        self.linear = _linear_in_parameters(spec, estimator.errors)
+        errors = estimator.errors
+        self.source_covariance = None if errors is None else errors.source
+        self.turns = (errors is None and spec.name in ("rigid", "similarity")
+                      and not spec.locked_translation_axes
+                      and (estimator.w is None or np.ndim(estimator.w) == 1))
+        self.state = (downdate.start(solution.param, solution.weights, adjustment,
+                                     lambda0=lambda0, turns=self.turns,
+                                     corrects=not self.linear and errors is None)
+                      if self.step == "downdate" and solution.param.n_params else None)
+        self.downdates = self.refits = 0
+
+    def without(self, k: int, keep: np.ndarray):
+        """The adjustment of the points ``keep`` (the current ones without ``k``)."""
+        if self.state is not None:
+            nxt = downdate.eliminate(self.state, k)
+            if nxt is not None and downdate.nonlinearity(
+                    nxt, linear=self.linear, source_covariance=self.source_covariance
+            ) <= downdate.RELINEARISE_TOLERANCE:
+                self.state = nxt
+                self.downdates += 1
+                return nxt.adjustment
+        sol = self.estimator.solve(keep=keep)
+        sub = adjust(sol.param, sol.weights, sigma0_apriori=self.sigma0_apriori,
+                     lambda0=self.lambda0)
+        self.refits += 1
+        if self.state is not None:
+            self.state = downdate.start(sol.param, sol.weights, sub, np.flatnonzero(keep),
+                                        lambda0=self.lambda0, turns=self.turns,
+                                        corrects=self.state.corrects)
+        return sub
+
+
+def _linear_in_parameters(spec: ModelSpec, errors) -> bool:
+    """Whether the adjustment's Jacobian (its column space) and weights are the same at
+    every estimate: a model linear in its parameters (translation, helmert2d as
+    ``[a -b; b a]``, affine, a similarity without rotation) without a Gauss-Helmert error
+    model (whose weights and corrected points move with the estimate)."""
+    if errors is not None:
+        return False
+    return spec.name in ("translation", "helmert2d", "affine") or not spec.free_rotation_axes
 
 
 def snooping(adjustment, dims: int, alpha0: float, beta0: float) -> dict:

@@ -94,10 +94,29 @@ def adjust(param: Linearisation, weights: np.ndarray | None, *, sigma0_apriori: 
     u = param.n_params
     if factor is not None:
         weights = weight_blocks(weights, n, dims)
-    blocks = weights is not None and np.ndim(weights) == 3  # a d x d weight matrix per point
     own = weights
     if factor is not None:
         weights = weights * np.asarray(factor, dtype=float)[:, None, None]
+    G = param.base_blocks() if u else None  # the Jacobian's blocks, used twice
+    Qxx = (equilibrated_inverse(moment_normal_matrix(param, theta, weights, G)) if u
+           else np.zeros((0, 0)))
+    return statistics_of(v, param.jacobian_pc, G, Qxx, weights, own, u,
+                         sigma0_apriori=sigma0_apriori, lambda0=lambda0, factor=factor)
+
+
+def statistics_of(v: np.ndarray, jacobian_pc: np.ndarray, G: np.ndarray | None,
+                  Qxx: np.ndarray, weights: np.ndarray | None, own: np.ndarray | None, u: int,
+                  *, sigma0_apriori: float | None = None, lambda0: float = 17.07,
+                  factor: np.ndarray | None = None) -> Adjustment:
+    """The statistics of a linearised least-squares solution given by its residuals ``v``
+    (n, dims), its cofactor matrix ``Qxx`` and the Jacobian ``J_k = G_0 + Σ_j p_kj G_j``
+    at the points ``jacobian_pc`` (n, 3): what :func:`adjust` computes once it has them,
+    and what the elimination of a point (:mod:`engine.downdate`) updates.
+
+    ``weights`` are those of the estimate (with robust factors included), ``own`` the
+    points' own (they differ only with ``factor``)."""
+    n, dims = v.shape
+    blocks = weights is not None and np.ndim(weights) == 3  # a d x d weight matrix per point
     w = observation_weights(weights, n, dims)
     dof = n * dims - u
     if blocks:
@@ -105,9 +124,6 @@ def adjust(param: Linearisation, weights: np.ndarray | None, *, sigma0_apriori: 
     else:
         vtpv = float(np.einsum("ij,ij->", v, v) if weights is None else np.sum(w * v * v))
     sigma0 = float(np.sqrt(vtpv / dof)) if dof > 0 else float("nan")
-    G = param.base_blocks() if u else None  # the Jacobian's blocks, used twice
-    Qxx = (equilibrated_inverse(moment_normal_matrix(param, theta, weights, G)) if u
-           else np.zeros((0, 0)))
     scale0 = sigma0_apriori if sigma0_apriori is not None else sigma0
     # parameters are reported with the a-posteriori sigma0 (their real scatter); the tests
     # and the minimal detectable biases use the a-priori one when it is known
@@ -116,7 +132,7 @@ def adjust(param: Linearisation, weights: np.ndarray | None, *, sigma0_apriori: 
     # without an a-priori sigma0 Pope's tau is the standardized residual itself
     out["w"] = out["standardized"] if scale0 == sigma0 else np.empty((dims, n))
     quad = np.empty(n)
-    hat_blocks = _hat_blocks(param, G, Qxx, dims)
+    hat_blocks = _hat_blocks(jacobian_pc, G, Qxx, dims)
     for rows in point_blocks(n):
         if blocks:
             _block_statistics(hat_blocks(rows), rows, v[rows], own[rows], sigma0, scale0,
@@ -182,7 +198,7 @@ _PAIRS = tuple((f, g) for f in range(4) for g in range(f, 4))
 _PAIR_INDEX = np.array(_PAIRS).T
 
 
-def _hat_blocks(param, G, Qxx, dims):
+def _hat_blocks(jacobian_pc, G, Qxx, dims):
     """A function giving the upper triangles of ``H_k = J_k Qxx J_kᵀ`` for a slice of
     points, shape (d(d+1)/2, k): entry ``e`` of every point is one contiguous row.
 
@@ -194,7 +210,7 @@ def _hat_blocks(param, G, Qxx, dims):
     """
     upper = _UPPER[dims]
     if not len(Qxx):
-        return lambda rows: np.zeros((len(upper), len(param.jacobian_pc[rows])))
+        return lambda rows: np.zeros((len(upper), len(jacobian_pc[rows])))
     stacked = G.reshape(4 * dims, -1)                       # the blocks' rows, stacked
     K = (stacked @ Qxx @ stacked.T).reshape(4, dims, 4, dims).transpose(0, 2, 1, 3)  # G_f Q G_gᵀ
     f, g = _PAIR_INDEX
@@ -204,7 +220,7 @@ def _hat_blocks(param, G, Qxx, dims):
     constant, linear, quadratic = C[:, :1], C[:, 1:4], C[:, 4:]
 
     def blocks(rows):
-        p = np.ascontiguousarray(param.jacobian_pc[rows].T)  # (3, k)
+        p = np.ascontiguousarray(jacobian_pc[rows].T)  # (3, k)
         products = np.empty((6, p.shape[1]))
         for row, (f, g) in enumerate(_PAIRS[4:]):
             np.multiply(p[f - 1], p[g - 1], out=products[row])

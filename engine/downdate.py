@@ -1,0 +1,260 @@
+"""Data snooping without refits: the elimination of a point from a Gauss-Markov adjustment.
+
+An adjustment linearised at its estimate is the linear model ``v(θ) = v + J θ`` with
+weights ``P``. Removing point ``k`` (its ``d`` rows ``J_k``, weight ``P_k``) is a rank-d
+downdate of the normal matrix, so the adjustment without it follows from the one with it
+in closed form (Koch, *Parameter Estimation and Hypothesis Testing in Linear Models*,
+2nd ed., Springer 1999: estimation with observations removed, recursive estimation read
+backwards; the same leave-one-out formulas as Cook and Weisberg, *Residuals and
+Influence in Regression*, 1982). With ``Q_vv,k = P_k⁻¹ − J_k Q_xx J_kᵀ``:
+
+* the step ``Δθ = Q_xx J_kᵀ Q_vv,k⁻¹ v_k`` and the residuals ``v' = v + J Δθ``,
+* ``Q_xx' = Q_xx + Q_xx J_kᵀ Q_vv,k⁻¹ J_k Q_xx`` (Sherman-Morrison-Woodbury),
+* ``vᵀPv' = vᵀPv − v_kᵀ Q_vv,k⁻¹ v_k``, the point's own ``Ω_k`` (Teunissen, *Testing
+  Theory*, Delft 2006: the test statistic is the decrease of ``vᵀPv`` when the point is
+  given its own bias), and ``dof' = dof − d``;
+
+every test of the remaining points then comes from ``Q_xx'`` and ``v'`` by the per-point
+formulas of :func:`engine.stats.statistics_of`, as a refit's do.
+
+For a model linear in its parameters with fixed weights (translation, helmert2d, affine,
+a similarity without rotation) this *is* the refit, to rounding. A rotation (and the
+Gauss-Helmert weights and corrected points) makes the model nonlinear: the elimination
+is then the refit's first Gauss-Newton step, taken at the old linearisation.
+:func:`nonlinearity` measures how far that is from the refit, and the snooping loop
+re-linearises (refits) when it exceeds :data:`RELINEARISE_TOLERANCE`.
+
+Examples
+--------
+>>> import numpy as np
+>>> from engine.models import ModelSpec
+>>> from engine.solvers.affine import AffineParametrization, solve_affine
+>>> from engine.stats import adjust
+>>> rng = np.random.default_rng(3)
+>>> P = rng.uniform(-10, 10, (9, 3)); Q = P + rng.normal(0, 0.01, (9, 3))
+>>> param = AffineParametrization(P, Q, None, solve_affine(P, Q, None))
+>>> state = eliminate(start(param, None, adjust(param, None)), 4)
+>>> keep = np.arange(9) != 4
+>>> sub = AffineParametrization(P[keep], Q[keep], None, solve_affine(P[keep], Q[keep], None))
+>>> bool(np.isclose(state.adjustment.sigma0, adjust(sub, None).sigma0, rtol=1e-12))
+True
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .stats import Adjustment, statistics_of
+
+# A linearisation is kept while the elimination's statistics are those of a refit to
+# about this relative size (see :func:`nonlinearity`); the tests compare at 1e-9.
+RELINEARISE_TOLERANCE = 1e-10
+
+
+@dataclass
+class Elimination:
+    """A Gauss-Markov adjustment with some of its points eliminated, at a fixed
+    linearisation.
+
+    Attributes
+    ----------
+    param : Linearisation
+        The linearisation (its points are ``rows`` of the whole set).
+    weights : ndarray or None
+        The weights of the linearisation's points (any layout of :func:`adjust`).
+    rows : ndarray of int
+        Positions of the linearisation's points in the whole set.
+    keep : ndarray of bool
+        Which of them are still in the adjustment.
+    v : ndarray, shape (n, d)
+        The current solution's residuals at every point of the linearisation (predicted
+        at the eliminated ones).
+    Qxx : ndarray, shape (u, u)
+        Its cofactor matrix.
+    theta : ndarray, shape (u,)
+        Its step from the linearisation's base estimate.
+    adjustment : Adjustment
+        The statistics of the points kept, in their order.
+    """
+
+    param: object
+    weights: np.ndarray | None
+    rows: np.ndarray
+    keep: np.ndarray
+    v: np.ndarray
+    Qxx: np.ndarray
+    theta: np.ndarray
+    adjustment: Adjustment
+    sigma0_apriori: float | None = None
+    lambda0: float = 17.07
+    turns: bool = False
+    corrects: bool = False
+    correction: float = 0.0
+
+
+def start(param, weights, adjustment: Adjustment, rows=None, *,
+          lambda0: float = 17.07, turns: bool = False,
+          corrects: bool = False) -> Elimination:
+    """The elimination state of an adjustment (:func:`engine.stats.adjust` of ``param``
+    and ``weights`` with the non-centrality ``lambda0``) of the points ``rows`` of the
+    whole set (default: all).
+
+    ``turns``: the model's Jacobian turns with its rotation, ``J(R') = E J(R) M`` with
+    ``E = R' R⁻¹`` (applied to every point) and ``M`` a change of parameters, and the
+    weights are isotropic; then a refit's ``Q_vv,k`` is ``E Q_vv,k Eᵀ`` of the
+    eliminated one, and the statistics take the Jacobian so turned (:func:`eliminate`),
+    which leaves only second-order differences. That holds for the rigid and similarity
+    models with free rotation axes, no locked translation, weights per point or none.
+
+    ``corrects``: the model is nonlinear with fixed weights (no Gauss-Helmert error
+    model); each elimination then adds one Gauss-Newton correction at the stepped
+    estimate (see :func:`eliminate`)."""
+    n = len(adjustment.residuals)
+    return Elimination(param, weights, np.arange(n) if rows is None else np.asarray(rows),
+                       np.ones(n, dtype=bool), adjustment.residuals, adjustment.qxx,
+                       np.zeros(param.n_params), adjustment, adjustment.sigma0_apriori,
+                       lambda0, turns, corrects)
+
+
+def eliminate(state: Elimination, k: int) -> Elimination | None:
+    """The adjustment without the point at position ``k`` of the whole set; None when the
+    point's block of ``Q_vv`` is singular (a fully determined point: only a refit can say
+    what is left).
+
+    In a nonlinear model (``state.corrects``) the step is followed by one Gauss-Newton
+    correction ``δ = −Q_xx' J(θ)ᵀ P v(θ)`` with the Jacobian and the residuals at the
+    stepped estimate: the linear step is the refit's only to first order in the rotation
+    (the optimum's condition is ``J(θ*)ᵀ P v* = 0`` with the turned Jacobian), the
+    correction takes that out, and the residuals are then the model's own at ``θ + δ``."""
+    local = int(np.searchsorted(state.rows, k))
+    param, Q = state.param, state.Qxx
+    G = param.base_blocks()
+    d, u = G.shape[1], G.shape[2]
+    p = param.jacobian_pc
+    Jk = G[0] + (p[local] @ G[1:].reshape(3, d * u)).reshape(d, u)
+    Qvv = _inverse_weight(state.weights, local, d) - Jk @ Q @ Jk.T
+    eig = np.linalg.eigvalsh(Qvv)
+    if not (np.isfinite(eig).all() and eig[0] > 1e-10 * abs(eig[-1])):
+        return None
+    JQ = Jk @ Q                                      # (d, u)
+    K = np.linalg.solve(Qvv, JQ).T                  # Q J_kᵀ Q_vv,k⁻¹ (u, d)
+    step = K @ state.v[local]
+    Qxx = Q + K @ JQ
+    Qxx = 0.5 * (Qxx + Qxx.T)
+    v = state.v + _jacobian_times(G, p, step)
+    keep = state.keep.copy()
+    keep[local] = False
+    w = state.weights
+    wk = None if w is None else w[keep]
+    theta = state.theta + step
+    correction = 0.0
+    if state.corrects:
+        J = param.jacobian(theta)[keep]
+        r = param.residuals(theta)
+        g = np.einsum("kiu,ki->u", J, _weighted(wk, r[keep]))
+        delta = -Qxx @ g
+        correction = float(np.abs(J @ delta).max()) if len(J) else 0.0
+        theta = theta + delta
+        v = param.residuals(theta)
+    turned = G
+    if state.turns:  # the Jacobian at the stepped estimate, up to a change of parameters
+        E = param.transform(theta).rotation @ param.base.rotation.T
+        turned = np.einsum("ij,fju->fiu", E[:d, :d], G)
+    adjustment = statistics_of(v[keep], p[keep], turned, Qxx, wk, wk, u,
+                               sigma0_apriori=state.sigma0_apriori, lambda0=state.lambda0)
+    return Elimination(param, w, state.rows, keep, v, Qxx, theta, adjustment,
+                       state.sigma0_apriori, state.lambda0, state.turns, state.corrects,
+                       correction)
+
+
+def _weighted(w, v: np.ndarray) -> np.ndarray:
+    """``P v`` per point (n, d) for weights of any layout (None: ``v``)."""
+    if w is None:
+        return v
+    w = np.asarray(w, dtype=float)
+    if w.ndim == 3:
+        return np.einsum("kij,kj->ki", w, v)
+    if w.ndim == 2:
+        return w[:, : v.shape[1]] * v
+    return w[:, None] * v
+
+
+def _jacobian_times(G: np.ndarray, p: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """``J θ`` at every point (n, d), from the Jacobian's blocks: ``G_0 θ + Σ_j p_j G_j θ``."""
+    Gt = G @ theta                                   # (4, d)
+    return Gt[0] + p @ Gt[1:]
+
+
+def _inverse_weight(weights, k: int, d: int) -> np.ndarray:
+    """``P_k⁻¹`` (d, d) of point ``k`` for weights of any layout (None: the identity)."""
+    if weights is None:
+        return np.eye(d)
+    w = np.asarray(weights[k], dtype=float)
+    if w.ndim == 2:
+        return np.linalg.inv(w[:d, :d])
+    if w.ndim == 1:
+        return np.diag(1.0 / w[:d])
+    return np.eye(d) / float(w)
+
+
+def nonlinearity(state: Elimination, *, linear: bool, source_covariance=None) -> float:
+    """How far the eliminations since the linearisation are from a refit, relative.
+
+    Two effects, each measured at the current step ``θ`` from the base estimate:
+
+    * second order, the model's curvature over the step: ``η = max_k |v_k(θ) − (v_k +
+      J_k θ)|``, the nonlinear residuals at the stepped estimate against the linear ones,
+      relative to the residuals' RMS;
+    * first order, the Jacobian (and, in the Gauss-Helmert model, the weights ``M⁻¹``
+      through ``s R`` or ``A``, and the corrected points ``p̂``) moving with the estimate:
+      ``ρ = ‖B(θ) − B‖ / ‖B‖`` of the transformation's matrix, plus ``max |Δe_s| / extent``
+      for the corrected points; a point's ``Q_vv,k = P_k⁻¹ − H_k`` moves relative to its
+      size by about ``ρ`` times ``h / r`` (``h = 1 − r`` of its coordinates), so the
+      measure is ``ρ · max(h / r)`` over the points kept.
+
+    ``linear`` says the Jacobian's column space and the weights do not depend on the
+    estimate (a model linear in its parameters, fixed weights): then both are zero. When
+    the eliminations turn the Jacobian with the rotation (``state.turns``, see
+    :func:`start`) the first-order effect is taken out, and what is left of it comes
+    from the estimate's second-order error, ``η / extent`` in the rotation: the measure
+    is then ``max(η / rms, (η / extent) · max(h / r))``.
+    ``source_covariance`` (n, 3, 3) are the measured points' covariances of a
+    Gauss-Helmert fit (None otherwise).
+    """
+    if linear or not state.theta.any():
+        return 0.0
+    param, keep = state.param, state.keep
+    v = state.v[keep]
+    rms = float(np.sqrt(np.mean(v * v))) if v.size else 0.0
+    base = np.asarray(param.transform(np.zeros_like(state.theta)).matrix)
+    moved = np.asarray(param.transform(state.theta).matrix)
+    rho = float(np.linalg.norm(moved - base) / np.linalg.norm(base))
+    extent = max(param.extent, np.finfo(float).tiny)
+    r = state.adjustment.redundancy
+    with np.errstate(divide="ignore", invalid="ignore"):
+        leverage = float(np.max((1.0 - r) / r)) if r.size else 0.0
+    if not np.isfinite(leverage) or leverage < 0 or rms == 0.0:
+        return float("inf")
+    if state.corrects:
+        # the correction was taken with the old linearisation's cofactor, off by about
+        # rho: what is left of it is rho times its effect on the points
+        left = rho * state.correction / rms
+        return left if state.turns else max(left, rho * leverage)
+    exact = param.residuals(state.theta)[keep]
+    eta = float(np.abs(exact - v).max()) if v.size else 0.0
+    if source_covariance is not None:
+        rho += _correction_shift(state, base, source_covariance) / extent
+    return max(eta / rms, rho * leverage)
+
+
+def _correction_shift(state: Elimination, matrix, source_covariance) -> float:
+    """Largest change of the measured points' Gauss-Helmert corrections ``e_s = −Σ_s Bᵀ
+    M⁻¹ f`` over the step (the Jacobian is taken at ``p − e_s``)."""
+    W, d = state.weights, state.v.shape[1]
+    G = state.param.base_blocks()
+    df = _jacobian_times(G, state.param.jacobian_pc, state.theta)
+    lam = np.einsum("kij,kj->ki", W, df)
+    B = np.asarray(matrix, dtype=float)[:d]
+    shift = np.einsum("kab,ja,kj->kb", source_covariance[state.rows], B, lam)
+    return float(np.abs(shift[state.keep]).max()) if state.keep.any() else 0.0

@@ -1,0 +1,176 @@
+"""Data snooping by elimination (engine.downdate) gives the verdicts and statistics of the
+full refits, round by round, and re-linearises where the model needs it."""
+from __future__ import annotations
+
+import importlib
+
+import numpy as np
+import pytest
+
+import engine
+from engine import downdate
+from engine.models import ModelSpec
+from engine.solvers.affine import AffineParametrization, solve_affine
+from engine.stats import adjust
+
+fit_module = importlib.import_module("engine.fit")
+
+MODELS = ("rigid", "similarity", "helmert2d", "affine")
+SIGMAS = ("none", "isotropic", "per_axis", "both_sets")
+NOISE = 0.002
+
+
+def snooping_case(i: int):
+    """Case ``i`` of 200: a model, a kind of sigmas, 0-3 blunders of 4-30 sigma; one case
+    in three has 600-1200 points over 200 m (where good points are rejected by chance and
+    the linearisation holds), the others 8-15 over 100 m."""
+    rng = np.random.default_rng(7000 + i)
+    model, sigmas = MODELS[i % 4], SIGMAS[(i // 4) % 4]
+    large = i % 3 == 0
+    n = int(rng.integers(600, 1200)) if large else int(rng.integers(8, 16))
+    half = 100.0 if large else 50.0
+    P = rng.uniform(-half, half, (n, 3)) + [1000.0, 2000.0, 100.0]
+    tz, rx, ry = (0.0, 0.0, 0.0) if model == "helmert2d" else (2.0, 3.0, -2.0)
+    truth = engine.SimilarityTransform.from_helmert(10.0, -5.0, tz, rx, ry, 1200.0, 15.0)
+    Q = truth(P) + rng.normal(0, NOISE, P.shape)
+    source, target = {}, {}
+    per_axis = np.tile([NOISE, 1.5 * NOISE, 0.7 * NOISE], (n, 1))
+    if sigmas == "isotropic":
+        target = {"sigmas": np.full(n, NOISE)}
+    elif sigmas == "per_axis":
+        target = {"sigmas": per_axis}
+    elif sigmas == "both_sets":  # errors in both sets: the Gauss-Helmert model
+        source, target = {"sigmas": np.full(n, NOISE / 2)}, {"sigmas": per_axis}
+    blunders = rng.choice(n, int(rng.integers(0, 4)), replace=False)
+    for k in blunders:
+        Q[k] += rng.normal(0, 1, 3) * NOISE * rng.uniform(4, 30)
+    return (model, sigmas, engine.PointSet.from_array(P, **source),
+            engine.PointSet.from_array(Q, **target))
+
+
+def snooped(monkeypatch, step, source, target, model):
+    """The fit with the snooping rounds found by ``step``, and its Snooping record."""
+    seen = []
+    loop = fit_module._iterative_snooping
+
+    def recorded(*args, **kwargs):
+        seen.append(loop(*args, **kwargs))
+        return seen[-1]
+
+    monkeypatch.setattr(fit_module, "SNOOPING_STEP", step)
+    monkeypatch.setattr(fit_module, "_iterative_snooping", recorded)
+    result = engine.fit(source, target, model=model)
+    return result, seen[-1]
+
+
+def relative(a, b, scale):
+    """|a - b| relative to max(|b|, scale); NaN where both are NaN."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    assert np.array_equal(np.isnan(a), np.isnan(b))
+    ok = ~np.isnan(b)
+    if not ok.any():
+        return 0.0
+    return float(np.max(np.abs(a[ok] - b[ok]) / np.maximum(np.abs(b[ok]), scale)))
+
+
+# the per-axis refits of the Helmert family are Gauss-Newton refinements stopped at a
+# relative cost decrease of 1e-14, so their residuals carry about 1e-7 of the noise (the
+# elimination of the linear helmert2d is exact); every other case compares at 2e-9, the
+# refits' own rounding (about 1e-9 of the statistics at 1e5 extent-to-noise)
+TOLERANCE = {(m, "per_axis"): 1e-6 for m in ("rigid", "similarity", "helmert2d")}
+
+
+def test_downdated_snooping_is_the_refits_over_200_cases(monkeypatch):
+    """Same flags, rounds, round numbers and critical values; point statistics (relative
+    to max(|T|, 1): T is 1 on average under the null hypothesis) and the first and final
+    rounds' sigma0 to 2e-9 (see TOLERANCE). The elimination is the fast step in most rounds (linear
+    models always; the rigid and similarity models where the linearisation holds), and
+    the Gauss-Helmert cases re-linearise."""
+    worst, counts = 0.0, {}
+    for i in range(200):
+        model, sigmas, source, target = snooping_case(i)
+        fast, rounds = snooped(monkeypatch, "downdate", source, target, model)
+        slow, reference = snooped(monkeypatch, "refit", source, target, model)
+        assert reference.downdates == 0
+        where = (i, model, sigmas)
+        assert fast.outliers.tolist() == slow.outliers.tolist(), where
+        assert fast.snooping_round.tolist() == slow.snooping_round.tolist(), where
+        assert rounds.rounds == reference.rounds, where
+        assert fast.snooping["rounds"] == slow.snooping["rounds"], where
+        for part in ("first_round", "final_round"):
+            assert fast.snooping[part]["dof"] == slow.snooping[part]["dof"], where
+        diff = max(relative(fast.point_statistic, slow.point_statistic, 1.0),
+                   relative(fast.point_test_critical, slow.point_test_critical, 0.0),
+                   relative(fast.snooping["final_round"]["sigma0"],
+                            slow.snooping["final_round"]["sigma0"], 0.0))
+        assert diff <= TOLERANCE.get((model, sigmas), 2e-9), (where, diff)
+        if (model, sigmas) not in TOLERANCE:
+            worst = max(worst, diff)
+        key = (model in ("helmert2d", "affine"), sigmas)
+        done = counts.setdefault(key, [0, 0])
+        done[0] += rounds.downdates
+        done[1] += rounds.refits
+    print(f"worst relative difference {worst:.2e}")
+    # linear models with fixed weights never re-linearise
+    for sigmas in ("none", "isotropic", "per_axis"):
+        assert counts[True, sigmas][1] == 0 and counts[True, sigmas][0] > 10
+    # the Gauss-Helmert weights move with the estimate: it re-linearises
+    assert counts[True, "both_sets"][1] > 10
+    # the rotation models keep their linearisation in the large sets' chance rejections
+    assert counts[False, "none"][0] > 5 and counts[False, "none"][1] > 5
+
+
+def test_a_nonlinear_elimination_is_refused_beyond_the_criterion():
+    """A 6 cm blunder among 12 points over 100 m turns the similarity by about 1e-4 rad:
+    the elimination's statistics then differ from the refit's far beyond the tolerance,
+    and the criterion says so."""
+    rng = np.random.default_rng(44)
+    P = rng.uniform(-50, 50, (12, 3))
+    Q = P @ engine.rotations.axis_angle_to_matrix([0.2, 0.1, 1.0], 30.0).T
+    Q = Q + rng.normal(0, NOISE, P.shape)
+    Q[3] += [0.06, 0.0, 0.0]
+    spec = ModelSpec.build("similarity")
+    T = fit_module.estimate(P, Q, None, spec, "svd").transform
+    param = fit_module._parametrization(P, Q, None, spec, T)
+    state = downdate.eliminate(downdate.start(param, None, adjust(param, None), turns=True), 3)
+    keep = np.arange(12) != 3
+    T2 = fit_module.estimate(P[keep], Q[keep], None, spec, "svd").transform
+    refit = adjust(fit_module._parametrization(P[keep], Q[keep], None, spec, T2), None)
+    error = relative(state.adjustment.point_statistic, refit.point_statistic, 1.0)
+    measure = downdate.nonlinearity(state, linear=False)
+    assert error > 1e-6
+    assert measure > 1e-6 > downdate.RELINEARISE_TOLERANCE
+
+
+def test_elimination_of_the_affine_model_is_the_refit_with_full_weights():
+    """The closed-form elimination in the linear affine model with 3x3 block weights:
+    residuals, sigma0, redundancy and point tests equal the refit's (Qxx is in the
+    parameters of another centring)."""
+    rng = np.random.default_rng(5)
+    n = 10
+    P = rng.uniform(-20, 20, (n, 3))
+    Q = P @ np.array([[1.01, 0.02, 0.0], [0.0, 0.99, 0.01], [0.03, 0.0, 1.0]]).T
+    Q = Q + rng.normal(0, 0.003, P.shape)
+    L = np.tril(rng.normal(0, 0.3, (n, 3, 3)), -1) + np.eye(3)
+    W = L @ L.transpose(0, 2, 1) * 1e5
+    param = AffineParametrization(P, Q, None, solve_affine(P, Q, None))
+    # the estimate with block weights: one Gauss-Newton step of the linear model is exact
+    full = adjust(param, W)
+    step = -full.qxx @ np.einsum("kiu,kij,kj->u", param.jacobian(np.zeros(12)), W,
+                                 full.residuals)
+    base = AffineParametrization(P, Q, None, param.transform(step))
+    full = adjust(base, W)
+    state = downdate.eliminate(downdate.start(base, W, full), 6)
+    keep = np.arange(n) != 6
+    sub = AffineParametrization(P[keep], Q[keep], None, base.transform(state.theta))
+    refit = adjust(sub, W[keep])
+    np.testing.assert_allclose(state.v[keep], refit.residuals, rtol=0, atol=1e-12)
+    assert state.adjustment.sigma0 == pytest.approx(refit.sigma0, rel=1e-12)
+    assert state.adjustment.dof == refit.dof == 3 * (n - 1) - 12
+    np.testing.assert_allclose(state.adjustment.redundancy, refit.redundancy, atol=1e-12)
+    np.testing.assert_allclose(state.adjustment.point_statistic, refit.point_statistic,
+                               rtol=1e-9)
+    # vTPv falls by the point's own Omega_k = v_k' Q_vv,k^-1 v_k (sigma0 = 1 a priori: T d)
+    known = adjust(base, W, sigma0_apriori=1.0)
+    assert full.vtpv - state.adjustment.vtpv == pytest.approx(
+        3 * known.point_statistic[6], rel=1e-9)
