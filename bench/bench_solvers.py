@@ -8,13 +8,17 @@ Peak memory is traced with tracemalloc and given as a multiple of the input
 arrays' size.
 
 Targets: svd <= 1.3x the baseline at 1e6; lsq <= 5x; a full fit with every statistic
-<= 3x the baseline and <= 5x the input arrays in peak memory.
+<= 3x the baseline and <= 5x the input arrays in peak memory; at N = 10 and 1e3 the full
+fit with iterative data snooping <= 3x a numpy textbook fit with snooping by refits
+(:func:`textbook_snooping`), with the machine's load printed beside the ratio.
 
 Run: ``python bench/bench_solvers.py [--sizes 1000 100000 1000000] [--repeat 3]``
 """
 from __future__ import annotations
 
 import argparse
+import functools
+import os
 import time
 import tracemalloc
 
@@ -62,6 +66,64 @@ def umeyama_with_statistics(p, q):
 
 
 SMALL_GOAL_SIZE, SMALL_LIMIT = 10, 3.0
+SNOOPING_GOAL_SIZES, SNOOPING_LIMIT = (10, 1000), 3.0
+
+
+@functools.cache
+def textbook_level(alpha0, beta0):
+    """The B-method's level of the 3-D point test (scipy.stats), computed once per
+    (alpha0, beta0), as coordfit caches its own critical values."""
+    from scipy import stats
+
+    lam = (stats.norm.ppf(1 - alpha0 / 2) + stats.norm.ppf(beta0)) ** 2
+    return float(stats.chi2.sf(stats.ncx2.ppf(1 - beta0, 3, lam), 3))
+
+
+@functools.cache
+def textbook_critical(level, dof):
+    """The point test's critical value, F(3, dof - 3) (scipy.stats), cached per dof."""
+    from scipy import stats
+
+    return float(stats.f.ppf(1 - level, 3, dof - 3))
+
+
+def textbook_snooping(p, q, alpha0=0.001, beta0=0.80):
+    """The numpy textbook fit with data snooping by refits, as a geodesist writes it:
+    Umeyama on the points kept, the dense Jacobian, ``Qxx = (JᵀJ)⁻¹``, each point's 3x3
+    block ``Q_vv,k = I - J_k Qxx J_kᵀ``, the point test ``(Ω_k/3) / ((Ω - Ω_k)/(f - 3))``
+    against F(3, f - 3) at the B-method's level (scipy.stats, cached like coordfit's),
+    and the point with the largest rejected test removed until none is rejected. Returns
+    the transform, sigma0, the parameters' standard deviations and the flags."""
+    alpha_d = textbook_level(alpha0, beta0)
+    n = len(p)
+    keep = np.ones(n, dtype=bool)
+    while True:
+        index = np.flatnonzero(keep)
+        pk, qk = p[index], q[index]
+        s, R, t = umeyama_baseline(pk, qk)
+        v = qk - (s * pk @ R.T + t)
+        y = (pk - pk.mean(0)) @ R.T
+        m = len(pk)
+        J = np.zeros((m, 3, 7))
+        J[:, :, :3] = np.eye(3)
+        J[:, 0, 4], J[:, 0, 5] = s * y[:, 2], -s * y[:, 1]
+        J[:, 1, 3], J[:, 1, 5] = -s * y[:, 2], s * y[:, 0]
+        J[:, 2, 3], J[:, 2, 4] = s * y[:, 1], -s * y[:, 0]
+        J[:, :, 6] = y
+        A = J.reshape(-1, 7)
+        Qxx = np.linalg.inv(A.T @ A)
+        dof = 3 * m - 7
+        vtpv = float(np.sum(v * v))
+        sigma0 = np.sqrt(vtpv / dof)
+        std = sigma0 * np.sqrt(np.diag(Qxx))
+        Qvv = np.eye(3) - J @ Qxx @ J.transpose(0, 2, 1)
+        omega = np.einsum("ki,ki->k", v, np.linalg.solve(Qvv, v[..., None])[..., 0])
+        T = (omega / 3) / ((vtpv - omega) / (dof - 3))
+        critical = textbook_critical(alpha_d, dof)
+        worst = int(np.argmax(T))
+        if T[worst] <= critical or dof - 3 <= 3:
+            return s, R, t, sigma0, std, ~keep
+        keep[index[worst]] = False
 
 
 def make_problem(n, seed=0):
@@ -160,6 +222,8 @@ def main():
                   f"{ratio:.2f}x (limit {SMALL_LIMIT:g}x) "
                   f"{'PASS' if ratio <= SMALL_LIMIT else 'FAIL'} "
                   f"({full_small * 1e6:.0f} us vs {small * 1e6:.0f} us)")
+        if n in SNOOPING_GOAL_SIZES:
+            snooping_goal(p, q, src, dst, args.repeat)
         check = engine.fit(src, dst, method="lsq")
         print(f"{n:>9} check: rms {check.rms * 1e3:.3f} mm (noise 1 mm per axis -> ~1.73 mm)")
         # goal: every statistic (tests, redundancy, MDB, covariance) at most 3x the bare SVD
@@ -182,6 +246,25 @@ def main():
             verdict = "PASS" if ratio <= limit else "FAIL"
             print(f"{n:>9} goal full statistics {goal}: {ratio:.2f}x (limit {limit:g}x) "
                   f"{verdict}")
+
+def snooping_goal(p, q, src, dst, repeat):
+    """The full fit with iterative data snooping against the textbook baseline with
+    snooping by refits, measured in the same run, with the machine's load."""
+    n = len(p)
+    reps = max(repeat, 200 if n <= 10 else 20)
+    ours = timed(lambda: engine.fit(src, dst), reps)
+    base = timed(lambda: textbook_snooping(p, q), reps)
+    result, textbook = engine.fit(src, dst), textbook_snooping(p, q)
+    same = result.outliers.tolist() == textbook[-1].tolist()
+    ratio = ours / base
+    load = os.getloadavg()
+    print(f"{n:>9} goal full fit with iterative snooping vs numpy textbook with snooping by "
+          f"refits: {ratio:.2f}x (limit {SNOOPING_LIMIT:g}x) "
+          f"{'PASS' if ratio <= SNOOPING_LIMIT else 'FAIL'} ({ours * 1e3:.3f} ms vs "
+          f"{base * 1e3:.3f} ms; {int(result.outliers.sum())} flagged in "
+          f"{result.snooping['rounds']} rounds, same flags as the baseline: {same}; "
+          f"load {load[0]:.2f} {load[1]:.2f} {load[2]:.2f})")
+
 
 if __name__ == "__main__":
     main()

@@ -45,6 +45,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .solvers.normal import affine_blocks
 from .stats import Adjustment, statistics_of
 
 # A linearisation is kept while the elimination's statistics are those of a refit to
@@ -150,11 +151,14 @@ def eliminate(state: Elimination, k: int) -> Elimination | None:
     theta = state.theta + step
     correction = 0.0
     if state.corrects:
-        J = param.jacobian(theta)[keep]
-        r = param.residuals(theta)
-        g = np.einsum("kiu,ki->u", J, _weighted(wk, r[keep]))
+        Gt = affine_blocks(param, theta)             # the Jacobian's blocks at theta
+        pk = p[keep]
+        wr = _weighted(wk, param.residuals(theta)[keep])
+        moments = np.vstack([wr.sum(axis=0), pk.T @ wr])  # Σ φ_f (P v)ᵀ, (4, d)
+        g = np.einsum("fiu,fi->u", Gt, moments)      # J(θ)ᵀ P v(θ)
         delta = -Qxx @ g
-        correction = float(np.abs(J @ delta).max()) if len(J) else 0.0
+        shift = _jacobian_times(Gt, pk, delta)
+        correction = float(np.abs(shift).max()) if len(shift) else 0.0
         theta = theta + delta
         v = param.residuals(theta)
     turned = G
