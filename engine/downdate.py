@@ -15,7 +15,8 @@ Influence in Regression*, 1982). With ``Q_vv,k = P_k⁻¹ − J_k Q_xx J_kᵀ``:
   given its own bias), and ``dof' = dof − d``;
 
 every test of the remaining points then comes from ``Q_xx'`` and ``v'`` by the per-point
-formulas of :func:`engine.stats.statistics_of`, as a refit's do.
+formulas of :func:`engine.stats.statistics_of`, as a refit's do (a round takes only the
+point tests and redundancy numbers: the fit reports the other statistics of the first).
 
 For a model linear in its parameters with fixed weights (translation, helmert2d, affine,
 a similarity without rotation) this *is* the refit, to rounding. A rotation (and the
@@ -143,30 +144,34 @@ def eliminate(state: Elimination, k: int) -> Elimination | None:
     step = K @ state.v[local]
     Qxx = Q + K @ JQ
     Qxx = 0.5 * (Qxx + Qxx.T)
-    v = state.v + _jacobian_times(G, p, step)
     keep = state.keep.copy()
     keep[local] = False
     w = state.weights
     wk = None if w is None else w[keep]
+    pk = p[keep]
     theta = state.theta + step
     correction = 0.0
     if state.corrects:
+        r = param.residuals(theta)
         Gt = affine_blocks(param, theta)             # the Jacobian's blocks at theta
-        pk = p[keep]
-        wr = _weighted(wk, param.residuals(theta)[keep])
+        wr = _weighted(wk, r[keep])
         moments = np.vstack([wr.sum(axis=0), pk.T @ wr])  # Σ φ_f (P v)ᵀ, (4, d)
-        g = np.einsum("fiu,fi->u", Gt, moments)      # J(θ)ᵀ P v(θ)
-        delta = -Qxx @ g
-        shift = _jacobian_times(Gt, pk, delta)
-        correction = float(np.abs(shift).max()) if len(shift) else 0.0
+        delta = -Qxx @ np.einsum("fiu,fi->u", Gt, moments)  # −Q_xx' J(θ)ᵀ P v(θ)
+        shift = _jacobian_times(Gt, p, delta)
+        v = r + shift  # the model's residuals at θ + δ: δ² is far below rounding
+        vk = v[keep]
+        correction = float(np.abs(shift[keep]).max()) if len(vk) else 0.0
         theta = theta + delta
-        v = param.residuals(theta)
+    else:
+        v = state.v + _jacobian_times(G, p, step)
+        vk = v[keep]
     turned = G
     if state.turns:  # the Jacobian at the stepped estimate, up to a change of parameters
         E = param.transform(theta).rotation @ param.base.rotation.T
         turned = np.einsum("ij,fju->fiu", E[:d, :d], G)
-    adjustment = statistics_of(v[keep], p[keep], turned, Qxx, wk, wk, u,
-                               sigma0_apriori=state.sigma0_apriori, lambda0=state.lambda0)
+    adjustment = statistics_of(vk, pk, turned, Qxx, wk, wk, u,
+                               sigma0_apriori=state.sigma0_apriori, lambda0=state.lambda0,
+                               tests_only=True)
     return Elimination(param, w, state.rows, keep, v, Qxx, theta, adjustment,
                        state.sigma0_apriori, state.lambda0, state.turns, state.corrects,
                        correction)

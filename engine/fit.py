@@ -262,7 +262,11 @@ def checked_request(model: str, method: str, convention: str = "position_vector"
 
 
 MAX_SNOOPING_ROUNDS = 20
-ONE_AT_A_TIME_MAX_POINTS = 2000  # above this, data snooping flags in one pass
+# Above this many points data snooping flags in one pass. A round is an elimination now,
+# not a refit, but it still tests every point (O(n)), and good points rejected by chance
+# grow with n (about 0.55 % at the default levels), so one point at a time costs O(n^2):
+# at 5,000 points 44 rounds take about 20 times the fit itself.
+ONE_AT_A_TIME_MAX_POINTS = 2000
 
 GAUSS_HELMERT_NOTE = ("the measured points carry sigmas: Gauss-Helmert estimate with errors "
                       "in both sets, a 3x3 weight matrix (S_t + s^2 R S_s R^T)^-1 per point")

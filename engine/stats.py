@@ -107,14 +107,16 @@ def adjust(param: Linearisation, weights: np.ndarray | None, *, sigma0_apriori: 
 def statistics_of(v: np.ndarray, jacobian_pc: np.ndarray, G: np.ndarray | None,
                   Qxx: np.ndarray, weights: np.ndarray | None, own: np.ndarray | None, u: int,
                   *, sigma0_apriori: float | None = None, lambda0: float = 17.07,
-                  factor: np.ndarray | None = None) -> Adjustment:
+                  factor: np.ndarray | None = None, tests_only: bool = False) -> Adjustment:
     """The statistics of a linearised least-squares solution given by its residuals ``v``
     (n, dims), its cofactor matrix ``Qxx`` and the Jacobian ``J_k = G_0 + Σ_j p_kj G_j``
     at the points ``jacobian_pc`` (n, 3): what :func:`adjust` computes once it has them,
     and what the elimination of a point (:mod:`engine.downdate`) updates.
 
     ``weights`` are those of the estimate (with robust factors included), ``own`` the
-    points' own (they differ only with ``factor``)."""
+    points' own (they differ only with ``factor``). ``tests_only``: only what a snooping
+    round needs, the point tests and the redundancy numbers (the standardized residuals,
+    w and the minimal detectable biases are None; weights per point or axis only)."""
     n, dims = v.shape
     blocks = weights is not None and np.ndim(weights) == 3  # a d x d weight matrix per point
     w = observation_weights(weights, n, dims)
@@ -128,9 +130,12 @@ def statistics_of(v: np.ndarray, jacobian_pc: np.ndarray, G: np.ndarray | None,
     # parameters are reported with the a-posteriori sigma0 (their real scatter); the tests
     # and the minimal detectable biases use the a-priori one when it is known
     cov = Qxx * (sigma0 ** 2 if dof > 0 else np.nan)
-    out = {k: np.empty((dims, n)) for k in ("standardized", "redundancy", "mdb")}
+    tests_only = tests_only and not blocks
+    out = {k: np.empty((dims, n)) for k in (
+        ("redundancy",) if tests_only else ("standardized", "redundancy", "mdb"))}
     # without an a-priori sigma0 Pope's tau is the standardized residual itself
-    out["w"] = out["standardized"] if scale0 == sigma0 else np.empty((dims, n))
+    if not tests_only:
+        out["w"] = out["standardized"] if scale0 == sigma0 else np.empty((dims, n))
     quad = np.empty(n)
     hat_blocks = _hat_blocks(jacobian_pc, G, Qxx, dims)
     for rows in point_blocks(n):
@@ -138,8 +143,12 @@ def statistics_of(v: np.ndarray, jacobian_pc: np.ndarray, G: np.ndarray | None,
             _block_statistics(hat_blocks(rows), rows, v[rows], own[rows], sigma0, scale0,
                               lambda0, out, quad, None if factor is None else factor[rows])
             continue
-        _point_statistics(hat_blocks(rows), rows, np.ascontiguousarray(v[rows].T),
-                          w.T if len(w) == 1 else np.ascontiguousarray(w[rows].T),
+        wr = w.T if len(w) == 1 else np.ascontiguousarray(w[rows].T)
+        if tests_only:
+            _point_tests(hat_blocks(rows), rows, np.ascontiguousarray(v[rows].T), wr, out,
+                         quad)
+            continue
+        _point_statistics(hat_blocks(rows), rows, np.ascontiguousarray(v[rows].T), wr,
                           sigma0, scale0, lambda0, out, quad)
     if sigma0_apriori is not None:
         point = quad / (dims * sigma0_apriori ** 2)               # ~ F(d, inf)
@@ -148,9 +157,12 @@ def statistics_of(v: np.ndarray, jacobian_pc: np.ndarray, G: np.ndarray | None,
             point = (quad / dims) / ((vtpv - quad) / (dof - dims))  # ~ F(d, dof - d)
     else:
         point = np.full(n, np.nan)
-    return Adjustment(dof=dof, sigma0=sigma0, cov=cov, standardized=out["standardized"].T,
-                      vtpv=vtpv, qxx=Qxx, redundancy=out["redundancy"].T, w=out["w"].T,
-                      point_statistic=point, mdb=out["mdb"].T, sigma0_apriori=sigma0_apriori,
+    def axes(key):
+        return out[key].T if key in out else None
+
+    return Adjustment(dof=dof, sigma0=sigma0, cov=cov, standardized=axes("standardized"),
+                      vtpv=vtpv, qxx=Qxx, redundancy=axes("redundancy"), w=axes("w"),
+                      point_statistic=point, mdb=axes("mdb"), sigma0_apriori=sigma0_apriori,
                       residuals=v)
 
 
@@ -258,6 +270,17 @@ def _point_statistics(H, rows, v, w, sigma0, scale0, lambda0, out, quad):
             out["w"][:, rows] = np.where(testable, v / (scale0 * root), np.nan)
             out["mdb"][:, rows] = np.where(testable, scale0 * np.sqrt(
                 lambda0 / (w * np.where(testable, r, 1.0))), np.nan)
+    Q = {(i, j): (qvv[i] if i == j else -H[e]) for e, (i, j) in enumerate(upper)}
+    quad[rows] = _quadratic_inverse(Q, v)
+
+
+def _point_tests(H, rows, v, w, out, quad):
+    """What :func:`_point_statistics` gives a snooping round: the redundancy numbers and
+    ``v_kᵀ Q_vv,k⁻¹ v_k``, nothing else."""
+    dims = len(v)
+    upper = _UPPER[dims]
+    qvv = 1.0 / w - H[[upper.index((i, i)) for i in range(dims)]]
+    np.clip(w * qvv, 0.0, 1.0, out=out["redundancy"][:, rows])
     Q = {(i, j): (qvv[i] if i == j else -H[e]) for e, (i, j) in enumerate(upper)}
     quad[rows] = _quadratic_inverse(Q, v)
 

@@ -73,10 +73,12 @@ def relative(a, b, scale):
     return float(np.max(np.abs(a[ok] - b[ok]) / np.maximum(np.abs(b[ok]), scale)))
 
 
-# the per-axis refits of the Helmert family are Gauss-Newton refinements stopped at a
-# relative cost decrease of 1e-14, so their residuals carry about 1e-7 of the noise (the
-# elimination of the linear helmert2d is exact); every other case compares at 2e-9, the
-# refits' own rounding (about 1e-9 of the statistics at 1e5 extent-to-noise)
+# the per-axis refits of the Helmert family are Gauss-Newton refinements that stop when
+# the predicted cost decrease is 1e-14 of the cost or a step moves the points by less than
+# 1e-12 of their extent, so their residuals carry about 1e-7 of the noise (the elimination
+# of the linear helmert2d is the dense least squares to 1e-12, see the test below); every
+# other case compares at 2e-9, the refits' own rounding (about 1e-9 of the statistics at
+# 1e5 extent-to-noise)
 TOLERANCE = {(m, "per_axis"): 1e-6 for m in ("rigid", "similarity", "helmert2d")}
 
 
@@ -174,3 +176,25 @@ def test_elimination_of_the_affine_model_is_the_refit_with_full_weights():
     known = adjust(base, W, sigma0_apriori=1.0)
     assert full.vtpv - state.adjustment.vtpv == pytest.approx(
         3 * known.point_statistic[6], rel=1e-9)
+
+
+def test_elimination_with_weights_per_axis_is_the_dense_least_squares():
+    """helmert2d with per-axis sigmas: the eliminated solution is the textbook dense
+    weighted least squares of the linearised model without the point, to 1e-12 m."""
+    model, sigmas, source, target = snooping_case(10)
+    assert (model, sigmas) == ("helmert2d", "per_axis")
+    spec = ModelSpec.build(model)
+    P, Q, w = source.coords, target.coords, target.weights
+    T = fit_module.estimate(P, Q, w, spec, "svd").transform
+    param = fit_module._parametrization(P, Q, w, spec, T)
+    full = adjust(param, w)
+    k = int(np.nanargmax(full.point_statistic))
+    state = downdate.eliminate(downdate.start(param, w, full), k)
+    keep = np.arange(len(P)) != k
+    u = param.n_params
+    J = param.jacobian(np.zeros(u)).reshape(len(P), 2, u)[keep].reshape(-1, u)
+    W = w[keep][:, :2].reshape(-1)
+    v = full.residuals[keep].reshape(-1)
+    step = np.linalg.solve(J.T @ (W[:, None] * J), -(J.T @ (W * v)))
+    dense = (v + J @ step).reshape(-1, 2)
+    np.testing.assert_allclose(state.v[keep], dense, rtol=0, atol=1e-12)
