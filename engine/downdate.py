@@ -21,7 +21,8 @@ point tests and redundancy numbers: the fit reports the other statistics of the 
 For a model linear in its parameters with fixed weights (translation, helmert2d, affine,
 a similarity without rotation) this *is* the refit, to rounding. A rotation (and the
 Gauss-Helmert weights and corrected points) makes the model nonlinear: the elimination
-is then the refit's first Gauss-Newton step, taken at the old linearisation.
+is then the refit's first Gauss-Newton step, taken at the old linearisation, followed
+(with fixed weights) by one Gauss-Newton correction at the new estimate.
 :func:`nonlinearity` measures how far that is from the refit, and the snooping loop
 re-linearises (refits) when it exceeds :data:`RELINEARISE_TOLERANCE`.
 
@@ -50,7 +51,8 @@ from .solvers.normal import affine_blocks
 from .stats import Adjustment, statistics_of
 
 # A linearisation is kept while the elimination's statistics are those of a refit to
-# about this relative size (see :func:`nonlinearity`); the tests compare at 1e-9.
+# about this relative size (see :func:`nonlinearity`); the tests compare rounds with
+# refits at 2e-9, the refits' own rounding.
 RELINEARISE_TOLERANCE = 1e-10
 
 
@@ -77,7 +79,14 @@ class Elimination:
     theta : ndarray, shape (u,)
         Its step from the linearisation's base estimate.
     adjustment : Adjustment
-        The statistics of the points kept, in their order.
+        The statistics of the points kept, in their order (point tests and redundancy
+        numbers only, after an elimination).
+    sigma0_apriori, lambda0 : float
+        What the tests take (as in :func:`engine.stats.adjust`).
+    turns, corrects : bool
+        How a nonlinear model is followed (see :func:`start`).
+    correction : float
+        The last Gauss-Newton correction's largest effect on the points kept.
     """
 
     param: object
@@ -210,7 +219,8 @@ def _inverse_weight(weights, k: int, d: int) -> np.ndarray:
 def nonlinearity(state: Elimination, *, linear: bool, source_covariance=None) -> float:
     """How far the eliminations since the linearisation are from a refit, relative.
 
-    Two effects, each measured at the current step ``θ`` from the base estimate:
+    Where the weights move with the estimate (the Gauss-Helmert model), two effects, each
+    measured at the current step ``θ`` from the base estimate:
 
     * second order, the model's curvature over the step: ``η = max_k |v_k(θ) − (v_k +
       J_k θ)|``, the nonlinear residuals at the stepped estimate against the linear ones,
@@ -223,11 +233,14 @@ def nonlinearity(state: Elimination, *, linear: bool, source_covariance=None) ->
       measure is ``ρ · max(h / r)`` over the points kept.
 
     ``linear`` says the Jacobian's column space and the weights do not depend on the
-    estimate (a model linear in its parameters, fixed weights): then both are zero. When
-    the eliminations turn the Jacobian with the rotation (``state.turns``, see
-    :func:`start`) the first-order effect is taken out, and what is left of it comes
-    from the estimate's second-order error, ``η / extent`` in the rotation: the measure
-    is then ``max(η / rms, (η / extent) · max(h / r))``.
+    estimate (a model linear in its parameters, fixed weights): then both are zero.
+
+    With fixed weights (``state.corrects``) the residuals are the model's own at the
+    corrected estimate, so the curvature is in them; what is left is the correction's
+    error, taken with the old linearisation's cofactor: ``ρ`` times its effect on the
+    points, relative to the RMS. When the statistics also take the turned Jacobian
+    (``state.turns``, see :func:`start`) that is the measure; otherwise the Jacobian's
+    first-order move ``ρ · max(h / r)`` counts as well.
     ``source_covariance`` (n, 3, 3) are the measured points' covariances of a
     Gauss-Helmert fit (None otherwise).
     """
@@ -240,21 +253,25 @@ def nonlinearity(state: Elimination, *, linear: bool, source_covariance=None) ->
     moved = np.asarray(param.transform(state.theta).matrix)
     rho = float(np.linalg.norm(moved - base) / np.linalg.norm(base))
     extent = max(param.extent, np.finfo(float).tiny)
-    r = state.adjustment.redundancy
-    with np.errstate(divide="ignore", invalid="ignore"):
-        leverage = float(np.max((1.0 - r) / r)) if r.size else 0.0
-    if not np.isfinite(leverage) or leverage < 0 or rms == 0.0:
+    if rms == 0.0:
         return float("inf")
     if state.corrects:
-        # the correction was taken with the old linearisation's cofactor, off by about
-        # rho: what is left of it is rho times its effect on the points
         left = rho * state.correction / rms
-        return left if state.turns else max(left, rho * leverage)
+        return left if state.turns else max(left, rho * _leverage(state))
     exact = param.residuals(state.theta)[keep]
     eta = float(np.abs(exact - v).max()) if v.size else 0.0
     if source_covariance is not None:
         rho += _correction_shift(state, base, source_covariance) / extent
-    return max(eta / rms, rho * leverage)
+    return max(eta / rms, rho * _leverage(state))
+
+
+def _leverage(state: Elimination) -> float:
+    """``max(h / r)`` over the coordinates kept (``h = 1 − r``); infinite where a point is
+    (nearly) fully determined, which no linearisation can follow."""
+    r = state.adjustment.redundancy
+    with np.errstate(divide="ignore", invalid="ignore"):
+        leverage = float(np.max((1.0 - r) / r)) if r.size else 0.0
+    return leverage if np.isfinite(leverage) and leverage >= 0 else float("inf")
 
 
 def _correction_shift(state: Elimination, matrix, source_covariance) -> float:

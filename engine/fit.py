@@ -458,7 +458,8 @@ class SnoopingRounds:
         self.state = (downdate.start(solution.param, solution.weights, adjustment,
                                      lambda0=lambda0, turns=self.turns,
                                      corrects=not self.linear and errors is None)
-                      if self.step == "downdate" and solution.param.n_params else None)
+                      if self.step == "downdate" and solution.param.n_params
+                      and _least_squares(estimator) else None)
         self.downdates = self.refits = 0
 
     def without(self, k: int, keep: np.ndarray):
@@ -480,6 +481,16 @@ class SnoopingRounds:
                                         lambda0=self.lambda0, turns=self.turns,
                                         corrects=self.state.corrects)
         return sub
+
+
+def _least_squares(estimator: PairEstimator) -> bool:
+    """Whether the estimator's refits are the least-squares optimum, which an elimination
+    gives: every method but the Rodrigues closed form (exact only without noise), which
+    is least squares only where it is refined (weights per axis, errors in both sets)
+    or not used (affine)."""
+    return (estimator.method != "rodrigues" or estimator.spec.name == "affine"
+            or estimator.errors is not None
+            or (estimator.w is not None and np.ndim(estimator.w) == 2))
 
 
 def _linear_in_parameters(spec: ModelSpec, errors) -> bool:

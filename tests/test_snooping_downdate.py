@@ -48,7 +48,7 @@ def snooping_case(i: int):
             engine.PointSet.from_array(Q, **target))
 
 
-def snooped(monkeypatch, step, source, target, model):
+def snooped(monkeypatch, step, source, target, model, method="svd"):
     """The fit with the snooping rounds found by ``step``, and its Snooping record."""
     seen = []
     loop = fit_module._iterative_snooping
@@ -59,7 +59,7 @@ def snooped(monkeypatch, step, source, target, model):
 
     monkeypatch.setattr(fit_module, "SNOOPING_STEP", step)
     monkeypatch.setattr(fit_module, "_iterative_snooping", recorded)
-    result = engine.fit(source, target, model=model)
+    result = engine.fit(source, target, model=model, method=method)
     return result, seen[-1]
 
 
@@ -124,8 +124,9 @@ def test_downdated_snooping_is_the_refits_over_200_cases(monkeypatch):
 
 def test_a_nonlinear_elimination_is_refused_beyond_the_criterion():
     """A 6 cm blunder among 12 points over 100 m turns the similarity by about 1e-4 rad:
-    the elimination's statistics then differ from the refit's far beyond the tolerance,
-    and the criterion says so."""
+    even with its Gauss-Newton correction the elimination's statistics then differ from
+    the refit's by about 1e-8, and the criterion, which does not understate that, asks
+    for the refit."""
     rng = np.random.default_rng(44)
     P = rng.uniform(-50, 50, (12, 3))
     Q = P @ engine.rotations.axis_angle_to_matrix([0.2, 0.1, 1.0], 30.0).T
@@ -134,14 +135,16 @@ def test_a_nonlinear_elimination_is_refused_beyond_the_criterion():
     spec = ModelSpec.build("similarity")
     T = fit_module.estimate(P, Q, None, spec, "svd").transform
     param = fit_module._parametrization(P, Q, None, spec, T)
-    state = downdate.eliminate(downdate.start(param, None, adjust(param, None), turns=True), 3)
+    state = downdate.eliminate(downdate.start(param, None, adjust(param, None), turns=True,
+                                              corrects=True), 3)
     keep = np.arange(12) != 3
     T2 = fit_module.estimate(P[keep], Q[keep], None, spec, "svd").transform
     refit = adjust(fit_module._parametrization(P[keep], Q[keep], None, spec, T2), None)
     error = relative(state.adjustment.point_statistic, refit.point_statistic, 1.0)
     measure = downdate.nonlinearity(state, linear=False)
-    assert error > 1e-6
-    assert measure > 1e-6 > downdate.RELINEARISE_TOLERANCE
+    assert error > 5e-9               # beyond what the rounds are compared at
+    assert measure >= error           # the criterion does not understate it
+    assert measure > downdate.RELINEARISE_TOLERANCE
 
 
 def test_elimination_of_the_affine_model_is_the_refit_with_full_weights():
@@ -198,3 +201,19 @@ def test_elimination_with_weights_per_axis_is_the_dense_least_squares():
     step = np.linalg.solve(J.T @ (W[:, None] * J), -(J.T @ (W * v)))
     dense = (v + J @ step).reshape(-1, 2)
     np.testing.assert_allclose(state.v[keep], dense, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("method", ["rodrigues", "iterative", "lsq"])
+def test_every_method_snoops_as_its_refits(monkeypatch, method):
+    """The Rodrigues estimate is not the least-squares optimum with noise, so its rounds
+    are refits; the other methods' rounds are eliminations and agree with their refits."""
+    eliminated = 0
+    for i in (0, 21, 33):  # large rigid and similarity sets with chance rejections
+        model, sigmas, source, target = snooping_case(i)
+        fast, rounds = snooped(monkeypatch, "downdate", source, target, model, method)
+        slow, _ = snooped(monkeypatch, "refit", source, target, model, method)
+        assert fast.outliers.tolist() == slow.outliers.tolist()
+        assert fast.snooping_round.tolist() == slow.snooping_round.tolist()
+        assert relative(fast.point_statistic, slow.point_statistic, 1.0) <= 2e-9
+        eliminated += rounds.downdates
+    assert (eliminated == 0) == (method == "rodrigues")
