@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import functools
+import importlib
 import os
 import time
 import tracemalloc
@@ -257,6 +258,12 @@ def snooping_goal(p, q, src, dst, repeat):
     result, textbook = engine.fit(src, dst), textbook_snooping(p, q)
     same = result.outliers.tolist() == textbook[-1].tolist()
     ratio = ours / base
+    fit_module = importlib.import_module("engine.fit")
+    fit_module.SNOOPING_STEP = "refit"  # the reference path: every round a refit
+    try:
+        refits = timed(lambda: engine.fit(src, dst), reps)
+    finally:
+        fit_module.SNOOPING_STEP = "downdate"
     load = os.getloadavg()
     print(f"{n:>9} goal full fit with iterative snooping vs numpy textbook with snooping by "
           f"refits: {ratio:.2f}x (limit {SNOOPING_LIMIT:g}x) "
@@ -264,6 +271,8 @@ def snooping_goal(p, q, src, dst, repeat):
           f"{base * 1e3:.3f} ms; {int(result.outliers.sum())} flagged in "
           f"{result.snooping['rounds']} rounds, same flags as the baseline: {same}; "
           f"load {load[0]:.2f} {load[1]:.2f} {load[2]:.2f})")
+    print(f"{n:>9} the same fit with every snooping round a refit: {refits * 1e3:.3f} ms, "
+          f"{refits / base:.2f}x (for information)")
 
 
 if __name__ == "__main__":

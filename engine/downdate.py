@@ -56,6 +56,40 @@ from .stats import Adjustment, statistics_of
 RELINEARISE_TOLERANCE = 1e-10
 
 
+@dataclass(frozen=True)
+class Curvature:
+    """How an adjustment moves with its estimate, which decides how an elimination follows
+    it (:func:`eliminate`) and how far it may go (:func:`nonlinearity`).
+
+    Attributes
+    ----------
+    linear : bool
+        The Jacobian's column space and the weights are the same at every estimate: a
+        model linear in its parameters (translation, helmert2d as ``[a -b; b a]``,
+        affine, a similarity without rotation) with fixed weights. An elimination is then
+        the refit itself.
+    turns : bool
+        The Jacobian turns with the rotation, ``J(R') = E J(R) M`` with ``E = R' R⁻¹`` at
+        every point and ``M`` a change of parameters, and the weights are isotropic: a
+        refit's ``Q_vv,k`` is then ``E Q_vv,k Eᵀ`` of the eliminated one, and the
+        statistics take the Jacobian so turned. That holds for the rigid and similarity
+        models with free rotation axes, no locked translation, weights per point or none.
+    source_covariance : ndarray (n, 3, 3) or None
+        The measured points' covariances of a Gauss-Helmert fit: its weights ``M⁻¹`` (with
+        ``s R`` or ``A`` inside) and its corrected points move with the estimate.
+    """
+
+    linear: bool = True
+    turns: bool = False
+    source_covariance: np.ndarray | None = None
+
+    @property
+    def corrects(self) -> bool:
+        """A nonlinear model with fixed weights: each elimination adds one Gauss-Newton
+        correction at its new estimate."""
+        return not self.linear and self.source_covariance is None
+
+
 @dataclass
 class Elimination:
     """A Gauss-Markov adjustment with some of its points eliminated, at a fixed
@@ -81,10 +115,10 @@ class Elimination:
     adjustment : Adjustment
         The statistics of the points kept, in their order (point tests and redundancy
         numbers only, after an elimination).
+    curvature : Curvature
+        How the model moves with its estimate.
     sigma0_apriori, lambda0 : float
         What the tests take (as in :func:`engine.stats.adjust`).
-    turns, corrects : bool
-        How a nonlinear model is followed (see :func:`start`).
     correction : float
         The last Gauss-Newton correction's largest effect on the points kept.
     """
@@ -97,49 +131,39 @@ class Elimination:
     Qxx: np.ndarray
     theta: np.ndarray
     adjustment: Adjustment
+    curvature: Curvature = Curvature()
     sigma0_apriori: float | None = None
     lambda0: float = 17.07
-    turns: bool = False
-    corrects: bool = False
     correction: float = 0.0
 
 
 def start(param, weights, adjustment: Adjustment, rows=None, *,
-          lambda0: float = 17.07, turns: bool = False,
-          corrects: bool = False) -> Elimination:
+          curvature: Curvature = Curvature(), lambda0: float = 17.07) -> Elimination:
     """The elimination state of an adjustment (:func:`engine.stats.adjust` of ``param``
     and ``weights`` with the non-centrality ``lambda0``) of the points ``rows`` of the
-    whole set (default: all).
-
-    ``turns``: the model's Jacobian turns with its rotation, ``J(R') = E J(R) M`` with
-    ``E = R' R⁻¹`` (applied to every point) and ``M`` a change of parameters, and the
-    weights are isotropic; then a refit's ``Q_vv,k`` is ``E Q_vv,k Eᵀ`` of the
-    eliminated one, and the statistics take the Jacobian so turned (:func:`eliminate`),
-    which leaves only second-order differences. That holds for the rigid and similarity
-    models with free rotation axes, no locked translation, weights per point or none.
-
-    ``corrects``: the model is nonlinear with fixed weights (no Gauss-Helmert error
-    model); each elimination then adds one Gauss-Newton correction at the stepped
-    estimate (see :func:`eliminate`)."""
+    whole set (default: all)."""
     n = len(adjustment.residuals)
     return Elimination(param, weights, np.arange(n) if rows is None else np.asarray(rows),
                        np.ones(n, dtype=bool), adjustment.residuals, adjustment.qxx,
-                       np.zeros(param.n_params), adjustment, adjustment.sigma0_apriori,
-                       lambda0, turns, corrects)
+                       np.zeros(param.n_params), adjustment, curvature,
+                       adjustment.sigma0_apriori, lambda0)
 
 
-def eliminate(state: Elimination, k: int) -> Elimination | None:
+def eliminate(state: Elimination, k: int, tolerance: float | None = None
+              ) -> Elimination | None:
     """The adjustment without the point at position ``k`` of the whole set; None when the
     point's block of ``Q_vv`` is singular (a fully determined point: only a refit can say
-    what is left).
+    what is left), or when, with a ``tolerance``, the elimination is already known to go
+    beyond it (see :func:`nonlinearity`) before its statistics are computed.
 
-    In a nonlinear model (``state.corrects``) the step is followed by one Gauss-Newton
-    correction ``δ = −Q_xx' J(θ)ᵀ P v(θ)`` with the Jacobian and the residuals at the
-    stepped estimate: the linear step is the refit's only to first order in the rotation
-    (the optimum's condition is ``J(θ*)ᵀ P v* = 0`` with the turned Jacobian), the
-    correction takes that out, and the residuals are then the model's own at ``θ + δ``."""
+    In a nonlinear model with fixed weights (``Curvature.corrects``) the step is followed
+    by one Gauss-Newton correction ``δ = −Q_xx' J(θ)ᵀ P v(θ)`` with the Jacobian and the
+    residuals at the stepped estimate: the linear step is the refit's only to first order
+    in the rotation (the optimum's condition is ``J(θ*)ᵀ P v* = 0`` with the turned
+    Jacobian), the correction takes that out, and the residuals are then the model's own
+    at ``θ + δ``."""
     local = int(np.searchsorted(state.rows, k))
-    param, Q = state.param, state.Qxx
+    param, Q, curvature = state.param, state.Qxx, state.curvature
     G = param.base_blocks()
     d, u = G.shape[1], G.shape[2]
     p = param.jacobian_pc
@@ -151,16 +175,19 @@ def eliminate(state: Elimination, k: int) -> Elimination | None:
     JQ = Jk @ Q                                      # (d, u)
     K = np.linalg.solve(Qvv, JQ).T                  # Q J_kᵀ Q_vv,k⁻¹ (u, d)
     step = K @ state.v[local]
-    Qxx = Q + K @ JQ
-    Qxx = 0.5 * (Qxx + Qxx.T)
+    theta = state.theta + step
     keep = state.keep.copy()
     keep[local] = False
+    if (tolerance is not None and not curvature.linear and not curvature.turns
+            and _matrix_change(param, theta) * _leverage(state.adjustment) > tolerance):
+        return None  # the redundancy numbers only fall when a point goes: so does this
+    Qxx = Q + K @ JQ
+    Qxx = 0.5 * (Qxx + Qxx.T)
     w = state.weights
     wk = None if w is None else w[keep]
     pk = p[keep]
-    theta = state.theta + step
     correction = 0.0
-    if state.corrects:
+    if curvature.corrects:
         r = param.residuals(theta)
         Gt = affine_blocks(param, theta)             # the Jacobian's blocks at theta
         wr = _weighted(wk, r[keep])
@@ -169,21 +196,39 @@ def eliminate(state: Elimination, k: int) -> Elimination | None:
         shift = _jacobian_times(Gt, p, delta)
         v = r + shift  # the model's residuals at θ + δ: δ² is far below rounding
         vk = v[keep]
-        correction = float(np.abs(shift[keep]).max()) if len(vk) else 0.0
+        correction = float(np.abs(shift).max())  # the eliminated points' too: no less
         theta = theta + delta
     else:
         v = state.v + _jacobian_times(G, p, step)
         vk = v[keep]
     turned = G
-    if state.turns:  # the Jacobian at the stepped estimate, up to a change of parameters
-        E = param.transform(theta).rotation @ param.base.rotation.T
+    if curvature.turns:  # the Jacobian at the stepped estimate, up to a change of parameters
+        moved = param.transform(theta)
+        if tolerance is not None and _correction_left(
+                _matrix_change(param, theta, moved), correction, vk) > tolerance:
+            return None
+        E = moved.rotation @ param.base.rotation.T
         turned = np.einsum("ij,fju->fiu", E[:d, :d], G)
     adjustment = statistics_of(vk, pk, turned, Qxx, wk, wk, u,
                                sigma0_apriori=state.sigma0_apriori, lambda0=state.lambda0,
                                tests_only=True)
-    return Elimination(param, w, state.rows, keep, v, Qxx, theta, adjustment,
-                       state.sigma0_apriori, state.lambda0, state.turns, state.corrects,
-                       correction)
+    return Elimination(param, w, state.rows, keep, v, Qxx, theta, adjustment, curvature,
+                       state.sigma0_apriori, state.lambda0, correction)
+
+
+def _matrix_change(param, theta, transform=None) -> float:
+    """``‖B(θ) − B‖ / ‖B‖`` of the transformation's matrix (rotation and scale, or A);
+    ``transform`` is ``param.transform(theta)`` when the caller has it."""
+    base = np.asarray(param.base.matrix)
+    moved = np.asarray((param.transform(theta) if transform is None else transform).matrix)
+    return float(np.linalg.norm(moved - base) / np.linalg.norm(base))
+
+
+def _correction_left(rho: float, correction: float, v: np.ndarray) -> float:
+    """What is left of a Gauss-Newton correction taken with a cofactor off by ``rho``,
+    relative to the residuals' RMS."""
+    rms = float(np.sqrt(np.mean(v * v))) if v.size else 0.0
+    return rho * correction / rms if rms > 0 else float("inf")
 
 
 def _weighted(w, v: np.ndarray) -> np.ndarray:
@@ -216,59 +261,47 @@ def _inverse_weight(weights, k: int, d: int) -> np.ndarray:
     return np.eye(d) / float(w)
 
 
-def nonlinearity(state: Elimination, *, linear: bool, source_covariance=None) -> float:
+def nonlinearity(state: Elimination) -> float:
     """How far the eliminations since the linearisation are from a refit, relative.
 
-    Where the weights move with the estimate (the Gauss-Helmert model), two effects, each
-    measured at the current step ``θ`` from the base estimate:
+    For a model linear in its parameters with fixed weights it is zero. With fixed weights
+    (``Curvature.corrects``) the residuals are the model's own at the corrected estimate,
+    so the curvature is in them; what is left is the correction's error, taken with the
+    old linearisation's cofactor: ``ρ = ‖B(θ) − B‖ / ‖B‖`` (the transformation's matrix)
+    times the correction's effect on the points, relative to their RMS. When the
+    statistics take the turned Jacobian (``Curvature.turns``) that is the measure;
+    otherwise the Jacobian's first-order move counts as well: a point's ``Q_vv,k = P_k⁻¹ −
+    H_k`` moves relative to its size by about ``ρ`` times ``h / r`` (``h = 1 − r`` of its
+    coordinates), ``ρ · max(h / r)`` over the points kept.
 
-    * second order, the model's curvature over the step: ``η = max_k |v_k(θ) − (v_k +
-      J_k θ)|``, the nonlinear residuals at the stepped estimate against the linear ones,
-      relative to the residuals' RMS;
-    * first order, the Jacobian (and, in the Gauss-Helmert model, the weights ``M⁻¹``
-      through ``s R`` or ``A``, and the corrected points ``p̂``) moving with the estimate:
-      ``ρ = ‖B(θ) − B‖ / ‖B‖`` of the transformation's matrix, plus ``max |Δe_s| / extent``
-      for the corrected points; a point's ``Q_vv,k = P_k⁻¹ − H_k`` moves relative to its
-      size by about ``ρ`` times ``h / r`` (``h = 1 − r`` of its coordinates), so the
-      measure is ``ρ · max(h / r)`` over the points kept.
-
-    ``linear`` says the Jacobian's column space and the weights do not depend on the
-    estimate (a model linear in its parameters, fixed weights): then both are zero.
-
-    With fixed weights (``state.corrects``) the residuals are the model's own at the
-    corrected estimate, so the curvature is in them; what is left is the correction's
-    error, taken with the old linearisation's cofactor: ``ρ`` times its effect on the
-    points, relative to the RMS. When the statistics also take the turned Jacobian
-    (``state.turns``, see :func:`start`) that is the measure; otherwise the Jacobian's
-    first-order move ``ρ · max(h / r)`` counts as well.
-    ``source_covariance`` (n, 3, 3) are the measured points' covariances of a
-    Gauss-Helmert fit (None otherwise).
+    Where the weights move with the estimate (the Gauss-Helmert model), the measure is
+    the larger of the model's curvature over the step, ``η = max_k |v_k(θ) − (v_k +
+    J_k θ)|`` relative to the residuals' RMS, and ``ρ · max(h / r)``, with ``ρ`` grown by
+    ``max |Δe_s| / extent`` for the corrected points ``p̂ = p − e_s`` the Jacobian is
+    taken at.
     """
-    if linear or not state.theta.any():
+    curvature = state.curvature
+    if curvature.linear or not state.theta.any():
         return 0.0
     param, keep = state.param, state.keep
     v = state.v[keep]
+    rho = _matrix_change(param, state.theta)
+    if curvature.corrects:
+        left = _correction_left(rho, state.correction, v)
+        return left if curvature.turns else max(left, rho * _leverage(state.adjustment))
     rms = float(np.sqrt(np.mean(v * v))) if v.size else 0.0
-    base = np.asarray(param.transform(np.zeros_like(state.theta)).matrix)
-    moved = np.asarray(param.transform(state.theta).matrix)
-    rho = float(np.linalg.norm(moved - base) / np.linalg.norm(base))
-    extent = max(param.extent, np.finfo(float).tiny)
     if rms == 0.0:
         return float("inf")
-    if state.corrects:
-        left = rho * state.correction / rms
-        return left if state.turns else max(left, rho * _leverage(state))
-    exact = param.residuals(state.theta)[keep]
-    eta = float(np.abs(exact - v).max()) if v.size else 0.0
-    if source_covariance is not None:
-        rho += _correction_shift(state, base, source_covariance) / extent
-    return max(eta / rms, rho * _leverage(state))
+    eta = float(np.abs(param.residuals(state.theta)[keep] - v).max())
+    extent = max(param.extent, np.finfo(float).tiny)
+    rho += _correction_shift(state, param.base.matrix, curvature.source_covariance) / extent
+    return max(eta / rms, rho * _leverage(state.adjustment))
 
 
-def _leverage(state: Elimination) -> float:
-    """``max(h / r)`` over the coordinates kept (``h = 1 − r``); infinite where a point is
-    (nearly) fully determined, which no linearisation can follow."""
-    r = state.adjustment.redundancy
+def _leverage(adjustment: Adjustment) -> float:
+    """``max(h / r)`` over an adjustment's coordinates (``h = 1 − r``); infinite where a
+    point is (nearly) fully determined, which no linearisation can follow."""
+    r = adjustment.redundancy
     with np.errstate(divide="ignore", invalid="ignore"):
         leverage = float(np.max((1.0 - r) / r)) if r.size else 0.0
     return leverage if np.isfinite(leverage) and leverage >= 0 else float("inf")

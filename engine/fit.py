@@ -446,29 +446,22 @@ class SnoopingRounds:
 
     def __init__(self, estimator: PairEstimator, spec: ModelSpec, solution: Solution,
                  adjustment, sigma0_apriori, lambda0: float, step: str | None = None):
-        self.estimator, self.spec = estimator, spec
+        self.estimator = estimator
         self.sigma0_apriori, self.lambda0 = sigma0_apriori, lambda0
-        self.step = SNOOPING_STEP if step is None else step
-        self.linear = _linear_in_parameters(spec, estimator.errors)
-        errors = estimator.errors
-        self.source_covariance = None if errors is None else errors.source
-        self.turns = (errors is None and spec.name in ("rigid", "similarity")
-                      and not spec.locked_translation_axes
-                      and (estimator.w is None or np.ndim(estimator.w) == 1))
+        step = SNOOPING_STEP if step is None else step
+        self.curvature = _curvature(estimator, spec)
         self.state = (downdate.start(solution.param, solution.weights, adjustment,
-                                     lambda0=lambda0, turns=self.turns,
-                                     corrects=not self.linear and errors is None)
-                      if self.step == "downdate" and solution.param.n_params
+                                     curvature=self.curvature, lambda0=lambda0)
+                      if step == "downdate" and solution.param.n_params
                       and _least_squares(estimator) else None)
         self.downdates = self.refits = 0
 
     def without(self, k: int, keep: np.ndarray):
         """The adjustment of the points ``keep`` (the current ones without ``k``)."""
         if self.state is not None:
-            nxt = downdate.eliminate(self.state, k)
-            if nxt is not None and downdate.nonlinearity(
-                    nxt, linear=self.linear, source_covariance=self.source_covariance
-            ) <= downdate.RELINEARISE_TOLERANCE:
+            tolerance = downdate.RELINEARISE_TOLERANCE
+            nxt = downdate.eliminate(self.state, k, tolerance)
+            if nxt is not None and downdate.nonlinearity(nxt) <= tolerance:
                 self.state = nxt
                 self.downdates += 1
                 return nxt.adjustment
@@ -478,9 +471,24 @@ class SnoopingRounds:
         self.refits += 1
         if self.state is not None:
             self.state = downdate.start(sol.param, sol.weights, sub, np.flatnonzero(keep),
-                                        lambda0=self.lambda0, turns=self.turns,
-                                        corrects=self.state.corrects)
+                                        curvature=self.curvature, lambda0=self.lambda0)
         return sub
+
+
+def _curvature(estimator: PairEstimator, spec: ModelSpec) -> downdate.Curvature:
+    """How the pairs' adjustment moves with its estimate (see
+    :class:`engine.downdate.Curvature`): the weights move with it when the measured points
+    carry errors (Gauss-Helmert); the Jacobian's column space does unless the model is
+    linear in its parameters (translation, helmert2d as ``[a -b; b a]``, affine, a
+    similarity without rotation)."""
+    errors = estimator.errors
+    source = None if errors is None else errors.source
+    linear = source is None and (spec.name in ("translation", "helmert2d", "affine")
+                                 or not spec.free_rotation_axes)
+    turns = (not linear and errors is None and spec.name in ("rigid", "similarity")
+             and not spec.locked_translation_axes
+             and (estimator.w is None or np.ndim(estimator.w) == 1))
+    return downdate.Curvature(linear=linear, turns=turns, source_covariance=source)
 
 
 def _least_squares(estimator: PairEstimator) -> bool:
@@ -491,16 +499,6 @@ def _least_squares(estimator: PairEstimator) -> bool:
     return (estimator.method != "rodrigues" or estimator.spec.name == "affine"
             or estimator.errors is not None
             or (estimator.w is not None and np.ndim(estimator.w) == 2))
-
-
-def _linear_in_parameters(spec: ModelSpec, errors) -> bool:
-    """Whether the adjustment's Jacobian (its column space) and weights are the same at
-    every estimate: a model linear in its parameters (translation, helmert2d as
-    ``[a -b; b a]``, affine, a similarity without rotation) without a Gauss-Helmert error
-    model (whose weights and corrected points move with the estimate)."""
-    if errors is not None:
-        return False
-    return spec.name in ("translation", "helmert2d", "affine") or not spec.free_rotation_axes
 
 
 def snooping(adjustment, dims: int, alpha0: float, beta0: float) -> dict:

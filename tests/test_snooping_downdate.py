@@ -135,13 +135,14 @@ def test_a_nonlinear_elimination_is_refused_beyond_the_criterion():
     spec = ModelSpec.build("similarity")
     T = fit_module.estimate(P, Q, None, spec, "svd").transform
     param = fit_module._parametrization(P, Q, None, spec, T)
-    state = downdate.eliminate(downdate.start(param, None, adjust(param, None), turns=True,
-                                              corrects=True), 3)
+    curvature = downdate.Curvature(linear=False, turns=True)
+    state = downdate.eliminate(downdate.start(param, None, adjust(param, None),
+                                              curvature=curvature), 3)
     keep = np.arange(12) != 3
     T2 = fit_module.estimate(P[keep], Q[keep], None, spec, "svd").transform
     refit = adjust(fit_module._parametrization(P[keep], Q[keep], None, spec, T2), None)
     error = relative(state.adjustment.point_statistic, refit.point_statistic, 1.0)
-    measure = downdate.nonlinearity(state, linear=False)
+    measure = downdate.nonlinearity(state)
     assert error > 5e-9               # beyond what the rounds are compared at
     assert measure >= error           # the criterion does not understate it
     assert measure > downdate.RELINEARISE_TOLERANCE
