@@ -52,7 +52,7 @@ from .stats import Adjustment, statistics_of
 
 # A linearisation is kept while the elimination's statistics are those of a refit to
 # about this relative size (see :func:`nonlinearity`); the tests compare rounds with
-# refits at 2e-9, the refits' own rounding.
+# refits at 1e-9.
 RELINEARISE_TOLERANCE = 1e-10
 
 

@@ -16,16 +16,18 @@ from engine.stats import adjust
 fit_module = importlib.import_module("engine.fit")
 
 MODELS = ("rigid", "similarity", "helmert2d", "affine")
-SIGMAS = ("none", "isotropic", "per_axis", "both_sets")
+SIGMAS = ("none", "isotropic", "per_axis", "correlated", "both_sets")
 NOISE = 0.002
 
 
 def snooping_case(i: int):
-    """Case ``i`` of 200: a model, a kind of sigmas, 0-3 blunders of 4-30 sigma; one case
+    """Case ``i`` of 200: a model, a kind of sigmas (none, one per point, per axis, full
+    covariances of the reference points, or sigmas in both sets), 0-3 blunders of 4-30
+    sigma; one case
     in three has 600-1200 points over 200 m (where good points are rejected by chance and
     the linearisation holds), the others 8-15 over 100 m."""
     rng = np.random.default_rng(7000 + i)
-    model, sigmas = MODELS[i % 4], SIGMAS[(i // 4) % 4]
+    model, sigmas = MODELS[i % 4], SIGMAS[(i // 4) % 5]
     large = i % 3 == 0
     n = int(rng.integers(600, 1200)) if large else int(rng.integers(8, 16))
     half = 100.0 if large else 50.0
@@ -39,6 +41,9 @@ def snooping_case(i: int):
         target = {"sigmas": np.full(n, NOISE)}
     elif sigmas == "per_axis":
         target = {"sigmas": per_axis}
+    elif sigmas == "correlated":  # full covariances of the reference points: 3x3 weights
+        L = np.tril(rng.normal(0, 0.4, (n, 3, 3)), -1) + np.eye(3)
+        target = {"covariances": L @ L.transpose(0, 2, 1) * NOISE ** 2}
     elif sigmas == "both_sets":  # errors in both sets: the Gauss-Helmert model
         source, target = {"sigmas": np.full(n, NOISE / 2)}, {"sigmas": per_axis}
     blunders = rng.choice(n, int(rng.integers(0, 4)), replace=False)
@@ -73,21 +78,25 @@ def relative(a, b, scale):
     return float(np.max(np.abs(a[ok] - b[ok]) / np.maximum(np.abs(b[ok]), scale)))
 
 
-# the per-axis refits of the Helmert family are Gauss-Newton refinements that stop when
-# the predicted cost decrease is 1e-14 of the cost or a step moves the points by less than
-# 1e-12 of their extent, so their residuals carry about 1e-7 of the noise (the elimination
-# of the linear helmert2d is the dense least squares to 1e-12, see the test below); every
-# other case compares at 2e-9, the refits' own rounding (about 1e-9 of the statistics at
-# 1e5 extent-to-noise)
-TOLERANCE = {(m, "per_axis"): 1e-6 for m in ("rigid", "similarity", "helmert2d")}
+# Refits that stop short of the optimum: the per-axis refits of the Helmert family are
+# Gauss-Newton refinements that stop when the predicted cost decrease is 1e-14 of the cost
+# or a step moves the points by less than 1e-12 of their extent, and fits to reference
+# covariances are Gauss-Helmert solves that stop at a predicted decrease of 1e-15; their
+# residuals carry 1e-8 to 1e-7 of the noise (the elimination of a linear model is the
+# dense least squares to 1e-12 m, see the tests below). Every other case compares at
+# 1e-9; the refits' own rounding is a few 1e-10 of the statistics at 1e5
+# extent-to-noise, more where one point holds most of vTPv.
+TOLERANCE = {**{(m, "per_axis"): 1e-6 for m in ("rigid", "similarity", "helmert2d")},
+             **{(m, "correlated"): 1e-6 for m in MODELS}}
 
 
 def test_downdated_snooping_is_the_refits_over_200_cases(monkeypatch):
-    """Same flags, rounds, round numbers and critical values; point statistics (relative
-    to max(|T|, 1): T is 1 on average under the null hypothesis) and the first and final
-    rounds' sigma0 to 2e-9 (see TOLERANCE). The elimination is the fast step in most rounds (linear
-    models always; the rigid and similarity models where the linearisation holds), and
-    the Gauss-Helmert cases re-linearise."""
+    """Same flags, rounds, round numbers, dofs and critical values; point statistics
+    (relative to max(|T|, 1): T is 1 on average under the null hypothesis) and the final
+    round's sigma0 to 1e-9 (see TOLERANCE for the refits that stop short). The
+    elimination is the fast step in most rounds (linear models always; the rigid and
+    similarity models where the linearisation holds), and the Gauss-Helmert cases
+    re-linearise."""
     worst, counts = 0.0, {}
     for i in range(200):
         model, sigmas, source, target = snooping_case(i)
@@ -105,7 +114,7 @@ def test_downdated_snooping_is_the_refits_over_200_cases(monkeypatch):
                    relative(fast.point_test_critical, slow.point_test_critical, 0.0),
                    relative(fast.snooping["final_round"]["sigma0"],
                             slow.snooping["final_round"]["sigma0"], 0.0))
-        assert diff <= TOLERANCE.get((model, sigmas), 2e-9), (where, diff)
+        assert diff <= TOLERANCE.get((model, sigmas), 1e-9), (where, diff)
         if (model, sigmas) not in TOLERANCE:
             worst = max(worst, diff)
         key = (model in ("helmert2d", "affine"), sigmas)
@@ -114,7 +123,7 @@ def test_downdated_snooping_is_the_refits_over_200_cases(monkeypatch):
         done[1] += rounds.refits
     print(f"worst relative difference {worst:.2e}")
     # linear models with fixed weights never re-linearise
-    for sigmas in ("none", "isotropic", "per_axis"):
+    for sigmas in ("none", "isotropic", "per_axis", "correlated"):
         assert counts[True, sigmas][1] == 0 and counts[True, sigmas][0] > 10
     # the Gauss-Helmert weights move with the estimate: it re-linearises
     assert counts[True, "both_sets"][1] > 10
@@ -215,6 +224,6 @@ def test_every_method_snoops_as_its_refits(monkeypatch, method):
         slow, _ = snooped(monkeypatch, "refit", source, target, model, method)
         assert fast.outliers.tolist() == slow.outliers.tolist()
         assert fast.snooping_round.tolist() == slow.snooping_round.tolist()
-        assert relative(fast.point_statistic, slow.point_statistic, 1.0) <= 2e-9
+        assert relative(fast.point_statistic, slow.point_statistic, 1.0) <= 1e-9
         eliminated += rounds.downdates
     assert (eliminated == 0) == (method == "rodrigues")
