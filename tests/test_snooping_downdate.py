@@ -53,7 +53,7 @@ def snooping_case(i: int):
             engine.PointSet.from_array(Q, **target))
 
 
-def snooped(monkeypatch, step, source, target, model, method="svd"):
+def snooped(monkeypatch, step, source, target, model, method="svd", **options):
     """The fit with the snooping rounds found by ``step``, and its Snooping record."""
     seen = []
     loop = fit_module._iterative_snooping
@@ -64,7 +64,7 @@ def snooped(monkeypatch, step, source, target, model, method="svd"):
 
     monkeypatch.setattr(fit_module, "SNOOPING_STEP", step)
     monkeypatch.setattr(fit_module, "_iterative_snooping", recorded)
-    result = engine.fit(source, target, model=model, method=method)
+    result = engine.fit(source, target, model=model, method=method, **options)
     return result, seen[-1]
 
 
@@ -227,3 +227,23 @@ def test_every_method_snoops_as_its_refits(monkeypatch, method):
         assert relative(fast.point_statistic, slow.point_statistic, 1.0) <= 1e-9
         eliminated += rounds.downdates
     assert (eliminated == 0) == (method == "rodrigues")
+
+
+@pytest.mark.parametrize("locked", [("tz",), ("rx", "ry")])
+def test_locked_parameters_snoop_as_their_refits(monkeypatch, locked):
+    """A locked translation carries the rotation's lever arm (its Jacobian does not just
+    turn) and a rotation about Z alone turns about that axis: both follow their refits."""
+    eliminated = 0
+    for i in range(0, 48):
+        model, sigmas, source, target = snooping_case(i)
+        if model not in ("rigid", "similarity") or sigmas == "both_sets":
+            continue
+        fast, rounds = snooped(monkeypatch, "downdate", source, target, model, "lsq",
+                               locked=locked)
+        slow, _ = snooped(monkeypatch, "refit", source, target, model, "lsq", locked=locked)
+        assert fast.outliers.tolist() == slow.outliers.tolist(), i
+        assert fast.snooping_round.tolist() == slow.snooping_round.tolist(), i
+        diff = relative(fast.point_statistic, slow.point_statistic, 1.0)
+        assert diff <= TOLERANCE.get((model, sigmas), 1e-9), (i, diff)
+        eliminated += rounds.downdates
+    assert (eliminated > 0) == (locked == ("rx", "ry"))
