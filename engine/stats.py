@@ -116,7 +116,8 @@ def statistics_of(v: np.ndarray, jacobian_pc: np.ndarray, G: np.ndarray | None,
     ``weights`` are those of the estimate (with robust factors included), ``own`` the
     points' own (they differ only with ``factor``). ``tests_only``: only what a snooping
     round needs, the point tests and the redundancy numbers (the standardized residuals,
-    w and the minimal detectable biases are None; weights per point or axis only)."""
+    w and the minimal detectable biases are None), for weights per point or per axis
+    (block weights get every statistic)."""
     n, dims = v.shape
     blocks = weights is not None and np.ndim(weights) == 3  # a d x d weight matrix per point
     w = observation_weights(weights, n, dims)
@@ -247,13 +248,10 @@ def _point_statistics(H, rows, v, w, sigma0, scale0, lambda0, out, quad):
     """The per-point statistics of the points ``rows`` from the upper triangles ``H``
     of their blocks ``H_k``: ``Q_vv,k = P_k⁻¹ - H_k``, then the tests and reliability.
     ``v`` and ``w`` are axis by axis, (dims, k) (``w`` may be (dims, 1))."""
-    dims = len(v)
-    upper = _UPPER[dims]
-    q_obs = 1.0 / w
-    qvv = q_obs - H[[upper.index((i, i)) for i in range(dims)]]
+    qvv = _point_tests(H, rows, v, w, out, quad)
+    r = out["redundancy"][:, rows]
     with np.errstate(invalid="ignore", divide="ignore"):
-        testable = qvv > 1e-10 * q_obs
-        r = np.clip(w * qvv, 0.0, 1.0, out=out["redundancy"][:, rows])
+        testable = qvv > 1e-10 / w
         if testable.all():  # the usual case: no masking needed
             u = v / np.sqrt(qvv)
             np.divide(u, sigma0, out=out["standardized"][:, rows])
@@ -270,19 +268,19 @@ def _point_statistics(H, rows, v, w, sigma0, scale0, lambda0, out, quad):
             out["w"][:, rows] = np.where(testable, v / (scale0 * root), np.nan)
             out["mdb"][:, rows] = np.where(testable, scale0 * np.sqrt(
                 lambda0 / (w * np.where(testable, r, 1.0))), np.nan)
-    Q = {(i, j): (qvv[i] if i == j else -H[e]) for e, (i, j) in enumerate(upper)}
-    quad[rows] = _quadratic_inverse(Q, v)
 
 
-def _point_tests(H, rows, v, w, out, quad):
-    """What :func:`_point_statistics` gives a snooping round: the redundancy numbers and
-    ``v_kᵀ Q_vv,k⁻¹ v_k``, nothing else."""
+def _point_tests(H, rows, v, w, out, quad) -> np.ndarray:
+    """The part of :func:`_point_statistics` a snooping round needs: the redundancy
+    numbers (into ``out``) and ``v_kᵀ Q_vv,k⁻¹ v_k`` (into ``quad``); returns the
+    diagonal of ``Q_vv`` (dims, k)."""
     dims = len(v)
     upper = _UPPER[dims]
     qvv = 1.0 / w - H[[upper.index((i, i)) for i in range(dims)]]
     np.clip(w * qvv, 0.0, 1.0, out=out["redundancy"][:, rows])
     Q = {(i, j): (qvv[i] if i == j else -H[e]) for e, (i, j) in enumerate(upper)}
     quad[rows] = _quadratic_inverse(Q, v)
+    return qvv
 
 
 def _block_statistics(H, rows, v, W, sigma0, scale0, lambda0, out, quad, factor=None):
