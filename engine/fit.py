@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import downdate
 from .checkpoints import CheckPoints, check_points
 from .errors import GeometryError, InputError
 from .geometry import centre, centring_reused, check_geometry
@@ -234,8 +235,8 @@ def _fit(source, target, model, method, match, known, tolerance, seed, ignore_ca
     rounds = Snooping.single(adjustment, tests)
     if outlier_threshold is None:
         if robust_info is None:
-            rounds = _iterative_snooping(estimator, spec, adjustment, tests, sigma0_apriori,
-                                         alpha0, beta0)
+            rounds = _iterative_snooping(estimator, spec, solution, adjustment, tests,
+                                         sigma0_apriori, alpha0, beta0)
             if rounds.note:
                 warnings.append(rounds.note)
         outliers = rounds.flags
@@ -299,7 +300,11 @@ def checked_request(model: str, method: str, convention: str = "position_vector"
 
 
 MAX_SNOOPING_ROUNDS = 20
-ONE_AT_A_TIME_MAX_POINTS = 2000  # above this, data snooping flags in one pass
+# Above this many points data snooping flags in one pass. A round is an elimination now,
+# not a refit, but it still tests every point (O(n)), and good points rejected by chance
+# grow with n (about 0.55 % at the default levels), so one point at a time costs O(n^2):
+# at 5,000 points 44 rounds take about 20 times the fit itself.
+ONE_AT_A_TIME_MAX_POINTS = 2000
 
 GAUSS_HELMERT_NOTE = ("the measured points carry sigmas: Gauss-Helmert estimate with errors "
                       "in both sets, a 3x3 weight matrix (S_t + s^2 R S_s R^T)^-1 per point")
@@ -382,6 +387,8 @@ class Snooping:
     final: tuple
     rounds: int = 1
     note: str = ""
+    downdates: int = 0  # rounds eliminated in closed form
+    refits: int = 0     # rounds re-estimated (re-linearised)
 
     @classmethod
     def single(cls, adjustment, tests) -> Snooping:
@@ -403,12 +410,12 @@ class Snooping:
                 "final_round": one(self.rounds, self.final)}
 
 
-def _iterative_snooping(estimator: PairEstimator, spec, adjustment, tests, sigma0_apriori,
-                        alpha0, beta0) -> Snooping:
+def _iterative_snooping(estimator: PairEstimator, spec, solution: Solution, adjustment, tests,
+                        sigma0_apriori, alpha0, beta0) -> Snooping:
     """Baarda's data snooping, one point at a time: the point with the largest rejected
     test is flagged, the test is repeated without it, until no test rejects. The result
     keeps every point (flagged, never removed); each point keeps the statistics of the
-    round that decided it."""
+    round that decided it. Each round's adjustment comes from :class:`SnoopingRounds`."""
     out = Snooping.single(adjustment, tests)
     n = len(out.flags)
     if n > ONE_AT_A_TIME_MAX_POINTS:
@@ -417,12 +424,14 @@ def _iterative_snooping(estimator: PairEstimator, spec, adjustment, tests, sigma
     flags = np.zeros(n, dtype=bool)
     stat, crit = out.statistic.copy(), float(tests["point_critical"])
     lam = noncentrality(alpha0, beta0)
+    adjustments = SnoopingRounds(estimator, spec, solution, adjustment, sigma0_apriori, lam)
 
     def settle(number):  # the points not flagged keep this round's values
         out.flags = flags
         open_ = ~flags
         out.statistic[open_], out.critical[open_], out.round[open_] = stat[open_], crit, number
         out.rounds = number
+        out.downdates, out.refits = adjustments.downdates, adjustments.refits
         return out
 
     for number in range(1, MAX_SNOOPING_ROUNDS + 1):
@@ -437,10 +446,9 @@ def _iterative_snooping(estimator: PairEstimator, spec, adjustment, tests, sigma
         try:
             check_geometry(estimator.P[keep], point_weights(
                 None if estimator.w is None else estimator.w[keep]), spec)
-            sol = estimator.solve(keep=keep)
+            sub = adjustments.without(k, keep)
         except GeometryError:
             return settle(number)
-        sub = adjust(sol.param, sol.weights, sigma0_apriori=sigma0_apriori, lambda0=lam)
         if sub.dof <= spec.dims:
             return settle(number)
         stat = np.full(n, np.nan)
@@ -456,6 +464,79 @@ def _iterative_snooping(estimator: PairEstimator, spec, adjustment, tests, sigma
     out.note = (f"data snooping stopped after {MAX_SNOOPING_ROUNDS} rounds; the "
                 f"{int(rest.sum())} points still rejected then are flagged as well")
     return out
+
+
+# How each snooping round's adjustment is found: "downdate" eliminates the flagged point
+# from the current adjustment in closed form and refits only when the linearisation no
+# longer holds (engine.downdate); "refit" re-estimates and re-adjusts every round (the
+# textbook way, kept as the reference the downdate is tested against).
+SNOOPING_STEP = "downdate"
+
+
+class SnoopingRounds:
+    """The adjustments of the snooping rounds, each without the points flagged so far.
+
+    The fast step eliminates the newly flagged point from the current adjustment
+    (:func:`engine.downdate.eliminate`); when the eliminations have moved the estimate
+    beyond its linearisation (:func:`engine.downdate.nonlinearity` above
+    :data:`~engine.downdate.RELINEARISE_TOLERANCE`), or the point cannot be eliminated,
+    the round is a refit on the points kept, which becomes the new linearisation."""
+
+    def __init__(self, estimator: PairEstimator, spec: ModelSpec, solution: Solution,
+                 adjustment, sigma0_apriori, lambda0: float, step: str | None = None):
+        self.estimator = estimator
+        self.sigma0_apriori, self.lambda0 = sigma0_apriori, lambda0
+        step = SNOOPING_STEP if step is None else step
+        self.curvature = _curvature(estimator, spec)
+        self.state = (downdate.start(solution.param, solution.weights, adjustment,
+                                     curvature=self.curvature, lambda0=lambda0)
+                      if step == "downdate" and solution.param.n_params
+                      and _least_squares(estimator) else None)
+        self.downdates = self.refits = 0
+
+    def without(self, k: int, keep: np.ndarray):
+        """The adjustment of the points ``keep`` (the current ones without ``k``)."""
+        if self.state is not None:
+            tolerance = downdate.RELINEARISE_TOLERANCE
+            nxt = downdate.eliminate(self.state, k, tolerance)
+            if nxt is not None and downdate.nonlinearity(nxt) <= tolerance:
+                self.state = nxt
+                self.downdates += 1
+                return nxt.adjustment
+        sol = self.estimator.solve(keep=keep)
+        sub = adjust(sol.param, sol.weights, sigma0_apriori=self.sigma0_apriori,
+                     lambda0=self.lambda0)
+        self.refits += 1
+        if self.state is not None:
+            self.state = downdate.start(sol.param, sol.weights, sub, np.flatnonzero(keep),
+                                        curvature=self.curvature, lambda0=self.lambda0)
+        return sub
+
+
+def _curvature(estimator: PairEstimator, spec: ModelSpec) -> downdate.Curvature:
+    """How the pairs' adjustment moves with its estimate (see
+    :class:`engine.downdate.Curvature`): the weights move with it when the measured points
+    carry errors (Gauss-Helmert); the Jacobian's column space does unless the model is
+    linear in its parameters (translation, helmert2d as ``[a -b; b a]``, affine, a
+    similarity without rotation)."""
+    errors = estimator.errors
+    source = None if errors is None else errors.source
+    linear = source is None and (spec.name in ("translation", "helmert2d", "affine")
+                                 or not spec.free_rotation_axes)
+    turns = (not linear and errors is None and spec.name in ("rigid", "similarity")
+             and not spec.locked_translation_axes
+             and (estimator.w is None or np.ndim(estimator.w) == 1))
+    return downdate.Curvature(linear=linear, turns=turns, source_covariance=source)
+
+
+def _least_squares(estimator: PairEstimator) -> bool:
+    """Whether the estimator's refits are the least-squares optimum, which an elimination
+    gives: every method but the Rodrigues closed form (exact only without noise), which
+    is least squares only where it is refined (weights per axis, errors in both sets)
+    or not used (affine)."""
+    return (estimator.method != "rodrigues" or estimator.spec.name == "affine"
+            or estimator.errors is not None
+            or (estimator.w is not None and np.ndim(estimator.w) == 2))
 
 
 def snooping(adjustment, dims: int, alpha0: float, beta0: float) -> dict:

@@ -94,10 +94,32 @@ def adjust(param: Linearisation, weights: np.ndarray | None, *, sigma0_apriori: 
     u = param.n_params
     if factor is not None:
         weights = weight_blocks(weights, n, dims)
-    blocks = weights is not None and np.ndim(weights) == 3  # a d x d weight matrix per point
     own = weights
     if factor is not None:
         weights = weights * np.asarray(factor, dtype=float)[:, None, None]
+    G = param.base_blocks() if u else None  # the Jacobian's blocks, used twice
+    Qxx = (equilibrated_inverse(moment_normal_matrix(param, theta, weights, G)) if u
+           else np.zeros((0, 0)))
+    return statistics_of(v, param.jacobian_pc, G, Qxx, weights, own, u,
+                         sigma0_apriori=sigma0_apriori, lambda0=lambda0, factor=factor)
+
+
+def statistics_of(v: np.ndarray, jacobian_pc: np.ndarray, G: np.ndarray | None,
+                  Qxx: np.ndarray, weights: np.ndarray | None, own: np.ndarray | None, u: int,
+                  *, sigma0_apriori: float | None = None, lambda0: float = 17.07,
+                  factor: np.ndarray | None = None, tests_only: bool = False) -> Adjustment:
+    """The statistics of a linearised least-squares solution given by its residuals ``v``
+    (n, dims), its cofactor matrix ``Qxx`` and the Jacobian ``J_k = G_0 + Σ_j p_kj G_j``
+    at the points ``jacobian_pc`` (n, 3): what :func:`adjust` computes once it has them,
+    and what the elimination of a point (:mod:`engine.downdate`) updates.
+
+    ``weights`` are those of the estimate (with robust factors included), ``own`` the
+    points' own (they differ only with ``factor``). ``tests_only``: only what a snooping
+    round needs, the point tests and the redundancy numbers (the standardized residuals,
+    w and the minimal detectable biases are None), for weights per point or per axis
+    (block weights get every statistic)."""
+    n, dims = v.shape
+    blocks = weights is not None and np.ndim(weights) == 3  # a d x d weight matrix per point
     w = observation_weights(weights, n, dims)
     dof = n * dims - u
     if blocks:
@@ -105,25 +127,29 @@ def adjust(param: Linearisation, weights: np.ndarray | None, *, sigma0_apriori: 
     else:
         vtpv = float(np.einsum("ij,ij->", v, v) if weights is None else np.sum(w * v * v))
     sigma0 = float(np.sqrt(vtpv / dof)) if dof > 0 else float("nan")
-    G = param.base_blocks() if u else None  # the Jacobian's blocks, used twice
-    Qxx = (equilibrated_inverse(moment_normal_matrix(param, theta, weights, G)) if u
-           else np.zeros((0, 0)))
     scale0 = sigma0_apriori if sigma0_apriori is not None else sigma0
     # parameters are reported with the a-posteriori sigma0 (their real scatter); the tests
     # and the minimal detectable biases use the a-priori one when it is known
     cov = Qxx * (sigma0 ** 2 if dof > 0 else np.nan)
-    out = {k: np.empty((dims, n)) for k in ("standardized", "redundancy", "mdb")}
+    tests_only = tests_only and not blocks
+    out = {k: np.empty((dims, n)) for k in (
+        ("redundancy",) if tests_only else ("standardized", "redundancy", "mdb"))}
     # without an a-priori sigma0 Pope's tau is the standardized residual itself
-    out["w"] = out["standardized"] if scale0 == sigma0 else np.empty((dims, n))
+    if not tests_only:
+        out["w"] = out["standardized"] if scale0 == sigma0 else np.empty((dims, n))
     quad = np.empty(n)
-    hat_blocks = _hat_blocks(param, G, Qxx, dims)
+    hat_blocks = _hat_blocks(jacobian_pc, G, Qxx, dims)
     for rows in point_blocks(n):
         if blocks:
             _block_statistics(hat_blocks(rows), rows, v[rows], own[rows], sigma0, scale0,
                               lambda0, out, quad, None if factor is None else factor[rows])
             continue
-        _point_statistics(hat_blocks(rows), rows, np.ascontiguousarray(v[rows].T),
-                          w.T if len(w) == 1 else np.ascontiguousarray(w[rows].T),
+        wr = w.T if len(w) == 1 else np.ascontiguousarray(w[rows].T)
+        if tests_only:
+            _point_tests(hat_blocks(rows), rows, np.ascontiguousarray(v[rows].T), wr, out,
+                         quad)
+            continue
+        _point_statistics(hat_blocks(rows), rows, np.ascontiguousarray(v[rows].T), wr,
                           sigma0, scale0, lambda0, out, quad)
     if sigma0_apriori is not None:
         point = quad / (dims * sigma0_apriori ** 2)               # ~ F(d, inf)
@@ -132,9 +158,12 @@ def adjust(param: Linearisation, weights: np.ndarray | None, *, sigma0_apriori: 
             point = (quad / dims) / ((vtpv - quad) / (dof - dims))  # ~ F(d, dof - d)
     else:
         point = np.full(n, np.nan)
-    return Adjustment(dof=dof, sigma0=sigma0, cov=cov, standardized=out["standardized"].T,
-                      vtpv=vtpv, qxx=Qxx, redundancy=out["redundancy"].T, w=out["w"].T,
-                      point_statistic=point, mdb=out["mdb"].T, sigma0_apriori=sigma0_apriori,
+    def axes(key):
+        return out[key].T if key in out else None
+
+    return Adjustment(dof=dof, sigma0=sigma0, cov=cov, standardized=axes("standardized"),
+                      vtpv=vtpv, qxx=Qxx, redundancy=axes("redundancy"), w=axes("w"),
+                      point_statistic=point, mdb=axes("mdb"), sigma0_apriori=sigma0_apriori,
                       residuals=v)
 
 
@@ -182,7 +211,7 @@ _PAIRS = tuple((f, g) for f in range(4) for g in range(f, 4))
 _PAIR_INDEX = np.array(_PAIRS).T
 
 
-def _hat_blocks(param, G, Qxx, dims):
+def _hat_blocks(jacobian_pc, G, Qxx, dims):
     """A function giving the upper triangles of ``H_k = J_k Qxx J_kᵀ`` for a slice of
     points, shape (d(d+1)/2, k): entry ``e`` of every point is one contiguous row.
 
@@ -194,7 +223,7 @@ def _hat_blocks(param, G, Qxx, dims):
     """
     upper = _UPPER[dims]
     if not len(Qxx):
-        return lambda rows: np.zeros((len(upper), len(param.jacobian_pc[rows])))
+        return lambda rows: np.zeros((len(upper), len(jacobian_pc[rows])))
     stacked = G.reshape(4 * dims, -1)                       # the blocks' rows, stacked
     K = (stacked @ Qxx @ stacked.T).reshape(4, dims, 4, dims).transpose(0, 2, 1, 3)  # G_f Q G_gᵀ
     f, g = _PAIR_INDEX
@@ -204,7 +233,7 @@ def _hat_blocks(param, G, Qxx, dims):
     constant, linear, quadratic = C[:, :1], C[:, 1:4], C[:, 4:]
 
     def blocks(rows):
-        p = np.ascontiguousarray(param.jacobian_pc[rows].T)  # (3, k)
+        p = np.ascontiguousarray(jacobian_pc[rows].T)  # (3, k)
         products = np.empty((6, p.shape[1]))
         for row, (f, g) in enumerate(_PAIRS[4:]):
             np.multiply(p[f - 1], p[g - 1], out=products[row])
@@ -219,13 +248,10 @@ def _point_statistics(H, rows, v, w, sigma0, scale0, lambda0, out, quad):
     """The per-point statistics of the points ``rows`` from the upper triangles ``H``
     of their blocks ``H_k``: ``Q_vv,k = P_k⁻¹ - H_k``, then the tests and reliability.
     ``v`` and ``w`` are axis by axis, (dims, k) (``w`` may be (dims, 1))."""
-    dims = len(v)
-    upper = _UPPER[dims]
-    q_obs = 1.0 / w
-    qvv = q_obs - H[[upper.index((i, i)) for i in range(dims)]]
+    qvv = _point_tests(H, rows, v, w, out, quad)
+    r = out["redundancy"][:, rows]
     with np.errstate(invalid="ignore", divide="ignore"):
-        testable = qvv > 1e-10 * q_obs
-        r = np.clip(w * qvv, 0.0, 1.0, out=out["redundancy"][:, rows])
+        testable = qvv > 1e-10 / w
         if testable.all():  # the usual case: no masking needed
             u = v / np.sqrt(qvv)
             np.divide(u, sigma0, out=out["standardized"][:, rows])
@@ -242,8 +268,19 @@ def _point_statistics(H, rows, v, w, sigma0, scale0, lambda0, out, quad):
             out["w"][:, rows] = np.where(testable, v / (scale0 * root), np.nan)
             out["mdb"][:, rows] = np.where(testable, scale0 * np.sqrt(
                 lambda0 / (w * np.where(testable, r, 1.0))), np.nan)
+
+
+def _point_tests(H, rows, v, w, out, quad) -> np.ndarray:
+    """The part of :func:`_point_statistics` a snooping round needs: the redundancy
+    numbers (into ``out``) and ``v_kᵀ Q_vv,k⁻¹ v_k`` (into ``quad``); returns the
+    diagonal of ``Q_vv`` (dims, k)."""
+    dims = len(v)
+    upper = _UPPER[dims]
+    qvv = 1.0 / w - H[[upper.index((i, i)) for i in range(dims)]]
+    np.clip(w * qvv, 0.0, 1.0, out=out["redundancy"][:, rows])
     Q = {(i, j): (qvv[i] if i == j else -H[e]) for e, (i, j) in enumerate(upper)}
     quad[rows] = _quadratic_inverse(Q, v)
+    return qvv
 
 
 def _block_statistics(H, rows, v, W, sigma0, scale0, lambda0, out, quad, factor=None):
