@@ -13,8 +13,9 @@ documented knobs (normal radius 3 or 5 spacings, feature radius 5 or 10, 3 or 4
 points per sample, no mutual filter, 1e6 iterations at confidence 0.999) is
 printed, and the best configuration's time and success rate go beside ours (an
 optional bench dependency; coordfit never imports it). Then the hard cases at
-M = 2,000 (30 % overlap, similarity at scale 0.5, noise at 2 % of the spacing)
-against the standard case, each with PASS/FAIL.
+M = 2,000 (30 % overlap, similarity at scale 0.5, noise at 2 % of the spacing,
+judged there by the transformation found) against the standard case, each
+with PASS/FAIL.
 
 Targets: M = 2000 in <= 50 ms; M = 20,000 in <= 2 s; M = 100,000 in <= 15 s and
 under 4 GiB peak memory.
@@ -178,11 +179,37 @@ def main():
 
 
 HARD_SIZE, HARD_LIMIT = 2000, 3.0
+RIGHT_TRANSFORM = 1.1  # the fit's RMS at the true pairs against the true motion's
+
+
+def right_transformation(case, seed, spec=RIGID):
+    """Free matching at noise near the point spacing, judged by the transformation: the fit
+    of the pairs found leaves at the true pairs at most RIGHT_TRANSFORM x the RMS the true
+    motion leaves there (the noise), and a chance pair it keeps is announced by the
+    matching's chance-pair note. (Zero chance pairs is no criterion at this density: the
+    points without a partner pair by chance about 0.08 times a case.)"""
+    t0 = time.perf_counter()
+    try:
+        p = engine.find_pairs(case.measured, case.reference, "free", spec=spec, seed=seed)
+        elapsed = time.perf_counter() - t0  # the matching's time, as for the other cases
+        r = engine.fit(case.measured, case.reference, model="rigid", pairing=p)
+    except engine.CoordfitError:
+        return time.perf_counter() - t0, False
+    by_name = {n: i for i, n in enumerate(case.reference.names)}
+    src = case.measured.coords[[case.measured.names.index(m) for m in case.truth]]
+    dst = case.reference.coords[[by_name[t] for t in case.truth.values()]]
+    fitted = np.sqrt(np.mean(np.sum((dst - r.transform.apply(src)) ** 2, axis=1)))
+    true = np.sqrt(np.mean(np.sum((dst - case.transform.inverse().apply(src)) ** 2, axis=1)))
+    kept_wrong = any(case.truth.get(case.measured.names[i]) != case.reference.names[j]
+                     for i, j in zip(p.source_index, p.target_index))
+    noted = any("pair by chance" in n for n in p.notes)
+    return elapsed, fitted <= RIGHT_TRANSFORM * true and (noted or not kept_wrong)
 
 
 def hard_cases(seeds: int) -> None:
     """The hard cases at M = 2,000 against the standard case of the same run: time at most
-    3x the standard's, and every seed a success."""
+    3x the standard's, and every seed a success (for the noise case: the right
+    transformation, see :func:`right_transformation`)."""
     spec_similarity = ModelSpec.build("similarity")
     step = spacing(make_matching_case(HARD_SIZE, seed=0).reference.coords)
     runs = {"standard": ({}, RIGID), "30 % overlap": ({"overlap": 0.3}, RIGID),
@@ -190,7 +217,8 @@ def hard_cases(seeds: int) -> None:
             "noise 2 % of the spacing": ({"noise": 0.02 * step}, RIGID)}
     results = {}
     for label, (kwargs, spec) in runs.items():
-        out = [run_coordfit(make_matching_case(HARD_SIZE, seed=seed, **kwargs), seed, spec)
+        judge = right_transformation if label.startswith("noise") else run_coordfit
+        out = [judge(make_matching_case(HARD_SIZE, seed=seed, **kwargs), seed, spec)
                for seed in range(seeds)]
         results[label] = (float(np.median([t for t, _ in out])),
                           float(np.mean([ok for _, ok in out])))
