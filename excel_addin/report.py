@@ -31,13 +31,13 @@ from openpyxl.drawing.line import LineEndProperties
 from openpyxl.formatting.rule import ColorScaleRule, FormulaRule
 from openpyxl.styles import Alignment, Font, PatternFill
 from openpyxl.utils import column_index_from_string, get_column_letter
-from openpyxl.worksheet.cell_range import CellRange
 
 from .chart_layout import MARKED_ROLES, MARKER_SIZES, ROLE_COLOURS, UNLISTED_ROLES, ChartSpec
 from .escaping import cell_text as _cell_text
 from .escaping import kept_as_text as _as_text
 from .jobs import run_job
 from .layout import SheetLayout, report_layout
+from .openpyxl_compat import column_style, merge_streamed, remove_stream_file, styled_cell
 from .pointio import point_file_book
 from .printing import print_one_page_wide
 from .safe_write import check_output, writing_to
@@ -128,7 +128,7 @@ def save_rendered(sheets: list, save, *, title: str = REPORT_TITLE) -> None:
         for ws in wb.worksheets:
             if not ws.closed:
                 ws.close()
-                ws._writer.cleanup()  # the sheet's stream file (no public call for it)
+                remove_stream_file(ws)
 
 
 def render(sheets: list, *, title: str = REPORT_TITLE) -> Workbook:
@@ -150,7 +150,7 @@ def _render_sheet(ws, layout: SheetLayout, title: str = REPORT_TITLE) -> None:
         ws.column_dimensions[get_column_letter(col)].width = width
     wrapped = {}
     for row, first, last in layout.wrapped:
-        ws.merged_cells.add(CellRange(min_row=row, min_col=first, max_row=row, max_col=last))
+        merge_streamed(ws, row, first, row, last)
         text = layout.rows[row - 1][first - 1]
         chars = sum(layout.widths.get(c, 9) for c in range(first, last + 1))
         ws.row_dimensions[row].height = 15 * math.ceil(len(str(text or "")) / chars)
@@ -188,11 +188,7 @@ class _CellMaker:
         self.ws = ws
         # one style per column format, copied into each number's cell (setting the
         # format cell by cell costs more than writing the cell)
-        self.styles = {}
-        for column, fmt in formats.items():
-            prototype = WriteOnlyCell(ws)
-            prototype.number_format = fmt
-            self.styles[column] = prototype._style
+        self.styles = {column: column_style(ws, fmt) for column, fmt in formats.items()}
 
     def _cell(self, value) -> Cell:
         return _as_text(WriteOnlyCell(self.ws, _cell_text(value)))
@@ -202,7 +198,7 @@ class _CellMaker:
             style = self.styles.get(column)
             if style is None:
                 return value
-            return Cell(self.ws, row=1, column=1, value=value, style_array=style)
+            return styled_cell(self.ws, value, style)
         if isinstance(value, str):
             value = _cell_text(value)
             return self._cell(value) if value.startswith("=") else value

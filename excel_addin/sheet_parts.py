@@ -48,6 +48,8 @@ from openpyxl.xml.functions import fromstring
 
 from engine.errors import InputError
 
+from .openpyxl_compat import part_name
+
 TABLE_RELATION = REL_NS + "/table"  # a sheet's relationship to one of its tables
 # What the parts of a workbook may unpack to in all, as for point files: a sheet of 100,000
 # points is about 30 MB of XML; more is refused before it is parsed.
@@ -154,11 +156,6 @@ class SheetParts:
     def __exit__(self, *exc):
         self._zip.close()
 
-    @staticmethod
-    def _path(ws) -> str:
-        # read-only worksheets know their part's name (no public accessor)
-        return ws._worksheet_path.lstrip("/")
-
     def tables(self, ws) -> dict:
         """Table name -> openpyxl Table of the read-only worksheet ``ws``.
 
@@ -167,7 +164,7 @@ class SheetParts:
         InputError
             A table part that is not valid XML, or whose range is not a range.
         """
-        rels_path = get_rels_path(self._path(ws))
+        rels_path = get_rels_path(part_name(ws))
         if rels_path not in self._names:
             return {}
         found = {}
@@ -191,7 +188,7 @@ class SheetParts:
         return found
 
     def _sheet(self, ws) -> bytes:
-        name = self._path(ws)
+        name = part_name(ws)
         if name not in self._sheets:
             self._sheets[name] = self._zip.read(name)
         return self._sheets[name]
