@@ -33,8 +33,9 @@ from engine.synthetic import make_matching_case
 from excel_addin.batch import default_settings, plan_batch, run_batch
 from excel_addin.layout import report_layout
 from excel_addin.report import fit_book, make_report, write_report
+from excel_addin.safe_write import save_workbook
 from excel_addin.template import build_template
-from excel_addin.workbook_io import read_input, save_workbook
+from excel_addin.workbook_io import read_input
 
 READ_LIMIT, WRITE_LIMIT = 1.2, 1.3
 

@@ -8,6 +8,19 @@ Pure numpy/scipy. The public API:
   -- apply, inverse, compose, parameter views;
 * :mod:`engine.errors` -- the exception family (exit codes 2, 3, 4).
 
+The two papers the models, solvers and matching modes cite by short name:
+
+* Li et al. 2015 -- Li Mingci, Huang Guiping, Li Bing, Zhou Keqin, Zhang Shuying,
+  Lin Dexin, "Problems of coordinate transformation in practice and their
+  solutions" (坐标转换在应用中的问题及解决方法), Measurement Technique (计量技术)
+  2015(8), doi:10.3969/j.issn.1000-0771.2015.08.07: the Rodrigues-matrix solvers,
+  distance and free matching, the example of Table 1.
+* Fu et al. -- Fu Yan, Laxmisha Rai, Chen Bin, Li Yi-Chao, "Establishing
+  relationship between 3D co-ordinate systems" (一种在多三维协坐标系间建立联系的方法),
+  School of Computer Science and Engineering, University of Electronic Science and
+  Technology of China, Chengdu (no year, journal or DOI printed on the copy): the
+  omega-phi-kappa angles and the 12-parameter form ``X_A = C (X_B - X_C)``.
+
 Examples
 --------
 >>> import engine

@@ -261,7 +261,7 @@ def _fit(source, target, model, method, match, known, tolerance, seed, ignore_ca
         unmatched_target=pairing.unmatched_target, convention=convention,
         iterations=iterations, history=history, warnings=[*pairing.warnings, *warnings],
         weighted=w is not None,
-        notes=[*job[2], *notes, *check.notes()], source_coords=P, target_coords=Q,
+        notes=[*job[2], *notes, *check.notes()], target_coords=Q,
         sigma0_apriori=sigma0_apriori, alpha=alpha, alpha0=alpha0, beta0=beta0,
         global_test=(global_test(adjustment.vtpv, adjustment.dof, sigma0_apriori, alpha)
                      if sigma0_apriori is not None else None),

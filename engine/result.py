@@ -93,7 +93,9 @@ class FitResult:
     standardized : ndarray, shape (n,)
         Largest absolute standardized residual component of each point.
     outliers : ndarray of bool, shape (n,)
-        Flagged by data snooping (or ``standardized > outlier_threshold``); never removed.
+        Possible outliers: rejected by a round of data snooping's point test, or,
+        only when ``outlier_threshold`` is given, ``standardized > outlier_threshold``.
+        Never removed from the estimate.
     point_statistic, point_test_critical : ndarray, shape (n,)
         The point test on which each verdict rests: for a flagged point that of the
         snooping round that rejected it, for the others the final round's.
@@ -130,7 +132,6 @@ class FitResult:
     warnings: list = field(default_factory=list)
     weighted: bool = False
     notes: list = field(default_factory=list)
-    source_coords: np.ndarray | None = None
     target_coords: np.ndarray | None = None
     sigma0_apriori: float | None = None
     alpha: float = 0.05

@@ -3,10 +3,10 @@
 All functions take or return the matrix ``R`` of the canonical model
 ``target = s * R @ source + t`` (``R`` acts on column vectors of the source).
 
-* Rodrigues (Cayley) parameters ``a, b, c`` of the first paper:
+* Rodrigues (Cayley) parameters ``a, b, c`` of Li et al. 2015 (see :mod:`engine`):
   ``S = [[0, -c, b], [c, 0, -a], [-b, a, 0]]``, ``R = (I - S)^-1 (I + S)``;
   ``(a, b, c) = tan(angle / 2) * axis``, infinite at 180 degrees.
-* Omega-phi-kappa of the second paper: ``R = M.T`` with
+* Omega-phi-kappa of Fu et al. (see :mod:`engine`): ``R = M.T`` with
   ``M = M_kappa M_phi M_omega``, which is ``R = Rx(omega) Ry(phi) Rz(kappa)``
   with the active axis rotations ``Rx, Ry, Rz``.
 * Helmert angles (exact, as PROJ's ``+exact``): position vector
@@ -58,7 +58,7 @@ def cross_sum(M) -> np.ndarray:
 
 
 def rodrigues_to_matrix(abc) -> np.ndarray:
-    """Rotation matrix from Rodrigues parameters (first paper, eq. 3-4)."""
+    """Rotation matrix from Rodrigues parameters (Li et al. 2015, eq. 3-4)."""
     S = skew(np.asarray(abc, dtype=float))
     eye = np.eye(3)
     return np.linalg.solve(eye - S, eye + S)
@@ -77,12 +77,6 @@ def matrix_to_quaternion(R) -> np.ndarray:
     x, y, z, w = _rotation().from_matrix(R).as_quat()
     q = np.array([w, x, y, z])
     return -q if w < 0 else q
-
-
-def quaternion_to_matrix(q) -> np.ndarray:
-    """Rotation matrix from a quaternion ``(w, x, y, z)`` (normalised here)."""
-    w, x, y, z = q
-    return _rotation().from_quat([x, y, z, w]).as_matrix()
 
 
 def matrix_to_axis_angle(R) -> tuple[np.ndarray, float]:
@@ -125,7 +119,7 @@ def rotvec_to_matrix(rv) -> np.ndarray:
 
 
 def opk_deg_to_matrix(omega: float, phi: float, kappa: float) -> np.ndarray:
-    """``R = M.T = Rx(omega) Ry(phi) Rz(kappa)`` (second paper), angles in degrees."""
+    """``R = M.T = Rx(omega) Ry(phi) Rz(kappa)`` (Fu et al.), angles in degrees."""
     return _rotation().from_euler("XYZ", [omega, phi, kappa], degrees=True).as_matrix()
 
 

@@ -1,18 +1,21 @@
-"""Adjustment statistics: sigma0, covariance, parameter standard deviations, outliers.
+"""Adjustment statistics: sigma0, covariance, parameter standard deviations, and per
+point the redundancy numbers, standardized residuals, Baarda's w or Pope's tau, the
+point test statistic and the minimal detectable biases.
 
 Every result is linearised at its estimate with the rigorous model (see
 :mod:`engine.solvers.gauss_newton`), whatever solver produced it:
 ``N = J^T P J``, ``Q_xx = N^-1``, ``sigma0^2 = v^T P v / (m - u)`` with
 ``m = 3n`` observations (``2n`` for helmert2d) and ``u`` free parameters,
 ``Q_vv = P^-1 - J Q_xx J^T``, and the standardized residual of each
-coordinate ``v_i / (sigma0 sqrt(Q_vv,ii))``. A point is flagged as a possible
-outlier when any of its standardized residuals exceeds the threshold; it is
-never removed.
+coordinate ``v_i / (sigma0 sqrt(Q_vv,ii))``. Which points are possible outliers
+is decided by data snooping's point tests (the B-method's critical values, see
+:mod:`engine.testing`), not by a threshold on these numbers; a point is never
+removed.
 
 Examples
 --------
->>> rms_of(np.array([[3.0, 4.0, 0.0], [0.0, 0.0, 0.0]]))
-3.5355339059327378
+>>> observation_weights(np.array([1.0, 4.0]), 2, 3).tolist()
+[[1.0, 1.0, 1.0], [4.0, 4.0, 4.0]]
 """
 from __future__ import annotations
 
@@ -22,14 +25,6 @@ import numpy as np
 
 from .solvers.gauss_newton import equilibrated_inverse
 from .solvers.normal import Linearisation, moment_normal_matrix, point_blocks
-
-DEFAULT_OUTLIER_THRESHOLD = 3.0
-
-
-def rms_of(residuals: np.ndarray) -> float:
-    """``sqrt(sum dS^2 / n)`` (first paper, eq. 18), NaN components ignored."""
-    ds2 = np.nansum(residuals ** 2, axis=1)
-    return float(np.sqrt(ds2.mean())) if len(ds2) else float("nan")
 
 
 @dataclass

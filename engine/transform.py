@@ -68,7 +68,7 @@ class Transform:
                          self.matrix @ first.translation + self.translation)
 
     def paper_form(self) -> tuple[np.ndarray, np.ndarray]:
-        """The second paper's 12 parameters: ``X_A = C (X_B - X_C)``.
+        """Fu et al.'s 12 parameters: ``X_A = C (X_B - X_C)``.
 
         Returns ``C`` (3x3, C1..C9 row by row) and ``X_C = -C^-1 t``. When ``C``
         is singular (a planar target, say design heights all 0) the form does
@@ -137,7 +137,7 @@ class SimilarityTransform(Transform):
         return rot.matrix_to_rodrigues(self.rotation)
 
     def opk_deg(self) -> np.ndarray:
-        """Omega, phi, kappa in degrees (second paper: ``R = M.T``)."""
+        """Omega, phi, kappa in degrees (Fu et al.: ``R = M.T``)."""
         return rot.matrix_to_opk_deg(self.rotation)
 
     def quaternion(self) -> np.ndarray:

@@ -44,7 +44,7 @@ from .pointio import (
     workbook_settings,
     write_points_csv,
 )
-from .safe_write import make_folder, write_text_atomically
+from .safe_write import make_folder, save_workbook, write_text_atomically
 from .textreport import format_number, summary_lines
 
 METAVARS = {"number": "NUMBER", "integer": "N", "text": "TEXT", "params": "NAMES",
@@ -287,7 +287,7 @@ def apply_command(points, params_path, inverse, out_path, force, decimals, separ
 
 @main.command("template")
 @click.argument("path", type=click.Path())
-@click.option("--example", is_flag=True, help="Fill in the first paper's Table 1.")
+@click.option("--example", is_flag=True, help="Fill in Li et al. 2015's Table 1.")
 @click.option("--measured", "measured_path", type=INPUT_FILE, default=None,
               help="Fill the Measured table with the points of this CSV/TXT file.")
 @click.option("--reference", "reference_path", type=INPUT_FILE, default=None,
@@ -299,7 +299,6 @@ def template_command(path, example, measured_path, reference_path, force, **opti
     point files and the settings given here (written to its Settings sheet)."""
     def run():
         from .template import build_template
-        from .workbook_io import save_workbook
 
         settings = cli_settings(options)
         if example and (measured_path or reference_path):
@@ -491,12 +490,11 @@ def lite_command(wheel, outdir, force):
               help="Overwrite example.xlsx and example_report.xlsx even when they are not "
                    "this command's own earlier outputs.")
 def demo_command(outdir, force):
-    """Build the example workbook (first paper's Table 1) and its report, print the summary."""
+    """Build the example workbook (Li et al. 2015's Table 1) and its report, print the summary."""
     def run():
         from .batch import own_output_title
         from .report import REPORT_TITLE, make_report
         from .template import build_template
-        from .workbook_io import save_workbook
 
         out = make_folder(outdir)
         book, report = out / "example.xlsx", out / "example_report.xlsx"

@@ -21,7 +21,8 @@ Examples
 >>> import numpy as np
 >>> import engine
 >>> from excel_addin.template import build_template
->>> from excel_addin.workbook_io import read_input, save_workbook
+>>> from excel_addin.safe_write import save_workbook
+>>> from excel_addin.workbook_io import read_input
 >>> d = tempfile.mkdtemp(); job = os.path.join(d, "job.xlsx")
 >>> save_workbook(build_template(example=True), job)
 >>> pts = engine.PointSet.from_array(np.eye(3), names=["a", "b", "c"])
@@ -41,8 +42,9 @@ from engine.points import header_key, use_flag
 
 from .books import TABLE_NAMES
 from .escaping import put
+from .safe_write import save_workbook
 from .tables import table_rows
-from .workbook_io import _find_table, _open, save_workbook
+from .workbook_io import _find_table, _open
 
 SIGMA_KEYS = ("sigma", "sigma_x", "sigma_y", "sigma_z", "weight")
 

@@ -101,6 +101,7 @@ def report_layout(result: FitResult, measured_all, *, settings: dict, input_name
     return sheets
 
 
+# the job header: the settings every printed page and the Summary name, with their titles
 JOB_FIELDS = (("project", "Project"), ("operator", "Operator"), ("instrument", "Instrument"),
               ("survey_date", "Survey date"))
 
@@ -109,8 +110,7 @@ def page_header(settings: dict, input_name: str, now=None) -> tuple:
     """What every printed page carries at the top: the job (project, operator,
     instrument, survey date), the input file, and the date of the report."""
     now = now or datetime.datetime.now().replace(microsecond=0)
-    job = " / ".join(str(settings[k]) for k in ("project", "operator", "instrument",
-                                                 "survey_date") if settings.get(k))
+    job = " / ".join(str(settings[k]) for k, _ in JOB_FIELDS if settings.get(k))
     return (job or "coordfit report", input_name, f"report {now.date().isoformat()}")
 
 

@@ -7,7 +7,7 @@ Examples
 --------
 >>> import tempfile, os
 >>> from excel_addin.template import build_template
->>> from excel_addin.workbook_io import save_workbook
+>>> from excel_addin.safe_write import save_workbook
 >>> d = tempfile.mkdtemp(); src = os.path.join(d, "job.xlsx")
 >>> save_workbook(build_template(example=True), src)
 >>> out, result, book = make_report(src)
@@ -40,8 +40,8 @@ from .layout import SheetLayout, report_layout
 from .openpyxl_compat import column_style, merge_streamed, remove_stream_file, styled_cell
 from .pointio import point_file_book
 from .printing import print_one_page_wide
-from .safe_write import check_output, writing_to
-from .workbook_io import read_input, save_workbook
+from .safe_write import check_output, save_workbook, writing_to
+from .workbook_io import read_input
 
 REPORT_TITLE = "coordfit report"  # document title: marks a workbook as a coordfit report
 

@@ -347,7 +347,6 @@ SETTINGS = (
             "Site calibration: pass/fail limit of the vertical plane's inclination "
             "sqrt(slope_n^2 + slope_e^2), ppm (blank: none)", flag="--max-slope-ppm"),
 )
-JOB_HEADER = ("project", "operator", "instrument", "survey_date")
 
 BY_NAME = {s.name: s for s in SETTINGS}
 

@@ -22,7 +22,7 @@ Examples
 >>> import tempfile, os
 >>> from openpyxl import load_workbook
 >>> from excel_addin.template import build_template
->>> from excel_addin.workbook_io import save_workbook
+>>> from excel_addin.safe_write import save_workbook
 >>> path = os.path.join(tempfile.mkdtemp(), "t.xlsx")
 >>> save_workbook(build_template(example=True), path)
 >>> check_package(path)

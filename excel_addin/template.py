@@ -72,7 +72,7 @@ def build_template(example: bool = False, *, measured: list | None = None,
     Parameters
     ----------
     example : bool
-        Fill in the first paper's Table 1 (and its settings).
+        Fill in Li et al. 2015's Table 1 (and its settings).
     measured, reference : list of rows, optional
         Point tables as :func:`excel_addin.tables.table_rows` gives them (header
         first); each table is sized to its rows.
@@ -257,7 +257,7 @@ def _results_sheet(wb) -> None:
 
 
 def _example_points():
-    """The first paper's Table 1 (measured, reference), from the bundled CSV files."""
+    """Li et al. 2015's Table 1 (measured, reference), from the bundled CSV files."""
     data = files("coordfit_examples")
     out = []
     for name in ("seed1_measured.csv", "seed1_reference.csv"):

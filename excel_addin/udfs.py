@@ -95,5 +95,5 @@ def cf_match(measured, reference, mode=None, tolerance=None, settings=None):
 @xw.arg("model", doc="rigid, similarity (default), affine, translation or helmert2d")
 @xw.arg("settings", RAW, doc=SETTINGS_DOC)
 def cf_rms(measured, reference, model=None, settings=None):
-    """RMS of the residual lengths of the fit (first paper, eq. 18)."""
+    """RMS of the residual lengths of the fit (Li et al. 2015, eq. 18)."""
     return udf_core.rms(_cells(measured), _cells(reference), model, _cells(settings))

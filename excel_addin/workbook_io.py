@@ -10,6 +10,7 @@ file is only replaced with ``force``.
 Examples
 --------
 >>> import tempfile, os
+>>> from excel_addin.safe_write import save_workbook
 >>> from excel_addin.template import build_template
 >>> path = os.path.join(tempfile.mkdtemp(), "t.xlsx")
 >>> save_workbook(build_template(example=True), path)
@@ -34,12 +35,11 @@ from openpyxl.utils.cell import (
 from engine.errors import InputError
 from engine.points import header_key
 
-from . import safe_write
 from .books import TABLE_NAMES, InputBook, book_of_tables, settings_from, table_unit
 from .sheet_parts import SheetParts, check_package, check_table_ref
 from .tables import read_table
 
-__all__ = ["InputBook", "TABLE_NAMES", "read_input", "save_workbook", "settings_from"]
+__all__ = ["InputBook", "TABLE_NAMES", "read_input", "settings_from"]
 
 REQUIRED_COLUMNS = ("Name", "X", "Y", "Z")
 
@@ -273,8 +273,3 @@ def _read_settings(wb, label: str, parts: SheetParts) -> dict:
         return value, sheet, row
 
     return settings_from(lookup, label)
-
-
-def save_workbook(wb, path, *, force: bool = False, inputs=()) -> None:
-    """Save ``wb`` to ``path`` atomically; refuse to replace a file unless ``force``."""
-    safe_write.save_workbook(wb, path, force=force, inputs=inputs)

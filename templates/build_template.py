@@ -8,8 +8,8 @@ Usage: ``python templates/build_template.py [OUTPUT]``
 import sys
 from pathlib import Path
 
+from excel_addin.safe_write import save_workbook
 from excel_addin.template import build_template
-from excel_addin.workbook_io import save_workbook
 
 TEMPLATE = Path(__file__).resolve().parent / "coordfit_template.xlsx"
 

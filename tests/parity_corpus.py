@@ -11,9 +11,9 @@ import numpy as np
 
 import engine
 from engine.transform import Helmert2DTransform, SimilarityTransform, Transform
+from excel_addin.safe_write import save_workbook
 from excel_addin.settings import validated
 from excel_addin.template import build_template
-from excel_addin.workbook_io import save_workbook
 
 from helpers import EXAMPLES
 

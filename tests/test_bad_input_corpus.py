@@ -21,8 +21,8 @@ from openpyxl import load_workbook
 import engine
 from excel_addin import safe_write
 from excel_addin.cli import main
+from excel_addin.safe_write import save_workbook
 from excel_addin.template import build_template
-from excel_addin.workbook_io import save_workbook
 
 from helpers import EXAMPLES
 

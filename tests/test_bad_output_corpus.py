@@ -24,7 +24,7 @@ from openpyxl import load_workbook
 from test_bad_input_corpus import PAIR, TIME_LIMIT, digest, run_case, template
 
 from excel_addin import safe_write
-from excel_addin.workbook_io import save_workbook
+from excel_addin.safe_write import save_workbook
 
 from helpers import EXAMPLES, ROOT
 

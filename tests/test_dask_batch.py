@@ -10,7 +10,7 @@ from click.testing import CliRunner
 from test_bad_input_corpus import M_TEXT, R_TEXT, digest, setting, template, time_limit
 
 from excel_addin.cli import main
-from excel_addin.workbook_io import save_workbook
+from excel_addin.safe_write import save_workbook
 
 distributed = pytest.importorskip("distributed")
 

@@ -16,9 +16,10 @@ import engine
 from engine.errors import InputError
 from excel_addin import udf_core
 from excel_addin.escaping import put
+from excel_addin.safe_write import save_workbook
 from excel_addin.tables import read_table
 from excel_addin.template import build_template
-from excel_addin.workbook_io import read_input, save_workbook
+from excel_addin.workbook_io import read_input
 
 FAST = settings(max_examples=1000, deadline=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])

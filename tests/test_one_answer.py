@@ -197,8 +197,8 @@ def test_readme_worked_example_is_the_reports(tmp_path):
     import re
 
     from excel_addin.report import make_report
+    from excel_addin.safe_write import save_workbook
     from excel_addin.template import build_template
-    from excel_addin.workbook_io import save_workbook
 
     from helpers import ROOT
 

@@ -149,8 +149,8 @@ def test_lite_main_py_exposes_the_same_functions(tmp_path):
 
 def test_use_column_gives_the_reports_numbers(tmp_path):
     from excel_addin.report import make_report
+    from excel_addin.safe_write import save_workbook
     from excel_addin.template import build_template
-    from excel_addin.workbook_io import save_workbook
 
     wb = build_template(example=True)
     for name in ("Measured", "Reference"):

@@ -14,8 +14,9 @@ from openpyxl import load_workbook
 
 import engine
 from excel_addin.cli import main
+from excel_addin.safe_write import save_workbook
 from excel_addin.template import build_template
-from excel_addin.workbook_io import read_input, save_workbook
+from excel_addin.workbook_io import read_input
 
 ROOT = Path(__file__).resolve().parents[1]
 TEMPLATE = ROOT / "templates" / "coordfit_template.xlsx"

@@ -1,7 +1,7 @@
 """Common-point matching: which source point corresponds to which target point.
 
 Modes: ``name`` (equal names), ``distance`` (from at least 3 known pairs,
-first paper sec. 3.1.1) and ``free`` (no names: RANSAC on inter-point
+Li et al. 2015 sec. 3.1.1) and ``free`` (no names: RANSAC on inter-point
 distances, sec. 3.1.2). Every matcher returns a :class:`Pairing`, which
 records for each pair how it was found and lists the points left unmatched.
 

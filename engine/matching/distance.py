@@ -1,4 +1,4 @@
-"""Distance matching from known pairs (first paper, sec. 3.1.1).
+"""Distance matching from known pairs (Li et al. 2015, sec. 3.1.1).
 
 From at least 3 known pairs (not collinear) fit ``R0, T0``; the matching
 threshold is the largest residual of the known pairs (eq. 12), but never

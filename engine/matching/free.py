@@ -1,4 +1,4 @@
-"""Free matching: common points found from the geometry alone (first paper, sec. 3.1.2).
+"""Free matching: common points found from the geometry alone (Li et al. 2015, sec. 3.1.2).
 
 A rigid motion keeps distances (a similarity keeps their ratios). RANSAC draws
 4 spread-out points close together from one set and looks up pairs of the

@@ -1,6 +1,7 @@
 """The 12-parameter affine transform by linear least squares (SVD).
 
-Second paper (Fu et al.): ``X_A = C (X_B - X_C)`` with ``C1..C9`` and
+Fu et al., "Establishing relationship between 3D co-ordinate systems" (see
+:mod:`engine`): ``X_A = C (X_B - X_C)`` with ``C1..C9`` and
 ``X_C, Y_C, Z_C``, which is ``target = A source + t`` with ``A = C`` and
 ``t = -C X_C``. Each target coordinate is a linear function of the source
 coordinates, so the three rows of ``[A | t]`` are solved by one weighted

@@ -153,7 +153,7 @@ def solve_gauss_helmert(linearise, errors: ErrorModel, start, dims: int, *,
         factor = 1.0
         while factor > 1e-6:
             trial = factor * step
-            cost, lam_trial = _cost(param, trial, errors, dims)
+            cost, _ = _cost(param, trial, errors, dims)
             if cost <= current * (1 + 1e-15) + 1e-300:
                 break
             factor *= 0.5

@@ -1,6 +1,7 @@
 """Rodrigues-matrix linear least squares and its iterative refinement.
 
-First paper (Li et al., 2015): each pair gives three equations linear in
+Li et al. 2015, "Problems of coordinate transformation in practice and their
+solutions" (see :mod:`engine`): each pair gives three equations linear in
 ``D = [a, b, c, u, v, w]`` (eq. 8), solved by least squares (eq. 11);
 ``R = (I - S)^-1 (I + S)`` (eq. 3) and ``T = -(I - S)^-1 [u, v, w]`` (eq. 7).
 The iterative "precise solution" (eq. 13-17) transforms the measured points
@@ -142,7 +143,7 @@ def _initial_scale(source, target, weights, spec: ModelSpec) -> float:
 
 
 def solve_rodrigues(source, target, weights, spec: ModelSpec) -> SimilarityTransform:
-    """The first paper's single Rodrigues solve (eq. 8-11).
+    """Li et al. 2015's single Rodrigues solve (eq. 8-11).
 
     Parameters
     ----------
@@ -159,7 +160,7 @@ def solve_rodrigues(source, target, weights, spec: ModelSpec) -> SimilarityTrans
 
 def solve_iterative(source, target, weights, spec: ModelSpec, *, tol: float = 1e-12,
                     max_rounds: int = 10):
-    """The first paper's iterative precise solution (eq. 13-17).
+    """Li et al. 2015's iterative precise solution (eq. 13-17).
 
     Repeats the Rodrigues solve on the transformed measured points until the
     rotation update is below ``tol`` radians and the translation update below
