@@ -258,12 +258,12 @@ def snooping_goal(p, q, src, dst, repeat):
     result, textbook = engine.fit(src, dst), textbook_snooping(p, q)
     same = result.outliers.tolist() == textbook[-1].tolist()
     ratio = ours / base
-    fit_module = importlib.import_module("engine.fit")
-    fit_module.SNOOPING_STEP = "refit"  # the reference path: every round a refit
+    tests_module = importlib.import_module("engine.statistical_tests")
+    tests_module.SNOOPING_STEP = "refit"  # the reference path: every round a refit
     try:
         refits = timed(lambda: engine.fit(src, dst), reps)
     finally:
-        fit_module.SNOOPING_STEP = "downdate"
+        tests_module.SNOOPING_STEP = "downdate"
     load = os.getloadavg()
     print(f"{n:>9} goal full fit with iterative snooping vs numpy textbook with snooping by "
           f"refits: {ratio:.2f}x (limit {SNOOPING_LIMIT:g}x) "

@@ -15,39 +15,37 @@ Examples
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import numpy as np
 
-from . import downdate
 from .checkpoints import CheckPoints, check_points
 from .errors import GeometryError, InputError
 from .geometry import centre, centring_reused, check_geometry
 from .limits import check_fit_ranges
 from .matching import Pairing, find_pairs
 from .models import ModelSpec
+from .pair_estimator import PairEstimator, Solution, _parametrization
 from .points import PointSet
 from .result import ANGULAR, PAPER_FORM_MISSING, FitResult, parameter_values
 from .robust import reweighted
 from .rotations import CONVENTIONS
 from .solvers import METHODS
-from .solvers.affine import AffineParametrization
 from .solvers.closed_form import handedness
 from .solvers.estimate import estimate, point_weights
-from .solvers.gauss_helmert import ErrorModel, solve_gauss_helmert
-from .solvers.gauss_newton import SimilarityParametrization
+from .solvers.gauss_helmert import ErrorModel
 from .solvers.rodrigues import check_supported
-from .stats import UNCONTROLLED_REDUNDANCY, adjust, point_redundancy, propagate
-from .testing import (
+from .statistical_tests import (
     DEFAULT_ALPHA,
     DEFAULT_ALPHA0,
     DEFAULT_BETA0,
+    Snooping,
+    _iterative_snooping,
+    _nan_as_zero,
     global_test,
     noncentrality,
-    point_critical,
-    tau_critical,
-    w_critical,
+    snooping,
 )
+from .stats import UNCONTROLLED_REDUNDANCY, adjust, point_redundancy, propagate
 from .units import factor as unit_factor
 from .units import likely_mix_up
 
@@ -299,65 +297,10 @@ def checked_request(model: str, method: str, convention: str = "position_vector"
     return spec
 
 
-MAX_SNOOPING_ROUNDS = 20
-# Above this many points data snooping flags in one pass. A round is an elimination now,
-# not a refit, but it still tests every point (O(n)), and good points rejected by chance
-# grow with n (about 0.55 % at the default levels), so one point at a time costs O(n^2):
-# at 5,000 points 44 rounds take about 20 times the fit itself.
-ONE_AT_A_TIME_MAX_POINTS = 2000
-
 GAUSS_HELMERT_NOTE = ("the measured points carry sigmas: Gauss-Helmert estimate with errors "
                       "in both sets, a 3x3 weight matrix (S_t + s^2 R S_s R^T)^-1 per point")
 COVARIANCE_NOTE = ("the reference points carry covariances: weighted least squares with a "
                    "3x3 weight matrix S_t^-1 per point")
-
-
-@dataclass
-class Solution:
-    """An estimate on the pairs: the transform, its linearisation for the statistics and
-    the points' own weights (None, (n,), (n, 3), or blocks (n, d, d))."""
-
-    transform: object
-    param: object
-    weights: np.ndarray | None
-
-
-class PairEstimator:
-    """The one way the pairs (or a subset of them) are estimated: by ``method`` with the
-    weights ``w``, or, with an error model (sigmas of the measured points, covariances),
-    by the Gauss-Helmert model with full 3x3 covariances. ``factor`` (robust weight
-    factors per point) divides the points' covariances."""
-
-    def __init__(self, P, Q, w, errors: ErrorModel | None, spec: ModelSpec, method: str):
-        self.P, self.Q, self.w, self.errors, self.spec, self.method = P, Q, w, errors, spec, method
-
-    def solve(self, keep=None, factor=None, start=None) -> Solution:
-        P, Q, w, spec = self.P, self.Q, self.w, self.spec
-        if keep is not None:
-            P, Q, w = P[keep], Q[keep], None if w is None else w[keep]
-        scaled = _scaled(w, factor)
-        if self.errors is None:
-            T = estimate(P, Q, scaled, spec, self.method).transform
-            return Solution(T, _parametrization(P, Q, w, spec, T), w)
-        errors = self.errors if keep is None else self.errors.subset(keep)
-        if factor is not None:
-            errors = errors.scaled(1.0 / factor)
-        centring = point_weights(scaled)
-        if start is None:
-            start = estimate(P, Q, scaled, spec, self.method).transform
-        gh = solve_gauss_helmert(lambda T: _parametrization(P, Q, centring, spec, T), errors,
-                                 start, spec.dims)
-        own = gh.weights if factor is None else gh.weights / factor[:, None, None]
-        return Solution(gh.transform, gh.param, own)
-
-
-def _scaled(w, factor):
-    """Weights ``w`` (any layout, or None: equal) times a factor per point."""
-    if factor is None:
-        return w
-    if w is None:
-        return np.asarray(factor, dtype=float)
-    return w * factor.reshape((-1,) + (1,) * (np.ndim(w) - 1))
 
 
 def _error_model(source: PointSet, target: PointSet, pairing: Pairing) -> ErrorModel | None:
@@ -370,185 +313,6 @@ def _error_model(source: PointSet, target: PointSet, pairing: Pairing) -> ErrorM
         return None
     return ErrorModel(None if cs is None else cs[pairing.source_index],
                       None if ct is None else ct[pairing.target_index])
-
-
-@dataclass
-class Snooping:
-    """The verdicts of data snooping and the statistics they rest on, per point: the point
-    test's statistic and critical value of the round that rejected the point (for the
-    others the final round's), and that round's number (1 = the full adjustment).
-    ``first`` and ``final`` hold each of those rounds' ``(sigma0, vTPv, dof)``."""
-
-    flags: np.ndarray
-    statistic: np.ndarray
-    critical: np.ndarray
-    round: np.ndarray
-    first: tuple
-    final: tuple
-    rounds: int = 1
-    note: str = ""
-    downdates: int = 0  # rounds eliminated in closed form
-    refits: int = 0     # rounds re-estimated (re-linearised)
-
-    @classmethod
-    def single(cls, adjustment, tests) -> Snooping:
-        """One round: the full adjustment's tests."""
-        n = len(adjustment.residuals)
-        stats = (adjustment.sigma0, adjustment.vtpv, adjustment.dof)
-        return cls(np.asarray(tests["outlier"], dtype=bool).copy(),
-                   np.asarray(adjustment.point_statistic, dtype=float).copy(),
-                   np.full(n, tests["point_critical"]), np.ones(n, dtype=int), stats, stats)
-
-    def summary(self, sigma0_apriori, alpha) -> dict:
-        """The first and the final round's sigma0 and global test (for the JSON)."""
-        def one(number, stats):
-            sigma0, vtpv, dof = stats
-            return {"round": number, "sigma0": sigma0, "dof": dof,
-                    "global_test": (global_test(vtpv, dof, sigma0_apriori, alpha)
-                                    if sigma0_apriori is not None else None)}
-        return {"rounds": self.rounds, "first_round": one(1, self.first),
-                "final_round": one(self.rounds, self.final)}
-
-
-def _iterative_snooping(estimator: PairEstimator, spec, solution: Solution, adjustment, tests,
-                        sigma0_apriori, alpha0, beta0) -> Snooping:
-    """Baarda's data snooping, one point at a time: the point with the largest rejected
-    test is flagged, the test is repeated without it, until no test rejects. The result
-    keeps every point (flagged, never removed); each point keeps the statistics of the
-    round that decided it. Each round's adjustment comes from :class:`SnoopingRounds`."""
-    out = Snooping.single(adjustment, tests)
-    n = len(out.flags)
-    if n > ONE_AT_A_TIME_MAX_POINTS:
-        # one blunder hardly moves a fit of this many points: one pass flags them all
-        return out
-    flags = np.zeros(n, dtype=bool)
-    stat, crit = out.statistic.copy(), float(tests["point_critical"])
-    lam = noncentrality(alpha0, beta0)
-    adjustments = SnoopingRounds(estimator, spec, solution, adjustment, sigma0_apriori, lam)
-
-    def settle(number):  # the points not flagged keep this round's values
-        out.flags = flags
-        open_ = ~flags
-        out.statistic[open_], out.critical[open_], out.round[open_] = stat[open_], crit, number
-        out.rounds = number
-        out.downdates, out.refits = adjustments.downdates, adjustments.refits
-        return out
-
-    for number in range(1, MAX_SNOOPING_ROUNDS + 1):
-        with np.errstate(invalid="ignore"):
-            rejected = ~flags & (_nan_as_zero(stat) > crit)
-        if not rejected.any():
-            return settle(number)
-        k = int(np.argmax(np.where(rejected, stat, -np.inf)))
-        flags[k] = True
-        out.statistic[k], out.critical[k], out.round[k] = stat[k], crit, number
-        keep = ~flags
-        try:
-            check_geometry(estimator.P[keep], point_weights(
-                None if estimator.w is None else estimator.w[keep]), spec)
-            sub = adjustments.without(k, keep)
-        except GeometryError:
-            return settle(number)
-        if sub.dof <= spec.dims:
-            return settle(number)
-        stat = np.full(n, np.nan)
-        stat[keep] = sub.point_statistic
-        crit = snooping(sub, spec.dims, alpha0, beta0)["point_critical"]
-        out.final = (sub.sigma0, sub.vtpv, sub.dof)
-    number = MAX_SNOOPING_ROUNDS + 1
-    with np.errstate(invalid="ignore"):
-        rest = ~flags & (_nan_as_zero(stat) > crit)
-    out.statistic[rest], out.critical[rest], out.round[rest] = stat[rest], crit, number
-    flags |= rest
-    settle(number)
-    out.note = (f"data snooping stopped after {MAX_SNOOPING_ROUNDS} rounds; the "
-                f"{int(rest.sum())} points still rejected then are flagged as well")
-    return out
-
-
-# How each snooping round's adjustment is found: "downdate" eliminates the flagged point
-# from the current adjustment in closed form and refits only when the linearisation no
-# longer holds (engine.downdate); "refit" re-estimates and re-adjusts every round (the
-# textbook way, kept as the reference the downdate is tested against).
-SNOOPING_STEP = "downdate"
-
-
-class SnoopingRounds:
-    """The adjustments of the snooping rounds, each without the points flagged so far.
-
-    The fast step eliminates the newly flagged point from the current adjustment
-    (:func:`engine.downdate.eliminate`); when the eliminations have moved the estimate
-    beyond its linearisation (:func:`engine.downdate.nonlinearity` above
-    :data:`~engine.downdate.RELINEARISE_TOLERANCE`), or the point cannot be eliminated,
-    the round is a refit on the points kept, which becomes the new linearisation."""
-
-    def __init__(self, estimator: PairEstimator, spec: ModelSpec, solution: Solution,
-                 adjustment, sigma0_apriori, lambda0: float, step: str | None = None):
-        self.estimator = estimator
-        self.sigma0_apriori, self.lambda0 = sigma0_apriori, lambda0
-        step = SNOOPING_STEP if step is None else step
-        self.curvature = _curvature(estimator, spec)
-        self.state = (downdate.start(solution.param, solution.weights, adjustment,
-                                     curvature=self.curvature, lambda0=lambda0)
-                      if step == "downdate" and solution.param.n_params
-                      and _least_squares(estimator) else None)
-        self.downdates = self.refits = 0
-
-    def without(self, k: int, keep: np.ndarray):
-        """The adjustment of the points ``keep`` (the current ones without ``k``)."""
-        if self.state is not None:
-            tolerance = downdate.RELINEARISE_TOLERANCE
-            nxt = downdate.eliminate(self.state, k, tolerance)
-            if nxt is not None and downdate.nonlinearity(nxt) <= tolerance:
-                self.state = nxt
-                self.downdates += 1
-                return nxt.adjustment
-        sol = self.estimator.solve(keep=keep)
-        sub = adjust(sol.param, sol.weights, sigma0_apriori=self.sigma0_apriori,
-                     lambda0=self.lambda0)
-        self.refits += 1
-        if self.state is not None:
-            self.state = downdate.start(sol.param, sol.weights, sub, np.flatnonzero(keep),
-                                        curvature=self.curvature, lambda0=self.lambda0)
-        return sub
-
-
-def _curvature(estimator: PairEstimator, spec: ModelSpec) -> downdate.Curvature:
-    """How the pairs' adjustment moves with its estimate (see
-    :class:`engine.downdate.Curvature`): the weights move with it when the measured points
-    carry errors (Gauss-Helmert); the Jacobian's column space does unless the model is
-    linear in its parameters (translation, helmert2d as ``[a -b; b a]``, affine, a
-    similarity without rotation)."""
-    errors = estimator.errors
-    source = None if errors is None else errors.source
-    linear = source is None and (spec.name in ("translation", "helmert2d", "affine")
-                                 or not spec.free_rotation_axes)
-    turns = (not linear and errors is None and spec.name in ("rigid", "similarity")
-             and not spec.locked_translation_axes
-             and (estimator.w is None or np.ndim(estimator.w) == 1))
-    return downdate.Curvature(linear=linear, turns=turns, source_covariance=source)
-
-
-def _least_squares(estimator: PairEstimator) -> bool:
-    """Whether the estimator's refits are the least-squares optimum, which an elimination
-    gives: every method but the Rodrigues closed form (exact only without noise), which
-    is least squares only where it is refined (weights per axis, errors in both sets)
-    or not used (affine)."""
-    return (estimator.method != "rodrigues" or estimator.spec.name == "affine"
-            or estimator.errors is not None
-            or (estimator.w is not None and np.ndim(estimator.w) == 2))
-
-
-def snooping(adjustment, dims: int, alpha0: float, beta0: float) -> dict:
-    """Critical values and verdicts of data snooping for an adjustment."""
-    apriori = adjustment.sigma0_apriori is not None
-    dof = adjustment.dof
-    w_crit = w_critical(alpha0) if apriori else tau_critical(alpha0, dof)
-    p_crit = point_critical(dims, dof, alpha0, beta0, apriori) if dof > 0 else float("nan")
-    with np.errstate(invalid="ignore"):
-        outlier = _nan_as_zero(adjustment.point_statistic) > p_crit
-    return {"w_kind": "w" if apriori else "tau", "w_critical": w_crit,
-            "point_critical": p_crit, "outlier": outlier}
 
 
 def centroid_parameters(param, cov: np.ndarray, transform) -> dict:
@@ -565,12 +329,6 @@ def centroid_parameters(param, cov: np.ndarray, transform) -> dict:
             "std": dict(zip(names, std.tolist())),
             "note": "target = centroid + t + s R (source - centroid); the rotation and scale "
                     "are those of the transformation"}
-
-
-def _nan_as_zero(a: np.ndarray) -> np.ndarray:
-    """``a`` with NaN (an untestable point) as 0; infinities stay (unlike nan_to_num,
-    which costs several times more on the small arrays of a fit)."""
-    return np.where(np.isnan(a), 0.0, a)
 
 
 def _largest_standardized(standardized: np.ndarray) -> np.ndarray:
@@ -598,13 +356,6 @@ def _uncontrolled(redundancy, pairing, target, spec) -> list[str]:
     return [f"uncontrolled point{'s' if len(weak) > 1 else ''} {', '.join(names)}{more}: "
             f"redundancy below {UNCONTROLLED_REDUNDANCY:g}, so an error there goes into the "
             "parameters without showing in the residuals; add common points around them"]
-
-
-def _parametrization(P, Q, w, spec: ModelSpec, transform):
-    """The rigorous linearisation of ``spec`` at ``transform`` (for the statistics)."""
-    if spec.name == "affine":
-        return AffineParametrization(P, Q, w, transform)
-    return SimilarityParametrization(P, Q, w, spec, transform)
 
 
 def _taken(values, index: np.ndarray):

@@ -9,7 +9,7 @@ Every result is linearised at its estimate with the rigorous model (see
 ``Q_vv = P^-1 - J Q_xx J^T``, and the standardized residual of each
 coordinate ``v_i / (sigma0 sqrt(Q_vv,ii))``. Which points are possible outliers
 is decided by data snooping's point tests (the B-method's critical values, see
-:mod:`engine.testing`), not by a threshold on these numbers; a point is never
+:mod:`engine.statistical_tests`), not by a threshold on these numbers; a point is never
 removed.
 
 Examples

@@ -14,6 +14,8 @@ from engine.solvers.affine import AffineParametrization, solve_affine
 from engine.stats import adjust
 
 fit_module = importlib.import_module("engine.fit")
+tests_module = importlib.import_module("engine.statistical_tests")
+estimator_module = importlib.import_module("engine.pair_estimator")
 
 MODELS = ("rigid", "similarity", "helmert2d", "affine")
 SIGMAS = ("none", "isotropic", "per_axis", "correlated", "both_sets")
@@ -62,7 +64,7 @@ def snooped(monkeypatch, step, source, target, model, method="svd", **options):
         seen.append(loop(*args, **kwargs))
         return seen[-1]
 
-    monkeypatch.setattr(fit_module, "SNOOPING_STEP", step)
+    monkeypatch.setattr(tests_module, "SNOOPING_STEP", step)
     monkeypatch.setattr(fit_module, "_iterative_snooping", recorded)
     result = engine.fit(source, target, model=model, method=method, **options)
     return result, seen[-1]
@@ -143,13 +145,13 @@ def test_a_nonlinear_elimination_is_refused_beyond_the_criterion():
     Q[3] += [0.06, 0.0, 0.0]
     spec = ModelSpec.build("similarity")
     T = fit_module.estimate(P, Q, None, spec, "svd").transform
-    param = fit_module._parametrization(P, Q, None, spec, T)
+    param = estimator_module._parametrization(P, Q, None, spec, T)
     curvature = downdate.Curvature(linear=False, turns=True)
     state = downdate.eliminate(downdate.start(param, None, adjust(param, None),
                                               curvature=curvature), 3)
     keep = np.arange(12) != 3
     T2 = fit_module.estimate(P[keep], Q[keep], None, spec, "svd").transform
-    refit = adjust(fit_module._parametrization(P[keep], Q[keep], None, spec, T2), None)
+    refit = adjust(estimator_module._parametrization(P[keep], Q[keep], None, spec, T2), None)
     error = relative(state.adjustment.point_statistic, refit.point_statistic, 1.0)
     measure = downdate.nonlinearity(state)
     assert error > 5e-9               # beyond what the rounds are compared at
@@ -199,7 +201,7 @@ def test_elimination_with_weights_per_axis_is_the_dense_least_squares():
     spec = ModelSpec.build(model)
     P, Q, w = source.coords, target.coords, target.weights
     T = fit_module.estimate(P, Q, w, spec, "svd").transform
-    param = fit_module._parametrization(P, Q, w, spec, T)
+    param = estimator_module._parametrization(P, Q, w, spec, T)
     full = adjust(param, w)
     k = int(np.nanargmax(full.point_statistic))
     state = downdate.eliminate(downdate.start(param, w, full), k)

@@ -6,7 +6,7 @@ from scipy import stats as sps
 
 import engine
 from engine.rotations import helmert_to_matrix
-from engine.testing import noncentrality, point_level, tau_critical, w_critical
+from engine.statistical_tests import noncentrality, point_level, tau_critical, w_critical
 
 from helpers import DATA
 
@@ -348,8 +348,8 @@ def test_moment_normal_matrix_is_the_dense_sum_at_utm_size(model, locked, weight
     """N from the 4x4 moments of the centred points equals sum J_k^T P_k J_k formed point
     by point, for locked translations (their lever arm is in J's constant part) and for
     weights per point or per axis, with coordinates of UTM size."""
-    from engine.fit import _parametrization
     from engine.models import ModelSpec
+    from engine.pair_estimator import _parametrization
     from engine.solvers.estimate import estimate
     from engine.solvers.normal import dense_normal_equations, moment_normal_matrix
     rng = np.random.default_rng(5)
@@ -377,7 +377,7 @@ def test_moment_normal_matrix_is_the_dense_sum_at_utm_size(model, locked, weight
 ])
 def test_exact_angle_derivatives_equal_central_differences(model, locked, convention, angles):
     # the exact rows that replace numerical differentiation agree with it, at UTM size
-    from engine.fit import _parametrization
+    from engine.pair_estimator import _parametrization
     from engine.result import ANGULAR, parameter_values
     from engine.rotations import opk_deg_to_matrix
     from engine.stats import value_jacobian

@@ -33,13 +33,13 @@ import numpy as np
 
 from ..checkpoints import check_points
 from ..errors import GeometryError, InputError
-from ..fit import fit, snooping
+from ..fit import fit
 from ..matching import Pairing, find_pairs
 from ..models import ModelSpec
 from ..points import PointSet
 from ..result import FitResult
+from ..statistical_tests import MAX_SNOOPING_ROUNDS, global_test, noncentrality, snooping
 from ..stats import adjust
-from ..testing import global_test, noncentrality
 from ..transform import Helmert2DTransform
 from . import vertical as vert
 from .crs import datum_change, geoid_grid, lat_first, measured_crs, projection_of
@@ -278,9 +278,6 @@ def _vertical_weights(measured, reference, pairing, options):
         var = var + 1.0 / (w[:, 2] if w.ndim == 2 else w)
         found = True
     return 1.0 / var if found else None
-
-
-MAX_SNOOPING_ROUNDS = 20
 
 
 def _vertical_fit(lonlat, heights, z_grid, weights, mode, geometry, plane: FitResult,
