@@ -34,7 +34,8 @@ from .errors import CoordfitError, GeometryError, InputError, MatchError
 from .fit import fit
 from .matching import MATCH_MODES, Pairing, find_pairs, match_by_name
 from .models import MODELS, ModelSpec
-from .params import checked_inverse, transform_from_dict, transformed
+from .parameters import checked_inverse, transformed
+from .params import transform_from_dict
 from .pointfile import read_points
 from .points import PointSet
 from .result import FitResult

@@ -25,8 +25,9 @@ from .limits import check_fit_ranges
 from .matching import Pairing, find_pairs
 from .models import ModelSpec
 from .pair_estimator import PairEstimator, Solution, _parametrization
+from .parameters import parameter_values
 from .points import PointSet
-from .result import ANGULAR, PAPER_FORM_MISSING, FitResult, parameter_values
+from .result import ANGULAR, PAPER_FORM_MISSING, FitResult
 from .robust import reweighted
 from .rotations import CONVENTIONS
 from .solvers import METHODS

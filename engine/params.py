@@ -25,15 +25,16 @@ import math
 
 import numpy as np
 
-from .errors import GeometryError, InputError
+from .errors import InputError
 from .models import MODELS
+from .parameters import parameter_values
+from .precision import own_covariance, precision_rows
 from .rotations import CONVENTIONS
 from .transform import Helmert2DTransform, SimilarityTransform, Transform
 from .units import factor
 
 ORTHONORMAL_TOL = 1e-9       # |R^T R - I|: a stored matrix keeps 15 digits
 AGREE_TOL = 1e-8             # relative agreement of the other views with the counting block
-MAX_CONDITION = 1e12         # an affine matrix worse than this has no usable inverse
 _FIX = "use the parameters a coordfit fit wrote, unedited"
 
 
@@ -54,7 +55,7 @@ def transform_from_dict(data) -> Transform:
     if model not in MODELS:
         raise InputError(f"the parameter file's model is {model!r}: it must be one of "
                          f"{', '.join(MODELS)}; {_FIX}")
-    if model == "site":
+    if model == "site":  # the site calibration's modules load for a site file only
         from .site.pipeline import StoredPipeline
 
         return StoredPipeline.from_dict(data)
@@ -98,7 +99,6 @@ PRECISION_PARAMETERS = {
 def stored_precision(data: dict, coords, variances=None) -> list[dict] | None:
     """``sx, sy, sz`` and error ellipses of points transformed with a fit's JSON object,
     from its ``covariance`` block (None when the file has none)."""
-    from .precision import own_covariance, precision_rows
 
     block = data.get("covariance") if isinstance(data, dict) else None
     if not isinstance(block, dict):
@@ -181,45 +181,6 @@ def unit_factor(data: dict) -> float:
     return factor(units.get("measured"), units.get("reference"))
 
 
-def checked_inverse(transform: Transform) -> Transform:
-    """The inverse of ``transform``, refused when it does not exist.
-
-    Raises
-    ------
-    GeometryError
-        A singular (or nearly singular) matrix, or a scale of zero.
-    """
-    if transform.kind == "site":  # a PROJ pipeline: PROJ runs it backwards
-        return transform.inverse()
-    A = transform.matrix
-    if not np.isfinite(A).all():
-        raise GeometryError("the transformation holds non-finite values and has no inverse")
-    cond = np.linalg.cond(A)
-    if not math.isfinite(cond) or cond > MAX_CONDITION:
-        raise GeometryError(f"the transformation matrix is singular (condition {cond:.3g}), so "
-                            "the transformation has no inverse")
-    return transform.inverse()
-
-
-def transformed(transform: Transform, coords, *, label: str = "") -> np.ndarray:
-    """``transform`` applied to ``coords``, refusing results that are not finite numbers.
-
-    Raises
-    ------
-    InputError
-        A transformed coordinate overflows (a huge scale or coordinate).
-    """
-    with np.errstate(over="ignore", invalid="ignore"):
-        moved = transform.apply(coords)
-    bad = ~np.isfinite(moved)
-    if bad.any():
-        i = int(np.argwhere(bad)[0][0])
-        raise InputError(f"point {i + 1} transforms to a coordinate that is not a finite number: "
-                         "check the parameters (scale, matrix) and the coordinates",
-                         source=label or None)
-    return moved
-
-
 # ---------------------------------------------------------------------- helpers
 def _json_kind(value) -> str:
     return {list: "list", str: "string", type(None): "null", bool: "true/false",
@@ -254,7 +215,6 @@ def _positive_scale(value, name: str) -> float:
 
 def _check_views(data: dict, transform: Transform, model: str) -> None:
     """Refuse views (helmert, parameters, angles, quaternion) that disagree with the matrix."""
-    from .result import parameter_values  # result imports this module's neighbours
 
     counting = ("matrix and translation" if model == "affine" else "helmert2d block"
                 if model == "helmert2d" else "rotation_matrix, scale and translation")

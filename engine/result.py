@@ -2,11 +2,11 @@
 
 Examples
 --------
->>> from engine.transform import SimilarityTransform
->>> import numpy as np
->>> vals = parameter_values(SimilarityTransform(1.0, np.eye(3), [1, 2, 3]), "rigid")
->>> vals["tx"], vals["rz_arcsec"]
-(1.0, 0.0)
+>>> import engine
+>>> a = engine.PointSet.from_array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
+>>> r = engine.fit(a, a, model="rigid")
+>>> r.n_common, round(r.values["tx"], 12), r.model
+(4, 0.0, 'rigid')
 """
 from __future__ import annotations
 
@@ -18,8 +18,15 @@ import numpy as np
 
 from . import residual_columns
 from .checkpoints import CheckPoints
+from .errors import GeometryError
+from .exports import matrix_4x4, proj_string
 from .models import ModelSpec
+from .parameters import checked_inverse, parameter_values, transformed
+from .precision import precision_rows, transformed_covariance
+from .solvers.normal import point_blocks
+from .stats import point_redundancy, weight_blocks
 from .transform import Helmert2DTransform, SimilarityTransform, Transform
+from .units import factor
 
 CONVENTION_NOTE = (
     "target = s*R*source + t; residual = target - (s*R*source + t); "
@@ -44,38 +51,6 @@ UNITS = {"tx": "unit", "ty": "unit", "tz": "unit", "xc": "unit", "yc": "unit", "
 PAPER_FORM_MISSING = ("the form X_A = C (X_B - X_C) does not exist: the matrix A is singular "
                       "(the target points are planar), so X_C is undefined; "
                       "target = A source + t holds")
-
-
-def parameter_values(transform: Transform, model: str, convention: str = "position_vector",
-                     rotation_axes=(0, 1, 2)) -> dict:
-    """The reported parameters of ``transform`` as a flat dict of floats.
-
-    Rotation entries are given only for the estimated axes (``rotation_axes``,
-    0 = X/omega/rx, 1 = Y/phi/ry, 2 = Z/kappa/rz).
-    """
-    if model == "affine":
-        C, xc = transform.paper_form()
-        vals = {f"a{i + 1}{j + 1}": float(C[i, j]) for i in range(3) for j in range(3)}
-        vals.update(zip(("tx", "ty", "tz"), map(float, transform.translation)))
-        vals.update(zip(("xc", "yc", "zc"), map(float, xc)))
-        return vals
-    if model == "helmert2d":
-        return {"tx": float(transform.translation[0]), "ty": float(transform.translation[1]),
-                "angle_deg": transform.angle_deg, "scale": transform.scale,
-                "ds_ppm": transform.ds_ppm}
-    vals = dict(zip(("tx", "ty", "tz"), map(float, transform.translation)))
-    if model != "translation":
-        h = transform.helmert(convention)
-        opk = transform.opk_deg()
-        for i in rotation_axes:
-            key = ("rx_arcsec", "ry_arcsec", "rz_arcsec")[i]
-            vals[key] = float(h[key])
-        for i in rotation_axes:
-            vals[("omega_deg", "phi_deg", "kappa_deg")[i]] = float(opk[i])
-    if model == "similarity":
-        vals["scale"] = transform.scale
-        vals["ds_ppm"] = transform.ds_ppm
-    return vals
 
 
 @dataclass
@@ -175,9 +150,6 @@ class FitResult:
 
     @cached_property
     def _mdb_effect(self) -> tuple[list, np.ndarray | None]:
-        from .solvers.normal import point_blocks
-        from .stats import weight_blocks
-
         param, D = self._parametrization, self._value_jacobian
         if param is None or D is None or self.mdb is None or not param.n_params:
             return [], None
@@ -201,39 +173,27 @@ class FitResult:
     @property
     def measured_unit_factor(self) -> float:
         """What the measured coordinates, as given, were multiplied by before the fit."""
-        from .units import factor
-
         units = self.units or {}
         return factor(units.get("measured"), units.get("reference"))
 
     def moved(self, coords, *, label: str = "") -> np.ndarray:
         """Measured coordinates, as given (in the measured unit), in the reference system."""
-        from .params import transformed
-
         return transformed(self.transform, np.asarray(coords, dtype=float)
                            * self.measured_unit_factor, label=label)
 
     def proj_string(self) -> str:
         """The PROJ pipeline of the transformation (see :mod:`engine.exports`)."""
-        from .exports import proj_string
-
         units = self.units or {}
         return proj_string(self.transform, self.convention, units.get("measured"),
                            units.get("reference"))
 
     def matrix_4x4(self) -> list:
         """The homogeneous 4x4 matrix, acting on the measured coordinates as given."""
-        from .exports import matrix_4x4
-
         return matrix_4x4(self.transform, self.measured_unit_factor)
 
     def inverse_parameters(self) -> dict | None:
         """Parameters of the transformation from the reference back to the measured
         system (in the reference unit), and its 4x4 matrix; None when it is singular."""
-        from .errors import GeometryError
-        from .exports import matrix_4x4
-        from .params import checked_inverse
-
         try:
             inverse = checked_inverse(self.transform)
         except GeometryError:
@@ -250,8 +210,6 @@ class FitResult:
     def transformed_precision(self, coords, variances=None) -> list[dict]:
         """``sx, sy, sz`` and the horizontal error ellipse of ``transform(coords)``, from the
         parameters' covariance and the points' own variances (sigma², optional)."""
-        from .precision import precision_rows, transformed_covariance
-
         if self._parametrization is None or self._parameter_cov is None:
             return [{} for _ in range(len(coords))]
         f = self.measured_unit_factor  # the coordinates are in the measured unit
@@ -273,8 +231,6 @@ class FitResult:
     @cached_property
     def point_redundancy(self) -> np.ndarray | None:
         """Redundancy of each point (the sum over its coordinates)."""
-        from .stats import point_redundancy
-
         return None if self.redundancy is None else point_redundancy(self.redundancy)
 
     @cached_property

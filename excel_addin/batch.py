@@ -38,6 +38,7 @@ from tqdm import tqdm
 
 import engine
 
+from .dask_batch import run_on_dask
 from .escaping import csv_text
 from .jobs import describe
 from .layout import tolerance_verdict
@@ -51,7 +52,14 @@ from .safe_write import (
     writing_to,
 )
 from .settings import defaults
-from .summary_layout import SUMMARY_COLUMNS, fit_columns, summary_layout
+from .summary_layout import (
+    SUMMARY_COLUMNS,
+    blank_row,
+    died_row,
+    fit_columns,
+    stopped_row,
+    summary_layout,
+)
 
 SUMMARY_TITLE = "coordfit batch summary"
 OWN_TITLES = (REPORT_TITLE, SUMMARY_TITLE)
@@ -191,8 +199,6 @@ def run_batch(plan: BatchPlan, *, settings: dict, force: bool = False, progress:
     try:
         with bar, _stopped_by_signals():
             if executor == "dask":
-                from .dask_batch import run_on_dask
-
                 run_on_dask(plan.jobs, work, rows, bar.update, scheduler=scheduler,
                             workers=jobs)
             elif jobs <= 1 or len(plan.jobs) <= 1:
@@ -355,38 +361,6 @@ def _stop_workers(processes: list) -> None:
             process.join(STOP_SECONDS)
 
 
-def _blank_row(job: Job) -> dict:
-    row = dict.fromkeys(SUMMARY_COLUMNS, None)
-    row.update(input=job.item, status="ok", exit_code=0, verdict="", message="",
-               report=str(job.output) if job.output else "")
-    return row
-
-
-def died_row(job: Job, exitcode: int | None = None, how: str | None = None) -> dict:
-    """The row of an input whose worker process ended while working on it (its exit
-    code, or ``how`` it was lost, in words)."""
-    how = how or (f"killed by {signal.Signals(-exitcode).name}" if exitcode and exitcode < 0
-                  else f"exit status {exitcode}")
-    row = _blank_row(job)
-    row.update(status="error", exit_code=1, report="",
-               message=f"the process working on this input ended unexpectedly ({how}); no "
-                       "report is listed for it: run it again, and report it with this input "
-                       "if it happens again")
-    return row
-
-
-def stopped_row(job: Job, signum: int, *, written: bool = False) -> dict:
-    """The row of an input the batch did not get to (or did not finish) when stopped;
-    ``written``: its report was complete when the stop came, its figures not yet sent."""
-    row = _blank_row(job)
-    name = signal.Signals(signum).name
-    row.update(status="stopped", exit_code=None, report=str(job.output) if written else "",
-               message=(f"stopped by {name} just after its report was written: the report is "
-                        "complete, its figures are not in this summary") if written
-               else f"not done: the batch was stopped by {name}")
-    return row
-
-
 def run_job_row(job: Job, *, settings: dict, force: bool) -> dict:
     """Report one input of a batch; its summary row (a failure is a row, never raised).
 
@@ -394,7 +368,7 @@ def run_job_row(job: Job, *, settings: dict, force: bool) -> dict:
     may be replaced: an input run again (its first worker lost) gets the same row.
     """
     force = force or job.fresh
-    row = _blank_row(job)
+    row = blank_row(job)
     if job.output is None:
         row.update(status="skipped", exit_code=None, message=job.skip_reason)
         return row

@@ -27,6 +27,8 @@ from engine.geometry import spacing
 from engine.result import FitResult
 from engine.result import finite_or_none as clean
 
+from .sheet import SheetLayout, number_format
+
 DATA_COLUMN = 27            # AA: the charts' data start here, right of the printed area
 MAX_LABELLED = 30           # flagged points named one by one in the plan view
 PLAN_SIZE = (17.0, 12.0)    # cm, width x height
@@ -150,8 +152,6 @@ def histogram(ds: np.ndarray, tolerance):
 
 def charts_sheet(result: FitResult, settings: dict):
     """The Charts sheet: its data block (from column AA) and its four charts."""
-    from .layout import SheetLayout, number_format
-
     units = settings.get("units") or ""
     u = f" ({units})" if units else ""
     tol = settings.get("tolerance")

@@ -28,11 +28,13 @@ import click
 import engine
 from engine.errors import CoordfitError, InputError
 from engine.exports import matrix_text
-from engine.params import unit_factor
+from engine.params import stored_precision, unit_factor
+from engine.result import finite_or_none
 
 from . import settings as schema
 from .books import MEASURED, REFERENCE
 from .jobs import describe, run_job
+from .layout import hv_verdict, tolerance_verdict
 from .pointio import (
     SEPARATORS,
     load_points,
@@ -44,7 +46,7 @@ from .pointio import (
     workbook_settings,
     write_points_csv,
 )
-from .safe_write import make_folder, save_workbook, write_text_atomically
+from .safe_write import make_folder, output_error, save_workbook, write_text_atomically
 from .textreport import format_number, summary_lines
 
 METAVARS = {"number": "NUMBER", "integer": "N", "text": "TEXT", "params": "NAMES",
@@ -122,8 +124,6 @@ def export_options(fn):
 
 def tolerance_lines(result, settings: dict) -> dict:
     """The dS and horizontal/vertical tolerance verdicts, when tolerances are set."""
-    from .layout import hv_verdict, tolerance_verdict
-
     out = {}
     if settings.get("tolerance") is not None:
         out["tolerance"] = tolerance_verdict(result, settings["tolerance"],
@@ -264,9 +264,6 @@ def apply_command(points, params_path, inverse, out_path, force, decimals, separ
         else:
             moved = engine.transformed(transform, pts.coords * f, label=pts.label)
         if as_json:
-            from engine.params import stored_precision
-            from engine.result import finite_or_none
-
             precision = (None if inverse else stored_precision(
                 data, pts.coords * f, None if pts.variances is None else pts.variances * f * f))
             rows = [{"name": n, "x": x, "y": y, "z": z, **(precision[k] if precision else {})}
@@ -568,8 +565,6 @@ def _guarded(run, front_end: str = "cli") -> None:
 def _os_error_text(exc: OSError) -> str:
     """An operating-system error that no writer turned into a message: a file's is
     named by its path, one without a path was the standard output's."""
-    from .safe_write import output_error
-
     if exc.filename is None:
         return (f"standard output: cannot write ({exc.strerror or exc}); what was printed "
                 "is incomplete")

@@ -29,6 +29,8 @@ import warnings
 
 from engine.errors import InputError
 
+from .summary_layout import died_row
+
 CONNECT_SECONDS = 30  # a scheduler that does not answer in this time is reported
 
 
@@ -107,8 +109,6 @@ def _run_tasks(client, cluster, jobs, work, rows, done) -> None:
             try:
                 rows[index] = future.result()
             except Exception as exc:  # the task's worker died (KilledWorker) or was lost
-                from .batch import died_row
-
                 rows[index] = died_row(jobs[index], how=f"dask: {type(exc).__name__}")
             future.release()  # its row is here: never computed again for a lost worker
             done()

@@ -16,7 +16,6 @@ Examples
 from __future__ import annotations
 
 import datetime
-from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -24,36 +23,11 @@ from engine import residual_columns
 from engine.result import FitResult
 from engine.result import finite_or_none as clean
 
+from . import settings as schema
 from . import site_layout
 from .chart_layout import charts_sheet
+from .sheet import SheetLayout, number_format
 from .vocabulary import label, shown_parameters, unit_of
-
-DEFAULT_DECIMALS = 4
-
-
-def number_format(decimals) -> str:
-    """Excel number format with ``decimals`` places (the ``decimals`` setting)."""
-    decimals = DEFAULT_DECIMALS if decimals is None else int(decimals)
-    return "0" if decimals == 0 else "0." + "0" * decimals
-
-
-@dataclass
-class SheetLayout:
-    """One sheet: rows of values from A1 and how to present them."""
-
-    title: str
-    rows: list
-    header_rows: tuple = ()
-    formats: dict = field(default_factory=dict)     # column -> number format (all rows)
-    widths: dict = field(default_factory=dict)      # column -> width
-    freeze: str | None = None
-    color_scale: str | None = None                  # range with a colour scale
-    highlight: tuple | None = None                  # (range, formula) filled red where true
-    charts: list = field(default_factory=list)
-    print_area: str | None = None                   # printed range (chart data left out)
-    wrapped: list = field(default_factory=list)     # (row, first col, last col): long text
-    page_header: tuple = ("", "", "")               # left, centre, right of every page
-    printed: bool = True                            # part of the printed report (PDF)
 
 
 def report_layout(result: FitResult, measured_all, *, settings: dict, input_name: str = "",
@@ -266,8 +240,6 @@ def _summary(result, settings, input_name, units, now, read_notes=()) -> SheetLa
 
 def settings_rows(settings: dict) -> list:
     """The job's settings that differ from their defaults (what was asked, for the record)."""
-    from . import settings as schema
-
     changed = [(s.name, settings[s.name]) for s in schema.SETTINGS
                if s.name in settings and settings[s.name] != s.default]
     if not changed:

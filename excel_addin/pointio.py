@@ -24,6 +24,7 @@ from engine.pointfile import WORKBOOK_SUFFIXES, read_limited, read_point_table
 from .books import MEASURED, REFERENCE, book_of_tables, table_unit
 from .escaping import csv_text
 from .safe_write import write_text_atomically
+from .settings import defaults
 from .tables import table_rows
 
 PARAMS_MAX_BYTES = 64 * 2 ** 20
@@ -76,8 +77,6 @@ def point_file_book(measured_path, reference_path, settings=None):
     ``settings(base)``, when given, makes the job's settings (as ``make_report`` takes
     them): the units in the files' titles are checked against its table units.
     """
-    from .settings import defaults
-
     for path in (measured_path, reference_path):
         if is_workbook(path):
             raise InputError("give one workbook, or two point files (measured and "

@@ -36,11 +36,13 @@ from .chart_layout import MARKED_ROLES, MARKER_SIZES, ROLE_COLOURS, UNLISTED_ROL
 from .escaping import cell_text as _cell_text
 from .escaping import kept_as_text as _as_text
 from .jobs import run_job
-from .layout import SheetLayout, report_layout
+from .layout import report_layout
 from .openpyxl_compat import column_style, merge_streamed, remove_stream_file, styled_cell
+from .pdf import write_pdf
 from .pointio import point_file_book
 from .printing import print_one_page_wide
 from .safe_write import check_output, save_workbook, writing_to
+from .sheet import SheetLayout
 from .workbook_io import read_input
 
 REPORT_TITLE = "coordfit report"  # document title: marks a workbook as a coordfit report
@@ -98,8 +100,6 @@ def make_report(input_path, output_path=None, *, force: bool = False,
     if timings is not None:
         timings["write"] = time.perf_counter() - t2
     if pdf:
-        from .pdf import write_pdf
-
         # the sheets meant for paper (a saved streamed workbook cannot be saved again)
         with writing_to(output.with_suffix(".pdf")):
             save_rendered([s for s in sheets if s.printed], lambda wb: write_pdf(

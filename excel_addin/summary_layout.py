@@ -1,7 +1,7 @@
 """What a batch's summary looks like: one row per input, laid out as a report sheet.
 
 The summary workbook is drawn by the report's own writer
-(:func:`excel_addin.report.render`) from the :class:`~excel_addin.layout.SheetLayout`
+(:func:`excel_addin.report.render`) from the :class:`~excel_addin.sheet.SheetLayout`
 built here, so it gets the report's bold header row, fitted widths, print titles,
 and the job header and footer on every printed page. ``summary.csv`` has the
 same columns.
@@ -16,10 +16,12 @@ Examples
 from __future__ import annotations
 
 import datetime
+import signal
 
 from openpyxl.utils import get_column_letter
 
-from .layout import SheetLayout, page_header
+from .layout import page_header
+from .sheet import SheetLayout
 
 # the first ten columns keep the places they have always had (scripts read them by
 # position); the columns added later follow
@@ -67,3 +69,36 @@ def fit_columns(result) -> dict:
     flagged = [name for name, out in zip(result.target_names, result.outliers) if out]
     return {"model": result.model, "n_check": len(result.check),
             "outliers": ", ".join(flagged), "warnings": "; ".join(result.warnings)}
+
+
+def blank_row(job) -> dict:
+    """The row of ``job`` (a batch job: its ``item`` and ``output``) before it is run."""
+    row = dict.fromkeys(SUMMARY_COLUMNS, None)
+    row.update(input=job.item, status="ok", exit_code=0, verdict="", message="",
+               report=str(job.output) if job.output else "")
+    return row
+
+
+def died_row(job, exitcode: int | None = None, how: str | None = None) -> dict:
+    """The row of an input whose worker process ended while working on it (its exit
+    code, or ``how`` it was lost, in words)."""
+    how = how or (f"killed by {signal.Signals(-exitcode).name}" if exitcode and exitcode < 0
+                  else f"exit status {exitcode}")
+    row = blank_row(job)
+    row.update(status="error", exit_code=1, report="",
+               message=f"the process working on this input ended unexpectedly ({how}); no "
+                       "report is listed for it: run it again, and report it with this input "
+                       "if it happens again")
+    return row
+
+
+def stopped_row(job, signum: int, *, written: bool = False) -> dict:
+    """The row of an input the batch did not get to (or did not finish) when stopped;
+    ``written``: its report was complete when the stop came, its figures not yet sent."""
+    row = blank_row(job)
+    name = signal.Signals(signum).name
+    row.update(status="stopped", exit_code=None, report=str(job.output) if written else "",
+               message=(f"stopped by {name} just after its report was written: the report is "
+                        "complete, its figures are not in this summary") if written
+               else f"not done: the batch was stopped by {name}")
+    return row

@@ -32,6 +32,8 @@ import engine
 from engine import residual_columns
 from engine.errors import CoordfitError, GeometryError
 from engine.result import finite_or_none as clean
+from engine.rotations import opk_deg_to_matrix
+from engine.transform import Helmert2DTransform, SimilarityTransform, Transform
 from engine.units import factor as unit_factor
 
 from . import site_layout
@@ -265,9 +267,6 @@ def transform_from_table(params_table):
         range that covers part of the spilled table), or holds a value that
         is not a number.
     """
-    from engine.rotations import opk_deg_to_matrix
-    from engine.transform import Helmert2DTransform, SimilarityTransform, Transform
-
     values = {}
     for row in clean_cells(params_table):
         if row and isinstance(row[0], str) and len(row) > 1:

@@ -198,3 +198,178 @@ def test_a_plain_fit_does_not_load_pyproj():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          cwd=ROOT, check=True).stdout.strip()
     assert out == "False"
+
+
+# --- import cycles and function-local imports -------------------------------------------
+FIRST_PARTY = ("engine", "excel_addin")
+# The function-local imports of a first-party module that load something slow or optional
+# only when it is used; any other import sits at the top of its module.
+LAZY_IMPORTS = {
+    ("engine.matching", "engine.matching.free"):
+        "free matching needs scipy.spatial, most of the engine's import time",
+    ("engine.params", "engine.site.pipeline"):
+        "the site calibration (engine.site, PROJ through pyproj) loads for a site file only",
+    ("excel_addin.site_job", "engine.site"):
+        "the site calibration (engine.site, PROJ through pyproj) loads for model site only",
+    ("excel_addin.site_job", "engine.site.fit"):
+        "the site calibration (engine.site, PROJ through pyproj) loads for model site only",
+    ("excel_addin.udf_core", "engine.site.pipeline"):
+        "the site calibration (engine.site, PROJ through pyproj) loads for a site table only",
+    ("excel_addin.pointio", "excel_addin.workbook_io"):
+        "point files are read without openpyxl; it loads when a workbook is given",
+    ("excel_addin.cli", "excel_addin.template"):
+        "a command loads the openpyxl writers it runs (the command line starts without them)",
+    ("excel_addin.cli", "excel_addin.importing"):
+        "a command loads the openpyxl writers it runs (the command line starts without them)",
+    ("excel_addin.cli", "excel_addin.report"):
+        "a command loads the openpyxl writers it runs (the command line starts without them)",
+    ("excel_addin.cli", "excel_addin.batch"):
+        "a command loads the openpyxl writers it runs (the batch also tqdm)",
+    ("excel_addin.cli", "excel_addin.lite"):
+        "the lite command packages the functions and the script, which import xlwings",
+    ("excel_addin.lite", "excel_addin.udfs"):
+        "the functions import xlwings, loaded only when the Lite files are written",
+    ("excel_addin.lite", "excel_addin.live"):
+        "the live script imports xlwings, loaded only when the Lite files are written",
+}
+
+
+def module_name(path, root):
+    parts = list(path.relative_to(root).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def first_party_modules(root, packages=FIRST_PARTY):
+    return {module_name(p, root): p for package in packages
+            for p in sorted((root / package).rglob("*.py"))}
+
+
+def imported_modules(node, me, is_package, modules):
+    """The first-party modules an import statement in module ``me`` names: ``from a
+    import b`` names ``a.b`` when that is a module, else ``a``."""
+    if isinstance(node, ast.Import):
+        return {a.name for a in node.names if a.name.split(".")[0] in FIRST_PARTY}
+    if node.level:
+        base = me.split(".") if is_package else me.split(".")[:-1]
+        base = base[:len(base) - node.level + 1]
+        module = ".".join(base + ([node.module] if node.module else []))
+    else:
+        module = node.module or ""
+        if module.split(".")[0] not in FIRST_PARTY:
+            return set()
+    return {f"{module}.{a.name}" if f"{module}.{a.name}" in modules else module
+            for a in node.names}
+
+
+def module_level_imports(tree):
+    """Import statements run when the module loads (in its body, or in an ``if`` or
+    ``try`` there; not under ``if TYPE_CHECKING``)."""
+    def walk(body):
+        for node in body:
+            if isinstance(node, (ast.Import, ast.ImportFrom)):
+                yield node
+            elif isinstance(node, ast.If):
+                if not (isinstance(node.test, ast.Name) and node.test.id == "TYPE_CHECKING"):
+                    yield from walk(node.body)
+                    yield from walk(node.orelse)
+            elif isinstance(node, ast.Try):
+                yield from walk(node.body)
+                for handler in node.handlers:
+                    yield from walk(handler.body)
+                yield from walk(node.orelse)
+                yield from walk(node.finalbody)
+    return list(walk(tree.body))
+
+
+def function_local_imports(tree):
+    """Import statements inside functions (each once, however deeply nested)."""
+    found = {}
+    for function in ast.walk(tree):
+        if isinstance(function, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            for node in ast.walk(function):
+                if isinstance(node, (ast.Import, ast.ImportFrom)):
+                    found.setdefault(id(node), node)
+    return list(found.values())
+
+
+def import_graph(root, packages=FIRST_PARTY, which=module_level_imports):
+    modules = first_party_modules(root, packages)
+    graph = {}
+    for me, path in modules.items():
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        graph[me] = {m for node in which(tree)
+                     for m in imported_modules(node, me, path.name == "__init__.py", modules)
+                     if m != me and m in modules}
+    return graph
+
+
+def cycles(graph):
+    """The import circles of ``graph``: its strongly connected components of more than
+    one module (Tarjan's algorithm, iterative)."""
+    index, low, on_stack, stack, found = {}, {}, set(), [], []
+    for start in graph:
+        if start in index:
+            continue
+        work = [(start, iter(sorted(graph[start])))]
+        index[start] = low[start] = len(index)
+        stack.append(start)
+        on_stack.add(start)
+        while work:
+            node, successors = work[-1]
+            for nxt in successors:
+                if nxt not in index:
+                    index[nxt] = low[nxt] = len(index)
+                    stack.append(nxt)
+                    on_stack.add(nxt)
+                    work.append((nxt, iter(sorted(graph[nxt]))))
+                    break
+                if nxt in on_stack:
+                    low[node] = min(low[node], index[nxt])
+            else:
+                work.pop()
+                if work:
+                    low[work[-1][0]] = min(low[work[-1][0]], low[node])
+                if low[node] == index[node]:
+                    component = []
+                    while True:
+                        member = stack.pop()
+                        on_stack.discard(member)
+                        component.append(member)
+                        if member == node:
+                            break
+                    if len(component) > 1:
+                        found.append(sorted(component))
+    return found
+
+
+def test_the_modules_import_each_other_in_no_circle():
+    graph = import_graph(ROOT)
+    assert len(graph) > 60 and "engine.statistical_tests" in graph["engine.fit"]
+    assert cycles(graph) == []
+
+
+def test_the_circle_finder_finds_a_circle(tmp_path):
+    """The check above can fail: two modules of a package that import each other (one
+    through ``from . import``) and a third outside the circle."""
+    package = tmp_path / "engine"
+    package.mkdir()
+    (package / "__init__.py").write_text("from .a import x\n")
+    (package / "a.py").write_text("from .b import y\nx = 1\n")
+    (package / "b.py").write_text("import numpy\nif True:\n    from . import a\ny = 2\n")
+    (package / "c.py").write_text("from engine.a import x\n"
+                                  "from typing import TYPE_CHECKING\n"
+                                  "if TYPE_CHECKING:\n    from engine import b\n")
+    graph = import_graph(tmp_path, packages=("engine",))
+    assert graph == {"engine": {"engine.a"}, "engine.a": {"engine.b"},
+                     "engine.b": {"engine.a"}, "engine.c": {"engine.a"}}
+    assert cycles(graph) == [["engine.a", "engine.b"]]
+
+
+def test_no_function_local_import_but_the_lazy_ones():
+    """A first-party module is imported inside a function only to load something slow or
+    optional when it is used (LAZY_IMPORTS, each with its reason), never to dodge an
+    import circle; and every entry of LAZY_IMPORTS is still needed."""
+    local = import_graph(ROOT, which=function_local_imports)
+    found = {(me, m) for me, names in local.items() for m in names}
+    assert found - LAZY_IMPORTS.keys() == set()
+    assert LAZY_IMPORTS.keys() - found == set()

@@ -378,7 +378,8 @@ def test_moment_normal_matrix_is_the_dense_sum_at_utm_size(model, locked, weight
 def test_exact_angle_derivatives_equal_central_differences(model, locked, convention, angles):
     # the exact rows that replace numerical differentiation agree with it, at UTM size
     from engine.pair_estimator import _parametrization
-    from engine.result import ANGULAR, parameter_values
+    from engine.parameters import parameter_values
+    from engine.result import ANGULAR
     from engine.rotations import opk_deg_to_matrix
     from engine.stats import value_jacobian
 

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError
+from ..points import PointSet
 
 
 def _pyproj():
@@ -258,3 +259,35 @@ def run_steps(steps, coords: np.ndarray, *, label: str = "") -> np.ndarray:
     tr = pyproj.Transformer.from_pipeline(text)
     x, y, z = tr.transform(coords[:, 0], coords[:, 1], coords[:, 2], errcheck=False)
     return np.column_stack([x, y, z])
+
+
+def check_geographic(ps: PointSet, crs, *, setting: str = "measured_crs",
+                     numbered: bool = False) -> None:
+    """Refuse coordinates that cannot be latitude and longitude in ``crs``'s axis order
+    (``numbered``: name a point by its position, for coordinates given without rows).
+
+    Raises
+    ------
+    InputError
+        Naming the row, the column and the setting.
+    """
+    lat_col, lon_col = (0, 1) if lat_first(crs) else (1, 0)
+    order = "latitude, longitude" if lat_first(crs) else "longitude, latitude"
+    for k in range(len(ps)):
+        lat, lon = ps.coords[k, lat_col], ps.coords[k, lon_col]
+        if abs(lat) > 90.0 or abs(lon) > 180.0:
+            column = "xyz"[lat_col] if abs(lat) > 90.0 else "xyz"[lon_col]
+            what = (f"latitude {lat:g} is outside -90..90" if abs(lat) > 90.0
+                    else f"longitude {lon:g} is outside -180..180")
+            swapped = abs(lat) > 90.0 and abs(lon) <= 90.0 and abs(lat) <= 180.0
+            fix = ("latitude and longitude look swapped: give them in this order, or title "
+                   "the columns lat, lon, h" if swapped else
+                   "these are not geographic coordinates in degrees; give latitude, "
+                   "longitude and ellipsoidal height, or leave measured_crs blank for plain "
+                   "coordinates")
+            where = (", ".join(filter(None, [ps.label, f"point {k + 1}"])) if numbered
+                     else ps.label or None)
+            raise InputError(f"{what}, but setting measured_crs = {crs.name} holds {order}, "
+                             f"height (degrees, metres): {fix}", source=where,
+                             row=None if numbered else ps.rows[k], column=column,
+                             hint=((setting, None),))

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import InputError
 from ..rotations import ARCSEC_PER_RAD
 from ..transform import Helmert2DTransform
 from .crs import Projection, geoid_step, lat_first, run_steps
@@ -185,8 +186,6 @@ class StoredPipeline:
     def __init__(self, text: str, *, inverse: bool = False):
         import pyproj
 
-        from ..errors import InputError
-
         if not isinstance(text, str) or not text.startswith("+proj=pipeline"):
             raise InputError("the parameter file's proj_string is not a PROJ pipeline: use the "
                              "parameters a coordfit fit wrote, unedited")
@@ -205,7 +204,6 @@ class StoredPipeline:
     def from_dict(cls, data: dict) -> StoredPipeline:
         """The pipeline of a site JSON, after checking that its ``horizontal`` and
         ``vertical`` blocks agree with it (a file edited in one place is refused)."""
-        from ..errors import InputError
 
         text = data.get("proj_string")
         stored = cls(text)

@@ -15,7 +15,10 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 
 from .. import residual_columns
+from ..errors import InputError
+from ..points import PointSet
 from ..result import FitResult, finite_or_none
+from .crs import check_geographic
 
 LIMIT_NOTES = {
     "scale": "|ds_ppm| of the horizontal adjustment against max_scale_ppm",
@@ -124,9 +127,6 @@ class SiteResult(FitResult):
 
     def moved(self, coords, *, label: str = "") -> np.ndarray:
         """Measured latitude, longitude, height (as given) on the grid."""
-        from ..points import PointSet
-        from .fit import check_geographic
-
         coords = np.asarray(coords, dtype=float).reshape(-1, 3)
         check_geographic(PointSet.from_array(coords, label=label), self.transform.crs,
                          numbered=True)
@@ -145,8 +145,6 @@ class SiteResult(FitResult):
         ------
         InputError
         """
-        from ..errors import InputError
-
         raise InputError("a site calibration is no 4x4 matrix (the map projection is not "
                          "linear): use its PROJ pipeline (proj_string)")
 
