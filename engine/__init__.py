@@ -3,7 +3,8 @@
 Pure numpy/scipy. The public API:
 
 * :class:`PointSet`, :func:`read_points` -- point tables in;
-* :func:`fit` -> :class:`FitResult` -- pairing, estimation and statistics;
+* :func:`fit` -> :class:`FitResult` -- pairing, estimation and statistics, its options
+  in groups (:class:`Matching`, :class:`Observations`, :class:`Tests`);
 * :class:`Transform`, :class:`SimilarityTransform`, :class:`Helmert2DTransform`
   -- apply, inverse, compose, parameter views;
 * :mod:`engine.errors` -- the exception family (exit codes 2, 3, 4).
@@ -32,6 +33,7 @@ Examples
 """
 from .errors import CoordfitError, GeometryError, InputError, MatchError
 from .fit import fit
+from .fit_options import Matching, Observations, Tests
 from .matching import MATCH_MODES, Pairing, find_pairs, match_by_name
 from .models import MODELS, ModelSpec
 from .parameters import checked_inverse, transformed
@@ -46,7 +48,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "CoordfitError", "FitResult", "MATCH_MODES", "find_pairs", "GeometryError",
-    "Helmert2DTransform", "InputError",
+    "Helmert2DTransform", "InputError", "Matching", "Observations", "Tests",
     "METHODS", "MODELS", "MatchError", "ModelSpec", "Pairing", "PointSet", "SimilarityTransform",
     "Transform", "checked_inverse", "fit", "match_by_name", "read_points",
     "transform_from_dict", "transformed",

@@ -15,11 +15,13 @@ Examples
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
 from .checkpoints import CheckPoints, check_points
 from .errors import GeometryError, InputError
+from .fit_options import Matching, Observations, Tests, grouped
 from .geometry import centre, centring_reused, check_geometry
 from .limits import check_fit_ranges
 from .matching import Pairing, find_pairs
@@ -36,9 +38,6 @@ from .solvers.estimate import estimate, point_weights
 from .solvers.gauss_helmert import ErrorModel
 from .solvers.rodrigues import check_supported
 from .statistical_tests import (
-    DEFAULT_ALPHA,
-    DEFAULT_ALPHA0,
-    DEFAULT_BETA0,
     Snooping,
     _iterative_snooping,
     _nan_as_zero,
@@ -52,15 +51,10 @@ from .units import likely_mix_up
 
 
 def fit(source: PointSet, target: PointSet, model: str = "similarity", method: str = "svd", *,
-        match: str = "name", known=(), tolerance: float | None = None, seed: int = 0,
-        ignore_case: bool = False, pairing: Pairing | None = None,
-        fixed_scale: float | None = None, locked=(),
-        use_weights: bool = True, convention: str = "position_vector",
-        outlier_threshold: float | None = None, sigma0_apriori: float | None = None,
-        alpha: float = DEFAULT_ALPHA, alpha0: float = DEFAULT_ALPHA0,
-        beta0: float = DEFAULT_BETA0, robust: str | None = None,
-        units: dict | None = None, every: tuple[PointSet, PointSet] | None = None,
-        notes: Sequence[str] = ()) -> FitResult:
+        matching: Matching | None = None, observations: Observations | None = None,
+        tests: Tests | None = None, fixed_scale: float | None = None, locked=(),
+        convention: str = "position_vector", every: tuple[PointSet, PointSet] | None = None,
+        notes: Sequence[str] = (), **options) -> FitResult:
     """Estimate the transformation from ``source`` (measured) to ``target`` (reference).
 
     Parameters
@@ -71,50 +65,32 @@ def fit(source: PointSet, target: PointSet, model: str = "similarity", method: s
     method : {"svd", "rodrigues", "iterative", "lsq"}
         Estimator. Whatever it is, the statistics come from the rigorous
         model linearised at its estimate.
-    match : {"name", "distance", "free"}
-        How common points are found (see :func:`engine.matching.find_pairs`).
-    known : iterable of (str, str)
-        Extra known pairs (measured name, reference name) for distance matching.
-    tolerance : float, optional
-        Matching tolerance in coordinate units.
-    seed : int
-        Seed of free matching.
-    ignore_case : bool
-        Compare names trimmed and case-insensitively.
-    pairing : Pairing, optional
-        Common points found beforehand; overrides ``match``.
+    matching : Matching, optional
+        Which points pair up: ``match``, ``known``, ``tolerance``, ``seed``,
+        ``ignore_case``, ``pairing`` (see :class:`engine.fit_options.Matching`).
+    observations : Observations, optional
+        How the coordinates are taken: ``units``, ``use_weights``, ``robust`` (see
+        :class:`engine.fit_options.Observations`).
+    tests : Tests, optional
+        The statistical tests: ``alpha``, ``alpha0``, ``beta0``, ``sigma0_apriori``,
+        ``outlier_threshold`` (see :class:`engine.fit_options.Tests`).
     fixed_scale : float, optional
         Hold the similarity scale at this value.
     locked : iterable of str
         Parameters held at zero (``tx, ty, tz, rx, ry, rz``), e.g.
         ``("rx", "ry")`` for a rotation about Z only.
-    use_weights : bool
-        Use the points' weights (sigmas) when present.
     convention : {"position_vector", "coordinate_frame"}
         Sign convention of the reported Helmert angles.
-    outlier_threshold : float, optional
-        Flag points whose standardized residual exceeds this instead of by the
-        point test (None: the test decides).
-    sigma0_apriori : float, optional
-        A-priori standard deviation of unit weight; default 1 when the points
-        carry sigmas (weights), else unknown (Pope's tau-test, no global test).
-    alpha : float
-        Level of the global model test.
-    alpha0, beta0 : float
-        Level and power of data snooping (Baarda's B-method).
-    robust : {None, "none", "huber", "danish"}
-        Iteratively reweighted estimation (see :mod:`engine.robust`); the tests
-        then run on the final, reweighted solution.
-    units : dict, optional
-        The tables' units, ``{"measured": "ft", "reference": "m", "results": "m"}``:
-        the measured coordinates (and sigmas) are converted to the reference unit
-        before matching and the fit, and the result keeps the units.
     every : (PointSet, PointSet), optional
         Every point of both tables, those left out of the fit included: the
         points in both and left out of ``source`` or ``target`` are the check
         points of the result.
     notes : sequence of str
         What the caller decided on the way (rows not read), kept with the result.
+    **options
+        The fields of the three groups as keywords of their own (``match="free"``,
+        ``units={...}``, ``alpha0=0.01``, ...), as the settings schema passes them; a
+        group is given one way or the other.
 
     Returns
     -------
@@ -123,13 +99,16 @@ def fit(source: PointSet, target: PointSet, model: str = "similarity", method: s
     Raises
     ------
     InputError, GeometryError, MatchError
+    TypeError
+        An unknown keyword, or a group's field given both ways.
     """
-    source, every, notes = converted(source, units, every, notes)
+    groups = grouped(options, matching=matching, observations=observations, tests=tests)
+    matching, observations, tests = groups["matching"], groups["observations"], groups["tests"]
+    source, every, notes = converted(source, observations.units, every, notes)
     with centring_reused():  # the point sets are centred once, wherever they are needed
-        return _fit(source, target, model, method, match, known, tolerance, seed, ignore_case,
-                    pairing, fixed_scale, locked, use_weights, convention, outlier_threshold,
-                    sigma0_apriori, alpha, alpha0, beta0, robust,
-                    job=(units or None, every, list(notes)))
+        return _fit(source, target, model, method, matching, observations, tests,
+                    fixed_scale, locked, convention,
+                    job=(observations.units or None, every, list(notes)))
 
 
 def converted(source: PointSet, units: dict | None, every=None, notes: Sequence[str] = ()
@@ -145,17 +124,42 @@ def converted(source: PointSet, units: dict | None, every=None, notes: Sequence[
     return source.scaled(f), every, [note, *notes]
 
 
-def _fit(source, target, model, method, match, known, tolerance, seed, ignore_case, pairing,
-         fixed_scale, locked, use_weights, convention, outlier_threshold, sigma0_apriori,
-         alpha, alpha0, beta0, robust, job=(None, None, ())) -> FitResult:
-    """The body of :func:`fit`."""
+def _fit(source, target, model, method, matching: Matching, observations: Observations,
+         tests: Tests, fixed_scale, locked, convention, job=(None, None, ())) -> FitResult:
+    """The body of :func:`fit`: matching, estimate, statistics, result."""
     spec = checked_request(model, method, convention, fixed_scale=fixed_scale, locked=locked)
-    check_fit_ranges(tolerance=tolerance, fixed_scale=fixed_scale,
-                     outlier_threshold=outlier_threshold, sigma0_apriori=sigma0_apriori,
-                     alpha=alpha, alpha0=alpha0, beta0=beta0)
+    check_fit_ranges(tolerance=matching.tolerance, fixed_scale=fixed_scale,
+                     outlier_threshold=tests.outlier_threshold,
+                     sigma0_apriori=tests.sigma0_apriori, alpha=tests.alpha,
+                     alpha0=tests.alpha0, beta0=tests.beta0)
+    pairs = _matched(source, target, spec, matching, observations.use_weights)
+    found = _estimated(pairs, source, target, spec, method, observations, tests)
+    stats = _statistics(pairs, found, target, spec, convention, tests)
+    return _result(pairs, found, stats, source, target, spec, method, matching, tests,
+                   convention, job)
+
+
+@dataclass
+class _Pairs:
+    """The common points of a fit: their pairing, coordinates, weights (per pair, and one
+    per point for the geometry checks), the points' error model, and the warnings of the
+    geometry checks."""
+
+    pairing: Pairing
+    P: np.ndarray
+    Q: np.ndarray
+    w: np.ndarray | None
+    errors: ErrorModel | None
+    warnings: list
+
+
+def _matched(source, target, spec: ModelSpec, matching: Matching, use_weights: bool) -> _Pairs:
+    """The pairs of ``source`` and ``target``, checked for their geometry and units."""
+    pairing = matching.pairing
     if pairing is None:
-        pairing = find_pairs(source, target, match, spec=spec, known=known, tolerance=tolerance,
-                             seed=seed, ignore_case=ignore_case)
+        pairing = find_pairs(source, target, matching.match, spec=spec, known=matching.known,
+                             tolerance=matching.tolerance, seed=matching.seed,
+                             ignore_case=matching.ignore_case)
     P = _taken(source.coords, pairing.source_index)
     Q = _taken(target.coords, pairing.target_index)
     w = _pair_weights(source, target, pairing) if use_weights else None
@@ -165,9 +169,38 @@ def _fit(source, target, model, method, match, known, tolerance, seed, ignore_ca
     warnings = check_geometry(P, wp, spec)
     _check_handedness(P, Q, wp, spec)
     warnings += _unit_warnings(P, Q, wp, spec)
+    return _Pairs(pairing, P, Q, w, errors, warnings)
+
+
+@dataclass
+class _Estimated:
+    """The estimate on the pairs, from the method through the reweightings (relative
+    weights of the measured points, Gauss-Helmert, robust): the transform, the solution
+    the statistics linearise, the weights (``w``) and robust factors they use, and the
+    a-priori sigma0 of the result and of the tests (the robust scale, when robust)."""
+
+    transform: object
+    iterations: int | None
+    history: list
+    estimator: PairEstimator
+    solution: Solution
+    w: np.ndarray | None
+    notes: list
+    warnings: list
+    sigma0_apriori: float | None
+    test_sigma0: float | None
+    robust_info: dict | None
+    factor: np.ndarray | None
+
+
+def _estimated(pairs: _Pairs, source, target, spec: ModelSpec, method: str,
+               observations: Observations, tests: Tests) -> _Estimated:
+    """The estimate of ``pairs`` by ``method`` and the reweightings the weights ask for."""
+    P, Q, w, errors, pairing = pairs.P, pairs.Q, pairs.w, pairs.errors, pairs.pairing
     first = estimate(P, Q, w, spec, method)
     transform, iterations, history = first.transform, first.iterations, first.history
     notes = list(pairing.notes)
+    warnings = []
     if w is not None and w.ndim == 2 and errors is None:
         notes.append("per-axis sigmas: the estimate is refined by weighted least squares with a "
                      "weight per coordinate")
@@ -193,11 +226,13 @@ def _fit(source, target, model, method, match, known, tolerance, seed, ignore_ca
         notes.append(GAUSS_HELMERT_NOTE if errors.source is not None else COVARIANCE_NOTE)
 
     warnings += _scale_unit_warning(transform, spec)
+    sigma0_apriori = tests.sigma0_apriori
     if sigma0_apriori is None and w is not None and all(
             ps.from_sigmas for ps in (source, target) if ps.weights is not None):
         sigma0_apriori = 1.0  # weights from stated sigmas: sigma0 is unitless, 1 a priori
-    lam = noncentrality(alpha0, beta0)
+    lam = noncentrality(tests.alpha0, tests.beta0)
     robust_info, factor, test_sigma0 = None, None, sigma0_apriori
+    robust = observations.robust
     if robust not in (None, "none"):
         solution, robust_info = reweighted(estimator.solve, solution, robust, sigma0_apriori,
                                            lam)
@@ -205,15 +240,45 @@ def _fit(source, target, model, method, match, known, tolerance, seed, ignore_ca
         iterations = robust_info["iterations"]
         factor = robust_info["weights"]
         test_sigma0 = robust_info["scale"]  # the tests take the robust scale as sigma0
-    param = solution.param
     if spec.name == "affine":
         if not transform.has_paper_form:
             warnings.append(PAPER_FORM_MISSING)
         elif np.linalg.det(transform.matrix) < 0 and not any(
-                w.startswith("weak geometry") for w in warnings):
+                w.startswith("weak geometry") for w in [*pairs.warnings, *warnings]):
             warnings.append("the affine matrix has a negative determinant: the two sets have "
                             "opposite handedness (one is mirrored)")
-    adjustment = adjust(param, w, sigma0_apriori=test_sigma0, lambda0=lam, factor=factor)
+    return _Estimated(transform, iterations, history, estimator, solution, w, notes, warnings,
+                      sigma0_apriori, test_sigma0, robust_info, factor)
+
+
+@dataclass
+class _Statistics:
+    """The statistics of an estimate: the adjustment, the reported values with their
+    standard deviations and covariance, the residuals, the tests and the verdicts of data
+    snooping, and the warnings they give."""
+
+    adjustment: object
+    values: dict
+    std: dict
+    value_names: list
+    value_cov: np.ndarray
+    value_jacobian: np.ndarray
+    tests: dict
+    residuals: np.ndarray
+    ds: np.ndarray
+    z: np.ndarray
+    rounds: Snooping
+    outliers: np.ndarray
+    warnings: list
+
+
+def _statistics(pairs: _Pairs, found: _Estimated, target, spec: ModelSpec, convention: str,
+                tests: Tests) -> _Statistics:
+    """The adjustment of ``found``, its values' propagation and the tests."""
+    param, transform = found.solution.param, found.transform
+    lam = noncentrality(tests.alpha0, tests.beta0)
+    adjustment = adjust(param, found.w, sigma0_apriori=found.test_sigma0, lambda0=lam,
+                        factor=found.factor)
     axes = spec.free_rotation_axes if spec.name in ("rigid", "similarity") else ()
 
     def values_of(T):
@@ -226,55 +291,69 @@ def _fit(source, target, model, method, match, known, tolerance, seed, ignore_ca
         exact=angle_rows(convention) if angle_rows is not None else None)
     if spec.fixed_scale is not None:  # shown as a value, but not estimated
         std = {k: v for k, v in std.items() if k not in ("scale", "ds_ppm")}
-    tests = snooping(adjustment, spec.dims, alpha0, beta0)
+    verdicts = snooping(adjustment, spec.dims, tests.alpha0, tests.beta0)
 
     residuals = _full_residuals(adjustment.residuals)
     ds = np.sqrt(np.einsum("ij,ij->i", residuals[:, :spec.dims], residuals[:, :spec.dims]))
     z = _largest_standardized(adjustment.standardized)
-    rounds = Snooping.single(adjustment, tests)
-    if outlier_threshold is None:
-        if robust_info is None:
-            rounds = _iterative_snooping(estimator, spec, solution, adjustment, tests,
-                                         sigma0_apriori, alpha0, beta0)
+    rounds = Snooping.single(adjustment, verdicts)
+    warnings = []
+    if tests.outlier_threshold is None:
+        if found.robust_info is None:
+            rounds = _iterative_snooping(found.estimator, spec, found.solution, adjustment,
+                                         verdicts, found.sigma0_apriori, tests.alpha0,
+                                         tests.beta0)
             if rounds.note:
                 warnings.append(rounds.note)
         outliers = rounds.flags
     else:
-        outliers = _nan_as_zero(z) > outlier_threshold
-    warnings += _uncontrolled(adjustment.redundancy, pairing, target, spec)
+        outliers = _nan_as_zero(z) > tests.outlier_threshold
+    warnings += _uncontrolled(adjustment.redundancy, pairs.pairing, target, spec)
     if adjustment.dof == 0:
         warnings.append("no redundancy (as many equations as parameters): the fit is exact "
                         "and sigma0, standard deviations and outlier tests are undefined")
+    return _Statistics(adjustment, values, std, value_names, value_cov, value_jacobian,
+                       verdicts, residuals, ds, z, rounds, outliers, warnings)
 
+
+def _result(pairs: _Pairs, found: _Estimated, stats: _Statistics, source, target,
+            spec: ModelSpec, method: str, matching: Matching, tests: Tests, convention: str,
+            job) -> FitResult:
+    """The :class:`FitResult` of a fit, its check points included."""
+    pairing, transform, adjustment = pairs.pairing, found.transform, stats.adjustment
+    sigma0_apriori, rounds, ds = found.sigma0_apriori, stats.rounds, stats.ds
     check = CheckPoints.none() if job[1] is None else check_points(
-        transform, *job[1], source, target, ignore_case=ignore_case, dims=spec.dims)
+        transform, *job[1], source, target, ignore_case=matching.ignore_case, dims=spec.dims)
     return FitResult(
         model=spec.name, method=method, match=pairing.mode, spec=spec, transform=transform,
         source_names=_taken(source.names, pairing.source_index),
         target_names=_taken(target.names, pairing.target_index),
-        how=pairing.how, residuals=residuals, ds=ds,
+        how=pairing.how, residuals=stats.residuals, ds=ds,
         rms=float(np.sqrt(np.mean(ds * ds))) if len(ds) else float("nan"),
         sum_sq=float(ds @ ds), sigma0=adjustment.sigma0, dof=adjustment.dof,
-        values=values, std=std, standardized=z, outliers=outliers,
-        outlier_threshold=outlier_threshold, unmatched_source=pairing.unmatched_source,
+        values=stats.values, std=stats.std, standardized=stats.z, outliers=stats.outliers,
+        outlier_threshold=tests.outlier_threshold, unmatched_source=pairing.unmatched_source,
         unmatched_target=pairing.unmatched_target, convention=convention,
-        iterations=iterations, history=history, warnings=[*pairing.warnings, *warnings],
-        weighted=w is not None,
-        notes=[*job[2], *notes, *check.notes()], target_coords=Q,
-        sigma0_apriori=sigma0_apriori, alpha=alpha, alpha0=alpha0, beta0=beta0,
-        global_test=(global_test(adjustment.vtpv, adjustment.dof, sigma0_apriori, alpha)
+        iterations=found.iterations, history=found.history,
+        warnings=[*pairing.warnings, *pairs.warnings, *found.warnings, *stats.warnings],
+        weighted=found.w is not None,
+        notes=[*job[2], *found.notes, *check.notes()], target_coords=pairs.Q,
+        sigma0_apriori=sigma0_apriori, alpha=tests.alpha, alpha0=tests.alpha0,
+        beta0=tests.beta0,
+        global_test=(global_test(adjustment.vtpv, adjustment.dof, sigma0_apriori, tests.alpha)
                      if sigma0_apriori is not None else None),
-        redundancy=adjustment.redundancy, w=adjustment.w, w_kind=tests["w_kind"],
-        w_critical=tests["w_critical"], point_statistic=rounds.statistic,
-        point_critical=tests["point_critical"], mdb=adjustment.mdb,
+        redundancy=adjustment.redundancy, w=adjustment.w, w_kind=stats.tests["w_kind"],
+        w_critical=stats.tests["w_critical"], point_statistic=rounds.statistic,
+        point_critical=stats.tests["point_critical"], mdb=adjustment.mdb,
         point_test_critical=rounds.critical, snooping_round=rounds.round,
-        snooping=rounds.summary(sigma0_apriori, alpha),
-        covariance=(value_names, value_cov),
-        centroid=centroid_parameters(param, adjustment.cov, transform),
-        robust=robust_info, units=job[0],
+        snooping=rounds.summary(sigma0_apriori, tests.alpha),
+        covariance=(stats.value_names, stats.value_cov),
+        centroid=centroid_parameters(found.solution.param, adjustment.cov, transform),
+        robust=found.robust_info, units=job[0],
         check=check,
-        _standardized_components=adjustment.standardized, _parametrization=param,
-        _qxx=adjustment.qxx, _weights=w, _value_jacobian=value_jacobian,
+        _standardized_components=adjustment.standardized,
+        _parametrization=found.solution.param,
+        _qxx=adjustment.qxx, _weights=found.w, _value_jacobian=stats.value_jacobian,
         _parameter_cov=adjustment.cov)
 
 
