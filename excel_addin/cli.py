@@ -28,11 +28,13 @@ import click
 import engine
 from engine.errors import CoordfitError, InputError
 from engine.exports import matrix_text
-from engine.params import unit_factor
+from engine.params import stored_precision, unit_factor
+from engine.result import finite_or_none
 
 from . import settings as schema
 from .books import MEASURED, REFERENCE
 from .jobs import describe, run_job
+from .layout import hv_verdict, tolerance_verdict
 from .pointio import (
     SEPARATORS,
     load_points,
@@ -44,7 +46,7 @@ from .pointio import (
     workbook_settings,
     write_points_csv,
 )
-from .safe_write import make_folder, write_text_atomically
+from .safe_write import make_folder, output_error, save_workbook, write_text_atomically
 from .textreport import format_number, summary_lines
 
 METAVARS = {"number": "NUMBER", "integer": "N", "text": "TEXT", "params": "NAMES",
@@ -122,8 +124,6 @@ def export_options(fn):
 
 def tolerance_lines(result, settings: dict) -> dict:
     """The dS and horizontal/vertical tolerance verdicts, when tolerances are set."""
-    from .layout import hv_verdict, tolerance_verdict
-
     out = {}
     if settings.get("tolerance") is not None:
         out["tolerance"] = tolerance_verdict(result, settings["tolerance"],
@@ -264,9 +264,6 @@ def apply_command(points, params_path, inverse, out_path, force, decimals, separ
         else:
             moved = engine.transformed(transform, pts.coords * f, label=pts.label)
         if as_json:
-            from engine.params import stored_precision
-            from engine.result import finite_or_none
-
             precision = (None if inverse else stored_precision(
                 data, pts.coords * f, None if pts.variances is None else pts.variances * f * f))
             rows = [{"name": n, "x": x, "y": y, "z": z, **(precision[k] if precision else {})}
@@ -287,7 +284,7 @@ def apply_command(points, params_path, inverse, out_path, force, decimals, separ
 
 @main.command("template")
 @click.argument("path", type=click.Path())
-@click.option("--example", is_flag=True, help="Fill in the first paper's Table 1.")
+@click.option("--example", is_flag=True, help="Fill in Li et al. 2015's Table 1.")
 @click.option("--measured", "measured_path", type=INPUT_FILE, default=None,
               help="Fill the Measured table with the points of this CSV/TXT file.")
 @click.option("--reference", "reference_path", type=INPUT_FILE, default=None,
@@ -299,7 +296,6 @@ def template_command(path, example, measured_path, reference_path, force, **opti
     point files and the settings given here (written to its Settings sheet)."""
     def run():
         from .template import build_template
-        from .workbook_io import save_workbook
 
         settings = cli_settings(options)
         if example and (measured_path or reference_path):
@@ -491,12 +487,11 @@ def lite_command(wheel, outdir, force):
               help="Overwrite example.xlsx and example_report.xlsx even when they are not "
                    "this command's own earlier outputs.")
 def demo_command(outdir, force):
-    """Build the example workbook (first paper's Table 1) and its report, print the summary."""
+    """Build the example workbook (Li et al. 2015's Table 1) and its report, print the summary."""
     def run():
         from .batch import own_output_title
         from .report import REPORT_TITLE, make_report
         from .template import build_template
-        from .workbook_io import save_workbook
 
         out = make_folder(outdir)
         book, report = out / "example.xlsx", out / "example_report.xlsx"
@@ -570,8 +565,6 @@ def _guarded(run, front_end: str = "cli") -> None:
 def _os_error_text(exc: OSError) -> str:
     """An operating-system error that no writer turned into a message: a file's is
     named by its path, one without a path was the standard output's."""
-    from .safe_write import output_error
-
     if exc.filename is None:
         return (f"standard output: cannot write ({exc.strerror or exc}); what was printed "
                 "is incomplete")
