@@ -35,7 +35,7 @@ from .units import factor
 
 ORTHONORMAL_TOL = 1e-9       # |R^T R - I|: a stored matrix keeps 15 digits
 AGREE_TOL = 1e-8             # relative agreement of the other views with the counting block
-_FIX = "use the parameters a coordfit fit wrote, unedited"
+_FIX = "use the parameters as coordfit wrote them, unedited"
 
 
 def transform_from_dict(data) -> Transform:

@@ -76,8 +76,8 @@ def read_point_table(path: str | Path, notes: list | None = None, *,
     label = path.name
     if path.suffix.lower() in WORKBOOK_SUFFIXES:
         raise InputError("this is a workbook, which this text reader does not read: give it "
-                         "to 'coordfit fit' or 'coordfit report' (template format), or save the "
-                         "points as CSV (name, x, y, z)", source=label)
+                         "as a workbook in the template format (its Measured and Reference "
+                         "tables), or save the points as CSV (name, x, y, z)", source=label)
     text = decode(read_limited(path), label)
     lines = text.splitlines()
     named = _named_separator(lines)

@@ -103,8 +103,8 @@ def test_file_errors(tmp_path):
     with pytest.raises(InputError, match="x.csv: this is not a text file"):
         engine.read_points(p)
     with pytest.raises(InputError, match="book.xlsx: this is a workbook, which this text reader "
-                                         "does not read: give it to 'coordfit fit' or 'coordfit "
-                                         "report'"):
+                                         "does not read: give it as a workbook in the template "
+                                         "format"):
         engine.read_points(tmp_path / "book.xlsx")
 
 

@@ -188,13 +188,13 @@ class StoredPipeline:
 
         if not isinstance(text, str) or not text.startswith("+proj=pipeline"):
             raise InputError("the parameter file's proj_string is not a PROJ pipeline: use the "
-                             "parameters a coordfit fit wrote, unedited")
+                             "parameters as coordfit wrote them, unedited")
         try:
             self._transformer = pyproj.Transformer.from_pipeline(text)
         except pyproj.exceptions.ProjError:
             grids = [t.split("=", 1)[1] for t in text.split() if t.startswith("+grids=")]
             why = (f"is the geoid grid it names ({', '.join(grids)}) still there?" if grids
-                   else "use the parameters a coordfit fit wrote, unedited")
+                   else "use the parameters as coordfit wrote them, unedited")
             raise InputError(f"PROJ cannot run the parameter file's proj_string: {why}") \
                 from None
         self.text = text
