@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from .errors import InputError
+from .name_index import NameIndex
 
 AXES = ("x", "y", "z")
 
@@ -108,7 +109,7 @@ class PointSet:
             raise InputError(f"expected an (n, 3) coordinate array, got shape {coords.shape}",
                              source=self.label or None)
         object.__setattr__(self, "coords", coords)
-        object.__setattr__(self, "names", tuple(str(n) for n in self.names))
+        object.__setattr__(self, "names", tuple(map(str, self.names)))
         if len(self.names) != len(coords):
             raise InputError(f"{len(self.names)} names for {len(coords)} points",
                              source=self.label or None)
@@ -153,18 +154,23 @@ class PointSet:
 
     def index(self, name: str) -> int:
         """Position of the point called ``name``."""
-        try:
-            return self._positions[name]
-        except KeyError:
-            raise KeyError(f"no point named {name!r} in {self.label or 'the point set'}") from None
+        position = self.name_index.position(name)
+        if position < 0:
+            raise KeyError(f"no point named {name!r} in {self.label or 'the point set'}")
+        return position
 
     @property
-    def _positions(self) -> dict:
-        cached = self.__dict__.get("_pos")
+    def name_index(self) -> NameIndex:
+        """The names hashed and sorted, for duplicate checks and joins (built once)."""
+        cached = self.__dict__.get("_name_index")
         if cached is None:
-            cached = {n: i for i, n in enumerate(self.names)}
-            object.__setattr__(self, "_pos", cached)
+            cached = NameIndex.of(self.names)
+            object.__setattr__(self, "_name_index", cached)
         return cached
+
+    def __getstate__(self) -> dict:
+        # string hashes differ between processes: the name index is rebuilt, not pickled
+        return {k: v for k, v in self.__dict__.items() if k != "_name_index"}
 
     def subset(self, indices: Sequence[int]) -> PointSet:
         """The points at ``indices``, in that order."""
@@ -571,13 +577,13 @@ def _check_finite(ps: PointSet) -> None:
 
 
 def _check_unique_names(ps: PointSet) -> None:
-    seen: dict[str, int] = {}
-    for name, row in zip(ps.names, ps.rows):
-        if name in seen:
-            raise InputError(
-                f"point name {name!r} appears twice (rows {seen[name]} and {row}): "
-                "rename one of them", source=ps.label or None, row=row, column="Name")
-        seen[name] = row
+    repeat = ps.name_index.first_repeat()
+    if repeat is not None:
+        first, again = repeat
+        name, row = ps.names[again], ps.rows[again]
+        raise InputError(
+            f"point name {name!r} appears twice (rows {ps.rows[first]} and {row}): "
+            "rename one of them", source=ps.label or None, row=row, column="Name")
 
 
 def _checked_covariance(ps: PointSet) -> np.ndarray:

@@ -89,11 +89,12 @@ def _known_pairs(source, target, known, ignore_case) -> Pairing:
     tgt_keys = normalised_names(target, ignore_case)
     s_idx, t_idx, how = list(by_name.source_index), list(by_name.target_index), list(by_name.how)
     for a, b in known:
-        i, j = src_keys.get(name_key(a, ignore_case)), tgt_keys.get(name_key(b, ignore_case))
-        if i is None:
+        i = src_keys.position(name_key(a, ignore_case))
+        j = tgt_keys.position(name_key(b, ignore_case))
+        if i < 0:
             raise InputError(f"known pair {a}={b}: no measured point is named {a!r}",
                              hint=(("known", None),))
-        if j is None:
+        if j < 0:
             raise InputError(f"known pair {a}={b}: no reference point is named {b!r}",
                              hint=(("known", None),))
         if i in s_idx or j in t_idx:

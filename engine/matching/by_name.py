@@ -18,11 +18,11 @@ from __future__ import annotations
 
 import re
 import unicodedata
-from itertools import repeat
 
 import numpy as np
 
 from ..errors import InputError, MatchError
+from ..name_index import NameIndex
 from ..points import PointSet
 from .pairing import Pairing
 
@@ -85,9 +85,29 @@ def near_miss_text(pairs, ignore_case: bool) -> str:
     return "; ".join(parts)
 
 
-def normalised_names(points: PointSet, ignore_case: bool) -> dict:
-    """Name key -> index; with ``ignore_case`` keys are trimmed, case-folded, in NFC and
-    without invisible characters (:func:`name_key`).
+def name_keys(names, ignore_case: bool) -> tuple:
+    """:func:`name_key` of each name; ASCII names (the usual ones) at C speed.
+
+    Examples
+    --------
+    >>> name_keys(("P1 ", " Ä​"), True)
+    ('p1', 'ä')
+    """
+    names = tuple(names)
+    if not ignore_case:
+        return names
+    # an ASCII name's key is the name stripped and lower-cased (NFC leaves it, it holds no
+    # invisible characters, and casefold is lower); the others take name_key
+    keys = list(map(str.lower, map(str.strip, names)))
+    for i in np.flatnonzero(~np.fromiter(map(str.isascii, names), dtype=bool,
+                                         count=len(names))):
+        keys[i] = name_key(names[i], True)
+    return tuple(keys)
+
+
+def normalised_names(points: PointSet, ignore_case: bool) -> NameIndex:
+    """The points' name keys (:func:`name_key`), indexed for lookups; with ``ignore_case``
+    keys are trimmed, case-folded, in NFC and without invisible characters.
 
     Raises
     ------
@@ -95,18 +115,16 @@ def normalised_names(points: PointSet, ignore_case: bool) -> dict:
         When two names become equal once trimmed and case-folded.
     """
     if not ignore_case:
-        return points._positions
-    keys: dict[str, int] = {}
-    for i, name in enumerate(points.names):
-        key = name_key(name, True)
-        if key in keys:
-            j = keys[key]
-            raise InputError(
-                f"point names {points.names[j]!r} (row {points.rows[j]}) and {name!r} "
-                f"(row {points.rows[i]}) are the same when case and spaces are ignored: "
-                "rename one, or match names exactly", source=points.label or None,
-                row=points.rows[i], column="Name")
-        keys[key] = i
+        return points.name_index
+    keys = NameIndex.of(name_keys(points.names, True))
+    repeat = keys.first_repeat()
+    if repeat is not None:
+        j, i = repeat
+        raise InputError(
+            f"point names {points.names[j]!r} (row {points.rows[j]}) and {points.names[i]!r} "
+            f"(row {points.rows[i]}) are the same when case and spaces are ignored: "
+            "rename one, or match names exactly", source=points.label or None,
+            row=points.rows[i], column="Name")
     return keys
 
 
@@ -128,13 +146,9 @@ def match_by_name(source: PointSet, target: PointSet, *, ignore_case: bool = Fal
         When no name appears in both sets and ``require`` is set.
     """
     src_keys = normalised_names(source, ignore_case)
-    positions = normalised_names(target, ignore_case)
-    # the keys are in source order (index i ascending); look all of them up at C speed
-    tgt = np.fromiter(map(positions.get, src_keys, repeat(-1)), dtype=np.intp,
-                      count=len(src_keys))
-    found = tgt >= 0
-    src_idx = np.fromiter(src_keys.values(), dtype=np.intp, count=len(src_keys))[found]
-    tgt_idx = tgt[found]
+    partner = src_keys.positions_in(normalised_names(target, ignore_case))
+    src_idx = np.flatnonzero(partner >= 0)  # source order
+    tgt_idx = partner[src_idx]
     pairing = Pairing.with_unmatched(source, target, src_idx, tgt_idx,
                                      ["name"] * len(src_idx), mode="name")
     near = (near_misses(pairing.unmatched_source, pairing.unmatched_target)
