@@ -34,6 +34,7 @@ bench: $(BIN)/coordfit
 	$(BIN)/python -m pip install --quiet -e '.[bench-open3d]' || echo "open3d not installed: the matching benchmark runs without its peer"
 	$(BIN)/python bench/bench_solvers.py
 	$(BIN)/python bench/bench_matching.py
+	$(BIN)/python bench/bench_names.py
 	$(BIN)/python bench/bench_report.py
 	$(BIN)/python bench/bench_udfs.py
 

@@ -8,6 +8,7 @@ reference join. The same runs again with a hash that collides all the time, so t
 exact paths the hashes fall back to are held to the same answers.
 """
 import pickle
+import re
 import unicodedata
 
 import numpy as np
@@ -54,6 +55,18 @@ def reference_join(source, target, ignore_case):
             [n for j, n in enumerate(target) if j not in paired_t])
 
 
+def reference_near_misses(source, target):
+    """Near-miss pairs as the matcher names them, name by name."""
+    def zeros(name):
+        return re.sub(r"(?<![0-9])0+(?=[0-9])", "", name_key(name, True))
+
+    found = []
+    for s in source:
+        hits = [(s, t, "case") for t in target if t != s and name_key(t, True) == name_key(s, True)]
+        found += hits or [(s, t, "zeros") for t in target if t != s and zeros(t) == zeros(s)]
+    return found
+
+
 def points(names, label):
     return engine.PointSet.from_array(np.zeros((len(names), 3)), names, label=label)
 
@@ -82,7 +95,8 @@ def check_join(source, target, ignore_case):
     assert list(zip(got.source_index.tolist(), got.target_index.tolist())) == pairs
     assert got.how == ["name"] * len(pairs)
     assert got.unmatched_source == alone_s and got.unmatched_target == alone_t
-    near = near_misses(alone_s, alone_t) if alone_s and alone_t else []
+    near = reference_near_misses(alone_s, alone_t)
+    assert near == (near_misses(alone_s, alone_t) if alone_s and alone_t else [])
     assert got.warnings == ([near_miss_text(near, ignore_case)] if near else [])
     if not pairs:
         with pytest.raises(MatchError):

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import re
 import unicodedata
+from operator import methodcaller
 
 import numpy as np
 
@@ -51,18 +52,26 @@ def near_misses(source_names, target_names) -> list[tuple[str, str, str]]:
     """Pairs (measured, reference, kind) of names that are not equal but nearly: equal
     once trimmed, case-folded, in NFC and without invisible characters (kind ``case``),
     or once leading zeros of numbers are dropped too (``zeros``: P7 and P07)."""
+    target_names, source_names = tuple(target_names), tuple(source_names)
+    t_keys, s_keys = name_keys(target_names, True), name_keys(source_names, True)
+    # keys equal once leading zeros are dropped are equal once every zero is: only names
+    # whose zero-free key appears on the other side can be near misses
+    t_loose, s_loose = (list(map(methodcaller("replace", "0", ""), k)) for k in (t_keys, s_keys))
+    common = set(t_loose).intersection(s_loose)
     by_key: dict = {}
-    for name in target_names:
-        by_key.setdefault(name_key(name, True), []).append(name)
-        by_key.setdefault(("zeros", LEADING_ZEROS.sub("", name_key(name, True))), []).append(name)
+    for name, key, loose in zip(target_names, t_keys, t_loose):
+        if loose in common:
+            by_key.setdefault(key, []).append(name)
+            by_key.setdefault(("zeros", LEADING_ZEROS.sub("", key)), []).append(name)
     found = []
-    for name in source_names:
-        key = name_key(name, True)
-        hits = [(t, "case") for t in by_key.get(key, ()) if t != name]
-        if not hits:
-            hits = [(t, "zeros") for t in by_key.get(("zeros", LEADING_ZEROS.sub("", key)), ())
-                    if t != name]
-        found += [(name, t, kind) for t, kind in hits]
+    for name, key, loose in zip(source_names, s_keys, s_loose):
+        if loose not in common:
+            continue
+        for kind, near in (("case", key), ("zeros", ("zeros", LEADING_ZEROS.sub("", key)))):
+            hits = [(name, t, kind) for t in by_key.get(near, ()) if t != name]
+            if hits:
+                found += hits
+                break
     return found
 
 
