@@ -223,8 +223,9 @@ def test_mirrored_plane_under_helmert2d_is_refused_as_a_mirror():
 
 def test_refusal_stops_before_the_whole_sample_budget():
     """Scaled points under the rigid model have no consensus: free matching gives up after
-    the samples that would find a quarter overlap, not after its whole budget."""
-    case = make_matching_case(2000, scale=1.7, seed=0)
+    the samples that would find a quarter overlap, not after its whole budget (a number
+    that does not depend on the size of the sets: 500 points cost a fifth of 2,000)."""
+    case = make_matching_case(500, scale=1.7, seed=0)
     with pytest.raises(MatchError) as err:
         engine.find_pairs(case.measured, case.reference, "free", spec=RIGID)
     samples = int(re.search(r"after (\d+) samples", str(err.value)).group(1))
