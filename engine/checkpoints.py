@@ -22,7 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .matching.by_name import name_key
+from .matching.by_name import name_keys
+from .name_index import NameIndex
 from .points import PointSet
 from .transform import Transform
 
@@ -61,6 +62,37 @@ class CheckPoints:
                 f"{', '.join(self.target_names)}; RMS dS {self.rms:.6g}"]
 
 
+def check_pairs(source_all: PointSet, target_all: PointSet, source_used: PointSet,
+                target_used: PointSet, *, ignore_case: bool = False
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Positions in ``source_all`` and ``target_all`` of the check points, in measured
+    order: names in both tables, and not used in both fits.
+
+    Examples
+    --------
+    >>> from engine.points import PointSet
+    >>> every = PointSet.from_array(np.eye(3), names=["a", "b", "c"])
+    >>> [i.tolist() for i in check_pairs(every, every, every.subset([0, 1]), every)]
+    [[2], [2]]
+    """
+    def index(points, reverse=False):
+        if not ignore_case and not reverse:
+            return points.name_index
+        keys = name_keys(points.names, ignore_case)
+        return NameIndex.of(keys[::-1] if reverse else keys)
+
+    every_s, every_t = index(source_all), index(target_all)
+    if every_t.first_repeat() is None:
+        at = every_s.positions_in(every_t)
+    else:  # reference names equal once case is ignored: the last of them
+        at = every_s.positions_in(index(target_all, reverse=True))
+        at = np.where(at >= 0, len(target_all) - 1 - at, -1)
+    used_in_both = ((every_s.positions_in(index(source_used)) >= 0)
+                    & (every_s.positions_in(index(target_used)) >= 0))
+    si = np.flatnonzero((at >= 0) & ~used_in_both)
+    return si, at[si]
+
+
 def check_points(transform: Transform, source_all: PointSet, target_all: PointSet,
                  source_used: PointSet, target_used: PointSet, *,
                  ignore_case: bool = False, dims: int = 3) -> CheckPoints:
@@ -68,17 +100,9 @@ def check_points(transform: Transform, source_all: PointSet, target_all: PointSe
 
     ``dims`` is 2 for a plane model, whose heights are not fitted (dZ is NaN).
     """
-    def key(name):
-        return name_key(name, ignore_case)
-
-    used_s = {key(n) for n in source_used.names}
-    used_t = {key(n) for n in target_used.names}
-    target_at = {key(n): i for i, n in enumerate(target_all.names)}
-    pairs = [(i, target_at[key(n)]) for i, n in enumerate(source_all.names)
-             if key(n) in target_at and not (key(n) in used_s and key(n) in used_t)]
-    si = np.array([p[0] for p in pairs], dtype=int)
-    ti = np.array([p[1] for p in pairs], dtype=int)
-    v = target_all.coords[ti] - transform.apply(source_all.coords[si]) if len(pairs) \
+    si, ti = check_pairs(source_all, target_all, source_used, target_used,
+                         ignore_case=ignore_case)
+    v = target_all.coords[ti] - transform.apply(source_all.coords[si]) if len(si) \
         else np.zeros((0, 3))
     if dims == 2:
         v[:, 2] = np.nan

@@ -4,8 +4,9 @@ Random name sets (shared and missing names, Unicode names, names that only diffe
 case, spaces, Unicode form, invisible characters or a trailing NUL, duplicates once
 case is ignored, empty sets) are matched with ``ignore_case`` off and on; the pairs,
 their order, the unmatched lists, the warnings and the errors must be those of the
-reference join. The same runs again with a hash that collides all the time, so the
-exact paths the hashes fall back to are held to the same answers.
+reference join; check points (names in both tables, not used in both fits) likewise.
+The same runs again with a hash that collides all the time, so the exact paths the
+hashes fall back to are held to the same answers.
 """
 import pickle
 import re
@@ -16,6 +17,7 @@ import pytest
 
 import engine
 import engine.name_index
+from engine.checkpoints import check_pairs
 from engine.errors import InputError, MatchError
 from engine.matching.by_name import match_by_name, name_key, name_keys, near_miss_text, near_misses
 from engine.name_index import NameIndex
@@ -188,3 +190,32 @@ def test_many_names_join_in_order_and_shuffled():
     expected = np.full(n, -1)
     expected[perm[: n // 2]] = np.arange(n // 2)
     assert (found == expected).all()
+
+
+def reference_check_pairs(source_all, target_all, source_used, target_used, ignore_case):
+    """Check points by dictionaries: names in both tables and not used in both fits."""
+    def key(name):
+        return name_key(name, ignore_case)
+
+    used_s = {key(n) for n in source_used}
+    used_t = {key(n) for n in target_used}
+    target_at = {key(n): j for j, n in enumerate(target_all)}  # the last of equal keys
+    return [(i, target_at[key(n)]) for i, n in enumerate(source_all)
+            if key(n) in target_at and not (key(n) in used_s and key(n) in used_t)]
+
+
+@pytest.mark.parametrize("ignore_case", [False, True])
+def test_check_points_pair_as_the_dictionary_join(hashing, ignore_case):
+    rng = np.random.default_rng(8)
+    for _ in range(60):
+        source = random_names(rng, int(rng.integers(0, 30)), near=bool(rng.integers(2)))
+        target = random_names(rng, int(rng.integers(0, 30)), near=bool(rng.integers(2)))
+        if rng.random() < 0.5:
+            target = [source[k] for k in rng.permutation(len(source))] + target[:3]
+            target = list(dict.fromkeys(target))
+        a, b = points(source, "measured"), points(target, "reference")
+        used_a = a.subset(np.flatnonzero(rng.random(len(source)) < 0.7))
+        used_b = b.subset(np.flatnonzero(rng.random(len(target)) < 0.7))
+        si, ti = check_pairs(a, b, used_a, used_b, ignore_case=ignore_case)
+        assert list(zip(si.tolist(), ti.tolist())) == reference_check_pairs(
+            source, target, used_a.names, used_b.names, ignore_case)
