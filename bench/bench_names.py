@@ -2,13 +2,14 @@
 pairs given.
 
 The problem is bench_solvers' (random similarity transform, 1 mm noise, coordinates of
-UTM size), with point names ``"0" .. "N-1"``, in two layouts: the reference table in the
-measured table's order, and the reference table shuffled with 1 % of the names missing
-from each table. For each, fresh point sets are built for every run (building them,
-which checks the names once, is timed apart and printed), then ``engine.fit`` runs
-matching by name, and with a :class:`~engine.Pairing` of the same pairs built
-beforehand. The two fits are timed alternately, best of ``--repeat``; matching alone
-(exact and with ``ignore_case``) is printed for information.
+UTM size), with point names ``"0" .. "N-1"`` (each table its own strings, as read from
+two files), in two layouts: the reference table in the measured table's order, and the
+reference table shuffled with 1 % of the names missing from each table. For each, fresh
+point sets are built for every run (building them, which checks the names once, is timed
+apart and printed), then ``engine.fit`` runs matching by name, and with a
+:class:`~engine.Pairing` of the same pairs built beforehand. The two fits are timed
+alternately, best of ``--repeat``; matching alone (exact and with ``ignore_case``) is
+printed for information.
 
 Goal: at N = 1e6 the fit by name costs <= 1.5x the same fit with the pairs given.
 
@@ -47,10 +48,10 @@ def main():
     n = args.size
     print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     p, q = make_problem(n)
-    names = [str(i) for i in range(n)]
     for label, perm, keep_s, keep_t in layouts(n):
-        src_names = [name if k else f"{name}-measured" for name, k in zip(names, keep_s)]
-        tgt_names = [names[i] if k else f"{names[i]}-reference" for i, k in zip(perm, keep_t)]
+        # each table's names are its own strings, as when read from two files
+        src_names = [str(i) if k else f"{i}-measured" for i, k in enumerate(keep_s)]
+        tgt_names = [str(i) if k else f"{i}-reference" for i, k in zip(perm, keep_t)]
         target_coords = q[perm]
 
         def point_sets():
