@@ -8,12 +8,13 @@ reference table shuffled with 1 % of the names missing from each table. For each
 point sets are built for every run (building them, which checks the names once, is timed
 apart and printed), then ``engine.fit`` runs matching by name, and with a
 :class:`~engine.Pairing` of the same pairs built beforehand. The two fits are timed
-alternately, best of ``--repeat``; matching alone (exact and with ``ignore_case``) is
+alternately, best of ``--repeat`` (on a shared machine the best run is the one least
+disturbed by other processes); matching alone (exact and with ``ignore_case``) is
 printed for information.
 
 Goal: at N = 1e6 the fit by name costs <= 1.5x the same fit with the pairs given.
 
-Run: ``python bench/bench_names.py [--size 1000000] [--repeat 3]``
+Run: ``python bench/bench_names.py [--size 1000000] [--repeat 5]``
 """
 from __future__ import annotations
 
@@ -43,7 +44,7 @@ def layouts(n, seed=1):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--size", type=int, default=1_000_000)
-    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--repeat", type=int, default=5)
     args = ap.parse_args()
     n = args.size
     print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
