@@ -40,7 +40,6 @@ import engine
 
 from .escaping import csv_text
 from .jobs import describe
-from .layout import tolerance_verdict
 from .report import REPORT_TITLE, make_report, save_rendered
 from .safe_write import (
     check_output,
@@ -52,6 +51,7 @@ from .safe_write import (
 )
 from .settings import defaults
 from .summary_layout import SUMMARY_COLUMNS, fit_columns, summary_layout
+from .verdicts import job_verdict
 
 SUMMARY_TITLE = "coordfit batch summary"
 OWN_TITLES = (REPORT_TITLE, SUMMARY_TITLE)
@@ -406,11 +406,8 @@ def run_job_row(job: Job, *, settings: dict, force: bool) -> dict:
                                           reference_path=job.second,
                                           settings=functools.partial(_given, settings))
         max_ds, name = result.max_ds
-        verdict = tolerance_verdict(result, book.settings["tolerance"],
-                                    check=bool(book.settings.get("check_in_verdict")))
         row.update(n_common=result.n_common, rms=result.rms, max_ds=max_ds,
-                   max_ds_point=name, verdict=verdict.split(":")[0]
-                   if verdict.startswith(("PASS", "FAIL")) else "",
+                   max_ds_point=name, verdict=job_verdict(result, book.settings).overall,
                    message="; ".join(book.notes), **fit_columns(result))
     except engine.CoordfitError as exc:
         front_end = "workbook" if job.second is None else "cli"

@@ -121,17 +121,11 @@ def export_options(fn):
 
 
 def tolerance_lines(result, settings: dict) -> dict:
-    """The dS and horizontal/vertical tolerance verdicts, when tolerances are set."""
-    from .layout import hv_verdict, tolerance_verdict
+    """The verdicts of the job's tolerances and limits that are set, then the overall
+    verdict (:func:`excel_addin.verdicts.job_verdict`)."""
+    from .verdicts import job_verdict
 
-    out = {}
-    if settings.get("tolerance") is not None:
-        out["tolerance"] = tolerance_verdict(result, settings["tolerance"],
-                                             check=bool(settings.get("check_in_verdict")))
-    if settings.get("h_tolerance") is not None or settings.get("v_tolerance") is not None:
-        out["h_v_tolerance"] = hv_verdict(result, settings.get("h_tolerance"),
-                                          settings.get("v_tolerance"))
-    return out
+    return job_verdict(result, settings).lines()
 
 
 def cli_settings(options: dict, base: dict | None = None) -> dict:

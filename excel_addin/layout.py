@@ -187,21 +187,34 @@ def global_test_text(result: FitResult) -> str:
             f"{g['lower']:.3f} .. {g['upper']:.3f} (alpha {g['alpha']:g})")
 
 
-def hv_verdict(result: FitResult, h_tol, v_tol) -> str:
-    """PASS / FAIL of dH and |dZ| against their tolerances (TBC site calibration style)."""
+def hv_verdict(result: FitResult, h_tol, v_tol, *, check: bool = False) -> str:
+    """PASS / FAIL of dH and |dZ| against their tolerances (TBC site calibration style;
+    with ``check``, the check points' dH and |dZ| count too)."""
     if h_tol is None and v_tol is None:
         return "no horizontal or vertical tolerance set"
+    dh, dz = result.dh, result.residuals[:, 2]
+    if check and len(result.check):
+        dh = np.concatenate([dh, result.check.dh])
+        dz = np.concatenate([dz, result.check.residuals[:, 2]])
     parts, failed = [], False
     if h_tol is not None:
-        over = int(np.sum(result.dh > h_tol))
+        over = int(np.sum(dh > h_tol))
         failed |= over > 0
         parts.append(f"{over} point(s) with dH > {h_tol:g}")
     if v_tol is not None:
-        dz = np.abs(np.nan_to_num(result.residuals[:, 2], nan=0.0))
+        dz = np.abs(np.nan_to_num(dz, nan=0.0))
         over = int(np.sum(dz > v_tol))
         failed |= over > 0
         parts.append(f"{over} point(s) with |dZ| > {v_tol:g}")
-    return ("FAIL: " if failed else "PASS: ") + ", ".join(parts)
+    scope = " (check points included)" if check and len(result.check) else ""
+    return ("FAIL: " if failed else "PASS: ") + ", ".join(parts) + scope
+
+
+def _verdict_text(result: FitResult, settings: dict) -> str:
+    """The job's overall verdict (every tolerance and limit), as every front end shows it."""
+    from .verdicts import job_verdict  # it builds on the verdicts above
+
+    return job_verdict(result, settings).text
 
 
 def _summary(result, settings, input_name, units, now, read_notes=()) -> SheetLayout:
@@ -243,7 +256,9 @@ def _summary(result, settings, input_name, units, now, read_notes=()) -> SheetLa
              ["H / V tolerance", clean(settings.get("h_tolerance")),
               clean(settings.get("v_tolerance")), units],
              ["H / V result", hv_verdict(result, settings.get("h_tolerance"),
-                                         settings.get("v_tolerance"))]]
+                                         settings.get("v_tolerance"),
+                                         check=bool(settings.get("check_in_verdict")))],
+             ["Verdict", _verdict_text(result, settings)]]
     rows += site_layout.summary_rows(result, units)
     T = result.transform
     if result.model != "affine":

@@ -39,6 +39,7 @@ from .jobs import describe, fit_pairs, job_pairs, run_job
 from .layout import PRECISION_KEYS, PRECISION_TITLES, cell_value
 from .settings import BY_NAME, parse_bool, validated
 from .tables import clean_cells, read_table
+from .verdicts import job_verdict
 from .vocabulary import unit_of
 
 
@@ -160,6 +161,7 @@ def fit_table(measured, reference, model=None, solver=None, settings=None) -> li
               "" if g is None else g["statistic"], "vTPv/sigma0^2"],
              ["suspect", result.suspect or "", "", ""]]
     rows += site_layout.function_rows(result)
+    rows += verdict_rows(result, s)
     if len(result.check):
         rows += [["n_check", len(result.check), "", ""],
                  ["check_rms", result.check.rms, "", unit]]
@@ -169,6 +171,14 @@ def fit_table(measured, reference, model=None, solver=None, settings=None) -> li
     rows += [["warning", w, "", ""] for w in result.warnings]
     rows += [["note", n, "", ""] for n in result.notes]
     return _cells(rows)
+
+
+def verdict_rows(result: engine.FitResult, settings: dict) -> list:
+    """``verdict`` (PASS, FAIL, or blank with no tolerance or limit set), then a row per
+    tolerance or limit judged, with its text."""
+    verdict = job_verdict(result, settings)
+    return [["verdict", verdict.overall, "", ""]] + [[part, text, "", ""]
+                                                    for part, text in verdict.parts.items()]
 
 
 @excel_errors("model")
