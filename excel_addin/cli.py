@@ -181,8 +181,10 @@ def fit_command(source, target, as_json, output_format, apply_path, out_path, se
         dst, dst_all = load_table(target, REFERENCE, notes, settings)
         if out_path and not apply_path:
             raise InputError("--out goes with --apply POINTS.csv")
-        result = run_job(src, dst, settings, measured_all=src_all, reference_all=dst_all)
-        applied = load_points(apply_path, MEASURED, notes) if apply_path else None
+        result = run_job(src, dst, settings, measured_all=src_all, reference_all=dst_all,
+                         notes=notes)
+        applied_notes: list = []  # of the points to transform, not of the fit
+        applied = load_points(apply_path, MEASURED, applied_notes) if apply_path else None
         moved = (result.moved(applied.coords, label=applied.label)
                  if applied is not None else None)
         decimals = settings["decimals"]
@@ -190,7 +192,7 @@ def fit_command(source, target, as_json, output_format, apply_path, out_path, se
             write_points_csv(out_path, applied.names, moved, force=force, decimals=decimals + 2,
                              inputs=(source, target, apply_path), separator=separator,
                              decimal_comma=decimal_comma)
-        _tell(notes, result)
+        _tell(result, applied_notes)
         verdicts = tolerance_lines(result, settings)
         shape = output_format or ("json" if as_json else "text")
         if shape == "proj":
@@ -370,7 +372,7 @@ def report_command(inputs, output, pdf, force, **options):
         out, result, book = make_report(inputs[0], output, force=force, reference_path=reference,
                                         settings=lambda base: cli_settings(options, base),
                                         pdf=pdf)
-        _tell(book.notes, result)
+        _tell(result)
         for line in summary_lines(result, source_label=MEASURED, target_label=REFERENCE,
                                   units=book.settings["units"]):
             click.echo(line)
@@ -518,9 +520,10 @@ def demo_command(outdir, force):
 
 
 # ---------------------------------------------------------------------- helpers
-def _tell(read_notes, result) -> None:
-    """The reader's notes (rows not read) and the fit's warnings and notes, on stderr."""
-    for note in [*read_notes, *result.notes]:
+def _tell(result, other_notes=()) -> None:
+    """The fit's notes (the readers' of its tables among them), then ``other_notes`` (of
+    files read beside the job's tables), and the fit's warnings, on stderr."""
+    for note in [*result.notes, *other_notes]:
         click.echo(f"coordfit: note: {note}", err=True)
     for warning in result.warnings:
         click.echo(f"coordfit: warning: {warning}", err=True)

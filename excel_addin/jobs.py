@@ -21,6 +21,7 @@ Examples
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 
 import engine
 from engine.errors import CoordfitError
@@ -32,24 +33,27 @@ from .site_job import fit_site_pairs, is_site, run_site_job, site_pairs
 
 def run_job(measured: engine.PointSet, reference: engine.PointSet, settings: dict,
             timings: dict | None = None, *, measured_all: engine.PointSet | None = None,
-            reference_all: engine.PointSet | None = None) -> engine.FitResult:
+            reference_all: engine.PointSet | None = None,
+            notes: Sequence[str] = ()) -> engine.FitResult:
     """Match and fit ``measured`` onto ``reference`` with validated ``settings``.
 
     The measured points are converted to the reference unit first (settings
     ``measured_units`` and ``reference_units``). Given every point of both tables
     (``measured_all``, ``reference_all``: those marked Use = N included), the
-    result carries the check points. ``timings``, when given, receives the
-    seconds spent matching and fitting.
+    result carries the check points. ``notes`` are what the readers of the tables
+    said (columns or rows not read): the result carries them, so every front end
+    shows them. ``timings``, when given, receives the seconds spent matching and
+    fitting.
     """
     if is_site(settings):
         return run_site_job(measured, reference, settings, timings, measured_all=measured_all,
-                            reference_all=reference_all)
+                            reference_all=reference_all, notes=notes)
     t0 = time.perf_counter()
     pairing = job_pairs(measured, reference, settings)
     t1 = time.perf_counter()
     every = None if measured_all is None or reference_all is None else (measured_all,
                                                                         reference_all)
-    result = fit_pairs(measured, reference, pairing, settings, every=every)
+    result = fit_pairs(measured, reference, pairing, settings, every=every, notes=notes)
     if timings is not None:
         timings["match"] = t1 - t0
         timings["fit"] = time.perf_counter() - t1
@@ -81,14 +85,15 @@ def job_pairs(measured: engine.PointSet, reference: engine.PointSet,
 
 
 def fit_pairs(measured: engine.PointSet, reference: engine.PointSet, pairing: engine.Pairing,
-              settings: dict, *, every: tuple | None = None) -> engine.FitResult:
+              settings: dict, *, every: tuple | None = None,
+              notes: Sequence[str] = ()) -> engine.FitResult:
     """The fit of a job's common points with every other setting; ``every`` (every point of
-    both tables) gives the result its check points."""
+    both tables) gives the result its check points, ``notes`` (the readers') go with it."""
     if is_site(settings):
-        return fit_site_pairs(measured, reference, pairing, settings, every=every)
+        return fit_site_pairs(measured, reference, pairing, settings, every=every, notes=notes)
     args = fit_arguments(settings)
     return engine.fit(measured, reference, pairing=pairing, units=job_units(settings),
-                      every=every,
+                      every=every, notes=notes,
                       **{k: v for k, v in args.items() if k not in MATCHING_ARGUMENTS})
 
 

@@ -44,14 +44,14 @@ def owned_name(title: str) -> str:
 def read_book(book) -> InputBook:
     """The template's tables and settings from an open workbook."""
     label = book.name
-    sets, raw = {}, {}
+    sets, raw, notes = {}, {}, []
     for name in TABLE_NAMES:
         rng = _table_range(book, name)
         rows = rng.value
         source = f"{label}, sheet {rng.sheet.name}"
         rows[0] = [str(v).strip() if v is not None else "" for v in rows[0]]
         raw[name] = rows
-        sets[name] = read_table(rows, first_row=rng.row, source=source)
+        sets[name] = read_table(rows, first_row=rng.row, source=source, notes=notes)
 
     def lookup(defined):
         try:
@@ -60,7 +60,7 @@ def read_book(book) -> InputBook:
             return None
         return cell.value, cell.sheet.name, cell.row
 
-    return book_of_tables(sets, settings_from(lookup, label), raw=raw)
+    return book_of_tables(sets, settings_from(lookup, label), raw=raw, notes=notes)
 
 
 def run(book) -> list:
@@ -69,7 +69,8 @@ def run(book) -> list:
     :func:`style_series` formats where xlwings can (xlwings Lite)."""
     data = read_book(book)
     result = run_job(data.measured, data.reference, data.settings,
-                     measured_all=data.measured_all, reference_all=data.reference_all)
+                     measured_all=data.measured_all, reference_all=data.reference_all,
+                     notes=data.notes)
     sheets = report_layout(result, data.measured_all, settings=data.settings,
                            input_name=book.name)
     plain = []

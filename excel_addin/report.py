@@ -54,9 +54,11 @@ PAGE_ROWS = 80  # sheets longer than this print on as many pages as they need
 
 
 def fit_book(book, timings: dict | None = None):
-    """Match and fit the points of an :class:`~excel_addin.books.InputBook`."""
+    """Match and fit the points of an :class:`~excel_addin.books.InputBook` (its readers'
+    notes go with the result)."""
     return run_job(book.measured, book.reference, book.settings, timings,
-                   measured_all=book.measured_all, reference_all=book.reference_all)
+                   measured_all=book.measured_all, reference_all=book.reference_all,
+                   notes=book.notes)
 
 
 def default_output(input_path) -> Path:
@@ -111,7 +113,7 @@ def write_report(book, result, output, *, force: bool, input_name: str, inputs=(
     """Lay out, render and save the report of ``result`` (atomically); returns the
     laid-out sheets."""
     sheets = report_layout(result, book.measured_all, settings=book.settings,
-                           input_name=input_name, raw_tables=book.raw, notes=book.notes)
+                           input_name=input_name, raw_tables=book.raw)
     with writing_to(output):  # the streamed sheets go through temporary files
         save_rendered(sheets, lambda wb: save_workbook(wb, output, force=force,
                                                        inputs=inputs))

@@ -74,9 +74,10 @@ def site_pairs(measured: engine.PointSet, reference: engine.PointSet,
 
 def fit_site_pairs(measured: engine.PointSet, reference: engine.PointSet,
                    pairing: engine.Pairing | None, settings: dict, *,
-                   every: tuple | None = None):
+                   every: tuple | None = None, notes=()):
     """The site fit of a job's common points (found here when ``pairing`` is None);
-    ``every`` (every point of both tables) gives the result its check points."""
+    ``every`` (every point of both tables) gives the result its check points, ``notes``
+    (the readers') go with it."""
     from engine.site import fit_site
 
     args = fit_arguments(checked(settings))
@@ -88,17 +89,18 @@ def fit_site_pairs(measured: engine.PointSet, reference: engine.PointSet,
                     units={"measured": None,
                            "reference": settings.get("reference_units") or None,
                            "results": settings.get("units") or None}, every=every,
+                    notes=notes,
                     **{k: args[k] for k in MATCHING + HORIZONTAL})
 
 
 def run_site_job(measured: engine.PointSet, reference: engine.PointSet, settings: dict,
                  timings: dict | None = None, *, measured_all: engine.PointSet | None = None,
-                 reference_all: engine.PointSet | None = None):
+                 reference_all: engine.PointSet | None = None, notes=()):
     """:func:`excel_addin.jobs.run_job` for a site calibration."""
     t0 = time.perf_counter()
     every = None if measured_all is None or reference_all is None else (measured_all,
                                                                         reference_all)
-    result = fit_site_pairs(measured, reference, None, settings, every=every)
+    result = fit_site_pairs(measured, reference, None, settings, every=every, notes=notes)
     if timings is not None:
         timings["match"] = 0.0
         timings["fit"] = time.perf_counter() - t0

@@ -123,10 +123,12 @@ def _fit(measured, reference, settings) -> engine.FitResult:
 
 @functools.lru_cache(maxsize=FIT_CACHE_SIZE)
 def _cached_fit(measured: tuple, reference: tuple, settings: tuple) -> engine.FitResult:
-    (m_used, m_every), (r_used, r_every) = (read_table(measured, source="measured range"),
-                                            read_table(reference, source="reference range"))
+    notes: list = []
+    (m_used, m_every), (r_used, r_every) = (
+        read_table(measured, source="measured range", notes=notes),
+        read_table(reference, source="reference range", notes=notes))
     return run_job(m_used, r_used, dict(settings), measured_all=m_every,
-                   reference_all=r_every)
+                   reference_all=r_every, notes=notes)
 
 
 def result_unit(result: engine.FitResult) -> str:

@@ -173,6 +173,14 @@ def corpus() -> list[Job]:
                     rows_of(names(8), ref),
                     {"model": "similarity", "fixed_scale": 1.0, "sigma0": 0.002,
                      "convention": "coordinate_frame", "units": "m"}))
+
+    ref, rng = site(6, 131)
+    T = SimilarityTransform.from_helmert(5.0, -3.0, 0.5, 0, 0, 15.0, 0.0)
+    commented = [row + [title] for row, title in zip(
+        rows_of(names(6), measured_of(T, ref, rng, 0.002)),
+        ["comment", "pillar", "nail", None, "bolt", "reset", "nail"])]
+    jobs.append(Job("rigid-comment-column", commented, rows_of(names(6), ref),
+                    {"model": "rigid", "units": "m"}))
     return jobs
 
 

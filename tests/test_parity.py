@@ -8,6 +8,7 @@ typed, the live Run script on a recorded book, and the xlwings Lite script throu
 xlwings' own script path.
 """
 import asyncio
+import dataclasses
 import json
 import math
 import os
@@ -35,6 +36,7 @@ from excel_addin.jobs import run_job  # noqa: E402
 from excel_addin.layout import cell_value, report_layout  # noqa: E402
 from excel_addin.pointio import load_table  # noqa: E402
 from excel_addin.report import make_report  # noqa: E402
+from excel_addin.tables import read_table  # noqa: E402
 from excel_addin.template import FORMULAS  # noqa: E402
 from excel_addin.textreport import summary_lines  # noqa: E402
 from excel_addin.udf_core import result_unit  # noqa: E402
@@ -70,8 +72,16 @@ def job(request, tmp_path_factory):
     path = write_job(request.param, tmp_path_factory.mktemp(request.param.name) / "job.xlsx")
     book = read_input(path)
     expected = run_job(book.measured, book.reference, book.settings,
-                       measured_all=book.measured_all, reference_all=book.reference_all)
+                       measured_all=book.measured_all, reference_all=book.reference_all,
+                       notes=book.notes)
     return path, book, expected
+
+
+def as_read_by(expected, book, notes: list):
+    """``expected`` as a front end that read the tables itself gets it: the same readers'
+    notes, each naming the source that front end read (a range, an open book)."""
+    assert [n.split(": ", 1)[1] for n in notes] == [n.split(": ", 1)[1] for n in book.notes]
+    return dataclasses.replace(expected, notes=[*notes, *expected.notes[len(book.notes):]])
 
 
 def cli(*args):
@@ -147,7 +157,7 @@ def test_report_cells(job, tmp_path):
     out, result, _ = make_report(path, tmp_path / "report.xlsx")
     wb = load_workbook(out)
     layout = report_layout(expected, book.measured_all, settings=book.settings,
-                           input_name=path.name, raw_tables=book.raw, notes=book.notes)
+                           input_name=path.name, raw_tables=book.raw)
     assert_sheets({ws.title: sheet_cells(ws) for ws in wb.worksheets}, layout,
                   [s.title for s in layout], "report")
     # and the cells hold run_job's numbers
@@ -158,7 +168,9 @@ def test_report_cells(job, tmp_path):
     same([r[6] for r in res], expected.ds.tolist(), "report dS")
     notes = [r[1] for r in wb["Summary"].iter_rows(values_only=True) if r[0] == "Note"]
     warnings = [r[1] for r in wb["Summary"].iter_rows(values_only=True) if r[0] == "Warning"]
-    assert notes == [*book.notes, *expected.notes] and warnings == expected.warnings
+    # the readers' notes are the result's (first, each once), as in every front end
+    assert notes == expected.notes and warnings == expected.warnings
+    assert notes[:len(book.notes)] == book.notes
 
 
 # ---------------------------------------------------------------------- the functions
@@ -210,6 +222,10 @@ def test_functions_with_the_templates_ranges(job):
     if len(expected.check):
         same(rows["check_rms"][1], expected.check.rms)
     # the table ends with the warnings and notes, a row each
+    range_notes: list = []
+    for rows, source in ((m, "measured range"), (ref, "reference range")):
+        read_table(rows, source=source, notes=range_notes)
+    expected = as_read_by(expected, book, range_notes)
     tail = [row[:2] for row in table if row[0] in ("warning", "note")]
     assert tail == ([["warning", w] for w in expected.warnings]
                     + [["note", n] for n in expected.notes])
@@ -366,12 +382,12 @@ def owned_cells(book) -> dict:
 
 
 def test_live_run_script_on_a_recorded_book(job):
-    path, _, expected = job
+    path, read, expected = job
     book = FakeBook(load_workbook(path))
     live.run(book)
     data = live.read_book(book)
-    layout = report_layout(expected, data.measured_all, settings=data.settings,
-                           input_name=book.name)
+    layout = report_layout(as_read_by(expected, read, data.notes), data.measured_all,
+                           settings=data.settings, input_name=book.name)
     assert_sheets(owned_cells(book), layout, live.OUTPUT_SHEETS, "live")
 
 
@@ -379,14 +395,14 @@ def test_lite_run_script_through_xlwings(job):
     """coordfit_run through xlwings' own script path, its charts as xlwings Lite draws them:
     the same sheets, and every chart with every series the classic Run script draws, each
     series' values being the report's cells."""
-    path, _, expected = job
+    path, read, expected = job
     book = lite_book(path)
     asyncio.run(xlwings.server.custom_scripts_call(live, "coordfit_run",
                                                    typehint_to_value={xw.Book: book}))
     assert book.app.alerts == []
     data = live.read_book(book)
-    layout = report_layout(expected, data.measured_all, settings=data.settings,
-                           input_name=book.name)
+    layout = report_layout(as_read_by(expected, read, data.notes), data.measured_all,
+                           settings=data.settings, input_name=book.name)
     cells = owned_cells(book)
     charts_layout = next(s for s in layout if s.title == "Charts")
     width = max(len(r) for r in charts_layout.rows)

@@ -88,7 +88,7 @@ def fit_site(measured: PointSet, reference: PointSet, *, crs: str, projection: s
              ignore_case: bool = False, pairing: Pairing | None = None,
              max_scale_ppm: float | None = None, max_slope_ppm: float | None = None,
              units: dict | None = None, every: tuple[PointSet, PointSet] | None = None,
-             **options) -> SiteResult:
+             notes=(), **options) -> SiteResult:
     """Calibrate a site: geographic ``measured`` points onto the grid ``reference``.
 
     Parameters
@@ -119,6 +119,8 @@ def fit_site(measured: PointSet, reference: PointSet, *, crs: str, projection: s
     every : (PointSet, PointSet), optional
         Every point of both tables (those kept out of the fit included): the points
         paired by name but not fitted are the result's check points.
+    notes : sequence of str
+        What the caller decided on the way (rows not read), kept with the result.
     **options
         Passed to :func:`engine.fit` for the horizontal adjustment (method, weights,
         locks, fixed scale, data snooping levels, ...); the levels and the a-priori
@@ -149,7 +151,8 @@ def fit_site(measured: PointSet, reference: PointSet, *, crs: str, projection: s
                          "it, 1 to check it); add points or use vertical = shift",
                          hint=(("vertical", "shift"),))
     try:
-        plane = fit(projected, reference, model="helmert2d", pairing=pairing, **options)
+        plane = fit(projected, reference, model="helmert2d", pairing=pairing, notes=notes,
+                    **options)
     except GeometryError as exc:
         if "handedness" in str(exc):
             order = "latitude, longitude" if lat_first(geographic_crs) else \
