@@ -26,6 +26,7 @@ from openpyxl.worksheet.datavalidation import DataValidation
 from openpyxl.worksheet.table import Table, TableStyleInfo
 
 import engine
+from engine import residual_columns
 
 from .books import MEASURED, REFERENCE
 from .escaping import put
@@ -210,15 +211,27 @@ def _validation(setting):
 TABLES = "Measured[#All], Reference[#All]"
 SETTINGS_NAME = "cf_settings"   # defined name of the Settings table (Setting, Value)
 FIT_CELL = "E2"                 # where the CF_TRANSFORM_PARAMS example finds CF_FIT's table
+def residuals_returned() -> str:
+    """What CF_RESIDUALS returns, from the residual table's own columns (its headers).
+
+    Examples
+    --------
+    >>> residuals_returned().split(", ")[:3]
+    ['measured', 'reference', 'dX']
+    """
+    heads = ", ".join(c.short for c in residual_columns.shown_in("function"))
+    return (f"{heads} per common point, then the check points (verdict "
+            f"{residual_columns.CHECK})")
+
+
 # function, example formula, what it returns
 FORMULAS = (
     ("CF_FIT", f"=CF_FIT({TABLES}, , , {SETTINGS_NAME})",
      "parameter, value, std dev, unit per parameter; then rms, sigma0, n_common, model, dof, "
-     "global_test, suspect, (n_check, check_rms), measured_units, reference_units, and a "
-     "warning / note row each"),
+     "global_test, suspect, verdict (and a row per tolerance or limit judged), (n_check, "
+     "check_rms), measured_units, reference_units, and a warning / note row each"),
     ("CF_RESIDUALS", f"=CF_RESIDUALS({TABLES}, , {SETTINGS_NAME})",
-     "measured, reference, dX, dY, dZ, dS, outlier, dH, redundancy, point test, critical, "
-     "verdict per common point, then the check points (verdict check)"),
+     residuals_returned()),
     ("CF_RMS", f"=CF_RMS({TABLES}, , {SETTINGS_NAME})",
      "one number: the RMS of the residual lengths dS"),
     ("CF_MATCH", f"=CF_MATCH({TABLES}, , , {SETTINGS_NAME})",

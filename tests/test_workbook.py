@@ -395,3 +395,21 @@ def test_a_workbook_saved_again_by_libreoffice_reads_the_same(example, tmp_path)
     for a, b in ((ours.measured_all, theirs.measured_all), (ours.reference, theirs.reference)):
         assert a.names == b.names and np.array_equal(a.coords, b.coords)
     assert theirs.settings == ours.settings
+
+
+def test_results_sheet_describes_the_columns_cf_residuals_returns(example):
+    """The Results sheet's description of CF_RESIDUALS lists the headers the function
+    returns, in order (round included), in the committed template too."""
+    from test_parity import workbook_ranges
+    from test_udfs import call
+
+    r = workbook_ranges(example)
+    header = call("cf_residuals", r["Measured[#All]"], r["Reference[#All]"], "",
+                  r["cf_settings"])[0]
+    assert "round" in header
+    for wb in (load_workbook(TEMPLATE), build_template(example=True)):
+        returns = {row[0]: row[2] for row in wb["Results"].iter_rows(min_row=2, max_row=7,
+                                                                      values_only=True)}
+        listed = returns["CF_RESIDUALS"].split(" per common point")[0].split(", ")
+        assert listed == header
+        assert returns["CF_RESIDUALS"].endswith("then the check points (verdict check)")
