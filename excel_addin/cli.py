@@ -51,6 +51,8 @@ METAVARS = {"number": "NUMBER", "integer": "N", "text": "TEXT", "params": "NAMES
             "probability": "P"}
 BATCH_FAILED_BASE = 100  # batch exit status: 100 + the number of inputs that failed
 DEMO_TITLE = "coordfit example"  # document title of the example workbook demo writes
+# and of its report: a report of another job at its path is not demo's to replace
+DEMO_REPORT_TITLE = "coordfit example report"
 
 
 class _Refused(click.ClickException):
@@ -490,13 +492,13 @@ def demo_command(outdir, force):
     """Build the example workbook (first paper's Table 1) and its report, print the summary."""
     def run():
         from .batch import own_output_title
-        from .report import REPORT_TITLE, make_report
+        from .report import make_report
         from .template import build_template
         from .workbook_io import save_workbook
 
         out = make_folder(outdir)
         book, report = out / "example.xlsx", out / "example_report.xlsx"
-        for path, title in ((book, DEMO_TITLE), (report, REPORT_TITLE)):
+        for path, title in ((book, DEMO_TITLE), (report, DEMO_REPORT_TITLE)):
             if not force and path.exists() and own_output_title(path, (title,)) is None:
                 raise InputError("the file exists and was not written by 'coordfit demo': "
                                  "move it away, choose another --outdir, or add --force",
@@ -504,7 +506,7 @@ def demo_command(outdir, force):
         example = build_template(example=True)
         example.properties.title = DEMO_TITLE
         save_workbook(example, book, force=True)
-        report, result, data = make_report(book, report, force=True)
+        report, result, data = make_report(book, report, force=True, title=DEMO_REPORT_TITLE)
         click.echo("Example: Li et al. (2015), Table 1, 8 points in mm, rigid model.")
         for method in ("rodrigues", "iterative"):
             res = engine.fit(data.measured, data.reference, model="rigid", method=method)

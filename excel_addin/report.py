@@ -69,13 +69,15 @@ def default_output(input_path) -> Path:
 
 def make_report(input_path, output_path=None, *, force: bool = False,
                 timings: dict | None = None, reference_path=None, settings=None,
-                pdf: bool = False):
+                pdf: bool = False, title: str = REPORT_TITLE):
     """Read, match, fit and write the report; returns (report path, FitResult, InputBook).
 
     ``input_path`` is a template workbook, or with ``reference_path`` the measured
     point file of a pair. ``settings(base)``, when given, makes the job's settings
     from the workbook's (or the defaults for a pair): a front end's overrides. With
     ``pdf`` the printed sheets also go to ``NAME_report.pdf`` (needs LibreOffice).
+    ``title`` is the document's title: a command that replaces only its own earlier
+    reports gives them a title of its own.
     """
     output = Path(output_path) if output_path else default_output(input_path)
     inputs = [input_path] + ([reference_path] if reference_path is not None else [])
@@ -96,7 +98,7 @@ def make_report(input_path, output_path=None, *, force: bool = False,
     result = fit_book(book, timings)
     t2 = time.perf_counter()
     sheets = write_report(book, result, output, force=force, input_name=input_name,
-                          inputs=inputs)
+                          inputs=inputs, title=title)
     if timings is not None:
         timings["write"] = time.perf_counter() - t2
     if pdf:
@@ -105,18 +107,19 @@ def make_report(input_path, output_path=None, *, force: bool = False,
         # the sheets meant for paper (a saved streamed workbook cannot be saved again)
         with writing_to(output.with_suffix(".pdf")):
             save_rendered([s for s in sheets if s.printed], lambda wb: write_pdf(
-                wb, output.with_suffix(".pdf"), force=force, inputs=inputs))
+                wb, output.with_suffix(".pdf"), force=force, inputs=inputs), title=title)
     return output, result, book
 
 
-def write_report(book, result, output, *, force: bool, input_name: str, inputs=()):
-    """Lay out, render and save the report of ``result`` (atomically); returns the
-    laid-out sheets."""
+def write_report(book, result, output, *, force: bool, input_name: str, inputs=(),
+                 title: str = REPORT_TITLE):
+    """Lay out, render and save the report of ``result`` (atomically) with the document
+    title ``title``; returns the laid-out sheets."""
     sheets = report_layout(result, book.measured_all, settings=book.settings,
                            input_name=input_name, raw_tables=book.raw)
     with writing_to(output):  # the streamed sheets go through temporary files
         save_rendered(sheets, lambda wb: save_workbook(wb, output, force=force,
-                                                       inputs=inputs))
+                                                       inputs=inputs), title=title)
     return sheets
 
 

@@ -311,6 +311,27 @@ def test_demo_keeps_a_users_file_with_a_reports_name(tmp_path):
     assert not (tmp_path / "out" / "example.xlsx").exists()
 
 
+def test_demo_keeps_another_jobs_report_at_its_reports_path(tmp_path):
+    """Every coordfit report carries the report title; demo's own carry theirs, so a
+    report of another job named example_report.xlsx is not demo's to replace."""
+    (tmp_path / "out").mkdir()
+    code, _, err = run_case(tmp_path, PAIR, ["report", "{d}/m.csv", "{d}/r.csv", "-o",
+                                             "{d}/out/example_report.xlsx"])
+    assert code == 0, err
+    theirs = tmp_path / "out" / "example_report.xlsx"
+    code, _, err = run_case(tmp_path, {}, ["demo", "--outdir", "{d}/out"],
+                            inputs=["out/example_report.xlsx"])
+    assert code == 2
+    assert one_error(err) == (f"{theirs}: the file exists and was not written by 'coordfit "
+                              "demo': move it away, choose another --outdir, or add --force")
+    assert not (tmp_path / "out" / "example.xlsx").exists()
+    code, _, err = run_case(tmp_path, {}, ["demo", "--outdir", "{d}/out", "--force"])
+    assert code == 0, err
+    assert load_workbook(theirs).properties.title == "coordfit example report"
+    code, _, err = run_case(tmp_path, {}, ["demo", "--outdir", "{d}/out"])
+    assert code == 0, err  # now demo's own: replaced without --force
+
+
 # ---------------------------------------------------------------------- batch faults
 def test_batch_full_disk_at_the_summary_writes_neither_and_lists_the_failures(tmp_path,
                                                                              monkeypatch):
