@@ -31,6 +31,7 @@ from __future__ import annotations
 import codecs
 import csv
 import io
+import math
 import re
 from pathlib import Path
 
@@ -194,13 +195,19 @@ def _check_field_counts(rows: list, first: int, header_columns: dict | None, sep
                          'space in double quotes ("BM 1"), or add a header line',
                          source=label, row=n)
     if separator == "space" and data and all(len(r) == 5 for _, r in data) and all(
-            number_text(r[0]) is None and re.fullmatch(r"[+-]?[0-9]+", r[1])
+            not _finite_number(r[0]) and re.fullmatch(r"[+-]?[0-9]+", r[1])
             for _, r in data):
         n, r = data[0]
         raise InputError(f"the line {' '.join(r)!r} has 5 fields: is {r[0] + ' ' + r[1]!r} a "
                          f"name with a space, or is {r[4]!r} a sigma? Write the name in double "
                          f'quotes ("{r[0]} {r[1]}"), or add a header line (name x y z sigma)',
                          source=label, row=n)
+
+
+def _finite_number(text: str) -> bool:
+    """Whether ``text`` is a finite number (``INF`` or ``nan`` can only be a name here)."""
+    value = number_text(text)
+    return value is not None and math.isfinite(value)
 
 
 def read_limited(path: Path, limit: int | None = None) -> bytes:

@@ -34,7 +34,6 @@ from engine.result import finite_or_none
 from . import settings as schema
 from .books import MEASURED, REFERENCE
 from .jobs import describe, run_job
-from .layout import hv_verdict, tolerance_verdict
 from .pointio import (
     SEPARATORS,
     load_points,
@@ -48,11 +47,14 @@ from .pointio import (
 )
 from .safe_write import make_folder, output_error, save_workbook, write_text_atomically
 from .textreport import format_number, summary_lines
+from .verdicts import job_verdict
 
 METAVARS = {"number": "NUMBER", "integer": "N", "text": "TEXT", "params": "NAMES",
             "probability": "P"}
 BATCH_FAILED_BASE = 100  # batch exit status: 100 + the number of inputs that failed
 DEMO_TITLE = "coordfit example"  # document title of the example workbook demo writes
+# and of its report: a report of another job at its path is not demo's to replace
+DEMO_REPORT_TITLE = "coordfit example report"
 
 
 class _Refused(click.ClickException):
@@ -123,15 +125,9 @@ def export_options(fn):
 
 
 def tolerance_lines(result, settings: dict) -> dict:
-    """The dS and horizontal/vertical tolerance verdicts, when tolerances are set."""
-    out = {}
-    if settings.get("tolerance") is not None:
-        out["tolerance"] = tolerance_verdict(result, settings["tolerance"],
-                                             check=bool(settings.get("check_in_verdict")))
-    if settings.get("h_tolerance") is not None or settings.get("v_tolerance") is not None:
-        out["h_v_tolerance"] = hv_verdict(result, settings.get("h_tolerance"),
-                                          settings.get("v_tolerance"))
-    return out
+    """The verdicts of the job's tolerances and limits that are set, then the overall
+    verdict (:func:`excel_addin.verdicts.job_verdict`)."""
+    return job_verdict(result, settings).lines()
 
 
 def cli_settings(options: dict, base: dict | None = None) -> dict:
@@ -187,8 +183,10 @@ def fit_command(source, target, as_json, output_format, apply_path, out_path, se
         dst, dst_all = load_table(target, REFERENCE, notes, settings)
         if out_path and not apply_path:
             raise InputError("--out goes with --apply POINTS.csv")
-        result = run_job(src, dst, settings, measured_all=src_all, reference_all=dst_all)
-        applied = load_points(apply_path, MEASURED, notes) if apply_path else None
+        result = run_job(src, dst, settings, measured_all=src_all, reference_all=dst_all,
+                         notes=notes)
+        applied_notes: list = []  # of the points to transform, not of the fit
+        applied = load_points(apply_path, MEASURED, applied_notes) if apply_path else None
         moved = (result.moved(applied.coords, label=applied.label)
                  if applied is not None else None)
         decimals = settings["decimals"]
@@ -196,7 +194,7 @@ def fit_command(source, target, as_json, output_format, apply_path, out_path, se
             write_points_csv(out_path, applied.names, moved, force=force, decimals=decimals + 2,
                              inputs=(source, target, apply_path), separator=separator,
                              decimal_comma=decimal_comma)
-        _tell(notes, result)
+        _tell(result, applied_notes)
         verdicts = tolerance_lines(result, settings)
         shape = output_format or ("json" if as_json else "text")
         if shape == "proj":
@@ -372,7 +370,7 @@ def report_command(inputs, output, pdf, force, **options):
         out, result, book = make_report(inputs[0], output, force=force, reference_path=reference,
                                         settings=lambda base: cli_settings(options, base),
                                         pdf=pdf)
-        _tell(book.notes, result)
+        _tell(result)
         for line in summary_lines(result, source_label=MEASURED, target_label=REFERENCE,
                                   units=book.settings["units"]):
             click.echo(line)
@@ -490,12 +488,12 @@ def demo_command(outdir, force):
     """Build the example workbook (Li et al. 2015's Table 1) and its report, print the summary."""
     def run():
         from .batch import own_output_title
-        from .report import REPORT_TITLE, make_report
+        from .report import make_report
         from .template import build_template
 
         out = make_folder(outdir)
         book, report = out / "example.xlsx", out / "example_report.xlsx"
-        for path, title in ((book, DEMO_TITLE), (report, REPORT_TITLE)):
+        for path, title in ((book, DEMO_TITLE), (report, DEMO_REPORT_TITLE)):
             if not force and path.exists() and own_output_title(path, (title,)) is None:
                 raise InputError("the file exists and was not written by 'coordfit demo': "
                                  "move it away, choose another --outdir, or add --force",
@@ -503,7 +501,7 @@ def demo_command(outdir, force):
         example = build_template(example=True)
         example.properties.title = DEMO_TITLE
         save_workbook(example, book, force=True)
-        report, result, data = make_report(book, report, force=True)
+        report, result, data = make_report(book, report, force=True, title=DEMO_REPORT_TITLE)
         click.echo("Example: Li et al. (2015), Table 1, 8 points in mm, rigid model.")
         for method in ("rodrigues", "iterative"):
             res = engine.fit(data.measured, data.reference, model="rigid", method=method)
@@ -519,9 +517,10 @@ def demo_command(outdir, force):
 
 
 # ---------------------------------------------------------------------- helpers
-def _tell(read_notes, result) -> None:
-    """The reader's notes (rows not read) and the fit's warnings and notes, on stderr."""
-    for note in [*read_notes, *result.notes]:
+def _tell(result, other_notes=()) -> None:
+    """The fit's notes (the readers' of its tables among them), then ``other_notes`` (of
+    files read beside the job's tables), and the fit's warnings, on stderr."""
+    for note in [*result.notes, *other_notes]:
         click.echo(f"coordfit: note: {note}", err=True)
     for warning in result.warnings:
         click.echo(f"coordfit: warning: {warning}", err=True)

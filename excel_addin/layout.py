@@ -27,6 +27,7 @@ from . import settings as schema
 from . import site_layout
 from .chart_layout import charts_sheet
 from .sheet import SheetLayout, number_format
+from .verdicts import hv_verdict, job_verdict, tolerance_verdict
 from .vocabulary import label, shown_parameters, unit_of
 
 
@@ -106,33 +107,6 @@ def _state_unit(sheet: SheetLayout, units: str) -> None:
     header[col] = f"Unit: {units}"
 
 
-def tolerance_verdict(result: FitResult, tolerance, *, check: bool = False) -> str:
-    """PASS / FAIL of the largest dS against the tolerance (with ``check``, the check
-    points' dS count too)."""
-    if tolerance is None:
-        return "no tolerance set"
-    ds, names = _verdict_points(result, check)
-    if not len(ds):
-        return "no points to judge"
-    worst = int(np.nanargmax(ds)) if np.isfinite(ds).any() else 0
-    max_ds, name = float(ds[worst]), names[worst]
-    scope = " (check points included)" if check and len(result.check) else ""
-    if max_ds <= tolerance:
-        return f"PASS: max dS {max_ds:.4f} <= tolerance {tolerance:g}{scope}"
-    over = int(np.sum(ds > tolerance))
-    return (f"FAIL: {over} point(s) above tolerance {tolerance:g}, worst {name} "
-            f"({max_ds:.4f}){scope}")
-
-
-def _verdict_points(result: FitResult, check: bool):
-    """dS and names of the points a verdict judges."""
-    ds, names = result.ds, list(result.target_names)
-    if check and len(result.check):
-        ds = np.concatenate([ds, result.check.ds])
-        names += list(result.check.target_names)
-    return ds, names
-
-
 def centroid_rows(result: FitResult, units: str) -> list:
     """The translation about the measured centroid (Molodensky-Badekas) with its std devs."""
     mb = result.centroid
@@ -161,21 +135,9 @@ def global_test_text(result: FitResult) -> str:
             f"{g['lower']:.3f} .. {g['upper']:.3f} (alpha {g['alpha']:g})")
 
 
-def hv_verdict(result: FitResult, h_tol, v_tol) -> str:
-    """PASS / FAIL of dH and |dZ| against their tolerances (TBC site calibration style)."""
-    if h_tol is None and v_tol is None:
-        return "no horizontal or vertical tolerance set"
-    parts, failed = [], False
-    if h_tol is not None:
-        over = int(np.sum(result.dh > h_tol))
-        failed |= over > 0
-        parts.append(f"{over} point(s) with dH > {h_tol:g}")
-    if v_tol is not None:
-        dz = np.abs(np.nan_to_num(result.residuals[:, 2], nan=0.0))
-        over = int(np.sum(dz > v_tol))
-        failed |= over > 0
-        parts.append(f"{over} point(s) with |dZ| > {v_tol:g}")
-    return ("FAIL: " if failed else "PASS: ") + ", ".join(parts)
+def _verdict_text(result: FitResult, settings: dict) -> str:
+    """The job's overall verdict (every tolerance and limit), as every front end shows it."""
+    return job_verdict(result, settings).text
 
 
 def _summary(result, settings, input_name, units, now, read_notes=()) -> SheetLayout:
@@ -217,7 +179,9 @@ def _summary(result, settings, input_name, units, now, read_notes=()) -> SheetLa
              ["H / V tolerance", clean(settings.get("h_tolerance")),
               clean(settings.get("v_tolerance")), units],
              ["H / V result", hv_verdict(result, settings.get("h_tolerance"),
-                                         settings.get("v_tolerance"))]]
+                                         settings.get("v_tolerance"),
+                                         check=bool(settings.get("check_in_verdict")))],
+             ["Verdict", _verdict_text(result, settings)]]
     rows += site_layout.summary_rows(result, units)
     T = result.transform
     if result.model != "affine":

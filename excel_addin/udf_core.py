@@ -41,6 +41,7 @@ from .jobs import describe, fit_pairs, job_pairs, run_job
 from .layout import PRECISION_KEYS, PRECISION_TITLES, cell_value
 from .settings import BY_NAME, parse_bool, validated
 from .tables import clean_cells, read_table
+from .verdicts import job_verdict
 from .vocabulary import unit_of
 
 
@@ -124,10 +125,12 @@ def _fit(measured, reference, settings) -> engine.FitResult:
 
 @functools.lru_cache(maxsize=FIT_CACHE_SIZE)
 def _cached_fit(measured: tuple, reference: tuple, settings: tuple) -> engine.FitResult:
-    (m_used, m_every), (r_used, r_every) = (read_table(measured, source="measured range"),
-                                            read_table(reference, source="reference range"))
+    notes: list = []
+    (m_used, m_every), (r_used, r_every) = (
+        read_table(measured, source="measured range", notes=notes),
+        read_table(reference, source="reference range", notes=notes))
     return run_job(m_used, r_used, dict(settings), measured_all=m_every,
-                   reference_all=r_every)
+                   reference_all=r_every, notes=notes)
 
 
 def result_unit(result: engine.FitResult) -> str:
@@ -162,6 +165,7 @@ def fit_table(measured, reference, model=None, solver=None, settings=None) -> li
               "" if g is None else g["statistic"], "vTPv/sigma0^2"],
              ["suspect", result.suspect or "", "", ""]]
     rows += site_layout.function_rows(result)
+    rows += verdict_rows(result, s)
     if len(result.check):
         rows += [["n_check", len(result.check), "", ""],
                  ["check_rms", result.check.rms, "", unit]]
@@ -171,6 +175,14 @@ def fit_table(measured, reference, model=None, solver=None, settings=None) -> li
     rows += [["warning", w, "", ""] for w in result.warnings]
     rows += [["note", n, "", ""] for n in result.notes]
     return _cells(rows)
+
+
+def verdict_rows(result: engine.FitResult, settings: dict) -> list:
+    """``verdict`` (PASS, FAIL, or blank with no tolerance or limit set), then a row per
+    tolerance or limit judged, with its text."""
+    verdict = job_verdict(result, settings)
+    return [["verdict", verdict.overall, "", ""]] + [[part, text, "", ""]
+                                                    for part, text in verdict.parts.items()]
 
 
 @excel_errors("model")

@@ -38,6 +38,11 @@ CASES = [
      "m.txt, row 1: the line 'BM 1 354.25 -2187.94 -1115.67' has 5 fields: is 'BM 1' a name "
      "with a space, or is '-1115.67' a sigma? Write the name in double quotes (\"BM 1\"), or "
      "add a header line (name x y z sigma)"),
+    ("names-with-spaces-headerless-that-read-as-infinity", {
+        "m.txt": lines([[f"INF {k + 1}", *r[1:]] for k, r in enumerate(M_ROWS)], " "),
+        "r.txt": SPACED["r.txt"]}, ["fit", "{d}/m.txt", "{d}/r.txt"], 2,
+     "m.txt, row 1: the line 'INF 1 354.25 -2187.94 -1115.67' has 5 fields: is 'INF 1' a "
+     "name with a space, or is '-1115.67' a sigma?"),
     ("one-name-with-a-space", {"m.txt": lines([["BM 1", *M_ROWS[0][1:]], *M_ROWS[1:]], " "),
                                "r.txt": lines(R_ROWS, " ")}, ["fit", "{d}/m.txt", "{d}/r.txt"], 2,
      "m.txt, row 2: the line has 4 fields where row 1 has 5 (name, x, y, z, sigma): give every "
