@@ -43,6 +43,17 @@ CASES = [
         "r.txt": SPACED["r.txt"]}, ["fit", "{d}/m.txt", "{d}/r.txt"], 2,
      "m.txt, row 1: the line 'INF 1 354.25 -2187.94 -1115.67' has 5 fields: is 'INF 1' a "
      "name with a space, or is '-1115.67' a sigma?"),
+    # names that look the same but are not: a zero-width space, NFD against NFC
+    ("names-with-a-zero-width-space", {
+        "m.csv": "name,x,y,z\n" + lines([[r[0][0] + "\u200b" + r[0][1:], *r[1:]]
+                                         for r in M_ROWS]),
+        "r.csv": R_TEXT}, FIT, 4,
+     "m.csv and r.csv; measured / reference names that differ only in case, spaces, Unicode "
+     "form or invisible characters are not paired: 'm\\u200b1' / 'm1', 'm\\u200b2' / 'm2'"),
+    ("names-in-nfd-against-nfc", {
+        "m.csv": "name,x,y,z\n" + lines([["Pe\u0301" + r[0], *r[1:]] for r in M_ROWS]),
+        "r.csv": "name,x,y,z\n" + lines([["P\u00e9" + r[0], *r[1:]] for r in R_ROWS])}, FIT, 4,
+     "not paired: 'Pe\\u0301m1' / 'P\\xe9m1', 'Pe\\u0301m2' / 'P\\xe9m2'"),
     ("one-name-with-a-space", {"m.txt": lines([["BM 1", *M_ROWS[0][1:]], *M_ROWS[1:]], " "),
                                "r.txt": lines(R_ROWS, " ")}, ["fit", "{d}/m.txt", "{d}/r.txt"], 2,
      "m.txt, row 2: the line has 4 fields where row 1 has 5 (name, x, y, z, sigma): give every "

@@ -75,10 +75,17 @@ def near_misses(source_names, target_names) -> list[tuple[str, str, str]]:
     return found
 
 
+def _shown(name: str, other: str) -> str:
+    """``name`` quoted, with its code points escaped where it would look like ``other``
+    (NFD against NFC: ``'Pe\\u0301'`` beside ``'P\\xe9'``)."""
+    same_look = unicodedata.normalize("NFC", name) == unicodedata.normalize("NFC", other)
+    return ascii(name) if same_look else repr(name)
+
+
 def near_miss_text(pairs, ignore_case: bool) -> str:
     """What to say of near-miss name pairs (see :func:`near_misses`)."""
     def listed(kind):
-        shown = [f"{s!r} / {t!r}" for s, t, k in pairs if k == kind]
+        shown = [f"{_shown(s, t)} / {_shown(t, s)}" for s, t, k in pairs if k == kind]
         more = len(shown) - NAMED_PAIRS
         return ", ".join(shown[:NAMED_PAIRS]) + (f" and {more} more" if more > 0 else "")
 
