@@ -54,6 +54,12 @@ def checked(settings: dict) -> dict:
         raise InputError(f"setting measured_units is {settings['measured_units']!r}: the site "
                          "model's measured table is in degrees and metres; leave it blank",
                          hint=(("measured_units", None),))
+    if settings.get("reference_units") not in (None, "", "m"):
+        # the projection, the vertical offset and the PROJ pipeline are in metres
+        raise InputError(f"setting reference_units is {settings['reference_units']!r}: the "
+                         "site model's grid is in metres (the projection and the PROJ "
+                         "pipeline work in metres); give the grid in metres and leave "
+                         "reference_units blank or m", hint=(("reference_units", None),))
     return settings
 
 

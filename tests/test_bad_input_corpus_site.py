@@ -125,6 +125,12 @@ CASES = [
     ("site-with-measured-units", PAIR, SITE + ["--measured-units", "mm"], 2,
      "setting measured_units is 'mm': the site model's measured table is in degrees and "
      "metres; leave it blank"),
+    ("site-grid-in-us-feet", PAIR, SITE + ["--reference-units", "usft"], 2,
+     "setting reference_units is 'usft': the site model's grid is in metres (the projection "
+     "and the PROJ pipeline work in metres); give the grid in metres and leave "
+     "reference_units blank or m"),
+    ("site-grid-in-feet", PAIR, SITE + ["--reference-units", "ft"], 2,
+     "setting reference_units is 'ft': the site model's grid is in metres"),
     ("vertical-unknown", PAIR, SITE + ["--vertical", "tilted"], 2,
      "Invalid value for '--vertical': 'tilted' is not one of 'plane', 'shift', 'none'"),
     ("apply-edited-site-params",
