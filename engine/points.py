@@ -63,6 +63,9 @@ _HEADER_ALIASES = {
     "use": {"use", "used", "use y/n", "in fit"},
 }
 PER_AXIS = ("sigma_x", "sigma_y", "sigma_z")
+# the titles of x and y that make them latitude and longitude (``PointSet.lat_lon_titled``)
+LATITUDE_TITLES = frozenset({"lat", "latitude"})
+LONGITUDE_TITLES = frozenset({"lon", "long", "longitude"})
 COVARIANCES = {"sigma_xy": (0, 1), "sigma_xz": (0, 2), "sigma_yz": (1, 2)}
 # columns whose title may carry a length unit in brackets (``Sigma [mm]``, ``X (m)``)
 UNIT_COLUMNS = frozenset(AXES) | {"sigma", *PER_AXIS}
@@ -97,6 +100,10 @@ class PointSet:
     covariance : ndarray, shape (n, 3, 3), optional
         Full covariance of each point when it has covariances as well as sigmas
         (``sigma_xy, sigma_xz, sigma_yz``); the weights are then ``1 / sigma_x**2``, ...
+    lat_lon_titled : bool
+        x and y were read from columns titled latitude and longitude (``lat``, ``lon``,
+        ...): x is the latitude and y the longitude, in whichever order the columns
+        stood; a CRS that holds longitude first needs them swapped.
 
     Examples
     --------
@@ -112,6 +119,7 @@ class PointSet:
     rows: tuple = field(default=())
     from_sigmas: bool = False
     covariance: np.ndarray | None = None
+    lat_lon_titled: bool = False
 
     def __post_init__(self):
         coords = np.asarray(self.coords, dtype=float)
@@ -188,6 +196,7 @@ class PointSet:
             rows=tuple(self.rows[i] for i in idx),
             from_sigmas=self.from_sigmas,
             covariance=None if self.covariance is None else self.covariance[idx],
+            lat_lon_titled=self.lat_lon_titled,
         )
 
     def scaled(self, factor: float) -> PointSet:
@@ -205,7 +214,7 @@ class PointSet:
                         weights=None if self.weights is None else self.weights / factor ** 2,
                         label=self.label, rows=self.rows, from_sigmas=self.from_sigmas,
                         covariance=None if self.covariance is None
-                        else self.covariance * factor ** 2)
+                        else self.covariance * factor ** 2, lat_lon_titled=self.lat_lon_titled)
 
     # ------------------------------------------------------------------ builders
     @classmethod
@@ -384,7 +393,8 @@ class PointSet:
         return cls(names=tuple(names), coords=plain if plain is not None else
                    np.array(coords, dtype=float), weights=w,
                    label=label, rows=tuple(line_numbers),
-                   from_sigmas=w is not None and weight_key != "weight", covariance=covariance)
+                   from_sigmas=w is not None and weight_key != "weight", covariance=covariance,
+                   lat_lon_titled=has_header and _lat_lon_titles(rows[lead], columns))
 
 
 # ---------------------------------------------------------------------- helpers
@@ -442,6 +452,14 @@ def number_text(text: str, decimal: str = ".") -> float | None:
         return None
     # what float takes besides ASCII digits, sign, point, exponent and inf / nan
     return None if "_" in text or not text.isascii() else value
+
+
+def _lat_lon_titles(titles, columns: dict) -> bool:
+    """Whether the header ``titles`` name the x and y columns latitude and longitude."""
+    def title(key):
+        pos = columns[key]
+        return _title_parts(titles[pos] if pos < len(titles) else None)[0]
+    return title("x") in LATITUDE_TITLES and title("y") in LONGITUDE_TITLES
 
 
 def _title_parts(title) -> tuple[str, str | None]:

@@ -626,3 +626,34 @@ def test_the_live_script_gives_the_site_report_of_the_cli(tmp_path):
         assert residuals.cells[(k + 2, header["dV"])] == pytest.approx(row["dz"], rel=1e-15)
         assert residuals.cells[(k + 2, header["V point test"])] == pytest.approx(
             row["vertical_point_test"]["statistic"], rel=1e-15)
+
+
+def test_lat_lon_titles_go_into_a_longitude_first_crs_axis_order(tmp_path):
+    """OGC:CRS84h holds longitude first: a table titled Lat, Lon or Lon, Lat is put into
+    that order (headerless columns stay as given), and gives EPSG:4979's answer."""
+    gnss, _ = _example()
+    lon_lat = tmp_path / "lon_lat.csv"
+    rows = "".join(f"{n},{lon!r},{lat!r},{h!r}\n"
+                   for n, (lat, lon, h) in zip(gnss.names, gnss.coords.tolist()))
+    lon_lat.write_text("Point,Longitude,Latitude,Height\n" + rows)
+    bare = tmp_path / "bare.csv"
+    bare.write_text(rows)
+    wgs84 = ["--model", "site", "--projection", "EPSG:25832", "--json", "--measured-crs"]
+    code, out, err = cli("fit", GNSS, GRID, *wgs84, "EPSG:4979")
+    assert code == 0, err
+    want = json.loads(out)
+    for table in (GNSS, lon_lat, bare):
+        code, out, err = cli("fit", table, GRID, *wgs84, "OGC:CRS84h")
+        assert code == 0, (table, err)
+        got = json.loads(out)
+        for key in ("tx", "ty", "rotation_deg", "ds_ppm"):
+            assert got["horizontal"][key] == pytest.approx(want["horizontal"][key], abs=1e-9)
+        for key in ("dh", "slope_n_ppm", "slope_e_ppm"):
+            assert got["vertical"][key] == pytest.approx(want["vertical"][key], abs=1e-9)
+        assert np.array([[r["dx"], r["dy"], r["dz"]] for r in got["residuals"]]) == \
+            pytest.approx(np.array([[r["dx"], r["dy"], r["dz"]] for r in want["residuals"]]),
+                          abs=1e-9)
+        assert got["proj_string"].startswith("+proj=pipeline +step +proj=unitconvert")
+    from engine.pointfile import read_points
+
+    assert read_points(lon_lat).lat_lon_titled and not read_points(bare).lat_lon_titled

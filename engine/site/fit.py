@@ -82,6 +82,30 @@ def check_geographic(ps: PointSet, crs, *, setting: str = "measured_crs",
                              hint=((setting, None),))
 
 
+def in_axis_order(ps: PointSet, crs) -> PointSet:
+    """``ps`` with latitude and longitude in ``crs``'s axis order: a table whose columns
+    were titled lat, lon (x latitude, y longitude, :attr:`PointSet.lat_lon_titled`) has
+    them swapped for a CRS that holds longitude first; any other table is as given.
+
+    Examples
+    --------
+    >>> from engine.points import PointSet
+    >>> from engine.site.crs import measured_crs
+    >>> ps = PointSet.from_rows([["Name", "Lon", "Lat", "h"], ["a", 8.0, 50.0, 100.0]])
+    >>> ps.coords.tolist(), in_axis_order(ps, measured_crs("OGC:CRS84h")).coords.tolist()
+    ([[50.0, 8.0, 100.0]], [[8.0, 50.0, 100.0]])
+    """
+    if not ps.lat_lon_titled or lat_first(crs):
+        return ps
+    swap = [1, 0, 2]
+    w = ps.weights
+    return PointSet(names=ps.names, coords=ps.coords[:, swap],
+                    weights=w[:, swap] if w is not None and w.ndim == 2 else w,
+                    label=ps.label, rows=ps.rows, from_sigmas=ps.from_sigmas,
+                    covariance=None if ps.covariance is None
+                    else ps.covariance[:, swap][:, :, swap])
+
+
 def fit_site(measured: PointSet, reference: PointSet, *, crs: str, projection: str = "local",
              vertical: str = "plane", geoid: str | None = None, match: str = "name",
              known=(), tolerance: float | None = None, seed: int = 0,
@@ -95,7 +119,7 @@ def fit_site(measured: PointSet, reference: PointSet, *, crs: str, projection: s
     ----------
     measured : PointSet
         Latitude, longitude (degrees) and ellipsoidal height (metres) in ``crs``'s axis
-        order.
+        order, or by the titles lat, lon, h (:func:`in_axis_order`).
     reference : PointSet
         The grid: x = easting, y = northing, z = elevation.
     crs : str
@@ -133,6 +157,7 @@ def fit_site(measured: PointSet, reference: PointSet, *, crs: str, projection: s
                          f"{', '.join(vert.MODES)}", hint=(("vertical", "plane"),))
     options = {k: v for k, v in options.items() if k in FIT_OPTIONS}
     geographic_crs = measured_crs(crs)
+    measured = in_axis_order(measured, geographic_crs)
     check_geographic(measured, geographic_crs)
     grid = geoid_grid(geoid) if geoid else None
     if pairing is None:
@@ -176,6 +201,7 @@ def fit_site(measured: PointSet, reference: PointSet, *, crs: str, projection: s
                       parts.slopes if vfit is None else vfit.origin)
     check = None
     if every is not None:
+        every = (in_axis_order(every[0], geographic_crs), every[1])
         check_geographic(every[0], geographic_crs)
         check = check_points(T, every[0], every[1], measured, reference,
                              ignore_case=ignore_case, dims=2 if vfit is None else 3)
@@ -189,6 +215,7 @@ def site_pairs(measured: PointSet, reference: PointSet, *, crs: str, projection:
                locked=()) -> Pairing:
     """The common points of a site calibration, found on the projected measured points."""
     geographic_crs = measured_crs(crs)
+    measured = in_axis_order(measured, geographic_crs)
     check_geographic(measured, geographic_crs)
     spec = ModelSpec.build("helmert2d", fixed_scale=fixed_scale, locked=locked)
     projected = _projected(measured, geographic_crs, projection, None,
