@@ -412,26 +412,57 @@ class Snooping:
 
 def _iterative_snooping(estimator: PairEstimator, spec, solution: Solution, adjustment, tests,
                         sigma0_apriori, alpha0, beta0) -> Snooping:
+    """Baarda's data snooping of the fit (:func:`snooping_rounds`), each round's
+    adjustment from :class:`SnoopingRounds`; a round whose points no longer determine
+    the model ends it."""
+    n = len(adjustment.residuals)
+    if n > ONE_AT_A_TIME_MAX_POINTS:
+        # one blunder hardly moves a fit of this many points: one pass flags them all
+        return Snooping.single(adjustment, tests)
+    lam = noncentrality(alpha0, beta0)
+    adjustments = SnoopingRounds(estimator, spec, solution, adjustment, sigma0_apriori, lam)
+
+    def without(k, keep):
+        try:
+            check_geometry(estimator.P[keep], point_weights(
+                None if estimator.w is None else estimator.w[keep]), spec)
+            return adjustments.without(k, keep)
+        except GeometryError:
+            return None
+
+    out = snooping_rounds(adjustment, tests, spec.dims, alpha0, beta0, without)
+    out.downdates, out.refits = adjustments.downdates, adjustments.refits
+    return out
+
+
+def snooping_rounds(adjustment, tests, dims: int, alpha0: float, beta0: float,
+                    without) -> Snooping:
     """Baarda's data snooping, one point at a time: the point with the largest rejected
     test is flagged, the test is repeated without it, until no test rejects. The result
     keeps every point (flagged, never removed); each point keeps the statistics of the
-    round that decided it. Each round's adjustment comes from :class:`SnoopingRounds`."""
+    round that decided it.
+
+    Parameters
+    ----------
+    adjustment, tests
+        The full adjustment and its :func:`snooping` tests (round 1).
+    dims : int
+        Observations per point.
+    without : callable
+        ``without(k, keep)``: the adjustment of the points ``keep`` (the current ones
+        without the point ``k`` just flagged), or None when they cannot be adjusted
+        (snooping ends there).
+    """
     out = Snooping.single(adjustment, tests)
     n = len(out.flags)
-    if n > ONE_AT_A_TIME_MAX_POINTS:
-        # one blunder hardly moves a fit of this many points: one pass flags them all
-        return out
     flags = np.zeros(n, dtype=bool)
     stat, crit = out.statistic.copy(), float(tests["point_critical"])
-    lam = noncentrality(alpha0, beta0)
-    adjustments = SnoopingRounds(estimator, spec, solution, adjustment, sigma0_apriori, lam)
 
     def settle(number):  # the points not flagged keep this round's values
         out.flags = flags
         open_ = ~flags
         out.statistic[open_], out.critical[open_], out.round[open_] = stat[open_], crit, number
         out.rounds = number
-        out.downdates, out.refits = adjustments.downdates, adjustments.refits
         return out
 
     for number in range(1, MAX_SNOOPING_ROUNDS + 1):
@@ -443,17 +474,12 @@ def _iterative_snooping(estimator: PairEstimator, spec, solution: Solution, adju
         flags[k] = True
         out.statistic[k], out.critical[k], out.round[k] = stat[k], crit, number
         keep = ~flags
-        try:
-            check_geometry(estimator.P[keep], point_weights(
-                None if estimator.w is None else estimator.w[keep]), spec)
-            sub = adjustments.without(k, keep)
-        except GeometryError:
-            return settle(number)
-        if sub.dof <= spec.dims:
+        sub = without(k, keep)
+        if sub is None or sub.dof <= dims:
             return settle(number)
         stat = np.full(n, np.nan)
         stat[keep] = sub.point_statistic
-        crit = snooping(sub, spec.dims, alpha0, beta0)["point_critical"]
+        crit = snooping(sub, dims, alpha0, beta0)["point_critical"]
         out.final = (sub.sigma0, sub.vtpv, sub.dof)
     number = MAX_SNOOPING_ROUNDS + 1
     with np.errstate(invalid="ignore"):

@@ -56,6 +56,10 @@ class ResidualColumn:
     present : callable, optional
         ``present(result)``: whether the result has the column at all (JSON rows
         leave out a column it has not; the tables show it empty).
+    model_only : bool
+        The column belongs to the results of one model (the site calibration's
+        vertical adjustment): the tables leave it out, rather than show it empty,
+        for a result that has it not.
     """
 
     key: str
@@ -67,6 +71,7 @@ class ResidualColumn:
     values: Callable
     check: Callable | None = None
     present: Callable | None = None
+    model_only: bool = False
 
     @property
     def decimals(self) -> int | None:
@@ -140,9 +145,42 @@ def _point_tests(r, s) -> list:
              "outlier": bool(stat[k] > critical[k])} for k in range(r.n_common)]
 
 
+def _has_vertical(r) -> bool:
+    return getattr(r, "vertical_fit", None) is not None
+
+
+def _vertical(name: str) -> Callable:
+    """A per-point array of the site calibration's vertical adjustment as a list."""
+    return lambda r, s: np.asarray(getattr(r.vertical_fit, name), dtype=float).tolist()
+
+
+def vertical_criticals(r) -> list:
+    """Per common point: the critical value of the vertical point test its vertical
+    verdict rests on (the round that rejected it, else the final round's)."""
+    v = r.vertical_fit
+    if v.point_test_critical is None:
+        return [v.point_critical] * r.n_common
+    return [float(c) for c in v.point_test_critical]
+
+
+def vertical_verdicts(r) -> list:
+    """Per common point, the vertical adjustment's verdict: ``outlier``,
+    ``uncontrolled`` (redundancy too small, or untestable) or ``ok``."""
+    v = r.vertical_fit
+    return ["outlier" if v.outliers[k] else
+            "uncontrolled" if not np.isfinite(v.point_statistic[k])
+            or v.redundancy[k] < UNCONTROLLED_REDUNDANCY else "ok" for k in range(r.n_common)]
+
+
+def _vertical_rounds(r, s) -> list:
+    v = r.vertical_fit
+    return [1] * r.n_common if v.snooping_round is None else [int(k) for k in v.snooping_round]
+
+
 def _vertical_point_tests(r) -> list:
     v = r.vertical_fit
-    return [{"statistic": float(v.point_statistic[k]), "critical": v.point_critical,
+    critical = vertical_criticals(r)
+    return [{"statistic": float(v.point_statistic[k]), "critical": critical[k],
              "outlier": bool(v.outliers[k])} for k in range(r.n_common)]
 
 
@@ -183,6 +221,24 @@ COLUMNS: tuple[ResidualColumn, ...] = (
                    present=lambda r: r.redundancy is not None and r.snooping_round is not None),
     ResidualColumn("verdict", "Verdict", "verdict", "", "@", EVERYWHERE,
                    lambda r, s: verdicts(r), lambda c, s: [CHECK] * len(c)),
+    # a site calibration's vertical adjustment (dV): its own statistics and data snooping
+    ResidualColumn("vertical_standardized", "V std. residual", "V std. res.", "", "0.00",
+                   ("json", "text", "sheet"), _vertical("standardized"),
+                   present=_has_vertical, model_only=True),
+    ResidualColumn("vertical_redundancy", "V redundancy", "V redundancy", "", "0.00",
+                   EVERYWHERE, _vertical("redundancy"), present=_has_vertical,
+                   model_only=True),
+    ResidualColumn("vertical_point_statistic", "V point test", "V point test", "", "0.00",
+                   CELLS, _vertical("point_statistic"), present=_has_vertical,
+                   model_only=True),
+    ResidualColumn("vertical_point_critical", "V critical", "V critical", "", "0.00", CELLS,
+                   lambda r, s: vertical_criticals(r), present=_has_vertical,
+                   model_only=True),
+    ResidualColumn("vertical_snooping_round", "V round", "V round", "", "0", EVERYWHERE,
+                   _vertical_rounds, present=_has_vertical, model_only=True),
+    ResidualColumn("vertical_verdict", "V verdict", "V verdict", "", "@", EVERYWHERE,
+                   lambda r, s: vertical_verdicts(r), present=_has_vertical,
+                   model_only=True),
     # the JSON rows' detail: per-coordinate arrays and the point test as an object
     ResidualColumn("robust_weight", "Robust weight", "weight", "", "0.000", ("json",),
                    lambda r, s: [float(v) for v in r.robust["weights"]],
@@ -199,8 +255,8 @@ COLUMNS: tuple[ResidualColumn, ...] = (
                    _mdb_effect, present=lambda r: r.mdb_effect()[1] is not None),
     # a site calibration's vertical adjustment: its own point test
     ResidualColumn("vertical_point_test", "V point test", "V point test", "", "0.00", ("json",),
-                   lambda r, s: _vertical_point_tests(r),
-                   present=lambda r: getattr(r, "vertical_fit", None) is not None),
+                   lambda r, s: _vertical_point_tests(r), present=_has_vertical,
+                   model_only=True),
 )
 
 BY_KEY = {c.key: c for c in COLUMNS}
@@ -214,8 +270,10 @@ def shown_in(front_end: str, columns: Sequence[ResidualColumn] | None = None) ->
 def table(result, front_end: str, settings: dict | None = None, *, check: bool = False
           ) -> tuple[list, list]:
     """(columns, rows) of ``front_end``'s residual table: a row per common point (with
-    ``check``, a row per check point instead)."""
-    columns = shown_in(front_end)
+    ``check``, a row per check point instead); a :attr:`ResidualColumn.model_only`
+    column the result has not is left out."""
+    columns = [c for c in shown_in(front_end)
+               if not (c.model_only and c.present is not None and not c.present(result))]
     if check:
         data = [c.check_column(result.check, settings) for c in columns]
         n = len(result.check)

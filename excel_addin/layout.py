@@ -125,7 +125,7 @@ def _matching_worth_printing(result: FitResult) -> bool:
 def _state_unit(sheet: SheetLayout, units: str) -> None:
     """``Unit: mm`` one column right of the sheet's header row (its table)."""
     header = sheet.rows[0]
-    used = max((i for i, v in enumerate(header[:16]) if v is not None), default=-1)
+    used = max((i for i, v in enumerate(header) if v is not None), default=-1)
     col = used + 2
     if col >= len(header):
         header.extend([None] * (col + 1 - len(header)))

@@ -2,9 +2,9 @@
 
 The Summary gets a horizontal and a vertical block (values, standard deviations,
 sigma0, dof, tests and the limits' verdicts) and the PROJ pipeline; the Residuals
-sheet calls its columns dE, dN, dV (and dH) and adds the vertical adjustment's
-statistics; the Charts sheet's plan view is in easting and northing and its height
-chart is dV with the vertical tolerance lines. Everything comes from the
+sheet calls its columns dE, dN, dV (and dH), the vertical adjustment's statistics
+being columns of the residual table; the Charts sheet's plan view is in easting and
+northing and its height chart is dV with the vertical tolerance lines. Everything comes from the
 :class:`~engine.site.SiteResult` of the job.
 
 Examples
@@ -13,8 +13,6 @@ Examples
 ('no limit set', 'FAIL: 12.5 > 10')
 """
 from __future__ import annotations
-
-import numpy as np
 
 from engine.result import finite_or_none as clean
 
@@ -99,15 +97,12 @@ def export_rows(result) -> list:
                  "pyproj.Transformer.from_pipeline, cct and QGIS run it (inverse too)"]]
 
 
-V_COLUMNS = ("V std. residual", "V redundancy", "V point test", "V critical", "V verdict")
-
-
 def adapt(sheets: list, result, settings: dict) -> None:
     """The Residuals and Charts sheets of a site job (in place)."""
     if not is_site(result):
         return
     by_title = {s.title: s for s in sheets}
-    _residuals(by_title["Residuals"], result)
+    _residuals(by_title["Residuals"])
     _charts(by_title["Charts"], result, settings)
     transformed = by_title.get("Transformed")
     if transformed is not None:
@@ -115,29 +110,13 @@ def adapt(sheets: list, result, settings: dict) -> None:
         transformed.rows[0][6:9] = ["dE", "dN", "dV"]
 
 
-def _residuals(sheet, result) -> None:
+def _residuals(sheet) -> None:
+    """dX, dY, dZ titled dE, dN, dV (the vertical adjustment's columns are the residual
+    table's own, :data:`engine.residual_columns.COLUMNS`)."""
     names = {"dX": "dE", "dY": "dN", "dZ": "dV"}
     for row in sheet.rows:
         if row[:1] in (["Measured"],):
             row[3:6] = [names.get(c, c) for c in row[3:6]]
-    v = result.vertical_fit
-    start = len(sheet.rows[0]) + 1  # right of the table and its "Unit: m", one column free
-    for row in sheet.rows[: result.n_common + 1]:
-        row.extend([None] * (start - len(row)))
-    sheet.rows[0].extend(V_COLUMNS)
-    for k in range(result.n_common):
-        row = sheet.rows[k + 1]
-        if v is None:
-            row.extend([None] * len(V_COLUMNS))
-            continue
-        stat = v.point_statistic[k]
-        verdict = ("outlier" if v.outliers[k] else
-                   "uncontrolled" if not np.isfinite(stat) or v.redundancy[k] < 0.1 else "ok")
-        row.extend([clean(v.standardized[k]), clean(v.redundancy[k]), clean(stat),
-                    clean(v.point_critical), verdict])
-    for col in range(start + 1, start + len(V_COLUMNS)):
-        sheet.formats[col] = "0.00"
-    sheet.widths[start + 1] = 14
 
 
 def _charts(sheet, result, settings: dict) -> None:

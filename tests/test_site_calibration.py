@@ -468,10 +468,10 @@ def test_the_report_has_both_blocks_the_site_columns_and_the_dv_chart():
         assert title in summary
     header = sheets["Residuals"].rows[0]
     assert header[3:7] == ["dE", "dN", "dV", "dS"] and header[10] == "dH"
-    assert header[-5:] == ["V std. residual", "V redundancy", "V point test", "V critical",
-                           "V verdict"]
+    assert header[16:22] == ["V std. residual", "V redundancy", "V point test", "V critical",
+                             "V round", "V verdict"]
     first = sheets["Residuals"].rows[1]
-    assert first[-4] == pytest.approx(result.vertical_fit.redundancy[0])
+    assert first[17] == pytest.approx(result.vertical_fit.redundancy[0])
     charts = {c.title.split(" (")[0]: c for c in sheets["Charts"].charts}
     plan = charts["Plan-view residuals"]
     assert (plan.x_title, plan.y_title) == ("E (m)", "N (m)")
@@ -657,3 +657,78 @@ def test_lat_lon_titles_go_into_a_longitude_first_crs_axis_order(tmp_path):
     from engine.pointfile import read_points
 
     assert read_points(lon_lat).lat_lon_titled and not read_points(bare).lat_lon_titled
+
+
+def _vertical_blunders(seed, n, blunders):
+    gnss, grid, _ = _job(UTM32, n=n, seed=seed)
+    coords = grid.coords.copy()
+    for k, size in blunders.items():
+        coords[k, 2] += size
+    return gnss, PointSet.from_array(coords, names=grid.names, label="grid")
+
+
+def _agree(v):
+    """Every point's vertical verdict agrees with its own point test (the test of the
+    round that decided it)."""
+    stat = np.nan_to_num(v.point_statistic, nan=0.0)
+    assert ((stat > v.point_test_critical) == v.outliers).all(), (
+        v.point_statistic, v.point_test_critical, v.outliers)
+
+
+def test_the_vertical_snooping_keeps_each_points_deciding_round():
+    """0.6 m and 0.045 m blunders in height: the first is rejected in round 1, the second
+    (hidden by the first in round 1) in round 2; each row shows the test of its round."""
+    gnss, grid = _vertical_blunders(3, 20, {3: 0.6, 11: 0.045})
+    r = fit_site(gnss, grid, crs="EPSG:4937", projection="EPSG:25832", vertical="plane")
+    v = r.vertical_fit
+    assert np.flatnonzero(v.outliers).tolist() == [3, 11]
+    assert v.snooping_round.tolist() == [3 if k not in (3, 11) else 1 if k == 3 else 2
+                                         for k in range(20)]
+    _agree(v)
+    # round 1 is the full adjustment: its critical value is the JSON's point_critical
+    assert v.point_test_critical[3] == v.point_critical
+    assert v.point_test_critical[11] != v.point_critical
+    # every front end's table shows the vertical test of the deciding round
+    from engine import residual_columns
+
+    rows = r.to_dict()["residuals"]
+    assert [row["vertical_verdict"] for row in rows] == [
+        "outlier" if k in (3, 11) else "ok" for k in range(20)]
+    assert [row["vertical_snooping_round"] for row in rows] == v.snooping_round.tolist()
+    assert [row["vertical_point_test"]["critical"] for row in rows] == \
+        v.point_test_critical.tolist()
+    assert all(row["vertical_point_test"]["outlier"] == (
+        row["vertical_point_test"]["statistic"] > row["vertical_point_test"]["critical"])
+        for row in rows)
+    for front_end in ("text", "sheet", "function"):
+        columns, cells = residual_columns.table(r, front_end)
+        at = {c.title: i for i, c in enumerate(columns)}
+        assert [row[at["V critical"]] for row in cells] == v.point_test_critical.tolist()
+        assert [row[at["V round"]] for row in cells] == v.snooping_round.tolist()
+        assert [row[at["V verdict"]] for row in cells][11] == "outlier"
+        assert cells[11][at["V point test"]] > cells[11][at["V critical"]]
+
+
+def test_vertical_verdicts_agree_with_their_tests_over_random_sites():
+    for trial in range(50):
+        rng = np.random.default_rng(trial)
+        n = int(rng.integers(8, 25))
+        picked = rng.choice(n, size=int(rng.integers(0, 4)), replace=False)
+        gnss, grid = _vertical_blunders(trial, n, {int(k): float(rng.choice([-1, 1]) *
+                                                                 rng.uniform(0.02, 0.8))
+                                                   for k in picked})
+        r = fit_site(gnss, grid, crs="EPSG:4937", projection="EPSG:25832", vertical="plane")
+        _agree(r.vertical_fit)
+        assert r.vertical_fit.snooping_round[r.vertical_fit.outliers].min(initial=1) >= 1
+
+
+def test_plain_jobs_have_no_vertical_columns():
+    from engine import fit, residual_columns
+
+    a = PointSet.from_array([[0, 0, 0], [10, 0, 0], [0, 10, 0], [0, 0, 10], [5, 5, 5]],
+                            names="abcde")
+    r = fit(a, a, model="rigid")
+    for front_end in ("text", "sheet", "function"):
+        columns, _ = residual_columns.table(r, front_end)
+        assert not [c.title for c in columns if c.title.startswith("V ")]
+    assert not [k for k in r.to_dict()["residuals"][0] if k.startswith("vertical")]

@@ -33,7 +33,7 @@ import numpy as np
 
 from ..checkpoints import check_points
 from ..errors import GeometryError, InputError
-from ..fit import fit, snooping
+from ..fit import Snooping, fit, snooping, snooping_rounds
 from ..matching import Pairing, find_pairs
 from ..models import ModelSpec
 from ..points import PointSet
@@ -307,12 +307,10 @@ def _vertical_weights(measured, reference, pairing, options):
     return 1.0 / var if found else None
 
 
-MAX_SNOOPING_ROUNDS = 20
-
-
 def _vertical_fit(lonlat, heights, z_grid, weights, mode, geometry, plane: FitResult,
                   options) -> VerticalFit:
-    """The vertical adjustment with its statistics and data snooping."""
+    """The vertical adjustment with its statistics and data snooping (each point keeps
+    the test of the round that decided it, :func:`engine.fit.snooping_rounds`)."""
     origin = vert.SlopeGeometry.about(lonlat[:, 1], lonlat[:, 0], geometry.a, geometry.rf,
                                       weights)
     arms = origin.arms(lonlat[:, 1], lonlat[:, 0])
@@ -331,37 +329,26 @@ def _vertical_fit(lonlat, heights, z_grid, weights, mode, geometry, plane: FitRe
         return theta, param, adjust(param, w, sigma0_apriori=s0, lambda0=lam)
 
     n = len(misclosure)
-    everything = np.ones(n, dtype=bool)
-    theta, param, a = adjusted(everything)
+    theta, param, a = adjusted(np.ones(n, dtype=bool))
     tests = snooping(a, 1, alpha0, beta0)
     threshold = options.get("outlier_threshold")
     standardized = np.abs(a.standardized[:, 0])
     if threshold is not None:
-        flags = np.nan_to_num(standardized, nan=0.0) > threshold
+        rounds = Snooping.single(a, tests)
+        rounds.flags = np.nan_to_num(standardized, nan=0.0) > threshold
     else:
-        flags = np.zeros(n, dtype=bool)
-        stat, crit = a.point_statistic, tests["point_critical"]
-        for _ in range(MAX_SNOOPING_ROUNDS):
-            with np.errstate(invalid="ignore"):
-                rejected = ~flags & (np.nan_to_num(stat, nan=0.0) > crit)
-            if not rejected.any():
-                break
-            flags[int(np.argmax(np.where(rejected, stat, -np.inf)))] = True
-            keep = ~flags
-            if keep.sum() <= len(theta) + 1:
-                break
-            _, _, sub = adjusted(keep)
-            stat = np.full(n, np.nan)
-            stat[keep] = sub.point_statistic
-            crit = snooping(sub, 1, alpha0, beta0)["point_critical"]
+        def without(k, keep):
+            return adjusted(keep)[2] if keep.sum() > len(theta) + 1 else None
+        rounds = snooping_rounds(a, tests, 1, alpha0, beta0, without)
     cov = a.cov if a.dof > 0 else None
     values, std, C = vert.reported(theta, cov, mode)
     values.update(origin_lat=origin.lat0, origin_lon=origin.lon0)
     return VerticalFit(
         mode=mode, values=values, std=std, covariance=C, sigma0=a.sigma0, dof=a.dof,
         residuals=a.residuals[:, 0], standardized=standardized, redundancy=a.redundancy[:, 0],
-        w=a.w[:, 0], point_statistic=a.point_statistic, point_critical=tests["point_critical"],
-        w_critical=tests["w_critical"], mdb=a.mdb[:, 0], outliers=flags,
+        w=a.w[:, 0], point_statistic=rounds.statistic, point_critical=tests["point_critical"],
+        w_critical=tests["w_critical"], mdb=a.mdb[:, 0], outliers=rounds.flags,
         global_test=(global_test(a.vtpv, a.dof, s0, alpha) if s0 is not None and a.dof > 0
                      else None),
-        origin=origin, theta=theta, parameter_cov=cov)
+        origin=origin, theta=theta, parameter_cov=cov, point_test_critical=rounds.critical,
+        snooping_round=rounds.round)

@@ -48,6 +48,10 @@ class VerticalFit:
     origin: object                  # SlopeGeometry
     theta: np.ndarray               # dh and slopes (radians)
     parameter_cov: np.ndarray | None
+    # data snooping: per point, the critical value of the round its verdict rests on
+    # (the round that rejected it, else the final one), and that round (1 = all points)
+    point_test_critical: np.ndarray | None = None
+    snooping_round: np.ndarray | None = None
 
     @property
     def slope_ppm(self) -> float:
