@@ -245,13 +245,16 @@ def _summary(result, settings, input_name, units, now, read_notes=()) -> SheetLa
              ["H / V result", hv_verdict(result, settings.get("h_tolerance"),
                                          settings.get("v_tolerance"))]]
     rows += site_layout.summary_rows(result, units)
-    T = result.transform
-    if result.model != "affine":
+    T, site = result.transform, site_layout.is_site(result)
+    if site:  # its horizontal and vertical blocks carry the rotation and the translations
+        pass
+    elif result.model != "affine":
         rows += [[], ["Rotation matrix R"]] + [[None] + [clean(v) for v in row]
                                               for row in T.rotation]
     else:
         rows += [[], ["Matrix A"]] + [[None] + [clean(v) for v in row] for row in T.matrix]
-    rows += [["Translation t", *[clean(v) for v in T.translation]]]
+    if not site:
+        rows += [["Translation t", *[clean(v) for v in T.translation]]]
     rows += export_rows(result)
     rows += settings_rows(settings)
     rows += [["Note", note] for note in [*read_notes, *result.notes]]

@@ -466,6 +466,17 @@ def test_the_report_has_both_blocks_the_site_columns_and_the_dv_chart():
     for title in ("Horizontal adjustment", "Vertical adjustment", "sigma0 (horizontal)",
                   "sigma0 (vertical)", "Max scale deviation", "Max slope", "PROJ string"):
         assert title in summary
+    # one translation: the blocks' (tx, ty of the plane fit, dh), no R / t of another
+    assert "Rotation matrix R" not in summary and "Translation t" not in summary
+    values = {row[0]: row[1] for row in sheets["Summary"].rows if len(row) > 1}
+    assert values["Translation E"] == result.plane.values["tx"]
+    assert values["Translation N"] == result.plane.values["ty"]
+    assert values["Offset dh"] == result.vertical_fit.values["dh"]
+    plain = run_job(grid, grid, validated({"model": "rigid"}))
+    rows = report_layout(plain, grid, settings=validated({"model": "rigid"}))[0].rows
+    t = [row[1:4] for row in rows if row[:1] == ["Translation t"]]
+    assert len(t) == 1 and np.abs(t[0]).max() < 1e-9
+    assert ["Rotation matrix R"] in rows
     header = sheets["Residuals"].rows[0]
     assert header[3:7] == ["dE", "dN", "dV", "dS"] and header[10] == "dH"
     assert header[16:22] == ["V std. residual", "V redundancy", "V point test", "V critical",
