@@ -241,7 +241,9 @@ def fit_command(source, target, as_json, output_format, apply_path, out_path, se
 @click.option("--out", "out_path", type=click.Path(), default=None,
               help="Write the CSV here instead of standard output.")
 @click.option("--force", is_flag=True, help="Overwrite an existing --out file.")
-@click.option("--decimals", type=click.IntRange(0, 12), default=6, show_default=True)
+@click.option("--decimals", type=click.IntRange(0, 12), default=None,
+              help="Decimals of the coordinates written [default: 6; 9 for the latitudes "
+                   "and longitudes of a site calibration's --inverse]")
 @export_options
 @click.option("--json", "as_json", is_flag=True,
               help="Print the points as JSON, with their precision (sx, sy, sz, error ellipse, "
@@ -258,6 +260,8 @@ def apply_command(points, params_path, inverse, out_path, force, decimals, separ
         transform = engine.transform_from_dict(data)
         f = unit_factor(data)
         pts = load_points(points, MEASURED)
+        places = decimals if decimals is not None else (
+            9 if inverse and data.get("model") == "site" else 6)  # 1e-9 degree: 0.1 mm
         if inverse:
             transform = engine.checked_inverse(transform)
             moved = engine.transformed(transform, pts.coords, label=pts.label) / f
@@ -275,11 +279,11 @@ def apply_command(points, params_path, inverse, out_path, force, decimals, separ
                                   indent=1))
             return
         if out_path:
-            write_points_csv(out_path, pts.names, moved, force=force, decimals=decimals,
+            write_points_csv(out_path, pts.names, moved, force=force, decimals=places,
                              inputs=(points, params_path), separator=separator,
                              decimal_comma=decimal_comma)
         else:
-            click.echo(points_csv_text(pts.names, moved, decimals, separator=separator,
+            click.echo(points_csv_text(pts.names, moved, places, separator=separator,
                                        decimal_comma=decimal_comma), nl=False)
 
     _guarded(run)

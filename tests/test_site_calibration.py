@@ -743,3 +743,29 @@ def test_plain_jobs_have_no_vertical_columns():
         columns, _ = residual_columns.table(r, front_end)
         assert not [c.title for c in columns if c.title.startswith("V ")]
     assert not [k for k in r.to_dict()["residuals"][0] if k.startswith("vertical")]
+
+
+def test_the_inverse_writes_degrees_to_nine_decimals_unless_told(tmp_path):
+    """6 decimals of a degree are about 0.1 m: the inverse of a site calibration writes
+    9 (0.1 mm), the forward 6 as before; --decimals is kept when given."""
+    params = tmp_path / "site.json"
+    code, out, err = cli("fit", GNSS, GRID, *SITE, "--json")
+    params.write_text(out)
+    gnss, _ = _example()
+    on_grid = _pipeline_points(json.loads(out)["proj_string"], gnss.coords)
+    grid_file = tmp_path / "grid.csv"
+    grid_file.write_text("Name,E,N,H\n" + "".join(
+        f"{n},{x!r},{y!r},{z!r}\n" for n, (x, y, z) in zip(gnss.names, on_grid.tolist())))
+
+    def decimals(text):
+        return [len(v.partition(".")[2]) for v in text.splitlines()[1].split(",")[1:4]]
+
+    code, out, err = cli("apply", grid_file, "--params", params, "--inverse")
+    assert code == 0, err
+    assert decimals(out) == [9, 9, 9]
+    assert np.abs(_csv_points(out)[:, :2] - gnss.coords[:, :2]).max() < 1e-9
+    code, out, err = cli("apply", grid_file, "--params", params, "--inverse", "--decimals", "4")
+    assert code == 0 and decimals(out) == [4, 4, 4]
+    code, out, err = cli("apply", GNSS, "--params", params)
+    assert code == 0 and decimals(out) == [6, 6, 6]
+    assert np.abs(_csv_points(out) - on_grid).max() <= 5e-7
