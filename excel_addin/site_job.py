@@ -52,14 +52,33 @@ def checked(settings: dict) -> dict:
                          hint=(("measured_crs", "EPSG:4937"),))
     if settings.get("measured_units"):
         raise InputError(f"setting measured_units is {settings['measured_units']!r}: the site "
-                         "model's measured table is in degrees and metres; leave it blank",
-                         hint=(("measured_units", None),))
+                         "model's measured table is in degrees and metres; leave it blank")
     if settings.get("reference_units") not in (None, "", "m"):
         # the projection, the vertical offset and the PROJ pipeline are in metres
         raise InputError(f"setting reference_units is {settings['reference_units']!r}: the "
                          "site model's grid is in metres (the projection and the PROJ "
                          "pipeline work in metres); give the grid in metres and leave "
-                         "reference_units blank or m", hint=(("reference_units", None),))
+                         "reference_units blank or m")
+    return _horizontal_checked(settings)
+
+
+PLANE_LOCKABLE = ("tx", "ty", "rz")
+
+
+def _horizontal_checked(settings: dict) -> dict:
+    """The settings of the horizontal adjustment (a plane Helmert) in the site's words."""
+    other = [p for p in (q.strip().lower() for q in settings.get("lock") or ()) if p
+             and p not in PLANE_LOCKABLE]
+    if other:
+        raise InputError(f"setting lock has {', '.join(other)}: the site's horizontal "
+                         "adjustment (the plane Helmert of the projected points onto the grid) "
+                         "has only tx, ty and the rotation rz to lock, and the vertical "
+                         "adjustment (offset and slopes) none; choose from tx, ty, rz or "
+                         "leave lock blank")
+    if settings.get("solver") in ("rodrigues", "iterative"):
+        raise InputError(f"setting solver is {settings['solver']!r}: the site's horizontal "
+                         "adjustment is a plane Helmert, which the svd or lsq solver "
+                         "estimates", hint=(("solver", "svd"),))
     return settings
 
 

@@ -124,13 +124,21 @@ CASES = [
      "(--model site)"),
     ("site-with-measured-units", PAIR, SITE + ["--measured-units", "mm"], 2,
      "setting measured_units is 'mm': the site model's measured table is in degrees and "
-     "metres; leave it blank"),
+     "metres; leave it blank\n"),
     ("site-grid-in-us-feet", PAIR, SITE + ["--reference-units", "usft"], 2,
      "setting reference_units is 'usft': the site model's grid is in metres (the projection "
      "and the PROJ pipeline work in metres); give the grid in metres and leave "
-     "reference_units blank or m"),
+     "reference_units blank or m\n"),
     ("site-grid-in-feet", PAIR, SITE + ["--reference-units", "ft"], 2,
      "setting reference_units is 'ft': the site model's grid is in metres"),
+    ("site-locks-tz", PAIR, SITE + ["--lock", "tz"], 2,
+     "setting lock has tz: the site's horizontal adjustment (the plane Helmert of the "
+     "projected points onto the grid) has only tx, ty and the rotation rz to lock, and the "
+     "vertical adjustment (offset and slopes) none; choose from tx, ty, rz or leave lock "
+     "blank\n"),
+    ("site-solver-rodrigues", PAIR, SITE + ["--method", "rodrigues"], 2,
+     "setting solver is 'rodrigues': the site's horizontal adjustment is a plane Helmert, "
+     "which the svd or lsq solver estimates (--method svd)"),
     ("vertical-unknown", PAIR, SITE + ["--vertical", "tilted"], 2,
      "Invalid value for '--vertical': 'tilted' is not one of 'plane', 'shift', 'none'"),
     ("apply-edited-site-params",
