@@ -205,6 +205,11 @@ class FitResult:
         units = self.units or {}
         return factor(units.get("measured"), units.get("reference"))
 
+    def measured_points(self, points):
+        """``points`` of the measured system as :meth:`moved` takes their coordinates (a
+        site calibration puts columns titled lat, lon into its CRS's axis order)."""
+        return points
+
     def moved(self, coords, *, label: str = "") -> np.ndarray:
         """Measured coordinates, as given (in the measured unit), in the reference system."""
         from .params import transformed

@@ -188,7 +188,8 @@ def fit_command(source, target, as_json, output_format, apply_path, out_path, se
         if out_path and not apply_path:
             raise InputError("--out goes with --apply POINTS.csv")
         result = run_job(src, dst, settings, measured_all=src_all, reference_all=dst_all)
-        applied = load_points(apply_path, MEASURED, notes) if apply_path else None
+        applied = result.measured_points(load_points(apply_path, MEASURED, notes)) \
+            if apply_path else None
         moved = (result.moved(applied.coords, label=applied.label)
                  if applied is not None else None)
         decimals = settings["decimals"]

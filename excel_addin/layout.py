@@ -364,6 +364,7 @@ def _residuals(result, settings, units, fmt) -> SheetLayout:
 
 
 def _transformed(result, measured_all, fmt) -> SheetLayout:
+    measured_all = result.measured_points(measured_all)
     moved = result.moved(measured_all.coords)
     paired = dict(zip(result.source_names, range(result.n_common)))
     precision = result.transformed_precision(measured_all.coords, measured_all.variances)

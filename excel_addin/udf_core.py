@@ -177,7 +177,7 @@ def transform_points(pts, measured, reference, model=None, settings=None,
     """The points of ``pts`` (Name, X, Y, Z[, Sigma]) in the reference system; with
     ``precision`` TRUE also sX, sY, sZ and the horizontal error ellipse."""
     result = _fit(measured, reference, job_settings(settings, model=model))
-    given = points(pts, "points", used_only=False)
+    given = result.measured_points(points(pts, "points", used_only=False))
     moved = result.moved(given.coords, label="points range")
     if not _flag(precision, "precision"):
         return _cells([["Name", "X", "Y", "Z"],

@@ -670,6 +670,28 @@ def test_lat_lon_titles_go_into_a_longitude_first_crs_axis_order(tmp_path):
     assert read_points(lon_lat).lat_lon_titled and not read_points(bare).lat_lon_titled
 
 
+def test_titled_points_applied_and_transformed_in_a_longitude_first_crs(tmp_path):
+    """The points applied (--apply, the report's Transformed sheet) follow the titles too."""
+    from excel_addin.jobs import run_job
+    from excel_addin.layout import report_layout
+    from excel_addin.settings import validated
+
+    base = ["--model", "site", "--projection", "EPSG:25832", "--json", "--apply", GNSS,
+            "--measured-crs"]
+    code, out, err = cli("fit", GNSS, GRID, *base, "EPSG:4979")
+    want = np.array([[p["x"], p["y"], p["z"]] for p in json.loads(out)["applied"]])
+    code, out, err = cli("fit", GNSS, GRID, *base, "OGC:CRS84h")
+    assert code == 0, err
+    got = np.array([[p["x"], p["y"], p["z"]] for p in json.loads(out)["applied"]])
+    assert np.abs(got - want).max() < 1e-9
+    assert np.abs(want[:, :2] - _example()[1].coords[:, :2]).max() < 0.02
+    gnss, grid = _example()
+    s = validated({"model": "site", "measured_crs": "OGC:CRS84h", "projection": "EPSG:25832"})
+    r = run_job(gnss, grid, s, measured_all=gnss, reference_all=grid)
+    transformed = {x.title: x for x in report_layout(r, gnss, settings=s)}["Transformed"]
+    assert np.abs(np.array([row[1:4] for row in transformed.rows[1:9]]) - want).max() < 1e-9
+
+
 def _vertical_blunders(seed, n, blunders):
     gnss, grid, _ = _job(UTM32, n=n, seed=seed)
     coords = grid.coords.copy()

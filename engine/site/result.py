@@ -126,6 +126,13 @@ class SiteResult(FitResult):
     def measured_unit_factor(self) -> float:
         return 1.0  # degrees and metres: no unit conversion
 
+    def measured_points(self, points):
+        """``points`` with columns titled lat, lon in the measured CRS's axis order
+        (:func:`engine.site.fit.in_axis_order`)."""
+        from .fit import in_axis_order
+
+        return in_axis_order(points, self.transform.crs)
+
     def moved(self, coords, *, label: str = "") -> np.ndarray:
         """Measured latitude, longitude, height (as given) on the grid."""
         from ..points import PointSet
