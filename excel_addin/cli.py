@@ -261,6 +261,8 @@ def apply_command(points, params_path, inverse, out_path, force, decimals, separ
         transform = engine.transform_from_dict(data)
         f = unit_factor(data)
         pts = load_points(points, MEASURED)
+        if not inverse and hasattr(transform, "measured_points"):  # a site calibration
+            pts = transform.measured_points(pts)
         places = decimals if decimals is not None else (
             9 if inverse and data.get("model") == "site" else 6)  # 1e-9 degree: 0.1 mm
         if inverse:

@@ -690,6 +690,14 @@ def test_titled_points_applied_and_transformed_in_a_longitude_first_crs(tmp_path
     r = run_job(gnss, grid, s, measured_all=gnss, reference_all=grid)
     transformed = {x.title: x for x in report_layout(r, gnss, settings=s)}["Transformed"]
     assert np.abs(np.array([row[1:4] for row in transformed.rows[1:9]]) - want).max() < 1e-9
+    # and coordfit apply with the parameter file
+    code, out, err = cli("fit", GNSS, GRID, *base[:-3], "--measured-crs", "OGC:CRS84h")
+    params = tmp_path / "site.json"
+    params.write_text(out)
+    assert json.loads(out)["measured_axis_order"] == "longitude, latitude, height"
+    code, out, err = cli("apply", GNSS, "--params", params, "--decimals", "9")
+    assert code == 0, err
+    assert np.abs(_csv_points(out) - want).max() < 1e-8
 
 
 def _vertical_blunders(seed, n, blunders):

@@ -97,6 +97,11 @@ def in_axis_order(ps: PointSet, crs) -> PointSet:
     """
     if not ps.lat_lon_titled or lat_first(crs):
         return ps
+    return lat_lon_swapped(ps)
+
+
+def lat_lon_swapped(ps: PointSet) -> PointSet:
+    """``ps`` with its first two coordinates (and their sigmas) swapped."""
     swap = [1, 0, 2]
     w = ps.weights
     return PointSet(names=ps.names, coords=ps.coords[:, swap],

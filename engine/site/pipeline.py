@@ -200,6 +200,16 @@ class StoredPipeline:
                 from None
         self.text = text
         self.inverted = inverse
+        self.lat_first = True
+
+    def measured_points(self, points):
+        """``points`` with columns titled lat, lon in the measured CRS's axis order (the
+        parameter file's ``measured_axis_order``), as :meth:`apply` takes them."""
+        from .fit import lat_lon_swapped
+
+        if not points.lat_lon_titled or self.lat_first or self.inverted:
+            return points
+        return lat_lon_swapped(points)
 
     @classmethod
     def from_dict(cls, data: dict) -> StoredPipeline:
@@ -209,6 +219,7 @@ class StoredPipeline:
 
         text = data.get("proj_string")
         stored = cls(text)
+        stored.lat_first = not str(data.get("measured_axis_order", "")).startswith("longitude")
         steps = {s.split()[0]: dict(t.lstrip("+").split("=", 1) for t in s.split()[1:]
                                     if "=" in t)
                  for s in text.split("+step ")[1:]}

@@ -16,6 +16,7 @@ import numpy as np
 
 from .. import residual_columns
 from ..result import FitResult, finite_or_none
+from .crs import lat_first
 
 LIMIT_NOTES = {
     "scale": "|ds_ppm| of the horizontal adjustment against max_scale_ppm",
@@ -237,6 +238,8 @@ class SiteResult(FitResult):
             "sum_sq": self.sum_sq, "rms_axes": self.rms_axes,
             "residuals": residual_columns.json_rows(self),
             "measured_crs": T.crs.name,
+            "measured_axis_order": ("latitude, longitude, height" if lat_first(T.crs)
+                                    else "longitude, latitude, height"),
             "horizontal": self.horizontal_block(), "vertical": self.vertical_block(),
             "projection": T.projection.proj_string, "projection_name": T.projection.name,
             "geoid": T.geoid, "proj_string": self.proj_string(),
