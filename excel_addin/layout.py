@@ -100,7 +100,7 @@ def _matching_worth_printing(result: FitResult) -> bool:
 def _state_unit(sheet: SheetLayout, units: str) -> None:
     """``Unit: mm`` one column right of the sheet's header row (its table)."""
     header = sheet.rows[0]
-    used = max((i for i, v in enumerate(header[:16]) if v is not None), default=-1)
+    used = max((i for i, v in enumerate(header) if v is not None), default=-1)
     col = used + 2
     if col >= len(header):
         header.extend([None] * (col + 1 - len(header)))
@@ -183,13 +183,16 @@ def _summary(result, settings, input_name, units, now, read_notes=()) -> SheetLa
                                          check=bool(settings.get("check_in_verdict")))],
              ["Verdict", _verdict_text(result, settings)]]
     rows += site_layout.summary_rows(result, units)
-    T = result.transform
-    if result.model != "affine":
+    T, site = result.transform, site_layout.is_site(result)
+    if site:  # its horizontal and vertical blocks carry the rotation and the translations
+        pass
+    elif result.model != "affine":
         rows += [[], ["Rotation matrix R"]] + [[None] + [clean(v) for v in row]
                                               for row in T.rotation]
     else:
         rows += [[], ["Matrix A"]] + [[None] + [clean(v) for v in row] for row in T.matrix]
-    rows += [["Translation t", *[clean(v) for v in T.translation]]]
+    if not site:
+        rows += [["Translation t", *[clean(v) for v in T.translation]]]
     rows += export_rows(result)
     rows += settings_rows(settings)
     rows += [["Note", note] for note in [*read_notes, *result.notes]]
@@ -297,6 +300,7 @@ def _residuals(result, settings, units, fmt) -> SheetLayout:
 
 
 def _transformed(result, measured_all, fmt) -> SheetLayout:
+    measured_all = result.measured_points(measured_all)
     moved = result.moved(measured_all.coords)
     paired = dict(zip(result.source_names, range(result.n_common)))
     precision = result.transformed_precision(measured_all.coords, measured_all.variances)

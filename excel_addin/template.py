@@ -219,8 +219,11 @@ def residuals_returned() -> str:
     >>> residuals_returned().split(", ")[:3]
     ['measured', 'reference', 'dX']
     """
-    heads = ", ".join(c.short for c in residual_columns.shown_in("function"))
-    return (f"{heads} per common point, then the check points (verdict "
+    shown = residual_columns.shown_in("function")
+    heads = ", ".join(c.short for c in shown if not c.model_only)
+    extra = ", ".join(c.short for c in shown if c.model_only)
+    site = f" (a site calibration adds {extra})" if extra else ""
+    return (f"{heads} per common point{site}, then the check points (verdict "
             f"{residual_columns.CHECK})")
 
 

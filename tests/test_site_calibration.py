@@ -466,12 +466,23 @@ def test_the_report_has_both_blocks_the_site_columns_and_the_dv_chart():
     for title in ("Horizontal adjustment", "Vertical adjustment", "sigma0 (horizontal)",
                   "sigma0 (vertical)", "Max scale deviation", "Max slope", "PROJ string"):
         assert title in summary
+    # one translation: the blocks' (tx, ty of the plane fit, dh), no R / t of another
+    assert "Rotation matrix R" not in summary and "Translation t" not in summary
+    values = {row[0]: row[1] for row in sheets["Summary"].rows if len(row) > 1}
+    assert values["Translation E"] == result.plane.values["tx"]
+    assert values["Translation N"] == result.plane.values["ty"]
+    assert values["Offset dh"] == result.vertical_fit.values["dh"]
+    plain = run_job(grid, grid, validated({"model": "rigid"}))
+    rows = report_layout(plain, grid, settings=validated({"model": "rigid"}))[0].rows
+    t = [row[1:4] for row in rows if row[:1] == ["Translation t"]]
+    assert len(t) == 1 and np.abs(t[0]).max() < 1e-9
+    assert ["Rotation matrix R"] in rows
     header = sheets["Residuals"].rows[0]
     assert header[3:7] == ["dE", "dN", "dV", "dS"] and header[10] == "dH"
-    assert header[-5:] == ["V std. residual", "V redundancy", "V point test", "V critical",
-                           "V verdict"]
+    assert header[16:22] == ["V std. residual", "V redundancy", "V point test", "V critical",
+                             "V round", "V verdict"]
     first = sheets["Residuals"].rows[1]
-    assert first[-4] == pytest.approx(result.vertical_fit.redundancy[0])
+    assert first[17] == pytest.approx(result.vertical_fit.redundancy[0])
     charts = {c.title.split(" (")[0]: c for c in sheets["Charts"].charts}
     plan = charts["Plan-view residuals"]
     assert (plan.x_title, plan.y_title) == ("E (m)", "N (m)")
@@ -626,3 +637,165 @@ def test_the_live_script_gives_the_site_report_of_the_cli(tmp_path):
         assert residuals.cells[(k + 2, header["dV"])] == pytest.approx(row["dz"], rel=1e-15)
         assert residuals.cells[(k + 2, header["V point test"])] == pytest.approx(
             row["vertical_point_test"]["statistic"], rel=1e-15)
+
+
+def test_lat_lon_titles_go_into_a_longitude_first_crs_axis_order(tmp_path):
+    """OGC:CRS84h holds longitude first: a table titled Lat, Lon or Lon, Lat is put into
+    that order (headerless columns stay as given), and gives EPSG:4979's answer."""
+    gnss, _ = _example()
+    lon_lat = tmp_path / "lon_lat.csv"
+    rows = "".join(f"{n},{lon!r},{lat!r},{h!r}\n"
+                   for n, (lat, lon, h) in zip(gnss.names, gnss.coords.tolist()))
+    lon_lat.write_text("Point,Longitude,Latitude,Height\n" + rows)
+    bare = tmp_path / "bare.csv"
+    bare.write_text(rows)
+    wgs84 = ["--model", "site", "--projection", "EPSG:25832", "--json", "--measured-crs"]
+    code, out, err = cli("fit", GNSS, GRID, *wgs84, "EPSG:4979")
+    assert code == 0, err
+    want = json.loads(out)
+    for table in (GNSS, lon_lat, bare):
+        code, out, err = cli("fit", table, GRID, *wgs84, "OGC:CRS84h")
+        assert code == 0, (table, err)
+        got = json.loads(out)
+        for key in ("tx", "ty", "rotation_deg", "ds_ppm"):
+            assert got["horizontal"][key] == pytest.approx(want["horizontal"][key], abs=1e-9)
+        for key in ("dh", "slope_n_ppm", "slope_e_ppm"):
+            assert got["vertical"][key] == pytest.approx(want["vertical"][key], abs=1e-9)
+        assert np.array([[r["dx"], r["dy"], r["dz"]] for r in got["residuals"]]) == \
+            pytest.approx(np.array([[r["dx"], r["dy"], r["dz"]] for r in want["residuals"]]),
+                          abs=1e-9)
+        assert got["proj_string"].startswith("+proj=pipeline +step +proj=unitconvert")
+    from engine.pointfile import read_points
+
+    assert read_points(lon_lat).lat_lon_titled and not read_points(bare).lat_lon_titled
+
+
+def test_titled_points_applied_and_transformed_in_a_longitude_first_crs(tmp_path):
+    """The points applied (--apply, the report's Transformed sheet) follow the titles too."""
+    from excel_addin.jobs import run_job
+    from excel_addin.layout import report_layout
+    from excel_addin.settings import validated
+
+    base = ["--model", "site", "--projection", "EPSG:25832", "--json", "--apply", GNSS,
+            "--measured-crs"]
+    code, out, err = cli("fit", GNSS, GRID, *base, "EPSG:4979")
+    want = np.array([[p["x"], p["y"], p["z"]] for p in json.loads(out)["applied"]])
+    code, out, err = cli("fit", GNSS, GRID, *base, "OGC:CRS84h")
+    assert code == 0, err
+    got = np.array([[p["x"], p["y"], p["z"]] for p in json.loads(out)["applied"]])
+    assert np.abs(got - want).max() < 1e-9
+    assert np.abs(want[:, :2] - _example()[1].coords[:, :2]).max() < 0.02
+    gnss, grid = _example()
+    s = validated({"model": "site", "measured_crs": "OGC:CRS84h", "projection": "EPSG:25832"})
+    r = run_job(gnss, grid, s, measured_all=gnss, reference_all=grid)
+    transformed = {x.title: x for x in report_layout(r, gnss, settings=s)}["Transformed"]
+    assert np.abs(np.array([row[1:4] for row in transformed.rows[1:9]]) - want).max() < 1e-9
+    # and coordfit apply with the parameter file
+    code, out, err = cli("fit", GNSS, GRID, *base[:-3], "--measured-crs", "OGC:CRS84h")
+    params = tmp_path / "site.json"
+    params.write_text(out)
+    assert json.loads(out)["measured_axis_order"] == "longitude, latitude, height"
+    code, out, err = cli("apply", GNSS, "--params", params, "--decimals", "9")
+    assert code == 0, err
+    assert np.abs(_csv_points(out) - want).max() < 1e-8
+
+
+def _vertical_blunders(seed, n, blunders):
+    gnss, grid, _ = _job(UTM32, n=n, seed=seed)
+    coords = grid.coords.copy()
+    for k, size in blunders.items():
+        coords[k, 2] += size
+    return gnss, PointSet.from_array(coords, names=grid.names, label="grid")
+
+
+def _agree(v):
+    """Every point's vertical verdict agrees with its own point test (the test of the
+    round that decided it)."""
+    stat = np.nan_to_num(v.point_statistic, nan=0.0)
+    assert ((stat > v.point_test_critical) == v.outliers).all(), (
+        v.point_statistic, v.point_test_critical, v.outliers)
+
+
+def test_the_vertical_snooping_keeps_each_points_deciding_round():
+    """0.6 m and 0.045 m blunders in height: the first is rejected in round 1, the second
+    (hidden by the first in round 1) in round 2; each row shows the test of its round."""
+    gnss, grid = _vertical_blunders(3, 20, {3: 0.6, 11: 0.045})
+    r = fit_site(gnss, grid, crs="EPSG:4937", projection="EPSG:25832", vertical="plane")
+    v = r.vertical_fit
+    assert np.flatnonzero(v.outliers).tolist() == [3, 11]
+    assert v.snooping_round.tolist() == [3 if k not in (3, 11) else 1 if k == 3 else 2
+                                         for k in range(20)]
+    _agree(v)
+    # round 1 is the full adjustment: its critical value is the JSON's point_critical
+    assert v.point_test_critical[3] == v.point_critical
+    assert v.point_test_critical[11] != v.point_critical
+    # every front end's table shows the vertical test of the deciding round
+    from engine import residual_columns
+
+    rows = r.to_dict()["residuals"]
+    assert [row["vertical_verdict"] for row in rows] == [
+        "outlier" if k in (3, 11) else "ok" for k in range(20)]
+    assert [row["vertical_snooping_round"] for row in rows] == v.snooping_round.tolist()
+    assert [row["vertical_point_test"]["critical"] for row in rows] == \
+        v.point_test_critical.tolist()
+    assert all(row["vertical_point_test"]["outlier"] == (
+        row["vertical_point_test"]["statistic"] > row["vertical_point_test"]["critical"])
+        for row in rows)
+    for front_end in ("text", "sheet", "function"):
+        columns, cells = residual_columns.table(r, front_end)
+        at = {c.title: i for i, c in enumerate(columns)}
+        assert [row[at["V critical"]] for row in cells] == v.point_test_critical.tolist()
+        assert [row[at["V round"]] for row in cells] == v.snooping_round.tolist()
+        assert [row[at["V verdict"]] for row in cells][11] == "outlier"
+        assert cells[11][at["V point test"]] > cells[11][at["V critical"]]
+
+
+def test_vertical_verdicts_agree_with_their_tests_over_random_sites():
+    for trial in range(50):
+        rng = np.random.default_rng(trial)
+        n = int(rng.integers(8, 25))
+        picked = rng.choice(n, size=int(rng.integers(0, 4)), replace=False)
+        gnss, grid = _vertical_blunders(trial, n, {int(k): float(rng.choice([-1, 1]) *
+                                                                 rng.uniform(0.02, 0.8))
+                                                   for k in picked})
+        r = fit_site(gnss, grid, crs="EPSG:4937", projection="EPSG:25832", vertical="plane")
+        _agree(r.vertical_fit)
+        assert r.vertical_fit.snooping_round[r.vertical_fit.outliers].min(initial=1) >= 1
+
+
+def test_plain_jobs_have_no_vertical_columns():
+    from engine import fit, residual_columns
+
+    a = PointSet.from_array([[0, 0, 0], [10, 0, 0], [0, 10, 0], [0, 0, 10], [5, 5, 5]],
+                            names="abcde")
+    r = fit(a, a, model="rigid")
+    for front_end in ("text", "sheet", "function"):
+        columns, _ = residual_columns.table(r, front_end)
+        assert not [c.title for c in columns if c.title.startswith("V ")]
+    assert not [k for k in r.to_dict()["residuals"][0] if k.startswith("vertical")]
+
+
+def test_the_inverse_writes_degrees_to_nine_decimals_unless_told(tmp_path):
+    """6 decimals of a degree are about 0.1 m: the inverse of a site calibration writes
+    9 (0.1 mm), the forward 6 as before; --decimals is kept when given."""
+    params = tmp_path / "site.json"
+    code, out, err = cli("fit", GNSS, GRID, *SITE, "--json")
+    params.write_text(out)
+    gnss, _ = _example()
+    on_grid = _pipeline_points(json.loads(out)["proj_string"], gnss.coords)
+    grid_file = tmp_path / "grid.csv"
+    grid_file.write_text("Name,E,N,H\n" + "".join(
+        f"{n},{x!r},{y!r},{z!r}\n" for n, (x, y, z) in zip(gnss.names, on_grid.tolist())))
+
+    def decimals(text):
+        return [len(v.partition(".")[2]) for v in text.splitlines()[1].split(",")[1:4]]
+
+    code, out, err = cli("apply", grid_file, "--params", params, "--inverse")
+    assert code == 0, err
+    assert decimals(out) == [9, 9, 9]
+    assert np.abs(_csv_points(out)[:, :2] - gnss.coords[:, :2]).max() < 1e-9
+    code, out, err = cli("apply", grid_file, "--params", params, "--inverse", "--decimals", "4")
+    assert code == 0 and decimals(out) == [4, 4, 4]
+    code, out, err = cli("apply", GNSS, "--params", params)
+    assert code == 0 and decimals(out) == [6, 6, 6]
+    assert np.abs(_csv_points(out) - on_grid).max() <= 5e-7

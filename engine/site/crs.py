@@ -291,3 +291,32 @@ def check_geographic(ps: PointSet, crs, *, setting: str = "measured_crs",
                              f"height (degrees, metres): {fix}", source=where,
                              row=None if numbered else ps.rows[k], column=column,
                              hint=((setting, None),))
+
+
+def in_axis_order(ps: PointSet, crs) -> PointSet:
+    """``ps`` with latitude and longitude in ``crs``'s axis order: a table whose columns
+    were titled lat, lon (x latitude, y longitude, :attr:`PointSet.lat_lon_titled`) has
+    them swapped for a CRS that holds longitude first; any other table is as given.
+
+    Examples
+    --------
+    >>> from engine.points import PointSet
+    >>> from engine.site.crs import measured_crs
+    >>> ps = PointSet.from_rows([["Name", "Lon", "Lat", "h"], ["a", 8.0, 50.0, 100.0]])
+    >>> ps.coords.tolist(), in_axis_order(ps, measured_crs("OGC:CRS84h")).coords.tolist()
+    ([[50.0, 8.0, 100.0]], [[8.0, 50.0, 100.0]])
+    """
+    if not ps.lat_lon_titled or lat_first(crs):
+        return ps
+    return lat_lon_swapped(ps)
+
+
+def lat_lon_swapped(ps: PointSet) -> PointSet:
+    """``ps`` with its first two coordinates (and their sigmas) swapped."""
+    swap = [1, 0, 2]
+    w = ps.weights
+    return PointSet(names=ps.names, coords=ps.coords[:, swap],
+                    weights=w[:, swap] if w is not None and w.ndim == 2 else w,
+                    label=ps.label, rows=ps.rows, from_sigmas=ps.from_sigmas,
+                    covariance=None if ps.covariance is None
+                    else ps.covariance[:, swap][:, :, swap])

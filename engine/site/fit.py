@@ -38,7 +38,13 @@ from ..matching import Pairing, find_pairs
 from ..models import ModelSpec
 from ..points import PointSet
 from ..result import FitResult
-from ..statistical_tests import MAX_SNOOPING_ROUNDS, global_test, noncentrality, snooping
+from ..statistical_tests import (
+    Snooping,
+    global_test,
+    noncentrality,
+    snooping,
+    snooping_rounds,
+)
 from ..stats import adjust
 from ..transform import Helmert2DTransform
 from . import vertical as vert
@@ -46,6 +52,7 @@ from .crs import (
     check_geographic,
     datum_change,
     geoid_grid,
+    in_axis_order,
     lat_first,
     measured_crs,
     projection_of,
@@ -70,7 +77,7 @@ def fit_site(measured: PointSet, reference: PointSet, *, crs: str, projection: s
     ----------
     measured : PointSet
         Latitude, longitude (degrees) and ellipsoidal height (metres) in ``crs``'s axis
-        order.
+        order, or by the titles lat, lon, h (:func:`in_axis_order`).
     reference : PointSet
         The grid: x = easting, y = northing, z = elevation.
     crs : str
@@ -110,6 +117,7 @@ def fit_site(measured: PointSet, reference: PointSet, *, crs: str, projection: s
                          f"{', '.join(vert.MODES)}", hint=(("vertical", "plane"),))
     options = {k: v for k, v in options.items() if k in FIT_OPTIONS}
     geographic_crs = measured_crs(crs)
+    measured = in_axis_order(measured, geographic_crs)
     check_geographic(measured, geographic_crs)
     grid = geoid_grid(geoid) if geoid else None
     if pairing is None:
@@ -154,6 +162,7 @@ def fit_site(measured: PointSet, reference: PointSet, *, crs: str, projection: s
                       parts.slopes if vfit is None else vfit.origin)
     check = None
     if every is not None:
+        every = (in_axis_order(every[0], geographic_crs), every[1])
         check_geographic(every[0], geographic_crs)
         check = check_points(T, every[0], every[1], measured, reference,
                              ignore_case=ignore_case, dims=2 if vfit is None else 3)
@@ -167,6 +176,7 @@ def site_pairs(measured: PointSet, reference: PointSet, *, crs: str, projection:
                locked=()) -> Pairing:
     """The common points of a site calibration, found on the projected measured points."""
     geographic_crs = measured_crs(crs)
+    measured = in_axis_order(measured, geographic_crs)
     check_geographic(measured, geographic_crs)
     spec = ModelSpec.build("helmert2d", fixed_scale=fixed_scale, locked=locked)
     projected = _projected(measured, geographic_crs, projection, None,
@@ -260,7 +270,8 @@ def _vertical_weights(measured, reference, pairing, options):
 
 def _vertical_fit(lonlat, heights, z_grid, weights, mode, geometry, plane: FitResult,
                   options) -> VerticalFit:
-    """The vertical adjustment with its statistics and data snooping."""
+    """The vertical adjustment with its statistics and data snooping (each point keeps
+    the test of the round that decided it, :func:`engine.statistical_tests.snooping_rounds`)."""
     origin = vert.SlopeGeometry.about(lonlat[:, 1], lonlat[:, 0], geometry.a, geometry.rf,
                                       weights)
     arms = origin.arms(lonlat[:, 1], lonlat[:, 0])
@@ -279,37 +290,26 @@ def _vertical_fit(lonlat, heights, z_grid, weights, mode, geometry, plane: FitRe
         return theta, param, adjust(param, w, sigma0_apriori=s0, lambda0=lam)
 
     n = len(misclosure)
-    everything = np.ones(n, dtype=bool)
-    theta, param, a = adjusted(everything)
+    theta, param, a = adjusted(np.ones(n, dtype=bool))
     tests = snooping(a, 1, alpha0, beta0)
     threshold = options.get("outlier_threshold")
     standardized = np.abs(a.standardized[:, 0])
     if threshold is not None:
-        flags = np.nan_to_num(standardized, nan=0.0) > threshold
+        rounds = Snooping.single(a, tests)
+        rounds.flags = np.nan_to_num(standardized, nan=0.0) > threshold
     else:
-        flags = np.zeros(n, dtype=bool)
-        stat, crit = a.point_statistic, tests["point_critical"]
-        for _ in range(MAX_SNOOPING_ROUNDS):
-            with np.errstate(invalid="ignore"):
-                rejected = ~flags & (np.nan_to_num(stat, nan=0.0) > crit)
-            if not rejected.any():
-                break
-            flags[int(np.argmax(np.where(rejected, stat, -np.inf)))] = True
-            keep = ~flags
-            if keep.sum() <= len(theta) + 1:
-                break
-            _, _, sub = adjusted(keep)
-            stat = np.full(n, np.nan)
-            stat[keep] = sub.point_statistic
-            crit = snooping(sub, 1, alpha0, beta0)["point_critical"]
+        def without(k, keep):
+            return adjusted(keep)[2] if keep.sum() > len(theta) + 1 else None
+        rounds = snooping_rounds(a, tests, 1, alpha0, beta0, without)
     cov = a.cov if a.dof > 0 else None
     values, std, C = vert.reported(theta, cov, mode)
     values.update(origin_lat=origin.lat0, origin_lon=origin.lon0)
     return VerticalFit(
         mode=mode, values=values, std=std, covariance=C, sigma0=a.sigma0, dof=a.dof,
         residuals=a.residuals[:, 0], standardized=standardized, redundancy=a.redundancy[:, 0],
-        w=a.w[:, 0], point_statistic=a.point_statistic, point_critical=tests["point_critical"],
-        w_critical=tests["w_critical"], mdb=a.mdb[:, 0], outliers=flags,
+        w=a.w[:, 0], point_statistic=rounds.statistic, point_critical=tests["point_critical"],
+        w_critical=tests["w_critical"], mdb=a.mdb[:, 0], outliers=rounds.flags,
         global_test=(global_test(a.vtpv, a.dof, s0, alpha) if s0 is not None and a.dof > 0
                      else None),
-        origin=origin, theta=theta, parameter_cov=cov)
+        origin=origin, theta=theta, parameter_cov=cov, point_test_critical=rounds.critical,
+        snooping_round=rounds.round)

@@ -29,7 +29,7 @@ import numpy as np
 from ..errors import InputError
 from ..rotations import ARCSEC_PER_RAD
 from ..transform import Helmert2DTransform
-from .crs import Projection, geoid_step, lat_first, run_steps
+from .crs import Projection, geoid_step, lat_first, lat_lon_swapped, run_steps
 from .vertical import SlopeGeometry
 
 TO_RADIANS = "+proj=unitconvert +xy_in=deg +xy_out=rad"
@@ -199,6 +199,14 @@ class StoredPipeline:
                 from None
         self.text = text
         self.inverted = inverse
+        self.lat_first = True
+
+    def measured_points(self, points):
+        """``points`` with columns titled lat, lon in the measured CRS's axis order (the
+        parameter file's ``measured_axis_order``), as :meth:`apply` takes them."""
+        if not points.lat_lon_titled or self.lat_first or self.inverted:
+            return points
+        return lat_lon_swapped(points)
 
     @classmethod
     def from_dict(cls, data: dict) -> StoredPipeline:
@@ -207,6 +215,7 @@ class StoredPipeline:
 
         text = data.get("proj_string")
         stored = cls(text)
+        stored.lat_first = not str(data.get("measured_axis_order", "")).startswith("longitude")
         steps = {s.split()[0]: dict(t.lstrip("+").split("=", 1) for t in s.split()[1:]
                                     if "=" in t)
                  for s in text.split("+step ")[1:]}

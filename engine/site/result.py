@@ -18,7 +18,7 @@ from .. import residual_columns
 from ..errors import InputError
 from ..points import PointSet
 from ..result import FitResult, finite_or_none
-from .crs import check_geographic
+from .crs import check_geographic, in_axis_order, lat_first
 
 LIMIT_NOTES = {
     "scale": "|ds_ppm| of the horizontal adjustment against max_scale_ppm",
@@ -51,6 +51,10 @@ class VerticalFit:
     origin: object                  # SlopeGeometry
     theta: np.ndarray               # dh and slopes (radians)
     parameter_cov: np.ndarray | None
+    # data snooping: per point, the critical value of the round its verdict rests on
+    # (the round that rejected it, else the final one), and that round (1 = all points)
+    point_test_critical: np.ndarray | None = None
+    snooping_round: np.ndarray | None = None
 
     @property
     def slope_ppm(self) -> float:
@@ -124,6 +128,11 @@ class SiteResult(FitResult):
     @property
     def measured_unit_factor(self) -> float:
         return 1.0  # degrees and metres: no unit conversion
+
+    def measured_points(self, points):
+        """``points`` with columns titled lat, lon in the measured CRS's axis order
+        (:func:`engine.site.fit.in_axis_order`)."""
+        return in_axis_order(points, self.transform.crs)
 
     def moved(self, coords, *, label: str = "") -> np.ndarray:
         """Measured latitude, longitude, height (as given) on the grid."""
@@ -224,6 +233,8 @@ class SiteResult(FitResult):
             "sum_sq": self.sum_sq, "rms_axes": self.rms_axes,
             "residuals": residual_columns.json_rows(self),
             "measured_crs": T.crs.name,
+            "measured_axis_order": ("latitude, longitude, height" if lat_first(T.crs)
+                                    else "longitude, latitude, height"),
             "horizontal": self.horizontal_block(), "vertical": self.vertical_block(),
             "projection": T.projection.proj_string, "projection_name": T.projection.name,
             "geoid": T.geoid, "proj_string": self.proj_string(),
