@@ -4,11 +4,12 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: help demo test lint bench clean
+.PHONY: help demo test test-slow lint bench clean
 
 help:
 	@echo "make demo   set up .venv, write out/example.xlsx and its report, print the summary"
 	@echo "make test   set up .venv with the test extras and run the test suite"
+	@echo "make test-slow  the slow tests: kill -9, signals, dask, fuzzing, wheel, LibreOffice"
 	@echo "make lint   ruff over the tree (rules in pyproject.toml)"
 	@echo "make bench  the benchmarks, each goal with its ratio and PASS/FAIL"
 	@echo "make clean  remove .venv and build files"
@@ -23,7 +24,10 @@ demo: $(BIN)/coordfit
 	$(BIN)/coordfit demo
 
 test: $(BIN)/coordfit
-	$(BIN)/python -m pytest -q -n auto
+	$(BIN)/python -m pytest -q -n auto -m "not slow"
+
+test-slow: $(BIN)/coordfit
+	$(BIN)/python -m pytest -q -n auto -m slow
 
 lint: $(BIN)/coordfit
 	$(BIN)/python -m pip install --quiet -e '.[lint]'

@@ -460,6 +460,7 @@ def _has_dask():
     ("local", signal.SIGTERM), ("local", signal.SIGINT),
     pytest.param("dask", signal.SIGTERM, marks=pytest.mark.skipif(
         not _has_dask(), reason="dask.distributed is not installed"))])
+@pytest.mark.slow
 def test_batch_stopped_by_a_signal_stops_its_workers_and_writes_the_summary(tmp_path,
                                                                           executor, sig):
     proc, inputs, before = start_batch(tmp_path, 8, "--executor", executor)
@@ -497,6 +498,7 @@ def test_batch_stopped_by_a_signal_stops_its_workers_and_writes_the_summary(tmp_
     assert {p: digest(p) for p in inputs} == before
 
 
+@pytest.mark.slow
 def test_batch_worker_killed_from_outside_fails_one_input(tmp_path):
     proc, inputs, before = start_batch(tmp_path, 6)
     try:

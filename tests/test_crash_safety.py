@@ -8,6 +8,8 @@ import textwrap
 import time
 import zipfile
 
+import pytest
+
 from excel_addin.template import build_template
 
 from helpers import ROOT
@@ -50,6 +52,7 @@ def _outcome(target):
     return "new"
 
 
+@pytest.mark.slow
 def test_kill_during_report_write_keeps_old_or_complete_new(tmp_path):
     """Killed the moment its temporary file appears (the report is being written), the
     writer leaves the old report, or, had the rename already happened, the complete new

@@ -12,6 +12,9 @@ from test_bad_input_corpus import M_TEXT, R_TEXT, digest, setting, template, tim
 from excel_addin.cli import main
 from excel_addin.safe_write import save_workbook
 
+# a cluster of processes each: run by `make test-slow` (and CI)
+pytestmark = pytest.mark.slow
+
 distributed = pytest.importorskip("distributed")
 
 DASK_SECONDS = 120  # a LocalCluster's start and stop included, on a busy machine

@@ -9,6 +9,7 @@ import math
 import string
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -20,6 +21,9 @@ from excel_addin.safe_write import save_workbook
 from excel_addin.tables import read_table
 from excel_addin.template import build_template
 from excel_addin.workbook_io import read_input
+
+# fuzzing: run by `make test-slow` (and CI)
+pytestmark = pytest.mark.slow
 
 FAST = settings(max_examples=1000, deadline=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])

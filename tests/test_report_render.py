@@ -185,6 +185,7 @@ def test_cells_keep_their_formats_styles_and_merges(tmp_path):
     assert isinstance(transformed["P2"].value, float) and transformed["P2"].number_format == "0.0"
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not HAVE_OFFICE, reason="LibreOffice (soffice) and poppler-utils needed")
 def test_200_point_report_prints_in_at_most_8_pages(tmp_path):
     job = job_200(tmp_path)
@@ -205,6 +206,7 @@ def test_200_point_report_prints_in_at_most_8_pages(tmp_path):
     assert len(list(tmp_path.glob("page-*.png"))) == pages
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not HAVE_OFFICE, reason="LibreOffice (soffice) and poppler-utils needed")
 def test_free_matching_job_prints_its_matching(tmp_path):
     job = job_200(tmp_path, free=True)

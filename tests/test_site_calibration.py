@@ -496,6 +496,7 @@ def test_the_report_has_both_blocks_the_site_columns_and_the_dv_chart():
 HAVE_OFFICE = all(shutil.which(t) for t in ("soffice", "pdftotext", "pdftoppm"))
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not HAVE_OFFICE, reason="LibreOffice (soffice) and poppler-utils needed")
 def test_a_site_report_renders(tmp_path):
     out = tmp_path / "site.xlsx"

@@ -92,6 +92,7 @@ TOLERANCE = {**{(m, "per_axis"): 1e-6 for m in ("rigid", "similarity", "helmert2
              **{(m, "correlated"): 1e-6 for m in MODELS}}
 
 
+@pytest.mark.slow
 def test_downdated_snooping_is_the_refits_over_200_cases(monkeypatch):
     """Same flags, rounds, round numbers, dofs and critical values; point statistics
     (relative to max(|T|, 1): T is 1 on average under the null hypothesis) and the final

@@ -334,6 +334,7 @@ def _umask():
 
 
 # ---------------------------------------------------------------- installing
+@pytest.mark.slow
 def test_built_wheel_holds_everything_the_cli_needs(tmp_path):
     """The wheel pip builds from the source tree runs the CLI's demo on its own."""
     wheels = tmp_path / "wheels"

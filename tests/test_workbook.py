@@ -282,6 +282,7 @@ def test_batch_in_parallel_gives_the_serial_summary(tmp_path, example):
 
 @pytest.mark.skipif(shutil.which("soffice") is None or shutil.which("pdftoppm") is None,
                     reason="LibreOffice (soffice) and poppler-utils are not installed")
+@pytest.mark.slow
 def test_report_renders_in_libreoffice(tmp_path):
     assert cli("demo", "--outdir", tmp_path)[0] == 0
     report = tmp_path / "example_report.xlsx"
@@ -384,6 +385,7 @@ def test_tables_named_relative_to_their_sheet_are_found(example):
     assert len(book.measured) == 8 and book.reference.names[0] == "m1"
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(shutil.which("soffice") is None, reason="LibreOffice (soffice) needed")
 def test_a_workbook_saved_again_by_libreoffice_reads_the_same(example, tmp_path):
     # another writer's package: relative part names, shared strings, its own dimensions
