@@ -134,6 +134,7 @@ def main():
     bare = best(engine_call, args.repeat)
     one = best(cf_rms, args.repeat)
     four = best(recalculation, args.repeat)
+    print(f"load average {os.getloadavg()[0]:.1f}")
     print(f"xlwings overhead (no-op function, 2 ranges): {overhead * 1e3:.2f} ms")
     print(f"bare engine call (read 2 tables, fit 8 points): {bare * 1e3:.2f} ms")
     print(f"CF_RMS, fresh ranges: {one * 1e3:.2f} ms")
