@@ -103,16 +103,22 @@ def _print_setup(ws) -> None:
     print_one_page_wide(ws, landscape=table, title_row=table, footer_left="&F, &A")
 
 
+INSTRUCTION_WIDTH = 72  # characters
+
+
 def _instructions(ws) -> None:
     ws.title = "Instructions"
     for i, line in enumerate(INSTRUCTIONS, start=1):
         put(ws, i, 1, line or None)
     ws["A1"].font = Font(bold=True, size=14)
-    ws.column_dimensions["A"].width = 100
+    # an A4 portrait page holds about 75 characters of the default font: LibreOffice
+    # prints a sheet of one wide column at 100 % even when asked to fit it to the page
+    ws.column_dimensions["A"].width = INSTRUCTION_WIDTH
     for row in ws.iter_rows(min_row=2):
         row[0].alignment = Alignment(wrap_text=True, vertical="top")
         text = str(row[0].value or "")
-        ws.row_dimensions[row[0].row].height = 15 * max(1, -(-len(text) // 95))
+        ws.row_dimensions[row[0].row].height = 15 * max(1, -(-len(text) //
+                                                          (INSTRUCTION_WIDTH - 5)))
 
 
 def _point_sheet(wb, name: str, rows: list) -> None:
