@@ -32,8 +32,8 @@ from .vocabulary import label, shown_parameters, unit_of
 
 
 def report_layout(result: FitResult, measured_all, *, settings: dict, input_name: str = "",
-                  raw_tables: dict | None = None, now: datetime.datetime | None = None,
-                  notes=()) -> list:
+                  raw_tables: dict | None = None, now: datetime.datetime | None = None
+                  ) -> list:
     """The report sheets for ``result``.
 
     Parameters
@@ -47,12 +47,13 @@ def report_layout(result: FitResult, measured_all, *, settings: dict, input_name
         Shown on the Summary sheet.
     raw_tables : dict, optional
         Table name -> rows, copied to ``NAME (input)`` sheets.
-    notes : sequence of str
-        What the reader skipped (a Total row, rows below a table), shown on the Summary.
+
+    What the readers noted (a Total row, rows below a table) is in ``result.notes``,
+    as every front end shows it.
     """
     units = settings.get("units") or ""
     fmt = number_format(settings.get("decimals"))
-    sheets = [_summary(result, settings, input_name, units, now, notes),
+    sheets = [_summary(result, settings, input_name, units, now),
               _residuals(result, settings, units, fmt),
               charts_sheet(result, settings),
               _transformed(result, measured_all, fmt),
@@ -140,7 +141,7 @@ def _verdict_text(result: FitResult, settings: dict) -> str:
     return job_verdict(result, settings).text
 
 
-def _summary(result, settings, input_name, units, now, read_notes=()) -> SheetLayout:
+def _summary(result, settings, input_name, units, now) -> SheetLayout:
     now = now or datetime.datetime.now().replace(microsecond=0)
     tol = settings.get("tolerance")
     rows = [["coordfit report"], [],
@@ -195,7 +196,7 @@ def _summary(result, settings, input_name, units, now, read_notes=()) -> SheetLa
         rows += [["Translation t", *[clean(v) for v in T.translation]]]
     rows += export_rows(result)
     rows += settings_rows(settings)
-    rows += [["Note", note] for note in [*read_notes, *result.notes]]
+    rows += [["Note", note] for note in result.notes]
     rows += [["Warning", warning] for warning in result.warnings]
     # the PROJ string is long: wrapped over the columns B:F, so the sheet prints legibly
     wrapped = [(r, 2, 6) for r, row in enumerate(rows, start=1) if row[:1] == ["PROJ string"]]
