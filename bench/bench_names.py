@@ -23,7 +23,7 @@ import os
 import time
 
 import numpy as np
-from bench_solvers import make_problem
+from bench_solvers import make_problem, timed
 
 import engine
 from engine.matching import match_by_name
@@ -83,8 +83,8 @@ def main():
         assert by_name.source_names == given.source_names, "name matching found other pairs"
         assert by_name.target_names == given.target_names
         assert by_name.rms == given.rms
-        matching = min(_timed(lambda: match_by_name(src, dst)) for _ in range(args.repeat))
-        folded = _timed(lambda: match_by_name(src, dst, ignore_case=True))
+        matching = timed(lambda: match_by_name(src, dst), args.repeat)
+        folded = timed(lambda: match_by_name(src, dst, ignore_case=True), 1)
         ratio = best["name"] / best["given"]
         print(f"{n:>9} {label}: two point sets built in {best['build']:.3f} s; matching by "
               f"name {matching:.3f} s, with ignore_case {folded:.3f} s (for information)")
@@ -93,12 +93,6 @@ def main():
               f"{'PASS' if ratio <= LIMIT else 'FAIL'} "
               f"({best['name']:.3f} s vs {best['given']:.3f} s, {len(given_s)} pairs)")
     print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
-
-
-def _timed(fn) -> float:
-    t0 = time.perf_counter()
-    fn()
-    return time.perf_counter() - t0
 
 
 if __name__ == "__main__":

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import functools
-import importlib
 import os
 import time
 import tracemalloc
@@ -26,6 +25,7 @@ import tracemalloc
 import numpy as np
 
 import engine
+from engine import statistical_tests
 from engine.models import ModelSpec
 from engine.rotations import axis_angle_to_matrix
 from engine.solvers import solve_closed_form, solve_iterative, solve_lsq, solve_rodrigues
@@ -45,6 +45,18 @@ def umeyama_baseline(p, q):
     return s, R, mq - s * R @ mp
 
 
+def similarity_jacobian(s, y):
+    """The textbook (n, 3, 7) Jacobian of a similarity at scale ``s`` with respect to
+    tx, ty, tz, rx, ry, rz, scale, for the rotated centred points ``y``."""
+    J = np.zeros((len(y), 3, 7))
+    J[:, :, :3] = np.eye(3)
+    J[:, 0, 4], J[:, 0, 5] = s * y[:, 2], -s * y[:, 1]
+    J[:, 1, 3], J[:, 1, 5] = -s * y[:, 2], s * y[:, 0]
+    J[:, 2, 3], J[:, 2, 4] = s * y[:, 1], -s * y[:, 0]
+    J[:, :, 6] = y
+    return J
+
+
 def umeyama_with_statistics(p, q):
     """The textbook fit plus its own statistics in plain numpy: residuals, sigma0, the
     7x7 covariance from the dense Jacobian and the parameters' standard deviations
@@ -53,13 +65,7 @@ def umeyama_with_statistics(p, q):
     y = (p - p.mean(0)) @ R.T
     v = q - (s * p @ R.T + t)
     n = len(p)
-    J = np.zeros((n, 3, 7))
-    J[:, :, :3] = np.eye(3)
-    J[:, 0, 4], J[:, 0, 5] = s * y[:, 2], -s * y[:, 1]
-    J[:, 1, 3], J[:, 1, 5] = -s * y[:, 2], s * y[:, 0]
-    J[:, 2, 3], J[:, 2, 4] = s * y[:, 1], -s * y[:, 0]
-    J[:, :, 6] = y
-    J = J.reshape(-1, 7)
+    J = similarity_jacobian(s, y).reshape(-1, 7)
     dof = 3 * n - 7
     sigma0 = np.sqrt(np.sum(v * v) / dof)
     cov = sigma0 ** 2 * np.linalg.inv(J.T @ J)
@@ -105,12 +111,7 @@ def textbook_snooping(p, q, alpha0=0.001, beta0=0.80):
         v = qk - (s * pk @ R.T + t)
         y = (pk - pk.mean(0)) @ R.T
         m = len(pk)
-        J = np.zeros((m, 3, 7))
-        J[:, :, :3] = np.eye(3)
-        J[:, 0, 4], J[:, 0, 5] = s * y[:, 2], -s * y[:, 1]
-        J[:, 1, 3], J[:, 1, 5] = -s * y[:, 2], s * y[:, 0]
-        J[:, 2, 3], J[:, 2, 4] = s * y[:, 1], -s * y[:, 0]
-        J[:, :, 6] = y
+        J = similarity_jacobian(s, y)
         A = J.reshape(-1, 7)
         Qxx = np.linalg.inv(A.T @ A)
         dof = 3 * m - 7
@@ -258,12 +259,12 @@ def snooping_goal(p, q, src, dst, repeat):
     result, textbook = engine.fit(src, dst), textbook_snooping(p, q)
     same = result.outliers.tolist() == textbook[-1].tolist()
     ratio = ours / base
-    tests_module = importlib.import_module("engine.statistical_tests")
-    tests_module.SNOOPING_STEP = "refit"  # the reference path: every round a refit
+    step = statistical_tests.SNOOPING_STEP
+    statistical_tests.SNOOPING_STEP = "refit"  # the reference path: every round a refit
     try:
         refits = timed(lambda: engine.fit(src, dst), reps)
     finally:
-        tests_module.SNOOPING_STEP = "downdate"
+        statistical_tests.SNOOPING_STEP = step
     load = os.getloadavg()
     print(f"{n:>9} goal full fit with iterative snooping vs numpy textbook with snooping by "
           f"refits: {ratio:.2f}x (limit {SNOOPING_LIMIT:g}x) "

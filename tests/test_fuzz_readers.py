@@ -10,7 +10,7 @@ import string
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 import engine
@@ -238,8 +238,8 @@ def test_names_with_spaces_are_read_whole_or_refused(tmp_path, table, header, qu
        header=st.booleans(), data=st.data())
 def test_a_row_one_field_short_is_refused(tmp_path, table, sep, header, data):
     names, rows, sigmas = table
-    if len(names) < 2 and not header:
-        return  # one headerless line of four fields is a point without a sigma
+    # one headerless line of four fields is a point without a sigma: no example
+    assume(header or len(names) >= 2)
     k = data.draw(st.integers(0, len(names) - 1))
     lines = file_text(names, rows, sigmas, sep, header).splitlines()
     fields = lines[k + header].split(sep)

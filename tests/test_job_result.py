@@ -70,6 +70,7 @@ def test_run_job_is_the_engine_call_and_patches_nothing():
 def test_a_fit_without_units_keeps_its_coordinates():
     measured, reference = site()
     r = engine.fit(measured, reference, model="similarity")
-    assert r.units is None and r.notes[:1] != ["measured coordinates converted"]
+    assert r.units is None
+    assert not any(n.startswith("measured coordinates converted") for n in r.notes)
     assert r.values["scale"] == pytest.approx(FT, rel=1e-4)  # feet against metres
     assert any("0.3048" in w or "ft" in w for w in r.warnings)

@@ -109,8 +109,10 @@ class FakeChart:
 
 
 class FakeCharts(list):
+    chart = FakeChart  # the kind of chart ``add`` records
+
     def add(self, **kw):
-        self.append(FakeChart(**kw))
+        self.append(self.chart(**kw))
         return self[-1]
 
 

@@ -24,7 +24,7 @@ import xlwings.server  # noqa: E402
 from click.testing import CliRunner  # noqa: E402
 from openpyxl import load_workbook  # noqa: E402
 from parity_corpus import corpus, write_job  # noqa: E402
-from test_live import FakeBook  # noqa: E402
+from test_live import FakeBook, FakeCharts  # noqa: E402
 from test_udfs import call  # noqa: E402
 
 from engine import residual_columns  # noqa: E402
@@ -356,10 +356,8 @@ class LiteChart:
         pass
 
 
-class LiteCharts(list):
-    def add(self, **kw):
-        self.append(LiteChart(**kw))
-        return self[-1]
+class LiteCharts(FakeCharts):
+    chart = LiteChart
 
 
 def lite_book(path):
