@@ -136,11 +136,6 @@ def global_test_text(result: FitResult) -> str:
             f"{g['lower']:.3f} .. {g['upper']:.3f} (alpha {g['alpha']:g})")
 
 
-def _verdict_text(result: FitResult, settings: dict) -> str:
-    """The job's overall verdict (every tolerance and limit), as every front end shows it."""
-    return job_verdict(result, settings).text
-
-
 def _summary(result, settings, input_name, units, now) -> SheetLayout:
     now = now or datetime.datetime.now().replace(microsecond=0)
     tol = settings.get("tolerance")
@@ -158,6 +153,7 @@ def _summary(result, settings, input_name, units, now) -> SheetLayout:
         rows.append([label(key), clean(result.values[key]), clean(result.std.get(key)),
                      unit_of(key, units)])
     max_ds, max_name = result.max_ds
+    verdict = job_verdict(result, settings)
     rows += [[],
              ["RMS", clean(result.rms), None, units],
              ["Sum dS^2", clean(result.sum_sq), None, f"{units}^2" if units else ""],
@@ -167,8 +163,7 @@ def _summary(result, settings, input_name, units, now) -> SheetLayout:
              ["Max dS", clean(max_ds), None, units],
              ["Max dS at point", max_name],
              ["Tolerance", clean(tol), None, units],
-             ["Result", tolerance_verdict(result, tol,
-                                          check=bool(settings.get("check_in_verdict")))],
+             ["Result", verdict.parts.get("tolerance") or tolerance_verdict(result, None)],
              ["Outliers flagged", int(result.outliers.sum()), snooping_text(result)],
              ["Most suspicious point", result.suspect or "none"],
              *centroid_rows(result, units),
@@ -179,20 +174,15 @@ def _summary(result, settings, input_name, units, now) -> SheetLayout:
              ["RMS dH", clean(result.rms_axes["h"]), None, units],
              ["H / V tolerance", clean(settings.get("h_tolerance")),
               clean(settings.get("v_tolerance")), units],
-             ["H / V result", hv_verdict(result, settings.get("h_tolerance"),
-                                         settings.get("v_tolerance"),
-                                         check=bool(settings.get("check_in_verdict")))],
-             ["Verdict", _verdict_text(result, settings)]]
+             ["H / V result", verdict.parts.get("h_v_tolerance")
+              or hv_verdict(result, None, None)],
+             ["Verdict", verdict.text]]
     rows += site_layout.summary_rows(result, units)
     T, site = result.transform, site_layout.is_site(result)
-    if site:  # its horizontal and vertical blocks carry the rotation and the translations
-        pass
-    elif result.model != "affine":
-        rows += [[], ["Rotation matrix R"]] + [[None] + [clean(v) for v in row]
-                                              for row in T.rotation]
-    else:
-        rows += [[], ["Matrix A"]] + [[None] + [clean(v) for v in row] for row in T.matrix]
-    if not site:
+    if not site:  # a site's horizontal and vertical blocks carry rotation and translations
+        matrix = ("Matrix A", T.matrix) if result.model == "affine" else \
+            ("Rotation matrix R", T.rotation)
+        rows += [[], [matrix[0]]] + [[None] + [clean(v) for v in row] for row in matrix[1]]
         rows += [["Translation t", *[clean(v) for v in T.translation]]]
     rows += export_rows(result)
     rows += settings_rows(settings)
