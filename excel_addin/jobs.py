@@ -60,6 +60,14 @@ def run_job(measured: engine.PointSet, reference: engine.PointSet, settings: dic
     return result
 
 
+def fit_book(book, timings: dict | None = None):
+    """Match and fit the points of an :class:`~excel_addin.books.InputBook` (its readers'
+    notes go with the result)."""
+    return run_job(book.measured, book.reference, book.settings, timings,
+                   measured_all=book.measured_all, reference_all=book.reference_all,
+                   notes=book.notes)
+
+
 MATCHING_ARGUMENTS = ("match", "known", "tolerance", "seed")
 
 

@@ -21,7 +21,7 @@ from engine.errors import CoordfitError, InputError
 from .books import TABLE_NAMES, InputBook, book_of_tables, settings_from
 from .chart_layout import MARKED_ROLES, MARKER_SIZES, ROLE_COLOURS, UNLISTED_ROLES
 from .escaping import excel_text
-from .jobs import describe, run_job
+from .jobs import describe, fit_book
 from .layout import report_layout
 from .tables import read_table
 
@@ -68,9 +68,7 @@ def run(book) -> list:
     returns the (chart, spec) pairs drawn without Excel's object model, whose series
     :func:`style_series` formats where xlwings can (xlwings Lite)."""
     data = read_book(book)
-    result = run_job(data.measured, data.reference, data.settings,
-                     measured_all=data.measured_all, reference_all=data.reference_all,
-                     notes=data.notes)
+    result = fit_book(data)
     sheets = report_layout(result, data.measured_all, settings=data.settings,
                            input_name=book.name)
     plain = []

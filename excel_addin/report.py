@@ -35,7 +35,7 @@ from openpyxl.utils import column_index_from_string, get_column_letter
 from .chart_layout import MARKED_ROLES, MARKER_SIZES, ROLE_COLOURS, UNLISTED_ROLES, ChartSpec
 from .escaping import cell_text as _cell_text
 from .escaping import kept_as_text as _as_text
-from .jobs import run_job
+from .jobs import fit_book
 from .layout import report_layout
 from .openpyxl_compat import column_style, merge_streamed, remove_stream_file, styled_cell
 from .pdf import write_pdf
@@ -53,14 +53,6 @@ HEADER_ALIGNMENT = Alignment(horizontal="center")
 WRAPPED_ALIGNMENT = Alignment(wrap_text=True, vertical="top")
 OUTLIER_FILL = PatternFill("solid", fgColor="FFC7CE")
 PAGE_ROWS = 80  # sheets longer than this print on as many pages as they need
-
-
-def fit_book(book, timings: dict | None = None):
-    """Match and fit the points of an :class:`~excel_addin.books.InputBook` (its readers'
-    notes go with the result)."""
-    return run_job(book.measured, book.reference, book.settings, timings,
-                   measured_all=book.measured_all, reference_all=book.reference_all,
-                   notes=book.notes)
 
 
 def default_output(input_path) -> Path:
