@@ -96,7 +96,7 @@ def import_tables(workbook, tables: dict, output=None, *, in_place: bool = False
                                  own_use=used is not every)
         if notes is not None:
             notes.extend(f"{path.name}, table {name}: {line}" for line in said)
-        _replace_table(wb, name, rows, path.name)
+        _replace_table(ws, table, rows, path.name)
     inputs = list(sources) + ([] if in_place else [path])
     save_workbook(wb, target, force=force or in_place, inputs=inputs)
     return target
@@ -182,8 +182,8 @@ def _listed(names: list, most: int = 8) -> str:
                                                  if len(names) > most else "")
 
 
-def _replace_table(wb, name: str, rows: list, label: str) -> None:
-    ws, table = _find_table(wb, name, label)
+def _replace_table(ws, table, rows: list, label: str) -> None:
+    """Put ``rows`` into ``table`` of sheet ``ws``, resizing the table to them."""
     min_col, min_row, max_col, max_row = range_boundaries(table.ref)
     last_col = min_col + len(rows[0]) - 1
     last_row = min_row + max(len(rows) - 1, 1)
