@@ -87,11 +87,10 @@ def adjust(param: Linearisation, weights: np.ndarray | None, *, sigma0_apriori: 
     v = param.residuals(theta)
     n, dims = v.shape
     u = param.n_params
-    if factor is not None:
-        weights = weight_blocks(weights, n, dims)
     own = weights
-    if factor is not None:
-        weights = weights * np.asarray(factor, dtype=float)[:, None, None]
+    if factor is not None:  # the robust factors scale each point's weight block
+        own = weight_blocks(weights, n, dims)
+        weights = own * np.asarray(factor, dtype=float)[:, None, None]
     G = param.base_blocks() if u else None  # the Jacobian's blocks, used twice
     Qxx = (equilibrated_inverse(moment_normal_matrix(param, theta, weights, G)) if u
            else np.zeros((0, 0)))

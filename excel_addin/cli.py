@@ -20,7 +20,6 @@ import json
 import os
 import signal
 import sys
-import warnings
 from pathlib import Path
 
 import click
@@ -33,7 +32,7 @@ from engine.result import finite_or_none
 
 from . import settings as schema
 from .books import MEASURED, REFERENCE
-from .jobs import describe, run_job
+from .jobs import describe, library_warnings_hidden, run_job
 from .pointio import (
     SEPARATORS,
     load_points,
@@ -542,9 +541,7 @@ def _guarded(run, front_end: str = "cli") -> None:
         if sys.stdout is None:  # started with the standard output closed (>&-)
             raise InputError("the standard output is closed: give the command somewhere to "
                              "write, e.g. > out.txt or > /dev/null")
-        with warnings.catch_warnings():
-            if not debug:
-                warnings.simplefilter("ignore")
+        with library_warnings_hidden():
             run()
             sys.stdout.flush()
     except CoordfitError as exc:

@@ -23,12 +23,11 @@ Examples
 from __future__ import annotations
 
 import logging
-import os
 import tempfile
-import warnings
 
 from engine.errors import InputError
 
+from .jobs import library_warnings_hidden
 from .summary_layout import died_row
 
 CONNECT_SECONDS = 30  # a scheduler that does not answer in this time is reported
@@ -128,7 +127,5 @@ class _Quiet:
         self.work = work
 
     def __call__(self, job):
-        with warnings.catch_warnings():
-            if not os.environ.get("COORDFIT_DEBUG"):
-                warnings.simplefilter("ignore")
+        with library_warnings_hidden():
             return self.work(job)

@@ -20,7 +20,10 @@ Examples
 """
 from __future__ import annotations
 
+import contextlib
+import os
 import time
+import warnings
 from collections.abc import Sequence
 
 import engine
@@ -66,6 +69,16 @@ def fit_book(book, timings: dict | None = None):
     return run_job(book.measured, book.reference, book.settings, timings,
                    measured_all=book.measured_all, reference_all=book.reference_all,
                    notes=book.notes)
+
+
+@contextlib.contextmanager
+def library_warnings_hidden():
+    """Hide the libraries' warnings (openpyxl, numpy) unless ``COORDFIT_DEBUG`` is set:
+    a user sees coordfit's own messages, a developer everything."""
+    with warnings.catch_warnings():
+        if not os.environ.get("COORDFIT_DEBUG"):
+            warnings.simplefilter("ignore")
+        yield
 
 
 MATCHING_ARGUMENTS = ("match", "known", "tolerance", "seed")
