@@ -236,7 +236,8 @@ def _estimated(pairs: _Pairs, source, target, spec: ModelSpec, method: str,
     if robust not in (None, "none"):
         solution, robust_info = reweighted(estimator.solve, solution, robust, sigma0_apriori,
                                            lam)
-        transform = solution.transform
+        # errors in both sets: the own weights move with the estimate, so take them there
+        transform, w = solution.transform, solution.weights
         iterations = robust_info["iterations"]
         factor = robust_info["weights"]
         test_sigma0 = robust_info["scale"]  # the tests take the robust scale as sigma0

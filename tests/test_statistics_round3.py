@@ -522,3 +522,22 @@ def test_the_suspect_is_the_first_rounds_rejection():
                         model="similarity")
     assert result.point_statistic[8] > result.point_statistic[3]
     assert result.suspect == "P4"
+
+
+def test_robust_errors_in_both_sets_weigh_at_the_robust_estimate():
+    """With sigmas in both sets the misclosure weights 1 / (s_t^2 + s^2 s_s^2) move with the
+    scale: a robust fit's statistics take them at its own final estimate, not at the
+    least-squares estimate it started from."""
+    rng = np.random.default_rng(3)
+    n = 12
+    P = rng.uniform(-50, 50, (n, 3))
+    truth = engine.SimilarityTransform.from_helmert(10, -5, 2, 3, -2, 1200, 15)
+    Q = truth(P) + rng.normal(0, 0.003, P.shape)
+    Q[4] += 0.05
+    source = engine.PointSet.from_array(P, sigmas=np.full(n, 0.002))
+    target = engine.PointSet.from_array(Q, sigmas=np.full(n, 0.003))
+    r = engine.fit(source, target, model="similarity", robust="huber")
+    s = r.transform.scale
+    want = np.eye(3) / (0.003 ** 2 + s * s * 0.002 ** 2)
+    np.testing.assert_allclose(np.asarray(r._weights), np.broadcast_to(want, (n, 3, 3)),
+                               rtol=1e-12, atol=1e-12 * want[0, 0])
