@@ -14,7 +14,7 @@ help:
 	@echo "make bench  the benchmarks, each goal with its ratio and PASS/FAIL"
 	@echo "make clean  remove .venv and build files"
 
-$(BIN)/coordfit: pyproject.toml
+$(BIN)/coordfit: pyproject.toml setup.py
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[test]'

@@ -17,7 +17,7 @@ from pathlib import Path
 
 from bench_report import make_workbook
 
-from excel_addin.batch import default_settings, plan_batch, run_batch
+from coordfit.excel_addin.batch import default_settings, plan_batch, run_batch
 
 
 def comparable(rows) -> list:
@@ -52,7 +52,7 @@ def main():
             print(f"batch of {args.batch} workbooks ({args.points} points each), {name}: "
                   f"{elapsed[name]:.2f} s, {args.batch / elapsed[name]:.1f} workbooks/s")
         try:
-            from excel_addin.dask_batch import start_local_cluster
+            from coordfit.excel_addin.dask_batch import start_local_cluster
         except ImportError:
             print("dask.distributed is not installed: pip install 'coordfit[dask]'")
             return

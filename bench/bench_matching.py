@@ -33,11 +33,11 @@ import tracemalloc
 import numpy as np
 from scipy.spatial import cKDTree
 
-import engine
-from engine.geometry import spacing
-from engine.matching.distance import default_tolerance, nearest_pairs
-from engine.models import ModelSpec
-from engine.synthetic import make_matching_case, score_pairs
+from coordfit import engine
+from coordfit.engine.geometry import spacing
+from coordfit.engine.matching.distance import default_tolerance, nearest_pairs
+from coordfit.engine.models import ModelSpec
+from coordfit.engine.synthetic import make_matching_case, score_pairs
 
 RIGID = ModelSpec.build("rigid")
 OPEN3D_MAX_SIZE = 20000  # above this the peer's 1e6 RANSAC iterations take minutes a case

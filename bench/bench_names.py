@@ -25,8 +25,8 @@ import time
 import numpy as np
 from bench_solvers import make_problem, timed
 
-import engine
-from engine.matching import match_by_name
+from coordfit import engine
+from coordfit.engine.matching import match_by_name
 
 LIMIT = 1.5
 

@@ -33,13 +33,13 @@ try:
 except ImportError:  # the peer is optional: pip install xlsxwriter (the bench extra)
     xlsxwriter = None
 
-from engine.synthetic import make_matching_case
-from excel_addin.batch import default_settings, plan_batch, run_batch
-from excel_addin.layout import report_layout
-from excel_addin.report import fit_book, make_report, write_report
-from excel_addin.safe_write import save_workbook
-from excel_addin.template import build_template
-from excel_addin.workbook_io import read_input
+from coordfit.engine.synthetic import make_matching_case
+from coordfit.excel_addin.batch import default_settings, plan_batch, run_batch
+from coordfit.excel_addin.files.report import fit_book, make_report, write_report
+from coordfit.excel_addin.files.safe_write import save_workbook
+from coordfit.excel_addin.files.template import build_template
+from coordfit.excel_addin.files.workbook_io import read_input
+from coordfit.excel_addin.present.layout import report_layout
 
 READ_LIMIT, WRITE_LIMIT = 1.2, 1.4
 

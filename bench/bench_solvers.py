@@ -24,11 +24,11 @@ import tracemalloc
 
 import numpy as np
 
-import engine
-from engine import statistical_tests
-from engine.models import ModelSpec
-from engine.rotations import axis_angle_to_matrix
-from engine.solvers import solve_closed_form, solve_iterative, solve_lsq, solve_rodrigues
+from coordfit import engine
+from coordfit.engine import statistical_tests
+from coordfit.engine.models import ModelSpec
+from coordfit.engine.rotations import axis_angle_to_matrix
+from coordfit.engine.solvers import solve_closed_form, solve_iterative, solve_lsq, solve_rodrigues
 
 GOAL_SIZE = 1_000_000  # the statistics goals are stated for this many pairs
 

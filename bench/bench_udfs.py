@@ -36,9 +36,12 @@ import numpy as np  # noqa: E402
 import xlwings as xw  # noqa: E402
 import xlwings.server  # noqa: E402
 
-import engine  # noqa: E402
-from excel_addin import udf_core, udfs  # noqa: E402
-from excel_addin.tables import read_table  # noqa: E402
+from coordfit import engine  # noqa: E402
+from coordfit.excel_addin.frontends import (
+    udf_core,
+    udfs,  # noqa: E402
+)
+from coordfit.excel_addin.tables import read_table  # noqa: E402
 
 GOAL = 2.0
 M = [["Name", "X", "Y", "Z"]] + [[f"m{k}", float(k), float(k * k % 7), float(k % 3)]

@@ -24,13 +24,14 @@ The two papers the models, solvers and matching modes cite by short name:
 
 Examples
 --------
->>> import engine
+>>> from coordfit import engine
 >>> src = engine.PointSet.from_array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], names="abc")
 >>> dst = engine.PointSet.from_array([[5, 0, 0], [5, 1, 0], [4, 0, 0]], names="abc")
 >>> result = engine.fit(src, dst, model="rigid")
 >>> round(float(result.transform.opk_deg()[2]), 9)
 90.0
 """
+from .. import __version__  # noqa: F401  (read from the package metadata)
 from .errors import CoordfitError, GeometryError, InputError, MatchError
 from .fit import fit
 from .fit_options import Matching, Observations, Tests
@@ -43,8 +44,6 @@ from .points import PointSet
 from .result import FitResult
 from .solvers import METHODS
 from .transform import Helmert2DTransform, SimilarityTransform, Transform
-
-__version__ = "0.1.0"
 
 __all__ = [
     "CoordfitError", "FitResult", "MATCH_MODES", "find_pairs", "GeometryError",

@@ -8,8 +8,8 @@ are paired by name (trimmed and case-insensitively when asked).
 Examples
 --------
 >>> import numpy as np
->>> from engine.points import PointSet
->>> from engine.transform import Transform
+>>> from coordfit.engine.points import PointSet
+>>> from coordfit.engine.transform import Transform
 >>> every = PointSet.from_array(np.eye(3), names=["a", "b", "c"])
 >>> used = every.subset([0, 1])
 >>> cp = check_points(Transform(np.eye(3), [0, 0, 0.5]), every, every, used, every)
@@ -70,7 +70,7 @@ def check_pairs(source_all: PointSet, target_all: PointSet, source_used: PointSe
 
     Examples
     --------
-    >>> from engine.points import PointSet
+    >>> from coordfit.engine.points import PointSet
     >>> every = PointSet.from_array(np.eye(3), names=["a", "b", "c"])
     >>> [i.tolist() for i in check_pairs(every, every, every.subset([0, 1]), every)]
     [[2], [2]]

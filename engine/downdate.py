@@ -29,9 +29,9 @@ re-linearises (refits) when it exceeds :data:`RELINEARISE_TOLERANCE`.
 Examples
 --------
 >>> import numpy as np
->>> from engine.models import ModelSpec
->>> from engine.solvers.affine import AffineParametrization, solve_affine
->>> from engine.stats import adjust
+>>> from coordfit.engine.models import ModelSpec
+>>> from coordfit.engine.solvers.affine import AffineParametrization, solve_affine
+>>> from coordfit.engine.stats import adjust
 >>> rng = np.random.default_rng(3)
 >>> P = rng.uniform(-10, 10, (9, 3)); Q = P + rng.normal(0, 0.01, (9, 3))
 >>> param = AffineParametrization(P, Q, None, solve_affine(P, Q, None))

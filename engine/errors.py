@@ -6,7 +6,7 @@ message without a traceback.
 
 Examples
 --------
->>> from engine.errors import InputError
+>>> from coordfit.engine.errors import InputError
 >>> err = InputError("'abc' is not a number", source="measured.csv", row=5, column="x")
 >>> str(err)
 "measured.csv, row 5, column x: 'abc' is not a number"

@@ -11,7 +11,7 @@ matrix CAD and metrology software paste (``[x' 1] = M [x 1]``).
 Examples
 --------
 >>> import numpy as np
->>> from engine.transform import SimilarityTransform
+>>> from coordfit.engine.transform import SimilarityTransform
 >>> T = SimilarityTransform(1.0, np.eye(3), [10.0, 0.0, 0.0], kind="rigid")
 >>> proj_string(T)  # doctest: +ELLIPSIS
 '+proj=helmert +x=10.0 +y=0.0 +z=0.0 +rx=0.0 +ry=0.0 +rz=0.0 +s=0.0 +exact +convention=...'

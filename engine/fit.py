@@ -4,7 +4,7 @@ Data flows one way: point sets -> pairing -> solver -> statistics -> FitResult.
 
 Examples
 --------
->>> from engine.points import PointSet
+>>> from coordfit.engine.points import PointSet
 >>> import numpy as np
 >>> src = PointSet.from_array([[0, 0, 0], [10, 0, 0], [0, 10, 0], [0, 0, 10]], names="abcd")
 >>> dst = PointSet.from_array(src.coords + [100.0, 200.0, 300.0], names="abcd")

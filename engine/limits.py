@@ -2,7 +2,7 @@
 
 Far beyond any real job, and narrow enough that the statistics cannot overflow
 or divide by zero (a ``fixed_scale`` of 1e300, an a-priori sigma0 of 1e-320).
-The settings schema (``excel_addin.settings``) gives its number settings
+The settings schema (``coordfit.excel_addin.settings``) gives its number settings
 these ranges, and :func:`engine.fit` checks them itself, since the Excel
 functions and scripts call it directly.
 
@@ -12,7 +12,7 @@ Examples
 >>> check_fit_ranges(sigma0_apriori=1e-320)
 Traceback (most recent call last):
 ...
-engine.errors.InputError: sigma0 is 1e-320: it must be a number from 1e-12 to 1e+12
+coordfit.engine.errors.InputError: sigma0 is 1e-320: it must be a number from 1e-12 to 1e+12
 """
 from __future__ import annotations
 

@@ -3,7 +3,7 @@ its failures refused: what a fit's result and a stored parameter file both use.
 
 Examples
 --------
->>> from engine.transform import SimilarityTransform
+>>> from coordfit.engine.transform import SimilarityTransform
 >>> import numpy as np
 >>> vals = parameter_values(SimilarityTransform(1.0, np.eye(3), [1, 2, 3]), "rigid")
 >>> vals["tx"], vals["rz_arcsec"]

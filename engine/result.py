@@ -2,7 +2,7 @@
 
 Examples
 --------
->>> import engine
+>>> from coordfit import engine
 >>> a = engine.PointSet.from_array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
 >>> r = engine.fit(a, a, model="rigid")
 >>> r.n_common, round(r.values["tx"], 12), r.model

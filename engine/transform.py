@@ -8,7 +8,7 @@ whose heights pass through. All share ``apply`` (also ``__call__``),
 
 Examples
 --------
->>> from engine.rotations import axis_angle_to_matrix
+>>> from coordfit.engine.rotations import axis_angle_to_matrix
 >>> T = SimilarityTransform(2.0, axis_angle_to_matrix([0, 0, 1], 90), [1.0, 0.0, 0.0])
 >>> np.round(T([[1.0, 0.0, 0.0]]), 12)
 array([[1., 2., 0.]])

@@ -1,5 +1,12 @@
-"""coordfit's spreadsheet side: the command line now; workbook I/O and Excel functions build on it.
+"""coordfit's application layer and its front ends.
 
-Importing this package does not import xlwings or openpyxl, so the command
-line runs on machines without Excel.
+Installed as ``coordfit.excel_addin``. This level holds the application: the settings
+schema (:mod:`.settings`), the job (:mod:`.jobs`, :mod:`.site_job`), what an input holds
+(:mod:`.books`, :mod:`.tables`), a job's verdict (:mod:`.verdicts`) and the batch
+(:mod:`.batch`, :mod:`.dask_batch`). Below it, :mod:`.present` lays results out and
+:mod:`.files` reads and writes them; above it, :mod:`.frontends` holds the command line,
+the Excel functions and the live script.
+
+Importing this package does not import xlwings or openpyxl, so the command line runs on
+machines without Excel.
 """

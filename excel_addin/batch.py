@@ -36,13 +36,10 @@ from openpyxl.packaging.core import DocumentProperties
 from openpyxl.xml.functions import fromstring
 from tqdm import tqdm
 
-import engine
-
-from .dask_batch import run_on_dask
-from .escaping import csv_text
-from .jobs import describe
-from .report import REPORT_TITLE, make_report, save_rendered
-from .safe_write import (
+from coordfit import engine
+from coordfit.excel_addin.dask_batch import run_on_dask
+from coordfit.excel_addin.files.report import REPORT_TITLE, make_report, save_rendered
+from coordfit.excel_addin.files.safe_write import (
     check_output,
     make_folder,
     remove_stale_temporaries,
@@ -50,8 +47,9 @@ from .safe_write import (
     write_all_atomically,
     writing_to,
 )
-from .settings import defaults
-from .summary_layout import (
+from coordfit.excel_addin.jobs import describe
+from coordfit.excel_addin.present.escaping import csv_text
+from coordfit.excel_addin.present.summary_layout import (
     SUMMARY_COLUMNS,
     blank_row,
     died_row,
@@ -59,7 +57,8 @@ from .summary_layout import (
     stopped_row,
     summary_layout,
 )
-from .verdicts import job_verdict
+from coordfit.excel_addin.settings import defaults
+from coordfit.excel_addin.verdicts import job_verdict
 
 SUMMARY_TITLE = "coordfit batch summary"
 OWN_TITLES = (REPORT_TITLE, SUMMARY_TITLE)
@@ -181,7 +180,7 @@ def run_batch(plan: BatchPlan, *, settings: dict, force: bool = False, progress:
 
     With ``executor="dask"`` each input is a task on dask.distributed: on the
     cluster whose scheduler is at ``scheduler``, or on a LocalCluster of ``jobs``
-    worker processes on this machine (see :func:`excel_addin.dask_batch.run_on_dask`);
+    worker processes on this machine (see :func:`coordfit.excel_addin.dask_batch.run_on_dask`);
     the rows are those of the local run.
 
     Raises
@@ -402,7 +401,7 @@ def _given(settings: dict, _base: dict) -> dict:
 def write_summary(rows, plan: BatchPlan, settings: dict | None = None) -> tuple[Path, Path]:
     """``summary.xlsx`` and ``summary.csv`` of the batch (planned, so allowed to be
     written), both or neither. The workbook is a report sheet of its own (see
-    :mod:`excel_addin.summary_layout`), headed by the job of ``settings``."""
+    :mod:`coordfit.excel_addin.present.summary_layout`), headed by the job of ``settings``."""
     sheet = summary_layout(rows, settings or {}, n_inputs=len(rows))
     files = {}
     with writing_to(plan.summary_xlsx):

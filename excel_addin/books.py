@@ -12,12 +12,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import engine
-from engine.errors import InputError
-from engine.units import unit_name
-
-from .settings import BY_NAME as SETTING_BY_NAME
-from .settings import defaults as default_settings
+from coordfit import engine
+from coordfit.engine.errors import InputError
+from coordfit.engine.units import unit_name
+from coordfit.excel_addin.settings import BY_NAME as SETTING_BY_NAME
+from coordfit.excel_addin.settings import defaults as default_settings
 
 MEASURED, REFERENCE = TABLE_NAMES = ("Measured", "Reference")
 
@@ -33,7 +32,7 @@ class InputBook:
     measured_all, reference_all : PointSet
         Every point of each table (those marked N included).
     settings : dict
-        Setting name -> validated value (see :mod:`excel_addin.settings`).
+        Setting name -> validated value (see :mod:`coordfit.excel_addin.settings`).
     path : Path
     raw : dict
         Table name -> its rows of cells, for the report's copies of the inputs.

@@ -1,7 +1,7 @@
 """A batch on dask.distributed: each input one task, on a cluster or a LocalCluster.
 
 This is the ``--executor dask`` of ``coordfit batch`` (install with
-``pip install coordfit[dask]``). The tasks run :func:`excel_addin.batch.run_job_row`,
+``pip install coordfit[dask]``). The tasks run :func:`coordfit.excel_addin.batch.run_job_row`,
 the function of a local run, so the rows, their order, the exit codes and the
 per-input failure rules are the same: an input's error is its row, and a task
 whose worker died (dask retries it on another worker up to its
@@ -25,10 +25,9 @@ from __future__ import annotations
 import logging
 import tempfile
 
-from engine.errors import InputError
-
-from .jobs import library_warnings_hidden
-from .summary_layout import died_row
+from coordfit.engine.errors import InputError
+from coordfit.excel_addin.jobs import library_warnings_hidden
+from coordfit.excel_addin.present.summary_layout import died_row
 
 CONNECT_SECONDS = 30  # a scheduler that does not answer in this time is reported
 

@@ -8,8 +8,8 @@ workbook, an argument of a function.
 
 Examples
 --------
->>> import engine
->>> from excel_addin.settings import validated
+>>> from coordfit import engine
+>>> from coordfit.excel_addin.settings import validated
 >>> a = engine.PointSet.from_array([[0, 0, 0], [10, 0, 0], [0, 10, 0], [0, 0, 10]], names="abcd")
 >>> b = engine.PointSet.from_array(a.coords + 5.0, names="abcd")
 >>> round(run_job(a, b, validated({"model": "rigid"})).rms, 12)
@@ -26,12 +26,11 @@ import time
 import warnings
 from collections.abc import Sequence
 
-import engine
-from engine.errors import CoordfitError
-from engine.fit import checked_request
-
-from .settings import BY_NAME, fit_arguments, shown_value, unit_factor
-from .site_job import fit_site_pairs, is_site, run_site_job, site_pairs
+from coordfit import engine
+from coordfit.engine.errors import CoordfitError
+from coordfit.engine.fit import checked_request
+from coordfit.excel_addin.settings import BY_NAME, fit_arguments, shown_value, unit_factor
+from coordfit.excel_addin.site_job import fit_site_pairs, is_site, run_site_job, site_pairs
 
 
 def run_job(measured: engine.PointSet, reference: engine.PointSet, settings: dict,
@@ -64,7 +63,7 @@ def run_job(measured: engine.PointSet, reference: engine.PointSet, settings: dic
 
 
 def fit_book(book, timings: dict | None = None):
-    """Match and fit the points of an :class:`~excel_addin.books.InputBook` (its readers'
+    """Match and fit the points of an :class:`~coordfit.excel_addin.books.InputBook` (its readers'
     notes go with the result)."""
     return run_job(book.measured, book.reference, book.settings, timings,
                    measured_all=book.measured_all, reference_all=book.reference_all,

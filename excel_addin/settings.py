@@ -3,7 +3,7 @@
 Each :class:`Setting` has a name, a kind, a default, its choices or range and
 a help line. The one list :data:`SETTINGS` makes the template's Settings sheet,
 validates what the workbook reader finds there, makes the command line's
-options (:mod:`excel_addin.cli`), reads the Excel functions' optional
+options (:mod:`coordfit.excel_addin.frontends.cli`), reads the Excel functions' optional
 arguments and turns a settings dict into the arguments of :func:`engine.fit`
 (:func:`fit_arguments`). A new setting added here appears in all of them.
 
@@ -15,7 +15,7 @@ Examples
 >>> validated({"tolerance": -1})
 Traceback (most recent call last):
 ...
-engine.errors.InputError: setting tolerance is -1: it must be a positive number (or blank)
+coordfit.engine.errors.InputError: setting tolerance is -1: it must be a positive number (or blank)
 """
 from __future__ import annotations
 
@@ -25,13 +25,13 @@ import numbers
 from dataclasses import dataclass
 from typing import Any
 
-import engine
-from engine.errors import InputError
-from engine.limits import FIT_RANGES, NUMBER_RANGE, PROBABILITY_RANGE
-from engine.models import LOCKABLE
-from engine.points import number_text
-from engine.rotations import CONVENTIONS
-from engine.units import UNIT_NAMES, factor
+from coordfit import engine
+from coordfit.engine.errors import InputError
+from coordfit.engine.limits import FIT_RANGES, NUMBER_RANGE, PROBABILITY_RANGE
+from coordfit.engine.models import LOCKABLE
+from coordfit.engine.points import number_text
+from coordfit.engine.rotations import CONVENTIONS
+from coordfit.engine.units import UNIT_NAMES, factor
 
 TRUE_WORDS = {"true", "yes", "y", "1", "on", "wahr"}
 FALSE_WORDS = {"false", "no", "n", "0", "off", "falsch"}

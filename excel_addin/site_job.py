@@ -1,27 +1,26 @@
 """The site calibration's job: settings to :func:`engine.site.fit_site`, check points, units.
 
-:mod:`excel_addin.jobs` sends every job with ``model = site`` (or a ``measured_crs``)
+:mod:`coordfit.excel_addin.jobs` sends every job with ``model = site`` (or a ``measured_crs``)
 here, so the command line, the report, the functions and the live script get the one
 answer.
 
 Examples
 --------
->>> from excel_addin.settings import validated
+>>> from coordfit.excel_addin.settings import validated
 >>> is_site(validated({"model": "site"})), is_site(validated({"model": "rigid"}))
 (True, False)
 >>> checked(validated({"model": "site"}))
 Traceback (most recent call last):
 ...
-engine.errors.InputError: the site model calibrates geographic GNSS points onto a grid: ...
+coordfit.engine.errors.InputError: the site model calibrates geographic GNSS points onto a grid: ...
 """
 from __future__ import annotations
 
 import time
 
-import engine
-from engine.errors import InputError
-
-from .settings import fit_arguments
+from coordfit import engine
+from coordfit.engine.errors import InputError
+from coordfit.excel_addin.settings import fit_arguments
 
 MATCHING = ("match", "known", "tolerance", "seed", "ignore_case")
 HORIZONTAL = ("method", "use_weights", "convention", "outlier_threshold", "sigma0_apriori",
@@ -89,7 +88,7 @@ def _site_arguments(settings: dict) -> dict:
 def site_pairs(measured: engine.PointSet, reference: engine.PointSet,
                settings: dict) -> engine.Pairing:
     """The common points of a site job."""
-    from engine.site.fit import site_pairs as pairs
+    from coordfit.engine.site.fit import site_pairs as pairs
 
     args = fit_arguments(checked(settings))
     return pairs(measured, reference, **_site_arguments(settings),
@@ -103,7 +102,7 @@ def fit_site_pairs(measured: engine.PointSet, reference: engine.PointSet,
     """The site fit of a job's common points (found here when ``pairing`` is None);
     ``every`` (every point of both tables) gives the result its check points, ``notes``
     (the readers') go with it."""
-    from engine.site import fit_site
+    from coordfit.engine.site import fit_site
 
     args = fit_arguments(checked(settings))
     return fit_site(measured, reference, **_site_arguments(settings),
@@ -121,7 +120,7 @@ def fit_site_pairs(measured: engine.PointSet, reference: engine.PointSet,
 def run_site_job(measured: engine.PointSet, reference: engine.PointSet, settings: dict,
                  timings: dict | None = None, *, measured_all: engine.PointSet | None = None,
                  reference_all: engine.PointSet | None = None, notes=()):
-    """:func:`excel_addin.jobs.run_job` for a site calibration."""
+    """:func:`coordfit.excel_addin.jobs.run_job` for a site calibration."""
     t0 = time.perf_counter()
     every = None if measured_all is None or reference_all is None else (measured_all,
                                                                         reference_all)

@@ -11,7 +11,7 @@ points.
 
 Examples
 --------
->>> import engine
+>>> from coordfit import engine
 >>> a = engine.PointSet.from_array([[0, 0, 0], [10, 0, 0], [0, 10, 0], [0, 0, 10]], "abcd")
 >>> b = engine.PointSet.from_array(a.coords + [[0, 0, 0.01], [0, 0, 0], [0, 0, 0], [0, 0, 0]],
 ...                                "abcd")
@@ -27,9 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from engine.result import FitResult
-
-from .site_layout import limit_text
+from coordfit.engine.result import FitResult
+from coordfit.excel_addin.present.site_layout import limit_text
 
 PART_TITLES = {"tolerance": "dS tolerance", "h_v_tolerance": "H / V tolerance",
                "scale_limit": "scale limit", "slope_limit": "slope limit"}

@@ -1,6 +1,6 @@
 """Build templates/coordfit_template.xlsx (run from the repository root).
 
-The workbook is made by :func:`excel_addin.template.build_template`; a test
+The workbook is made by :func:`coordfit.excel_addin.files.template.build_template`; a test
 checks that this script reproduces the committed file.
 
 Usage: ``python templates/build_template.py [OUTPUT]``
@@ -8,8 +8,8 @@ Usage: ``python templates/build_template.py [OUTPUT]``
 import sys
 from pathlib import Path
 
-from excel_addin.safe_write import save_workbook
-from excel_addin.template import build_template
+from coordfit.excel_addin.files.safe_write import save_workbook
+from coordfit.excel_addin.files.template import build_template
 
 TEMPLATE = Path(__file__).resolve().parent / "coordfit_template.xlsx"
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from hypothesis import settings
 
-import engine
+from coordfit import engine
 
 from helpers import EXAMPLES
 

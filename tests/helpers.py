@@ -2,7 +2,7 @@
 import json
 from pathlib import Path
 
-import engine
+from coordfit import engine
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples"

@@ -9,11 +9,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-import engine
-from engine.transform import Helmert2DTransform, SimilarityTransform, Transform
-from excel_addin.safe_write import save_workbook
-from excel_addin.settings import validated
-from excel_addin.template import build_template
+from coordfit import engine
+from coordfit.engine.transform import Helmert2DTransform, SimilarityTransform, Transform
+from coordfit.excel_addin.files.safe_write import save_workbook
+from coordfit.excel_addin.files.template import build_template
+from coordfit.excel_addin.settings import validated
 
 from helpers import EXAMPLES
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-import engine
+from coordfit import engine
 
 from reference_lsq import helmert_reference
 
@@ -26,7 +26,7 @@ def reference(P, Q, free, start):
 
 
 def start_of(T):
-    from engine.rotations import matrix_to_helmert
+    from coordfit.engine.rotations import matrix_to_helmert
     rx, ry, rz = matrix_to_helmert(T.rotation, "position_vector")
     return {"tx": T.translation[0], "ty": T.translation[1], "tz": T.translation[2],
             "rx": rx * ARCSEC, "ry": ry * ARCSEC, "rz": rz * ARCSEC, "s": T.scale}
@@ -65,7 +65,7 @@ def test_huge_spread_keeps_the_translation_precision():
 
 @pytest.mark.parametrize("phi_deg", [90.0, 90.0 - 1e-9, -90.0 + 3e-8, 89.99999, 45.0])
 def test_angles_rebuild_the_matrix_at_gimbal_lock(phi_deg):
-    from engine.rotations import (
+    from coordfit.engine.rotations import (
         helmert_to_matrix,
         matrix_to_helmert,
         matrix_to_opk_deg,
@@ -80,7 +80,7 @@ def test_angles_rebuild_the_matrix_at_gimbal_lock(phi_deg):
 
 def test_helmert_angles_near_gimbal_lock_reproduce_points_in_proj():
     pyproj = pytest.importorskip("pyproj")
-    from engine.rotations import opk_deg_to_matrix
+    from coordfit.engine.rotations import opk_deg_to_matrix
     R = opk_deg_to_matrix(0.0, 90.0 - 1e-8, 0.0)
     T = engine.SimilarityTransform(1.0 + 2e-6, R, [100.0, -50.0, 25.0])
     h = {k: float(v) for k, v in T.helmert("position_vector").items() if k != "convention"}
@@ -94,7 +94,7 @@ def test_helmert_angles_near_gimbal_lock_reproduce_points_in_proj():
 
 
 def test_opk_range_excludes_minus_180():
-    from engine.rotations import matrix_to_opk_deg
+    from coordfit.engine.rotations import matrix_to_opk_deg
     R = np.diag([1.0, -1.0, -1.0])  # 180 degrees about X
     assert matrix_to_opk_deg(R)[0] == 180.0
 
@@ -150,7 +150,7 @@ def test_near_coplanar_affine_warns_of_weak_geometry_not_a_mirror():
 def test_gauss_helmert_agrees_with_scipy_odr():
     import warnings
 
-    from engine.rotations import rotvec_to_matrix
+    from coordfit.engine.rotations import rotvec_to_matrix
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)  # scipy >= 1.17 deprecates odr
         odr = pytest.importorskip("scipy.odr")
@@ -212,7 +212,7 @@ def test_spread_singular_values_match_the_svd_from_thick_to_flat(thickness):
     """The geometry checks take the spread from the 3x3 scatter matrix when it is well
     conditioned and from the SVD of the coordinates near the limits: either way the
     values are those of the SVD, at ECEF size."""
-    from engine.geometry import centre, spread_singular_values
+    from coordfit.engine.geometry import centre, spread_singular_values
     rng = np.random.default_rng(2)
     local = rng.uniform(-1, 1, (500, 3)) * [800.0, 300.0, 300.0 * thickness]
     _, centred = centre(local + [4.2e6, 1.1e6, 4.7e6])

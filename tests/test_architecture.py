@@ -11,19 +11,31 @@ import pytest
 
 from helpers import ROOT
 
-SPREADSHEET_SIDE = ("openpyxl", "xlwings", "click", "tqdm", "excel_addin")
+SPREADSHEET_SIDE = ("openpyxl", "xlwings", "click", "tqdm", "coordfit.excel_addin")
+# each source folder and the installed package it is (setup.py maps them)
+FOLDERS = {"coordfit": "coordfit", "engine": "coordfit.engine",
+           "excel_addin": "coordfit.excel_addin"}
+ADDIN = "coordfit.excel_addin"
 # the front ends, each a group of modules: the command line, the Excel functions, the live script
-FRONT_ENDS = {"cli": "cli", "lite": "cli", "__main__": "cli", "udfs": "functions",
-              "udf_core": "functions", "live": "live"}
+FRONT_ENDS = {"cli": "cli", "lite": "cli", "udfs": "functions", "udf_core": "functions",
+              "range_values": "functions", "live": "live"}
 # a front end may reach another only to package it: lite lists the functions and the
 # script it writes into xlwings Lite's main.py
 PACKAGES = {("lite", "udfs"), ("lite", "live")}
-# the Excel side must load fast and work without the openpyxl writer
-NO_OPENPYXL = {"udfs", "udf_core", "live"}
+# the Excel side must load fast and work without the openpyxl writers
+NO_OPENPYXL = {"udfs", "udf_core", "range_values", "live"}
 
 
-def imports_of(path):
-    """Every module name imported by a file, relative imports resolved to excel_addin.X."""
+def module_name(path, root=ROOT):
+    """The installed name of a source file: engine/fit.py is coordfit.engine.fit."""
+    parts = list(path.relative_to(root).with_suffix("").parts)
+    parts[0] = FOLDERS[parts[0]]
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def imports_of(path, root=ROOT):
+    """Every module name imported by a file, relative imports resolved."""
+    me = module_name(path, root)
     tree = ast.parse(path.read_text(encoding="utf-8"))
     found = set()
     for node in ast.walk(tree):
@@ -31,12 +43,14 @@ def imports_of(path):
             found |= {a.name for a in node.names}
         elif isinstance(node, ast.ImportFrom):
             if node.level:  # from .x import y / from . import x
-                package = path.parent.name
-                base = node.module or ""
-                found |= ({f"{package}.{base}"} if base else
-                          {f"{package}.{a.name}" for a in node.names})
+                base = me.split(".") if path.name == "__init__.py" else me.split(".")[:-1]
+                base = ".".join(base[:len(base) - node.level + 1])
+                module = f"{base}.{node.module}" if node.module else base
+                found |= {module} if node.module else set()
+                found |= {f"{module}.{a.name}" for a in node.names}
             else:
                 found.add(node.module)
+                found |= {f"{node.module}.{a.name}" for a in node.names}
     return found
 
 
@@ -44,28 +58,75 @@ def module_files(package):
     return sorted((ROOT / package).rglob("*.py"))
 
 
+def test_the_layers_are_folders():
+    """The application's modules sit at the top of excel_addin/; the front ends, the
+    files written and read, and the presentation each have a folder."""
+    folders = {p.parent.name for p in module_files("excel_addin")}
+    assert folders == {"excel_addin", "frontends", "files", "present"}
+    front = {p.stem for p in (ROOT / "excel_addin" / "frontends").glob("*.py")} - {"__init__"}
+    assert front == FRONT_ENDS.keys()
+
+
 @pytest.mark.parametrize("path", module_files("engine"), ids=lambda p: p.name)
 def test_engine_imports_no_spreadsheet_or_cli_library(path):
-    bad = {m for m in imports_of(path) if m.split(".")[0] in SPREADSHEET_SIDE}
+    bad = {m for m in imports_of(path) if m.split(".")[0] in SPREADSHEET_SIDE
+           or m.startswith(ADDIN)}
     assert not bad, f"{path.relative_to(ROOT)} imports {sorted(bad)}"
 
 
-@pytest.mark.parametrize("path", module_files("excel_addin"), ids=lambda p: p.name)
-def test_front_ends_do_not_import_each_other(path):
-    me = path.stem
-    reached = {m.split(".")[1] for m in imports_of(path)
-               if m.startswith("excel_addin.") and m.count(".") >= 1}
-    ends = reached & FRONT_ENDS.keys()
-    if me in FRONT_ENDS:
-        crossing = {m for m in ends
-                    if FRONT_ENDS[m] != FRONT_ENDS[me] and (me, m) not in PACKAGES}
-        assert not crossing, f"front end {me} imports front end(s) {sorted(crossing)}"
-    else:  # the application layer serves the front ends and imports none of them
-        assert not ends, f"{me} imports front end(s) {sorted(ends)}"
-    if me in NO_OPENPYXL:
-        heavy = {m for m in imports_of(path) if m.split(".")[0] == "openpyxl"
-                 or m in ("excel_addin.report", "excel_addin.batch", "excel_addin.workbook_io")}
-        assert not heavy, f"{me} imports the openpyxl side: {sorted(heavy)}"
+def layer(name):
+    """frontends, files, present or application, for a module of coordfit.excel_addin."""
+    part = name.removeprefix(ADDIN + ".").split(".")[0]
+    return part if part in ("frontends", "files", "present") else "application"
+
+
+def layer_violations(path, root=ROOT):
+    """What a module of excel_addin/ imports across the layers: front ends over the
+    application, which uses files and present; present, the layouts as plain data,
+    reads and writes no file; a front end imports no other; the Excel side no openpyxl."""
+    me, found = module_name(path, root), []
+    mine = {m for m in imports_of(path, root) if m.startswith(ADDIN + ".")}
+    ends = {m.split(".")[3] for m in mine if layer(m) == "frontends" and m.count(".") >= 3}
+    if layer(me) == "frontends":
+        stem = path.stem
+        crossing = {m for m in ends - {stem}
+                    if FRONT_ENDS.get(m) != FRONT_ENDS.get(stem) and (stem, m) not in PACKAGES}
+        found += [f"front end {stem} imports front end(s) {sorted(crossing)}"] * bool(crossing)
+    elif ends:  # the application layer serves the front ends and imports none of them
+        found.append(f"{me} imports front end(s) {sorted(ends)}")
+    files = {m for m in mine if layer(m) == "files"}
+    if layer(me) == "present" and files:
+        found.append(f"{me} lays out only; it imports {sorted(files)}")
+    heavy = {m for m in imports_of(path, root) if m.split(".")[0] == "openpyxl"} | files | {
+        m for m in mine if m.startswith(ADDIN + ".batch")}
+    if path.stem in NO_OPENPYXL and heavy:
+        found.append(f"{path.stem} imports the openpyxl side: {sorted(heavy)}")
+    return found
+
+
+@pytest.mark.parametrize("path", module_files("excel_addin"), ids=lambda p: p.stem)
+def test_each_layer_imports_only_the_ones_below(path):
+    assert layer_violations(path) == []
+
+
+def test_the_layer_check_can_fail(tmp_path):
+    """A presentation module that reads a workbook, a function module that imports the
+    command line, the application importing the live script, the live script openpyxl."""
+    cases = {"present/look.py": "from ..files import workbook_io\n",
+             "frontends/udfs.py": "from coordfit.excel_addin.frontends import cli\n",
+             "jobs.py": "from .frontends.live import run\n",
+             "frontends/live.py": "import openpyxl\n"}
+    for name, code in cases.items():
+        (tmp_path / "excel_addin" / name).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / "excel_addin" / name).write_text(code)
+    found = [v for name in cases for v in layer_violations(tmp_path / "excel_addin" / name,
+                                                             tmp_path)]
+    assert found == [
+        f"{ADDIN}.present.look lays out only; it imports ['{ADDIN}.files', "
+        f"'{ADDIN}.files.workbook_io']",
+        "front end udfs imports front end(s) ['cli']",
+        f"{ADDIN}.jobs imports front end(s) ['live']",
+        "live imports the openpyxl side: ['openpyxl']"]
 
 
 def test_engine_fits_without_the_spreadsheet_libraries():
@@ -73,7 +134,7 @@ def test_engine_fits_without_the_spreadsheet_libraries():
         import sys
         for name in ("openpyxl", "xlwings", "click", "tqdm"):
             sys.modules[name] = None  # importing it now fails
-        import numpy as np, engine
+        import numpy as np; from coordfit import engine
         p = np.random.default_rng(0).uniform(0, 10, (6, 3))
         r = engine.fit(engine.PointSet.from_array(p), engine.PointSet.from_array(p + 1.0))
         print(round(r.transform.translation[0], 9), r.proj_string()[:13])
@@ -90,7 +151,7 @@ def test_a_fit_by_name_loads_neither_scipy_stats_nor_scipy_spatial():
     scipy.special; matching by distances and rotation conversions load them when used."""
     code = textwrap.dedent("""
         import sys
-        import numpy as np, engine
+        import numpy as np; from coordfit import engine
         loaded = [m for m in ("scipy.stats", "scipy.spatial") if m in sys.modules]
         p = np.random.default_rng(0).uniform(0, 10, (6, 3))
         names = [str(k) for k in range(6)]
@@ -136,15 +197,15 @@ def test_a_setting_declared_once_reaches_every_front_end(tmp_path):
     and on the report's Summary."""
     code = textwrap.dedent(f"""
         import json, sys
-        import excel_addin.settings as schema
+        import coordfit.excel_addin.settings as schema
         dummy = schema.Setting("site_code", "text", "", "Code of the site (a test setting)",
                                flag="--site-code")
         schema.SETTINGS = schema.SETTINGS + (dummy,)
         schema.BY_NAME["site_code"] = dummy
         from click.testing import CliRunner
         from openpyxl import load_workbook
-        from excel_addin.cli import main
-        from excel_addin.udf_core import job_settings
+        from coordfit.excel_addin.frontends.cli import main
+        from coordfit.excel_addin.frontends.udf_core import job_settings
         folder = {str(tmp_path)!r}
         out = {{}}
         runner = CliRunner()
@@ -172,13 +233,13 @@ def test_a_setting_declared_once_reaches_every_front_end(tmp_path):
 
 # the engine's libraries besides the standard library; pyproj for every CRS and projection,
 # in the site calibration only
-ENGINE_LIBRARIES = {"numpy", "scipy", "pyproj", "engine"}
+ENGINE_LIBRARIES = {"numpy", "scipy", "pyproj", "coordfit"}
 PYPROJ_PACKAGE = "engine/site"
 
 
 @pytest.mark.parametrize("path", module_files("engine"), ids=lambda p: p.name)
 def test_engine_imports_only_numpy_scipy_and_pyproj(path):
-    roots = {m.split(".")[0] for m in imports_of(path)} - {"site", "solvers", "matching"}
+    roots = {m.split(".")[0] for m in imports_of(path)}
     third_party = {m for m in roots if m not in sys.stdlib_module_names}
     assert third_party <= ENGINE_LIBRARIES, f"{path.relative_to(ROOT)} imports {third_party}"
     if "pyproj" in roots:
@@ -190,7 +251,7 @@ def test_a_plain_fit_does_not_load_pyproj():
     """pyproj (and its database) loads only for a site calibration."""
     code = textwrap.dedent("""
         import sys
-        import numpy as np, engine
+        import numpy as np; from coordfit import engine
         a = engine.PointSet.from_array(np.eye(3) * 10, names="abc")
         engine.fit(a, a, model="rigid")
         print("pyproj" in sys.modules)
@@ -201,42 +262,37 @@ def test_a_plain_fit_does_not_load_pyproj():
 
 
 # --- import cycles and function-local imports -------------------------------------------
-FIRST_PARTY = ("engine", "excel_addin")
+FIRST_PARTY = ("coordfit", "engine", "excel_addin")
 # The function-local imports of a first-party module that load something slow or optional
 # only when it is used; any other import sits at the top of its module.
 LAZY_IMPORTS = {
-    ("engine.matching", "engine.matching.free"):
+    ("coordfit.engine.matching", "coordfit.engine.matching.free"):
         "free matching needs scipy.spatial, most of the engine's import time",
-    ("engine.params", "engine.site.pipeline"):
+    ("coordfit.engine.params", "coordfit.engine.site.pipeline"):
         "the site calibration (engine.site, PROJ through pyproj) loads for a site file only",
-    ("excel_addin.site_job", "engine.site"):
+    ("coordfit.excel_addin.site_job", "coordfit.engine.site"):
         "the site calibration (engine.site, PROJ through pyproj) loads for model site only",
-    ("excel_addin.site_job", "engine.site.fit"):
+    ("coordfit.excel_addin.site_job", "coordfit.engine.site.fit"):
         "the site calibration (engine.site, PROJ through pyproj) loads for model site only",
-    ("excel_addin.udf_core", "engine.site.pipeline"):
+    ("coordfit.excel_addin.frontends.udf_core", "coordfit.engine.site.pipeline"):
         "the site calibration (engine.site, PROJ through pyproj) loads for a site table only",
-    ("excel_addin.pointio", "excel_addin.workbook_io"):
+    ("coordfit.excel_addin.files.pointio", "coordfit.excel_addin.files.workbook_io"):
         "point files are read without openpyxl; it loads when a workbook is given",
-    ("excel_addin.cli", "excel_addin.template"):
+    ("coordfit.excel_addin.frontends.cli", "coordfit.excel_addin.files.template"):
         "a command loads the openpyxl writers it runs (the command line starts without them)",
-    ("excel_addin.cli", "excel_addin.importing"):
+    ("coordfit.excel_addin.frontends.cli", "coordfit.excel_addin.files.importing"):
         "a command loads the openpyxl writers it runs (the command line starts without them)",
-    ("excel_addin.cli", "excel_addin.report"):
+    ("coordfit.excel_addin.frontends.cli", "coordfit.excel_addin.files.report"):
         "a command loads the openpyxl writers it runs (the command line starts without them)",
-    ("excel_addin.cli", "excel_addin.batch"):
+    ("coordfit.excel_addin.frontends.cli", "coordfit.excel_addin.batch"):
         "a command loads the openpyxl writers it runs (the batch also tqdm)",
-    ("excel_addin.cli", "excel_addin.lite"):
+    ("coordfit.excel_addin.frontends.cli", "coordfit.excel_addin.frontends.lite"):
         "the lite command packages the functions and the script, which import xlwings",
-    ("excel_addin.lite", "excel_addin.udfs"):
+    ("coordfit.excel_addin.frontends.lite", "coordfit.excel_addin.frontends.udfs"):
         "the functions import xlwings, loaded only when the Lite files are written",
-    ("excel_addin.lite", "excel_addin.live"):
+    ("coordfit.excel_addin.frontends.lite", "coordfit.excel_addin.frontends.live"):
         "the live script imports xlwings, loaded only when the Lite files are written",
 }
-
-
-def module_name(path, root):
-    parts = list(path.relative_to(root).with_suffix("").parts)
-    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
 def first_party_modules(root, packages=FIRST_PARTY):
@@ -248,14 +304,14 @@ def imported_modules(node, me, is_package, modules):
     """The first-party modules an import statement in module ``me`` names: ``from a
     import b`` names ``a.b`` when that is a module, else ``a``."""
     if isinstance(node, ast.Import):
-        return {a.name for a in node.names if a.name.split(".")[0] in FIRST_PARTY}
+        return {a.name for a in node.names if a.name.split(".")[0] == "coordfit"}
     if node.level:
         base = me.split(".") if is_package else me.split(".")[:-1]
         base = base[:len(base) - node.level + 1]
         module = ".".join(base + ([node.module] if node.module else []))
     else:
         module = node.module or ""
-        if module.split(".")[0] not in FIRST_PARTY:
+        if module.split(".")[0] != "coordfit":
             return set()
     return {f"{module}.{a.name}" if f"{module}.{a.name}" in modules else module
             for a in node.names}
@@ -344,7 +400,8 @@ def cycles(graph):
 
 def test_the_modules_import_each_other_in_no_circle():
     graph = import_graph(ROOT)
-    assert len(graph) > 60 and "engine.statistical_tests" in graph["engine.fit"]
+    assert len(graph) > 60
+    assert "coordfit.engine.statistical_tests" in graph["coordfit.engine.fit"]
     assert cycles(graph) == []
 
 
@@ -356,13 +413,14 @@ def test_the_circle_finder_finds_a_circle(tmp_path):
     (package / "__init__.py").write_text("from .a import x\n")
     (package / "a.py").write_text("from .b import y\nx = 1\n")
     (package / "b.py").write_text("import numpy\nif True:\n    from . import a\ny = 2\n")
-    (package / "c.py").write_text("from engine.a import x\n"
+    (package / "c.py").write_text("from coordfit.engine.a import x\n"
                                   "from typing import TYPE_CHECKING\n"
-                                  "if TYPE_CHECKING:\n    from engine import b\n")
+                                  "if TYPE_CHECKING:\n    from coordfit.engine import b\n")
     graph = import_graph(tmp_path, packages=("engine",))
-    assert graph == {"engine": {"engine.a"}, "engine.a": {"engine.b"},
-                     "engine.b": {"engine.a"}, "engine.c": {"engine.a"}}
-    assert cycles(graph) == [["engine.a", "engine.b"]]
+    e = "coordfit.engine"
+    assert graph == {e: {f"{e}.a"}, f"{e}.a": {f"{e}.b"}, f"{e}.b": {f"{e}.a"},
+                     f"{e}.c": {f"{e}.a"}}
+    assert cycles(graph) == [[f"{e}.a", f"{e}.b"]]
 
 
 def test_no_function_local_import_but_the_lazy_ones():

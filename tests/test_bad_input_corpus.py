@@ -18,11 +18,11 @@ import pytest
 from click.testing import CliRunner
 from openpyxl import load_workbook
 
-import engine
-from excel_addin import safe_write
-from excel_addin.cli import main
-from excel_addin.safe_write import save_workbook
-from excel_addin.template import build_template
+from coordfit import engine
+from coordfit.excel_addin.files import safe_write
+from coordfit.excel_addin.files.safe_write import save_workbook
+from coordfit.excel_addin.files.template import build_template
+from coordfit.excel_addin.frontends.cli import main
 
 from helpers import EXAMPLES
 
@@ -343,7 +343,7 @@ def test_dev_zero_is_refused_quickly(tmp_path):
 
 
 def test_endless_text_stream_is_refused(tmp_path, monkeypatch):
-    import engine.pointfile as pointfile
+    import coordfit.engine.pointfile as pointfile
 
     monkeypatch.setattr(pointfile, "MAX_FILE_BYTES", 4 * 2 ** 20)
     (tmp_path / "big.csv").write_text("p,1,2,3\n" * 700000)
@@ -404,7 +404,7 @@ def test_batch_verdict_and_failure_count(tmp_path):
 
 
 def test_batch_unexpected_failure_fails_only_that_input(tmp_path, monkeypatch):
-    import excel_addin.batch as batch
+    import coordfit.excel_addin.batch as batch
 
     real = batch.make_report
 

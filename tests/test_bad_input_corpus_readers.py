@@ -326,8 +326,8 @@ def test_workbook_reader_corpus(tmp_path, case_id, book, code, message):
 
 
 def test_a_workbook_that_unpacks_too_large_is_refused_before_parsing(tmp_path, monkeypatch):
-    import excel_addin.sheet_parts as sheet_parts
-    import excel_addin.workbook_io as workbook_io
+    import coordfit.excel_addin.files.sheet_parts as sheet_parts
+    import coordfit.excel_addin.files.workbook_io as workbook_io
 
     monkeypatch.setattr(sheet_parts, "MAX_UNPACKED_BYTES", 4 * 2 ** 20)
     opened = []
@@ -397,7 +397,7 @@ def formula_cells(path):
 
 
 def test_template_writes_names_and_settings_as_text_never_formulas(tmp_path):
-    from excel_addin.workbook_io import read_input
+    from coordfit.excel_addin.files.workbook_io import read_input
 
     code, _, err = run_case(tmp_path, {"m.csv": injected(M_ROWS), "r.csv": injected(R_ROWS)},
                             ["template", "{d}/t.xlsx", "--measured", "{d}/m.csv", "--reference",
@@ -412,7 +412,7 @@ def test_template_writes_names_and_settings_as_text_never_formulas(tmp_path):
 
 
 def test_import_writes_names_as_text_never_formulas(tmp_path):
-    from excel_addin.workbook_io import read_input
+    from coordfit.excel_addin.files.workbook_io import read_input
 
     code, _, err = run_case(tmp_path, {"m.csv": injected(M_ROWS), "job.xlsx": template()},
                             ["import", "{d}/job.xlsx", "--measured", "{d}/m.csv"])
@@ -476,7 +476,7 @@ def test_params_file_with_a_400_digit_integer(tmp_path):
     ("tolerance", float("nan"), "tolerance is nan: it must be a number from 1e-12 to 1e+12"),
 ])
 def test_the_engine_refuses_out_of_range_arguments_itself(argument, value, message):
-    import engine
+    from coordfit import engine
 
     m = engine.PointSet.from_rows([r[:4] for r in M_ROWS])
     r = engine.PointSet.from_rows([x[:4] for x in R_ROWS])
@@ -486,8 +486,8 @@ def test_the_engine_refuses_out_of_range_arguments_itself(argument, value, messa
 
 
 def test_every_numeric_setting_has_a_range_the_engine_shares():
-    from engine.limits import FIT_RANGES
-    from excel_addin.settings import SETTINGS
+    from coordfit.engine.limits import FIT_RANGES
+    from coordfit.excel_addin.settings import SETTINGS
 
     for s in SETTINGS:
         if s.kind in ("number", "probability", "integer"):
@@ -498,8 +498,8 @@ def test_every_numeric_setting_has_a_range_the_engine_shares():
 
 
 def test_parse_bool_raises_the_public_input_error():
-    from engine.errors import InputError
-    from excel_addin.settings import parse_bool
+    from coordfit.engine.errors import InputError
+    from coordfit.excel_addin.settings import parse_bool
 
     with pytest.raises(InputError, match=r"^'maybe' is not TRUE or FALSE: it must be TRUE or "
                                          r"FALSE \(also 1/0, yes/no\)$"):
@@ -514,7 +514,7 @@ def marked_job():
 
 
 def measured_table(path):
-    from excel_addin.workbook_io import read_input
+    from coordfit.excel_addin.files.workbook_io import read_input
 
     book = read_input(path)
     return book, [row[:6] for row in book.raw["Measured"]]

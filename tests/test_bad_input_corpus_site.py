@@ -51,8 +51,8 @@ def _gtx(lat0, lon0, rows=4, cols=4, step=0.1):
 
 def _site_json():
     """A site parameter file, as `coordfit fit --json` writes it."""
-    from engine.pointfile import read_points
-    from engine.site import fit_site
+    from coordfit.engine.pointfile import read_points
+    from coordfit.engine.site import fit_site
 
     r = fit_site(read_points(EXAMPLES / "site_gnss.csv"), read_points(EXAMPLES / "site_grid.csv"),
                  crs="EPSG:4937", projection="EPSG:25832")

@@ -23,8 +23,8 @@ import pytest
 from openpyxl import load_workbook
 from test_bad_input_corpus import PAIR, TIME_LIMIT, digest, run_case, template
 
-from excel_addin import safe_write
-from excel_addin.safe_write import save_workbook
+from coordfit.excel_addin.files import safe_write
+from coordfit.excel_addin.files.safe_write import save_workbook
 
 from helpers import EXAMPLES, ROOT
 
@@ -42,7 +42,7 @@ def run_process(tmp_path, files: dict, args: list, *, inputs=None, **popen):
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     env.pop("COORDFIT_DEBUG", None)
     popen.setdefault("stdout", subprocess.PIPE)
-    done = subprocess.run([sys.executable, "-m", "excel_addin.cli",
+    done = subprocess.run([sys.executable, "-m", "coordfit",
                            *(a.format(d=tmp_path) for a in args)], cwd=tmp_path, env=env,
                           stderr=subprocess.PIPE, text=True, timeout=TIME_LIMIT, **popen)
     assert "Traceback" not in done.stderr and "internal error" not in done.stderr, done.stderr
@@ -366,7 +366,7 @@ def test_batch_full_disk_at_the_summary_writes_neither_and_lists_the_failures(tm
 
 
 def test_batch_worker_that_dies_fails_its_input_alone(tmp_path, monkeypatch):
-    import excel_addin.batch as batch
+    import coordfit.excel_addin.batch as batch
 
     real = batch.make_report
 
@@ -435,7 +435,7 @@ def start_batch(tmp_path, pairs: int, *extra):
     inputs = sorted(tmp_path.glob("*.csv"))
     before = {p: digest(p) for p in inputs}
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    proc = subprocess.Popen([sys.executable, "-m", "excel_addin.cli", "batch", *items, "-o",
+    proc = subprocess.Popen([sys.executable, "-m", "coordfit", "batch", *items, "-o",
                              str(tmp_path / "out"), "--jobs", "2", *extra], cwd=tmp_path,
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     return proc, inputs, before
@@ -547,8 +547,8 @@ def library_warnings_then_an_error(tmp_path) -> str:
     """coordfit fit, whose job first makes numpy and openpyxl warn, then fails."""
     return ("import sys, warnings\n"
             "import numpy as np\n"
-            "from engine.errors import InputError\n"
-            "from excel_addin import cli\n"
+            "from coordfit.engine.errors import InputError\n"
+            "from coordfit.excel_addin.frontends import cli\n"
             "def job(*args, **kwargs):\n"
             "    np.float64(1.0) / np.float64(0.0)\n"
             "    warnings.warn('Unknown extension is not supported and will be removed')\n"

@@ -11,7 +11,7 @@ from click.testing import CliRunner
 from openpyxl import load_workbook
 from test_bad_input_corpus import run_case, setting, template
 
-from excel_addin.cli import main
+from coordfit.excel_addin.frontends.cli import main
 
 COLUMNS = ["input", "status", "exit_code", "verdict", "n_common", "rms", "max_ds",
            "max_ds_point", "report", "message", "model", "n_check", "outliers", "warnings"]

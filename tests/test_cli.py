@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from engine.synthetic import make_matching_case
-from excel_addin.cli import main
+from coordfit.engine.synthetic import make_matching_case
+from coordfit.excel_addin.frontends.cli import main
 
 from helpers import EXAMPLES
 
@@ -165,7 +165,7 @@ def test_demo_and_module_entry_point(tmp_path):
     assert code == 0
     assert "rodrigues RMS 0.1343" in out and "iterative RMS 0.0880" in out
     assert (tmp_path / "example.xlsx").exists() and (tmp_path / "example_report.xlsx").exists()
-    proc = subprocess.run([sys.executable, "-m", "excel_addin", "fit", M, R, "--model", "rigid",
+    proc = subprocess.run([sys.executable, "-m", "coordfit", "fit", M, R, "--model", "rigid",
                            "--json"], capture_output=True, text=True, check=False)
     assert proc.returncode == 0 and json.loads(proc.stdout)["n_common"] == 8
 

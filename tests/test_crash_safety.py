@@ -10,17 +10,17 @@ import zipfile
 
 import pytest
 
-from excel_addin.template import build_template
+from coordfit.excel_addin.files.template import build_template
 
 from helpers import ROOT
 
 WRITER = textwrap.dedent("""
     import sys
     import numpy as np
-    import engine
-    from excel_addin.report import write_report
-    from excel_addin.settings import defaults
-    from excel_addin.books import InputBook
+    from coordfit import engine
+    from coordfit.excel_addin.files.report import write_report
+    from coordfit.excel_addin.settings import defaults
+    from coordfit.excel_addin.books import InputBook
 
     rng = np.random.default_rng(1)
     n = 1500
@@ -84,7 +84,7 @@ def test_closed_pipe_exits_quietly(tmp_path):
     m, r = ROOT / "examples" / "seed1_measured.csv", ROOT / "examples" / "seed1_reference.csv"
     many = tmp_path / "many.csv"  # far more output than a pipe buffers
     many.write_text("".join(f"p{k},{k},{k % 7},{k % 11}\n" for k in range(50000)))
-    script = (f"{sys.executable} -m excel_addin.cli fit {m} {r} --apply {many} | head -1; "
+    script = (f"{sys.executable} -m coordfit fit {m} {r} --apply {many} | head -1; "
               "echo status ${PIPESTATUS[0]}")
     proc = subprocess.run(["bash", "-c", script], cwd=ROOT, env=env, capture_output=True,
                           text=True, timeout=120)

@@ -9,8 +9,8 @@ import pytest
 from click.testing import CliRunner
 from test_bad_input_corpus import M_TEXT, R_TEXT, digest, setting, template, time_limit
 
-from excel_addin.cli import main
-from excel_addin.safe_write import save_workbook
+from coordfit.excel_addin.files.safe_write import save_workbook
+from coordfit.excel_addin.frontends.cli import main
 
 # a cluster of processes each: run by `make test-slow` (and CI)
 pytestmark = pytest.mark.slow
@@ -71,7 +71,7 @@ def test_dask_batch_on_a_local_cluster_equals_the_serial_run(inputs):
 @pytest.fixture
 def cluster(tmp_path):
     """A running cluster of two single-threaded workers, as a user's would be."""
-    from excel_addin.dask_batch import start_local_cluster
+    from coordfit.excel_addin.dask_batch import start_local_cluster
 
     with time_limit(DASK_SECONDS):
         local = start_local_cluster(2, str(tmp_path / "scratch"))
@@ -83,8 +83,8 @@ def cluster(tmp_path):
 
 def _dies_on_fail(job):
     """A task whose worker process dies on the input fail.xlsx (as a kill -9 would)."""
-    from excel_addin.batch import run_job_row
-    from excel_addin.settings import defaults
+    from coordfit.excel_addin.batch import run_job_row
+    from coordfit.excel_addin.settings import defaults
 
     if Path(job.first).name == "fail.xlsx":
         os.kill(os.getpid(), signal.SIGKILL)
@@ -105,8 +105,8 @@ def test_dask_batch_on_a_running_scheduler(inputs, cluster):
 
 
 def test_dask_task_whose_worker_dies_fails_that_input_alone(inputs, cluster):
-    from excel_addin.batch import plan_batch
-    from excel_addin.dask_batch import run_on_dask
+    from coordfit.excel_addin.batch import plan_batch
+    from coordfit.excel_addin.dask_batch import run_on_dask
 
     folder, items = inputs
     plan = plan_batch(items, folder / "out")
@@ -138,7 +138,7 @@ def test_scheduler_needs_the_dask_executor(inputs):
 
 
 def test_unreachable_scheduler_is_one_message(inputs, monkeypatch):
-    from excel_addin import dask_batch
+    from coordfit.excel_addin import dask_batch
 
     monkeypatch.setattr(dask_batch, "CONNECT_SECONDS", 1)
     folder, items = inputs

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from scipy import stats
 
-import engine
-from engine.fit_options import Matching, Observations, Tests
+from coordfit import engine
+from coordfit.engine.fit_options import Matching, Observations, Tests
 
 
 def blundered_case():

@@ -13,14 +13,14 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-import engine
-from engine.errors import InputError
-from excel_addin import udf_core
-from excel_addin.escaping import put
-from excel_addin.safe_write import save_workbook
-from excel_addin.tables import read_table
-from excel_addin.template import build_template
-from excel_addin.workbook_io import read_input
+from coordfit import engine
+from coordfit.engine.errors import InputError
+from coordfit.excel_addin.files.safe_write import save_workbook
+from coordfit.excel_addin.files.template import build_template
+from coordfit.excel_addin.files.workbook_io import read_input
+from coordfit.excel_addin.frontends import udf_core
+from coordfit.excel_addin.present.escaping import put
+from coordfit.excel_addin.tables import read_table
 
 # fuzzing: run by `make test-slow` (and CI)
 pytestmark = pytest.mark.slow

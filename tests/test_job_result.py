@@ -6,9 +6,9 @@ import inspect
 import numpy as np
 import pytest
 
-import engine
-from excel_addin import jobs
-from excel_addin.settings import validated
+from coordfit import engine
+from coordfit.excel_addin import jobs
+from coordfit.excel_addin.settings import validated
 
 FT = 0.3048
 

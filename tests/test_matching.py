@@ -4,10 +4,10 @@ import re
 import numpy as np
 import pytest
 
-import engine
-from engine.errors import InputError, MatchError
-from engine.models import ModelSpec
-from engine.synthetic import make_matching_case, score_pairs
+from coordfit import engine
+from coordfit.engine.errors import InputError, MatchError
+from coordfit.engine.models import ModelSpec
+from coordfit.engine.synthetic import make_matching_case, score_pairs
 
 RIGID = ModelSpec.build("rigid")
 GRID = np.array([[x, y, z] for x in range(5) for y in range(5) for z in range(2)], float) * 10.0
@@ -259,7 +259,7 @@ def test_the_scale_search_narrows_around_the_scale_found():
     on its scale: the band holds the true ratio of measured to reference distances."""
     from scipy.spatial import cKDTree
 
-    from engine.matching.free import _scale_range, _Search, _spacing_and_radius
+    from coordfit.engine.matching.free import _scale_range, _Search, _spacing_and_radius
 
     case = make_matching_case(600, scale=0.5, seed=2)
     spec = ModelSpec.build("similarity")

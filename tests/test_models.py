@@ -3,10 +3,10 @@ import numpy as np
 import pytest
 from scipy.optimize import least_squares
 
-import engine
-from engine.errors import GeometryError, InputError, MatchError
-from engine.rotations import axis_angle_to_matrix, rotvec_to_matrix
-from engine.transform import SimilarityTransform
+from coordfit import engine
+from coordfit.engine.errors import GeometryError, InputError, MatchError
+from coordfit.engine.rotations import axis_angle_to_matrix, rotvec_to_matrix
+from coordfit.engine.transform import SimilarityTransform
 
 
 def pair(src, dst, names=None):
@@ -221,9 +221,9 @@ def test_json_contract_keys(table1):
 
 @pytest.mark.parametrize("locked", [(), ("rx", "ry"), ("tz",)])
 def test_closed_form_normal_equations_equal_dense_ones(cloud, rng, locked):
-    from engine.models import ModelSpec
-    from engine.solvers.gauss_newton import SimilarityParametrization
-    from engine.solvers.normal import dense_normal_equations
+    from coordfit.engine.models import ModelSpec
+    from coordfit.engine.solvers.gauss_newton import SimilarityParametrization
+    from coordfit.engine.solvers.normal import dense_normal_equations
 
     spec = ModelSpec.build("similarity", locked=locked)
     base = SimilarityTransform(1.1, axis_angle_to_matrix([1, 2, 3], 40.0), [1, 2, 3])
@@ -243,9 +243,9 @@ def test_closed_form_normal_equations_equal_dense_ones(cloud, rng, locked):
 @pytest.mark.parametrize("model, locked", [("similarity", ()), ("rigid", ("rx", "ry")),
                                            ("rigid", ("tz",)), ("helmert2d", ())])
 def test_gauss_newton_converges_from_a_distant_start(cloud, rng, model, locked):
-    from engine.models import ModelSpec
-    from engine.solvers import solve_closed_form, solve_lsq
-    from engine.transform import Helmert2DTransform
+    from coordfit.engine.models import ModelSpec
+    from coordfit.engine.solvers import solve_closed_form, solve_lsq
+    from coordfit.engine.transform import Helmert2DTransform
 
     axis = [0, 0, 1] if locked == ("rx", "ry") or model == "helmert2d" else [1, -2, 0.5]
     truth = SimilarityTransform(1.0, axis_angle_to_matrix(axis, 60.0), [3, -2, 0.0], "rigid")

@@ -15,12 +15,18 @@ import unicodedata
 import numpy as np
 import pytest
 
-import engine
-import engine.name_index
-from engine.checkpoints import check_pairs
-from engine.errors import InputError, MatchError
-from engine.matching.by_name import match_by_name, name_key, name_keys, near_miss_text, near_misses
-from engine.name_index import NameIndex
+import coordfit.engine.name_index  # noqa: F401  (engine.name_index, patched below)
+from coordfit import engine
+from coordfit.engine.checkpoints import check_pairs
+from coordfit.engine.errors import InputError, MatchError
+from coordfit.engine.matching.by_name import (
+    match_by_name,
+    name_key,
+    name_keys,
+    near_miss_text,
+    near_misses,
+)
+from coordfit.engine.name_index import NameIndex
 
 # names that are equal, or nearly, once trimmed, case-folded, in NFC and without
 # invisible characters; and plain ones

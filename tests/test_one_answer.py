@@ -14,11 +14,11 @@ from parity_corpus import US_FT, site_job, write_job  # noqa: E402
 from test_parity import workbook_ranges  # noqa: E402
 from test_udfs import call, raised  # noqa: E402
 
-import engine  # noqa: E402
-from excel_addin.cli import main  # noqa: E402
-from excel_addin.jobs import run_job  # noqa: E402
-from excel_addin.pointio import write_points_csv  # noqa: E402
-from excel_addin.workbook_io import read_input  # noqa: E402
+from coordfit import engine  # noqa: E402
+from coordfit.excel_addin.files.pointio import write_points_csv  # noqa: E402
+from coordfit.excel_addin.files.workbook_io import read_input  # noqa: E402
+from coordfit.excel_addin.frontends.cli import main  # noqa: E402
+from coordfit.excel_addin.jobs import run_job  # noqa: E402
 
 
 @pytest.fixture
@@ -136,7 +136,7 @@ def test_no_common_names_error_names_the_near_misses():
         "paired: 'p1' / 'P1'; set ignore_case to TRUE to pair them, or correct the names; "
         "measured / reference names that differ only by leading zeros are not paired: "
         "'P07' / 'P7'; correct the names (ignore_case does not pair them)")
-    from excel_addin.jobs import describe
+    from coordfit.excel_addin.jobs import describe
 
     assert describe(err.value, "cli").endswith("(--ignore-case)")
     assert describe(err.value, "workbook").endswith("(Settings: ignore_case = TRUE)")
@@ -196,9 +196,9 @@ def test_readme_worked_example_is_the_reports(tmp_path):
     equals the report's (and is printed to the decimals shown)."""
     import re
 
-    from excel_addin.report import make_report
-    from excel_addin.safe_write import save_workbook
-    from excel_addin.template import build_template
+    from coordfit.excel_addin.files.report import make_report
+    from coordfit.excel_addin.files.safe_write import save_workbook
+    from coordfit.excel_addin.files.template import build_template
 
     from helpers import ROOT
 

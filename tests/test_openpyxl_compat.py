@@ -5,7 +5,7 @@ import openpyxl
 import pytest
 from openpyxl import Workbook, load_workbook
 
-from excel_addin import openpyxl_compat as compat
+from coordfit.excel_addin.files import openpyxl_compat as compat
 
 from helpers import ROOT
 

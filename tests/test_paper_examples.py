@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-import engine
-from engine.errors import GeometryError
+from coordfit import engine
+from coordfit.engine.errors import GeometryError
 
 RIGID_OPTIMUM_RMS = 0.0880466920976  # rigid least-squares optimum of Table 1 (mm)
 

@@ -27,20 +27,20 @@ from parity_corpus import corpus, write_job  # noqa: E402
 from test_live import FakeBook, FakeCharts  # noqa: E402
 from test_udfs import call  # noqa: E402
 
-from engine import residual_columns  # noqa: E402
-from engine.result import finite_or_none  # noqa: E402
-from excel_addin import live  # noqa: E402
-from excel_addin.books import MEASURED, REFERENCE  # noqa: E402
-from excel_addin.cli import main, tolerance_lines  # noqa: E402
-from excel_addin.jobs import run_job  # noqa: E402
-from excel_addin.layout import cell_value, report_layout  # noqa: E402
-from excel_addin.pointio import load_table  # noqa: E402
-from excel_addin.report import make_report  # noqa: E402
-from excel_addin.tables import read_table  # noqa: E402
-from excel_addin.template import FORMULAS  # noqa: E402
-from excel_addin.textreport import summary_lines  # noqa: E402
-from excel_addin.udf_core import result_unit  # noqa: E402
-from excel_addin.workbook_io import read_input  # noqa: E402
+from coordfit.engine import residual_columns  # noqa: E402
+from coordfit.engine.result import finite_or_none  # noqa: E402
+from coordfit.excel_addin.books import MEASURED, REFERENCE  # noqa: E402
+from coordfit.excel_addin.files.pointio import load_table  # noqa: E402
+from coordfit.excel_addin.files.report import make_report  # noqa: E402
+from coordfit.excel_addin.files.template import FORMULAS  # noqa: E402
+from coordfit.excel_addin.files.workbook_io import read_input  # noqa: E402
+from coordfit.excel_addin.frontends import live  # noqa: E402
+from coordfit.excel_addin.frontends.cli import main, tolerance_lines  # noqa: E402
+from coordfit.excel_addin.frontends.udf_core import result_unit  # noqa: E402
+from coordfit.excel_addin.jobs import run_job  # noqa: E402
+from coordfit.excel_addin.present.layout import cell_value, report_layout  # noqa: E402
+from coordfit.excel_addin.present.textreport import summary_lines  # noqa: E402
+from coordfit.excel_addin.tables import read_table  # noqa: E402
 
 REL = 1e-12
 JOBS = corpus()

@@ -9,7 +9,7 @@ verification.umeyama_fit block (the optimum of the orthogonal model).
 import numpy as np
 import pytest
 
-import engine
+from coordfit import engine
 
 from helpers import load_json
 

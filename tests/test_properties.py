@@ -5,9 +5,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import engine
-from engine.rotations import axis_angle_to_matrix
-from engine.transform import SimilarityTransform
+from coordfit import engine
+from coordfit.engine.rotations import axis_angle_to_matrix
+from coordfit.engine.transform import SimilarityTransform
 
 SOLVERS = ("svd", "rodrigues", "iterative", "lsq")
 

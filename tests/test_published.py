@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-import engine
+from coordfit import engine
 
 from helpers import point_sets, published
 

@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from excel_addin.range_values import COM_ERRORS, excel_cells
-from excel_addin.tables import clean_cells, read_table
+from coordfit.excel_addin.frontends.range_values import COM_ERRORS, excel_cells
+from coordfit.excel_addin.tables import clean_cells, read_table
 
 
 def test_office_js_blanks_errors_and_data_types():

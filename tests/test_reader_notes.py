@@ -1,6 +1,6 @@
 """What the readers say (a column not read) reaches every front end once: the command
 line's JSON and stderr, CF_FIT's note rows, the report's Summary and the live script's
-sheet, because the readers' notes go into :func:`excel_addin.jobs.run_job` and come back
+sheet, because the readers' notes go into :func:`coordfit.excel_addin.jobs.run_job` and come back
 with its result."""
 import csv
 import json
@@ -15,12 +15,12 @@ from click.testing import CliRunner  # noqa: E402
 from test_live import FakeBook  # noqa: E402
 from test_udfs import call  # noqa: E402
 
-from excel_addin import live  # noqa: E402
-from excel_addin.cli import main  # noqa: E402
-from excel_addin.jobs import run_job  # noqa: E402
-from excel_addin.settings import validated  # noqa: E402
-from excel_addin.tables import read_table  # noqa: E402
-from excel_addin.template import build_template  # noqa: E402
+from coordfit.excel_addin.files.template import build_template  # noqa: E402
+from coordfit.excel_addin.frontends import live  # noqa: E402
+from coordfit.excel_addin.frontends.cli import main  # noqa: E402
+from coordfit.excel_addin.jobs import run_job  # noqa: E402
+from coordfit.excel_addin.settings import validated  # noqa: E402
+from coordfit.excel_addin.tables import read_table  # noqa: E402
 
 MEASURED = [["Name", "X", "Y", "Z", "comment"], ["a", 0, 0, 0, "pillar"],
             ["b", 10, 0, 0, "nail"], ["c", 0, 10, 0, ""], ["d", 0, 0, 10, "bolt"],

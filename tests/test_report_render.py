@@ -11,10 +11,10 @@ import pytest
 from click.testing import CliRunner
 from openpyxl import load_workbook
 
-import engine
-from engine.rotations import opk_deg_to_matrix
-from excel_addin import pdf as pdf_module
-from excel_addin.cli import main
+from coordfit import engine
+from coordfit.engine.rotations import opk_deg_to_matrix
+from coordfit.excel_addin.files import pdf as pdf_module
+from coordfit.excel_addin.frontends.cli import main
 
 NS = {"c": "http://schemas.openxmlformats.org/drawingml/2006/chart",
       "a": "http://schemas.openxmlformats.org/drawingml/2006/main",

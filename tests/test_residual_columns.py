@@ -9,13 +9,13 @@ os.environ.setdefault("XLWINGS_LICENSE_KEY", "noncommercial")
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-import engine  # noqa: E402
-from engine import residual_columns  # noqa: E402
-from engine.residual_columns import COLUMNS, EVERYWHERE, ResidualColumn  # noqa: E402
-from excel_addin import udf_core  # noqa: E402
-from excel_addin.layout import report_layout  # noqa: E402
-from excel_addin.settings import validated  # noqa: E402
-from excel_addin.textreport import summary_lines  # noqa: E402
+from coordfit import engine  # noqa: E402
+from coordfit.engine import residual_columns  # noqa: E402
+from coordfit.engine.residual_columns import COLUMNS, EVERYWHERE, ResidualColumn  # noqa: E402
+from coordfit.excel_addin.frontends import udf_core  # noqa: E402
+from coordfit.excel_addin.present.layout import report_layout  # noqa: E402
+from coordfit.excel_addin.present.textreport import summary_lines  # noqa: E402
+from coordfit.excel_addin.settings import validated  # noqa: E402
 
 from helpers import EXAMPLES  # noqa: E402
 
@@ -81,7 +81,7 @@ def test_the_same_column_has_the_same_name_and_values_everywhere():
 def test_check_points_have_rows_in_every_table():
     names = list(MEASURED.names)
     used = MEASURED.subset([i for i, n in enumerate(names) if n != "m3"])
-    from excel_addin.jobs import run_job
+    from coordfit.excel_addin.jobs import run_job
 
     result = run_job(used, REFERENCE, validated({"model": "rigid"}), measured_all=MEASURED,
                      reference_all=REFERENCE)

@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from engine import rotations as rot
-from engine.transform import SimilarityTransform
+from coordfit.engine import rotations as rot
+from coordfit.engine.transform import SimilarityTransform
 
 from helpers import published
 
@@ -107,7 +107,7 @@ def test_unknown_convention():
 def test_rotvec_to_matrix_is_scipys_rotation_from_tiny_to_large_angles():
     from scipy.spatial.transform import Rotation
 
-    from engine.rotations import rotvec_to_matrix
+    from coordfit.engine.rotations import rotvec_to_matrix
     rng = np.random.default_rng(11)
     for scale in (0.0, 1e-12, 1e-9, 1e-5, 1e-4, 0.1, 1.0, 3.1):
         for _ in range(50):

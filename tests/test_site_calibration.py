@@ -13,10 +13,10 @@ import pyproj
 import pytest
 from click.testing import CliRunner
 
-from engine.errors import InputError
-from engine.points import PointSet
-from engine.site import fit_site
-from excel_addin.cli import main
+from coordfit.engine.errors import InputError
+from coordfit.engine.points import PointSet
+from coordfit.engine.site import fit_site
+from coordfit.excel_addin.frontends.cli import main
 
 from helpers import EXAMPLES
 
@@ -294,7 +294,7 @@ def cli(*args):
 
 
 def _example():
-    from engine.pointfile import read_points
+    from coordfit.engine.pointfile import read_points
 
     return read_points(GNSS), read_points(GRID)
 
@@ -392,7 +392,7 @@ def test_settings_reach_the_cli_and_go_together():
 
 
 def test_the_template_has_the_site_settings_with_drop_downs():
-    from excel_addin.template import build_template
+    from coordfit.excel_addin.files.template import build_template
 
     wb = build_template()
     for name in ("measured_crs", "projection", "vertical", "geoid", "max_scale_ppm",
@@ -418,7 +418,7 @@ def _ranges():
 
 
 def test_cf_fit_and_cf_rms_with_the_site_settings_equal_the_cli():
-    from excel_addin import udf_core
+    from coordfit.excel_addin.frontends import udf_core
 
     code, out, _ = cli("fit", GNSS, GRID, *SITE, "--vertical", "plane", "--json")
     data = json.loads(out)
@@ -453,9 +453,9 @@ def test_cf_fit_and_cf_rms_with_the_site_settings_equal_the_cli():
 
 
 def test_the_report_has_both_blocks_the_site_columns_and_the_dv_chart():
-    from excel_addin.jobs import run_job
-    from excel_addin.layout import report_layout
-    from excel_addin.settings import validated
+    from coordfit.excel_addin.jobs import run_job
+    from coordfit.excel_addin.present.layout import report_layout
+    from coordfit.excel_addin.settings import validated
 
     gnss, grid = _example()
     settings = validated({"model": "site", "measured_crs": "EPSG:4937",
@@ -562,9 +562,9 @@ def test_horizontal_sigmas_weight_the_horizontal_adjustment_and_vertical_ones_th
 
 
 def test_check_points_get_residuals_through_the_pipeline():
-    from excel_addin.jobs import run_job
-    from excel_addin.settings import validated
-    from excel_addin.tables import read_table
+    from coordfit.excel_addin.jobs import run_job
+    from coordfit.excel_addin.settings import validated
+    from coordfit.excel_addin.tables import read_table
 
     gnss, grid, _ = _job(UTM32, n=9)
     rows = [["Name", "Lat", "Lon", "h", "Use"]] + [
@@ -617,7 +617,7 @@ def test_the_live_script_gives_the_site_report_of_the_cli(tmp_path):
     from openpyxl import load_workbook
     from test_live import FakeBook
 
-    from excel_addin import live
+    from coordfit.excel_addin.frontends import live
 
     job = tmp_path / "job.xlsx"
     code, _, err = cli("template", job, "--measured", GNSS, "--reference", GRID, *SITE,
@@ -666,16 +666,16 @@ def test_lat_lon_titles_go_into_a_longitude_first_crs_axis_order(tmp_path):
             pytest.approx(np.array([[r["dx"], r["dy"], r["dz"]] for r in want["residuals"]]),
                           abs=1e-9)
         assert got["proj_string"].startswith("+proj=pipeline +step +proj=unitconvert")
-    from engine.pointfile import read_points
+    from coordfit.engine.pointfile import read_points
 
     assert read_points(lon_lat).lat_lon_titled and not read_points(bare).lat_lon_titled
 
 
 def test_titled_points_applied_and_transformed_in_a_longitude_first_crs(tmp_path):
     """The points applied (--apply, the report's Transformed sheet) follow the titles too."""
-    from excel_addin.jobs import run_job
-    from excel_addin.layout import report_layout
-    from excel_addin.settings import validated
+    from coordfit.excel_addin.jobs import run_job
+    from coordfit.excel_addin.present.layout import report_layout
+    from coordfit.excel_addin.settings import validated
 
     base = ["--model", "site", "--projection", "EPSG:25832", "--json", "--apply", GNSS,
             "--measured-crs"]
@@ -731,7 +731,7 @@ def test_the_vertical_snooping_keeps_each_points_deciding_round():
     assert v.point_test_critical[3] == v.point_critical
     assert v.point_test_critical[11] != v.point_critical
     # every front end's table shows the vertical test of the deciding round
-    from engine import residual_columns
+    from coordfit.engine import residual_columns
 
     rows = r.to_dict()["residuals"]
     assert [row["vertical_verdict"] for row in rows] == [
@@ -765,7 +765,7 @@ def test_vertical_verdicts_agree_with_their_tests_over_random_sites():
 
 
 def test_plain_jobs_have_no_vertical_columns():
-    from engine import fit, residual_columns
+    from coordfit.engine import fit, residual_columns
 
     a = PointSet.from_array([[0, 0, 0], [10, 0, 0], [0, 10, 0], [0, 0, 10], [5, 5, 5]],
                             names="abcde")

@@ -7,15 +7,15 @@ import importlib
 import numpy as np
 import pytest
 
-import engine
-from engine import downdate
-from engine.models import ModelSpec
-from engine.solvers.affine import AffineParametrization, solve_affine
-from engine.stats import adjust
+from coordfit import engine
+from coordfit.engine import downdate
+from coordfit.engine.models import ModelSpec
+from coordfit.engine.solvers.affine import AffineParametrization, solve_affine
+from coordfit.engine.stats import adjust
 
-fit_module = importlib.import_module("engine.fit")
-tests_module = importlib.import_module("engine.statistical_tests")
-estimator_module = importlib.import_module("engine.pair_estimator")
+fit_module = importlib.import_module("coordfit.engine.fit")
+tests_module = importlib.import_module("coordfit.engine.statistical_tests")
+estimator_module = importlib.import_module("coordfit.engine.pair_estimator")
 
 MODELS = ("rigid", "similarity", "helmert2d", "affine")
 SIGMAS = ("none", "isotropic", "per_axis", "correlated", "both_sets")

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 from scipy import stats as sps
 
-import engine
-from engine.rotations import helmert_to_matrix
-from engine.statistical_tests import noncentrality, point_level, tau_critical, w_critical
+from coordfit import engine
+from coordfit.engine.rotations import helmert_to_matrix
+from coordfit.engine.statistical_tests import noncentrality, point_level, tau_critical, w_critical
 
 from helpers import DATA
 
@@ -163,7 +163,7 @@ def test_applied_points_carry_their_precision_in_fit_and_apply(tmp_path):
 
     from click.testing import CliRunner
 
-    from excel_addin.cli import main
+    from coordfit.excel_addin.frontends.cli import main
 
     from helpers import EXAMPLES
 
@@ -239,7 +239,7 @@ def test_cli_statistics_options_and_verdicts():
 
     from click.testing import CliRunner
 
-    from excel_addin.cli import main
+    from coordfit.excel_addin.frontends.cli import main
 
     from helpers import EXAMPLES
 
@@ -258,8 +258,8 @@ def test_cli_statistics_options_and_verdicts():
 
 
 def test_weighted_sigma0_is_labelled_unitless():
-    from excel_addin import udf_core
-    from excel_addin.layout import report_layout
+    from coordfit.excel_addin.frontends import udf_core
+    from coordfit.excel_addin.present.layout import report_layout
 
     P, Q, sig = small_case()
     src = engine.PointSet.from_array(P)
@@ -279,7 +279,7 @@ def test_weighted_sigma0_is_labelled_unitless():
 def test_per_axis_sigmas_give_the_weighted_least_squares_optimum(model):
     from scipy.optimize import least_squares
 
-    from engine.rotations import rotvec_to_matrix
+    from coordfit.engine.rotations import rotvec_to_matrix
 
     rng = np.random.default_rng(31)
     n = 8
@@ -314,7 +314,7 @@ def test_per_axis_sigmas_give_the_weighted_least_squares_optimum(model):
 
 
 def test_uncontrolled_point_is_named_and_centroid_rows_are_on_the_summary():
-    from excel_addin.layout import report_layout
+    from coordfit.excel_addin.present.layout import report_layout
 
     rng = np.random.default_rng(9)
     P = np.vstack([rng.uniform(0, 10, (5, 3)), [[500.0, 500.0, 500.0]]])  # one far point
@@ -348,10 +348,10 @@ def test_moment_normal_matrix_is_the_dense_sum_at_utm_size(model, locked, weight
     """N from the 4x4 moments of the centred points equals sum J_k^T P_k J_k formed point
     by point, for locked translations (their lever arm is in J's constant part) and for
     weights per point or per axis, with coordinates of UTM size."""
-    from engine.models import ModelSpec
-    from engine.pair_estimator import _parametrization
-    from engine.solvers.estimate import estimate
-    from engine.solvers.normal import dense_normal_equations, moment_normal_matrix
+    from coordfit.engine.models import ModelSpec
+    from coordfit.engine.pair_estimator import _parametrization
+    from coordfit.engine.solvers.estimate import estimate
+    from coordfit.engine.solvers.normal import dense_normal_equations, moment_normal_matrix
     rng = np.random.default_rng(5)
     P = rng.uniform(-300, 300, (40, 3)) + [4.5e5, 5.4e6, 250.0]
     Q = P @ helmert_to_matrix(3.0, -2.0, 40.0).T * 1.00001 + [60.0, -30.0, 5.0]
@@ -377,11 +377,11 @@ def test_moment_normal_matrix_is_the_dense_sum_at_utm_size(model, locked, weight
 ])
 def test_exact_angle_derivatives_equal_central_differences(model, locked, convention, angles):
     # the exact rows that replace numerical differentiation agree with it, at UTM size
-    from engine.pair_estimator import _parametrization
-    from engine.parameters import parameter_values
-    from engine.result import ANGULAR
-    from engine.rotations import opk_deg_to_matrix
-    from engine.stats import value_jacobian
+    from coordfit.engine.pair_estimator import _parametrization
+    from coordfit.engine.parameters import parameter_values
+    from coordfit.engine.result import ANGULAR
+    from coordfit.engine.rotations import opk_deg_to_matrix
+    from coordfit.engine.stats import value_jacobian
 
     rng = np.random.default_rng(4)
     P = rng.uniform(-300, 300, (6, 3)) + [4.5e5, 5.2e6, 200.0]

@@ -10,8 +10,8 @@ import mpmath as mp
 import numpy as np
 import pytest
 
-import engine
-from engine.rotations import ARCSEC_PER_RAD, matrix_to_helmert, rotvec_to_matrix
+from coordfit import engine
+from coordfit.engine.rotations import ARCSEC_PER_RAD, matrix_to_helmert, rotvec_to_matrix
 
 from reference_lsq import _rot, gauss_helmert_reference, helmert_reference
 
@@ -447,7 +447,7 @@ def test_mdb_effect_of_tied_axes_is_the_largest(model):
             np.testing.assert_allclose(effect[:, names.index(k)], mdb[:, axis] / n, rtol=1e-9)
     else:
         # the largest over the tied axes: at least each single axis' effect
-        from engine.stats import weight_blocks
+        from coordfit.engine.stats import weight_blocks
         param, D, Qxx = result._parametrization, result._value_jacobian, result._qxx
         J = param.jacobian(np.zeros(param.n_params))
         for axis in range(3):
@@ -472,8 +472,9 @@ def covariance_rows(names, coords, cov):
 def test_covariance_columns_reach_files_ranges_functions_and_the_command_line(tmp_path):
     from click.testing import CliRunner
 
-    from excel_addin import tables, udf_core
-    from excel_addin.cli import main
+    from coordfit.excel_addin import tables
+    from coordfit.excel_addin.frontends import udf_core
+    from coordfit.excel_addin.frontends.cli import main
 
     rng = np.random.default_rng(31)
     cov_s, cov_t = CASES["full covariance"](rng, 8)

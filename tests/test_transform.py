@@ -2,10 +2,10 @@
 import numpy as np
 import pytest
 
-import engine
-from engine.errors import InputError
-from engine.rotations import axis_angle_to_matrix
-from engine.transform import Helmert2DTransform, SimilarityTransform, Transform
+from coordfit import engine
+from coordfit.engine.errors import InputError
+from coordfit.engine.rotations import axis_angle_to_matrix
+from coordfit.engine.transform import Helmert2DTransform, SimilarityTransform, Transform
 
 
 @pytest.fixture

@@ -10,8 +10,11 @@ import pytest  # noqa: E402
 import xlwings  # noqa: E402
 import xlwings.server  # noqa: E402
 
-import engine  # noqa: E402
-from excel_addin import udf_core, udfs  # noqa: E402
+from coordfit import engine  # noqa: E402
+from coordfit.excel_addin.frontends import (
+    udf_core,
+    udfs,  # noqa: E402
+)
 
 from helpers import EXAMPLES  # noqa: E402
 
@@ -127,7 +130,7 @@ def test_lite_main_py_exposes_the_same_functions(tmp_path):
 
     from click.testing import CliRunner
 
-    from excel_addin.cli import main
+    from coordfit.excel_addin.frontends.cli import main
 
     wheel = f"https://example.org/dist/coordfit-{engine.__version__}-py3-none-any.whl"
     r = CliRunner().invoke(main, ["lite", "--outdir", str(tmp_path), "--wheel", wheel])
@@ -148,9 +151,9 @@ def test_lite_main_py_exposes_the_same_functions(tmp_path):
 
 
 def test_use_column_gives_the_reports_numbers(tmp_path):
-    from excel_addin.report import make_report
-    from excel_addin.safe_write import save_workbook
-    from excel_addin.template import build_template
+    from coordfit.excel_addin.files.report import make_report
+    from coordfit.excel_addin.files.safe_write import save_workbook
+    from coordfit.excel_addin.files.template import build_template
 
     wb = build_template(example=True)
     for name in ("Measured", "Reference"):

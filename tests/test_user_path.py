@@ -5,16 +5,18 @@ import json
 import os
 import subprocess
 import sys
+import sysconfig
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
 from click.testing import CliRunner
 from openpyxl import load_workbook
 
-import engine
-from excel_addin.cli import main
-from excel_addin.workbook_io import read_input
+from coordfit import engine
+from coordfit.excel_addin.files.workbook_io import read_input
+from coordfit.excel_addin.frontends.cli import main
 
 from helpers import EXAMPLES, ROOT
 
@@ -256,7 +258,7 @@ def utm_case(model, seed=3):
     elif model == "affine":
         T = engine.Transform(np.eye(3) + rng.normal(0, 1e-4, (3, 3)), [30.0, -20.0, 4.0])
     else:
-        from engine.rotations import opk_deg_to_matrix
+        from coordfit.engine.rotations import opk_deg_to_matrix
         scale = 1.0 if model == "rigid" else 1.0 + 25e-6
         T = engine.SimilarityTransform(scale, opk_deg_to_matrix(0.01, -0.02, 1.3),
                                        [120.0, -80.0, 15.0])
@@ -335,8 +337,9 @@ def _umask():
 
 # ---------------------------------------------------------------- installing
 @pytest.mark.slow
-def test_built_wheel_holds_everything_the_cli_needs(tmp_path):
-    """The wheel pip builds from the source tree runs the CLI's demo on its own."""
+def test_built_wheel_adds_only_coordfit_and_runs_the_demo(tmp_path):
+    """The wheel pip builds from the source tree adds one import name, ``coordfit``, to a
+    fresh virtual environment, and the CLI's demo runs from it."""
     wheels = tmp_path / "wheels"
     build = subprocess.run([sys.executable, "-m", "pip", "wheel", str(ROOT), "--no-deps",
                             "-q", "-w", str(wheels)], capture_output=True, text=True)
@@ -345,21 +348,40 @@ def test_built_wheel_holds_everything_the_cli_needs(tmp_path):
     assert build.returncode == 0, build.stderr
     wheel = next(wheels.glob("coordfit-*.whl"))
     names = zipfile.ZipFile(wheel).namelist()
-    for needed in ("engine/__init__.py", "engine/solvers/gauss_newton.py",
-                   "engine/matching/free.py", "excel_addin/cli.py", "excel_addin/udfs.py",
-                   "coordfit_examples/seed1_measured.csv"):
+    version = wheel.name.split("-")[1]
+    assert {n.split("/")[0] for n in names} == {"coordfit", f"coordfit-{version}.dist-info"}
+    for needed in ("coordfit/__init__.py", "coordfit/engine/solvers/gauss_newton.py",
+                   "coordfit/engine/matching/free.py", "coordfit/excel_addin/jobs.py",
+                   "coordfit/excel_addin/frontends/cli.py", "coordfit/excel_addin/files/report.py",
+                   "coordfit/excel_addin/present/layout.py",
+                   "coordfit/examples/seed1_measured.csv"):
         assert needed in names, needed
     entry = next(n for n in names if n.endswith("entry_points.txt"))
-    assert "coordfit = excel_addin.cli:main" in zipfile.ZipFile(wheel).read(entry).decode()
-    target = tmp_path / "site"
-    subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--target",
-                    str(target), str(wheel)], check=True)
-    env = {**os.environ, "PYTHONPATH": str(target)}
-    demo = subprocess.run([sys.executable, "-c",
-                           "import engine, sys; from excel_addin.cli import main; "
-                           "print(engine.__file__); sys.argv = ['coordfit', 'demo', "
-                           "'--outdir', 'out']; main()"],
+    assert ("coordfit = coordfit.excel_addin.frontends.cli:main"
+            in zipfile.ZipFile(wheel).read(entry).decode())
+
+    fresh = tmp_path / "venv"
+    subprocess.run([sys.executable, "-m", "venv", str(fresh)], check=True)
+    python = fresh / "bin" / "python"
+    site = Path(subprocess.run([python, "-c", "import sysconfig; print(sysconfig.get_paths()"
+                                "['purelib'])"], capture_output=True, text=True,
+                               check=True).stdout.strip())
+    before = set(os.listdir(site))
+    subprocess.run([python, "-m", "pip", "install", "-q", "--no-deps", str(wheel)], check=True)
+    added = set(os.listdir(site)) - before
+    assert added == {"coordfit", f"coordfit-{version}.dist-info"}
+    # the dependencies come from this interpreter's site-packages (a directory on
+    # PYTHONPATH runs no .pth file, so this checkout's editable install stays out)
+    env = {**os.environ, "PYTHONPATH": sysconfig.get_paths()["purelib"]}
+    where = subprocess.run([python, "-c", "import coordfit.engine as e, coordfit; "
+                            "print(e.__file__, coordfit.__version__)"],
+                           cwd=tmp_path, env=env, capture_output=True, text=True)
+    assert where.returncode == 0, where.stderr
+    assert where.stdout.split() == [str(site / "coordfit" / "engine" / "__init__.py"), version]
+    demo = subprocess.run([fresh / "bin" / "coordfit", "demo", "--outdir", "out"],
                           cwd=tmp_path, env=env, capture_output=True, text=True)
     assert demo.returncode == 0, demo.stderr
-    assert demo.stdout.splitlines()[0].startswith(str(target))  # not the source tree
     assert "RMS 0.0880" in demo.stdout and (tmp_path / "out" / "example_report.xlsx").exists()
+    module = subprocess.run([python, "-m", "coordfit", "--version"], cwd=tmp_path, env=env,
+                            capture_output=True, text=True)
+    assert module.stdout.strip() == f"coordfit, version {version}", module.stderr

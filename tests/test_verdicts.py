@@ -1,5 +1,5 @@
 """One verdict per job: the command line, the report's Summary, the batch summary (xlsx
-and csv) and CF_FIT all show :func:`excel_addin.verdicts.job_verdict` of the one result,
+and csv) and CF_FIT all show :func:`coordfit.excel_addin.verdicts.job_verdict` of the one result,
 so a job failing any tolerance or limit fails everywhere."""
 import csv
 import json
@@ -15,9 +15,9 @@ import pytest  # noqa: E402
 from click.testing import CliRunner  # noqa: E402
 from test_udfs import call  # noqa: E402
 
-import engine  # noqa: E402
-from excel_addin.cli import main  # noqa: E402
-from excel_addin.verdicts import job_verdict  # noqa: E402
+from coordfit import engine  # noqa: E402
+from coordfit.excel_addin.frontends.cli import main  # noqa: E402
+from coordfit.excel_addin.verdicts import job_verdict  # noqa: E402
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 GNSS, GRID = EXAMPLES / "site_gnss.csv", EXAMPLES / "site_grid.csv"

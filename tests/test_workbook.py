@@ -12,11 +12,11 @@ import pytest
 from click.testing import CliRunner
 from openpyxl import load_workbook
 
-import engine
-from excel_addin.cli import main
-from excel_addin.safe_write import save_workbook
-from excel_addin.template import build_template
-from excel_addin.workbook_io import read_input
+from coordfit import engine
+from coordfit.excel_addin.files.safe_write import save_workbook
+from coordfit.excel_addin.files.template import build_template
+from coordfit.excel_addin.files.workbook_io import read_input
+from coordfit.excel_addin.frontends.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 TEMPLATE = ROOT / "templates" / "coordfit_template.xlsx"
@@ -63,7 +63,7 @@ def test_template_layout():
     formulas = [r[1] for r in wb["Results"].iter_rows(min_row=2, max_row=7, values_only=True)]
     # the whole tables (Use, Sigma) and the whole Settings table, as the report reads them
     assert formulas[0] == "=CF_FIT(Measured[#All], Reference[#All], , , cf_settings)"
-    from excel_addin.settings import SETTINGS
+    from coordfit.excel_addin.settings import SETTINGS
 
     assert wb.defined_names["cf_settings"].attr_text == f"Settings!$A$1:$B${len(SETTINGS) + 1}"
     assert all(f.startswith("=CF_") for f in formulas)
@@ -218,7 +218,7 @@ def test_missing_sheet_xls_and_corrupt(tmp_path, example):
 
 
 def test_locked_output_gives_a_clear_message(example, monkeypatch):
-    import excel_addin.safe_write as safe_write
+    import coordfit.excel_addin.files.safe_write as safe_write
 
     def locked(src, dst):
         raise PermissionError(13, "Permission denied")
@@ -362,7 +362,7 @@ def test_merged_cells_written_with_a_namespace_prefix_are_found(example):
     b'</dc:title></cp:coreProperties>',
 ])
 def test_a_report_is_known_by_its_title_however_the_xml_spells_it(example, core):
-    from excel_addin.batch import own_output_title
+    from coordfit.excel_addin.batch import own_output_title
 
     assert own_output_title(example) is None
     _rezip(example, lambda name, data: core if name == "docProps/core.xml" else data)

@@ -7,7 +7,7 @@ records for each pair how it was found and lists the points left unmatched.
 
 Examples
 --------
->>> from engine.points import PointSet
+>>> from coordfit.engine.points import PointSet
 >>> a = PointSet.from_array([[0, 0, 0], [1, 0, 0]], names=["A", "B"])
 >>> find_pairs(a, a, "name").how
 ['name', 'name']

@@ -2,7 +2,7 @@
 
 Examples
 --------
->>> from engine.points import PointSet
+>>> from coordfit.engine.points import PointSet
 >>> a = PointSet.from_array([[0, 0, 0], [1, 0, 0], [2, 0, 0]], names=["1", "2", "x"])
 >>> b = PointSet.from_array([[0, 0, 0], [1, 0, 0]], names=["2", "1"])
 >>> p = match_by_name(a, b)

@@ -14,8 +14,8 @@ both, and a known pair settles it.
 Examples
 --------
 >>> import numpy as np
->>> from engine.points import PointSet
->>> from engine.models import ModelSpec
+>>> from coordfit.engine.points import PointSet
+>>> from coordfit.engine.models import ModelSpec
 >>> rng = np.random.default_rng(3)
 >>> ref = PointSet.from_array(rng.uniform(0, 100, (12, 3)), [f"r{i}" for i in range(12)])
 >>> names = ["r0", "r1", "r2"] + [f"m{i}" for i in range(3, 12)]

@@ -27,9 +27,9 @@ raised with the candidate transforms attached.
 Examples
 --------
 >>> import numpy as np
->>> from engine.points import PointSet
->>> from engine.models import ModelSpec
->>> from engine.rotations import axis_angle_to_matrix
+>>> from coordfit.engine.points import PointSet
+>>> from coordfit.engine.models import ModelSpec
+>>> from coordfit.engine.rotations import axis_angle_to_matrix
 >>> rng = np.random.default_rng(7)
 >>> ref = rng.uniform(0, 100, (40, 3))
 >>> order = rng.permutation(40)[:30]

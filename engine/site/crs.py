@@ -300,8 +300,8 @@ def in_axis_order(ps: PointSet, crs) -> PointSet:
 
     Examples
     --------
-    >>> from engine.points import PointSet
-    >>> from engine.site.crs import measured_crs
+    >>> from coordfit.engine.points import PointSet
+    >>> from coordfit.engine.site.crs import measured_crs
     >>> ps = PointSet.from_rows([["Name", "Lon", "Lat", "h"], ["a", 8.0, 50.0, 100.0]])
     >>> ps.coords.tolist(), in_axis_order(ps, measured_crs("OGC:CRS84h")).coords.tolist()
     ([[50.0, 8.0, 100.0]], [[8.0, 50.0, 100.0]])

@@ -14,7 +14,7 @@ follow, each with the full statistics of :func:`engine.fit`:
 Examples
 --------
 >>> import numpy as np, pyproj
->>> from engine.points import PointSet
+>>> from coordfit.engine.points import PointSet
 >>> lat = 50 + np.array([0, 0.01, 0, 0.01, 0.005]); lon = 8 + np.array([0, 0, 0.02, 0.02, 0.01])
 >>> utm = pyproj.Transformer.from_crs("EPSG:4937", "EPSG:25832")
 >>> e, n, _ = utm.transform(lat, lon, np.zeros(5))

@@ -10,9 +10,9 @@ and QGIS run; the inverse runs that pipeline backwards.
 
 Examples
 --------
->>> from engine.transform import Helmert2DTransform
->>> from engine.site.crs import measured_crs, projection_of
->>> from engine.site.vertical import SlopeGeometry
+>>> from coordfit.engine.transform import Helmert2DTransform
+>>> from coordfit.engine.site.crs import measured_crs, projection_of
+>>> from coordfit.engine.site.vertical import SlopeGeometry
 >>> crs = measured_crs("EPSG:4937")
 >>> T = SiteTransform(crs, projection_of("local", crs, centre=(50.0, 8.0)), (), None,
 ...                   Helmert2DTransform(1.0, 0.0, 1000.0, 2000.0), "shift", (0.5,),

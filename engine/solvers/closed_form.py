@@ -12,8 +12,8 @@ between two point patterns. IEEE TPAMI 13(4), 376-380.
 Examples
 --------
 >>> import numpy as np
->>> from engine.models import ModelSpec
->>> from engine.rotations import axis_angle_to_matrix
+>>> from coordfit.engine.models import ModelSpec
+>>> from coordfit.engine.rotations import axis_angle_to_matrix
 >>> p = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
 >>> R = axis_angle_to_matrix([1, 1, 0], 180)
 >>> q = 2 * p @ R.T + [5, 6, 7]

@@ -8,7 +8,7 @@ optimum (the affine rows one by one, the Helmert family by Gauss-Newton).
 Examples
 --------
 >>> import numpy as np
->>> from engine.models import ModelSpec
+>>> from coordfit.engine.models import ModelSpec
 >>> p = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
 >>> e = estimate(p, p + 2.0, None, ModelSpec.build("rigid"), "svd")
 >>> e.transform.translation.tolist(), e.iterations

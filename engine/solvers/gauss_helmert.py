@@ -21,9 +21,9 @@ Plane models (helmert2d) use the X, Y rows of the condition.
 Examples
 --------
 >>> import numpy as np
->>> from engine.models import ModelSpec
->>> from engine.solvers.closed_form import solve_closed_form
->>> from engine.solvers.gauss_newton import SimilarityParametrization
+>>> from coordfit.engine.models import ModelSpec
+>>> from coordfit.engine.solvers.closed_form import solve_closed_form
+>>> from coordfit.engine.solvers.gauss_newton import SimilarityParametrization
 >>> p = np.random.default_rng(2).uniform(0, 10, (6, 3))
 >>> q = p * 1.5 + 2.0
 >>> spec = ModelSpec.build("similarity")

@@ -13,8 +13,8 @@ linearisation at any solver's estimate gives every result its covariance.
 Examples
 --------
 >>> import numpy as np
->>> from engine.models import ModelSpec
->>> from engine.transform import SimilarityTransform
+>>> from coordfit.engine.models import ModelSpec
+>>> from coordfit.engine.transform import SimilarityTransform
 >>> p = np.random.default_rng(1).uniform(-50, 50, (8, 3))
 >>> truth = SimilarityTransform.from_helmert(10, -5, 3, 2.0, -1.0, 30.0, 12.0)
 >>> T, rounds = solve_lsq(p, truth(p), None, ModelSpec.build("similarity"))

@@ -105,7 +105,7 @@ def moment_normal_matrix(param, theta, weights, blocks: np.ndarray | None = None
     Examples
     --------
     >>> import numpy as np
-    >>> from engine.solvers.affine import AffineParametrization, solve_affine
+    >>> from coordfit.engine.solvers.affine import AffineParametrization, solve_affine
     >>> rng = np.random.default_rng(1)
     >>> P = rng.normal(size=(20, 3)); Q = P + rng.normal(scale=0.01, size=(20, 3))
     >>> param = AffineParametrization(P, Q, None, solve_affine(P, Q, None))

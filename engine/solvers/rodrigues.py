@@ -22,8 +22,8 @@ point spreads (and, when iterating, refined by least squares each round).
 Examples
 --------
 >>> import numpy as np
->>> from engine.models import ModelSpec
->>> from engine.rotations import axis_angle_to_matrix
+>>> from coordfit.engine.models import ModelSpec
+>>> from coordfit.engine.rotations import axis_angle_to_matrix
 >>> p = np.array([[0.0, 0, 0], [10, 0, 0], [0, 10, 0], [0, 0, 10]])
 >>> R = axis_angle_to_matrix([0, 1, 1], 180)
 >>> T = solve_rodrigues(p, p @ R.T + 1.0, None, ModelSpec.build("rigid"))

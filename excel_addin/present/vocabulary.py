@@ -8,7 +8,7 @@ Examples
 """
 from __future__ import annotations
 
-from engine.result import UNITS
+from coordfit.engine.result import UNITS
 
 # name -> (label on the sheets, label in the text table)
 _LABELS = {

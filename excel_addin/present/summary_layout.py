@@ -1,9 +1,10 @@
 """What a batch's summary looks like: one row per input, laid out as a report sheet.
 
 The summary workbook is drawn by the report's own writer
-(:func:`excel_addin.report.render`) from the :class:`~excel_addin.sheet.SheetLayout`
-built here, so it gets the report's bold header row, fitted widths, print titles,
-and the job header and footer on every printed page. ``summary.csv`` has the
+(:func:`coordfit.excel_addin.files.report.render`) from the
+:class:`~coordfit.excel_addin.present.sheet.SheetLayout` built here, so it gets the
+report's bold header row, fitted widths, print titles, and the job header and footer
+on every printed page. ``summary.csv`` has the
 same columns.
 
 Examples
@@ -20,8 +21,8 @@ import signal
 
 from openpyxl.utils import get_column_letter
 
-from .layout import page_header
-from .sheet import SheetLayout
+from coordfit.excel_addin.present.layout import page_header
+from coordfit.excel_addin.present.sheet import SheetLayout
 
 # the first ten columns keep the places they have always had (scripts read them by
 # position); the columns added later follow

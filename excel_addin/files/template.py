@@ -25,14 +25,13 @@ from openpyxl.workbook.defined_name import DefinedName
 from openpyxl.worksheet.datavalidation import DataValidation
 from openpyxl.worksheet.table import Table, TableStyleInfo
 
-import engine
-from engine import residual_columns
-
-from .books import MEASURED, REFERENCE
-from .escaping import put
-from .printing import print_one_page_wide
-from .settings import SETTINGS, shown_choices, shown_value
-from .tables import table_rows
+from coordfit import engine
+from coordfit.engine import residual_columns
+from coordfit.excel_addin.books import MEASURED, REFERENCE
+from coordfit.excel_addin.files.printing import print_one_page_wide
+from coordfit.excel_addin.present.escaping import put
+from coordfit.excel_addin.settings import SETTINGS, shown_choices, shown_value
+from coordfit.excel_addin.tables import table_rows
 
 POINT_COLUMNS = ("Name", "X", "Y", "Z", "Use", "Sigma")
 COORD_FORMAT = "0.0000"
@@ -75,7 +74,7 @@ def build_template(example: bool = False, *, measured: list | None = None,
     example : bool
         Fill in Li et al. 2015's Table 1 (and its settings).
     measured, reference : list of rows, optional
-        Point tables as :func:`excel_addin.tables.table_rows` gives them (header
+        Point tables as :func:`coordfit.excel_addin.tables.table_rows` gives them (header
         first); each table is sized to its rows.
     settings : dict, optional
         Values for the Settings sheet (the rest keep their defaults).
@@ -280,7 +279,7 @@ def _results_sheet(wb) -> None:
 
 def _example_points():
     """Li et al. 2015's Table 1 (measured, reference), from the bundled CSV files."""
-    data = files("coordfit_examples")
+    data = files("coordfit.examples")
     out = []
     for name in ("seed1_measured.csv", "seed1_reference.csv"):
         with as_file(data / name) as path:

@@ -1,17 +1,18 @@
 """Reading template workbooks and writing workbooks safely (openpyxl, no Excel needed).
 
 The input workbook is opened with ``data_only=True`` (cached formula values)
-and never written; before it is opened, :func:`~excel_addin.sheet_parts.check_package`
-refuses what is not a workbook and a package that unpacks to more than
-``MAX_UNPACKED_BYTES`` (512 MiB). Output goes to a temporary file beside the target and is
-renamed into place, so a crash leaves no half-written file, and an existing
-file is only replaced with ``force``.
+and never written; before it is opened,
+:func:`~coordfit.excel_addin.files.sheet_parts.check_package` refuses what is not a
+workbook and a package that unpacks to more than ``MAX_UNPACKED_BYTES`` (512 MiB).
+Output goes to a temporary file beside the target and is renamed into place, so a
+crash leaves no half-written file, and an existing file is only replaced with
+``force``.
 
 Examples
 --------
 >>> import tempfile, os
->>> from excel_addin.safe_write import save_workbook
->>> from excel_addin.template import build_template
+>>> from coordfit.excel_addin.files.safe_write import save_workbook
+>>> from coordfit.excel_addin.files.template import build_template
 >>> path = os.path.join(tempfile.mkdtemp(), "t.xlsx")
 >>> save_workbook(build_template(example=True), path)
 >>> book = read_input(path)
@@ -32,12 +33,17 @@ from openpyxl.utils.cell import (
     range_boundaries,
 )
 
-from engine.errors import InputError
-from engine.points import header_key
-
-from .books import TABLE_NAMES, InputBook, book_of_tables, settings_from, table_unit
-from .sheet_parts import SheetParts, check_package, check_table_ref
-from .tables import read_table
+from coordfit.engine.errors import InputError
+from coordfit.engine.points import header_key
+from coordfit.excel_addin.books import (
+    TABLE_NAMES,
+    InputBook,
+    book_of_tables,
+    settings_from,
+    table_unit,
+)
+from coordfit.excel_addin.files.sheet_parts import SheetParts, check_package, check_table_ref
+from coordfit.excel_addin.tables import read_table
 
 __all__ = ["InputBook", "TABLE_NAMES", "read_input", "settings_from"]
 

@@ -5,7 +5,7 @@ from an open xlwings ``Book``, runs matching and the fit, and writes the
 Summary, Residuals, Charts and Transformed sheets into sheets of its own,
 ``cf_Summary``, ``cf_Residuals``, ``cf_Charts`` and ``cf_Transformed``:
 a sheet of the user's is never cleared. The
-sheets come from the same :func:`excel_addin.layout.report_layout` as the
+sheets come from the same :func:`coordfit.excel_addin.present.layout.report_layout` as the
 report workbook, so both always agree. The point tables themselves are only
 read.
 
@@ -16,14 +16,18 @@ from __future__ import annotations
 
 import xlwings as xw
 
-from engine.errors import CoordfitError, InputError
-
-from .books import TABLE_NAMES, InputBook, book_of_tables, settings_from
-from .chart_layout import MARKED_ROLES, MARKER_SIZES, ROLE_COLOURS, UNLISTED_ROLES
-from .escaping import excel_text
-from .jobs import describe, fit_book
-from .layout import report_layout
-from .tables import read_table
+from coordfit.engine.errors import CoordfitError, InputError
+from coordfit.excel_addin.books import TABLE_NAMES, InputBook, book_of_tables, settings_from
+from coordfit.excel_addin.jobs import describe, fit_book
+from coordfit.excel_addin.present.chart_layout import (
+    MARKED_ROLES,
+    MARKER_SIZES,
+    ROLE_COLOURS,
+    UNLISTED_ROLES,
+)
+from coordfit.excel_addin.present.escaping import excel_text
+from coordfit.excel_addin.present.layout import report_layout
+from coordfit.excel_addin.tables import read_table
 
 OUTPUT_SHEETS = ("Summary", "Residuals", "Charts", "Transformed")
 OWNED_PREFIX = "cf_"  # sheets named cf_... are coordfit's: it writes only there
@@ -312,7 +316,8 @@ def _run_with_alert(book) -> list:
 
 
 def run_coordfit():
-    """Classic xlwings: ``RunPython "import excel_addin.live; excel_addin.live.run_coordfit()"``."""
+    """Classic xlwings: ``RunPython "from coordfit.excel_addin.frontends import live;
+    live.run_coordfit()"``."""
     _run_with_alert(xw.Book.caller())
 
 

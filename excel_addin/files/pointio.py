@@ -17,15 +17,14 @@ from pathlib import Path
 
 import numpy as np
 
-import engine
-from engine.errors import InputError
-from engine.pointfile import WORKBOOK_SUFFIXES, read_limited, read_point_table
-
-from .books import MEASURED, REFERENCE, book_of_tables, table_unit
-from .escaping import csv_text
-from .safe_write import write_text_atomically
-from .settings import defaults
-from .tables import table_rows
+from coordfit import engine
+from coordfit.engine.errors import InputError
+from coordfit.engine.pointfile import WORKBOOK_SUFFIXES, read_limited, read_point_table
+from coordfit.excel_addin.books import MEASURED, REFERENCE, book_of_tables, table_unit
+from coordfit.excel_addin.files.safe_write import write_text_atomically
+from coordfit.excel_addin.present.escaping import csv_text
+from coordfit.excel_addin.settings import defaults
+from coordfit.excel_addin.tables import table_rows
 
 PARAMS_MAX_BYTES = 64 * 2 ** 20
 
@@ -36,7 +35,7 @@ def is_workbook(path) -> bool:
 
 def _read_book(path):
     """A workbook read once per command, however many of its tables and settings are used."""
-    from .workbook_io import read_input
+    from coordfit.excel_addin.files.workbook_io import read_input
 
     key = (str(Path(path).resolve()), Path(path).stat().st_mtime_ns if Path(path).exists()
            else None)
@@ -71,7 +70,7 @@ def load_table(path, table: str, notes: list | None = None, settings: dict | Non
 
 
 def point_file_book(measured_path, reference_path, settings=None):
-    """An :class:`~excel_addin.books.InputBook` of two point files (default settings;
+    """An :class:`~coordfit.excel_addin.books.InputBook` of two point files (default settings;
     the points their ``use`` columns mark), with the tables as a template would hold them.
 
     ``settings(base)``, when given, makes the job's settings (as ``make_report`` takes

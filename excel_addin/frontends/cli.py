@@ -24,16 +24,15 @@ from pathlib import Path
 
 import click
 
-import engine
-from engine.errors import CoordfitError, InputError
-from engine.exports import matrix_text
-from engine.params import stored_precision, unit_factor
-from engine.result import finite_or_none
-
-from . import settings as schema
-from .books import MEASURED, REFERENCE
-from .jobs import describe, library_warnings_hidden, run_job
-from .pointio import (
+import coordfit
+from coordfit import engine
+from coordfit.engine.errors import CoordfitError, InputError
+from coordfit.engine.exports import matrix_text
+from coordfit.engine.params import stored_precision, unit_factor
+from coordfit.engine.result import finite_or_none
+from coordfit.excel_addin import settings as schema
+from coordfit.excel_addin.books import MEASURED, REFERENCE
+from coordfit.excel_addin.files.pointio import (
     SEPARATORS,
     load_points,
     load_table,
@@ -44,9 +43,15 @@ from .pointio import (
     workbook_settings,
     write_points_csv,
 )
-from .safe_write import make_folder, output_error, save_workbook, write_text_atomically
-from .textreport import format_number, summary_lines
-from .verdicts import job_verdict
+from coordfit.excel_addin.files.safe_write import (
+    make_folder,
+    output_error,
+    save_workbook,
+    write_text_atomically,
+)
+from coordfit.excel_addin.jobs import describe, library_warnings_hidden, run_job
+from coordfit.excel_addin.present.textreport import format_number, summary_lines
+from coordfit.excel_addin.verdicts import job_verdict
 
 METAVARS = {"number": "NUMBER", "integer": "N", "text": "TEXT", "params": "NAMES",
             "probability": "P"}
@@ -125,7 +130,7 @@ def export_options(fn):
 
 def tolerance_lines(result, settings: dict) -> dict:
     """The verdicts of the job's tolerances and limits that are set, then the overall
-    verdict (:func:`excel_addin.verdicts.job_verdict`)."""
+    verdict (:func:`coordfit.excel_addin.verdicts.job_verdict`)."""
     return job_verdict(result, settings).lines()
 
 
@@ -145,7 +150,7 @@ def cli_settings(options: dict, base: dict | None = None) -> dict:
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
-@click.version_option(engine.__version__, prog_name="coordfit")
+@click.version_option(coordfit.__version__, prog_name="coordfit")
 def main():
     """coordfit: rigorous 3D coordinate transformations between two point tables."""
 
@@ -299,7 +304,7 @@ def template_command(path, example, measured_path, reference_path, force, **opti
     """Write a coordfit workbook template to PATH, empty or filled with the points of
     point files and the settings given here (written to its Settings sheet)."""
     def run():
-        from .template import build_template
+        from coordfit.excel_addin.files.template import build_template
 
         settings = cli_settings(options)
         if example and (measured_path or reference_path):
@@ -332,7 +337,7 @@ def import_command(workbook, measured_path, reference_path, output, in_place, fo
     Everything else in the workbook (settings, other sheets, formulas) stays.
     """
     def run():
-        from .importing import import_tables
+        from coordfit.excel_addin.files.importing import import_tables
 
         given = {name: p for name, p in ((MEASURED, measured_path),
                                          (REFERENCE, reference_path)) if p}
@@ -367,7 +372,7 @@ def report_command(inputs, output, pdf, force, **options):
     inputs are only read, never changed.
     """
     def run():
-        from .report import make_report
+        from coordfit.excel_addin.files.report import make_report
 
         if len(inputs) > 2:
             raise InputError(f"{len(inputs)} inputs: give one workbook, or two point files "
@@ -417,7 +422,13 @@ def batch_command(inputs, outdir, workers, executor, scheduler, force, **options
     signal's number.
     """
     def run():
-        from .batch import BatchStopped, deferred_signals, plan_batch, run_batch, write_summary
+        from coordfit.excel_addin.batch import (
+            BatchStopped,
+            deferred_signals,
+            plan_batch,
+            run_batch,
+            write_summary,
+        )
 
         settings = cli_settings(options)
         if scheduler and executor != "dask":
@@ -469,7 +480,7 @@ def batch_command(inputs, outdir, workers, executor, scheduler, force, **options
 def lite_command(wheel, outdir, force):
     """Print (or write) the main.py and requirements.txt to paste into xlwings Lite."""
     def run():
-        from .lite import lite_files
+        from coordfit.excel_addin.frontends.lite import lite_files
 
         files = lite_files(wheel)
         if outdir is None:
@@ -493,9 +504,9 @@ def lite_command(wheel, outdir, force):
 def demo_command(outdir, force):
     """Build the example workbook (Li et al. 2015's Table 1) and its report, print the summary."""
     def run():
-        from .batch import own_output_title
-        from .report import make_report
-        from .template import build_template
+        from coordfit.excel_addin.batch import own_output_title
+        from coordfit.excel_addin.files.report import make_report
+        from coordfit.excel_addin.files.template import build_template
 
         out = make_folder(outdir)
         book, report = out / "example.xlsx", out / "example_report.xlsx"

@@ -1,8 +1,8 @@
 """coordfit's Excel functions (xlwings): classic UDFs and xlwings Lite / Office.js.
 
-Import them in Excel with the xlwings add-in (UDF Modules: ``excel_addin.udfs``)
+Import them in Excel with the xlwings add-in (UDF Modules: ``coordfit.excel_addin.frontends.udfs``)
 or paste the output of ``coordfit lite`` into xlwings Lite. Each function is a
-few lines over :mod:`excel_addin.udf_core`; its docstring is its help text in
+few lines over :mod:`coordfit.excel_addin.frontends.udf_core`; its docstring is its help text in
 Excel. Ranges are Name, X, Y, Z, then optionally Use and Sigma (a header row
 and blank rows at the end are fine); results spill as dynamic arrays with a
 header row. Every function takes an optional ``settings`` range of
@@ -10,15 +10,15 @@ setting/value rows (the template's Settings table) for the options it has no
 argument for. A failure shows as ``#VALUE!`` with the message.
 
 Ranges are taken with xlwings' ``raw`` converter and read once by
-:func:`excel_addin.range_values.excel_cells` (blank cells, error cells as
+:func:`coordfit.excel_addin.frontends.range_values.excel_cells` (blank cells, error cells as
 their text, e.g. ``#N/A``, so a message can name them): xlwings' value
 converter would inspect every cell in Python first, about 75 us a cell
 (1.5 s for a 5,000-point range).
 """
 import xlwings as xw
 
-from . import udf_core
-from .range_values import excel_cells
+from coordfit.excel_addin.frontends import udf_core
+from coordfit.excel_addin.frontends.range_values import excel_cells
 
 RAW = "raw"
 

@@ -15,9 +15,8 @@ import subprocess
 import tempfile
 from pathlib import Path
 
-from engine.errors import CoordfitError
-
-from .safe_write import check_output, write_atomically
+from coordfit.engine.errors import CoordfitError
+from coordfit.excel_addin.files.safe_write import check_output, write_atomically
 
 CONVERT_SECONDS = 300
 

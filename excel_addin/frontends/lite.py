@@ -9,7 +9,7 @@ Examples
 >>> files = lite_files("https://example.org/coordfit-0.1.0-py3-none-any.whl")
 >>> sorted(files)
 ['main.py', 'requirements.txt']
->>> "from excel_addin.udfs import" in files["main.py"]
+>>> "from coordfit.excel_addin.frontends.udfs import" in files["main.py"]
 True
 >>> files["requirements.txt"]
 'https://example.org/coordfit-0.1.0-py3-none-any.whl\\n'
@@ -19,8 +19,8 @@ from __future__ import annotations
 import re
 from urllib.parse import unquote, urlsplit
 
-import engine
-from engine.errors import InputError
+import coordfit
+from coordfit.engine.errors import InputError
 
 NO_WHEEL = ("coordfit is not on a package index, so xlwings Lite cannot install it by name: "
             "build the wheel (pip wheel . --no-deps -w dist), put it where the workbook can "
@@ -38,13 +38,13 @@ def checked_wheel(wheel: str | None) -> str:
 
     Examples
     --------
-    >>> url = f"https://example.org/dist/coordfit-{engine.__version__}-py3-none-any.whl"
+    >>> url = f"https://example.org/dist/coordfit-{coordfit.__version__}-py3-none-any.whl"
     >>> checked_wheel(url) == url
     True
     >>> checked_wheel("https://example.org/numpy-2.0.0-py3-none-any.whl")
     Traceback (most recent call last):
     ...
-    engine.errors.InputError: 'https://example.org/numpy-2.0.0-py3-none-any.whl' is the wheel ...
+    coordfit.engine.errors.InputError: 'https://example.org/numpy-2.0.0-py3-none-any.whl' is ...
 
     Raises
     ------
@@ -65,16 +65,16 @@ def checked_wheel(wheel: str | None) -> str:
                          "(micropip), not from this computer's files; put the wheel on a web "
                          "server or a GitHub release and give its https:// URL")
     parts = WHEEL_NAME.fullmatch(filename)
-    want = f"coordfit-{engine.__version__}-py3-none-any.whl"
+    want = f"coordfit-{coordfit.__version__}-py3-none-any.whl"
     if parts is None:
         raise InputError(f"{filename!r} is not a wheel's file name (name-version-python-abi-"
                          f"platform.whl): give the URL of {want}")
     if parts["name"].lower().replace("_", "-") != "coordfit":
         raise InputError(f"{wheel!r} is the wheel of {parts['name']!r}, not of coordfit: give "
                          f"the URL of {want} (pip wheel . --no-deps -w dist)")
-    if parts["version"] != engine.__version__:
+    if parts["version"] != coordfit.__version__:
         raise InputError(f"{filename!r} is coordfit {parts['version']}, but this is coordfit "
-                         f"{engine.__version__}, whose functions main.py imports: give the URL "
+                         f"{coordfit.__version__}, whose functions main.py imports: give the URL "
                          f"of {want}")
     if parts["platform"] != "any" or parts["abi"] != "none":
         raise InputError(f"{filename!r} is built for {parts['abi']}-{parts['platform']}: "
@@ -91,14 +91,15 @@ def lite_files(wheel: str | None) -> dict:
     InputError
         No wheel, or not this version's coordfit wheel (see :func:`checked_wheel`).
     """
-    from . import live, udfs
+    from coordfit.excel_addin.frontends import live, udfs
 
     wheel = checked_wheel(wheel)
     funcs = [n for n in vars(udfs) if n.startswith("cf_")]
     scripts = [n for n in ("coordfit_run",) if hasattr(live, n)]
     main = (
-        f"# coordfit {engine.__version__} for xlwings Lite, written by 'coordfit lite'.\n"
+        f"# coordfit {coordfit.__version__} for xlwings Lite, written by 'coordfit lite'.\n"
         "# Regenerate it rather than editing it, so it matches the installed package.\n"
-        f"from excel_addin.udfs import {', '.join(sorted(funcs))}  # noqa: F401\n"
-        f"from excel_addin.live import {', '.join(scripts)}  # noqa: F401\n")
+        f"from coordfit.excel_addin.frontends.udfs import {', '.join(sorted(funcs))}"
+        "  # noqa: F401\n"
+        f"from coordfit.excel_addin.frontends.live import {', '.join(scripts)}  # noqa: F401\n")
     return {"main.py": main, "requirements.txt": wheel + "\n"}

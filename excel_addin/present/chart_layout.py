@@ -9,7 +9,7 @@ report workbook (openpyxl) and the live script in Excel.
 
 Examples
 --------
->>> import numpy as np, engine
+>>> import numpy as np; from coordfit import engine
 >>> P = np.random.default_rng(0).uniform(0, 100, (20, 3))
 >>> r = engine.fit(engine.PointSet.from_array(P), engine.PointSet.from_array(P + 0.01))
 >>> sheet = charts_sheet(r, {"units": "m"})
@@ -23,11 +23,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from engine.geometry import spacing
-from engine.result import FitResult
-from engine.result import finite_or_none as clean
-
-from .sheet import SheetLayout, number_format
+from coordfit.engine.geometry import spacing
+from coordfit.engine.result import FitResult
+from coordfit.engine.result import finite_or_none as clean
+from coordfit.excel_addin.present.sheet import SheetLayout, number_format
 
 DATA_COLUMN = 27            # AA: the charts' data start here, right of the printed area
 MAX_LABELLED = 30           # flagged points named one by one in the plan view

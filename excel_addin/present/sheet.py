@@ -1,7 +1,8 @@
 """One sheet of a report as plain data (:class:`SheetLayout`) and the number format of
-its decimals: what the sheet layouts (:mod:`excel_addin.layout`,
-:mod:`excel_addin.chart_layout`, :mod:`excel_addin.summary_layout`) build and the
-writers (:mod:`excel_addin.report`, the live script) draw.
+its decimals: what the sheet layouts (:mod:`~coordfit.excel_addin.present.layout`,
+:mod:`~coordfit.excel_addin.present.chart_layout`,
+:mod:`~coordfit.excel_addin.present.summary_layout`) build and the writers
+(:mod:`~coordfit.excel_addin.files.report`, the live script) draw.
 
 Examples
 --------

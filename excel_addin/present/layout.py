@@ -1,13 +1,13 @@
 """The report's sheets as plain data: cell values, formats, highlights and charts.
 
-Both writers use it: the openpyxl report workbook (:mod:`excel_addin.report`)
+Both writers use it: the openpyxl report workbook (:mod:`coordfit.excel_addin.files.report`)
 and, in Excel, the live run script. Nothing here imports a spreadsheet
 library.
 
 Examples
 --------
->>> import engine
->>> from excel_addin.layout import report_layout
+>>> from coordfit import engine
+>>> from coordfit.excel_addin.present.layout import report_layout
 >>> a = engine.PointSet.from_array([[0, 0, 0], [10, 0, 0], [0, 10, 0], [0, 0, 10]], "abcd")
 >>> r = engine.fit(a, a, model="rigid")
 >>> [s.title for s in report_layout(r, a, settings={"units": "m"})]
@@ -19,16 +19,15 @@ import datetime
 
 import numpy as np
 
-from engine import residual_columns
-from engine.result import FitResult
-from engine.result import finite_or_none as clean
-
-from . import settings as schema
-from . import site_layout
-from .chart_layout import charts_sheet
-from .sheet import SheetLayout, number_format
-from .verdicts import hv_verdict, job_verdict, tolerance_verdict
-from .vocabulary import label, shown_parameters, unit_of
+from coordfit.engine import residual_columns
+from coordfit.engine.result import FitResult
+from coordfit.engine.result import finite_or_none as clean
+from coordfit.excel_addin import settings as schema
+from coordfit.excel_addin.present import site_layout
+from coordfit.excel_addin.present.chart_layout import charts_sheet
+from coordfit.excel_addin.present.sheet import SheetLayout, number_format
+from coordfit.excel_addin.present.vocabulary import label, shown_parameters, unit_of
+from coordfit.excel_addin.verdicts import hv_verdict, job_verdict, tolerance_verdict
 
 
 def report_layout(result: FitResult, measured_all, *, settings: dict, input_name: str = "",
@@ -261,7 +260,7 @@ def cell_value(value):
 def _residuals(result, settings, units, fmt) -> SheetLayout:
     """Residual table (the columns of :data:`engine.residual_columns.COLUMNS` the sheet
     shows) and, below it, the check points (the charts have their own sheet,
-    :mod:`excel_addin.chart_layout`)."""
+    :mod:`coordfit.excel_addin.present.chart_layout`)."""
     columns, common = residual_columns.table(result, "sheet", settings)
     _, checked = residual_columns.table(result, "sheet", settings, check=True)
     width = len(columns)

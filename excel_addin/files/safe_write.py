@@ -29,7 +29,7 @@ Examples
 >>> write_text_atomically(path, "y", inputs=[path])
 Traceback (most recent call last):
 ...
-engine.errors.InputError: ...a.txt: the output would overwrite the input file a.txt: ...
+coordfit.engine.errors.InputError: ...a.txt: the output would overwrite the input file a.txt: ...
 """
 from __future__ import annotations
 
@@ -46,7 +46,7 @@ import traceback
 from contextlib import contextmanager
 from pathlib import Path
 
-from engine.errors import InputError
+from coordfit.engine.errors import InputError
 
 TEMP_SUFFIX = ".coordfit-tmp"
 STALE_SECONDS = 3600  # where process ids cannot be checked, a temporary this old is stale

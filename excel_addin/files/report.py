@@ -1,13 +1,13 @@
 """Report workbooks: read a template workbook, match, fit, and write a new workbook.
 
-The report is built from scratch from :mod:`excel_addin.layout`, with native
+The report is built from scratch from :mod:`coordfit.excel_addin.present.layout`, with native
 Excel charts (openpyxl.chart); the input workbook is only read.
 
 Examples
 --------
 >>> import tempfile, os
->>> from excel_addin.template import build_template
->>> from excel_addin.safe_write import save_workbook
+>>> from coordfit.excel_addin.files.template import build_template
+>>> from coordfit.excel_addin.files.safe_write import save_workbook
 >>> d = tempfile.mkdtemp(); src = os.path.join(d, "job.xlsx")
 >>> save_workbook(build_template(example=True), src)
 >>> out, result, book = make_report(src)
@@ -32,18 +32,29 @@ from openpyxl.formatting.rule import ColorScaleRule, FormulaRule
 from openpyxl.styles import Alignment, Font, PatternFill
 from openpyxl.utils import column_index_from_string, get_column_letter
 
-from .chart_layout import MARKED_ROLES, MARKER_SIZES, ROLE_COLOURS, UNLISTED_ROLES, ChartSpec
-from .escaping import cell_text as _cell_text
-from .escaping import kept_as_text as _as_text
-from .jobs import fit_book
-from .layout import report_layout
-from .openpyxl_compat import column_style, merge_streamed, remove_stream_file, styled_cell
-from .pdf import write_pdf
-from .pointio import point_file_book
-from .printing import print_one_page_wide
-from .safe_write import check_output, save_workbook, writing_to
-from .sheet import SheetLayout
-from .workbook_io import read_input
+from coordfit.excel_addin.files.openpyxl_compat import (
+    column_style,
+    merge_streamed,
+    remove_stream_file,
+    styled_cell,
+)
+from coordfit.excel_addin.files.pdf import write_pdf
+from coordfit.excel_addin.files.pointio import point_file_book
+from coordfit.excel_addin.files.printing import print_one_page_wide
+from coordfit.excel_addin.files.safe_write import check_output, save_workbook, writing_to
+from coordfit.excel_addin.files.workbook_io import read_input
+from coordfit.excel_addin.jobs import fit_book
+from coordfit.excel_addin.present.chart_layout import (
+    MARKED_ROLES,
+    MARKER_SIZES,
+    ROLE_COLOURS,
+    UNLISTED_ROLES,
+    ChartSpec,
+)
+from coordfit.excel_addin.present.escaping import cell_text as _cell_text
+from coordfit.excel_addin.present.escaping import kept_as_text as _as_text
+from coordfit.excel_addin.present.layout import report_layout
+from coordfit.excel_addin.present.sheet import SheetLayout
 
 REPORT_TITLE = "coordfit report"  # document title: marks a workbook as a coordfit report
 

@@ -19,10 +19,10 @@ Examples
 --------
 >>> import tempfile, os
 >>> import numpy as np
->>> import engine
->>> from excel_addin.template import build_template
->>> from excel_addin.safe_write import save_workbook
->>> from excel_addin.workbook_io import read_input
+>>> from coordfit import engine
+>>> from coordfit.excel_addin.files.template import build_template
+>>> from coordfit.excel_addin.files.safe_write import save_workbook
+>>> from coordfit.excel_addin.files.workbook_io import read_input
 >>> d = tempfile.mkdtemp(); job = os.path.join(d, "job.xlsx")
 >>> save_workbook(build_template(example=True), job)
 >>> pts = engine.PointSet.from_array(np.eye(3), names=["a", "b", "c"])
@@ -37,14 +37,13 @@ from pathlib import Path
 
 from openpyxl.utils import get_column_letter, range_boundaries
 
-from engine.errors import InputError
-from engine.points import header_key, use_flag
-
-from .books import TABLE_NAMES
-from .escaping import put
-from .safe_write import save_workbook
-from .tables import table_rows
-from .workbook_io import _find_table, _open
+from coordfit.engine.errors import InputError
+from coordfit.engine.points import header_key, use_flag
+from coordfit.excel_addin.books import TABLE_NAMES
+from coordfit.excel_addin.files.safe_write import save_workbook
+from coordfit.excel_addin.files.workbook_io import _find_table, _open
+from coordfit.excel_addin.present.escaping import put
+from coordfit.excel_addin.tables import table_rows
 
 SIGMA_KEYS = ("sigma", "sigma_x", "sigma_y", "sigma_z", "weight")
 

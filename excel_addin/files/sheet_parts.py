@@ -21,8 +21,8 @@ Examples
 --------
 >>> import tempfile, os
 >>> from openpyxl import load_workbook
->>> from excel_addin.template import build_template
->>> from excel_addin.safe_write import save_workbook
+>>> from coordfit.excel_addin.files.template import build_template
+>>> from coordfit.excel_addin.files.safe_write import save_workbook
 >>> path = os.path.join(tempfile.mkdtemp(), "t.xlsx")
 >>> save_workbook(build_template(example=True), path)
 >>> check_package(path)
@@ -46,9 +46,8 @@ from openpyxl.worksheet.table import Table
 from openpyxl.xml.constants import REL_NS
 from openpyxl.xml.functions import fromstring
 
-from engine.errors import InputError
-
-from .openpyxl_compat import part_name
+from coordfit.engine.errors import InputError
+from coordfit.excel_addin.files.openpyxl_compat import part_name
 
 TABLE_RELATION = REL_NS + "/table"  # a sheet's relationship to one of its tables
 # What the parts of a workbook may unpack to in all, as for point files: a sheet of 100,000

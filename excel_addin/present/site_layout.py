@@ -14,9 +14,8 @@ Examples
 """
 from __future__ import annotations
 
-from engine.result import finite_or_none as clean
-
-from .chart_layout import SeriesSpec
+from coordfit.engine.result import finite_or_none as clean
+from coordfit.excel_addin.present.chart_layout import SeriesSpec
 
 
 def is_site(result) -> bool:

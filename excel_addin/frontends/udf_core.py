@@ -1,7 +1,7 @@
 """What the Excel functions compute, on plain 2-D lists (no xlwings here).
 
 Ranges arrive as 2-D lists with ``None`` or ``""`` for blank cells; they are
-read by the one table reader (:mod:`excel_addin.tables`): Name, X, Y, Z, then
+read by the one table reader (:mod:`coordfit.excel_addin.tables`): Name, X, Y, Z, then
 optional Use and Sigma columns, by header when there is one. Options come from
 the function's own arguments and an optional ``settings`` range of
 setting/value rows (the template's Settings table), validated by the settings
@@ -22,27 +22,26 @@ Examples
 >>> rms(m, r, "conformal")
 Traceback (most recent call last):
 ...
-excel_addin.udf_core.ExcelFunctionError: coordfit error: setting model is 'conformal': cho...
+coordfit.excel_addin.frontends.udf_core.ExcelFunctionError: coordfit error: setting model ...
 """
 from __future__ import annotations
 
 import functools
 
-import engine
-from engine import residual_columns
-from engine.errors import CoordfitError, GeometryError
-from engine.result import finite_or_none as clean
-from engine.rotations import opk_deg_to_matrix
-from engine.transform import Helmert2DTransform, SimilarityTransform, Transform
-from engine.units import factor as unit_factor
-
-from . import site_layout
-from .jobs import describe, fit_pairs, job_pairs, run_job
-from .layout import PRECISION_KEYS, PRECISION_TITLES, cell_value
-from .settings import BY_NAME, parse_bool, validated
-from .tables import clean_cells, read_table
-from .verdicts import job_verdict
-from .vocabulary import unit_of
+from coordfit import engine
+from coordfit.engine import residual_columns
+from coordfit.engine.errors import CoordfitError, GeometryError
+from coordfit.engine.result import finite_or_none as clean
+from coordfit.engine.rotations import opk_deg_to_matrix
+from coordfit.engine.transform import Helmert2DTransform, SimilarityTransform, Transform
+from coordfit.engine.units import factor as unit_factor
+from coordfit.excel_addin.jobs import describe, fit_pairs, job_pairs, run_job
+from coordfit.excel_addin.present import site_layout
+from coordfit.excel_addin.present.layout import PRECISION_KEYS, PRECISION_TITLES, cell_value
+from coordfit.excel_addin.present.vocabulary import unit_of
+from coordfit.excel_addin.settings import BY_NAME, parse_bool, validated
+from coordfit.excel_addin.tables import clean_cells, read_table
+from coordfit.excel_addin.verdicts import job_verdict
 
 
 class ExcelFunctionError(Exception):
@@ -286,7 +285,7 @@ def transform_from_table(params_table):
     fix = "select the whole table CF_FIT returns (its spill range, e.g. A20#)"
     model = values.get("model")
     if model == "site":  # the calibration is its PROJ pipeline
-        from engine.site.pipeline import StoredPipeline
+        from coordfit.engine.site.pipeline import StoredPipeline
 
         return StoredPipeline(values.get("proj_string"))
     if model not in REQUIRED_PARAMETERS:

@@ -1,4 +1,0 @@
-"""``python -m excel_addin`` runs the ``coordfit`` command line."""
-from .cli import main
-
-main()
