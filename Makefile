@@ -10,7 +10,7 @@ help:
 	@echo "make demo   set up .venv, write out/example.xlsx and its report, print the summary"
 	@echo "make test   set up .venv with the test extras and run the test suite"
 	@echo "make test-slow  the slow tests: kill -9, signals, dask, fuzzing, wheel, LibreOffice"
-	@echo "make lint   ruff over the tree (rules in pyproject.toml)"
+	@echo "make lint   ruff and mypy over the tree (rules in pyproject.toml)"
 	@echo "make bench  the benchmarks, each goal with its ratio and PASS/FAIL"
 	@echo "make clean  remove .venv and build files"
 
@@ -29,9 +29,17 @@ test: $(BIN)/coordfit
 test-slow: $(BIN)/coordfit
 	$(BIN)/python -m pytest -q -n auto -m slow
 
+# mypy reads the packages under their installed names: build/typecheck/coordfit links
+# to the source folders as setup.py maps them
+TYPECHECK := build/typecheck
+
 lint: $(BIN)/coordfit
 	$(BIN)/python -m pip install --quiet -e '.[lint]'
 	$(BIN)/ruff check .
+	rm -rf $(TYPECHECK)/coordfit && mkdir -p $(TYPECHECK)/coordfit
+	for part in engine excel_addin examples coordfit/__init__.py coordfit/__main__.py; do \
+	  ln -s "$(CURDIR)/$$part" $(TYPECHECK)/coordfit/$$(basename $$part); done
+	cd $(TYPECHECK) && $(CURDIR)/$(BIN)/mypy --config-file $(CURDIR)/pyproject.toml -p coordfit
 
 bench: $(BIN)/coordfit
 	$(BIN)/python -m pip install --quiet -e '.[test,bench]'
