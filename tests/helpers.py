@@ -1,5 +1,7 @@
 """Paths and small helpers shared by the tests (import this, not conftest)."""
+import io
 import json
+import zipfile
 from pathlib import Path
 
 from coordfit import engine
@@ -29,3 +31,18 @@ def point_sets(ds):
     src = engine.PointSet.from_array([p["src"] for p in ds["points"]], names=names)
     dst = engine.PointSet.from_array([p["dst"] for p in ds["points"]], names=names)
     return src, dst
+
+
+def edited_package(wb, edit) -> bytes:
+    """The saved workbook ``wb`` with its parts passed through ``edit(name, data)``, which
+    returns the new bytes (or None to leave the part out): the damaged, odd or macro
+    workbooks that openpyxl itself would not write."""
+    buffer = io.BytesIO()
+    wb.save(buffer)
+    out = io.BytesIO()
+    with zipfile.ZipFile(buffer) as src, zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as dst:
+        for item in src.infolist():
+            data = edit(item.filename, src.read(item.filename))
+            if data is not None:
+                dst.writestr(item, data)
+    return out.getvalue()

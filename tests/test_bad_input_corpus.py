@@ -24,7 +24,7 @@ from coordfit.excel_addin.files.safe_write import save_workbook
 from coordfit.excel_addin.files.template import build_template
 from coordfit.excel_addin.frontends.cli import main
 
-from helpers import EXAMPLES
+from helpers import EXAMPLES, edited_package
 
 TIME_LIMIT = 20  # seconds per case: a hang fails instead of stalling the suite
 M_TEXT = (EXAMPLES / "seed1_measured.csv").read_text()
@@ -85,20 +85,13 @@ def whole_sheet_table() -> bytes:
     openpyxl cannot write such a table (it touches every cell), so the table part of
     a normal workbook is edited in the package.
     """
-    import io
     import re
-    import zipfile
 
-    buffer = io.BytesIO()
-    template().save(buffer)
-    out = io.BytesIO()
-    with zipfile.ZipFile(buffer) as src, zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as dst:
-        for item in src.infolist():
-            data = src.read(item.filename)
-            if item.filename.startswith("xl/tables/") and b'name="Measured"' in data:
-                data = re.sub(rb'ref="A1:F\d+"', b'ref="A1:XFD1048576"', data)
-            dst.writestr(item, data)
-    return out.getvalue()
+    def edit(name, data):
+        if name.startswith("xl/tables/") and b'name="Measured"' in data:
+            return re.sub(rb'ref="A1:F\d+"', b'ref="A1:XFD1048576"', data)
+        return data
+    return edited_package(template(), edit)
 
 
 def setting(name, value):

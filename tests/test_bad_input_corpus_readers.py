@@ -12,6 +12,8 @@ import re
 import pytest
 from test_bad_input_corpus import FIT, M_TEXT, R_TEXT, run_case, setting, template
 
+from helpers import edited_package
+
 M_ROWS = [line.split(",") for line in M_TEXT.splitlines()[1:]]
 R_ROWS = [line.split(",") for line in R_TEXT.splitlines()[1:]]
 
@@ -204,29 +206,12 @@ def test_an_unread_titled_column_is_named_in_a_note(tmp_path):
 
 
 # ---------------------------------------------------------------------- workbooks
-def package(wb, edit) -> bytes:
-    """The saved workbook ``wb`` with its parts passed through ``edit(name, data)``, which
-    returns the new bytes (or None to leave the part out)."""
-    import io
-    import zipfile
-
-    buffer = io.BytesIO()
-    wb.save(buffer)
-    out = io.BytesIO()
-    with zipfile.ZipFile(buffer) as src, zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as dst:
-        for item in src.infolist():
-            data = edit(item.filename, src.read(item.filename))
-            if data is not None:
-                dst.writestr(item, data)
-    return out.getvalue()
-
-
 def measured_table_part(change):
     def edit(name, data):
         if name.startswith("xl/tables/") and b'name="Measured"' in data:
             return change(data)
         return data
-    return package(template(), edit)
+    return edited_package(template(), edit)
 
 
 def cell(coord, value):
@@ -284,7 +269,7 @@ WORKBOOK_CASES = [
     ("password-protected", encrypted_office_file(), 2,
      "job.xlsx: the workbook is protected by a password (encrypted): open it in Excel, remove "
      "the password"),
-    ("zip-of-something-else", package(template(), lambda n, d: None if n.startswith("xl/")
+    ("zip-of-something-else", edited_package(template(), lambda n, d: None if n.startswith("xl/")
                                       else d), 2,
      "job.xlsx: this zip file is not an Excel workbook (it has no xl/workbook part)"),
     ("date-formatted-coordinate", template(edit=cell("Measured!C4", datetime.datetime(
@@ -300,7 +285,7 @@ WORKBOOK_CASES = [
      "job.xlsx, sheet Measured, row 3, column Name: the name is a date or time (2026-01-02 "
      "00:00:00): the spreadsheet turned the name into a date; format the column as Text and "
      "type the name again"),
-    ("sheet-xml-cut-off", package(template(), lambda n, d: d[:len(d) // 2]
+    ("sheet-xml-cut-off", edited_package(template(), lambda n, d: d[:len(d) // 2]
                                   if n == "xl/worksheets/sheet2.xml" else d), 2,
      "job.xlsx: sheet Measured is damaged (ParseError: its cells cannot be read): open the "
      "workbook in Excel or LibreOffice and save it again"),
@@ -339,7 +324,7 @@ def test_a_workbook_that_unpacks_too_large_is_refused_before_parsing(tmp_path, m
             return data.replace(b"</sheetData>", blanks + b"</sheetData>")
         return data
 
-    code, _, err = run_case(tmp_path, {"job.xlsx": package(template(), bomb)}, REPORT)
+    code, _, err = run_case(tmp_path, {"job.xlsx": edited_package(template(), bomb)}, REPORT)
     assert code == 2 and not opened
     assert err.startswith("coordfit: error: job.xlsx: the workbook unpacks to 14 MiB, more than "
                           "the 4 MiB a point workbook needs: delete the unused rows and columns")

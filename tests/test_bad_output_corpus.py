@@ -26,7 +26,7 @@ from test_bad_input_corpus import PAIR, TIME_LIMIT, digest, run_case, template
 from coordfit.excel_addin.files import safe_write
 from coordfit.excel_addin.files.safe_write import save_workbook
 
-from helpers import EXAMPLES, ROOT
+from helpers import EXAMPLES, ROOT, edited_package
 
 LONG = "a" * 300  # one path component over the 255 characters file systems allow
 EXAMPLE_PAIR = [str(EXAMPLES / "seed1_measured.csv"), str(EXAMPLES / "seed1_reference.csv")]
@@ -228,25 +228,22 @@ def macro_workbook() -> bytes:
 
     with zipfile.ZipFile(Path(xlwings.__file__).parent / "quickstart.xlsm") as zf:
         vba = zf.read("xl/vbaProject.bin")
-    buffer = io.BytesIO()
-    template().save(buffer)
-    out = io.BytesIO()
-    with zipfile.ZipFile(buffer) as src, zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as dst:
-        for item in src.infolist():
-            data = src.read(item.filename)
-            if item.filename == "[Content_Types].xml":
-                data = data.replace(
-                    b"application/vnd.openxmlformats-officedocument.spreadsheetml.sheet.main+xml",
-                    MACRO_BOOK.encode()).replace(b"<Default ", (
-                        f'<Default Extension="bin" ContentType="{VBA_PART}"/><Default ').encode(),
-                                                 1)
-            if item.filename == "xl/_rels/workbook.xml.rels":
-                data = data.replace(b"</Relationships>", (
-                    f'<Relationship Id="rIdVBA" Type="{VBA_RELATION}" Target="vbaProject.bin"/>'
-                    "</Relationships>").encode())
-            dst.writestr(item, data)
-        dst.writestr("xl/vbaProject.bin", vba)
-    return out.getvalue()
+
+    def edit(name, data):
+        if name == "[Content_Types].xml":
+            return data.replace(
+                b"application/vnd.openxmlformats-officedocument.spreadsheetml.sheet.main+xml",
+                MACRO_BOOK.encode()).replace(b"<Default ", (
+                    f'<Default Extension="bin" ContentType="{VBA_PART}"/><Default ').encode(), 1)
+        if name == "xl/_rels/workbook.xml.rels":
+            return data.replace(b"</Relationships>", (
+                f'<Relationship Id="rIdVBA" Type="{VBA_RELATION}" Target="vbaProject.bin"/>'
+                "</Relationships>").encode())
+        return data
+    book = io.BytesIO(edited_package(template(), edit))
+    with zipfile.ZipFile(book, "a", zipfile.ZIP_DEFLATED) as zf:
+        zf.writestr("xl/vbaProject.bin", vba)
+    return book.getvalue()
 
 
 MACRO_BOOK = "application/vnd.ms-excel.sheet.macroEnabled.main+xml"
