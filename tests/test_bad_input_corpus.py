@@ -320,12 +320,18 @@ CASES = [
 @pytest.mark.parametrize("case_id, files, args, code, message", CASES,
                          ids=[c[0] for c in CASES])
 def test_bad_input_corpus(tmp_path, case_id, files, args, code, message):
-    exit_code, out, err = run_case(tmp_path, files, args)
+    check_case(tmp_path, files, args, code, message, starts=("coordfit: error: ", "Usage:"))
+
+
+def check_case(tmp_path, files, args, code, message, starts=("coordfit: error: ",)):
+    """Run one case: its exit code, its message, and a refusal of one or two lines that
+    starts as the command line's errors do."""
+    exit_code, _, err = run_case(tmp_path, files, args)
     assert exit_code == code, err
     assert message in err
     if code:
         assert len(err.strip().splitlines()) <= 2
-        assert err.startswith("coordfit: error: ") or err.startswith("Usage:")
+        assert err.startswith(starts)
 
 
 def test_dev_zero_is_refused_quickly(tmp_path):

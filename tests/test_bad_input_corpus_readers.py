@@ -10,7 +10,15 @@ import json
 import re
 
 import pytest
-from test_bad_input_corpus import FIT, M_TEXT, R_TEXT, run_case, setting, template
+from test_bad_input_corpus import (
+    FIT,
+    M_TEXT,
+    R_TEXT,
+    check_case,
+    run_case,
+    setting,
+    template,
+)
 
 from helpers import edited_package
 
@@ -135,11 +143,8 @@ CASES = [
 @pytest.mark.parametrize("case_id, files, args, code, message", CASES,
                          ids=[c[0] for c in CASES])
 def test_reader_corpus(tmp_path, case_id, files, args, code, message):
-    exit_code, _, err = run_case(tmp_path, files, args)
-    assert exit_code == code, err
-    assert message in err
-    assert len(err.strip().splitlines()) <= 2
-    assert err.startswith("coordfit: error: ")
+    assert code != 0  # every case here is refused
+    check_case(tmp_path, files, args, code, message)
 
 
 def fit_json(tmp_path, files, args=FIT):
