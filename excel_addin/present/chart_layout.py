@@ -107,7 +107,10 @@ def plan_scale(dh: np.ndarray, extent: float, spacing: float) -> tuple[float, fl
     return _round_down(room / typical), _round_step(typical)
 
 
-def equal_scale_ranges(xy: np.ndarray, size=PLAN_SIZE, box=PLOT_BOX):
+def equal_scale_ranges(xy: np.ndarray, size: tuple[float, float] = PLAN_SIZE,
+                       box: tuple[float, float, float, float] = PLOT_BOX
+                       ) -> tuple[tuple[float, float], tuple[float, float], float,
+                                  tuple[float, float, float, float]]:
     """Axis ranges on round ticks, with the plot area's height chosen so that a unit has
     the same length on both axes: ``x span / (w W) == y span / (h H)``.
 
@@ -132,7 +135,7 @@ def equal_scale_ranges(xy: np.ndarray, size=PLAN_SIZE, box=PLOT_BOX):
     return (float(xr[0]), float(xr[1])), (float(yr[0]), float(yr[1])), major, (x0, y0, w, h)
 
 
-def histogram(ds: np.ndarray, tolerance):
+def histogram(ds: np.ndarray, tolerance: float | None) -> tuple[np.ndarray, np.ndarray]:
     """Bin edges of round width over dS (tolerance on an edge when it is set) and the
     counts per bin."""
     finite = ds[np.isfinite(ds)]
@@ -149,7 +152,7 @@ def histogram(ds: np.ndarray, tolerance):
     return edges, counts
 
 
-def charts_sheet(result: FitResult, settings: dict):
+def charts_sheet(result: FitResult, settings: dict) -> SheetLayout:
     """The Charts sheet: its data block (from column AA) and its four charts."""
     units = settings.get("units") or ""
     u = f" ({units})" if units else ""
@@ -158,7 +161,8 @@ def charts_sheet(result: FitResult, settings: dict):
     flagged = np.asarray(result.outliers, dtype=bool)
     check = result.check
     m = len(check)
-    xy = result.target_coords[:, :2] if n else np.zeros((0, 2))
+    xy = (result.target_coords[:, :2] if n and result.target_coords is not None
+          else np.zeros((0, 2)))
     extent = float(np.ptp(xy, axis=0).max()) if n > 1 else 1.0
     k, arrow = plan_scale(np.asarray(result.dh, dtype=float), extent,
                           spacing(xy) if n > 1 else 0.0)

@@ -20,13 +20,20 @@ Examples
 from __future__ import annotations
 
 import re
+from typing import TYPE_CHECKING, TypeVar
+
+if TYPE_CHECKING:
+    from openpyxl.cell import _CellSetValue as CellValue  # what a cell takes
+    from openpyxl.cell.cell import Cell
+    from openpyxl.worksheet.worksheet import Worksheet
 
 FORMULA_STARTS = ("=", "+", "-", "@", "\t", "\r")
+V = TypeVar("V")
 # the control characters a worksheet cell cannot hold (as openpyxl refuses them)
 ILLEGAL_CHARACTERS = re.compile(r"[\000-\010]|[\013-\014]|[\016-\037]")
 
 
-def looks_like_formula(text) -> bool:
+def looks_like_formula(text: object) -> bool:
     """True for text Excel or a CSV reader would take as a formula (a plain number is not)."""
     if not isinstance(text, str) or not text.startswith(FORMULA_STARTS):
         return False
@@ -48,21 +55,21 @@ def excel_text(text: str) -> str:
     return "'" + text if isinstance(text, str) and text.startswith(FORMULA_STARTS) else text
 
 
-def cell_text(value):
+def cell_text(value: V) -> V:
     """``value``, with the control characters a cell cannot hold replaced in text."""
     if isinstance(value, str) and ILLEGAL_CHARACTERS.search(value):
-        return ILLEGAL_CHARACTERS.sub("\ufffd", value)
+        return ILLEGAL_CHARACTERS.sub("\ufffd", value)  # type: ignore[return-value]  # str in, str out
     return value
 
 
-def kept_as_text(cell):
+def kept_as_text(cell: Cell) -> Cell:
     """``cell`` (openpyxl) with text that looks like a formula kept as text."""
     if cell.data_type == "f":
         cell.data_type = "s"
     return cell
 
 
-def put(ws, row: int, column: int, value):
+def put(ws: Worksheet, row: int, column: int, value: CellValue) -> Cell:
     """Write one cell of an openpyxl sheet; text is always text, never a live formula (a
     point name ``=1+2``, a project ``=cmd|...``)."""
     return kept_as_text(ws.cell(row=row, column=column, value=cell_text(value)))

@@ -20,6 +20,7 @@ import datetime
 import numpy as np
 
 from coordfit.engine import residual_columns
+from coordfit.engine.points import PointSet
 from coordfit.engine.result import FitResult
 from coordfit.engine.result import finite_or_none as clean
 from coordfit.excel_addin import settings as schema
@@ -30,7 +31,8 @@ from coordfit.excel_addin.present.vocabulary import label, shown_parameters, uni
 from coordfit.excel_addin.verdicts import hv_verdict, job_verdict, tolerance_verdict
 
 
-def report_layout(result: FitResult, measured_all, *, settings: dict, input_name: str = "",
+def report_layout(result: FitResult, measured_all: PointSet, *, settings: dict,
+                  input_name: str = "",
                   raw_tables: dict | None = None, now: datetime.datetime | None = None
                   ) -> list:
     """The report sheets for ``result``.
@@ -81,7 +83,8 @@ JOB_FIELDS = (("project", "Project"), ("operator", "Operator"), ("instrument", "
               ("survey_date", "Survey date"))
 
 
-def page_header(settings: dict, input_name: str, now=None) -> tuple:
+def page_header(settings: dict, input_name: str, now: datetime.datetime | None = None
+                ) -> tuple[str, str, str]:
     """What every printed page carries at the top: the job (project, operator,
     instrument, survey date), the input file, and the date of the report."""
     now = now or datetime.datetime.now().replace(microsecond=0)
@@ -228,6 +231,7 @@ def export_rows(result: FitResult) -> list:
     """The transformation for other software: PROJ string, 4x4 matrix, inverse."""
     if site_layout.is_site(result):
         return site_layout.export_rows(result)
+    rows: list[list]  # of cell values
     rows = [[], ["PROJ string", result.proj_string()],
             ["4x4 matrix", "acts on measured coordinates as given: [x' 1] = M [x 1]"]]
     rows += [[None, *[clean(v) for v in row]] for row in result.matrix_4x4()]
@@ -250,7 +254,7 @@ def column_letter(col: int) -> str:
     return letters
 
 
-def cell_value(value):
+def cell_value(value: object) -> str | float | None:
     """A residual-table value as a cell: yes / no for a flag, NaN and inf as blank."""
     if isinstance(value, (bool, np.bool_)):
         return "yes" if value else "no"
@@ -294,6 +298,7 @@ def _transformed(result, measured_all, fmt) -> SheetLayout:
     moved = result.moved(measured_all.coords)
     paired = dict(zip(result.source_names, range(result.n_common)))
     precision = result.transformed_precision(measured_all.coords, measured_all.variances)
+    rows: list[list]  # of cell values
     rows = [["Name", "X", "Y", "Z", "Common point", "Reference", "dX", "dY", "dZ", "dS",
              *PRECISION_TITLES]]
     for name, xyz, p in zip(measured_all.names, moved, precision):
@@ -317,6 +322,7 @@ PRECISION_TITLES = ("sX", "sY", "sZ", "Ellipse a", "Ellipse b", "Azimuth a (deg)
 
 
 def _matching(result) -> SheetLayout:
+    rows: list[list]  # of cell values
     rows = [["Measured", "Reference", "Found by", "dS", None, "Unmatched measured",
              "Unmatched reference"]]
     # a check point left out of one table is not unmatched: it has its own section

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 DEFAULT_DECIMALS = 4
 
 
-def number_format(decimals) -> str:
+def number_format(decimals: int | str | None) -> str:
     """Excel number format with ``decimals`` places (the ``decimals`` setting)."""
     decimals = DEFAULT_DECIMALS if decimals is None else int(decimals)
     return "0" if decimals == 0 else "0." + "0" * decimals

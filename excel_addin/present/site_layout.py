@@ -14,12 +14,25 @@ Examples
 """
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, TypeGuard, cast
+
 from coordfit.engine.result import finite_or_none as clean
 from coordfit.excel_addin.present.chart_layout import SeriesSpec
 
+if TYPE_CHECKING:
+    from coordfit.engine.result import FitResult
+    from coordfit.engine.site.pipeline import SiteTransform
+    from coordfit.engine.site.result import SiteResult
+    from coordfit.excel_addin.present.sheet import SheetLayout
 
-def is_site(result) -> bool:
+
+def is_site(result: FitResult) -> TypeGuard[SiteResult]:
     return getattr(result, "model", None) == "site"
+
+
+def _transform(result: SiteResult) -> SiteTransform:
+    # FitResult declares ``transform: Transform``; a site calibration's is a SiteTransform
+    return cast("SiteTransform", result.transform)
 
 
 def limit_text(limit: dict | None) -> str:
@@ -49,11 +62,11 @@ VERTICAL_ROWS = (("dh", "Offset dh", "unit"), ("slope_n_ppm", "Slope north", "pp
                  ("origin_lon", "Origin longitude", "deg"))
 
 
-def summary_rows(result, units: str) -> list:
+def summary_rows(result: FitResult, units: str) -> list:
     """The Summary's site rows: the CRSs, the horizontal and the vertical block."""
     if not is_site(result):
         return []
-    T = result.transform
+    T = _transform(result)
     h, v = result.horizontal_block(), result.vertical_block()
 
     def unit(u):
@@ -88,15 +101,15 @@ def summary_rows(result, units: str) -> list:
     return rows
 
 
-def export_rows(result) -> list:
+def export_rows(result: SiteResult) -> list:
     """The calibration for other software: the projection and the one PROJ pipeline."""
-    return [[], ["Projection (PROJ)", result.transform.projection.proj_string],
+    return [[], ["Projection (PROJ)", _transform(result).projection.proj_string],
             ["PROJ string", result.proj_string()],
             ["", "measured latitude, longitude, height as given -> grid E, N, elevation; "
                  "pyproj.Transformer.from_pipeline, cct and QGIS run it (inverse too)"]]
 
 
-def adapt(sheets: list, result, settings: dict) -> None:
+def adapt(sheets: list[SheetLayout], result: FitResult, settings: dict) -> None:
     """The Residuals and Charts sheets of a site job (in place)."""
     if not is_site(result):
         return
@@ -151,7 +164,7 @@ def _charts(sheet, result, settings: dict) -> None:
                 row[i] = title.replace("dZ", "dV")
 
 
-def function_rows(result) -> list:
+def function_rows(result: FitResult) -> list:
     """Rows CF_FIT's table adds for a site job (after its own): the vertical
     adjustment's statistics, the projection and the PROJ pipeline CF_TRANSFORM_PARAMS
     runs."""
@@ -161,16 +174,16 @@ def function_rows(result) -> list:
     return [["vertical", v["mode"], "", ""],
             ["vertical_sigma0", v.get("sigma0"), "", ""],
             ["vertical_dof", v.get("dof"), "", ""],
-            ["projection", result.transform.projection.name, "", ""],
+            ["projection", _transform(result).projection.name, "", ""],
             ["proj_string", result.proj_string(), "", ""]]
 
 
-def text_lines(result, decimals: int, units: str) -> list:
+def text_lines(result: FitResult, decimals: int, units: str) -> list:
     """The text table's site lines: both adjustments' statistics and the pipeline."""
     if not is_site(result):
         return []
     h, v = result.horizontal_block(), result.vertical_block()
-    T = result.transform
+    T = _transform(result)
     lines = ["", f"site calibration: measured {T.crs.name}, projection {T.projection.name}, "
                  f"geoid {T.geoid or 'none'}",
              f"horizontal (plane Helmert): sigma0 {h['sigma0']:.{decimals}f}, dof {h['dof']}, "

@@ -18,11 +18,16 @@ from __future__ import annotations
 
 import datetime
 import signal
+from typing import TYPE_CHECKING
 
 from openpyxl.utils import get_column_letter
 
 from coordfit.excel_addin.present.layout import page_header
 from coordfit.excel_addin.present.sheet import SheetLayout
+
+if TYPE_CHECKING:
+    from coordfit.engine.result import FitResult
+    from coordfit.excel_addin.batch import Job
 
 # the first ten columns keep the places they have always had (scripts read them by
 # position); the columns added later follow
@@ -64,7 +69,7 @@ def summary_layout(rows: list, settings: dict, *, n_inputs: int,
     )
 
 
-def fit_columns(result) -> dict:
+def fit_columns(result: FitResult) -> dict:
     """The summary's columns that come from one input's fit: model, check points,
     outliers (their names) and warnings."""
     flagged = [name for name, out in zip(result.target_names, result.outliers) if out]
@@ -72,7 +77,7 @@ def fit_columns(result) -> dict:
             "outliers": ", ".join(flagged), "warnings": "; ".join(result.warnings)}
 
 
-def blank_row(job) -> dict:
+def blank_row(job: Job) -> dict:
     """The row of ``job`` (a batch job: its ``item`` and ``output``) before it is run."""
     row = dict.fromkeys(SUMMARY_COLUMNS, None)
     row.update(input=job.item, status="ok", exit_code=0, verdict="", message="",
@@ -80,7 +85,7 @@ def blank_row(job) -> dict:
     return row
 
 
-def died_row(job, exitcode: int | None = None, how: str | None = None) -> dict:
+def died_row(job: Job, exitcode: int | None = None, how: str | None = None) -> dict:
     """The row of an input whose worker process ended while working on it (its exit
     code, or ``how`` it was lost, in words)."""
     how = how or (f"killed by {signal.Signals(-exitcode).name}" if exitcode and exitcode < 0
@@ -93,7 +98,7 @@ def died_row(job, exitcode: int | None = None, how: str | None = None) -> dict:
     return row
 
 
-def stopped_row(job, signum: int, *, written: bool = False) -> dict:
+def stopped_row(job: Job, signum: int, *, written: bool = False) -> dict:
     """The row of an input the batch did not get to (or did not finish) when stopped;
     ``written``: its report was complete when the stop came, its figures not yet sent."""
     row = blank_row(job)

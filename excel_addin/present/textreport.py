@@ -18,7 +18,7 @@ from coordfit.excel_addin.present.layout import cell_value, global_test_text, sn
 from coordfit.excel_addin.present.vocabulary import label, shown_parameters, unit_of
 
 
-def format_number(value, decimals: int) -> str:
+def format_number(value: float | None, decimals: int) -> str:
     """Fixed-point text, ``-`` for a missing value."""
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
         return "-"
@@ -66,7 +66,8 @@ def _text_cell(value, column, decimals: int) -> str:
         value = cell_value(value)
         return "" if value is None else str(value)
     places = column.decimals if column.decimals is not None else decimals
-    return format_number(cell_value(value), places)
+    # a numeric column's cells are numbers or None (yes / no only in text columns)
+    return format_number(cell_value(value), places)  # type: ignore[arg-type]
 
 
 def _summary_lines(result, source_label, target_label, decimals, units, angles) -> list[str]:

@@ -8,7 +8,12 @@ Examples
 """
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from coordfit.engine.result import UNITS
+
+if TYPE_CHECKING:
+    from coordfit.engine.result import FitResult
 
 # name -> (label on the sheets, label in the text table)
 _LABELS = {
@@ -41,7 +46,7 @@ def unit_of(name: str, units: str) -> str:
     return units if unit == "unit" else unit
 
 
-def shown_parameters(result, angles: str | None) -> list:
+def shown_parameters(result: FitResult, angles: str | None) -> list:
     """The parameter names to show, with the rotation in one kind of angle: ``degrees``
     (omega-phi-kappa), ``arcsec`` (Helmert angles) or ``auto`` / None (arc-seconds for a
     rotation below 1 degree, as in a datum transformation, else degrees)."""
