@@ -33,14 +33,16 @@ Examples
 from __future__ import annotations
 
 import zipfile
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 
-from openpyxl.utils import get_column_letter, range_boundaries
+from openpyxl.utils import get_column_letter
 
 from coordfit.engine.errors import InputError
-from coordfit.engine.points import header_key, use_flag
+from coordfit.engine.points import PointSet, header_key, use_flag
 from coordfit.excel_addin.books import TABLE_NAMES
 from coordfit.excel_addin.files.safe_write import save_workbook
+from coordfit.excel_addin.files.sheet_parts import table_bounds
 from coordfit.excel_addin.files.workbook_io import _find_table, _open
 from coordfit.excel_addin.present.escaping import put
 from coordfit.excel_addin.tables import table_rows
@@ -48,14 +50,17 @@ from coordfit.excel_addin.tables import table_rows
 SIGMA_KEYS = ("sigma", "sigma_x", "sigma_y", "sigma_z", "weight")
 
 
-def default_import_output(workbook) -> Path:
+def default_import_output(workbook: Path | str) -> Path:
     """``NAME_imported.xlsx`` beside the workbook (same suffix)."""
     p = Path(workbook)
     return p.with_name(f"{p.stem}_imported{p.suffix}")
 
 
-def import_tables(workbook, tables: dict, output=None, *, in_place: bool = False,
-                  force: bool = False, sources=(), notes: list | None = None) -> Path:
+def import_tables(workbook: Path | str,
+                  tables: Mapping[str, PointSet | tuple[PointSet, PointSet]],
+                  output: Path | str | None = None, *, in_place: bool = False,
+                  force: bool = False, sources: Iterable[Path | str] = (),
+                  notes: list | None = None) -> Path:
     """Replace the point tables ``tables`` of ``workbook``.
 
     Parameters
@@ -104,7 +109,7 @@ def import_tables(workbook, tables: dict, output=None, *, in_place: bool = False
 MACRO_SUFFIXES = (".xlsm", ".xltm")
 
 
-def has_macros(path) -> bool:
+def has_macros(path: Path | str) -> bool:
     """True when the workbook package at ``path`` holds a VBA project (its macros)."""
     try:
         with zipfile.ZipFile(path) as zf:
@@ -116,13 +121,14 @@ def has_macros(path) -> bool:
 def _old_marks(ws, table) -> dict:
     """What the table holds now: ``use`` (name -> the Use cell), ``sigma`` (name -> its
     Sigma-like cells) and ``titles`` (of those cells)."""
-    min_col, min_row, max_col, max_row = range_boundaries(table.ref)
+    min_col, min_row, max_col, max_row = table_bounds(table)
     rows = [[c.value for c in r] for r in ws.iter_rows(min_row=min_row, max_row=max_row,
                                                         min_col=min_col, max_col=max_col)]
     keys = [header_key(t) for t in rows[0]] if rows else []
     name_col = keys.index("name") if "name" in keys else 0
     use_col = keys.index("use") if "use" in keys else None
     sigma_cols = [k for k, key in enumerate(keys) if key in SIGMA_KEYS]
+    marks: dict  # use and sigma: name -> cells; titles: list
     marks = {"use": {}, "sigma": {}, "titles": [rows[0][k] for k in sigma_cols] if rows else []}
     for cells in rows[1:]:
         name = cells[name_col]
@@ -183,7 +189,7 @@ def _listed(names: list, most: int = 8) -> str:
 
 def _replace_table(ws, table, rows: list, label: str) -> None:
     """Put ``rows`` into ``table`` of sheet ``ws``, resizing the table to them."""
-    min_col, min_row, max_col, max_row = range_boundaries(table.ref)
+    min_col, min_row, max_col, max_row = table_bounds(table)
     last_col = min_col + len(rows[0]) - 1
     last_row = min_row + max(len(rows) - 1, 1)
     grown = [(r, c) for r in range(min_row, last_row + 1) for c in range(min_col, last_col + 1)

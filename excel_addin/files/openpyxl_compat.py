@@ -16,6 +16,8 @@ otherwise (a new openpyxl that moved them is found at once, not in a user's repo
 from __future__ import annotations
 
 import inspect
+from collections.abc import Callable, Iterable
+from typing import TYPE_CHECKING
 
 import openpyxl
 from openpyxl.cell.cell import Cell, WriteOnlyCell
@@ -25,6 +27,10 @@ from openpyxl.worksheet._write_only import WriteOnlyWorksheet
 from openpyxl.worksheet._writer import WorksheetWriter
 from openpyxl.worksheet.cell_range import CellRange
 from openpyxl.worksheet.worksheet import Worksheet
+
+if TYPE_CHECKING:
+    from openpyxl.cell import _CellSetValue as CellValue  # what a cell takes
+    from openpyxl.styles.cell_style import StyleArray
 
 
 class OpenpyxlChanged(RuntimeError):
@@ -39,7 +45,9 @@ MEMBERS = (
     (StyleableObject, "_style", "one style shared by a column's streamed cells"),
     (Cell.__init__, "style_array", "a cell made with a shared style"),
     (WriteOnlyWorksheet, "_setup", "the merged cells of a streamed sheet"),
-    (Worksheet._setup, "merged_cells", "the merged cells of a streamed sheet"),
+    # private, so not in the type stubs: check() itself is what guards it
+    (Worksheet._setup, "merged_cells",  # type: ignore[attr-defined]
+     "the merged cells of a streamed sheet"),
     (WorksheetWriter, "write_merged_cells", "the merged cells of a streamed sheet"),
     (ReadOnlyWorksheet.__init__, "_worksheet_path", "the part name of a read-only sheet"),
 )
@@ -53,7 +61,8 @@ def _has(owner, member: str) -> bool:
     return hasattr(owner, member)
 
 
-def check(members=MEMBERS, version: str = openpyxl.__version__) -> None:
+def check(members: Iterable[tuple[type | Callable[..., object], str, str]] = MEMBERS,
+          version: str = openpyxl.__version__) -> None:
     """Raise :class:`OpenpyxlChanged` unless every private member in ``members`` exists.
 
     Examples
@@ -86,30 +95,31 @@ def _member(obj, name: str):
                               f"{type(obj).__qualname__}.{name}") from None
 
 
-def remove_stream_file(ws) -> None:
+def remove_stream_file(ws: WriteOnlyWorksheet) -> None:
     """Remove the temporary file of the closed streamed sheet ``ws``."""
     _member(_member(ws, "_writer"), "cleanup")()
 
 
-def column_style(ws, number_format: str):
+def column_style(ws: WriteOnlyWorksheet, number_format: str) -> StyleArray:
     """A style (openpyxl's style array) with ``number_format``, to share between cells."""
     prototype = WriteOnlyCell(ws)
     prototype.number_format = number_format
     return _member(prototype, "_style")
 
 
-def styled_cell(ws, value, style) -> Cell:
+def styled_cell(ws: WriteOnlyWorksheet, value: CellValue, style: StyleArray) -> Cell:
     """A cell of ``value`` with the shared ``style`` of :func:`column_style`."""
     return Cell(ws, row=1, column=1, value=value, style_array=style)
 
 
-def merge_streamed(ws, min_row: int, min_col: int, max_row: int, max_col: int) -> None:
+def merge_streamed(ws: WriteOnlyWorksheet, min_row: int, min_col: int, max_row: int,
+                   max_col: int) -> None:
     """Merge a range of the streamed sheet ``ws`` (before its rows are sent)."""
     _member(ws, "merged_cells").add(CellRange(min_row=min_row, min_col=min_col,
                                               max_row=max_row, max_col=max_col))
 
 
-def part_name(ws) -> str:
+def part_name(ws: ReadOnlyWorksheet) -> str:
     """The package part name of the read-only sheet ``ws`` (``xl/worksheets/sheet1.xml``)."""
     return _member(ws, "_worksheet_path").lstrip("/")
 

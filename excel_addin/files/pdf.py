@@ -13,10 +13,15 @@ from __future__ import annotations
 import shutil
 import subprocess
 import tempfile
+from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from coordfit.engine.errors import CoordfitError
 from coordfit.excel_addin.files.safe_write import check_output, write_atomically
+
+if TYPE_CHECKING:
+    from openpyxl import Workbook
 
 CONVERT_SECONDS = 300
 
@@ -32,7 +37,8 @@ def soffice_path() -> str | None:
     return shutil.which("soffice") or shutil.which("libreoffice")
 
 
-def write_pdf(workbook, output, *, force: bool = False, inputs=()) -> Path:
+def write_pdf(workbook: Workbook, output: Path | str, *, force: bool = False,
+              inputs: Sequence[Path | str] = ()) -> Path:
     """Convert ``workbook`` (an unsaved openpyxl Workbook of the sheets to print) to the
     PDF ``output``, written under the output policy.
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +21,13 @@ import numpy as np
 from coordfit import engine
 from coordfit.engine.errors import InputError
 from coordfit.engine.pointfile import WORKBOOK_SUFFIXES, read_limited, read_point_table
-from coordfit.excel_addin.books import MEASURED, REFERENCE, book_of_tables, table_unit
+from coordfit.excel_addin.books import (
+    MEASURED,
+    REFERENCE,
+    InputBook,
+    book_of_tables,
+    table_unit,
+)
 from coordfit.excel_addin.files.safe_write import write_text_atomically
 from coordfit.excel_addin.present.escaping import csv_text
 from coordfit.excel_addin.settings import defaults
@@ -29,7 +36,7 @@ from coordfit.excel_addin.tables import table_rows
 PARAMS_MAX_BYTES = 64 * 2 ** 20
 
 
-def is_workbook(path) -> bool:
+def is_workbook(path: Path | str) -> bool:
     return Path(path).suffix.lower() in WORKBOOK_SUFFIXES
 
 
@@ -48,14 +55,15 @@ def _read_book(path):
 _BOOKS: dict = {}
 
 
-def load_points(path, table: str, notes: list | None = None, settings: dict | None = None
-                ) -> engine.PointSet:
+def load_points(path: Path | str, table: str, notes: list | None = None,
+                settings: dict | None = None) -> engine.PointSet:
     """Points of a CSV/TXT file, or of a template workbook's ``table`` (the rows marked
     for use); rows the workbook reader skipped are added to ``notes``."""
     return load_table(path, table, notes, settings)[0]
 
 
-def load_table(path, table: str, notes: list | None = None, settings: dict | None = None):
+def load_table(path: Path | str, table: str, notes: list | None = None,
+               settings: dict | None = None) -> tuple[engine.PointSet, engine.PointSet]:
     """(points marked for use, every point) of a point file (its ``use`` column) or of a
     template workbook's ``table``; notes of the reader go to ``notes``. A point file's
     unit, from the job's ``settings``, is checked against units in its titles."""
@@ -69,7 +77,8 @@ def load_table(path, table: str, notes: list | None = None, settings: dict | Non
     return read_point_table(path, notes, unit=table_unit(settings or {}, table))
 
 
-def point_file_book(measured_path, reference_path, settings=None):
+def point_file_book(measured_path: Path | str, reference_path: Path | str,
+                    settings: Callable[[dict], dict] | None = None) -> InputBook:
     """An :class:`~coordfit.excel_addin.books.InputBook` of two point files (default settings;
     the points their ``use`` columns mark), with the tables as a template would hold them.
 
@@ -89,21 +98,21 @@ def point_file_book(measured_path, reference_path, settings=None):
                                for name, (used, every) in tables.items()}, notes=notes)
 
 
-def point_file_rows(path) -> list[list]:
+def point_file_rows(path: Path | str) -> list[list]:
     """The cells of a template table holding the points of a point file (its ``use``
     column's N marks included)."""
     used, every = read_point_table(path)
     return table_rows(every, used)
 
 
-def workbook_settings(path) -> dict | None:
+def workbook_settings(path: Path | str) -> dict | None:
     """The validated Settings of a template workbook, or None for a point file."""
     if not is_workbook(path):
         return None
     return _read_book(path).settings
 
 
-def read_params(path) -> dict:
+def read_params(path: Path | str) -> dict:
     """The JSON object of a parameter file (checked further by the engine)."""
     raw = read_limited(Path(path), PARAMS_MAX_BYTES)
     try:
@@ -140,8 +149,8 @@ def _json_integer(text: str) -> int:
 SEPARATORS = {"comma": ",", "semicolon": ";", "tab": "\t", "space": " "}
 
 
-def points_csv_text(names, coords: np.ndarray, decimals: int, *, separator: str = "comma",
-                    decimal_comma: bool = False) -> str:
+def points_csv_text(names: Sequence[str], coords: np.ndarray, decimals: int, *,
+                    separator: str = "comma", decimal_comma: bool = False) -> str:
     """``name,x,y,z`` lines with a header; names quoted where needed and never formulas.
 
     ``separator`` is one of :data:`SEPARATORS`; ``decimal_comma`` writes ``1,5`` for
@@ -168,7 +177,8 @@ def points_csv_text(names, coords: np.ndarray, decimals: int, *, separator: str 
     return buffer.getvalue()
 
 
-def write_points_csv(path, names, coords, *, force: bool, decimals: int, inputs=(),
+def write_points_csv(path: Path | str, names: Sequence[str], coords: np.ndarray, *,
+                     force: bool, decimals: int, inputs: Sequence[Path | str] = (),
                      separator: str = "comma", decimal_comma: bool = False) -> None:
     """Write ``name,x,y,z`` atomically under the output policy (see :func:`points_csv_text`)."""
     write_text_atomically(path, points_csv_text(names, coords, decimals, separator=separator,

@@ -18,7 +18,9 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from openpyxl import Workbook
 from openpyxl.cell.cell import Cell, WriteOnlyCell
@@ -56,6 +58,10 @@ from coordfit.excel_addin.present.escaping import kept_as_text as _as_text
 from coordfit.excel_addin.present.layout import report_layout
 from coordfit.excel_addin.present.sheet import SheetLayout
 
+if TYPE_CHECKING:
+    from coordfit.engine.result import FitResult
+    from coordfit.excel_addin.books import InputBook
+
 REPORT_TITLE = "coordfit report"  # document title: marks a workbook as a coordfit report
 
 HEADER_FILL = PatternFill("solid", fgColor="DDEBF7")
@@ -66,15 +72,18 @@ OUTLIER_FILL = PatternFill("solid", fgColor="FFC7CE")
 PAGE_ROWS = 80  # sheets longer than this print on as many pages as they need
 
 
-def default_output(input_path) -> Path:
+def default_output(input_path: Path | str) -> Path:
     """``NAME_report.xlsx`` beside the input (the measured file of a pair)."""
     p = Path(input_path)
     return p.with_name(f"{p.stem}_report.xlsx")
 
 
-def make_report(input_path, output_path=None, *, force: bool = False,
-                timings: dict | None = None, reference_path=None, settings=None,
-                pdf: bool = False, title: str = REPORT_TITLE):
+def make_report(input_path: Path | str, output_path: Path | str | None = None, *,
+                force: bool = False, timings: dict[str, float] | None = None,
+                reference_path: Path | str | None = None,
+                settings: Callable[[dict], dict] | None = None,
+                pdf: bool = False, title: str = REPORT_TITLE
+                ) -> tuple[Path, FitResult, InputBook]:
     """Read, match, fit and write the report; returns (report path, FitResult, InputBook).
 
     ``input_path`` is a template workbook, or with ``reference_path`` the measured
@@ -114,8 +123,9 @@ def make_report(input_path, output_path=None, *, force: bool = False,
     return output, result, book
 
 
-def write_report(book, result, output, *, force: bool, input_name: str, inputs=(),
-                 title: str = REPORT_TITLE):
+def write_report(book: InputBook, result: FitResult, output: Path | str, *, force: bool,
+                 input_name: str, inputs: Sequence[Path | str] = (),
+                 title: str = REPORT_TITLE) -> list[SheetLayout]:
     """Lay out, render and save the report of ``result`` (atomically) with the document
     title ``title``; returns the laid-out sheets."""
     sheets = report_layout(result, book.measured_all, settings=book.settings,
@@ -126,7 +136,8 @@ def write_report(book, result, output, *, force: bool, input_name: str, inputs=(
     return sheets
 
 
-def save_rendered(sheets: list, save, *, title: str = REPORT_TITLE) -> None:
+def save_rendered(sheets: list[SheetLayout], save: Callable[[Workbook], object], *,
+                  title: str = REPORT_TITLE) -> None:
     """Render ``sheets`` and pass the workbook to ``save(workbook)``. Should ``save``
     fail, the streamed sheets are closed and their temporary files removed."""
     wb = render(sheets, title=title)
@@ -139,7 +150,7 @@ def save_rendered(sheets: list, save, *, title: str = REPORT_TITLE) -> None:
                 remove_stream_file(ws)
 
 
-def render(sheets: list, *, title: str = REPORT_TITLE) -> Workbook:
+def render(sheets: list[SheetLayout], *, title: str = REPORT_TITLE) -> Workbook:
     """An openpyxl workbook of the laid-out sheets, streamed (write-only: save it once).
     ``title`` is the document's title (what marks coordfit's own outputs) and the
     centre of every page's footer."""
@@ -250,7 +261,7 @@ def _page_setup(ws, layout: SheetLayout, widths: dict, title: str = REPORT_TITLE
 HEADER_LIMIT = 255  # Excel's longest page header, its &L, &C and &R codes included
 
 
-def header_texts(parts, limit: int = HEADER_LIMIT) -> tuple:
+def header_texts(parts: Sequence[str], limit: int = HEADER_LIMIT) -> tuple[str, ...]:
     """The left, centre and right page header as Excel reads them, within its limit.
 
     ``&`` starts a code, so a literal one is doubled. When the three together (each
@@ -391,12 +402,14 @@ def _scatter_chart(ws, spec: ChartSpec) -> ScatterChart:
     chart.display_blanks = "gap"
     hidden = [i for i, s in enumerate(spec.series) if s.role in UNLISTED_ROLES]
     if hidden:
-        chart.legend.legendEntry = [LegendEntry(idx=i, delete=True) for i in hidden]
+        # a new chart has its legend (the stubs allow None)
+        chart.legend.legendEntry = [LegendEntry(idx=i, delete=True)  # type: ignore[union-attr]
+                                    for i in hidden]
     for axis, bounds in ((chart.x_axis, spec.x_range), (chart.y_axis, spec.y_range)):
         if bounds:
             axis.scaling.min, axis.scaling.max = bounds
         if spec.major:
-            axis.majorUnit = spec.major
+            axis.majorUnit = spec.major  # type: ignore[union-attr]  # a scatter chart's are numeric
     if spec.plot_box:
         x, y, w, h = spec.plot_box
         chart.layout = Layout(manualLayout=ManualLayout(  # openpyxl writes it as the plot area's
@@ -417,5 +430,5 @@ def _chart(ws, spec: ChartSpec):
     chart.x_axis.tickLblPos = "low"
     chart.y_axis.tickLblPos = "low"
     chart.width, chart.height = spec.size
-    chart.legend.position = "r"
+    chart.legend.position = "r"  # type: ignore[union-attr]  # a new chart has its legend
     return chart

@@ -43,16 +43,21 @@ import stat
 import sys
 import time
 import traceback
+from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from coordfit.engine.errors import InputError
+
+if TYPE_CHECKING:
+    from openpyxl import Workbook
 
 TEMP_SUFFIX = ".coordfit-tmp"
 STALE_SECONDS = 3600  # where process ids cannot be checked, a temporary this old is stale
 
 
-def same_file(a, b) -> bool:
+def same_file(a: Path | str, b: Path | str) -> bool:
     """True when ``a`` and ``b`` name the same file (resolved path or file identity)."""
     pa, pb = Path(a), Path(b)
     try:
@@ -63,7 +68,8 @@ def same_file(a, b) -> bool:
         return False
 
 
-def check_output(path, *, inputs=(), force: bool = False) -> Path:
+def check_output(path: Path | str, *, inputs: Sequence[Path | str] = (), force: bool = False
+                 ) -> Path:
     """Refuse ``path`` as an output if it is an input, a folder, a device or FIFO, or
     exists without ``force``.
 
@@ -94,7 +100,7 @@ def check_output(path, *, inputs=(), force: bool = False) -> Path:
     return path
 
 
-def make_folder(path) -> Path:
+def make_folder(path: Path | str) -> Path:
     """Create the output folder ``path`` (and its parents) if needed.
 
     Raises
@@ -118,7 +124,7 @@ def make_folder(path) -> Path:
 
 
 @contextmanager
-def writing_to(path):
+def writing_to(path: Path | str) -> Iterator[None]:
     """Turn the operating system's errors while an output is built (openpyxl streams
     sheets through temporary files) into an :class:`InputError` naming ``path``."""
     try:
@@ -146,7 +152,8 @@ def _release_quietly(exc: BaseException) -> None:
         sys.unraisablehook = hook
 
 
-def write_atomically(path, data: bytes, *, force: bool = False, inputs=()) -> None:
+def write_atomically(path: Path | str, data: bytes, *, force: bool = False,
+                     inputs: Sequence[Path | str] = ()) -> None:
     """Write ``data`` to ``path`` under the output policy (see the module).
 
     Raises
@@ -159,7 +166,8 @@ def write_atomically(path, data: bytes, *, force: bool = False, inputs=()) -> No
     write_all_atomically({path: data}, force=force, inputs=inputs)
 
 
-def write_all_atomically(files: dict, *, force: bool = False, inputs=()) -> None:
+def write_all_atomically(files: Mapping[Path | str, bytes], *, force: bool = False,
+                         inputs: Sequence[Path | str] = ()) -> None:
     """Write every ``path -> data`` of ``files`` under the output policy, all or none:
     should one temporary fail (a full disk), no file is replaced.
 
@@ -231,12 +239,13 @@ def _write_temporary(path: Path, data: bytes) -> Path:
     return tmp
 
 
-def write_text_atomically(path, text: str, *, force: bool = False, inputs=()) -> None:
+def write_text_atomically(path: Path | str, text: str, *, force: bool = False,
+                          inputs: Sequence[Path | str] = ()) -> None:
     """Write ``text`` (UTF-8, line endings as given) to ``path`` atomically."""
     write_atomically(path, text.encode("utf-8"), force=force, inputs=inputs)
 
 
-def workbook_bytes(wb, path) -> bytes:
+def workbook_bytes(wb: Workbook, path: Path | str) -> bytes:
     """The saved bytes of an openpyxl workbook meant for ``path`` (errors name it)."""
     buffer = io.BytesIO()
     with writing_to(path):
@@ -244,17 +253,18 @@ def workbook_bytes(wb, path) -> bytes:
     return buffer.getvalue()
 
 
-def save_workbook(wb, path, *, force: bool = False, inputs=()) -> None:
+def save_workbook(wb: Workbook, path: Path | str, *, force: bool = False,
+                  inputs: Sequence[Path | str] = ()) -> None:
     """Save an openpyxl workbook to ``path`` atomically (built in memory first)."""
     check_output(path, inputs=inputs, force=force)
     write_atomically(path, workbook_bytes(wb, path), force=force, inputs=inputs)
 
 
-def remove_stale_temporaries(path) -> list[Path]:
+def remove_stale_temporaries(path: Path | str) -> list[Path]:
     """Delete temporaries of ``path`` left by writers that no longer run; returns them."""
     path = Path(path)
     folder = path.parent if str(path.parent) else Path(".")
-    removed = []
+    removed: list[Path] = []
     try:
         candidates = list(folder.glob(f".{_glob_escape(path.name)}.*{TEMP_SUFFIX}"))
     except OSError:

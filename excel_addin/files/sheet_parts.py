@@ -38,9 +38,11 @@ import posixpath
 import re
 import zipfile
 from pathlib import Path
+from typing import cast
 
 from openpyxl.packaging.relationship import get_dependents, get_rels_path
-from openpyxl.utils.cell import column_index_from_string
+from openpyxl.utils.cell import column_index_from_string, range_boundaries
+from openpyxl.worksheet._read_only import ReadOnlyWorksheet
 from openpyxl.worksheet.cell_range import CellRange
 from openpyxl.worksheet.table import Table
 from openpyxl.xml.constants import REL_NS
@@ -69,7 +71,7 @@ _VALUE = re.compile(rb"<(?:\w+:)?v>[^<]")
 _DOCTYPE = re.compile(rb"<!\s*(?:DOCTYPE|ENTITY)", re.I)
 
 
-def check_package(path) -> None:
+def check_package(path: Path | str) -> None:
     """Refuse a file that is not an Excel workbook, or one that unpacks too large.
 
     Raises
@@ -143,11 +145,12 @@ class SheetParts:
     Use as a context manager (it holds the zip file open).
     """
 
-    def __init__(self, path):
+    def __init__(self, path: Path | str):
         self._zip = zipfile.ZipFile(path)
         self._names = set(self._zip.namelist())
         self._label = Path(path).name
-        self._sheets = {}  # part name -> its bytes, read once for merged cells and formulas
+        # part name -> its bytes, read once for merged cells and formulas
+        self._sheets: dict[str, bytes] = {}
 
     def __enter__(self):
         return self
@@ -155,7 +158,7 @@ class SheetParts:
     def __exit__(self, *exc):
         self._zip.close()
 
-    def tables(self, ws) -> dict:
+    def tables(self, ws: ReadOnlyWorksheet) -> dict[str, Table]:
         """Table name -> openpyxl Table of the read-only worksheet ``ws``.
 
         Raises
@@ -178,10 +181,13 @@ class SheetParts:
             if target not in self._names:
                 continue
             try:
-                table = Table.from_tree(fromstring(self._zip.read(target)))
+                # an ElementTree element, as openpyxl's reader passes (the stubs' protocol
+                # names members only charts use)
+                table = Table.from_tree(fromstring(self._zip.read(target)))  # type: ignore[arg-type]
             except Exception:  # lxml's XMLSyntaxError, or openpyxl's TypeError on a bad tree
                 raise InputError(f"the table part {target} is damaged: save the workbook "
                                  "again in Excel", source=source) from None
+            assert table is not None  # from_tree makes one (the stubs allow None)
             check_table_ref(table, source)
             found[table.displayName] = table
         return found
@@ -192,12 +198,12 @@ class SheetParts:
             self._sheets[name] = self._zip.read(name)
         return self._sheets[name]
 
-    def merged_ranges(self, ws) -> list:
+    def merged_ranges(self, ws: ReadOnlyWorksheet) -> list[CellRange]:
         """The merged cell ranges of ``ws`` as CellRange objects."""
         data = self._sheet(ws)
         return [CellRange(ref.decode()) for ref in MERGE_CELL.findall(data)]
 
-    def uncached_formulas(self, ws) -> set:
+    def uncached_formulas(self, ws: ReadOnlyWorksheet) -> set[tuple[int, int]]:
         """The (row, column) of the cells of ``ws`` that hold a formula without a saved
         value (read-only mode shows them as blanks)."""
         data = self._sheet(ws)
@@ -212,7 +218,13 @@ class SheetParts:
         return found
 
 
-def check_table_ref(table, source: str) -> None:
+def table_bounds(table: Table) -> tuple[int, int, int, int]:
+    """(min_col, min_row, max_col, max_row) of ``table``'s range, two cell references (as
+    :func:`check_table_ref` holds it, and as openpyxl writes it)."""
+    return cast("tuple[int, int, int, int]", range_boundaries(table.ref))
+
+
+def check_table_ref(table: Table, source: str) -> None:
     """Refuse a table whose range is not two cell references (``A1:F``, say)."""
     if not isinstance(table.ref, str) or not TABLE_REF.match(table.ref):
         raise InputError(f"the table {table.displayName}'s range {table.ref!r} is damaged (it "

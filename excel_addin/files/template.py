@@ -178,8 +178,8 @@ def _settings_sheet(wb, overrides: dict) -> None:
             dv.add(f"B{i}")
             ws.add_data_validation(dv)
     ws.freeze_panes = "A2"
-    for col, width in zip("ABCD", (18, 18, 30, 90)):
-        ws.column_dimensions[col].width = width
+    for letter, width in zip("ABCD", (18, 18, 30, 90)):
+        ws.column_dimensions[letter].width = width
 
 
 def _validation(setting):
@@ -270,8 +270,8 @@ def _results_sheet(wb) -> None:
         ws.row_dimensions[ws.max_row].height = 15 * max(1, -(-len(returns) // 75))
     ws.cell(row=ws.max_row + 2, column=1,
             value="With xlwings Lite the functions carry the add-in's namespace prefix.")
-    for col, width in zip("ABC", (22, 90, 80)):
-        ws.column_dimensions[col].width = width
+    for letter, width in zip("ABC", (22, 90, 80)):
+        ws.column_dimensions[letter].width = width
     settings = wb["Settings"]
     wb.defined_names[SETTINGS_NAME] = DefinedName(
         SETTINGS_NAME, attr_text=f"Settings!$A$1:$B${settings.max_row}")

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import contextlib
 import gc
+from collections.abc import Sequence
 from pathlib import Path
 
 from openpyxl import load_workbook
@@ -30,7 +31,6 @@ from openpyxl.utils.cell import (
     column_index_from_string,
     coordinate_from_string,
     get_column_letter,
-    range_boundaries,
 )
 
 from coordfit.engine.errors import InputError
@@ -42,7 +42,12 @@ from coordfit.excel_addin.books import (
     settings_from,
     table_unit,
 )
-from coordfit.excel_addin.files.sheet_parts import SheetParts, check_package, check_table_ref
+from coordfit.excel_addin.files.sheet_parts import (
+    SheetParts,
+    check_package,
+    check_table_ref,
+    table_bounds,
+)
 from coordfit.excel_addin.tables import read_table
 
 __all__ = ["InputBook", "TABLE_NAMES", "read_input", "settings_from"]
@@ -50,7 +55,7 @@ __all__ = ["InputBook", "TABLE_NAMES", "read_input", "settings_from"]
 REQUIRED_COLUMNS = ("Name", "X", "Y", "Z")
 
 
-def read_input(path) -> InputBook:
+def read_input(path: Path | str) -> InputBook:
     """Read the Measured and Reference tables and the settings of a workbook.
 
     The workbook is streamed read-only (values only, one pass over each table's
@@ -68,6 +73,7 @@ def read_input(path) -> InputBook:
         with SheetParts(path) as parts, _collector_paused():
             settings = _read_settings(wb, label, parts)
             tables = [(ws, parts.tables(ws)) for ws in wb.worksheets]
+            notes: list[str]
             sets, raw, notes = {}, {}, []
             for table_name in TABLE_NAMES:
                 ws, table = _find_table(wb, table_name, label, tables)
@@ -171,7 +177,7 @@ def _table_rows(ws, table, source: str, notes: list, uncached: set, merged_range
     out, and rows typed below a table that did not grow are counted in
     ``notes``. A formula without a saved value is an error, not a blank.
     """
-    min_col, min_row, max_col, max_row = range_boundaries(table.ref)
+    min_col, min_row, max_col, max_row = table_bounds(table)
     below_header = _sheet_values(ws, min_row, source.partition(", sheet ")[0])
     used_row = min_row + len(below_header) - 1
     used_col = max((len(r) for r in below_header), default=0)
@@ -198,6 +204,7 @@ def _table_rows(ws, table, source: str, notes: list, uncached: set, merged_range
         row = tuple(values[min_col - 1:max_col])  # a row without cells may come as a list
         return row + (None,) * (width - len(row))
 
+    rows: list[Sequence]  # the header row becomes a list of titles
     rows = [cells(v) for v in below_header[:max_row - min_row + 1]] or [(None,) * width]
     header = [str(v).strip() if v is not None else "" for v in rows[0]]
     keys = {header_key(h) for h in header}
