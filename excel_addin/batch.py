@@ -28,6 +28,7 @@ import multiprocessing.connection
 import signal
 import threading
 import zipfile
+from collections.abc import Collection, Iterable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -81,13 +82,13 @@ class BatchPlan:
     """Every input with its report path, and the summary files."""
 
     outdir: Path
-    jobs: list = field(default_factory=list)
-    summary_xlsx: Path | None = None
-    summary_csv: Path | None = None
-    inputs: list = field(default_factory=list)
+    summary_xlsx: Path
+    summary_csv: Path
+    jobs: list[Job] = field(default_factory=list)
+    inputs: list[str] = field(default_factory=list)
 
 
-def split_input(item: str):
+def split_input(item: str) -> tuple[str, str | None]:
     """``(workbook, None)`` or ``(measured.csv, reference.csv)``."""
     if "," in item:
         a, b = item.split(",", 1)
@@ -95,25 +96,29 @@ def split_input(item: str):
     return item, None
 
 
-def default_settings(**overrides) -> dict:
+def default_settings(**overrides: object) -> dict:
     """The default settings, with ``overrides`` (None values ignored)."""
     settings = defaults()
     settings.update({k: v for k, v in overrides.items() if v is not None})
     return settings
 
 
-def own_output_title(path, titles=OWN_TITLES) -> str | None:
+def own_output_title(path: Path | str, titles: Collection[str] = OWN_TITLES) -> str | None:
     """The document title when ``path`` is a workbook coordfit wrote with one of
     ``titles`` (by default a report or a summary); None otherwise."""
     try:
         with zipfile.ZipFile(path) as zf:
-            core = DocumentProperties.from_tree(fromstring(zf.read("docProps/core.xml")))
+            # an ElementTree element, as openpyxl's reader passes (the stubs' protocol names
+            # members only charts use)
+            core = DocumentProperties.from_tree(
+                fromstring(zf.read("docProps/core.xml")))  # type: ignore[arg-type]
     except Exception:  # no properties part, or one that does not parse: not ours
         return None
-    return core.title if core.title in titles else None
+    return core.title if core is not None and core.title in titles else None
 
 
-def plan_batch(inputs, outdir, *, force: bool = False) -> BatchPlan:
+def plan_batch(inputs: Iterable[str], outdir: Path | str, *, force: bool = False
+               ) -> BatchPlan:
     """Name every output before anything is written.
 
     Raises
@@ -170,7 +175,8 @@ class BatchStopped(BaseException):
 
 
 def run_batch(plan: BatchPlan, *, settings: dict, force: bool = False, progress: bool = True,
-              jobs: int = 1, executor: str = "local", scheduler: str | None = None):
+              jobs: int = 1, executor: str = "local", scheduler: str | None = None
+              ) -> list[dict]:
     """Process every job of ``plan``; returns the summary rows (dicts), in plan order.
 
     With ``jobs`` > 1 the inputs are processed by that many worker processes; the
@@ -227,10 +233,10 @@ def _identity(path):
 
 
 @contextmanager
-def deferred_signals():
+def deferred_signals() -> Iterator[list[int]]:
     """SIGTERM and SIGINT wait while the summary is written; yields the list of the
     signals that came meanwhile."""
-    came: list = []
+    came: list[int] = []
     if threading.current_thread() is not threading.main_thread():
         yield came
         return
@@ -398,12 +404,13 @@ def _given(settings: dict, _base: dict) -> dict:
     return settings
 
 
-def write_summary(rows, plan: BatchPlan, settings: dict | None = None) -> tuple[Path, Path]:
+def write_summary(rows: list[dict], plan: BatchPlan, settings: dict | None = None
+                  ) -> tuple[Path, Path]:
     """``summary.xlsx`` and ``summary.csv`` of the batch (planned, so allowed to be
     written), both or neither. The workbook is a report sheet of its own (see
     :mod:`coordfit.excel_addin.present.summary_layout`), headed by the job of ``settings``."""
     sheet = summary_layout(rows, settings or {}, n_inputs=len(rows))
-    files = {}
+    files: dict[Path | str, bytes] = {}
     with writing_to(plan.summary_xlsx):
         save_rendered([sheet], lambda wb: files.update(
             {plan.summary_xlsx: workbook_bytes(wb, plan.summary_xlsx)}), title=SUMMARY_TITLE)

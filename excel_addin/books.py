@@ -9,6 +9,7 @@ Examples
 """
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -33,7 +34,7 @@ class InputBook:
         Every point of each table (those marked N included).
     settings : dict
         Setting name -> validated value (see :mod:`coordfit.excel_addin.settings`).
-    path : Path
+    path : Path or None
     raw : dict
         Table name -> its rows of cells, for the report's copies of the inputs.
     notes : list of str
@@ -45,13 +46,14 @@ class InputBook:
     measured_all: engine.PointSet
     reference_all: engine.PointSet
     settings: dict
-    path: Path
+    path: Path | None  # None for the tables of an open workbook (the live script)
     raw: dict = field(default_factory=dict)
     notes: list = field(default_factory=list)
 
 
-def book_of_tables(tables: dict, settings: dict, *, path=None, raw=None, notes=None
-                   ) -> InputBook:
+def book_of_tables(tables: Mapping[str, tuple[engine.PointSet, engine.PointSet]],
+                   settings: dict, *, path: Path | None = None, raw: dict | None = None,
+                   notes: list[str] | None = None) -> InputBook:
     """An InputBook from ``tables``: table name -> (points marked for use, every point)."""
     return InputBook(measured=tables[MEASURED][0], reference=tables[REFERENCE][0],
                      measured_all=tables[MEASURED][1], reference_all=tables[REFERENCE][1],
@@ -72,7 +74,8 @@ def table_unit(settings: dict, table_name: str) -> str | None:
         return None
 
 
-def settings_from(lookup, label: str) -> dict:
+def settings_from(lookup: Callable[[str], tuple[object, str, int] | None], label: str
+                  ) -> dict:
     """Validated settings; ``lookup(defined_name)`` gives (value, sheet, row) or None."""
     settings = default_settings()
     for name, setting in SETTING_BY_NAME.items():

@@ -24,10 +24,17 @@ from __future__ import annotations
 
 import logging
 import tempfile
+from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 from coordfit.engine.errors import InputError
 from coordfit.excel_addin.jobs import library_warnings_hidden
 from coordfit.excel_addin.present.summary_layout import died_row
+
+if TYPE_CHECKING:
+    from dask.distributed import LocalCluster
+
+    from coordfit.excel_addin.batch import Job
 
 CONNECT_SECONDS = 30  # a scheduler that does not answer in this time is reported
 
@@ -43,7 +50,7 @@ def local_cluster_options(workers: int) -> dict:
 SCHEDULER_CONFIG = {"distributed.scheduler.worker-saturation": 1.0}
 
 
-def start_local_cluster(workers: int, scratch: str | None = None):
+def start_local_cluster(workers: int, scratch: str | None = None) -> LocalCluster:
     """A LocalCluster (:func:`local_cluster_options`) whose scheduler hands each worker
     one input at a time; its workers' scratch files go to the folder ``scratch``."""
     import dask
@@ -53,7 +60,8 @@ def start_local_cluster(workers: int, scratch: str | None = None):
         return LocalCluster(**local_cluster_options(workers), local_directory=scratch)
 
 
-def run_on_dask(jobs: list, work, rows: list, done, *, scheduler: str | None = None,
+def run_on_dask(jobs: list[Job], work: Callable[[Job], dict], rows: list,
+                done: Callable[[], object], *, scheduler: str | None = None,
                 workers: int = 1) -> None:
     """Fill ``rows`` (in the order of ``jobs``) with ``work(job)`` run as dask tasks.
 

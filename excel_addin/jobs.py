@@ -24,13 +24,17 @@ import contextlib
 import os
 import time
 import warnings
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from typing import TYPE_CHECKING
 
 from coordfit import engine
 from coordfit.engine.errors import CoordfitError
 from coordfit.engine.fit import checked_request
 from coordfit.excel_addin.settings import BY_NAME, fit_arguments, shown_value, unit_factor
 from coordfit.excel_addin.site_job import fit_site_pairs, is_site, run_site_job, site_pairs
+
+if TYPE_CHECKING:
+    from coordfit.excel_addin.books import InputBook
 
 
 def run_job(measured: engine.PointSet, reference: engine.PointSet, settings: dict,
@@ -62,7 +66,7 @@ def run_job(measured: engine.PointSet, reference: engine.PointSet, settings: dic
     return result
 
 
-def fit_book(book, timings: dict | None = None):
+def fit_book(book: InputBook, timings: dict | None = None) -> engine.FitResult:
     """Match and fit the points of an :class:`~coordfit.excel_addin.books.InputBook` (its readers'
     notes go with the result)."""
     return run_job(book.measured, book.reference, book.settings, timings,
@@ -71,7 +75,7 @@ def fit_book(book, timings: dict | None = None):
 
 
 @contextlib.contextmanager
-def library_warnings_hidden():
+def library_warnings_hidden() -> Iterator[None]:
     """Hide the libraries' warnings (openpyxl, numpy) unless ``COORDFIT_DEBUG`` is set:
     a user sees coordfit's own messages, a developer everything."""
     with warnings.catch_warnings():

@@ -22,8 +22,9 @@ from __future__ import annotations
 import datetime
 import math
 import numbers
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
 from coordfit import engine
 from coordfit.engine.errors import InputError
@@ -36,6 +37,9 @@ from coordfit.engine.units import UNIT_NAMES, factor
 TRUE_WORDS = {"true", "yes", "y", "1", "on", "wahr"}
 FALSE_WORDS = {"false", "no", "n", "0", "off", "falsch"}
 SEED_MAX = 2 ** 32 - 1
+
+
+V = TypeVar("V")
 
 
 @dataclass(frozen=True)
@@ -82,7 +86,7 @@ class Setting:
             default = NUMBER_RANGE if self.kind == "number" else PROBABILITY_RANGE
             object.__setattr__(self, "bounds", FIT_RANGES.get(self.fit_arg, (None, default))[1])
 
-    def parse(self, value):
+    def parse(self, value: object) -> Any:
         """The validated value of ``value`` as a cell, argument or option gives it.
 
         Raises
@@ -102,7 +106,8 @@ class Setting:
         except _Invalid as why:
             error = InputError(f"setting {self.name} is {str(value) if dated else repr(value)}: "
                                f"{why}")
-            error.why = str(why)
+            # the reason alone, for a front end that names the value its own way
+            error.why = str(why)  # type: ignore[attr-defined]
             raise error from None
 
 
@@ -165,7 +170,7 @@ def _integer(setting, value):
     return int(value)
 
 
-def parse_bool(value) -> bool:
+def parse_bool(value: object) -> bool:
     """TRUE/FALSE, 1/0 or the words (yes/no, y/n, on/off), in any case.
 
     Raises
@@ -356,7 +361,8 @@ def defaults() -> dict:
     return {s.name: s.default for s in SETTINGS}
 
 
-def validated(values: dict, *, base: dict | None = None, named=None) -> dict:
+def validated(values: Mapping[str, object], *, base: dict | None = None,
+              named: Callable[[Setting, object], str] | None = None) -> dict:
     """Settings from ``values`` (unknown names refused) over ``base`` (default: defaults).
 
     ``named(setting, value)``, when given, is how a front end names a bad value in
@@ -376,7 +382,8 @@ def validated(values: dict, *, base: dict | None = None, named=None) -> dict:
         except InputError as exc:
             if named is None:
                 raise
-            raise InputError(f"{named(BY_NAME[name], value)}: {exc.why}") from None
+            raise InputError(f"{named(BY_NAME[name], value)}: "
+                             f"{exc.why}") from None  # type: ignore[attr-defined]  # set by parse
     unit = settings.get("reference_units") or settings.get("measured_units")
     if unit:
         settings["units"] = unit  # results are in the reference unit, and say so
@@ -399,7 +406,7 @@ def fit_arguments(settings: dict) -> dict:
     return {s.fit_arg: settings.get(s.name, s.default) for s in SETTINGS if s.fit_arg}
 
 
-def shown_value(value):
+def shown_value(value: V) -> V | str | None:
     """A setting's value as a cell shows it: pairs as ``A=B, C=D``, lists joined by commas,
     booleans as TRUE / FALSE.
 

@@ -17,10 +17,15 @@ coordfit.engine.errors.InputError: the site model calibrates geographic GNSS poi
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 from coordfit import engine
 from coordfit.engine.errors import InputError
 from coordfit.excel_addin.settings import fit_arguments
+
+if TYPE_CHECKING:
+    from coordfit.engine.site.result import SiteResult
 
 MATCHING = ("match", "known", "tolerance", "seed", "ignore_case")
 HORIZONTAL = ("method", "use_weights", "convention", "outlier_threshold", "sigma0_apriori",
@@ -98,7 +103,8 @@ def site_pairs(measured: engine.PointSet, reference: engine.PointSet,
 
 def fit_site_pairs(measured: engine.PointSet, reference: engine.PointSet,
                    pairing: engine.Pairing | None, settings: dict, *,
-                   every: tuple | None = None, notes=()):
+                   every: tuple[engine.PointSet, engine.PointSet] | None = None,
+                   notes: Sequence[str] = ()) -> SiteResult:
     """The site fit of a job's common points (found here when ``pairing`` is None);
     ``every`` (every point of both tables) gives the result its check points, ``notes``
     (the readers') go with it."""
@@ -119,7 +125,8 @@ def fit_site_pairs(measured: engine.PointSet, reference: engine.PointSet,
 
 def run_site_job(measured: engine.PointSet, reference: engine.PointSet, settings: dict,
                  timings: dict | None = None, *, measured_all: engine.PointSet | None = None,
-                 reference_all: engine.PointSet | None = None, notes=()):
+                 reference_all: engine.PointSet | None = None, notes: Sequence[str] = ()
+                 ) -> SiteResult:
     """:func:`coordfit.excel_addin.jobs.run_job` for a site calibration."""
     t0 = time.perf_counter()
     every = None if measured_all is None or reference_all is None else (measured_all,

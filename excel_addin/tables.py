@@ -16,6 +16,8 @@ Examples
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from coordfit.engine.errors import InputError
@@ -25,7 +27,7 @@ TABLE_COLUMNS = ("Name", "X", "Y", "Z", "Use", "Sigma")
 POSITIONAL = ("name", "x", "y", "z", "use", "sigma")
 
 
-def clean_cells(values) -> list:
+def clean_cells(values: object) -> list:
     """A range value (2-D list, numpy array or one row) as rows of cells, NaN as blank.
 
     xlwings' numpy converter delivers empty cells as NaN; no cell holds NaN otherwise.
@@ -44,14 +46,15 @@ def clean_cells(values) -> list:
             [None if v is not None and v != v else v for v in row] for row in values]
 
 
-def layout(first_row_cells, *, source: str, row: int) -> tuple[dict, bool]:
+def layout(first_row_cells: list, *, source: str, row: int) -> tuple[dict, bool]:
     """Column positions of a table and whether its first row is a header."""
     columns, start = column_layout(first_row_cells, label=source, row=row,
                                    positional=POSITIONAL)
     return columns, bool(start)
 
 
-def read_table(rows, *, first_row: int = 1, source: str = "", unit: str | None = None,
+def read_table(rows: Sequence[Sequence[object]], *, first_row: int = 1, source: str = "",
+               unit: str | None = None,
                notes: list | None = None) -> tuple[PointSet, PointSet]:
     """The points marked for use, and every point, of a table of cells.
 
@@ -92,6 +95,7 @@ def table_rows(points: PointSet, used: PointSet | None = None) -> list[list]:
     ['b', 0.0, 0.0, 0.0, 'N', 2.0]
     """
     w = points.weights
+    extra: list[list]  # the Sigma-like cells of each point
     if w is None:
         titles, extra = ["Sigma"], [[None]] * len(points)
     elif not points.from_sigmas:
@@ -106,7 +110,7 @@ def table_rows(points: PointSet, used: PointSet | None = None) -> list[list]:
     else:
         titles, extra = ["Sigma"], [[float(v)] for v in 1.0 / np.sqrt(w)]
     taken = set(points.names if used is None else used.names)
-    rows = [[*TABLE_COLUMNS[:5], *titles]]
+    rows: list[list] = [[*TABLE_COLUMNS[:5], *titles]]
     for name, xyz, more in zip(points.names, points.coords.tolist(), extra):
         rows.append([name, *xyz, "Y" if name in taken else "N", *more])
     return rows

@@ -68,7 +68,7 @@ class JobVerdict:
         return {**self.parts, "verdict": self.text}
 
 
-def job_verdict(result, settings: dict) -> JobVerdict:
+def job_verdict(result: FitResult, settings: dict) -> JobVerdict:
     """The verdict of ``result`` under the job's ``settings`` (see the module)."""
     check = bool(settings.get("check_in_verdict"))
     parts = {}
@@ -84,7 +84,7 @@ def job_verdict(result, settings: dict) -> JobVerdict:
     return JobVerdict(parts)
 
 
-def tolerance_verdict(result: FitResult, tolerance, *, check: bool = False) -> str:
+def tolerance_verdict(result: FitResult, tolerance: float | None, *, check: bool = False) -> str:
     """PASS / FAIL of the largest dS against the tolerance (with ``check``, the check
     points' dS count too)."""
     if tolerance is None:
@@ -111,7 +111,8 @@ def _verdict_points(result: FitResult, check: bool):
     return ds, names
 
 
-def hv_verdict(result: FitResult, h_tol, v_tol, *, check: bool = False) -> str:
+def hv_verdict(result: FitResult, h_tol: float | None, v_tol: float | None, *,
+               check: bool = False) -> str:
     """PASS / FAIL of dH and |dZ| against their tolerances (TBC site calibration style;
     with ``check``, the check points' dH and |dZ| count too)."""
     if h_tol is None and v_tol is None:
