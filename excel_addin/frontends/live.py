@@ -48,6 +48,7 @@ def owned_name(title: str) -> str:
 def read_book(book) -> InputBook:
     """The template's tables and settings from an open workbook."""
     label = book.name
+    notes: list[str]
     sets, raw, notes = {}, {}, []
     for name in TABLE_NAMES:
         rng = _table_range(book, name)

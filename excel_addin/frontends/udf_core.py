@@ -27,6 +27,7 @@ coordfit.excel_addin.frontends.udf_core.ExcelFunctionError: coordfit error: sett
 from __future__ import annotations
 
 import functools
+from typing import cast
 
 from coordfit import engine
 from coordfit.engine import residual_columns
@@ -85,7 +86,7 @@ def points(values, label: str, *, used_only: bool = True) -> engine.PointSet:
 
 def settings_table(values) -> dict:
     """Setting -> value from a range of two columns (a header row is optional)."""
-    found = {}
+    found: dict[str, object] = {}
     for row in clean_cells(values):
         if not row or row[0] is None or not str(row[0]).strip():
             continue
@@ -147,12 +148,13 @@ def fit_table(measured, reference, model=None, solver=None, settings=None) -> li
     values = dict(result.values)
     if result.model in ("rigid", "similarity"):
         # a locked axis is still part of the stored transform (its angle is exactly 0)
+        # (these models' transform is a SimilarityTransform; FitResult declares the base)
         for key, angle in zip(("omega_deg", "phi_deg", "kappa_deg"),
-                              result.transform.opk_deg()):
+                              cast(SimilarityTransform, result.transform).opk_deg()):
             values.setdefault(key, float(angle))
     unit = result_unit(result)
     units = result.units or {}
-    rows = [["parameter", "value", "std dev", "unit"]]
+    rows: list[list] = [["parameter", "value", "std dev", "unit"]]
     for key, value in values.items():
         rows.append([key, value, result.std.get(key), unit_of(key, unit)])
     rows += [["rms", result.rms, "", unit],
