@@ -16,8 +16,6 @@ Examples
 """
 from __future__ import annotations
 
-from collections.abc import Sequence
-
 import numpy as np
 
 from coordfit.engine.errors import InputError
@@ -53,10 +51,11 @@ def layout(first_row_cells: list, *, source: str, row: int) -> tuple[dict, bool]
     return columns, bool(start)
 
 
-def read_table(rows: Sequence[Sequence[object]], *, first_row: int = 1, source: str = "",
+def read_table(rows: object, *, first_row: int = 1, source: str = "",
                unit: str | None = None,
                notes: list | None = None) -> tuple[PointSet, PointSet]:
-    """The points marked for use, and every point, of a table of cells.
+    """The points marked for use, and every point, of a table of cells (``rows``: a range
+    value as :func:`clean_cells` takes it).
 
     ``unit`` is the table's unit when a setting gives it (checked against units in the
     titles); columns the header names but this reader does not read go to ``notes``.

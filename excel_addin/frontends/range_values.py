@@ -40,7 +40,7 @@ COM_ERRORS = {
 }
 
 
-def excel_cell(value):
+def excel_cell(value: object) -> object:
     """One cell of a raw range value as a plain value (see the module's rules)."""
     if value is None or value == "" or isinstance(value, JsNull):
         return None
@@ -57,7 +57,7 @@ def _plain(value) -> bool:
     return cls is float or (cls is str and value != "")
 
 
-def excel_cells(raw) -> list:
+def excel_cells(raw: object) -> list:
     """A raw range value (a cell, a row or rows of cells) as a list of rows of plain cells.
 
     Rows of plain numbers and text are kept as they come (one pass over them);

@@ -27,7 +27,8 @@ coordfit.excel_addin.frontends.udf_core.ExcelFunctionError: coordfit error: sett
 from __future__ import annotations
 
 import functools
-from typing import cast
+from collections.abc import Callable
+from typing import ParamSpec, TypeVar, cast
 
 from coordfit import engine
 from coordfit.engine import residual_columns
@@ -44,12 +45,15 @@ from coordfit.excel_addin.settings import BY_NAME, parse_bool, validated
 from coordfit.excel_addin.tables import clean_cells, read_table
 from coordfit.excel_addin.verdicts import job_verdict
 
+P = ParamSpec("P")
+R = TypeVar("R")
+
 
 class ExcelFunctionError(Exception):
     """A function's failure; xlwings turns it into ``#VALUE!`` with this message."""
 
 
-def excel_errors(*own_arguments):
+def excel_errors(*own_arguments: str) -> Callable[[Callable[P, R]], Callable[P, R]]:
     """Raise a coordfit error as an :class:`ExcelFunctionError` with its message; hints
     name the function's own arguments (``own_arguments``, setting names) where it has them,
     else the settings range."""
@@ -77,14 +81,14 @@ def _cells(rows) -> list:
     return [["" if v is None else v for v in map(clean, row)] for row in rows]
 
 
-def points(values, label: str, *, used_only: bool = True) -> engine.PointSet:
+def points(values: object, label: str, *, used_only: bool = True) -> engine.PointSet:
     """A PointSet from a Name, X, Y, Z[, Use][, Sigma] range: the rows marked for use
     (``used_only``) or all of them."""
     used, every = read_table(values, source=f"{label} range")
     return used if used_only else every
 
 
-def settings_table(values) -> dict:
+def settings_table(values: object) -> dict:
     """Setting -> value from a range of two columns (a header row is optional)."""
     found: dict[str, object] = {}
     for row in clean_cells(values):
@@ -100,7 +104,7 @@ def settings_table(values) -> dict:
     return found
 
 
-def job_settings(settings=None, **arguments) -> dict:
+def job_settings(settings: object = None, **arguments: object) -> dict:
     """Validated settings: the ``settings`` range, then the function's own arguments."""
     values = settings_table(settings) if settings is not None else {}
     values.update({k: v for k, v in arguments.items() if v not in (None, "")})
@@ -141,7 +145,8 @@ def result_unit(result: engine.FitResult) -> str:
 
 
 @excel_errors("model", "solver")
-def fit_table(measured, reference, model=None, solver=None, settings=None) -> list:
+def fit_table(measured: object, reference: object, model: object = None,
+              solver: object = None, settings: object = None) -> list:
     """Parameter table: name, value, std dev, unit; then RMS, sigma0, n_common and model."""
     s = job_settings(settings, model=model, solver=solver)
     result = _fit(measured, reference, s)
@@ -187,8 +192,8 @@ def verdict_rows(result: engine.FitResult, settings: dict) -> list:
 
 
 @excel_errors("model")
-def transform_points(pts, measured, reference, model=None, settings=None,
-                     precision=None) -> list:
+def transform_points(pts: object, measured: object, reference: object, model: object = None,
+                     settings: object = None, precision: object = None) -> list:
     """The points of ``pts`` (Name, X, Y, Z[, Sigma]) in the reference system; with
     ``precision`` TRUE also sX, sY, sZ and the horizontal error ellipse."""
     result = _fit(measured, reference, job_settings(settings, model=model))
@@ -214,7 +219,7 @@ def _flag(value, name: str) -> bool:
 
 
 @excel_errors()
-def transform_with_params(pts, params_table, inverse=False) -> list:
+def transform_with_params(pts: object, params_table: object, inverse: object = False) -> list:
     """The points (Name, X, Y, Z: a point range, or the spill of CF_TRANSFORM) transformed
     with a parameter table as ``fit_table`` returns it: from the measured unit to the
     reference system, or with ``inverse`` from the reference unit back to the measured
@@ -241,7 +246,7 @@ def _without_precision(values) -> list:
     return [[row[i] for i in keep if i < len(row)] for row in rows]
 
 
-def table_unit_factor(params_table) -> float:
+def table_unit_factor(params_table: object) -> float:
     """What points in the measured unit of a CF_FIT table are multiplied by before its
     transformation acts on them (its measured_units and reference_units rows).
 
@@ -321,7 +326,8 @@ def transform_from_table(params_table):
 
 
 @excel_errors("model")
-def residual_table(measured, reference, model=None, settings=None) -> list:
+def residual_table(measured: object, reference: object, model: object = None,
+                   settings: object = None) -> list:
     """The residual table of the fit (the columns of
     :data:`engine.residual_columns.COLUMNS` the functions show): a row per common point,
     then a row per check point (verdict ``check``)."""
@@ -334,7 +340,8 @@ def residual_table(measured, reference, model=None, settings=None) -> list:
 
 
 @excel_errors("matching", "tolerance")
-def match_table(measured, reference, mode=None, tolerance=None, settings=None) -> list:
+def match_table(measured: object, reference: object, mode: object = None,
+                tolerance: object = None, settings: object = None) -> list:
     """The pairs found (measured, reference, how, dS) by name, distance or free matching.
 
     Only matching runs; dS is that of the fit of the pairs when they determine
@@ -354,6 +361,7 @@ def match_table(measured, reference, mode=None, tolerance=None, settings=None) -
 
 
 @excel_errors("model")
-def rms(measured, reference, model=None, settings=None):
+def rms(measured: object, reference: object, model: object = None,
+        settings: object = None) -> float | None:
     """RMS of the residual lengths."""
     return clean(_fit(measured, reference, job_settings(settings, model=model)).rms)
