@@ -15,6 +15,14 @@ Examples
 """
 from __future__ import annotations
 
+from collections.abc import Iterable
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from .transform import Transform
+
+Hint = tuple[str, str | bool | None]  # (setting name, value) the message suggests
+
 
 class CoordfitError(Exception):
     """Base class of every error coordfit raises on purpose.
@@ -31,7 +39,7 @@ class CoordfitError(Exception):
 
     exit_code = 1
 
-    def __init__(self, message: str = "", *, hint=()):
+    def __init__(self, message: str = "", *, hint: Iterable[Hint] = ()):
         super().__init__(message)
         self.hint = tuple(hint)
 
@@ -54,7 +62,8 @@ class InputError(CoordfitError, ValueError):
     exit_code = 2
 
     def __init__(self, message: str, *, source: str | None = None,
-                 row: int | None = None, column: str | None = None, hint=()):
+                 row: int | None = None, column: str | None = None,
+                 hint: Iterable[Hint] = ()):
         self.reason = message
         self.source = source
         self.row = row
@@ -91,6 +100,7 @@ class MatchError(CoordfitError):
 
     exit_code = 4
 
-    def __init__(self, message: str, candidates=(), *, hint=()):
+    def __init__(self, message: str, candidates: Iterable[Transform] = (), *,
+                 hint: Iterable[Hint] = ()):
         super().__init__(message, hint=hint)
         self.candidates = list(candidates)

@@ -20,6 +20,8 @@ Examples
 """
 from __future__ import annotations
 
+from collections.abc import Iterable
+
 import numpy as np
 
 from .transform import Helmert2DTransform, SimilarityTransform, Transform
@@ -54,12 +56,13 @@ def proj_string(transform: Transform, convention: str = "position_vector",
     step = _step(transform, convention)
     if factor(measured_unit, reference_unit) == 1.0:
         return step
+    assert measured_unit is not None and reference_unit is not None  # else the factor is 1
     a, b = proj_unit(measured_unit), proj_unit(reference_unit)
     return (f"+proj=pipeline +step +proj=unitconvert +xy_in={a} +z_in={a} +xy_out={b} "
             f"+z_out={b} +step {step}")
 
 
-def matrix_text(rows) -> str:
+def matrix_text(rows: Iterable[Iterable[float]]) -> str:
     """A matrix as lines of numbers separated by spaces, each exact (as in the PROJ string).
 
     Examples
@@ -71,7 +74,7 @@ def matrix_text(rows) -> str:
     return "\n".join(" ".join(_num(v) for v in row) for row in rows)
 
 
-def matrix_4x4(transform: Transform, unit_factor: float = 1.0) -> list:
+def matrix_4x4(transform: Transform, unit_factor: float = 1.0) -> list[list[float]]:
     """The homogeneous 4x4 matrix of ``transform``, acting on coordinates multiplied by
     ``unit_factor`` first (the measured unit's conversion), as nested lists."""
     M = np.eye(4)

@@ -9,12 +9,17 @@ array([1., 0., 0.])
 """
 from __future__ import annotations
 
+from collections.abc import Iterator
 from contextlib import contextmanager
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .errors import GeometryError
 from .models import ModelSpec
+
+if TYPE_CHECKING:
+    from scipy.spatial import cKDTree
 
 # Relative size of the smallest spread below which points count as collinear
 # (or coplanar): far below any real survey's noise-to-extent ratio, far above
@@ -26,7 +31,7 @@ _CENTRED: dict | None = None  # inside centring_reused(): (id, id) -> (arrays, r
 
 
 @contextmanager
-def centring_reused():
+def centring_reused() -> Iterator[None]:
     """Within the block, :func:`centre` of the same arrays is computed once (a fit
     centres its point sets in several places). The cache holds references to the
     arrays, so an id cannot be reused while it is alive, and is dropped at the end."""
@@ -39,7 +44,8 @@ def centring_reused():
         _CENTRED = outer
 
 
-def centre(coords: np.ndarray, weights: np.ndarray | None = None):
+def centre(coords: np.ndarray, weights: np.ndarray | None = None
+           ) -> tuple[np.ndarray, np.ndarray]:
     """Weighted centroid and the centred coordinates.
 
     The mean is refined by a second pass over the centred values, so large
@@ -87,7 +93,7 @@ def column_mean(a: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
     return ones @ (w * a) / (ones @ w)
 
 
-def spacing(points: np.ndarray, tree=None) -> float:
+def spacing(points: np.ndarray, tree: cKDTree | None = None) -> float:
     """Median nearest-neighbour distance of a point set (``tree``: its cKDTree, if built).
 
     Examples

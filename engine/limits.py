@@ -35,7 +35,7 @@ FIT_RANGES = {
 }
 
 
-def check_fit_ranges(**values) -> None:
+def check_fit_ranges(**values: object) -> None:
     """Refuse an argument outside its range (None means not given).
 
     Raises
@@ -48,7 +48,7 @@ def check_fit_ranges(**values) -> None:
             continue
         setting, (low, high) = FIT_RANGES[name]
         if isinstance(value, bool) or not isinstance(value, numbers.Real) or not (
-                low <= value <= high):
+                low <= value <= high):  # type: ignore[operator]  # numbers.Real has no <= in typeshed
             shown = repr(value)
             if isinstance(value, int) and not isinstance(value, bool) and len(shown) > 20:
                 shown = f"a number of {len(shown)} digits"

@@ -14,10 +14,18 @@ Examples
 """
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+from numpy.typing import ArrayLike
+
+if TYPE_CHECKING:
+    from .solvers.normal import Linearisation
+    from .transform import Transform
 
 
-def transformed_covariance(param, cov: np.ndarray, transform, X, variances=None) -> np.ndarray:
+def transformed_covariance(param: Linearisation, cov: np.ndarray, transform: Transform,
+                           X: ArrayLike, variances: ArrayLike | None = None) -> np.ndarray:
     """Covariance (n, 3, 3) of ``transform(X)``; ``variances`` of the points' own errors
     (sigma², (n,) isotropic, (n, 3) per axis or (n, 3, 3) full), or None for error-free
     points."""
@@ -32,7 +40,7 @@ def transformed_covariance(param, cov: np.ndarray, transform, X, variances=None)
     return C
 
 
-def own_covariance(A: np.ndarray, variances) -> np.ndarray:
+def own_covariance(A: np.ndarray, variances: ArrayLike) -> np.ndarray:
     """``A Σ_x Aᵀ`` (n, 3, 3) for the points' own variances, isotropic (n,), per axis (n, 3)
     or full covariances (n, 3, 3)."""
     var = np.asarray(variances, dtype=float)
@@ -43,7 +51,7 @@ def own_covariance(A: np.ndarray, variances) -> np.ndarray:
     return np.einsum("ij,kj,lj->kil", A, var, A)
 
 
-def ellipse(C: np.ndarray):
+def ellipse(C: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Semi-axes and azimuth (degrees from +Y, clockwise) of the horizontal 1-sigma ellipse."""
     sxx, syy, sxy = C[:, 0, 0], C[:, 1, 1], C[:, 0, 1]
     mean, diff = (sxx + syy) / 2, (sxx - syy) / 2

@@ -8,6 +8,7 @@ Examples
 """
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -89,7 +90,8 @@ def make_matching_case(n_reference: int, *, overlap: float = 0.7, outlier_share:
         truth=truth, transform=motion)
 
 
-def score_pairs(case: MatchingCase, source_names, target_names) -> tuple[float, float]:
+def score_pairs(case: MatchingCase, source_names: Iterable[str],
+                target_names: Iterable[str]) -> tuple[float, float]:
     """Precision and recall of found pairs against ``case.truth``."""
     found = list(zip(source_names, target_names))
     correct = sum(case.truth.get(s) == t for s, t in found)

@@ -18,6 +18,7 @@ array([[3., 4., 5.]])
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from . import rotations as rot
 
@@ -41,7 +42,7 @@ class Transform:
 
     kind = "affine"
 
-    def __init__(self, matrix, translation):
+    def __init__(self, matrix: ArrayLike, translation: ArrayLike):
         self._matrix = np.array(matrix, dtype=float).reshape(3, 3)
         self.translation = np.array(translation, dtype=float).reshape(3)
 
@@ -50,7 +51,7 @@ class Transform:
         """The 3x3 linear part ``A``."""
         return self._matrix
 
-    def apply(self, points) -> np.ndarray:
+    def apply(self, points: ArrayLike) -> NDArray[np.float64]:
         """Transform an (n, 3) array (or one point) into the target system."""
         pts = np.asarray(points, dtype=float)
         return pts @ self.matrix.T + self.translation
@@ -103,7 +104,8 @@ class SimilarityTransform(Transform):
         Model name for display: ``"similarity"``, ``"rigid"`` or ``"translation"``.
     """
 
-    def __init__(self, scale: float, rotation, translation, kind: str = "similarity"):
+    def __init__(self, scale: float, rotation: ArrayLike, translation: ArrayLike,
+                 kind: str = "similarity"):
         self.scale = float(scale)
         self.rotation = np.array(rotation, dtype=float).reshape(3, 3)
         self.kind = kind
@@ -156,7 +158,8 @@ class SimilarityTransform(Transform):
                 "rz_arcsec": rz, "ds_ppm": self.ds_ppm, "convention": convention}
 
     @classmethod
-    def from_helmert(cls, tx, ty, tz, rx_arcsec, ry_arcsec, rz_arcsec, ds_ppm,
+    def from_helmert(cls, tx: float, ty: float, tz: float, rx_arcsec: float, ry_arcsec: float,
+                     rz_arcsec: float, ds_ppm: float,
                      convention: str = "position_vector") -> SimilarityTransform:
         """Build from Helmert parameters with the exact rotation matrix.
 

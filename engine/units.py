@@ -55,6 +55,8 @@ def factor(source_unit: str | None, target_unit: str | None) -> float:
 def proj_unit(unit: str) -> str:
     """The unit as PROJ's ``unitconvert`` takes it: its name, or metres per unit."""
     name = unit_name(unit)
+    if name is None:
+        raise InputError("a blank unit has no PROJ name: give a unit such as m or ft")
     return PROJ_UNITS.get(name, repr(METRES[name]))
 
 

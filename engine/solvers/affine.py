@@ -24,12 +24,13 @@ import numpy as np
 
 from ..geometry import centre
 from ..transform import Transform
-from .normal import PointDerivatives, dense_normal_equations
+from .normal import PointDerivatives, Rows, dense_normal_equations
 
 AFFINE_NAMES = tuple(f"a{i}{j}" for i in range(1, 4) for j in range(1, 4)) + ("tx", "ty", "tz")
 
 
-def solve_affine(source, target, weights) -> Transform:
+def solve_affine(source: np.ndarray, target: np.ndarray, weights: np.ndarray | None
+                 ) -> Transform:
     """Weighted least-squares affine transform ``target = A source + t``."""
     if weights is not None and np.ndim(weights) == 2:
         return _solve_affine_per_axis(source, target, weights)
@@ -61,7 +62,8 @@ class AffineParametrization(PointDerivatives):
     ``theta = [dA (9, row by row), dt_c (3)]`` in centred coordinates.
     """
 
-    def __init__(self, source, target, weights, base: Transform):
+    def __init__(self, source: np.ndarray, target: np.ndarray, weights: np.ndarray | None,
+                 base: Transform):
         self.base = base
         self.mu_p, self.pc = centre(source, weights)
         self.mu_q, self.qc = centre(target, weights)
@@ -71,19 +73,19 @@ class AffineParametrization(PointDerivatives):
         self.extent = float(np.abs(self.pc).max()) if len(self.pc) else 1.0
         self.tc0 = base.matrix @ self.mu_p + base.translation - self.mu_q
 
-    def transform(self, theta) -> Transform:
+    def transform(self, theta: np.ndarray) -> Transform:
         A = self.base.matrix + np.asarray(theta[:9]).reshape(3, 3)
         tc = self.tc0 + np.asarray(theta[9:])
         return Transform(A, self.mu_q + tc - A @ self.mu_p)
 
-    def residuals(self, theta, rows=slice(None)) -> np.ndarray:
+    def residuals(self, theta: np.ndarray, rows: Rows = slice(None)) -> np.ndarray:
         A = self.base.matrix + np.asarray(theta[:9]).reshape(3, 3)
         return self.qc[rows] - self.pc[rows] @ A.T - (self.tc0 + np.asarray(theta[9:]))
 
-    def jacobian(self, theta, rows=slice(None)) -> np.ndarray:
+    def jacobian(self, theta: np.ndarray, rows: Rows = slice(None)) -> np.ndarray:
         return self.jacobian_at(theta, self.jacobian_pc[rows])
 
-    def jacobian_at(self, theta, pc: np.ndarray) -> np.ndarray:
+    def jacobian_at(self, theta: np.ndarray, pc: np.ndarray) -> np.ndarray:
         """The Jacobian for centred source points ``pc`` (linear in them)."""
         J = np.zeros((len(pc), 3, 12))
         for i in range(3):
@@ -91,5 +93,6 @@ class AffineParametrization(PointDerivatives):
             J[:, i, 9 + i] = -1.0
         return J
 
-    def normal_equations(self, theta, weights):
+    def normal_equations(self, theta: np.ndarray, weights: np.ndarray | None
+                         ) -> tuple[np.ndarray, np.ndarray, float]:
         return dense_normal_equations(self, theta, weights)

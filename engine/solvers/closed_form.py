@@ -95,7 +95,7 @@ def weighted_sum_sq(pc: np.ndarray, w: np.ndarray | None) -> float:
     return float(w @ np.einsum("ij,ij->i", pc, pc))
 
 
-def optimal_rotations(H: np.ndarray):
+def optimal_rotations(H: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Umeyama for a stack of cross-covariances ``H`` (k, d, d): the proper rotations
     maximising ``trace(R^T H)`` (det forced to +1), the singular values of ``H`` and the
     sign of ``det(U V^T)`` (-1 where the best orthogonal matrix is a reflection).

@@ -38,21 +38,22 @@ class Estimate:
     history: list = field(default_factory=list)
 
 
-def point_weights(w):
+def point_weights(w: np.ndarray | None) -> np.ndarray | None:
     """One weight per point: per-axis weights become ``1 / mean variance``."""
     if w is None or np.ndim(w) == 1:
         return w
     return 3.0 / np.sum(1.0 / np.asarray(w), axis=1)
 
 
-def estimate(P, Q, w, spec: ModelSpec, method: str) -> Estimate:
+def estimate(P: np.ndarray, Q: np.ndarray, w: np.ndarray | None, spec: ModelSpec,
+             method: str) -> Estimate:
     """The estimate of ``spec`` from ``P`` onto ``Q`` by ``method`` (weights ``w``: one per
     point, one per coordinate, or None)."""
     if w is not None and np.ndim(w) == 2:
         if spec.name == "affine":
             return Estimate(solve_affine(P, Q, w))
         start = estimate(P, Q, point_weights(w), spec, method)
-        param = SimilarityParametrization(P, Q, w, spec, start.transform)
+        param = SimilarityParametrization(P, Q, w, spec, start.transform)  # type: ignore[arg-type]  # not affine: a SimilarityTransform
         theta, rounds = gauss_newton(param, w)
         return Estimate(param.transform(theta), rounds, start.history)
     if spec.name == "affine":

@@ -35,15 +35,21 @@ Examples
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .gauss_newton import equilibrated_solve
-from .normal import point_blocks
+from .normal import Linearisation, point_blocks
+
+if TYPE_CHECKING:
+    from ..transform import Transform
 
 
-def covariance_blocks(variances) -> np.ndarray | None:
+def covariance_blocks(variances: ArrayLike | None) -> np.ndarray | None:
     """3x3 covariances (n, 3, 3) from variances per point (n,), per axis (n, 3) or full
     covariances (n, 3, 3); None stays None.
 
@@ -73,11 +79,12 @@ class ErrorModel:
     target: np.ndarray | None
 
     @classmethod
-    def from_variances(cls, source=None, target=None) -> ErrorModel:
+    def from_variances(cls, source: ArrayLike | None = None, target: ArrayLike | None = None
+                       ) -> ErrorModel:
         """From variances per point, per axis or full covariances of either set."""
         return cls(covariance_blocks(source), covariance_blocks(target))
 
-    def subset(self, keep) -> ErrorModel:
+    def subset(self, keep: np.ndarray | slice) -> ErrorModel:
         return ErrorModel(None if self.source is None else self.source[keep],
                           None if self.target is None else self.target[keep])
 
@@ -90,7 +97,7 @@ class ErrorModel:
     def misclosure_covariance(self, matrix: np.ndarray, dims: int) -> np.ndarray:
         """``M = Σ_t + B Σ_s Bᵀ`` (n, dims, dims) for the transformation matrix ``B``."""
         B = np.asarray(matrix, dtype=float)[:dims]
-        n = len(self.source if self.source is not None else self.target)
+        n = len(self.source if self.source is not None else self.target)  # type: ignore[arg-type]  # one is given
         M = np.zeros((n, dims, dims))
         if self.source is not None:
             M += np.einsum("ia,kab,jb->kij", B, self.source, B)
@@ -115,14 +122,15 @@ class GaussHelmertFit:
     """The estimate, the linearisation the statistics use (its Jacobian taken at the
     corrected source points), the block weights ``M⁻¹`` and the source corrections."""
 
-    transform: object
-    param: object
+    transform: Transform
+    param: Linearisation
     weights: np.ndarray
     source_corrections: np.ndarray
     iterations: int
 
 
-def solve_gauss_helmert(linearise, errors: ErrorModel, start, dims: int, *,
+def solve_gauss_helmert(linearise: Callable[[Transform], Linearisation], errors: ErrorModel,
+                        start: Transform, dims: int, *,
                         max_iter: int = 50, tol: float = 1e-15) -> GaussHelmertFit:
     """The Gauss-Helmert estimate from ``start``.
 

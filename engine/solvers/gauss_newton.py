@@ -30,7 +30,7 @@ from ..models import ModelSpec
 from ..rotations import ARCSEC_PER_RAD, cross_sum, euler_xyz_rates, rotvec_to_matrix, skew
 from ..transform import Helmert2DTransform, SimilarityTransform
 from .closed_form import solve_closed_form
-from .normal import PointDerivatives, dense_normal_equations
+from .normal import PointDerivatives, Rows, dense_normal_equations
 
 # Order of the internal parameters before locked ones are dropped.
 _INTERNAL = ("tx", "ty", "tz", "rx", "ry", "rz", "scale")
@@ -52,7 +52,8 @@ class SimilarityParametrization(PointDerivatives):
         Linearisation point; ``theta = 0`` reproduces it.
     """
 
-    def __init__(self, source, target, weights, spec: ModelSpec, base: SimilarityTransform):
+    def __init__(self, source: np.ndarray, target: np.ndarray, weights: np.ndarray | None,
+                 spec: ModelSpec, base: SimilarityTransform):
         self.spec = spec
         self.base = base
         self.mu_p, self.pc = centre(source, weights)
@@ -66,7 +67,7 @@ class SimilarityParametrization(PointDerivatives):
         self.tc0 = base.scale * base.rotation @ self.mu_p + base.translation - self.mu_q
 
     @property
-    def n_params(self) -> int:
+    def n_params(self) -> int:  # type: ignore[override]  # read-only: follows the free ones
         return len(self.free)
 
     @property
@@ -127,7 +128,7 @@ class SimilarityParametrization(PointDerivatives):
             tc[self.locked_t] = m[self.locked_t] - self.mu_q[self.locked_t]
         return tc
 
-    def transform(self, theta) -> SimilarityTransform:
+    def transform(self, theta: np.ndarray) -> SimilarityTransform:
         """The transform at ``theta`` (internal, free parameters only)."""
         full = self._full(theta)
         R = self._rotation(full)
@@ -144,7 +145,7 @@ class SimilarityParametrization(PointDerivatives):
         R = self._rotation(full)
         return full, R, self.pc[rows] @ R.T
 
-    def residuals(self, theta, rows=slice(None)) -> np.ndarray:
+    def residuals(self, theta: np.ndarray, rows: Rows = slice(None)) -> np.ndarray:
         """``v = q_c - (s R p_c + t_c)``, shape (n, dims), for the points ``rows``."""
         full, R, v = self._rotated(theta, rows)
         s = self.base.scale + full[6]
@@ -153,7 +154,8 @@ class SimilarityParametrization(PointDerivatives):
         v -= self._tc(full, R, s)
         return v[:, : self.dims]
 
-    def normal_equations(self, theta, weights):
+    def normal_equations(self, theta: np.ndarray, weights: np.ndarray | None
+                         ) -> tuple[np.ndarray, np.ndarray, float]:
         """``N = J^T P J``, ``g = J^T P v`` and the cost ``v^T P v``.
 
         In 3D they are summed in closed form from ``y = R p_c`` and ``v``
@@ -183,11 +185,11 @@ class SimilarityParametrization(PointDerivatives):
         f = self.free
         return N[np.ix_(f, f)], g[f], cost
 
-    def jacobian(self, theta, rows=slice(None)) -> np.ndarray:
+    def jacobian(self, theta: np.ndarray, rows: Rows = slice(None)) -> np.ndarray:
         """``d v / d theta``, shape (n, dims, n_params), for the points ``rows``."""
         return self.jacobian_at(theta, self.jacobian_pc[rows])
 
-    def jacobian_at(self, theta, pc: np.ndarray) -> np.ndarray:
+    def jacobian_at(self, theta: np.ndarray, pc: np.ndarray) -> np.ndarray:
         """The Jacobian for centred source points ``pc`` (affine in them)."""
         full = self._full(theta)
         R = self._rotation(full)
@@ -269,7 +271,9 @@ def _negligible(param) -> float:
     return 1e-12 * param.extent + 1e-15 * lever
 
 
-def gauss_newton(param, weights, *, max_iter: int = 50, tol: float = 1e-14):
+def gauss_newton(param: SimilarityParametrization, weights: np.ndarray | None, *,
+                 max_iter: int = 50, tol: float = 1e-14
+                 ) -> tuple[np.ndarray, int]:
     """Minimise ``sum w |v|^2`` from ``theta = 0`` by Gauss-Newton with step halving.
 
     Returns the final ``theta`` and the number of iterations.
@@ -298,7 +302,9 @@ def gauss_newton(param, weights, *, max_iter: int = 50, tol: float = 1e-14):
     return theta, it
 
 
-def solve_lsq(source, target, weights, spec: ModelSpec, start: SimilarityTransform | None = None):
+def solve_lsq(source: np.ndarray, target: np.ndarray, weights: np.ndarray | None,
+              spec: ModelSpec, start: SimilarityTransform | None = None
+              ) -> tuple[SimilarityTransform, int]:
     """Rigorous least squares for the rigid / similarity family.
 
     Starts from the closed-form optimum of the same model without locked

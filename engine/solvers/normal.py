@@ -11,12 +11,18 @@ Examples
 """
 from __future__ import annotations
 
-from typing import Protocol
+from collections.abc import Iterator
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
+if TYPE_CHECKING:
+    from ..transform import Transform
+
 # Points per block when a Jacobian is formed, so memory stays bounded.
 CHUNK = 1 << 15
+
+Rows = slice | np.ndarray  # the points a residual or Jacobian block is taken for
 
 
 class Linearisation(Protocol):
@@ -25,20 +31,23 @@ class Linearisation(Protocol):
     SimilarityParametrization`, :class:`~engine.solvers.affine.AffineParametrization`)
     provide it, so :mod:`engine.stats` needs no solver's internals."""
 
-    n_params: int
+    @property
+    def n_params(self) -> int: ...
     pc: np.ndarray          # centred source coordinates (n, 3)
-    jacobian_pc: np.ndarray  # where the Jacobian is taken (pc, or corrected source points)
+    @property
+    def jacobian_pc(self) -> np.ndarray: ...  # where the Jacobian is taken (pc, or corrected)
     mu_p: np.ndarray        # their centroid
 
-    def residuals(self, theta, rows=slice(None)) -> np.ndarray: ...
-    def jacobian(self, theta, rows=slice(None)) -> np.ndarray: ...
-    def jacobian_at(self, theta, pc: np.ndarray) -> np.ndarray: ...
-    def transform(self, theta): ...
+    def residuals(self, theta: np.ndarray, rows: Rows = slice(None)) -> np.ndarray: ...
+    def jacobian(self, theta: np.ndarray, rows: Rows = slice(None)) -> np.ndarray: ...
+    def jacobian_at(self, theta: np.ndarray, pc: np.ndarray) -> np.ndarray: ...
+    def transform(self, theta: np.ndarray) -> Transform: ...
     def point_jacobian(self, X: np.ndarray) -> np.ndarray: ...
     def base_blocks(self) -> np.ndarray: ...
+    def take_jacobian_at(self, pc: np.ndarray) -> None: ...
 
 
-def point_blocks(n: int):
+def point_blocks(n: int) -> Iterator[slice]:
     """Slices of at most :data:`CHUNK` points covering ``range(n)``."""
     return (slice(i, min(i + CHUNK, n)) for i in range(0, n, CHUNK))
 
@@ -48,8 +57,14 @@ class PointDerivatives:
     ``v = q_c - T_c(p_c)`` in centred coordinates: ``T(x) = mu_q + T_c(x - mu_p)``, so
     ``d T(x) / d theta = -J(x - mu_p)`` with :meth:`jacobian_at` (``J`` at the base)."""
 
-    _base_blocks = None
-    _jacobian_pc = None
+    n_params: int
+    pc: np.ndarray
+    mu_p: np.ndarray
+    _base_blocks: np.ndarray | None = None
+    _jacobian_pc: np.ndarray | None = None
+
+    def jacobian_at(self, theta: np.ndarray, pc: np.ndarray) -> np.ndarray:
+        raise NotImplementedError  # each parametrization's own
 
     @property
     def jacobian_pc(self) -> np.ndarray:
@@ -85,7 +100,7 @@ class PointDerivatives:
         return self.point_jacobian(np.zeros((1, 3)))[0]
 
 
-def affine_blocks(param, theta) -> np.ndarray:
+def affine_blocks(param: Linearisation | PointDerivatives, theta: np.ndarray) -> np.ndarray:
     """The Jacobian's coefficient blocks: ``J_k = G_0 + sum_j p_kj G_j`` for the centred
     source point ``p_k`` (every model here is affine in it), shape (4, dims, u)."""
     unit = np.vstack([np.zeros(3), np.eye(3)])
@@ -93,8 +108,8 @@ def affine_blocks(param, theta) -> np.ndarray:
     return np.concatenate([J[:1], J[1:] - J[:1]])
 
 
-def moment_normal_matrix(param, theta, weights, blocks: np.ndarray | None = None
-                         ) -> np.ndarray:
+def moment_normal_matrix(param: Linearisation, theta: np.ndarray, weights: np.ndarray | None,
+                         blocks: np.ndarray | None = None) -> np.ndarray:
     """``N = J^T P J`` from the weighted moments of the centred source points.
 
     With ``J_k = sum_f phi_kf G_f`` (``phi_k = (1, p_k)``, see :func:`affine_blocks`),
@@ -140,7 +155,8 @@ def moment_normal_matrix(param, theta, weights, blocks: np.ndarray | None = None
     return np.einsum("ifg,fiu,giv->uv", Ms, G, G)
 
 
-def dense_normal_equations(param, theta, weights):
+def dense_normal_equations(param: Linearisation, theta: np.ndarray, weights: np.ndarray | None
+                           ) -> tuple[np.ndarray, np.ndarray, float]:
     """``N = J^T P J``, ``g = J^T P v`` and ``v^T P v`` from the Jacobian, block by block."""
     n, u = len(param.pc), param.n_params
     w = np.ones(n) if weights is None else weights

@@ -52,7 +52,8 @@ from .closed_form import cross_covariance, weighted_sum_sq
 PREROTATE_ABOVE = 100.0
 
 
-def rodrigues_step(source: np.ndarray, target: np.ndarray, weights: np.ndarray | None):
+def rodrigues_step(source: np.ndarray, target: np.ndarray, weights: np.ndarray | None
+                   ) -> tuple[np.ndarray, np.ndarray]:
     """One Rodrigues linear least-squares solve: ``target ~ R source + T``.
 
     Coordinates are centred first, which leaves ``a, b, c`` unchanged (the
@@ -142,7 +143,8 @@ def _initial_scale(source, target, weights, spec: ModelSpec) -> float:
     return float(np.sqrt(weighted_sum_sq(qc, weights) / weighted_sum_sq(pc, weights)))
 
 
-def solve_rodrigues(source, target, weights, spec: ModelSpec) -> SimilarityTransform:
+def solve_rodrigues(source: np.ndarray, target: np.ndarray, weights: np.ndarray | None,
+                    spec: ModelSpec) -> SimilarityTransform:
     """Li et al. 2015's single Rodrigues solve (eq. 8-11).
 
     Parameters
@@ -158,8 +160,9 @@ def solve_rodrigues(source, target, weights, spec: ModelSpec) -> SimilarityTrans
     return SimilarityTransform(s, R, T, kind=spec.name)
 
 
-def solve_iterative(source, target, weights, spec: ModelSpec, *, tol: float = 1e-12,
-                    max_rounds: int = 10):
+def solve_iterative(source: np.ndarray, target: np.ndarray, weights: np.ndarray | None,
+                    spec: ModelSpec, *, tol: float = 1e-12, max_rounds: int = 10
+                    ) -> tuple[SimilarityTransform, int, list[float]]:
     """Li et al. 2015's iterative precise solution (eq. 13-17).
 
     Repeats the Rodrigues solve on the transformed measured points until the
