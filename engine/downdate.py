@@ -46,8 +46,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
-from .solvers.normal import affine_blocks
+from .solvers.normal import Linearisation, affine_blocks
 from .stats import Adjustment, statistics_of
 
 # A linearisation is kept while the elimination's statistics are those of a refit to
@@ -123,7 +124,7 @@ class Elimination:
         The last Gauss-Newton correction's largest effect on the points kept.
     """
 
-    param: object
+    param: Linearisation
     weights: np.ndarray | None
     rows: np.ndarray
     keep: np.ndarray
@@ -137,7 +138,8 @@ class Elimination:
     correction: float = 0.0
 
 
-def start(param, weights, adjustment: Adjustment, rows=None, *,
+def start(param: Linearisation, weights: np.ndarray | None, adjustment: Adjustment,
+          rows: ArrayLike | None = None, *,
           curvature: Curvature = Curvature(), lambda0: float = 17.07) -> Elimination:
     """The elimination state of an adjustment (:func:`engine.stats.adjust` of ``param``
     and ``weights`` with the non-centrality ``lambda0``) of the points ``rows`` of the
@@ -207,7 +209,7 @@ def eliminate(state: Elimination, k: int, tolerance: float | None = None
         if tolerance is not None and _correction_left(
                 _matrix_change(param, theta, moved), correction, vk) > tolerance:
             return None
-        E = moved.rotation @ param.base.rotation.T
+        E = moved.rotation @ param.base.rotation.T  # type: ignore[attr-defined]  # turns: a similarity
         turned = np.einsum("ij,fju->fiu", E[:d, :d], G)
     adjustment = statistics_of(vk, pk, turned, Qxx, wk, wk, u,
                                sigma0_apriori=state.sigma0_apriori, lambda0=state.lambda0,
@@ -313,7 +315,7 @@ def _correction_shift(state: Elimination, matrix, source_covariance) -> float:
     W, d = state.weights, state.v.shape[1]
     G = state.param.base_blocks()
     df = _jacobian_times(G, state.param.jacobian_pc, state.theta)
-    lam = np.einsum("kij,kj->ki", W, df)
+    lam = np.einsum("kij,kj->ki", W, df)  # type: ignore[arg-type]  # Gauss-Helmert: block weights
     B = np.asarray(matrix, dtype=float)[:d]
     shift = np.einsum("kab,ja,kj->kb", source_covariance[state.rows], B, lam)
     return float(np.abs(shift[state.keep]).max()) if state.keep.any() else 0.0

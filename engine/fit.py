@@ -14,7 +14,7 @@ Examples
 """
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,31 +30,35 @@ from .pair_estimator import PairEstimator, Solution, _parametrization
 from .parameters import parameter_values
 from .points import PointSet
 from .result import ANGULAR, PAPER_FORM_MISSING, FitResult
-from .robust import reweighted
+from .robust import RobustInfo, reweighted
 from .rotations import CONVENTIONS
 from .solvers import METHODS
 from .solvers.closed_form import handedness
 from .solvers.estimate import estimate, point_weights
 from .solvers.gauss_helmert import ErrorModel
+from .solvers.normal import Linearisation
 from .solvers.rodrigues import check_supported
 from .statistical_tests import (
     Snooping,
+    SnoopingTests,
     _iterative_snooping,
     _nan_as_zero,
     global_test,
     noncentrality,
     snooping,
 )
-from .stats import UNCONTROLLED_REDUNDANCY, adjust, point_redundancy, propagate
+from .stats import UNCONTROLLED_REDUNDANCY, Adjustment, adjust, point_redundancy, propagate
+from .transform import Transform
 from .units import factor as unit_factor
 from .units import likely_mix_up
 
 
 def fit(source: PointSet, target: PointSet, model: str = "similarity", method: str = "svd", *,
         matching: Matching | None = None, observations: Observations | None = None,
-        tests: Tests | None = None, fixed_scale: float | None = None, locked=(),
-        convention: str = "position_vector", every: tuple[PointSet, PointSet] | None = None,
-        notes: Sequence[str] = (), **options) -> FitResult:
+        tests: Tests | None = None, fixed_scale: float | None = None,
+        locked: Iterable[str] = (), convention: str = "position_vector",
+        every: tuple[PointSet, PointSet] | None = None, notes: Sequence[str] = (),
+        **options: object) -> FitResult:
     """Estimate the transformation from ``source`` (measured) to ``target`` (reference).
 
     Parameters
@@ -111,12 +115,13 @@ def fit(source: PointSet, target: PointSet, model: str = "similarity", method: s
                     job=(observations.units or None, every, list(notes)))
 
 
-def converted(source: PointSet, units: dict | None, every=None, notes: Sequence[str] = ()
-              ) -> tuple[PointSet, tuple | None, list]:
+def converted(source: PointSet, units: dict[str, str | None] | None,
+              every: tuple[PointSet, PointSet] | None = None, notes: Sequence[str] = ()
+              ) -> tuple[PointSet, tuple[PointSet, PointSet] | None, list[str]]:
     """``source`` (and the measured table of ``every``) in the reference unit of ``units``,
     and ``notes`` with the conversion noted first."""
     f = unit_factor(units.get("measured"), units.get("reference")) if units else 1.0
-    if f == 1.0:
+    if f == 1.0 or not units:
         return source, every, list(notes)
     note = (f"measured coordinates converted from {units['measured']} to "
             f"{units['reference']} (x {f:g}) before the fit")
@@ -124,8 +129,9 @@ def converted(source: PointSet, units: dict | None, every=None, notes: Sequence[
     return source.scaled(f), every, [note, *notes]
 
 
-def _fit(source, target, model, method, matching: Matching, observations: Observations,
-         tests: Tests, fixed_scale, locked, convention, job=(None, None, ())) -> FitResult:
+def _fit(source: PointSet, target: PointSet, model: str, method: str, matching: Matching,
+         observations: Observations, tests: Tests, fixed_scale: float | None,
+         locked: Iterable[str], convention: str, job: _Job = (None, None, ())) -> FitResult:
     """The body of :func:`fit`: matching, estimate, statistics, result."""
     spec = checked_request(model, method, convention, fixed_scale=fixed_scale, locked=locked)
     check_fit_ranges(tolerance=matching.tolerance, fixed_scale=fixed_scale,
@@ -150,7 +156,13 @@ class _Pairs:
     Q: np.ndarray
     w: np.ndarray | None
     errors: ErrorModel | None
-    warnings: list
+    warnings: list[str]
+
+
+# what the caller of a fit adds to its result: the units, every point of both tables (for
+# the check points) and the notes
+_Job = tuple["dict[str, str | None] | None", "tuple[PointSet, PointSet] | None",
+              "Sequence[str]"]
 
 
 def _matched(source, target, spec: ModelSpec, matching: Matching, use_weights: bool) -> _Pairs:
@@ -179,7 +191,7 @@ class _Estimated:
     the statistics linearise, the weights (``w``) and robust factors they use, and the
     a-priori sigma0 of the result and of the tests (the robust scale, when robust)."""
 
-    transform: object
+    transform: Transform
     iterations: int | None
     history: list
     estimator: PairEstimator
@@ -189,7 +201,7 @@ class _Estimated:
     warnings: list
     sigma0_apriori: float | None
     test_sigma0: float | None
-    robust_info: dict | None
+    robust_info: RobustInfo | None
     factor: np.ndarray | None
 
 
@@ -258,13 +270,13 @@ class _Statistics:
     standard deviations and covariance, the residuals, the tests and the verdicts of data
     snooping, and the warnings they give."""
 
-    adjustment: object
+    adjustment: Adjustment
     values: dict
     std: dict
     value_names: list
     value_cov: np.ndarray
     value_jacobian: np.ndarray
-    tests: dict
+    tests: SnoopingTests
     residuals: np.ndarray
     ds: np.ndarray
     z: np.ndarray
@@ -319,7 +331,7 @@ def _statistics(pairs: _Pairs, found: _Estimated, target, spec: ModelSpec, conve
 
 def _result(pairs: _Pairs, found: _Estimated, stats: _Statistics, source, target,
             spec: ModelSpec, method: str, matching: Matching, tests: Tests, convention: str,
-            job) -> FitResult:
+            job: _Job) -> FitResult:
     """The :class:`FitResult` of a fit, its check points included."""
     pairing, transform, adjustment = pairs.pairing, found.transform, stats.adjustment
     sigma0_apriori, rounds, ds = found.sigma0_apriori, stats.rounds, stats.ds
@@ -359,7 +371,7 @@ def _result(pairs: _Pairs, found: _Estimated, stats: _Statistics, source, target
 
 
 def checked_request(model: str, method: str, convention: str = "position_vector", *,
-                    fixed_scale: float | None = None, locked=()) -> ModelSpec:
+                    fixed_scale: float | None = None, locked: Iterable[str] = ()) -> ModelSpec:
     """The model spec of a fit request, after checking that model, method and convention
     go together (before any matching work is done).
 
@@ -396,7 +408,8 @@ def _error_model(source: PointSet, target: PointSet, pairing: Pairing) -> ErrorM
                       None if ct is None else ct[pairing.target_index])
 
 
-def centroid_parameters(param, cov: np.ndarray, transform) -> dict:
+def centroid_parameters(param: Linearisation, cov: np.ndarray, transform: Transform
+                        ) -> dict[str, object]:
     """Translation about the centroid of the measured points (Molodensky-Badekas):
     ``target = c + t_c + s R (source - c)``, with its standard deviations; ``param`` is
     linearised at ``transform``."""

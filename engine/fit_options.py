@@ -19,6 +19,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TypedDict, cast
 
 from .matching import Pairing
 from .statistical_tests import DEFAULT_ALPHA, DEFAULT_ALPHA0, DEFAULT_BETA0
@@ -69,7 +70,7 @@ class Observations:
         then run on the final, reweighted solution.
     """
 
-    units: dict | None = None
+    units: dict[str, str | None] | None = None
     use_weights: bool = True
     robust: str | None = None
 
@@ -104,7 +105,15 @@ class Tests:
 GROUPS = {"matching": Matching, "observations": Observations, "tests": Tests}
 
 
-def grouped(keywords: dict, **values) -> dict:
+class Groups(TypedDict):
+    """The three groups of a fit's arguments, as :func:`grouped` gives them."""
+
+    matching: Matching
+    observations: Observations
+    tests: Tests
+
+
+def grouped(keywords: dict[str, object], **values: object) -> Groups:
     """The three groups, ``{"matching": Matching, "observations": ..., "tests": ...}``,
     from the group ``values`` given (None: its defaults) and the groups' fields given as
     flat ``keywords``.
@@ -116,7 +125,7 @@ def grouped(keywords: dict, **values) -> dict:
         value of the wrong type (mistakes of the calling code, as Python's own).
     """
     rest = dict(keywords)
-    out = {}
+    out: dict[str, object] = {}
     for name, kind in GROUPS.items():
         fields = [f.name for f in dataclasses.fields(kind)]
         flat = {k: rest.pop(k) for k in fields if k in rest}
@@ -132,4 +141,4 @@ def grouped(keywords: dict, **values) -> dict:
         out[name] = value
     if rest:
         raise TypeError(f"fit() got an unexpected keyword argument {sorted(rest)[0]!r}")
-    return out
+    return cast(Groups, out)  # each value checked against its group's type above

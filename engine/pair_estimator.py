@@ -13,6 +13,8 @@ from .solvers.affine import AffineParametrization
 from .solvers.estimate import estimate, point_weights
 from .solvers.gauss_helmert import ErrorModel, solve_gauss_helmert
 from .solvers.gauss_newton import SimilarityParametrization
+from .solvers.normal import Linearisation
+from .transform import Transform
 
 
 @dataclass
@@ -20,8 +22,8 @@ class Solution:
     """An estimate on the pairs: the transform, its linearisation for the statistics and
     the points' own weights (None, (n,), (n, 3), or blocks (n, d, d))."""
 
-    transform: object
-    param: object
+    transform: Transform
+    param: Linearisation
     weights: np.ndarray | None
 
 
@@ -31,10 +33,12 @@ class PairEstimator:
     by the Gauss-Helmert model with full 3x3 covariances. ``factor`` (robust weight
     factors per point) divides the points' covariances."""
 
-    def __init__(self, P, Q, w, errors: ErrorModel | None, spec: ModelSpec, method: str):
+    def __init__(self, P: np.ndarray, Q: np.ndarray, w: np.ndarray | None,
+                 errors: ErrorModel | None, spec: ModelSpec, method: str):
         self.P, self.Q, self.w, self.errors, self.spec, self.method = P, Q, w, errors, spec, method
 
-    def solve(self, keep=None, factor=None, start=None) -> Solution:
+    def solve(self, keep: np.ndarray | None = None, factor: np.ndarray | None = None,
+              start: Transform | None = None) -> Solution:
         P, Q, w, spec = self.P, self.Q, self.w, self.spec
         if keep is not None:
             P, Q, w = P[keep], Q[keep], None if w is None else w[keep]

@@ -12,8 +12,10 @@ Examples
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .errors import GeometryError, InputError
 from .transform import Transform
@@ -22,7 +24,7 @@ MAX_CONDITION = 1e12         # an affine matrix worse than this has no usable in
 
 
 def parameter_values(transform: Transform, model: str, convention: str = "position_vector",
-                     rotation_axes=(0, 1, 2)) -> dict:
+                     rotation_axes: Sequence[int] = (0, 1, 2)) -> dict[str, float]:
     """The reported parameters of ``transform`` as a flat dict of floats.
 
     Rotation entries are given only for the estimated axes (``rotation_axes``,
@@ -36,20 +38,20 @@ def parameter_values(transform: Transform, model: str, convention: str = "positi
         return vals
     if model == "helmert2d":
         return {"tx": float(transform.translation[0]), "ty": float(transform.translation[1]),
-                "angle_deg": transform.angle_deg, "scale": transform.scale,
-                "ds_ppm": transform.ds_ppm}
+                "angle_deg": transform.angle_deg, "scale": transform.scale,  # type: ignore[attr-defined]  # the model's transform
+                "ds_ppm": transform.ds_ppm}  # type: ignore[attr-defined]  # the model's transform
     vals = dict(zip(("tx", "ty", "tz"), map(float, transform.translation)))
     if model != "translation":
-        h = transform.helmert(convention)
-        opk = transform.opk_deg()
+        h = transform.helmert(convention)  # type: ignore[attr-defined]  # the model's transform
+        opk = transform.opk_deg()  # type: ignore[attr-defined]  # the model's transform
         for i in rotation_axes:
             key = ("rx_arcsec", "ry_arcsec", "rz_arcsec")[i]
             vals[key] = float(h[key])
         for i in rotation_axes:
             vals[("omega_deg", "phi_deg", "kappa_deg")[i]] = float(opk[i])
     if model == "similarity":
-        vals["scale"] = transform.scale
-        vals["ds_ppm"] = transform.ds_ppm
+        vals["scale"] = transform.scale  # type: ignore[attr-defined]  # the model's transform
+        vals["ds_ppm"] = transform.ds_ppm  # type: ignore[attr-defined]  # the model's transform
     return vals
 
 
@@ -73,7 +75,7 @@ def checked_inverse(transform: Transform) -> Transform:
     return transform.inverse()
 
 
-def transformed(transform: Transform, coords, *, label: str = "") -> np.ndarray:
+def transformed(transform: Transform, coords: ArrayLike, *, label: str = "") -> np.ndarray:
     """``transform`` applied to ``coords``, refusing results that are not finite numbers.
 
     Raises

@@ -13,8 +13,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import TYPE_CHECKING, overload
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from . import residual_columns
 from .checkpoints import CheckPoints
@@ -27,6 +29,11 @@ from .solvers.normal import point_blocks
 from .stats import point_redundancy, weight_blocks
 from .transform import Helmert2DTransform, SimilarityTransform, Transform
 from .units import factor
+
+if TYPE_CHECKING:
+    from .points import PointSet
+    from .robust import RobustInfo
+    from .solvers.normal import Linearisation
 
 CONVENTION_NOTE = (
     "target = s*R*source + t; residual = target - (s*R*source + t); "
@@ -98,7 +105,7 @@ class FitResult:
     std: dict
     standardized: np.ndarray
     outliers: np.ndarray
-    outlier_threshold: float
+    outlier_threshold: float | None
     unmatched_source: list
     unmatched_target: list
     convention: str = "position_vector"
@@ -125,11 +132,11 @@ class FitResult:
     snooping: dict | None = None                # rounds, first and final round's sigma0, test
     covariance: tuple = ((), None)              # (names, matrix) of the reported values
     centroid: dict | None = None                # Molodensky-Badekas translation
-    robust: dict | None = None                  # method, constant, iterations, weights
-    units: dict | None = None                   # measured, reference, results (unit names)
+    robust: RobustInfo | None = None            # method, constant, iterations, weights
+    units: dict[str, str | None] | None = None  # measured, reference, results (unit names)
     check: CheckPoints = field(default_factory=CheckPoints.none)  # left out of the fit
     _standardized_components: np.ndarray | None = None
-    _parametrization: object = None             # for the precision of transformed points
+    _parametrization: Linearisation | None = None  # for the precision of transformed points
     _qxx: np.ndarray | None = None
     _weights: np.ndarray | None = None
     _value_jacobian: np.ndarray | None = None  # d value / d theta, rows as covariance names
@@ -176,12 +183,12 @@ class FitResult:
         units = self.units or {}
         return factor(units.get("measured"), units.get("reference"))
 
-    def measured_points(self, points):
+    def measured_points(self, points: PointSet) -> PointSet:
         """``points`` of the measured system as :meth:`moved` takes their coordinates (a
         site calibration puts columns titled lat, lon into its CRS's axis order)."""
         return points
 
-    def moved(self, coords, *, label: str = "") -> np.ndarray:
+    def moved(self, coords: ArrayLike, *, label: str = "") -> np.ndarray:
         """Measured coordinates, as given (in the measured unit), in the reference system."""
         return transformed(self.transform, np.asarray(coords, dtype=float)
                            * self.measured_unit_factor, label=label)
@@ -212,7 +219,8 @@ class FitResult:
                 "note": "reference -> measured; parameters in the reference unit, the matrix "
                         "gives measured coordinates in their own unit"}
 
-    def transformed_precision(self, coords, variances=None) -> list[dict]:
+    def transformed_precision(self, coords: np.ndarray, variances: ArrayLike | None = None
+                              ) -> list[dict]:
         """``sx, sy, sz`` and the horizontal error ellipse of ``transform(coords)``, from the
         parameters' covariance and the points' own variances (sigma², optional)."""
         if self._parametrization is None or self._parameter_cov is None:
@@ -367,7 +375,11 @@ def _nan_list(a) -> list | None:
     return None if a is None else np.asarray(a, dtype=float).tolist()
 
 
-def finite_or_none(obj):
+@overload
+def finite_or_none(obj: dict) -> dict: ...
+@overload
+def finite_or_none(obj: object) -> object: ...
+def finite_or_none(obj: object) -> object:
     """Replace NaN/inf by None (recursively) and numpy scalars by plain Python values,
     for strict JSON and for spreadsheet cells.
 

@@ -37,10 +37,16 @@ Examples
 """
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import TYPE_CHECKING, TypedDict
+
 import numpy as np
 
 from .errors import InputError
 from .stats import adjust
+
+if TYPE_CHECKING:
+    from .pair_estimator import Solution
 
 HUBER_K = 1.5
 DANISH_C = 2.0
@@ -48,6 +54,19 @@ MAX_ROUNDS = 50
 METHODS = ("huber", "danish")
 # 1 / Phi^-1(3/4): the MAD of a normal sample times this estimates its sigma
 MAD_CONSISTENCY = 1.482602218505602
+
+
+class RobustInfo(TypedDict):
+    """What :func:`reweighted` reports of its estimate (the JSON's ``robust``)."""
+
+    method: str
+    constant: float
+    iterations: int
+    weights: np.ndarray
+    scale: float | None
+    scale_source: str
+    test_quantity: str
+    note: str
 
 
 def huber_weights(e: np.ndarray, k: float = HUBER_K) -> np.ndarray:
@@ -73,8 +92,9 @@ def robust_scale(u: np.ndarray) -> float:
     return MAD_CONSISTENCY * float(np.median(a)) if len(a) else float("nan")
 
 
-def reweighted(solve, first, kind: str, sigma0_apriori: float | None = None,
-               lambda0: float = 17.07):
+def reweighted(solve: Callable[..., Solution], first: Solution, kind: str,
+               sigma0_apriori: float | None = None, lambda0: float = 17.07
+               ) -> tuple[Solution, RobustInfo]:
     """Robust estimate.
 
     Parameters
@@ -104,8 +124,8 @@ def reweighted(solve, first, kind: str, sigma0_apriori: float | None = None,
         tests = adjust(solution.param, solution.weights, sigma0_apriori=1.0, lambda0=lambda0,
                        factor=factor)
         if sigma0_apriori is None:
-            scale = robust_scale(tests.w)
-        if not scale > 0:
+            scale = robust_scale(tests.w)  # type: ignore[arg-type]  # a full adjustment has w
+        if not scale > 0:  # type: ignore[operator]  # sigma0_apriori or the robust scale
             break
         e = np.sqrt(np.nan_to_num(tests.point_statistic, nan=0.0)) / scale  # per dimension
         new = np.maximum(weigh(e), 1e-12)
@@ -116,7 +136,7 @@ def reweighted(solve, first, kind: str, sigma0_apriori: float | None = None,
             break
     if scale is None or not scale > 0:
         scale = sigma0_apriori
-    info = {"method": kind, "constant": HUBER_K if kind == "huber" else DANISH_C,
+    info: RobustInfo = {"method": kind, "constant": HUBER_K if kind == "huber" else DANISH_C,
             "iterations": rounds, "weights": factor, "scale": scale,
             "scale_source": "sigma0_apriori" if sigma0_apriori is not None else "MAD",
             "test_quantity": "e = sqrt(v_k' Qvv_k^-1 v_k / d) / scale",

@@ -35,8 +35,10 @@ Examples
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import TypedDict
 
 import numpy as np
 
@@ -46,11 +48,20 @@ from .geometry import check_geometry
 from .models import ModelSpec
 from .pair_estimator import PairEstimator, Solution
 from .solvers.estimate import point_weights
-from .stats import adjust
+from .stats import Adjustment, adjust
 
 DEFAULT_ALPHA = 0.05
 DEFAULT_ALPHA0 = 0.001
 DEFAULT_BETA0 = 0.80
+
+
+class SnoopingTests(TypedDict):
+    """The critical values and verdicts :func:`snooping` gives."""
+
+    w_kind: str
+    w_critical: float
+    point_critical: float
+    outlier: np.ndarray
 
 # The quantiles come from scipy.special (scipy.stats computes them with the same
 # functions, but importing it takes three times as long).
@@ -167,7 +178,7 @@ class Snooping:
     refits: int = 0     # rounds re-estimated (re-linearised)
 
     @classmethod
-    def single(cls, adjustment, tests) -> Snooping:
+    def single(cls, adjustment: Adjustment, tests: SnoopingTests) -> Snooping:
         """One round: the full adjustment's tests."""
         n = len(adjustment.residuals)
         stats = (adjustment.sigma0, adjustment.vtpv, adjustment.dof)
@@ -175,7 +186,7 @@ class Snooping:
                    np.asarray(adjustment.point_statistic, dtype=float).copy(),
                    np.full(n, tests["point_critical"]), np.ones(n, dtype=int), stats, stats)
 
-    def summary(self, sigma0_apriori, alpha) -> dict:
+    def summary(self, sigma0_apriori: float | None, alpha: float) -> dict[str, object]:
         """The first and the final round's sigma0 and global test (for the JSON)."""
         def one(number, stats):
             sigma0, vtpv, dof = stats
@@ -186,8 +197,9 @@ class Snooping:
                 "final_round": one(self.rounds, self.final)}
 
 
-def _iterative_snooping(estimator: PairEstimator, spec, solution: Solution, adjustment, tests,
-                        sigma0_apriori, alpha0, beta0) -> Snooping:
+def _iterative_snooping(estimator: PairEstimator, spec: ModelSpec, solution: Solution,
+                        adjustment: Adjustment, tests: SnoopingTests,
+                        sigma0_apriori: float | None, alpha0: float, beta0: float) -> Snooping:
     """Baarda's data snooping of the fit (:func:`snooping_rounds`), each round's
     adjustment from :class:`SnoopingRounds`; a round whose points no longer determine
     the model ends it."""
@@ -211,8 +223,9 @@ def _iterative_snooping(estimator: PairEstimator, spec, solution: Solution, adju
     return out
 
 
-def snooping_rounds(adjustment, tests, dims: int, alpha0: float, beta0: float,
-                    without) -> Snooping:
+def snooping_rounds(adjustment: Adjustment, tests: SnoopingTests, dims: int, alpha0: float,
+                    beta0: float, without: Callable[[int, np.ndarray], Adjustment | None]
+                    ) -> Snooping:
     """Baarda's data snooping, one point at a time: the point with the largest rejected
     test is flagged, the test is repeated without it, until no test rejects. The result
     keeps every point (flagged, never removed); each point keeps the statistics of the
@@ -285,7 +298,8 @@ class SnoopingRounds:
     the round is a refit on the points kept, which becomes the new linearisation."""
 
     def __init__(self, estimator: PairEstimator, spec: ModelSpec, solution: Solution,
-                 adjustment, sigma0_apriori, lambda0: float, step: str | None = None):
+                 adjustment: Adjustment, sigma0_apriori: float | None, lambda0: float,
+                 step: str | None = None):
         self.estimator = estimator
         self.sigma0_apriori, self.lambda0 = sigma0_apriori, lambda0
         step = SNOOPING_STEP if step is None else step
@@ -296,7 +310,7 @@ class SnoopingRounds:
                       and _least_squares(estimator) else None)
         self.downdates = self.refits = 0
 
-    def without(self, k: int, keep: np.ndarray):
+    def without(self, k: int, keep: np.ndarray) -> Adjustment:
         """The adjustment of the points ``keep`` (the current ones without ``k``)."""
         if self.state is not None:
             tolerance = downdate.RELINEARISE_TOLERANCE
@@ -341,7 +355,7 @@ def _least_squares(estimator: PairEstimator) -> bool:
             or (estimator.w is not None and np.ndim(estimator.w) == 2))
 
 
-def snooping(adjustment, dims: int, alpha0: float, beta0: float) -> dict:
+def snooping(adjustment: Adjustment, dims: int, alpha0: float, beta0: float) -> SnoopingTests:
     """Critical values and verdicts of data snooping for an adjustment."""
     apriori = adjustment.sigma0_apriori is not None
     dof = adjustment.dof

@@ -19,12 +19,19 @@ Examples
 """
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Literal, overload
 
 import numpy as np
 
 from .solvers.gauss_newton import equilibrated_inverse
 from .solvers.normal import Linearisation, moment_normal_matrix, point_blocks
+
+if TYPE_CHECKING:
+    from .transform import Transform
+
+ValuesOf = Callable[["Transform"], dict[str, float]]  # a transform's reported values
 
 
 @dataclass
@@ -59,14 +66,14 @@ class Adjustment:
     sigma0: float
     cov: np.ndarray
     standardized: np.ndarray
+    qxx: np.ndarray
+    redundancy: np.ndarray
+    point_statistic: np.ndarray
+    residuals: np.ndarray
     vtpv: float = float("nan")
-    qxx: np.ndarray | None = None
-    redundancy: np.ndarray | None = None
-    w: np.ndarray | None = None
-    point_statistic: np.ndarray | None = None
+    w: np.ndarray | None = None  # None, as mdb, in a round that only tests the points
     mdb: np.ndarray | None = None
     sigma0_apriori: float | None = None
-    residuals: np.ndarray | None = None
 
 
 def adjust(param: Linearisation, weights: np.ndarray | None, *, sigma0_apriori: float | None = None,
@@ -117,7 +124,7 @@ def statistics_of(v: np.ndarray, jacobian_pc: np.ndarray, G: np.ndarray | None,
     w = observation_weights(weights, n, dims)
     dof = n * dims - u
     if blocks:
-        vtpv = float(np.einsum("ki,kij,kj->", v, weights, v))
+        vtpv = float(np.einsum("ki,kij,kj->", v, weights, v))  # type: ignore[arg-type]  # blocks: given
     else:
         vtpv = float(np.einsum("ij,ij->", v, v) if weights is None else np.sum(w * v * v))
     sigma0 = float(np.sqrt(vtpv / dof)) if dof > 0 else float("nan")
@@ -135,7 +142,7 @@ def statistics_of(v: np.ndarray, jacobian_pc: np.ndarray, G: np.ndarray | None,
     hat_blocks = _hat_blocks(jacobian_pc, G, Qxx, dims)
     for rows in point_blocks(n):
         if blocks:
-            _block_statistics(hat_blocks(rows), rows, v[rows], own[rows], sigma0, scale0,
+            _block_statistics(hat_blocks(rows), rows, v[rows], own[rows], sigma0, scale0,  # type: ignore[index]  # blocks: given
                               lambda0, out, quad, None if factor is None else factor[rows])
             continue
         wr = w.T if len(w) == 1 else np.ascontiguousarray(w[rows].T)
@@ -169,7 +176,7 @@ def point_redundancy(redundancy: np.ndarray) -> np.ndarray:
     return np.nansum(redundancy, axis=1)
 
 
-def observation_weights(weights, n: int, dims: int) -> np.ndarray:
+def observation_weights(weights: np.ndarray | None, n: int, dims: int) -> np.ndarray:
     """Weights per observation, shape (n, dims), from one per point or one per axis (the
     diagonal of block weights); without weights a single row of ones (1, dims) that
     broadcasts."""
@@ -181,7 +188,7 @@ def observation_weights(weights, n: int, dims: int) -> np.ndarray:
     return np.repeat(w[:, None], dims, axis=1) if w.ndim == 1 else w[:, :dims]
 
 
-def weight_blocks(weights, n: int, dims: int) -> np.ndarray:
+def weight_blocks(weights: np.ndarray | None, n: int, dims: int) -> np.ndarray:
     """Weights as a d x d matrix per point (n, d, d), from any layout (None: identity).
 
     Examples
@@ -360,8 +367,20 @@ def _quadratic_inverse(Q: dict, v: np.ndarray) -> np.ndarray:
         return np.where(ok, num / np.where(ok, det, 1.0), np.nan)
 
 
-def propagate(values_of, param, cov: np.ndarray, angular: dict, *, full: bool = False,
-              exact: dict | None = None, names=None):
+@overload
+def propagate(values_of: ValuesOf, param: Linearisation, cov: np.ndarray,
+              angular: dict[str, float], *, full: Literal[False] = False,
+              exact: dict[str, np.ndarray] | None = None, names: list[str] | None = None
+              ) -> dict[str, float]: ...
+@overload
+def propagate(values_of: ValuesOf, param: Linearisation, cov: np.ndarray,
+              angular: dict[str, float], *, full: Literal[True],
+              exact: dict[str, np.ndarray] | None = None, names: list[str] | None = None
+              ) -> tuple[dict[str, float], list[str], np.ndarray, np.ndarray]: ...
+def propagate(values_of: ValuesOf, param: Linearisation, cov: np.ndarray,
+              angular: dict[str, float], *, full: bool = False,
+              exact: dict[str, np.ndarray] | None = None, names: list[str] | None = None
+              ) -> dict[str, float] | tuple[dict[str, float], list[str], np.ndarray, np.ndarray]:
     """Standard deviations of derived values by linear propagation.
 
     Parameters
@@ -407,7 +426,9 @@ def propagate(values_of, param, cov: np.ndarray, angular: dict, *, full: bool = 
     return (std, names, C, D) if full else std
 
 
-def value_jacobian(values_of, param, names, angular, exact: dict | None = None) -> np.ndarray:
+def value_jacobian(values_of: ValuesOf, param: Linearisation, names: Sequence[str],
+                   angular: dict[str, float], exact: dict[str, np.ndarray] | None = None
+                   ) -> np.ndarray:
     """``d value / d theta`` for the named values: the rows known exactly (``exact``,
     the translation's and the scale's), central differences for the rest."""
     u = param.n_params

@@ -37,6 +37,9 @@ class Linearisation(Protocol):
     @property
     def jacobian_pc(self) -> np.ndarray: ...  # where the Jacobian is taken (pc, or corrected)
     mu_p: np.ndarray        # their centroid
+    @property
+    def base(self) -> Transform: ...  # the estimate linearised about (theta = 0)
+    extent: float           # the largest centred coordinate (the lever arm of an angle)
 
     def residuals(self, theta: np.ndarray, rows: Rows = slice(None)) -> np.ndarray: ...
     def jacobian(self, theta: np.ndarray, rows: Rows = slice(None)) -> np.ndarray: ...
