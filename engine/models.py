@@ -10,6 +10,7 @@ Examples
 """
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -53,7 +54,8 @@ class ModelSpec:
     locked: tuple = ()
 
     @classmethod
-    def build(cls, name: str, fixed_scale: float | None = None, locked=()) -> ModelSpec:
+    def build(cls, name: str, fixed_scale: float | None = None, locked: Iterable[str] = ()
+              ) -> ModelSpec:
         """Validate the combination and return the spec."""
         if name not in MODELS:
             raise InputError(f"unknown model {name!r}: choose one of {', '.join(MODELS)}")

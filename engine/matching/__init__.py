@@ -16,6 +16,9 @@ from __future__ import annotations
 
 import math
 import numbers
+from collections.abc import Iterable
+
+import numpy as np
 
 from ..errors import InputError, MatchError
 from ..models import ModelSpec
@@ -41,7 +44,8 @@ __all__ = ["MATCH_MODES", "Pairing", "find_pairs", "match_by_distance", "match_b
 
 
 def find_pairs(source: PointSet, target: PointSet, mode: str = "name", *,
-               spec: ModelSpec | None = None, known=(), tolerance: float | None = None,
+               spec: ModelSpec | None = None, known: Iterable[tuple[str, str]] = (),
+               tolerance: float | None = None,
                seed: int = 0, ignore_case: bool = False) -> Pairing:
     """Pair the points of ``source`` and ``target`` by ``mode``.
 
@@ -103,4 +107,4 @@ def _known_pairs(source, target, known, ignore_case) -> Pairing:
         s_idx.append(i)
         t_idx.append(j)
         how.append("known")
-    return Pairing(s_idx, t_idx, how, mode="distance")
+    return Pairing(np.asarray(s_idx), np.asarray(t_idx), how, mode="distance")

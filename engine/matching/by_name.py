@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import re
 import unicodedata
+from collections.abc import Iterable, Sequence
 from operator import methodcaller
 
 import numpy as np
@@ -48,7 +49,8 @@ def name_key(name: str, ignore_case: bool) -> str:
     return unicodedata.normalize("NFC", text)
 
 
-def near_misses(source_names, target_names) -> list[tuple[str, str, str]]:
+def near_misses(source_names: Iterable[str], target_names: Iterable[str]
+                ) -> list[tuple[str, str, str]]:
     """Pairs (measured, reference, kind) of names that are not equal but nearly: equal
     once trimmed, case-folded, in NFC and without invisible characters (kind ``case``),
     or once leading zeros of numbers are dropped too (``zeros``: P7 and P07)."""
@@ -82,7 +84,7 @@ def _shown(name: str, other: str) -> str:
     return ascii(name) if same_look else repr(name)
 
 
-def near_miss_text(pairs, ignore_case: bool) -> str:
+def near_miss_text(pairs: Sequence[tuple[str, str, str]], ignore_case: bool) -> str:
     """What to say of near-miss name pairs (see :func:`near_misses`)."""
     def listed(kind):
         shown = [f"{_shown(s, t)} / {_shown(t, s)}" for s, t, k in pairs if k == kind]
@@ -101,7 +103,7 @@ def near_miss_text(pairs, ignore_case: bool) -> str:
     return "; ".join(parts)
 
 
-def name_keys(names, ignore_case: bool) -> tuple:
+def name_keys(names: Iterable[str], ignore_case: bool) -> tuple[str, ...]:
     """:func:`name_key` of each name; ASCII names (the usual ones) at C speed.
 
     Examples

@@ -34,6 +34,7 @@ from ..geometry import check_geometry, spacing
 from ..models import ModelSpec
 from ..points import PointSet
 from ..solvers import solve_affine, solve_closed_form
+from ..transform import Transform
 from .by_name import match_by_name
 from .pairing import Pairing
 
@@ -51,7 +52,7 @@ def default_tolerance(target: np.ndarray) -> float:
     return TOLERANCE_SHARE * spacing(target)
 
 
-def quick_fit(P: np.ndarray, Q: np.ndarray, spec: ModelSpec):
+def quick_fit(P: np.ndarray, Q: np.ndarray, spec: ModelSpec) -> Transform:
     """Closed-form estimate of ``spec`` on paired coordinates (no statistics)."""
     check_geometry(P, None, spec)
     if spec.name == "affine":
@@ -76,7 +77,8 @@ def noise_floor(ds: np.ndarray, n_params: int, dims: int = 3) -> float:
 
 
 def nearest_pairs(moved: np.ndarray, target: np.ndarray, threshold: float,
-                  free_source=None, free_target=None):
+                  free_source: np.ndarray | None = None, free_target: np.ndarray | None = None
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """One-to-one pairs of target points with their nearest moved source point.
 
     Each target point takes its nearest moved source point closer than
@@ -127,7 +129,7 @@ def _rivals(moved, T, s, t, free_s, free_t, threshold: float, sigma: float) -> d
 
     d = np.linalg.norm(T[t] - moved[s], axis=1)
     reach = np.minimum(np.sqrt(d * d + 2 * np.log(RIVAL_ODDS) * sigma * sigma), threshold)
-    found = {}
+    found: dict[int, tuple[int, ...]] = {}
     for left, points, near, other in ((left_t, T, moved[s], 0), (left_s, moved, T[t], 1)):
         ids = np.flatnonzero(left)
         if not len(ids):
@@ -158,7 +160,8 @@ CHANCE_NOTED = 0.01   # chance pairs expected at the threshold worth a note
 CHANCE_REACH = 4.0    # the unpaired points' density is counted within this many thresholds
 
 
-def expected_chance_pairs(moved, T, free_s, free_t, threshold: float) -> float:
+def expected_chance_pairs(moved: np.ndarray, T: np.ndarray, free_s: np.ndarray,
+                          free_t: np.ndarray, threshold: float) -> float:
     """How many pairs the points left unpaired would form by chance within ``threshold``.
 
     A point with no partner (an outlier, a point the other set lacks) pairs with any

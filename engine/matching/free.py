@@ -51,7 +51,7 @@ from ..geometry import spacing
 from ..models import ModelSpec
 from ..points import PointSet
 from ..solvers.closed_form import optimal_rotations
-from ..transform import SimilarityTransform
+from ..transform import SimilarityTransform, Transform
 from .distance import TOLERANCE_SHARE, match_by_distance, nearest_pairs, noise_floor, quick_fit
 from .pairing import Pairing
 
@@ -183,7 +183,7 @@ def match_free(source: PointSet, target: PointSet, spec: ModelSpec, *,
         # quadruples; the transforms found map reference to measured
         ratio = math.sqrt(s_lo * s_hi)
         search = _Search(S, T, tol * ratio, 1.0 / s_hi, 1.0 / s_lo, spec, rng, meas_tree,
-                         meas_radius)
+                         meas_radius)  # type: ignore[arg-type]  # n < m: the radius is found
     else:
         search = _Search(T, S, tol, s_lo, s_hi, spec, rng, ref_tree, ref_radius)
     search.run(confidence, max_samples)
@@ -474,7 +474,8 @@ def _distinct_solutions(hypotheses, S, T, tol, spec: ModelSpec, best: int):
     """
     strong = sorted((h for h in hypotheses if h[0] >= 0.7 * best), key=lambda h: -h[0])
     probes = S[_spread_indices(S)]
-    clusters = []  # (consensus size, rms, transform, probe positions)
+    # (consensus size, rms, transform, probe positions, residual lengths)
+    clusters: list[tuple[int, float, Transform, np.ndarray, np.ndarray]] = []
     for _, transform in strong:
         if _seen(transform(probes), clusters, tol):
             continue

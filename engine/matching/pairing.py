@@ -9,9 +9,14 @@ Examples
 """
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from ..points import PointSet
 
 
 @dataclass
@@ -52,8 +57,9 @@ class Pairing:
         return len(self.source_index)
 
     @classmethod
-    def with_unmatched(cls, source, target, source_index, target_index, how, mode,
-                       notes=()) -> Pairing:
+    def with_unmatched(cls, source: PointSet, target: PointSet, source_index: np.ndarray,
+                       target_index: np.ndarray, how: list[str], mode: str,
+                       notes: Iterable[str] = ()) -> Pairing:
         """Build a pairing and list the points of both sets left without a partner."""
         def left_over(points, index):
             alone = np.ones(len(points), dtype=bool)
