@@ -19,6 +19,7 @@ Examples
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -26,6 +27,9 @@ from .matching.by_name import name_keys
 from .name_index import NameIndex
 from .points import PointSet
 from .transform import Transform
+
+if TYPE_CHECKING:
+    from .site.pipeline import SiteTransform
 
 
 @dataclass
@@ -93,7 +97,7 @@ def check_pairs(source_all: PointSet, target_all: PointSet, source_used: PointSe
     return si, at[si]
 
 
-def check_points(transform: Transform, source_all: PointSet, target_all: PointSet,
+def check_points(transform: Transform | SiteTransform, source_all: PointSet, target_all: PointSet,
                  source_used: PointSet, target_used: PointSet, *,
                  ignore_case: bool = False, dims: int = 3) -> CheckPoints:
     """The check points of a fit: in both tables, and left out of it in one of them.

@@ -22,8 +22,10 @@ coordfit.engine.errors.InputError: the parameter file's rotation_matrix is not a
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .errors import InputError
 from .models import MODELS
@@ -33,12 +35,15 @@ from .rotations import CONVENTIONS
 from .transform import Helmert2DTransform, SimilarityTransform, Transform
 from .units import factor
 
+if TYPE_CHECKING:
+    from .site.pipeline import StoredPipeline
+
 ORTHONORMAL_TOL = 1e-9       # |R^T R - I|: a stored matrix keeps 15 digits
 AGREE_TOL = 1e-8             # relative agreement of the other views with the counting block
 _FIX = "use the parameters as coordfit wrote them, unedited"
 
 
-def transform_from_dict(data) -> Transform:
+def transform_from_dict(data: object) -> Transform | StoredPipeline:
     """Rebuild and check the transform of a ``coordfit fit`` JSON object.
 
     Raises
@@ -96,7 +101,8 @@ PRECISION_PARAMETERS = {
 }
 
 
-def stored_precision(data: dict, coords, variances=None) -> list[dict] | None:
+def stored_precision(data: dict, coords: ArrayLike, variances: ArrayLike | None = None
+                     ) -> list[dict] | None:
     """``sx, sy, sz`` and error ellipses of points transformed with a fit's JSON object,
     from its ``covariance`` block (None when the file has none)."""
 
@@ -234,11 +240,11 @@ def _check_views(data: dict, transform: Transform, model: str) -> None:
                 expected[key] = _elementwise(data[key], view().tolist())
         q = data.get("quaternion")
         if q is not None:
-            ref = transform.quaternion()
-            got = _listed(q)
-            if len(got) == 4 and all(_agrees(g, -r) for g, r in zip(got, ref)):
-                ref = -ref  # q and -q are the same rotation
-            expected["quaternion"] = _elementwise(q, ref.tolist())
+            q_ref = transform.quaternion()
+            q_got = _listed(q)
+            if len(q_got) == 4 and all(_agrees(g, -r) for g, r in zip(q_got, q_ref)):
+                q_ref = -q_ref  # q and -q are the same rotation
+            expected["quaternion"] = _elementwise(q, q_ref.tolist())
     params = data.get("parameters")
     if isinstance(params, dict):
         ref = parameter_values(transform, model, convention)

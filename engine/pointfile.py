@@ -89,7 +89,7 @@ def read_point_table(path: str | Path, notes: list | None = None, *,
     _note_commented_points(lines[:first], label, notes)
     content = [ln for ln in lines[first:] if ln.strip()]
     separator = named or detect_separator(content)
-    rows = [[] for _ in range(first)]
+    rows: list[list[str]] = [[] for _ in range(first)]
     for number, ln in enumerate(lines[first:], start=first + 1):
         rows.append(split_line(ln, separator, label, number) if ln.strip() else [])
     if first == len(rows):  # nothing but comments and blank lines: refused there

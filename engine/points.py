@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .errors import InputError
 from .name_index import NameIndex
@@ -224,8 +225,10 @@ class PointSet:
 
     # ------------------------------------------------------------------ builders
     @classmethod
-    def from_array(cls, coords, names: Iterable | None = None, weights=None,
-                   label: str = "", sigmas=None, covariances=None) -> PointSet:
+    def from_array(cls, coords: ArrayLike, names: Iterable | None = None,
+                   weights: ArrayLike | None = None, label: str = "",
+                   sigmas: ArrayLike | None = None, covariances: ArrayLike | None = None
+                   ) -> PointSet:
         """Build from an (n, 3) array; names default to ``P1 .. Pn``; ``sigmas`` (one per
         point) give absolute weights ``1 / sigma**2``, ``weights`` relative ones;
         ``covariances`` (n, 3, 3) give each point's full covariance (absolute).
@@ -243,7 +246,7 @@ class PointSet:
             sigmas = np.sqrt(np.abs(np.einsum("kii->ki", covariances)))
         if sigmas is not None:  # one per point, or (n, 3) per axis
             weights = 1.0 / np.asarray(sigmas, dtype=float) ** 2
-        return cls(names=tuple(names), coords=coords, weights=weights, label=label,
+        return cls(names=tuple(names), coords=coords, weights=weights, label=label,  # type: ignore[arg-type]  # __post_init__ makes it an array
                    from_sigmas=sigmas is not None, covariance=covariances)
 
     @classmethod
@@ -327,6 +330,7 @@ class PointSet:
         has_header = start > lead
         width_limit = (max_fields if not has_header else
                        (_used_width(rows[lead]) if max_fields else None))
+        weights: list[float | list[float | None] | None]  # per point: one, per axis, or none
         names, coords, weights, line_numbers = [], [], [], []
         if "weight" in columns and "sigma" in columns:
             raise InputError("the table has both a Sigma and a Weight column: keep one of them "
@@ -424,7 +428,7 @@ def _is_blank_row(row) -> bool:
     return all(c is None or (isinstance(c, str) and not c.strip()) for c in row)
 
 
-def is_excel_error(cell) -> bool:
+def is_excel_error(cell: object) -> bool:
     """True for the text of an Excel error cell (``#N/A``, ``#VALUE!``, ...)."""
     return isinstance(cell, str) and cell.strip().upper() in EXCEL_ERRORS
 
@@ -473,10 +477,10 @@ def _title_parts(title) -> tuple[str, str | None]:
     ``"Sigma [mm]"`` -> ``("sigma", "mm")``, ``"Use?"`` -> ``("use", None)``."""
     text = str(title).strip().lower() if title is not None else ""
     found = _TITLE.match(text)
-    return found["title"].strip(), found["unit"].strip() if found["unit"] is not None else None
+    return found["title"].strip(), found["unit"].strip() if found["unit"] is not None else None  # type: ignore[index]  # the pattern matches any text
 
 
-def header_key(title) -> str | None:
+def header_key(title: object) -> str | None:
     """The column a header title names (``name``, ``x``, ``sigma``, ...), or None.
 
     A title may end in ``?`` or ``:``, and carry a unit in brackets (``Sigma [mm]``, on
@@ -557,8 +561,8 @@ def _check_filled(values: list, lines: list, key: str, label) -> None:
                      source=label or None, row=blank[0], column=column)
 
 
-def column_layout(first: list, *, label: str = "", row: int = 1,
-                  positional=POSITIONAL) -> tuple[dict, int]:
+def column_layout(first: Sequence[object], *, label: str = "", row: int = 1,
+                  positional: Sequence[str] = POSITIONAL) -> tuple[dict[str, int], int]:
     """Column positions, and 1 if ``first`` is a header row else 0.
 
     A row is a header when its X, Y and Z cells hold no numbers and no Excel
@@ -726,7 +730,7 @@ def _read_covariances(row, columns, keys, axis_weights, label, line, decimal) ->
     return out
 
 
-def use_flag(cell, *, source: str = "", row: int | None = None) -> bool:
+def use_flag(cell: object, *, source: str = "", row: int | None = None) -> bool:
     """True unless the Use cell says N (no, FALSE, 0).
 
     Examples
@@ -735,7 +739,7 @@ def use_flag(cell, *, source: str = "", row: int | None = None) -> bool:
     (False, True, True)
     """
     if is_excel_error(cell):
-        raise InputError(f"the cell holds the Excel error {cell.strip()}: enter Y or N",
+        raise InputError(f"the cell holds the Excel error {str(cell).strip()}: enter Y or N",
                          source=source or None, row=row, column="Use")
     if isinstance(cell, bool):
         return cell

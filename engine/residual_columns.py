@@ -20,10 +20,16 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .stats import UNCONTROLLED_REDUNDANCY
+
+if TYPE_CHECKING:
+    from .checkpoints import CheckPoints
+    from .result import FitResult
+    from .site.result import SiteResult
 
 FRONT_ENDS = ("json", "text", "sheet", "function")
 EVERYWHERE = FRONT_ENDS
@@ -80,20 +86,20 @@ class ResidualColumn:
             return None
         return len(self.number_format.partition(".")[2])
 
-    def column(self, result, settings: dict | None = None) -> list:
+    def column(self, result: FitResult, settings: dict | None = None) -> list:
         """The column's values for the common points of ``result`` (None where absent)."""
         if self.present is not None and not self.present(result):
             return [None] * result.n_common
         return list(self.values(result, settings or {}))
 
-    def check_column(self, check, settings: dict | None = None) -> list:
+    def check_column(self, check: CheckPoints, settings: dict | None = None) -> list:
         """The column's values for the check points (None where a check point has none)."""
         if self.check is None:
             return [None] * len(check)
         return list(self.check(check, settings or {}))
 
 
-def verdicts(result) -> list:
+def verdicts(result: FitResult) -> list[str]:
     """Per common point: ``outlier`` (flagged by the test), ``uncontrolled`` (redundancy
     too small, or untestable), else ``ok``; blank without reliability numbers."""
     if result.redundancy is None:
@@ -101,7 +107,7 @@ def verdicts(result) -> list:
     r = result.point_redundancy
     stat = result.point_statistic
     return ["outlier" if result.outliers[k] else
-            "uncontrolled" if not np.isfinite(stat[k]) or r[k] < UNCONTROLLED_REDUNDANCY
+            "uncontrolled" if not np.isfinite(stat[k]) or r[k] < UNCONTROLLED_REDUNDANCY  # type: ignore[index]  # given with the redundancy
             else "ok" for k in range(result.n_common)]
 
 
@@ -130,7 +136,7 @@ def _has_reliability(r) -> bool:
     return r.redundancy is not None
 
 
-def point_criticals(r) -> list:
+def point_criticals(r: FitResult) -> list[float]:
     """Per common point: the critical value of the point test its verdict rests on (the
     round of data snooping that rejected it; else the final round's)."""
     if r.point_test_critical is None:
@@ -154,19 +160,21 @@ def _vertical(name: str) -> Callable:
     return lambda r, s: np.asarray(getattr(r.vertical_fit, name), dtype=float).tolist()
 
 
-def vertical_criticals(r) -> list:
+def vertical_criticals(r: SiteResult) -> list[float]:
     """Per common point: the critical value of the vertical point test its vertical
     verdict rests on (the round that rejected it, else the final round's)."""
     v = r.vertical_fit
+    assert v is not None, "a result without a vertical adjustment has no vertical column"
     if v.point_test_critical is None:
         return [v.point_critical] * r.n_common
     return [float(c) for c in v.point_test_critical]
 
 
-def vertical_verdicts(r) -> list:
+def vertical_verdicts(r: SiteResult) -> list[str]:
     """Per common point, the vertical adjustment's verdict: ``outlier``,
     ``uncontrolled`` (redundancy too small, or untestable) or ``ok``."""
     v = r.vertical_fit
+    assert v is not None, "a result without a vertical adjustment has no vertical column"
     return ["outlier" if v.outliers[k] else
             "uncontrolled" if not np.isfinite(v.point_statistic[k])
             or v.redundancy[k] < UNCONTROLLED_REDUNDANCY else "ok" for k in range(r.n_common)]
@@ -267,7 +275,8 @@ def shown_in(front_end: str, columns: Sequence[ResidualColumn] | None = None) ->
     return [c for c in (COLUMNS if columns is None else columns) if front_end in c.shown]
 
 
-def table(result, front_end: str, settings: dict | None = None, *, check: bool = False
+def table(result: FitResult, front_end: str, settings: dict | None = None, *,
+          check: bool = False
           ) -> tuple[list, list]:
     """(columns, rows) of ``front_end``'s residual table: a row per common point (with
     ``check``, a row per check point instead); a :attr:`ResidualColumn.model_only`
@@ -283,7 +292,7 @@ def table(result, front_end: str, settings: dict | None = None, *, check: bool =
     return columns, [[col[k] for col in data] for k in range(n)]
 
 
-def json_rows(result, *, check: bool = False) -> list[dict]:
+def json_rows(result: FitResult, *, check: bool = False) -> list[dict]:
     """The JSON residual rows (check points: the columns a check point has)."""
     columns = [c for c in shown_in("json")
                if (c.check is not None if check else c.present is None or c.present(result))]

@@ -18,12 +18,17 @@ Examples
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..errors import InputError
 from ..points import PointSet
+
+if TYPE_CHECKING:
+    from pyproj import CRS
 
 
 def _pyproj():
@@ -32,7 +37,7 @@ def _pyproj():
     return pyproj
 
 
-def measured_crs(text: str):
+def measured_crs(text: str) -> CRS:
     """The geographic CRS of the ``measured_crs`` setting, 3D (ellipsoidal heights).
 
     Raises
@@ -50,7 +55,7 @@ def measured_crs(text: str):
     return crs if len(crs.axis_info) == 3 else crs.to_3d()
 
 
-def _known_crs(text: str, setting: str, what: str, suggestion: str):
+def _known_crs(text: str, setting: str, what: str, suggestion: str) -> CRS:
     """The CRS pyproj makes of ``text``, or an error naming ``setting``."""
     pyproj = _pyproj()
     try:
@@ -60,12 +65,12 @@ def _known_crs(text: str, setting: str, what: str, suggestion: str):
                          f"{what}", hint=((setting, suggestion),)) from None
 
 
-def lat_first(crs) -> bool:
+def lat_first(crs: CRS) -> bool:
     """Whether the CRS's first axis is the latitude (EPSG's geographic CRSs are)."""
     return crs.axis_info[0].direction.lower() == "north"
 
 
-def datum_name(crs) -> str:
+def datum_name(crs: CRS) -> str:
     """The name of a CRS's datum (or datum ensemble)."""
     datum = crs.datum
     return datum.name if datum is not None else crs.name
@@ -89,7 +94,7 @@ class Projection:
 
     setting: str
     steps: tuple
-    geodetic: object
+    geodetic: CRS
     name: str
 
     @property
@@ -104,7 +109,7 @@ def _num(x) -> str:
     return repr(float(x) + 0.0)
 
 
-def projection_of(text: str, measured, *, centre: tuple) -> Projection:
+def projection_of(text: str, measured: CRS, *, centre: tuple) -> Projection:
     """The projection of the ``projection`` setting.
 
     Parameters
@@ -125,7 +130,7 @@ def projection_of(text: str, measured, *, centre: tuple) -> Projection:
     if text.strip().lower() == "local":
         e = measured.ellipsoid
         step = (f"+proj=tmerc +lat_0={_num(centre[0])} +lon_0={_num(centre[1])} +k=1 "
-                f"+x_0=0 +y_0=0 +a={_num(e.semi_major_metre)} +rf={_num(e.inverse_flattening)}")
+                f"+x_0=0 +y_0=0 +a={_num(e.semi_major_metre)} +rf={_num(e.inverse_flattening)}")  # type: ignore[union-attr]  # a geographic CRS has one
         return Projection("local", (step,), measured,
                           f"local transverse Mercator at {centre[0]:.6f}, {centre[1]:.6f}")
     crs = _known_crs(text, "projection", "a projected CRS such as EPSG:25832, or local", "local")
@@ -140,7 +145,7 @@ def projection_of(text: str, measured, *, centre: tuple) -> Projection:
         raise InputError(f"setting projection is {text!r}: PROJ gives no plain conversion from "
                          f"its geographic CRS ({to_grid.definition}); give another projected "
                          "CRS, or local", hint=(("projection", "local"),))
-    return Projection(text.strip(), tuple(steps[1:]), geodetic.to_3d(), crs.name)
+    return Projection(text.strip(), tuple(steps[1:]), geodetic.to_3d(), crs.name)  # type: ignore[union-attr]  # a projected CRS has one
 
 
 def _steps(definition: str) -> list:
@@ -152,7 +157,8 @@ def _steps(definition: str) -> list:
     plus = ["+" + t.lstrip("+") for t in tokens]
     if plus[0] != "+proj=pipeline":
         return [" ".join(plus)]
-    steps, current = [], []
+    steps: list[str] = []
+    current: list[str] = []
     for t in plus[1:]:
         if t == "+step":
             if current:
@@ -183,7 +189,8 @@ class DatumChange:
     warning: str | None
 
 
-def datum_change(measured, projection: Projection, bounds=None) -> DatumChange:
+def datum_change(measured: CRS, projection: Projection,
+                 bounds: tuple[float, float, float, float] | None = None) -> DatumChange:
     """The datum transformation PROJ picks from the measured CRS to the projection's: the
     most accurate one available over ``bounds`` (west, south, east, north in degrees).
 
@@ -249,7 +256,7 @@ def geoid_step(path: str) -> str:
     return f"+proj=vgridshift +grids={path} +multiplier=-1"
 
 
-def run_steps(steps, coords: np.ndarray, *, label: str = "") -> np.ndarray:
+def run_steps(steps: Sequence[str], coords: np.ndarray, *, label: str = "") -> np.ndarray:
     """Run PROJ steps (a pipeline, forward) on an (n, 3) array; no steps: a copy."""
     pyproj = _pyproj()
     coords = np.array(coords, dtype=float)
@@ -261,7 +268,7 @@ def run_steps(steps, coords: np.ndarray, *, label: str = "") -> np.ndarray:
     return np.column_stack([x, y, z])
 
 
-def check_geographic(ps: PointSet, crs, *, setting: str = "measured_crs",
+def check_geographic(ps: PointSet, crs: CRS, *, setting: str = "measured_crs",
                      numbered: bool = False) -> None:
     """Refuse coordinates that cannot be latitude and longitude in ``crs``'s axis order
     (``numbered``: name a point by its position, for coordinates given without rows).
@@ -293,7 +300,7 @@ def check_geographic(ps: PointSet, crs, *, setting: str = "measured_crs",
                              hint=((setting, None),))
 
 
-def in_axis_order(ps: PointSet, crs) -> PointSet:
+def in_axis_order(ps: PointSet, crs: CRS) -> PointSet:
     """``ps`` with latitude and longitude in ``crs``'s axis order: a table whose columns
     were titled lat, lon (x latitude, y longitude, :attr:`PointSet.lat_lon_titled`) has
     them swapped for a CRS that holds longitude first; any other table is as given.

@@ -27,7 +27,9 @@ Examples
 """
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -49,6 +51,7 @@ from ..stats import adjust
 from ..transform import Helmert2DTransform
 from . import vertical as vert
 from .crs import (
+    Projection,
     check_geographic,
     datum_change,
     geoid_grid,
@@ -60,17 +63,21 @@ from .crs import (
 from .pipeline import SiteTransform
 from .result import SiteResult, VerticalFit
 
+if TYPE_CHECKING:
+    from pyproj import CRS
+
 FIT_OPTIONS = ("method", "use_weights", "convention", "outlier_threshold", "sigma0_apriori",
                "alpha", "alpha0", "beta0", "robust", "fixed_scale", "locked")
 
 
 def fit_site(measured: PointSet, reference: PointSet, *, crs: str, projection: str = "local",
              vertical: str = "plane", geoid: str | None = None, match: str = "name",
-             known=(), tolerance: float | None = None, seed: int = 0,
-             ignore_case: bool = False, pairing: Pairing | None = None,
+             known: Iterable[tuple[str, str]] = (), tolerance: float | None = None,
+             seed: int = 0, ignore_case: bool = False, pairing: Pairing | None = None,
              max_scale_ppm: float | None = None, max_slope_ppm: float | None = None,
-             units: dict | None = None, every: tuple[PointSet, PointSet] | None = None,
-             notes=(), **options) -> SiteResult:
+             units: dict[str, str | None] | None = None,
+             every: tuple[PointSet, PointSet] | None = None, notes: Sequence[str] = (),
+             **options: Any) -> SiteResult:  # the settings of fit() and the vertical ones
     """Calibrate a site: geographic ``measured`` points onto the grid ``reference``.
 
     Parameters
@@ -158,7 +165,7 @@ def fit_site(measured: PointSet, reference: PointSet, *, crs: str, projection: s
         plane.notes.append(f"robust estimation ({options['robust']}) is the horizontal "
                            "adjustment's; the vertical one is least squares with data snooping")
     T = SiteTransform(geographic_crs, parts.projection, parts.datum_steps, grid,
-                      plane.transform, vertical, () if vfit is None else vfit.theta,
+                      plane.transform, vertical, () if vfit is None else vfit.theta,  # type: ignore[arg-type]  # a helmert2d fit's
                       parts.slopes if vfit is None else vfit.origin)
     check = None
     if every is not None:
@@ -171,9 +178,9 @@ def fit_site(measured: PointSet, reference: PointSet, *, crs: str, projection: s
 
 
 def site_pairs(measured: PointSet, reference: PointSet, *, crs: str, projection: str = "local",
-               match: str = "name", known=(), tolerance: float | None = None, seed: int = 0,
-               ignore_case: bool = False, fixed_scale: float | None = None,
-               locked=()) -> Pairing:
+               match: str = "name", known: Iterable[tuple[str, str]] = (),
+               tolerance: float | None = None, seed: int = 0, ignore_case: bool = False,
+               fixed_scale: float | None = None, locked: Iterable[str] = ()) -> Pairing:
     """The common points of a site calibration, found on the projected measured points."""
     geographic_crs = measured_crs(crs)
     measured = in_axis_order(measured, geographic_crs)
@@ -192,17 +199,18 @@ class _Parts:
 
     lonlat: np.ndarray
     slopes: vert.SlopeGeometry
-    projection: object
+    projection: Projection
     datum_steps: tuple
 
 
-def _centre(coords: np.ndarray, crs) -> tuple:
+def _centre(coords: np.ndarray, crs: CRS) -> tuple[float, float]:
     """Latitude, longitude of the centre of the points (degrees)."""
     lat, lon = (coords[:, 0], coords[:, 1]) if lat_first(crs) else (coords[:, 1], coords[:, 0])
     return float(np.mean(lat)), float(np.mean(lon))
 
 
-def _projected(measured: PointSet, crs, projection: str, grid, centre):
+def _projected(measured: PointSet, crs: CRS, projection: str, grid: str | None,
+               centre: tuple[float, float]) -> tuple[PointSet, _Parts, list[str]]:
     """The measured points projected (easting, northing, height for the vertical
     adjustment), what made them, and the warnings."""
     proj = projection_of(projection, crs, centre=centre)
@@ -210,7 +218,7 @@ def _projected(measured: PointSet, crs, projection: str, grid, centre):
     change = datum_change(crs, proj, (*lonlat_given[:, :2].min(axis=0),
                                       *lonlat_given[:, :2].max(axis=0)))
     e = proj.geodetic.ellipsoid
-    slopes = vert.SlopeGeometry(*centre, e.semi_major_metre, e.inverse_flattening)
+    slopes = vert.SlopeGeometry(*centre, e.semi_major_metre, e.inverse_flattening)  # type: ignore[union-attr]  # a geographic CRS has one
     probe = SiteTransform(crs, proj, change.steps, grid,
                           Helmert2DTransform(1.0, 0.0, 0.0, 0.0), "none", (), slopes)
     lonlat = probe.geographic(measured.coords)

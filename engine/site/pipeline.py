@@ -24,13 +24,22 @@ Examples
 """
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
+from typing import TYPE_CHECKING
+
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..errors import InputError
 from ..rotations import ARCSEC_PER_RAD
 from ..transform import Helmert2DTransform
 from .crs import Projection, geoid_step, lat_first, lat_lon_swapped, run_steps
 from .vertical import SlopeGeometry
+
+if TYPE_CHECKING:
+    from pyproj import CRS
+
+    from ..points import PointSet
 
 TO_RADIANS = "+proj=unitconvert +xy_in=deg +xy_out=rad"
 TO_DEGREES = "+proj=unitconvert +xy_in=rad +xy_out=deg"
@@ -65,8 +74,9 @@ class SiteTransform:
 
     kind = "site"
 
-    def __init__(self, crs, projection: Projection, datum_steps, geoid, horizontal:
-                 Helmert2DTransform, vertical: str, vertical_values, slopes: SlopeGeometry):
+    def __init__(self, crs: CRS, projection: Projection, datum_steps: Iterable[str],
+                 geoid: str | None, horizontal: Helmert2DTransform, vertical: str,
+                 vertical_values: Sequence[float] | np.ndarray, slopes: SlopeGeometry):
         self.crs = crs
         self.projection = projection
         self.datum_steps = tuple(datum_steps)
@@ -94,12 +104,12 @@ class SiteTransform:
         return self.horizontal.matrix
 
     @staticmethod
-    def lon_lat_first(crs, coords) -> np.ndarray:
+    def lon_lat_first(crs: CRS, coords: ArrayLike) -> np.ndarray:
         """Coordinates in ``crs``'s axis order as longitude, latitude, height."""
         c = np.array(coords, dtype=float).reshape(-1, 3)
         return c[:, [1, 0, 2]] if lat_first(crs) else c
 
-    def geographic(self, coords) -> np.ndarray:
+    def geographic(self, coords: ArrayLike) -> np.ndarray:
         """Longitude, latitude (degrees) in the projection's datum and the height the
         vertical adjustment works on (``h``, or ``h - N`` with a geoid)."""
         lonlat = run_steps(self.datum_steps, self.lon_lat_first(self.crs, coords))
@@ -116,7 +126,7 @@ class SiteTransform:
         u, v = self.slopes.arms(lonlat[:, 1], lonlat[:, 0])
         return self.dh + self.slope_n * u + self.slope_e * v
 
-    def apply(self, points) -> np.ndarray:
+    def apply(self, points: ArrayLike) -> np.ndarray:
         """Grid easting, northing, elevation of measured points (n, 3)."""
         lonlat = self.geographic(points)
         en = self.projected(lonlat)
@@ -126,7 +136,7 @@ class SiteTransform:
 
     __call__ = apply
 
-    def inverse_apply(self, points) -> np.ndarray:
+    def inverse_apply(self, points: ArrayLike) -> np.ndarray:
         """Measured latitude, longitude, height (the CRS's axis order) of grid points,
         by the pipeline run backwards."""
         import pyproj
@@ -201,7 +211,7 @@ class StoredPipeline:
         self.inverted = inverse
         self.lat_first = True
 
-    def measured_points(self, points):
+    def measured_points(self, points: PointSet) -> PointSet:
         """``points`` with columns titled lat, lon in the measured CRS's axis order (the
         parameter file's ``measured_axis_order``), as :meth:`apply` takes them."""
         if not points.lat_lon_titled or self.lat_first or self.inverted:
@@ -214,11 +224,11 @@ class StoredPipeline:
         ``vertical`` blocks agree with it (a file edited in one place is refused)."""
 
         text = data.get("proj_string")
-        stored = cls(text)
+        stored = cls(text)  # type: ignore[arg-type]  # refused there unless a pipeline string
         stored.lat_first = not str(data.get("measured_axis_order", "")).startswith("longitude")
         steps = {s.split()[0]: dict(t.lstrip("+").split("=", 1) for t in s.split()[1:]
                                     if "=" in t)
-                 for s in text.split("+step ")[1:]}
+                 for s in text.split("+step ")[1:]}  # type: ignore[union-attr]  # a string now
         h, v = data.get("horizontal") or {}, data.get("vertical") or {}
         helmert, offset = steps.get("+proj=helmert", {}), steps.get("+proj=vertoffset")
         want = [(helmert.get("x"), h.get("tx")), (helmert.get("y"), h.get("ty")),
@@ -231,7 +241,7 @@ class StoredPipeline:
                      (offset.get("slope_lon"), v.get("slope_lon_arcsec"))]
         for got, expected in want:
             try:
-                ok = np.isclose(float(got), float(expected), rtol=1e-9, atol=1e-9)
+                ok = bool(np.isclose(float(got), float(expected), rtol=1e-9, atol=1e-9))  # type: ignore[arg-type]  # None raises TypeError
             except (TypeError, ValueError):
                 ok = False
             if not ok:
@@ -240,7 +250,7 @@ class StoredPipeline:
                                  "fit wrote, unedited")
         return stored
 
-    def apply(self, points) -> np.ndarray:
+    def apply(self, points: ArrayLike) -> np.ndarray:
         import pyproj
 
         pts = np.array(points, dtype=float).reshape(-1, 3)

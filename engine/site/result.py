@@ -10,15 +10,23 @@ Examples
 """
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass, field, fields
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .. import residual_columns
 from ..errors import InputError
 from ..points import PointSet
 from ..result import FitResult, finite_or_none
 from .crs import check_geographic, in_axis_order, lat_first
+from .vertical import SlopeGeometry
+
+if TYPE_CHECKING:
+    from ..checkpoints import CheckPoints
+    from .pipeline import SiteTransform
 
 LIMIT_NOTES = {
     "scale": "|ds_ppm| of the horizontal adjustment against max_scale_ppm",
@@ -40,15 +48,15 @@ class VerticalFit:
     dof: int
     residuals: np.ndarray           # (n,) dV
     standardized: np.ndarray
-    redundancy: np.ndarray | None
+    redundancy: np.ndarray
     w: np.ndarray | None
-    point_statistic: np.ndarray | None
+    point_statistic: np.ndarray
     point_critical: float
     w_critical: float
     mdb: np.ndarray | None
     outliers: np.ndarray
     global_test: dict | None
-    origin: object                  # SlopeGeometry
+    origin: SlopeGeometry
     theta: np.ndarray               # dh and slopes (radians)
     parameter_cov: np.ndarray | None
     # data snooping: per point, the critical value of the round its verdict rests on
@@ -82,15 +90,18 @@ class SiteResult(FitResult):
         ``scale`` and ``slope`` verdicts (None where no limit is set).
     """
 
-    plane: FitResult | None = None
+    # always given (combine); the default only because the fields before it have one
+    plane: FitResult = None  # type: ignore[assignment]
     vertical_fit: VerticalFit | None = None
     limits: dict = field(default_factory=dict)
+    if TYPE_CHECKING:
+        transform: SiteTransform  # type: ignore[assignment]  # a site calibration's own
 
     @classmethod
-    def combine(cls, plane: FitResult, vfit: VerticalFit | None, transform, warnings=(), *,
-                max_scale_ppm: float | None = None,
-                max_slope_ppm: float | None = None, units: dict | None = None,
-                check=None) -> SiteResult:
+    def combine(cls, plane: FitResult, vfit: VerticalFit | None, transform: SiteTransform,
+                warnings: Iterable[str] = (), *, max_scale_ppm: float | None = None,
+                max_slope_ppm: float | None = None, units: dict[str, str | None] | None = None,
+                check: CheckPoints | None = None) -> SiteResult:
         """The site result of the two adjustments, with the job's ``units`` and ``check``
         points (:class:`~engine.checkpoints.CheckPoints`)."""
         base = {f.name: getattr(plane, f.name) for f in fields(FitResult)}
@@ -129,12 +140,12 @@ class SiteResult(FitResult):
     def measured_unit_factor(self) -> float:
         return 1.0  # degrees and metres: no unit conversion
 
-    def measured_points(self, points):
+    def measured_points(self, points: PointSet) -> PointSet:
         """``points`` with columns titled lat, lon in the measured CRS's axis order
         (:func:`engine.site.fit.in_axis_order`)."""
         return in_axis_order(points, self.transform.crs)
 
-    def moved(self, coords, *, label: str = "") -> np.ndarray:
+    def moved(self, coords: ArrayLike, *, label: str = "") -> np.ndarray:
         """Measured latitude, longitude, height (as given) on the grid."""
         coords = np.asarray(coords, dtype=float).reshape(-1, 3)
         check_geographic(PointSet.from_array(coords, label=label), self.transform.crs,
@@ -160,10 +171,11 @@ class SiteResult(FitResult):
     def inverse_parameters(self) -> dict | None:
         return self.plane.inverse_parameters()
 
-    def mdb_effect(self):
+    def mdb_effect(self) -> tuple[list, np.ndarray | None]:
         return self.plane.mdb_effect()
 
-    def transformed_precision(self, coords, variances=None) -> list[dict]:
+    def transformed_precision(self, coords: ArrayLike, variances: ArrayLike | None = None
+                              ) -> list[dict]:
         """``sx, sy`` and the ellipse from the horizontal adjustment, ``sz`` from the
         vertical one, at measured points as given (and their own variances)."""
         T = self.transform

@@ -23,9 +23,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..rotations import ARCSEC_PER_RAD
-from ..solvers.normal import PointDerivatives
+from ..solvers.normal import PointDerivatives, Rows
 
 MODES = ("plane", "shift", "none")
 PARAMETERS = {"plane": ("dh", "slope_n", "slope_e"), "shift": ("dh",), "none": ()}
@@ -41,7 +42,8 @@ class SlopeGeometry:
     rf: float
 
     @classmethod
-    def about(cls, lat, lon, a: float, rf: float, weights=None) -> SlopeGeometry:
+    def about(cls, lat: np.ndarray, lon: np.ndarray, a: float, rf: float,
+              weights: ArrayLike | None = None) -> SlopeGeometry:
         """The geometry with its origin at the (weighted) centre of the points."""
         w = None if weights is None else np.asarray(weights, dtype=float)
         return cls(float(np.average(lat, weights=w)), float(np.average(lon, weights=w)),
@@ -56,7 +58,7 @@ class SlopeGeometry:
         w = 1.0 - e2 * s * s
         return self.a * (1.0 - e2) / w ** 1.5, self.a / np.sqrt(w)
 
-    def arms(self, lat, lon) -> tuple[np.ndarray, np.ndarray]:
+    def arms(self, lat: ArrayLike, lon: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """The slopes' lever arms north ``rho0 (phi - phi0)`` and east
         ``nu0 (lam - lam0) cos(phi)``, metres."""
         rho, nu = self.radii
@@ -83,7 +85,8 @@ class VerticalParametrization(PointDerivatives):
 
     dims = 1
 
-    def __init__(self, arms, misclosure, mode: str, theta0):
+    def __init__(self, arms: tuple[np.ndarray, np.ndarray], misclosure: ArrayLike, mode: str,
+                 theta0: ArrayLike):
         u, v = arms
         self.pc = np.column_stack([u, v, np.zeros(len(u))])
         self.mu_p = np.zeros(3)
@@ -94,7 +97,7 @@ class VerticalParametrization(PointDerivatives):
         self.extent = 1.0
 
     @property
-    def n_params(self) -> int:
+    def n_params(self) -> int:  # type: ignore[override]  # read-only: follows the mode
         return len(self.internal_names)
 
     def design(self, pc: np.ndarray) -> np.ndarray:
@@ -102,21 +105,22 @@ class VerticalParametrization(PointDerivatives):
         ones = np.ones((len(pc), 1))
         return np.hstack([ones, pc[:, :2]]) if self.mode == "plane" else ones
 
-    def residuals(self, theta, rows=slice(None)) -> np.ndarray:
+    def residuals(self, theta: np.ndarray, rows: Rows = slice(None)) -> np.ndarray:
         A = self.design(self.pc[rows])
         return (self.misclosure[rows] - A @ (self.theta0 + theta))[:, None]
 
-    def jacobian(self, theta, rows=slice(None)) -> np.ndarray:
+    def jacobian(self, theta: np.ndarray, rows: Rows = slice(None)) -> np.ndarray:
         return self.jacobian_at(theta, self.pc[rows])
 
-    def jacobian_at(self, theta, pc: np.ndarray) -> np.ndarray:
+    def jacobian_at(self, theta: np.ndarray, pc: np.ndarray) -> np.ndarray:
         return -self.design(np.asarray(pc, dtype=float))[:, None, :]
 
-    def transform(self, theta):
+    def transform(self, theta: np.ndarray) -> np.ndarray:
         return self.theta0 + theta
 
 
-def solve(arms, misclosure, weights, mode: str) -> np.ndarray:
+def solve(arms: tuple[np.ndarray, np.ndarray], misclosure: ArrayLike,
+          weights: ArrayLike | None, mode: str) -> np.ndarray:
     """The weighted least-squares offset (and slopes) of ``misclosure``."""
     param = VerticalParametrization(arms, misclosure, mode, np.zeros(len(PARAMETERS[mode])))
     A = param.design(param.pc)
@@ -126,7 +130,8 @@ def solve(arms, misclosure, weights, mode: str) -> np.ndarray:
     return theta
 
 
-def reported(theta, cov, mode: str) -> tuple[dict, dict, np.ndarray]:
+def reported(theta: np.ndarray, cov: np.ndarray | None, mode: str
+             ) -> tuple[dict, dict, np.ndarray]:
     """The reported values (``dh``, slopes in arc-seconds and ppm), their standard
     deviations, and the covariance of ``(dh, slope_n_ppm, slope_e_ppm)``."""
     full = np.zeros(3)
