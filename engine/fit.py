@@ -308,7 +308,7 @@ def _statistics(pairs: _Pairs, found: _Estimated, target, spec: ModelSpec, conve
 
     residuals = _full_residuals(adjustment.residuals)
     ds = np.sqrt(np.einsum("ij,ij->i", residuals[:, :spec.dims], residuals[:, :spec.dims]))
-    z = _largest_standardized(adjustment.standardized)
+    z = _largest_standardized(adjustment.standardized)  # type: ignore[arg-type]  # a full adjustment's
     rounds = Snooping.single(adjustment, verdicts)
     warnings = []
     if tests.outlier_threshold is None:

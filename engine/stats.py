@@ -65,13 +65,13 @@ class Adjustment:
     dof: int
     sigma0: float
     cov: np.ndarray
-    standardized: np.ndarray
+    standardized: np.ndarray | None  # None, as w and mdb, in a round that only tests
     qxx: np.ndarray
     redundancy: np.ndarray
     point_statistic: np.ndarray
     residuals: np.ndarray
     vtpv: float = float("nan")
-    w: np.ndarray | None = None  # None, as mdb, in a round that only tests the points
+    w: np.ndarray | None = None
     mdb: np.ndarray | None = None
     sigma0_apriori: float | None = None
 

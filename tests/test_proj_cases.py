@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from coordfit import engine
+from coordfit.engine.units import proj_unit
 
 from helpers import load_json
 
@@ -70,3 +71,13 @@ def test_helmert2d_recovered(case, method):
     assert result.to_dict()["helmert2d"]["proj_theta_arcsec"] == pytest.approx(p["theta"],
                                                                                  abs=1e-5)
     assert result.dof == 2 * 12 - 4
+
+
+def test_a_proj_unit_is_its_name_or_its_factor_and_a_blank_one_is_refused():
+    # PROJ's unitconvert names: us-ft for the US survey foot, metres per unit for a unit
+    # PROJ has no name for; a blank unit (no unit given) has none, and says so
+    assert proj_unit("survey_ft") == "us-ft"
+    assert proj_unit("µm") == "1e-06"
+    with pytest.raises(engine.InputError, match="^a blank unit has no PROJ name: give a unit "
+                                                "such as m or ft$"):
+        proj_unit("  ")
