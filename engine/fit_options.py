@@ -46,7 +46,7 @@ class Matching:
     """
 
     match: str = "name"
-    known: Sequence = ()
+    known: Sequence[tuple[str, str]] = ()
     tolerance: float | None = None
     seed: int = 0
     ignore_case: bool = False

@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING, Literal, overload
 import numpy as np
 
 from .solvers.gauss_newton import equilibrated_inverse
-from .solvers.normal import Linearisation, moment_normal_matrix, point_blocks
+from .solvers.normal import Linearisation, LinearModel, moment_normal_matrix, point_blocks
 
 if TYPE_CHECKING:
     from .transform import Transform
@@ -76,7 +76,7 @@ class Adjustment:
     sigma0_apriori: float | None = None
 
 
-def adjust(param: Linearisation, weights: np.ndarray | None, *, sigma0_apriori: float | None = None,
+def adjust(param: LinearModel, weights: np.ndarray | None, *, sigma0_apriori: float | None = None,
            lambda0: float = 17.07, factor: np.ndarray | None = None) -> Adjustment:
     """Statistics of ``param`` at ``theta = 0`` (its base estimate).
 

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 import numbers
-from collections.abc import Iterable
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -44,7 +44,7 @@ __all__ = ["MATCH_MODES", "Pairing", "find_pairs", "match_by_distance", "match_b
 
 
 def find_pairs(source: PointSet, target: PointSet, mode: str = "name", *,
-               spec: ModelSpec | None = None, known: Iterable[tuple[str, str]] = (),
+               spec: ModelSpec | None = None, known: Sequence[tuple[str, str]] = (),
                tolerance: float | None = None,
                seed: int = 0, ignore_case: bool = False) -> Pairing:
     """Pair the points of ``source`` and ``target`` by ``mode``.

@@ -72,7 +72,7 @@ FIT_OPTIONS = ("method", "use_weights", "convention", "outlier_threshold", "sigm
 
 def fit_site(measured: PointSet, reference: PointSet, *, crs: str, projection: str = "local",
              vertical: str = "plane", geoid: str | None = None, match: str = "name",
-             known: Iterable[tuple[str, str]] = (), tolerance: float | None = None,
+             known: Sequence[tuple[str, str]] = (), tolerance: float | None = None,
              seed: int = 0, ignore_case: bool = False, pairing: Pairing | None = None,
              max_scale_ppm: float | None = None, max_slope_ppm: float | None = None,
              units: dict[str, str | None] | None = None,
@@ -178,7 +178,7 @@ def fit_site(measured: PointSet, reference: PointSet, *, crs: str, projection: s
 
 
 def site_pairs(measured: PointSet, reference: PointSet, *, crs: str, projection: str = "local",
-               match: str = "name", known: Iterable[tuple[str, str]] = (),
+               match: str = "name", known: Sequence[tuple[str, str]] = (),
                tolerance: float | None = None, seed: int = 0, ignore_case: bool = False,
                fixed_scale: float | None = None, locked: Iterable[str] = ()) -> Pairing:
     """The common points of a site calibration, found on the projected measured points."""

@@ -25,28 +25,37 @@ CHUNK = 1 << 15
 Rows = slice | np.ndarray  # the points a residual or Jacobian block is taken for
 
 
-class Linearisation(Protocol):
-    """What the statistics use of a model's linearisation at its estimate, and nothing
-    more: both parametrizations (:class:`~engine.solvers.gauss_newton.
-    SimilarityParametrization`, :class:`~engine.solvers.affine.AffineParametrization`)
-    provide it, so :mod:`engine.stats` needs no solver's internals."""
+class LinearModel(Protocol):
+    """What an adjustment's statistics (:func:`engine.stats.adjust`) and the normal
+    equations read of a linear(ised) model: its residuals and Jacobian blocks at the
+    points they are taken at. The site calibration's vertical adjustment is one, with
+    no transformation of points."""
 
     @property
     def n_params(self) -> int: ...
     pc: np.ndarray          # centred source coordinates (n, 3)
     @property
     def jacobian_pc(self) -> np.ndarray: ...  # where the Jacobian is taken (pc, or corrected)
-    mu_p: np.ndarray        # their centroid
-    @property
-    def base(self) -> Transform: ...  # the estimate linearised about (theta = 0)
-    extent: float           # the largest centred coordinate (the lever arm of an angle)
 
     def residuals(self, theta: np.ndarray, rows: Rows = slice(None)) -> np.ndarray: ...
     def jacobian(self, theta: np.ndarray, rows: Rows = slice(None)) -> np.ndarray: ...
     def jacobian_at(self, theta: np.ndarray, pc: np.ndarray) -> np.ndarray: ...
+    def base_blocks(self) -> np.ndarray: ...
+
+
+class Linearisation(LinearModel, Protocol):
+    """What the statistics use of a model's linearisation at its estimate, and nothing
+    more: both parametrizations (:class:`~engine.solvers.gauss_newton.
+    SimilarityParametrization`, :class:`~engine.solvers.affine.AffineParametrization`)
+    provide it, so :mod:`engine.stats` needs no solver's internals."""
+
+    mu_p: np.ndarray        # the centroid of the source points
+    @property
+    def base(self) -> Transform: ...  # the estimate linearised about (theta = 0)
+    extent: float           # the largest centred coordinate (the lever arm of an angle)
+
     def transform(self, theta: np.ndarray) -> Transform: ...
     def point_jacobian(self, X: np.ndarray) -> np.ndarray: ...
-    def base_blocks(self) -> np.ndarray: ...
     def take_jacobian_at(self, pc: np.ndarray) -> None: ...
 
 
@@ -103,7 +112,7 @@ class PointDerivatives:
         return self.point_jacobian(np.zeros((1, 3)))[0]
 
 
-def affine_blocks(param: Linearisation | PointDerivatives, theta: np.ndarray) -> np.ndarray:
+def affine_blocks(param: LinearModel | PointDerivatives, theta: np.ndarray) -> np.ndarray:
     """The Jacobian's coefficient blocks: ``J_k = G_0 + sum_j p_kj G_j`` for the centred
     source point ``p_k`` (every model here is affine in it), shape (4, dims, u)."""
     unit = np.vstack([np.zeros(3), np.eye(3)])
@@ -111,7 +120,7 @@ def affine_blocks(param: Linearisation | PointDerivatives, theta: np.ndarray) ->
     return np.concatenate([J[:1], J[1:] - J[:1]])
 
 
-def moment_normal_matrix(param: Linearisation, theta: np.ndarray, weights: np.ndarray | None,
+def moment_normal_matrix(param: LinearModel, theta: np.ndarray, weights: np.ndarray | None,
                          blocks: np.ndarray | None = None) -> np.ndarray:
     """``N = J^T P J`` from the weighted moments of the centred source points.
 
@@ -158,7 +167,7 @@ def moment_normal_matrix(param: Linearisation, theta: np.ndarray, weights: np.nd
     return np.einsum("ifg,fiu,giv->uv", Ms, G, G)
 
 
-def dense_normal_equations(param: Linearisation, theta: np.ndarray, weights: np.ndarray | None
+def dense_normal_equations(param: LinearModel, theta: np.ndarray, weights: np.ndarray | None
                            ) -> tuple[np.ndarray, np.ndarray, float]:
     """``N = J^T P J``, ``g = J^T P v`` and ``v^T P v`` from the Jacobian, block by block."""
     n, u = len(param.pc), param.n_params
