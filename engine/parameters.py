@@ -15,7 +15,7 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from .errors import GeometryError, InputError
 from .transform import Transform
@@ -75,7 +75,8 @@ def checked_inverse(transform: Transform) -> Transform:
     return transform.inverse()
 
 
-def transformed(transform: Transform, coords: ArrayLike, *, label: str = "") -> np.ndarray:
+def transformed(transform: Transform, coords: ArrayLike, *, label: str = ""
+                ) -> NDArray[np.float64]:
     """``transform`` applied to ``coords``, refusing results that are not finite numbers.
 
     Raises

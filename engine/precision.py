@@ -17,7 +17,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 if TYPE_CHECKING:
     from .solvers.normal import Linearisation
@@ -25,7 +25,8 @@ if TYPE_CHECKING:
 
 
 def transformed_covariance(param: Linearisation, cov: np.ndarray, transform: Transform,
-                           X: ArrayLike, variances: ArrayLike | None = None) -> np.ndarray:
+                           X: ArrayLike, variances: ArrayLike | None = None
+                           ) -> NDArray[np.float64]:
     """Covariance (n, 3, 3) of ``transform(X)``; ``variances`` of the points' own errors
     (sigma², (n,) isotropic, (n, 3) per axis or (n, 3, 3) full), or None for error-free
     points."""
@@ -40,7 +41,7 @@ def transformed_covariance(param: Linearisation, cov: np.ndarray, transform: Tra
     return C
 
 
-def own_covariance(A: np.ndarray, variances: ArrayLike) -> np.ndarray:
+def own_covariance(A: np.ndarray, variances: ArrayLike) -> NDArray[np.float64]:
     """``A Σ_x Aᵀ`` (n, 3, 3) for the points' own variances, isotropic (n,), per axis (n, 3)
     or full covariances (n, 3, 3)."""
     var = np.asarray(variances, dtype=float)
@@ -51,7 +52,8 @@ def own_covariance(A: np.ndarray, variances: ArrayLike) -> np.ndarray:
     return np.einsum("ij,kj,lj->kil", A, var, A)
 
 
-def ellipse(C: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def ellipse(C: np.ndarray
+            ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """Semi-axes and azimuth (degrees from +Y, clockwise) of the horizontal 1-sigma ellipse."""
     sxx, syy, sxy = C[:, 0, 0], C[:, 1, 1], C[:, 0, 1]
     mean, diff = (sxx + syy) / 2, (sxx - syy) / 2

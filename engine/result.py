@@ -16,7 +16,7 @@ from functools import cached_property
 from typing import TYPE_CHECKING, overload
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from . import residual_columns
 from .checkpoints import CheckPoints
@@ -188,7 +188,7 @@ class FitResult:
         site calibration puts columns titled lat, lon into its CRS's axis order)."""
         return points
 
-    def moved(self, coords: ArrayLike, *, label: str = "") -> np.ndarray:
+    def moved(self, coords: ArrayLike, *, label: str = "") -> NDArray[np.float64]:
         """Measured coordinates, as given (in the measured unit), in the reference system."""
         return transformed(self.transform, np.asarray(coords, dtype=float)
                            * self.measured_unit_factor, label=label)
@@ -247,7 +247,7 @@ class FitResult:
         return None if self.redundancy is None else point_redundancy(self.redundancy)
 
     @cached_property
-    def dh(self) -> np.ndarray:
+    def dh(self) -> NDArray[np.float64]:
         """Horizontal residual lengths ``sqrt(dX² + dY²)``."""
         return np.hypot(self.residuals[:, 0], self.residuals[:, 1])
 

@@ -27,7 +27,7 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 ARCSEC_PER_RAD = 180.0 / np.pi * 3600.0
 CONVENTIONS = ("position_vector", "coordinate_frame")
@@ -41,13 +41,13 @@ def _rotation():
     return Rotation
 
 
-def skew(v: Sequence[float] | np.ndarray) -> np.ndarray:
+def skew(v: Sequence[float] | np.ndarray) -> NDArray[np.float64]:
     """Cross-product matrix: ``skew(v) @ u == np.cross(v, u)``."""
     a, b, c = v
     return np.array([[0.0, -c, b], [c, 0.0, -a], [-b, a, 0.0]])
 
 
-def cross_sum(M: np.ndarray) -> np.ndarray:
+def cross_sum(M: np.ndarray) -> NDArray[np.float64]:
     """``sum_i a_i x b_i`` from ``M = sum_i a_i b_i^T`` (a 3x3 matrix of sums).
 
     Examples
@@ -59,14 +59,14 @@ def cross_sum(M: np.ndarray) -> np.ndarray:
     return np.array([M[1, 2] - M[2, 1], M[2, 0] - M[0, 2], M[0, 1] - M[1, 0]])
 
 
-def rodrigues_to_matrix(abc: ArrayLike) -> np.ndarray:
+def rodrigues_to_matrix(abc: ArrayLike) -> NDArray[np.float64]:
     """Rotation matrix from Rodrigues parameters (Li et al. 2015, eq. 3-4)."""
     S = skew(np.asarray(abc, dtype=float))
     eye = np.eye(3)
-    return np.linalg.solve(eye - S, eye + S)
+    return np.linalg.solve(eye - S, eye + S)  # type: ignore[return-value]  # float64 in, float64 out
 
 
-def matrix_to_rodrigues(R: ArrayLike) -> np.ndarray:
+def matrix_to_rodrigues(R: ArrayLike) -> NDArray[np.float64]:
     """Rodrigues parameters ``tan(angle/2) * axis``; ``inf`` entries at 180 degrees."""
     w, x, y, z = matrix_to_quaternion(R)
     if w < 1e-15:
@@ -74,14 +74,14 @@ def matrix_to_rodrigues(R: ArrayLike) -> np.ndarray:
     return np.array([x, y, z]) / w
 
 
-def matrix_to_quaternion(R: ArrayLike) -> np.ndarray:
+def matrix_to_quaternion(R: ArrayLike) -> NDArray[np.float64]:
     """Unit quaternion ``(w, x, y, z)`` with ``w >= 0``."""
     x, y, z, w = _rotation().from_matrix(R).as_quat()
     q = np.array([w, x, y, z])
     return -q if w < 0 else q
 
 
-def matrix_to_axis_angle(R: ArrayLike) -> tuple[np.ndarray, float]:
+def matrix_to_axis_angle(R: ArrayLike) -> tuple[NDArray[np.float64], float]:
     """Unit axis and angle in degrees (0..180); the axis is +Z for no rotation."""
     rv = _rotation().from_matrix(R).as_rotvec()
     angle = float(np.linalg.norm(rv))
@@ -89,13 +89,13 @@ def matrix_to_axis_angle(R: ArrayLike) -> tuple[np.ndarray, float]:
     return axis, float(np.degrees(angle))
 
 
-def axis_angle_to_matrix(axis: ArrayLike, angle_deg: float) -> np.ndarray:
+def axis_angle_to_matrix(axis: ArrayLike, angle_deg: float) -> NDArray[np.float64]:
     """Rotation of ``angle_deg`` about ``axis`` (right-hand rule)."""
     axis = np.asarray(axis, dtype=float)
     return _rotation().from_rotvec(axis / np.linalg.norm(axis) * np.radians(angle_deg)).as_matrix()
 
 
-def rotvec_to_matrix(rv: Sequence[float] | np.ndarray) -> np.ndarray:
+def rotvec_to_matrix(rv: Sequence[float] | np.ndarray) -> NDArray[np.float64]:
     """Rotation matrix of a rotation vector (axis times angle in radians), by Rodrigues'
     formula ``I + sin(a)/a K + (1 - cos(a))/a^2 K^2`` with ``K = [rv]x``; near zero the
     series of both factors keeps it exact to rounding.
@@ -120,18 +120,18 @@ def rotvec_to_matrix(rv: Sequence[float] | np.ndarray) -> np.ndarray:
     return np.eye(3) + s * K + c * (K @ K)
 
 
-def opk_deg_to_matrix(omega: float, phi: float, kappa: float) -> np.ndarray:
+def opk_deg_to_matrix(omega: float, phi: float, kappa: float) -> NDArray[np.float64]:
     """``R = M.T = Rx(omega) Ry(phi) Rz(kappa)`` (Fu et al.), angles in degrees."""
     return _rotation().from_euler("XYZ", [omega, phi, kappa], degrees=True).as_matrix()
 
 
-def matrix_to_opk_deg(R: ArrayLike) -> np.ndarray:
+def matrix_to_opk_deg(R: ArrayLike) -> NDArray[np.float64]:
     """Omega, phi, kappa in degrees (phi in [-90, 90], the others in (-180, 180])."""
     return _euler_xyz(R, degrees=True)
 
 
 def helmert_to_matrix(rx: float, ry: float, rz: float,
-                      convention: str = "position_vector") -> np.ndarray:
+                      convention: str = "position_vector") -> NDArray[np.float64]:
     """Exact rotation matrix of Helmert angles given in arc-seconds."""
     _check_convention(convention)
     angles = np.array([rx, ry, rz], dtype=float) / ARCSEC_PER_RAD
@@ -139,7 +139,7 @@ def helmert_to_matrix(rx: float, ry: float, rz: float,
     return R if convention == "position_vector" else R.T
 
 
-def matrix_to_helmert(R: ArrayLike, convention: str = "position_vector") -> np.ndarray:
+def matrix_to_helmert(R: ArrayLike, convention: str = "position_vector") -> NDArray[np.float64]:
     """Helmert angles ``rx, ry, rz`` in arc-seconds, by the exact formula.
 
     Examples
@@ -154,7 +154,7 @@ def matrix_to_helmert(R: ArrayLike, convention: str = "position_vector") -> np.n
     return _euler_xyz(M, degrees=False) * ARCSEC_PER_RAD
 
 
-def _euler_xyz(R, degrees: bool) -> np.ndarray:
+def _euler_xyz(R, degrees: bool) -> NDArray[np.float64]:
     """Angles ``a, b, c`` with ``R = Rx(a) Ry(b) Rz(c)``, rebuilding ``R`` to rounding.
 
     ``a`` comes from the third column; ``b`` and ``c`` from ``Rx(-a) R = Ry(b) Rz(c)``,
@@ -182,7 +182,7 @@ def _euler_xyz(R, degrees: bool) -> np.ndarray:
 GIMBAL_COS = 1e-6  # |cos b| below this: the outer angles are not separable
 
 
-def euler_xyz_rates(R: ArrayLike) -> np.ndarray | None:
+def euler_xyz_rates(R: ArrayLike) -> NDArray[np.float64] | None:
     """``d(a, b, c) / d omega`` of the angles of :func:`_euler_xyz` (radians) for a
     small rotation ``exp([omega]x) R`` (``omega`` in the fixed frame); None at gimbal
     lock, where the derivatives do not exist.

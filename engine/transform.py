@@ -47,7 +47,7 @@ class Transform:
         self.translation = np.array(translation, dtype=float).reshape(3)
 
     @property
-    def matrix(self) -> np.ndarray:
+    def matrix(self) -> NDArray[np.float64]:
         """The 3x3 linear part ``A``."""
         return self._matrix
 
@@ -68,7 +68,7 @@ class Transform:
         return Transform(self.matrix @ first.matrix,
                          self.matrix @ first.translation + self.translation)
 
-    def paper_form(self) -> tuple[np.ndarray, np.ndarray]:
+    def paper_form(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Fu et al.'s 12 parameters: ``X_A = C (X_B - X_C)``.
 
         Returns ``C`` (3x3, C1..C9 row by row) and ``X_C = -C^-1 t``. When ``C``
@@ -112,7 +112,7 @@ class SimilarityTransform(Transform):
         super().__init__(self.scale * self.rotation, translation)
 
     @property
-    def matrix(self) -> np.ndarray:
+    def matrix(self) -> NDArray[np.float64]:
         return self.scale * self.rotation
 
     def inverse(self) -> SimilarityTransform:
@@ -134,19 +134,19 @@ class SimilarityTransform(Transform):
         """Scale as parts per million: ``scale = 1 + ds_ppm * 1e-6``."""
         return (self.scale - 1.0) * 1e6
 
-    def rodrigues(self) -> np.ndarray:
+    def rodrigues(self) -> NDArray[np.float64]:
         """Rodrigues ``a, b, c`` (infinite at 180 degrees)."""
         return rot.matrix_to_rodrigues(self.rotation)
 
-    def opk_deg(self) -> np.ndarray:
+    def opk_deg(self) -> NDArray[np.float64]:
         """Omega, phi, kappa in degrees (Fu et al.: ``R = M.T``)."""
         return rot.matrix_to_opk_deg(self.rotation)
 
-    def quaternion(self) -> np.ndarray:
+    def quaternion(self) -> NDArray[np.float64]:
         """Unit quaternion ``(w, x, y, z)``, ``w >= 0``."""
         return rot.matrix_to_quaternion(self.rotation)
 
-    def axis_angle(self) -> tuple[np.ndarray, float]:
+    def axis_angle(self) -> tuple[NDArray[np.float64], float]:
         """Unit axis and angle in degrees."""
         return rot.matrix_to_axis_angle(self.rotation)
 
@@ -198,7 +198,7 @@ class Helmert2DTransform(SimilarityTransform):
         Transform.__init__(self, self.matrix, [tx, ty, 0.0])
 
     @property
-    def matrix(self) -> np.ndarray:
+    def matrix(self) -> NDArray[np.float64]:
         A = self.scale * self.rotation
         A[2, 2] = 1.0  # heights pass through unscaled
         return A

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field, fields
 from typing import TYPE_CHECKING
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from .. import residual_columns
 from ..errors import InputError
@@ -145,7 +145,7 @@ class SiteResult(FitResult):
         (:func:`engine.site.fit.in_axis_order`)."""
         return in_axis_order(points, self.transform.crs)
 
-    def moved(self, coords: ArrayLike, *, label: str = "") -> np.ndarray:
+    def moved(self, coords: ArrayLike, *, label: str = "") -> NDArray[np.float64]:
         """Measured latitude, longitude, height (as given) on the grid."""
         coords = np.asarray(coords, dtype=float).reshape(-1, 3)
         check_geographic(PointSet.from_array(coords, label=label), self.transform.crs,
