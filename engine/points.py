@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from .errors import InputError
 from .name_index import NameIndex
@@ -147,7 +147,7 @@ class PointSet:
         _check_unique_names(self)
 
     @property
-    def variances(self) -> np.ndarray | None:
+    def variances(self) -> NDArray[np.float64] | None:
         """Per-point variances (sigma²) when the weights come from stated sigmas, else None:
         (n,), per axis (n, 3), or the full covariances (n, 3, 3) when the points have them."""
         if not self.from_sigmas or self.weights is None:
@@ -155,7 +155,7 @@ class PointSet:
         return self.covariance if self.covariance is not None else 1.0 / self.weights
 
     @property
-    def point_covariance(self) -> np.ndarray | None:
+    def point_covariance(self) -> NDArray[np.float64] | None:
         """The 3x3 covariance of each point (n, 3, 3) from its sigmas or covariances (relative
         ones from weights), or None without weights."""
         if self.covariance is not None:
@@ -805,7 +805,7 @@ def _check_unique_names(ps: PointSet) -> None:
             "rename one of them", source=ps.label or None, row=row, column="Name")
 
 
-def _checked_covariance(ps: PointSet) -> np.ndarray:
+def _checked_covariance(ps: PointSet) -> NDArray[np.float64]:
     """The points' covariances (n, 3, 3), refused unless each is symmetric positive definite."""
     C = np.asarray(ps.covariance, dtype=float)
     if C.shape != (len(ps.coords), 3, 3):

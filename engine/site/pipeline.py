@@ -28,7 +28,7 @@ from collections.abc import Iterable, Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from ..errors import InputError
 from ..rotations import ARCSEC_PER_RAD
@@ -90,21 +90,21 @@ class SiteTransform:
 
     # the parts a report shows as for the plane models
     @property
-    def rotation(self) -> np.ndarray:
+    def rotation(self) -> NDArray[np.float64]:
         return self.horizontal.rotation
 
     @property
-    def translation(self) -> np.ndarray:
+    def translation(self) -> NDArray[np.float64]:
         t = np.array(self.horizontal.translation, dtype=float)
         t[2] = self.dh
         return t
 
     @property
-    def matrix(self) -> np.ndarray:
+    def matrix(self) -> NDArray[np.float64]:
         return self.horizontal.matrix
 
     @staticmethod
-    def lon_lat_first(crs: CRS, coords: ArrayLike) -> np.ndarray:
+    def lon_lat_first(crs: CRS, coords: ArrayLike) -> NDArray[np.float64]:
         """Coordinates in ``crs``'s axis order as longitude, latitude, height."""
         c = np.array(coords, dtype=float).reshape(-1, 3)
         return c[:, [1, 0, 2]] if lat_first(crs) else c
@@ -117,16 +117,16 @@ class SiteTransform:
             lonlat = run_steps((TO_RADIANS, geoid_step(self.geoid), TO_DEGREES), lonlat)
         return lonlat
 
-    def projected(self, lonlat: np.ndarray) -> np.ndarray:
+    def projected(self, lonlat: np.ndarray) -> NDArray[np.float64]:
         """Easting, northing of longitude, latitude (degrees) by the projection."""
         return run_steps((TO_RADIANS, *self.projection.steps), lonlat)[:, :2]
 
-    def vertical_offset(self, lonlat: np.ndarray) -> np.ndarray:
+    def vertical_offset(self, lonlat: np.ndarray) -> NDArray[np.float64]:
         """The offset plus slopes (metres) at longitude, latitude (degrees)."""
         u, v = self.slopes.arms(lonlat[:, 1], lonlat[:, 0])
         return self.dh + self.slope_n * u + self.slope_e * v
 
-    def apply(self, points: ArrayLike) -> np.ndarray:
+    def apply(self, points: ArrayLike) -> NDArray[np.float64]:
         """Grid easting, northing, elevation of measured points (n, 3)."""
         lonlat = self.geographic(points)
         en = self.projected(lonlat)
@@ -136,7 +136,7 @@ class SiteTransform:
 
     __call__ = apply
 
-    def inverse_apply(self, points: ArrayLike) -> np.ndarray:
+    def inverse_apply(self, points: ArrayLike) -> NDArray[np.float64]:
         """Measured latitude, longitude, height (the CRS's axis order) of grid points,
         by the pipeline run backwards."""
         import pyproj
@@ -250,7 +250,7 @@ class StoredPipeline:
                                  "fit wrote, unedited")
         return stored
 
-    def apply(self, points: ArrayLike) -> np.ndarray:
+    def apply(self, points: ArrayLike) -> NDArray[np.float64]:
         import pyproj
 
         pts = np.array(points, dtype=float).reshape(-1, 3)

@@ -23,7 +23,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from ..rotations import ARCSEC_PER_RAD
 from ..solvers.normal import PointDerivatives, Rows
@@ -58,7 +58,8 @@ class SlopeGeometry:
         w = 1.0 - e2 * s * s
         return self.a * (1.0 - e2) / w ** 1.5, self.a / np.sqrt(w)
 
-    def arms(self, lat: ArrayLike, lon: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+    def arms(self, lat: ArrayLike, lon: ArrayLike
+             ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """The slopes' lever arms north ``rho0 (phi - phi0)`` and east
         ``nu0 (lam - lam0) cos(phi)``, metres."""
         rho, nu = self.radii
@@ -100,22 +101,22 @@ class VerticalParametrization(PointDerivatives):
     def n_params(self) -> int:  # type: ignore[override]  # read-only: follows the mode
         return len(self.internal_names)
 
-    def design(self, pc: np.ndarray) -> np.ndarray:
+    def design(self, pc: np.ndarray) -> NDArray[np.float64]:
         """Rows ``[1, u, v]`` (plane) or ``[1]`` (shift) of the points ``pc``."""
         ones = np.ones((len(pc), 1))
         return np.hstack([ones, pc[:, :2]]) if self.mode == "plane" else ones
 
-    def residuals(self, theta: np.ndarray, rows: Rows = slice(None)) -> np.ndarray:
+    def residuals(self, theta: np.ndarray, rows: Rows = slice(None)) -> NDArray[np.float64]:
         A = self.design(self.pc[rows])
         return (self.misclosure[rows] - A @ (self.theta0 + theta))[:, None]
 
-    def jacobian(self, theta: np.ndarray, rows: Rows = slice(None)) -> np.ndarray:
+    def jacobian(self, theta: np.ndarray, rows: Rows = slice(None)) -> NDArray[np.float64]:
         return self.jacobian_at(theta, self.pc[rows])
 
-    def jacobian_at(self, theta: np.ndarray, pc: np.ndarray) -> np.ndarray:
+    def jacobian_at(self, theta: np.ndarray, pc: np.ndarray) -> NDArray[np.float64]:
         return -self.design(np.asarray(pc, dtype=float))[:, None, :]
 
-    def transform(self, theta: np.ndarray) -> np.ndarray:
+    def transform(self, theta: np.ndarray) -> NDArray[np.float64]:
         return self.theta0 + theta
 
 
