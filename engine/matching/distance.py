@@ -28,6 +28,7 @@ Examples
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import NDArray
 
 from ..errors import MatchError
 from ..geometry import check_geometry, spacing
@@ -78,7 +79,7 @@ def noise_floor(ds: np.ndarray, n_params: int, dims: int = 3) -> float:
 
 def nearest_pairs(moved: np.ndarray, target: np.ndarray, threshold: float,
                   free_source: np.ndarray | None = None, free_target: np.ndarray | None = None
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                  ) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.float64]]:
     """One-to-one pairs of target points with their nearest moved source point.
 
     Each target point takes its nearest moved source point closer than

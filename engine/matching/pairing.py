@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import NDArray
 
 if TYPE_CHECKING:
     from ..points import PointSet
@@ -39,8 +40,8 @@ class Pairing:
         What the user should look at (names that nearly agree but were not paired).
     """
 
-    source_index: np.ndarray
-    target_index: np.ndarray
+    source_index: NDArray[np.intp]
+    target_index: NDArray[np.intp]
     how: list
     unmatched_source: list = field(default_factory=list)
     unmatched_target: list = field(default_factory=list)
@@ -57,8 +58,8 @@ class Pairing:
         return len(self.source_index)
 
     @classmethod
-    def with_unmatched(cls, source: PointSet, target: PointSet, source_index: np.ndarray,
-                       target_index: np.ndarray, how: list[str], mode: str,
+    def with_unmatched(cls, source: PointSet, target: PointSet, source_index: NDArray[np.intp],
+                       target_index: NDArray[np.intp], how: list[str], mode: str,
                        notes: Iterable[str] = ()) -> Pairing:
         """Build a pairing and list the points of both sets left without a partner."""
         def left_over(points, index):
