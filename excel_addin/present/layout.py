@@ -16,6 +16,7 @@ Examples
 from __future__ import annotations
 
 import datetime
+from typing import cast
 
 import numpy as np
 
@@ -258,7 +259,8 @@ def cell_value(value: object) -> str | float | None:
     """A residual-table value as a cell: yes / no for a flag, NaN and inf as blank."""
     if isinstance(value, (bool, np.bool_)):
         return "yes" if value else "no"
-    return clean(value)
+    # the table's other values are numbers, names and blanks
+    return cast("str | float | None", clean(value))
 
 
 def _residuals(result, settings, units, fmt) -> SheetLayout:

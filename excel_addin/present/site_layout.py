@@ -14,7 +14,7 @@ Examples
 """
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, TypeGuard, cast
+from typing import TYPE_CHECKING, TypeGuard
 
 from coordfit.engine.result import finite_or_none as clean
 from coordfit.excel_addin.present.chart_layout import SeriesSpec
@@ -31,8 +31,7 @@ def is_site(result: FitResult) -> TypeGuard[SiteResult]:
 
 
 def _transform(result: SiteResult) -> SiteTransform:
-    # FitResult declares ``transform: Transform``; a site calibration's is a SiteTransform
-    return cast("SiteTransform", result.transform)
+    return result.transform
 
 
 def limit_text(limit: dict | None) -> str:
@@ -72,7 +71,8 @@ def summary_rows(result: FitResult, units: str) -> list:
     def unit(u):
         return units if u == "unit" else u
 
-    rows = [[], ["Site calibration", f"measured {T.crs.name}", f"projection {T.projection.name}"],
+    rows: list[list[object]] = [
+        [], ["Site calibration", f"measured {T.crs.name}", f"projection {T.projection.name}"],
             ["Geoid", T.geoid or "none (heights are ellipsoidal)"], [],
             ["Horizontal adjustment", "plane Helmert, projected points to the grid"],
             ["Parameter", "Value", "Std dev", "Unit"]]
