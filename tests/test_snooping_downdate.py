@@ -80,23 +80,19 @@ def relative(a, b, scale):
     return float(np.max(np.abs(a[ok] - b[ok]) / np.maximum(np.abs(b[ok]), scale)))
 
 
-# Refits that stop short of the optimum: the per-axis refits of the Helmert family are
-# Gauss-Newton refinements that stop when the predicted cost decrease is 1e-14 of the cost
-# or a step moves the points by less than 1e-12 of their extent, and fits to reference
-# covariances are Gauss-Helmert solves that stop at a predicted decrease of 1e-15; their
-# residuals carry 1e-8 to 1e-7 of the noise (the elimination of a linear model is the
-# dense least squares to 1e-12 m, see the tests below). Every other case compares at
-# 1e-9; the refits' own rounding is a few 1e-10 of the statistics at 1e5
-# extent-to-noise, more where one point holds most of vTPv.
-TOLERANCE = {**{(m, "per_axis"): 1e-6 for m in ("rigid", "similarity", "helmert2d")},
-             **{(m, "correlated"): 1e-6 for m in MODELS}}
+# Every round is compared at 1e-9: the refits iterate until their step is at the rounding
+# of the coordinates (engine.solvers.gauss_newton.converged), and the elimination of a
+# linear model is the dense least squares to 1e-12 m (see the tests below). The refits'
+# own rounding is a few 1e-10 of the statistics at 1e5 extent-to-noise, more where one
+# point holds most of vTPv.
+AGREEMENT = 1e-9
 
 
 @pytest.mark.slow
 def test_downdated_snooping_is_the_refits_over_200_cases(monkeypatch):
     """Same flags, rounds, round numbers, dofs and critical values; point statistics
     (relative to max(|T|, 1): T is 1 on average under the null hypothesis) and the final
-    round's sigma0 to 1e-9 (see TOLERANCE for the refits that stop short). The
+    round's sigma0 to 1e-9, for every model and kind of sigmas. The
     elimination is the fast step in most rounds (linear models always; the rigid and
     similarity models where the linearisation holds), and the Gauss-Helmert cases
     re-linearise."""
@@ -117,9 +113,8 @@ def test_downdated_snooping_is_the_refits_over_200_cases(monkeypatch):
                    relative(fast.point_test_critical, slow.point_test_critical, 0.0),
                    relative(fast.snooping["final_round"]["sigma0"],
                             slow.snooping["final_round"]["sigma0"], 0.0))
-        assert diff <= TOLERANCE.get((model, sigmas), 1e-9), (where, diff)
-        if (model, sigmas) not in TOLERANCE:
-            worst = max(worst, diff)
+        assert diff <= AGREEMENT, (where, diff)
+        worst = max(worst, diff)
         key = (model in ("helmert2d", "affine"), sigmas)
         done = counts.setdefault(key, [0, 0])
         done[0] += rounds.downdates
@@ -247,6 +242,6 @@ def test_locked_parameters_snoop_as_their_refits(monkeypatch, locked):
         assert fast.outliers.tolist() == slow.outliers.tolist(), i
         assert fast.snooping_round.tolist() == slow.snooping_round.tolist(), i
         diff = relative(fast.point_statistic, slow.point_statistic, 1.0)
-        assert diff <= TOLERANCE.get((model, sigmas), 1e-9), (i, diff)
+        assert diff <= AGREEMENT, (i, diff)
         eliminated += rounds.downdates
     assert (eliminated > 0) == (locked == ("rx", "ry"))

@@ -93,3 +93,15 @@ class AffineParametrization(PointDerivatives):
 
     def normal_equations(self, theta, weights):
         return dense_normal_equations(self, theta, weights)
+
+    def step_effect(self, step) -> float:
+        """Largest coordinate change the parameter ``step`` causes: the translation's plus
+        the matrix rows' over the points' extent."""
+        step = np.asarray(step, dtype=float)
+        return float(np.abs(step[9:]).max() + np.abs(step[:9]).reshape(3, 3).sum(1).max()
+                     * self.extent)
+
+    def step_limits(self) -> tuple[float, float]:
+        """A first step's effect that ends an iteration, and the rounding of the
+        coordinates (see :func:`engine.solvers.gauss_newton.converged`)."""
+        return 1e-12 * self.extent, 1e-15 * self.extent

@@ -39,7 +39,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .gauss_newton import equilibrated_solve
+from .gauss_newton import converged, equilibrated_solve, small_step, step_halving
 from .normal import point_blocks
 
 
@@ -123,14 +123,15 @@ class GaussHelmertFit:
 
 
 def solve_gauss_helmert(linearise, errors: ErrorModel, start, dims: int, *,
-                        max_iter: int = 50, tol: float = 1e-15) -> GaussHelmertFit:
-    """The Gauss-Helmert estimate from ``start``.
+                        max_iter: int = 50) -> GaussHelmertFit:
+    """The Gauss-Helmert estimate from ``start``, iterated until the step is at the
+    rounding of the coordinates (:func:`~engine.solvers.gauss_newton.converged`).
 
     Parameters
     ----------
     linearise : callable
         ``transform -> parametrization`` linearised there (``residuals``,
-        ``jacobian_at``, ``transform``, ``pc``).
+        ``jacobian_at``, ``transform``, ``pc``, ``step_effect``).
     errors : ErrorModel
         The points' covariances.
     start : Transform
@@ -141,27 +142,32 @@ def solve_gauss_helmert(linearise, errors: ErrorModel, start, dims: int, *,
     transform, param = start, linearise(start)
     u = param.n_params
     current, lam = _cost(param, np.zeros(u), errors, dims)
-    it = 0
+    negligible, rounding = param.step_limits()
+    it, previous = 0, None
     for it in range(1, max_iter + 1):  # noqa: B007 - the count is returned
         if u == 0:
             break
         e_s = errors.source_corrections(transform.matrix, lam)
         N, g = _normal_equations(param, errors, transform.matrix, dims, param.pc - e_s)
         step = -equilibrated_solve(N, g)
-        if not -g @ step > tol * current:
+        predicted = -g @ step
+        effect = param.step_effect(step)
+        stop, take = converged(effect, previous, negligible, rounding)
+        if not (predicted > 0 and take):
             break
         factor = 1.0
-        while factor > 1e-6:
-            trial = factor * step
-            cost, _ = _cost(param, trial, errors, dims)
-            if cost <= current * (1 + 1e-15) + 1e-300:
+        if not stop:  # the last step is well inside the linearisation: taken whole
+            found = step_halving(lambda f, p=param, s=step: _cost(p, f * s, errors, dims),
+                                 current, small_step(predicted, current, effect, previous))
+            if found is None:
                 break
-            factor *= 0.5
-        else:
-            break
-        transform = param.transform(trial)
+            factor = found[0]
+        transform = param.transform(factor * step)
         param = linearise(transform)
         current, lam = _cost(param, np.zeros(u), errors, dims)
+        previous = factor * effect
+        if stop:
+            break
     e_s = errors.source_corrections(transform.matrix, lam)
     param.take_jacobian_at(param.pc - e_s)
     return GaussHelmertFit(transform, param, errors.weights(transform.matrix, dims), e_s, it)

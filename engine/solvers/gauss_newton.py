@@ -187,6 +187,15 @@ class SimilarityParametrization(PointDerivatives):
         """``d v / d theta``, shape (n, dims, n_params), for the points ``rows``."""
         return self.jacobian_at(theta, self.jacobian_pc[rows])
 
+    def step_effect(self, step) -> float:
+        """Largest coordinate change the parameter ``step`` causes (see :func:`_effect`)."""
+        return _effect(self, step)
+
+    def step_limits(self) -> tuple[float, float]:
+        """A first step's effect that ends the iteration and the rounding of the
+        coordinates (see :func:`converged`)."""
+        return _negligible(self), _rounding(self)
+
     def jacobian_at(self, theta, pc: np.ndarray) -> np.ndarray:
         """The Jacobian for centred source points ``pc`` (affine in them)."""
         full = self._full(theta)
@@ -263,38 +272,116 @@ def _effect(param, step) -> float:
 
 
 def _negligible(param) -> float:
-    """A step's effect below which the estimate is converged: 1e-12 of the extent, plus,
-    with a locked translation, the rounding of coordinates of the centroid's size."""
+    """A first step's effect below which the start is converged once the step is taken:
+    1e-12 of the extent, plus, with a locked translation, the rounding of coordinates of
+    the centroid's size."""
     lever = float(np.linalg.norm(param.mu_p)) if param.locked_t else 0.0
     return 1e-12 * param.extent + 1e-15 * lever
 
 
-def gauss_newton(param, weights, *, max_iter: int = 50, tol: float = 1e-14):
-    """Minimise ``sum w |v|^2`` from ``theta = 0`` by Gauss-Newton with step halving.
+def _rounding(param) -> float:
+    """A step's effect at the rounding of the coordinates (a few ulps of the extent and,
+    with a locked translation, of the centroid's distance): nothing is left to gain."""
+    lever = float(np.linalg.norm(param.mu_p)) if param.locked_t else 0.0
+    return 1e-15 * (param.extent + lever)
+
+
+def converged(effect: float, previous: float | None, negligible: float,
+              rounding: float) -> tuple[bool, bool]:
+    """Whether a Gauss-Newton step of ``effect`` on the points (``previous``: the last
+    step's, None for the first) ends the iteration, and whether it is still taken.
+
+    A step at the rounding of the coordinates is not taken: it is noise. Gauss-Newton
+    converges linearly at the rate ``effect / previous`` (about the residuals over the
+    extent), so the step after this one would move the points by ``effect**2 /
+    previous``: when that is at the rounding level this step is the last, taken without
+    evaluating the model again. A first step has no rate yet: it is the last when it is
+    ``negligible`` (its successor is then far below rounding for any fit whose residuals
+    are small against the extent). A step that no longer shrinks has reached the
+    rounding of the sums: it is the last too.
+
+    Returns
+    -------
+    stop, take : bool
+
+    Examples
+    --------
+    >>> converged(1e-17, 1e-9, 1e-12, 1e-15)    # at rounding: stop, not taken
+    (True, False)
+    >>> converged(4e-9, 1e-4, 1e-12, 1e-15)     # the next one would be 1.6e-13: go on
+    (False, True)
+    >>> converged(4e-12, 3e-7, 1e-12, 1e-15)    # the next one would be 5e-17: the last
+    (True, True)
+    """
+    if not effect >= rounding:
+        return True, False
+    if previous is None:
+        return effect < negligible, True
+    return effect * effect < rounding * previous or effect > 0.5 * previous, True
+
+
+def step_halving(cost_at, current: float, small: bool):
+    """The first of the factors 1, 1/2, 1/4, ... (down to 1e-6) at which a step does not
+    raise the cost ``current``: ``(factor, *cost_at(factor))``, or None.
+
+    ``cost_at(factor)`` returns the cost there first (then whatever else the caller keeps).
+    A ``small`` step, whose predicted fall of the cost is below the cost's own rounding
+    while the steps shrink, is taken whole: the cost cannot tell it from noise.
+
+    Examples
+    --------
+    >>> step_halving(lambda f: ((1 - 3 * f) ** 2,), 1.0, False)[0]  # overshoots at 1
+    0.5
+    """
+    factor = 1.0
+    while factor > 1e-6:
+        out = cost_at(factor)
+        if out[0] <= current * (1 + 1e-15) + 1e-300 or small:
+            return (factor, *out)
+        factor *= 0.5
+    return None
+
+
+def small_step(predicted: float, current: float, effect: float, previous: float | None
+               ) -> bool:
+    """Whether a step's predicted fall of the cost is too small for the cost to resolve
+    (1e-8 of it, below the rounding of the residuals at large extent-to-noise ratios)
+    while the iteration converges (the step is less than half the last one)."""
+    return predicted <= 1e-8 * current and previous is not None and effect < 0.5 * previous
+
+
+def gauss_newton(param, weights, *, max_iter: int = 50):
+    """Minimise ``sum w |v|^2`` from ``theta = 0`` by Gauss-Newton with step halving,
+    until the step is at the rounding of the coordinates (see :func:`converged`).
 
     Returns the final ``theta`` and the number of iterations.
     """
     theta = np.zeros(param.n_params)
     if param.n_params == 0:
         return theta, 0
-    it = 0
+    it, previous = 0, None
+    negligible, rounding = param.step_limits()
     N, g, current = param.normal_equations(theta, weights)
     for it in range(1, max_iter + 1):  # noqa: B007 - the count is returned
         step = -equilibrated_solve(N, g)
-        # Gauss-Newton predicts the cost to fall by -g.step: when that is
-        # negligible the estimate is converged (as it is from the closed form).
-        if -g @ step <= tol * current or _effect(param, step) < _negligible(param):
+        predicted = -g @ step  # Gauss-Newton's predicted fall of the cost
+        effect = param.step_effect(step)
+        stop, take = converged(effect, previous, negligible, rounding)
+        if not (predicted > 0 and take):
             break
-        lam = 1.0
-        while lam > 1e-6:
-            trial = theta + lam * step
-            N, g, c = param.normal_equations(trial, weights)
-            if c <= current * (1 + 1e-15) + 1e-300:
-                break
-            lam *= 0.5
-        else:
+        if stop:  # the last step, well inside the linearisation: not evaluated again
+            theta = theta + step
             break
-        theta, current = trial, c
+
+        def cost_at(factor, theta=theta, step=step):
+            N, g, c = param.normal_equations(theta + factor * step, weights)
+            return c, N, g
+
+        found = step_halving(cost_at, current, small_step(predicted, current, effect, previous))
+        if found is None:
+            break
+        lam, current, N, g = found
+        theta, previous = theta + lam * step, lam * effect
     return theta, it
 
 
