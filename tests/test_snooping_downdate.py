@@ -129,6 +129,49 @@ def test_downdated_snooping_is_the_refits_over_200_cases(monkeypatch):
     assert counts[False, "none"][0] > 5 and counts[False, "none"][1] > 5
 
 
+def plane_similarity_residuals(P, Q, W):
+    """The residuals of the weighted least squares of ``x' = a x - b y + tx, y' = b x + a y
+    + ty`` (linear in a, b, tx, ty) with 2x2 weights ``W``, by numpy lstsq on the
+    whitened rows and three rounds of iterative refinement (plain lstsq on the
+    coordinates leaves 1e-9 m)."""
+    x, y = (P[:, :2] - P[:, :2].mean(axis=0)).T
+    one, zero = np.ones_like(x), np.zeros_like(x)
+    A = np.stack([np.stack([x, -y, one, zero], 1), np.stack([y, x, zero, one], 1)], 1)
+    L = np.linalg.cholesky(W).transpose(0, 2, 1)  # W = L Lᵀ: rows whitened by Lᵀ
+    LA = np.einsum("kij,kju->kiu", L, A).reshape(-1, 4)
+    v = Q[:, :2] - Q[:, :2].mean(axis=0)
+    for _ in range(3):
+        v = v - A @ np.linalg.lstsq(LA, np.einsum("kij,kj->ki", L, v).ravel(), rcond=None)[0]
+    return v
+
+
+def test_fits_with_sigmas_per_axis_or_covariances_reach_the_optimum():
+    """The plane similarity with sigmas per axis (a Gauss-Newton refinement) and with
+    covariances of the reference points (the Gauss-Helmert solve) is linear in its
+    parameters: its weighted least squares is one linear solve. The fits of the snooping
+    cases, with every point and without the points they flag (the refits of snooping),
+    have its residuals to 2e-12 m over 100-200 m: their iterations end at the rounding
+    of the coordinates, not at a predicted fall of the cost (which left up to 1e-9 m)."""
+    checked = 0
+    for i in range(200):
+        model, sigmas, source, target = snooping_case(i)
+        if model != "helmert2d" or sigmas not in ("per_axis", "correlated"):
+            continue
+        full = engine.fit(source, target, model=model)
+        for rows in (np.arange(len(source)), np.flatnonzero(~full.outliers)):
+            s, t = source.subset(rows), target.subset(rows)
+            if sigmas == "per_axis":
+                W = np.zeros((len(rows), 2, 2))
+                W[:, [0, 1], [0, 1]] = t.weights[:, :2]
+            else:  # the weights of the plane are those of the X, Y covariances
+                W = np.linalg.inv(t.covariance[:, :2, :2])
+            fitted = engine.fit(s, t, model=model).residuals[:, :2]
+            np.testing.assert_allclose(fitted, plane_similarity_residuals(s.coords, t.coords, W),
+                                       rtol=0, atol=2e-12, err_msg=f"case {i}")
+            checked += 1
+    assert checked == 40
+
+
 def test_a_nonlinear_elimination_is_refused_beyond_the_criterion():
     """A 6 cm blunder among 12 points over 100 m turns the similarity by about 1e-4 rad:
     even with its Gauss-Newton correction the elimination's statistics then differ from
