@@ -297,8 +297,8 @@ def converged(effect: float, previous: float | None, negligible: float,
     previous``: when that is at the rounding level this step is the last, taken without
     evaluating the model again. A first step has no rate yet: it is the last when it is
     ``negligible`` (its successor is then far below rounding for any fit whose residuals
-    are small against the extent). A step that no longer shrinks has reached the
-    rounding of the sums: it is the last too.
+    are small against the extent). A ``negligible`` step that no longer shrinks has
+    reached the rounding of the sums: it is the last too.
 
     Returns
     -------
@@ -312,12 +312,15 @@ def converged(effect: float, previous: float | None, negligible: float,
     (False, True)
     >>> converged(4e-12, 3e-7, 1e-12, 1e-15)    # the next one would be 5e-17: the last
     (True, True)
+    >>> converged(1e-3, 1e-4, 1e-12, 1e-15)     # growing after a halved step: go on
+    (False, True)
     """
     if not effect >= rounding:
         return True, False
     if previous is None:
         return effect < negligible, True
-    return effect * effect < rounding * previous or effect > 0.5 * previous, True
+    stalled = effect > 0.5 * previous and effect < negligible
+    return effect * effect < rounding * previous or stalled, True
 
 
 def step_halving(cost_at, current: float, small: bool):
