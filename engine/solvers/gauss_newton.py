@@ -348,9 +348,9 @@ def step_halving(cost_at, current: float, small: bool):
 def small_step(predicted: float, current: float, effect: float, previous: float | None
                ) -> bool:
     """Whether a step's predicted fall of the cost is too small for the cost to resolve
-    (1e-8 of it, below the rounding of the residuals at large extent-to-noise ratios)
-    while the iteration converges (the step is less than half the last one)."""
-    return predicted <= 1e-8 * current and previous is not None and effect < 0.5 * previous
+    (1e-8 of it: the cost's rounding at large extent-to-noise ratios is not far below)
+    while the iteration converges (it is the first step, or less than half the last)."""
+    return predicted <= 1e-8 * current and (previous is None or effect < 0.5 * previous)
 
 
 def gauss_newton(param, weights, *, max_iter: int = 50):
