@@ -80,23 +80,19 @@ def relative(a, b, scale):
     return float(np.max(np.abs(a[ok] - b[ok]) / np.maximum(np.abs(b[ok]), scale)))
 
 
-# Refits that stop short of the optimum: the per-axis refits of the Helmert family are
-# Gauss-Newton refinements that stop when the predicted cost decrease is 1e-14 of the cost
-# or a step moves the points by less than 1e-12 of their extent, and fits to reference
-# covariances are Gauss-Helmert solves that stop at a predicted decrease of 1e-15; their
-# residuals carry 1e-8 to 1e-7 of the noise (the elimination of a linear model is the
-# dense least squares to 1e-12 m, see the tests below). Every other case compares at
-# 1e-9; the refits' own rounding is a few 1e-10 of the statistics at 1e5
-# extent-to-noise, more where one point holds most of vTPv.
-TOLERANCE = {**{(m, "per_axis"): 1e-6 for m in ("rigid", "similarity", "helmert2d")},
-             **{(m, "correlated"): 1e-6 for m in MODELS}}
+# Every round is compared at 1e-9: the refits iterate until their step is at the rounding
+# of the coordinates (engine.solvers.gauss_newton.converged), and the elimination of a
+# linear model is the dense least squares to 1e-12 m (see the tests below). The refits'
+# own rounding is a few 1e-10 of the statistics at 1e5 extent-to-noise, more where one
+# point holds most of vTPv.
+AGREEMENT = 1e-9
 
 
 @pytest.mark.slow
 def test_downdated_snooping_is_the_refits_over_200_cases(monkeypatch):
     """Same flags, rounds, round numbers, dofs and critical values; point statistics
     (relative to max(|T|, 1): T is 1 on average under the null hypothesis) and the final
-    round's sigma0 to 1e-9 (see TOLERANCE for the refits that stop short). The
+    round's sigma0 to 1e-9, for every model and kind of sigmas. The
     elimination is the fast step in most rounds (linear models always; the rigid and
     similarity models where the linearisation holds), and the Gauss-Helmert cases
     re-linearise."""
@@ -117,9 +113,8 @@ def test_downdated_snooping_is_the_refits_over_200_cases(monkeypatch):
                    relative(fast.point_test_critical, slow.point_test_critical, 0.0),
                    relative(fast.snooping["final_round"]["sigma0"],
                             slow.snooping["final_round"]["sigma0"], 0.0))
-        assert diff <= TOLERANCE.get((model, sigmas), 1e-9), (where, diff)
-        if (model, sigmas) not in TOLERANCE:
-            worst = max(worst, diff)
+        assert diff <= AGREEMENT, (where, diff)
+        worst = max(worst, diff)
         key = (model in ("helmert2d", "affine"), sigmas)
         done = counts.setdefault(key, [0, 0])
         done[0] += rounds.downdates
@@ -132,6 +127,49 @@ def test_downdated_snooping_is_the_refits_over_200_cases(monkeypatch):
     assert counts[True, "both_sets"][1] > 10
     # the rotation models keep their linearisation in the large sets' chance rejections
     assert counts[False, "none"][0] > 5 and counts[False, "none"][1] > 5
+
+
+def plane_similarity_residuals(P, Q, W):
+    """The residuals of the weighted least squares of ``x' = a x - b y + tx, y' = b x + a y
+    + ty`` (linear in a, b, tx, ty) with 2x2 weights ``W``, by numpy lstsq on the
+    whitened rows and three rounds of iterative refinement (plain lstsq on the
+    coordinates leaves 1e-9 m)."""
+    x, y = (P[:, :2] - P[:, :2].mean(axis=0)).T
+    one, zero = np.ones_like(x), np.zeros_like(x)
+    A = np.stack([np.stack([x, -y, one, zero], 1), np.stack([y, x, zero, one], 1)], 1)
+    L = np.linalg.cholesky(W).transpose(0, 2, 1)  # W = L Lᵀ: rows whitened by Lᵀ
+    LA = np.einsum("kij,kju->kiu", L, A).reshape(-1, 4)
+    v = Q[:, :2] - Q[:, :2].mean(axis=0)
+    for _ in range(3):
+        v = v - A @ np.linalg.lstsq(LA, np.einsum("kij,kj->ki", L, v).ravel(), rcond=None)[0]
+    return v
+
+
+def test_fits_with_sigmas_per_axis_or_covariances_reach_the_optimum():
+    """The plane similarity with sigmas per axis (a Gauss-Newton refinement) and with
+    covariances of the reference points (the Gauss-Helmert solve) is linear in its
+    parameters: its weighted least squares is one linear solve. The fits of the snooping
+    cases, with every point and without the points they flag (the refits of snooping),
+    have its residuals to 2e-12 m over 100-200 m: their iterations end at the rounding
+    of the coordinates, not at a predicted fall of the cost (which left up to 1e-9 m)."""
+    checked = 0
+    for i in range(200):
+        model, sigmas, source, target = snooping_case(i)
+        if model != "helmert2d" or sigmas not in ("per_axis", "correlated"):
+            continue
+        full = engine.fit(source, target, model=model)
+        for rows in (np.arange(len(source)), np.flatnonzero(~full.outliers)):
+            s, t = source.subset(rows), target.subset(rows)
+            if sigmas == "per_axis":
+                W = np.zeros((len(rows), 2, 2))
+                W[:, [0, 1], [0, 1]] = t.weights[:, :2]
+            else:  # the weights of the plane are those of the X, Y covariances
+                W = np.linalg.inv(t.covariance[:, :2, :2])
+            fitted = engine.fit(s, t, model=model).residuals[:, :2]
+            np.testing.assert_allclose(fitted, plane_similarity_residuals(s.coords, t.coords, W),
+                                       rtol=0, atol=2e-12, err_msg=f"case {i}")
+            checked += 1
+    assert checked == 40
 
 
 def test_a_nonlinear_elimination_is_refused_beyond_the_criterion():
@@ -247,6 +285,6 @@ def test_locked_parameters_snoop_as_their_refits(monkeypatch, locked):
         assert fast.outliers.tolist() == slow.outliers.tolist(), i
         assert fast.snooping_round.tolist() == slow.snooping_round.tolist(), i
         diff = relative(fast.point_statistic, slow.point_statistic, 1.0)
-        assert diff <= TOLERANCE.get((model, sigmas), 1e-9), (i, diff)
+        assert diff <= AGREEMENT, (i, diff)
         eliminated += rounds.downdates
     assert (eliminated > 0) == (locked == ("rx", "ry"))

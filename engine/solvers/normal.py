@@ -45,8 +45,8 @@ class LinearModel(Protocol):
 
 class Linearisation(LinearModel, Protocol):
     """What the statistics use of a model's linearisation at its estimate, and nothing
-    more: both parametrizations (:class:`~engine.solvers.gauss_newton.
-    SimilarityParametrization`, :class:`~engine.solvers.affine.AffineParametrization`)
+    more: both parametrizations (:class:`~coordfit.engine.solvers.gauss_newton.
+    SimilarityParametrization`, :class:`~coordfit.engine.solvers.affine.AffineParametrization`)
     provide it, so :mod:`engine.stats` needs no solver's internals."""
 
     mu_p: np.ndarray        # the centroid of the source points
@@ -57,6 +57,8 @@ class Linearisation(LinearModel, Protocol):
     def transform(self, theta: np.ndarray) -> Transform: ...
     def point_jacobian(self, X: np.ndarray) -> np.ndarray: ...
     def take_jacobian_at(self, pc: np.ndarray) -> None: ...
+    def step_effect(self, step: np.ndarray) -> float: ...  # a step's largest point motion
+    def step_limits(self) -> tuple[float, float]: ...  # a negligible step, the rounding
 
 
 def point_blocks(n: int) -> Iterator[slice]:
