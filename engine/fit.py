@@ -297,15 +297,15 @@ def _statistics(pairs: _Pairs, found: _Estimated, target, spec: ModelSpec, conve
     residuals = _full_residuals(adjustment.residuals)
     ds = np.sqrt(np.einsum("ij,ij->i", residuals[:, :spec.dims], residuals[:, :spec.dims]))
     z = _largest_standardized(adjustment.standardized)
-    rounds = Snooping.single(adjustment, verdicts)
     warnings = []
+    if tests.outlier_threshold is None and found.robust_info is None:
+        rounds = _iterative_snooping(found.estimator, spec, found.solution, adjustment,
+                                     verdicts, found.sigma0_apriori, tests.alpha0, tests.beta0)
+        if rounds.note:
+            warnings.append(rounds.note)
+    else:
+        rounds = Snooping.single(adjustment, verdicts)
     if tests.outlier_threshold is None:
-        if found.robust_info is None:
-            rounds = _iterative_snooping(found.estimator, spec, found.solution, adjustment,
-                                         verdicts, found.sigma0_apriori, tests.alpha0,
-                                         tests.beta0)
-            if rounds.note:
-                warnings.append(rounds.note)
         outliers = rounds.flags
     else:
         outliers = _nan_as_zero(z) > tests.outlier_threshold
@@ -330,7 +330,7 @@ def _result(pairs: _Pairs, found: _Estimated, stats: _Statistics, source, target
         source_names=_taken(source.names, pairing.source_index),
         target_names=_taken(target.names, pairing.target_index),
         how=pairing.how, residuals=stats.residuals, ds=ds,
-        rms=float(np.sqrt(np.mean(ds * ds))) if len(ds) else float("nan"),
+        rms=float(np.sqrt(np.add.reduce(ds * ds) / len(ds))) if len(ds) else float("nan"),
         sum_sq=float(ds @ ds), sigma0=adjustment.sigma0, dof=adjustment.dof,
         values=stats.values, std=stats.std, standardized=stats.z, outliers=stats.outliers,
         outlier_threshold=tests.outlier_threshold, unmatched_source=pairing.unmatched_source,

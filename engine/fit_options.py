@@ -102,6 +102,7 @@ class Tests:
 
 
 GROUPS = {"matching": Matching, "observations": Observations, "tests": Tests}
+FIELDS = {name: tuple(f.name for f in dataclasses.fields(kind)) for name, kind in GROUPS.items()}
 
 
 def grouped(keywords: dict, **values) -> dict:
@@ -118,8 +119,7 @@ def grouped(keywords: dict, **values) -> dict:
     rest = dict(keywords)
     out = {}
     for name, kind in GROUPS.items():
-        fields = [f.name for f in dataclasses.fields(kind)]
-        flat = {k: rest.pop(k) for k in fields if k in rest}
+        flat = {k: rest.pop(k) for k in FIELDS[name] if k in rest} if rest else {}
         value = values.get(name)
         if value is None:
             value = kind(**flat)

@@ -11,6 +11,7 @@ Examples
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -87,37 +88,37 @@ class ModelSpec:
         return cls(name=name, fixed_scale=None if fixed_scale is None else float(fixed_scale),
                    locked=locked)
 
-    @property
+    @cached_property
     def free_parameters(self) -> tuple:
         """Names of the estimated parameters."""
         held = set(self.locked) | ({"scale"} if self.fixed_scale is not None else set())
         return tuple(p for p in _BASE_PARAMETERS[self.name] if p not in held)
 
-    @property
+    @cached_property
     def n_free(self) -> int:
         """Number of estimated parameters, ``u`` in ``3n - u``."""
         return len(self.free_parameters)
 
-    @property
+    @cached_property
     def dims(self) -> int:
         """Observed coordinates per point: 2 for helmert2d, else 3."""
         return 2 if self.name == "helmert2d" else 3
 
-    @property
+    @cached_property
     def estimates_scale(self) -> bool:
         return "scale" in self.free_parameters
 
-    @property
+    @cached_property
     def held_scale(self) -> float:
         """The scale a model keeps when it does not estimate one: the fixed scale, else 1."""
         return 1.0 if self.fixed_scale is None else self.fixed_scale
 
-    @property
+    @cached_property
     def locked_translation_axes(self) -> tuple:
         """Indices (0=X, 1=Y, 2=Z) of the translations held at zero."""
         return tuple(i for i, p in enumerate(("tx", "ty", "tz")) if p in self.locked)
 
-    @property
+    @cached_property
     def free_rotation_axes(self) -> tuple:
         """Indices (0=X, 1=Y, 2=Z) of the rotation axes that are estimated."""
         if self.name == "helmert2d":
@@ -126,7 +127,7 @@ class ModelSpec:
             return ()
         return tuple(i for i, p in enumerate(("rx", "ry", "rz")) if p not in self.locked)
 
-    @property
+    @cached_property
     def min_points(self) -> int:
         """Fewest points that can determine the free parameters."""
         if self.name == "affine":

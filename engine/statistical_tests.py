@@ -195,19 +195,22 @@ def _iterative_snooping(estimator: PairEstimator, spec, solution: Solution, adju
     if n > ONE_AT_A_TIME_MAX_POINTS:
         # one blunder hardly moves a fit of this many points: one pass flags them all
         return Snooping.single(adjustment, tests)
-    lam = noncentrality(alpha0, beta0)
-    adjustments = SnoopingRounds(estimator, spec, solution, adjustment, sigma0_apriori, lam)
+    rounds = []  # the SnoopingRounds, set up when a first point is rejected
 
     def without(k, keep):
+        if not rounds:
+            rounds.append(SnoopingRounds(estimator, spec, solution, adjustment, sigma0_apriori,
+                                         noncentrality(alpha0, beta0)))
         try:
             check_geometry(estimator.P[keep], point_weights(
                 None if estimator.w is None else estimator.w[keep]), spec)
-            return adjustments.without(k, keep)
+            return rounds[0].without(k, keep)
         except GeometryError:
             return None
 
     out = snooping_rounds(adjustment, tests, spec.dims, alpha0, beta0, without)
-    out.downdates, out.refits = adjustments.downdates, adjustments.refits
+    if rounds:
+        out.downdates, out.refits = rounds[0].downdates, rounds[0].refits
     return out
 
 

@@ -166,7 +166,7 @@ UNCONTROLLED_REDUNDANCY = 0.1  # a point's redundancy below this checks almost n
 
 def point_redundancy(redundancy: np.ndarray) -> np.ndarray:
     """Redundancy of each point: the sum over its coordinates (n,), NaN counted as 0."""
-    return np.nansum(redundancy, axis=1)
+    return np.where(np.isnan(redundancy), 0.0, redundancy).sum(axis=1)  # np.nansum's sum
 
 
 def observation_weights(weights, n: int, dims: int) -> np.ndarray:
@@ -200,9 +200,28 @@ def weight_blocks(weights, n: int, dims: int) -> np.ndarray:
 # the upper triangle of a symmetric d x d block, row by row
 _UPPER = {1: ((0, 0),), 2: ((0, 0), (0, 1), (1, 1)),
           3: ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))}
+# the positions of the diagonal entries among them
+_DIAGONAL = {d: np.array([upper.index((i, i)) for i in range(d)]) for d, upper in _UPPER.items()}
 # products phi_f phi_g of phi = (1, p): the constant, the linear, then the quadratic terms
 _PAIRS = tuple((f, g) for f in range(4) for g in range(f, 4))
 _PAIR_INDEX = np.array(_PAIRS).T
+# the quadratic terms' factors p_(f-1) p_(g-1)
+_QUADRATIC_FACTORS = np.array(_PAIRS[4:]).T - 1
+
+
+def _coefficient_index(dims: int) -> tuple:
+    """Where the coefficient of pair ``(f, g)`` for upper entry ``(i, j)`` lies in the flat
+    ``(4 d) x (4 d)`` matrix ``S = G Qxx Gᵀ`` of the stacked blocks (``K_fg = G_f Qxx
+    G_gᵀ`` is its block ``(f, g)``): ``K_fg[i, j]``, ``K_gf[i, j]`` and whether ``f != g``,
+    each (entries, pairs)."""
+    f, g = _PAIR_INDEX
+    i, j = np.array(_UPPER[dims]).T[:, :, None]
+    size = 4 * dims
+    return ((f * dims + i) * size + g * dims + j, (g * dims + i) * size + f * dims + j,
+            np.broadcast_to(f != g, (len(_UPPER[dims]), len(f))))
+
+
+_COEFFICIENTS = {d: _coefficient_index(d) for d in _UPPER}
 
 
 def _hat_blocks(jacobian_pc, G, Qxx, dims):
@@ -215,23 +234,19 @@ def _hat_blocks(jacobian_pc, G, Qxx, dims):
     ``(1, p_k)`` whose ten coefficient blocks ``G_f Qxx G_gᵀ`` are computed once;
     each point then costs two small matrix products.
     """
-    upper = _UPPER[dims]
     if not len(Qxx):
-        return lambda rows: np.zeros((len(upper), len(jacobian_pc[rows])))
+        entries = len(_UPPER[dims])
+        return lambda rows: np.zeros((entries, len(jacobian_pc[rows])))
     stacked = G.reshape(4 * dims, -1)                       # the blocks' rows, stacked
-    K = (stacked @ Qxx @ stacked.T).reshape(4, dims, 4, dims).transpose(0, 2, 1, 3)  # G_f Q G_gᵀ
-    f, g = _PAIR_INDEX
-    C = K[f, g] + np.where((f != g)[:, None, None], K[g, f], 0.0)  # (pairs, dims, dims)
-    i, j = np.array(upper).T
-    C = np.ascontiguousarray(C[:, i, j].T)                  # (entries, pairs)
+    S = (stacked @ Qxx @ stacked.T).reshape(-1)             # K_fg = G_f Q G_gᵀ, flat
+    same, swapped, off_diagonal = _COEFFICIENTS[dims]
+    C = S[same] + np.where(off_diagonal, S[swapped], 0.0)   # (entries, pairs)
     constant, linear, quadratic = C[:, :1], C[:, 1:4], C[:, 4:]
+    first, second = _QUADRATIC_FACTORS
 
     def blocks(rows):
         p = np.ascontiguousarray(jacobian_pc[rows].T)  # (3, k)
-        products = np.empty((6, p.shape[1]))
-        for row, (f, g) in enumerate(_PAIRS[4:]):
-            np.multiply(p[f - 1], p[g - 1], out=products[row])
-        H = quadratic @ products
+        H = quadratic @ (p[first] * p[second])
         H += linear @ p
         H += constant
         return H
@@ -269,10 +284,12 @@ def _point_tests(H, rows, v, w, out, quad) -> np.ndarray:
     numbers (into ``out``) and ``v_kᵀ Q_vv,k⁻¹ v_k`` (into ``quad``); returns the
     diagonal of ``Q_vv`` (dims, k)."""
     dims = len(v)
-    upper = _UPPER[dims]
-    qvv = 1.0 / w - H[[upper.index((i, i)) for i in range(dims)]]
-    np.clip(w * qvv, 0.0, 1.0, out=out["redundancy"][:, rows])
-    Q = {(i, j): (qvv[i] if i == j else -H[e]) for e, (i, j) in enumerate(upper)}
+    diagonal = _DIAGONAL[dims]
+    qvv = 1.0 / w - H[diagonal]
+    r = out["redundancy"][:, rows]
+    np.minimum(np.maximum(w * qvv, 0.0, out=r), 1.0, out=r)  # np.clip, without its wrapper
+    Q = -H
+    Q[diagonal] = qvv
     quad[rows] = _quadratic_inverse(Q, v)
     return qvv
 
@@ -320,7 +337,8 @@ def _block_statistics(H, rows, v, W, sigma0, scale0, lambda0, out, quad, factor=
         if out["w"] is not out["standardized"]:
             out["w"][:, rows] = np.where(testable, wv / (scale0 * root), np.nan).T
         out["mdb"][:, rows] = np.where(testable, scale0 * np.sqrt(lambda0) / root, np.nan).T
-    q = _quadratic_inverse({(i, j): qvv[:, i, j] for i, j in upper}, np.ascontiguousarray(v.T))
+    i, j = np.array(upper).T
+    q = _quadratic_inverse(qvv[:, i, j].T, np.ascontiguousarray(v.T))
     quad[rows] = np.where(q >= 0, q, np.nan)  # below 0 only by rounding of a singular block
 
 
@@ -331,23 +349,23 @@ def _regular(G: np.ndarray) -> np.ndarray:
         return np.isfinite(eig).all(axis=1) & (eig[:, 0] > 1e-10 * np.abs(eig[:, -1]))
 
 
-def _quadratic_inverse(Q: dict, v: np.ndarray) -> np.ndarray:
+def _quadratic_inverse(Q: np.ndarray, v: np.ndarray) -> np.ndarray:
     """``v_kᵀ Q_k⁻¹ v_k`` for stacks of symmetric 1x1, 2x2 or 3x3 blocks given by their upper
-    entries ``Q[(i, j)]`` (k,) and ``v`` (dims, k), by the adjugate (vectorised); NaN
-    where a block is (nearly) singular, i.e. the point is uncontrolled."""
+    entries ``Q`` (entries, k), row by row as :data:`_UPPER`, and ``v`` (dims, k), by the
+    adjugate (vectorised); NaN where a block is (nearly) singular, i.e. the point is
+    uncontrolled."""
     if len(v) == 1:  # one observation per point (a vertical adjustment)
-        det = Q[0, 0]
+        det = Q[0]
         num = v[0] * v[0]
         scale = np.abs(det)
     elif len(v) == 2:
-        a, b, d = Q[0, 0], Q[0, 1], Q[1, 1]
+        a, b, d = Q
         x, y = v
         det = a * d - b * b
         num = d * x * x - 2 * b * x * y + a * y * y
         scale = a * d
     else:
-        a, b, c = Q[0, 0], Q[0, 1], Q[0, 2]
-        d, e, f = Q[1, 1], Q[1, 2], Q[2, 2]
+        a, b, c, d, e, f = Q
         A, B, C = d * f - e * e, c * e - b * f, b * e - c * d
         D, E, F = a * f - c * c, b * c - a * e, a * d - b * b
         det = a * A + b * B + c * C

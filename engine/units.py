@@ -59,6 +59,9 @@ def proj_unit(unit: str) -> str:
 
 
 MIX_UP_TOLERANCE = 0.005  # relative distance of a fitted scale from a unit ratio
+# the ratios of two units far enough apart to be told from a scale, in the order searched
+UNIT_RATIOS = tuple((a, b, METRES[a] / METRES[b]) for a in UNIT_NAMES for b in UNIT_NAMES
+                    if a != b and abs(METRES[a] / METRES[b] - 1.0) > 1e-3)
 
 
 def likely_mix_up(scale: float) -> tuple[str, str] | None:
@@ -66,9 +69,7 @@ def likely_mix_up(scale: float) -> tuple[str, str] | None:
     a measured set in mm fitted to a reference in m has a scale near 0.001."""
     if not scale or scale <= 0:
         return None
-    for a in UNIT_NAMES:
-        for b in UNIT_NAMES:
-            ratio = METRES[a] / METRES[b]
-            if a != b and abs(ratio - 1.0) > 1e-3 and abs(scale / ratio - 1.0) < MIX_UP_TOLERANCE:
-                return a, b
+    for a, b, ratio in UNIT_RATIOS:
+        if abs(scale / ratio - 1.0) < MIX_UP_TOLERANCE:
+            return a, b
     return None

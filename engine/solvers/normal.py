@@ -85,11 +85,14 @@ class PointDerivatives:
         return self.point_jacobian(np.zeros((1, 3)))[0]
 
 
+_ORIGIN_AND_UNITS = np.vstack([np.zeros(3), np.eye(3)])
+_ORIGIN_AND_UNITS.flags.writeable = False
+
+
 def affine_blocks(param, theta) -> np.ndarray:
     """The Jacobian's coefficient blocks: ``J_k = G_0 + sum_j p_kj G_j`` for the centred
     source point ``p_k`` (every model here is affine in it), shape (4, dims, u)."""
-    unit = np.vstack([np.zeros(3), np.eye(3)])
-    J = param.jacobian_at(theta, unit)
+    J = param.jacobian_at(theta, _ORIGIN_AND_UNITS)
     return np.concatenate([J[:1], J[1:] - J[:1]])
 
 
@@ -134,7 +137,7 @@ def moment_normal_matrix(param, theta, weights, blocks: np.ndarray | None = None
     if weights is None or np.ndim(weights) == 1:
         M = moments(weights)
         u = G.shape[2]
-        MG = np.tensordot(M, G, axes=(1, 0))  # sum_g M_fg G_g
+        MG = np.dot(M, G.reshape(4, -1))  # sum_g M_fg G_g (np.tensordot's product)
         return G.reshape(-1, u).T @ MG.reshape(-1, u)
     Ms = np.stack([moments(weights[:, i]) for i in range(dims)])
     return np.einsum("ifg,fiu,giv->uv", Ms, G, G)
