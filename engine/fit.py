@@ -151,6 +151,7 @@ class _Pairs:
     w: np.ndarray | None
     errors: ErrorModel | None
     warnings: list
+    in_order: tuple = (False, False)  # each index is every point of its set, in order
 
 
 def _matched(source, target, spec: ModelSpec, matching: Matching, use_weights: bool) -> _Pairs:
@@ -160,8 +161,10 @@ def _matched(source, target, spec: ModelSpec, matching: Matching, use_weights: b
         pairing = find_pairs(source, target, matching.match, spec=spec, known=matching.known,
                              tolerance=matching.tolerance, seed=matching.seed,
                              ignore_case=matching.ignore_case)
-    P = _taken(source.coords, pairing.source_index)
-    Q = _taken(target.coords, pairing.target_index)
+    in_order = (_every_in_order(pairing.source_index, len(source)),
+                _every_in_order(pairing.target_index, len(target)))
+    P = _taken(source.coords, pairing.source_index, in_order[0])
+    Q = _taken(target.coords, pairing.target_index, in_order[1])
     w = _pair_weights(source, target, pairing) if use_weights else None
     errors = _error_model(source, target, pairing) if use_weights else None
     wp = point_weights(w)  # one weight per point, for the geometry checks
@@ -169,7 +172,7 @@ def _matched(source, target, spec: ModelSpec, matching: Matching, use_weights: b
     warnings = check_geometry(P, wp, spec)
     _check_handedness(P, Q, wp, spec)
     warnings += _unit_warnings(P, Q, wp, spec)
-    return _Pairs(pairing, P, Q, w, errors, warnings)
+    return _Pairs(pairing, P, Q, w, errors, warnings, in_order)
 
 
 @dataclass
@@ -327,8 +330,8 @@ def _result(pairs: _Pairs, found: _Estimated, stats: _Statistics, source, target
         transform, *job[1], source, target, ignore_case=matching.ignore_case, dims=spec.dims)
     return FitResult(
         model=spec.name, method=method, match=pairing.mode, spec=spec, transform=transform,
-        source_names=_taken(source.names, pairing.source_index),
-        target_names=_taken(target.names, pairing.target_index),
+        source_names=_taken(source.names, pairing.source_index, pairs.in_order[0]),
+        target_names=_taken(target.names, pairing.target_index, pairs.in_order[1]),
         how=pairing.how, residuals=stats.residuals, ds=ds,
         rms=float(np.sqrt(np.add.reduce(ds * ds) / len(ds))) if len(ds) else float("nan"),
         sum_sq=float(ds @ ds), sigma0=adjustment.sigma0, dof=adjustment.dof,
@@ -404,7 +407,7 @@ def centroid_parameters(param, cov: np.ndarray, transform) -> dict:
     t_c = transform.apply(c) - c
     D = param.point_jacobian(c[None])[0]  # t_c = T(c) - c
     var = np.einsum("iu,uv,iv->i", D, cov, D) if param.n_params else np.zeros(3)
-    std = np.sqrt(np.clip(var, 0.0, None)) if np.isfinite(var).all() else var
+    std = np.sqrt(np.maximum(var, 0.0)) if np.isfinite(var).all() else var  # np.clip at 0
     names = ("tx", "ty", "tz")
     return {"centroid": c.tolist(), "values": dict(zip(names, t_c.tolist())),
             "std": dict(zip(names, std.tolist())),
@@ -439,12 +442,19 @@ def _uncontrolled(redundancy, pairing, target, spec) -> list[str]:
             "parameters without showing in the residuals; add common points around them"]
 
 
-def _taken(values, index: np.ndarray):
+def _every_in_order(index: np.ndarray, n: int) -> bool:
+    """Whether ``index`` is simply every position of ``n`` in order (the usual case of name
+    matching)."""
+    return len(index) == n and (
+        n == 0 or (index[0] == 0 and index[-1] == n - 1
+                   and bool((index[1:] > index[:-1]).all())))  # n distinct, in order
+
+
+def _taken(values, index: np.ndarray, identity: bool | None = None):
     """``values[index]`` (an array, or names as a tuple), without copying work when
-    ``index`` is simply every position in order (the usual case of name matching)."""
-    identity = len(index) == len(values) and (
-        len(index) == 0 or (index[0] == 0 and index[-1] == len(index) - 1
-                            and bool((index[1:] > index[:-1]).all())))  # n distinct, in order
+    ``index`` is simply every position in order (``identity``, when the caller knows)."""
+    if identity is None:
+        identity = _every_in_order(index, len(values))
     if isinstance(values, np.ndarray):
         if not identity:
             return values[index]

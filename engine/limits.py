@@ -47,6 +47,8 @@ def check_fit_ranges(**values) -> None:
         if value is None:
             continue
         setting, (low, high) = FIT_RANGES[name]
+        if type(value) is float and low <= value <= high:
+            continue  # the usual case, without the abstract number check
         if isinstance(value, bool) or not isinstance(value, numbers.Real) or not (
                 low <= value <= high):
             shown = repr(value)

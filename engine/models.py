@@ -32,6 +32,9 @@ _BASE_PARAMETERS = {
 }
 
 
+MAX_BUILT = 256  # specs kept by ModelSpec.build (each distinct model, scale and locks)
+
+
 @dataclass(frozen=True)
 class ModelSpec:
     """A model with its free parameters after locks and a fixed scale.
@@ -85,8 +88,11 @@ class ModelSpec:
                 raise InputError("the affine model has no single scale to fix")
             if not (np.isfinite(fixed_scale) and fixed_scale > 0):
                 raise InputError(f"the fixed scale must be a positive number, got {fixed_scale}")
-        return cls(name=name, fixed_scale=None if fixed_scale is None else float(fixed_scale),
+        spec = cls(name=name, fixed_scale=None if fixed_scale is None else float(fixed_scale),
                    locked=locked)
+        if len(_BUILT) >= MAX_BUILT:
+            _BUILT.clear()
+        return _BUILT.setdefault(spec, spec)  # one instance per spec: its facts computed once
 
     @cached_property
     def free_parameters(self) -> tuple:
@@ -137,3 +143,6 @@ class ModelSpec:
         if len(self.free_rotation_axes) == 3:
             return 3
         return 1 if self.n_free <= 3 else 2
+
+
+_BUILT: dict = {}  # ModelSpec.build's specs, each its own key

@@ -420,7 +420,7 @@ def propagate(values_of, param, cov: np.ndarray, angular: dict, *, full: bool = 
     C = D @ cov @ D.T
     var = np.diag(C)
     with np.errstate(invalid="ignore"):
-        sd = np.where(np.isfinite(var), np.sqrt(np.clip(var, 0.0, None)), np.nan)
+        sd = np.where(np.isfinite(var), np.sqrt(np.maximum(var, 0.0)), np.nan)  # np.clip at 0
     std = dict(zip(names, sd.tolist()))
     return (std, names, C, D) if full else std
 

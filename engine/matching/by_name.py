@@ -162,7 +162,11 @@ def match_by_name(source: PointSet, target: PointSet, *, ignore_case: bool = Fal
         When no name appears in both sets and ``require`` is set.
     """
     src_keys = normalised_names(source, ignore_case)
-    partner = src_keys.positions_in(normalised_names(target, ignore_case))
+    tgt_keys = normalised_names(target, ignore_case)
+    if src_keys.names == tgt_keys.names:  # the same (unique) names in the same order
+        partner = np.arange(len(src_keys), dtype=np.intp)
+    else:
+        partner = src_keys.positions_in(tgt_keys)
     src_idx = np.flatnonzero(partner >= 0)  # source order
     tgt_idx = partner[src_idx]
     pairing = Pairing.with_unmatched(source, target, src_idx, tgt_idx,

@@ -73,7 +73,7 @@ def solve_closed_form(source: np.ndarray, target: np.ndarray, weights: np.ndarra
         R = np.eye(3)
     if spec.estimates_scale:
         # sum w q_c . (R p_c) = trace(R^T H); divided by sum w |p_c|^2
-        s = float(np.sum(R * H) / weighted_sum_sq(pc, w))
+        s = float(np.add.reduce(R * H, axis=None) / weighted_sum_sq(pc, w))  # np.sum
         if s <= 0:
             raise GeometryError("the best-fitting scale is not positive: the point sets do not "
                                 "correspond (check the pairing)")
@@ -109,9 +109,8 @@ def optimal_rotations(H: np.ndarray):
     U, sv, Vt = np.linalg.svd(H)
     sign = np.sign(np.linalg.det(U @ Vt))
     sign[sign == 0] = 1.0
-    D = np.ones(sv.shape)
-    D[:, -1] = sign
-    return (U * D[:, None, :]) @ Vt, sv, sign
+    U[:, :, -1] *= sign[:, None]  # U diag(1, 1, sign): exact, as the signs are +-1
+    return U @ Vt, sv, sign
 
 
 def optimal_rotation(H: np.ndarray) -> np.ndarray:

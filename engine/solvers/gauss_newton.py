@@ -34,6 +34,7 @@ from .normal import PointDerivatives, dense_normal_equations
 
 # Order of the internal parameters before locked ones are dropped.
 _INTERNAL = ("tx", "ty", "tz", "rx", "ry", "rz", "scale")
+_MINUS_IDENTITY = -np.eye(3)  # the translations' block of the Jacobian
 # the reported angles whose derivatives angle_rows gives
 ANGLE_VALUES = ("rx_arcsec", "ry_arcsec", "rz_arcsec", "omega_deg", "phi_deg", "kappa_deg",
                 "angle_deg")
@@ -195,7 +196,7 @@ class SimilarityParametrization(PointDerivatives):
         s = self.base.scale + full[6]
         n = len(y)
         J = np.zeros((n, 3, 7))
-        J[:, :, :3] = -np.eye(3)
+        J[:, :, :3] = _MINUS_IDENTITY
         # d(exp([d]x) y)/dd = -[y]x, so dv/dd = s [y]x
         J[:, 0, 4], J[:, 0, 5] = -s * y[:, 2], s * y[:, 1]
         J[:, 1, 3], J[:, 1, 5] = s * y[:, 2], -s * y[:, 0]
