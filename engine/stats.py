@@ -434,21 +434,23 @@ def value_jacobian(values_of, param, names, angular, exact: dict | None = None) 
     rows = getattr(param, "translation_jacobian", None)
     if rows is not None:
         known.update(zip(("tx", "ty", "tz"), rows()))
-    scale_column = getattr(param, "scale_column", None)
-    only_translation = set(getattr(param, "translation_columns", ()))
-    if hasattr(param, "scale_column"):
+    scale_column = getattr(param, "scale_column", _ABSENT)
+    if scale_column is not _ABSENT:
         # the scale (or none, when held) moves only the scale's values, and only they
         # depend on it
         for k, per_scale in SCALE_DERIVATIVES.items():
             known[k] = np.zeros(u)
             if scale_column is not None:
                 known[k][scale_column] = per_scale
+    else:
+        scale_column = None
     unknown = [i for i, k in enumerate(names) if k not in known]
     for i, k in enumerate(names):
         if k in known:
             D[i] = known[k]
     if not unknown:
         return D
+    only_translation = set(getattr(param, "translation_columns", ()))
     steps = _steps(param)
     for j in range(u):
         if j in only_translation or j == scale_column:
@@ -466,6 +468,8 @@ def value_jacobian(values_of, param, names, angular, exact: dict | None = None) 
             D[i, j] = diff / (2 * steps[j])
     return D
 
+
+_ABSENT = object()  # a parametrization without a scale column at all
 
 # d value / d scale of the values a scale moves (the angles do not depend on it)
 SCALE_DERIVATIVES = {"scale": 1.0, "ds_ppm": 1e6}

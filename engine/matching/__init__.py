@@ -63,7 +63,9 @@ def find_pairs(source: PointSet, target: PointSet, mode: str = "name", *,
     if tolerance is not None and not (math.isfinite(tolerance) and tolerance > 0):
         raise InputError(f"the tolerance must be a positive number, got {tolerance}",
                          hint=(("tolerance", None),))
-    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or not 0 <= seed < 2 ** 32:
+    if type(seed) is not int and (  # the usual case first, without the abstract number check
+            isinstance(seed, bool) or not isinstance(seed, numbers.Integral)) or not (
+            0 <= seed < 2 ** 32):
         raise InputError(f"the seed must be a whole number from 0 to {2 ** 32 - 1}, got {seed!r}",
                          hint=(("seed", None),))
     if mode == "name":

@@ -163,10 +163,10 @@ def match_by_name(source: PointSet, target: PointSet, *, ignore_case: bool = Fal
     """
     src_keys = normalised_names(source, ignore_case)
     tgt_keys = normalised_names(target, ignore_case)
-    if src_keys.names == tgt_keys.names:  # the same (unique) names in the same order
-        partner = np.arange(len(src_keys), dtype=np.intp)
-    else:
-        partner = src_keys.positions_in(tgt_keys)
+    if len(src_keys) and src_keys.names == tgt_keys.names:  # the same names, in order
+        every = np.arange(len(src_keys))
+        return Pairing(every, every.copy(), ["name"] * len(every), mode="name")
+    partner = src_keys.positions_in(tgt_keys)
     src_idx = np.flatnonzero(partner >= 0)  # source order
     tgt_idx = partner[src_idx]
     pairing = Pairing.with_unmatched(source, target, src_idx, tgt_idx,
