@@ -103,6 +103,7 @@ class Tests:
 
 
 GROUPS = {"matching": Matching, "observations": Observations, "tests": Tests}
+FIELDS = {name: tuple(f.name for f in dataclasses.fields(kind)) for name, kind in GROUPS.items()}
 
 
 class Groups(TypedDict):
@@ -127,8 +128,7 @@ def grouped(keywords: dict[str, object], **values: object) -> Groups:
     rest = dict(keywords)
     out: dict[str, object] = {}
     for name, kind in GROUPS.items():
-        fields = [f.name for f in dataclasses.fields(kind)]
-        flat = {k: rest.pop(k) for k in fields if k in rest}
+        flat = {k: rest.pop(k) for k in FIELDS[name] if k in rest} if rest else {}
         value = values.get(name)
         if value is None:
             value = kind(**flat)

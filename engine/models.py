@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -30,6 +31,9 @@ _BASE_PARAMETERS = {
     "helmert2d": ("tx", "ty", "rz", "scale"),
     "affine": tuple(f"a{i}{j}" for i in range(1, 4) for j in range(1, 4)) + ("tx", "ty", "tz"),
 }
+
+
+MAX_BUILT = 256  # specs kept by ModelSpec.build (each distinct model, scale and locks)
 
 
 @dataclass(frozen=True)
@@ -86,40 +90,43 @@ class ModelSpec:
                 raise InputError("the affine model has no single scale to fix")
             if not (np.isfinite(fixed_scale) and fixed_scale > 0):
                 raise InputError(f"the fixed scale must be a positive number, got {fixed_scale}")
-        return cls(name=name, fixed_scale=None if fixed_scale is None else float(fixed_scale),
+        spec = cls(name=name, fixed_scale=None if fixed_scale is None else float(fixed_scale),
                    locked=locked)
+        if len(_BUILT) >= MAX_BUILT:
+            _BUILT.clear()
+        return _BUILT.setdefault(spec, spec)  # one instance per spec: its facts computed once
 
-    @property
+    @cached_property
     def free_parameters(self) -> tuple:
         """Names of the estimated parameters."""
         held = set(self.locked) | ({"scale"} if self.fixed_scale is not None else set())
         return tuple(p for p in _BASE_PARAMETERS[self.name] if p not in held)
 
-    @property
+    @cached_property
     def n_free(self) -> int:
         """Number of estimated parameters, ``u`` in ``3n - u``."""
         return len(self.free_parameters)
 
-    @property
+    @cached_property
     def dims(self) -> int:
         """Observed coordinates per point: 2 for helmert2d, else 3."""
         return 2 if self.name == "helmert2d" else 3
 
-    @property
+    @cached_property
     def estimates_scale(self) -> bool:
         return "scale" in self.free_parameters
 
-    @property
+    @cached_property
     def held_scale(self) -> float:
         """The scale a model keeps when it does not estimate one: the fixed scale, else 1."""
         return 1.0 if self.fixed_scale is None else self.fixed_scale
 
-    @property
+    @cached_property
     def locked_translation_axes(self) -> tuple:
         """Indices (0=X, 1=Y, 2=Z) of the translations held at zero."""
         return tuple(i for i, p in enumerate(("tx", "ty", "tz")) if p in self.locked)
 
-    @property
+    @cached_property
     def free_rotation_axes(self) -> tuple:
         """Indices (0=X, 1=Y, 2=Z) of the rotation axes that are estimated."""
         if self.name == "helmert2d":
@@ -128,7 +135,7 @@ class ModelSpec:
             return ()
         return tuple(i for i, p in enumerate(("rx", "ry", "rz")) if p not in self.locked)
 
-    @property
+    @cached_property
     def min_points(self) -> int:
         """Fewest points that can determine the free parameters."""
         if self.name == "affine":
@@ -138,3 +145,6 @@ class ModelSpec:
         if len(self.free_rotation_axes) == 3:
             return 3
         return 1 if self.n_free <= 3 else 2
+
+
+_BUILT: dict = {}  # ModelSpec.build's specs, each its own key
