@@ -66,6 +66,9 @@ class ResidualColumn:
         The column belongs to the results of one model (the site calibration's
         vertical adjustment): the tables leave it out, rather than show it empty,
         for a result that has it not.
+    site_title : str, optional
+        Title and short title of the column in a site calibration, whose residuals are
+        on the grid's axes (dE, dN, dV); None: the same as in any other fit.
     """
 
     key: str
@@ -78,6 +81,18 @@ class ResidualColumn:
     check: Callable | None = None
     present: Callable | None = None
     model_only: bool = False
+    site_title: str | None = None
+
+    def title_for(self, result: FitResult) -> str:
+        """The heading on the Residuals sheet for ``result`` (a site job's own names)."""
+        return self._site(result) or self.title
+
+    def short_for(self, result: FitResult) -> str:
+        """The heading in the text table and ``CF_RESIDUALS`` for ``result``."""
+        return self._site(result) or self.short
+
+    def _site(self, result: FitResult) -> str | None:
+        return self.site_title if getattr(result, "model", None) == "site" else None
 
     @property
     def decimals(self) -> int | None:
@@ -204,9 +219,12 @@ COLUMNS: tuple[ResidualColumn, ...] = (
                    lambda r, s: list(r.target_names), lambda c, s: list(c.target_names)),
     ResidualColumn("how", "Found by", "found by", "", "@", ("json", "text", "sheet"),
                    lambda r, s: list(r.how), lambda c, s: [CHECK] * len(c)),
-    ResidualColumn("dx", "dX", "dX", "length", COORDINATE, EVERYWHERE, _axis(0), _check_axis(0)),
-    ResidualColumn("dy", "dY", "dY", "length", COORDINATE, EVERYWHERE, _axis(1), _check_axis(1)),
-    ResidualColumn("dz", "dZ", "dZ", "length", COORDINATE, EVERYWHERE, _axis(2), _check_axis(2)),
+    ResidualColumn("dx", "dX", "dX", "length", COORDINATE, EVERYWHERE, _axis(0), _check_axis(0),
+                   site_title="dE"),
+    ResidualColumn("dy", "dY", "dY", "length", COORDINATE, EVERYWHERE, _axis(1), _check_axis(1),
+                   site_title="dN"),
+    ResidualColumn("dz", "dZ", "dZ", "length", COORDINATE, EVERYWHERE, _axis(2), _check_axis(2),
+                   site_title="dV"),
     ResidualColumn("ds", "dS", "dS", "length", COORDINATE, EVERYWHERE,
                    lambda r, s: r.ds.tolist(), lambda c, s: c.ds.tolist()),
     ResidualColumn("standardized", "Std. residual", "std. res.", "", "0.00",

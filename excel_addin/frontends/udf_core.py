@@ -335,7 +335,7 @@ def residual_table(measured: object, reference: object, model: object = None,
     result = _fit(measured, reference, s)
     columns, common = residual_columns.table(result, "function", s)
     _, checked = residual_columns.table(result, "function", s, check=True)
-    return _cells([[c.short for c in columns],
+    return _cells([[c.short_for(result) for c in columns],
                    *[[cell_value(v) for v in row] for row in common + checked]])
 
 

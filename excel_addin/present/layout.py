@@ -270,7 +270,7 @@ def _residuals(result, settings, units, fmt) -> SheetLayout:
     columns, common = residual_columns.table(result, "sheet", settings)
     _, checked = residual_columns.table(result, "sheet", settings, check=True)
     width = len(columns)
-    titles = [c.title for c in columns]
+    titles = [c.title_for(result) for c in columns]
     rows = [titles] + [[cell_value(v) for v in row] for row in common]
     n, m = len(common), len(checked)
     check_top = n + 3  # the check-point section starts two rows below the table

@@ -1,11 +1,12 @@
 """What a site calibration adds to the report, the text table and the functions' tables.
 
 The Summary gets a horizontal and a vertical block (values, standard deviations,
-sigma0, dof, tests and the limits' verdicts) and the PROJ pipeline; the Residuals
-sheet calls its columns dE, dN, dV (and dH), the vertical adjustment's statistics
-being columns of the residual table; the Charts sheet's plan view is in easting and
-northing and its height chart is dV with the vertical tolerance lines. Everything comes from the
-:class:`~engine.site.SiteResult` of the job.
+sigma0, dof, tests and the limits' verdicts) and the PROJ pipeline; the residual
+table's own site titles (dE, dN, dV, :attr:`ResidualColumn.site_title`) head the
+Residuals sheet, the text table and ``CF_RESIDUALS`` alike, the vertical adjustment's
+statistics being columns of that table; the Charts sheet's plan view is in easting and
+northing and its height chart is dV with the vertical tolerance lines. Everything comes
+from the :class:`~coordfit.engine.site.SiteResult` of the job.
 
 Examples
 --------
@@ -114,21 +115,11 @@ def adapt(sheets: list[SheetLayout], result: FitResult, settings: dict) -> None:
     if not is_site(result):
         return
     by_title = {s.title: s for s in sheets}
-    _residuals(by_title["Residuals"])
     _charts(by_title["Charts"], result, settings)
     transformed = by_title.get("Transformed")
     if transformed is not None:
         transformed.rows[0][1:4] = ["E", "N", "Elevation"]
         transformed.rows[0][6:9] = ["dE", "dN", "dV"]
-
-
-def _residuals(sheet) -> None:
-    """dX, dY, dZ titled dE, dN, dV (the vertical adjustment's columns are the residual
-    table's own, :data:`engine.residual_columns.COLUMNS`)."""
-    names = {"dX": "dE", "dY": "dN", "dZ": "dV"}
-    for row in sheet.rows:
-        if row[:1] in (["Measured"],):
-            row[3:6] = [names.get(c, c) for c in row[3:6]]
 
 
 def _charts(sheet, result, settings: dict) -> None:
@@ -197,6 +188,5 @@ def text_lines(result: FitResult, decimals: int, units: str) -> list:
                      f"{v['sigma0']:.{decimals}f}, dof {v['dof']}, RMS dV "
                      f"{v['rms_dV']:.{decimals}f}; slope limit: "
                      f"{limit_text(v['max_slope_ppm'])}")
-    lines.append("dX, dY, dZ below are dE, dN, dV")
     lines.append(f"PROJ pipeline: {result.proj_string()}")
     return lines

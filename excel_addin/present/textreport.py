@@ -51,14 +51,15 @@ def residual_text(result: FitResult, decimals: int = 4, *, check: bool = False) 
         keep = [i for i, c in enumerate(columns) if c.check is not None]
         columns, rows = [columns[i] for i in keep], [[r[i] for i in keep] for r in rows]
     cells = [[_text_cell(v, c, decimals) for v, c in zip(row, columns)] for row in rows]
-    widths = [max([len(c.short)] + [len(row[i]) for row in cells])
-              for i, c in enumerate(columns)]
+    heads = [c.short_for(result) for c in columns]
+    widths = [max([len(h)] + [len(row[i]) for row in cells])
+              for i, h in enumerate(heads)]
     numeric = [c.number_format != "@" for c in columns]
 
     def line(values):
         return "  ".join(v.rjust(w) if right else v.ljust(w)
                         for v, w, right in zip(values, widths, numeric))
-    return [line([c.short for c in columns])] + [line(row) for row in cells]
+    return [line(heads)] + [line(row) for row in cells]
 
 
 def _text_cell(value, column, decimals: int) -> str:
