@@ -357,3 +357,29 @@ def test_matching_says_when_unpaired_points_would_pair_by_chance():
     quiet = make_matching_case(2000, seed=2)
     pairing = engine.find_pairs(quiet.measured, quiet.reference, "free", spec=RIGID, seed=2)
     assert not any("by chance" in n for n in pairing.notes)
+
+
+def test_noise_at_two_percent_of_the_spacing_stops_as_early_as_without_noise():
+    """Noise at 2 % of the spacing (the tolerance is 5 %): a hypothesis from 4 close points
+    explains a fraction of the common points far from them, which would keep the adaptive
+    stop waiting for hundreds of samples (274 and 315 on these seeds); refitted on the points
+    it explains, it explains them all, and a few dozen samples suffice, as without noise."""
+    for seed in range(2):
+        step = engine.geometry.spacing(make_matching_case(2000, seed=seed).reference.coords)
+        case = make_matching_case(2000, noise=0.02 * step, seed=seed)
+        pairing = check_case(case, seed=seed)
+        assert _samples_of(pairing) <= 60
+
+
+def test_a_regular_grid_measured_with_noise_is_ambiguous():
+    """At noise of 2 % of the grid step the refitted hypotheses still show the grid's 8
+    symmetries."""
+    case = make_matching_case(0, points=GRID, overlap=1.0, outlier_share=0.0, noise=0.2,
+                              seed=1)
+    with pytest.raises(MatchError, match="the layout is ambiguous: 8 different "
+                                         "transformations each explain 50 of the 50 ") as err:
+        engine.find_pairs(case.measured, case.reference, "free", spec=RIGID)
+    assert len(err.value.candidates) == 8
+    for T in err.value.candidates:
+        moved = T(case.measured.coords)
+        assert np.abs(moved - np.round(moved / 10) * 10).max() < 1.0

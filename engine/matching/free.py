@@ -5,9 +5,10 @@ A rigid motion keeps distances (a similarity keeps their ratios). RANSAC draws
 other set whose distance agrees with the first distance in a sorted index of
 pair distances (a range query, not a scan); the other five distances then
 select the third and fourth points among the first point's neighbours. Each
-consistent quadruple gives a transform, scored by the points it brings within
-the tolerance of a point of the sampled set (a cKDTree query). Sampling stops
-adaptively at the requested confidence. The best hypothesis then seeds
+consistent quadruple gives a transform, refitted on the points it brings within
+the tolerance of a point of the sampled set while their number grows (local
+optimisation, Chum, Matas & Kittler 2003) and scored by their number (a cKDTree
+query). Sampling stops adaptively at the requested confidence. The best hypothesis then seeds
 distance matching (:mod:`engine.matching.distance`).
 
 The samples come from the smaller set: the common points are the larger share
@@ -66,6 +67,7 @@ SCALE_NARROW = 1.03      # then the scales searched are within 3 % of its scale
 HELD_SCALE_MISFIT = 2.5  # spacings this far from a held scale's ratio: no overlap of 6 % or more
 FIRST_SPREAD = 1.15      # an unknown scale is first searched within 15 % of the spacing ratio,
 FIRST_SHARE = 0.5        # for as many samples as find sets sharing half their points
+LO_ROUNDS = 3            # refits of a hypothesis on the points it explains, at most
 
 
 class _PairIndex:
@@ -283,9 +285,14 @@ class _Search:
             self.samples += 1
             for transform in _hypotheses(quad, B, A, self.index_b, tol, self.r_lo, self.r_hi,
                                          self.spec):
-                probe_score = _count_within(self.tree, transform(B[self.probe]), tol)
+                near, nearest = self._probe(transform)
+                probe_score = int(near.sum())
                 if probe_score < 0.5 * self.best_probe or probe_score < min(3, len(self.probe)):
                     continue
+                # scored, compared and kept refined: the raw score of a sample from 4 close
+                # points understates a true overlap when the noise is a sizeable share of
+                # the tolerance, and would keep the adaptive stop far off
+                transform, probe_score = self._refine(transform, near, nearest)
                 score = (probe_score if len(self.probe) == len(B)
                          else _count_within(self.tree, transform(B), tol))
                 self.hypotheses.append((score, transform))
@@ -300,6 +307,43 @@ class _Search:
                         ratio = 1.0 / float(transform.scale)
                         self.r_lo = max(full[0], ratio / SCALE_NARROW)
                         self.r_hi = min(full[1], ratio * SCALE_NARROW)
+
+    def _probe(self, transform: SimilarityTransform) -> tuple[np.ndarray, np.ndarray]:
+        """Which probe points ``transform`` brings within the tolerance of a point of ``A``
+        (a mask), and the nearest point of ``A`` to each."""
+        d, nearest = self.tree.query(transform(self.B[self.probe]), distance_upper_bound=self.tol)
+        return np.isfinite(d), nearest
+
+    def _refine(self, transform: SimilarityTransform, near: np.ndarray,
+                nearest: np.ndarray) -> tuple[SimilarityTransform, int]:
+        """Local optimisation (LO-RANSAC, Chum, Matas & Kittler 2003): refit ``transform``
+        on the probe points it brings within the tolerance, keep the refit while it brings
+        more of them in, for at most LO_ROUNDS refits. Returns the transform and its probe
+        score.
+
+        A hypothesis from 4 close points is off far from them by its points' noise times
+        the lever; the refit on the points it explains brings the far ones in. The probe
+        points suffice for the refit (they are spread over ``B``), so a refinement costs a
+        few probe queries, not counts over all of ``B``.
+        """
+        held = None if self.spec.estimates_scale else float(transform.scale)
+        score = int(near.sum())
+        for _ in range(LO_ROUNDS):
+            if score < 4:
+                break
+            # no residual check: the tolerance chose the points (a fit that is not finite,
+            # from degenerate points, fails it)
+            fitted = _fit_quadruples(self.probe[near][None], self.B, self.A[nearest[near]],
+                                     math.inf, self.spec, held)
+            if not fitted:
+                break
+            refit = fitted[0]
+            refit_near, refit_nearest = self._probe(refit)
+            if refit_near.sum() <= score:
+                break
+            transform, near, nearest = refit, refit_near, refit_nearest
+            score = int(near.sum())
+        return transform, score
 
 
 def _spacing_and_radius(T: np.ndarray, tree: cKDTree) -> tuple[float, float]:
@@ -411,7 +455,8 @@ def _hypotheses(quad, S, T, index: _PairIndex, tol, s_lo, s_hi, spec: ModelSpec)
 
 def _fit_quadruples(quads: np.ndarray, S, Tq, tol, spec: ModelSpec, held=None):
     """Batch closed-form fits of quadruples of ``S`` onto the sample ``Tq`` (at the scale
-    ``held`` when the model holds it); mirrors fail."""
+    ``held`` when the model holds it); mirrors fail. The rows of ``quads`` may be of any
+    length: one row of all the points a hypothesis explains refits it."""
     P = S[quads]                                         # (h, 4, 3)
     pc = P - P.mean(axis=1, keepdims=True)
     qc = Tq - Tq.mean(axis=0)
