@@ -272,6 +272,7 @@ class _Search:
         # with no consensus by then, the sets share less than MIN_OVERLAP of their points (or
         # none at all): drawing the rest of the budget would not change the answer
         give_up = _samples_needed(MIN_OVERLAP, confidence)
+        best_pairs = None  # the probe points the best explains, and their partners
         while (self.samples < min(max(needed, 10), max_samples)
                and attempts < 20 * max_samples):
             if self.samples >= give_up and self.best < min(5, common_max):
@@ -291,13 +292,19 @@ class _Search:
                     continue
                 # scored, compared and kept refined: the raw score of a sample from 4 close
                 # points understates a true overlap when the noise is a sizeable share of
-                # the tolerance, and would keep the adaptive stop far off
-                transform, probe_score = self._refine(transform, near, nearest)
+                # the tolerance, and would keep the adaptive stop far off. A hypothesis
+                # explaining only probe points the best explains, with the same partners,
+                # is the best's solution: refined, it would be the best again
+                if best_pairs is None or not (best_pairs[0][near].all() and np.array_equal(
+                        best_pairs[1][near], nearest[near])):
+                    transform, probe_score, near, nearest = self._refine(transform, near,
+                                                                         nearest)
                 score = (probe_score if len(self.probe) == len(B)
                          else _count_within(self.tree, transform(B), tol))
                 self.hypotheses.append((score, transform))
                 if score > self.best:
                     self.best, self.best_probe = score, probe_score
+                    best_pairs = (near, nearest)
                     needed = _samples_needed(score / len(A), confidence)
                     if not sure and score >= SURE_SHARE * common_max and full[0] < full[1]:
                         sure = True
@@ -315,11 +322,12 @@ class _Search:
         return np.isfinite(d), nearest
 
     def _refine(self, transform: SimilarityTransform, near: np.ndarray,
-                nearest: np.ndarray) -> tuple[SimilarityTransform, int]:
+                nearest: np.ndarray
+                ) -> tuple[SimilarityTransform, int, np.ndarray, np.ndarray]:
         """Local optimisation (LO-RANSAC, Chum, Matas & Kittler 2003): refit ``transform``
         on the probe points it brings within the tolerance, keep the refit while it brings
-        more of them in, for at most LO_ROUNDS refits. Returns the transform and its probe
-        score.
+        more of them in, for at most LO_ROUNDS refits. Returns the transform, its probe
+        score and the probe points it explains with their partners (as :meth:`_probe`).
 
         A hypothesis from 4 close points is off far from them by its points' noise times
         the lever; the refit on the points it explains brings the far ones in. The probe
@@ -343,7 +351,7 @@ class _Search:
                 break
             transform, near, nearest = refit, refit_near, refit_nearest
             score = int(near.sum())
-        return transform, score
+        return transform, score, near, nearest
 
 
 def _spacing_and_radius(T: np.ndarray, tree: cKDTree) -> tuple[float, float]:
