@@ -5,9 +5,10 @@ A rigid motion keeps distances (a similarity keeps their ratios). RANSAC draws
 other set whose distance agrees with the first distance in a sorted index of
 pair distances (a range query, not a scan); the other five distances then
 select the third and fourth points among the first point's neighbours. Each
-consistent quadruple gives a transform, scored by the points it brings within
-the tolerance of a point of the sampled set (a cKDTree query). Sampling stops
-adaptively at the requested confidence. The best hypothesis then seeds
+consistent quadruple gives a transform, refitted on the points it brings within
+the tolerance of a point of the sampled set while their number grows (local
+optimisation, Chum, Matas & Kittler 2003) and scored by their number (a cKDTree
+query). Sampling stops adaptively at the requested confidence. The best hypothesis then seeds
 distance matching (:mod:`engine.matching.distance`).
 
 The samples come from the smaller set: the common points are the larger share
@@ -66,6 +67,7 @@ SCALE_NARROW = 1.03      # then the scales searched are within 3 % of its scale
 HELD_SCALE_MISFIT = 2.5  # spacings this far from a held scale's ratio: no overlap of 6 % or more
 FIRST_SPREAD = 1.15      # an unknown scale is first searched within 15 % of the spacing ratio,
 FIRST_SHARE = 0.5        # for as many samples as find sets sharing half their points
+LO_ROUNDS = 3            # refits of a hypothesis on the points it explains, at most
 
 
 class _PairIndex:
@@ -270,6 +272,7 @@ class _Search:
         # with no consensus by then, the sets share less than MIN_OVERLAP of their points (or
         # none at all): drawing the rest of the budget would not change the answer
         give_up = _samples_needed(MIN_OVERLAP, confidence)
+        best_pairs = None  # the probe points the best explains, and their partners
         while (self.samples < min(max(needed, 10), max_samples)
                and attempts < 20 * max_samples):
             if self.samples >= give_up and self.best < min(5, common_max):
@@ -283,14 +286,25 @@ class _Search:
             self.samples += 1
             for transform in _hypotheses(quad, B, A, self.index_b, tol, self.r_lo, self.r_hi,
                                          self.spec):
-                probe_score = _count_within(self.tree, transform(B[self.probe]), tol)
+                near, nearest = self._probe(transform)
+                probe_score = int(near.sum())
                 if probe_score < 0.5 * self.best_probe or probe_score < min(3, len(self.probe)):
                     continue
+                # scored, compared and kept refined: the raw score of a sample from 4 close
+                # points understates a true overlap when the noise is a sizeable share of
+                # the tolerance, and would keep the adaptive stop far off. A hypothesis
+                # explaining only probe points the best explains, with the same partners,
+                # is the best's solution: refined, it would be the best again
+                if best_pairs is None or not (best_pairs[0][near].all() and np.array_equal(
+                        best_pairs[1][near], nearest[near])):
+                    transform, probe_score, near, nearest = self._refine(transform, near,
+                                                                         nearest)
                 score = (probe_score if len(self.probe) == len(B)
                          else _count_within(self.tree, transform(B), tol))
                 self.hypotheses.append((score, transform))
                 if score > self.best:
                     self.best, self.best_probe = score, probe_score
+                    best_pairs = (near, nearest)
                     needed = _samples_needed(score / len(A), confidence)
                     if not sure and score >= SURE_SHARE * common_max and full[0] < full[1]:
                         sure = True
@@ -300,6 +314,44 @@ class _Search:
                         ratio = 1.0 / float(transform.scale)
                         self.r_lo = max(full[0], ratio / SCALE_NARROW)
                         self.r_hi = min(full[1], ratio * SCALE_NARROW)
+
+    def _probe(self, transform: SimilarityTransform) -> tuple[np.ndarray, np.ndarray]:
+        """Which probe points ``transform`` brings within the tolerance of a point of ``A``
+        (a mask), and the nearest point of ``A`` to each."""
+        d, nearest = self.tree.query(transform(self.B[self.probe]), distance_upper_bound=self.tol)
+        return np.isfinite(d), nearest
+
+    def _refine(self, transform: SimilarityTransform, near: np.ndarray,
+                nearest: np.ndarray
+                ) -> tuple[SimilarityTransform, int, np.ndarray, np.ndarray]:
+        """Local optimisation (LO-RANSAC, Chum, Matas & Kittler 2003): refit ``transform``
+        on the probe points it brings within the tolerance, keep the refit while it brings
+        more of them in, for at most LO_ROUNDS refits. Returns the transform, its probe
+        score and the probe points it explains with their partners (as :meth:`_probe`).
+
+        A hypothesis from 4 close points is off far from them by its points' noise times
+        the lever; the refit on the points it explains brings the far ones in. The probe
+        points suffice for the refit (they are spread over ``B``), so a refinement costs a
+        few probe queries, not counts over all of ``B``.
+        """
+        held = None if self.spec.estimates_scale else float(transform.scale)
+        score = int(near.sum())
+        for _ in range(LO_ROUNDS):
+            if score < 4:
+                break
+            # no residual check: the tolerance chose the points (a fit that is not finite,
+            # from degenerate points, fails it)
+            fitted = _fit_quadruples(self.probe[near][None], self.B, self.A[nearest[near]],
+                                     math.inf, self.spec, held)
+            if not fitted:
+                break
+            refit = fitted[0]
+            refit_near, refit_nearest = self._probe(refit)
+            if refit_near.sum() <= score:
+                break
+            transform, near, nearest = refit, refit_near, refit_nearest
+            score = int(near.sum())
+        return transform, score, near, nearest
 
 
 def _spacing_and_radius(T: np.ndarray, tree: cKDTree) -> tuple[float, float]:
@@ -411,7 +463,8 @@ def _hypotheses(quad, S, T, index: _PairIndex, tol, s_lo, s_hi, spec: ModelSpec)
 
 def _fit_quadruples(quads: np.ndarray, S, Tq, tol, spec: ModelSpec, held=None):
     """Batch closed-form fits of quadruples of ``S`` onto the sample ``Tq`` (at the scale
-    ``held`` when the model holds it); mirrors fail."""
+    ``held`` when the model holds it); mirrors fail. The rows of ``quads`` may be of any
+    length: one row of all the points a hypothesis explains refits it."""
     P = S[quads]                                         # (h, 4, 3)
     pc = P - P.mean(axis=1, keepdims=True)
     qc = Tq - Tq.mean(axis=0)
