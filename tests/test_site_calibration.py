@@ -493,6 +493,32 @@ def test_the_report_has_both_blocks_the_site_columns_and_the_dv_chart():
     assert sheets["Charts"].rows[1][col - 1] == 0.01 and sheets["Charts"].rows[1][col] == -0.01
 
 
+def test_the_site_headings_are_the_same_on_the_sheet_in_the_text_and_cf_residuals():
+    """A site job's residuals are on the grid's axes: every table of them says dE, dN,
+    dV, from the residual table's own titles (no front end renames them)."""
+    from coordfit.excel_addin.frontends import udf_core
+    from coordfit.excel_addin.jobs import run_job
+    from coordfit.excel_addin.present.layout import report_layout
+    from coordfit.excel_addin.present.textreport import residual_text
+    from coordfit.excel_addin.settings import validated
+
+    gnss, grid = _example()
+    settings = validated({"model": "site", "measured_crs": "EPSG:4937",
+                          "projection": "EPSG:25832", "vertical": "plane"})
+    result = run_job(gnss, grid, settings)
+    sheet = next(s for s in report_layout(result, gnss, settings=settings)
+                 if s.title == "Residuals").rows[0]
+    text = residual_text(result)[0].split()
+    function = udf_core.residual_table(*_ranges(), settings=SETTINGS_RANGE)[0]
+    for heads in (sheet, text, function):
+        assert [h for h in heads if h in ("dX", "dY", "dZ", "dE", "dN", "dV")] == [
+            "dE", "dN", "dV"], heads
+    assert function[2:6] == ["dE", "dN", "dV", "dS"]
+    plain = run_job(grid, grid, validated({"model": "rigid"}))
+    heads = residual_text(plain)[0].split()
+    assert [h for h in heads if h.startswith("d")][:3] == ["dX", "dY", "dZ"]
+
+
 HAVE_OFFICE = all(shutil.which(t) for t in ("soffice", "pdftotext", "pdftoppm"))
 
 
