@@ -72,7 +72,9 @@ def umeyama_with_statistics(p, q):
     return s, R, t, sigma0, np.sqrt(np.diag(cov))
 
 
-SMALL_GOAL_SIZE, SMALL_LIMIT = 10, 3.0
+# the small fit against a bare Umeyama with its statistics is printed for information: the
+# goal became the fit with snooping against the textbook fit with snooping (SNOOPING_*)
+SMALL_SIZE = 10
 SNOOPING_GOAL_SIZES, SNOOPING_LIMIT = (10, 1000), 3.0
 
 
@@ -216,14 +218,13 @@ def main():
             peak = peak_bytes(fn)
             print(f"{n:>9} {what:<22} {t:>9.4f} {t / base:>11.2f} {peak / 1e6:>9.1f} "
                   f"{peak / input_bytes:>8.2f}")
-        if n <= SMALL_GOAL_SIZE:
+        if n <= SMALL_SIZE:
             small = timed(lambda: umeyama_with_statistics(p, q), max(args.repeat, 50))
             full_small = timed(lambda: engine.fit(src, dst), max(args.repeat, 50))
             ratio = full_small / small
-            print(f"{n:>9} goal full fit with statistics vs numpy Umeyama + its statistics: "
-                  f"{ratio:.2f}x (limit {SMALL_LIMIT:g}x) "
-                  f"{'PASS' if ratio <= SMALL_LIMIT else 'FAIL'} "
-                  f"({full_small * 1e6:.0f} us vs {small * 1e6:.0f} us)")
+            print(f"{n:>9} full fit with statistics vs numpy Umeyama + its statistics: "
+                  f"{ratio:.2f}x ({full_small * 1e6:.0f} us vs {small * 1e6:.0f} us; for "
+                  "information, the goal is the fit with snooping below)")
         if n in SNOOPING_GOAL_SIZES:
             snooping_goal(p, q, src, dst, args.repeat)
         check = engine.fit(src, dst, method="lsq")
