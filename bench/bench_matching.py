@@ -25,6 +25,7 @@ Run: ``python bench/bench_matching.py [--sizes 200 1000 2000 20000 100000 100000
 from __future__ import annotations
 
 import argparse
+import os
 import math
 import resource
 import time
@@ -223,6 +224,8 @@ def hard_cases(seeds: int) -> None:
         results[label] = (float(np.median([t for t, _ in out])),
                           float(np.mean([ok for _, ok in out])))
     base = results["standard"][0]
+    print("load average {:.2f} {:.2f} {:.2f} on {} cores".format(*os.getloadavg(),
+                                                               os.cpu_count()))
     for label, (t, ok) in results.items():
         ratio = t / base
         verdict = "PASS" if (label == "standard" or ratio <= HARD_LIMIT) and ok == 1.0 else "FAIL"
