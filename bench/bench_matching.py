@@ -25,8 +25,8 @@ Run: ``python bench/bench_matching.py [--sizes 200 1000 2000 20000 100000 100000
 from __future__ import annotations
 
 import argparse
-import os
 import math
+import os
 import resource
 import time
 import tracemalloc
