@@ -13,12 +13,18 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import TYPE_CHECKING, cast, overload
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .errors import GeometryError, InputError
 from .transform import Transform
+
+if TYPE_CHECKING:  # a site calibration's (engine.site loads pyproj)
+    from .site.pipeline import SiteTransform, StoredPipeline
+
+    PointMap = Transform | SiteTransform | StoredPipeline
 
 MAX_CONDITION = 1e12         # an affine matrix worse than this has no usable inverse
 
@@ -55,8 +61,13 @@ def parameter_values(transform: Transform, model: str, convention: str = "positi
     return vals
 
 
-def checked_inverse(transform: Transform) -> Transform:
-    """The inverse of ``transform``, refused when it does not exist.
+@overload
+def checked_inverse(transform: Transform) -> Transform: ...
+@overload
+def checked_inverse(transform: SiteTransform | StoredPipeline) -> StoredPipeline: ...
+def checked_inverse(transform: PointMap) -> PointMap:
+    """The inverse of ``transform`` (a site calibration's: its PROJ pipeline run
+    backwards), refused when it does not exist.
 
     Raises
     ------
@@ -65,7 +76,7 @@ def checked_inverse(transform: Transform) -> Transform:
     """
     if transform.kind == "site":  # a PROJ pipeline: PROJ runs it backwards
         return transform.inverse()
-    A = transform.matrix
+    A = cast("Transform", transform).matrix
     if not np.isfinite(A).all():
         raise GeometryError("the transformation holds non-finite values and has no inverse")
     cond = np.linalg.cond(A)
@@ -75,7 +86,7 @@ def checked_inverse(transform: Transform) -> Transform:
     return transform.inverse()
 
 
-def transformed(transform: Transform, coords: ArrayLike, *, label: str = ""
+def transformed(transform: PointMap, coords: ArrayLike, *, label: str = ""
                 ) -> NDArray[np.float64]:
     """``transform`` applied to ``coords``, refusing results that are not finite numbers.
 
