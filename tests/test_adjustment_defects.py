@@ -219,3 +219,33 @@ def test_spread_singular_values_match_the_svd_from_thick_to_flat(thickness):
     expected = np.linalg.svd(centred, compute_uv=False)
     got = spread_singular_values(centred)
     assert np.allclose(got, expected, rtol=1e-9, atol=1e-9 * expected[0])
+
+
+def test_a_fit_at_its_accuracy_limit_stops_when_the_steps_stop_shrinking(monkeypatch):
+    """Six points 0.3 m across, 170 km from the origin, with the translation's z locked
+    and 1.6 cm of misfit: the steps level off far above the rounding of the coordinates.
+    The iteration ends there (it ran to its cap of 50 before) at the 50-digit optimum."""
+    from coordfit.engine.models import ModelSpec
+    from coordfit.engine.rotations import opk_deg_to_matrix
+    from coordfit.engine.solvers import gauss_newton
+    from coordfit.engine.solvers.estimate import estimate
+
+    rng = np.random.default_rng(0)
+    P = rng.uniform(-0.16, 0.16, (6, 3)) + 1.7e5
+    Q = (1.00001 * P @ opk_deg_to_matrix(10, -20, 25).T + [300.0, -200.0, 50.0]
+         + rng.normal(0, 0.016, (6, 3)))
+    spec = ModelSpec.build("similarity", locked=("tz",))
+    found = estimate(P, Q, None, spec, "lsq")
+    assert found.iterations <= 15
+    monkeypatch.setattr(gauss_newton, "STALLED_STEPS", 10 ** 9)
+    assert estimate(P, Q, None, spec, "lsq").iterations == 50
+    start = start_of(found.transform)
+    values, _, _ = reference(P, Q, ["tx", "ty", "rx", "ry", "rz", "s"], start)
+    T = found.transform
+    assert T.translation[2] == 0.0
+    assert T.scale == pytest.approx(values["s"], rel=1e-10)
+    # the points, not the translation: a rotation's rounding moves it by the lever 170 km
+    best = engine.SimilarityTransform.from_helmert(
+        values["tx"], values["ty"], 0.0, values["rx"] / ARCSEC, values["ry"] / ARCSEC,
+        values["rz"] / ARCSEC, (values["s"] - 1) * 1e6)
+    assert np.abs(T(P) - best(P)).max() < 1e-9

@@ -42,7 +42,14 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .gauss_newton import converged, equilibrated_solve, small_step, step_halving
+from .gauss_newton import (
+    STALLED_STEPS,
+    converged,
+    equilibrated_solve,
+    small_step,
+    stalled,
+    step_halving,
+)
 from .normal import Linearisation, point_blocks
 
 if TYPE_CHECKING:
@@ -150,7 +157,7 @@ def solve_gauss_helmert(linearise: Callable[[Transform], Linearisation], errors:
     u = param.n_params
     current, lam = _cost(param, np.zeros(u), errors, dims)
     negligible, rounding = param.step_limits()
-    it, previous = 0, None
+    it, previous, stalls = 0, None, 0
     for it in range(1, max_iter + 1):  # noqa: B007 - the count is returned
         if u == 0:
             break
@@ -160,7 +167,8 @@ def solve_gauss_helmert(linearise: Callable[[Transform], Linearisation], errors:
         predicted = -g @ step
         effect = param.step_effect(step)
         stop, take = converged(effect, previous, negligible, rounding)
-        if not (predicted > 0 and take):
+        stalls = stalled(effect, previous, stalls)
+        if not (predicted > 0 and take) or stalls >= STALLED_STEPS:
             break
         factor = 1.0
         if not stop:  # the last step is well inside the linearisation: taken whole

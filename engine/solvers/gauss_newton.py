@@ -291,6 +291,23 @@ def _rounding(param) -> float:
     return 1e-15 * (param.extent + lever)
 
 
+# steps that in a row no longer shrink to half the last one: the iteration has reached
+# the accuracy its sums allow (above the rounding of the coordinates, e.g. a large misfit
+# levered by a far centroid), and ends there
+STALLED_STEPS = 3
+
+
+def stalled(effect: float, previous: float | None, stalls: int) -> int:
+    """The count of steps in a row that no longer shrink, with the step ``effect``.
+
+    Examples
+    --------
+    >>> stalled(0.9e-6, 1e-6, 2), stalled(0.4e-6, 1e-6, 2), stalled(1e-3, None, 0)
+    (3, 0, 0)
+    """
+    return stalls + 1 if previous is not None and effect > 0.5 * previous else 0
+
+
 def converged(effect: float, previous: float | None, negligible: float,
               rounding: float) -> tuple[bool, bool]:
     """Whether a Gauss-Newton step of ``effect`` on the points (``previous``: the last
@@ -369,7 +386,7 @@ def gauss_newton(param: SimilarityParametrization, weights: np.ndarray | None, *
     theta = np.zeros(param.n_params)
     if param.n_params == 0:
         return theta, 0
-    it, previous = 0, None
+    it, previous, stalls = 0, None, 0
     negligible, rounding = param.step_limits()
     N, g, current = param.normal_equations(theta, weights)
     for it in range(1, max_iter + 1):  # noqa: B007 - the count is returned
@@ -377,7 +394,8 @@ def gauss_newton(param: SimilarityParametrization, weights: np.ndarray | None, *
         predicted = -g @ step  # Gauss-Newton's predicted fall of the cost
         effect = param.step_effect(step)
         stop, take = converged(effect, previous, negligible, rounding)
-        if not (predicted > 0 and take):
+        stalls = stalled(effect, previous, stalls)
+        if not (predicted > 0 and take) or stalls >= STALLED_STEPS:
             break
         if stop:  # the last step, well inside the linearisation: not evaluated again
             theta = theta + step
