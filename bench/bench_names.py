@@ -7,7 +7,7 @@ two files), in two layouts: the reference table in the measured table's order, a
 reference table shuffled with 1 % of the names missing from each table. For each, fresh
 point sets are built for every run (building them, which checks the names once, is timed
 apart and printed), then ``engine.fit`` runs matching by name, and with a
-:class:`~engine.Pairing` of the same pairs built beforehand. The two fits are timed
+:class:`~coordfit.engine.Pairing` of the same pairs built beforehand. The two fits are timed
 alternately, best of ``--repeat`` (on a shared machine the best run is the one least
 disturbed by other processes); matching alone (exact and with ``ignore_case``) is
 printed for information.

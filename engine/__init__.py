@@ -7,7 +7,7 @@ Pure numpy/scipy. The public API:
   in groups (:class:`Matching`, :class:`Observations`, :class:`Tests`);
 * :class:`Transform`, :class:`SimilarityTransform`, :class:`Helmert2DTransform`
   -- apply, inverse, compose, parameter views;
-* :mod:`engine.errors` -- the exception family (exit codes 2, 3, 4).
+* :mod:`coordfit.engine.errors` -- the exception family (exit codes 2, 3, 4).
 
 The two papers the models, solvers and matching modes cite by short name:
 

@@ -15,7 +15,7 @@ Influence in Regression*, 1982). With ``Q_vv,k = P_k⁻¹ − J_k Q_xx J_kᵀ``:
   given its own bias), and ``dof' = dof − d``;
 
 every test of the remaining points then comes from ``Q_xx'`` and ``v'`` by the per-point
-formulas of :func:`engine.stats.statistics_of`, as a refit's do (a round takes only the
+formulas of :func:`coordfit.engine.stats.statistics_of`, as a refit's do (a round takes only the
 point tests and redundancy numbers: the fit reports the other statistics of the first).
 
 For a model linear in its parameters with fixed weights (translation, helmert2d, affine,
@@ -119,7 +119,7 @@ class Elimination:
     curvature : Curvature
         How the model moves with its estimate.
     sigma0_apriori, lambda0 : float
-        What the tests take (as in :func:`engine.stats.adjust`).
+        What the tests take (as in :func:`coordfit.engine.stats.adjust`).
     correction : float
         The last Gauss-Newton correction's largest effect on the points kept.
     """
@@ -141,7 +141,7 @@ class Elimination:
 def start(param: Linearisation, weights: np.ndarray | None, adjustment: Adjustment,
           rows: ArrayLike | None = None, *,
           curvature: Curvature = Curvature(), lambda0: float = 17.07) -> Elimination:
-    """The elimination state of an adjustment (:func:`engine.stats.adjust` of ``param``
+    """The elimination state of an adjustment (:func:`coordfit.engine.stats.adjust` of ``param``
     and ``weights`` with the non-centrality ``lambda0``) of the points ``rows`` of the
     whole set (default: all)."""
     n = len(adjustment.residuals)

@@ -71,13 +71,13 @@ def fit(source: PointSet, target: PointSet, model: str = "similarity", method: s
         model linearised at its estimate.
     matching : Matching, optional
         Which points pair up: ``match``, ``known``, ``tolerance``, ``seed``,
-        ``ignore_case``, ``pairing`` (see :class:`engine.fit_options.Matching`).
+        ``ignore_case``, ``pairing`` (see :class:`coordfit.engine.fit_options.Matching`).
     observations : Observations, optional
         How the coordinates are taken: ``units``, ``use_weights``, ``robust`` (see
-        :class:`engine.fit_options.Observations`).
+        :class:`coordfit.engine.fit_options.Observations`).
     tests : Tests, optional
         The statistical tests: ``alpha``, ``alpha0``, ``beta0``, ``sigma0_apriori``,
-        ``outlier_threshold`` (see :class:`engine.fit_options.Tests`).
+        ``outlier_threshold`` (see :class:`coordfit.engine.fit_options.Tests`).
     fixed_scale : float, optional
         Hold the similarity scale at this value.
     locked : iterable of str

@@ -2,7 +2,7 @@
 pair up (:class:`Matching`), how the coordinates are taken (:class:`Observations`: their
 units, their weights, robust reweighting) and the statistical tests (:class:`Tests`).
 
-:func:`engine.fit` takes each group as one value (``matching=``, ``observations=``,
+:func:`coordfit.engine.fit` takes each group as one value (``matching=``, ``observations=``,
 ``tests=``) or the groups' fields as keywords of their own (what the settings schema
 passes); :func:`grouped` turns either into the three values.
 
@@ -32,7 +32,7 @@ class Matching:
     Attributes
     ----------
     match : {"name", "distance", "free"}
-        How common points are found (see :func:`engine.matching.find_pairs`).
+        How common points are found (see :func:`coordfit.engine.matching.find_pairs`).
     known : sequence of (str, str)
         Extra known pairs (measured name, reference name) for distance matching.
     tolerance : float, optional
@@ -66,7 +66,7 @@ class Observations:
     use_weights : bool
         Use the points' weights (sigmas) when present.
     robust : {None, "none", "huber", "danish"}
-        Iteratively reweighted estimation (see :mod:`engine.robust`); the tests
+        Iteratively reweighted estimation (see :mod:`coordfit.engine.robust`); the tests
         then run on the final, reweighted solution.
     """
 
@@ -77,7 +77,7 @@ class Observations:
 
 @dataclass(frozen=True)
 class Tests:
-    """The statistical tests of the adjustment (see :mod:`engine.statistical_tests`).
+    """The statistical tests of the adjustment (see :mod:`coordfit.engine.statistical_tests`).
 
     Attributes
     ----------

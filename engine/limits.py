@@ -3,7 +3,7 @@
 Far beyond any real job, and narrow enough that the statistics cannot overflow
 or divide by zero (a ``fixed_scale`` of 1e300, an a-priori sigma0 of 1e-320).
 The settings schema (``coordfit.excel_addin.settings``) gives its number settings
-these ranges, and :func:`engine.fit` checks them itself, since the Excel
+these ranges, and :func:`coordfit.engine.fit` checks them itself, since the Excel
 functions and scripts call it directly.
 
 Examples

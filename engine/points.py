@@ -3,7 +3,7 @@
 A :class:`PointSet` is built from an array, from rows as a spreadsheet range
 delivers them (lists holding numbers, strings, ``None``), or from a CSV/TXT
 file. Every value is validated on the way in, and a bad one raises
-:class:`~engine.errors.InputError` naming the source, row and column.
+:class:`~coordfit.engine.errors.InputError` naming the source, row and column.
 
 Examples
 --------

@@ -3,8 +3,8 @@
 Each :class:`ResidualColumn` names its key (in the JSON rows), its title (the
 report's Residuals sheet), its short title (the text table and
 ``CF_RESIDUALS``), its unit, its number format, the front ends that show it,
-and how its values come from a :class:`~engine.result.FitResult` (and, for
-the columns a check point has, from its :class:`~engine.checkpoints.CheckPoints`).
+and how its values come from a :class:`~coordfit.engine.result.FitResult` (and, for
+the columns a check point has, from its :class:`~coordfit.engine.checkpoints.CheckPoints`).
 The JSON rows, the text table, the Residuals sheet and ``CF_RESIDUALS`` are all
 rendered from :data:`COLUMNS`; a new column is one entry here plus its values
 in the result.

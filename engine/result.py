@@ -194,7 +194,7 @@ class FitResult:
                            * self.measured_unit_factor, label=label)
 
     def proj_string(self) -> str:
-        """The PROJ pipeline of the transformation (see :mod:`engine.exports`)."""
+        """The PROJ pipeline of the transformation (see :mod:`coordfit.engine.exports`)."""
         units = self.units or {}
         return proj_string(self.transform, self.convention, units.get("measured"),
                            units.get("reference"))

@@ -1,7 +1,7 @@
 """Robust estimation by iteratively reweighted least squares (Huber, Danish method).
 
 Each round tests every point at its own weight, the others at their current
-robust weights (:func:`engine.stats.adjust` with ``factor``): its standardized
+robust weights (:func:`coordfit.engine.stats.adjust` with ``factor``): its standardized
 residual components ``u`` (unit variance for a good point) and its point
 quantity ``Ω_k = v_kᵀ Q_vv,k⁻¹ v_k`` (χ² with d degrees of freedom times σ²).
 The weight function takes the quantity per dimension,

@@ -17,11 +17,11 @@ snooping.
 * Data snooping in rounds (:func:`_iterative_snooping`): the point with the largest
   rejected point test is flagged and the tests repeated without it; each round's
   adjustment comes from :class:`SnoopingRounds`, by the closed-form elimination of
-  :mod:`engine.downdate` or a refit.
+  :mod:`coordfit.engine.downdate` or a refit.
 
 The statistics tested here (w or τ, the point statistic, the redundancy numbers and the
 minimal detectable biases) are computed with the adjustment, point block by point
-block, in :func:`engine.stats.statistics_of`.
+block, in :func:`coordfit.engine.stats.statistics_of`.
 
 Examples
 --------
@@ -295,9 +295,9 @@ class SnoopingRounds:
     """The adjustments of the snooping rounds, each without the points flagged so far.
 
     The fast step eliminates the newly flagged point from the current adjustment
-    (:func:`engine.downdate.eliminate`); when the eliminations have moved the estimate
-    beyond its linearisation (:func:`engine.downdate.nonlinearity` above
-    :data:`~engine.downdate.RELINEARISE_TOLERANCE`), or the point cannot be eliminated,
+    (:func:`coordfit.engine.downdate.eliminate`); when the eliminations have moved the estimate
+    beyond its linearisation (:func:`coordfit.engine.downdate.nonlinearity` above
+    :data:`~coordfit.engine.downdate.RELINEARISE_TOLERANCE`), or the point cannot be eliminated,
     the round is a refit on the points kept, which becomes the new linearisation."""
 
     def __init__(self, estimator: PairEstimator, spec: ModelSpec, solution: Solution,
@@ -334,7 +334,7 @@ class SnoopingRounds:
 
 def _curvature(estimator: PairEstimator, spec: ModelSpec) -> downdate.Curvature:
     """How the pairs' adjustment moves with its estimate (see
-    :class:`engine.downdate.Curvature`): the weights move with it when the measured points
+    :class:`coordfit.engine.downdate.Curvature`): the weights move with it when the measured points
     carry errors (Gauss-Helmert); the Jacobian's column space does unless the model is
     linear in its parameters (translation, helmert2d as ``[a -b; b a]``, affine, a
     similarity without rotation)."""

@@ -3,13 +3,13 @@ point the redundancy numbers, standardized residuals, Baarda's w or Pope's tau, 
 point test statistic and the minimal detectable biases.
 
 Every result is linearised at its estimate with the rigorous model (see
-:mod:`engine.solvers.gauss_newton`), whatever solver produced it:
+:mod:`coordfit.engine.solvers.gauss_newton`), whatever solver produced it:
 ``N = J^T P J``, ``Q_xx = N^-1``, ``sigma0^2 = v^T P v / (m - u)`` with
 ``m = 3n`` observations (``2n`` for helmert2d) and ``u`` free parameters,
 ``Q_vv = P^-1 - J Q_xx J^T``, and the standardized residual of each
 coordinate ``v_i / (sigma0 sqrt(Q_vv,ii))``. Which points are possible outliers
 is decided by data snooping's point tests (the B-method's critical values, see
-:mod:`engine.statistical_tests`), not by a threshold on these numbers; a point is never
+:mod:`coordfit.engine.statistical_tests`), not by a threshold on these numbers; a point is never
 removed.
 
 Examples
@@ -112,7 +112,7 @@ def statistics_of(v: np.ndarray, jacobian_pc: np.ndarray, G: np.ndarray | None,
     """The statistics of a linearised least-squares solution given by its residuals ``v``
     (n, dims), its cofactor matrix ``Qxx`` and the Jacobian ``J_k = G_0 + Σ_j p_kj G_j``
     at the points ``jacobian_pc`` (n, 3): what :func:`adjust` computes once it has them,
-    and what the elimination of a point (:mod:`engine.downdate`) updates.
+    and what the elimination of a point (:mod:`coordfit.engine.downdate`) updates.
 
     ``weights`` are those of the estimate (with robust factors included), ``own`` the
     points' own (they differ only with ``factor``). ``tests_only``: only what a snooping
@@ -237,7 +237,7 @@ def _hat_blocks(jacobian_pc, G, Qxx, dims):
 
     The Jacobian of every model here is affine in the point's centred source
     coordinates, ``J_k = G_0 + Σ_j p_kj G_j`` (``G``, see
-    :func:`~engine.solvers.normal.affine_blocks`), so ``H_k`` is a quadratic form in
+    :func:`~coordfit.engine.solvers.normal.affine_blocks`), so ``H_k`` is a quadratic form in
     ``(1, p_k)`` whose ten coefficient blocks ``G_f Qxx G_gᵀ`` are computed once;
     each point then costs two small matrix products.
     """

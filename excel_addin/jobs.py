@@ -88,7 +88,8 @@ MATCHING_ARGUMENTS = ("match", "known", "tolerance", "seed")
 
 
 def job_units(settings: dict) -> dict:
-    """The tables' units of a job (unit names or None), as :func:`engine.fit` takes them."""
+    """The tables' units of a job (unit names or None), as :func:`coordfit.engine.fit`
+    takes them."""
     return {"measured": settings.get("measured_units") or None,
             "reference": settings.get("reference_units") or None,
             "results": settings.get("units") or None}

@@ -4,7 +4,7 @@ Each :class:`Setting` has a name, a kind, a default, its choices or range and
 a help line. The one list :data:`SETTINGS` makes the template's Settings sheet,
 validates what the workbook reader finds there, makes the command line's
 options (:mod:`coordfit.excel_addin.frontends.cli`), reads the Excel functions' optional
-arguments and turns a settings dict into the arguments of :func:`engine.fit`
+arguments and turns a settings dict into the arguments of :func:`coordfit.engine.fit`
 (:func:`fit_arguments`). A new setting added here appears in all of them.
 
 Examples
@@ -64,12 +64,12 @@ class Setting:
     bounds : tuple
         The smallest and largest value of an ``integer``, ``number`` or
         ``probability`` setting; numbers and probabilities left without take
-        the engine's ranges (:mod:`engine.limits`: 1e-12 to 1e12, and 1e-9 to
+        the engine's ranges (:mod:`coordfit.engine.limits`: 1e-12 to 1e12, and 1e-9 to
         1 - 1e-9), the one the engine checks when the setting is a fit argument.
     flag : str
         Command-line option (``--model``); the CLI derives its options from it.
     fit_arg : str or None
-        Keyword of :func:`engine.fit` that takes the value.
+        Keyword of :func:`coordfit.engine.fit` that takes the value.
     """
 
     name: str
@@ -396,7 +396,7 @@ def unit_factor(settings: dict) -> float:
 
 
 def fit_arguments(settings: dict) -> dict:
-    """Keyword arguments of :func:`engine.fit` for ``settings``.
+    """Keyword arguments of :func:`coordfit.engine.fit` for ``settings``.
 
     Examples
     --------

@@ -1,4 +1,5 @@
-"""The site calibration's job: settings to :func:`engine.site.fit_site`, check points, units.
+"""The site calibration's job: settings to :func:`coordfit.engine.site.fit_site`, check
+points, units.
 
 :mod:`coordfit.excel_addin.jobs` sends every job with ``model = site`` (or a ``measured_crs``)
 here, so the command line, the report, the functions and the live script get the one

@@ -9,7 +9,7 @@ consistent quadruple gives a transform, refitted on the points it brings within
 the tolerance of a point of the sampled set while their number grows (local
 optimisation, Chum, Matas & Kittler 2003) and scored by their number (a cKDTree
 query). Sampling stops adaptively at the requested confidence. The best hypothesis then seeds
-distance matching (:mod:`engine.matching.distance`).
+distance matching (:mod:`coordfit.engine.matching.distance`).
 
 The samples come from the smaller set: the common points are the larger share
 of it, so a sample of 4 common points is likelier (a measured set holding 30 %
@@ -356,7 +356,7 @@ class _Search:
 
 def _spacing_and_radius(T: np.ndarray, tree: cKDTree) -> tuple[float, float]:
     """The reference spacing (median nearest-neighbour distance, as
-    :func:`engine.geometry.spacing`) and the sampling radius (median distance to the
+    :func:`coordfit.engine.geometry.spacing`) and the sampling radius (median distance to the
     NEIGHBOURS-th neighbour; all pairs for small sets), from one query of the tree."""
     m = len(T)
     if m <= FULL_INDEX_BELOW:

@@ -22,7 +22,7 @@ if TYPE_CHECKING:
 
 @dataclass
 class Pairing:
-    """Index pairs into a source and a target :class:`~engine.points.PointSet`.
+    """Index pairs into a source and a target :class:`~coordfit.engine.points.PointSet`.
 
     Attributes
     ----------

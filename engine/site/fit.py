@@ -3,13 +3,13 @@
 The measured points (latitude, longitude, ellipsoidal height in the measured CRS)
 are carried to the projection's datum by PROJ when it differs, their heights
 reduced by a geoid when one is given (``h - N``), and projected. Two adjustments
-follow, each with the full statistics of :func:`engine.fit`:
+follow, each with the full statistics of :func:`coordfit.engine.fit`:
 
 * horizontal: the plane Helmert (``helmert2d``, 4 parameters, dof 2n - 4) from the
   projected points to the grid's easting and northing;
 * vertical: EPSG method 1046, offset and slopes (``plane``, dof n - 3) or the
   offset alone (``shift``, dof n - 1), from the heights to the grid's elevation
-  (:mod:`engine.site.vertical`).
+  (:mod:`coordfit.engine.site.vertical`).
 
 Examples
 --------
@@ -96,14 +96,14 @@ def fit_site(measured: PointSet, reference: PointSet, *, crs: str, projection: s
         A geoid grid PROJ reads; the vertical adjustment then works on ``h - N``.
     match, known, tolerance, seed, ignore_case
         How the common points are found (on the projected points), as for
-        :func:`engine.fit`.
+        :func:`coordfit.engine.fit`.
     pairing : Pairing, optional
         Common points found beforehand (:func:`site_pairs`); overrides ``match``.
     max_scale_ppm, max_slope_ppm : float, optional
         Limits of the horizontal scale deviation and of the vertical plane's
         inclination, with a verdict each (``result.limits``).
     units : dict, optional
-        The tables' units (``measured``, ``reference``, ``results``), as :func:`engine.fit`
+        The tables' units (``measured``, ``reference``, ``results``), as :func:`coordfit.engine.fit`
         takes them; the measured table is in degrees and metres.
     every : (PointSet, PointSet), optional
         Every point of both tables (those kept out of the fit included): the points
@@ -111,7 +111,7 @@ def fit_site(measured: PointSet, reference: PointSet, *, crs: str, projection: s
     notes : sequence of str
         What the caller decided on the way (rows not read), kept with the result.
     **options
-        Passed to :func:`engine.fit` for the horizontal adjustment (method, weights,
+        Passed to :func:`coordfit.engine.fit` for the horizontal adjustment (method, weights,
         locks, fixed scale, data snooping levels, ...); the levels and the a-priori
         sigma0 serve the vertical adjustment too.
 
@@ -279,7 +279,8 @@ def _vertical_weights(measured, reference, pairing, options):
 def _vertical_fit(lonlat, heights, z_grid, weights, mode, geometry, plane: FitResult,
                   options) -> VerticalFit:
     """The vertical adjustment with its statistics and data snooping (each point keeps
-    the test of the round that decided it, :func:`engine.statistical_tests.snooping_rounds`)."""
+    the test of the round that decided it,
+    :func:`coordfit.engine.statistical_tests.snooping_rounds`)."""
     origin = vert.SlopeGeometry.about(lonlat[:, 1], lonlat[:, 0], geometry.a, geometry.rf,
                                       weights)
     arms = origin.arms(lonlat[:, 1], lonlat[:, 0])

@@ -1,4 +1,4 @@
-"""The result of a site calibration: a :class:`~engine.result.FitResult` whose residuals
+"""The result of a site calibration: a :class:`~coordfit.engine.result.FitResult` whose residuals
 are the grid's ``dE, dN`` (horizontal adjustment) and ``dV`` (vertical adjustment),
 with both adjustments kept whole (``plane``, ``vertical_fit``) and the JSON's
 ``horizontal``, ``vertical``, ``projection``, ``geoid`` and ``proj_string``.
@@ -103,7 +103,7 @@ class SiteResult(FitResult):
                 max_slope_ppm: float | None = None, units: dict[str, str | None] | None = None,
                 check: CheckPoints | None = None) -> SiteResult:
         """The site result of the two adjustments, with the job's ``units`` and ``check``
-        points (:class:`~engine.checkpoints.CheckPoints`)."""
+        points (:class:`~coordfit.engine.checkpoints.CheckPoints`)."""
         base = {f.name: getattr(plane, f.name) for f in fields(FitResult)}
         base.update(units=units, check=plane.check if check is None else check)
         residuals = np.array(plane.residuals, dtype=float)
@@ -142,7 +142,7 @@ class SiteResult(FitResult):
 
     def measured_points(self, points: PointSet) -> PointSet:
         """``points`` with columns titled lat, lon in the measured CRS's axis order
-        (:func:`engine.site.fit.in_axis_order`)."""
+        (:func:`coordfit.engine.site.fit.in_axis_order`)."""
         return in_axis_order(points, self.transform.crs)
 
     def moved(self, coords: ArrayLike, *, label: str = "") -> NDArray[np.float64]:

@@ -7,7 +7,7 @@ with ``rho0``, ``nu0`` the meridian and prime-vertical radii of curvature at the
 origin ``phi0`` and the slopes ``I_phi``, ``I_lam`` in radians (metres per metre:
 ``slope_n_ppm = 1e6 I_phi``; PROJ takes them in arc-seconds). ``plane`` estimates
 ``dh`` and both slopes (dof n - 3), ``shift`` only ``dh`` (dof n - 1). The model is
-linear, so the adjustment's statistics (:func:`engine.stats.adjust`) are exact.
+linear, so the adjustment's statistics (:func:`coordfit.engine.stats.adjust`) are exact.
 
 Examples
 --------
@@ -70,7 +70,7 @@ class SlopeGeometry:
 
 
 class VerticalParametrization(PointDerivatives):
-    """The linear model ``z = H + A x`` for :func:`engine.stats.adjust`: one observation
+    """The linear model ``z = H + A x`` for :func:`coordfit.engine.stats.adjust`: one observation
     per point (dims 1), the design affine in the lever arms ``pc = (u, v, 0)``.
 
     Parameters

@@ -7,7 +7,7 @@ Fu et al., "Establishing relationship between 3D co-ordinate systems" (see
 coordinates, so the three rows of ``[A | t]`` are solved by one weighted
 least-squares problem on centred coordinates (``numpy.linalg.lstsq`` uses the
 SVD). Geometry that leaves the system underdetermined (fewer than 4 points,
-coplanar points) is refused beforehand by :func:`engine.geometry.check_geometry`.
+coplanar points) is refused beforehand by :func:`coordfit.engine.geometry.check_geometry`.
 
 Examples
 --------

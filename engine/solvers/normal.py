@@ -26,7 +26,7 @@ Rows = slice | np.ndarray  # the points a residual or Jacobian block is taken fo
 
 
 class LinearModel(Protocol):
-    """What an adjustment's statistics (:func:`engine.stats.adjust`) and the normal
+    """What an adjustment's statistics (:func:`coordfit.engine.stats.adjust`) and the normal
     equations read of a linear(ised) model: its residuals and Jacobian blocks at the
     points they are taken at. The site calibration's vertical adjustment is one, with
     no transformation of points."""
@@ -47,7 +47,7 @@ class Linearisation(LinearModel, Protocol):
     """What the statistics use of a model's linearisation at its estimate, and nothing
     more: both parametrizations (:class:`~coordfit.engine.solvers.gauss_newton.
     SimilarityParametrization`, :class:`~coordfit.engine.solvers.affine.AffineParametrization`)
-    provide it, so :mod:`engine.stats` needs no solver's internals."""
+    provide it, so :mod:`coordfit.engine.stats` needs no solver's internals."""
 
     mu_p: np.ndarray        # the centroid of the source points
     @property

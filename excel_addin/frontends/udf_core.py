@@ -329,7 +329,7 @@ def transform_from_table(params_table):
 def residual_table(measured: object, reference: object, model: object = None,
                    settings: object = None) -> list:
     """The residual table of the fit (the columns of
-    :data:`engine.residual_columns.COLUMNS` the functions show): a row per common point,
+    :data:`coordfit.engine.residual_columns.COLUMNS` the functions show): a row per common point,
     then a row per check point (verdict ``check``)."""
     s = job_settings(settings, model=model)
     result = _fit(measured, reference, s)

@@ -264,7 +264,7 @@ def cell_value(value: object) -> str | float | None:
 
 
 def _residuals(result, settings, units, fmt) -> SheetLayout:
-    """Residual table (the columns of :data:`engine.residual_columns.COLUMNS` the sheet
+    """Residual table (the columns of :data:`coordfit.engine.residual_columns.COLUMNS` the sheet
     shows) and, below it, the check points (the charts have their own sheet,
     :mod:`coordfit.excel_addin.present.chart_layout`)."""
     columns, common = residual_columns.table(result, "sheet", settings)
