@@ -1,4 +1,5 @@
 """Paths and small helpers shared by the tests (import this, not conftest)."""
+import ast
 import io
 import json
 import zipfile
@@ -9,6 +10,14 @@ from coordfit import engine
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples"
 DATA = Path(__file__).resolve().parent / "data"
+
+
+def package_folders() -> dict[str, str]:
+    """Each installed package and the source folder it is built from, as setup.py maps
+    them (``{"coordfit.engine": "engine", ...}``)."""
+    tree = ast.parse((ROOT / "setup.py").read_text(encoding="utf-8"))
+    return next(ast.literal_eval(node.value) for node in tree.body
+                if isinstance(node, ast.Assign) and getattr(node.targets[0], "id", "") == "FOLDERS")
 
 
 def load_json(name):

@@ -9,12 +9,11 @@ import textwrap
 
 import pytest
 
-from helpers import ROOT
+from helpers import ROOT, package_folders
 
 SPREADSHEET_SIDE = ("openpyxl", "xlwings", "click", "tqdm", "coordfit.excel_addin")
 # each source folder and the installed package it is (setup.py maps them)
-FOLDERS = {"coordfit": "coordfit", "engine": "coordfit.engine",
-           "excel_addin": "coordfit.excel_addin"}
+FOLDERS = {folder: package for package, folder in package_folders().items()}
 ADDIN = "coordfit.excel_addin"
 # the front ends, each a group of modules: the command line, the Excel functions, the live script
 FRONT_ENDS = {"cli": "cli", "lite": "cli", "udfs": "functions", "udf_core": "functions",

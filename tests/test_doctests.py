@@ -10,7 +10,9 @@ import pkgutil
 
 import pytest
 
-PACKAGES = ("coordfit", "coordfit.engine", "coordfit.excel_addin", "coordfit.examples")
+from helpers import package_folders
+
+PACKAGES = tuple(package_folders())
 
 
 def module_names():
@@ -19,8 +21,7 @@ def module_names():
     for name in PACKAGES:
         package = importlib.import_module(name)
         names.append(name)
-        names += [info.name for info in pkgutil.walk_packages(package.__path__, name + ".")
-                  if info.name.split(".")[1] in ("engine", "excel_addin", "examples")]
+        names += [info.name for info in pkgutil.walk_packages(package.__path__, name + ".")]
     return sorted(set(names) - {"coordfit.__main__"})
 
 
