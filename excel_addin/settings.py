@@ -15,7 +15,7 @@ Examples
 >>> validated({"tolerance": -1})
 Traceback (most recent call last):
 ...
-coordfit.engine.errors.InputError: setting tolerance is -1: it must be a positive number (or blank)
+coordfit.excel_addin.settings.SettingError: setting tolerance is -1: it must be a positive number (or blank)
 """
 from __future__ import annotations
 
@@ -104,15 +104,21 @@ class Setting:
                                "and enter the value")
             return _PARSERS[self.kind](self, value)
         except _Invalid as why:
-            error = InputError(f"setting {self.name} is {str(value) if dated else repr(value)}: "
-                               f"{why}")
-            # the reason alone, for a front end that names the value its own way
-            error.why = str(why)  # type: ignore[attr-defined]
-            raise error from None
+            raise SettingError(f"setting {self.name} is {str(value) if dated else repr(value)}: "
+                               f"{why}", why=str(why)) from None
 
 
 class _Invalid(Exception):
     pass
+
+
+class SettingError(InputError):
+    """A setting's value refused, with the reason alone (``why``) for a front end that
+    names the value its own way."""
+
+    def __init__(self, message: str, *, why: str):
+        super().__init__(message)
+        self.why = why
 
 
 def _choice(setting, value):
@@ -379,11 +385,10 @@ def validated(values: Mapping[str, object], *, base: dict | None = None,
                              f"{', '.join(BY_NAME)}")
         try:
             settings[name] = BY_NAME[name].parse(value)
-        except InputError as exc:
+        except SettingError as exc:
             if named is None:
                 raise
-            raise InputError(f"{named(BY_NAME[name], value)}: "
-                             f"{exc.why}") from None  # type: ignore[attr-defined]  # set by parse
+            raise InputError(f"{named(BY_NAME[name], value)}: {exc.why}") from None
     unit = settings.get("reference_units") or settings.get("measured_units")
     if unit:
         settings["units"] = unit  # results are in the reference unit, and say so

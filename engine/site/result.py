@@ -90,8 +90,7 @@ class SiteResult(FitResult):
         ``scale`` and ``slope`` verdicts (None where no limit is set).
     """
 
-    # always given (combine); the default only because the fields before it have one
-    plane: FitResult = None  # type: ignore[assignment]
+    plane: FitResult = field(kw_only=True)  # always given (combine)
     vertical_fit: VerticalFit | None = None
     limits: dict = field(default_factory=dict)
     if TYPE_CHECKING:

@@ -82,7 +82,7 @@ def checked_wheel(wheel: str | None) -> str:
     return wheel
 
 
-def lite_files(wheel: str | None) -> dict:
+def lite_files(wheel: str | None) -> dict[str, str]:
     """``main.py`` and ``requirements.txt`` for an xlwings Lite workbook, installing
     coordfit from ``wheel`` (the URL of this version's built wheel).
 
