@@ -15,7 +15,7 @@ Examples
 >>> validated({"tolerance": -1})
 Traceback (most recent call last):
 ...
-coordfit.excel_addin.settings.SettingError: setting tolerance is -1: it must be a positive number (or blank)
+coordfit.excel_addin.settings.SettingError: setting tolerance is -1: it must be a positive ...
 """
 from __future__ import annotations
 

@@ -272,23 +272,27 @@ def _effect(param, step) -> float:
     5.00001e-06
     """
     full = param._full(step)
-    lever = param.extent + (float(np.linalg.norm(param.mu_p)) if param.locked_t else 0.0)
+    lever = param.extent + _centroid_lever(param)
     return float(max(np.abs(full[:3]).max(), np.abs(full[3:]).max() * lever))
+
+
+def _centroid_lever(param) -> float:
+    """With a locked translation the rotation turns about the origin, not the centroid:
+    the centroid's distance is a lever arm too (0 without a lock)."""
+    return float(np.linalg.norm(param.mu_p)) if param.locked_t else 0.0
 
 
 def _negligible(param) -> float:
     """A first step's effect below which the start is converged once the step is taken:
     1e-12 of the extent, plus, with a locked translation, the rounding of coordinates of
     the centroid's size."""
-    lever = float(np.linalg.norm(param.mu_p)) if param.locked_t else 0.0
-    return 1e-12 * param.extent + 1e-15 * lever
+    return 1e-12 * param.extent + 1e-15 * _centroid_lever(param)
 
 
 def _rounding(param) -> float:
     """A step's effect at the rounding of the coordinates (a few ulps of the extent and,
     with a locked translation, of the centroid's distance): nothing is left to gain."""
-    lever = float(np.linalg.norm(param.mu_p)) if param.locked_t else 0.0
-    return 1e-15 * (param.extent + lever)
+    return 1e-15 * (param.extent + _centroid_lever(param))
 
 
 # steps that in a row no longer shrink to half the last one: the iteration has reached
