@@ -301,7 +301,9 @@ def _transformed(result, measured_all, fmt) -> SheetLayout:
     paired = dict(zip(result.source_names, range(result.n_common)))
     precision = result.transformed_precision(measured_all.coords, measured_all.variances)
     rows: list[list]  # of cell values
-    rows = [["Name", "X", "Y", "Z", "Common point", "Reference", "dX", "dY", "dZ", "dS",
+    residual_titles = [residual_columns.BY_KEY[k].title_for(result)
+                       for k in ("dx", "dy", "dz", "ds")]
+    rows = [["Name", "X", "Y", "Z", "Common point", "Reference", *residual_titles,
              *PRECISION_TITLES]]
     for name, xyz, p in zip(measured_all.names, moved, precision):
         k = paired.get(name)

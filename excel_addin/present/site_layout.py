@@ -119,7 +119,6 @@ def adapt(sheets: list[SheetLayout], result: FitResult, settings: dict) -> None:
     transformed = by_title.get("Transformed")
     if transformed is not None:
         transformed.rows[0][1:4] = ["E", "N", "Elevation"]
-        transformed.rows[0][6:9] = ["dE", "dN", "dV"]
 
 
 def _charts(sheet, result, settings: dict) -> None:
