@@ -42,14 +42,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .gauss_newton import (
-    STALLED_STEPS,
-    converged,
-    equilibrated_solve,
-    small_step,
-    stalled,
-    step_halving,
-)
+from .gauss_newton import StepControl, equilibrated_solve, step_halving
 from .normal import Linearisation, point_blocks
 
 if TYPE_CHECKING:
@@ -156,8 +149,7 @@ def solve_gauss_helmert(linearise: Callable[[Transform], Linearisation], errors:
     transform, param = start, linearise(start)
     u = param.n_params
     current, lam = _cost(param, np.zeros(u), errors, dims)
-    negligible, rounding = param.step_limits()
-    it, previous, stalls = 0, None, 0
+    it, control = 0, StepControl(*param.step_limits())
     for it in range(1, max_iter + 1):  # noqa: B007 - the count is returned
         if u == 0:
             break
@@ -166,23 +158,21 @@ def solve_gauss_helmert(linearise: Callable[[Transform], Linearisation], errors:
         step = -equilibrated_solve(N, g)
         predicted = -g @ step
         effect = param.step_effect(step)
-        stop, take = converged(effect, previous, negligible, rounding)
-        stalls = stalled(effect, previous, stalls)
-        if not (predicted > 0 and take) or stalls >= STALLED_STEPS:
+        stop, take = control.judge(effect)
+        if not (predicted > 0 and take):
             break
         factor = 1.0
         if not stop:  # the last step is well inside the linearisation: taken whole
             def cost_at(f: float, p: Linearisation = param, s: np.ndarray = step) -> tuple:
                 return _cost(p, f * s, errors, dims)
-            found = step_halving(cost_at, current,
-                                 small_step(predicted, current, effect, previous))
+            found = step_halving(cost_at, current, control.small(predicted, current, effect))
             if found is None:
                 break
             factor = found[0]
         transform = param.transform(factor * step)
         param = linearise(transform)
         current, lam = _cost(param, np.zeros(u), errors, dims)
-        previous = factor * effect
+        control.taken(factor * effect)
         if stop:
             break
     e_s = errors.source_corrections(transform.matrix, lam)

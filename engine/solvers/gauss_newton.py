@@ -301,15 +301,45 @@ def _rounding(param) -> float:
 STALLED_STEPS = 3
 
 
-def stalled(effect: float, previous: float | None, stalls: int) -> int:
-    """The count of steps in a row that no longer shrink, with the step ``effect``.
+class StepControl:
+    """When a Gauss-Newton or Gauss-Helmert iteration ends, from the effects of its steps
+    on the points: :func:`converged` for each step, and the end after
+    :data:`STALLED_STEPS` steps in a row that no longer shrink to half the last.
 
     Examples
     --------
-    >>> stalled(0.9e-6, 1e-6, 2), stalled(0.4e-6, 1e-6, 2), stalled(1e-3, None, 0)
-    (3, 0, 0)
+    >>> control = StepControl(negligible=1e-12, rounding=1e-15)
+    >>> control.judge(1e-3)                   # a first step: go on, take it
+    (False, True)
+    >>> for effect in (0.9e-3, 0.8e-3, 0.7e-3):
+    ...     control.taken(control.previous or 1e-3)
+    ...     control.judge(effect)
+    (False, True)
+    (False, True)
+    (True, False)
     """
-    return stalls + 1 if previous is not None and effect > 0.5 * previous else 0
+
+    def __init__(self, negligible: float, rounding: float):
+        self.negligible, self.rounding = negligible, rounding
+        self.previous: float | None = None  # the last step's effect as taken
+        self.stalls = 0
+
+    def judge(self, effect: float) -> tuple[bool, bool]:
+        """``stop, take`` for a step of ``effect``: whether it ends the iteration, and
+        whether it is still taken."""
+        shrinking = self.previous is None or effect <= 0.5 * self.previous
+        self.stalls = 0 if shrinking else self.stalls + 1
+        if self.stalls >= STALLED_STEPS:
+            return True, False
+        return converged(effect, self.previous, self.negligible, self.rounding)
+
+    def small(self, predicted: float, current: float, effect: float) -> bool:
+        """Whether the step is taken whole (see :func:`small_step`)."""
+        return small_step(predicted, current, effect, self.previous)
+
+    def taken(self, effect: float) -> None:
+        """A step moved the points by ``effect`` (its share after step halving)."""
+        self.previous = effect
 
 
 def converged(effect: float, previous: float | None, negligible: float,
@@ -345,8 +375,8 @@ def converged(effect: float, previous: float | None, negligible: float,
         return True, False
     if previous is None:
         return effect < negligible, True
-    stalled = effect > 0.5 * previous and effect < negligible
-    return effect * effect < rounding * previous or stalled, True
+    levelled = effect > 0.5 * previous and effect < negligible
+    return effect * effect < rounding * previous or levelled, True
 
 
 def step_halving(cost_at: Callable[[float], tuple], current: float, small: bool
@@ -390,16 +420,14 @@ def gauss_newton(param: SimilarityParametrization, weights: np.ndarray | None, *
     theta = np.zeros(param.n_params)
     if param.n_params == 0:
         return theta, 0
-    it, previous, stalls = 0, None, 0
-    negligible, rounding = param.step_limits()
+    it, control = 0, StepControl(*param.step_limits())
     N, g, current = param.normal_equations(theta, weights)
     for it in range(1, max_iter + 1):  # noqa: B007 - the count is returned
         step = -equilibrated_solve(N, g)
         predicted = -g @ step  # Gauss-Newton's predicted fall of the cost
         effect = param.step_effect(step)
-        stop, take = converged(effect, previous, negligible, rounding)
-        stalls = stalled(effect, previous, stalls)
-        if not (predicted > 0 and take) or stalls >= STALLED_STEPS:
+        stop, take = control.judge(effect)
+        if not (predicted > 0 and take):
             break
         if stop:  # the last step, well inside the linearisation: not evaluated again
             theta = theta + step
@@ -409,11 +437,12 @@ def gauss_newton(param: SimilarityParametrization, weights: np.ndarray | None, *
             N, g, c = param.normal_equations(theta + factor * step, weights)
             return c, N, g
 
-        found = step_halving(cost_at, current, small_step(predicted, current, effect, previous))
+        found = step_halving(cost_at, current, control.small(predicted, current, effect))
         if found is None:
             break
         lam, current, N, g = found
-        theta, previous = theta + lam * step, lam * effect
+        theta = theta + lam * step
+        control.taken(lam * effect)
     return theta, it
 
 
