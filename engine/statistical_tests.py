@@ -207,22 +207,19 @@ def _iterative_snooping(estimator: PairEstimator, spec: ModelSpec, solution: Sol
     if n > ONE_AT_A_TIME_MAX_POINTS:
         # one blunder hardly moves a fit of this many points: one pass flags them all
         return Snooping.single(adjustment, tests)
-    rounds: list[SnoopingRounds] = []  # set up when a first point is rejected
+    rounds = SnoopingRounds(estimator, spec, solution, adjustment, sigma0_apriori,
+                            noncentrality(alpha0, beta0))
 
     def without(k, keep):
-        if not rounds:
-            rounds.append(SnoopingRounds(estimator, spec, solution, adjustment, sigma0_apriori,
-                                         noncentrality(alpha0, beta0)))
         try:
             check_geometry(estimator.P[keep], point_weights(
                 None if estimator.w is None else estimator.w[keep]), spec)
-            return rounds[0].without(k, keep)
+            return rounds.without(k, keep)
         except GeometryError:
             return None
 
     out = snooping_rounds(adjustment, tests, spec.dims, alpha0, beta0, without)
-    if rounds:
-        out.downdates, out.refits = rounds[0].downdates, rounds[0].refits
+    out.downdates, out.refits = rounds.downdates, rounds.refits
     return out
 
 
@@ -298,23 +295,34 @@ class SnoopingRounds:
     (:func:`coordfit.engine.downdate.eliminate`); when the eliminations have moved the estimate
     beyond its linearisation (:func:`coordfit.engine.downdate.nonlinearity` above
     :data:`~coordfit.engine.downdate.RELINEARISE_TOLERANCE`), or the point cannot be eliminated,
-    the round is a refit on the points kept, which becomes the new linearisation."""
+    the round is a refit on the points kept, which becomes the new linearisation. The
+    elimination's start is set up at the first round (a fit that rejects no point needs
+    none)."""
 
     def __init__(self, estimator: PairEstimator, spec: ModelSpec, solution: Solution,
                  adjustment: Adjustment, sigma0_apriori: float | None, lambda0: float,
                  step: str | None = None):
-        self.estimator = estimator
+        self.estimator, self.spec = estimator, spec
+        self.solution, self.adjustment = solution, adjustment
         self.sigma0_apriori, self.lambda0 = sigma0_apriori, lambda0
-        step = SNOOPING_STEP if step is None else step
-        self.curvature = _curvature(estimator, spec)
-        self.state = (downdate.start(solution.param, solution.weights, adjustment,
-                                     curvature=self.curvature, lambda0=lambda0)
-                      if step == "downdate" and solution.param.n_params
-                      and _least_squares(estimator) else None)
+        self.step = SNOOPING_STEP if step is None else step
+        self.started = False
+        self.state: downdate.Elimination | None = None
         self.downdates = self.refits = 0
+
+    def _start(self) -> None:
+        self.started = True
+        self.curvature = _curvature(self.estimator, self.spec)
+        solution = self.solution
+        if self.step == "downdate" and solution.param.n_params and _least_squares(
+                self.estimator):
+            self.state = downdate.start(solution.param, solution.weights, self.adjustment,
+                                        curvature=self.curvature, lambda0=self.lambda0)
 
     def without(self, k: int, keep: np.ndarray) -> Adjustment:
         """The adjustment of the points ``keep`` (the current ones without ``k``)."""
+        if not self.started:
+            self._start()
         if self.state is not None:
             tolerance = downdate.RELINEARISE_TOLERANCE
             nxt = downdate.eliminate(self.state, k, tolerance)
