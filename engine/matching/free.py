@@ -318,8 +318,7 @@ class _Search:
     def _probe(self, transform: SimilarityTransform) -> tuple[np.ndarray, np.ndarray]:
         """Which probe points ``transform`` brings within the tolerance of a point of ``A``
         (a mask), and the nearest point of ``A`` to each."""
-        d, nearest = self.tree.query(transform(self.B[self.probe]), distance_upper_bound=self.tol)
-        return np.isfinite(d), nearest
+        return _within(self.tree, transform(self.B[self.probe]), self.tol)
 
     def _refine(self, transform: SimilarityTransform, near: np.ndarray,
                 nearest: np.ndarray
@@ -482,9 +481,15 @@ def _fit_quadruples(quads: np.ndarray, S, Tq, tol, spec: ModelSpec, held=None):
     return [SimilarityTransform(s[k], R[k], t[k]) for k in np.flatnonzero(ok)]
 
 
+def _within(tree: cKDTree, moved: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
+    """Which of the points ``moved`` lie within ``tol`` of a point of ``tree`` (a mask),
+    and the nearest point of ``tree`` to each."""
+    d, nearest = tree.query(moved, distance_upper_bound=tol)
+    return np.isfinite(d), nearest
+
+
 def _count_within(tree: cKDTree, moved: np.ndarray, tol: float) -> int:
-    d, _ = tree.query(moved, distance_upper_bound=tol)
-    return int(np.isfinite(d).sum())
+    return int(_within(tree, moved, tol)[0].sum())
 
 
 def _samples_needed(inlier_share: float, confidence: float) -> int:
