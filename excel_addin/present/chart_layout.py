@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from coordfit.engine.geometry import spacing
+from coordfit.engine.residual_columns import BY_KEY as RESIDUAL_COLUMNS
 from coordfit.engine.result import FitResult
 from coordfit.engine.result import finite_or_none as clean
 from coordfit.excel_addin.present.sheet import SheetLayout, number_format
@@ -168,6 +169,9 @@ def charts_sheet(result: FitResult, settings: dict) -> SheetLayout:
                           spacing(xy) if n > 1 else 0.0)
     labelled = np.flatnonzero(flagged)[:MAX_LABELLED]
     edges, counts = histogram(np.asarray(result.ds, dtype=float), tol)
+    # the residual table's own names of the axes (dE, dN, dV for a site calibration)
+    title_x, title_y, title_z = (RESIDUAL_COLUMNS[key].short_for(result)
+                                 for key in ("dx", "dy", "dz"))
 
     c = DATA_COLUMN
     cols = {name: c + i for i, name in enumerate((
@@ -180,7 +184,7 @@ def charts_sheet(result: FitResult, settings: dict) -> SheetLayout:
         rows[r][cols[key] - 1] = value
 
     for key, title in (("name", "Point"), ("ds", "dS"), ("ds_flag", "dS, flagged"),
-                       ("tol", "Tolerance"), ("dz", "dZ"), ("dz_flag", "dZ, flagged"),
+                       ("tol", "Tolerance"), ("dz", title_z), ("dz_flag", f"{title_z}, flagged"),
                        ("x", "Plan X"), ("y", "Plan Y"), ("vx", "Vector X"), ("vy", "Vector Y"),
                        ("fx", "Flagged X"), ("fy", "Flagged Y"), ("cx", "Check X"),
                        ("cy", "Check Y"), ("cvx", "Check vector X"), ("cvy", "Check vector Y"),
@@ -225,7 +229,7 @@ def charts_sheet(result: FitResult, settings: dict) -> SheetLayout:
             put(2, "sx", sx0 + k * arrow), put(2, "sy", sy0)
         last = n + 1
         series = [SeriesSpec("Points", (cols["y"], 2, last), (cols["x"], 2, last), "points"),
-                  SeriesSpec(f"dX, dY x {k:g}", (cols["vy"], 2, 3 * n + 1),
+                  SeriesSpec(f"{title_x}, {title_y} x {k:g}", (cols["vy"], 2, 3 * n + 1),
                              (cols["vx"], 2, 3 * n + 1), "vector")]
         if len(labelled):
             series.append(SeriesSpec("Flagged points", (cols["fy"], 2, len(labelled) + 1),
@@ -236,7 +240,8 @@ def charts_sheet(result: FitResult, settings: dict) -> SheetLayout:
         if m:
             series += [SeriesSpec("Check points", (cols["cy"], 2, m + 1),
                                   (cols["cx"], 2, m + 1), "check"),
-                       SeriesSpec(f"Check dX, dY x {k:g}", (cols["cvy"], 2, 3 * m + 1),
+                       SeriesSpec(f"Check {title_x}, {title_y} x {k:g}",
+                                  (cols["cvy"], 2, 3 * m + 1),
                                   (cols["cvx"], 2, 3 * m + 1), "check_vector")]
         if arrow > 0:
             series.append(SeriesSpec(f"scale arrow {arrow:g}{(' ' + units) if units else ''}",
@@ -262,9 +267,9 @@ def charts_sheet(result: FitResult, settings: dict) -> SheetLayout:
                                labels="category"), *tol_series],
             categories=names))
         charts.append(ChartSpec(
-            "bar", "Height residual dZ per point (flagged points named)", "Point", f"dZ{u}",
-            "K26", [SeriesSpec("dZ", (cols["dz"], 2, last)),
-                    SeriesSpec("dZ, flagged", (cols["dz_flag"], 2, last), role="flagged",
+            "bar", f"Height residual {title_z} per point (flagged points named)", "Point",
+            f"{title_z}{u}", "K26", [SeriesSpec(title_z, (cols["dz"], 2, last)),
+                    SeriesSpec(f"{title_z}, flagged", (cols["dz_flag"], 2, last), role="flagged",
                                labels="category")],
             categories=names))
     fmt = number_format(settings.get("decimals"))

@@ -129,14 +129,9 @@ def _charts(sheet, result, settings: dict) -> None:
     for chart in sheet.charts:
         if chart.title.startswith("Plan-view"):
             chart.x_title, chart.y_title = f"E{u}", f"N{u}"
-            for s in chart.series:
-                s.name = s.name.replace("dX, dY", "dE, dN")
         elif chart.title.startswith("Height residual"):
             chart.title = "Vertical residual dV per point (flagged points named)" + (
                 f", tolerance +-{tol:g}" if tol is not None else "")
-            chart.y_title = f"dV{u}"
-            for s in chart.series:
-                s.name = s.name.replace("dZ", "dV")
             if tol is not None and n:
                 col = len(sheet.rows[0]) + 1
                 for r, row in enumerate(sheet.rows):
@@ -148,10 +143,6 @@ def _charts(sheet, result, settings: dict) -> None:
                 chart.series += [SeriesSpec("V tolerance", (col, 2, n + 1), role="tolerance"),
                                  SeriesSpec("-V tolerance", (col + 1, 2, n + 1),
                                             role="tolerance")]
-    for row in sheet.rows[:1]:
-        for i, title in enumerate(row):
-            if title in ("dZ", "dZ, flagged"):
-                row[i] = title.replace("dZ", "dV")
 
 
 def function_rows(result: FitResult) -> list:
