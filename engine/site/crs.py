@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from ..errors import InputError
 from ..points import PointSet
@@ -63,6 +64,64 @@ def _known_crs(text: str, setting: str, what: str, suggestion: str) -> CRS:
     except pyproj.exceptions.CRSError:
         raise InputError(f"setting {setting} is {text!r}: PROJ does not know this CRS; give "
                          f"{what}", hint=((setting, suggestion),)) from None
+
+
+def site_centre(lat: ArrayLike, lon: ArrayLike, weights: ArrayLike | None = None
+                ) -> tuple[float, float]:
+    """Latitude and longitude (degrees) of the (weighted) centre of points on the globe.
+
+    The latitude is the mean of the latitudes. The longitude is the mean of the
+    longitudes unwrapped about their circular mean, so a site across the antimeridian
+    (179.99 and -179.99) is centred at 180, not at 0, and longitudes written 0..360 give
+    the same centre as -180..180; it is returned in -180..180.
+
+    Examples
+    --------
+    >>> np.round(site_centre([-17.0, -17.0], [179.99, -179.99]), 9).tolist()
+    [-17.0, 180.0]
+    >>> np.round(site_centre([50.0, 50.0], [359.99, 0.03]), 9).tolist()
+    [50.0, 0.01]
+    """
+    lat = np.asarray(lat, dtype=float)
+    lon = np.asarray(lon, dtype=float)
+    w = None if weights is None else np.asarray(weights, dtype=float)
+    rad = np.radians(lon)
+    ref = np.degrees(np.arctan2(np.average(np.sin(rad), weights=w),
+                                np.average(np.cos(rad), weights=w)))
+    # only longitudes more than half a turn from the circular mean move, so a site
+    # that needs no unwrapping keeps its plain mean to the last bit
+    turns = np.round((lon - ref) / 360.0)
+    lon0 = float(np.average(np.where(turns != 0, lon - 360.0 * turns, lon), weights=w))
+    if not -180.0 < lon0 <= 180.0:
+        lon0 = float(-wrapped(-lon0))  # -180 is written 180
+    return float(np.average(lat, weights=w)), lon0
+
+
+def wrapped(dlon: ArrayLike) -> NDArray[np.float64]:
+    """Longitudes (or their differences) in degrees brought into -180..180.
+
+    Examples
+    --------
+    >>> wrapped([190.0, -181.0, 45.0]).tolist()
+    [-170.0, 179.0, 45.0]
+    """
+    return (np.asarray(dlon, dtype=float) + 180.0) % 360.0 - 180.0
+
+
+def lon_span(lon: ArrayLike) -> tuple[float, float]:
+    """West and east bound (degrees, -180..180) of longitudes of one site; west is
+    greater than east when the site crosses the antimeridian (PROJ's convention for an
+    area of interest).
+
+    Examples
+    --------
+    >>> lon_span([179.99, -179.98, 179.995])
+    (179.99, -179.98)
+    """
+    lon = np.asarray(lon, dtype=float)
+    centre = site_centre(np.zeros(len(lon)), lon)[1]
+    d = wrapped(lon - centre)
+    return float(wrapped(centre + d.min())), float(wrapped(centre + d.max()))
 
 
 def lat_first(crs: CRS) -> bool:
@@ -273,6 +332,11 @@ def check_geographic(ps: PointSet, crs: CRS, *, setting: str = "measured_crs",
     """Refuse coordinates that cannot be latitude and longitude in ``crs``'s axis order
     (``numbered``: name a point by its position, for coordinates given without rows).
 
+    Longitudes may be written -180..180 or 0..360. A latitude is said to look like a
+    longitude (the columns swapped) only when the whole column would be valid
+    longitudes, the other column valid latitudes, and the value is beyond a pole by
+    more than rounding (0.001 degrees).
+
     Raises
     ------
     InputError
@@ -280,24 +344,40 @@ def check_geographic(ps: PointSet, crs: CRS, *, setting: str = "measured_crs",
     """
     lat_col, lon_col = (0, 1) if lat_first(crs) else (1, 0)
     order = "latitude, longitude" if lat_first(crs) else "longitude, latitude"
-    for k in range(len(ps)):
-        lat, lon = ps.coords[k, lat_col], ps.coords[k, lon_col]
-        if abs(lat) > 90.0 or abs(lon) > 180.0:
-            column = "xyz"[lat_col] if abs(lat) > 90.0 else "xyz"[lon_col]
-            what = (f"latitude {lat:g} is outside -90..90" if abs(lat) > 90.0
-                    else f"longitude {lon:g} is outside -180..180")
-            swapped = abs(lat) > 90.0 and abs(lon) <= 90.0 and abs(lat) <= 180.0
-            fix = ("latitude and longitude look swapped: give them in this order, or title "
-                   "the columns lat, lon, h" if swapped else
-                   "these are not geographic coordinates in degrees; give latitude, "
-                   "longitude and ellipsoidal height, or leave measured_crs blank for plain "
-                   "coordinates")
-            where = (", ".join(filter(None, [ps.label, f"point {k + 1}"])) if numbered
-                     else ps.label or None)
-            raise InputError(f"{what}, but setting measured_crs = {crs.name} holds {order}, "
-                             f"height (degrees, metres): {fix}", source=where,
-                             row=None if numbered else ps.rows[k], column=column,
-                             hint=((setting, None),))
+    lats, lons = ps.coords[:, lat_col], ps.coords[:, lon_col]
+    bad = (np.abs(lats) > 90.0) | (lons < -180.0) | (lons > 360.0)
+    if not bad.any():
+        return
+    k = int(np.flatnonzero(bad)[0])
+    lat, lon = lats[k], lons[k]
+    column = "xyz"[lat_col] if abs(lat) > 90.0 else "xyz"[lon_col]
+    if abs(lat) > 90.0:
+        what = f"latitude {_beyond(lat, 90.0)} is outside -90..90"
+    else:
+        what = f"longitude {_beyond(lon, 360.0 if lon > 0 else 180.0)} is outside -180..360"
+    swapped = (abs(lat) > 90.001 and bool(np.all(np.abs(lats) <= 180.0))
+               and bool(np.all(np.abs(lons) <= 90.0)))
+    if swapped:
+        fix = ("latitude and longitude look swapped: give them in this order, or title "
+               "the columns lat, lon, h")
+    elif abs(lat) > 90.0 and abs(lat) <= 90.001:
+        fix = "it lies beyond the pole: correct this point's latitude"
+    else:
+        fix = ("these are not geographic coordinates in degrees; give latitude, "
+               "longitude and ellipsoidal height, or leave measured_crs blank for plain "
+               "coordinates")
+    where = (", ".join(filter(None, [ps.label, f"point {k + 1}"])) if numbered
+             else ps.label or None)
+    raise InputError(f"{what}, but setting measured_crs = {crs.name} holds {order}, "
+                     f"height (degrees, metres): {fix}", source=where,
+                     row=None if numbered else ps.rows[k], column=column,
+                     hint=((setting, None),))
+
+
+def _beyond(value: float, bound: float) -> str:
+    """``value`` as the message shows it: short, but never rounded onto its ``bound``."""
+    short = f"{value:g}"
+    return short if abs(float(short)) > bound else repr(float(value))
 
 
 def in_axis_order(ps: PointSet, crs: CRS) -> PointSet:

@@ -57,8 +57,10 @@ from .crs import (
     geoid_grid,
     in_axis_order,
     lat_first,
+    lon_span,
     measured_crs,
     projection_of,
+    site_centre,
 )
 from .pipeline import SiteTransform
 from .result import SiteResult, VerticalFit
@@ -206,7 +208,7 @@ class _Parts:
 def _centre(coords: np.ndarray, crs: CRS) -> tuple[float, float]:
     """Latitude, longitude of the centre of the points (degrees)."""
     lat, lon = (coords[:, 0], coords[:, 1]) if lat_first(crs) else (coords[:, 1], coords[:, 0])
-    return float(np.mean(lat)), float(np.mean(lon))
+    return site_centre(lat, lon)
 
 
 def _projected(measured: PointSet, crs: CRS, projection: str, grid: str | None,
@@ -215,8 +217,9 @@ def _projected(measured: PointSet, crs: CRS, projection: str, grid: str | None,
     adjustment), what made them, and the warnings."""
     proj = projection_of(projection, crs, centre=centre)
     lonlat_given = SiteTransform.lon_lat_first(crs, measured.coords)
-    change = datum_change(crs, proj, (*lonlat_given[:, :2].min(axis=0),
-                                      *lonlat_given[:, :2].max(axis=0)))
+    west, east = lon_span(lonlat_given[:, 0])
+    change = datum_change(crs, proj, (west, float(lonlat_given[:, 1].min()), east,
+                                      float(lonlat_given[:, 1].max())))
     e = proj.geodetic.ellipsoid
     slopes = vert.SlopeGeometry(*centre, e.semi_major_metre, e.inverse_flattening)  # type: ignore[union-attr]  # a geographic CRS has one
     probe = SiteTransform(crs, proj, change.steps, grid,

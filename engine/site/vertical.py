@@ -27,6 +27,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..rotations import ARCSEC_PER_RAD
 from ..solvers.normal import PointDerivatives, Rows
+from .crs import site_centre, wrapped
 
 MODES = ("plane", "shift", "none")
 PARAMETERS = {"plane": ("dh", "slope_n", "slope_e"), "shift": ("dh",), "none": ()}
@@ -45,9 +46,7 @@ class SlopeGeometry:
     def about(cls, lat: np.ndarray, lon: np.ndarray, a: float, rf: float,
               weights: ArrayLike | None = None) -> SlopeGeometry:
         """The geometry with its origin at the (weighted) centre of the points."""
-        w = None if weights is None else np.asarray(weights, dtype=float)
-        return cls(float(np.average(lat, weights=w)), float(np.average(lon, weights=w)),
-                   float(a), float(rf))
+        return cls(*site_centre(lat, lon, weights), float(a), float(rf))
 
     @property
     def radii(self) -> tuple[float, float]:
@@ -64,7 +63,7 @@ class SlopeGeometry:
         ``nu0 (lam - lam0) cos(phi)``, metres."""
         rho, nu = self.radii
         lat = np.asarray(lat, dtype=float)
-        dlon = (np.asarray(lon, dtype=float) - self.lon0 + 180.0) % 360.0 - 180.0
+        dlon = wrapped(np.asarray(lon, dtype=float) - self.lon0)
         return (rho * np.radians(lat - self.lat0),
                 nu * np.radians(dlon) * np.cos(np.radians(lat)))
 
