@@ -162,7 +162,7 @@ def fit_site(measured: PointSet, reference: PointSet, *, crs: str, projection: s
                              projected.coords[pairing.source_index, 2],
                              reference.coords[pairing.target_index, 2],
                              _vertical_weights(measured, reference, pairing, options),
-                             vertical, parts.slopes, plane, options)
+                             vertical, parts.slopes, plane, options, warnings)
     if options.get("robust") not in (None, "none"):
         plane.notes.append(f"robust estimation ({options['robust']}) is the horizontal "
                            "adjustment's; the vertical one is least squares with data snooping")
@@ -280,13 +280,18 @@ def _vertical_weights(measured, reference, pairing, options):
 
 
 def _vertical_fit(lonlat, heights, z_grid, weights, mode, geometry, plane: FitResult,
-                  options) -> VerticalFit:
+                  options, warnings: list[str]) -> VerticalFit:
     """The vertical adjustment with its statistics and data snooping (each point keeps
     the test of the round that decided it,
-    :func:`coordfit.engine.statistical_tests.snooping_rounds`)."""
+    :func:`coordfit.engine.statistical_tests.snooping_rounds`); a warning of a weak
+    plane joins ``warnings``."""
     origin = vert.SlopeGeometry.about(lonlat[:, 1], lonlat[:, 0], geometry.a, geometry.rf,
                                       weights)
     arms = origin.arms(lonlat[:, 1], lonlat[:, 0])
+    if mode == "plane":
+        weak = vert.plane_geometry(arms, weights)
+        if weak:
+            warnings.append(weak)
     misclosure = z_grid - heights
     alpha0 = options.get("alpha0", 0.001)
     beta0 = options.get("beta0", 0.80)
@@ -311,7 +316,15 @@ def _vertical_fit(lonlat, heights, z_grid, weights, mode, geometry, plane: FitRe
         rounds.flags = np.nan_to_num(standardized, nan=0.0) > threshold
     else:
         def without(k, keep):
-            return adjusted(keep)[2] if keep.sum() > len(theta) + 1 else None
+            if keep.sum() <= len(theta) + 1:
+                return None
+            if mode == "plane":  # no elimination that leaves the rest on one line
+                try:
+                    vert.plane_geometry((arms[0][keep], arms[1][keep]),
+                                        None if weights is None else weights[keep])
+                except GeometryError:
+                    return None
+            return adjusted(keep)[2]
         rounds = snooping_rounds(a, tests, 1, alpha0, beta0, without)
     cov = a.cov if a.dof > 0 else None
     values, std, C = vert.reported(theta, cov, mode)

@@ -25,11 +25,19 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..errors import GeometryError
+from ..geometry import spread_singular_values
 from ..rotations import ARCSEC_PER_RAD
 from ..solvers.normal import PointDerivatives, Rows
 from .crs import site_centre, wrapped
 
 MODES = ("plane", "shift", "none")
+# Points whose spread across their main line in plan is below this share of its length
+# are taken as on one line: the cross slope would rest on centimetres over kilometres
+# (and on the difference between the slopes' lever arms and the grid), so the plane
+# is refused. Below the second share it is kept with a warning.
+PLANE_LINE_RATIO = 1e-3
+PLANE_WEAK_RATIO = 1e-2
 PARAMETERS = {"plane": ("dh", "slope_n", "slope_e"), "shift": ("dh",), "none": ()}
 
 
@@ -119,6 +127,52 @@ class VerticalParametrization(PointDerivatives):
         return self.theta0 + theta
 
 
+def plane_geometry(arms: tuple[np.ndarray, np.ndarray], weights: ArrayLike | None
+                   ) -> str | None:
+    """Check that the points span the inclined plane in plan: refuse points on one
+    line (one meridian, one parallel, or any line), and warn when they are nearly so,
+    as :func:`coordfit.engine.geometry.check_geometry` does for the 3D models.
+
+    Returns
+    -------
+    str or None
+        The warning for a thin set of points.
+
+    Raises
+    ------
+    GeometryError
+        The slope across the line is undetermined.
+
+    Examples
+    --------
+    >>> u = np.array([-500.0, 0.0, 500.0, 200.0]); v = np.array([-1.0, 0.0, 1.0, 0.4])
+    >>> plane_geometry((u, v), None)
+    Traceback (most recent call last):
+    ...
+    coordfit.engine.errors.GeometryError: setting vertical is plane, but the 4 common points lie on or near ...
+    """
+    pc = np.column_stack(arms)
+    w = None if weights is None else np.asarray(weights, dtype=float)
+    centred = pc - np.average(pc, axis=0, weights=w)
+    sv = spread_singular_values(centred, w)
+    # the extents along the points' main direction and across it, metres
+    direction = np.linalg.svd(centred, full_matrices=False)[2]
+    along, across = (float(e) for e in np.ptp(centred @ direction.T, axis=0))
+    extent = f"{round(across, 4) + 0.0:.3g} m across it, {along:,.0f} m along it"
+    if sv[1] <= PLANE_LINE_RATIO * sv[0]:
+        raise GeometryError(
+            f"setting vertical is plane, but the {len(pc)} common points lie on or near one "
+            f"line in plan ({extent}), so the inclined plane's slope across that line is not "
+            "determined; add points off "
+            "the line, or use vertical = shift", hint=(("vertical", "shift"),))
+    if sv[1] < PLANE_WEAK_RATIO * sv[0]:
+        return (f"weak geometry: the common points lie nearly on one line in plan "
+                f"({extent}), so the inclined plane's "
+                "slope across that line is poorly determined; add points off the line, or use "
+                "vertical = shift")
+    return None
+
+
 def solve(arms: tuple[np.ndarray, np.ndarray], misclosure: ArrayLike,
           weights: ArrayLike | None, mode: str) -> np.ndarray:
     """The weighted least-squares offset (and slopes) of ``misclosure``."""
@@ -143,7 +197,9 @@ def reported(theta: np.ndarray, cov: np.ndarray | None, mode: str
               "slope_lat_arcsec": float(full[1] * ARCSEC_PER_RAD),
               "slope_lon_arcsec": float(full[2] * ARCSEC_PER_RAD),
               "slope_n_ppm": float(full[1] * 1e6), "slope_e_ppm": float(full[2] * 1e6)}
-    sd = np.sqrt(np.clip(np.diag(C), 0.0, None)) if np.isfinite(C).all() else np.diag(C)
+    variance = np.diag(C)
+    # a variance that rounding made negative is unknown, never a standard deviation of 0
+    sd = np.sqrt(np.where(variance >= 0.0, variance, np.nan))
     estimated = len(theta)
     std = {"dh": float(sd[0])} if estimated else {}
     if estimated == 3:

@@ -1,0 +1,137 @@
+"""Site calibrations that once gave a silent wrong answer, an internal error or a
+misleading message: each runs the command line on files (inputs hashed, no traceback)
+or the engine, against values computed here with PROJ."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pyproj
+import pytest
+from test_bad_input_corpus import run_case
+
+from coordfit.engine.errors import GeometryError
+from coordfit.engine.points import PointSet
+from coordfit.engine.site import fit_site
+
+UTM = pyproj.Transformer.from_crs("EPSG:4937", "EPSG:25832")
+TILT_PPM = 17.5
+
+
+def _table(header, names, coords):
+    return header + "\n" + "".join(
+        f"{n}," + ",".join(repr(float(c)) for c in row) + "\n" for n, row in zip(names, coords))
+
+
+def _files(lat, lon, *, tilt=TILT_PPM, use=None, h=100.0):
+    """GNSS and grid tables of points at ``lat``, ``lon``: the grid is UTM 32 with the
+    heights on a plane tilted by ``tilt`` ppm north and east; ``use`` adds a Use
+    column to the GNSS table."""
+    lat, lon = np.asarray(lat, dtype=float), np.asarray(lon, dtype=float)
+    hh = np.full(len(lat), h)
+    e, n, _ = UTM.transform(lat, lon, hh)
+    z = hh - 40.0 + tilt * 1e-6 * ((n - n.mean()) + (e - e.mean()))
+    names = [f"P{k}" for k in range(len(lat))]
+    gnss = _table("Name,Lat,Lon,h", names, np.column_stack([lat, lon, hh]))
+    if use is not None:
+        lines = gnss.splitlines()
+        gnss = "\n".join([lines[0] + ",Use"] + [f"{line},{u}" for line, u
+                                                 in zip(lines[1:], use)]) + "\n"
+    grid = _table("Name,E,N,H", names, np.column_stack([e, n, z]))
+    return {"gnss.csv": gnss, "grid.csv": grid}
+
+
+SITE = ["fit", "{d}/gnss.csv", "{d}/grid.csv", "--model", "site", "--measured-crs", "EPSG:4937",
+        "--projection", "EPSG:25832"]
+T = np.linspace(-0.01, 0.01, 8)
+
+
+@pytest.mark.parametrize("case, lat, lon, across", [
+    ("one-meridian", 50 + T, np.full(8, 8.0), "0 m across it"),
+    ("one-parallel", np.full(8, 50.0), 8 + T, "0 m across it"),
+    ("straight-line-in-lat-lon", 50 + T, 8 + T, "0.123 m across it"),
+    ("within-2-m-of-a-line", 50 + T, 8 + np.array([0, 1, 0, -1, 0, 1, 0, 0]) * 1e-5,
+     "1.45 m across it"),
+])
+def test_a_plane_through_points_on_one_line_is_refused(tmp_path, case, lat, lon, across):
+    code, out, err = run_case(tmp_path, _files(lat, lon), SITE + ["--max-slope-ppm", "10"])
+    assert code == 3, err
+    assert ("setting vertical is plane, but the 8 common points lie on or near one line in "
+            f"plan ({across}") in err
+    assert ("so the inclined plane's slope across that line is not determined; add points "
+            "off the line, or use vertical = shift (--vertical shift)") in err
+    assert "PASS" not in out
+
+
+def test_the_same_points_fit_a_shift():
+    lat, lon = 50 + T, np.full(8, 8.0)
+    e, n, _ = UTM.transform(lat, lon, np.full(8, 100.0))
+    gnss = PointSet.from_array(np.column_stack([lat, lon, np.full(8, 100.0)]),
+                               names=[f"P{k}" for k in range(8)])
+    grid = PointSet.from_array(np.column_stack([e, n, np.full(8, 60.0)]), names=gnss.names)
+    r = fit_site(gnss, grid, crs="EPSG:4937", projection="EPSG:25832", vertical="shift")
+    assert r.vertical_fit.values["dh"] == pytest.approx(-40.0, abs=1e-9)
+
+
+def test_a_corridor_keeps_its_plane_with_a_warning_and_honest_deviations():
+    """A 2.2 km corridor 15 m wide: the plane is determined, poorly across; its
+    standard deviations are those of the linear least squares written here."""
+    rng = np.random.default_rng(5)
+    lat = 50 + T
+    lon = 8.0 + rng.uniform(-1e-4, 1e-4, 8)
+    h = np.full(8, 100.0)
+    e, n, _ = UTM.transform(lat, lon, h)
+    noise = rng.normal(0, 0.006, 8)
+    z = h - 40.0 + 5e-6 * (n - n.mean()) + noise
+    gnss = PointSet.from_array(np.column_stack([lat, lon, h]), names=[f"P{k}" for k in range(8)])
+    grid = PointSet.from_array(np.column_stack([e, n, z]), names=gnss.names)
+    r = fit_site(gnss, grid, crs="EPSG:4937", projection="EPSG:25832", vertical="plane")
+    assert any("lie nearly on one line in plan" in w for w in r.warnings)
+    v = r.vertical_fit
+    # the reference: the same lever arms, a plain least squares in numpy
+    g = v.origin
+    rho, nu = g.radii
+    u = rho * np.radians(lat - g.lat0)
+    w = nu * np.radians(lon - g.lon0) * np.cos(np.radians(lat))
+    A = np.column_stack([np.ones(8), u, w])
+    x, *_ = np.linalg.lstsq(A, z - h, rcond=None)
+    res = (z - h) - A @ x
+    s0 = np.sqrt(res @ res / 5)
+    sd = s0 * np.sqrt(np.diag(np.linalg.inv(A.T @ A)))
+    assert v.values["slope_e_ppm"] == pytest.approx(x[2] * 1e6, rel=1e-6)
+    assert v.std["slope_e_ppm"] == pytest.approx(sd[2] * 1e6, rel=1e-6)
+    assert v.std["slope_n_ppm"] == pytest.approx(sd[1] * 1e6, rel=1e-6)
+    assert v.std["slope_e_ppm"] > 10 * v.std["slope_n_ppm"] > 0
+
+
+def test_snooping_keeps_the_only_point_off_the_line():
+    """Five points on a line and one off it with a blunder: removing that one would
+    leave a line, so it is not eliminated (and nothing fails)."""
+    lat = np.r_[50 + np.linspace(-0.01, 0.01, 5), 50.0]
+    lon = np.r_[np.full(5, 8.0), 8.01]
+    h = np.full(6, 100.0)
+    e, n, _ = UTM.transform(lat, lon, h)
+    z = h - 40.0
+    z[5] += 0.5
+    gnss = PointSet.from_array(np.column_stack([lat, lon, h]), names=[f"P{k}" for k in range(6)])
+    grid = PointSet.from_array(np.column_stack([e, n, z]), names=gnss.names)
+    r = fit_site(gnss, grid, crs="EPSG:4937", projection="EPSG:25832", vertical="plane")
+    assert r.vertical_fit.dof == 3
+    assert np.isfinite(r.vertical_fit.std["slope_e_ppm"])
+
+
+def test_the_plane_geometry_is_refused_by_the_engine_too():
+    lat, lon = np.full(8, 50.0), 8 + T
+    h = np.full(8, 100.0)
+    e, n, _ = UTM.transform(lat, lon, h)
+    gnss = PointSet.from_array(np.column_stack([lat, lon, h]), names=[f"P{k}" for k in range(8)])
+    grid = PointSet.from_array(np.column_stack([e, n, h]), names=gnss.names)
+    with pytest.raises(GeometryError) as info:
+        fit_site(gnss, grid, crs="EPSG:4937", projection="EPSG:25832", vertical="plane")
+    assert info.value.hint == (("vertical", "shift"),)
+
+
+def _json(tmp_path, files, args):
+    code, out, err = run_case(tmp_path, files, args + ["--json"])
+    assert code == 0, err
+    return json.loads(out)
