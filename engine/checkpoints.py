@@ -35,7 +35,12 @@ if TYPE_CHECKING:
 @dataclass
 class CheckPoints:
     """Residuals ``reference - transform(measured)`` of the check points (k, 3), and their
-    reference coordinates (k, 3)."""
+    reference coordinates (k, 3).
+
+    ``alone_source`` and ``alone_target`` name the points kept out of the fit (Use = N)
+    that have no partner in the other table: neither fitted nor checked, they are
+    listed with the unmatched points.
+    """
 
     source_names: tuple
     target_names: tuple
@@ -43,6 +48,8 @@ class CheckPoints:
     ds: np.ndarray
     dh: np.ndarray
     target_coords: np.ndarray
+    alone_source: tuple = ()
+    alone_target: tuple = ()
 
     @classmethod
     def none(cls) -> CheckPoints:
@@ -97,6 +104,25 @@ def check_pairs(source_all: PointSet, target_all: PointSet, source_used: PointSe
     return si, at[si]
 
 
+def kept_out_alone(every: PointSet, used: PointSet, other_every: PointSet, *,
+                   ignore_case: bool = False) -> tuple:
+    """Names of the points of ``every`` kept out of the fit (not in ``used``) whose name
+    is not in the other table at all.
+
+    Examples
+    --------
+    >>> from coordfit.engine.points import PointSet
+    >>> every = PointSet.from_array(np.eye(3), names=["a", "b", "x"])
+    >>> kept_out_alone(every, every.subset([0]), every.subset([0, 1]))
+    ('x',)
+    """
+    keys = name_keys(every.names, ignore_case)
+    index = NameIndex.of(keys)
+    out = ((index.positions_in(NameIndex.of(name_keys(used.names, ignore_case))) < 0)
+           & (index.positions_in(NameIndex.of(name_keys(other_every.names, ignore_case))) < 0))
+    return tuple(every.names[i] for i in np.flatnonzero(out))
+
+
 def check_points(transform: Transform | SiteTransform, source_all: PointSet, target_all: PointSet,
                  source_used: PointSet, target_used: PointSet, *,
                  ignore_case: bool = False, dims: int = 3) -> CheckPoints:
@@ -114,4 +140,8 @@ def check_points(transform: Transform | SiteTransform, source_all: PointSet, tar
     ds = np.sqrt(np.sum(v[:, :dims] ** 2, axis=1))
     return CheckPoints(tuple(source_all.names[i] for i in si),
                        tuple(target_all.names[i] for i in ti), v, ds, dh,
-                       target_all.coords[ti])
+                       target_all.coords[ti],
+                       kept_out_alone(source_all, source_used, target_all,
+                                      ignore_case=ignore_case),
+                       kept_out_alone(target_all, target_used, source_all,
+                                      ignore_case=ignore_case))

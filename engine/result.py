@@ -295,10 +295,13 @@ class FitResult:
     @property
     def alone(self) -> tuple[list, list]:
         """Names of the measured and reference points left without a partner, check points
-        not counted (they have their own section)."""
+        not counted (they have their own section), points kept out of the fit (Use = N)
+        without a name in the other table counted."""
         checked = {*self.check.source_names, *self.check.target_names}
-        return ([p for p in self.unmatched_source if p not in checked],
-                [p for p in self.unmatched_target if p not in checked])
+        return ([p for p in self.unmatched_source if p not in checked]
+                + list(self.check.alone_source),
+                [p for p in self.unmatched_target if p not in checked]
+                + list(self.check.alone_target))
 
     def to_dict(self) -> dict:
         """The JSON object of ``coordfit fit --json`` (NaN and inf become null)."""

@@ -51,6 +51,7 @@ def run_job(measured: engine.PointSet, reference: engine.PointSet, settings: dic
     shows them. ``timings``, when given, receives the seconds spent matching and
     fitting.
     """
+    points_to_fit(measured, reference, measured_all, reference_all)
     if is_site(settings):
         return run_site_job(measured, reference, settings, timings, measured_all=measured_all,
                             reference_all=reference_all, notes=notes)
@@ -64,6 +65,35 @@ def run_job(measured: engine.PointSet, reference: engine.PointSet, settings: dic
         timings["match"] = t1 - t0
         timings["fit"] = time.perf_counter() - t1
     return result
+
+
+def points_to_fit(measured: engine.PointSet, reference: engine.PointSet,
+                  measured_all: engine.PointSet | None,
+                  reference_all: engine.PointSet | None) -> None:
+    """Refuse a job whose Use column leaves nothing to fit: every point of a table marked
+    Use = N, or every name the tables share marked N in one of them.
+
+    Raises
+    ------
+    InputError
+        Naming the table and what to do.
+    """
+    for used, every in ((measured, measured_all), (reference, reference_all)):
+        if every is not None and len(every) and not len(used):
+            raise engine.InputError(
+                f"every point ({len(every)}) is marked Use = N, a check point, so none is left "
+                "to fit the transformation: mark the points to fit Use = Y",
+                source=every.label or None)
+    if measured_all is None or reference_all is None:
+        return
+    shared = set(measured_all.names) & set(reference_all.names)
+    if shared and not set(measured.names) & set(reference.names) & shared:
+        names = sorted(shared)
+        shown = ", ".join(names[:5]) + (f" and {len(names) - 5} more" if len(names) > 5 else "")
+        raise engine.InputError(
+            f"the points whose names appear in both tables ({shown}) are each marked Use = N "
+            "in one of them, so no common point is left to fit the transformation: mark the "
+            "points to fit Use = Y in both tables")
 
 
 def fit_book(book: InputBook, timings: dict | None = None) -> engine.FitResult:

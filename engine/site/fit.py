@@ -125,6 +125,7 @@ def fit_site(measured: PointSet, reference: PointSet, *, crs: str, projection: s
         raise InputError(f"setting vertical is {vertical!r}: choose one of "
                          f"{', '.join(vert.MODES)}", hint=(("vertical", "plane"),))
     options = {k: v for k, v in options.items() if k in FIT_OPTIONS}
+    _some_points(measured, reference)
     geographic_crs = measured_crs(crs)
     measured = in_axis_order(measured, geographic_crs)
     check_geographic(measured, geographic_crs)
@@ -184,6 +185,7 @@ def site_pairs(measured: PointSet, reference: PointSet, *, crs: str, projection:
                tolerance: float | None = None, seed: int = 0, ignore_case: bool = False,
                fixed_scale: float | None = None, locked: Iterable[str] = ()) -> Pairing:
     """The common points of a site calibration, found on the projected measured points."""
+    _some_points(measured, reference)
     geographic_crs = measured_crs(crs)
     measured = in_axis_order(measured, geographic_crs)
     check_geographic(measured, geographic_crs)
@@ -192,6 +194,14 @@ def site_pairs(measured: PointSet, reference: PointSet, *, crs: str, projection:
                            _centre(measured.coords, geographic_crs))[0]
     return find_pairs(projected, reference, match, spec=spec, known=known, tolerance=tolerance,
                       seed=seed, ignore_case=ignore_case)
+
+
+def _some_points(*tables: PointSet) -> None:
+    """Refuse a table without points (every row kept out of the fit, say)."""
+    for ps in tables:
+        if not len(ps):
+            raise InputError("the table has no point to fit: give points, or mark the points "
+                             "to fit Use = Y", source=ps.label or None)
 
 
 @dataclass

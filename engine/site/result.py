@@ -253,6 +253,7 @@ class SiteResult(FitResult):
                                "proj_string goes from the measured points as given",
             "check_points": residual_columns.json_rows(self, check=True),
             "check_rms": self.check.rms if len(self.check) else None,
+            "unmatched_source": self.alone[0], "unmatched_target": self.alone[1],
             "warnings": list(self.warnings), "notes": list(self.notes),
         })
         data = out["data_snooping"]
