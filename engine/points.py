@@ -336,8 +336,9 @@ class PointSet:
             raise InputError("the table has both a Sigma and a Weight column: keep one of them "
                              "(a weight is 1 / sigma^2)", source=label or None,
                              row=first_row + lead)
-        sigma_factor = (_title_units(rows[lead], columns, unit, label, first_row + lead, notes)
-                        if has_header else 1.0)
+        sigma_factor, covariance_factor = (
+            _title_units(rows[lead], columns, unit, label, first_row + lead, notes)
+            if has_header else (1.0, 1.0))
         weight_key = "weight" if "weight" in columns else "sigma" if "sigma" in columns else None
         per_axis = [k for k in PER_AXIS if k in columns]
         if per_axis and (weight_key or len(per_axis) < 3):
@@ -377,8 +378,10 @@ class PointSet:
                 axis_w = [_read_weight(row, columns[k], k, label, line, decimal)
                           for k in PER_AXIS]
                 if any(v is None for v in axis_w) and not all(v is None for v in axis_w):
-                    raise InputError("give all three of sigma_x, sigma_y, sigma_z, or none",
-                                     source=label or None, row=line, column="sigma_x")
+                    blank = PER_AXIS[[v is None for v in axis_w].index(True)]
+                    raise InputError(f"the {blank} is blank, but the other sigmas of the point "
+                                     "are given: give all three of sigma_x, sigma_y, sigma_z, "
+                                     "or none", source=label or None, row=line, column=blank)
                 weights.append(None if axis_w[0] is None else axis_w)
                 if covariance_keys:
                     covariances.append(_read_covariances(row, columns, covariance_keys,
@@ -399,7 +402,7 @@ class PointSet:
             covariance[:, [0, 1, 2], [0, 1, 2]] = 1.0 / w
             for k, pairs in enumerate(covariances):
                 for (i, j), value in pairs:
-                    covariance[k, i, j] = covariance[k, j, i] = value * sigma_factor ** 2
+                    covariance[k, i, j] = covariance[k, j, i] = value * covariance_factor
         return cls(names=tuple(names), coords=plain if plain is not None else
                    np.array(coords, dtype=float), weights=w,
                    label=label, rows=tuple(line_numbers),
@@ -498,7 +501,23 @@ def header_key(title: object) -> str | None:
         return key
     if key == "use":
         return key if inside.replace(" ", "") in ("y/n", "yes/no") else None
+    if key in COVARIANCES:  # units squared; a plain length unit is refused when read
+        return key if _is_unit(_squared_base(inside) or inside) else None
     return key if key in UNIT_COLUMNS and _is_unit(inside) else None
+
+
+def _squared_base(text: str) -> str | None:
+    """The length unit of a unit squared (``mm2``, ``mm^2``, ``mm²`` -> ``mm``), else None.
+
+    Examples
+    --------
+    >>> _squared_base("mm2"), _squared_base("m^2"), _squared_base("usft²"), _squared_base("mm")
+    ('mm', 'm', 'usft', None)
+    """
+    for mark in ("^2", "**2", "²", "2"):
+        if text.endswith(mark) and _is_unit(text[: -len(mark)].strip()):
+            return text[: -len(mark)].strip()
+    return None
 
 
 def _is_unit(text: str) -> bool:
@@ -508,9 +527,11 @@ def _is_unit(text: str) -> bool:
         return False
 
 
-def _title_units(titles, columns: dict, unit, label, row, notes) -> float:
-    """Check the units in a header's titles; what the sigmas are multiplied by to be in
-    the coordinates' unit. Titles of columns not read are added to ``notes``."""
+def _title_units(titles, columns: dict, unit, label, row, notes) -> tuple[float, float]:
+    """Check the units in a header's titles; what the sigmas and the covariances are
+    multiplied by to be in the coordinates' unit (squared). A covariance column without
+    a unit is in the sigmas' unit squared. Titles of columns not read are added to
+    ``notes``."""
     def stated(key):
         return unit_name(_title_parts(titles[columns[key]])[1]) if key in columns else None
 
@@ -536,15 +557,45 @@ def _title_units(titles, columns: dict, unit, label, row, notes) -> float:
             if pos not in read and title is not None and str(title).strip():
                 notes.append(f"{label + ': ' if label else ''}column {str(title).strip()!r} "
                              f"(column {pos + 1}) is not one coordfit reads: not read")
-    if not sigma_units:
-        return 1.0
-    key, sigma_unit = next(iter(sorted(sigma_units)))
-    if table_unit is None:
-        raise InputError(f"the column {str(titles[columns[key]]).strip()!r} gives the sigmas' "
-                         f"unit, but not the coordinates': title them in it too (X [{sigma_unit}]"
-                         ", ...), set the table's unit, or title the column without a unit",
-                         source=label or None, row=row)
-    return factor(sigma_unit, table_unit)
+    covariance_units = _covariance_units(titles, columns, label, row)
+    if not sigma_units and not covariance_units:
+        return 1.0, 1.0
+    for key, given in (*sorted(sigma_units), *sorted(covariance_units)):
+        if table_unit is None:
+            what = "sigmas'" if key in ("sigma", *PER_AXIS) else "covariances'"
+            raise InputError(f"the column {str(titles[columns[key]]).strip()!r} gives the "
+                             f"{what} unit, but not the coordinates': title them in it too "
+                             f"(X [{given}], ...), set the table's unit, or title the column "
+                             "without a unit", source=label or None, row=row)
+    sigma_factor = factor(next(iter(sorted(sigma_units)))[1], table_unit) if sigma_units else 1.0
+    covariance_factor = (factor(next(iter(covariance_units))[1], table_unit) ** 2
+                         if covariance_units else sigma_factor ** 2)
+    return sigma_factor, covariance_factor
+
+
+def _covariance_units(titles, columns: dict, label, row) -> set:
+    """The (column, length unit) of covariance columns titled in a unit squared
+    (``sigma_xy [mm2]``: ``mm``); a covariance titled in a plain length unit, or
+    covariances titled in different units, are refused."""
+    found = set()
+    for key in COVARIANCES:
+        if key not in columns:
+            continue
+        title = str(titles[columns[key]]).strip()
+        inside = _title_parts(title)[1]
+        if inside is None:
+            continue
+        base = _squared_base(inside)
+        if base is None:
+            raise InputError(f"the column {title!r} gives a covariance in {inside}, but a "
+                             "covariance is in units squared: title it "
+                             f"{key} [{unit_name(inside)}2] (or without a unit: the sigmas' "
+                             "unit squared)", source=label or None, row=row)
+        found.add((key, unit_name(base)))
+    if len({u for _, u in found}) > 1:
+        raise InputError("the covariance columns are titled in different units: give them "
+                         "in one", source=label or None, row=row)
+    return found
 
 
 def _check_filled(values: list, lines: list, key: str, label) -> None:

@@ -129,8 +129,9 @@ def test_per_axis_sigma_columns():
     with pytest.raises(InputError) as err:
         engine.PointSet.from_rows([["Name", "X", "Y", "Z", "sx", "sy", "sz"],
                                    ["a", 0, 0, 0, 0.001, None, 0.002]], label="m.csv")
-    assert str(err.value) == ("m.csv, row 2, column sigma_x: give all three of sigma_x, "
-                              "sigma_y, sigma_z, or none")
+    assert str(err.value) == ("m.csv, row 2, column sigma_y: the sigma_y is blank, but the "
+                              "other sigmas of the point are given: give all three of "
+                              "sigma_x, sigma_y, sigma_z, or none")
     with pytest.raises(InputError) as err:
         engine.PointSet.from_rows([["Name", "X", "Y", "Z", "Sigma", "sigma_z"],
                                    ["a", 0, 0, 0, 0.001, 0.002]], label="m.csv")
