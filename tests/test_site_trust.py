@@ -135,3 +135,67 @@ def _json(tmp_path, files, args):
     code, out, err = run_case(tmp_path, files, args + ["--json"])
     assert code == 0, err
     return json.loads(out)
+
+
+def _site_cells(name, header):
+    from coordfit import engine
+
+    from helpers import EXAMPLES
+
+    ps = engine.read_points(EXAMPLES / name)
+    return [header] + [[n, *map(float, c)] for n, c in zip(ps.names, ps.coords)]
+
+
+def _site_fit_table():
+    from coordfit.excel_addin.frontends import udf_core
+
+    settings = [["model", "site"], ["measured_crs", "EPSG:4937"], ["projection", "EPSG:25832"]]
+    return udf_core.fit_table(_site_cells("site_gnss.csv", ["Name", "Lat", "Lon", "h"]),
+                              _site_cells("site_grid.csv", ["Name", "E", "N", "H"]),
+                              settings=settings)
+
+
+def _edited(table, key, edit):
+    return [[r[0], edit(r[1]), *r[2:]] if r[0] == key else list(r) for r in table]
+
+
+@pytest.mark.parametrize("case, edit", [
+    ("dh-in-the-pipeline", lambda t: _edited(t, "proj_string", lambda p: p.replace(
+        "+dh=-47.9", "+dh=-46.9"))),
+    ("slope-in-the-pipeline", lambda t: _edited(t, "proj_string", lambda p: p.replace(
+        "+slope_lat=2.3", "+slope_lat=3.3"))),
+    ("translation-in-the-pipeline", lambda t: _edited(t, "proj_string", lambda p: p.replace(
+        "+x=-472983.9", "+x=-472980.9"))),
+    ("slope-row", lambda t: _edited(t, "slope_lon_arcsec", lambda v: v + 1.0)),
+])
+def test_cf_transform_params_refuses_an_edited_site_table(case, edit):
+    from coordfit.excel_addin.frontends import udf_core
+
+    table = edit(_site_fit_table())
+    assert table != _site_fit_table()
+    pts = _site_cells("site_gnss.csv", ["Name", "Lat", "Lon", "h"])
+    with pytest.raises(udf_core.ExcelFunctionError) as err:
+        udf_core.transform_with_params(pts, table)
+    assert str(err.value) == (
+        "coordfit error: params_table range: the parameter table's proj_string disagrees with "
+        "its tx, ty, scale, angle_deg, dh and slope rows: use the table a coordfit fit "
+        "returned, unedited")
+
+
+def test_cf_transform_params_with_the_whole_site_table_gives_the_cli_points(tmp_path):
+    from coordfit.excel_addin.frontends import udf_core
+
+    from helpers import EXAMPLES
+
+    table = _site_fit_table()
+    pts = _site_cells("site_gnss.csv", ["Name", "Lat", "Lon", "h"])
+    rows = udf_core.transform_with_params(pts, table)
+    files = {"gnss.csv": (EXAMPLES / "site_gnss.csv").read_text(),
+             "grid.csv": (EXAMPLES / "site_grid.csv").read_text()}
+    d = _json(tmp_path, files, ["fit", "{d}/gnss.csv", "{d}/grid.csv", "--model", "site",
+                                "--measured-crs", "EPSG:4937", "--projection", "EPSG:25832"])
+    tr = pyproj.Transformer.from_pipeline(d["proj_string"])
+    lat, lon, h = np.array([r[1:4] for r in pts[1:]], dtype=float).T
+    want = np.column_stack(tr.transform(lat, lon, h))
+    np.testing.assert_allclose(np.array([r[1:4] for r in rows[1:]], dtype=float), want,
+                               rtol=0, atol=1e-6)

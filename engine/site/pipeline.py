@@ -219,9 +219,13 @@ class StoredPipeline:
         return lat_lon_swapped(points)
 
     @classmethod
-    def from_dict(cls, data: dict) -> StoredPipeline:
+    def from_dict(cls, data: dict, *, table: str | None = None) -> StoredPipeline:
         """The pipeline of a site JSON, after checking that its ``horizontal`` and
-        ``vertical`` blocks agree with it (a file edited in one place is refused)."""
+        ``vertical`` blocks agree with it (a file edited in one place is refused).
+
+        ``table`` names a parameter table (a CF_FIT range) whose rows were gathered
+        into those blocks; its message then speaks of the table's rows.
+        """
 
         text = data.get("proj_string")
         stored = cls(text)  # type: ignore[arg-type]  # refused there unless a pipeline string
@@ -245,6 +249,10 @@ class StoredPipeline:
             except (TypeError, ValueError):
                 ok = False
             if not ok:
+                if table is not None:
+                    raise InputError("the parameter table's proj_string disagrees with its "
+                                     "tx, ty, scale, angle_deg, dh and slope rows: use the "
+                                     "table a coordfit fit returned, unedited", source=table)
                 raise InputError("the parameter file's proj_string disagrees with its "
                                  "horizontal / vertical blocks: use the parameters a coordfit "
                                  "fit wrote, unedited")

@@ -291,10 +291,16 @@ def transform_from_table(params_table):
             values[row[0].strip()] = row[1]
     fix = "select the whole table CF_FIT returns (its spill range, e.g. A20#)"
     model = values.get("model")
-    if model == "site":  # the calibration is its PROJ pipeline
+    if model == "site":  # the calibration is its PROJ pipeline, checked against its rows
         from coordfit.engine.site.pipeline import StoredPipeline
 
-        return StoredPipeline(values.get("proj_string"))
+        return StoredPipeline.from_dict({
+            "proj_string": values.get("proj_string"),
+            "horizontal": {"tx": values.get("tx"), "ty": values.get("ty"),
+                           "scale": values.get("scale"), "rotation_deg": values.get("angle_deg")},
+            "vertical": {k: values.get(k) for k in ("dh", "slope_lat_arcsec",
+                                                    "slope_lon_arcsec")}},
+            table="params_table range")
     if model not in REQUIRED_PARAMETERS:
         raise engine.InputError(f"the parameter table has no valid model row: {fix}",
                                 source="params_table range")
