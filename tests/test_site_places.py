@@ -32,8 +32,8 @@ def _site(lat0, lon0, *, n=8, spread=0.006, seed=1, written=None):
     lon_table = (lon % 360.0) if written == "0..360" else (lon + 180.0) % 360.0 - 180.0
     h = 50.0 + rng.uniform(-5, 5, n)
     # the truth's projection is centred on the points themselves (lon unwrapped)
-    tm = pyproj.Transformer.from_pipeline(
-        f"+proj=tmerc +lat_0={float(np.mean(lat))!r} +lon_0={float(np.mean(lon))!r} +k=1 +ellps=GRS80")
+    centre = f"+lat_0={float(np.mean(lat))!r} +lon_0={float(np.mean(lon))!r}"
+    tm = pyproj.Transformer.from_pipeline(f"+proj=tmerc {centre} +k=1 +ellps=GRS80")
     e, nn = tm.transform(lon, lat)
     c, s = np.cos(ANGLE), np.sin(ANGLE)
     x = c * e - s * nn + SHIFT[0]

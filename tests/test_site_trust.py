@@ -199,3 +199,153 @@ def test_cf_transform_params_with_the_whole_site_table_gives_the_cli_points(tmp_
     want = np.column_stack(tr.transform(lat, lon, h))
     np.testing.assert_allclose(np.array([r[1:4] for r in rows[1:]], dtype=float), want,
                                rtol=0, atol=1e-6)
+
+
+def _gtx(value=47.5, lat0=50.0, lon0=8.5, rows=5, cols=5, step=0.1):
+    """A GTX geoid grid over the example site (40-byte big-endian header, float32 rows
+    from the south) with a geoid height of ``value`` everywhere."""
+    import struct
+
+    head = struct.pack(">4d2i", lat0, lon0, step, step, rows, cols)
+    return head + np.full((rows, cols), value, dtype=">f4").tobytes()
+
+
+def _example_site_files():
+    from helpers import EXAMPLES
+
+    return {"gnss.csv": (EXAMPLES / "site_gnss.csv").read_text(),
+            "grid.csv": (EXAMPLES / "site_grid.csv").read_text()}
+
+
+SITE_GEOID = ["fit", "{d}/gnss.csv", "{d}/grid.csv", "--model", "site", "--measured-crs",
+              "EPSG:4937", "--projection", "EPSG:25832", "--geoid"]
+
+
+@pytest.mark.parametrize("target, message", [
+    ("{d}", "this is a folder, not a grid file; give a geoid grid PROJ reads (GTX or GeoTIFF) "
+     "(--geoid GEOID)"),
+    ("/dev/zero", "this is not a regular file (a device or pipe); give a geoid grid PROJ reads"),
+    ("{d}/nowhere/g.gtx", "no such file; give a geoid grid PROJ reads"),
+])
+def test_a_geoid_that_is_not_a_file_is_called_what_it_is(tmp_path, target, message):
+    code, _, err = run_case(tmp_path, _example_site_files(), SITE_GEOID + [target])
+    assert code == 2
+    assert f"setting geoid is '{target.format(d=tmp_path)}': {message}" in err
+
+
+def test_a_geoid_pipe_is_not_read(tmp_path):
+    import os
+
+    os.mkfifo(tmp_path / "pipe.gtx")
+    code, _, err = run_case(tmp_path, _example_site_files(), SITE_GEOID + ["{d}/pipe.gtx"])
+    assert code == 2 and "this is not a regular file (a device or pipe)" in err
+
+
+def _damaged_tiff(kind):
+    import struct
+
+    if kind == "unsorted-tags":
+        return b"II*\x00" + struct.pack("<I", 8) + b"\x05\x00" + b"\xff" * 200
+    entries = [(256, 3, 1, 4), (257, 3, 1, 4), (273, 4, 1, 9999)]
+    ifd = struct.pack("<H", len(entries)) + b"".join(struct.pack("<HHII", *e) for e in entries)
+    return b"II*\x00" + struct.pack("<I", 8) + ifd + struct.pack("<I", 0)
+
+
+@pytest.mark.parametrize("kind", ["unsorted-tags", "no-strip-sizes"])
+def test_a_damaged_geotiff_leaves_only_coordfits_message_on_stderr(tmp_path, kind):
+    """libtiff writes to the process's stderr itself, so this runs a real process."""
+    import os
+    import subprocess
+    import sys
+
+    for name, text in _example_site_files().items():
+        (tmp_path / name).write_text(text)
+    (tmp_path / "bad.tif").write_bytes(_damaged_tiff(kind))
+    argv = [a.format(d=tmp_path) for a in SITE_GEOID + ["{d}/bad.tif"]]
+    env = {k: v for k, v in os.environ.items() if k != "COORDFIT_DEBUG"}
+    run = subprocess.run([sys.executable, "-m", "coordfit", *argv], capture_output=True,
+                         text=True, env=env, timeout=60)
+    assert run.returncode == 2
+    assert run.stderr == (f"coordfit: error: setting geoid is '{tmp_path}/bad.tif': PROJ "
+                          "cannot read it as a geoid grid; give a GTX or GeoTIFF grid file "
+                          "(--geoid GEOID)\n")
+    debug = subprocess.run([sys.executable, "-m", "coordfit", *argv], capture_output=True,
+                           text=True, env={**env, "COORDFIT_DEBUG": "1"}, timeout=60)
+    assert "TIFF" in debug.stderr  # the library's own lines, for a developer
+
+
+def test_the_geoid_checksum_is_recorded_and_a_changed_grid_refused(tmp_path):
+    import hashlib
+
+    files = {**_example_site_files(), "geoid.gtx": _gtx(47.5)}
+    d = _json(tmp_path, files, SITE_GEOID + ["{d}/geoid.gtx"])
+    assert d["geoid_sha256"] == hashlib.sha256(_gtx(47.5)).hexdigest()
+    (tmp_path / "site.json").write_text(json.dumps(d))
+    apply = ["apply", "{d}/gnss.csv", "--params", "{d}/site.json", "--json"]
+    code, out, err = run_case(tmp_path, {}, apply, inputs=["gnss.csv", "site.json"])
+    assert code == 0, err
+    before = np.array([[r["x"], r["y"], r["z"]] for r in json.loads(out)["applied"]])
+    # the same name, other contents: 37.5 m off if it were used
+    (tmp_path / "geoid.gtx").write_bytes(_gtx(10.0))
+    code, _, err = run_case(tmp_path, {}, apply, inputs=["gnss.csv", "site.json", "geoid.gtx"])
+    assert code == 2
+    assert (f"the geoid grid {tmp_path}/geoid.gtx is not the one the calibration was fitted "
+            "with: its SHA-256 is ") in err
+    assert "use the grid the calibration was fitted with, or fit it again" in err
+    # the original back: applied as before
+    (tmp_path / "geoid.gtx").write_bytes(_gtx(47.5))
+    code, out, err = run_case(tmp_path, {}, apply, inputs=["gnss.csv", "site.json"])
+    assert code == 0, err
+    again = np.array([[r["x"], r["y"], r["z"]] for r in json.loads(out)["applied"]])
+    np.testing.assert_array_equal(before, again)
+
+
+def test_cf_transform_params_refuses_a_changed_geoid_too(tmp_path):
+    from coordfit.excel_addin.frontends import udf_core
+
+    (tmp_path / "g.gtx").write_bytes(_gtx(47.5))
+    settings = [["model", "site"], ["measured_crs", "EPSG:4937"], ["projection", "EPSG:25832"],
+                ["geoid", str(tmp_path / "g.gtx")]]
+    gnss = _site_cells("site_gnss.csv", ["Name", "Lat", "Lon", "h"])
+    table = udf_core.fit_table(gnss, _site_cells("site_grid.csv", ["Name", "E", "N", "H"]),
+                               settings=settings)
+    assert any(r[0] == "geoid_sha256" for r in table)
+    udf_core.transform_with_params(gnss, table)
+    (tmp_path / "g.gtx").write_bytes(_gtx(10.0))
+    with pytest.raises(udf_core.ExcelFunctionError, match="is not the one the calibration was "
+                       "fitted with"):
+        udf_core.transform_with_params(gnss, table)
+
+
+def test_a_geoid_path_with_spaces_is_accepted_and_runs_in_proj(tmp_path):
+    folder = tmp_path / "my grids"
+    folder.mkdir()
+    (folder / "geoid.gtx").write_bytes(_gtx(47.5))
+    d = _json(tmp_path, _example_site_files(), SITE_GEOID + ["{d}/my grids/geoid.gtx"])
+    assert f'+grids="{folder}/geoid.gtx"' in d["proj_string"]
+    without = _json(tmp_path, _example_site_files(), SITE_GEOID[:-1])
+    # a constant geoid of 47.5 m moves only the heights the plane starts from
+    assert d["vertical"]["dh"] == pytest.approx(without["vertical"]["dh"] + 47.5, abs=1e-6)
+    tr = pyproj.Transformer.from_pipeline(d["proj_string"])
+    lat, lon, h = np.array([[r["x"], r["y"], r["z"]] for r in _gnss_rows()]).T
+    x, y, z = tr.transform(lat, lon, h)
+    grid = np.array([[r["x"], r["y"], r["z"]] for r in _grid_rows()])
+    res = np.array([[r["dx"], r["dy"], r["dz"]] for r in d["residuals"]])
+    np.testing.assert_allclose(grid - np.column_stack([x, y, z]), res, rtol=0, atol=1e-6)
+
+
+def _rows(name):
+    from coordfit import engine
+
+    from helpers import EXAMPLES
+
+    ps = engine.read_points(EXAMPLES / name)
+    return [{"x": float(a), "y": float(b), "z": float(c)} for a, b, c in ps.coords]
+
+
+def _gnss_rows():
+    return _rows("site_gnss.csv")
+
+
+def _grid_rows():
+    return _rows("site_grid.csv")

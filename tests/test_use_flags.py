@@ -70,7 +70,8 @@ def test_a_site_job_with_every_point_marked_n_says_so(tmp_path):
     assert f"coordfit: error: gnss.csv: {ALL_N}" in err
     assert "internal error" not in err
     settings = [["model", "site"], ["measured_crs", "EPSG:4937"]]
-    assert function_error(files["gnss.csv"], GRID, settings) == f"coordfit error: measured range: {ALL_N}"
+    assert (function_error(files["gnss.csv"], GRID, settings)
+            == f"coordfit error: measured range: {ALL_N}")
 
 
 EXTRA_M = "X99,100.0,200.0,300.0,N"

@@ -18,7 +18,8 @@ Examples
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -291,28 +292,84 @@ def geoid_grid(path: str) -> str:
     Raises
     ------
     InputError
-        Naming the setting.
+        Naming the setting: no such file, a folder or device instead of a file, or a
+        file PROJ cannot read as a grid.
     """
     pyproj = _pyproj()
     full = os.path.abspath(os.path.expanduser(path))
+    fix = "give a geoid grid PROJ reads (GTX or GeoTIFF)"
+    if not os.path.exists(full):
+        raise InputError(f"setting geoid is {path!r}: no such file; {fix}",
+                         hint=(("geoid", None),))
+    if os.path.isdir(full):
+        raise InputError(f"setting geoid is {path!r}: this is a folder, not a grid file; {fix}",
+                         hint=(("geoid", None),))
     if not os.path.isfile(full):
-        raise InputError(f"setting geoid is {path!r}: no such file; give a geoid grid PROJ "
-                         "reads (GTX or GeoTIFF)", hint=(("geoid", None),))
-    if any(c.isspace() for c in full):
-        raise InputError(f"setting geoid is {path!r}: PROJ strings cannot hold a path with "
-                         "spaces; move the grid to a folder without spaces",
+        raise InputError(f"setting geoid is {path!r}: this is not a regular file (a device or "
+                         f"pipe); {fix}", hint=(("geoid", None),))
+    if '"' in full:
+        raise InputError(f"setting geoid is {path!r}: PROJ strings cannot hold a path with a "
+                         "double quote; rename the file or its folder",
                          hint=(("geoid", None),))
     try:
-        pyproj.Transformer.from_pipeline(f"+proj=vgridshift +grids={full} +multiplier=-1")
+        with c_library_output_hidden():
+            pyproj.Transformer.from_pipeline(geoid_step(full))
     except pyproj.exceptions.ProjError:
         raise InputError(f"setting geoid is {path!r}: PROJ cannot read it as a geoid grid; "
                          "give a GTX or GeoTIFF grid file", hint=(("geoid", None),)) from None
     return full
 
 
+def grid_sha256(path: str) -> str:
+    """The SHA-256 of a grid file (hex), which a calibration records so that a grid with
+    other contents under the same name is refused when it is applied."""
+    import hashlib
+
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
 def geoid_step(path: str) -> str:
-    """The vgridshift step from ellipsoidal heights to ``h - N``."""
-    return f"+proj=vgridshift +grids={path} +multiplier=-1"
+    """The vgridshift step from ellipsoidal heights to ``h - N`` (a path with spaces in
+    double quotes, which PROJ strings allow).
+
+    Examples
+    --------
+    >>> geoid_step("/data/my grids/g.gtx")
+    '+proj=vgridshift +grids="/data/my grids/g.gtx" +multiplier=-1'
+    """
+    grid = f'"{path}"' if any(c.isspace() for c in path) else path
+    return f"+proj=vgridshift +grids={grid} +multiplier=-1"
+
+
+@contextmanager
+def c_library_output_hidden() -> Iterator[None]:
+    """Hide what C libraries under PROJ (libtiff, say) write to the standard error
+    stream while the block runs, unless ``COORDFIT_DEBUG`` is set: their errors reach
+    the user as coordfit's own message instead."""
+    import sys
+
+    if os.environ.get("COORDFIT_DEBUG"):
+        yield
+        return
+    try:
+        fd = sys.__stderr__.fileno() if sys.__stderr__ is not None else 2
+        saved = os.dup(fd)
+    except (OSError, ValueError):  # no real stream to hide (an embedded interpreter)
+        yield
+        return
+    try:
+        if sys.stderr is not None:
+            sys.stderr.flush()  # what Python wrote before still reaches the user
+        with open(os.devnull, "wb") as null:
+            os.dup2(null.fileno(), fd)
+        yield
+    finally:
+        os.dup2(saved, fd)
+        os.close(saved)
 
 
 def run_steps(steps: Sequence[str], coords: np.ndarray, *, label: str = "") -> np.ndarray:
@@ -322,8 +379,9 @@ def run_steps(steps: Sequence[str], coords: np.ndarray, *, label: str = "") -> n
     if not steps:
         return coords
     text = " ".join(["+proj=pipeline", *[f"+step {s}" for s in steps]])
-    tr = pyproj.Transformer.from_pipeline(text)
-    x, y, z = tr.transform(coords[:, 0], coords[:, 1], coords[:, 2], errcheck=False)
+    with c_library_output_hidden():
+        tr = pyproj.Transformer.from_pipeline(text)
+        x, y, z = tr.transform(coords[:, 0], coords[:, 1], coords[:, 2], errcheck=False)
     return np.column_stack([x, y, z])
 
 

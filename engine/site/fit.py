@@ -55,6 +55,7 @@ from .crs import (
     check_geographic,
     datum_change,
     geoid_grid,
+    grid_sha256,
     in_axis_order,
     lat_first,
     lon_span,
@@ -169,7 +170,8 @@ def fit_site(measured: PointSet, reference: PointSet, *, crs: str, projection: s
                            "adjustment's; the vertical one is least squares with data snooping")
     T = SiteTransform(geographic_crs, parts.projection, parts.datum_steps, grid,
                       plane.transform, vertical, () if vfit is None else vfit.theta,  # type: ignore[arg-type]  # a helmert2d fit's
-                      parts.slopes if vfit is None else vfit.origin)
+                      parts.slopes if vfit is None else vfit.origin,
+                      geoid_sha256=grid_sha256(grid) if grid else None)
     check = None
     if every is not None:
         every = (in_axis_order(every[0], geographic_crs), every[1])

@@ -24,6 +24,8 @@ Examples
 """
 from __future__ import annotations
 
+import os
+import re
 from collections.abc import Iterable, Sequence
 from typing import TYPE_CHECKING
 
@@ -33,7 +35,15 @@ from numpy.typing import ArrayLike, NDArray
 from ..errors import InputError
 from ..rotations import ARCSEC_PER_RAD
 from ..transform import Helmert2DTransform
-from .crs import Projection, geoid_step, lat_first, lat_lon_swapped, run_steps
+from .crs import (
+    Projection,
+    c_library_output_hidden,
+    geoid_step,
+    grid_sha256,
+    lat_first,
+    lat_lon_swapped,
+    run_steps,
+)
 from .vertical import SlopeGeometry
 
 if TYPE_CHECKING:
@@ -63,6 +73,8 @@ class SiteTransform:
         in degrees), empty when they are the same.
     geoid : str or None
         Absolute path of the geoid grid (heights become ``h - N``).
+    geoid_sha256 : str, optional
+        The grid's SHA-256 when it was fitted (:func:`~coordfit.engine.site.crs.grid_sha256`).
     horizontal : Helmert2DTransform
         Projected easting, northing to the grid.
     vertical : {"plane", "shift", "none"}
@@ -76,8 +88,10 @@ class SiteTransform:
 
     def __init__(self, crs: CRS, projection: Projection, datum_steps: Iterable[str],
                  geoid: str | None, horizontal: Helmert2DTransform, vertical: str,
-                 vertical_values: Sequence[float] | np.ndarray, slopes: SlopeGeometry):
+                 vertical_values: Sequence[float] | np.ndarray, slopes: SlopeGeometry, *,
+                 geoid_sha256: str | None = None):
         self.crs = crs
+        self.geoid_sha256 = geoid_sha256
         self.projection = projection
         self.datum_steps = tuple(datum_steps)
         self.geoid = geoid
@@ -180,6 +194,36 @@ class SiteTransform:
         return " ".join(["+proj=pipeline", *[f"+step {s}" for s in self.steps()]])
 
 
+def pipeline_grids(text: str) -> list[str]:
+    """The grid files a PROJ string names (``+grids=``, a quoted path whole).
+
+    Examples
+    --------
+    >>> pipeline_grids('+proj=pipeline +step +proj=vgridshift +grids="/a b/g.gtx" +multiplier=-1')
+    ['/a b/g.gtx']
+    """
+    return [m.group(1) if m.group(1) is not None else m.group(2)
+            for m in re.finditer(r'\+grids=(?:"([^"]*)"|(\S+))', text)]
+
+
+def _check_grid(text: str, sha256: str | None, table: str | None) -> None:
+    """Refuse a pipeline whose geoid grid is not the file it was fitted with."""
+    if not sha256:
+        return
+    for grid in pipeline_grids(text):
+        try:
+            now = grid_sha256(grid) if os.path.isfile(grid) else None
+        except OSError:
+            now = None
+        if now is None:
+            continue  # a missing grid: PROJ's own refusal names it
+        if now != sha256:
+            raise InputError(f"the geoid grid {grid} is not the one the calibration was fitted "
+                             f"with: its SHA-256 is {now[:12]}..., the parameters record "
+                             f"{sha256[:12]}...; use the grid the calibration was fitted with, "
+                             "or fit it again", source=table)
+
+
 class StoredPipeline:
     """A site calibration read back from its JSON: the ``proj_string`` run by PROJ,
     forward (measured to grid) or inverse (grid to measured).
@@ -200,9 +244,10 @@ class StoredPipeline:
             raise InputError("the parameter file's proj_string is not a PROJ pipeline: use the "
                              "parameters as coordfit wrote them, unedited")
         try:
-            self._transformer = pyproj.Transformer.from_pipeline(text)
+            with c_library_output_hidden():
+                self._transformer = pyproj.Transformer.from_pipeline(text)
         except pyproj.exceptions.ProjError:
-            grids = [t.split("=", 1)[1] for t in text.split() if t.startswith("+grids=")]
+            grids = pipeline_grids(text)
             why = (f"is the geoid grid it names ({', '.join(grids)}) still there?" if grids
                    else "use the parameters as coordfit wrote them, unedited")
             raise InputError(f"PROJ cannot run the parameter file's proj_string: {why}") \
@@ -243,6 +288,7 @@ class StoredPipeline:
             want += [(offset.get("dh"), v.get("dh")),
                      (offset.get("slope_lat"), v.get("slope_lat_arcsec")),
                      (offset.get("slope_lon"), v.get("slope_lon_arcsec"))]
+        _check_grid(text, data.get("geoid_sha256"), table)  # type: ignore[arg-type]  # a string now
         for got, expected in want:
             try:
                 ok = bool(np.isclose(float(got), float(expected), rtol=1e-9, atol=1e-9))  # type: ignore[arg-type]  # None raises TypeError
@@ -264,8 +310,9 @@ class StoredPipeline:
         pts = np.array(points, dtype=float).reshape(-1, 3)
         direction = (pyproj.enums.TransformDirection.INVERSE if self.inverted
                      else pyproj.enums.TransformDirection.FORWARD)
-        x, y, z = self._transformer.transform(pts[:, 0], pts[:, 1], pts[:, 2],
-                                              direction=direction, errcheck=False)
+        with c_library_output_hidden():
+            x, y, z = self._transformer.transform(pts[:, 0], pts[:, 1], pts[:, 2],
+                                                  direction=direction, errcheck=False)
         return np.column_stack([x, y, z])
 
     __call__ = apply

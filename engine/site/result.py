@@ -248,7 +248,7 @@ class SiteResult(FitResult):
                                     else "longitude, latitude, height"),
             "horizontal": self.horizontal_block(), "vertical": self.vertical_block(),
             "projection": T.projection.proj_string, "projection_name": T.projection.name,
-            "geoid": T.geoid, "proj_string": self.proj_string(),
+            "geoid": T.geoid, "geoid_sha256": T.geoid_sha256, "proj_string": self.proj_string(),
             "matrix_4x4_note": "matrix_4x4 and inverse act on the projected points (E, N); "
                                "proj_string goes from the measured points as given",
             "check_points": residual_columns.json_rows(self, check=True),

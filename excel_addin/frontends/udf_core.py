@@ -296,6 +296,7 @@ def transform_from_table(params_table):
 
         return StoredPipeline.from_dict({
             "proj_string": values.get("proj_string"),
+            "geoid_sha256": values.get("geoid_sha256"),
             "horizontal": {"tx": values.get("tx"), "ty": values.get("ty"),
                            "scale": values.get("scale"), "rotation_deg": values.get("angle_deg")},
             "vertical": {k: values.get(k) for k in ("dh", "slope_lat_arcsec",

@@ -74,7 +74,8 @@ def summary_rows(result: FitResult, units: str) -> list:
 
     rows: list[list[object]] = [
         [], ["Site calibration", f"measured {T.crs.name}", f"projection {T.projection.name}"],
-            ["Geoid", T.geoid or "none (heights are ellipsoidal)"], [],
+            ["Geoid", T.geoid or "none (heights are ellipsoidal)"],
+            *([["Geoid SHA-256", T.geoid_sha256]] if T.geoid_sha256 else []), [],
             ["Horizontal adjustment", "plane Helmert, projected points to the grid"],
             ["Parameter", "Value", "Std dev", "Unit"]]
     rows += [[title, clean(h[key]), clean(h["std"].get(key)), unit(u)]
@@ -156,7 +157,9 @@ def function_rows(result: FitResult) -> list:
             ["vertical_sigma0", v.get("sigma0"), "", ""],
             ["vertical_dof", v.get("dof"), "", ""],
             ["projection", _transform(result).projection.name, "", ""],
-            ["proj_string", result.proj_string(), "", ""]]
+            ["proj_string", result.proj_string(), "", ""],
+            *([["geoid_sha256", _transform(result).geoid_sha256, "", ""]]
+              if _transform(result).geoid_sha256 else [])]
 
 
 def text_lines(result: FitResult, decimals: int, units: str) -> list:
@@ -166,7 +169,8 @@ def text_lines(result: FitResult, decimals: int, units: str) -> list:
     h, v = result.horizontal_block(), result.vertical_block()
     T = _transform(result)
     lines = ["", f"site calibration: measured {T.crs.name}, projection {T.projection.name}, "
-                 f"geoid {T.geoid or 'none'}",
+                 f"geoid {T.geoid or 'none'}"
+                 + (f" (SHA-256 {T.geoid_sha256})" if T.geoid_sha256 else ""),
              f"horizontal (plane Helmert): sigma0 {h['sigma0']:.{decimals}f}, dof {h['dof']}, "
              f"RMS dH {h['rms_dH']:.{decimals}f}; scale limit: {limit_text(h['max_scale_ppm'])}"]
     if v["mode"] == "none":
