@@ -68,6 +68,9 @@ PER_AXIS = ("sigma_x", "sigma_y", "sigma_z")
 # the titles of x and y that make them latitude and longitude (``PointSet.lat_lon_titled``)
 LATITUDE_TITLES = frozenset({"lat", "latitude"})
 LONGITUDE_TITLES = frozenset({"lon", "long", "longitude"})
+# the titles of x and y that make them grid easting and northing (``PointSet.grid_titled``)
+EASTING_TITLES = frozenset({"e", "east", "easting"})
+NORTHING_TITLES = frozenset({"n", "north", "northing"})
 COVARIANCES = {"sigma_xy": (0, 1), "sigma_xz": (0, 2), "sigma_yz": (1, 2)}
 # columns whose title may carry a length unit in brackets (``Sigma [mm]``, ``X (m)``)
 UNIT_COLUMNS = frozenset(AXES) | {"sigma", *PER_AXIS}
@@ -106,6 +109,8 @@ class PointSet:
         x and y were read from columns titled latitude and longitude (``lat``, ``lon``,
         ...): x is the latitude and y the longitude, in whichever order the columns
         stood; a CRS that holds longitude first needs them swapped.
+    grid_titled : bool
+        x and y were read from columns titled easting and northing (``E``, ``N``, ...).
 
     Examples
     --------
@@ -122,6 +127,7 @@ class PointSet:
     from_sigmas: bool = False
     covariance: np.ndarray | None = None
     lat_lon_titled: bool = False
+    grid_titled: bool = False
 
     def __post_init__(self):
         coords = np.asarray(self.coords, dtype=float)
@@ -203,7 +209,7 @@ class PointSet:
             rows=tuple(self.rows[i] for i in idx),
             from_sigmas=self.from_sigmas,
             covariance=None if self.covariance is None else self.covariance[idx],
-            lat_lon_titled=self.lat_lon_titled,
+            lat_lon_titled=self.lat_lon_titled, grid_titled=self.grid_titled,
         )
 
     def scaled(self, factor: float) -> PointSet:
@@ -221,7 +227,8 @@ class PointSet:
                         weights=None if self.weights is None else self.weights / factor ** 2,
                         label=self.label, rows=self.rows, from_sigmas=self.from_sigmas,
                         covariance=None if self.covariance is None
-                        else self.covariance * factor ** 2, lat_lon_titled=self.lat_lon_titled)
+                        else self.covariance * factor ** 2, lat_lon_titled=self.lat_lon_titled,
+                        grid_titled=self.grid_titled)
 
     # ------------------------------------------------------------------ builders
     @classmethod
@@ -407,7 +414,10 @@ class PointSet:
                    np.array(coords, dtype=float), weights=w,
                    label=label, rows=tuple(line_numbers),
                    from_sigmas=w is not None and weight_key != "weight", covariance=covariance,
-                   lat_lon_titled=has_header and _lat_lon_titles(rows[lead], columns))
+                   lat_lon_titled=has_header and _titled(rows[lead], columns, LATITUDE_TITLES,
+                                                         LONGITUDE_TITLES),
+                   grid_titled=has_header and _titled(rows[lead], columns, EASTING_TITLES,
+                                                      NORTHING_TITLES))
 
 
 # ---------------------------------------------------------------------- helpers
@@ -467,12 +477,13 @@ def number_text(text: str, decimal: str = ".") -> float | None:
     return None if "_" in text or not text.isascii() else value
 
 
-def _lat_lon_titles(titles, columns: dict) -> bool:
-    """Whether the header ``titles`` name the x and y columns latitude and longitude."""
+def _titled(titles, columns: dict, x_titles: frozenset, y_titles: frozenset) -> bool:
+    """Whether the header ``titles`` name the x and y columns with one of ``x_titles``
+    and ``y_titles`` (latitude and longitude, or easting and northing)."""
     def title(key):
         pos = columns[key]
         return _title_parts(titles[pos] if pos < len(titles) else None)[0]
-    return title("x") in LATITUDE_TITLES and title("y") in LONGITUDE_TITLES
+    return title("x") in x_titles and title("y") in y_titles
 
 
 def _title_parts(title) -> tuple[str, str | None]:

@@ -155,7 +155,8 @@ CASES = [
      "(/nonexistent/geoid.gtx) still there?"),
     ("apply-grid-points-as-gnss", {**PAIR, "new.csv": GRID},
      SITE + ["--apply", "{d}/new.csv"], 2,
-     "new.csv, point 1, column x: latitude -1068.48 is outside -90..90"),
+     "new.csv: the points' columns are titled as grid easting and northing, but a site "
+     "calibration transforms latitude, longitude and height to the grid"),
 ]
 
 

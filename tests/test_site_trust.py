@@ -349,3 +349,74 @@ def _gnss_rows():
 
 def _grid_rows():
     return _rows("site_grid.csv")
+
+
+def _site_params(tmp_path):
+    d = _json(tmp_path, _example_site_files(), ["fit", "{d}/gnss.csv", "{d}/grid.csv",
+                                                "--model", "site", "--measured-crs",
+                                                "EPSG:4937", "--projection", "EPSG:25832"])
+    return json.dumps(d)
+
+
+INVERSE_LAT_LON = ("the points look like latitude and longitude ({why}), but the inverse of a "
+                   "site calibration takes grid easting, northing and elevation: give grid "
+                   "points (title the columns E, N, H if these are grid coordinates), or apply "
+                   "the calibration forward")
+
+
+@pytest.mark.parametrize("case, table, why", [
+    ("titled-lat-lon", lambda f: f["gnss.csv"],
+     "its columns are titled latitude and longitude"),
+    ("untitled-degrees", lambda f: "\n".join(f["gnss.csv"].splitlines()[1:]) + "\n",
+     "every x and y lies within latitude and longitude's range"),
+    ("titled-x-y-degrees", lambda f: "Name,X,Y,Z\n" + "\n".join(f["gnss.csv"].splitlines()[1:]),
+     "every x and y lies within latitude and longitude's range"),
+])
+def test_the_inverse_refuses_latitude_and_longitude(tmp_path, case, table, why):
+    files = {**_example_site_files(), "site.json": _site_params(tmp_path)}
+    files["pts.csv"] = table(files)
+    code, out, err = run_case(tmp_path, files, ["apply", "{d}/pts.csv", "--params",
+                                                "{d}/site.json", "--inverse"])
+    assert code == 2, out
+    assert "pts.csv: " + INVERSE_LAT_LON.format(why=why) in err
+
+
+def test_the_forward_refuses_a_grid_titled_table(tmp_path):
+    files = {**_example_site_files(), "site.json": _site_params(tmp_path)}
+    code, _, err = run_case(tmp_path, files, ["apply", "{d}/grid.csv", "--params",
+                                              "{d}/site.json"])
+    assert code == 2
+    assert ("grid.csv: the points' columns are titled as grid easting and northing, but a "
+            "site calibration transforms latitude, longitude and height to the grid: give the "
+            "GNSS points, or apply the inverse for grid points") in err
+    code, _, err = run_case(tmp_path, files, SITE[:3] + ["--model", "site", "--measured-crs",
+                                                         "EPSG:4937", "--apply", "{d}/grid.csv"])
+    assert code == 2 and "titled as grid easting and northing" in err
+
+
+def test_the_inverse_takes_grid_points_even_small_ones_when_titled_as_a_grid(tmp_path):
+    files = {**_example_site_files(), "site.json": _site_params(tmp_path)}
+    d = json.loads(files["site.json"])
+    # grid points in degree range, titled E, N, H: taken as grid points (a tiny local grid)
+    files["small.csv"] = "Name,E,N,H\nA,12.5,45.0,100.0\n"
+    code, out, err = run_case(tmp_path, files, ["apply", "{d}/small.csv", "--params",
+                                                "{d}/site.json", "--inverse", "--json"])
+    assert code == 0, err
+    lat, lon, h = (json.loads(out)["applied"][0][k] for k in "xyz")
+    tr = pyproj.Transformer.from_pipeline(d["proj_string"])
+    back = tr.transform(lat, lon, h)
+    assert back == pytest.approx((12.5, 45.0, 100.0), abs=1e-6)
+    # and the example's grid comes back to its GNSS points
+    code, out, err = run_case(tmp_path, files, ["apply", "{d}/grid.csv", "--params",
+                                                "{d}/site.json", "--inverse", "--json"])
+    assert code == 0, err
+
+
+def test_cf_transform_params_inverse_refuses_latitude_and_longitude():
+    from coordfit.excel_addin.frontends import udf_core
+
+    gnss = _site_cells("site_gnss.csv", ["Name", "Lat", "Lon", "h"])
+    with pytest.raises(udf_core.ExcelFunctionError) as err:
+        udf_core.transform_with_params(gnss, _site_fit_table(), True)
+    assert "points range: " + INVERSE_LAT_LON.format(
+        why="its columns are titled latitude and longitude") in str(err.value)

@@ -432,6 +432,47 @@ def check_geographic(ps: PointSet, crs: CRS, *, setting: str = "measured_crs",
                      hint=((setting, None),))
 
 
+def check_grid_points(ps: PointSet) -> None:
+    """Refuse latitude and longitude where the inverse of a site calibration takes grid
+    easting, northing and elevation: a table titled lat, lon, or one whose every x and
+    y lie in degree range (|x| <= 90, |y| <= 360) unless its columns are titled as a
+    grid (E, N).
+
+    Raises
+    ------
+    InputError
+        Naming the table and what to do.
+    """
+    if ps.grid_titled or not len(ps):
+        return
+    looks = ps.lat_lon_titled or bool(np.all(np.abs(ps.coords[:, 0]) <= 90.0)
+                                      and np.all(np.abs(ps.coords[:, 1]) <= 360.0))
+    if looks:
+        why = ("its columns are titled latitude and longitude" if ps.lat_lon_titled else
+               "every x and y lies within latitude and longitude's range")
+        raise InputError(f"the points look like latitude and longitude ({why}), but the "
+                         "inverse of a site calibration takes grid easting, northing and "
+                         "elevation: give grid points (title the columns E, N, H if these "
+                         "are grid coordinates), or apply the calibration forward",
+                         source=ps.label or None)
+
+
+def check_geographic_points(ps: PointSet) -> None:
+    """Refuse a table titled as a grid (E, N) where a site calibration takes latitude,
+    longitude and height.
+
+    Raises
+    ------
+    InputError
+        Naming the table and what to do.
+    """
+    if ps.grid_titled:
+        raise InputError("the points' columns are titled as grid easting and northing, but a "
+                         "site calibration transforms latitude, longitude and height to the "
+                         "grid: give the GNSS points, or apply the inverse for grid points",
+                         source=ps.label or None)
+
+
 def _beyond(value: float, bound: float) -> str:
     """``value`` as the message shows it: short, but never rounded onto its ``bound``."""
     short = f"{value:g}"

@@ -38,6 +38,8 @@ from ..transform import Helmert2DTransform
 from .crs import (
     Projection,
     c_library_output_hidden,
+    check_geographic_points,
+    check_grid_points,
     geoid_step,
     grid_sha256,
     lat_first,
@@ -256,10 +258,22 @@ class StoredPipeline:
         self.inverted = inverse
         self.lat_first = True
 
-    def measured_points(self, points: PointSet) -> PointSet:
-        """``points`` with columns titled lat, lon in the measured CRS's axis order (the
-        parameter file's ``measured_axis_order``), as :meth:`apply` takes them."""
-        if not points.lat_lon_titled or self.lat_first or self.inverted:
+    def given_points(self, points: PointSet, *, inverse: bool = False) -> PointSet:
+        """``points`` as :meth:`apply` takes them: forward, latitude and longitude in the
+        measured CRS's axis order (the parameter file's ``measured_axis_order``; columns
+        titled lat, lon are put in it); with ``inverse``, grid points.
+
+        Raises
+        ------
+        InputError
+            A table titled as a grid given forward, or latitude and longitude given for
+            the inverse.
+        """
+        if inverse:
+            check_grid_points(points)
+            return points
+        check_geographic_points(points)
+        if not points.lat_lon_titled or self.lat_first:
             return points
         return lat_lon_swapped(points)
 

@@ -21,7 +21,7 @@ from .. import residual_columns
 from ..errors import InputError
 from ..points import PointSet
 from ..result import FitResult, finite_or_none
-from .crs import check_geographic, in_axis_order, lat_first
+from .crs import check_geographic, check_geographic_points, in_axis_order, lat_first
 from .vertical import SlopeGeometry
 
 if TYPE_CHECKING:
@@ -141,7 +141,9 @@ class SiteResult(FitResult):
 
     def measured_points(self, points: PointSet) -> PointSet:
         """``points`` with columns titled lat, lon in the measured CRS's axis order
-        (:func:`coordfit.engine.site.fit.in_axis_order`)."""
+        (:func:`coordfit.engine.site.fit.in_axis_order`); a table titled as a grid (E, N)
+        is refused."""
+        check_geographic_points(points)
         return in_axis_order(points, self.transform.crs)
 
     def moved(self, coords: ArrayLike, *, label: str = "") -> NDArray[np.float64]:

@@ -18,6 +18,7 @@ from __future__ import annotations
 import errno
 import json
 import os
+import shlex
 import signal
 import sys
 from pathlib import Path
@@ -263,8 +264,8 @@ def apply_command(points, params_path, inverse, out_path, force, decimals, separ
         transform = engine.transform_from_dict(data)
         f = unit_factor(data)
         pts = load_points(points, MEASURED)
-        if not inverse and hasattr(transform, "measured_points"):  # a site calibration
-            pts = transform.measured_points(pts)
+        if hasattr(transform, "given_points"):  # a site calibration
+            pts = transform.given_points(pts, inverse=inverse)
         places = decimals if decimals is not None else (
             9 if inverse and data.get("model") == "site" else 6)  # 1e-9 degree: 0.1 mm
         if inverse:
@@ -424,6 +425,7 @@ def batch_command(inputs, outdir, workers, executor, scheduler, force, **options
     def run():
         from coordfit.excel_addin.batch import (
             BatchStopped,
+            SchedulerError,
             deferred_signals,
             plan_batch,
             run_batch,
@@ -441,6 +443,8 @@ def batch_command(inputs, outdir, workers, executor, scheduler, force, **options
                              scheduler=scheduler)
         except BatchStopped as stop:  # SIGTERM or SIGINT: the workers are stopped already
             rows, stopped = stop.rows, stop
+        except SchedulerError as exc:
+            raise InputError(f"--scheduler {shlex.quote(exc.address)}: {exc.why}") from None
         failed = [r for r in rows if r["status"] == "error"]
         for r in failed:  # before the summary is written, which can fail too
             click.echo(f"  {r['input']}: {r['message']}", err=True)

@@ -227,6 +227,8 @@ def transform_with_params(pts: object, params_table: object, inverse: object = F
     transform = transform_from_table(params_table)
     f = table_unit_factor(params_table)
     given = points(_without_precision(pts), "points", used_only=False)
+    if hasattr(transform, "given_points"):  # a site calibration
+        given = transform.given_points(given, inverse=_flag(inverse, "inverse"))
     if _flag(inverse, "inverse"):
         moved = engine.transformed(engine.checked_inverse(transform), given.coords,
                                    label="points range") / f
