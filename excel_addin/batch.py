@@ -38,7 +38,10 @@ from openpyxl.xml.functions import fromstring
 from tqdm import tqdm
 
 from coordfit import engine
-from coordfit.excel_addin.dask_batch import run_on_dask
+from coordfit.excel_addin.dask_batch import (
+    SchedulerError as SchedulerError,  # run_batch raises it, for its callers to catch
+)
+from coordfit.excel_addin.dask_batch import checked_scheduler, run_on_dask
 from coordfit.excel_addin.files.report import REPORT_TITLE, make_report, save_rendered
 from coordfit.excel_addin.files.safe_write import (
     check_output,
@@ -191,10 +194,18 @@ def run_batch(plan: BatchPlan, *, settings: dict, force: bool = False, progress:
 
     Raises
     ------
+    SchedulerError
+        ``scheduler`` is not the address of a dask scheduler (checked before anything
+        is written), or what answers there is not a scheduler.
+    InputError
+        The dask executor without dask.distributed, or a scheduler that cannot be
+        reached.
     BatchStopped
         On SIGTERM or SIGINT: the workers are stopped first, and the exception
         carries the rows of what was done.
     """
+    if executor == "dask" and scheduler is not None:
+        checked_scheduler(scheduler)
     make_folder(plan.outdir)
     work = functools.partial(run_job_row, settings=settings, force=force)
     rows: list = [None] * len(plan.jobs)

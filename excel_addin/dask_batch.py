@@ -15,6 +15,11 @@ A worker runs one input at a time and holds no other in waiting (the scheduler's
 ``worker-saturation`` is 1.0 on the LocalCluster; set it so on a cluster of your
 own), so a worker's death implicates only the input it was running.
 
+A scheduler's address is checked before anything is written
+(:func:`checked_scheduler`), and the scheduler is asked who it is before the batch
+trusts it: an address where nothing listens, or where something else answers (a web
+server, a dask worker), is one message, in a bounded time.
+
 Examples
 --------
 >>> local_cluster_options(2)["host"], local_cluster_options(2)["n_workers"]
@@ -22,8 +27,11 @@ Examples
 """
 from __future__ import annotations
 
+import asyncio
 import logging
+import re
 import tempfile
+import threading
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
@@ -36,7 +44,30 @@ if TYPE_CHECKING:
 
     from coordfit.excel_addin.batch import Job
 
-CONNECT_SECONDS = 30  # a scheduler that does not answer in this time is reported
+CONNECT_SECONDS = 10  # an address that takes no connection in this time is reported
+ANSWER_SECONDS = 5  # and one that takes it, but gives no scheduler's answer, in this more
+SCHEMES = ("tcp", "tls")  # the comms a scheduler on another machine listens on
+GIVE_ADDRESS = ("give the address of a running dask scheduler, tcp://HOST:PORT (such as "
+                "tcp://10.0.0.5:8786)")
+
+
+class SchedulerError(InputError):
+    """An address that is not one of a dask scheduler, or where something that is not
+    a scheduler answers.
+
+    Attributes
+    ----------
+    address : str
+        The address as given.
+    why : str
+        The reason and what to give instead, for a front end that names the address
+        its own way (the command line's option).
+    """
+
+    def __init__(self, address: str, why: str):
+        super().__init__(f"dask scheduler address {address!r}: {why}")
+        self.address = address
+        self.why = why
 
 
 def local_cluster_options(workers: int) -> dict:
@@ -60,6 +91,138 @@ def start_local_cluster(workers: int, scratch: str | None = None) -> LocalCluste
         return LocalCluster(**local_cluster_options(workers), local_directory=scratch)
 
 
+def checked_scheduler(address: str) -> str:
+    """The address of a scheduler as dask.distributed connects to it (``tcp://`` when
+    it names no scheme, the port as a number), checked without connecting.
+
+    Raises
+    ------
+    SchedulerError
+        ``address`` is not ``SCHEME://HOST:PORT`` with a scheme of :data:`SCHEMES`, a
+        host and a port from 1 to 65535, or it is ``tls://`` without dask's TLS
+        configuration.
+    InputError
+        dask.distributed is not installed.
+    """
+    _distributed()
+    from distributed.comm.addressing import parse_address, parse_host_port, unparse_host_port
+
+    def refused(reason: str) -> SchedulerError:
+        return SchedulerError(address, f"{reason}: {GIVE_ADDRESS}")
+
+    text = address.strip()
+    if not text:
+        raise refused("the address is empty")
+    scheme, location = parse_address(text)
+    if scheme not in SCHEMES:
+        raise refused(f"coordfit connects to a scheduler by tcp:// (or tls://), not {scheme}://")
+    try:
+        host, port = parse_host_port(location, default_port=0)
+    except ValueError:  # a port that is not a whole number, an IPv6 host without brackets
+        raise refused("it is not HOST:PORT with a port from 1 to 65535") from None
+    if not host:
+        raise refused("it names no host")
+    if not re.fullmatch(r"[\w.%:-]+", host):
+        raise refused("it is not HOST:PORT")
+    if ":" not in location.rpartition("]")[2]:
+        raise refused("it names no port")
+    if not 0 < port < 65536:
+        raise refused("it is not HOST:PORT with a port from 1 to 65535")
+    if scheme == "tls" and _connection_args()["ssl_context"] is None:
+        raise SchedulerError(address, "tls:// needs dask's TLS configuration "
+                             "(distributed.comm.tls: ca-file, client.cert and client.key): "
+                             "set it, or give a tcp:// address")
+    return f"{scheme}://{unparse_host_port(host, port)}"
+
+
+def _distributed() -> None:
+    """Raises InputError when dask.distributed is not installed."""
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        raise InputError("the dask executor needs dask.distributed, which is not installed: "
+                         "pip install 'coordfit[dask]'") from None
+
+
+def _connection_args() -> dict:
+    """What a client connects with: the TLS context of dask's configuration, if any."""
+    from distributed.security import Security
+
+    return Security().get_connection_args("client")
+
+
+def _ask_scheduler(address: str, given: str) -> None:
+    """Connect to ``address`` and ask who answers; refuses anything but a scheduler,
+    in at most CONNECT_SECONDS + ANSWER_SECONDS.
+
+    A sync :class:`~dask.distributed.Client` bounds the connection but not the
+    handshake after it: a peer that takes the connection and then says nothing (or a
+    length that never comes) would hold it for ever, one that sends other bytes
+    fails it with whatever those bytes decode to (a MemoryError of exbibytes).
+
+    Raises
+    ------
+    SchedulerError
+        Something that is not a scheduler answers, or takes the connection and says
+        nothing.
+    InputError
+        Nothing takes the connection.
+    """
+    async def identity():
+        from distributed.comm import connect
+
+        comm = await connect(address, timeout=CONNECT_SECONDS, **_connection_args())
+        try:
+            await comm.write({"op": "identity", "reply": True})
+            return await comm.read()
+        finally:
+            comm.abort()
+
+    answers: list = []
+
+    def ask() -> None:
+        try:
+            answers.append(asyncio.run(asyncio.wait_for(identity(),
+                                                        CONNECT_SECONDS + ANSWER_SECONDS)))
+        except Exception as exc:  # whatever a peer sends, or does not send, ends here
+            answers.append(exc)
+
+    # a thread and an event loop of its own: the caller's thread may run one (a notebook)
+    asker = threading.Thread(target=ask, name="coordfit-ask-scheduler", daemon=True)
+    asker.start()
+    asker.join()
+    answer = answers[0]
+    if isinstance(answer, Exception):
+        raise _not_reached(given, answer)
+    kind = answer.get("type") if isinstance(answer, dict) else None
+    if kind != "Scheduler":
+        raise _not_a_scheduler(given, f"a dask {kind}" if isinstance(kind, str) and kind
+                               else "its answer is not a scheduler's")
+
+
+def _not_reached(given: str, exc: Exception) -> InputError:
+    """The error for a failed connection to the scheduler at ``given``."""
+    from distributed.comm import CommClosedError
+
+    if isinstance(exc, asyncio.TimeoutError):  # before OSError, which it is too
+        return _not_a_scheduler(given, "it did not answer")
+    if isinstance(exc, CommClosedError):  # after the connection: distributed retries before
+        return _not_a_scheduler(given, "it closed the connection")
+    if isinstance(exc, OSError):  # nothing takes the connection (distributed raises OSError)
+        return _unreachable(given, exc)
+    return _not_a_scheduler(given, "what it sent is not dask's protocol")
+
+
+def _unreachable(source: str, exc: OSError) -> InputError:
+    return InputError(f"cannot reach the dask scheduler ({exc}): check the address and that "
+                      "the scheduler runs", source=source)
+
+
+def _not_a_scheduler(given: str, detail: str) -> SchedulerError:
+    return SchedulerError(given, f"something listens there, but not a dask scheduler "
+                                 f"({detail}): {GIVE_ADDRESS}")
+
+
 def run_on_dask(jobs: list[Job], work: Callable[[Job], dict], rows: list,
                 done: Callable[[], object], *, scheduler: str | None = None,
                 workers: int = 1) -> None:
@@ -75,28 +238,33 @@ def run_on_dask(jobs: list[Job], work: Callable[[Job], dict], rows: list,
 
     Raises
     ------
+    SchedulerError
+        ``scheduler`` is not a scheduler's address (:func:`checked_scheduler`), or
+        what answers there is not a scheduler.
     InputError
         dask.distributed is not installed, or the scheduler cannot be reached.
     """
-    try:
-        from dask.distributed import Client
-    except ImportError:
-        raise InputError("the dask executor needs dask.distributed, which is not installed: "
-                         "pip install 'coordfit[dask]'") from None
+    _distributed()
+    from dask.distributed import Client
+
+    if scheduler is not None:
+        address = checked_scheduler(scheduler)
+        _ask_scheduler(address, scheduler)
     with tempfile.TemporaryDirectory(prefix="coordfit-dask-") as scratch:
         cluster = None
-        try:
-            if scheduler is None:
+        if scheduler is None:
+            try:
                 cluster = start_local_cluster(workers, scratch)
                 client = Client(cluster)
-            else:
-                client = Client(scheduler, timeout=CONNECT_SECONDS)
-        except OSError as exc:  # the address does not answer (distributed raises OSError)
-            if cluster is not None:
-                cluster.close()
-            raise InputError(f"cannot reach the dask scheduler ({exc}): check the address "
-                             "and that the scheduler runs",
-                             source=scheduler or "LocalCluster") from None
+            except OSError as exc:
+                if cluster is not None:
+                    cluster.close()
+                raise _unreachable("LocalCluster", exc) from None
+        else:
+            try:
+                client = Client(address, timeout=CONNECT_SECONDS)
+            except Exception as exc:  # it answered as a scheduler a moment ago
+                raise _not_reached(scheduler, exc) from None
         _run_tasks(client, cluster, jobs, work, rows, done)
 
 
