@@ -420,3 +420,77 @@ def test_cf_transform_params_inverse_refuses_latitude_and_longitude():
         udf_core.transform_with_params(gnss, _site_fit_table(), True)
     assert "points range: " + INVERSE_LAT_LON.format(
         why="its columns are titled latitude and longitude") in str(err.value)
+
+
+def _munich(n=8, seed=2, heights_factor=1.0):
+    """GNSS and grid files of a site in Munich, the grid made by PROJ in UTM 32 and the
+    elevations ``h - 47 m`` times ``heights_factor``."""
+    rng = np.random.default_rng(seed)
+    lat = 48.14 + rng.uniform(-0.01, 0.01, n)
+    lon = 11.58 + rng.uniform(-0.015, 0.015, n)
+    h = 520 + rng.uniform(-15, 15, n)
+    e, nn, _ = UTM.transform(lat, lon, h)
+    names = [f"P{k}" for k in range(n)]
+    return {"gnss.csv": _table("Name,Lat,Lon,h", names, np.column_stack([lat, lon, h])),
+            "grid.csv": _table("Name,E,N,H", names,
+                               np.column_stack([e, nn, (h - 47.0) * heights_factor]))}
+
+
+MUNICH = ["fit", "{d}/gnss.csv", "{d}/grid.csv", "--model", "site", "--measured-crs",
+          "EPSG:4937", "--vertical", "shift", "--json", "--projection"]
+
+
+@pytest.mark.parametrize("projection, area, scale", [
+    ("EPSG:32660", "lie outside the area of use of the projection WGS 84 / UTM zone 60N "
+     "(longitude 174 to 180, latitude 0 to 84)", "-13,80"),
+    ("EPSG:3994", "lie outside the area of use of the projection WGS 84 / Mercator 41 "
+     "(longitude 155 to -169.99, latitude -60 to -25)", "-"),
+    ("EPSG:3857", None, "-332,79"),
+    ("EPSG:25832", None, None),
+    ("local", None, None),
+])
+def test_a_projection_far_from_the_site_is_warned_of(tmp_path, projection, area, scale):
+    code, out, err = run_case(tmp_path, _munich(), MUNICH + [projection])
+    assert code == 0, err
+    warnings = json.loads(out)["warnings"]
+    outside = [w for w in warnings if "lie outside the area of use" in w]
+    assert (area in outside[0]) if area else not outside, warnings
+    scale_warning = [w for w in warnings if "the horizontal scale deviates from 1" in w]
+    if scale is None:
+        assert not scale_warning
+    else:
+        assert scale_warning and f"by {scale}" in scale_warning[0]
+        assert "check the projection (setting projection), the grid's unit" in scale_warning[0]
+    if area:
+        assert "8 of the 8 points (P0, P1, P2, P3, P4 and 3 more)" in err
+
+
+def test_a_site_across_the_antimeridian_is_inside_an_area_that_crosses_it():
+    from coordfit.engine.site.crs import measured_crs, projection_of
+
+    p = projection_of("EPSG:3994", measured_crs("EPSG:4937"), centre=(-40.0, 180.0))
+    assert p.outside([179.9, -179.9, 170.0, -150.0], [-40.0, -40.0, -40.0, -40.0]).tolist() \
+        == [False, False, False, True]
+
+
+@pytest.mark.parametrize("factor, what", [
+    (1 / 0.3048, "3.28084 (metres to feet)"),
+    (3937 / 1200, "3.28083 (metres to US survey feet)"),
+    (0.3048, "0.3048 (feet to metres)"),
+])
+def test_elevations_in_another_unit_than_the_heights_are_warned_of(tmp_path, factor, what):
+    code, out, err = run_case(tmp_path, _munich(heights_factor=factor),
+                              MUNICH + ["EPSG:25832"])
+    assert code == 0, err
+    d = json.loads(out)
+    warning = next(w for w in d["warnings"] if "elevations follow the heights" in w)
+    assert f"the grid's elevations follow the heights times {what} with RMS dV" in warning
+    assert warning.endswith("give the heights and the elevations in one unit")
+    # the plain fit's vertical residuals, as written in the warning
+    rms_dv = float(np.sqrt(np.mean([r["dz"] ** 2 for r in d["residuals"]])))
+    assert f"against {rms_dv:.3g} without that factor" in warning
+
+
+def test_elevations_in_the_heights_unit_give_no_unit_warning(tmp_path):
+    code, out, err = run_case(tmp_path, _munich(), MUNICH + ["EPSG:25832"])
+    assert code == 0 and not any("elevations follow" in w for w in json.loads(out)["warnings"])

@@ -150,12 +150,39 @@ class Projection:
         The geographic CRS (3D) the projection is based on.
     name : str
         What the report calls it.
+    area : (float, float, float, float) or None
+        The projected CRS's area of use (west, south, east, north in degrees; west
+        greater than east across the antimeridian); None for ``local``.
     """
 
     setting: str
     steps: tuple
     geodetic: CRS
     name: str
+    area: tuple[float, float, float, float] | None = None
+
+    def outside(self, lon: ArrayLike, lat: ArrayLike) -> NDArray[np.bool_]:
+        """Which points (degrees) lie outside the area of use (none for ``local``).
+
+        Examples
+        --------
+        >>> p = Projection("EPSG:3994", (), None, "NZ", area=(155.0, -60.0, -169.99, -25.0))
+        >>> p.outside([170.0, -175.0, 100.0], [-40.0, -40.0, -40.0]).tolist()
+        [False, False, True]
+        """
+        lon = wrapped(lon)
+        lat = np.asarray(lat, dtype=float)
+        if self.area is None:
+            return np.zeros(len(lat), dtype=bool)
+        west, south, east, north = self.area
+        inside_lon = ((lon >= west) & (lon <= east) if west <= east
+                      else (lon >= west) | (lon <= east))
+        return ~(inside_lon & (lat >= south) & (lat <= north))
+
+    def area_text(self) -> str:
+        """The area of use as the warnings give it."""
+        west, south, east, north = self.area or (-180.0, -90.0, 180.0, 90.0)
+        return (f"longitude {west:g} to {east:g}, latitude {south:g} to {north:g}")
 
     @property
     def proj_string(self) -> str:
@@ -205,7 +232,9 @@ def projection_of(text: str, measured: CRS, *, centre: tuple) -> Projection:
         raise InputError(f"setting projection is {text!r}: PROJ gives no plain conversion from "
                          f"its geographic CRS ({to_grid.definition}); give another projected "
                          "CRS, or local", hint=(("projection", "local"),))
-    return Projection(text.strip(), tuple(steps[1:]), geodetic.to_3d(), crs.name)  # type: ignore[union-attr]  # a projected CRS has one
+    area = crs.area_of_use
+    return Projection(text.strip(), tuple(steps[1:]), geodetic.to_3d(), crs.name,  # type: ignore[union-attr]  # a projected CRS has one
+                      None if area is None else tuple(float(b) for b in area.bounds))
 
 
 def _steps(definition: str) -> list:

@@ -168,6 +168,7 @@ def fit_site(measured: PointSet, reference: PointSet, *, crs: str, projection: s
     if options.get("robust") not in (None, "none"):
         plane.notes.append(f"robust estimation ({options['robust']}) is the horizontal "
                            "adjustment's; the vertical one is least squares with data snooping")
+    warnings += _implausible_scale(plane)
     T = SiteTransform(geographic_crs, parts.projection, parts.datum_steps, grid,
                       plane.transform, vertical, () if vfit is None else vfit.theta,  # type: ignore[arg-type]  # a helmert2d fit's
                       parts.slopes if vfit is None else vfit.origin,
@@ -196,6 +197,22 @@ def site_pairs(measured: PointSet, reference: PointSet, *, crs: str, projection:
                            _centre(measured.coords, geographic_crs))[0]
     return find_pairs(projected, reference, match, spec=spec, known=known, tolerance=tolerance,
                       seed=seed, ignore_case=ignore_case)
+
+
+# a site calibration's scale departs from 1 by the grid's own scale error and the
+# projection's scale at the site: tens to a few hundred ppm; beyond this it is a sign of
+# the wrong projection, a unit mix-up or a wrong point
+PLAUSIBLE_SCALE_PPM = 1000.0
+
+
+def _implausible_scale(plane: FitResult) -> list[str]:
+    """A warning when the horizontal scale is implausible for a site calibration."""
+    ds = plane.values.get("ds_ppm")
+    if ds is None or not np.isfinite(ds) or abs(ds) <= PLAUSIBLE_SCALE_PPM:
+        return []
+    return [f"the horizontal scale deviates from 1 by {ds:,.0f} ppm: a site calibration's "
+            f"is rarely beyond {PLAUSIBLE_SCALE_PPM:,.0f} ppm; check the projection (setting "
+            "projection), the grid's unit and the points"]
 
 
 def _some_points(*tables: PointSet) -> None:
@@ -271,6 +288,14 @@ def _projected(measured: PointSet, crs: CRS, projection: str, grid: str | None,
                   weights=weights, label=measured.label, rows=measured.rows,
                   from_sigmas=measured.from_sigmas)
     warnings = [change.warning] if change.warning else []
+    outside = proj.outside(lonlat_given[:, 0], lonlat_given[:, 1])
+    if outside.any():
+        names = [measured.names[k] for k in np.flatnonzero(outside)]
+        shown = ", ".join(names[:5]) + (f" and {len(names) - 5} more" if len(names) > 5 else "")
+        warnings.append(f"{len(names)} of the {len(outside)} points ({shown}) lie outside the "
+                        f"area of use of the projection {proj.name} ({proj.area_text()}): its "
+                        "scale and convergence there are far from what the grid expects; "
+                        "choose the projection of the site's grid, or local")
     parts = _Parts(lonlat, slopes, proj, change.steps)
     return ps, parts, warnings
 
@@ -304,6 +329,9 @@ def _vertical_fit(lonlat, heights, z_grid, weights, mode, geometry, plane: FitRe
         weak = vert.plane_geometry(arms, weights)
         if weak:
             warnings.append(weak)
+    mix_up = vert.height_unit_mix_up(arms, heights, z_grid, mode)
+    if mix_up:
+        warnings.append(mix_up)
     misclosure = z_grid - heights
     alpha0 = options.get("alpha0", 0.001)
     beta0 = options.get("beta0", 0.80)

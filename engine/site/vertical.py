@@ -38,6 +38,9 @@ MODES = ("plane", "shift", "none")
 # is refused. Below the second share it is kept with a warning.
 PLANE_LINE_RATIO = 1e-3
 PLANE_WEAK_RATIO = 1e-2
+# elevations over heights that betray a unit mix-up (height_unit_mix_up)
+UNIT_MIX_UPS = {"metres to feet": 1.0 / 0.3048, "metres to US survey feet": 3937.0 / 1200.0,
+                "feet to metres": 0.3048, "US survey feet to metres": 1200.0 / 3937.0}
 PARAMETERS = {"plane": ("dh", "slope_n", "slope_e"), "shift": ("dh",), "none": ()}
 
 
@@ -171,6 +174,44 @@ def plane_geometry(arms: tuple[np.ndarray, np.ndarray], weights: ArrayLike | Non
                 "slope across that line is poorly determined; add points off the line, or use "
                 "vertical = shift")
     return None
+
+
+def height_unit_mix_up(arms: tuple[np.ndarray, np.ndarray], heights: ArrayLike,
+                       z_grid: ArrayLike, mode: str) -> str | None:
+    """A warning when the grid's elevations follow the heights times a foot/metre factor
+    far better than the heights themselves (elevations in feet beside heights in
+    metres, or the other way round), else None.
+
+    The model is refitted with the heights times a free factor ``k``; the warning
+    needs ``k`` within 1 % of a unit ratio and residuals at least ten times smaller
+    than the plain fit's.
+
+    Examples
+    --------
+    >>> u = np.array([0.0, 500.0, 0.0, 500.0, 250.0]); v = np.array([0.0, 0.0, 500.0, 500.0, 250.0])
+    >>> h = np.array([100.0, 120.0, 95.0, 130.0, 110.0])
+    >>> height_unit_mix_up((u, v), h, h / 0.3048 + 5.0, "plane")[:66]
+    "the grid's elevations follow the heights times 3.28084 (metres to "
+    """
+    h = np.asarray(heights, dtype=float)
+    z = np.asarray(z_grid, dtype=float)
+    param = VerticalParametrization(arms, z - h, mode, np.zeros(len(PARAMETERS[mode])))
+    A = param.design(param.pc)
+    if len(h) < A.shape[1] + 2 or np.ptp(h) <= 0:
+        return None
+    plain = param.misclosure - A @ np.linalg.lstsq(A, param.misclosure, rcond=None)[0]
+    B = np.column_stack([h, A])
+    theta = np.linalg.lstsq(B, z, rcond=None)[0]
+    scaled = z - B @ theta
+    k = float(theta[0])
+    rms_plain, rms_scaled = (float(np.sqrt(np.mean(r * r))) for r in (plain, scaled))
+    what, ratio = min(UNIT_MIX_UPS.items(), key=lambda item: abs(np.log(abs(k) / item[1]))
+                      if k else np.inf)
+    if abs(k - ratio) > 0.01 * ratio or rms_plain <= 10.0 * rms_scaled:
+        return None
+    return (f"the grid's elevations follow the heights times {k:.6g} ({what}) with RMS dV "
+            f"{rms_scaled:.3g}, against {rms_plain:.3g} without that factor: give the heights "
+            "and the elevations in one unit")
 
 
 def solve(arms: tuple[np.ndarray, np.ndarray], misclosure: ArrayLike,
