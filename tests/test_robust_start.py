@@ -14,12 +14,12 @@ import pytest
 
 from coordfit.engine.fit import fit
 from coordfit.engine.points import PointSet
-from coordfit.engine.robust import MAX_ROUNDS
+from coordfit.engine.robust import HUBER_K, MAX_ROUNDS, danish_weights
 from coordfit.engine.transform import SimilarityTransform
 
 UTM = np.array([500000.0, 5500000.0, 300.0])
 WITHIN_STD = 4.0   # a clean fit's quantity lies within 4 of its std of the truth (p < 1e-4)
-ROUNDS = 20        # well under the cap: Danish takes 2 rounds here
+ROUNDS = 20        # well under the cap: Danish takes 2 to 4 rounds here, Huber 4 to 11
 SCALES = ["sigmas", "sigma0_apriori"]
 
 # Danish gives a gross error a factor below 1e-6 and a clean point within c the factor 1,
@@ -168,3 +168,81 @@ def test_danish_with_a_known_scale_gives_a_half_metre_blunder_no_weight(scale):
 @pytest.mark.parametrize("scale", SCALES)
 def test_danish_as_reported_is_the_clean_fit(scale):
     check_is_the_clean_fit(reported_case(), "danish", scale, DANISH_MATCH)
+
+
+# ------------------------------------------------------------ Danish: other cases
+GEOMETRIES = [(6, "rigid", "local"), (8, "similarity", "utm"), (12, "rigid", "utm"),
+              (20, "similarity", "local")]
+
+
+@pytest.mark.parametrize("blunder", [0.1, 0.5, 5.0])
+@pytest.mark.parametrize("n, model, site", GEOMETRIES)
+@pytest.mark.parametrize("scale", SCALES)
+def test_danish_with_a_known_scale_is_the_clean_fit(scale, n, model, site, blunder):
+    case = make_case(n, model, blunder, site, seed=n, noise=noise_for(scale))
+    check_is_the_clean_fit(case, "danish", scale, DANISH_MATCH)
+
+
+@pytest.mark.parametrize("n, model, site", [(8, "rigid", "local"), (12, "similarity", "utm")])
+def test_danish_with_sigmas_in_both_sets_is_the_clean_fit(n, model, site):
+    """The Gauss-Helmert model (sigmas of the measured points too) takes the same start."""
+    case = make_case(n, model, 5.0, site, seed=n + 1)
+    check_is_the_clean_fit(case, "danish", "sigmas", DANISH_MATCH, both=True)
+
+
+@pytest.mark.parametrize("scale", SCALES)
+@pytest.mark.parametrize("n, model, site", [(10, "similarity", "local"), (20, "rigid", "utm")])
+def test_danish_with_two_gross_errors_is_the_clean_fit(scale, n, model, site):
+    """Two gross errors: the start takes out one a round, then the weights take over."""
+    case = make_case(n, model, 5.0, site, seed=n, noise=noise_for(scale), blunders=2)
+    check_is_the_clean_fit(case, "danish", scale, DANISH_MATCH)
+
+
+@pytest.mark.parametrize("scale", SCALES)
+@pytest.mark.parametrize("n, model, site", GEOMETRIES)
+def test_danish_with_good_data_is_least_squares(scale, n, model, site):
+    """No gross error: nothing is taken out; with every point within c the estimate is
+    the least-squares one after one round, and otherwise each factor is Danish's weight
+    of its point's e."""
+    case = make_case(n, model, 0.0, site, seed=n, noise=noise_for(scale))
+    plain = robust_fit(case, None, scale)
+    result = robust_fit(case, "danish", scale)
+    weights = result.robust["weights"]
+    assert (weights > 0.01).all()
+    if (weights == 1.0).all():
+        assert result.robust["iterations"] == 1
+        np.testing.assert_allclose(result.transform(case.P), plain.transform(case.P),
+                                   rtol=0, atol=1e-9)
+    # the point statistic is Omega_k / (d sigma0^2) = e^2 (a flagged point's is its
+    # snooping round's)
+    kept = ~result.outliers
+    e = np.sqrt(result.point_statistic[kept])
+    np.testing.assert_allclose(weights[kept], danish_weights(e), atol=1e-5)
+
+
+# ------------------------------------------------------------------------- Huber
+# Huber keeps k / e of a gross error: the point still pulls the estimate, as a point off
+# by about k sigma per dimension (its e held at k), which moves a quantity by at most
+# k sqrt(d) sqrt(h / (1 - h)) of its std, k sqrt(d) for a leverage h up to 1/2; it also
+# weighs the clean points beyond k (8 %) by k / e (measured here: up to 1.5 std). With 6
+# to 8 points a gross error of 0.1 m or more can pull Huber's estimate past that bound,
+# so these cases take 10 points and more.
+HUBER_MATCH = HUBER_K * np.sqrt(3.0)
+HUBER_GEOMETRIES = [(10, "rigid", "local"), (10, "similarity", "utm"), (12, "rigid", "utm"),
+                    (20, "similarity", "local")]
+
+
+@pytest.mark.parametrize("blunder", [0.1, 0.5, 5.0])
+@pytest.mark.parametrize("n, model, site", HUBER_GEOMETRIES)
+@pytest.mark.parametrize("scale", SCALES)
+def test_huber_with_a_known_scale_is_near_the_clean_fit(scale, n, model, site, blunder):
+    case = make_case(n, model, blunder, site, seed=n, noise=noise_for(scale))
+    check_is_the_clean_fit(case, "huber", scale, HUBER_MATCH)
+
+
+@pytest.mark.xfail(strict=True, reason="Huber keeps k / e of the gross error: on 8 points of "
+                   "a flat site it pulls the similarity 6 std off and 3 clean points are "
+                   "flagged after 44 rounds")
+def test_huber_on_eight_points_with_a_known_scale_is_near_the_clean_fit():
+    case = make_case(8, "similarity", 5.0, "utm", seed=8, noise=noise_for("sigmas"))
+    check_is_the_clean_fit(case, "huber", "sigmas", HUBER_MATCH)
