@@ -177,6 +177,16 @@ class BatchStopped(BaseException):
         self.rows = rows
 
 
+class _Progress(tqdm):
+    """The batch's progress bar. Only this process draws it, so its lock is a thread
+    lock: tqdm's default adds a multiprocessing lock, a named semaphore that the
+    spawn and forkserver start methods register with the resource tracker (and whose
+    release at exit, should the tracker have died, prints a KeyError traceback)."""
+
+
+_Progress.set_lock(threading.RLock())
+
+
 def run_batch(plan: BatchPlan, *, settings: dict, force: bool = False, progress: bool = True,
               jobs: int = 1, executor: str = "local", scheduler: str | None = None
               ) -> list[dict]:
@@ -210,8 +220,8 @@ def run_batch(plan: BatchPlan, *, settings: dict, force: bool = False, progress:
     work = functools.partial(run_job_row, settings=settings, force=force)
     rows: list = [None] * len(plan.jobs)
     earlier = [_identity(job.output) for job in plan.jobs]
-    bar = tqdm(total=len(plan.jobs), desc="coordfit batch", unit="input",
-               disable=None if progress else True)  # None: shown on a terminal only
+    bar = _Progress(total=len(plan.jobs), desc="coordfit batch", unit="input",
+                    disable=None if progress else True)  # None: shown on a terminal only
     try:
         with bar, _stopped_by_signals():
             if executor == "dask":

@@ -28,11 +28,15 @@ Examples
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
+import os
 import re
+import sys
 import tempfile
 import threading
-from collections.abc import Callable
+import warnings
+from collections.abc import Callable, Iterator
 from typing import TYPE_CHECKING
 
 from coordfit.engine.errors import InputError
@@ -286,12 +290,63 @@ def _run_tasks(client, cluster, jobs, work, rows, done) -> None:
                 rows[index] = died_row(jobs[index], how=f"dask: {type(exc).__name__}")
             future.release()  # its row is here: never computed again for a lost worker
             done()
+            if cluster is not None:
+                _replace_lost_tracker()
     finally:
         if futures:
             client.cancel(list(futures))
         client.close()
         if cluster is not None:
+            _replace_lost_tracker()
             cluster.close()
+
+
+def _replace_lost_tracker() -> None:
+    """Start multiprocessing's resource tracker again, its output on the null device,
+    when it died while this batch's LocalCluster runs (unless COORDFIT_DEBUG is set).
+
+    The cluster's worker processes are spawned, with semaphores this process
+    registers with the tracker (six per worker). A tracker that died is started again
+    by the next registration or release, and a new one told to release semaphores it
+    never saw prints a KeyError traceback for each, as the workers stop; this process
+    removes the semaphores all the same. Started here first, the new tracker's
+    complaints go nowhere.
+    """
+    if os.environ.get("COORDFIT_DEBUG"):
+        return
+    from multiprocessing import resource_tracker
+
+    tracker = getattr(resource_tracker, "_resource_tracker", None)
+    alive = getattr(tracker, "_check_alive", None)
+    if alive is None or getattr(tracker, "_fd", None) is None or alive():
+        return
+    with _stderr_to_null(), warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # "resource_tracker: process died unexpectedly"
+        tracker.ensure_running()
+
+
+@contextlib.contextmanager
+def _stderr_to_null() -> Iterator[None]:
+    """The standard error's file descriptor on the null device meanwhile.
+
+    A process started meanwhile writes there; the tracker is started with the
+    descriptor 2 of its parent and no way to give it another.
+    """
+    try:
+        saved = os.dup(2)
+    except OSError:  # no standard error at all: nothing to hide
+        yield
+        return
+    if sys.stderr is not None:
+        sys.stderr.flush()
+    null = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(null, 2)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(null)
 
 
 class _Quiet:

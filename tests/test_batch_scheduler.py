@@ -1,16 +1,21 @@
 """``coordfit batch --executor dask --scheduler ADDRESS``: an address that is not a
-scheduler's is refused before anything is written, and something else listening there
-is one message in a bounded time."""
+scheduler's is refused before anything is written, something else listening there is
+one message in a bounded time, and multiprocessing's resource tracker dying under a
+batch leaves the standard error clean."""
 import contextlib
 import http.server
 import os
+import signal
 import socket
+import subprocess
+import sys
 import threading
 import time
+from multiprocessing import resource_tracker
 
 import pytest
 import test_bad_input_corpus as corpus
-from test_bad_input_corpus import PAIR, run_case, time_limit
+from test_bad_input_corpus import M_TEXT, PAIR, R_TEXT, digest, run_case, time_limit
 
 from coordfit.excel_addin import dask_batch
 
@@ -221,3 +226,90 @@ def test_a_workers_address_is_not_its_schedulers(tmp_path, dask_time_limit):
     assert err == (f"coordfit: error: --scheduler {worker}: something listens there, but not a "
                    f"dask scheduler (a dask Worker): {GIVE}\n")
 
+
+def summary_line(folder, n):
+    return f"{n} of {n} inputs done; summary: {folder}/summary.xlsx, {folder}/summary.csv\n"
+
+
+def kill_tracker():
+    os.kill(resource_tracker._resource_tracker._pid, signal.SIGKILL)
+
+
+def tracker_output(capfd):
+    """What the resource tracker wrote on this process's standard error: stopped, it
+    reads what it was sent to the end first."""
+    resource_tracker._resource_tracker._stop()
+    return capfd.readouterr().err
+
+
+DASK_PAIRS = {**PAIR, "m2.csv": M_TEXT, "r2.csv": R_TEXT}
+DASK_BATCH = ["batch", "{d}/m.csv,{d}/r.csv", "{d}/m2.csv,{d}/r2.csv", "-o", "{d}/out",
+              "--executor", "dask", "--jobs", "2"]
+
+
+@pytest.mark.slow
+def test_the_tracker_killed_during_a_dask_batch_prints_nothing(tmp_path, capfd, monkeypatch,
+                                                               dask_time_limit):
+    """Twelve KeyError tracebacks were printed: the cluster's two workers hold six
+    semaphores each, which a relaunched tracker never saw."""
+    monkeypatch.delenv("COORDFIT_DEBUG", raising=False)
+    real = dask_batch._run_tasks
+
+    def killed_first(*args):  # the cluster is up, its semaphores registered
+        kill_tracker()
+        return real(*args)
+
+    monkeypatch.setattr(dask_batch, "_run_tasks", killed_first)
+    code, out, err = run_case(tmp_path, DASK_PAIRS, DASK_BATCH)
+    assert code == 0 and err == ""
+    assert out == summary_line(tmp_path / "out", 2)
+    assert "Traceback" not in tracker_output(capfd)
+
+
+@pytest.mark.slow
+def test_the_tracker_killed_before_a_dask_batch_prints_nothing(tmp_path, capfd, monkeypatch,
+                                                               dask_time_limit):
+    monkeypatch.delenv("COORDFIT_DEBUG", raising=False)
+    resource_tracker.ensure_running()
+    kill_tracker()
+    code, out, err = run_case(tmp_path, DASK_PAIRS, DASK_BATCH)
+    assert code == 0 and err == ""
+    assert out == summary_line(tmp_path / "out", 2)
+    output = tracker_output(capfd)
+    assert "Traceback" not in output and "KeyError" not in output
+
+
+KILLS_THE_TRACKER = """
+import multiprocessing, os, signal, sys, threading, time
+from multiprocessing import resource_tracker
+
+def kill_tracker():
+    deadline = time.monotonic() + 60
+    while resource_tracker._resource_tracker._pid is None and time.monotonic() < deadline:
+        time.sleep(0.01)
+    os.kill(resource_tracker._resource_tracker._pid, signal.SIGKILL)
+
+multiprocessing.set_start_method("forkserver")
+threading.Thread(target=kill_tracker, daemon=True).start()
+from coordfit.excel_addin.frontends.cli import main
+main(sys.argv[1:])
+"""
+
+
+@pytest.mark.slow
+def test_the_tracker_killed_during_a_process_pool_batch_prints_nothing(tmp_path):
+    """Under the forkserver start method (Python 3.14's default on Linux) or spawn
+    (macOS), the progress bar's lock was a semaphore the tracker had to know."""
+    names = ["m.csv", "r.csv", "m2.csv", "r2.csv"]
+    for name in names:
+        (tmp_path / name).write_text(M_TEXT if name.startswith("m") else R_TEXT)
+    before = {name: digest(tmp_path / name) for name in names}
+    env = {k: v for k, v in os.environ.items() if k != "COORDFIT_DEBUG"}
+    done = subprocess.run([sys.executable, "-c", KILLS_THE_TRACKER, "batch", "m.csv,r.csv",
+                           "m2.csv,r2.csv", "m.csv,r2.csv", "-o", "out", "--jobs", "2"],
+                          cwd=tmp_path, env=env, capture_output=True, text=True,
+                          timeout=DASK_SECONDS)
+    assert done.returncode == 0, done.stderr
+    assert done.stderr == ""
+    assert done.stdout == summary_line("out", 3)
+    assert {name: digest(tmp_path / name) for name in names} == before
