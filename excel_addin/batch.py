@@ -406,8 +406,9 @@ def run_job_row(job: Job, *, settings: dict, force: bool) -> dict:
                                           reference_path=job.second,
                                           settings=functools.partial(_given, settings))
         max_ds, name = result.max_ds
+        verdict = job_verdict(result, book.settings)
         row.update(n_common=result.n_common, rms=result.rms, max_ds=max_ds,
-                   max_ds_point=name, verdict=job_verdict(result, book.settings).overall,
+                   max_ds_point=name, verdict=verdict.overall, reason=verdict.reason_text,
                    message="; ".join(book.notes), **fit_columns(result))
     except engine.CoordfitError as exc:
         front_end = "workbook" if job.second is None else "cli"

@@ -14,7 +14,8 @@ from test_bad_input_corpus import run_case, setting, template
 from coordfit.excel_addin.frontends.cli import main
 
 COLUMNS = ["input", "status", "exit_code", "verdict", "n_common", "rms", "max_ds",
-           "max_ds_point", "report", "message", "model", "n_check", "outliers", "warnings"]
+           "max_ds_point", "report", "message", "model", "n_check", "outliers", "warnings",
+           "reason"]
 TOLERANCE = 0.01
 
 
@@ -79,7 +80,7 @@ def test_summary_is_styled_and_printed_as_a_report(batch):
     assert {c.fill.fgColor.rgb for c in header} == {"00DDEBF7"}
     assert ws.freeze_panes == "A2"
     assert ws.print_title_rows == "$1:$1"  # the header row on every printed page
-    assert ws.print_area == "'Summary'!$A$1:$N$5"  # long text past the table is not printed
+    assert ws.print_area == "'Summary'!$A$1:$O$5"  # long text past the table is not printed
     assert ws.page_setup.fitToWidth == 1 and ws.page_setup.orientation == "landscape"
     today = datetime.date.today().isoformat()
     assert (ws.oddHeader.left.text, ws.oddHeader.center.text, ws.oddHeader.right.text) == (

@@ -62,7 +62,9 @@ def test_dask_batch_on_a_local_cluster_equals_the_serial_run(inputs):
     rows = summary(folder / "dask")
     assert rows == summary(folder / "serial")
     assert [r["status"] for r in rows] == ["ok", "ok", "ok", "ok", "error"]
-    assert [r["verdict"] for r in rows] == ["PASS", "FAIL", "", "PASS", ""]
+    # plain.xlsx sets no tolerance: it passes on the statistical tests alone
+    assert [r["verdict"] for r in rows] == ["PASS", "FAIL", "PASS", "PASS", ""]
+    assert rows[1]["reason"].startswith("tolerance: ")
     assert sorted(p.name for p in (folder / "dask").glob("*_report.xlsx")) == [
         "fail_report.xlsx", "m_report.xlsx", "pass_report.xlsx", "plain_report.xlsx"]
     assert {p: digest(p) for p in before} == before

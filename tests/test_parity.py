@@ -35,16 +35,20 @@ from coordfit.excel_addin.files.report import make_report  # noqa: E402
 from coordfit.excel_addin.files.template import FORMULAS  # noqa: E402
 from coordfit.excel_addin.files.workbook_io import read_input  # noqa: E402
 from coordfit.excel_addin.frontends import live  # noqa: E402
-from coordfit.excel_addin.frontends.cli import main, tolerance_lines  # noqa: E402
+from coordfit.excel_addin.frontends.cli import (  # noqa: E402
+    main,
+    tolerance_lines,
+    verdict_lines,
+)
 from coordfit.excel_addin.frontends.udf_core import result_unit  # noqa: E402
 from coordfit.excel_addin.jobs import run_job  # noqa: E402
 from coordfit.excel_addin.present.layout import cell_value, report_layout  # noqa: E402
 from coordfit.excel_addin.present.textreport import summary_lines  # noqa: E402
 from coordfit.excel_addin.tables import read_table  # noqa: E402
+from coordfit.excel_addin.verdicts import job_verdict  # noqa: E402
 
 REL = 1e-12
 JOBS = corpus()
-DATE_ROW = 4  # the Summary's run date differs between two runs
 
 
 def same(got, want, where="") -> None:
@@ -96,6 +100,7 @@ def test_cli_json(job):
     out, err = cli("fit", path, path, "--json")
     data = json.loads(out)
     assert data.pop("tolerances") == tolerance_lines(expected, book.settings)
+    assert data.pop("verdict") == job_verdict(expected, book.settings).to_dict()
     same(data, json.loads(json.dumps(expected.to_dict())), "json")
     for warning in expected.warnings:
         assert f"coordfit: warning: {warning}\n" in err
@@ -111,7 +116,7 @@ def test_cli_text(job):
     lines = summary_lines(expected, source_label=src.label, target_label=dst.label,
                           decimals=book.settings["decimals"], units=book.settings["units"],
                           angles=book.settings["angles"])
-    lines += [f"{k}: {v}" for k, v in tolerance_lines(expected, book.settings).items()]
+    lines += verdict_lines(job_verdict(expected, book.settings))
     assert out.splitlines() == lines
     # the text's residual rows are run_job's residuals, rounded to the decimals shown
     d = book.settings["decimals"]
@@ -138,7 +143,8 @@ def layout_cells(sheet) -> dict:
 
 
 def without_date(title, cells):
-    return {k: v for k, v in cells.items() if title != "Summary" or k[0] != DATE_ROW}
+    dated = {k[0] for k, v in cells.items() if k[1] == 1 and v == "Date"}
+    return {k: v for k, v in cells.items() if title != "Summary" or k[0] not in dated}
 
 
 def assert_sheets(written: dict, expected_layout, titles, where):

@@ -176,7 +176,13 @@ def test_cells_keep_their_formats_styles_and_merges(tmp_path):
     assert rules == {"G2:G197": ["colorScale"], "A2:I197": ["expression"]}  # 196 common
     summary = wb["Summary"]
     row = next(c.row for c in summary["A"] if c.value == "PROJ string")
-    assert [str(r) for r in summary.merged_cells.ranges] == [f"B{row}:F{row}"]
+    texts = [c.row for c in summary["A"] if str(c.value or "").startswith(
+        ("Reason: ", "Verdict note"))]
+    assert texts  # the verdict's reasons and notes, wrapped as the PROJ string is
+    assert sorted(str(r) for r in summary.merged_cells.ranges) == sorted(
+        f"B{r}:F{r}" for r in [*texts, row])
+    assert summary["A2"].value == "Verdict"
+    assert summary["B2"].fill.fgColor.rgb.endswith(("FFC7CE", "C6EFCE"))
     assert summary.cell(row, 2).alignment.wrap_text
     assert summary.cell(row, 2).value.startswith("+proj=")
     assert summary.row_dimensions[row].height >= 30

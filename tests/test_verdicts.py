@@ -53,9 +53,18 @@ def test_site_job_fails_on_the_command_line_with_the_parts_that_fail(tmp_path):
     assert tolerances["h_v_tolerance"] == "FAIL: 2 point(s) with |dZ| > 0.005"
     assert tolerances["scale_limit"] == "FAIL: 35.61 > 30"
     assert tolerances["slope_limit"] == "FAIL: 12.28 > 5"
-    assert tolerances["verdict"] == "FAIL (h_v_tolerance, scale_limit, slope_limit)"
+    assert tolerances["verdict"] == "FAIL (h_v_tolerance: GCP1, GCP4; scale_limit; slope_limit)"
+    verdict = json.loads(out.stdout)["verdict"]
+    assert verdict["result"] == "FAIL"
+    assert [(r["kind"], r["points"]) for r in verdict["reasons"]] == [
+        ("h_v_tolerance", ["GCP1", "GCP4"]), ("scale_limit", []), ("slope_limit", [])]
+    assert verdict["reasons"][0]["detail"] == (
+        "2 used point(s) above the H / V tolerance (|dV| 0.005): GCP1 (dV 0.0116), "
+        "GCP4 (dV 0.0060)")
     text = CliRunner().invoke(main, ["fit", str(GNSS), str(GRID), *SITE_OPTIONS]).stdout
-    assert "verdict: FAIL (h_v_tolerance, scale_limit, slope_limit)" in text.splitlines()
+    lines = text.splitlines()
+    assert "verdict: FAIL (h_v_tolerance: GCP1, GCP4; scale_limit; slope_limit)" in lines
+    assert "  scale_limit: scale limit: 35.61 > 30" in lines
 
 
 def test_site_job_fails_in_the_batch_summary_and_the_report(tmp_path):
@@ -72,7 +81,9 @@ def test_site_job_fails_in_the_batch_summary_and_the_report(tmp_path):
     cells = summary_cells(Path(row["report"]))
     assert cells["Result"] == "PASS: max dS 0.0119 <= tolerance 0.02"  # the dS part alone
     assert cells["H / V result"] == "FAIL: 2 point(s) with |dZ| > 0.005"
-    assert cells["Verdict"] == "FAIL (h_v_tolerance, scale_limit, slope_limit)"
+    assert cells["Verdict"] == "FAIL"
+    assert cells["Reason: h_v_tolerance"].startswith("2 used point(s) above the H / V tolerance")
+    assert row["reason"] == "h_v_tolerance: GCP1, GCP4; scale_limit; slope_limit"
 
 
 def test_site_job_fails_in_cf_fit():
@@ -102,15 +113,17 @@ def test_rigid_job_failing_its_vertical_tolerance_fails_everywhere(tmp_path):
     # the fit spreads c's 2 cm: dZ 0.0115 there, below 0.005 elsewhere; max dS 0.0117
     dz = [row["dz"] for row in data["residuals"]]
     assert dz[2] == pytest.approx(0.01146, abs=1e-5) and max(np.abs(dz[:2] + dz[3:])) < 0.005
+    # p2's 2 cm also stand out in data snooping: an outlier beside the tolerance
     assert data["tolerances"] == {"tolerance": "PASS: max dS 0.0117 <= tolerance 0.05",
                                   "h_v_tolerance": "FAIL: 1 point(s) with |dZ| > 0.01",
-                                  "verdict": "FAIL (h_v_tolerance)"}
+                                  "verdict": "FAIL (outlier: p2; h_v_tolerance: p2)"}
     batch = CliRunner().invoke(main, ["batch", "-o", str(tmp_path / "out"), f"{m},{r}",
                                       *options, "--jobs", "1"])
     with open(tmp_path / "out" / "summary.csv", newline="") as f:
         (row,) = list(csv.DictReader(f))
     assert batch.exit_code == 0 and row["verdict"] == "FAIL"
-    assert summary_cells(Path(row["report"]))["Verdict"] == "FAIL (h_v_tolerance)"
+    assert summary_cells(Path(row["report"]))["Verdict"] == "FAIL"
+    assert row["reason"] == "outlier: p2; h_v_tolerance: p2"
     table = call("cf_fit", MEASURED, REFERENCE, "rigid", "",
                  [["tolerance", 0.05], ["v_tolerance", 0.01]])
     assert {row[0]: row[1] for row in table}["verdict"] == "FAIL"
@@ -133,16 +146,43 @@ def test_check_points_count_in_the_vertical_verdict_when_asked():
     assert both.overall == "FAIL" and both.failed == ("h_v_tolerance",)
 
 
-def test_nothing_set_is_no_verdict():
+def test_nothing_set_passes_on_the_statistical_tests_alone():
     a = engine.PointSet.from_array(np.array(CUBE, float), [f"p{i}" for i in range(6)])
     verdict = job_verdict(engine.fit(a, a, model="rigid"), {})
-    assert (verdict.parts, verdict.overall, verdict.text) == ({}, "", "no tolerance or limit "
-                                                                      "set")
+    assert (verdict.parts, verdict.overall, verdict.reasons) == ({}, "PASS", ())
+    assert verdict.text == ("PASS (the verdict rests on the statistical tests alone: no "
+                            "tolerance or limit is set)")
+
+
+# millimetre scatter that no test rejects
+SCATTER = [[0.002, -0.001, 0.001], [-0.001, 0.002, 0.0], [0.0, -0.002, 0.002],
+           [0.001, 0.0, -0.002], [-0.002, 0.001, 0.0], [0.0, 0.0, -0.001]]
 
 
 @pytest.mark.parametrize("tol, word", [(0.001, "FAIL"), (1.0, "PASS")])
-def test_the_ds_tolerance_alone_decides_when_it_is_the_only_part(tol, word):
+def test_the_ds_tolerance_decides_when_no_test_rejects(tol, word):
     a = engine.PointSet.from_array(np.array(CUBE, float), [f"p{i}" for i in range(6)])
-    b = engine.PointSet.from_array(a.coords + np.array([[0, 0, 0.02]] + [[0, 0, 0]] * 5), a.names)
-    verdict = job_verdict(engine.fit(a, b, model="rigid"), {"tolerance": tol})
+    b = engine.PointSet.from_array(a.coords + np.array(SCATTER), a.names)
+    result = engine.fit(a, b, model="rigid")
+    assert not result.outliers.any()
+    verdict = job_verdict(result, {"tolerance": tol})
     assert verdict.overall == word and list(verdict.parts) == ["tolerance"]
+    assert [r.kind for r in verdict.reasons] == (["tolerance"] if word == "FAIL" else [])
+
+
+def test_a_flagged_point_fails_the_verdict_whatever_the_tolerance():
+    a = engine.PointSet.from_array(np.array(CUBE, float), [f"p{i}" for i in range(6)])
+    blunder = np.array([[0, 0, 0.05]] + [[0, 0, 0]] * 5)
+    b = engine.PointSet.from_array(a.coords + np.array(SCATTER) + blunder, a.names)
+    result = engine.fit(a, b, model="rigid")
+    assert result.outliers.tolist() == [True] + [False] * 5
+    verdict = job_verdict(result, {"tolerance": 1.0})
+    assert verdict.parts == {"tolerance": f"PASS: max dS {result.ds.max():.4f} <= tolerance 1"}
+    (reason,) = verdict.reasons
+    k = 0
+    assert (reason.kind, reason.points) == ("outlier", ("p0",))
+    assert reason.detail == (
+        f"1 used point(s) flagged by data snooping: p0 (point test "
+        f"{result.point_statistic[k]:.4g} > {result.point_test_critical[k]:.4g})")
+    assert result.point_statistic[k] > result.point_test_critical[k]
+    assert verdict.text == "FAIL (outlier: p0)"

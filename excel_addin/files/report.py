@@ -181,13 +181,17 @@ def _render_sheet(ws, layout: SheetLayout, title: str = REPORT_TITLE) -> None:
     headers = set(layout.header_rows)
     for r, row in enumerate(layout.rows, start=1):
         if r in headers:
-            ws.append([cells.header(c, v) for c, v in enumerate(row, start=1)])
+            line = [cells.header(c, v) for c, v in enumerate(row, start=1)]
         elif r in wrapped:
-            ws.append([cells.wrapped(v) if c == wrapped[r] else cells.value(c, v)
-                       for c, v in enumerate(row, start=1)])
+            line = [cells.wrapped(v) if c == wrapped[r] else cells.value(c, v)
+                    for c, v in enumerate(row, start=1)]
         else:
-            ws.append([None if v is None else cells.value(c, v)
-                       for c, v in enumerate(row, start=1)])
+            line = [None if v is None else cells.value(c, v)
+                    for c, v in enumerate(row, start=1)]
+        for (fr, fc), colour in layout.fills.items():
+            if fr == r and fc <= len(line):
+                line[fc - 1] = cells.filled(line[fc - 1], colour)
+        ws.append(line)
     if layout.color_scale:
         ws.conditional_formatting.add(layout.color_scale, ColorScaleRule(
             start_type="min", start_color="63BE7B", mid_type="percentile", mid_value=50,
@@ -237,6 +241,12 @@ class _CellMaker:
     def wrapped(self, value):
         cell = self._cell(value)
         cell.alignment = WRAPPED_ALIGNMENT
+        return cell
+
+    def filled(self, made, colour: str):
+        """``made`` (a value or a cell of this sheet) as a cell filled with ``colour``."""
+        cell = made if isinstance(made, Cell) else WriteOnlyCell(self.ws, made)
+        cell.fill = PatternFill("solid", fgColor=colour)
         return cell
 
 

@@ -131,8 +131,17 @@ def export_options(fn):
 
 def tolerance_lines(result, settings: dict) -> dict:
     """The verdicts of the job's tolerances and limits that are set, then the overall
-    verdict (:func:`coordfit.excel_addin.verdicts.job_verdict`)."""
+    verdict (:func:`coordfit.excel_addin.verdicts.job_verdict`): the JSON's
+    ``tolerances``."""
     return job_verdict(result, settings).lines()
+
+
+def verdict_lines(verdict) -> list[str]:
+    """The text's last lines: each tolerance or limit judged, the verdict, then each
+    reason and note of it, indented."""
+    return ([f"{key}: {text}" for key, text in verdict.lines().items()]
+            + [f"  {r.kind}: {r.detail}" for r in verdict.reasons]
+            + [f"  note: {note}" for note in verdict.notes])
 
 
 def cli_settings(options: dict, base: dict | None = None) -> dict:
@@ -201,7 +210,8 @@ def fit_command(source, target, as_json, output_format, apply_path, out_path, se
                              inputs=(source, target, apply_path), separator=separator,
                              decimal_comma=decimal_comma)
         _tell(result, applied_notes)
-        verdicts = tolerance_lines(result, settings)
+        verdict = job_verdict(result, settings)
+        verdicts = verdict.lines()
         shape = output_format or ("json" if as_json else "text")
         if shape == "proj":
             click.echo(result.proj_string())
@@ -212,6 +222,7 @@ def fit_command(source, target, as_json, output_format, apply_path, out_path, se
         if shape == "json":
             data = result.to_dict()
             data["tolerances"] = verdicts
+            data["verdict"] = verdict.to_dict()
             if applied is not None:
                 precision = result.transformed_precision(applied.coords, applied.variances)
                 data["applied"] = [{"name": n, "x": x, "y": y, "z": z, **p}
@@ -223,8 +234,8 @@ def fit_command(source, target, as_json, output_format, apply_path, out_path, se
                                   decimals=decimals, units=settings["units"],
                                   angles=settings["angles"]):
             click.echo(line)
-        for key, text in verdicts.items():
-            click.echo(f"{key}: {text}")
+        for line in verdict_lines(verdict):
+            click.echo(line)
         if applied is not None and not out_path:
             click.echo("")
             click.echo(f"transformed points of {applied.label}:")
@@ -386,8 +397,8 @@ def report_command(inputs, output, pdf, force, **options):
         for line in summary_lines(result, source_label=MEASURED, target_label=REFERENCE,
                                   units=book.settings["units"]):
             click.echo(line)
-        for key, text in tolerance_lines(result, book.settings).items():
-            click.echo(f"{key}: {text}")
+        for line in verdict_lines(job_verdict(result, book.settings)):
+            click.echo(line)
         click.echo(f"\nwrote {out}" + (f" and {out.with_suffix('.pdf')}" if pdf else ""))
 
     _guarded(run, "workbook" if len(inputs) == 1 else "cli")

@@ -105,6 +105,8 @@ def write_sheet(book, layout) -> list:
             sheet.range((1, col), (n, col)).number_format = fmt
     for r in layout.header_rows:
         sheet.range((r, 1), (r, max(width, 1))).font.bold = True
+    for (r, c), colour in layout.fills.items():
+        sheet.range((r, c)).color = "#" + colour
     plain = []
     column = width + BLOCK_GAP  # the charts' own blocks, right of the sheet's cells
     for spec in layout.charts:

@@ -184,11 +184,14 @@ def fit_table(measured: object, reference: object, model: object = None,
 
 
 def verdict_rows(result: engine.FitResult, settings: dict) -> list:
-    """``verdict`` (PASS, FAIL, or blank with no tolerance or limit set), then a row per
-    tolerance or limit judged, with its text."""
+    """``verdict`` (PASS or FAIL, with its reasons' kinds and points), a ``reason`` row
+    per reason and a ``verdict_note`` row per note, then a row per tolerance or limit
+    judged, with its text."""
     verdict = job_verdict(result, settings)
-    return [["verdict", verdict.overall, "", ""]] + [[part, text, "", ""]
-                                                    for part, text in verdict.parts.items()]
+    return ([["verdict", verdict.overall, verdict.reason_text, ""]]
+            + [["reason", r.detail, r.kind, ""] for r in verdict.reasons]
+            + [["verdict_note", note, "", ""] for note in verdict.notes]
+            + [[part, text, "", ""] for part, text in verdict.parts.items()])
 
 
 @excel_errors("model")

@@ -29,7 +29,7 @@ from coordfit.excel_addin.present import site_layout
 from coordfit.excel_addin.present.chart_layout import charts_sheet
 from coordfit.excel_addin.present.sheet import SheetLayout, number_format
 from coordfit.excel_addin.present.vocabulary import label, shown_parameters, unit_of
-from coordfit.excel_addin.verdicts import hv_verdict, job_verdict, tolerance_verdict
+from coordfit.excel_addin.verdicts import JobVerdict, hv_verdict, job_verdict, tolerance_verdict
 
 
 def report_layout(result: FitResult, measured_all: PointSet, *, settings: dict,
@@ -139,10 +139,32 @@ def global_test_text(result: FitResult) -> str:
             f"{g['lower']:.3f} .. {g['upper']:.3f} (alpha {g['alpha']:g})")
 
 
+PASS_FILL, FAIL_FILL, NOTE_FILL = "C6EFCE", "FFC7CE", "FFF2CC"
+
+
+def verdict_rows(verdict: JobVerdict) -> tuple[list, dict]:
+    """The Summary's first lines: the verdict and its reasons' kinds, a line per reason
+    and per note; and their fills (green for PASS, red for FAIL and its reasons,
+    yellow for notes), by (row offset, column)."""
+    colour = FAIL_FILL if verdict.reasons else PASS_FILL
+    rows = [["Verdict", verdict.overall, verdict.reason_text or None]]
+    fills = {(0, 1): colour, (0, 2): colour}
+    for r in verdict.reasons:
+        fills[(len(rows), 2)] = FAIL_FILL
+        rows.append([f"Reason: {r.kind}", r.detail])
+    for note in verdict.notes:
+        fills[(len(rows), 2)] = NOTE_FILL
+        rows.append(["Verdict note", note])
+    return rows, fills
+
+
 def _summary(result, settings, input_name, units, now) -> SheetLayout:
     now = now or datetime.datetime.now().replace(microsecond=0)
     tol = settings.get("tolerance")
-    rows = [["coordfit report"], [],
+    verdict = job_verdict(result, settings)
+    top, top_fills = verdict_rows(verdict)
+    fills = {(2 + r, c): colour for (r, c), colour in top_fills.items()}
+    rows = [["coordfit report"], *top, [],
             ["Input", input_name], ["Date", now.isoformat(sep=" ")],
             *[[title, settings[key]] for key, title in JOB_FIELDS if settings.get(key)],
             ["Model", result.model], ["Solver", result.method + (
@@ -156,7 +178,6 @@ def _summary(result, settings, input_name, units, now) -> SheetLayout:
         rows.append([label(key), clean(result.values[key]), clean(result.std.get(key)),
                      unit_of(key, units)])
     max_ds, max_name = result.max_ds
-    verdict = job_verdict(result, settings)
     rows += [[],
              ["RMS", clean(result.rms), None, units],
              ["Sum dS^2", clean(result.sum_sq), None, f"{units}^2" if units else ""],
@@ -178,8 +199,7 @@ def _summary(result, settings, input_name, units, now) -> SheetLayout:
              ["H / V tolerance", clean(settings.get("h_tolerance")),
               clean(settings.get("v_tolerance")), units],
              ["H / V result", verdict.parts.get("h_v_tolerance")
-              or hv_verdict(result, None, None)],
-             ["Verdict", verdict.text]]
+              or hv_verdict(result, None, None)]]
     rows += site_layout.summary_rows(result, units)
     T, site = result.transform, site_layout.is_site(result)
     if not site:  # a site's horizontal and vertical blocks carry rotation and translations
@@ -192,11 +212,13 @@ def _summary(result, settings, input_name, units, now) -> SheetLayout:
     rows += [["Note", note] for note in result.notes]
     rows += [["Warning", warning] for warning in result.warnings]
     # the PROJ string is long: wrapped over the columns B:F, so the sheet prints legibly
-    wrapped = [(r, 2, 6) for r, row in enumerate(rows, start=1) if row[:1] == ["PROJ string"]]
+    wrapped = [(r, 2, 6) for r, row in enumerate(rows, start=1)
+               if row[:1] == ["PROJ string"] or str(row[0] if row else "").startswith(
+                   ("Reason: ", "Verdict note"))]
     return SheetLayout("Summary", rows, header_rows=(1,) + tuple(header),
                        formats={2: "0.000000", 3: "0.000000", 4: "0.000000"},
                        widths={1: 22, 2: 20, 3: 18, 4: 12, 5: 18, 6: 12}, freeze=None,
-                       wrapped=wrapped)
+                       wrapped=wrapped, fills=fills)
 
 
 def settings_rows(settings: dict) -> list:

@@ -36,6 +36,7 @@ class SheetLayout:
     freeze: str | None = None
     color_scale: str | None = None                  # range with a colour scale
     highlight: tuple | None = None                  # (range, formula) filled red where true
+    fills: dict = field(default_factory=dict)       # (row, column) -> fill colour RRGGBB
     charts: list = field(default_factory=list)
     print_area: str | None = None                   # printed range (chart data left out)
     wrapped: list = field(default_factory=list)     # (row, first col, last col): long text

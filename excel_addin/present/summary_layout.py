@@ -33,9 +33,10 @@ if TYPE_CHECKING:
 # position); the columns added later follow
 SUMMARY_COLUMNS = ("input", "status", "exit_code", "verdict", "n_common", "rms", "max_ds",
                    "max_ds_point", "report", "message", "model", "n_check", "outliers",
-                   "warnings")
+                   "warnings", "reason")
 LENGTH_FORMAT = "0.0000"  # rms and max dS, in the units of each input
-TEXT_WIDTHS = {"input": 30, "report": 30, "message": 48, "warnings": 48, "outliers": 20}
+TEXT_WIDTHS = {"input": 30, "report": 30, "message": 48, "warnings": 48, "outliers": 20,
+               "reason": 40}
 
 
 def summary_layout(rows: list, settings: dict, *, n_inputs: int,
@@ -80,7 +81,7 @@ def fit_columns(result: FitResult) -> dict:
 def blank_row(job: Job) -> dict:
     """The row of ``job`` (a batch job: its ``item`` and ``output``) before it is run."""
     row = dict.fromkeys(SUMMARY_COLUMNS, None)
-    row.update(input=job.item, status="ok", exit_code=0, verdict="", message="",
+    row.update(input=job.item, status="ok", exit_code=0, verdict="", reason="", message="",
                report=str(job.output) if job.output else "")
     return row
 
