@@ -27,11 +27,13 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .errors import InputError
+from .errors import GeometryError, InputError
 from .models import MODELS
 from .parameters import parameter_values
 from .precision import own_covariance, precision_rows
 from .rotations import CONVENTIONS
+from .exports import matrix_4x4, proj_string
+from .parameters import checked_inverse
 from .transform import Helmert2DTransform, SimilarityTransform, Transform
 from .units import factor
 
@@ -249,14 +251,81 @@ def _check_views(data: dict, transform: Transform, model: str) -> None:
     if isinstance(params, dict):
         ref = parameter_values(transform, model, convention)
         expected["parameters"] = {k: (params[k], ref[k]) for k in ref if k in params}
+    expected.update(_exported_views(data, transform, convention))
     for block, pairs in expected.items():
         for key, (got, want) in pairs.items():
             if not _agrees(got, want):
                 raise InputError(
                     f"the parameter file's {block} block disagrees with its {counting} "
-                    f"({key}: {got!r} against {want:.12g}): the file was edited in one place; "
+                    f"({key}: {got!r} against {_shown(want)}): the file was edited in one "
+                    "place; "
                     f"coordfit uses the {counting}, so edit those (and delete the other views) "
                     "or use the file as a fit wrote it")
+
+
+def _exported_views(data: dict, transform: Transform, convention: str) -> dict:
+    """The views for other software (``matrix_4x4``, ``inverse``, ``proj_string``) that
+    the file holds, each paired with what the counting block gives."""
+    units = data.get("units") if isinstance(data.get("units"), dict) else {}
+    f = factor(units.get("measured"), units.get("reference"))
+    views: dict = {}
+    if data.get("matrix_4x4") is not None:
+        views["matrix_4x4"] = _elementwise(_flat(data["matrix_4x4"]),
+                                           _flat(matrix_4x4(transform, f)))
+    inverse = data.get("inverse")
+    if inverse is not None:
+        if not isinstance(inverse, dict) or set(inverse) - {"parameters", "matrix_4x4", "note"}:
+            views["inverse"] = {"entries": (None, 0.0)}
+        else:
+            try:
+                M = np.array(matrix_4x4(checked_inverse(transform)))
+            except GeometryError:
+                M = None
+            if M is not None and inverse.get("matrix_4x4") is not None:
+                M[:3] /= f
+                views["inverse"] = _elementwise(_flat(inverse["matrix_4x4"]), _flat(M.tolist()))
+    text = data.get("proj_string")
+    if text is not None:
+        want = proj_string(transform, convention, units.get("measured"), units.get("reference"))
+        views["proj_string"] = _same_proj(text, want)
+    return views
+
+
+def _shown(want) -> str:
+    return f"{want:.12g}" if isinstance(want, float) else repr(want)
+
+
+def _flat(rows) -> list:
+    """A matrix (nested lists) as one list; anything else as given, to disagree."""
+    if isinstance(rows, (list, tuple)) and all(isinstance(r, (list, tuple)) for r in rows):
+        return [v for r in rows for v in r]
+    return [rows]
+
+
+def _same_proj(got: object, want: str) -> dict:
+    """A PROJ string against the expected one, token by token: numbers agree within
+    :data:`AGREE_TOL`, every other token is equal."""
+    tokens = str(got).split()
+    expected = want.split()
+    if len(tokens) != len(expected):
+        return {"steps": (len(tokens), float(len(expected)))}
+    pairs = {}
+    for k, (a, b) in enumerate(zip(tokens, expected)):
+        key_a, _, value_a = a.partition("=")
+        key_b, _, value_b = b.partition("=")
+        try:
+            number = float(value_b)
+        except ValueError:
+            number = None
+        if key_a != key_b or number is None:
+            if a != b:
+                pairs[key_b.lstrip("+") or k] = (a, b)
+            continue
+        try:
+            pairs[key_b.lstrip("+")] = (float(value_a), number)
+        except ValueError:
+            pairs[key_b.lstrip("+")] = (value_a, number)
+    return pairs
 
 
 def _elementwise(got, want: list) -> dict:

@@ -227,9 +227,11 @@ CASES = [
      ["apply", "{d}/m.csv", "--params", "{d}/p.json"], 2, "holds a JSON string"),
     ("params-not-utf8", {"m.csv": M_TEXT, "p.json": b'{"model": "\xff\xfe rigid"}'},
      ["apply", "{d}/m.csv", "--params", "{d}/p.json"], 2, "not UTF-8 text"),
+    # every other view left out, so that the scale itself reaches the points
     ("params-huge-scale", {"m.csv": M_TEXT, "p.json": edited(fit_params("similarity"),
                                                              scale=1e305, parameters=None,
-                                                             helmert=None)},
+                                                             helmert=None, matrix_4x4=None,
+                                                             inverse=None, proj_string=None)},
      ["apply", "{d}/m.csv", "--params", "{d}/p.json"], 2,
      "transforms to a coordinate that is not a finite number"),
     ("params-singular-affine-inverse", {"m.csv": M_TEXT, "p.json": json.dumps(

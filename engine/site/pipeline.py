@@ -47,6 +47,7 @@ from .crs import (
     run_steps,
 )
 from .vertical import SlopeGeometry
+from .views import check_views
 
 if TYPE_CHECKING:
     from pyproj import CRS
@@ -289,33 +290,8 @@ class StoredPipeline:
         text = data.get("proj_string")
         stored = cls(text)  # type: ignore[arg-type]  # refused there unless a pipeline string
         stored.lat_first = not str(data.get("measured_axis_order", "")).startswith("longitude")
-        steps = {s.split()[0]: dict(t.lstrip("+").split("=", 1) for t in s.split()[1:]
-                                    if "=" in t)
-                 for s in text.split("+step ")[1:]}  # type: ignore[union-attr]  # a string now
-        h, v = data.get("horizontal") or {}, data.get("vertical") or {}
-        helmert, offset = steps.get("+proj=helmert", {}), steps.get("+proj=vertoffset")
-        want = [(helmert.get("x"), h.get("tx")), (helmert.get("y"), h.get("ty")),
-                (helmert.get("s"), h.get("scale")),
-                (helmert.get("theta"), None if h.get("rotation_deg") is None
-                 else -3600.0 * h["rotation_deg"])]
-        if offset is not None:
-            want += [(offset.get("dh"), v.get("dh")),
-                     (offset.get("slope_lat"), v.get("slope_lat_arcsec")),
-                     (offset.get("slope_lon"), v.get("slope_lon_arcsec"))]
-        _check_grid(text, data.get("geoid_sha256"), table)  # type: ignore[arg-type]  # a string now
-        for got, expected in want:
-            try:
-                ok = bool(np.isclose(float(got), float(expected), rtol=1e-9, atol=1e-9))  # type: ignore[arg-type]  # None raises TypeError
-            except (TypeError, ValueError):
-                ok = False
-            if not ok:
-                if table is not None:
-                    raise InputError("the parameter table's proj_string disagrees with its "
-                                     "tx, ty, scale, angle_deg, dh and slope rows: use the "
-                                     "table a coordfit fit returned, unedited", source=table)
-                raise InputError("the parameter file's proj_string disagrees with its "
-                                 "horizontal / vertical blocks: use the parameters a coordfit "
-                                 "fit wrote, unedited")
+        check_views(data, stored.text, table=table)
+        _check_grid(stored.text, data.get("geoid_sha256"), table)
         return stored
 
     def apply(self, points: ArrayLike) -> NDArray[np.float64]:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import csv
 import io
+import codecs
 import json
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -57,9 +58,10 @@ _BOOKS: dict = {}
 
 def load_points(path: Path | str, table: str, notes: list | None = None,
                 settings: dict | None = None) -> engine.PointSet:
-    """Points of a CSV/TXT file, or of a template workbook's ``table`` (the rows marked
-    for use); rows the workbook reader skipped are added to ``notes``."""
-    return load_table(path, table, notes, settings)[0]
+    """The points to transform of a CSV/TXT file, or of a template workbook's ``table``:
+    every row, a Use column included (it marks a fit's check points, not points to
+    skip); rows the workbook reader skipped are added to ``notes``."""
+    return load_table(path, table, notes, settings)[1]
 
 
 def load_table(path: Path | str, table: str, notes: list | None = None,
@@ -116,7 +118,9 @@ def read_params(path: Path | str) -> dict:
     """The JSON object of a parameter file (checked further by the engine)."""
     raw = read_limited(Path(path), PARAMS_MAX_BYTES)
     try:
-        text = raw.decode("utf-8-sig")
+        # PowerShell 5's "> file" writes UTF-16 with a byte-order mark
+        text = (raw.decode("utf-16") if raw[:2] in (codecs.BOM_UTF16_LE, codecs.BOM_UTF16_BE)
+                else raw.decode("utf-8-sig"))
     except UnicodeDecodeError:
         raise InputError("the parameter file is not UTF-8 text: use the JSON written by "
                          "'coordfit fit --json'", source=str(path)) from None

@@ -304,8 +304,9 @@ def transform_from_table(params_table):
             "geoid_sha256": values.get("geoid_sha256"),
             "horizontal": {"tx": values.get("tx"), "ty": values.get("ty"),
                            "scale": values.get("scale"), "rotation_deg": values.get("angle_deg")},
-            "vertical": {k: values.get(k) for k in ("dh", "slope_lat_arcsec",
-                                                    "slope_lon_arcsec")}},
+            "vertical": {"mode": values.get("vertical"),
+                         **{k: values.get(k) for k in ("dh", "slope_lat_arcsec",
+                                                       "slope_lon_arcsec")}}},
             table="params_table range")
     if model not in REQUIRED_PARAMETERS:
         raise engine.InputError(f"the parameter table has no valid model row: {fix}",
