@@ -28,12 +28,11 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .errors import GeometryError, InputError
+from .exports import matrix_4x4, proj_string
 from .models import MODELS
-from .parameters import parameter_values
+from .parameters import checked_inverse, parameter_values
 from .precision import own_covariance, precision_rows
 from .rotations import CONVENTIONS
-from .exports import matrix_4x4, proj_string
-from .parameters import checked_inverse
 from .transform import Helmert2DTransform, SimilarityTransform, Transform
 from .units import factor
 

@@ -9,7 +9,8 @@ table holds fewer views; what it holds is checked the same way.
 
 Examples
 --------
->>> steps = pipeline_steps("+proj=pipeline +step +proj=axisswap +order=2,1 +step +proj=helmert +x=1")
+>>> steps = pipeline_steps("+proj=pipeline +step +proj=axisswap +order=2,1 "
+...                        "+step +proj=helmert +x=1")
 >>> steps
 ['+proj=axisswap +order=2,1', '+proj=helmert +x=1']
 >>> step_values(steps[1])

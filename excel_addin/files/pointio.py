@@ -10,9 +10,9 @@ a,1.00,2.00,3.00
 """
 from __future__ import annotations
 
+import codecs
 import csv
 import io
-import codecs
 import json
 from collections.abc import Callable, Sequence
 from pathlib import Path
