@@ -98,6 +98,21 @@ def site_centre(lat: ArrayLike, lon: ArrayLike, weights: ArrayLike | None = None
     return float(np.average(lat, weights=w)), lon0
 
 
+def distances_m(lat: ArrayLike, lon: ArrayLike, lat0: float, lon0: float) -> NDArray[np.float64]:
+    """Great-circle distances (metres, on a sphere of the mean earth radius) from
+    (lat0, lon0) to each point: enough to tell a point of the site from one far off.
+
+    Examples
+    --------
+    >>> np.round(distances_m([50.0, 51.0], [8.0, 8.0], 50.0, 8.0)).tolist()
+    [0.0, 111195.0]
+    """
+    p, p0 = np.radians(np.asarray(lat, dtype=float)), np.radians(lat0)
+    dl = np.radians(wrapped(np.asarray(lon, dtype=float) - lon0))
+    h = np.sin((p - p0) / 2) ** 2 + np.cos(p) * np.cos(p0) * np.sin(dl / 2) ** 2
+    return 2.0 * 6371008.8 * np.arcsin(np.sqrt(np.clip(h, 0.0, 1.0)))
+
+
 def wrapped(dlon: ArrayLike) -> NDArray[np.float64]:
     """Longitudes (or their differences) in degrees brought into -180..180.
 
@@ -484,6 +499,58 @@ def check_grid_points(ps: PointSet) -> None:
                          "elevation: give grid points (title the columns E, N, H if these "
                          "are grid coordinates), or apply the calibration forward",
                          source=ps.label or None)
+
+
+def check_geographic_range(ps: PointSet, lat_col: int, lat_first_order: bool) -> None:
+    """Refuse coordinates outside latitude's and longitude's range (column ``lat_col``
+    the latitude), naming the row and column, where no CRS object is at hand (a stored
+    calibration).
+
+    Raises
+    ------
+    InputError
+    """
+    lats, lons = ps.coords[:, lat_col], ps.coords[:, 1 - lat_col]
+    bad = (np.abs(lats) > 90.0) | (lons < -180.0) | (lons > 360.0)
+    if not bad.any():
+        return
+    k = int(np.flatnonzero(bad)[0])
+    order = "latitude, longitude" if lat_first_order else "longitude, latitude"
+    if abs(lats[k]) > 90.0:
+        what, column = f"latitude {_beyond(lats[k], 90.0)} is outside -90..90", "xyz"[lat_col]
+    else:
+        what = f"longitude {_beyond(lons[k], 360.0 if lons[k] > 0 else 180.0)} is outside -180..360"
+        column = "xyz"[1 - lat_col]
+    raise InputError(f"{what}, but the calibration takes {order}, height (degrees, metres): "
+                     "these are not its GNSS points (grid points go through the inverse)",
+                     source=ps.label or None, row=ps.rows[k], column=column)
+
+
+# a point this far from a calibration's area (and beyond many times its size) is not on
+# the site: latitude and longitude swapped, or another site's point
+FAR_FROM_SITE_M = 50_000.0
+FAR_FROM_SITE_RADII = 20.0
+
+
+def check_on_site(ps: PointSet, lat_col: int, area: tuple[float, float, float]) -> None:
+    """Refuse points far from the calibration's ``area`` (latitude, longitude of its
+    centre, radius in metres).
+
+    Raises
+    ------
+    InputError
+        Naming the point and its distance.
+    """
+    lat0, lon0, radius = area
+    d = distances_m(ps.coords[:, lat_col], ps.coords[:, 1 - lat_col], lat0, lon0)
+    far = d > max(FAR_FROM_SITE_M, FAR_FROM_SITE_RADII * radius)
+    if not far.any():
+        return
+    k = int(np.flatnonzero(far)[0])
+    raise InputError(f"point {ps.names[k]} lies {d[k] / 1000.0:,.0f} km from the calibration's "
+                     f"site (centre {lat0:.5f}, {lon0:.5f}, radius {radius:,.0f} m): latitude and "
+                     "longitude look swapped, or the point is not on this site",
+                     source=ps.label or None, row=ps.rows[k])
 
 
 def check_geographic_points(ps: PointSet) -> None:

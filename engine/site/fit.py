@@ -54,6 +54,7 @@ from .crs import (
     Projection,
     check_geographic,
     datum_change,
+    distances_m,
     geoid_grid,
     grid_sha256,
     in_axis_order,
@@ -172,7 +173,8 @@ def fit_site(measured: PointSet, reference: PointSet, *, crs: str, projection: s
     T = SiteTransform(geographic_crs, parts.projection, parts.datum_steps, grid,
                       plane.transform, vertical, () if vfit is None else vfit.theta,  # type: ignore[arg-type]  # a helmert2d fit's
                       parts.slopes if vfit is None else vfit.origin,
-                      geoid_sha256=grid_sha256(grid) if grid else None)
+                      geoid_sha256=grid_sha256(grid) if grid else None,
+                      area=_area(common, geographic_crs))
     check = None
     if every is not None:
         every = (in_axis_order(every[0], geographic_crs), every[1])
@@ -232,6 +234,14 @@ class _Parts:
     slopes: vert.SlopeGeometry
     projection: Projection
     datum_steps: tuple
+
+
+def _area(coords: np.ndarray, crs: CRS) -> tuple[float, float, float]:
+    """The calibration's area: the centre of the common points (latitude, longitude)
+    and the distance of the farthest from it (metres)."""
+    lat0, lon0 = _centre(coords, crs)
+    lat, lon = (coords[:, 0], coords[:, 1]) if lat_first(crs) else (coords[:, 1], coords[:, 0])
+    return lat0, lon0, float(distances_m(lat, lon, lat0, lon0).max())
 
 
 def _centre(coords: np.ndarray, crs: CRS) -> tuple[float, float]:

@@ -39,7 +39,9 @@ from .crs import (
     Projection,
     c_library_output_hidden,
     check_geographic_points,
+    check_geographic_range,
     check_grid_points,
+    check_on_site,
     geoid_step,
     grid_sha256,
     lat_first,
@@ -78,6 +80,9 @@ class SiteTransform:
         Absolute path of the geoid grid (heights become ``h - N``).
     geoid_sha256 : str, optional
         The grid's SHA-256 when it was fitted (:func:`~coordfit.engine.site.crs.grid_sha256`).
+    area : (float, float, float), optional
+        The calibration's area: latitude, longitude of the common points' centre and
+        the distance of the farthest from it (metres).
     horizontal : Helmert2DTransform
         Projected easting, northing to the grid.
     vertical : {"plane", "shift", "none"}
@@ -92,9 +97,11 @@ class SiteTransform:
     def __init__(self, crs: CRS, projection: Projection, datum_steps: Iterable[str],
                  geoid: str | None, horizontal: Helmert2DTransform, vertical: str,
                  vertical_values: Sequence[float] | np.ndarray, slopes: SlopeGeometry, *,
-                 geoid_sha256: str | None = None):
+                 geoid_sha256: str | None = None,
+                 area: tuple[float, float, float] | None = None):
         self.crs = crs
         self.geoid_sha256 = geoid_sha256
+        self.area = area
         self.projection = projection
         self.datum_steps = tuple(datum_steps)
         self.geoid = geoid
@@ -258,6 +265,7 @@ class StoredPipeline:
         self.text = text
         self.inverted = inverse
         self.lat_first = True
+        self.area: tuple[float, float, float] | None = None
 
     def given_points(self, points: PointSet, *, inverse: bool = False) -> PointSet:
         """``points`` as :meth:`apply` takes them: forward, latitude and longitude in the
@@ -274,9 +282,13 @@ class StoredPipeline:
             check_grid_points(points)
             return points
         check_geographic_points(points)
-        if not points.lat_lon_titled or self.lat_first:
-            return points
-        return lat_lon_swapped(points)
+        if points.lat_lon_titled and not self.lat_first:
+            points = lat_lon_swapped(points)
+        lat_col = 0 if self.lat_first else 1
+        check_geographic_range(points, lat_col, self.lat_first)
+        if self.area is not None:
+            check_on_site(points, lat_col, self.area)
+        return points
 
     @classmethod
     def from_dict(cls, data: dict, *, table: str | None = None) -> StoredPipeline:
@@ -290,6 +302,14 @@ class StoredPipeline:
         text = data.get("proj_string")
         stored = cls(text)  # type: ignore[arg-type]  # refused there unless a pipeline string
         stored.lat_first = not str(data.get("measured_axis_order", "")).startswith("longitude")
+        area = data.get("calibration_area")
+        if isinstance(area, dict):
+            try:
+                stored.area = (float(area["lat"]), float(area["lon"]), float(area["radius_m"]))
+            except (KeyError, TypeError, ValueError):
+                raise InputError("the parameter file's calibration_area is not the latitude, "
+                                 "longitude and radius_m a coordfit fit wrote: use the "
+                                 "parameters unedited") from None
         check_views(data, stored.text, table=table)
         _check_grid(stored.text, data.get("geoid_sha256"), table)
         return stored

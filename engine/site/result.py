@@ -21,7 +21,13 @@ from .. import residual_columns
 from ..errors import InputError
 from ..points import PointSet
 from ..result import FitResult, finite_or_none
-from .crs import check_geographic, check_geographic_points, in_axis_order, lat_first
+from .crs import (
+    check_geographic,
+    check_geographic_points,
+    check_on_site,
+    in_axis_order,
+    lat_first,
+)
 from .vertical import SlopeGeometry
 
 if TYPE_CHECKING:
@@ -144,7 +150,10 @@ class SiteResult(FitResult):
         (:func:`coordfit.engine.site.fit.in_axis_order`); a table titled as a grid (E, N)
         is refused."""
         check_geographic_points(points)
-        return in_axis_order(points, self.transform.crs)
+        points = in_axis_order(points, self.transform.crs)
+        if self.transform.area is not None:
+            check_on_site(points, 0 if lat_first(self.transform.crs) else 1, self.transform.area)
+        return points
 
     def moved(self, coords: ArrayLike, *, label: str = "") -> NDArray[np.float64]:
         """Measured latitude, longitude, height (as given) on the grid."""
@@ -251,6 +260,8 @@ class SiteResult(FitResult):
             "horizontal": self.horizontal_block(), "vertical": self.vertical_block(),
             "projection": T.projection.proj_string, "projection_name": T.projection.name,
             "geoid": T.geoid, "geoid_sha256": T.geoid_sha256, "proj_string": self.proj_string(),
+            "calibration_area": None if T.area is None else dict(
+                zip(("lat", "lon", "radius_m"), T.area)),
             "matrix_4x4_note": "matrix_4x4 and inverse act on the projected points (E, N); "
                                "proj_string goes from the measured points as given",
             "check_points": residual_columns.json_rows(self, check=True),
