@@ -80,10 +80,10 @@ def adjust(param: LinearModel, weights: np.ndarray | None, *, sigma0_apriori: fl
            lambda0: float = 17.07, factor: np.ndarray | None = None) -> Adjustment:
     """Statistics of ``param`` at ``theta = 0`` (its base estimate).
 
-    Everything per point comes from the point's own ``d x d`` block of
-    ``J Qxx Jᵀ`` (see :func:`_hat_blocks`), in chunks of points: no ``m x m``
-    matrix is ever formed. The per-coordinate arrays are stored axis by axis
-    (Fortran order), so each axis is one contiguous pass.
+    Everything per point comes from the point's own ``d x d`` block of ``J Qxx Jᵀ`` (see
+    :func:`_hat_blocks` and :func:`_block_statistics`), in chunks of points: no ``m x m``
+    matrix is ever formed. The per-coordinate arrays are stored axis by axis (Fortran
+    order), so each axis is one contiguous pass.
 
     ``weights`` are one per point (n,), per coordinate (n, d) or a d x d matrix per
     point (n, d, d). With robust weight factors ``factor`` (n,) the estimate, sigma0 and
@@ -114,6 +114,10 @@ def statistics_of(v: np.ndarray, jacobian_pc: np.ndarray, G: np.ndarray | None,
     at the points ``jacobian_pc`` (n, 3): what :func:`adjust` computes once it has them,
     and what the elimination of a point (:mod:`coordfit.engine.downdate`) updates.
 
+    ``Qxx`` gives the parameters' covariance; the points' blocks of ``J Qxx Jᵀ`` are taken
+    from the Jacobian and the weights themselves (:func:`_design_basis`), which is the same
+    ``Qxx`` but keeps the design's condition to rounding rather than its square.
+
     ``weights`` are those of the estimate (with robust factors included), ``own`` the
     points' own (they differ only with ``factor``). ``tests_only``: only what a snooping
     round needs, the point tests and the redundancy numbers (the standardized residuals,
@@ -139,19 +143,22 @@ def statistics_of(v: np.ndarray, jacobian_pc: np.ndarray, G: np.ndarray | None,
     if not tests_only:
         out["w"] = out["standardized"] if scale0 == sigma0 else np.empty((dims, n))
     quad = np.empty(n)
-    hat_blocks = _hat_blocks(jacobian_pc, G, Qxx, dims)
-    for rows in point_blocks(n):
-        if blocks:
-            _block_statistics(hat_blocks(rows), rows, v[rows], own[rows], sigma0, scale0,  # type: ignore[index]  # blocks: given
+    T = _design_basis(jacobian_pc, G, weights) if u else None
+    if blocks:
+        for rows in point_blocks(n):
+            B = None if T is None else _point_jacobians(jacobian_pc[rows], G) @ T  # type: ignore[arg-type]  # G: given with u
+            _block_statistics(B, rows, v[rows], own[rows], sigma0, scale0,  # type: ignore[index]  # blocks: given
                               lambda0, out, quad, None if factor is None else factor[rows])
-            continue
-        wr = w.T if len(w) == 1 else np.ascontiguousarray(w[rows].T)
-        if tests_only:
-            _point_tests(hat_blocks(rows), rows, np.ascontiguousarray(v[rows].T), wr, out,
-                         quad)
-            continue
-        _point_statistics(hat_blocks(rows), rows, np.ascontiguousarray(v[rows].T), wr,
-                          sigma0, scale0, lambda0, out, quad)
+    else:
+        hat_blocks = _hat_blocks(jacobian_pc, G, T, dims)
+        for rows in point_blocks(n):
+            wr = w.T if len(w) == 1 else np.ascontiguousarray(w[rows].T)
+            vr = np.ascontiguousarray(v[rows].T)
+            if tests_only:
+                _point_tests(hat_blocks(rows), rows, vr, wr, out, quad)
+            else:
+                _point_statistics(hat_blocks(rows), rows, vr, wr, sigma0, scale0, lambda0,
+                                  out, quad)
     if sigma0_apriori is not None:
         point = quad / (dims * sigma0_apriori ** 2)               # ~ F(d, inf)
     elif dof > dims:
@@ -169,6 +176,10 @@ def statistics_of(v: np.ndarray, jacobian_pc: np.ndarray, G: np.ndarray | None,
 
 
 UNCONTROLLED_REDUNDANCY = 0.1  # a point's redundancy below this checks almost nothing
+# A coordinate, or a direction of a point, with less redundancy than this is not tested
+# (its statistics are NaN): the point is fully determined there, and what is left of
+# Q_vv is rounding.
+TESTABLE = 1e-10
 
 
 def point_redundancy(redundancy: np.ndarray) -> np.ndarray:
@@ -209,6 +220,8 @@ _UPPER = {1: ((0, 0),), 2: ((0, 0), (0, 1), (1, 1)),
           3: ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))}
 # the positions of the diagonal entries among them
 _DIAGONAL = {d: np.array([upper.index((i, i)) for i in range(d)]) for d, upper in _UPPER.items()}
+# the rows and the columns of the upper entries
+_UPPER_INDEX = {d: np.array(upper).T for d, upper in _UPPER.items()}
 # products phi_f phi_g of phi = (1, p): the constant, the linear, then the quadratic terms
 _PAIRS = tuple((f, g) for f in range(4) for g in range(f, 4))
 _PAIR_INDEX = np.array(_PAIRS).T
@@ -231,21 +244,22 @@ def _coefficient_index(dims: int) -> tuple:
 _COEFFICIENTS = {d: _coefficient_index(d) for d in _UPPER}
 
 
-def _hat_blocks(jacobian_pc, G, Qxx, dims):
+def _hat_blocks(jacobian_pc, G, T, dims):
     """A function giving the upper triangles of ``H_k = J_k Qxx J_kᵀ`` for a slice of
     points, shape (d(d+1)/2, k): entry ``e`` of every point is one contiguous row.
 
     The Jacobian of every model here is affine in the point's centred source
     coordinates, ``J_k = G_0 + Σ_j p_kj G_j`` (``G``, see
     :func:`~coordfit.engine.solvers.normal.affine_blocks`), so ``H_k`` is a quadratic form in
-    ``(1, p_k)`` whose ten coefficient blocks ``G_f Qxx G_gᵀ`` are computed once;
-    each point then costs two small matrix products.
+    ``(1, p_k)`` whose ten coefficient blocks ``(G_f T) (G_g T)ᵀ`` are computed once, with
+    ``Qxx = T Tᵀ`` from :func:`_design_basis` (None: no parameters); each point then costs
+    two small matrix products.
     """
-    if not len(Qxx):
+    if T is None:
         entries = len(_UPPER[dims])
         return lambda rows: np.zeros((entries, len(jacobian_pc[rows])))
-    stacked = G.reshape(4 * dims, -1)                       # the blocks' rows, stacked
-    S = (stacked @ Qxx @ stacked.T).reshape(-1)             # K_fg = G_f Q G_gᵀ, flat
+    stacked = G.reshape(4 * dims, -1) @ T                   # the blocks' rows, times T
+    S = (stacked @ stacked.T).reshape(-1)                   # K_fg = G_f Q G_gᵀ, flat
     same, swapped, off_diagonal = _COEFFICIENTS[dims]
     C = S[same] + np.where(off_diagonal, S[swapped], 0.0)   # (entries, pairs)
     constant, linear, quadratic = C[:, :1], C[:, 1:4], C[:, 4:]
@@ -260,6 +274,72 @@ def _hat_blocks(jacobian_pc, G, Qxx, dims):
     return blocks
 
 
+def _design_basis(jacobian_pc, G, weights) -> np.ndarray:
+    """``T`` (u, r) with ``T Tᵀ = Qxx`` and orthonormal columns ``Ã T``, ``Ã`` the Jacobian
+    with each point's rows whitened by its weights (``Lᵀ J_k`` for ``W_k = L Lᵀ``), as the
+    R factor of a QR of ``Ã`` gives it: ``H_k = J_k T Tᵀ J_kᵀ`` is then the point's block of
+    the projection ``Ã (ÃᵀÃ)⁻¹ Ãᵀ``.
+
+    ``Qxx`` from the normal equations keeps the statistics to the square of the design's
+    condition: a translation held far from the origin, whose rotation columns carry the
+    centroid's distance, makes that 1e9 at UTM coordinates. Here ``T₀`` from ``N = ÃᵀÃ``
+    makes ``Ã T₀`` orthonormal to that rounding, and the normal matrix of ``Ã T₀``, the
+    unit matrix to it, gives the correction, with the rounding of ``Ã T₀`` alone (Cholesky
+    QR twice). Both normal matrices come from the moments of the points (per point from
+    their whitened Jacobians, for block weights: their moments would take the
+    ill-conditioned ``W_k`` in its weakly weighted directions). The directions of a
+    rank-deficient design, below 1e-14 of the largest eigenvalue of the equilibrated
+    ``N``, are left out, as :func:`~coordfit.engine.solvers.gauss_newton.equilibrated_inverse`
+    cuts them."""
+    T = _inverse_root(_normal_matrix(jacobian_pc, G, weights))
+    if weights is None or np.ndim(weights) < 3:
+        return T @ _inverse_root(_normal_matrix(jacobian_pc, G @ T, weights))
+    r = T.shape[1]
+    N = np.zeros((r, r))
+    for rows in point_blocks(len(jacobian_pc)):
+        A = _whitened(_point_jacobians(jacobian_pc[rows], G), weights, rows) @ T
+        A = A.reshape(-1, r)
+        N += A.T @ A
+    return T @ _inverse_root(N)
+
+
+def _normal_matrix(pc, G, weights) -> np.ndarray:
+    """``Σ_k J_kᵀ W_k J_k`` for the Jacobians ``J_k = G_0 + Σ_j p_kj G_j`` at the points
+    ``pc``, from the weighted moments of ``(1, p_k)`` (see
+    :func:`~coordfit.engine.solvers.normal.moment_normal_matrix`), for any blocks ``G``."""
+    phi = np.column_stack([np.ones(len(pc)), pc])  # (n, 4)
+    dims = G.shape[1]
+    if weights is not None and np.ndim(weights) == 3:
+        Mb = np.einsum("kf,kg,kij->fgij", phi, phi, np.asarray(weights)[:, :dims, :dims])
+        return np.einsum("fiu,fgij,gjv->uv", G, Mb, G)
+    w = np.broadcast_to(observation_weights(weights, len(pc), dims), (len(pc), dims))
+    M = np.stack([(phi * w[:, i:i + 1]).T @ phi for i in range(dims)])  # (d, 4, 4)
+    return np.einsum("ifg,fiu,giv->uv", M, G, G)
+
+
+def _inverse_root(N: np.ndarray) -> np.ndarray:
+    """``T`` (u, r) with ``Tᵀ N T = I`` and ``T Tᵀ`` the (pseudo-)inverse of the symmetric
+    ``N``, over the eigenvectors of the equilibrated ``N`` above 1e-14 of the largest."""
+    d = np.sqrt(np.abs(np.diag(N)))
+    d[d == 0] = 1.0
+    lam, U = np.linalg.eigh(N / np.outer(d, d))
+    keep = lam > 1e-14 * lam[-1] if len(lam) else np.zeros(0, dtype=bool)
+    return (U[:, keep] / np.sqrt(lam[keep])) / d[:, None]
+
+
+def _whitened(J: np.ndarray, weights: np.ndarray | None, rows: slice) -> np.ndarray:
+    """The Jacobians ``J`` (k, d, u) of the points ``rows`` times the roots of their
+    weights (any layout of :func:`adjust`): ``Lᵀ J_k`` for blocks ``W_k = L Lᵀ``."""
+    if weights is None:
+        return J
+    w = np.asarray(weights, dtype=float)[rows]
+    dims = J.shape[1]
+    if w.ndim == 3:
+        return np.einsum("kji,kju->kiu", _weight_factors(w[:, :dims, :dims]), J)
+    root = np.sqrt(w[:, :dims] if w.ndim == 2 else w[:, None])
+    return J * root[:, :, None]
+
+
 def _point_statistics(H, rows, v, w, sigma0, scale0, lambda0, out, quad):
     """The per-point statistics of the points ``rows`` from the upper triangles ``H``
     of their blocks ``H_k``: ``Q_vv,k = P_k⁻¹ - H_k``, then the tests and reliability.
@@ -267,7 +347,7 @@ def _point_statistics(H, rows, v, w, sigma0, scale0, lambda0, out, quad):
     qvv = _point_tests(H, rows, v, w, out, quad)
     r = out["redundancy"][:, rows]
     with np.errstate(invalid="ignore", divide="ignore"):
-        testable = qvv > 1e-10 / w
+        testable = qvv > TESTABLE / w
         if testable.all():  # the usual case: no masking needed
             u = v / np.sqrt(qvv)
             np.divide(u, sigma0, out=out["standardized"][:, rows])
@@ -295,58 +375,90 @@ def _point_tests(H, rows, v, w, out, quad) -> np.ndarray:
     qvv = 1.0 / w - H[diagonal]
     r = out["redundancy"][:, rows]
     np.minimum(np.maximum(w * qvv, 0.0, out=r), 1.0, out=r)  # np.clip, without its wrapper
-    Q = -H
-    Q[diagonal] = qvv
-    quad[rows] = _quadratic_inverse(Q, v)
+    # the block whitened by the weights, P^1/2 Q_vv P^1/2, and P^1/2 v
+    root = np.sqrt(w)
+    i, j = _UPPER_INDEX[dims]
+    R = H * -(root[i] * root[j])
+    R[diagonal] = w * qvv
+    quad[rows] = _quadratic_inverse(R, root * v)
     return qvv
 
 
-def _block_statistics(H, rows, v, W, sigma0, scale0, lambda0, out, quad, factor=None):
+def _point_jacobians(pc: np.ndarray, G: np.ndarray) -> np.ndarray:
+    """The Jacobians ``J_k = G_0 + Σ_j p_kj G_j`` (k, d, u) at the centred points ``pc``
+    (k, 3), from the blocks ``G`` (see :func:`_hat_blocks`)."""
+    _, dims, u = G.shape
+    return G[0] + (pc @ G[1:].reshape(3, dims * u)).reshape(len(pc), dims, u)
+
+
+def _block_statistics(JT, rows, v, W, sigma0, scale0, lambda0, out, quad, factor=None):
     """The per-point statistics with a full weight matrix ``W_k`` (k, d, d) per point
-    (correlated coordinates; ``v`` is (k, d)): ``Q_vv,k = W_k⁻¹ - H_k``, redundancy
+    (correlated coordinates; ``v`` is (k, d), ``JT`` the points' Jacobians times ``T`` of
+    :func:`_design_basis` (k, d, u), None without parameters): ``Q_vv,k = W_k⁻¹ - H_k``
+    with ``H_k = J_k Qxx J_kᵀ = (J_k T) (J_k T)ᵀ``, redundancy
     ``diag(Q_vv,k W_k)``, Baarda's ``w_i = (W v)_i / (σ0 sqrt((W Q_vv W)_ii))`` and the
     minimal detectable bias ``σ0 sqrt(λ0 / (W Q_vv W)_ii)``, which are the per-coordinate
     formulas of :func:`_point_statistics` for a diagonal ``W``.
 
-    With robust factors ``f_k`` the estimate used the weights ``f_k W_k`` (``H_k`` is
+    Everything is taken in the point's whitened coordinates, ``W_k = L Lᵀ``: ``Lᵀ Q_vv,k L
+    = I - K`` with ``K = (Lᵀ J_k T) (Lᵀ J_k T)ᵀ``, whose eigenvalues are the redundancy of
+    the point's directions, so ``W Q_vv W = L (I - K) Lᵀ``, ``Q_vv W = L⁻ᵀ (I - K) Lᵀ`` and
+    ``vᵀ Q_vv⁻¹ v = (Lᵀ v)ᵀ (I - K)⁻¹ (Lᵀ v)``. The difference ``W⁻¹ - H_k`` itself is never
+    formed: with an ill-conditioned ``W_k`` it is dominated by the weakly weighted
+    directions and keeps nothing of the strongly weighted ones.
+
+    With robust factors ``f_k`` the estimate used the weights ``f_k W_k`` (``T`` is
     its), and each point is tested at its own weight ``W_k`` with the others at theirs:
     with ``C = W_k⁻¹`` and ``G = C - f_k H_k`` the point's prediction residual is
     ``d = C G⁻¹ v`` with covariance ``C + C G⁻¹ H_k`` (no point's own weight enters its
-    prediction), which gives the ``v`` and ``Q_vv`` the tests above take. For ``f_k = 1``
-    it is the same adjustment; a test statistic is never negative."""
-    dims = v.shape[1]
-    upper = _UPPER[dims]
-    Hf = np.empty((len(v), dims, dims))
-    for e, (i, j) in enumerate(upper):
-        Hf[:, i, j] = Hf[:, j, i] = H[e]
-    C = np.linalg.inv(W)
-    if factor is None:
-        qvv = C - Hf
+    prediction), which gives the residual ``v' = Q_vv W d`` and the ``Q_vv = C (C + C G⁻¹
+    H_k)⁻¹ C`` the tests above take; whitened, ``Lᵀ v' = (I + (1 - f) K)⁻¹ Lᵀ v`` and
+    ``Lᵀ Q_vv L = (I + (1 - f) K)⁻¹ (I - f K)``. For ``f_k = 1`` it is the same
+    adjustment; a test statistic is never negative."""
+    k, dims = v.shape
+    L = _weight_factors(W)
+    eye = np.eye(dims)
+    if JT is None:
+        K = np.zeros((k, dims, dims))
     else:
-        G = C - factor[:, None, None] * Hf
-        regular = _regular(G)  # G singular: the point is fully determined, untestable
-        G[~regular] = C[~regular]
-        CG = C @ np.linalg.inv(G)
-        d = np.einsum("kij,kj->ki", CG, v)
-        cov = C + CG @ Hf
-        qvv = C @ np.linalg.solve(cov, C)
-        qvv = 0.5 * (qvv + qvv.transpose(0, 2, 1))
-        v = np.einsum("kij,kjl,kl->ki", qvv, W, d)
-        qvv[~regular] = 0.0
-    wq = W @ qvv
-    pqp = np.einsum("kii->ki", wq @ W)
-    wv = np.einsum("kij,kj->ki", W, v)
+        B = np.einsum("kji,kju->kiu", L, JT)  # Lᵀ J T, orthonormal columns over all points
+        K = B @ B.transpose(0, 2, 1)
+    vt = np.einsum("kji,kj->ki", L, v)  # Lᵀ v
+    if factor is None:
+        R = eye - K
+    else:
+        f = np.asarray(factor, dtype=float)[:, None, None]
+        S = eye + (1.0 - f) * K
+        G = eye - f * K
+        R = np.linalg.solve(S, G)
+        R = 0.5 * (R + R.transpose(0, 2, 1))
+        vt = np.linalg.solve(S, vt[..., None])[..., 0]
+        R[~_regular(G)] = 0.0  # G singular: the point is fully determined, untestable
+    pqp = np.einsum("kij,kjl,kil->ki", L, R, L)  # diag(W Q_vv W)
+    wv = np.einsum("kij,kj->ki", L, vt)  # W v
     with np.errstate(invalid="ignore", divide="ignore"):
-        testable = pqp > 1e-10 * np.einsum("kii->ki", W)
+        testable = pqp > TESTABLE * np.einsum("kii->ki", W)
         root = np.sqrt(np.where(testable, pqp, 1.0))
-        out["redundancy"][:, rows] = np.einsum("kii->ki", wq).T
+        out["redundancy"][:, rows] = np.einsum("kji,kjl,kil->ki", np.linalg.inv(L), R, L).T
         out["standardized"][:, rows] = np.where(testable, wv / (sigma0 * root), np.nan).T
         if out["w"] is not out["standardized"]:
             out["w"][:, rows] = np.where(testable, wv / (scale0 * root), np.nan).T
         out["mdb"][:, rows] = np.where(testable, scale0 * np.sqrt(lambda0) / root, np.nan).T
-    i, j = np.array(upper).T
-    q = _quadratic_inverse(qvv[:, i, j].T, np.ascontiguousarray(v.T))
-    quad[rows] = np.where(q >= 0, q, np.nan)  # below 0 only by rounding of a singular block
+    i, j = _UPPER_INDEX[dims]
+    quad[rows] = _quadratic_inverse(R[:, i, j].T, np.ascontiguousarray(vt.T))
+
+
+def _weight_factors(W: np.ndarray) -> np.ndarray:
+    """``L`` with ``W_k = L Lᵀ`` for symmetric blocks (k, d, d): the Cholesky factor, or,
+    when rounding leaves a block not positive definite, its eigenvectors scaled by the
+    roots of its eigenvalues (the smallest held at the rounding of the largest)."""
+    W = 0.5 * (W + W.transpose(0, 2, 1))  # an inverse's rounding is not symmetric
+    try:
+        return np.linalg.cholesky(W)
+    except np.linalg.LinAlgError:
+        lam, U = np.linalg.eigh(W)
+        floor = np.finfo(float).eps * np.abs(lam[:, -1:])
+        return U * np.sqrt(np.maximum(lam, floor))[:, None, :]
 
 
 def _regular(G: np.ndarray) -> np.ndarray:
@@ -356,33 +468,35 @@ def _regular(G: np.ndarray) -> np.ndarray:
         return np.isfinite(eig).all(axis=1) & (eig[:, 0] > 1e-10 * np.abs(eig[:, -1]))
 
 
-def _quadratic_inverse(Q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """``v_kᵀ Q_k⁻¹ v_k`` for stacks of symmetric 1x1, 2x2 or 3x3 blocks given by their upper
-    entries ``Q`` (entries, k), row by row as :data:`_UPPER`, and ``v`` (dims, k), by the
-    adjugate (vectorised); NaN where a block is (nearly) singular, i.e. the point is
-    uncontrolled."""
-    if len(v) == 1:  # one observation per point (a vertical adjustment)
-        det = Q[0]
-        num = v[0] * v[0]
-        scale = np.abs(det)
-    elif len(v) == 2:
-        a, b, d = Q
-        x, y = v
-        det = a * d - b * b
-        num = d * x * x - 2 * b * x * y + a * y * y
-        scale = a * d
-    else:
-        a, b, c, d, e, f = Q
-        A, B, C = d * f - e * e, c * e - b * f, b * e - c * d
-        D, E, F = a * f - c * c, b * c - a * e, a * d - b * b
-        det = a * A + b * B + c * C
-        x, y, z = v
-        num = (A * x * x + D * y * y + F * z * z
-               + 2 * (B * x * y + C * x * z + E * y * z))
-        scale = a * d * f
-    with np.errstate(invalid="ignore", divide="ignore"):
-        ok = det > 1e-9 * np.abs(scale)
-        return np.where(ok, num / np.where(ok, det, 1.0), np.nan)
+def _quadratic_inverse(R: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``v_kᵀ R_k⁻¹ v_k`` for stacks of whitened symmetric 1x1, 2x2 or 3x3 blocks given by
+    their upper entries ``R`` (entries, k), row by row as :data:`_UPPER`, and ``v`` (dims,
+    k), solved by the blocks' ``L D Lᵀ`` factorisation (vectorised).
+
+    A whitened block ``Lᵀ Q_vv,k L`` has the redundancy of the point's directions for its
+    eigenvalues, one at most: where a pivot of ``D`` is not above :data:`TESTABLE` the
+    point is uncontrolled in some direction, and the result is NaN. Every term of the sum
+    ``Σ y_i² / D_i`` is positive, so the result is never negative."""
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        if len(v) == 1:  # one observation per point (a vertical adjustment)
+            pivots, y = [R[0]], [v[0]]
+        elif len(v) == 2:
+            a, b, d = R
+            x1, x2 = v
+            l21 = b / a
+            pivots, y = [a, d - l21 * b], [x1, x2 - l21 * x1]
+        else:
+            a, b, c, d, e, f = R
+            x1, x2, x3 = v
+            l21, l31 = b / a, c / a
+            d2 = d - l21 * b
+            l32 = (e - l21 * c) / d2
+            y2 = x2 - l21 * x1
+            pivots = [a, d2, f - l31 * c - l32 * l32 * d2]
+            y = [x1, y2, x3 - l31 * x1 - l32 * y2]
+        ok = np.logical_and.reduce([p > TESTABLE for p in pivots])
+        num = sum(yi * yi / np.where(ok, p, 1.0) for yi, p in zip(y, pivots))
+        return np.where(ok, num, np.nan)
 
 
 @overload
