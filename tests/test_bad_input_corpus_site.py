@@ -90,7 +90,17 @@ CASES = [
      "(--geoid GEOID)"),
     ("geoid-truncated", {**PAIR, "short.gtx": _gtx(50.0, 8.6)[:60]},
      SITE + ["--geoid", "{d}/short.gtx"], 2,
-     "short.gtx gives no geoid height at any of the 8 points (latitude 50.1142, longitude "
+     "short.gtx': the GTX grid is damaged or cut short (its header gives 4 x 4 values (104 "
+     "bytes), the file has 60 bytes); give the whole grid file (--geoid GEOID)"),
+    ("geoid-empty-grid", {**PAIR, "empty.gtx": _gtx(50.0, 8.6, rows=0)[:40]},
+     SITE + ["--geoid", "{d}/empty.gtx"], 2,
+     "empty.gtx': PROJ cannot read it as a geoid grid; give a GTX or GeoTIFF grid file"),
+    ("geoid-lacking-its-header", {**PAIR, "head.gtx": _gtx(50.0, 8.6)[:20]},
+     SITE + ["--geoid", "{d}/head.gtx"], 2,
+     "head.gtx': PROJ cannot read it as a geoid grid; give a GTX or GeoTIFF grid file"),
+    ("geoid-unreadable-values", {**PAIR, "nan.gtx": _gtx(50.0, 8.6)[:40] + b"\x7f\xc0\0\0" * 16},
+     SITE + ["--geoid", "{d}/nan.gtx"], 2,
+     "nan.gtx gives no geoid height at any of the 8 points (latitude 50.1142, longitude "
      "8.67495 for GCP1): it does not cover the site, or the file is damaged; give a grid that "
      "covers the site (--geoid GEOID)"),
     ("geoid-does-not-cover", {**PAIR, "far.gtx": _gtx(10.0, 20.0)},

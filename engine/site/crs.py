@@ -355,6 +355,8 @@ def geoid_grid(path: str) -> str:
         raise InputError(f"setting geoid is {path!r}: PROJ strings cannot hold a path with a "
                          "double quote; rename the file or its folder",
                          hint=(("geoid", None),))
+    if full.lower().endswith(".gtx"):
+        _check_gtx_size(full, path)
     try:
         with c_library_output_hidden():
             pyproj.Transformer.from_pipeline(geoid_step(full))
@@ -362,6 +364,27 @@ def geoid_grid(path: str) -> str:
         raise InputError(f"setting geoid is {path!r}: PROJ cannot read it as a geoid grid; "
                          "give a GTX or GeoTIFF grid file", hint=(("geoid", None),)) from None
     return full
+
+
+def _check_gtx_size(full: str, path: str) -> None:
+    """Refuse a GTX grid whose size is not its 40-byte header's rows times columns of
+    4-byte values (a file cut short, which PROJ reads as far as it goes)."""
+    import struct
+
+    size = os.path.getsize(full)
+    with open(full, "rb") as f:
+        head = f.read(40)
+    if len(head) < 40:
+        return  # not even a header: PROJ's refusal says it is no grid
+    rows, cols = struct.unpack(">2i", head[32:40])
+    if rows <= 0 or cols <= 0:
+        return  # no grid at all: PROJ's refusal says so
+    want = 40 + 4 * rows * cols
+    if want != size:
+        raise InputError(f"setting geoid is {path!r}: the GTX grid is damaged or cut short "
+                         f"(its header gives {rows} x {cols} values ({want:,} bytes), the file "
+                         f"has {size:,} bytes); give the whole grid file",
+                         hint=(("geoid", None),))
 
 
 def grid_sha256(path: str) -> str:
