@@ -99,6 +99,41 @@ def split_input(item: str) -> tuple[str, str | None]:
     return item, None
 
 
+POINT_SUFFIXES = (".csv", ".txt")  # a point file: one half of a pair
+
+
+def check_item(item: str) -> None:
+    """Refuse an input that is not a workbook or a pair ``MEASURED.csv,REFERENCE.csv``: a
+    pair with a side left blank, three or more files, a point file alone.
+
+    Raises
+    ------
+    InputError
+        Naming the input and what to give.
+
+    Examples
+    --------
+    >>> check_item("m.csv,")
+    Traceback (most recent call last):
+    ...
+    coordfit.engine.errors.InputError: m.csv,: the reference file is missing after the comma: ...
+    """
+    pair = "give a pair as MEASURED.csv,REFERENCE.csv (or a coordfit workbook)"
+    if "," in item:
+        parts = [p.strip() for p in item.split(",")]
+        if len(parts) > 2:
+            raise engine.InputError(f"{len(parts)} files separated by commas, but a job is "
+                                    f"one pair: {pair}", source=item)
+        for part, side in zip(parts, ("measured", "reference")):
+            if not part:
+                where = "before" if side == "measured" else "after"
+                raise engine.InputError(f"the {side} file is missing {where} the comma: {pair}",
+                                        source=item)
+    elif Path(item).suffix.lower() in POINT_SUFFIXES:
+        raise engine.InputError("a point file alone is half a job (its partner is missing): "
+                                f"{pair}", source=item)
+
+
 def default_settings(**overrides: object) -> dict:
     """The default settings, with ``overrides`` (None values ignored)."""
     settings = defaults()
@@ -399,6 +434,7 @@ def run_job_row(job: Job, *, settings: dict, force: bool) -> dict:
         row.update(status="skipped", exit_code=None, message=job.skip_reason)
         return row
     try:
+        check_item(job.item)
         if job.second is None:
             _, result, book = make_report(job.first, job.output, force=force)
         else:
