@@ -884,5 +884,19 @@ def _checked_covariance(ps: PointSet) -> NDArray[np.float64]:
                          "definite covariance matrix (each |sigma_xy| must be below "
                          "sigma_x sigma_y, and the three together consistent): check "
                          "sigma_xy, sigma_xz, sigma_yz", source=ps.label or None,
-                         row=ps.rows[i], column="sigma_xy")
+                         row=ps.rows[i], column=_offending_covariance(C[i]))
     return C
+
+
+def _offending_covariance(C: np.ndarray) -> str:
+    """The covariance column of the 3x3 ``C`` to blame: the first whose correlation is
+    not below 1 in size, else the largest correlation (the three together are
+    inconsistent)."""
+    sd = np.sqrt(np.abs(np.diag(C)))
+    correlation = {}
+    for key, (i, j) in COVARIANCES.items():
+        with np.errstate(invalid="ignore", divide="ignore"):
+            correlation[key] = abs(C[i, j]) / (sd[i] * sd[j])
+        if not np.isfinite(C[i, j]) or not correlation[key] < 1.0:
+            return key
+    return max(correlation, key=lambda k: np.nan_to_num(correlation[k]))
