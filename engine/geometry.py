@@ -145,6 +145,13 @@ def check_geometry(source: np.ndarray, weights: np.ndarray | None, spec: ModelSp
     n = len(source)
     warnings: list[str] = []
     _, centred = centre(source, weights)
+    plane = slice(0, 2) if spec.dims == 2 else slice(0, 3)
+    if n > 1 and spec.free_rotation_axes and np.abs(centred[:, plane]).max() <= (
+            RANK_RTOL * max(1.0, float(np.abs(source).max()))):
+        raise GeometryError(
+            f"the {n} common points all lie at the same place (their coordinates differ by no "
+            "more than rounding), so no rotation or scale can be determined: give points "
+            "spread over the site, or check the point tables")
     if spec.name == "affine":
         # rank of [X 1] = 1 + rank of the centred coordinates
         sv = spread_singular_values(centred, weights)
