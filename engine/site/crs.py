@@ -549,6 +549,37 @@ def check_geographic_range(ps: PointSet, lat_col: int, lat_first_order: bool) ->
                      source=ps.label or None, row=ps.rows[k], column=column)
 
 
+# a site calibration's points lie within this of their centre: a point beyond it is a
+# typing error (a longitude of 181 for -179 written 0..360, a sign) or another site's
+SITE_EXTENT_M = 500_000.0
+
+
+def check_one_site(ps: PointSet, crs: CRS) -> None:
+    """Refuse a measured table whose farthest point lies more than :data:`SITE_EXTENT_M`
+    from the centre of the others, naming it.
+
+    Raises
+    ------
+    InputError
+        Naming the row and the point.
+    """
+    if len(ps) < 2:
+        return
+    lat_col = 0 if lat_first(crs) else 1
+    lat, lon = ps.coords[:, lat_col], ps.coords[:, 1 - lat_col]
+    d = distances_m(lat, lon, *site_centre(lat, lon))
+    k = int(np.argmax(d))
+    if d[k] <= SITE_EXTENT_M:
+        return
+    others = np.arange(len(ps)) != k
+    lat0, lon0 = site_centre(lat[others], lon[others])
+    far = float(distances_m(lat[k:k + 1], lon[k:k + 1], lat0, lon0)[0])
+    raise InputError(f"point {ps.names[k]} lies {far / 1000.0:,.0f} km from the other points' "
+                     f"centre ({lat0:.5f}, {lon0:.5f}), farther than a site calibration "
+                     "spans: check its latitude and longitude (longitudes above 180 are read "
+                     "as 0..360)", source=ps.label or None, row=ps.rows[k])
+
+
 # a point this far from a calibration's area (and beyond many times its size) is not on
 # the site: latitude and longitude swapped, or another site's point
 FAR_FROM_SITE_M = 50_000.0

@@ -53,6 +53,7 @@ from . import vertical as vert
 from .crs import (
     Projection,
     check_geographic,
+    check_one_site,
     datum_change,
     distances_m,
     geoid_grid,
@@ -131,6 +132,7 @@ def fit_site(measured: PointSet, reference: PointSet, *, crs: str, projection: s
     geographic_crs = measured_crs(crs)
     measured = in_axis_order(measured, geographic_crs)
     check_geographic(measured, geographic_crs)
+    check_one_site(measured, geographic_crs)
     grid = geoid_grid(geoid) if geoid else None
     if pairing is None:
         pairing = site_pairs(measured, reference, crs=crs, projection=projection, match=match,
@@ -194,6 +196,7 @@ def site_pairs(measured: PointSet, reference: PointSet, *, crs: str, projection:
     geographic_crs = measured_crs(crs)
     measured = in_axis_order(measured, geographic_crs)
     check_geographic(measured, geographic_crs)
+    check_one_site(measured, geographic_crs)
     spec = ModelSpec.build("helmert2d", fixed_scale=fixed_scale, locked=locked)
     projected = _projected(measured, geographic_crs, projection, None,
                            _centre(measured.coords, geographic_crs))[0]
