@@ -140,6 +140,12 @@ def job_verdict(result: FitResult, settings: dict) -> JobVerdict:
             parts[part] = limit_text(limits[key])
             if not limits[key]["passed"]:
                 reasons.append(Reason(part, f"{PART_TITLES[part]}: {parts[part][6:]}"))
+    if v_tol is not None and _heights_not_adjusted(result):
+        parts["h_v_tolerance"] = ("FAIL: the vertical tolerance cannot be judged: vertical = "
+                                  "none adjusts no heights")
+        reasons.append(Reason("h_v_tolerance", "the vertical tolerance cannot be judged: "
+                              "vertical = none adjusts no heights, so no point has a dV; set "
+                              "vertical = shift or plane, or leave v_tolerance blank"))
     if check:
         reasons += _check_point_reasons(result, tolerance, h_tol, v_tol)
     notes = []
@@ -150,6 +156,11 @@ def job_verdict(result: FitResult, settings: dict) -> JobVerdict:
         notes.append(f"left out of the fit as outliers (outliers = exclude), now check points: "
                      f"{', '.join(excluded)}")
     return JobVerdict(parts, tuple(reasons), tuple(notes))
+
+
+def _heights_not_adjusted(result: FitResult) -> bool:
+    """A site calibration with vertical = none: its heights pass through unadjusted."""
+    return result.model == "site" and getattr(result, "vertical_fit", None) is None
 
 
 def outlier_reasons(result: FitResult) -> list:

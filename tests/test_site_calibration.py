@@ -384,7 +384,8 @@ def test_settings_reach_the_cli_and_go_together():
     data = json.loads(out)
     assert data["vertical"]["mode"] == "shift" and data["vertical"]["dof"] == 7
     assert data["horizontal"]["max_scale_ppm"]["passed"] is False  # 35 ppm > 30
-    assert data["vertical"]["max_slope_ppm"] is None  # a shift has no slope
+    # a shift has no slope: its limit is judged, and passes, at 0
+    assert data["vertical"]["max_slope_ppm"] == {"value": 0.0, "limit": 5.0, "passed": True}
     code, out, err = cli("fit", GNSS, GRID, *SITE, "--vertical", "none", "--json")
     data = json.loads(out)
     assert data["vertical"] == {"mode": "none", "note": "heights pass through unadjusted"}

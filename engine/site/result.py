@@ -136,8 +136,9 @@ class SiteResult(FitResult):
                     sum_sq=float(ds @ ds), values=values, std=std,
                     warnings=list(plane.warnings) + list(warnings), notes=notes)
         limits = {"scale": _limit(plane.values["ds_ppm"], max_scale_ppm),
-                  "slope": _limit(vfit.slope_ppm, max_slope_ppm)
-                  if vfit is not None and vfit.mode == "plane" else None}
+                  # a shift has no slope: its limit passes at 0
+                  "slope": _limit(vfit.slope_ppm if vfit.mode == "plane" else 0.0,
+                                  max_slope_ppm) if vfit is not None else None}
         return cls(**base, plane=plane, vertical_fit=vfit, limits=limits)
 
     # --- what the transform does to coordinates ---------------------------------------
