@@ -240,7 +240,7 @@ def _estimated(pairs: _Pairs, source, target, spec: ModelSpec, method: str,
         transform, w = solution.transform, solution.weights
         notes.append(GAUSS_HELMERT_NOTE if errors.source is not None else COVARIANCE_NOTE)
 
-    warnings += _scale_unit_warning(transform, spec)
+    warnings += scale_unit_warnings(transform, spec)
     sigma0_apriori = tests.sigma0_apriori
     if sigma0_apriori is None and w is not None and all(
             ps.from_sigmas for ps in (source, target) if ps.weights is not None):
@@ -523,7 +523,7 @@ def _unit_warnings(P, Q, w, spec: ModelSpec) -> list[str]:
             "the similarity model"]
 
 
-def _scale_unit_warning(transform, spec: ModelSpec) -> list[str]:
+def scale_unit_warnings(transform, spec: ModelSpec) -> list[str]:
     """Warn when an estimated scale is a ratio of units (0.001: measured in mm, reference in
     m): the scale then stands for a unit mix-up, not for the instrument or the datum."""
     if not spec.estimates_scale and spec.name != "affine":

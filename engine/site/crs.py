@@ -240,6 +240,12 @@ def projection_of(text: str, measured: CRS, *, centre: tuple) -> Projection:
         raise InputError(f"setting projection is {text!r} ({crs.name}): it is not a projected "
                          "CRS; give one such as EPSG:25832 (ETRS89 / UTM zone 32N), or local",
                          hint=(("projection", "local"),))
+    unit = crs.axis_info[0].unit_name if crs.axis_info else "metre"
+    if crs.axis_info and abs(crs.axis_info[0].unit_conversion_factor - 1.0) > 1e-12:
+        raise InputError(f"setting projection is {text!r} ({crs.name}): its grid is in "
+                         f"{unit}, but the site calibration's projection works in metres: give "
+                         "the metre variant of the projection (e.g. the same zone in metres), "
+                         "or local, and a grid in metres", hint=(("projection", "local"),))
     geodetic = crs.geodetic_crs
     to_grid = pyproj.Transformer.from_crs(geodetic, crs, always_xy=True)
     steps = _steps(to_grid.definition)

@@ -35,7 +35,7 @@ import numpy as np
 
 from ..checkpoints import check_points
 from ..errors import GeometryError, InputError
-from ..fit import fit
+from ..fit import fit, scale_unit_warnings
 from ..matching import Pairing, find_pairs
 from ..models import ModelSpec
 from ..points import PointSet
@@ -211,7 +211,12 @@ PLAUSIBLE_SCALE_PPM = 1000.0
 
 
 def _implausible_scale(plane: FitResult) -> list[str]:
-    """A warning when the horizontal scale is implausible for a site calibration."""
+    """A warning when the horizontal scale is implausible for a site calibration. The
+    plane fit's own advice for a scale near a unit ratio (give each table its unit) is
+    taken out: a site's tables have no unit setting, so this warning says what to check."""
+    for generic in scale_unit_warnings(plane.transform, plane.spec):
+        if generic in plane.warnings:
+            plane.warnings.remove(generic)
     ds = plane.values.get("ds_ppm")
     if ds is None or not np.isfinite(ds) or abs(ds) <= PLAUSIBLE_SCALE_PPM:
         return []
