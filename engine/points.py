@@ -68,6 +68,8 @@ PER_AXIS = ("sigma_x", "sigma_y", "sigma_z")
 # the titles of x and y that make them latitude and longitude (``PointSet.lat_lon_titled``)
 LATITUDE_TITLES = frozenset({"lat", "latitude"})
 LONGITUDE_TITLES = frozenset({"lon", "long", "longitude"})
+# the units a latitude or longitude column may be titled in (``Lat [deg]``)
+ANGLE_UNITS = frozenset({"deg", "degree", "degrees", "°", "dd"})
 # the titles of x and y that make them grid easting and northing (``PointSet.grid_titled``)
 EASTING_TITLES = frozenset({"e", "east", "easting"})
 NORTHING_TITLES = frozenset({"n", "north", "northing"})
@@ -514,7 +516,15 @@ def header_key(title: object) -> str | None:
         return key if inside.replace(" ", "") in ("y/n", "yes/no") else None
     if key in COVARIANCES:  # units squared; a plain length unit is refused when read
         return key if _is_unit(_squared_base(inside) or inside) else None
+    if _is_angle(key, text, inside):
+        return key
     return key if key in UNIT_COLUMNS and _is_unit(inside) else None
+
+
+def _is_angle(key: str, text: str, inside: str | None) -> bool:
+    """Whether a title is a latitude or longitude in degrees (``Lat [deg]``)."""
+    return (key in ("x", "y") and text in LATITUDE_TITLES | LONGITUDE_TITLES
+            and inside in ANGLE_UNITS)
 
 
 def _squared_base(text: str) -> str | None:
@@ -544,7 +554,10 @@ def _title_units(titles, columns: dict, unit, label, row, notes) -> tuple[float,
     a unit is in the sigmas' unit squared. Titles of columns not read are added to
     ``notes``."""
     def stated(key):
-        return unit_name(_title_parts(titles[columns[key]])[1]) if key in columns else None
+        if key not in columns:
+            return None
+        text, inside = _title_parts(titles[columns[key]])
+        return None if _is_angle(key, text, inside) else unit_name(inside)
 
     coordinate_units = {u for u in map(stated, AXES) if u}
     if len(coordinate_units) > 1:
@@ -558,6 +571,8 @@ def _title_units(titles, columns: dict, unit, label, row, notes) -> tuple[float,
                          f"table's unit is set to {table_unit}: correct the titles or the "
                          "unit setting", source=label or None, row=row)
     table_unit = table_unit or coordinate_unit
+    if table_unit is None and _titled(titles, columns, LATITUDE_TITLES, LONGITUDE_TITLES):
+        table_unit = "m"  # latitude, longitude and height: the heights and sigmas in metres
     sigma_units = {(k, u) for k in ("sigma", *PER_AXIS) if (u := stated(k))}
     if len({u for _, u in sigma_units}) > 1:
         raise InputError("the sigma columns are titled in different units: give them in one",

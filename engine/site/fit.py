@@ -302,9 +302,17 @@ def _projected(measured: PointSet, crs: CRS, projection: str, grid: str | None,
         # ones may count (the heights belong to the vertical adjustment)
         weights = weights.copy()
         weights[:, 2] = 2.0 / (1.0 / weights[:, 0] + 1.0 / weights[:, 1])
+    covariance = None
+    if measured.covariance is not None and weights is not None and weights.ndim == 2:
+        # north and east (the covariance's latitude and longitude, metres) as easting,
+        # northing; the height's row stands apart, as its weight above
+        order = [1, 0, 2] if lat_first(crs) else [0, 1, 2]
+        covariance = measured.covariance[:, order][:, :, order].copy()
+        covariance[:, 2, :2] = covariance[:, :2, 2] = 0.0
+        covariance[:, 2, 2] = 1.0 / weights[:, 2]
     ps = PointSet(names=measured.names, coords=np.column_stack([en, lonlat[:, 2]]),
                   weights=weights, label=measured.label, rows=measured.rows,
-                  from_sigmas=measured.from_sigmas)
+                  from_sigmas=measured.from_sigmas, covariance=covariance)
     warnings = [change.warning] if change.warning else []
     outside = proj.outside(lonlat_given[:, 0], lonlat_given[:, 1])
     if outside.any():
