@@ -494,3 +494,29 @@ def test_elevations_in_another_unit_than_the_heights_are_warned_of(tmp_path, fac
 def test_elevations_in_the_heights_unit_give_no_unit_warning(tmp_path):
     code, out, err = run_case(tmp_path, _munich(), MUNICH + ["EPSG:25832"])
     assert code == 0 and not any("elevations follow" in w for w in json.loads(out)["warnings"])
+
+
+def test_a_calibration_with_a_geoid_path_with_spaces_applies_from_its_file(tmp_path):
+    folder = tmp_path / "my grids"
+    folder.mkdir()
+    (folder / "geoid.gtx").write_bytes(_gtx(47.5))
+    d = _json(tmp_path, _example_site_files(), SITE_GEOID + ["{d}/my grids/geoid.gtx"])
+    (tmp_path / "site.json").write_text(json.dumps(d))
+    code, out, err = run_case(tmp_path, {}, ["apply", "{d}/gnss.csv", "--params",
+                                             "{d}/site.json", "--json"],
+                              inputs=["gnss.csv", "site.json"])
+    assert code == 0, err
+    got = np.array([[r["x"], r["y"], r["z"]] for r in json.loads(out)["applied"]])
+    grid = np.array([[r["x"], r["y"], r["z"]] for r in _grid_rows()])
+    res = np.array([[r["dx"], r["dy"], r["dz"]] for r in d["residuals"]])
+    np.testing.assert_allclose(grid - got, res, rtol=0, atol=1e-6)
+
+
+def test_a_geoid_path_with_a_double_quote_is_refused(tmp_path):
+    folder = tmp_path / 'say "geoid"'
+    folder.mkdir()
+    (folder / "g.gtx").write_bytes(_gtx(47.5))
+    code, _, err = run_case(tmp_path, _example_site_files(), SITE_GEOID + [str(folder / "g.gtx")])
+    assert code == 2
+    assert ("PROJ strings cannot hold a path with a double quote; rename the file or its "
+            "folder") in err

@@ -111,3 +111,23 @@ def test_a_site_check_point_in_one_table_only_is_listed_as_unmatched(tmp_path):
                                                 "site", "--measured-crs", "EPSG:4937", "--json"])
     assert code == 0, err
     assert json.loads(out)["unmatched_source"] == ["GCP99"]
+
+
+def test_a_site_job_whose_grid_is_all_check_points_says_so(tmp_path):
+    files = {"gnss.csv": GNSS, "grid.csv": with_use(GRID, "N")}
+    code, _, err = run_case(tmp_path, files, ["fit", "{d}/gnss.csv", "{d}/grid.csv", "--model",
+                                              "site", "--measured-crs", "EPSG:4937"])
+    assert code == 2 and f"coordfit: error: grid.csv: {ALL_N}" in err
+
+
+def test_the_site_engine_refuses_a_table_without_points():
+    from coordfit.engine.errors import InputError
+    from coordfit.engine.points import PointSet
+    from coordfit.engine.site import fit_site
+
+    g = PointSet.from_rows([["Name", "Lat", "Lon", "h"], ["a", 50.0, 8.0, 1.0],
+                            ["b", 50.01, 8.0, 1.0], ["c", 50.0, 8.01, 1.0]], label="g")
+    with pytest.raises(InputError) as info:
+        fit_site(g.subset([]), g, crs="EPSG:4937")
+    assert str(info.value) == ("g: the table has no point to fit: give points, or mark the "
+                               "points to fit Use = Y")
