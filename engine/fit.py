@@ -523,7 +523,7 @@ def _unit_warnings(P, Q, w, spec: ModelSpec) -> list[str]:
             "the similarity model"]
 
 
-def scale_unit_warnings(transform, spec: ModelSpec) -> list[str]:
+def scale_unit_warnings(transform: Transform, spec: ModelSpec) -> list[str]:
     """Warn when an estimated scale is a ratio of units (0.001: measured in mm, reference in
     m): the scale then stands for a unit mix-up, not for the instrument or the datum."""
     if not spec.estimates_scale and spec.name != "affine":

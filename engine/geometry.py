@@ -145,8 +145,8 @@ def check_geometry(source: np.ndarray, weights: np.ndarray | None, spec: ModelSp
     n = len(source)
     warnings: list[str] = []
     _, centred = centre(source, weights)
-    plane = slice(0, 2) if spec.dims == 2 else slice(0, 3)
-    if n > 1 and spec.free_rotation_axes and np.abs(centred[:, plane]).max() <= (
+    fitted = slice(0, 2) if spec.dims == 2 else slice(0, 3)
+    if n > 1 and spec.free_rotation_axes and np.abs(centred[:, fitted]).max() <= (
             RANK_RTOL * max(1.0, float(np.abs(source).max()))):
         raise GeometryError(
             f"the {n} common points all lie at the same place (their coordinates differ by no "

@@ -265,7 +265,7 @@ def _check_views(data: dict, transform: Transform, model: str) -> None:
 def _exported_views(data: dict, transform: Transform, convention: str) -> dict:
     """The views for other software (``matrix_4x4``, ``inverse``, ``proj_string``) that
     the file holds, each paired with what the counting block gives."""
-    units = data.get("units") if isinstance(data.get("units"), dict) else {}
+    units: dict = data["units"] if isinstance(data.get("units"), dict) else {}
     f = factor(units.get("measured"), units.get("reference"))
     views: dict = {}
     if data.get("matrix_4x4") is not None:
@@ -308,7 +308,7 @@ def _same_proj(got: object, want: str) -> dict:
     expected = want.split()
     if len(tokens) != len(expected):
         return {"steps": (len(tokens), float(len(expected)))}
-    pairs = {}
+    pairs: dict = {}
     for k, (a, b) in enumerate(zip(tokens, expected)):
         key_a, _, value_a = a.partition("=")
         key_b, _, value_b = b.partition("=")

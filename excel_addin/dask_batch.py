@@ -322,7 +322,7 @@ def _replace_lost_tracker() -> None:
         return
     with _stderr_to_null(), warnings.catch_warnings():
         warnings.simplefilter("ignore")  # "resource_tracker: process died unexpectedly"
-        tracker.ensure_running()
+        tracker.ensure_running()  # type: ignore[union-attr]  # alive() exists: so does it
 
 
 @contextlib.contextmanager

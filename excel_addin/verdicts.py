@@ -125,14 +125,16 @@ def job_verdict(result: FitResult, settings: dict) -> JobVerdict:
     tolerance = settings.get("tolerance")
     if tolerance is not None:
         parts["tolerance"] = tolerance_verdict(result, tolerance, check=check)
-        reasons += _point_reasons("tolerance", *_beyond_tolerance(result, tolerance),
+        names, values = _beyond_tolerance(result, tolerance)
+        reasons += _point_reasons("tolerance", names, values,
                                   f"dS above the tolerance {tolerance:g}")
     h_tol, v_tol = settings.get("h_tolerance"), settings.get("v_tolerance")
     if h_tol is not None or v_tol is not None:
         parts["h_v_tolerance"] = hv_verdict(result, h_tol, v_tol, check=check)
         bound = " / ".join(f"{name} {value:g}" for name, value in (("dH", h_tol), ("|dV|", v_tol))
                            if value is not None)
-        reasons += _point_reasons("h_v_tolerance", *_beyond_hv(result, h_tol, v_tol),
+        names, values = _beyond_hv(result, h_tol, v_tol)
+        reasons += _point_reasons("h_v_tolerance", names, values,
                                   f"above the H / V tolerance ({bound})")
     limits = getattr(result, "limits", None) or {}
     for key, part in (("scale", "scale_limit"), ("slope", "slope_limit")):
@@ -171,7 +173,7 @@ def outlier_reasons(result: FitResult) -> list:
         return []
     vertical = getattr(result, "vertical_fit", None)
     shown = []
-    for k in np.flatnonzero(flags):
+    for k in map(int, np.flatnonzero(flags)):
         name = result.target_names[k]
         if vertical is not None and vertical.outliers[k] and not _flagged_in_plane(result, k):
             test = _test_text(vertical.point_statistic, vertical.point_test_critical, k,

@@ -255,7 +255,8 @@ def projection_of(text: str, measured: CRS, *, centre: tuple) -> Projection:
                          "CRS, or local", hint=(("projection", "local"),))
     area = crs.area_of_use
     return Projection(text.strip(), tuple(steps[1:]), geodetic.to_3d(), crs.name,  # type: ignore[union-attr]  # a projected CRS has one
-                      None if area is None else tuple(float(b) for b in area.bounds))
+                      None if area is None else (float(area.west), float(area.south),
+                                                 float(area.east), float(area.north)))
 
 
 def _steps(definition: str) -> list:

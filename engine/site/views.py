@@ -192,8 +192,15 @@ def _check_blocks(data: dict, h: dict, v: dict, refuse: _Refusal) -> None:
                         None if h.get("rotation_deg") is None else -3600.0 * h["rotation_deg"]))
     for block, key, got, want in derived:
         # a derived number keeps 1e-9 of its source's digits
-        if want is None or not np.isclose(float(got), want, rtol=1e-7, atol=1e-6):
+        if want is None or not _near(got, want):
             raise refuse.view(block, key)
+
+
+def _near(got: object, want: float) -> bool:
+    try:
+        return bool(np.isclose(float(got), want, rtol=1e-7, atol=1e-6))  # type: ignore[arg-type]  # a wrong type is refused below
+    except (TypeError, ValueError):
+        return False
 
 
 def _check_units(data: dict) -> None:

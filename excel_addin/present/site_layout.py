@@ -72,10 +72,12 @@ def summary_rows(result: FitResult, units: str) -> list:
     def unit(u):
         return units if u == "unit" else u
 
+    geoid_rows: list[list[object]] = ([["Geoid SHA-256", T.geoid_sha256]] if T.geoid_sha256
+                                      else [])
     rows: list[list[object]] = [
         [], ["Site calibration", f"measured {T.crs.name}", f"projection {T.projection.name}"],
             ["Geoid", T.geoid or "none (heights are ellipsoidal)"],
-            *([["Geoid SHA-256", T.geoid_sha256]] if T.geoid_sha256 else []), [],
+            *geoid_rows, [],
             ["Horizontal adjustment", "plane Helmert, projected points to the grid"],
             ["Parameter", "Value", "Std dev", "Unit"]]
     rows += [[title, clean(h[key]), clean(h["std"].get(key)), unit(u)]
