@@ -23,6 +23,31 @@ MODELS = ("rigid", "similarity", "affine", "translation", "helmert2d", "site")
 # its horizontal adjustment is a helmert2d, its vertical one has a spec of its own
 SITE = "site"
 LOCKABLE = ("tx", "ty", "tz", "rx", "ry", "rz")
+# the omega-phi-kappa names of the rotations every output shows: locked two at a time
+# (as rotations are), either set of names leaves the same single-axis rotation
+LOCK_ALIASES = {"omega": "rx", "phi": "ry", "kappa": "rz"}
+
+
+def lock_names(items: Iterable[str]) -> tuple:
+    """The parameters to lock, in order and once each, omega, phi and kappa read as rx,
+    ry and rz.
+
+    Raises
+    ------
+    InputError
+        A name that cannot be locked.
+
+    Examples
+    --------
+    >>> lock_names(["Omega", " phi", "tz", "rx"])
+    ('rx', 'ry', 'tz')
+    """
+    names = [p.strip().lower() for p in items if p.strip()]
+    bad = [p for p in names if p not in LOCKABLE and p not in LOCK_ALIASES]
+    if bad:
+        raise InputError(f"cannot lock {', '.join(map(repr, bad))}: lockable parameters are "
+                         f"{', '.join(LOCKABLE)} (or omega, phi, kappa for rx, ry, rz)")
+    return tuple(dict.fromkeys(LOCK_ALIASES.get(p, p) for p in names))
 
 _BASE_PARAMETERS = {
     "translation": ("tx", "ty", "tz"),
@@ -67,11 +92,7 @@ class ModelSpec:
             raise InputError("the site model calibrates geographic points onto a grid: give "
                              "the measured points' CRS (setting measured_crs)",
                              hint=(("measured_crs", "EPSG:4937"),))
-        locked = tuple(dict.fromkeys(p.strip().lower() for p in locked if p.strip()))
-        for p in locked:
-            if p not in LOCKABLE:
-                raise InputError(f"cannot lock {p!r}: lockable parameters are "
-                                 f"{', '.join(LOCKABLE)}")
+        locked = lock_names(locked)
         if name in ("affine", "translation") and any(p.startswith("r") for p in locked):
             raise InputError(f"the {name} model has no rotation angles to lock")
         if name == "affine" and locked:

@@ -29,7 +29,7 @@ from typing import Any, TypeVar
 from coordfit import engine
 from coordfit.engine.errors import InputError
 from coordfit.engine.limits import FIT_RANGES, NUMBER_RANGE, PROBABILITY_RANGE
-from coordfit.engine.models import LOCKABLE
+from coordfit.engine.models import LOCK_ALIASES, LOCKABLE, lock_names
 from coordfit.engine.points import number_text
 from coordfit.engine.rotations import CONVENTIONS
 from coordfit.engine.units import UNIT_NAMES, factor
@@ -236,11 +236,14 @@ def _pairs(setting, value):
 
 def _params(setting, value):
     items = value if isinstance(value, (list, tuple)) else str(value).split(",")
-    names = tuple(dict.fromkeys(str(p).strip().lower() for p in items if str(p).strip()))
-    bad = [p for p in names if p not in LOCKABLE]
-    if bad:
-        raise _Invalid(f"{', '.join(bad)} cannot be locked: choose from {', '.join(LOCKABLE)}")
-    return names
+    names = [str(p) for p in items]
+    try:
+        return lock_names(names)
+    except InputError:
+        bad = [p.strip().lower() for p in names if p.strip()
+               and p.strip().lower() not in (*LOCKABLE, *LOCK_ALIASES)]
+        raise _Invalid(f"{', '.join(bad)} cannot be locked: choose from {', '.join(LOCKABLE)} "
+                       "(or omega, phi, kappa for rx, ry, rz)") from None
 
 
 _PARSERS = {"choice": _choice, "number": _number, "probability": _probability,
