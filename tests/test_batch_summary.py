@@ -1,9 +1,11 @@
 """The batch summary is a report of its own: the report's header style, fitted widths,
 print titles, the job's page header and footer, and one row per input with its model,
-points, check points, RMS, largest dS, outliers, warnings and verdict."""
+points, check points, RMS, largest dS, outliers, warnings, verdict, and RMS and largest
+dH and dV."""
 import csv
 import datetime
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,8 +17,11 @@ from coordfit.excel_addin.frontends.cli import main
 
 COLUMNS = ["input", "status", "exit_code", "verdict", "n_common", "rms", "max_ds",
            "max_ds_point", "report", "message", "model", "n_check", "outliers", "warnings",
-           "reason"]
+           "reason", "rms_dh", "rms_dv", "max_dh", "max_dv"]
+LENGTHS = ["rms", "max_ds", "rms_dh", "rms_dv", "max_dh", "max_dv"]
 TOLERANCE = 0.01
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+SITE_OPTIONS = ["--model", "site", "--measured-crs", "EPSG:4937", "--projection", "EPSG:25832"]
 
 
 def _points(rng, n):
@@ -42,11 +47,25 @@ def feet_pair(rng):
             _text(pts))
 
 
-def fit_json(tmp_path, m, r):
+def fit_json(tmp_path, m, r, options=("--model", "similarity")):
     result = CliRunner().invoke(main, ["fit", str(tmp_path / m), str(tmp_path / r), "--json",
-                                       "--model", "similarity"])
+                                       *options])
     assert result.exit_code == 0, result.stderr
     return json.loads(result.stdout)
+
+
+def dh_dv(fit):
+    """rms_dh, rms_dv, max_dh, max_dv of a fit's JSON residuals (dV: its dZ)."""
+    dx, dy, dz = (np.array([r[k] for r in fit["residuals"]], dtype=float)
+                  for k in ("dx", "dy", "dz"))
+    dh = np.hypot(dx, dy)
+    return {"rms_dh": np.sqrt(np.mean(dh ** 2)), "rms_dv": np.sqrt(np.mean(dz ** 2)),
+            "max_dh": dh.max(), "max_dv": np.abs(dz).max()}
+
+
+def sheet_rows(path):
+    ws = load_workbook(path)["Summary"]
+    return [dict(zip(COLUMNS, r)) for r in ws.iter_rows(min_row=2, values_only=True)]
 
 
 @pytest.fixture
@@ -80,7 +99,7 @@ def test_summary_is_styled_and_printed_as_a_report(batch):
     assert {c.fill.fgColor.rgb for c in header} == {"00DDEBF7"}
     assert ws.freeze_panes == "A2"
     assert ws.print_title_rows == "$1:$1"  # the header row on every printed page
-    assert ws.print_area == "'Summary'!$A$1:$O$5"  # long text past the table is not printed
+    assert ws.print_area == "'Summary'!$A$1:$S$5"  # long text past the table is not printed
     assert ws.page_setup.fitToWidth == 1 and ws.page_setup.orientation == "landscape"
     today = datetime.date.today().isoformat()
     assert (ws.oddHeader.left.text, ws.oddHeader.center.text, ws.oddHeader.right.text) == (
@@ -96,9 +115,60 @@ def test_summary_is_styled_and_printed_as_a_report(batch):
             value = row[0].value
             if isinstance(value, str) and len(value) <= 20:
                 assert width >= len(value), (name, value)
-    rms = COLUMNS.index("rms")
-    assert all(row[rms].number_format == "0.0000" for row in ws.iter_rows(min_row=2)
-               if row[rms].value is not None)
+    for name in LENGTHS:
+        k = COLUMNS.index(name)
+        assert all(row[k].number_format == "0.0000" for row in ws.iter_rows(min_row=2)
+                   if row[k].value is not None), name
+
+
+def test_site_job_gives_rms_and_largest_dh_and_dv(tmp_path):
+    gnss, grid = EXAMPLES / "site_gnss.csv", EXAMPLES / "site_grid.csv"
+    out = CliRunner().invoke(main, ["batch", "-o", str(tmp_path / "site"), f"{gnss},{grid}",
+                                    *SITE_OPTIONS, "--jobs", "1"])
+    assert out.exit_code == 0, out.output
+    (row,) = sheet_rows(tmp_path / "site" / "summary.xlsx")
+    fit = fit_json(EXAMPLES, "site_gnss.csv", "site_grid.csv", SITE_OPTIONS)
+    expected = dh_dv(fit)  # dZ of a site's residuals is its vertical adjustment's dV
+    assert row["model"] == "site" and len(fit["residuals"]) == row["n_common"] == 8
+    for name, value in expected.items():
+        assert row[name] == pytest.approx(value, rel=1e-12), name
+    assert row["rms_dh"] == pytest.approx(fit["horizontal"]["rms_dH"], rel=1e-12)
+    assert row["rms_dv"] == pytest.approx(fit["vertical"]["rms_dV"], rel=1e-12)
+    assert row["max_dh"] == pytest.approx(max(r["dH"] for r in fit["residuals"]), rel=1e-12)
+    with open(tmp_path / "site" / "summary.csv", newline="", encoding="utf-8") as fh:
+        (text_row,) = list(csv.DictReader(fh))
+    for name in expected:
+        assert float(text_row[name]) == pytest.approx(row[name], rel=1e-15)
+
+    # heights passed through: no dV to summarise
+    out = CliRunner().invoke(main, ["batch", "-o", str(tmp_path / "flat"), f"{gnss},{grid}",
+                                    *SITE_OPTIONS, "--vertical", "none", "--jobs", "1"])
+    assert out.exit_code == 0, out.output
+    (row,) = sheet_rows(tmp_path / "flat" / "summary.xlsx")
+    assert row["rms_dh"] == pytest.approx(expected["rms_dh"], rel=1e-9)
+    assert (row["rms_dv"], row["max_dv"]) == (None, None)
+
+
+def test_3d_and_plane_jobs_give_dh_and_dv_where_they_mean_something(batch, tmp_path):
+    row = next(r for r in sheet_rows(batch / "out" / "summary.xlsx")
+               if r["input"].startswith(str(batch / "m12.csv")))
+    for name, value in dh_dv(fit_json(batch, "m12.csv", "r12.csv")).items():
+        assert row[name] == pytest.approx(value, rel=1e-12), name
+
+    m, r = EXAMPLES / "seed1_measured.csv", EXAMPLES / "seed1_reference.csv"
+    out = CliRunner().invoke(main, ["batch", "-o", str(tmp_path / "plane"), f"{m},{r}",
+                                    "--model", "helmert2d", "--jobs", "1"])
+    assert out.exit_code == 0, out.output
+    (row,) = sheet_rows(tmp_path / "plane" / "summary.xlsx")
+    fit = fit_json(EXAMPLES, m.name, r.name, ("--model", "helmert2d"))
+    expected = dh_dv(fit)
+    assert (row["rms_dh"], row["max_dh"]) == (
+        pytest.approx(expected["rms_dh"], rel=1e-12), pytest.approx(expected["max_dh"],
+                                                                    rel=1e-12))
+    assert (row["rms_dv"], row["max_dv"]) == (None, None)
+    with open(tmp_path / "plane" / "summary.csv", newline="", encoding="utf-8") as fh:
+        (text_row,) = list(csv.DictReader(fh))
+    assert (text_row["rms_dv"], text_row["max_dv"]) == ("", "")
 
 
 def test_summary_rows_give_each_inputs_fit(batch):

@@ -18,8 +18,9 @@ from __future__ import annotations
 
 import datetime
 import signal
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, cast
 
+import numpy as np
 from openpyxl.utils import get_column_letter
 
 from coordfit.excel_addin.present.layout import page_header
@@ -27,14 +28,16 @@ from coordfit.excel_addin.present.sheet import SheetLayout
 
 if TYPE_CHECKING:
     from coordfit.engine.result import FitResult
+    from coordfit.engine.site.result import SiteResult
     from coordfit.excel_addin.batch import Job
 
 # the first ten columns keep the places they have always had (scripts read them by
 # position); the columns added later follow
 SUMMARY_COLUMNS = ("input", "status", "exit_code", "verdict", "n_common", "rms", "max_ds",
                    "max_ds_point", "report", "message", "model", "n_check", "outliers",
-                   "warnings", "reason")
-LENGTH_FORMAT = "0.0000"  # rms and max dS, in the units of each input
+                   "warnings", "reason", "rms_dh", "rms_dv", "max_dh", "max_dv")
+LENGTH_FORMAT = "0.0000"  # lengths (rms, max dS, dH and dV), in the units of each input
+LENGTH_COLUMNS = ("rms", "max_ds", "rms_dh", "rms_dv", "max_dh", "max_dv")
 TEXT_WIDTHS = {"input": 30, "report": 30, "message": 48, "warnings": 48, "outliers": 20,
                "reason": 40}
 
@@ -60,7 +63,7 @@ def summary_layout(rows: list, settings: dict, *, n_inputs: int,
         rows=[list(SUMMARY_COLUMNS)] + [[row.get(name) for name in SUMMARY_COLUMNS]
                                         for row in rows],
         header_rows=(1,),
-        formats={column["rms"]: LENGTH_FORMAT, column["max_ds"]: LENGTH_FORMAT},
+        formats={column[name]: LENGTH_FORMAT for name in LENGTH_COLUMNS},
         widths={column[name]: width for name, width in TEXT_WIDTHS.items()},
         freeze="A2",
         # the table alone: a long warning running on past the last column would
@@ -72,10 +75,41 @@ def summary_layout(rows: list, settings: dict, *, n_inputs: int,
 
 def fit_columns(result: FitResult) -> dict:
     """The summary's columns that come from one input's fit: model, check points,
-    outliers (their names) and warnings."""
+    outliers (their names), warnings, and the RMS and largest of dH and dV
+    (:func:`dh_dv_columns`)."""
     flagged = [name for name, out in zip(result.target_names, result.outliers) if out]
     return {"model": result.model, "n_check": len(result.check),
-            "outliers": ", ".join(flagged), "warnings": "; ".join(result.warnings)}
+            "outliers": ", ".join(flagged), "warnings": "; ".join(result.warnings),
+            **dh_dv_columns(result)}
+
+
+def dh_dv_columns(result: FitResult) -> dict:
+    """``rms_dh``, ``rms_dv``, ``max_dh`` and ``max_dv`` of a fit's used points.
+
+    dH is the horizontal residual ``hypot(dX, dY)`` (a site calibration's from its
+    horizontal adjustment; ``rms_dh`` is the result's ``rms_axes["h"]``), dV the
+    vertical one: the residuals of a site calibration's vertical adjustment, dZ of a 3D
+    model. With no vertical (helmert2d, a site with ``vertical = none``) ``rms_dv`` and
+    ``max_dv`` are None, as are all four without points.
+    """
+    dv: np.ndarray | None
+    if result.model == "site":
+        vertical = cast("SiteResult", result).vertical_fit
+        dv = None if vertical is None else np.asarray(vertical.residuals, dtype=float)
+    else:
+        dv = result.residuals[:, 2] if result.spec.dims == 3 else None
+    dh = np.asarray(result.dh, dtype=float)
+    return {"rms_dh": result.rms_axes["h"] if len(dh) else None, "max_dh": _largest(dh),
+            "rms_dv": None if dv is None else _rms(dv),
+            "max_dv": None if dv is None else _largest(dv)}
+
+
+def _rms(values: np.ndarray) -> float | None:
+    return float(np.sqrt(np.mean(values ** 2))) if len(values) else None
+
+
+def _largest(values: np.ndarray) -> float | None:
+    return float(np.max(np.abs(values))) if len(values) else None
 
 
 def blank_row(job: Job) -> dict:
