@@ -466,8 +466,11 @@ def write_summary(rows: list[dict], plan: BatchPlan, settings: dict | None = Non
                   ) -> tuple[Path, Path]:
     """``summary.xlsx`` and ``summary.csv`` of the batch (planned, so allowed to be
     written), both or neither. The workbook is a report sheet of its own (see
-    :mod:`coordfit.excel_addin.present.summary_layout`), headed by the job of ``settings``."""
-    sheet = summary_layout(rows, settings or {}, n_inputs=len(rows))
+    :mod:`coordfit.excel_addin.present.summary_layout`), headed by the job of ``settings``,
+    each report's cell a link to the report relative to the summary; the CSV gives the
+    report's path as the row has it."""
+    sheet = summary_layout(rows, settings or {}, n_inputs=len(rows),
+                           folder=plan.summary_xlsx.parent)
     files: dict[Path | str, bytes] = {}
     with writing_to(plan.summary_xlsx):
         save_rendered([sheet], lambda wb: files.update(

@@ -1,11 +1,13 @@
 """The batch summary is a report of its own: the report's header style, fitted widths,
 print titles, the job's page header and footer, and one row per input with its model,
-points, check points, RMS, largest dS, outliers, warnings, verdict, and RMS and largest
-dH and dV."""
+points, check points, RMS, largest dS, outliers, warnings, verdict, RMS and largest dH
+and dV, and a link to its report."""
 import csv
 import datetime
 import json
+import os
 from pathlib import Path
+from urllib.parse import unquote
 
 import numpy as np
 import pytest
@@ -13,6 +15,7 @@ from click.testing import CliRunner
 from openpyxl import load_workbook
 from test_bad_input_corpus import run_case, setting, template
 
+from coordfit.excel_addin.batch import BatchPlan, write_summary
 from coordfit.excel_addin.frontends.cli import main
 
 COLUMNS = ["input", "status", "exit_code", "verdict", "n_common", "rms", "max_ds",
@@ -119,6 +122,49 @@ def test_summary_is_styled_and_printed_as_a_report(batch):
         k = COLUMNS.index(name)
         assert all(row[k].number_format == "0.0000" for row in ws.iter_rows(min_row=2)
                    if row[k].value is not None), name
+
+
+def test_each_report_cell_links_to_its_report(batch):
+    folder = batch / "out"
+    ws = load_workbook(folder / "summary.xlsx")["Summary"]
+    with open(folder / "summary.csv", newline="", encoding="utf-8") as fh:
+        table = list(csv.DictReader(fh))
+    report = COLUMNS.index("report")
+    linked = 0
+    for row, text_row in zip(ws.iter_rows(min_row=2), table):
+        cell = row[report]
+        assert text_row["report"] == (cell.value or "")  # the CSV: the plain path
+        if not cell.value:  # bad.csv: no report, no link
+            assert cell.hyperlink is None and text_row["status"] == "error"
+            continue
+        target = cell.hyperlink.target
+        assert not os.path.isabs(target) and ":" not in target  # relative, no file: URL
+        assert target == Path(cell.value).name  # the reports are beside the summary
+        assert (folder / unquote(target)).samefile(cell.value)
+        assert cell.style == "Hyperlink"
+        assert cell.font.u == "single" and cell.font.color.rgb.endswith("0563C1")
+        linked += 1
+    assert linked == 3
+
+
+def test_a_report_elsewhere_is_linked_with_parent_steps(tmp_path):
+    """A summary saved away from the reports links up and down to each: ../ as needed,
+    a space and a # escaped as in a URL."""
+    report = tmp_path / "reports" / "site #2_report.xlsx"
+    report.parent.mkdir()
+    report.write_bytes(b"")
+    elsewhere = tmp_path / "summaries" / "2026"
+    plan = BatchPlan(outdir=elsewhere, summary_xlsx=elsewhere / "summary.xlsx",
+                     summary_csv=elsewhere / "summary.csv")
+    elsewhere.mkdir(parents=True)
+    write_summary([{"input": "a.xlsx", "status": "ok", "report": str(report)},
+                   {"input": "b.xlsx", "status": "error", "report": ""}], plan)
+    ws = load_workbook(plan.summary_xlsx)["Summary"]
+    first, second = (row[COLUMNS.index("report")] for row in ws.iter_rows(min_row=2))
+    assert first.value == str(report)
+    assert first.hyperlink.target == "../../reports/site%20%232_report.xlsx"
+    assert (elsewhere / unquote(first.hyperlink.target)).resolve() == report.resolve()
+    assert second.value is None and second.hyperlink is None
 
 
 def test_site_job_gives_rms_and_largest_dh_and_dv(tmp_path):

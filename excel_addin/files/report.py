@@ -16,6 +16,7 @@ Examples
 """
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -57,6 +58,7 @@ from coordfit.excel_addin.present.escaping import cell_text as _cell_text
 from coordfit.excel_addin.present.escaping import kept_as_text as _as_text
 from coordfit.excel_addin.present.layout import report_layout
 from coordfit.excel_addin.present.sheet import SheetLayout
+from coordfit.excel_addin.present.summary_layout import SummarySheet
 
 if TYPE_CHECKING:
     from coordfit.engine.result import FitResult
@@ -69,6 +71,10 @@ HEADER_FONT = Font(bold=True)
 HEADER_ALIGNMENT = Alignment(horizontal="center")
 WRAPPED_ALIGNMENT = Alignment(wrap_text=True, vertical="top")
 OUTLIER_FILL = PatternFill("solid", fgColor="FFC7CE")
+# Excel's link blue, underlined, in the sheet's own font: openpyxl's built-in Hyperlink
+# style has a larger font, no underline and a theme colour that not every reader knows
+LINK_FONT = Font(name="Calibri", family=2, sz=11, scheme="minor", color="0563C1",
+                 underline="single")
 PAGE_ROWS = 80  # sheets longer than this print on as many pages as they need
 
 
@@ -146,7 +152,10 @@ def save_rendered(sheets: list[SheetLayout], save: Callable[[Workbook], object],
     finally:
         for ws in wb.worksheets:
             if not ws.closed:
-                ws.close()
+                # a stream the failed save broke off cannot write its tail; closing it only
+                # frees its temporary file, and the save's own error is the one to report
+                with contextlib.suppress(Exception):
+                    ws.close()
                 remove_stream_file(ws)
 
 
@@ -179,6 +188,7 @@ def _render_sheet(ws, layout: SheetLayout, title: str = REPORT_TITLE) -> None:
     _page_setup(ws, layout, widths, title)
     cells = _CellMaker(ws, layout.formats)
     headers = set(layout.header_rows)
+    links = layout.links if isinstance(layout, SummarySheet) else {}
     for r, row in enumerate(layout.rows, start=1):
         if r in headers:
             line = [cells.header(c, v) for c, v in enumerate(row, start=1)]
@@ -191,6 +201,9 @@ def _render_sheet(ws, layout: SheetLayout, title: str = REPORT_TITLE) -> None:
         for (fr, fc), colour in layout.fills.items():
             if fr == r and fc <= len(line):
                 line[fc - 1] = cells.filled(line[fc - 1], colour)
+        for (lr, lc), target in links.items():
+            if lr == r and lc <= len(line):
+                line[lc - 1] = cells.linked(row[lc - 1], target)
         ws.append(line)
     if layout.color_scale:
         ws.conditional_formatting.add(layout.color_scale, ColorScaleRule(
@@ -241,6 +254,15 @@ class _CellMaker:
     def wrapped(self, value):
         cell = self._cell(value)
         cell.alignment = WRAPPED_ALIGNMENT
+        return cell
+
+    def linked(self, value, target: str) -> Cell:
+        """``value`` as text linking to ``target`` (a file or an address), in the
+        built-in Hyperlink style, blue and underlined."""
+        cell = self._cell(str(value))
+        cell.hyperlink = target
+        cell.style = "Hyperlink"
+        cell.font = LINK_FONT
         return cell
 
     def filled(self, made, colour: str):

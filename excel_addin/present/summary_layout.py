@@ -1,23 +1,28 @@
 """What a batch's summary looks like: one row per input, laid out as a report sheet.
 
 The summary workbook is drawn by the report's own writer
-(:func:`coordfit.excel_addin.files.report.render`) from the
-:class:`~coordfit.excel_addin.present.sheet.SheetLayout` built here, so it gets the
-report's bold header row, fitted widths, print titles, and the job header and footer
-on every printed page. ``summary.csv`` has the
-same columns.
+(:func:`coordfit.excel_addin.files.report.render`) from the :class:`SummarySheet`
+built here, so it gets the report's bold header row, fitted widths, print titles, and
+the job header and footer on every printed page; each report's cell links to the
+report. ``summary.csv`` has the same columns.
 
 Examples
 --------
->>> sheet = summary_layout([{"input": "job.xlsx", "status": "ok", "rms": 0.0123}], {},
-...                        n_inputs=1)
+>>> sheet = summary_layout([{"input": "job.xlsx", "status": "ok", "rms": 0.0123,
+...                          "report": "out/job_report.xlsx"}], {}, n_inputs=1,
+...                        folder="out")
 >>> sheet.rows[0][:4], sheet.rows[1][5], sheet.header_rows, sheet.freeze
 (['input', 'status', 'exit_code', 'verdict'], 0.0123, (1,), 'A2')
+>>> sheet.links
+{(2, 9): 'job_report.xlsx'}
 """
 from __future__ import annotations
 
 import datetime
+import os
 import signal
+from dataclasses import dataclass, field
+from pathlib import Path, PurePath
 from typing import TYPE_CHECKING, cast
 
 import numpy as np
@@ -40,10 +45,20 @@ LENGTH_FORMAT = "0.0000"  # lengths (rms, max dS, dH and dV), in the units of ea
 LENGTH_COLUMNS = ("rms", "max_ds", "rms_dh", "rms_dv", "max_dh", "max_dv")
 TEXT_WIDTHS = {"input": 30, "report": 30, "message": 48, "warnings": 48, "outliers": 20,
                "reason": 40}
+# what Excel escapes in a link to a file (and # would start a place in the file)
+LINK_ESCAPES = {c: f"%{ord(c):02X}" for c in '% "<>[]^`{}#'}
+
+
+@dataclass
+class SummarySheet(SheetLayout):
+    """The summary's sheet: a :class:`SheetLayout` whose cells may link to files."""
+
+    links: dict = field(default_factory=dict)  # (row, column) -> target (file_link)
 
 
 def summary_layout(rows: list, settings: dict, *, n_inputs: int,
-                   now: datetime.datetime | None = None) -> SheetLayout:
+                   now: datetime.datetime | None = None,
+                   folder: str | os.PathLike[str] = ".") -> SummarySheet:
     """The Summary sheet of a batch: a header row, then one row per input in order.
 
     Parameters
@@ -55,10 +70,20 @@ def summary_layout(rows: list, settings: dict, *, n_inputs: int,
         printed page, as in a report.
     n_inputs : int
         Shown in the page header beside the job.
+    now : datetime, optional
+        The date in the page header (today by default).
+    folder : path, default the current folder
+        The summary's folder: each row's report is linked relative to it.
+
+    Returns
+    -------
+    SummarySheet
+        The lengths in :data:`LENGTH_FORMAT`, and a link in the report cell of each row
+        with a report.
     """
     column = {name: k for k, name in enumerate(SUMMARY_COLUMNS, start=1)}
     last = get_column_letter(len(SUMMARY_COLUMNS))
-    return SheetLayout(
+    return SummarySheet(
         title="Summary",
         rows=[list(SUMMARY_COLUMNS)] + [[row.get(name) for name in SUMMARY_COLUMNS]
                                         for row in rows],
@@ -70,7 +95,35 @@ def summary_layout(rows: list, settings: dict, *, n_inputs: int,
         # otherwise shrink the whole page to fit it in
         print_area=f"A1:{last}{len(rows) + 1}",
         page_header=page_header(settings, f"batch of {n_inputs} inputs", now),
+        links={(r, column["report"]): file_link(row["report"], folder)
+               for r, row in enumerate(rows, start=2) if row.get("report")},
     )
+
+
+def file_link(path: str | os.PathLike[str], folder: str | os.PathLike[str]) -> str:
+    """The hyperlink target of the file ``path`` in a workbook saved in ``folder``.
+
+    Relative to ``folder`` (with ``../`` where ``path`` is not below it), separated by
+    ``/`` and escaped as Excel escapes a link to a file; an absolute ``file:`` link
+    where no relative path leads (another drive).
+
+    Examples
+    --------
+    >>> file_link("out/job_report.xlsx", "out")
+    'job_report.xlsx'
+    >>> file_link("reports/site #2 [a]_report.xlsx", "out/summaries")
+    '../../reports/site%20%232%20%5Ba%5D_report.xlsx'
+    """
+    target = os.path.abspath(path)
+    try:
+        relative = PurePath(os.path.relpath(target, os.path.abspath(folder))).as_posix()
+    except ValueError:  # Windows: a report on another drive than the summary
+        return Path(target).as_uri()
+    return _escaped(relative)
+
+
+def _escaped(link: str) -> str:
+    return "".join(LINK_ESCAPES.get(c, c) for c in link)
 
 
 def fit_columns(result: FitResult) -> dict:
