@@ -1,7 +1,7 @@
 """The batch summary is a report of its own: the report's header style, fitted widths,
-print titles, the job's page header and footer, and one row per input with its model,
-points, check points, RMS, largest dS, outliers, warnings, verdict, RMS and largest dH
-and dV, and a link to its report."""
+print titles, the job's page header and footer, one page wide, and one row per input with
+its model, points, check points, RMS, largest dS, outliers, warnings, verdict, RMS and
+largest dH and dV, and a link to its report."""
 import csv
 import datetime
 import json
@@ -103,7 +103,7 @@ def test_summary_is_styled_and_printed_as_a_report(batch):
     assert ws.freeze_panes == "A2"
     assert ws.print_title_rows == "$1:$1"  # the header row on every printed page
     assert ws.print_area == "'Summary'!$A$1:$S$5"  # long text past the table is not printed
-    assert ws.page_setup.fitToWidth == 1 and ws.page_setup.orientation == "landscape"
+    assert ws.page_setup.orientation == "landscape"
     today = datetime.date.today().isoformat()
     assert (ws.oddHeader.left.text, ws.oddHeader.center.text, ws.oddHeader.right.text) == (
         "Bridge && Co / A. Surveyor", "batch of 4 inputs", f"report {today}")
@@ -122,6 +122,27 @@ def test_summary_is_styled_and_printed_as_a_report(batch):
         k = COLUMNS.index(name)
         assert all(row[k].number_format == "0.0000" for row in ws.iter_rows(min_row=2)
                    if row[k].value is not None), name
+
+
+def test_summary_prints_one_page_wide_on_as_many_pages_as_it_needs(batch):
+    ws = load_workbook(batch / "out" / "summary.xlsx")["Summary"]
+    assert ws.sheet_properties.pageSetUpPr.fitToPage
+    assert ws.page_setup.fitToWidth == 1
+    assert not ws.page_setup.fitToHeight  # 0: as many pages tall as the rows need
+    assert ws.page_setup.orientation == "landscape"
+    # the print area is the whole table: every column, the new ones at the end too
+    assert ws.print_area == f"'Summary'!$A$1:${ws.cell(1, len(COLUMNS)).column_letter}$5"
+
+
+def test_every_column_is_wider_than_its_header(batch):
+    ws = load_workbook(batch / "out" / "summary.xlsx")["Summary"]
+    for cell in ws[1]:
+        width = ws.column_dimensions[cell.column_letter].width
+        assert width >= len(cell.value) + 2, cell.value  # bold, with a little room
+    widths = {c.value: ws.column_dimensions[c.column_letter].width for c in ws[1]}
+    assert widths["n_common"] > len("n_common") + 2 and widths["max_ds_point"] > 14
+    # the long-text columns keep their widths (at least)
+    assert widths["message"] >= 48 and widths["reason"] >= 40 and widths["report"] >= 30
 
 
 def test_each_report_cell_links_to_its_report(batch):

@@ -274,7 +274,9 @@ class _CellMaker:
 
 def _page_setup(ws, layout: SheetLayout, widths: dict, title: str = REPORT_TITLE) -> None:
     """Printed one page wide, the header row on every page, landscape where wide, and
-    the job, input, date and page number in the margins."""
+    the job, input, date and page number in the margins. A chart sheet or a short one
+    also prints one page high, except a batch's summary: as many pages as its rows
+    need."""
     if layout.print_area:
         ws.print_area = layout.print_area
     printed_cols = _print_columns(layout)
@@ -282,7 +284,8 @@ def _page_setup(ws, layout: SheetLayout, widths: dict, title: str = REPORT_TITLE
     print_one_page_wide(
         ws, landscape=wide or bool(layout.charts),
         title_row=layout.freeze == "A2" and len(layout.rows) > 1,  # a table under a header
-        one_page=bool(layout.charts) or len(layout.rows) <= PAGE_ROWS,
+        one_page=not isinstance(layout, SummarySheet) and (
+            bool(layout.charts) or len(layout.rows) <= PAGE_ROWS),
         footer_left="&A", footer_centre=title)  # the sheet's name, the document
     left, centre, right = header_texts(layout.page_header)
     ws.oddHeader.left.text = left

@@ -45,13 +45,19 @@ LENGTH_FORMAT = "0.0000"  # lengths (rms, max dS, dH and dV), in the units of ea
 LENGTH_COLUMNS = ("rms", "max_ds", "rms_dh", "rms_dv", "max_dh", "max_dv")
 TEXT_WIDTHS = {"input": 30, "report": 30, "message": 48, "warnings": 48, "outliers": 20,
                "reason": 40}
+# a header's width per character, and beside it: the bold header font names no face,
+# and LibreOffice prints it in a wide serif (DejaVu Serif Bold)
+HEADER_CHAR, HEADER_MARGIN = 1.4, 2
 # what Excel escapes in a link to a file (and # would start a place in the file)
 LINK_ESCAPES = {c: f"%{ord(c):02X}" for c in '% "<>[]^`{}#'}
 
 
 @dataclass
 class SummarySheet(SheetLayout):
-    """The summary's sheet: a :class:`SheetLayout` whose cells may link to files."""
+    """The summary's sheet: a :class:`SheetLayout` whose cells may link to files.
+
+    It prints one page wide and on as many pages as its rows need, however few.
+    """
 
     links: dict = field(default_factory=dict)  # (row, column) -> target (file_link)
 
@@ -78,8 +84,8 @@ def summary_layout(rows: list, settings: dict, *, n_inputs: int,
     Returns
     -------
     SummarySheet
-        The lengths in :data:`LENGTH_FORMAT`, and a link in the report cell of each row
-        with a report.
+        Every column at least as wide as its header, the lengths in
+        :data:`LENGTH_FORMAT`, and a link in the report cell of each row with a report.
     """
     column = {name: k for k, name in enumerate(SUMMARY_COLUMNS, start=1)}
     last = get_column_letter(len(SUMMARY_COLUMNS))
@@ -89,7 +95,8 @@ def summary_layout(rows: list, settings: dict, *, n_inputs: int,
                                         for row in rows],
         header_rows=(1,),
         formats={column[name]: LENGTH_FORMAT for name in LENGTH_COLUMNS},
-        widths={column[name]: width for name, width in TEXT_WIDTHS.items()},
+        widths={column[name]: TEXT_WIDTHS.get(name, header_width(name))
+                for name in SUMMARY_COLUMNS},
         freeze="A2",
         # the table alone: a long warning running on past the last column would
         # otherwise shrink the whole page to fit it in
@@ -98,6 +105,18 @@ def summary_layout(rows: list, settings: dict, *, n_inputs: int,
         links={(r, column["report"]): file_link(row["report"], folder)
                for r, row in enumerate(rows, start=2) if row.get("report")},
     )
+
+
+def header_width(header: str) -> float:
+    """The width of a column that prints ``header`` whole (in characters of the sheet's
+    font); the values widen it further where they need (their numbers in their format).
+
+    Examples
+    --------
+    >>> header_width("n_common"), header_width("max_ds_point")
+    (13.2, 18.8)
+    """
+    return round(len(header) * HEADER_CHAR + HEADER_MARGIN, 1)
 
 
 def file_link(path: str | os.PathLike[str], folder: str | os.PathLike[str]) -> str:
