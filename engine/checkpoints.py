@@ -18,6 +18,7 @@ Examples
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -59,6 +60,16 @@ class CheckPoints:
 
     def __len__(self) -> int:
         return len(self.source_names)
+
+    def joined(self, other: CheckPoints) -> CheckPoints:
+        """These check points followed by ``other``'s."""
+        return CheckPoints(self.source_names + other.source_names,
+                           self.target_names + other.target_names,
+                           np.vstack([self.residuals, other.residuals]),
+                           np.concatenate([self.ds, other.ds]),
+                           np.concatenate([self.dh, other.dh]),
+                           np.vstack([self.target_coords, other.target_coords]),
+                           self.alone_source, self.alone_target)
 
     @property
     def rms(self) -> float:
@@ -121,6 +132,25 @@ def kept_out_alone(every: PointSet, used: PointSet, other_every: PointSet, *,
     out = ((index.positions_in(NameIndex.of(name_keys(used.names, ignore_case))) < 0)
            & (index.positions_in(NameIndex.of(name_keys(other_every.names, ignore_case))) < 0))
     return tuple(every.names[i] for i in np.flatnonzero(out))
+
+
+def paired_check_points(moved: np.ndarray, target: np.ndarray, source_names: Sequence[str],
+                        target_names: Sequence[str], *, dims: int = 3) -> CheckPoints:
+    """Check points of given pairs: ``moved`` (the measured points transformed) against
+    their ``target`` coordinates (each (k, 3)); ``dims`` 2 leaves dZ unjudged (NaN).
+
+    Examples
+    --------
+    >>> cp = paired_check_points(np.zeros((1, 3)), np.array([[0.3, 0.4, 1.0]]), ["a"], ["A"])
+    >>> cp.target_names, cp.ds.tolist(), cp.dh.tolist()
+    (('A',), [1.118033988749895], [0.5])
+    """
+    v = np.asarray(target, dtype=float) - np.asarray(moved, dtype=float)
+    if dims == 2:
+        v[:, 2] = np.nan
+    return CheckPoints(tuple(source_names), tuple(target_names), v,
+                       np.sqrt(np.sum(v[:, :dims] ** 2, axis=1)), np.hypot(v[:, 0], v[:, 1]),
+                       np.asarray(target, dtype=float))
 
 
 def check_points(transform: Transform | SiteTransform, source_all: PointSet, target_all: PointSet,

@@ -135,6 +135,7 @@ class FitResult:
     robust: RobustInfo | None = None            # method, constant, iterations, weights
     units: dict[str, str | None] | None = None  # measured, reference, results (unit names)
     check: CheckPoints = field(default_factory=CheckPoints.none)  # left out of the fit
+    excluded: tuple = ()  # points the tests flagged and the fit then left out (check points)
     _standardized_components: np.ndarray | None = None
     _parametrization: Linearisation | None = None  # for the precision of transformed points
     _qxx: np.ndarray | None = None
@@ -364,6 +365,7 @@ class FitResult:
             "matrix_4x4": self.matrix_4x4(),
             "inverse": self.inverse_parameters(),
             "check_points": residual_columns.json_rows(self, check=True),
+            "excluded": list(self.excluded),
             "check_rms": self.check.rms if len(self.check) else None,
             "unmatched_source": self.alone[0],
             "unmatched_target": self.alone[1],

@@ -21,13 +21,17 @@ Examples
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import os
 import time
 import warnings
 from collections.abc import Iterator, Sequence
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from coordfit import engine
+from coordfit.engine.checkpoints import paired_check_points
 from coordfit.engine.errors import CoordfitError
 from coordfit.engine.fit import checked_request
 from coordfit.excel_addin.settings import BY_NAME, fit_arguments, shown_value, unit_factor
@@ -53,18 +57,85 @@ def run_job(measured: engine.PointSet, reference: engine.PointSet, settings: dic
     """
     points_to_fit(measured, reference, measured_all, reference_all)
     if is_site(settings):
-        return run_site_job(measured, reference, settings, timings, measured_all=measured_all,
+        site = run_site_job(measured, reference, settings, timings, measured_all=measured_all,
                             reference_all=reference_all, notes=notes)
+        if settings.get("outliers") == "exclude" and site.outliers.any():
+            every = None if measured_all is None or reference_all is None else (measured_all,
+                                                                                reference_all)
+            return without_outliers(site, measured, reference, site_pairing(site, measured,
+                                                                             reference),
+                                    settings, every, notes)
+        return site
     t0 = time.perf_counter()
     pairing = job_pairs(measured, reference, settings)
     t1 = time.perf_counter()
     every = None if measured_all is None or reference_all is None else (measured_all,
                                                                         reference_all)
     result = fit_pairs(measured, reference, pairing, settings, every=every, notes=notes)
+    if settings.get("outliers") == "exclude" and result.outliers.any():
+        result = without_outliers(result, measured, reference, pairing, settings, every, notes)
     if timings is not None:
         timings["match"] = t1 - t0
         timings["fit"] = time.perf_counter() - t1
     return result
+
+
+def without_outliers(result: engine.FitResult, measured: engine.PointSet,
+                     reference: engine.PointSet, pairing: engine.Pairing, settings: dict,
+                     every: tuple | None, notes: Sequence[str]) -> engine.FitResult:
+    """``outliers = exclude``: the fit of ``pairing`` without the pairs ``result`` flags
+    (the final round of data snooping), with those points as check points under it and
+    a warning naming each.
+
+    Examples
+    --------
+    >>> from coordfit import engine
+    >>> from coordfit.excel_addin.settings import validated
+    >>> import numpy as np
+    >>> a = engine.PointSet.from_array(np.array([[0, 0, 0], [10, 0, 0], [0, 10, 0], [0, 0, 10],
+    ...                                          [10, 10, 0], [10, 0, 10], [0, 10, 10]], float),
+    ...                                "abcdefg")
+    >>> b = engine.PointSet.from_array(a.coords + np.array([[0, 0, 0.5]] + [[0, 0, 0]] * 6),
+    ...                                a.names)
+    >>> r = run_job(a, b, validated({"model": "rigid", "outliers": "exclude"}))
+    >>> r.excluded, r.n_common, r.check.target_names, round(float(r.check.ds[0]), 6)
+    (('a',), 6, ('a',), 0.5)
+    """
+    keep = ~np.asarray(result.outliers, dtype=bool)
+    si, ti = pairing.source_index[keep], pairing.target_index[keep]
+    reduced = engine.Pairing(source_index=si, target_index=ti,
+                             how=[h for h, k in zip(pairing.how, keep) if k],
+                             unmatched_source=list(pairing.unmatched_source),
+                             unmatched_target=list(pairing.unmatched_target),
+                             mode=pairing.mode, notes=list(pairing.notes),
+                             warnings=list(pairing.warnings))
+    refit = fit_pairs(measured, reference, reduced, settings, every=every, notes=notes)
+    out_s, out_t = pairing.source_index[~keep], pairing.target_index[~keep]
+    dropped = measured.subset(out_s)
+    moved = refit.moved(refit.measured_points(dropped).coords, label=measured.label)
+    dims = 2 if (refit.model == "helmert2d" or (refit.model == "site" and getattr(
+        refit, "vertical_fit", None) is None)) else 3
+    names = tuple(reference.names[i] for i in out_t)
+    extra = paired_check_points(moved, reference.coords[out_t], dropped.names, names, dims=dims)
+    warnings = [f"point {name} was flagged by the tests and left out of the fit "
+                "(outliers = exclude): it is reported as a check point" for name in names]
+    return dataclasses.replace(refit, check=refit.check.joined(extra), excluded=names,
+                               warnings=[*refit.warnings, *warnings],
+                               notes=[*refit.notes, f"outliers = exclude: the fit is the "
+                                      f"final round of data snooping, without "
+                                      f"{', '.join(names)}"])
+
+
+def site_pairing(result: engine.FitResult, measured: engine.PointSet,
+                 reference: engine.PointSet) -> engine.Pairing:
+    """The pairs of a fitted job, by its source and target names (what a site job paired
+    within its own fit)."""
+    s_at = {n: i for i, n in enumerate(measured.names)}
+    t_at = {n: i for i, n in enumerate(reference.names)}
+    return engine.Pairing(source_index=[s_at[n] for n in result.source_names],
+                          target_index=[t_at[n] for n in result.target_names],
+                          how=list(result.how), unmatched_source=list(result.unmatched_source),
+                          unmatched_target=list(result.unmatched_target), mode=result.match)
 
 
 def points_to_fit(measured: engine.PointSet, reference: engine.PointSet,

@@ -360,6 +360,10 @@ SETTINGS = (
     Setting("max_slope_ppm", "number", None,
             "Site calibration: pass/fail limit of the vertical plane's inclination "
             "sqrt(slope_n^2 + slope_e^2), ppm (blank: none)", flag="--max-slope-ppm"),
+    Setting("outliers", "choice", "flag",
+            "flag: points the tests flag stay in the fit and fail the verdict; exclude: the "
+            "fit is the final snooping round's (without them), and they become check points",
+            choices=("flag", "exclude"), flag="--outliers"),
 )
 
 BY_NAME = {s.name: s for s in SETTINGS}

@@ -181,7 +181,28 @@ def corpus() -> list[Job]:
         ["comment", "pillar", "nail", None, "bolt", "reset", "nail"])]
     jobs.append(Job("rigid-comment-column", commented, rows_of(names(6), ref),
                     {"model": "rigid", "units": "m"}))
+    jobs += verdict_jobs()
     return jobs
+
+
+def verdict_jobs() -> list[Job]:
+    """Jobs whose verdict rests on the statistical tests: a blunder that data snooping
+    flags, sigmas that the global test rejects, and the blunder left out
+    (``outliers = exclude``)."""
+    ref, rng = site(9, 141)
+    T = SimilarityTransform.from_helmert(3.0, -2.0, 0.4, 0, 0, 120.0, 0.0)
+    local = measured_of(T, ref, rng, 0.002)
+    local[3] += [0.0, 0.04, 0.03]  # 5 cm at P4
+    blunder = (rows_of(names(9), local), rows_of(names(9), ref))
+    ref, rng = site(8, 151)
+    sig = np.full(8, 0.02)  # stated 2 cm, scattered 1 mm: the global test rejects
+    local = T.inverse().apply(ref) + rng.normal(0.0, 0.001, (8, 3))
+    return [Job("rigid-flagged-outlier", *blunder, {"model": "rigid", "units": "m"}),
+            Job("rigid-global-test-rejected", rows_of(names(8), local, sigmas=sig,
+                                                      kind="point"),
+                rows_of(names(8), ref), {"model": "rigid", "units": "m"}),
+            Job("rigid-outliers-exclude", *blunder, {"model": "rigid", "units": "m",
+                                                     "outliers": "exclude"})]
 
 
 def write_job(job: Job, path):

@@ -221,6 +221,10 @@ def test_functions_with_the_templates_ranges(job):
     same(rows["rms"][1], expected.rms)
     same(rows["n_common"][1], expected.n_common)
     assert rows["model"][1] == expected.model
+    verdict = job_verdict(expected, book.settings)
+    assert rows["verdict"][1:3] == [verdict.overall, verdict.reason_text]
+    assert [row[1:3] for row in table if row[0] == "reason"] == [
+        [r.detail, r.kind] for r in verdict.reasons]
     units = expected.units
     assert rows["measured_units"][1] == (units["measured"] or "")
     assert rows["reference_units"][1] == (units["reference"] or "")
@@ -248,9 +252,14 @@ def test_functions_with_the_templates_ranges(job):
     assert [row[-1] for row in residuals[len(common) + 1:]] == ["check"] * len(checked)
 
     pairs = call("cf_match", m, ref, "", "", s)
+    c = expected.check
+    out = [k for k, t in enumerate(c.target_names) if t in expected.excluded]
     same([p[:2] for p in pairs[1:]], [[a, b] for a, b in zip(expected.source_names,
-                                                              expected.target_names)])
-    same([p[3] for p in pairs[1:]], expected.ds.tolist(), "CF_MATCH dS")
+                                                              expected.target_names)]
+         + [[c.source_names[k], c.target_names[k]] for k in out])
+    same([p[3] for p in pairs[1:]], expected.ds.tolist() + [float(c.ds[k]) for k in out],
+         "CF_MATCH dS")
+    assert [p[2] for p in pairs[len(expected.ds) + 1:]] == ["excluded (outlier)"] * len(out)
 
     moved = call("cf_transform", m, m, ref, "", s, True)
     every = book.measured_all

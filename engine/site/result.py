@@ -266,6 +266,7 @@ class SiteResult(FitResult):
             "matrix_4x4_note": "matrix_4x4 and inverse act on the projected points (E, N); "
                                "proj_string goes from the measured points as given",
             "check_points": residual_columns.json_rows(self, check=True),
+            "excluded": list(self.excluded),
             "check_rms": self.check.rms if len(self.check) else None,
             "unmatched_source": self.alone[0], "unmatched_target": self.alone[1],
             "warnings": list(self.warnings), "notes": list(self.notes),

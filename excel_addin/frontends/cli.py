@@ -141,7 +141,7 @@ def verdict_lines(verdict) -> list[str]:
     reason and note of it, indented."""
     return ([f"{key}: {text}" for key, text in verdict.lines().items()]
             + [f"  {r.kind}: {r.detail}" for r in verdict.reasons]
-            + [f"  note: {note}" for note in verdict.notes])
+            + [f"  note: {note}" for note in verdict.notes if note not in verdict.text])
 
 
 def cli_settings(options: dict, base: dict | None = None) -> dict:

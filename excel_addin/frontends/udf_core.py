@@ -37,7 +37,7 @@ from coordfit.engine.result import finite_or_none as clean
 from coordfit.engine.rotations import opk_deg_to_matrix
 from coordfit.engine.transform import Helmert2DTransform, SimilarityTransform, Transform
 from coordfit.engine.units import factor as unit_factor
-from coordfit.excel_addin.jobs import describe, fit_pairs, job_pairs, run_job
+from coordfit.excel_addin.jobs import describe, job_pairs, run_job
 from coordfit.excel_addin.present import site_layout
 from coordfit.excel_addin.present.layout import PRECISION_KEYS, PRECISION_TITLES, cell_value
 from coordfit.excel_addin.present.vocabulary import unit_of
@@ -357,19 +357,25 @@ def match_table(measured: object, reference: object, mode: object = None,
                 tolerance: object = None, settings: object = None) -> list:
     """The pairs found (measured, reference, how, dS) by name, distance or free matching.
 
-    Only matching runs; dS is that of the fit of the pairs when they determine
-    the model, else empty.
+    dS is that of the job's fit when the pairs determine the model, else empty; pairs
+    the fit left out as outliers (``outliers = exclude``) follow, ``how`` saying so, with
+    their dS as check points.
     """
     s = job_settings(settings, matching=mode, tolerance=tolerance)
-    src, dst = points(measured, "measured"), points(reference, "reference")
-    pairing = job_pairs(src, dst, s)
-    try:
-        ds = list(fit_pairs(src, dst, pairing, s).ds)
-    except GeometryError:
-        ds = [None] * len(pairing.how)
     rows = [["measured", "reference", "how", "dS"]]
-    rows += [[src.names[i], dst.names[j], h, d] for i, j, h, d in
-             zip(pairing.source_index, pairing.target_index, pairing.how, ds)]
+    try:
+        result = _fit(measured, reference, s)
+    except GeometryError:
+        src, dst = points(measured, "measured"), points(reference, "reference")
+        pairing = job_pairs(src, dst, s)
+        rows += [[src.names[i], dst.names[j], h, None] for i, j, h in
+                 zip(pairing.source_index, pairing.target_index, pairing.how)]
+        return _cells(rows)
+    rows += [[a, b, h, d] for a, b, h, d in
+             zip(result.source_names, result.target_names, result.how, result.ds.tolist())]
+    c = result.check
+    rows += [[a, b, "excluded (outlier)", d] for a, b, d in
+             zip(c.source_names, c.target_names, c.ds.tolist()) if b in result.excluded]
     return _cells(rows)
 
 

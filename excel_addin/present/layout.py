@@ -129,6 +129,26 @@ def snooping_text(result: FitResult) -> str:
             f"beta0 {result.beta0:g}")
 
 
+def outliers_mode_text(result: FitResult, settings: dict) -> str:
+    """Which ``outliers`` mode the job ran in, and what it did."""
+    if settings.get("outliers") != "exclude":
+        return "flag: flagged points stay in the fit and fail the verdict"
+    if not result.excluded:
+        return "exclude: no point was flagged, nothing left out"
+    return (f"exclude: left out of the fit and reported as check points: "
+            f"{', '.join(result.excluded)}")
+
+
+def final_round_rows(result: FitResult) -> list:
+    """The final round of data snooping (its sigma0 and dof) when there was more than one."""
+    s = result.snooping or {}
+    final = s.get("final_round")
+    if not final or s.get("rounds", 1) <= 1:
+        return []
+    return [["sigma0 (final snooping round)", clean(final["sigma0"]),
+             f"round {final['round']}, dof {final['dof']}"]]
+
+
 def global_test_text(result: FitResult) -> str:
     """The global model test in one line."""
     g = result.global_test
@@ -189,6 +209,8 @@ def _summary(result, settings, input_name, units, now) -> SheetLayout:
              ["Tolerance", clean(tol), None, units],
              ["Result", verdict.parts.get("tolerance") or tolerance_verdict(result, None)],
              ["Outliers flagged", int(result.outliers.sum()), snooping_text(result)],
+             ["Outliers mode", outliers_mode_text(result, settings)],
+             *final_round_rows(result),
              ["Most suspicious point", result.suspect or "none"],
              *centroid_rows(result, units),
              ["sigma0 a priori", clean(result.sigma0_apriori) if result.sigma0_apriori
