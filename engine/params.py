@@ -178,6 +178,8 @@ def unit_factor(data: dict) -> float:
         that are not a pair of known unit names.
     """
     units = data.get("units") if isinstance(data, dict) else None
+    if isinstance(data, dict) and data.get("model") == "site" and isinstance(units, dict):
+        return 1.0  # a calibration takes degrees and metres and gives its grid unit itself
     if units is None:
         raise InputError("the parameter file does not state its units (an entry units with "
                          "measured and reference), so the unit of the points it transforms "

@@ -397,6 +397,8 @@ def validated(values: Mapping[str, object], *, base: dict | None = None,
                 raise
             raise InputError(f"{named(BY_NAME[name], value)}: {exc.why}") from None
     unit = settings.get("reference_units") or settings.get("measured_units")
+    if not unit and settings.get("model") == "site" and not settings.get("units"):
+        unit = "m"  # a site's grid (and its residuals) are in metres unless said otherwise
     if unit:
         settings["units"] = unit  # results are in the reference unit, and say so
     return settings

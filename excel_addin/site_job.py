@@ -102,6 +102,13 @@ def site_pairs(measured: engine.PointSet, reference: engine.PointSet,
                  **{k: args[k] for k in MATCHING})
 
 
+def site_units(settings: dict) -> dict:
+    """A site job's units: latitude and longitude in degrees (heights in metres) measured,
+    the grid's unit (metres unless set) reference and results."""
+    grid = settings.get("reference_units") or "m"
+    return {"measured": "deg", "reference": grid, "results": settings.get("units") or grid}
+
+
 def fit_site_pairs(measured: engine.PointSet, reference: engine.PointSet,
                    pairing: engine.Pairing | None, settings: dict, *,
                    every: tuple[engine.PointSet, engine.PointSet] | None = None,
@@ -117,9 +124,7 @@ def fit_site_pairs(measured: engine.PointSet, reference: engine.PointSet,
                     geoid=settings.get("geoid") or None, pairing=pairing,
                     max_scale_ppm=settings.get("max_scale_ppm"),
                     max_slope_ppm=settings.get("max_slope_ppm"),
-                    units={"measured": None,
-                           "reference": settings.get("reference_units") or None,
-                           "results": settings.get("units") or None}, every=every,
+                    units=site_units(settings), every=every,
                     notes=notes,
                     **{k: args[k] for k in MATCHING + HORIZONTAL})
 

@@ -269,6 +269,7 @@ class SiteResult(FitResult):
             "excluded": list(self.excluded),
             "check_rms": self.check.rms if len(self.check) else None,
             "unmatched_source": self.alone[0], "unmatched_target": self.alone[1],
+            "units": self.units or {"measured": "deg", "reference": "m", "results": "m"},
             "warnings": list(self.warnings), "notes": list(self.notes),
         })
         data = out["data_snooping"]

@@ -268,6 +268,8 @@ def table_unit_factor(params_table: object) -> float:
             "reference_units), so the unit of the points it transforms cannot be known: "
             "select the whole table CF_FIT returns (its spill range, e.g. A20#)",
             source="params_table range")
+    if rows.get("model") == "site":
+        return 1.0  # a calibration takes degrees and metres and gives its grid unit itself
     return unit_factor(rows["measured_units"] or None, rows["reference_units"] or None)
 
 
