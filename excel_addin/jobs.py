@@ -132,8 +132,10 @@ def site_pairing(result: engine.FitResult, measured: engine.PointSet,
     within its own fit)."""
     s_at = {n: i for i, n in enumerate(measured.names)}
     t_at = {n: i for i, n in enumerate(reference.names)}
-    return engine.Pairing(source_index=[s_at[n] for n in result.source_names],
-                          target_index=[t_at[n] for n in result.target_names],
+    return engine.Pairing(source_index=np.array([s_at[n] for n in result.source_names],
+                                                dtype=np.intp),
+                          target_index=np.array([t_at[n] for n in result.target_names],
+                                                dtype=np.intp),
                           how=list(result.how), unmatched_source=list(result.unmatched_source),
                           unmatched_target=list(result.unmatched_target), mode=result.match)
 

@@ -364,7 +364,7 @@ def match_table(measured: object, reference: object, mode: object = None,
     their dS as check points.
     """
     s = job_settings(settings, matching=mode, tolerance=tolerance)
-    rows = [["measured", "reference", "how", "dS"]]
+    rows: list[list[object]] = [["measured", "reference", "how", "dS"]]
     try:
         result = _fit(measured, reference, s)
     except GeometryError:
