@@ -75,7 +75,7 @@ OUTLIER_FILL = PatternFill("solid", fgColor="FFC7CE")
 # style has a larger font, no underline and a theme colour that not every reader knows
 LINK_FONT = Font(name="Calibri", family=2, sz=11, scheme="minor", color="0563C1",
                  underline="single")
-PAGE_ROWS = 80  # sheets longer than this print on as many pages as they need
+PAGE_ROWS = 100  # sheets longer than this print on as many pages as they need
 
 
 def default_output(input_path: Path | str) -> Path:
@@ -198,6 +198,9 @@ def _render_sheet(ws, layout: SheetLayout, title: str = REPORT_TITLE) -> None:
         else:
             line = [None if v is None else cells.value(c, v)
                     for c, v in enumerate(row, start=1)]
+        for (fr, fc), fmt in layout.cell_formats.items():
+            if fr == r and fc <= len(line) and isinstance(row[fc - 1], float):
+                line[fc - 1] = cells.formatted(row[fc - 1], fmt)
         for (fr, fc), colour in layout.fills.items():
             if fr == r and fc <= len(line):
                 line[fc - 1] = cells.filled(line[fc - 1], colour)
@@ -225,6 +228,7 @@ class _CellMaker:
         # one style per column format, copied into each number's cell (setting the
         # format cell by cell costs more than writing the cell)
         self.styles = {column: column_style(ws, fmt) for column, fmt in formats.items()}
+        self.own_styles: dict = {}
 
     def _cell(self, value) -> Cell:
         return _as_text(WriteOnlyCell(self.ws, _cell_text(value)))
@@ -264,6 +268,12 @@ class _CellMaker:
         cell.style = "Hyperlink"
         cell.font = LINK_FONT
         return cell
+
+    def formatted(self, value: float, fmt: str):
+        """A number in a format of its own (not its column's)."""
+        if fmt not in self.own_styles:
+            self.own_styles[fmt] = column_style(self.ws, fmt)
+        return styled_cell(self.ws, value, self.own_styles[fmt])
 
     def filled(self, made, colour: str):
         """``made`` (a value or a cell of this sheet) as a cell filled with ``colour``."""

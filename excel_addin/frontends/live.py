@@ -107,6 +107,8 @@ def write_sheet(book, layout) -> list:
         sheet.range((r, 1), (r, max(width, 1))).font.bold = True
     for (r, c), colour in layout.fills.items():
         sheet.range((r, c)).color = "#" + colour
+    for (r, c), fmt in layout.cell_formats.items():
+        sheet.range((r, c)).number_format = fmt
     plain = []
     column = width + BLOCK_GAP  # the charts' own blocks, right of the sheet's cells
     for spec in layout.charts:

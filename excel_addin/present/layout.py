@@ -162,6 +162,48 @@ def global_test_text(result: FitResult) -> str:
 PASS_FILL, FAIL_FILL, NOTE_FILL = "C6EFCE", "FFC7CE", "FFF2CC"
 
 
+def correlation_rows(result: FitResult, angles: str | None = None) -> tuple[list, dict]:
+    """The parameters' correlation matrix as a small table (as JAG3D reports it): a
+    header of the shown parameters, a row each; and its shading by (row offset,
+    column): the stronger the correlation, the deeper the red. A view that repeats a
+    parameter (scale beside ds_ppm) is left out."""
+    names = list(result.covariance[0])
+    matrix = result.correlation()
+    if matrix is None or len(names) < 2:
+        return [], {}
+    shown = [k for k in shown_parameters(result, angles) if k in names]
+    if "ds_ppm" in shown and "scale" in shown:
+        shown.remove("scale")
+    at = [names.index(k) for k in shown]
+    rows: list[list] = [["Correlations", *[label(k) for k in shown]]]
+    fills = {}
+    for i, k in enumerate(shown):
+        row: list = [f"r {label(k)}"]
+        for j in range(len(shown)):
+            r = 1.0 if i == j else float(matrix[at[i], at[j]])
+            row.append(clean(r))
+            fills[(i + 1, j + 2)] = (DIAGONAL_FILL if i == j
+                                     else correlation_fill(r if np.isfinite(r) else 0.0))
+        rows.append(row)
+    return rows, fills
+
+
+DIAGONAL_FILL = "D9D9D9"
+
+
+def correlation_fill(r: float) -> str:
+    """White for no correlation to red (F8696B) for |r| = 1, as RRGGBB.
+
+    Examples
+    --------
+    >>> correlation_fill(0.0), correlation_fill(-1.0), correlation_fill(0.5)
+    ('FFFFFF', 'F8696B', 'FCB4B5')
+    """
+    t = min(abs(r), 1.0)
+    red = (0xF8, 0x69, 0x6B)
+    return "".join(f"{round(255 + (c - 255) * t):02X}" for c in red)
+
+
 def verdict_rows(verdict: JobVerdict) -> tuple[list, dict]:
     """The Summary's first lines: the verdict and its reasons' kinds, a line per reason
     and per note; and their fills (green for PASS, red for FAIL and its reasons,
@@ -184,6 +226,7 @@ def _summary(result, settings, input_name, units, now) -> SheetLayout:
     verdict = job_verdict(result, settings)
     top, top_fills = verdict_rows(verdict)
     fills = {(2 + r, c): colour for (r, c), colour in top_fills.items()}
+    cell_formats: dict = {}
     rows = [["coordfit report"], *top, [],
             ["Input", input_name], ["Date", now.isoformat(sep=" ")],
             *[[title, settings[key]] for key, title in JOB_FIELDS if settings.get(key)],
@@ -222,6 +265,14 @@ def _summary(result, settings, input_name, units, now) -> SheetLayout:
               clean(settings.get("v_tolerance")), units],
              ["H / V result", verdict.parts.get("h_v_tolerance")
               or hv_verdict(result, None, None)]]
+    block, shades = correlation_rows(result, settings.get("angles"))
+    if block:
+        first = len(rows) + 2  # after a blank row
+        rows += [[], *block]
+        header.append(first)
+        fills.update({(first + r, c): colour for (r, c), colour in shades.items()})
+        cell_formats.update({(first + r, c): "0.00" for r in range(1, len(block))
+                             for c in range(2, len(block) + 1)})
     rows += site_layout.summary_rows(result, units)
     T, site = result.transform, site_layout.is_site(result)
     if not site:  # a site's horizontal and vertical blocks carry rotation and translations
@@ -240,7 +291,7 @@ def _summary(result, settings, input_name, units, now) -> SheetLayout:
     return SheetLayout("Summary", rows, header_rows=(1,) + tuple(header),
                        formats={2: "0.000000", 3: "0.000000", 4: "0.000000"},
                        widths={1: 22, 2: 20, 3: 18, 4: 12, 5: 18, 6: 12}, freeze=None,
-                       wrapped=wrapped, fills=fills)
+                       wrapped=wrapped, fills=fills, cell_formats=cell_formats)
 
 
 def settings_rows(settings: dict) -> list:

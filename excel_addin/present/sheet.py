@@ -37,6 +37,7 @@ class SheetLayout:
     color_scale: str | None = None                  # range with a colour scale
     highlight: tuple | None = None                  # (range, formula) filled red where true
     fills: dict = field(default_factory=dict)       # (row, column) -> fill colour RRGGBB
+    cell_formats: dict = field(default_factory=dict)  # (row, column) -> its number format
     charts: list = field(default_factory=list)
     print_area: str | None = None                   # printed range (chart data left out)
     wrapped: list = field(default_factory=list)     # (row, first col, last col): long text
