@@ -70,6 +70,7 @@ HEADER_FILL = PatternFill("solid", fgColor="DDEBF7")
 HEADER_FONT = Font(bold=True)
 HEADER_ALIGNMENT = Alignment(horizontal="center")
 WRAPPED_ALIGNMENT = Alignment(wrap_text=True, vertical="top")
+TOP_ALIGNMENT = Alignment(vertical="top")
 OUTLIER_FILL = PatternFill("solid", fgColor="FFC7CE")
 # Excel's link blue, underlined, in the sheet's own font: openpyxl's built-in Hyperlink
 # style has a larger font, no underline and a theme colour that not every reader knows
@@ -192,9 +193,9 @@ def _render_sheet(ws, layout: SheetLayout, title: str = REPORT_TITLE) -> None:
     for r, row in enumerate(layout.rows, start=1):
         if r in headers:
             line = [cells.header(c, v) for c, v in enumerate(row, start=1)]
-        elif r in wrapped:
-            line = [cells.wrapped(v) if c == wrapped[r] else cells.value(c, v)
-                    for c, v in enumerate(row, start=1)]
+        elif r in wrapped:  # its label at the top of the tall row, beside its text
+            line = [cells.wrapped(v) if c == wrapped[r] else cells.top(v) if c < wrapped[r]
+                    else cells.value(c, v) for c, v in enumerate(row, start=1)]
         else:
             line = [None if v is None else cells.value(c, v)
                     for c, v in enumerate(row, start=1)]
@@ -212,6 +213,14 @@ def _render_sheet(ws, layout: SheetLayout, title: str = REPORT_TITLE) -> None:
         ws.conditional_formatting.add(layout.color_scale, ColorScaleRule(
             start_type="min", start_color="63BE7B", mid_type="percentile", mid_value=50,
             mid_color="FFEB84", end_type="max", end_color="F8696B"))
+    for rng, limit, signed in layout.limit_scales:
+        # green at 0, red at the limit (and at minus the limit for a signed residual)
+        ws.conditional_formatting.add(rng, ColorScaleRule(
+            start_type="num", start_value=-limit if signed else 0.0,
+            start_color="F8696B" if signed else "63BE7B",
+            mid_type="num", mid_value=0.0 if signed else limit / 2.0,
+            mid_color="63BE7B" if signed else "FFEB84",
+            end_type="num", end_value=limit, end_color="F8696B"))
     if layout.highlight:
         rng, formula = layout.highlight
         ws.conditional_formatting.add(rng, FormulaRule(formula=[formula], fill=OUTLIER_FILL))
@@ -267,6 +276,12 @@ class _CellMaker:
         cell.hyperlink = target
         cell.style = "Hyperlink"
         cell.font = LINK_FONT
+        return cell
+
+    def top(self, value):
+        """A label aligned with the top of its row."""
+        cell = self._cell(value)
+        cell.alignment = TOP_ALIGNMENT
         return cell
 
     def formatted(self, value: float, fmt: str):

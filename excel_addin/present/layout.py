@@ -160,6 +160,7 @@ def global_test_text(result: FitResult) -> str:
 
 
 PASS_FILL, FAIL_FILL, NOTE_FILL = "C6EFCE", "FFC7CE", "FFF2CC"
+PARAMETER_HEADER = ["Parameter", "Value", "Std dev", "Unit"]
 
 
 def correlation_rows(result: FitResult, angles: str | None = None) -> tuple[list, dict]:
@@ -234,23 +235,29 @@ def _summary(result, settings, input_name, units, now) -> SheetLayout:
                 "" if result.method == "lsq" else " (statistics: rigorous least squares)")],
             ["Matching", result.match], ["Helmert convention", result.convention],
             ["Units", units], *unit_rows(result), ["Common points", result.n_common],
-            *check_summary_rows(result, units), [],
-            ["Parameter", "Value", "Std dev", "Unit"]]
-    header = [len(rows)]
-    for key in shown_parameters(result, settings.get("angles")):
-        rows.append([label(key), clean(result.values[key]), clean(result.std.get(key)),
-                     unit_of(key, units)])
+            *check_summary_rows(result, units)]
+    site = site_layout.is_site(result)
+    header = []
+    if not site:  # a site's parameters are in its horizontal and vertical blocks below
+        rows += [[], PARAMETER_HEADER]
+        for key in shown_parameters(result, settings.get("angles")):
+            rows.append([label(key), clean(result.values[key]), clean(result.std.get(key)),
+                         unit_of(key, units)])
     max_ds, max_name = result.max_ds
-    rows += [[],
+    h_v_set = settings.get("h_tolerance") is not None or settings.get("v_tolerance") is not None
+    axes = [residual_columns.BY_KEY[k].title_for(result) for k in ("dx", "dy", "dz")]
+    # a site's sigma0 and dof are its adjustments' (below); dS mixes dH and dV
+    rows += [[]] + ([] if site else [
              ["RMS", clean(result.rms), None, units],
              ["Sum dS^2", clean(result.sum_sq), None, f"{units}^2" if units else ""],
              ["sigma0", clean(result.sigma0), None,
               "unitless (weighted)" if result.weighted else units],
-             ["Degrees of freedom", result.dof],
+             ["Degrees of freedom", result.dof]]) + [
              ["Max dS", clean(max_ds), None, units],
              ["Max dS at point", max_name],
-             ["Tolerance", clean(tol), None, units],
-             ["Result", verdict.parts.get("tolerance") or tolerance_verdict(result, None)],
+             *([] if tol is None and h_v_set else [
+                 ["Tolerance", clean(tol), None, units],
+                 ["Result", verdict.parts.get("tolerance") or tolerance_verdict(result, None)]]),
              ["Outliers flagged", int(result.outliers.sum()), snooping_text(result)],
              ["Outliers mode", outliers_mode_text(result, settings)],
              *final_round_rows(result),
@@ -258,13 +265,15 @@ def _summary(result, settings, input_name, units, now) -> SheetLayout:
              *centroid_rows(result, units),
              ["sigma0 a priori", clean(result.sigma0_apriori) if result.sigma0_apriori
               else "unknown (no sigmas given)"],
-             ["Global test", global_test_text(result)],
-             ["RMS dX, dY, dZ", *[clean(result.rms_axes[a]) for a in "xyz"]],
+             *([] if site else [["Global test", global_test_text(result)]]),
+             [f"RMS {', '.join(axes)}", *[clean(result.rms_axes[a]) for a in "xyz"]],
              ["RMS dH", clean(result.rms_axes["h"]), None, units],
-             ["H / V tolerance", clean(settings.get("h_tolerance")),
-              clean(settings.get("v_tolerance")), units],
-             ["H / V result", verdict.parts.get("h_v_tolerance")
-              or hv_verdict(result, None, None)]]
+             [f"RMS {axes[2]}", clean(result.rms_axes["z"]), None, units],
+             *([] if tol is not None and not h_v_set else [
+                 ["H / V tolerance", clean(settings.get("h_tolerance")),
+                  clean(settings.get("v_tolerance")), units],
+                 ["H / V result", verdict.parts.get("h_v_tolerance")
+                  or hv_verdict(result, None, None)]])]
     block, shades = correlation_rows(result, settings.get("angles"))
     if block:
         first = len(rows) + 2  # after a blank row
@@ -274,7 +283,7 @@ def _summary(result, settings, input_name, units, now) -> SheetLayout:
         cell_formats.update({(first + r, c): "0.00" for r in range(1, len(block))
                              for c in range(2, len(block) + 1)})
     rows += site_layout.summary_rows(result, units)
-    T, site = result.transform, site_layout.is_site(result)
+    T = result.transform
     if not site:  # a site's horizontal and vertical blocks carry rotation and translations
         matrix = ("Matrix A", T.matrix) if result.model == "affine" else \
             ("Rotation matrix R", T.rotation)
@@ -286,9 +295,11 @@ def _summary(result, settings, input_name, units, now) -> SheetLayout:
     rows += [["Warning", warning] for warning in result.warnings]
     # the PROJ string is long: wrapped over the columns B:F, so the sheet prints legibly
     wrapped = [(r, 2, 6) for r, row in enumerate(rows, start=1)
-               if row[:1] == ["PROJ string"] or str(row[0] if row else "").startswith(
-                   ("Reason: ", "Verdict note"))]
-    return SheetLayout("Summary", rows, header_rows=(1,) + tuple(header),
+               if row[:1] in (["PROJ string"], ["Projection (PROJ)"])
+               or str(row[0] if row else "").startswith(("Reason: ", "Verdict note"))]
+    # the site's horizontal and vertical blocks head their parameters the same way
+    header += [r for r, row in enumerate(rows, start=1) if row == PARAMETER_HEADER]
+    return SheetLayout("Summary", rows, header_rows=(1,) + tuple(sorted(set(header))),
                        formats={2: "0.000000", 3: "0.000000", 4: "0.000000"},
                        widths={1: 22, 2: 20, 3: 18, 4: 12, 5: 18, 6: 12}, freeze=None,
                        wrapped=wrapped, fills=fills, cell_formats=cell_formats)
@@ -384,9 +395,17 @@ def _residuals(result, settings, units, fmt) -> SheetLayout:
                                      for v in row[:2]]))
     widths = {i: name_width if c.key in ("source", "target") else max(9, len(c.title) + 3)
               for i, c in enumerate(columns, start=1)}
+    scale, limits = f"{ds}2:{ds}{last}", []
+    if site_layout.is_site(result) and n:
+        # a site is judged by dH and dV against their tolerances: those carry the colours
+        dh, dv = column_letter(position["dH"]), column_letter(position["dz"])
+        h_tol, v_tol = settings.get("h_tolerance"), settings.get("v_tolerance")
+        scale = None if h_tol is not None else f"{dh}2:{dh}{last}"
+        limits = ([(f"{dh}2:{dh}{last}", float(h_tol), False)] if h_tol is not None else []) \
+            + ([(f"{dv}2:{dv}{last}", float(v_tol), True)] if v_tol is not None else [])
     return SheetLayout("Residuals", rows, header_rows=(1,) + ((check_top + 1,) if m else ()),
                        formats=formats, freeze="A2", widths=widths,
-                       color_scale=f"{ds}2:{ds}{last}" if n else None,
+                       color_scale=scale if n else None, limit_scales=limits,
                        highlight=(f"A2:{flag}{last}", f'${flag}2="yes"') if n else None)
 
 

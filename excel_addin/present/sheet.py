@@ -35,6 +35,7 @@ class SheetLayout:
     widths: dict = field(default_factory=dict)      # column -> width
     freeze: str | None = None
     color_scale: str | None = None                  # range with a colour scale
+    limit_scales: list = field(default_factory=list)  # (range, limit, signed): green to red
     highlight: tuple | None = None                  # (range, formula) filled red where true
     fills: dict = field(default_factory=dict)       # (row, column) -> fill colour RRGGBB
     cell_formats: dict = field(default_factory=dict)  # (row, column) -> its number format
