@@ -35,6 +35,7 @@ from .. import __version__  # noqa: F401  (read from the package metadata)
 from .errors import CoordfitError, GeometryError, InputError, MatchError
 from .fit import fit
 from .fit_options import Matching, Observations, Tests
+from .frames import Frame, LocalFrame, looks_geocentric
 from .matching import MATCH_MODES, Pairing, find_pairs, match_by_name
 from .models import MODELS, ModelSpec
 from .parameters import checked_inverse, transformed
@@ -46,7 +47,8 @@ from .solvers import METHODS
 from .transform import Helmert2DTransform, SimilarityTransform, Transform
 
 __all__ = [
-    "CoordfitError", "FitResult", "MATCH_MODES", "find_pairs", "GeometryError",
+    "CoordfitError", "FitResult", "Frame", "LocalFrame", "looks_geocentric", "MATCH_MODES",
+    "find_pairs", "GeometryError",
     "Helmert2DTransform", "InputError", "Matching", "Observations", "Tests",
     "METHODS", "MODELS", "MatchError", "ModelSpec", "Pairing", "PointSet", "SimilarityTransform",
     "Transform", "checked_inverse", "fit", "match_by_name", "read_points",

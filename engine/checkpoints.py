@@ -19,7 +19,7 @@ Examples
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -30,6 +30,7 @@ from .points import PointSet
 from .transform import Transform
 
 if TYPE_CHECKING:
+    from .frames import LocalFrame
     from .site.pipeline import SiteTransform
 
 
@@ -51,6 +52,19 @@ class CheckPoints:
     target_coords: np.ndarray
     alone_source: tuple = ()
     alone_target: tuple = ()
+    local: LocalFrame | None = None  # the local east-north-up frame of a geocentric reference
+
+    @property
+    def enu(self) -> np.ndarray | None:
+        """The residuals as dE, dN, dU in the local frame (None without one)."""
+        return None if self.local is None else self.local.enu(self.residuals)
+
+    def in_frame(self, local: LocalFrame | None) -> CheckPoints:
+        """These check points with their residuals also in ``local`` (dH = hypot(dE, dN))."""
+        if local is None:
+            return self
+        enu = local.enu(self.residuals)
+        return replace(self, local=local, dh=np.hypot(enu[:, 0], enu[:, 1]))
 
     @classmethod
     def none(cls) -> CheckPoints:
@@ -62,14 +76,15 @@ class CheckPoints:
         return len(self.source_names)
 
     def joined(self, other: CheckPoints) -> CheckPoints:
-        """These check points followed by ``other``'s."""
+        """These check points followed by ``other``'s (in this one's local frame)."""
+        other = other.in_frame(self.local)
         return CheckPoints(self.source_names + other.source_names,
                            self.target_names + other.target_names,
                            np.vstack([self.residuals, other.residuals]),
                            np.concatenate([self.ds, other.ds]),
                            np.concatenate([self.dh, other.dh]),
                            np.vstack([self.target_coords, other.target_coords]),
-                           self.alone_source, self.alone_target)
+                           self.alone_source, self.alone_target, self.local)
 
     @property
     def rms(self) -> float:

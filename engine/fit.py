@@ -15,13 +15,14 @@ Examples
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from .checkpoints import CheckPoints, check_points
 from .errors import GeometryError, InputError
 from .fit_options import Matching, Observations, Tests, grouped
+from .frames import GRS80, Frame, LocalFrame, looks_geocentric
 from .geometry import centre, centring_reused, check_geometry
 from .limits import check_fit_ranges
 from .matching import Pairing, find_pairs
@@ -58,7 +59,7 @@ def fit(source: PointSet, target: PointSet, model: str = "similarity", method: s
         tests: Tests | None = None, fixed_scale: float | None = None,
         locked: Iterable[str] = (), convention: str = "position_vector",
         every: tuple[PointSet, PointSet] | None = None, notes: Sequence[str] = (),
-        **options: object) -> FitResult:
+        frame: Frame | None = None, **options: object) -> FitResult:
     """Estimate the transformation from ``source`` (measured) to ``target`` (reference).
 
     Parameters
@@ -91,6 +92,13 @@ def fit(source: PointSet, target: PointSet, model: str = "similarity", method: s
         points of the result.
     notes : sequence of str
         What the caller decided on the way (rows not read), kept with the result.
+    frame : Frame, optional
+        The tables' CRSs (:func:`coordfit.engine.site.frames.frame_of`), the points
+        already in its geocentric coordinates: the result's PROJ pipeline goes from the
+        measured CRS to the reference CRS. Whenever the reference is geocentric (its
+        CRS, or without one every point 6,300-6,400 km from the origin, which a note
+        says), the residuals are also given as dE, dN, dU in the local frame at the
+        reference centroid.
     **options
         The fields of the three groups as keywords of their own (``match="free"``,
         ``units={...}``, ``alpha0=0.01``, ...), as the settings schema passes them; a
@@ -110,9 +118,37 @@ def fit(source: PointSet, target: PointSet, model: str = "similarity", method: s
     matching, observations, tests = groups["matching"], groups["observations"], groups["tests"]
     source, every, notes = converted(source, observations.units, every, notes)
     with centring_reused():  # the point sets are centred once, wherever they are needed
-        return _fit(source, target, model, method, matching, observations, tests,
-                    fixed_scale, locked, convention,
-                    job=(observations.units or None, every, list(notes)))
+        result = _fit(source, target, model, method, matching, observations, tests,
+                      fixed_scale, locked, convention,
+                      job=(observations.units or None, every, list(notes)))
+    return framed(result, frame)
+
+
+def framed(result: FitResult, frame: Frame | None) -> FitResult:
+    """``result`` with its frame: the CRSs of ``frame``, and the local east-north-up frame
+    at the reference centroid when the reference is geocentric (its CRS says so, or every
+    reference point lies 6,300-6,400 km from the origin: GRS80 then).
+
+    Examples
+    --------
+    >>> P = np.array([[4157222.5, 664789.3, 4774952.1], [4149043.3, 688836.4, 4778632.2],
+    ...               [4172803.5, 690340.1, 4758129.8], [4177148.4, 642997.6, 4760764.8]])
+    >>> r = fit(PointSet.from_array(P), PointSet.from_array(P + 0.01), model="translation")
+    >>> r.local_frame.how, r.enu.shape
+    ('recognised', (4, 3))
+    """
+    if result.model == "helmert2d" or result.target_coords is None or not result.n_common:
+        return result if frame is None else replace(result, frame=frame)
+    ellipsoid = None if frame is None else frame.reference_ellipsoid
+    local = None
+    if ellipsoid is not None:
+        local = LocalFrame.at(result.target_coords, ellipsoid)
+    elif looks_geocentric(result.target_coords):
+        local = LocalFrame.at(result.target_coords, GRS80, how="recognised")
+    if local is None:
+        return result if frame is None else replace(result, frame=frame)
+    return replace(result, frame=replace(frame or Frame(), local=local),
+                   check=result.check.in_frame(local), notes=[*result.notes, local.note()])
 
 
 def converted(source: PointSet, units: dict[str, str | None] | None,

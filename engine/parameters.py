@@ -74,7 +74,7 @@ def checked_inverse(transform: PointMap) -> PointMap:
     GeometryError
         A singular (or nearly singular) matrix, or a scale of zero.
     """
-    if transform.kind == "site":  # a PROJ pipeline: PROJ runs it backwards
+    if transform.kind in ("site", "frame"):  # a PROJ pipeline: PROJ runs it backwards
         return transform.inverse()
     A = cast("Transform", transform).matrix
     if not np.isfinite(A).all():

@@ -22,7 +22,7 @@ coordfit.engine.errors.InputError: the parameter file's rotation_matrix is not a
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -65,6 +65,14 @@ def transform_from_dict(data: object) -> Transform | StoredPipeline:
         from .site.pipeline import StoredPipeline
 
         return StoredPipeline.from_dict(data)
+    if isinstance(data.get("frame"), dict):  # a fit between CRSs: its pipeline, through PROJ
+        from .site.frames import FramePipeline
+
+        plain = cast("Transform", transform_from_dict(
+            {k: v for k, v in data.items() if k not in ("frame", "proj_string")}))
+        step = proj_string(plain, (data.get("helmert") or {}).get("convention",
+                                                                  "position_vector"))
+        return FramePipeline.from_frame_dict(data, step)
     if model == "affine":
         A = _array(data, "matrix", (3, 3))
         transform = Transform(A, _array(data, "translation", (3,)))
@@ -108,7 +116,8 @@ def stored_precision(data: dict, coords: ArrayLike, variances: ArrayLike | None 
     from its ``covariance`` block (None when the file has none)."""
 
     block = data.get("covariance") if isinstance(data, dict) else None
-    if not isinstance(block, dict):
+    if not isinstance(block, dict) or isinstance(data.get("frame"), dict):
+        # a fit between CRSs: its covariance is of geocentric parameters, not of these axes
         return None
     names, matrix = block.get("names"), block.get("matrix")
     try:

@@ -66,10 +66,20 @@ def ellipse(C: np.ndarray
     return a, b, azimuth
 
 
-def precision_rows(C: np.ndarray) -> list[dict]:
-    """``sx, sy, sz`` and the ellipse per point, as the JSON and the sheets show them."""
+def precision_rows(C: np.ndarray, local: np.ndarray | None = None) -> list[dict]:
+    """``sx, sy, sz`` and the ellipse per point, as the JSON and the sheets show them; with
+    ``local`` (the rotation into east, north, up of a geocentric frame) the ellipse is that
+    of the east, north block, its azimuth from north.
+
+    Examples
+    --------
+    >>> C = np.array([[[1.0, 0, 0], [0, 4.0, 0], [0, 0, 9.0]]])
+    >>> R = np.array([[0.0, 0, 1], [1, 0, 0], [0, 1, 0]])  # east = Z, north = X, up = Y
+    >>> precision_rows(C, R)[0]["ellipse_a"], precision_rows(C, R)[0]["ellipse_azimuth_deg"]
+    (3.0, 90.0)
+    """
     sd = np.sqrt(np.clip(np.einsum("kii->ki", C), 0.0, None))
-    a, b, az = ellipse(C)
+    a, b, az = ellipse(C if local is None else np.einsum("ij,kjl,ml->kim", local, C, local))
     return [{"sx": float(s[0]), "sy": float(s[1]), "sz": float(s[2]), "ellipse_a": float(ea),
              "ellipse_b": float(eb), "ellipse_azimuth_deg": float(ez)}
             for s, ea, eb, ez in zip(sd, a, b, az)]

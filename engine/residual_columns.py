@@ -11,8 +11,8 @@ in the result.
 
 Examples
 --------
->>> [c.key for c in shown_in("function")][:6]
-['source', 'target', 'dx', 'dy', 'dz', 'ds']
+>>> [c.key for c in shown_in("function")][2:9]
+['dx', 'dy', 'dz', 'dE', 'dN', 'dU', 'ds']
 >>> BY_KEY["standardized"].title, BY_KEY["standardized"].short, BY_KEY["standardized"].decimals
 ('Std. residual', 'std. res.', 2)
 """
@@ -143,6 +143,18 @@ def _padded(name: str) -> Callable:
     return values
 
 
+def _local(i: int) -> Callable:
+    return lambda r, s: r.enu[:, i].tolist()
+
+
+def _check_local(i: int) -> Callable:
+    return lambda c, s: c.enu[:, i].tolist()
+
+
+def _has_local(r) -> bool:
+    return getattr(r, "local_frame", None) is not None
+
+
 def _tolerance(n: Callable) -> Callable:
     return lambda x, s: [s.get("tolerance")] * n(x)
 
@@ -225,6 +237,14 @@ COLUMNS: tuple[ResidualColumn, ...] = (
                    site_title="dN"),
     ResidualColumn("dz", "dZ", "dZ", "length", COORDINATE, EVERYWHERE, _axis(2), _check_axis(2),
                    site_title="dV"),
+    # a geocentric reference: the residual in the local east-north-up frame at the
+    # reference centroid (dS is the same; dH = hypot(dE, dN))
+    ResidualColumn("dE", "dE", "dE", "length", COORDINATE, EVERYWHERE, _local(0),
+                   _check_local(0), present=_has_local, model_only=True),
+    ResidualColumn("dN", "dN", "dN", "length", COORDINATE, EVERYWHERE, _local(1),
+                   _check_local(1), present=_has_local, model_only=True),
+    ResidualColumn("dU", "dU", "dU", "length", COORDINATE, EVERYWHERE, _local(2),
+                   _check_local(2), present=_has_local, model_only=True),
     ResidualColumn("ds", "dS", "dS", "length", COORDINATE, EVERYWHERE,
                    lambda r, s: r.ds.tolist(), lambda c, s: c.ds.tolist()),
     ResidualColumn("standardized", "Std. residual", "std. res.", "", "0.00",
@@ -313,7 +333,8 @@ def table(result: FitResult, front_end: str, settings: dict | None = None, *,
 def json_rows(result: FitResult, *, check: bool = False) -> list[dict]:
     """The JSON residual rows (check points: the columns a check point has)."""
     columns = [c for c in shown_in("json")
-               if (c.check is not None if check else c.present is None or c.present(result))]
+               if (c.check is not None or not check)
+               and (c.present is None or c.present(result))]
     if check:
         data = [c.check_column(result.check) for c in columns]
         n = len(result.check)

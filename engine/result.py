@@ -31,6 +31,7 @@ from .transform import Helmert2DTransform, SimilarityTransform, Transform
 from .units import factor
 
 if TYPE_CHECKING:
+    from .frames import Frame, LocalFrame
     from .points import PointSet
     from .robust import RobustInfo
     from .solvers.normal import Linearisation
@@ -136,6 +137,7 @@ class FitResult:
     units: dict[str, str | None] | None = None  # measured, reference, results (unit names)
     check: CheckPoints = field(default_factory=CheckPoints.none)  # left out of the fit
     excluded: tuple = ()  # points the tests flagged and the fit then left out (check points)
+    frame: Frame | None = None  # the tables' CRSs and the residuals' local frame
     _standardized_components: np.ndarray | None = None
     _parametrization: Linearisation | None = None  # for the precision of transformed points
     _qxx: np.ndarray | None = None
@@ -186,19 +188,41 @@ class FitResult:
 
     def measured_points(self, points: PointSet) -> PointSet:
         """``points`` of the measured system as :meth:`moved` takes their coordinates (a
-        site calibration puts columns titled lat, lon into its CRS's axis order)."""
-        return points
+        site calibration, or a fit from a geographic measured CRS, puts columns titled
+        lat, lon into its CRS's axis order)."""
+        return points if self.frame is None else self.frame.measured_points(points)
 
     def moved(self, coords: ArrayLike, *, label: str = "") -> NDArray[np.float64]:
-        """Measured coordinates, as given (in the measured unit), in the reference system."""
-        return transformed(self.transform, np.asarray(coords, dtype=float)
-                           * self.measured_unit_factor, label=label)
+        """Measured coordinates, as given (in the measured unit or CRS), in the reference
+        system (its CRS as given, for a fit between CRSs)."""
+        coords = np.asarray(coords, dtype=float)
+        frame = self.frame
+        if frame is not None and frame.converts:
+            return frame.fit_in_reference(transformed(self.transform,
+                                                      frame.measured_in_fit(coords),
+                                                      label=label))
+        return transformed(self.transform, coords * self.measured_unit_factor, label=label)
 
     def proj_string(self) -> str:
-        """The PROJ pipeline of the transformation (see :mod:`coordfit.engine.exports`)."""
+        """The PROJ pipeline of the transformation (see :mod:`coordfit.engine.exports`); for
+        a fit between CRSs, from the measured CRS as given to the reference CRS as given."""
         units = self.units or {}
-        return proj_string(self.transform, self.convention, units.get("measured"),
+        step = proj_string(self.transform, self.convention, units.get("measured"),
                            units.get("reference"))
+        if self.frame is not None and self.frame.converts:
+            return self.frame.pipeline(step)
+        return step
+
+    @property
+    def local_frame(self) -> LocalFrame | None:
+        """The local east-north-up frame of the residuals (a geocentric reference), or None."""
+        return None if self.frame is None else self.frame.local
+
+    @cached_property
+    def enu(self) -> NDArray[np.float64] | None:
+        """The residuals as dE, dN, dU in :attr:`local_frame` (None without one)."""
+        local = self.local_frame
+        return None if local is None else local.enu(self.residuals)
 
     def matrix_4x4(self) -> list:
         """The homogeneous 4x4 matrix, acting on the measured coordinates as given."""
@@ -228,10 +252,13 @@ class FitResult:
             return [{} for _ in range(len(coords))]
         f = self.measured_unit_factor  # the coordinates are in the measured unit
         coords = np.asarray(coords, dtype=float) * f
+        if self.frame is not None and self.frame.converts:
+            coords = self.frame.measured_in_fit(coords)
         variances = None if variances is None else np.asarray(variances) * f * f
         C = transformed_covariance(self._parametrization, self._parameter_cov, self.transform,
                                    coords, variances)
-        return precision_rows(C)
+        local = self.local_frame
+        return precision_rows(C, None if local is None else local.rotation)
 
     @property
     def n_common(self) -> int:
@@ -249,7 +276,11 @@ class FitResult:
 
     @cached_property
     def dh(self) -> NDArray[np.float64]:
-        """Horizontal residual lengths ``sqrt(dX² + dY²)``."""
+        """Horizontal residual lengths ``sqrt(dX² + dY²)`` (``sqrt(dE² + dN²)`` in a local
+        frame)."""
+        enu = self.enu
+        if enu is not None:
+            return np.hypot(enu[:, 0], enu[:, 1])
         return np.hypot(self.residuals[:, 0], self.residuals[:, 1])
 
     @cached_property
@@ -362,6 +393,10 @@ class FitResult:
             "residuals": residual_columns.json_rows(self),
             "units": self.units or {"measured": None, "reference": None, "results": None},
             "proj_string": self.proj_string(),
+            **({"frame": self.frame.to_dict()} if self.frame is not None
+               and self.frame.converts else {}),
+            **({"local_frame": self.local_frame.to_dict()} if self.local_frame is not None
+               else {}),
             "matrix_4x4": self.matrix_4x4(),
             "inverse": self.inverse_parameters(),
             "check_points": residual_columns.json_rows(self, check=True),

@@ -67,6 +67,8 @@ def run_job(measured: engine.PointSet, reference: engine.PointSet, settings: dic
                                     settings, every, notes)
         return site
     t0 = time.perf_counter()
+    measured, reference, measured_all, reference_all = tables_in_frame(
+        settings, measured, reference, measured_all, reference_all)
     pairing = job_pairs(measured, reference, settings)
     t1 = time.perf_counter()
     every = None if measured_all is None or reference_all is None else (measured_all,
@@ -112,7 +114,10 @@ def without_outliers(result: engine.FitResult, measured: engine.PointSet,
     refit = fit_pairs(measured, reference, reduced, settings, every=every, notes=notes)
     out_s, out_t = pairing.source_index[~keep], pairing.target_index[~keep]
     dropped = measured.subset(out_s)
-    moved = refit.moved(refit.measured_points(dropped).coords, label=measured.label)
+    if refit.frame is not None and refit.frame.converts:  # the points are in the fit's frame
+        moved = engine.transformed(refit.transform, dropped.coords, label=measured.label)
+    else:
+        moved = refit.moved(refit.measured_points(dropped).coords, label=measured.label)
     dims = 2 if (refit.model == "helmert2d" or (refit.model == "site" and getattr(
         refit, "vertical_fit", None) is None)) else 3
     names = tuple(reference.names[i] for i in out_t)
@@ -216,13 +221,97 @@ def fit_pairs(measured: engine.PointSet, reference: engine.PointSet, pairing: en
               settings: dict, *, every: tuple | None = None,
               notes: Sequence[str] = ()) -> engine.FitResult:
     """The fit of a job's common points with every other setting; ``every`` (every point of
-    both tables) gives the result its check points, ``notes`` (the readers') go with it."""
+    both tables) gives the result its check points, ``notes`` (the readers') go with it.
+    With ``measured_crs`` or ``reference_crs`` the points are in the fit's geocentric
+    coordinates (:func:`tables_in_frame`)."""
     if is_site(settings):
         return fit_site_pairs(measured, reference, pairing, settings, every=every, notes=notes)
     args = fit_arguments(settings)
     return engine.fit(measured, reference, pairing=pairing, units=job_units(settings),
-                      every=every, notes=notes,
+                      every=every, notes=notes, frame=job_frame(settings),
                       **{k: v for k, v in args.items() if k not in MATCHING_ARGUMENTS})
+
+
+def job_frame(settings: dict) -> engine.Frame | None:
+    """The frame of a 3D job with ``measured_crs`` or ``reference_crs`` (None without).
+
+    Raises
+    ------
+    InputError
+        Naming the setting: a CRS neither geographic nor geocentric, a plane model, a
+        table's units set beside its CRS.
+    """
+    measured_crs = settings.get("measured_crs") or ""
+    reference_crs = settings.get("reference_crs") or ""
+    if not (measured_crs or reference_crs):
+        return None
+    given = (("measured_crs", measured_crs), ("reference_crs", reference_crs))
+    name, value = next((n, v) for n, v in given if v)
+    if settings.get("model") == "helmert2d":
+        raise engine.InputError(f"setting {name} is {value!r}: the helmert2d model works on "
+                                "plane coordinates; use a 3D model (similarity) for geographic "
+                                "or geocentric points, or model = site to calibrate GNSS points "
+                                "onto a grid", hint=(("model", "similarity"),))
+    for crs, units in (("measured_crs", "measured_units"), ("reference_crs", "reference_units")):
+        if settings.get(crs) and settings.get(units):
+            raise engine.InputError(f"setting {units} is {settings[units]!r}: the table's CRS "
+                                    f"(setting {crs}) states its units (degrees and metres); "
+                                    f"leave {units} blank", hint=((units, None),))
+    from coordfit.engine.site.frames import frame_of  # PROJ: a job between CRSs only
+
+    return frame_of(measured_crs, reference_crs)
+
+
+def tables_in_frame(settings: dict, measured: engine.PointSet, reference: engine.PointSet,
+                    measured_all: engine.PointSet | None = None,
+                    reference_all: engine.PointSet | None = None) -> tuple:
+    """The tables of a 3D job in the coordinates its fit runs in: with ``measured_crs`` or
+    ``reference_crs``, geocentric (as given without).
+
+    Raises
+    ------
+    InputError
+        A table titled lat, lon without its CRS; a geographic measured table whose
+        reference is neither given a CRS nor geocentric.
+
+    Examples
+    --------
+    >>> from coordfit.excel_addin.settings import validated
+    >>> ps = engine.PointSet.from_rows([["Name", "Lat", "Lon", "h"], ["a", 50.0, 8.0, 100.0]])
+    >>> tables_in_frame(validated({}), ps, ps)
+    Traceback (most recent call last):
+    ...
+    coordfit.engine.errors.InputError: the measured points' columns are titled latitude ...
+    """
+    for ps, setting in ((measured, "measured_crs"), (reference, "reference_crs")):
+        if ps.lat_lon_titled and not settings.get(setting):
+            raise engine.InputError(
+                f"the {setting.split('_')[0]} points' columns are titled latitude and "
+                f"longitude, but setting {setting} is blank, so they would be fitted as plain "
+                f"coordinates: set {setting} (e.g. EPSG:4937), or use model = site to "
+                "calibrate GNSS points onto a grid", source=ps.label or None,
+                hint=((setting, "EPSG:4937"),))
+    frame = job_frame(settings)
+    if frame is None:
+        return measured, reference, measured_all, reference_all
+    from coordfit.engine.site.frames import table_in_fit  # PROJ: a job between CRSs only
+
+    def converted(ps, setting, steps):
+        return None if ps is None else table_in_fit(ps, settings.get(setting) or "", setting,
+                                                    steps)
+
+    m, m_all = (converted(p, "measured_crs", frame.measured_steps)
+                for p in (measured, measured_all))
+    r, r_all = (converted(p, "reference_crs", frame.to_reference_steps)
+                for p in (reference, reference_all))
+    if frame.measured_steps and not frame.reference_crs and not engine.looks_geocentric(
+            r.coords):
+        raise engine.InputError(
+            f"setting measured_crs is {frame.measured_crs!r}: the fit runs in geocentric "
+            "coordinates, but the reference points are not geocentric (not all 6,300-6,400 km "
+            "from the origin): give the reference table's CRS (setting reference_crs), or set "
+            "model = site to calibrate GNSS points onto a grid", hint=(("model", "site"),))
+    return m, r, m_all, r_all
 
 
 def _cli_phrase(name: str, value) -> str:

@@ -340,9 +340,14 @@ SETTINGS = (
             flag="--survey-date"),
     # site calibration (model site): geographic GNSS points onto a local grid
     Setting("measured_crs", "text", "",
-            "Site calibration: CRS of the measured table, e.g. EPSG:4937 (ETRS89) or EPSG:4979 "
-            "(WGS 84): latitude, longitude (degrees), ellipsoidal height (blank: plain "
-            "coordinates)", flag="--measured-crs"),
+            "CRS of the measured table: geographic, e.g. EPSG:4937 (ETRS89) or EPSG:4979 "
+            "(WGS 84): latitude, longitude (degrees), ellipsoidal height; for a 3D model also "
+            "geocentric (EPSG:4936), the fit then runs in geocentric coordinates (blank: "
+            "plain coordinates)", flag="--measured-crs"),
+    Setting("reference_crs", "text", "",
+            "3D models: CRS of the reference table, geographic (EPSG:4937) or geocentric "
+            "(EPSG:4936); the PROJ pipeline ends in it and the residuals add dE, dN, dU "
+            "(blank: plain coordinates)", flag="--reference-crs"),
     Setting("projection", "text", "local",
             "Site calibration: map projection, an EPSG projected CRS (e.g. EPSG:25832) or "
             "local (transverse Mercator centred on the common points, scale 1)",

@@ -1,9 +1,8 @@
 """The site calibration's job: settings to :func:`coordfit.engine.site.fit_site`, check
 points, units.
 
-:mod:`coordfit.excel_addin.jobs` sends every job with ``model = site`` (or a ``measured_crs``)
-here, so the command line, the report, the functions and the live script get the one
-answer.
+:mod:`coordfit.excel_addin.jobs` sends every job with ``model = site`` here, so the
+command line, the report, the functions and the live script get the one answer.
 
 Examples
 --------
@@ -34,8 +33,9 @@ HORIZONTAL = ("method", "use_weights", "convention", "outlier_threshold", "sigma
 
 
 def is_site(settings: dict) -> bool:
-    """Whether the job is a site calibration (or asks for one by its measured CRS)."""
-    return settings.get("model") == "site" or bool(settings.get("measured_crs"))
+    """Whether the job is a site calibration (a 3D model with a measured_crs is a fit
+    between CRSs, :mod:`coordfit.excel_addin.jobs`)."""
+    return settings.get("model") == "site"
 
 
 def checked(settings: dict) -> dict:
@@ -46,11 +46,10 @@ def checked(settings: dict) -> dict:
     InputError
         Naming the settings.
     """
-    if settings.get("model") != "site":
-        raise InputError(f"setting measured_crs is {settings['measured_crs']!r}: geographic "
-                         f"points need the site model, not {settings.get('model')}; set "
-                         "model = site, or leave measured_crs blank for plain coordinates",
-                         hint=(("model", "site"),))
+    if settings.get("reference_crs"):
+        raise InputError(f"setting reference_crs is {settings['reference_crs']!r}: the site "
+                         "model's reference is its grid, given by the setting projection; "
+                         "leave reference_crs blank", hint=(("reference_crs", None),))
     if not settings.get("measured_crs"):
         raise InputError("the site model calibrates geographic GNSS points onto a grid: give "
                          "the measured table's CRS (setting measured_crs), e.g. EPSG:4937",

@@ -267,6 +267,12 @@ FIRST_PARTY = ("coordfit", "engine", "excel_addin")
 LAZY_IMPORTS = {
     ("coordfit.engine.matching", "coordfit.engine.matching.free"):
         "free matching needs scipy.spatial, most of the engine's import time",
+    ("coordfit.engine.frames", "coordfit.engine.site.crs"):
+        "PROJ (pyproj) converts the tables of a fit between CRSs only",
+    ("coordfit.engine.params", "coordfit.engine.site.frames"):
+        "PROJ (pyproj) runs a stored fit between CRSs only",
+    ("coordfit.excel_addin.jobs", "coordfit.engine.site.frames"):
+        "PROJ (pyproj) loads for a 3D job between CRSs only",
     ("coordfit.engine.params", "coordfit.engine.site.pipeline"):
         "the site calibration (engine.site, PROJ through pyproj) loads for a site file only",
     ("coordfit.excel_addin.site_job", "coordfit.engine.site"):

@@ -129,9 +129,10 @@ CASES = [
      "CRS (setting measured_crs), e.g. EPSG:4937 (--measured-crs EPSG:4937)"),
     ("crs-without-site", PAIR, ["fit", "{d}/gnss.csv", "{d}/grid.csv", "--measured-crs",
                                 "EPSG:4937"], 2,
-     "setting measured_crs is 'EPSG:4937': geographic points need the site model, not "
-     "similarity; set model = site, or leave measured_crs blank for plain coordinates "
-     "(--model site)"),
+     "setting measured_crs is 'EPSG:4937': the fit runs in geocentric coordinates, but the "
+     "reference points are not geocentric (not all 6,300-6,400 km from the origin): give the "
+     "reference table's CRS (setting reference_crs), or set model = site to calibrate GNSS "
+     "points onto a grid (--model site)"),
     ("site-with-measured-units", PAIR, SITE + ["--measured-units", "mm"], 2,
      "setting measured_units is 'mm': the site model's measured table is in degrees and "
      "metres; leave it blank\n"),

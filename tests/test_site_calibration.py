@@ -378,7 +378,7 @@ def test_settings_reach_the_cli_and_go_together():
                    "grid: give the measured table's CRS (setting measured_crs), e.g. EPSG:4937 "
                    "(--measured-crs EPSG:4937)\n")
     code, _, err = cli("fit", GNSS, GRID, "--measured-crs", "EPSG:4937")
-    assert code == 2 and "geographic points need the site model" in err and "--model site" in err
+    assert code == 2 and "the reference points are not geocentric" in err and "--model site" in err
     code, out, err = cli("fit", GNSS, GRID, *SITE, "--vertical", "shift", "--json",
                          "--max-scale-ppm", "30", "--max-slope-ppm", "5")
     data = json.loads(out)
