@@ -40,6 +40,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from coordfit.engine import residual_columns
 from coordfit.engine.result import FitResult
 from coordfit.excel_addin.present.site_layout import limit_text
 
@@ -131,8 +132,8 @@ def job_verdict(result: FitResult, settings: dict) -> JobVerdict:
     h_tol, v_tol = settings.get("h_tolerance"), settings.get("v_tolerance")
     if h_tol is not None or v_tol is not None:
         parts["h_v_tolerance"] = hv_verdict(result, h_tol, v_tol, check=check)
-        bound = " / ".join(f"{name} {value:g}" for name, value in (("dH", h_tol), ("|dV|", v_tol))
-                           if value is not None)
+        bound = " / ".join(f"{name} {value:g}" for name, value in (
+            ("dH", h_tol), (f"|{_vertical_title(result)}|", v_tol)) if value is not None)
         names, values = _beyond_hv(result, h_tol, v_tol)
         reasons += _point_reasons("h_v_tolerance", names, values,
                                   f"above the H / V tolerance ({bound})")
@@ -158,6 +159,11 @@ def job_verdict(result: FitResult, settings: dict) -> JobVerdict:
         notes.append(f"left out of the fit as outliers (outliers = exclude), now check points: "
                      f"{', '.join(excluded)}")
     return JobVerdict(parts, tuple(reasons), tuple(notes))
+
+
+def _vertical_title(result: FitResult) -> str:
+    """The vertical residual's name in the job's own frame (dZ, a site's dV)."""
+    return residual_columns.BY_KEY["dz"].title_for(result)
 
 
 def _heights_not_adjusted(result: FitResult) -> bool:
@@ -243,7 +249,7 @@ def _beyond_hv(result: FitResult, h_tol, v_tol, dh=None, dz=None, names=None):
         if h_tol is not None and dh[k] > h_tol:
             bad.append(f"dH {dh[k]:.4f}")
         if v_tol is not None and dz[k] > v_tol:
-            bad.append(f"dV {dz[k]:.4f}")
+            bad.append(f"{_vertical_title(result)} {dz[k]:.4f}")
         if bad:
             out_names.append(names[k])
             values.append(", ".join(bad))
@@ -316,6 +322,6 @@ def hv_verdict(result: FitResult, h_tol: float | None, v_tol: float | None, *,
         dz = np.abs(np.nan_to_num(dz, nan=0.0))
         over = int(np.sum(dz > v_tol))
         failed |= over > 0
-        parts.append(f"{over} point(s) with |dZ| > {v_tol:g}")
+        parts.append(f"{over} point(s) with |{_vertical_title(result)}| > {v_tol:g}")
     scope = " (check points included)" if check and len(result.check) else ""
     return ("FAIL: " if failed else "PASS: ") + ", ".join(parts) + scope

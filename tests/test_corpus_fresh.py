@@ -450,7 +450,7 @@ def test_site_h_and_v_tolerances_count_the_moved_points(tmp_path):
     assert max(rows_out, key=lambda k: rows_out[k]["dH"]) == "P5"
     assert max(rows_out, key=lambda k: abs(rows_out[k]["dz"])) == "P8"
     assert result["tolerances"]["verdict"].startswith("FAIL")
-    assert "with |dZ| > 0.03" in result["tolerances"]["h_v_tolerance"]
+    assert "with |dV| > 0.03" in result["tolerances"]["h_v_tolerance"]
 
 
 def test_site_v_tolerance_with_vertical_none_is_no_pass(tmp_path):

@@ -50,7 +50,7 @@ def test_site_job_fails_on_the_command_line_with_the_parts_that_fail(tmp_path):
     assert out.exit_code == 0, out.output
     tolerances = json.loads(out.stdout)["tolerances"]
     assert tolerances["tolerance"] == "PASS: max dS 0.0119 <= tolerance 0.02"
-    assert tolerances["h_v_tolerance"] == "FAIL: 2 point(s) with |dZ| > 0.005"
+    assert tolerances["h_v_tolerance"] == "FAIL: 2 point(s) with |dV| > 0.005"
     assert tolerances["scale_limit"] == "FAIL: 35.61 > 30"
     assert tolerances["slope_limit"] == "FAIL: 12.28 > 5"
     assert tolerances["verdict"] == "FAIL (h_v_tolerance: GCP1, GCP4; scale_limit; slope_limit)"
@@ -80,7 +80,7 @@ def test_site_job_fails_in_the_batch_summary_and_the_report(tmp_path):
     assert first[header.index("verdict")] == "FAIL"
     cells = summary_cells(Path(row["report"]))
     assert cells["Result"] == "PASS: max dS 0.0119 <= tolerance 0.02"  # the dS part alone
-    assert cells["H / V result"] == "FAIL: 2 point(s) with |dZ| > 0.005"
+    assert cells["H / V result"] == "FAIL: 2 point(s) with |dV| > 0.005"
     assert cells["Verdict"] == "FAIL"
     assert cells["Reason: h_v_tolerance"].startswith("2 used point(s) above the H / V tolerance")
     assert row["reason"] == "h_v_tolerance: GCP1, GCP4; scale_limit; slope_limit"
@@ -91,7 +91,7 @@ def test_site_job_fails_in_cf_fit():
     rows = {row[0]: row[1] for row in table}
     assert rows["verdict"] == "FAIL"
     assert rows["tolerance"] == "PASS: max dS 0.0119 <= tolerance 0.02"
-    assert rows["h_v_tolerance"] == "FAIL: 2 point(s) with |dZ| > 0.005"
+    assert rows["h_v_tolerance"] == "FAIL: 2 point(s) with |dV| > 0.005"
     assert (rows["scale_limit"], rows["slope_limit"]) == ("FAIL: 35.61 > 30", "FAIL: 12.28 > 5")
 
 
