@@ -246,3 +246,24 @@ def test_huber_with_a_known_scale_is_near_the_clean_fit(scale, n, model, site, b
 def test_huber_on_eight_points_with_a_known_scale_is_near_the_clean_fit():
     case = make_case(8, "similarity", 5.0, "utm", seed=8, noise=noise_for("sigmas"))
     check_is_the_clean_fit(case, "huber", "sigmas", HUBER_MATCH)
+
+
+@pytest.mark.parametrize("model, blunder", [("rigid", 0.5), ("similarity", 5.0)])
+def test_danish_is_the_50_digit_least_squares_of_the_clean_points(model, blunder):
+    """Against an independent reference: the robust estimate moves the points as the
+    mpmath least squares of the clean points alone (the gross error's factor of 1e-12
+    moves them by about 1e-9 of a standard deviation)."""
+    import mpmath as mp
+
+    from reference_lsq import _rot, helmert_reference
+
+    case = make_case(8, model, blunder, seed=3)
+    result = robust_fit(case, "danish", "sigmas")
+    P, Q, sigma = case.P[case.clean], case.Q[case.clean], case.sigma[case.clean]
+    free = ["tx", "ty", "tz", "rx", "ry", "rz"] + (["s"] if model == "similarity" else [])
+    start = {"tx": 0.0, "ty": 0.0, "tz": 0.0, "rx": 0.0, "ry": 0.0, "rz": 0.0, "s": 1.0}
+    values, _, _ = helmert_reference(P, Q, start, free, weights=1.0 / sigma ** 2)
+    R = _rot(values["rx"], values["ry"], values["rz"])
+    want = np.array([[float(values["s"] * (R * mp.matrix([mp.mpf(repr(float(c))) for c in p]))[i]
+                            + values[t]) for i, t in enumerate(("tx", "ty", "tz"))] for p in P])
+    np.testing.assert_allclose(result.transform(P), want, rtol=0, atol=1e-8)
