@@ -283,6 +283,7 @@ def tables_in_frame(settings: dict, measured: engine.PointSet, reference: engine
     ...
     coordfit.engine.errors.InputError: the measured points' columns are titled latitude ...
     """
+    frame = job_frame(settings)  # the settings' own faults first
     for ps, setting in ((measured, "measured_crs"), (reference, "reference_crs")):
         if ps.lat_lon_titled and not settings.get(setting):
             raise engine.InputError(
@@ -291,7 +292,6 @@ def tables_in_frame(settings: dict, measured: engine.PointSet, reference: engine
                 f"coordinates: set {setting} (e.g. EPSG:4937), or use model = site to "
                 "calibrate GNSS points onto a grid", source=ps.label or None,
                 hint=((setting, "EPSG:4937"),))
-    frame = job_frame(settings)
     if frame is None:
         return measured, reference, measured_all, reference_all
     from coordfit.engine.site.frames import table_in_fit  # PROJ: a job between CRSs only

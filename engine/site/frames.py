@@ -122,8 +122,9 @@ def frame_of(measured_crs: str = "", reference_crs: str = "") -> Frame:
     out = _inverted(to_ref)
     text = " ".join(["+proj=pipeline", *[f"+step {s}" for s in (*into, *out)]])
     try:
-        with c_library_output_hidden():
-            pyproj.Transformer.from_pipeline(text)
+        if into or out:
+            with c_library_output_hidden():
+                pyproj.Transformer.from_pipeline(text)
     except pyproj.exceptions.ProjError:
         raise InputError(f"PROJ cannot convert between setting measured_crs = {measured_crs!r} "
                          f"and setting reference_crs = {reference_crs!r}; give {KINDS} for "

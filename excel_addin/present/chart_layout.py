@@ -4,7 +4,9 @@ Four native charts, kept live and editable: the plan view of the residual
 vectors (to scale: equal length per unit on both axes, with a scale arrow),
 dS and dZ per point (flagged points named, the tolerance line), and a
 histogram of dS (the bins above the tolerance in red). Their data sits to the
-right of the printed area. Both writers draw them from these specs: the
+right of the printed area. For a geocentric reference the plan view is in east
+and north of the local frame at the reference centroid, and the height chart
+shows dU. Both writers draw them from these specs: the
 report workbook (openpyxl) and the live script in Excel.
 
 Examples
@@ -162,7 +164,19 @@ def charts_sheet(result: FitResult, settings: dict) -> SheetLayout:
     flagged = np.asarray(result.outliers, dtype=bool)
     check = result.check
     m = len(check)
-    xy = (result.target_coords[:, :2] if n and result.target_coords is not None
+    local = result.local_frame  # a geocentric reference: plan view and heights in E, N, U
+    origin = (result.target_coords.mean(axis=0) if local is not None and n
+              and result.target_coords is not None else None)
+
+    def plan(coords):
+        if origin is None or local is None:
+            return coords[:, :2]
+        return local.enu(coords - origin)[:, :2]
+
+    enu, check_enu = result.enu, check.enu
+    residuals = result.residuals if enu is None else enu
+    check_residuals = check.residuals if check_enu is None else check_enu
+    xy = (plan(result.target_coords) if n and result.target_coords is not None
           else np.zeros((0, 2)))
     extent = float(np.ptp(xy, axis=0).max()) if n > 1 else 1.0
     k, arrow = plan_scale(np.asarray(result.dh, dtype=float), extent,
@@ -170,8 +184,9 @@ def charts_sheet(result: FitResult, settings: dict) -> SheetLayout:
     labelled = np.flatnonzero(flagged)[:MAX_LABELLED]
     edges, counts = histogram(np.asarray(result.ds, dtype=float), tol)
     # the residual table's own names of the axes (dE, dN, dV for a site calibration)
-    title_x, title_y, title_z = (RESIDUAL_COLUMNS[key].short_for(result)
-                                 for key in ("dx", "dy", "dz"))
+    title_x, title_y, title_z = (RESIDUAL_COLUMNS[key].short_for(result) for key in (
+        ("dx", "dy", "dz") if local is None else ("dE", "dN", "dU")))
+    axis_x, axis_y = ("X", "Y") if local is None else ("E", "N")
 
     c = DATA_COLUMN
     cols = {name: c + i for i, name in enumerate((
@@ -185,13 +200,14 @@ def charts_sheet(result: FitResult, settings: dict) -> SheetLayout:
 
     for key, title in (("name", "Point"), ("ds", "dS"), ("ds_flag", "dS, flagged"),
                        ("tol", "Tolerance"), ("dz", title_z), ("dz_flag", f"{title_z}, flagged"),
-                       ("x", "Plan X"), ("y", "Plan Y"), ("vx", "Vector X"), ("vy", "Vector Y"),
+                       ("x", f"Plan {axis_x}"), ("y", f"Plan {axis_y}"),
+                       ("vx", f"Vector {axis_x}"), ("vy", f"Vector {axis_y}"),
                        ("fx", "Flagged X"), ("fy", "Flagged Y"), ("cx", "Check X"),
                        ("cy", "Check Y"), ("cvx", "Check vector X"), ("cvy", "Check vector Y"),
                        ("sx", "Scale X"), ("sy", "Scale Y"), ("bin", "dS from"),
                        ("within", "Points"), ("above", "Above tolerance")):
         put(0, key, title)
-    dz = result.residuals[:, 2] if n else np.zeros(0)
+    dz = residuals[:, 2] if n else np.zeros(0)
     for i in range(n):
         bad = bool(flagged[i])
         put(i + 1, "name", result.target_names[i])
@@ -200,15 +216,15 @@ def charts_sheet(result: FitResult, settings: dict) -> SheetLayout:
         if tol is not None:
             put(i + 1, "tol", float(tol))
         x, y = xy[i]
-        dx, dy = result.residuals[i, :2]
+        dx, dy = residuals[i, :2]
         put(i + 1, "x", clean(x)), put(i + 1, "y", clean(y))
         put(3 * i + 1, "vx", clean(x)), put(3 * i + 1, "vy", clean(y))
         put(3 * i + 2, "vx", clean(x + k * dx)), put(3 * i + 2, "vy", clean(y + k * dy))
     for j, i in enumerate(labelled):
         put(j + 1, "fx", clean(xy[i, 0])), put(j + 1, "fy", clean(xy[i, 1]))
     for j in range(m):
-        x, y = check.target_coords[j, :2]
-        dx, dy = check.residuals[j, :2]
+        x, y = plan(check.target_coords[j:j + 1])[0]
+        dx, dy = check_residuals[j, :2]
         put(j + 1, "cx", clean(x)), put(j + 1, "cy", clean(y))
         put(3 * j + 1, "cvx", clean(x)), put(3 * j + 1, "cvy", clean(y))
         put(3 * j + 2, "cvx", clean(x + k * dx)), put(3 * j + 2, "cvy", clean(y + k * dy))
@@ -220,7 +236,7 @@ def charts_sheet(result: FitResult, settings: dict) -> SheetLayout:
 
     charts = []
     if n:
-        plan_xy = np.vstack([xy, check.target_coords[:, :2]]) if m else xy
+        plan_xy = np.vstack([xy, plan(check.target_coords)]) if m else xy
         xr, yr, major, box = equal_scale_ranges(plan_xy)
         if arrow > 0:  # the scale arrow, inside the lower left corner
             sx0 = xr[0] + 0.05 * (xr[1] - xr[0])
@@ -249,7 +265,8 @@ def charts_sheet(result: FitResult, settings: dict) -> SheetLayout:
         scale_text = (f"arrow = {arrow:g}{(' ' + units) if units else ''}, " if arrow > 0
                       else "")
         charts.append(ChartSpec(
-            "scatter", f"Plan-view residuals ({scale_text}vectors x {k:g})", f"X{u}", f"Y{u}",
+            "scatter", f"Plan-view residuals ({scale_text}vectors x {k:g})", f"{axis_x}{u}",
+            f"{axis_y}{u}",
             "A1", series, x_range=xr, y_range=yr, major=major, plot_box=box, size=PLAN_SIZE))
         names = (cols["name"], 2, last)
         tol_series = ([SeriesSpec("Tolerance", (cols["tol"], 2, last), role="tolerance")]
