@@ -231,6 +231,14 @@ def summary_line(folder, n):
     return f"{n} of {n} inputs done; summary: {folder}/summary.xlsx, {folder}/summary.csv\n"
 
 
+def batch_done(out, folder, n):
+    """The batch's standard output: the summary line, then each input's verdict (these
+    inputs have no tolerance and nothing to reject: PASS)."""
+    first, *verdicts = out.splitlines(keepends=True)
+    return (first == summary_line(folder, n) and len(verdicts) == n
+            and all(v.rstrip().endswith(": PASS") for v in verdicts))
+
+
 def kill_tracker():
     os.kill(resource_tracker._resource_tracker._pid, signal.SIGKILL)
 
@@ -262,7 +270,7 @@ def test_the_tracker_killed_during_a_dask_batch_prints_nothing(tmp_path, capfd, 
     monkeypatch.setattr(dask_batch, "_run_tasks", killed_first)
     code, out, err = run_case(tmp_path, DASK_PAIRS, DASK_BATCH)
     assert code == 0 and err == ""
-    assert out == summary_line(tmp_path / "out", 2)
+    assert batch_done(out, tmp_path / "out", 2), out
     assert "Traceback" not in tracker_output(capfd)
 
 
@@ -274,7 +282,7 @@ def test_the_tracker_killed_before_a_dask_batch_prints_nothing(tmp_path, capfd, 
     kill_tracker()
     code, out, err = run_case(tmp_path, DASK_PAIRS, DASK_BATCH)
     assert code == 0 and err == ""
-    assert out == summary_line(tmp_path / "out", 2)
+    assert batch_done(out, tmp_path / "out", 2), out
     output = tracker_output(capfd)
     assert "Traceback" not in output and "KeyError" not in output
 
@@ -311,5 +319,5 @@ def test_the_tracker_killed_during_a_process_pool_batch_prints_nothing(tmp_path)
                           timeout=DASK_SECONDS)
     assert done.returncode == 0, done.stderr
     assert done.stderr == ""
-    assert done.stdout == summary_line("out", 3)
+    assert batch_done(done.stdout, "out", 3), done.stdout
     assert {name: digest(tmp_path / name) for name in names} == before

@@ -71,7 +71,8 @@ def test_site_job_fails_in_the_batch_summary_and_the_report(tmp_path):
     out = CliRunner().invoke(main, ["batch", "-o", str(tmp_path / "out"), f"{GNSS},{GRID}",
                                     *SITE_OPTIONS, "--jobs", "1"])
     assert out.exit_code == 0, out.output
-    assert f"  {GNSS},{GRID}: FAIL" in out.stdout.splitlines()
+    assert (f"  {GNSS},{GRID}: FAIL (h_v_tolerance: GCP1, GCP4; scale_limit; slope_limit)"
+            in out.stdout.splitlines())
     with open(tmp_path / "out" / "summary.csv", newline="") as f:
         (row,) = list(csv.DictReader(f))
     assert row["verdict"] == "FAIL"

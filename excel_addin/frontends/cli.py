@@ -477,7 +477,8 @@ def batch_command(inputs, outdir, workers, executor, scheduler, force, **options
                    f"{csv_path}")
         for r in rows:
             if r["verdict"]:
-                click.echo(f"  {r['input']}: {r['verdict']}")
+                click.echo(f"  {r['input']}: {r['verdict']}"
+                           + (f" ({r['reason']})" if r.get("reason") else ""))
         if failed:
             click.echo(f"coordfit: {len(failed)} of {len(rows)} inputs failed", err=True)
             sys.exit(BATCH_FAILED_BASE + min(len(failed), 155))
