@@ -466,3 +466,26 @@ def test_lite_run_script_through_xlwings(job):
                 assert s.format["chart_type"] == "line"
             if roles[s.format["name"]] in ("points", "check", "outlier"):
                 assert s.format["marker_style"] in ("circle", "diamond")
+
+
+def test_the_batch_summary_gives_the_jobs_verdict(job, tmp_path):
+    """summary.csv and summary.xlsx: the verdict and its reasons of run_job's result."""
+    import csv
+
+    path, book, expected = job
+    r = CliRunner().invoke(main, ["batch", str(path), "-o", str(tmp_path / "out"), "--jobs",
+                                  "1"], catch_exceptions=False)
+    assert r.exit_code == 0, r.stderr
+    verdict = job_verdict(expected, book.settings)
+    with open(tmp_path / "out" / "summary.csv", newline="", encoding="utf-8") as f:
+        (row,) = list(csv.DictReader(f))
+    assert (row["verdict"], row["reason"]) == (verdict.overall, verdict.reason_text)
+    ws = load_workbook(tmp_path / "out" / "summary.xlsx", read_only=True)["Summary"]
+    header, first = list(ws.iter_rows(values_only=True, max_row=2))
+    assert first[header.index("verdict")] == verdict.overall
+    assert (first[header.index("reason")] or "") == verdict.reason_text
+    # the live sheet's Summary starts with the same verdict
+    book_ = FakeBook(load_workbook(path))
+    live.run(book_)
+    summary = book_.sheets[live.owned_name("Summary")].cells
+    assert summary[(2, 1)] == "Verdict" and summary[(2, 2)] == verdict.overall
