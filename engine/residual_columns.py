@@ -156,7 +156,15 @@ def _has_local(r) -> bool:
 
 
 def _tolerance(n: Callable) -> Callable:
-    return lambda x, s: [s.get("tolerance")] * n(x)
+    """The tolerance a point is judged by: the dS tolerance, else the H / V tolerances
+    as text (``H 0.02 / V 0.03``), else blank."""
+    def values(x, s):
+        if s.get("tolerance") is not None:
+            return [s.get("tolerance")] * n(x)
+        hv = [f"{name} {s[key]:g}" for name, key in (("H", "h_tolerance"), ("V", "v_tolerance"))
+              if s.get(key) is not None]
+        return [" / ".join(hv) if hv else None] * n(x)
+    return values
 
 
 def _has_reliability(r) -> bool:

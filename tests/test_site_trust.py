@@ -520,3 +520,30 @@ def test_a_geoid_path_with_a_double_quote_is_refused(tmp_path):
     assert code == 2
     assert ("PROJ strings cannot hold a path with a double quote; rename the file or its "
             "folder") in err
+
+
+def test_a_site_reports_residuals_are_judged_by_its_h_and_v_tolerances(tmp_path):
+    import openpyxl
+
+    code, _, err = run_case(tmp_path, _example_site_files(), [
+        "report", "{d}/gnss.csv", "{d}/grid.csv", "--model", "site", "--measured-crs",
+        "EPSG:4937", "--projection", "EPSG:25832", "--h-tolerance", "0.02", "--v-tolerance",
+        "0.01", "-o", "{d}/rep.xlsx"])
+    assert code == 0, err
+    wb = openpyxl.load_workbook(tmp_path / "rep.xlsx")
+    res = wb["Residuals"]
+    titles = [c.value for c in res[1]]
+    col = titles.index("Tolerance") + 1
+    assert {res.cell(r, col).value for r in range(2, 10)} == {"H 0.02 / V 0.01"}
+    rules = {str(rng.sqref): [(r.type, [v.val for v in r.colorScale.cfvo]) for r in rules]
+             for rng, rules in res.conditional_formatting._cf_rules.items()
+             if rules[0].type == "colorScale"}
+    dh = openpyxl.utils.get_column_letter(titles.index("dH") + 1)
+    dv = openpyxl.utils.get_column_letter(titles.index("dV") + 1)
+    assert rules == {f"{dh}2:{dh}9": [("colorScale", [0.0, 0.01, 0.02])],
+                     f"{dv}2:{dv}9": [("colorScale", [-0.01, 0.0, 0.01])]}
+    summary = {r[0]: r[1:] for r in wb["Summary"].iter_rows(values_only=True) if r and r[0]}
+    assert "Tolerance" not in summary and summary["H / V tolerance"][:2] == (0.02, 0.01)
+    assert "Parameter" in summary  # the site's own blocks head their parameters
+    assert [k for k in summary if k == "Translation X"] == []  # no second, generic block
+    assert summary["RMS dE, dN, dV"][0] is not None and summary["RMS dV"][0] is not None

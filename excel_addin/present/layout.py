@@ -27,6 +27,7 @@ from coordfit.engine.result import finite_or_none as clean
 from coordfit.excel_addin import settings as schema
 from coordfit.excel_addin.present import site_layout
 from coordfit.excel_addin.present.chart_layout import charts_sheet
+from coordfit.excel_addin.present.frame_layout import frame_rows
 from coordfit.excel_addin.present.sheet import SheetLayout, number_format
 from coordfit.excel_addin.present.vocabulary import label, shown_parameters, unit_of
 from coordfit.excel_addin.verdicts import JobVerdict, hv_verdict, job_verdict, tolerance_verdict
@@ -235,7 +236,7 @@ def _summary(result, settings, input_name, units, now) -> SheetLayout:
                 "" if result.method == "lsq" else " (statistics: rigorous least squares)")],
             ["Matching", result.match], ["Helmert convention", result.convention],
             ["Units", units], *unit_rows(result), ["Common points", result.n_common],
-            *check_summary_rows(result, units)]
+            *check_summary_rows(result, units), *frame_rows(result)]
     site = site_layout.is_site(result)
     header = []
     if not site:  # a site's parameters are in its horizontal and vertical blocks below
@@ -395,7 +396,8 @@ def _residuals(result, settings, units, fmt) -> SheetLayout:
                                      for v in row[:2]]))
     widths = {i: name_width if c.key in ("source", "target") else max(9, len(c.title) + 3)
               for i, c in enumerate(columns, start=1)}
-    scale, limits = f"{ds}2:{ds}{last}", []
+    scale: str | None = f"{ds}2:{ds}{last}"
+    limits: list = []
     if site_layout.is_site(result) and n:
         # a site is judged by dH and dV against their tolerances: those carry the colours
         dh, dv = column_letter(position["dH"]), column_letter(position["dz"])
