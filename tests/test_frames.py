@@ -321,3 +321,48 @@ def test_bad_frame_input(tmp_path, files, args, code, message):
     assert exit_code == code, err
     assert message in err
     assert "--reference-crs" not in err or "(--" in err  # flags only in the CLI's hints
+
+
+# ---------------------------------------------------------------------- two datums
+def _etrs89_to_dhdn():
+    """PROJ's own 7-parameter datum transformation from ETRS89 (EPSG:4937) to DHDN
+    (EPSG:4314, Bessel), the inverse of EPSG's "DHDN to ETRS89 (3)"."""
+    from pyproj.transformer import TransformerGroup
+
+    group = TransformerGroup("EPSG:4937", pyproj.CRS("EPSG:4314").to_3d())
+    return next(t for t in group.transformers if t.description == "Inverse of DHDN to ETRS89 (3)")
+
+
+def test_a_datum_transformation_between_two_geographic_crss_is_the_inverse_helmert(tmp_path):
+    """The reference made by PROJ on another datum (Bessel): the 7 parameters come back
+    as the inverse of the published ones (x 597.1, y 71.4, z 412.1 m, rx 0.894, ry 0.068,
+    rz -1.563 arc-seconds, 7.58 ppm, position vector), and the pipeline, run by pyproj,
+    reproduces the reference points."""
+    tr = _etrs89_to_dhdn()
+    rng = np.random.default_rng(1)
+    lat, lon, h = (50 + rng.uniform(-0.3, 0.3, 12), 9 + rng.uniform(-0.4, 0.4, 12),
+                   rng.uniform(100, 500, 12))
+    ref = np.column_stack(tr.transform(lat, lon, h))
+    files = {"m.csv": csv(np.column_stack([lat, lon, h])), "r.csv": csv(ref)}
+    code, out, err = run_case(tmp_path, files, [
+        "fit", "{d}/m.csv", "{d}/r.csv", "--model", "similarity", "--measured-crs",
+        "EPSG:4937", "--reference-crs", "EPSG:4314", "--json"])
+    assert code == 0, err
+    d = json.loads(out)
+    p = d["parameters"]
+    # the inverse of a small-angle Helmert is one to the second order of its angles
+    assert p["rx_arcsec"] == pytest.approx(-0.894, abs=1e-3)
+    assert p["ry_arcsec"] == pytest.approx(-0.068, abs=1e-3)
+    assert p["rz_arcsec"] == pytest.approx(1.563, abs=1e-3)
+    assert p["ds_ppm"] == pytest.approx(-7.58, abs=1e-3)
+    for key, value in (("tx", -597.1), ("ty", -71.4), ("tz", -412.1)):
+        assert p[key] == pytest.approx(value, abs=0.05)
+    assert d["rms"] < 1e-5
+    got = np.column_stack(pyproj.Transformer.from_pipeline(d["proj_string"]).transform(
+        lat, lon, h))
+    bessel = pyproj.Transformer.from_pipeline("+proj=pipeline +step +proj=axisswap "
+                                              "+order=2,1 +step +proj=unitconvert +xy_in=deg "
+                                              "+xy_out=rad +step +proj=cart +ellps=bessel")
+    gap = np.linalg.norm(np.column_stack(bessel.transform(*got.T))
+                         - np.column_stack(bessel.transform(*ref.T)), axis=1)
+    assert gap.max() < 1e-5
