@@ -37,13 +37,13 @@ from openpyxl.packaging.core import DocumentProperties
 from openpyxl.xml.functions import fromstring
 from tqdm import tqdm
 
-from coordfit import engine
-from coordfit.excel_addin.dask_batch import (
+from .. import engine
+from .dask_batch import (
     SchedulerError as SchedulerError,  # run_batch raises it, for its callers to catch
 )
-from coordfit.excel_addin.dask_batch import checked_scheduler, run_on_dask
-from coordfit.excel_addin.files.report import REPORT_TITLE, make_report, save_rendered
-from coordfit.excel_addin.files.safe_write import (
+from .dask_batch import checked_scheduler, run_on_dask
+from .files.report import REPORT_TITLE, make_report, save_rendered
+from .files.safe_write import (
     check_output,
     make_folder,
     remove_stale_temporaries,
@@ -51,9 +51,9 @@ from coordfit.excel_addin.files.safe_write import (
     write_all_atomically,
     writing_to,
 )
-from coordfit.excel_addin.jobs import describe
-from coordfit.excel_addin.present.escaping import csv_text
-from coordfit.excel_addin.present.summary_layout import (
+from .jobs import describe
+from .present.escaping import csv_text
+from .present.summary_layout import (
     SUMMARY_COLUMNS,
     blank_row,
     died_row,
@@ -61,8 +61,8 @@ from coordfit.excel_addin.present.summary_layout import (
     stopped_row,
     summary_layout,
 )
-from coordfit.excel_addin.settings import defaults
-from coordfit.excel_addin.verdicts import job_verdict
+from .settings import defaults
+from .verdicts import job_verdict
 
 SUMMARY_TITLE = "coordfit batch summary"
 OWN_TITLES = (REPORT_TITLE, SUMMARY_TITLE)

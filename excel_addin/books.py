@@ -13,11 +13,11 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from coordfit import engine
-from coordfit.engine.errors import InputError
-from coordfit.engine.units import unit_name
-from coordfit.excel_addin.settings import BY_NAME as SETTING_BY_NAME
-from coordfit.excel_addin.settings import defaults as default_settings
+from .. import engine
+from ..engine.errors import InputError
+from ..engine.units import unit_name
+from .settings import BY_NAME as SETTING_BY_NAME
+from .settings import defaults as default_settings
 
 MEASURED, REFERENCE = TABLE_NAMES = ("Measured", "Reference")
 

@@ -39,14 +39,14 @@ import warnings
 from collections.abc import Callable, Iterator
 from typing import TYPE_CHECKING
 
-from coordfit.engine.errors import InputError
-from coordfit.excel_addin.jobs import library_warnings_hidden
-from coordfit.excel_addin.present.summary_layout import died_row
+from ..engine.errors import InputError
+from .jobs import library_warnings_hidden
+from .present.summary_layout import died_row
 
 if TYPE_CHECKING:
     from dask.distributed import LocalCluster
 
-    from coordfit.excel_addin.batch import Job
+    from .batch import Job
 
 CONNECT_SECONDS = 10  # an address that takes no connection in this time is reported
 ANSWER_SECONDS = 5  # and one that takes it, but gives no scheduler's answer, in this more

@@ -30,15 +30,15 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from coordfit import engine
-from coordfit.engine.checkpoints import paired_check_points
-from coordfit.engine.errors import CoordfitError
-from coordfit.engine.fit import checked_request
-from coordfit.excel_addin.settings import BY_NAME, fit_arguments, shown_value, unit_factor
-from coordfit.excel_addin.site_job import fit_site_pairs, is_site, run_site_job, site_pairs
+from .. import engine
+from ..engine.checkpoints import paired_check_points
+from ..engine.errors import CoordfitError
+from ..engine.fit import checked_request
+from .settings import BY_NAME, fit_arguments, shown_value, unit_factor
+from .site_job import fit_site_pairs, is_site, run_site_job, site_pairs
 
 if TYPE_CHECKING:
-    from coordfit.excel_addin.books import InputBook
+    from .books import InputBook
 
 
 def run_job(measured: engine.PointSet, reference: engine.PointSet, settings: dict,
@@ -257,7 +257,7 @@ def job_frame(settings: dict) -> engine.Frame | None:
             raise engine.InputError(f"setting {units} is {settings[units]!r}: the table's CRS "
                                     f"(setting {crs}) states its units (degrees and metres); "
                                     f"leave {units} blank", hint=((units, None),))
-    from coordfit.engine.site.frames import frame_of  # PROJ: a job between CRSs only
+    from ..engine.site.frames import frame_of  # PROJ: a job between CRSs only
 
     return frame_of(measured_crs, reference_crs)
 
@@ -294,7 +294,7 @@ def tables_in_frame(settings: dict, measured: engine.PointSet, reference: engine
                 hint=((setting, "EPSG:4937"),))
     if frame is None:
         return measured, reference, measured_all, reference_all
-    from coordfit.engine.site.frames import table_in_fit  # PROJ: a job between CRSs only
+    from ..engine.site.frames import table_in_fit  # PROJ: a job between CRSs only
 
     def converted(ps, setting, steps):
         return None if ps is None else table_in_fit(ps, settings.get(setting) or "", setting,

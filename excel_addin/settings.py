@@ -26,13 +26,13 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
-from coordfit import engine
-from coordfit.engine.errors import InputError
-from coordfit.engine.limits import FIT_RANGES, NUMBER_RANGE, PROBABILITY_RANGE
-from coordfit.engine.models import LOCK_ALIASES, LOCKABLE, lock_names
-from coordfit.engine.points import number_text
-from coordfit.engine.rotations import CONVENTIONS
-from coordfit.engine.units import UNIT_NAMES, factor
+from .. import engine
+from ..engine.errors import InputError
+from ..engine.limits import FIT_RANGES, NUMBER_RANGE, PROBABILITY_RANGE
+from ..engine.models import LOCK_ALIASES, LOCKABLE, lock_names
+from ..engine.points import number_text
+from ..engine.rotations import CONVENTIONS
+from ..engine.units import UNIT_NAMES, factor
 
 TRUE_WORDS = {"true", "yes", "y", "1", "on", "wahr"}
 FALSE_WORDS = {"false", "no", "n", "0", "off", "falsch"}

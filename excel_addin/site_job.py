@@ -20,12 +20,12 @@ import time
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
-from coordfit import engine
-from coordfit.engine.errors import InputError
-from coordfit.excel_addin.settings import fit_arguments
+from .. import engine
+from ..engine.errors import InputError
+from .settings import fit_arguments
 
 if TYPE_CHECKING:
-    from coordfit.engine.site.result import SiteResult
+    from ..engine.site.result import SiteResult
 
 MATCHING = ("match", "known", "tolerance", "seed", "ignore_case")
 HORIZONTAL = ("method", "use_weights", "convention", "outlier_threshold", "sigma0_apriori",
@@ -93,7 +93,7 @@ def _site_arguments(settings: dict) -> dict:
 def site_pairs(measured: engine.PointSet, reference: engine.PointSet,
                settings: dict) -> engine.Pairing:
     """The common points of a site job."""
-    from coordfit.engine.site.fit import site_pairs as pairs
+    from ..engine.site.fit import site_pairs as pairs
 
     args = fit_arguments(checked(settings))
     return pairs(measured, reference, **_site_arguments(settings),
@@ -115,7 +115,7 @@ def fit_site_pairs(measured: engine.PointSet, reference: engine.PointSet,
     """The site fit of a job's common points (found here when ``pairing`` is None);
     ``every`` (every point of both tables) gives the result its check points, ``notes``
     (the readers') go with it."""
-    from coordfit.engine.site import fit_site
+    from ..engine.site import fit_site
 
     args = fit_arguments(checked(settings))
     return fit_site(measured, reference, **_site_arguments(settings),

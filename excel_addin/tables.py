@@ -18,8 +18,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from coordfit.engine.errors import InputError
-from coordfit.engine.points import PointSet, column_layout, use_flag, used_points
+from ..engine.errors import InputError
+from ..engine.points import PointSet, column_layout, use_flag, used_points
 
 TABLE_COLUMNS = ("Name", "X", "Y", "Z", "Use", "Sigma")
 POSITIONAL = ("name", "x", "y", "z", "use", "sigma")

@@ -40,9 +40,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from coordfit.engine import residual_columns
-from coordfit.engine.result import FitResult
-from coordfit.excel_addin.present.site_layout import limit_text
+from ..engine import residual_columns
+from ..engine.result import FitResult
+from .present.site_layout import limit_text
 
 PART_TITLES = {"tolerance": "dS tolerance", "h_v_tolerance": "H / V tolerance",
                "scale_limit": "scale limit", "slope_limit": "slope limit"}

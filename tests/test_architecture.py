@@ -128,6 +128,64 @@ def test_the_layer_check_can_fail(tmp_path):
         "live imports the openpyxl side: ['openpyxl']"]
 
 
+# --- the project's own modules, imported relatively inside it ---------------------------
+OWN_PACKAGES = ("coordfit.engine", "coordfit.excel_addin")
+
+
+def absolute_own_imports(text):
+    """The import statements of a module's ``text`` that name one of the project's own
+    modules by its installed name (``from coordfit.engine.fit import fit``, ``import
+    coordfit.excel_addin.jobs``, ``from coordfit import engine``), as ``line: statement``;
+    anywhere in the module, function-local and ``if TYPE_CHECKING`` imports included."""
+    found = []
+    for node in ast.walk(ast.parse(text)):
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and not node.level and node.module:
+            names = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
+        else:
+            continue
+        if any(n == p or n.startswith(p + ".") for n in names for p in OWN_PACKAGES):
+            found.append(f"{node.lineno}: {ast.unparse(node)}")
+    return found
+
+
+@pytest.mark.parametrize("path", module_files("engine") + module_files("excel_addin"),
+                         ids=lambda p: p.relative_to(ROOT).as_posix())
+def test_the_own_modules_are_imported_relatively(path):
+    """Inside engine/ and excel_addin/ every import of the project's own modules is
+    relative (``from ..jobs import run_job``, ``from ...engine.fit import fit``), so that it
+    names its file in the tree; ``coordfit.*`` is for users, examples, tests and docs."""
+    assert absolute_own_imports(path.read_text(encoding="utf-8")) == []
+
+
+def test_the_relative_import_check_can_fail():
+    """Absolute imports of the own modules at the top, in a function, under
+    ``TYPE_CHECKING`` and of the package itself are found; relative ones, third-party
+    ones and a module named in a string are not."""
+    text = textwrap.dedent("""
+        from typing import TYPE_CHECKING
+
+        import numpy
+        from coordfit.engine.fit import fit
+        from ..jobs import run_job
+        from coordfit import engine
+
+        if TYPE_CHECKING:
+            from coordfit.excel_addin.batch import Job
+
+
+        def report():
+            \"\"\"See :mod:`coordfit.excel_addin.files.report`.\"\"\"
+            import coordfit.excel_addin.files.report
+            from ...engine import result
+    """)
+    assert absolute_own_imports(text) == [
+        "5: from coordfit.engine.fit import fit", "7: from coordfit import engine",
+        "10: from coordfit.excel_addin.batch import Job",
+        "15: import coordfit.excel_addin.files.report"]
+
+
 def test_engine_fits_without_the_spreadsheet_libraries():
     code = textwrap.dedent("""
         import sys

@@ -38,14 +38,14 @@ from pathlib import Path
 
 from openpyxl.utils import get_column_letter
 
-from coordfit.engine.errors import InputError
-from coordfit.engine.points import PointSet, header_key, use_flag
-from coordfit.excel_addin.books import TABLE_NAMES
-from coordfit.excel_addin.files.safe_write import save_workbook
-from coordfit.excel_addin.files.sheet_parts import table_bounds
-from coordfit.excel_addin.files.workbook_io import _find_table, _open
-from coordfit.excel_addin.present.escaping import put
-from coordfit.excel_addin.tables import table_rows
+from ...engine.errors import InputError
+from ...engine.points import PointSet, header_key, use_flag
+from ..books import TABLE_NAMES
+from ..present.escaping import put
+from ..tables import table_rows
+from .safe_write import save_workbook
+from .sheet_parts import table_bounds
+from .workbook_io import _find_table, _open
 
 SIGMA_KEYS = ("sigma", "sigma_x", "sigma_y", "sigma_z", "weight")
 

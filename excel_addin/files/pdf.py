@@ -17,8 +17,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from coordfit.engine.errors import CoordfitError
-from coordfit.excel_addin.files.safe_write import check_output, write_atomically
+from ...engine.errors import CoordfitError
+from .safe_write import check_output, write_atomically
 
 if TYPE_CHECKING:
     from openpyxl import Workbook

@@ -19,20 +19,20 @@ from pathlib import Path
 
 import numpy as np
 
-from coordfit import engine
-from coordfit.engine.errors import InputError
-from coordfit.engine.pointfile import WORKBOOK_SUFFIXES, read_limited, read_point_table
-from coordfit.excel_addin.books import (
+from ... import engine
+from ...engine.errors import InputError
+from ...engine.pointfile import WORKBOOK_SUFFIXES, read_limited, read_point_table
+from ..books import (
     MEASURED,
     REFERENCE,
     InputBook,
     book_of_tables,
     table_unit,
 )
-from coordfit.excel_addin.files.safe_write import write_text_atomically
-from coordfit.excel_addin.present.escaping import csv_text
-from coordfit.excel_addin.settings import defaults
-from coordfit.excel_addin.tables import table_rows
+from ..present.escaping import csv_text
+from ..settings import defaults
+from ..tables import table_rows
+from .safe_write import write_text_atomically
 
 PARAMS_MAX_BYTES = 64 * 2 ** 20
 
@@ -43,7 +43,7 @@ def is_workbook(path: Path | str) -> bool:
 
 def _read_book(path):
     """A workbook read once per command, however many of its tables and settings are used."""
-    from coordfit.excel_addin.files.workbook_io import read_input
+    from .workbook_io import read_input
 
     key = (str(Path(path).resolve()), Path(path).stat().st_mtime_ns if Path(path).exists()
            else None)

@@ -35,34 +35,34 @@ from openpyxl.formatting.rule import ColorScaleRule, FormulaRule
 from openpyxl.styles import Alignment, Font, PatternFill
 from openpyxl.utils import column_index_from_string, get_column_letter
 
-from coordfit.excel_addin.files.openpyxl_compat import (
-    column_style,
-    merge_streamed,
-    remove_stream_file,
-    styled_cell,
-)
-from coordfit.excel_addin.files.pdf import write_pdf
-from coordfit.excel_addin.files.pointio import point_file_book
-from coordfit.excel_addin.files.printing import print_one_page_wide
-from coordfit.excel_addin.files.safe_write import check_output, save_workbook, writing_to
-from coordfit.excel_addin.files.workbook_io import read_input
-from coordfit.excel_addin.jobs import fit_book
-from coordfit.excel_addin.present.chart_layout import (
+from ..jobs import fit_book
+from ..present.chart_layout import (
     MARKED_ROLES,
     MARKER_SIZES,
     ROLE_COLOURS,
     UNLISTED_ROLES,
     ChartSpec,
 )
-from coordfit.excel_addin.present.escaping import cell_text as _cell_text
-from coordfit.excel_addin.present.escaping import kept_as_text as _as_text
-from coordfit.excel_addin.present.layout import report_layout
-from coordfit.excel_addin.present.sheet import SheetLayout
-from coordfit.excel_addin.present.summary_layout import SummarySheet
+from ..present.escaping import cell_text as _cell_text
+from ..present.escaping import kept_as_text as _as_text
+from ..present.layout import report_layout
+from ..present.sheet import SheetLayout
+from ..present.summary_layout import SummarySheet
+from .openpyxl_compat import (
+    column_style,
+    merge_streamed,
+    remove_stream_file,
+    styled_cell,
+)
+from .pdf import write_pdf
+from .pointio import point_file_book
+from .printing import print_one_page_wide
+from .safe_write import check_output, save_workbook, writing_to
+from .workbook_io import read_input
 
 if TYPE_CHECKING:
-    from coordfit.engine.result import FitResult
-    from coordfit.excel_addin.books import InputBook
+    from ...engine.result import FitResult
+    from ..books import InputBook
 
 REPORT_TITLE = "coordfit report"  # document title: marks a workbook as a coordfit report
 

@@ -48,7 +48,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from coordfit.engine.errors import InputError
+from ...engine.errors import InputError
 
 if TYPE_CHECKING:
     from openpyxl import Workbook

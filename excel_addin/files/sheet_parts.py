@@ -48,8 +48,8 @@ from openpyxl.worksheet.table import Table
 from openpyxl.xml.constants import REL_NS
 from openpyxl.xml.functions import fromstring
 
-from coordfit.engine.errors import InputError
-from coordfit.excel_addin.files.openpyxl_compat import part_name
+from ...engine.errors import InputError
+from .openpyxl_compat import part_name
 
 TABLE_RELATION = REL_NS + "/table"  # a sheet's relationship to one of its tables
 # What the parts of a workbook may unpack to in all, as for point files: a sheet of 100,000

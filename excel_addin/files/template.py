@@ -25,13 +25,13 @@ from openpyxl.workbook.defined_name import DefinedName
 from openpyxl.worksheet.datavalidation import DataValidation
 from openpyxl.worksheet.table import Table, TableStyleInfo
 
-from coordfit import engine
-from coordfit.engine import residual_columns
-from coordfit.excel_addin.books import MEASURED, REFERENCE
-from coordfit.excel_addin.files.printing import print_one_page_wide
-from coordfit.excel_addin.present.escaping import put
-from coordfit.excel_addin.settings import SETTINGS, shown_choices, shown_value
-from coordfit.excel_addin.tables import table_rows
+from ... import engine
+from ...engine import residual_columns
+from ..books import MEASURED, REFERENCE
+from ..present.escaping import put
+from ..settings import SETTINGS, shown_choices, shown_value
+from ..tables import table_rows
+from .printing import print_one_page_wide
 
 POINT_COLUMNS = ("Name", "X", "Y", "Z", "Use", "Sigma")
 COORD_FORMAT = "0.0000"

@@ -33,22 +33,22 @@ from openpyxl.utils.cell import (
     get_column_letter,
 )
 
-from coordfit.engine.errors import InputError
-from coordfit.engine.points import header_key
-from coordfit.excel_addin.books import (
+from ...engine.errors import InputError
+from ...engine.points import header_key
+from ..books import (
     TABLE_NAMES,
     InputBook,
     book_of_tables,
     settings_from,
     table_unit,
 )
-from coordfit.excel_addin.files.sheet_parts import (
+from ..tables import read_table
+from .sheet_parts import (
     SheetParts,
     check_package,
     check_table_ref,
     table_bounds,
 )
-from coordfit.excel_addin.tables import read_table
 
 __all__ = ["InputBook", "TABLE_NAMES", "read_input", "settings_from"]
 

@@ -25,15 +25,14 @@ from pathlib import Path
 
 import click
 
-import coordfit
-from coordfit import engine
-from coordfit.engine.errors import CoordfitError, InputError
-from coordfit.engine.exports import matrix_text
-from coordfit.engine.params import stored_precision, unit_factor
-from coordfit.engine.result import finite_or_none
-from coordfit.excel_addin import settings as schema
-from coordfit.excel_addin.books import MEASURED, REFERENCE
-from coordfit.excel_addin.files.pointio import (
+from ... import __version__, engine
+from ...engine.errors import CoordfitError, InputError
+from ...engine.exports import matrix_text
+from ...engine.params import stored_precision, unit_factor
+from ...engine.result import finite_or_none
+from .. import settings as schema
+from ..books import MEASURED, REFERENCE
+from ..files.pointio import (
     SEPARATORS,
     load_points,
     load_table,
@@ -44,15 +43,15 @@ from coordfit.excel_addin.files.pointio import (
     workbook_settings,
     write_points_csv,
 )
-from coordfit.excel_addin.files.safe_write import (
+from ..files.safe_write import (
     make_folder,
     output_error,
     save_workbook,
     write_text_atomically,
 )
-from coordfit.excel_addin.jobs import describe, library_warnings_hidden, run_job
-from coordfit.excel_addin.present.textreport import format_number, summary_lines
-from coordfit.excel_addin.verdicts import job_verdict
+from ..jobs import describe, library_warnings_hidden, run_job
+from ..present.textreport import format_number, summary_lines
+from ..verdicts import job_verdict
 
 METAVARS = {"number": "NUMBER", "integer": "N", "text": "TEXT", "params": "NAMES",
             "probability": "P"}
@@ -160,7 +159,7 @@ def cli_settings(options: dict, base: dict | None = None) -> dict:
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
-@click.version_option(coordfit.__version__, prog_name="coordfit")
+@click.version_option(__version__, prog_name="coordfit")
 def main():
     """coordfit: rigorous 3D coordinate transformations between two point tables."""
 
@@ -316,7 +315,7 @@ def template_command(path, example, measured_path, reference_path, force, **opti
     """Write a coordfit workbook template to PATH, empty or filled with the points of
     point files and the settings given here (written to its Settings sheet)."""
     def run():
-        from coordfit.excel_addin.files.template import build_template
+        from ..files.template import build_template
 
         settings = cli_settings(options)
         if example and (measured_path or reference_path):
@@ -349,7 +348,7 @@ def import_command(workbook, measured_path, reference_path, output, in_place, fo
     Everything else in the workbook (settings, other sheets, formulas) stays.
     """
     def run():
-        from coordfit.excel_addin.files.importing import import_tables
+        from ..files.importing import import_tables
 
         given = {name: p for name, p in ((MEASURED, measured_path),
                                          (REFERENCE, reference_path)) if p}
@@ -384,7 +383,7 @@ def report_command(inputs, output, pdf, force, **options):
     inputs are only read, never changed.
     """
     def run():
-        from coordfit.excel_addin.files.report import make_report
+        from ..files.report import make_report
 
         if len(inputs) > 2:
             raise InputError(f"{len(inputs)} inputs: give one workbook, or two point files "
@@ -434,7 +433,7 @@ def batch_command(inputs, outdir, workers, executor, scheduler, force, **options
     signal's number.
     """
     def run():
-        from coordfit.excel_addin.batch import (
+        from ..batch import (
             BatchStopped,
             SchedulerError,
             deferred_signals,
@@ -496,7 +495,7 @@ def batch_command(inputs, outdir, workers, executor, scheduler, force, **options
 def lite_command(wheel, outdir, force):
     """Print (or write) the main.py and requirements.txt to paste into xlwings Lite."""
     def run():
-        from coordfit.excel_addin.frontends.lite import lite_files
+        from .lite import lite_files
 
         files = lite_files(wheel)
         if outdir is None:
@@ -520,9 +519,9 @@ def lite_command(wheel, outdir, force):
 def demo_command(outdir, force):
     """Build the example workbook (Li et al. 2015's Table 1) and its report, print the summary."""
     def run():
-        from coordfit.excel_addin.batch import own_output_title
-        from coordfit.excel_addin.files.report import make_report
-        from coordfit.excel_addin.files.template import build_template
+        from ..batch import own_output_title
+        from ..files.report import make_report
+        from ..files.template import build_template
 
         out = make_folder(outdir)
         book, report = out / "example.xlsx", out / "example_report.xlsx"

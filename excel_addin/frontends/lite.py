@@ -19,8 +19,8 @@ from __future__ import annotations
 import re
 from urllib.parse import unquote, urlsplit
 
-import coordfit
-from coordfit.engine.errors import InputError
+from ... import __version__
+from ...engine.errors import InputError
 
 NO_WHEEL = ("coordfit is not on a package index, so xlwings Lite cannot install it by name: "
             "build the wheel (pip wheel . --no-deps -w dist), put it where the workbook can "
@@ -38,6 +38,7 @@ def checked_wheel(wheel: str | None) -> str:
 
     Examples
     --------
+    >>> import coordfit
     >>> url = f"https://example.org/dist/coordfit-{coordfit.__version__}-py3-none-any.whl"
     >>> checked_wheel(url) == url
     True
@@ -65,16 +66,16 @@ def checked_wheel(wheel: str | None) -> str:
                          "(micropip), not from this computer's files; put the wheel on a web "
                          "server or a GitHub release and give its https:// URL")
     parts = WHEEL_NAME.fullmatch(filename)
-    want = f"coordfit-{coordfit.__version__}-py3-none-any.whl"
+    want = f"coordfit-{__version__}-py3-none-any.whl"
     if parts is None:
         raise InputError(f"{filename!r} is not a wheel's file name (name-version-python-abi-"
                          f"platform.whl): give the URL of {want}")
     if parts["name"].lower().replace("_", "-") != "coordfit":
         raise InputError(f"{wheel!r} is the wheel of {parts['name']!r}, not of coordfit: give "
                          f"the URL of {want} (pip wheel . --no-deps -w dist)")
-    if parts["version"] != coordfit.__version__:
+    if parts["version"] != __version__:
         raise InputError(f"{filename!r} is coordfit {parts['version']}, but this is coordfit "
-                         f"{coordfit.__version__}, whose functions main.py imports: give the URL "
+                         f"{__version__}, whose functions main.py imports: give the URL "
                          f"of {want}")
     if parts["platform"] != "any" or parts["abi"] != "none":
         raise InputError(f"{filename!r} is built for {parts['abi']}-{parts['platform']}: "
@@ -91,13 +92,13 @@ def lite_files(wheel: str | None) -> dict[str, str]:
     InputError
         No wheel, or not this version's coordfit wheel (see :func:`checked_wheel`).
     """
-    from coordfit.excel_addin.frontends import live, udfs
+    from . import live, udfs
 
     wheel = checked_wheel(wheel)
     funcs = [n for n in vars(udfs) if n.startswith("cf_")]
     scripts = [n for n in ("coordfit_run",) if hasattr(live, n)]
     main = (
-        f"# coordfit {coordfit.__version__} for xlwings Lite, written by 'coordfit lite'.\n"
+        f"# coordfit {__version__} for xlwings Lite, written by 'coordfit lite'.\n"
         "# Regenerate it rather than editing it, so it matches the installed package.\n"
         f"from coordfit.excel_addin.frontends.udfs import {', '.join(sorted(funcs))}"
         "  # noqa: F401\n"

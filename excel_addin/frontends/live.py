@@ -16,18 +16,18 @@ from __future__ import annotations
 
 import xlwings as xw
 
-from coordfit.engine.errors import CoordfitError, InputError
-from coordfit.excel_addin.books import TABLE_NAMES, InputBook, book_of_tables, settings_from
-from coordfit.excel_addin.jobs import describe, fit_book
-from coordfit.excel_addin.present.chart_layout import (
+from ...engine.errors import CoordfitError, InputError
+from ..books import TABLE_NAMES, InputBook, book_of_tables, settings_from
+from ..jobs import describe, fit_book
+from ..present.chart_layout import (
     MARKED_ROLES,
     MARKER_SIZES,
     ROLE_COLOURS,
     UNLISTED_ROLES,
 )
-from coordfit.excel_addin.present.escaping import excel_text
-from coordfit.excel_addin.present.layout import report_layout
-from coordfit.excel_addin.tables import read_table
+from ..present.escaping import excel_text
+from ..present.layout import report_layout
+from ..tables import read_table
 
 OUTPUT_SHEETS = ("Summary", "Residuals", "Charts", "Transformed")
 OWNED_PREFIX = "cf_"  # sheets named cf_... are coordfit's: it writes only there

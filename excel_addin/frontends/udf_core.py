@@ -30,20 +30,20 @@ import functools
 from collections.abc import Callable
 from typing import ParamSpec, TypeVar, cast
 
-from coordfit import engine
-from coordfit.engine import residual_columns
-from coordfit.engine.errors import CoordfitError, GeometryError
-from coordfit.engine.result import finite_or_none as clean
-from coordfit.engine.rotations import opk_deg_to_matrix
-from coordfit.engine.transform import Helmert2DTransform, SimilarityTransform, Transform
-from coordfit.engine.units import factor as unit_factor
-from coordfit.excel_addin.jobs import describe, job_pairs, run_job
-from coordfit.excel_addin.present import site_layout
-from coordfit.excel_addin.present.layout import PRECISION_KEYS, PRECISION_TITLES, cell_value
-from coordfit.excel_addin.present.vocabulary import unit_of
-from coordfit.excel_addin.settings import BY_NAME, parse_bool, validated
-from coordfit.excel_addin.tables import clean_cells, read_table
-from coordfit.excel_addin.verdicts import job_verdict
+from ... import engine
+from ...engine import residual_columns
+from ...engine.errors import CoordfitError, GeometryError
+from ...engine.result import finite_or_none as clean
+from ...engine.rotations import opk_deg_to_matrix
+from ...engine.transform import Helmert2DTransform, SimilarityTransform, Transform
+from ...engine.units import factor as unit_factor
+from ..jobs import describe, job_pairs, run_job
+from ..present import site_layout
+from ..present.layout import PRECISION_KEYS, PRECISION_TITLES, cell_value
+from ..present.vocabulary import unit_of
+from ..settings import BY_NAME, parse_bool, validated
+from ..tables import clean_cells, read_table
+from ..verdicts import job_verdict
 
 P = ParamSpec("P")
 R = TypeVar("R")
@@ -299,7 +299,7 @@ def transform_from_table(params_table):
     fix = "select the whole table CF_FIT returns (its spill range, e.g. A20#)"
     model = values.get("model")
     if model == "site":  # the calibration is its PROJ pipeline, checked against its rows
-        from coordfit.engine.site.pipeline import StoredPipeline
+        from ...engine.site.pipeline import StoredPipeline
 
         return StoredPipeline.from_dict({
             "proj_string": values.get("proj_string"),

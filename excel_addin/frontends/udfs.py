@@ -17,8 +17,8 @@ converter would inspect every cell in Python first, about 75 us a cell
 """
 import xlwings as xw
 
-from coordfit.excel_addin.frontends import udf_core
-from coordfit.excel_addin.frontends.range_values import excel_cells
+from . import udf_core
+from .range_values import excel_cells
 
 RAW = "raw"
 

@@ -25,11 +25,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from coordfit.engine.geometry import spacing
-from coordfit.engine.residual_columns import BY_KEY as RESIDUAL_COLUMNS
-from coordfit.engine.result import FitResult
-from coordfit.engine.result import finite_or_none as clean
-from coordfit.excel_addin.present.sheet import SheetLayout, number_format
+from ...engine.geometry import spacing
+from ...engine.residual_columns import BY_KEY as RESIDUAL_COLUMNS
+from ...engine.result import FitResult
+from ...engine.result import finite_or_none as clean
+from .sheet import SheetLayout, number_format
 
 DATA_COLUMN = 27            # AA: the charts' data start here, right of the printed area
 MAX_LABELLED = 30           # flagged points named one by one in the plan view

@@ -15,7 +15,7 @@ Examples
 """
 from __future__ import annotations
 
-from coordfit.engine.result import FitResult
+from ...engine.result import FitResult
 
 
 def frame_rows(result: FitResult) -> list[list]:

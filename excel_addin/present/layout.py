@@ -20,17 +20,17 @@ from typing import cast
 
 import numpy as np
 
-from coordfit.engine import residual_columns
-from coordfit.engine.points import PointSet
-from coordfit.engine.result import FitResult
-from coordfit.engine.result import finite_or_none as clean
-from coordfit.excel_addin import settings as schema
-from coordfit.excel_addin.present import site_layout
-from coordfit.excel_addin.present.chart_layout import charts_sheet
-from coordfit.excel_addin.present.frame_layout import frame_rows
-from coordfit.excel_addin.present.sheet import SheetLayout, number_format
-from coordfit.excel_addin.present.vocabulary import label, shown_parameters, unit_of
-from coordfit.excel_addin.verdicts import JobVerdict, hv_verdict, job_verdict, tolerance_verdict
+from ...engine import residual_columns
+from ...engine.points import PointSet
+from ...engine.result import FitResult
+from ...engine.result import finite_or_none as clean
+from .. import settings as schema
+from ..verdicts import JobVerdict, hv_verdict, job_verdict, tolerance_verdict
+from . import site_layout
+from .chart_layout import charts_sheet
+from .frame_layout import frame_rows
+from .sheet import SheetLayout, number_format
+from .vocabulary import label, shown_parameters, unit_of
 
 
 def report_layout(result: FitResult, measured_all: PointSet, *, settings: dict,

@@ -17,14 +17,14 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, TypeGuard
 
-from coordfit.engine.result import finite_or_none as clean
-from coordfit.excel_addin.present.chart_layout import SeriesSpec
+from ...engine.result import finite_or_none as clean
+from .chart_layout import SeriesSpec
 
 if TYPE_CHECKING:
-    from coordfit.engine.result import FitResult
-    from coordfit.engine.site.pipeline import SiteTransform
-    from coordfit.engine.site.result import SiteResult
-    from coordfit.excel_addin.present.sheet import SheetLayout
+    from ...engine.result import FitResult
+    from ...engine.site.pipeline import SiteTransform
+    from ...engine.site.result import SiteResult
+    from .sheet import SheetLayout
 
 
 def is_site(result: FitResult) -> TypeGuard[SiteResult]:

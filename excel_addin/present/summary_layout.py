@@ -28,13 +28,13 @@ from typing import TYPE_CHECKING, cast
 import numpy as np
 from openpyxl.utils import get_column_letter
 
-from coordfit.excel_addin.present.layout import page_header
-from coordfit.excel_addin.present.sheet import SheetLayout
+from .layout import page_header
+from .sheet import SheetLayout
 
 if TYPE_CHECKING:
-    from coordfit.engine.result import FitResult
-    from coordfit.engine.site.result import SiteResult
-    from coordfit.excel_addin.batch import Job
+    from ...engine.result import FitResult
+    from ...engine.site.result import SiteResult
+    from ..batch import Job
 
 # the first ten columns keep the places they have always had (scripts read them by
 # position); the columns added later follow

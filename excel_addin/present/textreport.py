@@ -11,11 +11,11 @@ from __future__ import annotations
 
 import math
 
-from coordfit.engine import residual_columns
-from coordfit.engine.result import FitResult
-from coordfit.excel_addin.present import site_layout
-from coordfit.excel_addin.present.layout import cell_value, global_test_text, snooping_text
-from coordfit.excel_addin.present.vocabulary import label, shown_parameters, unit_of
+from ...engine import residual_columns
+from ...engine.result import FitResult
+from . import site_layout
+from .layout import cell_value, global_test_text, snooping_text
+from .vocabulary import label, shown_parameters, unit_of
 
 
 def format_number(value: float | None, decimals: int) -> str:

@@ -10,10 +10,10 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from coordfit.engine.result import UNITS
+from ...engine.result import UNITS
 
 if TYPE_CHECKING:
-    from coordfit.engine.result import FitResult
+    from ...engine.result import FitResult
 
 # name -> (label on the sheets, label in the text table)
 _LABELS = {
