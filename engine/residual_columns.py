@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
@@ -28,8 +28,55 @@ from .stats import UNCONTROLLED_REDUNDANCY
 
 if TYPE_CHECKING:
     from .checkpoints import CheckPoints
-    from .result import FitResult
-    from .site.result import SiteResult
+
+
+class PointTests(Protocol):
+    """What the verdict columns read of an adjustment's point tests (a site
+    calibration's vertical adjustment has them too)."""
+
+    @property
+    def outliers(self) -> np.ndarray: ...
+    @property
+    def point_critical(self) -> float: ...
+    @property
+    def point_test_critical(self) -> np.ndarray | None: ...
+
+
+class VerticalTests(PointTests, Protocol):
+    """What the vertical columns read of a site calibration's vertical adjustment."""
+
+    @property
+    def redundancy(self) -> np.ndarray: ...
+    @property
+    def point_statistic(self) -> np.ndarray: ...
+
+
+class FitResidualSource(PointTests, Protocol):
+    """What the residual table reads of a fit's result itself (a
+    :class:`~coordfit.engine.result.FitResult`); the columns' ``values`` read the
+    rest by name. The result classes satisfy it without naming it, so the schema
+    imports none of them."""
+
+    @property
+    def model(self) -> str: ...
+    @property
+    def n_common(self) -> int: ...
+    @property
+    def redundancy(self) -> np.ndarray | None: ...
+    @property
+    def point_redundancy(self) -> np.ndarray | None: ...
+    @property
+    def point_statistic(self) -> np.ndarray | None: ...
+    @property
+    def check(self) -> CheckPoints: ...
+
+
+class SiteResidualSource(FitResidualSource, Protocol):
+    """A site calibration's result (a :class:`~coordfit.engine.site.result.SiteResult`):
+    a fit's, with its vertical adjustment."""
+
+    @property
+    def vertical_fit(self) -> VerticalTests | None: ...
 
 FRONT_ENDS = ("json", "text", "sheet", "function")
 EVERYWHERE = FRONT_ENDS
@@ -83,15 +130,15 @@ class ResidualColumn:
     model_only: bool = False
     site_title: str | None = None
 
-    def title_for(self, result: FitResult) -> str:
+    def title_for(self, result: FitResidualSource) -> str:
         """The heading on the Residuals sheet for ``result`` (a site job's own names)."""
         return self._site(result) or self.title
 
-    def short_for(self, result: FitResult) -> str:
+    def short_for(self, result: FitResidualSource) -> str:
         """The heading in the text table and ``CF_RESIDUALS`` for ``result``."""
         return self._site(result) or self.short
 
-    def _site(self, result: FitResult) -> str | None:
+    def _site(self, result: FitResidualSource) -> str | None:
         return self.site_title if getattr(result, "model", None) == "site" else None
 
     @property
@@ -101,7 +148,7 @@ class ResidualColumn:
             return None
         return len(self.number_format.partition(".")[2])
 
-    def column(self, result: FitResult, settings: dict | None = None) -> list:
+    def column(self, result: FitResidualSource, settings: dict | None = None) -> list:
         """The column's values for the common points of ``result`` (None where absent)."""
         if self.present is not None and not self.present(result):
             return [None] * result.n_common
@@ -114,7 +161,7 @@ class ResidualColumn:
         return list(self.check(check, settings or {}))
 
 
-def verdicts(result: FitResult) -> list[str]:
+def verdicts(result: FitResidualSource) -> list[str]:
     """Per common point: ``outlier`` (flagged by the test), ``uncontrolled`` (redundancy
     too small, or untestable), else ``ok``; blank without reliability numbers."""
     if result.redundancy is None:
@@ -171,7 +218,7 @@ def _has_reliability(r) -> bool:
     return r.redundancy is not None
 
 
-def point_criticals(r: FitResult) -> list[float]:
+def point_criticals(r: FitResidualSource) -> list[float]:
     """Per common point: the critical value of the point test its verdict rests on (the
     round of data snooping that rejected it; else the final round's)."""
     if r.point_test_critical is None:
@@ -195,7 +242,7 @@ def _vertical(name: str) -> Callable:
     return lambda r, s: np.asarray(getattr(r.vertical_fit, name), dtype=float).tolist()
 
 
-def vertical_criticals(r: SiteResult) -> list[float]:
+def vertical_criticals(r: SiteResidualSource) -> list[float]:
     """Per common point: the critical value of the vertical point test its vertical
     verdict rests on (the round that rejected it, else the final round's)."""
     v = r.vertical_fit
@@ -205,7 +252,7 @@ def vertical_criticals(r: SiteResult) -> list[float]:
     return [float(c) for c in v.point_test_critical]
 
 
-def vertical_verdicts(r: SiteResult) -> list[str]:
+def vertical_verdicts(r: SiteResidualSource) -> list[str]:
     """Per common point, the vertical adjustment's verdict: ``outlier``,
     ``uncontrolled`` (redundancy too small, or untestable) or ``ok``."""
     v = r.vertical_fit
@@ -321,7 +368,7 @@ def shown_in(front_end: str, columns: Sequence[ResidualColumn] | None = None) ->
     return [c for c in (COLUMNS if columns is None else columns) if front_end in c.shown]
 
 
-def table(result: FitResult, front_end: str, settings: dict | None = None, *,
+def table(result: FitResidualSource, front_end: str, settings: dict | None = None, *,
           check: bool = False
           ) -> tuple[list, list]:
     """(columns, rows) of ``front_end``'s residual table: a row per common point (with
@@ -338,7 +385,7 @@ def table(result: FitResult, front_end: str, settings: dict | None = None, *,
     return columns, [[col[k] for col in data] for k in range(n)]
 
 
-def json_rows(result: FitResult, *, check: bool = False) -> list[dict]:
+def json_rows(result: FitResidualSource, *, check: bool = False) -> list[dict]:
     """The JSON residual rows (check points: the columns a check point has)."""
     columns = [c for c in shown_in("json")
                if (c.check is not None or not check)

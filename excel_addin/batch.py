@@ -38,6 +38,7 @@ from openpyxl.xml.functions import fromstring
 from tqdm import tqdm
 
 from .. import engine
+from .batch_job import Job
 from .dask_batch import (
     SchedulerError as SchedulerError,  # run_batch raises it, for its callers to catch
 )
@@ -66,18 +67,6 @@ from .verdicts import job_verdict
 
 SUMMARY_TITLE = "coordfit batch summary"
 OWN_TITLES = (REPORT_TITLE, SUMMARY_TITLE)
-
-
-@dataclass
-class Job:
-    """One input of a batch and the report it is to write."""
-
-    item: str
-    first: str
-    second: str | None
-    output: Path | None          # None: skipped
-    skip_reason: str = ""
-    fresh: bool = False          # the output did not exist when the batch was planned
 
 
 @dataclass

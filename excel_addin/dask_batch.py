@@ -46,7 +46,7 @@ from .present.summary_layout import died_row
 if TYPE_CHECKING:
     from dask.distributed import LocalCluster
 
-    from .batch import Job
+    from .batch_job import Job
 
 CONNECT_SECONDS = 10  # an address that takes no connection in this time is reported
 ANSWER_SECONDS = 5  # and one that takes it, but gives no scheduler's answer, in this more

@@ -380,15 +380,21 @@ def imported_modules(node, me, is_package, modules):
             for a in node.names}
 
 
-def module_level_imports(tree):
+def is_type_checking(test):
+    """``if TYPE_CHECKING`` or ``if typing.TYPE_CHECKING``."""
+    return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING"
+            or isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING")
+
+
+def module_level_imports(tree, *, annotations=False):
     """Import statements run when the module loads (in its body, or in an ``if`` or
-    ``try`` there; not under ``if TYPE_CHECKING``)."""
+    ``try`` there; not under ``if TYPE_CHECKING``, unless ``annotations``)."""
     def walk(body):
         for node in body:
             if isinstance(node, (ast.Import, ast.ImportFrom)):
                 yield node
             elif isinstance(node, ast.If):
-                if not (isinstance(node.test, ast.Name) and node.test.id == "TYPE_CHECKING"):
+                if annotations or not is_type_checking(node.test):
                     yield from walk(node.body)
                     yield from walk(node.orelse)
             elif isinstance(node, ast.Try):
@@ -398,6 +404,12 @@ def module_level_imports(tree):
                 yield from walk(node.orelse)
                 yield from walk(node.finalbody)
     return list(walk(tree.body))
+
+
+def imports_a_reader_sees(tree):
+    """The module-level imports with those only for annotations (``if TYPE_CHECKING``):
+    a circle through a type is still a circle to whoever reads the imports."""
+    return module_level_imports(tree, annotations=True)
 
 
 def function_local_imports(tree):
@@ -462,9 +474,13 @@ def cycles(graph):
 
 
 def test_the_modules_import_each_other_in_no_circle():
-    graph = import_graph(ROOT)
+    """No circle, counting the imports for annotations too (``if TYPE_CHECKING``)."""
+    graph = import_graph(ROOT, which=imports_a_reader_sees)
     assert len(graph) > 60
     assert "coordfit.engine.statistical_tests" in graph["coordfit.engine.fit"]
+    # an import for annotations only is an edge of the graph
+    assert "coordfit.excel_addin.batch_job" in graph[
+        "coordfit.excel_addin.present.summary_layout"]
     assert cycles(graph) == []
 
 
@@ -484,6 +500,29 @@ def test_the_circle_finder_finds_a_circle(tmp_path):
     assert graph == {e: {f"{e}.a"}, f"{e}.a": {f"{e}.b"}, f"{e}.b": {f"{e}.a"},
                      f"{e}.c": {f"{e}.a"}}
     assert cycles(graph) == [[f"{e}.a", f"{e}.b"]]
+
+
+def test_the_circle_finder_finds_a_circle_through_annotations(tmp_path):
+    """The check above can fail on a circle closed by an import for annotations only
+    (``if TYPE_CHECKING`` and ``if typing.TYPE_CHECKING``), which does not run."""
+    package = tmp_path / "excel_addin"
+    package.mkdir()
+    (package / "__init__.py").write_text("")
+    (package / "batch.py").write_text("from .dask_batch import run\nJob = object\n")
+    (package / "dask_batch.py").write_text("from typing import TYPE_CHECKING\n"
+                                           "if TYPE_CHECKING:\n    from .batch import Job\n"
+                                           "from .summary import row\nrun = 1\n")
+    (package / "summary.py").write_text("import typing\nif typing.TYPE_CHECKING:\n"
+                                        "    from coordfit.excel_addin.batch import Job\n"
+                                        "row = 2\n")
+    a = "coordfit.excel_addin"
+    running = import_graph(tmp_path, packages=("excel_addin",))
+    assert cycles(running) == []
+    read = import_graph(tmp_path, packages=("excel_addin",), which=imports_a_reader_sees)
+    assert read == {a: set(), f"{a}.batch": {f"{a}.dask_batch"},
+                    f"{a}.dask_batch": {f"{a}.batch", f"{a}.summary"},
+                    f"{a}.summary": {f"{a}.batch"}}
+    assert cycles(read) == [[f"{a}.batch", f"{a}.dask_batch", f"{a}.summary"]]
 
 
 def test_no_function_local_import_but_the_lazy_ones():

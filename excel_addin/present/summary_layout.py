@@ -34,7 +34,7 @@ from .sheet import SheetLayout
 if TYPE_CHECKING:
     from ...engine.result import FitResult
     from ...engine.site.result import SiteResult
-    from ..batch import Job
+    from ..batch_job import Job
 
 # the first ten columns keep the places they have always had (scripts read them by
 # position); the columns added later follow
