@@ -35,11 +35,13 @@ except ImportError:  # the peer is optional: pip install xlsxwriter (the bench e
 
 from coordfit.engine.synthetic import make_matching_case
 from coordfit.excel_addin.batch import default_settings, plan_batch, run_batch
-from coordfit.excel_addin.files.report import fit_book, make_report, write_report
+from coordfit.excel_addin.files.report import write_report
 from coordfit.excel_addin.files.safe_write import save_workbook
 from coordfit.excel_addin.files.template import build_template
 from coordfit.excel_addin.files.workbook_io import read_input
+from coordfit.excel_addin.jobs import fit_book
 from coordfit.excel_addin.present.layout import report_layout
+from coordfit.excel_addin.reports import make_report
 
 READ_LIMIT, WRITE_LIMIT = 1.2, 1.4
 

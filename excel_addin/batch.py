@@ -43,7 +43,7 @@ from .dask_batch import (
     SchedulerError as SchedulerError,  # run_batch raises it, for its callers to catch
 )
 from .dask_batch import checked_scheduler, run_on_dask
-from .files.report import REPORT_TITLE, make_report, save_rendered
+from .files.report import REPORT_TITLE, save_rendered
 from .files.safe_write import (
     check_output,
     make_folder,
@@ -62,6 +62,7 @@ from .present.summary_layout import (
     stopped_row,
     summary_layout,
 )
+from .reports import make_report
 from .settings import defaults
 from .verdicts import job_verdict
 

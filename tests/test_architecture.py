@@ -23,6 +23,9 @@ FRONT_ENDS = {"cli": "cli", "lite": "cli", "udfs": "functions", "udf_core": "fun
 PACKAGES = {("lite", "udfs"), ("lite", "live")}
 # the Excel side must load fast and work without the openpyxl writers
 NO_OPENPYXL = {"udfs", "udf_core", "range_values", "live"}
+# the application's modules that run a job (read, match, fit): files/ writes and reads
+# what it is given and imports none of them
+RUNS_A_JOB = ("jobs", "site_job", "batch", "dask_batch", "reports")
 
 
 def module_name(path, root=ROOT):
@@ -82,7 +85,8 @@ def layer(name):
 def layer_violations(path, root=ROOT):
     """What a module of excel_addin/ imports across the layers: front ends over the
     application, which uses files and present; present, the layouts as plain data,
-    reads and writes no file; a front end imports no other; the Excel side no openpyxl."""
+    reads and writes no file; files, the readers and writers, run no job; a front end
+    imports no other; the Excel side no openpyxl."""
     me, found = module_name(path, root), []
     mine = {m for m in imports_of(path, root) if m.startswith(ADDIN + ".")}
     ends = {m.split(".")[3] for m in mine if layer(m) == "frontends" and m.count(".") >= 3}
@@ -96,6 +100,9 @@ def layer_violations(path, root=ROOT):
     files = {m for m in mine if layer(m) == "files"}
     if layer(me) == "present" and files:
         found.append(f"{me} lays out only; it imports {sorted(files)}")
+    runs = {m for m in mine if m.removeprefix(ADDIN + ".").split(".")[0] in RUNS_A_JOB}
+    if layer(me) == "files" and runs:
+        found.append(f"{me} reads and writes only; it imports what runs a job: {sorted(runs)}")
     heavy = {m for m in imports_of(path, root) if m.split(".")[0] == "openpyxl"} | files | {
         m for m in mine if m.startswith(ADDIN + ".batch")}
     if path.stem in NO_OPENPYXL and heavy:
@@ -110,11 +117,15 @@ def test_each_layer_imports_only_the_ones_below(path):
 
 def test_the_layer_check_can_fail(tmp_path):
     """A presentation module that reads a workbook, a function module that imports the
-    command line, the application importing the live script, the live script openpyxl."""
+    command line, the application importing the live script, the live script openpyxl,
+    a writer that fits its book, and one that imports the site job (the batch's Job, which
+    runs nothing, it may import)."""
     cases = {"present/look.py": "from ..files import workbook_io\n",
              "frontends/udfs.py": "from coordfit.excel_addin.frontends import cli\n",
              "jobs.py": "from .frontends.live import run\n",
-             "frontends/live.py": "import openpyxl\n"}
+             "frontends/live.py": "import openpyxl\n",
+             "files/report.py": "def make():\n    from ..jobs import fit_book\n",
+             "files/pdf.py": "from .. import batch_job, site_job\n"}
     for name, code in cases.items():
         (tmp_path / "excel_addin" / name).parent.mkdir(parents=True, exist_ok=True)
         (tmp_path / "excel_addin" / name).write_text(code)
@@ -125,7 +136,11 @@ def test_the_layer_check_can_fail(tmp_path):
         f"'{ADDIN}.files.workbook_io']",
         "front end udfs imports front end(s) ['cli']",
         f"{ADDIN}.jobs imports front end(s) ['live']",
-        "live imports the openpyxl side: ['openpyxl']"]
+        "live imports the openpyxl side: ['openpyxl']",
+        f"{ADDIN}.files.report reads and writes only; it imports what runs a job: "
+        f"['{ADDIN}.jobs', '{ADDIN}.jobs.fit_book']",
+        f"{ADDIN}.files.pdf reads and writes only; it imports what runs a job: "
+        f"['{ADDIN}.site_job']"]
 
 
 # --- the project's own modules, imported relatively inside it ---------------------------
@@ -345,7 +360,7 @@ LAZY_IMPORTS = {
         "a command loads the openpyxl writers it runs (the command line starts without them)",
     ("coordfit.excel_addin.frontends.cli", "coordfit.excel_addin.files.importing"):
         "a command loads the openpyxl writers it runs (the command line starts without them)",
-    ("coordfit.excel_addin.frontends.cli", "coordfit.excel_addin.files.report"):
+    ("coordfit.excel_addin.frontends.cli", "coordfit.excel_addin.reports"):
         "a command loads the openpyxl writers it runs (the command line starts without them)",
     ("coordfit.excel_addin.frontends.cli", "coordfit.excel_addin.batch"):
         "a command loads the openpyxl writers it runs (the batch also tqdm)",

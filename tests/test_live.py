@@ -9,9 +9,10 @@ import pytest  # noqa: E402
 from openpyxl import load_workbook  # noqa: E402
 from openpyxl.utils import range_boundaries  # noqa: E402
 
-from coordfit.excel_addin.files.report import fit_book, render  # noqa: E402
+from coordfit.excel_addin.files.report import render  # noqa: E402
 from coordfit.excel_addin.files.template import build_template  # noqa: E402
 from coordfit.excel_addin.frontends import live  # noqa: E402
+from coordfit.excel_addin.jobs import fit_book  # noqa: E402
 from coordfit.excel_addin.present.layout import report_layout  # noqa: E402
 
 

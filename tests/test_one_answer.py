@@ -196,9 +196,9 @@ def test_readme_worked_example_is_the_reports(tmp_path):
     equals the report's (and is printed to the decimals shown)."""
     import re
 
-    from coordfit.excel_addin.files.report import make_report
     from coordfit.excel_addin.files.safe_write import save_workbook
     from coordfit.excel_addin.files.template import build_template
+    from coordfit.excel_addin.reports import make_report
 
     from helpers import ROOT
 

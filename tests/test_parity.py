@@ -31,7 +31,6 @@ from coordfit.engine import residual_columns  # noqa: E402
 from coordfit.engine.result import finite_or_none  # noqa: E402
 from coordfit.excel_addin.books import MEASURED, REFERENCE  # noqa: E402
 from coordfit.excel_addin.files.pointio import load_table  # noqa: E402
-from coordfit.excel_addin.files.report import make_report  # noqa: E402
 from coordfit.excel_addin.files.template import FORMULAS  # noqa: E402
 from coordfit.excel_addin.files.workbook_io import read_input  # noqa: E402
 from coordfit.excel_addin.frontends import live  # noqa: E402
@@ -44,6 +43,7 @@ from coordfit.excel_addin.frontends.udf_core import result_unit  # noqa: E402
 from coordfit.excel_addin.jobs import run_job  # noqa: E402
 from coordfit.excel_addin.present.layout import cell_value, report_layout  # noqa: E402
 from coordfit.excel_addin.present.textreport import summary_lines  # noqa: E402
+from coordfit.excel_addin.reports import make_report  # noqa: E402
 from coordfit.excel_addin.tables import read_table  # noqa: E402
 from coordfit.excel_addin.verdicts import job_verdict  # noqa: E402
 

@@ -151,9 +151,9 @@ def test_lite_main_py_exposes_the_same_functions(tmp_path):
 
 
 def test_use_column_gives_the_reports_numbers(tmp_path):
-    from coordfit.excel_addin.files.report import make_report
     from coordfit.excel_addin.files.safe_write import save_workbook
     from coordfit.excel_addin.files.template import build_template
+    from coordfit.excel_addin.reports import make_report
 
     wb = build_template(example=True)
     for name in ("Measured", "Reference"):

@@ -1,24 +1,29 @@
-"""Report workbooks: read a template workbook, match, fit, and write a new workbook.
+"""Report workbooks: lay out a job's result and write it as a new workbook.
 
 The report is built from scratch from :mod:`coordfit.excel_addin.present.layout`, with native
-Excel charts (openpyxl.chart); the input workbook is only read.
+Excel charts (openpyxl.chart); the input workbook is only read. The writer takes the book
+and the result of its fit: reading the input and fitting it is the application's
+(:func:`coordfit.excel_addin.reports.make_report`).
 
 Examples
 --------
 >>> import tempfile, os
 >>> from coordfit.excel_addin.files.template import build_template
 >>> from coordfit.excel_addin.files.safe_write import save_workbook
+>>> from coordfit.excel_addin.files.workbook_io import read_input
+>>> from coordfit.excel_addin.jobs import fit_book
 >>> d = tempfile.mkdtemp(); src = os.path.join(d, "job.xlsx")
 >>> save_workbook(build_template(example=True), src)
->>> out, result, book = make_report(src)
->>> os.path.basename(out), round(result.rms, 4)
-('job_report.xlsx', 0.088)
+>>> book = read_input(src); result = fit_book(book)
+>>> sheets = write_report(book, result, default_output(src), force=False,
+...                       input_name="job.xlsx")
+>>> os.path.exists(os.path.join(d, "job_report.xlsx")), sheets[0].title
+(True, 'Summary')
 """
 from __future__ import annotations
 
 import contextlib
 import math
-import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -35,7 +40,6 @@ from openpyxl.formatting.rule import ColorScaleRule, FormulaRule
 from openpyxl.styles import Alignment, Font, PatternFill
 from openpyxl.utils import column_index_from_string, get_column_letter
 
-from ..jobs import fit_book
 from ..present.chart_layout import (
     MARKED_ROLES,
     MARKER_SIZES,
@@ -54,11 +58,8 @@ from .openpyxl_compat import (
     remove_stream_file,
     styled_cell,
 )
-from .pdf import write_pdf
-from .pointio import point_file_book
 from .printing import print_one_page_wide
-from .safe_write import check_output, save_workbook, writing_to
-from .workbook_io import read_input
+from .safe_write import save_workbook, writing_to
 
 if TYPE_CHECKING:
     from ...engine.result import FitResult
@@ -83,51 +84,6 @@ def default_output(input_path: Path | str) -> Path:
     """``NAME_report.xlsx`` beside the input (the measured file of a pair)."""
     p = Path(input_path)
     return p.with_name(f"{p.stem}_report.xlsx")
-
-
-def make_report(input_path: Path | str, output_path: Path | str | None = None, *,
-                force: bool = False, timings: dict[str, float] | None = None,
-                reference_path: Path | str | None = None,
-                settings: Callable[[dict], dict] | None = None,
-                pdf: bool = False, title: str = REPORT_TITLE
-                ) -> tuple[Path, FitResult, InputBook]:
-    """Read, match, fit and write the report; returns (report path, FitResult, InputBook).
-
-    ``input_path`` is a template workbook, or with ``reference_path`` the measured
-    point file of a pair. ``settings(base)``, when given, makes the job's settings
-    from the workbook's (or the defaults for a pair): a front end's overrides. With
-    ``pdf`` the printed sheets also go to ``NAME_report.pdf`` (needs LibreOffice).
-    ``title`` is the document's title: a command that replaces only its own earlier
-    reports gives them a title of its own.
-    """
-    output = Path(output_path) if output_path else default_output(input_path)
-    inputs = [input_path] + ([reference_path] if reference_path is not None else [])
-    check_output(output, inputs=inputs, force=force)
-    if pdf:
-        check_output(output.with_suffix(".pdf"), inputs=inputs, force=force)
-    t0 = time.perf_counter()
-    if reference_path is None:
-        book = read_input(input_path)
-        input_name = Path(input_path).name
-    else:
-        book = point_file_book(input_path, reference_path, settings)
-        input_name = f"{Path(input_path).name}, {Path(reference_path).name}"
-    if settings is not None:
-        book.settings = settings(book.settings)
-    if timings is not None:
-        timings["read"] = time.perf_counter() - t0
-    result = fit_book(book, timings)
-    t2 = time.perf_counter()
-    sheets = write_report(book, result, output, force=force, input_name=input_name,
-                          inputs=inputs, title=title)
-    if timings is not None:
-        timings["write"] = time.perf_counter() - t2
-    if pdf:
-        # the sheets meant for paper (a saved streamed workbook cannot be saved again)
-        with writing_to(output.with_suffix(".pdf")):
-            save_rendered([s for s in sheets if s.printed], lambda wb: write_pdf(
-                wb, output.with_suffix(".pdf"), force=force, inputs=inputs), title=title)
-    return output, result, book
 
 
 def write_report(book: InputBook, result: FitResult, output: Path | str, *, force: bool,

@@ -383,7 +383,7 @@ def report_command(inputs, output, pdf, force, **options):
     inputs are only read, never changed.
     """
     def run():
-        from ..files.report import make_report
+        from ..reports import make_report
 
         if len(inputs) > 2:
             raise InputError(f"{len(inputs)} inputs: give one workbook, or two point files "
@@ -520,8 +520,8 @@ def demo_command(outdir, force):
     """Build the example workbook (Li et al. 2015's Table 1) and its report, print the summary."""
     def run():
         from ..batch import own_output_title
-        from ..files.report import make_report
         from ..files.template import build_template
+        from ..reports import make_report
 
         out = make_folder(outdir)
         book, report = out / "example.xlsx", out / "example_report.xlsx"
