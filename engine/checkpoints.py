@@ -59,6 +59,12 @@ class CheckPoints:
         """The residuals as dE, dN, dU in the local frame (None without one)."""
         return None if self.local is None else self.local.enu(self.residuals)
 
+    @property
+    def dv(self) -> np.ndarray:
+        """The vertical residual of each check point: dU in the local frame, else dZ."""
+        enu = self.enu
+        return self.residuals[:, 2] if enu is None else enu[:, 2]
+
     def in_frame(self, local: LocalFrame | None) -> CheckPoints:
         """These check points with their residuals also in ``local`` (dH = hypot(dE, dN))."""
         if local is None:

@@ -165,6 +165,31 @@ def stored_precision(data: dict, coords: ArrayLike, variances: ArrayLike | None 
     return precision_rows(C)
 
 
+def geographic_output(data: dict, inverse: bool = False) -> bool:
+    """Whether applying the stored parameters ``data`` (forward, or ``inverse``) gives
+    latitude and longitude: a site calibration backwards, a fit between CRSs into a
+    geographic one.
+
+    Examples
+    --------
+    >>> geographic_output({"model": "site"}, inverse=True), geographic_output({"model": "rigid"})
+    (True, False)
+    """
+    if data.get("model") == "site":
+        return inverse
+    frame = data.get("frame")
+    name = frame.get("measured_crs" if inverse else "reference_crs") \
+        if isinstance(frame, dict) else None
+    if not name:
+        return False
+    from .site.frames import frame_crs  # pyproj: for a fit between CRSs only
+
+    try:
+        return bool(frame_crs(str(name), "measured_crs").is_geographic)
+    except InputError:
+        return False
+
+
 def unit_factor(data: dict) -> float:
     """What measured coordinates are multiplied by before a stored transformation acts on
     them: the ratio of the ``units`` the fit was made with.

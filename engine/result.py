@@ -224,6 +224,13 @@ class FitResult:
         local = self.local_frame
         return None if local is None else local.enu(self.residuals)
 
+    @property
+    def dv(self) -> NDArray[np.float64]:
+        """The vertical residual of each point: dU in :attr:`local_frame` (a geocentric
+        reference), else dZ."""
+        enu = self.enu
+        return np.asarray(self.residuals[:, 2] if enu is None else enu[:, 2], dtype=float)
+
     def matrix_4x4(self) -> list:
         """The homogeneous 4x4 matrix, acting on the measured coordinates as given."""
         return matrix_4x4(self.transform, self.measured_unit_factor)

@@ -162,7 +162,10 @@ def job_verdict(result: FitResult, settings: dict) -> JobVerdict:
 
 
 def _vertical_title(result: FitResult) -> str:
-    """The vertical residual's name in the job's own frame (dZ, a site's dV)."""
+    """The vertical residual's name in the job's own frame (dZ, a site's dV, dU in the
+    local frame of a geocentric reference)."""
+    if result.local_frame is not None:
+        return "dU"
     return residual_columns.BY_KEY["dz"].title_for(result)
 
 
@@ -240,7 +243,7 @@ def _beyond_tolerance(result: FitResult, tolerance: float, ds=None, names=None):
 
 def _beyond_hv(result: FitResult, h_tol, v_tol, dh=None, dz=None, names=None):
     dh = result.dh if dh is None else dh
-    dz = result.residuals[:, 2] if dz is None else dz
+    dz = result.dv if dz is None else dz
     names = list(result.target_names) if names is None else names
     dz = np.abs(np.nan_to_num(dz, nan=0.0))
     out_names, values = [], []
@@ -267,7 +270,7 @@ def _check_point_reasons(result: FitResult, tolerance, h_tol, v_tol) -> list:
         for n, v in zip(*_beyond_tolerance(result, tolerance, c.ds, names)):
             found.setdefault(n, []).append(v)
     if h_tol is not None or v_tol is not None:
-        for n, v in zip(*_beyond_hv(result, h_tol, v_tol, c.dh, c.residuals[:, 2], names)):
+        for n, v in zip(*_beyond_hv(result, h_tol, v_tol, c.dh, c.dv, names)):
             found.setdefault(n, []).append(v)
     if not found:
         return []
@@ -309,10 +312,10 @@ def hv_verdict(result: FitResult, h_tol: float | None, v_tol: float | None, *,
     with ``check``, the check points' dH and |dZ| count too)."""
     if h_tol is None and v_tol is None:
         return "no horizontal or vertical tolerance set"
-    dh, dz = result.dh, result.residuals[:, 2]
+    dh, dz = result.dh, result.dv
     if check and len(result.check):
         dh = np.concatenate([dh, result.check.dh])
-        dz = np.concatenate([dz, result.check.residuals[:, 2]])
+        dz = np.concatenate([dz, result.check.dv])
     parts, failed = [], False
     if h_tol is not None:
         over = int(np.sum(dh > h_tol))

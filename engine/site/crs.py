@@ -18,7 +18,7 @@ Examples
 from __future__ import annotations
 
 import os
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -506,11 +506,14 @@ def check_geographic(ps: PointSet, crs: CRS, *, setting: str = "measured_crs",
                      hint=((setting, None),))
 
 
-def check_grid_points(ps: PointSet) -> None:
+def check_grid_points(ps: PointSet, off_site: Callable[[PointSet], bool] | None = None
+                      ) -> None:
     """Refuse latitude and longitude where the inverse of a site calibration takes grid
-    easting, northing and elevation: a table titled lat, lon, or one whose every x and
-    y lie in degree range (|x| <= 90, |y| <= 360) unless its columns are titled as a
-    grid (E, N).
+    easting, northing and elevation: a table titled lat, lon; or, unless its columns
+    are titled as a grid (E, N), one whose every x and y lie in degree range (|x| <= 90,
+    |y| <= 360) and which, taken as grid points, lands off the calibration's site
+    (``off_site`` says so; a small local grid near its origin lands on the site and is
+    taken).
 
     Raises
     ------
@@ -519,8 +522,10 @@ def check_grid_points(ps: PointSet) -> None:
     """
     if ps.grid_titled or not len(ps):
         return
-    looks = ps.lat_lon_titled or bool(np.all(np.abs(ps.coords[:, 0]) <= 90.0)
-                                      and np.all(np.abs(ps.coords[:, 1]) <= 360.0))
+    in_degree_range = bool(np.all(np.abs(ps.coords[:, 0]) <= 90.0)
+                           and np.all(np.abs(ps.coords[:, 1]) <= 360.0))
+    looks = ps.lat_lon_titled or (in_degree_range and off_site is not None
+                                  and off_site(ps))
     if looks:
         why = ("its columns are titled latitude and longitude" if ps.lat_lon_titled else
                "every x and y lies within latitude and longitude's range")

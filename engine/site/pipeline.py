@@ -42,6 +42,7 @@ from .crs import (
     check_geographic_range,
     check_grid_points,
     check_on_site,
+    distances_m,
     geoid_step,
     grid_sha256,
     lat_first,
@@ -267,6 +268,16 @@ class StoredPipeline:
         self.lat_first = True
         self.area: tuple[float, float, float] | None = None
 
+    def _off_site(self, grid: PointSet) -> bool:
+        """Whether grid points taken back through the calibration land off its area:
+        beyond twice its radius, and at least a kilometre, from its centre."""
+        assert self.area is not None
+        lat0, lon0, radius = self.area
+        back = StoredPipeline(self.text, inverse=not self.inverted).apply(grid.coords)
+        lat_col = 0 if self.lat_first else 1
+        d = distances_m(back[:, lat_col], back[:, 1 - lat_col], lat0, lon0)
+        return bool(np.any(~np.isfinite(d) | (d > max(1000.0, 2.0 * radius))))
+
     def given_points(self, points: PointSet, *, inverse: bool = False) -> PointSet:
         """``points`` as :meth:`apply` takes them: forward, latitude and longitude in the
         measured CRS's axis order (the parameter file's ``measured_axis_order``; columns
@@ -279,7 +290,7 @@ class StoredPipeline:
             the inverse.
         """
         if inverse:
-            check_grid_points(points)
+            check_grid_points(points, None if self.area is None else self._off_site)
             return points
         check_geographic_points(points)
         if points.lat_lon_titled and not self.lat_first:

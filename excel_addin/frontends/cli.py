@@ -28,7 +28,7 @@ import click
 from ... import __version__, engine
 from ...engine.errors import CoordfitError, InputError
 from ...engine.exports import matrix_text
-from ...engine.params import stored_precision, unit_factor
+from ...engine.params import geographic_output, stored_precision, unit_factor
 from ...engine.result import finite_or_none
 from .. import settings as schema
 from ..books import MEASURED, REFERENCE
@@ -277,7 +277,7 @@ def apply_command(points, params_path, inverse, out_path, force, decimals, separ
         if hasattr(transform, "given_points"):  # a site calibration
             pts = transform.given_points(pts, inverse=inverse)
         places = decimals if decimals is not None else (
-            9 if inverse and data.get("model") == "site" else 6)  # 1e-9 degree: 0.1 mm
+            9 if geographic_output(data, inverse) else 6)  # 1e-9 degree: 0.1 mm
         if inverse:
             transform = engine.checked_inverse(transform)
             moved = engine.transformed(transform, pts.coords, label=pts.label) / f

@@ -171,6 +171,11 @@ def fit_table(measured: object, reference: object, model: object = None,
               "" if g is None else g["statistic"], "vTPv/sigma0^2"],
              ["suspect", result.suspect or "", "", ""]]
     rows += site_layout.function_rows(result)
+    frame = getattr(result, "frame", None)
+    if frame is not None and frame.converts:  # the table says it is a fit between CRSs
+        rows += [["measured_crs", frame.measured_crs or "", "", ""],
+                 ["reference_crs", frame.reference_crs or "", "", ""],
+                 ["proj_string", result.proj_string(), "", ""]]
     rows += verdict_rows(result, s)
     if len(result.check):
         rows += [["n_check", len(result.check), "", ""],
@@ -298,6 +303,14 @@ def transform_from_table(params_table):
             values[row[0].strip()] = row[1]
     fix = "select the whole table CF_FIT returns (its spill range, e.g. A20#)"
     model = values.get("model")
+    if model != "site" and (values.get("measured_crs") or values.get("reference_crs")):
+        raise engine.InputError(
+            f"the parameter table is of a fit between CRSs (measured_crs "
+            f"{values.get('measured_crs') or 'blank'}, reference_crs "
+            f"{values.get('reference_crs') or 'blank'}): its parameters act on geocentric "
+            "coordinates, which the table's points are not; use CF_TRANSFORM with the fit's "
+            "ranges and settings (or coordfit apply with the fit's JSON)",
+            source="params_table range")
     if model == "site":  # the calibration is its PROJ pipeline, checked against its rows
         from ...engine.site.pipeline import StoredPipeline
 

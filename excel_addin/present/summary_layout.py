@@ -169,9 +169,9 @@ def dh_dv_columns(result: FitResult) -> dict:
         vertical = cast("SiteResult", result).vertical_fit
         dv = None if vertical is None else np.asarray(vertical.residuals, dtype=float)
     else:
-        dv = result.residuals[:, 2] if result.spec.dims == 3 else None
+        dv = result.dv if result.spec.dims == 3 else None
     dh = np.asarray(result.dh, dtype=float)
-    return {"rms_dh": result.rms_axes["h"] if len(dh) else None, "max_dh": _largest(dh),
+    return {"rms_dh": _rms(dh), "max_dh": _largest(dh),
             "rms_dv": None if dv is None else _rms(dv),
             "max_dv": None if dv is None else _largest(dv)}
 
