@@ -25,6 +25,9 @@ if TYPE_CHECKING:
 # (or coplanar): far below any real survey's noise-to-extent ratio, far above
 # the rounding of centred coordinates of UTM/ECEF size.
 RANK_RTOL = 1e-7
+# points closer than this share of their coordinates' size are one place: 6 micrometres
+# at geocentric size, far below any object measured there, far above the rounding
+SAME_PLACE_RTOL = 1e-12
 
 
 _CENTRED: dict | None = None  # inside centring_reused(): (id, id) -> (arrays, result)
@@ -147,7 +150,7 @@ def check_geometry(source: np.ndarray, weights: np.ndarray | None, spec: ModelSp
     _, centred = centre(source, weights)
     fitted = slice(0, 2) if spec.dims == 2 else slice(0, 3)
     if n > 1 and spec.free_rotation_axes and np.abs(centred[:, fitted]).max() <= (
-            RANK_RTOL * max(1.0, float(np.abs(source).max()))):
+            SAME_PLACE_RTOL * max(1.0, float(np.abs(source).max()))):
         raise GeometryError(
             f"the {n} common points all lie at the same place (their coordinates differ by no "
             "more than rounding), so no rotation or scale can be determined: give points "

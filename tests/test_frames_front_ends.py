@@ -113,3 +113,27 @@ def test_a_small_local_site_grid_goes_back_through_its_calibration(tmp_path):
     assert code == 0, err
     back = np.array([[float(v) for v in line.split(",")[1:]] for line in out.splitlines()[1:]])
     assert np.abs(back[:, 0] - lat).max() < 1e-8 and np.abs(back[:, 1] - lon).max() < 1e-8
+
+
+def test_a_geocentric_crs_refuses_columns_titled_latitude_and_longitude(tmp_path):
+    measured, ref = _geocentric_job(up=0.0)
+    files = {"m.csv": csv(measured), "r.csv": csv(ref, header="Name,X,Y,Z")}
+    code, _, err = run_case(tmp_path, files, [
+        "fit", "{d}/m.csv", "{d}/r.csv", "--model", "similarity", "--measured-crs",
+        "EPSG:4936", "--reference-crs", "EPSG:4936"])
+    assert code == 2
+    assert ("m.csv: the columns are titled latitude and longitude, but setting measured_crs = "
+            "'EPSG:4936' is geocentric (X, Y, Z in metres)") in err
+
+
+def test_a_small_object_at_geocentric_size_is_not_one_place():
+    """A 20 cm object measured in ECEF: its points are not 'at the same place'."""
+    from coordfit import engine
+
+    rng = np.random.default_rng(2)
+    local = rng.uniform(-0.1, 0.1, (6, 3))
+    origin = np.array([4157222.5, 664789.3, 4774952.1])
+    a = engine.PointSet.from_array(origin + local)
+    b = engine.PointSet.from_array(origin + local + [0.5, -0.2, 0.1])
+    r = engine.fit(a, b, model="rigid")
+    assert r.rms < 1e-6

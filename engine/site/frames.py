@@ -145,6 +145,11 @@ def table_in_fit(ps: PointSet, text: str, setting: str, steps: tuple) -> PointSe
     if crs.is_geographic:
         ps = in_axis_order(ps, crs)
         check_geographic(ps, crs, setting=setting)
+    elif ps.lat_lon_titled:
+        raise InputError(f"the columns are titled latitude and longitude, but setting "
+                         f"{setting} = {text!r} is geocentric (X, Y, Z in metres): give the "
+                         "table's geographic CRS, or its geocentric coordinates",
+                         source=ps.label or None, hint=((setting, None),))
     if not steps:
         return ps
     if ps.covariance is not None or (ps.weights is not None and ps.weights.ndim == 2):
