@@ -254,13 +254,14 @@ class FitResult:
     def transformed_precision(self, coords: np.ndarray, variances: ArrayLike | None = None
                               ) -> list[dict]:
         """``sx, sy, sz`` and the horizontal error ellipse of ``transform(coords)``, from the
-        parameters' covariance and the points' own variances (sigma², optional)."""
-        if self._parametrization is None or self._parameter_cov is None:
+        parameters' covariance and the points' own variances (sigma², optional). A fit
+        between CRSs gives none: its output is in the reference CRS (degrees, for a
+        geographic one), its covariance in geocentric axes, as stored parameters do."""
+        if (self._parametrization is None or self._parameter_cov is None
+                or (self.frame is not None and self.frame.converts)):
             return [{} for _ in range(len(coords))]
         f = self.measured_unit_factor  # the coordinates are in the measured unit
         coords = np.asarray(coords, dtype=float) * f
-        if self.frame is not None and self.frame.converts:
-            coords = self.frame.measured_in_fit(coords)
         variances = None if variances is None else np.asarray(variances) * f * f
         C = transformed_covariance(self._parametrization, self._parameter_cov, self.transform,
                                    coords, variances)

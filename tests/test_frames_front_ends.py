@@ -137,3 +137,23 @@ def test_a_small_object_at_geocentric_size_is_not_one_place():
     b = engine.PointSet.from_array(origin + local + [0.5, -0.2, 0.1])
     r = engine.fit(a, b, model="rigid")
     assert r.rms < 1e-6
+
+
+def test_a_fit_between_crss_gives_no_point_precision_in_any_front_end(tmp_path):
+    """fit --apply and apply --params agree: no sX, sY, sZ for a fit between CRSs."""
+    measured, ref = _geocentric_job(up=0.0)
+    files = {**_files(measured, ref), "new.csv": csv(measured[:3])}
+    code, out, err = run_case(tmp_path, files, ["fit", "{d}/m.csv", "{d}/r.csv", *GEO,
+                                                "--apply", "{d}/new.csv", "--json"])
+    assert code == 0, err
+    d = json.loads(out)
+    assert all("sx" not in row for row in d["applied"])
+    (tmp_path / "p.json").write_text(out)
+    code, out, err = run_case(tmp_path, {}, ["apply", "{d}/new.csv", "--params", "{d}/p.json",
+                                             "--json"], inputs=["new.csv", "p.json"])
+    assert code == 0, err
+    applied = json.loads(out)["applied"]
+    assert all("sx" not in row for row in applied)
+    np.testing.assert_allclose([[r["x"], r["y"], r["z"]] for r in applied],
+                               [[r["x"], r["y"], r["z"]] for r in d["applied"]], rtol=0,
+                               atol=1e-6)
