@@ -28,18 +28,17 @@ Examples
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import logging
 import os
 import re
-import sys
 import tempfile
 import threading
 import warnings
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 from ..engine.errors import InputError
+from ..engine.stderr import stderr_to_null
 from .jobs import library_warnings_hidden
 from .present.summary_layout import died_row
 
@@ -320,33 +319,9 @@ def _replace_lost_tracker() -> None:
     alive = getattr(tracker, "_check_alive", None)
     if alive is None or getattr(tracker, "_fd", None) is None or alive():
         return
-    with _stderr_to_null(), warnings.catch_warnings():
+    with stderr_to_null(), warnings.catch_warnings():
         warnings.simplefilter("ignore")  # "resource_tracker: process died unexpectedly"
         tracker.ensure_running()  # type: ignore[union-attr]  # alive() exists: so does it
-
-
-@contextlib.contextmanager
-def _stderr_to_null() -> Iterator[None]:
-    """The standard error's file descriptor on the null device meanwhile.
-
-    A process started meanwhile writes there; the tracker is started with the
-    descriptor 2 of its parent and no way to give it another.
-    """
-    try:
-        saved = os.dup(2)
-    except OSError:  # no standard error at all: nothing to hide
-        yield
-        return
-    if sys.stderr is not None:
-        sys.stderr.flush()
-    null = os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(null, 2)
-        yield
-    finally:
-        os.dup2(saved, 2)
-        os.close(saved)
-        os.close(null)
 
 
 class _Quiet:

@@ -18,8 +18,7 @@ Examples
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -28,6 +27,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..errors import InputError
 from ..points import PointSet
+from ..stderr import c_library_output_hidden
 
 if TYPE_CHECKING:
     from pyproj import CRS
@@ -417,33 +417,6 @@ def geoid_step(path: str) -> str:
     """
     grid = f'"{path}"' if any(c.isspace() for c in path) else path
     return f"+proj=vgridshift +grids={grid} +multiplier=-1"
-
-
-@contextmanager
-def c_library_output_hidden() -> Iterator[None]:
-    """Hide what C libraries under PROJ (libtiff, say) write to the standard error
-    stream while the block runs, unless ``COORDFIT_DEBUG`` is set: their errors reach
-    the user as coordfit's own message instead."""
-    import sys
-
-    if os.environ.get("COORDFIT_DEBUG"):
-        yield
-        return
-    try:
-        fd = sys.__stderr__.fileno() if sys.__stderr__ is not None else 2
-        saved = os.dup(fd)
-    except (OSError, ValueError):  # no real stream to hide (an embedded interpreter)
-        yield
-        return
-    try:
-        if sys.stderr is not None:
-            sys.stderr.flush()  # what Python wrote before still reaches the user
-        with open(os.devnull, "wb") as null:
-            os.dup2(null.fileno(), fd)
-        yield
-    finally:
-        os.dup2(saved, fd)
-        os.close(saved)
 
 
 def run_steps(steps: Sequence[str], coords: np.ndarray, *, label: str = "") -> np.ndarray:
