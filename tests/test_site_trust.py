@@ -101,6 +101,11 @@ def test_a_corridor_keeps_its_plane_with_a_warning_and_honest_deviations():
     assert v.values["slope_e_ppm"] == pytest.approx(x[2] * 1e6, rel=1e-6)
     assert v.std["slope_e_ppm"] == pytest.approx(sd[2] * 1e6, rel=1e-6)
     assert v.std["slope_n_ppm"] == pytest.approx(sd[1] * 1e6, rel=1e-6)
+    # and in arc-seconds, each slope's own (latitude: north, longitude: east)
+    arcsec = 180.0 / np.pi * 3600.0
+    assert v.std["slope_lat_arcsec"] == pytest.approx(sd[1] * arcsec, rel=1e-6)
+    assert v.std["slope_lon_arcsec"] == pytest.approx(sd[2] * arcsec, rel=1e-6)
+    assert v.values["slope_lon_arcsec"] == pytest.approx(x[2] * arcsec, rel=1e-6)
     assert v.std["slope_e_ppm"] > 10 * v.std["slope_n_ppm"] > 0
 
 

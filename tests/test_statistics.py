@@ -407,3 +407,25 @@ def test_exact_angle_derivatives_equal_central_differences(model, locked, conven
     for i, k in enumerate(names):
         if k in r.std:
             assert r.std[k] == pytest.approx(np.sqrt(exact[i] @ cov @ exact[i]), rel=1e-12)
+
+
+@pytest.mark.parametrize("s0", [0.05, 0.002, 2.0])
+def test_an_a_priori_sigma0_scales_the_tests_and_the_mdb_as_the_textbook(s0):
+    """With ``sigma0_apriori`` other than 1 (relative weights of 1): Baarda's w, the
+    point test v_k' Qvv_k^-1 v_k / (3 sigma0^2) and the MDB sigma0 sqrt(lambda0 / (p r))
+    of the dense textbook computation, lambda0 from the normal quantiles."""
+    P, Q, _ = small_case()
+    src = engine.PointSet.from_array(P)
+    dst = engine.PointSet.from_array(Q, names=src.names)
+    result = engine.fit(src, dst, model="similarity", sigma0_apriori=s0)
+    h = result.transform.helmert("position_vector")
+    x0 = np.array([h["tx"], h["ty"], h["tz"], h["rx_arcsec"], h["ry_arcsec"], h["rz_arcsec"],
+                   h["ds_ppm"]])
+    ref = textbook(P, Q, np.ones(len(P)), x0, s0)
+    assert result.sigma0_apriori == s0 and result.w_kind == "w"
+    np.testing.assert_allclose(result.w.ravel(), ref["w"], rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(result.point_statistic, ref["point"], rtol=1e-5)
+    lambda0 = (sps.norm.ppf(1 - 0.001 / 2) + sps.norm.ppf(0.80)) ** 2
+    mdb = s0 * np.sqrt(lambda0 / ref["r"])
+    np.testing.assert_allclose(result.mdb.ravel(), mdb, rtol=1e-5)
+    assert result.global_test["statistic"] == pytest.approx(ref["vtpv"] / s0 ** 2, rel=1e-9)

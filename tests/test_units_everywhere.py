@@ -63,3 +63,18 @@ def test_cf_fit_states_a_site_jobs_units():
     pts = _cells(GNSS, ["Name", "Lat", "Lon", "h"])
     moved = udf_core.transform_with_params(pts, table)
     assert len(moved) == len(pts)
+
+
+def test_the_us_survey_foot_is_1200_3937_metre_exactly():
+    """The US survey foot (1200/3937 m) against the international foot (0.3048 m): two
+    parts per million apart, 6 mm over 3 km, which a unit must not blur."""
+    from fractions import Fraction
+
+    from coordfit.engine.units import METRES, factor
+
+    assert Fraction(METRES["usft"]).limit_denominator(10 ** 6) == Fraction(1200, 3937)
+    assert METRES["usft"] == 1200.0 / 3937.0 and METRES["ft"] == 0.3048
+    # 10,000 US survey feet are 3048.006096012192 m; international feet 3048 m
+    assert 10_000 * factor("usft", "m") == pytest.approx(3048.006096012192, abs=1e-9)
+    assert 10_000 * factor("ft", "m") == pytest.approx(3048.0, abs=1e-9)
+    assert factor("usft", "ft") == pytest.approx(1.000002, abs=1e-9)
