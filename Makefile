@@ -24,10 +24,10 @@ demo: $(BIN)/coordfit
 	$(BIN)/coordfit demo
 
 test: $(BIN)/coordfit
-	$(BIN)/python -m pytest -q -n auto -m "not slow"
+	$(BIN)/python -m pytest -q -rs -n auto -m "not slow"
 
 test-slow: $(BIN)/coordfit
-	$(BIN)/python -m pytest -q -n auto -m slow
+	$(BIN)/python -m pytest -q -rs -n auto -m slow
 
 # mypy reads the packages under their installed names: build/typecheck/coordfit links
 # to the source folders as setup.py maps them

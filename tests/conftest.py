@@ -9,6 +9,8 @@ from coordfit import engine
 
 from helpers import EXAMPLES
 
+pytest_plugins = ["skip_guard"]  # under CI, a skip the allowlist does not name fails the run
+
 # CI runs the property tests on a fixed sequence of examples, so a run is reproducible;
 # local runs keep exploring new ones.
 settings.register_profile("ci", derandomize=True)

@@ -79,7 +79,8 @@ def test_angles_rebuild_the_matrix_at_gimbal_lock(phi_deg):
 
 
 def test_helmert_angles_near_gimbal_lock_reproduce_points_in_proj():
-    pyproj = pytest.importorskip("pyproj")
+    import pyproj  # a dependency of coordfit: imported, never skipped
+
     from coordfit.engine.rotations import opk_deg_to_matrix
     R = opk_deg_to_matrix(0.0, 90.0 - 1e-8, 0.0)
     T = engine.SimilarityTransform(1.0 + 2e-6, R, [100.0, -50.0, 25.0])
@@ -116,7 +117,7 @@ def test_sigmas_of_both_sets_combine_with_the_scale():
 
 
 def test_helmert2d_gives_only_2d_helmert_parameters_that_proj_reproduces():
-    pyproj = pytest.importorskip("pyproj")
+    import pyproj  # a dependency of coordfit: imported, never skipped
     rng = np.random.default_rng(4)
     P = np.column_stack([rng.uniform(5e5, 5.1e5, 6), rng.uniform(4e6, 4.01e6, 6),
                          rng.uniform(100, 400, 6)])

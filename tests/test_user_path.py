@@ -273,7 +273,7 @@ def utm_case(model, seed=3):
     ("similarity", "coordinate_frame"), ("helmert2d", "position_vector"),
     ("affine", "position_vector")])
 def test_proj_string_and_4x4_matrix_reproduce_the_transformed_points(model, convention):
-    pyproj = pytest.importorskip("pyproj")
+    import pyproj  # a dependency of coordfit: imported, never skipped
     P, Q = utm_case(model)
     result = engine.fit(engine.PointSet.from_array(P), engine.PointSet.from_array(Q),
                         model=model, convention=convention)
@@ -291,7 +291,7 @@ def test_proj_string_and_4x4_matrix_reproduce_the_transformed_points(model, conv
 
 
 def test_proj_pipeline_converts_units_first(tmp_path):
-    pyproj = pytest.importorskip("pyproj")
+    import pyproj  # a dependency of coordfit: imported, never skipped
     P, Q = utm_case("similarity")
     src = write_points(tmp_path / "m.csv", [f"p{k}" for k in range(8)], P * 1e6)  # in um
     dst = write_points(tmp_path / "r.csv", [f"p{k}" for k in range(8)], Q)
