@@ -1,0 +1,56 @@
+"""Free matching takes the user's tolerance: the same noisy sets match whole under a
+generous tolerance and not under one below the noise (the default lies between)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from coordfit import engine
+from coordfit.engine.errors import MatchError
+from coordfit.engine.models import ModelSpec
+
+RIGID = ModelSpec.build("rigid")
+
+
+def _noisy_sets(noise_share, n=30, seed=5):
+    """A reference of ``n`` points, and the measured points: a rigid motion of them
+    shuffled, with noise of ``noise_share`` of the reference spacing per coordinate;
+    the spacing is the median nearest-neighbour distance, computed here."""
+    rng = np.random.default_rng(seed)
+    ref = rng.uniform(0, 100, (n, 3))
+    d, _ = cKDTree(ref).query(ref, k=2)
+    spacing = float(np.median(d[:, 1]))
+    R = engine.SimilarityTransform.from_helmert(0, 0, 0, 0, 0, 3600.0 * 25, 0).rotation
+    order = rng.permutation(n)
+    measured = (ref @ R.T + [5.0, -3.0, 1.0])[order] + rng.normal(0, noise_share * spacing,
+                                                                   (n, 3))
+    src = engine.PointSet.from_array(measured, names=[f"m{k}" for k in range(n)])
+    dst = engine.PointSet.from_array(ref, names=[f"r{k}" for k in range(n)])
+    truth = {f"m{k}": f"r{j}" for k, j in enumerate(order)}
+    return src, dst, spacing, truth
+
+
+@pytest.mark.parametrize("share", [0.3, 0.5])
+def test_a_generous_tolerance_pairs_every_point_rightly(share):
+    """Noise of 6 % of the spacing per coordinate: beyond the default tolerance (5 %),
+    within 30 % or 50 %."""
+    src, dst, spacing, truth = _noisy_sets(0.06)
+    p = engine.find_pairs(src, dst, "free", spec=RIGID, tolerance=share * spacing, seed=1)
+    assert len(p) == len(src)
+    assert all(truth[src.names[i]] == dst.names[j]
+               for i, j in zip(p.source_index, p.target_index))
+
+
+@pytest.mark.parametrize("share", [0.002, 0.005])
+def test_a_tolerance_below_the_noise_finds_no_consensus(share):
+    """The noise (2 % of the spacing per coordinate) passes the default tolerance (5 %)
+    but not one of a tenth of it or less."""
+    src, dst, spacing, _ = _noisy_sets(0.02)
+    assert len(engine.find_pairs(src, dst, "free", spec=RIGID, seed=1)) >= 0.8 * len(src)
+    try:
+        found = len(engine.find_pairs(src, dst, "free", spec=RIGID, tolerance=share * spacing,
+                                      seed=1))
+    except MatchError:
+        found = 0
+    assert found < 0.5 * len(src)  # refused, or a few pairs at most
