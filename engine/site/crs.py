@@ -447,19 +447,14 @@ def check_geographic(ps: PointSet, crs: CRS, *, setting: str = "measured_crs",
     InputError
         Naming the row, the column and the setting.
     """
-    lat_col, lon_col = (0, 1) if lat_first(crs) else (1, 0)
+    lat_col = 0 if lat_first(crs) else 1
     order = "latitude, longitude" if lat_first(crs) else "longitude, latitude"
-    lats, lons = ps.coords[:, lat_col], ps.coords[:, lon_col]
-    bad = (np.abs(lats) > 90.0) | (lons < -180.0) | (lons > 360.0)
-    if not bad.any():
+    found = _out_of_range(ps, lat_col)
+    if found is None:
         return
-    k = int(np.flatnonzero(bad)[0])
-    lat, lon = lats[k], lons[k]
-    column = "xyz"[lat_col] if abs(lat) > 90.0 else "xyz"[lon_col]
-    if abs(lat) > 90.0:
-        what = f"latitude {_beyond(lat, 90.0)} is outside -90..90"
-    else:
-        what = f"longitude {_beyond(lon, 360.0 if lon > 0 else 180.0)} is outside -180..360"
+    k, what, column = found
+    lats, lons = ps.coords[:, lat_col], ps.coords[:, 1 - lat_col]
+    lat = lats[k]
     swapped = (abs(lat) > 90.001 and bool(np.all(np.abs(lats) <= 180.0))
                and bool(np.all(np.abs(lons) <= 90.0)))
     if swapped:
@@ -518,17 +513,11 @@ def check_geographic_range(ps: PointSet, lat_col: int, lat_first_order: bool) ->
     ------
     InputError
     """
-    lats, lons = ps.coords[:, lat_col], ps.coords[:, 1 - lat_col]
-    bad = (np.abs(lats) > 90.0) | (lons < -180.0) | (lons > 360.0)
-    if not bad.any():
+    found = _out_of_range(ps, lat_col)
+    if found is None:
         return
-    k = int(np.flatnonzero(bad)[0])
+    k, what, column = found
     order = "latitude, longitude" if lat_first_order else "longitude, latitude"
-    if abs(lats[k]) > 90.0:
-        what, column = f"latitude {_beyond(lats[k], 90.0)} is outside -90..90", "xyz"[lat_col]
-    else:
-        what = f"longitude {_beyond(lons[k], 360.0 if lons[k] > 0 else 180.0)} is outside -180..360"
-        column = "xyz"[1 - lat_col]
     raise InputError(f"{what}, but the calibration takes {order}, height (degrees, metres): "
                      "these are not its GNSS points (grid points go through the inverse)",
                      source=ps.label or None, row=ps.rows[k], column=column)
@@ -606,6 +595,21 @@ def check_geographic_points(ps: PointSet) -> None:
                          "site calibration transforms latitude, longitude and height to the "
                          "grid: give the GNSS points, or apply the inverse for grid points",
                          source=ps.label or None)
+
+
+def _out_of_range(ps: PointSet, lat_col: int) -> tuple[int, str, str] | None:
+    """The first point whose latitude (column ``lat_col``) lies outside -90..90 or whose
+    longitude lies outside -180..360: its position, what is wrong, and its column."""
+    lats, lons = ps.coords[:, lat_col], ps.coords[:, 1 - lat_col]
+    bad = (np.abs(lats) > 90.0) | (lons < -180.0) | (lons > 360.0)
+    if not bad.any():
+        return None
+    k = int(np.flatnonzero(bad)[0])
+    if abs(lats[k]) > 90.0:
+        return k, f"latitude {_beyond(lats[k], 90.0)} is outside -90..90", "xyz"[lat_col]
+    lon = lons[k]
+    return (k, f"longitude {_beyond(lon, 360.0 if lon > 0 else 180.0)} is outside -180..360",
+            "xyz"[1 - lat_col])
 
 
 def _beyond(value: float, bound: float) -> str:

@@ -273,7 +273,7 @@ class StoredPipeline:
         beyond twice its radius, and at least a kilometre, from its centre."""
         assert self.area is not None
         lat0, lon0, radius = self.area
-        back = StoredPipeline(self.text, inverse=not self.inverted).apply(grid.coords)
+        back = self.inverse().apply(grid.coords)
         lat_col = 0 if self.lat_first else 1
         d = distances_m(back[:, lat_col], back[:, 1 - lat_col], lat0, lon0)
         return bool(np.any(~np.isfinite(d) | (d > max(1000.0, 2.0 * radius))))

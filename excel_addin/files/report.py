@@ -150,7 +150,8 @@ def _render_sheet(ws, layout: SheetLayout, title: str = REPORT_TITLE) -> None:
         if r in headers:
             line = [cells.header(c, v) for c, v in enumerate(row, start=1)]
         elif r in wrapped:  # its label at the top of the tall row, beside its text
-            line = [cells.wrapped(v) if c == wrapped[r] else cells.top(v) if c < wrapped[r]
+            line = [cells.aligned(v, WRAPPED_ALIGNMENT) if c == wrapped[r]
+                    else cells.aligned(v, TOP_ALIGNMENT) if c < wrapped[r]
                     else cells.value(c, v) for c, v in enumerate(row, start=1)]
         else:
             line = [None if v is None else cells.value(c, v)
@@ -220,9 +221,11 @@ class _CellMaker:
         cell.alignment = HEADER_ALIGNMENT
         return cell
 
-    def wrapped(self, value):
+    def aligned(self, value, alignment: Alignment) -> Cell:
+        """``value`` as a text cell with ``alignment`` (wrapped text; a label at the top
+        of its row)."""
         cell = self._cell(value)
-        cell.alignment = WRAPPED_ALIGNMENT
+        cell.alignment = alignment
         return cell
 
     def linked(self, value, target: str) -> Cell:
@@ -232,12 +235,6 @@ class _CellMaker:
         cell.hyperlink = target
         cell.style = "Hyperlink"
         cell.font = LINK_FONT
-        return cell
-
-    def top(self, value):
-        """A label aligned with the top of its row."""
-        cell = self._cell(value)
-        cell.alignment = TOP_ALIGNMENT
         return cell
 
     def formatted(self, value: float, fmt: str):
