@@ -54,3 +54,39 @@ def test_a_tolerance_below_the_noise_finds_no_consensus(share):
     except MatchError:
         found = 0
     assert found < 0.5 * len(src)  # refused, or a few pairs at most
+
+
+
+def _kabsch(P, Q):
+    """The closed-form rigid fit of P onto Q (rotation, translation), written here from the
+    SVD, independent of the engine."""
+    pc, qc = P - P.mean(axis=0), Q - Q.mean(axis=0)
+    U, _, Vt = np.linalg.svd(qc.T @ pc)
+    R = U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt
+    return R, Q.mean(axis=0) - R @ P.mean(axis=0)
+
+
+@pytest.mark.parametrize("ratio, accepted", [(0.5, True), (1.9, True), (2.1, False),
+                                             (3.0, False), (10.0, False)])
+def test_a_quadruple_is_a_hypothesis_within_twice_the_tolerance(ratio, accepted):
+    """A sample of four points proposes a transformation only if their closed-form fit
+    leaves every point within twice the tolerance (a point and its partner may each be
+    off by the tolerance). The fit's largest residual is computed here; the tolerance is
+    set so that it is ``ratio`` times the tolerance."""
+    from coordfit.engine.matching.free import _fit_quadruples
+
+    rng = np.random.default_rng(3)
+    S = rng.uniform(0, 50, (4, 3))
+    rotation = engine.SimilarityTransform.from_helmert(0, 0, 0, 3600.0 * 10, -3600.0 * 5,
+                                                       3600.0 * 40, 0).rotation
+    T = S @ rotation.T + [100.0, 200.0, 30.0]
+    T[2] += [0.03, -0.02, 0.04]                      # one point off: residuals of cm
+    R, t = _kabsch(S, T)
+    worst = float(np.linalg.norm(T - (S @ R.T + t), axis=1).max())
+    assert 0.01 < worst < 0.1
+    found = _fit_quadruples(np.array([[0, 1, 2, 3]]), S, T, worst / ratio, RIGID, held=1.0)
+    assert (len(found) == 1) is accepted
+    if accepted:
+        np.testing.assert_allclose(found[0].rotation, R, atol=1e-12)
+        np.testing.assert_allclose(found[0].translation, t, atol=1e-9)
+        assert found[0].scale == 1.0
