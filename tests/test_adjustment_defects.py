@@ -1,7 +1,9 @@
 """Regression tests of the adjustment against an independent 50-digit reference
-(tests/reference_lsq.py): locked translations and huge spreads far from the origin."""
+(tests/reference_lsq.py): locked translations and huge spreads far from the origin; errors
+in both sets against an errors-in-variables reference (tests/gauss_helmert_reference.py)."""
 import numpy as np
 import pytest
+from gauss_helmert_reference import errors_in_variables_similarity, sigma_blocks, umeyama
 
 from coordfit import engine
 
@@ -102,17 +104,27 @@ def test_opk_range_excludes_minus_180():
 
 def test_sigmas_of_both_sets_combine_with_the_scale():
     # measured in mm (sigma 1 mm), reference in m (sigma 1 mm = 0.001 m): s = 0.001
+    n = 12
     rng = np.random.default_rng(8)
-    P = rng.uniform(0, 50_000, (12, 3))                  # mm
+    P = rng.uniform(0, 50_000, (n, 3))                  # mm
     truth = engine.SimilarityTransform(0.001, np.eye(3), [100.0, 200.0, 50.0])
     Q = truth(P + rng.normal(0, 1.0, P.shape)) + rng.normal(0, 0.001, P.shape)
-    src = engine.PointSet.from_array(P, weights=np.full(12, 1.0))          # sigma 1 mm
-    dst = engine.PointSet.from_array(Q, names=src.names, weights=np.full(12, 1e6))  # 1 mm
+    src = engine.PointSet.from_array(P, weights=np.full(n, 1.0))          # sigma 1 mm
+    dst = engine.PointSet.from_array(Q, names=src.names, weights=np.full(n, 1e6))  # 1 mm
     result = engine.fit(src, dst, model="similarity")
-    s = result.transform.scale
-    var = 0.001 ** 2 + s ** 2 * 1.0 ** 2
-    expected = np.sqrt(np.sum(result.residuals ** 2) / var / result.dof)
+    # 6n observed coordinates (both sets), 3n adjusted points + 7 parameters unknown
+    dof = 6 * n - (3 * n + 7)
+    assert result.dof == dof == 29
+    # the misclosures of an independent errors-in-variables solve, not the fit's own
+    ref = errors_in_variables_similarity(P, Q, sigma_blocks(np.full(n, 1.0), n),
+                                         sigma_blocks(np.full(n, 0.001), n), umeyama(P, Q))
+    assert ref.dof == dof
+    f = Q - ref(P)
+    var = 0.001 ** 2 + ref.scale ** 2 * 1.0 ** 2
+    expected = np.sqrt(np.sum(f ** 2) / var / dof)
+    assert ref.sigma0 == pytest.approx(expected, rel=1e-9)  # the corrections eliminated
     assert result.sigma0 == pytest.approx(expected, rel=1e-9)
+    np.testing.assert_allclose(result.residuals, f, rtol=0, atol=1e-9)
     assert 0.5 < result.sigma0 < 1.6  # the noise matches the stated sigmas
 
 
@@ -148,14 +160,8 @@ def test_near_coplanar_affine_warns_of_weak_geometry_not_a_mirror():
     assert not any("mirrored" in w for w in result.warnings)
 
 
-def test_gauss_helmert_agrees_with_scipy_odr():
-    import warnings
-
-    from coordfit.engine.rotations import rotvec_to_matrix
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", DeprecationWarning)  # scipy >= 1.17 deprecates odr
-        odr = pytest.importorskip("scipy.odr")
-
+def errors_in_both_sets_case():
+    """9 points 100 m across, sigmas of 2-6 mm in both sets, 900 ppm of scale."""
     rng = np.random.default_rng(17)
     n = 9
     P0 = rng.uniform(-50, 50, (n, 3))
@@ -166,6 +172,55 @@ def test_gauss_helmert_agrees_with_scipy_odr():
     Q = truth(P0) + rng.normal(0, 1, P0.shape) * sig_t[:, None]
     result = engine.fit(engine.PointSet.from_array(P, sigmas=sig_s),
                         engine.PointSet.from_array(Q, sigmas=sig_t), model="similarity")
+    ref = errors_in_variables_similarity(P, Q, sigma_blocks(sig_s, n), sigma_blocks(sig_t, n),
+                                         umeyama(P, Q))
+    return P, Q, sig_s, sig_t, truth, result, ref
+
+
+def test_gauss_helmert_is_the_errors_in_variables_optimum():
+    """Against tests/gauss_helmert_reference.py (no coordfit code, no scipy.odr): the
+    adjusted source points are unknowns too and the squares of both sets' corrections
+    are minimised, so this check runs whether or not scipy.odr exists."""
+    P, Q, sig_s, sig_t, _, result, ref = errors_in_both_sets_case()
+    n = len(P)
+    assert ref.result.success
+    dof = 6 * n - (3 * n + 7)  # both sets observed; adjusted points and 7 parameters unknown
+    assert ref.n_observations == 54 and ref.n_unknowns == 34 and ref.dof == dof == 20
+    assert result.dof == dof
+    np.testing.assert_allclose(result.transform.rotation, ref.rotation, rtol=0, atol=1e-12)
+    assert result.transform.scale == pytest.approx(ref.scale, rel=1e-12)
+    np.testing.assert_allclose(result.transform.translation, ref.translation, rtol=0,
+                               atol=1e-10)
+    assert result.sigma0 == pytest.approx(ref.sigma0, rel=1e-9)
+    assert result.sigma0 == pytest.approx(np.sqrt(ref.vtpv / dof), rel=1e-9)
+    std = np.sqrt(np.diag(ref.cov_ts))
+    for i, k in enumerate(("tx", "ty", "tz", "scale")):
+        assert result.std[k] == pytest.approx(std[i], rel=1e-9), k
+    np.testing.assert_allclose(result.residuals, Q - ref(P), rtol=0, atol=1e-10)
+
+    def criterion(T):  # what both minimise, the corrections of both sets eliminated
+        f_ = Q - T(P)
+        return np.sum(np.sum(f_ ** 2, axis=1) / (sig_t ** 2 + T.scale ** 2 * sig_s ** 2))
+
+    assert criterion(result.transform) == pytest.approx(ref.vtpv, rel=1e-9)
+    # the plain weighted fit with combined weights is measurably different: not a tautology
+    plain = engine.fit(engine.PointSet.from_array(P),
+                       engine.PointSet.from_array(Q, weights=1 / (sig_t ** 2 + sig_s ** 2)),
+                       model="similarity")
+    assert abs(plain.transform.scale - ref.scale) > 1e-9
+
+
+def test_gauss_helmert_agrees_with_scipy_odr():
+    """A second opinion where scipy.odr still exists (deprecated in scipy 1.17): the
+    fit and the errors-in-variables reference both agree with ODRPACK."""
+    import warnings
+
+    from coordfit.engine.rotations import rotvec_to_matrix
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)  # scipy >= 1.17 deprecates odr
+        odr = pytest.importorskip("scipy.odr")
+
+    P, Q, sig_s, sig_t, truth, result, ref = errors_in_both_sets_case()
 
     def f(beta, x):
         R = rotvec_to_matrix(beta[3:6])
@@ -181,6 +236,13 @@ def test_gauss_helmert_agrees_with_scipy_odr():
     np.testing.assert_allclose(result.transform.rotation, R_odr, atol=1e-8)
     assert result.transform.scale == pytest.approx(out.beta[6], rel=1e-9)
     np.testing.assert_allclose(result.transform.translation, out.beta[:3], atol=1e-6)
+    # the reference against ODRPACK: parameters, the minimum and both sets' corrections
+    np.testing.assert_allclose(ref.rotation, R_odr, rtol=0, atol=1e-10)
+    assert ref.scale == pytest.approx(out.beta[6], rel=1e-12)
+    np.testing.assert_allclose(ref.translation, out.beta[:3], rtol=0, atol=1e-9)
+    assert ref.vtpv == pytest.approx(out.sum_square, rel=1e-9)
+    np.testing.assert_allclose(ref.v_source, out.delta.T, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(ref.v_target, out.eps.T, rtol=0, atol=1e-9)
 
     def criterion(T):  # what both minimise, the corrections of both sets eliminated
         f_ = Q - T(P)
@@ -189,11 +251,6 @@ def test_gauss_helmert_agrees_with_scipy_odr():
     T_odr = engine.SimilarityTransform(out.beta[6], R_odr, out.beta[:3])
     assert criterion(T_odr) == pytest.approx(out.sum_square, rel=1e-9)
     assert criterion(result.transform) <= criterion(T_odr) * (1 + 1e-12)
-    # the plain weighted fit with combined weights is measurably different: not a tautology
-    plain = engine.fit(engine.PointSet.from_array(P),
-                       engine.PointSet.from_array(Q, weights=1 / (sig_t ** 2 + sig_s ** 2)),
-                       model="similarity")
-    assert abs(plain.transform.scale - out.beta[6]) > 1e-9
 
 
 def test_gauss_helmert_reduces_to_the_weighted_fit_without_source_errors():

@@ -2,13 +2,16 @@
 robust fits that report blunders, locked translations far from the origin, MDB ties.
 
 The references are written here or in ``reference_lsq`` without coordfit code: a 50-digit
-Gauss-Helmert adjustment (mpmath), scipy.odr and a Monte Carlo of a batched estimator.
+Gauss-Helmert adjustment (mpmath), an errors-in-variables adjustment with the adjusted
+points as unknowns (``gauss_helmert_reference``, scipy's least squares), scipy.odr where
+it still exists, and a Monte Carlo of a batched estimator.
 """
 import warnings
 
 import mpmath as mp
 import numpy as np
 import pytest
+from gauss_helmert_reference import errors_in_variables_similarity, umeyama
 
 from coordfit import engine
 from coordfit.engine.rotations import ARCSEC_PER_RAD, matrix_to_helmert, rotvec_to_matrix
@@ -94,20 +97,70 @@ def test_gauss_helmert_with_full_covariances_is_the_50_digit_optimum(layout):
         assert result.std[f"{k}_arcsec"] == pytest.approx(float(std[k]) * ARCSEC_PER_RAD,
                                                           rel=1e-4)
     assert result.std["scale"] == pytest.approx(float(std["s"]), rel=1e-4)
+    # 6n observed coordinates (both sets), 3n adjusted points + 7 parameters unknown
+    n = len(P)
+    dof = 6 * n - (3 * n + 7)
+    assert result.dof == dof == 17
     # the statistics with block weights: redundancies sum to the degrees of freedom
-    assert np.sum(result.redundancy) == pytest.approx(result.dof, abs=1e-9)
-    assert result.global_test["statistic"] == pytest.approx(float(sigma0) ** 2 * result.dof,
-                                                            rel=1e-6)
+    assert np.sum(result.redundancy) == pytest.approx(dof, abs=1e-9)
+    assert result.global_test["statistic"] == pytest.approx(float(sigma0) ** 2 * dof, rel=1e-6)
+    # the errors-in-variables reference (the adjusted points unknowns too) is the optimum
+    # the 50-digit one (the corrections eliminated) finds: the reference checked without ODR
+    eiv = errors_in_variables_similarity(P, Q, cov_s, cov_t, umeyama(P, Q))
+    assert eiv.dof == dof
+    np.testing.assert_allclose(eiv(P), reference_points(x, P), rtol=0, atol=1e-10)
+    assert eiv.sigma0 == pytest.approx(float(sigma0), rel=1e-9)
+    for i, k in enumerate(("tx", "ty", "tz", "s")):
+        assert np.sqrt(eiv.cov_ts[i, i]) == pytest.approx(float(std[k]), rel=1e-9), k
+    assert_matches_reference(result, eiv, P)
 
 
-def test_gauss_helmert_with_full_covariances_agrees_with_scipy_odr():
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", DeprecationWarning)  # scipy >= 1.17 deprecates odr
-        odr = pytest.importorskip("scipy.odr")
+def assert_matches_reference(result, ref, P):
+    """The fit is the errors-in-variables reference's optimum: parameters, sigma0, the
+    translation's and the scale's standard deviations, the degrees of freedom."""
+    assert ref.result.success
+    assert result.dof == ref.dof == 6 * len(P) - (3 * len(P) + 7)
+    np.testing.assert_allclose(result.transform.rotation, ref.rotation, rtol=0, atol=1e-12)
+    assert result.transform.scale == pytest.approx(ref.scale, rel=1e-12)
+    np.testing.assert_allclose(result.transform.translation, ref.translation, rtol=0,
+                               atol=1e-10)
+    np.testing.assert_allclose(result.transform(P), ref(P), rtol=0, atol=1e-10)
+    assert result.sigma0 == pytest.approx(ref.sigma0, rel=1e-9)
+    std = np.sqrt(np.diag(ref.cov_ts))
+    for i, k in enumerate(("tx", "ty", "tz", "scale")):
+        assert result.std[k] == pytest.approx(std[i], rel=1e-9), k
+
+
+def full_covariance_case():
     rng = np.random.default_rng(23)
     cov_s, cov_t = CASES["full covariance"](rng, 8)
     P, Q = both_sets_case(3, cov_s, cov_t)
-    result = fit_with(P, Q, cov_s, cov_t)
+    return P, Q, cov_s, cov_t, fit_with(P, Q, cov_s, cov_t)
+
+
+def test_gauss_helmert_with_full_covariances_is_the_errors_in_variables_optimum():
+    """Against tests/gauss_helmert_reference.py (no coordfit code, no scipy.odr): runs
+    whether or not scipy.odr exists."""
+    P, Q, cov_s, cov_t, result = full_covariance_case()
+    ref = errors_in_variables_similarity(P, Q, cov_s, cov_t, umeyama(P, Q))
+    assert (ref.n_observations, ref.n_unknowns, ref.dof) == (48, 31, 17)
+    assert_matches_reference(result, ref, P)
+    # vTPv of both sets' corrections is the eliminated form sum f' M^-1 f at the optimum
+    T = result.transform
+    f = Q - T(P)
+    M = cov_t + T.scale ** 2 * np.einsum("ia,kab,jb->kij", T.rotation, cov_s, T.rotation)
+    assert np.einsum("ki,ki->", f, np.linalg.solve(M, f[..., None])[..., 0]) == \
+        pytest.approx(ref.vtpv, rel=1e-9)
+
+
+def test_gauss_helmert_with_full_covariances_agrees_with_scipy_odr():
+    """A second opinion where scipy.odr still exists (deprecated in scipy 1.17): the fit
+    and the errors-in-variables reference both agree with ODRPACK."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)  # scipy >= 1.17 deprecates odr
+        odr = pytest.importorskip("scipy.odr")
+    P, Q, cov_s, cov_t, result = full_covariance_case()
+    ref = errors_in_variables_similarity(P, Q, cov_s, cov_t, umeyama(P, Q))
 
     def f(beta, x):
         return beta[6] * rotvec_to_matrix(beta[3:6]) @ x + beta[:3, None]
@@ -120,6 +173,13 @@ def test_gauss_helmert_with_full_covariances_agrees_with_scipy_odr():
     out = solver.run()
     T_odr = engine.SimilarityTransform(out.beta[6], rotvec_to_matrix(out.beta[3:6]), out.beta[:3])
     np.testing.assert_allclose(result.transform(P), T_odr(P), rtol=0, atol=1e-6)
+    # the reference against ODRPACK: parameters, the minimum and both sets' corrections
+    np.testing.assert_allclose(ref.rotation, T_odr.rotation, rtol=0, atol=1e-10)
+    assert ref.scale == pytest.approx(out.beta[6], rel=1e-12)
+    np.testing.assert_allclose(ref.translation, out.beta[:3], rtol=0, atol=1e-9)
+    assert ref.vtpv == pytest.approx(out.sum_square, rel=1e-9)
+    np.testing.assert_allclose(ref.v_source, out.delta.T, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(ref.v_target, out.eps.T, rtol=0, atol=1e-9)
     # ODRPACK scales its covariance by sum_square / (n - p), counting a point as one
     # observation: unscaled, the translation's and the scale's standard deviations agree
     unscaled = out.sd_beta / np.sqrt(out.res_var) * result.sigma0
@@ -183,7 +243,11 @@ def test_gauss_helmert_of_plane_and_affine_models_is_the_optimum(model):
     A, t = build(ref.x)
     np.testing.assert_allclose(result.transform(P)[:, :d], (P @ A.T + t)[:, :d], rtol=0,
                                atol=1e-6)
-    assert result.sigma0 == pytest.approx(np.sqrt(ref.fun @ ref.fun / result.dof), rel=1e-9)
+    # observed coordinates less unknowns: helmert2d 4n (x, y of both sets; heights pass
+    # through) less 2n adjusted x, y and 4 parameters; affine 6n less 3n points and 12
+    dof = {"helmert2d": 4 * n - (2 * n + 4), "affine": 6 * n - (3 * n + 12)}[model]
+    assert result.dof == dof == {"helmert2d": 14, "affine": 15}[model]
+    assert result.sigma0 == pytest.approx(np.sqrt(ref.fun @ ref.fun / dof), rel=1e-9)
 
 
 # ---------------------------------------------------------------- Monte Carlo
