@@ -63,14 +63,15 @@ def _local(lat, lon):
     return f"+proj=tmerc +lat_0={lat0!r} +lon_0={lon0!r} +k=1 +ellps=GRS80"
 
 
-def _job(projection_steps, *, slopes=(SLOPE_LAT, SLOPE_LON), geoid=None, seed=3, n=9):
+def _job(projection_steps, *, slopes=(SLOPE_LAT, SLOPE_LON), geoid=None, seed=3, n=9,
+         sigma_h=SIGMA_H, sigma_v=SIGMA_V):
     lat, lon, h = _gnss(n, seed)
     truth = _truth_pipeline(projection_steps, slopes=slopes, geoid=geoid)
     x, y, z = truth.transform(lat, lon, h)
     rng = np.random.default_rng(seed + 100)
-    x = x + rng.normal(0, SIGMA_H, n)
-    y = y + rng.normal(0, SIGMA_H, n)
-    z = z + rng.normal(0, SIGMA_V, n)
+    x = x + rng.normal(0, sigma_h, n)
+    y = y + rng.normal(0, sigma_h, n)
+    z = z + rng.normal(0, sigma_v, n)
     names = [f"P{k}" for k in range(n)]
     gnss = PointSet.from_array(np.column_stack([lat, lon, h]), names=names, label="gnss")
     grid = PointSet.from_array(np.column_stack([x, y, z]), names=names, label="grid")
@@ -80,6 +81,172 @@ def _job(projection_steps, *, slopes=(SLOPE_LAT, SLOPE_LON), geoid=None, seed=3,
 def _within(value, truth, std, k=4.0):
     assert std > 0
     assert abs(value - truth) <= k * std, (value, truth, std)
+
+
+# A job whose noise lets the checks against the truth tell right from wrong: 40 points
+# and 2 mm of noise put the slopes' standard deviations near 0.1" (the default job's
+# 9 points and 6 mm leave them near 0.8", so that a slope of 0 would pass at 4 sigma).
+PRECISE = {"n": 40, "sigma_h": 0.002, "sigma_v": 0.002}
+
+# GRS80, the ellipsoid of ETRS89 (EPSG:4937) and of the grid's projection
+GRS80_A, GRS80_RF = 6378137.0, 298.257222101
+ARCSEC_PER_RAD = 180.0 / np.pi * 3600.0
+
+
+def _radii(lat0):
+    """Meridian (rho) and prime-vertical (nu) radii of curvature of GRS80 at ``lat0``."""
+    f = 1.0 / GRS80_RF
+    e2 = f * (2.0 - f)
+    w = 1.0 - e2 * np.sin(np.radians(lat0)) ** 2
+    return GRS80_A * (1.0 - e2) / w ** 1.5, GRS80_A / np.sqrt(w)
+
+
+def _projected_en(lat, lon, projection_steps):
+    """Easting and northing of latitude, longitude (degrees) by PROJ."""
+    t = pyproj.Transformer.from_pipeline(
+        "+proj=pipeline +step +proj=axisswap +order=2,1 +step +proj=unitconvert +xy_in=deg "
+        f"+xy_out=rad +step {projection_steps}")
+    e, n = t.transform(lat, lon)
+    return np.asarray(e), np.asarray(n)
+
+
+def _heights_above_geoid(lat, lon, h, geoid):
+    """``h - N`` with N interpolated by PROJ in the grid ``geoid``."""
+    t = pyproj.Transformer.from_pipeline(
+        "+proj=pipeline +step +proj=axisswap +order=2,1 +step +proj=unitconvert +xy_in=deg "
+        f"+xy_out=rad +step +proj=vgridshift +grids={geoid} +multiplier=-1")
+    return np.asarray(t.transform(lat, lon, h)[2])
+
+
+def _plane_lsq(E, N, X, Y):
+    """The plane Helmert ``X = a E - b N + tx, Y = b E + a N + ty`` (a = s cos angle,
+    b = s sin angle, the angle counter-clockwise) by linear least squares with numpy,
+    about the centroids of both sets (their 1e6 m would cost digits otherwise): values,
+    standard deviations (a-posteriori sigma0), sigma0 = sqrt(vTv / (2n - 4))."""
+    n = len(E)
+    src, dst, centres = _centred(E, N, X, Y)
+    A = _plane_design(src)
+    x = np.linalg.lstsq(A.reshape(2 * n, 4), dst.ravel(), rcond=None)[0]
+    v = dst.ravel() - A.reshape(2 * n, 4) @ x
+    dof = 2 * n - 4
+    sigma0 = float(np.sqrt(v @ v / dof))
+    return _plane_reported(x, np.einsum("kia,kib->ab", A, A), sigma0, dof, centres)
+
+
+def _plane_gauss_helmert(E, N, X, Y, S):
+    """The plane Helmert with errors in the measured E, N only (covariance ``S``, one
+    2x2 per point) by the textbook Gauss-Helmert iteration: the condition
+    ``M (x + e) + t - X = 0`` linearised at the adjusted points ``x + e``, with
+    ``W = (M S M')^-1``; sigma0 = sqrt(e' S^-1 e / (2n - 4))."""
+    n = len(E)
+    src, dst, centres = _centred(E, N, X, Y)
+    p = np.array([1.0, 0.0, 0.0, 0.0])
+    e = np.zeros((n, 2))
+    for _ in range(20):
+        a, b, tx, ty = p
+        M = np.array([[a, -b], [b, a]])
+        A = _plane_design(src + e)
+        w = src @ M.T + [tx, ty] - dst  # the misclosure f(x + e) - M e
+        W = np.linalg.inv(M @ S @ M.T)
+        dp = -np.linalg.solve(np.einsum("kia,kij,kjb->ab", A, W, A),
+                              np.einsum("kia,kij,kj->a", A, W, w))
+        e = -np.einsum("kij,lj,klm,km->ki", S, M, W, np.einsum("kia,a->ki", A, dp) + w)
+        p = p + dp
+        if np.abs(dp[:2]).max() < 1e-15:
+            break
+    else:
+        raise AssertionError("the Gauss-Helmert iteration did not converge")
+    a, b = p[:2]
+    M = np.array([[a, -b], [b, a]])
+    A = _plane_design(src + e)
+    W = np.linalg.inv(M @ S @ M.T)
+    dof = 2 * n - 4
+    sigma0 = float(np.sqrt(np.einsum("ki,kij,kj->", e, np.linalg.inv(S), e) / dof))
+    return _plane_reported(p, np.einsum("kia,kij,kjb->ab", A, W, A), sigma0, dof, centres)
+
+
+def _centred(E, N, X, Y):
+    centres = (E.mean(), N.mean(), X.mean(), Y.mean())
+    return (np.column_stack([E - centres[0], N - centres[1]]),
+            np.column_stack([X - centres[2], Y - centres[3]]), centres)
+
+
+def _plane_design(src):
+    """d(X, Y) / d(a, b, tx, ty) per point, (n, 2, 4)."""
+    n = len(src)
+    A = np.zeros((n, 2, 4))
+    A[:, 0] = np.column_stack([src[:, 0], -src[:, 1], np.ones(n), np.zeros(n)])
+    A[:, 1] = np.column_stack([src[:, 1], src[:, 0], np.zeros(n), np.ones(n)])
+    return A
+
+
+def _plane_reported(x, normal, sigma0, dof, centres):
+    """Values and standard deviations of (a, b, tx, ty) about the centroids ``centres``,
+    with the normal matrix ``normal``: tx, ty about the grid's origin, scale, angle."""
+    Em, Nm, Xm, Ym = centres
+    T = np.array([[1.0, 0, 0, 0], [0, 1.0, 0, 0], [-Em, Nm, 1.0, 0], [-Nm, -Em, 0, 1.0]])
+    a, b, tx, ty = T @ x + [0.0, 0.0, Xm, Ym]
+    C = sigma0 ** 2 * T @ np.linalg.inv(normal) @ T.T
+    s = np.hypot(a, b)
+    rows = {"tx": [0, 0, 1.0, 0], "ty": [0, 0, 0, 1.0],
+            "ds_ppm": [1e6 * a / s, 1e6 * b / s, 0, 0],
+            "angle_deg": np.degrees([-b / s ** 2, a / s ** 2, 0, 0])}
+    values = {"tx": tx, "ty": ty, "ds_ppm": (s - 1.0) * 1e6,
+              "angle_deg": float(np.degrees(np.arctan2(b, a)))}
+    std = {k: float(np.sqrt(np.asarray(j) @ C @ np.asarray(j))) for k, j in rows.items()}
+    return {"values": values, "std": std, "sigma0": sigma0, "dof": dof}
+
+
+def _vertical_lsq(lat, lon, H, z, mode, weights=None):
+    """EPSG method 1046 by weighted linear least squares with numpy:
+    ``z - H = dh + I_phi rho0 (phi - phi0) + I_lam nu0 (lam - lam0) cos(phi)``, the origin
+    at the (weighted) mean latitude and longitude; values, standard deviations (the
+    a-posteriori sigma0), sigma0 = sqrt(vTPv / (n - u)) with u = 3 (plane) or 1 (shift)."""
+    n = len(lat)
+    w = np.ones(n) if weights is None else np.asarray(weights, dtype=float)
+    lat0, lon0 = np.average(lat, weights=w), np.average(lon, weights=w)
+    rho, nu = _radii(lat0)
+    north = rho * np.radians(lat - lat0)
+    east = nu * np.radians(lon - lon0) * np.cos(np.radians(lat))
+    A = np.column_stack([np.ones(n), north, east]) if mode == "plane" else np.ones((n, 1))
+    y = z - H
+    sw = np.sqrt(w)
+    x = np.linalg.lstsq(A * sw[:, None], y * sw, rcond=None)[0]
+    v = y - A @ x
+    dof = n - A.shape[1]
+    sigma0 = float(np.sqrt(v @ (w * v) / dof))
+    sd = sigma0 * np.sqrt(np.diag(np.linalg.inv(A.T @ (w[:, None] * A))))
+    values, std = {"dh": float(x[0])}, {"dh": float(sd[0])}
+    if mode == "plane":
+        values.update(slope_lat_arcsec=x[1] * ARCSEC_PER_RAD,
+                      slope_lon_arcsec=x[2] * ARCSEC_PER_RAD)
+        std.update(slope_lat_arcsec=sd[1] * ARCSEC_PER_RAD,
+                   slope_lon_arcsec=sd[2] * ARCSEC_PER_RAD)
+    return {"values": values, "std": std, "sigma0": sigma0, "dof": dof, "origin": (lat0, lon0)}
+
+
+# How closely coordfit's adjustments must equal the numpy least squares above, on the
+# same coordinates to the bit: both solve the same linear problems, so only rounding
+# separates them (seen: below 3e-12 relative in sigma0 and the standard deviations,
+# 3e-10 m in tx, ty at 5.5e6 m, 5e-10 ppm in the scale, 1e-13 m and arc-seconds in the
+# vertical). Swapped radii of curvature move the slopes by 0.3 % (1e-2 arc-seconds),
+# swapped standard deviations the slopes' by some %, both far beyond these.
+TIGHT = {"tx": 1e-6, "ty": 1e-6, "ds_ppm": 1e-7, "angle_deg": 1e-10, "dh": 1e-9,
+         "slope_lat_arcsec": 1e-9, "slope_lon_arcsec": 1e-9}
+
+
+def _same_adjustment(fit, ref, loose=1.0):
+    """A coordfit adjustment (plane or vertical) is the independent least squares: its
+    values (to ``TIGHT`` times ``loose``), standard deviations and sigma0 (to 1e-9
+    relative times ``loose``), and dof."""
+    for k, want in ref["values"].items():
+        assert abs(fit.values[k] - want) <= TIGHT[k] * loose, (k, fit.values[k], want)
+        assert fit.std[k] == pytest.approx(ref["std"][k], rel=1e-9 * loose), k
+    assert fit.sigma0 == pytest.approx(ref["sigma0"], rel=1e-9 * loose)
+    assert fit.dof == ref["dof"]
+    if "origin" in ref:  # the slopes' origin: the (weighted) centre of the points
+        assert (fit.values["origin_lat"], fit.values["origin_lon"]) == \
+            pytest.approx(ref["origin"], abs=1e-12)
 
 
 def _truth_dh_at(truth_origin_slopes, origin_lat, origin_lon):
@@ -93,24 +260,42 @@ def _truth_dh_at(truth_origin_slopes, origin_lat, origin_lon):
 
 
 def _check_recovered(r, slopes, mode):
+    """The truth within 4 standard deviations, on a job where that discriminates: a
+    slope of 0, the slopes swapped or no scale would lie beyond 8 of them."""
     h = r.plane
+    assert abs(SCALE_PPM) > 8 * h.std["ds_ppm"] and abs(ANGLE_DEG) > 8 * h.std["angle_deg"]
     _within(h.values["ds_ppm"], SCALE_PPM, h.std["ds_ppm"])
     _within(h.values["angle_deg"], ANGLE_DEG, h.std["angle_deg"])
     v = r.vertical_fit
     dh = _truth_dh_at(slopes, v.values["origin_lat"], v.values["origin_lon"])
     _within(v.values["dh"], dh, v.std["dh"])
     if mode == "plane":
+        for k, truth in (("slope_lat_arcsec", slopes[0]), ("slope_lon_arcsec", slopes[1])):
+            assert abs(truth) > 8 * v.std[k], (k, truth, v.std[k])
+        assert abs(slopes[0] - slopes[1]) > 8 * max(v.std["slope_lat_arcsec"],
+                                                    v.std["slope_lon_arcsec"])
         _within(v.values["slope_lat_arcsec"], slopes[0], v.std["slope_lat_arcsec"])
         _within(v.values["slope_lon_arcsec"], slopes[1], v.std["slope_lon_arcsec"])
+
+
+def _check_independent(r, gnss, grid, projection_steps, mode, heights=None, plane_loose=1.0):
+    """Both adjustments of ``r`` are the numpy least squares of the test's own models, on
+    the points projected by PROJ (``heights``: the heights the vertical one works on)."""
+    lat, lon, h = gnss.coords.T
+    E, N = _projected_en(lat, lon, projection_steps)
+    _same_adjustment(r.plane, _plane_lsq(E, N, grid.coords[:, 0], grid.coords[:, 1]),
+                     plane_loose)
+    ref = _vertical_lsq(lat, lon, h if heights is None else heights, grid.coords[:, 2], mode)
+    _same_adjustment(r.vertical_fit, ref)
 
 
 @pytest.mark.parametrize("projection", ["EPSG:25832", "local"])
 @pytest.mark.parametrize("mode", ["plane", "shift"])
 def test_a_synthetic_site_made_with_proj_is_recovered(projection, mode):
     slopes = (SLOPE_LAT, SLOPE_LON) if mode == "plane" else (0.0, 0.0)
-    lat, lon, _ = _gnss()
+    lat, lon, _ = _gnss(PRECISE["n"])
     steps = UTM32 if projection != "local" else _local(lat, lon)
-    gnss, grid, _ = _job(steps, slopes=slopes)
+    gnss, grid, _ = _job(steps, slopes=slopes, **PRECISE)
     r = fit_site(gnss, grid, crs="EPSG:4937", projection=projection, vertical=mode)
     n = len(gnss)
     assert r.model == "site"
@@ -120,9 +305,12 @@ def test_a_synthetic_site_made_with_proj_is_recovered(projection, mode):
     # the translation is recovered too (the projections are the truth's own)
     _within(r.plane.values["tx"], TX, r.plane.std["tx"])
     _within(r.plane.values["ty"], TY, r.plane.std["ty"])
-    # sigma0 estimates the noise (loosely: few points)
-    assert 0.3 * SIGMA_H < r.plane.sigma0 < 2.5 * SIGMA_H
-    assert 0.3 * SIGMA_V < r.vertical_fit.sigma0 < 2.5 * SIGMA_V
+    # values, standard deviations and sigma0 = sqrt(vTPv / dof) of both adjustments are
+    # those of the independent least squares, the dof counted there from n
+    _check_independent(r, gnss, grid, steps, mode)
+    # and sigma0 estimates the noise (dof 76 and 37 or 39: within about 3 sigma of it)
+    assert 0.75 * PRECISE["sigma_h"] < r.plane.sigma0 < 1.25 * PRECISE["sigma_h"]
+    assert 0.6 * PRECISE["sigma_v"] < r.vertical_fit.sigma0 < 1.4 * PRECISE["sigma_v"]
     # the statistics of both adjustments: redundancy numbers sum to the dof
     assert np.isclose(np.nansum(r.plane.redundancy), 2 * n - 4)
     assert np.isclose(np.nansum(r.vertical_fit.redundancy), r.vertical_fit.dof)
@@ -135,26 +323,54 @@ def _pipeline_points(text, coords, direction="FORWARD"):
     return np.column_stack([x, y, z])
 
 
+# PROJ's pipeline against coordfit's own points: the same computation up to rounding
+# (seen: 2e-9 m in easting and northing, an ulp or two of a northing of 5.5e6 m; 3e-14 m
+# in heights of 100 m), so easting and northing to 1e-8 m and heights to 1e-10 m. A
+# tenth of a millimetre would let small errors pass: the radii of curvature swapped
+# (meridian for prime vertical) move the heights by slope x (nu - rho) / rho x arm,
+# 12 ppm x 0.27 % x 1 km, some 3e-5 m on these sites.
+XY_TOL, Z_TOL = 1e-8, 1e-10
+
+
+def _close(got, want):
+    """Easting and northing within XY_TOL, heights within Z_TOL."""
+    d = np.abs(np.asarray(got, dtype=float) - np.asarray(want, dtype=float))
+    assert d[:, :2].max() < XY_TOL and d[:, 2].max() < Z_TOL, d.max(axis=0)
+
+
+def _swapped_radii_effect(r, gnss):
+    """How far the heights of coordfit's slopes would move with rho0 and nu0 swapped."""
+    v = r.vertical_fit.values
+    lat, lon = gnss.coords[:, 0], gnss.coords[:, 1]
+    rho, nu = _radii(v["origin_lat"])
+    north = np.radians(lat - v["origin_lat"])
+    east = np.radians(lon - v["origin_lon"]) * np.cos(np.radians(lat))
+    s_n, s_e = v["slope_lat_arcsec"] / ARCSEC_PER_RAD, v["slope_lon_arcsec"] / ARCSEC_PER_RAD
+    return np.abs((s_n * north - s_e * east) * (nu - rho)).max()
+
+
 def _check_pipeline(r, gnss, grid):
     text = r.to_dict()["proj_string"]
     via_proj = _pipeline_points(text, gnss.coords)
+    # the tolerance of the heights tells right from swapped radii of curvature
+    assert _swapped_radii_effect(r, gnss) > 1e4 * Z_TOL
     # coordfit's own transformed points: the grid minus the adjustments' residuals
     own = grid.coords - r.residuals
-    assert np.abs(via_proj - own).max() < 1e-4
-    assert np.abs(via_proj - r.moved(gnss.coords)).max() < 1e-4
+    _close(via_proj, own)
+    _close(via_proj, r.moved(gnss.coords))
     back = _pipeline_points(text, via_proj, "INVERSE")
     assert np.abs(back[:, :2] - gnss.coords[:, :2]).max() < 1e-9
-    assert np.abs(back[:, 2] - gnss.coords[:, 2]).max() < 1e-4
+    assert np.abs(back[:, 2] - gnss.coords[:, 2]).max() < Z_TOL
     back_own = r.transform.inverse_apply(grid.coords)
     again = _pipeline_points(text, back_own)
-    assert np.abs(again - grid.coords).max() < 1e-4
+    _close(again, grid.coords)
     return text, own
 
 
 @pytest.mark.parametrize("projection", ["EPSG:25832", "local"])
 def test_the_proj_string_gives_coordfits_points_and_back(projection):
-    lat, lon, _ = _gnss()
-    gnss, grid, _ = _job(UTM32 if projection != "local" else _local(lat, lon))
+    lat, lon, _ = _gnss(PRECISE["n"])
+    gnss, grid, _ = _job(UTM32 if projection != "local" else _local(lat, lon), **PRECISE)
     r = fit_site(gnss, grid, crs="EPSG:4937", projection=projection, vertical="plane")
     text, _ = _check_pipeline(r, gnss, grid)
     assert "+proj=vertoffset" in text and "+proj=helmert" in text
@@ -178,11 +394,19 @@ def write_gtx(path, lat0=50.0, lon0=8.5, dlat=0.05, dlon=0.05, rows=6, cols=8):
 @pytest.mark.parametrize("projection", ["EPSG:25832", "local"])
 def test_with_a_geoid_grid_the_pipeline_holds_and_the_site_is_recovered(tmp_path, projection):
     grid_file = write_gtx(tmp_path / "geoid.gtx")
-    lat, lon, _ = _gnss()
-    gnss, grid, _ = _job(UTM32 if projection != "local" else _local(lat, lon), geoid=grid_file)
+    lat, lon, h = _gnss(PRECISE["n"])
+    steps = UTM32 if projection != "local" else _local(lat, lon)
+    gnss, grid, _ = _job(steps, geoid=grid_file, **PRECISE)
     r = fit_site(gnss, grid, crs="EPSG:4937", projection=projection, vertical="plane",
                  geoid=grid_file)
     _check_recovered(r, (SLOPE_LAT, SLOPE_LON), "plane")
+    # the vertical adjustment works on h - N, N interpolated by PROJ in the grid. The
+    # geoid step takes coordfit's latitudes and longitudes through radians and back, an
+    # ulp (1e-9 m at a northing of 5.5e6 m) off the ones projected here: against residuals
+    # of 2 mm that moves the plane's sigma0 by some 1e-8 relative (seen: 4e-9), hence
+    # 100 times the tolerances there; the heights stay to the bit.
+    _check_independent(r, gnss, grid, steps, "plane", plane_loose=100.0,
+                       heights=_heights_above_geoid(lat, lon, h, grid_file))
     text, _ = _check_pipeline(r, gnss, grid)
     assert f"+proj=vgridshift +grids={grid_file} +multiplier=-1" in text
     d = r.to_dict()
@@ -201,10 +425,11 @@ def test_cct_gives_the_same_points(tmp_path):
     r = fit_site(gnss, grid, crs="EPSG:4937", projection="EPSG:25832", geoid=grid_file)
     text = r.to_dict()["proj_string"]
     lines = "\n".join(" ".join(repr(float(v)) for v in row) for row in gnss.coords)
-    out = subprocess.run(["cct", "-d", "6", *text.split()], input=lines + "\n",
+    # 12 decimals, so that cct's rounding stays below the tolerances
+    out = subprocess.run(["cct", "-d", "12", *text.split()], input=lines + "\n",
                          capture_output=True, text=True, check=True).stdout
     got = np.array([[float(v) for v in line.split()[:3]] for line in out.strip().splitlines()])
-    assert np.abs(got - r.moved(gnss.coords)).max() < 1e-4
+    _close(got, r.moved(gnss.coords))
 
 
 def test_the_json_carries_both_adjustments():
@@ -310,6 +535,9 @@ def test_the_example_job_was_made_with_proj_and_is_recovered():
     v = r.vertical_fit
     _within(v.values["slope_lat_arcsec"], 3.0, v.std["slope_lat_arcsec"])
     _within(v.values["slope_lon_arcsec"], -2.0, v.std["slope_lon_arcsec"])
+    # 8 points leave the slopes' deviations near 0.6" and 0.8": against the truth alone a
+    # slope of 0 east would pass, so both adjustments are also the test's own
+    _check_independent(r, gnss, grid, UTM32, "plane")
 
 
 def test_cli_json_is_the_engines_and_its_pipeline_runs(tmp_path):
@@ -326,7 +554,7 @@ def test_cli_json_is_the_engines_and_its_pipeline_runs(tmp_path):
                                   "+xy_out=rad +step +proj=utm +zone=32 +ellps=GRS80")
     moved = _pipeline_points(data["proj_string"], gnss.coords)
     own = grid.coords - np.array([[row["dx"], row["dy"], row["dz"]] for row in data["residuals"]])
-    assert np.abs(moved - own).max() < 1e-4
+    _close(moved, own)
 
 
 def _csv_points(text):
@@ -352,7 +580,8 @@ def test_apply_and_inverse_go_through_the_pipeline(tmp_path):
     assert code == 0, err
     back = _csv_points(out)
     assert np.abs(back[:, :2] - gnss.coords[:, :2]).max() < 1e-9
-    assert np.abs(back[:, 2] - gnss.coords[:, 2]).max() < 1e-4
+    # the grid went through 9 decimals (5e-10 m) on the way: heights back to 1e-8 m
+    assert np.abs(back[:, 2] - gnss.coords[:, 2]).max() < 1e-8
     # fit --apply gives the same points
     code, out, err = cli("fit", GNSS, GRID, *SITE, "--apply", GNSS, "--json")
     applied = np.array([[p["x"], p["y"], p["z"]] for p in json.loads(out)["applied"]])
@@ -561,9 +790,29 @@ def test_horizontal_sigmas_weight_the_horizontal_adjustment_and_vertical_ones_th
     other_h[:, :2] = rng.uniform(0.003, 0.006, (10, 2))
     r_h = fit_site(_with_sigmas(gnss, other_h), grid, crs="EPSG:4937", projection="EPSG:25832")
     assert r_v.plane.values == base.plane.values            # vertical sigmas: horizontal kept
-    assert r_v.vertical_fit.values["dh"] != base.vertical_fit.values["dh"]
     assert r_h.vertical_fit.values == base.vertical_fit.values  # and the other way round
-    assert r_h.plane.values["tx"] != base.plane.values["tx"]
+    # each fit is the test's own adjustment: the vertical one the weighted least squares
+    # by the height's sigma (its origin the weighted centre), the horizontal one the
+    # Gauss-Helmert model of errors in the measured northing and easting (the sigmas of
+    # latitude and longitude) turned and scaled onto the grid
+    lat, lon, h = gnss.coords.T
+    E, N = _projected_en(lat, lon, UTM32)
+    X, Y, z = grid.coords.T
+
+    def vertical(s):
+        return _vertical_lsq(lat, lon, h, z, "plane", 1.0 / s[:, 2] ** 2)
+
+    def plane(s):  # errors in the measured points: easting by longitude's sigma
+        return _plane_gauss_helmert(E, N, X, Y, np.array([np.diag([s_lon ** 2, s_lat ** 2])
+                                                          for s_lat, s_lon in s[:, :2]]))
+
+    for r, s in ((base, sig), (r_v, other_v), (r_h, other_h)):
+        _same_adjustment(r.plane, plane(s))
+        _same_adjustment(r.vertical_fit, vertical(s))
+    # and the other sigmas move what they weigh far beyond those tolerances
+    moved_dh = vertical(other_v)["values"]["dh"] - vertical(sig)["values"]["dh"]
+    moved_tx = plane(other_h)["values"]["tx"] - plane(sig)["values"]["tx"]
+    assert abs(moved_dh) > 1e3 * TIGHT["dh"] and abs(moved_tx) > 1e3 * TIGHT["tx"]
     # stated sigmas: sigma0 is 1 a priori and both adjustments get their global test
     assert base.plane.global_test is not None and base.vertical_fit.global_test is not None
     # the vertical estimate is the weighted least squares of PROJ's own vertoffset
@@ -617,8 +866,8 @@ def test_a_datum_change_is_part_of_the_pipeline():
     text = r.proj_string()
     assert "+inv +proj=helmert +x=597.1" in text and "+a=6377397.155 +rf=299.1528128" in text
     forward = _pipeline_points(text, gnss.coords)
-    assert np.abs(forward - (grid.coords - r.residuals)).max() < 1e-4
-    assert np.abs(forward - r.moved(gnss.coords)).max() < 1e-4
+    _close(forward, grid.coords - r.residuals)
+    _close(forward, r.moved(gnss.coords))
     # PROJ inverts the datum's (non-exact) Helmert approximately: below a millimetre
     back = _pipeline_points(text, forward, "INVERSE")
     assert np.abs(back[:, :2] - gnss.coords[:, :2]).max() < 1e-8

@@ -91,13 +91,42 @@ def test_one_metre_blunder_among_five_points_is_flagged():
 
 
 def test_without_sigmas_pope_tau_test():
+    """Without stated sigmas, Pope's tau of each coordinate and its critical value are
+    those of the dense textbook computation: tau_i = v_i / (s0 sqrt(Qvv_ii)) with the
+    a-posteriori s0 = sqrt(vTPv / r), Qvv = Qll - A (A'PA)^-1 A', and the critical value
+    from tau's own distribution with r = 3n - 7 degrees of freedom."""
     P, Q, _ = small_case(n=8)
     Q[2] += [0.0, 0.05, 0.0]
     result = engine.fit(engine.PointSet.from_array(P), engine.PointSet.from_array(Q))
     assert result.sigma0_apriori is None and result.global_test is None
     assert result.w_kind == "tau"
-    np.testing.assert_allclose(result.w, result.standardized_components, rtol=1e-12)
-    assert result.w_critical == pytest.approx(tau_critical(0.001, result.dof))
+    h = result.transform.helmert("position_vector")
+    x0 = np.array([h["tx"], h["ty"], h["tz"], h["rx_arcsec"], h["ry_arcsec"], h["rz_arcsec"],
+                   h["ds_ppm"]])
+    ones = np.ones(len(P))
+    r = 3 * len(P) - 7  # counted here: 24 coordinates, 7 unknowns
+    s0 = np.sqrt(textbook(P, Q, ones, x0, 1.0)["vtpv"] / r)
+    tau = textbook(P, Q, ones, x0, s0)["w"]  # v_i / (s0 sqrt(Qvv_ii))
+    assert result.dof == r == 17
+    assert result.sigma0 == pytest.approx(s0, rel=1e-9)
+    np.testing.assert_allclose(result.w.ravel(), tau, rtol=1e-5, atol=1e-6)
+    # the blunder of 5 cm in y of the third point has the largest tau by far
+    assert int(np.argmax(np.abs(tau))) == 3 * 2 + 1
+    # The critical value at the per-coordinate level alpha0 = 0.001, two-sided (no
+    # Bonferroni division by the number of coordinates). With t Student's quantile of
+    # r - 1 degrees of freedom, tau = sqrt(r) t / sqrt(r - 1 + t^2) (Pope 1976) ...
+    alpha0 = 0.001
+    t = sps.t.ppf(1 - alpha0 / 2, r - 1)
+    from_t = np.sqrt(r) * t / np.sqrt(r - 1 + t * t)
+    # ... and, without the t distribution, tau^2 / r ~ Beta(1/2, (r - 1) / 2)
+    from_beta = np.sqrt(r * sps.beta.ppf(1 - alpha0, 0.5, (r - 1) / 2))
+    assert from_t == pytest.approx(from_beta, rel=1e-9)
+    assert result.w_critical == pytest.approx(from_t, rel=1e-9)
+    assert result.w_critical == pytest.approx(from_beta, rel=1e-9)
+    # the neighbouring degrees of freedom give values the check tells apart
+    for wrong in (r - 1, r + 1):
+        tw = sps.t.ppf(1 - alpha0 / 2, wrong - 1)
+        assert abs(np.sqrt(wrong) * tw / np.sqrt(wrong - 1 + tw * tw) - from_t) > 1e-3
     assert result.suspect == "P3"
 
 
