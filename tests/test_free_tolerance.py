@@ -33,9 +33,11 @@ def _noisy_sets(noise_share, n=30, seed=5):
 
 @pytest.mark.parametrize("share", [0.3, 0.5])
 def test_a_generous_tolerance_pairs_every_point_rightly(share):
-    """Noise of 6 % of the spacing per coordinate: beyond the default tolerance (5 %),
-    within 30 % or 50 %."""
-    src, dst, spacing, truth = _noisy_sets(0.06)
+    """Noise of 15 % of the spacing per coordinate: so far beyond the default tolerance
+    (5 %) that it finds only chance agreements, within 30 % or 50 %."""
+    src, dst, spacing, truth = _noisy_sets(0.15)
+    with pytest.raises(MatchError, match="only chance agreements"):
+        engine.find_pairs(src, dst, "free", spec=RIGID, seed=1)
     p = engine.find_pairs(src, dst, "free", spec=RIGID, tolerance=share * spacing, seed=1)
     assert len(p) == len(src)
     assert all(truth[src.names[i]] == dst.names[j]
@@ -54,7 +56,6 @@ def test_a_tolerance_below_the_noise_finds_no_consensus(share):
     except MatchError:
         found = 0
     assert found < 0.5 * len(src)  # refused, or a few pairs at most
-
 
 
 def _kabsch(P, Q):

@@ -209,8 +209,10 @@ def test_live_sheets_equal_report_workbook_sheets(book, tmp_path):
         written = {k: v for k, v in book.sheets[live.owned_name(title)].cells.items()
                    if v is not None}
         if title == "Summary":  # the run date differs between the two runs
-            expected = {k: v for k, v in expected.items() if k[0] != 4}
-            written = {k: v for k, v in written.items() if k[0] != 4}
+            date_row = next(r for (r, c), v in expected.items() if c == 1 and v == "Date")
+            assert written[(date_row, 1)] == "Date"
+            expected = {k: v for k, v in expected.items() if k != (date_row, 2)}
+            written = {k: v for k, v in written.items() if k != (date_row, 2)}
         # the file holds 16 significant digits (openpyxl writes numbers as %.16g)
         assert written == {k: pytest.approx(v, rel=1e-15) if isinstance(v, float) else v
                            for k, v in expected.items()}, title

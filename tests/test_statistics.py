@@ -38,7 +38,7 @@ def textbook(P, Q, w, x0, sigma0_apriori):
     wtest = v / (sigma0_apriori * np.sqrt(np.diag(Qvv)))
     point = np.array([v[3 * k:3 * k + 3] @ np.linalg.inv(Qvv[3 * k:3 * k + 3, 3 * k:3 * k + 3])
                       @ v[3 * k:3 * k + 3] for k in range(len(P))]) / (3 * sigma0_apriori ** 2)
-    return {"dof": dof, "vtpv": vtpv, "r": r, "w": wtest, "point": point}
+    return {"dof": dof, "vtpv": vtpv, "r": r, "w": wtest, "point": point, "J": J, "v": v}
 
 
 def test_w_tests_global_test_and_redundancy_match_the_textbook():
@@ -458,3 +458,33 @@ def test_an_a_priori_sigma0_scales_the_tests_and_the_mdb_as_the_textbook(s0):
     mdb = s0 * np.sqrt(lambda0 / ref["r"])
     np.testing.assert_allclose(result.mdb.ravel(), mdb, rtol=1e-5)
     assert result.global_test["statistic"] == pytest.approx(ref["vtpv"] / s0 ** 2, rel=1e-9)
+
+
+@pytest.mark.parametrize("s0", [0.05, 2.0])
+def test_the_mdb_beside_an_untestable_point_scales_with_the_a_priori_sigma0(s0):
+    """A point given with a sigma of 1e-8 m among points of 2 mm is fitted exactly: its
+    redundancy is below 1e-10, so it is untestable (NaN). The other points' w and MDB
+    sigma0 sqrt(lambda0 / (p r)) are those of the dense textbook, with the a-priori
+    sigma0."""
+    P, Q, sig = small_case(n=7)
+    sig[0] = 1e-8
+    src = engine.PointSet.from_array(P)
+    dst = engine.PointSet.from_array(Q, names=src.names, sigmas=sig)
+    result = engine.fit(src, dst, model="similarity", sigma0_apriori=s0)
+    h = result.transform.helmert("position_vector")
+    x0 = np.array([h["tx"], h["ty"], h["tz"], h["rx_arcsec"], h["ry_arcsec"], h["rz_arcsec"],
+                   h["ds_ppm"]])
+    with np.errstate(invalid="ignore"):  # the heavy point's dense Qvv is rounding
+        ref = textbook(P, Q, 1 / sig ** 2, x0, s0)
+    # the redundancy from a QR of the whitened design: the dense Qvv of the textbook would
+    # lose the heavy point's weight of 1e16 to rounding
+    p = np.repeat(1 / sig ** 2, 3)
+    basis, _ = np.linalg.qr(np.sqrt(p)[:, None] * ref["J"])
+    r = 1.0 - (basis ** 2).sum(axis=1)
+    assert np.all(r[:3] < 1e-10) and np.all(r[3:] > 0.05)
+    assert np.isnan(result.mdb[0]).all() and np.isnan(result.w[0]).all()
+    lambda0 = (sps.norm.ppf(1 - 0.001 / 2) + sps.norm.ppf(0.80)) ** 2
+    mdb = s0 * np.sqrt(lambda0 / (p[3:] * r[3:]))
+    np.testing.assert_allclose(result.mdb.ravel()[3:], mdb, rtol=1e-5)
+    w = ref["v"][3:] / (s0 * np.sqrt(r[3:] / p[3:]))
+    np.testing.assert_allclose(result.w.ravel()[3:], w, rtol=1e-5, atol=1e-6)

@@ -1,0 +1,251 @@
+"""Mutation testing of the formulas users rely on, with mutmut (``make mutants``).
+
+mutmut imports the mutated code under the module names that the file paths give, but
+the source folders here are installed under other names (``engine/`` is
+``coordfit.engine``, as setup.py maps them). So the run takes place in a staging copy,
+``build/mutation/``, laid out as the installed package: ``coordfit/engine/``,
+``coordfit/excel_addin/``, ... beside copies of the tests and of everything they read
+from the project root. mutmut's own cache lives there, so a second run only runs the
+mutants of functions that changed.
+
+After the run the report ``mutation/REPORT.md`` is written: every surviving mutant is
+either judged equivalent in ``mutation/equivalent.toml`` (with the reason) or listed as
+not yet killed. The score counts killed mutants among the non-equivalent ones.
+
+Examples
+--------
+``python mutation/run_mutants.py`` stages, runs and reports;
+``python mutation/run_mutants.py --report-only`` rewrites the report from the last run.
+"""
+from __future__ import annotations  # run with Python 3.11 or newer (tomllib)
+
+import argparse
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import tomllib
+
+ROOT = Path(__file__).resolve().parents[1]
+STAGE = ROOT / "build" / "mutation"
+EQUIVALENT = ROOT / "mutation" / "equivalent.toml"
+REPORT = ROOT / "mutation" / "REPORT.md"
+PLANTED = ROOT / "mutation" / "planted.toml"
+
+# installed package -> source folder, as setup.py maps them
+PACKAGE_FOLDERS = {"engine": "engine", "excel_addin": "excel_addin", "examples": "examples"}
+
+# the modules whose formulas and checks users rely on
+SCOPE = [
+    "coordfit/engine/stats.py",
+    "coordfit/engine/statistical_tests.py",
+    "coordfit/engine/precision.py",
+    "coordfit/engine/robust.py",
+    "coordfit/engine/checkpoints.py",
+    "coordfit/engine/units.py",
+    "coordfit/engine/exports.py",
+    "coordfit/engine/site/*",
+    "coordfit/engine/matching/*",
+    "coordfit/excel_addin/verdicts.py",
+    "coordfit/excel_addin/present/escaping.py",
+    "coordfit/excel_addin/files/safe_write.py",
+]
+
+# copied beside the package: the tests read examples/, setup.py, the template and the
+# source folders (the layer tests) relative to the project root
+ALSO_COPY = ["examples", "templates", "setup.py", "README.md", "ARCHITECTURE.md", "Makefile",
+             "engine", "excel_addin", "bench", ".ci"]
+
+# survivors of a mutant status that counts as killed
+KILLED = {"killed", "timeout", "segfault", "caught by type check"}
+
+
+def copy_tree(source: Path, target: Path) -> None:
+    """Copy ``source`` to ``target``, keeping times, removing what the source no longer has."""
+    if source.is_file():
+        target.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(source, target)
+        return
+    if target.exists():
+        shutil.rmtree(target)
+    shutil.copytree(source, target, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+
+
+def mutmut_settings() -> str:
+    """The staging pyproject.toml: the project's pytest options and mutmut's."""
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
+    pytest_options = project["tool"]["pytest"]["ini_options"]
+
+    def toml_list(items: list[str]) -> str:
+        return "[" + ", ".join(f'"{item}"' for item in items) + "]"
+
+    return "\n".join([
+        "[tool.pytest.ini_options]",
+        f"testpaths = {toml_list(pytest_options['testpaths'])}",
+        f"markers = {toml_list(pytest_options['markers'])}",
+        "",
+        "[tool.mutmut]",
+        'source_paths = ["coordfit"]',
+        f"only_mutate = {toml_list(SCOPE)}",
+        f"also_copy = {toml_list(ALSO_COPY)}",
+        # the fast suite; the slow tests (kill -9, clusters, LibreOffice) kill no formula
+        'pytest_add_cli_args = ["-m", "not slow", "-p", "no:cacheprovider"]',
+        'pytest_add_cli_args_stats_run = ["-n", "2"]',
+        "",
+    ])
+
+
+def stage(target: Path = STAGE) -> None:
+    """Lay out ``target`` as the installed package, beside the tests."""
+    target.mkdir(parents=True, exist_ok=True)
+    package = target / "coordfit"
+    package.mkdir(exist_ok=True)
+    for name in ("__init__.py", "__main__.py"):
+        copy_tree(ROOT / "coordfit" / name, package / name)
+    for package_name, folder in PACKAGE_FOLDERS.items():
+        copy_tree(ROOT / folder, package / package_name)
+    for name in ["tests", *ALSO_COPY]:
+        copy_tree(ROOT / name, target / name)
+    (target / "pyproject.toml").write_text(mutmut_settings(), encoding="utf-8")
+
+
+def run_planted() -> int:
+    """Plant each bug of mutation/planted.toml alone in a staging copy and run its tests;
+    returns the number of bugs that no test caught."""
+    bugs = tomllib.loads(PLANTED.read_text(encoding="utf-8"))["bug"]
+    target = ROOT / "build" / "planted"
+    stage(target)
+    env = dict(os.environ, PYTHONPATH=str(target), PYTHONDONTWRITEBYTECODE="1")
+    probe = "import coordfit.engine; print(coordfit.engine.__file__)"
+    where = subprocess.run([sys.executable, "-c", probe], cwd=target, env=env,
+                           capture_output=True, text=True).stdout.strip()
+    if not Path(where).is_relative_to(target):
+        print(f"the staging copy is not imported ({where})", file=sys.stderr)
+        return len(bugs)
+    missed = 0
+    for bug in bugs:
+        path = target / "coordfit" / bug["file"]
+        original = path.read_text(encoding="utf-8")
+        if original.count(bug["find"]) != 1:
+            print(f"{bug['name']}: the text to replace is not found once in {bug['file']}")
+            missed += 1
+            continue
+        path.write_text(original.replace(bug["find"], bug["replace"]), encoding="utf-8")
+        try:
+            code = subprocess.call([sys.executable, "-m", "pytest", "-q", "-x",
+                                    "-p", "no:cacheprovider", *bug["tests"]], cwd=target,
+                                   env=env, stdout=subprocess.DEVNULL,
+                                   stderr=subprocess.DEVNULL)
+        finally:
+            path.write_text(original, encoding="utf-8")
+        caught = code == 1  # 1: tests failed; anything else is no verdict
+        missed += not caught
+        print(f"{'caught' if caught else 'MISSED'}  {bug['name']} (pytest exit {code})")
+    return missed
+
+
+def run_mutmut(max_children: int) -> int:
+    """``mutmut run`` in the staging copy; its exit code."""
+    mutmut = Path(sys.executable).with_name("mutmut")
+    env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1")
+    return subprocess.call([str(mutmut), "run", "--max-children", str(max_children)],
+                           cwd=STAGE, env=env)
+
+
+def mutant_statuses() -> dict[str, str]:
+    """Every mutant of the last run and its status (``mutmut results --all true``)."""
+    mutmut = Path(sys.executable).with_name("mutmut")
+    out = subprocess.run([str(mutmut), "results", "--all", "true"], cwd=STAGE,
+                         capture_output=True, text=True, check=True).stdout
+    statuses = {}
+    for line in out.splitlines():
+        name, sep, status = line.strip().rpartition(": ")
+        if sep and "__mutmut_" in name:
+            statuses[name] = status
+    return statuses
+
+
+def mutant_diff(name: str) -> str:
+    """The mutant's change as a unified diff (``mutmut show``)."""
+    mutmut = Path(sys.executable).with_name("mutmut")
+    return subprocess.run([str(mutmut), "show", name], cwd=STAGE, capture_output=True,
+                          text=True).stdout.strip()
+
+
+def changed_lines(diff: str) -> list[str]:
+    """The ``-`` and ``+`` lines of a diff, without the file headers."""
+    return [line for line in diff.splitlines()
+            if re.match(r"^[-+](?![-+]{2})", line)]
+
+
+def write_report(statuses: dict[str, str]) -> tuple[int, int, int]:
+    """Write mutation/REPORT.md; returns (killed, equivalent, not killed)."""
+    judged = (tomllib.loads(EQUIVALENT.read_text(encoding="utf-8")).get("mutant", {})
+              if EQUIVALENT.exists() else {})
+    survivors = sorted(name for name, status in statuses.items() if status not in KILLED)
+    killed = sum(1 for status in statuses.values() if status in KILLED)
+    equiv_rows, open_rows = [], []
+    for name in survivors:
+        diff = changed_lines(mutant_diff(name))
+        entry = judged.get(name)
+        if entry and entry.get("change") == [line.strip() for line in diff]:
+            equiv_rows.append((name, diff, entry["reason"]))
+        else:
+            open_rows.append((name, diff, statuses[name]))
+    non_equivalent = len(statuses) - len(equiv_rows)
+    score = killed / non_equivalent if non_equivalent else 1.0
+    lines = [
+        "# Mutation testing report",
+        "",
+        "Written by `make mutants` (mutmut over the modules in `mutation/run_mutants.py`'s",
+        "SCOPE, against the fast test suite). A survivor is either judged equivalent in",
+        "`mutation/equivalent.toml`, with the reason, or listed below as not yet killed.",
+        "",
+        f"- mutants: {len(statuses)}",
+        f"- killed: {killed}",
+        f"- equivalent (judged, with reasons): {len(equiv_rows)}",
+        f"- not killed: {len(open_rows)}",
+        f"- score: {killed} of {non_equivalent} non-equivalent mutants killed "
+        f"({100 * score:.1f} %)",
+        "",
+        "## Not killed",
+        "",
+    ]
+    for name, diff, status in open_rows:
+        lines += [f"### `{name}` ({status})", "", "```diff", *diff, "```", ""]
+    if not open_rows:
+        lines += ["None.", ""]
+    lines += ["## Equivalent", ""]
+    for name, diff, reason in equiv_rows:
+        lines += [f"### `{name}`", "", reason, "", "```diff", *diff, "```", ""]
+    REPORT.write_text("\n".join(lines), encoding="utf-8")
+    return killed, len(equiv_rows), len(open_rows)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--report-only", action="store_true",
+                        help="rewrite the report from the last run")
+    parser.add_argument("--planted", action="store_true",
+                        help="plant the bugs of mutation/planted.toml one at a time instead")
+    parser.add_argument("--max-children", type=int, default=os.cpu_count() or 1)
+    args = parser.parse_args(argv)
+    if args.planted:
+        return 1 if run_planted() else 0
+    if not args.report_only:
+        stage()
+        code = run_mutmut(args.max_children)
+        if code:
+            print(f"mutmut run ended with exit code {code}", file=sys.stderr)
+            return code
+    killed, equivalent, open_count = write_report(mutant_statuses())
+    print(f"killed {killed}, equivalent {equivalent}, not killed {open_count}: "
+          f"see {REPORT.relative_to(ROOT)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
