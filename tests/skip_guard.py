@@ -17,6 +17,9 @@ EXPECTED_SKIPS = {
         "the read-only folder needs a permitted mount, which a sandbox may not grant",
     "no package index to fetch the build backend from":
         "the wheel's build backend comes from a package index, which may be out of reach",
+    "could not import 'scipy.odr'":
+        "scipy.odr is deprecated and leaves SciPy; it is only a second opinion, the "
+        "errors-in-variables checks run against tests/gauss_helmert_reference.py without it",
 }
 
 _unexpected: list[str] = []
