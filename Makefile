@@ -4,7 +4,7 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: help demo test test-slow lint bench clean
+.PHONY: help demo test test-slow lint bench mutants planted clean
 
 help:
 	@echo "make demo   set up .venv, write out/example.xlsx and its report, print the summary"
@@ -12,6 +12,8 @@ help:
 	@echo "make test-slow  the slow tests: kill -9, signals, dask, fuzzing, wheel, LibreOffice"
 	@echo "make lint   ruff and mypy over the tree (rules in pyproject.toml)"
 	@echo "make bench  the benchmarks, each goal with its ratio and PASS/FAIL"
+	@echo "make mutants  mutation testing (mutmut) of the statistics, site, matching and verdicts; writes mutation/REPORT.md"
+	@echo "make planted  the feared bugs of mutation/planted.toml, planted one at a time: each must fail a test"
 	@echo "make clean  remove .venv and build files"
 
 $(BIN)/coordfit: pyproject.toml setup.py
@@ -50,6 +52,16 @@ bench: $(BIN)/coordfit
 	$(BIN)/python bench/bench_report.py
 	$(BIN)/python bench/bench_batch.py
 	$(BIN)/python bench/bench_udfs.py
+
+# not part of `make test`: a whole run takes hours on two cores; a second run only
+# tests the mutants of functions that changed
+mutants: $(BIN)/coordfit
+	$(BIN)/python -m pip install --quiet -e '.[test,mutation]'
+	$(BIN)/python mutation/run_mutants.py
+
+planted: $(BIN)/coordfit
+	$(BIN)/python -m pip install --quiet -e '.[test]'
+	$(BIN)/python mutation/run_mutants.py --planted
 
 clean:
 	rm -rf $(VENV) build *.egg-info

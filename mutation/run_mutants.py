@@ -9,7 +9,7 @@ from the project root. mutmut's own cache lives there, so a second run only runs
 mutants of functions that changed.
 
 After the run the report ``mutation/REPORT.md`` is written: every surviving mutant is
-either judged equivalent in ``mutation/equivalent.toml`` (with the reason) or listed as
+either judged equivalent in ``mutation/equivalent/*.toml`` (with the reason) or listed as
 not yet killed. The score counts killed mutants among the non-equivalent ones.
 
 Examples
@@ -20,6 +20,7 @@ Examples
 from __future__ import annotations  # run with Python 3.11 or newer (tomllib)
 
 import argparse
+import json
 import os
 import re
 import shutil
@@ -31,7 +32,7 @@ import tomllib
 
 ROOT = Path(__file__).resolve().parents[1]
 STAGE = ROOT / "build" / "mutation"
-EQUIVALENT = ROOT / "mutation" / "equivalent.toml"
+EQUIVALENT = ROOT / "mutation" / "equivalent"  # one TOML file per module group
 REPORT = ROOT / "mutation" / "REPORT.md"
 PLANTED = ROOT / "mutation" / "planted.toml"
 
@@ -147,6 +148,58 @@ def run_planted() -> int:
     return missed
 
 
+def apply_diff(root: Path, diff: str) -> tuple[Path, str] | None:
+    """Apply a mutant's diff (``mutmut show``) to the copy under ``root``; returns the
+    file and its original text, or None when the change is not found once. mutmut shows a
+    method without its class's indent, so the indent of the file is tried too."""
+    lines = diff.splitlines()
+    target = next((line[4:].strip() for line in lines if line.startswith("+++ ")), None)
+    if target is None:
+        return None
+    body = [line for line in lines[lines.index(next(x for x in lines if x.startswith("@@"))):]
+            if not line.startswith("@@")]
+    old = [line[1:] for line in body if not line.startswith("+")]
+    new = [line[1:] for line in body if not line.startswith("-")]
+    path = root / target
+    original = path.read_text(encoding="utf-8")
+    for indent in ("", "    ", "        "):
+        before = "\n".join(indent + line if line else line for line in old) + "\n"
+        after = "\n".join(indent + line if line else line for line in new) + "\n"
+        if original.count(before) == 1:
+            path.write_text(original.replace(before, after), encoding="utf-8")
+            return path, original
+    return None
+
+
+def check_mutants(names: list[str], tests: list[str]) -> int:
+    """Apply each named mutant of the last run to a staging copy of today's sources and
+    run ``tests`` against it (``--check``); returns how many no test killed."""
+    target = ROOT / "build" / f"check-{os.getpid()}"
+    stage(target)
+    env = dict(os.environ, PYTHONPATH=str(target), PYTHONDONTWRITEBYTECODE="1")
+    alive = 0
+    try:
+        for name in names:
+            applied = apply_diff(target, mutant_diff(name))
+            if applied is None:
+                print(f"NOT APPLIED  {name}: its change is not found in today's source")
+                alive += 1
+                continue
+            path, original = applied
+            try:
+                code = subprocess.call([sys.executable, "-m", "pytest", "-q", "-x",
+                                        "-p", "no:cacheprovider", *tests], cwd=target,
+                                       env=env, stdout=subprocess.DEVNULL,
+                                       stderr=subprocess.DEVNULL)
+            finally:
+                path.write_text(original, encoding="utf-8")
+            alive += code != 1
+            print(f"{'killed' if code == 1 else 'ALIVE'}  {name} (pytest exit {code})")
+    finally:
+        shutil.rmtree(target, ignore_errors=True)
+    return alive
+
+
 def run_mutmut(max_children: int) -> int:
     """``mutmut run`` in the staging copy; its exit code."""
     mutmut = Path(sys.executable).with_name("mutmut")
@@ -175,6 +228,20 @@ def mutant_diff(name: str) -> str:
                           text=True).stdout.strip()
 
 
+DIFFS_SCRIPT = """
+import json, sys
+from mutmut.mutation.diff_apply import get_diff_for_mutant
+print(json.dumps({name: get_diff_for_mutant(name) for name in json.load(sys.stdin)}))
+"""
+
+
+def mutant_diffs(names: list[str]) -> dict[str, str]:
+    """The diffs of many mutants at once (one process, instead of ``mutmut show`` each)."""
+    out = subprocess.run([sys.executable, "-c", DIFFS_SCRIPT], cwd=STAGE, text=True,
+                         input=json.dumps(names), capture_output=True, check=True).stdout
+    return json.loads(out)
+
+
 def changed_lines(diff: str) -> list[str]:
     """The ``-`` and ``+`` lines of a diff, without the file headers."""
     return [line for line in diff.splitlines()
@@ -183,13 +250,15 @@ def changed_lines(diff: str) -> list[str]:
 
 def write_report(statuses: dict[str, str]) -> tuple[int, int, int]:
     """Write mutation/REPORT.md; returns (killed, equivalent, not killed)."""
-    judged = (tomllib.loads(EQUIVALENT.read_text(encoding="utf-8")).get("mutant", {})
-              if EQUIVALENT.exists() else {})
+    judged: dict[str, dict] = {}
+    for part in sorted(EQUIVALENT.glob("*.toml")):
+        judged.update(tomllib.loads(part.read_text(encoding="utf-8")).get("mutant", {}))
     survivors = sorted(name for name, status in statuses.items() if status not in KILLED)
     killed = sum(1 for status in statuses.values() if status in KILLED)
     equiv_rows, open_rows = [], []
+    diffs = mutant_diffs(survivors)
     for name in survivors:
-        diff = changed_lines(mutant_diff(name))
+        diff = changed_lines(diffs[name])
         entry = judged.get(name)
         if entry and entry.get("change") == [line.strip() for line in diff]:
             equiv_rows.append((name, diff, entry["reason"]))
@@ -202,7 +271,7 @@ def write_report(statuses: dict[str, str]) -> tuple[int, int, int]:
         "",
         "Written by `make mutants` (mutmut over the modules in `mutation/run_mutants.py`'s",
         "SCOPE, against the fast test suite). A survivor is either judged equivalent in",
-        "`mutation/equivalent.toml`, with the reason, or listed below as not yet killed.",
+        "`mutation/equivalent/*.toml`, with the reason, or listed below as not yet killed.",
         "",
         f"- mutants: {len(statuses)}",
         f"- killed: {killed}",
@@ -231,8 +300,15 @@ def main(argv: list[str] | None = None) -> int:
                         help="rewrite the report from the last run")
     parser.add_argument("--planted", action="store_true",
                         help="plant the bugs of mutation/planted.toml one at a time instead")
+    parser.add_argument("--check", nargs="+", metavar="MUTANT",
+                        help="apply these mutants of the last run to today's sources and run "
+                             "the tests of --tests against each")
+    parser.add_argument("--tests", nargs="+", default=["tests"],
+                        help="the tests --check runs (default: all of tests/)")
     parser.add_argument("--max-children", type=int, default=os.cpu_count() or 1)
     args = parser.parse_args(argv)
+    if args.check:
+        return 1 if check_mutants(args.check, args.tests) else 0
     if args.planted:
         return 1 if run_planted() else 0
     if not args.report_only:
