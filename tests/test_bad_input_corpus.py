@@ -94,6 +94,12 @@ def whole_sheet_table() -> bytes:
     return edited_package(template(), edit)
 
 
+# the template's sheets store (formatted, empty) cells down to row 500, which the reader
+# counts as the sheet's used area; the eight points are rows 2 to 9
+WHOLE_SHEET_NOTE = ("coordfit: note: job.xlsx, sheet Measured: table Measured reaches row "
+                    "1048576; read to the last filled row 500\n")
+
+
 def setting(name, value):
     def edit(wb):
         sheet, coord = next(iter(wb.defined_names[f"cf_{name}"].destinations))
@@ -273,7 +279,7 @@ CASES = [
     ("binary-file", {"m.csv": b"\x00\x01\x02" * 100, "r.csv": R_TEXT}, FIT, 2,
      "m.csv: this is not a text file"),
     ("whole-sheet-table", {"job.xlsx": whole_sheet_table()},
-     ["fit", "{d}/job.xlsx", "{d}/job.xlsx"], 0, ""),
+     ["fit", "{d}/job.xlsx", "{d}/job.xlsx"], 0, WHOLE_SHEET_NOTE),
     ("known-without-distance", PAIR, FIT + ["--known", "m1=m1"], 2,
      "known pairs go with distance matching (--match distance)"),
     ("no-common-names", {"m.csv": "q1,0,0,0\nq2,1,0,0\nq3,0,1,0\n", "r.csv": R_TEXT}, FIT, 4,
@@ -323,6 +329,43 @@ CASES = [
                          ids=[c[0] for c in CASES])
 def test_bad_input_corpus(tmp_path, case_id, files, args, code, message):
     check_case(tmp_path, files, args, code, message, starts=("coordfit: error: ", "Usage:"))
+
+
+def test_whole_sheet_table_reads_exactly_the_eight_points(tmp_path):
+    """The table over A1:XFD1048576 is read as the eight filled rows: the exact note on
+    stderr, and the fit of Table 1 that numpy's SVD gives on the template's own cells."""
+    import numpy as np
+
+    wb = template()
+    assert wb["Measured"].max_row == 500  # the row the note names (see WHOLE_SHEET_NOTE)
+    cells = {name: [row for row in wb[name].iter_rows(min_row=2, values_only=True)
+                    if row[0] is not None] for name in ("Measured", "Reference")}
+    assert [r[0] for r in cells["Measured"]] == [f"m{k}" for k in range(1, 9)]
+    assert [r[0] for r in cells["Reference"]] == [f"m{k}" for k in range(1, 9)]
+    P = np.array([r[1:4] for r in cells["Measured"]], dtype=float)
+    Q = np.array([r[1:4] for r in cells["Reference"]], dtype=float)
+    # the rigid least-squares fit (the template's model), Kabsch by numpy, in the test
+    pm, qm = P.mean(axis=0), Q.mean(axis=0)
+    U, _, Vt = np.linalg.svd((P - pm).T @ (Q - qm))
+    R = Vt.T @ np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))]) @ U.T
+    t = qm - R @ pm
+    v = Q - (P @ R.T + t)
+
+    code, out, err = run_case(tmp_path, {"job.xlsx": whole_sheet_table()},
+                              ["fit", "{d}/job.xlsx", "{d}/job.xlsx", "--json"])
+    assert code == 0
+    assert err == WHOLE_SHEET_NOTE
+    d = json.loads(out)
+    assert d["model"] == "rigid" and d["n_common"] == 8
+    assert [r["target"] for r in d["residuals"]] == [f"m{k}" for k in range(1, 9)]
+    assert d["notes"] == [WHOLE_SHEET_NOTE[len("coordfit: note: "):-1]]
+    # 1e-9 (mm) at coordinates of 3000: rounding; a row lost or shifted moves cm
+    np.testing.assert_allclose(d["rotation_matrix"], R, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(d["translation"], t, rtol=0, atol=1e-9)
+    np.testing.assert_allclose([[r["dx"], r["dy"], r["dz"]] for r in d["residuals"]], v,
+                               rtol=0, atol=1e-9)
+    assert d["rms"] == pytest.approx(np.sqrt(np.sum(v ** 2) / 8), rel=1e-9)
+    assert d["rms"] == pytest.approx(0.0880467, abs=1e-7)  # Table 1's published fit
 
 
 def check_case(tmp_path, files, args, code, message, starts=("coordfit: error: ",)):

@@ -49,14 +49,109 @@ def test_fit_json_contract():
     assert set(d["std"]) >= {"tx", "ty", "tz", "rx_arcsec", "ry_arcsec", "rz_arcsec"}
 
 
+ARCSEC = np.pi / 180.0 / 3600.0  # radians per arc-second
+
+
+def _rx(a):
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def _ry(a):
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def _rz(a):
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _angles(h):
+    return np.array([h["rx_arcsec"], h["ry_arcsec"], h["rz_arcsec"]]) * ARCSEC
+
+
+def _proj_helmert(h):
+    """PROJ's own Helmert (exact rotation matrix) in the convention the block names."""
+    from pyproj import Transformer  # a dependency of coordfit: imported, never skipped
+
+    return Transformer.from_pipeline(
+        f"+proj=helmert +x={h['tx']!r} +y={h['ty']!r} +z={h['tz']!r} +rx={h['rx_arcsec']!r} "
+        f"+ry={h['ry_arcsec']!r} +rz={h['rz_arcsec']!r} +s={h['ds_ppm']!r} +exact "
+        f"+convention={h['convention']}")
+
+
+def _both_conventions(measured, reference):
+    _, out_pv, _ = run("fit", measured, reference, "--json")
+    _, out_cf, _ = run("fit", measured, reference, "--json", "--convention", "coordinate_frame")
+    return json.loads(out_pv), json.loads(out_cf)
+
+
+def _check_proj_reproduces_the_fit(d, measured, reference, atol):
+    """Each convention's Helmert block, run through PROJ, gives the fitted points
+    (reference minus residual) from the measured points."""
+    src = np.loadtxt(measured, delimiter=",", skiprows=1, usecols=(1, 2, 3))
+    ref = np.loadtxt(reference, delimiter=",", skiprows=1, usecols=(1, 2, 3))
+    fitted = ref - np.array([[r["dx"], r["dy"], r["dz"]] for r in d["residuals"]])
+    x, y, z = _proj_helmert(d["helmert"]).transform(*src.T)
+    np.testing.assert_allclose(np.column_stack([x, y, z]), fitted, rtol=0, atol=atol)
+
+
 def test_coordinate_frame_flips_rotation_signs():
-    _, out_pv, _ = run("fit", M, R, "--json")
-    _, out_cf, _ = run("fit", M, R, "--json", "--convention", "coordinate_frame")
-    pv, cf = json.loads(out_pv)["helmert"], json.loads(out_cf)["helmert"]
-    assert cf["convention"] == "coordinate_frame"
-    assert pv["tx"] == cf["tx"]
-    # large rotation: the exact CF angles are those of the transposed matrix
-    assert cf["rz_arcsec"] != pytest.approx(pv["rz_arcsec"])
+    d_pv, d_cf = _both_conventions(M, R)
+    pv, cf = d_pv["helmert"], d_cf["helmert"]
+    assert pv["convention"] == "position_vector" and cf["convention"] == "coordinate_frame"
+    # one fit, two views: translations and scale are the same numbers
+    assert [cf[k] for k in ("tx", "ty", "tz", "ds_ppm")] == [pv[k] for k in
+                                                            ("tx", "ty", "tz", "ds_ppm")]
+    # large rotation (kappa 175 deg): the exact angles are no sign flip; each convention's
+    # formula, written out here, rebuilds the one rotation matrix of the fit
+    Rm = np.array(d_pv["rotation_matrix"])
+    assert np.array(d_cf["rotation_matrix"]).tolist() == Rm.tolist()
+    a, b, c = _angles(pv)
+    np.testing.assert_allclose(_rx(a) @ _ry(b) @ _rz(c), Rm, rtol=0, atol=1e-14)
+    a, b, c = _angles(cf)
+    np.testing.assert_allclose(_rz(-c) @ _ry(-b) @ _rx(-a), Rm, rtol=0, atol=1e-14)
+    for d in (d_pv, d_cf):  # 1e-9 (mm) at 3 km: rounding, against residuals of 0.03..0.15
+        _check_proj_reproduces_the_fit(d, M, R, atol=1e-9)
+
+
+def test_coordinate_frame_angles_are_the_negated_small_angles(tmp_path):
+    """A small-angle Helmert (ECEF size, angles of a few arc-seconds): under the
+    coordinate-frame convention rx, ry, rz are the negatives of the position-vector ones
+    up to second order in the angles; translations and scale are equal."""
+    truth = {"tx": 84.87, "ty": 96.49, "tz": 116.95, "rx_arcsec": 1.8, "ry_arcsec": -2.4,
+             "rz_arcsec": 3.1, "ds_ppm": -4.2}
+    rng = np.random.default_rng(5)
+    src = rng.uniform(-5_000.0, 5_000.0, (9, 3)) + [4_027_894.0, 307_045.0, 4_919_474.0]
+    a, b, c = _angles(truth)  # the truth in PV: R = Rx(rx) Ry(ry) Rz(rz)
+    T = (1.0 + truth["ds_ppm"] * 1e-6) * (_rx(a) @ _ry(b) @ _rz(c))
+    dst = src @ T.T + [truth["tx"], truth["ty"], truth["tz"]]
+    dst += rng.normal(0.0, 0.001, dst.shape)  # 1 mm noise: residuals to reproduce
+    names = [f"p{k}" for k in range(len(src))]
+    for path, pts in (("m.csv", src), ("r.csv", dst)):
+        (tmp_path / path).write_text("name,x,y,z\n" + "".join(
+            f"{n},{x:.17g},{y:.17g},{z:.17g}\n" for n, (x, y, z) in zip(names, pts)))
+    m, r = str(tmp_path / "m.csv"), str(tmp_path / "r.csv")
+    d_pv, d_cf = _both_conventions(m, r)
+    pv, cf = d_pv["helmert"], d_cf["helmert"]
+    for k in ("tx", "ty", "tz", "ds_ppm"):
+        assert cf[k] == pv[k]
+    # the fit is near the truth (1 mm noise over 10 km: about 0.01 arc-second)
+    for k in ("rx_arcsec", "ry_arcsec", "rz_arcsec"):
+        assert pv[k] == pytest.approx(truth[k], abs=0.05)
+        # the exact CF angles differ from -PV by terms of order rx*ry (radians): below
+        # (3.1 arcsec)^2 = 2.3e-10 rad = 4.7e-5 arcsec here; a missing flip is 2 * |angle|
+        # (3.6 arcsec and more), a first-order mistake much more than 1e-4 arcsec
+        assert cf[k] == pytest.approx(-pv[k], abs=1e-4)
+    # and to rounding, each set of angles is its convention's exact formula for the one matrix
+    Rm = np.array(d_pv["rotation_matrix"])
+    a, b, c = _angles(pv)
+    np.testing.assert_allclose(_rx(a) @ _ry(b) @ _rz(c), Rm, rtol=0, atol=1e-15)
+    a, b, c = _angles(cf)
+    np.testing.assert_allclose(_rz(-c) @ _ry(-b) @ _rx(-a), Rm, rtol=0, atol=1e-15)
+    for d in (d_pv, d_cf):  # 1e-8 m at ECEF (a few ulps of 5e6 m), residuals of 1 mm
+        _check_proj_reproduces_the_fit(d, m, r, atol=1e-8)
 
 
 def test_apply_round_trip(tmp_path):

@@ -3,10 +3,13 @@ InputError (a message for the user), never anything else, and never changes its 
 
 CI runs these on a fixed (derandomized) sequence of examples; see conftest.py.
 """
+import functools
 import hashlib
 import json
 import math
 import string
+import tempfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -88,9 +91,81 @@ def test_function_cell_reader(rows, header):
 @given(rows=st.lists(st.lists(cell, min_size=0, max_size=6), max_size=8))
 def test_function_raises_only_excel_errors(rows):
     try:
-        udf_core.rms(rows, rows, "rigid")
+        used, _ = read_table(rows, source="measured range")
+        unreadable = None
+    except InputError as exc:
+        unreadable = str(exc)
+    try:
+        rms = udf_core.rms(rows, rows, "rigid")
     except udf_core.ExcelFunctionError as exc:
         assert str(exc).startswith("coordfit error: ")
+        if unreadable is not None:  # the reader's own message, its row and column kept
+            assert str(exc) == "coordfit error: " + unreadable
+    else:
+        # a table that reads, fitted to itself: the identity, residuals of rounding only
+        assert unreadable is None and len(used) >= 3
+        size = max(1.0, float(np.abs(used.coords).max()))
+        assert rms is not None and 0.0 <= rms <= 1e-12 * size
+
+
+def rigid_truth(draw):
+    R, _ = np.linalg.qr(np.array(draw(st.lists(st.floats(-1, 1), min_size=9, max_size=9)))
+                        .reshape(3, 3) + 3 * np.eye(3))
+    return R * np.sign(np.linalg.det(R)), np.array(draw(st.lists(
+        st.floats(-1e3, 1e3), min_size=3, max_size=3)))
+
+
+@st.composite
+def function_jobs(draw):
+    """Measured and reference ranges (header, Name, X, Y, Z, Use) of points whose rigid
+    fit is known: the reference is a rotated, moved copy with noise of up to 1 cm."""
+    n = draw(st.integers(3, 8))
+    P = np.array(draw(st.lists(st.lists(st.floats(-500, 500), min_size=3, max_size=3),
+                               min_size=n, max_size=n)))
+    R, t = rigid_truth(draw)
+    noise = np.array(draw(st.lists(st.lists(st.floats(-0.01, 0.01), min_size=3,
+                                            max_size=3), min_size=n, max_size=n)))
+    Q = P @ R.T + t + noise
+    use = draw(st.lists(st.sampled_from(["Y", "N", None]), min_size=n, max_size=n))
+    names = [f"p{k}" for k in range(n)]
+    header = ["Name", "X", "Y", "Z", "Use"]
+    measured = [header] + [[nm, *map(float, xyz), u] for nm, xyz, u in zip(names, P, use)]
+    reference = [header] + [[nm, *map(float, xyz), None] for nm, xyz in zip(names, Q)]
+    return measured, reference, P, Q, noise, [u != "N" for u in use]
+
+
+def kabsch_rms(P, Q):
+    """RMS of dS of the rigid least-squares fit, by numpy's SVD, independently."""
+    pc, qc = P - P.mean(axis=0), Q - Q.mean(axis=0)
+    U, _, Vt = np.linalg.svd(pc.T @ qc)
+    R = Vt.T @ np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))]) @ U.T
+    return float(np.sqrt(np.sum((qc - pc @ R.T) ** 2) / len(P)))
+
+
+@FAST
+@given(job=function_jobs())
+def test_function_rms_is_the_fit_of_the_cells_written(job):
+    """CF_RMS on ranges whose values are known: the RMS numpy's SVD gives on the points
+    marked for use, or a refusal only where the points cannot fix the fit: fewer than 3,
+    (nearly) on one line, or so flat that the noise may have mirrored them."""
+    measured, reference, P, Q, noise, kept = job
+    P, Q, noise = P[kept], Q[kept], noise[kept]
+    try:
+        rms = udf_core.rms(measured, reference, "rigid")
+    except udf_core.ExcelFunctionError as exc:
+        assert str(exc).startswith("coordfit error: ")
+        if len(P) >= 3:
+            spread = np.linalg.svd(P - P.mean(axis=0), compute_uv=False)
+            if spread[1] >= 1e-3 * max(1.0, spread[0]):  # not on a line: only a mirror
+                assert "opposite handedness" in str(exc)
+                # a set thinner than its noise: the noise may flip it
+                assert spread[2] < 10.0 * np.linalg.norm(noise)
+    else:
+        # the engine and numpy solve the same closed form: rounding apart (1e-9 relative,
+        # 1e-12 of the coordinates' size absolute for a noise-free fit); a point read
+        # wrongly moves the RMS by 1e-4 and more
+        size = max(1.0, float(np.abs(P).max(initial=0.0)), float(np.abs(Q).max(initial=0.0)))
+        assert rms == pytest.approx(kabsch_rms(P, Q), rel=1e-9, abs=1e-12 * size)
 
 
 json_leaf = st.one_of(st.none(), st.booleans(), st.floats(allow_nan=False),
@@ -143,10 +218,90 @@ def test_workbook_reader(tmp_path, cells, settings_cells):
     save_workbook(wb, path, force=True)
     before = hashlib.sha256(path.read_bytes()).hexdigest()
     try:
-        read_input(path)
+        book = read_input(path)
     except InputError as exc:
         assert str(exc).startswith("job.xlsx")
+    else:
+        assert_read_as_written(book, cells, settings_cells)
     assert hashlib.sha256(path.read_bytes()).hexdigest() == before
+
+
+@SLOW
+@given(cells=st.lists(st.tuples(st.integers(2, 9), st.integers(2, 4),
+                                st.one_of(st.floats(-1e9, 1e9, allow_nan=False),
+                                          st.integers(-10 ** 9, 10 ** 9))), max_size=6),
+       use=st.lists(st.tuples(st.integers(2, 9), st.sampled_from(["Y", "N", "y", "n", None])),
+                    max_size=3))
+def test_workbook_reader_reads_the_numbers_written(tmp_path, cells, use):
+    """Coordinates typed into the Measured table are read as those numbers, in their rows,
+    and the Use column picks the points marked for use (those with N out)."""
+    wb = build_template(example=True)
+    for row, col, value in cells:
+        put(wb["Measured"], row, col, value)
+    for row, flag in use:
+        put(wb["Measured"], row, 5, flag)
+    path = tmp_path / "job.xlsx"
+    save_workbook(wb, path, force=True)
+    book = read_input(path)
+    assert_read_as_written(book, cells, [])
+    names = [r[0] for r in TEMPLATE_POINTS["Measured"]]
+    assert list(book.measured_all.names) == names
+    flags = {row: flag for row, flag in use}  # a later write wins
+    assert list(book.measured.names) == [
+        n for row, n in enumerate(names, start=2) if str(flags.get(row, "Y")).upper() != "N"]
+
+
+TEMPLATE = build_template(example=True)
+TEMPLATE_POINTS = {name: [row[:4] for row in TEMPLATE[name].iter_rows(
+    min_row=2, max_row=9, values_only=True)] for name in ("Measured", "Reference")}
+
+
+def assert_read_as_written(book, cells, settings_cells):
+    """A workbook that reads gives the points its cells hold: the untouched Reference table
+    and Measured rows as the template wrote them, a coordinate cell written with a number
+    as that number; and the settings not written as the template's."""
+    last = {(row, col): value for row, col, value in cells}  # a later write wins
+    touched_rows = {row for row, _ in last}
+    reference = book.reference_all
+    assert list(reference.names) == [r[0] for r in TEMPLATE_POINTS["Reference"]]
+    np.testing.assert_array_equal(reference.coords, [r[1:] for r in TEMPLATE_POINTS[
+        "Reference"]])
+    measured = dict(zip(book.measured_all.names, book.measured_all.coords))
+    for row, (name, *xyz) in enumerate(TEMPLATE_POINTS["Measured"], start=2):
+        if row not in touched_rows:
+            np.testing.assert_array_equal(measured[name], xyz)
+        elif (row, 1) not in last:  # the name stayed: the coordinates are the cells'
+            for col in (2, 3, 4):
+                value = last.get((row, col), xyz[col - 2])
+                if isinstance(value, (int, float)) and not isinstance(value, bool):
+                    # openpyxl stores a number with 16 significant digits ("%.16g"), so
+                    # a double that needs 17 comes back within one unit in the last place
+                    assert measured[name][col - 2] == pytest.approx(float(value), rel=1e-15,
+                                                                    abs=0.0)
+    # rows 10 to 12 are below the table (A1:F9), which does not grow: never read
+    assert len(book.measured_all) <= 8
+    template_settings = read_template_settings()
+    written = {row for row, _ in settings_cells}
+    for key, (value, row) in template_settings.items():
+        if row not in written:
+            assert book.settings[key] == value, key
+
+
+@functools.lru_cache(maxsize=1)
+def read_template_settings():
+    """Setting name -> (value as the untouched template reads, its Settings row)."""
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "job.xlsx"
+        save_workbook(build_template(example=True), path, force=True)
+        values = read_input(path).settings
+    found = {}
+    for name in TEMPLATE.defined_names:
+        sheet, coord = next(iter(TEMPLATE.defined_names[name].destinations))
+        key, coord = name.removeprefix("cf_"), coord.replace("$", "")
+        if sheet == "Settings" and coord.startswith("B") and key in values:
+            found[key] = (values[key], int(coord[1:]))
+    assert len(found) > 30  # every setting of the sheet, not none by a wrong lookup
+    return found
 
 
 # ---------------------------------------------------------------------- misread classes

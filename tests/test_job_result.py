@@ -10,7 +10,20 @@ from coordfit import engine
 from coordfit.excel_addin import jobs
 from coordfit.excel_addin.settings import validated
 
-FT = 0.3048
+FT = 0.3048  # the international foot, exactly; the US survey foot is 1200/3937 m
+US_FT = 1200.0 / 3937.0
+
+
+def umeyama(P, Q, with_scale=False):
+    """Least-squares Q ~ s R P + t by numpy's SVD (Umeyama 1991), written here
+    independently of the engine: (s, R, t)."""
+    pm, qm = P.mean(axis=0), Q.mean(axis=0)
+    pc, qc = P - pm, Q - qm
+    U, S, Vt = np.linalg.svd(pc.T @ qc)
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])  # no reflection
+    R = Vt.T @ D @ U.T
+    s = float(np.sum(S * np.diag(D)) / np.sum(pc ** 2)) if with_scale else 1.0
+    return s, R, qm - s * R @ pm
 
 
 def site(n=8, seed=3):
@@ -37,11 +50,27 @@ def test_units_check_points_and_notes_are_in_the_engine_result():
     # the check point's residual is that of the fitted transform applied to P7 in metres
     expected = reference.coords[7] - r.transform.apply(measured.coords[7] * FT)
     np.testing.assert_allclose(r.check.residuals[0], expected, rtol=0, atol=1e-9)
-    # P7 was fitted without: its residual is a few mm, as the noise of the other points
-    assert r.check.ds[0] < 0.02
+    # the same rigid fit solved here on P0..P6 converted with exactly 0.3048 m per foot.
+    # The points lie 200 m from their centroid, where the 2 ppm between the foot and the
+    # US survey foot is 0.4 mm: the usft reading moves P0 by 0.3 mm, P7's dS by 0.2 mm and
+    # the RMS by 0.05 mm, while 5e-9 m is rounding at these 4e6 m coordinates (ulp 1e-9 m)
+    def solved(foot):
+        _, R, t = umeyama(measured.coords[:7] * foot, reference.coords[:7])
+        moved = (measured.coords * foot) @ R.T + t
+        ds = np.linalg.norm(reference.coords - moved, axis=1)
+        return moved, ds, float(np.sqrt(np.sum(ds[:7] ** 2) / 7))
+    moved, ds, rms = solved(FT)
+    wrong_moved, wrong_ds, wrong_rms = solved(US_FT)
+    assert np.abs(wrong_moved[0] - moved[0]).max() > 2e-4  # what 5e-9 m tells apart
+    assert abs(wrong_ds[7] - ds[7]) > 1e-4 and abs(wrong_rms - rms) > 4e-5
+    # P7 was fitted without: its residual is about 1 mm, as the noise of the other points
+    assert r.check.ds[0] == pytest.approx(ds[7], abs=5e-9)
+    assert ds[7] == pytest.approx(0.0010829, abs=1e-7)
     # moved() takes feet, as the table gives them
-    np.testing.assert_allclose(r.moved(measured.coords[:1]), [reference.coords[0]], atol=0.02)
-    assert r.rms < 0.01
+    np.testing.assert_allclose(r.moved(measured.coords[:1]), moved[:1], rtol=0, atol=5e-9)
+    np.testing.assert_allclose(r.moved(measured.coords[:1]), [reference.coords[0]], atol=0.002)
+    assert r.rms == pytest.approx(rms, abs=5e-9)
+    assert rms == pytest.approx(0.00075128, abs=1e-8)
 
 
 def test_run_job_is_the_engine_call_and_patches_nothing():
@@ -72,5 +101,13 @@ def test_a_fit_without_units_keeps_its_coordinates():
     r = engine.fit(measured, reference, model="similarity")
     assert r.units is None
     assert not any(n.startswith("measured coordinates converted") for n in r.notes)
-    assert r.values["scale"] == pytest.approx(FT, rel=1e-4)  # feet against metres
-    assert any("0.3048" in w or "ft" in w for w in r.warnings)
+    # feet against metres: the Umeyama scale solved here; 0.3048 to the noise (1e-7 here,
+    # rel=1e-6), which the US survey foot's ratio 0.3048006 (2.1e-6 away) is not
+    s, _, _ = umeyama(measured.coords, reference.coords, with_scale=True)
+    assert r.values["scale"] == pytest.approx(s, rel=1e-12)
+    assert r.values["scale"] == pytest.approx(FT, rel=1e-6)
+    assert r.values["scale"] != pytest.approx(US_FT, rel=1e-6)
+    assert r.warnings == [
+        "the fitted scale 0.3048 is close to the ratio of ft to m: if the measured coordinates "
+        "are in ft and the reference in m, give each table its unit, so that a rigid fit is "
+        "possible and the scale shows only what the instrument or datum adds"]

@@ -29,6 +29,27 @@ MEASURED = table(EXAMPLES / "seed1_measured.csv")
 REFERENCE = table(EXAMPLES / "seed1_reference.csv")[:-2] + [["", "", "", ""]] * 3  # "" blanks
 
 
+def kabsch_rms(P, Q):
+    """RMS of dS of the least-squares rigid fit Q ~ R P + t (Kabsch/Umeyama by numpy's
+    SVD, written here independently of the engine): sqrt(sum dS^2 / n)."""
+    P, Q = np.asarray(P, float), np.asarray(Q, float)
+    pc, qc = P - P.mean(axis=0), Q - Q.mean(axis=0)
+    U, _, Vt = np.linalg.svd(pc.T @ qc)
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])  # no reflection
+    Rm = Vt.T @ D @ U.T
+    v = qc - pc @ Rm.T
+    return float(np.sqrt(np.sum(v ** 2) / len(P)))
+
+
+def opk_matrix(omega_deg, phi_deg, kappa_deg):
+    """R = Rx(omega) Ry(phi) Rz(kappa), the README's convention, written out."""
+    a, b, c = np.radians([omega_deg, phi_deg, kappa_deg])
+    rx = np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
+    ry = np.array([[np.cos(b), 0, np.sin(b)], [0, 1, 0], [-np.sin(b), 0, np.cos(b)]])
+    rz = np.array([[np.cos(c), -np.sin(c), 0], [np.sin(c), np.cos(c), 0], [0, 0, 1]])
+    return rx @ ry @ rz
+
+
 def call(func_name, *args):
     data = {"func_name": func_name, "args": [a if isinstance(a, list) else [[a]] for a in args],
             "version": xlwings.__version__, "runtime": "1.4", "client": "Office.js",
@@ -165,7 +186,18 @@ def test_use_column_gives_the_reports_numbers(tmp_path):
     rms = call("cf_rms", tables["Measured"], tables["Reference"], "rigid")[0][0]
     assert result.n_common == 7
     assert rms == pytest.approx(result.rms, rel=1e-12)
-    assert rms != pytest.approx(0.0880467, abs=1e-6)  # not the 8-point fit
+    # the fit over the seven points left with Use Y, solved here by numpy's SVD on the
+    # sheets' own cells: 0.0726758 (the 8-point fit's 0.0880467 is 21 % larger)
+    header = tables["Measured"][0]
+    xyz, use = [header.index(k) for k in ("X", "Y", "Z")], header.index("Use")
+    kept = [k for k in range(1, 9) if tables["Measured"][k][use] != "N"]
+    assert [tables["Measured"][k][0] for k in kept] == ["m1", "m2", "m4", "m5", "m6", "m7",
+                                                         "m8"]
+    P = [[tables["Measured"][k][c] for c in xyz] for k in kept]
+    Q = [[tables["Reference"][k][c] for c in xyz] for k in kept]
+    expected = kabsch_rms(P, Q)
+    assert expected == pytest.approx(0.0726758, abs=1e-7)
+    assert rms == pytest.approx(expected, rel=1e-9)  # closed forms, rounding apart
 
 
 def test_error_cells_and_argument_values_raise():
@@ -190,7 +222,22 @@ def test_parameter_tables_must_be_complete_and_booleans_are_read():
     params = call("cf_fit", MEASURED, REFERENCE, "rigid", "")
     forward = call("cf_transform_params", pts, params, "FALSE")
     assert forward == call("cf_transform_params", pts, params, False)
-    assert call("cf_transform_params", pts, params, "true") != forward
+    inverse = call("cf_transform_params", pts, params, "true")
+    assert inverse == call("cf_transform_params", pts, params, True)
+    assert forward[0] == inverse[0] == ["Name", "X", "Y", "Z"] and inverse[1][0] == "n1"
+    # independently of the engine: the table's rigid parameters, R = Rx(omega) Ry(phi)
+    # Rz(kappa) and t, give forward R x + t and inverse R^T (x - t) (scale 1); 1e-9 at
+    # coordinates of a few thousand: rounding only (a wrong sign of one angle moves the
+    # point by metres)
+    rows = {r[0]: r[1] for r in params[1:]}
+    Rm = opk_matrix(rows["omega_deg"], rows["phi_deg"], rows["kappa_deg"])
+    t = np.array([rows["tx"], rows["ty"], rows["tz"]])
+    x = np.array(pts[1][1:])
+    np.testing.assert_allclose(forward[1][1:], Rm @ x + t, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(inverse[1][1:], Rm.T @ (x - t), rtol=0, atol=1e-9)
+    # and the inverse's output, transformed forward again, is the input
+    again = call("cf_transform_params", inverse, params, False)
+    np.testing.assert_allclose(again[1][1:], x, rtol=0, atol=1e-9)
     assert raised("cf_transform_params", pts, params[:5], False) == (
         "coordfit error: params_table range: the parameter table has no valid model row: select "
         "the whole table CF_FIT returns (its spill range, e.g. A20#)")
