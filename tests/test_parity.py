@@ -6,6 +6,10 @@ Front ends: ``coordfit fit --json`` and its text, the report workbook's cells, e
 ranges (the whole tables) and its Settings table, the template's example formulas as
 typed, the live Run script on a recorded book, and the xlwings Lite script through
 xlwings' own script path.
+
+These compare the front ends with ``run_job``: consistency, not correctness. The numbers
+themselves are checked against independent references elsewhere (published tables, the
+dense textbook, 50-digit solutions, PROJ).
 """
 import asyncio
 import dataclasses

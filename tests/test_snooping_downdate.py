@@ -1,5 +1,9 @@
 """Data snooping by elimination (engine.downdate) gives the verdicts and statistics of the
-full refits, round by round, and re-linearises where the model needs it."""
+full refits, round by round, and re-linearises where the model needs it.
+
+These compare the engine with itself (the downdate with the refit): a consistency check of
+the fast path, not of correctness. The statistics themselves are checked against
+independent references in test_statistics.py and test_conditioning.py."""
 from __future__ import annotations
 
 import importlib
