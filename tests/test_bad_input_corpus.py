@@ -94,10 +94,10 @@ def whole_sheet_table() -> bytes:
     return edited_package(template(), edit)
 
 
-# the template's sheets store (formatted, empty) cells down to row 500, which the reader
-# counts as the sheet's used area; the eight points are rows 2 to 9
+# the template's sheets store (formatted, empty) cells down to row 500; the eight points
+# are rows 2 to 9, and the note names the last of them
 WHOLE_SHEET_NOTE = ("coordfit: note: job.xlsx, sheet Measured: table Measured reaches row "
-                    "1048576; read to the last filled row 500\n")
+                    "1048576; read to the last filled row 9\n")
 
 
 def setting(name, value):

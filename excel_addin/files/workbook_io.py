@@ -183,8 +183,11 @@ def _table_rows(ws, table, source: str, notes: list, uncached: set, merged_range
     used_col = max((len(r) for r in below_header), default=0)
     if max_row > used_row or max_col > used_col:
         if max_row > used_row + 1:
+            # the sheet's used area may end in formatted but empty rows
+            filled = next((k for k in range(len(below_header) - 1, -1, -1)
+                           if below_header[k]), 0)
             notes.append(f"{source}: table {table.displayName} reaches row {max_row}; read to "
-                         f"the last filled row {max(used_row, min_row)}")
+                         f"the last filled row {min_row + filled}")
         max_row, max_col = max(min(max_row, used_row), min_row), max(min(max_col, used_col),
                                                                      min_col)
     totals = int(table.totalsRowCount or 0)
