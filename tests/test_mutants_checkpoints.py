@@ -216,3 +216,17 @@ def test_notes_name_the_check_points_and_their_rms():
     assert cp.rms == pytest.approx(np.sqrt(13.0), rel=1e-15)
     assert cp.notes() == ["2 check point(s) left out of the fit (Use = N), in both tables: "
                           "A, B; RMS dS 3.60555"]
+
+
+def test_paired_check_points_are_float64_whatever_the_inputs_type():
+    """Integer lists and long-double arrays alike give float64 residuals and target
+    coordinates (a plane model's NaN needs a float array)."""
+    cp = paired_check_points([[1, 1, 1]], [[4, 5, 13]], ["m"], ["r"], dims=2)
+    assert cp.residuals.dtype == np.float64 and cp.target_coords.dtype == np.float64
+    assert cp.target_coords.tolist() == [[4.0, 5.0, 13.0]]
+    assert cp.ds.tolist() == [5.0]
+    long = np.array([[1.0, 2.0, 3.0]], dtype=np.longdouble)
+    for moved, target in ((long, np.zeros((1, 3))), (np.zeros((1, 3)), long)):
+        cp = paired_check_points(moved, target, ["m"], ["r"])
+        assert cp.residuals.dtype == np.float64
+        assert cp.target_coords.dtype == np.float64
