@@ -248,50 +248,64 @@ def changed_lines(diff: str) -> list[str]:
             if re.match(r"^[-+](?![-+]{2})", line)]
 
 
+def module_of(name: str) -> str:
+    """The module of a mutant's name (``coordfit.engine.stats.x_adjust__mutmut_3``)."""
+    return re.split(r"\.x[_ǁ]", name, maxsplit=1)[0]
+
+
 def write_report(statuses: dict[str, str]) -> tuple[int, int, int]:
-    """Write mutation/REPORT.md; returns (killed, equivalent, not killed)."""
+    """Write mutation/REPORT.md; returns (killed, equivalent, not killed).
+
+    Mutants a stopped run did not reach ("not checked") are counted apart: they are
+    neither killed nor survivors."""
     judged: dict[str, dict] = {}
     for part in sorted(EQUIVALENT.glob("*.toml")):
         judged.update(tomllib.loads(part.read_text(encoding="utf-8")).get("mutant", {}))
-    survivors = sorted(name for name, status in statuses.items() if status not in KILLED)
-    killed = sum(1 for status in statuses.values() if status in KILLED)
-    equiv_rows, open_rows = [], []
+    checked = {name: status for name, status in statuses.items() if status != "not checked"}
+    survivors = sorted(name for name, status in checked.items() if status not in KILLED)
     diffs = mutant_diffs(survivors)
+    equivalent, open_rows = {}, []
     for name in survivors:
         diff = changed_lines(diffs[name])
         entry = judged.get(name)
         if entry and entry.get("change") == [line.strip() for line in diff]:
-            equiv_rows.append((name, diff, entry["reason"]))
+            equivalent[name] = (diff, entry["reason"])
         else:
-            open_rows.append((name, diff, statuses[name]))
-    non_equivalent = len(statuses) - len(equiv_rows)
-    score = killed / non_equivalent if non_equivalent else 1.0
+            open_rows.append((name, diff, checked[name]))
+    killed = sum(1 for status in checked.values() if status in KILLED)
     lines = [
         "# Mutation testing report",
         "",
         "Written by `make mutants` (mutmut over the modules in `mutation/run_mutants.py`'s",
         "SCOPE, against the fast test suite). A survivor is either judged equivalent in",
         "`mutation/equivalent/*.toml`, with the reason, or listed below as not yet killed.",
+        "Mutants that the run did not reach are counted as not checked.",
         "",
-        f"- mutants: {len(statuses)}",
-        f"- killed: {killed}",
-        f"- equivalent (judged, with reasons): {len(equiv_rows)}",
-        f"- not killed: {len(open_rows)}",
-        f"- score: {killed} of {non_equivalent} non-equivalent mutants killed "
-        f"({100 * score:.1f} %)",
-        "",
-        "## Not killed",
-        "",
+        "| module | mutants | not checked | killed | equivalent | not killed | score |",
+        "|---|---|---|---|---|---|---|",
     ]
+    modules = sorted({module_of(name) for name in statuses})
+    for module in [*modules, "all"]:
+        names = [n for n in statuses if module in ("all", module_of(n))]
+        done = [n for n in names if n in checked]
+        k = sum(1 for n in done if checked[n] in KILLED)
+        e = sum(1 for n in done if n in equivalent)
+        left = len(done) - k - e
+        score = f"{100 * k / (k + left):.1f} %" if k + left else "-"
+        label = f"**{module}**" if module == "all" else f"`{module}`"
+        lines.append(f"| {label} | {len(names)} | {len(names) - len(done)} | {k} | {e} | "
+                     f"{left} | {score} |")
+    lines += ["", "The score counts killed mutants among the checked, non-equivalent ones.",
+              "", "## Not killed", ""]
     for name, diff, status in open_rows:
         lines += [f"### `{name}` ({status})", "", "```diff", *diff, "```", ""]
     if not open_rows:
         lines += ["None.", ""]
     lines += ["## Equivalent", ""]
-    for name, diff, reason in equiv_rows:
+    for name, (diff, reason) in equivalent.items():
         lines += [f"### `{name}`", "", reason, "", "```diff", *diff, "```", ""]
     REPORT.write_text("\n".join(lines), encoding="utf-8")
-    return killed, len(equiv_rows), len(open_rows)
+    return killed, len(equivalent), len(open_rows)
 
 
 def main(argv: list[str] | None = None) -> int:
