@@ -1,0 +1,348 @@
+"""Free matching end to end on small planted sets: the test knows which measured point is
+which reference point, computes the tolerance from the reference spacing and the number
+of samples from the RANSAC stopping rule N = ln(1 - p) / ln(1 - w^4) (at least 10), and
+checks the exact refusals."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from coordfit import engine
+from coordfit.engine.errors import MatchError
+from coordfit.engine.matching import find_pairs
+from coordfit.engine.matching.free import match_free
+from coordfit.engine.models import ModelSpec
+
+RIGID = ModelSpec.build("rigid")
+SIMILARITY = ModelSpec.build("similarity")
+
+
+def _rotation(axis, degrees):
+    """Rotation matrix about ``axis`` (Rodrigues' formula)."""
+    k = np.asarray(axis, float) / np.linalg.norm(axis)
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    a = np.radians(degrees)
+    return np.eye(3) + np.sin(a) * K + (1 - np.cos(a)) * K @ K
+
+
+def _spacing(points):
+    d = np.linalg.norm(points[:, None, :] - points[None, :, :], axis=2)
+    np.fill_diagonal(d, np.inf)
+    return float(np.median(d.min(axis=1)))
+
+
+def _samples(common, sampled, confidence=0.999):
+    """Samples drawn once the best hypothesis explains ``common`` of the ``sampled`` points:
+    enough for an all-common sample at the confidence, at least 10."""
+    w4 = (common / sampled) ** 4
+    if w4 >= 1:
+        return 10
+    return max(10, math.ceil(math.log(1 - confidence) / math.log(1 - w4)))
+
+
+def _case(n_ref, common, outliers, seed=4, scale=1.0, noise=0.0, outliers_ref=0):
+    """``n_ref`` reference points in a 100 m cube; the measured points: ``common`` of them
+    (a random choice) rotated, scaled and shifted, with noise, then ``outliers`` points of
+    no reference point. Returns the sets and the truth {measured index: reference index}."""
+    rng = np.random.default_rng(seed)
+    ref = rng.uniform(0, 100, (n_ref, 3))
+    order = rng.permutation(n_ref)[:common]
+    moved = scale * ref[order] @ _rotation([1, 2, 3], 40).T + [5.0, -3.0, 2.0]
+    meas = np.vstack([moved + rng.normal(0, noise, (common, 3)),
+                      rng.uniform(0, 100 * scale, (outliers, 3))])
+    source = engine.PointSet.from_array(meas, [f"m{k}" for k in range(len(meas))])
+    target = engine.PointSet.from_array(ref, [f"r{k}" for k in range(n_ref)])
+    return source, target, {k: int(j) for k, j in enumerate(order)}
+
+
+def _pairs(p):
+    return dict(zip(p.source_index.tolist(), p.target_index.tolist()))
+
+
+def _head(tol, samples, consensus):
+    return f"free matching: tolerance {tol:.6g}, {samples} samples, {consensus} consensus pairs"
+
+
+# ---------------------------------------------------------------------- matches
+def test_a_measured_subset_with_outliers_is_matched_from_the_measured_samples():
+    """14 measured points, 10 of them of the 16 reference points: the measured set is
+    sampled (w = 10/14: 23 samples), the tolerance is 5 % of the reference spacing."""
+    source, target, truth = _case(16, 10, 4)
+    p = match_free(source, target, RIGID)
+    assert _pairs(p) == truth
+    assert p.mode == "free" and p.how == ["free"] * 10
+    tol = 0.05 * _spacing(target.coords)
+    assert p.notes[0] == _head(tol, _samples(10, 14), 10) and _samples(10, 14) == 23
+    assert p.notes[1].startswith("free matching: threshold ")
+    assert sorted(p.unmatched_source) == sorted(f"m{k}" for k in range(10, 14))
+    assert len(p.unmatched_target) == 6
+
+
+def test_a_measured_set_larger_than_the_reference_is_matched_from_the_reference_samples():
+    """18 measured points, 10 of the 16 reference points: the reference set is sampled
+    (w = 10/16: 42 samples)."""
+    source, target, truth = _case(16, 10, 8)
+    p = find_pairs(source, target, "free", spec=RIGID)
+    assert _pairs(p) == truth
+    assert p.notes[0] == _head(0.05 * _spacing(target.coords), _samples(10, 16), 10)
+
+
+def test_sets_of_equal_size_sample_the_reference():
+    """8 and 8 points, 5 in common: 42 samples of the reference set, 5 pairs (5 is enough
+    where each set has more than 5 points)."""
+    source, target, truth = _case(8, 5, 3)
+    p = match_free(source, target, RIGID)
+    assert _pairs(p) == truth
+    assert p.notes[0] == _head(0.05 * _spacing(target.coords), _samples(5, 8), 5)
+
+
+@pytest.mark.parametrize("confidence", [0.99, 0.9, 0.9999])
+def test_the_confidence_sets_the_number_of_samples(confidence):
+    source, target, truth = _case(16, 10, 4)
+    p = match_free(source, target, RIGID, confidence=confidence)
+    assert _pairs(p) == truth
+    assert p.notes[0] == _head(0.05 * _spacing(target.coords), _samples(10, 14, confidence),
+                               10)
+
+
+def test_the_sample_budget_caps_the_samples():
+    source, target, truth = _case(16, 10, 4)
+    p = match_free(source, target, RIGID, max_samples=5)
+    assert _pairs(p) == truth
+    assert p.notes[0] == _head(0.05 * _spacing(target.coords), 5, 10)
+
+
+def test_a_given_tolerance_is_the_tolerance():
+    source, target, truth = _case(16, 10, 4, noise=0.05)
+    p = match_free(source, target, RIGID, tolerance=0.4)
+    assert _pairs(p) == truth
+    assert p.notes[0] == _head(0.4, 23, 10)
+
+
+@pytest.mark.parametrize("n_ref, common, outliers", [(10, 4, 0), (4, 4, 6), (4, 4, 0)])
+def test_four_points_in_common_suffice_when_a_set_has_only_four(n_ref, common, outliers):
+    source, target, truth = _case(n_ref, common, outliers, seed=6)
+    p = match_free(source, target, RIGID)
+    assert _pairs(p) == truth
+
+
+def test_same_seed_same_result():
+    source, target, truth = _case(16, 10, 4, noise=0.01)
+    a = match_free(source, target, RIGID, seed=3)
+    b = find_pairs(source, target, "free", spec=RIGID, seed=3)
+    assert _pairs(a) == _pairs(b) == truth and a.notes == b.notes
+
+
+@pytest.mark.parametrize("scale", [2.5, 0.25])
+def test_a_similarity_is_matched_whatever_the_scale(scale):
+    """All 16 reference points measured at scale 2.5 (or 0.25): the spacing ratio gives
+    the scale, a hypothesis explains every point at once (10 samples)."""
+    source, target, truth = _case(16, 16, 0, scale=scale)
+    p = match_free(source, target, SIMILARITY)
+    assert _pairs(p) == truth
+    assert p.notes[0] == _head(0.05 * _spacing(target.coords), 10, 16)
+    result = engine.fit(source, target, model="similarity", pairing=p)
+    assert result.transform.scale == pytest.approx(1 / scale, rel=1e-9)
+
+
+@pytest.mark.parametrize("scale, noise", [(10.0, 0.2), (0.1, 0.002)])
+def test_the_tolerance_of_the_measured_samples_is_in_measured_units(scale, noise):
+    """The measured points at 10 times (a tenth of) the reference scale, with noise of 2 %
+    of the tolerance in measured units: matched, the measured set sampled."""
+    source, target, truth = _case(16, 10, 4, scale=scale, noise=noise, seed=7)
+    p = match_free(source, target, SIMILARITY)
+    assert _pairs(p) == truth
+
+
+def test_a_held_scale_is_searched_at_its_ratio():
+    source, target, truth = _case(16, 10, 4, scale=2.0, noise=0.01)
+    p = match_free(source, target, ModelSpec.build("similarity", fixed_scale=0.5))
+    assert _pairs(p) == truth
+    with pytest.raises(MatchError):
+        match_free(source, target, ModelSpec.build("similarity", fixed_scale=0.45),
+                   confidence=0.9)
+
+
+def test_helmert2d_matches_in_the_plane_whatever_the_heights():
+    rng = np.random.default_rng(8)
+    xy = rng.uniform(0, 100, (16, 2))
+    order = rng.permutation(16)[:12]
+    c, s = math.cos(0.7), math.sin(0.7)
+    moved = 1.2 * xy[order] @ np.array([[c, -s], [s, c]]).T + [30.0, -10.0]
+    meas = np.column_stack([moved, rng.uniform(-300, 300, 12)])
+    ref = np.column_stack([xy, rng.uniform(0, 5, 16)])
+    p = match_free(engine.PointSet.from_array(meas), engine.PointSet.from_array(ref),
+                   ModelSpec.build("helmert2d"))
+    assert _pairs(p) == {k: int(j) for k, j in enumerate(order)}
+
+
+def test_the_points_pair_whatever_the_order_of_the_sets():
+    """Reversed roles: the measured set is the reference and the other way round."""
+    source, target, truth = _case(16, 10, 4, noise=0.01)
+    p = match_free(target, source, RIGID)
+    assert _pairs(p) == {j: k for k, j in truth.items()}
+
+
+# ---------------------------------------------------------------------- refusals
+def test_an_affine_model_is_refused():
+    source, target, _ = _case(16, 10, 4)
+    with pytest.raises(MatchError) as err:
+        match_free(source, target, ModelSpec.build("affine"))
+    assert str(err.value) == ("free matching relies on distances, which an affine transform "
+                              "does not keep: give known pairs and use distance matching")
+    assert err.value.hint == (("known", None), ("matching", "distance"))
+
+
+@pytest.mark.parametrize("n, m", [(3, 12), (12, 3), (3, 3)])
+def test_fewer_than_four_points_in_a_set_are_refused(n, m):
+    rng = np.random.default_rng(1)
+    with pytest.raises(MatchError) as err:
+        match_free(engine.PointSet.from_array(rng.uniform(0, 9, (n, 3))),
+                   engine.PointSet.from_array(rng.uniform(0, 9, (m, 3))), RIGID)
+    assert str(err.value) == (f"free matching needs at least 4 points in each set (measured "
+                              f"{n}, reference {m}): give known pairs instead")
+
+
+def test_a_reference_of_doubled_points_is_refused():
+    source, target, _ = _case(16, 10, 4)
+    doubled = engine.PointSet.from_array(np.vstack([target.coords, target.coords]))
+    with pytest.raises(MatchError) as err:
+        match_free(source, doubled, RIGID)
+    assert str(err.value) == ("the reference set has points at identical coordinates: remove "
+                              "the duplicates before free matching")
+
+
+def test_no_agreeing_quadruple_is_refused_after_the_samples_for_a_quarter_overlap():
+    """Noise of 1 cm and a tolerance of 1 micrometre: no 4 distances agree; sampling stops
+    after ln(0.1) / ln(1 - 0.25^4) = 589 samples at 90 % confidence."""
+    source, target, _ = _case(16, 10, 4, noise=0.01)
+    with pytest.raises(MatchError) as err:
+        match_free(source, target, RIGID, tolerance=1e-6, confidence=0.9)
+    assert _samples(0.25, 1, 0.9) == 589
+    assert str(err.value) == (
+        "free matching found no 4 measured points whose distances agree with 4 reference "
+        "points within 1e-06 (after 589 samples): check that the sets overlap and use the "
+        "same units, or raise the matching tolerance")
+    assert err.value.hint == (("tolerance", None),)
+
+
+def test_four_points_agreeing_by_chance_are_refused():
+    """Five points each, four of them common: a sample's own four points agree, no fifth
+    does (at least 5 needed when both sets have 5); the stopping rule for w = 4/5 ends the
+    sampling."""
+    source, target, _ = _case(5, 4, 1, seed=0)
+    with pytest.raises(MatchError) as err:
+        match_free(source, target, RIGID, confidence=0.9)
+    tol = 0.05 * _spacing(target.coords)
+    assert _samples(4, 5, 0.9) == 10
+    assert str(err.value) == (
+        f"free matching found only chance agreements (no transformation brings more than 4 "
+        f"measured points within {tol:.4g} of reference points, after 10 samples, enough to "
+        "find sets sharing 25% of their points): check that the sets overlap, are not mirror "
+        "images, and use the same units, or raise the matching tolerance; with less overlap "
+        "give known pairs")
+    assert err.value.hint == (("tolerance", None),)
+
+
+def _half_turn(extra=False):
+    """18 points symmetric under a half turn about a vertical axis (``extra``: and one
+    more point, which only the identity keeps)."""
+    rng = np.random.default_rng(15)
+    half = rng.uniform(-40, 40, (9, 3)) + [0.0, 0.0, 20.0]
+    pts = np.vstack([half, half * [-1, -1, 1]])
+    if extra:
+        pts = np.vstack([pts, [[45.0, -6.0, 62.0]]])
+    return pts
+
+
+@pytest.mark.parametrize("extra, explained", [(False, "18"), (True, "18 to 19")])
+def test_a_symmetric_layout_is_ambiguous(extra, explained):
+    ref = _half_turn(extra)
+    n = len(ref)
+    perm = np.random.default_rng(2).permutation(n)
+    meas = ref[perm] @ _rotation([1, 1, 0], 30).T + [3.0, 4.0, 5.0]
+    with pytest.raises(MatchError) as err:
+        match_free(engine.PointSet.from_array(meas), engine.PointSet.from_array(ref), RIGID)
+    assert str(err.value) == (
+        f"the layout is ambiguous: 2 different transformations each explain {explained} of "
+        f"the {n} measured points (a symmetric or regular layout): give at least 3 known "
+        "pairs (same names, or known pairs MEASURED=REFERENCE) and use distance matching")
+    assert err.value.hint == (("known", None), ("matching", "distance"))
+    assert len(err.value.candidates) == 2
+    for T in err.value.candidates:  # each maps the measured points onto the reference
+        moved = T(meas[: 18 if not extra else n])
+        d = np.linalg.norm(moved[:, None, :] - ref[None, :, :], axis=2).min(axis=1)
+        assert np.sort(d)[:18].max() < 1e-6
+
+
+def test_a_mirrored_plane_is_refused_as_a_mirror():
+    rng = np.random.default_rng(3)
+    P = np.column_stack([rng.uniform(0, 100, (20, 2)), np.zeros(20)])
+    with pytest.raises(MatchError) as err:
+        match_free(engine.PointSet.from_array(P), engine.PointSet.from_array(P * [1, -1, 1]),
+                   ModelSpec.build("helmert2d"))
+    assert str(err.value) == (
+        "free matching found measured points whose distances agree with reference points, but "
+        "no helmert2d transformation holds them together (0 pairs): the sets may be mirror "
+        "images of each other (swap two axes of one set), or they do not overlap; give known "
+        "pairs instead")
+    assert err.value.hint == (("known", None), ("matching", "distance"))
+
+
+@pytest.mark.parametrize("factor, refused", [(2.4, False), (2.6, True), (1 / 2.6, True),
+                                             (1 / 2.4, False), (1000.0, True)])
+def test_a_held_scale_far_from_the_spacing_ratio_is_refused(factor, refused):
+    """Measured coordinates ``factor`` times the reference ones under the rigid model:
+    refused before sampling beyond a factor 2.5 of the spacings either way."""
+    rng = np.random.default_rng(9)
+    ref = rng.uniform(0, 10, (12, 3))
+    source = engine.PointSet.from_array(ref * factor)
+    target = engine.PointSet.from_array(ref)
+    ratio = _spacing(ref * factor) / _spacing(ref)
+    expected = (f"the measured points are spaced {ratio:.4g} times as far apart as the "
+                "reference points, but the rigid model holds the scale at 1, which makes that "
+                "1: give each table its unit, or let the similarity model estimate the scale")
+    try:
+        match_free(source, target, RIGID, confidence=0.9)
+        message = None
+    except MatchError as err:
+        message = str(err)
+    assert (message == expected) is refused
+
+
+def test_a_fixed_scale_far_from_the_spacing_ratio_is_refused():
+    source, target, _ = _case(16, 16, 0, scale=2.0)
+    spec = ModelSpec.build("similarity", fixed_scale=2.0)  # maps measured to reference
+    with pytest.raises(MatchError) as err:
+        match_free(source, target, spec)
+    assert str(err.value) == (
+        "the measured points are spaced 2 times as far apart as the reference points, but the "
+        "similarity model holds the scale at 2, which makes that 0.5: give each table its "
+        "unit, or check the fixed scale")
+    assert err.value.hint == (("fixed_scale", None),)
+
+
+def test_small_coordinates_in_another_unit_are_refused():
+    """Spacings below 1 unit are checked too."""
+    rng = np.random.default_rng(10)
+    ref = rng.uniform(0, 0.05, (12, 3))
+    with pytest.raises(MatchError, match="times as far apart as the reference points"):
+        match_free(engine.PointSet.from_array(ref * 10.0), engine.PointSet.from_array(ref),
+                   RIGID)
+
+
+@pytest.mark.xfail(strict=True, reason="free.py:186-187 match_free: a measured set whose "
+                   "median nearest-neighbour spacing is 0 (every point repeated) makes the "
+                   "scale range of a similarity 0..0, and 1.0 / s_hi divides by zero; the "
+                   "rigid model handles the same set")
+def test_a_similarity_on_a_measured_set_of_doubled_points_is_answered():
+    source, target, truth = _case(30, 10, 0)
+    doubled = engine.PointSet.from_array(np.vstack([source.coords, source.coords]))
+    assert len(match_free(doubled, target, RIGID)) == 10
+    try:
+        p = match_free(doubled, target, SIMILARITY)
+    except MatchError:
+        return
+    assert {k % 10: j for k, j in _pairs(p).items()} == truth
