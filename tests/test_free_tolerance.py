@@ -91,3 +91,33 @@ def test_a_quadruple_is_a_hypothesis_within_twice_the_tolerance(ratio, accepted)
         np.testing.assert_allclose(found[0].rotation, R, atol=1e-12)
         np.testing.assert_allclose(found[0].translation, t, atol=1e-9)
         assert found[0].scale == 1.0
+
+
+@pytest.mark.parametrize("dims", [2, 3])
+def test_the_noise_floor_is_five_sigma_in_the_plane_and_in_space(dims):
+    """The floor is 5 sigma, sigma from the median residual length through the median
+    of the chi distribution of ``dims`` degrees of freedom (scipy's), corrected for the
+    parameters absorbed; on 200,000 simulated residual vectors it recovers the noise."""
+    from scipy import stats
+
+    from coordfit.engine.matching.distance import noise_floor
+
+    ds = np.array([0.3, 0.5, 0.8, 1.1, 2.0, 0.2, 0.9])
+    n_params = 4
+    median_chi = stats.chi(dims).median()
+    expected = 5.0 * np.median(ds) / median_chi * np.sqrt(7 * dims / (7 * dims - n_params))
+    assert noise_floor(ds, n_params, dims) == pytest.approx(expected, rel=1e-12)
+    sigma = 0.004
+    lengths = np.linalg.norm(np.random.default_rng(8).normal(0, sigma, (200_000, dims)), axis=1)
+    assert noise_floor(lengths, 0, dims) == pytest.approx(5 * sigma, rel=0.01)
+
+
+def test_the_samples_needed_for_a_tiny_inlier_share_are_finite():
+    """Where 1 - w^4 rounds to 1 the count is still ln(1 - c) / ln(1 - w^4)."""
+    from coordfit.engine.matching.free import _samples_needed
+
+    for share in (0.0, 1e-6, 1e-3):
+        w4 = max(share, 1e-9) ** 4
+        assert _samples_needed(share, 0.99) == pytest.approx(np.log(0.01) / -w4, rel=1e-9)
+    assert _samples_needed(0.5, 0.99) == int(np.ceil(np.log(0.01) / np.log(1 - 0.5 ** 4)))
+    assert _samples_needed(1.0, 0.99) == 1

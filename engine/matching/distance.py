@@ -39,8 +39,9 @@ from ..transform import Transform
 from .by_name import match_by_name
 from .pairing import Pairing
 
-# Median of the length of a 3D vector of N(0, sigma^2) components, in sigmas.
-_MEDIAN_CHI3 = 1.5382
+# Median of the length of a 2D or 3D vector of N(0, sigma^2) components, in sigmas: the
+# median of the chi distribution, sqrt(2 ln 2) in 2D
+_MEDIAN_CHI = {2: 1.1774100225154747, 3: 1.5381722544550522}
 TOLERANCE_SHARE = 0.05   # default matching tolerance: this share of the reference spacing
 NEAR_MISSES_LISTED = 10
 
@@ -73,7 +74,7 @@ def noise_floor(ds: np.ndarray, n_params: int, dims: int = 3) -> float:
     dof = n * dims - n_params
     if n == 0 or dof <= 0:
         return 0.0
-    sigma = float(np.median(ds)) / _MEDIAN_CHI3 * np.sqrt(n * dims / dof)
+    sigma = float(np.median(ds)) / _MEDIAN_CHI[dims] * np.sqrt(n * dims / dof)
     return 5.0 * sigma
 
 

@@ -496,7 +496,8 @@ def _samples_needed(inlier_share: float, confidence: float) -> int:
     w4 = min(max(inlier_share, 1e-9), 1.0) ** 4
     if w4 >= 1.0:
         return 1
-    return int(math.ceil(math.log(1 - confidence) / math.log(1 - w4)))
+    # log1p: for a tiny share, 1 - w4 rounds to 1 and its log to 0
+    return int(math.ceil(math.log1p(-confidence) / math.log1p(-w4)))
 
 
 # ---------------------------------------------------------------------- solutions
@@ -515,7 +516,7 @@ def _consensus(transform, S, T, tol, spec: ModelSpec, rounds: int = 10) -> Pairi
         previous = len(s_idx)
         transform = quick_fit(S[s_idx], T[t_idx], spec)
         d = np.linalg.norm(T[t_idx] - transform(S[s_idx]), axis=1)
-        keep = d <= max(noise_floor(d, spec.n_free), 1e-12 * max(1.0, np.abs(T).max()))
+        keep = d <= max(noise_floor(d, spec.n_free, spec.dims), 1e-12 * max(1.0, np.abs(T).max()))
         if keep.sum() >= 4:
             s_idx, t_idx = s_idx[keep], t_idx[keep]
             transform = quick_fit(S[s_idx], T[t_idx], spec)
@@ -550,7 +551,7 @@ def _distinct_solutions(hypotheses, S, T, tol, spec: ModelSpec, best: int):
     if not clusters:
         return [(best, strong[0][1])]
     leader = max(clusters, key=lambda c: (c[0], -c[1]))
-    level = max(noise_floor(leader[4], spec.n_free), 1e-12 * max(1.0, np.abs(T).max()))
+    level = max(noise_floor(leader[4], spec.n_free, spec.dims), 1e-12 * max(1.0, np.abs(T).max()))
     counted = [(len(nearest_pairs(c[2](S), T, level)[0]), c[2]) for c in clusters]
     top = max(count for count, _ in counted)
     chosen = [(count, t) for count, t in counted if count >= AMBIGUOUS_SHARE * top]
