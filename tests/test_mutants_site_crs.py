@@ -1,0 +1,173 @@
+"""The site calibration's CRS checks (coordfit.engine.site.crs): the geoid grid's refusals
+(GTX files written here byte by byte), its SHA-256 against hashlib, the ranges that tell
+latitude and longitude from grid points, and the swap of latitude and longitude with
+their sigmas and covariances."""
+import hashlib
+import os
+import struct
+import threading
+
+import numpy as np
+import pytest
+
+from coordfit.engine.errors import InputError
+from coordfit.engine.points import PointSet
+from coordfit.engine.site.crs import (
+    check_geographic_range,
+    check_grid_points,
+    geoid_grid,
+    grid_sha256,
+    lat_lon_swapped,
+    measured_crs,
+    projection_of,
+)
+
+FIX = "give a geoid grid PROJ reads (GTX or GeoTIFF)"
+PROJ_REFUSES = "PROJ cannot read it as a geoid grid; give a GTX or GeoTIFF grid file"
+
+
+def gtx(path, rows, cols, values):
+    """A GTX grid: the header (origin 49 N 7 E, 0.5 degree steps, rows, columns; big
+    endian) and ``values`` 4-byte heights of 47.5 m."""
+    with open(path, "wb") as f:
+        f.write(struct.pack(">4d2i", 49.0, 7.0, 0.5, 0.5, rows, cols))
+        f.write(np.full(values, 47.5, dtype=">f4").tobytes())
+    return str(path)
+
+
+def refusal(call, *args):
+    with pytest.raises(InputError) as info:
+        call(*args)
+    return info.value
+
+
+# ---------------------------------------------------------------------- geoid_grid
+def test_a_whole_gtx_grid_is_taken(tmp_path):
+    path = gtx(tmp_path / "g.gtx", 2, 3, 6)
+    assert os.path.getsize(path) == 40 + 4 * 6
+    assert geoid_grid(path) == path
+
+
+@pytest.mark.parametrize("rows, cols, values", [(1, 2, 1), (2, 1, 1), (2, 3, 5)])
+def test_a_gtx_grid_cut_short_is_refused_with_its_sizes(tmp_path, rows, cols, values):
+    """Even a grid of one row or one column: the header's rows x columns, the bytes they
+    need (40 + 4 each) and the bytes the file has."""
+    path = gtx(tmp_path / "g.gtx", rows, cols, values)
+    want, size = 40 + 4 * rows * cols, 40 + 4 * values
+    err = refusal(geoid_grid, path)
+    assert str(err) == (f"setting geoid is {path!r}: the GTX grid is damaged or cut short (its "
+                        f"header gives {rows} x {cols} values ({want} bytes), the file has "
+                        f"{size} bytes); give the whole grid file")
+    assert err.hint == (("geoid", None),)
+
+
+@pytest.mark.parametrize("rows, cols", [(-1, 3), (0, 3), (3, 0), (3, -1)])
+def test_a_gtx_header_of_no_rows_or_columns_is_left_to_proj(tmp_path, rows, cols):
+    """A header of zero or negative rows or columns (a signed count) holds no grid: PROJ's
+    refusal says so, not the size check, however many values follow."""
+    path = gtx(tmp_path / "g.gtx", rows, cols, 3)
+    assert str(refusal(geoid_grid, path)) == f"setting geoid is {path!r}: {PROJ_REFUSES}"
+
+
+def test_a_device_is_not_a_grid_file():
+    err = refusal(geoid_grid, os.devnull)
+    assert str(err) == (f"setting geoid is {os.devnull!r}: this is not a regular file (a device "
+                        f"or pipe); {FIX}")
+    assert err.hint == (("geoid", None),)
+
+
+def test_a_path_with_a_double_quote_cannot_go_into_a_proj_string(tmp_path):
+    path = gtx(tmp_path / 'my "best" grid.gtx', 2, 3, 6)
+    err = refusal(geoid_grid, path)
+    assert str(err) == (f"setting geoid is {path!r}: PROJ strings cannot hold a path with a "
+                        "double quote; rename the file or its folder")
+    assert err.hint == (("geoid", None),)
+
+
+# ---------------------------------------------------------------------- grid_sha256
+def test_the_grid_digest_is_the_sha256_of_the_whole_file(tmp_path):
+    """A file larger than one 1 MiB block; the digest is computed within 10 s (a read loop
+    that never meets the end of the file does not return)."""
+    data = bytes(range(256)) * 5000 + b"tail"
+    path = tmp_path / "g.gtx"
+    path.write_bytes(data)
+    got = []
+    worker = threading.Thread(target=lambda: got.append(grid_sha256(str(path))), daemon=True)
+    worker.start()
+    worker.join(10.0)
+    assert not worker.is_alive(), "grid_sha256 did not return"
+    assert got == [hashlib.sha256(data).hexdigest()]
+
+
+# ---------------------------------------------------------------------- check_grid_points
+def off_site(ps):
+    return True
+
+
+LOOKS = ("the points look like latitude and longitude (every x and y lies within latitude "
+         "and longitude's range), but the inverse of a site calibration takes grid easting, "
+         "northing and elevation: give grid points (title the columns E, N, H if these are "
+         "grid coordinates), or apply the calibration forward")
+
+
+@pytest.mark.parametrize("xyz", [[50.0, 200.0, 1000.0], [90.0, 360.0, 0.0],
+                                 [-90.0, -360.0, 5.0]])
+def test_grid_points_within_degree_range_that_land_off_site_are_refused(xyz):
+    """|x| <= 90 and |y| <= 360 (the bounds included), whatever the height."""
+    ps = PointSet.from_array([xyz], label="g.csv")
+    err = refusal(check_grid_points, ps, off_site)
+    assert str(err) == "g.csv: " + LOOKS
+
+
+@pytest.mark.parametrize("xyz", [[90.5, 10.0, 0.0], [10.0, 360.5, 0.0], [500.0, 100.0, 0.0]])
+def test_grid_points_beyond_degree_range_are_taken(xyz):
+    """Beyond 90 in x, or 360 in y, the points are no latitude and longitude."""
+    check_grid_points(PointSet.from_array([xyz]), off_site)
+
+
+# ---------------------------------------------------------------------- check_geographic_range
+@pytest.mark.parametrize("lat_col, order, column", [(0, "latitude, longitude", "x"),
+                                                    (1, "longitude, latitude", "y")])
+def test_a_latitude_out_of_range_names_the_order_row_and_column(lat_col, order, column):
+    coords = np.array([[50.0, 8.0, 1.0], [95.0, 8.0, 1.0]])[:, [lat_col, 1 - lat_col, 2]]
+    ps = PointSet(names=("a", "b"), coords=coords, label="p.csv", rows=(3, 9))
+    err = refusal(check_geographic_range, ps, lat_col, lat_col == 0)
+    assert str(err) == (f"p.csv, row 9, column {column}: latitude 95 is outside -90..90, but "
+                        f"the calibration takes {order}, height (degrees, metres): these are "
+                        "not its GNSS points (grid points go through the inverse)")
+    assert (err.row, err.column) == (9, column)
+
+
+# ---------------------------------------------------------------------- lat_lon_swapped
+def test_swapping_latitude_and_longitude_swaps_their_sigmas_and_covariances():
+    """x and y change places in the coordinates, the per-axis weights and each 3x3
+    covariance (P C P^T with the permutation P); names, label, rows, from_sigmas kept."""
+    cov = np.array([[[4.0, 0.5, 0.1], [0.5, 9.0, 0.2], [0.1, 0.2, 16.0]],
+                    [[1.0, -0.3, 0.0], [-0.3, 2.0, 0.4], [0.0, 0.4, 3.0]]]) * 1e-6
+    ps = PointSet(names=("a", "b"), coords=[[50.0, 8.0, 1.0], [51.0, 9.0, 2.0]],
+                  weights=1.0 / np.einsum("kii->ki", cov), label="p.csv", rows=(2, 5),
+                  from_sigmas=True, covariance=cov)
+    out = lat_lon_swapped(ps)
+    P = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    assert out.coords.tolist() == [[8.0, 50.0, 1.0], [9.0, 51.0, 2.0]]
+    np.testing.assert_array_equal(out.weights, 1.0 / (np.array([[9.0, 4.0, 16.0],
+                                                                [2.0, 1.0, 3.0]]) * 1e-6))
+    np.testing.assert_array_equal(out.covariance, P @ cov @ P.T)
+    assert (out.names, out.label, out.rows, out.from_sigmas) == (("a", "b"), "p.csv", (2, 5),
+                                                                 True)
+
+
+def test_swapping_keeps_one_weight_per_point():
+    ps = PointSet(names=("a", "b"), coords=[[50.0, 8.0, 1.0], [51.0, 9.0, 2.0]],
+                  weights=[4.0, 9.0])
+    out = lat_lon_swapped(ps)
+    assert out.weights.tolist() == [4.0, 9.0] and out.covariance is None
+    assert out.coords.tolist() == [[8.0, 50.0, 1.0], [9.0, 51.0, 2.0]]
+
+
+# ---------------------------------------------------------------------- projection_of
+def test_a_local_projection_at_minus_zero_writes_plain_zeros():
+    """A centre of -0.0 (latitude and longitude) is written 0.0 in the PROJ step."""
+    p = projection_of("local", measured_crs("EPSG:4937"), centre=(-0.0, -0.0))
+    assert p.steps == ("+proj=tmerc +lat_0=0.0 +lon_0=0.0 +k=1 +x_0=0 +y_0=0 +a=6378137.0 "
+                       "+rf=298.257222101",)
