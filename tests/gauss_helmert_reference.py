@@ -174,6 +174,12 @@ def errors_in_variables_similarity(P, Q, cov_source, cov_target, start, *, metho
     out = least_squares(fun, x0, jac=jac, method=method, x_scale="jac",
                         xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=10_000)
     x, polish = _gauss_newton_polish(fun, jac, out.x)
+    # a reference that did not converge proves nothing: a further Gauss-Newton step from
+    # x must be nothing (parameters in radians, metres and scale)
+    step = np.linalg.lstsq(jac(x), -fun(x), rcond=None)[0]
+    if not out.success or np.abs(step).max() > 1e-10 * max(1.0, np.abs(x).max()):
+        raise RuntimeError(f"the errors-in-variables reference did not converge "
+                           f"(status {out.status}, next step {np.abs(step).max():.3g})")
     t, R, dR, s, X = unpack(x)
     vs, vt = corrections(x)
     r = fun(x)

@@ -21,14 +21,28 @@ def small_case(seed=11, n=6, sigma=0.002):
 
 
 def textbook(P, Q, w, x0, sigma0_apriori):
-    """Gauss-Markov statistics at ``x0`` = (tx, ty, tz, rx, ry, rz [arcsec], ds [ppm])."""
+    """Gauss-Markov statistics at the weighted least-squares optimum of (tx, ty, tz, rx,
+    ry, rz [arcsec], ds [ppm]), found here by Gauss-Newton from ``x0`` (the optimum is
+    the test's own: ``x`` in the result)."""
     def model(x):
         R = helmert_to_matrix(*x[3:6])
         return ((1 + x[6] * 1e-6) * P @ R.T + x[:3]).ravel()
-    v = Q.ravel() - model(x0)
+
     steps = np.array([1e-3, 1e-3, 1e-3, 1.0, 1.0, 1.0, 1.0])
-    J = np.column_stack([(model(x0 + e) - model(x0 - e)) / (2 * e.sum())
-                         for e in np.diag(steps)])
+
+    def jacobian(x):
+        return np.column_stack([(model(x + e) - model(x - e)) / (2 * e.sum())
+                                for e in np.diag(steps)])
+    root = np.sqrt(np.repeat(w, 3))
+    x0 = np.array(x0, dtype=float)
+    for _ in range(20):
+        dx = np.linalg.lstsq(root[:, None] * jacobian(x0), root * (Q.ravel() - model(x0)),
+                             rcond=None)[0]
+        x0 = x0 + dx
+        if np.max(np.abs(dx) / steps) < 1e-12:
+            break
+    v = Q.ravel() - model(x0)
+    J = jacobian(x0)
     Pm = np.diag(np.repeat(w, 3))
     Qxx = np.linalg.inv(J.T @ Pm @ J)
     Qvv = np.linalg.inv(Pm) - J @ Qxx @ J.T
@@ -38,7 +52,8 @@ def textbook(P, Q, w, x0, sigma0_apriori):
     wtest = v / (sigma0_apriori * np.sqrt(np.diag(Qvv)))
     point = np.array([v[3 * k:3 * k + 3] @ np.linalg.inv(Qvv[3 * k:3 * k + 3, 3 * k:3 * k + 3])
                       @ v[3 * k:3 * k + 3] for k in range(len(P))]) / (3 * sigma0_apriori ** 2)
-    return {"dof": dof, "vtpv": vtpv, "r": r, "w": wtest, "point": point, "J": J, "v": v}
+    return {"dof": dof, "vtpv": vtpv, "r": r, "w": wtest, "point": point, "J": J, "v": v,
+            "x": x0}
 
 
 def test_w_tests_global_test_and_redundancy_match_the_textbook():
@@ -49,7 +64,8 @@ def test_w_tests_global_test_and_redundancy_match_the_textbook():
     h = result.transform.helmert("position_vector")
     x0 = np.array([h["tx"], h["ty"], h["tz"], h["rx_arcsec"], h["ry_arcsec"], h["rz_arcsec"],
                    h["ds_ppm"]])
-    ref = textbook(P, Q, 1 / sig ** 2, x0, 1.0)
+    ref = textbook(P, Q, 1 / sig ** 2, np.zeros(7), 1.0)
+    np.testing.assert_allclose(ref["x"], x0, rtol=0, atol=1e-7)  # the same optimum
     assert result.sigma0_apriori == 1.0
     assert result.dof == ref["dof"] == 11
     np.testing.assert_allclose(result.redundancy.ravel(), ref["r"], atol=1e-6)
@@ -105,6 +121,9 @@ def test_without_sigmas_pope_tau_test():
                    h["ds_ppm"]])
     ones = np.ones(len(P))
     r = 3 * len(P) - 7  # counted here: 24 coordinates, 7 unknowns
+    # the engine's estimate is the test's own least-squares optimum
+    np.testing.assert_allclose(textbook(P, Q, ones, np.zeros(7), 1.0)["x"], x0, rtol=0,
+                               atol=1e-7)
     s0 = np.sqrt(textbook(P, Q, ones, x0, 1.0)["vtpv"] / r)
     tau = textbook(P, Q, ones, x0, s0)["w"]  # v_i / (s0 sqrt(Qvv_ii))
     assert result.dof == r == 17
