@@ -184,7 +184,10 @@ def outlier_reasons(result: FitResult) -> list:
     shown = []
     for k in map(int, np.flatnonzero(flags)):
         name = result.target_names[k]
-        if vertical is not None and vertical.outliers[k] and not _flagged_in_plane(result, k):
+        if result.outlier_threshold is not None:  # flagged by the threshold, not a test
+            test = _test_text(result.standardized, np.full(len(flags), result.outlier_threshold),
+                              k, "largest standardized residual")
+        elif vertical is not None and vertical.outliers[k] and not _flagged_in_plane(result, k):
             test = _test_text(vertical.point_statistic, vertical.point_test_critical, k,
                               "vertical point test")
         else:

@@ -334,24 +334,19 @@ def test_a_flagged_point_beside_a_failed_tolerance_keeps_both_reasons():
 
 
 def test_a_threshold_names_itself_in_the_outlier_reason():
-    """outlier_threshold flags p1 (standardized residual above 1.5) and says by what."""
+    """outlier_threshold flags p1 (standardized residual above 1.5) and says by what: the
+    point's largest standardized residual against the threshold, not a point test that
+    it passes."""
     result = translation_job(outlier_threshold=1.5)
     assert result.outliers.tolist() == [False, True] + [False] * 6
     (reason,) = job_verdict(result, {}).reasons
     assert (reason.kind, reason.points) == ("outlier", ("p1",))
-    assert reason.detail.startswith("1 used point(s) flagged by the threshold 1.5 on the "
-                                    "standardized residuals: p1 (point test ")
-
-
-@pytest.mark.xfail(strict=True, reason="with outlier_threshold the reason shows the point "
-                   "test of a point that passes it, as 'point test 1.992 > 5.895', an "
-                   "inequality that does not hold")
-def test_a_threshold_reason_states_no_false_inequality():
-    result = translation_job(outlier_threshold=1.5)
-    (reason,) = job_verdict(result, {}).reasons
-    stat, crit = result.point_statistic[1], result.point_test_critical[1]
-    assert stat < crit  # the point test itself passes p1
-    assert f"{stat:.4g} > {crit:.4g}" not in reason.detail
+    z = float(result.standardized[1])
+    assert z > 1.5
+    assert result.point_statistic[1] < result.point_test_critical[1]  # passes the point test
+    assert reason.detail == ("1 used point(s) flagged by the threshold 1.5 on the "
+                             f"standardized residuals: p1 (largest standardized residual "
+                             f"{z:.4g} > 1.5)")
 
 
 def test_a_rejected_global_test_is_a_reason_with_its_numbers():
