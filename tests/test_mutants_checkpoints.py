@@ -68,6 +68,15 @@ def test_check_pairs_of_reference_names_equal_ignoring_case_take_the_last():
     assert si.tolist() == [1] and ti.tolist() == [2]
 
 
+def test_check_pairs_among_repeated_reference_keys_keep_the_last_row_and_skip_the_unknown():
+    """Repeated reference keys: a check point may pair with the very last reference row,
+    and a measured name the reference lacks pairs with nothing."""
+    src = points(["p", "q", "r", "x"])
+    dst = points(["Q", "P", "q", "R"])
+    si, ti = check_pairs(src, dst, src, pick(dst, ["P"]), ignore_case=True)
+    assert si.tolist() == [1, 2] and ti.tolist() == [2, 3]
+
+
 def test_check_pairs_ignoring_case_find_used_points_by_their_keys():
     """A point used in both fits under names that differ only in case is no check point."""
     src = points(["A", "b"])
@@ -92,6 +101,21 @@ def test_check_points_residuals_are_reference_minus_the_moved_points():
     np.testing.assert_array_equal(cp.target_coords, [[9.0, 11.0, 20.0]])
     assert len(cp) == 1
     assert cp.rms == 13.0
+
+
+def test_check_points_pair_names_exactly_unless_case_is_ignored():
+    """By default "A" and "a" are two points (no check point); with ``ignore_case`` they
+    are one, and its residual is found."""
+    src = points(["A", "b"], [[0, 0, 0], [1, 1, 1]])
+    dst = points(["a", "b"], [[1, 2, 3 + 0.5], [2, 3, 4]])
+    used_s, used_t = pick(src, ["b"]), pick(dst, ["b"])
+    plain = check_points(SHIFT, src, dst, used_s, used_t)
+    assert len(plain) == 0
+    assert plain.alone_source == ("A",) and plain.alone_target == ("a",)
+    folded = check_points(SHIFT, src, dst, used_s, used_t, ignore_case=True)
+    assert folded.source_names == ("A",) and folded.target_names == ("a",)
+    np.testing.assert_allclose(folded.residuals, [[0.0, 0.0, 0.5]])
+    assert folded.alone_source == () and folded.alone_target == ()
 
 
 def test_check_points_of_a_plane_model_leave_dz_unjudged():
@@ -134,8 +158,14 @@ def test_kept_out_alone_compares_keys_when_case_is_ignored():
 
 
 def test_kept_out_alone_finds_used_points_by_their_keys():
-    every = points(["A", "X"])
-    assert kept_out_alone(every, points(["a"]), points(["q"]), ignore_case=True) == ("X",)
+    every = points(["a", "X"])
+    assert kept_out_alone(every, points(["A "]), points(["q"]), ignore_case=True) == ("X",)
+
+
+def test_kept_out_alone_finds_the_other_tables_points_by_their_keys():
+    every = points(["a", "X", "b"])
+    other = points([" A", "B"])
+    assert kept_out_alone(every, pick(every, ["b"]), other, ignore_case=True) == ("X",)
 
 
 def test_paired_check_points_are_target_minus_moved():

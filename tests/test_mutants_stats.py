@@ -480,3 +480,19 @@ def test_propagate_without_parameters_is_zero():
                                  {}, full=True)
     assert std == {"a": 0.0, "b": 0.0} and names == ["a", "b"]
     assert C.tolist() == [[0.0, 0.0], [0.0, 0.0]] and D.shape == (2, 0)
+
+
+@pytest.mark.parametrize("layout", LAYOUTS)
+def test_a_parameter_that_moves_nothing_is_left_out(layout):
+    """A zero column of the Jacobian (a parameter no observation sees): the point
+    statistics are those of the model without it (its direction is cut), the degrees of
+    freedom still count it."""
+    model, weights, J, Pf = case(8, 3, 4, layout, seed=31)
+    G = np.concatenate([model.G, np.zeros((4, 3, 1))], axis=2)
+    adj = adjust(Model(model.pc, G, model.v), weights, sigma0_apriori=1.0, lambda0=LAMBDA0)
+    ref = dense(model, weights, J, Pf, 1.0)
+    assert adj.dof == ref["dof"] - 1
+    np.testing.assert_allclose(adj.redundancy, ref["r"], rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(adj.w, ref["w"], rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(adj.mdb, ref["mdb"], rtol=1e-8)
+    np.testing.assert_allclose(adj.point_statistic, ref["point"], rtol=1e-8)
