@@ -9,6 +9,7 @@ import re
 
 import numpy as np
 import pytest
+from scipy import stats
 
 from coordfit import engine
 from coordfit.engine.errors import GeometryError, InputError, MatchError
@@ -25,7 +26,10 @@ from coordfit.engine.matching.pairing import Pairing
 from coordfit.engine.models import ModelSpec
 
 RIGID = ModelSpec.build("rigid")
-MEDIAN_CHI3 = 1.5382  # median length of a 3-vector of N(0, 1) components
+
+def _median_chi(dims):
+    """The median length of a vector of ``dims`` N(0, 1) components (scipy's chi)."""
+    return float(stats.chi(dims).median())
 
 
 def _rotation(axis, degrees):
@@ -52,7 +56,8 @@ def _umeyama(P, Q, scale=False):
 
 def _noise_floor(ds, n_params, dims=3):
     n = len(ds)
-    return 5.0 * float(np.median(ds)) / MEDIAN_CHI3 * math.sqrt(n * dims / (n * dims - n_params))
+    return 5.0 * float(np.median(ds)) / _median_chi(dims) * math.sqrt(
+        n * dims / (n * dims - n_params))
 
 
 def _median_spacing(points):
@@ -501,7 +506,8 @@ def test_helmert2d_pairs_in_the_plane_whatever_the_heights():
     fit3 = _umeyama(meas[:3, :2], ref[:3, :2], scale=True)
     hold = np.linalg.norm(ref[:3, :2] - fit3(meas[:3, :2]), axis=1).max()
     threshold = _threshold(p.notes[0])[1]
-    assert threshold == pytest.approx(max(hold, _noise_floor(ds, 4, 2)), rel=2e-6)
+    # the note prints 6 significant digits
+    assert threshold == pytest.approx(max(hold, _noise_floor(ds, 4, 2)), rel=5e-6)
 
 
 def test_a_reference_twin_at_index_zero_is_named_as_the_rival():

@@ -73,10 +73,9 @@ def test_samples_needed_at_full_and_beyond_full_inlier_share():
 
 
 def test_samples_needed_at_no_inlier_share_is_at_least_very_many():
-    """A share of 0 is taken as 1e-9 (not a division by zero on ln(1)): 1e-36 rounds off
-    against 1, so the count is not finite."""
-    with pytest.raises(ZeroDivisionError):
-        _samples_needed(0.0, 0.999)
+    """A share of 0 is taken as 1e-9: 1 - 1e-36 rounds to 1, and the count is still
+    ln(1 - c) / ln(1 - w^4), about 6.9e36, not a division by zero."""
+    assert _samples_needed(0.0, 0.999) == pytest.approx(-math.log(0.001) / 1e-36, rel=1e-9)
     assert _samples_needed(0.001, 0.999) > 6e12
 
 
