@@ -781,3 +781,15 @@ def test_save_workbook_refuses_an_input_before_building_it(tmp_path):
                             "choose another output name")
     assert saves == []
     assert openpyxl.load_workbook(src).active["A1"].value == "input"
+
+
+def test_save_workbook_names_the_output_when_building_fails(tmp_path, monkeypatch):
+    """A full disk while the workbook is built gives the message naming the output,
+    and nothing is written."""
+    wb = _book()
+    monkeypatch.setattr(wb, "save", raise_(OSError(errno.ENOSPC, "No space left")))
+    out = tmp_path / "r.xlsx"
+    with pytest.raises(InputError) as e:
+        save_workbook(wb, out)
+    assert str(e.value) == f"{out}: {FULL}"
+    assert os.listdir(tmp_path) == []
