@@ -423,7 +423,7 @@ def test_distance_matching_pairs_all_but_the_gross_error_and_says_so():
     ds = np.linalg.norm(T[:n - 1] - fit(S[:n - 1]), axis=1)
     floor = _noise_floor(ds, 6)
     mode, threshold, rounds = _threshold(p.notes[0])
-    assert mode == "distance" and 2 <= rounds <= 20
+    assert mode == "distance" and 2 <= rounds < 20  # settled before the cap
     assert threshold == pytest.approx(max(hold, floor), rel=2e-6)
     assert floor > hold  # the noise floor decides here
     gap = np.linalg.norm(T[n - 1] - fit(S[n - 1]))
@@ -556,3 +556,45 @@ def test_find_pairs_refuses_a_tolerance_before_distance_matching():
     source, target = _scene()
     with pytest.raises(InputError, match="the tolerance must be a positive number"):
         engine.find_pairs(source, target, "distance", tolerance=0.0)
+
+
+def _twin_case(where):
+    """Twenty points, 1 mm noise, the measured point of P5 named X5; a reference twin placed
+    on the far side of X5 (as moved by the final fit, computed here) at ``where`` times the
+    rival reach sqrt(d^2 + 2 ln(100) sigma^2), sigma a fifth of the noise floor."""
+    rng = np.random.default_rng(21)
+    n = 20
+    ref = rng.uniform(0, 100, (n, 3))
+    meas = ref + rng.normal(0, 0.001, ref.shape)
+    names = [f"P{k}" for k in range(n)]
+    names[5] = "X5"
+    fit = _umeyama(meas, ref)
+    floor = _noise_floor(np.linalg.norm(ref - fit(meas), axis=1), 6)
+    x5 = fit(meas[5])
+    d = float(np.linalg.norm(ref[5] - x5))
+    reach = math.sqrt(d * d + 2 * math.log(100) * (floor / 5) ** 2)
+    away = (x5 - ref[5]) / d
+    twin = x5 + away * where(reach, math.sqrt(d * d + 2 * math.log(100) * (floor / 6) ** 2))
+    reference = engine.PointSet.from_array(np.vstack([twin, ref]),
+                                           ["TWIN"] + [f"P{k}" for k in range(n)])
+    measured = engine.PointSet.from_array(meas, names)
+    assert np.linalg.norm(twin - x5) < floor  # within the threshold: a candidate
+    return match_by_distance(measured, reference, RIGID,
+                             engine.match_by_name(measured, reference, require=False))
+
+
+def test_a_twin_just_within_the_rival_reach_is_a_rival():
+    """Placed between the reach at sigma / 6 and at sigma / 5 (the noise floor's fifth)."""
+    p = _twin_case(lambda reach, smaller: (reach + smaller) / 2)
+    assert len(p) == 19 and "X5" in p.unmatched_source
+    assert p.notes[1:] == [
+        "measured X5 and reference P5 are not paired: reference TWIN is about as near, so the "
+        "pair is ambiguous; give the right one as a known pair (MEASURED=REFERENCE) to pair it"]
+
+
+def test_a_twin_just_beyond_the_rival_reach_is_no_rival():
+    p = _twin_case(lambda reach, smaller: 1.1 * reach)
+    assert len(p) == 20 and p.unmatched_source == [] and p.unmatched_target == ["TWIN"]
+    assert dict(zip(p.target_index.tolist(), p.source_index.tolist()))[6] == 5
+    assert len(p.notes) == 1
+    assert all(type(h) is str for h in p.how) and p.how.count("distance") == 1

@@ -5,6 +5,7 @@ checks the exact refusals."""
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -346,3 +347,84 @@ def test_a_similarity_on_a_measured_set_of_doubled_points_is_answered():
     except MatchError:
         return
     assert {k % 10: j for k, j in _pairs(p).items()} == truth
+
+
+def _log_ratio(a, b):
+    return abs(math.log(a / b))
+
+
+def test_a_scale_outside_the_first_window_is_found_after_it():
+    """Measured at scale 2.5 with outliers that make the spacing ratio lie 15-60 % from
+    2.5: the first window (15 % around the spacing ratio) finds nothing, the full range
+    (60 %) does once the samples for a half overlap (108) are drawn."""
+    source, target, truth = _case(16, 10, 4, scale=2.5, seed=0)
+    ratio = _spacing(source.coords) / _spacing(target.coords)
+    assert math.log(1.15) < _log_ratio(ratio, 2.5) < math.log(1.6)
+    p = match_free(source, target, SIMILARITY)
+    assert _pairs(p) == truth
+    samples = int(p.notes[0].split(", ")[1].split()[0])
+    assert 108 < samples < 108 + _samples(10, 14)
+    # where the spacing ratio lies within 15 % of the scale, the stopping rule ends it
+    source, target, truth = _case(16, 10, 4, scale=2.5, seed=1)
+    ratio = _spacing(source.coords) / _spacing(target.coords)
+    assert _log_ratio(ratio, 2.5) < math.log(1.15)
+    p = match_free(source, target, SIMILARITY)
+    assert _pairs(p) == truth
+    assert p.notes[0] == _head(0.05 * _spacing(target.coords), _samples(10, 14), 10)
+
+
+def test_the_scale_search_closes_in_on_the_scale_found():
+    """Sampling the reference (the measured set is the larger): once a hypothesis explains a
+    fifth of the points, the ratios searched (reference / measured distances) are held
+    within 3 % of its scale, around the true 1 / 1.5."""
+    from scipy.spatial import cKDTree
+
+    from coordfit.engine.matching.free import _scale_range, _Search, _spacing_and_radius
+
+    source, target, truth = _case(16, 12, 8, scale=1.5, seed=3)
+    S, T = source.coords, target.coords
+    lo, hi = _scale_range(_spacing(S) / _spacing(T), SIMILARITY)
+    assert lo < 1.5 < hi
+    tree = cKDTree(T)
+    search = _Search(T, S, 0.05 * _spacing(T), lo, hi, SIMILARITY,
+                     np.random.default_rng(0), tree, _spacing_and_radius(T, tree)[1])
+    search.run(0.999, 20000)
+    assert search.best == 12 and search.samples == _samples(12, 16)
+    assert search.r_lo < 1.5 < search.r_hi
+    assert search.r_hi / search.r_lo == pytest.approx(1.03 ** 2, rel=1e-12)
+    assert lo <= search.r_lo and search.r_hi <= hi
+
+
+def test_a_measured_set_of_doubled_points_is_matched_under_a_held_scale():
+    """Every measured point twice: the measured spacing is 0, which says nothing about the
+    scale (no unit mix-up is claimed); each reference point takes one of the two."""
+    source, target, truth = _case(30, 10, 0)
+    doubled = engine.PointSet.from_array(np.vstack([source.coords, source.coords]))
+    p = match_free(doubled, target, RIGID)
+    assert {k % 10: j for k, j in _pairs(p).items()} == truth
+
+
+def test_the_tolerance_of_a_held_scale_is_in_measured_units():
+    """Measured at 10 times the reference scale (fixed scale 0.1) with 1 unit of noise: the
+    reference tolerance of ~1 is ~10 in measured units, where the noise fits."""
+    source, target, truth = _case(16, 10, 4, scale=10.0, noise=1.0, seed=5)
+    tol = 0.05 * _spacing(target.coords)
+    assert 0.5 < tol < 2.0
+    p = match_free(source, target, ModelSpec.build("similarity", fixed_scale=0.1))
+    assert _pairs(p) == truth
+
+
+def test_the_near_miss_radius_is_the_tolerance_given():
+    """A measured point 0.7 off its reference point: beyond a given tolerance of 0.4 it is
+    neither paired nor named; under the default tolerance (~1) it is named."""
+    source, target, truth = _case(16, 10, 4, noise=0.001, seed=4)
+    coords = source.coords.copy()
+    coords[0] += [0.7, 0.0, 0.0] @ _rotation([1, 2, 3], 40).T
+    source = engine.PointSet.from_array(coords, source.names)
+    p = match_free(source, target, RIGID, tolerance=0.4)
+    assert _pairs(p) == {k: j for k, j in truth.items() if k != 0}
+    assert len(p.notes) == 2 and not any(n.startswith("measured m0 lies") for n in p.notes)
+    p = match_free(source, target, RIGID)
+    assert _pairs(p) == {k: j for k, j in truth.items() if k != 0}
+    assert re.fullmatch(rf"measured m0 lies 0\.70\d* from unmatched reference r{truth[0]}: .*",
+                        p.notes[2])

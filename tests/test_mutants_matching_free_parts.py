@@ -88,8 +88,9 @@ def test_the_scale_range_is_the_held_ratio_or_around_the_spacings():
                                                                                rel=1e-15)
 
 
-@pytest.mark.parametrize("spacing_ratio", [0.41, 0.6, 1.0, 1.9, 2.49])
+@pytest.mark.parametrize("spacing_ratio", [0.4, 0.41, 0.6, 1.0, 1.9, 2.49, 2.5])
 def test_a_held_scale_within_2_5_of_the_spacings_passes(spacing_ratio):
+    """Both ends included: 1 / 2.5 = 0.4 and 2.5."""
     assert _check_held_scale(spacing_ratio, 1.0, RIGID) is None
     fixed = ModelSpec.build("similarity", fixed_scale=0.5)
     assert _check_held_scale(2 * spacing_ratio, 2.0, fixed) is None
@@ -485,3 +486,47 @@ def test_a_single_strong_hypothesis_is_the_solution():
     far = SimilarityTransform(1.0, np.eye(3), [900.0, 0, 0])
     solutions = _distinct_solutions([(4, far), (5, weak)], S, T, 0.05, RIGID, 5)
     assert solutions == [(5, weak)]
+
+
+def _sample_of(A):
+    idx = np.arange(4)
+    return idx, {(i, j): float(np.linalg.norm(A[i] - A[j])) for i in range(4)
+                 for j in range(i + 1, 4)}
+
+
+BOX = np.array([[0.0, 0, 0], [4, 0, 0], [0, 3, 0], [0, 0, 12]])
+
+
+@pytest.mark.parametrize("moved, to", [(2, [0, 3.5, 0]),      # |ac| off by exactly 0.5
+                                       (1, [4.3, 0, 0]),      # |ab| 0.3 longer
+                                       (1, [3.7, 0, 0]),      # |ab| 0.3 shorter
+                                       (3, [0, 0, 12.5])])    # |ad| off by exactly 0.5
+def test_distances_off_by_up_to_the_tolerance_agree(moved, to):
+    """Rigid, tolerance 0.5: a quadruple whose distances are off by at most 0.5 (one of
+    them by exactly 0.5, in exact arithmetic) is a hypothesis."""
+    B = BOX.copy()
+    B[moved] = to
+    found = _hypotheses(_sample_of(BOX), B, BOX, _PairIndex(B, math.inf), 0.5, 1.0, 1.0, RIGID)
+    assert len(found) == 1
+    assert np.abs(found[0](B) - BOX).max() < 1.0
+
+
+@pytest.mark.parametrize("moved, to", [(2, [0, 3.6, 0]), (1, [4.6, 0, 0]), (1, [3.4, 0, 0]),
+                                       (3, [0, 0, 12.6])])
+def test_distances_off_by_more_than_the_tolerance_do_not_agree(moved, to):
+    B = BOX.copy()
+    B[moved] = to
+    assert _hypotheses(_sample_of(BOX), B, BOX, _PairIndex(B, math.inf), 0.5, 1.0, 1.0,
+                       RIGID) == []
+
+
+def test_the_tolerance_scales_with_the_distance_ratio():
+    """The other set at 1.505 times the sample's distances, searched at the ratio 1.5: the
+    distances are off by up to 0.005 x 25 = 0.125 of the other set's units, within the
+    tolerance 0.1 scaled by 1.5 (not within 0.1 / 1.5)."""
+    A = np.array([[0.0, 0, 0], [20, 0, 0], [0, 15, 0], [0, 0, 10]])
+    B = 1.505 * A @ _rotation([1, 1, 1], 30).T + 4.0
+    assert 0.1 / 1.5 < max(abs(1.505 - 1.5) * x for x in _sample_of(A)[1].values()) <= 0.15
+    found = _hypotheses(_sample_of(A), B, A, _PairIndex(B, math.inf), 0.1, 1.5, 1.5,
+                        SIMILARITY)
+    assert len(found) == 1 and found[0].scale == pytest.approx(1 / 1.505, rel=1e-12)
