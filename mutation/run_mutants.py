@@ -99,18 +99,30 @@ def mutmut_settings() -> str:
     ])
 
 
-def stage(target: Path = STAGE) -> None:
-    """Lay out ``target`` as the installed package, beside the tests."""
+def stage(target: Path = STAGE, source: Path = ROOT) -> None:
+    """Lay out ``target`` as the installed package, beside the tests, from the tree at
+    ``source`` (the work tree, or an export of a commit)."""
     target.mkdir(parents=True, exist_ok=True)
     package = target / "coordfit"
     package.mkdir(exist_ok=True)
     for name in ("__init__.py", "__main__.py"):
-        copy_tree(ROOT / "coordfit" / name, package / name)
+        copy_tree(source / "coordfit" / name, package / name)
     for package_name, folder in PACKAGE_FOLDERS.items():
-        copy_tree(ROOT / folder, package / package_name)
+        copy_tree(source / folder, package / package_name)
     for name in ["tests", *ALSO_COPY]:
-        copy_tree(ROOT / name, target / name)
+        copy_tree(source / name, target / name)
     (target / "pyproject.toml").write_text(mutmut_settings(), encoding="utf-8")
+
+
+def exported_commit(ref: str) -> Path:
+    """The tree of commit ``ref`` (``git archive``), without the work tree's edits."""
+    export = ROOT / "build" / "mutation-commit"
+    shutil.rmtree(export, ignore_errors=True)
+    export.mkdir(parents=True)
+    archive = subprocess.run(["git", "archive", "--format=tar", ref], cwd=ROOT,
+                             capture_output=True, check=True).stdout
+    subprocess.run(["tar", "-x", "-C", str(export)], input=archive, check=True)
+    return export
 
 
 def run_planted() -> int:
@@ -319,6 +331,9 @@ def main(argv: list[str] | None = None) -> int:
                              "the tests of --tests against each")
     parser.add_argument("--tests", nargs="+", default=["tests"],
                         help="the tests --check runs (default: all of tests/)")
+    parser.add_argument("--commit", metavar="REF",
+                        help="mutate the tree of this commit (e.g. HEAD) instead of the work "
+                             "tree with its edits")
     parser.add_argument("--max-children", type=int, default=os.cpu_count() or 1)
     args = parser.parse_args(argv)
     if args.check:
@@ -326,7 +341,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.planted:
         return 1 if run_planted() else 0
     if not args.report_only:
-        stage()
+        stage(source=exported_commit(args.commit) if args.commit else ROOT)
         code = run_mutmut(args.max_children)
         if code:
             print(f"mutmut run ended with exit code {code}", file=sys.stderr)
