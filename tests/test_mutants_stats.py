@@ -496,3 +496,47 @@ def test_a_parameter_that_moves_nothing_is_left_out(layout):
     np.testing.assert_allclose(adj.w, ref["w"], rtol=1e-8, atol=1e-10)
     np.testing.assert_allclose(adj.mdb, ref["mdb"], rtol=1e-8)
     np.testing.assert_allclose(adj.point_statistic, ref["point"], rtol=1e-8)
+
+
+def test_regular_blocks_have_their_smallest_eigenvalue_above_1e_10_of_the_largest():
+    """Which blocks ``G = I - f K`` the robust tests may invert: the smallest eigenvalue
+    strictly above 1e-10 of the largest in size, every eigenvalue finite."""
+    from coordfit.engine.stats import _regular
+
+    blocks = np.array([
+        np.eye(3),
+        np.diag([1.0, 1.0, 0.0]),          # singular
+        np.diag([1.0, 1.0, 1e-9]),         # well above the bound
+        np.diag([1.0, 1.0, 1e-10]),        # at the bound: not above it
+        np.diag([4.0, 4.0, 3e-10]),        # below 1e-10 of 4
+        np.diag([4.0, 4.0, 5e-10]),        # above it
+        np.diag([2e-9, 1.0, 100.0]),       # the largest decides, not the middle one
+        np.diag([-1.0, 1.0, 1.0]),         # not positive
+        np.diag([np.inf, 1.0, 1.0]),       # no finite eigenvalues
+        np.diag([1.0, 2.0, 3.0]),
+    ])
+    assert _regular(blocks).tolist() == [True, False, True, False, False, True, False, False,
+                                         False, True]
+    assert _regular(blocks[[0, 8]]).tolist() == [True, False]
+    two = np.array([np.diag([1.0, 0.5e-10]), np.diag([1.0, 2e-10])])
+    assert _regular(two).tolist() == [False, True]
+
+
+@pytest.mark.xfail(strict=True, reason="with robust factors a point whose block G = I - f K "
+                   "is singular (it alone determines a direction, factor 1) loses every "
+                   "statistic (engine/stats.py, R[~_regular(G)] = 0.0), while without "
+                   "factors only the determined coordinate is untestable")
+def test_factors_of_one_keep_the_tests_of_a_partly_determined_point():
+    """The docstring of _block_statistics: for f_k = 1 it is the same adjustment."""
+    pc, G, rng = determined_case("block")
+    n, d, u = len(pc), 3, G.shape[2]
+    weights = np.stack([np.diag(rng.uniform(0.5, 2.0, 3)) for _ in range(n)])
+    J = point_jacobians(pc, G).reshape(n * d, u)
+    P = dense_weights(weights, n, d)
+    ell = rng.normal(0, 1, n * d)
+    model = Model(pc, G, (ell - J @ np.linalg.solve(J.T @ P @ J, J.T @ P @ ell)).reshape(n, d))
+    plain = adjust(model, weights, sigma0_apriori=1.0)
+    ones = adjust(model, weights, sigma0_apriori=1.0, factor=np.ones(n))
+    assert np.isfinite(plain.w[0, 1:]).all()
+    np.testing.assert_allclose(ones.redundancy[0], plain.redundancy[0], atol=1e-12)
+    np.testing.assert_allclose(ones.w[0, 1:], plain.w[0, 1:], rtol=1e-9)
