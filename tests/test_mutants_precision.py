@@ -27,6 +27,7 @@ def reference_ellipse(C2):
 @pytest.mark.parametrize("C2", [
     [[4.0, 0.0], [0.0, 1.0]],      # major axis along X: azimuth 90
     [[1.0, 0.0], [0.0, 4.0]],      # along Y: azimuth 0
+    [[1.0, -0.0], [-0.0, 4.0]],    # along Y from the other side (arctan2 gives -pi): 0
     [[3.0, 1.0], [1.0, 2.0]],      # north-east quadrant
     [[3.0, -1.0], [-1.0, 2.0]],    # north-west
     [[2.0, 1.5], [1.5, 5.0]],
@@ -173,3 +174,16 @@ def test_a_translation_fits_precision_is_sigma0_over_root_n_plus_the_points_own(
         s = np.sqrt(s0 * s0 / n + own)
         for key in ("sx", "sy", "sz", "ellipse_a", "ellipse_b"):
             assert row[key] == pytest.approx(s, rel=1e-9), key
+
+
+def test_own_covariance_takes_variances_of_any_numeric_array():
+    """Variances given as an object array (cells of a sheet, say) are numbers all the
+    same: the covariance is float64 and equals that of the float variances."""
+    iso = np.array([0.25, 4.0], dtype=object)
+    got = own_covariance(A, iso)
+    assert got.dtype == np.float64
+    np.testing.assert_allclose(got, [0.25 * A @ A.T, 4.0 * A @ A.T], rtol=1e-13)
+    per_axis = np.array([[1, 4, 9]], dtype=object)
+    got = own_covariance(A, per_axis)
+    assert got.dtype == np.float64
+    np.testing.assert_allclose(got[0], A @ np.diag([1.0, 4.0, 9.0]) @ A.T, rtol=1e-13)

@@ -245,7 +245,7 @@ class Script:
         self.statistics, self.w, self.dof, self.dims = statistics, w, dof, dims
         self.factors = []
 
-    def __call__(self, param, weights, *, sigma0_apriori, lambda0, factor):
+    def __call__(self, param, weights, *, sigma0_apriori, factor, lambda0=17.07):
         assert sigma0_apriori == 1.0  # the tests take the scale as sigma0 themselves
         k = min(len(self.factors), len(self.statistics) - 1)
         self.factors.append(np.array(factor))

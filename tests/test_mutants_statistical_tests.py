@@ -129,6 +129,12 @@ def test_the_global_test_passes_at_its_bounds_and_fails_beyond():
     assert global_test(0.1, 7, 1.0, 0.05)["passed"] is False
 
 
+def test_one_degree_of_freedom_is_enough_for_the_global_test():
+    g = global_test(2.0, 1, 1.0, 0.05)
+    assert g["dof"] == 1 and g["statistic"] == 2.0 and g["passed"] is True
+    assert g["upper"] == pytest.approx(sps.chi2.isf(0.025, 1), rel=1e-10)
+
+
 @pytest.mark.parametrize("dof", [0, -1])
 def test_no_global_test_without_redundancy(dof):
     assert global_test(3.0, dof, 1.0, 0.05) is None
