@@ -281,6 +281,15 @@ def test_the_third_point_may_be_the_median_distance_off_the_line():
     assert idx.tolist() == [0, 4, 3, 2]
 
 
+def test_the_fourth_point_is_the_one_off_the_plane_of_the_first_three():
+    """b 4 away on x, c 3 away on y: of the two left, the one 1.5 off the plane z = 0 is
+    taken, the one in the plane is not (the points shifted by (7, -1.5, 2))."""
+    pts = [[0, 0, 0], [1, 0, 0], [0, 0, 1.5], [0, 3, 0], [4, 0, 0]]
+    idx, dist = _draw(pts, [0, 1, 1, 0], offset=np.array([7.0, -1.5, 2.0]))
+    assert idx.tolist() == [0, 4, 3, 2]
+    assert dist[(0, 3)] == 1.5 and dist[(1, 2)] == 5.0
+
+
 def test_no_sample_from_a_point_with_fewer_than_three_neighbours_or_on_a_line():
     assert _draw([[0, 0, 0], [1, 0, 0], [0, 2, 0]], [0]) is None
     assert _draw([[0, 0, 0], [1, 0, 0], [2, 0, 0], [3, 0, 0]], [0, 1, 0]) is None
