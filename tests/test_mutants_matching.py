@@ -149,11 +149,6 @@ def test_distance_mode_takes_the_tolerance():
     assert len(p) == N
 
 
-@pytest.mark.xfail(strict=True, reason="distance.py match_by_distance compares the pairs of "
-                   "two rounds as tuples in the order nearest_pairs returns them (by distance); "
-                   "with exact coordinates the distances are rounding noise whose order changes "
-                   "with every refit, so the unchanged pairing is not recognised and all 20 "
-                   "rounds run")
 def test_distance_matching_stops_once_the_pairing_no_longer_changes():
     """Exact coordinates: the first round finds every pair, the second the same ones."""
     names = ["r11", "r10", "r9"] + [f"m{k}" for k in range(3, N)]

@@ -334,10 +334,6 @@ def test_small_coordinates_in_another_unit_are_refused():
                    RIGID)
 
 
-@pytest.mark.xfail(strict=True, reason="free.py:186-187 match_free: a measured set whose "
-                   "median nearest-neighbour spacing is 0 (every point repeated) makes the "
-                   "scale range of a similarity 0..0, and 1.0 / s_hi divides by zero; the "
-                   "rigid model handles the same set")
 def test_a_similarity_on_a_measured_set_of_doubled_points_is_answered():
     source, target, truth = _case(30, 10, 0)
     doubled = engine.PointSet.from_array(np.vstack([source.coords, source.coords]))

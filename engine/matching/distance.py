@@ -271,7 +271,9 @@ def match_by_distance(source: PointSet, target: PointSet, spec: ModelSpec, known
     for rounds in range(1, max_rounds + 1):  # noqa: B007 - the count is returned
         threshold = max(hold, floor)
         s, t, _ = nearest_pairs(transform(S)[:, plane], T[:, plane], threshold, free_s, free_t)
-        key = (tuple(s), tuple(t))
+        # the pairs as a set: nearest_pairs orders them by distance, which at rounding
+        # noise changes with every refit
+        key = tuple(sorted(zip(s.tolist(), t.tolist())))
         if key == previous:
             break
         previous = key

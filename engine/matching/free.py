@@ -175,6 +175,11 @@ def match_free(source: PointSet, target: PointSet, spec: ModelSpec, *,
     # the measured set's sampling radius is needed only when its points are sampled
     meas_spacing, meas_radius = (_spacing_and_radius(S, meas_tree) if n < m
                                  else (spacing(S, meas_tree), None))
+    if meas_spacing == 0:  # points repeated: the spacing of the distinct ones
+        distinct = np.unique(S, axis=0)
+        distinct_tree = cKDTree(distinct)
+        meas_spacing, meas_radius = (_spacing_and_radius(distinct, distinct_tree) if n < m
+                                     else (spacing(distinct, distinct_tree), None))
     s_lo, s_hi = _scale_range(meas_spacing / ref_spacing, spec)  # measured / reference
     rng = np.random.default_rng(seed)
     if not spec.estimates_scale and meas_spacing > 0:
