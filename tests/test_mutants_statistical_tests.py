@@ -5,7 +5,11 @@ import numpy as np
 import pytest
 from scipy import optimize
 from scipy import stats as sps
+from test_statistics import small_case, textbook
 
+from coordfit import engine
+from coordfit.engine.fit import fit
+from coordfit.engine.points import PointSet
 from coordfit.engine.statistical_tests import (
     DEFAULT_ALPHA,
     DEFAULT_ALPHA0,
@@ -191,13 +195,24 @@ def test_a_single_round_keeps_the_full_adjustments_statistics():
     assert s.flags.tolist() == [False, True, False] and s.flags.dtype == bool
     assert s.statistic.tolist() == [1.0, 9.0, 2.0]
     assert s.critical.tolist() == [4.5, 4.5, 4.5]
-    assert s.round.tolist() == [1, 1, 1]
+    assert s.round.tolist() == [1, 1, 1] and s.round.dtype == int
     assert s.first == s.final == (1.3, 10.14, 6)
     assert (s.rounds, s.note, s.downdates, s.refits) == (1, "", 0, 0)
     # copies: the adjustment's arrays are not changed by later rounds
     s.statistic[0] = 99.0
     s.flags[0] = True
     assert adj.point_statistic[0] == 1.0 and not tests["outlier"][0]
+
+
+def test_a_single_round_from_plain_lists_holds_booleans_and_floats():
+    """Verdicts given as 0/1 and integer statistics become boolean flags and float
+    statistics."""
+    adj = adjustment([1, 9, 2], 6)
+    adj.point_statistic = [1, 9, 2]
+    s = Snooping.single(adj, {"w_kind": "w", "w_critical": 3.29, "point_critical": 4.0,
+                              "outlier": [0, 1, 0]})
+    assert s.flags.dtype == bool and s.flags.tolist() == [False, True, False]
+    assert s.statistic.dtype == float and s.statistic.tolist() == [1.0, 9.0, 2.0]
 
 
 def test_the_summary_gives_the_first_and_final_rounds_with_their_global_tests():
@@ -313,9 +328,6 @@ def test_snooping_stops_after_twenty_rounds_and_flags_the_rest_still_rejected():
 def test_above_two_thousand_points_snooping_flags_in_one_pass(n, rounds):
     """Up to 2,000 points one point a round; above, every point rejected by the full
     adjustment's test is flagged in its one round."""
-    from coordfit.engine.fit import fit
-    from coordfit.engine.points import PointSet
-
     rng = np.random.default_rng(0)
     P = rng.uniform(-500, 500, (n, 3))
     Q = P + [1.0, 2.0, 3.0] + rng.normal(0, 0.0002, (n, 3))  # no chance rejection
@@ -328,3 +340,43 @@ def test_above_two_thousand_points_snooping_flags_in_one_pass(n, rounds):
     assert sorted(result.snooping_round[[7, 1500]].tolist()) == ([1, 2] if rounds == 3
                                                                  else [1, 1])
     assert set(np.delete(result.snooping_round, [7, 1500]).tolist()) == {rounds}
+
+
+def helmert_vector(result):
+    h = result.transform.helmert("position_vector")
+    return np.array([h["tx"], h["ty"], h["tz"], h["rx_arcsec"], h["ry_arcsec"], h["rz_arcsec"],
+                     h["ds_ppm"]])
+
+
+@pytest.mark.parametrize("method", ["svd", "rodrigues", "lsq"])
+def test_later_rounds_with_a_known_sigma0_are_the_adjustments_without_the_flagged(method):
+    """Stated sigmas: every round tests against F(3, inf) (the a-priori sigma0 stays),
+    the second blunder is judged by the adjustment without the first, the other points by
+    the one without both: the fits of those points, and for the least-squares methods the
+    dense textbook's statistics at their estimates (the Rodrigues closed form is no
+    least-squares estimate, so the textbook's linearisation at it differs)."""
+    P, Q, sig = small_case(seed=5, n=10)
+    Q[2] += [0.08, 0.0, 0.0]
+    Q[6] += [0.0, 0.0, -0.025]
+    src = engine.PointSet.from_array(P)
+    dst = engine.PointSet.from_array(Q, names=src.names, sigmas=sig)
+    result = engine.fit(src, dst, model="similarity", method=method)
+    assert result.outliers.tolist() == [k in (2, 6) for k in range(10)]
+    assert result.snooping_round[2] == 1 and result.snooping_round[6] == 2
+    crit = sps.chi2.isf(alpha_d(3, 0.001, 0.8), 3) / 3
+    np.testing.assert_allclose(result.point_test_critical, crit, rtol=1e-8)
+    without_2 = [k for k in range(10) if k != 2]
+    sub = engine.fit(src.subset(without_2), dst.subset(without_2), model="similarity",
+                     method=method)
+    assert result.point_statistic[6] == pytest.approx(sub.point_statistic[5], rel=1e-8)
+    keep = [k for k in range(10) if k not in (2, 6)]
+    clean = engine.fit(src.subset(keep), dst.subset(keep), model="similarity", method=method)
+    np.testing.assert_allclose(result.point_statistic[keep], clean.point_statistic, rtol=1e-8)
+    if method != "rodrigues":
+        ref = textbook(P[without_2], Q[without_2], 1 / sig[without_2] ** 2,
+                       helmert_vector(sub), 1.0)
+        assert result.point_statistic[6] == pytest.approx(ref["point"][5], rel=1e-5)
+        ref = textbook(P[keep], Q[keep], 1 / sig[keep] ** 2, helmert_vector(clean), 1.0)
+        np.testing.assert_allclose(result.point_statistic[keep], ref["point"], rtol=1e-5)
+    assert set(result.snooping_round[keep]) == {3}
+    assert result.snooping["final_round"]["dof"] == 3 * 8 - 7
