@@ -1,6 +1,8 @@
 """The statistical tests: critical values against scipy.stats quantiles, the global test's
 verdict at its bounds, the verdicts of one round, and data snooping's rounds driven by
 adjustments written out here."""
+import importlib
+
 import numpy as np
 import pytest
 from scipy import optimize
@@ -8,6 +10,7 @@ from scipy import stats as sps
 from test_statistics import small_case, textbook
 
 from coordfit import engine
+from coordfit.engine import statistical_tests
 from coordfit.engine.fit import fit
 from coordfit.engine.points import PointSet
 from coordfit.engine.statistical_tests import (
@@ -29,6 +32,8 @@ from coordfit.engine.statistical_tests import (
     w_critical,
 )
 from coordfit.engine.stats import Adjustment
+
+fit_module = importlib.import_module("coordfit.engine.fit")
 
 
 def lambda0(alpha0, beta0):
@@ -276,6 +281,19 @@ def test_snooping_rounds_without_a_rejection_are_one_round():
     assert out.round.tolist() == [1, 1, 1]
 
 
+def test_a_statistic_at_the_critical_value_is_not_rejected():
+    c = point_critical(3, 20, 0.001, 0.8, True)
+    full = adjustment([c, 0.5, np.nextafter(c, 0)], 20, sigma0_apriori=1.0)
+    tests = snooping(full, 3, 0.001, 0.8)
+    assert tests["point_critical"] == c and tests["outlier"].tolist() == [False] * 3
+
+    def without(k, keep):
+        raise AssertionError("nothing is rejected")
+
+    out = snooping_rounds(full, tests, 3, 0.001, 0.8, without)
+    assert out.flags.tolist() == [False] * 3 and out.rounds == 1
+
+
 def test_snooping_ends_where_the_points_left_cannot_be_adjusted():
     full = adjustment([1.0, 50.0, 60.0], 20)
     out = snooping_rounds(full, snooping(full, 3, 0.001, 0.8), 3, 0.001, 0.8,
@@ -303,10 +321,12 @@ def test_snooping_ends_where_the_points_left_have_no_more_redundancy_than_one_po
 def test_snooping_stops_after_twenty_rounds_and_flags_the_rest_still_rejected():
     n = 26
     full = adjustment(np.full(n, 1e6) + np.arange(n), 100, sigma0_apriori=1.0)
+    # a statistic at the critical value itself is not rejected: the test is T > c
+    at_bound = point_critical(3, 100, 0.001, 0.8, True)
 
     def without(k, keep):
         stat = np.full(keep.sum(), 1e6) + np.flatnonzero(keep)
-        stat[-1] = 0.5  # the last point is clean in every later round
+        stat[-1] = at_bound  # the last point is not rejected in any later round
         return adjustment(stat, 100 - 3 * (n - keep.sum()), sigma0_apriori=1.0)
 
     out = snooping_rounds(full, snooping(full, 3, 0.001, 0.8), 3, 0.001, 0.8, without)
@@ -319,7 +339,7 @@ def test_snooping_stops_after_twenty_rounds_and_flags_the_rest_still_rejected():
     expected[5:24] = np.arange(20, 1, -1)
     assert out.round.tolist() == expected.tolist()
     assert out.flags.tolist() == [i != 24 for i in range(n)]
-    assert out.statistic[24] == 0.5 and out.statistic[0] == 1e6
+    assert out.statistic[24] == at_bound and out.statistic[0] == 1e6
     assert out.note == ("data snooping stopped after 20 rounds; the 5 points still "
                         "rejected then are flagged as well")
 
@@ -380,3 +400,58 @@ def test_later_rounds_with_a_known_sigma0_are_the_adjustments_without_the_flagge
         np.testing.assert_allclose(result.point_statistic[keep], ref["point"], rtol=1e-5)
     assert set(result.snooping_round[keep]) == {3}
     assert result.snooping["final_round"]["dof"] == 3 * 8 - 7
+
+
+def captured_snooping(monkeypatch, source, target, **options):
+    """The fit, the arguments of its data snooping and the Snooping record it returned."""
+    seen = []
+    loop = fit_module._iterative_snooping
+
+    def recorded(*args):
+        seen.append((args, loop(*args)))
+        return seen[-1][1]
+
+    monkeypatch.setattr(fit_module, "_iterative_snooping", recorded)
+    result = engine.fit(source, target, **options)
+    return result, seen[-1][0], seen[-1][1]
+
+
+def two_blunder_affine(n=12):
+    rng = np.random.default_rng(17)
+    P = rng.uniform(-50, 50, (n, 3))
+    A = np.array([[1.001, 0.002, 0.0], [-0.001, 0.999, 0.003], [0.0, 0.001, 1.002]])
+    Q = P @ A.T + [5.0, -3.0, 1.0] + rng.normal(0, 0.002, (n, 3))
+    Q[4] += [0.1, 0.0, 0.0]
+    Q[9] += [0.0, -0.05, 0.03]
+    return engine.PointSet.from_array(P), engine.PointSet.from_array(Q)
+
+
+def test_the_rounds_of_a_linear_model_are_eliminations(monkeypatch):
+    """The default step eliminates the flagged point in closed form: a linear model
+    (affine, fixed weights) never refits."""
+    src, dst = two_blunder_affine()
+    result, _, rounds = captured_snooping(monkeypatch, src, dst, model="affine")
+    assert result.outliers.tolist() == [k in (4, 9) for k in range(12)]
+    assert rounds.rounds == 3
+    assert (rounds.downdates, rounds.refits) == (2, 0)
+
+
+@pytest.mark.parametrize("step, counts", [("refit", (0, 1)), ("downdate", (1, 0)),
+                                          (None, (1, 0))])
+def test_the_step_of_a_round_is_the_one_asked_for(monkeypatch, step, counts):
+    """``step`` chooses how a round's adjustment is found (None: the module's default,
+    the elimination); both give the adjustment without the point."""
+    src, dst = two_blunder_affine()
+    result, args, _ = captured_snooping(monkeypatch, src, dst, model="affine")
+    estimator, spec, solution, adjustment, tests, sigma0_apriori, alpha0, beta0 = args
+    rounds = statistical_tests.SnoopingRounds(estimator, spec, solution, adjustment,
+                                              sigma0_apriori, noncentrality(alpha0, beta0),
+                                              step=step)
+    keep = np.arange(12) != 4
+    sub = rounds.without(4, keep)
+    assert (rounds.downdates, rounds.refits) == counts
+    # the fit of those points, its first round (no snooping of its own)
+    clean = engine.fit(src.subset(np.flatnonzero(keep)), dst.subset(np.flatnonzero(keep)),
+                       model="affine", outlier_threshold=1e9)
+    np.testing.assert_allclose(sub.point_statistic, clean.point_statistic, rtol=1e-8)
+    assert sub.dof == clean.dof == 3 * 11 - 12
