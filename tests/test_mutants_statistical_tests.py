@@ -455,3 +455,74 @@ def test_the_step_of_a_round_is_the_one_asked_for(monkeypatch, step, counts):
                        model="affine", outlier_threshold=1e9)
     np.testing.assert_allclose(sub.point_statistic, clean.point_statistic, rtol=1e-8)
     assert sub.dof == clean.dof == 3 * 11 - 12
+
+
+def blunder_pair(model, both_sets=False, n=12, seed=23, turned=True):
+    """``n`` points over 100 m, 2 mm noise, blunders of 80 mm at point 3 and 30 mm at
+    point 8 (the plane model's in the plane); sigmas of the reference points, and of the
+    measured ones too with ``both_sets`` (the Gauss-Helmert model); ``turned``: the
+    truth turns by 20 arc-minutes."""
+    rng = np.random.default_rng(seed)
+    P = rng.uniform(-50, 50, (n, 3)) + [1000.0, 2000.0, 100.0]
+    tz, rx, ry = (0.0, 0.0, 0.0) if model == "helmert2d" else (2.0, 3.0, -2.0)
+    rx, ry, rz = (rx, ry, 1200.0) if turned else (0.0, 0.0, 0.0)
+    truth = engine.SimilarityTransform.from_helmert(10.0, -5.0, tz, rx, ry, rz, 15.0)
+    Q = truth(P) + rng.normal(0, 0.002, P.shape)
+    Q[3] += [0.08, 0.0, 0.0]
+    Q[8] += [0.0, 0.03, 0.0]
+    source = {"sigmas": np.full(n, 0.001)} if both_sets else {}
+    return (engine.PointSet.from_array(P, **source),
+            engine.PointSet.from_array(Q, sigmas=np.full(n, 0.002)))
+
+
+def round_statistics(src, dst, keep, **options):
+    """The point statistics of the fit of the points ``keep`` alone, without its own
+    snooping rounds."""
+    keep = np.flatnonzero(keep)
+    return engine.fit(src.subset(keep), dst.subset(keep), outlier_threshold=1e9,
+                      **options).point_statistic
+
+
+@pytest.mark.parametrize("model, options, counts", [
+    ("helmert2d", {}, (2, 0)),                                   # linear in its parameters
+    ("similarity", {"locked": ("rx", "ry", "rz")}, (2, 0)),      # no rotation: linear
+    ("affine", {}, (2, 0)),
+    ("similarity", {}, None),
+    ("rigid", {"method": "lsq"}, None),
+])
+def test_snooping_rounds_are_the_adjustments_without_the_flagged_points(
+        monkeypatch, model, options, counts):
+    """Round 2 judges the second blunder by the adjustment without the first, round 3 the
+    others by the one without both: those fits' statistics to 1e-9; models linear in
+    their parameters get there by elimination alone."""
+    src, dst = blunder_pair(model, turned="locked" not in options)
+    result, _, rounds = captured_snooping(monkeypatch, src, dst, model=model, **options)
+    n = len(result.outliers)
+    assert result.outliers.tolist() == [k in (3, 8) for k in range(n)]
+    assert result.snooping_round[3] == 1 and result.snooping_round[8] == 2
+    without_3 = np.arange(n) != 3
+    second = round_statistics(src, dst, without_3, model=model, **options)
+    assert result.point_statistic[8] == pytest.approx(second[7], rel=1e-9)
+    keep = without_3 & (np.arange(n) != 8)
+    np.testing.assert_allclose(result.point_statistic[keep],
+                               round_statistics(src, dst, keep, model=model, **options),
+                               rtol=1e-9)
+    if counts is not None:
+        assert (rounds.downdates, rounds.refits) == counts
+
+
+@pytest.mark.parametrize("model", ["helmert2d", "affine", "similarity"])
+def test_snooping_rounds_with_errors_in_both_sets_follow_the_moving_weights(
+        monkeypatch, model):
+    """The Gauss-Helmert weights move with the estimate: each round is the adjustment
+    without the flagged points all the same (to 1e-9)."""
+    src, dst = blunder_pair(model, both_sets=True)
+    result, _, rounds = captured_snooping(monkeypatch, src, dst, model=model)
+    n = len(result.outliers)
+    assert result.outliers.tolist() == [k in (3, 8) for k in range(n)]
+    without_3 = np.arange(n) != 3
+    second = round_statistics(src, dst, without_3, model=model)
+    assert result.point_statistic[8] == pytest.approx(second[7], rel=1e-9)
+    keep = without_3 & (np.arange(n) != 8)
+    np.testing.assert_allclose(result.point_statistic[keep],
+                               round_statistics(src, dst, keep, model=model), rtol=1e-9)
