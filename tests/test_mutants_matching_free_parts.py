@@ -539,3 +539,18 @@ def test_the_tolerance_scales_with_the_distance_ratio():
     found = _hypotheses(_sample_of(A), B, A, _PairIndex(B, math.inf), 0.1, 1.5, 1.5,
                         SIMILARITY)
     assert len(found) == 1 and found[0].scale == pytest.approx(1 / 1.505, rel=1e-12)
+
+
+@pytest.mark.parametrize("ratio, accepted", [(1.9, True), (2.0, True), (2.5, False),
+                                             (2.9, False)])
+def test_a_quadruple_fits_when_its_largest_residual_is_within_twice_the_tolerance(ratio,
+                                                                                  accepted):
+    """The fit's largest residual (from the fit written here) is ``ratio`` tolerances."""
+    P = np.array([[0.0, 0, 0], [10, 0, 0], [0, 8, 0], [0, 0, 6]])
+    Tq = P @ _rotation([1, 0, 2], 15).T + [1.0, 2.0, 3.0]
+    Tq[1] += [0.3, -0.2, 0.1]
+    s, R, t = _umeyama(P, Tq)
+    worst = float(np.linalg.norm(Tq - (P @ R.T + t), axis=1).max())
+    tol = worst / ratio * (1 + 1e-9 if ratio == 2.0 else 1)
+    found = _fit_quadruples(np.array([[0, 1, 2, 3]]), P, Tq, tol, RIGID, 1.0)
+    assert (len(found) == 1) is accepted
