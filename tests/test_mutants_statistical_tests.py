@@ -526,3 +526,31 @@ def test_snooping_rounds_with_errors_in_both_sets_follow_the_moving_weights(
     keep = without_3 & (np.arange(n) != 8)
     np.testing.assert_allclose(result.point_statistic[keep],
                                round_statistics(src, dst, keep, model=model), rtol=1e-9)
+
+
+@pytest.mark.parametrize("method, counts", [("svd", (2, 0)), ("rodrigues", (0, 2))])
+def test_a_large_similarity_snoops_by_elimination_unless_rodrigues(monkeypatch, method,
+                                                                   counts):
+    """400 points: one point hardly moves the rotation, so the rounds of a least-squares
+    similarity are eliminations (the Jacobian turned with the estimate); the Rodrigues
+    closed form is no least-squares estimate, so its rounds are refits. Either way each
+    round is the fit without the flagged points (to 1e-9 of max(T, 1): T is 1 on average
+    for a good point)."""
+    n = 400
+    rng = np.random.default_rng(3)
+    P = rng.uniform(-100, 100, (n, 3)) + [1000.0, 2000.0, 100.0]
+    truth = engine.SimilarityTransform.from_helmert(10.0, -5.0, 2.0, 3.0, -2.0, 1200.0, 15.0)
+    sig = rng.uniform(0.0015, 0.003, n)
+    Q = truth(P) + rng.normal(size=(n, 3)) * sig[:, None] * 0.3  # no chance rejections
+    Q[30] += [0.08, 0.0, 0.0]
+    Q[300] += [0.0, 0.0, 0.03]
+    src = engine.PointSet.from_array(P)
+    dst = engine.PointSet.from_array(Q, sigmas=sig)
+    result, _, rounds = captured_snooping(monkeypatch, src, dst, model="similarity",
+                                          method=method)
+    assert np.flatnonzero(result.outliers).tolist() == [30, 300]
+    assert (rounds.downdates, rounds.refits) == counts
+    keep = ~np.isin(np.arange(n), [30, 300])
+    np.testing.assert_allclose(result.point_statistic[keep],
+                               round_statistics(src, dst, keep, model="similarity",
+                                                method=method), rtol=1e-9, atol=1e-9)
