@@ -15,6 +15,8 @@ from coordfit.engine.points import PointSet
 from coordfit.engine.site.crs import (
     check_geographic_range,
     check_grid_points,
+    check_on_site,
+    distances_m,
     geoid_grid,
     grid_sha256,
     lat_lon_swapped,
@@ -171,3 +173,34 @@ def test_a_local_projection_at_minus_zero_writes_plain_zeros():
     p = projection_of("local", measured_crs("EPSG:4937"), centre=(-0.0, -0.0))
     assert p.steps == ("+proj=tmerc +lat_0=0.0 +lon_0=0.0 +k=1 +x_0=0 +y_0=0 +a=6378137.0 "
                        "+rf=298.257222101",)
+
+
+# ---------------------------------------------------------------------- check_on_site
+def haversine_km(lat, lon, lat0, lon0, r=6371008.8):
+    p, p0, dl = np.radians(lat), np.radians(lat0), np.radians(lon - lon0)
+    h = np.sin((p - p0) / 2) ** 2 + np.cos(p) * np.cos(p0) * np.sin(dl / 2) ** 2
+    return 2 * r * np.arcsin(np.sqrt(h)) / 1000.0
+
+
+def test_a_point_far_from_the_calibrations_site_is_named_with_its_distance():
+    """50 km at least (a site of radius 1 km): the first far point, its row and its
+    distance in km."""
+    ps = PointSet(names=("a", "b"), coords=[[50.11, 8.68, 0.0], [55.0, 8.68, 0.0]],
+                  label="p.csv", rows=(3, 8))
+    km = haversine_km(55.0, 8.68, 50.11, 8.68)
+    assert round(km) == 544
+    err = refusal(check_on_site, ps, 0, (50.11, 8.68, 1000.0))
+    assert str(err) == ("p.csv, row 8: point b lies 544 km from the calibration's site (centre "
+                        "50.11000, 8.68000, radius 1,000 m): latitude and longitude look "
+                        "swapped, or the point is not on this site")
+    assert err.row == 8
+
+
+def test_a_point_twenty_radii_out_is_still_on_the_site():
+    """Beyond 50 km the bound is 20 radii, inclusive: a point at exactly 20 radii (the
+    radius set from the module's own distance), and one 99 km out on a site of 10 km."""
+    ps = PointSet.from_array([[52.0, 8.68, 0.0]])
+    d = float(distances_m([52.0], [8.68], 50.11, 8.68)[0])
+    assert d > 50_000.0 and 20.0 * (d / 20.0) == d
+    check_on_site(ps, 0, (50.11, 8.68, d / 20.0))
+    check_on_site(PointSet.from_array([[51.0, 8.68, 0.0]]), 0, (50.11, 8.68, 10_000.0))

@@ -611,3 +611,8 @@ def test_vertical_none_leaves_the_heights_as_they_are():
     want = np.column_stack(pyproj.Transformer.from_pipeline(T.proj_string()).transform(
         *points.T))
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
+
+
+def test_the_helmert2d_note_says_it_acts_on_the_projected_points(plane):
+    assert plane[3]["helmert2d"]["note"] == ("angle counter-clockwise; acts on the projected "
+                                             "measured points (see projection)")
