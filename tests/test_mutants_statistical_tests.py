@@ -528,29 +528,71 @@ def test_snooping_rounds_with_errors_in_both_sets_follow_the_moving_weights(
                                round_statistics(src, dst, keep, model=model), rtol=1e-9)
 
 
-@pytest.mark.parametrize("method, counts", [("svd", (2, 0)), ("rodrigues", (0, 2))])
-def test_a_large_similarity_snoops_by_elimination_unless_rodrigues(monkeypatch, method,
-                                                                   counts):
-    """400 points: one point hardly moves the rotation, so the rounds of a least-squares
-    similarity are eliminations (the Jacobian turned with the estimate); the Rodrigues
-    closed form is no least-squares estimate, so its rounds are refits. Either way each
-    round is the fit without the flagged points (to 1e-9 of max(T, 1): T is 1 on average
-    for a good point)."""
-    n = 400
-    rng = np.random.default_rng(3)
+def large_case(sigmas="isotropic", both_sets=False, tz=2.0, noise=0.3, n=400, seed=3):
+    """``n`` points over 200 m, blunders of 80 mm at point 30 and 30 mm at point 300;
+    noise of ``noise`` times the stated sigmas (none: 2 mm)."""
+    rng = np.random.default_rng(seed)
     P = rng.uniform(-100, 100, (n, 3)) + [1000.0, 2000.0, 100.0]
-    truth = engine.SimilarityTransform.from_helmert(10.0, -5.0, 2.0, 3.0, -2.0, 1200.0, 15.0)
+    truth = engine.SimilarityTransform.from_helmert(10.0, -5.0, tz, 3.0, -2.0, 1200.0, 15.0)
     sig = rng.uniform(0.0015, 0.003, n)
-    Q = truth(P) + rng.normal(size=(n, 3)) * sig[:, None] * 0.3  # no chance rejections
+    Q = truth(P) + rng.normal(size=(n, 3)) * (sig[:, None] * noise if sigmas else 0.002)
     Q[30] += [0.08, 0.0, 0.0]
     Q[300] += [0.0, 0.0, 0.03]
-    src = engine.PointSet.from_array(P)
-    dst = engine.PointSet.from_array(Q, sigmas=sig)
-    result, _, rounds = captured_snooping(monkeypatch, src, dst, model="similarity",
-                                          method=method)
+    target = ({} if not sigmas else {"sigmas": sig} if sigmas == "isotropic"
+              else {"sigmas": np.column_stack([sig, 1.5 * sig, 0.7 * sig])})
+    source = {"sigmas": sig / 2} if both_sets else {}
+    return engine.PointSet.from_array(P, **source), engine.PointSet.from_array(Q, **target)
+
+
+@pytest.mark.parametrize("case, options, counts", [
+    ({}, {"model": "similarity"}, (2, 0)),
+    ({}, {"model": "similarity", "method": "rodrigues"}, (0, 2)),
+    ({}, {"model": "rigid"}, (2, 0)),
+    ({"sigmas": None, "seed": 12}, {"model": "similarity"}, (2, 0)),
+    ({"sigmas": "per_axis"}, {"model": "similarity"}, (0, 2)),
+    ({"tz": 0.0}, {"model": "similarity", "locked": ("tz",), "method": "lsq"}, (0, 2)),
+    ({"both_sets": True}, {"model": "similarity"}, (0, 2)),
+])
+def test_a_large_fit_snoops_by_elimination_where_the_jacobian_turns(monkeypatch, case,
+                                                                    options, counts):
+    """400 points: one point hardly moves the rotation, so the rounds of a least-squares
+    rigid or similarity fit with isotropic weights (or none) and free translations are
+    eliminations, the Jacobian turned with the estimate; per-axis weights, a held
+    translation or errors in both sets take refits, as does the Rodrigues closed form (no
+    least-squares estimate). Either way each round is the fit without the flagged points
+    (to 1e-9 of max(T, 1): T is 1 on average for a good point)."""
+    src, dst = large_case(**case)
+    result, _, rounds = captured_snooping(monkeypatch, src, dst, **options)
+    n = len(result.outliers)
     assert np.flatnonzero(result.outliers).tolist() == [30, 300]
     assert (rounds.downdates, rounds.refits) == counts
-    keep = ~np.isin(np.arange(n), [30, 300])
+    without_30 = np.arange(n) != 30
+    second = round_statistics(src, dst, without_30, **options)
+    assert result.point_statistic[300] == pytest.approx(second[299], rel=1e-9, abs=1e-9)
+    keep = without_30 & (np.arange(n) != 300)
     np.testing.assert_allclose(result.point_statistic[keep],
-                               round_statistics(src, dst, keep, model="similarity",
-                                                method=method), rtol=1e-9, atol=1e-9)
+                               round_statistics(src, dst, keep, **options),
+                               rtol=1e-9, atol=1e-9)
+
+
+def test_a_refined_rodrigues_estimate_snoops_by_elimination(monkeypatch):
+    """With per-axis sigmas the Rodrigues closed form is refined to the least-squares
+    optimum, so a round may be an elimination: here the blunder sits at the centroid of
+    the others, and taking it out moves no rotation."""
+    n = 30
+    rng = np.random.default_rng(5)
+    P = rng.uniform(-50, 50, (n, 3)) + [1000.0, 2000.0, 100.0]
+    P[7] = np.delete(P, 7, axis=0).mean(axis=0)
+    truth = engine.SimilarityTransform.from_helmert(10.0, -5.0, 2.0, 3.0, -2.0, 1200.0, 15.0)
+    Q = truth(P) + rng.normal(size=(n, 3)) * 0.0005
+    Q[7] += [0.05, -0.02, 0.03]
+    sig = np.tile([0.002, 0.003, 0.0014], (n, 1))
+    src, dst = engine.PointSet.from_array(P), engine.PointSet.from_array(Q, sigmas=sig)
+    options = {"model": "similarity", "method": "rodrigues"}
+    result, _, rounds = captured_snooping(monkeypatch, src, dst, **options)
+    assert np.flatnonzero(result.outliers).tolist() == [7]
+    assert (rounds.downdates, rounds.refits) == (1, 0)
+    keep = np.arange(n) != 7
+    np.testing.assert_allclose(result.point_statistic[keep],
+                               round_statistics(src, dst, keep, **options),
+                               rtol=1e-9, atol=1e-9)

@@ -42,7 +42,8 @@ class Model:
         return self.pc
 
     def residuals(self, theta, rows=slice(None)):
-        assert not np.any(theta)
+        # the statistics are those of the base estimate: theta = 0, one per parameter
+        assert np.shape(theta) == (self.n_params,) and not np.any(theta)
         return self.v[rows]
 
     def base_blocks(self):
