@@ -528,15 +528,16 @@ def test_snooping_rounds_with_errors_in_both_sets_follow_the_moving_weights(
                                round_statistics(src, dst, keep, model=model), rtol=1e-9)
 
 
-def large_case(sigmas="isotropic", both_sets=False, tz=2.0, noise=0.3, n=400, seed=3):
-    """``n`` points over 200 m, blunders of 80 mm at point 30 and 30 mm at point 300;
-    noise of ``noise`` times the stated sigmas (none: 2 mm)."""
+def large_case(sigmas="isotropic", both_sets=False, tz=2.0, noise=0.3, n=400, seed=3,
+               first=0.08):
+    """``n`` points over 200 m, blunders of ``first`` (80 mm) at point 30 and 30 mm at
+    point 300; noise of ``noise`` times the stated sigmas (none: 2 mm)."""
     rng = np.random.default_rng(seed)
     P = rng.uniform(-100, 100, (n, 3)) + [1000.0, 2000.0, 100.0]
     truth = engine.SimilarityTransform.from_helmert(10.0, -5.0, tz, 3.0, -2.0, 1200.0, 15.0)
     sig = rng.uniform(0.0015, 0.003, n)
     Q = truth(P) + rng.normal(size=(n, 3)) * (sig[:, None] * noise if sigmas else 0.002)
-    Q[30] += [0.08, 0.0, 0.0]
+    Q[30] += [first, 0.0, 0.0]
     Q[300] += [0.0, 0.0, 0.03]
     target = ({} if not sigmas else {"sigmas": sig} if sigmas == "isotropic"
               else {"sigmas": np.column_stack([sig, 1.5 * sig, 0.7 * sig])})
@@ -548,6 +549,9 @@ def large_case(sigmas="isotropic", both_sets=False, tz=2.0, noise=0.3, n=400, se
     ({}, {"model": "similarity"}, (2, 0)),
     ({}, {"model": "similarity", "method": "rodrigues"}, (0, 2)),
     ({}, {"model": "rigid"}, (2, 0)),
+    # a blunder of a metre turns the estimate beyond the linearisation: a refit, from
+    # which the next round eliminates again
+    ({"first": 1.0}, {"model": "similarity"}, (1, 1)),
     ({"sigmas": None, "seed": 12}, {"model": "similarity"}, (2, 0)),
     ({"sigmas": "per_axis"}, {"model": "similarity"}, (0, 2)),
     ({"tz": 0.0}, {"model": "similarity", "locked": ("tz",), "method": "lsq"}, (0, 2)),
@@ -596,3 +600,29 @@ def test_a_refined_rodrigues_estimate_snoops_by_elimination(monkeypatch):
     np.testing.assert_allclose(result.point_statistic[keep],
                                round_statistics(src, dst, keep, **options),
                                rtol=1e-9, atol=1e-9)
+
+
+def test_an_affine_fit_with_covariances_snoops_by_elimination(monkeypatch):
+    """Full covariances of the reference points (a 3x3 weight per point): the affine
+    model is linear in its parameters, so its rounds are eliminations, each the fit
+    without the flagged points."""
+    src, dst = two_blunder_affine()
+    n = len(dst.coords)
+    rng = np.random.default_rng(4)
+    L = np.tril(rng.normal(0, 0.4, (n, 3, 3)), -1) + np.eye(3)
+    dst = engine.PointSet.from_array(dst.coords, covariances=L @ L.transpose(0, 2, 1) * 4e-6)
+    result, _, rounds = captured_snooping(monkeypatch, src, dst, model="affine")
+    assert np.flatnonzero(result.outliers).tolist() == [4, 9]
+    assert (rounds.downdates, rounds.refits) == (2, 0)
+    keep = ~np.isin(np.arange(n), [4, 9])
+    np.testing.assert_allclose(result.point_statistic[keep],
+                               round_statistics(src, dst, keep, model="affine"),
+                               rtol=1e-9, atol=1e-9)
+
+
+def test_one_degree_of_freedom_gives_an_a_priori_point_test():
+    """With sigma0 known the point test needs no redundancy beyond one degree of
+    freedom: chi-square of one degree at alpha0."""
+    tests = snooping(adjustment([12.0, 0.5], 1, sigma0_apriori=1.0), 1, 0.001, 0.8)
+    assert tests["point_critical"] == pytest.approx(sps.chi2.isf(0.001, 1), rel=1e-9)
+    assert tests["outlier"].tolist() == [True, False]
