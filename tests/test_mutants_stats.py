@@ -541,3 +541,46 @@ def test_factors_of_one_keep_the_tests_of_a_partly_determined_point():
     assert np.isfinite(plain.w[0, 1:]).all()
     np.testing.assert_allclose(ones.redundancy[0], plain.redundancy[0], atol=1e-12)
     np.testing.assert_allclose(ones.w[0, 1:], plain.w[0, 1:], rtol=1e-9)
+
+
+def test_one_degree_of_freedom_gives_sigma0_and_the_covariance():
+    """dof = 1: sigma0 = sqrt(vTPv), the covariance sigma0² Qxx."""
+    model, weights, J, Pf = case(2, 3, 5, "point", seed=6)
+    adj = adjust(model, weights, sigma0_apriori=1.0, lambda0=LAMBDA0)
+    ref = dense(model, weights, J, Pf, 1.0)
+    assert adj.dof == 1
+    assert adj.sigma0 == pytest.approx(np.sqrt(ref["vtpv"]), rel=1e-10)
+    np.testing.assert_allclose(adj.cov, ref["Qxx"] * ref["vtpv"], rtol=1e-7)
+
+
+@pytest.mark.parametrize("layout", [None, "point", "axis"])
+def test_more_points_than_a_chunk_take_each_points_own_weights(layout):
+    """40,000 points (the statistics go in chunks of 32,768) of a translation, where
+    everything is known in closed form: per axis ``Qvv_i = 1 / w_i - 1 / Σ w``, the
+    redundancy ``1 - w_i / Σ w``."""
+    n = 40_000
+    rng = np.random.default_rng(8)
+    pc = rng.normal(0, 10, (n, 3))
+    G = np.zeros((4, 3, 3))
+    G[0] = np.eye(3)
+    w = {None: None, "point": rng.uniform(0.5, 4.0, n),
+         "axis": rng.uniform(0.5, 4.0, (n, 3))}[layout]
+    W = (np.ones((n, 3)) if w is None else np.broadcast_to(w[:, None], (n, 3))
+         if layout == "point" else w)
+    ell = rng.normal(0, 1, (n, 3))
+    v = ell - (W * ell).sum(axis=0) / W.sum(axis=0)
+    adj = adjust(Model(pc, G, v), w, sigma0_apriori=1.0, lambda0=LAMBDA0)
+    qvv = 1.0 / W - 1.0 / W.sum(axis=0)
+    np.testing.assert_allclose(adj.redundancy, W * qvv, rtol=1e-9)
+    np.testing.assert_allclose(adj.w, v / np.sqrt(qvv), rtol=1e-9)
+    np.testing.assert_allclose(adj.mdb, np.sqrt(LAMBDA0 / (W * W * qvv)), rtol=1e-9)
+    np.testing.assert_allclose(adj.point_statistic, (v * v / qvv).sum(axis=1) / 3, rtol=1e-9)
+
+
+def test_robust_factors_of_any_numeric_array():
+    """Factors given as an object array of Python floats are numbers all the same."""
+    factor = np.array([1.0, 0.3, 1.0, 1e-3, 0.8, 1.0, 0.05, 1.0, 0.6, 1.0])
+    model, weights, J, Pf = case(10, 3, 5, "point", seed=9, factor=factor)
+    adj = adjust(model, weights, sigma0_apriori=1.0, lambda0=LAMBDA0,
+                 factor=factor.astype(object))
+    compare(adj, dense(model, weights, J, Pf, 1.0, factor=factor), rtol=1e-7)
