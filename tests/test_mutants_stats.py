@@ -8,6 +8,8 @@ the engine is (``J_k = G_0 + Σ_j p_kj G_j``), with random blocks ``G``, for eve
 of the weights (none, per point, per axis, a full matrix per point), 1, 2 and 3
 observations per point, robust factors and an a-priori sigma0. The residuals are those
 of the weighted least-squares estimate (``Jᵀ P v = 0``)."""
+import warnings
+
 import numpy as np
 import pytest
 
@@ -584,3 +586,18 @@ def test_robust_factors_of_any_numeric_array():
     adj = adjust(model, weights, sigma0_apriori=1.0, lambda0=LAMBDA0,
                  factor=factor.astype(object))
     compare(adj, dense(model, weights, J, Pf, 1.0, factor=factor), rtol=1e-7)
+
+
+def test_a_point_holding_all_of_vtpv_gives_an_infinite_f_statistic_quietly():
+    """Estimated sigma0 and every residual at one point: its statistic (quad / d) /
+    ((vTPv - quad) / (dof - d)) has a zero denominator (infinite), the others are 0; with
+    no residual at all every statistic is 0 / 0 (NaN); no warning is raised."""
+    v = np.zeros((4, 3))
+    v[0] = [1.0, 2.0, 2.0]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        adj = adjust(Model(np.zeros((4, 3)), np.zeros((4, 3, 0)), v), None)
+        exact = adjust(Model(np.zeros((4, 3)), np.zeros((4, 3, 0)), np.zeros((4, 3))), None)
+    assert adj.dof == 12 and adj.vtpv == 9.0
+    assert adj.point_statistic.tolist() == [np.inf, 0.0, 0.0, 0.0]
+    assert np.isnan(exact.point_statistic).all()
