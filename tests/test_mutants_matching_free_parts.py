@@ -434,6 +434,7 @@ def test_no_consensus_from_fewer_than_four_pairs():
     far = SimilarityTransform(1.0, true.rotation, true.translation + 500.0)
     p = _consensus(far, S, T, 0.05, RIGID)
     assert len(p) == 0 and p.source_index.dtype.kind == "i" and p.target_index.dtype.kind == "i"
+    assert p.source_index.tolist() == [] and p.target_index.tolist() == []
     assert p.how == [] and p.mode == "free"
     four = S[:4], T[[int(k) for k in _moved_sets()[2][:4]]]
     p = _consensus(true, four[0], four[1], 0.05, RIGID)
@@ -518,6 +519,7 @@ def test_distances_off_by_up_to_the_tolerance_agree(moved, to):
     found = _hypotheses(_sample_of(BOX), B, BOX, _PairIndex(B, math.inf), 0.5, 1.0, 1.0, RIGID)
     assert len(found) == 1
     assert np.abs(found[0](B) - BOX).max() < 1.0
+    assert found[0].scale == 1.0  # the rigid model's scale, not a fitted one
 
 
 @pytest.mark.parametrize("moved, to", [(2, [0, 3.6, 0]), (1, [4.6, 0, 0]), (1, [3.4, 0, 0]),
@@ -554,3 +556,52 @@ def test_a_quadruple_fits_when_its_largest_residual_is_within_twice_the_toleranc
     tol = worst / ratio * (1 + 1e-9 if ratio == 2.0 else 1)
     found = _fit_quadruples(np.array([[0, 1, 2, 3]]), P, Tq, tol, RIGID, 1.0)
     assert (len(found) == 1) is accepted
+
+
+def test_a_quadruple_is_found_whichever_way_its_pair_is_indexed():
+    """The other set in reverse order: its first two points are indexed as the pair (2, 3),
+    the sample's as (0, 1); the hypothesis is found with the pair read backwards."""
+    B = BOX[::-1] + 5.0
+    found = _hypotheses(_sample_of(BOX), B, BOX, _PairIndex(B, math.inf), 0.01, 1.0, 1.0,
+                        RIGID)
+    assert len(found) == 1
+    np.testing.assert_allclose(found[0](B), BOX[::-1], atol=1e-9)
+
+
+def test_each_candidate_third_point_is_checked_on_its_own():
+    """A point mirrored to the third across the line of the first two is a second candidate
+    at the same distances; both are checked (the mirror quadruple then fails the fit)."""
+    B = np.vstack([BOX, [[0.0, -3.0, 0.0]]])
+    found = _hypotheses(_sample_of(BOX), B, BOX, _PairIndex(B, math.inf), 0.5, 1.0, 1.0, RIGID)
+    assert len(found) == 1
+    np.testing.assert_allclose(found[0](B[:4]), BOX, atol=1e-9)
+
+
+@pytest.mark.parametrize("b, lo, hi", [(3.6, 1.0, 1.3), (4.4, 0.7, 1.0)])
+def test_a_pair_off_the_ratio_range_is_compared_at_its_end(b, lo, hi):
+    """The first distance 10 % short of (beyond) the range of ratios, within the tolerance:
+    the others are compared at the range's end (1.0), where they agree, not at 0.9 (1.1),
+    where the longest would be 1.2 off."""
+    B = BOX.copy()
+    B[1] = [b, 0.0, 0.0]
+    found = _hypotheses(_sample_of(BOX), B, BOX, _PairIndex(B, math.inf), 0.5, lo, hi,
+                        SIMILARITY)
+    assert len(found) == 1
+    assert np.abs(found[0](B) - BOX).max() < 1.0
+
+
+@pytest.mark.parametrize("to, tol", [([0.5, 0.5, 12.57], 0.5),   # |ad| 0.59 off
+                                     ([-2.0, 0.0, 12.0], 0.7)])  # |bd| 0.77 off
+def test_a_fourth_point_with_one_distance_off_is_no_hypothesis(to, tol):
+    """One of the fourth point's three distances off by more than the tolerance, the other
+    two within it: no hypothesis, although the fit of the four would leave them within twice
+    the tolerance (computed here)."""
+    B = BOX.copy()
+    B[3] = to
+    off = {k: abs(v - _sample_of(BOX)[1][k]) for k, v in _sample_of(B)[1].items()}
+    assert sorted(v > tol for v in (off[(0, 3)], off[(1, 3)], off[(2, 3)])) == [False, False,
+                                                                                True]
+    s, R, t = _umeyama(B, BOX)
+    assert np.linalg.norm(BOX - (B @ R.T + t), axis=1).max() < 2 * tol
+    assert _hypotheses(_sample_of(BOX), B, BOX, _PairIndex(B, math.inf), tol, 1.0, 1.0,
+                       RIGID) == []

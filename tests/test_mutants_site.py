@@ -4,7 +4,9 @@ EPSG method 1046's offset and slopes with the meridian and prime-vertical radii 
 curvature from the ellipsoid, its statistics (redundancy, w, MDB, Pope's tau and the
 point test from scipy's quantiles), the weights of both tables, the geometry and unit
 checks, and every block of the JSON."""
+import hashlib
 import json
+import struct
 
 import numpy as np
 import pyproj
@@ -12,6 +14,7 @@ import pytest
 from scipy import stats
 
 from coordfit.engine.errors import GeometryError, InputError, MatchError
+from coordfit.engine.matching import Pairing
 from coordfit.engine.points import PointSet
 from coordfit.engine.site import fit_site
 from coordfit.engine.site.vertical import (
@@ -823,3 +826,85 @@ def test_the_unit_mix_up_needs_two_points_more_than_parameters_and_some_relief()
     assert height_unit_mix_up(*mix_up_job(spread=0.5)) is not None
     arms, h, z, mode = mix_up_job()
     assert height_unit_mix_up(arms, np.full(12, 150.0), z, mode) is None
+
+
+@pytest.mark.parametrize("empty", ["gnss", "grid"])
+def test_an_empty_table_is_refused_even_with_the_pairs_given(empty):
+    lat, lon, h = lat_lon_h()
+    gnss, grid = tables(lat, lon, h)
+    none = PointSet.from_array(np.zeros((0, 3)), names=[], label=empty)
+    tables_ = (none, grid) if empty == "gnss" else (gnss, none)
+    pairs = Pairing(np.zeros(0, dtype=int), np.zeros(0, dtype=int), [])
+    with pytest.raises(InputError) as info:
+        fit_site(*tables_, crs="EPSG:4937", projection="EPSG:25832", pairing=pairs)
+    assert str(info.value) == (f"{empty}: the table has no point to fit: give points, or mark "
+                               "the points to fit Use = Y")
+
+
+@pytest.mark.parametrize("crs, projection", [("EPSG:4937", "EPSG:25832"),
+                                             ("OGC:CRS84h", "EPSG:32632")])
+def test_columns_titled_lat_lon_go_into_the_crs_axis_order(crs, projection):
+    """x the latitude, y the longitude by their titles, whichever order the CRS holds."""
+    lat, lon, h = lat_lon_h()
+    gnss, grid = tables(lat, lon, h)
+    titled = PointSet(names=gnss.names, coords=gnss.coords, lat_lon_titled=True)
+    result = fit_site(titled, grid, crs=crs, projection=projection)
+    H = horizontal_lsq(lat, lon, grid.coords[:, :2])
+    close(result.plane.values["ds_ppm"], H["values"]["ds_ppm"], rel=1e-6)
+
+
+def test_distance_matching_starts_from_the_known_pairs():
+    """Grid points under other names, four given as known pairs: distance matching pairs
+    the rest."""
+    lat, lon, h = lat_lon_h()
+    gnss, grid = tables(lat, lon, h)
+    renamed = PointSet.from_array(grid.coords, names=[f"A{k}" for k in range(12)])
+    result = fit_site(gnss, renamed, crs="EPSG:4937", projection="EPSG:25832",
+                      match="distance", known=[(f"P{k}", f"A{k}") for k in range(4)])
+    assert sorted((r["source"], r["target"]) for r in roundtrip(result)["residuals"]) == \
+        sorted((f"P{k}", f"A{k}") for k in range(12))
+
+
+def about_centre(coords, scale=1.0, degrees=0.0):
+    c = coords.copy()
+    m = c[:, :2].mean(axis=0)
+    a = np.radians(degrees)
+    R = scale * np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    c[:, :2] = m + (c[:, :2] - m) @ R.T
+    return c
+
+
+@pytest.mark.parametrize("change, option, message", [
+    ({"scale": 1.5}, {"fixed_scale": 1.0}, "free matching found no 4 measured points whose "
+                                           "distances agree with 4 reference points"),
+    ({"degrees": 30.0}, {"locked": ("rz",)}, "free matching found measured points whose "
+                                             "distances agree with reference points, but no "
+                                             "helmert2d transformation holds them together")])
+def test_free_matching_keeps_the_fixed_scale_and_the_locked_rotation(change, option, message):
+    """A grid 1.5 times larger (30 degrees turned) has no consensus when the scale is
+    held at 1 (the rotation locked): matching itself holds them, not the fit after it."""
+    lat, lon, h = lat_lon_h()
+    gnss, grid = tables(lat, lon, h)
+    other = PointSet.from_array(about_centre(grid.coords, **change),
+                                names=[f"G{k}" for k in range(12)])
+    with pytest.raises(MatchError) as info:
+        fit_site(gnss, other, crs="EPSG:4937", projection="EPSG:25832", match="free",
+                 **option)
+    assert str(info.value).startswith(message)
+
+
+def test_a_geoid_reduces_the_heights_before_the_vertical_adjustment(tmp_path):
+    """A grid of N = 47.5 m: the offset is that of h - N, and the grid's SHA-256 is kept."""
+    path = tmp_path / "geoid.gtx"
+    with open(path, "wb") as f:
+        f.write(struct.pack(">4d2i", 49.0, 7.0, 0.5, 0.5, 5, 7))
+        f.write(np.full(35, 47.5, dtype=">f4").tobytes())
+    lat, lon, h = lat_lon_h()
+    gnss, grid = tables(lat, lon, h)
+    data = roundtrip(fit_site(gnss, grid, crs="EPSG:4937", projection="EPSG:25832",
+                              geoid=str(path)))
+    V = vertical_lsq(lat, lon, h - 47.5, grid.coords[:, 2])
+    close(data["vertical"]["dh"], V["values"]["dh"], rel=1e-9)
+    close(data["vertical"]["slope_n_ppm"], V["values"]["slope_n_ppm"], rel=1e-7)
+    assert data["geoid"] == str(path)
+    assert data["geoid_sha256"] == hashlib.sha256(path.read_bytes()).hexdigest()

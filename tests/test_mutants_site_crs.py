@@ -13,6 +13,7 @@ import pytest
 from coordfit.engine.errors import InputError
 from coordfit.engine.points import PointSet
 from coordfit.engine.site.crs import (
+    Projection,
     check_geographic_range,
     check_grid_points,
     check_on_site,
@@ -204,3 +205,10 @@ def test_a_point_twenty_radii_out_is_still_on_the_site():
     assert d > 50_000.0 and 20.0 * (d / 20.0) == d
     check_on_site(ps, 0, (50.11, 8.68, d / 20.0))
     check_on_site(PointSet.from_array([[51.0, 8.68, 0.0]]), 0, (50.11, 8.68, 10_000.0))
+
+
+def test_the_area_of_use_as_the_warnings_give_it():
+    assert Projection("EPSG:3994", (), None, "NZ", area=(155.0, -60.0, -169.99, -25.5)
+                      ).area_text() == "longitude 155 to -169.99, latitude -60 to -25.5"
+    assert Projection("local", (), None, "local").area_text() == (
+        "longitude -180 to 180, latitude -90 to 90")

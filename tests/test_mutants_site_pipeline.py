@@ -20,7 +20,7 @@ from coordfit.engine.site import pipeline as site_pipeline
 from coordfit.engine.site.crs import distances_m, measured_crs, projection_of
 from coordfit.engine.site.pipeline import SiteTransform, StoredPipeline, _check_grid
 from coordfit.engine.site.vertical import SlopeGeometry, VerticalParametrization
-from coordfit.engine.site.views import check_views, step_values
+from coordfit.engine.site.views import check_views, pipeline_steps, step_values
 from coordfit.engine.transform import Helmert2DTransform
 
 GRS80_A, GRS80_RF = 6378137.0, 298.257222101
@@ -616,3 +616,45 @@ def test_vertical_none_leaves_the_heights_as_they_are():
 def test_the_helmert2d_note_says_it_acts_on_the_projected_points(plane):
     assert plane[3]["helmert2d"]["note"] == ("angle counter-clockwise; acts on the projected "
                                              "measured points (see projection)")
+
+
+def site_transform(crs_text, vertical, values, *, geoid=None, datum=(), angle=0.0):
+    crs = measured_crs(crs_text)
+    return SiteTransform(crs, projection_of("local", crs, centre=(50.0, 8.0)), datum, geoid,
+                         Helmert2DTransform(1.0, angle, 1000.0, 2000.0), vertical, values,
+                         SlopeGeometry(50.0, 8.0, GRS80_A, GRS80_RF))
+
+
+TMERC = ("+proj=tmerc +lat_0=50.0 +lon_0=8.0 +k=1 +x_0=0 +y_0=0 +a=6378137.0 "
+         "+rf=298.257222101")
+
+
+def test_the_pipeline_of_a_site_calibration_step_by_step(tmp_path):
+    """Axis swap, the datum change, radians, the geoid, the vertical offset and slopes
+    (in arc-seconds), the projection, the plane Helmert; -0 written 0."""
+    path = gtx(tmp_path / "geoid.gtx", 47.5)
+    datum = ("+proj=push +v_3", "+proj=cart +ellps=GRS80", "+proj=pop +v_3")
+    T = site_transform("EPSG:4937", "plane", (-0.0, 1e-5, -2e-5), geoid=path, datum=datum)
+    steps = pipeline_steps(T.proj_string())
+    assert T.proj_string().startswith("+proj=pipeline +step ")
+    assert steps[:5] == ["+proj=axisswap +order=2,1", *datum, TO_RADIANS]
+    assert steps[5] == f"+proj=vgridshift +grids={path} +multiplier=-1"
+    offset = step_values(steps[6])
+    assert steps[6].split()[0] == "+proj=vertoffset"
+    assert set(offset) == {"lat_0", "lon_0", "dh", "slope_lat", "slope_lon", "a", "rf"}
+    assert (offset["lat_0"], offset["lon_0"], offset["dh"]) == ("50.0", "8.0", "0.0")
+    assert float(offset["slope_lat"]) == pytest.approx(1e-5 * 180 / np.pi * 3600, rel=1e-15)
+    assert float(offset["slope_lon"]) == pytest.approx(-2e-5 * 180 / np.pi * 3600, rel=1e-15)
+    assert (offset["a"], offset["rf"]) == ("6378137.0", "298.257222101")
+    assert steps[7:] == [TMERC, "+proj=helmert +x=1000.0 +y=2000.0 +s=1.0 +theta=0.0"]
+    assert len(steps) == 9
+
+
+def test_a_longitude_first_pipeline_without_vertical_steps():
+    """No axis swap for a longitude-first CRS, no vertoffset for mode none; the plane
+    Helmert's theta is -3600 times the angle."""
+    T = site_transform("OGC:CRS84h", "none", (), angle=0.25)
+    wgs84 = TMERC.replace("298.257222101", "298.257223563")
+    assert T.proj_string() == ("+proj=pipeline +step " + TO_RADIANS + " +step " + wgs84
+                               + " +step +proj=helmert +x=1000.0 +y=2000.0 +s=1.0 "
+                               "+theta=-900.0")
