@@ -413,8 +413,10 @@ def _block_statistics(JT, rows, v, W, sigma0, scale0, lambda0, out, quad, factor
     ``d = C G⁻¹ v`` with covariance ``C + C G⁻¹ H_k`` (no point's own weight enters its
     prediction), which gives the residual ``v' = Q_vv W d`` and the ``Q_vv = C (C + C G⁻¹
     H_k)⁻¹ C`` the tests above take; whitened, ``Lᵀ v' = (I + (1 - f) K)⁻¹ Lᵀ v`` and
-    ``Lᵀ Q_vv L = (I + (1 - f) K)⁻¹ (I - f K)``. For ``f_k = 1`` it is the same
-    adjustment; a test statistic is never negative."""
+    ``Lᵀ Q_vv L = (I + (1 - f) K)⁻¹ (I - f K)``, which needs no ``G⁻¹``: a direction the
+    point alone determines (``f K`` has the eigenvalue 1) has no redundancy and is masked
+    as without factors, the point's other directions keep their tests. For ``f_k = 1`` it
+    is the same adjustment; a test statistic is never negative."""
     k, dims = v.shape
     L = _weight_factors(W)
     eye = np.eye(dims)
@@ -433,7 +435,6 @@ def _block_statistics(JT, rows, v, W, sigma0, scale0, lambda0, out, quad, factor
         R = np.linalg.solve(S, G)
         R = 0.5 * (R + R.transpose(0, 2, 1))
         vt = np.linalg.solve(S, vt[..., None])[..., 0]
-        R[~_regular(G)] = 0.0  # G singular: the point is fully determined, untestable
     pqp = np.einsum("kij,kjl,kil->ki", L, R, L)  # diag(W Q_vv W)
     wv = np.einsum("kij,kj->ki", L, vt)  # W v
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -459,13 +460,6 @@ def _weight_factors(W: np.ndarray) -> np.ndarray:
         lam, U = np.linalg.eigh(W)
         floor = np.finfo(float).eps * np.abs(lam[:, -1:])
         return U * np.sqrt(np.maximum(lam, floor))[:, None, :]
-
-
-def _regular(G: np.ndarray) -> np.ndarray:
-    """Which symmetric blocks (k, d, d) are well conditioned enough to invert."""
-    with np.errstate(invalid="ignore"):
-        eig = np.linalg.eigvalsh(G)
-        return np.isfinite(eig).all(axis=1) & (eig[:, 0] > 1e-10 * np.abs(eig[:, -1]))
 
 
 def _quadratic_inverse(R: np.ndarray, v: np.ndarray) -> np.ndarray:

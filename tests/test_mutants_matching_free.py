@@ -426,19 +426,13 @@ def test_the_near_miss_radius_is_the_tolerance_given():
                         p.notes[2])
 
 
-@pytest.mark.xfail(strict=True, reason="free.py:405-415 _draw_sample: when more than half of a "
-                   "point's neighbours lie on the line to the second point, the median "
-                   "off-line distance is 0 and the third point may be drawn on that line; the "
-                   "plane normal is then zero, every off-plane distance is 0 / 0 and "
-                   "rng.integers(0) raises ValueError ('high <= 0')")
 def test_a_mostly_collinear_layout_is_answered():
     """Six points on a line and two off it (a road surveyed with two points beside it):
-    matched, or refused with a MatchError, but no ValueError."""
+    every point matched. Most of a point's neighbours lie on the line to the second
+    point, so the third is drawn among those off it, whatever the seed."""
     pts = np.array([[0.0, 0, 0], [1, 0, 0], [2.5, 0, 0], [4, 0, 0], [6, 0, 0], [7.5, 0, 0],
                     [3, 2, 0], [3, 1, 5]])
-    try:
+    for seed in range(5):
         p = match_free(engine.PointSet.from_array(pts + [10.0, 0, 0]),
-                       engine.PointSet.from_array(pts), RIGID)
-    except MatchError:
-        return
-    assert _pairs(p) == {k: k for k in range(8)}
+                       engine.PointSet.from_array(pts), RIGID, seed=seed)
+        assert _pairs(p) == {k: k for k in range(8)}

@@ -159,12 +159,19 @@ def test_a_bad_latitude_in_the_reference_table_hints_at_the_reference_setting():
     assert err.hint == (("reference_crs", None),)
 
 
-@pytest.mark.xfail(strict=True, reason="check_geographic (engine/site/crs.py:471) names "
-                   "setting measured_crs in its message whatever table it checks")
 def test_a_bad_latitude_in_the_reference_table_names_the_reference_setting():
     ps = PointSet.from_array([[50.0, 8.0, 1.0], [95.0, 8.0, 1.0]], label="r.csv")
     err = refusal(table_in_fit, ps, "EPSG:4937", "reference_crs", (SWAP, TO_RAD, GRS80_CART))
-    assert "setting reference_crs = ETRS89" in str(err)
+    assert str(err) == ("r.csv, row 2, column x: latitude 95 is outside -90..90, but setting "
+                        "reference_crs = ETRS89 holds latitude, longitude, height (degrees, "
+                        "metres): latitude and longitude look swapped: give them in this "
+                        "order, or title the columns lat, lon, h")
+    assert err.hint == (("reference_crs", None),)
+    ps = PointSet.from_array([[50.0, 8.0, 1.0], [95.0, 200.0, 1.0]], label="r.csv")
+    err = refusal(table_in_fit, ps, "EPSG:4937", "reference_crs", (SWAP, TO_RAD, GRS80_CART))
+    assert str(err).endswith("these are not geographic coordinates in degrees; give latitude, "
+                             "longitude and ellipsoidal height, or leave reference_crs blank "
+                             "for plain coordinates")
 
 
 def test_latitude_and_longitude_titles_with_a_geocentric_crs_are_refused():

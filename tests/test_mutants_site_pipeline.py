@@ -587,14 +587,14 @@ def test_moved_refuses_complex_coordinates(plane):
         plane[2].moved([[50.11 + 1j, 8.68, 150.0]])
 
 
-@pytest.mark.xfail(strict=True, reason="views._check_numbers (engine/site/views.py:110) "
-                   "multiplies rotation_deg by -3600.0 before any check: a rotation written "
-                   "as text raises TypeError, not the InputError an edited file gets")
 def test_a_rotation_written_as_text_is_refused_as_an_edited_file(plane):
     data = edited(plane[3])
     data["horizontal"]["rotation_deg"] = str(data["horizontal"]["rotation_deg"])
-    with pytest.raises(InputError):
+    with pytest.raises(InputError) as info:
         check_views(data, data["proj_string"])
+    assert str(info.value) == ("the parameter file's proj_string disagrees with its "
+                               "horizontal / vertical blocks: use the parameters a coordfit "
+                               "fit wrote, unedited")
 
 
 def test_vertical_none_leaves_the_heights_as_they_are():

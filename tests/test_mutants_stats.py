@@ -142,7 +142,7 @@ def dense(model, weights, J, Pf, sigma0_apriori=None, factor=None, lambda0=LAMBD
         point = (quad / d) / ((vtpv - quad) / (dof - d))
     else:
         point = np.full(n, np.nan)
-    return {"dof": dof, "vtpv": vtpv, "sigma0": sigma0, "Qxx": Qxx,
+    return {"dof": dof, "vtpv": vtpv, "sigma0": sigma0, "Qxx": Qxx, "v": v,
             "cov": Qxx * sigma0 ** 2 if dof > 0 else Qxx * np.nan, "point": point, **out}
 
 
@@ -156,7 +156,7 @@ def compare(adj, ref, rtol=1e-8):
     np.testing.assert_allclose(adj.w, ref["w"], rtol=rtol, atol=1e-10)
     np.testing.assert_allclose(adj.mdb, ref["mdb"], rtol=rtol)
     np.testing.assert_allclose(adj.point_statistic, ref["point"], rtol=rtol, atol=1e-12)
-    np.testing.assert_allclose(adj.residuals, ref.get("v", adj.residuals))
+    np.testing.assert_allclose(adj.residuals, ref["v"], rtol=0, atol=0)
 
 
 LAYOUTS = [None, "point", "axis", "block"]
@@ -198,6 +198,7 @@ def test_factors_of_one_are_the_adjustment_without_factors():
     ones = adjust(model, weights, lambda0=LAMBDA0, factor=np.ones(8))
     for key in ("redundancy", "standardized", "w", "mdb", "point_statistic"):
         np.testing.assert_allclose(getattr(ones, key), getattr(plain, key), rtol=1e-9)
+    compare(ones, dense(model, weights, J, Pf, factor=np.ones(8)))
 
 
 @pytest.mark.parametrize("layout", LAYOUTS)
@@ -501,48 +502,32 @@ def test_a_parameter_that_moves_nothing_is_left_out(layout):
     np.testing.assert_allclose(adj.point_statistic, ref["point"], rtol=1e-8)
 
 
-def test_regular_blocks_have_their_smallest_eigenvalue_above_1e_10_of_the_largest():
-    """Which blocks ``G = I - f K`` the robust tests may invert: the smallest eigenvalue
-    strictly above 1e-10 of the largest in size, every eigenvalue finite."""
-    from coordfit.engine.stats import _regular
-
-    blocks = np.array([
-        np.eye(3),
-        np.diag([1.0, 1.0, 0.0]),          # singular
-        np.diag([1.0, 1.0, 1e-9]),         # well above the bound
-        np.diag([1.0, 1.0, 1e-10]),        # at the bound: not above it
-        np.diag([4.0, 4.0, 3e-10]),        # below 1e-10 of 4
-        np.diag([4.0, 4.0, 5e-10]),        # above it
-        np.diag([2e-9, 1.0, 100.0]),       # the largest decides, not the middle one
-        np.diag([-1.0, 1.0, 1.0]),         # not positive
-        np.diag([np.inf, 1.0, 1.0]),       # no finite eigenvalues
-        np.diag([1.0, 2.0, 3.0]),
-    ])
-    assert _regular(blocks).tolist() == [True, False, True, False, False, True, False, False,
-                                         False, True]
-    assert _regular(blocks[[0, 8]]).tolist() == [True, False]
-    two = np.array([np.diag([1.0, 0.5e-10]), np.diag([1.0, 2e-10])])
-    assert _regular(two).tolist() == [False, True]
-
-
-@pytest.mark.xfail(strict=True, reason="with robust factors a point whose block G = I - f K "
-                   "is singular (it alone determines a direction, factor 1) loses every "
-                   "statistic (engine/stats.py, R[~_regular(G)] = 0.0), while without "
-                   "factors only the determined coordinate is untestable")
-def test_factors_of_one_keep_the_tests_of_a_partly_determined_point():
-    """The docstring of _block_statistics: for f_k = 1 it is the same adjustment."""
+@pytest.mark.parametrize("f0", [1.0, 0.4])
+def test_robust_factors_keep_the_tests_of_a_partly_determined_point(f0):
+    """Point 0 alone determines a parameter through its x (``f K`` has the eigenvalue 1,
+    ``G = I - f K`` is singular, whatever its factor): its x is untestable, its y and z
+    and every other point keep the dense computation's statistics."""
     pc, G, rng = determined_case("block")
     n, d, u = len(pc), 3, G.shape[2]
     weights = np.stack([np.diag(rng.uniform(0.5, 2.0, 3)) for _ in range(n)])
+    factor = np.array([f0, 0.3, 1.0, 0.5, 1.0, 0.8, 1.0])
     J = point_jacobians(pc, G).reshape(n * d, u)
-    P = dense_weights(weights, n, d)
+    Pf = dense_weights(weight_blocks(weights, n, d) * factor[:, None, None], n, d)
     ell = rng.normal(0, 1, n * d)
-    model = Model(pc, G, (ell - J @ np.linalg.solve(J.T @ P @ J, J.T @ P @ ell)).reshape(n, d))
-    plain = adjust(model, weights, sigma0_apriori=1.0)
-    ones = adjust(model, weights, sigma0_apriori=1.0, factor=np.ones(n))
-    assert np.isfinite(plain.w[0, 1:]).all()
-    np.testing.assert_allclose(ones.redundancy[0], plain.redundancy[0], atol=1e-12)
-    np.testing.assert_allclose(ones.w[0, 1:], plain.w[0, 1:], rtol=1e-9)
+    v = ell - J @ np.linalg.solve(J.T @ Pf @ J, J.T @ Pf @ ell)
+    model = Model(pc, G, v.reshape(n, d))
+    adj = adjust(model, weights, sigma0_apriori=1.0, lambda0=LAMBDA0, factor=factor)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ref = dense(model, weights, J, Pf, 1.0, factor=factor)
+    assert abs(adj.redundancy[0, 0]) < 1e-9
+    assert np.isnan([adj.w[0, 0], adj.standardized[0, 0], adj.mdb[0, 0],
+                     adj.point_statistic[0]]).all()
+    keep = np.ones((n, d), dtype=bool)
+    keep[0, 0] = False
+    for got, want in ((adj.redundancy, ref["r"]), (adj.w, ref["w"]),
+                      (adj.standardized, ref["std"]), (adj.mdb, ref["mdb"])):
+        np.testing.assert_allclose(got[keep], want[keep], rtol=1e-7, atol=1e-10)
+    np.testing.assert_allclose(adj.point_statistic[1:], ref["point"][1:], rtol=1e-7)
 
 
 def test_one_degree_of_freedom_gives_sigma0_and_the_covariance():

@@ -407,10 +407,13 @@ def _draw_sample(rng, T, ref_index: _PairIndex):
     rest = nb[nb != b]
     ab = T[b] - T[a]
     off_line = np.linalg.norm(np.cross(T[rest] - T[a], ab), axis=1) / np.linalg.norm(ab)
-    wide = rest[off_line >= np.median(off_line)]
-    c = int(wide[rng.integers(len(wide))])
-    if off_line.max() <= 1e-9 * np.linalg.norm(ab):
+    off = off_line > 1e-9 * np.linalg.norm(ab)
+    if not off.any():
         return None  # all neighbours on one line
+    # with most neighbours on the line the median is 0: c is still drawn off it, so
+    # that a, b and c span the plane d is drawn off
+    wide = rest[off & (off_line >= np.median(off_line))]
+    c = int(wide[rng.integers(len(wide))])
     rest = rest[rest != c]
     if len(rest) == 0:
         return None

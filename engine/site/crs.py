@@ -464,11 +464,11 @@ def check_geographic(ps: PointSet, crs: CRS, *, setting: str = "measured_crs",
         fix = "it lies beyond the pole: correct this point's latitude"
     else:
         fix = ("these are not geographic coordinates in degrees; give latitude, "
-               "longitude and ellipsoidal height, or leave measured_crs blank for plain "
+               f"longitude and ellipsoidal height, or leave {setting} blank for plain "
                "coordinates")
     where = (", ".join(filter(None, [ps.label, f"point {k + 1}"])) if numbered
              else ps.label or None)
-    raise InputError(f"{what}, but setting measured_crs = {crs.name} holds {order}, "
+    raise InputError(f"{what}, but setting {setting} = {crs.name} holds {order}, "
                      f"height (degrees, metres): {fix}", source=where,
                      row=None if numbered else ps.rows[k], column=column,
                      hint=((setting, None),))

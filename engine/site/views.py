@@ -100,14 +100,21 @@ def _named(steps: list[str], proj: str) -> list[str]:
     return [s for s in steps if s.split()[0] == f"+proj={proj}"]
 
 
+def _theta_arcsec(rotation_deg):
+    """PROJ's helmert theta (arc-seconds, clockwise) of the block's counter-clockwise
+    degrees; anything but a number is passed on, to disagree with the step."""
+    if isinstance(rotation_deg, (int, float)) and not isinstance(rotation_deg, bool):
+        return -3600.0 * rotation_deg
+    return rotation_deg
+
+
 def _check_numbers(steps, h: dict, v: dict, refuse: _Refusal) -> None:
     """The helmert and vertoffset steps' numbers against the horizontal and vertical
     blocks."""
     helmert = step_values((_named(steps, "helmert") or [""])[-1])
     want = [(helmert.get("x"), h.get("tx")), (helmert.get("y"), h.get("ty")),
             (helmert.get("s"), h.get("scale")),
-            (helmert.get("theta"), None if h.get("rotation_deg") is None
-             else -3600.0 * h["rotation_deg"])]
+            (helmert.get("theta"), _theta_arcsec(h.get("rotation_deg")))]
     offsets = _named(steps, "vertoffset")
     if offsets:
         offset = step_values(offsets[0])
