@@ -365,7 +365,8 @@ def test_whole_sheet_table_reads_exactly_the_eight_points(tmp_path):
     np.testing.assert_allclose([[r["dx"], r["dy"], r["dz"]] for r in d["residuals"]], v,
                                rtol=0, atol=1e-9)
     assert d["rms"] == pytest.approx(np.sqrt(np.sum(v ** 2) / 8), rel=1e-9)
-    assert d["rms"] == pytest.approx(0.0880467, abs=1e-7)  # Table 1's published fit
+    # Table 1's rigid least-squares optimum, 0.0880466921 (the paper prints 0.0880)
+    assert d["rms"] == pytest.approx(0.0880467, abs=1e-7)
 
 
 def check_case(tmp_path, files, args, code, message, starts=("coordfit: error: ",)):

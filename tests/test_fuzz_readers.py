@@ -3,13 +3,10 @@ InputError (a message for the user), never anything else, and never changes its 
 
 CI runs these on a fixed (derandomized) sequence of examples; see conftest.py.
 """
-import functools
 import hashlib
 import json
 import math
 import string
-import tempfile
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -208,7 +205,7 @@ def storable(value):
 @SLOW
 @given(cells=st.lists(st.tuples(st.integers(2, 12), st.integers(1, 6), cell), max_size=6),
        settings_cells=st.lists(st.tuples(st.integers(2, 16), cell), max_size=3))
-def test_workbook_reader(tmp_path, cells, settings_cells):
+def test_workbook_reader(tmp_path, template_settings, cells, settings_cells):
     wb = build_template(example=True)
     for row, col, value in cells:
         put(wb["Measured"], row, col, storable(value))
@@ -222,7 +219,7 @@ def test_workbook_reader(tmp_path, cells, settings_cells):
     except InputError as exc:
         assert str(exc).startswith("job.xlsx")
     else:
-        assert_read_as_written(book, cells, settings_cells)
+        assert_read_as_written(book, cells, settings_cells, template_settings)
     assert hashlib.sha256(path.read_bytes()).hexdigest() == before
 
 
@@ -232,7 +229,7 @@ def test_workbook_reader(tmp_path, cells, settings_cells):
                                           st.integers(-10 ** 9, 10 ** 9))), max_size=6),
        use=st.lists(st.tuples(st.integers(2, 9), st.sampled_from(["Y", "N", "y", "n", None])),
                     max_size=3))
-def test_workbook_reader_reads_the_numbers_written(tmp_path, cells, use):
+def test_workbook_reader_reads_the_numbers_written(tmp_path, template_settings, cells, use):
     """Coordinates typed into the Measured table are read as those numbers, in their rows,
     and the Use column picks the points marked for use (those with N out)."""
     wb = build_template(example=True)
@@ -243,7 +240,7 @@ def test_workbook_reader_reads_the_numbers_written(tmp_path, cells, use):
     path = tmp_path / "job.xlsx"
     save_workbook(wb, path, force=True)
     book = read_input(path)
-    assert_read_as_written(book, cells, [])
+    assert_read_as_written(book, cells, [], template_settings)
     names = [r[0] for r in TEMPLATE_POINTS["Measured"]]
     assert list(book.measured_all.names) == names
     flags = {row: flag for row, flag in use}  # a later write wins
@@ -256,7 +253,7 @@ TEMPLATE_POINTS = {name: [row[:4] for row in TEMPLATE[name].iter_rows(
     min_row=2, max_row=9, values_only=True)] for name in ("Measured", "Reference")}
 
 
-def assert_read_as_written(book, cells, settings_cells):
+def assert_read_as_written(book, cells, settings_cells, template_settings):
     """A workbook that reads gives the points its cells hold: the untouched Reference table
     and Measured rows as the template wrote them, a coordinate cell written with a number
     as that number; and the settings not written as the template's."""
@@ -280,20 +277,18 @@ def assert_read_as_written(book, cells, settings_cells):
                                                                     abs=0.0)
     # rows 10 to 12 are below the table (A1:F9), which does not grow: never read
     assert len(book.measured_all) <= 8
-    template_settings = read_template_settings()
     written = {row for row, _ in settings_cells}
     for key, (value, row) in template_settings.items():
         if row not in written:
             assert book.settings[key] == value, key
 
 
-@functools.lru_cache(maxsize=1)
-def read_template_settings():
+@pytest.fixture(scope="module")
+def template_settings(tmp_path_factory):
     """Setting name -> (value as the untouched template reads, its Settings row)."""
-    with tempfile.TemporaryDirectory() as folder:
-        path = Path(folder) / "job.xlsx"
-        save_workbook(build_template(example=True), path, force=True)
-        values = read_input(path).settings
+    path = tmp_path_factory.mktemp("template") / "job.xlsx"
+    save_workbook(build_template(example=True), path, force=True)
+    values = read_input(path).settings
     found = {}
     for name in TEMPLATE.defined_names:
         sheet, coord = next(iter(TEMPLATE.defined_names[name].destinations))

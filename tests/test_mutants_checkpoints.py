@@ -184,12 +184,25 @@ def test_paired_check_points_are_target_minus_moved():
     assert plane.dh.tolist() == [5.0, 10.0]
 
 
+def textbook_enu(lat, lon):
+    """Rows east, north, up of the local frame at (lat, lon) in geocentric axes."""
+    p, q = np.radians(lat), np.radians(lon)
+    return np.array([[-np.sin(q), np.cos(q), 0.0],
+                     [-np.sin(p) * np.cos(q), -np.sin(p) * np.sin(q), np.cos(p)],
+                     [np.cos(p) * np.cos(q), np.cos(p) * np.sin(q), np.sin(p)]])
+
+
+@pytest.mark.parametrize("lat, lon", [(48.0, 9.0), (10.0, -60.0), (-33.9, 151.2)])
+def test_the_frames_rotation_is_the_textbook_east_north_up(lat, lon):
+    np.testing.assert_allclose(enu_rotation(lat, lon), textbook_enu(lat, lon), atol=1e-15)
+
+
 def test_the_local_frame_gives_enu_residuals_dh_and_dv():
     """In a local frame the residuals are east, north, up; dH is the horizontal length
     there and dV the up component."""
     lat, lon = 48.0, 9.0
-    frame = LocalFrame(lat, lon, "GRS80", enu_rotation(lat, lon))
-    R = enu_rotation(lat, lon)
+    R = textbook_enu(lat, lon)
+    frame = LocalFrame(lat, lon, "GRS80", R)
     enu = np.array([[3.0, 4.0, -2.0], [0.0, 1.0, 7.0]])
     geocentric = enu @ R  # rows of R are east, north, up: v = R^T enu
     cp = paired_check_points(np.zeros((2, 3)), geocentric, ["a", "b"], ["A", "B"])
@@ -206,8 +219,8 @@ def test_the_local_frame_gives_enu_residuals_dh_and_dv():
 
 def test_joined_check_points_follow_each_other_in_the_first_ones_frame():
     lat, lon = 10.0, -60.0
-    frame = LocalFrame(lat, lon, "GRS80", enu_rotation(lat, lon))
-    R = enu_rotation(lat, lon)
+    R = textbook_enu(lat, lon)
+    frame = LocalFrame(lat, lon, "GRS80", R)
     first = paired_check_points(np.zeros((1, 3)), np.array([[3.0, 4.0, 0.0]]) @ R,
                                 ["a"], ["A"]).in_frame(frame)
     first = CheckPoints(first.source_names, first.target_names, first.residuals, first.ds,

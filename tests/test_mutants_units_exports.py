@@ -115,10 +115,12 @@ def proj_apply(pipeline, points):
 
 
 def test_similarity_proj_string_is_exact_text():
-    """The seven Helmert parameters in PROJ's names, shortest round-trip numbers."""
+    """The seven Helmert parameters in PROJ's names, shortest round-trip numbers: 2 ppm
+    is kept as the scale 1.000002, whose ppm float64 gives as 2.0000000000575113."""
     T = SimilarityTransform.from_helmert(10.5, -3.25, 0.125, 0.0, 0.0, 0.0, 2.0)
+    assert repr((1.000002 - 1.0) * 1e6) == "2.0000000000575113"
     assert proj_string(T) == ("+proj=helmert +x=10.5 +y=-3.25 +z=0.125 +rx=0.0 +ry=0.0 "
-                              "+rz=0.0 +s=" + repr(T.ds_ppm) + " +exact "
+                              "+rz=0.0 +s=2.0000000000575113 +exact "
                               "+convention=position_vector")
 
 

@@ -82,6 +82,11 @@ def checked():
 
 # --- the dS tolerance -----------------------------------------------------------------
 
+def test_the_statistics_only_note_says_no_tolerance_or_limit_is_set():
+    assert STATISTICS_ONLY == ("the verdict rests on the statistical tests alone: no "
+                               "tolerance or limit is set")
+
+
 def test_a_failed_ds_tolerance_names_every_point_above_it(plain):
     """The dS part, its reason (each point's dS) and the one-line verdict."""
     v = job_verdict(plain, {"tolerance": 0.005})
