@@ -8,15 +8,19 @@ import struct
 import threading
 
 import numpy as np
+import pyproj
 import pytest
 
 from coordfit.engine.errors import InputError
 from coordfit.engine.points import PointSet
 from coordfit.engine.site.crs import (
+    DatumChange,
     Projection,
+    _meets,
     check_geographic_range,
     check_grid_points,
     check_on_site,
+    datum_change,
     distances_m,
     geoid_grid,
     grid_sha256,
@@ -212,3 +216,43 @@ def test_the_area_of_use_as_the_warnings_give_it():
                       ).area_text() == "longitude 155 to -169.99, latitude -60 to -25.5"
     assert Projection("local", (), None, "local").area_text() == (
         "longitude -180 to 180, latitude -90 to 90")
+
+
+# ---------------------------------------------------------------------- datum_change
+def test_a_site_outside_the_projections_datum_gets_no_datum_change():
+    """A site (here lat and lon swapped: the Arabian Sea) outside ETRS89's area of use:
+    no transformation applies, and the warning says why, without PROJ's search over every
+    pivot (seconds) for the ballpark offset it would find."""
+    crs = measured_crs("OGC:CRS84h")
+    change = datum_change(crs, projection_of("EPSG:25832", crs, centre=(8.7, 50.1)),
+                          (49.9, 8.5, 50.3, 8.8))
+    assert change == DatumChange((), (
+        "the measured CRS's datum (World Geodetic System 1984 ensemble) differs from the "
+        "projection's (European Terrestrial Reference System 1989 ensemble), but the points "
+        "lie outside the area of use of ETRS89: PROJ knows no transformation there, none is "
+        "applied, and the calibration absorbs the shift"))
+    inside = datum_change(crs, projection_of("EPSG:25832", crs, centre=(50.1, 8.7)),
+                          (8.5, 49.9, 8.8, 50.3))
+    assert inside.warning.endswith("PROJ's transformation 'axis order change (geographic3D "
+                                   "horizontal) + Inverse of ETRS89 to WGS 84 (1) + axis order "
+                                   "change (2D)' is used, and the calibration absorbs what is "
+                                   "left of the shift")
+
+
+@pytest.mark.parametrize("bounds, meets", [
+    ((175.0, -40.0, 176.0, -39.0), True),      # west of the antimeridian
+    ((-175.0, -40.0, -174.0, -39.0), True),    # east of it, within -171.2
+    ((179.5, -40.0, -179.5, -39.0), True),     # a site across it
+    ((0.0, -40.0, 1.0, -39.0), False),
+    ((-171.0, -40.0, -170.0, -39.0), False),   # just east of the area
+    ((175.0, -25.0, 176.0, -24.0), False),     # north of it
+    ((175.0, -60.0, 176.0, -56.0), False),     # south of it
+    ((175.0, -30.0, 176.0, -25.88), True),     # touching its north edge
+])
+def test_a_site_meets_an_area_across_the_antimeridian(bounds, meets):
+    """New Zealand's area of use (NZGD2000: west 160.6, south -55.95, east -171.2, north
+    -25.88, across the antimeridian)."""
+    area = pyproj.CRS("EPSG:4167").area_of_use
+    assert (area.west, area.south, area.east, area.north) == (160.6, -55.95, -171.2, -25.88)
+    assert _meets(area, bounds) is meets
+    assert _meets(None, bounds) is True

@@ -318,6 +318,15 @@ def datum_change(measured: CRS, projection: Projection,
     a, b = datum_name(measured), datum_name(target)
     if a == b or measured.equals(target, ignore_axis_order=True):
         return DatumChange((), None)
+    outside = [c for c in (measured, target) if bounds is not None
+               and not _meets(c.area_of_use, bounds)]
+    if outside:
+        # PROJ would search every pivot for an operation over this area for seconds and
+        # find only a ballpark (null) offset: that is the answer, without the search
+        return DatumChange((), (
+            f"the measured CRS's datum ({a}) differs from the projection's ({b}), but the "
+            f"points lie outside the area of use of {outside[0].name}: PROJ knows no "
+            "transformation there, none is applied, and the calibration absorbs the shift"))
     area = AreaOfInterest(*bounds) if bounds is not None else None
     with warnings.catch_warnings():  # a better operation whose grid is missing: said below
         warnings.simplefilter("ignore")
@@ -335,6 +344,31 @@ def datum_change(measured: CRS, projection: Projection,
         f"the measured CRS's datum ({a}) differs from the projection's ({b}): PROJ's "
         f"transformation '{tr.description}' is used{missing}, and the calibration absorbs "
         "what is left of the shift"))
+
+
+def _meets(area, bounds: tuple[float, float, float, float]) -> bool:
+    """Whether a CRS's area of use (None: the world) meets ``bounds`` (west, south, east,
+    north in degrees; west greater than east across the antimeridian, in either).
+
+    Examples
+    --------
+    >>> from pyproj import CRS
+    >>> _meets(CRS("EPSG:4258").area_of_use, (8.5, 49.9, 8.8, 50.3))
+    True
+    >>> _meets(CRS("EPSG:4258").area_of_use, (49.9, 8.5, 50.3, 8.8))
+    False
+    """
+    if area is None:
+        return True
+    west, south, east, north = bounds
+    if south > area.north or north < area.south:
+        return False
+
+    def pieces(w: float, e: float) -> list[tuple[float, float]]:
+        return [(w, e)] if w <= e else [(w, 180.0), (-180.0, e)]
+
+    return any(w1 <= e2 and w2 <= e1 for w1, e1 in pieces(west, east)
+               for w2, e2 in pieces(area.west, area.east))
 
 
 def geoid_grid(path: str) -> str:
