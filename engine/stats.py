@@ -241,9 +241,6 @@ def _coefficient_index(dims: int) -> tuple:
             np.broadcast_to(f != g, (len(_UPPER[dims]), len(f))))
 
 
-_COEFFICIENTS = {d: _coefficient_index(d) for d in _UPPER}
-
-
 def _hat_blocks(jacobian_pc, G, T, dims):
     """A function giving the upper triangles of ``H_k = J_k Qxx J_kᵀ`` for a slice of
     points, shape (d(d+1)/2, k): entry ``e`` of every point is one contiguous row.
@@ -260,7 +257,7 @@ def _hat_blocks(jacobian_pc, G, T, dims):
         return lambda rows: np.zeros((entries, len(jacobian_pc[rows])))
     stacked = G.reshape(4 * dims, -1) @ T                   # the blocks' rows, times T
     S = (stacked @ stacked.T).reshape(-1)                   # K_fg = G_f Q G_gᵀ, flat
-    same, swapped, off_diagonal = _COEFFICIENTS[dims]
+    same, swapped, off_diagonal = _coefficient_index(dims)  # microseconds: not kept
     C = S[same] + np.where(off_diagonal, S[swapped], 0.0)   # (entries, pairs)
     constant, linear, quadratic = C[:, :1], C[:, 1:4], C[:, 4:]
     first, second = _QUADRATIC_FACTORS
