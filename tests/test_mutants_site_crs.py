@@ -23,6 +23,7 @@ from coordfit.engine.site.crs import (
     datum_change,
     distances_m,
     geoid_grid,
+    geoid_step,
     grid_sha256,
     lat_lon_swapped,
     measured_crs,
@@ -256,3 +257,73 @@ def test_a_site_meets_an_area_across_the_antimeridian(bounds, meets):
     assert (area.west, area.south, area.east, area.north) == (160.6, -55.95, -171.2, -25.88)
     assert _meets(area, bounds) is meets
     assert _meets(None, bounds) is True
+
+
+# ---------------------------------------------------------------------- more refusals
+def test_a_geoid_that_is_no_file_or_a_folder_is_refused_naming_the_setting(tmp_path):
+    missing = str(tmp_path / "nowhere.gtx")
+    err = refusal(geoid_grid, missing)
+    assert str(err) == f"setting geoid is {missing!r}: no such file; {FIX}"
+    assert err.hint == (("geoid", None),)
+    err = refusal(geoid_grid, str(tmp_path))
+    assert str(err) == (f"setting geoid is {str(tmp_path)!r}: this is a folder, not a grid "
+                        f"file; {FIX}")
+    assert err.hint == (("geoid", None),)
+
+
+def test_a_file_proj_cannot_read_as_a_grid_names_the_setting(tmp_path):
+    path = tmp_path / "notes.tif"
+    path.write_text("not a grid", encoding="utf-8")
+    err = refusal(geoid_grid, str(path))
+    assert str(err) == f"setting geoid is {str(path)!r}: {PROJ_REFUSES}"
+    assert err.hint == (("geoid", None),)
+
+
+@pytest.mark.parametrize("path, grids", [
+    ("/data/grids/g.gtx", "/data/grids/g.gtx"),
+    ("/data/my grids/g.gtx", '"/data/my grids/g.gtx"'),
+    ("/data/tab\tgrids/g.gtx", '"/data/tab\tgrids/g.gtx"'),
+])
+def test_a_geoid_path_with_white_space_is_quoted_in_the_step(path, grids):
+    assert geoid_step(path) == f"+proj=vgridshift +grids={grids} +multiplier=-1"
+
+
+def test_a_small_grid_file_and_one_ending_as_no_block_does_are_digested_whole(tmp_path):
+    """Files of 0, 4 (b"XXXX") and 5 bytes: the digest hashlib gives for their bytes."""
+    for data in (b"", b"XXXX", b"XXXXY"):
+        path = tmp_path / f"g{len(data)}.gtx"
+        path.write_bytes(data)
+        assert grid_sha256(str(path)) == hashlib.sha256(data).hexdigest()
+
+
+def test_grid_titled_points_are_taken_whatever_their_range():
+    """Columns titled as a grid (E, N) are grid points even within degree range and off
+    the site."""
+    ps = PointSet(names=("a",), coords=[[50.0, 8.0, 100.0]], label="g.csv", grid_titled=True)
+    assert check_grid_points(ps, off_site) is None
+
+
+def test_points_titled_lat_lon_are_refused_as_the_titles_say():
+    ps = PointSet(names=("a",), coords=[[500.0, 8000.0, 100.0]], label="g.csv",
+                  lat_lon_titled=True)
+    err = refusal(check_grid_points, ps, off_site)
+    assert str(err) == (
+        "g.csv: the points look like latitude and longitude (its columns are titled latitude "
+        "and longitude), but the inverse of a site calibration takes grid easting, northing "
+        "and elevation: give grid points (title the columns E, N, H if these are grid "
+        "coordinates), or apply the calibration forward")
+
+
+@pytest.mark.parametrize("coords, what, column", [
+    ([90.0000001, 8.0, 1.0], "latitude 90.0000001 is outside -90..90", "x"),
+    ([-90.00000004, 8.0, 1.0], "latitude -90.00000004 is outside -90..90", "x"),
+    ([95.5, 8.0, 1.0], "latitude 95.5 is outside -90..90", "x"),
+    ([50.0, 360.0000002, 1.0], "longitude 360.0000002 is outside -180..360", "y"),
+    ([50.0, -180.0000003, 1.0], "longitude -180.0000003 is outside -180..360", "y"),
+])
+def test_a_value_just_beyond_its_bound_is_written_beyond_it(coords, what, column):
+    """Written short (95.5), but never rounded onto the bound it lies beyond (%g writes
+    90.0000001 as 90)."""
+    ps = PointSet(names=("a",), coords=[coords], label="p.csv", rows=(4,))
+    err = refusal(check_geographic_range, ps, 0, True)
+    assert str(err).startswith(f"p.csv, row 4, column {column}: {what}, but ")
