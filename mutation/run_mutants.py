@@ -162,25 +162,44 @@ def run_planted() -> int:
 
 def apply_diff(root: Path, diff: str) -> tuple[Path, str] | None:
     """Apply a mutant's diff (``mutmut show``) to the copy under ``root``; returns the
-    file and its original text, or None when the change is not found once. mutmut shows a
-    method without its class's indent, so the indent of the file is tried too."""
+    file and its original text, or None when the change is not found once.
+
+    mutmut shows a method without its class's indent but leaves the continuation lines
+    of its docstring as they were, so the diff's lines are found by their text without
+    leading white space, and each ``+`` line takes the indent of the ``-`` line beside it
+    in the file, shifted as in the diff."""
     lines = diff.splitlines()
     target = next((line[4:].strip() for line in lines if line.startswith("+++ ")), None)
-    if target is None:
+    hunk = next((k for k, line in enumerate(lines) if line.startswith("@@")), None)
+    if target is None or hunk is None:
         return None
-    body = [line for line in lines[lines.index(next(x for x in lines if x.startswith("@@"))):]
-            if not line.startswith("@@")]
-    old = [line[1:] for line in body if not line.startswith("+")]
-    new = [line[1:] for line in body if not line.startswith("-")]
+    body = [line for line in lines[hunk:] if not line.startswith("@@")]
     path = root / target
     original = path.read_text(encoding="utf-8")
-    for indent in ("", "    ", "        "):
-        before = "\n".join(indent + line if line else line for line in old) + "\n"
-        after = "\n".join(indent + line if line else line for line in new) + "\n"
-        if original.count(before) == 1:
-            path.write_text(original.replace(before, after), encoding="utf-8")
-            return path, original
-    return None
+    text = original.split("\n")
+    old = [line[1:] for line in body if not line.startswith("+")]
+    key = [line.strip() for line in old]
+    starts = [i for i in range(len(text) - len(key) + 1)
+              if [line.strip() for line in text[i:i + len(key)]] == key]
+    if len(starts) != 1:
+        return None
+
+    def indent(line: str) -> int:
+        return len(line) - len(line.lstrip())
+
+    result, at, shift = text[:starts[0]], starts[0], 0
+    for line in body:
+        sign, content = line[:1], line[1:]
+        if sign == "+":
+            result.append(" " * max(0, indent(content) + shift) + content.strip()
+                          if content.strip() else "")
+            continue
+        shift = indent(text[at]) - indent(content)  # the file's indent of this line
+        if sign != "-":
+            result.append(text[at])
+        at += 1
+    path.write_text("\n".join(result + text[at:]), encoding="utf-8")
+    return path, original
 
 
 def check_mutants(names: list[str], tests: list[str]) -> int:
