@@ -231,12 +231,19 @@ def check_mutants(names: list[str], tests: list[str]) -> int:
     return alive
 
 
-def run_mutmut(max_children: int) -> int:
-    """``mutmut run`` in the staging copy; its exit code."""
+def run_mutmut(max_children: int, names: list[str] | None = None) -> int:
+    """``mutmut run`` in the staging copy (only the mutants ``names``, if given, which it
+    then tests again whatever their last result); its exit code."""
     mutmut = Path(sys.executable).with_name("mutmut")
     env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1")
-    return subprocess.call([str(mutmut), "run", "--max-children", str(max_children)],
-                           cwd=STAGE, env=env)
+    return subprocess.call([str(mutmut), "run", "--max-children", str(max_children),
+                            *(names or [])], cwd=STAGE, env=env)
+
+
+def survivors(statuses: dict[str, str]) -> list[str]:
+    """The mutants of the last run that were tested and not killed."""
+    return sorted(name for name, status in statuses.items()
+                  if status not in KILLED and status != "not checked")
 
 
 def mutant_statuses() -> dict[str, str]:
@@ -353,6 +360,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--commit", metavar="REF",
                         help="mutate the tree of this commit (e.g. HEAD) instead of the work "
                              "tree with its edits")
+    parser.add_argument("--rerun-survivors", action="store_true",
+                        help="test the survivors of the last run again (a test added since "
+                             "may kill them; mutmut only tests again what the tests it knows "
+                             "of cover)")
     parser.add_argument("--max-children", type=int, default=os.cpu_count() or 1)
     args = parser.parse_args(argv)
     if args.check:
@@ -360,8 +371,16 @@ def main(argv: list[str] | None = None) -> int:
     if args.planted:
         return 1 if run_planted() else 0
     if not args.report_only:
+        if args.rerun_survivors and not (STAGE / "mutants").is_dir():
+            print("no run to take the survivors of: run without --rerun-survivors first",
+                  file=sys.stderr)
+            return 2
+        names = survivors(mutant_statuses()) if args.rerun_survivors else None
+        if names == []:
+            print("no survivors to test again")
+            return 0
         stage(source=exported_commit(args.commit) if args.commit else ROOT)
-        code = run_mutmut(args.max_children)
+        code = run_mutmut(args.max_children, names)
         if code:
             print(f"mutmut run ended with exit code {code}", file=sys.stderr)
             return code
