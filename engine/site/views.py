@@ -100,12 +100,13 @@ def _named(steps: list[str], proj: str) -> list[str]:
     return [s for s in steps if s.split()[0] == f"+proj={proj}"]
 
 
-def _theta_arcsec(rotation_deg):
+def _theta_arcsec(rotation_deg) -> float | None:
     """PROJ's helmert theta (arc-seconds, clockwise) of the block's counter-clockwise
-    degrees; anything but a number is passed on, to disagree with the step."""
+    degrees; None (which agrees with no step) for anything but a number, such as a
+    rotation an editor wrote as text."""
     if isinstance(rotation_deg, (int, float)) and not isinstance(rotation_deg, bool):
         return -3600.0 * rotation_deg
-    return rotation_deg
+    return None
 
 
 def _check_numbers(steps, h: dict, v: dict, refuse: _Refusal) -> None:
@@ -167,8 +168,9 @@ def _check_order(steps, data: dict, v: dict, refuse: _Refusal) -> None:
 def _check_blocks(data: dict, h: dict, v: dict, refuse: _Refusal) -> None:
     """The other views of a file: the parameters and helmert2d blocks, and the derived
     numbers of the horizontal and vertical blocks."""
-    for key in ("projection", "measured_axis_order", "parameters", "helmert2d"):
-        if not isinstance(data.get(key), (str, dict)):
+    for key, kind in (("projection", str), ("measured_axis_order", str),
+                      ("parameters", dict), ("helmert2d", dict)):
+        if not isinstance(data.get(key), kind):
             raise InputError(f"the parameter file lacks its {key}: use the parameters a coordfit "
                              "fit wrote, unedited")
     twins = {"tx": h.get("tx"), "ty": h.get("ty"), "scale": h.get("scale"),
@@ -196,7 +198,7 @@ def _check_blocks(data: dict, h: dict, v: dict, refuse: _Refusal) -> None:
     theta = data["helmert2d"].get("proj_theta_arcsec")
     if theta is not None:
         derived.append(("helmert2d", "proj_theta_arcsec", theta,
-                        None if h.get("rotation_deg") is None else -3600.0 * h["rotation_deg"]))
+                        _theta_arcsec(h.get("rotation_deg"))))
     for block, key, got, want in derived:
         # a derived number keeps 1e-9 of its source's digits
         if want is None or not _near(got, want):
