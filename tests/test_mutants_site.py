@@ -908,3 +908,13 @@ def test_a_geoid_reduces_the_heights_before_the_vertical_adjustment(tmp_path):
     close(data["vertical"]["slope_n_ppm"], V["values"]["slope_n_ppm"], rel=1e-7)
     assert data["geoid"] == str(path)
     assert data["geoid_sha256"] == hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+@pytest.mark.parametrize("value, limit, passed", [(2.0, 2.0, True), (-2.0, 2.0, True),
+                                                  (2.0000001, 2.0, False), (-3.5, 2.0, False),
+                                                  (0.0, 0.0, True)])
+def test_a_limit_is_passed_up_to_and_at_its_value(value, limit, passed):
+    from coordfit.engine.site.result import _limit
+
+    assert _limit(value, limit) == {"value": value, "limit": limit, "passed": passed}
+    assert _limit(value, None) is None

@@ -17,6 +17,7 @@ from coordfit.engine.site.crs import (
     DatumChange,
     Projection,
     _meets,
+    _steps,
     check_geographic_range,
     check_grid_points,
     check_on_site,
@@ -327,3 +328,36 @@ def test_a_value_just_beyond_its_bound_is_written_beyond_it(coords, what, column
     ps = PointSet(names=("a",), coords=[coords], label="p.csv", rows=(4,))
     err = refusal(check_geographic_range, ps, 0, True)
     assert str(err).startswith(f"p.csv, row 4, column {column}: {what}, but ")
+
+
+# ---------------------------------------------------------------------- _steps
+def pipeline_of(steps):
+    return "+proj=pipeline " + " ".join("+step " + s for s in steps)
+
+
+@pytest.mark.parametrize("definition, want", [
+    ("proj=pipeline step proj=axisswap order=2,1 step proj=utm zone=32 ellps=GRS80",
+     ["+proj=axisswap +order=2,1", "+proj=utm +zone=32 +ellps=GRS80"]),
+    ("+proj=pipeline +step +inv +proj=utm +zone=32 +ellps=GRS80 +step +proj=cart",
+     ["+inv +proj=utm +zone=32 +ellps=GRS80", "+proj=cart"]),
+    ("proj=utm zone=32 ellps=GRS80", ["+proj=utm +zone=32 +ellps=GRS80"]),
+    ("+proj=noop", ["+proj=noop"]),
+    ("", []),
+])
+def test_a_definitions_steps_in_plus_form(definition, want):
+    assert _steps(definition) == want
+
+
+def test_a_pipelines_global_parameters_go_into_its_steps():
+    """PROJ applies a pipeline's parameters before its first step to every step that does
+    not set them: the steps rebuilt move points as PROJ's own pipeline does."""
+    definition = ("proj=pipeline ellps=GRS80 step proj=cart step proj=helmert x=10 y=-4 z=2 "
+                  "step inv proj=cart ellps=bessel")
+    steps = _steps(definition)
+    assert steps == ["+proj=cart +ellps=GRS80", "+proj=helmert +x=10 +y=-4 +z=2 +ellps=GRS80",
+                     "+inv +proj=cart +ellps=bessel"]
+    whole = pyproj.Transformer.from_pipeline(definition)
+    rebuilt = pyproj.Transformer.from_pipeline(pipeline_of(steps))
+    point = (8.68, 50.11, 150.0)
+    np.testing.assert_allclose(rebuilt.transform(*point), whole.transform(*point), rtol=0,
+                               atol=1e-9)

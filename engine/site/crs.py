@@ -261,25 +261,35 @@ def projection_of(text: str, measured: CRS, *, centre: tuple) -> Projection:
 
 def _steps(definition: str) -> list:
     """The steps of a PROJ definition (``proj=pipeline step proj=a x=1 step ...``) as
-    ``+proj=...`` strings; a single operation is one step."""
+    ``+proj=...`` strings; a single operation is one step. A pipeline's global
+    parameters (before its first step) go into each step that does not set them itself,
+    as PROJ applies them.
+
+    Examples
+    --------
+    >>> _steps("proj=pipeline ellps=GRS80 step proj=cart step proj=helmert x=1 ellps=bessel")
+    ['+proj=cart +ellps=GRS80', '+proj=helmert +x=1 +ellps=bessel']
+    """
     tokens = definition.split()
     if not tokens:
         return []
     plus = ["+" + t.lstrip("+") for t in tokens]
     if plus[0] != "+proj=pipeline":
         return [" ".join(plus)]
-    steps: list[str] = []
-    current: list[str] = []
-    for t in plus[1:]:
+    first = plus.index("+step") if "+step" in plus else len(plus)
+    shared = plus[1:first]
+    groups: list[list[str]] = []
+    for t in plus[first:]:
         if t == "+step":
-            if current:
-                steps.append(" ".join(current))
-            current = []
+            groups.append([])
         else:
-            current.append(t)
-    if current:
-        steps.append(" ".join(current))
-    return steps
+            groups[-1].append(t)
+
+    def key(token: str) -> str:
+        return token.split("=", 1)[0]
+
+    return [" ".join(group + [g for g in shared if key(g) not in {key(t) for t in group}])
+            for group in groups if group]
 
 
 @dataclass(frozen=True)
