@@ -918,3 +918,48 @@ def test_a_limit_is_passed_up_to_and_at_its_value(value, limit, passed):
 
     assert _limit(value, limit) == {"value": value, "limit": limit, "passed": passed}
     assert _limit(value, None) is None
+
+
+def horizontal_standardized(lat, lon, grid_xy):
+    """Each point's larger |standardized residual| of E and N in the plane Helmert of
+    horizontal_lsq: |v| / (sigma0 sqrt(q_vv)), Q_vv = I - A (A^T A)^-1 A^T."""
+    E, N = UTM32.transform(lat, lon)
+    e, nn = E - E.mean(), N - N.mean()
+    n = len(e)
+    A = np.zeros((2 * n, 4))
+    A[0::2] = np.column_stack([e, -nn, np.ones(n), np.zeros(n)])
+    A[1::2] = np.column_stack([nn, e, np.zeros(n), np.ones(n)])
+    obs = (grid_xy - grid_xy.mean(axis=0)).reshape(-1)
+    v = obs - A @ np.linalg.lstsq(A, obs, rcond=None)[0]
+    s0 = np.sqrt(v @ v / (2 * n - 4))
+    qvv = 1.0 - np.einsum("ij,jk,ik->i", A, np.linalg.inv(A.T @ A), A)
+    return (np.abs(v) / (s0 * np.sqrt(qvv))).reshape(n, 2).max(axis=1)
+
+
+def test_a_site_points_ds_standardized_residual_and_notes_join_both_adjustments():
+    """dS is the length of (dE, dN, dV), the RMS that of the dS; a point's standardized
+    residual the largest of its horizontal and vertical ones; the notes the site's and
+    the check points' (kept out of the fit here); no centroid rows in the report (the
+    plane's Molodensky-Badekas centroid is no site parameter)."""
+    from coordfit.excel_addin.present.layout import centroid_rows
+
+    lat, lon, h = lat_lon_h(n=14, seed=8)
+    gnss, grid = tables(lat, lon, h, noise=0.004, seed=8)
+    used = list(range(12))
+    result = fit_site(gnss.subset(used), grid.subset(used), crs="EPSG:4937",
+                      projection="EPSG:25832", every=(gnss, grid))
+    H = horizontal_lsq(lat[:12], lon[:12], grid.coords[:12, :2])
+    V = vertical_lsq(lat[:12], lon[:12], h[:12], grid.coords[:12, 2])
+    d = np.column_stack([H["residuals"], V["residuals"]])
+    np.testing.assert_allclose(result.ds, np.linalg.norm(d, axis=1), rtol=1e-6, atol=1e-9)
+    close(result.rms, float(np.sqrt(np.mean(np.sum(d ** 2, axis=1)))), rel=1e-6)
+    want = np.maximum(horizontal_standardized(lat[:12], lon[:12], grid.coords[:12, :2]),
+                      np.abs(V["w"]))
+    np.testing.assert_allclose(result.standardized, want, rtol=1e-6)
+    assert (np.abs(V["w"]) > horizontal_standardized(
+        lat[:12], lon[:12], grid.coords[:12, :2])).any()  # the vertical decides somewhere
+    assert result.notes[0].startswith("site calibration: dX, dY, dZ are dE, dN")
+    assert result.notes[1].startswith("2 check point(s) left out of the fit (Use = N), in "
+                                      "both tables: P12, P13; RMS dS ")
+    assert len(result.notes) == 2
+    assert result.centroid is None and centroid_rows(result, "m") == []
