@@ -297,8 +297,7 @@ def test_a_mirrored_plane_is_refused_as_a_mirror():
 def test_a_held_scale_far_from_the_spacing_ratio_is_refused(factor, refused):
     """Measured coordinates ``factor`` times the reference ones under the rigid model:
     refused before sampling beyond a factor 2.5 of the spacings either way; within it,
-    sampled, and held at scale 1 they never agree (the default tolerance and the samples
-    drawn at confidence 0.9 for these sets are written out)."""
+    sampled, and held at scale 1 they never agree."""
     rng = np.random.default_rng(9)
     ref = rng.uniform(0, 10, (12, 3))
     source = engine.PointSet.from_array(ref * factor)
@@ -307,9 +306,14 @@ def test_a_held_scale_far_from_the_spacing_ratio_is_refused(factor, refused):
     expected = (f"the measured points are spaced {ratio:.4g} times as far apart as the "
                 "reference points, but the rigid model holds the scale at 1, which makes that "
                 "1: give each table its unit, or let the similarity model estimate the scale")
+    # the default tolerance, 5 % of the reference spacing; the samples that find a
+    # quadruple of common points at confidence 0.9 were the sets to share a quarter of
+    # their points
+    samples = math.ceil(math.log(1 - 0.9) / math.log(1 - 0.25 ** 4))
     sampled = ("free matching found no 4 measured points whose distances agree with 4 "
-               "reference points within 0.1463 (after 589 samples): check that the sets "
-               "overlap and use the same units, or raise the matching tolerance")
+               f"reference points within {0.05 * _spacing(ref):.4g} (after {samples} "
+               "samples): check that the sets overlap and use the same units, or raise the "
+               "matching tolerance")
     with pytest.raises(MatchError) as err:
         match_free(source, target, RIGID, confidence=0.9)
     # within the factor the sets are sampled (and, held at scale 1, never agree)

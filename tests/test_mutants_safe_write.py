@@ -794,18 +794,3 @@ def test_save_workbook_names_the_output_when_building_fails(tmp_path, monkeypatc
     assert str(e.value) == f"{out}: {FULL}"
     assert os.listdir(tmp_path) == []
 
-
-@pytest.mark.skipif(os.name != "posix", reason="process ids are probed on POSIX only")
-def test_a_live_writers_temporary_file_is_kept_and_the_writer_left_alone(tmp_path):
-    """A temporary file named with the process id of a running writer is not stale, and
-    probing that process (signal 0) sends it nothing: it is still running afterwards."""
-    writer = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
-    try:
-        tmp = tmp_path / f".out.xlsx.{writer.pid}.0a1b2c3d{safe_write.TEMP_SUFFIX}"
-        tmp.write_bytes(b"partial")
-        assert safe_write._is_stale(tmp, "out.xlsx") is False
-        assert writer.poll() is None, "the probe signalled the writer"
-    finally:
-        writer.kill()
-        writer.wait()
-    assert safe_write._is_stale(tmp, "out.xlsx") is True  # its writer is gone

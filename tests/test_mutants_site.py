@@ -958,8 +958,13 @@ def test_a_site_points_ds_standardized_residual_and_notes_join_both_adjustments(
     np.testing.assert_allclose(result.standardized, want, rtol=1e-6)
     assert (np.abs(V["w"]) > horizontal_standardized(
         lat[:12], lon[:12], grid.coords[:12, :2])).any()  # the vertical decides somewhere
-    assert result.notes[0].startswith("site calibration: dX, dY, dZ are dE, dN")
-    assert result.notes[1].startswith("2 check point(s) left out of the fit (Use = N), in "
-                                      "both tables: P12, P13; RMS dS ")
-    assert len(result.notes) == 2
+    check = np.column_stack([
+        grid.coords[12:, :2] - H["predict"](lat[12:], lon[12:]),
+        grid.coords[12:, 2] - (h[12:] + V["design"](lat[12:], lon[12:]) @ V["theta"])])
+    check_rms = float(np.sqrt(np.mean(np.sum(check ** 2, axis=1))))
+    assert result.notes == [
+        "site calibration: dX, dY, dZ are dE, dN (horizontal adjustment) and dV (vertical); "
+        "the overall sigma0 and dof are the horizontal adjustment's",
+        "2 check point(s) left out of the fit (Use = N), in both tables: P12, P13; RMS dS "
+        f"{check_rms:.6g}"]
     assert result.centroid is None and centroid_rows(result, "m") == []

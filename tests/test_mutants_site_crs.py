@@ -6,6 +6,7 @@ import hashlib
 import os
 import struct
 import threading
+from types import SimpleNamespace
 
 import numpy as np
 import pyproj
@@ -226,19 +227,20 @@ def test_a_site_outside_the_projections_datum_gets_no_datum_change():
     no transformation applies, and the warning says why, without PROJ's search over every
     pivot (seconds) for the ballpark offset it would find."""
     crs = measured_crs("OGC:CRS84h")
+    # the datums' names as this PROJ database spells them
+    wgs84, etrs89 = crs.datum.name, pyproj.CRS("EPSG:4258").datum.name
     change = datum_change(crs, projection_of("EPSG:25832", crs, centre=(8.7, 50.1)),
                           (49.9, 8.5, 50.3, 8.8))
     assert change == DatumChange((), (
-        "the measured CRS's datum (World Geodetic System 1984 ensemble) differs from the "
-        "projection's (European Terrestrial Reference System 1989 ensemble), but the points "
-        "lie outside the area of use of ETRS89: PROJ knows no transformation there, none is "
-        "applied, and the calibration absorbs the shift"))
+        f"the measured CRS's datum ({wgs84}) differs from the projection's ({etrs89}), but "
+        "the points lie outside the area of use of ETRS89: PROJ knows no transformation "
+        "there, none is applied, and the calibration absorbs the shift"))
     inside = datum_change(crs, projection_of("EPSG:25832", crs, centre=(50.1, 8.7)),
                           (8.5, 49.9, 8.8, 50.3))
-    assert inside.warning.endswith("PROJ's transformation 'axis order change (geographic3D "
-                                   "horizontal) + Inverse of ETRS89 to WGS 84 (1) + axis order "
-                                   "change (2D)' is used, and the calibration absorbs what is "
-                                   "left of the shift")
+    assert inside.warning.startswith(f"the measured CRS's datum ({wgs84}) differs from the "
+                                     f"projection's ({etrs89}): PROJ's transformation '")
+    assert inside.warning.endswith("' is used, and the calibration absorbs what is left of "
+                                   "the shift")
 
 
 @pytest.mark.parametrize("bounds, meets", [
@@ -252,10 +254,9 @@ def test_a_site_outside_the_projections_datum_gets_no_datum_change():
     ((175.0, -30.0, 176.0, -25.88), True),     # touching its north edge
 ])
 def test_a_site_meets_an_area_across_the_antimeridian(bounds, meets):
-    """New Zealand's area of use (NZGD2000: west 160.6, south -55.95, east -171.2, north
-    -25.88, across the antimeridian)."""
-    area = pyproj.CRS("EPSG:4167").area_of_use
-    assert (area.west, area.south, area.east, area.north) == (160.6, -55.95, -171.2, -25.88)
+    """An area of use across the antimeridian, as PROJ gives New Zealand's (NZGD2000):
+    west 160.6, south -55.95, east -171.2, north -25.88."""
+    area = SimpleNamespace(west=160.6, south=-55.95, east=-171.2, north=-25.88)
     assert _meets(area, bounds) is meets
     assert _meets(None, bounds) is True
 
@@ -327,7 +328,9 @@ def test_a_value_just_beyond_its_bound_is_written_beyond_it(coords, what, column
     90.0000001 as 90)."""
     ps = PointSet(names=("a",), coords=[coords], label="p.csv", rows=(4,))
     err = refusal(check_geographic_range, ps, 0, True)
-    assert str(err).startswith(f"p.csv, row 4, column {column}: {what}, but ")
+    assert str(err) == (f"p.csv, row 4, column {column}: {what}, but the calibration takes "
+                        "latitude, longitude, height (degrees, metres): these are not its "
+                        "GNSS points (grid points go through the inverse)")
 
 
 # ---------------------------------------------------------------------- _steps
@@ -350,14 +353,17 @@ def test_a_definitions_steps_in_plus_form(definition, want):
 
 def test_a_pipelines_global_parameters_go_into_its_steps():
     """PROJ applies a pipeline's parameters before its first step to every step that does
-    not set them: the steps rebuilt move points as PROJ's own pipeline does."""
-    definition = ("proj=pipeline ellps=GRS80 step proj=cart step proj=helmert x=10 y=-4 z=2 "
+    not set them: the steps rebuilt move points as PROJ's own pipeline does (an ellipsoid
+    other than PROJ's default GRS80, which moves the point by metres)."""
+    definition = ("proj=pipeline ellps=intl step proj=cart step proj=helmert x=10 y=-4 z=2 "
                   "step inv proj=cart ellps=bessel")
     steps = _steps(definition)
-    assert steps == ["+proj=cart +ellps=GRS80", "+proj=helmert +x=10 +y=-4 +z=2 +ellps=GRS80",
+    assert steps == ["+proj=cart +ellps=intl", "+proj=helmert +x=10 +y=-4 +z=2 +ellps=intl",
                      "+inv +proj=cart +ellps=bessel"]
     whole = pyproj.Transformer.from_pipeline(definition)
     rebuilt = pyproj.Transformer.from_pipeline(pipeline_of(steps))
+    default = pyproj.Transformer.from_pipeline(definition.replace("ellps=intl ", ""))
     point = (8.68, 50.11, 150.0)
     np.testing.assert_allclose(rebuilt.transform(*point), whole.transform(*point), rtol=0,
                                atol=1e-9)
+    assert abs(default.transform(*point)[2] - whole.transform(*point)[2]) > 1.0

@@ -208,6 +208,8 @@ def test_to_dict_keys_and_site_values(site):
     close(data["sum_sq"], float(np.sum(d3 ** 2)), rel=1e-6)
     close(data["rms"], float(np.sqrt(np.mean(np.sum(d3 ** 2, axis=1)))), rel=1e-6)
     assert sorted(data["rms_axes"]) == ["h", "x", "y", "z"]
+    close(data["rms_axes"]["h"], float(np.sqrt(np.mean(np.sum(d3[:, :2] ** 2, axis=1)))),
+          rel=1e-6)
     for axis, col in (("x", 0), ("y", 1), ("z", 2)):
         close(data["rms_axes"][axis], float(np.sqrt(np.mean(d3[:, col] ** 2))), rel=1e-6)
     rows = data["residuals"]
@@ -282,6 +284,12 @@ def test_a_calibration_without_an_area(site):
     assert roundtrip(bare)["calibration_area"] is None
     far = PointSet.from_array([[50.11, 8.68, 150.0], [50.61, 8.68, 150.0]], names=["a", "b"])
     np.testing.assert_array_equal(bare.measured_points(far).coords, far.coords)
+    with pytest.raises(InputError) as info:  # with its area, the far point is refused
+        site["result"].measured_points(far)
+    # 0.5 degrees of latitude north of the site's centre: some 56 km
+    assert str(info.value).startswith("row 2: point b lies 56 km from the calibration's site")
+    assert str(info.value).endswith("latitude and longitude look swapped, or the point is "
+                                    "not on this site")
 
 
 def test_to_dict_check_points_and_units():
@@ -330,8 +338,9 @@ def test_a_point_only_the_vertical_adjustment_rejects_is_the_suspect():
     result = fit_site(gnss, grid, crs="EPSG:4937", projection="EPSG:25832")
     data = roundtrip(result)
     assert data["data_snooping"]["suspect"] == "P5"
-    assert [r["vertical_verdict"] != "ok" for r in data["residuals"]] == [
-        k == 5 for k in range(12)]
+    assert [r["vertical_verdict"] for r in data["residuals"]] == [
+        "outlier" if k == 5 else "ok" for k in range(12)]
+    assert not result.plane.outliers.any()
 
 
 def test_warnings_and_notes_are_the_results():

@@ -7,6 +7,7 @@ import warnings
 
 import numpy as np
 import pytest
+from test_mutants_site import GRS80_A, GRS80_RF, lat_lon_h, radii, tables, vertical_lsq
 
 from coordfit.engine.errors import GeometryError
 from coordfit.engine.site import fit_site
@@ -18,7 +19,6 @@ from coordfit.engine.site.vertical import (
     reported,
     solve,
 )
-from tests.test_mutants_site import GRS80_A, GRS80_RF, lat_lon_h, radii, tables, vertical_lsq
 
 UTM = {"crs": "EPSG:4937", "projection": "EPSG:25832"}
 
@@ -126,10 +126,20 @@ def cross(along, across):
     return (u, v), np.linalg.svd(np.column_stack([u, v]), compute_uv=False)
 
 
-def test_a_spread_across_of_exactly_a_thousandth_is_refused():
-    """Singular values whose ratio is 0.001 to the last bit: on one line."""
-    arms, s = cross(1000.0, np.nextafter(1.0, 2.0))
-    assert s[1] == 1e-3 * s[0]
+@pytest.mark.parametrize("across, refused", [(1.0 - 1e-9, True), (1.0 + 1e-9, False)])
+def test_a_spread_across_of_a_thousandth_is_the_line_bound(across, refused):
+    """Singular values 2,000 and 2 across (1e-9 either side of a ratio of 0.001): a
+    thousandth or less is one line, more is a weak plane. (At exactly 0.001 the verdict
+    would rest on the last bit of LAPACK's SVD, which differs between builds, so the bound
+    is tested beside it.)"""
+    arms, s = cross(1000.0, across)
+    np.testing.assert_allclose(s, [2000.0, 2.0 * across], rtol=1e-12)
+    if not refused:  # taken, with the weak-geometry warning (below a hundredth)
+        assert plane_geometry(arms, None) == (
+            "weak geometry: the common points lie nearly on one line in plan (2 m across it, "
+            "2,000 m along it), so the inclined plane's slope across that line is poorly "
+            "determined; add points off the line, or use vertical = shift")
+        return
     with pytest.raises(GeometryError) as info:
         plane_geometry(arms, None)
     assert str(info.value) == ("setting vertical is plane, but the 8 common points lie on or "
@@ -138,11 +148,13 @@ def test_a_spread_across_of_exactly_a_thousandth_is_refused():
                                "points off the line, or use vertical = shift")
 
 
-def test_a_spread_across_of_exactly_a_hundredth_is_not_weak():
-    """Singular values whose ratio is 0.01 to the last bit: no longer weak."""
-    arms, s = cross(100.0, np.nextafter(1.0, 0.0))
-    assert s[1] == 1e-2 * s[0]
-    assert plane_geometry(arms, None) is None
+@pytest.mark.parametrize("across, weak", [(1.0 - 1e-9, True), (1.0 + 1e-9, False)])
+def test_a_spread_across_of_a_hundredth_is_the_weak_bound(across, weak):
+    """Singular values 200 and 2 across, 1e-9 either side of a ratio of 0.01: below it
+    the plane is weak (a warning), above it not."""
+    arms, s = cross(100.0, across)
+    np.testing.assert_allclose(s, [200.0, 2.0 * across], rtol=1e-12)
+    assert (plane_geometry(arms, None) is not None) is weak
 
 
 def test_points_all_in_one_place_are_refused():

@@ -101,6 +101,7 @@ def test_the_coefficient_index_points_into_the_blocks_of_the_stacked_matrix(dims
 
 
 # ---------------------------------------------------------------------- safe_write
+@pytest.mark.skipif(sys.platform == "win32", reason="process ids are probed on POSIX only")
 def test_checking_a_writer_that_handles_hangups_sends_it_nothing(tmp_path):
     """A live writer whose temporary is looked at is only probed (signal 0): one that
     would exit on SIGHUP (or another signal it handles) keeps running and its temporary
@@ -118,12 +119,14 @@ def test_checking_a_writer_that_handles_hangups_sends_it_nothing(tmp_path):
         live.write_bytes(b"x")
         assert remove_stale_temporaries(tmp_path / "r.txt") == []
         with pytest.raises(subprocess.TimeoutExpired):
-            child.wait(timeout=0.5)
+            child.wait(timeout=2.0)  # a signalled writer exits at once (code 7)
         assert live.exists()
     finally:
         child.kill()
         child.wait()
         child.stdout.close()
+    assert remove_stale_temporaries(tmp_path / "r.txt") == [live]  # its writer is gone
+    assert not live.exists()
 
 
 # ---------------------------------------------------------------------- views of a site file

@@ -62,7 +62,7 @@ def test_a_module_functions_mutant_is_applied_as_shown(tmp_path):
             ' def bound(value, limit):\n'
             '-    return value if abs(value) > limit else repr(value)\n'
             '+    return value if abs(value) >= limit else repr(value)')
-    run_mutants.apply_diff(tmp_path, diff)
+    assert run_mutants.apply_diff(tmp_path, diff) == (path, SOURCE)
     assert path.read_text(encoding="utf-8") == SOURCE.replace("abs(value) > limit",
                                                               "abs(value) >= limit")
 
@@ -87,6 +87,7 @@ def test_two_lines_made_one_keep_the_indent_of_the_first(tmp_path):
             '-        raise InputError(f"setting geoid is {path!r}",\n'
             '-                         hint=(("geoid", None),))\n'
             '+        raise InputError(hint=(("geoid", None),))')
-    run_mutants.apply_diff(tmp_path, diff)
-    assert path.read_text(encoding="utf-8").endswith(
-        '    if path:\n        raise InputError(hint=(("geoid", None),))\n')
+    assert run_mutants.apply_diff(tmp_path, diff) == (path, SOURCE)
+    assert path.read_text(encoding="utf-8") == SOURCE.replace(
+        'InputError(f"setting geoid is {path!r}",\n                         hint=',
+        "InputError(hint=")
