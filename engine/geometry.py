@@ -122,14 +122,22 @@ SCATTER_RATIO = 1e-2
 
 
 def spread_singular_values(centred: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
-    """Singular values of the (weighted) centred coordinates, largest first.
+    """Singular values of the (weighted) centred coordinates, largest first; the weights
+    count relative to their mean.
 
     Examples
     --------
     >>> spread_singular_values(np.array([[-1.0, 0], [1, 0], [0, -2], [0, 2]]))
     array([2.82842712, 1.41421356])
     """
-    rows = centred if weights is None else centred * np.sqrt(weights)[:, None]
+    if weights is None:
+        rows = centred
+    else:
+        w = np.asarray(weights, dtype=float)
+        mean = float(np.mean(w))
+        # relative weights: the spread keeps the coordinates' unit whatever the weights'
+        # magnitude (weights of 1e-8 are no line), ratios are as before
+        rows = centred * np.sqrt(w / mean if mean > 0 else w)[:, None]
     eig = np.linalg.eigvalsh(rows.T @ rows)[::-1]
     if eig[0] > 0 and eig[-1] > (SCATTER_RATIO ** 2) * eig[0]:
         return np.sqrt(eig)

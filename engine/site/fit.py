@@ -273,18 +273,19 @@ def _projected(measured: PointSet, crs: CRS, projection: str, grid: str | None,
                           Helmert2DTransform(1.0, 0.0, 0.0, 0.0), "none", (), slopes)
     lonlat = probe.geographic(measured.coords)
     bad = ~np.isfinite(lonlat).all(axis=1)
+    lat_of, lon_of = lonlat_given[:, 1], lonlat_given[:, 0]  # whatever the CRS's order
     if grid and bad.all():
         raise InputError(f"setting geoid: the grid {grid} gives no geoid height at any of the "
-                         f"{len(bad)} points (latitude {measured.coords[0, 0]:g}, longitude "
-                         f"{measured.coords[0, 1]:g} for {measured.names[0]}): it does not cover "
+                         f"{len(bad)} points (latitude {lat_of[0]:g}, longitude "
+                         f"{lon_of[0]:g} for {measured.names[0]}): it does not cover "
                          "the site, or the file is damaged; give a grid that covers the site",
                          source=measured.label or None, hint=(("geoid", None),))
     if bad.any():
         k = int(np.flatnonzero(bad)[0])
         what = (f"the geoid grid {grid} does not cover it" if grid else
                 "PROJ cannot carry it to the projection's datum")
-        raise InputError(f"point {measured.names[k]} at latitude {measured.coords[k, 0]:g}, "
-                         f"longitude {measured.coords[k, 1]:g}: {what}"
+        raise InputError(f"point {measured.names[k]} at latitude {lat_of[k]:g}, "
+                         f"longitude {lon_of[k]:g}: {what}"
                          + ("; give a grid that covers the site (setting geoid)" if grid else ""),
                          source=measured.label or None, row=measured.rows[k],
                          hint=(("geoid", None),) if grid else ())
