@@ -12,7 +12,14 @@ import numpy as np
 import pyproj
 import pytest
 from scipy.optimize import least_squares
-from test_mutants_site import horizontal_lsq, lat_lon_h, roundtrip, tables, vertical_lsq
+from test_mutants_site import (
+    about_centre,
+    horizontal_lsq,
+    lat_lon_h,
+    roundtrip,
+    tables,
+    vertical_lsq,
+)
 
 from coordfit.engine.errors import InputError, MatchError
 from coordfit.engine.points import PointSet
@@ -504,15 +511,6 @@ def test_site_pairs_takes_columns_titled_lat_lon_into_the_crs_order():
     other = PointSet.from_array(grid.coords, names=[f"G{k}" for k in range(12)])
     pairs = site_pairs(titled, other, crs="OGC:CRS84h", projection="EPSG:32632", match="free")
     assert pairs.source_index.tolist() == pairs.target_index.tolist() == list(range(12))
-
-
-def about_centre(coords, scale=1.0, degrees=0.0):
-    c = coords.copy()
-    m = c[:, :2].mean(axis=0)
-    a = np.radians(degrees)
-    R = scale * np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
-    c[:, :2] = m + (c[:, :2] - m) @ R.T
-    return c
 
 
 @pytest.mark.parametrize("change, option, message", [

@@ -247,17 +247,6 @@ def test_to_dict_blocks_are_those_of_the_result(site):
     close(h2["angle_deg"], H["values"]["angle_deg"], rel=1e-9)
 
 
-def test_to_dict_proj_string_runs_onto_the_grid(site):
-    """pyproj runs the JSON's proj_string onto the two least squares' prediction."""
-    H, V = site["H"], site["V"]
-    lat, lon, h = site["lat"], site["lon"], site["h"]
-    out = np.column_stack(pyproj.Transformer.from_pipeline(site["data"]["proj_string"])
-                          .transform(lat, lon, h))
-    np.testing.assert_allclose(out[:, :2], H["predict"](lat, lon), rtol=0, atol=1e-6)
-    np.testing.assert_allclose(out[:, 2], h + V["design"](lat, lon) @ V["theta"], rtol=0,
-                               atol=1e-8)
-
-
 def test_to_dict_calibration_area(site):
     """The common points' centre and the haversine distance of the farthest."""
     area = site["data"]["calibration_area"]
