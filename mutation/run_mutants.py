@@ -55,10 +55,11 @@ SCOPE = [
     "coordfit/excel_addin/files/safe_write.py",
 ]
 
-# copied beside the package: the tests read examples/, setup.py, the template and the
-# source folders (the layer tests) relative to the project root
+# copied beside the package: the tests read examples/, setup.py, the template, the
+# source folders (the layer tests) and this script (its own tests) relative to the
+# project root
 ALSO_COPY = ["examples", "templates", "setup.py", "README.md", "ARCHITECTURE.md", "Makefile",
-             "engine", "excel_addin", "bench", ".ci"]
+             "engine", "excel_addin", "bench", ".ci", "mutation/run_mutants.py"]
 
 # survivors of a mutant status that counts as killed
 KILLED = {"killed", "timeout", "segfault", "caught by type check"}
