@@ -59,7 +59,7 @@ SCOPE = [
 # source folders (the layer tests) and this script (its own tests) relative to the
 # project root
 ALSO_COPY = ["examples", "templates", "setup.py", "README.md", "ARCHITECTURE.md", "Makefile",
-             "engine", "excel_addin", "bench", ".ci", "mutation/run_mutants.py"]
+             "engine", "excel_addin", "bench", ".ci", "mutation"]
 
 # survivors of a mutant status that counts as killed
 KILLED = {"killed", "timeout", "segfault", "caught by type check"}
