@@ -178,3 +178,61 @@ def test_a_block_written_as_text_is_a_block_the_file_lacks(locked, key, text):
         check_views(data, data["proj_string"])
     assert str(info.value) == (f"the parameter file lacks its {key}: use the parameters a "
                                "coordfit fit wrote, unedited")
+
+
+# ---------------------------------------------------------------------- more refusals
+def test_gnss_points_titled_as_a_grid_are_refused_naming_the_table():
+    from coordfit.engine.site.crs import check_geographic_points
+
+    why = ("the points' columns are titled as grid easting and northing, but a site "
+           "calibration transforms latitude, longitude and height to the grid: give the GNSS "
+           "points, or apply the inverse for grid points")
+    ps = PointSet(names=("a",), coords=[[1000.0, 2000.0, 5.0]], label="g.csv", grid_titled=True)
+    with pytest.raises(InputError) as info:
+        check_geographic_points(ps)
+    assert str(info.value) == f"g.csv: {why}" and info.value.source == "g.csv"
+    unlabelled = PointSet(names=("a",), coords=[[1000.0, 2000.0, 5.0]], grid_titled=True)
+    with pytest.raises(InputError) as info:
+        check_geographic_points(unlabelled)
+    assert str(info.value) == why and info.value.source is None
+    assert check_geographic_points(PointSet(names=("a",), coords=[[50.0, 8.0, 5.0]])) is None
+
+
+def test_an_edited_parameter_table_is_refused_in_the_tables_words(locked):
+    """A CF_FIT range (``table``) whose tx row disagrees with its proj_string."""
+    data = copy.deepcopy(locked)
+    data["horizontal"]["tx"] += 1.0
+    with pytest.raises(InputError) as info:
+        check_views(data, data["proj_string"], table="Params!A1:C20")
+    assert str(info.value) == (
+        "Params!A1:C20: the parameter table's proj_string disagrees with its tx, ty, scale, "
+        "angle_deg, dh and slope rows: use the table a coordfit fit returned, unedited")
+    assert info.value.source == "Params!A1:C20"
+
+
+@pytest.mark.parametrize("units", [{"measured": "m", "reference": "m", "results": "m"},
+                                   {"measured": "deg", "reference": "km", "results": "m"},
+                                   "deg"])
+def test_a_parameter_file_with_other_units_is_refused(locked, units):
+    data = copy.deepcopy(locked)
+    data["units"] = units
+    with pytest.raises(InputError) as info:
+        check_views(data, data["proj_string"])
+    assert str(info.value) == (
+        f"the parameter file's units ({units!r}) are not a site calibration's: latitude and "
+        "longitude in degrees, heights in metres, the grid in its own unit; use the "
+        "parameters a coordfit fit wrote, unedited")
+
+
+def test_a_frames_settings_are_kept_and_named_in_its_refusals():
+    from coordfit.engine.site.frames import frame_of
+
+    frame = frame_of("EPSG:4937", "EPSG:4936")
+    assert (frame.measured_crs, frame.reference_crs) == ("EPSG:4937", "EPSG:4936")
+    with pytest.raises(InputError) as info:
+        frame_of("", "EPSG:999999")
+    assert str(info.value) == (
+        "setting reference_crs is 'EPSG:999999': PROJ does not know this CRS; give a "
+        "geographic CRS (latitude, longitude, ellipsoidal height: EPSG:4937, EPSG:4979) or a "
+        "geocentric one (EPSG:4936, EPSG:4978)")
+    assert info.value.hint == (("reference_crs", "EPSG:4937"),)
