@@ -171,15 +171,16 @@ def match_free(source: PointSet, target: PointSet, spec: ModelSpec, *,
         raise MatchError("the reference set has points at identical coordinates: remove the "
                          "duplicates before free matching")
     tol = TOLERANCE_SHARE * ref_spacing if tolerance is None else float(tolerance)
+
+    def measured_spread(points: np.ndarray, tree: cKDTree) -> tuple[float, float | None]:
+        # the sampling radius is needed only when the measured points are sampled
+        return _spacing_and_radius(points, tree) if n < m else (spacing(points, tree), None)
+
     meas_tree = cKDTree(S)
-    # the measured set's sampling radius is needed only when its points are sampled
-    meas_spacing, meas_radius = (_spacing_and_radius(S, meas_tree) if n < m
-                                 else (spacing(S, meas_tree), None))
+    meas_spacing, meas_radius = measured_spread(S, meas_tree)
     if meas_spacing == 0:  # points repeated: the spacing of the distinct ones
         distinct = np.unique(S, axis=0)
-        distinct_tree = cKDTree(distinct)
-        meas_spacing, meas_radius = (_spacing_and_radius(distinct, distinct_tree) if n < m
-                                     else (spacing(distinct, distinct_tree), None))
+        meas_spacing, meas_radius = measured_spread(distinct, cKDTree(distinct))
     s_lo, s_hi = _scale_range(meas_spacing / ref_spacing, spec)  # measured / reference
     rng = np.random.default_rng(seed)
     if not spec.estimates_scale and meas_spacing > 0:

@@ -288,8 +288,11 @@ def _steps(definition: str) -> list:
     def key(token: str) -> str:
         return token.split("=", 1)[0]
 
-    return [" ".join(group + [g for g in shared if key(g) not in {key(t) for t in group}])
-            for group in groups if group]
+    steps = []
+    for group in filter(None, groups):
+        own = {key(t) for t in group}
+        steps.append(" ".join(group + [g for g in shared if key(g) not in own]))
+    return steps
 
 
 @dataclass(frozen=True)
