@@ -874,12 +874,16 @@ def about_centre(coords, scale=1.0, degrees=0.0):
     return c
 
 
-@pytest.mark.parametrize("change, option, message", [
+# a grid changed, the option that forbids the change, and the start of the refusal
+HELD_BY_MATCHING = [
     ({"scale": 1.5}, {"fixed_scale": 1.0}, "free matching found no 4 measured points whose "
                                            "distances agree with 4 reference points"),
     ({"degrees": 30.0}, {"locked": ("rz",)}, "free matching found measured points whose "
                                              "distances agree with reference points, but no "
-                                             "helmert2d transformation holds them together")])
+                                             "helmert2d transformation holds them together")]
+
+
+@pytest.mark.parametrize("change, option, message", HELD_BY_MATCHING)
 def test_free_matching_keeps_the_fixed_scale_and_the_locked_rotation(change, option, message):
     """A grid 1.5 times larger (30 degrees turned) has no consensus when the scale is
     held at 1 (the rotation locked): matching itself holds them, not the fit after it."""

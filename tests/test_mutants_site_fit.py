@@ -13,6 +13,7 @@ import pyproj
 import pytest
 from scipy.optimize import least_squares
 from test_mutants_site import (
+    HELD_BY_MATCHING,
     about_centre,
     horizontal_lsq,
     lat_lon_h,
@@ -513,12 +514,7 @@ def test_site_pairs_takes_columns_titled_lat_lon_into_the_crs_order():
     assert pairs.source_index.tolist() == pairs.target_index.tolist() == list(range(12))
 
 
-@pytest.mark.parametrize("change, option, message", [
-    ({"scale": 1.5}, {"fixed_scale": 1.0}, "free matching found no 4 measured points whose "
-                                           "distances agree with 4 reference points"),
-    ({"degrees": 30.0}, {"locked": ("rz",)}, "free matching found measured points whose "
-                                             "distances agree with reference points, but no "
-                                             "helmert2d transformation holds them together")])
+@pytest.mark.parametrize("change, option, message", HELD_BY_MATCHING)
 def test_site_pairs_keeps_the_fixed_scale_and_the_locked_rotation(change, option, message):
     lat, lon, h = lat_lon_h()
     gnss, grid = tables(lat, lon, h)

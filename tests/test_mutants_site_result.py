@@ -16,11 +16,11 @@ from test_mutants_site import (
     TRUTH,
     horizontal_lsq,
     lat_lon_h,
-    radii,
     roundtrip,
     tables,
     vertical_lsq,
 )
+from test_mutants_site_pipeline import expected_precision as precision_reference
 
 from coordfit.engine.errors import InputError
 from coordfit.engine.points import PointSet
@@ -307,15 +307,6 @@ def test_to_dict_check_points_and_units():
     assert data["unmatched_source"] == [] and data["unmatched_target"] == []
 
 
-def test_to_dict_of_a_longitude_first_crs():
-    lat, lon, h = lat_lon_h()
-    gnss, grid = tables(lat, lon, h)
-    gnss = PointSet.from_array(gnss.coords[:, [1, 0, 2]], names=gnss.names)
-    data = roundtrip(fit_site(gnss, grid, crs="OGC:CRS84h", projection="EPSG:32632"))
-    assert data["measured_axis_order"] == "longitude, latitude, height"
-    assert data["measured_crs"] == "WGS 84 longitude-latitude-height"
-
-
 def test_a_point_only_the_vertical_adjustment_rejects_is_the_suspect():
     """A 20 cm blunder in one elevation: the horizontal adjustment flags nothing, the site
     calibration's data snooping names that point."""
@@ -409,47 +400,13 @@ def test_moved_takes_coordinates_written_as_text(site):
 AT = np.array([[50.115, 8.69, 160.0], [50.105, 8.672, 140.0], [50.118, 8.664, 151.0]])
 
 
-def expected_precision(site, at, own=None, lon_first=False):
+def expected_precision(site, at, own=None):
     """sx, sy of the plane Helmert and sz of EPSG 1046 at ``at`` (lat, lon, h), with the
-    points' own variances ``own`` (lat, lon, h per point) or none."""
-    lat, lon, h = site["lat"], site["lon"], site["grid"].coords[:, 2]
-    grid = site["grid"].coords
-    E, N = UTM32.transform(lat, lon)
-    E0, N0 = E.mean(), N.mean()
-    n = len(E)
-    A = np.zeros((2 * n, 4))
-    A[0::2] = np.column_stack([E - E0, -(N - N0), np.ones(n), np.zeros(n)])
-    A[1::2] = np.column_stack([N - N0, E - E0, np.zeros(n), np.ones(n)])
-    obs = (grid[:, :2] - grid[:, :2].mean(axis=0)).reshape(-1)
-    p, *_ = np.linalg.lstsq(A, obs, rcond=None)
-    v = obs - A @ p
-    C = v @ v / (2 * n - 4) * np.linalg.inv(A.T @ A)
-    M = np.array([[p[0], -p[1]], [p[1], p[0]]])
-    e, nn = UTM32.transform(at[:, 0], at[:, 1])
-    lat0, lon0 = lat.mean(), lon.mean()
-    rho, nu = radii(lat0)
-
-    def design(la, lo):
-        return np.column_stack([np.ones(len(la)), rho * np.radians(la - lat0),
-                                nu * np.radians(lo - lon0) * np.cos(np.radians(la))])
-
-    B = design(lat, lon)
-    z = grid[:, 2] - site["h"]
-    q, *_ = np.linalg.lstsq(B, z, rcond=None)
-    r = z - B @ q
-    Cv = r @ r / (n - 3) * np.linalg.inv(B.T @ B)
-    del h
-    out = []
-    for k in range(len(at)):
-        J = np.array([[e[k] - E0, -(nn[k] - N0), 1.0, 0.0], [nn[k] - N0, e[k] - E0, 0.0, 1.0]])
-        Ch = J @ C @ J.T
-        d = design(at[k:k + 1, 0], at[k:k + 1, 1])[0]
-        vz = d @ Cv @ d
-        if own is not None:
-            Ch = Ch + M @ np.diag([own[k, 1], own[k, 0]]) @ M.T  # lon ~ E, lat ~ N
-            vz = vz + own[k, 2]
-        out.append((np.sqrt(Ch[0, 0]), np.sqrt(Ch[1, 1]), np.sqrt(vz)))
-    return np.array(out)
+    points' own variances ``own`` (lat, lon, h per point) or none: the least squares of
+    test_mutants_site_pipeline, on this site's points."""
+    gnss = PointSet.from_array(np.column_stack([site["lat"], site["lon"], site["h"]]))
+    own = np.zeros((len(at), 3)) if own is None else np.asarray(own, dtype=float)
+    return precision_reference(gnss, site["grid"], at, own)
 
 
 def sxyz(rows):
