@@ -93,9 +93,11 @@ def mutmut_settings() -> str:
         'source_paths = ["coordfit"]',
         f"only_mutate = {toml_list(SCOPE)}",
         f"also_copy = {toml_list(ALSO_COPY)}",
-        # the fast suite; the slow tests (kill -9, clusters, LibreOffice) kill no formula
+        # the fast suite; the slow tests (kill -9, clusters, LibreOffice) kill no formula.
+        # The stats run (which tests reach which function) runs in one process: under
+        # pytest-xdist the mapping kept the tests of 26 of the 76 test files, so the
+        # mutants ran without the tests that kill them
         'pytest_add_cli_args = ["-m", "not slow", "-p", "no:cacheprovider"]',
-        'pytest_add_cli_args_stats_run = ["-n", "2"]',
         "",
     ])
 
@@ -365,6 +367,10 @@ def main(argv: list[str] | None = None) -> int:
                         help="test the survivors of the last run again (a test added since "
                              "may kill them; mutmut only tests again what the tests it knows "
                              "of cover)")
+    parser.add_argument("--remap", action="store_true",
+                        help="collect again which tests reach which function (mutmut's "
+                             "stats), keeping the verdicts; needed when the mapping was "
+                             "collected incompletely")
     parser.add_argument("--max-children", type=int, default=os.cpu_count() or 1)
     args = parser.parse_args(argv)
     if args.check:
@@ -381,6 +387,8 @@ def main(argv: list[str] | None = None) -> int:
             print("no survivors to test again")
             return 0
         stage(source=exported_commit(args.commit) if args.commit else ROOT)
+        if args.remap:
+            (STAGE / "mutants" / "mutmut-stats.json").unlink(missing_ok=True)
         code = run_mutmut(args.max_children, names)
         if code:
             print(f"mutmut run ended with exit code {code}", file=sys.stderr)
