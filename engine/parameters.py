@@ -23,8 +23,9 @@ from .transform import Transform
 
 if TYPE_CHECKING:  # a site calibration's (engine.site loads pyproj)
     from .site.pipeline import SiteTransform, StoredPipeline
+    from .site.trimble import DcTransform
 
-    PointMap = Transform | SiteTransform | StoredPipeline
+    PointMap = Transform | SiteTransform | StoredPipeline | DcTransform
 
 MAX_CONDITION = 1e12         # an affine matrix worse than this has no usable inverse
 
@@ -74,7 +75,7 @@ def checked_inverse(transform: PointMap) -> PointMap:
     GeometryError
         A singular (or nearly singular) matrix, or a scale of zero.
     """
-    if transform.kind in ("site", "frame"):  # a PROJ pipeline: PROJ runs it backwards
+    if transform.kind in ("site", "frame", "trimble"):  # PROJ runs them backwards
         return transform.inverse()
     A = cast("Transform", transform).matrix
     if not np.isfinite(A).all():

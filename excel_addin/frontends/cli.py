@@ -249,7 +249,11 @@ def fit_command(source, target, as_json, output_format, apply_path, out_path, se
 @main.command("apply")
 @click.argument("points", type=INPUT_FILE)
 @click.option("--params", "params_path", required=True, type=INPUT_FILE,
-              help="JSON written by 'coordfit fit --json'.")
+              help="JSON written by 'coordfit fit --json', or a Trimble coordinate-system "
+                   "file (.dc, .cal).")
+@click.option("--geoid", "geoid", type=INPUT_FILE, default=None,
+              help="The geoid grid (GTX or GeoTIFF) of a .dc/.cal file whose vertical "
+                   "adjustment is a geoid model.")
 @click.option("--inverse", is_flag=True,
               help="Transform from the reference back to the measured system.")
 @click.option("--out", "out_path", type=click.Path(), default=None,
@@ -262,7 +266,7 @@ def fit_command(source, target, as_json, output_format, apply_path, out_path, se
 @click.option("--json", "as_json", is_flag=True,
               help="Print the points as JSON, with their precision (sx, sy, sz, error ellipse, "
                    "from the file's covariance; not with --inverse).")
-def apply_command(points, params_path, inverse, out_path, force, decimals, separator,
+def apply_command(points, params_path, geoid, inverse, out_path, force, decimals, separator,
                   decimal_comma, as_json):
     """Transform POINTS with stored parameters.
 
@@ -270,6 +274,14 @@ def apply_command(points, params_path, inverse, out_path, force, decimals, separ
     reference unit); the file's units say how they are converted.
     """
     def run():
+        from ...engine.site.trimble import is_calibration_file
+
+        if is_calibration_file(params_path):
+            return _apply_trimble(points, params_path, geoid, inverse, out_path, force,
+                                  decimals, separator, decimal_comma, as_json)
+        if geoid:
+            raise InputError("--geoid goes with a .dc/.cal file whose vertical adjustment is "
+                             "a geoid model; a coordfit parameter file names its own geoid")
         data = read_params(params_path)
         transform = engine.transform_from_dict(data)
         f = unit_factor(data)
@@ -300,6 +312,36 @@ def apply_command(points, params_path, inverse, out_path, force, decimals, separ
                                        decimal_comma=decimal_comma), nl=False)
 
     _guarded(run)
+
+
+def _apply_trimble(points, params_path, geoid, inverse, out_path, force, decimals, separator,
+                   decimal_comma, as_json):
+    """``coordfit apply`` with a .dc/.cal file: WGS 84 latitude, longitude, height to the
+    file's grid (in its unit), or back with ``inverse``."""
+    from ...engine.site.trimble import DcTransform, read_dc_file
+
+    dc = read_dc_file(params_path)
+    transform = DcTransform(dc, geoid)
+    # grid points back: a table titled in another unit than the file's is refused
+    pts = load_points(points, MEASURED, settings={"measured_units": dc.unit} if inverse else None)
+    pts = transform.given_points(pts, inverse=inverse)
+    if inverse:
+        transform = engine.checked_inverse(transform)
+    moved = engine.transformed(transform, pts.coords, label=pts.label)
+    places = decimals if decimals is not None else (9 if inverse else 6)
+    if as_json:
+        rows = [{"name": n, "x": x, "y": y, "z": z}
+                for n, (x, y, z) in zip(pts.names, moved.tolist())]
+        click.echo(json.dumps(finite_or_none({"applied": rows, "inverse": inverse,
+                                              "units": transform.units}), indent=1))
+        return
+    if out_path:
+        write_points_csv(out_path, pts.names, moved, force=force, decimals=places,
+                         inputs=tuple(p for p in (points, params_path, geoid) if p),
+                         separator=separator, decimal_comma=decimal_comma)
+    else:
+        click.echo(points_csv_text(pts.names, moved, places, separator=separator,
+                                   decimal_comma=decimal_comma), nl=False)
 
 
 @main.command("template")

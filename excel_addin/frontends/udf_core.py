@@ -73,7 +73,7 @@ def excel_errors(*own_arguments: str) -> Callable[[Callable[P, R]], Callable[P, 
 
 # setting name -> the argument name the functions use for it
 FUNCTION_ARGUMENTS = {"model": "model", "solver": "solver", "matching": "mode",
-                      "tolerance": "tolerance"}
+                      "tolerance": "tolerance", "geoid": "geoid"}
 
 
 def _cells(rows) -> list:
@@ -226,12 +226,26 @@ def _flag(value, name: str) -> bool:
         raise engine.InputError(f"{name} is {value!r}: it must be TRUE or FALSE") from None
 
 
-@excel_errors()
-def transform_with_params(pts: object, params_table: object, inverse: object = False) -> list:
+@excel_errors("geoid")
+def transform_with_params(pts: object, params_table: object, inverse: object = False,
+                          geoid: object = None) -> list:
     """The points (Name, X, Y, Z: a point range, or the spill of CF_TRANSFORM) transformed
     with a parameter table as ``fit_table`` returns it: from the measured unit to the
     reference system, or with ``inverse`` from the reference unit back to the measured
-    system (the table's units convert)."""
+    system (the table's units convert). ``params_table`` may instead be the path of a
+    Trimble coordinate-system file (.dc, .cal), with ``geoid`` the grid its vertical
+    adjustment names."""
+    path = _single_text(params_table)
+    if path is not None:
+        from ...engine.site.trimble import is_calibration_file
+
+        if is_calibration_file(path):
+            return _transform_with_calibration_file(pts, path, _flag(inverse, "inverse"),
+                                                    _single_text(geoid))
+    if _single_text(geoid):
+        raise engine.InputError("geoid goes with a .dc/.cal file whose vertical adjustment is a "
+                                "geoid model; a CF_FIT table names its own geoid",
+                                source="geoid argument")
     transform = transform_from_table(params_table)
     f = table_unit_factor(params_table)
     given = points(_without_precision(pts), "points", used_only=False)
@@ -242,6 +256,33 @@ def transform_with_params(pts: object, params_table: object, inverse: object = F
                                    label="points range") / f
     else:
         moved = engine.transformed(transform, given.coords * f, label="points range")
+    return _cells([["Name", "X", "Y", "Z"],
+                   *[[name, *xyz] for name, xyz in zip(given.names, moved.tolist())]])
+
+
+def _single_text(value: object) -> str | None:
+    """The text of a one-cell argument (a path), else None."""
+    rows = clean_cells(value) if isinstance(value, (list, tuple)) else [[value]]
+    if len(rows) == 1 and len(rows[0]) == 1 and isinstance(rows[0][0], str) \
+            and rows[0][0].strip():
+        return rows[0][0].strip()
+    return None
+
+
+def _transform_with_calibration_file(pts: object, path: str, inverse: bool,
+                                     geoid: str | None) -> list:
+    """CF_TRANSFORM_PARAMS with a .dc/.cal file: WGS 84 latitude, longitude, height to
+    the file's grid, or back."""
+    from ...engine.site.trimble import DcTransform, read_dc_file
+
+    dc = read_dc_file(path)
+    transform = DcTransform(dc, geoid)
+    _, given = read_table(_without_precision(pts), source="points range",
+                             unit=dc.unit if inverse else None)
+    given = transform.given_points(given, inverse=inverse)
+    if inverse:
+        transform = transform.inverse()
+    moved = engine.transformed(transform, given.coords, label="points range")
     return _cells([["Name", "X", "Y", "Z"],
                    *[[name, *xyz] for name, xyz in zip(given.names, moved.tolist())]])
 

@@ -58,12 +58,16 @@ def cf_transform(points, measured, reference, model=None, settings=None, precisi
 
 @xw.func
 @xw.arg("points", RAW, doc="Points to transform: Name, X, Y, Z (or CF_TRANSFORM's spill)")
-@xw.arg("params_table", RAW, doc="The whole parameter table CF_FIT returns (its spill)")
+@xw.arg("params_table", RAW, doc="The whole parameter table CF_FIT returns (its spill), or "
+        "the path of a Trimble coordinate-system file (.dc, .cal)")
 @xw.arg("inverse", doc="TRUE to transform from the reference back to the measured system")
-def cf_transform_params(points, params_table, inverse=False):
-    """Transform points with stored parameters (a CF_FIT table, its units converting):
-    Name, X, Y, Z."""
-    return udf_core.transform_with_params(_cells(points), _cells(params_table), inverse)
+@xw.arg("geoid", RAW, doc="The geoid grid (GTX, GeoTIFF) of a .dc/.cal file whose vertical "
+        "adjustment is a geoid model")
+def cf_transform_params(points, params_table, inverse=False, geoid=None):
+    """Transform points with stored parameters (a CF_FIT table, its units converting, or
+    a .dc/.cal file): Name, X, Y, Z."""
+    return udf_core.transform_with_params(_cells(points), _cells(params_table), inverse,
+                                          _cells(geoid))
 
 
 @xw.func
