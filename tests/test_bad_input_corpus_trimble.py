@@ -3,8 +3,11 @@
 the whole message (file, row, record and what to do), that nothing on stderr is a
 traceback, and that every input file is byte for byte what it was
 (tests/test_bad_input_corpus.py's ``run_case``)."""
+import json
+
 import pytest
-from test_bad_input_corpus import run_case
+from test_bad_input_corpus import edited, run_case
+from test_bad_input_corpus_site import _site_json
 from test_trimble_dc import FEET_FILE, GEOID_FILE, METRE_FILE
 
 GNSS = "Name,Lat,Lon,h\nA,50.118,8.674,156.41\nB,50.103,8.668,152.19\n"
@@ -113,3 +116,33 @@ def test_trimble_bad_input(tmp_path, given, args, code, message):
     assert got == code, err
     assert err == "coordfit: error: " + message.format(d=tmp_path) + "\n", err
 
+
+
+SITE_JSON = _site_json()  # the example's calibration, as `coordfit fit --json` writes it
+
+
+EXPORT_CASES = [
+    ("export-not-a-site", {"p.json": json.dumps({"model": "similarity"})},
+     ["export", "{d}/p.json", "--out", "{d}/site.dc"], 2,
+     "p.json: a Trimble coordinate-system file holds a site calibration, but this parameter "
+     "file is of model 'similarity': fit the job with model site"),
+    ("export-not-dc", {"site.json": json.dumps(SITE_JSON)},
+     ["export", "{d}/site.json", "--out", "{d}/site.txt"], 2,
+     "--out {d}/site.txt: coordfit exports a site calibration as a Trimble .dc or .cal file; "
+     "name the file so"),
+    ("export-exists", {"site.json": json.dumps(SITE_JSON), "site.dc": "00NMDC old file\n"},
+     ["export", "{d}/site.json", "--out", "{d}/site.dc"], 2,
+     "{d}/site.dc: the output file exists already: choose another name or add --force"),
+    ("export-edited", {"site.json": edited(SITE_JSON, vertical__dh=1.0)},
+     ["export", "{d}/site.json", "--out", "{d}/site.dc"], 2,
+     "the parameter file's proj_string disagrees with its horizontal / vertical blocks"),
+]
+
+
+@pytest.mark.parametrize("given, args, code, message", [c[1:] for c in EXPORT_CASES],
+                         ids=[c[0] for c in EXPORT_CASES])
+def test_export_bad_input(tmp_path, given, args, code, message):
+    got, out, err = run_case(tmp_path, given, args)
+    assert got == code, err
+    assert err.startswith("coordfit: error: " + message.format(d=tmp_path)), err
+    assert not (tmp_path / "site.dc").exists() or "site.dc" in given

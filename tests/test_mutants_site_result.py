@@ -186,6 +186,7 @@ SITE_KEYS = {
     "proj_string", "matrix_4x4", "inverse", "check_points", "excluded", "check_rms",
     "unmatched_source", "unmatched_target", "iterations", "warnings", "notes",
     "measured_crs", "measured_axis_order", "horizontal", "vertical", "projection",
+    "calibration_points",
     "projection_name", "geoid", "geoid_sha256", "calibration_area", "matrix_4x4_note"}
 
 

@@ -184,7 +184,31 @@ def fit_site(measured: PointSet, reference: PointSet, *, crs: str, projection: s
         check = check_points(T, every[0], every[1], measured, reference,
                              ignore_case=ignore_case, dims=2 if vfit is None else 3)
     return SiteResult.combine(plane, vfit, T, warnings, max_scale_ppm=max_scale_ppm,
-                              max_slope_ppm=max_slope_ppm, units=units, check=check)
+                              max_slope_ppm=max_slope_ppm, units=units, check=check,
+                              points=_calibration_points(measured, reference, pairing, check,
+                                                         every, lat_first(geographic_crs)))
+
+
+def _calibration_points(measured: PointSet, reference: PointSet, pairing: Pairing,
+                        check, every, lat_first_order: bool) -> list[dict]:
+    """The calibration's points as the JSON's ``calibration_points``: latitude, longitude,
+    height, grid easting, northing, elevation and use (Y fitted, N a check point)."""
+    lat_col = 0 if lat_first_order else 1
+
+    def row(name, geographic, grid, use):
+        return {"name": name, "lat": float(geographic[lat_col]),
+                "lon": float(geographic[1 - lat_col]), "h": float(geographic[2]),
+                "e": float(grid[0]), "n": float(grid[1]), "elevation": float(grid[2]),
+                "use": use}
+
+    rows = [row(measured.names[i], measured.coords[i], reference.coords[j], "Y")
+            for i, j in zip(pairing.source_index, pairing.target_index)]
+    if check is not None and every is not None:
+        index = {name: k for k, name in enumerate(every[0].names)}
+        rows += [row(name, every[0].coords[index[name]], grid, "N")
+                 for name, grid in zip(check.source_names, check.target_coords)
+                 if name in index]
+    return rows
 
 
 def site_pairs(measured: PointSet, reference: PointSet, *, crs: str, projection: str = "local",

@@ -99,6 +99,7 @@ class SiteResult(FitResult):
     plane: FitResult = field(kw_only=True)  # always given (combine)
     vertical_fit: VerticalFit | None = None
     limits: dict = field(default_factory=dict)
+    calibration_points: list = field(default_factory=list)  # the JSON's, for a .dc/.cal
     if TYPE_CHECKING:
         transform: SiteTransform  # type: ignore[assignment]  # a site calibration's own
 
@@ -106,9 +107,10 @@ class SiteResult(FitResult):
     def combine(cls, plane: FitResult, vfit: VerticalFit | None, transform: SiteTransform,
                 warnings: Iterable[str] = (), *, max_scale_ppm: float | None = None,
                 max_slope_ppm: float | None = None, units: dict[str, str | None] | None = None,
-                check: CheckPoints | None = None) -> SiteResult:
+                check: CheckPoints | None = None, points: list | None = None) -> SiteResult:
         """The site result of the two adjustments, with the job's ``units`` and ``check``
-        points (:class:`~coordfit.engine.checkpoints.CheckPoints`)."""
+        points (:class:`~coordfit.engine.checkpoints.CheckPoints`) and the calibration's
+        ``points`` (the JSON's ``calibration_points``)."""
         base = {f.name: getattr(plane, f.name) for f in fields(FitResult)}
         base.update(units=units, check=plane.check if check is None else check)
         residuals = np.array(plane.residuals, dtype=float)
@@ -139,7 +141,8 @@ class SiteResult(FitResult):
                   # a shift has no slope: its limit passes at 0
                   "slope": _limit(vfit.slope_ppm if vfit.mode == "plane" else 0.0,
                                   max_slope_ppm) if vfit is not None else None}
-        return cls(**base, plane=plane, vertical_fit=vfit, limits=limits)
+        return cls(**base, plane=plane, vertical_fit=vfit, limits=limits,
+                   calibration_points=list(points or ()))
 
     # --- what the transform does to coordinates ---------------------------------------
     @property
@@ -261,6 +264,7 @@ class SiteResult(FitResult):
             "horizontal": self.horizontal_block(), "vertical": self.vertical_block(),
             "projection": T.projection.proj_string, "projection_name": T.projection.name,
             "geoid": T.geoid, "geoid_sha256": T.geoid_sha256, "proj_string": self.proj_string(),
+            "calibration_points": self.calibration_points,
             "calibration_area": None if T.area is None else dict(
                 zip(("lat", "lon", "radius_m"), T.area)),
             "matrix_4x4_note": "matrix_4x4 and inverse act on the projected points (E, N); "

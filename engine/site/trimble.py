@@ -69,6 +69,7 @@ RECORD_NAMES = {"00": "header", "64": "projection", "65": "ellipsoid", "49": "da
                 "50": "horizontal adjustment", "81": "vertical adjustment", "C8": "names",
                 "66": "calibration point (WGS 84)", "69": "calibration point (grid)"}
 FIELDS = {"64": 7, "65": 2, "49": 9, "50": 6, "81": 5}
+USES = ("Y", "N", "H", "V")
 
 
 @dataclass(frozen=True)
@@ -125,11 +126,13 @@ class DcVertical:
 
 @dataclass(frozen=True)
 class DcPoint:
-    """A calibration point of records 66 and 69 (either side may be missing)."""
+    """A calibration point of records 66 and 69 (either side may be missing), with its
+    use: Y (both adjustments), N (a check point), H (horizontal only), V (vertical only)."""
 
     name: str
     geographic: tuple[float, float, float] | None = None
     grid: tuple[float, float, float] | None = None  # north, east, elevation
+    use: str = "Y"
 
 
 @dataclass
@@ -252,8 +255,10 @@ def read_dc(text: str, source: str = "") -> DcFile:
             first, second, third = rec.numbers(3, FIELD)
             values = (first, second, third)
             old = points.get(name, DcPoint(name))
-            points[name] = (DcPoint(name, values, old.grid) if rec.kind == "66"
-                            else DcPoint(name, old.geographic, values))
+            if rec.kind == "66":
+                points[name] = DcPoint(name, values, old.grid, old.use)
+            else:
+                points[name] = DcPoint(name, old.geographic, values, _use(rec))
     if dc.projection is None:
         raise InputError("the file has no projection (record 64): give a coordinate-system "
                          "file that holds its projection", source=source or None)
@@ -263,6 +268,18 @@ def read_dc(text: str, source: str = "") -> DcFile:
                                      p.false_easting, p.scale, *dc.ellipsoid)
     dc.points = list(points.values())
     return dc
+
+
+def _use(rec: _Record) -> str:
+    """The use a record 69 gives its point after its numbers (Y when it gives none)."""
+    flag = rec.body[4 * FIELD:].strip().upper()
+    if not flag:
+        return "Y"
+    if flag not in USES:
+        raise rec.error(f"gives the point the use {flag!r} after its numbers: it must be Y "
+                        "(both adjustments), N (a check point), H (horizontal only) or V "
+                        "(vertical only)")
+    return flag
 
 
 def _unit(rec: _Record) -> str:
@@ -284,6 +301,67 @@ def is_calibration_file(path: object) -> bool:
     """
     return isinstance(path, (str, Path)) and Path(str(path).strip()).suffix.lower() in (".dc",
                                                                                          ".cal")
+
+
+def dc_text(dc: DcFile) -> str:
+    """The records of ``dc`` as a .dc/.cal file's text (one record a line, numbers in
+    16-character fields with as many decimals as fit), as :func:`read_dc` reads it.
+
+    Raises
+    ------
+    InputError
+        A number too large for a field.
+    """
+    char = {kind: key for key, kind in UNITS.items()}[dc.unit]
+    lines = [f"00NMDC{dc.names[0][:NAME]:<{NAME}}{char.rjust(2, '0')}0000"]
+    lines.append("C8NM" + "".join(f"{name[:NAME]:<{NAME}}" for name in dc.names).rstrip())
+    p = dc.projection
+    if p is not None:
+        kind = next(k for k, v in PROJECTIONS.items() if v[1] == p.proj)
+        lines.append(f"64NM{kind}" + fields(p.lat0, p.lon0, 0.0, p.false_northing,
+                                           p.false_easting, 0.0, p.scale))
+        lines.append("65NM" + fields(p.a, p.rf))
+    d = dc.datum
+    if d is not None:
+        kind = next(k for k, v in DATUM_KINDS.items() if v == d.kind)
+        lines.append(f"49NM{kind}" + fields(*d.wgs84, *d.rotation_deg, *d.translation,
+                                           d.scale_ppm))
+    h = dc.horizontal
+    if h is not None:
+        lines.append("50NM" + fields(h.north0, h.east0, h.t_north, h.t_east, h.rotation_deg,
+                                     h.scale))
+    v = dc.vertical
+    if v is not None:
+        kind = next(k for k, name in VERTICAL_KINDS.items() if name == v.kind)
+        lines.append(f"81NM{kind}" + fields(v.north0, v.east0, v.constant, v.slope_north,
+                                           v.slope_east) + v.geoid)
+    for point in dc.points:
+        if point.geographic is not None:
+            lines.append(f"66NM{point.name[:FIELD]:<{FIELD}}" + fields(*point.geographic))
+        if point.grid is not None:
+            lines.append(f"69NM{point.name[:FIELD]:<{FIELD}}" + fields(*point.grid)
+                         + point.use)
+    return "\n".join(lines) + "\n"
+
+
+def fields(*values: float) -> str:
+    """Numbers in 16-character fields, each with as many decimals (up to 14) as fit.
+
+    >>> fields(5538630.703123456, -0.5)
+    '5538630.70312346-0.5000000000000'
+    """
+    out = []
+    for value in values:
+        value = float(value)
+        for places in range(14, -1, -1):
+            cell = f"{value:{FIELD}.{places}f}"
+            if len(cell) <= FIELD:
+                break
+        if len(cell) > FIELD or not np.isfinite(value):
+            raise InputError(f"the value {value!r} does not fit a 16-character field of a "
+                             ".dc/.cal file")
+        out.append(cell)
+    return "".join(out)
 
 
 def read_dc_file(path: str | Path) -> DcFile:

@@ -47,6 +47,7 @@ from ..files.safe_write import (
     make_folder,
     output_error,
     save_workbook,
+    write_atomically,
     write_text_atomically,
 )
 from ..jobs import describe, library_warnings_hidden, run_job
@@ -342,6 +343,34 @@ def _apply_trimble(points, params_path, geoid, inverse, out_path, force, decimal
     else:
         click.echo(points_csv_text(pts.names, moved, places, separator=separator,
                                    decimal_comma=decimal_comma), nl=False)
+
+
+@main.command("export")
+@click.argument("params_path", metavar="PARAMS", type=INPUT_FILE)
+@click.option("--out", "out_path", type=click.Path(), required=True,
+              help="The Trimble coordinate-system file to write (.dc or .cal).")
+@click.option("--force", is_flag=True, help="Overwrite an existing file.")
+def export_command(params_path, out_path, force):
+    """Write a site calibration (PARAMS: the JSON of 'coordfit fit --model site --json') as
+    a Trimble coordinate-system file a field controller loads (.dc or .cal)."""
+    def run():
+        from ...engine.site.trimble import is_calibration_file
+        from ...engine.site.trimble_export import calibration_text
+
+        if not is_calibration_file(out_path):
+            raise InputError(f"--out {out_path}: coordfit exports a site calibration as a "
+                             "Trimble .dc or .cal file; name the file so")
+        text = calibration_text(read_params(params_path), Path(params_path).name)
+        try:
+            data = text.encode("latin-1")
+        except UnicodeEncodeError as exc:
+            raise InputError(f"the calibration holds {text[exc.start:exc.end]!r}, which a "
+                             ".dc/.cal file (Latin-1) cannot hold: rename the point",
+                             source=Path(params_path).name) from None
+        write_atomically(out_path, data, force=force, inputs=(params_path,))
+        click.echo(f"wrote {out_path}")
+
+    _guarded(run)
 
 
 @main.command("template")
