@@ -40,6 +40,18 @@ from .points import PointSet, column_layout, number_text, used_points
 
 MAX_FILE_BYTES = 256 * 2 ** 20
 WORKBOOK_SUFFIXES = (".xlsx", ".xlsm", ".xls")
+# Trimble coordinate-system and calibration files (engine.site.trimble reads them)
+CALIBRATION_SUFFIXES = (".dc", ".cal")
+
+
+def is_calibration_file(path: object) -> bool:
+    """Whether ``path`` (a path, or a cell's text) names a Trimble .dc/.cal file.
+
+    >>> is_calibration_file("site.CAL"), is_calibration_file("site.json")
+    (True, False)
+    """
+    return isinstance(path, (str, Path)) and \
+        Path(str(path).strip()).suffix.lower() in CALIBRATION_SUFFIXES
 _CHUNK = 2 ** 20
 
 

@@ -358,6 +358,8 @@ LAZY_IMPORTS = {
         "the site calibration (engine.site, PROJ through pyproj) loads for a .dc/.cal file only",
     ("coordfit.excel_addin.frontends.cli", "coordfit.engine.site.trimble"):
         "the site calibration (engine.site, PROJ through pyproj) loads for a .dc/.cal file only",
+    ("coordfit.excel_addin.files.pointio", "coordfit.engine.site.trimble"):
+        "the site calibration (engine.site, PROJ through pyproj) loads for a .dc/.cal file only",
     ("coordfit.excel_addin.frontends.cli", "coordfit.engine.site.trimble_export"):
         "the site calibration (engine.site, PROJ through pyproj) loads for a .dc/.cal file only",
     ("coordfit.excel_addin.files.pointio", "coordfit.excel_addin.files.workbook_io"):

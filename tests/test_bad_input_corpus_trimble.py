@@ -122,6 +122,13 @@ SITE_JSON = _site_json()  # the example's calibration, as `coordfit fit --json` 
 
 
 EXPORT_CASES = [
+    ("fit-a-file-without-points", {"site.dc": METRE_FILE},
+     ["fit", "{d}/site.dc", "--model", "site", "--measured-crs", "EPSG:4979"], 2,
+     "site.dc: the file holds no calibration points of record 66 (WGS 84): give a "
+     "calibration file with its points, or the points as two point files"),
+    ("fit-one-point-file", {"p.csv": GNSS}, ["fit", "{d}/p.csv", "--model", "site"], 2,
+     "give the reference points (TARGET) after the measured ones; only a .dc/.cal file holds "
+     "both"),
     ("export-not-a-site", {"p.json": json.dumps({"model": "similarity"})},
      ["export", "{d}/p.json", "--out", "{d}/site.dc"], 2,
      "p.json: a Trimble coordinate-system file holds a site calibration, but this parameter "

@@ -180,3 +180,30 @@ def test_the_json_holds_the_calibration_points_as_given():
         np.testing.assert_array_equal([[r["e"], r["n"], r["elevation"]] for r in rows],
                                       grid_points.coords)
         assert {r["use"] for r in rows} == {"Y"}
+
+
+def test_a_field_calibration_file_refits_as_the_same_job_as_two_point_files(tmp_path):
+    """``coordfit fit FILE.dc``: the file's calibration points are the two tables; a point
+    the file marks N is a check point, as a Use column of N makes it."""
+    data = site_json()
+    text = calibration_text(data).replace("Y\n", "N\n", 1)  # GCP1 kept out of the fit
+    (tmp_path / "site.dc").write_text(text, encoding="latin-1")
+    options = ["--model", "site", "--measured-crs", "EPSG:4937", "--projection", "EPSG:25832",
+               "--json"]
+    runner = CliRunner()
+    by_file = runner.invoke(main, ["fit", str(tmp_path / "site.dc"), *options])
+    assert by_file.exit_code == 0, by_file.output
+    gnss = GNSS.read_text().splitlines()
+    grid_rows = GRID.read_text().splitlines()
+    (tmp_path / "g.csv").write_text("\n".join([gnss[0] + ",Use", gnss[1] + ",N",
+                                               *[r + ",Y" for r in gnss[2:]]]) + "\n")
+    (tmp_path / "r.csv").write_text("\n".join(grid_rows) + "\n")
+    by_tables = runner.invoke(main, ["fit", str(tmp_path / "g.csv"), str(tmp_path / "r.csv"),
+                                     *options])
+    assert by_tables.exit_code == 0, by_tables.output
+    a, b = json.loads(by_file.stdout), json.loads(by_tables.stdout)
+    assert a["n_common"] == b["n_common"] == 7
+    assert [r["source"] for r in a["check_points"]] == ["GCP1"]
+    for key in ("parameters", "std"):
+        assert a[key] == pytest.approx(b[key], rel=1e-12, abs=1e-12)
+    assert a["proj_string"] == b["proj_string"]

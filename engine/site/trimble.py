@@ -293,16 +293,6 @@ def _unit(rec: _Record) -> str:
     return UNITS[digits[1]]
 
 
-def is_calibration_file(path: object) -> bool:
-    """Whether ``path`` names a Trimble coordinate-system file (.dc, .cal).
-
-    >>> is_calibration_file("site.CAL"), is_calibration_file("site.json")
-    (True, False)
-    """
-    return isinstance(path, (str, Path)) and Path(str(path).strip()).suffix.lower() in (".dc",
-                                                                                         ".cal")
-
-
 def dc_text(dc: DcFile) -> str:
     """The records of ``dc`` as a .dc/.cal file's text (one record a line, numbers in
     16-character fields with as many decimals as fit), as :func:`read_dc` reads it.

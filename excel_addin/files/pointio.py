@@ -21,7 +21,12 @@ import numpy as np
 
 from ... import engine
 from ...engine.errors import InputError
-from ...engine.pointfile import WORKBOOK_SUFFIXES, read_limited, read_point_table
+from ...engine.pointfile import (
+    WORKBOOK_SUFFIXES,
+    is_calibration_file,
+    read_limited,
+    read_point_table,
+)
 from ..books import (
     MEASURED,
     REFERENCE,
@@ -31,7 +36,7 @@ from ..books import (
 )
 from ..present.escaping import csv_text
 from ..settings import defaults
-from ..tables import table_rows
+from ..tables import read_table, table_rows
 from .safe_write import write_text_atomically
 
 PARAMS_MAX_BYTES = 64 * 2 ** 20
@@ -69,6 +74,8 @@ def load_table(path: Path | str, table: str, notes: list | None = None,
     """(points marked for use, every point) of a point file (its ``use`` column) or of a
     template workbook's ``table``; notes of the reader go to ``notes``. A point file's
     unit, from the job's ``settings``, is checked against units in its titles."""
+    if is_calibration_file(path):
+        return calibration_file_table(path, table)
     if is_workbook(path):
         book = _read_book(path)
         if notes is not None:
@@ -77,6 +84,37 @@ def load_table(path: Path | str, table: str, notes: list | None = None,
             return book.measured, book.measured_all
         return book.reference, book.reference_all
     return read_point_table(path, notes, unit=table_unit(settings or {}, table))
+
+
+def calibration_file_table(path: Path | str, table: str) -> tuple[engine.PointSet,
+                                                                    engine.PointSet]:
+    """(the points marked for use, every point) of a Trimble .dc/.cal file's calibration
+    points: its WGS 84 latitudes, longitudes and heights (records 66) as the Measured
+    table, its grid points (69: easting, northing, elevation in the file's unit) as the
+    Reference table, each with the use the file gives it.
+
+    Raises
+    ------
+    InputError
+        A file without calibration points on that side.
+    """
+    from ...engine.site.trimble import read_dc_file
+
+    dc = read_dc_file(path)
+    label = Path(path).name
+    if table == MEASURED:
+        rows = [["Name", "Lat", "Lon", "h", "Use"],
+                *[[p.name, *p.geographic, p.use] for p in dc.points if p.geographic]]
+    else:
+        rows = [["Name", f"E [{dc.unit}]", f"N [{dc.unit}]", f"Elev [{dc.unit}]", "Use"],
+                *[[p.name, p.grid[1], p.grid[0], p.grid[2], p.use] for p in dc.points
+                  if p.grid]]
+    if len(rows) == 1:
+        record = "66 (WGS 84)" if table == MEASURED else "69 (grid)"
+        raise InputError(f"the file holds no calibration points of record {record}: give a "
+                         "calibration file with its points, or the points as two point files",
+                         source=label)
+    return read_table(rows, source=label)
 
 
 def point_file_book(measured_path: Path | str, reference_path: Path | str,

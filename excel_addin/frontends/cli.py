@@ -34,6 +34,7 @@ from .. import settings as schema
 from ..books import MEASURED, REFERENCE
 from ..files.pointio import (
     SEPARATORS,
+    is_calibration_file,
     load_points,
     load_table,
     point_file_rows,
@@ -167,7 +168,7 @@ def main():
 
 @main.command("fit")
 @click.argument("source", type=INPUT_FILE)
-@click.argument("target", type=INPUT_FILE)
+@click.argument("target", type=INPUT_FILE, required=False)
 @setting_options()
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of the table.")
 @click.option("--format", "output_format", type=click.Choice(["text", "json", "proj", "matrix"]),
@@ -187,9 +188,16 @@ def fit_command(source, target, as_json, output_format, apply_path, out_path, se
     optional; comma, semicolon, tab or space separated (decimal commas with
     semicolons, tabs or spaces). Or a coordfit workbook: its Measured table as
     SOURCE, its Reference table as TARGET (the same workbook may be given for
-    both); its Settings apply, and options given here override them.
+    both); its Settings apply, and options given here override them. Or a Trimble
+    .dc/.cal file alone: its calibration points (WGS 84 and grid) are the two tables.
     """
     def run():
+        nonlocal target
+        if target is None:
+            if not is_calibration_file(source):
+                raise InputError("give the reference points (TARGET) after the measured ones; "
+                                 "only a .dc/.cal file holds both")
+            target = source
         base = workbook_settings(source) or workbook_settings(target)
         settings = cli_settings(options, base)
         notes: list = []
@@ -275,8 +283,6 @@ def apply_command(points, params_path, geoid, inverse, out_path, force, decimals
     reference unit); the file's units say how they are converted.
     """
     def run():
-        from ...engine.site.trimble import is_calibration_file
-
         if is_calibration_file(params_path):
             return _apply_trimble(points, params_path, geoid, inverse, out_path, force,
                                   decimals, separator, decimal_comma, as_json)
@@ -354,7 +360,6 @@ def export_command(params_path, out_path, force):
     """Write a site calibration (PARAMS: the JSON of 'coordfit fit --model site --json') as
     a Trimble coordinate-system file a field controller loads (.dc or .cal)."""
     def run():
-        from ...engine.site.trimble import is_calibration_file
         from ...engine.site.trimble_export import calibration_text
 
         if not is_calibration_file(out_path):

@@ -33,6 +33,7 @@ from typing import ParamSpec, TypeVar, cast
 from ... import engine
 from ...engine import residual_columns
 from ...engine.errors import CoordfitError, GeometryError
+from ...engine.pointfile import is_calibration_file
 from ...engine.result import finite_or_none as clean
 from ...engine.rotations import opk_deg_to_matrix
 from ...engine.transform import Helmert2DTransform, SimilarityTransform, Transform
@@ -236,12 +237,9 @@ def transform_with_params(pts: object, params_table: object, inverse: object = F
     Trimble coordinate-system file (.dc, .cal), with ``geoid`` the grid its vertical
     adjustment names."""
     path = _single_text(params_table)
-    if path is not None:
-        from ...engine.site.trimble import is_calibration_file
-
-        if is_calibration_file(path):
-            return _transform_with_calibration_file(pts, path, _flag(inverse, "inverse"),
-                                                    _single_text(geoid))
+    if path is not None and is_calibration_file(path):
+        return _transform_with_calibration_file(pts, path, _flag(inverse, "inverse"),
+                                                _single_text(geoid))
     if _single_text(geoid):
         raise engine.InputError("geoid goes with a .dc/.cal file whose vertical adjustment is a "
                                 "geoid model; a CF_FIT table names its own geoid",
