@@ -335,6 +335,8 @@ COLUMNS: tuple[ResidualColumn, ...] = (
     ResidualColumn("vertical_point_critical", "V critical", "V critical", "", "0.00", CELLS,
                    lambda r, s: vertical_criticals(r), present=_has_vertical,
                    model_only=True),
+    ResidualColumn("vertical_mdb", "V MDB", "V MDB", "length", COORDINATE, EVERYWHERE,
+                   _vertical("mdb"), present=_has_vertical, model_only=True),
     ResidualColumn("vertical_snooping_round", "V round", "V round", "", "0", EVERYWHERE,
                    _vertical_rounds, present=_has_vertical, model_only=True),
     ResidualColumn("vertical_verdict", "V verdict", "V verdict", "", "@", EVERYWHERE,

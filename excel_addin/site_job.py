@@ -124,7 +124,7 @@ def fit_site_pairs(measured: engine.PointSet, reference: engine.PointSet,
                     max_scale_ppm=settings.get("max_scale_ppm"),
                     max_slope_ppm=settings.get("max_slope_ppm"),
                     units=site_units(settings), every=every,
-                    notes=notes,
+                    notes=notes, v_tolerance=settings.get("v_tolerance"),
                     **{k: args[k] for k in MATCHING + HORIZONTAL})
 
 

@@ -203,7 +203,7 @@ def test_the_vertical_block_is_epsg_1046_by_least_squares(plane):
     assert set(block) == {"mode", "dh", "slope_lat_arcsec", "slope_lon_arcsec", "slope_n_ppm",
                           "slope_e_ppm", "origin_lat", "origin_lon", "std", "sigma0", "dof",
                           "global_test", "covariance", "w_critical", "point_critical", "rms_dV",
-                          "max_slope_ppm", "note"}
+                          "max_slope_ppm", "max_mdb", "max_mdb_point", "note"}
     assert block["mode"] == "plane"
     for key, want in V["values"].items():
         close(block[key], want, rel=1e-8, abs_=1e-9)

@@ -121,8 +121,13 @@ def test_vertical_block_of_a_plane(site):
     assert list(block) == ["mode", "dh", "slope_lat_arcsec", "slope_lon_arcsec",
                            "slope_n_ppm", "slope_e_ppm", "origin_lat", "origin_lon", "std",
                            "sigma0", "dof", "global_test", "covariance", "w_critical",
-                           "point_critical", "rms_dV", "max_slope_ppm", "note"]
+                           "point_critical", "rms_dV", "max_slope_ppm", "max_mdb", "max_mdb_point",
+                           "note"]
     assert block["mode"] == "plane"
+    mdb = V["mdb"] * S0 / V["sigma0"]  # scaled by the a-priori sigma0 this job gives
+    k = int(np.argmax(mdb))
+    close(block["max_mdb"], mdb[k], rel=1e-6)
+    assert block["max_mdb_point"] == site["result"].source_names[k]
     for key, want in V["values"].items():
         close(block[key], want, rel=1e-8, abs_=1e-9)
     assert sorted(block["std"]) == sorted(V["std"])

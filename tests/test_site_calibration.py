@@ -709,8 +709,8 @@ def test_the_report_has_both_blocks_the_site_columns_and_the_dv_chart():
     assert ["Rotation matrix R"] in rows
     header = sheets["Residuals"].rows[0]
     assert header[3:7] == ["dE", "dN", "dV", "dS"] and header[10] == "dH"
-    assert header[16:22] == ["V std. residual", "V redundancy", "V point test", "V critical",
-                             "V round", "V verdict"]
+    assert header[16:23] == ["V std. residual", "V redundancy", "V point test", "V critical",
+                             "V MDB", "V round", "V verdict"]
     first = sheets["Residuals"].rows[1]
     assert first[17] == pytest.approx(result.vertical_fit.redundancy[0])
     charts = {c.title.split(" (")[0]: c for c in sheets["Charts"].charts}

@@ -82,6 +82,7 @@ def fit_site(measured: PointSet, reference: PointSet, *, crs: str, projection: s
              max_scale_ppm: float | None = None, max_slope_ppm: float | None = None,
              units: dict[str, str | None] | None = None,
              every: tuple[PointSet, PointSet] | None = None, notes: Sequence[str] = (),
+             v_tolerance: float | None = None,
              **options: Any) -> SiteResult:  # the settings of fit() and the vertical ones
     """Calibrate a site: geographic ``measured`` points onto the grid ``reference``.
 
@@ -115,6 +116,9 @@ def fit_site(measured: PointSet, reference: PointSet, *, crs: str, projection: s
         paired by name but not fitted are the result's check points.
     notes : sequence of str
         What the caller decided on the way (rows not read), kept with the result.
+    v_tolerance : float, optional
+        The job's limit of |dV|: a warning says when the vertical test cannot detect a
+        blunder of that size at some point (:func:`vertical_detectability`).
     **options
         Passed to :func:`coordfit.engine.fit` for the horizontal adjustment (method, weights,
         locks, fixed scale, data snooping levels, ...); the levels and the a-priori
@@ -168,6 +172,9 @@ def fit_site(measured: PointSet, reference: PointSet, *, crs: str, projection: s
                              reference.coords[pairing.target_index, 2],
                              _vertical_weights(measured, reference, pairing, options),
                              vertical, parts.slopes, plane, options, warnings)
+    if vfit is not None:
+        warnings += vertical_detectability(vfit, [measured.names[i] for i in
+                                                  pairing.source_index], v_tolerance)
     if options.get("robust") not in (None, "none"):
         plane.notes.append(f"robust estimation ({options['robust']}) is the horizontal "
                            "adjustment's; the vertical one is least squares with data snooping")
@@ -349,6 +356,50 @@ def _projected(measured: PointSet, crs: CRS, projection: str, grid: str | None,
                         "choose the projection of the site's grid, or local")
     parts = _Parts(lonlat, slopes, proj, change.steps)
     return ps, parts, warnings
+
+
+# without a tolerance, a point is poorly checked below this redundancy: its MDB is then
+# more than twice a fully checked point's, sigma0 sqrt(lambda0)
+WEAK_REDUNDANCY = 0.25
+
+
+def vertical_detectability(vfit: VerticalFit, names: Sequence[str],
+                           v_tolerance: float | None) -> list[str]:
+    """A warning when the vertical test cannot detect the blunders that matter: the
+    largest vertical MDB (at the point named) above ``v_tolerance``; without one, a point
+    whose redundancy is below :data:`WEAK_REDUNDANCY` (an MDB of more than
+    2 sigma0 sqrt(lambda0)). A fully checked point's MDB is already 4.1 sigma0 at the
+    default levels, so a limit of a few sigma0 would warn of every job.
+
+    Examples
+    --------
+    >>> from types import SimpleNamespace as F
+    >>> v = F(mdb=np.array([0.03, 0.056]), redundancy=np.array([0.8, 0.3]), dof=3)
+    >>> vertical_detectability(v, ["A", "B"], 0.05)[0][:72]
+    'with 2 points the vertical test cannot detect a blunder under 0.056 m at'
+    >>> vertical_detectability(v, ["A", "B"], None)
+    []
+    """
+    mdb = np.asarray(vfit.mdb, dtype=float)
+    if not len(mdb) or not np.isfinite(mdb).any() or vfit.dof < 1:
+        return []
+    k = int(np.nanargmax(mdb))
+    worst = f"{mdb[k]:.3f} m at {names[k]}"
+    start = f"with {len(mdb)} points the vertical test cannot detect a blunder under {worst}"
+    if v_tolerance is not None:
+        if mdb[k] <= v_tolerance:
+            return []
+        return [f"{start} (its minimal detectable bias), more than the vertical tolerance "
+                f"{v_tolerance:g} m: a blunder of that size would pass unseen; add points "
+                "around it or measure it twice"]
+    r = np.asarray(vfit.redundancy, dtype=float)
+    if np.nanmin(r) >= WEAK_REDUNDANCY:
+        return []
+    k = int(np.nanargmin(r))
+    return [f"with {len(mdb)} points the vertical test cannot detect a blunder under "
+            f"{mdb[k]:.3f} m at {names[k]} (its minimal detectable bias; its redundancy "
+            f"{r[k]:.2f} is below {WEAK_REDUNDANCY}): a blunder there would pass unseen; add "
+            "points around it, or set v_tolerance to judge it"]
 
 
 def _vertical_weights(measured, reference, pairing, options):

@@ -242,11 +242,20 @@ class SiteResult(FitResult):
                    w_critical=v.w_critical, point_critical=v.point_critical,
                    rms_dV=float(np.sqrt(np.mean(v.residuals ** 2))) if len(v.residuals)
                    else None,
-                   max_slope_ppm=self.limits.get("slope"),
+                   max_slope_ppm=self.limits.get("slope"), **self._largest_mdb(v),
                    note="EPSG method 1046 (PROJ vertoffset): elevation = H + dh + "
                         "slope_n rho0 (lat - origin_lat) + slope_e nu0 (lon - origin_lon) "
                         "cos(lat), H = h (or h - N with a geoid)")
         return out
+
+    def _largest_mdb(self, v: VerticalFit) -> dict:
+        """The largest vertical MDB and its point: the smallest vertical blunder the test
+        detects (with the power beta0) at every point."""
+        mdb = np.asarray(v.mdb if v.mdb is not None else [], dtype=float)
+        if not len(mdb) or not np.isfinite(mdb).any():
+            return {"max_mdb": None, "max_mdb_point": None}
+        k = int(np.nanargmax(mdb))
+        return {"max_mdb": float(mdb[k]), "max_mdb_point": self.source_names[k]}
 
     def to_dict(self) -> dict:
         """The JSON of the plane model's keys, with the site's residuals and blocks."""

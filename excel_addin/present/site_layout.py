@@ -101,6 +101,9 @@ def summary_rows(result: FitResult, units: str) -> list:
                  ["Degrees of freedom", v["dof"], "n - 3" if v["mode"] == "plane" else "n - 1"],
                  ["Global test", _test_text(v["global_test"])],
                  ["RMS dV", clean(v["rms_dV"]), None, units],
+                 ["Largest vertical MDB", clean(v["max_mdb"]),
+                  f"at {v['max_mdb_point']}: the smallest vertical blunder the test detects "
+                  "at every point" if v["max_mdb_point"] is not None else None, units],
                  ["Max slope", limit_text(v["max_slope_ppm"])]]
     return rows
 
@@ -184,5 +187,9 @@ def text_lines(result: FitResult, decimals: int, units: str) -> list:
                      f"{v['sigma0']:.{decimals}f}, dof {v['dof']}, RMS dV "
                      f"{v['rms_dV']:.{decimals}f}; slope limit: "
                      f"{limit_text(v['max_slope_ppm'])}")
+        if v["max_mdb"] is not None:
+            lines.append(f"vertical MDB: largest {v['max_mdb']:.{decimals}f} at "
+                         f"{v['max_mdb_point']} (the smallest vertical blunder the test "
+                         "detects at every point)")
     lines.append(f"PROJ pipeline: {result.proj_string()}")
     return lines
