@@ -52,6 +52,7 @@ bench: $(BIN)/coordfit
 	$(BIN)/python bench/bench_report.py
 	$(BIN)/python bench/bench_batch.py
 	$(BIN)/python bench/bench_udfs.py
+	$(BIN)/python bench/bench_trimble.py
 
 # not part of `make test`: a whole run takes hours on two cores; a second run only
 # tests the mutants of functions that changed

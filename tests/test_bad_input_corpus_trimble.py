@@ -133,6 +133,13 @@ EXPORT_CASES = [
      ["export", "{d}/p.json", "--out", "{d}/site.dc"], 2,
      "p.json: a Trimble coordinate-system file holds a site calibration, but this parameter "
      "file is of model 'similarity': fit the job with model site"),
+    ("report-calibration-of-a-3d-model",
+     {"m.csv": "a,0,0,0\nb,10,0,0\nc,0,10,0\nd,0,0,10\n",
+      "r.csv": "a,1,0,0\nb,11,0,0\nc,1,10,0\nd,1,0,10\n"},
+     ["report", "{d}/m.csv", "{d}/r.csv", "-o", "{d}/r.xlsx", "--calibration-out",
+      "{d}/site.dc"], 2,
+     "--calibration-out writes a site calibration, but the job's model is similarity: set "
+     "model = site, or leave it out (the report {d}/r.xlsx is written)"),
     ("export-not-dc", {"site.json": json.dumps(SITE_JSON)},
      ["export", "{d}/site.json", "--out", "{d}/site.txt"], 2,
      "--out {d}/site.txt: coordfit exports a site calibration as a Trimble .dc or .cal file; "

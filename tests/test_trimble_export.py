@@ -207,3 +207,26 @@ def test_a_field_calibration_file_refits_as_the_same_job_as_two_point_files(tmp_
     for key in ("parameters", "std"):
         assert a[key] == pytest.approx(b[key], rel=1e-12, abs=1e-12)
     assert a["proj_string"] == b["proj_string"]
+
+
+def test_the_report_writes_the_same_file_as_export(tmp_path):
+    runner = CliRunner()
+    options = ["--model", "site", "--measured-crs", "EPSG:4937", "--projection", "EPSG:25832"]
+    fitted = runner.invoke(main, ["fit", str(GNSS), str(GRID), *options, "--json"])
+    assert fitted.exit_code == 0, fitted.output
+    (tmp_path / "site.json").write_text(fitted.stdout)
+    exported = runner.invoke(main, ["export", str(tmp_path / "site.json"), "--out",
+                                    str(tmp_path / "a.dc")])
+    assert exported.exit_code == 0, exported.output
+    report = runner.invoke(main, ["report", str(GNSS), str(GRID), *options, "-o",
+                                  str(tmp_path / "r.xlsx"), "--calibration-out",
+                                  str(tmp_path / "b.dc")])
+    assert report.exit_code == 0, report.output
+    assert report.stdout.endswith(f"wrote {tmp_path / 'r.xlsx'} and {tmp_path / 'b.dc'}\n")
+    assert (tmp_path / "a.dc").read_bytes() == (tmp_path / "b.dc").read_bytes()
+    refused = runner.invoke(main, ["report", str(GNSS), str(GRID), *options, "-o",
+                                   str(tmp_path / "r2.xlsx"), "--calibration-out",
+                                   str(tmp_path / "b.txt")])
+    assert refused.exit_code == 2 and not (tmp_path / "r2.xlsx").exists()
+    assert ("--calibration-out " + str(tmp_path / "b.txt") + ": coordfit exports a site "
+            "calibration as a Trimble .dc or .cal file; name the file so") in refused.stderr

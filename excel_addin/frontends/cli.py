@@ -360,22 +360,33 @@ def export_command(params_path, out_path, force):
     """Write a site calibration (PARAMS: the JSON of 'coordfit fit --model site --json') as
     a Trimble coordinate-system file a field controller loads (.dc or .cal)."""
     def run():
-        from ...engine.site.trimble_export import calibration_text
-
-        if not is_calibration_file(out_path):
-            raise InputError(f"--out {out_path}: coordfit exports a site calibration as a "
-                             "Trimble .dc or .cal file; name the file so")
-        text = calibration_text(read_params(params_path), Path(params_path).name)
-        try:
-            data = text.encode("latin-1")
-        except UnicodeEncodeError as exc:
-            raise InputError(f"the calibration holds {text[exc.start:exc.end]!r}, which a "
-                             ".dc/.cal file (Latin-1) cannot hold: rename the point",
-                             source=Path(params_path).name) from None
-        write_atomically(out_path, data, force=force, inputs=(params_path,))
+        _check_calibration_out(out_path, "--out")
+        write_calibration(read_params(params_path), out_path, force=force,
+                          inputs=(params_path,), source=Path(params_path).name)
         click.echo(f"wrote {out_path}")
 
     _guarded(run)
+
+
+def _check_calibration_out(path, option: str) -> None:
+    if not is_calibration_file(path):
+        raise InputError(f"{option} {path}: coordfit exports a site calibration as a Trimble "
+                         ".dc or .cal file; name the file so")
+
+
+def write_calibration(data: dict, out_path, *, force: bool, inputs, source: str) -> None:
+    """Write a site calibration's JSON ``data`` as a Trimble .dc/.cal file (Latin-1),
+    atomically under the output policy."""
+    from ...engine.site.trimble_export import calibration_text
+
+    text = calibration_text(data, source)
+    try:
+        data_bytes = text.encode("latin-1")
+    except UnicodeEncodeError as exc:
+        raise InputError(f"the calibration holds {text[exc.start:exc.end]!r}, which a "
+                         ".dc/.cal file (Latin-1) cannot hold: rename the point",
+                         source=source) from None
+    write_atomically(out_path, data_bytes, force=force, inputs=inputs)
 
 
 @main.command("template")
@@ -450,8 +461,11 @@ def import_command(workbook, measured_path, reference_path, output, in_place, fo
 @setting_options()
 @click.option("--pdf", is_flag=True,
               help="Also write the printed sheets to NAME_report.pdf (needs LibreOffice).")
+@click.option("--calibration-out", "calibration_out", type=click.Path(), default=None,
+              help="Also write a site calibration as a Trimble coordinate-system file "
+                   "(.dc or .cal) for a field controller (model site).")
 @click.option("--force", is_flag=True, help="Overwrite an existing report.")
-def report_command(inputs, output, pdf, force, **options):
+def report_command(inputs, output, pdf, calibration_out, force, **options):
     """Fit and write a report workbook, from a template WORKBOOK or from two point
     files MEASURED REFERENCE (CSV/TXT).
 
@@ -465,16 +479,26 @@ def report_command(inputs, output, pdf, force, **options):
             raise InputError(f"{len(inputs)} inputs: give one workbook, or two point files "
                              "(measured and reference); for many jobs use 'coordfit batch'")
         reference = inputs[1] if len(inputs) == 2 else None
+        if calibration_out:
+            _check_calibration_out(calibration_out, "--calibration-out")
         out, result, book = make_report(inputs[0], output, force=force, reference_path=reference,
                                         settings=lambda base: cli_settings(options, base),
                                         pdf=pdf)
+        if calibration_out:
+            if result.model != "site":
+                raise InputError(f"--calibration-out writes a site calibration, but the job's "
+                                 f"model is {result.model}: set model = site, or leave it out "
+                                 f"(the report {out} is written)")
+            write_calibration(result.to_dict(), calibration_out, force=force,
+                              inputs=(*inputs, out), source=Path(inputs[0]).name)
         _tell(result)
         for line in summary_lines(result, source_label=MEASURED, target_label=REFERENCE,
                                   units=book.settings["units"]):
             click.echo(line)
         for line in verdict_lines(job_verdict(result, book.settings)):
             click.echo(line)
-        click.echo(f"\nwrote {out}" + (f" and {out.with_suffix('.pdf')}" if pdf else ""))
+        click.echo(f"\nwrote {out}" + (f" and {out.with_suffix('.pdf')}" if pdf else "")
+                   + (f" and {calibration_out}" if calibration_out else ""))
 
     _guarded(run, "workbook" if len(inputs) == 1 else "cli")
 
