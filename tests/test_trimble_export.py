@@ -230,3 +230,19 @@ def test_the_report_writes_the_same_file_as_export(tmp_path):
     assert refused.exit_code == 2 and not (tmp_path / "r2.xlsx").exists()
     assert ("--calibration-out " + str(tmp_path / "b.txt") + ": coordfit exports a site "
             "calibration as a Trimble .dc or .cal file; name the file so") in refused.stderr
+
+
+def test_a_horizontal_scale_held_at_one_goes_into_the_json_the_pipeline_and_the_file():
+    """Trimble's "Fix H. scale to 1.0": fixed_scale = 1 gives dof 2n - 3 (8 points: 13),
+    scale 1 in the horizontal block, +s=1 in the plane Helmert step and k = 1 in record 50,
+    and the file still gives coordfit's grid."""
+    data = site_json(fixed_scale=1.0)
+    h = data["horizontal"]
+    assert (h["scale"], h["dof"], data["dof"]) == (1.0, 13, 13)
+    helmert = data["proj_string"].rsplit("+step ", 1)[1]
+    assert helmert.startswith("+proj=helmert") and " +s=1.0 " in helmert + " "
+    text = calibration_text(data)
+    assert parse(text)["horizontal"][5] == 1.0
+    points = five_km_grid(data)
+    np.testing.assert_allclose(independent_grid(text, points), coordfit_grid(data, points),
+                               rtol=0, atol=1e-4)
