@@ -38,6 +38,7 @@ from openpyxl.xml.functions import fromstring
 from tqdm import tqdm
 
 from .. import engine
+from ..engine.pointfile import is_calibration_file
 from .batch_job import Job
 from .dask_batch import (
     SchedulerError as SchedulerError,  # run_batch raises it, for its callers to catch
@@ -82,10 +83,13 @@ class BatchPlan:
 
 
 def split_input(item: str) -> tuple[str, str | None]:
-    """``(workbook, None)`` or ``(measured.csv, reference.csv)``."""
+    """``(workbook, None)``, ``(measured.csv, reference.csv)``, or a Trimble .dc/.cal file
+    as both (it holds both tables)."""
     if "," in item:
         a, b = item.split(",", 1)
         return a.strip(), b.strip()
+    if is_calibration_file(item):
+        return item, item
     return item, None
 
 

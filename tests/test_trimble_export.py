@@ -246,3 +246,37 @@ def test_a_horizontal_scale_held_at_one_goes_into_the_json_the_pipeline_and_the_
     points = five_km_grid(data)
     np.testing.assert_allclose(independent_grid(text, points), coordfit_grid(data, points),
                                rtol=0, atol=1e-4)
+
+
+def test_a_report_of_a_calibration_file_alone_is_the_report_of_its_two_tables(tmp_path):
+    from openpyxl import load_workbook
+
+    (tmp_path / "site.dc").write_text(calibration_text(site_json()), encoding="latin-1")
+    options = ["--model", "site", "--measured-crs", "EPSG:4937", "--projection", "EPSG:25832"]
+    runner = CliRunner()
+    for args, name in (([str(tmp_path / "site.dc")], "a.xlsx"), ([str(GNSS), str(GRID)],
+                                                                  "b.xlsx")):
+        res = runner.invoke(main, ["report", *args, *options, "-o", str(tmp_path / name)])
+        assert res.exit_code == 0, res.output
+
+    def summary(name):
+        rows = load_workbook(tmp_path / name)["Summary"].iter_rows(values_only=True)
+        return {r[0]: r[1:4] for r in rows if r and isinstance(r[0], str)
+                and isinstance(r[1], float)}
+    a, b = summary("a.xlsx"), summary("b.xlsx")
+    assert {"Translation E", "Offset dh", "sigma0 (vertical)"} <= a.keys() and a == b
+
+
+def test_a_batch_takes_a_calibration_file_as_one_job(tmp_path):
+    import csv
+
+    data = site_json()
+    (tmp_path / "site.cal").write_text(calibration_text(data), encoding="latin-1")
+    res = CliRunner().invoke(main, ["batch", str(tmp_path / "site.cal"), "-o",
+                                    str(tmp_path / "out"), "--model", "site", "--measured-crs",
+                                    "EPSG:4937", "--projection", "EPSG:25832"])
+    assert res.exit_code == 0, res.output
+    with open(tmp_path / "out" / "summary.csv", newline="") as f:
+        (row,) = list(csv.DictReader(f))
+    assert (row["status"], row["n_common"]) == ("ok", "8")
+    assert float(row["rms"]) == pytest.approx(data["rms"], rel=1e-9)

@@ -131,7 +131,8 @@ def point_file_book(measured_path: Path | str, reference_path: Path | str,
                              "reference), not a workbook in a pair", source=Path(path).name)
     notes: list = []
     job = settings(defaults()) if settings is not None else {}
-    tables = {name: read_point_table(path, notes, unit=table_unit(job, name))
+    tables = {name: (calibration_file_table(path, name) if is_calibration_file(path)
+                     else read_point_table(path, notes, unit=table_unit(job, name)))
               for name, path in ((MEASURED, measured_path), (REFERENCE, reference_path))}
     return book_of_tables(tables, defaults(), path=Path(measured_path),
                           raw={name: table_rows(every, used)

@@ -466,8 +466,8 @@ def import_command(workbook, measured_path, reference_path, output, in_place, fo
                    "(.dc or .cal) for a field controller (model site).")
 @click.option("--force", is_flag=True, help="Overwrite an existing report.")
 def report_command(inputs, output, pdf, calibration_out, force, **options):
-    """Fit and write a report workbook, from a template WORKBOOK or from two point
-    files MEASURED REFERENCE (CSV/TXT).
+    """Fit and write a report workbook, from a template WORKBOOK, from two point
+    files MEASURED REFERENCE (CSV/TXT), or from a Trimble .dc/.cal file's points.
 
     A workbook's Settings apply, and options given here override them. The
     inputs are only read, never changed.
@@ -478,7 +478,9 @@ def report_command(inputs, output, pdf, calibration_out, force, **options):
         if len(inputs) > 2:
             raise InputError(f"{len(inputs)} inputs: give one workbook, or two point files "
                              "(measured and reference); for many jobs use 'coordfit batch'")
-        reference = inputs[1] if len(inputs) == 2 else None
+        # a .dc/.cal file alone holds both tables
+        reference = inputs[1] if len(inputs) == 2 else (
+            inputs[0] if is_calibration_file(inputs[0]) else None)
         if calibration_out:
             _check_calibration_out(calibration_out, "--calibration-out")
         out, result, book = make_report(inputs[0], output, force=force, reference_path=reference,
