@@ -155,15 +155,15 @@ class _Record:
 
     def __init__(self, line: str, row: int, source: str):
         self.kind, self.body, self.row, self.source = line[:2], line[4:], row, source
-        self.name = RECORD_NAMES.get(self.kind, self.kind)
 
     def error(self, what: str) -> InputError:
-        return InputError(f"record {self.kind} ({self.name}) {what}", source=self.source or None,
-                          row=self.row)
+        """What is wrong with this record (one of the kinds read)."""
+        return InputError(f"record {self.kind} ({RECORD_NAMES[self.kind]}) {what}",
+                          source=self.source or None, row=self.row)
 
     def numbers(self, count: int, start: int = 0) -> list[float]:
         """``count`` numbers in 16-character fields from body column ``start``."""
-        text = self.body[start:].rstrip("\r\n")
+        text = self.body[start:]
         got = []
         for k in range(count):
             raw = text[k * FIELD:(k + 1) * FIELD]
@@ -244,7 +244,7 @@ def read_dc(text: str, source: str = "") -> DcFile:
             dc.vertical = DcVertical(VERTICAL_KINDS[char], north0, east0, constant, slope_n,
                                      slope_e, geoid)
         elif rec.kind == "C8":
-            body = rec.body.rstrip("\r\n")
+            body = rec.body
             dc.names = tuple(body[k * NAME:(k + 1) * NAME].strip()  # type: ignore[assignment]
                              for k in range(3))
         elif rec.kind in ("66", "69"):
@@ -283,7 +283,7 @@ def _use(rec: _Record) -> str:
 
 
 def _unit(rec: _Record) -> str:
-    digits = rec.body.rstrip("\r\n").rstrip()[-6:]
+    digits = rec.body.rstrip()[-6:]
     if len(digits) < 6 or not digits.isdigit():
         return "m"  # a header without its flags: the metre, as the field software assumes
     if digits[1] not in UNITS:

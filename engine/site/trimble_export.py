@@ -34,7 +34,7 @@ from .trimble import (
     DcVertical,
     dc_text,
 )
-from .views import pipeline_steps, step_values
+from .views import TO_RADIANS, pipeline_steps, step_values
 
 PLANE_TOLERANCE = 1e-4  # how closely the written plane must give coordfit's elevations
 SAMPLE_HALF_WIDTH_M = 2500.0  # at least a 5 km square about the site's centre
@@ -42,7 +42,6 @@ EXTENT_MARGIN = 1.2  # and the site's extent plus 20 %
 # PROJ's method names -> the file's projection type
 METHODS = {"Transverse Mercator": ("3", "transverse Mercator", "tmerc"),
            "Oblique Stereographic": (";", "double stereographic", "sterea")}
-TO_RADIANS = "+proj=unitconvert +xy_in=deg +xy_out=rad"
 
 
 def calibration_file(data: dict, source: str = "") -> DcFile:
@@ -63,25 +62,27 @@ def calibration_file(data: dict, source: str = "") -> DcFile:
                          f"parameter file is of model {model!r}: fit the job with model site",
                          source=source or None)
     stored = StoredPipeline.from_dict(data)
+    _refuse_datum_change(str(data["proj_string"]), source)
     unit = (data.get("units") or {}).get("reference") or "m"
     if unit != "m":
         raise InputError(f"the calibration's grid is in {unit}: coordfit writes .dc/.cal files "
                          "of grids in metres", source=source or None)
-    projection, ellipsoid = _projection(str(data.get("projection", "")), source)
+    projection = _projection(str(data["projection"]), source)
     area = data.get("calibration_area") or {}
     lat0, lon0 = float(area["lat"]), float(area["lon"])
     centre = stored.apply(_in_axis_order(stored, [[lat0, lon0, 0.0]]))[0]
     horizontal = _horizontal(data["horizontal"], projection, lat0, lon0)
-    vertical = _vertical(data, stored, ellipsoid, centre, float(area["radius_m"]), source)
+    vertical = _vertical(data, stored, centre, float(area["radius_m"]), source)
     points = [DcPoint(str(p["name"]), (p["lat"], p["lon"], p["h"]),
                       (p["n"], p["e"], p["elevation"]), str(p.get("use", "Y")))
               for p in data.get("calibration_points") or ()]
-    datum = DcDatum("three-parameter", ellipsoid, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0)
-    names = ("coordfit site calibration", str(data.get("projection_name") or "local")[:NAME],
-             str(data.get("measured_crs") or "")[:NAME])
-    return DcFile(unit="m", projection=projection, ellipsoid=ellipsoid, datum=datum,
-                  horizontal=horizontal, vertical=vertical, names=names, points=points,
-                  source=source)
+    datum = DcDatum("three-parameter", (projection.a, projection.rf), (0.0, 0.0, 0.0),
+                    (0.0, 0.0, 0.0), 0.0)
+    # the zone's name in its 32 characters: "local TM 50.108190, 8.674941" for local
+    zone = str(data["projection_name"]).replace("local transverse Mercator at", "local TM")
+    names = ("coordfit site calibration", zone[:NAME], str(data["measured_crs"])[:NAME])
+    return DcFile(projection=projection, datum=datum, horizontal=horizontal,
+                  vertical=vertical, names=names, points=points)
 
 
 def calibration_text(data: dict, source: str = "") -> str:
@@ -89,16 +90,34 @@ def calibration_text(data: dict, source: str = "") -> str:
     return dc_text(calibration_file(data, source))
 
 
-def _projection(text: str, source: str) -> tuple[DcProjection, tuple[float, float]]:
+def _refuse_datum_change(pipeline: str, source: str) -> None:
+    """Refuse a calibration whose pipeline carries the GNSS points to another datum.
+
+    PROJ's datum steps are its own (often the small-angle Helmert of EPSG 9606 or 9607,
+    or grids), the file's record 49 is an exact coordinate-frame Helmert: the two differ
+    by up to millimetres over the earth, which the written file must not add."""
+    steps = pipeline_steps(pipeline)
+    before = steps[:steps.index(TO_RADIANS)]  # the views check holds the step
+    datum = [s.split()[0 if not s.startswith("+inv") else 1].split("=", 1)[1] for s in before
+             if not s.startswith("+proj=axisswap")]
+    if datum:
+        raise InputError("the calibration carries the GNSS points to the projection's datum "
+                         f"through PROJ's steps ({', '.join(datum)}), which coordfit does not "
+                         "write as a .dc/.cal datum record: fit the calibration with a "
+                         "measured CRS on the projection's datum (the GNSS points in it), or "
+                         "with the local projection", source=source or None)
+
+
+def _projection(text: str, source: str) -> DcProjection:
     """The projection record of the parameter file's ``projection`` PROJ string."""
     import pyproj
 
     steps = [s for s in pipeline_steps(text) if s != TO_RADIANS]
-    if len(steps) != 1:
-        raise InputError("the calibration's projection holds a datum change (its steps: "
-                         f"{'; '.join(steps)}), which coordfit does not write into a .dc/.cal "
-                         "file: fit the calibration with a measured CRS on the projection's "
-                         "datum, or with the local projection", source=source or None)
+    if len(steps) != 1:  # an axis swap or a unit change of the grid's CRS
+        raise InputError(f"the calibration's projection takes the PROJ steps {'; '.join(steps)}"
+                         ", which a .dc/.cal projection record cannot hold: fit the "
+                         "calibration with a projected CRS in metres, easting first, or local",
+                         source=source or None)
     crs = pyproj.CRS.from_proj4(steps[0] + " +type=crs")
     operation, spheroid = crs.coordinate_operation, crs.ellipsoid
     method = operation.method_name if operation is not None else "none"
@@ -110,11 +129,11 @@ def _projection(text: str, source: str) -> tuple[DcProjection, tuple[float, floa
                          source=source or None)
     values = {p.code: float(p.value) for p in operation.params}
     _, kind, proj = METHODS[method]
-    ellipsoid = (float(spheroid.semi_major_metre), float(spheroid.inverse_flattening))
     # EPSG parameter codes: latitude, longitude of natural origin, scale factor, false
     # easting, false northing (metres: the grid is in metres)
     return DcProjection(kind, proj, values["8801"], values["8802"], values["8807"],
-                        values["8806"], values["8805"], *ellipsoid), ellipsoid
+                        values["8806"], values["8805"], float(spheroid.semi_major_metre),
+                        float(spheroid.inverse_flattening))
 
 
 def _in_axis_order(stored, lat_lon_h) -> np.ndarray:
@@ -138,8 +157,7 @@ def _horizontal(h: dict, projection: DcProjection, lat0: float, lon0: float) -> 
                         -float(h["rotation_deg"]), s)
 
 
-def _vertical(data: dict, stored, ellipsoid, centre, radius: float, source: str
-              ) -> DcVertical:
+def _vertical(data: dict, stored, centre, radius: float, source: str) -> DcVertical:
     """Record 81: coordfit's vertical offset as the grid plane that reproduces it."""
     v = data.get("vertical") or {}
     geoid = data.get("geoid")
@@ -150,7 +168,7 @@ def _vertical(data: dict, stored, ellipsoid, centre, radius: float, source: str
         return DcVertical(kind, n_c, e_c, 0.0, 0.0, 0.0, name)
     lat, lon = _sample(float(v["origin_lat"]), float(v["origin_lon"]), radius)
     grid = stored.apply(_in_axis_order(stored, np.column_stack([lat, lon, np.zeros_like(lat)])))
-    offset = _offset(v, _vertoffset_ellipsoid(data) or ellipsoid, lat, lon)
+    offset = _offset(v, _vertoffset_ellipsoid(data), lat, lon)
     A = np.column_stack([np.ones_like(lat), grid[:, 1] - n_c, grid[:, 0] - e_c])
     if v["mode"] == "shift":
         A = A[:, :1]
@@ -193,12 +211,11 @@ def _offset(v: dict, ellipsoid, lat, lon) -> np.ndarray:
             * np.radians(lon - float(v["origin_lon"])) * np.cos(np.radians(lat)))
 
 
-def _vertoffset_ellipsoid(data: dict) -> tuple[float, float] | None:
-    """The ellipsoid of the pipeline's vertoffset step (its +a, +rf)."""
-    for step in pipeline_steps(str(data.get("proj_string", ""))):
-        if step.startswith("+proj=vertoffset"):
-            values = step_values(step)
-            if "a" in values and "rf" in values:
-                return float(values["a"]), float(values["rf"])
-    return None
+def _vertoffset_ellipsoid(data: dict) -> tuple[float, float]:
+    """The ellipsoid of the pipeline's vertoffset step (its +a, +rf; the views check
+    holds the step of a vertical adjustment)."""
+    step = next(s for s in pipeline_steps(data["proj_string"])
+                if s.startswith("+proj=vertoffset"))
+    values = step_values(step)
+    return float(values["a"]), float(values["rf"])
 
