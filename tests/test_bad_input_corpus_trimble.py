@@ -58,7 +58,7 @@ CASES = [
      "name (from column 82): export the file again from the field software"),
     ("geoid-not-given", files(GEOID_FILE), APPLY, 2,
      "site.dc: the file's vertical adjustment is the geoid model 'GEOID TEST 2026': give its "
-     "grid (a GTX or GeoTIFF file) as the geoid (--geoid GEOID)"),
+     "grid (a .ggf, GTX or GeoTIFF file) as the geoid (--geoid GEOID)"),
     ("record-twice", files(METRE_FILE + RECORD_50 + "\n"), APPLY, 2,
      "site.dc, row 8: record 50 (horizontal adjustment) appears twice: a file holds one of "
      "it; give the file as the field software wrote it"),

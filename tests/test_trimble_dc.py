@@ -128,7 +128,8 @@ def test_a_geoid_file_needs_its_grid_named_by_the_file(tmp_path):
                                     str(tmp_path / "site.dc")])
     assert res.exit_code == 2
     assert ("site.dc: the file's vertical adjustment is the geoid model 'GEOID TEST 2026': "
-            "give its grid (a GTX or GeoTIFF file) as the geoid (--geoid GEOID)") in res.stderr
+            "give its grid (a .ggf, GTX or GeoTIFF file) as the geoid (--geoid GEOID)"
+            ) in res.stderr
 
 
 def test_a_geoid_file_applies_h_minus_n_and_goes_back(tmp_path):
@@ -232,4 +233,5 @@ def test_cf_transform_params_says_what_a_geoid_file_lacks(tmp_path):
                                        str(tmp_path / "site.dc"))
     assert str(caught.value) == (
         "coordfit error: site.dc: the file's vertical adjustment is the geoid model "
-        "'GEOID TEST 2026': give its grid (a GTX or GeoTIFF file) as the geoid (argument geoid)")
+        "'GEOID TEST 2026': give its grid (a .ggf, GTX or GeoTIFF file) as the geoid "
+        "(argument geoid)")

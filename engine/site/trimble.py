@@ -38,6 +38,7 @@ Examples
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -56,6 +57,7 @@ from .crs import (
     geoid_step,
     site_centre,
 )
+from .ggf import read_ggf
 
 FIELD = 16  # characters of a numeric field
 NAME = 32  # characters of a C8 name
@@ -383,8 +385,8 @@ class DcTransform:
         self.dc, self.geoid, self.inverted = dc, geoid, inverted
         if dc.vertical is not None and dc.vertical.kind == "geoid model" and not geoid:
             raise InputError(f"the file's vertical adjustment is the geoid model "
-                             f"{dc.vertical.geoid!r}: give its grid (a GTX or GeoTIFF file) "
-                             "as the geoid", source=dc.source or None,
+                             f"{dc.vertical.geoid!r}: give its grid (a .ggf, GTX or GeoTIFF "
+                             "file) as the geoid", source=dc.source or None,
                              hint=(("geoid", None),))
         self.metres = METRES[dc.unit]
         p = dc.projection
@@ -395,11 +397,7 @@ class DcTransform:
             f"+x_0={p.false_easting * self.metres!r} +y_0={p.false_northing * self.metres!r} "
             f"+a={p.a!r} +rf={p.rf!r}")
         self.area = _calibration_area(dc)
-        self._geoid = None
-        if geoid:
-            self._geoid = pyproj.Transformer.from_pipeline(
-                "+proj=pipeline +step +proj=unitconvert +xy_in=deg +xy_out=rad +step "
-                + geoid_step(geoid))
+        self._undulation = _geoid_model(geoid) if geoid else None
 
     def _datum_pipeline(self) -> str:
         """WGS 84 (lon, lat in degrees, h) to the local datum's lon, lat, h."""
@@ -465,9 +463,7 @@ class DcTransform:
         lon_l, lat_l, h_l = self._datum.transform(lon, lat, h, errcheck=False)
         e, n = (np.asarray(c) / self.metres for c in self._grid.transform(lon_l, lat_l))
         n2, e2 = self._horizontal(n, e)
-        height = h_l
-        if self._geoid is not None:
-            height = np.asarray(self._geoid.transform(lon, lat, h, errcheck=False)[2])
+        height = h_l if self._undulation is None else h - self._undulation(lat, lon)
         return np.column_stack([e2, n2, self._elevation(np.asarray(height) / self.metres,
                                                         n2, e2)])
 
@@ -477,7 +473,7 @@ class DcTransform:
         lon_l, lat_l = self._grid.transform(e * self.metres, n * self.metres, direction="INVERSE",
                                             errcheck=False)
         height = self._elevation(elev, n2, e2, inverse=True) * self.metres
-        if self._geoid is None:
+        if self._undulation is None:
             lon, lat, h = self._datum.transform(lon_l, lat_l, height, direction="INVERSE",
                                                 errcheck=False)
             return np.column_stack([lat, lon, h])
@@ -487,9 +483,7 @@ class DcTransform:
         for _ in range(3):
             lon, lat, _ = self._datum.transform(lon_l, lat_l, h_local, direction="INVERSE",
                                                 errcheck=False)
-            offset = np.asarray(self._geoid.transform(lon, lat, np.zeros_like(lon),
-                                                      errcheck=False)[2])  # -N
-            h = height - offset
+            h = height + self._undulation(lat, lon)
             h_local = np.asarray(self._datum.transform(lon, lat, h, errcheck=False))[2]
         return np.column_stack([lat, lon, h])
 
@@ -512,6 +506,23 @@ class DcTransform:
             return np.asarray(height, dtype=float)
         offset = v.constant + v.slope_north * (n2 - v.north0) + v.slope_east * (e2 - v.east0)
         return height - offset if inverse else height + offset
+
+
+def _geoid_model(path: str) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    """N (metres) at WGS 84 latitudes and longitudes (degrees): a Trimble .ggf grid
+    interpolated biquadratically, or a grid PROJ reads (GTX, GeoTIFF) by its vgridshift."""
+    import pyproj
+
+    if str(path).lower().endswith(".ggf"):
+        return read_ggf(path).undulation
+    step = pyproj.Transformer.from_pipeline(
+        "+proj=pipeline +step +proj=unitconvert +xy_in=deg +xy_out=rad +step "
+        + geoid_step(path))
+
+    def undulation(lat, lon):
+        lat = np.asarray(lat, dtype=float)
+        return -np.asarray(step.transform(lon, lat, np.zeros_like(lat), errcheck=False)[2])
+    return undulation
 
 
 def _calibration_area(dc: DcFile) -> tuple[float, float, float] | None:

@@ -261,7 +261,7 @@ def fit_command(source, target, as_json, output_format, apply_path, out_path, se
               help="JSON written by 'coordfit fit --json', or a Trimble coordinate-system "
                    "file (.dc, .cal).")
 @click.option("--geoid", "geoid", type=INPUT_FILE, default=None,
-              help="The geoid grid (GTX or GeoTIFF) of a .dc/.cal file whose vertical "
+              help="The geoid grid (.ggf, GTX or GeoTIFF) of a .dc/.cal file whose vertical "
                    "adjustment is a geoid model.")
 @click.option("--inverse", is_flag=True,
               help="Transform from the reference back to the measured system.")
