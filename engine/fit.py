@@ -29,7 +29,7 @@ from .matching import Pairing, find_pairs
 from .models import ModelSpec
 from .pair_estimator import PairEstimator, Solution, _parametrization
 from .parameters import parameter_values
-from .points import PointSet
+from .points import PointSet, refuse_partial_use
 from .result import ANGULAR, PAPER_FORM_MISSING, FitResult
 from .robust import RobustInfo, reweighted
 from .rotations import CONVENTIONS
@@ -116,6 +116,8 @@ def fit(source: PointSet, target: PointSet, model: str = "similarity", method: s
     """
     groups = grouped(options, matching=matching, observations=observations, tests=tests)
     matching, observations, tests = groups["matching"], groups["observations"], groups["tests"]
+    for ps in (source, target):
+        refuse_partial_use(ps, model)
     source, every, notes = converted(source, observations.units, every, notes)
     with centring_reused():  # the point sets are centred once, wherever they are needed
         result = _fit(source, target, model, method, matching, observations, tests,

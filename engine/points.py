@@ -20,7 +20,7 @@ import math
 import numbers
 import re
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -78,9 +78,14 @@ COVARIANCES = {"sigma_xy": (0, 1), "sigma_xz": (0, 2), "sigma_yz": (1, 2)}
 UNIT_COLUMNS = frozenset(AXES) | {"sigma", *PER_AXIS}
 # a title, then an optional unit or remark in brackets, then an optional ? or :
 _TITLE = re.compile(r"^(?P<title>.*?)\s*(?:[\[(](?P<unit>[^\])]*)[\])])?\s*[?:]?\Z", re.S)
-# the texts a Use cell may hold: Y (or blank) uses the point, N keeps it out of the fit
-USE_WORDS = {"": True, "y": True, "yes": True, "true": True, "1": True,
-             "n": False, "no": False, "false": False, "0": False}
+# the texts a Use cell may hold, as the mark they stand for: Y (or blank) uses the point,
+# N keeps it out of the fit; H and V put it in a site calibration's horizontal or vertical
+# adjustment alone (Trimble's use flags)
+USE_WORDS = {"": "Y", "y": "Y", "yes": "Y", "true": "Y", "1": "Y",
+             "n": "N", "no": "N", "false": "N", "0": "N",
+             "h": "H", "horizontal": "H", "v": "V", "vertical": "V"}
+# what the marks of a used point say, for messages
+USE_MARKS = {"Y": "both adjustments", "H": "horizontal only", "V": "vertical only"}
 
 
 @dataclass(frozen=True)
@@ -113,6 +118,10 @@ class PointSet:
         stood; a CRS that holds longitude first needs them swapped.
     grid_titled : bool
         x and y were read from columns titled easting and northing (``E``, ``N``, ...).
+    uses : tuple of str
+        Each point's Use mark: ``Y`` (every coordinate counts), ``H`` (a site
+        calibration's horizontal adjustment only) or ``V`` (its vertical one only);
+        empty when every point is ``Y``.
 
     Examples
     --------
@@ -130,6 +139,7 @@ class PointSet:
     covariance: np.ndarray | None = None
     lat_lon_titled: bool = False
     grid_titled: bool = False
+    uses: tuple = ()
 
     def __post_init__(self):
         coords = np.asarray(self.coords, dtype=float)
@@ -151,6 +161,11 @@ class PointSet:
             object.__setattr__(self, "weights", w)
         if self.covariance is not None:
             object.__setattr__(self, "covariance", _checked_covariance(self))
+        if self.uses and set(self.uses) <= {"Y"}:
+            object.__setattr__(self, "uses", ())
+        if self.uses and len(self.uses) != len(coords):
+            raise InputError(f"{len(self.uses)} Use marks for {len(coords)} points",
+                             source=self.label or None)
         _check_finite(self)
         _check_unique_names(self)
 
@@ -212,7 +227,18 @@ class PointSet:
             from_sigmas=self.from_sigmas,
             covariance=None if self.covariance is None else self.covariance[idx],
             lat_lon_titled=self.lat_lon_titled, grid_titled=self.grid_titled,
+            uses=tuple(self.uses[i] for i in idx) if self.uses else (),
         )
+
+    def use_of(self, k: int) -> str:
+        """The Use mark of point ``k``: Y, H or V.
+
+        Examples
+        --------
+        >>> PointSet.from_array(np.zeros((2, 3))).use_of(1)
+        'Y'
+        """
+        return self.uses[k] if self.uses else "Y"
 
     def scaled(self, factor: float) -> PointSet:
         """The same points in another unit: coordinates times ``factor``, and weights
@@ -230,7 +256,7 @@ class PointSet:
                         label=self.label, rows=self.rows, from_sigmas=self.from_sigmas,
                         covariance=None if self.covariance is None
                         else self.covariance * factor ** 2, lat_lon_titled=self.lat_lon_titled,
-                        grid_titled=self.grid_titled)
+                        grid_titled=self.grid_titled, uses=self.uses)
 
     # ------------------------------------------------------------------ builders
     @classmethod
@@ -807,47 +833,78 @@ def _read_covariances(row, columns, keys, axis_weights, label, line, decimal) ->
     return out
 
 
-def use_flag(cell: object, *, source: str = "", row: int | None = None) -> bool:
-    """True unless the Use cell says N (no, FALSE, 0).
+def use_mark(cell: object, *, source: str = "", row: int | None = None) -> str:
+    """The mark a Use cell holds: Y (also blank, yes, TRUE, 1), N (no, FALSE, 0), H
+    (horizontal) or V (vertical).
 
     Examples
     --------
-    >>> use_flag("n"), use_flag(None), use_flag(True)
-    (False, True, True)
+    >>> use_mark("n"), use_mark(None), use_mark(True), use_mark(" h ")
+    ('N', 'Y', 'Y', 'H')
     """
     if is_excel_error(cell):
         raise InputError(f"the cell holds the Excel error {str(cell).strip()}: enter Y or N",
                          source=source or None, row=row, column="Use")
     if isinstance(cell, bool):
-        return cell
+        return "Y" if cell else "N"
     if isinstance(cell, float) and cell.is_integer():
         cell = int(cell)
     text = "" if cell is None else str(cell).strip().lower()
     if text not in USE_WORDS:
-        raise InputError(f"Use must be Y or N, got {cell!r}", source=source or None, row=row,
-                         column="Use")
+        raise InputError(f"Use must be Y, N, H (horizontal only) or V (vertical only), got "
+                         f"{cell!r}", source=source or None, row=row, column="Use")
     return USE_WORDS[text]
+
+
+def use_flag(cell: object, *, source: str = "", row: int | None = None) -> bool:
+    """True unless the Use cell says N (no, FALSE, 0).
+
+    Examples
+    --------
+    >>> use_flag("n"), use_flag(None), use_flag(True), use_flag("V")
+    (False, True, True, True)
+    """
+    return use_mark(cell, source=source, row=row) != "N"
 
 
 def used_points(every: PointSet, rows: Sequence, use_column: int | None, *,
                 first_row: int = 1, label: str = "") -> PointSet:
     """The points of ``every`` whose Use cell (column ``use_column`` of ``rows``, the
-    cells ``every`` was read from) is not N; ``every`` itself without a Use column.
+    cells ``every`` was read from) is not N, with their marks (``PointSet.uses``);
+    ``every`` itself without a Use column.
 
     Examples
     --------
-    >>> rows = [["Name", "X", "Y", "Z", "Use"], ["a", 0, 0, 0, "Y"], ["b", 1, 0, 0, "N"]]
-    >>> used_points(PointSet.from_rows(rows), rows, 4).names
-    ('a',)
+    >>> rows = [["Name", "X", "Y", "Z", "Use"], ["a", 0, 0, 0, "H"], ["b", 1, 0, 0, "N"]]
+    >>> used = used_points(PointSet.from_rows(rows), rows, 4)
+    >>> used.names, used.uses
+    (('a',), ('H',))
     """
     if use_column is None:
         return every
-    picked = []
-    for k, line in enumerate(every.rows):
-        cells = rows[line - first_row]
-        if use_flag(_cell(cells, use_column), source=label, row=line):
-            picked.append(k)
-    return every if len(picked) == len(every) else every.subset(picked)
+    marks = [use_mark(_cell(rows[line - first_row], use_column), source=label, row=line)
+             for line in every.rows]
+    picked = [k for k, mark in enumerate(marks) if mark != "N"]
+    used = every if len(picked) == len(every) else every.subset(picked)
+    uses = tuple(marks[k] for k in picked)
+    return replace(used, uses=uses) if set(uses) - {"Y"} else used
+
+
+def refuse_partial_use(ps: PointSet, model: str) -> None:
+    """Refuse Use marks H and V outside a site calibration: a 3D fit uses every coordinate
+    of a point or none.
+
+    Examples
+    --------
+    >>> refuse_partial_use(PointSet.from_array(np.zeros((1, 3))), "similarity")
+    """
+    marked = [k for k in range(len(ps)) if ps.use_of(k) != "Y"]
+    if marked:
+        k = marked[0]
+        raise InputError(f"point {ps.names[k]} is marked {ps.uses[k]} "
+                         f"({USE_MARKS[ps.uses[k]]}): H and V are a site calibration's "
+                         f"marks (model = site); a {model} fit uses a point (Y) or keeps it "
+                         "out (N)", source=ps.label or None, row=ps.rows[k], column="Use")
 
 
 def _check_finite(ps: PointSet) -> None:

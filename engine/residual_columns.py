@@ -11,7 +11,7 @@ in the result.
 
 Examples
 --------
->>> [c.key for c in shown_in("function")][2:9]
+>>> [c.key for c in shown_in("function")][3:10]
 ['dx', 'dy', 'dz', 'dE', 'dN', 'dU', 'ds']
 >>> BY_KEY["standardized"].title, BY_KEY["standardized"].short, BY_KEY["standardized"].decimals
 ('Std. residual', 'std. res.', 2)
@@ -116,6 +116,9 @@ class ResidualColumn:
     site_title : str, optional
         Title and short title of the column in a site calibration, whose residuals are
         on the grid's axes (dE, dN, dV); None: the same as in any other fit.
+    part : {"horizontal", "vertical"}, optional
+        The site calibration adjustment the column belongs to: blank for a point that is
+        not in it (Use H or V); None: every common point has it.
     """
 
     key: str
@@ -129,6 +132,7 @@ class ResidualColumn:
     present: Callable | None = None
     model_only: bool = False
     site_title: str | None = None
+    part: str | None = None
 
     def title_for(self, result: FitResidualSource) -> str:
         """The heading on the Residuals sheet for ``result`` (a site job's own names)."""
@@ -152,7 +156,11 @@ class ResidualColumn:
         """The column's values for the common points of ``result`` (None where absent)."""
         if self.present is not None and not self.present(result):
             return [None] * result.n_common
-        return list(self.values(result, settings or {}))
+        values = list(self.values(result, settings or {}))
+        if self.part is None or not getattr(result, "uses", ()):
+            return values
+        keep = getattr(result, f"in_{self.part}")
+        return [value if kept else None for value, kept in zip(values, keep)]
 
     def check_column(self, check: CheckPoints, settings: dict | None = None) -> list:
         """The column's values for the check points (None where a check point has none)."""
@@ -286,12 +294,17 @@ COLUMNS: tuple[ResidualColumn, ...] = (
                    lambda r, s: list(r.target_names), lambda c, s: list(c.target_names)),
     ResidualColumn("how", "Found by", "found by", "", "@", ("json", "text", "sheet"),
                    lambda r, s: list(r.how), lambda c, s: [CHECK] * len(c)),
+    # a site calibration whose points are not all in both adjustments: each point's
+    # (Y both, H horizontal only, V vertical only; a check point N)
+    ResidualColumn("use", "Use", "use", "", "@", EVERYWHERE, lambda r, s: list(r.uses),
+                   lambda c, s: ["N"] * len(c), present=lambda r: bool(getattr(r, "uses", ())),
+                   model_only=True),
     ResidualColumn("dx", "dX", "dX", "length", COORDINATE, EVERYWHERE, _axis(0), _check_axis(0),
-                   site_title="dE"),
+                   site_title="dE", part="horizontal"),
     ResidualColumn("dy", "dY", "dY", "length", COORDINATE, EVERYWHERE, _axis(1), _check_axis(1),
-                   site_title="dN"),
+                   site_title="dN", part="horizontal"),
     ResidualColumn("dz", "dZ", "dZ", "length", COORDINATE, EVERYWHERE, _axis(2), _check_axis(2),
-                   site_title="dV"),
+                   site_title="dV", part="vertical"),
     # a geocentric reference: the residual in the local east-north-up frame at the
     # reference centroid (dS is the same; dH = hypot(dE, dN))
     ResidualColumn("dE", "dE", "dE", "length", COORDINATE, EVERYWHERE, _local(0),
@@ -309,57 +322,61 @@ COLUMNS: tuple[ResidualColumn, ...] = (
     ResidualColumn("tolerance", "Tolerance", "tolerance", "length", COORDINATE, ("sheet",),
                    _tolerance(lambda r: r.n_common), _tolerance(len)),
     ResidualColumn("dH", "dH", "dH", "length", COORDINATE, EVERYWHERE,
-                   lambda r, s: r.dh.tolist(), lambda c, s: c.dh.tolist()),
+                   lambda r, s: r.dh.tolist(), lambda c, s: c.dh.tolist(), part="horizontal"),
     ResidualColumn("point_redundancy", "Redundancy", "redundancy", "", "0.00", EVERYWHERE,
                    lambda r, s: r.point_redundancy.tolist(), present=_has_reliability),
     ResidualColumn("point_statistic", "Point test", "point test", "", "0.00", CELLS,
-                   lambda r, s: r.point_statistic.tolist(), present=_has_reliability),
+                   lambda r, s: r.point_statistic.tolist(), present=_has_reliability,
+                   part="horizontal"),
     ResidualColumn("point_critical", "Critical", "critical", "", "0.00", CELLS,
-                   lambda r, s: point_criticals(r), present=_has_reliability),
+                   lambda r, s: point_criticals(r), present=_has_reliability,
+                   part="horizontal"),
     # the round of data snooping whose test the verdict rests on (1 = the full fit)
     ResidualColumn("snooping_round", "Round", "round", "", "0", EVERYWHERE,
                    lambda r, s: [int(v) for v in r.snooping_round],
-                   present=lambda r: r.redundancy is not None and r.snooping_round is not None),
+                   present=lambda r: r.redundancy is not None and r.snooping_round is not None,
+                   part="horizontal"),
     ResidualColumn("verdict", "Verdict", "verdict", "", "@", EVERYWHERE,
-                   lambda r, s: verdicts(r), lambda c, s: [CHECK] * len(c)),
+                   lambda r, s: verdicts(r), lambda c, s: [CHECK] * len(c), part="horizontal"),
     # a site calibration's vertical adjustment (dV): its own statistics and data snooping
     ResidualColumn("vertical_standardized", "V std. residual", "V std. res.", "", "0.00",
                    ("json", "text", "sheet"), _vertical("standardized"),
-                   present=_has_vertical, model_only=True),
+                   present=_has_vertical, model_only=True, part="vertical"),
     ResidualColumn("vertical_redundancy", "V redundancy", "V redundancy", "", "0.00",
                    EVERYWHERE, _vertical("redundancy"), present=_has_vertical,
-                   model_only=True),
+                   model_only=True, part="vertical"),
     ResidualColumn("vertical_point_statistic", "V point test", "V point test", "", "0.00",
                    CELLS, _vertical("point_statistic"), present=_has_vertical,
-                   model_only=True),
+                   model_only=True, part="vertical"),
     ResidualColumn("vertical_point_critical", "V critical", "V critical", "", "0.00", CELLS,
                    lambda r, s: vertical_criticals(r), present=_has_vertical,
-                   model_only=True),
+                   model_only=True, part="vertical"),
     ResidualColumn("vertical_mdb", "V MDB", "V MDB", "length", COORDINATE, EVERYWHERE,
-                   _vertical("mdb"), present=_has_vertical, model_only=True),
+                   _vertical("mdb"), present=_has_vertical, model_only=True, part="vertical"),
     ResidualColumn("vertical_snooping_round", "V round", "V round", "", "0", EVERYWHERE,
-                   _vertical_rounds, present=_has_vertical, model_only=True),
+                   _vertical_rounds, present=_has_vertical, model_only=True, part="vertical"),
     ResidualColumn("vertical_verdict", "V verdict", "V verdict", "", "@", EVERYWHERE,
                    lambda r, s: vertical_verdicts(r), present=_has_vertical,
-                   model_only=True),
+                   model_only=True, part="vertical"),
     # the JSON rows' detail: per-coordinate arrays and the point test as an object
     ResidualColumn("robust_weight", "Robust weight", "weight", "", "0.000", ("json",),
                    lambda r, s: [float(v) for v in r.robust["weights"]],
-                   present=lambda r: r.robust is not None),
+                   present=lambda r: r.robust is not None, part="horizontal"),
     ResidualColumn("redundancy", "Redundancy (X, Y, Z)", "r", "", "0.00", ("json",),
-                   _padded("redundancy"), present=_has_reliability),
+                   _padded("redundancy"), present=_has_reliability, part="horizontal"),
     ResidualColumn("w", "w (X, Y, Z)", "w", "", "0.00", ("json",), _padded("w"),
-                   present=_has_reliability),
+                   present=_has_reliability, part="horizontal"),
     ResidualColumn("point_test", "Point test", "point test", "", "0.00", ("json",),
-                   _point_tests, present=_has_reliability),
+                   _point_tests, present=_has_reliability, part="horizontal"),
     ResidualColumn("mdb", "MDB (X, Y, Z)", "MDB", "length", COORDINATE, ("json",),
-                   _padded("mdb"), present=_has_reliability),
+                   _padded("mdb"), present=_has_reliability, part="horizontal"),
     ResidualColumn("mdb_effect", "Effect of the MDB", "MDB effect", "", "0.000000", ("json",),
-                   _mdb_effect, present=lambda r: r.mdb_effect()[1] is not None),
+                   _mdb_effect, present=lambda r: r.mdb_effect()[1] is not None,
+                   part="horizontal"),
     # a site calibration's vertical adjustment: its own point test
     ResidualColumn("vertical_point_test", "V point test", "V point test", "", "0.00", ("json",),
                    lambda r, s: _vertical_point_tests(r), present=_has_vertical,
-                   model_only=True),
+                   model_only=True, part="vertical"),
 )
 
 BY_KEY = {c.key: c for c in COLUMNS}

@@ -78,12 +78,26 @@ def site_job():
                 "units": "m", "tolerance": 0.04})
 
 
+def site_calibration_hv_job():
+    """The bundled GNSS site calibration (examples/site_*.csv) with two points in the
+    horizontal adjustment only (Use H), one in the vertical only (V) and a check point
+    (N), an inclined plane and a vertical tolerance."""
+    gnss = engine.read_points(EXAMPLES / "site_gnss.csv")
+    grid = engine.read_points(EXAMPLES / "site_grid.csv")
+    use = ["Y", "H", "Y", "V", "Y", "Y", "H", "N"]
+    return Job("site-calibration-h-v-marks", rows_of(gnss.names, gnss.coords),
+               rows_of(grid.names, grid.coords, use=use),
+               {"model": "site", "measured_crs": "EPSG:4937", "projection": "EPSG:25832",
+                "vertical": "plane", "units": "m", "v_tolerance": 0.05, "h_tolerance": 0.02})
+
+
 def corpus() -> list[Job]:
     jobs = []
     table1 = [engine.read_points(EXAMPLES / f"seed1_{k}.csv") for k in ("measured", "reference")]
     jobs.append(Job("table1-rigid-mm", *[rows_of(p.names, p.coords) for p in table1],
                     {"model": "rigid", "units": "mm"}))
     jobs.append(site_job())
+    jobs.append(site_calibration_hv_job())
 
     ref, rng = site(9, 21)
     A = Transform([[1.0002, 0.0003, -0.0001], [-0.0002, 0.9997, 0.0004], [0.0001, 0.0, 1.0001]],

@@ -118,7 +118,8 @@ CASES = [
      FIT, 2, "m.csv, row 2, column Sigma: the sigma is blank here (4 row(s): 2, 4, 6, 8) but "
              "given on other rows (e.g. row 3): give every point its sigma, or none"),
     ("use-not-y-or-n", {"m.csv": with_column("use", ["maybe"] * 8), "r.csv": R_TEXT}, FIT, 2,
-     "m.csv, row 2, column Use: Use must be Y or N, got 'maybe'"),
+     "m.csv, row 2, column Use: Use must be Y, N, H (horizontal only) or V (vertical only), "
+     "got 'maybe'"),
     # --- tracebacks become messages
     ("xyz-sigma-header-without-name", {"m.csv": "X,Y,Z,Sigma\n1,2,3,4\n", "r.csv": R_TEXT},
      FIT, 2, "m.csv, row 1: the first row looks like a header ('X', 'Y', 'Z', 'Sigma'), but "

@@ -903,7 +903,8 @@ def _use(rows, flags, header="name,x,y,z", title="use"):
 
 USE_REFUSALS = [
     ("use-x", {"m.csv": _use(M_ROWS, ["X"] + ["Y"] * 7), "r.csv": R_TEXT}, FIT, 2,
-     ["m.csv, row 2, column Use: Use must be Y or N, got 'X'"]),
+     ["m.csv, row 2, column Use: Use must be Y, N, H (horizontal only) or V (vertical only), "
+      "got 'X'"]),
     ("use-german-ja", {"m.csv": _use(M_ROWS, ["Y"] * 3 + ["ja"] + ["Y"] * 4), "r.csv": R_TEXT},
      FIT, 2, ["m.csv, row 5, column Use", "'ja'"]),
     ("use-y-slash-n", {"m.csv": _use(M_ROWS, ["Y/N"] + ["Y"] * 7), "r.csv": R_TEXT}, FIT, 2,

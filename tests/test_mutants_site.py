@@ -183,7 +183,7 @@ def close(got, want, rel=1e-7, abs_=1e-9):
 def test_the_horizontal_block_is_the_plane_helmert_of_the_projected_points(plane):
     H, block = plane["H"], plane["data"]["horizontal"]
     assert set(block) == {"tx", "ty", "rotation_deg", "scale", "ds_ppm", "std", "sigma0", "dof",
-                          "global_test", "rms_dH", "max_scale_ppm", "note"}
+                          "points", "global_test", "rms_dH", "max_scale_ppm", "note"}
     for key, ref in (("tx", "tx"), ("ty", "ty"), ("rotation_deg", "angle_deg"),
                      ("scale", "scale"), ("ds_ppm", "ds_ppm")):
         close(block[key], H["values"][ref], rel=1e-9, abs_=1e-7)
@@ -191,6 +191,7 @@ def test_the_horizontal_block_is_the_plane_helmert_of_the_projected_points(plane
     assert set(block["std"]) == {"tx", "ty", "rotation_deg", "scale", "ds_ppm"}
     close(block["sigma0"], H["sigma0"], rel=1e-9)
     assert block["dof"] == 2 * 12 - 4 and block["global_test"] is None
+    assert block["points"] == 12
     close(block["rms_dH"], np.sqrt(np.mean(np.sum(H["residuals"] ** 2, axis=1))), rel=1e-6)
     assert block["max_scale_ppm"] == {"value": pytest.approx(H["values"]["ds_ppm"], rel=1e-9),
                                       "limit": 100.0, "passed": True}
@@ -202,8 +203,8 @@ def test_the_vertical_block_is_epsg_1046_by_least_squares(plane):
     V, block = plane["V"], plane["data"]["vertical"]
     assert set(block) == {"mode", "dh", "slope_lat_arcsec", "slope_lon_arcsec", "slope_n_ppm",
                           "slope_e_ppm", "origin_lat", "origin_lon", "std", "sigma0", "dof",
-                          "global_test", "covariance", "w_critical", "point_critical", "rms_dV",
-                          "max_slope_ppm", "max_mdb", "max_mdb_point", "note"}
+                          "points", "global_test", "covariance", "w_critical", "point_critical",
+                          "rms_dV", "max_slope_ppm", "max_mdb", "max_mdb_point", "note"}
     assert block["mode"] == "plane"
     for key, want in V["values"].items():
         close(block[key], want, rel=1e-8, abs_=1e-9)
@@ -212,6 +213,7 @@ def test_the_vertical_block_is_epsg_1046_by_least_squares(plane):
     assert (block["origin_lat"], block["origin_lon"]) == pytest.approx(V["origin"], rel=1e-14)
     close(block["sigma0"], V["sigma0"], rel=1e-8)
     assert block["dof"] == 12 - 3 and block["global_test"] is None
+    assert block["points"] == 12
     assert block["covariance"]["names"] == ["dh", "slope_n_ppm", "slope_e_ppm"]
     np.testing.assert_allclose(block["covariance"]["matrix"], V["cov_ppm"], rtol=1e-6,
                                atol=1e-12)

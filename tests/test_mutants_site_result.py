@@ -87,7 +87,7 @@ def test_horizontal_block_values_and_statistics(site):
     as rotation_deg), sigma0, dof, its global test, RMS dH, the scale verdict and note."""
     H, block = site["H"], site["result"].horizontal_block()
     assert list(block) == ["tx", "ty", "rotation_deg", "scale", "ds_ppm", "std", "sigma0",
-                           "dof", "global_test", "rms_dH", "max_scale_ppm", "note"]
+                           "dof", "points", "global_test", "rms_dH", "max_scale_ppm", "note"]
     for key, ref in (("tx", "tx"), ("ty", "ty"), ("rotation_deg", "angle_deg"),
                      ("scale", "scale"), ("ds_ppm", "ds_ppm")):
         close(block[key], H["values"][ref], rel=1e-9, abs_=1e-7)
@@ -96,7 +96,7 @@ def test_horizontal_block_values_and_statistics(site):
                      ("scale", "scale"), ("ds_ppm", "ds_ppm")):
         close(block["std"][key], H["std"][ref], rel=1e-6, abs_=0)
     close(block["sigma0"], H["sigma0"], rel=1e-9)
-    assert block["dof"] == 20
+    assert block["dof"] == 20 and block["points"] == 12
     vtpv = float(np.sum(H["residuals"] ** 2))
     assert block["global_test"] == chi2_test(vtpv, 20)
     close(block["rms_dH"], np.sqrt(np.mean(np.sum(H["residuals"] ** 2, axis=1))), rel=1e-6)
@@ -120,7 +120,7 @@ def test_vertical_block_of_a_plane(site):
     V, block = site["V"], site["result"].vertical_block()
     assert list(block) == ["mode", "dh", "slope_lat_arcsec", "slope_lon_arcsec",
                            "slope_n_ppm", "slope_e_ppm", "origin_lat", "origin_lon", "std",
-                           "sigma0", "dof", "global_test", "covariance", "w_critical",
+                           "sigma0", "dof", "points", "global_test", "covariance", "w_critical",
                            "point_critical", "rms_dV", "max_slope_ppm", "max_mdb", "max_mdb_point",
                            "note"]
     assert block["mode"] == "plane"
@@ -135,7 +135,7 @@ def test_vertical_block_of_a_plane(site):
         close(block["std"][key], want, rel=1e-7)
     assert (block["origin_lat"], block["origin_lon"]) == pytest.approx(V["origin"], rel=1e-14)
     close(block["sigma0"], V["sigma0"], rel=1e-8)
-    assert block["dof"] == 9
+    assert block["dof"] == 9 and block["points"] == 12
     assert block["global_test"] == chi2_test(float(np.sum(V["residuals"] ** 2)), 9)
     assert block["covariance"]["names"] == ["dh", "slope_n_ppm", "slope_e_ppm"]
     assert list(block["covariance"]) == ["names", "matrix"]

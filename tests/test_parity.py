@@ -172,10 +172,15 @@ def test_report_cells(job, tmp_path):
                   [s.title for s in layout], "report")
     # and the cells hold run_job's numbers
     summary = {r[0]: r[1:] for r in wb["Summary"].iter_rows(values_only=True) if r[0]}
-    same(summary["RMS"][0], expected.rms)
+    if expected.model == "site":  # its Summary gives the RMS of each adjustment
+        same(summary["RMS dH"][0], expected.rms_axes["h"])
+        same(summary["RMS dV"][0], expected.rms_axes["z"])
+    else:
+        same(summary["RMS"][0], expected.rms)
     res = list(wb["Residuals"].iter_rows(min_row=2, max_row=expected.n_common + 1,
                                          values_only=True))
-    same([r[6] for r in res], expected.ds.tolist(), "report dS")
+    ds = [c.value for c in wb["Residuals"][1]].index("dS")
+    same([r[ds] for r in res], expected.ds.tolist(), "report dS")
     notes = [r[1] for r in wb["Summary"].iter_rows(values_only=True) if r[0] == "Note"]
     warnings = [r[1] for r in wb["Summary"].iter_rows(values_only=True) if r[0] == "Warning"]
     # the readers' notes are the result's (first, each once), as in every front end
@@ -250,10 +255,11 @@ def test_functions_with_the_templates_ranges(job):
     residuals = call("cf_residuals", m, ref, "", s)
     columns, common = residual_columns.table(expected, "function", book.settings)
     _, checked = residual_columns.table(expected, "function", book.settings, check=True)
-    want = [[c.short for c in columns]] + [
+    want = [[c.short_for(expected) for c in columns]] + [
         ["" if cell_value(v) is None else cell_value(v) for v in row] for row in common + checked]
     same(residuals, want, "CF_RESIDUALS")
-    assert [row[-1] for row in residuals[len(common) + 1:]] == ["check"] * len(checked)
+    verdict = residuals[0].index("verdict")
+    assert [row[verdict] for row in residuals[len(common) + 1:]] == ["check"] * len(checked)
 
     pairs = call("cf_match", m, ref, "", "", s)
     c = expected.check
@@ -321,12 +327,17 @@ def test_template_example_formulas_give_the_reports_fit(job, tmp_path):
         if name == "CF_FIT":
             spills["E2"] = out[name]
     fit = {row[0]: row[1] for row in out["CF_FIT"][1:]}
-    same(fit["rms"], summary["RMS"])
-    same(out["CF_RMS"][0][0], summary["RMS"])
+    # a site calibration's Summary gives each adjustment's RMS, not the overall one
+    rms = result.rms if expected.model == "site" else summary["RMS"]
+    same(fit["rms"], rms)
+    same(out["CF_RMS"][0][0], rms)
     assert fit["n_common"] == summary["Common points"] == expected.n_common
     residuals = list(report["Residuals"].iter_rows(min_row=2, max_row=expected.n_common + 1,
                                                    values_only=True))
-    same([r[5] for r in out["CF_RESIDUALS"][1:expected.n_common + 1]], [r[6] for r in residuals])
+    sheet_ds = [c.value for c in report["Residuals"][1]].index("dS")
+    function_ds = out["CF_RESIDUALS"][0].index("dS")
+    same([r[function_ds] for r in out["CF_RESIDUALS"][1:expected.n_common + 1]],
+         [r[sheet_ds] for r in residuals])
     stored, fitted = out["CF_TRANSFORM_PARAMS"][1:], out["CF_TRANSFORM"][1:]
     assert [row[0] for row in stored] == [row[0] for row in fitted]
     want = np.array([row[1:4] for row in fitted], dtype=float)

@@ -188,7 +188,8 @@ def _rename_table(ws, old, new):
      "job.xlsx, sheet Settings, row 2, column Value: setting model is 'conformal': choose one "
      "of rigid, similarity, affine, translation, helmert2d, site"),
     (lambda wb: wb["Measured"].__setitem__("E2", "maybe"),
-     "job.xlsx, sheet Measured, row 2, column Use: Use must be Y or N, got 'maybe'"),
+     "job.xlsx, sheet Measured, row 2, column Use: Use must be Y, N, H (horizontal only) or V "
+     "(vertical only), got 'maybe'"),
 ])
 def test_bad_workbooks(example, edit, message):
     _edit(example, edit)

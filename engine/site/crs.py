@@ -691,4 +691,4 @@ def lat_lon_swapped(ps: PointSet) -> PointSet:
                     weights=w[:, swap] if w is not None and w.ndim == 2 else w,
                     label=ps.label, rows=ps.rows, from_sigmas=ps.from_sigmas,
                     covariance=None if ps.covariance is None
-                    else ps.covariance[:, swap][:, :, swap])
+                    else ps.covariance[:, swap][:, :, swap], uses=ps.uses)

@@ -28,7 +28,7 @@ Examples
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -50,6 +50,7 @@ from ..statistical_tests import (
 from ..stats import adjust
 from ..transform import Helmert2DTransform
 from . import vertical as vert
+from .adjustments import adjustments_of
 from .crs import (
     Projection,
     check_geographic,
@@ -146,14 +147,18 @@ def fit_site(measured: PointSet, reference: PointSet, *, crs: str, projection: s
     common = measured.coords[pairing.source_index]
     projected, parts, warnings = _projected(
         measured, geographic_crs, projection, grid, _centre(common, geographic_crs))
-    if vertical == "plane" and len(pairing.source_index) < 4:
-        raise InputError(f"setting vertical is plane, but there are {len(pairing.source_index)} "
-                         "common points: an inclined plane needs at least 4 (3 to determine "
-                         "it, 1 to check it); add points or use vertical = shift",
-                         hint=(("vertical", "shift"),))
+    parts_of = adjustments_of(measured, reference, pairing, vertical)
+    horizontal, upright = parts_of.horizontal(pairing), parts_of.vertical(pairing)
+    if vertical == "plane" and len(upright.source_index) < 4:
+        count = (f"{len(upright.source_index)} of the common points are in the vertical "
+                 "adjustment (Use Y or V)" if parts_of.partial else
+                 f"there are {len(upright.source_index)} common points")
+        raise InputError(f"setting vertical is plane, but {count}: an inclined plane needs at "
+                         "least 4 (3 to determine it, 1 to check it); add points or use "
+                         "vertical = shift", hint=(("vertical", "shift"),))
     try:
-        plane = fit(projected, reference, model="helmert2d", pairing=pairing, notes=notes,
-                    **options)
+        plane = fit(projected, replace(reference, uses=()), model="helmert2d",
+                    pairing=horizontal, notes=notes, **options)
     except GeometryError as exc:
         if "handedness" in str(exc):
             order = "latitude, longitude" if lat_first(geographic_crs) else \
@@ -167,14 +172,14 @@ def fit_site(measured: PointSet, reference: PointSet, *, crs: str, projection: s
         raise
     vfit = None
     if vertical != "none":
-        vfit = _vertical_fit(parts.lonlat[pairing.source_index],
-                             projected.coords[pairing.source_index, 2],
-                             reference.coords[pairing.target_index, 2],
-                             _vertical_weights(measured, reference, pairing, options),
+        vfit = _vertical_fit(parts.lonlat[upright.source_index],
+                             projected.coords[upright.source_index, 2],
+                             reference.coords[upright.target_index, 2],
+                             _vertical_weights(measured, reference, upright, options),
                              vertical, parts.slopes, plane, options, warnings)
     if vfit is not None:
         warnings += vertical_detectability(vfit, [measured.names[i] for i in
-                                                  pairing.source_index], v_tolerance)
+                                                  upright.source_index], v_tolerance)
     if options.get("robust") not in (None, "none"):
         plane.notes.append(f"robust estimation ({options['robust']}) is the horizontal "
                            "adjustment's; the vertical one is least squares with data snooping")
@@ -193,13 +198,17 @@ def fit_site(measured: PointSet, reference: PointSet, *, crs: str, projection: s
     return SiteResult.combine(plane, vfit, T, warnings, max_scale_ppm=max_scale_ppm,
                               max_slope_ppm=max_slope_ppm, units=units, check=check,
                               points=_calibration_points(measured, reference, pairing, check,
-                                                         every, lat_first(geographic_crs)))
+                                                         every, lat_first(geographic_crs),
+                                                         parts_of.marks),
+                              rows=parts_of.rows(measured, reference, pairing))
 
 
 def _calibration_points(measured: PointSet, reference: PointSet, pairing: Pairing,
-                        check, every, lat_first_order: bool) -> list[dict]:
+                        check, every, lat_first_order: bool,
+                        marks: Sequence[str]) -> list[dict]:
     """The calibration's points as the JSON's ``calibration_points``: latitude, longitude,
-    height, grid easting, northing, elevation and use (Y fitted, N a check point)."""
+    height, grid easting, northing, elevation and use (Y in both adjustments, H or V in
+    one, N a check point)."""
     lat_col = 0 if lat_first_order else 1
 
     def row(name, geographic, grid, use):
@@ -208,8 +217,8 @@ def _calibration_points(measured: PointSet, reference: PointSet, pairing: Pairin
                 "e": float(grid[0]), "n": float(grid[1]), "elevation": float(grid[2]),
                 "use": use}
 
-    rows = [row(measured.names[i], measured.coords[i], reference.coords[j], "Y")
-            for i, j in zip(pairing.source_index, pairing.target_index)]
+    rows = [row(measured.names[i], measured.coords[i], reference.coords[j], mark)
+            for i, j, mark in zip(pairing.source_index, pairing.target_index, marks)]
     if check is not None and every is not None:
         index = {name: k for k, name in enumerate(every[0].names)}
         rows += [row(name, every[0].coords[index[name]], grid, "N")

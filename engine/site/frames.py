@@ -157,7 +157,7 @@ def table_in_fit(ps: PointSet, text: str, setting: str, steps: tuple) -> PointSe
                          "or covariances, which do not carry over to geocentric axes: give "
                          "one sigma per point (metres), or none", source=ps.label or None)
     return PointSet(names=ps.names, coords=run_steps(steps, ps.coords), weights=ps.weights,
-                    label=ps.label, rows=ps.rows, from_sigmas=ps.from_sigmas)
+                    label=ps.label, rows=ps.rows, from_sigmas=ps.from_sigmas, uses=ps.uses)
 
 
 class FramePipeline(StoredPipeline):

@@ -11,8 +11,9 @@ Examples
 from __future__ import annotations
 
 from collections.abc import Iterable
-from dataclasses import dataclass, field, fields
-from typing import TYPE_CHECKING
+from dataclasses import dataclass, field, fields, replace
+from functools import cached_property
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -21,6 +22,7 @@ from .. import residual_columns
 from ..errors import InputError
 from ..points import PointSet
 from ..result import FitResult, finite_or_none
+from .adjustments import IN_HORIZONTAL, IN_VERTICAL, CommonRows, spread
 from .crs import (
     check_geographic,
     check_geographic_points,
@@ -100,6 +102,9 @@ class SiteResult(FitResult):
     vertical_fit: VerticalFit | None = None
     limits: dict = field(default_factory=dict)
     calibration_points: list = field(default_factory=list)  # the JSON's, for a .dc/.cal
+    # each common point's Use mark (Y, H, V) when some are in one adjustment only; the
+    # per-point arrays then have a row per common point, NaN in the adjustment it is not in
+    uses: tuple = ()
     if TYPE_CHECKING:
         transform: SiteTransform  # type: ignore[assignment]  # a site calibration's own
 
@@ -107,22 +112,27 @@ class SiteResult(FitResult):
     def combine(cls, plane: FitResult, vfit: VerticalFit | None, transform: SiteTransform,
                 warnings: Iterable[str] = (), *, max_scale_ppm: float | None = None,
                 max_slope_ppm: float | None = None, units: dict[str, str | None] | None = None,
-                check: CheckPoints | None = None, points: list | None = None) -> SiteResult:
+                check: CheckPoints | None = None, points: list | None = None,
+                rows: CommonRows | None = None) -> SiteResult:
         """The site result of the two adjustments, with the job's ``units`` and ``check``
-        points (:class:`~coordfit.engine.checkpoints.CheckPoints`) and the calibration's
-        ``points`` (the JSON's ``calibration_points``)."""
+        points (:class:`~coordfit.engine.checkpoints.CheckPoints`), the calibration's
+        ``points`` (the JSON's ``calibration_points``) and, when some points are in one
+        adjustment only, the ``rows`` of every common point."""
         base = {f.name: getattr(plane, f.name) for f in fields(FitResult)}
         base.update(units=units, check=plane.check if check is None else check)
-        residuals = np.array(plane.residuals, dtype=float)
+        if rows is not None:
+            base.update(_spread_plane(plane, rows))
+            vfit = None if vfit is None else _spread_vertical(vfit, rows.vertical)
+        residuals = np.array(base["residuals"], dtype=float)
         values, std = dict(plane.values), dict(plane.std)
         if vfit is not None:
             residuals[:, 2] = vfit.residuals
             dims = 3
             base.update(
-                standardized=np.fmax(plane.standardized, vfit.standardized),
-                outliers=plane.outliers | vfit.outliers,
-                redundancy=_stacked(plane.redundancy, vfit.redundancy),
-                w=_stacked(plane.w, vfit.w), mdb=_stacked(plane.mdb, vfit.mdb))
+                standardized=np.fmax(base["standardized"], vfit.standardized),
+                outliers=base["outliers"] | vfit.outliers,
+                redundancy=_stacked(base["redundancy"], vfit.redundancy),
+                w=_stacked(base["w"], vfit.w), mdb=_stacked(base["mdb"], vfit.mdb))
             values.update({k: vfit.values[k] for k in VERTICAL_VALUES})
             std.update({k: v for k, v in vfit.std.items() if k in VERTICAL_VALUES})
         else:
@@ -142,7 +152,46 @@ class SiteResult(FitResult):
                   "slope": _limit(vfit.slope_ppm if vfit.mode == "plane" else 0.0,
                                   max_slope_ppm) if vfit is not None else None}
         return cls(**base, plane=plane, vertical_fit=vfit, limits=limits,
-                   calibration_points=list(points or ()))
+                   calibration_points=list(points or ()),
+                   uses=() if rows is None else rows.marks)
+
+    # --- the rows of points in one adjustment only ----------------------------------------
+    @property
+    def in_horizontal(self) -> np.ndarray:
+        """Which common points are in the horizontal adjustment (Use Y or H)."""
+        return np.array([mark in IN_HORIZONTAL for mark in self.uses or
+                         ("Y",) * self.n_common], dtype=bool)
+
+    @property
+    def in_vertical(self) -> np.ndarray:
+        """Which common points are in the vertical adjustment (Use Y or V)."""
+        if self.vertical_fit is None:
+            return np.zeros(self.n_common, dtype=bool)
+        return np.array([mark in IN_VERTICAL for mark in self.uses or
+                         ("Y",) * self.n_common], dtype=bool)
+
+    @cached_property
+    def point_redundancy(self) -> np.ndarray | None:
+        """Redundancy of each point: the sum over the coordinates of the adjustments it is
+        in."""
+        if self.redundancy is None:
+            return None
+        if not self.uses:
+            return super().point_redundancy
+        return np.nansum(self.redundancy, axis=1)
+
+    @cached_property
+    def rms_axes(self) -> dict:
+        """RMS of dE, dN, dV and dH over the points of the adjustment each belongs to."""
+        if not self.uses:
+            return super().rms_axes
+        out = {}
+        for k, col in zip(("x", "y", "z"), self.residuals.T):
+            kept = col[np.isfinite(col)]
+            out[k] = float(np.sqrt(np.mean(kept ** 2))) if len(kept) else float("nan")
+        dh = self.dh[np.isfinite(self.dh)]
+        out["h"] = float(np.sqrt(np.mean(dh ** 2))) if len(dh) else float("nan")
+        return out
 
     # --- what the transform does to coordinates ---------------------------------------
     @property
@@ -186,7 +235,10 @@ class SiteResult(FitResult):
         return self.plane.inverse_parameters()
 
     def mdb_effect(self) -> tuple[list, np.ndarray | None]:
-        return self.plane.mdb_effect()
+        names, effect = self.plane.mdb_effect()
+        if effect is None or not self.uses:
+            return names, effect
+        return names, spread(effect, self.in_horizontal)
 
     def transformed_precision(self, coords: ArrayLike, variances: ArrayLike | None = None
                               ) -> list[dict]:
@@ -222,8 +274,9 @@ class SiteResult(FitResult):
                 "scale": p.values["scale"], "ds_ppm": p.values["ds_ppm"],
                 "std": {("rotation_deg" if k == "angle_deg" else k): v
                         for k, v in p.std.items()},
-                "sigma0": p.sigma0, "dof": p.dof, "global_test": p.global_test,
-                "rms_dH": p.rms_axes["h"], "max_scale_ppm": self.limits.get("scale"),
+                "sigma0": p.sigma0, "dof": p.dof, "points": p.n_common,
+                "global_test": p.global_test, "rms_dH": p.rms_axes["h"],
+                "max_scale_ppm": self.limits.get("scale"),
                 "note": "grid = s R(rotation) (E, N) + (tx, ty): E, N the projected measured "
                         "points; rotation counter-clockwise"}
 
@@ -236,12 +289,12 @@ class SiteResult(FitResult):
             "dh", "slope_lat_arcsec", "slope_lon_arcsec", "slope_n_ppm", "slope_e_ppm",
             "origin_lat", "origin_lon")}}
         names = ["dh", "slope_n_ppm", "slope_e_ppm"][: len(v.theta)]
-        out.update(std=v.std, sigma0=v.sigma0, dof=v.dof, global_test=v.global_test,
+        out.update(std=v.std, sigma0=v.sigma0, dof=v.dof,
+                   points=int(np.isfinite(v.residuals).sum()), global_test=v.global_test,
                    covariance={"names": names,
                                "matrix": v.covariance[: len(names), : len(names)].tolist()},
                    w_critical=v.w_critical, point_critical=v.point_critical,
-                   rms_dV=float(np.sqrt(np.mean(v.residuals ** 2))) if len(v.residuals)
-                   else None,
+                   rms_dV=_rms(v.residuals),
                    max_slope_ppm=self.limits.get("slope"), **self._largest_mdb(v),
                    note="EPSG method 1046 (PROJ vertoffset): elevation = H + dh + "
                         "slope_n rho0 (lat - origin_lat) + slope_e nu0 (lon - origin_lon) "
@@ -288,6 +341,38 @@ class SiteResult(FitResult):
         data = out["data_snooping"]
         data["suspect"] = self.suspect
         return finite_or_none(out)
+
+
+def _rms(values: np.ndarray) -> float | None:
+    """The RMS of the finite ``values`` (those of the points in the adjustment)."""
+    kept = values[np.isfinite(values)]
+    return float(np.sqrt(np.mean(kept ** 2))) if len(kept) else None
+
+
+# the per-point arrays of an adjustment: a row per point in it
+PLANE_PER_POINT = ("residuals", "ds", "standardized", "outliers", "redundancy", "w",
+                   "point_statistic", "mdb", "point_test_critical", "snooping_round",
+                   "_standardized_components")
+VERTICAL_PER_POINT = ("residuals", "standardized", "redundancy", "w", "point_statistic",
+                      "mdb", "outliers", "point_test_critical", "snooping_round")
+
+
+def _spread_plane(plane: FitResult, rows: CommonRows) -> dict:
+    """The horizontal adjustment's per-point fields with a row per common point."""
+    keep = rows.horizontal
+    out: dict[str, Any] = {name: spread(getattr(plane, name), keep) for name in PLANE_PER_POINT}
+    out.update(source_names=rows.source_names, target_names=rows.target_names,
+               how=list(rows.how), target_coords=rows.target_coords)
+    if plane.robust is not None:
+        out["robust"] = {**plane.robust, "weights": spread(plane.robust["weights"], keep)}
+    return out
+
+
+def _spread_vertical(vfit: VerticalFit, keep: np.ndarray) -> VerticalFit:
+    """The vertical adjustment with a row per common point."""
+    spread_out: dict[str, Any] = {name: spread(getattr(vfit, name), keep)
+                                  for name in VERTICAL_PER_POINT}
+    return replace(vfit, **spread_out)
 
 
 def _stacked(plane_part, vertical_part):

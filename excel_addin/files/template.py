@@ -134,9 +134,11 @@ def _point_sheet(wb, name: str, rows: list) -> None:
     for row in ws.iter_rows(min_row=2, max_row=max(last, FORMATTED_ROWS), min_col=2, max_col=4):
         for cell in row:
             cell.number_format = COORD_FORMAT
-    use = DataValidation(type="list", formula1='"Y,N"', allow_blank=True, showErrorMessage=True,
-                         errorStyle="stop", error="Use Y or N (blank counts as Y)",
-                         errorTitle="Use")
+    use = DataValidation(type="list", formula1='"Y,N,H,V"', allow_blank=True,
+                         showErrorMessage=True, errorStyle="stop",
+                         error="Use Y (fitted) or N (kept out); H or V puts a site "
+                               "calibration's point in its horizontal or vertical adjustment "
+                               "only (blank counts as Y)", errorTitle="Use")
     use.add(f"E2:E{VALIDATED_ROWS}")
     title = rows[0][5] if width > 5 else "Sigma"
     sigma = DataValidation(type="decimal", operator="greaterThan", formula1="0", allow_blank=True,

@@ -84,7 +84,8 @@ def summary_rows(result: FitResult, units: str) -> list:
              for key, title, u in HORIZONTAL_ROWS]
     rows += [["sigma0 (horizontal)", clean(h["sigma0"]), None,
               "unitless (weighted)" if result.weighted else units],
-             ["Degrees of freedom", h["dof"], "2n - 4"],
+             ["Degrees of freedom", h["dof"], f"2n - 4, n = {h['points']}"
+              + (" (Use Y or H)" if result.uses else "")],
              ["Global test", _test_text(h["global_test"])],
              ["RMS dH", clean(h["rms_dH"]), None, units],
              ["Max scale deviation", limit_text(h["max_scale_ppm"])], [],
@@ -98,7 +99,9 @@ def summary_rows(result: FitResult, units: str) -> list:
                  for key, title, u in shown]
         rows += [["sigma0 (vertical)", clean(v["sigma0"]), None,
                   "unitless (weighted)" if result.weighted else units],
-                 ["Degrees of freedom", v["dof"], "n - 3" if v["mode"] == "plane" else "n - 1"],
+                 ["Degrees of freedom", v["dof"],
+                  ("n - 3" if v["mode"] == "plane" else "n - 1") + f", n = {v['points']}"
+                  + (" (Use Y or V)" if result.uses else "")],
                  ["Global test", _test_text(v["global_test"])],
                  ["RMS dV", clean(v["rms_dV"]), None, units],
                  ["Largest vertical MDB", clean(v["max_mdb"]),
