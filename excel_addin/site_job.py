@@ -57,12 +57,13 @@ def checked(settings: dict) -> dict:
     if settings.get("measured_units"):
         raise InputError(f"setting measured_units is {settings['measured_units']!r}: the site "
                          "model's measured table is in degrees and metres; leave it blank")
-    if settings.get("reference_units") not in (None, "", "m"):
-        # the projection, the vertical offset and the PROJ pipeline are in metres
-        raise InputError(f"setting reference_units is {settings['reference_units']!r}: the "
-                         "site model's grid is in metres (the projection and the PROJ "
-                         "pipeline work in metres); give the grid in metres and leave "
-                         "reference_units blank or m")
+    # the grid's unit: reference_units, else units (the tables' unit, the measured one
+    # being degrees)
+    named = "reference_units" if settings.get("reference_units") else "units"
+    if settings.get(named) not in (None, "", "m", "ft", "usft"):
+        raise InputError(f"setting {named} is {settings[named]!r}: a site calibration's grid "
+                         "is in metres (m), international feet (ft) or US survey feet (usft)",
+                         hint=((named, None),))
     return _horizontal_checked(settings)
 
 
@@ -98,14 +99,14 @@ def site_pairs(measured: engine.PointSet, reference: engine.PointSet,
     args = fit_arguments(checked(settings))
     return pairs(measured, reference, **_site_arguments(settings),
                  fixed_scale=args["fixed_scale"], locked=args["locked"],
-                 **{k: args[k] for k in MATCHING})
+                 units=site_units(settings), **{k: args[k] for k in MATCHING})
 
 
 def site_units(settings: dict) -> dict:
     """A site job's units: latitude and longitude in degrees (heights in metres) measured,
     the grid's unit (metres unless set) reference and results."""
-    grid = settings.get("reference_units") or "m"
-    return {"measured": "deg", "reference": grid, "results": settings.get("units") or grid}
+    grid = settings.get("reference_units") or settings.get("units") or "m"
+    return {"measured": "deg", "reference": grid, "results": grid}
 
 
 def fit_site_pairs(measured: engine.PointSet, reference: engine.PointSet,

@@ -91,6 +91,23 @@ def site_calibration_hv_job():
                 "vertical": "plane", "units": "m", "v_tolerance": 0.05, "h_tolerance": 0.02})
 
 
+def site_calibration_usft_job():
+    """A state-plane site calibration in US survey feet (EPSG:2236, made with PROJ, 6 mm of
+    noise), a point in the horizontal adjustment only and one in the vertical only, a
+    check point, an offset-only vertical adjustment and tolerances in US feet."""
+    from test_site_feet import _florida
+
+    gnss, grid = _florida(n=9, seed=7)
+    rng = np.random.default_rng(8)
+    noisy = grid.coords + rng.normal(0.0, 0.006 / US_FT, grid.coords.shape)
+    use = ["Y", "Y", "H", "Y", "V", "Y", "Y", "N", "Y"]
+    return Job("site-calibration-usft-h-v", rows_of(gnss.names, gnss.coords),
+               rows_of(grid.names, noisy, use=use),
+               {"model": "site", "measured_crs": "EPSG:6319", "projection": "EPSG:2236",
+                "vertical": "shift", "reference_units": "usft", "h_tolerance": 0.06,
+                "v_tolerance": 0.08})
+
+
 def corpus() -> list[Job]:
     jobs = []
     table1 = [engine.read_points(EXAMPLES / f"seed1_{k}.csv") for k in ("measured", "reference")]
@@ -98,6 +115,7 @@ def corpus() -> list[Job]:
                     {"model": "rigid", "units": "mm"}))
     jobs.append(site_job())
     jobs.append(site_calibration_hv_job())
+    jobs.append(site_calibration_usft_job())
 
     ref, rng = site(9, 21)
     A = Transform([[1.0002, 0.0003, -0.0001], [-0.0002, 0.9997, 0.0004], [0.0001, 0.0, 1.0001]],

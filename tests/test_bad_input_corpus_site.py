@@ -136,12 +136,16 @@ CASES = [
     ("site-with-measured-units", PAIR, SITE + ["--measured-units", "mm"], 2,
      "setting measured_units is 'mm': the site model's measured table is in degrees and "
      "metres; leave it blank\n"),
-    ("site-grid-in-us-feet", PAIR, SITE + ["--reference-units", "usft"], 2,
-     "setting reference_units is 'usft': the site model's grid is in metres (the projection "
-     "and the PROJ pipeline work in metres); give the grid in metres and leave "
-     "reference_units blank or m\n"),
-    ("site-grid-in-feet", PAIR, SITE + ["--reference-units", "ft"], 2,
-     "setting reference_units is 'ft': the site model's grid is in metres"),
+    ("site-grid-in-millimetres", PAIR, SITE + ["--reference-units", "mm"], 2,
+     "setting reference_units is 'mm': a site calibration's grid is in metres (m), "
+     "international feet (ft) or US survey feet (usft) (--reference-units"),
+    ("site-grid-in-millimetres-by-units", PAIR, SITE + ["--units", "mm"], 2,
+     "setting units is 'mm': a site calibration's grid is in metres (m), international feet "
+     "(ft) or US survey feet (usft) (--units"),
+    ("site-projection-in-feet-grid-in-metres", PAIR, SITE + ["--projection", "EPSG:2236"], 2,
+     "setting projection is 'EPSG:2236' (NAD83 / Florida East (ftUS)): its grid is in US "
+     "survey feet, but setting reference_units is m: give the grid's unit, reference_units = "
+     "usft (--reference-units usft)"),
     ("site-locks-tz", PAIR, SITE + ["--lock", "tz"], 2,
      "setting lock has tz: the site's horizontal adjustment (the plane Helmert of the "
      "projected points onto the grid) has only tx, ty and the rotation rz to lock, and the "

@@ -28,6 +28,7 @@ from numpy.typing import ArrayLike, NDArray
 from ..errors import InputError
 from ..points import PointSet
 from ..stderr import c_library_output_hidden
+from ..units import METRES, PROJ_UNITS
 
 if TYPE_CHECKING:
     from pyproj import CRS
@@ -168,6 +169,9 @@ class Projection:
     area : (float, float, float, float) or None
         The projected CRS's area of use (west, south, east, north in degrees; west
         greater than east across the antimeridian); None for ``local``.
+    unit : str
+        The projected CRS's grid unit (``m``, ``ft`` or ``usft``); the steps run in
+        metres whatever it is (a CRS in feet without its final conversion to feet).
     """
 
     setting: str
@@ -175,6 +179,7 @@ class Projection:
     geodetic: CRS
     name: str
     area: tuple[float, float, float, float] | None = None
+    unit: str = "m"
 
     def outside(self, lon: ArrayLike, lat: ArrayLike) -> NDArray[np.bool_]:
         """Which points (degrees) lie outside the area of use (none for ``local``).
@@ -240,23 +245,42 @@ def projection_of(text: str, measured: CRS, *, centre: tuple) -> Projection:
         raise InputError(f"setting projection is {text!r} ({crs.name}): it is not a projected "
                          "CRS; give one such as EPSG:25832 (ETRS89 / UTM zone 32N), or local",
                          hint=(("projection", "local"),))
-    unit = crs.axis_info[0].unit_name if crs.axis_info else "metre"
-    if crs.axis_info and abs(crs.axis_info[0].unit_conversion_factor - 1.0) > 1e-12:
-        raise InputError(f"setting projection is {text!r} ({crs.name}): its grid is in "
-                         f"{unit}, but the site calibration's projection works in metres: give "
-                         "the metre variant of the projection (e.g. the same zone in metres), "
-                         "or local, and a grid in metres", hint=(("projection", "local"),))
+    unit = _grid_unit(text, crs)
     geodetic = crs.geodetic_crs
     to_grid = pyproj.Transformer.from_crs(geodetic, crs, always_xy=True)
     steps = _steps(to_grid.definition)
-    if steps[:1] != ["+proj=unitconvert +xy_in=deg +xy_out=rad"]:
+    if unit != "m" and steps[-1:] == [f"+proj=unitconvert +xy_in=m +xy_out={PROJ_UNITS[unit]}"]:
+        steps = steps[:-1]  # the projection runs in metres; the grid's unit comes last
+    if steps[:1] != ["+proj=unitconvert +xy_in=deg +xy_out=rad"] or "unitconvert" in " ".join(
+            steps[1:]):
         raise InputError(f"setting projection is {text!r}: PROJ gives no plain conversion from "
                          f"its geographic CRS ({to_grid.definition}); give another projected "
                          "CRS, or local", hint=(("projection", "local"),))
     area = crs.area_of_use
     return Projection(text.strip(), tuple(steps[1:]), geodetic.to_3d(), crs.name,  # type: ignore[union-attr]  # a projected CRS has one
                       None if area is None else (float(area.west), float(area.south),
-                                                 float(area.east), float(area.north)))
+                                                 float(area.east), float(area.north)),
+                      unit=unit)
+
+
+def _grid_unit(text: str, crs: CRS) -> str:
+    """The grid unit of a projected CRS: ``m``, ``ft`` or ``usft``.
+
+    Raises
+    ------
+    InputError
+        Any other unit (a site calibration's grid is in metres or feet).
+    """
+    if not crs.axis_info:
+        return "m"
+    info = crs.axis_info[0]
+    for name, metres in (("m", 1.0), ("ft", METRES["ft"]), ("usft", METRES["usft"])):
+        if abs(info.unit_conversion_factor / metres - 1.0) < 1e-12:
+            return name
+    raise InputError(f"setting projection is {text!r} ({crs.name}): its grid is in "
+                     f"{info.unit_name}, and a site calibration's grid is in metres, feet or "
+                     "US survey feet: give the variant of the projection in one of them, or "
+                     "local", hint=(("projection", "local"),))
 
 
 def _steps(definition: str) -> list:

@@ -49,6 +49,7 @@ from ..statistical_tests import (
 )
 from ..stats import adjust
 from ..transform import Helmert2DTransform
+from ..units import METRES
 from . import vertical as vert
 from .adjustments import adjustments_of
 from .crs import (
@@ -143,10 +144,12 @@ def fit_site(measured: PointSet, reference: PointSet, *, crs: str, projection: s
         pairing = site_pairs(measured, reference, crs=crs, projection=projection, match=match,
                              known=known, tolerance=tolerance, seed=seed,
                              ignore_case=ignore_case, fixed_scale=options.get("fixed_scale"),
-                             locked=options.get("locked", ()))
+                             locked=options.get("locked", ()), units=units)
     common = measured.coords[pairing.source_index]
     projected, parts, warnings = _projected(
         measured, geographic_crs, projection, grid, _centre(common, geographic_crs))
+    unit = _grid_unit(units, parts.projection)
+    projected = projected.scaled(1.0 / METRES[unit])  # the adjustments in the grid's unit
     parts_of = adjustments_of(measured, reference, pairing, vertical)
     horizontal, upright = parts_of.horizontal(pairing), parts_of.vertical(pairing)
     if vertical == "plane" and len(upright.source_index) < 4:
@@ -175,8 +178,9 @@ def fit_site(measured: PointSet, reference: PointSet, *, crs: str, projection: s
         vfit = _vertical_fit(parts.lonlat[upright.source_index],
                              projected.coords[upright.source_index, 2],
                              reference.coords[upright.target_index, 2],
-                             _vertical_weights(measured, reference, upright, options),
-                             vertical, parts.slopes, plane, options, warnings)
+                             _vertical_weights(measured, reference, upright, options,
+                                               METRES[unit]),
+                             vertical, parts.slopes, plane, options, warnings, METRES[unit])
     if vfit is not None:
         warnings += vertical_detectability(vfit, [measured.names[i] for i in
                                                   upright.source_index], v_tolerance)
@@ -188,7 +192,7 @@ def fit_site(measured: PointSet, reference: PointSet, *, crs: str, projection: s
                       plane.transform, vertical, () if vfit is None else vfit.theta,  # type: ignore[arg-type]  # a helmert2d fit's
                       parts.slopes if vfit is None else vfit.origin,
                       geoid_sha256=grid_sha256(grid) if grid else None,
-                      area=_area(common, geographic_crs))
+                      area=_area(common, geographic_crs), unit=unit)
     check = None
     if every is not None:
         every = (in_axis_order(every[0], geographic_crs), every[1])
@@ -230,16 +234,19 @@ def _calibration_points(measured: PointSet, reference: PointSet, pairing: Pairin
 def site_pairs(measured: PointSet, reference: PointSet, *, crs: str, projection: str = "local",
                match: str = "name", known: Sequence[tuple[str, str]] = (),
                tolerance: float | None = None, seed: int = 0, ignore_case: bool = False,
-               fixed_scale: float | None = None, locked: Iterable[str] = ()) -> Pairing:
-    """The common points of a site calibration, found on the projected measured points."""
+               fixed_scale: float | None = None, locked: Iterable[str] = (),
+               units: dict[str, str | None] | None = None) -> Pairing:
+    """The common points of a site calibration, found on the projected measured points
+    (in the grid's unit, the ``reference`` of ``units``)."""
     _some_points(measured, reference)
     geographic_crs = measured_crs(crs)
     measured = in_axis_order(measured, geographic_crs)
     check_geographic(measured, geographic_crs)
     check_one_site(measured, geographic_crs)
     spec = ModelSpec.build("helmert2d", fixed_scale=fixed_scale, locked=locked)
-    projected = _projected(measured, geographic_crs, projection, None,
-                           _centre(measured.coords, geographic_crs))[0]
+    projected, parts, _ = _projected(measured, geographic_crs, projection, None,
+                                     _centre(measured.coords, geographic_crs))
+    projected = projected.scaled(1.0 / METRES[_grid_unit(units, parts.projection)])
     return find_pairs(projected, reference, match, spec=spec, known=known, tolerance=tolerance,
                       seed=seed, ignore_case=ignore_case)
 
@@ -411,31 +418,63 @@ def vertical_detectability(vfit: VerticalFit, names: Sequence[str],
             "points around it, or set v_tolerance to judge it"]
 
 
-def _vertical_weights(measured, reference, pairing, options):
+def _vertical_weights(measured, reference, pairing, options, metres=1.0):
     """One weight per common point for the vertical adjustment: the vertical sigmas
-    (``sigma_z``, or the point's sigma) of both sets, ``1 / (s_m^2 + s_r^2)``."""
+    (``sigma_z``, or the point's sigma) of both sets, ``1 / (s_m^2 + s_r^2)``, in the
+    grid's unit (``metres`` per unit; the measured sigmas are in metres)."""
     if not options.get("use_weights", True):
         return None
     var = np.zeros(len(pairing.source_index))
     found = False
-    for ps, index in ((measured, pairing.source_index), (reference, pairing.target_index)):
+    for ps, index, scale in ((measured, pairing.source_index, metres),
+                             (reference, pairing.target_index, 1.0)):
         if ps.weights is None:
             continue
         w = ps.weights[index]
-        var = var + 1.0 / (w[:, 2] if w.ndim == 2 else w)
+        var = var + 1.0 / (w[:, 2] if w.ndim == 2 else w) / scale ** 2
         found = True
     return 1.0 / var if found else None
 
 
+GRID_UNITS = ("m", "ft", "usft")
+
+
+def _grid_unit(units: dict[str, str | None] | None, projection: Projection) -> str:
+    """The grid's unit (the ``reference`` of ``units``; metres when unset), which a
+    projected CRS in feet must state.
+
+    Raises
+    ------
+    InputError
+        A unit other than metres and feet, or one the projection's grid is not in.
+    """
+    unit = (units or {}).get("reference") or "m"
+    if unit not in GRID_UNITS:
+        raise InputError(f"setting reference_units is {unit!r}: a site calibration's grid is "
+                         "in metres (m), international feet (ft) or US survey feet (usft)",
+                         hint=(("reference_units", None),))
+    if projection.unit != "m" and projection.unit != unit:
+        raise InputError(f"setting projection is {projection.setting!r} ({projection.name}): "
+                         f"its grid is in {UNIT_WORDS[projection.unit]}, but setting "
+                         f"reference_units is {unit}: give the grid's unit, reference_units "
+                         f"= {projection.unit}", hint=(("reference_units", projection.unit),))
+    return unit
+
+
+UNIT_WORDS = {"m": "metres", "ft": "international feet", "usft": "US survey feet"}
+
+
 def _vertical_fit(lonlat, heights, z_grid, weights, mode, geometry, plane: FitResult,
-                  options, warnings: list[str]) -> VerticalFit:
+                  options, warnings: list[str], metres: float = 1.0) -> VerticalFit:
     """The vertical adjustment with its statistics and data snooping (each point keeps
     the test of the round that decided it,
-    :func:`coordfit.engine.statistical_tests.snooping_rounds`); a warning of a weak
+    :func:`coordfit.engine.statistical_tests.snooping_rounds`), in the grid's unit
+    (``metres`` per unit: the heights and elevations are in it); a warning of a weak
     plane joins ``warnings``."""
     origin = vert.SlopeGeometry.about(lonlat[:, 1], lonlat[:, 0], geometry.a, geometry.rf,
                                       weights)
-    arms = origin.arms(lonlat[:, 1], lonlat[:, 0])
+    north, east = origin.arms(lonlat[:, 1], lonlat[:, 0])
+    arms = (north / metres, east / metres)
     if mode == "plane":
         weak = vert.plane_geometry(arms, weights)
         if weak:

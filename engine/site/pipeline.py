@@ -35,6 +35,7 @@ from numpy.typing import ArrayLike, NDArray
 from ..errors import InputError
 from ..rotations import ARCSEC_PER_RAD
 from ..transform import Helmert2DTransform
+from ..units import METRES
 from .crs import (
     Projection,
     c_library_output_hidden,
@@ -50,7 +51,7 @@ from .crs import (
     run_steps,
 )
 from .vertical import SlopeGeometry
-from .views import check_views
+from .views import check_views, grid_unit_step
 
 if TYPE_CHECKING:
     from pyproj import CRS
@@ -84,11 +85,15 @@ class SiteTransform:
     area : (float, float, float), optional
         The calibration's area: latitude, longitude of the common points' centre and
         the distance of the farthest from it (metres).
+    unit : {"m", "ft", "usft"}
+        The grid's unit. The projection runs in metres; the adjustments, and what
+        :meth:`apply` gives, are in the grid's unit; the pipeline holds their lengths in
+        metres and ends with the conversion to the grid's unit.
     horizontal : Helmert2DTransform
-        Projected easting, northing to the grid.
+        Projected easting, northing (in the grid's unit) to the grid.
     vertical : {"plane", "shift", "none"}
     vertical_values : sequence of float
-        ``dh`` and, for ``plane``, the slopes north and east (radians).
+        ``dh`` (the grid's unit) and, for ``plane``, the slopes north and east (radians).
     slopes : SlopeGeometry
         The origin and ellipsoid of the slopes.
     """
@@ -99,8 +104,10 @@ class SiteTransform:
                  geoid: str | None, horizontal: Helmert2DTransform, vertical: str,
                  vertical_values: Sequence[float] | np.ndarray, slopes: SlopeGeometry, *,
                  geoid_sha256: str | None = None,
-                 area: tuple[float, float, float] | None = None):
+                 area: tuple[float, float, float] | None = None, unit: str = "m"):
         self.crs = crs
+        self.unit = unit
+        self.metres = METRES[unit]  # metres per grid unit
         self.geoid_sha256 = geoid_sha256
         self.area = area
         self.projection = projection
@@ -143,12 +150,19 @@ class SiteTransform:
         return lonlat
 
     def projected(self, lonlat: np.ndarray) -> NDArray[np.float64]:
-        """Easting, northing of longitude, latitude (degrees) by the projection."""
-        return run_steps((TO_RADIANS, *self.projection.steps), lonlat)[:, :2]
+        """Easting, northing of longitude, latitude (degrees) by the projection, in the
+        grid's unit."""
+        return run_steps((TO_RADIANS, *self.projection.steps), lonlat)[:, :2] / self.metres
+
+    def arms(self, lonlat: np.ndarray) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The slopes' lever arms north and east (the grid's unit) at longitude, latitude
+        (degrees)."""
+        u, v = self.slopes.arms(lonlat[:, 1], lonlat[:, 0])
+        return u / self.metres, v / self.metres
 
     def vertical_offset(self, lonlat: np.ndarray) -> NDArray[np.float64]:
-        """The offset plus slopes (metres) at longitude, latitude (degrees)."""
-        u, v = self.slopes.arms(lonlat[:, 1], lonlat[:, 0])
+        """The offset plus slopes (the grid's unit) at longitude, latitude (degrees)."""
+        u, v = self.arms(lonlat)
         return self.dh + self.slope_n * u + self.slope_e * v
 
     def apply(self, points: ArrayLike) -> NDArray[np.float64]:
@@ -156,7 +170,8 @@ class SiteTransform:
         lonlat = self.geographic(points)
         en = self.projected(lonlat)
         xy = self.horizontal.apply(np.column_stack([en, np.zeros(len(en))]))[:, :2]
-        z = lonlat[:, 2] + (self.vertical_offset(lonlat) if self.vertical != "none" else 0.0)
+        z = lonlat[:, 2] / self.metres + (self.vertical_offset(lonlat)
+                                          if self.vertical != "none" else 0.0)
         return np.column_stack([xy, z])
 
     __call__ = apply
@@ -178,10 +193,12 @@ class SiteTransform:
         return StoredPipeline(self.proj_string(), inverse=True)
 
     def vertoffset_step(self) -> str:
-        """The ``vertoffset`` step (EPSG 1046): slopes in arc-seconds."""
+        """The ``vertoffset`` step (EPSG 1046): the offset in metres, slopes in
+        arc-seconds."""
         g = self.slopes
         return (f"+proj=vertoffset +lat_0={_num(g.lat0)} +lon_0={_num(g.lon0)} "
-                f"+dh={_num(self.dh)} +slope_lat={_num(self.slope_n * ARCSEC_PER_RAD)} "
+                f"+dh={_num(self.dh * self.metres)} "
+                f"+slope_lat={_num(self.slope_n * ARCSEC_PER_RAD)} "
                 f"+slope_lon={_num(self.slope_e * ARCSEC_PER_RAD)} +a={_num(g.a)} "
                 f"+rf={_num(g.rf)}")
 
@@ -196,8 +213,12 @@ class SiteTransform:
             steps.append(self.vertoffset_step())
         steps += list(self.projection.steps)
         h = self.horizontal.helmert()
-        steps.append(f"+proj=helmert +x={_num(h['tx'])} +y={_num(h['ty'])} "
+        # in metres: s R (E, N) + t in the grid's unit is that in metres over its metres
+        steps.append(f"+proj=helmert +x={_num(h['tx'] * self.metres)} "
+                     f"+y={_num(h['ty'] * self.metres)} "
                      f"+s={_num(h['scale'])} +theta={_num(h['theta_arcsec'])}")
+        if self.unit != "m":
+            steps.append(grid_unit_step(self.unit))
         return steps
 
     def proj_string(self) -> str:

@@ -246,7 +246,9 @@ class SiteResult(FitResult):
         vertical one, at measured points as given (and their own variances)."""
         T = self.transform
         lonlat = T.geographic(coords)
-        projected = np.column_stack([T.projected(lonlat), lonlat[:, 2]])
+        projected = np.column_stack([T.projected(lonlat), lonlat[:, 2] / T.metres])
+        if variances is not None:  # metres squared: in the grid's unit
+            variances = np.asarray(variances, dtype=float) / T.metres ** 2
         if variances is not None and np.ndim(variances) == 2 and T.crs.axis_info[0].direction \
                 .lower() == "north":
             variances = np.asarray(variances)[:, [1, 0, 2]]
@@ -254,7 +256,7 @@ class SiteResult(FitResult):
         v = self.vertical_fit
         if v is None:
             return rows
-        u, e = v.origin.arms(lonlat[:, 1], lonlat[:, 0])
+        u, e = T.arms(lonlat)
         A = np.column_stack([np.ones(len(u)), u, e])[:, : len(v.theta)]
         cov = v.parameter_cov
         var = (np.einsum("ki,ij,kj->k", A, cov, A) if cov is not None

@@ -22,6 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import InputError
+from ..units import METRES
 from .pipeline import StoredPipeline
 from .trimble import (
     NAME,
@@ -36,6 +37,8 @@ from .trimble import (
 )
 from .views import TO_RADIANS, pipeline_steps, step_values
 
+# the grid units a written file may have (the header's 1, 2, 3), metres per unit
+METRES_PER_UNIT = {unit: METRES[unit] for unit in ("m", "ft", "usft")}
 PLANE_TOLERANCE = 1e-4  # how closely the written plane must give coordfit's elevations
 SAMPLE_HALF_WIDTH_M = 2500.0  # at least a 5 km square about the site's centre
 EXTENT_MARGIN = 1.2  # and the site's extent plus 20 %
@@ -64,15 +67,16 @@ def calibration_file(data: dict, source: str = "") -> DcFile:
     stored = StoredPipeline.from_dict(data)
     _refuse_datum_change(str(data["proj_string"]), source)
     unit = (data.get("units") or {}).get("reference") or "m"
-    if unit != "m":
+    if unit not in METRES_PER_UNIT:
         raise InputError(f"the calibration's grid is in {unit}: coordfit writes .dc/.cal files "
-                         "of grids in metres", source=source or None)
-    projection = _projection(str(data["projection"]), source)
+                         "of grids in metres, feet or US survey feet", source=source or None)
+    metres = METRES_PER_UNIT[unit]
+    projection = _projection(str(data["projection"]), source, metres)
     area = data.get("calibration_area") or {}
     lat0, lon0 = float(area["lat"]), float(area["lon"])
     centre = stored.apply(_in_axis_order(stored, [[lat0, lon0, 0.0]]))[0]
-    horizontal = _horizontal(data["horizontal"], projection, lat0, lon0)
-    vertical = _vertical(data, stored, centre, float(area["radius_m"]), source)
+    horizontal = _horizontal(data["horizontal"], projection, lat0, lon0, metres)
+    vertical = _vertical(data, stored, centre, float(area["radius_m"]), source, metres)
     points = [DcPoint(str(p["name"]), (p["lat"], p["lon"], p["h"]),
                       (p["n"], p["e"], p["elevation"]), str(p.get("use", "Y")))
               for p in data.get("calibration_points") or ()]
@@ -82,7 +86,7 @@ def calibration_file(data: dict, source: str = "") -> DcFile:
     zone = str(data["projection_name"]).replace("local transverse Mercator at", "local TM")
     names = ("coordfit site calibration", zone[:NAME], str(data["measured_crs"])[:NAME])
     return DcFile(projection=projection, datum=datum, horizontal=horizontal,
-                  vertical=vertical, names=names, points=points)
+                  vertical=vertical, names=names, points=points, unit=unit)
 
 
 def calibration_text(data: dict, source: str = "") -> str:
@@ -108,8 +112,9 @@ def _refuse_datum_change(pipeline: str, source: str) -> None:
                          "with the local projection", source=source or None)
 
 
-def _projection(text: str, source: str) -> DcProjection:
-    """The projection record of the parameter file's ``projection`` PROJ string."""
+def _projection(text: str, source: str, metres: float = 1.0) -> DcProjection:
+    """The projection record of the parameter file's ``projection`` PROJ string (false
+    easting and northing in the grid's unit, ``metres`` per unit)."""
     import pyproj
 
     steps = [s for s in pipeline_steps(text) if s != TO_RADIANS]
@@ -129,11 +134,11 @@ def _projection(text: str, source: str) -> DcProjection:
                          source=source or None)
     values = {p.code: float(p.value) for p in operation.params}
     _, kind, proj = METHODS[method]
-    # EPSG parameter codes: latitude, longitude of natural origin, scale factor, false
-    # easting, false northing (metres: the grid is in metres)
-    return DcProjection(kind, proj, values["8801"], values["8802"], values["8807"],
-                        values["8806"], values["8805"], float(spheroid.semi_major_metre),
-                        float(spheroid.inverse_flattening))
+    # EPSG parameter codes: latitude, longitude of natural origin, false northing, false
+    # easting (metres: PROJ's step runs in metres), scale factor
+    return DcProjection(kind, proj, values["8801"], values["8802"], values["8807"] / metres,
+                        values["8806"] / metres, values["8805"],
+                        float(spheroid.semi_major_metre), float(spheroid.inverse_flattening))
 
 
 def _in_axis_order(stored, lat_lon_h) -> np.ndarray:
@@ -141,15 +146,18 @@ def _in_axis_order(stored, lat_lon_h) -> np.ndarray:
     return pts if stored.lat_first else pts[:, [1, 0, 2]]
 
 
-def _horizontal(h: dict, projection: DcProjection, lat0: float, lon0: float) -> DcHorizontal:
+def _horizontal(h: dict, projection: DcProjection, lat0: float, lon0: float,
+                metres: float = 1.0) -> DcHorizontal:
     """The plane Helmert ``grid = s R(rotation) (E, N) + (tx, ty)`` (counter-clockwise) as
-    record 50 about the site centre's projected point (clockwise rotation)."""
+    record 50 about the site centre's projected point (clockwise rotation), in the
+    grid's unit (``metres`` per unit)."""
     import pyproj
 
     proj = pyproj.Proj(proj=projection.proj, lat_0=projection.lat0, lon_0=projection.lon0,
-                       k_0=projection.scale, x_0=projection.false_easting,
-                       y_0=projection.false_northing, a=projection.a, rf=projection.rf)
-    e0, n0 = proj(lon0, lat0)
+                       k_0=projection.scale, x_0=projection.false_easting * metres,
+                       y_0=projection.false_northing * metres, a=projection.a,
+                       rf=projection.rf)
+    e0, n0 = (c / metres for c in proj(lon0, lat0))
     s, theta = float(h["scale"]), np.radians(float(h["rotation_deg"]))
     e1 = s * (e0 * np.cos(theta) - n0 * np.sin(theta)) + float(h["tx"])
     n1 = s * (e0 * np.sin(theta) + n0 * np.cos(theta)) + float(h["ty"])
@@ -157,8 +165,10 @@ def _horizontal(h: dict, projection: DcProjection, lat0: float, lon0: float) -> 
                         -float(h["rotation_deg"]), s)
 
 
-def _vertical(data: dict, stored, centre, radius: float, source: str) -> DcVertical:
-    """Record 81: coordfit's vertical offset as the grid plane that reproduces it."""
+def _vertical(data: dict, stored, centre, radius: float, source: str,
+              metres: float = 1.0) -> DcVertical:
+    """Record 81: coordfit's vertical offset as the grid plane that reproduces it (in
+    the grid's unit, ``metres`` per unit)."""
     v = data.get("vertical") or {}
     geoid = data.get("geoid")
     kind = "geoid model" if geoid else "inclined plane"
@@ -168,12 +178,12 @@ def _vertical(data: dict, stored, centre, radius: float, source: str) -> DcVerti
         return DcVertical(kind, n_c, e_c, 0.0, 0.0, 0.0, name)
     lat, lon = _sample(float(v["origin_lat"]), float(v["origin_lon"]), radius)
     grid = stored.apply(_in_axis_order(stored, np.column_stack([lat, lon, np.zeros_like(lat)])))
-    offset = _offset(v, _vertoffset_ellipsoid(data), lat, lon)
+    offset = _offset(v, _vertoffset_ellipsoid(data), lat, lon, metres)
     A = np.column_stack([np.ones_like(lat), grid[:, 1] - n_c, grid[:, 0] - e_c])
     if v["mode"] == "shift":
         A = A[:, :1]
     coef = np.linalg.lstsq(A, offset, rcond=None)[0]
-    worst = float(np.abs(A @ coef - offset).max())
+    worst = float(np.abs(A @ coef - offset).max()) * metres
     if worst > PLANE_TOLERANCE:
         raise InputError(f"no inclined plane on the grid gives the calibration's elevations to "
                          f"0.1 mm over the site (it misses them by up to {worst * 1000:.2f} mm): "
@@ -195,20 +205,20 @@ def _sample(lat0: float, lon0: float, radius: float, count: int = 41
     return lat0 + dlat.ravel(), lon0 + dlon.ravel()
 
 
-def _offset(v: dict, ellipsoid, lat, lon) -> np.ndarray:
+def _offset(v: dict, ellipsoid, lat, lon, metres: float = 1.0) -> np.ndarray:
     """EPSG method 1046's offset at (lat, lon): dh + slope_lat rho0 (lat - lat0) +
-    slope_lon nu0 (lon - lon0) cos(lat), the slopes in arc-seconds."""
+    slope_lon nu0 (lon - lon0) cos(lat), the slopes in arc-seconds, in the grid's unit
+    (``metres`` per unit: dh is in it, the lever arms in metres)."""
     a, rf = ellipsoid
     e2 = (2.0 - 1.0 / rf) / rf
     s0 = np.sin(np.radians(float(v["origin_lat"])))
     rho0 = a * (1 - e2) / (1 - e2 * s0 * s0) ** 1.5
     nu0 = a / np.sqrt(1 - e2 * s0 * s0)
     arcsec = np.pi / 180.0 / 3600.0
-    return (float(v["dh"])
-            + float(v["slope_lat_arcsec"]) * arcsec * rho0
-            * np.radians(lat - float(v["origin_lat"]))
-            + float(v["slope_lon_arcsec"]) * arcsec * nu0
-            * np.radians(lon - float(v["origin_lon"])) * np.cos(np.radians(lat)))
+    return float(v["dh"]) + (
+        float(v["slope_lat_arcsec"]) * arcsec * rho0 * np.radians(lat - float(v["origin_lat"]))
+        + float(v["slope_lon_arcsec"]) * arcsec * nu0
+        * np.radians(lon - float(v["origin_lon"])) * np.cos(np.radians(lat))) / metres
 
 
 def _vertoffset_ellipsoid(data: dict) -> tuple[float, float]:

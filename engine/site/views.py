@@ -22,6 +22,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..rotations import ARCSEC_PER_RAD
+from ..units import METRES, PROJ_UNITS
 
 SWAP = "+proj=axisswap +order=2,1"
 TO_RADIANS = "+proj=unitconvert +xy_in=deg +xy_out=rad"
@@ -45,6 +46,33 @@ def step_values(step: str) -> dict[str, str]:
             key, value = token.lstrip("+").split("=", 1)
             values[key] = value
     return values
+
+
+def grid_unit_step(unit: str) -> str:
+    """A pipeline's last step for a grid in feet: metres to the grid's unit.
+
+    Examples
+    --------
+    >>> grid_unit_step("usft")
+    '+proj=unitconvert +xy_in=m +xy_out=us-ft +z_in=m +z_out=us-ft'
+    """
+    name = PROJ_UNITS[unit]
+    return f"+proj=unitconvert +xy_in=m +xy_out={name} +z_in=m +z_out={name}"
+
+
+def grid_unit_of(steps: list[str]) -> tuple[list[str], str]:
+    """A calibration's steps without the final conversion to a grid in feet, and the
+    grid's unit (``m`` without one).
+
+    Examples
+    --------
+    >>> grid_unit_of(["+proj=helmert +x=1", grid_unit_step("ft")])
+    (['+proj=helmert +x=1'], 'ft')
+    """
+    for unit in ("ft", "usft"):
+        if steps[-1:] == [grid_unit_step(unit)]:
+            return steps[:-1], unit
+    return steps, "m"
 
 
 def _agree(got, want) -> bool:
@@ -87,9 +115,13 @@ def check_views(data: dict, text: str, *, table: str | None = None) -> None:
         Naming what disagrees.
     """
     refuse = _Refusal(table)
-    steps = pipeline_steps(text)
+    steps, unit = grid_unit_of(pipeline_steps(text))
+    reference = (data.get("units") or {}).get("reference") if isinstance(
+        data.get("units"), dict) else None
+    if reference in SITE_REFERENCE_UNITS[1:] and reference != unit:  # others: _check_units
+        raise refuse.pipeline(f"units (a grid in {reference}; the pipeline ends in {unit})")
     h, v = data.get("horizontal") or {}, data.get("vertical") or {}
-    _check_numbers(steps, h, v, refuse)
+    _check_numbers(steps, h, v, refuse, METRES[unit])
     _check_order(steps, data, v, refuse)
     if table is None:
         _check_blocks(data, h, v, refuse)
@@ -109,17 +141,19 @@ def _theta_arcsec(rotation_deg) -> float | None:
     return None
 
 
-def _check_numbers(steps, h: dict, v: dict, refuse: _Refusal) -> None:
+def _check_numbers(steps, h: dict, v: dict, refuse: _Refusal, metres: float = 1.0) -> None:
     """The helmert and vertoffset steps' numbers against the horizontal and vertical
-    blocks."""
+    blocks (whose lengths are in the grid's unit, ``metres`` per unit; the steps' in
+    metres)."""
     helmert = step_values((_named(steps, "helmert") or [""])[-1])
-    want = [(helmert.get("x"), h.get("tx")), (helmert.get("y"), h.get("ty")),
+    want = [(helmert.get("x"), _times(h.get("tx"), metres)),
+            (helmert.get("y"), _times(h.get("ty"), metres)),
             (helmert.get("s"), h.get("scale")),
             (helmert.get("theta"), _theta_arcsec(h.get("rotation_deg")))]
     offsets = _named(steps, "vertoffset")
     if offsets:
         offset = step_values(offsets[0])
-        want += [(offset.get("dh"), v.get("dh")),
+        want += [(offset.get("dh"), _times(v.get("dh"), metres)),
                  (offset.get("slope_lat"), v.get("slope_lat_arcsec")),
                  (offset.get("slope_lon"), v.get("slope_lon_arcsec"))]
         for key, name in (("lat_0", "origin_lat"), ("lon_0", "origin_lon")):
@@ -128,6 +162,14 @@ def _check_numbers(steps, h: dict, v: dict, refuse: _Refusal) -> None:
     for got, expected in want:
         if not _agree(got, expected):
             raise refuse.pipeline("horizontal / vertical blocks")
+
+
+def _times(value, metres: float):
+    """A block's length in metres; anything but a number as it is (it agrees with no
+    step)."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return value * metres
+    return value
 
 
 def _check_order(steps, data: dict, v: dict, refuse: _Refusal) -> None:

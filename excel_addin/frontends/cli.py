@@ -307,7 +307,8 @@ def apply_command(points, params_path, geoid, inverse, out_path, force, decimals
                 data, pts.coords * f, None if pts.variances is None else pts.variances * f * f))
             rows = [{"name": n, "x": x, "y": y, "z": z, **(precision[k] if precision else {})}
                     for k, (n, (x, y, z)) in enumerate(zip(pts.names, moved.tolist()))]
-            click.echo(json.dumps(finite_or_none({"applied": rows, "inverse": inverse}),
+            click.echo(json.dumps(finite_or_none({"applied": rows, "inverse": inverse,
+                                                  "units": applied_units(data, inverse)}),
                                   indent=1))
             return
         if out_path:
@@ -319,6 +320,22 @@ def apply_command(points, params_path, geoid, inverse, out_path, force, decimals
                                        decimal_comma=decimal_comma), nl=False)
 
     _guarded(run)
+
+
+def applied_units(data: dict, inverse: bool) -> dict:
+    """The units of the points ``apply`` took (``measured``) and gave (``reference``), as
+    a parameter file states them; None where it states none.
+
+    Examples
+    --------
+    >>> applied_units({"units": {"measured": "deg", "reference": "usft"}}, True)
+    {'measured': 'usft', 'reference': 'deg'}
+    """
+    units: dict = data["units"] if isinstance(data.get("units"), dict) else {}
+    given = {"measured": units.get("measured"),
+             "reference": units.get("results") or units.get("reference")}
+    return {"measured": given["reference"], "reference": given["measured"]} if inverse \
+        else given
 
 
 def _apply_trimble(points, params_path, geoid, inverse, out_path, force, decimals, separator,
