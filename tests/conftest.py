@@ -36,3 +36,22 @@ def fu_example():
 @pytest.fixture
 def rng():
     return np.random.default_rng(20261212)
+
+
+@pytest.fixture
+def proj_search(monkeypatch):
+    """``add(folder)`` puts a folder into PROJ's search path for the test (PROJ_DATA, as
+    a user sets it, and pyproj's data directories), so that a pipeline naming its geoid
+    grid by its file name runs; pyproj's data directories are restored afterwards."""
+    import pyproj
+
+    before = pyproj.datadir.get_data_dir()
+    folders: list = []
+
+    def add(folder):
+        folders.append(str(folder))
+        monkeypatch.setenv("PROJ_DATA", os.pathsep.join(folders))
+        pyproj.datadir.append_data_dir(str(folder))
+
+    yield add
+    pyproj.datadir.set_data_dir(before)

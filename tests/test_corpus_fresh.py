@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import copy
 import csv
+import hashlib
 import json
 import re
 import struct
@@ -1321,8 +1322,12 @@ def test_geoid_constant_shifts_only_the_offset(tmp_path):
     assert geo["vertical"]["dh"] == pytest.approx(plain["vertical"]["dh"] + 47.5, abs=1e-6)
     for key in ("slope_lat_arcsec", "slope_lon_arcsec", "sigma0"):
         assert geo["vertical"][key] == pytest.approx(plain["vertical"][key], rel=1e-6)
-    assert geo["geoid"] == str(tmp_path / "geo.gtx")
-    assert f"+proj=vgridshift +grids={tmp_path / 'geo.gtx'}" in geo["proj_string"]
+    # the grid by its name, never a path of this machine; a note says how PROJ finds it
+    assert geo["geoid"] == "geo.gtx"
+    assert "+proj=vgridshift +grids=geo.gtx +multiplier=-1" in geo["proj_string"]
+    assert str(tmp_path) not in json.dumps(geo)
+    assert any(n.startswith("the geoid grid geo.gtx was given by a path outside PROJ's "
+                            "search path") for n in geo["notes"])
 
 
 def _sloped_geoid(lat, lon):
@@ -1333,7 +1338,7 @@ def _geoid_site():
     return make_site(50.11, 8.68, geoid=_sloped_geoid)
 
 
-def test_geoid_sloped_recovers_the_true_plane(tmp_path):
+def test_geoid_sloped_recovers_the_true_plane(tmp_path, proj_search):
     """The grid's elevations are h - N + dh + slopes with N linear in latitude and
     longitude (bilinear interpolation is exact for it): the slopes of the truth come
     back, and the pipeline with vgridshift reproduces fresh points."""
@@ -1341,16 +1346,21 @@ def test_geoid_sloped_recovers_the_true_plane(tmp_path):
     files = {"g.csv": site.gnss, "grid.csv": site.grid,
              "geo.gtx": gtx(50.0, 8.5, 5, 5, 0.1, _sloped_geoid)}
     result, _ = fit_json(tmp_path, files, GEO + ["{d}/geo.gtx"])
+    proj_search(tmp_path)
     check_recovery(site, result)
 
 
 @pytest.mark.parametrize("folder", ["ä€_grids", "a+b=c", "@grids", "it's", "v2.0(final)",
                                     "my grids"])
-def test_geoid_path_with_odd_characters(tmp_path, folder):
+def test_geoid_path_with_odd_characters(tmp_path, folder, proj_search):
+    """The grid's folder stays out of the pipeline; where PROJ_DATA names it, the
+    calibration applies."""
     site = _geoid_site()
     files = {"g.csv": site.gnss, "grid.csv": site.grid,
              f"{folder}/geo.gtx": gtx(50.0, 8.5, 5, 5, 0.1, _sloped_geoid)}
     result, _ = fit_json(tmp_path, files, GEO + [f"{{d}}/{folder}/geo.gtx"])
+    assert result["geoid"] == "geo.gtx" and folder not in json.dumps(result)
+    proj_search(tmp_path / folder)
     check_recovery(site, result)
     (tmp_path / "p.json").write_text(json.dumps(result))
     lat, lon, h = fresh_points(site)
@@ -1374,7 +1384,7 @@ def test_geoid_path_with_a_comma(tmp_path):
         assert code == 2 and "comma" in err, err
 
 
-def test_geoid_relative_path_is_stored_absolute(tmp_path, monkeypatch):
+def test_geoid_relative_path_is_stored_by_its_name(tmp_path, monkeypatch, proj_search):
     site = _geoid_site()
     (tmp_path / "job").mkdir()
     monkeypatch.chdir(tmp_path / "job")
@@ -1385,8 +1395,9 @@ def test_geoid_relative_path_is_stored_absolute(tmp_path, monkeypatch):
                                                 "EPSG:25832", "--geoid", "geo.gtx", "--json"])
     assert code == 0, err
     result = json.loads(out)
-    assert result["geoid"] == str(tmp_path / "job" / "geo.gtx")
+    assert result["geoid"] == "geo.gtx"
     monkeypatch.chdir(tmp_path)
+    proj_search(tmp_path / "job")
     (tmp_path / "p.json").write_text(out)
     code, out, err = run_case(tmp_path, {}, ["apply", "{d}/job/g.csv", "--params", "{d}/p.json"],
                               inputs=["job/g.csv", "p.json"])
@@ -1399,10 +1410,11 @@ def test_geoid_in_the_home_folder(tmp_path, monkeypatch):
     monkeypatch.setenv("HOME", str(tmp_path))
     result, _ = fit_json(tmp_path, {**SITE_PAIR, "geo.gtx": FRANKFURT_GTX},
                          GEO + ["~/geo.gtx"])
-    assert result["geoid"] == str(tmp_path / "geo.gtx")
+    assert result["geoid"] == "geo.gtx"
+    assert result["geoid_sha256"] == hashlib.sha256(FRANKFURT_GTX).hexdigest()
 
 
-def test_geoid_west_of_greenwich_in_0_to_360_longitudes(tmp_path):
+def test_geoid_west_of_greenwich_in_0_to_360_longitudes(tmp_path, proj_search):
     """GTX grids often give longitudes 0..360: a New York site (-74) on a grid whose
     west edge is 285.8 east."""
     N = lambda lat, lon: 30.0 + 0.5 * (lat - 40.0)  # noqa: E731
@@ -1410,6 +1422,7 @@ def test_geoid_west_of_greenwich_in_0_to_360_longitudes(tmp_path):
                      helmert=(-580000.0, -4500000.0, 1.0, 0.0), geoid=N)
     files = {"g.csv": site.gnss, "grid.csv": site.grid,
              "geo.gtx": gtx(40.5, 285.8, 5, 5, 0.1, N)}
+    proj_search(tmp_path)
     result, _ = fit_json(tmp_path, files, ["fit", "{d}/g.csv", "{d}/grid.csv", "--model",
                                            "site", "--measured-crs", "EPSG:4979",
                                            "--projection", "EPSG:32618", "--geoid",
@@ -1417,12 +1430,13 @@ def test_geoid_west_of_greenwich_in_0_to_360_longitudes(tmp_path):
     check_recovery(site, result)
 
 
-def test_geoid_southern_hemisphere(tmp_path):
+def test_geoid_southern_hemisphere(tmp_path, proj_search):
     N = lambda lat, lon: 22.0 - 0.8 * (lat + 34.0)  # noqa: E731
     site = make_site(-33.86, 151.2, projection="+proj=utm +zone=56 +south +ellps=WGS84", **WGS,
                      helmert=(-330000.0, -6250000.0, 1.00002, 120.0), geoid=N)
     files = {"g.csv": site.gnss, "grid.csv": site.grid,
              "geo.gtx": gtx(-34.2, 151.0, 6, 6, 0.1, N)}
+    proj_search(tmp_path)
     result, _ = fit_json(tmp_path, files, ["fit", "{d}/g.csv", "{d}/grid.csv", "--model",
                                            "site", "--measured-crs", "EPSG:4979",
                                            "--projection", "EPSG:32756", "--geoid",
@@ -1430,29 +1444,32 @@ def test_geoid_southern_hemisphere(tmp_path):
     check_recovery(site, result)
 
 
-def test_geoid_with_vertical_none_passes_orthometric_heights(tmp_path):
+def test_geoid_with_vertical_none_passes_orthometric_heights(tmp_path, proj_search):
     site = make_site(50.11, 8.68, vertical=None, geoid=_sloped_geoid)
     files = {"g.csv": site.gnss, "grid.csv": site.grid,
              "geo.gtx": gtx(50.0, 8.5, 5, 5, 0.1, _sloped_geoid)}
+    proj_search(tmp_path)
     result, _ = fit_json(tmp_path, files, GEO + ["{d}/geo.gtx", "--vertical", "none"])
     lat, lon, h = fresh_points(site)
     got = run_pipeline(result["proj_string"], lat, lon, h)
     assert np.abs(got - site.grid_of(lat, lon, h)).max() < 1e-3  # Z = h - N
 
 
-def test_geoid_with_vertical_shift(tmp_path):
+def test_geoid_with_vertical_shift(tmp_path, proj_search):
     site = make_site(50.11, 8.68, vertical=(1.25, 0.0, 0.0), geoid=_sloped_geoid)
     files = {"g.csv": site.gnss, "grid.csv": site.grid,
              "geo.gtx": gtx(50.0, 8.5, 5, 5, 0.1, _sloped_geoid)}
+    proj_search(tmp_path)
     result, _ = fit_json(tmp_path, files, GEO + ["{d}/geo.gtx", "--vertical", "shift"])
     assert result["vertical"]["dh"] == pytest.approx(1.25, abs=1e-5)
     check_recovery(site, result)
 
 
-def test_geoid_inverse_round_trip(tmp_path):
+def test_geoid_inverse_round_trip(tmp_path, proj_search):
     site = _geoid_site()
     files = {"g.csv": site.gnss, "grid.csv": site.grid,
              "geo.gtx": gtx(50.0, 8.5, 5, 5, 0.1, _sloped_geoid)}
+    proj_search(tmp_path)
     result, _ = fit_json(tmp_path, files, GEO + ["{d}/geo.gtx"])
     (tmp_path / "p.json").write_text(json.dumps(result))
     code, out, err = run_case(tmp_path, {}, ["apply", "{d}/grid.csv", "--params", "{d}/p.json",

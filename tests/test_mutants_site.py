@@ -912,7 +912,7 @@ def test_a_geoid_reduces_the_heights_before_the_vertical_adjustment(tmp_path):
     V = vertical_lsq(lat, lon, h - 47.5, grid.coords[:, 2])
     close(data["vertical"]["dh"], V["values"]["dh"], rel=1e-9)
     close(data["vertical"]["slope_n_ppm"], V["values"]["slope_n_ppm"], rel=1e-7)
-    assert data["geoid"] == str(path)
+    assert data["geoid"] == "geoid.gtx"  # by its name: no path of this machine
     assert data["geoid_sha256"] == hashlib.sha256(path.read_bytes()).hexdigest()
 
 

@@ -289,9 +289,12 @@ def gtx(path, height):
     return str(path)
 
 
-def test_a_geoid_grid_changed_since_the_fit_is_refused_naming_the_table(tmp_path):
-    """The SHA-256 recorded with the fit against the file's now (12 hex digits each)."""
+def test_a_geoid_grid_changed_since_the_fit_is_refused_naming_the_table(tmp_path,
+                                                                         proj_search):
+    """The SHA-256 recorded with the fit against the file's now (12 hex digits each), the
+    grid found by its name in PROJ's search path."""
     path = gtx(tmp_path / "geoid.gtx", 47.5)
+    proj_search(tmp_path)
     before = hashlib.sha256(open(path, "rb").read()).hexdigest()
     gnss, grid = job()
     data = json.loads(json.dumps(fit_site(gnss, grid, crs="EPSG:4937",
@@ -301,7 +304,8 @@ def test_a_geoid_grid_changed_since_the_fit_is_refused_naming_the_table(tmp_path
     now = hashlib.sha256(open(path, "rb").read()).hexdigest()
     err = refused(StoredPipeline.from_dict, data, table="CF_FIT")
     assert err.source == "CF_FIT"
-    assert err.reason == (f"the geoid grid {path} is not the one the calibration was fitted "
+    assert err.reason == (f"the geoid grid geoid.gtx ({path}) is not the one the calibration "
+                          "was fitted "
                           f"with: its SHA-256 is {now[:12]}..., the parameters record "
                           f"{before[:12]}...; use the grid the calibration was fitted with, or "
                           "fit it again")
@@ -638,7 +642,10 @@ def test_the_pipeline_of_a_site_calibration_step_by_step(tmp_path):
     steps = pipeline_steps(T.proj_string())
     assert T.proj_string().startswith("+proj=pipeline +step ")
     assert steps[:5] == ["+proj=axisswap +order=2,1", *datum, TO_RADIANS]
-    assert steps[5] == f"+proj=vgridshift +grids={path} +multiplier=-1"
+    # the grid by its name in the pipeline; by its path where this process runs it
+    assert steps[5] == "+proj=vgridshift +grids=geoid.gtx +multiplier=-1"
+    assert pipeline_steps(T.proj_string(grid_path=True))[5] == (
+        f"+proj=vgridshift +grids={path} +multiplier=-1")
     offset = step_values(steps[6])
     assert steps[6].split()[0] == "+proj=vertoffset"
     assert set(offset) == {"lat_0", "lon_0", "dh", "slope_lat", "slope_lon", "a", "rf"}

@@ -392,8 +392,10 @@ def write_gtx(path, lat0=50.0, lon0=8.5, dlat=0.05, dlon=0.05, rows=6, cols=8):
 
 
 @pytest.mark.parametrize("projection", ["EPSG:25832", "local"])
-def test_with_a_geoid_grid_the_pipeline_holds_and_the_site_is_recovered(tmp_path, projection):
+def test_with_a_geoid_grid_the_pipeline_holds_and_the_site_is_recovered(tmp_path, projection,
+                                                                         proj_search):
     grid_file = write_gtx(tmp_path / "geoid.gtx")
+    proj_search(tmp_path)  # the pipeline names the grid: PROJ finds it in its search path
     lat, lon, h = _gnss(PRECISE["n"])
     steps = UTM32 if projection != "local" else _local(lat, lon)
     gnss, grid, _ = _job(steps, geoid=grid_file, **PRECISE)
@@ -408,9 +410,9 @@ def test_with_a_geoid_grid_the_pipeline_holds_and_the_site_is_recovered(tmp_path
     _check_independent(r, gnss, grid, steps, "plane", plane_loose=100.0,
                        heights=_heights_above_geoid(lat, lon, h, grid_file))
     text, _ = _check_pipeline(r, gnss, grid)
-    assert f"+proj=vgridshift +grids={grid_file} +multiplier=-1" in text
+    assert "+proj=vgridshift +grids=geoid.gtx +multiplier=-1" in text
     d = r.to_dict()
-    assert d["geoid"] == grid_file
+    assert d["geoid"] == "geoid.gtx"
     # the geoid is really used: without it, the offset takes up N at the origin
     lat0, lon0 = d["vertical"]["origin_lat"], d["vertical"]["origin_lon"]
     n_origin = 47.5 + 0.8 * (lat0 - 50.0) + 0.3 * (lon0 - 8.5)
@@ -419,8 +421,10 @@ def test_with_a_geoid_grid_the_pipeline_holds_and_the_site_is_recovered(tmp_path
 
 
 @pytest.mark.skipif(shutil.which("cct") is None, reason="PROJ's cct is not installed")
-def test_cct_gives_the_same_points(tmp_path):
+def test_cct_gives_the_same_points(tmp_path, proj_search):
+    """cct finds the grid the pipeline names in PROJ_DATA, as a user points it there."""
     grid_file = write_gtx(tmp_path / "geoid.gtx")
+    proj_search(tmp_path)
     gnss, grid, _ = _job(UTM32, geoid=grid_file)
     r = fit_site(gnss, grid, crs="EPSG:4937", projection="EPSG:25832", geoid=grid_file)
     text = r.to_dict()["proj_string"]

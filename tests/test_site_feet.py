@@ -187,10 +187,14 @@ def test_tolerances_and_the_report_are_in_the_grids_unit(tmp_path):
     assert units == {"tx": "usft", "ty": "usft", "dh": "usft"}, units
 
 
-def test_a_dc_in_us_feet_is_read_by_the_independent_reader(tmp_path):
+@pytest.mark.parametrize("projection", ["EPSG:2236", "local"])
+@pytest.mark.parametrize("vertical", ["plane", "shift"])
+def test_a_dc_in_us_feet_is_read_by_the_independent_reader(projection, vertical):
     """Export, then the independent reader: the control points and a 5 km grid about the
     site reproduce coordfit's grid to 1e-4 m (in US feet); coordfit's own reader too."""
-    gnss, grid, r = _fit_florida()
+    gnss, grid = _florida()
+    r = fit_site(gnss, grid, crs="EPSG:6319", projection=projection, vertical=vertical,
+                 units=USFT)
     data = json.loads(json.dumps(r.to_dict()))
     text = calibration_text(data)
     assert text.splitlines()[0].endswith("030000")  # the header's unit: US survey foot

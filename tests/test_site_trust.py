@@ -279,11 +279,12 @@ def test_a_damaged_geotiff_leaves_only_coordfits_message_on_stderr(tmp_path, kin
     assert "TIFF" in debug.stderr  # the library's own lines, for a developer
 
 
-def test_the_geoid_checksum_is_recorded_and_a_changed_grid_refused(tmp_path):
+def test_the_geoid_checksum_is_recorded_and_a_changed_grid_refused(tmp_path, proj_search):
     import hashlib
 
     files = {**_example_site_files(), "geoid.gtx": _gtx(47.5)}
     d = _json(tmp_path, files, SITE_GEOID + ["{d}/geoid.gtx"])
+    proj_search(tmp_path)  # where the calibration is applied, PROJ finds the grid by name
     assert d["geoid_sha256"] == hashlib.sha256(_gtx(47.5)).hexdigest()
     (tmp_path / "site.json").write_text(json.dumps(d))
     apply = ["apply", "{d}/gnss.csv", "--params", "{d}/site.json", "--json"]
@@ -294,8 +295,8 @@ def test_the_geoid_checksum_is_recorded_and_a_changed_grid_refused(tmp_path):
     (tmp_path / "geoid.gtx").write_bytes(_gtx(10.0))
     code, _, err = run_case(tmp_path, {}, apply, inputs=["gnss.csv", "site.json", "geoid.gtx"])
     assert code == 2
-    assert (f"the geoid grid {tmp_path}/geoid.gtx is not the one the calibration was fitted "
-            "with: its SHA-256 is ") in err
+    assert (f"the geoid grid geoid.gtx ({tmp_path}/geoid.gtx) is not the one the calibration "
+            "was fitted with: its SHA-256 is ") in err
     assert "use the grid the calibration was fitted with, or fit it again" in err
     # the original back: applied as before
     (tmp_path / "geoid.gtx").write_bytes(_gtx(47.5))
@@ -305,10 +306,11 @@ def test_the_geoid_checksum_is_recorded_and_a_changed_grid_refused(tmp_path):
     np.testing.assert_array_equal(before, again)
 
 
-def test_cf_transform_params_refuses_a_changed_geoid_too(tmp_path):
+def test_cf_transform_params_refuses_a_changed_geoid_too(tmp_path, proj_search):
     from coordfit.excel_addin.frontends import udf_core
 
     (tmp_path / "g.gtx").write_bytes(_gtx(47.5))
+    proj_search(tmp_path)
     settings = [["model", "site"], ["measured_crs", "EPSG:4937"], ["projection", "EPSG:25832"],
                 ["geoid", str(tmp_path / "g.gtx")]]
     gnss = _site_cells("site_gnss.csv", ["Name", "Lat", "Lon", "h"])
@@ -322,12 +324,16 @@ def test_cf_transform_params_refuses_a_changed_geoid_too(tmp_path):
         udf_core.transform_with_params(gnss, table)
 
 
-def test_a_geoid_path_with_spaces_is_accepted_and_runs_in_proj(tmp_path):
+def test_a_geoid_path_with_spaces_is_accepted_and_runs_in_proj(tmp_path, proj_search):
+    """The folder with spaces stays out of the pipeline, which names the grid; where
+    PROJ's search path holds the folder, PROJ runs it."""
     folder = tmp_path / "my grids"
     folder.mkdir()
     (folder / "geoid.gtx").write_bytes(_gtx(47.5))
     d = _json(tmp_path, _example_site_files(), SITE_GEOID + ["{d}/my grids/geoid.gtx"])
-    assert f'+grids="{folder}/geoid.gtx"' in d["proj_string"]
+    assert "+grids=geoid.gtx +multiplier=-1" in d["proj_string"]
+    assert "my grids" not in json.dumps(d)
+    proj_search(folder)
     without = _json(tmp_path, _example_site_files(), SITE_GEOID[:-1])
     # a constant geoid of 47.5 m moves only the heights the plane starts from
     assert d["vertical"]["dh"] == pytest.approx(without["vertical"]["dh"] + 47.5, abs=1e-6)
@@ -501,11 +507,13 @@ def test_elevations_in_the_heights_unit_give_no_unit_warning(tmp_path):
     assert code == 0 and not any("elevations follow" in w for w in json.loads(out)["warnings"])
 
 
-def test_a_calibration_with_a_geoid_path_with_spaces_applies_from_its_file(tmp_path):
+def test_a_calibration_with_a_geoid_path_with_spaces_applies_from_its_file(tmp_path,
+                                                                           proj_search):
     folder = tmp_path / "my grids"
     folder.mkdir()
     (folder / "geoid.gtx").write_bytes(_gtx(47.5))
     d = _json(tmp_path, _example_site_files(), SITE_GEOID + ["{d}/my grids/geoid.gtx"])
+    proj_search(folder)
     (tmp_path / "site.json").write_text(json.dumps(d))
     code, out, err = run_case(tmp_path, {}, ["apply", "{d}/gnss.csv", "--params",
                                              "{d}/site.json", "--json"],

@@ -62,8 +62,10 @@ def test_an_independent_reader_of_the_written_file_gives_coordfits_grid(projecti
                                    coordfit_grid(data, points), rtol=0, atol=1e-4)
 
 
-def test_with_a_geoid_the_file_names_it_and_its_elevations_are_h_minus_n(tmp_path):
+def test_with_a_geoid_the_file_names_it_and_its_elevations_are_h_minus_n(tmp_path,
+                                                                         proj_search):
     geoid = write_gtx(tmp_path / "geoid.gtx", lat0=50.0, lon0=8.5, rows=8, cols=8)
+    proj_search(tmp_path)
     data = site_json(geoid=geoid)
     text = calibration_text(data)
     record = next(line for line in text.splitlines() if line.startswith("81"))

@@ -408,17 +408,89 @@ def _meets(area, bounds: tuple[float, float, float, float]) -> bool:
                for w2, e2 in pieces(area.west, area.east))
 
 
-def geoid_grid(path: str) -> str:
-    """The absolute path of the ``geoid`` grid, after checking that PROJ reads it.
+def proj_search_path() -> list[str]:
+    """The folders where PROJ finds a grid named without a folder: the user's PROJ
+    directory, pyproj's data directory and PROJ_DATA (PROJ_LIB before PROJ 9.1), in
+    that order, each once.
+
+    Examples
+    --------
+    >>> import pyproj
+    >>> pyproj.datadir.get_user_data_dir() in proj_search_path()
+    True
+    """
+    pyproj = _pyproj()
+    folders = [pyproj.datadir.get_user_data_dir(), *pyproj.datadir.get_data_dir().split(
+        os.pathsep), *os.environ.get("PROJ_DATA", os.environ.get("PROJ_LIB", "")).split(
+        os.pathsep)]
+    out: list[str] = []
+    for folder in folders:
+        if folder and os.path.abspath(folder) not in out:
+            out.append(os.path.abspath(folder))
+    return out
+
+
+def find_grid(name: str) -> str | None:
+    """The grid file ``name`` (no folder) in PROJ's search path (:func:`proj_search_path`),
+    or None. One found only through PROJ_DATA joins pyproj's data directories, so that
+    a pipeline naming it runs in this process as it does in ``cct``."""
+    pyproj = _pyproj()
+    for folder in proj_search_path():
+        full = os.path.join(folder, name)
+        if os.path.isfile(full):
+            if folder not in [os.path.abspath(d) for d in
+                              pyproj.datadir.get_data_dir().split(os.pathsep)] + [
+                    os.path.abspath(pyproj.datadir.get_user_data_dir())]:
+                pyproj.datadir.append_data_dir(folder)
+            return full
+    return None
+
+
+def is_bare_name(text: str) -> bool:
+    """Whether a grid is named without a folder (``egm96_15.gtx``), as PROJ strings
+    name the grids of its search path.
+
+    Examples
+    --------
+    >>> is_bare_name("egm96_15.gtx"), is_bare_name("./g.gtx"), is_bare_name("/data/g.gtx")
+    (True, False, False)
+    """
+    return bool(text) and os.path.basename(text) == text and text not in (".", "..")
+
+
+def located_grid(path: str) -> str:
+    """The absolute path of a geoid grid given as a path, or as a bare file name that is
+    no file here but one in PROJ's search path.
 
     Raises
     ------
     InputError
-        Naming the setting: no such file, a folder or device instead of a file, or a
-        file PROJ cannot read as a grid.
+        A bare name found nowhere, naming where it was looked for.
+    """
+    full = os.path.abspath(os.path.expanduser(path))
+    if os.path.exists(full) or not is_bare_name(path.strip()):
+        return full
+    found = find_grid(path.strip())
+    if found is None:
+        raise InputError(f"setting geoid is {path!r}: no such file here, nor in PROJ's "
+                         f"search path ({'; '.join(proj_search_path())}); give the grid's "
+                         "path, or put the grid into one of those folders",
+                         hint=(("geoid", None),))
+    return found
+
+
+def geoid_grid(path: str) -> str:
+    """The absolute path of the ``geoid`` grid, after checking that PROJ reads it: a
+    path, or a file's name that PROJ's search path (:func:`proj_search_path`) holds.
+
+    Raises
+    ------
+    InputError
+        Naming the setting: no such file (and, for a name, where it was looked for), a
+        folder or device instead of a file, or a file PROJ cannot read as a grid.
     """
     pyproj = _pyproj()
-    full = os.path.abspath(os.path.expanduser(path))
+    full = located_grid(path)
     fix = "give a geoid grid PROJ reads (GTX or GeoTIFF)"
     if not os.path.exists(full):
         raise InputError(f"setting geoid is {path!r}: no such file; {fix}",

@@ -27,6 +27,7 @@ Examples
 """
 from __future__ import annotations
 
+import os
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
@@ -64,6 +65,7 @@ from .crs import (
     lat_first,
     lon_span,
     measured_crs,
+    proj_search_path,
     projection_of,
     site_centre,
 )
@@ -140,6 +142,12 @@ def fit_site(measured: PointSet, reference: PointSet, *, crs: str, projection: s
     check_geographic(measured, geographic_crs)
     check_one_site(measured, geographic_crs)
     grid = geoid_grid(geoid) if geoid else None
+    if grid and os.path.dirname(grid) not in proj_search_path():
+        notes = [*notes, f"the geoid grid {os.path.basename(grid)} was given by a path outside "
+                 "PROJ's search path: the pipeline and the parameters name it by its file "
+                 "name alone (no path of this machine); where the calibration is applied "
+                 "(coordfit apply, cct, QGIS), put the grid into PROJ's search path or set "
+                 "PROJ_DATA to its folder"]
     if pairing is None:
         pairing = site_pairs(measured, reference, crs=crs, projection=projection, match=match,
                              known=known, tolerance=tolerance, seed=seed,

@@ -44,10 +44,13 @@ from .crs import (
     check_grid_points,
     check_on_site,
     distances_m,
+    find_grid,
     geoid_step,
     grid_sha256,
+    is_bare_name,
     lat_first,
     lat_lon_swapped,
+    proj_search_path,
     run_steps,
 )
 from .vertical import SlopeGeometry
@@ -79,7 +82,8 @@ class SiteTransform:
         PROJ steps from the measured datum to the projection's (longitude, latitude
         in degrees), empty when they are the same.
     geoid : str or None
-        Absolute path of the geoid grid (heights become ``h - N``).
+        Absolute path of the geoid grid (heights become ``h - N``); the pipeline names
+        it by its file's name (:attr:`geoid_name`), which PROJ finds in its search path.
     geoid_sha256 : str, optional
         The grid's SHA-256 when it was fitted (:func:`~coordfit.engine.site.crs.grid_sha256`).
     area : (float, float, float), optional
@@ -119,6 +123,12 @@ class SiteTransform:
         full[: len(vertical_values)] = vertical_values
         self.dh, self.slope_n, self.slope_e = (float(v) for v in full)
         self.slopes = slopes
+
+    @property
+    def geoid_name(self) -> str | None:
+        """The geoid grid's file name, as the pipeline and the JSON hold it (never a path
+        of this machine)."""
+        return os.path.basename(self.geoid) if self.geoid else None
 
     # the parts a report shows as for the plane models
     @property
@@ -182,7 +192,8 @@ class SiteTransform:
         import pyproj
 
         pts = np.array(points, dtype=float).reshape(-1, 3)
-        tr = pyproj.Transformer.from_pipeline(self.proj_string())
+        # the grid by its path: it need not be in PROJ's search path where it was fitted
+        tr = pyproj.Transformer.from_pipeline(self.proj_string(grid_path=True))
         x, y, z = tr.transform(pts[:, 0], pts[:, 1], pts[:, 2],
                                direction=pyproj.enums.TransformDirection.INVERSE,
                                errcheck=False)
@@ -190,7 +201,7 @@ class SiteTransform:
 
     def inverse(self) -> StoredPipeline:
         """The grid back to the measured coordinates (the pipeline run backwards)."""
-        return StoredPipeline(self.proj_string(), inverse=True)
+        return StoredPipeline(self.proj_string(grid_path=True), inverse=True)
 
     def vertoffset_step(self) -> str:
         """The ``vertoffset`` step (EPSG 1046): the offset in metres, slopes in
@@ -202,13 +213,14 @@ class SiteTransform:
                 f"+slope_lon={_num(self.slope_e * ARCSEC_PER_RAD)} +a={_num(g.a)} "
                 f"+rf={_num(g.rf)}")
 
-    def steps(self) -> list:
-        """The pipeline's steps, in order."""
+    def steps(self, *, grid_path: bool = False) -> list:
+        """The pipeline's steps, in order (the geoid grid by its name, or by its path
+        with ``grid_path``)."""
         steps = [SWAP] if lat_first(self.crs) else []
         steps += list(self.datum_steps)
         steps.append(TO_RADIANS)
         if self.geoid:
-            steps.append(geoid_step(self.geoid))
+            steps.append(geoid_step(self.geoid if grid_path else os.path.basename(self.geoid)))
         if self.vertical != "none":
             steps.append(self.vertoffset_step())
         steps += list(self.projection.steps)
@@ -221,9 +233,11 @@ class SiteTransform:
             steps.append(grid_unit_step(self.unit))
         return steps
 
-    def proj_string(self) -> str:
-        """One PROJ pipeline from the measured coordinates as given to the grid."""
-        return " ".join(["+proj=pipeline", *[f"+step {s}" for s in self.steps()]])
+    def proj_string(self, *, grid_path: bool = False) -> str:
+        """One PROJ pipeline from the measured coordinates as given to the grid (its geoid
+        grid by name, as PROJ's search path finds it; by its path with ``grid_path``)."""
+        return " ".join(["+proj=pipeline",
+                         *[f"+step {s}" for s in self.steps(grid_path=grid_path)]])
 
 
 def pipeline_grids(text: str) -> list[str]:
@@ -238,19 +252,30 @@ def pipeline_grids(text: str) -> list[str]:
             for m in re.finditer(r'\+grids=(?:"([^"]*)"|(\S+))', text)]
 
 
+def grid_file(grid: str) -> str | None:
+    """The file of a grid a pipeline names: a path as it is, a bare name where PROJ's
+    search path holds it; None when there is none."""
+    if is_bare_name(grid):
+        return find_grid(grid)
+    return grid if os.path.isfile(grid) else None
+
+
 def _check_grid(text: str, sha256: str | None, table: str | None) -> None:
     """Refuse a pipeline whose geoid grid is not the file it was fitted with."""
     if not sha256:
         return
     for grid in pipeline_grids(text):
+        path = grid_file(grid)
         try:
-            now = grid_sha256(grid) if os.path.isfile(grid) else None
+            now = grid_sha256(path) if path is not None else None
         except OSError:
             now = None
         if now is None:
             continue  # a missing grid: PROJ's own refusal names it
         if now != sha256:
-            raise InputError(f"the geoid grid {grid} is not the one the calibration was fitted "
+            where = f" ({path})" if path != grid else ""
+            raise InputError(f"the geoid grid {grid}{where} is not the one the calibration was "
+                             "fitted "
                              f"with: its SHA-256 is {now[:12]}..., the parameters record "
                              f"{sha256[:12]}...; use the grid the calibration was fitted with, "
                              "or fit it again", source=table)
@@ -332,6 +357,13 @@ class StoredPipeline:
         """
 
         text = data.get("proj_string")
+        missing = [g for g in pipeline_grids(text) if is_bare_name(g) and grid_file(g) is None
+                   ] if isinstance(text, str) else []
+        if missing:
+            raise InputError(f"the parameter file's geoid grid {missing[0]} is not in PROJ's "
+                             f"search path ({'; '.join(proj_search_path())}): put it into one "
+                             "of those folders, or set PROJ_DATA to the folder that holds it",
+                             source=table)
         stored = cls(text)  # type: ignore[arg-type]  # refused there unless a pipeline string
         stored.lat_first = not str(data.get("measured_axis_order", "")).startswith("longitude")
         area = data.get("calibration_area")

@@ -327,7 +327,8 @@ class SiteResult(FitResult):
                                     else "longitude, latitude, height"),
             "horizontal": self.horizontal_block(), "vertical": self.vertical_block(),
             "projection": T.projection.proj_string, "projection_name": T.projection.name,
-            "geoid": T.geoid, "geoid_sha256": T.geoid_sha256, "proj_string": self.proj_string(),
+            "geoid": T.geoid_name, "geoid_sha256": T.geoid_sha256,
+            "proj_string": self.proj_string(),
             "calibration_points": self.calibration_points,
             "calibration_area": None if T.area is None else dict(
                 zip(("lat", "lon", "radius_m"), T.area)),

@@ -55,6 +55,7 @@ from .crs import (
     check_on_site,
     distances_m,
     geoid_step,
+    located_grid,
     site_centre,
 )
 from .ggf import read_ggf
@@ -382,7 +383,8 @@ class DcTransform:
     def __init__(self, dc: DcFile, geoid: str | None = None, *, inverted: bool = False):
         import pyproj
 
-        self.dc, self.geoid, self.inverted = dc, geoid, inverted
+        self.dc, self.inverted = dc, inverted
+        self.geoid = located_grid(geoid) if geoid else geoid
         if dc.vertical is not None and dc.vertical.kind == "geoid model" and not geoid:
             raise InputError(f"the file's vertical adjustment is the geoid model "
                              f"{dc.vertical.geoid!r}: give its grid (a .ggf, GTX or GeoTIFF "

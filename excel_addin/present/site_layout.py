@@ -76,7 +76,7 @@ def summary_rows(result: FitResult, units: str) -> list:
                                       else [])
     rows: list[list[object]] = [
         [], ["Site calibration", f"measured {T.crs.name}", f"projection {T.projection.name}"],
-            ["Geoid", T.geoid or "none (heights are ellipsoidal)"],
+            ["Geoid", T.geoid_name or "none (heights are ellipsoidal)"],
             *geoid_rows, [],
             ["Horizontal adjustment", "plane Helmert, projected points to the grid"],
             ["Parameter", "Value", "Std dev", "Unit"]]
@@ -177,7 +177,7 @@ def text_lines(result: FitResult, decimals: int, units: str) -> list:
     h, v = result.horizontal_block(), result.vertical_block()
     T = _transform(result)
     lines = ["", f"site calibration: measured {T.crs.name}, projection {T.projection.name}, "
-                 f"geoid {T.geoid or 'none'}"
+                 f"geoid {T.geoid_name or 'none'}"
                  + (f" (SHA-256 {T.geoid_sha256})" if T.geoid_sha256 else ""),
              f"horizontal (plane Helmert): sigma0 {h['sigma0']:.{decimals}f}, dof {h['dof']}, "
              f"RMS dH {h['rms_dH']:.{decimals}f}; scale limit: {limit_text(h['max_scale_ppm'])}"]
