@@ -12,10 +12,11 @@ from __future__ import annotations
 
 from typing import cast
 
-from openpyxl.worksheet._write_only import WriteOnlyWorksheet
 from openpyxl.worksheet.header_footer import HeaderFooterItem
 from openpyxl.worksheet.properties import PageSetupProperties
 from openpyxl.worksheet.worksheet import Worksheet
+
+from .openpyxl_compat import WriteOnlyWorksheet
 
 PAGE_NUMBER = "page &P of &N"
 

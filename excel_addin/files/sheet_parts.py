@@ -42,14 +42,13 @@ from typing import cast
 
 from openpyxl.packaging.relationship import get_dependents, get_rels_path
 from openpyxl.utils.cell import column_index_from_string, range_boundaries
-from openpyxl.worksheet._read_only import ReadOnlyWorksheet
 from openpyxl.worksheet.cell_range import CellRange
 from openpyxl.worksheet.table import Table
 from openpyxl.xml.constants import REL_NS
 from openpyxl.xml.functions import fromstring
 
 from ...engine.errors import InputError
-from .openpyxl_compat import part_name
+from .openpyxl_compat import ReadOnlyWorksheet, part_name
 
 TABLE_RELATION = REL_NS + "/table"  # a sheet's relationship to one of its tables
 # What the parts of a workbook may unpack to in all, as for point files: a sheet of 100,000
