@@ -20,6 +20,7 @@ from __future__ import annotations
 import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -40,6 +41,7 @@ def _pyproj():
     return pyproj
 
 
+@lru_cache(maxsize=32)
 def measured_crs(text: str) -> CRS:
     """The geographic CRS of the ``measured_crs`` setting, 3D (ellipsoidal heights).
 
@@ -233,13 +235,21 @@ def projection_of(text: str, measured: CRS, *, centre: tuple) -> Projection:
     InputError
         Naming the setting.
     """
-    pyproj = _pyproj()
     if text.strip().lower() == "local":
         e = measured.ellipsoid
         step = (f"+proj=tmerc +lat_0={_num(centre[0])} +lon_0={_num(centre[1])} +k=1 "
                 f"+x_0=0 +y_0=0 +a={_num(e.semi_major_metre)} +rf={_num(e.inverse_flattening)}")  # type: ignore[union-attr]  # a geographic CRS has one
         return Projection("local", (step,), measured,
                           f"local transverse Mercator at {centre[0]:.6f}, {centre[1]:.6f}")
+    return _projected_crs(text)
+
+
+# a job projects its points twice (pairing, fit) and Excel recalculates: the pyproj work
+# of a projected CRS (its definition, steps, geographic CRS) is done once per CRS
+@lru_cache(maxsize=32)
+def _projected_crs(text: str) -> Projection:
+    """:func:`projection_of` for a projected CRS (whatever the measured CRS and centre)."""
+    pyproj = _pyproj()
     crs = _known_crs(text, "projection", "a projected CRS such as EPSG:25832, or local", "local")
     if not crs.is_projected:
         raise InputError(f"setting projection is {text!r} ({crs.name}): it is not a projected "
