@@ -53,6 +53,7 @@ bench: $(BIN)/coordfit
 	$(BIN)/python bench/bench_batch.py
 	$(BIN)/python bench/bench_udfs.py
 	$(BIN)/python bench/bench_trimble.py
+	$(BIN)/python bench/bench_site.py
 
 # not part of `make test`: a whole run takes hours on two cores; a second run only
 # tests the mutants of functions that changed
