@@ -27,6 +27,9 @@ coordfit.excel_addin.frontends.udf_core.ExcelFunctionError: coordfit error: sett
 from __future__ import annotations
 
 import functools
+import hashlib
+import pickle
+from collections import OrderedDict
 from collections.abc import Callable
 from typing import ParamSpec, TypeVar, cast
 
@@ -115,21 +118,59 @@ def job_settings(settings: object = None, **arguments: object) -> dict:
 FIT_CACHE_SIZE = 32  # fits kept: the functions of a sheet recalculate on the same ranges
 
 
-def _cells_key(values) -> tuple:
-    """A range's content as a hashable key (the cells as the table reader sees them)."""
-    return tuple(tuple(row) for row in clean_cells(values))
+def range_digest(values: object) -> bytes:
+    """A digest of a range's raw value, as the key of the fits it gave: computed in C
+    over the value's pickle (its repr, for a value that does not pickle), not by a
+    walk over its cells. Equal contents in other Python objects may give another
+    digest (a miss), never another content the same one.
+
+    Examples
+    --------
+    >>> range_digest([["a", 1.0]]) == range_digest([["a", 1.0]]) != range_digest([["a", 2.0]])
+    True
+    """
+    try:
+        data = pickle.dumps(values, protocol=pickle.HIGHEST_PROTOCOL)
+    except (pickle.PicklingError, TypeError, AttributeError):
+        data = repr(values).encode("utf-8", "surrogatepass")
+    return hashlib.blake2b(data, digest_size=20).digest()
+
+
+class FitCache:
+    """The last :data:`FIT_CACHE_SIZE` fits, by the digests of their two ranges and
+    their settings: a recalculation on unchanged ranges returns its fit without
+    reading the tables again. A failure is not kept."""
+
+    def __init__(self, size: int):
+        self.size = size
+        self._fits: OrderedDict = OrderedDict()
+
+    def fit(self, measured: object, reference: object, settings: dict) -> engine.FitResult:
+        key = (range_digest(measured), range_digest(reference), tuple(sorted(settings.items())))
+        if key in self._fits:
+            self._fits.move_to_end(key)
+            return self._fits[key]
+        result = _fit_of(clean_cells(measured), clean_cells(reference), settings)
+        self._fits[key] = result
+        if len(self._fits) > self.size:
+            self._fits.popitem(last=False)
+        return result
+
+    def cache_clear(self) -> None:
+        self._fits.clear()
+
+
+_cached_fit = FitCache(FIT_CACHE_SIZE)
 
 
 def _fit(measured, reference, settings) -> engine.FitResult:
     """The job's fit, shared by the functions Excel recalculates together (CF_FIT,
-    CF_RESIDUALS, CF_RMS, CF_TRANSFORM on the same ranges and options): a small cache
-    keyed by the ranges' content and the settings. A failure is not kept."""
-    return _cached_fit(_cells_key(measured), _cells_key(reference),
-                       tuple(sorted(settings.items())))
+    CF_RESIDUALS, CF_RMS, CF_TRANSFORM on the same ranges and options)."""
+    return _cached_fit.fit(measured, reference, settings)
 
 
-@functools.lru_cache(maxsize=FIT_CACHE_SIZE)
-def _cached_fit(measured: tuple, reference: tuple, settings: tuple) -> engine.FitResult:
+def _fit_of(measured: list, reference: list, settings: dict) -> engine.FitResult:
+    """The fit of two tables of cells and the settings."""
     notes: list = []
     (m_used, m_every), (r_used, r_every) = (
         read_table(measured, source="measured range", notes=notes),
