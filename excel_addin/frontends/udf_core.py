@@ -33,6 +33,8 @@ from collections import OrderedDict
 from collections.abc import Callable
 from typing import ParamSpec, TypeVar, cast
 
+import numpy as np
+
 from ... import engine
 from ...engine import residual_columns
 from ...engine.errors import CoordfitError, GeometryError
@@ -83,6 +85,21 @@ FUNCTION_ARGUMENTS = {"model": "model", "solver": "solver", "matching": "mode",
 def _cells(rows) -> list:
     """Result rows as cell values: NaN and inf (and None) become empty cells."""
     return [["" if v is None else v for v in map(clean, row)] for row in rows]
+
+
+def point_rows(names: tuple, coords: np.ndarray) -> list:
+    """Rows of a name and its three coordinates, as ``_cells`` gives them: the array's
+    own list when every coordinate is finite (no per-cell work), else blanks for the
+    non-finite ones.
+
+    Examples
+    --------
+    >>> point_rows(("a", "b"), np.array([[1.0, 2.0, 3.0], [np.nan, 0.0, 1.0]]))
+    [['a', 1.0, 2.0, 3.0], ['b', '', 0.0, 1.0]]
+    """
+    if np.isfinite(coords).all():
+        return [[name, *xyz] for name, xyz in zip(names, coords.tolist())]
+    return _cells([[name, *xyz] for name, xyz in zip(names, coords.tolist())])
 
 
 def points(values: object, label: str, *, used_only: bool = True) -> engine.PointSet:
@@ -250,8 +267,7 @@ def transform_points(pts: object, measured: object, reference: object, model: ob
     given = result.measured_points(points(pts, "points", used_only=False))
     moved = result.moved(given.coords, label="points range")
     if not _flag(precision, "precision"):
-        return _cells([["Name", "X", "Y", "Z"],
-                       *[[name, *xyz] for name, xyz in zip(given.names, moved.tolist())]])
+        return [["Name", "X", "Y", "Z"], *point_rows(given.names, moved)]
     rows = result.transformed_precision(given.coords, given.variances)
     return _cells([["Name", "X", "Y", "Z", *PRECISION_TITLES],
                    *[[name, *xyz, *[p.get(k) for k in PRECISION_KEYS]]
