@@ -310,7 +310,9 @@ class FitResult:
             self.outliers & (self.snooping_round == 1))
         if not first.any():
             first = self.outliers
-        stat = np.where(first, np.nan_to_num(self.point_statistic, nan=-np.inf), -np.inf)
+        # a flagged point without a statistic (a site's point in the vertical adjustment
+        # only) still outranks every point not flagged
+        stat = np.where(first, np.nan_to_num(self.point_statistic, nan=0.0), -np.inf)
         return self.target_names[int(np.argmax(stat))]
 
     def correlation(self) -> np.ndarray | None:

@@ -108,10 +108,11 @@ def table_rows(points: PointSet, used: PointSet | None = None) -> list[list]:
         titles, extra = ["Sigma_X", "Sigma_Y", "Sigma_Z"], (1.0 / np.sqrt(w)).tolist()
     else:
         titles, extra = ["Sigma"], [[float(v)] for v in 1.0 / np.sqrt(w)]
-    taken = set(points.names if used is None else used.names)
+    taken = points if used is None else used
+    marks = {name: taken.use_of(k) for k, name in enumerate(taken.names)}  # Y, H or V
     rows: list[list] = [[*TABLE_COLUMNS[:5], *titles]]
     for name, xyz, more in zip(points.names, points.coords.tolist(), extra):
-        rows.append([name, *xyz, "Y" if name in taken else "N", *more])
+        rows.append([name, *xyz, marks.get(name, "N"), *more])
     return rows
 
 

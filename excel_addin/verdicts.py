@@ -202,8 +202,10 @@ def outlier_reasons(result: FitResult) -> list:
 
 
 def _flagged_in_plane(result: FitResult, k: int) -> bool:
-    plane = getattr(result, "plane", None)
-    return bool(plane.outliers[k]) if plane is not None else True
+    """Whether common point ``k`` of a site calibration is flagged by its horizontal
+    adjustment (a row per common point, whatever adjustments it is in)."""
+    flags = getattr(result, "horizontal_outliers", None)
+    return bool(flags[k]) if flags is not None else True
 
 
 def _test_text(statistic, critical, k: int, name: str) -> str:

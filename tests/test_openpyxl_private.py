@@ -8,10 +8,26 @@ ROOT = Path(__file__).resolve().parents[1]
 COMPAT = Path("excel_addin/files/openpyxl_compat.py")
 
 
+def _type_checking_nodes(tree: ast.AST) -> set:
+    """The nodes under ``if TYPE_CHECKING:`` (imports for the type checker alone, which
+    never run)."""
+    inside = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and getattr(node.test, "id", None) == "TYPE_CHECKING":
+            for child in node.body:
+                inside.update(id(n) for n in ast.walk(child))
+    return inside
+
+
 def _private_imports(path: Path) -> list[str]:
-    """The openpyxl imports of a module that reach a private module or name."""
+    """The openpyxl imports of a module that reach a private module or name at run time
+    (an import for the type checker alone is not one)."""
     found = []
-    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    typing_only = _type_checking_nodes(tree)
+    for node in ast.walk(tree):
+        if id(node) in typing_only:
+            continue
         if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("openpyxl"):
             parts = node.module.split(".")
             names = [a.name for a in node.names]
@@ -40,7 +56,8 @@ def test_the_check_finds_a_private_import(tmp_path):
     module = tmp_path / "m.py"
     module.write_text("from openpyxl.worksheet._write_only import WriteOnlyWorksheet\n"
                       "from openpyxl.cell import _CellSetValue\nimport openpyxl.xml._x\n"
-                      "from openpyxl.cell import Cell\n")
+                      "from openpyxl.cell import Cell\nif TYPE_CHECKING:\n"
+                      "    from openpyxl.cell import _CellSetValue as V\n")
     assert _private_imports(module) == [
         "from openpyxl.worksheet._write_only import WriteOnlyWorksheet",
         "from openpyxl.cell import _CellSetValue", "openpyxl.xml._x"]

@@ -191,7 +191,7 @@ def fit_site(measured: PointSet, reference: PointSet, *, crs: str, projection: s
                              vertical, parts.slopes, plane, options, warnings, METRES[unit])
     if vfit is not None:
         warnings += vertical_detectability(vfit, [measured.names[i] for i in
-                                                  upright.source_index], v_tolerance)
+                                                  upright.source_index], v_tolerance, unit)
     if options.get("robust") not in (None, "none"):
         plane.notes.append(f"robust estimation ({options['robust']}) is the horizontal "
                            "adjustment's; the vertical one is least squares with data snooping")
@@ -388,7 +388,7 @@ WEAK_REDUNDANCY = 0.25
 
 
 def vertical_detectability(vfit: VerticalFit, names: Sequence[str],
-                           v_tolerance: float | None) -> list[str]:
+                           v_tolerance: float | None, unit: str = "m") -> list[str]:
     """A warning when the vertical test cannot detect the blunders that matter: the
     largest vertical MDB (at the point named) above ``v_tolerance``; without one, a point
     whose redundancy is below :data:`WEAK_REDUNDANCY` (an MDB of more than
@@ -408,20 +408,20 @@ def vertical_detectability(vfit: VerticalFit, names: Sequence[str],
     if not len(mdb) or not np.isfinite(mdb).any() or vfit.dof < 1:
         return []
     k = int(np.nanargmax(mdb))
-    worst = f"{mdb[k]:.3f} m at {names[k]}"
+    worst = f"{mdb[k]:.3f} {unit} at {names[k]}"
     start = f"with {len(mdb)} points the vertical test cannot detect a blunder under {worst}"
     if v_tolerance is not None:
         if mdb[k] <= v_tolerance:
             return []
         return [f"{start} (its minimal detectable bias), more than the vertical tolerance "
-                f"{v_tolerance:g} m: a blunder of that size would pass unseen; add points "
+                f"{v_tolerance:g} {unit}: a blunder of that size would pass unseen; add points "
                 "around it or measure it twice"]
     r = np.asarray(vfit.redundancy, dtype=float)
     if np.nanmin(r) >= WEAK_REDUNDANCY:
         return []
     k = int(np.nanargmin(r))
     return [f"with {len(mdb)} points the vertical test cannot detect a blunder under "
-            f"{mdb[k]:.3f} m at {names[k]} (its minimal detectable bias; its redundancy "
+            f"{mdb[k]:.3f} {unit} at {names[k]} (its minimal detectable bias; its redundancy "
             f"{r[k]:.2f} is below {WEAK_REDUNDANCY}): a blunder there would pass unseen; add "
             "points around it, or set v_tolerance to judge it"]
 
@@ -483,8 +483,8 @@ def _vertical_fit(lonlat, heights, z_grid, weights, mode, geometry, plane: FitRe
                                       weights)
     north, east = origin.arms(lonlat[:, 1], lonlat[:, 0])
     arms = (north / metres, east / metres)
-    if mode == "plane":
-        weak = vert.plane_geometry(arms, weights)
+    if mode == "plane":  # its words are in metres, its verdict of any unit
+        weak = vert.plane_geometry((north, east), weights)
         if weak:
             warnings.append(weak)
     mix_up = vert.height_unit_mix_up(arms, heights, z_grid, mode)

@@ -170,6 +170,12 @@ class SiteResult(FitResult):
         return np.array([mark in IN_VERTICAL for mark in self.uses or
                          ("Y",) * self.n_common], dtype=bool)
 
+    @property
+    def horizontal_outliers(self) -> np.ndarray:
+        """The horizontal adjustment's flags, a row per common point."""
+        flags = np.asarray(self.plane.outliers, dtype=bool)
+        return spread(flags, self.in_horizontal) if self.uses else flags  # type: ignore[return-value]  # flags given
+
     @cached_property
     def point_redundancy(self) -> np.ndarray | None:
         """Redundancy of each point: the sum over the coordinates of the adjustments it is
@@ -319,7 +325,8 @@ class SiteResult(FitResult):
         out["helmert2d"]["note"] = ("angle counter-clockwise; acts on the projected measured "
                                     "points (see projection)")
         out.update({
-            "model": "site", "parameters": self.values, "std": self.std, "rms": self.rms,
+            "model": "site", "n_common": self.n_common, "parameters": self.values,
+            "std": self.std, "rms": self.rms,
             "sum_sq": self.sum_sq, "rms_axes": self.rms_axes,
             "residuals": residual_columns.json_rows(self),
             "measured_crs": T.crs.name,

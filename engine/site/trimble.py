@@ -399,7 +399,7 @@ class DcTransform:
             f"+x_0={p.false_easting * self.metres!r} +y_0={p.false_northing * self.metres!r} "
             f"+a={p.a!r} +rf={p.rf!r}")
         self.area = _calibration_area(dc)
-        self._undulation = _geoid_model(geoid) if geoid else None
+        self._undulation = _geoid_model(self.geoid) if self.geoid else None
 
     def _datum_pipeline(self) -> str:
         """WGS 84 (lon, lat in degrees, h) to the local datum's lon, lat, h."""

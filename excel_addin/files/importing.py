@@ -39,7 +39,7 @@ from pathlib import Path
 from openpyxl.utils import get_column_letter
 
 from ...engine.errors import InputError
-from ...engine.points import PointSet, header_key, use_flag
+from ...engine.points import PointSet, header_key, use_mark
 from ..books import TABLE_NAMES
 from ..present.escaping import put
 from ..tables import table_rows
@@ -154,14 +154,20 @@ def _kept_marks(rows: list, old: dict, *, own_use: bool) -> tuple[list, list]:
         for row in rows[1:]:
             cell = old["use"].get(row[0])
             try:
-                if cell is not None and not use_flag(cell):
-                    row[4] = "N"
-                    kept.append(row[0])
+                mark = use_mark(cell) if cell is not None else "Y"
             except InputError:
-                said.append(f"the Use cell {cell!r} of {row[0]} is not Y or N: reset to Y")
-        if kept:
+                said.append(f"the Use cell {cell!r} of {row[0]} is not Y, N, H or V: reset "
+                            "to Y")
+                continue
+            if mark != "Y":
+                row[4] = mark
+                kept.append((row[0], mark))
+        if kept and {mark for _, mark in kept} == {"N"}:
             said.append(f"kept Use = N of {len(kept)} point(s) from the workbook: "
-                        f"{_listed(kept)}")
+                        f"{_listed([name for name, _ in kept])}")
+        elif kept:
+            said.append(f"kept the Use marks of {len(kept)} point(s) from the workbook: "
+                        f"{_listed([f'{name} ({mark})' for name, mark in kept])}")
     has_sigma = any(v is not None for r in rows[1:] for v in r[5:])
     if has_sigma or not old["sigma"]:
         return rows, said

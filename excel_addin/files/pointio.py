@@ -75,7 +75,7 @@ def load_table(path: Path | str, table: str, notes: list | None = None,
     template workbook's ``table``; notes of the reader go to ``notes``. A point file's
     unit, from the job's ``settings``, is checked against units in its titles."""
     if is_calibration_file(path):
-        return calibration_file_table(path, table)
+        return calibration_file_table(path, table, table_unit(settings or {}, table))
     if is_workbook(path):
         book = _read_book(path)
         if notes is not None:
@@ -86,17 +86,21 @@ def load_table(path: Path | str, table: str, notes: list | None = None,
     return read_point_table(path, notes, unit=table_unit(settings or {}, table))
 
 
-def calibration_file_table(path: Path | str, table: str) -> tuple[engine.PointSet,
-                                                                    engine.PointSet]:
+def calibration_file_table(path: Path | str, table: str, unit: str | None = None
+                           ) -> tuple[engine.PointSet, engine.PointSet]:
     """(the points marked for use, every point) of a Trimble .dc/.cal file's calibration
     points: its WGS 84 latitudes, longitudes and heights (records 66) as the Measured
     table, its grid points (69: easting, northing, elevation in the file's unit) as the
     Reference table, each with the use the file gives it.
 
+    ``unit`` is the table's unit as the job's settings give it: a grid table in the
+    file's other unit is refused.
+
     Raises
     ------
     InputError
-        A file without calibration points on that side.
+        A file without calibration points on that side, or its grid in another unit
+        than ``unit``.
     """
     from ...engine.site.trimble import read_dc_file
 
@@ -114,6 +118,10 @@ def calibration_file_table(path: Path | str, table: str) -> tuple[engine.PointSe
         raise InputError(f"the file holds no calibration points of record {record}: give a "
                          "calibration file with its points, or the points as two point files",
                          source=label)
+    if table != MEASURED and unit is not None and unit != dc.unit:
+        raise InputError(f"the file's grid is in {dc.unit} (its header's distance unit), but "
+                         f"the job's grid unit is {unit}: set reference_units = {dc.unit}",
+                         source=label, hint=(("reference_units", dc.unit),))
     return read_table(rows, source=label)
 
 
@@ -131,7 +139,8 @@ def point_file_book(measured_path: Path | str, reference_path: Path | str,
                              "reference), not a workbook in a pair", source=Path(path).name)
     notes: list = []
     job = settings(defaults()) if settings is not None else {}
-    tables = {name: (calibration_file_table(path, name) if is_calibration_file(path)
+    tables = {name: (calibration_file_table(path, name, table_unit(job, name))
+                     if is_calibration_file(path)
                      else read_point_table(path, notes, unit=table_unit(job, name)))
               for name, path in ((MEASURED, measured_path), (REFERENCE, reference_path))}
     return book_of_tables(tables, defaults(), path=Path(measured_path),

@@ -135,11 +135,12 @@ def job_settings(settings: object = None, **arguments: object) -> dict:
 FIT_CACHE_SIZE = 32  # fits kept: the functions of a sheet recalculate on the same ranges
 
 
-def range_digest(values: object) -> bytes:
+def range_digest(values: object) -> bytes | None:
     """A digest of a range's raw value, as the key of the fits it gave: computed in C
-    over the value's pickle (its repr, for a value that does not pickle), not by a
-    walk over its cells. Equal contents in other Python objects may give another
-    digest (a miss), never another content the same one.
+    over the value's pickle, not by a walk over its cells; None for a value that does
+    not pickle (its fit is then not kept: a repr could hide a difference). Equal
+    contents in other Python objects may give another digest (a miss), never another
+    content the same one.
 
     Examples
     --------
@@ -149,7 +150,7 @@ def range_digest(values: object) -> bytes:
     try:
         data = pickle.dumps(values, protocol=pickle.HIGHEST_PROTOCOL)
     except (pickle.PicklingError, TypeError, AttributeError):
-        data = repr(values).encode("utf-8", "surrogatepass")
+        return None
     return hashlib.blake2b(data, digest_size=20).digest()
 
 
@@ -164,6 +165,8 @@ class FitCache:
 
     def fit(self, measured: object, reference: object, settings: dict) -> engine.FitResult:
         key = (range_digest(measured), range_digest(reference), tuple(sorted(settings.items())))
+        if None in key[:2]:  # a range that does not pickle: fitted, not kept
+            return _fit_of(clean_cells(measured), clean_cells(reference), settings)
         if key in self._fits:
             self._fits.move_to_end(key)
             return self._fits[key]

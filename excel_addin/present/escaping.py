@@ -23,10 +23,9 @@ import re
 from typing import TYPE_CHECKING, TypeVar
 
 if TYPE_CHECKING:
+    from openpyxl.cell import _CellSetValue as CellValue  # what a cell takes
     from openpyxl.cell.cell import Cell
     from openpyxl.worksheet.worksheet import Worksheet
-
-    from ..files.openpyxl_compat import CellValue  # what a cell takes
 
 FORMULA_STARTS = ("=", "+", "-", "@", "\t", "\r")
 V = TypeVar("V")

@@ -16,6 +16,7 @@ Examples
 from __future__ import annotations
 
 import datetime
+import os
 from typing import cast
 
 import numpy as np
@@ -313,7 +314,8 @@ def settings_rows(settings: dict) -> list:
     if not changed:
         return []
     return [[], ["Setting (not default)", "Value"]] + [
-        [name, schema.shown_value(value)] for name, value in changed]
+        [name, schema.shown_value(os.path.basename(str(value)) if name == "geoid" else value)]
+        for name, value in changed]  # a grid by its name: no path of this machine
 
 
 def unit_rows(result: FitResult) -> list:
