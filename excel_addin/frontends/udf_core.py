@@ -166,11 +166,11 @@ class FitCache:
     def fit(self, measured: object, reference: object, settings: dict) -> engine.FitResult:
         key = (range_digest(measured), range_digest(reference), tuple(sorted(settings.items())))
         if None in key[:2]:  # a range that does not pickle: fitted, not kept
-            return _fit_of(clean_cells(measured), clean_cells(reference), settings)
+            return _fit_of(measured, reference, settings)
         if key in self._fits:
             self._fits.move_to_end(key)
             return self._fits[key]
-        result = _fit_of(clean_cells(measured), clean_cells(reference), settings)
+        result = _fit_of(measured, reference, settings)
         self._fits[key] = result
         if len(self._fits) > self.size:
             self._fits.popitem(last=False)
@@ -189,8 +189,8 @@ def _fit(measured, reference, settings) -> engine.FitResult:
     return _cached_fit.fit(measured, reference, settings)
 
 
-def _fit_of(measured: list, reference: list, settings: dict) -> engine.FitResult:
-    """The fit of two tables of cells and the settings."""
+def _fit_of(measured: object, reference: object, settings: dict) -> engine.FitResult:
+    """The fit of two range values (the reader cleans their cells) and the settings."""
     notes: list = []
     (m_used, m_every), (r_used, r_every) = (
         read_table(measured, source="measured range", notes=notes),
