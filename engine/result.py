@@ -293,11 +293,11 @@ class FitResult:
 
     @cached_property
     def rms_axes(self) -> dict:
-        """RMS of dX, dY, dZ and dH (dZ NaN for helmert2d)."""
-        out = {}
-        for k, col in zip(("x", "y", "z"), self.residuals.T):
-            out[k] = float(np.sqrt(np.mean(col ** 2))) if len(col) else float("nan")
-        out["h"] = float(np.sqrt(np.mean(self.dh ** 2))) if self.n_common else float("nan")
+        """RMS of dX, dY, dZ and dH over the points that have them (dZ NaN for
+        helmert2d; a site calibration's point in one adjustment only has the other's
+        blank)."""
+        out = {k: finite_rms(col) for k, col in zip(("x", "y", "z"), self.residuals.T)}
+        out["h"] = finite_rms(self.dh)
         return out
 
     @cached_property
@@ -423,6 +423,19 @@ class FitResult:
 
 def _nan_list(a) -> list | None:
     return None if a is None else np.asarray(a, dtype=float).tolist()
+
+
+def finite_rms(values: ArrayLike) -> float:
+    """The RMS of the finite ``values`` (NaN when there are none).
+
+    Examples
+    --------
+    >>> finite_rms([3.0, float("nan"), 4.0]) == (12.5) ** 0.5
+    True
+    """
+    a = np.asarray(values, dtype=float)
+    kept = a[np.isfinite(a)]
+    return float(np.sqrt(np.mean(kept ** 2))) if len(kept) else float("nan")
 
 
 @overload

@@ -20,6 +20,9 @@ from .errors import InputError
 # metres per unit
 METRES = {"m": 1.0, "mm": 1e-3, "um": 1e-6, "ft": 0.3048, "usft": 1200.0 / 3937.0}
 UNIT_NAMES = tuple(METRES)
+# the units a map grid (a site calibration's) may be in: metres, international and US
+# survey feet
+GRID_UNITS = ("m", "ft", "usft")
 # PROJ's names of the units (unitconvert); a unit PROJ has no name for is given as its factor
 PROJ_UNITS = {"m": "m", "mm": "mm", "ft": "ft", "usft": "us-ft"}
 ALIASES = {"µm": "um", "μm": "um", "micron": "um", "us-ft": "usft", "us_ft": "usft",

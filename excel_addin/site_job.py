@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING
 
 from .. import engine
 from ..engine.errors import InputError
+from ..engine.units import GRID_UNITS
 from .settings import fit_arguments
 
 if TYPE_CHECKING:
@@ -60,7 +61,7 @@ def checked(settings: dict) -> dict:
     # the grid's unit: reference_units, else units (the tables' unit, the measured one
     # being degrees)
     named = "reference_units" if settings.get("reference_units") else "units"
-    if settings.get(named) not in (None, "", "m", "ft", "usft"):
+    if settings.get(named) not in (None, "", *GRID_UNITS):
         raise InputError(f"setting {named} is {settings[named]!r}: a site calibration's grid "
                          "is in metres (m), international feet (ft) or US survey feet (usft)",
                          hint=((named, None),))

@@ -45,11 +45,11 @@ class Adjustments:
 
     def horizontal(self, pairing: Pairing) -> Pairing:
         """The pairs of the horizontal adjustment (marked Y or H)."""
-        return _pairs(pairing, [mark in IN_HORIZONTAL for mark in self.marks])
+        return _pairs(pairing, marked(self.marks, IN_HORIZONTAL))
 
     def vertical(self, pairing: Pairing) -> Pairing:
         """The pairs of the vertical adjustment (marked Y or V)."""
-        return _pairs(pairing, [mark in IN_VERTICAL for mark in self.marks])
+        return _pairs(pairing, marked(self.marks, IN_VERTICAL))
 
     def rows(self, measured: PointSet, reference: PointSet, pairing: Pairing
              ) -> CommonRows | None:
@@ -78,12 +78,24 @@ class CommonRows:
     @property
     def horizontal(self) -> np.ndarray:
         """Which rows are in the horizontal adjustment."""
-        return np.array([mark in IN_HORIZONTAL for mark in self.marks])
+        return marked(self.marks, IN_HORIZONTAL)
 
     @property
     def vertical(self) -> np.ndarray:
         """Which rows are in the vertical adjustment."""
-        return np.array([mark in IN_VERTICAL for mark in self.marks])
+        return marked(self.marks, IN_VERTICAL)
+
+
+def marked(marks: tuple, part: frozenset) -> np.ndarray:
+    """Which of the points with Use ``marks`` are in an adjustment (``part``: the marks
+    that put a point in it, :data:`IN_HORIZONTAL` or :data:`IN_VERTICAL`).
+
+    Examples
+    --------
+    >>> marked(("Y", "H", "V"), IN_VERTICAL).tolist()
+    [True, False, True]
+    """
+    return np.array([mark in part for mark in marks], dtype=bool)
 
 
 def spread(values: ArrayLike | None, rows: np.ndarray) -> np.ndarray | None:
@@ -150,9 +162,9 @@ def adjustments_of(measured: PointSet, reference: PointSet, pairing: Pairing,
     return parts
 
 
-def _pairs(pairing: Pairing, keep: list) -> Pairing:
+def _pairs(pairing: Pairing, keep: np.ndarray) -> Pairing:
     """The pairs of ``pairing`` where ``keep`` holds, with its unmatched points and notes."""
-    if all(keep):
+    if keep.all():
         return pairing
     k = np.flatnonzero(keep)
     return Pairing(source_index=pairing.source_index[k], target_index=pairing.target_index[k],

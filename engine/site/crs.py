@@ -29,7 +29,7 @@ from numpy.typing import ArrayLike, NDArray
 from ..errors import InputError
 from ..points import PointSet
 from ..stderr import c_library_output_hidden
-from ..units import METRES, PROJ_UNITS
+from ..units import GRID_UNITS, METRES, PROJ_UNITS
 
 if TYPE_CHECKING:
     from pyproj import CRS
@@ -284,8 +284,8 @@ def _grid_unit(text: str, crs: CRS) -> str:
     if not crs.axis_info:
         return "m"
     info = crs.axis_info[0]
-    for name, metres in (("m", 1.0), ("ft", METRES["ft"]), ("usft", METRES["usft"])):
-        if abs(info.unit_conversion_factor / metres - 1.0) < 1e-12:
+    for name in GRID_UNITS:
+        if abs(info.unit_conversion_factor / METRES[name] - 1.0) < 1e-12:
             return name
     raise InputError(f"setting projection is {text!r} ({crs.name}): its grid is in "
                      f"{info.unit_name}, and a site calibration's grid is in metres, feet or "
@@ -711,6 +711,30 @@ def check_one_site(ps: PointSet, crs: CRS) -> None:
 # the site: latitude and longitude swapped, or another site's point
 FAR_FROM_SITE_M = 50_000.0
 FAR_FROM_SITE_RADII = 20.0
+
+
+# grid points taken back through a calibration are off its site beyond the larger of
+# these: a kilometre, and twice the calibration's radius, from its centre
+OFF_SITE_M = 1000.0
+OFF_SITE_RADII = 2.0
+
+
+def lands_off_site(back: np.ndarray, lat_col: int, area: tuple[float, float, float]
+                   ) -> bool:
+    """Whether any of the geographic points ``back`` (grid points taken back through a
+    calibration; latitude in column ``lat_col``) lies off the calibration's ``area``
+    (latitude, longitude of its centre, radius in metres), or could not be taken back.
+
+    Examples
+    --------
+    >>> lands_off_site(np.array([[50.0, 8.0, 0.0]]), 0, (50.0, 8.0, 100.0))
+    False
+    >>> lands_off_site(np.array([[8.0, 50.02, 0.0]]), 1, (50.0, 8.0, 100.0))
+    True
+    """
+    lat0, lon0, radius = area
+    d = distances_m(back[:, lat_col], back[:, 1 - lat_col], lat0, lon0)
+    return bool(np.any(~np.isfinite(d) | (d > max(OFF_SITE_M, OFF_SITE_RADII * radius))))
 
 
 def check_on_site(ps: PointSet, lat_col: int, area: tuple[float, float, float]) -> None:

@@ -50,7 +50,7 @@ from ..statistical_tests import (
 )
 from ..stats import adjust
 from ..transform import Helmert2DTransform
-from ..units import METRES
+from ..units import GRID_UNITS, METRES
 from . import vertical as vert
 from .adjustments import adjustments_of
 from .crs import (
@@ -442,9 +442,6 @@ def _vertical_weights(measured, reference, pairing, options, metres=1.0):
         var = var + 1.0 / (w[:, 2] if w.ndim == 2 else w) / scale ** 2
         found = True
     return 1.0 / var if found else None
-
-
-GRID_UNITS = ("m", "ft", "usft")
 
 
 def _grid_unit(units: dict[str, str | None] | None, projection: Projection) -> str:

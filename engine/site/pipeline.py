@@ -43,11 +43,11 @@ from .crs import (
     check_geographic_range,
     check_grid_points,
     check_on_site,
-    distances_m,
     find_grid,
     geoid_step,
     grid_sha256,
     is_bare_name,
+    lands_off_site,
     lat_first,
     lat_lon_swapped,
     proj_search_path,
@@ -318,11 +318,8 @@ class StoredPipeline:
         """Whether grid points taken back through the calibration land off its area:
         beyond twice its radius, and at least a kilometre, from its centre."""
         assert self.area is not None
-        lat0, lon0, radius = self.area
-        back = self.inverse().apply(grid.coords)
-        lat_col = 0 if self.lat_first else 1
-        d = distances_m(back[:, lat_col], back[:, 1 - lat_col], lat0, lon0)
-        return bool(np.any(~np.isfinite(d) | (d > max(1000.0, 2.0 * radius))))
+        return lands_off_site(self.inverse().apply(grid.coords), 0 if self.lat_first else 1,
+                              self.area)
 
     def given_points(self, points: PointSet, *, inverse: bool = False) -> PointSet:
         """``points`` as :meth:`apply` takes them: forward, latitude and longitude in the

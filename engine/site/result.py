@@ -21,8 +21,8 @@ from numpy.typing import ArrayLike, NDArray
 from .. import residual_columns
 from ..errors import InputError
 from ..points import PointSet
-from ..result import FitResult, finite_or_none
-from .adjustments import IN_HORIZONTAL, IN_VERTICAL, CommonRows, spread
+from ..result import FitResult, finite_or_none, finite_rms
+from .adjustments import IN_HORIZONTAL, IN_VERTICAL, CommonRows, marked, spread
 from .crs import (
     check_geographic,
     check_geographic_points,
@@ -159,16 +159,14 @@ class SiteResult(FitResult):
     @property
     def in_horizontal(self) -> np.ndarray:
         """Which common points are in the horizontal adjustment (Use Y or H)."""
-        return np.array([mark in IN_HORIZONTAL for mark in self.uses or
-                         ("Y",) * self.n_common], dtype=bool)
+        return marked(self.uses or ("Y",) * self.n_common, IN_HORIZONTAL)
 
     @property
     def in_vertical(self) -> np.ndarray:
         """Which common points are in the vertical adjustment (Use Y or V)."""
         if self.vertical_fit is None:
             return np.zeros(self.n_common, dtype=bool)
-        return np.array([mark in IN_VERTICAL for mark in self.uses or
-                         ("Y",) * self.n_common], dtype=bool)
+        return marked(self.uses or ("Y",) * self.n_common, IN_VERTICAL)
 
     @property
     def horizontal_outliers(self) -> np.ndarray:
@@ -185,19 +183,6 @@ class SiteResult(FitResult):
         if not self.uses:
             return super().point_redundancy
         return np.nansum(self.redundancy, axis=1)
-
-    @cached_property
-    def rms_axes(self) -> dict:
-        """RMS of dE, dN, dV and dH over the points of the adjustment each belongs to."""
-        if not self.uses:
-            return super().rms_axes
-        out = {}
-        for k, col in zip(("x", "y", "z"), self.residuals.T):
-            kept = col[np.isfinite(col)]
-            out[k] = float(np.sqrt(np.mean(kept ** 2))) if len(kept) else float("nan")
-        dh = self.dh[np.isfinite(self.dh)]
-        out["h"] = float(np.sqrt(np.mean(dh ** 2))) if len(dh) else float("nan")
-        return out
 
     # --- what the transform does to coordinates ---------------------------------------
     @property
@@ -302,7 +287,7 @@ class SiteResult(FitResult):
                    covariance={"names": names,
                                "matrix": v.covariance[: len(names), : len(names)].tolist()},
                    w_critical=v.w_critical, point_critical=v.point_critical,
-                   rms_dV=_rms(v.residuals),
+                   rms_dV=finite_or_none(finite_rms(v.residuals)),
                    max_slope_ppm=self.limits.get("slope"), **self._largest_mdb(v),
                    note="EPSG method 1046 (PROJ vertoffset): elevation = H + dh + "
                         "slope_n rho0 (lat - origin_lat) + slope_e nu0 (lon - origin_lon) "
@@ -351,12 +336,6 @@ class SiteResult(FitResult):
         data = out["data_snooping"]
         data["suspect"] = self.suspect
         return finite_or_none(out)
-
-
-def _rms(values: np.ndarray) -> float | None:
-    """The RMS of the finite ``values`` (those of the points in the adjustment)."""
-    kept = values[np.isfinite(values)]
-    return float(np.sqrt(np.mean(kept ** 2))) if len(kept) else None
 
 
 # the per-point arrays of an adjustment: a row per point in it

@@ -55,6 +55,7 @@ from .crs import (
     check_on_site,
     distances_m,
     geoid_step,
+    lands_off_site,
     located_grid,
     site_centre,
 )
@@ -441,10 +442,8 @@ class DcTransform:
         """Whether grid points taken back land off the calibration points' area (beyond
         twice its radius, and at least a kilometre, from its centre)."""
         assert self.area is not None
-        lat0, lon0, radius = self.area
-        back = DcTransform(self.dc, self.geoid, inverted=True).apply(grid.coords)
-        d = distances_m(back[:, 0], back[:, 1], lat0, lon0)
-        return bool(np.any(~np.isfinite(d) | (d > max(1000.0, 2.0 * radius))))
+        return lands_off_site(DcTransform(self.dc, self.geoid, inverted=True).apply(
+            grid.coords), 0, self.area)
 
     @property
     def units(self) -> dict:

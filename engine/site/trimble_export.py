@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import InputError
-from ..units import METRES
+from ..units import GRID_UNITS, METRES
 from .pipeline import StoredPipeline
 from .trimble import (
     NAME,
@@ -38,7 +38,7 @@ from .trimble import (
 from .views import TO_RADIANS, pipeline_steps, step_values
 
 # the grid units a written file may have (the header's 1, 2, 3), metres per unit
-METRES_PER_UNIT = {unit: METRES[unit] for unit in ("m", "ft", "usft")}
+METRES_PER_UNIT = {unit: METRES[unit] for unit in GRID_UNITS}
 PLANE_TOLERANCE = 1e-4  # how closely the written plane must give coordfit's elevations
 SAMPLE_HALF_WIDTH_M = 2500.0  # at least a 5 km square about the site's centre
 EXTENT_MARGIN = 1.2  # and the site's extent plus 20 %

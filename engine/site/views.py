@@ -22,7 +22,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..rotations import ARCSEC_PER_RAD
-from ..units import METRES, PROJ_UNITS
+from ..units import GRID_UNITS, METRES, PROJ_UNITS
 
 SWAP = "+proj=axisswap +order=2,1"
 TO_RADIANS = "+proj=unitconvert +xy_in=deg +xy_out=rad"
@@ -30,7 +30,7 @@ AGREE = 1e-9  # relative and absolute agreement of a stored number with its twin
 # the units a site calibration's file may state: degrees (and metres of height) in,
 # the grid's unit out
 SITE_MEASURED_UNITS = (None, "deg")
-SITE_REFERENCE_UNITS = (None, "m", "ft", "usft")
+SITE_REFERENCE_UNITS = (None, *GRID_UNITS)
 
 
 def pipeline_steps(text: str) -> list[str]:
@@ -69,7 +69,7 @@ def grid_unit_of(steps: list[str]) -> tuple[list[str], str]:
     >>> grid_unit_of(["+proj=helmert +x=1", grid_unit_step("ft")])
     (['+proj=helmert +x=1'], 'ft')
     """
-    for unit in ("ft", "usft"):
+    for unit in GRID_UNITS[1:]:  # the feet
         if steps[-1:] == [grid_unit_step(unit)]:
             return steps[:-1], unit
     return steps, "m"
