@@ -35,8 +35,10 @@ import math
 import re
 from pathlib import Path
 
+from .cells import number_text
 from .errors import InputError
-from .points import PointSet, column_layout, number_text, used_points
+from .points import PointSet, used_points
+from .table_layout import column_layout
 
 MAX_FILE_BYTES = 256 * 2 ** 20
 WORKBOOK_SUFFIXES = (".xlsx", ".xlsm", ".xls")

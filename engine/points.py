@@ -15,10 +15,6 @@ array([4.5, 5. , 6. ])
 """
 from __future__ import annotations
 
-import datetime
-import math
-import numbers
-import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -26,58 +22,39 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .cells import (
+    SIGMA_RANGE,
+    cell_at,
+    is_blank,
+    is_blank_row,
+    is_excel_error,
+    name_column,
+    number_column,
+    optional_number_column,
+    read_name,
+    read_number,
+    read_weight,
+)
 from .errors import InputError
 from .name_index import NameIndex
-from .units import UNIT_NAMES, factor, unit_name
+from .table_layout import (
+    AXES,
+    COVARIANCES,
+    EASTING_TITLES,
+    LATITUDE_TITLES,
+    LONGITUDE_TITLES,
+    NORTHING_TITLES,
+    PER_AXIS,
+    check_width,
+    column_layout,
+    title_units,
+    titled,
+    used_width,
+)
 
-AXES = ("x", "y", "z")
-
-# Header spellings accepted for each column (compared case-insensitively).
 # Largest coordinate magnitude accepted: far beyond any real coordinate (ECEF in
 # micrometres is 6.4e12), and small enough that sums of weighted squares cannot overflow.
 MAX_COORDINATE = 1e20
-# Accepted range of a sigma (and 1 / sqrt of a weight), for the same reason.
-SIGMA_RANGE = (1e-20, 1e20)
-
-# The texts Excel shows for error cells (a formula that failed, a lookup that found nothing).
-EXCEL_ERRORS = frozenset({"#N/A", "#VALUE!", "#REF!", "#DIV/0!", "#NUM!", "#NAME?", "#NULL!",
-                          "#SPILL!", "#CALC!", "#GETTING_DATA", "#FIELD!", "#BLOCKED!",
-                          "#CONNECT!", "#BUSY!", "#UNKNOWN!", "#N/A!"})
-
-# Columns of a table without a header row, by position.
-POSITIONAL = ("name", "x", "y", "z", "sigma")
-
-_HEADER_ALIASES = {
-    "name": {"name", "point", "pt", "id", "pointname", "point name", "station", "label"},
-    # latitude first, as in EPSG's geographic CRSs (the site calibration's measured table)
-    "x": {"x", "e", "east", "easting", "lat", "latitude"},
-    "y": {"y", "n", "north", "northing", "lon", "long", "longitude"},
-    "z": {"z", "h", "height", "elevation", "elev", "up"},
-    "sigma": {"sigma", "sd", "std", "stddev", "std dev", "s"},
-    "weight": {"weight", "w", "wt"},
-    "sigma_x": {"sigma_x", "sx", "sigmax", "sd_x"},
-    "sigma_y": {"sigma_y", "sy", "sigmay", "sd_y"},
-    "sigma_z": {"sigma_z", "sz", "sigmaz", "sd_z"},
-    # covariances of the coordinates (units squared), with sigma_x, sigma_y, sigma_z
-    "sigma_xy": {"sigma_xy", "sxy", "sigmaxy", "cov_xy"},
-    "sigma_xz": {"sigma_xz", "sxz", "sigmaxz", "cov_xz"},
-    "sigma_yz": {"sigma_yz", "syz", "sigmayz", "cov_yz"},
-    "use": {"use", "used", "use y/n", "in fit"},
-}
-PER_AXIS = ("sigma_x", "sigma_y", "sigma_z")
-# the titles of x and y that make them latitude and longitude (``PointSet.lat_lon_titled``)
-LATITUDE_TITLES = frozenset({"lat", "latitude"})
-LONGITUDE_TITLES = frozenset({"lon", "long", "longitude"})
-# the units a latitude or longitude column may be titled in (``Lat [deg]``)
-ANGLE_UNITS = frozenset({"deg", "degree", "degrees", "°", "dd"})
-# the titles of x and y that make them grid easting and northing (``PointSet.grid_titled``)
-EASTING_TITLES = frozenset({"e", "east", "easting"})
-NORTHING_TITLES = frozenset({"n", "north", "northing"})
-COVARIANCES = {"sigma_xy": (0, 1), "sigma_xz": (0, 2), "sigma_yz": (1, 2)}
-# columns whose title may carry a length unit in brackets (``Sigma [mm]``, ``X (m)``)
-UNIT_COLUMNS = frozenset(AXES) | {"sigma", *PER_AXIS}
-# a title, then an optional unit or remark in brackets, then an optional ? or :
-_TITLE = re.compile(r"^(?P<title>.*?)\s*(?:[\[(](?P<unit>[^\])]*)[\])])?\s*[?:]?\Z", re.S)
 # the texts a Use cell may hold, as the mark they stand for: Y (or blank) uses the point,
 # N keeps it out of the fit; H and V put it in a site calibration's horizontal or vertical
 # adjustment alone (Trimble's use flags)
@@ -348,14 +325,14 @@ class PointSet:
         array([[1.5, 2. , 3. ]])
         """
         rows = [r if r is not None else () for r in rows]  # read, never changed
-        last = next((i for i in range(len(rows) - 1, -1, -1) if not _is_blank_row(rows[i])),
+        last = next((i for i in range(len(rows) - 1, -1, -1) if not is_blank_row(rows[i])),
                     -1)
         rows = rows[: last + 1]
         if not rows:
             raise InputError("the table holds no points: enter name, x, y, z in each row",
                              source=label or None)
         # text files: comment and blank lines before the header or the first point
-        lead = next(i for i, r in enumerate(rows) if not _is_blank_row(r)) \
+        lead = next(i for i, r in enumerate(rows) if not is_blank_row(r)) \
             if blank_rows == "skip" else 0
         if columns is None:
             columns, start = column_layout(rows[lead], label=label, row=first_row + lead)
@@ -364,15 +341,13 @@ class PointSet:
         start += lead
         has_header = start > lead
         width_limit = (max_fields if not has_header else
-                       (_used_width(rows[lead]) if max_fields else None))
-        weights: list[float | list[float | None] | None]  # per point: one, per axis, or none
-        names, coords, weights, line_numbers = [], [], [], []
+                       (used_width(rows[lead]) if max_fields else None))
         if "weight" in columns and "sigma" in columns:
             raise InputError("the table has both a Sigma and a Weight column: keep one of them "
                              "(a weight is 1 / sigma^2)", source=label or None,
                              row=first_row + lead)
         sigma_factor, covariance_factor = (
-            _title_units(rows[lead], columns, unit, label, first_row + lead, notes)
+            title_units(rows[lead], columns, unit, label, first_row + lead, notes)
             if has_header else (1.0, 1.0))
         weight_key = "weight" if "weight" in columns else "sigma" if "sigma" in columns else None
         per_axis = [k for k in PER_AXIS if k in columns]
@@ -388,449 +363,208 @@ class PointSet:
                 f"{', '.join(covariance_keys)} need{'' if len(covariance_keys) > 1 else 's'} "
                 "sigma_x, sigma_y and sigma_z as well: "
                 "add those columns", source=label or None, row=first_row + lead)
-        covariances = []
-        # the usual table holds plain numbers only: read its coordinates in one go; any
-        # other cell sends the coordinates through the cell-by-cell reader and its messages
-        plain = _plain_numbers(rows[start:], [columns[a] for a in AXES])
-        for offset, row in enumerate(rows[start:], start=start):
-            line = first_row + offset
-            if _is_blank_row(row):
-                if blank_rows == "skip":
-                    continue
-                raise InputError(
-                    "the row is blank but more points follow: delete the blank row "
-                    "or move the points below it up", source=label or None, row=line)
-            if width_limit is not None:
-                _check_width(row, width_limit, has_header, separator, label, line)
-            names.append(_read_name(row, columns["name"], label, line))
-            if plain is None:
-                coords.append([_read_number(row, columns[a], a.upper(), label, line, decimal)
-                               for a in AXES])
-            if weight_key is not None:
-                weights.append(_read_weight(row, columns[weight_key], weight_key, label, line,
-                                            decimal))
-            elif per_axis:
-                axis_w = [_read_weight(row, columns[k], k, label, line, decimal)
-                          for k in PER_AXIS]
-                if any(v is None for v in axis_w) and not all(v is None for v in axis_w):
-                    blank = PER_AXIS[[v is None for v in axis_w].index(True)]
-                    raise InputError(f"the {blank} is blank, but the other sigmas of the point "
-                                     "are given: give all three of sigma_x, sigma_y, sigma_z, "
-                                     "or none", source=label or None, row=line, column=blank)
-                weights.append(None if axis_w[0] is None else axis_w)
-                if covariance_keys:
-                    covariances.append(_read_covariances(row, columns, covariance_keys,
-                                                         axis_w, label, line, decimal))
-            line_numbers.append(line)
-        if not names:
+        body = _TableBody.parsed(rows[start:], columns, weight_key,
+                                 covariance_keys, decimal, width_limit)
+        reader = _RowReader(columns, weight_key, covariance_keys, label, decimal, blank_rows,
+                            width_limit, has_header, separator)
+        for k in np.flatnonzero(~body.read):  # the rows the columns left alone, in order
+            reader.read(body, rows[start + k], int(k), first_row + start + int(k))
+        body = body.kept()
+        if not len(body.names):
             raise InputError("the table has a header but no points below it", source=label or None)
+        lines = first_row + start + body.offsets
         if weight_key != "weight":  # a blank relative weight is 1, as documented
-            _check_filled(weights, line_numbers, weight_key or "sigma_x", label)
+            _check_filled(body.blank, lines, weight_key or "sigma_x", label)
         w = None
-        if weight_key is not None and any(v is not None for v in weights):
-            w = np.array([1.0 if v is None else v for v in weights]) / sigma_factor ** 2
-        elif per_axis and any(v is not None for v in weights):
-            w = np.array(weights) / sigma_factor ** 2
+        if body.weights is not None and not body.blank.all():
+            w = np.where(body.blank[:, None] if body.weights.ndim == 2 else body.blank,
+                         1.0, body.weights) / sigma_factor ** 2
         covariance = None
-        if w is not None and w.ndim == 2 and any(c for c in covariances):
+        if w is not None and w.ndim == 2 and any(given.any() for _, given in
+                                                  body.covariances.values()):
             covariance = np.zeros((len(w), 3, 3))
             covariance[:, [0, 1, 2], [0, 1, 2]] = 1.0 / w
-            for k, pairs in enumerate(covariances):
-                for (i, j), value in pairs:
-                    covariance[k, i, j] = covariance[k, j, i] = value * covariance_factor
-        return cls(names=tuple(names), coords=plain if plain is not None else
-                   np.array(coords, dtype=float), weights=w,
-                   label=label, rows=tuple(line_numbers),
+            for key, (values, given) in body.covariances.items():
+                i, j = COVARIANCES[key]
+                covariance[given, i, j] = covariance[given, j, i] = (values[given]
+                                                                     * covariance_factor)
+        return cls(names=tuple(body.names), coords=body.coords, weights=w,
+                   label=label, rows=tuple(lines.tolist()),
                    from_sigmas=w is not None and weight_key != "weight", covariance=covariance,
-                   lat_lon_titled=has_header and _titled(rows[lead], columns, LATITUDE_TITLES,
-                                                         LONGITUDE_TITLES),
-                   grid_titled=has_header and _titled(rows[lead], columns, EASTING_TITLES,
-                                                      NORTHING_TITLES))
+                   lat_lon_titled=has_header and titled(rows[lead], columns, LATITUDE_TITLES,
+                                                        LONGITUDE_TITLES),
+                   grid_titled=has_header and titled(rows[lead], columns, EASTING_TITLES,
+                                                     NORTHING_TITLES))
 
 
-# ---------------------------------------------------------------------- helpers
-def _plain_numbers(rows, positions) -> np.ndarray | None:
-    """The cells at ``positions`` of every row as a float array when each is a finite
-    int or float (not a bool, text or blank); None otherwise."""
-    try:
-        cells = [[row[p] for p in positions] for row in rows]
-    except IndexError:  # a short row: a missing coordinate
-        return None
-    if not all(type(v) is float or type(v) is int for r in cells for v in r):
-        return None
-    try:
-        values = np.array(cells, dtype=float).reshape(len(cells), len(positions))
-    except OverflowError:  # an integer too large for a float: named cell by cell
-        return None
-    return values if np.isfinite(values).all() else None
+# ---------------------------------------------------------------------- the table's body
+def _columns_of(rows: Sequence[Sequence[Any]], positions: Sequence[int]) -> dict[int, Sequence]:
+    """The cells at each of ``positions`` in every row (None past a short row's end)."""
+    widths = set(map(len, rows))
+    if len(widths) == 1:  # a range: every row as wide as the others, transposed at once
+        width = widths.pop()
+        by_position = list(zip(*rows)) if width else []
+        blank = (None,) * len(rows)
+        return {p: by_position[p] if p < width else blank for p in positions}
+    return {p: [r[p] if p < len(r) else None for r in rows] for p in positions}
 
 
-def _is_blank_row(row) -> bool:
-    return all(c is None or (isinstance(c, str) and not c.strip()) for c in row)
+@dataclass
+class _TableBody:
+    """The points of a table's body, column by column: names (None where not read yet),
+    coordinates, weights (1 / sigma^2, or the weights; NaN where blank) with which rows
+    have none, covariances by column with which rows give them, each row's offset from
+    the body's first row, and which rows the column parsers read (the others go to the
+    cell readers, which read them or refuse them)."""
+
+    names: list
+    coords: np.ndarray
+    weights: np.ndarray | None
+    blank: np.ndarray
+    covariances: dict[str, tuple[np.ndarray, np.ndarray]]
+    offsets: np.ndarray
+    read: np.ndarray
+
+    @classmethod
+    def parsed(cls, rows: Sequence[Sequence[Any]], columns: dict, weight_key: str | None,
+               covariance_keys: Sequence[str], decimal: str,
+               width_limit: int | None) -> _TableBody:
+        """The body's usual cells read a column at a time."""
+        n = len(rows)
+        keys = ["name", *AXES, *([weight_key] if weight_key else []),
+                *(PER_AXIS if not weight_key and "sigma_x" in columns else ()),
+                *covariance_keys]
+        cells = _columns_of(rows, sorted({columns[k] for k in keys}))
+        names, read = name_column(cells[columns["name"]])
+        coords = np.empty((n, 3))
+        for j, axis in enumerate(AXES):
+            coords[:, j], good = number_column(cells[columns[axis]], decimal)
+            read &= good
+        if width_limit is not None:
+            read &= np.array([len(r) <= width_limit for r in rows], dtype=bool)
+        weights, blank = None, np.ones(n, dtype=bool)
+        if weight_key is not None:
+            weights, blank, good = _weight_column(cells[columns[weight_key]], weight_key,
+                                                  decimal)
+            read &= good
+        elif "sigma_x" in columns:
+            parts = [_weight_column(cells[columns[k]], k, decimal) for k in PER_AXIS]
+            weights = np.column_stack([p[0] for p in parts])
+            blanks = np.column_stack([p[1] for p in parts])
+            blank = blanks[:, 0]
+            read &= parts[0][2] & parts[1][2] & parts[2][2] & (blanks.all(1) | ~blanks.any(1))
+        covariances = {}
+        for key in covariance_keys:
+            values, missing, good = optional_number_column(cells[columns[key]], decimal)
+            read &= good & (missing | ~blank)  # a covariance without sigmas is refused
+            covariances[key] = (values, ~missing)
+        return cls(names, coords, weights, blank, covariances, np.arange(n), read)
+
+    def kept(self) -> _TableBody:
+        """The body without the blank rows skipped (their names are still None)."""
+        keep = np.array([name is not None for name in self.names], dtype=bool)
+        if keep.all():
+            return self
+        return _TableBody([n for n in self.names if n is not None], self.coords[keep],
+                          None if self.weights is None else self.weights[keep],
+                          self.blank[keep],
+                          {k: (v[keep], g[keep]) for k, (v, g) in self.covariances.items()},
+                          self.offsets[keep], self.read[keep])
 
 
-def is_excel_error(cell: object) -> bool:
-    """True for the text of an Excel error cell (``#N/A``, ``#VALUE!``, ...)."""
-    return isinstance(cell, str) and cell.strip().upper() in EXCEL_ERRORS
-
-
-def _is_number_text(cell) -> bool:
-    if isinstance(cell, bool):
-        return False
-    if isinstance(cell, numbers.Real):
-        return True
-    if isinstance(cell, str):
-        return number_text(cell, ",") is not None
-    return False
-
-
-def number_text(text: str, decimal: str = ".") -> float | None:
-    """The number a text holds, or None: ASCII digits with an optional sign, decimal
-    point (also a comma with ``decimal=","``) and exponent, or inf / infinity / nan.
-    Python's own ``float`` also takes ``12_34.5`` and other scripts' digits; a
-    coordinate must not.
-
-    Examples
-    --------
-    >>> number_text("1,5", ","), number_text("12_34.5"), number_text("-Infinity")
-    (1.5, None, -inf)
-    """
-    if decimal == ",":
-        text = text.replace(",", ".")
-    try:
-        value = float(text)
-    except ValueError:
-        return None
-    # what float takes besides ASCII digits, sign, point, exponent and inf / nan
-    return None if "_" in text or not text.isascii() else value
-
-
-def _titled(titles, columns: dict, x_titles: frozenset, y_titles: frozenset) -> bool:
-    """Whether the header ``titles`` name the x and y columns with one of ``x_titles``
-    and ``y_titles`` (latitude and longitude, or easting and northing)."""
-    def title(key):
-        pos = columns[key]
-        return _title_parts(titles[pos] if pos < len(titles) else None)[0]
-    return title("x") in x_titles and title("y") in y_titles
-
-
-def _title_parts(title) -> tuple[str, str | None]:
-    """A header title split into its lower-case words and what brackets after it hold:
-    ``"Sigma [mm]"`` -> ``("sigma", "mm")``, ``"Use?"`` -> ``("use", None)``."""
-    text = str(title).strip().lower() if title is not None else ""
-    found = _TITLE.match(text)
-    return found["title"].strip(), found["unit"].strip() if found["unit"] is not None else None  # type: ignore[index]  # the pattern matches any text
-
-
-def header_key(title: object) -> str | None:
-    """The column a header title names (``name``, ``x``, ``sigma``, ...), or None.
-
-    A title may end in ``?`` or ``:``, and carry a unit in brackets (``Sigma [mm]``, on
-    coordinates and sigmas) or ``(Y/N)`` (on Use); anything else in brackets makes the
-    title one this reader does not know.
-
-    Examples
-    --------
-    >>> header_key("Sigma [mm]"), header_key("Use (Y/N)"), header_key("Use?"), header_key("X [deg]")
-    ('sigma', 'use', 'use', None)
-    """
-    text, inside = _title_parts(title)
-    key = next((key for key, aliases in _HEADER_ALIASES.items() if text in aliases), None)
-    if inside is None or key is None:
-        return key
-    if key == "use":
-        return key if inside.replace(" ", "") in ("y/n", "yes/no") else None
-    if key in COVARIANCES:  # units squared; a plain length unit is refused when read
-        return key if _is_unit(_squared_base(inside) or inside) else None
-    if _is_angle(key, text, inside):
-        return key
-    return key if key in UNIT_COLUMNS and _is_unit(inside) else None
-
-
-def _is_angle(key: str, text: str, inside: str | None) -> bool:
-    """Whether a title is a latitude or longitude in degrees (``Lat [deg]``)."""
-    return (key in ("x", "y") and text in LATITUDE_TITLES | LONGITUDE_TITLES
-            and inside in ANGLE_UNITS)
-
-
-def _squared_base(text: str) -> str | None:
-    """The length unit of a unit squared (``mm2``, ``mm^2``, ``mm²`` -> ``mm``), else None.
-
-    Examples
-    --------
-    >>> _squared_base("mm2"), _squared_base("m^2"), _squared_base("usft²"), _squared_base("mm")
-    ('mm', 'm', 'usft', None)
-    """
-    for mark in ("^2", "**2", "²", "2"):
-        if text.endswith(mark) and _is_unit(text[: -len(mark)].strip()):
-            return text[: -len(mark)].strip()
-    return None
-
-
-def _is_unit(text: str) -> bool:
-    try:
-        return unit_name(text) is not None
-    except InputError:
-        return False
-
-
-def _title_units(titles, columns: dict, unit, label, row, notes) -> tuple[float, float]:
-    """Check the units in a header's titles; what the sigmas and the covariances are
-    multiplied by to be in the coordinates' unit (squared). A covariance column without
-    a unit is in the sigmas' unit squared. Titles of columns not read are added to
-    ``notes``."""
-    def stated(key):
-        if key not in columns:
-            return None
-        text, inside = _title_parts(titles[columns[key]])
-        return None if _is_angle(key, text, inside) else unit_name(inside)
-
-    coordinate_units = {u for u in map(stated, AXES) if u}
-    if len(coordinate_units) > 1:
-        raise InputError(f"the coordinate columns are titled in different units "
-                         f"({', '.join(sorted(coordinate_units))}): give X, Y and Z in one unit",
-                         source=label or None, row=row)
-    table_unit = unit_name(unit)
-    coordinate_unit = next(iter(coordinate_units), None)
-    if coordinate_unit and table_unit and coordinate_unit != table_unit:
-        raise InputError(f"the coordinate columns are titled in {coordinate_unit}, but the "
-                         f"table's unit is set to {table_unit}: correct the titles or the "
-                         "unit setting", source=label or None, row=row)
-    table_unit = table_unit or coordinate_unit
-    if table_unit is None and _titled(titles, columns, LATITUDE_TITLES, LONGITUDE_TITLES):
-        table_unit = "m"  # latitude, longitude and height: the heights and sigmas in metres
-    sigma_units = {(k, u) for k in ("sigma", *PER_AXIS) if (u := stated(k))}
-    if len({u for _, u in sigma_units}) > 1:
-        raise InputError("the sigma columns are titled in different units: give them in one",
-                         source=label or None, row=row)
-    if notes is not None:
-        read = set(columns.values())
-        for pos, title in enumerate(titles):
-            if pos not in read and title is not None and str(title).strip():
-                notes.append(f"{label + ': ' if label else ''}column {str(title).strip()!r} "
-                             f"(column {pos + 1}) is not one coordfit reads: not read")
-    covariance_units = _covariance_units(titles, columns, label, row)
-    if not sigma_units and not covariance_units:
-        return 1.0, 1.0
-    for key, given in (*sorted(sigma_units), *sorted(covariance_units)):
-        if table_unit is None:
-            what = "sigmas'" if key in ("sigma", *PER_AXIS) else "covariances'"
-            raise InputError(f"the column {str(titles[columns[key]]).strip()!r} gives the "
-                             f"{what} unit, but not the coordinates': title them in it too "
-                             f"(X [{given}], ...), set the table's unit, or title the column "
-                             "without a unit", source=label or None, row=row)
-    sigma_factor = factor(next(iter(sorted(sigma_units)))[1], table_unit) if sigma_units else 1.0
-    covariance_factor = (factor(next(iter(covariance_units))[1], table_unit) ** 2
-                         if covariance_units else sigma_factor ** 2)
-    return sigma_factor, covariance_factor
-
-
-def _covariance_units(titles, columns: dict, label, row) -> set:
-    """The (column, length unit) of covariance columns titled in a unit squared
-    (``sigma_xy [mm2]``: ``mm``); a covariance titled in a plain length unit, or
-    covariances titled in different units, are refused."""
-    found = set()
-    for key in COVARIANCES:
-        if key not in columns:
-            continue
-        title = str(titles[columns[key]]).strip()
-        inside = _title_parts(title)[1]
-        if inside is None:
-            continue
-        base = _squared_base(inside)
-        if base is None:
-            raise InputError(f"the column {title!r} gives a covariance in {inside}, but a "
-                             "covariance is in units squared: title it "
-                             f"{key} [{unit_name(inside)}2] (or without a unit: the sigmas' "
-                             "unit squared)", source=label or None, row=row)
-        found.add((key, unit_name(base)))
-    if len({u for _, u in found}) > 1:
-        raise InputError("the covariance columns are titled in different units: give them "
-                         "in one", source=label or None, row=row)
-    return found
-
-
-def _check_filled(values: list, lines: list, key: str, label) -> None:
-    """Refuse a sigma column filled on some rows and blank on others: a blank would
-    silently mean a sigma of one unit."""
-    blank = [line for v, line in zip(values, lines) if v is None]
-    if not values or not blank or len(blank) == len(values):
-        return
-    given = next(line for v, line in zip(values, lines) if v is not None)
-    column = key if key.startswith("sigma_") else key.capitalize()
-    rows = ", ".join(map(str, blank[:5])) + (", ..." if len(blank) > 5 else "")
-    raise InputError(f"the {key} is blank here ({len(blank)} row(s): {rows}) but given on "
-                     f"other rows (e.g. row {given}): give every point its {key}, or none",
-                     source=label or None, row=blank[0], column=column)
-
-
-def column_layout(first: Sequence[object], *, label: str = "", row: int = 1,
-                  positional: Sequence[str] = POSITIONAL) -> tuple[dict[str, int], int]:
-    """Column positions, and 1 if ``first`` is a header row else 0.
-
-    A row is a header when its X, Y and Z cells hold no numbers and no Excel
-    errors; its titles must then name the columns (Name, X, Y, Z, ...), or
-    the row is refused rather than guessed at.
-
-    Examples
-    --------
-    >>> column_layout(["Point", "East", "North", "Height", "sd"])
-    ({'name': 0, 'x': 1, 'y': 2, 'z': 3, 'sigma': 4}, 1)
-    >>> column_layout(["A", 1, 2, 3])
-    ({'name': 0, 'x': 1, 'y': 2, 'z': 3, 'sigma': 4}, 0)
-    """
-    middle = first[1:4]
-    if (len(first) < 4 or any(_is_number_text(c) or is_excel_error(c) for c in middle)
-            or any(c is None or not str(c).strip() for c in middle)):
-        return {key: pos for pos, key in enumerate(positional)}, 0
-    columns: dict = {}
-    for pos, title in enumerate(first):
-        key = header_key(title)
-        if key is not None and key in columns:
-            raise InputError(f"columns {columns[key] + 1} and {pos + 1} ({first[columns[key]]!r} "
-                             f"and {title!r}) are both titled as {key}: keep one of them, or "
-                             "retitle the other", source=label or None, row=row)
-        if key is not None:
-            columns[key] = pos
-    if "name" not in columns and all(k in columns for k in AXES):
-        # an unfamiliar title for the name column (e.g. "Pt-ID"): the first other column
-        other = next((p for p in range(len(first)) if p not in columns.values()), None)
-        if other is not None:
-            columns["name"] = other
-    missing = [k for k in ("name", *AXES) if k not in columns]
-    if missing:
-        titles = ", ".join(repr(str(c).strip()) for c in first if c is not None)
-        units = sorted({inside for text, inside in map(_title_parts, first) if inside and any(
-            text in _HEADER_ALIASES[k] for k in UNIT_COLUMNS) and not _is_unit(inside)})
-        known = (f" (a unit in brackets is one of {', '.join(UNIT_NAMES)}, not "
-                 f"{', '.join(units)})" if units else "")
-        raise InputError(
-            f"the first row looks like a header ({titles}), but it names no "
-            f"{', '.join(m.upper() if m != 'name' else 'Name' for m in missing)} column"
-            f"{known}: title the columns Name, X, Y, Z (Easting, Northing, Height also work), "
-            "or start with a row of points", source=label or None, row=row)
-    return columns, 1
-
-
-def _used_width(row) -> int:
-    used = len(row)
-    while used and (row[used - 1] is None or not str(row[used - 1]).strip()):
-        used -= 1
-    return used
-
-
-def _check_width(row, limit, has_header, separator, label, line) -> None:
-    used = _used_width(row)
-    if used <= limit:
-        return
-    sep = f"{separator}-separated " if separator else ""
-    if has_header:
-        expected = f"{limit} (one per column of the header line)"
-    elif limit == 4:
-        expected = "4 (name, x, y, z)"
-    else:
-        expected = f"{limit} (name, x, y, z, sigma)"
-    hint = ("if the numbers use decimal commas, separate the fields with semicolons; "
-            "name extra columns in a header line" if separator == "comma"
-            else "name extra columns in a header line")
-    raise InputError(f"the line has {used} {sep}fields, expected {expected}: {hint}",
-                     source=label or None, row=line)
-
-
-def _cell(row, pos):
-    return row[pos] if pos < len(row) else None
-
-
-def _error_cell(cell, label, line, column) -> None:
-    if is_excel_error(cell):
-        raise InputError(f"the cell holds the Excel error {cell.strip()}: correct the formula "
-                         "or enter the value", source=label or None, row=line, column=column)
-
-
-def _read_name(row, pos, label, line) -> str:
-    cell = _cell(row, pos)
-    if cell is None or (isinstance(cell, str) and not cell.strip()):
-        raise InputError("the point has no name: enter a name in the first column",
-                         source=label or None, row=line, column="Name")
-    _error_cell(cell, label, line, "Name")
-    if isinstance(cell, (datetime.date, datetime.time)):
-        raise InputError(f"the name is a date or time ({cell}): the spreadsheet turned the "
-                         "name into a date; format the column as Text and type the name again",
-                         source=label or None, row=line, column="Name")
-    if isinstance(cell, float) and cell.is_integer():
-        return str(int(cell))  # Excel delivers point number 12 as 12.0
-    return str(cell).strip()
-
-
-def _read_number(row, pos, column, label, line, decimal) -> float:
-    cell = _cell(row, pos)
-    if type(cell) is str:  # the usual text of a number, read at once
-        value = number_text(cell, decimal)
-        if value is not None and math.isfinite(value):
-            return value
-    if cell is None or (isinstance(cell, str) and not cell.strip()):
-        raise InputError("the coordinate is missing: enter a number",
-                         source=label or None, row=line, column=column)
-    _error_cell(cell, label, line, column)
-    if isinstance(cell, (datetime.date, datetime.time, datetime.timedelta)):
-        raise InputError(f"the cell holds a date or time ({cell}), not a number: format the "
-                         "column as Number and enter the value", source=label or None,
-                         row=line, column=column)
-    if isinstance(cell, bool) or not isinstance(cell, (numbers.Real, str)):
-        raise InputError(f"{cell!r} is not a number", source=label or None, row=line,
-                         column=column)
-    if isinstance(cell, str):
-        value = number_text(cell, decimal)
-        if value is None:
-            text = cell.strip()
-            hint = (" (use a decimal point, or semicolons between fields)" if "," in text else
-                    " (a number holds no underscore)" if "_" in text else "")
-            raise InputError(f"{text!r} is not a number{hint}", source=label or None,
-                             row=line, column=column)
-    else:
-        try:
-            value = float(cell)
-        except OverflowError:
-            value = math.inf
-    if not math.isfinite(value):
-        raise InputError(f"{value} is not a finite number: enter the measured value",
-                         source=label or None, row=line, column=column)
-    return value
-
-
-def _read_weight(row, pos, key, label, line, decimal) -> float | None:
-    """The weight of a row from its sigma (``1 / sigma**2``) or weight column."""
-    cell = _cell(row, pos)
-    if cell is None or (isinstance(cell, str) and not cell.strip()):
-        return None
-    column = key if key.startswith("sigma_") else key.capitalize()
-    value = _read_number(row, pos, column, label, line, decimal)
-    if value <= 0:
-        raise InputError(f"the {key} must be positive, got {value:g}", source=label or None,
-                         row=line, column=column)
+def _weight_column(cells: Sequence, key: str, decimal: str
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A Sigma (sigma_x, ...) or Weight column as weights (NaN where blank), which rows are
+    blank, and which were read: blank, or a number in the accepted range."""
+    values, blank, read = optional_number_column(cells, decimal)
     low, high = SIGMA_RANGE
     if key == "weight":
         low, high = 1.0 / high ** 2, 1.0 / low ** 2
-    if not low <= value <= high:
-        raise InputError(f"the {key} {value:g} is outside the range {low:g} to {high:g}: "
-                         "check its unit", source=label or None, row=line, column=column)
-    return value if key == "weight" else 1.0 / (value * value)  # sigma, sigma_x, ...
+    with np.errstate(invalid="ignore"):
+        read &= blank | ((values >= low) & (values <= high))
+    if key != "weight":
+        with np.errstate(divide="ignore", over="ignore"):  # a zero sigma is not read here
+            values = 1.0 / (values * values)
+    return values, blank, read
 
 
-def _read_covariances(row, columns, keys, axis_weights, label, line, decimal) -> list:
-    """The ``((i, j), covariance)`` cells of a row (blank: 0), refused without sigmas."""
-    out = []
-    for key in keys:
-        cell = _cell(row, columns[key])
-        if cell is None or (isinstance(cell, str) and not cell.strip()):
-            continue
-        if axis_weights[0] is None:
-            raise InputError(f"the point has a covariance {key} but no sigma_x, sigma_y, "
-                             "sigma_z: give its sigmas, or clear the covariance",
-                             source=label or None, row=line, column=key)
-        out.append((COVARIANCES[key], _read_number(row, columns[key], key, label, line,
-                                                   decimal)))
-    return out
+@dataclass(frozen=True)
+class _RowReader:
+    """The cell readers over one row at a time: what the column parsers left alone (text
+    a name or number need not be, blanks, errors, dates, values out of range) is read or
+    refused here, with the row's and column's message."""
+
+    columns: dict
+    weight_key: str | None
+    covariance_keys: Sequence[str]
+    label: str
+    decimal: str
+    blank_rows: str
+    width_limit: int | None
+    has_header: bool
+    separator: str
+
+    def read(self, body: _TableBody, row: Sequence, k: int, line: int) -> None:
+        """Read row ``row`` (the body's ``k``-th, line ``line``) into ``body``."""
+        label, decimal, columns = self.label, self.decimal, self.columns
+        if is_blank_row(row):
+            if self.blank_rows == "skip":
+                body.names[k] = None
+                return
+            raise InputError(
+                "the row is blank but more points follow: delete the blank row "
+                "or move the points below it up", source=label or None, row=line)
+        if self.width_limit is not None:
+            check_width(row, self.width_limit, self.has_header, self.separator, label, line)
+        body.names[k] = read_name(row, columns["name"], label, line)
+        body.coords[k] = [read_number(row, columns[a], a.upper(), label, line, decimal)
+                          for a in AXES]
+        if self.weight_key is not None:
+            value = read_weight(row, columns[self.weight_key], self.weight_key, label, line,
+                                decimal)
+            self._weights(body, k, None if value is None else value)
+        elif "sigma_x" in columns:
+            axis_w = [read_weight(row, columns[key], key, label, line, decimal)
+                      for key in PER_AXIS]
+            if any(v is None for v in axis_w) and not all(v is None for v in axis_w):
+                blank = PER_AXIS[[v is None for v in axis_w].index(True)]
+                raise InputError(f"the {blank} is blank, but the other sigmas of the point "
+                                 "are given: give all three of sigma_x, sigma_y, sigma_z, "
+                                 "or none", source=label or None, row=line, column=blank)
+            self._weights(body, k, None if axis_w[0] is None else axis_w)
+            for key in self.covariance_keys:
+                values, given = body.covariances[key]
+                given[k] = not is_blank(cell_at(row, columns[key]))
+                if given[k] and axis_w[0] is None:
+                    raise InputError(f"the point has a covariance {key} but no sigma_x, "
+                                     "sigma_y, sigma_z: give its sigmas, or clear the "
+                                     "covariance", source=label or None, row=line,
+                                     column=key)
+                if given[k]:
+                    values[k] = read_number(row, columns[key], key, label, line, decimal)
+
+    @staticmethod
+    def _weights(body: _TableBody, k: int, value) -> None:
+        body.blank[k] = value is None
+        if body.weights is not None:
+            body.weights[k] = np.nan if value is None else value
+
+
+# ---------------------------------------------------------------------- helpers
+
+
+def _check_filled(blank: np.ndarray, lines: np.ndarray, key: str, label) -> None:
+    """Refuse a sigma column filled on some rows and blank on others (``blank``: the rows
+    without one, at ``lines``): a blank would silently mean a sigma of one unit."""
+    if not len(blank) or not blank.any() or blank.all():
+        return
+    missing = lines[blank].tolist()
+    given = int(lines[np.argmin(blank)])
+    column = key if key.startswith("sigma_") else key.capitalize()
+    rows = ", ".join(map(str, missing[:5])) + (", ..." if len(missing) > 5 else "")
+    raise InputError(f"the {key} is blank here ({len(missing)} row(s): {rows}) but given on "
+                     f"other rows (e.g. row {given}): give every point its {key}, or none",
+                     source=label or None, row=missing[0], column=column)
 
 
 def use_mark(cell: object, *, source: str = "", row: int | None = None) -> str:
@@ -854,6 +588,14 @@ def use_mark(cell: object, *, source: str = "", row: int | None = None) -> str:
         raise InputError(f"Use must be Y, N, H (horizontal only) or V (vertical only), got "
                          f"{cell!r}", source=source or None, row=row, column="Use")
     return USE_WORDS[text]
+
+
+def _usual_mark(cell: object) -> str | None:
+    """The mark of a blank or text Use cell in one dictionary look-up; None for any other
+    cell (left to :func:`use_mark` and its message)."""
+    if cell is None:
+        return "Y"
+    return USE_WORDS.get(cell.strip().lower()) if type(cell) is str else None
 
 
 def use_flag(cell: object, *, source: str = "", row: int | None = None) -> bool:
@@ -882,7 +624,8 @@ def used_points(every: PointSet, rows: Sequence, use_column: int | None, *,
     """
     if use_column is None:
         return every
-    marks = [use_mark(_cell(rows[line - first_row], use_column), source=label, row=line)
+    marks = [_usual_mark(cell_at(rows[line - first_row], use_column))
+             or use_mark(cell_at(rows[line - first_row], use_column), source=label, row=line)
              for line in every.rows]
     picked = [k for k, mark in enumerate(marks) if mark != "N"]
     used = every if len(picked) == len(every) else every.subset(picked)
@@ -898,7 +641,7 @@ def refuse_partial_use(ps: PointSet, model: str) -> None:
     --------
     >>> refuse_partial_use(PointSet.from_array(np.zeros((1, 3))), "similarity")
     """
-    marked = [k for k in range(len(ps)) if ps.use_of(k) != "Y"]
+    marked = [k for k, mark in enumerate(ps.uses) if mark != "Y"]  # uses: () when all Y
     if marked:
         k = marked[0]
         raise InputError(f"point {ps.names[k]} is marked {ps.uses[k]} "

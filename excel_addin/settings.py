@@ -27,10 +27,10 @@ from dataclasses import dataclass
 from typing import Any, TypeVar
 
 from .. import engine
+from ..engine.cells import number_text
 from ..engine.errors import InputError
 from ..engine.limits import FIT_RANGES, NUMBER_RANGE, PROBABILITY_RANGE
 from ..engine.models import LOCK_ALIASES, LOCKABLE, lock_names
-from ..engine.points import number_text
 from ..engine.rotations import CONVENTIONS
 from ..engine.units import UNIT_NAMES, factor
 

@@ -16,10 +16,13 @@ Examples
 """
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 
 from ..engine.errors import InputError
-from ..engine.points import PointSet, column_layout, use_flag, used_points
+from ..engine.points import PointSet, use_flag, used_points
+from ..engine.table_layout import column_layout
 
 TABLE_COLUMNS = ("Name", "X", "Y", "Z", "Use", "Sigma")
 POSITIONAL = ("name", "x", "y", "z", "use", "sigma")
@@ -38,8 +41,10 @@ def clean_cells(values: object) -> list:
         values = [[values]]
     if values and not isinstance(values[0], (list, tuple)):
         values = [values]
-    # v != v only for NaN; rows without one are kept as they are (tuples stay tuples,
-    # which the garbage collector need not follow)
+    # v != v only for NaN: looked for over all cells in one pass; rows without one are
+    # kept as they are (tuples stay tuples, which the garbage collector need not follow)
+    if not [v for v in itertools.chain.from_iterable(values) if v != v]:
+        return list(values)
     return [row if all(v is None or v == v for v in row) else
             [None if v is not None and v != v else v for v in row] for row in values]
 

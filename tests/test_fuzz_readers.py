@@ -19,6 +19,7 @@ from coordfit.excel_addin.files.safe_write import save_workbook
 from coordfit.excel_addin.files.template import build_template
 from coordfit.excel_addin.files.workbook_io import read_input
 from coordfit.excel_addin.frontends import udf_core
+from coordfit.excel_addin.frontends.range_values import excel_cells
 from coordfit.excel_addin.present.escaping import put
 from coordfit.excel_addin.tables import read_table
 
@@ -87,8 +88,10 @@ def test_function_cell_reader(rows, header):
 @FAST
 @given(rows=st.lists(st.lists(cell, min_size=0, max_size=6), max_size=8))
 def test_function_raises_only_excel_errors(rows):
+    # the functions take range values as xlwings hands them over: an integer that is a
+    # COM error code is that error cell (Windows sends numbers as floats)
     try:
-        used, _ = read_table(rows, source="measured range")
+        used, _ = read_table(excel_cells(rows), source="measured range")
         unreadable = None
     except InputError as exc:
         unreadable = str(exc)
@@ -243,7 +246,8 @@ def test_workbook_reader_reads_the_numbers_written(tmp_path, template_settings, 
     assert_read_as_written(book, cells, [], template_settings)
     names = [r[0] for r in TEMPLATE_POINTS["Measured"]]
     assert list(book.measured_all.names) == names
-    flags = {row: flag for row, flag in use}  # a later write wins
+    # a later write wins; writing None leaves the cell as it was (openpyxl's ws.cell)
+    flags = {row: flag for row, flag in use if flag is not None}
     assert list(book.measured.names) == [
         n for row, n in enumerate(names, start=2) if str(flags.get(row, "Y")).upper() != "N"]
 

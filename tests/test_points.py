@@ -145,13 +145,13 @@ def test_per_axis_sigma_columns():
     ("\uff11", ".", None), ("0x10", ".", None), ("1,5", ".", None), ("", ".", None),
 ])
 def test_number_text_takes_ascii_numbers_only(text, decimal, value):
-    from coordfit.engine.points import number_text
+    from coordfit.engine.cells import number_text
 
     assert number_text(text, decimal) == value
 
 
 def test_number_text_keeps_non_finite_words_for_their_own_message():
-    from coordfit.engine.points import number_text
+    from coordfit.engine.cells import number_text
 
     assert [number_text(t) for t in ("-inf", "+Infinity")] == [-np.inf, np.inf]
     assert np.isnan(number_text("+nan"))
@@ -164,6 +164,6 @@ def test_number_text_keeps_non_finite_words_for_their_own_message():
     ("Weight [mm]", None), ("Sigma_X [um]", "sigma_x"), ("Height [km]", None),
 ])
 def test_header_spellings(title, key):
-    from coordfit.engine.points import header_key
+    from coordfit.engine.table_layout import header_key
 
     assert header_key(title) == key

@@ -39,7 +39,8 @@ from pathlib import Path
 from openpyxl.utils import get_column_letter
 
 from ...engine.errors import InputError
-from ...engine.points import PointSet, header_key, use_mark
+from ...engine.points import PointSet, use_mark
+from ...engine.table_layout import header_key
 from ..books import TABLE_NAMES
 from ..present.escaping import put
 from ..tables import table_rows

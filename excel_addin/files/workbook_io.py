@@ -34,7 +34,7 @@ from openpyxl.utils.cell import (
 )
 
 from ...engine.errors import InputError
-from ...engine.points import header_key
+from ...engine.table_layout import header_key
 from ..books import (
     TABLE_NAMES,
     InputBook,

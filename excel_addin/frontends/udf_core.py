@@ -1,7 +1,11 @@
 """What the Excel functions compute, on plain 2-D lists (no xlwings here).
 
-Ranges arrive as 2-D lists with ``None`` or ``""`` for blank cells; they are
-read by the one table reader (:mod:`coordfit.excel_addin.tables`): Name, X, Y, Z, then
+Ranges arrive as xlwings' raw values (2-D lists with ``None`` or ``""`` for blank
+cells, error cells as xlwings' engine sends them) or as plain cells; a point range
+is turned into plain cells
+(:func:`~coordfit.excel_addin.frontends.range_values.excel_cells`) only when its
+fit is not cached, and read by the one table reader
+(:mod:`coordfit.excel_addin.tables`): Name, X, Y, Z, then
 optional Use and Sigma columns, by header when there is one. Options come from
 the function's own arguments and an optional ``settings`` range of
 setting/value rows (the template's Settings table), validated by the settings
@@ -28,6 +32,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import marshal
 import pickle
 from collections import OrderedDict
 from collections.abc import Callable
@@ -50,6 +55,7 @@ from ..present.vocabulary import unit_of
 from ..settings import BY_NAME, parse_bool, validated
 from ..tables import clean_cells, read_table
 from ..verdicts import job_verdict
+from .range_values import excel_cells
 
 P = ParamSpec("P")
 R = TypeVar("R")
@@ -105,7 +111,7 @@ def point_rows(names: tuple, coords: np.ndarray) -> list:
 def points(values: object, label: str, *, used_only: bool = True) -> engine.PointSet:
     """A PointSet from a Name, X, Y, Z[, Use][, Sigma] range: the rows marked for use
     (``used_only``) or all of them."""
-    used, every = read_table(values, source=f"{label} range")
+    used, every = read_table(excel_cells(values), source=f"{label} range")
     return used if used_only else every
 
 
@@ -137,10 +143,11 @@ FIT_CACHE_SIZE = 32  # fits kept: the functions of a sheet recalculate on the sa
 
 def range_digest(values: object) -> bytes | None:
     """A digest of a range's raw value, as the key of the fits it gave: computed in C
-    over the value's pickle, not by a walk over its cells; None for a value that does
-    not pickle (its fit is then not kept: a repr could hide a difference). Equal
-    contents in other Python objects may give another digest (a miss), never another
-    content the same one.
+    over the value's serialisation (``marshal``, which takes the lists, numbers, text and
+    dicts a range holds; ``pickle`` for other values), not by a walk over its cells; None
+    for a value that serialises neither way (its fit is then not kept: a repr could hide
+    a difference). Equal contents in other Python objects may give another digest (a
+    miss), never another content the same one.
 
     Examples
     --------
@@ -148,9 +155,14 @@ def range_digest(values: object) -> bytes | None:
     True
     """
     try:
-        data = pickle.dumps(values, protocol=pickle.HIGHEST_PROTOCOL)
-    except (pickle.PicklingError, TypeError, AttributeError):
-        return None
+        # version 2: floats as their bytes, and no back-references (whose use depends on
+        # how many references an object has, not on the content)
+        data = b"m" + marshal.dumps(values, 2)
+    except ValueError:  # a value marshal does not take (a date, a data type's object)
+        try:
+            data = b"p" + pickle.dumps(values, protocol=pickle.HIGHEST_PROTOCOL)
+        except (pickle.PicklingError, TypeError, AttributeError):
+            return None
     return hashlib.blake2b(data, digest_size=20).digest()
 
 
@@ -190,11 +202,12 @@ def _fit(measured, reference, settings) -> engine.FitResult:
 
 
 def _fit_of(measured: object, reference: object, settings: dict) -> engine.FitResult:
-    """The fit of two range values (the reader cleans their cells) and the settings."""
+    """The fit of two range values (raw as xlwings hands them over, or plain cells) and
+    the settings."""
     notes: list = []
     (m_used, m_every), (r_used, r_every) = (
-        read_table(measured, source="measured range", notes=notes),
-        read_table(reference, source="reference range", notes=notes))
+        read_table(excel_cells(measured), source="measured range", notes=notes),
+        read_table(excel_cells(reference), source="reference range", notes=notes))
     return run_job(m_used, r_used, dict(settings), measured_all=m_every,
                    reference_all=r_every, notes=notes)
 

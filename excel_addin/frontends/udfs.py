@@ -9,11 +9,14 @@ header row. Every function takes an optional ``settings`` range of
 setting/value rows (the template's Settings table) for the options it has no
 argument for. A failure shows as ``#VALUE!`` with the message.
 
-Ranges are taken with xlwings' ``raw`` converter and read once by
-:func:`coordfit.excel_addin.frontends.range_values.excel_cells` (blank cells, error cells as
-their text, e.g. ``#N/A``, so a message can name them): xlwings' value
-converter would inspect every cell in Python first, about 75 us a cell
-(1.5 s for a 5,000-point range).
+Ranges are taken with xlwings' ``raw`` converter: xlwings' value converter
+would inspect every cell in Python first, about 75 us a cell (1.5 s for a
+5,000-point range). The point ranges go to
+:mod:`~coordfit.excel_addin.frontends.udf_core` as they came: the fit's cache is
+keyed by a digest of the raw values, and only a miss turns them into plain cells
+(:func:`coordfit.excel_addin.frontends.range_values.excel_cells`: blank cells,
+error cells as their text, e.g. ``#N/A``, so a message can name them) and reads
+the tables.
 """
 import xlwings as xw
 
@@ -39,7 +42,7 @@ SETTINGS_DOC = "Optional: a Setting / Value range (the Settings table) for the o
 def cf_fit(measured, reference, model=None, solver=None, settings=None):
     """Fit the transformation from measured to reference points: parameter, value, std dev, unit;
     then the statistics, the units and a warning / note row each."""
-    return udf_core.fit_table(_cells(measured), _cells(reference), model, solver, _cells(settings))
+    return udf_core.fit_table(measured, reference, model, solver, _cells(settings))
 
 
 @xw.func
@@ -52,7 +55,7 @@ def cf_fit(measured, reference, model=None, solver=None, settings=None):
 def cf_transform(points, measured, reference, model=None, settings=None, precision=None):
     """Transform points into the reference system with the fit of the common points:
     Name, X, Y, Z (and their precision)."""
-    return udf_core.transform_points(_cells(points), _cells(measured), _cells(reference), model,
+    return udf_core.transform_points(points, measured, reference, model,
                                      _cells(settings), precision)
 
 
@@ -78,7 +81,7 @@ def cf_transform_params(points, params_table, inverse=False, geoid=None):
 def cf_residuals(measured, reference, model=None, settings=None):
     """Residuals per common point, then per check point: measured, reference, dX, dY, dZ,
     dS, outlier, dH, redundancy, point test, critical, round, verdict."""
-    return udf_core.residual_table(_cells(measured), _cells(reference), model, _cells(settings))
+    return udf_core.residual_table(measured, reference, model, _cells(settings))
 
 
 @xw.func
@@ -89,7 +92,7 @@ def cf_residuals(measured, reference, model=None, settings=None):
 @xw.arg("settings", RAW, doc=SETTINGS_DOC)
 def cf_match(measured, reference, mode=None, tolerance=None, settings=None):
     """Common points found by name, distance or free matching: measured, reference, how, dS."""
-    return udf_core.match_table(_cells(measured), _cells(reference), mode, tolerance,
+    return udf_core.match_table(measured, reference, mode, tolerance,
                                 _cells(settings))
 
 
@@ -100,4 +103,4 @@ def cf_match(measured, reference, mode=None, tolerance=None, settings=None):
 @xw.arg("settings", RAW, doc=SETTINGS_DOC)
 def cf_rms(measured, reference, model=None, settings=None):
     """RMS of the residual lengths of the fit (Li et al. 2015, eq. 18)."""
-    return udf_core.rms(_cells(measured), _cells(reference), model, _cells(settings))
+    return udf_core.rms(measured, reference, model, _cells(settings))
