@@ -4,7 +4,7 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: help demo test test-slow lint bench mutants planted clean
+.PHONY: help demo test test-slow lint bench mutants planted quantiles clean
 
 help:
 	@echo "make demo   set up .venv, write out/example.xlsx and its report, print the summary"
@@ -14,6 +14,7 @@ help:
 	@echo "make bench  the benchmarks, each goal with its ratio and PASS/FAIL"
 	@echo "make mutants  mutation testing (mutmut) of the statistics, site, matching and verdicts; writes mutation/REPORT.md"
 	@echo "make planted  the feared bugs of mutation/planted.toml, planted one at a time: each must fail a test"
+	@echo "make quantiles  rebuild engine/data/quantiles.npz (the critical values at the default levels) with the installed scipy"
 	@echo "make clean  remove .venv and build files"
 
 $(BIN)/coordfit: pyproject.toml setup.py
@@ -67,3 +68,6 @@ planted: $(BIN)/coordfit
 
 clean:
 	rm -rf $(VENV) build *.egg-info
+
+quantiles: $(BIN)/coordfit
+	$(BIN)/python -c "from coordfit.engine.quantiles import write_table; write_table()"

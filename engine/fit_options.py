@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from typing import TypedDict, cast
 
 from .matching import Pairing
-from .statistical_tests import DEFAULT_ALPHA, DEFAULT_ALPHA0, DEFAULT_BETA0
+from .quantiles import DEFAULT_ALPHA, DEFAULT_ALPHA0, DEFAULT_BETA0
 
 
 @dataclass(frozen=True)

@@ -33,14 +33,6 @@ ARCSEC_PER_RAD = 180.0 / np.pi * 3600.0
 CONVENTIONS = ("position_vector", "coordinate_frame")
 
 
-def _rotation():
-    """scipy's Rotation, imported when first used: importing scipy.spatial is most of
-    importing the engine, and a fit does not need it."""
-    from scipy.spatial.transform import Rotation
-
-    return Rotation
-
-
 def skew(v: Sequence[float] | np.ndarray) -> NDArray[np.float64]:
     """Cross-product matrix: ``skew(v) @ u == np.cross(v, u)``."""
     a, b, c = v
@@ -75,24 +67,55 @@ def matrix_to_rodrigues(R: ArrayLike) -> NDArray[np.float64]:
 
 
 def matrix_to_quaternion(R: ArrayLike) -> NDArray[np.float64]:
-    """Unit quaternion ``(w, x, y, z)`` with ``w >= 0``."""
-    x, y, z, w = _rotation().from_matrix(R).as_quat()
-    q = np.array([w, x, y, z])
-    return -q if w < 0 else q
+    """Unit quaternion ``(w, x, y, z)`` with ``w >= 0``, by Markley's method (as
+    scipy's ``Rotation.from_matrix``): from the largest of the trace and the diagonal,
+    so that no component is found by dividing by a small one.
+
+    Examples
+    --------
+    >>> np.round(matrix_to_quaternion(rotvec_to_matrix([0, 0, np.pi / 2])), 12)
+    array([0.70710678, 0.        , 0.        , 0.70710678])
+    """
+    R = np.asarray(R, dtype=float)
+    trace = R[0, 0] + R[1, 1] + R[2, 2]
+    largest = int(np.argmax([R[0, 0], R[1, 1], R[2, 2], trace]))
+    q = np.empty(4)  # x, y, z, w
+    if largest == 3:
+        q[:] = R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1], 1.0 + trace
+    else:
+        i = largest
+        j, k = (i + 1) % 3, (i + 2) % 3
+        q[i] = 1.0 - trace + 2.0 * R[i, i]
+        q[j] = R[j, i] + R[i, j]
+        q[k] = R[k, i] + R[i, k]
+        q[3] = R[k, j] - R[j, k]
+    q /= np.linalg.norm(q)
+    w, x, y, z = q[3], q[0], q[1], q[2]
+    out = np.array([w, x, y, z])
+    return -out if w < 0 else out
 
 
 def matrix_to_axis_angle(R: ArrayLike) -> tuple[NDArray[np.float64], float]:
-    """Unit axis and angle in degrees (0..180); the axis is +Z for no rotation."""
-    rv = _rotation().from_matrix(R).as_rotvec()
-    angle = float(np.linalg.norm(rv))
-    axis = rv / angle if angle > 0 else np.array([0.0, 0.0, 1.0])
-    return axis, float(np.degrees(angle))
+    """Unit axis and angle in degrees (0..180); the axis is +Z for no rotation.
+
+    Examples
+    --------
+    >>> axis, angle = matrix_to_axis_angle(rotvec_to_matrix([0, 0.3, 0]))
+    >>> np.round(axis, 12) + 0.0, round(angle, 9)
+    (array([0., 1., 0.]), 17.188733854)
+    """
+    w, *xyz = matrix_to_quaternion(R)
+    v = np.array(xyz)
+    half_sine = float(np.linalg.norm(v))
+    angle = 2.0 * math.atan2(half_sine, w)
+    axis = v / half_sine if half_sine > 0 else np.array([0.0, 0.0, 1.0])
+    return axis, math.degrees(angle)
 
 
 def axis_angle_to_matrix(axis: ArrayLike, angle_deg: float) -> NDArray[np.float64]:
     """Rotation of ``angle_deg`` about ``axis`` (right-hand rule)."""
     axis = np.asarray(axis, dtype=float)
-    return _rotation().from_rotvec(axis / np.linalg.norm(axis) * np.radians(angle_deg)).as_matrix()
+    return rotvec_to_matrix(axis / np.linalg.norm(axis) * np.radians(angle_deg))
 
 
 def rotvec_to_matrix(rv: Sequence[float] | np.ndarray) -> NDArray[np.float64]:
@@ -122,7 +145,7 @@ def rotvec_to_matrix(rv: Sequence[float] | np.ndarray) -> NDArray[np.float64]:
 
 def opk_deg_to_matrix(omega: float, phi: float, kappa: float) -> NDArray[np.float64]:
     """``R = M.T = Rx(omega) Ry(phi) Rz(kappa)`` (Fu et al.), angles in degrees."""
-    return _rotation().from_euler("XYZ", [omega, phi, kappa], degrees=True).as_matrix()
+    return _xyz_matrix(math.radians(omega), math.radians(phi), math.radians(kappa))
 
 
 def matrix_to_opk_deg(R: ArrayLike) -> NDArray[np.float64]:
@@ -135,7 +158,7 @@ def helmert_to_matrix(rx: float, ry: float, rz: float,
     """Exact rotation matrix of Helmert angles given in arc-seconds."""
     _check_convention(convention)
     angles = np.array([rx, ry, rz], dtype=float) / ARCSEC_PER_RAD
-    R = _rotation().from_euler("XYZ", angles).as_matrix()
+    R = _xyz_matrix(*angles)
     return R if convention == "position_vector" else R.T
 
 
@@ -152,6 +175,22 @@ def matrix_to_helmert(R: ArrayLike, convention: str = "position_vector") -> NDAr
     R = np.asarray(R, dtype=float)
     M = R if convention == "position_vector" else R.T
     return _euler_xyz(M, degrees=False) * ARCSEC_PER_RAD
+
+
+def _xyz_matrix(a: float, b: float, c: float) -> NDArray[np.float64]:
+    """``Rx(a) Ry(b) Rz(c)`` of the active axis rotations, angles in radians.
+
+    Examples
+    --------
+    >>> np.round(_xyz_matrix(0.0, 0.0, np.pi / 2) @ [1.0, 0.0, 0.0], 12) + 0.0
+    array([0., 1., 0.])
+    """
+    ca, sa = math.cos(a), math.sin(a)
+    cb, sb = math.cos(b), math.sin(b)
+    cc, sc = math.cos(c), math.sin(c)
+    return np.array([[cb * cc, -cb * sc, sb],
+                     [ca * sc + sa * sb * cc, ca * cc - sa * sb * sc, -sa * cb],
+                     [sa * sc - ca * sb * cc, sa * cc + ca * sb * sc, ca * cb]])
 
 
 def _euler_xyz(R, degrees: bool) -> NDArray[np.float64]:

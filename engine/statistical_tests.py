@@ -34,10 +34,8 @@ Examples
 """
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from functools import lru_cache
 from typing import TypedDict
 
 import numpy as np
@@ -47,12 +45,15 @@ from .errors import GeometryError
 from .geometry import check_geometry
 from .models import ModelSpec
 from .pair_estimator import PairEstimator, Solution
+from .quantiles import (  # the critical values, here with the tests that use them
+    global_bounds,
+    noncentrality,
+    point_critical,
+    tau_critical,
+    w_critical,
+)
 from .solvers.estimate import point_weights
 from .stats import Adjustment, adjust
-
-DEFAULT_ALPHA = 0.05
-DEFAULT_ALPHA0 = 0.001
-DEFAULT_BETA0 = 0.80
 
 
 class SnoopingTests(TypedDict):
@@ -62,76 +63,6 @@ class SnoopingTests(TypedDict):
     w_critical: float
     point_critical: float
     outlier: np.ndarray
-
-# The quantiles come from scipy.special (scipy.stats computes them with the same
-# functions, but importing it takes three times as long).
-
-
-@lru_cache(maxsize=256)
-def noncentrality(alpha0: float, beta0: float) -> float:
-    """``λ0 = (z_{1-α0/2} + z_{β0})²``: the bias a 1-D test detects with power β0."""
-    from scipy.special import ndtri
-
-    return float((-ndtri(alpha0 / 2) + ndtri(beta0)) ** 2)
-
-
-@lru_cache(maxsize=256)
-def w_critical(alpha0: float) -> float:
-    """Critical value of Baarda's w-test (two-sided, standard normal)."""
-    from scipy.special import ndtri
-
-    return float(-ndtri(alpha0 / 2))
-
-
-@lru_cache(maxsize=256)
-def tau_critical(alpha0: float, dof: int) -> float:
-    """Critical value of Pope's τ-test with ``dof`` degrees of freedom (NaN below 2).
-
-    ``τ = sqrt(dof) t / sqrt(dof - 1 + t²)`` with ``t`` the Student quantile of
-    ``dof - 1`` degrees of freedom.
-    """
-    if dof < 2:
-        return float("nan")
-    from scipy.special import stdtrit
-
-    t = float(-stdtrit(dof - 1, alpha0 / 2))
-    return math.sqrt(dof) * t / math.sqrt(dof - 1 + t * t)
-
-
-@lru_cache(maxsize=256)
-def point_level(d: int, alpha0: float, beta0: float) -> float:
-    """``alpha_d`` of the d-dimensional point test with the 1-D test's λ0 and β0."""
-    if d == 1:
-        return alpha0
-    from scipy.special import chdtrc, chndtrix
-
-    lam = noncentrality(alpha0, beta0)
-    crit = float(chndtrix(1 - beta0, d, lam))
-    return float(chdtrc(d, crit))
-
-
-@lru_cache(maxsize=1024)
-def point_critical(d: int, dof: int, alpha0: float, beta0: float, apriori: bool) -> float:
-    """Critical value of the point test: F(d, ∞) a priori, F(d, dof − d) a posteriori."""
-    level = point_level(d, alpha0, beta0)
-    if apriori:
-        from scipy.special import chdtri
-
-        return float(chdtri(d, level)) / d
-    if dof - d < 1:
-        return float("nan")
-    from scipy.special import fdtri
-
-    return float(fdtri(d, dof - d, 1.0 - level))
-
-
-@lru_cache(maxsize=256)
-def global_bounds(dof: int, alpha: float) -> tuple[float, float]:
-    """Two-sided χ² bounds of ``vᵀPv / σ0²``."""
-    from scipy.special import chdtri, gammaincinv
-
-    return float(2 * gammaincinv(dof / 2, alpha / 2)), float(chdtri(dof, alpha / 2))
-
 
 def global_test(vtpv: float, dof: int, sigma0_apriori: float, alpha: float) -> dict | None:
     """The global model test, or None without redundancy.

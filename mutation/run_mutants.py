@@ -43,6 +43,7 @@ PACKAGE_FOLDERS = {"engine": "engine", "excel_addin": "excel_addin", "examples":
 SCOPE = [
     "coordfit/engine/stats.py",
     "coordfit/engine/statistical_tests.py",
+    "coordfit/engine/quantiles.py",
     "coordfit/engine/precision.py",
     "coordfit/engine/robust.py",
     "coordfit/engine/checkpoints.py",

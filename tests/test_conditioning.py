@@ -541,5 +541,7 @@ def test_diagonal_covariances_give_the_statistics_of_per_axis_sigmas():
     assert np.ndim(blocks._weights) == 3 and np.ndim(axes._weights) == 2
     np.testing.assert_allclose(blocks.residuals, axes.residuals, rtol=0, atol=1e-12)
     for family in ("redundancy", "w", "mdb", "point_statistic"):
+        # rounding (2.2e-16) times the condition (1e6) of the family's largest value
+        scale = np.abs(getattr(axes, family)).max()
         np.testing.assert_allclose(getattr(blocks, family), getattr(axes, family),
-                                   rtol=1e-9, atol=1e-12, err_msg=family)
+                                   rtol=1e-9, atol=2.2e-10 * scale, err_msg=family)

@@ -13,23 +13,25 @@ from coordfit import engine
 from coordfit.engine import statistical_tests
 from coordfit.engine.fit import fit
 from coordfit.engine.points import PointSet
-from coordfit.engine.statistical_tests import (
+from coordfit.engine.quantiles import (
     DEFAULT_ALPHA,
     DEFAULT_ALPHA0,
     DEFAULT_BETA0,
+    global_bounds,
+    noncentrality,
+    point_critical,
+    point_level,
+    tau_critical,
+    w_critical,
+)
+from coordfit.engine.statistical_tests import (
     MAX_SNOOPING_ROUNDS,
     ONE_AT_A_TIME_MAX_POINTS,
     Snooping,
     _nan_as_zero,
-    global_bounds,
     global_test,
-    noncentrality,
-    point_critical,
-    point_level,
     snooping,
     snooping_rounds,
-    tau_critical,
-    w_critical,
 )
 from coordfit.engine.stats import Adjustment
 

@@ -5,8 +5,8 @@ import pytest
 from scipy import stats as sps
 
 from coordfit import engine
+from coordfit.engine.quantiles import noncentrality, point_level, tau_critical, w_critical
 from coordfit.engine.rotations import helmert_to_matrix
-from coordfit.engine.statistical_tests import noncentrality, point_level, tau_critical, w_critical
 
 from helpers import DATA
 
@@ -23,10 +23,24 @@ def small_case(seed=11, n=6, sigma=0.002):
 def textbook(P, Q, w, x0, sigma0_apriori):
     """Gauss-Markov statistics at the weighted least-squares optimum of (tx, ty, tz, rx,
     ry, rz [arcsec], ds [ppm]), found here by Gauss-Newton from ``x0`` (the optimum is
-    the test's own: ``x`` in the result)."""
+    the test's own: ``x`` in the result).
+
+    The iterations run about the centroid ``c`` of ``P`` (translation ``s R c + t - c``
+    of the points less ``c``): about the origin, 2 km away, the normal equations are so
+    ill-conditioned that the iterates wander by 1e-6 ppm. The residuals, and so every
+    statistic, are the same either way."""
+    c = P.mean(axis=0)
+    Pc, Qc = P - c, Q - c
+
     def model(x):
         R = helmert_to_matrix(*x[3:6])
-        return ((1 + x[6] * 1e-6) * P @ R.T + x[:3]).ravel()
+        return ((1 + x[6] * 1e-6) * Pc @ R.T + x[:3]).ravel()
+
+    def shifted(x, sign):  # the translation about the centroid (+1) or the origin (-1)
+        x = np.array(x, dtype=float)
+        moved = (1 + x[6] * 1e-6) * helmert_to_matrix(*x[3:6]) @ c - c
+        x[:3] += sign * moved
+        return x
 
     steps = np.array([1e-3, 1e-3, 1e-3, 1.0, 1.0, 1.0, 1.0])
 
@@ -34,14 +48,14 @@ def textbook(P, Q, w, x0, sigma0_apriori):
         return np.column_stack([(model(x + e) - model(x - e)) / (2 * e.sum())
                                 for e in np.diag(steps)])
     root = np.sqrt(np.repeat(w, 3))
-    x0 = np.array(x0, dtype=float)
+    x0 = shifted(x0, +1)
     for _ in range(20):
-        dx = np.linalg.lstsq(root[:, None] * jacobian(x0), root * (Q.ravel() - model(x0)),
+        dx = np.linalg.lstsq(root[:, None] * jacobian(x0), root * (Qc.ravel() - model(x0)),
                              rcond=None)[0]
         x0 = x0 + dx
         if np.max(np.abs(dx) / steps) < 1e-12:
             break
-    v = Q.ravel() - model(x0)
+    v = Qc.ravel() - model(x0)
     J = jacobian(x0)
     Pm = np.diag(np.repeat(w, 3))
     Qxx = np.linalg.inv(J.T @ Pm @ J)
@@ -53,7 +67,7 @@ def textbook(P, Q, w, x0, sigma0_apriori):
     point = np.array([v[3 * k:3 * k + 3] @ np.linalg.inv(Qvv[3 * k:3 * k + 3, 3 * k:3 * k + 3])
                       @ v[3 * k:3 * k + 3] for k in range(len(P))]) / (3 * sigma0_apriori ** 2)
     return {"dof": dof, "vtpv": vtpv, "r": r, "w": wtest, "point": point, "J": J, "v": v,
-            "x": x0}
+            "x": shifted(x0, -1)}
 
 
 def test_w_tests_global_test_and_redundancy_match_the_textbook():

@@ -157,7 +157,7 @@ def range_digest(values: object) -> bytes | None:
     try:
         # version 2: floats as their bytes, and no back-references (whose use depends on
         # how many references an object has, not on the content)
-        data = b"m" + marshal.dumps(values, 2)
+        data = b"m" + marshal.dumps(values, 2)  # type: ignore[arg-type]  # ValueError if not
     except ValueError:  # a value marshal does not take (a date, a data type's object)
         try:
             data = b"p" + pickle.dumps(values, protocol=pickle.HIGHEST_PROTOCOL)
