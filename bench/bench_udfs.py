@@ -19,15 +19,32 @@ converter the functions use. Goal at every size: CF_RMS <= 2x (no-op + bare
 engine call), and CF_RMS less the no-op <= 2x the bare engine call (what coordfit
 adds: reading the ranges, the cache key, the fit).
 
-Run: ``python bench/bench_udfs.py [--repeat 30]``
+Last, the table of goals of the functions and their neighbours, each against its
+baseline measured in the same run (rounds interleaved, the median of each, the load
+printed): CF_FIT, CF_RMS and CF_TRANSFORM on fresh 5,000-point ranges against a no-op
+taking the same raw ranges and returning the same table plus the bare engine call
+(the fit of the point sets, read beforehand; for CF_TRANSFORM also the points moved),
+goal <= 2x; CF_RMS recalculated on the same ranges against the no-op, goal <= 1.5x;
+the 8-point site calibration against pyproj + numpy (``bench_site``), goal <= 1.0x;
+``coordfit fit`` of the example in a fresh process against
+``python -c "import numpy, scipy.linalg"``, goal <= 1.2x; a dask batch of 40 small
+workbooks against ``--jobs 1`` (``bench_batch``), goal <= 1.0x.
+
+Run: ``python bench/bench_udfs.py [--repeat 30] [--rounds 15]``
 """
 from __future__ import annotations
 
 import argparse
 import asyncio
+import gc
 import os
+import statistics
+import subprocess
+import sys
+import tempfile
 import time
 import types
+from pathlib import Path
 
 os.environ.setdefault("XLWINGS_ON_SERVER", "true")
 os.environ.setdefault("XLWINGS_LICENSE_KEY", "noncommercial")
@@ -111,6 +128,8 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=30)
     ap.add_argument("--sizes", type=int, nargs="*", default=[5_000, 50_000])
+    ap.add_argument("--rounds", type=int, default=15, help="rounds of the table of goals")
+    ap.add_argument("--no-batch", action="store_true", help="leave the dask batch row out")
     args = ap.parse_args()
     noop = noop_module()
     ref = shifted(M, 100.0)
@@ -152,20 +171,22 @@ def main():
     assert udf_core.FIT_CACHE_SIZE >= 4
     for n in args.sizes:
         large(noop, n, max(1, args.repeat // 10))
+    goals_table(args.rounds, batch=not args.no_batch)
 
 
 def large(noop, n, repeat):
     """CF_RMS on ``n`` points against the no-op with the same arguments plus the bare
     engine call, and xlwings' value converter per cell."""
     m = table(n)
-
-    def fresh(k):
-        return table(n, 100.0 + k)
-
-    overhead = best(lambda k: call(noop, "cf_noop", m, fresh(k)), repeat)
-    converted = best(lambda k: call(noop, "cf_noop_converted", m, fresh(k)), 1)
-    bare = best(lambda k: engine.fit(read_table(m)[0], read_table(fresh(k))[0]), repeat)
-    one = best(lambda k: call(udfs, "cf_rms", m, fresh(k + 1000)), repeat)
+    # ranges made before the clock runs, each new to the cache
+    ranges = {k: table(n, 100.0 + k) for k in range(repeat)}
+    ranges.update({k + 1000: table(n, 100.0 + k + 1000) for k in range(repeat)})
+    gc.collect()
+    gc.freeze()  # the bench's own tables out of the garbage collector's sight
+    overhead = best(lambda k: call(noop, "cf_noop", m, ranges[k]), repeat)
+    converted = best(lambda k: call(noop, "cf_noop_converted", m, ranges[k]), 1)
+    bare = best(lambda k: engine.fit(read_table(m)[0], read_table(ranges[k])[0]), repeat)
+    one = best(lambda k: call(udfs, "cf_rms", m, ranges[k + 1000]), repeat)
     cells = 2 * 4 * (n + 1)
     ratio = one / (overhead + bare)
     print(f"N = {n}: no-op {overhead * 1e3:.1f} ms, bare engine {bare * 1e3:.1f} ms, "
@@ -176,6 +197,145 @@ def large(noop, n, repeat):
     added = (one - overhead) / bare
     print(f"goal N = {n}: what coordfit adds to xlwings' call (CF_RMS - no-op) vs the bare "
           f"engine call: {added:.2f}x (limit {GOAL:g}x) {'PASS' if added <= GOAL else 'FAIL'}")
+
+
+def medians(runs: dict, rounds: int) -> dict:
+    """The median time of each callable of ``runs`` over interleaved rounds (each called
+    with the round's number, after one call to warm it)."""
+    for run in runs.values():
+        run(-1)
+    times: dict = {name: [] for name in runs}
+    for k in range(rounds):
+        for name, run in runs.items():
+            t0 = time.perf_counter()
+            run(k)
+            times[name].append(time.perf_counter() - t0)
+    return {name: statistics.median(t) for name, t in times.items()}
+
+
+def report(work: str, ours: float, base: float, base_text: str, goal: float,
+           unit: str = "ms") -> None:
+    scale = 1e3 if unit == "ms" else 1.0
+    ratio = ours / base
+    print(f"| {work} | {ours * scale:.2f} {unit} | {base_text} | {ratio:.2f}x | "
+          f"<= {goal:g}x | {'PASS' if ratio <= goal else 'FAIL'} |")
+
+
+def goals_table(rounds: int, n: int = 5_000, batch: bool = True) -> None:
+    """The issue's table of goals, each row against its baseline of this run."""
+    print(f"\nload average {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    print("| work | coordfit | baseline | ratio | goal | |")
+    print("|---|---|---|---|---|---|")
+    m = table(n)
+    m_points = read_table(m)[0]
+    references = {k: table(n, 100.0 + k) for k in range(-1, rounds)}
+    r_points = {k: read_table(r)[0] for k, r in references.items()}
+    fitted = engine.fit(m_points, r_points[-1])
+    tables = {"cf_fit": call(udfs, "cf_fit", m, references[-1]),
+              "cf_transform": call(udfs, "cf_transform", m, m, references[-1])}
+    module = types.ModuleType("noop_tables")
+    convert, options = range_options()
+
+    @xw.func
+    @xw.arg("measured", convert, **options)
+    @xw.arg("reference", convert, **options)
+    def cf_noop_fit(measured, reference):
+        return tables["cf_fit"]
+
+    @xw.func
+    @xw.arg("measured", convert, **options)
+    @xw.arg("reference", convert, **options)
+    def cf_noop_rms(measured, reference):
+        return 0.0
+
+    @xw.func
+    @xw.arg("points", convert, **options)
+    @xw.arg("measured", convert, **options)
+    @xw.arg("reference", convert, **options)
+    def cf_noop_transform(points, measured, reference):
+        return tables["cf_transform"]
+
+    module.cf_noop_fit, module.cf_noop_rms = cf_noop_fit, cf_noop_rms
+    module.cf_noop_transform = cf_noop_transform
+    # ranges no earlier call has seen, made before the clock runs: the cache cannot help
+    fresh = {(name, k): table(n, 100.0 + k + shift) for k in range(-1, rounds)
+             for name, shift in (("fit", 0.25), ("rms", 0.5), ("transform", 0.75))}
+    # the bench's own tables out of the garbage collector's sight: a function's process
+    # holds only the ranges of its call (the collection of all of them would cost ours)
+    gc.collect()
+    gc.freeze()
+    t = medians({
+        "CF_FIT": lambda k: call(udfs, "cf_fit", m, fresh["fit", k]),
+        "CF_RMS": lambda k: call(udfs, "cf_rms", m, fresh["rms", k]),
+        "CF_TRANSFORM": lambda k: call(udfs, "cf_transform", m, m, fresh["transform", k]),
+        "no-op fit": lambda k: call(module, "cf_noop_fit", m, references[k]),
+        "no-op rms": lambda k: call(module, "cf_noop_rms", m, references[k]),
+        "no-op transform": lambda k: call(module, "cf_noop_transform", m, m, references[k]),
+        "engine fit": lambda k: engine.fit(m_points, r_points[k]),
+        "engine transform": lambda k: engine.fit(m_points, r_points[k]).moved(
+            m_points.coords),
+        "CF_RMS, cache hit": lambda k: call(udfs, "cf_rms", m, references[-1]),
+    }, rounds)
+    assert fitted.n_common == n
+    for name, noop, bare in (("CF_FIT", "no-op fit", "engine fit"),
+                             ("CF_RMS", "no-op rms", "engine fit"),
+                             ("CF_TRANSFORM", "no-op transform", "engine transform")):
+        report(f"{name}, {n:,} points, fresh ranges", t[name], t[noop] + t[bare],
+               f"no-op {t[noop] * 1e3:.2f} ms + {bare} {t[bare] * 1e3:.2f} ms", 2.0)
+    report("CF_RMS recalculated on the same ranges (cache hit)", t["CF_RMS, cache hit"],
+           t["no-op rms"], f"no-op {t['no-op rms'] * 1e3:.2f} ms", 1.5)
+    site_row(rounds * 10)
+    cold_start_row(max(5, rounds // 2))
+    if batch:
+        batch_row(max(3, rounds // 5))
+    print(f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+
+
+def site_row(rounds: int) -> None:
+    import pyproj
+    from bench_site import EXAMPLES, peer
+
+    from coordfit.engine.pointfile import read_points
+    from coordfit.engine.site import fit_site
+
+    gnss, grid = read_points(EXAMPLES / "site_gnss.csv"), read_points(EXAMPLES / "site_grid.csv")
+    t = medians({"coordfit": lambda k: fit_site(gnss, grid, crs="EPSG:4937",
+                                                projection="EPSG:25832"),
+                 "peer": lambda k: peer(gnss.coords, grid.coords)}, rounds)
+    assert pyproj.__version__
+    report("site calibration, 8 points", t["coordfit"], t["peer"],
+           f"pyproj Transformer + numpy plane Helmert + vertical plane {t['peer'] * 1e3:.2f} ms",
+           1.0)
+
+
+def cold_start_row(rounds: int) -> None:
+    root = Path(__file__).resolve().parents[1]
+    fit = [sys.executable, "-m", "coordfit", "fit", str(root / "examples/seed1_measured.csv"),
+           str(root / "examples/seed1_reference.csv")]
+    base = [sys.executable, "-c", "import numpy, scipy.linalg"]
+    t = medians({"coordfit": lambda k: subprocess.run(fit, capture_output=True, check=True),
+                 "base": lambda k: subprocess.run(base, capture_output=True, check=True)},
+                rounds)
+    report("`coordfit fit` of 8 points, a fresh process", t["coordfit"], t["base"],
+           f"`python -c \"import numpy, scipy.linalg\"` {t['base']:.2f} s", 1.2, unit="s")
+
+
+def batch_row(rounds: int) -> None:
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        print("| batch of 40 small jobs, dask | dask.distributed is not installed | | | | |")
+        return
+    from bench_batch import Runs, interleaved, workbooks
+
+    cores = os.cpu_count() or 1
+    with tempfile.TemporaryDirectory() as tmp:
+        runs = Runs(workbooks(Path(tmp) / "inputs", 40, 8), Path(tmp))
+        t, rows = interleaved(runs, {"dask": dict(jobs=cores, executor="dask"),
+                                     "serial": dict(jobs=1)}, rounds)
+    assert rows["dask"] == rows["serial"]
+    report(f"batch of 40 small jobs, dask with {cores} workers (cluster start included)",
+           t["dask"], t["serial"], f"`--jobs 1` {t['serial']:.2f} s", 1.0, unit="s")
 
 
 if __name__ == "__main__":

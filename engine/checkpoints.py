@@ -181,6 +181,8 @@ def check_points(transform: Transform | SiteTransform, source_all: PointSet, tar
 
     ``dims`` is 2 for a plane model, whose heights are not fitted (dZ is NaN).
     """
+    if source_used is source_all and target_used is target_all:  # no point was kept out
+        return CheckPoints((), (), np.zeros((0, 3)), np.zeros(0), np.zeros(0), np.zeros((0, 3)))
     si, ti = check_pairs(source_all, target_all, source_used, target_used,
                          ignore_case=ignore_case)
     v = target_all.coords[ti] - transform.apply(source_all.coords[si]) if len(si) \

@@ -11,9 +11,11 @@ On a cluster of several machines the workers write the reports themselves: the
 inputs and the output folder must be at the same paths on every worker (a shared
 file system).
 
-A worker runs one input at a time and holds no other in waiting (the scheduler's
+A worker runs one task at a time and holds no other in waiting (the scheduler's
 ``worker-saturation`` is 1.0 on the LocalCluster; set it so on a cluster of your
-own), so a worker's death implicates only the input it was running.
+own). A task runs one input, or several in a large batch (:func:`inputs_per_task`,
+so that dask's cost per task is shared); a task of several whose worker died is run
+again one input a task, so a worker's death fails only the input it was running.
 
 A scheduler's address is checked before anything is written
 (:func:`checked_scheduler`), and the scheduler is asked who it is before the batch
@@ -29,6 +31,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import math
 import os
 import re
 import tempfile
@@ -81,16 +84,34 @@ def local_cluster_options(workers: int) -> dict:
             "silence_logs": logging.ERROR}
 
 
-SCHEDULER_CONFIG = {"distributed.scheduler.worker-saturation": 1.0}
+SCHEDULER_CONFIG = {"distributed.scheduler.worker-saturation": 1.0,
+                    "distributed.worker.multiprocessing-method": "forkserver"}
+# imported once by multiprocessing's fork server, so each worker forked from it starts
+# with them (a spawned worker imported them anew: about half a second on each)
+WORKER_PRELOAD = ["distributed", "numpy", "openpyxl", "coordfit.excel_addin.batch",
+                  "coordfit.excel_addin.reports", "coordfit.excel_addin.files.report"]
 
 
 def start_local_cluster(workers: int, scratch: str | None = None) -> LocalCluster:
     """A LocalCluster (:func:`local_cluster_options`) whose scheduler hands each worker
-    one input at a time; its workers' scratch files go to the folder ``scratch``."""
+    one task at a time; its workers are forked from a server that has imported
+    :data:`WORKER_PRELOAD` (on systems without fork, spawned); their scratch files go
+    to the folder ``scratch``."""
+    import multiprocessing
+
     import dask
     from dask.distributed import LocalCluster
 
-    with dask.config.set(SCHEDULER_CONFIG):
+    config = dict(SCHEDULER_CONFIG)
+    if "forkserver" in multiprocessing.get_all_start_methods():
+        from distributed.utils import get_mp_context
+
+        with dask.config.set(config):
+            get_mp_context()  # distributed's own preload first, ours after it
+        multiprocessing.get_context("forkserver").set_forkserver_preload(WORKER_PRELOAD)
+    else:
+        config.pop("distributed.worker.multiprocessing-method")
+    with dask.config.set(config):
         return LocalCluster(**local_cluster_options(workers), local_directory=scratch)
 
 
@@ -271,24 +292,56 @@ def run_on_dask(jobs: list[Job], work: Callable[[Job], dict], rows: list,
         _run_tasks(client, cluster, jobs, work, rows, done)
 
 
+TASKS_PER_WORKER = 4  # tasks a worker gets of a batch at least: the load stays balanced
+MAX_INPUTS_PER_TASK = 8  # and at most this many inputs go into one task
+
+
+def inputs_per_task(inputs: int, workers: int) -> int:
+    """How many inputs one task runs: small batches one each, large ones several, so that
+    dask's cost per task (scheduling, a round trip, serialising) is shared.
+
+    Examples
+    --------
+    >>> inputs_per_task(5, 2), inputs_per_task(40, 2), inputs_per_task(1000, 2)
+    (1, 5, 8)
+    """
+    share = math.ceil(inputs / (max(1, workers) * TASKS_PER_WORKER))
+    return max(1, min(MAX_INPUTS_PER_TASK, share))
+
+
 def _run_tasks(client, cluster, jobs, work, rows, done) -> None:
-    """Submit every input as a task and fill its row as it finishes; the client, and
+    """Submit the inputs as tasks of :func:`inputs_per_task` inputs each and fill their
+    rows as they finish; a task of several inputs whose worker died is run again one
+    input a task, so that only the input that kills its worker fails. The client, and
     the cluster when it is this batch's own, are closed at the end (on a stop too)."""
     from dask.distributed import as_completed
 
-    futures = {}
+    task = _Quiet(work)
+    workers = len(client.scheduler_info().get("workers", {})) or 1
+    size = inputs_per_task(len(jobs), workers)
+    futures: dict = {}
     try:
-        task = _Quiet(work)
-        for index, job in enumerate(jobs):
-            futures[client.submit(task, job, pure=False)] = index
-        for future in as_completed(futures):
-            index = futures[future]
+        for start in range(0, len(jobs), size):
+            indices = list(range(start, min(start + size, len(jobs))))
+            futures[client.submit(task, [jobs[i] for i in indices], pure=False)] = indices
+        pending = as_completed(futures)
+        for future in pending:
+            indices = futures[future]
             try:
-                rows[index] = future.result()
+                for index, row in zip(indices, future.result()):
+                    rows[index] = row
+                    done()
             except Exception as exc:  # the task's worker died (KilledWorker) or was lost
-                rows[index] = died_row(jobs[index], how=f"dask: {type(exc).__name__}")
-            future.release()  # its row is here: never computed again for a lost worker
-            done()
+                if len(indices) > 1:  # one input a task: find the one that kills
+                    for index in indices:
+                        again = client.submit(task, [jobs[index]], pure=False)
+                        futures[again] = [index]
+                        pending.add(again)
+                else:
+                    rows[indices[0]] = died_row(jobs[indices[0]],
+                                                how=f"dask: {type(exc).__name__}")
+                    done()
+            future.release()  # its rows are here: never computed again for a lost worker
             if cluster is not None:
                 _replace_lost_tracker()
     finally:
@@ -325,12 +378,13 @@ def _replace_lost_tracker() -> None:
 
 
 class _Quiet:
-    """``work`` as a task: library warnings stay hidden unless COORDFIT_DEBUG is set,
-    as on the command line (a dask worker does not inherit the parent's filters)."""
+    """``work`` over the inputs of a task, their rows in order: library warnings stay
+    hidden unless COORDFIT_DEBUG is set, as on the command line (a dask worker does not
+    inherit the parent's filters)."""
 
     def __init__(self, work):
         self.work = work
 
-    def __call__(self, job):
+    def __call__(self, jobs):
         with library_warnings_hidden():
-            return self.work(job)
+            return [self.work(job) for job in jobs]

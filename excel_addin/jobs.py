@@ -164,6 +164,8 @@ def points_to_fit(measured: engine.PointSet, reference: engine.PointSet,
                 source=every.label or None)
     if measured_all is None or reference_all is None:
         return
+    if measured is measured_all and reference is reference_all:  # no point marked N
+        return
     shared = set(measured_all.names) & set(reference_all.names)
     if shared and not set(measured.names) & set(reference.names) & shared:
         names = sorted(shared)

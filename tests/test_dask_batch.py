@@ -152,3 +152,44 @@ def test_unreachable_scheduler_is_one_message(inputs, monkeypatch):
         "trying to connect to tcp://127.0.0.1:1 after 1 s): check the address and that the "
         "scheduler runs\n")
     assert not list((folder / "out").iterdir())  # no report, no summary
+
+
+def test_a_task_of_several_inputs_whose_worker_dies_is_run_again_an_input_a_task(
+        inputs, cluster, monkeypatch):
+    """In a large batch a task runs several inputs; when its worker dies, its inputs run
+    again one a task, and only the input that kills every worker it meets fails."""
+    from coordfit.excel_addin import dask_batch
+    from coordfit.excel_addin.batch import plan_batch
+
+    folder, items = inputs
+    workbooks = items[:3] * 4  # pass, fail, plain: 12 inputs, each report of its own
+    copies = []
+    for k, item in enumerate(workbooks):
+        copy = folder / f"{k:02d}_{Path(item).name}"
+        copy.write_bytes(Path(item).read_bytes())
+        copies.append(str(copy))
+    monkeypatch.setattr(dask_batch, "MAX_INPUTS_PER_TASK", 3)
+    assert dask_batch.inputs_per_task(len(copies), 2) == 2
+    # tasks of two inputs: each copy of fail.xlsx shares its task with a good input
+    plan = plan_batch(copies, folder / "out")
+    (folder / "out").mkdir()
+    rows = [None] * len(plan.jobs)
+    cluster.scheduler.allowed_failures = 0  # a died task is not retried by dask
+    with time_limit(DASK_SECONDS):
+        dask_batch.run_on_dask(plan.jobs, _dies_on_fail_copy, rows, lambda: None,
+                               scheduler=cluster.scheduler_address)
+    statuses = [r["status"] for r in rows]
+    assert statuses == ["ok", "error", "ok"] * 4, [r["message"] for r in rows]
+    assert all("KilledWorker" in rows[k]["message"] for k in (1, 4, 7, 10))
+    assert sorted(p.name for p in (folder / "out").glob("*_report.xlsx")) == sorted(
+        f"{Path(c).stem}_report.xlsx" for c, s in zip(copies, statuses) if s == "ok")
+
+
+def _dies_on_fail_copy(job):
+    """A task whose worker dies on a copy of fail.xlsx."""
+    from coordfit.excel_addin.batch import run_job_row
+    from coordfit.excel_addin.settings import defaults
+
+    if Path(job.first).name.endswith("_fail.xlsx"):
+        os.kill(os.getpid(), signal.SIGKILL)
+    return run_job_row(job, settings=defaults(), force=False)

@@ -23,6 +23,8 @@ Examples
 """
 from __future__ import annotations
 
+import itertools
+
 try:  # Pyodide >= 0.28 (xlwings Lite) hands empty cells over as this sentinel
     from pyodide.ffi import JsNull
 except ImportError:  # not in Pyodide: no such value can arrive
@@ -60,8 +62,9 @@ def _plain(value) -> bool:
 def excel_cells(raw: object) -> list:
     """A raw range value (a cell, a row or rows of cells) as a list of rows of plain cells.
 
-    Rows of plain numbers and text are kept as they come (one pass over them);
-    only rows holding a blank, an error or a data type are rebuilt.
+    Rows of plain numbers and text are kept as they come (one pass over all cells finds
+    a range of nothing else); only rows holding a blank, an error or a data type are
+    rebuilt.
     """
     if raw is None or isinstance(raw, JsNull):
         return []
@@ -69,6 +72,9 @@ def excel_cells(raw: object) -> list:
         return [[excel_cell(raw)]]
     if raw and not isinstance(raw[0], (list, tuple)):
         raw = [raw]
+    cells = list(itertools.chain.from_iterable(raw))
+    if set(map(type, cells)) <= {float, str} and "" not in cells:  # numbers and text only
+        return list(raw)
     return [row if all(map(_plain, row)) else [excel_cell(v) for v in row] for row in raw]
 
 
