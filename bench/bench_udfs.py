@@ -171,7 +171,7 @@ def main():
     assert udf_core.FIT_CACHE_SIZE >= 4
     for n in args.sizes:
         large(noop, n, max(1, args.repeat // 10))
-    goals_table(args.rounds, batch=not args.no_batch)
+    goals_table(noop, args.rounds, batch=not args.no_batch)
 
 
 def large(noop, n, repeat):
@@ -221,8 +221,10 @@ def report(work: str, ours: float, base: float, base_text: str, goal: float,
           f"<= {goal:g}x | {'PASS' if ratio <= goal else 'FAIL'} |")
 
 
-def goals_table(rounds: int, n: int = 5_000, batch: bool = True) -> None:
-    """The issue's table of goals, each row against its baseline of this run."""
+def goals_table(noop: types.ModuleType, rounds: int, n: int = 5_000,
+                batch: bool = True) -> None:
+    """The table of goals, each row against its baseline of this run (``noop``: the
+    module of :func:`noop_module`, whose ``cf_noop`` returns CF_RMS's scalar)."""
     print(f"\nload average {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     print("| work | coordfit | baseline | ratio | goal | |")
     print("|---|---|---|---|---|---|")
@@ -243,19 +245,13 @@ def goals_table(rounds: int, n: int = 5_000, batch: bool = True) -> None:
         return tables["cf_fit"]
 
     @xw.func
-    @xw.arg("measured", convert, **options)
-    @xw.arg("reference", convert, **options)
-    def cf_noop_rms(measured, reference):
-        return 0.0
-
-    @xw.func
     @xw.arg("points", convert, **options)
     @xw.arg("measured", convert, **options)
     @xw.arg("reference", convert, **options)
     def cf_noop_transform(points, measured, reference):
         return tables["cf_transform"]
 
-    module.cf_noop_fit, module.cf_noop_rms = cf_noop_fit, cf_noop_rms
+    module.cf_noop_fit = cf_noop_fit
     module.cf_noop_transform = cf_noop_transform
     # ranges no earlier call has seen, made before the clock runs: the cache cannot help
     fresh = {(name, k): table(n, 100.0 + k + shift) for k in range(-1, rounds)
@@ -269,7 +265,7 @@ def goals_table(rounds: int, n: int = 5_000, batch: bool = True) -> None:
         "CF_RMS": lambda k: call(udfs, "cf_rms", m, fresh["rms", k]),
         "CF_TRANSFORM": lambda k: call(udfs, "cf_transform", m, m, fresh["transform", k]),
         "no-op fit": lambda k: call(module, "cf_noop_fit", m, references[k]),
-        "no-op rms": lambda k: call(module, "cf_noop_rms", m, references[k]),
+        "no-op rms": lambda k: call(noop, "cf_noop", m, references[k]),  # returns 0.0
         "no-op transform": lambda k: call(module, "cf_noop_transform", m, m, references[k]),
         "engine fit": lambda k: engine.fit(m_points, r_points[k]),
         "engine transform": lambda k: engine.fit(m_points, r_points[k]).moved(

@@ -111,6 +111,19 @@ def _usual_number(cell: object, decimal: str) -> float:
 
 
 # ---------------------------------------------------------------- one cell
+def weight_range(key: str) -> tuple[float, float]:
+    """The accepted range of a sigma (``sigma``, ``sigma_x``, ...) or of a ``weight``
+    (1 / sigma^2 of the sigmas' range).
+
+    Examples
+    --------
+    >>> weight_range("sigma"), weight_range("weight")
+    ((1e-20, 1e+20), (1e-40, 1e+40))
+    """
+    low, high = SIGMA_RANGE
+    return (1.0 / high ** 2, 1.0 / low ** 2) if key == "weight" else (low, high)
+
+
 def is_blank(cell: object) -> bool:
     """True for an empty cell: None or text of spaces only."""
     return cell is None or (isinstance(cell, str) and not cell.strip())
@@ -118,7 +131,7 @@ def is_blank(cell: object) -> bool:
 
 def is_blank_row(row: Sequence[object]) -> bool:
     """True when every cell of ``row`` is empty."""
-    return all(c is None or (isinstance(c, str) and not c.strip()) for c in row)
+    return all(map(is_blank, row))
 
 
 def is_excel_error(cell: object) -> bool:
@@ -160,7 +173,7 @@ def _error_cell(cell, label, line, column) -> None:
 
 def read_name(row: Sequence[object], pos: int, label: str, line: int) -> str:
     cell = cell_at(row, pos)
-    if cell is None or (isinstance(cell, str) and not cell.strip()):
+    if is_blank(cell):
         raise InputError("the point has no name: enter a name in the first column",
                          source=label or None, row=line, column="Name")
     _error_cell(cell, label, line, "Name")
@@ -180,7 +193,7 @@ def read_number(row: Sequence[object], pos: int, column: str, label: str, line: 
         value = number_text(cell, decimal)
         if value is not None and math.isfinite(value):
             return value
-    if cell is None or (isinstance(cell, str) and not cell.strip()):
+    if is_blank(cell):
         raise InputError("the coordinate is missing: enter a number",
                          source=label or None, row=line, column=column)
     _error_cell(cell, label, line, column)
@@ -214,16 +227,14 @@ def read_weight(row: Sequence[object], pos: int, key: str, label: str, line: int
                 decimal: str) -> float | None:
     """The weight of a row from its sigma (``1 / sigma**2``) or weight column."""
     cell = cell_at(row, pos)
-    if cell is None or (isinstance(cell, str) and not cell.strip()):
+    if is_blank(cell):
         return None
     column = key if key.startswith("sigma_") else key.capitalize()
     value = read_number(row, pos, column, label, line, decimal)
     if value <= 0:
         raise InputError(f"the {key} must be positive, got {value:g}", source=label or None,
                          row=line, column=column)
-    low, high = SIGMA_RANGE
-    if key == "weight":
-        low, high = 1.0 / high ** 2, 1.0 / low ** 2
+    low, high = weight_range(key)
     if not low <= value <= high:
         raise InputError(f"the {key} {value:g} is outside the range {low:g} to {high:g}: "
                          "check its unit", source=label or None, row=line, column=column)

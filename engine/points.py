@@ -23,7 +23,6 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .cells import (
-    SIGMA_RANGE,
     cell_at,
     is_blank,
     is_blank_row,
@@ -34,6 +33,7 @@ from .cells import (
     read_name,
     read_number,
     read_weight,
+    weight_range,
 )
 from .errors import InputError
 from .name_index import NameIndex
@@ -477,9 +477,7 @@ def _weight_column(cells: Sequence, key: str, decimal: str
     """A Sigma (sigma_x, ...) or Weight column as weights (NaN where blank), which rows are
     blank, and which were read: blank, or a number in the accepted range."""
     values, blank, read = optional_number_column(cells, decimal)
-    low, high = SIGMA_RANGE
-    if key == "weight":
-        low, high = 1.0 / high ** 2, 1.0 / low ** 2
+    low, high = weight_range(key)
     with np.errstate(invalid="ignore"):
         read &= blank | ((values >= low) & (values <= high))
     if key != "weight":
@@ -522,7 +520,7 @@ class _RowReader:
         if self.weight_key is not None:
             value = read_weight(row, columns[self.weight_key], self.weight_key, label, line,
                                 decimal)
-            self._weights(body, k, None if value is None else value)
+            self._weights(body, k, value)
         elif "sigma_x" in columns:
             axis_w = [read_weight(row, columns[key], key, label, line, decimal)
                       for key in PER_AXIS]
@@ -551,8 +549,6 @@ class _RowReader:
 
 
 # ---------------------------------------------------------------------- helpers
-
-
 def _check_filled(blank: np.ndarray, lines: np.ndarray, key: str, label) -> None:
     """Refuse a sigma column filled on some rows and blank on others (``blank``: the rows
     without one, at ``lines``): a blank would silently mean a sigma of one unit."""
@@ -663,7 +659,7 @@ def _check_finite(ps: PointSet) -> None:
                          f"{MAX_COORDINATE:g}): check the column and the unit",
                          source=ps.label or None, row=ps.rows[i], column=AXES[j].upper())
     if ps.weights is not None:
-        low, high = 1.0 / SIGMA_RANGE[1] ** 2, 1.0 / SIGMA_RANGE[0] ** 2
+        low, high = weight_range("weight")
         badw = ~np.isfinite(ps.weights) | (ps.weights < low) | (ps.weights > high)
         if badw.any():
             i = int(np.argmax(badw.reshape(len(badw), -1).any(axis=1)))

@@ -90,9 +90,8 @@ def matrix_to_quaternion(R: ArrayLike) -> NDArray[np.float64]:
         q[k] = R[k, i] + R[i, k]
         q[3] = R[k, j] - R[j, k]
     q /= np.linalg.norm(q)
-    w, x, y, z = q[3], q[0], q[1], q[2]
-    out = np.array([w, x, y, z])
-    return -out if w < 0 else out
+    wxyz = q[[3, 0, 1, 2]]
+    return -wxyz if wxyz[0] < 0 else wxyz
 
 
 def matrix_to_axis_angle(R: ArrayLike) -> tuple[NDArray[np.float64], float]:
